@@ -1,0 +1,213 @@
+"""Validated parameters: the growth model, the mesh, materials, and the presets.
+
+Defaults follow the paper's model as restated in the design notes (the public
+transport-oriented growth tree): ratio 0.6, spread 0.45, split size 2.5, split
+decay 0.01, directedness 0.5, local depth 2, feed 1.0 per step, taper 0.6,
+12 ring segments, 10 leaves on leaf branches of depth >= 8.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from numbers import Integral, Real
+
+# Material ids shared by the mesh, the exporters and the kernels.
+BARK, LEAF, GROUND = 0, 1, 2
+
+
+def check_real(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
+    """Return `value` as a float, or raise ValueError naming `name` and the allowed range."""
+    lo_s = "-inf" if lo is None else repr(lo)
+    hi_s = "inf" if hi is None else repr(hi)
+    allowed = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise ValueError(f"{name} must be a finite number in {allowed}, got {value!r}")
+    value = float(value)
+    ok = math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value < hi if hi_open else value <= hi
+    if not ok:
+        raise ValueError(f"{name} must be a finite number in {allowed}, got {value!r}")
+    return value
+
+
+def check_int(name: str, value, lo=None, hi=None) -> int:
+    """Return `value` as an int, or raise ValueError naming `name` and the allowed range."""
+    allowed = f"an integer in [{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    value = int(value)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    return value
+
+
+def check_color(name: str, value) -> tuple[float, float, float]:
+    """Return an RGB triple in [0, 1], or raise ValueError naming `name`."""
+    try:
+        rgb = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be three numbers in [0, 1] (r, g, b), got {value!r}") from None
+    if len(rgb) != 3:
+        raise ValueError(f"{name} must be three numbers in [0, 1] (r, g, b), got {value!r}")
+    return tuple(check_real(f"{name}[{i}]", c, 0.0, 1.0) for i, c in enumerate(rgb))
+
+
+@dataclass(frozen=True)
+class Material:
+    """A surface: colour, highlight colour and the ambient, diffuse and specular coefficients."""
+
+    color: tuple = (0.5, 0.5, 0.5)
+    specular_color: tuple = (1.0, 1.0, 1.0)
+    ka: float = 0.25
+    kd: float = 0.75
+    ks: float = 0.05
+    shininess: float = 16.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "color", check_color("color", self.color))
+        object.__setattr__(self, "specular_color", check_color("specular_color", self.specular_color))
+        for name in ("ka", "kd", "ks"):
+            object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, 1.0))
+        object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
+
+
+# (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
+_REAL_RANGES = {
+    "ratio": (0.0, 1.0, True, True),
+    "spread": (0.0, 10.0, False, False),
+    "split_size": (0.0, 1000.0, True, False),
+    "split_decay": (0.0, 10.0, False, False),
+    "directedness": (0.0, 1.0, False, False),
+    "feed": (0.0, 1e6, True, False),
+    "taper": (0.0, 1.0, True, False),
+    "length_scale": (0.0, 1e6, True, False),
+    "width_scale": (0.0, 1e6, True, False),
+    "leaf_size": (0.0, 1e6, True, False),
+    "leaf_spread": (0.0, 1e6, False, False),
+}
+_INT_RANGES = {
+    "local_depth": (0, 64),
+    "ring_segments": (3, 256),
+    "leaf_min_depth": (0, 64),
+    "leaves_per_branch": (0, 256),
+}
+
+
+@dataclass(frozen=True)
+class TreeParams:
+    """Every parameter of the growth model and of the tree's mesh.
+
+    Growth: `ratio` is the share of feed (and the straighter direction) that child A
+    takes; `spread` pushes children apart; a leaf branch splits once its length
+    passes `split_size * exp(-split_decay * depth)`; `directedness` blends the
+    leaf-density direction with noise; `local_depth` is how many ancestors the
+    density search climbs; `feed` is given to the root each step.
+    Mesh: a branch is a ring of `ring_segments` whose radius narrows by `taper`;
+    lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
+    of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
+    `leaf_size`, scattered `leaf_spread` around the tip.
+    """
+
+    ratio: float = 0.6
+    spread: float = 0.45
+    split_size: float = 2.5
+    split_decay: float = 0.01
+    directedness: float = 0.5
+    local_depth: int = 2
+    feed: float = 1.0
+    taper: float = 0.6
+    length_scale: float = 1.0
+    width_scale: float = 1.0
+    ring_segments: int = 12
+    leaf_min_depth: int = 8
+    leaves_per_branch: int = 10
+    leaf_size: float = 0.55
+    leaf_spread: float = 0.6
+    bark_color: tuple = (0.36, 0.25, 0.17)
+    leaf_color: tuple = (0.30, 0.55, 0.18)
+
+    def __post_init__(self):
+        for name, (lo, hi, lo_open, hi_open) in _REAL_RANGES.items():
+            object.__setattr__(self, name, check_real(name, getattr(self, name), lo, hi,
+                                                      lo_open=lo_open, hi_open=hi_open))
+        for name, (lo, hi) in _INT_RANGES.items():
+            object.__setattr__(self, name, check_int(name, getattr(self, name), lo, hi))
+        object.__setattr__(self, "bark_color", check_color("bark_color", self.bark_color))
+        object.__setattr__(self, "leaf_color", check_color("leaf_color", self.leaf_color))
+
+    def replace(self, **changes) -> "TreeParams":
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise ValueError(f"unknown TreeParams field(s) {sorted(unknown)}; "
+                             f"allowed: {[f.name for f in dataclasses.fields(self)]}")
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def bark(self) -> Material:
+        return Material(color=self.bark_color, ks=0.04, shininess=8.0)
+
+    @property
+    def leaf(self) -> Material:
+        return Material(color=self.leaf_color, ka=0.3, kd=0.7, ks=0.15, shininess=24.0)
+
+
+DEFAULT_GROUND = Material(color=(0.42, 0.50, 0.28), ka=0.3, kd=0.7, ks=0.0, shininess=1.0)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named look: tree parameters, how many growth steps show it best, and a one-line summary."""
+
+    params: TreeParams
+    iterations: int
+    summary: str
+
+
+PRESETS: dict[str, Preset] = {
+    "ordinary": Preset(
+        TreeParams(), 250,
+        "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
+    "japanese": Preset(
+        TreeParams(ratio=0.5, spread=1.3, split_size=1.6, split_decay=0.03, directedness=0.85,
+                   leaf_min_depth=6, leaves_per_branch=8, leaf_size=0.7,
+                   leaf_color=(0.42, 0.60, 0.20)), 250,
+        "wide, flat, layered crown: even split and wide spread, as in the paper's Japanese-style tree"),
+    "northern": Preset(
+        TreeParams(ratio=0.85, spread=0.9, split_size=1.4, split_decay=0.0, directedness=0.2,
+                   taper=0.75, width_scale=0.8, leaf_min_depth=4, leaves_per_branch=12,
+                   leaf_size=0.4, leaf_spread=0.35, bark_color=(0.30, 0.22, 0.16),
+                   leaf_color=(0.10, 0.30, 0.14)), 300,
+        "narrow, tall, conifer-like: a dominant leader with short side branches, the paper's northern tree"),
+    "birch": Preset(
+        TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
+                   width_scale=0.6, leaf_min_depth=6, leaves_per_branch=8, leaf_size=0.45,
+                   bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
+        "slender pale trunk, light open crown of small yellow-green leaves"),
+    "oak": Preset(
+        TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
+                   width_scale=1.3, taper=0.7, leaf_min_depth=7, leaves_per_branch=12,
+                   leaf_size=0.6, bark_color=(0.28, 0.22, 0.17),
+                   leaf_color=(0.22, 0.40, 0.12)), 300,
+        "thick trunk and a broad, dense, dark crown"),
+    "autumn": Preset(
+        TreeParams(ratio=0.62, spread=0.55, split_size=2.4, directedness=0.5, leaf_min_depth=7,
+                   leaves_per_branch=10, leaf_size=0.6, leaf_color=(0.85, 0.38, 0.08)), 250,
+        "an ordinary crown in orange autumn leaves"),
+    "bare": Preset(
+        TreeParams(ratio=0.6, spread=0.5, split_size=2.0, directedness=0.55,
+                   leaves_per_branch=0, bark_color=(0.33, 0.29, 0.26)), 300,
+        "winter: the branching skeleton with no leaves, showing the pipe model's thickness"),
+}
+
+
+def preset(name: str) -> Preset:
+    """The named preset, or ValueError listing the known names."""
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {', '.join(sorted(PRESETS))}; got {name!r}")
+    return PRESETS[name]
