@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import Material
+from .tree import unit_rows
 
 
 @dataclass(frozen=True)
@@ -34,3 +35,96 @@ class Mesh:
     def object_ranges(self) -> np.ndarray:
         """int64 (O + 1,): object i owns triangles [ranges[i], ranges[i + 1])."""
         return np.searchsorted(self.object_ids, np.arange(self.n_objects + 1), side="left")
+
+
+def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to each unit row of n and to each other.
+
+    Duff et al., "Building an Orthonormal Basis, Revisited" (JCGT 2017): no branch
+    on the axis, continuous everywhere except the -z pole.
+    """
+    x, y, z = n[:, 0], n[:, 1], n[:, 2]
+    sign = np.where(z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    u = np.column_stack((1.0 + sign * x * x * a, sign * b, -sign * x))
+    v = np.column_stack((b, sign + y * y * a, -y))
+    return u, v
+
+
+def branch_rings(start: np.ndarray, direction: np.ndarray, length: np.ndarray,
+                 r_start: np.ndarray, r_end: np.ndarray, segments: int) -> np.ndarray:
+    """Tapered ring cylinders, 2*segments triangles per branch: float32 (B*2*segments, 3, 3).
+
+    The end ring is turned half a segment so the side is a band of near-equilateral
+    triangles (an antiprism), as in the paper's listing.
+    """
+    u, v = orthonormal_basis(direction)
+    theta = 2.0 * np.pi * np.arange(segments + 1) / segments
+
+    def ring(centre, radius, turn):
+        c, s = np.cos(theta + turn).astype(np.float32), np.sin(theta + turn).astype(np.float32)
+        ru = (radius[:, None] * u).astype(np.float32)[:, None, :]
+        rv = (radius[:, None] * v).astype(np.float32)[:, None, :]
+        return centre.astype(np.float32)[:, None, :] + c[None, :, None] * ru + s[None, :, None] * rv
+
+    ring0 = ring(start, r_start, 0.0)  # (B, segments + 1, 3)
+    ring1 = ring(start + direction * length[:, None], r_end, np.pi / segments)
+    out = np.empty((len(start), segments, 2, 3, 3), dtype=np.float32)
+    out[:, :, 0, 0], out[:, :, 0, 1], out[:, :, 0, 2] = ring0[:, :-1], ring0[:, 1:], ring1[:, :-1]
+    out[:, :, 1, 0], out[:, :, 1, 1], out[:, :, 1, 2] = ring1[:, :-1], ring0[:, 1:], ring1[:, 1:]
+    return out.reshape(-1, 3, 3)
+
+
+def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """A rhombus leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1).
+
+    Returns float32 (2L, 3, 3).
+    """
+    along, _ = unit_rows(rnd[:, :3] - 0.5)
+    across, _ = unit_rows(np.cross(along, rnd[:, 3:6] - 0.5))
+    half_len = (0.5 * size)[:, None] * along
+    half_wid = (0.22 * size)[:, None] * across
+    out = np.empty((len(centre), 2, 3, 3), dtype=np.float32)
+    out[:, 0, 0] = out[:, 1, 0] = centre + half_len
+    out[:, 0, 2] = out[:, 1, 1] = centre - half_len
+    out[:, 0, 1] = centre + half_wid
+    out[:, 1, 2] = centre - half_wid
+    return out.reshape(-1, 3, 3)
+
+
+def ground_quad(bounds, y: float) -> np.ndarray:
+    """Two triangles covering the rectangle at height y: float64 (2, 3, 3)."""
+    (x0, z0), (x1, z1) = bounds
+    a, b, c, d = (x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)
+    return np.array([(a, b, c), (a, c, d)], dtype=np.float64)
+
+
+def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """Per-object sphere (centre of the box, radius to the farthest vertex), float32 (O, 4).
+
+    The radius is rounded up so that float32 tests against the sphere keep every vertex.
+    """
+    out = np.zeros((len(ranges) - 1, 4), dtype=np.float64)
+    for i, (lo, hi) in enumerate(zip(ranges[:-1], ranges[1:])):
+        if lo == hi:
+            continue  # an object with no triangles yet (a seedling) keeps a zero sphere
+        verts = triangles[lo:hi].reshape(-1, 3)
+        centre = 0.5 * (verts.min(axis=0).astype(np.float64) + verts.max(axis=0))
+        d = verts - centre.astype(np.float32)
+        radius = float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
+        out[i, :3] = centre
+        out[i, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max())
+    return out.astype(np.float32)
+
+
+def assemble(parts: list[tuple[np.ndarray, int, np.ndarray]], materials) -> Mesh:
+    """Mesh from (triangles, material id, object id per triangle) parts, sorted by object."""
+    tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
+    mat = np.concatenate([np.full(len(p[0]), p[1], dtype=np.int32) for p in parts])
+    obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
+    order = np.argsort(obj, kind="stable")
+    tris, mat, obj = tris[order], mat[order], obj[order]
+    n_objects = int(obj.max()) + 1 if obj.size else 0
+    ranges = np.searchsorted(obj, np.arange(n_objects + 1))
+    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials))

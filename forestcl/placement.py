@@ -1,0 +1,88 @@
+"""Poisson-disk placement of trees on a rectangle.
+
+The paper drops trees one at a time at random integer points and removes every
+point within the exclusion radius R = sqrt(K*S/(N*pi)) of each, which costs
+O(N x points). Here darts are thrown in vectorised rounds against a background
+grid whose cells (R/sqrt(2) wide) hold at most one tree, so each dart checks a
+fixed 5x5 block of cells: O(N) per round, a few rounds in all. Within a round a
+dart is dropped if any earlier dart of the same round is too close (even one that
+is itself dropped), which keeps the guarantee without sequential work.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# The paper's packing coefficient K in S_one = K*S/N. At K = 0.5 the trees take an
+# eighth of the area as disks of diameter R, far below random packing's jamming
+# limit (about K = 2.2), so N trees always fit at the paper's radius.
+PACKING = 0.5
+_MAX_FRUITLESS_ROUNDS = 8
+_MAX_CELLS = 50_000_000
+
+
+def exclusion_radius(n: int, bounds) -> float:
+    """The paper's R = sqrt(K * S / (N * pi)) for n trees on the rectangle."""
+    (x0, z0), (x1, z1) = bounds
+    return math.sqrt(PACKING * (x1 - x0) * (z1 - z0) / (n * math.pi))
+
+
+def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator) -> np.ndarray:
+    """n points (float64 (n, 2): x, z) in bounds, each pair at least min_distance apart.
+
+    Points come in the order they were accepted (random sequential addition).
+    Raises ValueError if n points cannot be fitted.
+    """
+    (x0, z0), (x1, z1) = bounds
+    if n == 1 or min_distance <= 0.0:
+        return np.column_stack((rng.uniform(x0, x1, n), rng.uniform(z0, z1, n)))
+    cell = min_distance / math.sqrt(2.0)
+    nx = max(1, math.ceil((x1 - x0) / cell))
+    nz = max(1, math.ceil((z1 - z0) / cell))
+    if nx * nz > _MAX_CELLS:
+        raise ValueError(f"min_distance={min_distance:g} is too small for bounds "
+                         f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})): it needs {nx * nz} grid cells, "
+                         f"at most {_MAX_CELLS} are allowed")
+    grid = np.full((nz + 4, nx + 4), -1, dtype=np.int64)  # 2 cells of padding on every side
+    points = np.empty((0, 2))
+    offsets = np.array([(dz, dx) for dz in range(-2, 3) for dx in range(-2, 3)])
+    r2 = min_distance * min_distance
+    fruitless = 0
+    while len(points) < n and fruitless < _MAX_FRUITLESS_ROUNDS:
+        batch = max(64, 4 * (n - len(points)))
+        cand = np.column_stack((rng.uniform(x0, x1, batch), rng.uniform(z0, z1, batch)))
+        ci = np.minimum(((cand[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2
+        cj = np.minimum(((cand[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2
+        nj = cj[:, None] + offsets[:, 0]
+        ni = ci[:, None] + offsets[:, 1]
+
+        # Against trees already planted.
+        near = grid[nj, ni]
+        has = near >= 0
+        ok = np.ones(batch, dtype=bool)
+        if len(points):
+            d2 = np.where(has, ((points[np.maximum(near, 0)] - cand[:, None, :]) ** 2).sum(-1), np.inf)
+            ok = (d2 >= r2).all(axis=1)
+
+        # Against earlier darts of this round: the earliest dart per cell, then neighbours.
+        order = np.arange(batch)
+        first = np.full(grid.shape, batch, dtype=np.int64)
+        np.minimum.at(first, (cj, ci), order)
+        ok &= first[cj, ci] == order
+        near = first[nj, ni]
+        earlier = near < order[:, None]
+        d2 = np.where(earlier, ((cand[np.minimum(near, batch - 1)] - cand[:, None, :]) ** 2).sum(-1), np.inf)
+        ok &= (d2 >= r2).all(axis=1)
+
+        accepted = np.flatnonzero(ok)[: n - len(points)]
+        fruitless = 0 if accepted.size else fruitless + 1
+        grid[cj[accepted], ci[accepted]] = len(points) + np.arange(accepted.size)
+        points = np.concatenate((points, cand[accepted]))
+    if len(points) < n:
+        raise ValueError(
+            f"n_trees={n} trees cannot be placed at least {min_distance:g} apart in bounds "
+            f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})): only {len(points)} fitted; "
+            f"use fewer trees, larger bounds or a smaller min_distance")
+    return points

@@ -1,0 +1,289 @@
+"""The growth model over struct-of-arrays branches.
+
+All branches of all trees of a forest live in one `Branches` table, so a growth
+step walks every tree at once, level by level, with numpy: the feed pass goes
+down from the roots one depth at a time, then every leaf that grew past its
+split length splits.
+
+The model (seed.md, "Tree growth"): a leaf branch given feed f grows its length
+by cbrt(f), spends cbrt(f)*area of the feed, and thickens by the rest over its
+length; an inner branch keeps k = (A.area + B.area) / (A.area + B.area + area)
+of the feed to thicken itself (the pipe model), and passes f*(1-k) on, ratio to
+child A and 1-ratio to child B, unless it fell below 1e-5.
+
+Randomness is a counter-based hash of (tree key, branch path), not a stream, so a
+tree's shape depends only on its key and parameters: the same whether it is
+grown alone or with a thousand others, and bit for bit the same on every run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+EARLY_EXIT_FEED = 1e-5
+ROOT_AREA = 0.1  # the area every new branch starts with
+
+_MASK64 = np.uint64(0xFFFFFFFFFFFFFFFF)
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser: a bijective avalanche of uint64 keys."""
+    x = np.asarray(x, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def hash_uniform(key: np.ndarray, count: int) -> np.ndarray:
+    """`count` uniforms in [0, 1) for every uint64 key: float64 (len(key), count)."""
+    key = np.asarray(key, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        lanes = key[:, None] * np.uint64(0x9E3779B97F4A7C15) + np.arange(1, count + 1, dtype=np.uint64)
+    return (mix64(lanes) >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+
+
+def tree_keys(seed: int, n: int) -> np.ndarray:
+    """One uint64 key per tree, derived from the forest seed."""
+    with np.errstate(over="ignore"):
+        base = mix64(np.array([seed & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64))
+        return mix64(base + np.arange(n, dtype=np.uint64) * np.uint64(0xD1B54A32D192ED03))
+
+
+def branch_keys(tree_key: np.ndarray, path: np.ndarray, salt: int) -> np.ndarray:
+    """A key per branch from its tree's key, its path from the root and a purpose salt."""
+    with np.errstate(over="ignore"):
+        return mix64(tree_key ^ mix64(path.astype(np.uint64) + np.uint64(salt) * np.uint64(0xA24BAED4963EE407)))
+
+
+def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors along rows of v, and a mask of rows that had a usable length."""
+    n = np.sqrt(np.einsum("ij,ij->i", v, v))
+    ok = n > 1e-12
+    out = np.zeros_like(v)
+    out[ok] = v[ok] / n[ok, None]
+    return out, ok
+
+
+class Branches:
+    """Every branch of every tree, one row each (struct of arrays).
+
+    tree      int32   the tree the branch belongs to
+    parent    int32   parent row, -1 for a root
+    child     int32   row of child A (child B is child + 1), -1 for a leaf
+    depth     int32   0 at the root
+    path      uint64  the branch's path from the root (root 1, A = 2p, B = 2p + 1)
+    length    float64 growth units (scaled by length_scale when meshed)
+    area      float64 cross-section; radius = sqrt(area / pi)
+    direction float64 (n, 3) unit vectors
+
+    A child's row is always after its parent's, and rows are never reordered.
+    """
+
+    _FIELDS = (("tree", np.int32, ()), ("parent", np.int32, ()), ("child", np.int32, ()),
+               ("depth", np.int32, ()), ("path", np.uint64, ()), ("length", np.float64, ()),
+               ("area", np.float64, ()), ("direction", np.float64, (3,)))
+
+    def __init__(self, n_trees: int, capacity: int = 0):
+        capacity = max(capacity, 2 * n_trees, 16)
+        for name, dtype, shape in self._FIELDS:
+            setattr(self, "_" + name, np.zeros((capacity,) + shape, dtype=dtype))
+        self.size = 0
+        self.n_trees = n_trees
+        rows = self._append(n_trees)
+        self._tree[rows] = np.arange(n_trees)
+        self._parent[rows] = -1
+        self._path[rows] = 1
+        self._area[rows] = ROOT_AREA
+        self._direction[rows] = (0.0, 1.0, 0.0)
+        self.roots = rows.copy()
+
+    def _append(self, count: int) -> np.ndarray:
+        need = self.size + count
+        if need > len(self._tree):
+            capacity = max(need, 2 * len(self._tree))
+            for name, dtype, shape in self._FIELDS:
+                old = getattr(self, "_" + name)
+                new = np.zeros((capacity,) + shape, dtype=dtype)
+                new[: self.size] = old[: self.size]
+                setattr(self, "_" + name, new)
+        rows = np.arange(self.size, need)
+        self._child[rows] = -1
+        self.size = need
+        return rows
+
+    def __len__(self) -> int:
+        return self.size
+
+    # Views of the live rows; writes go through to the table.
+    tree = property(lambda self: self._tree[: self.size])
+    parent = property(lambda self: self._parent[: self.size])
+    child = property(lambda self: self._child[: self.size])
+    depth = property(lambda self: self._depth[: self.size])
+    path = property(lambda self: self._path[: self.size])
+    length = property(lambda self: self._length[: self.size])
+    area = property(lambda self: self._area[: self.size])
+    direction = property(lambda self: self._direction[: self.size])
+
+    @property
+    def is_leaf(self) -> np.ndarray:
+        return self.child < 0
+
+    @property
+    def radius(self) -> np.ndarray:
+        return np.sqrt(self.area / np.pi)
+
+    def starts(self, base: np.ndarray, length_scale: np.ndarray) -> np.ndarray:
+        """Start point of every branch: its tree's base plus its ancestors' scaled lengths.
+
+        base float (n_trees, 3); length_scale float (n_trees,). Parents precede children,
+        so one pass over the depth levels suffices.
+        """
+        start = np.empty((self.size, 3))
+        start[self.roots] = base
+        tip = self.direction * (self.length * length_scale[self.tree])[:, None]
+        for rows in self.levels()[1:]:
+            p = self.parent[rows]
+            start[rows] = start[p] + tip[p]
+        return start
+
+    def levels(self) -> list[np.ndarray]:
+        """Rows grouped by depth, each group ascending."""
+        order = np.argsort(self.depth, kind="stable")
+        counts = np.bincount(self.depth)
+        return np.split(order, np.cumsum(counts)[:-1])
+
+
+class TreeTraits:
+    """Per-tree growth parameters as arrays (trees in a forest may be jittered)."""
+
+    def __init__(self, keys, ratio, spread, split_size, split_decay, directedness, local_depth):
+        self.keys = np.asarray(keys, dtype=np.uint64)
+        n = len(self.keys)
+        self.ratio = np.broadcast_to(np.asarray(ratio, dtype=np.float64), (n,))
+        self.spread = np.broadcast_to(np.asarray(spread, dtype=np.float64), (n,))
+        self.split_size = np.broadcast_to(np.asarray(split_size, dtype=np.float64), (n,))
+        self.split_decay = float(split_decay)
+        self.directedness = float(directedness)
+        self.local_depth = int(local_depth)
+
+
+def grow(branches: Branches, traits: TreeTraits, feed: np.ndarray, steps: int) -> None:
+    """Feed every root `feed` (scalar or per tree) `steps` times, splitting as the model says."""
+    feed = np.broadcast_to(np.asarray(feed, dtype=np.float64), (branches.n_trees,))
+    for _ in range(steps):
+        grow_step(branches, traits, feed)
+
+
+def grow_step(b: Branches, traits: TreeTraits, feed: np.ndarray) -> None:
+    """One growth step for every tree: the feed pass down the levels, then the splits."""
+    rows = b.roots
+    f = feed.copy()
+    splitting = []
+    while rows.size:
+        child = b._child[rows]
+        leaf = child < 0
+
+        # Leaf branches lengthen, spend feed on that, and thicken with what is left.
+        lr, lf = rows[leaf], f[leaf]
+        if lr.size:
+            grow_len = np.cbrt(lf)
+            length = b._length[lr] + grow_len
+            lf = lf - grow_len * b._area[lr]
+            b._length[lr] = length
+            b._area[lr] += lf / length
+            split_at = traits.split_size[b._tree[lr]] * np.exp(-traits.split_decay * b._depth[lr])
+            splitting.append(lr[length > split_at])
+
+        # Inner branches keep the pipe-model share k and pass the rest on.
+        ir, fi, a = rows[~leaf], f[~leaf], child[~leaf]
+        if not ir.size:
+            break
+        children_area = b._area[a] + b._area[a + 1]
+        area = b._area[ir]
+        k = children_area / (children_area + area)
+        b._area[ir] = area + k * fi / b._length[ir]
+        fi = fi * (1.0 - k)
+        fed = fi >= EARLY_EXIT_FEED
+        a, fi = a[fed], fi[fed]
+        r = traits.ratio[b._tree[a]]
+        rows = np.concatenate((a, a + 1))
+        f = np.concatenate((fi * r, fi * (1.0 - r)))
+
+    if splitting:
+        rows = np.concatenate(splitting)
+        if rows.size:
+            split(b, traits, np.sort(rows))
+
+
+def leaf_density(b: Branches, traits: TreeTraits, rows: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """The direction D in which each splitting branch's children should lean.
+
+    Climb local_depth + 1 ancestors (not past the root) summing length*direction
+    (rel); take the ratio-weighted sum of length*direction over that ancestor's
+    subtree (where the leaves are, relative to it); D blends the direction from the
+    branch to there with noise. At the root D is the noise alone.
+    """
+    anc = rows.copy()
+    rel = np.zeros((rows.size, 3))
+    for _ in range(traits.local_depth + 1):
+        up = b._depth[anc] > 0
+        rel[up] += b._length[anc[up], None] * b._direction[anc[up]]
+        anc[up] = b._parent[anc[up]]
+
+    # Weighted subtree sums: expand every ancestor's subtree level by level.
+    owner = np.arange(rows.size)
+    node = anc
+    weight = np.ones(rows.size)
+    centre = np.zeros((rows.size, 3))
+    while node.size:
+        contrib = (weight * b._length[node])[:, None] * b._direction[node]
+        for axis in range(3):
+            centre[:, axis] += np.bincount(owner, contrib[:, axis], minlength=rows.size)
+        child = b._child[node]
+        inner = child >= 0
+        owner, node, weight, child = owner[inner], node[inner], weight[inner], child[inner]
+        r = traits.ratio[b._tree[node]]
+        owner = np.concatenate((owner, owner))
+        weight = np.concatenate((weight * r, weight * (1.0 - r)))
+        node = np.concatenate((child, child + 1))
+
+    towards, _ = unit_rows(centre - rel)
+    density = traits.directedness * towards + (1.0 - traits.directedness) * noise
+    at_root = b._depth[rows] == 0
+    density[at_root] = noise[at_root]
+    return density
+
+
+def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
+    """Give each leaf in `rows` two children, leaning away from each other around D."""
+    tree = b._tree[rows]
+    rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=1), 4)
+    noise = rnd[:, :3] - 0.5
+    sign = np.where(rnd[:, 3] < 0.5, 1.0, -1.0)
+
+    density = leaf_density(b, traits, rows, noise)
+    direction = b._direction[rows]
+    normal, ok = unit_rows(np.cross(direction, density))
+    if not ok.all():
+        # D parallel to the branch: any perpendicular will do; take one from the noise.
+        fallback, _ = unit_rows(np.cross(direction[~ok], noise[~ok] + (1e-3, 0.0, 0.0)))
+        normal[~ok] = fallback
+    ratio = traits.ratio[tree][:, None]
+    push = (sign * traits.spread[tree])[:, None] * normal
+    # mix(a, b, t) = a (1 - t) + b t; the heavier child A stays closer to the parent.
+    dir_a, _ = unit_rows(push * (1.0 - ratio) + direction * ratio)
+    dir_b, _ = unit_rows(-push * ratio + direction * (1.0 - ratio))
+
+    new = b._append(2 * rows.size)
+    a, bb = new[0::2], new[1::2]
+    b._child[rows] = a
+    for kids, dirs, bit in ((a, dir_a, 0), (bb, dir_b, 1)):
+        b._tree[kids] = tree
+        b._parent[kids] = rows
+        b._depth[kids] = b._depth[rows] + 1
+        with np.errstate(over="ignore"):
+            b._path[kids] = b._path[rows] * np.uint64(2) + np.uint64(bit)
+        b._length[kids] = 0.0
+        b._area[kids] = ROOT_AREA
+        b._direction[kids] = dirs
