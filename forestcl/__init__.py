@@ -4,3 +4,5 @@ from .params import BARK, GROUND, LEAF, PRESETS, Material, Preset, TreeParams
 from .mesh import Mesh
 
 __version__ = "0.1.0"
+from .forest import Forest
+from .placement import exclusion_radius

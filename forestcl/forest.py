@@ -157,7 +157,8 @@ class Forest:
         parts = [(rings, BARK, np.repeat(tree[grown], 2 * p.ring_segments))]
 
         if p.leaves_per_branch:
-            tips = np.flatnonzero(b.is_leaf & grown & (b.depth >= p.leaf_min_depth))
+            # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
+            tips = np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth))
             n = p.leaves_per_branch
             keys = branch_keys(self.keys[tree[tips]], b.path[tips], salt=2)
             with np.errstate(over="ignore"):

@@ -122,7 +122,7 @@ class TreeParams:
     feed: float = 1.0
     taper: float = 0.6
     length_scale: float = 1.0
-    width_scale: float = 1.0
+    width_scale: float = 0.5
     ring_segments: int = 12
     leaf_min_depth: int = 8
     leaves_per_branch: int = 10
@@ -174,34 +174,32 @@ PRESETS: dict[str, Preset] = {
         TreeParams(), 250,
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
-        TreeParams(ratio=0.5, spread=1.3, split_size=1.6, split_decay=0.03, directedness=0.85,
-                   leaf_min_depth=6, leaves_per_branch=8, leaf_size=0.7,
-                   leaf_color=(0.42, 0.60, 0.20)), 250,
-        "wide, flat, layered crown: even split and wide spread, as in the paper's Japanese-style tree"),
+        TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
+                   leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
+        "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
+        "as in the paper's Japanese-style tree"),
     "northern": Preset(
-        TreeParams(ratio=0.85, spread=0.9, split_size=1.4, split_decay=0.0, directedness=0.2,
-                   taper=0.75, width_scale=0.8, leaf_min_depth=4, leaves_per_branch=12,
-                   leaf_size=0.4, leaf_spread=0.35, bark_color=(0.30, 0.22, 0.16),
-                   leaf_color=(0.10, 0.30, 0.14)), 300,
-        "narrow, tall, conifer-like: a dominant leader with short side branches, the paper's northern tree"),
+        TreeParams(ratio=0.9, spread=0.6, split_size=0.7, split_decay=0.0, directedness=0.3,
+                   width_scale=0.4, leaf_min_depth=2, leaves_per_branch=12, leaf_size=0.5,
+                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
+        "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
+        "needles, the paper's northern tree"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
-                   width_scale=0.6, leaf_min_depth=6, leaves_per_branch=8, leaf_size=0.45,
+                   width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
                    bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
-                   width_scale=1.3, taper=0.7, leaf_min_depth=7, leaves_per_branch=12,
-                   leaf_size=0.6, bark_color=(0.28, 0.22, 0.17),
-                   leaf_color=(0.22, 0.40, 0.12)), 300,
+                   width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
+                   bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
-        TreeParams(ratio=0.62, spread=0.55, split_size=2.4, directedness=0.5, leaf_min_depth=7,
-                   leaves_per_branch=10, leaf_size=0.6, leaf_color=(0.85, 0.38, 0.08)), 250,
+        TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,
         "an ordinary crown in orange autumn leaves"),
     "bare": Preset(
-        TreeParams(ratio=0.6, spread=0.5, split_size=2.0, directedness=0.55,
-                   leaves_per_branch=0, bark_color=(0.33, 0.29, 0.26)), 300,
+        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, leaves_per_branch=0,
+                   bark_color=(0.33, 0.29, 0.26)), 300,
         "winter: the branching skeleton with no leaves, showing the pipe model's thickness"),
 }
 
