@@ -1,0 +1,80 @@
+"""Mesh export through trimesh: round trips, materials, nodes, and nothing written on error."""
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from forestcl import Forest
+from forestcl.export import write_atomic
+
+
+@pytest.fixture(scope="module")
+def forest():
+    return Forest.generate(3, bounds=((-12, -12), (12, 12)), seed=2, iterations=100)
+
+
+def faces(loaded) -> int:
+    if isinstance(loaded, trimesh.Scene):
+        return sum(len(g.faces) for g in loaded.geometry.values())
+    return len(loaded.faces)
+
+
+@pytest.mark.parametrize("ext", ["glb", "gltf", "obj", "ply"])
+def test_round_trip_keeps_every_triangle(forest, tmp_path, ext):
+    path = tmp_path / f"forest.{ext}"
+    assert forest.export(path) == str(path)
+    assert faces(trimesh.load(path)) == len(forest.to_mesh().triangles)
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def test_glb_has_a_node_per_tree_and_three_materials(forest, tmp_path):
+    path = tmp_path / "forest.glb"
+    forest.export(path)
+    scene = trimesh.load(path)
+    nodes = set(scene.graph.nodes)
+    assert {f"tree_{i:04d}" for i in range(forest.n_trees)} <= nodes
+    names = {g.visual.material.name for g in scene.geometry.values()}
+    assert names == {"bark", "leaves", "ground"}
+    leaf = next(g for n, g in scene.geometry.items() if n.endswith("_leaves"))
+    np.testing.assert_allclose(np.asarray(leaf.visual.material.baseColorFactor[:3]) / 255.0,
+                               forest.params.leaf_color, atol=1 / 255)
+    # The tree's parts hang under the tree's node.
+    assert scene.graph.transforms.parents["tree_0001_bark"] == "tree_0001"
+
+
+def test_obj_writes_its_mtl(forest, tmp_path):
+    forest.export(tmp_path / "f.obj")
+    mtl = (tmp_path / "f.mtl").read_text()
+    assert "newmtl bark" in mtl and "newmtl leaves" in mtl and "newmtl ground" in mtl
+    assert "mtllib f.mtl" in (tmp_path / "f.obj").read_text()
+
+
+def test_ply_carries_material_colours(forest, tmp_path):
+    forest.export(tmp_path / "f.ply")
+    mesh = trimesh.load(tmp_path / "f.ply")
+    colours = {tuple(c[:3]) for c in mesh.visual.face_colors}
+    assert len(colours) == 3
+
+
+@pytest.mark.parametrize("name", ["forest.stl", "forest", "forest.png"])
+def test_unsupported_extension(forest, tmp_path, name):
+    with pytest.raises(ValueError, match="must end in one of .glb, .gltf, .obj, .ply"):
+        forest.export(tmp_path / name)
+    assert os.listdir(tmp_path) == []
+
+
+def test_missing_folder(forest, tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        forest.export(tmp_path / "nope" / "forest.glb")
+
+
+def test_failed_write_leaves_old_files_and_no_temporaries(tmp_path):
+    good = tmp_path / "a.obj"
+    good.write_bytes(b"old")
+    blocker = tmp_path / "a.mtl"
+    blocker.mkdir()  # renaming a file onto a folder fails
+    with pytest.raises(OSError):
+        write_atomic({good: b"new obj", blocker: b"new mtl"})
+    assert sorted(os.listdir(tmp_path)) == ["a.mtl", "a.obj"]
