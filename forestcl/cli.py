@@ -1,0 +1,400 @@
+"""The `forestcl` command: render, export, devices, presets.
+
+Every bad value ends the command with status 2 and one line `forestcl: error: ...`
+naming the flag and what is allowed; output files are checked before any work
+and written atomically, so an error leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+from pathlib import Path
+
+from PIL import ImageColor
+
+from . import config as config_files
+from .params import PRESETS, TreeParams
+
+PROG = "forestcl"
+RENDER_FORMATS = (".png",)
+MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply")
+ANIMATION_FORMATS = (".gif", ".webp")
+
+
+class UsageError(Exception):
+    """A bad flag value: reported as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # Let coordinate lists such as "-30,-30,30,30" be values, not unknown flags.
+        self._negative_number_matcher = re.compile(r"^-\d[\d.,:eE+-]*$|^-\.\d[\d.,:eE+-]*$")
+
+    def error(self, message):  # one line, no usage block
+        raise UsageError(message)
+
+
+# ---- value types: each names the flag's allowed form in its message ----------------------
+
+def _floats(text: str, count: int, what: str) -> tuple[float, ...]:
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != count or not all(v == v and abs(v) != float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"must be {what} ({count} finite numbers separated by commas), got {text!r}")
+    return values
+
+
+def vec3(text: str) -> tuple[float, float, float]:
+    return _floats(text, 3, "x,y,z")
+
+
+def bounds(text: str):
+    x0, z0, x1, z1 = _floats(text, 4, "x_min,z_min,x_max,z_max")
+    return (x0, z0), (x1, z1)
+
+
+def light(text: str):
+    """x,y,z[:intensity]"""
+    where, _, power = text.partition(":")
+    position = _floats(where, 3, "x,y,z[:intensity]")
+    intensity = 1.0
+    if power:
+        try:
+            intensity = float(power)
+        except ValueError:
+            intensity = -1.0
+        if not (0.0 <= intensity < float("inf")):
+            raise argparse.ArgumentTypeError(f"intensity must be a number >= 0, got {power!r}")
+    return position, intensity
+
+
+def colour(text: str) -> tuple[float, float, float]:
+    """A CSS colour name or #rrggbb, as RGB in [0, 1]."""
+    try:
+        rgb = ImageColor.getrgb(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a CSS colour name or #rrggbb, got {text!r}") from None
+    return tuple(c / 255.0 for c in rgb[:3])
+
+
+def int_in(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi}], got {text!r}")
+        return value
+    return parse
+
+
+def real_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+        if not ok:
+            raise argparse.ArgumentTypeError(
+                f"must be a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}, "
+                f"got {text!r}")
+        return value
+    return parse
+
+
+def preset_name(text: str) -> str:
+    if text not in PRESETS:
+        raise argparse.ArgumentTypeError(f"must be one of {', '.join(sorted(PRESETS))}, got {text!r}")
+    return text
+
+
+# ---- the parser ------------------------------------------------------------------------
+
+def _scene_flags() -> argparse.ArgumentParser:
+    p = Parser(add_help=False)
+    g = p.add_argument_group("forest")
+    g.add_argument("-n", "--trees", type=int_in(1, 100_000), default=20, help="number of trees (20)")
+    g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
+    g.add_argument("--preset", type=preset_name, default="ordinary",
+                   help=f"tree look: {', '.join(PRESETS)} (ordinary)")
+    g.add_argument("--ratio", type=real_in(0.0, 1.0, lo_open=True, hi_open=True),
+                   help="share of feed for the straighter child, in (0, 1)")
+    g.add_argument("--spread", type=real_in(0.0, 10.0), help="how far children lean apart")
+    g.add_argument("--split-size", type=real_in(0.0, 1000.0, lo_open=True),
+                   help="branch length at which a leaf branch splits")
+    g.add_argument("--bounds", type=bounds, default=((-30.0, -30.0), (30.0, 30.0)),
+                   metavar="X_MIN,Z_MIN,X_MAX,Z_MAX", help="ground rectangle (-30,-30,30,30)")
+    g.add_argument("--y", type=real_in(-1e7, 1e7), default=0.0, help="ground height (0)")
+    g.add_argument("-i", "--iterations", type=int_in(0, 100_000),
+                   help="growth steps (the preset's, 250 for most)")
+    g.add_argument("--feed", type=real_in(0.0, 1e6, lo_open=True), help="feed per growth step (1.0)")
+    g.add_argument("--tree-color", type=colour, metavar="COLOUR", help="bark colour")
+    g.add_argument("--leaf-color", type=colour, metavar="COLOUR", help="leaf colour")
+    g.add_argument("--ground-color", type=colour, metavar="COLOUR", help="ground colour")
+    p.add_argument("--config", metavar="SCENE.toml|json", help="read every flag from a file")
+    p.add_argument("--dump-config", metavar="SCENE.toml|json",
+                   help="write the settings in effect to a file (to reproduce a picture exactly)")
+    return p
+
+
+def _view_flags() -> argparse.ArgumentParser:
+    p = Parser(add_help=False)
+    g = p.add_argument_group("view and lights")
+    g.add_argument("--background", type=colour, metavar="COLOUR", help="background colour")
+    g.add_argument("--camera", type=vec3, metavar="X,Y,Z", help="eye position (framed automatically)")
+    g.add_argument("--look-at", type=vec3, metavar="X,Y,Z", help="point the camera looks at")
+    g.add_argument("--fov", type=real_in(1.0, 170.0), help="vertical field of view in degrees")
+    g.add_argument("--light", type=light, action="append", metavar="X,Y,Z[:INTENSITY]",
+                   help="a point light (repeatable)")
+    g.add_argument("--sun", type=light, metavar="DX,DY,DZ[:INTENSITY]",
+                   help="a directional light shining from this direction (towards the sun)")
+    g.add_argument("--width", type=int_in(1, 16384), default=1280, help="image width (1280)")
+    g.add_argument("--height", type=int_in(1, 16384), default=720, help="image height (720)")
+    g = p.add_argument_group("device")
+    g.add_argument("-t", "--work-group-size", type=int_in(1, 4096),
+                   help="OpenCL local size (the paper's threads; default: the runtime's choice)")
+    g.add_argument("--compute-units", type=int_in(1, 4096), help="compute units to use (all)")
+    g.add_argument("--device", metavar="P:D", help="OpenCL device as platform:device index "
+                                                     "(default: PYOPENCL_CTX, else the first CPU)")
+    g.add_argument("--accel", choices=("bvh", "spheres"), default="bvh",
+                   help="bvh (default) or the paper's bounding spheres")
+    g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
+    g.add_argument("--stages", type=int_in(1, 999),
+                   help="render K growth stages, OUT_001.png ... plus an animated GIF")
+    return p
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog=PROG, description="Grow procedural forests and ray trace them in OpenCL.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    sub.required = True
+    scene, view = _scene_flags(), _view_flags()
+    r = sub.add_parser("render", parents=[scene, view], help="render a forest to PNG")
+    r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")
+    e = sub.add_parser("export", parents=[scene], help="export the forest as a mesh")
+    e.add_argument("-o", "--output", default="forest.glb", help="mesh file: .glb .gltf .obj .ply")
+    sub.add_parser("devices", help="list OpenCL platforms and devices")
+    sub.add_parser("presets", help="list the tree presets")
+    return parser
+
+
+# ---- config files ----------------------------------------------------------------------
+
+_META = {"command", "config", "dump_config"}
+
+
+def _config_argv(parser: Parser, command: str, settings: dict) -> list[str]:
+    """Turn a config file's settings into flags placed before the command line's own."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
+    by_dest = {a.dest: a for a in sub._actions if a.option_strings}
+    argv = []
+    for key, value in settings.items():
+        action = by_dest.get(key)
+        if action is None or key in _META:
+            allowed = sorted(k.replace("_", "-") for k in by_dest if k not in _META | {"help"})
+            raise UsageError(f"--config: unknown setting {key!r} for '{command}'; allowed: {', '.join(allowed)}")
+        flag = action.option_strings[-1]
+        if isinstance(action, argparse._StoreTrueAction):
+            if not isinstance(value, bool):
+                raise UsageError(f"--config: {key} must be true or false, got {value!r}")
+            argv += [flag] if value else []
+            continue
+        for item in value if isinstance(action, argparse._AppendAction) and isinstance(value, list) else [value]:
+            argv += [flag, _config_text(item)]
+    return argv
+
+
+def _config_text(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return ",".join(_config_text(v) for v in value)
+    return str(value)
+
+
+def _settings(args: argparse.Namespace) -> dict:
+    """The flags in effect, written back in the flags' own text forms."""
+    def text(key, value):
+        if key in ("tree_color", "leaf_color", "ground_color", "background"):
+            return "#" + "".join(f"{round(255 * c):02x}" for c in value)
+        if key == "bounds":
+            return ",".join(repr(v) for corner in value for v in corner)
+        if key in ("camera", "look_at"):
+            return ",".join(repr(v) for v in value)
+        if key in ("light", "sun"):
+            return ",".join(repr(v) for v in value[0]) + f":{value[1]!r}"
+        return value
+    out = {}
+    for key, value in vars(args).items():
+        if key in _META or key == "output" or value is None:
+            continue
+        out[key] = [text(key, v) for v in value] if key == "light" else text(key, value)
+    return out
+
+
+# ---- commands --------------------------------------------------------------------------
+
+def _writable(path: str, allowed: tuple[str, ...], flag: str) -> Path:
+    from .export import output_path
+    return output_path(path, allowed, parameter=flag)
+
+
+def _progress(desc: str, total: int):
+    """A tqdm bar on stderr when it is a terminal, else None."""
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False)
+
+
+def _tree_params(args) -> TreeParams:
+    params = PRESETS[args.preset].params
+    changes = {k: v for k, v in (("ratio", args.ratio), ("spread", args.spread),
+                                 ("split_size", args.split_size), ("feed", args.feed),
+                                 ("bark_color", args.tree_color), ("leaf_color", args.leaf_color))
+               if v is not None}
+    return params.replace(**changes) if changes else params
+
+
+def _make_forest(args, iterations: int | None = None, timings: dict | None = None):
+    from .forest import Forest
+    params = _tree_params(args)
+    steps = PRESETS[args.preset].iterations if args.iterations is None else args.iterations
+    t = time.perf_counter()
+    forest = Forest.generate(args.trees, bounds=args.bounds, y=args.y, seed=args.seed,
+                             params=params, iterations=0, ground_color=args.ground_color)
+    bar = _progress("growing", steps if iterations is None else iterations)
+    forest.grow(iterations=steps if iterations is None else iterations,
+                progress=(lambda done, total: bar.update(1)) if bar else None)
+    if bar:
+        bar.close()
+    if timings is not None:
+        timings["growth"] = time.perf_counter() - t
+    return forest, steps
+
+
+def cmd_presets(args) -> None:
+    width = max(len(n) for n in PRESETS)
+    for name, preset in PRESETS.items():
+        print(f"{name:<{width}}  {preset.summary}")
+
+
+def cmd_devices(args) -> None:
+    from .device import list_devices
+    for line in list_devices():
+        print(line)
+
+
+def cmd_export(args) -> None:
+    out = _writable(args.output, MESH_FORMATS, "-o/--output")
+    forest, _ = _make_forest(args)
+    print(forest.export(out))
+
+
+def cmd_render(args) -> None:
+    from .image import save_animation, save_png
+    from .render import Renderer
+    from .scene import Camera, Light, Scene, SunLight
+
+    out = _writable(args.output, RENDER_FORMATS, "-o/--output")
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    renderer = Renderer(device=args.device, compute_units=args.compute_units,
+                        work_group_size=args.work_group_size, accel=args.accel,
+                        announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
+    timings["kernel build"] = time.perf_counter() - t
+
+    lights = [Light(pos, intensity=power) for pos, power in args.light or ()]
+    if args.sun:
+        lights.append(SunLight(args.sun[0], intensity=args.sun[1]))
+
+    def scene_of(forest):
+        camera = None
+        if args.camera or args.look_at or args.fov:
+            camera = Camera.framing(forest, position=args.camera, look_at=args.look_at, fov_deg=args.fov)
+        kw = {"background": args.background} if args.background else {}
+        return Scene(forest, camera=camera, lights=lights or None, width=args.width,
+                     height=args.height, **kw)
+
+    def render_one(forest, path: Path) -> None:
+        t = time.perf_counter()
+        scene = scene_of(forest)
+        timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
+        bar = _progress("rendering", args.height)
+        image, stats = renderer.render(scene, progress=(lambda rows: bar.update(rows)) if bar else None,
+                                       stats=True)
+        if bar:
+            bar.close()
+        for k in ("acceleration build", "render"):
+            timings[k] = timings.get(k, 0.0) + stats[k]
+        timings["rays"] = timings.get("rays", 0) + stats["rays"]
+        t = time.perf_counter()
+        save_png(image, path)
+        timings["save"] = timings.get("save", 0.0) + time.perf_counter() - t
+        print(path)
+        return image
+
+    if args.stages:
+        forest, steps = _make_forest(args, iterations=0, timings=timings)
+        frames = []
+        per_stage = [steps * (k + 1) // args.stages - steps * k // args.stages for k in range(args.stages)]
+        for k, grow in enumerate(per_stage, start=1):
+            t = time.perf_counter()
+            forest.grow(iterations=grow)
+            timings["growth"] += time.perf_counter() - t
+            frames.append(render_one(forest, out.with_name(f"{out.stem}_{k:03d}{out.suffix}")))
+        anim = out.with_suffix(".gif")
+        save_animation(frames, anim)
+        print(anim)
+    else:
+        forest, _ = _make_forest(args, timings=timings)
+        render_one(forest, out)
+
+    if args.benchmark:
+        rays = timings.pop("rays")
+        for stage in ("growth", "mesh", "acceleration build", "kernel build", "render", "save"):
+            print(f"{stage:>20}: {1000 * timings[stage]:10.1f} ms", file=sys.stderr)
+        print(f"{'rays per second':>20}: {rays / timings['render'] / 1e6:10.2f} M "
+              f"(primary + shadow, {rays} rays)", file=sys.stderr)
+
+
+COMMANDS = {"render": cmd_render, "export": cmd_export, "devices": cmd_devices, "presets": cmd_presets}
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    if getattr(args, "config", None):
+        settings = config_files.load(args.config)
+        args = parser.parse_args([args.command] + _config_argv(parser, args.command, settings) + argv[1:])
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse(argv)
+        if getattr(args, "dump_config", None):
+            path = _writable(args.dump_config, config_files.FORMATS, "--dump-config")
+            from .export import write_atomic
+            write_atomic({path: config_files.dumps(_settings(args), path.suffix.lower()).encode()})
+            print(path)
+        COMMANDS[args.command](args)
+    except (UsageError, ValueError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
