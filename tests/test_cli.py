@@ -1,0 +1,85 @@
+"""The forestcl command through a subprocess, as a user runs it."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import trimesh
+
+
+def forestcl(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_presets_lists_every_preset():
+    from forestcl import PRESETS
+    r = forestcl("presets")
+    assert r.returncode == 0
+    lines = r.stdout.strip().splitlines()
+    assert [line.split()[0] for line in lines] == list(PRESETS)
+
+
+def test_export_round_trip(tmp_path):
+    out = tmp_path / "small.glb"
+    r = forestcl("export", "-o", str(out), "-n", "3", "-i", "60", "--bounds=-10,-10,10,10")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == str(out)
+    from forestcl import Forest
+    expected = Forest.generate(3, bounds=((-10, -10), (10, 10)), iterations=60).to_mesh()
+    scene = trimesh.load(out)
+    assert sum(len(g.faces) for g in scene.geometry.values()) == len(expected.triangles)
+
+
+@pytest.mark.parametrize("fmt", ["toml", "json"])
+def test_config_round_trip(tmp_path, fmt):
+    cfg = tmp_path / f"scene.{fmt}"
+    a, b = tmp_path / "a.ply", tmp_path / "b.ply"
+    r = forestcl("export", "-o", str(a), "-n", "4", "-i", "50", "--seed", "9", "--ratio", "0.7",
+                 "--leaf-color", "#ff8800", "--bounds=-12,-8,12,8", "--dump-config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    assert str(cfg) in r.stdout
+    r = forestcl("export", "--config", str(cfg), "-o", str(b))
+    assert r.returncode == 0, r.stderr
+    assert a.read_bytes() == b.read_bytes()
+    # A flag on the command line wins over the file.
+    r = forestcl("export", "--config", str(cfg), "--seed", "10", "-o", str(b))
+    assert r.returncode == 0 and a.read_bytes() != b.read_bytes()
+
+
+BAD = [
+    (["-n", "0"], "-n/--trees"), (["-n", "-5"], "-n/--trees"), (["--ratio", "1.5"], "--ratio"),
+    (["--preset", "palm"], "--preset"), (["--leaf-color", "blurple"], "--leaf-color"),
+    (["--bounds", "1,2,3"], "--bounds"), (["--bounds=5,0,5,10"], "x_min < x_max"),
+    (["--iterations", "-1"], "-i/--iterations"), (["--feed", "0"], "--feed"),
+    (["--unknown-flag"], "unrecognized"),
+]
+
+
+@pytest.mark.parametrize("args, names", BAD)
+def test_bad_export_values_exit_2_with_one_line(tmp_path, args, names):
+    r = forestcl("export", "-o", str(tmp_path / "f.glb"), *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("forestcl: error: ") and names in lines[0]
+    assert "Traceback" not in r.stderr
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("out, names", [("nope/f.glb", "does not exist"), ("f.stl", "must end in one of")])
+def test_bad_output_paths(tmp_path, out, names):
+    r = forestcl("export", "-o", str(tmp_path / out), "-n", "2")
+    assert r.returncode == 2 and names in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "f.stl").exists()
+
+
+def test_bad_config_file(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("trees = 3\ncolour = 'red'\n")
+    r = forestcl("export", "--config", str(cfg), "-o", str(tmp_path / "f.glb"))
+    assert r.returncode == 2 and "unknown setting 'colour'" in r.stderr
+    cfg.write_text("trees = [\n")
+    r = forestcl("export", "--config", str(cfg), "-o", str(tmp_path / "f.glb"))
+    assert r.returncode == 2 and "not valid TOML" in r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["s.toml"]
