@@ -1,0 +1,292 @@
+"""Bounding volume hierarchy: a binned-SAH build in vectorised numpy, flattened for the kernels.
+
+The build splits every node of one tree level at once (no Python loop over nodes), so a
+million triangles take about a second. The binary tree is then collapsed into a 4-wide BVH
+(pbrt's and Embree's "BVH4"): each node holds the boxes of up to four children in
+structure-of-arrays form, so the kernel tests all four with one float4 slab test. Leaves hold
+up to four triangles, also in structure-of-arrays form ("triangle4" blocks), tested together.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+WIDTH = 4            # children per node and triangles per leaf block (float4 lanes)
+N_BINS = 16          # SAH bins per axis
+LARGE_TRIANGLE = 64  # a triangle this many times the median box area gets a leaf to itself
+STACK_SIZE = 64      # the kernels' traversal stack (kernels/bvh.cl); checked against the depth
+
+
+@dataclass(frozen=True)
+class TriangleBlocks:
+    """Triangles in groups of WIDTH, laid out for the kernels' triangle4 test.
+
+    vertices  float32 (B, 9, WIDTH)  v0.xyz, v1.xyz, v2.xyz, one lane per triangle
+    prims     int32   (B, WIDTH)     the triangle's index in the input, -1 for padding
+    Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
+    """
+
+    vertices: np.ndarray
+    prims: np.ndarray
+
+    @classmethod
+    def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
+                    counts: np.ndarray) -> "TriangleBlocks":
+        """Block b holds triangles order[starts[b] : starts[b] + counts[b]] (counts <= WIDTH)."""
+        n_blocks = len(starts)
+        lane = np.arange(WIDTH)
+        used = lane < counts[:, None]
+        prims = np.full((n_blocks, WIDTH), -1, np.int32)
+        prims[used] = order[(starts[:, None] + lane)[used]]
+        vertices = np.zeros((n_blocks, WIDTH, 9), np.float32)
+        vertices[used] = np.take(triangles.reshape(-1, 9), prims[used], axis=0)
+        return cls(np.ascontiguousarray(vertices.transpose(0, 2, 1)), prims)
+
+    @property
+    def nbytes(self) -> int:
+        return self.vertices.nbytes + self.prims.nbytes
+
+
+@dataclass(frozen=True)
+class BVH:
+    """A 4-wide BVH in the arrays the kernels read; node 0 is the root.
+
+    bounds    float32 (N, 6, WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
+                                     an empty slot has lo = +inf, hi = -inf and is never hit
+    children  int32   (N, WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
+    blocks    TriangleBlocks         the leaves
+    depth     int                    levels of nodes below and including the root
+    """
+
+    bounds: np.ndarray
+    children: np.ndarray
+    blocks: TriangleBlocks
+    depth: int
+
+    @classmethod
+    def build(cls, triangles: np.ndarray) -> "BVH":
+        triangles = np.ascontiguousarray(triangles, dtype=np.float32)
+        if not len(triangles):   # a root whose four slots are empty
+            bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(WIDTH), (1, 3, 1))
+            blocks = TriangleBlocks(np.zeros((1, 9, WIDTH), np.float32),
+                                    np.full((1, WIDTH), -1, np.int32))
+            return cls(bounds.reshape(1, 6, WIDTH), np.full((1, WIDTH), -1, np.int32), blocks, 1)
+        v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+        tri_lo = np.minimum(np.minimum(v0, v1), v2)
+        tri_hi = np.maximum(np.maximum(v0, v1), v2)
+        order, starts, counts = _leaf_groups(tri_lo, tri_hi)
+        keys = np.repeat(np.arange(len(starts)), counts)
+        group_lo, group_hi = _group_bounds(tri_lo.T[:, order], tri_hi.T[:, order], keys, len(starts))
+        tree = _build_binary(group_lo, group_hi)
+        blocks = TriangleBlocks.from_groups(triangles, order, starts, counts)
+        return _collapse(tree, blocks)
+
+    @property
+    def nbytes(self) -> int:
+        return self.bounds.nbytes + self.children.nbytes + self.blocks.nbytes
+
+
+@dataclass
+class _BinaryTree:
+    """A binary BVH over leaf groups; node 0 is the root, node i's children are left[i], left[i] + 1."""
+
+    lo: np.ndarray      # float32 (n, 3)
+    hi: np.ndarray      # float32 (n, 3)
+    left: np.ndarray    # int64 (n,), -1 for a leaf
+    group: np.ndarray   # int64 (n,), the leaf's group, -1 for an inner node
+
+
+def _half_area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Half the surface area of boxes whose x, y, z run along `axis`."""
+    dx, dy, dz = np.moveaxis(hi - lo, axis, 0)
+    return dx * dy + dy * dz + dz * dx
+
+
+def _group_bounds(lo: np.ndarray, hi: np.ndarray, keys: np.ndarray, n: int, transpose=True):
+    """Per key in [0, n): the minimum of `lo` (3, k) and the maximum of `hi` (3, k), as (n, 3)
+    arrays, or (3, n) without `transpose`; empty keys get the empty box (+inf, -inf).
+    One 1-D ufunc.at per coordinate is numpy's fast path."""
+    out_lo = np.full((3, n), np.inf, np.float32)
+    out_hi = np.full((3, n), -np.inf, np.float32)
+    for a in range(3):
+        np.minimum.at(out_lo[a], keys, lo[a])
+        np.maximum.at(out_hi[a], keys, hi[a])
+    return (out_lo.T, out_hi.T) if transpose else (out_lo, out_hi)
+
+
+def _sweeps(op, per_bin: np.ndarray):
+    """Running `op` over the bins (axis 1) of (3, bins, k) from the left and from the right:
+    left[:, i] covers bins 0..i and right[:, i] bins i+1..end, for the planes i between bins.
+    A loop over the few bins keeps every step a contiguous row operation."""
+    n_bins = per_bin.shape[1]
+    left = np.empty_like(per_bin[:, 1:])
+    right = np.empty_like(left)
+    left[:, 0] = per_bin[:, 0]
+    right[:, -1] = per_bin[:, -1]
+    for i in range(1, n_bins - 1):
+        op(left[:, i - 1], per_bin[:, i], out=left[:, i])
+        op(right[:, -i], per_bin[:, -1 - i], out=right[:, -1 - i])
+    return left, right
+
+
+def _spread_bits(x: np.ndarray) -> np.ndarray:
+    """Insert two zero bits after each of the low 21 bits of x (uint64): the Morton interleave."""
+    x = x & 0x1FFFFF
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+    return x
+
+
+def _leaf_groups(tri_lo: np.ndarray, tri_hi: np.ndarray):
+    """Group triangles into leaves of up to WIDTH, consecutive along a Morton curve of their
+    centroids (the LBVH ordering). Triangles far larger than typical (a ground quad) would
+    inflate any group they join, so each gets a leaf of its own and the SAH places it.
+    Returns (order, starts, counts): group g is order[starts[g] : starts[g] + counts[g]]."""
+    centroid = 0.5 * (tri_lo + tri_hi)
+    c_lo, c_hi = centroid.min(axis=0), centroid.max(axis=0)
+    cell = ((centroid - c_lo) * ((2**21 - 1) / np.maximum(c_hi - c_lo, 1e-30))).astype(np.uint64)
+    code = _spread_bits(cell[:, 0]) | (_spread_bits(cell[:, 1]) << np.uint64(1)) \
+        | (_spread_bits(cell[:, 2]) << np.uint64(2))
+    area = _half_area(tri_lo, tri_hi)
+    large = area > LARGE_TRIANGLE * np.median(area)
+    small = np.flatnonzero(~large)
+    small = small[np.argsort(code[small], kind="stable")]
+    starts = np.arange(0, len(small), WIDTH)
+    counts = np.minimum(WIDTH, len(small) - starts)
+    n_large = int(large.sum())
+    order = np.concatenate([small, np.flatnonzero(large)])
+    starts = np.concatenate([starts, len(small) + np.arange(n_large)])
+    counts = np.concatenate([counts, np.ones(n_large, np.int64)])
+    return order, starts, counts
+
+
+def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray) -> _BinaryTree:
+    """Top-down binned SAH over items (leaf groups), one tree level per iteration with every
+    node of the level split at once; each item ends as one leaf."""
+    n_items = len(item_lo)
+    # The working set, structure-of-arrays (3, k): boxes and centroids of the items in nodes
+    # still to split, each labelled with its node's slot in the current level.
+    items = np.arange(n_items)
+    w_lo = np.ascontiguousarray(item_lo.T)
+    w_hi = np.ascontiguousarray(item_hi.T)
+    w_c = 0.5 * (w_lo + w_hi)
+    slot = np.zeros(n_items, np.int64)
+    level_lo = w_lo.min(axis=1)[None]
+    level_hi = w_hi.max(axis=1)[None]
+
+    lo_levels, hi_levels, left_levels, group_levels = [], [], [], []
+    next_id = 1
+    while True:
+        m = len(level_lo)
+        count = np.bincount(slot, minlength=m)
+        group = np.full(m, -1, np.int64)
+        done = count[slot] == 1
+        group[slot[done]] = items[done]
+        left = np.full(m, -1, np.int64)
+        lo_levels.append(level_lo), hi_levels.append(level_hi)
+        left_levels.append(left), group_levels.append(group)
+        if done.all():
+            break
+        keep = ~done
+        items, slot = items[keep], slot[keep]
+        w_lo, w_hi, w_c = w_lo[:, keep], w_hi[:, keep], w_c[:, keep]
+
+        # The nodes to split, renumbered 0..k-1; their children get consecutive ids.
+        split = np.flatnonzero(count > 1)
+        k = len(split)
+        renumber = np.full(m, -1, np.int64)
+        renumber[split] = np.arange(k)
+        slot = renumber[slot]
+        count = count[split]
+        left[split] = next_id + 2 * np.arange(k)
+        next_id += 2 * k
+
+        # Bin the centroids; nodes this deep hold few items, so fewer bins do.
+        n_bins = int(min(N_BINS, 2 ** np.ceil(np.log2(max(2.0, len(slot) / k)))))
+        c_lo, c_hi = _group_bounds(w_c, w_c, slot, k)
+        extent = (c_hi - c_lo).T
+        with np.errstate(divide="ignore"):
+            scale = np.where(extent > 0, n_bins * (1 - 1e-6) / extent, 0).astype(np.float32)
+        bins = ((w_c - np.take(c_lo.T, slot, axis=1)) * np.take(scale, slot, axis=1)).astype(np.int64)
+        np.clip(bins, 0, n_bins - 1, out=bins)
+
+        # Per axis, bin and node (that order, so the sweeps over bins run along contiguous
+        # rows): item count and box; then the SAH cost of each plane between bins.
+        cost = np.empty((3, n_bins - 1, k), np.float32)
+        for a in range(3):
+            key = bins[a] * k + slot
+            n_bin = np.bincount(key, minlength=n_bins * k).reshape(n_bins, k)
+            b_lo, b_hi = _group_bounds(w_lo, w_hi, key, n_bins * k, transpose=False)
+            b_lo, b_hi = b_lo.reshape(3, n_bins, k), b_hi.reshape(3, n_bins, k)
+            l_lo, r_lo = _sweeps(np.minimum, b_lo)
+            l_hi, r_hi = _sweeps(np.maximum, b_hi)
+            n_left = np.cumsum(n_bin, axis=0)[:-1]
+            n_right = count - n_left
+            with np.errstate(invalid="ignore", over="ignore"):
+                c_a = _half_area(l_lo, l_hi, axis=0) * n_left + _half_area(r_lo, r_hi, axis=0) * n_right
+            cost[a] = np.where((n_left > 0) & (n_right > 0), c_a, np.inf)
+
+        best = cost.reshape(-1, k).argmin(axis=0)
+        axis, plane = best // (n_bins - 1), best % (n_bins - 1)
+        split_axis = axis[slot]
+        goes_right = np.where(split_axis == 0, bins[0], np.where(split_axis == 1, bins[1], bins[2]))
+        goes_right = goes_right > plane[slot]
+
+        # A node whose centroids all share one bin has no finite cost: halve it by index.
+        stuck = ~np.isfinite(cost[axis, plane, np.arange(k)])
+        if stuck.any():
+            members = np.flatnonzero(stuck[slot])
+            members = members[np.argsort(slot[members], kind="stable")]
+            rank = np.arange(len(members)) - np.searchsorted(slot[members], slot[members])
+            goes_right[members] = rank >= count[slot[members]] // 2
+
+        slot = 2 * slot + goes_right
+        level_lo, level_hi = _group_bounds(w_lo, w_hi, slot, 2 * k)
+
+    return _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
+                       np.concatenate(left_levels), np.concatenate(group_levels))
+
+
+def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
+    """Binary -> 4-wide: each wide node starts from one binary node and keeps opening its
+    largest-area inner child until it has four children (Embree's BVH4 collapse)."""
+    area = _half_area(tree.lo, tree.hi)
+    bounds_levels, children_levels = [], []
+    frontier = np.zeros(1, np.int64)         # binary node each wide node of this level opens
+    n_wide = 0
+    depth = 0
+    while len(frontier):
+        f = len(frontier)
+        slots = np.full((f, WIDTH), -1, np.int64)
+        slots[:, 0] = frontier
+        rows = np.arange(f)
+        for used in range(1, WIDTH):
+            inner = (slots >= 0) & (tree.left[np.maximum(slots, 0)] >= 0)
+            score = np.where(inner, area[np.maximum(slots, 0)], -1)
+            pick = score.argmax(axis=1)
+            open_ = inner[rows, pick]
+            opened = slots[rows[open_], pick[open_]]
+            slots[rows[open_], pick[open_]] = tree.left[opened]
+            slots[rows[open_], used] = tree.left[opened] + 1
+        present = slots >= 0
+        safe = np.maximum(slots, 0)
+        bounds = np.empty((f, 6, WIDTH), np.float32)
+        for a in range(3):
+            bounds[:, 2 * a] = np.where(present, tree.lo[safe, a], np.inf)
+            bounds[:, 2 * a + 1] = np.where(present, tree.hi[safe, a], -np.inf)
+        is_inner = present & (tree.left[safe] >= 0)
+        children = np.where(present, ~tree.group[safe], -1)
+        next_frontier = slots[is_inner]
+        children[is_inner] = n_wide + f + np.arange(len(next_frontier))
+        bounds_levels.append(bounds), children_levels.append(children.astype(np.int32))
+        n_wide += f
+        depth += 1
+        frontier = next_frontier
+
+    if (WIDTH - 1) * depth + 1 > STACK_SIZE:
+        raise ValueError(f"BVH depth {depth} needs a traversal stack of {(WIDTH - 1) * depth + 1} "
+                         f"entries; the kernels hold {STACK_SIZE}")
+    return BVH(np.concatenate(bounds_levels), np.concatenate(children_levels), blocks, depth)

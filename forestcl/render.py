@@ -1,0 +1,256 @@
+"""The Renderer: device buffers, bounded kernel launches, image assembly, ray queries."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import pyopencl as cl
+
+from . import device as devices
+from .bvh import BVH, WIDTH, TriangleBlocks
+from .mesh import Mesh
+from .params import check_int
+from .scene import Light, Scene
+
+# Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
+# reported, large enough to keep every compute unit busy.
+MAX_LAUNCH_ITEMS = 1 << 16
+# Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
+SPHERE_PAD = 1e-4
+
+
+def _check_triangles(triangles) -> np.ndarray:
+    triangles = np.asarray(triangles)
+    if triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
+        raise ValueError(f"triangles must have shape (T, 3, 3), got {triangles.shape}")
+    triangles = np.ascontiguousarray(triangles, dtype=np.float32)
+    if not np.isfinite(triangles).all():
+        raise ValueError("triangles must be finite (no NaN or inf vertices)")
+    return triangles
+
+
+def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
+    origins = np.ascontiguousarray(origins, dtype=np.float32)
+    directions = np.ascontiguousarray(directions, dtype=np.float32)
+    for name, a in (("origins", origins), ("directions", directions)):
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name} must be finite")
+    if len(origins) != len(directions):
+        raise ValueError(f"origins and directions must have the same length, got "
+                         f"{len(origins)} and {len(directions)}")
+    if not np.abs(directions).max(axis=1, initial=1.0).all():
+        raise ValueError("directions must be non-zero vectors")
+    return origins, directions
+
+
+def _sphere_blocks(triangles: np.ndarray, ranges: np.ndarray, spheres: np.ndarray | None):
+    """The paper's layout: each object's triangles in blocks of WIDTH, its bounding sphere
+    grown to contain every vertex with a margin. Returns (spheres, block ranges, blocks)."""
+    n_objects = len(ranges) - 1
+    counts = np.diff(ranges)
+    blocks_per_object = -(-counts // WIDTH)
+    links = np.concatenate([[0], np.cumsum(blocks_per_object)]).astype(np.int32)
+    owner = np.repeat(np.arange(n_objects), blocks_per_object)
+    first = links[:-1][owner]
+    starts = ranges[:-1][owner] + WIDTH * (np.arange(links[-1]) - first)
+    block_counts = np.minimum(WIDTH, ranges[1:][owner] - starts)
+    blocks = TriangleBlocks.from_groups(triangles, np.arange(len(triangles)), starts, block_counts)
+
+    vertex_owner = np.repeat(np.arange(n_objects), 3 * counts)
+    vertices = triangles.reshape(-1, 3).astype(np.float64)
+    if spheres is None:
+        lo = np.full((n_objects, 3), np.inf)
+        hi = np.full((n_objects, 3), -np.inf)
+        np.minimum.at(lo, vertex_owner, vertices)
+        np.maximum.at(hi, vertex_owner, vertices)
+        centres = np.where(counts[:, None] > 0, (lo + hi) / 2, 0.0)
+    else:
+        centres = spheres[:, :3].astype(np.float64)
+    reach = np.zeros(n_objects)
+    np.maximum.at(reach, vertex_owner, np.linalg.norm(vertices - centres[vertex_owner], axis=1))
+    radius = reach * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centres).max(axis=1, initial=0.0)
+    return np.column_stack([centres, radius]).astype(np.float32), links, blocks
+
+
+class Accel:
+    """An acceleration structure on the device, for many ray queries on one triangle soup.
+    Made by Renderer.prepare(); the Renderer builds one per scene for rendering, too."""
+
+    def __init__(self, renderer: "Renderer", triangles, object_ranges=None, spheres=None):
+        triangles = _check_triangles(triangles)
+        self.renderer = renderer
+        self.n_triangles = len(triangles)
+        if renderer.accel == "bvh":
+            bvh = BVH.build(triangles)
+            arrays = {"bounds": bvh.bounds, "links": bvh.children,
+                      "tris": bvh.blocks.vertices, "prims": bvh.blocks.prims}
+            self.count = 0
+        else:
+            if object_ranges is None:
+                object_ranges = np.array([0, len(triangles)])
+            bounds, links, blocks = _sphere_blocks(triangles, np.asarray(object_ranges), spheres)
+            arrays = {"bounds": bounds, "links": links, "tris": blocks.vertices,
+                      "prims": blocks.prims}
+            self.count = len(bounds)
+        self.buffers = [renderer.upload(name, a) for name, a in arrays.items()]
+
+    def args(self) -> list:
+        """The kernels' leading ACCEL_PARAMS arguments."""
+        return [*self.buffers, np.int32(self.count)]
+
+    def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
+        int32[R], -1 on a miss). Equal distances go to the smaller triangle index."""
+        origins, directions = _check_rays(origins, directions)
+        r = self.renderer
+        n = len(origins)
+        t = np.empty(n, np.float32)
+        prim = np.empty(n, np.int32)
+        if n == 0:
+            return t, prim
+        t_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, t.nbytes)
+        prim_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, prim.nbytes)
+        args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions)]
+        r.launch(r.kernels["intersect_rays"], n, lambda first, end: [*args, np.int32(first),
+                                                                   np.int32(end), t_buf, prim_buf])
+        cl.enqueue_copy(r.queue, t, t_buf)
+        cl.enqueue_copy(r.queue, prim, prim_buf)
+        return t, prim
+
+    def occluded(self, origins, directions, t_max) -> np.ndarray:
+        """bool[R]: whether each ray hits something at 0 < t < t_max (a scalar or per ray)."""
+        origins, directions = _check_rays(origins, directions)
+        r = self.renderer
+        n = len(origins)
+        t_max = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float32), (n,)))
+        if np.isnan(t_max).any():
+            raise ValueError("t_max must not be NaN")
+        hit = np.empty(n, np.uint8)
+        if n == 0:
+            return hit.astype(bool)
+        hit_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, hit.nbytes)
+        args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions),
+                r.upload("t_max", t_max)]
+        r.launch(r.kernels["occluded_rays"], n, lambda first, end: [*args, np.int32(first),
+                                                                  np.int32(end), hit_buf])
+        cl.enqueue_copy(r.queue, hit, hit_buf)
+        return hit.astype(bool)
+
+
+class Renderer:
+    """Ray traces Scenes on one OpenCL device (PoCL's CPU device by default).
+
+    device: a pyopencl.Device, else PYOPENCL_CTX, else the first CPU device.
+    compute_units: use only this many compute units (an OpenCL sub-device); None for all.
+    work_group_size: the local size of every launch (the paper's thread count); None lets
+    the runtime choose. accel: "bvh" or the paper's "spheres"; both give the same images.
+    """
+
+    def __init__(self, device: cl.Device | None = None, compute_units: int | None = None,
+                 work_group_size: int | None = None, accel: str = "bvh"):
+        self.source = devices.kernel_source(accel)    # validates accel
+        self.accel = accel
+        self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
+        self.context = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.context)
+        self.program = devices.build_program(self.context, accel)
+        self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
+        limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
+                    for k in self.kernels.values())
+        self.work_group_size = (None if work_group_size is None
+                                else check_int("work_group_size", work_group_size, 1, limit))
+        self._scene_mesh: Mesh | None = None
+        self._scene_buffers = None
+
+    @property
+    def compute_units(self) -> int:
+        return self.device.max_compute_units
+
+    def upload(self, name: str, array: np.ndarray) -> cl.Buffer:
+        """A read-only device copy of `array`, or MemoryError naming it if it cannot fit."""
+        array = np.ascontiguousarray(array)
+        limit = self.device.max_mem_alloc_size
+        if array.nbytes > limit:
+            raise MemoryError(f"the {name} array needs {array.nbytes:,} bytes but device "
+                              f"{self.device.name!r} allocates at most {limit:,} bytes per buffer")
+        if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
+            array = np.zeros(1, np.int32)
+        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                         hostbuf=array)
+
+    def launch(self, kernel: cl.Kernel, n: int, args: Callable[[int, int], list],
+               progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS):
+        """Run `kernel` over items 0..n-1 in launches of at most `chunk` items (the global
+        size padded to the work-group size); args(first, end) gives each launch's arguments."""
+        local = self.work_group_size
+        for first in range(0, n, chunk):
+            end = min(n, first + chunk)
+            size = end - first
+            if local is not None:
+                size = -(-size // local) * local
+            kernel.set_args(*args(first, end))
+            cl.enqueue_nd_range_kernel(self.queue, kernel, (size,),
+                                       None if local is None else (local,))
+            if progress is not None:
+                self.queue.finish()
+                progress(end, n)
+        self.queue.finish()
+
+    def prepare(self, triangles, object_ranges=None, spheres=None) -> Accel:
+        """Build the acceleration structure for a triangle soup (float32 (T, 3, 3)) once, for
+        many queries. object_ranges and spheres group triangles into objects for "spheres"."""
+        return Accel(self, triangles, object_ranges, spheres)
+
+    def intersect(self, triangles, origins, directions) -> tuple[np.ndarray, np.ndarray]:
+        return self.prepare(triangles).intersect(origins, directions)
+
+    def occluded(self, triangles, origins, directions, t_max) -> np.ndarray:
+        return self.prepare(triangles).occluded(origins, directions, t_max)
+
+    def _buffers_for(self, mesh: Mesh):
+        """The mesh's acceleration structure and materials on the device, kept while the
+        same mesh is rendered again (a camera path, say)."""
+        if self._scene_mesh is not mesh:
+            accel = self.prepare(mesh.triangles, mesh.object_ranges(), mesh.spheres)
+            materials = np.array([[*m.color, m.ka, *m.specular_color, m.kd, m.ks, m.shininess, 0, 0]
+                                  for m in mesh.materials], np.float32)
+            material_ids = self.upload("material_ids", mesh.material_ids.astype(np.int32))
+            self._scene_mesh = mesh
+            self._scene_buffers = accel, material_ids, self.upload("materials", materials)
+        return self._scene_buffers
+
+    def render(self, scene: Scene, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+        """The image as uint8 (height, width, 3). progress(rows_done, rows) follows each band."""
+        if not isinstance(scene, Scene):
+            raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
+        accel, material_ids, materials = self._buffers_for(scene.mesh)
+        w, h = scene.width, scene.height
+        lights = np.zeros((max(1, len(scene.lights)), 2, 4), np.float32)
+        for i, light in enumerate(scene.lights):
+            if isinstance(light, Light):
+                lights[i, 0] = (*light.position, 1.0)
+            else:
+                toward = -np.asarray(light.direction, np.float64)
+                lights[i, 0, :3] = toward / np.linalg.norm(toward)
+            lights[i, 1, :3] = np.multiply(light.color, light.intensity)
+        forward, right, up = scene.camera.basis(w, h)
+
+        def vec4(v):
+            return np.array([*v, 0.0], np.float32)
+
+        image = np.empty((h, w, 4), np.uint8)
+        image_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, image.nbytes)
+        args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
+                np.int32(len(scene.lights)), vec4(scene.camera.position), vec4(forward),
+                vec4(right), vec4(up), np.int32(w), np.int32(h), vec4(scene.ambient),
+                vec4(scene.background)]
+        rows = max(1, MAX_LAUNCH_ITEMS // w)
+        self.launch(self.kernels["render"], w * h,
+                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf],
+                    None if progress is None else (lambda done, n: progress(done // w, h)),
+                    chunk=rows * w)
+        cl.enqueue_copy(self.queue, image, image_buf)
+        return np.ascontiguousarray(image[..., :3])

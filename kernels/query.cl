@@ -1,0 +1,31 @@
+/* Ray queries on the scene's acceleration structure, one work-item per ray of the range
+ * first .. end - 1; origins and directions are packed float32 triples. */
+
+__kernel void intersect_rays(ACCEL_PARAMS, __global const float *origins,
+                             __global const float *directions, const int first, const int end,
+                             __global float *t_hit, __global int *prim_hit)
+{
+    const int i = first + (int)get_global_id(0);
+    if (i >= end)
+        return;
+    const Accel a = ACCEL_INIT;
+    const Ray ray = make_ray(vload3(i, origins), vload3(i, directions));
+    Hit hit = no_hit(INFINITY);
+    traverse(&a, &ray, &hit, false);
+    t_hit[i] = hit.t;
+    prim_hit[i] = hit.prim;
+}
+
+__kernel void occluded_rays(ACCEL_PARAMS, __global const float *origins,
+                            __global const float *directions, __global const float *t_max,
+                            const int first, const int end, __global uchar *occluded)
+{
+    const int i = first + (int)get_global_id(0);
+    if (i >= end)
+        return;
+    const Accel a = ACCEL_INIT;
+    const Ray ray = make_ray(vload3(i, origins), vload3(i, directions));
+    Hit hit = no_hit(t_max[i]);
+    traverse(&a, &ray, &hit, true);
+    occluded[i] = hit.prim >= 0;
+}

@@ -1,0 +1,80 @@
+/* Rays, prepared once for the watertight triangle test and for the slab tests.
+ *
+ * Contraction into fused multiply-adds is off for the whole program: the watertight test
+ * relies on an edge shared by two triangles giving exactly opposite edge functions, which
+ * fma(a, b, -c * d) does not. */
+#pragma OPENCL FP_CONTRACT OFF
+
+typedef struct {
+    float3 org, dir;
+    float3 inv_dir;        /* 1 / dir, +-inf where a component is +-0 */
+    int near_x, near_y, near_z;   /* 0: the near slab plane is the box's lo, 1: its hi */
+    int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
+    float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
+    float ox, oy, oz;      /* org along kx, ky, kz */
+} Ray;
+
+/* The nearest hit so far: t and the input triangle index; block and lane locate its
+ * vertices in the triangle4 blocks. prim is -1 until something is hit. */
+typedef struct {
+    float t;
+    int prim, block, lane;
+} Hit;
+
+/* The scene's acceleration structure, as the kernels receive it (see forestcl/render.py). */
+typedef struct {
+    __global const float4 *bounds;   /* bvh: six float4 per node; spheres: one per object */
+    __global const int *links;       /* bvh: four children per node; spheres: block ranges */
+    __global const float4 *tris;     /* triangle4 blocks, nine float4 each */
+    __global const int *prims;       /* four input triangle indices per block, -1 padding */
+    int count;                       /* spheres: the number of objects */
+} Accel;
+
+#define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
+    __global const float4 *accel_tris, __global const int *accel_prims, const int accel_count
+#define ACCEL_INIT { accel_bounds, accel_links, accel_tris, accel_prims, accel_count }
+
+inline float component(const float3 v, const int k)
+{
+    return k == 0 ? v.x : (k == 1 ? v.y : v.z);
+}
+
+inline float lane(const float4 v, const int i)
+{
+    return i == 0 ? v.x : (i == 1 ? v.y : (i == 2 ? v.z : v.w));
+}
+
+Ray make_ray(const float3 org, const float3 dir)
+{
+    Ray r;
+    r.org = org;
+    r.dir = dir;
+    r.inv_dir = 1.0f / dir;
+    r.near_x = signbit(dir.x) ? 1 : 0;
+    r.near_y = signbit(dir.y) ? 1 : 0;
+    r.near_z = signbit(dir.z) ? 1 : 0;
+
+    const float3 a = fabs(dir);
+    r.kz = a.x > a.y ? (a.x > a.z ? 0 : 2) : (a.y > a.z ? 1 : 2);
+    r.kx = r.kz == 2 ? 0 : r.kz + 1;
+    r.ky = r.kx == 2 ? 0 : r.kx + 1;
+    if (component(dir, r.kz) < 0.0f) {
+        const int k = r.kx;
+        r.kx = r.ky;
+        r.ky = k;
+    }
+    const float dz = component(dir, r.kz);
+    r.sx = component(dir, r.kx) / dz;
+    r.sy = component(dir, r.ky) / dz;
+    r.sz = 1.0f / dz;
+    r.ox = component(org, r.kx);
+    r.oy = component(org, r.ky);
+    r.oz = component(org, r.kz);
+    return r;
+}
+
+inline Hit no_hit(const float t_max)
+{
+    Hit h = { t_max, -1, -1, -1 };
+    return h;
+}
