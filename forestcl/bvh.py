@@ -15,7 +15,7 @@ import numpy as np
 
 WIDTH = 4            # children per node and triangles per leaf block (float4 lanes)
 N_BINS = 16          # SAH bins per axis
-LARGE_TRIANGLE = 64  # a triangle this many times the median box area gets a leaf to itself
+MAX_LEAF_SIZE = WIDTH
 STACK_SIZE = 64      # the kernels' traversal stack (kernels/bvh.cl); checked against the depth
 
 
@@ -76,10 +76,10 @@ class BVH:
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
-        order, starts, counts = _leaf_groups(tri_lo, tri_hi)
-        keys = np.repeat(np.arange(len(starts)), counts)
-        group_lo, group_hi = _group_bounds(tri_lo.T[:, order], tri_hi.T[:, order], keys, len(starts))
-        tree = _build_binary(group_lo, group_hi)
+        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE)
+        order = members[np.argsort(leaf_of, kind="stable")]
+        counts = np.bincount(leaf_of)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         blocks = TriangleBlocks.from_groups(triangles, order, starts, counts)
         return _collapse(tree, blocks)
 
@@ -95,7 +95,7 @@ class _BinaryTree:
     lo: np.ndarray      # float32 (n, 3)
     hi: np.ndarray      # float32 (n, 3)
     left: np.ndarray    # int64 (n,), -1 for a leaf
-    group: np.ndarray   # int64 (n,), the leaf's group, -1 for an inner node
+    leaf: np.ndarray    # int64 (n,), the leaf's number (its block), -1 for an inner node
 
 
 def _half_area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -131,71 +131,45 @@ def _sweeps(op, per_bin: np.ndarray):
     return left, right
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """Insert two zero bits after each of the low 21 bits of x (uint64): the Morton interleave."""
-    x = x & 0x1FFFFF
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
-        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
-    return x
-
-
-def _leaf_groups(tri_lo: np.ndarray, tri_hi: np.ndarray):
-    """Group triangles into leaves of up to WIDTH, consecutive along a Morton curve of their
-    centroids (the LBVH ordering). Triangles far larger than typical (a ground quad) would
-    inflate any group they join, so each gets a leaf of its own and the SAH places it.
-    Returns (order, starts, counts): group g is order[starts[g] : starts[g] + counts[g]]."""
-    centroid = 0.5 * (tri_lo + tri_hi)
-    c_lo, c_hi = centroid.min(axis=0), centroid.max(axis=0)
-    cell = ((centroid - c_lo) * ((2**21 - 1) / np.maximum(c_hi - c_lo, 1e-30))).astype(np.uint64)
-    code = _spread_bits(cell[:, 0]) | (_spread_bits(cell[:, 1]) << np.uint64(1)) \
-        | (_spread_bits(cell[:, 2]) << np.uint64(2))
-    area = _half_area(tri_lo, tri_hi)
-    large = area > LARGE_TRIANGLE * np.median(area)
-    small = np.flatnonzero(~large)
-    small = small[np.argsort(code[small], kind="stable")]
-    starts = np.arange(0, len(small), WIDTH)
-    counts = np.minimum(WIDTH, len(small) - starts)
-    n_large = int(large.sum())
-    order = np.concatenate([small, np.flatnonzero(large)])
-    starts = np.concatenate([starts, len(small) + np.arange(n_large)])
-    counts = np.concatenate([counts, np.ones(n_large, np.int64)])
-    return order, starts, counts
-
-
-def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray) -> _BinaryTree:
-    """Top-down binned SAH over items (leaf groups), one tree level per iteration with every
-    node of the level split at once; each item ends as one leaf."""
+def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
+    """Top-down binned SAH over items (boxes), one tree level per iteration with every node
+    of the level split at once. Each node bins along the longest axis of its centroids.
+    Returns the tree and, for each leaf, its items: (tree, leaf_items, leaf_of_item)."""
     n_items = len(item_lo)
-    # The working set, structure-of-arrays (3, k): boxes and centroids of the items in nodes
+    # The working set, structure-of-arrays (9, k): boxes and centroids of the items in nodes
     # still to split, each labelled with its node's slot in the current level.
     items = np.arange(n_items)
-    w_lo = np.ascontiguousarray(item_lo.T)
-    w_hi = np.ascontiguousarray(item_hi.T)
-    w_c = 0.5 * (w_lo + w_hi)
+    work = np.concatenate([item_lo.T, item_hi.T, 0.5 * (item_lo + item_hi).T]).astype(np.float32)
+    w_lo, w_hi, w_c = work[0:3], work[3:6], work[6:9]
     slot = np.zeros(n_items, np.int64)
     level_lo = w_lo.min(axis=1)[None]
     level_hi = w_hi.max(axis=1)[None]
 
-    lo_levels, hi_levels, left_levels, group_levels = [], [], [], []
+    lo_levels, hi_levels, left_levels, leaf_levels = [], [], [], []
+    leaf_items, leaf_of_item = [], []
+    n_leaves = 0
     next_id = 1
     while True:
         m = len(level_lo)
         count = np.bincount(slot, minlength=m)
-        group = np.full(m, -1, np.int64)
-        done = count[slot] == 1
-        group[slot[done]] = items[done]
+        is_leaf = count <= max_leaf
+        leaf = np.where(is_leaf, n_leaves + np.cumsum(is_leaf) - 1, -1)
+        n_leaves += int(is_leaf.sum())
         left = np.full(m, -1, np.int64)
         lo_levels.append(level_lo), hi_levels.append(level_hi)
-        left_levels.append(left), group_levels.append(group)
+        left_levels.append(left), leaf_levels.append(leaf)
+        done = is_leaf[slot]
+        leaf_items.append(items[done]), leaf_of_item.append(leaf[slot[done]])
         if done.all():
             break
-        keep = ~done
-        items, slot = items[keep], slot[keep]
-        w_lo, w_hi, w_c = w_lo[:, keep], w_hi[:, keep], w_c[:, keep]
+        if done.any():
+            keep = np.flatnonzero(~done)
+            items, slot = items[keep], slot[keep]
+            work = work.take(keep, axis=1)
+            w_lo, w_hi, w_c = work[0:3], work[3:6], work[6:9]
 
         # The nodes to split, renumbered 0..k-1; their children get consecutive ids.
-        split = np.flatnonzero(count > 1)
+        split = np.flatnonzero(~is_leaf)
         k = len(split)
         renumber = np.full(m, -1, np.int64)
         renumber[split] = np.arange(k)
@@ -204,50 +178,56 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray) -> _BinaryTree:
         left[split] = next_id + 2 * np.arange(k)
         next_id += 2 * k
 
-        # Bin the centroids; nodes this deep hold few items, so fewer bins do.
+        # Bin the centroids along each node's longest axis; nodes this deep hold few items,
+        # so fewer bins do.
         n_bins = int(min(N_BINS, 2 ** np.ceil(np.log2(max(2.0, len(slot) / k)))))
         c_lo, c_hi = _group_bounds(w_c, w_c, slot, k)
-        extent = (c_hi - c_lo).T
+        extent = c_hi - c_lo
+        axis = extent.argmax(axis=1)
+        nodes = np.arange(k)
         with np.errstate(divide="ignore"):
-            scale = np.where(extent > 0, n_bins * (1 - 1e-6) / extent, 0).astype(np.float32)
-        bins = ((w_c - np.take(c_lo.T, slot, axis=1)) * np.take(scale, slot, axis=1)).astype(np.int64)
+            scale = np.where(extent[nodes, axis] > 0, n_bins * (1 - 1e-6) / extent[nodes, axis], 0)
+        c = w_c.ravel()[axis[slot] * len(slot) + np.arange(len(slot))]
+        bins = ((c - c_lo[nodes, axis][slot]) * scale.astype(np.float32)[slot]).astype(np.int64)
         np.clip(bins, 0, n_bins - 1, out=bins)
 
-        # Per axis, bin and node (that order, so the sweeps over bins run along contiguous
-        # rows): item count and box; then the SAH cost of each plane between bins.
-        cost = np.empty((3, n_bins - 1, k), np.float32)
-        for a in range(3):
-            key = bins[a] * k + slot
-            n_bin = np.bincount(key, minlength=n_bins * k).reshape(n_bins, k)
-            b_lo, b_hi = _group_bounds(w_lo, w_hi, key, n_bins * k, transpose=False)
-            b_lo, b_hi = b_lo.reshape(3, n_bins, k), b_hi.reshape(3, n_bins, k)
-            l_lo, r_lo = _sweeps(np.minimum, b_lo)
-            l_hi, r_hi = _sweeps(np.maximum, b_hi)
-            n_left = np.cumsum(n_bin, axis=0)[:-1]
-            n_right = count - n_left
-            with np.errstate(invalid="ignore", over="ignore"):
-                c_a = _half_area(l_lo, l_hi, axis=0) * n_left + _half_area(r_lo, r_hi, axis=0) * n_right
-            cost[a] = np.where((n_left > 0) & (n_right > 0), c_a, np.inf)
-
-        best = cost.reshape(-1, k).argmin(axis=0)
-        axis, plane = best // (n_bins - 1), best % (n_bins - 1)
-        split_axis = axis[slot]
-        goes_right = np.where(split_axis == 0, bins[0], np.where(split_axis == 1, bins[1], bins[2]))
-        goes_right = goes_right > plane[slot]
+        # Per bin and node (that order, so the sweeps over bins run along contiguous rows):
+        # item count and box; then the SAH cost of each plane between bins.
+        key = bins * k + slot
+        n_bin = np.bincount(key, minlength=n_bins * k).reshape(n_bins, k)
+        b_lo, b_hi = _group_bounds(w_lo, w_hi, key, n_bins * k, transpose=False)
+        b_lo, b_hi = b_lo.reshape(3, n_bins, k), b_hi.reshape(3, n_bins, k)
+        l_lo, r_lo = _sweeps(np.minimum, b_lo)
+        l_hi, r_hi = _sweeps(np.maximum, b_hi)
+        n_left = np.cumsum(n_bin, axis=0)[:-1]
+        n_right = count - n_left
+        with np.errstate(invalid="ignore", over="ignore"):
+            cost = _half_area(l_lo, l_hi, axis=0) * n_left + _half_area(r_lo, r_hi, axis=0) * n_right
+        cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
+        plane = cost.argmin(axis=0)
+        goes_right = bins > plane[slot]
+        children_lo = np.stack([l_lo[:, plane, nodes], r_lo[:, plane, nodes]], axis=2)  # (3, k, 2)
+        children_hi = np.stack([l_hi[:, plane, nodes], r_hi[:, plane, nodes]], axis=2)
 
         # A node whose centroids all share one bin has no finite cost: halve it by index.
-        stuck = ~np.isfinite(cost[axis, plane, np.arange(k)])
+        stuck = ~np.isfinite(cost[plane, nodes])
         if stuck.any():
             members = np.flatnonzero(stuck[slot])
             members = members[np.argsort(slot[members], kind="stable")]
             rank = np.arange(len(members)) - np.searchsorted(slot[members], slot[members])
             goes_right[members] = rank >= count[slot[members]] // 2
+            halves = 2 * slot[members] + goes_right[members]
+            h_lo, h_hi = _group_bounds(w_lo[:, members], w_hi[:, members], halves, 2 * k, False)
+            children_lo[:, stuck] = h_lo.reshape(3, k, 2)[:, stuck]
+            children_hi[:, stuck] = h_hi.reshape(3, k, 2)[:, stuck]
 
         slot = 2 * slot + goes_right
-        level_lo, level_hi = _group_bounds(w_lo, w_hi, slot, 2 * k)
+        level_lo = children_lo.reshape(3, -1).T
+        level_hi = children_hi.reshape(3, -1).T
 
-    return _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
-                       np.concatenate(left_levels), np.concatenate(group_levels))
+    tree = _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
+                       np.concatenate(left_levels), np.concatenate(leaf_levels))
+    return tree, np.concatenate(leaf_items), np.concatenate(leaf_of_item)
 
 
 def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
@@ -278,7 +258,7 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
             bounds[:, 2 * a] = np.where(present, tree.lo[safe, a], np.inf)
             bounds[:, 2 * a + 1] = np.where(present, tree.hi[safe, a], -np.inf)
         is_inner = present & (tree.left[safe] >= 0)
-        children = np.where(present, ~tree.group[safe], -1)
+        children = np.where(present, ~tree.leaf[safe], -1)
         next_frontier = slots[is_inner]
         children[is_inner] = n_wide + f + np.arange(len(next_frontier))
         bounds_levels.append(bounds), children_levels.append(children.astype(np.int32))

@@ -127,19 +127,24 @@ class Scene:
         return vertices.min(axis=0).astype(np.float64), vertices.max(axis=0).astype(np.float64)
 
     def default_camera(self, fov_deg: float = 40.0) -> Camera:
-        """From 35 degrees round from the front (+z) and 30 degrees up, far enough that the
-        bounding sphere of the mesh fills the frame, aimed a little below its centre."""
+        """From 35 degrees round from the front (+z) and 30 degrees up, aimed a little below
+        the centre of the mesh's box, just far enough back that all eight corners are in view."""
         lo, hi = self.bounds()
-        centre = (lo + hi) / 2
-        radius = max(np.linalg.norm(hi - lo) / 2, 1e-3)
+        look_at = (lo + hi) / 2 - np.array([0.0, 0.1 * (hi[1] - lo[1]), 0.0])
         azimuth, elevation = math.radians(35.0), math.radians(30.0)
-        toward_camera = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
-                                  math.cos(azimuth) * math.cos(elevation)])
-        half_fov = math.radians(fov_deg) / 2
-        half_fov = min(half_fov, math.atan(math.tan(half_fov) * self.width / self.height))
-        distance = 0.9 * radius / math.sin(half_fov)
-        look_at = centre - np.array([0.0, 0.15 * (hi[1] - lo[1]), 0.0])
-        return Camera(tuple(centre + distance * toward_camera), tuple(look_at), fov_deg=fov_deg)
+        back = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
+                         math.cos(azimuth) * math.cos(elevation)])
+        probe = Camera(tuple(look_at + back), tuple(look_at), fov_deg=fov_deg)
+        forward, right, up = probe.basis(self.width, self.height)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                            for z in (lo[2], hi[2])]) - look_at
+        # A corner at (x, y, z) in the camera's frame, seen from distance d behind look_at,
+        # is in view when |x| <= |right| (d + z) and |y| <= |up| (d + z).
+        depth = corners @ forward
+        x = np.abs(corners @ right) / np.linalg.norm(right) ** 2
+        y = np.abs(corners @ up) / np.linalg.norm(up) ** 2
+        distance = 1.05 * max(np.max(np.maximum(x, y) - depth), 1e-3) + 1e-3
+        return Camera(tuple(look_at + distance * back), tuple(look_at), fov_deg=fov_deg)
 
     def default_lights(self) -> tuple:
         """A warm sun from the front left, 40 degrees high, and a dim fill light above the camera."""

@@ -1,0 +1,72 @@
+"""Images to files with Pillow, written atomically: a temporary file in the same folder is
+renamed over the target, so a reader never sees half a file."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from .params import check_int
+
+ANIMATION_FORMATS = {".gif": "GIF", ".webp": "WEBP"}
+
+
+def _check_image(image, name: str = "image") -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape:
+        raise ValueError(f"{name} must be a uint8 array of shape (height, width, 3), "
+                         f"got {image.dtype} {image.shape}")
+    return np.ascontiguousarray(image)
+
+
+def _check_path(path, suffixes: tuple[str, ...]) -> Path:
+    try:
+        path = Path(os.fspath(path))
+    except TypeError:
+        raise ValueError(f"path must be a str or os.PathLike, got {path!r}") from None
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"path must end in {' or '.join(suffixes)}, got {str(path)!r}")
+    if not path.parent.is_dir():
+        raise ValueError(f"the folder of {str(path)!r} does not exist")
+    return path
+
+
+def _write_atomically(path: Path, write) -> str:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    return str(path)
+
+
+def save_png(image, path) -> str:
+    """Write a uint8 (height, width, 3) image as PNG; returns the path written."""
+    image = _check_image(image)
+    path = _check_path(path, (".png",))
+    return _write_atomically(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG"))
+
+
+def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
+    """Write equal-sized uint8 (height, width, 3) frames as an animated GIF or WebP, chosen
+    by the suffix; `loop` 0 repeats forever. Returns the path written."""
+    frames = [_check_image(f, f"frames[{i}]") for i, f in enumerate(frames)]
+    if not frames:
+        raise ValueError("frames must hold at least one image")
+    if any(f.shape != frames[0].shape for f in frames):
+        raise ValueError(f"frames must all have one shape; got {sorted({f.shape for f in frames})}")
+    fps = check_int("fps", fps, 1, 100)
+    loop = check_int("loop", loop, 0, 65535)
+    path = _check_path(path, tuple(ANIMATION_FORMATS))
+    images = [Image.fromarray(f, "RGB") for f in frames]
+    fmt = ANIMATION_FORMATS[path.suffix.lower()]
+    return _write_atomically(path, lambda f: images[0].save(
+        f, format=fmt, save_all=True, append_images=images[1:], duration=round(1000 / fps),
+        loop=loop))
