@@ -6,3 +6,6 @@ from .mesh import Mesh
 __version__ = "0.1.0"
 from .forest import Forest
 from .placement import exclusion_radius
+from .scene import Camera, Light, Scene, SunLight
+from .render import Renderer
+from .image import save_animation, save_png

@@ -1,6 +1,7 @@
 """OpenCL device choice, compute-unit limits and the kernel program.
 
-The device is the one asked for, else the one PYOPENCL_CTX names (pyopencl's convention),
+The device is the one asked for (a pyopencl.Device or "platform:device" indices), else the
+one PYOPENCL_CTX names (pyopencl's convention),
 else the first CPU device (PoCL's), else the first device of any kind. Compute units are
 limited with OpenCL sub-devices, which PoCL's CPU device supports; the program is built
 once per context and kept by its owner (PoCL caches compiled kernels on disk too).
@@ -23,19 +24,43 @@ KERNELS = ("render", "intersect_rays", "occluded_rays")
 BUILD_OPTIONS = ["-cl-std=CL1.2"]   # and no -cl-fast-relaxed-math: the slab tests need inf
 
 
-def choose_device(device: cl.Device | None = None) -> cl.Device:
-    if device is not None:
-        if not isinstance(device, cl.Device):
-            raise ValueError(f"device must be a pyopencl.Device or None, got {device!r}")
+def all_devices() -> list[tuple[int, int, cl.Device]]:
+    """(platform index, device index, device) for every OpenCL device."""
+    return [(i, j, d) for i, p in enumerate(cl.get_platforms()) for j, d in enumerate(p.get_devices())]
+
+
+def list_devices() -> list[str]:
+    """One line per device: its "P:D" index for --device / PYOPENCL_CTX and what it is."""
+    lines = []
+    for i, j, d in all_devices():
+        kind = cl.device_type.to_string(d.type)
+        lines.append(f"{i}:{j}  {d.name.strip()}  [{d.platform.name.strip()}, {kind}, "
+                     f"{d.max_compute_units} compute units, work groups up to "
+                     f"{d.max_work_group_size}, {d.global_mem_size / 2**30:.1f} GiB]")
+    return lines
+
+
+def choose_device(device: cl.Device | str | None = None) -> cl.Device:
+    """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index; None
+    takes PYOPENCL_CTX if set, else the first CPU device, else the first device."""
+    if isinstance(device, cl.Device):
         return device
-    if os.environ.get("PYOPENCL_CTX"):
+    if device is None and os.environ.get("PYOPENCL_CTX"):
         return cl.create_some_context(interactive=False).devices[0]
-    devices = [d for p in cl.get_platforms() for d in p.get_devices()]
-    if not devices:
+    found = all_devices()
+    if not found:
         raise RuntimeError("no OpenCL device found; install a driver such as PoCL "
                            "(pip install pocl-binary-distribution)")
-    cpus = [d for d in devices if d.type & cl.device_type.CPU]
-    return (cpus or devices)[0]
+    if device is None:
+        cpus = [d for _, _, d in found if d.type & cl.device_type.CPU]
+        return (cpus or [d for _, _, d in found])[0]
+    if isinstance(device, str):
+        platform, _, index = device.partition(":")
+        for i, j, d in found:
+            if platform.strip() == str(i) and (index.strip() or "0") == str(j):
+                return d
+    raise ValueError(f"device must be a pyopencl.Device, None or one of "
+                     f"{', '.join(repr(f'{i}:{j}') for i, j, _ in found)}; got {device!r}")
 
 
 def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Device:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import numpy as np
@@ -143,15 +144,18 @@ class Accel:
 class Renderer:
     """Ray traces Scenes on one OpenCL device (PoCL's CPU device by default).
 
-    device: a pyopencl.Device, else PYOPENCL_CTX, else the first CPU device.
+    device: a pyopencl.Device or "platform:device" indices, else PYOPENCL_CTX, else the
+    first CPU device.
     compute_units: use only this many compute units (an OpenCL sub-device); None for all.
     work_group_size: the local size of every launch (the paper's thread count); None lets
     the runtime choose. accel: "bvh" or the paper's "spheres"; both give the same images.
+    announce: called with a one-line description of the device and settings.
     """
 
-    def __init__(self, device: cl.Device | None = None, compute_units: int | None = None,
-                 work_group_size: int | None = None, accel: str = "bvh"):
-        self.source = devices.kernel_source(accel)    # validates accel
+    def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
+                 work_group_size: int | None = None, accel: str = "bvh",
+                 announce: Callable[[str], None] | None = None):
+        devices.kernel_source(accel)    # validates accel before any device work
         self.accel = accel
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         self.context = cl.Context([self.device])
@@ -162,6 +166,11 @@ class Renderer:
                     for k in self.kernels.values())
         self.work_group_size = (None if work_group_size is None
                                 else check_int("work_group_size", work_group_size, 1, limit))
+        self.max_alloc_bytes = self.device.max_mem_alloc_size
+        if announce is not None:
+            announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
+                     f"{self.compute_units} compute units, work-group size "
+                     f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}")
         self._scene_mesh: Mesh | None = None
         self._scene_buffers = None
 
@@ -172,7 +181,7 @@ class Renderer:
     def upload(self, name: str, array: np.ndarray) -> cl.Buffer:
         """A read-only device copy of `array`, or MemoryError naming it if it cannot fit."""
         array = np.ascontiguousarray(array)
-        limit = self.device.max_mem_alloc_size
+        limit = self.max_alloc_bytes
         if array.nbytes > limit:
             raise MemoryError(f"the {name} array needs {array.nbytes:,} bytes but device "
                               f"{self.device.name!r} allocates at most {limit:,} bytes per buffer")
@@ -184,7 +193,8 @@ class Renderer:
     def launch(self, kernel: cl.Kernel, n: int, args: Callable[[int, int], list],
                progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS):
         """Run `kernel` over items 0..n-1 in launches of at most `chunk` items (the global
-        size padded to the work-group size); args(first, end) gives each launch's arguments."""
+        size padded to the work-group size); args(first, end) gives each launch's arguments
+        and progress(first, end) follows each launch."""
         local = self.work_group_size
         for first in range(0, n, chunk):
             end = min(n, first + chunk)
@@ -196,7 +206,7 @@ class Renderer:
                                        None if local is None else (local,))
             if progress is not None:
                 self.queue.finish()
-                progress(end, n)
+                progress(first, end)
         self.queue.finish()
 
     def prepare(self, triangles, object_ranges=None, spheres=None) -> Accel:
@@ -212,7 +222,8 @@ class Renderer:
 
     def _buffers_for(self, mesh: Mesh):
         """The mesh's acceleration structure and materials on the device, kept while the
-        same mesh is rendered again (a camera path, say)."""
+        same mesh is rendered again (a camera path, say). Also returns the seconds spent."""
+        start = time.perf_counter()
         if self._scene_mesh is not mesh:
             accel = self.prepare(mesh.triangles, mesh.object_ranges(), mesh.spheres)
             materials = np.array([[*m.color, m.ka, *m.specular_color, m.kd, m.ks, m.shininess, 0, 0]
@@ -220,13 +231,20 @@ class Renderer:
             material_ids = self.upload("material_ids", mesh.material_ids.astype(np.int32))
             self._scene_mesh = mesh
             self._scene_buffers = accel, material_ids, self.upload("materials", materials)
-        return self._scene_buffers
+        return self._scene_buffers, time.perf_counter() - start
 
-    def render(self, scene: Scene, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
-        """The image as uint8 (height, width, 3). progress(rows_done, rows) follows each band."""
+    def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
+               stats: bool = False):
+        """The image as uint8 (height, width, 3).
+
+        progress(rows) follows each band of rows with the number of rows it finished (so
+        tqdm's update fits). With stats, returns (image, stats): the seconds for the
+        "acceleration build" (0 when the mesh was prepared before) and the "render", and
+        the "rays" traced (primary plus shadow)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        accel, material_ids, materials = self._buffers_for(scene.mesh)
+        (accel, material_ids, materials), build_seconds = self._buffers_for(scene.mesh)
+        start = time.perf_counter()
         w, h = scene.width, scene.height
         lights = np.zeros((max(1, len(scene.lights)), 2, 4), np.float32)
         for i, light in enumerate(scene.lights):
@@ -242,15 +260,22 @@ class Renderer:
             return np.array([*v, 0.0], np.float32)
 
         image = np.empty((h, w, 4), np.uint8)
+        rays = np.empty(w * h, np.int32)
         image_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, image.nbytes)
+        rays_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, rays.nbytes)
         args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
                 np.int32(len(scene.lights)), vec4(scene.camera.position), vec4(forward),
                 vec4(right), vec4(up), np.int32(w), np.int32(h), vec4(scene.ambient),
                 vec4(scene.background)]
         rows = max(1, MAX_LAUNCH_ITEMS // w)
         self.launch(self.kernels["render"], w * h,
-                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf],
-                    None if progress is None else (lambda done, n: progress(done // w, h)),
+                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
+                    None if progress is None else (lambda first, end: progress((end - first) // w)),
                     chunk=rows * w)
         cl.enqueue_copy(self.queue, image, image_buf)
-        return np.ascontiguousarray(image[..., :3])
+        image = np.ascontiguousarray(image[..., :3])
+        if not stats:
+            return image
+        cl.enqueue_copy(self.queue, rays, rays_buf)
+        return image, {"acceleration build": build_seconds,
+                       "render": time.perf_counter() - start, "rays": int(rays.sum(dtype=np.int64))}

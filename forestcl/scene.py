@@ -45,7 +45,51 @@ class Camera:
         if not np.cross(forward, self.up).any():
             raise ValueError(f"up {self.up} must not be parallel to the viewing direction {tuple(forward)}")
 
-    def basis(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @classmethod
+    def framing(cls, forest_or_mesh, position=None, look_at=None, fov_deg=None,
+                aspect: float = 16 / 9) -> "Camera":
+        """A camera that shows the whole mesh (or Forest) in a frame of this aspect ratio.
+
+        By default it looks from 35 degrees round from the front (+z) and 30 degrees up, aimed
+        so the mesh sits in the middle of the frame, just far enough back to see all of it.
+        A given look_at is kept and the camera backs off from it in that direction; a given
+        position looks at the middle of the mesh; given both, they are used as they are."""
+        fov_deg = 40.0 if fov_deg is None else fov_deg
+        if position is not None and look_at is not None:
+            return cls(position, look_at, fov_deg=fov_deg)
+        vertices = _mesh_of(forest_or_mesh).triangles.reshape(-1, 3)
+        vertices = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
+        if not len(vertices):
+            vertices = np.zeros((1, 3))
+        centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+        if position is not None:
+            return cls(position, tuple(centre), fov_deg=fov_deg)
+
+        azimuth, elevation = math.radians(35.0), math.radians(30.0)
+        back = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
+                         math.cos(azimuth) * math.cos(elevation)])
+        target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
+        forward, right, up = cls(tuple(target + back), tuple(target), fov_deg=fov_deg).basis(aspect, 1)
+        tan_x, tan_y = np.linalg.norm(right), np.linalg.norm(up)
+        right, up = right / tan_x, up / tan_y
+
+        def fit(target):
+            # A point at (x, y, z) in the camera's frame, seen from distance d behind
+            # the target, is in view when |x| <= tan_x (d + z) and |y| <= tan_y (d + z).
+            p = vertices - target
+            x, y, z = p @ right, p @ up, p @ forward
+            distance = max(np.max(np.maximum(np.abs(x) / tan_x, np.abs(y) / tan_y) - z), 1e-3)
+            sx, sy = x / (tan_x * (distance + z)), y / (tan_y * (distance + z))
+            return distance, (sx.min() + sx.max()) / 2, (sy.min() + sy.max()) / 2
+
+        distance, mid_x, mid_y = fit(target)
+        if look_at is None:   # centre the projected mesh in the frame, then fit again
+            target = target + distance * (mid_x * tan_x * right + mid_y * tan_y * up)
+            distance = fit(target)[0]
+        distance *= 1.04
+        return cls(tuple(target + distance * back), tuple(target), fov_deg=fov_deg)
+
+    def basis(self, width: float, height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(forward, right, up) with forward unit length toward the image centre and right, up
         reaching the image's edges at unit distance along forward, as the render kernel wants."""
         forward = np.subtract(self.look_at, self.position)
@@ -89,24 +133,29 @@ class SunLight:
 SKY = (0.62, 0.76, 0.92)
 
 
+def _mesh_of(forest_or_mesh) -> Mesh:
+    if isinstance(forest_or_mesh, Mesh):
+        return forest_or_mesh
+    if hasattr(forest_or_mesh, "to_mesh"):
+        mesh = forest_or_mesh.to_mesh()
+        if isinstance(mesh, Mesh):
+            return mesh
+    raise ValueError(f"need a Mesh or an object with .to_mesh() (a Forest), "
+                     f"got {type(forest_or_mesh).__name__}")
+
+
 class Scene:
     """A mesh (or anything with .to_mesh(), such as a Forest) with a camera, lights and colours.
 
-    With no camera, one frames the whole mesh from a three-quarter view above; with no lights,
+    With no camera, Camera.framing() shows the whole mesh from a three-quarter view; with no lights,
     a low sun from the front left casts visible shadows and a weak point light by the camera
     fills them. `ambient` is the ambient light Ia (RGB), `background` the colour of rays that
     hit nothing.
     """
 
     def __init__(self, forest_or_mesh, camera: Camera | None = None, lights=None,
-                 background=SKY, ambient=(0.45, 0.47, 0.52), width: int = 960, height: int = 540):
-        mesh = forest_or_mesh if isinstance(forest_or_mesh, Mesh) else None
-        if mesh is None and hasattr(forest_or_mesh, "to_mesh"):
-            mesh = forest_or_mesh.to_mesh()
-        if not isinstance(mesh, Mesh):
-            raise ValueError(f"Scene needs a Mesh or an object with .to_mesh() (a Forest), "
-                             f"got {type(forest_or_mesh).__name__}")
-        self.mesh = mesh
+                 background=SKY, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540):
+        self.mesh = _mesh_of(forest_or_mesh)
         self.width = check_int("width", width, 1, 16384)
         self.height = check_int("height", height, 1, 16384)
         self.background = check_color("background", background)
@@ -119,36 +168,12 @@ class Scene:
             if not isinstance(light, (Light, SunLight)):
                 raise ValueError(f"lights must be Light or SunLight objects, got {type(light).__name__}")
 
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The mesh's bounding box (lo, hi) as float64 (3,) arrays; the origin for an empty mesh."""
-        vertices = self.mesh.triangles.reshape(-1, 3)
-        if not len(vertices):
-            return np.zeros(3), np.zeros(3)
-        return vertices.min(axis=0).astype(np.float64), vertices.max(axis=0).astype(np.float64)
-
-    def default_camera(self, fov_deg: float = 40.0) -> Camera:
-        """From 35 degrees round from the front (+z) and 30 degrees up, aimed a little below
-        the centre of the mesh's box, just far enough back that all eight corners are in view."""
-        lo, hi = self.bounds()
-        look_at = (lo + hi) / 2 - np.array([0.0, 0.1 * (hi[1] - lo[1]), 0.0])
-        azimuth, elevation = math.radians(35.0), math.radians(30.0)
-        back = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
-                         math.cos(azimuth) * math.cos(elevation)])
-        probe = Camera(tuple(look_at + back), tuple(look_at), fov_deg=fov_deg)
-        forward, right, up = probe.basis(self.width, self.height)
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                            for z in (lo[2], hi[2])]) - look_at
-        # A corner at (x, y, z) in the camera's frame, seen from distance d behind look_at,
-        # is in view when |x| <= |right| (d + z) and |y| <= |up| (d + z).
-        depth = corners @ forward
-        x = np.abs(corners @ right) / np.linalg.norm(right) ** 2
-        y = np.abs(corners @ up) / np.linalg.norm(up) ** 2
-        distance = 1.05 * max(np.max(np.maximum(x, y) - depth), 1e-3) + 1e-3
-        return Camera(tuple(look_at + distance * back), tuple(look_at), fov_deg=fov_deg)
+    def default_camera(self) -> Camera:
+        return Camera.framing(self.mesh, aspect=self.width / self.height)
 
     def default_lights(self) -> tuple:
         """A warm sun from the front left, 40 degrees high, and a dim fill light above the camera."""
-        sun = SunLight(direction=(0.55, -0.64, -0.54), intensity=0.85, color=(1.0, 0.96, 0.88))
+        sun = SunLight(direction=(0.55, -0.64, -0.54), intensity=1.05, color=(1.0, 0.96, 0.88))
         above = np.add(self.camera.position, (0.0, 0.25 * np.linalg.norm(
             np.subtract(self.camera.position, self.camera.look_at)), 0.0))
-        return sun, Light(position=tuple(above), intensity=0.2, color=(0.85, 0.9, 1.0))
+        return sun, Light(position=tuple(above), intensity=0.25, color=(0.85, 0.9, 1.0))

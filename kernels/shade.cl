@@ -37,9 +37,10 @@ float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
     return dot(n, r->dir) > 0.0f ? -n : n;
 }
 
+/* The colour of a hit; *shadow_rays counts the shadow rays cast. */
 float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
              __global const float4 *materials, __global const float4 *lights, const int n_lights,
-             const float3 ambient)
+             const float3 ambient, int *shadow_rays)
 {
     __global const float4 *m = materials + 3 * material_ids[hit->prim];
     const float3 color = m[0].xyz, specular = m[1].xyz;
@@ -63,6 +64,7 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
         if (n_l <= 0.0f)
             continue;
         const Ray shadow = make_ray(origin, l);
+        (*shadow_rays)++;
         Hit blocker = no_hit(reach);
         traverse(a, &shadow, &blocker, true);
         if (blocker.prim >= 0)
