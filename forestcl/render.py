@@ -42,7 +42,7 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
     if len(origins) != len(directions):
         raise ValueError(f"origins and directions must have the same length, got "
                          f"{len(origins)} and {len(directions)}")
-    if not np.abs(directions).max(axis=1, initial=1.0).all():
+    if not np.abs(directions).any(axis=1).all():
         raise ValueError("directions must be non-zero vectors")
     return origins, directions
 
@@ -67,7 +67,9 @@ def _sphere_blocks(triangles: np.ndarray, ranges: np.ndarray, spheres: np.ndarra
         hi = np.full((n_objects, 3), -np.inf)
         np.minimum.at(lo, vertex_owner, vertices)
         np.maximum.at(hi, vertex_owner, vertices)
-        centres = np.where(counts[:, None] > 0, (lo + hi) / 2, 0.0)
+        empty = counts == 0
+        lo[empty], hi[empty] = 0.0, 0.0
+        centres = (lo + hi) / 2
     else:
         centres = spheres[:, :3].astype(np.float64)
     reach = np.zeros(n_objects)

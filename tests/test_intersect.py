@@ -1,0 +1,198 @@
+"""Ray queries on the real OpenCL kernels (PoCL's CPU device by default)."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from forestcl.bvh import BVH
+from forestcl.render import Renderer
+
+ACCELS = ("bvh", "spheres")
+
+PAPER_TRIANGLE = np.array([[[0, 0, 0], [100, 0, 0], [0, 100, 0]]], np.float32)
+DOWN = (0.0, 0.0, -1.0)
+
+
+@pytest.fixture(scope="module", params=ACCELS)
+def renderer(request):
+    return Renderer(accel=request.param)
+
+
+@pytest.fixture(scope="module")
+def renderers():
+    return {accel: Renderer(accel=accel) for accel in ACCELS}
+
+
+def rays(*pairs):
+    origins, directions = zip(*pairs)
+    return np.array(origins, np.float32), np.array(directions, np.float32)
+
+
+def test_paper_example_hits_at_100(renderer):
+    t, prim = renderer.intersect(PAPER_TRIANGLE, *rays(((0, 0, 100), DOWN)))
+    assert t[0] == 100.0 and prim[0] == 0
+
+
+@pytest.mark.parametrize("origin, direction", [
+    ((200, 200, 100), DOWN),        # beside the triangle
+    ((10, 10, 100), (0, 0, 1)),     # pointing away
+    ((10, 10, -50), DOWN),          # triangle behind the origin
+    ((-10, 10, 0), (1, 0, 0)),      # parallel, in the triangle's plane
+    ((-10, 10, 5), (1, 0, 0)),      # parallel, above the plane
+])
+def test_misses(renderer, origin, direction):
+    t, prim = renderer.intersect(PAPER_TRIANGLE, *rays((origin, direction)))
+    assert np.isinf(t[0]) and prim[0] == -1
+
+
+@pytest.mark.parametrize("x, y", [(50, 0), (0, 50), (50, 50), (0, 0), (100, 0), (0, 100)])
+def test_hits_exactly_on_edges_and_vertices(renderer, x, y):
+    t, prim = renderer.intersect(PAPER_TRIANGLE, *rays(((x, y, 100), DOWN)))
+    assert t[0] == 100.0 and prim[0] == 0
+
+
+def test_occluded_respects_t_max(renderer):
+    origins, directions = rays(((10, 10, 100), DOWN), ((10, 10, 100), DOWN), ((200, 0, 100), DOWN))
+    assert renderer.occluded(PAPER_TRIANGLE, origins, directions, [150, 99, 150]).tolist() == \
+        [True, False, False]
+
+
+def test_thin_and_grazing_triangles_are_hit(renderer):
+    # A sliver a millionth wide, and a ray grazing along a steep triangle.
+    tris = np.array([[[0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0]],
+                     [[0, 0, 10], [1, 0, 10], [0, 1e-3, 11]]], np.float32)
+    origins, directions = rays(((0.5, 5e-7, 1), DOWN), ((0.2, 1e-4, 12), (0, 1e-4, -1)))
+    t, prim = renderer.intersect(tris, origins, directions)
+    assert prim.tolist() == [0, 1]
+
+
+def test_rays_from_inside_a_closed_mesh_all_hit(renderer):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=2.0)
+    tris = sphere.triangles.astype(np.float32)
+    rng = np.random.default_rng(3)
+    # Random directions, plus rays aimed exactly at every vertex and edge midpoint, from
+    # the centre and from an off-centre point.
+    targets = np.concatenate([rng.normal(size=(4000, 3)), sphere.vertices,
+                              sphere.vertices[sphere.edges_unique].mean(axis=1)])
+    for origin in ((0, 0, 0), (0.3, -0.2, 0.1)):
+        directions = (targets - origin).astype(np.float32)
+        origins = np.broadcast_to(np.float32(origin), directions.shape)
+        t, prim = renderer.intersect(tris, origins, directions)
+        assert (prim >= 0).all(), f"{(prim < 0).sum()} rays slipped through from {origin}"
+        assert not renderer.occluded(tris, origins, directions, 1e-3).any()
+        assert renderer.occluded(tris, origins, directions, np.inf).all()
+
+
+def brute_force(tris, origins, directions):
+    """Nearest hit per ray in float64 (Moller-Trumbore) and how far each ray is from any
+    triangle edge in barycentric terms, to skip rays too close to call."""
+    tris = tris.astype(np.float64)
+    o, d = origins.astype(np.float64)[:, None], directions.astype(np.float64)[:, None]
+    e1, e2 = tris[None, :, 1] - tris[None, :, 0], tris[None, :, 2] - tris[None, :, 0]
+    p = np.cross(d, e2)
+    det = (e1 * p).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = o - tris[None, :, 0]
+        u = (s * p).sum(-1) / det
+        q = np.cross(s, e1)
+        v = (d * q).sum(-1) / det
+        t = (e2 * q).sum(-1) / det
+    margin = np.minimum(np.minimum(u, v), 1 - u - v)
+    hit = (margin >= 0) & (t > 0) & np.isfinite(t)
+    t_hit = np.where(hit, t, np.inf)
+    nearest = t_hit.argmin(axis=1)
+    t_near = t_hit[np.arange(len(o)), nearest]
+    prim = np.where(np.isfinite(t_near), nearest, -1)
+    close = np.abs(margin) < 1e-4
+    t_sorted = np.sort(t_hit, axis=1)
+    with np.errstate(invalid="ignore"):
+        tie = np.abs(t_sorted[:, 1] - t_sorted[:, 0]) < 1e-4 * t_sorted[:, 0]
+    ambiguous = close.any(axis=1) | tie
+    return t_near, prim, ambiguous
+
+
+def test_intersect_agrees_with_brute_force(renderer):
+    rng = np.random.default_rng(7)
+    centres = rng.uniform(-5, 5, size=(300, 1, 3))
+    tris = (centres + rng.normal(scale=0.8, size=(300, 3, 3))).astype(np.float32)
+    origins = rng.uniform(-8, 8, size=(3000, 3)).astype(np.float32)
+    directions = rng.normal(size=(3000, 3)).astype(np.float32)
+    t, prim = renderer.intersect(tris, origins, directions)
+    t_ref, prim_ref, ambiguous = brute_force(tris, origins, directions)
+    sure = ~ambiguous
+    assert sure.mean() > 0.9 and (prim_ref[sure] >= 0).mean() > 0.15
+    np.testing.assert_array_equal(prim[sure], prim_ref[sure])
+    hit = sure & (prim_ref >= 0)
+    np.testing.assert_allclose(t[hit], t_ref[hit], rtol=1e-4)
+
+
+def test_accels_agree_exactly(renderers):
+    rng = np.random.default_rng(11)
+    tris = rng.uniform(0, 10, size=(1, 3)) + rng.normal(scale=0.5, size=(5000, 3, 3))
+    tris = np.concatenate([tris, [[[0, 0, 0], [10, 0, 0], [10, 0, 10]], [[0, 0, 0], [10, 0, 10], [0, 0, 10]]]])
+    tris = tris.astype(np.float32)
+    ranges = np.array([0, 1700, 3400, 5000, 5002])
+    origins = rng.uniform(-2, 12, size=(4000, 3)).astype(np.float32)
+    directions = rng.normal(size=(4000, 3)).astype(np.float32)
+    results = {}
+    for accel, r in renderers.items():
+        prepared = r.prepare(tris, object_ranges=ranges)
+        results[accel] = (*prepared.intersect(origins, directions),
+                          prepared.occluded(origins, directions, 3.0))
+    for a, b in zip(results["bvh"], results["spheres"]):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_prepared_queries_match_one_shot_queries(renderer):
+    rng = np.random.default_rng(5)
+    tris = rng.normal(size=(500, 3, 3)).astype(np.float32)
+    origins = rng.normal(scale=2, size=(1000, 3)).astype(np.float32)
+    directions = rng.normal(size=(1000, 3)).astype(np.float32)
+    prepared = renderer.prepare(tris)
+    for a, b in zip(prepared.intersect(origins, directions), renderer.intersect(tris, origins, directions)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(prepared.occluded(origins, directions, 2.0),
+                                  renderer.occluded(tris, origins, directions, 2.0))
+
+
+def test_ties_go_to_the_smaller_triangle_index(renderer):
+    # Two copies of one triangle: every hit is a tie at the same t.
+    tris = np.concatenate([PAPER_TRIANGLE[:, ::-1], PAPER_TRIANGLE, PAPER_TRIANGLE])
+    t, prim = renderer.intersect(tris, *rays(((10, 10, 100), DOWN), ((30, 5, 100), DOWN)))
+    assert prim.tolist() == [0, 0]
+
+
+def test_empty_scene_and_no_rays(renderer):
+    t, prim = renderer.intersect(np.zeros((0, 3, 3), np.float32), *rays(((0, 0, 0), DOWN)))
+    assert np.isinf(t[0]) and prim[0] == -1
+    t, prim = renderer.intersect(PAPER_TRIANGLE, np.zeros((0, 3)), np.zeros((0, 3)))
+    assert t.shape == prim.shape == (0,)
+
+
+@pytest.mark.parametrize("triangles, origins, directions, match", [
+    (np.zeros((2, 3)), np.zeros((1, 3)), np.ones((1, 3)), "triangles"),
+    (PAPER_TRIANGLE, np.zeros((1, 2)), np.ones((1, 3)), "origins"),
+    (PAPER_TRIANGLE, np.zeros((2, 3)), np.ones((1, 3)), "same length"),
+    (PAPER_TRIANGLE, np.zeros((1, 3)), np.zeros((1, 3)), "non-zero"),
+    (PAPER_TRIANGLE * np.nan, np.zeros((1, 3)), np.ones((1, 3)), "finite"),
+])
+def test_bad_input_is_rejected(renderers, triangles, origins, directions, match):
+    with pytest.raises(ValueError, match=match):
+        renderers["bvh"].intersect(triangles, origins, directions)
+
+
+def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
+    rng = np.random.default_rng(2)
+    tris = np.concatenate([rng.normal(size=(3000, 3, 3)), np.zeros((40, 3, 3))]).astype(np.float32)
+    bvh = BVH.build(tris)
+    prims = bvh.blocks.prims
+    assert sorted(prims[prims >= 0].tolist()) == list(range(len(tris)))
+    # Every leaf's box contains its triangles.
+    node, slot = np.nonzero(bvh.children < 0)
+    lo = bvh.bounds[node, 0::2, slot]
+    hi = bvh.bounds[node, 1::2, slot]
+    live = np.isfinite(lo).all(axis=1)
+    for n_lo, n_hi, block in zip(lo[live], hi[live], ~bvh.children[node, slot][live]):
+        lanes = prims[block] >= 0
+        v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
+        assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()

@@ -1,0 +1,184 @@
+"""Rendering on the real OpenCL kernels: determinism, shadows, a golden image, PNG output.
+
+The golden image is tests/golden/still_life.png. After a deliberate change to the look,
+regenerate it with  FORESTCL_REGEN_GOLDEN=1 pytest tests/test_render.py  and check it by eye.
+"""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from forestcl import (BARK, GROUND, LEAF, Camera, Light, Material, Mesh, Renderer, Scene,
+                      SunLight, save_animation, save_png)
+
+GOLDEN = Path(__file__).parent / "golden" / "still_life.png"
+MATERIALS = (Material(color=(0.45, 0.3, 0.2), ks=0.1, shininess=12.0),
+             Material(color=(0.3, 0.6, 0.2), ka=0.3, kd=0.7, ks=0.4, shininess=40.0),
+             Material(color=(0.5, 0.55, 0.35), ka=0.3, kd=0.7, ks=0.0))
+
+
+def make_mesh(objects, ground_size=6.0):
+    """Objects (trimesh, material id), then a ground quad at y = 0 as the last object."""
+    s = ground_size
+    ground = np.array([[[-s, 0, -s], [s, 0, s], [s, 0, -s]], [[-s, 0, -s], [-s, 0, s], [s, 0, s]]])
+    parts = [(m.triangles, mat) for m, mat in objects] + [(ground, GROUND)]
+    triangles = np.concatenate([t for t, _ in parts]).astype(np.float32)
+    material_ids = np.concatenate([np.full(len(t), mat) for t, mat in parts]).astype(np.int32)
+    object_ids = np.concatenate([np.full(len(t), i) for i, (t, _) in enumerate(parts)]).astype(np.int32)
+    spheres = []
+    for t, _ in parts:
+        v = t.reshape(-1, 3)
+        centre = (v.min(axis=0) + v.max(axis=0)) / 2
+        spheres.append([*centre, np.linalg.norm(v - centre, axis=1).max()])
+    return Mesh(triangles, material_ids, object_ids, np.array(spheres, np.float32), MATERIALS)
+
+
+@pytest.fixture(scope="module")
+def still_life():
+    upright = trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0))
+    trunk = trimesh.creation.cylinder(radius=0.25, height=2.0, transform=upright)
+    trunk.apply_translation((-1.0, 1.0, 0.0))
+    crown = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    crown.apply_translation((-1.0, 2.6, 0.0))
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    box.apply_translation((1.5, 0.5, 1.0))
+    return make_mesh([(trunk, BARK), (crown, LEAF), (box, BARK)])
+
+
+def still_life_scene(mesh, width=96, height=64):
+    camera = Camera(position=(4.0, 4.0, 7.0), look_at=(0.0, 1.0, 0.0), fov_deg=45.0)
+    lights = (SunLight(direction=(-0.6, -1.0, -0.35), intensity=0.9),
+              Light(position=(3.0, 5.0, 4.0), intensity=0.3, color=(0.9, 0.9, 1.0)))
+    return Scene(mesh, camera=camera, lights=lights, width=width, height=height)
+
+
+@pytest.fixture(scope="module")
+def reference(still_life):
+    return Renderer().render(still_life_scene(still_life))
+
+
+def test_image_shape_and_background(still_life, reference):
+    assert reference.dtype == np.uint8 and reference.shape == (64, 96, 3)
+    sky = np.round(np.multiply(still_life_scene(still_life).background, 255)).astype(np.uint8)
+    assert (reference[0] == sky).all(), "the top row looks over the ground into the sky"
+    assert (reference != sky).any(axis=2).mean() > 0.5
+
+
+@pytest.mark.parametrize("settings", [
+    {"work_group_size": 1}, {"work_group_size": 7}, {"work_group_size": 64},
+    {"compute_units": 1}, {"compute_units": 1, "work_group_size": 32}, {"accel": "spheres"},
+    {"accel": "spheres", "work_group_size": 13, "compute_units": 1},
+])
+def test_byte_identical_for_every_setting(still_life, reference, settings):
+    np.testing.assert_array_equal(Renderer(**settings).render(still_life_scene(still_life)), reference)
+
+
+def test_byte_identical_forest_in_both_modes():
+    from forestcl.forest import Forest
+    scene = Scene(Forest.generate(3, seed=4), width=80, height=48)
+    np.testing.assert_array_equal(Renderer(accel="bvh").render(scene),
+                                  Renderer(accel="spheres", work_group_size=16).render(scene))
+
+
+def test_lit_ground_is_brighter_than_shadowed_ground():
+    # The camera looks straight down at bare ground; a wall far outside its view stands
+    # between the ground and the sun, so the only change it can make is the shadow.
+    wall = trimesh.creation.box(extents=(0.2, 12.0, 12.0))
+    wall.apply_translation((10.0, 10.0, 0.0))
+    camera = Camera(position=(0.0, 5.0, 0.0), look_at=(0.0, 0.0, 0.0), up=(0.0, 0.0, -1.0), fov_deg=20.0)
+    sun = [SunLight(direction=(-1.0, -1.0, 0.0))]
+    renderer = Renderer()
+    lit = renderer.render(Scene(make_mesh([], 20.0), camera=camera, lights=sun, width=32, height=32))
+    shadowed = renderer.render(Scene(make_mesh([(wall, BARK)], 20.0), camera=camera, lights=sun,
+                                     width=32, height=32))
+    assert (lit.astype(int).sum(axis=2) > shadowed.astype(int).sum(axis=2) + 30).all()
+
+
+def test_no_shadow_acne_on_a_lit_plane():
+    camera = Camera(position=(0.0, 3.0, 8.0), look_at=(0.0, 0.0, 0.0), fov_deg=50.0)
+    scene = Scene(make_mesh([], 50.0), camera=camera, lights=[SunLight((0.3, -1.0, 0.2))],
+                  width=64, height=48)
+    image = Renderer().render(scene)
+    ground = image[24:]    # the lower half sees only ground, all of it lit alike
+    assert (np.ptp(ground.reshape(-1, 3), axis=0) <= 1).all()
+
+
+def test_progress_and_stats(still_life):
+    bands = []
+    image, stats = Renderer().render(still_life_scene(still_life, 96, 2000), progress=bands.append,
+                                     stats=True)
+    assert sum(bands) == 2000 and len(bands) > 1
+    assert stats["rays"] > 96 * 2000 and stats["render"] > 0
+    assert image.shape == (2000, 96, 3)
+
+
+def test_oversized_scene_names_the_sizes(still_life):
+    renderer = Renderer()
+    renderer.max_alloc_bytes = 1000
+    with pytest.raises(MemoryError, match="bytes"):
+        renderer.render(still_life_scene(still_life))
+
+
+def test_golden_image(reference, tmp_path):
+    if os.environ.get("FORESTCL_REGEN_GOLDEN"):
+        GOLDEN.parent.mkdir(exist_ok=True)
+        save_png(reference, GOLDEN)
+    golden = np.asarray(Image.open(GOLDEN).convert("RGB"))
+    diff = np.abs(golden.astype(int) - reference.astype(int))
+    off = (diff > 3).any(axis=2)
+    if off.mean() > 0.005:
+        path = save_png(np.minimum(diff * 16, 255).astype(np.uint8), tmp_path / "golden_diff.png")
+        save_png(reference, tmp_path / "golden_actual.png")
+        pytest.fail(f"{off.sum()} pixels differ from {GOLDEN.name} by more than 3 levels; "
+                    f"diff image: {path}")
+
+
+def test_default_camera_and_lights_frame_the_mesh(still_life):
+    scene = Scene(still_life, width=64, height=36)
+    image = Renderer().render(scene)
+    sky = np.round(np.multiply(scene.background, 255)).astype(np.uint8)
+    covered = (image != sky).any(axis=2)
+    assert covered.mean() > 0.3
+    rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))
+    span = max((rows[-1] - rows[0] + 1) / 36, (cols[-1] - cols[0] + 1) / 64)
+    assert span > 0.85, "the mesh fills the frame one way or the other"
+    assert len(scene.lights) >= 1 and any(isinstance(light, SunLight) for light in scene.lights)
+
+
+def test_save_png_and_animation(tmp_path, reference):
+    path = save_png(reference, tmp_path / "image.png")
+    np.testing.assert_array_equal(np.asarray(Image.open(path)), reference)
+    gif = save_animation([reference, reference[::-1].copy()], tmp_path / "anim.gif")
+    assert Image.open(gif).n_frames == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "image.png"]
+
+
+@pytest.mark.parametrize("image, name, match", [
+    (np.zeros((4, 4), np.uint8), "a.png", "shape"),
+    (np.zeros((4, 4, 3), np.float32), "a.png", "uint8"),
+    (np.zeros((4, 4, 3), np.uint8), "a.jpg", ".png"),
+    (np.zeros((4, 4, 3), np.uint8), "missing/a.png", "does not exist"),
+])
+def test_save_png_rejects_bad_input(tmp_path, image, name, match):
+    with pytest.raises(ValueError, match=match):
+        save_png(image, tmp_path / name)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: Camera((0, 0, 0), (0, 0, 0)), "look_at"),
+    (lambda: Camera((0, 0, 0), (0, 1, 0)), "parallel"),
+    (lambda: Camera((0, 0, 0), (1, 0, 0), fov_deg=180), "fov_deg"),
+    (lambda: Light((0, 0, 0), intensity=-1), "intensity"),
+    (lambda: SunLight((0, 0, 0)), "zero"),
+    (lambda: Renderer(accel="octree"), "accel"),
+    (lambda: Renderer(work_group_size=0), "work_group_size"),
+    (lambda: Renderer(compute_units=10**6), "compute_units"),
+    (lambda: Scene("forest"), "Mesh"),
+])
+def test_bad_settings_are_rejected(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
