@@ -16,6 +16,7 @@ from pathlib import Path
 from PIL import ImageColor
 
 from . import config as config_files
+from .forest import DEFAULT_BOUNDS
 from .params import PRESETS, TreeParams
 
 PROG = "forestcl"
@@ -131,8 +132,8 @@ def _scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--spread", type=real_in(0.0, 10.0), help="how far children lean apart")
     g.add_argument("--split-size", type=real_in(0.0, 1000.0, lo_open=True),
                    help="branch length at which a leaf branch splits")
-    g.add_argument("--bounds", type=bounds, default=((-30.0, -30.0), (30.0, 30.0)),
-                   metavar="X_MIN,Z_MIN,X_MAX,Z_MAX", help="ground rectangle (-30,-30,30,30)")
+    g.add_argument("--bounds", type=bounds, default=DEFAULT_BOUNDS,
+                   metavar="X_MIN,Z_MIN,X_MAX,Z_MAX", help="ground rectangle (-40,-40,40,40)")
     g.add_argument("--y", type=real_in(-1e7, 1e7), default=0.0, help="ground height (0)")
     g.add_argument("-i", "--iterations", type=int_in(0, 100_000),
                    help="growth steps (the preset's, 250 for most)")

@@ -12,7 +12,7 @@ from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, Material, TreeParams, c
 from .placement import exclusion_radius, poisson_disk
 from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64, tree_keys
 
-DEFAULT_BOUNDS = ((-30.0, -30.0), (30.0, 30.0))
+DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 MAX_TREES = 100_000
 
 
