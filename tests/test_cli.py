@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import trimesh
 
@@ -83,3 +84,85 @@ def test_bad_config_file(tmp_path):
     r = forestcl("export", "--config", str(cfg), "-o", str(tmp_path / "f.glb"))
     assert r.returncode == 2 and "not valid TOML" in r.stderr
     assert sorted(os.listdir(tmp_path)) == ["s.toml"]
+
+
+def _png(path):
+    from PIL import Image
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        return np.asarray(im.convert("RGB"))
+
+
+def test_default_render_is_a_real_picture(tmp_path):
+    r = forestcl("render", "-o", "forest.png", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "forest.png"
+    image = _png(tmp_path / "forest.png")
+    assert image.shape == (720, 1280, 3)
+    colours = np.unique(image.reshape(-1, 3), axis=0)
+    assert len(colours) > 1000          # trees, leaves, ground and shadows, not one colour
+    assert os.listdir(tmp_path) == ["forest.png"]
+
+
+def test_stages_write_every_stage_and_an_animation(tmp_path):
+    out = tmp_path / "grow.png"
+    r = forestcl("render", "-o", str(out), "-n", "3", "-i", "60", "--stages", "3",
+                 "--width", "96", "--height", "64")
+    assert r.returncode == 0, r.stderr
+    written = r.stdout.split()
+    names = [f"grow_{k:03d}.png" for k in (1, 2, 3)] + ["grow.gif"]
+    assert written == [str(tmp_path / n) for n in names]
+    frames = [_png(tmp_path / n) for n in names[:3]]
+    assert all(f.shape == (64, 96, 3) for f in frames)
+    assert not np.array_equal(frames[0], frames[2])    # the forest grew between stages
+    from PIL import Image
+    with Image.open(tmp_path / "grow.gif") as gif:
+        assert gif.n_frames == 3
+
+
+def test_render_config_round_trip(tmp_path):
+    cfg = tmp_path / "scene.toml"
+    args = ["-n", "2", "-i", "40", "--width", "80", "--height", "60", "--light", "10,40,10:0.7",
+            "--background", "navy", "--fov", "50"]
+    r = forestcl("render", "-o", str(tmp_path / "a.png"), *args, "--dump-config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    r = forestcl("render", "-o", str(tmp_path / "b.png"), "--config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(_png(tmp_path / "a.png"), _png(tmp_path / "b.png"))
+
+
+RENDER_BAD = [
+    (["--width", "0"], "--width"), (["--height", "-2"], "--height"),
+    (["--background", "nocolour"], "--background"), (["--light", "1,2"], "--light"),
+    (["--accel", "octree"], "--accel"), (["--device", "7:0"], "device"),
+    (["-t", "0"], "-t/--work-group-size"), (["--compute-units", "0"], "--compute-units"),
+]
+
+
+@pytest.mark.parametrize("args, names", RENDER_BAD)
+def test_bad_render_values_exit_2_with_one_line(tmp_path, args, names):
+    r = forestcl("render", "-o", str(tmp_path / "f.png"), "-n", "2", "-i", "10", *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("forestcl: error: ") and names in lines[-1]
+    assert "Traceback" not in r.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_no_opencl_platform_is_a_clear_error(tmp_path):
+    env = dict(os.environ, OCL_ICD_VENDORS=str(tmp_path / "none"))
+    r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "f.png"),
+                        "-n", "2", "-i", "10"], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].startswith("forestcl: error: ")
+    assert "OpenCL" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "f.png").exists()
+
+
+def test_unwritable_output_folder(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    if os.access(locked, os.W_OK):
+        pytest.skip("running as a user who can write anywhere")
+    r = forestcl("render", "-o", str(locked / "f.png"), "-n", "2")
+    assert r.returncode == 2 and "not writable" in r.stderr
