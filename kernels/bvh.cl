@@ -9,9 +9,25 @@
 #define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 
-/* Children of `node` whose boxes the ray enters before hit->t, nearest first. */
-inline int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit,
-                        int child[4], float dist[4])
+/* Vector ?: compiles to a plain select; PoCL's fmax and select builtins are calls. */
+HOT float4 max4(const float4 a, const float4 b) { return b > a ? b : a; }
+HOT float4 min4(const float4 a, const float4 b) { return b < a ? b : a; }
+
+/* Order two (distance, child) pairs nearest first. */
+HOT void order_pair(float *da, int *ca, float *db, int *cb)
+{
+    const bool swap = *db < *da;
+    const float d = *da;
+    const int c = *ca;
+    *da = swap ? *db : *da;
+    *ca = swap ? *cb : *ca;
+    *db = swap ? d : *db;
+    *cb = swap ? c : *cb;
+}
+
+/* The children of `node` whose boxes the ray enters before hit->t, nearest first in c[0..n-1]
+ * (a five-exchange sorting network on registers: no branches on the distances). */
+HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit, int c[4])
 {
     __global const float4 *b = a->bounds + 6 * node;
     const float4 t0x = (b[r->near_x] - r->org.x) * r->inv_dir.x;
@@ -20,51 +36,39 @@ inline int hit_children(const Accel *a, const Ray *r, const int node, const Hit 
     const float4 t1y = (b[3 - r->near_y] - r->org.y) * r->inv_dir.y;
     const float4 t0z = (b[4 + r->near_z] - r->org.z) * r->inv_dir.z;
     const float4 t1z = (b[5 - r->near_z] - r->org.z) * r->inv_dir.z;
-    /* fmax/fmin drop the NaN of 0 * inf (an origin on a slab plane of a flat axis). */
-    const float4 t_near = fmax(fmax(fmax(t0x, t0y), t0z) * BOX_NEAR_SCALE, 0.0f);
-    const float4 t_far = fmin(fmin(fmin(t1x, t1y), t1z) * BOX_FAR_SCALE, hit->t);
+    /* No NaN can arise (inv_dir is finite), so plain comparisons make min and max. */
+    const float4 t_near = max4(max4(max4(t0x, t0y), t0z) * BOX_NEAR_SCALE, (float4)(0.0f));
+    const float4 t_far = min4(min4(min4(t1x, t1y), t1z) * BOX_FAR_SCALE, (float4)(hit->t));
     const int4 entered = t_near <= t_far;
-    if (!any(entered))
+    const int n = -(entered.x + entered.y + entered.z + entered.w);
+    if (n == 0)
         return 0;
 
-    float d[4];
-    int c[4], e[4];
-    vstore4(t_near, 0, d);
-    vstore4(vload4(node, a->links), 0, c);
-    vstore4(entered, 0, e);
-    int n = 0;
-    for (int i = 0; i < 4; i++) {
-        if (!e[i])
-            continue;
-        int j = n++;
-        for (; j > 0 && dist[j - 1] > d[i]; j--) {
-            dist[j] = dist[j - 1];
-            child[j] = child[j - 1];
-        }
-        dist[j] = d[i];
-        child[j] = c[i];
-    }
+    const float4 d = entered ? t_near : (float4)(INFINITY);
+    const int4 child = ((__global const int4 *)a->links)[node];
+    float d0 = d.x, d1 = d.y, d2 = d.z, d3 = d.w;
+    c[0] = child.x, c[1] = child.y, c[2] = child.z, c[3] = child.w;
+    order_pair(&d0, &c[0], &d1, &c[1]);
+    order_pair(&d2, &c[2], &d3, &c[3]);
+    order_pair(&d0, &c[0], &d2, &c[2]);
+    order_pair(&d1, &c[1], &d3, &c[3]);
+    order_pair(&d1, &c[1], &d2, &c[2]);
     return n;
 }
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. */
-void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
+HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
 {
-    int stack_node[STACK_SIZE];
-    float stack_dist[STACK_SIZE];
+    int stack[STACK_SIZE];
     int sp = 0;
     int node = 0;
     for (;;) {
         if (node >= 0) {
             int child[4];
-            float dist[4];
-            const int n = hit_children(a, r, node, hit, child, dist);
+            const int n = hit_children(a, r, node, hit, child);
             if (n > 0) {
-                for (int i = n - 1; i > 0; i--) {
-                    stack_node[sp] = child[i];
-                    stack_dist[sp] = dist[i];
-                    sp++;
-                }
+                for (int i = n - 1; i > 0; i--)
+                    stack[sp++] = child[i];
                 node = child[0];
                 continue;
             }
@@ -76,14 +80,8 @@ void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
         } else {
             closest_in_block(a, r, ~node, hit);
         }
-        /* Pop the next entry the ray may still reach before the nearest hit. */
-        bool found = false;
-        while (sp > 0 && !found) {
-            sp--;
-            found = stack_dist[sp] <= hit->t;
-        }
-        if (!found)
+        if (sp == 0)
             return;
-        node = stack_node[sp];
+        node = stack[--sp];
     }
 }

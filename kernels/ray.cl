@@ -7,7 +7,7 @@
 
 typedef struct {
     float3 org, dir;
-    float3 inv_dir;        /* 1 / dir, +-inf where a component is +-0 */
+    float3 inv_dir;        /* 1 / dir, clamped to +-FLT_MAX so that 0 * inv_dir is never NaN */
     int near_x, near_y, near_z;   /* 0: the near slab plane is the box's lo, 1: its hi */
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
@@ -34,6 +34,16 @@ typedef struct {
     __global const float4 *accel_tris, __global const int *accel_prims, const int accel_count
 #define ACCEL_INIT { accel_bounds, accel_links, accel_tris, accel_prims, accel_count }
 
+/* Hot helpers are forced inline: PoCL otherwise keeps some as calls, and traverse() must be
+ * inlined for its any_hit flag to fold away. */
+#define HOT inline __attribute__((always_inline))
+
+/* PoCL's any() and vload builtins are calls too; these are plain code. */
+HOT bool any4(const int4 m)
+{
+    return (m.x | m.y | m.z | m.w) != 0;
+}
+
 inline float component(const float3 v, const int k)
 {
     return k == 0 ? v.x : (k == 1 ? v.y : v.z);
@@ -49,7 +59,7 @@ Ray make_ray(const float3 org, const float3 dir)
     Ray r;
     r.org = org;
     r.dir = dir;
-    r.inv_dir = 1.0f / dir;
+    r.inv_dir = clamp(1.0f / dir, -FLT_MAX, FLT_MAX);
     r.near_x = signbit(dir.x) ? 1 : 0;
     r.near_y = signbit(dir.y) ? 1 : 0;
     r.near_z = signbit(dir.z) ? 1 : 0;

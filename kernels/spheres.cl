@@ -4,7 +4,7 @@
 
 /* The paper's geometric test, for any direction length: the ray meets the sphere ahead of
  * its origin, or starts inside it. The host pads radii against rounding. */
-inline bool hits_sphere(const Ray *r, const float4 sphere)
+HOT bool hits_sphere(const Ray *r, const float4 sphere)
 {
     const float3 so = sphere.xyz - r->org;
     const float so2 = dot(so, so);
@@ -18,7 +18,7 @@ inline bool hits_sphere(const Ray *r, const float4 sphere)
     return r2 - d2 >= 0.0f;
 }
 
-void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
+HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
 {
     for (int o = 0; o < a->count; o++) {
         if (!hits_sphere(r, a->bounds[o]))

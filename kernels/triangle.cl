@@ -6,7 +6,7 @@
  * or grazing triangles. A zero-area (padding) triangle has det = 0 and is never hit. */
 
 /* Per lane: the hit distance, or +inf for a miss. */
-float4 intersect_block(const Ray *r, __global const float4 *tri)
+HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
 {
     /* Vertices a, b, c relative to the origin, sheared: the ray becomes the +z axis. */
     const float4 az = tri[r->kz] - r->oz, bz = tri[3 + r->kz] - r->oz, cz = tri[6 + r->kz] - r->oz;
@@ -23,33 +23,35 @@ float4 intersect_block(const Ray *r, __global const float4 *tri)
     const float4 det = u + v + w;
     const float4 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
     const int4 hit = ~outside & (det != 0.0f) & (t > 0.0f);
-    return select((float4)(INFINITY), t, hit);
+    return hit ? t : (float4)(INFINITY);
+}
+
+HOT void consider(Hit *hit, const float t, const int prim, const int block, const int lane)
+{
+    if (t < hit->t || (t == hit->t && hit->prim >= 0 && prim < hit->prim)) {
+        hit->t = t;
+        hit->prim = prim;
+        hit->block = block;
+        hit->lane = lane;
+    }
 }
 
 /* Keep the nearest hit in the block; equal distances go to the smaller triangle index, so
  * the result does not depend on the order in which blocks are visited. */
-void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit)
+HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit)
 {
-    const float4 t4 = intersect_block(r, a->tris + 9 * block);
-    if (!any(t4 <= hit->t))
+    const float4 t = intersect_block(r, a->tris + 9 * block);
+    if (!any4(t <= hit->t))
         return;
-    float t[4];
-    int prim[4];
-    vstore4(t4, 0, t);
-    vstore4(vload4(block, a->prims), 0, prim);
-    for (int i = 0; i < 4; i++) {
-        const bool nearer = t[i] < hit->t || (t[i] == hit->t && hit->prim >= 0 && prim[i] < hit->prim);
-        if (nearer) {
-            hit->t = t[i];
-            hit->prim = prim[i];
-            hit->block = block;
-            hit->lane = i;
-        }
-    }
+    const int4 prim = ((__global const int4 *)a->prims)[block];
+    consider(hit, t.x, prim.x, block, 0);
+    consider(hit, t.y, prim.y, block, 1);
+    consider(hit, t.z, prim.z, block, 2);
+    consider(hit, t.w, prim.w, block, 3);
 }
 
 /* Whether anything in the block is hit before hit->t. */
-inline bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *hit)
+HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *hit)
 {
-    return any(intersect_block(r, a->tris + 9 * block) < hit->t);
+    return any4(intersect_block(r, a->tris + 9 * block) < hit->t);
 }
