@@ -9,9 +9,10 @@
 #define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 
-/* Vector ?: compiles to a plain select; PoCL's fmax and select builtins are calls. */
-HOT float4 max4(const float4 a, const float4 b) { return b > a ? b : a; }
-HOT float4 min4(const float4 a, const float4 b) { return b < a ? b : a; }
+/* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
+ * accumulator comes first: a NaN in b is ignored. */
+HOT float4 max4(const float4 acc, const float4 b) { return b > acc ? b : acc; }
+HOT float4 min4(const float4 acc, const float4 b) { return b < acc ? b : acc; }
 
 /* Order two (distance, child) pairs nearest first. */
 HOT void order_pair(float *da, int *ca, float *db, int *cb)
@@ -36,9 +37,11 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
     const float4 t1y = (b[3 - r->near_y] - r->org.y) * r->inv_dir.y;
     const float4 t0z = (b[4 + r->near_z] - r->org.z) * r->inv_dir.z;
     const float4 t1z = (b[5 - r->near_z] - r->org.z) * r->inv_dir.z;
-    /* No NaN can arise (inv_dir is finite), so plain comparisons make min and max. */
-    const float4 t_near = max4(max4(max4(t0x, t0y), t0z) * BOX_NEAR_SCALE, (float4)(0.0f));
-    const float4 t_far = min4(min4(min4(t1x, t1y), t1z) * BOX_FAR_SCALE, (float4)(hit->t));
+    /* A ray parallel to a slab and starting on one of its planes makes 0 * inf = NaN there:
+     * that slab does not bound the ray, and the min and max skip it. */
+    const float4 t_near = max4(max4(max4((float4)(0.0f), t0x), t0y), t0z) * BOX_NEAR_SCALE;
+    const float4 t_far = min4(min4(min4(min4((float4)(INFINITY), t1x), t1y), t1z) * BOX_FAR_SCALE,
+                              (float4)(hit->t));
     const int4 entered = t_near <= t_far;
     const int n = -(entered.x + entered.y + entered.z + entered.w);
     if (n == 0)

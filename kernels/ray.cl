@@ -7,7 +7,7 @@
 
 typedef struct {
     float3 org, dir;
-    float3 inv_dir;        /* 1 / dir, clamped to +-FLT_MAX so that 0 * inv_dir is never NaN */
+    float3 inv_dir;        /* 1 / dir, +-inf where a component is +-0 */
     int near_x, near_y, near_z;   /* 0: the near slab plane is the box's lo, 1: its hi */
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
@@ -59,7 +59,7 @@ Ray make_ray(const float3 org, const float3 dir)
     Ray r;
     r.org = org;
     r.dir = dir;
-    r.inv_dir = clamp(1.0f / dir, -FLT_MAX, FLT_MAX);
+    r.inv_dir = 1.0f / dir;
     r.near_x = signbit(dir.x) ? 1 : 0;
     r.near_y = signbit(dir.y) ? 1 : 0;
     r.near_z = signbit(dir.z) ? 1 : 0;
