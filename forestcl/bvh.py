@@ -83,6 +83,15 @@ class BVH:
         blocks = TriangleBlocks.from_groups(triangles, order, starts, counts)
         return _collapse(tree, blocks)
 
+    def nodes(self) -> np.ndarray:
+        """float32 (N, 8, WIDTH), the kernels' node records: the six bound rows, the children
+        (int32 bits) and a pad, 128 bytes, so that a node and its children's indices share
+        two cache lines."""
+        nodes = np.zeros((len(self.bounds), 8, WIDTH), np.float32)
+        nodes[:, :6] = self.bounds
+        nodes[:, 6] = self.children.view(np.float32)
+        return nodes
+
     @property
     def nbytes(self) -> int:
         return self.bounds.nbytes + self.children.nbytes + self.blocks.nbytes
@@ -269,4 +278,37 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
     if (WIDTH - 1) * depth + 1 > STACK_SIZE:
         raise ValueError(f"BVH depth {depth} needs a traversal stack of {(WIDTH - 1) * depth + 1} "
                          f"entries; the kernels hold {STACK_SIZE}")
-    return BVH(np.concatenate(bounds_levels), np.concatenate(children_levels), blocks, depth)
+    return _depth_first(np.concatenate(bounds_levels), np.concatenate(children_levels),
+                        [len(c) for c in children_levels], blocks, depth)
+
+
+def _depth_first(bounds, children, level_sizes, blocks: TriangleBlocks, depth: int) -> BVH:
+    """Renumber nodes and leaf blocks from level order into depth-first order, so that a ray
+    going down one branch reads memory that lies together."""
+    n = len(children)
+    inner = children >= 0
+    level_start = np.concatenate([[0], np.cumsum(level_sizes)])
+    levels = list(zip(level_start[:-1], level_start[1:]))
+    size = np.ones(n, np.int64)                       # nodes in each subtree
+    for lo, hi in reversed(levels):
+        kids = children[lo:hi]
+        size[lo:hi] += np.where(inner[lo:hi], size[np.maximum(kids, 0)], 0).sum(axis=1)
+    position = np.zeros(n, np.int64)
+    for lo, hi in levels:
+        kids = children[lo:hi]
+        sizes = np.where(inner[lo:hi], size[np.maximum(kids, 0)], 0)
+        before = np.cumsum(sizes, axis=1) - sizes
+        at = position[lo:hi, None] + 1 + before
+        position[kids[inner[lo:hi]]] = at[inner[lo:hi]]
+    order = np.argsort(position)
+    bounds, children, inner = bounds[order], children[order], inner[order]
+
+    # Leaf blocks in the order depth-first traversal meets them.
+    leaf_slots = ~inner & np.isfinite(bounds[:, 0])
+    met = ~children[leaf_slots]
+    block_position = np.empty(len(met), np.int64)
+    block_position[met] = np.arange(len(met))
+    children = np.where(inner, position[np.maximum(children, 0)],
+                        np.where(leaf_slots, ~block_position[np.maximum(~children, 0)], -1))
+    reordered = TriangleBlocks(blocks.vertices[met], blocks.prims[met])
+    return BVH(bounds, children.astype(np.int32), reordered, depth)

@@ -88,15 +88,15 @@ class Accel:
         self.n_triangles = len(triangles)
         if renderer.accel == "bvh":
             bvh = BVH.build(triangles)
-            arrays = {"bounds": bvh.bounds, "links": bvh.children,
-                      "tris": bvh.blocks.vertices, "prims": bvh.blocks.prims}
+            arrays = {"bvh nodes": bvh.nodes(), "links": np.zeros(1, np.int32),
+                      "triangle blocks": bvh.blocks.vertices, "block prims": bvh.blocks.prims}
             self.count = 0
         else:
             if object_ranges is None:
                 object_ranges = np.array([0, len(triangles)])
             bounds, links, blocks = _sphere_blocks(triangles, np.asarray(object_ranges), spheres)
-            arrays = {"bounds": bounds, "links": links, "tris": blocks.vertices,
-                      "prims": blocks.prims}
+            arrays = {"spheres": bounds, "block ranges": links,
+                      "triangle blocks": blocks.vertices, "block prims": blocks.prims}
             self.count = len(bounds)
         self.buffers = [renderer.upload(name, a) for name, a in arrays.items()]
 

@@ -1,6 +1,6 @@
-/* Traversal of the 4-wide BVH (forestcl/bvh.py). A node holds its four child boxes as six
- * float4 (lo.x, hi.x, lo.y, hi.y, lo.z, hi.z), so one float4 slab test covers all four
- * children; the children are four ints: >= 0 an inner node, < 0 the leaf block ~child. */
+/* Traversal of the 4-wide BVH (forestcl/bvh.py). A node is eight float4: its four child boxes
+ * as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float4 slab test covers all four children;
+ * then the children as int4 (>= 0 an inner node, < 0 the leaf block ~child); then a pad. */
 
 #define STACK_SIZE 64
 
@@ -30,7 +30,7 @@ HOT void order_pair(float *da, int *ca, float *db, int *cb)
  * (a five-exchange sorting network on registers: no branches on the distances). */
 HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit, int c[4])
 {
-    __global const float4 *b = a->bounds + 6 * node;
+    __global const float4 *b = a->bounds + 8 * node;
     const float4 t0x = (b[r->near_x] - r->org.x) * r->inv_dir.x;
     const float4 t1x = (b[1 - r->near_x] - r->org.x) * r->inv_dir.x;
     const float4 t0y = (b[2 + r->near_y] - r->org.y) * r->inv_dir.y;
@@ -48,7 +48,7 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
         return 0;
 
     const float4 d = entered ? t_near : (float4)(INFINITY);
-    const int4 child = ((__global const int4 *)a->links)[node];
+    const int4 child = as_int4(b[6]);
     float d0 = d.x, d1 = d.y, d2 = d.z, d3 = d.w;
     c[0] = child.x, c[1] = child.y, c[2] = child.z, c[3] = child.w;
     order_pair(&d0, &c[0], &d1, &c[1]);

@@ -23,8 +23,8 @@ typedef struct {
 
 /* The scene's acceleration structure, as the kernels receive it (see forestcl/render.py). */
 typedef struct {
-    __global const float4 *bounds;   /* bvh: six float4 per node; spheres: one per object */
-    __global const int *links;       /* bvh: four children per node; spheres: block ranges */
+    __global const float4 *bounds;   /* bvh: eight float4 per node; spheres: one per object */
+    __global const int *links;       /* spheres: block ranges (bvh: unused) */
     __global const float4 *tris;     /* triangle4 blocks, nine float4 each */
     __global const int *prims;       /* four input triangle indices per block, -1 padding */
     int count;                       /* spheres: the number of objects */
