@@ -25,8 +25,12 @@ BUILD_OPTIONS = ["-cl-std=CL1.2"]   # and no -cl-fast-relaxed-math: the slab tes
 
 
 def all_devices() -> list[tuple[int, int, cl.Device]]:
-    """(platform index, device index, device) for every OpenCL device."""
-    return [(i, j, d) for i, p in enumerate(cl.get_platforms()) for j, d in enumerate(p.get_devices())]
+    """(platform index, device index, device) for every OpenCL device; [] with no platform."""
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:  # the ICD loader found no platform at all
+        return []
+    return [(i, j, d) for i, p in enumerate(platforms) for j, d in enumerate(p.get_devices())]
 
 
 def list_devices() -> list[str]:
@@ -46,11 +50,15 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
     if isinstance(device, cl.Device):
         return device
     if device is None and os.environ.get("PYOPENCL_CTX"):
-        return cl.create_some_context(interactive=False).devices[0]
+        try:
+            return cl.create_some_context(interactive=False).devices[0]
+        except (cl.Error, RuntimeError) as e:
+            raise ValueError(f"PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r} names no OpenCL device "
+                             f"({e}); `forestcl devices` lists them") from None
     found = all_devices()
     if not found:
-        raise RuntimeError("no OpenCL device found; install a driver such as PoCL "
-                           "(pip install pocl-binary-distribution)")
+        raise ValueError("no OpenCL platform or device found; install a driver such as PoCL "
+                         "(pip install pocl-binary-distribution)")
     if device is None:
         cpus = [d for _, _, d in found if d.type & cl.device_type.CPU]
         return (cpus or [d for _, _, d in found])[0]
