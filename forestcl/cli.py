@@ -16,6 +16,7 @@ from pathlib import Path
 from PIL import ImageColor
 
 from . import config as config_files
+from .files import output_path, write_atomic
 from .forest import DEFAULT_BOUNDS
 from .params import PRESETS, TreeParams
 
@@ -243,7 +244,6 @@ def _settings(args: argparse.Namespace) -> dict:
 # ---- commands --------------------------------------------------------------------------
 
 def _writable(path: str, allowed: tuple[str, ...], flag: str) -> Path:
-    from .export import output_path
     return output_path(path, allowed, parameter=flag)
 
 
@@ -384,7 +384,6 @@ def main(argv: list[str] | None = None) -> int:
         args = parse(argv)
         if getattr(args, "dump_config", None):
             path = _writable(args.dump_config, config_files.FORMATS, "--dump-config")
-            from .export import write_atomic
             write_atomic({path: config_files.dumps(_settings(args), path.suffix.lower()).encode()})
             print(path)
         COMMANDS[args.command](args)

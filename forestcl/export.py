@@ -1,55 +1,22 @@
 """Mesh -> files through trimesh: glTF (.glb/.gltf), OBJ (+ .mtl) and PLY.
 
-Every file is written to a temporary name in the target folder and renamed into
-place, so an error never leaves a half-written file behind.
+Every file is written through `files.write_atomic`, so an error never leaves a
+half-written file behind.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from .files import output_path, write_atomic
 from .mesh import Mesh
 from .params import BARK, GROUND, LEAF
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground"}
-
-
-def output_path(path, allowed: tuple[str, ...], parameter: str = "path") -> Path:
-    """Check the extension and that the folder exists and is writable; return a Path."""
-    path = Path(path)
-    if path.suffix.lower() not in allowed:
-        raise ValueError(f"{parameter} must end in one of {', '.join(allowed)}, got {str(path)!r}")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"{parameter}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"{parameter}: folder {str(folder)!r} is not writable")
-    if path.is_dir():
-        raise ValueError(f"{parameter}: {str(path)!r} is a folder")
-    return path
-
-
-def write_atomic(files: dict[Path, bytes]) -> None:
-    """Write every file under a temporary name first, then rename them all into place."""
-    staged = []
-    try:
-        for path, data in files.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-            staged.append((tmp, path))
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-        for tmp, path in staged:
-            os.replace(tmp, path)
-    finally:
-        for tmp, _ in staged:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
 
 
 def _trimesh(triangles: np.ndarray) -> trimesh.Trimesh:

@@ -1,15 +1,13 @@
-"""Images to files with Pillow, written atomically: a temporary file in the same folder is
-renamed over the target, so a reader never sees half a file."""
+"""Images to files with Pillow, written atomically through `files.write_atomic`."""
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
+import io
 
 import numpy as np
 from PIL import Image
 
+from .files import output_path, write_atomic
 from .params import check_int
 
 ANIMATION_FORMATS = {".gif": "GIF", ".webp": "WEBP"}
@@ -23,35 +21,18 @@ def _check_image(image, name: str = "image") -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def _check_path(path, suffixes: tuple[str, ...]) -> Path:
-    try:
-        path = Path(os.fspath(path))
-    except TypeError:
-        raise ValueError(f"path must be a str or os.PathLike, got {path!r}") from None
-    if path.suffix.lower() not in suffixes:
-        raise ValueError(f"path must end in {' or '.join(suffixes)}, got {str(path)!r}")
-    if not path.parent.is_dir():
-        raise ValueError(f"the folder of {str(path)!r} does not exist")
-    return path
-
-
-def _write_atomically(path: Path, write) -> str:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+def _write(path, encode) -> str:
+    buffer = io.BytesIO()
+    encode(buffer)
+    write_atomic({path: buffer.getvalue()})
     return str(path)
 
 
 def save_png(image, path) -> str:
     """Write a uint8 (height, width, 3) image as PNG; returns the path written."""
     image = _check_image(image)
-    path = _check_path(path, (".png",))
-    return _write_atomically(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG"))
+    path = output_path(path, (".png",))
+    return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG"))
 
 
 def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
@@ -64,9 +45,9 @@ def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
         raise ValueError(f"frames must all have one shape; got {sorted({f.shape for f in frames})}")
     fps = check_int("fps", fps, 1, 100)
     loop = check_int("loop", loop, 0, 65535)
-    path = _check_path(path, tuple(ANIMATION_FORMATS))
+    path = output_path(path, tuple(ANIMATION_FORMATS))
     images = [Image.fromarray(f, "RGB") for f in frames]
     fmt = ANIMATION_FORMATS[path.suffix.lower()]
-    return _write_atomically(path, lambda f: images[0].save(
+    return _write(path, lambda f: images[0].save(
         f, format=fmt, save_all=True, append_images=images[1:], duration=round(1000 / fps),
         loop=loop))

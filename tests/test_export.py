@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from forestcl import Forest
-from forestcl.export import write_atomic
+from forestcl.files import write_atomic
 
 
 @pytest.fixture(scope="module")
