@@ -16,7 +16,7 @@ import numpy as np
 WIDTH = 4            # children per node and triangles per leaf block (float4 lanes)
 N_BINS = 16          # SAH bins per axis
 MAX_LEAF_SIZE = WIDTH
-STACK_SIZE = 64      # the kernels' traversal stack (kernels/bvh.cl); checked against the depth
+STACK_SIZE = 128     # entries of the kernels' traversal stack; a BVH's depth is checked against it
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from importlib import resources
 
 import pyopencl as cl
 
+from .bvh import STACK_SIZE
 from .params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
@@ -21,7 +22,8 @@ from .params import check_int
 KERNEL_FILES = ("ray.cl", "triangle.cl", "{accel}.cl", "shade.cl", "render.cl", "query.cl")
 ACCELS = ("bvh", "spheres")
 KERNELS = ("render", "intersect_rays", "occluded_rays")
-BUILD_OPTIONS = ["-cl-std=CL1.2"]   # and no -cl-fast-relaxed-math: the slab tests need inf
+# No -cl-fast-relaxed-math: the slab tests rely on inf and NaN.
+BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}"]
 
 
 def all_devices() -> list[tuple[int, int, cl.Device]]:

@@ -98,6 +98,11 @@ class Accel:
             arrays = {"spheres": bounds, "block ranges": links,
                       "triangle blocks": blocks.vertices, "block prims": blocks.prims}
             self.count = len(bounds)
+        total = sum(a.nbytes for a in arrays.values())
+        if total > renderer.device.global_mem_size:
+            raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
+                              f"of device memory; {renderer.device.name.strip()!r} has "
+                              f"{renderer.device.global_mem_size:,}")
         self.buffers = [renderer.upload(name, a) for name, a in arrays.items()]
 
     def args(self) -> list:
@@ -114,8 +119,7 @@ class Accel:
         prim = np.empty(n, np.int32)
         if n == 0:
             return t, prim
-        t_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, t.nbytes)
-        prim_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, prim.nbytes)
+        t_buf, prim_buf = r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)
         args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions)]
         r.launch(r.kernels["intersect_rays"], n, lambda first, end: [*args, np.int32(first),
                                                                    np.int32(end), t_buf, prim_buf])
@@ -134,7 +138,7 @@ class Accel:
         hit = np.empty(n, np.uint8)
         if n == 0:
             return hit.astype(bool)
-        hit_buf = cl.Buffer(r.context, cl.mem_flags.WRITE_ONLY, hit.nbytes)
+        hit_buf = r.output("occluded", hit.nbytes)
         args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions),
                 r.upload("t_max", t_max)]
         r.launch(r.kernels["occluded_rays"], n, lambda first, end: [*args, np.int32(first),
@@ -180,17 +184,25 @@ class Renderer:
     def compute_units(self) -> int:
         return self.device.max_compute_units
 
+    def _check_alloc(self, name: str, nbytes: int) -> None:
+        if nbytes > self.max_alloc_bytes:
+            raise MemoryError(f"the {name} buffer needs {nbytes:,} bytes but device "
+                              f"{self.device.name.strip()!r} allocates at most "
+                              f"{self.max_alloc_bytes:,} bytes per buffer")
+
     def upload(self, name: str, array: np.ndarray) -> cl.Buffer:
         """A read-only device copy of `array`, or MemoryError naming it if it cannot fit."""
         array = np.ascontiguousarray(array)
-        limit = self.max_alloc_bytes
-        if array.nbytes > limit:
-            raise MemoryError(f"the {name} array needs {array.nbytes:,} bytes but device "
-                              f"{self.device.name!r} allocates at most {limit:,} bytes per buffer")
+        self._check_alloc(name, array.nbytes)
         if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
             array = np.zeros(1, np.int32)
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                          hostbuf=array)
+
+    def output(self, name: str, nbytes: int) -> cl.Buffer:
+        """A write-only device buffer, or MemoryError naming it if it cannot fit."""
+        self._check_alloc(name, nbytes)
+        return cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, max(1, nbytes))
 
     def launch(self, kernel: cl.Kernel, n: int, args: Callable[[int, int], list],
                progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS):
@@ -263,8 +275,7 @@ class Renderer:
 
         image = np.empty((h, w, 4), np.uint8)
         rays = np.empty(w * h, np.int32)
-        image_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, image.nbytes)
-        rays_buf = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, rays.nbytes)
+        image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
                 np.int32(len(scene.lights)), vec4(scene.camera.position), vec4(forward),
                 vec4(right), vec4(up), np.int32(w), np.int32(h), vec4(scene.ambient),

@@ -2,7 +2,7 @@
  * as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float4 slab test covers all four children;
  * then the children as int4 (>= 0 an inner node, < 0 the leaf block ~child); then a pad. */
 
-#define STACK_SIZE 64
+/* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */
 
 /* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error), so a
  * box is never missed by a ray that the watertight test finds a hit for inside it. */
