@@ -13,10 +13,10 @@ import trimesh
 
 from .files import output_path, write_atomic
 from .mesh import Mesh
-from .params import BARK, GROUND, LEAF
+from .params import BARK, GROUND, LEAF, ROCK, SNOW
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
-_PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground"}
+_PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 
 
 def _trimesh(triangles: np.ndarray) -> trimesh.Trimesh:

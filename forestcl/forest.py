@@ -7,8 +7,9 @@ from typing import Callable
 import numpy as np
 
 from . import mesh as meshing
-from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, Material, TreeParams, check_int,
-                     check_real, preset as find_preset)
+from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK, ROCK_MATERIAL, SNOW,
+                     SNOW_MATERIAL, Material, TreeParams, check_int, check_real,
+                     preset as find_preset)
 from .placement import exclusion_radius, poisson_disk
 from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64, tree_keys
 
@@ -48,12 +49,31 @@ def jitter(keys: np.ndarray, params: TreeParams, variation: float) -> dict[str, 
     }
 
 
+def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
+    """The placement's test of candidate sites, or None where every site will do."""
+    if terrain is None and density is None:
+        return None
+
+    def accept(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
+        slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
+        ok = slope <= max_slope
+        if density is not None:
+            d = np.asarray(density(x, z, height, slope), dtype=np.float64)
+            if d.shape != x.shape or not np.isfinite(d).all():
+                raise ValueError("density must return one finite value in [0, 1] per site")
+            ok &= rng.uniform(size=x.shape) < d
+        return ok
+    return accept
+
+
 class Forest:
     """Trees on a rectangle, all grown together; see `Forest.generate`."""
 
     def __init__(self, positions: np.ndarray, params: TreeParams, *, seed: int, bounds, y: float,
-                 variation: float, ground: Material):
+                 variation: float, ground: Material, terrain=None):
         self.positions = np.asarray(positions, dtype=np.float64)
+        self.terrain = terrain
         self.params = params
         self.seed = seed
         self.bounds = bounds
@@ -69,22 +89,37 @@ class Forest:
         self.steps = 0
 
     @classmethod
-    def generate(cls, n_trees: int, bounds=DEFAULT_BOUNDS, y: float = 0.0, seed: int = 0,
+    def generate(cls, n_trees: int, bounds=None, y: float = 0.0, seed: int = 0,
                  params: TreeParams | None = None, preset: str | None = None,
                  iterations: int | None = None, variation: float = 0.2,
-                 min_distance: float | None = None, ground_color=None) -> "Forest":
+                 min_distance: float | None = None, ground_color=None, terrain=None,
+                 max_slope: float = 90.0, density=None) -> "Forest":
         """Place `n_trees` on the rectangle and grow them.
 
         Trees stand at least `min_distance` apart (default: the paper's exclusion
-        radius R = sqrt(K*S/(N*pi)), K = 0.5, which always fits); if they cannot
-        fit, ValueError says how many did. `params` or `preset` (default
+        radius R = sqrt(K*S/(N*pi)), K = 0.5, which always fits on open ground); if
+        they cannot fit, ValueError says how many did. On a `terrain` (a Terrain
+        whose bounds hold the forest's; `bounds` defaults to the terrain's) every
+        tree stands at the surface's height under it, none where the slope is over
+        `max_slope` degrees, and `density(x, z, height, slope)` (arrays in, values in
+        [0, 1] out) thins the trees where it is low. `params` or `preset` (default
         "ordinary") gives the trees' parameters; `iterations` growth steps of the
         parameters' feed follow (default: the preset's, 250 for bare params; 0
         leaves seedlings). `variation` in [0, 1] jitters each tree's parameters
         and size. The same arguments give the same forest, bit for bit.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
+        if bounds is None:
+            bounds = terrain.bounds if terrain is not None else DEFAULT_BOUNDS
         bounds = check_bounds(bounds)
+        max_slope = check_real("max_slope", max_slope, 0.0, 90.0)
+        if terrain is not None:
+            (tx0, tz0), (tx1, tz1) = terrain.bounds
+            (x0, z0), (x1, z1) = bounds
+            if x0 < tx0 or z0 < tz0 or x1 > tx1 or z1 > tz1:
+                raise ValueError(f"bounds {bounds} must lie within the terrain's {terrain.bounds}")
+        if density is not None and not callable(density):
+            raise ValueError("density must be a function of (x, z, height, slope) giving values in [0, 1]")
         y = check_real("y", y, -1e7, 1e7)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
@@ -105,10 +140,11 @@ class Forest:
         if min_distance is not None:
             radius = check_real("min_distance", min_distance, 0.0, 1e7)
         rng = np.random.default_rng(seed)
-        xz = poisson_disk(n_trees, bounds, radius, rng)
-        positions = np.column_stack((xz[:, 0], np.full(n_trees, y), xz[:, 1]))
+        xz = poisson_disk(n_trees, bounds, radius, rng, accept=_site_test(terrain, max_slope, density, rng))
+        base = np.full(n_trees, y) if terrain is None else terrain.height(xz[:, 0], xz[:, 1])
+        positions = np.column_stack((xz[:, 0], base, xz[:, 1]))
         forest = cls(positions, params, seed=seed, bounds=bounds, y=y, variation=variation,
-                     ground=ground)
+                     ground=ground, terrain=terrain)
         forest.grow(iterations=iterations)
         return forest
 
@@ -133,10 +169,11 @@ class Forest:
                 progress(i + 1, iterations)
         return self
 
-    def materials(self) -> tuple[Material, Material, Material]:
-        """Materials indexed by BARK, LEAF, GROUND."""
-        by_id = {BARK: self.params.bark, LEAF: self.params.leaf, GROUND: self.ground}
-        return tuple(by_id[i] for i in range(3))
+    def materials(self) -> tuple[Material, ...]:
+        """Materials indexed by BARK, LEAF, GROUND, ROCK, SNOW."""
+        by_id = {BARK: self.params.bark, LEAF: self.params.leaf, GROUND: self.ground,
+                 ROCK: ROCK_MATERIAL, SNOW: SNOW_MATERIAL}
+        return tuple(by_id[i] for i in range(len(by_id)))
 
     def to_mesh(self) -> meshing.Mesh:
         """Triangles, material and object ids, and bounding spheres of the forest as it is now."""
@@ -170,8 +207,11 @@ class Forest:
             cards = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[owner])
             parts.append((cards, LEAF, np.repeat(owner, 2)))
 
-        parts.append((meshing.ground_quad(self.bounds, self.y), GROUND,
-                      np.full(2, self.n_trees)))
+        if self.terrain is None:
+            ground, ground_ids = meshing.ground_quad(self.bounds, self.y), GROUND
+        else:
+            ground, ground_ids = self.terrain.triangles()
+        parts.append((ground, ground_ids, np.full(len(ground), self.n_trees)))
         return meshing.assemble(parts, self.materials())
 
     def export(self, path) -> str:

@@ -118,10 +118,10 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def assemble(parts: list[tuple[np.ndarray, int, np.ndarray]], materials) -> Mesh:
-    """Mesh from (triangles, material id, object id per triangle) parts, sorted by object."""
+def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials) -> Mesh:
+    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object."""
     tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
-    mat = np.concatenate([np.full(len(p[0]), p[1], dtype=np.int32) for p in parts])
+    mat = np.concatenate([np.broadcast_to(np.asarray(p[1], dtype=np.int32), len(p[0])) for p in parts])
     obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
     order = np.argsort(obj, kind="stable")
     tris, mat, obj = tris[order], mat[order], obj[order]

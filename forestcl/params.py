@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 
-# Material ids shared by the mesh, the exporters and the kernels.
-BARK, LEAF, GROUND = 0, 1, 2
+# Material ids shared by the mesh, the exporters and the kernels. GROUND is grass on a terrain.
+BARK, LEAF, GROUND, ROCK, SNOW = 0, 1, 2, 3, 4
 
 
 def check_real(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
@@ -158,6 +158,8 @@ class TreeParams:
 
 
 DEFAULT_GROUND = Material(color=(0.42, 0.50, 0.28), ka=0.3, kd=0.7, ks=0.0, shininess=1.0)
+ROCK_MATERIAL = Material(color=(0.45, 0.42, 0.40), ka=0.3, kd=0.7, ks=0.05, shininess=8.0)
+SNOW_MATERIAL = Material(color=(0.93, 0.94, 0.97), ka=0.35, kd=0.65, ks=0.2, shininess=32.0)
 
 
 @dataclass(frozen=True)

@@ -29,15 +29,38 @@ def exclusion_radius(n: int, bounds) -> float:
     return math.sqrt(PACKING * (x1 - x0) * (z1 - z0) / (n * math.pi))
 
 
-def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator) -> np.ndarray:
+def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
+                 accept=None) -> np.ndarray:
     """n points (float64 (n, 2): x, z) in bounds, each pair at least min_distance apart.
 
-    Points come in the order they were accepted (random sequential addition).
-    Raises ValueError if n points cannot be fitted.
+    `accept(x, z)`, if given, returns a bool mask of candidate sites allowed at all
+    (slope, density). Points come in the order they were accepted (random sequential
+    addition). Raises ValueError if n points cannot be fitted.
     """
     (x0, z0), (x1, z1) = bounds
+
+    def darts(count: int) -> np.ndarray:
+        cand = np.column_stack((rng.uniform(x0, x1, count), rng.uniform(z0, z1, count)))
+        return cand if accept is None else cand[accept(cand[:, 0], cand[:, 1])]
+
+    def too_few(found: int) -> ValueError:
+        where = " on the sites that max_slope and density allow" if accept is not None else ""
+        return ValueError(
+            f"n_trees={n} trees cannot be placed at least {min_distance:g} apart in bounds "
+            f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})){where}: only {found} fitted; "
+            f"use fewer trees, larger bounds or a smaller min_distance")
+
     if n == 1 or min_distance <= 0.0:
-        return np.column_stack((rng.uniform(x0, x1, n), rng.uniform(z0, z1, n)))
+        found, fruitless = [], 0
+        while sum(map(len, found)) < n and fruitless < _MAX_FRUITLESS_ROUNDS:
+            cand = darts(4 * n)
+            found.append(cand)
+            fruitless = 0 if len(cand) else fruitless + 1
+        points = np.concatenate(found)[:n]
+        if len(points) < n:
+            raise too_few(len(points))
+        return points
+
     cell = min_distance / math.sqrt(2.0)
     nx = max(1, math.ceil((x1 - x0) / cell))
     nz = max(1, math.ceil((z1 - z0) / cell))
@@ -51,8 +74,11 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator) 
     r2 = min_distance * min_distance
     fruitless = 0
     while len(points) < n and fruitless < _MAX_FRUITLESS_ROUNDS:
-        batch = max(64, 4 * (n - len(points)))
-        cand = np.column_stack((rng.uniform(x0, x1, batch), rng.uniform(z0, z1, batch)))
+        cand = darts(max(64, 4 * (n - len(points))))
+        batch = len(cand)
+        if not batch:
+            fruitless += 1
+            continue
         ci = np.minimum(((cand[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2
         cj = np.minimum(((cand[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2
         nj = cj[:, None] + offsets[:, 0]
@@ -81,8 +107,5 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator) 
         grid[cj[accepted], ci[accepted]] = len(points) + np.arange(accepted.size)
         points = np.concatenate((points, cand[accepted]))
     if len(points) < n:
-        raise ValueError(
-            f"n_trees={n} trees cannot be placed at least {min_distance:g} apart in bounds "
-            f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})): only {len(points)} fitted; "
-            f"use fewer trees, larger bounds or a smaller min_distance")
+        raise too_few(len(points))
     return points

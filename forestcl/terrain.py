@@ -1,0 +1,227 @@
+"""A heightfield terrain from seeded fractal noise, for the forest to stand on.
+
+Heights live on a (resolution + 1)^2 grid over the bounds, from fBm (fractal
+Brownian motion: octaves of gradient noise, each `lacunarity` times finer and
+`gain` times weaker), optionally ridged (mountains), smoothed and thermally
+eroded. The mesh splits every grid cell into two triangles along the same
+diagonal, and `height` and `slope` interpolate linearly on those triangles, so
+they describe exactly the surface that is drawn and that the trees stand on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .params import GROUND, ROCK, SNOW, check_int, check_real
+from .tree import mix64
+
+
+@dataclass(frozen=True)
+class TerrainShape:
+    """Parameters of one look; `Terrain` takes any of them as keyword overrides.
+
+    frequency: noise cycles across the larger side of the bounds at the first octave.
+    height: height of the highest point over the lowest. snow_line: fraction of the
+    height above which ground turns to snow (None: never). rock_slope: degrees above
+    which ground is bare rock.
+    """
+
+    octaves: int = 5
+    lacunarity: float = 2.0
+    gain: float = 0.5
+    frequency: float = 2.0
+    height: float = 0.0
+    resolution: int = 128
+    ridged: bool = False
+    smoothing: int = 0
+    erosion: int = 0
+    snow_line: float | None = None
+    rock_slope: float = 40.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "octaves", check_int("octaves", self.octaves, 1, 16))
+        object.__setattr__(self, "lacunarity", check_real("lacunarity", self.lacunarity, 1.0, 8.0))
+        object.__setattr__(self, "gain", check_real("gain", self.gain, 0.0, 1.0))
+        object.__setattr__(self, "frequency", check_real("frequency", self.frequency, 0.0, 1e4, lo_open=True))
+        object.__setattr__(self, "height", check_real("height", self.height, 0.0, 1e5))
+        object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 4096))
+        object.__setattr__(self, "smoothing", check_int("smoothing", self.smoothing, 0, 100))
+        object.__setattr__(self, "erosion", check_int("erosion", self.erosion, 0, 1000))
+        if self.snow_line is not None:
+            object.__setattr__(self, "snow_line", check_real("snow_line", self.snow_line, 0.0, 1.0))
+        object.__setattr__(self, "rock_slope", check_real("rock_slope", self.rock_slope, 0.0, 90.0))
+
+
+TERRAIN_PRESETS: dict[str, TerrainShape] = {
+    "plain": TerrainShape(height=0.0, resolution=1),
+    "hills": TerrainShape(octaves=4, frequency=2.0, height=8.0, smoothing=2, rock_slope=30.0),
+    "mountains": TerrainShape(octaves=5, frequency=1.0, gain=0.4, height=24.0, ridged=True,
+                              smoothing=1, erosion=100, snow_line=0.7, rock_slope=38.0),
+}
+
+
+def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
+    """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
+    x0, z0 = np.floor(x), np.floor(z)
+    fx, fz = x - x0, z - z0
+    ix, iz = x0.astype(np.int64), z0.astype(np.int64)
+
+    def corner(dx, dz):
+        with np.errstate(over="ignore"):
+            h = mix64((ix + dx).astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+                      ^ (iz + dz).astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+                      ^ np.uint64(key))
+        angle = (h >> np.uint64(11)).astype(np.float64) * (2.0 * math.pi / (1 << 53))
+        return np.cos(angle) * (fx - dx) + np.sin(angle) * (fz - dz)
+
+    def fade(t):
+        return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+    u, v = fade(fx), fade(fz)
+    bottom = corner(0, 0) * (1 - u) + corner(1, 0) * u
+    top = corner(0, 1) * (1 - u) + corner(1, 1) * u
+    return math.sqrt(2.0) * (bottom * (1 - v) + top * v)
+
+
+def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int) -> np.ndarray:
+    """Fractal sum of octaves; ridged noise folds each octave into sharp crests."""
+    total = np.zeros_like(x)
+    amplitude, frequency = 1.0, 1.0
+    base = int(mix64(np.array([seed], dtype=np.uint64))[0])
+    for octave in range(shape.octaves):
+        n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
+        total += amplitude * ((1.0 - np.abs(n)) ** 2 if shape.ridged else n)
+        amplitude *= shape.gain
+        frequency *= shape.lacunarity
+    return total
+
+
+def _smooth(h: np.ndarray) -> np.ndarray:
+    """One 3x3 box blur with clamped edges."""
+    p = np.pad(h, 1, mode="edge")
+    return sum(p[i:i + h.shape[0], j:j + h.shape[1]] for i in range(3) for j in range(3)) / 9.0
+
+
+def _erode(h: np.ndarray, cell: float, talus_deg: float = 35.0, rate: float = 0.2) -> np.ndarray:
+    """One step of thermal erosion: between each pair of neighbouring grid points, a share of
+    the height difference past the talus angle slides from the higher to the lower."""
+    talus = math.tan(math.radians(talus_deg)) * cell
+    out = h.copy()
+    for axis in (0, 1):
+        lo = [slice(None)] * 2
+        hi = [slice(None)] * 2
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        lo, hi = tuple(lo), tuple(hi)
+        diff = h[lo] - h[hi]
+        flow = rate * 0.5 * np.sign(diff) * np.maximum(np.abs(diff) - talus, 0.0)
+        out[lo] -= flow
+        out[hi] += flow
+    return out
+
+
+class Terrain:
+    """A heightfield over `bounds` from a preset ("plain", "hills", "mountains") and overrides.
+
+    `height(x, z)` and `slope(x, z)` (degrees) are vectorised over numpy arrays; points
+    outside the bounds take the nearest edge's values.
+    """
+
+    def __init__(self, preset: str = "plain", bounds=((-40.0, -40.0), (40.0, 40.0)), seed: int = 0,
+                 y: float = 0.0, **overrides):
+        from .forest import check_bounds
+        if preset not in TERRAIN_PRESETS:
+            raise ValueError(f"terrain preset must be one of {', '.join(TERRAIN_PRESETS)}; got {preset!r}")
+        unknown = set(overrides) - set(TerrainShape.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown terrain parameter(s) {sorted(unknown)}; allowed: "
+                             f"{', '.join(TerrainShape.__dataclass_fields__)}")
+        self.preset = preset
+        self.shape = replace(TERRAIN_PRESETS[preset], **overrides)
+        self.bounds = check_bounds(bounds)
+        self.seed = check_int("terrain seed", seed, 0, 2**63 - 1)
+        self.y = check_real("y", y, -1e7, 1e7)
+        (x0, z0), (x1, z1) = self.bounds
+        n = self.shape.resolution
+        self.xs = np.linspace(x0, x1, n + 1)
+        self.zs = np.linspace(z0, z1, n + 1)
+        self.heights = self._heightfield()
+
+    def _heightfield(self) -> np.ndarray:
+        """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height."""
+        s = self.shape
+        if s.height == 0.0:
+            return np.full((len(self.zs), len(self.xs)), self.y)
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        gx, gz = np.meshgrid((self.xs - x0) / span * s.frequency, (self.zs - z0) / span * s.frequency)
+        h = fbm(gx, gz, s, self.seed)
+        for _ in range(s.smoothing):
+            h = _smooth(h)
+        h = (h - h.min()) / max(h.max() - h.min(), 1e-12) * s.height
+        cell = span / s.resolution
+        for _ in range(s.erosion):
+            h = _erode(h, cell)
+        h -= h.min()
+        h *= s.height / max(h.max(), 1e-12)
+        return self.y + h
+
+    def _locate(self, x, z):
+        """Cell indices and the position inside the cell, clamped to the grid."""
+        x = np.asarray(x, dtype=np.float64)
+        z = np.asarray(z, dtype=np.float64)
+        n = self.shape.resolution
+        (x0, z0), (x1, z1) = self.bounds
+        u = np.clip((x - x0) / (x1 - x0) * n, 0.0, n)
+        v = np.clip((z - z0) / (z1 - z0) * n, 0.0, n)
+        i = np.minimum(np.floor(u).astype(np.int64), n - 1)
+        j = np.minimum(np.floor(v).astype(np.int64), n - 1)
+        return i, j, u - i, v - j
+
+    def _plane(self, x, z):
+        """Height and its gradient on the mesh triangle under each point."""
+        i, j, fu, fv = self._locate(x, z)
+        h = self.heights
+        h00, h10, h01, h11 = h[j, i], h[j, i + 1], h[j + 1, i], h[j + 1, i + 1]
+        # Cells split along the (0,0)-(1,1) diagonal: below it (fu >= fv) the triangle
+        # (00, 10, 11), above it (00, 11, 01).
+        lower = fu >= fv
+        du = np.where(lower, h10 - h00, h11 - h01)
+        dv = np.where(lower, h11 - h10, h01 - h00)
+        height = h00 + du * fu + dv * fv
+        (x0, z0), (x1, z1) = self.bounds
+        n = self.shape.resolution
+        return height, du * n / (x1 - x0), dv * n / (z1 - z0)
+
+    def height(self, x, z) -> np.ndarray:
+        """Surface height at (x, z)."""
+        return self._plane(x, z)[0]
+
+    def slope(self, x, z) -> np.ndarray:
+        """Surface slope at (x, z) in degrees (0 flat, 90 vertical)."""
+        _, gx, gz = self._plane(x, z)
+        return np.degrees(np.arctan(np.hypot(gx, gz)))
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """The surface as float32 (2*res^2, 3, 3) triangles and their int32 material ids."""
+        gx, gz = np.meshgrid(self.xs, self.zs)
+        p = np.stack((gx, self.heights, gz), axis=-1)
+        p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+        # Wound so the normal points up (+y) for a viewer above.
+        lower = np.stack((p00, p11, p10), axis=-2)
+        upper = np.stack((p00, p01, p11), axis=-2)
+        tris = np.stack((lower, upper), axis=2).reshape(-1, 3, 3)
+        normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
+        slope = np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0)))
+        material = np.full(len(tris), GROUND, dtype=np.int32)
+        material[slope > self.shape.rock_slope] = ROCK
+        if self.shape.snow_line is not None:
+            line = self.y + self.shape.snow_line * self.shape.height
+            material[(tris[:, :, 1].mean(axis=1) > line) & (slope <= self.shape.rock_slope + 10.0)] = SNOW
+        return tris.astype(np.float32), material
+
+    def __repr__(self) -> str:
+        return f"Terrain({self.preset!r}, bounds={self.bounds}, seed={self.seed}, shape={self.shape})"
