@@ -1,11 +1,12 @@
 """forestcl: grow procedural forests with a pipe model and ray trace them in OpenCL."""
 
-from .params import BARK, GROUND, LEAF, PRESETS, Material, Preset, TreeParams
+from .params import BARK, GROUND, LEAF, PRESETS, ROCK, SNOW, Material, Preset, TreeParams
 from .mesh import Mesh
 
 __version__ = "0.1.0"
 from .forest import Forest
 from .placement import exclusion_radius
+from .terrain import TERRAIN_PRESETS, Terrain
 from .scene import Camera, Light, Scene, SunLight
 from .render import Renderer
 from .image import save_animation, save_png

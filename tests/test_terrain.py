@@ -1,0 +1,126 @@
+"""Terrain: the heightfield, its surface queries, trees standing on it, materials, export."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
+from forestcl.terrain import TERRAIN_PRESETS, Terrain
+
+BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
+
+
+@pytest.fixture(scope="module")
+def hills():
+    return Terrain("hills", bounds=BOUNDS, seed=5, resolution=64)
+
+
+def test_presets():
+    assert {"plain", "hills", "mountains"} <= set(TERRAIN_PRESETS)
+    plain = Terrain()
+    assert (plain.heights == 0.0).all() and len(plain.triangles()[0]) == 2
+
+
+@pytest.mark.parametrize("preset", ["hills", "mountains"])
+def test_heightfield_is_deterministic_finite_and_within_its_height(preset):
+    a = Terrain(preset, bounds=BOUNDS, seed=3, y=2.0, resolution=48)
+    b = Terrain(preset, bounds=BOUNDS, seed=3, y=2.0, resolution=48)
+    c = Terrain(preset, bounds=BOUNDS, seed=4, y=2.0, resolution=48)
+    assert a.heights.tobytes() == b.heights.tobytes()
+    assert not np.array_equal(a.heights, c.heights)
+    assert a.heights.shape == (49, 49) and np.isfinite(a.heights).all()
+    h = TERRAIN_PRESETS[preset].height
+    assert a.heights.min() == pytest.approx(2.0) and a.heights.max() == pytest.approx(2.0 + h)
+
+
+def test_height_is_the_drawn_surface(hills):
+    # Vertical rays from above onto the terrain's own triangles, through the real kernel.
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-30, 30, 500)
+    z = rng.uniform(-20, 40, 500)
+    top = 1000.0
+    origins = np.column_stack((x, np.full_like(x, top), z)).astype(np.float32)
+    down = np.tile(np.float32([0, -1, 0]), (len(x), 1))
+    tris, _ = hills.triangles()
+    t, hit = Renderer().intersect(tris, origins, down)
+    assert (hit >= 0).all()
+    np.testing.assert_allclose(top - t, hills.height(x, z), atol=2e-3)
+
+
+def test_slope_matches_finite_differences(hills):
+    rng = np.random.default_rng(1)
+    x, z = rng.uniform(-29, 29, 300), rng.uniform(-19, 39, 300)
+    eps = 1e-4
+    gx = (hills.height(x + eps, z) - hills.height(x - eps, z)) / (2 * eps)
+    gz = (hills.height(x, z + eps) - hills.height(x, z - eps)) / (2 * eps)
+    expected = np.degrees(np.arctan(np.hypot(gx, gz)))
+    # Points within eps of a cell edge straddle two triangles; nearly all do not.
+    close = np.isclose(hills.slope(x, z), expected, atol=1e-3)
+    assert close.mean() > 0.97
+    assert (hills.slope(x, z) >= 0).all() and (hills.slope(x, z) < 90).all()
+
+
+def test_trees_stand_on_the_surface_and_off_steep_slopes(hills):
+    f = Forest.generate(40, terrain=hills, max_slope=15.0, seed=2, iterations=60)
+    x, y, z = f.positions.T
+    np.testing.assert_allclose(y, hills.height(x, z), atol=1e-9)
+    assert (hills.slope(x, z) <= 15.0).all()
+    d, _ = cKDTree(f.positions[:, [0, 2]]).query(f.positions[:, [0, 2]], k=2)
+    assert d[:, 1].min() >= exclusion_radius(40, BOUNDS)
+    assert f.bounds == hills.bounds
+    # The trunk's lowest ring sits at the tree's base, below the surface there.
+    m = f.to_mesh()
+    ground = m.object_ids == f.n_trees
+    assert set(np.unique(m.material_ids[ground])) <= {GROUND, ROCK, SNOW}
+    assert ground.sum() == 2 * 64 * 64
+
+
+def test_density_map_thins_trees(hills):
+    f = Forest.generate(20, terrain=hills, iterations=0,
+                        density=lambda x, z, h, s: (x > 0).astype(float))
+    assert (f.positions[:, 0] > 0).all()
+
+
+def test_no_room_on_steep_ground_is_a_clear_error():
+    mountains = Terrain("mountains", bounds=BOUNDS, resolution=64)
+    with pytest.raises(ValueError, match=r"only \d+ fitted"):
+        Forest.generate(300, terrain=mountains, max_slope=1.0, iterations=0)
+
+
+def test_mountains_have_rock_and_snow_above_the_line():
+    t = Terrain("mountains", bounds=BOUNDS, seed=1, resolution=96)
+    tris, mat = t.triangles()
+    assert {GROUND, ROCK, SNOW} <= set(np.unique(mat))
+    line = t.y + t.shape.snow_line * t.shape.height
+    assert (tris[mat == SNOW][:, :, 1].mean(axis=1) > line).all()
+    normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    assert (normal[:, 1] > 0).all()   # wound to face up
+
+
+def test_export_with_terrain(hills, tmp_path):
+    f = Forest.generate(3, terrain=hills, iterations=40)
+    f.export(tmp_path / "t.glb")
+    scene = trimesh.load(tmp_path / "t.glb")
+    assert sum(len(g.faces) for g in scene.geometry.values()) == len(f.to_mesh().triangles)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(preset="dunes"), "terrain preset must be one of plain, hills, mountains"),
+    (dict(preset="hills", octaves=0), r"octaves must be an integer in \[1, 16\]"),
+    (dict(preset="hills", gain=1.5), r"gain must .*\[0.0, 1.0\]"),
+    (dict(preset="hills", roughness=2), "unknown terrain parameter"),
+    (dict(preset="hills", resolution=0), "resolution must"),
+])
+def test_terrain_rejects(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        Terrain(**kwargs)
+
+
+def test_forest_on_terrain_rejects(hills):
+    with pytest.raises(ValueError, match="within the terrain"):
+        Forest.generate(3, terrain=hills, bounds=((-50, -50), (0, 0)))
+    with pytest.raises(ValueError, match="max_slope"):
+        Forest.generate(3, terrain=hills, max_slope=95)
+    with pytest.raises(ValueError, match="density must"):
+        Forest.generate(3, terrain=hills, density=0.5)
