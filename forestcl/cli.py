@@ -19,6 +19,7 @@ from . import config as config_files
 from .files import output_path, write_atomic
 from .forest import DEFAULT_BOUNDS
 from .params import PRESETS, TreeParams
+from .terrain import TERRAIN_PRESETS, Terrain
 
 PROG = "forestcl"
 RENDER_FORMATS = (".png",)
@@ -142,6 +143,16 @@ def _scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--tree-color", type=colour, metavar="COLOUR", help="bark colour")
     g.add_argument("--leaf-color", type=colour, metavar="COLOUR", help="leaf colour")
     g.add_argument("--ground-color", type=colour, metavar="COLOUR", help="ground colour")
+    g = p.add_argument_group("terrain")
+    g.add_argument("--terrain", choices=tuple(TERRAIN_PRESETS), default="plain",
+                   help="ground shape: plain (the paper's flat ground), hills, mountains")
+    g.add_argument("--terrain-height", type=real_in(0.0, 1e5),
+                   help="height of the terrain's highest point over its lowest (the preset's)")
+    g.add_argument("--terrain-seed", type=int_in(0, 2**63 - 1), help="terrain seed (--seed)")
+    g.add_argument("--terrain-resolution", type=int_in(1, 4096),
+                   help="grid cells along each side (the preset's, 128)")
+    g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
+                   help="no tree on ground steeper than this, in degrees (90)")
     p.add_argument("--config", metavar="SCENE.toml|json", help="read every flag from a file")
     p.add_argument("--dump-config", metavar="SCENE.toml|json",
                    help="write the settings in effect to a file (to reproduce a picture exactly)")
@@ -269,8 +280,15 @@ def _make_forest(args, iterations: int | None = None, timings: dict | None = Non
     params = _tree_params(args)
     steps = PRESETS[args.preset].iterations if args.iterations is None else args.iterations
     t = time.perf_counter()
+    terrain = None
+    if args.terrain != "plain" or args.terrain_height:
+        shape = {k: v for k, v in (("height", args.terrain_height),
+                                   ("resolution", args.terrain_resolution)) if v is not None}
+        terrain = Terrain(args.terrain, bounds=args.bounds, y=args.y,
+                          seed=args.seed if args.terrain_seed is None else args.terrain_seed, **shape)
     forest = Forest.generate(args.trees, bounds=args.bounds, y=args.y, seed=args.seed,
-                             params=params, iterations=0, ground_color=args.ground_color)
+                             params=params, iterations=0, ground_color=args.ground_color,
+                             terrain=terrain, max_slope=args.max_slope)
     bar = _progress("growing", steps if iterations is None else iterations)
     forest.grow(iterations=steps if iterations is None else iterations,
                 progress=(lambda done, total: bar.update(1)) if bar else None)

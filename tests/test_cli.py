@@ -166,3 +166,14 @@ def test_unwritable_output_folder(tmp_path):
         pytest.skip("running as a user who can write anywhere")
     r = forestcl("render", "-o", str(locked / "f.png"), "-n", "2")
     assert r.returncode == 2 and "not writable" in r.stderr
+
+
+def test_render_on_terrain(tmp_path):
+    out = tmp_path / "hills.png"
+    r = forestcl("render", "-o", str(out), "-n", "4", "-i", "60", "--terrain", "hills",
+                 "--terrain-resolution", "32", "--max-slope", "25", "--width", "96", "--height", "64")
+    assert r.returncode == 0, r.stderr
+    flat = tmp_path / "flat.png"
+    r = forestcl("render", "-o", str(flat), "-n", "4", "-i", "60", "--width", "96", "--height", "64")
+    assert r.returncode == 0, r.stderr
+    assert _png(out).shape == (64, 96, 3) and not np.array_equal(_png(out), _png(flat))
