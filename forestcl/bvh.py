@@ -211,7 +211,9 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         n_left = np.cumsum(n_bin, axis=0)[:-1]
         n_right = count - n_left
         with np.errstate(invalid="ignore", over="ignore"):
-            cost = _half_area(l_lo, l_hi, axis=0) * n_left + _half_area(r_lo, r_hi, axis=0) * n_right
+            # Triangles are tested a block of WIDTH at a time, so cost counts blocks.
+            cost = (_half_area(l_lo, l_hi, axis=0) * ((n_left + WIDTH - 1) // WIDTH)
+                    + _half_area(r_lo, r_hi, axis=0) * ((n_right + WIDTH - 1) // WIDTH))
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         plane = cost.argmin(axis=0)
         goes_right = bins > plane[slot]

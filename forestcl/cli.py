@@ -405,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
             write_atomic({path: config_files.dumps(_settings(args), path.suffix.lower()).encode()})
             print(path)
         COMMANDS[args.command](args)
-    except (UsageError, ValueError) as e:
+    except (UsageError, ValueError, MemoryError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
