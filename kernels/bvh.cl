@@ -28,8 +28,7 @@ HOT void order_pair(float *da, int *ca, float *db, int *cb)
 
 /* The children of `node` whose boxes the ray enters before hit->t, nearest first in c[0..n-1]
  * (a five-exchange sorting network on registers: no branches on the distances). */
-HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit, int c[4],
-                     float dist[4])
+HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit, int c[4])
 {
     __global const float4 *b = a->bounds + 8 * node;
     const float4 t0x = (b[r->near_x] - r->org.x) * r->inv_dir.x;
@@ -50,13 +49,13 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
 
     const float4 d = entered ? t_near : (float4)(INFINITY);
     const int4 child = as_int4(b[6]);
-    dist[0] = d.x, dist[1] = d.y, dist[2] = d.z, dist[3] = d.w;
+    float d0 = d.x, d1 = d.y, d2 = d.z, d3 = d.w;
     c[0] = child.x, c[1] = child.y, c[2] = child.z, c[3] = child.w;
-    order_pair(&dist[0], &c[0], &dist[1], &c[1]);
-    order_pair(&dist[2], &c[2], &dist[3], &c[3]);
-    order_pair(&dist[0], &c[0], &dist[2], &c[2]);
-    order_pair(&dist[1], &c[1], &dist[3], &c[3]);
-    order_pair(&dist[1], &c[1], &dist[2], &c[2]);
+    order_pair(&d0, &c[0], &d1, &c[1]);
+    order_pair(&d2, &c[2], &d3, &c[3]);
+    order_pair(&d0, &c[0], &d2, &c[2]);
+    order_pair(&d1, &c[1], &d3, &c[3]);
+    order_pair(&d1, &c[1], &d2, &c[2]);
     return n;
 }
 
@@ -64,19 +63,15 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
 HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
 {
     int stack[STACK_SIZE];
-    float stack_dist[STACK_SIZE];   /* where the ray enters each entry's box */
     int sp = 0;
     int node = 0;
     for (;;) {
         if (node >= 0) {
             int child[4];
-            float dist[4];
-            const int n = hit_children(a, r, node, hit, child, dist);
+            const int n = hit_children(a, r, node, hit, child);
             if (n > 0) {
-                for (int i = n - 1; i > 0; i--) {
-                    stack[sp] = child[i];
-                    stack_dist[sp++] = dist[i];
-                }
+                for (int i = n - 1; i > 0; i--)
+                    stack[sp++] = child[i];
                 node = child[0];
                 continue;
             }
@@ -88,13 +83,8 @@ HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
         } else {
             closest_in_block(a, r, ~node, hit);
         }
-        /* Pop the next entry the ray reaches before the nearest hit so far; the others
-         * are dropped without reading their nodes. */
-        do {
-            if (sp == 0)
-                return;
-            sp--;
-        } while (stack_dist[sp] > hit->t);
-        node = stack[sp];
+        if (sp == 0)
+            return;
+        node = stack[--sp];
     }
 }
