@@ -44,6 +44,11 @@ class TriangleBlocks:
         vertices[used] = np.take(triangles.reshape(-1, 9), prims[used], axis=0)
         return cls(np.ascontiguousarray(vertices.transpose(0, 2, 1)), prims)
 
+    def packed(self) -> np.ndarray:
+        """float32 (B, 10, WIDTH), the kernels' blocks: the nine vertex rows, then the prims
+        (int32 bits), so a hit's triangle indices lie next to its vertices."""
+        return np.concatenate([self.vertices, self.prims.view(np.float32)[:, None]], axis=1)
+
     @property
     def nbytes(self) -> int:
         return self.vertices.nbytes + self.prims.nbytes

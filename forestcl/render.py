@@ -89,14 +89,14 @@ class Accel:
         if renderer.accel == "bvh":
             bvh = BVH.build(triangles)
             arrays = {"bvh nodes": bvh.nodes(), "links": np.zeros(1, np.int32),
-                      "triangle blocks": bvh.blocks.vertices, "block prims": bvh.blocks.prims}
+                      "triangle blocks": bvh.blocks.packed()}
             self.count = 0
         else:
             if object_ranges is None:
                 object_ranges = np.array([0, len(triangles)])
             bounds, links, blocks = _sphere_blocks(triangles, np.asarray(object_ranges), spheres)
             arrays = {"spheres": bounds, "block ranges": links,
-                      "triangle blocks": blocks.vertices, "block prims": blocks.prims}
+                      "triangle blocks": blocks.packed()}
             self.count = len(bounds)
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:

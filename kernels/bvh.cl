@@ -70,8 +70,15 @@ HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
             int child[4];
             const int n = hit_children(a, r, node, hit, child);
             if (n > 0) {
-                for (int i = n - 1; i > 0; i--)
-                    stack[sp++] = child[i];
+                for (int i = n - 1; i > 0; i--) {
+                    /* Start fetching what the later visit reads (both cache lines of a node,
+                     * the first two of a block): the loads overlap the work until then. */
+                    const int c = child[i];
+                    __global const float4 *p = c >= 0 ? a->bounds + 8 * c : a->blocks + BLOCK_SIZE * ~c;
+                    __builtin_prefetch((__global const void *)p);
+                    __builtin_prefetch((__global const void *)(p + 4));
+                    stack[sp++] = c;
+                }
                 node = child[0];
                 continue;
             }

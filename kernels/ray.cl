@@ -25,14 +25,13 @@ typedef struct {
 typedef struct {
     __global const float4 *bounds;   /* bvh: eight float4 per node; spheres: one per object */
     __global const int *links;       /* spheres: block ranges (bvh: unused) */
-    __global const float4 *tris;     /* triangle4 blocks, nine float4 each */
-    __global const int *prims;       /* four input triangle indices per block, -1 padding */
+    __global const float4 *blocks;   /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
     int count;                       /* spheres: the number of objects */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
-    __global const float4 *accel_tris, __global const int *accel_prims, const int accel_count
-#define ACCEL_INIT { accel_bounds, accel_links, accel_tris, accel_prims, accel_count }
+    __global const float4 *accel_blocks, const int accel_count
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_count }
 
 /* Hot helpers are forced inline: PoCL otherwise keeps some as calls, and traverse() must be
  * inlined for its any_hit flag to fold away. */

@@ -28,7 +28,7 @@ inline float3 offset_ray_origin(const float3 p, const float3 n)
 /* The hit triangle's unit normal, turned to face the ray (triangles are two-sided). */
 float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
 {
-    __global const float4 *tri = a->tris + 9 * hit->block;
+    __global const float4 *tri = a->blocks + BLOCK_SIZE * hit->block;
     const int i = hit->lane;
     const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));

@@ -1,9 +1,12 @@
 /* The watertight ray/triangle test of Woop, Benthin and Wald (JCGT 2013), four triangles
- * at a time: a block holds v0.xyz, v1.xyz, v2.xyz as nine float4, one triangle per lane.
+ * at a time: a block holds v0.xyz, v1.xyz, v2.xyz as nine float4, one triangle per lane,
+ * then the four input triangle indices (int4 bits, -1 for padding) next to them.
  * Vertices are translated to the ray origin and sheared so the ray runs along +z; the 2D edge
  * functions U, V, W then decide the hit by their signs alone, so a ray through an edge or a
  * vertex shared by several triangles hits at least one of them, and no epsilon drops thin
  * or grazing triangles. A zero-area (padding) triangle has det = 0 and is never hit. */
+
+#define BLOCK_SIZE 10
 
 /* Per lane: the hit distance, or +inf for a miss. */
 HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
@@ -40,10 +43,11 @@ HOT void consider(Hit *hit, const float t, const int prim, const int block, cons
  * the result does not depend on the order in which blocks are visited. */
 HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit)
 {
-    const float4 t = intersect_block(r, a->tris + 9 * block);
+    __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
+    const float4 t = intersect_block(r, tri);
     if (!any4(t <= hit->t))
         return;
-    const int4 prim = ((__global const int4 *)a->prims)[block];
+    const int4 prim = as_int4(tri[9]);
     consider(hit, t.x, prim.x, block, 0);
     consider(hit, t.y, prim.y, block, 1);
     consider(hit, t.z, prim.z, block, 2);
@@ -53,5 +57,5 @@ HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hi
 /* Whether anything in the block is hit before hit->t. */
 HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *hit)
 {
-    return any4(intersect_block(r, a->tris + 9 * block) < hit->t);
+    return any4(intersect_block(r, a->blocks + BLOCK_SIZE * block) < hit->t);
 }
