@@ -13,18 +13,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WIDTH = 4            # children per node and triangles per leaf block (float4 lanes)
+NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
+BLOCK_WIDTH = 4      # triangles per leaf block (float4 lanes of the triangle test)
 N_BINS = 16          # SAH bins per axis
-MAX_LEAF_SIZE = WIDTH
+MAX_LEAF_SIZE = BLOCK_WIDTH
 STACK_SIZE = 128     # entries of the kernels' traversal stack; a BVH's depth is checked against it
 
 
 @dataclass(frozen=True)
 class TriangleBlocks:
-    """Triangles in groups of WIDTH, laid out for the kernels' triangle4 test.
+    """Triangles in groups of BLOCK_WIDTH, laid out for the kernels' triangle4 test.
 
-    vertices  float32 (B, 9, WIDTH)  v0.xyz, v1.xyz, v2.xyz, one lane per triangle
-    prims     int32   (B, WIDTH)     the triangle's index in the input, -1 for padding
+    vertices  float32 (B, 9, BLOCK_WIDTH)  v0.xyz, v1.xyz, v2.xyz, one lane per triangle
+    prims     int32   (B, BLOCK_WIDTH)     the triangle's index in the input, -1 for padding
     Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
     """
 
@@ -34,18 +35,18 @@ class TriangleBlocks:
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
                     counts: np.ndarray) -> "TriangleBlocks":
-        """Block b holds triangles order[starts[b] : starts[b] + counts[b]] (counts <= WIDTH)."""
+        """Block b holds triangles order[starts[b] : starts[b] + counts[b]] (counts <= BLOCK_WIDTH)."""
         n_blocks = len(starts)
-        lane = np.arange(WIDTH)
+        lane = np.arange(BLOCK_WIDTH)
         used = lane < counts[:, None]
-        prims = np.full((n_blocks, WIDTH), -1, np.int32)
+        prims = np.full((n_blocks, BLOCK_WIDTH), -1, np.int32)
         prims[used] = order[(starts[:, None] + lane)[used]]
-        vertices = np.zeros((n_blocks, WIDTH, 9), np.float32)
+        vertices = np.zeros((n_blocks, BLOCK_WIDTH, 9), np.float32)
         vertices[used] = np.take(triangles.reshape(-1, 9), prims[used], axis=0)
         return cls(np.ascontiguousarray(vertices.transpose(0, 2, 1)), prims)
 
     def packed(self) -> np.ndarray:
-        """float32 (B, 10, WIDTH), the kernels' blocks: the nine vertex rows, then the prims
+        """float32 (B, 10, BLOCK_WIDTH), the kernels' blocks: the nine vertex rows, then the prims
         (int32 bits), so a hit's triangle indices lie next to its vertices."""
         return np.concatenate([self.vertices, self.prims.view(np.float32)[:, None]], axis=1)
 
@@ -58,9 +59,9 @@ class TriangleBlocks:
 class BVH:
     """A 4-wide BVH in the arrays the kernels read; node 0 is the root.
 
-    bounds    float32 (N, 6, WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
+    bounds    float32 (N, 6, NODE_WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
                                      an empty slot has lo = +inf, hi = -inf and is never hit
-    children  int32   (N, WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
+    children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
     blocks    TriangleBlocks         the leaves
     depth     int                    levels of nodes below and including the root
     """
@@ -74,10 +75,10 @@ class BVH:
     def build(cls, triangles: np.ndarray) -> "BVH":
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
         if not len(triangles):   # a root whose four slots are empty
-            bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(WIDTH), (1, 3, 1))
-            blocks = TriangleBlocks(np.zeros((1, 9, WIDTH), np.float32),
-                                    np.full((1, WIDTH), -1, np.int32))
-            return cls(bounds.reshape(1, 6, WIDTH), np.full((1, WIDTH), -1, np.int32), blocks, 1)
+            bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
+            blocks = TriangleBlocks(np.zeros((1, 9, BLOCK_WIDTH), np.float32),
+                                    np.full((1, BLOCK_WIDTH), -1, np.int32))
+            return cls(bounds.reshape(1, 6, NODE_WIDTH), np.full((1, NODE_WIDTH), -1, np.int32), blocks, 1)
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
@@ -89,10 +90,10 @@ class BVH:
         return _collapse(tree, blocks)
 
     def nodes(self) -> np.ndarray:
-        """float32 (N, 8, WIDTH), the kernels' node records: the six bound rows, the children
+        """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the children
         (int32 bits) and a pad, 128 bytes, so that a node and its children's indices share
         two cache lines."""
-        nodes = np.zeros((len(self.bounds), 8, WIDTH), np.float32)
+        nodes = np.zeros((len(self.bounds), 8, NODE_WIDTH), np.float32)
         nodes[:, :6] = self.bounds
         nodes[:, 6] = self.children.view(np.float32)
         return nodes
@@ -216,9 +217,9 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         n_left = np.cumsum(n_bin, axis=0)[:-1]
         n_right = count - n_left
         with np.errstate(invalid="ignore", over="ignore"):
-            # Triangles are tested a block of WIDTH at a time, so cost counts blocks.
-            cost = (_half_area(l_lo, l_hi, axis=0) * ((n_left + WIDTH - 1) // WIDTH)
-                    + _half_area(r_lo, r_hi, axis=0) * ((n_right + WIDTH - 1) // WIDTH))
+            # Triangles are tested a block of BLOCK_WIDTH at a time, so cost counts blocks.
+            cost = (_half_area(l_lo, l_hi, axis=0) * ((n_left + BLOCK_WIDTH - 1) // BLOCK_WIDTH)
+                    + _half_area(r_lo, r_hi, axis=0) * ((n_right + BLOCK_WIDTH - 1) // BLOCK_WIDTH))
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         plane = cost.argmin(axis=0)
         goes_right = bins > plane[slot]
@@ -256,10 +257,10 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
     depth = 0
     while len(frontier):
         f = len(frontier)
-        slots = np.full((f, WIDTH), -1, np.int64)
+        slots = np.full((f, NODE_WIDTH), -1, np.int64)
         slots[:, 0] = frontier
         rows = np.arange(f)
-        for used in range(1, WIDTH):
+        for used in range(1, NODE_WIDTH):
             inner = (slots >= 0) & (tree.left[np.maximum(slots, 0)] >= 0)
             score = np.where(inner, area[np.maximum(slots, 0)], -1)
             pick = score.argmax(axis=1)
@@ -269,7 +270,7 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
             slots[rows[open_], used] = tree.left[opened] + 1
         present = slots >= 0
         safe = np.maximum(slots, 0)
-        bounds = np.empty((f, 6, WIDTH), np.float32)
+        bounds = np.empty((f, 6, NODE_WIDTH), np.float32)
         for a in range(3):
             bounds[:, 2 * a] = np.where(present, tree.lo[safe, a], np.inf)
             bounds[:, 2 * a + 1] = np.where(present, tree.hi[safe, a], -np.inf)
@@ -282,8 +283,8 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
         depth += 1
         frontier = next_frontier
 
-    if (WIDTH - 1) * depth + 1 > STACK_SIZE:
-        raise ValueError(f"BVH depth {depth} needs a traversal stack of {(WIDTH - 1) * depth + 1} "
+    if (NODE_WIDTH - 1) * depth + 1 > STACK_SIZE:
+        raise ValueError(f"BVH depth {depth} needs a traversal stack of {(NODE_WIDTH - 1) * depth + 1} "
                          f"entries; the kernels hold {STACK_SIZE}")
     return _depth_first(np.concatenate(bounds_levels), np.concatenate(children_levels),
                         [len(c) for c in children_levels], blocks, depth)

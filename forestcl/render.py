@@ -9,7 +9,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import BVH, WIDTH, TriangleBlocks
+from .bvh import BLOCK_WIDTH, BVH, TriangleBlocks
 from .mesh import Mesh
 from .params import check_int
 from .scene import Light, Scene
@@ -48,16 +48,16 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _sphere_blocks(triangles: np.ndarray, ranges: np.ndarray, spheres: np.ndarray | None):
-    """The paper's layout: each object's triangles in blocks of WIDTH, its bounding sphere
+    """The paper's layout: each object's triangles in blocks of BLOCK_WIDTH, its bounding sphere
     grown to contain every vertex with a margin. Returns (spheres, block ranges, blocks)."""
     n_objects = len(ranges) - 1
     counts = np.diff(ranges)
-    blocks_per_object = -(-counts // WIDTH)
+    blocks_per_object = -(-counts // BLOCK_WIDTH)
     links = np.concatenate([[0], np.cumsum(blocks_per_object)]).astype(np.int32)
     owner = np.repeat(np.arange(n_objects), blocks_per_object)
     first = links[:-1][owner]
-    starts = ranges[:-1][owner] + WIDTH * (np.arange(links[-1]) - first)
-    block_counts = np.minimum(WIDTH, ranges[1:][owner] - starts)
+    starts = ranges[:-1][owner] + BLOCK_WIDTH * (np.arange(links[-1]) - first)
+    block_counts = np.minimum(BLOCK_WIDTH, ranges[1:][owner] - starts)
     blocks = TriangleBlocks.from_groups(triangles, np.arange(len(triangles)), starts, block_counts)
 
     vertex_owner = np.repeat(np.arange(n_objects), 3 * counts)
