@@ -37,7 +37,8 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
     int entered = lane_bit.s0 | lane_bit.s1 | lane_bit.s2 | lane_bit.s3 | lane_bit.s4
                 | lane_bit.s5 | lane_bit.s6 | lane_bit.s7;
 
-    /* Few children are entered at a time: insert them one by one. */
+    /* Few children are entered at a time: insert them one by one, by distance when the
+     * order matters. */
     union { float8 v; float s[8]; } t = { t_near };
     union { int8 v; int s[8]; } child = { as_int8(b[6]) };
     float dist[8];

@@ -23,7 +23,7 @@ typedef struct {
 
 /* The scene's acceleration structure, as the kernels receive it (see forestcl/render.py). */
 typedef struct {
-    __global const float4 *bounds;   /* bvh: eight float4 per node; spheres: one per object */
+    __global const float4 *bounds;   /* bvh: a 256-byte record per node; spheres: one per object */
     __global const int *links;       /* spheres: block ranges (bvh: unused) */
     __global const float4 *blocks;   /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
     int count;                       /* spheres: the number of objects */

@@ -98,12 +98,16 @@ def prepare_scene(name: str, n_trees: int, width: int, height: int, seed: int, f
             "path": str(path)}
 
 
-def best_of(repeats: int, run) -> float:
-    best = float("inf")
+def best_of(repeats: int, run, budget_s: float = 5.0) -> float:
+    """The fastest of up to `repeats` runs; slow runs stop repeating once `budget_s` is spent."""
+    best, spent = float("inf"), 0.0
     for _ in range(repeats):
         start = time.perf_counter()
         run()
-        best = min(best, time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        best, spent = min(best, elapsed), spent + elapsed
+        if spent > budget_s:
+            break
     return best
 
 
