@@ -107,6 +107,20 @@ def test_no_shadow_acne_on_a_lit_plane():
     assert (np.ptp(ground.reshape(-1, 3), axis=0) <= 1).all()
 
 
+def test_no_light_leaks_out_of_a_closed_mesh():
+    # A point light inside a closed sphere lights none of the ground outside it: the ground
+    # looks the same as with no light at all.
+    shell = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    shell.apply_translation((0.0, 1.5, 0.0))
+    mesh = make_mesh([(shell, BARK)], 20.0)
+    camera = Camera(position=(0.0, 6.0, 9.0), look_at=(0.0, 0.0, 0.0), fov_deg=50.0)
+    renderer = Renderer()
+    inside = renderer.render(Scene(mesh, camera=camera, lights=[Light((0.0, 1.5, 0.0))],
+                                   width=64, height=48))
+    dark = renderer.render(Scene(mesh, camera=camera, lights=[], width=64, height=48))
+    np.testing.assert_array_equal(inside, dark)
+
+
 def test_progress_and_stats(still_life):
     bands = []
     image, stats = Renderer().render(still_life_scene(still_life, 96, 2000), progress=bands.append,
