@@ -1,15 +1,17 @@
 """OpenCL device choice, compute-unit limits and the kernel program.
 
 The device is the one asked for (a pyopencl.Device or "platform:device" indices), else the
-one PYOPENCL_CTX names (pyopencl's convention),
-else the first CPU device (PoCL's), else the first device of any kind. Compute units are
-limited with OpenCL sub-devices, which PoCL's CPU device supports; the program is built
-once per context and kept by its owner (PoCL caches compiled kernels on disk too).
+one PYOPENCL_CTX names (pyopencl's convention), else the first CPU device (PoCL's), else the
+first device of any kind. Compute units are limited with OpenCL sub-devices; PoCL 3's CPU
+device accepts them but keeps using all its threads, which only POCL_MAX_PTHREAD_COUNT caps
+(process-wide, read at start-up). The program is built once per context and kept by its
+owner (PoCL caches compiled kernels on disk too).
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from importlib import resources
 
 import pyopencl as cl
@@ -82,6 +84,12 @@ def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Devi
     if compute_units == available:
         return device
     props = device.partition_properties or []
+    if "PoCL 3." in device.platform.version:
+        # Measured: PoCL 3's pthread driver reports the sub-device's size but still spreads
+        # its work over every thread of the process.
+        warnings.warn(f"PoCL 3 runs sub-devices on all its threads; to use {compute_units} "
+                      f"compute units, set POCL_MAX_PTHREAD_COUNT={compute_units} before the "
+                      f"first OpenCL call", RuntimeWarning, stacklevel=3)
     if cl.device_partition_property.EQUALLY in props:
         return device.create_sub_devices([cl.device_partition_property.EQUALLY, compute_units])[0]
     if cl.device_partition_property.BY_COUNTS in props:

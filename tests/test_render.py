@@ -68,6 +68,7 @@ def test_image_shape_and_background(still_life, reference):
     assert (reference != sky).any(axis=2).mean() > 0.5
 
 
+@pytest.mark.filterwarnings("ignore:PoCL 3 runs sub-devices")
 @pytest.mark.parametrize("settings", [
     {"work_group_size": 1}, {"work_group_size": 7}, {"work_group_size": 64},
     {"compute_units": 1}, {"compute_units": 1, "work_group_size": 32}, {"accel": "spheres"},
