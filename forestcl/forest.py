@@ -84,7 +84,8 @@ class Forest:
         self.traits_per_tree = jitter(self.keys, params, variation)
         t = self.traits_per_tree
         self.traits = TreeTraits(self.keys, t["ratio"], t["spread"], t["split_size"],
-                                 params.split_decay, params.directedness, params.local_depth)
+                                 params.split_decay, params.directedness, params.local_depth,
+                                 params.tropism)
         self.branches = Branches(len(self.positions))
         self.steps = 0
 

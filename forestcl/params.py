@@ -83,6 +83,7 @@ _REAL_RANGES = {
     "split_size": (0.0, 1000.0, True, False),
     "split_decay": (0.0, 10.0, False, False),
     "directedness": (0.0, 1.0, False, False),
+    "tropism": (0.0, 1.0, False, False),
     "feed": (0.0, 1e6, True, False),
     "taper": (0.0, 1.0, True, False),
     "length_scale": (0.0, 1e6, True, False),
@@ -106,7 +107,8 @@ class TreeParams:
     takes; `spread` pushes children apart; a leaf branch splits once its length
     passes `split_size * exp(-split_decay * depth)`; `directedness` blends the
     leaf-density direction with noise; `local_depth` is how many ancestors the
-    density search climbs; `feed` is given to the root each step.
+    density search climbs; `tropism` (not in the paper, 0 by default) bends new
+    branches up towards the light; `feed` is given to the root each step.
     Mesh: a branch is a ring of `ring_segments` whose radius narrows by `taper`;
     lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
@@ -119,6 +121,7 @@ class TreeParams:
     split_decay: float = 0.01
     directedness: float = 0.5
     local_depth: int = 2
+    tropism: float = 0.0
     feed: float = 1.0
     taper: float = 0.6
     length_scale: float = 1.0
@@ -181,9 +184,9 @@ PRESETS: dict[str, Preset] = {
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
-        TreeParams(ratio=0.9, spread=0.6, split_size=0.7, split_decay=0.0, directedness=0.3,
-                   width_scale=0.4, leaf_min_depth=2, leaves_per_branch=12, leaf_size=0.5,
-                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
+        TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
+                   tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
+                   leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "birch": Preset(

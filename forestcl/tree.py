@@ -157,7 +157,8 @@ class Branches:
 class TreeTraits:
     """Per-tree growth parameters as arrays (trees in a forest may be jittered)."""
 
-    def __init__(self, keys, ratio, spread, split_size, split_decay, directedness, local_depth):
+    def __init__(self, keys, ratio, spread, split_size, split_decay, directedness, local_depth,
+                 tropism=0.0):
         self.keys = np.asarray(keys, dtype=np.uint64)
         n = len(self.keys)
         self.ratio = np.broadcast_to(np.asarray(ratio, dtype=np.float64), (n,))
@@ -166,6 +167,7 @@ class TreeTraits:
         self.split_decay = float(split_decay)
         self.directedness = float(directedness)
         self.local_depth = int(local_depth)
+        self.tropism = float(tropism)
 
 
 def grow(branches: Branches, traits: TreeTraits, feed: np.ndarray, steps: int) -> None:
@@ -274,6 +276,12 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
     # mix(a, b, t) = a (1 - t) + b t; the heavier child A stays closer to the parent.
     dir_a, _ = unit_rows(push * (1.0 - ratio) + direction * ratio)
     dir_b, _ = unit_rows(-push * ratio + direction * (1.0 - ratio))
+    if traits.tropism:
+        # Not in the paper's model: bend new branches towards the light, which keeps a
+        # conifer's leader straight. Zero, the default, leaves the model as it is.
+        lift = np.array([0.0, traits.tropism, 0.0])
+        dir_a, _ = unit_rows(dir_a + lift)
+        dir_b, _ = unit_rows(dir_b + lift)
 
     new = b._append(2 * rows.size)
     a, bb = new[0::2], new[1::2]

@@ -12,7 +12,7 @@ from forestcl.tree import (ROOT_AREA, Branches, TreeTraits, grow, grow_step, has
 
 def traits_for(params: TreeParams, keys) -> TreeTraits:
     return TreeTraits(keys, params.ratio, params.spread, params.split_size, params.split_decay,
-                      params.directedness, params.local_depth)
+                      params.directedness, params.local_depth, params.tropism)
 
 
 def one_tree(params=TreeParams(), steps=0, feed=None, key_seed=0):
@@ -193,3 +193,11 @@ def test_growth_is_deterministic():
     b, _ = one_tree(TreeParams(), steps=200, key_seed=9)
     for name in ("parent", "child", "depth", "path", "length", "area", "direction"):
         assert getattr(a, name).tobytes() == getattr(b, name).tobytes()
+
+
+def test_tropism_lifts_branches_and_zero_is_the_papers_model():
+    plain, _ = one_tree(TreeParams(), steps=150, key_seed=2)
+    zero, _ = one_tree(TreeParams(tropism=0.0), steps=150, key_seed=2)
+    assert plain.direction.tobytes() == zero.direction.tobytes()
+    lifted, _ = one_tree(TreeParams(tropism=0.5), steps=150, key_seed=2)
+    assert lifted.direction[:, 1].mean() > plain.direction[:, 1].mean() + 0.1

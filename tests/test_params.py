@@ -13,7 +13,7 @@ from forestcl import PRESETS, Forest, Material, TreeParams
     ("split_size", -1.0, r"\(0.0"), ("directedness", 1.2, r"\[0.0, 1.0\]"),
     ("feed", 0.0, r"\(0.0"), ("taper", 0.0, r"\(0.0, 1.0\]"), ("ring_segments", 2, r"\[3, 256\]"),
     ("ring_segments", 3.5, "integer"), ("local_depth", -1, r"\[0, 64\]"),
-    ("leaves_per_branch", -1, r"\[0, 256\]"), ("ratio", "0.5", "number"), ("ratio", True, "number"),
+    ("leaves_per_branch", -1, r"\[0, 256\]"), ("tropism", -0.5, r"\[0.0, 1.0\]"), ("ratio", "0.5", "number"), ("ratio", True, "number"),
 ])
 def test_tree_params_reject(field, value, allowed):
     with pytest.raises(ValueError, match=rf"^{field} must .*{allowed}"):
