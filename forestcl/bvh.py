@@ -1,10 +1,11 @@
 """Bounding volume hierarchy: a binned-SAH build in vectorised numpy, flattened for the kernels.
 
 The build splits every node of one tree level at once (no Python loop over nodes), so a
-million triangles take about a second. The binary tree is then collapsed into a 4-wide BVH
-(pbrt's and Embree's "BVH4"): each node holds the boxes of up to four children in
-structure-of-arrays form, so the kernel tests all four with one float4 slab test. Leaves hold
-up to four triangles, also in structure-of-arrays form ("triangle4" blocks), tested together.
+million triangles take under two seconds. The binary tree is then collapsed into an 8-wide
+BVH (Embree's "BVH8"): each node holds the boxes of up to eight children in
+structure-of-arrays form, so the kernel tests all eight with one float8 slab test. Leaves
+hold up to four triangles, also in structure-of-arrays form ("triangle4" blocks), tested
+together. Nodes and blocks are stored in depth-first order.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ class TriangleBlocks:
     """Triangles in groups of BLOCK_WIDTH, laid out for the kernels' triangle4 test.
 
     vertices  float32 (B, 9, BLOCK_WIDTH)  v0.xyz, v1.xyz, v2.xyz, one lane per triangle
-    prims     int32   (B, BLOCK_WIDTH)     the triangle's index in the input, -1 for padding
+    prims     int32   (B, BLOCK_WIDTH)     each triangle's index in the input, -1 for padding
     Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
     """
 
@@ -46,24 +47,20 @@ class TriangleBlocks:
         return cls(np.ascontiguousarray(vertices.transpose(0, 2, 1)), prims)
 
     def packed(self) -> np.ndarray:
-        """float32 (B, 10, BLOCK_WIDTH), the kernels' blocks: the nine vertex rows, then the prims
-        (int32 bits), so a hit's triangle indices lie next to its vertices."""
+        """float32 (B, 10, BLOCK_WIDTH), the kernels' blocks: the nine vertex rows, then the
+        prims (int32 bits), so a hit's triangle indices lie next to its vertices."""
         return np.concatenate([self.vertices, self.prims.view(np.float32)[:, None]], axis=1)
-
-    @property
-    def nbytes(self) -> int:
-        return self.vertices.nbytes + self.prims.nbytes
 
 
 @dataclass(frozen=True)
 class BVH:
-    """A 4-wide BVH in the arrays the kernels read; node 0 is the root.
+    """An 8-wide BVH in the arrays the kernels read; node 0 is the root.
 
     bounds    float32 (N, 6, NODE_WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
-                                     an empty slot has lo = +inf, hi = -inf and is never hit
+                                          an empty slot has lo = +inf, hi = -inf, never hit
     children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
-    blocks    TriangleBlocks         the leaves
-    depth     int                    levels of nodes below and including the root
+    blocks    TriangleBlocks              the leaves
+    depth     int                         levels of nodes, the root's included
     """
 
     bounds: np.ndarray
@@ -74,11 +71,12 @@ class BVH:
     @classmethod
     def build(cls, triangles: np.ndarray) -> "BVH":
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
-        if not len(triangles):   # a root whose four slots are empty
+        if not len(triangles):   # a root whose slots are all empty
             bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
             blocks = TriangleBlocks(np.zeros((1, 9, BLOCK_WIDTH), np.float32),
                                     np.full((1, BLOCK_WIDTH), -1, np.int32))
-            return cls(bounds.reshape(1, 6, NODE_WIDTH), np.full((1, NODE_WIDTH), -1, np.int32), blocks, 1)
+            children = np.full((1, NODE_WIDTH), -1, np.int32)
+            return cls(bounds.reshape(1, 6, NODE_WIDTH), children, blocks, 1)
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
@@ -90,22 +88,18 @@ class BVH:
         return _collapse(tree, blocks)
 
     def nodes(self) -> np.ndarray:
-        """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the children
-        (int32 bits) and a pad, 128 bytes, so that a node and its children's indices share
-        two cache lines."""
+        """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
+        children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
+        fill four whole cache lines."""
         nodes = np.zeros((len(self.bounds), 8, NODE_WIDTH), np.float32)
         nodes[:, :6] = self.bounds
         nodes[:, 6] = self.children.view(np.float32)
         return nodes
 
-    @property
-    def nbytes(self) -> int:
-        return self.bounds.nbytes + self.children.nbytes + self.blocks.nbytes
-
 
 @dataclass
 class _BinaryTree:
-    """A binary BVH over leaf groups; node 0 is the root, node i's children are left[i], left[i] + 1."""
+    """A binary BVH; node 0 is the root, node i's children are left[i] and left[i] + 1."""
 
     lo: np.ndarray      # float32 (n, 3)
     hi: np.ndarray      # float32 (n, 3)
@@ -216,10 +210,11 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         l_hi, r_hi = _sweeps(np.maximum, b_hi)
         n_left = np.cumsum(n_bin, axis=0)[:-1]
         n_right = count - n_left
+        # Triangles are tested a block of BLOCK_WIDTH at a time, so the cost counts blocks.
+        blocks_left, blocks_right = -(-n_left // BLOCK_WIDTH), -(-n_right // BLOCK_WIDTH)
         with np.errstate(invalid="ignore", over="ignore"):
-            # Triangles are tested a block of BLOCK_WIDTH at a time, so cost counts blocks.
-            cost = (_half_area(l_lo, l_hi, axis=0) * ((n_left + BLOCK_WIDTH - 1) // BLOCK_WIDTH)
-                    + _half_area(r_lo, r_hi, axis=0) * ((n_right + BLOCK_WIDTH - 1) // BLOCK_WIDTH))
+            cost = (_half_area(l_lo, l_hi, axis=0) * blocks_left
+                    + _half_area(r_lo, r_hi, axis=0) * blocks_right)
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         plane = cost.argmin(axis=0)
         goes_right = bins > plane[slot]
@@ -248,8 +243,8 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
 
 
 def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
-    """Binary -> 4-wide: each wide node starts from one binary node and keeps opening its
-    largest-area inner child until it has four children (Embree's BVH4 collapse)."""
+    """Binary -> NODE_WIDTH-wide: each wide node starts from one binary node and keeps opening
+    its largest-area inner child until it has NODE_WIDTH children (Embree's collapse)."""
     area = _half_area(tree.lo, tree.hi)
     bounds_levels, children_levels = [], []
     frontier = np.zeros(1, np.int64)         # binary node each wide node of this level opens
@@ -283,9 +278,10 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
         depth += 1
         frontier = next_frontier
 
-    if (NODE_WIDTH - 1) * depth + 1 > STACK_SIZE:
-        raise ValueError(f"BVH depth {depth} needs a traversal stack of {(NODE_WIDTH - 1) * depth + 1} "
-                         f"entries; the kernels hold {STACK_SIZE}")
+    stack = (NODE_WIDTH - 1) * depth + 1
+    if stack > STACK_SIZE:
+        raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack} entries; "
+                         f"the kernels hold {STACK_SIZE}")
     return _depth_first(np.concatenate(bounds_levels), np.concatenate(children_levels),
                         [len(c) for c in children_levels], blocks, depth)
 
