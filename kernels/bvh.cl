@@ -69,16 +69,8 @@ HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
             /* Any hit will do for a shadow ray, so it skips the ordering. */
             const int n = hit_children(a, r, node, hit, child, !any_hit);
             if (n > 0) {
-                for (int i = n - 1; i > 0; i--) {
-                    /* Start fetching the cache lines the later visit reads (a node's four,
-                     * a block's first three): the loads overlap the work until then. */
-                    const int c = child[i];
-                    __global const float4 *p = c >= 0 ? a->bounds + 2 * NODE_SIZE * c
-                                                      : a->blocks + BLOCK_SIZE * ~c;
-                    for (int line = 0; line < (c >= 0 ? 4 : 3); line++)
-                        __builtin_prefetch((__global const void *)(p + 4 * line));
-                    stack[sp++] = c;
-                }
+                for (int i = n - 1; i > 0; i--)
+                    stack[sp++] = child[i];
                 node = child[0];
                 continue;
             }
