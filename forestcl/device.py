@@ -110,5 +110,5 @@ def kernel_source(accel: str) -> str:
     return "\n".join(parts)
 
 
-def build_program(context: cl.Context, accel: str) -> cl.Program:
-    return cl.Program(context, kernel_source(accel)).build(options=BUILD_OPTIONS)
+def build_program(context: cl.Context, source: str) -> cl.Program:
+    return cl.Program(context, source).build(options=BUILD_OPTIONS)

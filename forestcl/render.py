@@ -161,12 +161,12 @@ class Renderer:
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = "bvh",
                  announce: Callable[[str], None] | None = None):
-        devices.kernel_source(accel)    # validates accel before any device work
+        source = devices.kernel_source(accel)    # validates accel before any device work
         self.accel = accel
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
-        self.program = devices.build_program(self.context, accel)
+        self.program = devices.build_program(self.context, source)
         self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())

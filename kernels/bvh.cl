@@ -11,6 +11,14 @@
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define NODE_SIZE 8
 
+/* The index of the lowest set bit: clang's builtin is one instruction, while PoCL makes
+ * OpenCL's popcount a call; other compilers get the portable form. */
+#ifdef __clang__
+#define LOWEST_BIT(x) __builtin_ctz(x)
+#else
+#define LOWEST_BIT(x) popcount(((x) & -(x)) - 1)
+#endif
+
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
 HOT float8 max8(const float8 acc, const float8 b) { return b > acc ? b : acc; }
@@ -44,7 +52,7 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
     float dist[8];
     int n = 0;
     while (entered) {
-        const int i = __builtin_ctz(entered);
+        const int i = LOWEST_BIT(entered);
         entered &= entered - 1;
         int j = n++;
         for (; nearest_first && j > 0 && dist[j - 1] > t.s[i]; j--) {
