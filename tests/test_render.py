@@ -164,6 +164,17 @@ def test_default_camera_and_lights_frame_the_mesh(still_life):
     assert len(scene.lights) >= 1 and any(isinstance(light, SunLight) for light in scene.lights)
 
 
+def test_framing_keeps_what_it_is_given(still_life):
+    fit = Camera.framing(still_life)
+    assert Camera.framing(still_life, look_at=(1.0, 2.0, 3.0)).look_at == (1.0, 2.0, 3.0)
+    assert Camera.framing(still_life, position=(9.0, 9.0, 9.0)).position == (9.0, 9.0, 9.0)
+    assert Camera.framing(still_life, (1, 2, 3), (0, 0, 0), fov_deg=30.0) == \
+        Camera((1, 2, 3), (0, 0, 0), fov_deg=30.0)
+    wide = Camera.framing(still_life, fov_deg=80.0)
+    distance = np.linalg.norm(np.subtract(fit.position, fit.look_at))
+    assert np.linalg.norm(np.subtract(wide.position, wide.look_at)) < distance
+
+
 def test_save_png_and_animation(tmp_path, reference):
     path = save_png(reference, tmp_path / "image.png")
     np.testing.assert_array_equal(np.asarray(Image.open(path)), reference)
