@@ -9,7 +9,7 @@
 #define SHADOW_REACH (1.0f - 1e-4f)
 
 /* Push p off its surface along n by a few hundred ulps of each coordinate, so the offset
- * grows with the magnitude of p and the rounding error it covers (Wächter and Binder, "A Fast
+ * grows with the magnitude of p and the rounding error it covers (Waechter and Binder, "A Fast
  * and Robust Method for Avoiding Self-Intersection", Ray Tracing Gems, 2019). Near zero,
  * where ulps vanish, a small fixed step. */
 inline float offset_coordinate(const float p, const float n)

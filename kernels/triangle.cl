@@ -29,6 +29,7 @@ HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
     return hit ? t : (float4)(INFINITY);
 }
 
+/* Take the candidate if it is nearer, or as near with a smaller triangle index. */
 HOT void consider(Hit *hit, const float t, const int prim, const int block, const int lane)
 {
     if (t < hit->t || (t == hit->t && hit->prim >= 0 && prim < hit->prim)) {
