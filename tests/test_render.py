@@ -5,6 +5,8 @@ regenerate it with  FORESTCL_REGEN_GOLDEN=1 pytest tests/test_render.py  and che
 """
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +39,7 @@ def make_mesh(objects, ground_size=6.0):
     return Mesh(triangles, material_ids, object_ids, np.array(spheres, np.float32), MATERIALS)
 
 
-@pytest.fixture(scope="module")
-def still_life():
+def make_still_life():
     upright = trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0))
     trunk = trimesh.creation.cylinder(radius=0.25, height=2.0, transform=upright)
     trunk.apply_translation((-1.0, 1.0, 0.0))
@@ -47,6 +48,11 @@ def still_life():
     box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     box.apply_translation((1.5, 0.5, 1.0))
     return make_mesh([(trunk, BARK), (crown, LEAF), (box, BARK)])
+
+
+@pytest.fixture(scope="module")
+def still_life():
+    return make_still_life()
 
 
 def still_life_scene(mesh, width=96, height=64):
@@ -76,6 +82,19 @@ def test_image_shape_and_background(still_life, reference):
 ])
 def test_byte_identical_for_every_setting(still_life, reference, settings):
     np.testing.assert_array_equal(Renderer(**settings).render(still_life_scene(still_life)), reference)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_byte_identical_for_every_thread_count(reference, tmp_path, threads):
+    # PoCL 3 spreads even a sub-device's work over all its threads; a process whose pool
+    # is capped is the real test of scheduling independence.
+    out = tmp_path / "image.npy"
+    script = (f"import sys, numpy as np; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+              f"import test_render as t; from forestcl import Renderer; "
+              f"np.save({str(out)!r}, Renderer().render(t.still_life_scene(t.make_still_life())))")
+    env = {**os.environ, "POCL_MAX_PTHREAD_COUNT": str(threads)}
+    subprocess.run([sys.executable, "-c", script], env=env, check=True)
+    np.testing.assert_array_equal(np.load(out), reference)
 
 
 def test_byte_identical_forest_in_both_modes():
