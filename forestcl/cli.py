@@ -8,6 +8,7 @@ and written atomically, so an error leaves nothing behind.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import time
@@ -323,6 +324,10 @@ def cmd_render(args) -> None:
     from .scene import Camera, Light, Scene, SunLight
 
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
+    if args.compute_units:
+        # PoCL 3 runs a sub-device's work on all of its threads; capping its thread pool
+        # before the first OpenCL call is what really limits the cores used.
+        os.environ.setdefault("POCL_MAX_PTHREAD_COUNT", str(args.compute_units))
     timings: dict[str, float] = {}
     t = time.perf_counter()
     renderer = Renderer(device=args.device, compute_units=args.compute_units,

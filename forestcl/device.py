@@ -10,9 +10,12 @@ owner (PoCL caches compiled kernels on disk too).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import warnings
 from importlib import resources
+from pathlib import Path
+from typing import Callable
 
 import pyopencl as cl
 
@@ -110,5 +113,28 @@ def kernel_source(accel: str) -> str:
     return "\n".join(parts)
 
 
-def build_program(context: cl.Context, source: str) -> cl.Program:
-    return cl.Program(context, source).build(options=BUILD_OPTIONS)
+def _build_marker(context: cl.Context, source: str) -> Path:
+    """A file whose presence says this source was built for this device before (and so
+    sits in PoCL's kernel cache)."""
+    device = context.devices[0]
+    key = hashlib.sha256("\0".join([source, " ".join(BUILD_OPTIONS), device.name,
+                                     device.platform.version, device.driver_version]).encode())
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forestcl"
+    return cache / f"built-{key.hexdigest()[:20]}"
+
+
+def build_program(context: cl.Context, source: str,
+                  announce: Callable[[str], None] | None = None) -> cl.Program:
+    """Build the program; tell `announce` first when this is the first build on this device."""
+    marker = _build_marker(context, source)
+    first = not marker.exists()
+    if first and announce is not None:
+        announce("compiling OpenCL kernels (the first run only; later runs use the kernel cache)")
+    program = cl.Program(context, source).build(options=BUILD_OPTIONS)
+    if first:
+        try:
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.touch()
+        except OSError:
+            pass  # no writable cache folder: the message simply shows again next time
+    return program

@@ -166,7 +166,7 @@ class Renderer:
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
-        self.program = devices.build_program(self.context, source)
+        self.program = devices.build_program(self.context, source, announce)
         self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())

@@ -177,3 +177,14 @@ def test_render_on_terrain(tmp_path):
     r = forestcl("render", "-o", str(flat), "-n", "4", "-i", "60", "--width", "96", "--height", "64")
     assert r.returncode == 0, r.stderr
     assert _png(out).shape == (64, 96, 3) and not np.array_equal(_png(out), _png(flat))
+
+
+def test_first_run_says_it_compiles_kernels(tmp_path):
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    cmd = [sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "f.png"), "-n", "2",
+           "-i", "20", "--width", "32", "--height", "24"]
+    first = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0 and again.returncode == 0, first.stderr + again.stderr
+    assert "compiling OpenCL kernels" in first.stderr
+    assert "compiling" not in again.stderr
