@@ -15,8 +15,13 @@ on all of its threads, so the child also caps PoCL's thread pool (POCL_MAX_PTHRE
 at the compute units it measures. A configuration is one row of --csv/--markdown output,
 so sweeps over work-group sizes or compute units are more rows of the same table.
 
-  python scripts/benchmark.py            # the figures, about a minute on two cores
-  python scripts/benchmark.py --quick    # small scenes, a few seconds
+Sweeps, like the paper's section 4 (render time against threads): compute units 1 ... all,
+and work-group sizes 1, 2, 4, ... 256 and the runtime's choice on all compute units. Writes
+benchmark.csv, benchmark.md and benchmark.png (time and speed-up against compute units, time
+against work-group size) into --out.
+
+  python scripts/benchmark.py            # the figures, a few minutes on two cores
+  python scripts/benchmark.py --quick    # small scenes, seconds
 """
 
 from __future__ import annotations
@@ -135,13 +140,17 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
                             work_group_size=config.work_group_size, accel=config.accel)
         prepared = renderer.prepare(tris)
         build = time.perf_counter() - start
-        prepared.intersect(po[:1024], pd[:1024])        # compiles the kernels
 
         def primary():
             prepared.intersect(po, pd)
 
         def shadow():
             prepared.occluded(so, sd, np.inf)
+
+        # PoCL compiles a kernel for each launch shape the first time it sees it: run both
+        # launches once, untimed, with the shapes that will be timed.
+        primary()
+        shadow()
     cpu = time.process_time()
     wall = time.perf_counter()
     primary_s = best_of(repeats, primary)
@@ -165,17 +174,20 @@ def run_child(config: Config, rays_path: str, repeats: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+COLUMNS = ["scene", "triangles", "width", "height", "engine", "accel", "compute_units",
+           "work_group_size", "primary_rays", "shadow_rays", "build_s", "time_s",
+           "primary_mrays_per_s", "shadow_mrays_per_s", "mrays_per_s", "speedup_vs_1cu",
+           "cpu_per_wall"]
+
+
 def table(rows: list[dict]) -> str:
-    cols = ["scene", "triangles", "width", "height", "engine", "accel", "compute_units",
-            "work_group_size", "primary_rays", "shadow_rays", "build_s", "primary_mrays_per_s",
-            "shadow_mrays_per_s", "mrays_per_s", "cpu_per_wall"]
-    fmt = {float: "{:.3g}".format}
-
     def cell(v):
-        return fmt.get(type(v), str)(v)
+        if v is None:
+            return "runtime"
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
 
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join(cell(r.get(c, "")) for c in cols) + " |" for r in rows]
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(cell(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
     return "\n".join(lines)
 
 
@@ -184,66 +196,138 @@ def rate(rows, **match) -> float:
     return found[0]["mrays_per_s"] if found else float("nan")
 
 
+def plot(rows: list[dict], path: Path) -> None:
+    """Time and speed-up against compute units; time against work-group size (the paper's
+    Table 4.1 and Fig. 4.1, for OpenCL)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_cu, ax_wg) = plt.subplots(1, 2, figsize=(11, 4.2))
+    cu = sorted((r for r in rows if r["sweep"] == "compute_units"), key=lambda r: r["compute_units"])
+    x = [r["compute_units"] for r in cu]
+    ax_cu.plot(x, [1000 * r["time_s"] for r in cu], "o-", color="tab:green", label="time")
+    ax_cu.set_xlabel("compute units")
+    ax_cu.set_ylabel("primary + shadow rays, ms")
+    ax_cu.set_xticks(x)
+    speed = ax_cu.twinx()
+    speed.plot(x, [r["speedup_vs_1cu"] for r in cu], "s--", color="tab:blue", label="speed-up")
+    speed.plot(x, x, ":", color="grey", label="linear")
+    speed.set_ylabel("speed-up over one compute unit")
+    ax_cu.set_title("bvh, reference forest")
+    ax_cu.legend(loc="upper center")
+    speed.legend(loc="center right")
+
+    wg = [r for r in rows if r["sweep"] == "work_group_size"]
+    sized = sorted((r for r in wg if r["work_group_size"]), key=lambda r: r["work_group_size"])
+    ax_wg.semilogx([r["work_group_size"] for r in sized], [1000 * r["time_s"] for r in sized],
+                   "o-", base=2, color="tab:green")
+    for r in wg:
+        if r["work_group_size"] is None:
+            ax_wg.axhline(1000 * r["time_s"], ls="--", color="tab:orange", label="runtime's choice")
+            ax_wg.legend()
+    ax_wg.set_xlabel("work-group size")
+    ax_wg.set_ylabel("primary + shadow rays, ms")
+    ax_wg.set_title(f"bvh, {wg[0]['compute_units'] if wg else ''} compute units")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def device_compute_units() -> int:
+    from forestcl.device import choose_device
+    return choose_device().max_compute_units
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="small scenes and one repeat: seconds")
+    p.add_argument("--quick", action="store_true", help="small scenes, fewer sizes, one repeat: seconds")
     p.add_argument("--trees", type=int, default=100, help="trees in the reference forest")
     p.add_argument("--small-trees", type=int, default=10, help="trees in the bvh-vs-spheres forest")
     p.add_argument("--size", default="1280x720", help="reference image size, WxH")
     p.add_argument("--spheres-size", default="320x180", help="bvh-vs-spheres image size, WxH")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--csv", type=Path, help="write the rows as CSV")
-    p.add_argument("--markdown", type=Path, help="write the table and figures as markdown")
+    p.add_argument("--out", type=Path, default=Path("bench-out"),
+                   help="folder for benchmark.csv, benchmark.md and benchmark.png (bench-out)")
     args = p.parse_args(argv)
+    sizes = [1 << k for k in range(9)]            # work-group sizes 1, 2, 4, ... 256
     if args.quick:
         args.trees, args.small_trees, args.size, args.spheres_size, args.repeats = \
             12, 3, "320x180", "96x54", 1
+        sizes = [1, 16, 256]
     w, h = map(int, args.size.lower().split("x"))
     sw, sh = map(int, args.spheres_size.lower().split("x"))
+    all_cu = device_compute_units()
+    try:
+        import embreex  # noqa: F401  (the optional `bench` extra)
+        engines = ["embree"]
+    except ImportError:
+        engines = []
+        print("  embreex is not installed (pip install '.[bench]'): no Embree rows", file=sys.stderr)
+
+    # (sweep, config): the baselines, compute units 1..all, then work-group sizes on all units.
+    plan = [("baseline", Config("reference", "embree", accel="-", work_group_size=None))
+            for _ in engines]
+    plan += [("compute_units", Config("reference", "forestcl", compute_units=n))
+             for n in range(1, all_cu + 1)]
+    plan += [("work_group_size", Config("reference", "forestcl", compute_units=all_cu,
+                                        work_group_size=g)) for g in sizes + [None]]
+    plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
 
     with tempfile.TemporaryDirectory() as folder:
         scenes = [prepare_scene("reference", args.trees, w, h, args.seed, Path(folder)),
                   prepare_scene("small", args.small_trees, sw, sh, args.seed, Path(folder))]
-        configs = [Config("reference", "embree", accel="-", compute_units=1, work_group_size=None),
-                   Config("reference", "forestcl", compute_units=1),
-                   Config("reference", "forestcl", compute_units=2),
-                   Config("small", "forestcl", compute_units=1),
-                   Config("small", "forestcl", accel="spheres", compute_units=1)]
         info = {s["scene"]: s for s in scenes}
         rows = []
-        for config in configs:
+        for sweep, config in plan:
             scene = {k: v for k, v in info[config.scene].items() if k != "path"}
             result = run_child(config, info[config.scene]["path"], args.repeats)
-            rows.append({**scene, **asdict(config), **result})
-            print(f"  {config.scene:9} {config.engine:8} {config.accel:7} cu={config.compute_units}: "
+            result["time_s"] = result["primary_s"] + result["shadow_s"]
+            rows.append({"sweep": sweep, **scene, **asdict(config), **result})
+            print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.accel:7} "
+                  f"cu={config.compute_units} wg={config.work_group_size}: "
                   f"{result['mrays_per_s']:.3f} Mrays/s", file=sys.stderr)
 
-    embree = rate(rows, scene="reference", engine="embree")
-    bvh1 = rate(rows, scene="reference", engine="forestcl", compute_units=1)
-    bvh2 = rate(rows, scene="reference", engine="forestcl", compute_units=2)
-    small = rate(rows, scene="small", accel="bvh")
-    spheres = rate(rows, scene="small", accel="spheres")
+    one_cu = {(r["scene"], r["accel"], r["work_group_size"]): r["time_s"]
+              for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
+    for r in rows:
+        base = one_cu.get((r["scene"], r["accel"], r["work_group_size"]))
+        r["speedup_vs_1cu"] = base / r["time_s"] if base and r["engine"] == "forestcl" else ""
+
+    embree = rate(rows, sweep="baseline")
+    bvh1 = rate(rows, sweep="compute_units", compute_units=1)
+    bvh_all = rate(rows, sweep="compute_units", compute_units=all_cu)
+    small = rate(rows, sweep="spheres", accel="bvh")
+    spheres = rate(rows, sweep="spheres", accel="spheres")
     ref, sm = info["reference"], info["small"]
+    scale_tris = ref["triangles"] / sm["triangles"]
+    scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
+    sphere_s = next(r["time_s"] for r in rows if r["sweep"] == "spheres" and r["accel"] == "spheres")
     figures = "\n".join([
         f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "
         f"triangles, {ref['width']}x{ref['height']}, one sun): {bvh1:.2f} / {embree:.2f} "
         f"Mrays/s = {bvh1 / embree:.2f} (target >= 0.5)",
         f"- bvh / spheres ({sm['trees']} trees, {sm['triangles']:,} triangles, "
         f"{sm['width']}x{sm['height']}): {small:.2f} / {spheres:.4f} Mrays/s = "
-        f"{small / spheres:.0f}x (target >= 100x)",
-        f"- 2 / 1 compute units (bvh, reference): {bvh2:.2f} / {bvh1:.2f} Mrays/s = "
-        f"{bvh2 / bvh1:.2f}x (target >= 1.8x)"])
+        f"{small / spheres:.0f}x (target >= 100x). The spheres scene is {scale_tris:.0f}x smaller "
+        f"in triangles and {scale_rays:.0f}x in rays than the reference; brute force grows with "
+        f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
+        f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
+        f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
     report = f"{table(rows)}\n\n{figures}\n"
     print(report)
-    if args.csv:
-        with open(args.csv, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
-    if args.markdown:
-        args.markdown.write_text(f"command: python scripts/benchmark.py {' '.join(argv or sys.argv[1:])}\n\n"
-                                 + report)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    with open(args.out / "benchmark.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["sweep"] + COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    command = "python scripts/benchmark.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    (args.out / "benchmark.md").write_text(f"command: `{command.strip()}`\n\n{report}")
+    plot(rows, args.out / "benchmark.png")
+    for name in ("benchmark.csv", "benchmark.md", "benchmark.png"):
+        print(args.out / name)
 
 
 if __name__ == "__main__":
