@@ -308,7 +308,11 @@ def cmd_presets(args) -> None:
 
 def cmd_devices(args) -> None:
     from .device import list_devices
-    for line in list_devices():
+    lines = list_devices()
+    if not lines:
+        raise ValueError("no OpenCL platform or device found; install a driver such as PoCL "
+                         "(pip install pocl-binary-distribution)")
+    for line in lines:
         print(line)
 
 

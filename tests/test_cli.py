@@ -188,3 +188,12 @@ def test_first_run_says_it_compiles_kernels(tmp_path):
     assert first.returncode == 0 and again.returncode == 0, first.stderr + again.stderr
     assert "compiling OpenCL kernels" in first.stderr
     assert "compiling" not in again.stderr
+
+
+def test_devices_lists_the_cpu_device(tmp_path):
+    r = forestcl("devices")
+    assert r.returncode == 0 and r.stdout.startswith("0:0 ") and "compute units" in r.stdout
+    env = dict(os.environ, OCL_ICD_VENDORS=str(tmp_path / "none"))
+    r = subprocess.run([sys.executable, "-m", "forestcl", "devices"], capture_output=True,
+                       text=True, env=env, timeout=120)
+    assert r.returncode == 2 and r.stderr.startswith("forestcl: error: no OpenCL platform")
