@@ -346,7 +346,8 @@ def cmd_render(args) -> None:
     def scene_of(forest):
         camera = None
         if args.camera or args.look_at or args.fov:
-            camera = Camera.framing(forest, position=args.camera, look_at=args.look_at, fov_deg=args.fov)
+            camera = Camera.framing(forest, position=args.camera, look_at=args.look_at,
+                                    fov_deg=args.fov, aspect=args.width / args.height)
         kw = {"background": args.background} if args.background else {}
         return Scene(forest, camera=camera, lights=lights or None, width=args.width,
                      height=args.height, **kw)
