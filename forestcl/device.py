@@ -102,10 +102,19 @@ def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Devi
                      f"must be None or {available}, got {compute_units}")
 
 
+def kernel_folder():
+    """The installed kernel sources, or the checkout's kernels/ when run from a source tree
+    that is not installed (where `forestcl.kernels` does not exist)."""
+    try:
+        return resources.files("forestcl.kernels")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "kernels"
+
+
 def kernel_source(accel: str) -> str:
     if accel not in ACCELS:
         raise ValueError(f"accel must be one of {', '.join(map(repr, ACCELS))}, got {accel!r}")
-    folder = resources.files("forestcl.kernels")
+    folder = kernel_folder()
     parts = []
     for name in KERNEL_FILES:
         name = name.format(accel=accel)
