@@ -7,6 +7,7 @@ __version__ = "0.1.0"
 from .forest import Forest
 from .placement import exclusion_radius
 from .terrain import TERRAIN_PRESETS, Terrain
+from .sky import DaylightSky, Fog, GradientSky
 from .scene import Camera, Light, Scene, SunLight
 from .render import Renderer
 from .image import save_animation, save_png

@@ -20,6 +20,7 @@ from . import config as config_files
 from .files import output_path, write_atomic
 from .forest import DEFAULT_BOUNDS
 from .params import PRESETS, TreeParams
+from .scene import MAX_SPP
 from .terrain import TERRAIN_PRESETS, Terrain
 
 PROG = "forestcl"
@@ -171,6 +172,22 @@ def _view_flags() -> argparse.ArgumentParser:
                    help="a point light (repeatable)")
     g.add_argument("--sun", type=light, metavar="DX,DY,DZ[:INTENSITY]",
                    help="a directional light shining from this direction (towards the sun)")
+    g.add_argument("--sun-elevation", type=real_in(0.0, 90.0), metavar="DEG",
+                   help="the sun's height above the horizon in degrees (40)")
+    g.add_argument("--sun-azimuth", type=real_in(0.0, 360.0), metavar="DEG",
+                   help="the sun's compass direction in degrees: 0 north (-z), 90 east (+x) (225)")
+    g.add_argument("--sun-size", type=real_in(0.0, 30.0), default=0.0, metavar="DEG",
+                   help="the sun's angular diameter for soft shadows in degrees (0: hard shadows)")
+    g.add_argument("--sun-samples", type=int_in(1, 256), default=16,
+                   help="shadow rays per hit towards a sun with a size (16)")
+    g.add_argument("--sky", choices=("gradient", "daylight"),
+                   help="what rays that miss see: gradient (default) or daylight, lit by the sun")
+    g.add_argument("--fog", type=real_in(0.0, 10.0), metavar="DENSITY",
+                   help="distance fog: extinction per scene unit at the ground (0: none)")
+    g.add_argument("--fog-falloff", type=real_in(0.0, 10.0), default=0.0, metavar="PER_UNIT",
+                   help="how fast the fog thins with height above the ground (0: evenly)")
+    g.add_argument("--spp", type=int_in(1, MAX_SPP), default=1,
+                   help=f"samples per pixel on a fixed stratified pattern, 1 to {MAX_SPP} (1)")
     g.add_argument("--width", type=int_in(1, 16384), default=1280, help="image width (1280)")
     g.add_argument("--height", type=int_in(1, 16384), default=720, help="image height (720)")
     g = p.add_argument_group("device")
@@ -325,7 +342,8 @@ def cmd_export(args) -> None:
 def cmd_render(args) -> None:
     from .image import save_animation, save_png
     from .render import Renderer
-    from .scene import Camera, Light, Scene, SunLight
+    from .scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
+    from .sky import Fog
 
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
     if args.compute_units:
@@ -339,18 +357,27 @@ def cmd_render(args) -> None:
                         announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     timings["kernel build"] = time.perf_counter() - t
 
-    lights = [Light(pos, intensity=power) for pos, power in args.light or ()]
+    if args.sun and (args.sun_elevation is not None or args.sun_azimuth is not None):
+        raise UsageError("--sun and --sun-elevation/--sun-azimuth both place the sun; give one")
+    sun_shape = {"angular_diameter": args.sun_size, "samples": args.sun_samples}
+    sun = None
     if args.sun:
-        lights.append(SunLight(args.sun[0], intensity=args.sun[1]))
+        sun = SunLight(args.sun[0], intensity=args.sun[1], **sun_shape)
+    elif not args.light or args.sun_elevation is not None or args.sun_azimuth is not None:
+        sun = SunLight.from_angles(40.0 if args.sun_elevation is None else args.sun_elevation,
+                                   225.0 if args.sun_azimuth is None else args.sun_azimuth,
+                                   intensity=DEFAULT_SUN.intensity, color=DEFAULT_SUN.color, **sun_shape)
+    points = [Light(pos, intensity=power) for pos, power in args.light or ()]
 
     def scene_of(forest):
-        camera = None
-        if args.camera or args.look_at or args.fov:
-            camera = Camera.framing(forest, position=args.camera, look_at=args.look_at,
-                                    fov_deg=args.fov, aspect=args.width / args.height)
-        kw = {"background": args.background} if args.background else {}
-        return Scene(forest, camera=camera, lights=lights or None, width=args.width,
-                     height=args.height, **kw)
+        camera = Camera.framing(forest, position=args.camera, look_at=args.look_at, fov_deg=args.fov,
+                                aspect=args.width / args.height)
+        # The default lights (a sun and a fill light) unless lights were given.
+        lights = (list(default_lights(camera, sun)) if not (args.light or args.sun)
+                  else [light for light in (sun, *points) if light is not None])
+        fog = None if not args.fog else Fog(args.fog, falloff=args.fog_falloff, height=args.y)
+        return Scene(forest, camera=camera, lights=lights, background=args.background,
+                     width=args.width, height=args.height, sky=args.sky, fog=fog, spp=args.spp)
 
     def render_one(forest, path: Path) -> None:
         t = time.perf_counter()

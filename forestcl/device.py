@@ -24,7 +24,7 @@ from .params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
 # acceleration file (bvh.cl or spheres.cl) provides traverse().
-KERNEL_FILES = ("ray.cl", "triangle.cl", "{accel}.cl", "shade.cl", "render.cl", "query.cl")
+KERNEL_FILES = ("ray.cl", "triangle.cl", "{accel}.cl", "shade.cl", "sky.cl", "render.cl", "query.cl")
 ACCELS = ("bvh", "spheres")
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No -cl-fast-relaxed-math: the slab tests rely on inf and NaN.

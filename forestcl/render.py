@@ -13,12 +13,16 @@ from .bvh import BLOCK_WIDTH, BVH, TriangleBlocks
 from .mesh import Mesh
 from .params import check_int
 from .scene import Light, Scene
+from .sky import srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
+# The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
+# srgb_code() rounds at (the first lies below 0).
+SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
 
 
 def _check_triangles(triangles) -> np.ndarray:
@@ -76,6 +80,33 @@ def _sphere_blocks(triangles: np.ndarray, ranges: np.ndarray, spheres: np.ndarra
     np.maximum.at(reach, vertex_owner, np.linalg.norm(vertices - centres[vertex_owner], axis=1))
     radius = reach * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centres).max(axis=1, initial=0.0)
     return np.column_stack([centres, radius]).astype(np.float32), links, blocks
+
+
+def sample_pattern(spp: int) -> np.ndarray:
+    """float32 (spp, 2): where in the pixel each of its rays goes, the same for every pixel.
+    A Hammersley set shifted to the strata's centres: x = (i + 1/2) / spp and y the bit-reversed
+    i plus 1/(2 spp). One row per column stratum, and for 4, 16 or 64 one per cell of the square
+    grid too; 1 sample is the pixel's centre."""
+    i = np.arange(spp)
+    bits = max(1, (spp - 1).bit_length())
+    reversed_i = np.array([int(f"{k:0{bits}b}"[::-1], 2) for k in i]) / 2.0 ** bits
+    return np.column_stack([(i + 0.5) / spp, reversed_i + 0.5 / spp]).astype(np.float32)
+
+
+def _packed_lights(lights) -> np.ndarray:
+    """Two float4 per light for the kernel, in linear light: (position, 1) or (direction
+    towards the light, 0), then (colour * intensity, 0). A sun with a disc becomes one
+    directional light per sample direction, sharing its power."""
+    records = []
+    for light in lights:
+        power = srgb_to_linear(light.color) * light.intensity
+        if isinstance(light, Light):
+            records += [(*light.position, 1.0), (*power, 0.0)]
+            continue
+        directions = light.sample_directions()
+        for d in directions:
+            records += [(*d, 0.0), (*(power / len(directions)), 0.0)]
+    return np.array(records, np.float32).reshape(-1, 2, 4)
 
 
 class Accel:
@@ -177,6 +208,7 @@ class Renderer:
             announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
                      f"{self.compute_units} compute units, work-group size "
                      f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}")
+        self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
         self._scene_mesh: Mesh | None = None
         self._scene_buffers = None
 
@@ -240,8 +272,8 @@ class Renderer:
         start = time.perf_counter()
         if self._scene_mesh is not mesh:
             accel = self.prepare(mesh.triangles, mesh.object_ranges(), mesh.spheres)
-            materials = np.array([[*m.color, m.ka, *m.specular_color, m.kd, m.ks, m.shininess, 0, 0]
-                                  for m in mesh.materials], np.float32)
+            materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
+                                   m.kd, m.ks, m.shininess, 0, 0] for m in mesh.materials], np.float32)
             material_ids = self.upload("material_ids", mesh.material_ids.astype(np.int32))
             self._scene_mesh = mesh
             self._scene_buffers = accel, material_ids, self.upload("materials", materials)
@@ -260,14 +292,10 @@ class Renderer:
         (accel, material_ids, materials), build_seconds = self._buffers_for(scene.mesh)
         start = time.perf_counter()
         w, h = scene.width, scene.height
-        lights = np.zeros((max(1, len(scene.lights)), 2, 4), np.float32)
-        for i, light in enumerate(scene.lights):
-            if isinstance(light, Light):
-                lights[i, 0] = (*light.position, 1.0)
-            else:
-                toward = -np.asarray(light.direction, np.float64)
-                lights[i, 0, :3] = toward / np.linalg.norm(toward)
-            lights[i, 1, :3] = np.multiply(light.color, light.intensity)
+        lights = _packed_lights(scene.lights)
+        sun = scene.sun
+        toward_sun = sun.toward() if sun is not None else np.array([0.0, 1.0, 0.0])
+        fog = scene.fog.packed() if scene.fog is not None else np.zeros(4, np.float32)
         forward, right, up = scene.camera.basis(w, h)
 
         def vec4(v):
@@ -277,9 +305,11 @@ class Renderer:
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
-                np.int32(len(scene.lights)), vec4(scene.camera.position), vec4(forward),
-                vec4(right), vec4(up), np.int32(w), np.int32(h), vec4(scene.ambient),
-                vec4(scene.background)]
+                np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
+                vec4(right), vec4(up), np.int32(w), np.int32(h),
+                vec4(srgb_to_linear(scene.ambient)), self.upload("sky", scene.sky.packed(toward_sun)),
+                fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
+                self._srgb_levels]
         rows = max(1, MAX_LAUNCH_ITEMS // w)
         self.launch(self.kernels["render"], w * h,
                     lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],

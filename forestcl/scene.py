@@ -1,4 +1,4 @@
-"""What to render: the mesh, a pinhole camera, lights, the ambient and background colours."""
+"""What to render: the mesh, a pinhole camera, lights, the sky and fog, samples per pixel."""
 
 from __future__ import annotations
 
@@ -9,6 +9,10 @@ import numpy as np
 
 from .mesh import Mesh
 from .params import check_color, check_int, check_real
+from .sky import DaylightSky, Fog, GradientSky, make_sky
+
+# Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
+MAX_SPP = 64
 
 
 def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, float, float]:
@@ -118,19 +122,65 @@ class Light:
 
 @dataclass(frozen=True)
 class SunLight:
-    """A directional light; `direction` is the way its light travels (from the sun, downward)."""
+    """A directional light; `direction` is the way its light travels (from the sun, downward).
+
+    With an `angular_diameter` in degrees (the real sun's is about 0.53) it is a disc that
+    casts soft shadows, sampled by `samples` directions on a fixed spiral over the disc."""
 
     direction: tuple
     intensity: float = 1.0
     color: tuple = (1.0, 1.0, 1.0)
+    angular_diameter: float = 0.0
+    samples: int = 16
 
     def __post_init__(self):
         object.__setattr__(self, "direction", _check_vector("direction", self.direction, nonzero=True))
         object.__setattr__(self, "intensity", check_real("intensity", self.intensity, 0.0, 1e6))
         object.__setattr__(self, "color", check_color("color", self.color))
+        object.__setattr__(self, "angular_diameter",
+                           check_real("angular_diameter", self.angular_diameter, 0.0, 30.0))
+        object.__setattr__(self, "samples", check_int("samples", self.samples, 1, 256))
+
+    @classmethod
+    def from_angles(cls, elevation: float, azimuth: float, **kwargs) -> "SunLight":
+        """The sun `elevation` degrees above the horizon, at compass `azimuth` degrees: 0 north
+        (-z), 90 east (+x), 180 south (+z), 270 west (-x). Other arguments as SunLight's."""
+        elevation = math.radians(check_real("sun elevation", elevation, 0.0, 90.0))
+        azimuth = math.radians(check_real("sun azimuth", azimuth, 0.0, 360.0))
+        toward = (math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
+                  -math.cos(azimuth) * math.cos(elevation))
+        return cls(tuple(-c for c in toward), **kwargs)
+
+    def toward(self) -> np.ndarray:
+        """The unit direction from the scene towards the sun's centre."""
+        d = -np.asarray(self.direction, np.float64)
+        return d / np.linalg.norm(d)
+
+    def sample_directions(self) -> np.ndarray:
+        """Unit directions towards the sun: its centre for a point-like sun, else `samples`
+        points of a Vogel spiral (even by area) over its disc."""
+        toward = self.toward()
+        if self.angular_diameter == 0.0:
+            return toward[None]
+        k = np.arange(self.samples)
+        r = math.tan(math.radians(self.angular_diameter) / 2) * np.sqrt((k + 0.5) / self.samples)
+        phi = k * math.pi * (3.0 - math.sqrt(5.0))     # the golden angle
+        side = np.cross(toward, (0.0, 1.0, 0.0) if abs(toward[1]) < 0.9 else (1.0, 0.0, 0.0))
+        side /= np.linalg.norm(side)
+        other = np.cross(toward, side)
+        d = toward + r[:, None] * (np.cos(phi)[:, None] * side + np.sin(phi)[:, None] * other)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-SKY = (0.62, 0.76, 0.92)
+# A warm sun 40 degrees high in the south-west, behind the default camera's left shoulder.
+DEFAULT_SUN = SunLight.from_angles(40.0, 225.0, intensity=1.05, color=(1.0, 0.96, 0.88))
+
+
+def default_lights(camera: Camera, sun: SunLight = DEFAULT_SUN) -> tuple:
+    """`sun` and a dim fill light above the camera."""
+    above = np.add(camera.position, (0.0, 0.25 * np.linalg.norm(
+        np.subtract(camera.position, camera.look_at)), 0.0))
+    return sun, Light(position=tuple(above), intensity=0.25, color=(0.85, 0.9, 1.0))
 
 
 def _mesh_of(forest_or_mesh) -> Mesh:
@@ -145,35 +195,50 @@ def _mesh_of(forest_or_mesh) -> Mesh:
 
 
 class Scene:
-    """A mesh (or anything with .to_mesh(), such as a Forest) with a camera, lights and colours.
+    """A mesh (or anything with .to_mesh(), such as a Forest) with a camera, lights, sky and air.
 
-    With no camera, Camera.framing() shows the whole mesh from a three-quarter view; with no lights,
-    a low sun from the front left casts visible shadows and a weak point light by the camera
-    fills them. `ambient` is the ambient light Ia (RGB), `background` the colour of rays that
-    hit nothing.
+    With no camera, Camera.framing() shows the whole mesh from a three-quarter view; with no
+    lights, default_lights(): a low sun from the front left casts visible shadows and a weak
+    point light by the camera fills them. `ambient` is the ambient light Ia (RGB).
+
+    What rays that miss see is the `sky`: "gradient" (the default), "daylight" (lit by the
+    first SunLight among the lights), a GradientSky or a DaylightSky; `background`, a colour,
+    is a sky of that one colour. `fog` (a Fog, or None for clear air) fades hits towards the
+    sky's horizon. Each pixel averages `spp` camera rays on a fixed stratified pattern.
+    Colours are sRGB values in [0, 1]; shading is done in linear light.
     """
 
     def __init__(self, forest_or_mesh, camera: Camera | None = None, lights=None,
-                 background=SKY, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540):
+                 background=None, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540,
+                 sky=None, fog: Fog | None = None, spp: int = 1):
         self.mesh = _mesh_of(forest_or_mesh)
         self.width = check_int("width", width, 1, 16384)
         self.height = check_int("height", height, 1, 16384)
-        self.background = check_color("background", background)
         self.ambient = check_color("ambient", ambient)
+        self.spp = check_int("spp", spp, 1, MAX_SPP)
         self.camera = camera if camera is not None else self.default_camera()
         if not isinstance(self.camera, Camera):
             raise ValueError(f"camera must be a Camera or None, got {type(self.camera).__name__}")
-        self.lights = tuple(lights) if lights is not None else self.default_lights()
+        self.lights = tuple(lights) if lights is not None else default_lights(self.camera)
         for light in self.lights:
             if not isinstance(light, (Light, SunLight)):
                 raise ValueError(f"lights must be Light or SunLight objects, got {type(light).__name__}")
+        if background is not None:
+            if sky is not None:
+                raise ValueError("give background (a sky of one colour) or sky, not both")
+            background = check_color("background", background)
+            sky = GradientSky(zenith=background, horizon=background)
+        self.sky = make_sky("gradient" if sky is None else sky)
+        if isinstance(self.sky, DaylightSky) and self.sun is None:
+            raise ValueError("a daylight sky needs a SunLight among the lights to light it")
+        if fog is not None and not isinstance(fog, Fog):
+            raise ValueError(f"fog must be a Fog or None, got {type(fog).__name__}")
+        self.fog = fog
+
+    @property
+    def sun(self) -> SunLight | None:
+        """The first SunLight among the lights: the one a daylight sky follows."""
+        return next((light for light in self.lights if isinstance(light, SunLight)), None)
 
     def default_camera(self) -> Camera:
         return Camera.framing(self.mesh, aspect=self.width / self.height)
-
-    def default_lights(self) -> tuple:
-        """A warm sun from the front left, 40 degrees high, and a dim fill light above the camera."""
-        sun = SunLight(direction=(0.55, -0.64, -0.54), intensity=1.05, color=(1.0, 0.96, 0.88))
-        above = np.add(self.camera.position, (0.0, 0.25 * np.linalg.norm(
-            np.subtract(self.camera.position, self.camera.look_at)), 0.0))
-        return sun, Light(position=tuple(above), intensity=0.25, color=(0.85, 0.9, 1.0))

@@ -1,14 +1,18 @@
-/* One work-item per pixel of the range first .. end - 1 (row-major): a pinhole camera ray,
- * its nearest hit, shading or the background, the 8-bit colour, and the number of rays
- * traced for the pixel (primary plus shadow) for the statistics. The global size may be
- * padded up to a multiple of the work-group size; the extra work-items do nothing.
+/* One work-item per pixel of the range first .. end - 1 (row-major): n_samples pinhole
+ * camera rays through the pixel at the fixed offsets `samples` (in [0, 1) of the pixel),
+ * each shaded (and fogged) or given the sky's colour, clamped and averaged in linear
+ * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary
+ * plus shadow) for the statistics. The global size may be padded up to a multiple of the
+ * work-group size; the extra work-items do nothing.
  *
  * forward points at the image centre; right and up span half the image width and height. */
 __kernel void render(ACCEL_PARAMS, __global const int *material_ids,
                      __global const float4 *materials, __global const float4 *lights,
                      const int n_lights, const float4 eye, const float4 forward,
                      const float4 right, const float4 up, const int width, const int height,
-                     const float4 ambient, const float4 background, const int first,
+                     const float4 ambient, __global const float4 *sky, const float4 fog,
+                     __global const float2 *samples, const int n_samples,
+                     __global const float *srgb_levels, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
 {
     const int p = first + (int)get_global_id(0);
@@ -16,16 +20,27 @@ __kernel void render(ACCEL_PARAMS, __global const int *material_ids,
         return;
     const Accel a = ACCEL_INIT;
     const int x = p % width, y = p / width;
-    const float sx = 2.0f * ((float)x + 0.5f) / (float)width - 1.0f;
-    const float sy = 1.0f - 2.0f * ((float)y + 0.5f) / (float)height;
-    const Ray ray = make_ray(eye.xyz, normalize(forward.xyz + sx * right.xyz + sy * up.xyz));
-
-    Hit hit = no_hit(INFINITY);
-    traverse(&a, &ray, &hit, false);
+    float3 sum = 0.0f;
     int shadow_rays = 0;
-    const float3 c = hit.prim >= 0
-        ? shade(&a, &ray, &hit, material_ids, materials, lights, n_lights, ambient.xyz, &shadow_rays)
-        : background.xyz;
-    image[p] = (uchar4)(convert_uchar3_sat_rte(c * 255.0f), 255);
-    rays[p] = 1 + shadow_rays;
+    for (int s = 0; s < n_samples; s++) {
+        const float sx = 2.0f * ((float)x + samples[s].x) / (float)width - 1.0f;
+        const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)height;
+        const Ray ray = make_ray(eye.xyz, normalize(forward.xyz + sx * right.xyz + sy * up.xyz));
+        Hit hit = no_hit(INFINITY);
+        traverse(&a, &ray, &hit, false);
+        float3 c;
+        if (hit.prim >= 0) {
+            c = shade(&a, &ray, &hit, material_ids, materials, lights, n_lights, ambient.xyz,
+                      &shadow_rays);
+            if (fog.x > 0.0f)
+                c = fogged(sky, fog, ray.org, ray.dir, hit.t, c);
+        } else {
+            c = sky_radiance(sky, ray.dir);
+        }
+        sum += min(c, 1.0f);   /* clamp first: an edge against a bright sky blends evenly */
+    }
+    const float3 c = sum / (float)n_samples;
+    image[p] = (uchar4)(srgb_code(srgb_levels, c.x), srgb_code(srgb_levels, c.y),
+                        srgb_code(srgb_levels, c.z), 255);
+    rays[p] = n_samples + shadow_rays;
 }

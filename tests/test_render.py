@@ -55,11 +55,11 @@ def still_life():
     return make_still_life()
 
 
-def still_life_scene(mesh, width=96, height=64):
+def still_life_scene(mesh, width=96, height=64, **kw):
     camera = Camera(position=(4.0, 4.0, 7.0), look_at=(0.0, 1.0, 0.0), fov_deg=45.0)
     lights = (SunLight(direction=(-0.6, -1.0, -0.35), intensity=0.9),
               Light(position=(3.0, 5.0, 4.0), intensity=0.3, color=(0.9, 0.9, 1.0)))
-    return Scene(mesh, camera=camera, lights=lights, width=width, height=height)
+    return Scene(mesh, camera=camera, lights=lights, width=width, height=height, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -67,11 +67,15 @@ def reference(still_life):
     return Renderer().render(still_life_scene(still_life))
 
 
-def test_image_shape_and_background(still_life, reference):
+@pytest.mark.parametrize("background", [(0.62, 0.76, 0.92), (0.0, 0.01, 1.0), (0.5, 0.2, 0.0)])
+def test_image_shape_and_background(still_life, reference, background):
+    # A background colour is a sky of one colour: through linear light and back to sRGB,
+    # the top row (which looks over the ground into the sky) gets exactly its 8-bit value.
     assert reference.dtype == np.uint8 and reference.shape == (64, 96, 3)
-    sky = np.round(np.multiply(still_life_scene(still_life).background, 255)).astype(np.uint8)
-    assert (reference[0] == sky).all(), "the top row looks over the ground into the sky"
-    assert (reference != sky).any(axis=2).mean() > 0.5
+    image = Renderer().render(still_life_scene(still_life, background=background))
+    sky = np.round(np.multiply(background, 255)).astype(np.uint8)
+    assert (image[0] == sky).all()
+    assert (image != sky).any(axis=2).mean() > 0.5
 
 
 @pytest.mark.filterwarnings("ignore:PoCL 3 runs sub-devices")
@@ -172,9 +176,9 @@ def test_golden_image(reference, tmp_path):
 
 
 def test_default_camera_and_lights_frame_the_mesh(still_life):
-    scene = Scene(still_life, width=64, height=36)
+    scene = Scene(still_life, width=64, height=36, background=(0.62, 0.76, 0.92))
     image = Renderer().render(scene)
-    sky = np.round(np.multiply(scene.background, 255)).astype(np.uint8)
+    sky = np.round(np.multiply((0.62, 0.76, 0.92), 255)).astype(np.uint8)
     covered = (image != sky).any(axis=2)
     assert covered.mean() > 0.3
     rows, cols = np.flatnonzero(covered.any(axis=1)), np.flatnonzero(covered.any(axis=0))

@@ -1,0 +1,130 @@
+"""What rays that miss see, and the air in between: a gradient or daylight sky, distance fog.
+
+Colours are given as sRGB values in [0, 1], as colour pickers and CSS give them, and shaded
+in linear light; the render kernel encodes its result back to sRGB.
+
+The daylight sky is the analytic model of Preetham, Shirley and Smits ("A Practical Analytic
+Model for Daylight", SIGGRAPH 1999): Perez's sky distribution
+    F(theta, gamma) = (1 + A exp(B / cos theta)) (1 + C exp(D gamma) + E cos^2 gamma)
+for luminance Y and chromaticity x, y, each scaled so the zenith gets the model's zenith value,
+theta the angle from the zenith and gamma the angle from the sun. Luminance is exposed
+relative to the zenith (the model's absolute zenith luminance is poor for a high sun), so a
+picture keeps its brightness as the sun moves.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import check_color, check_real
+
+GRADIENT, DAYLIGHT = 0, 1    # sky models as the kernel numbers them
+SKY_RECORDS = 7              # float4 records in a packed sky
+
+# Perez coefficients A..E as (per unit turbidity, constant), rows Y, x, y (Preetham, appendix A.2).
+_PEREZ = np.array([
+    [(0.1787, -1.4630), (-0.3554, 0.4275), (-0.0227, 5.3251), (0.1206, -2.5771), (-0.0670, 0.3703)],
+    [(-0.0193, -0.2592), (-0.0665, 0.0008), (-0.0004, 0.2125), (-0.0641, -0.8989), (-0.0033, 0.0452)],
+    [(-0.0167, -0.2608), (-0.0950, 0.0092), (-0.0079, 0.2102), (-0.0441, -1.6537), (-0.0109, 0.0529)],
+])
+# Zenith chromaticity: x_z = [T^2, T, 1] M [theta_s^3, theta_s^2, theta_s, 1] (appendix A.2).
+_ZENITH_X = np.array([[0.00166, -0.00375, 0.00209, 0.0], [-0.02903, 0.06377, -0.03202, 0.00394],
+                      [0.11693, -0.21196, 0.06052, 0.25886]])
+_ZENITH_Y = np.array([[0.00275, -0.00610, 0.00317, 0.0], [-0.04214, 0.08970, -0.04153, 0.00516],
+                      [0.15346, -0.26756, 0.06670, 0.26688]])
+
+
+def srgb_to_linear(rgb) -> np.ndarray:
+    """The sRGB transfer function undone: display values in [0, 1] to linear light."""
+    c = np.asarray(rgb, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+@dataclass(frozen=True)
+class GradientSky:
+    """A sky blending from `horizon` (and below it) up to `zenith`, in linear light."""
+
+    zenith: tuple = (0.25, 0.45, 0.80)
+    horizon: tuple = (0.62, 0.76, 0.92)
+
+    def __post_init__(self):
+        object.__setattr__(self, "zenith", check_color("zenith", self.zenith))
+        object.__setattr__(self, "horizon", check_color("horizon", self.horizon))
+
+    def packed(self, toward_sun) -> np.ndarray:
+        records = np.zeros((SKY_RECORDS, 4), np.float32)
+        records[0] = (*toward_sun, GRADIENT)
+        records[1, :3] = srgb_to_linear(self.zenith)
+        records[2, :3] = srgb_to_linear(self.horizon)
+        return records
+
+
+@dataclass(frozen=True)
+class DaylightSky:
+    """Preetham's clear-sky model lit by the scene's sun (its first SunLight).
+
+    turbidity: haze, from 2 (very clear) to 10 (hazy); exposure: the zenith's linear luminance.
+    """
+
+    turbidity: float = 3.0
+    exposure: float = 0.3
+
+    def __post_init__(self):
+        object.__setattr__(self, "turbidity", check_real("turbidity", self.turbidity, 2.0, 10.0))
+        object.__setattr__(self, "exposure", check_real("exposure", self.exposure, 0.0, 100.0,
+                                                        lo_open=True))
+
+    def packed(self, toward_sun) -> np.ndarray:
+        t = self.turbidity
+        perez = _PEREZ[..., 0] * t + _PEREZ[..., 1]             # (3 channels, 5 coefficients)
+        theta_s = math.acos(min(1.0, max(0.0, toward_sun[1])))   # a sun below the horizon sits on it
+        powers_t = np.array([t * t, t, 1.0])
+        powers_theta = np.array([theta_s ** 3, theta_s ** 2, theta_s, 1.0])
+        zenith = np.array([self.exposure, powers_t @ _ZENITH_X @ powers_theta,
+                           powers_t @ _ZENITH_Y @ powers_theta])
+        a, b, c, d, e = perez.T
+        at_zenith = (1 + a * np.exp(b)) * (1 + c * np.exp(d * theta_s) + e * math.cos(theta_s) ** 2)
+        records = np.zeros((SKY_RECORDS, 4), np.float32)
+        records[0] = (*toward_sun, DAYLIGHT)
+        records[1:6, :3] = perez.T
+        records[6, :3] = zenith / at_zenith
+        return records
+
+
+SKIES = {"gradient": GradientSky, "daylight": DaylightSky}
+
+
+def make_sky(sky):
+    """A GradientSky or DaylightSky, or the name of one with its defaults."""
+    if isinstance(sky, str):
+        if sky not in SKIES:
+            raise ValueError(f"sky must be one of {', '.join(SKIES)}, got {sky!r}")
+        return SKIES[sky]()
+    if not isinstance(sky, (GradientSky, DaylightSky)):
+        raise ValueError(f"sky must be 'gradient', 'daylight', a GradientSky or a DaylightSky, "
+                         f"got {type(sky).__name__}")
+    return sky
+
+
+@dataclass(frozen=True)
+class Fog:
+    """Exponential distance fog towards the sky's horizon colour.
+
+    density: extinction per scene unit at `height`; falloff: how fast it thins above that
+    height (density * exp(-falloff * (y - height))); 0 for fog of one density everywhere.
+    """
+
+    density: float
+    falloff: float = 0.0
+    height: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "density", check_real("fog density", self.density, 0.0, 10.0))
+        object.__setattr__(self, "falloff", check_real("fog falloff", self.falloff, 0.0, 10.0))
+        object.__setattr__(self, "height", check_real("fog height", self.height, -1e7, 1e7))
+
+    def packed(self) -> np.ndarray:
+        return np.array([self.density, self.falloff, self.height, 0.0], np.float32)

@@ -1,0 +1,62 @@
+/* The sky seen by rays that miss, distance fog, and the sRGB encoding of the result; all
+ * colours here are linear light (see forestcl/sky.py, which packs the records).
+ *
+ * sky: SKY_RECORDS float4: (direction towards the sun, model), then for GRADIENT the
+ *      zenith and horizon colours, for DAYLIGHT Perez's A, B, C, D, E and the zenith
+ *      scale, each as (Y, x, y).
+ * fog: (density, height falloff, height, 0). */
+
+#define GRADIENT 0
+#define DAYLIGHT 1
+
+/* Preetham's daylight: Perez's distribution for Y, x, y, then xyY to linear sRGB with the
+ * equal-energy white (x = y = 1/3) as white; against D65 the model's sky is a little magenta. */
+float3 daylight(__global const float4 *sky, const float3 d)
+{
+    const float cos_theta = max(d.y, 1e-3f);    /* below the horizon: the horizon's value */
+    const float cos_gamma = clamp(dot(d, sky[0].xyz), -1.0f, 1.0f);
+    const float gamma = acos(cos_gamma);
+    const float3 f = (1.0f + sky[1].xyz * exp(sky[2].xyz / cos_theta))
+                   * (1.0f + sky[3].xyz * exp(sky[4].xyz * gamma) + sky[5].xyz * cos_gamma * cos_gamma);
+    const float3 yxy = sky[6].xyz * f;
+    const float Y = yxy.x, x = yxy.y, y = yxy.z;
+    const float X = x / y * Y, Z = (1.0f - x - y) / y * Y;
+    return (float3)(2.6897f * X - 1.2759f * Y - 0.4138f * Z,
+                    -1.0216f * X + 1.9779f * Y + 0.0438f * Z,
+                    0.0613f * X - 0.2245f * Y + 1.1632f * Z);
+}
+
+float3 sky_radiance(__global const float4 *sky, const float3 d)
+{
+    if ((int)sky[0].w == DAYLIGHT)
+        return max(daylight(sky, d), 0.0f);
+    const float up = max(d.y, 0.0f);
+    return mix(sky[2].xyz, sky[1].xyz, up * (2.0f - up));
+}
+
+/* The hit's colour c seen through fog over distance t along the unit direction d from o:
+ * Beer-Lambert with the optical depth of a density falling off exponentially with height,
+ * integrated in closed form; the fog takes the horizon's colour in the ray's azimuth, so
+ * far hits fade into the sky behind them. */
+float3 fogged(__global const float4 *sky, const float4 fog, const float3 o, const float3 d,
+              const float t, const float3 c)
+{
+    const float k = fog.y * t * d.y;
+    const float along = fabs(k) < 1e-4f ? 1.0f - 0.5f * k : -expm1(-k) / k;
+    const float depth = fog.x * exp(-fog.y * (o.y - fog.z)) * t * along;
+    const float3 flat = (float3)(d.x, 0.0f, d.z);
+    const float3 horizon = sky_radiance(sky, flat * rsqrt(dot(flat, flat) + 1e-30f));
+    return mix(horizon, c, exp(-depth));
+}
+
+/* The 8-bit sRGB code of a linear value c in [0, 1]: how many of the code boundaries
+ * levels[1..255] (the linear values of codes k - 1/2; levels[0] is below 0) lie at or below
+ * c, by binary search. That is the sRGB curve rounded to nearest, without a pow per channel,
+ * which PoCL makes a slow call, and without depending on a driver's pow. */
+inline uint srgb_code(__global const float *levels, const float c)
+{
+    uint k = 0;
+    for (uint step = 128; step > 0; step >>= 1)
+        k += levels[k + step] <= c ? step : 0;
+    return k;
+}
