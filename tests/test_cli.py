@@ -197,3 +197,44 @@ def test_devices_lists_the_cpu_device(tmp_path):
     r = subprocess.run([sys.executable, "-m", "forestcl", "devices"], capture_output=True,
                        text=True, env=env, timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("forestcl: error: no OpenCL platform")
+
+
+SKY_FLAGS = ["--sky", "daylight", "--sun-elevation", "25", "--sun-azimuth", "135", "--fog", "0.02",
+             "--fog-falloff", "0.1", "--spp", "2", "--sun-size", "2", "--sun-samples", "4"]
+SMALL = ["-n", "2", "-i", "40", "--width", "64", "--height", "40"]
+
+
+def test_sky_fog_and_samples_from_flags_and_config(tmp_path):
+    cfg = tmp_path / "sky.toml"
+    r = forestcl("render", "-o", str(tmp_path / "a.png"), *SMALL, *SKY_FLAGS, "--dump-config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    text = cfg.read_text()
+    assert "sky = \"daylight\"" in text and "spp = 2" in text and "sun-elevation = 25.0" in text
+    r = forestcl("render", "-o", str(tmp_path / "b.png"), "--config", str(cfg))
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(_png(tmp_path / "a.png"), _png(tmp_path / "b.png"))
+    r = forestcl("render", "-o", str(tmp_path / "plain.png"), *SMALL)
+    assert r.returncode == 0, r.stderr
+    assert not np.array_equal(_png(tmp_path / "a.png"), _png(tmp_path / "plain.png"))
+
+
+SKY_BAD = [
+    (["--sky", "night"], "--sky"), (["--spp", "0"], "--spp"), (["--spp", "65"], "--spp"),
+    (["--sun-elevation", "91"], "--sun-elevation"), (["--sun-elevation", "-5"], "--sun-elevation"),
+    (["--sun-azimuth", "361"], "--sun-azimuth"), (["--fog", "-0.1"], "--fog"),
+    (["--fog", "thick"], "--fog"), (["--fog-falloff", "11"], "--fog-falloff"),
+    (["--sun-size", "31"], "--sun-size"), (["--sun-samples", "0"], "--sun-samples"),
+    (["--sun", "1,-1,0", "--sun-elevation", "30"], "--sun and --sun-elevation"),
+    (["--light", "0,30,0", "--sky", "daylight"], "daylight sky needs a SunLight"),
+    (["--background", "navy", "--sky", "daylight"], "not both"),
+]
+
+
+@pytest.mark.parametrize("args, names", SKY_BAD)
+def test_bad_sky_values_exit_2_with_one_line(tmp_path, args, names):
+    r = forestcl("render", "-o", str(tmp_path / "f.png"), *SMALL, *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("forestcl: error: ") and names in lines[-1], lines[-1]
+    assert "Traceback" not in r.stderr
+    assert os.listdir(tmp_path) == []

@@ -1,0 +1,206 @@
+"""Sky, fog, anti-aliasing, linear light and soft shadows, on the real OpenCL kernels."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from forestcl import (BARK, Camera, DaylightSky, Fog, GradientSky, Light, Renderer, Scene,
+                      SunLight)
+from forestcl.render import SRGB_LEVELS, sample_pattern
+from forestcl.sky import srgb_to_linear
+from test_render import make_mesh, make_still_life, still_life_scene
+
+HIGH_SUN = SunLight.from_angles(70.0, 180.0)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return Renderer()
+
+
+def luminance(image):
+    return (srgb_to_linear(image / 255.0) @ (0.2126, 0.7152, 0.0722)).mean()
+
+
+def sky_view(renderer, sky, direction, lights=(HIGH_SUN,)):
+    """A small picture of the sky alone, looking along `direction` from high above a tiny
+    patch of ground."""
+    eye = np.array((0.0, 1000.0, 0.0))
+    up = (0.0, 0.0, -1.0) if direction[1] > 0.9 else (0.0, 1.0, 0.0)
+    camera = Camera(tuple(eye), tuple(eye + direction), up=up, fov_deg=5.0)
+    return renderer.render(Scene(make_mesh([], 0.1), camera=camera, lights=lights, sky=sky,
+                                 width=8, height=8))
+
+
+def test_clear_daylight_sky_is_brighter_towards_the_zenith(renderer):
+    sky = DaylightSky(turbidity=2.5)
+    zenith = luminance(sky_view(renderer, sky, (0.0, 1.0, 0.0)))
+    around = [np.array((np.sin(a), 0.05, np.cos(a))) for a in np.radians(np.arange(0, 360, 45))]
+    horizon = [luminance(sky_view(renderer, sky, d)) for d in around]
+    assert zenith > np.mean(horizon)
+    # The sun's side of the horizon (south, +z, azimuth 0 here) is the brightest.
+    assert np.argmax(horizon) == 0 and horizon[0] > 1.2 * horizon[4]
+
+
+def test_daylight_follows_the_sun(renderer):
+    east = sky_view(renderer, "daylight", (1.0, 0.1, 0.0), [SunLight.from_angles(20.0, 90.0)])
+    west = sky_view(renderer, "daylight", (1.0, 0.1, 0.0), [SunLight.from_angles(20.0, 270.0)])
+    assert luminance(east) > 2 * luminance(west)
+
+
+def test_gradient_sky_runs_from_horizon_to_zenith(renderer):
+    sky = GradientSky(zenith=(0.1, 0.2, 0.9), horizon=(0.9, 0.9, 0.8))
+    zenith = sky_view(renderer, sky, (0.0, 1.0, 0.0))
+    horizon = sky_view(renderer, sky, (1.0, -0.1, 0.0))   # below it: the horizon colour
+    np.testing.assert_allclose(zenith.reshape(-1, 3).mean(axis=0), (26, 51, 230), atol=2)
+    assert (horizon == np.round(np.multiply(sky.horizon, 255))).all()
+
+
+def test_srgb_levels_round_every_code_to_itself():
+    codes = np.arange(256)
+    linear = srgb_to_linear(codes / 255).astype(np.float32)
+    np.testing.assert_array_equal(np.searchsorted(SRGB_LEVELS, linear, side="right") - 1, codes)
+
+
+def ground_view(fog):
+    """Bare ground seen at a low angle: the bottom rows are near, the top rows far."""
+    camera = Camera((0.0, 2.0, 0.0), (0.0, 0.0, -20.0), fov_deg=30.0)
+    return Scene(make_mesh([], 500.0), camera=camera, lights=[SunLight((0.2, -1.0, 0.1))],
+                 fog=fog, width=16, height=24)
+
+
+def test_fog_takes_far_hits_closer_to_the_horizon_colour(renderer):
+    clear = renderer.render(ground_view(None)).astype(int)
+    foggy = renderer.render(ground_view(Fog(0.02))).astype(int)
+    horizon = np.round(np.multiply(GradientSky().horizon, 255))
+    near, far = 23, 13                  # rows: the one at the bottom, one just below the horizon
+    assert (clear[near] == clear[far]).all(), "flat lit ground looks the same near and far"
+    distance = np.abs(foggy - horizon).sum(axis=2)
+    assert (distance[far] < distance[near]).all()
+    assert (np.abs(foggy[near] - clear[near]).sum(axis=1) > 0).all()
+
+
+def test_fog_thins_with_height(renderer):
+    even = renderer.render(ground_view(Fog(0.02))).astype(int)
+    thinning = renderer.render(ground_view(Fog(0.02, falloff=2.0, height=-1.0))).astype(int)
+    clear = renderer.render(ground_view(None)).astype(int)
+    # The ground lies a unit above the fog's reference height, where it is e^-2 as dense.
+    assert np.abs(thinning - clear).sum() < np.abs(even - clear).sum() / 3
+
+
+def sample_labels(mesh, scene, renderer):
+    """For every pixel and each of its 4 sample rays: the triangle hit (-1 for the sky) and
+    whether the sun is hidden there, traced through the query kernels."""
+    w, h = scene.width, scene.height
+    forward, right, up = scene.camera.basis(w, h)
+    offsets = sample_pattern(4)
+    y, x, s = np.meshgrid(np.arange(h), np.arange(w), np.arange(4), indexing="ij")
+    sx = 2 * (x + offsets[s, 0]) / w - 1
+    sy = 1 - 2 * (y + offsets[s, 1]) / h
+    d = forward + sx[..., None] * right + sy[..., None] * up
+    d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3)
+    accel = renderer.prepare(mesh.triangles)
+    eye = np.broadcast_to(scene.camera.position, d.shape)
+    t, prim = accel.intersect(eye, d)
+    hit = prim >= 0
+    toward = scene.sun.toward()
+    points = eye[hit] + t[hit, None] * d[hit] + 1e-3 * toward
+    shadow = np.zeros(len(d), bool)
+    shadow[hit] = accel.occluded(points, np.broadcast_to(toward, points.shape), np.inf)
+    return (prim * 2 + shadow).reshape(h, w, 4)
+
+
+def test_spp_changes_only_pixels_at_edges(renderer):
+    mesh = make_still_life()
+    camera = still_life_scene(mesh).camera
+    sun = [SunLight((-0.6, -1.0, -0.35))]
+    one = renderer.render(Scene(mesh, camera=camera, lights=sun, width=96, height=64))
+    scene = Scene(mesh, camera=camera, lights=sun, width=96, height=64, spp=4)
+    four = renderer.render(scene)
+    labels = sample_labels(mesh, scene, renderer)
+    interior = (labels == labels[..., :1]).all(axis=2)
+    changed = (np.abs(one.astype(int) - four.astype(int)) > 1).any(axis=2)
+    assert changed.sum() > 50, "anti-aliasing smooths the silhouettes"
+    assert not (changed & interior).any(), "inside one triangle in one light, nothing changes"
+    assert interior.mean() > 0.7
+
+
+def test_sample_pattern_is_stratified():
+    np.testing.assert_array_equal(sample_pattern(1), [[0.5, 0.5]])
+    for spp in (4, 16, 64):
+        p = sample_pattern(spp)
+        assert ((p > 0) & (p < 1)).all()
+        for axis in (0, 1):
+            assert len(np.unique(np.floor(p[:, axis] * spp))) == spp
+        side = int(np.sqrt(spp))
+        cells = np.floor(p * side).astype(int) @ (1, side)
+        assert len(np.unique(cells)) == spp
+    assert (sample_pattern(5) < 1).all()
+
+
+def soft_shadow_scene(angular_diameter):
+    wall = trimesh.creation.box(extents=(0.2, 3.0, 12.0))
+    wall.apply_translation((0.0, 1.5, 0.0))
+    camera = Camera((0.0, 12.0, 0.1), (0.0, 0.0, 0.0), fov_deg=40.0)
+    sun = SunLight.from_angles(45.0, 270.0, angular_diameter=angular_diameter, samples=16)
+    return Scene(make_mesh([(wall, BARK)], 20.0), camera=camera, lights=[sun], width=48, height=32)
+
+
+def test_a_sun_with_a_size_casts_soft_shadows(renderer):
+    hard = renderer.render(soft_shadow_scene(0.0)).astype(int)
+    soft = renderer.render(soft_shadow_scene(8.0)).astype(int)
+    # Along a row across the shadow (cast to the east, +x, by the sun in the west) the hard
+    # shadow steps from lit to dark; the soft one passes through levels in between.
+    row = 30
+    lit, dark = hard[row, -1].sum(), hard[row, 30].sum()
+    assert lit > dark + 60
+    between = lambda img: ((img[row].sum(axis=1) > dark + 10) & (img[row].sum(axis=1) < lit - 10)).sum()
+    assert between(soft) > between(hard) + 2
+    # Far from the wall both are fully lit alike: the disc's samples share the sun's power.
+    assert np.abs(soft[row, -1] - hard[row, -1]).max() <= 1
+
+
+SETTINGS = [{"work_group_size": 1}, {"work_group_size": 7}, {"work_group_size": 64},
+            {"accel": "spheres", "work_group_size": 13}]
+
+
+@pytest.mark.parametrize("settings", SETTINGS)
+def test_byte_identical_with_every_feature_on(settings):
+    mesh = make_still_life()
+    lights = [SunLight.from_angles(35.0, 150.0, angular_diameter=3.0, samples=4),
+              Light((3.0, 5.0, 4.0), intensity=0.3)]
+
+    def scene():
+        return Scene(mesh, camera=still_life_scene(mesh).camera, lights=lights, width=48,
+                     height=32, sky="daylight", fog=Fog(0.05, falloff=0.3), spp=4)
+    np.testing.assert_array_equal(Renderer(**settings).render(scene()), Renderer().render(scene()))
+
+
+def test_sun_from_angles():
+    np.testing.assert_allclose(SunLight.from_angles(90.0, 0.0).direction, (0.0, -1.0, 0.0), atol=1e-12)
+    # 0 is north (-z), 90 east (+x); `direction` is the way the light travels, away from the sun.
+    np.testing.assert_allclose(SunLight.from_angles(0.0, 0.0).direction, (0.0, 0.0, 1.0), atol=1e-12)
+    np.testing.assert_allclose(SunLight.from_angles(0.0, 90.0).direction, (-1.0, 0.0, 0.0), atol=1e-12)
+    sun = SunLight.from_angles(30.0, 200.0, intensity=2.0)
+    assert sun.intensity == 2.0 and np.isclose(sun.toward()[1], 0.5)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda m: Scene(m, background=(0, 0, 0), sky="gradient"), "not both"),
+    (lambda m: Scene(m, lights=[Light((0, 5, 0))], sky="daylight"), "SunLight"),
+    (lambda m: Scene(m, sky="night"), "sky must be one of"),
+    (lambda m: Scene(m, spp=0), "spp"),
+    (lambda m: Scene(m, spp=65), "spp"),
+    (lambda m: Scene(m, fog=0.1), "Fog"),
+    (lambda m: Fog(-1.0), "fog density"),
+    (lambda m: Fog(0.1, falloff=-1.0), "fog falloff"),
+    (lambda m: DaylightSky(turbidity=1.0), "turbidity"),
+    (lambda m: GradientSky(zenith=(2, 0, 0)), "zenith"),
+    (lambda m: SunLight.from_angles(91.0, 0.0), "sun elevation"),
+    (lambda m: SunLight.from_angles(10.0, 400.0), "sun azimuth"),
+    (lambda m: SunLight((0, -1, 0), angular_diameter=40.0), "angular_diameter"),
+    (lambda m: SunLight((0, -1, 0), samples=0), "samples"),
+])
+def test_bad_sky_settings_are_rejected(make, match):
+    with pytest.raises(ValueError, match=match):
+        make(make_mesh([]))
