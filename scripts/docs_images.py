@@ -1,4 +1,4 @@
-"""Render the pictures the README shows: the default forest and one small picture per preset.
+"""Render the pictures the README shows: the default forest, the landscape, one small picture per preset.
 
     python scripts/docs_images.py [--out docs]
 """
@@ -9,6 +9,10 @@ import argparse
 from pathlib import Path
 
 import forestcl
+from forestcl.cli import main as forestcl_command
+
+# The README's landscape command, as it is written there.
+LANDSCAPE = ["render", "--terrain", "hills", "--sky", "daylight", "--spp", "4"]
 
 
 def main() -> None:
@@ -22,6 +26,7 @@ def main() -> None:
     path = out / "forest.png"
     forestcl.save_png(renderer.render(forestcl.Scene(forest, width=1280, height=720)), path)
     print(path)
+    forestcl_command([*LANDSCAPE, "-o", str(out / "landscape.png")])
     for name in forestcl.PRESETS:
         forest = forestcl.Forest.generate(3, bounds=((-14, -14), (14, 14)), seed=1, preset=name)
         path = out / "presets" / f"{name}.png"
