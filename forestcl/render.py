@@ -293,8 +293,8 @@ class Renderer:
         start = time.perf_counter()
         w, h = scene.width, scene.height
         lights = _packed_lights(scene.lights)
-        sun = scene.sun
-        toward_sun = sun.toward() if sun is not None else np.array([0.0, 1.0, 0.0])
+        # Only a daylight sky reads the sun's direction, and a Scene has a sun for one.
+        toward_sun = scene.sun.toward() if scene.sun is not None else (0.0, 1.0, 0.0)
         fog = scene.fog.packed() if scene.fog is not None else np.zeros(4, np.float32)
         forward, right, up = scene.camera.basis(w, h)
 

@@ -35,15 +35,19 @@ float3 sky_radiance(__global const float4 *sky, const float3 d)
 }
 
 /* The hit's colour c seen through fog over distance t along the unit direction d from o:
- * Beer-Lambert with the optical depth of a density falling off exponentially with height,
- * integrated in closed form; the fog takes the horizon's colour in the ray's azimuth, so
- * far hits fade into the sky behind them. */
+ * Beer-Lambert through a density fog.x * exp(-fog.y * (y - fog.z)), whose optical depth
+ * along the segment is, in closed form, t times the density at its lower end times
+ * (1 - exp(-x)) / x, x = falloff * t * |d.y| (1 for level rays or no falloff). Taken from
+ * the lower end, only the density itself can overflow, and that rightly makes the fog
+ * opaque. The fog has the horizon's colour in the ray's azimuth, so far hits fade into the
+ * sky behind them. */
 float3 fogged(__global const float4 *sky, const float4 fog, const float3 o, const float3 d,
               const float t, const float3 c)
 {
-    const float k = fog.y * t * d.y;
-    const float along = fabs(k) < 1e-4f ? 1.0f - 0.5f * k : -expm1(-k) / k;
-    const float depth = fog.x * exp(-fog.y * (o.y - fog.z)) * t * along;
+    const float x = fabs(fog.y * t * d.y);
+    const float along = x < 1e-4f ? 1.0f - 0.5f * x : -expm1(-x) / x;
+    const float low = min(o.y, o.y + t * d.y);
+    const float depth = fog.x * t * exp(-fog.y * (low - fog.z)) * along;
     const float3 flat = (float3)(d.x, 0.0f, d.z);
     const float3 horizon = sky_radiance(sky, flat * rsqrt(dot(flat, flat) + 1e-30f));
     return mix(horizon, c, exp(-depth));
