@@ -6,10 +6,11 @@ in linear light; the render kernel encodes its result back to sRGB.
 The daylight sky is the analytic model of Preetham, Shirley and Smits ("A Practical Analytic
 Model for Daylight", SIGGRAPH 1999): Perez's sky distribution
     F(theta, gamma) = (1 + A exp(B / cos theta)) (1 + C exp(D gamma) + E cos^2 gamma)
-for luminance Y and chromaticity x, y, each scaled so the zenith gets the model's zenith value,
-theta the angle from the zenith and gamma the angle from the sun. Luminance is exposed
-relative to the zenith (the model's absolute zenith luminance is poor for a high sun), so a
-picture keeps its brightness as the sun moves.
+for luminance Y and chromaticity x, y, theta the angle from the zenith and gamma the angle
+from the sun; x and y are scaled so the zenith gets the model's zenith chromaticity. Luminance
+is exposed so the whole dome has a set mean (the model's absolute zenith luminance is poor for
+a high sun, and a clear sky's horizon is several times as bright as its zenith), so a picture
+keeps its brightness as the sun moves.
 """
 
 from __future__ import annotations
@@ -35,6 +36,23 @@ _ZENITH_X = np.array([[0.00166, -0.00375, 0.00209, 0.0], [-0.02903, 0.06377, -0.
                       [0.11693, -0.21196, 0.06052, 0.25886]])
 _ZENITH_Y = np.array([[0.00275, -0.00610, 0.00317, 0.0], [-0.04214, 0.08970, -0.04153, 0.00516],
                       [0.15346, -0.26756, 0.06670, 0.26688]])
+
+
+def _dome(n: int = 32) -> np.ndarray:
+    """Unit directions over the upper hemisphere, evenly spread by solid angle."""
+    y, phi = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(2 * n) + 0.5) / (2 * n) * 2 * np.pi)
+    r = np.sqrt(1 - y * y)
+    return np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=-1).reshape(-1, 3)
+
+
+DOME = _dome()
+
+
+def _perez(coefficients, cos_theta, cos_gamma):
+    """Perez's F(theta, gamma) for one channel's A..E, as the kernel's daylight() has it."""
+    a, b, c, d, e = coefficients
+    return ((1 + a * np.exp(b / np.maximum(cos_theta, 1e-3)))
+            * (1 + c * np.exp(d * np.arccos(np.clip(cos_gamma, -1, 1))) + e * cos_gamma ** 2))
 
 
 def srgb_to_linear(rgb) -> np.ndarray:
@@ -66,11 +84,12 @@ class GradientSky:
 class DaylightSky:
     """Preetham's clear-sky model lit by the scene's sun (its first SunLight).
 
-    turbidity: haze, from 2 (very clear) to 10 (hazy); exposure: the zenith's linear luminance.
+    turbidity: haze, from 2 (very clear) to 10 (hazy); exposure: the mean linear luminance
+    of the sky dome.
     """
 
     turbidity: float = 3.0
-    exposure: float = 0.3
+    exposure: float = 0.35
 
     def __post_init__(self):
         object.__setattr__(self, "turbidity", check_real("turbidity", self.turbidity, 2.0, 10.0))
@@ -80,17 +99,18 @@ class DaylightSky:
     def packed(self, toward_sun) -> np.ndarray:
         t = self.turbidity
         perez = _PEREZ[..., 0] * t + _PEREZ[..., 1]             # (3 channels, 5 coefficients)
-        theta_s = math.acos(min(1.0, max(0.0, toward_sun[1])))   # a sun below the horizon sits on it
+        sun = np.asarray(toward_sun, np.float64)
+        theta_s = math.acos(min(1.0, max(0.0, sun[1])))          # a sun below the horizon sits on it
         powers_t = np.array([t * t, t, 1.0])
         powers_theta = np.array([theta_s ** 3, theta_s ** 2, theta_s, 1.0])
-        zenith = np.array([self.exposure, powers_t @ _ZENITH_X @ powers_theta,
-                           powers_t @ _ZENITH_Y @ powers_theta])
-        a, b, c, d, e = perez.T
-        at_zenith = (1 + a * np.exp(b)) * (1 + c * np.exp(d * theta_s) + e * math.cos(theta_s) ** 2)
+        chromaticity = np.array([powers_t @ _ZENITH_X @ powers_theta,
+                                 powers_t @ _ZENITH_Y @ powers_theta])
+        at_zenith = np.array([_perez(p, 1.0, math.cos(theta_s)) for p in perez[1:]])
+        dome = _perez(perez[0], DOME[:, 1], DOME @ sun).mean()
         records = np.zeros((SKY_RECORDS, 4), np.float32)
-        records[0] = (*toward_sun, DAYLIGHT)
+        records[0] = (*sun, DAYLIGHT)
         records[1:6, :3] = perez.T
-        records[6, :3] = zenith / at_zenith
+        records[6, :3] = (self.exposure / dome, *(chromaticity / at_zenith))
         return records
 
 
