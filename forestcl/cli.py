@@ -164,14 +164,15 @@ def _scene_flags() -> argparse.ArgumentParser:
 def _view_flags() -> argparse.ArgumentParser:
     p = Parser(add_help=False)
     g = p.add_argument_group("view and lights")
-    g.add_argument("--background", type=colour, metavar="COLOUR", help="background colour")
+    g.add_argument("--background", type=colour, metavar="COLOUR",
+                   help="one colour for the whole sky, instead of --sky")
     g.add_argument("--camera", type=vec3, metavar="X,Y,Z", help="eye position (framed automatically)")
     g.add_argument("--look-at", type=vec3, metavar="X,Y,Z", help="point the camera looks at")
     g.add_argument("--fov", type=real_in(1.0, 170.0), help="vertical field of view in degrees")
     g.add_argument("--light", type=light, action="append", metavar="X,Y,Z[:INTENSITY]",
                    help="a point light (repeatable)")
     g.add_argument("--sun", type=light, metavar="DX,DY,DZ[:INTENSITY]",
-                   help="a directional light shining from this direction (towards the sun)")
+                   help="a sun whose light travels along DX,DY,DZ (downward, away from the sun)")
     g.add_argument("--sun-elevation", type=real_in(0.0, 90.0), metavar="DEG",
                    help="the sun's height above the horizon in degrees (40)")
     g.add_argument("--sun-azimuth", type=real_in(0.0, 360.0), metavar="DEG",
