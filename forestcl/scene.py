@@ -242,3 +242,6 @@ class Scene:
 
     def default_camera(self) -> Camera:
         return Camera.framing(self.mesh, aspect=self.width / self.height)
+
+    def default_lights(self) -> tuple:
+        return default_lights(self.camera)
