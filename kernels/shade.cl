@@ -1,5 +1,7 @@
 /* Shading of a hit: the paper's ambient and diffuse terms plus a Blinn-Phong highlight,
- * for every light a shadow ray finds visible.
+ * for every light a shadow ray finds visible, in linear light (every colour below is linear;
+ * forestcl/render.py converts them from sRGB and turns a sun with a disc into one directional
+ * light per sample direction).
  *
  * materials: three float4 per material: (colour, ka), (specular colour, kd), (ks, shininess)
  * lights:    two float4 per light: (position, 1) for a point light or (direction towards
