@@ -8,6 +8,7 @@ and written atomically, so an error leaves nothing behind.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import sys
@@ -19,14 +20,15 @@ from PIL import ImageColor
 from . import config as config_files
 from .files import output_path, write_atomic
 from .forest import DEFAULT_BOUNDS
-from .params import PRESETS, TreeParams
+from .params import COORD_LIMIT, PRESETS, TreeParams
 from .scene import MAX_SPP
 from .terrain import TERRAIN_PRESETS, Terrain
 
 PROG = "forestcl"
 RENDER_FORMATS = (".png",)
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply")
-ANIMATION_FORMATS = (".gif", ".webp")
+MAX_INTENSITY = 1e6
+MAX_FRAME_BYTES = 4 << 30   # --stages keeps every frame for the animation
 
 
 class UsageError(Exception):
@@ -46,13 +48,15 @@ class Parser(argparse.ArgumentParser):
 # ---- value types: each names the flag's allowed form in its message ----------------------
 
 def _floats(text: str, count: int, what: str) -> tuple[float, ...]:
-    parts = text.split(",")
+    """`count` comma-separated numbers within +-COORD_LIMIT."""
     try:
-        values = tuple(float(p) for p in parts)
+        values = tuple(float(p) for p in text.split(","))
     except ValueError:
         values = ()
-    if len(values) != count or not all(v == v and abs(v) != float("inf") for v in values):
-        raise argparse.ArgumentTypeError(f"must be {what} ({count} finite numbers separated by commas), got {text!r}")
+    if len(values) != count or not all(abs(v) <= COORD_LIMIT for v in values):  # NaN fails too
+        raise argparse.ArgumentTypeError(
+            f"must be {what} ({count} numbers in [-{COORD_LIMIT:g}, {COORD_LIMIT:g}] separated by "
+            f"commas), got {text!r}")
     return values
 
 
@@ -62,22 +66,37 @@ def vec3(text: str) -> tuple[float, float, float]:
 
 def bounds(text: str):
     x0, z0, x1, z1 = _floats(text, 4, "x_min,z_min,x_max,z_max")
+    if x0 >= x1 or z0 >= z1:
+        raise argparse.ArgumentTypeError(f"needs x_min < x_max and z_min < z_max, got {text!r}")
     return (x0, z0), (x1, z1)
 
 
-def light(text: str):
-    """x,y,z[:intensity]"""
+def _with_intensity(text: str, what: str):
     where, _, power = text.partition(":")
-    position = _floats(where, 3, "x,y,z[:intensity]")
+    xyz = _floats(where, 3, what)
     intensity = 1.0
     if power:
         try:
             intensity = float(power)
         except ValueError:
             intensity = -1.0
-        if not (0.0 <= intensity < float("inf")):
-            raise argparse.ArgumentTypeError(f"intensity must be a number >= 0, got {power!r}")
-    return position, intensity
+        if not 0.0 <= intensity <= MAX_INTENSITY:
+            raise argparse.ArgumentTypeError(
+                f"intensity must be a number in [0, {MAX_INTENSITY:g}], got {power!r}")
+    return xyz, intensity
+
+
+def light(text: str):
+    """x,y,z[:intensity]: a point light's position."""
+    return _with_intensity(text, "x,y,z[:intensity]")
+
+
+def sun(text: str):
+    """dx,dy,dz[:intensity]: the direction the sunlight travels."""
+    direction, intensity = _with_intensity(text, "dx,dy,dz[:intensity]")
+    if math.hypot(*direction) < 1e-6:
+        raise argparse.ArgumentTypeError(f"direction must not be (nearly) zero, got {text!r}")
+    return direction, intensity
 
 
 def colour(text: str) -> tuple[float, float, float]:
@@ -85,7 +104,9 @@ def colour(text: str) -> tuple[float, float, float]:
     try:
         rgb = ImageColor.getrgb(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a CSS colour name or #rrggbb, got {text!r}") from None
+        rgb = None
+    if rgb is None or max(rgb[:3]) > 255 or min(rgb[:3]) < 0:
+        raise argparse.ArgumentTypeError(f"must be a CSS colour name or #rrggbb, got {text!r}")
     return tuple(c / 255.0 for c in rgb[:3])
 
 
@@ -138,7 +159,7 @@ def _scene_flags() -> argparse.ArgumentParser:
                    help="branch length at which a leaf branch splits")
     g.add_argument("--bounds", type=bounds, default=DEFAULT_BOUNDS,
                    metavar="X_MIN,Z_MIN,X_MAX,Z_MAX", help="ground rectangle (-40,-40,40,40)")
-    g.add_argument("--y", type=real_in(-1e7, 1e7), default=0.0, help="ground height (0)")
+    g.add_argument("--y", type=real_in(-COORD_LIMIT, COORD_LIMIT), default=0.0, help="ground height (0)")
     g.add_argument("-i", "--iterations", type=int_in(0, 100_000),
                    help="growth steps (the preset's, 250 for most)")
     g.add_argument("--feed", type=real_in(0.0, 1e6, lo_open=True), help="feed per growth step (1.0)")
@@ -171,7 +192,7 @@ def _view_flags() -> argparse.ArgumentParser:
     g.add_argument("--fov", type=real_in(1.0, 170.0), help="vertical field of view in degrees")
     g.add_argument("--light", type=light, action="append", metavar="X,Y,Z[:INTENSITY]",
                    help="a point light (repeatable)")
-    g.add_argument("--sun", type=light, metavar="DX,DY,DZ[:INTENSITY]",
+    g.add_argument("--sun", type=sun, metavar="DX,DY,DZ[:INTENSITY]",
                    help="a sun whose light travels along DX,DY,DZ (downward, away from the sun)")
     g.add_argument("--sun-elevation", type=real_in(0.0, 90.0), metavar="DEG",
                    help="the sun's height above the horizon in degrees (40)")
@@ -300,7 +321,7 @@ def _make_forest(args, iterations: int | None = None, timings: dict | None = Non
     steps = PRESETS[args.preset].iterations if args.iterations is None else args.iterations
     t = time.perf_counter()
     terrain = None
-    if args.terrain != "plain" or args.terrain_height:
+    if args.terrain != "plain":
         shape = {k: v for k, v in (("height", args.terrain_height),
                                    ("resolution", args.terrain_resolution)) if v is not None}
         terrain = Terrain(args.terrain, bounds=args.bounds, y=args.y,
@@ -346,11 +367,25 @@ def cmd_render(args) -> None:
     from .scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
     from .sky import Fog
 
+    # Every output path and every cheap check first: an error costs no rendering and leaves
+    # nothing behind.
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
+    if args.stages:
+        frame_paths = [_writable(out.with_name(f"{out.stem}_{k:03d}{out.suffix}"), RENDER_FORMATS,
+                                 "-o/--output") for k in range(1, args.stages + 1)]
+        anim = _writable(out.with_suffix(".gif"), (".gif",), "-o/--output")
+        if args.stages * args.width * args.height * 3 > MAX_FRAME_BYTES:
+            raise UsageError(f"--stages {args.stages} frames of {args.width}x{args.height} need more "
+                             f"than {MAX_FRAME_BYTES >> 30} GiB for the animation: use fewer stages "
+                             f"or a smaller --width/--height")
+    if args.sun and (args.sun_elevation is not None or args.sun_azimuth is not None):
+        raise UsageError("--sun and --sun-elevation/--sun-azimuth both place the sun; give one")
     if args.compute_units:
         # PoCL 3 runs a sub-device's work on all of its threads; capping its thread pool
-        # before the first OpenCL call is what really limits the cores used.
-        os.environ.setdefault("POCL_MAX_PTHREAD_COUNT", str(args.compute_units))
+        # before the first OpenCL call is what really limits the cores used. Never above
+        # the cores there are, so a request for more is refused by the device check.
+        os.environ.setdefault("POCL_MAX_PTHREAD_COUNT",
+                              str(min(args.compute_units, os.cpu_count() or 1)))
     timings: dict[str, float] = {}
     t = time.perf_counter()
     renderer = Renderer(device=args.device, compute_units=args.compute_units,
@@ -358,8 +393,6 @@ def cmd_render(args) -> None:
                         announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     timings["kernel build"] = time.perf_counter() - t
 
-    if args.sun and (args.sun_elevation is not None or args.sun_azimuth is not None):
-        raise UsageError("--sun and --sun-elevation/--sun-azimuth both place the sun; give one")
     sun_shape = {"angular_diameter": args.sun_size, "samples": args.sun_samples}
     sun = None
     if args.sun:
@@ -371,13 +404,14 @@ def cmd_render(args) -> None:
     points = [Light(pos, intensity=power) for pos, power in args.light or ()]
 
     def scene_of(forest):
-        camera = Camera.framing(forest, position=args.camera, look_at=args.look_at, fov_deg=args.fov,
+        mesh = forest.to_mesh()
+        camera = Camera.framing(mesh, position=args.camera, look_at=args.look_at, fov_deg=args.fov,
                                 aspect=args.width / args.height)
         # The default lights (a sun and a fill light) unless lights were given.
         lights = (list(default_lights(camera, sun)) if not (args.light or args.sun)
                   else [light for light in (sun, *points) if light is not None])
         fog = None if not args.fog else Fog(args.fog, falloff=args.fog_falloff, height=args.y)
-        return Scene(forest, camera=camera, lights=lights, background=args.background,
+        return Scene(mesh, camera=camera, lights=lights, background=args.background,
                      width=args.width, height=args.height, sky=args.sky, fog=fog, spp=args.spp)
 
     def render_one(forest, path: Path) -> None:
@@ -406,8 +440,7 @@ def cmd_render(args) -> None:
             t = time.perf_counter()
             forest.grow(iterations=grow)
             timings["growth"] += time.perf_counter() - t
-            frames.append(render_one(forest, out.with_name(f"{out.stem}_{k:03d}{out.suffix}")))
-        anim = out.with_suffix(".gif")
+            frames.append(render_one(forest, frame_paths[k - 1]))
         save_animation(frames, anim)
         print(anim)
     else:
@@ -438,13 +471,17 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parse(argv)
-        if getattr(args, "dump_config", None):
-            path = _writable(args.dump_config, config_files.FORMATS, "--dump-config")
-            write_atomic({path: config_files.dumps(_settings(args), path.suffix.lower()).encode()})
-            print(path)
+        dump = getattr(args, "dump_config", None)
+        dump = dump and _writable(dump, config_files.FORMATS, "--dump-config")
         COMMANDS[args.command](args)
+        if dump:  # only settings that worked are worth keeping
+            write_atomic({dump: config_files.dumps(_settings(args), dump.suffix.lower()).encode()})
+            print(dump)
     except (UsageError, ValueError, MemoryError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"{PROG}: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

@@ -27,6 +27,8 @@ def load(path) -> dict:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ValueError(f"--config: cannot read {str(path)!r}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"--config: {str(path)!r} is not UTF-8 text") from None
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:

@@ -70,7 +70,7 @@ def export_mesh(mesh: Mesh, path) -> str:
             # Embed the buffers so the .gltf is one self-contained file.
             files[path] = trimesh.exchange.gltf.export_gltf(scene, embed_buffers=True)["model.gltf"]
     elif ext == ".obj":
-        mtl = path.with_suffix(".mtl")
+        mtl = output_path(path.with_suffix(".mtl"), (".mtl",), "the .mtl beside the .obj")
         text, textures = trimesh.exchange.obj.export_obj(
             to_scene(mesh), include_normals=False, include_texture=True, return_texture=True,
             mtl_name=mtl.name)

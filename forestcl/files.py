@@ -25,10 +25,14 @@ def output_path(path, allowed: tuple[str, ...], parameter: str = "path") -> Path
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise ValueError(f"{parameter}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise ValueError(f"{parameter}: folder {str(folder)!r} is not writable")
     if path.is_dir():
         raise ValueError(f"{parameter}: {str(path)!r} is a folder")
+    try:  # os.access answers yes to root even on read-only file systems: try it
+        fd, probe = tempfile.mkstemp(prefix=".forestcl-", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError:
+        raise ValueError(f"{parameter}: folder {str(folder)!r} is not writable") from None
     return path
 
 

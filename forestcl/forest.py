@@ -8,28 +8,16 @@ import numpy as np
 
 from . import mesh as meshing
 from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK, ROCK_MATERIAL, SNOW,
-                     SNOW_MATERIAL, Material, TreeParams, check_int, check_real,
-                     preset as find_preset)
+                     SNOW_MATERIAL, COORD_LIMIT, Material, TreeParams, check_bounds, check_color,
+                     check_int, check_real, preset as find_preset)
+from .terrain import Terrain
 from .placement import exclusion_radius, poisson_disk
 from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64, tree_keys
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 MAX_TREES = 100_000
-
-
-def check_bounds(bounds) -> tuple[tuple[float, float], tuple[float, float]]:
-    """((x_min, z_min), (x_max, z_max)) as floats, or ValueError naming what is wrong."""
-    try:
-        (x0, z0), (x1, z1) = bounds
-    except (TypeError, ValueError):
-        raise ValueError(f"bounds must be ((x_min, z_min), (x_max, z_max)), got {bounds!r}") from None
-    x0, z0, x1, z1 = (check_real(f"bounds {n}", v, -1e7, 1e7)
-                      for n, v in zip(("x_min", "z_min", "x_max", "z_max"), (x0, z0, x1, z1)))
-    if x0 >= x1:
-        raise ValueError(f"bounds need x_min < x_max, got x_min={x0:g}, x_max={x1:g}")
-    if z0 >= z1:
-        raise ValueError(f"bounds need z_min < z_max, got z_min={z0:g}, z_max={z1:g}")
-    return (x0, z0), (x1, z1)
+# About 50 M triangles: past this a forest no longer fits a workstation's memory.
+MAX_BRANCHES = 2_000_000
 
 
 def jitter(keys: np.ndarray, params: TreeParams, variation: float) -> dict[str, np.ndarray]:
@@ -60,8 +48,8 @@ def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
         ok = slope <= max_slope
         if density is not None:
             d = np.asarray(density(x, z, height, slope), dtype=np.float64)
-            if d.shape != x.shape or not np.isfinite(d).all():
-                raise ValueError("density must return one finite value in [0, 1] per site")
+            if d.shape != x.shape or not np.isfinite(d).all() or (d < 0).any() or (d > 1).any():
+                raise ValueError("density must return one value in [0, 1] per site")
             ok &= rng.uniform(size=x.shape) < d
         return ok
     return accept
@@ -114,6 +102,8 @@ class Forest:
             bounds = terrain.bounds if terrain is not None else DEFAULT_BOUNDS
         bounds = check_bounds(bounds)
         max_slope = check_real("max_slope", max_slope, 0.0, 90.0)
+        if terrain is not None and not isinstance(terrain, Terrain):
+            raise ValueError(f"terrain must be a Terrain (e.g. Terrain('hills')), got {terrain!r}")
         if terrain is not None:
             (tx0, tz0), (tx1, tz1) = terrain.bounds
             (x0, z0), (x1, z1) = bounds
@@ -121,7 +111,7 @@ class Forest:
                 raise ValueError(f"bounds {bounds} must lie within the terrain's {terrain.bounds}")
         if density is not None and not callable(density):
             raise ValueError("density must be a function of (x, z, height, slope) giving values in [0, 1]")
-        y = check_real("y", y, -1e7, 1e7)
+        y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
         if params is not None and preset is not None:
@@ -135,7 +125,7 @@ class Forest:
             iterations = chosen.iterations
         iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else Material(
-            color=ground_color, ka=DEFAULT_GROUND.ka, kd=DEFAULT_GROUND.kd, ks=0.0, shininess=1.0)
+            color=check_color("ground_color", ground_color), ka=DEFAULT_GROUND.ka, kd=DEFAULT_GROUND.kd, ks=0.0, shininess=1.0)
 
         radius = exclusion_radius(n_trees, bounds)
         if min_distance is not None:
@@ -166,6 +156,10 @@ class Forest:
         for i in range(iterations):
             grow_step(self.branches, self.traits, per_tree)
             self.steps += 1
+            if len(self.branches) > MAX_BRANCHES:
+                raise ValueError(
+                    f"the forest outgrew {MAX_BRANCHES:,} branches after {self.steps} steps "
+                    f"({self.n_trees} trees, feed {feed:g}): use fewer trees, iterations or feed")
             if progress is not None:
                 progress(i + 1, iterations)
         return self

@@ -13,6 +13,9 @@ import math
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 
+# float32 keeps about 7 digits: past 1e5 scene units a twig's width is lost.
+COORD_LIMIT = 1e5
+
 # Material ids shared by the mesh, the exporters and the kernels. GROUND is grass on a terrain.
 BARK, LEAF, GROUND, ROCK, SNOW = 0, 1, 2, 3, 4
 
@@ -44,6 +47,21 @@ def check_int(name: str, value, lo=None, hi=None) -> int:
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ValueError(f"{name} must be {allowed}, got {value!r}")
     return value
+
+
+def check_bounds(bounds) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((x_min, z_min), (x_max, z_max)) as floats, or ValueError naming what is wrong."""
+    try:
+        (x0, z0), (x1, z1) = bounds
+    except (TypeError, ValueError):
+        raise ValueError(f"bounds must be ((x_min, z_min), (x_max, z_max)), got {bounds!r}") from None
+    x0, z0, x1, z1 = (check_real(f"bounds {n}", v, -COORD_LIMIT, COORD_LIMIT)
+                      for n, v in zip(("x_min", "z_min", "x_max", "z_max"), (x0, z0, x1, z1)))
+    if x0 >= x1:
+        raise ValueError(f"bounds need x_min < x_max, got x_min={x0:g}, x_max={x1:g}")
+    if z0 >= z1:
+        raise ValueError(f"bounds need z_min < z_max, got z_min={z0:g}, z_max={z1:g}")
+    return (x0, z0), (x1, z1)
 
 
 def check_color(name: str, value) -> tuple[float, float, float]:

@@ -45,6 +45,9 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
 
     def too_few(found: int) -> ValueError:
         where = " on the sites that max_slope and density allow" if accept is not None else ""
+        if n == 1:
+            return ValueError(f"no site in bounds (({x0:g}, {z0:g}), ({x1:g}, {z1:g})){where}: "
+                              f"allow steeper slopes or a denser density")
         return ValueError(
             f"n_trees={n} trees cannot be placed at least {min_distance:g} apart in bounds "
             f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})){where}: only {found} fitted; "

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .mesh import Mesh
-from .params import check_color, check_int, check_real
+from .params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
 
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
@@ -22,9 +22,9 @@ def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, fl
         xyz = ()
     if len(xyz) != 3:
         raise ValueError(f"{name} must be three finite numbers (x, y, z), got {value!r}")
-    xyz = tuple(check_real(f"{name}[{i}]", c) for i, c in enumerate(xyz))
-    if nonzero and not any(xyz):
-        raise ValueError(f"{name} must not be the zero vector")
+    xyz = tuple(check_real(f"{name}[{i}]", c, -COORD_LIMIT, COORD_LIMIT) for i, c in enumerate(xyz))
+    if nonzero and math.hypot(*xyz) < 1e-6:
+        raise ValueError(f"{name} must not be (nearly) zero: its length must be at least 1e-6, got {xyz}")
     return xyz
 
 
@@ -47,7 +47,11 @@ class Camera:
         if not forward.any():
             raise ValueError("look_at must differ from position")
         if not np.cross(forward, self.up).any():
-            raise ValueError(f"up {self.up} must not be parallel to the viewing direction {tuple(forward)}")
+            if self.up != (0.0, 1.0, 0.0):
+                raise ValueError(f"up {self.up} must not be parallel to the viewing direction "
+                                 f"{tuple(float(c) for c in forward)}")
+            # Looking straight down (or up) with the default up: let -z be the top of the picture.
+            object.__setattr__(self, "up", (0.0, 0.0, -1.0))
 
     @classmethod
     def framing(cls, forest_or_mesh, position=None, look_at=None, fov_deg=None,

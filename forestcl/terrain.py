@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .params import GROUND, ROCK, SNOW, check_int, check_real
-from .tree import mix64
+from .params import COORD_LIMIT, GROUND, ROCK, SNOW, check_bounds, check_int, check_real
+from .tree import hash_uniform, mix64
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,9 @@ class TerrainShape:
         object.__setattr__(self, "gain", check_real("gain", self.gain, 0.0, 1.0))
         object.__setattr__(self, "frequency", check_real("frequency", self.frequency, 0.0, 1e4, lo_open=True))
         object.__setattr__(self, "height", check_real("height", self.height, 0.0, 1e5))
-        object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 4096))
+        object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 1024))
+        if not isinstance(self.ridged, bool):
+            raise ValueError(f"ridged must be True or False, got {self.ridged!r}")
         object.__setattr__(self, "smoothing", check_int("smoothing", self.smoothing, 0, 100))
         object.__setattr__(self, "erosion", check_int("erosion", self.erosion, 0, 1000))
         if self.snow_line is not None:
@@ -84,6 +86,11 @@ def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     bottom = corner(0, 0) * (1 - u) + corner(1, 0) * u
     top = corner(0, 1) * (1 - u) + corner(1, 1) * u
     return math.sqrt(2.0) * (bottom * (1 - v) + top * v)
+
+
+def hash_offsets(seed: int) -> np.ndarray:
+    """Two offsets in [0, 1) from the seed."""
+    return hash_uniform(np.array([seed], dtype=np.uint64), 2)[0]
 
 
 def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int) -> np.ndarray:
@@ -131,7 +138,6 @@ class Terrain:
 
     def __init__(self, preset: str = "plain", bounds=((-40.0, -40.0), (40.0, 40.0)), seed: int = 0,
                  y: float = 0.0, **overrides):
-        from .forest import check_bounds
         if preset not in TERRAIN_PRESETS:
             raise ValueError(f"terrain preset must be one of {', '.join(TERRAIN_PRESETS)}; got {preset!r}")
         unknown = set(overrides) - set(TerrainShape.__dataclass_fields__)
@@ -142,7 +148,7 @@ class Terrain:
         self.shape = replace(TERRAIN_PRESETS[preset], **overrides)
         self.bounds = check_bounds(bounds)
         self.seed = check_int("terrain seed", seed, 0, 2**63 - 1)
-        self.y = check_real("y", y, -1e7, 1e7)
+        self.y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         (x0, z0), (x1, z1) = self.bounds
         n = self.shape.resolution
         self.xs = np.linspace(x0, x1, n + 1)
@@ -156,7 +162,10 @@ class Terrain:
             return np.full((len(self.zs), len(self.xs)), self.y)
         (x0, z0), (x1, z1) = self.bounds
         span = max(x1 - x0, z1 - z0)
-        gx, gz = np.meshgrid((self.xs - x0) / span * s.frequency, (self.zs - z0) / span * s.frequency)
+        # A seeded offset keeps grid points off the noise lattice, where gradient noise is 0.
+        ox, oz = 1000.0 * hash_offsets(self.seed)
+        gx, gz = np.meshgrid((self.xs - x0) / span * s.frequency + ox,
+                             (self.zs - z0) / span * s.frequency + oz)
         h = fbm(gx, gz, s, self.seed)
         for _ in range(s.smoothing):
             h = _smooth(h)
@@ -172,6 +181,8 @@ class Terrain:
         """Cell indices and the position inside the cell, clamped to the grid."""
         x = np.asarray(x, dtype=np.float64)
         z = np.asarray(z, dtype=np.float64)
+        if not (np.isfinite(x).all() and np.isfinite(z).all()):
+            raise ValueError("x and z must be finite")
         n = self.shape.resolution
         (x0, z0), (x1, z1) = self.bounds
         u = np.clip((x - x0) / (x1 - x0) * n, 0.0, n)

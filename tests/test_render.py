@@ -219,7 +219,7 @@ def test_save_png_rejects_bad_input(tmp_path, image, name, match):
 
 @pytest.mark.parametrize("make, match", [
     (lambda: Camera((0, 0, 0), (0, 0, 0)), "look_at"),
-    (lambda: Camera((0, 0, 0), (0, 1, 0)), "parallel"),
+    (lambda: Camera((0, 0, 0), (1, 0, 0), up=(2, 0, 0)), "parallel"),
     (lambda: Camera((0, 0, 0), (1, 0, 0), fov_deg=180), "fov_deg"),
     (lambda: Light((0, 0, 0), intensity=-1), "intensity"),
     (lambda: SunLight((0, 0, 0)), "zero"),
@@ -231,3 +231,8 @@ def test_save_png_rejects_bad_input(tmp_path, image, name, match):
 def test_bad_settings_are_rejected(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_looking_straight_down_puts_minus_z_up():
+    assert Camera((0, 10, 0), (0, 0, 0)).up == (0.0, 0.0, -1.0)
+    assert Camera((0, 10, 0), (1, 0, 0)).up == (0.0, 1.0, 0.0)
