@@ -245,16 +245,37 @@ def build_parser() -> Parser:
 _META = {"command", "config", "dump_config"}
 
 
-def _config_argv(parser: Parser, command: str, settings: dict) -> list[str]:
-    """Turn a config file's settings into flags placed before the command line's own."""
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[command]
-    by_dest = {a.dest: a for a in sub._actions if a.option_strings}
+# Settings that say the same thing another way: giving one on the command line drops the others
+# from the file too.
+_SAME_THING = {"sun": ("sun_elevation", "sun_azimuth"), "sun_elevation": ("sun",),
+               "sun_azimuth": ("sun",)}
+
+
+def _config_argv(parser: Parser, command: str, settings: dict, given: list[str]) -> list[str]:
+    """Turn a config file's settings into flags placed before the command line's own.
+
+    A setting the command line also gives is left to the command line (lists such as
+    `light` included); a setting only another command knows (a render's lights in an
+    export) is skipped, so one scene file serves every command.
+    """
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    flagged = {name: {a.dest: a for a in sub._actions if a.option_strings and a.dest != "help"}
+               for name, sub in commands.items()}
+    by_dest = flagged[command]
+    on_command_line = {dest for dest, action in by_dest.items()
+                       if any(tok == flag or tok.startswith(flag + "=")
+                              for tok in given for flag in action.option_strings)}
+    on_command_line |= {other for dest in on_command_line for other in _SAME_THING.get(dest, ())}
     argv = []
     for key, value in settings.items():
         action = by_dest.get(key)
         if action is None or key in _META:
-            allowed = sorted(k.replace("_", "-") for k in by_dest if k not in _META | {"help"})
+            if key not in _META and any(key in known for known in flagged.values()):
+                continue
+            allowed = sorted(k.replace("_", "-") for k in by_dest if k not in _META)
             raise UsageError(f"--config: unknown setting {key!r} for '{command}'; allowed: {', '.join(allowed)}")
+        if key in on_command_line:
+            continue
         flag = action.option_strings[-1]
         if isinstance(action, argparse._StoreTrueAction):
             if not isinstance(value, bool):
@@ -262,7 +283,7 @@ def _config_argv(parser: Parser, command: str, settings: dict) -> list[str]:
             argv += [flag] if value else []
             continue
         for item in value if isinstance(action, argparse._AppendAction) and isinstance(value, list) else [value]:
-            argv += [flag, _config_text(item)]
+            argv += [f"{flag}={_config_text(item)}"]
     return argv
 
 
@@ -321,6 +342,9 @@ def _make_forest(args, iterations: int | None = None, timings: dict | None = Non
     steps = PRESETS[args.preset].iterations if args.iterations is None else args.iterations
     t = time.perf_counter()
     terrain = None
+    if args.terrain == "plain" and (args.terrain_height is not None or args.terrain_resolution is not None):
+        raise UsageError("--terrain-height and --terrain-resolution shape a terrain: "
+                         "give --terrain hills or --terrain mountains too")
     if args.terrain != "plain":
         shape = {k: v for k, v in (("height", args.terrain_height),
                                    ("resolution", args.terrain_resolution)) if v is not None}
@@ -464,7 +488,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if getattr(args, "config", None):
         settings = config_files.load(args.config)
-        args = parser.parse_args([args.command] + _config_argv(parser, args.command, settings) + argv[1:])
+        args = parser.parse_args([args.command] + _config_argv(parser, args.command, settings, argv[1:])
+                                 + argv[1:])
     return args
 
 

@@ -238,3 +238,64 @@ def test_bad_sky_values_exit_2_with_one_line(tmp_path, args, names):
     assert lines[-1].startswith("forestcl: error: ") and names in lines[-1], lines[-1]
     assert "Traceback" not in r.stderr
     assert os.listdir(tmp_path) == []
+
+
+def _fails_cleanly(r, names):
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("forestcl: error: ") and names in lines[-1], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+SMALL = ["-n", "1", "-i", "5", "--width", "8", "--height", "8"]
+
+
+def test_an_obj_whose_mtl_cannot_be_written_leaves_nothing(tmp_path):
+    (tmp_path / "x.mtl").mkdir()
+    r = forestcl("export", "-n", "1", "-i", "5", "-o", str(tmp_path / "x.obj"))
+    _fails_cleanly(r, ".mtl")
+    assert sorted(os.listdir(tmp_path)) == ["x.mtl"]
+
+
+def test_stages_check_every_output_first(tmp_path):
+    (tmp_path / "st_002.png").mkdir()
+    r = forestcl("render", *SMALL, "--stages", "3", "-o", str(tmp_path / "st.png"))
+    _fails_cleanly(r, "-o/--output")
+    assert sorted(os.listdir(tmp_path)) == ["st_002.png"]
+    r = forestcl("render", *SMALL, "--stages", "999", "--width", "16384", "--height", "16384",
+                 "-o", str(tmp_path / "big.png"))
+    _fails_cleanly(r, "--stages")
+
+
+def test_dump_config_only_after_success(tmp_path):
+    r = forestcl("render", *SMALL, "--sun", "0,-1,0", "--sun-elevation", "10",
+                 "-o", str(tmp_path / "a.png"), "--dump-config", str(tmp_path / "a.toml"))
+    _fails_cleanly(r, "--sun")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--compute-units", "64"], "compute_units"), (["--tree-color", "rgb(300,0,0)"], "--tree-color"),
+    (["--sun", "0,0,0"], "--sun"), (["--sun", "1e-300,-1e-300,0"], "--sun"),
+    (["--light", "1e39,1,1"], "--light"), (["--camera", "1e39,1,1"], "--camera"),
+    (["--light", "1,2,3:2e6"], "--light"), (["--bounds=0,0,0,0"], "--bounds"),
+    (["--terrain-height", "5"], "--terrain-height"), (["--y", "1e7"], "--y"),
+])
+def test_more_bad_render_values(tmp_path, args, names):
+    r = forestcl("render", *SMALL, *args, "-o", str(tmp_path / "f.png"))
+    _fails_cleanly(r, names)
+    assert os.listdir(tmp_path) == []
+
+
+def test_command_line_lists_replace_the_files_and_scene_files_serve_export(tmp_path):
+    cfg = tmp_path / "s.toml"
+    r = forestcl("render", *SMALL, "--light", "1,50,1:0.8", "--dump-config", str(cfg),
+                 "-o", str(tmp_path / "a.png"))
+    assert r.returncode == 0, r.stderr
+    again = tmp_path / "again.toml"
+    r = forestcl("render", "--config", str(cfg), "--light", "10,30,0:0.9",
+                 "-o", str(tmp_path / "b.png"), "--dump-config", str(again))
+    assert r.returncode == 0, r.stderr
+    assert 'light = ["10.0,30.0,0.0:0.9"]' in again.read_text()
+    r = forestcl("export", "--config", str(cfg), "-o", str(tmp_path / "c.glb"))
+    assert r.returncode == 0, r.stderr

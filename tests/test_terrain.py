@@ -124,3 +124,23 @@ def test_forest_on_terrain_rejects(hills):
         Forest.generate(3, terrain=hills, max_slope=95)
     with pytest.raises(ValueError, match="density must"):
         Forest.generate(3, terrain=hills, density=0.5)
+
+
+def test_coarse_grids_are_not_flat():
+    # Grid points on the noise lattice would all be 0; the seeded offset keeps them off it.
+    for t in (Terrain("plain", height=5.0, resolution=2), Terrain("hills", resolution=2),
+              Terrain("mountains", resolution=1)):
+        assert t.heights.max() - t.heights.min() == pytest.approx(t.shape.height)
+
+
+def test_more_bad_terrain_input(hills):
+    with pytest.raises(ValueError, match="terrain must be a Terrain"):
+        Forest.generate(2, terrain="hills")
+    with pytest.raises(ValueError, match="ridged must be True or False"):
+        Terrain("hills", ridged="no")
+    with pytest.raises(ValueError, match=r"density must return one value in \[0, 1\]"):
+        Forest.generate(2, terrain=hills, density=lambda x, z, h, s: np.full_like(x, 5.0))
+    with pytest.raises(ValueError, match="x and z must be finite"):
+        hills.height(np.array([np.nan]), np.array([0.0]))
+    with pytest.raises(ValueError, match="ground_color"):
+        Forest.generate(2, ground_color="red")
