@@ -98,12 +98,12 @@ class Forest:
         and size. The same arguments give the same forest, bit for bit.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
+        if terrain is not None and not isinstance(terrain, Terrain):
+            raise ValueError(f"terrain must be a Terrain (e.g. Terrain('hills')), got {terrain!r}")
         if bounds is None:
             bounds = terrain.bounds if terrain is not None else DEFAULT_BOUNDS
         bounds = check_bounds(bounds)
         max_slope = check_real("max_slope", max_slope, 0.0, 90.0)
-        if terrain is not None and not isinstance(terrain, Terrain):
-            raise ValueError(f"terrain must be a Terrain (e.g. Terrain('hills')), got {terrain!r}")
         if terrain is not None:
             (tx0, tz0), (tx1, tz1) = terrain.bounds
             (x0, z0), (x1, z1) = bounds
