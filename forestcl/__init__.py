@@ -2,8 +2,6 @@
 
 from .params import BARK, GROUND, LEAF, PRESETS, ROCK, SNOW, Material, Preset, TreeParams
 from .mesh import Mesh
-
-__version__ = "0.1.0"
 from .forest import Forest
 from .placement import exclusion_radius
 from .terrain import TERRAIN_PRESETS, Terrain
@@ -11,3 +9,11 @@ from .sky import DaylightSky, Fog, GradientSky
 from .scene import Camera, Light, Scene, SunLight
 from .render import Renderer
 from .image import save_animation, save_png
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BARK", "LEAF", "GROUND", "ROCK", "SNOW", "PRESETS", "Material", "Preset", "TreeParams",
+    "Mesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "DaylightSky", "Fog",
+    "GradientSky", "Camera", "Light", "Scene", "SunLight", "Renderer", "save_animation", "save_png",
+]

@@ -27,7 +27,7 @@ from .params import check_int
 KERNEL_FILES = ("ray.cl", "triangle.cl", "{accel}.cl", "shade.cl", "sky.cl", "render.cl", "query.cl")
 ACCELS = ("bvh", "spheres")
 KERNELS = ("render", "intersect_rays", "occluded_rays")
-# No -cl-fast-relaxed-math: the slab tests rely on inf and NaN.
+# No fast-relaxed-math build option: the slab tests rely on inf and NaN.
 BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}"]
 
 

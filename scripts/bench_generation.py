@@ -48,7 +48,7 @@ def main() -> None:
         for ext in ("glb", "obj", "ply"):
             path = Path(tmp) / f"forest.{ext}"
             rows.append((f"export 100 trees .{ext}",
-                         median_time(lambda: grown.export(path), max(1, args.repeat // 2))))
+                         median_time(lambda path=path: grown.export(path), max(1, args.repeat // 2))))
 
     print(f"100 trees: {len(grown.branches)} branches, {len(mesh.triangles)} triangles")
     print(f"{'stage':32} {'median s':>9} {'target s':>9} {'ok':>4}")
