@@ -104,17 +104,24 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     """Per-object sphere (centre of the box, radius to the farthest vertex), float32 (O, 4).
 
     The radius is rounded up so that float32 tests against the sphere keep every vertex.
+    An object with no triangles yet (a seedling) keeps a zero sphere.
     """
     out = np.zeros((len(ranges) - 1, 4), dtype=np.float64)
-    for i, (lo, hi) in enumerate(zip(ranges[:-1], ranges[1:])):
-        if lo == hi:
-            continue  # an object with no triangles yet (a seedling) keeps a zero sphere
-        verts = triangles[lo:hi].reshape(-1, 3)
-        centre = 0.5 * (verts.min(axis=0).astype(np.float64) + verts.max(axis=0))
-        d = verts - centre.astype(np.float32)
-        radius = float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
-        out[i, :3] = centre
-        out[i, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max())
+    count = 3 * np.diff(ranges)  # vertices per object
+    filled = count > 0
+    if not filled.any():
+        return out.astype(np.float32)
+    # Coordinates as rows, so each object's vertices are one contiguous run to reduce.
+    lo, hi = ranges[0], ranges[-1]
+    coords = np.ascontiguousarray(triangles[lo:hi].reshape(-1, 3).T)
+    first = 3 * (ranges[:-1][filled] - lo)
+    centre = 0.5 * (np.minimum.reduceat(coords, first, axis=1).astype(np.float64)
+                    + np.maximum.reduceat(coords, first, axis=1))
+    d = coords - np.repeat(centre.astype(np.float32), count[filled], axis=1)
+    radius = np.sqrt(np.maximum.reduceat(d[0] * d[0] + d[1] * d[1] + d[2] * d[2], first))
+    radius = radius.astype(np.float64)  # padded in float64
+    out[filled, :3] = centre.T
+    out[filled, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max(axis=0))
     return out.astype(np.float32)
 
 
@@ -123,8 +130,10 @@ def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials) -> M
     tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
     mat = np.concatenate([np.broadcast_to(np.asarray(p[1], dtype=np.int32), len(p[0])) for p in parts])
     obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
-    order = np.argsort(obj, kind="stable")
-    tris, mat, obj = tris[order], mat[order], obj[order]
     n_objects = int(obj.max()) + 1 if obj.size else 0
+    # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
+    key = obj.astype(np.uint16) if n_objects <= 1 << 16 else obj
+    order = np.argsort(key, kind="stable")
+    tris, mat, obj = tris[order], mat[order], obj[order]
     ranges = np.searchsorted(obj, np.arange(n_objects + 1))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials))

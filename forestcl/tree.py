@@ -68,20 +68,21 @@ def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Branches:
     """Every branch of every tree, one row each (struct of arrays).
 
-    tree      int32   the tree the branch belongs to
-    parent    int32   parent row, -1 for a root
-    child     int32   row of child A (child B is child + 1), -1 for a leaf
-    depth     int32   0 at the root
+    tree      intp    the tree the branch belongs to
+    parent    intp    parent row, -1 for a root
+    child     intp    row of child A (child B is child + 1), -1 for a leaf
+    depth     intp    0 at the root
     path      uint64  the branch's path from the root (root 1, A = 2p, B = 2p + 1)
     length    float64 growth units (scaled by length_scale when meshed)
     area      float64 cross-section; radius = sqrt(area / pi)
     direction float64 (n, 3) unit vectors
 
-    A child's row is always after its parent's, and rows are never reordered.
+    A child's row is always after its parent's, and rows are never reordered. The
+    index fields are intp because numpy gathers through int32 indices at half speed.
     """
 
-    _FIELDS = (("tree", np.int32, ()), ("parent", np.int32, ()), ("child", np.int32, ()),
-               ("depth", np.int32, ()), ("path", np.uint64, ()), ("length", np.float64, ()),
+    _FIELDS = (("tree", np.intp, ()), ("parent", np.intp, ()), ("child", np.intp, ()),
+               ("depth", np.intp, ()), ("path", np.uint64, ()), ("length", np.float64, ()),
                ("area", np.float64, ()), ("direction", np.float64, (3,)))
 
     def __init__(self, n_trees: int, capacity: int = 0):
@@ -97,6 +98,7 @@ class Branches:
         self._area[rows] = ROOT_AREA
         self._direction[rows] = (0.0, 1.0, 0.0)
         self.roots = rows.copy()
+        self.inner_levels: list[np.ndarray] = []  # rows with children, one array per depth
 
     def _append(self, count: int) -> np.ndarray:
         need = self.size + count
@@ -147,6 +149,14 @@ class Branches:
             start[rows] = start[p] + tip[p]
         return start
 
+    def add_inner(self, rows: np.ndarray) -> None:
+        """Record that `rows` (former leaves) now have children."""
+        depth = self._depth[rows]
+        for d in np.unique(depth):
+            if d == len(self.inner_levels):
+                self.inner_levels.append(np.empty(0, dtype=np.intp))
+            self.inner_levels[d] = np.concatenate((self.inner_levels[d], rows[depth == d]))
+
     def levels(self) -> list[np.ndarray]:
         """Rows grouped by depth, each group ascending."""
         order = np.argsort(self.depth, kind="stable")
@@ -178,44 +188,42 @@ def grow(branches: Branches, traits: TreeTraits, feed: np.ndarray, steps: int) -
 
 
 def grow_step(b: Branches, traits: TreeTraits, feed: np.ndarray) -> None:
-    """One growth step for every tree: the feed pass down the levels, then the splits."""
-    rows = b.roots
-    f = feed.copy()
-    splitting = []
-    while rows.size:
-        child = b._child[rows]
-        leaf = child < 0
+    """One growth step for every tree: the feed pass down the levels, then the splits.
 
-        # Leaf branches lengthen, spend feed on that, and thicken with what is left.
-        lr, lf = rows[leaf], f[leaf]
-        if lr.size:
-            grow_len = np.cbrt(lf)
-            length = b._length[lr] + grow_len
-            lf = lf - grow_len * b._area[lr]
-            b._length[lr] = length
-            b._area[lr] += lf / length
-            split_at = traits.split_size[b._tree[lr]] * np.exp(-traits.split_decay * b._depth[lr])
-            splitting.append(lr[length > split_at])
+    Every k of a step reads areas from before the step (a branch is thickened after
+    its parent read it and before its children are visited), so the pass only has to
+    walk the inner branches level by level to carry the feed down; the leaves are
+    then grown all at once.
+    """
+    area, length, child = b.area, b.length, b.child
+    f = np.zeros(b.size)  # stays 0 where the feed never arrives (feed is > 0 where it does)
+    f[b.roots] = feed
 
-        # Inner branches keep the pipe-model share k and pass the rest on.
-        ir, fi, a = rows[~leaf], f[~leaf], child[~leaf]
-        if not ir.size:
-            break
-        children_area = b._area[a] + b._area[a + 1]
-        area = b._area[ir]
-        k = children_area / (children_area + area)
-        b._area[ir] = area + k * fi / b._length[ir]
+    # Inner branches keep the pipe-model share k and pass the rest on.
+    for ir in b.inner_levels:
+        a = child[ir]
+        children_area = area[a] + area[a + 1]
+        own = area[ir]
+        k = children_area / (children_area + own)
+        fi = f[ir]
+        area[ir] = own + k * fi / length[ir]  # unreached branches have fi = 0: unchanged
         fi = fi * (1.0 - k)
-        fed = fi >= EARLY_EXIT_FEED
-        a, fi = a[fed], fi[fed]
+        fi[fi < EARLY_EXIT_FEED] = 0.0
         r = traits.ratio[b._tree[a]]
-        rows = np.concatenate((a, a + 1))
-        f = np.concatenate((fi * r, fi * (1.0 - r)))
+        f[a], f[a + 1] = fi * r, fi * (1.0 - r)
 
-    if splitting:
-        rows = np.concatenate(splitting)
-        if rows.size:
-            split(b, traits, np.sort(rows))
+    # Leaf branches lengthen, spend feed on that, and thicken with what is left.
+    lr = np.flatnonzero((f > 0.0) & (child < 0))
+    lf = f[lr]
+    grow_len = np.cbrt(lf)
+    grown = length[lr] + grow_len
+    lf = lf - grow_len * area[lr]
+    length[lr] = grown
+    area[lr] += lf / grown
+    split_at = traits.split_size[b._tree[lr]] * np.exp(-traits.split_decay * b._depth[lr])
+    splitting = lr[grown > split_at]
+    if splitting.size:
+        split(b, traits, splitting)
 
 
 def leaf_density(b: Branches, traits: TreeTraits, rows: np.ndarray, noise: np.ndarray) -> np.ndarray:
@@ -286,6 +294,7 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
     new = b._append(2 * rows.size)
     a, bb = new[0::2], new[1::2]
     b._child[rows] = a
+    b.add_inner(rows)
     for kids, dirs, bit in ((a, dir_a, 0), (bb, dir_b, 1)):
         b._tree[kids] = tree
         b._parent[kids] = rows
