@@ -9,6 +9,8 @@ Rates are primary plus shadow rays per second of tracing, acceleration build exc
   reference forest (100 trees, 1280x720, one sun):
       Embree (embreex, one thread), forestcl bvh on 1 and on 2 compute units
   small forest (10 trees): forestcl bvh against the paper's bounding spheres, one compute unit
+  the machine: a CPU-bound loop in one process and in one per core, the ceiling for any
+      compute-unit speed-up on a shared host
 
 Each measurement runs in a child process of its own: PoCL 3 schedules a sub-device's work
 on all of its threads, so the child also caps PoCL's thread pool (POCL_MAX_PTHREAD_COUNT)
@@ -234,6 +236,23 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def machine_scaling(workers: int, loops: int = 15_000_000) -> float:
+    """How much more CPU-bound work `workers` processes do at once than one process alone.
+
+    The ceiling for any compute-unit speed-up on this machine: a shared host whose cores are
+    busy elsewhere gives less than `workers`.
+    """
+    spin = f"s = 0\nfor i in range({loops}): s += i"
+
+    def wall(n: int) -> float:
+        start = time.perf_counter()
+        for proc in [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(n)]:
+            proc.wait()
+        return time.perf_counter() - start
+
+    return workers * min(wall(1) for _ in range(2)) / min(wall(workers) for _ in range(2))
+
+
 def device_compute_units() -> int:
     from forestcl.device import choose_device
     return choose_device().max_compute_units
@@ -315,6 +334,11 @@ def main(argv=None) -> None:
         f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
         f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
         f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
+    if all_cu > 1 and not args.quick:
+        ceiling = machine_scaling(all_cu)
+        figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
+                    f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "
+                    f"{bvh_all / bvh1 / ceiling:.0%} of what its cores deliver")
     report = f"{table(rows)}\n\n{figures}\n"
     print(report)
 
