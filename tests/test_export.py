@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
+import forestcl.export
 from forestcl import Forest
+from forestcl.export import indexed
 from forestcl.files import write_atomic
 
 
@@ -27,6 +29,35 @@ def test_round_trip_keeps_every_triangle(forest, tmp_path, ext):
     assert forest.export(path) == str(path)
     assert faces(trimesh.load(path)) == len(forest.to_mesh().triangles)
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def check_indexed(soup, vertices, faces):
+    assert vertices.dtype == np.float32 and faces.shape == (len(soup), 3)
+    np.testing.assert_array_equal(vertices[faces], soup)  # every corner where it was
+    assert len(vertices) == len(np.unique(soup.reshape(-1, 3), axis=0))  # each point once
+    used = faces.ravel()
+    first = np.unique(used, return_index=True)[1]
+    assert (np.diff(used[np.sort(first)]) == 1).all()  # numbered in order of first use
+
+
+def test_indexed_merges_exactly_equal_corners(forest):
+    soup = forest.to_mesh().triangles
+    check_indexed(soup, *indexed(soup))
+    # Corners a rounding merge would join stay apart when their bits differ.
+    tri = np.array([[(0, 0, 0), (1, 0, 0), (0, 1, 0)]], dtype=np.float32)
+    near = tri.copy()
+    near[0, 0, 0] = np.nextafter(np.float32(0), np.float32(1))
+    vertices, faces = indexed(np.concatenate((tri, near, tri)))
+    assert len(vertices) == 4 and (faces[0] == faces[2]).all() and faces[1, 0] != faces[0, 0]
+    assert indexed(np.empty((0, 3, 3), np.float32))[1].shape == (0, 3)
+
+
+def test_indexed_survives_hash_collisions(forest, monkeypatch):
+    # A hash of nothing but z makes every corner at one height collide: the check must
+    # catch it and merge exactly instead.
+    monkeypatch.setattr(forestcl.export, "mix64", lambda x: np.zeros_like(x))
+    soup = forest.to_mesh().triangles
+    check_indexed(soup, *indexed(soup))
 
 
 def test_glb_has_a_node_per_tree_and_three_materials(forest, tmp_path):
