@@ -294,6 +294,8 @@ def main(argv=None) -> None:
                                         work_group_size=g)) for g in sizes + [None]]
     plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
 
+    # Measured just before the sweeps, as a shared host's spare capacity drifts.
+    ceiling = machine_scaling(all_cu) if all_cu > 1 and not args.quick else None
     with tempfile.TemporaryDirectory() as folder:
         scenes = [prepare_scene("reference", args.trees, w, h, args.seed, Path(folder)),
                   prepare_scene("small", args.small_trees, sw, sh, args.seed, Path(folder))]
@@ -334,8 +336,7 @@ def main(argv=None) -> None:
         f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
         f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
         f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
-    if all_cu > 1 and not args.quick:
-        ceiling = machine_scaling(all_cu)
+    if ceiling:
         figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
                     f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "
                     f"{bvh_all / bvh1 / ceiling:.0%} of what its cores deliver")
