@@ -54,47 +54,88 @@ class TriangleBlocks:
 
 @dataclass(frozen=True)
 class BVH:
-    """An 8-wide BVH in the arrays the kernels read; node 0 is the root.
+    """8-wide BVHs in the arrays the kernels read: one per group of triangles, built together.
 
     bounds    float32 (N, 6, NODE_WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
                                           an empty slot has lo = +inf, hi = -inf, never hit
     children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
-    blocks    TriangleBlocks              the leaves
-    depth     int                         levels of nodes, the root's included
+    blocks    TriangleBlocks              the leaves; prims are indices into the input
+    depth     int                         levels of nodes of the deepest tree, its root's included
+    roots     int32   (G,)                each group's root node (node 0 for a single tree)
     """
 
     bounds: np.ndarray
     children: np.ndarray
     blocks: TriangleBlocks
     depth: int
+    roots: np.ndarray
 
     @classmethod
-    def build(cls, triangles: np.ndarray) -> "BVH":
+    def build(cls, triangles: np.ndarray, ranges: np.ndarray | None = None) -> "BVH":
+        """One tree over all triangles, or one per group: triangles ranges[g] .. ranges[g + 1] - 1
+        form group g (ranges int (G + 1,), ascending). Groups are built in one batch, level by
+        level, as if each were alone; an empty group gets a root that nothing hits."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
-        if not len(triangles):   # a root whose slots are all empty
-            bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
-            blocks = TriangleBlocks(np.zeros((1, 9, BLOCK_WIDTH), np.float32),
-                                    np.full((1, BLOCK_WIDTH), -1, np.int32))
-            children = np.full((1, NODE_WIDTH), -1, np.int32)
-            return cls(bounds.reshape(1, 6, NODE_WIDTH), children, blocks, 1)
+        ranges = np.array([0, len(triangles)]) if ranges is None else np.asarray(ranges, np.int64)
+        n_groups = len(ranges) - 1
+        group = np.repeat(np.arange(n_groups), np.diff(ranges))
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
-        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE)
-        order = members[np.argsort(leaf_of, kind="stable")]
-        counts = np.bincount(leaf_of)
+        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, BLOCK_WIDTH,
+                                               group, n_groups)
+        bounds, children, depth, leaf_order, roots = _collapse(tree, n_groups)
+        counts = np.bincount(leaf_of, minlength=tree.n_leaves)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        blocks = TriangleBlocks.from_groups(triangles, order, starts, counts)
-        return _collapse(tree, blocks)
+        order = members[np.argsort(leaf_of, kind="stable")]
+        blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], counts[leaf_order])
+        if not len(blocks.prims):   # no triangle at all: one padding block keeps buffers non-empty
+            blocks = TriangleBlocks(np.zeros((1, 9, BLOCK_WIDTH), np.float32),
+                                    np.full((1, BLOCK_WIDTH), -1, np.int32))
+        return cls(bounds, children, blocks, depth, roots)
 
     def nodes(self) -> np.ndarray:
         """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
         fill four whole cache lines."""
-        nodes = np.zeros((len(self.bounds), 8, NODE_WIDTH), np.float32)
-        nodes[:, :6] = self.bounds
-        nodes[:, 6] = self.children.view(np.float32)
-        return nodes
+        return node_records(self.bounds, self.children)
+
+
+def node_records(bounds: np.ndarray, children: np.ndarray) -> np.ndarray:
+    nodes = np.zeros((len(bounds), 8, NODE_WIDTH), np.float32)
+    nodes[:, :6] = bounds
+    nodes[:, 6] = children.view(np.float32)
+    return nodes
+
+
+@dataclass(frozen=True)
+class BoxTree:
+    """An 8-wide BVH over boxes, one box per leaf (a TLAS over instance boxes).
+
+    bounds, children as in BVH, but a leaf child ~k stands for the box items[k]; depth as in BVH.
+    """
+
+    bounds: np.ndarray
+    children: np.ndarray
+    items: np.ndarray
+    depth: int
+
+    @classmethod
+    def build(cls, lo: np.ndarray, hi: np.ndarray) -> "BoxTree":
+        """Binned SAH over boxes lo, hi (K, 3); K >= 1."""
+        lo = np.ascontiguousarray(lo, np.float32)
+        hi = np.ascontiguousarray(hi, np.float32)
+        tree, members, leaf_of = _build_binary(lo, hi, 1, 1, np.zeros(len(lo), np.int64), 1)
+        bounds, children, depth, leaf_order, _ = _collapse(tree, 1)
+        item_of_leaf = np.empty(tree.n_leaves, np.int64)
+        item_of_leaf[leaf_of] = members
+        return cls(bounds, children, item_of_leaf[leaf_order], depth)
+
+
+def stack_entries(depth: int) -> int:
+    """Traversal stack entries a tree of `depth` levels can need: every level but the last
+    leaves up to NODE_WIDTH - 1 siblings behind."""
+    return (NODE_WIDTH - 1) * depth + 1
 
 
 @dataclass
@@ -105,6 +146,7 @@ class _BinaryTree:
     hi: np.ndarray      # float32 (n, 3)
     left: np.ndarray    # int64 (n,), -1 for a leaf
     leaf: np.ndarray    # int64 (n,), the leaf's number (its block), -1 for an inner node
+    n_leaves: int
 
 
 def _half_area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -140,9 +182,12 @@ def _sweeps(op, per_bin: np.ndarray):
     return left, right
 
 
-def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
+def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int, leaf_width: int,
+                  group: np.ndarray, n_groups: int):
     """Top-down binned SAH over items (boxes), one tree level per iteration with every node
-    of the level split at once. Each node bins along the longest axis of its centroids.
+    of the level split at once. Each node bins along the longest axis of its centroids; the
+    cost counts items in leaf blocks of `leaf_width`. Items of group g go in the tree rooted
+    at node g (nodes 0 .. n_groups - 1 are the roots).
     Returns the tree and, for each leaf, its items: (tree, leaf_items, leaf_of_item)."""
     n_items = len(item_lo)
     # The working set, structure-of-arrays (9, k): boxes and centroids of the items in nodes
@@ -150,14 +195,13 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
     items = np.arange(n_items)
     work = np.concatenate([item_lo.T, item_hi.T, 0.5 * (item_lo + item_hi).T]).astype(np.float32)
     w_lo, w_hi, w_c = work[0:3], work[3:6], work[6:9]
-    slot = np.zeros(n_items, np.int64)
-    level_lo = w_lo.min(axis=1)[None]
-    level_hi = w_hi.max(axis=1)[None]
+    slot = np.asarray(group, np.int64)
+    level_lo, level_hi = _group_bounds(w_lo, w_hi, slot, n_groups)
 
     lo_levels, hi_levels, left_levels, leaf_levels = [], [], [], []
     leaf_items, leaf_of_item = [], []
     n_leaves = 0
-    next_id = 1
+    next_id = n_groups
     while True:
         m = len(level_lo)
         count = np.bincount(slot, minlength=m)
@@ -187,15 +231,16 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         left[split] = next_id + 2 * np.arange(k)
         next_id += 2 * k
 
-        # Bin the centroids along each node's longest axis; nodes this deep hold few items,
-        # so fewer bins do.
-        n_bins = int(min(N_BINS, 2 ** np.ceil(np.log2(max(2.0, len(slot) / k)))))
+        # Bin the centroids along each node's longest axis; a node of few items needs fewer
+        # bins. Counted per node, so a tree is the same whatever else shares its batch.
+        node_bins = np.minimum(N_BINS, 2 ** np.ceil(np.log2(np.maximum(2, count))))
+        n_bins = int(node_bins.max())
         c_lo, c_hi = _group_bounds(w_c, w_c, slot, k)
         extent = c_hi - c_lo
         axis = extent.argmax(axis=1)
         nodes = np.arange(k)
         with np.errstate(divide="ignore"):
-            scale = np.where(extent[nodes, axis] > 0, n_bins * (1 - 1e-6) / extent[nodes, axis], 0)
+            scale = np.where(extent[nodes, axis] > 0, node_bins * (1 - 1e-6) / extent[nodes, axis], 0)
         c = w_c.ravel()[axis[slot] * len(slot) + np.arange(len(slot))]
         bins = ((c - c_lo[nodes, axis][slot]) * scale.astype(np.float32)[slot]).astype(np.int64)
         np.clip(bins, 0, n_bins - 1, out=bins)
@@ -210,8 +255,8 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         l_hi, r_hi = _sweeps(np.maximum, b_hi)
         n_left = np.cumsum(n_bin, axis=0)[:-1]
         n_right = count - n_left
-        # Triangles are tested a block of BLOCK_WIDTH at a time, so the cost counts blocks.
-        blocks_left, blocks_right = -(-n_left // BLOCK_WIDTH), -(-n_right // BLOCK_WIDTH)
+        # Triangles are tested a block at a time, so the cost counts blocks.
+        blocks_left, blocks_right = -(-n_left // leaf_width), -(-n_right // leaf_width)
         with np.errstate(invalid="ignore", over="ignore"):
             cost = (_half_area(l_lo, l_hi, axis=0) * blocks_left
                     + _half_area(r_lo, r_hi, axis=0) * blocks_right)
@@ -238,16 +283,18 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int):
         level_hi = children_hi.reshape(3, -1).T
 
     tree = _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
-                       np.concatenate(left_levels), np.concatenate(leaf_levels))
+                       np.concatenate(left_levels), np.concatenate(leaf_levels), n_leaves)
     return tree, np.concatenate(leaf_items), np.concatenate(leaf_of_item)
 
 
-def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
+def _collapse(tree: _BinaryTree, n_roots: int):
     """Binary -> NODE_WIDTH-wide: each wide node starts from one binary node and keeps opening
-    its largest-area inner child until it has NODE_WIDTH children (Embree's collapse)."""
+    its largest-area inner child until it has NODE_WIDTH children (Embree's collapse).
+    Binary nodes 0 .. n_roots - 1 are the roots. Returns (bounds, children, depth, leaf_order,
+    roots) in depth-first order: a leaf child ~k is binary leaf leaf_order[k]."""
     area = _half_area(tree.lo, tree.hi)
     bounds_levels, children_levels = [], []
-    frontier = np.zeros(1, np.int64)         # binary node each wide node of this level opens
+    frontier = np.arange(n_roots)            # binary node each wide node of this level opens
     n_wide = 0
     depth = 0
     while len(frontier):
@@ -278,17 +325,19 @@ def _collapse(tree: _BinaryTree, blocks: TriangleBlocks) -> BVH:
         depth += 1
         frontier = next_frontier
 
-    stack = (NODE_WIDTH - 1) * depth + 1
-    if stack > STACK_SIZE:
-        raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack} entries; "
-                         f"the kernels hold {STACK_SIZE}")
-    return _depth_first(np.concatenate(bounds_levels), np.concatenate(children_levels),
-                        [len(c) for c in children_levels], blocks, depth)
+    if stack_entries(depth) > STACK_SIZE:
+        raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
+                         f"entries; the kernels hold {STACK_SIZE}")
+    bounds, children, leaf_order, roots = _depth_first(
+        np.concatenate(bounds_levels), np.concatenate(children_levels),
+        [len(c) for c in children_levels])
+    return bounds, children, depth, leaf_order, roots
 
 
-def _depth_first(bounds, children, level_sizes, blocks: TriangleBlocks, depth: int) -> BVH:
-    """Renumber nodes and leaf blocks from level order into depth-first order, so that a ray
-    going down one branch reads memory that lies together."""
+def _depth_first(bounds, children, level_sizes):
+    """Renumber nodes and leaves from level order into depth-first order, so that a ray
+    going down one branch reads memory that lies together. The first level's nodes are the
+    roots, each followed by its own subtree. Returns (bounds, children, leaf_order, roots)."""
     n = len(children)
     inner = children >= 0
     level_start = np.concatenate([[0], np.cumsum(level_sizes)])
@@ -298,6 +347,8 @@ def _depth_first(bounds, children, level_sizes, blocks: TriangleBlocks, depth: i
         kids = children[lo:hi]
         size[lo:hi] += np.where(inner[lo:hi], size[np.maximum(kids, 0)], 0).sum(axis=1)
     position = np.zeros(n, np.int64)
+    n_roots = level_sizes[0]
+    position[:n_roots] = np.cumsum(size[:n_roots]) - size[:n_roots]
     for lo, hi in levels:
         kids = children[lo:hi]
         sizes = np.where(inner[lo:hi], size[np.maximum(kids, 0)], 0)
@@ -307,12 +358,12 @@ def _depth_first(bounds, children, level_sizes, blocks: TriangleBlocks, depth: i
     order = np.argsort(position)
     bounds, children, inner = bounds[order], children[order], inner[order]
 
-    # Leaf blocks in the order depth-first traversal meets them.
+    # Leaves in the order depth-first traversal meets them; an empty leaf (an empty group's
+    # root) is dropped, its slot never hit.
     leaf_slots = ~inner & np.isfinite(bounds[:, 0])
     met = ~children[leaf_slots]
-    block_position = np.empty(len(met), np.int64)
-    block_position[met] = np.arange(len(met))
+    leaf_position = np.zeros(max(1, int(met.max(initial=-1)) + 1), np.int64)
+    leaf_position[met] = np.arange(len(met))
     children = np.where(inner, position[np.maximum(children, 0)],
-                        np.where(leaf_slots, ~block_position[np.maximum(~children, 0)], -1))
-    reordered = TriangleBlocks(blocks.vertices[met], blocks.prims[met])
-    return BVH(bounds, children.astype(np.int32), reordered, depth)
+                        np.where(leaf_slots, ~leaf_position[np.maximum(~children, 0)], -1))
+    return bounds, children.astype(np.int32), met, position[:n_roots].astype(np.int32)

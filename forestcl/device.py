@@ -24,8 +24,11 @@ from .params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
 # acceleration file (bvh.cl or spheres.cl) provides traverse().
-KERNEL_FILES = ("ray.cl", "triangle.cl", "{accel}.cl", "shade.cl", "sky.cl", "render.cl", "query.cl")
-ACCELS = ("bvh", "spheres")
+KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "shade.cl", "sky.cl",
+                "render.cl", "query.cl")
+# Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
+ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
+ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
 BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}"]
@@ -117,7 +120,7 @@ def kernel_source(accel: str) -> str:
     folder = kernel_folder()
     parts = []
     for name in KERNEL_FILES:
-        name = name.format(accel=accel)
+        name = name.format(accel=ACCEL_FILES[accel])
         parts.append(f"/* ---- {name} ---- */\n" + folder.joinpath(name).read_text())
     return "\n".join(parts)
 

@@ -9,7 +9,8 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import BLOCK_WIDTH, BVH, TriangleBlocks
+from .accel import BlasCache, Layout, sphere_arrays, two_level
+from .instances import InstancedMesh
 from .mesh import Mesh
 from .params import check_int
 from .scene import Light, Scene
@@ -18,8 +19,6 @@ from .sky import srgb_to_linear
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
-# Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
-SPHERE_PAD = 1e-4
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
@@ -51,37 +50,6 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
     return origins, directions
 
 
-def _sphere_blocks(triangles: np.ndarray, ranges: np.ndarray, spheres: np.ndarray | None):
-    """The paper's layout: each object's triangles in blocks of BLOCK_WIDTH, its bounding sphere
-    grown to contain every vertex with a margin. Returns (spheres, block ranges, blocks)."""
-    n_objects = len(ranges) - 1
-    counts = np.diff(ranges)
-    blocks_per_object = -(-counts // BLOCK_WIDTH)
-    links = np.concatenate([[0], np.cumsum(blocks_per_object)]).astype(np.int32)
-    owner = np.repeat(np.arange(n_objects), blocks_per_object)
-    first = links[:-1][owner]
-    starts = ranges[:-1][owner] + BLOCK_WIDTH * (np.arange(links[-1]) - first)
-    block_counts = np.minimum(BLOCK_WIDTH, ranges[1:][owner] - starts)
-    blocks = TriangleBlocks.from_groups(triangles, np.arange(len(triangles)), starts, block_counts)
-
-    vertex_owner = np.repeat(np.arange(n_objects), 3 * counts)
-    vertices = triangles.reshape(-1, 3).astype(np.float64)
-    if spheres is None:
-        lo = np.full((n_objects, 3), np.inf)
-        hi = np.full((n_objects, 3), -np.inf)
-        np.minimum.at(lo, vertex_owner, vertices)
-        np.maximum.at(hi, vertex_owner, vertices)
-        empty = counts == 0
-        lo[empty], hi[empty] = 0.0, 0.0
-        centres = (lo + hi) / 2
-    else:
-        centres = spheres[:, :3].astype(np.float64)
-    reach = np.zeros(n_objects)
-    np.maximum.at(reach, vertex_owner, np.linalg.norm(vertices - centres[vertex_owner], axis=1))
-    radius = reach * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centres).max(axis=1, initial=0.0)
-    return np.column_stack([centres, radius]).astype(np.float32), links, blocks
-
-
 def sample_pattern(spp: int) -> np.ndarray:
     """float32 (spp, 2): where in the pixel each of its rays goes, the same for every pixel.
     A Hammersley set shifted to the strata's centres: x = (i + 1/2) / spp and y the bit-reversed
@@ -110,25 +78,48 @@ def _packed_lights(lights) -> np.ndarray:
 
 
 class Accel:
-    """An acceleration structure on the device, for many ray queries on one triangle soup.
-    Made by Renderer.prepare(); the Renderer builds one per scene for rendering, too."""
+    """An acceleration structure on the device, for many ray queries on one scene: a triangle
+    soup (float32 (T, 3, 3)), a Mesh or an InstancedMesh. Made by Renderer.prepare(); the
+    Renderer builds one per scene for rendering, too.
 
-    def __init__(self, renderer: "Renderer", triangles, object_ranges=None, spheres=None):
-        triangles = _check_triangles(triangles)
+    timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and "blases built",
+    how many BLASes were not found in the renderer's cache."""
+
+    def __init__(self, renderer: "Renderer", geometry, object_ranges=None):
+        if not isinstance(geometry, (Mesh, InstancedMesh)):
+            geometry = _check_triangles(geometry)
         self.renderer = renderer
-        self.n_triangles = len(triangles)
-        if renderer.accel == "bvh":
-            bvh = BVH.build(triangles)
-            arrays = {"bvh nodes": bvh.nodes(), "links": np.zeros(1, np.int32),
-                      "triangle blocks": bvh.blocks.packed()}
-            self.count = 0
+        mode = renderer.accel
+        self.flat = mode == "flat"
+        if isinstance(geometry, InstancedMesh) and self.flat:
+            layout = Layout.of(geometry)
+            geometry = geometry.flatten()
         else:
-            if object_ranges is None:
-                object_ranges = np.array([0, len(triangles)])
-            bounds, links, blocks = _sphere_blocks(triangles, np.asarray(object_ranges), spheres)
-            arrays = {"spheres": bounds, "block ranges": links,
-                      "triangle blocks": blocks.packed()}
-            self.count = len(bounds)
+            layout = Layout.of(geometry, object_ranges)
+        # Where each prototype's and each instance's triangles start: in the kernel's numbering
+        # for "bvh" and "spheres", in the flattened scene's (flat mode's numbering).
+        counts = np.diff(layout.ranges)
+        self._prototype_first = layout.ranges
+        self._prototype_ids = layout.prototype_ids
+        self._instance_first = np.concatenate([[0], np.cumsum(counts[layout.prototype_ids])])
+        self.n_triangles = int(self._instance_first[-1])
+        if self.flat:
+            layout = Layout.of(geometry)
+        self.material_ids = layout.material_ids
+        self.timings = {}
+        if mode == "spheres":
+            arrays = sphere_arrays(layout)
+            self.count = layout.n_instances
+        else:
+            if self.flat:    # one BLAS over every triangle, placed once
+                layout = Layout(layout.triangles, layout.material_ids,
+                                np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None)
+            start = time.perf_counter()
+            blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges)
+            self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
+            arrays, tlas_timing = two_level(layout, blases)
+            self.timings.update(tlas_timing)
+            self.count = 0
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
@@ -140,23 +131,43 @@ class Accel:
         """The kernels' leading ACCEL_PARAMS arguments."""
         return [*self.buffers, np.int32(self.count)]
 
-    def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
-        """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
-        int32[R], -1 on a miss). Equal distances go to the smaller triangle index."""
+    def _trace(self, origins, directions):
         origins, directions = _check_rays(origins, directions)
         r = self.renderer
         n = len(origins)
         t = np.empty(n, np.float32)
         prim = np.empty(n, np.int32)
+        instance = np.empty(n, np.int32)
         if n == 0:
-            return t, prim
+            return t, prim, instance
         t_buf, prim_buf = r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)
+        instance_buf = r.output("instance index", instance.nbytes)
         args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions)]
-        r.launch(r.kernels["intersect_rays"], n, lambda first, end: [*args, np.int32(first),
-                                                                   np.int32(end), t_buf, prim_buf])
-        cl.enqueue_copy(r.queue, t, t_buf)
-        cl.enqueue_copy(r.queue, prim, prim_buf)
-        return t, prim
+        r.launch(r.kernels["intersect_rays"], n, lambda first, end: [
+            *args, np.int32(first), np.int32(end), t_buf, prim_buf, instance_buf])
+        for host, buf in ((t, t_buf), (prim, prim_buf), (instance, instance_buf)):
+            cl.enqueue_copy(r.queue, host, buf)
+        return t, prim, instance
+
+    def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
+        int32[R], -1 on a miss). The index is into the scene's triangles (an InstancedMesh's
+        as flatten() orders them). Equal distances go to the smaller index."""
+        t, instance, prim = self.intersect_instances(origins, directions)
+        flat = np.where(prim >= 0, self._instance_first[np.maximum(instance, 0)] + prim, -1)
+        return t, flat.astype(np.int32)
+
+    def intersect_instances(self, origins, directions):
+        """Nearest hit per ray as (t, instance, triangle index within the instance's prototype),
+        each -1 (t inf) on a miss. A Mesh's instances are its objects; a soup is instance 0."""
+        t, prim, instance = self._trace(origins, directions)
+        hit = prim >= 0
+        if self.flat:   # the kernel saw the flattened scene as one instance
+            instance = np.searchsorted(self._instance_first, prim, side="right") - 1
+            prim = prim - self._instance_first[np.maximum(instance, 0)]
+        else:
+            prim = prim - self._prototype_first[self._prototype_ids[np.maximum(instance, 0)]]
+        return t, np.where(hit, instance, -1).astype(np.int32), np.where(hit, prim, -1).astype(np.int32)
 
     def occluded(self, origins, directions, t_max) -> np.ndarray:
         """bool[R]: whether each ray hits something at 0 < t < t_max (a scalar or per ray)."""
@@ -185,7 +196,9 @@ class Renderer:
     first CPU device.
     compute_units: use only this many compute units (an OpenCL sub-device); None for all.
     work_group_size: the local size of every launch (the paper's thread count); None lets
-    the runtime choose. accel: "bvh" or the paper's "spheres"; both give the same images.
+    the runtime choose. accel: "bvh", a two-level BVH (a BLAS per prototype or tree, a TLAS
+    over the instances); "flat", one BVH over every triangle; or the paper's "spheres", a
+    bounding sphere per instance. All three give the same images.
     announce: called with a one-line description of the device and settings.
     """
 
@@ -209,8 +222,9 @@ class Renderer:
                      f"{self.compute_units} compute units, work-group size "
                      f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}")
         self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
-        self._scene_mesh: Mesh | None = None
+        self._scene_mesh = None
         self._scene_buffers = None
+        self.blas_cache = BlasCache()
 
     @property
     def compute_units(self) -> int:
@@ -255,10 +269,11 @@ class Renderer:
                 progress(first, end)
         self.queue.finish()
 
-    def prepare(self, triangles, object_ranges=None, spheres=None) -> Accel:
-        """Build the acceleration structure for a triangle soup (float32 (T, 3, 3)) once, for
-        many queries. object_ranges and spheres group triangles into objects for "spheres"."""
-        return Accel(self, triangles, object_ranges, spheres)
+    def prepare(self, geometry, object_ranges=None) -> Accel:
+        """Build the acceleration structure once, for many queries, for a triangle soup
+        (float32 (T, 3, 3); object_ranges (O + 1,) may group it into objects), a Mesh or an
+        InstancedMesh."""
+        return Accel(self, geometry, object_ranges)
 
     def intersect(self, triangles, origins, directions) -> tuple[np.ndarray, np.ndarray]:
         return self.prepare(triangles).intersect(origins, directions)
@@ -266,18 +281,20 @@ class Renderer:
     def occluded(self, triangles, origins, directions, t_max) -> np.ndarray:
         return self.prepare(triangles).occluded(origins, directions, t_max)
 
-    def _buffers_for(self, mesh: Mesh):
+    def _buffers_for(self, mesh):
         """The mesh's acceleration structure and materials on the device, kept while the
-        same mesh is rendered again (a camera path, say). Also returns the seconds spent."""
+        same mesh is rendered again (a camera path, say). Also returns the seconds spent and
+        the build's timings."""
         start = time.perf_counter()
         if self._scene_mesh is not mesh:
-            accel = self.prepare(mesh.triangles, mesh.object_ranges(), mesh.spheres)
+            accel = self.prepare(mesh)
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
                                    m.kd, m.ks, m.shininess, 0, 0] for m in mesh.materials], np.float32)
-            material_ids = self.upload("material_ids", mesh.material_ids.astype(np.int32))
+            material_ids = self.upload("material_ids", accel.material_ids)
             self._scene_mesh = mesh
             self._scene_buffers = accel, material_ids, self.upload("materials", materials)
-        return self._scene_buffers, time.perf_counter() - start
+            return self._scene_buffers, time.perf_counter() - start, accel.timings
+        return self._scene_buffers, time.perf_counter() - start, {}
 
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
                stats: bool = False):
@@ -285,11 +302,12 @@ class Renderer:
 
         progress(rows) follows each band of rows with the number of rows it finished (so
         tqdm's update fits). With stats, returns (image, stats): the seconds for the
-        "acceleration build" (0 when the mesh was prepared before) and the "render", and
-        the "rays" traced (primary plus shadow)."""
+        "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
+        "tlas build"), "blases built" (those not already in the renderer's cache), the
+        "render", and the "rays" traced (primary plus shadow)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, materials), build_seconds = self._buffers_for(scene.mesh)
+        (accel, material_ids, materials), build_seconds, build = self._buffers_for(scene.mesh)
         start = time.perf_counter()
         w, h = scene.width, scene.height
         lights = _packed_lights(scene.lights)
@@ -320,5 +338,7 @@ class Renderer:
         if not stats:
             return image
         cl.enqueue_copy(self.queue, rays, rays_buf)
-        return image, {"acceleration build": build_seconds,
+        return image, {"acceleration build": build_seconds, "blas build": build.get("blas build", 0.0),
+                       "tlas build": build.get("tlas build", 0.0),
+                       "blases built": build.get("blases built", 0),
                        "render": time.perf_counter() - start, "rays": int(rays.sum(dtype=np.int64))}

@@ -1,7 +1,9 @@
-/* Traversal of the 8-wide BVH (forestcl/bvh.py). A node is eight float8: its eight child
- * boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test covers all eight
- * children; then the children as int8 (>= 0 an inner node, < 0 the leaf block ~child); then
- * a pad, 256 bytes in all. */
+/* Traversal of the two-level BVH (forestcl/accel.py): a TLAS over the instances' world boxes
+ * whose leaves are instances, and a BLAS per prototype over its triangles, all 8-wide
+ * (forestcl/bvh.py) and in one node array, the TLAS's root first. A node is eight float8:
+ * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
+ * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
+ * instance ~child in the TLAS, the leaf block ~child in a BLAS); then a pad, 256 bytes. */
 
 /* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */
 
@@ -65,30 +67,52 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
     return n;
 }
 
-/* The nearest hit before hit->t, or with `any_hit` the first hit found before it. */
-HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
+/* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
+ * stack serves both levels: an instance's BLAS is walked with the ray in its object space
+ * until the stack is back where it was when the instance was entered. */
+HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
     int stack[STACK_SIZE];
     int sp = 0;
     int node = 0;
+    int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
+    int entered_at = 0;          /* the stack depth when it was entered */
+    bool moved = false;          /* whether r is in its object space */
+    Ray r = *world;
     for (;;) {
         if (node >= 0) {
             int child[8];
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int n = hit_children(a, r, node, hit, child, !any_hit);
+            const int n = hit_children(a, &r, node, hit, child, !any_hit);
             if (n > 0) {
                 for (int i = n - 1; i > 0; i--)
                     stack[sp++] = child[i];
                 node = child[0];
                 continue;
             }
+        } else if (instance < 0) {
+            instance = ~node;
+            __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
+            const int4 info = as_int4(m[3]);
+            id = info.y;
+            moved = info.z != 0;
+            if (moved)
+                r = object_ray(m, world);
+            entered_at = sp;
+            node = info.x;
+            continue;
         } else if (any_hit) {
-            if (any_in_block(a, r, ~node, hit)) {
+            if (any_in_block(a, &r, ~node, hit)) {
                 hit->prim = 0;
                 return;
             }
         } else {
-            closest_in_block(a, r, ~node, hit);
+            closest_in_block(a, &r, ~node, hit, instance, id);
+        }
+        if (instance >= 0 && sp == entered_at) {   /* the instance is done: back to the TLAS */
+            instance = -1;
+            if (moved)
+                r = *world;
         }
         if (sp == 0)
             return;

@@ -3,7 +3,8 @@
 
 __kernel void intersect_rays(ACCEL_PARAMS, __global const float *origins,
                              __global const float *directions, const int first, const int end,
-                             __global float *t_hit, __global int *prim_hit)
+                             __global float *t_hit, __global int *prim_hit,
+                             __global int *instance_hit)
 {
     const int i = first + (int)get_global_id(0);
     if (i >= end)
@@ -14,6 +15,7 @@ __kernel void intersect_rays(ACCEL_PARAMS, __global const float *origins,
     traverse(&a, &ray, &hit, false);
     t_hit[i] = hit.t;
     prim_hit[i] = hit.prim;
+    instance_hit[i] = hit.prim >= 0 ? hit.id : -1;
 }
 
 __kernel void occluded_rays(ACCEL_PARAMS, __global const float *origins,

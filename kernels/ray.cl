@@ -14,24 +14,29 @@ typedef struct {
     float ox, oy, oz;      /* org along kx, ky, kz */
 } Ray;
 
-/* The nearest hit so far: t and the input triangle index; block and lane locate its
- * vertices in the triangle4 blocks. prim is -1 until something is hit. */
+/* The nearest hit so far: t and the triangle's index (in its prototype's part of the
+ * triangle array); block and lane locate its vertices in the triangle4 blocks; instance is
+ * the record of the instance it was hit in, id that instance's number. prim is -1 until
+ * something is hit. */
 typedef struct {
     float t;
-    int prim, block, lane;
+    int prim, block, lane, instance, id;
 } Hit;
 
-/* The scene's acceleration structure, as the kernels receive it (see forestcl/render.py). */
+/* The scene's acceleration structure, as the kernels receive it (see forestcl/accel.py). */
 typedef struct {
-    __global const float4 *bounds;   /* bvh: a 256-byte record per node; spheres: one per object */
-    __global const int *links;       /* spheres: block ranges (bvh: unused) */
-    __global const float4 *blocks;   /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
-    int count;                       /* spheres: the number of objects */
+    __global const float4 *bounds;     /* bvh: a 256-byte record per node, the TLAS's first;
+                                          spheres: one sphere per instance */
+    __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
+    __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
+    __global const float4 *instances;  /* INSTANCE_SIZE float4 per instance (instance.cl) */
+    int count;                         /* spheres: the number of instances */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
-    __global const float4 *accel_blocks, const int accel_count
-#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_count }
+    __global const float4 *accel_blocks, __global const float4 *accel_instances, \
+    const int accel_count
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count }
 
 /* Hot helpers are forced inline: PoCL otherwise keeps some as calls, and traverse() must be
  * inlined for its any_hit flag to fold away. */
@@ -84,6 +89,6 @@ Ray make_ray(const float3 org, const float3 dir)
 
 inline Hit no_hit(const float t_max)
 {
-    Hit h = { t_max, -1, -1, -1 };
+    Hit h = { t_max, -1, -1, -1, 0, 0 };
     return h;
 }

@@ -27,7 +27,8 @@ inline float3 offset_ray_origin(const float3 p, const float3 n)
                     offset_coordinate(p.z, n.z));
 }
 
-/* The hit triangle's unit normal, turned to face the ray (triangles are two-sided). */
+/* The hit triangle's unit normal in world space, turned to face the world ray r
+ * (triangles are two-sided). */
 float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
 {
     __global const float4 *tri = a->blocks + BLOCK_SIZE * hit->block;
@@ -35,7 +36,9 @@ float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
     const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));
     const float3 v2 = (float3)(lane(tri[6], i), lane(tri[7], i), lane(tri[8], i));
-    const float3 n = normalize(cross(v1 - v0, v2 - v0));
+    __global const float4 *m = a->instances + INSTANCE_SIZE * hit->instance;
+    const float3 n_object = cross(v1 - v0, v2 - v0);
+    const float3 n = normalize(as_int(m[3].z) ? world_normal(m, n_object) : n_object);
     return dot(n, r->dir) > 0.0f ? -n : n;
 }
 

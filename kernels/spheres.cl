@@ -1,6 +1,6 @@
-/* The paper's acceleration: each object's bounding sphere, then all of that object's
- * triangles. bounds holds (centre, radius) per object and links the range of its triangle4
- * blocks: object o owns blocks links[o] .. links[o + 1] - 1. */
+/* The paper's acceleration: each instance's bounding sphere, then all of its prototype's
+ * triangles. bounds holds (centre, radius) per instance in world space and links the range
+ * of each prototype's triangle4 blocks: prototype p owns blocks links[p] .. links[p + 1] - 1. */
 
 /* The paper's geometric test, for any direction length: the ray meets the sphere ahead of
  * its origin, or starts inside it. The host pads radii against rounding. */
@@ -18,15 +18,18 @@ HOT bool hits_sphere(const Ray *r, const float4 sphere)
     return r2 - d2 >= 0.0f;
 }
 
-HOT void traverse(const Accel *a, const Ray *r, Hit *hit, const bool any_hit)
+HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
-    for (int o = 0; o < a->count; o++) {
-        if (!hits_sphere(r, a->bounds[o]))
+    for (int i = 0; i < a->count; i++) {
+        if (!hits_sphere(world, a->bounds[i]))
             continue;
-        for (int b = a->links[o]; b < a->links[o + 1]; b++) {
+        __global const float4 *m = a->instances + INSTANCE_SIZE * i;
+        const int4 info = as_int4(m[3]);
+        const Ray r = info.z ? object_ray(m, world) : *world;
+        for (int b = a->links[info.x]; b < a->links[info.x + 1]; b++) {
             if (!any_hit) {
-                closest_in_block(a, r, b, hit);
-            } else if (any_in_block(a, r, b, hit)) {
+                closest_in_block(a, &r, b, hit, i, info.y);
+            } else if (any_in_block(a, &r, b, hit)) {
                 hit->prim = 0;
                 return;
             }

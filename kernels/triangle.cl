@@ -29,30 +29,37 @@ HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
     return hit ? t : (float4)(INFINITY);
 }
 
-/* Take the candidate if it is nearer, or as near with a smaller triangle index. */
-HOT void consider(Hit *hit, const float t, const int prim, const int block, const int lane)
+/* Take the candidate if it is nearer, or as near and first in (instance number, triangle)
+ * order. */
+HOT void consider(Hit *hit, const float t, const int prim, const int block, const int lane,
+                  const int instance, const int id)
 {
-    if (t < hit->t || (t == hit->t && hit->prim >= 0 && prim < hit->prim)) {
+    if (t < hit->t || (t == hit->t && hit->prim >= 0
+                       && (id < hit->id || (id == hit->id && prim < hit->prim)))) {
         hit->t = t;
         hit->prim = prim;
         hit->block = block;
         hit->lane = lane;
+        hit->instance = instance;
+        hit->id = id;
     }
 }
 
-/* Keep the nearest hit in the block; equal distances go to the smaller triangle index, so
- * the result does not depend on the order in which blocks are visited. */
-HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit)
+/* Keep the nearest hit in the block; equal distances go first to the smaller instance
+ * number, then to the smaller triangle index, so the result does not depend on the order
+ * in which blocks are visited. */
+HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit,
+                          const int instance, const int id)
 {
     __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
     const float4 t = intersect_block(r, tri);
     if (!any4(t <= hit->t))
         return;
     const int4 prim = as_int4(tri[9]);
-    consider(hit, t.x, prim.x, block, 0);
-    consider(hit, t.y, prim.y, block, 1);
-    consider(hit, t.z, prim.z, block, 2);
-    consider(hit, t.w, prim.w, block, 3);
+    consider(hit, t.x, prim.x, block, 0, instance, id);
+    consider(hit, t.y, prim.y, block, 1, instance, id);
+    consider(hit, t.z, prim.z, block, 2, instance, id);
+    consider(hit, t.w, prim.w, block, 3, instance, id);
 }
 
 /* Whether anything in the block is hit before hit->t. */

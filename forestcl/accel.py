@@ -1,0 +1,273 @@
+"""The arrays the kernels trace: a two-level BVH ("bvh"), one BVH over every triangle ("flat"),
+or the paper's bounding spheres ("spheres"), from a triangle soup, a Mesh or an InstancedMesh.
+
+Every mode sees the scene the same way (a `Layout`): prototypes' triangles, concatenated, and
+instances that place them. A flat Mesh's objects are prototypes placed once each by the
+identity, so unique trees get one BLAS each; a soup is one object.
+
+"bvh": a BLAS per prototype (bvh.BVH, built in batches and kept by content, so a changed tree
+rebuilds only its own) and a TLAS over the instances' world boxes (bvh.BoxTree), in one node
+array with the TLAS first. "flat": one BLAS over the world-space triangles and one identity
+instance. "spheres": per instance a world-space sphere, per prototype a range of blocks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, node_records, \
+    stack_entries
+from .instances import InstancedMesh, apply
+from .mesh import Mesh
+
+INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
+# Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
+SPHERE_PAD = 1e-4
+# Instance boxes grow by this fraction of their size and distance from the origin, which covers
+# the rounding of the ray's move into object space.
+BOX_PAD = 2.0 ** -18
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A scene as prototypes and instances.
+
+    triangles      float32 (T, 3, 3)  every prototype's triangles, prototype after prototype
+    material_ids   int32 (T,)
+    ranges         int64 (P + 1,)     prototype p owns triangles ranges[p] .. ranges[p + 1] - 1
+    prototype_ids  int64 (N,)
+    transforms     float32 (N, 3, 4)  object to world, or None where every instance is the identity
+    """
+
+    triangles: np.ndarray
+    material_ids: np.ndarray
+    ranges: np.ndarray
+    prototype_ids: np.ndarray
+    transforms: np.ndarray | None
+
+    @classmethod
+    def of(cls, geometry, object_ranges=None) -> "Layout":
+        if isinstance(geometry, InstancedMesh):
+            counts = geometry.triangle_counts()
+            triangles = np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32)
+            material_ids = np.concatenate([p.material_ids for p in geometry.prototypes]).astype(np.int32)
+            return cls(triangles, material_ids, np.concatenate([[0], np.cumsum(counts)]),
+                       geometry.prototype_ids.astype(np.int64), geometry.transforms)
+        if isinstance(geometry, Mesh):
+            ranges = geometry.object_ranges()
+            return cls(geometry.triangles, geometry.material_ids.astype(np.int32), ranges,
+                       np.arange(len(ranges) - 1), None)
+        ranges = np.array([0, len(geometry)]) if object_ranges is None else np.asarray(object_ranges)
+        if ranges.ndim != 1 or len(ranges) < 2 or ranges[0] != 0 or ranges[-1] != len(geometry) \
+                or (np.diff(ranges) < 0).any():
+            raise ValueError(f"object_ranges must ascend from 0 to the {len(geometry)} triangles, "
+                             f"got {ranges.tolist()}")
+        return cls(geometry, np.zeros(len(geometry), np.int32), ranges.astype(np.int64),
+                   np.arange(len(ranges) - 1), None)
+
+    @property
+    def n_instances(self) -> int:
+        return len(self.prototype_ids)
+
+    def moves(self) -> np.ndarray:
+        """bool (N,): which instances are not the identity."""
+        if self.transforms is None:
+            return np.zeros(self.n_instances, bool)
+        return ~(self.transforms == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
+
+    def inverses(self) -> np.ndarray:
+        """float64 (N, 3, 4): world-to-object affines."""
+        if self.transforms is None:
+            return np.broadcast_to(np.eye(3, 4), (self.n_instances, 3, 4))
+        m = self.transforms.astype(np.float64)
+        inv = np.linalg.inv(m[:, :, :3])
+        return np.concatenate([inv, -inv @ m[:, :, 3:]], axis=2)
+
+
+@dataclass(frozen=True)
+class Blas:
+    """One prototype's BVH, numbered from 0: node records, triangle blocks (prims local to the
+    prototype), its root box and depth."""
+
+    nodes: np.ndarray     # float32 (n, 8, NODE_WIDTH)
+    blocks: np.ndarray    # float32 (b, 10, BLOCK_WIDTH)
+    lo: np.ndarray        # float32 (3,), +inf for an empty prototype
+    hi: np.ndarray
+    depth: int
+
+
+def build_blases(triangles: np.ndarray, ranges: np.ndarray) -> list[Blas]:
+    """A Blas per group of triangles, built in one batch and cut apart."""
+    bvh = BVH.build(triangles, ranges)
+    n_groups = len(ranges) - 1
+    children = bvh.children
+    node_group = np.searchsorted(bvh.roots, np.arange(len(children)), side="right") - 1
+    node_first = np.concatenate([bvh.roots, [len(children)]])
+    is_leaf = (children < 0) & np.isfinite(bvh.bounds[:, 0])
+    # Blocks come in depth-first order, so each group's are contiguous.
+    block_group = np.full(len(bvh.blocks.prims), n_groups)
+    block_group[~children[is_leaf]] = node_group[np.nonzero(is_leaf)[0]]
+    block_first = np.searchsorted(block_group, np.arange(n_groups + 1))
+    prims = bvh.blocks.prims.astype(np.int64)
+    local = np.where(prims >= 0, prims - ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None], -1)
+    blocks = TriangleBlocks(bvh.blocks.vertices, local.astype(np.int32)).packed()
+    out = []
+    for g in range(n_groups):
+        n0, n1, b0, b1 = node_first[g], node_first[g + 1], block_first[g], block_first[g + 1]
+        kids = children[n0:n1]
+        leaf = is_leaf[n0:n1]
+        kids = np.where(kids >= 0, kids - n0, np.where(leaf, ~(~kids - b0), -1)).astype(np.int32)
+        root = bvh.bounds[n0]
+        lo = root[0::2].min(axis=1)
+        hi = root[1::2].max(axis=1)
+        # The batch's depth bounds each tree's, which is all the stack check needs.
+        out.append(Blas(node_records(bvh.bounds[n0:n1], kids), blocks[b0:b1], lo, hi, bvh.depth))
+    return out
+
+
+class BlasCache:
+    """BLASes by the bytes of their triangles: a prototype seen in the last scene is not built
+    again. Only the newest scene's are kept, so memory follows the scene."""
+
+    def __init__(self):
+        self._by_digest: dict[bytes, Blas] = {}
+
+    def get(self, triangles: np.ndarray, ranges: np.ndarray) -> tuple[list[Blas], int]:
+        """A Blas per group, and how many had to be built."""
+        digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16).digest()
+                   for a, b in zip(ranges[:-1], ranges[1:])]
+        missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
+        built = {}
+        if missing:
+            parts = [triangles[ranges[g]:ranges[g + 1]] for g in missing]
+            sizes = np.array([len(p) for p in parts])
+            for g, blas in zip(missing, build_blases(np.concatenate(parts),
+                                                     np.concatenate([[0], np.cumsum(sizes)]))):
+                built[digests[g]] = blas
+        keep = {d: self._by_digest.get(d) or built[d] for d in digests}
+        self._by_digest = keep
+        return [keep[d] for d in digests], len(missing)
+
+
+def _instance_records(inverse: np.ndarray, roots: np.ndarray, ids: np.ndarray,
+                      moves: np.ndarray) -> np.ndarray:
+    """float32 (K, INSTANCE_SIZE, 4): the world-to-object rows, then (root, id, moves, 0) bits."""
+    records = np.zeros((len(ids), INSTANCE_SIZE, 4), np.float32)
+    records[:, :3] = inverse
+    info = np.zeros((len(ids), 4), np.int32)
+    info[:, 0], info[:, 1], info[:, 2] = roots, ids, moves
+    records[:, 3] = info.view(np.float32)
+    return records
+
+
+def _outward(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """float64 boxes as float32 that contain them, padded by BOX_PAD."""
+    pad = BOX_PAD * (np.abs(lo).max(axis=-1, keepdims=True) + np.abs(hi).max(axis=-1, keepdims=True))
+    lo32 = (lo - pad).astype(np.float32)
+    hi32 = (hi + pad).astype(np.float32)
+    lo32 = np.where(lo32 > lo - pad, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = np.where(hi32 < hi + pad, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    return lo32, hi32
+
+
+def world_boxes(layout: Layout, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each instance's box in world space from its prototype's box (P, 3): float32 (N, 3)."""
+    ids = layout.prototype_ids
+    lo, hi = lo[ids].astype(np.float64), hi[ids].astype(np.float64)
+    if layout.transforms is not None:
+        corner = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], bool)
+        corners = np.where(corner[None], hi[:, None], lo[:, None])        # (N, 8, 3)
+        world = apply(layout.transforms, corners)
+        lo, hi = world.min(axis=1), world.max(axis=1)
+    return _outward(lo, hi)
+
+
+def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, dict]:
+    """The arrays of "bvh" for `layout` with a Blas per prototype, and the TLAS seconds."""
+    start = time.perf_counter()
+    proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
+    proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
+    filled = np.isfinite(proto_lo[:, 0])[layout.prototype_ids]
+    placed = np.flatnonzero(filled)             # instances of empty prototypes are left out
+    if len(placed):
+        lo, hi = world_boxes(layout, proto_lo, proto_hi)
+        tlas = BoxTree.build(lo[placed], hi[placed])
+        tlas_bounds, tlas_children, order, tlas_depth = tlas.bounds, tlas.children, placed[tlas.items], tlas.depth
+    else:
+        tlas_bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
+        tlas_bounds = tlas_bounds.reshape(1, 6, NODE_WIDTH)
+        tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
+        order, tlas_depth = np.zeros(0, np.int64), 1
+    blas_depth = max(b.depth for b in blases)
+    if stack_entries(tlas_depth) + stack_entries(blas_depth) > STACK_SIZE:
+        raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes of depth {blas_depth} needs "
+                         f"more than the kernels' {STACK_SIZE} stack entries")
+
+    # Every BLAS after the TLAS: node indices and block numbers move by what comes before,
+    # prims by the prototype's first triangle.
+    n_tlas = len(tlas_bounds)
+    node_counts = np.array([len(b.nodes) for b in blases])
+    block_counts = np.array([len(b.blocks) for b in blases])
+    node_first = n_tlas + np.concatenate([[0], np.cumsum(node_counts)[:-1]])
+    block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
+    nodes = np.concatenate([node_records(tlas_bounds, tlas_children)] + [b.nodes for b in blases])
+    kids = nodes[n_tlas:, 6].view(np.int32)
+    node_shift = np.repeat(node_first, node_counts)[:, None]
+    block_shift = np.repeat(block_first, node_counts)[:, None]
+    leaf = (kids < 0) & np.isfinite(nodes[n_tlas:, 0])
+    kids[:] = np.where(kids >= 0, kids + node_shift, np.where(leaf, ~(~kids + block_shift), -1))
+    blocks = np.concatenate([b.blocks for b in blases])
+    prims = blocks[:, 9].view(np.int32)
+    prims[:] = np.where(prims >= 0, prims + np.repeat(layout.ranges[:-1], block_counts)[:, None], -1)
+    if not len(blocks):     # OpenCL has no empty buffers
+        blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+
+    ids = layout.prototype_ids[order]
+    records = _instance_records(layout.inverses()[order], node_first[ids], order, layout.moves()[order])
+    if not len(records):      # OpenCL has no empty buffers
+        records = np.zeros((1, INSTANCE_SIZE, 4), np.float32)
+    arrays = {"bvh nodes": nodes, "links": np.zeros(1, np.int32), "triangle blocks": blocks,
+              "instances": records}
+    return arrays, {"tlas build": time.perf_counter() - start}
+
+
+def sphere_arrays(layout: Layout) -> dict:
+    """The paper's layout: each prototype's triangles in blocks of BLOCK_WIDTH, and per instance
+    its prototype's bounding sphere in world space, grown to contain every vertex."""
+    triangles, ranges = layout.triangles, layout.ranges
+    n_protos = len(ranges) - 1
+    counts = np.diff(ranges)
+    blocks_per_proto = -(-counts // BLOCK_WIDTH)
+    links = np.concatenate([[0], np.cumsum(blocks_per_proto)]).astype(np.int32)
+    owner = np.repeat(np.arange(n_protos), blocks_per_proto)
+    starts = ranges[:-1][owner] + BLOCK_WIDTH * (np.arange(links[-1]) - links[:-1][owner])
+    block_counts = np.minimum(BLOCK_WIDTH, ranges[1:][owner] - starts)
+    blocks = TriangleBlocks.from_groups(triangles, np.arange(len(triangles)), starts, block_counts)
+
+    vertex_owner = np.repeat(np.arange(n_protos), 3 * counts)
+    vertices = triangles.reshape(-1, 3).astype(np.float64)
+    lo = np.full((n_protos, 3), np.inf)
+    hi = np.full((n_protos, 3), -np.inf)
+    np.minimum.at(lo, vertex_owner, vertices)
+    np.maximum.at(hi, vertex_owner, vertices)
+    empty = counts == 0
+    lo[empty], hi[empty] = 0.0, 0.0
+    centres = (lo + hi) / 2
+    reach = np.zeros(n_protos)
+    np.maximum.at(reach, vertex_owner, np.linalg.norm(vertices - centres[vertex_owner], axis=1))
+
+    ids = layout.prototype_ids
+    centre, radius = centres[ids], reach[ids]
+    if layout.transforms is not None:
+        m = layout.transforms.astype(np.float64)
+        centre = apply(m, centre[:, None])[:, 0]
+        radius = radius * np.linalg.norm(m[:, :, :3], ord=2, axis=(1, 2))
+    radius = radius * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centre).max(axis=1, initial=0.0)
+    records = _instance_records(layout.inverses(), ids, np.arange(layout.n_instances), layout.moves())
+    packed = blocks.packed() if len(blocks.prims) else np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+    return {"spheres": np.column_stack([centre, radius]).astype(np.float32), "block ranges": links,
+            "triangle blocks": packed, "instances": records}

@@ -1,0 +1,154 @@
+"""Instanced geometry: a few prototype meshes, each placed many times by an affine transform.
+
+A forest of 100,000 trees made of 64 distinct trees is 64 meshes and 100,000 transforms;
+its triangles are never copied per tree unless `flatten()` is asked for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import Mesh, bounding_spheres
+
+# About 1.8 GB of float32 triangles: past this, flattening an instanced mesh is refused.
+MAX_FLAT_TRIANGLES = 50_000_000
+
+
+def yaw_scale_transforms(positions: np.ndarray, yaw: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """float64 (N, 3, 4) object-to-world affines: a turn of `yaw` radians about the vertical
+    axis and a uniform `scale`, then a move to `positions` (N, 3)."""
+    c, s = np.cos(yaw) * scale, np.sin(yaw) * scale
+    m = np.zeros((len(positions), 3, 4))
+    m[:, 0, 0], m[:, 0, 2] = c, s
+    m[:, 1, 1] = scale
+    m[:, 2, 0], m[:, 2, 2] = -s, c
+    m[:, :, 3] = positions
+    return m
+
+
+def check_transforms(transforms, n: int | None = None) -> np.ndarray:
+    """Finite, invertible (N, 3, 4) affines as float32, or ValueError saying what is wrong."""
+    m = np.asarray(transforms, dtype=np.float64)
+    if m.ndim != 3 or m.shape[1:] != (3, 4) or (n is not None and len(m) != n):
+        want = f"({n}, 3, 4)" if n is not None else "(N, 3, 4)"
+        raise ValueError(f"transforms must have shape {want}, got {m.shape}")
+    if not np.isfinite(m).all():
+        bad = int(np.flatnonzero(~np.isfinite(m).all(axis=(1, 2)))[0])
+        raise ValueError(f"transforms must be finite; instance {bad} is not: {m[bad].tolist()}")
+    det = np.linalg.det(m[:, :, :3])
+    scale = np.abs(m[:, :, :3]).max(axis=(1, 2))
+    singular = ~(np.abs(det) > 1e-12 * np.maximum(scale, 1e-300) ** 3)
+    if singular.any():
+        bad = int(np.flatnonzero(singular)[0])
+        raise ValueError(f"transforms must be invertible; instance {bad} has determinant "
+                         f"{det[bad]:g}")
+    return m.astype(np.float32)
+
+
+def apply(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (N, K, 3) through per-instance affines (N, 3, 4), in float64."""
+    m = transforms.astype(np.float64)
+    return np.einsum("nij,nkj->nki", m[:, :, :3], points) + m[:, None, :, 3]
+
+
+@dataclass(frozen=True)
+class InstancedMesh:
+    """Prototype meshes and their instances, the form a landscape-scale forest takes.
+
+    prototypes     tuple of Mesh       each in its own object space; material ids index
+                                       `materials`, object ids are ignored
+    prototype_ids  int32 (N,)          the prototype each instance places
+    transforms     float32 (N, 3, 4)   object-to-world affine per instance: x_world = A x + b
+    materials      tuple of Material   shared by every prototype
+
+    Instance i is object i of `flatten()`; a forest puts its ground last.
+    """
+
+    prototypes: tuple
+    prototype_ids: np.ndarray
+    transforms: np.ndarray
+    materials: tuple
+
+    def __post_init__(self):
+        if not self.prototypes or not all(isinstance(p, Mesh) for p in self.prototypes):
+            raise ValueError("prototypes must be a non-empty sequence of Mesh")
+        object.__setattr__(self, "prototypes", tuple(self.prototypes))
+        ids = np.asarray(self.prototype_ids)
+        if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer):
+            raise ValueError(f"prototype_ids must be a 1-D integer array, got {ids.dtype} {ids.shape}")
+        if ids.size and (ids.min() < 0 or ids.max() >= len(self.prototypes)):
+            raise ValueError(f"prototype_ids must lie in [0, {len(self.prototypes) - 1}], got "
+                             f"values from {ids.min()} to {ids.max()}")
+        object.__setattr__(self, "prototype_ids", ids.astype(np.int32))
+        object.__setattr__(self, "transforms", check_transforms(self.transforms, len(ids)))
+        object.__setattr__(self, "materials", tuple(self.materials))
+
+    @property
+    def n_instances(self) -> int:
+        return len(self.prototype_ids)
+
+    @property
+    def n_objects(self) -> int:
+        return self.n_instances
+
+    def triangle_counts(self) -> np.ndarray:
+        """int64 (P,): triangles per prototype."""
+        return np.array([len(p.triangles) for p in self.prototypes], np.int64)
+
+    @property
+    def n_triangles(self) -> int:
+        """Triangles of the whole scene, as if flattened."""
+        return int(self.triangle_counts()[self.prototype_ids].sum())
+
+    def flatten(self, limit: int = MAX_FLAT_TRIANGLES) -> Mesh:
+        """Every instance's triangles in world space, as one Mesh; object i is instance i.
+        Raises MemoryError above `limit` triangles."""
+        n = self.n_triangles
+        if n > limit:
+            raise MemoryError(f"flattening {self.n_instances:,} instances gives {n:,} triangles "
+                              f"({36 * n / 2**30:.1f} GiB), over the {limit:,} allowed; keep the "
+                              f"instanced form (glb export, accel 'bvh')")
+        counts = self.triangle_counts()[self.prototype_ids]
+        triangles = np.empty((n, 3, 3), np.float32)
+        material_ids = np.empty(n, np.int32)
+        # One prototype at a time: all its instances in one vectorised product.
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        for p, proto in enumerate(self.prototypes):
+            which = np.flatnonzero(self.prototype_ids == p)
+            if not len(which) or not len(proto.triangles):
+                continue
+            k = len(proto.triangles)
+            v = proto.triangles.reshape(1, -1, 3).astype(np.float64)
+            world = apply(self.transforms[which], np.broadcast_to(v, (len(which),) + v.shape[1:]))
+            rows = (starts[which][:, None] + np.arange(k)).ravel()
+            triangles[rows] = world.reshape(-1, 3, 3)
+            material_ids[rows] = np.tile(proto.material_ids, len(which))
+        object_ids = np.repeat(np.arange(self.n_instances, dtype=np.int32), counts)
+        spheres = bounding_spheres(triangles, starts)
+        return Mesh(triangles, material_ids, object_ids, spheres, self.materials)
+
+    def prototype_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """float64 (P, 3) lo and hi of each prototype; an empty one is (+inf, -inf)."""
+        lo = np.full((len(self.prototypes), 3), np.inf)
+        hi = np.full((len(self.prototypes), 3), -np.inf)
+        for p, proto in enumerate(self.prototypes):
+            if len(proto.triangles):
+                v = proto.triangles.reshape(-1, 3)
+                lo[p], hi[p] = v.min(axis=0), v.max(axis=0)
+        return lo, hi
+
+    def sample_points(self, limit: int = 100_000) -> np.ndarray:
+        """float64 (K, 3): points that outline the scene (each instance's box corners, thinned
+        to about `limit`), for framing a camera."""
+        lo, hi = self.prototype_boxes()
+        full = np.isfinite(lo[:, 0])[self.prototype_ids]
+        if not full.any():
+            return np.zeros((1, 3))
+        ids = self.prototype_ids[full]
+        corners = np.stack([np.where(np.array([(k >> a) & 1 for a in range(3)], bool), hi[ids], lo[ids])
+                            for k in range(8)], axis=1)
+        points = apply(self.transforms[full], corners).reshape(-1, 3)
+        return points[:: max(1, math.ceil(len(points) / limit))]
