@@ -30,6 +30,9 @@ SPHERE_PAD = 1e-4
 # Instance boxes grow by this fraction of their size and distance from the origin, which covers
 # the rounding of the ray's move into object space.
 BOX_PAD = 2.0 ** -18
+# Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
+# leaves (or one per instance, when there are more instances).
+MIN_TLAS_ITEMS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -174,65 +177,116 @@ def _outward(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo32, hi32
 
 
-def world_boxes(layout: Layout, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each instance's box in world space from its prototype's box (P, 3): float32 (N, 3)."""
-    ids = layout.prototype_ids
-    lo, hi = lo[ids].astype(np.float64), hi[ids].astype(np.float64)
-    if layout.transforms is not None:
+def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
+    """Object-space boxes (K, 3) through per-box affines (K, 3, 4), or None for the identity,
+    as float32 world boxes that contain them."""
+    lo, hi = lo.astype(np.float64), hi.astype(np.float64)
+    if transforms is not None:
         corner = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], bool)
-        corners = np.where(corner[None], hi[:, None], lo[:, None])        # (N, 8, 3)
-        world = apply(layout.transforms, corners)
+        world = apply(transforms, np.where(corner[None], hi[:, None], lo[:, None]))  # (K, 8, 3)
         lo, hi = world.min(axis=1), world.max(axis=1)
     return _outward(lo, hi)
 
 
-def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, dict]:
-    """The arrays of "bvh" for `layout` with a Blas per prototype, and the TLAS seconds."""
-    start = time.perf_counter()
-    proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
-    proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
-    filled = np.isfinite(proto_lo[:, 0])[layout.prototype_ids]
-    placed = np.flatnonzero(filled)             # instances of empty prototypes are left out
-    if len(placed):
-        lo, hi = world_boxes(layout, proto_lo, proto_hi)
-        tlas = BoxTree.build(lo[placed], hi[placed])
-        tlas_bounds, tlas_children, order, tlas_depth = tlas.bounds, tlas.children, placed[tlas.items], tlas.depth
-    else:
-        tlas_bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
-        tlas_bounds = tlas_bounds.reshape(1, 6, NODE_WIDTH)
-        tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
-        order, tlas_depth = np.zeros(0, np.int64), 1
-    blas_depth = max(b.depth for b in blases)
-    if stack_entries(tlas_depth) + stack_entries(blas_depth) > STACK_SIZE:
-        raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes of depth {blas_depth} needs "
-                         f"more than the kernels' {STACK_SIZE} stack entries")
+def _half_area(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    d = (hi - lo).astype(np.float64)
+    return d[:, 0] * d[:, 1] + d[:, 1] * d[:, 2] + d[:, 2] * d[:, 0]
 
-    # Every BLAS after the TLAS: node indices and block numbers move by what comes before,
-    # prims by the prototype's first triangle.
-    n_tlas = len(tlas_bounds)
+
+def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndarray,
+          lo: np.ndarray, hi: np.ndarray, budget: int):
+    """Re-braiding (Benthin et al., HPG 2017): replace the TLAS items (instance, BLAS node)
+    whose world boxes are largest by the node's children, round by round, while there are at
+    most `budget` items. Crowns that interleave then meet the TLAS as branches that overlap
+    far less than whole trees do, and the TLAS can order and cull them. Returns the items
+    and how many levels below its BLAS's root the shallowest of them enters."""
+    level = np.zeros(len(code), np.int64)
+    while True:
+        inner = np.flatnonzero(code >= 0)
+        if not len(inner):
+            break
+        present = np.isfinite(nodes[code[inner], 0])               # (k, NODE_WIDTH)
+        extra = present.sum(axis=1) - 1
+        by_area = np.argsort(-_half_area(lo[inner], hi[inner]), kind="stable")
+        fits = np.cumsum(extra[by_area]) <= budget - len(code)
+        chosen = np.sort(by_area[: np.argmin(fits) if not fits.all() else len(fits)])
+        if not len(chosen):
+            break
+        rows, present = inner[chosen], present[chosen]
+        kids = nodes[code[rows]]
+        kid_inst = np.repeat(instance[rows], present.sum(axis=1))
+        kid_code = kids[:, 6].view(np.int32)[present].astype(np.int64)
+        kid_lo = kids[:, 0:6:2].transpose(0, 2, 1)[present]
+        kid_hi = kids[:, 1:6:2].transpose(0, 2, 1)[present]
+        moved = None if layout.transforms is None else layout.transforms[kid_inst]
+        kid_lo, kid_hi = world_boxes(moved, kid_lo, kid_hi)
+        keep = np.ones(len(code), bool)
+        keep[rows] = False
+        instance = np.concatenate([instance[keep], kid_inst])
+        code = np.concatenate([code[keep], kid_code])
+        lo, hi = np.concatenate([lo[keep], kid_lo]), np.concatenate([hi[keep], kid_hi])
+        level = np.concatenate([level[keep], np.repeat(level[rows] + 1, present.sum(axis=1))])
+    return instance, code, lo, hi, int(level.min(initial=0))
+
+
+def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, int, dict]:
+    """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
+    another, then the TLAS, whose root's index goes to the kernels as the accel count.
+    Returns (arrays, root, {"tlas build": seconds})."""
+    start = time.perf_counter()
+    # The BLASes renumbered into one array of nodes and one of blocks, prims by the
+    # prototype's first triangle.
     node_counts = np.array([len(b.nodes) for b in blases])
     block_counts = np.array([len(b.blocks) for b in blases])
-    node_first = n_tlas + np.concatenate([[0], np.cumsum(node_counts)[:-1]])
+    node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
-    nodes = np.concatenate([node_records(tlas_bounds, tlas_children)] + [b.nodes for b in blases])
-    kids = nodes[n_tlas:, 6].view(np.int32)
-    node_shift = np.repeat(node_first, node_counts)[:, None]
-    block_shift = np.repeat(block_first, node_counts)[:, None]
-    leaf = (kids < 0) & np.isfinite(nodes[n_tlas:, 0])
-    kids[:] = np.where(kids >= 0, kids + node_shift, np.where(leaf, ~(~kids + block_shift), -1))
+    nodes = np.concatenate([b.nodes for b in blases])
+    kids = nodes[:, 6].view(np.int32)
+    leaf = (kids < 0) & np.isfinite(nodes[:, 0])
+    kids[:] = np.where(kids >= 0, kids + np.repeat(node_first, node_counts)[:, None],
+                       np.where(leaf, ~(~kids + np.repeat(block_first, node_counts)[:, None]), -1))
     blocks = np.concatenate([b.blocks for b in blases])
     prims = blocks[:, 9].view(np.int32)
     prims[:] = np.where(prims >= 0, prims + np.repeat(layout.ranges[:-1], block_counts)[:, None], -1)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
-    ids = layout.prototype_ids[order]
-    records = _instance_records(layout.inverses()[order], node_first[ids], order, layout.moves()[order])
+    # TLAS items start as whole instances (those of empty prototypes are left out), then open.
+    proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
+    proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
+    instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
+    proto = layout.prototype_ids[instance]
+    code = node_first[proto].astype(np.int64)
+    moved = None if layout.transforms is None else layout.transforms[instance]
+    lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
+    instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
+                                                max(len(instance), MIN_TLAS_ITEMS))
+    n_blas = len(nodes)
+    if len(instance):
+        tlas = BoxTree.build(lo, hi)
+        tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth
+        tlas_children = np.where(tlas_children >= 0, tlas_children + n_blas, tlas_children)
+        instance, code = instance[tlas.items], code[tlas.items]
+    else:
+        tlas_bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
+        tlas_bounds = tlas_bounds.reshape(1, 6, NODE_WIDTH)
+        tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
+        tlas_depth = 1
+    # A ray leaves at most NODE_WIDTH - 1 siblings on the stack at each node on its way down.
+    below = max(b.depth for b in blases) - entry_level
+    if stack_entries(tlas_depth + below) > STACK_SIZE:
+        raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {below} levels deep needs "
+                         f"{stack_entries(tlas_depth + below)} stack entries; the kernels hold "
+                         f"{STACK_SIZE}")
+    nodes = np.concatenate([nodes, node_records(tlas_bounds, tlas_children.astype(np.int32))])
+
+    # One record per TLAS leaf, in its order: the instance's inverse and where to enter.
+    records = _instance_records(layout.inverses()[instance], code, instance, layout.moves()[instance])
     if not len(records):      # OpenCL has no empty buffers
         records = np.zeros((1, INSTANCE_SIZE, 4), np.float32)
     arrays = {"bvh nodes": nodes, "links": np.zeros(1, np.int32), "triangle blocks": blocks,
               "instances": records}
-    return arrays, {"tlas build": time.perf_counter() - start}
+    return arrays, n_blas, {"tlas build": time.perf_counter() - start}
 
 
 def sphere_arrays(layout: Layout) -> dict:

@@ -18,7 +18,7 @@ NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
 BLOCK_WIDTH = 4      # triangles per leaf block (float4 lanes of the triangle test)
 N_BINS = 16          # SAH bins per axis
 MAX_LEAF_SIZE = BLOCK_WIDTH
-STACK_SIZE = 128     # entries of the kernels' traversal stack; a BVH's depth is checked against it
+STACK_SIZE = 160     # entries of the kernels' traversal stack; a BVH's depth is checked against it
 
 
 @dataclass(frozen=True)

@@ -117,9 +117,8 @@ class Accel:
             start = time.perf_counter()
             blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges)
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
-            arrays, tlas_timing = two_level(layout, blases)
+            arrays, self.count, tlas_timing = two_level(layout, blases)
             self.timings.update(tlas_timing)
-            self.count = 0
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "

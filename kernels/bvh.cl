@@ -1,6 +1,7 @@
 /* Traversal of the two-level BVH (forestcl/accel.py): a TLAS over the instances' world boxes
  * whose leaves are instances, and a BLAS per prototype over its triangles, all 8-wide
- * (forestcl/bvh.py) and in one node array, the TLAS's root first. A node is eight float8:
+ * (forestcl/bvh.py) and in one node array, the BLASes' first; the TLAS's root is node
+ * a->count. A node is eight float8:
  * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
  * instance ~child in the TLAS, the leaf block ~child in a BLAS); then a pad, 256 bytes. */
@@ -74,7 +75,7 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
 {
     int stack[STACK_SIZE];
     int sp = 0;
-    int node = 0;
+    int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     int entered_at = 0;          /* the stack depth when it was entered */
     bool moved = false;          /* whether r is in its object space */

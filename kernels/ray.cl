@@ -25,12 +25,13 @@ typedef struct {
 
 /* The scene's acceleration structure, as the kernels receive it (see forestcl/accel.py). */
 typedef struct {
-    __global const float4 *bounds;     /* bvh: a 256-byte record per node, the TLAS's first;
-                                          spheres: one sphere per instance */
+    __global const float4 *bounds;     /* bvh: a 256-byte record per node; spheres: one sphere
+                                          per instance */
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
     __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
     __global const float4 *instances;  /* INSTANCE_SIZE float4 per instance (instance.cl) */
-    int count;                         /* spheres: the number of instances */
+    int count;                         /* bvh: the TLAS's root node; spheres: the number of
+                                          instances */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
