@@ -12,11 +12,15 @@ import numpy as np
 import trimesh
 
 from .files import output_path, write_atomic
+from .instances import InstancedMesh
 from .mesh import Mesh
 from .params import BARK, GROUND, LEAF, ROCK, SNOW
 from .tree import mix64
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
+# .obj and .ply have no instancing: an instanced forest is flattened for them, up to this many
+# triangles (a few GB of text or a minute of writing).
+MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 
 
@@ -59,40 +63,100 @@ def _trimesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=vertices[used], faces=local.reshape(-1, 3), process=False)
 
 
-def _material(mesh: Mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
+def _part_name(mesh, mat_id: int) -> str:
+    if mesh.material_names:
+        return mesh.material_names[mat_id]
+    return _PART_NAMES.get(int(mat_id), f"material_{mat_id}")
+
+
+def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
     m = mesh.materials[mat_id]
     return trimesh.visual.material.PBRMaterial(
-        name=_PART_NAMES.get(mat_id, f"material_{mat_id}"),
+        name=_part_name(mesh, mat_id),
         baseColorFactor=[*(int(round(255 * c)) for c in m.color), 255],
         metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True)
 
 
-def to_scene(mesh: Mesh) -> trimesh.Scene:
-    """A trimesh Scene: a node per tree (tree_0000, ...) with a child per material, and the ground."""
+def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces):
+    """(material id, trimesh) per material of the triangles lo .. hi - 1."""
+    ids = mesh.material_ids[lo:hi]
+    for mat_id in np.unique(ids):
+        part = _trimesh(vertices, faces[lo:hi][ids == mat_id])
+        part.visual = trimesh.visual.TextureVisuals(material=materials[mat_id])
+        yield int(mat_id), part
+
+
+def _node_name(obj: int, last: int) -> str:
+    """Objects are trees, tree_0000 ..., but for the last, the ground."""
+    return "ground" if obj == last else f"tree_{obj:04d}"
+
+
+def to_scene(mesh) -> trimesh.Scene:
+    """A trimesh Scene: a node per tree (tree_0000, ...) with a child per material, and the
+    ground. An InstancedMesh's prototypes are shared geometry (prototype_00_bark, ...), each
+    tree node carrying its instance's transform."""
     scene = trimesh.Scene()
+    if isinstance(mesh, InstancedMesh):
+        return _instanced_scene(mesh, scene)
     materials = {i: _material(mesh, i) for i in np.unique(mesh.material_ids)}
     ranges = mesh.object_ranges()
     vertices, faces = indexed(mesh.triangles)
-    ground_object = mesh.n_objects - 1
     for obj in range(mesh.n_objects):
         lo, hi = ranges[obj], ranges[obj + 1]
         if lo == hi:
             continue
-        ids = mesh.material_ids[lo:hi]
-        parent = "ground" if obj == ground_object else f"tree_{obj:04d}"
+        parent = _node_name(obj, mesh.n_objects - 1)
         scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent)
-        for mat_id in np.unique(ids):
-            part = _trimesh(vertices, faces[lo:hi][ids == mat_id])
-            part.visual = trimesh.visual.TextureVisuals(material=materials[mat_id])
-            name = f"{parent}_{_PART_NAMES.get(int(mat_id), mat_id)}"
+        for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces):
+            name = f"{parent}_{_part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name, node_name=name, parent_node_name=parent)
     return scene
 
 
-def export_mesh(mesh: Mesh, path) -> str:
-    """Write `mesh` to `path` (.glb, .gltf, .obj with its .mtl, or .ply); return the path."""
+def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene:
+    ids = np.unique(np.concatenate([p.material_ids for p in mesh.prototypes]))
+    materials = {i: _material(mesh, i) for i in ids}
+    geometry = []           # per prototype: its parts' (part name, geometry name)
+    last = len(mesh.prototypes) - 1
+    for p, proto in enumerate(mesh.prototypes):
+        vertices, faces = indexed(proto.triangles)
+        names = []
+        prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
+        for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces):
+            name = f"{prefix}_{_part_name(mesh, mat_id)}"
+            scene.add_geometry(part, geom_name=name)
+            names.append((_part_name(mesh, mat_id), name))
+        geometry.append(names)
+    # add_geometry made a node per geometry; only the instances' nodes are wanted.
+    for node in list(scene.graph.nodes_geometry):
+        scene.graph.transforms.remove_node(node)
+    matrix = np.zeros((mesh.n_instances, 4, 4))
+    matrix[:, :3] = mesh.transforms
+    matrix[:, 3, 3] = 1.0
+    for i, p in enumerate(mesh.prototype_ids):
+        if not geometry[p]:
+            continue
+        parent = _node_name(i, mesh.n_instances - 1)
+        scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent, matrix=matrix[i])
+        for part, name in geometry[p]:
+            scene.graph.update(frame_from=parent, frame_to=f"{parent}_{part}", geometry=name)
+    return scene
+
+
+def export_mesh(mesh, path) -> str:
+    """Write a Mesh or InstancedMesh to `path` (.glb, .gltf, .obj with its .mtl, or .ply);
+    return the path. glTF keeps an InstancedMesh's prototypes shared; .obj and .ply flatten it,
+    up to MAX_FLAT_EXPORT_TRIANGLES."""
     path = output_path(path, FORMATS)
     ext = path.suffix.lower()
+    if isinstance(mesh, InstancedMesh) and ext in (".obj", ".ply"):
+        if mesh.n_triangles > MAX_FLAT_EXPORT_TRIANGLES:
+            raise ValueError(
+                f"{ext} has no instancing: {mesh.n_instances:,} instances of "
+                f"{len(mesh.prototypes)} prototypes flatten to {mesh.n_triangles:,} triangles, over "
+                f"the {MAX_FLAT_EXPORT_TRIANGLES:,} allowed; write .glb or .gltf, which keep the "
+                f"prototypes shared")
+        mesh = mesh.flatten()
     files: dict[Path, bytes] = {}
     if ext in (".glb", ".gltf"):
         scene = to_scene(mesh)

@@ -7,34 +7,21 @@ from typing import Callable
 import numpy as np
 
 from . import mesh as meshing
-from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK, ROCK_MATERIAL, SNOW,
-                     SNOW_MATERIAL, COORD_LIMIT, Material, TreeParams, check_bounds, check_color,
-                     check_int, check_real, preset as find_preset)
-from .terrain import Terrain
+from .instances import InstancedMesh, yaw_scale_transforms
+from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
+                     COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
+                     check_real)
 from .placement import exclusion_radius, poisson_disk
-from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64, tree_keys
+from .species import SpeciesMix
+from .stand import Stand
+from .terrain import Terrain
+from .tree import branch_keys, hash_uniform, tree_keys
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 MAX_TREES = 100_000
-# About 50 M triangles: past this a forest no longer fits a workstation's memory.
+# About 50 M triangles: past this a forest no longer fits a workstation's memory. With
+# prototypes, only the prototypes' branches count.
 MAX_BRANCHES = 2_000_000
-
-
-def jitter(keys: np.ndarray, params: TreeParams, variation: float) -> dict[str, np.ndarray]:
-    """Per-tree parameters, each a little off the forest's, so trees are not clones.
-
-    `variation` 0 gives identical parameters; 1 gives about +-8% ratio (absolute),
-    +-50% spread and feed, +-30% split size and +-40% size.
-    """
-    w = 2.0 * hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=7), 5) - 1.0
-    v = variation
-    return {
-        "ratio": np.clip(params.ratio + 0.08 * v * w[:, 0], 0.02, 0.98),
-        "spread": params.spread * (1.0 + 0.5 * v * w[:, 1]),
-        "split_size": params.split_size * (1.0 + 0.3 * v * w[:, 2]),
-        "feed": 1.0 + 0.5 * v * w[:, 3],
-        "scale": 1.0 + 0.4 * v * w[:, 4],
-    }
 
 
 def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
@@ -56,33 +43,59 @@ def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
 
 
 class Forest:
-    """Trees on a rectangle, all grown together; see `Forest.generate`."""
+    """Trees on a rectangle, all grown together; see `Forest.generate`.
 
-    def __init__(self, positions: np.ndarray, params: TreeParams, *, seed: int, bounds, y: float,
-                 variation: float, ground: Material, terrain=None):
+    Each species of the mix is a Stand. With `prototypes` the stands grow that many distinct
+    trees and every site holds an instance of one: `prototype_of` (N,) and `transforms`
+    (N, 3, 4), object to world (a turn about the vertical and a uniform scale, then the site).
+    """
+
+    def __init__(self, positions: np.ndarray, mix: SpeciesMix, species_of_tree: np.ndarray, *,
+                 seed: int, bounds, y: float, variation: float, ground: Material, terrain=None,
+                 prototypes: int | None = None):
         self.positions = np.asarray(positions, dtype=np.float64)
+        self.mix = mix
+        self.species_of_tree = species_of_tree
         self.terrain = terrain
-        self.params = params
         self.seed = seed
         self.bounds = bounds
         self.y = y
         self.variation = variation
         self.ground = ground
         self.keys = tree_keys(seed, len(self.positions))
-        self.traits_per_tree = jitter(self.keys, params, variation)
-        t = self.traits_per_tree
-        self.traits = TreeTraits(self.keys, t["ratio"], t["spread"], t["split_size"],
-                                 params.split_decay, params.directedness, params.local_depth,
-                                 params.tropism)
-        self.branches = Branches(len(self.positions))
-        self.steps = 0
+        counts = np.bincount(species_of_tree, minlength=len(mix))
+        self.stands: list[Stand] = []
+        if prototypes is None:
+            self.prototype_of = self.transforms = None
+            for k in np.flatnonzero(counts):
+                trees = np.flatnonzero(species_of_tree == k)
+                self.stands.append(Stand(mix.species[k], self.keys[trees], self.positions[trees],
+                                         variation, trees))
+            return
+        # Prototypes: shared out over the species, each with its own key and variation,
+        # grown at the origin; each site then picks one of its species' prototypes.
+        species_of_prototype = mix.allocate(min(prototypes, self.n_trees), counts)
+        n_protos = len(species_of_prototype)
+        proto_keys = branch_keys(tree_keys(seed, n_protos), np.zeros(n_protos, np.uint64), salt=13)
+        for k in np.unique(species_of_prototype):
+            protos = np.flatnonzero(species_of_prototype == k)
+            self.stands.append(Stand(mix.species[k], proto_keys[protos], np.zeros((len(protos), 3)),
+                                     variation, protos, sized=False))
+        first = np.searchsorted(species_of_prototype, np.arange(len(mix)))
+        many = np.bincount(species_of_prototype, minlength=len(mix))
+        u = hash_uniform(branch_keys(self.keys, np.zeros(self.n_trees, np.uint64), salt=12), 3)
+        s = species_of_tree
+        self.prototype_of = (first[s] + np.minimum((u[:, 0] * many[s]).astype(np.int64), many[s] - 1))
+        scale = 1.0 + 0.4 * variation * (2.0 * u[:, 2] - 1.0)
+        self.transforms = yaw_scale_transforms(self.positions, 2.0 * np.pi * u[:, 1], scale)
+        self.species_of_prototype = species_of_prototype
 
     @classmethod
     def generate(cls, n_trees: int, bounds=None, y: float = 0.0, seed: int = 0,
-                 params: TreeParams | None = None, preset: str | None = None,
-                 iterations: int | None = None, variation: float = 0.2,
-                 min_distance: float | None = None, ground_color=None, terrain=None,
-                 max_slope: float = 90.0, density=None) -> "Forest":
+                 params: TreeParams | None = None, preset=None, iterations: int | None = None,
+                 variation: float = 0.2, min_distance: float | None = None, ground_color=None,
+                 terrain=None, max_slope: float = 90.0, density=None,
+                 prototypes: int | None = None) -> "Forest":
         """Place `n_trees` on the rectangle and grow them.
 
         Trees stand at least `min_distance` apart (default: the paper's exclusion
@@ -91,13 +104,23 @@ class Forest:
         whose bounds hold the forest's; `bounds` defaults to the terrain's) every
         tree stands at the surface's height under it, none where the slope is over
         `max_slope` degrees, and `density(x, z, height, slope)` (arrays in, values in
-        [0, 1] out) thins the trees where it is low. `params` or `preset` (default
-        "ordinary") gives the trees' parameters; `iterations` growth steps of the
-        parameters' feed follow (default: the preset's, 250 for bare params; 0
-        leaves seedlings). `variation` in [0, 1] jitters each tree's parameters
-        and size. The same arguments give the same forest, bit for bit.
+        [0, 1] out) thins the trees where it is low.
+
+        `params` or `preset` gives the trees' looks: a preset name (default "ordinary"), or
+        a species mix, {"northern": 0.6, "birch": 0.4} or "northern:0.6,birch:0.4", whose
+        shares are normalised; a share may be a function of (x, z, height, slope) like
+        `density`, weighing the species site by site. `iterations` growth steps follow
+        (default: each species' preset's, 250 for bare params; 0 leaves seedlings).
+        `variation` in [0, 1] jitters each tree's parameters and size.
+
+        `prototypes` P grows only P distinct trees, shared out over the species by their
+        numbers, and places every tree as an instance of one of its species' prototypes,
+        turned about the vertical and scaled by the variation; at most one per tree.
+        None keeps every tree unique. The same arguments give the same forest, bit for bit.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
+        if prototypes is not None:
+            prototypes = check_int("prototypes", prototypes, 1, MAX_TREES)
         if terrain is not None and not isinstance(terrain, Terrain):
             raise ValueError(f"terrain must be a Terrain (e.g. Terrain('hills')), got {terrain!r}")
         if bounds is None:
@@ -114,16 +137,9 @@ class Forest:
         y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
-        if params is not None and preset is not None:
-            raise ValueError("give params or preset, not both "
-                             "(to adjust a preset: PRESETS[name].params.replace(...))")
-        if params is not None and not isinstance(params, TreeParams):
-            raise ValueError(f"params must be a TreeParams, got {type(params).__name__}")
-        chosen = find_preset(preset if preset is not None else "ordinary")
-        params = params if params is not None else chosen.params
-        if iterations is None:
-            iterations = chosen.iterations
-        iterations = check_int("iterations", iterations, 0, 100_000)
+        mix = SpeciesMix.of(preset, params)
+        if iterations is not None:
+            iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else Material(
             color=check_color("ground_color", ground_color), ka=DEFAULT_GROUND.ka, kd=DEFAULT_GROUND.kd, ks=0.0, shininess=1.0)
 
@@ -132,88 +148,148 @@ class Forest:
             radius = check_real("min_distance", min_distance, 0.0, 1e7)
         rng = np.random.default_rng(seed)
         xz = poisson_disk(n_trees, bounds, radius, rng, accept=_site_test(terrain, max_slope, density, rng))
-        base = np.full(n_trees, y) if terrain is None else terrain.height(xz[:, 0], xz[:, 1])
-        positions = np.column_stack((xz[:, 0], base, xz[:, 1]))
-        forest = cls(positions, params, seed=seed, bounds=bounds, y=y, variation=variation,
-                     ground=ground, terrain=terrain)
-        forest.grow(iterations=iterations)
+        x, z = xz[:, 0], xz[:, 1]
+        base = np.full(n_trees, y) if terrain is None else terrain.height(x, z)
+        slope = np.zeros(n_trees) if terrain is None else terrain.slope(x, z)
+        keys = tree_keys(seed, n_trees)
+        u = hash_uniform(branch_keys(keys, np.zeros(n_trees, np.uint64), salt=11), 1)[:, 0]
+        species = mix.choose(x, z, base, slope, u)
+        forest = cls(np.column_stack((x, base, z)), mix, species, seed=seed, bounds=bounds, y=y,
+                     variation=variation, ground=ground, terrain=terrain, prototypes=prototypes)
+        forest.grow(iterations={s.name: s.iterations for s in mix.species}
+                    if iterations is None else iterations)
         return forest
 
     @property
     def n_trees(self) -> int:
         return len(self.positions)
 
-    def grow(self, feed: float | None = None, iterations: int = 1,
+    @property
+    def instanced(self) -> bool:
+        return self.prototype_of is not None
+
+    @property
+    def n_prototypes(self) -> int | None:
+        return len(self.species_of_prototype) if self.instanced else None
+
+    @property
+    def params(self) -> TreeParams:
+        """The first species' parameters (the only ones of a one-species forest)."""
+        return self.mix.species[0].params
+
+    @property
+    def branches(self):
+        """The first stand's branches: every tree's of a one-species forest."""
+        return self.stands[0].branches
+
+    @property
+    def steps(self) -> int:
+        return max(stand.steps for stand in self.stands)
+
+    @property
+    def n_branches(self) -> int:
+        return sum(len(stand.branches) for stand in self.stands)
+
+    def grow(self, feed: float | None = None, iterations=1,
              progress: Callable[[int, int], None] | None = None) -> "Forest":
-        """Feed every tree `feed` (default: the parameters' feed) `iterations` times.
+        """Feed every tree `feed` (default: its species' feed) `iterations` times: a count, or
+        a mapping of species name to count. With prototypes, the prototypes grow and every
+        instance follows.
 
         May be called again and again (the paper's "Grow"); `progress(done, total)`
         is called after each step.
         """
-        feed = self.params.feed if feed is None else check_real("feed", feed, 0.0, 1e6, lo_open=True)
-        iterations = check_int("iterations", iterations, 0, 100_000)
-        per_tree = feed * self.traits_per_tree["feed"]
-        for i in range(iterations):
-            grow_step(self.branches, self.traits, per_tree)
-            self.steps += 1
-            if len(self.branches) > MAX_BRANCHES:
+        if feed is not None:
+            feed = check_real("feed", feed, 0.0, 1e6, lo_open=True)
+        if isinstance(iterations, dict):
+            unknown = set(iterations) - {s.species.name for s in self.stands}
+            if unknown:
+                raise ValueError(f"iterations names species {sorted(unknown)} that this forest "
+                                 f"does not have; it has {[s.species.name for s in self.stands]}")
+            steps = [check_int(f"iterations[{s.species.name!r}]", iterations.get(s.species.name, 0),
+                               0, 100_000) for s in self.stands]
+        else:
+            steps = [check_int("iterations", iterations, 0, 100_000)] * len(self.stands)
+        total = max(steps, default=0)
+        for i in range(total):
+            for stand, count in zip(self.stands, steps):
+                if i < count:
+                    stand.grow_step(feed)
+            if self.n_branches > MAX_BRANCHES:
+                grown = "prototypes" if self.instanced else "trees"
                 raise ValueError(
                     f"the forest outgrew {MAX_BRANCHES:,} branches after {self.steps} steps "
-                    f"({self.n_trees} trees, feed {feed:g}): use fewer trees, iterations or feed")
+                    f"({len(self.keys if not self.instanced else self.species_of_prototype)} "
+                    f"{grown}, feed {feed if feed is not None else self.params.feed:g}): use fewer "
+                    f"{grown}, iterations or feed")
             if progress is not None:
-                progress(i + 1, iterations)
+                progress(i + 1, total)
         return self
 
+    def _material_ids(self, k: int) -> tuple[int, int]:
+        """Bark and leaf material ids of species k: BARK and LEAF for the first, then pairs
+        after the ground's."""
+        return (BARK, LEAF) if k == 0 else (SNOW + 2 * k - 1, SNOW + 2 * k)
+
     def materials(self) -> tuple[Material, ...]:
-        """Materials indexed by BARK, LEAF, GROUND, ROCK, SNOW."""
-        by_id = {BARK: self.params.bark, LEAF: self.params.leaf, GROUND: self.ground,
-                 ROCK: ROCK_MATERIAL, SNOW: SNOW_MATERIAL}
-        return tuple(by_id[i] for i in range(len(by_id)))
+        """Materials indexed by material id: BARK, LEAF, GROUND, ROCK, SNOW, then the bark
+        and leaves of each further species."""
+        out = [self.params.bark, self.params.leaf, self.ground, ROCK_MATERIAL, SNOW_MATERIAL]
+        for sp in self.mix.species[1:]:
+            out += [sp.params.bark, sp.params.leaf]
+        return tuple(out)
 
-    def to_mesh(self) -> meshing.Mesh:
-        """Triangles, material and object ids, and bounding spheres of the forest as it is now."""
-        p, b = self.params, self.branches
-        scale = self.traits_per_tree["scale"]
-        length_scale = p.length_scale * scale
-        start = b.starts(self.positions, length_scale)
-        tree = b.tree
-        length = b.length * length_scale[tree]
-        grown = length > 0.0  # a bud split off in the last step has no length yet
-        r_start = b.radius * (p.width_scale * scale)[tree]
-        # Reach back into the parent by the branch's own radius so the joint is closed
-        # on the outside of the bend (and the trunk goes into the ground).
-        back = np.minimum(r_start, 0.5 * length)
-        rings = meshing.branch_rings(start[grown] - b.direction[grown] * back[grown, None],
-                                     b.direction[grown], length[grown] + back[grown],
-                                     r_start[grown], r_start[grown] * p.taper, p.ring_segments)
-        parts = [(rings, BARK, np.repeat(tree[grown], 2 * p.ring_segments))]
+    def material_names(self) -> tuple[str, ...]:
+        if len(self.mix) == 1:
+            return ("bark", "leaves", "ground", "rock", "snow")
+        names = [f"{self.mix.species[0].name}_{part}" for part in ("bark", "leaves")]
+        names += ["ground", "rock", "snow"]
+        for sp in self.mix.species[1:]:
+            names += [f"{sp.name}_bark", f"{sp.name}_leaves"]
+        return tuple(names)
 
-        if p.leaves_per_branch:
-            # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
-            tips = np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth))
-            n = p.leaves_per_branch
-            keys = branch_keys(self.keys[tree[tips]], b.path[tips], salt=2)
-            with np.errstate(over="ignore"):
-                leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-            rnd = hash_uniform(leaf_keys, 9)
-            owner = np.repeat(tree[tips], n)
-            end = start[tips] + b.direction[tips] * length[tips, None]
-            centre = np.repeat(end, n, axis=0) + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None]
-            cards = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[owner])
-            parts.append((cards, LEAF, np.repeat(owner, 2)))
+    def _tree_parts(self) -> list:
+        parts = []
+        for stand in self.stands:
+            k = self.mix.species.index(stand.species)
+            parts += stand.mesh_parts(*self._material_ids(k))
+        return parts
 
+    def _ground(self) -> tuple[np.ndarray, object]:
         if self.terrain is None:
-            ground, ground_ids = meshing.ground_quad(self.bounds, self.y), GROUND
-        else:
-            ground, ground_ids = self.terrain.triangles()
-        parts.append((ground, ground_ids, np.full(len(ground), self.n_trees)))
-        return meshing.assemble(parts, self.materials())
+            return meshing.ground_quad(self.bounds, self.y), GROUND
+        return self.terrain.triangles()
+
+    def to_mesh(self):
+        """The forest as it is now: a Mesh (triangles, material and object ids, bounding
+        spheres; object i is tree i, the ground comes last) for unique trees, or an
+        InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
+        for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
+        ground, ground_ids = self._ground()
+        if not self.instanced:
+            parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees))]
+            return meshing.assemble(parts, self.materials(), self.material_names())
+        n_protos = self.n_prototypes
+        every = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
+                                 n_objects=n_protos)
+        ranges = every.object_ranges()
+        prototypes = [meshing.assemble([(every.triangles[a:b], every.material_ids[a:b],
+                                         np.zeros(b - a, np.int32))], self.materials(),
+                                       self.material_names(), n_objects=1)
+                      for a, b in zip(ranges[:-1], ranges[1:])]
+        prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
+                                           self.materials(), self.material_names()))
+        transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])
+        return InstancedMesh(tuple(prototypes), np.append(self.prototype_of, n_protos),
+                             transforms, self.materials(), self.material_names())
 
     def export(self, path) -> str:
-        """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written."""
+        """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.
+        glTF keeps prototypes as shared meshes, one node per instance."""
         from .export import export_mesh
         return export_mesh(self.to_mesh(), path)
 
     def __repr__(self) -> str:
-        return (f"Forest(n_trees={self.n_trees}, steps={self.steps}, branches={len(self.branches)}, "
-                f"bounds={self.bounds}, seed={self.seed})")
+        kind = f", prototypes={self.n_prototypes}" if self.instanced else ""
+        return (f"Forest(n_trees={self.n_trees}{kind}, steps={self.steps}, "
+                f"branches={self.n_branches}, bounds={self.bounds}, seed={self.seed})")

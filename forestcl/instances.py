@@ -63,6 +63,7 @@ class InstancedMesh:
     prototype_ids  int32 (N,)          the prototype each instance places
     transforms     float32 (N, 3, 4)   object-to-world affine per instance: x_world = A x + b
     materials      tuple of Material   shared by every prototype
+    material_names tuple of str        a name per material for exported files (optional)
 
     Instance i is object i of `flatten()`; a forest puts its ground last.
     """
@@ -71,6 +72,7 @@ class InstancedMesh:
     prototype_ids: np.ndarray
     transforms: np.ndarray
     materials: tuple
+    material_names: tuple = ()
 
     def __post_init__(self):
         if not self.prototypes or not all(isinstance(p, Mesh) for p in self.prototypes):
@@ -128,7 +130,8 @@ class InstancedMesh:
             material_ids[rows] = np.tile(proto.material_ids, len(which))
         object_ids = np.repeat(np.arange(self.n_instances, dtype=np.int32), counts)
         spheres = bounding_spheres(triangles, starts)
-        return Mesh(triangles, material_ids, object_ids, spheres, self.materials)
+        return Mesh(triangles, material_ids, object_ids, spheres, self.materials,
+                    tuple(self.material_names))
 
     def prototype_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """float64 (P, 3) lo and hi of each prototype; an empty one is (+inf, -inf)."""

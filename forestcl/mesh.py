@@ -20,6 +20,7 @@ class Mesh:
                                      object's triangles are contiguous, objects in order.
     spheres       float32 (O, 4)     per-object bounding sphere (x, y, z, radius)
     materials     tuple of Material  indexed by material id
+    material_names tuple of str      a name per material for exported files (optional)
     """
 
     triangles: np.ndarray
@@ -27,6 +28,7 @@ class Mesh:
     object_ids: np.ndarray
     spheres: np.ndarray
     materials: tuple[Material, ...]
+    material_names: tuple[str, ...] = ()
 
     @property
     def n_objects(self) -> int:
@@ -125,15 +127,18 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials) -> Mesh:
-    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object."""
+def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials, names=(),
+             n_objects: int | None = None) -> Mesh:
+    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object;
+    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
     tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
     mat = np.concatenate([np.broadcast_to(np.asarray(p[1], dtype=np.int32), len(p[0])) for p in parts])
     obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
-    n_objects = int(obj.max()) + 1 if obj.size else 0
+    if n_objects is None:
+        n_objects = int(obj.max()) + 1 if obj.size else 0
     # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
     key = obj.astype(np.uint16) if n_objects <= 1 << 16 else obj
     order = np.argsort(key, kind="stable")
     tris, mat, obj = tris[order], mat[order], obj[order]
     ranges = np.searchsorted(obj, np.arange(n_objects + 1))
-    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials))
+    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names))

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .instances import InstancedMesh
 from .mesh import Mesh
 from .params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
@@ -65,10 +66,7 @@ class Camera:
         fov_deg = 40.0 if fov_deg is None else fov_deg
         if position is not None and look_at is not None:
             return cls(position, look_at, fov_deg=fov_deg)
-        vertices = _mesh_of(forest_or_mesh).triangles.reshape(-1, 3)
-        vertices = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
-        if not len(vertices):
-            vertices = np.zeros((1, 3))
+        vertices = _outline(_mesh_of(forest_or_mesh))
         centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         if position is not None:
             return cls(position, tuple(centre), fov_deg=fov_deg)
@@ -187,19 +185,29 @@ def default_lights(camera: Camera, sun: SunLight = DEFAULT_SUN) -> tuple:
     return sun, Light(position=tuple(above), intensity=0.25, color=(0.85, 0.9, 1.0))
 
 
-def _mesh_of(forest_or_mesh) -> Mesh:
-    if isinstance(forest_or_mesh, Mesh):
+def _mesh_of(forest_or_mesh):
+    if isinstance(forest_or_mesh, (Mesh, InstancedMesh)):
         return forest_or_mesh
     if hasattr(forest_or_mesh, "to_mesh"):
         mesh = forest_or_mesh.to_mesh()
-        if isinstance(mesh, Mesh):
+        if isinstance(mesh, (Mesh, InstancedMesh)):
             return mesh
-    raise ValueError(f"need a Mesh or an object with .to_mesh() (a Forest), "
+    raise ValueError(f"need a Mesh, an InstancedMesh or an object with .to_mesh() (a Forest), "
                      f"got {type(forest_or_mesh).__name__}")
 
 
+def _outline(mesh) -> np.ndarray:
+    """float64 (K, 3): at most about 100,000 points that show where the mesh is."""
+    if isinstance(mesh, InstancedMesh):
+        return mesh.sample_points()
+    vertices = mesh.triangles.reshape(-1, 3)
+    vertices = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
+    return vertices if len(vertices) else np.zeros((1, 3))
+
+
 class Scene:
-    """A mesh (or anything with .to_mesh(), such as a Forest) with a camera, lights, sky and air.
+    """A Mesh or InstancedMesh (or anything with .to_mesh(), such as a Forest) with a camera,
+    lights, sky and air.
 
     With no camera, Camera.framing() shows the whole mesh from a three-quarter view; with no
     lights, default_lights(): a low sun from the front left casts visible shadows and a weak

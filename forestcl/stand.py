@@ -1,0 +1,92 @@
+"""A stand: trees of one species grown together in one Branches table, and their mesh parts.
+
+A forest has a stand per species. With unique trees a stand's trees stand at their sites;
+with prototypes they grow at the origin, unscaled, and instances carry them to their sites.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import mesh as meshing
+from .species import Species
+from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64
+
+
+def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
+    """Per-tree parameters, each a little off the forest's, so trees are not clones.
+
+    `variation` 0 gives identical parameters; 1 gives about +-8% ratio (absolute),
+    +-50% spread and feed, +-30% split size and +-40% size.
+    """
+    w = 2.0 * hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=7), 5) - 1.0
+    v = variation
+    return {
+        "ratio": np.clip(params.ratio + 0.08 * v * w[:, 0], 0.02, 0.98),
+        "spread": params.spread * (1.0 + 0.5 * v * w[:, 1]),
+        "split_size": params.split_size * (1.0 + 0.3 * v * w[:, 2]),
+        "feed": 1.0 + 0.5 * v * w[:, 3],
+        "scale": 1.0 + 0.4 * v * w[:, 4],
+    }
+
+
+class Stand:
+    """Trees of one species: keys, bases (k, 3), per-tree traits and their branches.
+
+    `objects` (k,) numbers the trees in the forest's mesh (a tree's object id or its
+    prototype's); `sized` False keeps every tree at scale 1 (instances scale prototypes).
+    """
+
+    def __init__(self, species: Species, keys: np.ndarray, bases: np.ndarray, variation: float,
+                 objects: np.ndarray, sized: bool = True):
+        self.species = species
+        self.keys = keys
+        self.bases = bases
+        self.objects = objects
+        self.traits_per_tree = jitter(keys, species.params, variation)
+        if not sized:
+            self.traits_per_tree["scale"] = np.ones(len(keys))
+        t, p = self.traits_per_tree, species.params
+        self.traits = TreeTraits(keys, t["ratio"], t["spread"], t["split_size"], p.split_decay,
+                                 p.directedness, p.local_depth, p.tropism)
+        self.branches = Branches(len(keys))
+        self.steps = 0
+
+    def grow_step(self, feed: float | None) -> None:
+        """One step of `feed` (default: the species' own) for every tree of the stand."""
+        feed = self.species.params.feed if feed is None else feed
+        grow_step(self.branches, self.traits, feed * self.traits_per_tree["feed"])
+        self.steps += 1
+
+    def mesh_parts(self, bark_id: int, leaf_id: int) -> list:
+        """(triangles, material id, object id per triangle) parts: branch rings and leaf cards."""
+        p, b = self.species.params, self.branches
+        scale = self.traits_per_tree["scale"]
+        length_scale = p.length_scale * scale
+        start = b.starts(self.bases, length_scale)
+        tree = b.tree
+        length = b.length * length_scale[tree]
+        grown = length > 0.0  # a bud split off in the last step has no length yet
+        r_start = b.radius * (p.width_scale * scale)[tree]
+        # Reach back into the parent by the branch's own radius so the joint is closed
+        # on the outside of the bend (and the trunk goes into the ground).
+        back = np.minimum(r_start, 0.5 * length)
+        rings = meshing.branch_rings(start[grown] - b.direction[grown] * back[grown, None],
+                                     b.direction[grown], length[grown] + back[grown],
+                                     r_start[grown], r_start[grown] * p.taper, p.ring_segments)
+        parts = [(rings, bark_id, np.repeat(self.objects[tree[grown]], 2 * p.ring_segments))]
+
+        if p.leaves_per_branch:
+            # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
+            tips = np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth))
+            n = p.leaves_per_branch
+            keys = branch_keys(self.keys[tree[tips]], b.path[tips], salt=2)
+            with np.errstate(over="ignore"):
+                leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
+            rnd = hash_uniform(leaf_keys, 9)
+            owner = np.repeat(tree[tips], n)
+            end = start[tips] + b.direction[tips] * length[tips, None]
+            centre = np.repeat(end, n, axis=0) + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None]
+            cards = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[owner])
+            parts.append((cards, leaf_id, np.repeat(self.objects[owner], 2)))
+        return parts
