@@ -44,6 +44,7 @@ class Layout:
     ranges         int64 (P + 1,)     prototype p owns triangles ranges[p] .. ranges[p + 1] - 1
     prototype_ids  int64 (N,)
     transforms     float32 (N, 3, 4)  object to world, or None where every instance is the identity
+    bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve
     """
 
     triangles: np.ndarray
@@ -51,6 +52,7 @@ class Layout:
     ranges: np.ndarray
     prototype_ids: np.ndarray
     transforms: np.ndarray | None
+    bottom_up: np.ndarray
 
     @classmethod
     def of(cls, geometry, object_ranges=None) -> "Layout":
@@ -58,19 +60,22 @@ class Layout:
             counts = geometry.triangle_counts()
             triangles = np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32)
             material_ids = np.concatenate([p.material_ids for p in geometry.prototypes]).astype(np.int32)
+            bottom_up = np.array([0 in p.bottom_up_objects for p in geometry.prototypes])
             return cls(triangles, material_ids, np.concatenate([[0], np.cumsum(counts)]),
-                       geometry.prototype_ids.astype(np.int64), geometry.transforms)
+                       geometry.prototype_ids.astype(np.int64), geometry.transforms, bottom_up)
         if isinstance(geometry, Mesh):
             ranges = geometry.object_ranges()
+            bottom_up = np.zeros(len(ranges) - 1, bool)
+            bottom_up[list(geometry.bottom_up_objects)] = True
             return cls(geometry.triangles, geometry.material_ids.astype(np.int32), ranges,
-                       np.arange(len(ranges) - 1), None)
+                       np.arange(len(ranges) - 1), None, bottom_up)
         ranges = np.array([0, len(geometry)]) if object_ranges is None else np.asarray(object_ranges)
         if ranges.ndim != 1 or len(ranges) < 2 or ranges[0] != 0 or ranges[-1] != len(geometry) \
                 or (np.diff(ranges) < 0).any():
             raise ValueError(f"object_ranges must ascend from 0 to the {len(geometry)} triangles, "
                              f"got {ranges.tolist()}")
         return cls(geometry, np.zeros(len(geometry), np.int32), ranges.astype(np.int64),
-                   np.arange(len(ranges) - 1), None)
+                   np.arange(len(ranges) - 1), None, np.zeros(len(ranges) - 1, bool))
 
     @property
     def n_instances(self) -> int:
@@ -103,9 +108,28 @@ class Blas:
     depth: int
 
 
-def build_blases(triangles: np.ndarray, ranges: np.ndarray) -> list[Blas]:
-    """A Blas per group of triangles, built in one batch and cut apart."""
-    bvh = BVH.build(triangles, ranges)
+def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None) -> list[Blas]:
+    """A Blas per group of triangles: binned SAH for all of them in one batch, cut apart; the
+    groups marked `bottom_up` (bool (G,)) one by one from their order (BVH.from_order)."""
+    n_groups = len(ranges) - 1
+    bottom_up = np.zeros(n_groups, bool) if bottom_up is None else np.asarray(bottom_up, bool)
+    out: list[Blas | None] = [None] * n_groups
+    for g in np.flatnonzero(bottom_up):
+        size = ranges[g + 1] - ranges[g]
+        out[g] = _cut(BVH.from_order(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
+    sah = np.flatnonzero(~bottom_up)
+    if len(sah):
+        parts = [triangles[ranges[g]:ranges[g + 1]] for g in sah]
+        sizes = np.array([len(p) for p in parts])
+        batch = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        local = np.concatenate([[0], np.cumsum(sizes)])
+        for g, blas in zip(sah, _cut(BVH.build(batch, local), local)):
+            out[g] = blas
+    return out
+
+
+def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
+    """The trees of a batch, each numbered from 0 with prims local to its group."""
     n_groups = len(ranges) - 1
     children = bvh.children
     node_group = np.searchsorted(bvh.roots, np.arange(len(children)), side="right") - 1
@@ -139,18 +163,19 @@ class BlasCache:
     def __init__(self):
         self._by_digest: dict[bytes, Blas] = {}
 
-    def get(self, triangles: np.ndarray, ranges: np.ndarray) -> tuple[list[Blas], int]:
+    def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built."""
-        digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16).digest()
-                   for a, b in zip(ranges[:-1], ranges[1:])]
+        digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16,
+                                   person=b"bottom-up" if up else b"sah").digest()
+                   for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
         if missing:
             parts = [triangles[ranges[g]:ranges[g + 1]] for g in missing]
             sizes = np.array([len(p) for p in parts])
-            for g, blas in zip(missing, build_blases(np.concatenate(parts),
-                                                     np.concatenate([[0], np.cumsum(sizes)]))):
-                built[digests[g]] = blas
+            blases = build_blases(np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]),
+                                  bottom_up[missing])
+            built = {digests[g]: blas for g, blas in zip(missing, blases)}
         keep = {d: self._by_digest.get(d) or built[d] for d in digests}
         self._by_digest = keep
         return [keep[d] for d in digests], len(missing)

@@ -94,6 +94,54 @@ class BVH:
                                     np.full((1, BLOCK_WIDTH), -1, np.int32))
         return cls(bounds, children, blocks, depth, roots)
 
+    @classmethod
+    def from_order(cls, triangles: np.ndarray) -> "BVH":
+        """A tree over triangles that already follow a space-filling curve (a terrain's cells
+        in Z order): blocks of BLOCK_WIDTH consecutive triangles, then nodes of NODE_WIDTH
+        consecutive children, level by level up to the root. No sort and no SAH, so it is
+        many times faster than build(), and as good where the order is spatial."""
+        triangles = np.ascontiguousarray(triangles, dtype=np.float32)
+        n = len(triangles)
+        if not n:
+            return cls.build(triangles)
+        n_blocks = -(-n // BLOCK_WIDTH)
+        starts = BLOCK_WIDTH * np.arange(n_blocks)
+        blocks = TriangleBlocks.from_groups(triangles, np.arange(n), starts,
+                                            np.minimum(BLOCK_WIDTH, n - starts))
+        lo = np.full((n_blocks * BLOCK_WIDTH, 3), np.inf, np.float32)
+        hi = np.full((n_blocks * BLOCK_WIDTH, 3), -np.inf, np.float32)
+        lo[:n], hi[:n] = triangles.min(axis=1), triangles.max(axis=1)
+        lo = lo.reshape(n_blocks, BLOCK_WIDTH, 3).min(axis=1)
+        hi = hi.reshape(n_blocks, BLOCK_WIDTH, 3).max(axis=1)
+        codes = ~np.arange(n_blocks)            # the level below: leaf blocks
+        levels = []                             # bottom-up: (bounds, children with local codes)
+        while True:
+            k = len(codes)
+            m = -(-k // NODE_WIDTH)
+            pad = m * NODE_WIDTH - k
+            slot_lo = np.concatenate([lo, np.full((pad, 3), np.inf, np.float32)]).reshape(m, NODE_WIDTH, 3)
+            slot_hi = np.concatenate([hi, np.full((pad, 3), -np.inf, np.float32)]).reshape(m, NODE_WIDTH, 3)
+            bounds = np.empty((m, 6, NODE_WIDTH), np.float32)
+            bounds[:, 0::2] = slot_lo.transpose(0, 2, 1)
+            bounds[:, 1::2] = slot_hi.transpose(0, 2, 1)
+            levels.append((bounds, np.concatenate([codes, np.full(pad, -1)]).reshape(m, NODE_WIDTH)))
+            lo, hi, codes = slot_lo.min(axis=1), slot_hi.max(axis=1), np.arange(m)
+            if m == 1:
+                break
+        # Top-down numbering: a level's inner children index the level below it.
+        levels.reverse()
+        sizes = [len(b) for b, _ in levels]
+        first = np.concatenate([[0], np.cumsum(sizes)])
+        children = [np.where(c >= 0, c + first[i + 1], c) for i, (_, c) in enumerate(levels)]
+        depth = len(levels)
+        if stack_entries(depth) > STACK_SIZE:
+            raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
+                             f"entries; the kernels hold {STACK_SIZE}")
+        bounds, children, leaf_order, roots = _depth_first(
+            np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
+        return cls(bounds, children,
+                   TriangleBlocks(blocks.vertices[leaf_order], blocks.prims[leaf_order]), depth, roots)
+
     def nodes(self) -> np.ndarray:
         """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children

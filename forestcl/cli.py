@@ -19,9 +19,10 @@ from PIL import ImageColor
 
 from . import config as config_files
 from .files import output_path, write_atomic
-from .forest import DEFAULT_BOUNDS
-from .params import COORD_LIMIT, PRESETS, TreeParams
+from .forest import DEFAULT_BOUNDS, MAX_TREES
+from .params import COORD_LIMIT, PRESETS
 from .scene import MAX_SPP
+from .species import SpeciesMix
 from .terrain import TERRAIN_PRESETS, Terrain
 
 PROG = "forestcl"
@@ -29,6 +30,10 @@ RENDER_FORMATS = (".png",)
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply")
 MAX_INTENSITY = 1e6
 MAX_FRAME_BYTES = 4 << 30   # --stages keeps every frame for the animation
+# --prototypes auto: up to this many trees each is unique; above, this many prototypes, which
+# keeps 100,000 trees within seconds and a couple of GB.
+AUTO_UNIQUE_TREES = 100
+AUTO_PROTOTYPES = 64
 
 
 class UsageError(Exception):
@@ -137,10 +142,25 @@ def real_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
     return parse
 
 
-def preset_name(text: str) -> str:
-    if text not in PRESETS:
-        raise argparse.ArgumentTypeError(f"must be one of {', '.join(sorted(PRESETS))}, got {text!r}")
+def preset_spec(text: str) -> str:
+    """A preset name or a mix NAME:SHARE,NAME:SHARE."""
+    try:
+        SpeciesMix.of(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"must be one of {', '.join(sorted(PRESETS))} or a mix "
+                                         f"such as northern:0.6,birch:0.3,oak:0.1 ({e})") from None
     return text
+
+
+def prototype_count(text: str):
+    """'auto', 'unique' or a count of prototypes."""
+    if text in ("auto", "unique"):
+        return text
+    try:
+        return int_in(1, MAX_TREES)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be auto, unique or an integer in [1, {MAX_TREES}], "
+                                         f"got {text!r}") from None
 
 
 # ---- the parser ------------------------------------------------------------------------
@@ -148,10 +168,15 @@ def preset_name(text: str) -> str:
 def _scene_flags() -> argparse.ArgumentParser:
     p = Parser(add_help=False)
     g = p.add_argument_group("forest")
-    g.add_argument("-n", "--trees", type=int_in(1, 100_000), default=20, help="number of trees (20)")
+    g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20)")
     g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
-    g.add_argument("--preset", type=preset_name, default="ordinary",
-                   help=f"tree look: {', '.join(PRESETS)} (ordinary)")
+    g.add_argument("--preset", type=preset_spec, default="ordinary", metavar="NAME|NAME:SHARE,...",
+                   help=f"tree look: {', '.join(PRESETS)} (ordinary), or a species mix such as "
+                        f"northern:0.6,birch:0.3,oak:0.1")
+    g.add_argument("--prototypes", type=prototype_count, default="auto", metavar="P|auto|unique",
+                   help=f"grow P distinct trees and place every tree as an instance of one; "
+                        f"unique: every tree its own; auto (default): unique up to "
+                        f"{AUTO_UNIQUE_TREES} trees, {AUTO_PROTOTYPES} prototypes above")
     g.add_argument("--ratio", type=real_in(0.0, 1.0, lo_open=True, hi_open=True),
                    help="share of feed for the straighter child, in (0, 1)")
     g.add_argument("--spread", type=real_in(0.0, 10.0), help="how far children lean apart")
@@ -218,8 +243,9 @@ def _view_flags() -> argparse.ArgumentParser:
     g.add_argument("--compute-units", type=int_in(1, 4096), help="compute units to use (all)")
     g.add_argument("--device", metavar="P:D", help="OpenCL device as platform:device index "
                                                      "(default: PYOPENCL_CTX, else the first CPU)")
-    g.add_argument("--accel", choices=("bvh", "spheres"), default="bvh",
-                   help="bvh (default) or the paper's bounding spheres")
+    g.add_argument("--accel", choices=("bvh", "flat", "spheres"), default="bvh",
+                   help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
+                        "over every triangle) or the paper's bounding spheres")
     g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
     g.add_argument("--stages", type=int_in(1, 999),
                    help="render K growth stages, OUT_001.png ... plus an animated GIF")
@@ -327,19 +353,28 @@ def _progress(desc: str, total: int):
     return tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False)
 
 
-def _tree_params(args) -> TreeParams:
-    params = PRESETS[args.preset].params
+def _species(args) -> SpeciesMix:
+    """The preset or mix with the flags' changes applied to every species."""
     changes = {k: v for k, v in (("ratio", args.ratio), ("spread", args.spread),
                                  ("split_size", args.split_size), ("feed", args.feed),
                                  ("bark_color", args.tree_color), ("leaf_color", args.leaf_color))
                if v is not None}
-    return params.replace(**changes) if changes else params
+    mix = SpeciesMix.of(args.preset)
+    return mix.replace_params(**changes) if changes else mix
+
+
+def _prototypes(args) -> int | None:
+    if args.prototypes == "unique" or (args.prototypes == "auto" and args.trees <= AUTO_UNIQUE_TREES):
+        return None
+    return AUTO_PROTOTYPES if args.prototypes == "auto" else args.prototypes
 
 
 def _make_forest(args, iterations: int | None = None, timings: dict | None = None):
+    """The forest of the flags, grown `iterations` steps (default: --iterations, else each
+    species' own); returns it and the steps per species that a full growth takes."""
     from .forest import Forest
-    params = _tree_params(args)
-    steps = PRESETS[args.preset].iterations if args.iterations is None else args.iterations
+    mix = _species(args)
+    steps = {s.name: s.iterations if args.iterations is None else args.iterations for s in mix.species}
     t = time.perf_counter()
     terrain = None
     if args.terrain == "plain" and (args.terrain_height is not None or args.terrain_resolution is not None):
@@ -350,12 +385,16 @@ def _make_forest(args, iterations: int | None = None, timings: dict | None = Non
                                    ("resolution", args.terrain_resolution)) if v is not None}
         terrain = Terrain(args.terrain, bounds=args.bounds, y=args.y,
                           seed=args.seed if args.terrain_seed is None else args.terrain_seed, **shape)
+    prototypes = _prototypes(args)
     forest = Forest.generate(args.trees, bounds=args.bounds, y=args.y, seed=args.seed,
-                             params=params, iterations=0, ground_color=args.ground_color,
-                             terrain=terrain, max_slope=args.max_slope)
-    bar = _progress("growing", steps if iterations is None else iterations)
-    forest.grow(iterations=steps if iterations is None else iterations,
-                progress=(lambda done, total: bar.update(1)) if bar else None)
+                             preset=mix, iterations=0, ground_color=args.ground_color,
+                             terrain=terrain, max_slope=args.max_slope, prototypes=prototypes)
+    if forest.instanced:
+        print(f"{PROG}: {forest.n_trees} trees as instances of {forest.n_prototypes} prototypes "
+              f"(--prototypes unique makes every tree its own)", file=sys.stderr)
+    grow = steps if iterations is None else {name: iterations for name in steps}
+    bar = _progress("growing", max(grow.values()))
+    forest.grow(iterations=grow, progress=(lambda done, total: bar.update(1)) if bar else None)
     if bar:
         bar.close()
     if timings is not None:
@@ -447,7 +486,7 @@ def cmd_render(args) -> None:
                                        stats=True)
         if bar:
             bar.close()
-        for k in ("acceleration build", "render"):
+        for k in ("acceleration build", "blas build", "tlas build", "render"):
             timings[k] = timings.get(k, 0.0) + stats[k]
         timings["rays"] = timings.get("rays", 0) + stats["rays"]
         t = time.perf_counter()
@@ -459,10 +498,10 @@ def cmd_render(args) -> None:
     if args.stages:
         forest, steps = _make_forest(args, iterations=0, timings=timings)
         frames = []
-        per_stage = [steps * (k + 1) // args.stages - steps * k // args.stages for k in range(args.stages)]
-        for k, grow in enumerate(per_stage, start=1):
+        for k in range(1, args.stages + 1):
             t = time.perf_counter()
-            forest.grow(iterations=grow)
+            forest.grow(iterations={name: n * k // args.stages - n * (k - 1) // args.stages
+                                    for name, n in steps.items()})
             timings["growth"] += time.perf_counter() - t
             frames.append(render_one(forest, frame_paths[k - 1]))
         save_animation(frames, anim)
@@ -473,7 +512,8 @@ def cmd_render(args) -> None:
 
     if args.benchmark:
         rays = timings.pop("rays")
-        for stage in ("growth", "mesh", "acceleration build", "kernel build", "render", "save"):
+        for stage in ("growth", "mesh", "acceleration build", "blas build", "tlas build",
+                      "kernel build", "render", "save"):
             print(f"{stage:>20}: {1000 * timings[stage]:10.1f} ms", file=sys.stderr)
         print(f"{'rays per second':>20}: {rays / timings['render'] / 1e6:10.2f} M "
               f"(primary + shadow, {rays} rays)", file=sys.stderr)

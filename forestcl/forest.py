@@ -255,6 +255,10 @@ class Forest:
             parts += stand.mesh_parts(*self._material_ids(k))
         return parts
 
+    def _terrain_object(self, obj: int) -> tuple[int, ...]:
+        """The ground's object id when it is a terrain, whose cells come in Z order."""
+        return (obj,) if self.terrain is not None else ()
+
     def _ground(self) -> tuple[np.ndarray, object]:
         if self.terrain is None:
             return meshing.ground_quad(self.bounds, self.y), GROUND
@@ -268,7 +272,8 @@ class Forest:
         ground, ground_ids = self._ground()
         if not self.instanced:
             parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees))]
-            return meshing.assemble(parts, self.materials(), self.material_names())
+            return meshing.assemble(parts, self.materials(), self.material_names(),
+                                    bottom_up_objects=self._terrain_object(self.n_trees))
         n_protos = self.n_prototypes
         every = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
@@ -278,7 +283,8 @@ class Forest:
                                        self.material_names(), n_objects=1)
                       for a, b in zip(ranges[:-1], ranges[1:])]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
-                                           self.materials(), self.material_names()))
+                                           self.materials(), self.material_names(),
+                                           bottom_up_objects=self._terrain_object(0)))
         transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])
         return InstancedMesh(tuple(prototypes), np.append(self.prototype_of, n_protos),
                              transforms, self.materials(), self.material_names())

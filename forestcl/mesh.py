@@ -21,6 +21,9 @@ class Mesh:
     spheres       float32 (O, 4)     per-object bounding sphere (x, y, z, radius)
     materials     tuple of Material  indexed by material id
     material_names tuple of str      a name per material for exported files (optional)
+    bottom_up_objects tuple of int   objects whose triangles follow a space-filling curve (a
+                                     terrain's grid in Z order): their BVH is built bottom-up
+                                     from that order, without SAH
     """
 
     triangles: np.ndarray
@@ -29,6 +32,7 @@ class Mesh:
     spheres: np.ndarray
     materials: tuple[Material, ...]
     material_names: tuple[str, ...] = ()
+    bottom_up_objects: tuple[int, ...] = ()
 
     @property
     def n_objects(self) -> int:
@@ -128,9 +132,10 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
 
 
 def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials, names=(),
-             n_objects: int | None = None) -> Mesh:
-    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object;
-    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
+             n_objects: int | None = None, bottom_up_objects=()) -> Mesh:
+    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object
+    (stably, so an object keeps the order of its triangles); `n_objects` counts objects with no
+    triangles too (default: up to the largest id)."""
     tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
     mat = np.concatenate([np.broadcast_to(np.asarray(p[1], dtype=np.int32), len(p[0])) for p in parts])
     obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
@@ -141,4 +146,5 @@ def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials, name
     order = np.argsort(key, kind="stable")
     tris, mat, obj = tris[order], mat[order], obj[order]
     ranges = np.searchsorted(obj, np.arange(n_objects + 1))
-    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names))
+    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
+                tuple(bottom_up_objects))

@@ -113,9 +113,10 @@ class Accel:
         else:
             if self.flat:    # one BLAS over every triangle, placed once
                 layout = Layout(layout.triangles, layout.material_ids,
-                                np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None)
+                                np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None,
+                                np.zeros(1, bool))
             start = time.perf_counter()
-            blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges)
+            blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges, layout.bottom_up)
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
             arrays, self.count, tlas_timing = two_level(layout, blases)
             self.timings.update(tlas_timing)

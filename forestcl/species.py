@@ -51,8 +51,11 @@ class SpeciesMix:
 
     @classmethod
     def of(cls, preset=None, params: TreeParams | None = None) -> "SpeciesMix":
-        """From Forest.generate's `preset` (a name, 'name:share,...', or a mapping of names to
-        shares) or `params` (one species, "custom"); "ordinary" when neither is given."""
+        """From Forest.generate's `preset` (a name, 'name:share,...', a mapping of names to
+        shares, or a SpeciesMix) or `params` (one species, "custom"); "ordinary" when neither
+        is given."""
+        if isinstance(preset, SpeciesMix) and params is None:
+            return preset
         if params is not None and preset is not None:
             raise ValueError("give params or preset, not both "
                              "(to adjust a preset: PRESETS[name].params.replace(...))")

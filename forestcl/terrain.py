@@ -129,6 +129,17 @@ def _erode(h: np.ndarray, cell: float, talus_deg: float = 35.0, rate: float = 0.
     return out
 
 
+def z_order(n: int) -> np.ndarray:
+    """The cells of an n x n grid (row-major numbers) along the Z-order (Morton) curve."""
+    j, i = np.divmod(np.arange(n * n, dtype=np.uint64), np.uint64(n))
+    code = np.zeros(n * n, np.uint64)
+    for bit in range(max(1, (n - 1).bit_length())):
+        b = np.uint64(bit)
+        code |= ((i >> b) & np.uint64(1)) << np.uint64(2 * bit)
+        code |= ((j >> b) & np.uint64(1)) << np.uint64(2 * bit + 1)
+    return np.argsort(code, kind="stable")
+
+
 class Terrain:
     """A heightfield over `bounds` from a preset ("plain", "hills", "mountains") and overrides.
 
@@ -216,14 +227,18 @@ class Terrain:
         return np.degrees(np.arctan(np.hypot(gx, gz)))
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """The surface as float32 (2*res^2, 3, 3) triangles and their int32 material ids."""
+        """The surface as float32 (2*res^2, 3, 3) triangles and their int32 material ids, two
+        per grid cell, the cells in Z order."""
         gx, gz = np.meshgrid(self.xs, self.zs)
         p = np.stack((gx, self.heights, gz), axis=-1)
         p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
         # Wound so the normal points up (+y) for a viewer above.
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
-        tris = np.stack((lower, upper), axis=2).reshape(-1, 3, 3)
+        # Cells in Z order, so that neighbours on the ground are neighbours in the array and
+        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects).
+        n = self.shape.resolution
+        tris = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
         slope = np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0)))

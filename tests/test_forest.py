@@ -110,9 +110,10 @@ def test_joints_are_closed(small_forest):
     # Every child's tube starts inside its parent: the parent's end point lies on the
     # child's axis, between the tube's start and end.
     f = small_forest
-    b = f.branches
-    scale = f.traits_per_tree["scale"]
-    start = b.starts(f.positions, f.params.length_scale * scale)
+    stand, = f.stands
+    b = stand.branches
+    scale = stand.traits_per_tree["scale"]
+    start = b.starts(stand.bases, f.params.length_scale * scale)
     length = b.length * (f.params.length_scale * scale)[b.tree]
     r = b.radius * (f.params.width_scale * scale)[b.tree]
     back = np.minimum(r, 0.5 * length)
