@@ -2,6 +2,7 @@
 
 from .params import BARK, GROUND, LEAF, PRESETS, ROCK, SNOW, Material, Preset, TreeParams
 from .mesh import Mesh
+from .instances import InstancedMesh
 from .forest import Forest
 from .placement import exclusion_radius
 from .terrain import TERRAIN_PRESETS, Terrain
@@ -14,6 +15,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BARK", "LEAF", "GROUND", "ROCK", "SNOW", "PRESETS", "Material", "Preset", "TreeParams",
-    "Mesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "DaylightSky", "Fog",
+    "Mesh", "InstancedMesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "DaylightSky", "Fog",
     "GradientSky", "Camera", "Light", "Scene", "SunLight", "Renderer", "save_animation", "save_png",
 ]

@@ -121,7 +121,7 @@ class SpeciesMix:
 
     def choose(self, x, z, height, slope, u: np.ndarray) -> np.ndarray:
         """int64 (n,): a species per site, drawn by the uniforms u (n,) from its shares."""
-        if len(self) == 1:
+        if len(self) == 1 and not callable(self.shares[0]):
             return np.zeros(len(x), np.int64)
         cumulative = np.cumsum(self.weights(x, z, height, slope), axis=1)
         return np.minimum((u[:, None] >= cumulative).sum(axis=1), len(self) - 1)

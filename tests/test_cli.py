@@ -299,3 +299,51 @@ def test_command_line_lists_replace_the_files_and_scene_files_serve_export(tmp_p
     assert 'light = ["10.0,30.0,0.0:0.9"]' in again.read_text()
     r = forestcl("export", "--config", str(cfg), "-o", str(tmp_path / "c.glb"))
     assert r.returncode == 0, r.stderr
+
+
+def test_a_species_mix_instanced_by_default_above_a_hundred_trees(tmp_path):
+    out = tmp_path / "mix.glb"
+    args = ["-n", "150", "--preset", "northern:0.6,birch:0.4", "-i", "40", "--bounds=-40,-40,40,40"]
+    r = forestcl("export", "-o", str(out), *args)
+    assert r.returncode == 0, r.stderr
+    assert "150 trees as instances of 64 prototypes" in r.stderr
+    from forestcl import Forest
+    expected = Forest.generate(150, bounds=((-40, -40), (40, 40)), iterations=40, prototypes=64,
+                               preset={"northern": 0.6, "birch": 0.4}).to_mesh()
+    scene = trimesh.load(out)
+    faces = sum(len(scene.geometry[scene.graph[node][1]].faces) for node in scene.graph.nodes_geometry)
+    assert faces == expected.n_triangles
+    r = forestcl("export", "-o", str(tmp_path / "unique.glb"), *args, "--prototypes", "unique")
+    assert r.returncode == 0 and "instances" not in r.stderr
+
+
+def test_render_a_large_instanced_forest(tmp_path):
+    out = tmp_path / "many.png"
+    r = forestcl("render", "-o", str(out), "-n", "3000", "--prototypes", "3", "-i", "50",
+                 "--bounds=-200,-200,200,200", "--terrain", "hills", "--width", "96", "--height", "54",
+                 "-b")
+    assert r.returncode == 0, r.stderr
+    assert "3000 trees as instances of 3 prototypes" in r.stderr and "blas build" in r.stderr
+    assert len(np.unique(_png(out).reshape(-1, 3), axis=0)) > 100
+
+
+def test_flattening_export_too_large_suggests_glb(tmp_path):
+    r = forestcl("export", "-o", str(tmp_path / "big.obj"), "-n", "2500", "--prototypes", "2",
+                 "--bounds=-300,-300,300,300")
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("forestcl: error: .obj has no instancing") and ".glb" in lines[-1]
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--preset", "northern:abc"], "--preset"), (["--preset", "oak:0,birch:0"], "--preset"),
+    (["--preset", "oak:1,palm:1"], "--preset"), (["--prototypes", "0"], "--prototypes"),
+    (["--prototypes", "some"], "--prototypes"),
+])
+def test_bad_mix_and_prototype_flags(tmp_path, args, names):
+    r = forestcl("export", "-o", str(tmp_path / "f.glb"), *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("forestcl: error: ") and names in lines[0]
+    assert os.listdir(tmp_path) == []

@@ -1,0 +1,242 @@
+"""Instanced geometry and the two-level BVH on the real OpenCL kernels."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from forestcl import Camera, Forest, InstancedMesh, Renderer, Scene, SunLight, Terrain
+from forestcl.instances import yaw_scale_transforms
+from forestcl.mesh import Mesh, assemble
+from forestcl.params import BARK, GROUND, LEAF, Material
+
+MATERIALS = (Material(color=(0.4, 0.3, 0.2)), Material(color=(0.2, 0.6, 0.2)),
+             Material(color=(0.5, 0.5, 0.3)))
+
+
+@pytest.fixture(scope="module")
+def renderers():
+    return {accel: Renderer(accel=accel) for accel in ("bvh", "flat", "spheres")}
+
+
+@pytest.fixture(scope="module")
+def instanced_forest():
+    hills = Terrain("hills", bounds=((-30, -30), (30, 30)), resolution=32, seed=1)
+    return Forest.generate(60, terrain=hills, seed=5, iterations=90, prototypes=4,
+                           preset={"northern": 0.5, "birch": 0.3, "bare": 0.2})
+
+
+def downward_rays(mesh, n, seed=0):
+    """Rays from above onto random points of the mesh's outline, leaning a little."""
+    rng = np.random.default_rng(seed)
+    points = mesh.sample_points() if isinstance(mesh, InstancedMesh) else mesh.triangles.reshape(-1, 3)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    target = rng.uniform(lo, hi, (n, 3))
+    origins = target + np.array([0.0, hi[1] - lo[1] + 10.0, 0.0]) + rng.normal(0, 3, (n, 3))
+    return origins.astype(np.float32), (target - origins).astype(np.float32)
+
+
+def box_prototype(material=BARK):
+    box = trimesh.creation.box(extents=(1.0, 2.0, 1.0))
+    box.apply_translation((0.0, 1.0, 0.0))
+    tris = box.triangles.astype(np.float32)
+    return assemble([(tris, material, np.zeros(len(tris), np.int32))], MATERIALS)
+
+
+def test_instanced_and_flattened_hit_the_same_surfaces(renderers, instanced_forest):
+    mesh = instanced_forest.to_mesh()
+    assert isinstance(mesh, InstancedMesh) and mesh.n_instances == 61    # 60 trees, the ground
+    flat = mesh.flatten()
+    assert len(flat.triangles) == mesh.n_triangles
+    origins, directions = downward_rays(mesh, 20_000)
+    t_i, prim_i = renderers["bvh"].prepare(mesh).intersect(origins, directions)
+    t_f, prim_f = renderers["flat"].prepare(flat).intersect(origins, directions)
+    both = np.isfinite(t_i) & np.isfinite(t_f)
+    # Flattening rounds each vertex once more than moving the ray does, so a ray through an
+    # edge may take the neighbour, or slip past a twig's silhouette; nothing more.
+    assert (np.isfinite(t_i) == np.isfinite(t_f)).mean() > 0.999
+    assert both.mean() > 0.5
+    np.testing.assert_allclose(t_i[both], t_f[both], rtol=1e-5)
+    assert (prim_i[both] == prim_f[both]).mean() > 0.99
+    # The index is into flatten()'s triangles: the object ids agree with the instance.
+    t, inst, local = renderers["bvh"].prepare(mesh).intersect_instances(origins, directions)
+    hit = inst >= 0
+    assert (flat.object_ids[prim_i[hit]] == inst[hit]).all()
+
+
+def test_identity_instances_render_the_same_bytes_as_the_flat_bvh(renderers):
+    forest = Forest.generate(12, bounds=((-15, -15), (15, 15)), seed=2, iterations=100)
+    mesh = forest.to_mesh()
+    ranges = mesh.object_ranges()
+    prototypes = [assemble([(mesh.triangles[a:b], mesh.material_ids[a:b], np.zeros(b - a, np.int32))],
+                           mesh.materials, n_objects=1) for a, b in zip(ranges[:-1], ranges[1:])]
+    identity = np.broadcast_to(np.eye(3, 4), (len(prototypes), 3, 4))
+    instanced = InstancedMesh(prototypes, np.arange(len(prototypes)), identity, mesh.materials)
+    camera = Camera((0, 18, 40), (0, 5, 0), fov_deg=45)
+    images = [renderers[accel].render(Scene(m, camera=camera, width=160, height=90))
+              for accel, m in (("flat", mesh), ("bvh", mesh), ("bvh", instanced), ("spheres", instanced))]
+    for image in images[1:]:
+        np.testing.assert_array_equal(images[0], image)
+
+
+def test_rays_into_object_space_and_back(renderers):
+    # A unit box turned, stretched and moved: hits at the world-space distances, the
+    # direction not renormalised.
+    proto = box_prototype()
+    a = np.array([[0.0, 0.0, 3.0], [0.0, 2.0, 0.0], [-1.5, 0.0, 0.0]])   # a turn with stretch
+    transform = np.concatenate([a, [[10.0], [1.0], [-4.0]]], axis=1)[None]
+    mesh = InstancedMesh([proto], [0], transform, MATERIALS)
+    prepared = renderers["bvh"].prepare(mesh)
+    # The box spans x in [-0.5, 0.5], y in [0, 2], z in [-0.5, 0.5]; world x = 3 z + 10,
+    # y = 2 y + 1, z = -1.5 x - 4: so world x in [8.5, 11.5], y in [1, 5], z in [-4.75, -3.25].
+    origins = np.array([[10.0, 100.0, -4.0], [0.0, 3.0, -4.0], [10.0, 3.0, 20.0]], np.float32)
+    directions = np.array([[0, -2, 0], [1, 0, 0], [0, 0, -0.5]], np.float32)
+    t, inst, prim = prepared.intersect_instances(origins, directions)
+    np.testing.assert_allclose(t, [47.5, 8.5, 46.5], rtol=1e-6)
+    assert (inst == 0).all() and (prim >= 0).all()
+    flat_t, _ = renderers["flat"].prepare(mesh.flatten()).intersect(origins, directions)
+    np.testing.assert_allclose(t, flat_t, rtol=1e-6)
+    # Shading turns the normal back into world space: the lit side of the moved box is as
+    # bright as the flattened box's.
+    camera = Camera((20, 12, 8), (10, 3, -4), fov_deg=35)
+    lights = [SunLight((-0.5, -1.0, -0.3))]
+    moved = renderers["bvh"].render(Scene(mesh, camera=camera, lights=lights, width=96, height=64))
+    flat = renderers["flat"].render(Scene(mesh.flatten(), camera=camera, lights=lights,
+                                          width=96, height=64))
+    assert (np.abs(moved.astype(int) - flat).max(axis=2) > 2).mean() < 0.01
+
+
+def test_one_instance_and_a_hundred_thousand(renderers):
+    proto = box_prototype()
+    one = InstancedMesh([proto], [0], yaw_scale_transforms(np.array([[5.0, 0.0, 5.0]]),
+                                                           np.array([0.3]), np.array([2.0])), MATERIALS)
+    t, prim = renderers["bvh"].prepare(one).intersect(np.array([[5, 50, 5]], np.float32),
+                                                     np.array([[0, -1, 0]], np.float32))
+    assert t[0] == pytest.approx(46.0) and prim[0] >= 0
+
+    # 100,000 boxes on a 400 x 250 grid, each turned and scaled its own way; a ray down onto
+    # every box's centre meets that box's top at height 2 * scale.
+    n = 100_000
+    j, i = np.divmod(np.arange(n), 400)
+    sites = np.column_stack([4.0 * i, np.zeros(n), 4.0 * j])
+    rng = np.random.default_rng(3)
+    scale = rng.uniform(0.5, 1.5, n)
+    many = InstancedMesh([proto], np.zeros(n, np.int32),
+                         yaw_scale_transforms(sites, rng.uniform(0, 2 * np.pi, n), scale), MATERIALS)
+    origins = (sites + [0.0, 10.0, 0.0]).astype(np.float32)
+    down = np.broadcast_to(np.float32([0, -1, 0]), origins.shape)
+    for accel in ("bvh", "flat"):
+        t, inst, _ = renderers[accel].prepare(many).intersect_instances(origins, down)
+        np.testing.assert_array_equal(inst, np.arange(n))
+        np.testing.assert_allclose(t, 10.0 - 2.0 * scale, rtol=1e-5)
+
+
+def test_prototypes_without_leaves_or_triangles(renderers):
+    bare = Forest.generate(30, seed=4, iterations=80, prototypes=3, preset="bare").to_mesh()
+    assert all(LEAF not in p.material_ids for p in bare.prototypes)
+    empty = assemble([(np.zeros((0, 3, 3), np.float32), BARK, np.zeros(0, np.int32))], MATERIALS,
+                     n_objects=1)
+    ground = assemble([(np.array([[[-9, 0, -9], [9, 0, 9], [9, 0, -9]]], np.float32), GROUND,
+                        np.zeros(1, np.int32))], MATERIALS)
+    mesh = InstancedMesh([empty, ground], [0, 0, 1], np.broadcast_to(np.eye(3, 4), (3, 3, 4)),
+                         MATERIALS)
+    o, d = np.float32([[5, 5, -5], [-5, 5, 5]]), np.float32([[0, -1, 0], [0, -1, 0]])
+    for accel, r in renderers.items():
+        t, inst, _ = r.prepare(mesh).intersect_instances(o, d)
+        assert t.tolist() == [5.0, np.inf] and inst.tolist() == [2, -1], accel
+
+
+def test_images_agree_across_modes_and_work_group_sizes(renderers, instanced_forest):
+    scene = Scene(instanced_forest, width=120, height=68, spp=2)
+    reference = renderers["bvh"].render(scene)
+    np.testing.assert_array_equal(reference, renderers["spheres"].render(scene))
+    for options in ({"work_group_size": 1}, {"work_group_size": 13, "compute_units": 1}):
+        np.testing.assert_array_equal(reference, Renderer(**options).render(scene))
+    assert len(np.unique(reference.reshape(-1, 3), axis=0)) > 500
+
+
+def test_a_changed_tree_rebuilds_only_its_blas():
+    forest = Forest.generate(8, bounds=((-12, -12), (12, 12)), seed=6, iterations=70)
+    mesh = forest.to_mesh()
+    camera = Camera((0, 15, 30), (0, 4, 0))
+    renderer = Renderer()
+    _, stats = renderer.render(Scene(mesh, camera=camera, width=64, height=40), stats=True)
+    assert stats["blases built"] == 9                        # eight trees and the ground
+    ranges = mesh.object_ranges()
+    moved = mesh.triangles.copy()
+    moved[ranges[3]:ranges[4]] += np.float32([0.0, 0.5, 0.0])   # tree 3 lifted
+    changed = Mesh(moved, mesh.material_ids, mesh.object_ids, mesh.spheres, mesh.materials)
+    scene = Scene(changed, camera=camera, width=64, height=40)
+    image, stats = renderer.render(scene, stats=True)
+    assert stats["blases built"] == 1
+    np.testing.assert_array_equal(image, Renderer().render(scene))
+
+
+def test_grow_grows_the_prototypes_and_every_instance_follows():
+    forest = Forest.generate(40, seed=1, iterations=40, prototypes=5)
+    before = forest.to_mesh()
+    forest.grow(iterations=30)
+    after = forest.to_mesh()
+    np.testing.assert_array_equal(before.transforms, after.transforms)
+    np.testing.assert_array_equal(before.prototype_ids, after.prototype_ids)
+    assert (after.triangle_counts()[:-1] > before.triangle_counts()[:-1]).all()
+    assert forest.n_prototypes == 5 and forest.n_branches == sum(len(s.branches) for s in forest.stands)
+
+
+def test_instances_stand_on_the_terrain_turned_and_scaled(instanced_forest):
+    f = instanced_forest
+    m = f.transforms
+    np.testing.assert_allclose(m[:, :, 3], f.positions)
+    np.testing.assert_allclose(f.positions[:, 1], f.terrain.height(f.positions[:, 0], f.positions[:, 2]))
+    scale = np.linalg.norm(m[:, :, 0], axis=1)
+    # A turn about the vertical times a uniform scale within the variation's +-40% * 0.2.
+    np.testing.assert_allclose(m[:, 1, 1], scale)
+    np.testing.assert_allclose(m[:, :, :3] @ np.swapaxes(m[:, :, :3], 1, 2),
+                               scale[:, None, None] ** 2 * np.eye(3), atol=1e-12)
+    assert (np.abs(scale - 1) <= 0.08 + 1e-12).all() and scale.std() > 0.01
+    assert len(np.unique(f.prototype_of)) == 4
+
+
+@pytest.mark.parametrize("make, names", [
+    (lambda: Forest.generate(10, prototypes=0), "prototypes"),
+    (lambda: Forest.generate(10, preset={"oak": 0.0, "birch": 0.0}), "sum to 0"),
+    (lambda: Forest.generate(10, preset={"oak": -1.0}), "share of 'oak'"),
+    (lambda: Forest.generate(10, preset={"palm": 1.0}), "preset must be one of"),
+    (lambda: Forest.generate(10, preset="oak:x"), "share must be a number"),
+    (lambda: Forest.generate(10, preset={"oak": 1, "birch": 1}, prototypes=1), "at least the number"),
+    (lambda: InstancedMesh([box_prototype()], [0], [[[np.nan] * 4] * 3], MATERIALS), "finite"),
+    (lambda: InstancedMesh([box_prototype()], [0], np.zeros((1, 3, 4)), MATERIALS), "invertible"),
+    (lambda: InstancedMesh([box_prototype()], [1], np.eye(3, 4)[None], MATERIALS), "prototype_ids"),
+    (lambda: InstancedMesh([box_prototype()], [0, 0], np.eye(3, 4)[None], MATERIALS), "shape"),
+])
+def test_bad_input_is_a_clear_error(make, names):
+    with pytest.raises(ValueError, match=names):
+        make()
+
+
+def test_flatten_refuses_what_would_not_fit():
+    n = 200
+    many = InstancedMesh([box_prototype()], np.zeros(n, np.int32),
+                         np.broadcast_to(np.eye(3, 4), (n, 3, 4)), MATERIALS)
+    with pytest.raises(MemoryError, match="flattening 200 instances"):
+        many.flatten(limit=1000)
+
+
+def test_glb_of_an_instanced_forest_grows_with_the_prototypes(tmp_path):
+    sizes = {}
+    for n in (200, 2000):
+        forest = Forest.generate(n, bounds=((-150, -150), (150, 150)), seed=3, iterations=60,
+                                 prototypes=4)
+        mesh = forest.to_mesh()
+        path = forest.export(tmp_path / f"f{n}.glb")
+        sizes[n] = (tmp_path / f"f{n}.glb").stat().st_size, mesh.n_triangles / n
+        scene = trimesh.load(path)
+        faces = sum(len(scene.geometry[scene.graph[node][1]].faces)
+                    for node in scene.graph.nodes_geometry)
+        assert faces == mesh.n_triangles
+        assert len(scene.geometry) <= 2 * 4 + 1          # bark and leaves per prototype, ground
+        tree = scene.graph.get("tree_0007")[0]
+        np.testing.assert_allclose(tree[:3], mesh.transforms[7], atol=1e-6)
+    # Each further tree costs its nodes' few hundred bytes, not its triangles (12 bytes or
+    # more each, flattened).
+    per_tree = (sizes[2000][0] - sizes[200][0]) / 1800
+    assert per_tree < 400 and 12 * sizes[2000][1] > 10 * per_tree
