@@ -30,6 +30,8 @@ SPHERE_PAD = 1e-4
 # Instance boxes grow by this fraction of their size and distance from the origin, which covers
 # the rounding of the ray's move into object space.
 BOX_PAD = 2.0 ** -18
+# The BLAS cache holds a scene's BLASes up to this many bytes (about 13 M triangles).
+BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
 # leaves (or one per instance, when there are more instances).
 MIN_TLAS_ITEMS = 1 << 16
@@ -139,9 +141,10 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     block_group = np.full(len(bvh.blocks.prims), n_groups)
     block_group[~children[is_leaf]] = node_group[np.nonzero(is_leaf)[0]]
     block_first = np.searchsorted(block_group, np.arange(n_groups + 1))
-    prims = bvh.blocks.prims.astype(np.int64)
-    local = np.where(prims >= 0, prims - ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None], -1)
-    blocks = TriangleBlocks(bvh.blocks.vertices, local.astype(np.int32)).packed()
+    prims = bvh.blocks.prims           # made local to each group in place
+    first = ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None].astype(np.int32)
+    np.subtract(prims, first, out=prims, where=prims >= 0)
+    blocks = bvh.blocks.packed
     out = []
     for g in range(n_groups):
         n0, n1, b0, b1 = node_first[g], node_first[g + 1], block_first[g], block_first[g + 1]
@@ -157,10 +160,12 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
 
 
 class BlasCache:
-    """BLASes by the bytes of their triangles: a prototype seen in the last scene is not built
-    again. Only the newest scene's are kept, so memory follows the scene."""
+    """BLASes by the bytes of their triangles: a prototype or tree seen in the last scene is
+    not built again. Only the newest scene's are kept, and only while they take at most
+    `max_bytes`; a larger scene is built whole each time rather than held twice in memory."""
 
-    def __init__(self):
+    def __init__(self, max_bytes: int = BLAS_CACHE_BYTES):
+        self.max_bytes = max_bytes
         self._by_digest: dict[bytes, Blas] = {}
 
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray) -> tuple[list[Blas], int]:
@@ -170,14 +175,17 @@ class BlasCache:
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
-        if missing:
+        if len(missing) == len(digests):       # nothing to reuse: no copy of the triangles
+            built = dict(zip(digests, build_blases(triangles, ranges, bottom_up)))
+        elif missing:
             parts = [triangles[ranges[g]:ranges[g + 1]] for g in missing]
             sizes = np.array([len(p) for p in parts])
             blases = build_blases(np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]),
                                   bottom_up[missing])
             built = {digests[g]: blas for g, blas in zip(missing, blases)}
         keep = {d: self._by_digest.get(d) or built[d] for d in digests}
-        self._by_digest = keep
+        size = sum(b.nodes.nbytes + b.blocks.nbytes for b in keep.values())
+        self._by_digest = keep if size <= self.max_bytes else {}
         return [keep[d] for d in digests], len(missing)
 
 
@@ -347,6 +355,6 @@ def sphere_arrays(layout: Layout) -> dict:
         radius = radius * np.linalg.norm(m[:, :, :3], ord=2, axis=(1, 2))
     radius = radius * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centre).max(axis=1, initial=0.0)
     records = _instance_records(layout.inverses(), ids, np.arange(layout.n_instances), layout.moves())
-    packed = blocks.packed() if len(blocks.prims) else np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+    packed = blocks.packed if len(blocks.packed) else np.zeros((1, 10, BLOCK_WIDTH), np.float32)
     return {"spheres": np.column_stack([centre, radius]).astype(np.float32), "block ranges": links,
             "triangle blocks": packed, "instances": records}

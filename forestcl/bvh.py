@@ -25,13 +25,23 @@ STACK_SIZE = 160     # entries of the kernels' traversal stack; a BVH's depth is
 class TriangleBlocks:
     """Triangles in groups of BLOCK_WIDTH, laid out for the kernels' triangle4 test.
 
-    vertices  float32 (B, 9, BLOCK_WIDTH)  v0.xyz, v1.xyz, v2.xyz, one lane per triangle
-    prims     int32   (B, BLOCK_WIDTH)     each triangle's index in the input, -1 for padding
+    packed  float32 (B, 10, BLOCK_WIDTH)  rows v0.xyz, v1.xyz, v2.xyz, one lane per triangle,
+                                          then each lane's triangle index in the input (int32
+                                          bits, -1 for padding), next to its vertices
     Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
     """
 
-    vertices: np.ndarray
-    prims: np.ndarray
+    packed: np.ndarray
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """float32 (B, 9, BLOCK_WIDTH), a view."""
+        return self.packed[:, :9]
+
+    @property
+    def prims(self) -> np.ndarray:
+        """int32 (B, BLOCK_WIDTH), a view: writes go through."""
+        return self.packed[:, 9].view(np.int32)
 
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
@@ -40,16 +50,18 @@ class TriangleBlocks:
         n_blocks = len(starts)
         lane = np.arange(BLOCK_WIDTH)
         used = lane < counts[:, None]
-        prims = np.full((n_blocks, BLOCK_WIDTH), -1, np.int32)
+        packed = np.zeros((n_blocks, 10, BLOCK_WIDTH), np.float32)
+        prims = packed[:, 9].view(np.int32)
+        prims[:] = -1
         prims[used] = order[(starts[:, None] + lane)[used]]
-        vertices = np.zeros((n_blocks, BLOCK_WIDTH, 9), np.float32)
-        vertices[used] = np.take(triangles.reshape(-1, 9), prims[used], axis=0)
-        return cls(np.ascontiguousarray(vertices.transpose(0, 2, 1)), prims)
+        flat = triangles.reshape(-1, 9)
+        for k in lane:       # a lane at a time keeps the gathered copy a quarter of the whole
+            rows = np.flatnonzero(used[:, k])
+            packed[rows, :9, k] = flat[prims[rows, k]]
+        return cls(packed)
 
-    def packed(self) -> np.ndarray:
-        """float32 (B, 10, BLOCK_WIDTH), the kernels' blocks: the nine vertex rows, then the
-        prims (int32 bits), so a hit's triangle indices lie next to its vertices."""
-        return np.concatenate([self.vertices, self.prims.view(np.float32)[:, None]], axis=1)
+    def take(self, order: np.ndarray) -> "TriangleBlocks":
+        return TriangleBlocks(self.packed[order])
 
 
 @dataclass(frozen=True)
@@ -89,9 +101,9 @@ class BVH:
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         order = members[np.argsort(leaf_of, kind="stable")]
         blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], counts[leaf_order])
-        if not len(blocks.prims):   # no triangle at all: one padding block keeps buffers non-empty
-            blocks = TriangleBlocks(np.zeros((1, 9, BLOCK_WIDTH), np.float32),
-                                    np.full((1, BLOCK_WIDTH), -1, np.int32))
+        if not len(blocks.packed):   # no triangle at all: one padding block keeps buffers non-empty
+            blocks = TriangleBlocks.from_groups(triangles, order, np.zeros(1, np.int64),
+                                                np.zeros(1, np.int64))
         return cls(bounds, children, blocks, depth, roots)
 
     @classmethod
@@ -139,8 +151,7 @@ class BVH:
                              f"entries; the kernels hold {STACK_SIZE}")
         bounds, children, leaf_order, roots = _depth_first(
             np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
-        return cls(bounds, children,
-                   TriangleBlocks(blocks.vertices[leaf_order], blocks.prims[leaf_order]), depth, roots)
+        return cls(bounds, children, blocks.take(leaf_order), depth, roots)
 
     def nodes(self) -> np.ndarray:
         """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the

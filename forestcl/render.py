@@ -120,6 +120,7 @@ class Accel:
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
             arrays, self.count, tlas_timing = two_level(layout, blases)
             self.timings.update(tlas_timing)
+            del blases      # what the cache does not keep is freed before the upload
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
@@ -287,6 +288,7 @@ class Renderer:
         the build's timings."""
         start = time.perf_counter()
         if self._scene_mesh is not mesh:
+            self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = self.prepare(mesh)
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
                                    m.kd, m.ks, m.shininess, 0, 0] for m in mesh.materials], np.float32)

@@ -145,6 +145,7 @@ def test_prototypes_without_leaves_or_triangles(renderers):
         assert t.tolist() == [5.0, np.inf] and inst.tolist() == [2, -1], accel
 
 
+@pytest.mark.filterwarnings("ignore:PoCL 3 runs sub-devices")
 def test_images_agree_across_modes_and_work_group_sizes(renderers, instanced_forest):
     scene = Scene(instanced_forest, width=120, height=68, spp=2)
     reference = renderers["bvh"].render(scene)
@@ -240,3 +241,14 @@ def test_glb_of_an_instanced_forest_grows_with_the_prototypes(tmp_path):
     # more each, flattened).
     per_tree = (sizes[2000][0] - sizes[200][0]) / 1800
     assert per_tree < 400 and 12 * sizes[2000][1] > 10 * per_tree
+
+
+@pytest.mark.parametrize("ext", [".ply", ".obj"])
+def test_obj_and_ply_flatten_an_instanced_forest(tmp_path, ext):
+    forest = Forest.generate(30, seed=8, iterations=50, prototypes=3, bounds=((-20, -20), (20, 20)))
+    mesh = forest.to_mesh()
+    loaded = trimesh.load(forest.export(tmp_path / f"f{ext}"), force="mesh", process=False)
+    assert len(loaded.faces) == mesh.n_triangles
+    np.testing.assert_allclose(loaded.bounds, [mesh.flatten().triangles.reshape(-1, 3).min(axis=0),
+                                               mesh.flatten().triangles.reshape(-1, 3).max(axis=0)],
+                               atol=1e-4)

@@ -1,0 +1,152 @@
+#!/usr/bin/env python3
+"""Landscape scale: forests of instanced trees through the command line, and the cost of the
+second level against one flat BVH, side by side in one run.
+
+    python scripts/bench_scale.py [--repeat 3] [--out bench-out] [--no-baseline]
+
+Commands (each in a child process, wall clock and peak RSS from the OS, stage times from -b):
+  100k    100,000 trees, 64 prototypes, northern:0.6,birch:0.3,oak:0.1 on a 2,000 x 2,000
+          mountains terrain at resolution 1024, 1280x720, daylight sky and sun
+  1k      1,000 trees from 32 prototypes on the 600 x 600 mountains, daylight
+  1k-unique  the same 1,000 trees each unique (the baseline: every tree its own BLAS), once
+Second level: the reference forest (100 trees, seed 1, "ordinary", 300 steps; camera
+(0, 25, 110) -> (0, 8, 0), fov 50, 1280x720, one point light at (60, 120, 80)) rendered by
+Renderer(accel="flat") and Renderer(accel="bvh"), interleaved, median of --repeat renders each.
+Writes scale.csv and scale.md to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+COMMANDS = {
+    "100k": ["-n", "100000", "--prototypes", "64", "--preset", "northern:0.6,birch:0.3,oak:0.1",
+             "--bounds=-1000,-1000,1000,1000", "--terrain", "mountains", "--terrain-resolution",
+             "1024", "--sky", "daylight"],
+    "1k": ["-n", "1000", "--prototypes", "32", "--bounds=-300,-300,300,300", "--terrain",
+           "mountains", "--sky", "daylight"],
+    "1k-unique": ["-n", "1000", "--prototypes", "unique", "--bounds=-300,-300,300,300",
+                  "--terrain", "mountains", "--sky", "daylight"],
+}
+TARGETS = {"100k": (20.0, 2.0), "1k": (8.0, None), "1k-unique": (None, None)}   # s, GB
+STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
+
+
+def run_command(name: str, folder: Path) -> dict:
+    """One `forestcl render` in a child process: wall seconds, peak RSS, stage times."""
+    argv = [sys.executable, "-m", "forestcl", "render", *COMMANDS[name], "-b",
+            "-o", str(folder / f"{name}.png")]
+    with tempfile.TemporaryFile("w+") as err:
+        start = time.perf_counter()
+        child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - start
+        child.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        log = err.read()
+    if child.returncode:
+        raise SystemExit(f"{name} failed:\n{log}")
+    row = {"case": name, "wall s": wall, "peak GB": usage.ru_maxrss * 1024 / 1e9}
+    for stage in STAGES:
+        m = re.search(rf"^\s*{stage}:\s+([\d.]+) ms", log, re.M)
+        row[f"{stage} s"] = float(m.group(1)) / 1000 if m else float("nan")
+    m = re.search(r"rays per second:\s+([\d.]+) M", log)
+    row["Mrays/s"] = float(m.group(1)) if m else float("nan")
+    return row
+
+
+def median_row(rows: list[dict]) -> dict:
+    out = {"case": rows[0]["case"], "runs": len(rows)}
+    for key in rows[0]:
+        if key != "case":
+            out[key] = statistics.median(r[key] for r in rows)
+    out["peak GB"] = max(r["peak GB"] for r in rows)
+    return out
+
+
+def second_level(repeat: int) -> dict:
+    """flat against bvh on the reference forest, interleaved; medians and their ratio."""
+    import numpy as np
+
+    from forestcl import Camera, Forest, Light, Renderer, Scene
+    mesh = Forest.generate(100, seed=1, preset="ordinary", iterations=300).to_mesh()
+    scene = Scene(mesh, camera=Camera((0, 25, 110), (0, 8, 0), fov_deg=50),
+                  lights=[Light((60, 120, 80))], width=1280, height=720)
+    renderers = {accel: Renderer(accel=accel) for accel in ("flat", "bvh")}
+    first = {accel: r.render(scene, stats=True) for accel, r in renderers.items()}
+    times = {accel: [] for accel in renderers}
+    for _ in range(repeat):
+        for accel, r in renderers.items():
+            t = time.perf_counter()
+            r.render(scene)
+            times[accel].append(time.perf_counter() - t)
+    med = {accel: statistics.median(v) for accel, v in times.items()}
+    rays = first["bvh"][1]["rays"]
+    return {"triangles": len(mesh.triangles), "rays": rays,
+            "flat build s": first["flat"][1]["acceleration build"],
+            "bvh blas s": first["bvh"][1]["blas build"], "bvh tlas s": first["bvh"][1]["tlas build"],
+            "flat render s": med["flat"], "bvh render s": med["bvh"],
+            "flat Mrays/s": rays / med["flat"] / 1e6, "bvh Mrays/s": rays / med["bvh"] / 1e6,
+            "ratio": med["bvh"] / med["flat"],
+            "same bytes": bool(np.array_equal(first["flat"][0], first["bvh"][0]))}
+
+
+def fmt(v) -> str:
+    return f"{v:.2f}" if isinstance(v, float) else str(v)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3, help="runs of each case (medians reported)")
+    p.add_argument("--out", default="bench-out", help="folder for scale.csv and scale.md")
+    p.add_argument("--no-baseline", action="store_true", help="skip the unique 1,000 trees")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for name in COMMANDS:
+            if name == "1k-unique" and args.no_baseline:
+                continue
+            repeat = 1 if name == "1k-unique" else args.repeat    # the baseline takes minutes
+            runs = [run_command(name, Path(folder)) for _ in range(repeat)]
+            rows.append(median_row(runs))
+            print(f"{name}: {fmt(rows[-1]['wall s'])} s, {fmt(rows[-1]['peak GB'])} GB", file=sys.stderr)
+    level = second_level(args.repeat * 3)
+
+    keys = ["case", "runs", "wall s", "peak GB", *(f"{s} s" for s in STAGES), "Mrays/s"]
+    lines = ["| " + " | ".join(keys) + " | target |", "|" + "---|" * (len(keys) + 1)]
+    for row in rows:
+        seconds, gigabytes = TARGETS[row["case"]]
+        wanted = (seconds and f"<= {seconds:g} s", gigabytes and f"<= {gigabytes:g} GB")
+        target = " and ".join(t for t in wanted if t)
+        met = target and ("met" if (not seconds or row["wall s"] <= seconds)
+                          and (not gigabytes or row["peak GB"] <= gigabytes) else "MISSED")
+        lines.append("| " + " | ".join(fmt(row[k]) for k in keys) + f" | {target} {met or ''} |")
+    lines += ["", f"Second level, reference forest ({level['triangles']:,} triangles, {level['rays']:,} "
+              f"rays, a BLAS per tree): flat render {level['flat render s']:.3f} s "
+              f"({level['flat Mrays/s']:.2f} Mrays/s), bvh {level['bvh render s']:.3f} s "
+              f"({level['bvh Mrays/s']:.2f} Mrays/s): bvh / flat = {level['ratio']:.2f} (target <= 1.25), "
+              f"same bytes: {level['same bytes']}; builds: flat {level['flat build s']:.2f} s, bvh "
+              f"BLAS {level['bvh blas s']:.2f} s + TLAS {level['bvh tlas s']:.2f} s"]
+    text = "\n".join(lines)
+    print(text)
+    (out / "scale.md").write_text(text + "\n")
+    with open(out / "scale.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows({k: row[k] for k in keys} for row in rows)
+
+
+if __name__ == "__main__":
+    main()
