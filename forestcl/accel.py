@@ -119,14 +119,12 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None) -> l
     for g in np.flatnonzero(bottom_up):
         size = ranges[g + 1] - ranges[g]
         out[g] = _cut(BVH.from_order(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
-    sah = np.flatnonzero(~bottom_up)
-    if len(sah):
-        parts = [triangles[ranges[g]:ranges[g + 1]] for g in sah]
-        sizes = np.array([len(p) for p in parts])
-        batch = np.concatenate(parts) if len(parts) > 1 else parts[0]
-        local = np.concatenate([[0], np.cumsum(sizes)])
-        for g, blas in zip(sah, _cut(BVH.build(batch, local), local)):
-            out[g] = blas
+    # Each run of consecutive SAH groups is one batch over a view of the triangles, no copy.
+    edges = np.flatnonzero(np.diff(np.concatenate([[True], bottom_up, [True]]).astype(np.int8)))
+    for g0, g1 in zip(edges[0::2], edges[1::2]):
+        local = ranges[g0:g1 + 1] - ranges[g0]
+        batch = triangles[ranges[g0]:ranges[g1]]
+        out[g0:g1] = _cut(BVH.build(batch, local), local)
     return out
 
 
