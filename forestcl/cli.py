@@ -34,6 +34,8 @@ MAX_FRAME_BYTES = 4 << 30   # --stages keeps every frame for the animation
 # keeps 100,000 trees within seconds and a couple of GB.
 AUTO_UNIQUE_TREES = 100
 AUTO_PROTOTYPES = 64
+# The default ground holds the default forest's 20 trees; more trees get more ground.
+ROOMY_TREES = 20
 
 
 class UsageError(Exception):
@@ -182,8 +184,9 @@ def _scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--spread", type=real_in(0.0, 10.0), help="how far children lean apart")
     g.add_argument("--split-size", type=real_in(0.0, 1000.0, lo_open=True),
                    help="branch length at which a leaf branch splits")
-    g.add_argument("--bounds", type=bounds, default=DEFAULT_BOUNDS,
-                   metavar="X_MIN,Z_MIN,X_MAX,Z_MAX", help="ground rectangle (-40,-40,40,40)")
+    g.add_argument("--bounds", type=bounds, metavar="X_MIN,Z_MIN,X_MAX,Z_MAX",
+                   help=f"ground rectangle (-40,-40,40,40 up to {ROOMY_TREES} trees; for more, a "
+                        f"square that gives every tree as much room)")
     g.add_argument("--y", type=real_in(-COORD_LIMIT, COORD_LIMIT), default=0.0, help="ground height (0)")
     g.add_argument("-i", "--iterations", type=int_in(0, 100_000),
                    help="growth steps (the preset's, 250 for most)")
@@ -363,6 +366,14 @@ def _species(args) -> SpeciesMix:
     return mix.replace_params(**changes) if changes else mix
 
 
+def default_bounds(trees: int):
+    """-40,-40,40,40 for up to ROOMY_TREES trees; for more, a square as dense, so that
+    `-n 100000` is a landscape rather than 100,000 trees on one field."""
+    (x0, z0), (x1, z1) = DEFAULT_BOUNDS
+    half = 0.5 * (x1 - x0) * math.sqrt(max(1.0, trees / ROOMY_TREES))
+    return (-half, -half), (half, half)
+
+
 def _prototypes(args) -> int | None:
     if args.prototypes == "unique" or (args.prototypes == "auto" and args.trees <= AUTO_UNIQUE_TREES):
         return None
@@ -380,13 +391,14 @@ def _make_forest(args, iterations: int | None = None, timings: dict | None = Non
     if args.terrain == "plain" and (args.terrain_height is not None or args.terrain_resolution is not None):
         raise UsageError("--terrain-height and --terrain-resolution shape a terrain: "
                          "give --terrain hills or --terrain mountains too")
+    ground = args.bounds if args.bounds is not None else default_bounds(args.trees)
     if args.terrain != "plain":
         shape = {k: v for k, v in (("height", args.terrain_height),
                                    ("resolution", args.terrain_resolution)) if v is not None}
-        terrain = Terrain(args.terrain, bounds=args.bounds, y=args.y,
+        terrain = Terrain(args.terrain, bounds=ground, y=args.y,
                           seed=args.seed if args.terrain_seed is None else args.terrain_seed, **shape)
     prototypes = _prototypes(args)
-    forest = Forest.generate(args.trees, bounds=args.bounds, y=args.y, seed=args.seed,
+    forest = Forest.generate(args.trees, bounds=ground, y=args.y, seed=args.seed,
                              preset=mix, iterations=0, ground_color=args.ground_color,
                              terrain=terrain, max_slope=args.max_slope, prototypes=prototypes)
     if forest.instanced:
