@@ -18,6 +18,7 @@ from pathlib import Path
 from PIL import ImageColor
 
 from . import config as config_files
+from .device import DeviceError
 from .files import output_path, write_atomic
 from .forest import DEFAULT_BOUNDS, MAX_TREES
 from .params import COORD_LIMIT, PRESETS
@@ -244,8 +245,10 @@ def _view_flags() -> argparse.ArgumentParser:
     g.add_argument("-t", "--work-group-size", type=int_in(1, 4096),
                    help="OpenCL local size (the paper's threads; default: the runtime's choice)")
     g.add_argument("--compute-units", type=int_in(1, 4096), help="compute units to use (all)")
-    g.add_argument("--device", metavar="P:D", help="OpenCL device as platform:device index "
-                                                     "(default: PYOPENCL_CTX, else the first CPU)")
+    g.add_argument("--device", metavar="P:D|NAME", help="OpenCL device: platform:device index or a "
+                   "name fragment such as intel or pocl (default: PYOPENCL_CTX, else PoCL's CPU device)")
+    g.add_argument("-v", "--verbose", action="store_true",
+                   help="print the device's whole build log (on an error, and its warnings)")
     g.add_argument("--accel", choices=("bvh", "flat", "spheres"), default="bvh",
                    help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
                         "over every triangle) or the paper's bounding spheres")
@@ -467,6 +470,8 @@ def cmd_render(args) -> None:
                         work_group_size=args.work_group_size, accel=args.accel,
                         announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     timings["kernel build"] = time.perf_counter() - t
+    if args.verbose and renderer.build_log.strip():
+        print(renderer.build_log.strip(), file=sys.stderr)
 
     sun_shape = {"angular_diameter": args.sun_size, "samples": args.sun_samples}
     sun = None
@@ -546,6 +551,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = None
     try:
         args = parse(argv)
         dump = getattr(args, "dump_config", None)
@@ -556,6 +562,11 @@ def main(argv: list[str] | None = None) -> int:
             print(dump)
     except (UsageError, ValueError, MemoryError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    except DeviceError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        if getattr(args, "verbose", False) and e.log:
+            print(e.log, file=sys.stderr)
         return 2
     except OSError as e:
         print(f"{PROG}: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)

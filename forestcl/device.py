@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import warnings
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Callable
@@ -32,6 +34,23 @@ ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
 BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}"]
+
+
+def register_pip_drivers() -> None:
+    """Let the OpenCL loader find Intel's CPU runtime when it was installed from PyPI (the
+    `devices` extra): its wheel's ICD file names a build machine's path, so the library it
+    puts in the environment's lib/ is named to the loader through OCL_ICD_FILENAMES, before
+    the loader's first call. PoCL and Oclgrind register themselves beside pyopencl. Where
+    OCL_ICD_VENDORS is set, the user has chosen the drivers and nothing is added."""
+    library = Path(sys.prefix) / "lib" / "libintelocl.so"
+    listed = os.environ.get("OCL_ICD_FILENAMES", "")
+    if os.environ.get("OCL_ICD_VENDORS"):
+        return
+    if library.exists() and str(library) not in listed.split(":"):
+        os.environ["OCL_ICD_FILENAMES"] = ":".join(filter(None, [listed, str(library)]))
+
+
+register_pip_drivers()
 
 
 def all_devices() -> list[tuple[int, int, cl.Device]]:
@@ -54,9 +73,28 @@ def list_devices() -> list[str]:
     return lines
 
 
+def _default_rank(device: cl.Device) -> int:
+    """Which device a plain run takes, lowest first: PoCL's CPU device, then other CPU devices,
+    then the rest; a simulator such as Oclgrind (whose type claims every kind) only when named."""
+    platform = device.platform.name
+    if "Oclgrind" in platform:
+        return 3
+    if "Portable Computing Language" in platform:
+        return 0
+    return 1 if device.type == cl.device_type.CPU else 2
+
+
+def _describe(device: cl.Device) -> str:
+    """The words a --device name fragment is matched against."""
+    p = device.platform
+    return " ".join([p.name, p.vendor, p.version, device.name, device.vendor]).lower()
+
+
 def choose_device(device: cl.Device | str | None = None) -> cl.Device:
-    """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index; None
-    takes PYOPENCL_CTX if set, else the first CPU device, else the first device."""
+    """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index, any other
+    text by a case-insensitive fragment of the platform's or device's name ("intel", "pocl",
+    "oclgrind") that must match one device; None takes PYOPENCL_CTX if set, else PoCL's CPU
+    device, else the first CPU device, else the first device."""
     if isinstance(device, cl.Device):
         return device
     if device is None and os.environ.get("PYOPENCL_CTX"):
@@ -70,15 +108,23 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
         raise ValueError("no OpenCL platform or device found; install a driver such as PoCL "
                          "(pip install pocl-binary-distribution)")
     if device is None:
-        cpus = [d for _, _, d in found if d.type & cl.device_type.CPU]
-        return (cpus or [d for _, _, d in found])[0]
-    if isinstance(device, str):
+        return min((d for _, _, d in found), key=_default_rank)
+    listed = ", ".join(f"{i}:{j} {d.name.strip()} [{d.platform.name.strip()}]" for i, j, d in found)
+    if isinstance(device, str) and device.strip():
         platform, _, index = device.partition(":")
-        for i, j, d in found:
-            if platform.strip() == str(i) and (index.strip() or "0") == str(j):
-                return d
-    raise ValueError(f"device must be a pyopencl.Device, None or one of "
-                     f"{', '.join(repr(f'{i}:{j}') for i, j, _ in found)}; got {device!r}")
+        if platform.strip().isdigit():
+            for i, j, d in found:
+                if platform.strip() == str(i) and (index.strip() or "0") == str(j):
+                    return d
+        else:
+            matches = [d for _, _, d in found if device.strip().lower() in _describe(d)]
+            if len(matches) == 1:
+                return matches[0]
+            if matches:
+                raise ValueError(f"device {device!r} matches {len(matches)} devices; give more of "
+                                 f"the name or P:D, one of: {listed}")
+    raise ValueError(f"device must be a pyopencl.Device, None, P:D or a name fragment of one of: "
+                     f"{listed}; got {device!r}")
 
 
 def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Device:
@@ -105,9 +151,42 @@ def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Devi
                      f"must be None or {available}, got {compute_units}")
 
 
+class DeviceError(RuntimeError):
+    """The OpenCL device failed us: the program did not build, a kernel could not be made, a
+    buffer or launch failed, the context was lost. The message is one line naming the device
+    and the first useful line of the log; `log` holds the whole build log or runtime message."""
+
+    def __init__(self, device: cl.Device, what: str, log: str = ""):
+        self.device = device
+        self.log = log.strip()
+        first = first_useful_line(self.log)
+        super().__init__(f"{device.name.strip()} ({device.platform.name.strip()}): {what}"
+                         + (f": {first}" if first else ""))
+
+
+def first_useful_line(log: str) -> str:
+    """The line of a build log or error that says most: the first naming an error, else the
+    first that is not empty."""
+    lines = [line.strip() for line in log.splitlines() if line.strip()]
+    errors = [line for line in lines if "error" in line.lower()]
+    return (errors or lines or [""])[0][:300]
+
+
+@contextmanager
+def device_errors(device: cl.Device, what: str):
+    """Turn the runtime's failures inside the block into a DeviceError saying `what` failed."""
+    try:
+        yield
+    except cl.Error as e:
+        raise DeviceError(device, what, str(e)) from None
+
+
 def kernel_folder():
-    """The installed kernel sources, or the checkout's kernels/ when run from a source tree
-    that is not installed (where `forestcl.kernels` does not exist)."""
+    """The kernel sources: FORESTCL_KERNEL_DIR if set (to try edited kernels without
+    reinstalling), else the installed ones, else the checkout's kernels/ when run from a source
+    tree that is not installed (where `forestcl.kernels` does not exist)."""
+    if os.environ.get("FORESTCL_KERNEL_DIR"):
+        return Path(os.environ["FORESTCL_KERNEL_DIR"])
     try:
         return resources.files("forestcl.kernels")
     except ModuleNotFoundError:
@@ -136,17 +215,31 @@ def _build_marker(context: cl.Context, source: str) -> Path:
 
 
 def build_program(context: cl.Context, source: str,
-                  announce: Callable[[str], None] | None = None) -> cl.Program:
-    """Build the program; tell `announce` first when this is the first build on this device."""
+                  announce: Callable[[str], None] | None = None) -> tuple[cl.Program, str]:
+    """Build the program; tell `announce` first when this is the first build on this device.
+    Returns the program and its build log (warnings, often empty); DeviceError if it fails."""
+    device = context.devices[0]
     marker = _build_marker(context, source)
     first = not marker.exists()
     if first and announce is not None:
         announce("compiling OpenCL kernels (the first run only; later runs use the kernel cache)")
-    program = cl.Program(context, source).build(options=BUILD_OPTIONS)
+    program = cl.Program(context, source)
+    with warnings.catch_warnings():
+        # pyopencl repeats a non-empty log as a warning; it is returned instead.
+        warnings.simplefilter("ignore", cl.CompilerWarning)
+        try:
+            program.build(options=BUILD_OPTIONS)
+        except cl.Error as e:
+            try:
+                log = program.get_build_info(device, cl.program_build_info.LOG)
+            except cl.Error:
+                log = ""
+            raise DeviceError(device, "the kernels did not build", log or str(e)) from None
+    log = program.get_build_info(device, cl.program_build_info.LOG) or ""
     if first:
         try:
             marker.parent.mkdir(parents=True, exist_ok=True)
             marker.touch()
         except OSError:
             pass  # no writable cache folder: the message simply shows again next time
-    return program
+    return program, log

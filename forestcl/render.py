@@ -147,7 +147,7 @@ class Accel:
         r.launch(r.kernels["intersect_rays"], n, lambda first, end: [
             *args, np.int32(first), np.int32(end), t_buf, prim_buf, instance_buf])
         for host, buf in ((t, t_buf), (prim, prim_buf), (instance, instance_buf)):
-            cl.enqueue_copy(r.queue, host, buf)
+            r.download(host, buf)
         return t, prim, instance
 
     def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
@@ -186,7 +186,7 @@ class Accel:
                 r.upload("t_max", t_max)]
         r.launch(r.kernels["occluded_rays"], n, lambda first, end: [*args, np.int32(first),
                                                                   np.int32(end), hit_buf])
-        cl.enqueue_copy(r.queue, hit, hit_buf)
+        r.download(hit, hit_buf)
         return hit.astype(bool)
 
 
@@ -201,6 +201,10 @@ class Renderer:
     over the instances); "flat", one BVH over every triangle; or the paper's "spheres", a
     bounding sphere per instance. All three give the same images.
     announce: called with a one-line description of the device and settings.
+
+    Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
+    buffer or launch that fails) raises forestcl.DeviceError, a RuntimeError with the device's
+    log attached; `build_log` keeps the build's warnings.
     """
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
@@ -209,10 +213,12 @@ class Renderer:
         source = devices.kernel_source(accel)    # validates accel before any device work
         self.accel = accel
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
-        self.context = cl.Context([self.device])
-        self.queue = cl.CommandQueue(self.context)
-        self.program = devices.build_program(self.context, source, announce)
-        self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
+        with devices.device_errors(self.device, "no context or command queue"):
+            self.context = cl.Context([self.device])
+            self.queue = cl.CommandQueue(self.context)
+        self.program, self.build_log = devices.build_program(self.context, source, announce)
+        with devices.device_errors(self.device, "the kernels could not be created"):
+            self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.work_group_size = (None if work_group_size is None
@@ -243,13 +249,21 @@ class Renderer:
         self._check_alloc(name, array.nbytes)
         if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
             array = np.zeros(1, np.int32)
-        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                         hostbuf=array)
+        with devices.device_errors(self.device, f"the {name} buffer could not be made"):
+            return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                             hostbuf=array)
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
         """A write-only device buffer, or MemoryError naming it if it cannot fit."""
         self._check_alloc(name, nbytes)
-        return cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, max(1, nbytes))
+        with devices.device_errors(self.device, f"the {name} buffer could not be made"):
+            return cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, max(1, nbytes))
+
+    def download(self, host: np.ndarray, buffer: cl.Buffer) -> np.ndarray:
+        """Copy a device buffer into `host` (and wait for it)."""
+        with devices.device_errors(self.device, "reading results back failed"):
+            cl.enqueue_copy(self.queue, host, buffer)
+        return host
 
     def launch(self, kernel: cl.Kernel, n: int, args: Callable[[int, int], list],
                progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS):
@@ -257,18 +271,19 @@ class Renderer:
         size padded to the work-group size); args(first, end) gives each launch's arguments
         and progress(first, end) follows each launch."""
         local = self.work_group_size
-        for first in range(0, n, chunk):
-            end = min(n, first + chunk)
-            size = end - first
-            if local is not None:
-                size = -(-size // local) * local
-            kernel.set_args(*args(first, end))
-            cl.enqueue_nd_range_kernel(self.queue, kernel, (size,),
-                                       None if local is None else (local,))
-            if progress is not None:
-                self.queue.finish()
-                progress(first, end)
-        self.queue.finish()
+        with devices.device_errors(self.device, f"the {kernel.function_name} kernel failed"):
+            for first in range(0, n, chunk):
+                end = min(n, first + chunk)
+                size = end - first
+                if local is not None:
+                    size = -(-size // local) * local
+                kernel.set_args(*args(first, end))
+                cl.enqueue_nd_range_kernel(self.queue, kernel, (size,),
+                                           None if local is None else (local,))
+                if progress is not None:
+                    self.queue.finish()
+                    progress(first, end)
+            self.queue.finish()
 
     def prepare(self, geometry, object_ranges=None) -> Accel:
         """Build the acceleration structure once, for many queries, for a triangle soup
@@ -335,11 +350,11 @@ class Renderer:
                     lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
                     None if progress is None else (lambda first, end: progress((end - first) // w)),
                     chunk=rows * w)
-        cl.enqueue_copy(self.queue, image, image_buf)
+        self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
         if not stats:
             return image
-        cl.enqueue_copy(self.queue, rays, rays_buf)
+        self.download(rays, rays_buf)
         return image, {"acceleration build": build_seconds, "blas build": build.get("blas build", 0.0),
                        "tlas build": build.get("tlas build", 0.0),
                        "blases built": build.get("blases built", 0),

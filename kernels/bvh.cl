@@ -14,10 +14,11 @@
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define NODE_SIZE 8
 
-/* The index of the lowest set bit: clang's builtin is one instruction, while PoCL makes
- * OpenCL's popcount a call; other compilers get the portable form. */
-#ifdef __clang__
-#define LOWEST_BIT(x) __builtin_ctz(x)
+/* The index of the lowest set bit: OpenCL C 2.0's ctz where the language has it, else the
+ * bits below it counted by OpenCL 1.2's popcount. No compiler's own builtin: Oclgrind, for
+ * one, cannot link clang's (measured on PoCL: the portable form costs nothing visible). */
+#if defined(__OPENCL_C_VERSION__) && __OPENCL_C_VERSION__ >= 200
+#define LOWEST_BIT(x) ctz(x)
 #else
 #define LOWEST_BIT(x) popcount(((x) & -(x)) - 1)
 #endif

@@ -149,8 +149,14 @@ def test_bad_render_values_exit_2_with_one_line(tmp_path, args, names):
     assert os.listdir(tmp_path) == []
 
 
+def no_drivers(tmp_path) -> dict:
+    """An environment in which the OpenCL loader finds no driver at all."""
+    env = {k: v for k, v in os.environ.items() if k != "OCL_ICD_FILENAMES"}
+    return {**env, "OCL_ICD_VENDORS": str(tmp_path / "none")}
+
+
 def test_no_opencl_platform_is_a_clear_error(tmp_path):
-    env = dict(os.environ, OCL_ICD_VENDORS=str(tmp_path / "none"))
+    env = no_drivers(tmp_path)
     r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "f.png"),
                         "-n", "2", "-i", "10"], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 2
@@ -193,7 +199,7 @@ def test_first_run_says_it_compiles_kernels(tmp_path):
 def test_devices_lists_the_cpu_device(tmp_path):
     r = forestcl("devices")
     assert r.returncode == 0 and r.stdout.startswith("0:0 ") and "compute units" in r.stdout
-    env = dict(os.environ, OCL_ICD_VENDORS=str(tmp_path / "none"))
+    env = no_drivers(tmp_path)
     r = subprocess.run([sys.executable, "-m", "forestcl", "devices"], capture_output=True,
                        text=True, env=env, timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("forestcl: error: no OpenCL platform")

@@ -1,0 +1,157 @@
+"""Every OpenCL implementation installed: PoCL always; Intel's CPU runtime and the Oclgrind
+simulator when the `devices` extra is (CI installs it and runs this file again).
+
+Intel's runtime runs work-items as SIMD lanes and has its own compiler and maths library, so its
+images are compared with PoCL's within a tolerance: rounding of a few ulps moves a shadow edge or
+a silhouette by a pixel, so at most 0.1% of pixels may differ by more than 2 levels, and the
+mean difference stays below a tenth of a level; rays must agree on hit or miss 99.99% of the
+time. Oclgrind checks every memory access and looks for data races: tiny scenes go through every
+kernel and option and any report it writes fails the test.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from forestcl import DeviceError, Forest, Renderer, Scene
+from forestcl.device import all_devices, choose_device
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_render import make_still_life, still_life_scene  # noqa: E402
+
+
+def has(fragment: str) -> bool:
+    return any(fragment in f"{d.platform.name} {d.name}".lower() for _, _, d in all_devices())
+
+
+intel = pytest.mark.skipif(not has("intel"), reason="Intel's OpenCL runtime is not installed "
+                                                    "(pip install '.[devices]')")
+oclgrind = pytest.mark.skipif(not has("oclgrind"), reason="Oclgrind is not installed "
+                                                          "(pip install '.[devices]')")
+
+
+def broken_kernels(tmp_path) -> Path:
+    from forestcl.device import kernel_folder
+    folder = tmp_path / "kernels"
+    shutil.copytree(str(kernel_folder()), folder)
+    with open(folder / "shade.cl", "a") as f:
+        f.write("\nfloat3 broken(void) { return undeclared_name; }\n")
+    return folder
+
+
+def test_a_kernel_that_does_not_build_is_a_device_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("FORESTCL_KERNEL_DIR", str(broken_kernels(tmp_path)))
+    with pytest.raises(DeviceError, match="the kernels did not build: .*undeclared_name") as e:
+        Renderer()
+    assert isinstance(e.value, RuntimeError) and "undeclared_name" in e.value.log
+
+
+def test_a_kernel_that_does_not_build_is_one_line_on_the_command_line(tmp_path):
+    env = {**os.environ, "FORESTCL_KERNEL_DIR": str(broken_kernels(tmp_path))}
+    out = tmp_path / "out"
+    out.mkdir()
+    args = [sys.executable, "-m", "forestcl", "render", "-n", "1", "-i", "10", "--width", "16",
+            "--height", "9", "-o", str(out / "f.png")]
+    r = subprocess.run(args, capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    errors = [line for line in r.stderr.splitlines() if line.startswith("forestcl: error:")]
+    assert len(errors) == 1 and "did not build" in errors[0] and "undeclared_name" in errors[0]
+    assert r.stderr.strip().splitlines()[-1] == errors[0]
+    assert os.listdir(out) == []
+    verbose = subprocess.run(args + ["--verbose"], capture_output=True, text=True, env=env, timeout=120)
+    assert verbose.returncode == 2
+    assert len(verbose.stderr.strip().splitlines()) > len(r.stderr.strip().splitlines())
+
+
+def test_device_name_fragments():
+    default = choose_device()
+    assert "Portable Computing Language" in default.platform.name
+    assert choose_device("pocl") == default and choose_device("POCL") == default
+    with pytest.raises(ValueError, match="name fragment of one of"):
+        choose_device("no such device anywhere")
+    if len(all_devices()) > 1:        # every platform's version names OpenCL
+        with pytest.raises(ValueError, match=r"matches \d devices"):
+            choose_device("opencl")
+
+
+@pytest.fixture(scope="module")
+def forest():
+    return Forest.generate(6, bounds=((-12, -12), (12, 12)), seed=4, iterations=90)
+
+
+def rays(mesh, n=100_000, seed=1):
+    rng = np.random.default_rng(seed)
+    v = mesh.triangles.reshape(-1, 3)
+    target = v[rng.integers(0, len(v), n)] + rng.normal(0, 0.3, (n, 3))
+    origin = target + rng.normal(0, 1, (n, 3)) * 30 + np.array([0, 30, 0])
+    return origin.astype(np.float32), (target - origin).astype(np.float32)
+
+
+@intel
+def test_intel_images_and_queries_agree_with_pocl(forest):
+    pocl, intel_cpu = Renderer(), Renderer(device="intel")
+    scenes = [still_life_scene(make_still_life(), width=192, height=128),
+              Scene(forest, width=320, height=180, sky="daylight", spp=2)]
+    for scene in scenes:
+        a = pocl.render(scene).astype(int)
+        b = intel_cpu.render(scene).astype(int)
+        diff = np.abs(a - b).max(axis=2)
+        assert (diff > 2).mean() <= 1e-3 and diff.mean() < 0.1
+    mesh = forest.to_mesh()
+    o, d = rays(mesh)
+    t_p, _ = pocl.prepare(mesh).intersect(o, d)
+    t_i, _ = intel_cpu.prepare(mesh).intersect(o, d)
+    assert (np.isfinite(t_p) == np.isfinite(t_i)).mean() >= 0.9999
+    both = np.isfinite(t_p) & np.isfinite(t_i)
+    np.testing.assert_allclose(t_p[both], t_i[both], rtol=1e-4)
+    # Determinism holds on Intel's runtime too.
+    scene = scenes[1]
+    reference = intel_cpu.render(scene)
+    for size in (1, 16, 64):
+        np.testing.assert_array_equal(reference, Renderer(device="intel", work_group_size=size).render(scene))
+
+
+OCLGRIND_SCRIPT = textwrap.dedent("""
+    import numpy as np
+    from forestcl import (Camera, Fog, Forest, Light, Renderer, Scene, SunLight, Terrain)
+    hills = Terrain("hills", bounds=((-6, -6), (6, 6)), resolution=4, seed=1)
+    forest = Forest.generate(2, terrain=hills, seed=3, iterations=25)
+    inst = Forest.generate(3, terrain=hills, seed=3, iterations=25, prototypes=2,
+                           preset={"northern": 1, "birch": 1})
+    camera = Camera((0, 6, 14), (0, 2, 0))
+    sun = SunLight.from_angles(35, 200, angular_diameter=2.0, samples=2)
+    looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
+             dict(fog=Fog(0.05, falloff=0.1), spp=2)]
+    for accel in ("bvh", "flat", "spheres"):
+        r = Renderer(device="oclgrind", accel=accel)
+        for mesh in (forest, inst):
+            for look in looks:
+                r.render(Scene(mesh, camera=camera, width=6, height=4, **look))
+        prepared = r.prepare(inst.to_mesh())
+        o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
+        d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
+        prepared.intersect(o, d)
+        prepared.occluded(o, d, 20.0)
+    print("done")
+""")
+
+
+@oclgrind
+def test_every_kernel_and_option_under_oclgrind_reports_nothing(tmp_path):
+    # Memory checks are always on; the race plugin too. (The uninitialised-value plugin cannot
+    # read what Oclgrind's own compiler emits, and its API checks flag pyopencl's queries for
+    # newer device properties, not the kernels.)
+    env = {**os.environ, "OCLGRIND_DATA_RACES": "1"}
+    r = subprocess.run([sys.executable, "-c", OCLGRIND_SCRIPT], capture_output=True, text=True,
+                       env=env, timeout=1200, cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr[-3000:]
+    # Oclgrind writes every invalid access and race to stderr, with the kernel and work-item.
+    reports = [line for line in r.stderr.splitlines()
+               if any(word in line for word in ("Invalid", "race", "Kernel:", "FATAL"))]
+    assert not reports, "\n".join(reports[:40])
