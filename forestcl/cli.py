@@ -1,4 +1,4 @@
-"""The `forestcl` command: render, export, devices, presets.
+"""The `forestcl` command: render, export, devices, presets, selftest.
 
 Every bad value ends the command with status 2 and one line `forestcl: error: ...`
 naming the flag and what is allowed; output files are checked before any work
@@ -268,6 +268,9 @@ def build_parser() -> Parser:
     e = sub.add_parser("export", parents=[scene], help="export the forest as a mesh")
     e.add_argument("-o", "--output", default="forest.glb", help="mesh file: .glb .gltf .obj .ply")
     sub.add_parser("devices", help="list OpenCL platforms and devices")
+    t = sub.add_parser("selftest", help="check in under a minute that a device traces correctly")
+    t.add_argument("--device", metavar="P:D|NAME", help="the device to check (as for render)")
+    t.add_argument("-v", "--verbose", action="store_true", help="print the device's build log")
     sub.add_parser("presets", help="list the tree presets")
     return parser
 
@@ -536,7 +539,23 @@ def cmd_render(args) -> None:
               f"(primary + shadow, {rays} rays)", file=sys.stderr)
 
 
-COMMANDS = {"render": cmd_render, "export": cmd_export, "devices": cmd_devices, "presets": cmd_presets}
+def cmd_selftest(args) -> int:
+    from .selftest import run
+    renderer, checks = run(args.device)
+    print(f"{renderer.device.name.strip()} ({renderer.device.platform.name.strip()}, "
+          f"{renderer.device.driver_version.strip()})")
+    if args.verbose and renderer.build_log.strip():
+        print(renderer.build_log.strip(), file=sys.stderr)
+    for check in checks:
+        print(f"  {'ok    ' if check.ok else 'FAILED'}  {check.name}: {check.detail}")
+    failed = [c.name for c in checks if not c.ok]
+    print("this device can be trusted" if not failed else
+          f"this device cannot be trusted: {', '.join(failed)} failed")
+    return 1 if failed else 0
+
+
+COMMANDS = {"render": cmd_render, "export": cmd_export, "devices": cmd_devices,
+            "presets": cmd_presets, "selftest": cmd_selftest}
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
@@ -556,7 +575,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parse(argv)
         dump = getattr(args, "dump_config", None)
         dump = dump and _writable(dump, config_files.FORMATS, "--dump-config")
-        COMMANDS[args.command](args)
+        status = COMMANDS[args.command](args) or 0
         if dump:  # only settings that worked are worth keeping
             write_atomic({dump: config_files.dumps(_settings(args), dump.suffix.lower()).encode()})
             print(dump)
@@ -574,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return status
 
 
 if __name__ == "__main__":

@@ -21,9 +21,7 @@ import pytest
 
 from forestcl import DeviceError, Forest, Renderer, Scene
 from forestcl.device import all_devices, choose_device
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_render import make_still_life, still_life_scene  # noqa: E402
+from forestcl.selftest import still_life, still_life_scene
 
 
 def has(fragment: str) -> bool:
@@ -69,6 +67,30 @@ def test_a_kernel_that_does_not_build_is_one_line_on_the_command_line(tmp_path):
     assert len(verbose.stderr.strip().splitlines()) > len(r.stderr.strip().splitlines())
 
 
+def selftest(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "forestcl", "selftest", *args], capture_output=True,
+                          text=True, env=env, timeout=600)
+
+
+def test_selftest_trusts_pocl_and_not_a_leaky_kernel(tmp_path):
+    r = selftest()
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "this device can be trusted"
+    assert r.stdout.count("ok ") == 3
+    # A triangle test that drops hits exactly on edges (strict inequalities on both sides).
+    from forestcl.device import kernel_folder
+    folder = tmp_path / "kernels"
+    shutil.copytree(str(kernel_folder()), folder)
+    source = (folder / "triangle.cl").read_text()
+    leaky = source.replace("(u < 0.0f | v < 0.0f | w < 0.0f) & (u > 0.0f | v > 0.0f | w > 0.0f)",
+                           "(u <= 0.0f | v <= 0.0f | w <= 0.0f) & (u >= 0.0f | v >= 0.0f | w >= 0.0f)")
+    assert leaky != source
+    (folder / "triangle.cl").write_text(leaky)
+    r = selftest(env={**os.environ, "FORESTCL_KERNEL_DIR": str(folder)})
+    assert r.returncode == 1
+    assert "FAILED  watertight" in r.stdout and "cannot be trusted: watertight failed" in r.stdout
+
+
 def test_device_name_fragments():
     default = choose_device()
     assert "Portable Computing Language" in default.platform.name
@@ -96,7 +118,7 @@ def rays(mesh, n=100_000, seed=1):
 @intel
 def test_intel_images_and_queries_agree_with_pocl(forest):
     pocl, intel_cpu = Renderer(), Renderer(device="intel")
-    scenes = [still_life_scene(make_still_life(), width=192, height=128),
+    scenes = [still_life_scene(still_life(), width=192, height=128),
               Scene(forest, width=320, height=180, sky="daylight", spp=2)]
     for scene in scenes:
         a = pocl.render(scene).astype(int)
@@ -115,6 +137,8 @@ def test_intel_images_and_queries_agree_with_pocl(forest):
     reference = intel_cpu.render(scene)
     for size in (1, 16, 64):
         np.testing.assert_array_equal(reference, Renderer(device="intel", work_group_size=size).render(scene))
+    r = selftest("--device", "intel")
+    assert r.returncode == 0 and "PoCL:" in r.stdout, r.stdout + r.stderr
 
 
 OCLGRIND_SCRIPT = textwrap.dedent("""

@@ -14,52 +14,16 @@ import pytest
 import trimesh
 from PIL import Image
 
-from forestcl import (BARK, GROUND, LEAF, Camera, Light, Material, Mesh, Renderer, Scene,
-                      SunLight, save_animation, save_png)
+from forestcl import BARK, Camera, Light, Renderer, Scene, SunLight, save_animation, save_png
+from forestcl.selftest import make_mesh, still_life_scene
+from forestcl.selftest import still_life as make_still_life
 
 GOLDEN = Path(__file__).parent / "golden" / "still_life.png"
-MATERIALS = (Material(color=(0.45, 0.3, 0.2), ks=0.1, shininess=12.0),
-             Material(color=(0.3, 0.6, 0.2), ka=0.3, kd=0.7, ks=0.4, shininess=40.0),
-             Material(color=(0.5, 0.55, 0.35), ka=0.3, kd=0.7, ks=0.0))
-
-
-def make_mesh(objects, ground_size=6.0):
-    """Objects (trimesh, material id), then a ground quad at y = 0 as the last object."""
-    s = ground_size
-    ground = np.array([[[-s, 0, -s], [s, 0, s], [s, 0, -s]], [[-s, 0, -s], [-s, 0, s], [s, 0, s]]])
-    parts = [(m.triangles, mat) for m, mat in objects] + [(ground, GROUND)]
-    triangles = np.concatenate([t for t, _ in parts]).astype(np.float32)
-    material_ids = np.concatenate([np.full(len(t), mat) for t, mat in parts]).astype(np.int32)
-    object_ids = np.concatenate([np.full(len(t), i) for i, (t, _) in enumerate(parts)]).astype(np.int32)
-    spheres = []
-    for t, _ in parts:
-        v = t.reshape(-1, 3)
-        centre = (v.min(axis=0) + v.max(axis=0)) / 2
-        spheres.append([*centre, np.linalg.norm(v - centre, axis=1).max()])
-    return Mesh(triangles, material_ids, object_ids, np.array(spheres, np.float32), MATERIALS)
-
-
-def make_still_life():
-    upright = trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0))
-    trunk = trimesh.creation.cylinder(radius=0.25, height=2.0, transform=upright)
-    trunk.apply_translation((-1.0, 1.0, 0.0))
-    crown = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
-    crown.apply_translation((-1.0, 2.6, 0.0))
-    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
-    box.apply_translation((1.5, 0.5, 1.0))
-    return make_mesh([(trunk, BARK), (crown, LEAF), (box, BARK)])
 
 
 @pytest.fixture(scope="module")
 def still_life():
     return make_still_life()
-
-
-def still_life_scene(mesh, width=96, height=64, **kw):
-    camera = Camera(position=(4.0, 4.0, 7.0), look_at=(0.0, 1.0, 0.0), fov_deg=45.0)
-    lights = (SunLight(direction=(-0.6, -1.0, -0.35), intensity=0.9),
-              Light(position=(3.0, 5.0, 4.0), intensity=0.3, color=(0.9, 0.9, 1.0)))
-    return Scene(mesh, camera=camera, lights=lights, width=width, height=height, **kw)
 
 
 @pytest.fixture(scope="module")
