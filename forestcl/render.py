@@ -217,8 +217,13 @@ class Renderer:
             self.context = cl.Context([self.device])
             self.queue = cl.CommandQueue(self.context)
         self.program, self.build_log = devices.build_program(self.context, source, announce)
-        with devices.device_errors(self.device, "the kernels could not be created"):
+        try:
             self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
+        except cl.Error as e:
+            # A "built" program whose kernels are missing: the build log says why (an
+            # undefined function, say), so it comes first.
+            raise devices.DeviceError(self.device, "the kernels could not be created",
+                                      f"{self.build_log}\n{e}") from None
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.work_group_size = (None if work_group_size is None

@@ -18,14 +18,16 @@ HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
     const float4 cx = (tri[6 + r->kx] - r->ox) - r->sx * cz, cy = (tri[6 + r->ky] - r->oy) - r->sy * cz;
 
     /* Scaled barycentrics: the ray is inside when all three share a sign (zero counts as
-     * either, so hits on edges and vertices are kept). */
+     * either, so hits on edges and vertices are kept). Said as "all >= 0 or all <= 0", not as
+     * the complement of "some < 0 and some > 0": Oclgrind mis-executes the complement of a
+     * comparison mask and hits triangles it should miss. */
     const float4 u = cx * by - cy * bx;
     const float4 v = ax * cy - ay * cx;
     const float4 w = bx * ay - by * ax;
-    const int4 outside = (u < 0.0f | v < 0.0f | w < 0.0f) & (u > 0.0f | v > 0.0f | w > 0.0f);
+    const int4 inside = (u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f);
     const float4 det = u + v + w;
     const float4 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
-    const int4 hit = ~outside & (det != 0.0f) & (t > 0.0f);
+    const int4 hit = inside & (det != 0.0f) & (t > 0.0f);
     return hit ? t : (float4)(INFINITY);
 }
 

@@ -179,3 +179,11 @@ def test_every_kernel_and_option_under_oclgrind_reports_nothing(tmp_path):
     reports = [line for line in r.stderr.splitlines()
                if any(word in line for word in ("Invalid", "race", "Kernel:", "FATAL"))]
     assert not reports, "\n".join(reports[:40])
+
+
+@oclgrind
+def test_oclgrind_passes_the_selftest():
+    # Its own compiler and interpreter: the same hits and pixels as PoCL and a float64 reference.
+    r = selftest("--device", "oclgrind")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "this device can be trusted" in r.stdout and "PoCL:" in r.stdout
