@@ -82,8 +82,8 @@ def test_selftest_trusts_pocl_and_not_a_leaky_kernel(tmp_path):
     folder = tmp_path / "kernels"
     shutil.copytree(str(kernel_folder()), folder)
     source = (folder / "triangle.cl").read_text()
-    leaky = source.replace("(u < 0.0f | v < 0.0f | w < 0.0f) & (u > 0.0f | v > 0.0f | w > 0.0f)",
-                           "(u <= 0.0f | v <= 0.0f | w <= 0.0f) & (u >= 0.0f | v >= 0.0f | w >= 0.0f)")
+    leaky = source.replace("(u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f)",
+                           "(u > 0.0f & v > 0.0f & w > 0.0f) | (u < 0.0f & v < 0.0f & w < 0.0f)")
     assert leaky != source
     (folder / "triangle.cl").write_text(leaky)
     r = selftest(env={**os.environ, "FORESTCL_KERNEL_DIR": str(folder)})
