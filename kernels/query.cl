@@ -1,7 +1,7 @@
 /* Ray queries on the scene's acceleration structure, one work-item per ray of the range
  * first .. end - 1; origins and directions are packed float32 triples. */
 
-__kernel void intersect_rays(ACCEL_PARAMS, __global const float *origins,
+KERNEL void intersect_rays(ACCEL_PARAMS, __global const float *origins,
                              __global const float *directions, const int first, const int end,
                              __global float *t_hit, __global int *prim_hit,
                              __global int *instance_hit)
@@ -18,7 +18,7 @@ __kernel void intersect_rays(ACCEL_PARAMS, __global const float *origins,
     instance_hit[i] = hit.prim >= 0 ? hit.id : -1;
 }
 
-__kernel void occluded_rays(ACCEL_PARAMS, __global const float *origins,
+KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
                             __global const float *directions, __global const float *t_max,
                             const int first, const int end, __global uchar *occluded)
 {

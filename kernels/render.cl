@@ -6,7 +6,7 @@
  * work-group size; the extra work-items do nothing.
  *
  * forward points at the image centre; right and up span half the image width and height. */
-__kernel void render(ACCEL_PARAMS, __global const int *material_ids,
+KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      __global const float4 *materials, __global const float4 *lights,
                      const int n_lights, const float4 eye, const float4 forward,
                      const float4 right, const float4 up, const int width, const int height,

@@ -9,6 +9,8 @@ Rates are primary plus shadow rays per second of tracing, acceleration build exc
   reference forest (100 trees, 1280x720, one sun):
       Embree (embreex, one thread), forestcl bvh on 1 and on 2 compute units
   small forest (10 trees): forestcl bvh against the paper's bounding spheres, one compute unit
+  every other OpenCL implementation installed (Intel's CPU runtime with the `devices` extra, a
+      GPU's driver), forestcl bvh on all its compute units, beside PoCL
   the machine: a CPU-bound loop in one process and in one per core, the ceiling for any
       compute-unit speed-up on a shared host
 
@@ -53,6 +55,7 @@ class Config:
     accel: str = "bvh"
     compute_units: int = 1
     work_group_size: int | None = 64
+    device: str = "pocl"              # a --device name fragment: which OpenCL implementation
 
 
 def forest_mesh(n_trees: int, seed: int):
@@ -138,7 +141,7 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
             scene.run(so, sd, query="OCCLUDED")
     else:
         from forestcl import Renderer
-        renderer = Renderer(compute_units=config.compute_units,
+        renderer = Renderer(device=config.device, compute_units=config.compute_units,
                             work_group_size=config.work_group_size, accel=config.accel)
         prepared = renderer.prepare(tris)
         build = time.perf_counter() - start
@@ -168,7 +171,7 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
 def run_child(config: Config, rays_path: str, repeats: int) -> dict:
     env = dict(os.environ)
     env.pop("PYOPENCL_CTX", None)
-    if config.engine == "forestcl":
+    if config.engine == "forestcl" and config.device == "pocl":
         env["POCL_MAX_PTHREAD_COUNT"] = str(config.compute_units)
     out = subprocess.run([sys.executable, __file__, "--child", json.dumps(asdict(config)),
                           rays_path, str(repeats)], env=env, check=True, capture_output=True,
@@ -176,7 +179,7 @@ def run_child(config: Config, rays_path: str, repeats: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-COLUMNS = ["scene", "triangles", "width", "height", "engine", "accel", "compute_units",
+COLUMNS = ["scene", "triangles", "width", "height", "engine", "device", "accel", "compute_units",
            "work_group_size", "primary_rays", "shadow_rays", "build_s", "time_s",
            "primary_mrays_per_s", "shadow_mrays_per_s", "mrays_per_s", "speedup_vs_1cu",
            "cpu_per_wall"]
@@ -253,6 +256,18 @@ def machine_scaling(workers: int, loops: int = 15_000_000) -> float:
     return workers * min(wall(1) for _ in range(2)) / min(wall(workers) for _ in range(2))
 
 
+def other_implementations() -> list[str]:
+    """Name fragments of the OpenCL devices other than PoCL's and Oclgrind's, one per device."""
+    from forestcl.device import all_devices
+    found = []
+    for _, _, d in all_devices():
+        platform = d.platform.name
+        if "Portable Computing Language" in platform or "Oclgrind" in platform:
+            continue
+        found.append("intel" if "Intel" in platform else f"{d.platform.vendor.split()[0]}")
+    return found
+
+
 def device_compute_units() -> int:
     from forestcl.device import choose_device
     return choose_device().max_compute_units
@@ -293,6 +308,10 @@ def main(argv=None) -> None:
     plan += [("work_group_size", Config("reference", "forestcl", compute_units=all_cu,
                                         work_group_size=g)) for g in sizes + [None]]
     plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
+    # Every other OpenCL implementation installed, on all its compute units (not Oclgrind: a
+    # simulator, thousands of times slower, and its 128 MB do not hold the reference forest).
+    plan += [("implementations", Config("reference", "forestcl", compute_units=all_cu, device=d))
+             for d in other_implementations()]
 
     # Measured just before the sweeps, as a shared host's spare capacity drifts.
     ceiling = machine_scaling(all_cu) if all_cu > 1 and not args.quick else None
@@ -306,7 +325,7 @@ def main(argv=None) -> None:
             result = run_child(config, info[config.scene]["path"], args.repeats)
             result["time_s"] = result["primary_s"] + result["shadow_s"]
             rows.append({"sweep": sweep, **scene, **asdict(config), **result})
-            print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.accel:7} "
+            print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.device:7} {config.accel:7} "
                   f"cu={config.compute_units} wg={config.work_group_size}: "
                   f"{result['mrays_per_s']:.3f} Mrays/s", file=sys.stderr)
 
@@ -314,7 +333,8 @@ def main(argv=None) -> None:
               for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
     for r in rows:
         base = one_cu.get((r["scene"], r["accel"], r["work_group_size"]))
-        r["speedup_vs_1cu"] = base / r["time_s"] if base and r["engine"] == "forestcl" else ""
+        ours = r["engine"] == "forestcl" and r["device"] == "pocl"
+        r["speedup_vs_1cu"] = base / r["time_s"] if base and ours else ""
 
     embree = rate(rows, sweep="baseline")
     bvh1 = rate(rows, sweep="compute_units", compute_units=1)
@@ -336,6 +356,12 @@ def main(argv=None) -> None:
         f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
         f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
         f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
+    for r in rows:
+        if r["sweep"] == "implementations":
+            pocl = bvh_all     # PoCL on all compute units, the same work-group size
+            figures += (f"\n- {r['device']} / PoCL, {all_cu} compute units, work-group size "
+                        f"{r['work_group_size']}: {r['mrays_per_s']:.2f} / {pocl:.2f} Mrays/s = "
+                        f"{r['mrays_per_s'] / pocl:.2f}")
     if ceiling:
         figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
                     f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "
