@@ -66,7 +66,9 @@ def list_devices() -> list[str]:
     """One line per device: its "P:D" index for --device / PYOPENCL_CTX and what it is."""
     lines = []
     for i, j, d in all_devices():
-        kind = cl.device_type.to_string(d.type)
+        kinds = [k for k in ("CPU", "GPU", "ACCELERATOR") if d.type & getattr(cl.device_type, k)]
+        # Oclgrind's device claims to be every kind at once.
+        kind = "simulator" if len(kinds) == 3 else " | ".join(kinds) or "custom"
         lines.append(f"{i}:{j}  {d.name.strip()}  [{d.platform.name.strip()}, {kind}, "
                      f"{d.max_compute_units} compute units, work groups up to "
                      f"{d.max_work_group_size}, {d.global_mem_size / 2**30:.1f} GiB]")
