@@ -101,7 +101,10 @@ class SpeciesMix:
         w = np.empty((n, len(self)))
         for k, (sp, share) in enumerate(zip(self.species, self.shares)):
             if callable(share):
-                v = np.asarray(share(x, z, height, slope), dtype=np.float64)
+                try:
+                    v = np.asarray(share(x, z, height, slope), dtype=np.float64)
+                except (TypeError, ValueError):
+                    v = np.full(n, np.nan)       # not numbers: reported below
                 if v.shape == ():
                     v = np.full(n, float(v))
                 if v.shape != (n,) or not np.isfinite(v).all() or (v < 0).any():
