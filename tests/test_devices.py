@@ -1,8 +1,9 @@
 """Every OpenCL implementation installed: PoCL always; Intel's CPU runtime and the Oclgrind
-simulator when the `devices` extra is (CI installs it and runs this file again).
+simulator when the `devices` extra is (CI installs it and runs this file again); and any other
+device found, a GPU's included.
 
-Intel's runtime runs work-items as SIMD lanes and has its own compiler and maths library, so its
-images are compared with PoCL's within a tolerance: rounding of a few ulps moves a shadow edge or
+Another implementation has its own compiler and maths library (Intel's runs work-items as SIMD
+lanes, as GPUs do), so its images are compared with PoCL's within a tolerance: rounding of a few ulps moves a shadow edge or
 a silhouette by a pixel, so at most 0.1% of pixels may differ by more than 2 levels, and the
 mean difference stays below a tenth of a level; rays must agree on hit or miss 99.99% of the
 time. Oclgrind checks every memory access and looks for data races: tiny scenes go through every
@@ -28,8 +29,14 @@ def has(fragment: str) -> bool:
     return any(fragment in f"{d.platform.name} {d.name}".lower() for _, _, d in all_devices())
 
 
-intel = pytest.mark.skipif(not has("intel"), reason="Intel's OpenCL runtime is not installed "
-                                                    "(pip install '.[devices]')")
+def others() -> list[str]:
+    """P:D of every device but PoCL's and Oclgrind's: Intel's CPU runtime, a GPU's driver."""
+    return [f"{i}:{j}" for i, j, d in all_devices()
+            if not any(name in d.platform.name for name in ("Portable Computing Language", "Oclgrind"))]
+
+
+other = pytest.mark.parametrize("device", others() or [pytest.param(None, marks=pytest.mark.skip(
+    reason="no OpenCL implementation but PoCL's and Oclgrind's (pip install '.[devices]' adds Intel's)"))])
 oclgrind = pytest.mark.skipif(not has("oclgrind"), reason="Oclgrind is not installed "
                                                           "(pip install '.[devices]')")
 
@@ -115,29 +122,29 @@ def rays(mesh, n=100_000, seed=1):
     return origin.astype(np.float32), (target - origin).astype(np.float32)
 
 
-@intel
-def test_intel_images_and_queries_agree_with_pocl(forest):
-    pocl, intel_cpu = Renderer(), Renderer(device="intel")
+@other
+def test_other_implementations_agree_with_pocl(forest, device):
+    pocl, other_device = Renderer(), Renderer(device=device)
     scenes = [still_life_scene(still_life(), width=192, height=128),
               Scene(forest, width=320, height=180, sky="daylight", spp=2)]
     for scene in scenes:
         a = pocl.render(scene).astype(int)
-        b = intel_cpu.render(scene).astype(int)
+        b = other_device.render(scene).astype(int)
         diff = np.abs(a - b).max(axis=2)
         assert (diff > 2).mean() <= 1e-3 and diff.mean() < 0.1
     mesh = forest.to_mesh()
     o, d = rays(mesh)
     t_p, _ = pocl.prepare(mesh).intersect(o, d)
-    t_i, _ = intel_cpu.prepare(mesh).intersect(o, d)
-    assert (np.isfinite(t_p) == np.isfinite(t_i)).mean() >= 0.9999
-    both = np.isfinite(t_p) & np.isfinite(t_i)
-    np.testing.assert_allclose(t_p[both], t_i[both], rtol=1e-4)
-    # Determinism holds on Intel's runtime too.
+    t_o, _ = other_device.prepare(mesh).intersect(o, d)
+    assert (np.isfinite(t_p) == np.isfinite(t_o)).mean() >= 0.9999
+    both = np.isfinite(t_p) & np.isfinite(t_o)
+    np.testing.assert_allclose(t_p[both], t_o[both], rtol=1e-4)
+    # Determinism holds there too.
     scene = scenes[1]
-    reference = intel_cpu.render(scene)
+    reference = other_device.render(scene)
     for size in (1, 16, 64):
-        np.testing.assert_array_equal(reference, Renderer(device="intel", work_group_size=size).render(scene))
-    r = selftest("--device", "intel")
+        np.testing.assert_array_equal(reference, Renderer(device=device, work_group_size=size).render(scene))
+    r = selftest("--device", device)
     assert r.returncode == 0 and "PoCL:" in r.stdout, r.stdout + r.stderr
 
 
