@@ -34,7 +34,7 @@ BOX_PAD = 2.0 ** -18
 BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
 # leaves (or one per instance, when there are more instances).
-MIN_TLAS_ITEMS = 1 << 16
+TLAS_LEAF_BUDGET = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -291,7 +291,7 @@ def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, int, dict]:
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
     instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
-                                                max(len(instance), MIN_TLAS_ITEMS))
+                                                max(len(instance), TLAS_LEAF_BUDGET))
     n_blas = len(nodes)
     if len(instance):
         tlas = BoxTree.build(lo, hi)
