@@ -19,6 +19,8 @@ from .sky import srgb_to_linear
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
+# The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
+TILE = 8
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
@@ -350,11 +352,19 @@ class Renderer:
                 vec4(srgb_to_linear(scene.ambient)), self.upload("sky", scene.sky.packed(toward_sun)),
                 fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
                 self._srgb_levels]
-        rows = max(1, MAX_LAUNCH_ITEMS // w)
-        self.launch(self.kernels["render"], w * h,
+        # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
+        # a launch is a band of whole rows of squares.
+        tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
+        band = tiles_x * TILE * TILE
+        bands = max(1, MAX_LAUNCH_ITEMS // band)
+
+        def rows_done(first, end):
+            return min(h, end // band * TILE) - first // band * TILE
+
+        self.launch(self.kernels["render"], tiles_y * band,
                     lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
-                    None if progress is None else (lambda first, end: progress((end - first) // w)),
-                    chunk=rows * w)
+                    None if progress is None else (lambda first, end: progress(rows_done(first, end))),
+                    chunk=bands * band)
         self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
         if not stats:

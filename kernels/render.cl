@@ -1,4 +1,6 @@
-/* One work-item per pixel of the range first .. end - 1 (row-major): n_samples pinhole
+#define TILE 8
+
+/* One work-item per pixel of the range first .. end - 1 (in TILE x TILE squares): n_samples pinhole
  * camera rays through the pixel at the fixed offsets `samples` (in [0, 1) of the pixel),
  * each shaded (and fogged) or given the sky's colour, clamped and averaged in linear
  * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary
@@ -15,11 +17,19 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      __global const float *srgb_levels, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
 {
-    const int p = first + (int)get_global_id(0);
-    if (p >= end)
+    const int q = first + (int)get_global_id(0);
+    if (q >= end)
         return;
+    /* Work-items go through the image in TILE x TILE squares, row of squares after row:
+     * neighbouring work-items' rays then meet the same nodes and triangles. */
+    const int tile = q / (TILE * TILE), in_tile = q % (TILE * TILE);
+    const int tiles_x = (width + TILE - 1) / TILE;
+    const int x = (tile % tiles_x) * TILE + in_tile % TILE;
+    const int y = (tile / tiles_x) * TILE + in_tile / TILE;
+    if (x >= width || y >= height)
+        return;
+    const int p = y * width + x;
     const Accel a = ACCEL_INIT;
-    const int x = p % width, y = p / width;
     float3 sum = 0.0f;
     int shadow_rays = 0;
     for (int s = 0; s < n_samples; s++) {
