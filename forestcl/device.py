@@ -95,10 +95,12 @@ def _describe(device: cl.Device) -> str:
 def choose_device(device: cl.Device | str | None = None) -> cl.Device:
     """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index, any other
     text by a case-insensitive fragment of the platform's or device's name ("intel", "pocl",
-    "oclgrind") that must match one device; None takes PYOPENCL_CTX if set, else PoCL's CPU
-    device, else the first CPU device, else the first device."""
+    "oclgrind") that must match one device; None takes FORESTCL_DEVICE (any of those forms) or
+    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first."""
     if isinstance(device, cl.Device):
         return device
+    if device is None and os.environ.get("FORESTCL_DEVICE"):
+        return choose_device(os.environ["FORESTCL_DEVICE"])
     if device is None and os.environ.get("PYOPENCL_CTX"):
         try:
             return cl.create_some_context(interactive=False).devices[0]

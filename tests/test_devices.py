@@ -109,6 +109,17 @@ def test_device_name_fragments():
             choose_device("opencl")
 
 
+def test_forestcl_device_names_the_default_device():
+    code = "from forestcl import Renderer; print(Renderer().device.platform.name)"
+    env = {**os.environ, "FORESTCL_DEVICE": "pocl"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and "Portable Computing Language" in r.stdout
+    env["FORESTCL_DEVICE"] = "no such device"
+    r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", "x.png"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "name fragment of one of" in r.stderr.strip().splitlines()[-1]
+
+
 @pytest.fixture(scope="module")
 def forest():
     return Forest.generate(6, bounds=((-12, -12), (12, 12)), seed=4, iterations=90)
