@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import config as config_files
 from .device import DeviceError
 from .files import output_path, write_atomic
@@ -48,7 +50,22 @@ def _run_flags() -> argparse.ArgumentParser:
     g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
     g.add_argument("--stages", type=int_in(1, 999),
                    help="render K growth stages, OUT_001.png ... plus an animated GIF")
+    g.add_argument("--tiles", type=tile_grid, metavar="COLSxROWS",
+                   help="render the image in COLS x ROWS tiles, one at a time, and put them "
+                        "together (the same bytes; device memory for one tile only)")
     return p
+
+
+def tile_grid(text: str) -> tuple[int, int]:
+    """COLSxROWS, each in [1, 4096]."""
+    cols, _, rows = text.lower().partition("x")
+    try:
+        grid = int(cols), int(rows)
+    except ValueError:
+        grid = (0, 0)
+    if not all(1 <= n <= 4096 for n in grid):
+        raise argparse.ArgumentTypeError(f"must be COLSxROWS, each an integer in [1, 4096], got {text!r}")
+    return grid
 
 
 def _config_flags() -> argparse.ArgumentParser:
@@ -193,6 +210,9 @@ def cmd_render(args) -> None:
                              f"than {MAX_FRAME_BYTES >> 30} GiB for the animation: use fewer stages "
                              f"or a smaller --width/--height")
     recipe = Recipe.from_args(args)
+    if args.tiles and (args.tiles[0] > args.width or args.tiles[1] > args.height):
+        raise UsageError(f"--tiles {args.tiles[0]}x{args.tiles[1]} cuts a {args.width}x{args.height} "
+                         f"image into tiles under a pixel: at most {args.width}x{args.height}")
     if args.compute_units:
         # PoCL 3 runs a sub-device's work on all of its threads; capping its thread pool
         # before the first OpenCL call is what really limits the cores used. Never above
@@ -212,14 +232,22 @@ def cmd_render(args) -> None:
         t = time.perf_counter()
         scene = recipe.make_scene(forest)
         timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
-        bar = _progress("rendering", args.height)
-        image, stats = renderer.render(scene, progress=(lambda rows: bar.update(rows)) if bar else None,
-                                       stats=True)
+        cols, rows = args.tiles or (1, 1)
+        xs = [k * args.width // cols for k in range(cols + 1)]
+        ys = [k * args.height // rows for k in range(rows + 1)]
+        bar = _progress("rendering", args.height * cols)
+        image = np.empty((args.height, args.width, 3), np.uint8)
+        for j in range(rows):
+            for i in range(cols):
+                window = (xs[i], ys[j], xs[i + 1], ys[j + 1])
+                part, stats = renderer.render(scene, progress=(lambda n: bar.update(n)) if bar else None,
+                                              stats=True, window=window)
+                image[ys[j]:ys[j + 1], xs[i]:xs[i + 1]] = part
+                for k in ("acceleration build", "blas build", "tlas build", "render"):
+                    timings[k] = timings.get(k, 0.0) + stats[k]
+                timings["rays"] = timings.get("rays", 0) + stats["rays"]
         if bar:
             bar.close()
-        for k in ("acceleration build", "blas build", "tlas build", "render"):
-            timings[k] = timings.get(k, 0.0) + stats[k]
-        timings["rays"] = timings.get("rays", 0) + stats["rays"]
         t = time.perf_counter()
         save_png(image, path)
         timings["save"] = timings.get("save", 0.0) + time.perf_counter() - t

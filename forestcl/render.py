@@ -52,6 +52,21 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
     return origins, directions
 
 
+def _check_window(window, scene: Scene) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) within the image, non-empty; the whole image for None."""
+    if window is None:
+        return 0, 0, scene.width, scene.height
+    try:
+        x0, y0, x1, y1 = (int(v) for v in window)
+        ok = 0 <= x0 < x1 <= scene.width and 0 <= y0 < y1 <= scene.height
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"window must be (x0, y0, x1, y1) with 0 <= x0 < x1 <= {scene.width} and "
+                         f"0 <= y0 < y1 <= {scene.height}, got {window!r}")
+    return x0, y0, x1, y1
+
+
 def sample_pattern(spp: int) -> np.ndarray:
     """float32 (spp, 2): where in the pixel each of its rays goes, the same for every pixel.
     A Hammersley set shifted to the strata's centres: x = (i + 1/2) / spp and y the bit-reversed
@@ -321,8 +336,10 @@ class Renderer:
         return self._scene_buffers, time.perf_counter() - start, {}
 
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
-               stats: bool = False):
-        """The image as uint8 (height, width, 3).
+               stats: bool = False, window=None):
+        """The image as uint8 (height, width, 3), or with `window` (x0, y0, x1, y1) only its
+        pixels x0 <= x < x1, y0 <= y < y1, exactly as they are in the whole image (tiles of a
+        poster, pieces for a cluster).
 
         progress(rows) follows each band of rows with the number of rows it finished (so
         tqdm's update fits). With stats, returns (image, stats): the seconds for the
@@ -332,13 +349,14 @@ class Renderer:
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
         (accel, material_ids, materials), build_seconds, build = self._buffers_for(scene.mesh)
+        x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
-        w, h = scene.width, scene.height
+        w, h = x1 - x0, y1 - y0
         lights = _packed_lights(scene.lights)
         # Only a daylight sky reads the sun's direction, and a Scene has a sun for one.
         toward_sun = scene.sun.toward() if scene.sun is not None else (0.0, 1.0, 0.0)
         fog = scene.fog.packed() if scene.fog is not None else np.zeros(4, np.float32)
-        forward, right, up = scene.camera.basis(w, h)
+        forward, right, up = scene.camera.basis(scene.width, scene.height)
 
         def vec4(v):
             return np.array([*v, 0.0], np.float32)
@@ -348,10 +366,10 @@ class Renderer:
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
                 np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
-                vec4(right), vec4(up), np.int32(w), np.int32(h),
+                vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),
                 vec4(srgb_to_linear(scene.ambient)), self.upload("sky", scene.sky.packed(toward_sun)),
                 fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
-                self._srgb_levels]
+                self._srgb_levels, np.array([x0, y0, w, h], np.int32)]
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)

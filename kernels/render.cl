@@ -1,11 +1,14 @@
 #define TILE 8
 
-/* One work-item per pixel of the range first .. end - 1 (in TILE x TILE squares): n_samples pinhole
- * camera rays through the pixel at the fixed offsets `samples` (in [0, 1) of the pixel),
+/* One work-item per pixel of the range first .. end - 1 of the window (x, y, width, height) of
+ * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the
+ * fixed offsets `samples` (in [0, 1) of the pixel),
  * each shaded (and fogged) or given the sky's colour, clamped and averaged in linear
  * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary
- * plus shadow) for the statistics. The global size may be padded up to a multiple of the
- * work-group size; the extra work-items do nothing.
+ * plus shadow) for the statistics, both row by row in the window. A pixel's colour depends on
+ * its place in the whole image alone, so windows put together are the whole image, byte for
+ * byte. The global size may be padded up to a multiple of the work-group size; the extra
+ * work-items do nothing.
  *
  * forward points at the image centre; right and up span half the image width and height. */
 KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
@@ -14,21 +17,21 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      const float4 right, const float4 up, const int width, const int height,
                      const float4 ambient, __global const float4 *sky, const float4 fog,
                      __global const float2 *samples, const int n_samples,
-                     __global const float *srgb_levels, const int first,
+                     __global const float *srgb_levels, const int4 window, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
 {
     const int q = first + (int)get_global_id(0);
     if (q >= end)
         return;
-    /* Work-items go through the image in TILE x TILE squares, row of squares after row:
+    /* Work-items go through the window in TILE x TILE squares, row of squares after row:
      * neighbouring work-items' rays then meet the same nodes and triangles. */
     const int tile = q / (TILE * TILE), in_tile = q % (TILE * TILE);
-    const int tiles_x = (width + TILE - 1) / TILE;
-    const int x = (tile % tiles_x) * TILE + in_tile % TILE;
-    const int y = (tile / tiles_x) * TILE + in_tile / TILE;
-    if (x >= width || y >= height)
+    const int tiles_x = (window.z + TILE - 1) / TILE;
+    const int wx = (tile % tiles_x) * TILE + in_tile % TILE;
+    const int wy = (tile / tiles_x) * TILE + in_tile / TILE;
+    if (wx >= window.z || wy >= window.w)
         return;
-    const int p = y * width + x;
+    const int x = window.x + wx, y = window.y + wy, p = wy * window.z + wx;
     const Accel a = ACCEL_INIT;
     float3 sum = 0.0f;
     int shadow_rays = 0;

@@ -200,3 +200,37 @@ def test_bad_settings_are_rejected(make, match):
 def test_looking_straight_down_puts_minus_z_up():
     assert Camera((0, 10, 0), (0, 0, 0)).up == (0.0, 0.0, -1.0)
     assert Camera((0, 10, 0), (1, 0, 0)).up == (0.0, 1.0, 0.0)
+
+
+def test_windows_put_together_are_the_whole_image(still_life):
+    scene = still_life_scene(still_life, 97, 61, spp=2)
+    renderer = Renderer()
+    whole = renderer.render(scene)
+    xs, ys = [0, 30, 64, 97], [0, 25, 61]
+    tiled = np.zeros_like(whole)
+    for x0, x1 in zip(xs[:-1], xs[1:]):
+        for y0, y1 in zip(ys[:-1], ys[1:]):
+            part = renderer.render(scene, window=(x0, y0, x1, y1))
+            assert part.shape == (y1 - y0, x1 - x0, 3)
+            tiled[y0:y1, x0:x1] = part
+    np.testing.assert_array_equal(tiled, whole)
+    np.testing.assert_array_equal(renderer.render(scene, window=(96, 60, 97, 61)), whole[60:, 96:])
+    for bad in [(0, 0, 0, 10), (10, 0, 5, 10), (0, 0, 98, 61), (-1, 0, 5, 5), (1, 2, 3), "all"]:
+        with pytest.raises(ValueError, match="window must be"):
+            renderer.render(scene, window=bad)
+
+
+def test_tiles_on_the_command_line_give_the_same_file(tmp_path):
+    args = ["-n", "3", "-i", "50", "--width", "97", "--height", "61", "--spp", "2"]
+    whole, tiled = tmp_path / "whole.png", tmp_path / "tiled.png"
+    for out, extra in ((whole, []), (tiled, ["--tiles", "3x2"])):
+        r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(out), *args, *extra],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    assert whole.read_bytes() == tiled.read_bytes()
+    for bad, names in ((["--tiles", "98x1"], "under a pixel"), (["--tiles", "3"], "--tiles"),
+                       (["--tiles", "0x2"], "--tiles")):
+        r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "x.png"),
+                            *args, *bad], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 2 and names in r.stderr.strip().splitlines()[-1]
+        assert not (tmp_path / "x.png").exists()
