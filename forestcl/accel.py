@@ -7,7 +7,7 @@ identity, so unique trees get one BLAS each; a soup is one object.
 
 "bvh": a BLAS per prototype (bvh.BVH, built in batches and kept by content, so a changed tree
 rebuilds only its own) and a TLAS over the instances' world boxes (bvh.BoxTree), in one node
-array with the TLAS first. "flat": one BLAS over the world-space triangles and one identity
+array, the BLASes first and the TLAS after them. "flat": one BLAS over the world-space triangles and one identity
 instance. "spheres": per instance a world-space sphere, per prototype a range of blocks.
 """
 
@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, node_records, \
-    stack_entries
-from .instances import InstancedMesh, apply
+from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, half_area, \
+    node_records, stack_entries
+from .instances import InstancedMesh, apply, box_corners
 from .mesh import Mesh
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
@@ -213,15 +213,9 @@ def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
     as float32 world boxes that contain them."""
     lo, hi = lo.astype(np.float64), hi.astype(np.float64)
     if transforms is not None:
-        corner = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], bool)
-        world = apply(transforms, np.where(corner[None], hi[:, None], lo[:, None]))  # (K, 8, 3)
+        world = apply(transforms, box_corners(lo, hi))
         lo, hi = world.min(axis=1), world.max(axis=1)
     return _outward(lo, hi)
-
-
-def _half_area(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    d = (hi - lo).astype(np.float64)
-    return d[:, 0] * d[:, 1] + d[:, 1] * d[:, 2] + d[:, 2] * d[:, 0]
 
 
 def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndarray,
@@ -238,7 +232,8 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
             break
         present = np.isfinite(nodes[code[inner], 0])               # (k, NODE_WIDTH)
         extra = present.sum(axis=1) - 1
-        by_area = np.argsort(-_half_area(lo[inner], hi[inner]), kind="stable")
+        area = half_area(lo[inner].astype(np.float64), hi[inner].astype(np.float64))
+        by_area = np.argsort(-area, kind="stable")
         fits = np.cumsum(extra[by_area]) <= budget - len(code)
         chosen = np.sort(by_area[: np.argmin(fits) if not fits.all() else len(fits)])
         if not len(chosen):

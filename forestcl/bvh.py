@@ -208,7 +208,7 @@ class _BinaryTree:
     n_leaves: int
 
 
-def _half_area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
+def half_area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
     """Half the surface area of boxes whose x, y, z run along `axis`."""
     dx, dy, dz = np.moveaxis(hi - lo, axis, 0)
     return dx * dy + dy * dz + dz * dx
@@ -317,8 +317,8 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int, leaf_
         # Triangles are tested a block at a time, so the cost counts blocks.
         blocks_left, blocks_right = -(-n_left // leaf_width), -(-n_right // leaf_width)
         with np.errstate(invalid="ignore", over="ignore"):
-            cost = (_half_area(l_lo, l_hi, axis=0) * blocks_left
-                    + _half_area(r_lo, r_hi, axis=0) * blocks_right)
+            cost = (half_area(l_lo, l_hi, axis=0) * blocks_left
+                    + half_area(r_lo, r_hi, axis=0) * blocks_right)
         cost = np.where((n_left > 0) & (n_right > 0), cost, np.inf)
         plane = cost.argmin(axis=0)
         goes_right = bins > plane[slot]
@@ -351,7 +351,7 @@ def _collapse(tree: _BinaryTree, n_roots: int):
     its largest-area inner child until it has NODE_WIDTH children (Embree's collapse).
     Binary nodes 0 .. n_roots - 1 are the roots. Returns (bounds, children, depth, leaf_order,
     roots) in depth-first order: a leaf child ~k is binary leaf leaf_order[k]."""
-    area = _half_area(tree.lo, tree.hi)
+    area = half_area(tree.lo, tree.hi)
     bounds_levels, children_levels = [], []
     frontier = np.arange(n_roots)            # binary node each wide node of this level opens
     n_wide = 0

@@ -278,10 +278,11 @@ class Forest:
         every = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
         ranges = every.object_ranges()
-        prototypes = [meshing.assemble([(every.triangles[a:b], every.material_ids[a:b],
-                                         np.zeros(b - a, np.int32))], self.materials(),
-                                       self.material_names(), n_objects=1)
-                      for a, b in zip(ranges[:-1], ranges[1:])]
+        # Each prototype is one object of `every`: its slice, with its sphere, as a Mesh of one.
+        prototypes = [meshing.Mesh(every.triangles[a:b], every.material_ids[a:b],
+                                   np.zeros(b - a, np.int32), every.spheres[p:p + 1],
+                                   every.materials, every.material_names)
+                      for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=self._terrain_object(0)))

@@ -48,6 +48,12 @@ def check_transforms(transforms, n: int | None = None) -> np.ndarray:
     return m.astype(np.float32)
 
 
+def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """float64 (K, 8, 3): the eight corners of each box lo, hi (K, 3)."""
+    corner = np.array([[(k >> a) & 1 for a in range(3)] for k in range(8)], bool)
+    return np.where(corner[None], np.asarray(hi, np.float64)[:, None], np.asarray(lo, np.float64)[:, None])
+
+
 def apply(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points (N, K, 3) through per-instance affines (N, 3, 4), in float64."""
     m = transforms.astype(np.float64)
@@ -151,7 +157,5 @@ class InstancedMesh:
         if not full.any():
             return np.zeros((1, 3))
         ids = self.prototype_ids[full]
-        corners = np.stack([np.where(np.array([(k >> a) & 1 for a in range(3)], bool), hi[ids], lo[ids])
-                            for k in range(8)], axis=1)
-        points = apply(self.transforms[full], corners).reshape(-1, 3)
+        points = apply(self.transforms[full], box_corners(lo[ids], hi[ids])).reshape(-1, 3)
         return points[:: max(1, math.ceil(len(points) / limit))]
