@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,7 +170,10 @@ def test_unwritable_output_folder(tmp_path):
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
     if os.access(locked, os.W_OK):
-        pytest.skip("running as a user who can write anywhere")
+        # Root writes through permissions; no one, root included, creates files in procfs.
+        if not Path("/proc/self").is_dir():
+            pytest.skip("running as a user who can write anywhere, and no /proc to try")
+        locked = Path("/proc")
     r = forestcl("render", "-o", str(locked / "f.png"), "-n", "2")
     assert r.returncode == 2 and "not writable" in r.stderr
 
