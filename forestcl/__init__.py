@@ -1,15 +1,15 @@
 """forestcl: grow procedural forests with a pipe model and ray trace them in OpenCL."""
 
 from .params import BARK, GROUND, LEAF, PRESETS, ROCK, SNOW, Material, Preset, TreeParams
-from .mesh import Mesh
-from .instances import InstancedMesh
-from .forest import Forest
-from .placement import exclusion_radius
-from .terrain import TERRAIN_PRESETS, Terrain
-from .sky import DaylightSky, Fog, GradientSky
-from .scene import Camera, Light, Scene, SunLight
-from .device import DeviceError
-from .render import Renderer
+from .geometry.mesh import Mesh
+from .geometry.instances import InstancedMesh
+from .model.forest import Forest
+from .model.placement import exclusion_radius
+from .model.terrain import TERRAIN_PRESETS, Terrain
+from .trace.sky import DaylightSky, Fog, GradientSky
+from .trace.scene import Camera, Light, Scene, SunLight
+from .trace.device import DeviceError
+from .trace.render import Renderer
 from .image import save_animation, save_png
 
 __version__ = "0.1.0"

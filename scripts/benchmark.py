@@ -59,7 +59,7 @@ class Config:
 
 
 def forest_mesh(n_trees: int, seed: int):
-    from forestcl.forest import Forest
+    from forestcl.model.forest import Forest
     side = 20.0 * n_trees ** 0.5      # the same density of trees at every size
     return Forest.generate(n_trees, bounds=((0.0, 0.0), (side, side)), seed=seed).to_mesh()
 
@@ -258,7 +258,7 @@ def machine_scaling(workers: int, loops: int = 15_000_000) -> float:
 
 def other_implementations() -> list[str]:
     """Name fragments of the OpenCL devices other than PoCL's and Oclgrind's, one per device."""
-    from forestcl.device import all_devices
+    from forestcl.trace.device import all_devices
     found = []
     for _, _, d in all_devices():
         platform = d.platform.name
@@ -269,7 +269,7 @@ def other_implementations() -> list[str]:
 
 
 def device_compute_units() -> int:
-    from forestcl.device import choose_device
+    from forestcl.trace.device import choose_device
     return choose_device().max_compute_units
 
 

@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 import forestcl
-from forestcl.cli import main as forestcl_command
+from forestcl.app.cli import main as forestcl_command
 
 # The README's landscape command, as it is written there.
 LANDSCAPE = ["render", "--terrain", "hills", "--sky", "daylight", "--spp", "4"]

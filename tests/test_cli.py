@@ -360,8 +360,8 @@ def test_bad_mix_and_prototype_flags(tmp_path, args, names):
 
 
 def test_default_ground_grows_with_the_trees():
-    from forestcl.recipe import default_bounds
-    from forestcl.forest import DEFAULT_BOUNDS
+    from forestcl.app.recipe import default_bounds
+    from forestcl.model.forest import DEFAULT_BOUNDS
     assert default_bounds(1) == default_bounds(20) == DEFAULT_BOUNDS
     (x0, z0), (x1, z1) = default_bounds(80)          # four times the trees, four times the area
     assert (x0, z0, x1, z1) == (-80.0, -80.0, 80.0, 80.0)

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from forestcl import DeviceError, Forest, Renderer, Scene
-from forestcl.device import all_devices, choose_device
-from forestcl.selftest import still_life, still_life_scene
+from forestcl.trace.device import all_devices, choose_device
+from forestcl.trace.selftest import still_life, still_life_scene
 
 
 def has(fragment: str) -> bool:
@@ -42,7 +42,7 @@ oclgrind = pytest.mark.skipif(not has("oclgrind"), reason="Oclgrind is not insta
 
 
 def broken_kernels(tmp_path) -> Path:
-    from forestcl.device import kernel_folder
+    from forestcl.trace.device import kernel_folder
     folder = tmp_path / "kernels"
     shutil.copytree(str(kernel_folder()), folder)
     with open(folder / "shade.cl", "a") as f:
@@ -85,7 +85,7 @@ def test_selftest_trusts_pocl_and_not_a_leaky_kernel(tmp_path):
     assert r.stdout.strip().splitlines()[-1] == "this device can be trusted"
     assert r.stdout.count("ok ") == 3
     # A triangle test that drops hits exactly on edges (strict inequalities on both sides).
-    from forestcl.device import kernel_folder
+    from forestcl.trace.device import kernel_folder
     folder = tmp_path / "kernels"
     shutil.copytree(str(kernel_folder()), folder)
     source = (folder / "triangle.cl").read_text()

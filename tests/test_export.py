@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-import forestcl.export
+import forestcl.geometry.export
 from forestcl import Forest
-from forestcl.export import indexed
+from forestcl.geometry.export import indexed
 from forestcl.files import write_atomic
 
 
@@ -55,7 +55,7 @@ def test_indexed_merges_exactly_equal_corners(forest):
 def test_indexed_survives_hash_collisions(forest, monkeypatch):
     # A hash of nothing but z makes every corner at one height collide: the check must
     # catch it and merge exactly instead.
-    monkeypatch.setattr(forestcl.export, "mix64", lambda x: np.zeros_like(x))
+    monkeypatch.setattr(forestcl.geometry.export, "mix64", lambda x: np.zeros_like(x))
     soup = forest.to_mesh().triangles
     check_indexed(soup, *indexed(soup))
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from forestcl.params import TreeParams
-from forestcl.tree import (ROOT_AREA, Branches, TreeTraits, grow, grow_step, hash_uniform,
-                           branch_keys, leaf_density, tree_keys)
+from forestcl.hashing import branch_keys, hash_uniform, tree_keys
+from forestcl.model.tree import ROOT_AREA, Branches, TreeTraits, grow, grow_step, leaf_density
 
 
 def traits_for(params: TreeParams, keys) -> TreeTraits:

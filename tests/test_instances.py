@@ -5,8 +5,8 @@ import pytest
 import trimesh
 
 from forestcl import Camera, Forest, InstancedMesh, Renderer, Scene, SunLight, Terrain
-from forestcl.instances import yaw_scale_transforms
-from forestcl.mesh import Mesh, assemble
+from forestcl.geometry.instances import yaw_scale_transforms
+from forestcl.geometry.mesh import Mesh, assemble
 from forestcl.params import BARK, GROUND, LEAF, Material
 
 MATERIALS = (Material(color=(0.4, 0.3, 0.2)), Material(color=(0.2, 0.6, 0.2)),

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from forestcl.bvh import BVH
-from forestcl.render import Renderer
+from forestcl.trace.bvh import BVH
+from forestcl.trace.render import Renderer
 
 ACCELS = ("bvh", "spheres")
 

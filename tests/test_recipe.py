@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from forestcl import Renderer
-from forestcl.recipe import Recipe, SettingError
+from forestcl.app.recipe import Recipe, SettingError
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": [-10, -10, 10, 10], "width": 64, "height": 40,
          "preset": "oak:1,birch:1", "light": ["10,40,10:0.7"], "sky": "daylight",
@@ -27,7 +27,7 @@ def test_a_dict_in_plain_values_or_text_is_the_same_recipe():
 
 
 def test_a_recipe_file_round_trip(tmp_path):
-    from forestcl import config
+    from forestcl.app import config
     path = tmp_path / "scene.toml"
     recipe = Recipe.from_dict(SMALL)
     path.write_text(config.dumps(recipe.to_dict(), ".toml"))

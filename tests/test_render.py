@@ -15,8 +15,8 @@ import trimesh
 from PIL import Image
 
 from forestcl import BARK, Camera, Light, Renderer, Scene, SunLight, save_animation, save_png
-from forestcl.selftest import make_mesh, still_life_scene
-from forestcl.selftest import still_life as make_still_life
+from forestcl.trace.selftest import make_mesh, still_life_scene
+from forestcl.trace.selftest import still_life as make_still_life
 
 GOLDEN = Path(__file__).parent / "golden" / "still_life.png"
 
@@ -66,7 +66,7 @@ def test_byte_identical_for_every_thread_count(reference, tmp_path, threads):
 
 
 def test_byte_identical_forest_in_both_modes():
-    from forestcl.forest import Forest
+    from forestcl.model.forest import Forest
     scene = Scene(Forest.generate(3, seed=4), width=80, height=48)
     np.testing.assert_array_equal(Renderer(accel="bvh").render(scene),
                                   Renderer(accel="spheres", work_group_size=16).render(scene))

@@ -6,8 +6,8 @@ import trimesh
 
 from forestcl import (BARK, Camera, DaylightSky, Fog, GradientSky, Light, Renderer, Scene,
                       SunLight)
-from forestcl.render import SRGB_LEVELS, sample_pattern
-from forestcl.sky import srgb_to_linear
+from forestcl.trace.render import SRGB_LEVELS, sample_pattern
+from forestcl.trace.sky import srgb_to_linear
 from test_render import make_mesh, make_still_life, still_life_scene
 
 HIGH_SUN = SunLight.from_angles(70.0, 180.0)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from forestcl import PRESETS, Forest, Terrain
-from forestcl.species import SpeciesMix
+from forestcl.model.species import SpeciesMix
 
 MIX = {"northern": 0.6, "birch": 0.3, "oak": 0.1}
 

@@ -6,7 +6,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.terrain import TERRAIN_PRESETS, Terrain
+from forestcl.model.terrain import TERRAIN_PRESETS, Terrain
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from . import config as config_files
-from .device import DeviceError
-from .files import output_path, write_atomic
-from .params import PRESETS
+from ..trace.device import DeviceError
+from ..files import output_path, write_atomic
+from ..params import PRESETS
 from .recipe import Parser, Recipe, SettingError, int_in, scene_flags, setting_argv, view_flags
 
 PROG = "forestcl"
@@ -180,7 +180,7 @@ def cmd_presets(args) -> None:
 
 
 def cmd_devices(args) -> None:
-    from .device import list_devices
+    from ..trace.device import list_devices
     lines = list_devices()
     if not lines:
         raise ValueError("no OpenCL platform or device found; install a driver such as PoCL "
@@ -195,8 +195,8 @@ def cmd_export(args) -> None:
 
 
 def cmd_render(args) -> None:
-    from .image import save_animation, save_png
-    from .render import Renderer
+    from ..image import save_animation, save_png
+    from ..trace.render import Renderer
 
     # Every output path and every cheap check first: an error costs no rendering and leaves
     # nothing behind.
@@ -279,7 +279,7 @@ def cmd_render(args) -> None:
 
 
 def cmd_selftest(args) -> int:
-    from .selftest import run
+    from ..trace.selftest import run
     renderer, checks = run(args.device)
     print(f"{renderer.device.name.strip()} ({renderer.device.platform.name.strip()}, "
           f"{renderer.device.driver_version.strip()})")

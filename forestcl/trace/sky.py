@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import check_color, check_real
+from ..params import check_color, check_real
 
 GRADIENT, DAYLIGHT = 0, 1    # sky models as the kernel numbers them
 SKY_RECORDS = 7              # float4 records in a packed sky

@@ -6,8 +6,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import Material
-from .tree import unit_rows
+from ..params import Material
+
+
+
+def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors along rows of v, and a mask of rows that had a usable length."""
+    n = np.sqrt(np.einsum("ij,ij->i", v, v))
+    ok = n > 1e-12
+    out = np.zeros_like(v)
+    out[ok] = v[ok] / n[ok, None]
+    return out, ok
 
 
 @dataclass(frozen=True)

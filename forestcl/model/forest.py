@@ -6,16 +6,16 @@ from typing import Callable
 
 import numpy as np
 
-from . import mesh as meshing
-from .instances import InstancedMesh, yaw_scale_transforms
-from .params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
+from ..geometry import mesh as meshing
+from ..geometry.instances import InstancedMesh, yaw_scale_transforms
+from ..params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
 from .terrain import Terrain
-from .tree import branch_keys, hash_uniform, tree_keys
+from ..hashing import branch_keys, hash_uniform, tree_keys
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 MAX_TREES = 100_000
@@ -293,7 +293,7 @@ class Forest:
     def export(self, path) -> str:
         """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.
         glTF keeps prototypes as shared meshes, one node per instance."""
-        from .export import export_mesh
+        from ..geometry.export import export_mesh
         return export_mesh(self.to_mesh(), path)
 
     def __repr__(self) -> str:

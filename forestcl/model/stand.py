@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import mesh as meshing
+from ..geometry import mesh as meshing
 from .species import Species
-from .tree import Branches, TreeTraits, branch_keys, grow_step, hash_uniform, mix64
+from ..hashing import branch_keys, hash_uniform, mix64
+from .tree import Branches, TreeTraits, grow_step
 
 
 def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:

@@ -15,7 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .params import PRESETS, TreeParams, preset as find_preset
+from ..params import PRESETS, TreeParams, preset as find_preset
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from typing import Callable
 import pyopencl as cl
 
 from .bvh import STACK_SIZE
-from .params import check_int
+from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
 # acceleration file (bvh.cl or spheres.cl) provides traverse().

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .files import output_path, write_atomic
+from ..files import output_path, write_atomic
 from .instances import InstancedMesh
 from .mesh import Mesh
-from .params import BARK, GROUND, LEAF, ROCK, SNOW
-from .tree import mix64
+from ..params import BARK, GROUND, LEAF, ROCK, SNOW
+from ..hashing import mix64
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
 # .obj and .ply have no instancing: an instanced forest is flattened for them, up to this many

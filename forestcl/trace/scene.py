@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .instances import InstancedMesh
-from .mesh import Mesh
-from .params import COORD_LIMIT, check_color, check_int, check_real
+from ..geometry.instances import InstancedMesh
+from ..geometry.mesh import Mesh
+from ..params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
 
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.

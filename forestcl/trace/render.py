@@ -10,9 +10,9 @@ import pyopencl as cl
 
 from . import device as devices
 from .accel import BlasCache, Layout, sphere_arrays, two_level
-from .instances import InstancedMesh
-from .mesh import Mesh
-from .params import check_int
+from ..geometry.instances import InstancedMesh
+from ..geometry.mesh import Mesh
+from ..params import check_int
 from .scene import Light, Scene
 from .sky import srgb_to_linear
 

@@ -18,12 +18,12 @@ from typing import Callable, Mapping
 from PIL import ImageColor
 
 from . import config as config_files
-from .forest import DEFAULT_BOUNDS, MAX_TREES, Forest
-from .params import COORD_LIMIT, PRESETS
-from .scene import DEFAULT_SUN, MAX_SPP, Camera, Light, Scene, SunLight, default_lights
-from .sky import Fog
-from .species import SpeciesMix
-from .terrain import TERRAIN_PRESETS, Terrain
+from ..model.forest import DEFAULT_BOUNDS, MAX_TREES, Forest
+from ..params import COORD_LIMIT, PRESETS
+from ..trace.scene import DEFAULT_SUN, MAX_SPP, Camera, Light, Scene, SunLight, default_lights
+from ..trace.sky import Fog
+from ..model.species import SpeciesMix
+from ..model.terrain import TERRAIN_PRESETS, Terrain
 
 MAX_INTENSITY = 1e6
 # --prototypes auto: up to this many trees each is unique; above, this many prototypes, which

@@ -21,8 +21,8 @@ import numpy as np
 
 from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, half_area, \
     node_records, stack_entries
-from .instances import InstancedMesh, apply, box_corners
-from .mesh import Mesh
+from ..geometry.instances import InstancedMesh, apply, box_corners
+from ..geometry.mesh import Mesh
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.

@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .params import COORD_LIMIT, GROUND, ROCK, SNOW, check_bounds, check_int, check_real
-from .tree import hash_uniform, mix64
+from ..params import COORD_LIMIT, GROUND, ROCK, SNOW, check_bounds, check_int, check_real
+from ..hashing import hash_uniform, mix64
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ import numpy as np
 import pyopencl as cl
 import trimesh
 
-from .mesh import Mesh
-from .params import BARK, GROUND, LEAF, Material
+from ..geometry.mesh import Mesh
+from ..params import BARK, GROUND, LEAF, Material
 from .render import Renderer
 from .scene import Camera, Light, Scene, SunLight
 

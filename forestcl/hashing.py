@@ -1,0 +1,36 @@
+"""Counter-based hashing: every random choice in forestcl is a pure function of a uint64 key,
+so growth, placement and terrain noise are the same whatever order they run in."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser: a bijective avalanche of uint64 keys."""
+    x = np.asarray(x, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def hash_uniform(key: np.ndarray, count: int) -> np.ndarray:
+    """`count` uniforms in [0, 1) for every uint64 key: float64 (len(key), count)."""
+    key = np.asarray(key, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        lanes = key[:, None] * np.uint64(0x9E3779B97F4A7C15) + np.arange(1, count + 1, dtype=np.uint64)
+    return (mix64(lanes) >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+
+
+def tree_keys(seed: int, n: int) -> np.ndarray:
+    """One uint64 key per tree, derived from the forest seed."""
+    with np.errstate(over="ignore"):
+        base = mix64(np.array([seed & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64))
+        return mix64(base + np.arange(n, dtype=np.uint64) * np.uint64(0xD1B54A32D192ED03))
+
+
+def branch_keys(tree_key: np.ndarray, path: np.ndarray, salt: int) -> np.ndarray:
+    """A key per branch from its tree's key, its path from the root and a purpose salt."""
+    with np.errstate(over="ignore"):
+        return mix64(tree_key ^ mix64(path.astype(np.uint64) + np.uint64(salt) * np.uint64(0xA24BAED4963EE407)))
