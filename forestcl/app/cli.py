@@ -47,6 +47,9 @@ def _run_flags() -> argparse.ArgumentParser:
     g.add_argument("--accel", choices=("bvh", "flat", "spheres"), default="bvh",
                    help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
                         "over every triangle) or the paper's bounding spheres")
+    g.add_argument("--build", choices=("ploc", "sah"), default="ploc",
+                   help="who builds the BVHs: ploc (default: PLOC clustering in OpenCL on the "
+                        "device) or sah (binned SAH in numpy on the host, the quality reference)")
     g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
     g.add_argument("--stages", type=int_in(1, 999),
                    help="render K growth stages, OUT_001.png ... plus an animated GIF")
@@ -223,7 +226,7 @@ def cmd_render(args) -> None:
     t = time.perf_counter()
     renderer = Renderer(device=args.device, compute_units=args.compute_units,
                         work_group_size=args.work_group_size, accel=args.accel,
-                        announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
+                        build=args.build, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
     timings["kernel build"] = time.perf_counter() - t
     if args.verbose and renderer.build_log.strip():
         print(renderer.build_log.strip(), file=sys.stderr)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, half_area, \
+from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, half_area, \
     node_records, stack_entries
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh
@@ -110,9 +110,11 @@ class Blas:
     depth: int
 
 
-def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None) -> list[Blas]:
-    """A Blas per group of triangles: binned SAH for all of them in one batch, cut apart; the
-    groups marked `bottom_up` (bool (G,)) one by one from their order (BVH.from_order)."""
+def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None,
+                 builder=SahBuilder) -> list[Blas]:
+    """A Blas per group of triangles: `builder` (bvh.SahBuilder or build.PlocBuilder) builds
+    all of them in one batch, cut apart; the groups marked `bottom_up` (bool (G,)) one by one
+    from their order (BVH.from_order)."""
     n_groups = len(ranges) - 1
     bottom_up = np.zeros(n_groups, bool) if bottom_up is None else np.asarray(bottom_up, bool)
     out: list[Blas | None] = [None] * n_groups
@@ -124,7 +126,7 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None) -> l
     for g0, g1 in zip(edges[0::2], edges[1::2]):
         local = ranges[g0:g1 + 1] - ranges[g0]
         batch = triangles[ranges[g0]:ranges[g1]]
-        out[g0:g1] = _cut(BVH.build(batch, local), local)
+        out[g0:g1] = _cut(builder.triangles(batch, local), local)
     return out
 
 
@@ -166,20 +168,21 @@ class BlasCache:
         self.max_bytes = max_bytes
         self._by_digest: dict[bytes, Blas] = {}
 
-    def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray) -> tuple[list[Blas], int]:
+    def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
+            builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built."""
         digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16,
-                                   person=b"bottom-up" if up else b"sah").digest()
+                                   person=b"bottom-up" if up else builder.name.encode()).digest()
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
         if len(missing) == len(digests):       # nothing to reuse: no copy of the triangles
-            built = dict(zip(digests, build_blases(triangles, ranges, bottom_up)))
+            built = dict(zip(digests, build_blases(triangles, ranges, bottom_up, builder)))
         elif missing:
             parts = [triangles[ranges[g]:ranges[g + 1]] for g in missing]
             sizes = np.array([len(p) for p in parts])
             blases = build_blases(np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]),
-                                  bottom_up[missing])
+                                  bottom_up[missing], builder)
             built = {digests[g]: blas for g, blas in zip(missing, blases)}
         keep = {d: self._by_digest.get(d) or built[d] for d in digests}
         size = sum(b.nodes.nbytes + b.blocks.nbytes for b in keep.values())
@@ -255,7 +258,7 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
     return instance, code, lo, hi, int(level.min(initial=0))
 
 
-def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, int, dict]:
+def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root's index goes to the kernels as the accel count.
     Returns (arrays, root, {"tlas build": seconds})."""
@@ -289,7 +292,7 @@ def two_level(layout: Layout, blases: list[Blas]) -> tuple[dict, int, dict]:
                                                 max(len(instance), TLAS_LEAF_BUDGET))
     n_blas = len(nodes)
     if len(instance):
-        tlas = BoxTree.build(lo, hi)
+        tlas = builder.boxes(lo, hi)
         tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth
         tlas_children = np.where(tlas_children >= 0, tlas_children + n_blas, tlas_children)
         instance, code = instance[tlas.items], code[tlas.items]

@@ -96,7 +96,14 @@ class BVH:
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
         tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, BLOCK_WIDTH,
                                                group, n_groups)
-        bounds, children, depth, leaf_order, roots = _collapse(tree, n_groups)
+        return cls.from_binary(triangles, tree, members, leaf_of, np.arange(n_groups))
+
+    @classmethod
+    def from_binary(cls, triangles: np.ndarray, tree: "BinaryTree", members: np.ndarray,
+                    leaf_of: np.ndarray, roots: np.ndarray) -> "BVH":
+        """The 8-wide BVH of a binary tree whose leaf leaf_of[k] holds triangle members[k],
+        one tree per root (binary node numbers)."""
+        bounds, children, depth, leaf_order, roots = _collapse(tree, roots)
         counts = np.bincount(leaf_of, minlength=tree.n_leaves)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         order = members[np.argsort(leaf_of, kind="stable")]
@@ -185,10 +192,24 @@ class BoxTree:
         lo = np.ascontiguousarray(lo, np.float32)
         hi = np.ascontiguousarray(hi, np.float32)
         tree, members, leaf_of = _build_binary(lo, hi, 1, 1, np.zeros(len(lo), np.int64), 1)
-        bounds, children, depth, leaf_order, _ = _collapse(tree, 1)
+        return cls.from_binary(tree, members, leaf_of, np.zeros(1, np.int64))
+
+    @classmethod
+    def from_binary(cls, tree: "BinaryTree", members: np.ndarray, leaf_of: np.ndarray,
+                    roots: np.ndarray) -> "BoxTree":
+        """Leaf leaf_of[k] of the binary tree holds box members[k]; one root."""
+        bounds, children, depth, leaf_order, _ = _collapse(tree, roots)
         item_of_leaf = np.empty(tree.n_leaves, np.int64)
         item_of_leaf[leaf_of] = members
         return cls(bounds, children, item_of_leaf[leaf_order], depth)
+
+
+class SahBuilder:
+    """The numpy binned-SAH build on the host (build="sah"): the quality reference."""
+
+    name = "sah"
+    triangles = staticmethod(BVH.build)
+    boxes = staticmethod(BoxTree.build)
 
 
 def stack_entries(depth: int) -> int:
@@ -198,12 +219,13 @@ def stack_entries(depth: int) -> int:
 
 
 @dataclass
-class _BinaryTree:
-    """A binary BVH; node 0 is the root, node i's children are left[i] and left[i] + 1."""
+class BinaryTree:
+    """A binary BVH: node i's children are left[i] and right[i]."""
 
     lo: np.ndarray      # float32 (n, 3)
     hi: np.ndarray      # float32 (n, 3)
     left: np.ndarray    # int64 (n,), -1 for a leaf
+    right: np.ndarray   # int64 (n,), -1 for a leaf
     leaf: np.ndarray    # int64 (n,), the leaf's number (its block), -1 for an inner node
     n_leaves: int
 
@@ -341,19 +363,20 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int, leaf_
         level_lo = children_lo.reshape(3, -1).T
         level_hi = children_hi.reshape(3, -1).T
 
-    tree = _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
-                       np.concatenate(left_levels), np.concatenate(leaf_levels), n_leaves)
+    left = np.concatenate(left_levels)     # siblings are numbered together
+    tree = BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels), left,
+                      np.where(left >= 0, left + 1, -1), np.concatenate(leaf_levels), n_leaves)
     return tree, np.concatenate(leaf_items), np.concatenate(leaf_of_item)
 
 
-def _collapse(tree: _BinaryTree, n_roots: int):
+def _collapse(tree: BinaryTree, roots: np.ndarray):
     """Binary -> NODE_WIDTH-wide: each wide node starts from one binary node and keeps opening
     its largest-area inner child until it has NODE_WIDTH children (Embree's collapse).
-    Binary nodes 0 .. n_roots - 1 are the roots. Returns (bounds, children, depth, leaf_order,
+    `roots` are the binary trees' roots. Returns (bounds, children, depth, leaf_order,
     roots) in depth-first order: a leaf child ~k is binary leaf leaf_order[k]."""
     area = half_area(tree.lo, tree.hi)
     bounds_levels, children_levels = [], []
-    frontier = np.arange(n_roots)            # binary node each wide node of this level opens
+    frontier = np.asarray(roots, np.int64)   # binary node each wide node of this level opens
     n_wide = 0
     depth = 0
     while len(frontier):
@@ -368,7 +391,7 @@ def _collapse(tree: _BinaryTree, n_roots: int):
             open_ = inner[rows, pick]
             opened = slots[rows[open_], pick[open_]]
             slots[rows[open_], pick[open_]] = tree.left[opened]
-            slots[rows[open_], used] = tree.left[opened] + 1
+            slots[rows[open_], used] = tree.right[opened]
         present = slots >= 0
         safe = np.maximum(slots, 0)
         bounds = np.empty((f, 6, NODE_WIDTH), np.float32)
@@ -421,7 +444,7 @@ def _depth_first(bounds, children, level_sizes):
     # root) is dropped, its slot never hit.
     leaf_slots = ~inner & np.isfinite(bounds[:, 0])
     met = ~children[leaf_slots]
-    leaf_position = np.zeros(max(1, int(met.max(initial=-1)) + 1), np.int64)
+    leaf_position = np.zeros(int(~children.min(initial=-1)) + 1, np.int64)
     leaf_position[met] = np.arange(len(met))
     children = np.where(inner, position[np.maximum(children, 0)],
                         np.where(leaf_slots, ~leaf_position[np.maximum(~children, 0)], -1))

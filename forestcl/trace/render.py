@@ -10,6 +10,8 @@ import pyopencl as cl
 
 from . import device as devices
 from .accel import BlasCache, Layout, sphere_arrays, two_level
+from .build import PlocBuilder
+from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
 from ..params import check_int
@@ -19,6 +21,7 @@ from .sky import srgb_to_linear
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
+BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
@@ -133,9 +136,10 @@ class Accel:
                                 np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None,
                                 np.zeros(1, bool))
             start = time.perf_counter()
-            blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges, layout.bottom_up)
+            blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges,
+                                                    layout.bottom_up, renderer.builder)
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
-            arrays, self.count, tlas_timing = two_level(layout, blases)
+            arrays, self.count, tlas_timing = two_level(layout, blases, renderer.builder)
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
         total = sum(a.nbytes for a in arrays.values())
@@ -217,6 +221,9 @@ class Renderer:
     the runtime choose. accel: "bvh", a two-level BVH (a BLAS per prototype or tree, a TLAS
     over the instances); "flat", one BVH over every triangle; or the paper's "spheres", a
     bounding sphere per instance. All three give the same images.
+    build: who builds the BVHs of "bvh" and "flat": "ploc", PLOC clustering in OpenCL on this
+    device (build.PlocBuilder), or "sah", binned SAH in numpy on the host (the quality
+    reference). Both give the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -225,10 +232,13 @@ class Renderer:
     """
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
-                 work_group_size: int | None = None, accel: str = "bvh",
+                 work_group_size: int | None = None, accel: str = "bvh", build: str = "ploc",
                  announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
+        if build not in BUILDS:
+            raise ValueError(f"build must be one of {', '.join(map(repr, BUILDS))}, got {build!r}")
         self.accel = accel
+        self.build = build
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         with devices.device_errors(self.device, "no context or command queue"):
             self.context = cl.Context([self.device])
@@ -249,11 +259,21 @@ class Renderer:
         if announce is not None:
             announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
                      f"{self.compute_units} compute units, work-group size "
-                     f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}")
+                     f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}, "
+                     f"build {build}")
         self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
         self._scene_mesh = None
         self._scene_buffers = None
         self.blas_cache = BlasCache()
+        self._builder = None
+
+    @property
+    def builder(self):
+        """What builds this renderer's BVHs; the device builder's program is made on first use."""
+        if self._builder is None:
+            self._builder = (SahBuilder if self.build == "sah" else
+                             PlocBuilder(self.context, self.queue, self.work_group_size))
+        return self._builder
 
     @property
     def compute_units(self) -> int:

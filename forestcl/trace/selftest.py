@@ -139,12 +139,12 @@ def _determinism(renderer: Renderer, scene: Scene) -> tuple[Check, np.ndarray]:
         cl.kernel_work_group_info.WORK_GROUP_SIZE, renderer.device)
     differ = []
     for options in [{"work_group_size": size} for size in (1, 7, 64) if size <= limit] + \
-            [{"accel": "flat"}, {"accel": "spheres"}]:
+            [{"accel": "flat"}, {"accel": "spheres"}, {"build": "sah"}]:
         image = Renderer(device=renderer.device, **options).render(scene)
         if not np.array_equal(image, reference):
             differ.append(", ".join(f"{k} {v}" for k, v in options.items()))
     return Check("determinism", not differ,
-                 "the same bytes for work-group sizes 1, 7, 64 and accel flat and spheres"
+                 "the same bytes for work-group sizes 1, 7, 64, accel flat and spheres, build sah"
                  if not differ else f"images differ with {'; '.join(differ)}"), reference
 
 
