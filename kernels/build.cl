@@ -170,7 +170,7 @@ __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 
                           __global const ulong *keys, __global const int *order, int n,
                           __global float4 *node_lo, __global float4 *node_hi,
                           __global int2 *node_children, __global int *node_count,
-                          __global int *clusters, __global int *groups)
+                          __global int *node_first, __global int *clusters, __global int *groups)
 {
     int i = get_global_id(0);
     if (i >= n)
@@ -179,6 +179,7 @@ __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 
     node_hi[i] = item_hi[order[i]];
     node_children[i] = (int2)(-1);
     node_count[i] = 1;
+    node_first[i] = i;
     clusters[i] = i;
     groups[i] = (int)(keys[i] >> MORTON_BITS);
 }
@@ -189,19 +190,36 @@ float half_area(float4 lo, float4 hi)
     return d.x * d.y + d.y * d.z + d.z * d.x;
 }
 
+/* A hash of a pair of clusters, the same either way round, from numbers that do not depend
+ * on what else is in the batch: each cluster's first item's place within its group. */
+uint pair_hash(int i, int j)
+{
+    uint x = (uint)min(i, j) * 0x9e3779b9u ^ (uint)max(i, j);
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    return x ^ (x >> 16);
+}
+
 /* Each cluster's nearest neighbour among the `radius` on either side in the same group: the
- * one whose merged box has the smallest area, the lower index on a tie (so that the pair
- * smallest in (area, index) is always mutual and every round merges something). -1: none. */
+ * one whose merged box has the smallest area. Pairs are ordered by (area, pair hash, index),
+ * one order for every cluster, so the smallest pair is always mutual and every round merges
+ * something; the hash rather than the index breaks ties so that equal boxes (degenerate
+ * input) pair up evenly instead of in one long chain. -1: no neighbour. */
 __kernel void ploc_nearest(__global const int *clusters, __global const int *groups, int n,
-                           int radius, __global const float4 *node_lo,
-                           __global const float4 *node_hi, __global int *nearest)
+                           int radius, __global const int *ranges,
+                           __global const float4 *node_lo, __global const float4 *node_hi,
+                           __global const int *node_first, __global int *nearest)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
     int g = groups[i];
     float4 lo = node_lo[clusters[i]], hi = node_hi[clusters[i]];
+    int first = node_first[clusters[i]] - ranges[g];
     float best = INFINITY;
+    uint best_hash = 0;
     int best_j = -1;
     int last = min(n - 1, i + radius);
     for (int j = max(0, i - radius); j <= last; j++) {
@@ -209,8 +227,10 @@ __kernel void ploc_nearest(__global const int *clusters, __global const int *gro
             continue;
         int c = clusters[j];
         float area = half_area(fmin(lo, node_lo[c]), fmax(hi, node_hi[c]));
-        if (area < best) {
+        uint hash = pair_hash(first, node_first[c] - ranges[g]);
+        if (area < best || (area == best && hash < best_hash)) {
             best = area;
+            best_hash = hash;
             best_j = j;
         }
     }
@@ -235,7 +255,8 @@ __kernel void ploc_merge(__global const int *clusters, __global const int *group
                          __global const int *nearest, __global const int *placed, int next_node,
                          __global float4 *node_lo, __global float4 *node_hi,
                          __global int2 *node_children, __global int *node_count,
-                         __global int *clusters_out, __global int *groups_out)
+                         __global int *node_first, __global int *clusters_out,
+                         __global int *groups_out)
 {
     int i = get_global_id(0);
     if (i >= n)
@@ -252,6 +273,7 @@ __kernel void ploc_merge(__global const int *clusters, __global const int *group
         node_hi[id] = fmax(node_hi[c], node_hi[other]);
         node_children[id] = (int2)(c, other);
         node_count[id] = node_count[c] + node_count[other];
+        node_first[id] = min(node_first[c], node_first[other]);
         c = id;
     }
     int at = placed[n + i] - placed[n];

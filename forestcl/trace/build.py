@@ -83,8 +83,9 @@ class PlocBuilder:
         n_groups = len(ranges) - 1
         item_group = self._buffer(4 * n)
         group_lo, group_hi = self._buffer(16 * n_groups), self._buffer(16 * n_groups)
-        self._run("group_bounds", n_groups, item_lo, item_hi, self._upload(ranges.astype(np.int32)),
-                  np.int32(n_groups), item_group, group_lo, group_hi)
+        group_ranges = self._upload(ranges.astype(np.int32))
+        self._run("group_bounds", n_groups, item_lo, item_hi, group_ranges, np.int32(n_groups),
+                  item_group, group_lo, group_hi)
         keys, order = self._buffer(8 * n), self._buffer(4 * n)
         self._run("morton_keys", n, item_lo, item_hi, item_group, group_lo, group_hi, np.int32(n),
                   keys, order)
@@ -94,16 +95,17 @@ class PlocBuilder:
         capacity = 2 * n
         node_lo, node_hi = self._buffer(16 * capacity), self._buffer(16 * capacity)
         children, count = self._buffer(8 * capacity), self._buffer(4 * capacity)
+        first = self._buffer(4 * capacity)
         clusters, groups = self._buffer(4 * n), self._buffer(4 * n)
         self._run("ploc_leaves", n, item_lo, item_hi, keys, order, np.int32(n), node_lo, node_hi,
-                  children, count, clusters, groups)
+                  children, count, first, clusters, groups)
         nearest, flags, placed = self._buffer(4 * n), self._buffer(8 * n), self._buffer(8 * n)
         next_clusters, next_groups = self._buffer(4 * n), self._buffer(4 * n)
         target = int(np.count_nonzero(np.diff(ranges)))     # one cluster per non-empty group
         alive, next_node = n, n
         while alive > target:
             self._run("ploc_nearest", alive, clusters, groups, np.int32(alive),
-                      np.int32(self.radius), node_lo, node_hi, nearest)
+                      np.int32(self.radius), group_ranges, node_lo, node_hi, first, nearest)
             self._run("ploc_flags", alive, nearest, np.int32(alive), flags)
             total = self._scan(flags, 2 * alive, placed)
             merges = self._read_int(placed, alive)
@@ -111,8 +113,8 @@ class PlocBuilder:
                 raise RuntimeError(f"the device BVH build stopped at {alive} clusters for "
                                    f"{target} trees: the boxes are not finite")
             self._run("ploc_merge", alive, clusters, groups, np.int32(alive), nearest, placed,
-                      np.int32(next_node), node_lo, node_hi, children, count, next_clusters,
-                      next_groups)
+                      np.int32(next_node), node_lo, node_hi, children, count, first,
+                      next_clusters, next_groups)
             clusters, next_clusters = next_clusters, clusters
             groups, next_groups = next_groups, groups
             alive, next_node = total - merges, next_node + merges

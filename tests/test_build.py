@@ -1,0 +1,157 @@
+"""The device BVH builder (PLOC in OpenCL) against the numpy SAH build: structure, quality,
+determinism and the edge cases, on the real kernels."""
+
+import numpy as np
+import pytest
+
+from forestcl import Camera, Forest, Renderer, Scene
+from forestcl.trace.accel import build_blases
+from forestcl.trace.bvh import BVH, half_area
+
+
+@pytest.fixture(scope="module")
+def ploc():
+    return Renderer().builder
+
+
+@pytest.fixture(scope="module")
+def forest_triangles():
+    forest = Forest.generate(6, bounds=((-15, -15), (15, 15)), seed=4, iterations=120)
+    mesh = forest.to_mesh()
+    ranges = np.searchsorted(mesh.object_ids, np.arange(mesh.n_objects + 1))
+    return mesh.triangles, ranges
+
+
+def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
+    """Every triangle in exactly one leaf; every child box holds its whole subtree."""
+    prims = bvh.blocks.prims
+    assert sorted(prims[prims >= 0].tolist()) == list(range(len(triangles)))
+    lo, hi = bvh.bounds[:, 0::2], bvh.bounds[:, 1::2]          # (N, 3, 8)
+    kids = bvh.children
+    node, slot = np.nonzero(kids >= 0)
+    child = kids[node, slot]
+    present = np.isfinite(lo[child])
+    # An inner child's box holds every box of the node it points to.
+    assert (lo[child] >= np.where(present, lo[node, :, slot][:, :, None], -np.inf)).all()
+    assert (hi[child] <= np.where(present, hi[node, :, slot][:, :, None], np.inf)).all()
+    node, slot = np.nonzero((kids < 0) & np.isfinite(lo[:, 0]))
+    for n, s in zip(node, slot):
+        block = ~kids[n, s]
+        lanes = prims[block] >= 0
+        v = bvh.blocks.vertices[block].reshape(3, 3, -1)[:, :, lanes]
+        assert (v.min(axis=(0, 2)) >= lo[n, :, s]).all() and (v.max(axis=(0, 2)) <= hi[n, :, s]).all()
+        np.testing.assert_array_equal(v.transpose(2, 0, 1), triangles[prims[block][lanes]])
+
+
+def sah_cost(bvh: BVH) -> float:
+    """Expected node visits plus block tests per ray, by the surface-area heuristic."""
+    lo, hi = bvh.bounds[:, 0::2], bvh.bounds[:, 1::2]
+    present = np.isfinite(lo[:, 0])
+    area = np.where(present, half_area(lo, hi, axis=1), 0.0)
+    root = bvh.roots[0]
+    root_area = half_area(np.nanmin(np.where(present[root], lo[root], np.nan), axis=1),
+                          np.nanmax(np.where(present[root], hi[root], np.nan), axis=1))
+    return float((area[bvh.children >= 0].sum() + area[(bvh.children < 0) & present].sum())
+                 / root_area + 1)
+
+
+def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(ploc, forest_triangles):
+    triangles, _ = forest_triangles
+    check_tree(ploc.triangles(triangles), triangles)
+
+
+def test_its_sah_cost_is_within_ten_percent_of_the_numpy_build(ploc, forest_triangles):
+    triangles, _ = forest_triangles
+    assert sah_cost(ploc.triangles(triangles)) <= 1.10 * sah_cost(BVH.build(triangles))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 17])
+def test_a_few_triangles(ploc, n):
+    rng = np.random.default_rng(n)
+    triangles = rng.normal(size=(n, 3, 3)).astype(np.float32)
+    check_tree(ploc.triangles(triangles), triangles)
+
+
+def test_no_triangles_gives_a_root_that_nothing_hits(ploc):
+    bvh = ploc.triangles(np.zeros((0, 3, 3), np.float32))
+    assert not np.isfinite(bvh.bounds[bvh.roots[0], 0]).any()
+
+
+def test_degenerate_triangles_and_equal_centroids(ploc):
+    rng = np.random.default_rng(9)
+    point = np.zeros((500, 3, 3), np.float32) + np.float32([1, 2, 3])        # points, all alike
+    line = np.repeat(rng.normal(size=(300, 1, 3)), 3, axis=1)               # zero area
+    mirrored = rng.normal(size=(300, 3, 3))
+    mirrored = np.concatenate([mirrored, -mirrored])        # 600 triangles, centroids all 0
+    for triangles in (point, line.astype(np.float32), mirrored.astype(np.float32)):
+        check_tree(ploc.triangles(triangles), triangles)
+
+
+def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles):
+    # The BLAS cache relies on this: a tree's BLAS does not depend on what shares its batch.
+    triangles, ranges = forest_triangles
+    together = build_blases(triangles, ranges, builder=ploc)
+    for g in (0, 3, len(ranges) - 2):
+        alone = build_blases(triangles[ranges[g]:ranges[g + 1]], np.array([0, ranges[g + 1] - ranges[g]]),
+                             builder=ploc)[0]
+        np.testing.assert_array_equal(together[g].nodes, alone.nodes)
+        np.testing.assert_array_equal(together[g].blocks, alone.blocks)
+
+
+def test_empty_groups_among_full_ones(ploc):
+    rng = np.random.default_rng(1)
+    triangles = rng.normal(size=(40, 3, 3)).astype(np.float32)
+    blases = build_blases(triangles, np.array([0, 0, 10, 10, 40, 40]), builder=ploc)
+    assert [not np.isfinite(b.lo).all() for b in blases] == [True, False, True, False, True]
+
+
+def test_the_same_bytes_for_every_work_group_size_and_compute_unit_count(forest_triangles):
+    triangles, ranges = forest_triangles
+    reference = Renderer().builder.triangles(triangles, ranges)
+    for options in ({"work_group_size": 1}, {"work_group_size": 7}, {"compute_units": 1},
+                    {"work_group_size": 64, "compute_units": 1}):
+        bvh = Renderer(**options).builder.triangles(triangles, ranges)
+        np.testing.assert_array_equal(bvh.nodes(), reference.nodes())
+        np.testing.assert_array_equal(bvh.blocks.packed, reference.blocks.packed)
+
+
+def test_tlas_over_boxes_holds_every_box_once_in_its_leaf(ploc):
+    rng = np.random.default_rng(6)
+    lo = rng.uniform(-50, 50, size=(700, 3)).astype(np.float32)
+    hi = lo + rng.uniform(0, 5, size=(700, 3)).astype(np.float32)
+    tree = ploc.boxes(lo, hi)
+    assert sorted(tree.items.tolist()) == list(range(700))
+    node, slot = np.nonzero((tree.children < 0) & np.isfinite(tree.bounds[:, 0]))
+    item = tree.items[~tree.children[node, slot]]
+    np.testing.assert_array_equal(tree.bounds[node, 0::2, slot], lo[item])
+    np.testing.assert_array_equal(tree.bounds[node, 1::2, slot], hi[item])
+
+
+def test_images_through_both_builds_are_the_same_bytes():
+    forest = Forest.generate(5, bounds=((-12, -12), (12, 12)), seed=2, iterations=90, prototypes=3)
+    unique = Forest.generate(4, bounds=((-10, -10), (10, 10)), seed=5, iterations=80)
+    for mesh in (forest, unique):
+        scene = Scene(mesh, camera=Camera((0, 14, 30), (0, 5, 0)), width=96, height=64)
+        for accel in ("bvh", "flat"):
+            images = [Renderer(accel=accel, build=build).render(scene) for build in ("ploc", "sah")]
+            np.testing.assert_array_equal(*images)
+
+
+def test_an_unknown_build_is_refused():
+    with pytest.raises(ValueError, match="build must be one of 'ploc', 'sah'"):
+        Renderer(build="lbvh")
+
+
+def test_ten_million_triangles(ploc):
+    # Tiny triangles on a jittered grid: large enough that any 32-bit offset or a buffer sized
+    # by mistake would show, and every one must be there once.
+    n = 10_000_000
+    rng = np.random.default_rng(10)
+    centres = rng.uniform(0, 1000, size=(n, 1, 3)).astype(np.float32)
+    triangles = centres + np.float32([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]])
+    del centres
+    bvh = ploc.triangles(triangles)
+    prims = bvh.blocks.prims
+    seen = np.zeros(n, np.int32)
+    np.add.at(seen, prims[prims >= 0], 1)
+    assert (seen == 1).all()
