@@ -51,11 +51,13 @@ class Config:
     """One measurement: an engine on one scene's rays."""
 
     scene: str
-    engine: str                       # "forestcl" or "embree"
+    engine: str                       # "forestcl", "embree" or "mitsuba"
     accel: str = "bvh"
     compute_units: int = 1
     work_group_size: int | None = 64
     device: str = "pocl"              # a --device name fragment: which OpenCL implementation
+    build: str = "ploc"               # forestcl's BVH builder
+    task: str = "rays"                # "rays": the stored rays; "render": the whole image
 
 
 def forest_mesh(n_trees: int, seed: int):
@@ -102,7 +104,8 @@ def prepare_scene(name: str, n_trees: int, width: int, height: int, seed: int, f
     t, prim = Renderer().intersect(mesh.triangles, po, pd)
     so, sd = shadow_rays(mesh.triangles, po, pd, t, prim)
     path = folder / f"{name}.npz"
-    np.savez(path, triangles=mesh.triangles, primary_o=po, primary_d=pd, shadow_o=so, shadow_d=sd)
+    np.savez(path, triangles=mesh.triangles, primary_o=po, primary_d=pd, shadow_o=so, shadow_d=sd,
+             settings=np.array([n_trees, seed, width, height]))
     return {"scene": name, "trees": n_trees, "triangles": len(mesh.triangles),
             "width": width, "height": height, "primary_rays": len(po), "shadow_rays": len(so),
             "path": str(path)}
@@ -121,9 +124,80 @@ def best_of(repeats: int, run, budget_s: float = 5.0) -> float:
     return best
 
 
+def median_of(repeats: int, run) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def reference_scene(settings):
+    from forestcl import Scene, SunLight
+    n_trees, seed, width, height = (int(v) for v in settings)
+    return Scene(forest_mesh(n_trees, seed), lights=[SunLight(SUN)], width=width, height=height)
+
+
+def mitsuba_scene(scene):
+    """The same triangles, camera and sun for Mitsuba 3 (scalar_rgb): a diffuse mesh, a
+    directional emitter, the direct integrator with one emitter sample and no BSDF samples,
+    one sample per pixel: a primary and a shadow ray per pixel, as forestcl's render."""
+    import mitsuba as mi
+    mi.set_variant("scalar_rgb")
+    tris = scene.mesh.triangles
+    n = len(tris)
+    mesh = mi.Mesh("forest", vertex_count=3 * n, face_count=n)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = type(params["vertex_positions"])(tris.ravel())
+    params["faces"] = type(params["faces"])(np.arange(3 * n, dtype=np.uint32))
+    params.update()
+    cam = scene.camera
+    return {
+        "type": "scene",
+        "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
+        "sensor": {"type": "perspective", "fov": cam.fov_deg, "fov_axis": "y",
+                   "to_world": mi.ScalarTransform4f().look_at(origin=cam.position, target=cam.look_at,
+                                                              up=cam.up),
+                   "film": {"type": "hdrfilm", "width": scene.width, "height": scene.height,
+                            "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": 1}},
+        "sun": {"type": "directional", "direction": list(SUN)},
+        "forest": mesh,
+    }
+
+
+def measure_render(config: Config, settings, repeats: int) -> dict:
+    """The whole image of the reference scene: the scene load (its acceleration build) once,
+    then the median of `repeats` renders."""
+    scene = reference_scene(settings)
+    start = time.perf_counter()
+    if config.engine == "mitsuba":
+        import mitsuba as mi
+        loaded = mi.load_dict(mitsuba_scene(scene))
+        build = time.perf_counter() - start
+
+        def render():
+            mi.render(loaded, spp=1)
+    else:
+        from forestcl import Renderer
+        renderer = Renderer(device=config.device, compute_units=config.compute_units,
+                            work_group_size=config.work_group_size, accel=config.accel,
+                            build=config.build)
+        renderer.render(scene)
+        build = time.perf_counter() - start
+
+        def render():
+            renderer.render(scene)
+    render()
+    return {"build_s": build, "render_s": median_of(repeats, render)}
+
+
 def measure(config: Config, rays_path: str, repeats: int) -> dict:
     """Runs in the child: build, warm up, then time the primary and the shadow rays."""
     z = np.load(rays_path)
+    if config.task == "render":
+        return measure_render(config, z["settings"], repeats)
     tris, po, pd, so, sd = (z[k] for k in ("triangles", "primary_o", "primary_d", "shadow_o", "shadow_d"))
     start = time.perf_counter()
     if config.engine == "embree":
@@ -142,9 +216,16 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
     else:
         from forestcl import Renderer
         renderer = Renderer(device=config.device, compute_units=config.compute_units,
-                            work_group_size=config.work_group_size, accel=config.accel)
-        prepared = renderer.prepare(tris)
-        build = time.perf_counter() - start
+                            work_group_size=config.work_group_size, accel=config.accel,
+                            build=config.build)
+        renderer.builder                      # the builder's program, made once per renderer
+        prepared = renderer.prepare(tris)     # the first build: buffers and kernels warm up
+
+        def rebuild():
+            renderer.blas_cache.clear()
+            renderer.prepare(tris)
+
+        build = median_of(repeats, rebuild)
 
         def primary():
             prepared.intersect(po, pd)
@@ -179,8 +260,9 @@ def run_child(config: Config, rays_path: str, repeats: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-COLUMNS = ["scene", "triangles", "width", "height", "engine", "device", "accel", "compute_units",
-           "work_group_size", "primary_rays", "shadow_rays", "build_s", "time_s",
+COLUMNS = ["scene", "triangles", "width", "height", "engine", "device", "accel", "build",
+           "compute_units", "work_group_size", "primary_rays", "shadow_rays", "build_s",
+           "mtris_per_s_per_core", "sah_cost", "render_s", "time_s",
            "primary_mrays_per_s", "shadow_mrays_per_s", "mrays_per_s", "speedup_vs_1cu",
            "cpu_per_wall"]
 
@@ -193,6 +275,42 @@ def table(rows: list[dict]) -> str:
 
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(cell(r.get(c, "")) for c in COLUMNS) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def sah_costs(rays_path: str) -> dict:
+    """The SAH cost of each builder's tree over the reference forest's triangles."""
+    from forestcl import Renderer
+    from forestcl.trace.bvh import BVH
+    triangles = np.load(rays_path)["triangles"]
+    return {"sah": BVH.build(triangles).sah_cost(),
+            "ploc": Renderer().builder.triangles(triangles).sah_cost()}
+
+
+def build_figures(rows: list[dict], costs: dict, all_cu: int) -> str:
+    def row(**match):
+        found = [r for r in rows if all(r.get(k) == v for k, v in match.items())]
+        return found[0] if found else None
+
+    ploc1, ploc_all = (row(sweep="compute_units", compute_units=n) for n in (1, all_cu))
+    sah1 = row(sweep="builds", compute_units=1)
+    embree = row(sweep="baseline")
+    lines = [f"- build, PLOC on PoCL: {ploc1['mtris_per_s_per_core']:.2f} Mtris/s on 1 compute "
+             f"unit, {ploc_all['mtris_per_s_per_core']:.2f} per core on {all_cu} "
+             f"({ploc_all['build_s']:.2f} s); numpy SAH {sah1['mtris_per_s_per_core']:.2f} Mtris/s "
+             f"({sah1['build_s']:.2f} s); target >= 2 per core"
+             + (f"; Embree's build {embree['build_s']:.2f} s" if embree else ""),
+             f"- SAH cost PLOC / numpy SAH: {costs['ploc']:.2f} / {costs['sah']:.2f} = "
+             f"{costs['ploc'] / costs['sah']:.3f} (target <= 1.10); rays/s through them, 1 compute "
+             f"unit: {ploc1['mrays_per_s']:.2f} / {sah1['mrays_per_s']:.2f} = "
+             f"{ploc1['mrays_per_s'] / sah1['mrays_per_s']:.2f} (target >= 0.9)"]
+    ours, mitsuba = row(sweep="render", engine="forestcl"), row(sweep="render", engine="mitsuba")
+    if mitsuba:
+        lines.append(f"- the whole picture, forestcl on {all_cu} compute units / Mitsuba 3 "
+                     f"(scalar_rgb, direct, 1 spp): {ours['render_s']:.3f} / "
+                     f"{mitsuba['render_s']:.3f} s = {ours['render_s'] / mitsuba['render_s']:.2f} "
+                     f"(target <= 1.0); scene load with the build: forestcl {ours['build_s']:.2f} s, "
+                     f"Mitsuba {mitsuba['build_s']:.2f} s")
     return "\n".join(lines)
 
 
@@ -293,18 +411,27 @@ def main(argv=None) -> None:
     w, h = map(int, args.size.lower().split("x"))
     sw, sh = map(int, args.spheres_size.lower().split("x"))
     all_cu = device_compute_units()
-    try:
-        import embreex  # noqa: F401  (the optional `bench` extra)
-        engines = ["embree"]
-    except ImportError:
-        engines = []
-        print("  embreex is not installed (pip install '.[bench]'): no Embree rows", file=sys.stderr)
+    engines = []
+    for engine, module in (("embree", "embreex"), ("mitsuba", "mitsuba")):   # the `bench` extra
+        try:
+            __import__(module)
+            engines.append(engine)
+        except ImportError:
+            print(f"  {module} is not installed (pip install '.[bench]'): no {engine} rows",
+                  file=sys.stderr)
 
     # (sweep, config): the baselines, compute units 1..all, then work-group sizes on all units.
-    plan = [("baseline", Config("reference", "embree", accel="-", work_group_size=None))
-            for _ in engines]
+    plan = [("baseline", Config("reference", "embree", accel="-", work_group_size=None, build="-"))
+            for _ in engines if _ == "embree"]
     plan += [("compute_units", Config("reference", "forestcl", compute_units=n))
              for n in range(1, all_cu + 1)]
+    # The numpy SAH build beside PLOC's (the compute-unit rows): build time, rays through it.
+    plan += [("builds", Config("reference", "forestcl", compute_units=n, build="sah"))
+             for n in sorted({1, all_cu})]
+    # The whole picture, forestcl on every compute unit against Mitsuba 3.
+    plan += [("render", Config("reference", "forestcl", compute_units=all_cu, task="render"))]
+    plan += [("render", Config("reference", "mitsuba", accel="-", work_group_size=None, build="-",
+                               compute_units=all_cu, task="render")) for _ in engines if _ == "mitsuba"]
     plan += [("work_group_size", Config("reference", "forestcl", compute_units=all_cu,
                                         work_group_size=g)) for g in sizes + [None]]
     plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
@@ -319,20 +446,30 @@ def main(argv=None) -> None:
         scenes = [prepare_scene("reference", args.trees, w, h, args.seed, Path(folder)),
                   prepare_scene("small", args.small_trees, sw, sh, args.seed, Path(folder))]
         info = {s["scene"]: s for s in scenes}
+        costs = sah_costs(info["reference"]["path"])
         rows = []
         for sweep, config in plan:
             scene = {k: v for k, v in info[config.scene].items() if k != "path"}
             result = run_child(config, info[config.scene]["path"], args.repeats)
-            result["time_s"] = result["primary_s"] + result["shadow_s"]
+            if config.task == "render":
+                result["time_s"] = result["render_s"]
+                said = f"{result['render_s']:.3f} s a picture, {result['build_s']:.2f} s to load"
+            else:
+                result["time_s"] = result["primary_s"] + result["shadow_s"]
+                said = f"{result['mrays_per_s']:.3f} Mrays/s, build {result['build_s']:.2f} s"
+            cores = config.compute_units if config.build == "ploc" else 1
+            result["mtris_per_s_per_core"] = scene["triangles"] / result["build_s"] / cores / 1e6
+            if config.scene == "reference" and config.build in costs:
+                result["sah_cost"] = costs[config.build]
             rows.append({"sweep": sweep, **scene, **asdict(config), **result})
             print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.device:7} {config.accel:7} "
-                  f"cu={config.compute_units} wg={config.work_group_size}: "
-                  f"{result['mrays_per_s']:.3f} Mrays/s", file=sys.stderr)
+                  f"{config.build:4} cu={config.compute_units} wg={config.work_group_size}: {said}",
+                  file=sys.stderr)
 
-    one_cu = {(r["scene"], r["accel"], r["work_group_size"]): r["time_s"]
+    one_cu = {(r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]): r["time_s"]
               for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
     for r in rows:
-        base = one_cu.get((r["scene"], r["accel"], r["work_group_size"]))
+        base = one_cu.get((r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]))
         ours = r["engine"] == "forestcl" and r["device"] == "pocl"
         r["speedup_vs_1cu"] = base / r["time_s"] if base and ours else ""
 
@@ -346,9 +483,10 @@ def main(argv=None) -> None:
     scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
     sphere_s = next(r["time_s"] for r in rows if r["sweep"] == "spheres" and r["accel"] == "spheres")
     figures = "\n".join([
+        build_figures(rows, costs, all_cu),
         f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "
         f"triangles, {ref['width']}x{ref['height']}, one sun): {bvh1:.2f} / {embree:.2f} "
-        f"Mrays/s = {bvh1 / embree:.2f} (target >= 0.5)",
+        f"Mrays/s = {bvh1 / embree:.2f} (target >= 1.0)",
         f"- bvh / spheres ({sm['trees']} trees, {sm['triangles']:,} triangles, "
         f"{sm['width']}x{sm['height']}): {small:.2f} / {spheres:.4f} Mrays/s = "
         f"{small / spheres:.0f}x (target >= 100x). The spheres scene is {scale_tris:.0f}x smaller "

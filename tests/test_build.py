@@ -6,7 +6,7 @@ import pytest
 
 from forestcl import Camera, Forest, Renderer, Scene
 from forestcl.trace.accel import build_blases
-from forestcl.trace.bvh import BVH, half_area
+from forestcl.trace.bvh import BVH
 
 
 @pytest.fixture(scope="module")
@@ -43,18 +43,6 @@ def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
         np.testing.assert_array_equal(v.transpose(2, 0, 1), triangles[prims[block][lanes]])
 
 
-def sah_cost(bvh: BVH) -> float:
-    """Expected node visits plus block tests per ray, by the surface-area heuristic."""
-    lo, hi = bvh.bounds[:, 0::2], bvh.bounds[:, 1::2]
-    present = np.isfinite(lo[:, 0])
-    area = np.where(present, half_area(lo, hi, axis=1), 0.0)
-    root = bvh.roots[0]
-    root_area = half_area(np.nanmin(np.where(present[root], lo[root], np.nan), axis=1),
-                          np.nanmax(np.where(present[root], hi[root], np.nan), axis=1))
-    return float((area[bvh.children >= 0].sum() + area[(bvh.children < 0) & present].sum())
-                 / root_area + 1)
-
-
 def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(ploc, forest_triangles):
     triangles, _ = forest_triangles
     check_tree(ploc.triangles(triangles), triangles)
@@ -62,7 +50,7 @@ def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(ploc, fores
 
 def test_its_sah_cost_is_within_ten_percent_of_the_numpy_build(ploc, forest_triangles):
     triangles, _ = forest_triangles
-    assert sah_cost(ploc.triangles(triangles)) <= 1.10 * sah_cost(BVH.build(triangles))
+    assert ploc.triangles(triangles).sah_cost() <= 1.10 * BVH.build(triangles).sah_cost()
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 17])

@@ -168,6 +168,9 @@ class BlasCache:
         self.max_bytes = max_bytes
         self._by_digest: dict[bytes, Blas] = {}
 
+    def clear(self) -> None:
+        self._by_digest = {}
+
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built."""

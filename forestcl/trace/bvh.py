@@ -160,6 +160,23 @@ class BVH:
             np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
         return cls(bounds, children, blocks.take(leaf_order), depth, roots)
 
+    def sah_cost(self, root: int = 0) -> float:
+        """The surface-area heuristic's cost of the tree under roots[root]: the expected node
+        visits plus leaf-block tests of a ray through its box (a node and a block count
+        alike), the measure that compares builders."""
+        lo, hi = self.bounds[:, 0::2], self.bounds[:, 1::2]        # (N, 3, NODE_WIDTH)
+        present = np.isfinite(lo[:, 0])
+        with np.errstate(invalid="ignore"):
+            area = np.where(present, half_area(lo, hi, axis=1), 0.0)
+        # Nodes of this root's tree: the depth-first range up to the next root.
+        first = int(self.roots[root])
+        end = int(self.roots[root + 1]) if root + 1 < len(self.roots) else len(self.bounds)
+        node = self.bounds[first]
+        box = half_area(np.min(np.where(present[first], node[0::2], np.inf), axis=1),
+                        np.max(np.where(present[first], node[1::2], -np.inf), axis=1))
+        kids, area = self.children[first:end], area[first:end]
+        return float(1.0 + (area[kids >= 0].sum() + area[(kids < 0) & present[first:end]].sum()) / box)
+
     def nodes(self) -> np.ndarray:
         """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
