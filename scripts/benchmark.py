@@ -262,7 +262,7 @@ def run_child(config: Config, rays_path: str, repeats: int) -> dict:
 
 COLUMNS = ["scene", "triangles", "width", "height", "engine", "device", "accel", "build",
            "compute_units", "work_group_size", "primary_rays", "shadow_rays", "build_s",
-           "mtris_per_s_per_core", "sah_cost", "render_s", "time_s",
+           "task", "mtris_per_s_per_core", "sah_cost", "render_s", "time_s",
            "primary_mrays_per_s", "shadow_mrays_per_s", "mrays_per_s", "speedup_vs_1cu",
            "cpu_per_wall"]
 
