@@ -165,23 +165,29 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
 
 /* ---- PLOC ------------------------------------------------------------------------------ */
 
+/* A round's clusters are arrays in Morton order: the node each stands for, its box, and its
+ * tag (group, first item's place in the group), read in sequence by the neighbour search. */
+
 /* Nodes 0 .. n - 1 are the items in sorted order; clusters start as those leaves. */
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
-                          __global const ulong *keys, __global const int *order, int n,
-                          __global float4 *node_lo, __global float4 *node_hi,
-                          __global int2 *node_children, __global int *node_count,
-                          __global int *node_first, __global int *clusters, __global int *groups)
+                          __global const ulong *keys, __global const int *order,
+                          __global const int *ranges, int n, __global float4 *node_lo,
+                          __global float4 *node_hi, __global int2 *node_children,
+                          __global int *node_count, __global int *clusters,
+                          __global float4 *cluster_lo, __global float4 *cluster_hi,
+                          __global int2 *cluster_tag)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
-    node_lo[i] = item_lo[order[i]];
-    node_hi[i] = item_hi[order[i]];
+    float4 lo = item_lo[order[i]], hi = item_hi[order[i]];
+    int g = (int)(keys[i] >> MORTON_BITS);
+    node_lo[i] = cluster_lo[i] = lo;
+    node_hi[i] = cluster_hi[i] = hi;
     node_children[i] = (int2)(-1);
     node_count[i] = 1;
-    node_first[i] = i;
     clusters[i] = i;
-    groups[i] = (int)(keys[i] >> MORTON_BITS);
+    cluster_tag[i] = (int2)(g, i - ranges[g]);
 }
 
 float half_area(float4 lo, float4 hi)
@@ -207,32 +213,30 @@ uint pair_hash(int i, int j)
  * one order for every cluster, so the smallest pair is always mutual and every round merges
  * something; the hash rather than the index breaks ties so that equal boxes (degenerate
  * input) pair up evenly instead of in one long chain. -1: no neighbour. */
-__kernel void ploc_nearest(__global const int *clusters, __global const int *groups, int n,
-                           int radius, __global const int *ranges,
-                           __global const float4 *node_lo, __global const float4 *node_hi,
-                           __global const int *node_first, __global int *nearest)
+__kernel void ploc_nearest(__global const float4 *cluster_lo, __global const float4 *cluster_hi,
+                           __global const int2 *cluster_tag, int n, int radius,
+                           __global int *nearest)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
-    int g = groups[i];
-    float4 lo = node_lo[clusters[i]], hi = node_hi[clusters[i]];
-    int first = node_first[clusters[i]] - ranges[g];
+    float4 lo = cluster_lo[i], hi = cluster_hi[i];
+    int2 tag = cluster_tag[i];
     float best = INFINITY;
     uint best_hash = 0;
     int best_j = -1;
-    int last = min(n - 1, i + radius);
-    for (int j = max(0, i - radius); j <= last; j++) {
-        if (j == i || groups[j] != g)
-            continue;
-        int c = clusters[j];
-        float area = half_area(fmin(lo, node_lo[c]), fmax(hi, node_hi[c]));
-        uint hash = pair_hash(first, node_first[c] - ranges[g]);
-        if (area < best || (area == best && hash < best_hash)) {
-            best = area;
-            best_hash = hash;
-            best_j = j;
-        }
+    /* The same trip count for every work-item and selects, not branches, so that the
+     * work-group vectoriser can run work-items as SIMD lanes. */
+    for (int d = -radius; d <= radius; d++) {
+        int j = clamp(i + d, 0, n - 1);
+        int2 other = cluster_tag[j];
+        float area = half_area(fmin(lo, cluster_lo[j]), fmax(hi, cluster_hi[j]));
+        uint hash = pair_hash(tag.y, other.y);
+        int better = d != 0 && j == i + d && other.x == tag.x
+                     && (area < best || (area == best && hash < best_hash));
+        best = better ? area : best;
+        best_hash = better ? hash : best_hash;
+        best_j = better ? j : best_j;
     }
     nearest[i] = best_j;
 }
@@ -251,12 +255,13 @@ __kernel void ploc_flags(__global const int *nearest, int n, __global int *flags
     flags[n + i] = !mutual || i < j;
 }
 
-__kernel void ploc_merge(__global const int *clusters, __global const int *groups, int n,
-                         __global const int *nearest, __global const int *placed, int next_node,
-                         __global float4 *node_lo, __global float4 *node_hi,
+__kernel void ploc_merge(__global const int *clusters, __global const float4 *cluster_lo,
+                         __global const float4 *cluster_hi, __global const int2 *cluster_tag,
+                         int n, __global const int *nearest, __global const int *placed,
+                         int next_node, __global float4 *node_lo, __global float4 *node_hi,
                          __global int2 *node_children, __global int *node_count,
-                         __global int *node_first, __global int *clusters_out,
-                         __global int *groups_out)
+                         __global int *clusters_out, __global float4 *lo_out,
+                         __global float4 *hi_out, __global int2 *tag_out)
 {
     int i = get_global_id(0);
     if (i >= n)
@@ -266,17 +271,148 @@ __kernel void ploc_merge(__global const int *clusters, __global const int *group
     if (mutual && i > j)
         return;
     int c = clusters[i];
+    float4 lo = cluster_lo[i], hi = cluster_hi[i];
+    int2 tag = cluster_tag[i];
     if (mutual) {
         int other = clusters[j];
         int id = next_node + placed[i];
-        node_lo[id] = fmin(node_lo[c], node_lo[other]);
-        node_hi[id] = fmax(node_hi[c], node_hi[other]);
+        lo = fmin(lo, cluster_lo[j]);
+        hi = fmax(hi, cluster_hi[j]);
+        node_lo[id] = lo;
+        node_hi[id] = hi;
         node_children[id] = (int2)(c, other);
         node_count[id] = node_count[c] + node_count[other];
-        node_first[id] = min(node_first[c], node_first[other]);
+        tag.y = min(tag.y, cluster_tag[j].y);
         c = id;
     }
     int at = placed[n + i] - placed[n];
     clusters_out[at] = c;
-    groups_out[at] = groups[i];
+    lo_out[at] = lo;
+    hi_out[at] = hi;
+    tag_out[at] = tag;
+}
+
+/* ---- the collapse into 8-wide nodes ---------------------------------------------------- */
+
+#define NODE_WIDTH 8
+#define BLOCK_WIDTH 4
+
+/* One level of wide nodes: each starts from a binary node of the frontier and keeps opening
+ * its largest-area child of more than max_leaf items (the first on a tie) until it has
+ * NODE_WIDTH children (Embree's collapse). flags[k]: slot k is an inner child (a wide node of
+ * the next level); flags[8n + k]: it is a leaf (one block of its subtree's items). */
+__kernel void collapse_open(__global const int *frontier, int n, __global const float4 *node_lo,
+                            __global const float4 *node_hi, __global const int2 *node_children,
+                            __global const int *node_count, int max_leaf, __global int *slots,
+                            __global int *flags)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    int s[NODE_WIDTH];
+    int used = 1;
+    s[0] = frontier[i];
+    while (used < NODE_WIDTH) {
+        int pick = -1;
+        float best = -1.0f;
+        for (int k = 0; k < used; k++) {
+            if (node_count[s[k]] > max_leaf) {
+                float area = half_area(node_lo[s[k]], node_hi[s[k]]);
+                if (area > best) {
+                    best = area;
+                    pick = k;
+                }
+            }
+        }
+        if (pick < 0)
+            break;
+        int2 c = node_children[s[pick]];
+        s[pick] = c.x;
+        s[used++] = c.y;
+    }
+    for (int k = 0; k < NODE_WIDTH; k++) {
+        int slot = k < used ? s[k] : -1;
+        int count = slot >= 0 ? node_count[slot] : 0;
+        slots[NODE_WIDTH * i + k] = slot;
+        flags[NODE_WIDTH * i + k] = count > max_leaf;
+        flags[NODE_WIDTH * (n + i) + k] = count > 0 && count <= max_leaf;
+    }
+}
+
+/* The level's node records in the traversal's layout (kernels/bvh.cl): rows lo.x, hi.x, lo.y,
+ * hi.y, lo.z, hi.z of the eight children, then their links (a node >= 0, a leaf block ~b; an
+ * empty slot has -1 and an empty box), then a pad row. Inner children go to the next
+ * frontier, leaves to block_nodes, both in slot order. */
+__kernel void collapse_write(__global const int *slots, int n, __global const int *flags,
+                             __global const int *placed, __global const float4 *node_lo,
+                             __global const float4 *node_hi, int next_first, int block_first,
+                             __global float *records, __global int *next_frontier,
+                             __global int *block_nodes)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    __global float *r = records + (size_t)i * 8 * NODE_WIDTH;
+    int leaf_base = placed[NODE_WIDTH * n];
+    for (int k = 0; k < NODE_WIDTH; k++) {
+        int j = NODE_WIDTH * i + k;
+        int slot = slots[j];
+        int link = -1;          /* block 0's link is ~0 = -1 too: its box tells them apart */
+        float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
+        if (flags[j]) {
+            link = next_first + placed[j];
+            next_frontier[placed[j]] = slot;
+        } else if (flags[NODE_WIDTH * n + j]) {
+            int block = block_first + placed[NODE_WIDTH * n + j] - leaf_base;
+            link = ~block;
+            block_nodes[block] = slot;
+        }
+        if (flags[j] || flags[NODE_WIDTH * n + j]) {
+            lo = node_lo[slot];
+            hi = node_hi[slot];
+        }
+        r[0 * NODE_WIDTH + k] = lo.x;
+        r[1 * NODE_WIDTH + k] = hi.x;
+        r[2 * NODE_WIDTH + k] = lo.y;
+        r[3 * NODE_WIDTH + k] = hi.y;
+        r[4 * NODE_WIDTH + k] = lo.z;
+        r[5 * NODE_WIDTH + k] = hi.z;
+        r[6 * NODE_WIDTH + k] = as_float(link);
+        r[7 * NODE_WIDTH + k] = 0.0f;
+    }
+}
+
+/* Each leaf block's triangles, in its subtree's left-to-right order, as triangle4 blocks
+ * (rows v0.xyz, v1.xyz, v2.xyz, then the triangle's index as int bits; padding lanes are all
+ * zeros with index -1). */
+__kernel void pack_blocks(__global const int *block_nodes, int n_blocks,
+                          __global const int2 *node_children, __global const int *order,
+                          __global const float *triangles, __global float *packed)
+{
+    int b = get_global_id(0);
+    if (b >= n_blocks)
+        return;
+    __global float *out = packed + (size_t)b * 10 * BLOCK_WIDTH;
+    int stack[BLOCK_WIDTH];
+    int top = 0, lane = 0;
+    stack[top++] = block_nodes[b];
+    while (top > 0) {
+        int node = stack[--top];
+        int2 c = node_children[node];
+        if (c.x >= 0) {
+            stack[top++] = c.y;
+            stack[top++] = c.x;
+            continue;
+        }
+        int prim = order[node];
+        for (int row = 0; row < 9; row++)
+            out[row * BLOCK_WIDTH + lane] = triangles[9 * (size_t)prim + row];
+        out[9 * BLOCK_WIDTH + lane] = as_float(prim);
+        lane++;
+    }
+    for (; lane < BLOCK_WIDTH; lane++) {
+        for (int row = 0; row < 9; row++)
+            out[row * BLOCK_WIDTH + lane] = 0.0f;
+        out[9 * BLOCK_WIDTH + lane] = as_float(-1);
+    }
 }

@@ -19,7 +19,8 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import BLOCK_WIDTH, BVH, BinaryTree, BoxTree
+from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, depth_first, \
+    stack_entries
 
 # Neighbours searched on either side: 8 is where Meister and Bittner's SAH cost levels off.
 PLOC_RADIUS = 8
@@ -28,9 +29,7 @@ CHUNK = 4096
 LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
 MORTON_BITS = 30
 RADIX_BITS = 8
-KERNELS = ("triangle_boxes", "group_bounds", "morton_keys", "scan_chunk_sums", "scan_sums",
-           "scan_chunks", "radix_count", "radix_scatter", "ploc_leaves", "ploc_nearest",
-           "ploc_flags", "ploc_merge")
+
 
 
 class PlocBuilder:
@@ -45,7 +44,7 @@ class PlocBuilder:
         source = devices.kernel_folder().joinpath("build.cl").read_text()
         program, _ = devices.build_program(context, source)
         with devices.device_errors(self.device, "the builder's kernels could not be created"):
-            self.kernels = {name: cl.Kernel(program, name) for name in KERNELS}
+            self.kernels = {k.function_name: k for k in program.all_kernels()}
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
@@ -61,10 +60,18 @@ class PlocBuilder:
         if n == 0:
             return BVH.build(triangles, ranges)      # nothing to cluster: empty roots
         with devices.device_errors(self.device, "the device BVH build failed"):
+            on_device = self._upload(triangles)
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
-            self._run("triangle_boxes", n, self._upload(triangles), np.int32(n), lo, hi)
-            tree, members, leaf_of, roots = self._cluster(lo, hi, n, ranges, BLOCK_WIDTH)
-        return BVH.from_binary(triangles, tree, members, leaf_of, roots)
+            self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
+            tree = self._cluster(lo, hi, n, ranges)
+            records, levels, block_nodes, n_blocks = self._collapse(tree, BLOCK_WIDTH)
+            packed = self._buffer(40 * BLOCK_WIDTH * n_blocks)
+            self._run("pack_blocks", n_blocks, block_nodes, np.int32(n_blocks), tree["children"],
+                      tree["order"], on_device, packed)
+            blocks = self._read(packed, (n_blocks, 10, BLOCK_WIDTH), np.float32)
+        bounds, children, leaf_order, roots = depth_first(records[:, :6], records[:, 6].view(np.int32),
+                                                           levels)
+        return BVH(bounds, children, TriangleBlocks(blocks).take(leaf_order), len(levels), roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
         """As BoxTree.build: a tree over boxes lo, hi (K, 3), one box per leaf."""
@@ -72,14 +79,19 @@ class PlocBuilder:
         four = np.zeros((2, n, 4), np.float32)
         four[0, :, :3], four[1, :, :3] = lo, hi
         with devices.device_errors(self.device, "the device TLAS build failed"):
-            tree, members, leaf_of, roots = self._cluster(
-                self._upload(four[0]), self._upload(four[1]), n, np.array([0, n]), 1)
-        return BoxTree.from_binary(tree, members, leaf_of, roots)
+            tree = self._cluster(self._upload(four[0]), self._upload(four[1]), n, np.array([0, n]))
+            records, levels, block_nodes, n_blocks = self._collapse(tree, 1)
+            leaf_items = self._read(tree["order"], n, np.int32)[self._read(block_nodes, n_blocks, np.int32)]
+        bounds, children, leaf_order, _ = depth_first(records[:, :6], records[:, 6].view(np.int32),
+                                                       levels)
+        return BoxTree(bounds, children, leaf_items[leaf_order], len(levels))
 
     # ---- the steps ---------------------------------------------------------------------
 
-    def _cluster(self, item_lo, item_hi, n: int, ranges: np.ndarray, max_leaf: int):
-        """Items' boxes (device float4 buffers) -> (BinaryTree, members, leaf_of, roots)."""
+    def _cluster(self, item_lo, item_hi, n: int, ranges: np.ndarray) -> dict:
+        """Items' boxes (device float4 buffers) -> the binary trees, one per group, on the
+        device: node boxes, children and item counts, the items' sorted order, and `roots`
+        (a device buffer of one node per group; an empty group's is a node of no items)."""
         n_groups = len(ranges) - 1
         item_group = self._buffer(4 * n)
         group_lo, group_hi = self._buffer(16 * n_groups), self._buffer(16 * n_groups)
@@ -91,44 +103,89 @@ class PlocBuilder:
                   keys, order)
         keys, order = self._sort(keys, order, n, MORTON_BITS + max(1, (n_groups - 1).bit_length()))
 
-        # Nodes 0 .. n - 1 are the sorted items; each merge adds one after them.
-        capacity = 2 * n
+        # Nodes 0 .. n - 1 are the sorted items; each merge adds one after them, and each
+        # empty group one at the end.
+        capacity = 2 * n + n_groups
         node_lo, node_hi = self._buffer(16 * capacity), self._buffer(16 * capacity)
         children, count = self._buffer(8 * capacity), self._buffer(4 * capacity)
-        first = self._buffer(4 * capacity)
-        clusters, groups = self._buffer(4 * n), self._buffer(4 * n)
-        self._run("ploc_leaves", n, item_lo, item_hi, keys, order, np.int32(n), node_lo, node_hi,
-                  children, count, first, clusters, groups)
+        # A round's clusters (node, box, tag), and the next round's.
+        clusters, after = ([self._buffer(size * n) for size in (4, 16, 16, 8)] for _ in range(2))
+        self._run("ploc_leaves", n, item_lo, item_hi, keys, order, group_ranges, np.int32(n),
+                  node_lo, node_hi, children, count, *clusters)
         nearest, flags, placed = self._buffer(4 * n), self._buffer(8 * n), self._buffer(8 * n)
-        next_clusters, next_groups = self._buffer(4 * n), self._buffer(4 * n)
         target = int(np.count_nonzero(np.diff(ranges)))     # one cluster per non-empty group
         alive, next_node = n, n
         while alive > target:
-            self._run("ploc_nearest", alive, clusters, groups, np.int32(alive),
-                      np.int32(self.radius), group_ranges, node_lo, node_hi, first, nearest)
+            self._run("ploc_nearest", alive, *clusters[1:], np.int32(alive),
+                      np.int32(self.radius), nearest)
             self._run("ploc_flags", alive, nearest, np.int32(alive), flags)
             total = self._scan(flags, 2 * alive, placed)
             merges = self._read_int(placed, alive)
             if merges == 0:
                 raise RuntimeError(f"the device BVH build stopped at {alive} clusters for "
                                    f"{target} trees: the boxes are not finite")
-            self._run("ploc_merge", alive, clusters, groups, np.int32(alive), nearest, placed,
-                      np.int32(next_node), node_lo, node_hi, children, count, first,
-                      next_clusters, next_groups)
-            clusters, next_clusters = next_clusters, clusters
-            groups, next_groups = next_groups, groups
+            self._run("ploc_merge", alive, *clusters, np.int32(alive), nearest, placed,
+                      np.int32(next_node), node_lo, node_hi, children, count, *after)
+            clusters, after = after, clusters
             alive, next_node = total - merges, next_node + merges
 
-        host = {name: np.empty(shape, dtype) for name, shape, dtype in (
-            ("lo", (next_node, 4), np.float32), ("hi", (next_node, 4), np.float32),
-            ("children", (next_node, 2), np.int32), ("count", next_node, np.int32),
-            ("order", n, np.int32), ("roots", alive, np.int32), ("root groups", alive, np.int32))}
-        for name, buffer in (("lo", node_lo), ("hi", node_hi), ("children", children),
-                             ("count", count), ("order", order), ("roots", clusters),
-                             ("root groups", groups)):
-            cl.enqueue_copy(self.queue, host[name], buffer)
+        # Roots in group order; the few empty groups get nodes that nothing hits.
+        roots = np.full(n_groups, -1, np.int32)
+        roots[self._read(clusters[3], (alive, 2), np.int32)[:, 0]] = self._read(clusters[0], alive, np.int32)
+        empty = np.flatnonzero(roots < 0)
+        if len(empty):
+            roots[empty] = next_node + np.arange(len(empty))
+            k = len(empty)
+            for buffer, value in ((node_lo, np.full((k, 4), np.inf, np.float32)),
+                                  (node_hi, np.full((k, 4), -np.inf, np.float32)),
+                                  (children, np.full((k, 2), -1, np.int32)),
+                                  (count, np.zeros(k, np.int32))):
+                cl.enqueue_copy(self.queue, buffer, value, dst_offset=value[0].nbytes * next_node)
+        return {"lo": node_lo, "hi": node_hi, "children": children, "count": count,
+                "order": order, "roots": self._upload(roots), "n_roots": n_groups}
+
+    def _collapse(self, tree: dict, max_leaf: int):
+        """The binary trees as 8-wide node records, level by level from the roots: returns
+        (records float32 (N, 8, NODE_WIDTH) in level order, the level sizes, the device
+        buffer of each leaf block's binary node, the number of blocks)."""
+        frontier, width = tree["roots"], tree["n_roots"]
+        block_nodes = self._buffer(4 * width * NODE_WIDTH)    # grown as levels need
+        levels, pending = [], []
+        n_nodes = n_blocks = 0
+        while width:
+            slots, flags = self._buffer(4 * NODE_WIDTH * width), self._buffer(8 * NODE_WIDTH * width)
+            placed = self._buffer(8 * NODE_WIDTH * width)
+            self._run("collapse_open", width, frontier, np.int32(width), tree["lo"], tree["hi"],
+                      tree["children"], tree["count"], np.int32(max_leaf), slots, flags)
+            total = self._scan(flags, 2 * NODE_WIDTH * width, placed)
+            inner = self._read_int(placed, NODE_WIDTH * width)
+            leaves = total - inner
+            if n_blocks + leaves > block_nodes.size // 4:
+                grown = self._buffer(8 * (n_blocks + leaves))
+                if n_blocks:
+                    cl.enqueue_copy(self.queue, grown, block_nodes, byte_count=4 * n_blocks)
+                block_nodes = grown
+            records = self._buffer(4 * 8 * NODE_WIDTH * width)
+            next_frontier = self._buffer(4 * inner)
+            self._run("collapse_write", width, slots, np.int32(width), flags, placed, tree["lo"],
+                      tree["hi"], np.int32(n_nodes + width), np.int32(n_blocks), records,
+                      next_frontier, block_nodes)
+            pending.append((records, width))
+            levels.append(width)
+            n_nodes += width
+            n_blocks += leaves
+            frontier, width = next_frontier, inner
+        depth = len(levels)
+        if stack_entries(depth) > STACK_SIZE:
+            raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
+                             f"entries; the kernels hold {STACK_SIZE}")
+        records = np.empty((n_nodes, 8, NODE_WIDTH), np.float32)
+        at = 0
+        for buffer, width in pending:
+            cl.enqueue_copy(self.queue, records[at:at + width], buffer)
+            at += width
         self.queue.finish()
-        return _leaves(host, n_groups, max_leaf)
+        return records, levels, block_nodes, n_blocks
 
     def _sort(self, keys, values, n: int, bits: int):
         """Stable LSD radix sort of (keys, values) by the low `bits` bits of the keys."""
@@ -175,45 +232,12 @@ class PlocBuilder:
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
                          hostbuf=np.ascontiguousarray(array))
 
+    def _read(self, buffer, shape, dtype) -> np.ndarray:
+        out = np.empty(shape, dtype)
+        cl.enqueue_copy(self.queue, out, buffer)
+        return out
+
     def _read_int(self, buffer, index: int) -> int:
         out = np.empty(1, np.int32)
         cl.enqueue_copy(self.queue, out, buffer, src_offset=4 * index)
         return int(out[0])
-
-
-def _leaves(host: dict, n_groups: int, max_leaf: int):
-    """The device's binary tree cut into leaves: a node of at most `max_leaf` items whose
-    parent has more (or that is a root) is a leaf holding its subtree's items. Empty groups
-    get a root that nothing hits. Returns (BinaryTree, members, leaf_of, roots)."""
-    count = host["count"].astype(np.int64)
-    kids = host["children"].astype(np.int64)
-    n_nodes = len(count)
-    roots = np.full(n_groups, -1, np.int64)
-    roots[host["root groups"]] = host["roots"]
-    empty = np.flatnonzero(roots < 0)
-    roots[empty] = n_nodes + np.arange(len(empty))
-    lo = np.concatenate([host["lo"][:, :3], np.full((len(empty), 3), np.inf, np.float32)])
-    hi = np.concatenate([host["hi"][:, :3], np.full((len(empty), 3), -np.inf, np.float32)])
-    count = np.concatenate([count, np.zeros(len(empty), np.int64)])
-    kids = np.concatenate([kids, np.full((len(empty), 2), -1, np.int64)])
-
-    parent_count = np.full(len(count), np.iinfo(np.int64).max)
-    inner = np.flatnonzero(kids[:, 0] >= 0)
-    parent_count[kids[inner, 0]] = count[inner]
-    parent_count[kids[inner, 1]] = count[inner]
-    opened = count > max_leaf
-    is_leaf = ~opened & (parent_count > max_leaf)
-    leaf = np.where(is_leaf, np.cumsum(is_leaf) - 1, -1)
-    tree = BinaryTree(lo, hi, np.where(opened, kids[:, 0], -1), np.where(opened, kids[:, 1], -1),
-                      leaf, int(is_leaf.sum()))
-
-    # Each leaf's items: walk down its subtree (at most max_leaf - 1 levels) to the item nodes.
-    nodes = np.flatnonzero(is_leaf & (count > 0))
-    leaf_of = leaf[nodes]
-    while True:
-        split = kids[nodes, 0] >= 0
-        if not split.any():
-            break
-        nodes = np.concatenate([nodes[~split], kids[nodes[split], 0], kids[nodes[split], 1]])
-        leaf_of = np.concatenate([leaf_of[~split], leaf_of[split], leaf_of[split]])
-    return tree, host["order"][nodes].astype(np.int64), leaf_of, roots

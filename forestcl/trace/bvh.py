@@ -96,14 +96,7 @@ class BVH:
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
         tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, BLOCK_WIDTH,
                                                group, n_groups)
-        return cls.from_binary(triangles, tree, members, leaf_of, np.arange(n_groups))
-
-    @classmethod
-    def from_binary(cls, triangles: np.ndarray, tree: "BinaryTree", members: np.ndarray,
-                    leaf_of: np.ndarray, roots: np.ndarray) -> "BVH":
-        """The 8-wide BVH of a binary tree whose leaf leaf_of[k] holds triangle members[k],
-        one tree per root (binary node numbers)."""
-        bounds, children, depth, leaf_order, roots = _collapse(tree, roots)
+        bounds, children, depth, leaf_order, roots = _collapse(tree, n_groups)
         counts = np.bincount(leaf_of, minlength=tree.n_leaves)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         order = members[np.argsort(leaf_of, kind="stable")]
@@ -156,7 +149,7 @@ class BVH:
         if stack_entries(depth) > STACK_SIZE:
             raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
                              f"entries; the kernels hold {STACK_SIZE}")
-        bounds, children, leaf_order, roots = _depth_first(
+        bounds, children, leaf_order, roots = depth_first(
             np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
         return cls(bounds, children, blocks.take(leaf_order), depth, roots)
 
@@ -209,13 +202,7 @@ class BoxTree:
         lo = np.ascontiguousarray(lo, np.float32)
         hi = np.ascontiguousarray(hi, np.float32)
         tree, members, leaf_of = _build_binary(lo, hi, 1, 1, np.zeros(len(lo), np.int64), 1)
-        return cls.from_binary(tree, members, leaf_of, np.zeros(1, np.int64))
-
-    @classmethod
-    def from_binary(cls, tree: "BinaryTree", members: np.ndarray, leaf_of: np.ndarray,
-                    roots: np.ndarray) -> "BoxTree":
-        """Leaf leaf_of[k] of the binary tree holds box members[k]; one root."""
-        bounds, children, depth, leaf_order, _ = _collapse(tree, roots)
+        bounds, children, depth, leaf_order, _ = _collapse(tree, 1)
         item_of_leaf = np.empty(tree.n_leaves, np.int64)
         item_of_leaf[leaf_of] = members
         return cls(bounds, children, item_of_leaf[leaf_order], depth)
@@ -236,13 +223,12 @@ def stack_entries(depth: int) -> int:
 
 
 @dataclass
-class BinaryTree:
-    """A binary BVH: node i's children are left[i] and right[i]."""
+class _BinaryTree:
+    """A binary BVH; node 0 is the root, node i's children are left[i] and left[i] + 1."""
 
     lo: np.ndarray      # float32 (n, 3)
     hi: np.ndarray      # float32 (n, 3)
     left: np.ndarray    # int64 (n,), -1 for a leaf
-    right: np.ndarray   # int64 (n,), -1 for a leaf
     leaf: np.ndarray    # int64 (n,), the leaf's number (its block), -1 for an inner node
     n_leaves: int
 
@@ -380,20 +366,19 @@ def _build_binary(item_lo: np.ndarray, item_hi: np.ndarray, max_leaf: int, leaf_
         level_lo = children_lo.reshape(3, -1).T
         level_hi = children_hi.reshape(3, -1).T
 
-    left = np.concatenate(left_levels)     # siblings are numbered together
-    tree = BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels), left,
-                      np.where(left >= 0, left + 1, -1), np.concatenate(leaf_levels), n_leaves)
+    tree = _BinaryTree(np.concatenate(lo_levels), np.concatenate(hi_levels),
+                       np.concatenate(left_levels), np.concatenate(leaf_levels), n_leaves)
     return tree, np.concatenate(leaf_items), np.concatenate(leaf_of_item)
 
 
-def _collapse(tree: BinaryTree, roots: np.ndarray):
+def _collapse(tree: _BinaryTree, n_roots: int):
     """Binary -> NODE_WIDTH-wide: each wide node starts from one binary node and keeps opening
     its largest-area inner child until it has NODE_WIDTH children (Embree's collapse).
-    `roots` are the binary trees' roots. Returns (bounds, children, depth, leaf_order,
+    Binary nodes 0 .. n_roots - 1 are the roots. Returns (bounds, children, depth, leaf_order,
     roots) in depth-first order: a leaf child ~k is binary leaf leaf_order[k]."""
     area = half_area(tree.lo, tree.hi)
     bounds_levels, children_levels = [], []
-    frontier = np.asarray(roots, np.int64)   # binary node each wide node of this level opens
+    frontier = np.arange(n_roots)            # binary node each wide node of this level opens
     n_wide = 0
     depth = 0
     while len(frontier):
@@ -408,7 +393,7 @@ def _collapse(tree: BinaryTree, roots: np.ndarray):
             open_ = inner[rows, pick]
             opened = slots[rows[open_], pick[open_]]
             slots[rows[open_], pick[open_]] = tree.left[opened]
-            slots[rows[open_], used] = tree.right[opened]
+            slots[rows[open_], used] = tree.left[opened] + 1
         present = slots >= 0
         safe = np.maximum(slots, 0)
         bounds = np.empty((f, 6, NODE_WIDTH), np.float32)
@@ -427,13 +412,13 @@ def _collapse(tree: BinaryTree, roots: np.ndarray):
     if stack_entries(depth) > STACK_SIZE:
         raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
                          f"entries; the kernels hold {STACK_SIZE}")
-    bounds, children, leaf_order, roots = _depth_first(
+    bounds, children, leaf_order, roots = depth_first(
         np.concatenate(bounds_levels), np.concatenate(children_levels),
         [len(c) for c in children_levels])
     return bounds, children, depth, leaf_order, roots
 
 
-def _depth_first(bounds, children, level_sizes):
+def depth_first(bounds, children, level_sizes):
     """Renumber nodes and leaves from level order into depth-first order, so that a ray
     going down one branch reads memory that lies together. The first level's nodes are the
     roots, each followed by its own subtree. Returns (bounds, children, leaf_order, roots)."""
