@@ -143,3 +143,13 @@ def test_ten_million_triangles(ploc):
     seen = np.zeros(n, np.int32)
     np.add.at(seen, prims[prims >= 0], 1)
     assert (seen == 1).all()
+
+
+def test_batches_give_the_same_blases_as_one_call(ploc, forest_triangles, monkeypatch):
+    import forestcl.trace.accel as accel
+    triangles, ranges = forest_triangles
+    whole = build_blases(triangles, ranges, builder=ploc)
+    monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(np.diff(ranges).max()) + 1)
+    for a, b in zip(whole, build_blases(triangles, ranges, builder=ploc)):
+        np.testing.assert_array_equal(a.nodes, b.nodes)
+        np.testing.assert_array_equal(a.blocks, b.blocks)

@@ -25,6 +25,7 @@ from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
+BATCH_TRIANGLES = 1 << 22   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
 # Instance boxes grow by this fraction of their size and distance from the origin, which covers
@@ -121,12 +122,19 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None,
     for g in np.flatnonzero(bottom_up):
         size = ranges[g + 1] - ranges[g]
         out[g] = _cut(BVH.from_order(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
-    # Each run of consecutive SAH groups is one batch over a view of the triangles, no copy.
+    # Each run of consecutive groups to build is cut into batches of at most BATCH_TRIANGLES
+    # (a larger group is a batch alone), each over a view of the triangles, no copy: the
+    # builder's memory stays a few times one batch's, however large the scene.
     edges = np.flatnonzero(np.diff(np.concatenate([[True], bottom_up, [True]]).astype(np.int8)))
-    for g0, g1 in zip(edges[0::2], edges[1::2]):
-        local = ranges[g0:g1 + 1] - ranges[g0]
-        batch = triangles[ranges[g0]:ranges[g1]]
-        out[g0:g1] = _cut(builder.triangles(batch, local), local)
+    for run0, run1 in zip(edges[0::2], edges[1::2]):
+        g0 = run0
+        while g0 < run1:
+            g1 = int(np.searchsorted(ranges, ranges[g0] + BATCH_TRIANGLES, side="right")) - 1
+            g1 = min(run1, max(g1, g0 + 1))
+            local = ranges[g0:g1 + 1] - ranges[g0]
+            batch = triangles[ranges[g0]:ranges[g1]]
+            out[g0:g1] = _cut(builder.triangles(batch, local), local)
+            g0 = g1
     return out
 
 
