@@ -56,3 +56,38 @@ def test_a_recipe_renders_what_the_command_line_does(tmp_path):
 def test_bad_settings_name_the_setting(settings, names):
     with pytest.raises(SettingError, match=names):
         Recipe.from_dict(settings)
+
+
+def test_every_tree_parameter_is_a_setting_that_reaches_every_species():
+    from forestcl.params import TreeParams
+    from forestcl.app.recipe import MORE_TREE_PARAMS
+    recipe = Recipe.from_dict({"preset": "oak:1,birch:1", "taper": 0.4, "ring_segments": 5})
+    for species in recipe.species().species:
+        assert species.params.taper == 0.4 and species.params.ring_segments == 5
+    settings = set(Recipe.from_dict({}).values)
+    assert set(MORE_TREE_PARAMS) <= settings
+    assert set(TreeParams.__dataclass_fields__) - settings == {"bark_color"}   # --tree-color
+    with pytest.raises(SettingError, match=r"--ring-segments: must be an integer in \[3, 256\]"):
+        Recipe.from_dict({"ring_segments": 2})
+
+
+def test_describe_gives_each_setting_its_kind_range_and_default():
+    from forestcl.app.recipe import describe, recipe_parser
+    rows = {row["name"]: row for row in describe(recipe_parser())}
+    assert set(rows) == set(Recipe.from_dict({}).values)
+    assert rows["ratio"]["kind"] == "real" and rows["ratio"]["range"] == (0.0, 1.0, True, True)
+    assert rows["trees"]["kind"] == "int" and rows["trees"]["default"] == 20
+    assert rows["trees"]["flag"] == "--trees" and rows["trees"]["group"] == "forest"
+    assert rows["leaf_color"]["kind"] == "colour" and rows["sky"]["kind"] == "choice"
+    assert rows["light"]["repeats"] and rows["sky"]["choices"] == ["gradient", "daylight"]
+
+
+def test_to_argv_and_replace():
+    recipe = Recipe.from_dict(SMALL)
+    from forestcl.app.recipe import recipe_parser
+    assert Recipe.from_args(recipe_parser().parse_args(recipe.to_argv())) == recipe
+    assert "--light=10.0,40.0,10.0:0.7" in recipe.to_argv()
+    smaller = recipe.replace(width=32, sky=None)
+    assert smaller.width == 32 and smaller.sky is None and smaller.trees == 3
+    with pytest.raises(SettingError, match="--width"):
+        recipe.replace(width=0)

@@ -19,7 +19,7 @@ from PIL import ImageColor
 
 from . import config as config_files
 from ..model.forest import DEFAULT_BOUNDS, MAX_TREES, Forest
-from ..params import COORD_LIMIT, PRESETS
+from ..params import _INT_RANGES, _REAL_RANGES, COORD_LIMIT, PRESETS
 from ..trace.scene import DEFAULT_SUN, MAX_SPP, Camera, Light, Scene, SunLight, default_lights
 from ..trace.sky import Fog
 from ..model.species import SpeciesMix
@@ -32,6 +32,22 @@ AUTO_UNIQUE_TREES = 100
 AUTO_PROTOTYPES = 64
 # The default ground holds the default forest's 20 trees; more trees get more ground.
 ROOMY_TREES = 20
+# The growth and mesh parameters without a flag of their own above, each a flag of the same
+# name and TreeParams' range (the preset's value when not given).
+MORE_TREE_PARAMS = {
+    "split_decay": "makes deeper branches split sooner",
+    "directedness": "blend of the leaf-density direction and noise when choosing a split plane",
+    "local_depth": "how many ancestors the leaf-density search climbs",
+    "tropism": "bends new branches up towards the light",
+    "taper": "end radius of a branch's ring over its start radius",
+    "length_scale": "scale of branch lengths in the mesh",
+    "width_scale": "scale of branch radii in the mesh",
+    "ring_segments": "segments of each branch ring",
+    "leaf_min_depth": "leaf cards on tip branches at least this deep",
+    "leaves_per_branch": "leaf cards per tip branch",
+    "leaf_size": "leaf card length",
+    "leaf_spread": "how far leaves scatter around the tip",
+}
 
 
 class SettingError(ValueError):
@@ -113,6 +129,9 @@ def colour(text: str) -> tuple[float, float, float]:
     return tuple(c / 255.0 for c in rgb[:3])
 
 
+colour.kind = "colour"
+
+
 def int_in(lo: int, hi: int):
     def parse(text: str) -> int:
         try:
@@ -122,6 +141,7 @@ def int_in(lo: int, hi: int):
         if value is None or not lo <= value <= hi:
             raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi}], got {text!r}")
         return value
+    parse.kind, parse.range = "int", (lo, hi, False, False)   # what a window shows as a slider
     return parse
 
 
@@ -137,6 +157,7 @@ def real_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
                 f"must be a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}, "
                 f"got {text!r}")
         return value
+    parse.kind, parse.range = "real", (lo, hi, lo_open, hi_open)
     return parse
 
 
@@ -190,6 +211,14 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--tree-color", type=colour, metavar="COLOUR", help="bark colour")
     g.add_argument("--leaf-color", type=colour, metavar="COLOUR", help="leaf colour")
     g.add_argument("--ground-color", type=colour, metavar="COLOUR", help="ground colour")
+    g = p.add_argument_group("growth and mesh")
+    for name, help in MORE_TREE_PARAMS.items():
+        if name in _INT_RANGES:
+            kind = int_in(*_INT_RANGES[name])
+        else:
+            lo, hi, lo_open, hi_open = _REAL_RANGES[name]
+            kind = real_in(lo, hi, lo_open, hi_open)
+        g.add_argument("--" + name.replace("_", "-"), type=kind, help=f"{help} (the preset's)")
     g = p.add_argument_group("terrain")
     g.add_argument("--terrain", choices=tuple(TERRAIN_PRESETS), default="plain",
                    help="ground shape: plain (the paper's flat ground), hills, mountains")
@@ -257,6 +286,24 @@ def setting_argv(action: argparse.Action, value) -> list[str]:
         return [flag] if value else []
     items = value if isinstance(action, argparse._AppendAction) and isinstance(value, list) else [value]
     return [f"{flag}={_text(item)}" for item in items]
+
+
+def describe(parser: argparse.ArgumentParser) -> list[dict]:
+    """Every setting of `parser` as plain data, for a front end to build its controls from:
+    name, flag, group, kind (int, real, colour, choice, switch or text), range [lo, hi, lo_open,
+    hi_open] where the type has one, choices, default (in the flag's text form), help,
+    whether it repeats."""
+    titles = {id(a): g.title for g in parser._action_groups for a in g._group_actions}
+    out = []
+    for dest, action in _dests(parser).items():
+        kind = ("switch" if isinstance(action, argparse._StoreTrueAction) else
+                "choice" if action.choices else getattr(action.type, "kind", "text"))
+        out.append({"name": dest, "flag": action.option_strings[-1], "group": titles.get(id(action)),
+                    "kind": kind, "range": getattr(action.type, "range", None),
+                    "choices": list(action.choices) if action.choices else None,
+                    "default": action.default, "help": action.help,
+                    "repeats": isinstance(action, argparse._AppendAction)})
+    return out
 
 
 def _text(value) -> str:
@@ -335,6 +382,17 @@ class Recipe:
         """From a TOML or JSON file of settings (what `--dump-config` writes)."""
         return cls.from_dict(config_files.load(path))
 
+    def replace(self, **changes) -> "Recipe":
+        """This recipe with some settings changed (None restores a setting's default), checked
+        again."""
+        settings = {**self.to_dict(), **changes}
+        return Recipe.from_dict({k: v for k, v in settings.items() if v is not None})
+
+    def to_argv(self) -> list[str]:
+        """The flags that make this recipe on the command line (`--trees=3`, ...)."""
+        by_dest = _dests(recipe_parser())
+        return [arg for key, value in self.to_dict().items() for arg in setting_argv(by_dest[key], value)]
+
     def to_dict(self) -> dict:
         """The settings that are set, in the flags' text forms: from_dict() of it is this recipe."""
         out = {}
@@ -347,7 +405,8 @@ class Recipe:
         """The preset or mix with the recipe's changes applied to every species."""
         changes = {k: v for k, v in (("ratio", self.ratio), ("spread", self.spread),
                                      ("split_size", self.split_size), ("feed", self.feed),
-                                     ("bark_color", self.tree_color), ("leaf_color", self.leaf_color))
+                                     ("bark_color", self.tree_color), ("leaf_color", self.leaf_color),
+                                     *((name, self.values[name]) for name in MORE_TREE_PARAMS))
                    if v is not None}
         mix = SpeciesMix.of(self.preset)
         return mix.replace_params(**changes) if changes else mix
