@@ -90,6 +90,11 @@ def build_parser() -> Parser:
     t.add_argument("--device", metavar="P:D|NAME", help="the device to check (as for render)")
     t.add_argument("-v", "--verbose", action="store_true", help="print the device's build log")
     sub.add_parser("presets", help="list the tree presets")
+    w = sub.add_parser("gui", help="the parameter window, in the browser (the gui extra)")
+    w.add_argument("--port", type=int_in(1, 65535), default=8765, help="port to serve on (8765)")
+    w.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (127.0.0.1: this machine only)")
+    w.add_argument("--no-browser", action="store_true", help="do not open a browser")
     return parser
 
 
@@ -293,8 +298,16 @@ def cmd_selftest(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_gui(args) -> None:
+    try:
+        from .gui import serve
+    except ModuleNotFoundError as e:
+        raise UsageError(f"gui needs the gui extra ({e.name} is missing): pip install 'forestcl[gui]'") from None
+    serve(args.host, args.port, open_browser=not args.no_browser)
+
+
 COMMANDS = {"render": cmd_render, "export": cmd_export, "devices": cmd_devices,
-            "presets": cmd_presets, "selftest": cmd_selftest}
+            "presets": cmd_presets, "selftest": cmd_selftest, "gui": cmd_gui}
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:

@@ -1,0 +1,354 @@
+// forestcl's window: builds the panel from /api/settings, posts jobs, follows their events.
+// Plain script, no build step and nothing from the network: it is served from package data.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const picture = $("picture");
+const controls = {};      // setting name -> {row, get(), set(value), hint(value)}
+let panel = null;         // what /api/settings described
+let current = 0;          // the newest job's id: events of older ones are ignored
+let source = null;        // the newest job's event stream
+let view = null;          // camera and look-at of the picture shown, for orbiting
+let liveTimer = null;
+let pictureLoaded = Promise.resolve();
+
+function el(tag, attrs = {}, text) {
+  const node = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  if (text !== undefined) node.textContent = text;
+  return node;
+}
+
+function setState(state, message) {
+  document.body.dataset.state = state;
+  if (message !== undefined) $("message").textContent = message;
+}
+
+// ---- the panel -------------------------------------------------------------------------
+
+// "(40)" at the end of a flag's help is its default when the recipe leaves it None.
+const helpDefault = (help) => ((help || "").match(/\(([^()]*)\)$/) || [])[1];
+
+function numberControl(s, box) {
+  const number = el("input", {type: "number", step: "any", id: s.name, name: s.name});
+  let slider = null;
+  if (s.slider) {
+    const [lo, hi, step] = s.slider;
+    slider = el("input", {type: "range", min: lo, max: hi, step, id: s.name + "-slider",
+                          "aria-label": s.name + " slider"});
+    slider.addEventListener("input", () => {
+      number.value = slider.value;
+      number.dispatchEvent(new Event("input", {bubbles: true}));
+    });
+    number.addEventListener("input", () => { if (number.value !== "") slider.value = number.value; });
+    box.append(slider);
+  }
+  box.append(number);
+  return {
+    get: () => number.value.trim(),
+    set: (v) => { number.value = v ?? ""; if (slider && v != null && v !== "") slider.value = v; },
+    hint: (v) => {
+      number.placeholder = v ?? "";
+      if (slider && number.value === "" && v != null && !isNaN(v)) slider.value = v;
+    },
+  };
+}
+
+function colourControl(s, box) {
+  const picker = el("input", {type: "color", id: s.name, name: s.name, class: "unset"});
+  const clear = el("button", {type: "button", class: "small", title: "back to the preset's colour"}, "×");
+  let given = false;
+  const mark = (on) => { given = on; picker.classList.toggle("unset", !on); };
+  picker.addEventListener("input", () => mark(true));
+  clear.addEventListener("click", () => {
+    mark(false);
+    refreshHints();
+    picker.dispatchEvent(new Event("change", {bubbles: true}));
+  });
+  box.append(picker, clear);
+  return {
+    get: () => (given ? picker.value : ""),
+    set: (v) => { mark(Boolean(v)); if (v) picker.value = v; },
+    hint: (v) => { if (!given) picker.value = v || "#000000"; },
+  };
+}
+
+function choiceControl(s, box) {
+  const select = el("select", {id: s.name, name: s.name});
+  if (s.default == null) select.append(el("option", {value: ""}, helpDefault(s.help) || "default"));
+  for (const choice of s.choices) select.append(el("option", {value: choice}, choice));
+  box.append(select);
+  return {
+    get: () => select.value,
+    set: (v) => { select.value = v ?? (s.default ?? ""); },
+    hint: () => {},
+  };
+}
+
+function presetControl(s, box) {
+  // A dropdown of the presets, or a species mix typed in.
+  const select = el("select", {id: s.name, name: s.name});
+  for (const [name, p] of Object.entries(panel.presets)) {
+    select.append(el("option", {value: name, title: p.summary}, name));
+  }
+  select.append(el("option", {value: "mix"}, "species mix…"));
+  const mix = el("input", {type: "text", id: "preset-mix", placeholder: "northern:0.6,birch:0.4",
+                           "aria-label": "species mix", hidden: ""});
+  select.addEventListener("change", () => { mix.hidden = select.value !== "mix"; refreshHints(); });
+  mix.addEventListener("input", refreshHints);
+  box.append(select, mix);
+  return {
+    get: () => (select.value === "mix" ? mix.value.trim() : select.value),
+    set: (v) => {
+      const known = v in panel.presets;
+      select.value = known ? v : "mix";
+      mix.value = known ? "" : v;
+      mix.hidden = known;
+    },
+    hint: () => {},
+  };
+}
+
+function textControl(s, box) {
+  // Lists (point lights) are written one after another, separated by ";".
+  const input = el("input", {type: "text", id: s.name, name: s.name,
+                             placeholder: s.repeats ? "x,y,z[:intensity]; ..." : (helpDefault(s.help) || "auto")});
+  box.append(input);
+  return {
+    get: () => (s.repeats ? input.value.split(";").map((t) => t.trim()).filter(Boolean) : input.value.trim()),
+    set: (v) => { input.value = Array.isArray(v) ? v.join("; ") : (v ?? ""); },
+    hint: () => {},
+  };
+}
+
+function row(s) {
+  const r = el("div", {class: "row", id: "row-" + s.name});
+  const allowed = s.range ? ` — allowed ${s.range[2] ? "(" : "["}${s.range[0]}, ${s.range[1]}${s.range[3] ? ")" : "]"}` : "";
+  r.append(el("label", {for: s.name, title: `${s.flag}: ${s.help || ""}${allowed}`}, s.name.replace(/_/g, " ")));
+  const box = el("div", {class: "control"});
+  r.append(box);
+  const make = s.name === "preset" ? presetControl
+    : s.kind === "choice" ? choiceControl
+    : s.kind === "colour" ? colourControl
+    : (s.kind === "int" || s.kind === "real") ? numberControl : textControl;
+  const control = make(s, box);
+  if (s.name === "seed") {
+    const dice = el("button", {type: "button", id: "random-seed", class: "small", title: "a random seed"}, "🎲");
+    dice.addEventListener("click", () => {
+      control.set(String(Math.floor(Math.random() * 2 ** 31)));
+      dice.dispatchEvent(new Event("input", {bubbles: true}));
+    });
+    box.append(dice);
+  }
+  control.row = r;
+  control.spec = s;
+  control.error = el("div", {class: "error", id: "error-" + s.name});
+  r.append(control.error);
+  controls[s.name] = control;
+  return r;
+}
+
+function build() {
+  const form = $("settings");
+  panel.sections.forEach((section, k) => {
+    const details = el("details", {id: "section-" + section.title.toLowerCase().replace(/\W+/g, "-")});
+    details.open = k < 2;
+    details.append(el("summary", {}, section.title));
+    const body = el("div");
+    for (const s of section.settings) body.append(row(s));
+    details.append(body);
+    form.append(details);
+  });
+  form.addEventListener("input", changed);
+  form.addEventListener("change", changed);
+  defaults();
+}
+
+function defaults() {
+  for (const c of Object.values(controls)) c.set(c.spec.default);
+  refreshHints();
+}
+
+// Settings left to the preset show the preset's value (the first species' for a mix).
+function refreshHints() {
+  const preset = controls.preset.get().split(",")[0].split(":")[0];
+  const values = panel.presets[preset] || panel.presets.ordinary;
+  for (const [name, c] of Object.entries(controls)) {
+    c.hint(name in values ? values[name] : name === "ground_color" ? panel.ground_color : helpDefault(c.spec.help));
+  }
+}
+
+function settings() {
+  const out = {};
+  for (const [name, c] of Object.entries(controls)) {
+    const v = c.get();
+    if (v !== "" && !(Array.isArray(v) && v.length === 0)) out[name] = v;
+  }
+  return out;
+}
+
+function apply(values) {
+  defaults();
+  for (const [name, v] of Object.entries(values)) if (controls[name]) controls[name].set(v);
+  refreshHints();
+}
+
+function clearErrors() {
+  for (const c of Object.values(controls)) { c.row.classList.remove("bad"); c.error.textContent = ""; }
+}
+
+function showError(body) {
+  const c = body.field && controls[body.field];
+  if (c) {
+    c.row.classList.add("bad");
+    c.error.textContent = body.error || body.message;
+    c.row.closest("details").open = true;
+  }
+  setState("error", body.error || body.message);
+}
+
+function changed() {
+  if (!$("live").checked) return;
+  clearTimeout(liveTimer);
+  liveTimer = setTimeout(() => run("draw", true), 250);
+}
+
+// ---- jobs ------------------------------------------------------------------------------
+
+async function run(action, preview = false) {
+  clearErrors();
+  setState("working", action === "grow" ? "growing…" : "working…");
+  let response, body;
+  try {
+    response = await fetch("/api/jobs", {method: "POST", headers: {"Content-Type": "application/json"},
+                                         body: JSON.stringify({action, preview, settings: settings()})});
+    body = await response.json();
+  } catch (e) {
+    setState("error", "the server does not answer: is forestcl gui still running?");
+    return;
+  }
+  if (!response.ok) { showError(body); return; }
+  if (body.job < current) return;
+  follow(body.job, body.events);
+}
+
+function follow(job, url) {
+  if (source) source.close();
+  current = job;
+  source = new EventSource(url);
+  const mine = (handler) => (event) => {
+    const data = JSON.parse(event.data);
+    if (data.job === current) handler(data);
+  };
+  const finish = () => { source.close(); source = null; };
+  source.addEventListener("progress", mine((d) => {
+    $("progress").value = d.total ? d.done / d.total : 0;
+    $("stage-name").textContent = `${d.stage} ${d.done}/${d.total}`;
+  }));
+  const show = (d) => {
+    view = {camera: d.camera, look_at: d.look_at};
+    pictureLoaded = new Promise((resolve) => { picture.onload = picture.onerror = resolve; });
+    picture.src = d.url;
+    picture.dataset.kind = d.kind;
+  };
+  source.addEventListener("draft", mine((d) => show({...d, kind: "draft"})));
+  source.addEventListener("final", mine((d) => {
+    show({...d, kind: "final"});
+    $("message").textContent = `drawn ${d.width}×${d.height} in ${d.seconds} s`;
+  }));
+  source.addEventListener("done", mine(async () => {
+    finish();
+    await pictureLoaded;
+    $("progress").value = 1;
+    $("stage-name").textContent = "done";
+    document.querySelectorAll("footer a.button").forEach((a) => a.classList.remove("disabled"));
+    if (current === job) setState("done");
+  }));
+  source.addEventListener("error", (event) => {
+    if (event.data) { mine((d) => { finish(); showError(d); })(event); return; }
+    // No data: the connection itself failed.
+    if (source && job === current) { finish(); setState("error", "lost the server"); }
+  });
+  source.addEventListener("superseded", mine(finish));
+}
+
+// ---- orbit: drag around the look-at point, scroll to move closer ------------------------
+
+let drag = null;
+let lastDraft = 0;
+
+function orbit(dx, dy, zoom) {
+  const [cx, cy, cz] = drag.camera, [lx, ly, lz] = drag.look_at;
+  const [ox, oy, oz] = [cx - lx, cy - ly, cz - lz];
+  const r = Math.hypot(ox, oy, oz) * zoom;
+  const azimuth = Math.atan2(ox, oz) - dx * 0.008;
+  const limit = Math.PI / 2 - 0.01;
+  const elevation = Math.max(-limit, Math.min(limit, Math.asin(oy / Math.hypot(ox, oy, oz)) + dy * 0.006));
+  const eye = [lx + r * Math.cos(elevation) * Math.sin(azimuth), ly + r * Math.sin(elevation),
+               lz + r * Math.cos(elevation) * Math.cos(azimuth)];
+  controls.camera.set(eye.map((v) => v.toFixed(3)).join(","));
+  controls.look_at.set(drag.look_at.map((v) => v.toFixed(3)).join(","));
+}
+
+function draftSoon() {
+  const now = performance.now();
+  if (now - lastDraft > 120) { lastDraft = now; run("draw", true); }
+}
+
+picture.addEventListener("pointerdown", (e) => {
+  if (!view) return;
+  drag = {x: e.clientX, y: e.clientY, camera: view.camera, look_at: view.look_at, moved: false};
+  picture.setPointerCapture(e.pointerId);
+  picture.classList.add("dragging");
+});
+picture.addEventListener("pointermove", (e) => {
+  if (!drag) return;
+  drag.moved = true;
+  orbit(e.clientX - drag.x, e.clientY - drag.y, 1);
+  draftSoon();
+});
+picture.addEventListener("pointerup", () => {
+  if (!drag) return;
+  const moved = drag.moved;
+  drag = null;
+  picture.classList.remove("dragging");
+  if (moved) run("draw");
+});
+let wheelTimer = null;
+picture.addEventListener("wheel", (e) => {
+  if (!view) return;
+  e.preventDefault();
+  drag = {x: 0, y: 0, camera: view.camera, look_at: view.look_at};
+  orbit(0, 0, Math.exp(e.deltaY * 0.001));
+  drag = null;
+  draftSoon();
+  clearTimeout(wheelTimer);
+  wheelTimer = setTimeout(() => run("draw"), 400);
+}, {passive: false});
+
+// ---- buttons ---------------------------------------------------------------------------
+
+$("generate").addEventListener("click", () => run("generate"));
+$("grow").addEventListener("click", () => run("grow"));
+$("defaults").addEventListener("click", () => { defaults(); clearErrors(); changed(); });
+$("export-command").addEventListener("click", async () => {
+  const response = await fetch("/api/export/command.txt");
+  const box = $("command");
+  box.value = response.ok ? await response.text() : (await response.json()).error;
+  box.hidden = false;
+  box.select();
+});
+$("load").addEventListener("change", async (e) => {
+  const file = e.target.files[0];
+  e.target.value = "";
+  if (!file) return;
+  const response = await fetch("/api/load", {method: "POST", body: await file.text()});
+  const body = await response.json();
+  if (!response.ok) { clearErrors(); showError(body); return; }
+  apply(body.settings);
+  clearErrors();
+  setState("idle", `loaded ${file.name}: Generate to draw it`);
+});
+document.querySelectorAll("footer a.button").forEach((a) => a.classList.add("disabled"));
+
+fetch("/api/settings").then((r) => r.json()).then((p) => { panel = p; build(); });
