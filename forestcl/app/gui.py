@@ -195,6 +195,7 @@ class Studio:
         self._forest = None
         self._forest_key = None        # the forest's settings other than its growth steps
         self._forest_iterations = None
+        self._forest_steps: dict[str, int] = {}
         self._grown = 0                # steps grown by "Grow and draw" since it was generated
         # What the page shows now, for the exports: (recipe as grown, PNG, mesh, device).
         self.shown = None
@@ -254,7 +255,7 @@ class Studio:
             self._renderer = Renderer(**job.device)
             self._device = job.device
         forest = self._forest_for(job)
-        scene_recipe = recipe.replace(iterations=self._iterations_grown(recipe))
+        scene_recipe = recipe.replace(iterations=self._iterations_grown())
         job.emit("progress", stage="mesh", done=0, total=1)
         mesh = forest.to_mesh()
         self._check(job)
@@ -286,10 +287,10 @@ class Studio:
             self._forest = None       # a half-grown forest is never drawn
             steps = max(recipe.steps().values())
             forest = recipe.make_forest(progress=self._progress(job, "growth", steps))
-            self._forest, self._forest_key = forest, key
+            self._forest, self._forest_key, self._forest_steps = forest, key, recipe.steps()
             self._forest_iterations, self._grown = recipe.iterations, 0
-            if job.action != "grow":
-                return forest
+        if job.action != "grow":
+            return self._forest
         steps = recipe.iterations if recipe.iterations is not None else max(recipe.steps().values())
         report = self._progress(job, "growth", steps)
 
@@ -299,12 +300,13 @@ class Studio:
         self._forest.grow(iterations=steps, progress=grown)
         return self._forest
 
-    def _iterations_grown(self, recipe: Recipe):
-        """The recipe's iterations setting for the forest as grown, so that a saved scene makes
-        the same picture; None where the species grew unequal steps that no one setting says."""
-        steps = set(recipe.steps().values())
+    def _iterations_grown(self):
+        """The iterations setting that grows the current forest as it is, so that a saved scene
+        makes the same picture; None (the presets' own) where its species grew unequal steps that
+        no one setting says."""
         if not self._grown:
-            return recipe.iterations
+            return self._forest_iterations
+        steps = set(self._forest_steps.values())
         return steps.pop() + self._grown if len(steps) == 1 else None
 
 
