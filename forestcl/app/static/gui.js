@@ -26,8 +26,12 @@ function setState(state, message) {
 
 // ---- the panel -------------------------------------------------------------------------
 
-// "(40)" at the end of a flag's help is its default when the recipe leaves it None.
-const helpDefault = (help) => ((help || "").match(/\(([^()]*)\)$/) || [])[1];
+// "(40)" at the end of a flag's help is its default when the recipe leaves it None; a longer
+// rule ("-40,-40,40,40 up to 20 trees; ...") stays in the label's tooltip.
+function helpDefault(help) {
+  const found = ((help || "").match(/\(([^()]*)\)$/) || [])[1];
+  return found && found.length > 18 ? "auto" : found;
+}
 
 function numberControl(s, box) {
   const number = el("input", {type: "number", step: "any", id: s.name, name: s.name});
@@ -133,7 +137,7 @@ function row(s) {
     : (s.kind === "int" || s.kind === "real") ? numberControl : textControl;
   const control = make(s, box);
   if (s.name === "seed") {
-    const dice = el("button", {type: "button", id: "random-seed", class: "small", title: "a random seed"}, "🎲");
+    const dice = el("button", {type: "button", id: "random-seed", class: "small", title: "a random seed"}, "random");
     dice.addEventListener("click", () => {
       control.set(String(Math.floor(Math.random() * 2 ** 31)));
       dice.dispatchEvent(new Event("input", {bubbles: true}));
