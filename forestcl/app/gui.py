@@ -24,6 +24,7 @@ import shlex
 import sys
 import threading
 import time
+import traceback
 from collections import OrderedDict
 from importlib import resources
 
@@ -99,7 +100,6 @@ def panel() -> dict:
     rows = {row["name"]: row for row in describe(recipe_parser()) + describe(device_parser())}
     for name, row in rows.items():
         row["slider"] = SLIDERS.get(name)
-        row["default"] = _json_safe(row["default"])
     presets = {}
     for name, preset in PRESETS.items():
         p = preset.params
@@ -108,12 +108,6 @@ def panel() -> dict:
                          "tree_color": _hex(p.bark_color), "leaf_color": _hex(p.leaf_color), **values}
     return {"sections": [{"title": title, "settings": [rows[n] for n in names]} for title, names in SECTIONS],
             "presets": presets, "ground_color": _hex(DEFAULT_GROUND.color)}
-
-
-def _json_safe(value):
-    if isinstance(value, tuple):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def field_of(message: str) -> str | None:
@@ -173,10 +167,6 @@ class Job:
     def emit(self, name: str, **data) -> None:
         self.events.append((name, {"job": self.id, **data}))   # list.append is atomic
 
-    @property
-    def finished(self) -> bool:
-        return bool(self.events) and self.events[-1][0] in TERMINAL
-
 
 class Studio:
     """The worker thread, its Renderer and forest, and the jobs."""
@@ -233,6 +223,9 @@ class Studio:
                 job.emit("superseded", by=self._latest)
             except (ValueError, MemoryError, RuntimeError) as e:   # SettingError, DeviceError too
                 job.emit("error", message=str(e), field=field_of(str(e)))
+            except Exception as e:    # a bug: say so, and keep the worker for the next job
+                traceback.print_exc()
+                job.emit("error", message=f"internal error: {e!r}", field=None)
 
     def _check(self, job: Job) -> None:
         if job.id != self._latest:
@@ -466,9 +459,7 @@ def create_app(port: int, names=()):
         Route("/api/load", load, methods=["POST"]),
         Mount("/static", StaticFiles(directory=str(static)), name="static"),
     ]
-    app = Starlette(routes=routes)
-    app.state.studio = studio
-    return OwnHostOnly(app, port, names)
+    return OwnHostOnly(Starlette(routes=routes), port, names)
 
 
 def _device_action(key: str):
