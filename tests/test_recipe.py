@@ -91,3 +91,11 @@ def test_to_argv_and_replace():
     assert smaller.width == 32 and smaller.sky is None and smaller.trees == 3
     with pytest.raises(SettingError, match="--width"):
         recipe.replace(width=0)
+
+
+def test_a_scene_from_the_forest_or_its_mesh_is_the_same():
+    recipe = Recipe.from_dict(SMALL)
+    forest = recipe.make_forest()
+    mesh = forest.to_mesh()
+    scene = recipe.make_scene(mesh)
+    assert scene.mesh is mesh and scene.camera == recipe.make_scene(forest).camera

@@ -187,6 +187,7 @@ class Studio:
         self._forest_iterations = None
         self._forest_steps: dict[str, int] = {}
         self._grown = 0                # steps grown by "Grow and draw" since it was generated
+        self._mesh = None              # (forest, its steps, its mesh)
         # What the page shows now, for the exports: (recipe as grown, PNG, mesh, device).
         self.shown = None
         threading.Thread(target=self._work, name="forestcl-gui-renderer", daemon=True).start()
@@ -247,14 +248,11 @@ class Studio:
             self._renderer = None
             self._renderer = Renderer(**job.device)
             self._device = job.device
-        forest = self._forest_for(job)
+        mesh = self._mesh_for(job)
         scene_recipe = recipe.replace(iterations=self._iterations_grown())
-        job.emit("progress", stage="mesh", done=0, total=1)
-        mesh = forest.to_mesh()
-        self._check(job)
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not job.preview else ()):
             t = time.perf_counter()
-            scene = r.make_scene(forest)
+            scene = r.make_scene(mesh)
             rows = [0]
 
             def bands(n, report=self._progress(job, f"render {kind}", r.height)):
@@ -267,6 +265,17 @@ class Studio:
                      camera=list(camera.position), look_at=list(camera.look_at),
                      seconds=round(time.perf_counter() - t, 3))
         self.shown = (scene_recipe, job.pictures["final" if not job.preview else "draft"], mesh, job.device)
+
+    def _mesh_for(self, job: Job):
+        """The mesh of the forest the job draws; the same object while the forest stays as it
+        is, so that orbiting reuses the renderer's acceleration structure."""
+        forest = self._forest_for(job)
+        if self._mesh is None or self._mesh[0] is not forest or self._mesh[1] != forest.steps:
+            job.emit("progress", stage="mesh", done=0, total=1)
+            self._mesh = None
+            self._mesh = (forest, forest.steps, forest.to_mesh())
+            self._check(job)
+        return self._mesh[2]
 
     def _forest_for(self, job: Job):
         """The forest the job draws: a new one for Generate or when the forest's settings changed,

@@ -273,7 +273,8 @@ function follow(job, url) {
     // No data: the connection itself failed.
     if (source && job === current) { finish(); setState("error", "lost the server"); }
   });
-  source.addEventListener("superseded", mine(finish));
+  // Only another window's request can supersede this page's newest one.
+  source.addEventListener("superseded", mine(() => { finish(); setState("idle", "superseded by another window's request"); }));
 }
 
 // ---- orbit: drag around the look-at point, scroll to move closer ------------------------
