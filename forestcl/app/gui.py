@@ -253,11 +253,12 @@ class Studio:
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not job.preview else ()):
             t = time.perf_counter()
             scene = r.make_scene(mesh)
-            rows = [0]
+            report, rows = self._progress(job, f"render {kind}", r.height), 0
 
-            def bands(n, report=self._progress(job, f"render {kind}", r.height)):
-                rows[0] += n
-                report(rows[0])
+            def bands(n):             # the renderer says how many rows each band finished
+                nonlocal rows
+                rows += n
+                report(rows)
             image = self._renderer.render(scene, progress=bands)
             job.pictures[kind] = _png(image)
             camera = scene.camera
@@ -278,8 +279,8 @@ class Studio:
         return self._mesh[2]
 
     def _forest_for(self, job: Job):
-        """The forest the job draws: a new one for Generate or when the forest's settings changed,
-        the current one grown by the iterations field for Grow and draw."""
+        """The forest the job draws: a new one for Generate or when the forest's settings changed
+        (a Grow then grows the new one), grown by the iterations field for Grow and draw."""
         recipe = job.recipe
         key = json.dumps({k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
                          sort_keys=True)
