@@ -2,6 +2,7 @@
 
 import io
 import json
+import re
 import shlex
 import socket
 import subprocess
@@ -60,9 +61,10 @@ def test_the_page_and_its_files_are_served(client):
     page = client.get("/")
     assert page.status_code == 200 and 'id="generate"' in page.text and 'id="grow"' in page.text
     assert 'img id="picture"' in page.text and "<progress" in page.text
-    for name in ("gui.js", "gui.css"):
-        assert client.get(f"/static/{name}").status_code == 200
-    assert "http" not in client.get("/static/gui.js").text.replace("http://", "")   # nothing fetched from afar
+    files = [client.get(f"/static/{name}") for name in ("gui.js", "gui.css")]
+    assert [f.status_code for f in files] == [200, 200]
+    for text in (page.text, *(f.text for f in files)):
+        assert not re.search(r"https?:|//[a-z]", text.replace("// ", ""))   # nothing from afar
 
 
 def test_the_panel_describes_every_setting_once(client):

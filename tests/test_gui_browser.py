@@ -111,8 +111,14 @@ def test_generate_orbit_grow_and_a_bad_value(url, browser):
     type_into(browser, "width", str(WIDTH))
     type_into(browser, "height", str(HEIGHT))
 
+    browser.execute_script("""
+        window.kinds = [];
+        new MutationObserver(() => kinds.push(document.getElementById('picture').dataset.kind))
+            .observe(document.getElementById('picture'), {attributes: true, attributeFilter: ['src']});""")
     ended, _ = click_then_wait(browser, browser.find_element(By.ID, "generate"))
     assert ended == "done"
+    assert browser.execute_script("return kinds") == ["draft", "final"]    # the draft came first
+    assert browser.find_element(By.ID, "message").text.startswith(f"final {WIDTH}×{HEIGHT} in ")
     width, height, spread, generated = picture_stats(browser)
     assert (width, height) == (WIDTH, HEIGHT) and spread > 5
     assert browser.find_element(By.ID, "progress").get_attribute("value") == "1"

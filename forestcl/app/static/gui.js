@@ -165,6 +165,7 @@ function build() {
   });
   form.addEventListener("input", changed);
   form.addEventListener("change", changed);
+  form.addEventListener("keydown", (e) => { if (e.key === "Enter") { e.preventDefault(); run("generate"); } });
   defaults();
 }
 
@@ -207,6 +208,7 @@ function showError(body) {
     c.row.classList.add("bad");
     c.error.textContent = body.error || body.message;
     c.row.closest("details").open = true;
+    c.row.scrollIntoView({block: "nearest"});
   }
   setState("error", body.error || body.message);
 }
@@ -219,8 +221,11 @@ function changed() {
 
 // ---- jobs ------------------------------------------------------------------------------
 
+let started = 0;          // when the newest request was made, for the time it took
+
 async function run(action, preview = false) {
   clearErrors();
+  started = performance.now();
   setState("working", action === "grow" ? "growing…" : "working…");
   let response, body;
   try {
@@ -256,17 +261,15 @@ function follow(job, url) {
     picture.dataset.kind = d.kind;
   };
   source.addEventListener("draft", mine((d) => show({...d, kind: "draft"})));
-  source.addEventListener("final", mine((d) => {
-    show({...d, kind: "final"});
-    $("message").textContent = `drawn ${d.width}×${d.height} in ${d.seconds} s`;
-  }));
+  source.addEventListener("final", mine((d) => show({...d, kind: "final"})));
   source.addEventListener("done", mine(async () => {
     finish();
     await pictureLoaded;
     $("progress").value = 1;
     $("stage-name").textContent = "done";
     document.querySelectorAll("footer a.button").forEach((a) => a.classList.remove("disabled"));
-    if (current === job) setState("done");
+    const seconds = ((performance.now() - started) / 1000).toFixed(2);
+    if (current === job) setState("done", `${picture.dataset.kind} ${picture.naturalWidth}×${picture.naturalHeight} in ${seconds} s`);
   }));
   source.addEventListener("error", (event) => {
     if (event.data) { mine((d) => { finish(); showError(d); })(event); return; }
