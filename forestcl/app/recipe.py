@@ -290,9 +290,8 @@ def setting_argv(action: argparse.Action, value) -> list[str]:
 
 def describe(parser: argparse.ArgumentParser) -> list[dict]:
     """Every setting of `parser` as plain data, for a front end to build its controls from:
-    name, flag, group, kind (int, real, colour, choice, switch or text), range [lo, hi, lo_open,
-    hi_open] where the type has one, choices, default (in the flag's text form), help,
-    whether it repeats."""
+    name, flag, group, kind (int, real, colour, choice, switch or text), range (lo, hi, lo_open,
+    hi_open) where the type has one, choices, the parsed default, help, whether it repeats."""
     titles = {id(a): g.title for g in parser._action_groups for a in g._group_actions}
     out = []
     for dest, action in _dests(parser).items():
