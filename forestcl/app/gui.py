@@ -211,7 +211,17 @@ class Studio:
     def job(self, job_id: int) -> Job | None:
         return self._jobs.get(job_id)
 
+    def _warm_up(self) -> None:
+        """Build the default device's renderer before the first click: its kernels take a second."""
+        from ..trace.render import Renderer
+        device = parse_settings({})[1]
+        try:
+            self._renderer, self._device = Renderer(**device), device
+        except (RuntimeError, ValueError):
+            pass                       # the first job tries again and says what is wrong
+
     def _work(self) -> None:
+        self._warm_up()
         while True:
             with self._lock:
                 while self._pending is None:
