@@ -89,7 +89,8 @@ def test_generate_sends_progress_then_a_draft_then_the_final_picture(client):
     assert names[-1] == "done" and names.count("draft") == 1 and names.count("final") == 1
     assert names.index("draft") < names.index("final")
     stages = [d["stage"] for name, d in got if name == "progress"]
-    assert stages.index("growth") < stages.index("mesh") < stages.index("render draft") < stages.index("render final")
+    assert (stages.index("growth") < stages.index("mesh") < stages.index("build")
+            < stages.index("render draft") < stages.index("render final"))
     growth = [d["done"] for name, d in got if name == "progress" and d["stage"] == "growth"]
     assert growth == list(range(1, 41))
     rows = [d["done"] for name, d in got if name == "progress" and d["stage"] == "render final"]
@@ -115,7 +116,7 @@ def test_grow_and_draw_grows_the_forest_and_the_saved_scene_says_so(client):
     assert toml.status_code == 200 and "iterations = 60" in toml.text    # 40, then 20 more
     # A view change draws the grown forest again without growing it.
     got = events(client, submit(client, "draw", iterations="20", fov="30"))
-    assert not any(d.get("stage") == "growth" for _, d in got)
+    assert not any(d.get("stage") in ("growth", "mesh", "build") for _, d in got)
 
 
 def test_exports_make_the_picture_again(client, tmp_path):

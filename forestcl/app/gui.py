@@ -258,7 +258,9 @@ class Studio:
             self._renderer = None
             self._renderer = Renderer(**job.device)
             self._device = job.device
-        mesh = self._mesh_for(job)
+        mesh, new = self._mesh_for(job)
+        if new:   # the renderer builds its acceleration structure before the draft's first band
+            job.emit("progress", stage="build", done=0, total=1)
         scene_recipe = recipe.replace(iterations=self._iterations_grown())
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not job.preview else ()):
             t = time.perf_counter()
@@ -278,15 +280,16 @@ class Studio:
         self.shown = (scene_recipe, job.pictures["final" if not job.preview else "draft"], mesh, job.device)
 
     def _mesh_for(self, job: Job):
-        """The mesh of the forest the job draws; the same object while the forest stays as it
-        is, so that orbiting reuses the renderer's acceleration structure."""
+        """The mesh of the forest the job draws, and whether it is new; the same object while
+        the forest stays as it is, so that orbiting reuses the renderer's acceleration structure."""
         forest = self._forest_for(job)
-        if self._mesh is None or self._mesh[0] is not forest or self._mesh[1] != forest.steps:
-            job.emit("progress", stage="mesh", done=0, total=1)
-            self._mesh = None
-            self._mesh = (forest, forest.steps, forest.to_mesh())
-            self._check(job)
-        return self._mesh[2]
+        if self._mesh is not None and self._mesh[0] is forest and self._mesh[1] == forest.steps:
+            return self._mesh[2], False
+        job.emit("progress", stage="mesh", done=0, total=1)
+        self._mesh = None
+        self._mesh = (forest, forest.steps, forest.to_mesh())
+        self._check(job)
+        return self._mesh[2], True
 
     def _forest_for(self, job: Job):
         """The forest the job draws: a new one for Generate or when the forest's settings changed
