@@ -253,13 +253,14 @@ class Studio:
         from ..trace.render import Renderer
 
         recipe = job.recipe
-        if self._renderer is None or self._device != job.device:
+        new_renderer = self._renderer is None or self._device != job.device
+        if new_renderer:
             job.emit("progress", stage="kernel build", done=0, total=1)
             self._renderer = None
             self._renderer = Renderer(**job.device)
             self._device = job.device
-        mesh, new = self._mesh_for(job)
-        if new:   # the renderer builds its acceleration structure before the draft's first band
+        mesh, new_mesh = self._mesh_for(job)
+        if new_renderer or new_mesh:   # it builds the acceleration structure before the first band
             job.emit("progress", stage="build", done=0, total=1)
         scene_recipe = recipe.replace(iterations=self._iterations_grown())
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not job.preview else ()):
