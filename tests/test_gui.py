@@ -261,3 +261,12 @@ def test_forestcl_gui_refuses_a_bad_port_and_warns_on_an_open_host():
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_device_settings_make_a_new_renderer_with_the_same_picture(client):
+    bvh = dict(events(client, submit(client)))["final"]
+    got = events(client, submit(client, "draw", accel="flat", work_group_size="16"))
+    stages = [d["stage"] for name, d in got if name == "progress"]
+    assert stages[0] == "kernel build" and "build" in stages and got[-1][0] == "done"
+    np.testing.assert_array_equal(picture(client, dict(got)["final"]["url"]), picture(client, bvh["url"]))
+    assert "--work-group-size=16 --accel=flat" in client.get("/api/export/command.txt").text
