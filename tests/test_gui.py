@@ -128,7 +128,7 @@ def test_exports_make_the_picture_again(client, tmp_path):
     path = tmp_path / "scene.toml"
     path.write_bytes(client.get("/api/export/scene.toml").content)
     settings = config.load(path)
-    assert settings.pop("accel") == "bvh"
+    assert settings.pop("accel") == "bvh" and settings.pop("build") == "ploc"
     recipe = Recipe.from_dict(settings)
     np.testing.assert_array_equal(picture(client, final["url"]),
                                   Renderer().render(recipe.make_scene(recipe.make_forest())))
@@ -149,7 +149,7 @@ def test_loading_a_scene_file_gives_the_panel_its_settings(client):
     assert r.status_code == 200
     assert r.json()["settings"] == {**Recipe.from_dict({"trees": 7, "leaf_color": "red",
                                                         "light": ["1,20,1:0.5"]}).to_dict(),
-                                    "work_group_size": 16, "accel": "bvh"}
+                                    "work_group_size": 16, "accel": "bvh", "build": "ploc"}
     bad = client.post("/api/load", content=b"ratio = 2\n")
     assert bad.status_code == 400 and bad.json()["field"] == "ratio" and "(0, 1)" in bad.json()["error"]
     assert client.post("/api/load", content=b"trees = = 3").status_code == 400

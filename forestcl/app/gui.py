@@ -45,7 +45,7 @@ from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
-DEVICE_SETTINGS = ("compute_units", "work_group_size", "accel")
+DEVICE_SETTINGS = ("compute_units", "work_group_size", "accel", "build")
 DRAFT_SIDE = 320            # the draft's longer side at most, and at most a quarter of the final's:
                             # a small fraction of the final's time
 MAX_BODY = 1 << 20          # a panel's settings or a scene file are a few kB
