@@ -6,21 +6,33 @@ from __future__ import annotations
 import numpy as np
 
 
+# Keys hashed per step of hash_uniform: its uint64 temporaries then stay in the caches, which
+# is several times faster for millions of keys than one pass over the whole.
+HASH_BATCH = 1 << 15
+
+
 def mix64(x: np.ndarray) -> np.ndarray:
     """SplitMix64's finaliser: a bijective avalanche of uint64 keys."""
-    x = np.asarray(x, dtype=np.uint64)
+    x = np.array(x, dtype=np.uint64)        # a copy, mixed in place
     with np.errstate(over="ignore"):
-        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+    return x
 
 
 def hash_uniform(key: np.ndarray, count: int) -> np.ndarray:
     """`count` uniforms in [0, 1) for every uint64 key: float64 (len(key), count)."""
     key = np.asarray(key, dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        lanes = key[:, None] * np.uint64(0x9E3779B97F4A7C15) + np.arange(1, count + 1, dtype=np.uint64)
-    return (mix64(lanes) >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+    out = np.empty((len(key), count), np.float64)
+    lane = np.arange(1, count + 1, dtype=np.uint64)
+    for a in range(0, len(key), HASH_BATCH):
+        with np.errstate(over="ignore"):
+            lanes = key[a:a + HASH_BATCH, None] * np.uint64(0x9E3779B97F4A7C15) + lane
+        np.multiply(mix64(lanes) >> np.uint64(11), 1.0 / (1 << 53), out=out[a:a + HASH_BATCH])
+    return out
 
 
 def tree_keys(seed: int, n: int) -> np.ndarray:

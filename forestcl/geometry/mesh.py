@@ -8,6 +8,7 @@ import numpy as np
 
 from ..params import Material
 
+SPHERE_BATCH_VERTICES = 1 << 18    # vertices per step of bounding_spheres, about
 
 
 def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -15,8 +16,17 @@ def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = np.sqrt(np.einsum("ij,ij->i", v, v))
     ok = n > 1e-12
     out = np.zeros_like(v)
-    out[ok] = v[ok] / n[ok, None]
+    np.divide(v, n[:, None], out=out, where=ok[:, None])
     return out, ok
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays: np.cross's result, with fewer temporaries."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.subtract(a[:, j] * b[:, k], a[:, k] * b[:, j], out=out[:, i])
+    return out
 
 
 @dataclass(frozen=True)
@@ -97,7 +107,7 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray) -> np.ndar
     Returns float32 (2L, 3, 3).
     """
     along, _ = unit_rows(rnd[:, :3] - 0.5)
-    across, _ = unit_rows(np.cross(along, rnd[:, 3:6] - 0.5))
+    across, _ = unit_rows(cross_rows(along, rnd[:, 3:6] - 0.5))
     half_len = (0.5 * size)[:, None] * along
     half_wid = (0.22 * size)[:, None] * across
     out = np.empty((len(centre), 2, 3, 3), dtype=np.float32)
@@ -123,37 +133,57 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     """
     out = np.zeros((len(ranges) - 1, 4), dtype=np.float64)
     count = 3 * np.diff(ranges)  # vertices per object
-    filled = count > 0
-    if not filled.any():
-        return out.astype(np.float32)
-    # Coordinates as rows, so each object's vertices are one contiguous run to reduce.
-    lo, hi = ranges[0], ranges[-1]
-    coords = np.ascontiguousarray(triangles[lo:hi].reshape(-1, 3).T)
-    first = 3 * (ranges[:-1][filled] - lo)
-    centre = 0.5 * (np.minimum.reduceat(coords, first, axis=1).astype(np.float64)
-                    + np.maximum.reduceat(coords, first, axis=1))
-    d = coords - np.repeat(centre.astype(np.float32), count[filled], axis=1)
-    radius = np.sqrt(np.maximum.reduceat(d[0] * d[0] + d[1] * d[1] + d[2] * d[2], first))
-    radius = radius.astype(np.float64)  # padded in float64
-    out[filled, :3] = centre.T
-    out[filled, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max(axis=0))
+    filled = np.flatnonzero(count > 0)
+    # Objects a batch at a time, so the coordinates' transposed copy and the distances stay
+    # small enough for the caches instead of several copies of the whole mesh.
+    for batch in np.array_split(filled, max(1, int(count.sum()) // SPHERE_BATCH_VERTICES)):
+        if not len(batch):
+            continue
+        lo, hi = ranges[batch[0]], ranges[batch[-1] + 1]
+        # Coordinates as rows, so each object's vertices are one contiguous run to reduce.
+        coords = np.ascontiguousarray(triangles[lo:hi].reshape(-1, 3).T)
+        first = 3 * (ranges[batch] - lo)
+        centre = 0.5 * (np.minimum.reduceat(coords, first, axis=1).astype(np.float64)
+                        + np.maximum.reduceat(coords, first, axis=1))
+        coords -= np.repeat(centre.astype(np.float32), count[batch], axis=1)
+        radius = np.sqrt(np.maximum.reduceat(coords[0] * coords[0] + coords[1] * coords[1]
+                                             + coords[2] * coords[2], first))
+        radius = radius.astype(np.float64)  # padded in float64
+        out[batch, :3] = centre.T
+        out[batch, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max(axis=0))
     return out.astype(np.float32)
 
 
 def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials, names=(),
              n_objects: int | None = None, bottom_up_objects=()) -> Mesh:
     """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object
-    (stably, so an object keeps the order of its triangles); `n_objects` counts objects with no
-    triangles too (default: up to the largest id)."""
-    tris = np.concatenate([p[0] for p in parts], dtype=np.float32)
-    mat = np.concatenate([np.broadcast_to(np.asarray(p[1], dtype=np.int32), len(p[0])) for p in parts])
-    obj = np.concatenate([np.asarray(p[2], dtype=np.int32) for p in parts])
+    (stably, so an object keeps the order of its triangles, part after part); `n_objects`
+    counts objects with no triangles too (default: up to the largest id)."""
+    parts = [(np.asarray(tris, np.float32), np.broadcast_to(np.asarray(mat, np.int32), len(tris)),
+              np.asarray(obj, np.int32)) for tris, mat, obj in parts]
     if n_objects is None:
-        n_objects = int(obj.max()) + 1 if obj.size else 0
-    # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
-    key = obj.astype(np.uint16) if n_objects <= 1 << 16 else obj
-    order = np.argsort(key, kind="stable")
-    tris, mat, obj = tris[order], mat[order], obj[order]
-    ranges = np.searchsorted(obj, np.arange(n_objects + 1))
+        n_objects = max((int(obj.max()) + 1 for _, _, obj in parts if obj.size), default=0)
+    # Each part in object order (the stands make theirs so; others are sorted here), then
+    # every object's runs copied into place part by part: slices, not a gather of the whole.
+    parts = [p if np.all(p[2][1:] >= p[2][:-1]) else _by_object(p) for p in parts]
+    counts = np.array([np.bincount(obj, minlength=n_objects) for _, _, obj in parts]).reshape(-1, n_objects)
+    ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
+    into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
+    tris = np.empty((ranges[-1], 3, 3), np.float32)
+    mat = np.empty(ranges[-1], np.int32)
+    for (part_tris, part_mat, _), count, at in zip(parts, counts, into):
+        src = np.concatenate([[0], np.cumsum(count)])
+        for o in np.flatnonzero(count):
+            tris[at[o]:at[o] + count[o]] = part_tris[src[o]:src[o + 1]]
+            mat[at[o]:at[o] + count[o]] = part_mat[src[o]:src[o + 1]]
+    obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
                 tuple(bottom_up_objects))
+
+
+def _by_object(part):
+    # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
+    tris, mat, obj = part
+    key = obj.astype(np.uint16) if obj.size and obj.max() < 1 << 16 else obj
+    order = np.argsort(key, kind="stable")
+    return tris[order], mat[order], obj[order]

@@ -72,6 +72,8 @@ class Stand:
         # Reach back into the parent by the branch's own radius so the joint is closed
         # on the outside of the bend (and the trunk goes into the ground).
         back = np.minimum(r_start, 0.5 * length)
+        # Branches and tips in object order (stably), so that the parts need no sort later.
+        grown = self._by_object(np.flatnonzero(grown))
         rings = meshing.branch_rings(start[grown] - b.direction[grown] * back[grown, None],
                                      b.direction[grown], length[grown] + back[grown],
                                      r_start[grown], r_start[grown] * p.taper, p.ring_segments)
@@ -79,7 +81,7 @@ class Stand:
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
-            tips = np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth))
+            tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
             n = p.leaves_per_branch
             keys = branch_keys(self.keys[tree[tips]], b.path[tips], salt=2)
             with np.errstate(over="ignore"):
@@ -91,3 +93,7 @@ class Stand:
             cards = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[owner])
             parts.append((cards, leaf_id, np.repeat(self.objects[owner], 2)))
         return parts
+
+    def _by_object(self, branches: np.ndarray) -> np.ndarray:
+        """These branch indices sorted by their tree's object id, stably."""
+        return branches[np.argsort(self.objects[self.branches.tree[branches]], kind="stable")]
