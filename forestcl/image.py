@@ -6,6 +6,7 @@ import io
 
 import numpy as np
 from PIL import Image
+from PIL.PngImagePlugin import PngInfo
 
 from .files import output_path, write_atomic
 from .params import check_int
@@ -28,11 +29,17 @@ def _write(path, encode) -> str:
     return str(path)
 
 
-def save_png(image, path) -> str:
-    """Write a uint8 (height, width, 3) image as PNG; returns the path written."""
+def save_png(image, path, text: dict[str, str] | None = None) -> str:
+    """Write a uint8 (height, width, 3) image as PNG, with `text` as tEXt chunks (keyword:
+    value); returns the path written."""
     image = _check_image(image)
     path = output_path(path, (".png",))
-    return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG"))
+    info = None
+    if text:
+        info = PngInfo()
+        for key, value in text.items():
+            info.add_text(key, value)
+    return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG", pnginfo=info))
 
 
 def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:

@@ -1,4 +1,4 @@
-"""The `forestcl` command: render, export, devices, presets, selftest.
+"""The `forestcl` command: render, animate, export, devices, presets, selftest.
 
 Every bad value ends the command with status 2 and one line `forestcl: error: ...`
 naming the flag and what is allowed; output files are checked before any work
@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import config as config_files
+from . import animate, config as config_files
+from .cluster import ClusterError, cluster_flags
 from ..trace.device import DeviceError
 from ..files import output_path, write_atomic
 from ..params import PRESETS
@@ -81,8 +82,11 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     scene, view, run, files = scene_flags(), view_flags(), _run_flags(), _config_flags()
-    r = sub.add_parser("render", parents=[scene, view, run, files], help="render a forest to PNG")
+    r = sub.add_parser("render", parents=[scene, view, run, files, cluster_flags()],
+                       help="render a forest to PNG")
     r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")
+    sub.add_parser("animate", parents=[scene, view, run, files, animate.animation_flags(), cluster_flags()],
+                   help="render frames: a growth, a turntable, a sun path or a camera path")
     e = sub.add_parser("export", parents=[scene, files], help="export the forest as a mesh")
     e.add_argument("-o", "--output", default="forest.glb", help="mesh file: .glb .gltf .obj .ply")
     sub.add_parser("devices", help="list OpenCL platforms and devices")
@@ -198,6 +202,8 @@ def cmd_render(args) -> None:
     from ..image import save_animation, save_png
     from ..trace.render import Renderer
 
+    if args.workers or args.scheduler:
+        return animate.cmd_render_on_cluster(args)
     # Every output path and every cheap check first: an error costs no rendering and leaves
     # nothing behind.
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
@@ -210,9 +216,7 @@ def cmd_render(args) -> None:
                              f"than {MAX_FRAME_BYTES >> 30} GiB for the animation: use fewer stages "
                              f"or a smaller --width/--height")
     recipe = Recipe.from_args(args)
-    if args.tiles and (args.tiles[0] > args.width or args.tiles[1] > args.height):
-        raise UsageError(f"--tiles {args.tiles[0]}x{args.tiles[1]} cuts a {args.width}x{args.height} "
-                         f"image into tiles under a pixel: at most {args.width}x{args.height}")
+    windows = animate.tile_windows(args.width, args.height, args.tiles)
     if args.compute_units:
         # PoCL 3 runs a sub-device's work on all of its threads; capping its thread pool
         # before the first OpenCL call is what really limits the cores used. Never above
@@ -232,20 +236,15 @@ def cmd_render(args) -> None:
         t = time.perf_counter()
         scene = recipe.make_scene(forest)
         timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
-        cols, rows = args.tiles or (1, 1)
-        xs = [k * args.width // cols for k in range(cols + 1)]
-        ys = [k * args.height // rows for k in range(rows + 1)]
-        bar = _progress("rendering", args.height * cols)
+        bar = _progress("rendering", args.height * (args.tiles or (1, 1))[0])
         image = np.empty((args.height, args.width, 3), np.uint8)
-        for j in range(rows):
-            for i in range(cols):
-                window = (xs[i], ys[j], xs[i + 1], ys[j + 1])
-                part, stats = renderer.render(scene, progress=(lambda n: bar.update(n)) if bar else None,
-                                              stats=True, window=window)
-                image[ys[j]:ys[j + 1], xs[i]:xs[i + 1]] = part
-                for k in ("acceleration build", "blas build", "tlas build", "render"):
-                    timings[k] = timings.get(k, 0.0) + stats[k]
-                timings["rays"] = timings.get("rays", 0) + stats["rays"]
+        for x0, y0, x1, y1 in windows:
+            part, stats = renderer.render(scene, progress=(lambda n: bar.update(n)) if bar else None,
+                                          stats=True, window=(x0, y0, x1, y1))
+            image[y0:y1, x0:x1] = part
+            for k in ("acceleration build", "blas build", "tlas build", "render"):
+                timings[k] = timings.get(k, 0.0) + stats[k]
+            timings["rays"] = timings.get("rays", 0) + stats["rays"]
         if bar:
             bar.close()
         t = time.perf_counter()
@@ -293,7 +292,7 @@ def cmd_selftest(args) -> int:
     return 1 if failed else 0
 
 
-COMMANDS = {"render": cmd_render, "export": cmd_export, "devices": cmd_devices,
+COMMANDS = {"render": cmd_render, "animate": animate.cmd_animate, "export": cmd_export, "devices": cmd_devices,
             "presets": cmd_presets, "selftest": cmd_selftest}
 
 
@@ -326,6 +325,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "verbose", False) and e.log:
             print(e.log, file=sys.stderr)
         return 2
+    except ClusterError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 1
     except OSError as e:
         print(f"{PROG}: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2

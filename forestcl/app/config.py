@@ -18,23 +18,24 @@ except ModuleNotFoundError:  # Python 3.10
 FORMATS = (".toml", ".json")
 
 
-def load(path) -> dict:
-    """The settings in a .toml or .json file, keys with underscores; ValueError if unreadable."""
+def load(path, flag: str = "--config") -> dict:
+    """The settings in a .toml or .json file, keys with underscores; ValueError naming `flag`
+    if unreadable."""
     path = Path(path)
     if path.suffix.lower() not in FORMATS:
-        raise ValueError(f"--config must be a .toml or .json file, got {str(path)!r}")
+        raise ValueError(f"{flag} must be a .toml or .json file, got {str(path)!r}")
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
-        raise ValueError(f"--config: cannot read {str(path)!r}: {e.strerror or e}") from None
+        raise ValueError(f"{flag}: cannot read {str(path)!r}: {e.strerror or e}") from None
     except UnicodeDecodeError:
-        raise ValueError(f"--config: {str(path)!r} is not UTF-8 text") from None
+        raise ValueError(f"{flag}: {str(path)!r} is not UTF-8 text") from None
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        raise ValueError(f"--config: {str(path)!r} is not valid {path.suffix[1:].upper()}: {e}") from None
+        raise ValueError(f"{flag}: {str(path)!r} is not valid {path.suffix[1:].upper()}: {e}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"--config: {str(path)!r} must hold a table of settings")
+        raise ValueError(f"{flag}: {str(path)!r} must hold a table of settings")
     return {str(k).replace("-", "_"): v for k, v in data.items()}
 
 

@@ -404,10 +404,10 @@ class Recipe:
         points = [Light(pos, intensity=power) for pos, power in self.light or ()]
         return [light for light in (sun, *points) if light is not None]
 
-    def make_scene(self, forest: Forest) -> Scene:
-        """The forest as it is now with the recipe's camera (framed on it where not given),
-        lights, sky, fog and image."""
-        mesh = forest.to_mesh()
+    def make_scene(self, forest) -> Scene:
+        """The forest as it is now (or its mesh, already made: frames of one forest share it)
+        with the recipe's camera (framed on it where not given), lights, sky, fog and image."""
+        mesh = forest.to_mesh() if isinstance(forest, Forest) else forest
         camera = Camera.framing(mesh, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
                                 aspect=self.width / self.height)
         fog = None if not self.fog else Fog(self.fog, falloff=self.fog_falloff, height=self.y)

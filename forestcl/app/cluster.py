@@ -1,0 +1,150 @@
+"""Frames and tiles on a Dask cluster (the `distributed` extra).
+
+What travels is a task from `animate.Job.tasks`: a small dict of the recipe's settings, the
+items (frame, shot, window), how to trace, forestcl's version and a hash of its kernel sources,
+never arrays or OpenCL objects. A worker whose version or kernels differ refuses the task.
+Each worker process keeps one FrameRenderer, so one OpenCL context and program, and with it the
+last recipe's grown forest and acceleration structure, for every task it runs.
+
+Dask retries the tasks of a worker that dies (up to `distributed.scheduler.allowed-failures`
+times, 3 by default), not a task that raises. A task's key starts `forestcl-frame-NNNN-` with
+its first frame, so the workers' logs (and a WorkerPlugin) can tell which frames it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import os
+import re
+import uuid
+from typing import Iterator
+
+from .. import __version__
+from .animate import FrameRenderer, kernel_digest, render_task, task_label
+from .recipe import Parser, int_in
+
+MAX_CHUNK = 1000
+DISTRIBUTED_HINT = "pip install 'forestcl[distributed]'"
+
+
+class ClusterError(RuntimeError):
+    """The cluster could not finish the run: one line for the command line."""
+
+
+class VersionMismatch(ClusterError):
+    """A worker with another forestcl or other kernels than the client's."""
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def scheduler_address(text: str) -> str:
+    """tcp://HOST:PORT, tls://HOST:PORT or HOST:PORT, PORT in [1, 65535]."""
+    match = re.fullmatch(r"(?:(tcp|tls)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9._-]+):(\d{1,5})", text)
+    if not match or not 1 <= int(match[3]) <= 65535:
+        raise argparse.ArgumentTypeError(f"must be tcp://HOST:PORT (or tls://, or HOST:PORT) with "
+                                         f"PORT in [1, 65535], got {text!r}")
+    return text if match[1] else f"tcp://{text}"
+
+
+def cluster_flags() -> Parser:
+    p = Parser(add_help=False)
+    g = p.add_argument_group("where it runs (default: this process)")
+    where = g.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int_in(1, cores()), metavar="N",
+                       help=f"start a local Dask cluster of N worker processes (at most the "
+                            f"{cores()} cores), each with cores/N PoCL threads")
+    where.add_argument("--scheduler", type=scheduler_address, metavar="tcp://HOST:8786",
+                       help="use a running Dask scheduler and its workers")
+    g.add_argument("--chunk", type=int_in(1, MAX_CHUNK), default=1, metavar="K",
+                   help="frames (or tiles) per task: a task grows its scene once (1)")
+    return p
+
+
+# ---- on a worker ------------------------------------------------------------------------
+
+# This worker process's FrameRenderer, by how it traces: made by its first task, kept for the
+# rest (an OpenCL context cannot be pickled, nor made again cheaply for every task).
+_renderers: dict[str, FrameRenderer] = {}
+
+
+def run_task(task: dict) -> list[dict]:
+    """Render a task on this worker (see animate.render_task), after checking that it comes
+    from the same forestcl with the same kernels."""
+    mine = (__version__, kernel_digest())
+    if (task["forestcl"], task["kernels"]) != mine:
+        from distributed import get_worker
+        raise VersionMismatch(
+            f"worker {get_worker().address} runs forestcl {mine[0]} with kernels {mine[1]}, but "
+            f"the client sent {task_label(task)} from forestcl {task['forestcl']} with kernels "
+            f"{task['kernels']}: install the same forestcl on the client and every worker")
+    how = json.dumps(task["render"], sort_keys=True)
+    if how not in _renderers:
+        _renderers.clear()
+        _renderers[how] = FrameRenderer(**task["render"])
+    return render_task(task, _renderers[how])
+
+
+# ---- on the client ----------------------------------------------------------------------
+
+class Cluster:
+    """Runs tasks on a dask.distributed Client; results come back as they finish."""
+
+    def __init__(self, client):
+        self.client = client
+
+    def results(self, tasks: list[dict]) -> Iterator[list[dict]]:
+        from distributed import as_completed
+        from distributed.scheduler import KilledWorker
+        token = uuid.uuid4().hex[:8]
+        futures = {self.client.submit(run_task, task, pure=False,
+                                      key=f"forestcl-frame-{task['items'][0]['frame']:04d}-{token}-{i}"): task
+                   for i, task in enumerate(tasks)}
+        try:
+            for future in as_completed(futures, loop=self.client.loop):
+                try:
+                    yield future.result()
+                except KilledWorker:
+                    raise ClusterError(f"{task_label(futures[future])} killed every worker that "
+                                       f"rendered it (each process died): see the workers' logs") from None
+        finally:
+            self.client.cancel(list(futures))
+
+
+@contextlib.contextmanager
+def connect(workers: int | None = None, scheduler: str | None = None) -> Iterator[Cluster]:
+    """A Cluster on the running scheduler at `scheduler`, or on a local cluster of `workers`
+    spawned processes of one Dask thread each (one task at a time on one OpenCL context),
+    their PoCL threads capped so that workers x threads <= cores."""
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ValueError(f"--workers and --scheduler need Dask: {DISTRIBUTED_HINT}") from None
+    local = None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, set_as_default=False)
+        except (OSError, TimeoutError) as e:
+            reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ValueError(f"--scheduler: cannot reach {scheduler} (is `dask scheduler` "
+                             f"running there?): {reason}") from None
+    else:
+        threads = str(max(1, cores() // workers))
+        # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
+        # made sure of here).
+        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+            local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                 dashboard_address=None, silence_logs=logging.ERROR,
+                                 env={"POCL_MAX_PTHREAD_COUNT": threads, "POCL_CPU_MAX_CU_COUNT": threads})
+        client = Client(local, set_as_default=False)
+    try:
+        yield Cluster(client)
+    finally:
+        client.close()
+        if local is not None:
+            local.close()
