@@ -144,6 +144,8 @@ def path_shots(path, default_fov: float | None) -> list[dict]:
             raise ValueError(f"{at}: fov must be a number in [1, 170], got {f!r}")
         fovs.append(float(f))
     marks = [key.get("frame") for key in keys]
+    if frames < len(keys):
+        raise ValueError(f"{where}: frames must be at least the {len(keys)} keyframes, got {frames}")
     if all(m is None for m in marks):
         marks = [round(i * (frames - 1) / (len(keys) - 1)) for i in range(len(keys))]
     elif (any(not isinstance(m, int) or isinstance(m, bool) for m in marks) or marks[0] != 0
@@ -152,8 +154,9 @@ def path_shots(path, default_fov: float | None) -> list[dict]:
                          f"from 0 to frames - 1 = {frames - 1}, got {marks}")
     shots = []
     for f in range(frames):
-        seg = max(0, min(len(keys) - 2, next(i for i in range(len(keys) - 1) if f <= marks[i + 1])))
-        t = (f - marks[seg]) / (marks[seg + 1] - marks[seg]) if marks[seg + 1] > marks[seg] else 0.0
+        # The segment that starts at or before f, so a keyframe's own frame is that key exactly.
+        seg = min(len(keys) - 2, max(i for i in range(len(keys)) if marks[i] <= f))
+        t = (f - marks[seg]) / (marks[seg + 1] - marks[seg])
         around = [max(0, seg - 1), seg, seg + 1, min(len(keys) - 1, seg + 2)]
         camera = _catmull_rom(*(cams[i] for i in around), t)
         look_at = _catmull_rom(*(aims[i] for i in around), t)

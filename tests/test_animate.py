@@ -1,0 +1,229 @@
+"""forestcl animate in this process: shots, frames against plain renders, tiles, resume, video,
+bad input. (The cluster path is tests/test_cluster.py.)"""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from forestcl import Camera, Renderer
+from forestcl.app import animate
+from forestcl.app.animate import FRAME_KEY, FrameRenderer, InProcess, Job, render_frames
+from forestcl.app.recipe import Recipe
+
+SMALL = {"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10", "width": 64, "height": 36}
+SMALL_FLAGS = ["-n", "3", "-i", "40", "--bounds=-10,-10,10,10", "--width", "64", "--height", "36"]
+
+
+def forestcl(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def pixels(path):
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+@pytest.fixture(scope="module")
+def recipe():
+    return Recipe.from_dict(SMALL)
+
+
+@pytest.fixture(scope="module")
+def frames(recipe):
+    return FrameRenderer()
+
+
+def still(recipe, forest=None, **view):
+    """A plain render, the way `forestcl render` makes it."""
+    forest = recipe.make_forest() if forest is None else forest
+    return Renderer().render(Recipe({**recipe.values, **view}).make_scene(forest))
+
+
+def test_turntable_starts_at_the_still_and_comes_round(recipe, frames):
+    shots = animate.turntable_shots(4)
+    assert [s["turn"] for s in shots] == [0, 90, 180, 270]
+    assert np.array_equal(frames.render(recipe, shots[0]), still(recipe))
+    # A quarter turn: the camera keeps its height and its distance from the look-at point.
+    grown = recipe.make_forest()
+    base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
+    quarter = animate._turned(base, 90.0)
+    reach = np.hypot(*np.subtract(base.position, base.look_at)[[0, 2]])
+    assert quarter[1] == base.position[1]
+    assert np.hypot(quarter[0] - base.look_at[0], quarter[2] - base.look_at[2]) == pytest.approx(reach)
+    turned = still(recipe, grown, camera=quarter, look_at=base.look_at, fov=base.fov_deg)
+    assert np.array_equal(frames.render(recipe, shots[1]), turned)
+
+
+def test_growth_keeps_one_camera_framed_on_the_grown_forest(recipe):
+    shots = animate.growth_shots(4)
+    assert shots[-1] == {"stage": [4, 4]}
+    grown = recipe.make_forest()
+    base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
+    view = {"camera": base.position, "look_at": base.look_at, "fov": base.fov_deg}
+    # Rendered in order (growing on) and out of order (growing again) on one renderer.
+    r = FrameRenderer()
+    images = {k: r.render(recipe, shots[k]) for k in (0, 1, 3, 2)}
+    assert np.array_equal(images[3], still(recipe))
+    for k in (0, 1, 2):
+        # The forest grown straight to this stage, seen from the grown forest's camera.
+        staged = recipe.make_forest(iterations=40 * (k + 1) // 4)
+        assert np.array_equal(images[k], still(recipe, staged, **view)), k
+    assert not np.array_equal(images[0], images[3])
+
+
+def test_sun_path_rises_east_and_sets_west():
+    shots = animate.sun_path_shots(5, 50.0)
+    elevations, azimuths = zip(*(s["sun"] for s in shots))
+    assert azimuths == (90.0, 135.0, 180.0, 225.0, 270.0)
+    assert elevations[2] == 50.0 and elevations[0] == 0.0 and elevations[-1] < 1e-9
+    assert animate.sun_path_shots(1, 40.0) == [{"sun": [40.0, 180.0]}]
+
+
+def test_sun_path_frames_differ(recipe, frames):
+    shots = animate.sun_path_shots(3, 40.0)
+    noon = frames.render(recipe, shots[1])
+    assert np.array_equal(noon, still(recipe, sun_elevation=40.0, sun_azimuth=180.0))
+    assert not np.array_equal(frames.render(recipe, shots[0]), noon)
+
+
+def test_camera_path_passes_through_its_keyframes(tmp_path):
+    path = tmp_path / "path.toml"
+    path.write_text("frames = 9\n"
+                    "[[keyframe]]\ncamera = [0, 10, 40]\nlook_at = [0, 2, 0]\nframe = 0\n"
+                    "[[keyframe]]\ncamera = '30, 12, 20'\nlook_at = [0, 2, 0]\nfov = 50\nframe = 4\n"
+                    "[[keyframe]]\ncamera = [40, 8, -10]\nlook_at = [2, 1, 0]\nframe = 8\n")
+    shots = animate.path_shots(path, None)
+    assert len(shots) == 9
+    assert shots[0] == {"camera": [0.0, 10.0, 40.0], "look_at": [0.0, 2.0, 0.0], "fov": 40.0}
+    assert shots[4] == {"camera": [30.0, 12.0, 20.0], "look_at": [0.0, 2.0, 0.0], "fov": 50.0}
+    assert shots[8]["camera"] == pytest.approx([40, 8, -10])
+    assert shots[2]["fov"] == pytest.approx(45.0)
+    # Smooth: no step between neighbouring frames is far bigger than the others.
+    steps = np.linalg.norm(np.diff([s["camera"] for s in shots], axis=0), axis=1)
+    assert steps.max() < 2.5 * steps.min()
+
+
+@pytest.mark.parametrize("text, match", [
+    ("frames = 0\n", "frames must be an integer in \\[1, 10000\\]"),
+    ("frames = 4\n[[keyframe]]\ncamera = [0, 1, 2]\nlook_at = [0, 0, 0]\n", "two or more"),
+    ("frames = 4\n[[keyframe]]\ncamera = [0, 1]\nlook_at = [0, 0, 0]\n"
+     "[[keyframe]]\ncamera = [0, 1, 2]\nlook_at = [0, 0, 0]\n", "keyframe 1: camera must be 3 numbers"),
+    ("frames = 4\n[[keyframe]]\ncamera = [0, 1, 2]\nlook_at = [0, 0, 0]\nframe = 0\n"
+     "[[keyframe]]\ncamera = [0, 1, 3]\nlook_at = [0, 0, 0]\nframe = 2\n", "increase from 0 to"),
+    ("frames = 4\nspeed = 2\n", "unknown setting 'speed'"),
+    ("frames = 4\n[[keyframe]]\ncamera = [0, 1, 2]\nlook_at = [0, 0, 0]\nfov = 200\n"
+     "[[keyframe]]\ncamera = [0, 1, 3]\nlook_at = [0, 0, 0]\n", "fov must be a number in \\[1, 170\\]"),
+])
+def test_bad_camera_paths_are_named(tmp_path, text, match):
+    path = tmp_path / "path.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="--path " + ".*" + match):
+        animate.path_shots(path, None)
+
+
+def test_tiled_frames_are_the_whole_frames(recipe, tmp_path):
+    shots = tuple(animate.turntable_shots(3))
+    whole, tiled = tmp_path / "whole", tmp_path / "tiled"
+    render_frames(Job(recipe, shots), whole, InProcess(), announce=lambda p: None)
+    render_frames(Job(recipe, shots, tiles=(3, 2)), tiled, InProcess(), chunk=4, announce=lambda p: None)
+    for name in sorted(os.listdir(whole)):
+        assert (whole / name).read_bytes() == (tiled / name).read_bytes()
+    with pytest.raises(ValueError, match="--tiles 65x1 .* at most 64x36"):
+        Job(recipe, shots, tiles=(65, 1)).tasks([0], 1)
+
+
+def test_frames_say_what_they_are(recipe, tmp_path):
+    job = Job(recipe, tuple(animate.turntable_shots(2)))
+    paths = render_frames(job, tmp_path / "f", InProcess(), announce=lambda p: None)
+    assert [p.name for p in paths] == ["frame_0000.png", "frame_0001.png"]
+    assert Image.open(paths[1]).text[FRAME_KEY] == job.frame_digest(1) != job.frame_digest(0)
+    assert animate.frame_is_right(paths[1], job.frame_digest(1))
+    assert not animate.frame_is_right(paths[1], job.frame_digest(0))
+    # Another seed is another frame; tiles and work-group sizes give the same bytes, so the same.
+    other = Job(Recipe.from_dict({**SMALL, "seed": 1}), job.shots)
+    assert other.frame_digest(1) != job.frame_digest(1)
+    assert Job(recipe, job.shots, tiles=(2, 2), work_group_size=7).frame_digest(1) == job.frame_digest(1)
+
+
+def test_resume_renders_only_what_is_missing_or_wrong(tmp_path):
+    out = tmp_path / "frames"
+    flags = ["animate", "--turntable", "4", *SMALL_FLAGS, "-o", str(out)]
+    r = forestcl(*flags)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [str(out / f"frame_{k:04d}.png") for k in range(4)]
+    kept = {k: (out / f"frame_{k:04d}.png").stat().st_mtime_ns for k in range(4)}
+    good = (out / "frame_0002.png").read_bytes()
+    (out / "frame_0001.png").unlink()
+    # Frame 2's label kept, its pixels changed: not right any more.
+    image = Image.open(out / "frame_0002.png")
+    from PIL.PngImagePlugin import PngInfo
+    info = PngInfo()
+    for key, value in image.text.items():
+        info.add_text(key, value)
+    Image.fromarray(255 - pixels(out / "frame_0002.png")).save(out / "frame_0002.png", pnginfo=info)
+    r = forestcl(*flags, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [str(out / "frame_0001.png"), str(out / "frame_0002.png")]
+    assert (out / "frame_0002.png").read_bytes() == good
+    for k in (0, 3):
+        assert (out / f"frame_{k:04d}.png").stat().st_mtime_ns == kept[k]
+    r = forestcl(*flags, "--resume")
+    assert r.returncode == 0 and r.stdout == ""
+    # Another recipe: every frame is rendered again.
+    r = forestcl(*flags, "--resume", "--seed", "1")
+    assert r.returncode == 0 and len(r.stdout.split()) == 4
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".webp", ".mp4"])
+def test_video_of_every_frame(tmp_path, suffix):
+    video = tmp_path / f"growth{suffix}"
+    r = forestcl("animate", "--growth", "3", *SMALL_FLAGS, "-o", str(tmp_path / "f"),
+                 "--video", str(video), "--fps", "12")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-1] == str(video)
+    if suffix == ".mp4":
+        assert video.read_bytes()[4:8] == b"ftyp"
+    else:
+        assert Image.open(video).n_frames == 3
+    assert [p for p in os.listdir(tmp_path) if p.startswith(".")] == []
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--turntable", "0"], "--turntable: must be an integer in [1, 10000]"),
+    (["--growth", "10001"], "--growth: must be an integer in [1, 10000]"),
+    (["--sun-path", "x"], "--sun-path"),
+    ([], "one of the arguments --growth --turntable --sun-path --path is required"),
+    (["--growth", "3", "--turntable", "3"], "not allowed with argument"),
+    (["--turntable", "3", "--tiles", "0x2"], "--tiles: must be COLSxROWS"),
+    (["--turntable", "3", "--tiles", "65x1"], "--tiles 65x1"),
+    (["--turntable", "3", "--chunk", "0"], "--chunk: must be an integer in [1, 1000]"),
+    (["--turntable", "3", "--workers", "0"], "--workers: must be an integer in [1, "),
+    (["--turntable", "3", "--workers", "999"], "--workers: must be an integer in [1, "),
+    (["--turntable", "3", "--scheduler", "tcp://host"], "--scheduler: must be tcp://HOST:PORT"),
+    (["--turntable", "3", "--scheduler", "tcp://host:99999"], "PORT in [1, 65535]"),
+    (["--turntable", "3", "--workers", "1", "--scheduler", "host:8786"], "not allowed with argument"),
+    (["--turntable", "3", "--video", "out.avi"], "--video must end in one of .gif, .webp, .mp4"),
+    (["--turntable", "3", "--video", "out.mp4", "--width", "63"], "even --width and --height"),
+    (["--turntable", "3", "--stages", "3"], "--growth FRAMES"),
+    (["--sun-path", "3", "--sun-azimuth", "100"], "--sun-path moves the sun"),
+    (["--path", "nowhere.toml"], "--path: cannot read"),
+    (["--turntable", "3", "--fps", "0"], "--fps: must be an integer in [1, 100]"),
+])
+def test_bad_input_is_one_line_naming_the_flag(tmp_path, args, names):
+    r = forestcl("animate", *SMALL_FLAGS, *args, "-o", str(tmp_path / "frames"), cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("forestcl: error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert names in r.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_output_must_be_a_folder(tmp_path):
+    (tmp_path / "taken").write_text("")
+    r = forestcl("animate", "--turntable", "2", *SMALL_FLAGS, "-o", str(tmp_path / "taken"))
+    assert r.returncode == 2 and "-o/--output must be a folder" in r.stderr
+    r = forestcl("animate", "--turntable", "2", *SMALL_FLAGS, "-o", str(tmp_path / "no" / "such"))
+    assert r.returncode == 2 and "does not exist" in r.stderr
