@@ -139,7 +139,7 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
         # made sure of here).
         with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
             local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                 dashboard_address=None, silence_logs=logging.ERROR,
+                                 dashboard_address=":0", silence_logs=logging.ERROR,
                                  env={"POCL_MAX_PTHREAD_COUNT": threads, "POCL_CPU_MAX_CU_COUNT": threads})
         client = Client(local, set_as_default=False)
     try:
