@@ -136,10 +136,17 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     else:
         threads = str(max(1, cores() // workers))
         # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
-        # made sure of here).
-        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        # made sure of here). They import forestcl as they start, not in their first task.
+        # Dask's MALLOC_TRIM_THRESHOLD_ for workers turns off glibc's moving mmap threshold,
+        # so numpy's large temporaries (the BVH build) fault in fresh pages every time: the
+        # first frame took twice as long. Its other settings (one OpenMP/BLAS thread) stay.
+        environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+                   if k != "MALLOC_TRIM_THRESHOLD_"}
+        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn",
+                              "distributed.nanny.pre-spawn-environ": environ}):
             local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                  dashboard_address=":0", silence_logs=logging.ERROR,
+                                 preload=[__name__],
                                  env={"POCL_MAX_PTHREAD_COUNT": threads, "POCL_CPU_MAX_CU_COUNT": threads})
         client = Client(local, set_as_default=False)
     try:
