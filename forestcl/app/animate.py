@@ -18,6 +18,7 @@ hash to the second: it is that frame, whole.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -264,6 +265,7 @@ def tile_windows(width: int, height: int, tiles: tuple[int, int] | None) -> list
     return [(xs[i], ys[j], xs[i + 1], ys[j + 1]) for j in range(rows) for i in range(cols)]
 
 
+@functools.lru_cache(maxsize=1)
 def kernel_digest() -> str:
     """A hash of every kernel source file: workers must trace with the same kernels."""
     h = hashlib.sha256()
