@@ -96,7 +96,8 @@ def test_growth_on_the_cluster_is_the_serial_growth(farm, tmp_path):
 
 
 def test_tiles_as_tasks_are_the_whole_frames(farm, job, serial, tmp_path):
-    tiled = Job(job.recipe, job.shots, tiles=(3, 2))
+    # Another work-group size on the workers, too: the same bytes.
+    tiled = Job(job.recipe, job.shots, tiles=(3, 2), work_group_size=7)
     written = run(tiled, farm, tmp_path, chunk=4)
     assert_same_frames_once(written, serial, tmp_path)
 
@@ -136,7 +137,7 @@ def test_a_frame_that_keeps_killing_workers_ends_the_run_naming_it(job, tmp_path
             with pytest.raises(cluster.ClusterError) as e:
                 run(job, farm, tmp_path / "frames")
     message = str(e.value)
-    assert "frame 5 killed every worker that rendered it" in message and "\n" not in message
+    assert "frame 5 killed all 2 workers that rendered it" in message and "\n" not in message
     assert (tmp_path / "attempts").read_text().count("died") == 2
     assert not (tmp_path / "frames" / "frame_0005.png").exists()
 

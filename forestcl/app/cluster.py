@@ -7,7 +7,9 @@ Each worker process keeps one FrameRenderer, so one OpenCL context and program, 
 last recipe's grown forest and acceleration structure, for every task it runs.
 
 Dask retries the tasks of a worker that dies (up to `distributed.scheduler.allowed-failures`
-times, 3 by default), not a task that raises. A task's key starts `forestcl-frame-NNNN-` with
+times, 3 by default), not a task that raises; every task on the dying worker counts that
+death, so a scheduler of one's own should run with `worker-saturation: 1.0` (as the local
+cluster does) for the frame that kills its workers to be the one named. A task's key starts `forestcl-frame-NNNN-` with
 its first frame, so the workers' logs (and a WorkerPlugin) can tell which frames it holds.
 """
 
@@ -108,9 +110,10 @@ class Cluster:
             for future in as_completed(futures, loop=self.client.loop):
                 try:
                     yield future.result()
-                except KilledWorker:
-                    raise ClusterError(f"{task_label(futures[future])} killed every worker that "
-                                       f"rendered it (each process died): see the workers' logs") from None
+                except KilledWorker as e:
+                    raise ClusterError(f"{task_label(futures[future])} killed all {e.allowed_failures + 1} "
+                                       f"workers that rendered it (the last {e.last_worker.address}): "
+                                       f"see the workers' logs") from None
         finally:
             self.client.cancel(list(futures))
 
@@ -142,8 +145,11 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
         # first frame took twice as long. Its other settings (one OpenMP/BLAS thread) stay.
         environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
                    if k != "MALLOC_TRIM_THRESHOLD_"}
+        # One task on a worker at a time (no second one queued there) so that a worker's death
+        # counts against the frame it was rendering only, not against a bystander.
         with dask.config.set({"distributed.worker.multiprocessing-method": "spawn",
-                              "distributed.nanny.pre-spawn-environ": environ}):
+                              "distributed.nanny.pre-spawn-environ": environ,
+                              "distributed.scheduler.worker-saturation": 1.0}):
             local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                  dashboard_address=":0", silence_logs=logging.ERROR,
                                  preload=[__name__],
