@@ -124,7 +124,10 @@ def main() -> None:
         print(f"| {label} | {median(path, 'wall'):.2f} | {median(path, 'frames/s'):.2f} | "
               f"{median(path, 'overhead/frame ms'):.1f} |")
     ratio = median("cluster", "frames/s") / median("in-process", "frames/s")
-    print(f"cluster / in-process frames per second: {ratio:.2f} (target >= 0.9); "
+    # Each pair ran back to back, so its ratio is the least disturbed by a host's drifting load.
+    pairs = [c["frames/s"] / i["frames/s"] for i, c in zip(rows[::2], rows[1::2])]
+    print(f"cluster / in-process frames per second: {ratio:.2f} (target >= 0.9); of each pair of "
+          f"runs: median {statistics.median(pairs):.2f}, {min(pairs):.2f} to {max(pairs):.2f}; "
           f"cluster start-up {median('cluster', 'startup'):.2f} s, not in the wall time")
     out = Path(args.out)
     out.mkdir(exist_ok=True)

@@ -128,36 +128,33 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
         from distributed import Client, LocalCluster
     except ImportError:
         raise ValueError(f"--workers and --scheduler need Dask: {DISTRIBUTED_HINT}") from None
-    local = None
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, set_as_default=False)
-        except (OSError, TimeoutError) as e:
-            reason = str(e).splitlines()[0] if str(e) else type(e).__name__
-            raise ValueError(f"--scheduler: cannot reach {scheduler} (is `dask scheduler` "
-                             f"running there?): {reason}") from None
-    else:
-        threads = str(max(1, cores() // workers))
-        # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
-        # made sure of here). They import forestcl as they start, not in their first task.
-        # Dask's MALLOC_TRIM_THRESHOLD_ for workers turns off glibc's moving mmap threshold,
-        # so numpy's large temporaries (the BVH build) fault in fresh pages every time: the
-        # first frame took twice as long. Its other settings (one OpenMP/BLAS thread) stay.
-        environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
-                   if k != "MALLOC_TRIM_THRESHOLD_"}
-        # One task on a worker at a time (no second one queued there) so that a worker's death
-        # counts against the frame it was rendering only, not against a bystander.
-        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn",
-                              "distributed.nanny.pre-spawn-environ": environ,
-                              "distributed.scheduler.worker-saturation": 1.0}):
-            local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                 dashboard_address=":0", silence_logs=logging.ERROR,
-                                 preload=[__name__],
-                                 env={"POCL_MAX_PTHREAD_COUNT": threads, "POCL_CPU_MAX_CU_COUNT": threads})
-        client = Client(local, set_as_default=False)
-    try:
+    with contextlib.ExitStack() as stack:
+        if scheduler is not None:
+            try:
+                client = Client(scheduler, set_as_default=False)
+            except (OSError, TimeoutError) as e:
+                reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+                raise ValueError(f"--scheduler: cannot reach {scheduler} (is `dask scheduler` "
+                                 f"running there?): {reason}") from None
+        else:
+            threads = str(max(1, cores() // workers))
+            # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
+            # made sure of here). They import forestcl as they start, not in their first task.
+            # Dask's MALLOC_TRIM_THRESHOLD_ for workers turns off glibc's moving mmap threshold,
+            # so numpy's large temporaries (the BVH build) fault in fresh pages every time: the
+            # first frame took twice as long. Its other settings (one OpenMP/BLAS thread) stay.
+            environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
+                       if k != "MALLOC_TRIM_THRESHOLD_"}
+            # One task on a worker at a time (none queued behind it) so that a worker's death
+            # counts against the frame it was rendering only, not against a bystander.
+            with dask.config.set({"distributed.worker.multiprocessing-method": "spawn",
+                                  "distributed.nanny.pre-spawn-environ": environ,
+                                  "distributed.scheduler.worker-saturation": 1.0}):
+                local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0", silence_logs=logging.ERROR,
+                                     preload=[__name__], env={"POCL_MAX_PTHREAD_COUNT": threads,
+                                                              "POCL_CPU_MAX_CU_COUNT": threads})
+            stack.callback(local.close)
+            client = Client(local, set_as_default=False)
+        stack.callback(client.close)
         yield Cluster(client)
-    finally:
-        client.close()
-        if local is not None:
-            local.close()
