@@ -91,13 +91,13 @@ def main() -> None:
     p.add_argument("--height", type=int, default=180)
     p.add_argument("--chunk", type=int, default=1, help="frames per cluster task (1)")
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--quick", action="store_true", help="8 frames of 5 trees at 64x36, twice")
+    p.add_argument("--quick", action="store_true", help="8 frames of 5 trees at 64x36, once")
     p.add_argument("--out", default="bench-out", help="folder for bench_cluster.csv (bench-out)")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     args.compute_units = None
     if args.quick:
-        args.frames, args.trees, args.width, args.height, args.repeats = 8, 5, 64, 36, 2
+        args.frames, args.trees, args.width, args.height, args.repeats = 8, 5, 64, 36, 1
     if args.child:
         from forestcl.app.animate import InProcess
         args.compute_units = CORES

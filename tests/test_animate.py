@@ -196,7 +196,7 @@ def test_video_of_every_frame(tmp_path, suffix):
     (["--turntable", "0"], "--turntable: must be an integer in [1, 10000]"),
     (["--growth", "10001"], "--growth: must be an integer in [1, 10000]"),
     (["--sun-path", "x"], "--sun-path"),
-    ([], "one of the arguments --growth --turntable --sun-path --path is required"),
+    ([], "animate needs one of --growth FRAMES, --turntable FRAMES, --sun-path FRAMES or --path"),
     (["--growth", "3", "--turntable", "3"], "not allowed with argument"),
     (["--turntable", "3", "--tiles", "0x2"], "--tiles: must be COLSxROWS"),
     (["--turntable", "3", "--tiles", "65x1"], "--tiles 65x1"),
@@ -219,6 +219,19 @@ def test_bad_input_is_one_line_naming_the_flag(tmp_path, args, names):
     assert r.stderr.startswith("forestcl: error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert names in r.stderr
     assert os.listdir(tmp_path) == []
+
+
+def test_config_file_gives_the_animation(tmp_path):
+    config, a, b = tmp_path / "day.toml", tmp_path / "a", tmp_path / "b"
+    r = forestcl("animate", "--sun-path", "3", "--sun-elevation", "60", *SMALL_FLAGS, "-o", str(a),
+                 "--dump-config", str(config))
+    assert r.returncode == 0, r.stderr
+    assert "sun-path = 3" in config.read_text()
+    r = forestcl("animate", "--config", str(config), "-o", str(b))
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(b)) == sorted(os.listdir(a)) and len(os.listdir(a)) == 3
+    for name in os.listdir(a):
+        assert (a / name).read_bytes() == (b / name).read_bytes()
 
 
 def test_output_must_be_a_folder(tmp_path):

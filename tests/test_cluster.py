@@ -2,6 +2,7 @@
 Dask thread and one PoCL thread each: the same bytes as in this process, every frame written
 once, workers that die (from inside a task and from outside), version checks, bad schedulers."""
 
+import csv
 import os
 import signal
 import socket
@@ -183,3 +184,16 @@ def test_unreachable_scheduler_is_one_line_and_status_2(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert r.stderr.startswith(f"forestcl: error: --scheduler: cannot reach tcp://127.0.0.1:{port}")
     assert not (tmp_path / "f").exists()
+
+
+def test_quick_cluster_benchmark_writes_its_csv(tmp_path):
+    script = Path(__file__).resolve().parent.parent / "scripts" / "bench_cluster.py"
+    r = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "cluster / in-process frames per second" in r.stdout
+    with open(tmp_path / "bench_cluster.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["path"] for row in rows] == ["in-process", "cluster"]
+    for row in rows:
+        assert float(row["wall"]) > 0 and 0 < float(row["busy"]) <= int(row["processes"]) * float(row["wall"])

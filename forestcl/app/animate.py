@@ -53,7 +53,8 @@ FRAME_KEY, PIXELS_KEY = "forestcl-frame", "forestcl-pixels"
 def animation_flags() -> Parser:
     p = Parser(add_help=False)
     g = p.add_argument_group("animation (one of)")
-    kind = g.add_mutually_exclusive_group(required=True)
+    # Not required here: the one given may come from a --config file, read after a first parse.
+    kind = g.add_mutually_exclusive_group()
     frames = int_in(1, MAX_FRAMES)
     kind.add_argument("--growth", type=frames, metavar="FRAMES",
                       help="the forest at FRAMES growth stages, one camera framed on the grown forest")
@@ -171,6 +172,9 @@ def path_shots(path, default_fov: float | None) -> list[dict]:
 
 
 def shots_from_args(args, recipe: Recipe) -> list[dict]:
+    if not (args.growth or args.turntable or args.sun_path or args.path):
+        raise ValueError("animate needs one of --growth FRAMES, --turntable FRAMES, --sun-path FRAMES "
+                         "or --path FILE.toml")
     if args.growth:
         return growth_shots(args.growth)
     if args.turntable:
