@@ -96,6 +96,35 @@ def test_growth_on_the_cluster_is_the_serial_growth(farm, tmp_path):
     assert_same_frames_once(written, expected, tmp_path / "farm")
 
 
+def test_frames_do_not_pile_up_on_the_workers(farm, tmp_path):
+    """Each frame's pixels are let go once fetched, not kept on the workers until the end (two
+    frames' grace: letting go is a message of its own)."""
+    long = Job(Recipe.from_dict(SMALL), tuple(animate.turntable_shots(16)))
+    written, stale = [], set()
+
+    def check_held(path):
+        held = farm.client.run_on_scheduler(lambda dask_scheduler: {
+            int(str(key).split("-")[2]) for key, ts in dask_scheduler.tasks.items()
+            if str(key).startswith("forestcl-frame-") and ts.state == "memory"})
+        stale.update(held & set(written[:-2]))
+        written.append(int(path.stem.split("_")[1]))
+
+    render_frames(long, tmp_path, farm, announce=check_held)
+    assert len(written) == 16 and stale == set()
+
+
+def test_a_lost_scheduler_ends_the_run_in_one_line(tmp_path):
+    from distributed import LocalCluster
+    local = LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0")
+    with cluster.connect(scheduler=local.scheduler_address) as farm:
+        def close_after_first(path):
+            if local.status.name == "running":
+                local.close()
+        with pytest.raises(cluster.ClusterError, match="the scheduler was lost .* kept for --resume"):
+            render_frames(Job(Recipe.from_dict(SMALL), tuple(animate.turntable_shots(12))), tmp_path,
+                          farm, announce=close_after_first)
+
+
 def test_tiles_as_tasks_are_the_whole_frames(farm, job, serial, tmp_path):
     # Another work-group size on the workers, too: the same bytes.
     tiled = Job(job.recipe, job.shots, tiles=(3, 2), work_group_size=7)

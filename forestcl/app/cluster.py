@@ -22,6 +22,7 @@ import logging
 import os
 import re
 import uuid
+from concurrent.futures import CancelledError
 from typing import Iterator
 
 from .. import __version__
@@ -108,12 +109,21 @@ class Cluster:
                    for i, task in enumerate(tasks)}
         try:
             for future in as_completed(futures, loop=self.client.loop):
+                # Forgotten as soon as it is fetched, so that the workers do not keep every
+                # frame's pixels in memory until the run ends.
+                task = futures.pop(future)
                 try:
-                    yield future.result()
+                    result = future.result()
                 except KilledWorker as e:
-                    raise ClusterError(f"{task_label(futures[future])} killed all {e.allowed_failures + 1} "
+                    raise ClusterError(f"{task_label(task)} killed all {e.allowed_failures + 1} "
                                        f"workers that rendered it (the last {e.last_worker.address}): "
                                        f"see the workers' logs") from None
+                except CancelledError:
+                    raise ClusterError(f"the scheduler was lost (or cancelled the run) before "
+                                       f"{task_label(task)} came back; the frames written are "
+                                       f"kept for --resume") from None
+                future.release()
+                yield result
         finally:
             self.client.cancel(list(futures))
 
