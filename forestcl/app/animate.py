@@ -138,7 +138,8 @@ def path_shots(path, default_fov: float | None) -> list[dict]:
         at = f"{where}: keyframe {i + 1}"
         unknown = set(key) - {"camera", "look_at", "fov", "frame"}
         if unknown:
-            raise ValueError(f"{at}: unknown setting {sorted(unknown)[0]!r}; allowed: camera, look_at, fov, frame")
+            raise ValueError(f"{at}: unknown setting {sorted(unknown)[0]!r}; allowed: camera, "
+                             f"look_at, fov, frame")
         cams.append(_path_point(key, "camera", at))
         aims.append(_path_point(key, "look_at", at))
         f = key.get("fov", fov)

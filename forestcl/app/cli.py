@@ -85,7 +85,8 @@ def build_parser() -> Parser:
     r = sub.add_parser("render", parents=[scene, view, run, files, cluster_flags()],
                        help="render a forest to PNG")
     r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")
-    sub.add_parser("animate", parents=[scene, view, run, files, animate.animation_flags(), cluster_flags()],
+    sub.add_parser("animate", parents=[scene, view, run, files, animate.animation_flags(),
+                                       cluster_flags()],
                    help="render frames: a growth, a turntable, a sun path or a camera path")
     e = sub.add_parser("export", parents=[scene, files], help="export the forest as a mesh")
     e.add_argument("-o", "--output", default="forest.glb", help="mesh file: .glb .gltf .obj .ply")
@@ -292,8 +293,8 @@ def cmd_selftest(args) -> int:
     return 1 if failed else 0
 
 
-COMMANDS = {"render": cmd_render, "animate": animate.cmd_animate, "export": cmd_export, "devices": cmd_devices,
-            "presets": cmd_presets, "selftest": cmd_selftest}
+COMMANDS = {"render": cmd_render, "animate": animate.cmd_animate, "export": cmd_export,
+            "devices": cmd_devices, "presets": cmd_presets, "selftest": cmd_selftest}
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:

@@ -9,8 +9,9 @@ last recipe's grown forest and acceleration structure, for every task it runs.
 Dask retries the tasks of a worker that dies (up to `distributed.scheduler.allowed-failures`
 times, 3 by default), not a task that raises; every task on the dying worker counts that
 death, so a scheduler of one's own should run with `worker-saturation: 1.0` (as the local
-cluster does) for the frame that kills its workers to be the one named. A task's key starts `forestcl-frame-NNNN-` with
-its first frame, so the workers' logs (and a WorkerPlugin) can tell which frames it holds.
+cluster does) for the frame that kills its workers to be the one named. A task's key starts
+`forestcl-frame-NNNN-` with its first frame, so the workers' logs (and a WorkerPlugin) can
+tell which frames it holds.
 """
 
 from __future__ import annotations
