@@ -117,8 +117,8 @@ def main() -> None:
 
     print(f"{args.frames} frames of a {args.trees}-tree turntable at {args.width}x{args.height}, "
           f"median of {args.repeats} runs each")
-    print(f"| path | wall s | frames/s | overhead per frame, ms |")
-    print(f"|---|---|---|---|")
+    print("| path | wall s | frames/s | overhead per frame, ms |")
+    print("|---|---|---|---|")
     for path, label in (("in-process", "in-process, 2 compute units"),
                         ("cluster", f"cluster, {CORES} workers x 1 PoCL thread, chunk {args.chunk}")):
         print(f"| {label} | {median(path, 'wall'):.2f} | {median(path, 'frames/s'):.2f} | "

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import importlib.util
 import json
 import math
 import os
@@ -418,23 +419,27 @@ def render_frames(job: Job, folder: Path, executor, chunk: int = 1, resume: bool
     return paths
 
 
+def _pixels(path: Path) -> np.ndarray:
+    with Image.open(path) as png:
+        return np.asarray(png.convert("RGB"))
+
+
 def write_video(paths: list[Path], out: Path, fps: int) -> None:
     """The frames as an animated GIF or WebP (Pillow) or an MP4 (imageio-ffmpeg), atomically."""
     if out.suffix.lower() != ".mp4":
-        save_animation([np.asarray(Image.open(p).convert("RGB")) for p in paths], out, fps=fps)
+        save_animation([_pixels(p) for p in paths], out, fps=fps)
         return
     import tempfile
     import imageio_ffmpeg
-    first = np.asarray(Image.open(paths[0]).convert("RGB"))
+    height, width = _pixels(paths[0]).shape[:2]
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".mp4", dir=out.parent)
     os.close(fd)
     try:
-        writer = imageio_ffmpeg.write_frames(tmp, (first.shape[1], first.shape[0]), fps=fps,
-                                             codec="libx264", pix_fmt_out="yuv420p",
-                                             macro_block_size=1, quality=8)
+        writer = imageio_ffmpeg.write_frames(tmp, (width, height), fps=fps, codec="libx264",
+                                             pix_fmt_out="yuv420p", macro_block_size=1, quality=8)
         writer.send(None)
         for p in paths:
-            writer.send(np.ascontiguousarray(np.asarray(Image.open(p).convert("RGB"))))
+            writer.send(_pixels(p))
         writer.close()
         os.replace(tmp, out)
     finally:
@@ -448,11 +453,9 @@ def check_video(video: str | None, width: int, height: int, frames: int) -> Path
         return None
     out = output_path(video, VIDEO_FORMATS, parameter="--video")
     if out.suffix.lower() == ".mp4":
-        try:
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError:
+        if importlib.util.find_spec("imageio_ffmpeg") is None:
             raise ValueError("--video .mp4 needs imageio-ffmpeg: pip install 'forestcl[video]' "
-                             "(or write .gif or .webp)") from None
+                             "(or write .gif or .webp)")
         if width % 2 or height % 2:
             raise ValueError(f"--video .mp4 needs an even --width and --height, got {width}x{height}")
     elif frames * width * height * 3 > MAX_VIDEO_BYTES:
