@@ -203,6 +203,7 @@ def test_video_of_every_frame(tmp_path, suffix):
     (["--turntable", "3", "--chunk", "0"], "--chunk: must be an integer in [1, 1000]"),
     (["--turntable", "3", "--workers", "0"], "--workers: must be an integer in [1, "),
     (["--turntable", "3", "--workers", "999"], "--workers: must be an integer in [1, "),
+    (["--turntable", "3", "--workers", "1", "--compute-units", "4096"], "--compute-units 4096: each of"),
     (["--turntable", "3", "--scheduler", "tcp://host"], "--scheduler: must be tcp://HOST:PORT"),
     (["--turntable", "3", "--scheduler", "tcp://host:99999"], "PORT in [1, 65535]"),
     (["--turntable", "3", "--workers", "1", "--scheduler", "host:8786"], "not allowed with argument"),

@@ -78,7 +78,7 @@ def test_two_workers_one_thread_each(farm):
     info = farm.client.scheduler_info()["workers"]
     assert len(info) == 2 and all(w["nthreads"] == 1 for w in info.values())
     env = farm.client.run(lambda: os.environ.get("POCL_MAX_PTHREAD_COUNT"))
-    assert set(env.values()) == {str(max(1, cluster.cores() // 2))}
+    assert set(env.values()) == {str(cluster.threads_per_worker(2))} == {str(max(1, cluster.cores() // 2))}
 
 
 @pytest.mark.parametrize("chunk", [1, 3])
@@ -126,8 +126,8 @@ def test_a_lost_scheduler_ends_the_run_in_one_line(tmp_path):
 
 
 def test_tiles_as_tasks_are_the_whole_frames(farm, job, serial, tmp_path):
-    # Another work-group size on the workers, too: the same bytes.
-    tiled = Job(job.recipe, job.shots, tiles=(3, 2), work_group_size=7)
+    # Another work-group size and compute-unit count on the workers, too: the same bytes.
+    tiled = Job(job.recipe, job.shots, tiles=(3, 2), work_group_size=7, compute_units=1)
     written = run(tiled, farm, tmp_path, chunk=4)
     assert_same_frames_once(written, serial, tmp_path)
 

@@ -484,6 +484,10 @@ def _job(args, recipe: Recipe, shots) -> Job:
 def _executor(args):
     """The cluster the flags ask for, else this process (its PoCL threads capped first)."""
     from . import cluster
+    if args.workers and args.compute_units and args.compute_units > cluster.threads_per_worker(args.workers):
+        threads = cluster.threads_per_worker(args.workers)
+        raise ValueError(f"--compute-units {args.compute_units}: each of --workers {args.workers} has "
+                         f"{threads} PoCL thread(s) (the cores shared out): at most {threads}")
     if args.workers or args.scheduler:
         return cluster.connect(workers=args.workers, scheduler=args.scheduler)
     if args.compute_units:

@@ -46,6 +46,11 @@ def cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def threads_per_worker(workers: int) -> int:
+    """The PoCL threads of each of a local cluster's workers: the cores shared out."""
+    return max(1, cores() // workers)
+
+
 def scheduler_address(text: str) -> str:
     """tcp://HOST:PORT, tls://HOST:PORT or HOST:PORT, PORT in [1, 65535]."""
     match = re.fullmatch(r"(?:(tcp|tls)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9._-]+):(\d{1,5})", text)
@@ -148,7 +153,7 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
                 raise ValueError(f"--scheduler: cannot reach {scheduler} (is `dask scheduler` "
                                  f"running there?): {reason}") from None
         else:
-            threads = str(max(1, cores() // workers))
+            threads = str(threads_per_worker(workers))
             # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
             # made sure of here). They import forestcl as they start, not in their first task.
             # Dask's MALLOC_TRIM_THRESHOLD_ for workers turns off glibc's moving mmap threshold,
