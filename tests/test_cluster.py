@@ -99,22 +99,27 @@ def test_growth_on_the_cluster_is_the_serial_growth(farm, tmp_path):
 
 def test_frames_do_not_pile_up_on_the_workers(farm, tmp_path):
     """Each frame's pixels are let go once fetched, not kept on the workers until the end.
-    Letting go is a message of its own, which a busy host may deliver a few frames late, so
-    the bound during the run is half the frames, and at the end none may be left."""
+    Letting go is a message of its own, which a busy host may deliver a few frames late, so a
+    frame written is only counted as held too long once half the frames have come after it,
+    and at the end none may be left."""
     long = Job(Recipe.from_dict(SMALL), tuple(animate.turntable_shots(16)))
+    written, stale = [], set()
 
     def held() -> set:
         return farm.client.run_on_scheduler(lambda dask_scheduler: {
-            str(key) for key, ts in dask_scheduler.tasks.items()
+            int(str(key).split("-")[2]) for key, ts in dask_scheduler.tasks.items()
             if str(key).startswith("forestcl-frame-") and ts.state == "memory"})
 
-    most = []
-    render_frames(long, tmp_path, farm, announce=lambda path: most.append(len(held())))
-    assert len(most) == 16 and max(most) <= 8
+    def check_held(path):
+        stale.update(held() & set(written[:-8]))
+        written.append(int(path.stem.split("_")[1]))
+
+    render_frames(long, tmp_path, farm, announce=check_held)
+    assert len(written) == 16 and stale == set()
     deadline = time.monotonic() + 10
     while held() and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not held()
+    assert held() == set()
 
 
 def test_a_lost_scheduler_ends_the_run_in_one_line(tmp_path):
