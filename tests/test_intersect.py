@@ -7,20 +7,22 @@ import trimesh
 from forestcl.trace.bvh import BVH
 from forestcl.trace.render import Renderer
 
-ACCELS = ("bvh", "spheres")
+# Every way to trace: the two-level BVH from each builder, and the paper's spheres.
+CONFIGS = {"bvh-ploc": {"accel": "bvh"}, "bvh-sah": {"accel": "bvh", "build": "sah"},
+           "spheres": {"accel": "spheres"}}
 
 PAPER_TRIANGLE = np.array([[[0, 0, 0], [100, 0, 0], [0, 100, 0]]], np.float32)
 DOWN = (0.0, 0.0, -1.0)
 
 
-@pytest.fixture(scope="module", params=ACCELS)
+@pytest.fixture(scope="module", params=list(CONFIGS))
 def renderer(request):
-    return Renderer(accel=request.param)
+    return Renderer(**CONFIGS[request.param])
 
 
 @pytest.fixture(scope="module")
 def renderers():
-    return {accel: Renderer(accel=accel) for accel in ACCELS}
+    return {name: Renderer(**options) for name, options in CONFIGS.items()}
 
 
 def rays(*pairs):
@@ -139,8 +141,9 @@ def test_accels_agree_exactly(renderers):
         prepared = r.prepare(tris, object_ranges=ranges)
         results[accel] = (*prepared.intersect(origins, directions),
                           prepared.occluded(origins, directions, 3.0))
-    for a, b in zip(results["bvh"], results["spheres"]):
-        np.testing.assert_array_equal(a, b)
+    for other in ("bvh-sah", "spheres"):
+        for a, b in zip(results["bvh-ploc"], results[other]):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_prepared_queries_match_one_shot_queries(renderer):
@@ -178,7 +181,7 @@ def test_empty_scene_and_no_rays(renderer):
 ])
 def test_bad_input_is_rejected(renderers, triangles, origins, directions, match):
     with pytest.raises(ValueError, match=match):
-        renderers["bvh"].intersect(triangles, origins, directions)
+        renderers["bvh-ploc"].intersect(triangles, origins, directions)
 
 
 def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
