@@ -65,13 +65,15 @@ class PlocBuilder:
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
             tree = self._cluster(lo, hi, n, ranges)
             records, levels, block_nodes, n_blocks = self._collapse(tree, BLOCK_WIDTH)
+            bounds, children, leaf_order, roots = depth_first(
+                records[:, :6], records[:, 6].view(np.int32), levels)
+            # The blocks packed straight into depth-first order: no reordered copy on the host.
+            block_nodes = self._upload(self._read(block_nodes, n_blocks, np.int32)[leaf_order])
             packed = self._buffer(40 * BLOCK_WIDTH * n_blocks)
             self._run("pack_blocks", n_blocks, block_nodes, np.int32(n_blocks), tree["children"],
                       tree["order"], on_device, packed)
             blocks = self._read(packed, (n_blocks, 10, BLOCK_WIDTH), np.float32)
-        bounds, children, leaf_order, roots = depth_first(records[:, :6], records[:, 6].view(np.int32),
-                                                           levels)
-        return BVH(bounds, children, TriangleBlocks(blocks).take(leaf_order), len(levels), roots)
+        return BVH(bounds, children, TriangleBlocks(blocks), len(levels), roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
         """As BoxTree.build: a tree over boxes lo, hi (K, 3), one box per leaf."""
