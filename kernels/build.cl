@@ -223,20 +223,20 @@ __kernel void ploc_nearest(__global const float4 *cluster_lo, __global const flo
     float4 lo = cluster_lo[i], hi = cluster_hi[i];
     int2 tag = cluster_tag[i];
     float best = INFINITY;
-    uint best_hash = 0;
-    int best_j = -1;
-    /* The same trip count for every work-item and selects, not branches, so that the
-     * work-group vectoriser can run work-items as SIMD lanes. */
+    int best_j = -1, best_first = 0;
+    /* The same trip count for every work-item; the pair hash only on a tie. */
     for (int d = -radius; d <= radius; d++) {
         int j = clamp(i + d, 0, n - 1);
         int2 other = cluster_tag[j];
+        if (d == 0 || j != i + d || other.x != tag.x)
+            continue;
         float area = half_area(fmin(lo, cluster_lo[j]), fmax(hi, cluster_hi[j]));
-        uint hash = pair_hash(tag.y, other.y);
-        int better = d != 0 && j == i + d && other.x == tag.x
-                     && (area < best || (area == best && hash < best_hash));
-        best = better ? area : best;
-        best_hash = better ? hash : best_hash;
-        best_j = better ? j : best_j;
+        if (area < best || (area == best
+                            && pair_hash(tag.y, other.y) < pair_hash(tag.y, best_first))) {
+            best = area;
+            best_j = j;
+            best_first = other.y;
+        }
     }
     nearest[i] = best_j;
 }
