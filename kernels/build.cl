@@ -165,35 +165,39 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
 
 /* ---- PLOC ------------------------------------------------------------------------------ */
 
-/* A round's clusters are arrays in Morton order: the node each stands for, its box, and its
- * tag (group, first item's place in the group), read in sequence by the neighbour search. */
+/* A round's clusters are arrays in Morton order: the node each stands for, its box as six
+ * rows of floats (lo.x, lo.y, lo.z, hi.x, hi.y, hi.z; `stride` apart), its group and its first
+ * item's place in the group. Boxes and groups sit NEIGHBOURS places in from each end of their
+ * arrays, so that a cluster's neighbours on either side are one float8 load away. */
+#define NEIGHBOURS 8
 
-/* Nodes 0 .. n - 1 are the items in sorted order; clusters start as those leaves. */
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
                           __global const ulong *keys, __global const int *order,
-                          __global const int *ranges, int n, __global float4 *node_lo,
-                          __global float4 *node_hi, __global int2 *node_children,
-                          __global int *node_count, __global int *clusters,
-                          __global float4 *cluster_lo, __global float4 *cluster_hi,
-                          __global int2 *cluster_tag)
+                          __global const int *ranges, int n, int stride,
+                          __global float4 *node_lo, __global float4 *node_hi,
+                          __global int2 *node_children, __global int *node_count,
+                          __global int *cluster_node, __global float *cluster_box,
+                          __global int *cluster_group, __global int *cluster_first)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
     float4 lo = item_lo[order[i]], hi = item_hi[order[i]];
     int g = (int)(keys[i] >> MORTON_BITS);
-    node_lo[i] = cluster_lo[i] = lo;
-    node_hi[i] = cluster_hi[i] = hi;
+    int p = i + NEIGHBOURS;
+    node_lo[i] = lo;
+    node_hi[i] = hi;
     node_children[i] = (int2)(-1);
     node_count[i] = 1;
-    clusters[i] = i;
-    cluster_tag[i] = (int2)(g, i - ranges[g]);
-}
-
-float half_area(float4 lo, float4 hi)
-{
-    float4 d = hi - lo;
-    return d.x * d.y + d.y * d.z + d.z * d.x;
+    cluster_node[i] = i;
+    cluster_box[p] = lo.x;
+    cluster_box[stride + p] = lo.y;
+    cluster_box[2 * stride + p] = lo.z;
+    cluster_box[3 * stride + p] = hi.x;
+    cluster_box[4 * stride + p] = hi.y;
+    cluster_box[5 * stride + p] = hi.z;
+    cluster_group[p] = g;
+    cluster_first[i] = i - ranges[g];
 }
 
 /* A hash of a pair of clusters, the same either way round, from numbers that do not depend
@@ -208,34 +212,58 @@ uint pair_hash(int i, int j)
     return x ^ (x >> 16);
 }
 
-/* Each cluster's nearest neighbour among the `radius` on either side in the same group: the
+/* Half the area of the boxes of the eight clusters from place `at` on, each merged with the
+ * box lo, hi: the same operations, in the same order, as half_area(fmin(..), fmax(..)). */
+float8 merged_areas(__global const float *box, int stride, int at, float4 lo, float4 hi)
+{
+    float8 dx = fmax(vload8(0, box + 3 * stride + at), hi.x) - fmin(vload8(0, box + at), lo.x);
+    float8 dy = fmax(vload8(0, box + 4 * stride + at), hi.y) - fmin(vload8(0, box + stride + at), lo.y);
+    float8 dz = fmax(vload8(0, box + 5 * stride + at), hi.z) - fmin(vload8(0, box + 2 * stride + at), lo.z);
+    return dx * dy + dy * dz + dz * dx;
+}
+
+/* Each cluster's nearest neighbour among the NEIGHBOURS on either side in the same group: the
  * one whose merged box has the smallest area. Pairs are ordered by (area, pair hash, index),
  * one order for every cluster, so the smallest pair is always mutual and every round merges
  * something; the hash rather than the index breaks ties so that equal boxes (degenerate
- * input) pair up evenly instead of in one long chain. -1: no neighbour. */
-__kernel void ploc_nearest(__global const float4 *cluster_lo, __global const float4 *cluster_hi,
-                           __global const int2 *cluster_tag, int n, int radius,
+ * input) pair up evenly instead of in one long chain. -1: no neighbour. The sixteen areas
+ * are two float8 computations. */
+__kernel void ploc_nearest(__global const float *cluster_box, __global const int *cluster_group,
+                           __global const int *cluster_first, int n, int stride,
                            __global int *nearest)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
-    float4 lo = cluster_lo[i], hi = cluster_hi[i];
-    int2 tag = cluster_tag[i];
-    float best = INFINITY;
-    int best_j = -1, best_first = 0;
-    /* The same trip count for every work-item; the pair hash only on a tie. */
-    for (int d = -radius; d <= radius; d++) {
-        int j = clamp(i + d, 0, n - 1);
-        int2 other = cluster_tag[j];
-        if (d == 0 || j != i + d || other.x != tag.x)
-            continue;
-        float area = half_area(fmin(lo, cluster_lo[j]), fmax(hi, cluster_hi[j]));
-        if (area < best || (area == best
-                            && pair_hash(tag.y, other.y) < pair_hash(tag.y, best_first))) {
-            best = area;
-            best_j = j;
-            best_first = other.y;
+    int p = i + NEIGHBOURS;
+    float4 lo = (float4)(cluster_box[p], cluster_box[stride + p], cluster_box[2 * stride + p], 0.0f);
+    float4 hi = (float4)(cluster_box[3 * stride + p], cluster_box[4 * stride + p],
+                         cluster_box[5 * stride + p], 0.0f);
+    int g = cluster_group[p];
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    int8 left_ok = (i - NEIGHBOURS + lane >= 0) & (vload8(0, cluster_group + p - NEIGHBOURS) == g);
+    int8 right_ok = (i + 1 + lane < n) & (vload8(0, cluster_group + p + 1) == g);
+    union { float8 v; float s[8]; } left, right;
+    left.v = select((float8)(INFINITY), merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi), left_ok);
+    right.v = select((float8)(INFINITY), merged_areas(cluster_box, stride, p + 1, lo, hi), right_ok);
+    float8 m8 = fmin(left.v, right.v);
+    float4 m4 = fmin(m8.lo, m8.hi);
+    float2 m2 = fmin(m4.lo, m4.hi);
+    float best = fmin(m2.x, m2.y);
+    int best_j = -1;
+    uint best_hash = 0;
+    if (best < INFINITY) {
+        /* Among the neighbours at the smallest area (nearly always one), the pair hash. */
+        for (int k = 0; k < 2 * NEIGHBOURS; k++) {
+            float area = k < NEIGHBOURS ? left.s[k] : right.s[k - NEIGHBOURS];
+            int j = k < NEIGHBOURS ? i - NEIGHBOURS + k : i + 1 + k - NEIGHBOURS;
+            if (area != best)
+                continue;
+            uint hash = pair_hash(cluster_first[i], cluster_first[j]);
+            if (best_j < 0 || hash < best_hash) {
+                best_j = j;
+                best_hash = hash;
+            }
         }
     }
     nearest[i] = best_j;
@@ -255,13 +283,14 @@ __kernel void ploc_flags(__global const int *nearest, int n, __global int *flags
     flags[n + i] = !mutual || i < j;
 }
 
-__kernel void ploc_merge(__global const int *clusters, __global const float4 *cluster_lo,
-                         __global const float4 *cluster_hi, __global const int2 *cluster_tag,
-                         int n, __global const int *nearest, __global const int *placed,
-                         int next_node, __global float4 *node_lo, __global float4 *node_hi,
-                         __global int2 *node_children, __global int *node_count,
-                         __global int *clusters_out, __global float4 *lo_out,
-                         __global float4 *hi_out, __global int2 *tag_out)
+__kernel void ploc_merge(__global const int *cluster_node, __global const float *cluster_box,
+                         __global const int *cluster_group, __global const int *cluster_first,
+                         int n, int stride, __global const int *nearest,
+                         __global const int *placed, int next_node, __global float4 *node_lo,
+                         __global float4 *node_hi, __global int2 *node_children,
+                         __global int *node_count, __global int *node_out,
+                         __global float *box_out, __global int *group_out,
+                         __global int *first_out)
 {
     int i = get_global_id(0);
     if (i >= n)
@@ -270,29 +299,40 @@ __kernel void ploc_merge(__global const int *clusters, __global const float4 *cl
     int mutual = j >= 0 && nearest[j] == i;
     if (mutual && i > j)
         return;
-    int c = clusters[i];
-    float4 lo = cluster_lo[i], hi = cluster_hi[i];
-    int2 tag = cluster_tag[i];
+    int p = i + NEIGHBOURS;
+    int c = cluster_node[i], first = cluster_first[i];
+    float box[6];
+    for (int r = 0; r < 6; r++)
+        box[r] = cluster_box[r * stride + p];
     if (mutual) {
-        int other = clusters[j];
+        int q = j + NEIGHBOURS, other = cluster_node[j];
+        for (int r = 0; r < 3; r++) {
+            box[r] = fmin(box[r], cluster_box[r * stride + q]);
+            box[r + 3] = fmax(box[r + 3], cluster_box[(r + 3) * stride + q]);
+        }
         int id = next_node + placed[i];
-        lo = fmin(lo, cluster_lo[j]);
-        hi = fmax(hi, cluster_hi[j]);
-        node_lo[id] = lo;
-        node_hi[id] = hi;
+        node_lo[id] = (float4)(box[0], box[1], box[2], 0.0f);
+        node_hi[id] = (float4)(box[3], box[4], box[5], 0.0f);
         node_children[id] = (int2)(c, other);
         node_count[id] = node_count[c] + node_count[other];
-        tag.y = min(tag.y, cluster_tag[j].y);
+        first = min(first, cluster_first[j]);
         c = id;
     }
     int at = placed[n + i] - placed[n];
-    clusters_out[at] = c;
-    lo_out[at] = lo;
-    hi_out[at] = hi;
-    tag_out[at] = tag;
+    node_out[at] = c;
+    for (int r = 0; r < 6; r++)
+        box_out[r * stride + at + NEIGHBOURS] = box[r];
+    group_out[at + NEIGHBOURS] = cluster_group[p];
+    first_out[at] = first;
 }
 
 /* ---- the collapse into 8-wide nodes ---------------------------------------------------- */
+
+float half_area(float4 lo, float4 hi)
+{
+    float4 d = hi - lo;
+    return d.x * d.y + d.y * d.z + d.z * d.x;
+}
 
 #define NODE_WIDTH 8
 #define BLOCK_WIDTH 4

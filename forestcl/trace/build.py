@@ -3,14 +3,16 @@
 
 PLOC (Meister and Bittner 2018) sorts the items along a Morton curve and then, round after
 round, merges every cluster with its nearest neighbour (the smallest merged box among the
-`radius` clusters on either side) when that neighbour's nearest is the cluster too. Each round
+8 clusters on either side) when that neighbour's nearest is the cluster too. Each round
 is a few data-parallel launches; no round depends on the launch's shape, so the tree is the
 same bytes on every device, compute-unit count and work-group size. Many BLASes build in one
 batch: an item's group rides in its sort key's high bits and clusters never merge across groups.
 
-The kernels leave the binary tree on the device; the host reads it back, cuts it into leaves of
-at most BLOCK_WIDTH triangles and collapses it (bvh._collapse), the same steps as the numpy SAH
-build's, so both give BVH and BoxTree objects the rest of the package reads alike.
+The collapse into 8-wide nodes runs on the device too, a level of wide nodes per launch (each
+opens its largest-area children, as bvh._collapse does on the host), and so does packing the
+leaves' triangles into blocks; only the node records and the blocks come back, renumbered in
+depth-first order by bvh.depth_first, so both builders give BVH and BoxTree objects that the
+rest of the package reads alike.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ from . import device as devices
 from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, depth_first, \
     stack_entries
 
-# Neighbours searched on either side: 8 is where Meister and Bittner's SAH cost levels off.
-PLOC_RADIUS = 8
+# Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
+# Bittner's SAH cost levels off.
+NEIGHBOURS = 8
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
 LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
@@ -38,7 +41,7 @@ class PlocBuilder:
     name = "ploc"
 
     def __init__(self, context: cl.Context, queue: cl.CommandQueue,
-                 work_group_size: int | None = None, radius: int = PLOC_RADIUS):
+                 work_group_size: int | None = None):
         self.context, self.queue = context, queue
         self.device = context.devices[0]
         source = devices.kernel_folder().joinpath("build.cl").read_text()
@@ -48,7 +51,6 @@ class PlocBuilder:
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
-        self.radius = radius
 
     # ---- the two kinds of tree ---------------------------------------------------------
 
@@ -110,30 +112,35 @@ class PlocBuilder:
         capacity = 2 * n + n_groups
         node_lo, node_hi = self._buffer(16 * capacity), self._buffer(16 * capacity)
         children, count = self._buffer(8 * capacity), self._buffer(4 * capacity)
-        # A round's clusters (node, box, tag), and the next round's.
-        clusters, after = ([self._buffer(size * n) for size in (4, 16, 16, 8)] for _ in range(2))
+        # A round's clusters (node, box rows, group, first), and the next round's; boxes and
+        # groups with NEIGHBOURS places of padding at either end (zeros, never chosen).
+        stride = n + 2 * NEIGHBOURS
+        clusters, after = ([self._buffer(4 * n), self._zeros(24 * stride), self._zeros(4 * stride),
+                            self._buffer(4 * n)] for _ in range(2))
         self._run("ploc_leaves", n, item_lo, item_hi, keys, order, group_ranges, np.int32(n),
-                  node_lo, node_hi, children, count, *clusters)
+                  np.int32(stride), node_lo, node_hi, children, count, *clusters)
         nearest, flags, placed = self._buffer(4 * n), self._buffer(8 * n), self._buffer(8 * n)
         target = int(np.count_nonzero(np.diff(ranges)))     # one cluster per non-empty group
         alive, next_node = n, n
         while alive > target:
-            self._run("ploc_nearest", alive, *clusters[1:], np.int32(alive),
-                      np.int32(self.radius), nearest)
+            self._run("ploc_nearest", alive, *clusters[1:], np.int32(alive), np.int32(stride),
+                      nearest)
             self._run("ploc_flags", alive, nearest, np.int32(alive), flags)
             total = self._scan(flags, 2 * alive, placed)
             merges = self._read_int(placed, alive)
             if merges == 0:
                 raise RuntimeError(f"the device BVH build stopped at {alive} clusters for "
                                    f"{target} trees: the boxes are not finite")
-            self._run("ploc_merge", alive, *clusters, np.int32(alive), nearest, placed,
-                      np.int32(next_node), node_lo, node_hi, children, count, *after)
+            self._run("ploc_merge", alive, *clusters, np.int32(alive), np.int32(stride), nearest,
+                      placed, np.int32(next_node), node_lo, node_hi, children, count, *after)
             clusters, after = after, clusters
             alive, next_node = total - merges, next_node + merges
 
         # Roots in group order; the few empty groups get nodes that nothing hits.
         roots = np.full(n_groups, -1, np.int32)
-        roots[self._read(clusters[3], (alive, 2), np.int32)[:, 0]] = self._read(clusters[0], alive, np.int32)
+        root_groups = np.empty(alive, np.int32)
+        cl.enqueue_copy(self.queue, root_groups, clusters[2], src_offset=4 * NEIGHBOURS)
+        roots[root_groups] = self._read(clusters[0], alive, np.int32)
         empty = np.flatnonzero(roots < 0)
         if len(empty):
             roots[empty] = next_node + np.arange(len(empty))
@@ -229,6 +236,11 @@ class PlocBuilder:
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
+
+    def _zeros(self, nbytes: int) -> cl.Buffer:
+        buffer = self._buffer(nbytes)
+        cl.enqueue_fill_buffer(self.queue, buffer, np.int32(0), 0, max(4, nbytes))
+        return buffer
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
