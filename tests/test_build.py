@@ -22,6 +22,12 @@ def forest_triangles():
     return mesh.triangles, ranges
 
 
+def same_bytes(a: np.ndarray, b: np.ndarray) -> bool:
+    # Links and triangle indices ride in float32 arrays as int bits, and negative ones are NaNs,
+    # which value comparisons take as equal whatever their bits: compare the bytes.
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
 def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
     """Every triangle in exactly one leaf; every child box holds its whole subtree."""
     prims = bvh.blocks.prims
@@ -82,8 +88,8 @@ def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles):
     for g in (0, 3, len(ranges) - 2):
         alone = build_blases(triangles[ranges[g]:ranges[g + 1]], np.array([0, ranges[g + 1] - ranges[g]]),
                              builder=ploc)[0]
-        np.testing.assert_array_equal(together[g].nodes, alone.nodes)
-        np.testing.assert_array_equal(together[g].blocks, alone.blocks)
+        assert same_bytes(together[g].nodes, alone.nodes)
+        assert same_bytes(together[g].blocks, alone.blocks)
 
 
 def test_empty_groups_among_full_ones(ploc):
@@ -99,8 +105,8 @@ def test_the_same_bytes_for_every_work_group_size_and_compute_unit_count(forest_
     for options in ({"work_group_size": 1}, {"work_group_size": 7}, {"compute_units": 1},
                     {"work_group_size": 64, "compute_units": 1}):
         bvh = Renderer(**options).builder.triangles(triangles, ranges)
-        np.testing.assert_array_equal(bvh.nodes(), reference.nodes())
-        np.testing.assert_array_equal(bvh.blocks.packed, reference.blocks.packed)
+        assert same_bytes(bvh.nodes(), reference.nodes())
+        assert same_bytes(bvh.blocks.packed, reference.blocks.packed)
 
 
 def test_tlas_over_boxes_holds_every_box_once_in_its_leaf(ploc):
@@ -151,5 +157,5 @@ def test_batches_give_the_same_blases_as_one_call(ploc, forest_triangles, monkey
     whole = build_blases(triangles, ranges, builder=ploc)
     monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(np.diff(ranges).max()) + 1)
     for a, b in zip(whole, build_blases(triangles, ranges, builder=ploc)):
-        np.testing.assert_array_equal(a.nodes, b.nodes)
-        np.testing.assert_array_equal(a.blocks, b.blocks)
+        assert same_bytes(a.nodes, b.nodes)
+        assert same_bytes(a.blocks, b.blocks)

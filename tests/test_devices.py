@@ -205,3 +205,16 @@ def test_oclgrind_passes_the_selftest():
     r = selftest("--device", "oclgrind")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "this device can be trusted" in r.stdout and "PoCL:" in r.stdout
+
+
+@other
+def test_the_device_builder_gives_the_same_tree_on_other_implementations(device):
+    # Integer sorting and clustering, float maths without contraction: no room for rounding
+    # to differ, so another implementation must build PoCL's tree to the byte.
+    forest = Forest.generate(5, bounds=((-12, -12), (12, 12)), seed=4, iterations=100)
+    mesh = forest.to_mesh()
+    ranges = mesh.object_ranges()
+    pocl, other_device = (Renderer(device=d).builder.triangles(mesh.triangles, ranges)
+                          for d in (None, device))
+    assert pocl.nodes().tobytes() == other_device.nodes().tobytes()
+    assert pocl.blocks.packed.tobytes() == other_device.blocks.packed.tobytes()
