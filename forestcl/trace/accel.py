@@ -272,8 +272,13 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root's index goes to the kernels as the accel count.
-    Returns (arrays, root, {"tlas build": seconds})."""
+    Returns (arrays, root, {"tlas build": seconds}). `blases` is emptied as its blocks are
+    copied, so that a BLAS nothing else keeps is freed as soon as it is copied, not after
+    the whole scene's copy is made."""
     start = time.perf_counter()
+    proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
+    proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
+    blas_depth = max(b.depth for b in blases)
     # The BLASes renumbered into one array of nodes and one of blocks, prims by the
     # prototype's first triangle.
     node_counts = np.array([len(b.nodes) for b in blases])
@@ -285,15 +290,15 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     leaf = (kids < 0) & np.isfinite(nodes[:, 0])
     kids[:] = np.where(kids >= 0, kids + np.repeat(node_first, node_counts)[:, None],
                        np.where(leaf, ~(~kids + np.repeat(block_first, node_counts)[:, None]), -1))
-    blocks = np.concatenate([b.blocks for b in blases])
+    blocks = np.empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
+    for first, count in zip(block_first, block_counts):
+        blocks[first:first + count] = blases.pop(0).blocks
     prims = blocks[:, 9].view(np.int32)
     prims[:] = np.where(prims >= 0, prims + np.repeat(layout.ranges[:-1], block_counts)[:, None], -1)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.
-    proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
-    proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
     proto = layout.prototype_ids[instance]
     code = node_first[proto].astype(np.int64)
@@ -313,7 +318,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
         tlas_depth = 1
     # A ray leaves at most NODE_WIDTH - 1 siblings on the stack at each node on its way down.
-    below = max(b.depth for b in blases) - entry_level
+    below = blas_depth - entry_level
     if stack_entries(tlas_depth + below) > STACK_SIZE:
         raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {below} levels deep needs "
                          f"{stack_entries(tlas_depth + below)} stack entries; the kernels hold "

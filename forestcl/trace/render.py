@@ -147,7 +147,8 @@ class Accel:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
                               f"of device memory; {renderer.device.name.strip()!r} has "
                               f"{renderer.device.global_mem_size:,}")
-        self.buffers = [renderer.upload(name, a) for name, a in arrays.items()]
+        # Each host array is let go once on the device, so the scene is never in memory thrice.
+        self.buffers = [renderer.upload(name, arrays.pop(name)) for name in list(arrays)]
 
     def args(self) -> list:
         """The kernels' leading ACCEL_PARAMS arguments."""
