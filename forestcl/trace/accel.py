@@ -288,13 +288,17 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     nodes = np.concatenate([b.nodes for b in blases])
     kids = nodes[:, 6].view(np.int32)
     leaf = (kids < 0) & np.isfinite(nodes[:, 0])
-    kids[:] = np.where(kids >= 0, kids + np.repeat(node_first, node_counts)[:, None],
-                       np.where(leaf, ~(~kids + np.repeat(block_first, node_counts)[:, None]), -1))
+    # In place: an inner link moves by its BLAS's first node, a leaf's ~block by its first block.
+    inner = kids >= 0
+    np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
+    np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
+                where=leaf)
     blocks = np.empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
     for first, count in zip(block_first, block_counts):
         blocks[first:first + count] = blases.pop(0).blocks
     prims = blocks[:, 9].view(np.int32)
-    prims[:] = np.where(prims >= 0, prims + np.repeat(layout.ranges[:-1], block_counts)[:, None], -1)
+    np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None], out=prims,
+           where=prims >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
