@@ -13,6 +13,8 @@ from .species import Species
 from ..hashing import branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
+MESH_BATCH = 1 << 14     # branches (or leaves) meshed per step
+
 
 def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
     """Per-tree parameters, each a little off the forest's, so trees are not clones.
@@ -74,24 +76,36 @@ class Stand:
         back = np.minimum(r_start, 0.5 * length)
         # Branches and tips in object order (stably), so that the parts need no sort later.
         grown = self._by_object(np.flatnonzero(grown))
-        rings = meshing.branch_rings(start[grown] - b.direction[grown] * back[grown, None],
-                                     b.direction[grown], length[grown] + back[grown],
-                                     r_start[grown], r_start[grown] * p.taper, p.ring_segments)
-        parts = [(rings, bark_id, np.repeat(self.objects[tree[grown]], 2 * p.ring_segments))]
+        segments = p.ring_segments
+        rings = np.empty((2 * segments * len(grown), 3, 3), np.float32)
+        # A batch of branches or tips at a time: the temporaries stay small enough to be
+        # reused from the heap instead of fresh pages for every array of the whole forest.
+        for a in range(0, len(grown), MESH_BATCH):
+            g = grown[a:a + MESH_BATCH]
+            rings[2 * segments * a:2 * segments * (a + len(g))] = meshing.branch_rings(
+                start[g] - b.direction[g] * back[g, None], b.direction[g], length[g] + back[g],
+                r_start[g], r_start[g] * p.taper, segments)
+        parts = [(rings, bark_id, np.repeat(self.objects[tree[grown]], 2 * segments))]
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
             tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
             n = p.leaves_per_branch
-            keys = branch_keys(self.keys[tree[tips]], b.path[tips], salt=2)
-            with np.errstate(over="ignore"):
-                leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-            rnd = hash_uniform(leaf_keys, 9)
-            owner = np.repeat(tree[tips], n)
-            end = start[tips] + b.direction[tips] * length[tips, None]
-            centre = np.repeat(end, n, axis=0) + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None]
-            cards = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[owner])
-            parts.append((cards, leaf_id, np.repeat(self.objects[owner], 2)))
+            cards = np.empty((2 * n * len(tips), 3, 3), np.float32)
+            step = max(1, MESH_BATCH // n)
+            for a in range(0, len(tips), step):
+                tip = tips[a:a + step]
+                keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
+                with np.errstate(over="ignore"):
+                    leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
+                rnd = hash_uniform(leaf_keys, 9)
+                owner = np.repeat(tree[tip], n)
+                end = start[tip] + b.direction[tip] * length[tip, None]
+                centre = (np.repeat(end, n, axis=0)
+                          + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None])
+                cards[2 * n * a:2 * n * (a + len(tip))] = meshing.leaf_cards(
+                    centre, rnd[:, 3:], p.leaf_size * scale[owner])
+            parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2)))
         return parts
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
