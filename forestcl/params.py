@@ -77,7 +77,12 @@ def check_color(name: str, value) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class Material:
-    """A surface: colour, highlight colour and the ambient, diffuse and specular coefficients."""
+    """A surface: colour, highlight colour and the ambient, diffuse and specular coefficients.
+
+    Not in the paper: `translucency`, the share of the diffuse light arriving on the far side
+    that passes through, tinted by the colour (leaves); `variation`, how much the colour
+    varies, per object and per pair of triangles (a leaf card) when `noise_scale` is 0, else
+    by noise over the world with features about `noise_scale` across (ground)."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -85,13 +90,17 @@ class Material:
     kd: float = 0.75
     ks: float = 0.05
     shininess: float = 16.0
+    translucency: float = 0.0
+    variation: float = 0.0
+    noise_scale: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
         object.__setattr__(self, "specular_color", check_color("specular_color", self.specular_color))
-        for name in ("ka", "kd", "ks"):
+        for name in ("ka", "kd", "ks", "translucency", "variation"):
             object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, 1.0))
         object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
+        object.__setattr__(self, "noise_scale", check_real("noise_scale", self.noise_scale, 0.0, 1e6))
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
@@ -171,16 +180,21 @@ class TreeParams:
 
     @property
     def bark(self) -> Material:
-        return Material(color=self.bark_color, ks=0.04, shininess=8.0)
+        return Material(color=self.bark_color, ks=0.04, shininess=8.0, variation=0.12)
 
     @property
     def leaf(self) -> Material:
-        return Material(color=self.leaf_color, ka=0.3, kd=0.7, ks=0.15, shininess=24.0)
+        return Material(color=self.leaf_color, ka=0.3, kd=0.7, ks=0.15, shininess=24.0,
+                        translucency=0.5, variation=0.3)
 
 
-DEFAULT_GROUND = Material(color=(0.42, 0.50, 0.28), ka=0.3, kd=0.7, ks=0.0, shininess=1.0)
-ROCK_MATERIAL = Material(color=(0.45, 0.42, 0.40), ka=0.3, kd=0.7, ks=0.05, shininess=8.0)
-SNOW_MATERIAL = Material(color=(0.93, 0.94, 0.97), ka=0.35, kd=0.65, ks=0.2, shininess=32.0)
+# Grass, rock and snow vary in patches a few trees across.
+DEFAULT_GROUND = Material(color=(0.42, 0.50, 0.28), ka=0.3, kd=0.7, ks=0.0, shininess=1.0,
+                          variation=0.35, noise_scale=9.0)
+ROCK_MATERIAL = Material(color=(0.45, 0.42, 0.40), ka=0.3, kd=0.7, ks=0.05, shininess=8.0,
+                         variation=0.25, noise_scale=4.0)
+SNOW_MATERIAL = Material(color=(0.93, 0.94, 0.97), ka=0.35, kd=0.65, ks=0.2, shininess=32.0,
+                         variation=0.04, noise_scale=6.0)
 
 
 @dataclass(frozen=True)

@@ -8,14 +8,18 @@
  * plus shadow) for the statistics, both row by row in the window. A pixel's colour depends on
  * its place in the whole image alone, so windows put together are the whole image, byte for
  * byte. The global size may be padded up to a multiple of the work-group size; the extra
- * work-items do nothing.
+ * work-items do nothing. Each sample's sky rays are keyed by a hash of the pixel's place in
+ * the whole image and the sample's number, for the same reason.
  *
  * forward points at the image centre; right and up span half the image width and height. */
 KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
-                     __global const float4 *materials, __global const float4 *lights,
-                     const int n_lights, const float4 eye, const float4 forward,
-                     const float4 right, const float4 up, const int width, const int height,
-                     const float4 ambient, __global const float4 *sky, const float4 fog,
+                     __global const float4 *materials, __global const int *firsts,
+                     const int n_firsts, const int search_firsts,
+                     __global const float4 *lights, const int n_lights, const float4 eye,
+                     const float4 forward, const float4 right, const float4 up, const int width,
+                     const int height, const float4 ambient, __global const float4 *sky,
+                     __global const float4 *irradiance, __global const float2 *sky_pattern,
+                     const int n_sky, const float4 fog,
                      __global const float2 *samples, const int n_samples,
                      __global const float *srgb_levels, const int4 window, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
@@ -33,6 +37,8 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
         return;
     const int x = window.x + wx, y = window.y + wy, p = wy * window.z + wx;
     const Accel a = ACCEL_INIT;
+    const Ambient light = { ambient.xyz, sky, irradiance, sky_pattern, n_sky };
+    const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
     float3 sum = 0.0f;
     int shadow_rays = 0;
     for (int s = 0; s < n_samples; s++) {
@@ -43,8 +49,8 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
         traverse(&a, &ray, &hit, false);
         float3 c;
         if (hit.prim >= 0) {
-            c = shade(&a, &ray, &hit, material_ids, materials, lights, n_lights, ambient.xyz,
-                      &shadow_rays);
+            c = shade(&a, &ray, &hit, material_ids, materials, firsts, n_firsts, search_firsts,
+                      lights, n_lights, &light, hash32(pixel_key + (uint)s), &shadow_rays);
             if (fog.x > 0.0f)
                 c = fogged(sky, fog, ray.org, ray.dir, hit.t, c);
         } else {

@@ -1,11 +1,16 @@
 /* Shading of a hit: the paper's ambient and diffuse terms plus a Blinn-Phong highlight,
  * for every light a shadow ray finds visible, in linear light (every colour below is linear;
  * forestcl/render.py converts them from sRGB and turns a sun with a disc into one directional
- * light per sample direction).
+ * light per sample direction). The ambient light Ia is the sky's, seen through the gaps
+ * around the hit (sky light), or one constant; translucent surfaces (leaves) pass light from
+ * their far side through to the viewer's.
  *
- * materials: three float4 per material: (colour, ka), (specular colour, kd), (ks, shininess)
+ * materials: MATERIAL_SIZE float4 per material: (colour, ka), (specular colour, kd),
+ *            (ks, shininess, translucency, variation), (noise scale, 0, 0, 0)
  * lights:    two float4 per light: (position, 1) for a point light or (direction towards
  *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
+
+#define MATERIAL_SIZE 4
 
 /* A shadow ray toward a point light stops this fraction of the way, short of the light. */
 #define SHADOW_REACH (1.0f - 1e-4f)
@@ -27,6 +32,80 @@ inline float3 offset_ray_origin(const float3 p, const float3 n)
                     offset_coordinate(p.z, n.z));
 }
 
+/* A 32-bit integer hash with good avalanche (Wellons' "lowbias32"). */
+inline uint hash32(uint x)
+{
+    x ^= x >> 16;
+    x *= 0x7feb352du;
+    x ^= x >> 15;
+    x *= 0x846ca68bu;
+    return x ^ (x >> 16);
+}
+
+/* The top 24 bits of h as a float in [0, 1). */
+inline float unit_float(const uint h)
+{
+    return (float)(h >> 8) * (1.0f / 16777216.0f);
+}
+
+/* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. */
+float value_noise(const float2 q, const uint key)
+{
+    const float2 cell = floor(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
+    const uint ix = (uint)(int)cell.x, iz = (uint)(int)cell.y;
+    const float v00 = unit_float(hash32(ix ^ hash32(iz ^ key)));
+    const float v10 = unit_float(hash32((ix + 1u) ^ hash32(iz ^ key)));
+    const float v01 = unit_float(hash32(ix ^ hash32((iz + 1u) ^ key)));
+    const float v11 = unit_float(hash32((ix + 1u) ^ hash32((iz + 1u) ^ key)));
+    return 2.0f * mix(mix(v00, v10, s.x), mix(v01, v11, s.x), s.y) - 1.0f;
+}
+
+/* The object (tree) the hit belongs to, and its triangle's index within its prototype: the
+ * same numbers in every accel mode. firsts: each instance's first triangle in the kernels'
+ * numbering; in a flattened scene (search) they ascend, n_firsts of them, and the instance
+ * is the last one at or below the triangle. */
+int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, const int search)
+{
+    int object = hit->id;
+    if (search) {
+        int lo = 0, hi = n_firsts - 1;
+        while (lo < hi) {
+            const int mid = (lo + hi + 1) / 2;
+            if (firsts[mid] <= hit->prim)
+                lo = mid;
+            else
+                hi = mid - 1;
+        }
+        object = lo;
+    }
+    return (int2)(object, hit->prim - firsts[object]);
+}
+
+/* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
+ * by two numbers in [-1, 1]. Per object and per pair of triangles (a leaf card's two halves
+ * alike), or with a noise scale by noise over the world at the point p. */
+float3 varied_color(__global const float4 *m, const float3 p, const int2 object)
+{
+    const float variation = m[2].w, scale = m[3].x;
+    if (variation == 0.0f)
+        return m[0].xyz;
+    float bright, hue;
+    if (scale > 0.0f) {
+        const float2 q = p.xz / scale;
+        bright = 0.65f * value_noise(q, 0x2545f491u) + 0.35f * value_noise(2.7f * q, 0x9e3779b9u);
+        hue = value_noise(0.6f * q + 17.0f, 0x85ebca6bu);
+    } else {
+        const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
+        const uint card = hash32((uint)(object.y >> 1) ^ tree);
+        bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
+        hue = 0.7f * (2.0f * unit_float(hash32(tree)) - 1.0f)
+            + 0.3f * (2.0f * unit_float(hash32(card)) - 1.0f);
+    }
+    const float3 warm = (float3)(0.35f, 0.1f, -0.45f);
+    return clamp(m[0].xyz * (1.0f + variation * bright) * (1.0f + variation * hue * warm),
+                 0.0f, 1.0f);
+}
+
 /* The hit triangle's unit normal in world space, turned to face the world ray r
  * (triangles are two-sided). */
 float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
@@ -42,19 +121,79 @@ float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
     return dot(n, r->dir) > 0.0f ? -n : n;
 }
 
-/* The colour of a hit; *shadow_rays counts the shadow rays cast. */
-float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
-             __global const float4 *materials, __global const float4 *lights, const int n_lights,
-             const float3 ambient, int *shadow_rays)
+/* Whether nothing lies between origin and `reach` along the unit direction l; counts the ray. */
+bool unblocked(const Accel *a, const float3 origin, const float3 l, const float reach,
+               int *rays)
 {
-    __global const float4 *m = materials + 3 * material_ids[hit->prim];
-    const float3 color = m[0].xyz, specular = m[1].xyz;
+    const Ray ray = make_ray(origin, l);
+    (*rays)++;
+    Hit blocker = no_hit(reach);
+    traverse(a, &ray, &blocker, true);
+    return blocker.prim < 0;
+}
+
+/* The sky's light at a point with unit normal n: the unoccluded sky's irradiance over pi
+ * (sky_irradiance, smooth) times the share of it that n_sky cosine-weighted rays find open.
+ * The rays follow the fixed pattern (points in [0, 1)^2) shifted by the pixel's key
+ * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
+ * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
+ * along the rays, so an open sky gives the smooth irradiance exactly. */
+float3 sky_light_at(const Accel *a, const float3 origin, const float3 n,
+                    __global const float4 *sky, __global const float4 *irradiance,
+                    __global const float2 *pattern, const int n_sky, const uint key, int *rays)
+{
+    /* A frame around n (Duff et al., "Building an Orthonormal Basis, Revisited"). */
+    const float sign = n.z >= 0.0f ? 1.0f : -1.0f;
+    const float p = -1.0f / (sign + n.z), q = n.x * n.y * p;
+    const float3 u = (float3)(1.0f + sign * n.x * n.x * p, sign * q, -sign * n.x);
+    const float3 v = (float3)(q, sign + n.y * n.y * p, -n.y);
+    const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
+    float3 open = 0.0f, all = 0.0f;
+    for (int k = 0; k < n_sky; k++) {
+        float2 s = pattern[k] + shift;
+        s -= floor(s);
+        const float r = sqrt(s.x), phi = 2.0f * M_PI_F * s.y;
+        const float3 d = normalize(r * cos(phi) * u + r * sin(phi) * v
+                                   + sqrt(fmax(1.0f - s.x, 0.0f)) * n);
+        const float3 radiance = sky_radiance(sky, d) + 1e-6f;
+        all += radiance;
+        if (unblocked(a, origin, d, INFINITY, rays))
+            open += radiance;
+    }
+    return sky_irradiance(irradiance, n) * (open / all);
+}
+
+/* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
+ * ambient instead), the sky, its irradiance and the pattern of ray directions. */
+typedef struct {
+    float3 ambient;
+    __global const float4 *sky, *irradiance;
+    __global const float2 *pattern;
+    int n_sky;
+} Ambient;
+
+/* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
+ * shadow and sky rays cast. */
+float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
+             __global const float4 *materials, __global const int *firsts, const int n_firsts,
+             const int search_firsts, __global const float4 *lights, const int n_lights,
+             const Ambient *ambient, const uint key, int *rays)
+{
+    __global const float4 *m = materials + MATERIAL_SIZE * material_ids[hit->prim];
+    const float3 specular = m[1].xyz;
     const float ka = m[0].w, kd = m[1].w, ks = m[2].x, shininess = m[2].y;
+    const float translucency = m[2].z;
 
     const float3 n = facing_normal(a, r, hit);
-    const float3 origin = offset_ray_origin(r->org + hit->t * r->dir, n);
+    const float3 p = r->org + hit->t * r->dir;
+    const float3 color = varied_color(m, p, hit_object(hit, firsts, n_firsts, search_firsts));
+    const float3 origin = offset_ray_origin(p, n);
     const float3 view = -normalize(r->dir);
-    float3 c = ka * ambient * color;
+    const float3 ia = ambient->n_sky > 0
+        ? sky_light_at(a, origin, n, ambient->sky, ambient->irradiance, ambient->pattern,
+                       ambient->n_sky, key, rays)
+        : ambient->ambient;
+    float3 c = ka * ia * color;
     for (int k = 0; k < n_lights; k++) {
         const float4 where = lights[2 * k];
         float3 l = where.xyz;
@@ -66,16 +205,16 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
             reach *= SHADOW_REACH;
         }
         const float n_l = dot(n, l);
-        if (n_l <= 0.0f)
-            continue;
-        const Ray shadow = make_ray(origin, l);
-        (*shadow_rays)++;
-        Hit blocker = no_hit(reach);
-        traverse(a, &shadow, &blocker, true);
-        if (blocker.prim >= 0)
-            continue;
-        const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
-        c += lights[2 * k + 1].xyz * (kd * n_l * color + ks * pow(n_h, shininess) * specular);
+        if (n_l > 0.0f) {
+            if (!unblocked(a, origin, l, reach, rays))
+                continue;
+            const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
+            c += lights[2 * k + 1].xyz * (kd * n_l * color + ks * pow(n_h, shininess) * specular);
+        } else if (n_l < 0.0f && translucency > 0.0f) {
+            /* Lit from behind: the light that reaches the far side passes through, tinted. */
+            if (unblocked(a, offset_ray_origin(p, -n), l, reach, rays))
+                c += lights[2 * k + 1].xyz * (translucency * kd * -n_l) * color;
+        }
     }
     return c;
 }

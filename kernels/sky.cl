@@ -34,6 +34,19 @@ float3 sky_radiance(__global const float4 *sky, const float3 d)
     return mix(sky[2].xyz, sky[1].xyz, up * (2.0f - up));
 }
 
+/* The unoccluded sky's irradiance at a surface with unit normal n, over pi (so a sky of one
+ * radiance L gives L): the sky's spherical harmonics to order 2, each already weighted by
+ * the cosine lobe's factor (Ramamoorthi and Hanrahan, "An Efficient Representation for
+ * Irradiance Environment Maps", 2001; forestcl/sky.py computes them). */
+float3 sky_irradiance(__global const float4 *c, const float3 n)
+{
+    const float3 e = c[0].xyz + c[1].xyz * n.y + c[2].xyz * n.z + c[3].xyz * n.x
+                   + c[4].xyz * (n.x * n.y) + c[5].xyz * (n.y * n.z)
+                   + c[6].xyz * (3.0f * n.z * n.z - 1.0f) + c[7].xyz * (n.x * n.z)
+                   + c[8].xyz * (n.x * n.x - n.y * n.y);
+    return max(e, 0.0f);
+}
+
 /* The hit's colour c seen through fog over distance t along the unit direction d from o:
  * Beer-Lambert through a density fog.x * exp(-fog.y * (y - fog.z)), whose optical depth
  * along the segment is, in closed form, t times the density at its lower end times

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import numpy as np
@@ -140,8 +141,8 @@ class Forest:
         mix = SpeciesMix.of(preset, params)
         if iterations is not None:
             iterations = check_int("iterations", iterations, 0, 100_000)
-        ground = DEFAULT_GROUND if ground_color is None else Material(
-            color=check_color("ground_color", ground_color), ka=DEFAULT_GROUND.ka, kd=DEFAULT_GROUND.kd, ks=0.0, shininess=1.0)
+        ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(
+            DEFAULT_GROUND, color=check_color("ground_color", ground_color))
 
         radius = exclusion_radius(n_trees, bounds)
         if min_distance is not None:

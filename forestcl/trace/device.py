@@ -26,7 +26,7 @@ from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
 # acceleration file (bvh.cl or spheres.cl) provides traverse().
-KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "shade.cl", "sky.cl",
+KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "sky.cl", "shade.cl",
                 "render.cl", "query.cl")
 # Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
 ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}

@@ -16,7 +16,7 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
 from ..params import check_int
 from .scene import Light, Scene
-from .sky import srgb_to_linear
+from .sky import sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
@@ -148,6 +148,14 @@ class Accel:
                               f"of device memory; {renderer.device.name.strip()!r} has "
                               f"{renderer.device.global_mem_size:,}")
         self.buffers = [renderer.upload(name, a) for name, a in arrays.items()]
+
+    def instance_firsts(self) -> tuple[np.ndarray, bool]:
+        """int32: each instance's first triangle in the kernels' numbering, and whether the
+        kernel must search them for a hit's instance (flat mode sees one instance): what
+        shading needs to tell trees and their leaf cards apart alike in every mode."""
+        if self.flat:
+            return self._instance_first[:-1].astype(np.int32), True
+        return self._prototype_first[self._prototype_ids].astype(np.int32), False
 
     def args(self) -> list:
         """The kernels' leading ACCEL_PARAMS arguments."""
@@ -348,10 +356,14 @@ class Renderer:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = self.prepare(mesh)
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
-                                   m.kd, m.ks, m.shininess, 0, 0] for m in mesh.materials], np.float32)
+                                   m.kd, m.ks, m.shininess, m.translucency, m.variation,
+                                   m.noise_scale, 0, 0, 0] for m in mesh.materials], np.float32)
             material_ids = self.upload("material_ids", accel.material_ids)
+            firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
-            self._scene_buffers = accel, material_ids, self.upload("materials", materials)
+            self._scene_buffers = (accel, material_ids, self.upload("materials", materials),
+                                   self.upload("instance firsts", firsts), np.int32(len(firsts)),
+                                   np.int32(search))
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
@@ -365,10 +377,10 @@ class Renderer:
         tqdm's update fits). With stats, returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
         "tlas build"), "blases built" (those not already in the renderer's cache), the
-        "render", and the "rays" traced (primary plus shadow)."""
+        "render", and the "rays" traced (primary, shadow and sky)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, materials), build_seconds, build = self._buffers_for(scene.mesh)
+        (accel, material_ids, materials, *firsts), build_seconds, build = self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
         w, h = x1 - x0, y1 - y0
@@ -384,10 +396,15 @@ class Renderer:
         image = np.empty((h, w, 4), np.uint8)
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
-        args = [*accel.args(), material_ids, materials, self.upload("lights", lights),
+        sky = scene.sky.packed(toward_sun)
+        # The sky rays' pattern: the same stratified points as the pixel's samples.
+        sky_pattern = sample_pattern(max(1, scene.sky_samples))
+        args = [*accel.args(), material_ids, materials, *firsts, self.upload("lights", lights),
                 np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
                 vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),
-                vec4(srgb_to_linear(scene.ambient)), self.upload("sky", scene.sky.packed(toward_sun)),
+                vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),
+                self.upload("sky irradiance", sky_irradiance(sky)),
+                self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
                 fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
                 self._srgb_levels, np.array([x0, y0, w, h], np.int32)]
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);

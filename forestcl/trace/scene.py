@@ -14,6 +14,9 @@ from .sky import DaylightSky, Fog, GradientSky, make_sky
 
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
 MAX_SPP = 64
+# Sky rays per camera ray: the default keeps a render within twice the time without sky light.
+DEFAULT_SKY_SAMPLES = 4
+MAX_SKY_SAMPLES = 256
 
 
 def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, float, float]:
@@ -217,17 +220,24 @@ class Scene:
     first SunLight among the lights), a GradientSky or a DaylightSky; `background`, a colour,
     is a sky of that one colour. `fog` (a Fog, or None for clear air) fades hits towards the
     sky's horizon. Each pixel averages `spp` camera rays on a fixed stratified pattern.
+
+    The sky lights what it can see: the ambient light at a hit is the sky's irradiance times
+    the share of `sky_samples` cosine-weighted rays that reach the sky (a fixed pattern turned
+    per pixel), so crown interiors and the ground under trees darken; 0 sky samples gives
+    the paper's constant ambient `ambient` everywhere.
     Colours are sRGB values in [0, 1]; shading is done in linear light.
     """
 
     def __init__(self, forest_or_mesh, camera: Camera | None = None, lights=None,
                  background=None, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540,
-                 sky=None, fog: Fog | None = None, spp: int = 1):
+                 sky=None, fog: Fog | None = None, spp: int = 1,
+                 sky_samples: int = DEFAULT_SKY_SAMPLES):
         self.mesh = _mesh_of(forest_or_mesh)
         self.width = check_int("width", width, 1, 16384)
         self.height = check_int("height", height, 1, 16384)
         self.ambient = check_color("ambient", ambient)
         self.spp = check_int("spp", spp, 1, MAX_SPP)
+        self.sky_samples = check_int("sky_samples", sky_samples, 0, MAX_SKY_SAMPLES)
         self.camera = camera if camera is not None else self.default_camera()
         if not isinstance(self.camera, Camera):
             raise ValueError(f"camera must be a Camera or None, got {type(self.camera).__name__}")

@@ -117,6 +117,57 @@ class DaylightSky:
 SKIES = {"gradient": GradientSky, "daylight": DaylightSky}
 
 
+def sky_radiance(records: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """float64 (K, 3): the linear radiance of a packed sky along unit directions d (K, 3), as
+    the kernel's sky_radiance() has it."""
+    r = records.astype(np.float64)
+    if int(r[0, 3]) == GRADIENT:
+        up = np.maximum(d[:, 1], 0.0)[:, None]
+        t = up * (2.0 - up)
+        return r[2, :3] * (1 - t) + r[1, :3] * t
+    cos_theta = np.maximum(d[:, 1], 1e-3)[:, None]
+    cos_gamma = np.clip(d @ r[0, :3], -1.0, 1.0)[:, None]
+    f = ((1 + r[1, :3] * np.exp(r[2, :3] / cos_theta))
+         * (1 + r[3, :3] * np.exp(r[4, :3] * np.arccos(cos_gamma)) + r[5, :3] * cos_gamma ** 2))
+    big_y, x, y = (r[6, :3] * f).T
+    big_x, big_z = x / y * big_y, (1 - x - y) / y * big_y
+    rgb = np.stack([2.6897 * big_x - 1.2759 * big_y - 0.4138 * big_z,
+                    -1.0216 * big_x + 1.9779 * big_y + 0.0438 * big_z,
+                    0.0613 * big_x - 0.2245 * big_y + 1.1632 * big_z], axis=1)
+    return np.maximum(rgb, 0.0)
+
+
+def _sphere(n: int = 48) -> np.ndarray:
+    """Unit directions over the whole sphere, evenly spread by solid angle."""
+    y, phi = np.meshgrid((np.arange(2 * n) + 0.5) / n - 1, (np.arange(2 * n) + 0.5) / (2 * n) * 2 * np.pi)
+    r = np.sqrt(1 - y * y)
+    return np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=-1).reshape(-1, 3)
+
+
+SPHERE = _sphere()
+# The order-2 real spherical harmonics (at the SPHERE's directions below) are these
+# normalisations, in the kernel's order (sky_irradiance): 1, y, z, x, xy, yz,
+# 3z^2 - 1, xz, x^2 - y^2.
+_NORMS = np.array([0.282095, 0.488603, 0.488603, 0.488603, 1.092548, 1.092548, 0.315392,
+                   1.092548, 0.546274])
+_X, _Y, _Z = SPHERE.T
+_HARMONICS = _NORMS * np.stack([np.ones_like(_X), _Y, _Z, _X, _X * _Y, _Y * _Z, 3 * _Z ** 2 - 1,
+                                _X * _Z, _X ** 2 - _Y ** 2], axis=1)
+# E(n) / pi = sum over the harmonics of A_l / pi (1, 2/3, 1/4 for l = 0, 1, 2) times the
+# projection times the harmonic at n: the kernel evaluates the monomials, so their
+# normalisation is folded in here too.
+_LOBE = np.array([1.0, 2 / 3, 2 / 3, 2 / 3, 0.25, 0.25, 0.25, 0.25, 0.25]) * _NORMS
+
+
+def sky_irradiance(records: np.ndarray) -> np.ndarray:
+    """float32 (9, 4): what the kernel's sky_irradiance() reads: the packed sky's radiance
+    projected on the order-2 spherical harmonics, weighted for the irradiance over pi."""
+    projection = _HARMONICS.T @ sky_radiance(records, SPHERE) * (4 * np.pi / len(SPHERE))
+    out = np.zeros((9, 4), np.float32)
+    out[:, :3] = projection * _LOBE[:, None]
+    return out
+
+
 def make_sky(sky):
     """A GradientSky or DaylightSky, or the name of one with its defaults."""
     if isinstance(sky, str):
