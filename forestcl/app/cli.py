@@ -238,7 +238,7 @@ def cmd_render(args) -> None:
 
     def render_one(forest, path: Path) -> None:
         t = time.perf_counter()
-        scene = recipe.make_scene(forest)
+        scene = recipe.make_scene(forest, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
         timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
         cols, rows = args.tiles or (1, 1)
         xs = [k * args.width // cols for k in range(cols + 1)]

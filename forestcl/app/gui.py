@@ -62,8 +62,8 @@ SECTIONS = (
     ("Colours", ("tree_color", "leaf_color", "ground_color", "background")),
     ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope")),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
-    ("Camera", ("camera", "look_at", "fov")),
-    ("Sky and fog", ("sky", "fog", "fog_falloff")),
+    ("Camera", ("view", "camera", "look_at", "fov")),
+    ("Sky and fog", ("sky", "sky_samples", "visibility", "fog", "fog_falloff")),
     ("Image", ("width", "height", "spp")),
     ("Device", DEVICE_SETTINGS),
 )
@@ -78,7 +78,7 @@ SLIDERS = {
     "leaves_per_branch": (0, 40, 1), "leaf_size": (0.05, 3, 0.05), "leaf_spread": (0, 3, 0.05),
     "terrain_height": (0, 200, 1), "terrain_resolution": (1, 512, 1), "max_slope": (0, 90, 1),
     "sun_elevation": (0, 90, 1), "sun_azimuth": (0, 360, 1), "sun_size": (0, 10, 0.1),
-    "sun_samples": (1, 64, 1), "fov": (5, 120, 1), "fog": (0, 0.1, 0.001),
+    "sun_samples": (1, 64, 1), "sky_samples": (0, 32, 1), "fov": (5, 120, 1), "fog": (0, 0.1, 0.001),
     "fog_falloff": (0, 1, 0.01), "width": (64, 1920, 16), "height": (64, 1080, 16),
     "spp": (1, 16, 1), "compute_units": (1, os.cpu_count() or 1, 1),
 }

@@ -20,8 +20,9 @@ from PIL import ImageColor
 from . import config as config_files
 from ..model.forest import DEFAULT_BOUNDS, MAX_TREES, Forest
 from ..params import _INT_RANGES, _REAL_RANGES, COORD_LIMIT, PRESETS
-from ..trace.scene import DEFAULT_SUN, MAX_SPP, Camera, Light, Scene, SunLight, default_lights
-from ..trace.sky import Fog
+from ..trace.scene import (DEFAULT_SKY_SAMPLES, DEFAULT_SUN, MAX_SKY_SAMPLES, MAX_SPP, VIEWS,
+                           Camera, Light, Scene, SunLight, default_lights)
+from ..trace.sky import MIN_VISIBILITY, Fog
 from ..model.species import SpeciesMix
 from ..model.terrain import TERRAIN_PRESETS, Terrain
 
@@ -32,6 +33,11 @@ AUTO_UNIQUE_TREES = 100
 AUTO_PROTOTYPES = 64
 # The default ground holds the default forest's 20 trees; more trees get more ground.
 ROOMY_TREES = 20
+# --visibility auto: this many times the ground's larger side, so a forest of any size keeps
+# most of its contrast while the land beyond fades into the sky towards the horizon.
+AUTO_VISIBILITY_SPANS = 40.0
+# Below this much contrast left at the point the camera looks at, the fog hides the forest.
+HIDDEN_CONTRAST = 0.3
 # The growth and mesh parameters without a flag of their own above, each a flag of the same
 # name and TreeParams' range (the preset's value when not given).
 MORE_TREE_PARAMS = {
@@ -161,6 +167,17 @@ def real_in(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False):
     return parse
 
 
+def visibility(text: str):
+    """'auto', 'none' or a distance."""
+    if text in ("auto", "none"):
+        return text
+    try:
+        return real_in(MIN_VISIBILITY, 1e7)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be auto, none or a distance in [{MIN_VISIBILITY:g}, "
+                                         f"1e+07], got {text!r}") from None
+
+
 def preset_spec(text: str) -> str:
     """A preset name or a mix NAME:SHARE,NAME:SHARE."""
     try:
@@ -254,10 +271,21 @@ def view_flags() -> argparse.ArgumentParser:
                    help="shadow rays per hit towards a sun with a size (16)")
     g.add_argument("--sky", choices=("gradient", "daylight"),
                    help="what rays that miss see: gradient (default) or daylight, lit by the sun")
+    g.add_argument("--visibility", type=visibility, default="auto", metavar="DIST|auto|none",
+                   help=f"haze: the distance at which a level view at the ground keeps 2%% of its "
+                        f"contrast; auto (default): {AUTO_VISIBILITY_SPANS:g} times the ground's "
+                        f"larger side; none: clear air")
     g.add_argument("--fog", type=real_in(0.0, 10.0), metavar="DENSITY",
-                   help="distance fog: extinction per scene unit at the ground (0: none)")
+                   help="the haze as a density instead: extinction per scene unit at the ground "
+                        "(0: clear air)")
     g.add_argument("--fog-falloff", type=real_in(0.0, 10.0), default=0.0, metavar="PER_UNIT",
-                   help="how fast the fog thins with height above the ground (0: evenly)")
+                   help="how fast the haze thins with height above the ground (0: evenly)")
+    g.add_argument("--sky-samples", type=int_in(0, MAX_SKY_SAMPLES), default=DEFAULT_SKY_SAMPLES,
+                   help=f"sky light: rays per hit towards the sky, which darken what it cannot "
+                        f"see ({DEFAULT_SKY_SAMPLES}; 0: one constant ambient light and a fill light)")
+    g.add_argument("--view", choices=VIEWS, default="aerial",
+                   help="default camera: aerial (a three-quarter view with the horizon) or ground "
+                        "(at head height inside the forest, looking across it)")
     g.add_argument("--spp", type=int_in(1, MAX_SPP), default=1,
                    help=f"samples per pixel on a fixed stratified pattern, 1 to {MAX_SPP} (1)")
     g.add_argument("--width", type=int_in(1, 16384), default=1280, help="image width (1280)")
@@ -344,6 +372,8 @@ class Recipe:
         v = self.values
         if v["sun"] and (v["sun_elevation"] is not None or v["sun_azimuth"] is not None):
             raise SettingError("--sun and --sun-elevation/--sun-azimuth both place the sun; give one")
+        if v["fog"] is not None and v["visibility"] != "auto":
+            raise SettingError("--fog and --visibility both set the haze; give one")
         if v["terrain"] == "plain" and (v["terrain_height"] is not None
                                         or v["terrain_resolution"] is not None):
             raise SettingError("--terrain-height and --terrain-resolution shape a terrain: "
@@ -458,17 +488,39 @@ class Recipe:
                                        intensity=DEFAULT_SUN.intensity, color=DEFAULT_SUN.color,
                                        **sun_shape)
         if not (self.light or self.sun):
-            return list(default_lights(camera, sun))
+            return list(default_lights(camera, sun, fill=self.sky_samples == 0))
         points = [Light(pos, intensity=power) for pos, power in self.light or ()]
         return [light for light in (sun, *points) if light is not None]
 
-    def make_scene(self, forest) -> Scene:
+    def fog_in_effect(self) -> Fog | None:
+        """The haze: --fog's density, --visibility's distance, or by default one that keeps a
+        forest of any size clear (AUTO_VISIBILITY_SPANS times the ground's larger side)."""
+        shape = {"falloff": self.fog_falloff, "height": self.y}
+        if self.fog is not None:
+            return Fog(self.fog, **shape) if self.fog > 0 else None
+        if self.visibility == "none":
+            return None
+        if self.visibility == "auto":
+            (x0, z0), (x1, z1) = self.bounds if self.bounds is not None else default_bounds(self.trees)
+            return Fog.from_visibility(AUTO_VISIBILITY_SPANS * max(x1 - x0, z1 - z0), **shape)
+        return Fog.from_visibility(self.visibility, **shape)
+
+    def make_scene(self, forest, announce: Callable[[str], None] | None = None) -> Scene:
         """The forest as it is now with the recipe's camera (framed on it where not given),
         lights, sky, fog and image. `forest` may also be its mesh (to_mesh()): a renderer keeps
-        the acceleration structure of the same mesh from one view to the next."""
+        the acceleration structure of the same mesh from one view to the next. `announce`
+        hears a warning when the haze hides what the camera looks at."""
         mesh = forest.to_mesh() if isinstance(forest, Forest) else forest
         camera = Camera.framing(mesh, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
-                                aspect=self.width / self.height)
-        fog = None if not self.fog else Fog(self.fog, falloff=self.fog_falloff, height=self.y)
+                                aspect=self.width / self.height, view=self.view)
+        fog = self.fog_in_effect()
+        if fog is not None and announce is not None:
+            distance = math.dist(camera.position, camera.look_at)
+            # A level view at the fog's height is the densest: a view down is hazier still.
+            if math.exp(-fog.density * distance) < HIDDEN_CONTRAST:
+                announce(f"warning: the haze (visibility {fog.visibility:.4g}) leaves under "
+                         f"{HIDDEN_CONTRAST:.0%} contrast at the point the camera looks at, "
+                         f"{distance:.4g} away; --visibility auto suits a forest of any size")
         return Scene(mesh, camera=camera, lights=self.lights(camera), background=self.background,
-                     width=self.width, height=self.height, sky=self.sky, fog=fog, spp=self.spp)
+                     width=self.width, height=self.height, sky=self.sky, fog=fog, spp=self.spp,
+                     sky_samples=self.sky_samples)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..geometry import mesh as meshing
 from ..geometry.instances import InstancedMesh, yaw_scale_transforms
-from ..params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
+from ..params import (BARK, DEFAULT_GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
 from .placement import exclusion_radius, poisson_disk
@@ -256,14 +256,10 @@ class Forest:
             parts += stand.mesh_parts(*self._material_ids(k))
         return parts
 
-    def _terrain_object(self, obj: int) -> tuple[int, ...]:
-        """The ground's object id when it is a terrain, whose cells come in Z order."""
-        return (obj,) if self.terrain is not None else ()
-
-    def _ground(self) -> tuple[np.ndarray, object]:
-        if self.terrain is None:
-            return meshing.ground_quad(self.bounds, self.y), GROUND
-        return self.terrain.triangles()
+    def _ground(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ground to the horizon: the terrain's, or a plain one at y."""
+        terrain = self.terrain if self.terrain is not None else Terrain("plain", self.bounds, y=self.y)
+        return terrain.triangles()
 
     def to_mesh(self):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
@@ -274,7 +270,7 @@ class Forest:
         if not self.instanced:
             parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees))]
             return meshing.assemble(parts, self.materials(), self.material_names(),
-                                    bottom_up_objects=self._terrain_object(self.n_trees))
+                                    bottom_up_objects=(self.n_trees,))   # cells in Z order
         n_protos = self.n_prototypes
         every = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
@@ -286,7 +282,7 @@ class Forest:
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
                                            self.materials(), self.material_names(),
-                                           bottom_up_objects=self._terrain_object(0)))
+                                           bottom_up_objects=(0,)))
         transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])
         return InstancedMesh(tuple(prototypes), np.append(self.prototype_of, n_protos),
                              transforms, self.materials(), self.material_names())

@@ -6,6 +6,12 @@ Brownian motion: octaves of gradient noise, each `lacunarity` times finer and
 eroded. The mesh splits every grid cell into two triangles along the same
 diagonal, and `height` and `slope` interpolate linearly on those triangles, so
 they describe exactly the surface that is drawn and that the trees stand on.
+
+Beyond the bounds the land goes on to the horizon: a far field of FAR_LINES
+more grid lines on every side, each farther apart than the last, out to
+FAR_REACH times the bounds' larger side. Its grid lines continue the near
+grid's, so the two share every vertex on the edge (no cracks), and its heights
+are the same noise with the octaves finer than its cells left out.
 """
 
 from __future__ import annotations
@@ -65,6 +71,27 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 }
 
 
+# The far field: grid lines added on each side and how far they reach past the bounds, in
+# multiples of the bounds' larger side; far enough that from a camera within the bounds a
+# ray a degree below the horizon meets land.
+FAR_LINES = 12
+FAR_REACH = 60.0
+
+
+def far_spacing(cell: float, reach: float, lines: int = FAR_LINES) -> np.ndarray:
+    """Distances past the edge of `lines` grid lines whose gaps grow geometrically from
+    about `cell`, the last at `reach`."""
+    lo, hi = 1.0, 64.0
+    for _ in range(100):             # bisect the growth factor g: cell (g + ... + g^lines) = reach
+        g = (lo + hi) / 2
+        if cell * np.sum(g ** np.arange(1, lines + 1)) < reach:
+            lo = g
+        else:
+            hi = g
+    gaps = cell * g ** np.arange(1, lines + 1)
+    return np.cumsum(gaps) * (reach / gaps.sum())
+
+
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
     x0, z0 = np.floor(x), np.floor(z)
@@ -93,14 +120,22 @@ def hash_offsets(seed: int) -> np.ndarray:
     return hash_uniform(np.array([seed], dtype=np.uint64), 2)[0]
 
 
-def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int) -> np.ndarray:
-    """Fractal sum of octaves; ridged noise folds each octave into sharp crests."""
+def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None) -> np.ndarray:
+    """Fractal sum of octaves; ridged noise folds each octave into sharp crests. With `cell`
+    (the grid's spacing at each point, in noise units) octaves too fine for it to sample
+    fade to their mean (kept while a cycle spans 4 cells, gone at 2), so a coarse grid does
+    not alias them."""
     total = np.zeros_like(x)
     amplitude, frequency = 1.0, 1.0
     base = int(mix64(np.array([seed], dtype=np.uint64))[0])
+    mean = 1.0 / 3.0 if shape.ridged else 0.0
     for octave in range(shape.octaves):
         n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
-        total += amplitude * ((1.0 - np.abs(n)) ** 2 if shape.ridged else n)
+        term = (1.0 - np.abs(n)) ** 2 if shape.ridged else n
+        if cell is not None:
+            keep = np.clip(2.0 - 4.0 * frequency * cell, 0.0, 1.0)
+            term = keep * term + (1.0 - keep) * mean
+        total += amplitude * term
         amplitude *= shape.gain
         frequency *= shape.lacunarity
     return total
@@ -166,27 +201,59 @@ class Terrain:
         self.zs = np.linspace(z0, z1, n + 1)
         self.heights = self._heightfield()
 
-    def _heightfield(self) -> np.ndarray:
-        """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height."""
+    def _noise_coordinates(self, x: np.ndarray, z: np.ndarray):
+        """World x, z as the noise's coordinates: the bounds' larger side is `frequency`
+        cycles, and a seeded offset keeps grid points off the noise lattice, where gradient
+        noise is 0."""
         s = self.shape
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        ox, oz = 1000.0 * hash_offsets(self.seed)
+        return (x - x0) / span * s.frequency + ox, (z - z0) / span * s.frequency + oz
+
+    def _heightfield(self) -> np.ndarray:
+        """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height. Keeps
+        the affine map from noise to height in `_scale` for the far field."""
+        s = self.shape
+        self._scale = (0.0, 0.0)
         if s.height == 0.0:
             return np.full((len(self.zs), len(self.xs)), self.y)
         (x0, z0), (x1, z1) = self.bounds
-        span = max(x1 - x0, z1 - z0)
-        # A seeded offset keeps grid points off the noise lattice, where gradient noise is 0.
-        ox, oz = 1000.0 * hash_offsets(self.seed)
-        gx, gz = np.meshgrid((self.xs - x0) / span * s.frequency + ox,
-                             (self.zs - z0) / span * s.frequency + oz)
-        h = fbm(gx, gz, s, self.seed)
+        h = fbm(*np.meshgrid(*self._noise_coordinates(self.xs, self.zs)), s, self.seed)
         for _ in range(s.smoothing):
             h = _smooth(h)
-        h = (h - h.min()) / max(h.max() - h.min(), 1e-12) * s.height
-        cell = span / s.resolution
+        low, scale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
+        h = (h - low) * scale
+        cell = max(x1 - x0, z1 - z0) / s.resolution
         for _ in range(s.erosion):
             h = _erode(h, cell)
-        h -= h.min()
-        h *= s.height / max(h.max(), 1e-12)
-        return self.y + h
+        # Erosion moves the range: normalise again, and keep the whole map.
+        shift, rescale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
+        self._scale = (low + shift / scale, scale * rescale)
+        return self.y + (h - shift) * rescale
+
+    def far_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The grid to the horizon: x and z lines (the near grid's with FAR_LINES more on each
+        side) and the heights on them, float64 (rows along z); the near grid's heights are
+        its own, the far field's from the noise."""
+        (x0, z0), (x1, z1) = self.bounds
+        reach = FAR_REACH * max(x1 - x0, z1 - z0)
+        n = self.shape.resolution
+        far_x = far_spacing((x1 - x0) / n, reach)
+        far_z = far_spacing((z1 - z0) / n, reach)
+        xs = np.concatenate([x0 - far_x[::-1], self.xs, x1 + far_x])
+        zs = np.concatenate([z0 - far_z[::-1], self.zs, z1 + far_z])
+        heights = np.full((len(zs), len(xs)), self.y)
+        if self.shape.height > 0.0:
+            # Each point's cell: the wider of its grid's gaps in x and z, in noise units.
+            gap_x, gap_z = np.gradient(xs), np.gradient(zs)
+            (nx, nz), (gx, gz) = self._noise_coordinates(xs, zs), np.meshgrid(gap_x, gap_z)
+            cell = np.maximum(gx, gz) * (self.shape.frequency / max(x1 - x0, z1 - z0))
+            low, scale = self._scale
+            heights = self.y + (fbm(*np.meshgrid(nx, nz), self.shape, self.seed, cell) - low) * scale
+        m = FAR_LINES
+        heights[m:m + n + 1, m:m + n + 1] = self.heights
+        return xs, zs, heights
 
     def _locate(self, x, z):
         """Cell indices and the position inside the cell, clamped to the grid."""
@@ -227,17 +294,19 @@ class Terrain:
         return np.degrees(np.arctan(np.hypot(gx, gz)))
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """The surface as float32 (2*res^2, 3, 3) triangles and their int32 material ids, two
-        per grid cell, the cells in Z order."""
-        gx, gz = np.meshgrid(self.xs, self.zs)
-        p = np.stack((gx, self.heights, gz), axis=-1)
+        """The surface to the horizon (far_grid) as float32 (2 N^2, 3, 3) triangles, N =
+        resolution + 2 FAR_LINES, and their int32 material ids, two per grid cell, the cells
+        in Z order."""
+        xs, zs, heights = self.far_grid()
+        gx, gz = np.meshgrid(xs, zs)
+        p = np.stack((gx, heights, gz), axis=-1)
         p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
         # Wound so the normal points up (+y) for a viewer above.
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
         # the BVH can be built bottom-up from it (Mesh.bottom_up_objects).
-        n = self.shape.resolution
+        n = len(xs) - 1
         tris = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)

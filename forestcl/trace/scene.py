@@ -32,6 +32,16 @@ def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, fl
     return xyz
 
 
+VIEWS = ("aerial", "ground")
+# The default views: from 35 degrees round from the front (+z); the aerial view 12 degrees up,
+# which puts the horizon about a fifth of the way down a 40-degree frame; the ground view
+# at head height (scene units are about metres), looking a little up into the crowns.
+AZIMUTH_DEG = 35.0
+AERIAL_ELEVATION_DEG = 12.0
+GROUND_EYE_HEIGHT = 1.7
+GROUND_PITCH_DEG = 8.0
+
+
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera at `position` looking at `look_at`; `fov_deg` is the vertical field of view."""
@@ -59,24 +69,34 @@ class Camera:
 
     @classmethod
     def framing(cls, forest_or_mesh, position=None, look_at=None, fov_deg=None,
-                aspect: float = 16 / 9) -> "Camera":
-        """A camera that shows the whole mesh (or Forest) in a frame of this aspect ratio.
+                aspect: float = 16 / 9, view: str = "aerial") -> "Camera":
+        """A camera on the mesh (or Forest) for a frame of this aspect ratio.
 
-        By default it looks from 35 degrees round from the front (+z) and 30 degrees up, aimed
-        so the mesh sits in the middle of the frame, just far enough back to see all of it.
-        A given look_at is kept and the camera backs off from it in that direction; a given
-        position looks at the middle of the mesh; given both, they are used as they are."""
-        fov_deg = 40.0 if fov_deg is None else fov_deg
+        What is framed is every object but the last (a Forest's trees, not its ground, which
+        reaches to the horizon), or the last when it is alone.
+
+        view "aerial" (the default) looks from 35 degrees round from the front (+z) and 12
+        degrees up, so the horizon and some sky show above the forest, aimed so the framed
+        part sits in the middle of the frame, just far enough back to see all of it; a given
+        look_at is kept and the camera backs off from it in that direction; a given position
+        looks at the middle. view "ground" stands at head height (GROUND_EYE_HEIGHT above the
+        ground) inside the near side of the framed part, in the clearest of a few spots, and
+        looks across it, a little up. Given both position and look_at, they are used as they
+        are."""
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
+        fov_deg = (40.0 if view == "aerial" else 55.0) if fov_deg is None else fov_deg
         if position is not None and look_at is not None:
             return cls(position, look_at, fov_deg=fov_deg)
-        vertices = _outline(_mesh_of(forest_or_mesh))
+        mesh = _mesh_of(forest_or_mesh)
+        vertices = _outline(mesh)
         centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+        if view == "ground":
+            return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
         if position is not None:
             return cls(position, tuple(centre), fov_deg=fov_deg)
 
-        azimuth, elevation = math.radians(35.0), math.radians(30.0)
-        back = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation),
-                         math.cos(azimuth) * math.cos(elevation)])
+        back = _direction(AZIMUTH_DEG, AERIAL_ELEVATION_DEG)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
         forward, right, up = cls(tuple(target + back), tuple(target), fov_deg=fov_deg).basis(aspect, 1)
         tan_x, tan_y = np.linalg.norm(right), np.linalg.norm(up)
@@ -97,6 +117,37 @@ class Camera:
             distance = fit(target)[0]
         distance *= 1.04
         return cls(tuple(target + distance * back), tuple(target), fov_deg=fov_deg)
+
+    @classmethod
+    def _ground_view(cls, mesh, vertices, position, look_at, fov_deg) -> "Camera":
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        centre = (lo + hi) / 2
+        ground = _ground_triangles(mesh)
+        if position is None:
+            # Candidate spots a fifth of the way in from the near side, across the view; the
+            # one farthest from any trunk base (what stands low) is taken.
+            back = _direction(AZIMUTH_DEG, 0.0)
+            side = np.array([back[2], 0.0, -back[0]])
+            half = (hi - lo) / 2
+            reach = np.abs(back) @ half
+            spots = centre + 0.6 * reach * back + np.linspace(-0.4, 0.4, 9)[:, None] * (
+                np.abs(side) @ half) * side
+            base = _ground_height(ground, spots[:, 0], spots[:, 2])
+            low = vertices[vertices[:, 1] <= np.nanmax(base) + 2 * GROUND_EYE_HEIGHT]
+            clearance = np.array([np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
+                                  for x, _, z in spots])
+            best = int(np.argmax(np.round(clearance, 1) - 1e-3 * np.abs(np.arange(9) - 4)))
+            position = (spots[best, 0], float(np.nan_to_num(base[best], nan=lo[1])) + GROUND_EYE_HEIGHT,
+                        spots[best, 2])
+        position = np.array(_check_vector("position", position))
+        if look_at is None:
+            across = centre - position
+            across[1] = 0.0
+            if not across.any():
+                across = -_direction(AZIMUTH_DEG, 0.0)
+            across /= np.linalg.norm(across)
+            look_at = position + across + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0])
+        return cls(tuple(position), tuple(look_at), fov_deg=fov_deg)
 
     def basis(self, width: float, height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(forward, right, up) with forward unit length toward the image centre and right, up
@@ -181,8 +232,11 @@ class SunLight:
 DEFAULT_SUN = SunLight.from_angles(40.0, 225.0, intensity=1.05, color=(1.0, 0.96, 0.88))
 
 
-def default_lights(camera: Camera, sun: SunLight = DEFAULT_SUN) -> tuple:
-    """`sun` and a dim fill light above the camera."""
+def default_lights(camera: Camera, sun: SunLight = DEFAULT_SUN, fill: bool = True) -> tuple:
+    """`sun`, and with `fill` a dim fill light above the camera, which stands in for the sky's
+    light in a scene without sky light."""
+    if not fill:
+        return (sun,)
     above = np.add(camera.position, (0.0, 0.25 * np.linalg.norm(
         np.subtract(camera.position, camera.look_at)), 0.0))
     return sun, Light(position=tuple(above), intensity=0.25, color=(0.85, 0.9, 1.0))
@@ -199,13 +253,56 @@ def _mesh_of(forest_or_mesh):
                      f"got {type(forest_or_mesh).__name__}")
 
 
-def _outline(mesh) -> np.ndarray:
-    """float64 (K, 3): at most about 100,000 points that show where the mesh is."""
+def _direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """The unit vector azimuth_deg round from +z towards +x and elevation_deg up."""
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.sin(a) * math.cos(e), math.sin(e), math.cos(a) * math.cos(e)])
+
+
+def _ground_triangles(mesh) -> np.ndarray:
+    """float64 (G, 3, 3): the last object's triangles (a Forest's ground), in world space."""
     if isinstance(mesh, InstancedMesh):
-        return mesh.sample_points()
-    vertices = mesh.triangles.reshape(-1, 3)
-    vertices = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
-    return vertices if len(vertices) else np.zeros((1, 3))
+        proto = mesh.prototypes[mesh.prototype_ids[-1]]
+        m = mesh.transforms[-1].astype(np.float64)
+        return proto.triangles.astype(np.float64) @ m[:, :3].T + m[:, 3]
+    a, b = mesh.object_ranges()[-2:] if mesh.n_objects else (0, 0)
+    return mesh.triangles[a:b].astype(np.float64)
+
+
+def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The highest ground triangle's height over each (x, z); NaN where there is none."""
+    out = np.full(len(x), np.nan)
+    a, b, c = ground[:, 0], ground[:, 1], ground[:, 2]
+    for k in range(len(x)):
+        p = np.array([x[k], z[k]])
+        # Barycentric coordinates in the xz plane.
+        e1, e2, q = (b - a)[:, [0, 2]], (c - a)[:, [0, 2]], p - a[:, [0, 2]]
+        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (q[:, 0] * e2[:, 1] - q[:, 1] * e2[:, 0]) / det
+            v = (e1[:, 0] * q[:, 1] - e1[:, 1] * q[:, 0]) / det
+        inside = (u >= 0) & (v >= 0) & (u + v <= 1) & (det != 0)
+        if inside.any():
+            y = a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]
+            out[k] = y.max()
+    return out
+
+
+def _outline(mesh) -> np.ndarray:
+    """float64 (K, 3): at most about 100,000 points that show where the mesh is: its objects'
+    but the last (a Forest's trees, not the ground, which may reach to the horizon), or the
+    last's when it is alone."""
+    if isinstance(mesh, InstancedMesh):
+        if mesh.n_instances > 1:
+            mesh = InstancedMesh(mesh.prototypes, mesh.prototype_ids[:-1], mesh.transforms[:-1],
+                                 mesh.materials)
+        points = mesh.sample_points()
+    else:
+        vertices = mesh.triangles.reshape(-1, 3)
+        if mesh.n_objects > 1 and mesh.object_ranges()[-2] > 0:
+            vertices = vertices[: 3 * mesh.object_ranges()[-2]]
+        points = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
+    return points if len(points) else np.zeros((1, 3))
 
 
 class Scene:
@@ -241,7 +338,7 @@ class Scene:
         self.camera = camera if camera is not None else self.default_camera()
         if not isinstance(self.camera, Camera):
             raise ValueError(f"camera must be a Camera or None, got {type(self.camera).__name__}")
-        self.lights = tuple(lights) if lights is not None else default_lights(self.camera)
+        self.lights = tuple(lights) if lights is not None else self.default_lights()
         for light in self.lights:
             if not isinstance(light, (Light, SunLight)):
                 raise ValueError(f"lights must be Light or SunLight objects, got {type(light).__name__}")
@@ -266,4 +363,4 @@ class Scene:
         return Camera.framing(self.mesh, aspect=self.width / self.height)
 
     def default_lights(self) -> tuple:
-        return default_lights(self.camera)
+        return default_lights(self.camera, fill=self.sky_samples == 0)

@@ -180,12 +180,19 @@ def make_sky(sky):
     return sky
 
 
+# The contrast left at the visibility distance (the meteorological optical range's 2%), and
+# the shortest visibility Fog's densest fog (density 10) allows.
+VISIBILITY_CONTRAST = 0.02
+MIN_VISIBILITY = 0.4
+
+
 @dataclass(frozen=True)
 class Fog:
     """Exponential distance fog towards the sky's horizon colour.
 
     density: extinction per scene unit at `height`; falloff: how fast it thins above that
     height (density * exp(-falloff * (y - height))); 0 for fog of one density everywhere.
+    `Fog.from_visibility` gives the density by the distance one sees.
     """
 
     density: float
@@ -196,6 +203,20 @@ class Fog:
         object.__setattr__(self, "density", check_real("fog density", self.density, 0.0, 10.0))
         object.__setattr__(self, "falloff", check_real("fog falloff", self.falloff, 0.0, 10.0))
         object.__setattr__(self, "height", check_real("fog height", self.height, -1e7, 1e7))
+
+    @classmethod
+    def from_visibility(cls, distance: float, falloff: float = 0.0, height: float = 0.0) -> "Fog":
+        """Fog in which a level line of sight at `height` loses all but 2% of its contrast
+        after `distance` scene units: density -ln(0.02) / distance there (about 3.9 /
+        distance), thinning above it by `falloff` as Fog's. Higher up one sees farther."""
+        distance = check_real("visibility", distance, MIN_VISIBILITY, 1e7)
+        return cls(-math.log(VISIBILITY_CONTRAST) / distance, falloff, height)
+
+    @property
+    def visibility(self) -> float:
+        """The distance at which a level line of sight at `height` keeps 2% of its contrast
+        (inf in clear air)."""
+        return -math.log(VISIBILITY_CONTRAST) / self.density if self.density > 0 else math.inf
 
     def packed(self) -> np.ndarray:
         return np.array([self.density, self.falloff, self.height, 0.0], np.float32)
