@@ -32,6 +32,16 @@ inline float3 offset_ray_origin(const float3 p, const float3 n)
                     offset_coordinate(p.z, n.z));
 }
 
+/* Sky rays leave in every direction, grazing ones too, and a grazing ray meets the hit's own
+ * large triangle (a ground cell) again wherever the hit point's rounding, which grows with
+ * its largest coordinate rather than with each one, puts it below the surface: they start
+ * further off, by that error's bound. */
+inline float3 sky_ray_origin(const float3 p, const float3 n)
+{
+    const float3 a = fabs(p);
+    return offset_ray_origin(p, n) + n * (0x1p-16f * fmax(fmax(a.x, a.y), fmax(a.z, 1.0f)));
+}
+
 /* A 32-bit integer hash with good avalanche (Wellons' "lowbias32"). */
 inline uint hash32(uint x)
 {
@@ -138,16 +148,17 @@ bool unblocked(const Accel *a, const float3 origin, const float3 l, const float 
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
  * along the rays, so an open sky gives the smooth irradiance exactly. */
-float3 sky_light_at(const Accel *a, const float3 origin, const float3 n,
+float3 sky_light_at(const Accel *a, const float3 p, const float3 n,
                     __global const float4 *sky, __global const float4 *irradiance,
                     __global const float2 *pattern, const int n_sky, const uint key, int *rays)
 {
     /* A frame around n (Duff et al., "Building an Orthonormal Basis, Revisited"). */
     const float sign = n.z >= 0.0f ? 1.0f : -1.0f;
-    const float p = -1.0f / (sign + n.z), q = n.x * n.y * p;
-    const float3 u = (float3)(1.0f + sign * n.x * n.x * p, sign * q, -sign * n.x);
-    const float3 v = (float3)(q, sign + n.y * n.y * p, -n.y);
+    const float f = -1.0f / (sign + n.z), g = n.x * n.y * f;
+    const float3 u = (float3)(1.0f + sign * n.x * n.x * f, sign * g, -sign * n.x);
+    const float3 v = (float3)(g, sign + n.y * n.y * f, -n.y);
     const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
+    const float3 origin = sky_ray_origin(p, n);
     float3 open = 0.0f, all = 0.0f;
     for (int k = 0; k < n_sky; k++) {
         float2 s = pattern[k] + shift;
@@ -190,7 +201,7 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
     const float3 origin = offset_ray_origin(p, n);
     const float3 view = -normalize(r->dir);
     const float3 ia = ambient->n_sky > 0
-        ? sky_light_at(a, origin, n, ambient->sky, ambient->irradiance, ambient->pattern,
+        ? sky_light_at(a, p, n, ambient->sky, ambient->irradiance, ambient->pattern,
                        ambient->n_sky, key, rays)
         : ambient->ambient;
     float3 c = ka * ia * color;

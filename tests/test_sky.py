@@ -111,11 +111,12 @@ def sample_labels(mesh, scene, renderer):
 
 
 def test_spp_changes_only_pixels_at_edges(renderer):
+    # Without sky light, whose rays differ from sample to sample where the sky is half hidden.
     mesh = make_still_life()
     camera = still_life_scene(mesh).camera
     sun = [SunLight((-0.6, -1.0, -0.35))]
-    one = renderer.render(Scene(mesh, camera=camera, lights=sun, width=96, height=64))
-    scene = Scene(mesh, camera=camera, lights=sun, width=96, height=64, spp=4)
+    one = renderer.render(Scene(mesh, camera=camera, lights=sun, width=96, height=64, sky_samples=0))
+    scene = Scene(mesh, camera=camera, lights=sun, width=96, height=64, spp=4, sky_samples=0)
     four = renderer.render(scene)
     labels = sample_labels(mesh, scene, renderer)
     interior = (labels == labels[..., :1]).all(axis=2)
@@ -139,11 +140,13 @@ def test_sample_pattern_is_stratified():
 
 
 def soft_shadow_scene(angular_diameter):
+    # Without sky light: the wall hides some of the sky, too, which also darkens by degrees.
     wall = trimesh.creation.box(extents=(0.2, 3.0, 12.0))
     wall.apply_translation((0.0, 1.5, 0.0))
     camera = Camera((0.0, 12.0, 0.1), (0.0, 0.0, 0.0), fov_deg=40.0)
     sun = SunLight.from_angles(45.0, 270.0, angular_diameter=angular_diameter, samples=16)
-    return Scene(make_mesh([(wall, BARK)], 20.0), camera=camera, lights=[sun], width=48, height=32)
+    return Scene(make_mesh([(wall, BARK)], 20.0), camera=camera, lights=[sun], width=48, height=32,
+                 sky_samples=0)
 
 
 def test_a_sun_with_a_size_casts_soft_shadows(renderer):

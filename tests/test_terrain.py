@@ -6,7 +6,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import TERRAIN_PRESETS, Terrain
+from forestcl.model.terrain import FAR_LINES, FAR_REACH, TERRAIN_PRESETS, Terrain
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -19,7 +19,9 @@ def hills():
 def test_presets():
     assert {"plain", "hills", "mountains"} <= set(TERRAIN_PRESETS)
     plain = Terrain()
-    assert (plain.heights == 0.0).all() and len(plain.triangles()[0]) == 2
+    assert (plain.heights == 0.0).all() and plain.heights.shape == (2, 2)
+    tris, _ = plain.triangles()
+    assert len(tris) == 2 * (1 + 2 * FAR_LINES) ** 2 and (tris[:, :, 1] == 0.0).all()
 
 
 @pytest.mark.parametrize("preset", ["hills", "mountains"])
@@ -73,7 +75,7 @@ def test_trees_stand_on_the_surface_and_off_steep_slopes(hills):
     m = f.to_mesh()
     ground = m.object_ids == f.n_trees
     assert set(np.unique(m.material_ids[ground])) <= {GROUND, ROCK, SNOW}
-    assert ground.sum() == 2 * 64 * 64
+    assert ground.sum() == 2 * (64 + 2 * FAR_LINES) ** 2
 
 
 def test_density_map_thins_trees(hills):
@@ -144,3 +146,40 @@ def test_more_bad_terrain_input(hills):
         hills.height(np.array([np.nan]), np.array([0.0]))
     with pytest.raises(ValueError, match="ground_color"):
         Forest.generate(2, ground_color="red")
+
+
+@pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
+def test_the_far_field_reaches_far_and_shares_the_edge(preset):
+    t = Terrain(preset, bounds=BOUNDS, seed=3, resolution=32)
+    xs, zs, heights = t.far_grid()
+    (x0, z0), (x1, z1) = BOUNDS
+    assert xs[0] == pytest.approx(x0 - FAR_REACH * 60.0) and zs[-1] == pytest.approx(z1 + FAR_REACH * 60.0)
+    assert (np.diff(xs) > 0).all() and (np.diff(np.diff(xs)[FAR_LINES + 32:]) > 0).all()
+    # The near grid is the far grid's middle, vertex for vertex: no cracks at the edge.
+    near = heights[FAR_LINES:FAR_LINES + 33, FAR_LINES:FAR_LINES + 33]
+    assert near.tobytes() == t.heights.tobytes()
+    np.testing.assert_array_equal(xs[FAR_LINES:FAR_LINES + 33], t.xs)
+    assert np.isfinite(heights).all()
+    # The far field's land is like the near field's: within a few times its height.
+    assert np.ptp(heights) <= 3 * max(t.shape.height, 1e-9)
+
+
+@pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
+def test_a_ray_below_the_horizon_from_within_the_bounds_meets_the_land(preset):
+    # From eyes anywhere over the planted rectangle, up to the land's height above its top,
+    # every view a degree below the horizon, all round, meets the ground, not the sky.
+    forest = Forest.generate(3, terrain=None if preset == "plain" else Terrain(
+        preset, bounds=BOUNDS, seed=4, resolution=32), bounds=BOUNDS, iterations=20)
+    mesh = forest.to_mesh()
+    top = mesh.triangles[mesh.object_ids == forest.n_trees][:, :, 1].max()
+    (x0, z0), (x1, z1) = BOUNDS
+    eyes = np.array([(x, top + lift, z) for x in (x0, 0.0, x1) for z in (z0, 10.0, z1)
+                     for lift in (1.7, 30.0)])
+    azimuth = np.radians(np.arange(0, 360, 15))
+    down = np.radians(1.0)
+    view = np.column_stack([np.sin(azimuth) * np.cos(down), np.full_like(azimuth, -np.sin(down)),
+                            np.cos(azimuth) * np.cos(down)])
+    origins = np.repeat(eyes, len(view), axis=0).astype(np.float32)
+    directions = np.tile(view, (len(eyes), 1)).astype(np.float32)
+    t, prim = Renderer().prepare(mesh).intersect(origins, directions)
+    assert (prim >= 0).all() and np.isfinite(t).all()

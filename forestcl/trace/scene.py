@@ -15,7 +15,7 @@ from .sky import DaylightSky, Fog, GradientSky, make_sky
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
 MAX_SPP = 64
 # Sky rays per camera ray: the default keeps a render within twice the time without sky light.
-DEFAULT_SKY_SAMPLES = 4
+DEFAULT_SKY_SAMPLES = 2
 MAX_SKY_SAMPLES = 256
 
 
