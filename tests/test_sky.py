@@ -207,3 +207,112 @@ def test_sun_from_angles():
 def test_bad_sky_settings_are_rejected(make, match):
     with pytest.raises(ValueError, match=match):
         make(make_mesh([]))
+
+
+def test_a_point_inside_a_closed_box_gets_no_sky_light(renderer):
+    # No lights: all the light there is is the sky's. Inside a closed box every sky ray is
+    # blocked, so the walls are black; outside, the same box is lit by the sky.
+    box = trimesh.creation.box(extents=(4.0, 4.0, 4.0))
+    box.apply_translation((0.0, 2.0, 0.0))
+    mesh = make_mesh([(box, BARK)], 20.0)
+    inside = Camera((0.0, 1.0, 0.0), (1.0, 1.5, -1.0), fov_deg=60.0)
+    outside = Camera((6.0, 5.0, 8.0), (0.0, 1.0, 0.0), fov_deg=40.0)
+    for samples in (1, 16):
+        image = renderer.render(Scene(mesh, camera=inside, lights=[], width=24, height=16,
+                                      sky_samples=samples))
+        assert (image == 0).all()
+    lit = renderer.render(Scene(mesh, camera=outside, lights=[], width=24, height=16, sky_samples=4))
+    assert lit[8, 12].sum() > 15
+    # The constant ambient, by contrast, lights the inside as brightly as the outside.
+    flat = renderer.render(Scene(mesh, camera=inside, lights=[], width=24, height=16, sky_samples=0))
+    assert (flat.sum(axis=2) > 30).all()
+
+
+def test_open_ground_gets_the_sky_irradiance_without_noise(renderer):
+    # Where the sky is all open every sky ray reaches it: the light is the sky's smooth
+    # irradiance, the same over flat ground wherever the rays went.
+    camera = Camera((0.0, 3.0, 8.0), (0.0, 0.0, 0.0), fov_deg=50.0)
+    image = renderer.render(Scene(make_mesh([], 50.0), camera=camera, lights=[], width=32,
+                                  height=24, sky_samples=8))
+    ground = image[12:].reshape(-1, 3)
+    assert (np.ptp(ground, axis=0) == 0).all() and ground.sum(axis=1).min() > 10
+
+
+def test_sky_irradiance_matches_the_sky_it_comes_from():
+    # The spherical harmonics' irradiance against a brute-force cosine-weighted sum of the
+    # sky's radiance, for both skies, on normals all round.
+    from forestcl.trace.sky import SPHERE, sky_irradiance, sky_radiance
+    normals = np.array([(0, 1, 0), (0, -1, 0), (1, 0, 0), (0.6, 0.8, 0), (0, 0.3, -0.95)], float)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    for sky in (GradientSky(), DaylightSky()):
+        records = sky.packed(HIGH_SUN.toward())
+        c = sky_irradiance(records)[:, :3]
+        radiance = sky_radiance(records, SPHERE)
+        for n in normals:
+            cos = np.maximum(SPHERE @ n, 0.0)
+            brute = (radiance * cos[:, None]).sum(axis=0) * 4 / len(SPHERE)
+            x, y, z = n
+            sh = np.array([1, y, z, x, x * y, y * z, 3 * z * z - 1, x * z, x * x - y * y]) @ c
+            np.testing.assert_allclose(sh, brute, rtol=0.05, atol=0.01)
+
+
+def leaf_scene(translucency, blocker=False, sky_samples=0):
+    """A leaf card standing upright, seen from +z, with the sun behind it (light going +z)."""
+    from forestcl import LEAF, Material
+    from forestcl.geometry.mesh import Mesh
+    leaf = np.array([[[-1, 0, 0], [1, 0, 0], [1, 2, 0]], [[-1, 0, 0], [1, 2, 0], [-1, 2, 0]]],
+                    np.float32)
+    parts = [leaf]
+    if blocker:        # a wall between the leaf and the sun
+        parts.append(np.array([[[-3, -1, -2], [3, -1, -2], [3, 4, -2]], [[-3, -1, -2], [3, 4, -2], [-3, 4, -2]]],
+                              np.float32))
+    triangles = np.concatenate(parts)
+    green = Material(color=(0.3, 0.6, 0.2), ka=0.3, kd=0.7, ks=0.0, translucency=translucency)
+    materials = (Material(), green)
+    ids = np.array([LEAF] * 2 + [0] * (len(triangles) - 2), np.int32)
+    objects = np.arange(len(triangles)) // 2
+    spheres = np.array([[0, 1, 0, 3], [0, 1.5, -2, 5]], np.float32)[: objects.max() + 1]
+    mesh = Mesh(triangles, ids, objects.astype(np.int32), spheres, materials)
+    camera = Camera((0.0, 1.0, 5.0), (0.0, 1.0, 0.0), fov_deg=20.0)
+    return Scene(mesh, camera=camera, lights=[SunLight((0.0, -0.3, 1.0))], background=(0, 0, 0),
+                 ambient=(0, 0, 0), width=16, height=16, sky_samples=sky_samples)
+
+
+def test_a_leaf_lit_from_behind_is_lit_on_the_viewers_side(renderer):
+    through = renderer.render(leaf_scene(0.5))[8, 8].astype(int)
+    opaque = renderer.render(leaf_scene(0.0))[8, 8].astype(int)
+    shaded = renderer.render(leaf_scene(0.5, blocker=True))[8, 8].astype(int)
+    assert (opaque == 0).all() and (shaded == 0).all(), "no light through an opaque or shaded leaf"
+    assert through[1] > 60 and through[1] > through[0] and through[1] > through[2], \
+        "the light through the leaf is tinted by its green"
+
+
+def test_visibility_and_density_round_trip():
+    for distance in (0.4, 1.0, 37.5, 600.0, 1e7):
+        fog = Fog.from_visibility(distance, falloff=0.1, height=2.0)
+        assert fog.visibility == pytest.approx(distance, rel=1e-12)
+        assert np.exp(-fog.density * distance) == pytest.approx(0.02, rel=1e-12)
+        assert (fog.falloff, fog.height) == (0.1, 2.0)
+        assert Fog(fog.density).visibility == pytest.approx(distance, rel=1e-12)
+    assert Fog(0.0).visibility == np.inf
+    for bad in (0.0, 0.3, -5.0, float("nan")):
+        with pytest.raises(ValueError, match="visibility"):
+            Fog.from_visibility(bad)
+
+
+def test_at_the_visibility_distance_two_percent_of_the_contrast_is_left(renderer):
+    # A black wall facing the camera at the visibility distance, in front of a white sky: the
+    # fog leaves 2% of the black, so the wall is 98% of the sky's white.
+    distance = 50.0
+    wall = np.array([[[-50, -50, 0], [50, -50, 0], [50, 50, 0]], [[-50, -50, 0], [50, 50, 0], [-50, 50, 0]]],
+                    np.float32)
+    from forestcl import Material
+    from forestcl.geometry.mesh import Mesh
+    black = Material(color=(0, 0, 0), ka=0.0, kd=0.0, ks=0.0)
+    mesh = Mesh(wall, np.zeros(2, np.int32), np.zeros(2, np.int32), np.array([[0, 0, 0, 80]], np.float32),
+                (black,))
+    camera = Camera((0.0, 0.0, distance), (0.0, 0.0, 0.0), fov_deg=1.0)
+    image = renderer.render(Scene(mesh, camera=camera, lights=[], background=(1, 1, 1), width=4,
+                                  height=4, fog=Fog.from_visibility(distance), sky_samples=0))
+    expected = np.searchsorted(SRGB_LEVELS, np.float32(0.98), side="right") - 1
+    assert (np.abs(image.astype(int) - expected) <= 1).all()
