@@ -165,7 +165,8 @@ def test_a_changed_tree_rebuilds_only_its_blas():
     ranges = mesh.object_ranges()
     moved = mesh.triangles.copy()
     moved[ranges[3]:ranges[4]] += np.float32([0.0, 0.5, 0.0])   # tree 3 lifted
-    changed = Mesh(moved, mesh.material_ids, mesh.object_ids, mesh.spheres, mesh.materials)
+    changed = Mesh(moved, mesh.material_ids, mesh.object_ids, mesh.spheres, mesh.materials,
+                   bottom_up_objects=mesh.bottom_up_objects)
     scene = Scene(changed, camera=camera, width=64, height=40)
     image, stats = renderer.render(scene, stats=True)
     assert stats["blases built"] == 1

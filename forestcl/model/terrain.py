@@ -75,7 +75,7 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 # multiples of the bounds' larger side; far enough that from a camera within the bounds a
 # ray a degree below the horizon meets land.
 FAR_LINES = 12
-FAR_REACH = 60.0
+FAR_REACH = 20.0
 
 
 def far_spacing(cell: float, reach: float, lines: int = FAR_LINES) -> np.ndarray:

@@ -18,7 +18,10 @@ NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
 BLOCK_WIDTH = 4      # triangles per leaf block (float4 lanes of the triangle test)
 N_BINS = 16          # SAH bins per axis
 MAX_LEAF_SIZE = BLOCK_WIDTH
-STACK_SIZE = 160     # entries of the kernels' traversal stack; a BVH's depth is checked against it
+# Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
+# 27: a land that reaches the horizon spreads a flat BVH's Morton codes thin, and PLOC's flat
+# tree over a forest on it comes out 23 to 24 levels deep (160 held 22).
+STACK_SIZE = 192
 
 
 @dataclass(frozen=True)
