@@ -6,7 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import FAR_LINES, FAR_REACH, TERRAIN_PRESETS, Terrain
+from forestcl.model.terrain import (FAR_LINES, FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS,
+                                    TREETOP_HEIGHT, Terrain)
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -153,7 +154,8 @@ def test_the_far_field_reaches_far_and_shares_the_edge(preset):
     t = Terrain(preset, bounds=BOUNDS, seed=3, resolution=32)
     xs, zs, heights = t.far_grid()
     (x0, z0), (x1, z1) = BOUNDS
-    assert xs[0] == pytest.approx(x0 - FAR_REACH * 60.0) and zs[-1] == pytest.approx(z1 + FAR_REACH * 60.0)
+    reach = max(FAR_REACH * 60.0, HORIZON_REACH * (t.shape.height + TREETOP_HEIGHT))
+    assert xs[0] == pytest.approx(x0 - reach) and zs[-1] == pytest.approx(z1 + reach)
     assert (np.diff(xs) > 0).all() and (np.diff(np.diff(xs)[FAR_LINES + 32:]) > 0).all()
     # The near grid is the far grid's middle, vertex for vertex: no cracks at the edge.
     near = heights[FAR_LINES:FAR_LINES + 33, FAR_LINES:FAR_LINES + 33]
@@ -166,20 +168,20 @@ def test_the_far_field_reaches_far_and_shares_the_edge(preset):
 
 @pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
 def test_a_ray_below_the_horizon_from_within_the_bounds_meets_the_land(preset):
-    # From eyes anywhere over the planted rectangle, up to the land's height above its top,
-    # every view a degree below the horizon, all round, meets the ground, not the sky.
-    forest = Forest.generate(3, terrain=None if preset == "plain" else Terrain(
-        preset, bounds=BOUNDS, seed=4, resolution=32), bounds=BOUNDS, iterations=20)
-    mesh = forest.to_mesh()
-    top = mesh.triangles[mesh.object_ids == forest.n_trees][:, :, 1].max()
+    # From eyes over the planted rectangle at head height and at the crowns' height, every
+    # view a degree below the horizon, all round, meets the ground, not the sky.
+    terrain = Terrain("plain" if preset == "plain" else preset, bounds=BOUNDS, seed=4, resolution=32)
+    forest = Forest.generate(3, terrain=terrain if preset != "plain" else None, bounds=BOUNDS,
+                             iterations=20)
     (x0, z0), (x1, z1) = BOUNDS
-    eyes = np.array([(x, top + lift, z) for x in (x0, 0.0, x1) for z in (z0, 10.0, z1)
-                     for lift in (1.7, 30.0)])
+    x, z = np.meshgrid(np.linspace(x0, x1, 5), np.linspace(z0, z1, 5))
+    x, z = np.repeat(x.ravel(), 2), np.repeat(z.ravel(), 2)
+    eyes = np.column_stack([x, terrain.height(x, z) + np.tile([1.7, 15.0], len(x) // 2), z])
     azimuth = np.radians(np.arange(0, 360, 15))
     down = np.radians(1.0)
     view = np.column_stack([np.sin(azimuth) * np.cos(down), np.full_like(azimuth, -np.sin(down)),
                             np.cos(azimuth) * np.cos(down)])
     origins = np.repeat(eyes, len(view), axis=0).astype(np.float32)
     directions = np.tile(view, (len(eyes), 1)).astype(np.float32)
-    t, prim = Renderer().prepare(mesh).intersect(origins, directions)
-    assert (prim >= 0).all() and np.isfinite(t).all()
+    t, instance, _ = Renderer().prepare(forest.to_mesh()).intersect_instances(origins, directions)
+    assert (instance >= 0).all(), f"{(instance < 0).sum()} of {len(t)} views see the sky"

@@ -9,7 +9,7 @@ they describe exactly the surface that is drawn and that the trees stand on.
 
 Beyond the bounds the land goes on to the horizon: a far field of FAR_LINES
 more grid lines on every side, each farther apart than the last, out to
-FAR_REACH times the bounds' larger side. Its grid lines continue the near
+FAR_REACH times the bounds' larger side, or farther for high land. Its grid lines continue the near
 grid's, so the two share every vertex on the edge (no cracks), and its heights
 are the same noise with the octaves finer than its cells left out.
 """
@@ -72,10 +72,12 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 
 
 # The far field: grid lines added on each side and how far they reach past the bounds, in
-# multiples of the bounds' larger side; far enough that from a camera within the bounds a
-# ray a degree below the horizon meets land.
+# multiples of the bounds' larger side, and at least far enough that a view a degree below
+# the horizon from TREETOP_HEIGHT over the highest point meets land (1 / tan 1 degree = 57.3).
 FAR_LINES = 12
 FAR_REACH = 20.0
+TREETOP_HEIGHT = 15.0
+HORIZON_REACH = 60.0
 
 
 def far_spacing(cell: float, reach: float, lines: int = FAR_LINES) -> np.ndarray:
@@ -237,7 +239,8 @@ class Terrain:
         side) and the heights on them, float64 (rows along z); the near grid's heights are
         its own, the far field's from the noise."""
         (x0, z0), (x1, z1) = self.bounds
-        reach = FAR_REACH * max(x1 - x0, z1 - z0)
+        reach = max(FAR_REACH * max(x1 - x0, z1 - z0),
+                    HORIZON_REACH * (self.shape.height + TREETOP_HEIGHT))
         n = self.shape.resolution
         far_x = far_spacing((x1 - x0) / n, reach)
         far_z = far_spacing((z1 - z0) / n, reach)
