@@ -237,6 +237,10 @@ SKY_BAD = [
     (["--sun", "1,-1,0", "--sun-elevation", "30"], "--sun and --sun-elevation"),
     (["--light", "0,30,0", "--sky", "daylight"], "daylight sky needs a SunLight"),
     (["--background", "navy", "--sky", "daylight"], "not both"),
+    (["--visibility", "0.1"], "--visibility"), (["--visibility", "clear"], "--visibility"),
+    (["--fog", "0.01", "--visibility", "300"], "--fog and --visibility"),
+    (["--sky-samples", "-1"], "--sky-samples"), (["--sky-samples", "257"], "--sky-samples"),
+    (["--view", "top"], "--view"),
 ]
 
 
@@ -365,3 +369,28 @@ def test_default_ground_grows_with_the_trees():
     assert default_bounds(1) == default_bounds(20) == DEFAULT_BOUNDS
     (x0, z0), (x1, z1) = default_bounds(80)          # four times the trees, four times the area
     assert (x0, z0, x1, z1) == (-80.0, -80.0, 80.0, 80.0)
+
+
+def test_visibility_sky_samples_and_view(tmp_path):
+    # The haze by distance is the same haze as by its density; without sky light the picture
+    # changes; the ground view is another picture.
+    out = {name: tmp_path / f"{name}.png" for name in ("vis", "fog", "nosky", "ground")}
+    density = -np.log(0.02) / 300.0
+    for name, extra in (("vis", ["--visibility", "300"]), ("fog", ["--fog", repr(float(density))]),
+                        ("nosky", ["--visibility", "300", "--sky-samples", "0"]),
+                        ("ground", ["--visibility", "300", "--view", "ground"])):
+        r = forestcl("render", "-o", str(out[name]), *SMALL, *extra)
+        assert r.returncode == 0, r.stderr
+    images = {name: _png(path).astype(int) for name, path in out.items()}
+    assert np.abs(images["vis"] - images["fog"]).max() <= 1
+    assert not np.array_equal(images["vis"], images["nosky"])
+    assert not np.array_equal(images["vis"], images["ground"])
+
+
+def test_a_fog_that_hides_the_forest_is_warned_of(tmp_path):
+    # A landscape seen from afar through a density that leaves it a grey veil.
+    far = ["--bounds=-300,-300,300,300", "--camera", "0,300,700", "--look-at", "0,0,0"]
+    r = forestcl("render", "-o", str(tmp_path / "grey.png"), *SMALL, *far, "--fog", "0.004")
+    assert r.returncode == 0 and "warning: the haze" in r.stderr and "--visibility auto" in r.stderr
+    r = forestcl("render", "-o", str(tmp_path / "clear.png"), *SMALL, *far)
+    assert r.returncode == 0 and "warning" not in r.stderr

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from forestcl import Renderer
+from forestcl import Fog, Renderer
 from forestcl.app.recipe import Recipe, SettingError
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": [-10, -10, 10, 10], "width": 64, "height": 40,
@@ -99,3 +99,14 @@ def test_a_scene_from_the_forest_or_its_mesh_is_the_same():
     mesh = forest.to_mesh()
     scene = recipe.make_scene(mesh)
     assert scene.mesh is mesh and scene.camera == recipe.make_scene(forest).camera
+
+
+def test_the_default_haze_grows_with_the_ground():
+    # --visibility auto: a fixed number of the ground's sides, so no forest is washed out.
+    small = Recipe.from_dict({"trees": 3}).fog_in_effect()
+    large = Recipe.from_dict({"trees": 3, "bounds": "-300,-300,300,300"}).fog_in_effect()
+    assert large.visibility == pytest.approx(600 / 80 * small.visibility)
+    assert Recipe.from_dict({"trees": 3, "visibility": "none"}).fog_in_effect() is None
+    assert Recipe.from_dict({"trees": 3, "fog": 0}).fog_in_effect() is None
+    assert Recipe.from_dict({"visibility": 250, "fog_falloff": 0.1}).fog_in_effect() == \
+        Fog.from_visibility(250.0, falloff=0.1)
