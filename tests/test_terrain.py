@@ -6,8 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import (FAR_LINES, FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS,
-                                    TREETOP_HEIGHT, Terrain)
+from forestcl.model.terrain import (FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS, TREETOP_HEIGHT,
+                                    Terrain)
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -22,7 +22,7 @@ def test_presets():
     plain = Terrain()
     assert (plain.heights == 0.0).all() and plain.heights.shape == (2, 2)
     tris, _ = plain.triangles()
-    assert len(tris) == 2 * (1 + 2 * FAR_LINES) ** 2 and (tris[:, :, 1] == 0.0).all()
+    assert len(tris) > 2 and (tris[:, :, 1] == 0.0).all()
 
 
 @pytest.mark.parametrize("preset", ["hills", "mountains"])
@@ -76,7 +76,7 @@ def test_trees_stand_on_the_surface_and_off_steep_slopes(hills):
     m = f.to_mesh()
     ground = m.object_ids == f.n_trees
     assert set(np.unique(m.material_ids[ground])) <= {GROUND, ROCK, SNOW}
-    assert ground.sum() == 2 * (64 + 2 * FAR_LINES) ** 2
+    assert ground.sum() == len(hills.triangles()[0]) and ground.sum() > 2 * 64 * 64
 
 
 def test_density_map_thins_trees(hills):
@@ -150,20 +150,29 @@ def test_more_bad_terrain_input(hills):
 
 
 @pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
-def test_the_far_field_reaches_far_and_shares_the_edge(preset):
-    t = Terrain(preset, bounds=BOUNDS, seed=3, resolution=32)
-    xs, zs, heights = t.far_grid()
-    (x0, z0), (x1, z1) = BOUNDS
+def test_the_far_field_reaches_the_horizon_without_cracks(preset):
+    t = Terrain(preset, bounds=BOUNDS, seed=3, resolution=1 if preset == "plain" else 32)
+    tris, material = t.triangles()
+    n = t.shape.resolution
+    near, far = tris[:2 * n * n], tris[2 * n * n:]
     reach = max(FAR_REACH * 60.0, HORIZON_REACH * (t.shape.height + TREETOP_HEIGHT))
-    assert xs[0] == pytest.approx(x0 - reach) and zs[-1] == pytest.approx(z1 + reach)
-    assert (np.diff(xs) > 0).all() and (np.diff(np.diff(xs)[FAR_LINES + 32:]) > 0).all()
-    # The near grid is the far grid's middle, vertex for vertex: no cracks at the edge.
-    near = heights[FAR_LINES:FAR_LINES + 33, FAR_LINES:FAR_LINES + 33]
-    assert near.tobytes() == t.heights.tobytes()
-    np.testing.assert_array_equal(xs[FAR_LINES:FAR_LINES + 33], t.xs)
-    assert np.isfinite(heights).all()
-    # The far field's land is like the near field's: within a few times its height.
-    assert np.ptp(heights) <= 3 * max(t.shape.height, 1e-9)
+    (x0, z0), (x1, z1) = BOUNDS
+    assert far[:, :, 0].min() == pytest.approx(x0 - reach) and far[:, :, 2].max() == pytest.approx(z1 + reach)
+    assert len(far) <= 16 * n + 2000, "a few rings of coarser cells"
+    # The near grid's edge vertices are the first ring's, exactly.
+    edge = near.reshape(-1, 3)
+    edge = edge[(edge[:, 0] == np.float32(x0)) | (edge[:, 0] == np.float32(x1))
+                | (edge[:, 2] == np.float32(z0)) | (edge[:, 2] == np.float32(z1))]
+    assert {tuple(v) for v in edge} <= {tuple(v) for v in far.reshape(-1, 3)}
+    # Rays straight down anywhere, over the seam most of all, meet the land.
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.uniform(x0 - reach, x1 + reach, 5000) * 0.999, rng.uniform(x0 - 2, x1 + 2, 5000)])
+    z = np.concatenate([rng.uniform(z0 - reach, z1 + reach, 5000) * 0.999, rng.uniform(z0 - 2, z1 + 2, 5000)])
+    origins = np.column_stack([x, np.full_like(x, 1e4), z]).astype(np.float32)
+    _, hit = Renderer().intersect(tris, origins, np.tile(np.float32([0, -1, 0]), (len(x), 1)))
+    assert (hit >= 0).all()
+    normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    assert (normal[:, 1] > 0).all() and set(np.unique(material)) <= {GROUND, ROCK, SNOW}
 
 
 @pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])

@@ -7,11 +7,12 @@ eroded. The mesh splits every grid cell into two triangles along the same
 diagonal, and `height` and `slope` interpolate linearly on those triangles, so
 they describe exactly the surface that is drawn and that the trees stand on.
 
-Beyond the bounds the land goes on to the horizon: a far field of FAR_LINES
-more grid lines on every side, each farther apart than the last, out to
-FAR_REACH times the bounds' larger side, or farther for high land. Its grid lines continue the near
-grid's, so the two share every vertex on the edge (no cracks), and its heights
-are the same noise with the octaves finer than its cells left out.
+Beyond the bounds the land goes on to the horizon: a far field of rings
+round the near grid, each a strip of cells larger than the ring inside it, out to FAR_REACH times the bounds' larger side (farther for high
+land). A ring's inner edge has exactly the vertices of the edge inside it and
+each strip is stitched between its two edges, so there are no cracks and no
+T-junctions. Its heights are the same noise with the octaves finer than its
+cells left out, blended from the near grid's edge over FAR_BLEND.
 """
 
 from __future__ import annotations
@@ -71,27 +72,49 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 }
 
 
-# The far field: grid lines added on each side and how far they reach past the bounds, in
-# multiples of the bounds' larger side, and at least far enough that a view a degree below
-# the horizon from TREETOP_HEIGHT over the highest point meets land (1 / tan 1 degree = 57.3).
-FAR_LINES = 12
-FAR_REACH = 20.0
+# The far field: how far it reaches past the bounds, in multiples of the bounds' larger side,
+# and at least far enough that a view a degree below the horizon from TREETOP_HEIGHT over the
+# highest point meets land (1 / tan 1 degree = 57.3); the fewest cells along a side of a ring,
+# and how many fewer each ring has than the one inside it (slowly: a camera outside the
+# bounds has the far field in its foreground); over how much of the larger side its noise
+# takes over from the near grid's edge heights; up to how many times the near grid's cells
+# a ring's may be and still have rock and snow.
+FAR_REACH = 40.0
 TREETOP_HEIGHT = 15.0
 HORIZON_REACH = 60.0
+FAR_MIN_CELLS = 8
+FAR_COARSENING = math.sqrt(2.0)
+FAR_BLEND = 0.25
+FAR_DETAIL = 2.0
 
 
-def far_spacing(cell: float, reach: float, lines: int = FAR_LINES) -> np.ndarray:
-    """Distances past the edge of `lines` grid lines whose gaps grow geometrically from
-    about `cell`, the last at `reach`."""
-    lo, hi = 1.0, 64.0
-    for _ in range(100):             # bisect the growth factor g: cell (g + ... + g^lines) = reach
-        g = (lo + hi) / 2
-        if cell * np.sum(g ** np.arange(1, lines + 1)) < reach:
-            lo = g
-        else:
-            hi = g
-    gaps = cell * g ** np.arange(1, lines + 1)
-    return np.cumsum(gaps) * (reach / gaps.sum())
+def _loop(x0: float, z0: float, x1: float, z1: float, nx: int, nz: int):
+    """Points round a rectangle, nx along each x side and nz along each z side, from the corner
+    (x0, z0) through (x1, z0), (x1, z1), (x0, z1): x, z (float64) and the parameter side +
+    fraction along it, so that corners fall on whole numbers."""
+    fx, fz = np.arange(nx) / nx, np.arange(nz) / nz
+    x = np.concatenate([x0 + (x1 - x0) * fx, np.full(nz, x1), x1 - (x1 - x0) * fx, np.full(nz, x0)])
+    z = np.concatenate([np.full(nx, z0), z0 + (z1 - z0) * fz, np.full(nx, z1), z1 - (z1 - z0) * fz])
+    t = np.concatenate([fx, 1 + fz, 2 + fx, 3 + fz])
+    return x, z, t
+
+
+def _stitch(t_inner: np.ndarray, t_outer: np.ndarray) -> np.ndarray:
+    """int (T, 3): triangles of the strip between two closed loops of points given by their
+    parameters (ascending from 0, below 4); indices into inner then outer. Walking both loops
+    together, each step to the next point of one loop makes a triangle with the current point
+    of the other, so every point of both is a vertex (no T-junctions)."""
+    na, nb = len(t_inner), len(t_outer)
+    steps = np.concatenate([np.append(t_inner[1:], 4.0), np.append(t_outer[1:], 4.0)])
+    inner_step = np.concatenate([np.ones(na, bool), np.zeros(nb, bool)])
+    order = np.argsort(steps, kind="stable")     # ties: the inner loop first
+    inner_step = inner_step[order]
+    i = np.cumsum(inner_step) - inner_step       # the current points before each step
+    j = np.cumsum(~inner_step) - ~inner_step
+    a, a_next = i % na, (i + 1) % na
+    b, b_next = na + j % nb, na + (j + 1) % nb
+    return np.where(inner_step[:, None], np.column_stack([a, a_next, b]),
+                    np.column_stack([a, b_next, b]))
 
 
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
@@ -234,29 +257,54 @@ class Terrain:
         self._scale = (low + shift / scale, scale * rescale)
         return self.y + (h - shift) * rescale
 
-    def far_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The grid to the horizon: x and z lines (the near grid's with FAR_LINES more on each
-        side) and the heights on them, float64 (rows along z); the near grid's heights are
-        its own, the far field's from the noise."""
+    def _far_heights(self, x: np.ndarray, z: np.ndarray, cell: float, distance: float) -> np.ndarray:
+        """Heights of far-field points `distance` past the bounds in cells `cell` wide: the
+        noise without the octaves too fine for the cells, taking over from the height at the
+        nearest point of the bounds over FAR_BLEND of the larger side."""
+        if self.shape.height == 0.0:
+            return np.full(len(x), self.y)
         (x0, z0), (x1, z1) = self.bounds
-        reach = max(FAR_REACH * max(x1 - x0, z1 - z0),
-                    HORIZON_REACH * (self.shape.height + TREETOP_HEIGHT))
+        span = max(x1 - x0, z1 - z0)
+        low, scale = self._scale
+        far = self.y + (fbm(*self._noise_coordinates(x, z), self.shape, self.seed,
+                            cell * self.shape.frequency / span) - low) * scale
+        w = min(1.0, distance / (FAR_BLEND * span))
+        w = w * w * (3.0 - 2.0 * w)
+        return (1.0 - w) * self.height(x, z) + w * far
+
+    def far_field(self) -> tuple[np.ndarray, np.ndarray]:
+        """float64 (T, 3, 3): the rings of the far field, ring after ring, each strip in order
+        round the bounds; the first ring's inner edge is the near grid's edge, vertex for vertex.
+        And bool (T,): the triangles of rings whose cells are over FAR_DETAIL times the near
+        grid's."""
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        reach = max(FAR_REACH * span, HORIZON_REACH * (self.shape.height + TREETOP_HEIGHT))
         n = self.shape.resolution
-        far_x = far_spacing((x1 - x0) / n, reach)
-        far_z = far_spacing((z1 - z0) / n, reach)
-        xs = np.concatenate([x0 - far_x[::-1], self.xs, x1 + far_x])
-        zs = np.concatenate([z0 - far_z[::-1], self.zs, z1 + far_z])
-        heights = np.full((len(zs), len(xs)), self.y)
-        if self.shape.height > 0.0:
-            # Each point's cell: the wider of its grid's gaps in x and z, in noise units.
-            gap_x, gap_z = np.gradient(xs), np.gradient(zs)
-            (nx, nz), (gx, gz) = self._noise_coordinates(xs, zs), np.meshgrid(gap_x, gap_z)
-            cell = np.maximum(gx, gz) * (self.shape.frequency / max(x1 - x0, z1 - z0))
-            low, scale = self._scale
-            heights = self.y + (fbm(*np.meshgrid(nx, nz), self.shape, self.seed, cell) - low) * scale
-        m = FAR_LINES
-        heights[m:m + n + 1, m:m + n + 1] = self.heights
-        return xs, zs, heights
+        # The near grid's edge, round from (x0, z0) as _loop goes.
+        h = self.heights
+        x, z, t = _loop(x0, z0, x1, z1, n, n)
+        edge = np.concatenate([h[0, :-1], h[:-1, -1], h[-1, :0:-1], h[:0:-1, 0]])
+        x[:n], x[2 * n:3 * n] = self.xs[:-1], self.xs[:0:-1]    # the grid's own coordinates
+        z[n:2 * n], z[3 * n:] = self.zs[:-1], self.zs[:0:-1]
+        inner = np.column_stack([x, edge, z])
+        nx = nz = n
+        distance, out, coarse = 0.0, [], []
+        cell = max((x1 - x0) / n, (z1 - z0) / n)
+        while distance < reach:
+            nx, nz = (max(FAR_MIN_CELLS, round(c / FAR_COARSENING)) for c in (nx, nz))
+            # About square cells: the ring as wide as its outer edge's cells are long.
+            width = max((x1 - x0 + 2 * distance) / nx, (z1 - z0 + 2 * distance) / nz)
+            distance = min(reach, distance + width)
+            if reach - distance < 0.5 * width:
+                distance = reach
+            x, z, t_outer = _loop(x0 - distance, z0 - distance, x1 + distance, z1 + distance, nx, nz)
+            outer = np.column_stack([x, self._far_heights(x, z, width, distance), z])
+            points = np.concatenate([inner, outer])
+            out.append(points[_stitch(t, t_outer)])
+            coarse.append(np.full(len(out[-1]), width > FAR_DETAIL * cell))
+            inner, t = outer, t_outer
+        return np.concatenate(out), np.concatenate(coarse)
 
     def _locate(self, x, z):
         """Cell indices and the position inside the cell, clamped to the grid."""
@@ -297,20 +345,23 @@ class Terrain:
         return np.degrees(np.arctan(np.hypot(gx, gz)))
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """The surface to the horizon (far_grid) as float32 (2 N^2, 3, 3) triangles, N =
-        resolution + 2 FAR_LINES, and their int32 material ids, two per grid cell, the cells
-        in Z order."""
-        xs, zs, heights = self.far_grid()
-        gx, gz = np.meshgrid(xs, zs)
-        p = np.stack((gx, heights, gz), axis=-1)
+        """The surface to the horizon as float32 (T, 3, 3) triangles and their int32 material
+        ids: two per cell of the near grid, the cells in Z order, then the far field's rings."""
+        gx, gz = np.meshgrid(self.xs, self.zs)
+        p = np.stack((gx, self.heights, gz), axis=-1)
         p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
         # Wound so the normal points up (+y) for a viewer above.
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
-        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects).
-        n = len(xs) - 1
-        tris = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
+        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow,
+        # each in order round the bounds.
+        n = self.shape.resolution
+        near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
+        far, coarse = self.far_field()
+        normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
+        far[normal[:, 1] < 0] = far[normal[:, 1] < 0][:, ::-1]        # up, as the near grid
+        tris = np.concatenate([near, far])
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
         slope = np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0)))
@@ -319,6 +370,9 @@ class Terrain:
         if self.shape.snow_line is not None:
             line = self.y + self.shape.snow_line * self.shape.height
             material[(tris[:, :, 1].mean(axis=1) > line) & (slope <= self.shape.rock_slope + 10.0)] = SNOW
+        # A coarse ring's cells are too large for a patch of rock or snow to look like one:
+        # its land is grass, faded by the haze.
+        material[len(near):][coarse] = GROUND
         return tris.astype(np.float32), material
 
     def __repr__(self) -> str:
