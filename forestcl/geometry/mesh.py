@@ -1,4 +1,4 @@
-"""Forest -> triangle arrays: branch rings, leaf cards, the ground quad, bounding spheres."""
+"""Forest -> triangle arrays: branch rings, leaf cards, bounding spheres."""
 
 from __future__ import annotations
 
@@ -106,13 +106,6 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray) -> np.ndar
     out[:, 0, 1] = centre + half_wid
     out[:, 1, 2] = centre - half_wid
     return out.reshape(-1, 3, 3)
-
-
-def ground_quad(bounds, y: float) -> np.ndarray:
-    """Two triangles covering the rectangle at height y: float64 (2, 3, 3)."""
-    (x0, z0), (x1, z1) = bounds
-    a, b, c, d = (x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)
-    return np.array([(a, b, c), (a, c, d)], dtype=np.float64)
 
 
 def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:

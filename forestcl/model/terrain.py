@@ -189,15 +189,22 @@ def _erode(h: np.ndarray, cell: float, talus_deg: float = 35.0, rate: float = 0.
     return out
 
 
-def z_order(n: int) -> np.ndarray:
-    """The cells of an n x n grid (row-major numbers) along the Z-order (Morton) curve."""
-    j, i = np.divmod(np.arange(n * n, dtype=np.uint64), np.uint64(n))
-    code = np.zeros(n * n, np.uint64)
-    for bit in range(max(1, (n - 1).bit_length())):
+def morton_codes(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """uint64 codes of the 2-D Morton (Z-order) curve through cells (i, j), non-negative
+    integers below 2^32."""
+    i, j = np.asarray(i, np.uint64), np.asarray(j, np.uint64)
+    code = np.zeros(i.shape, np.uint64)
+    for bit in range(max(1, int(max(i.max(initial=0), j.max(initial=0))).bit_length())):
         b = np.uint64(bit)
         code |= ((i >> b) & np.uint64(1)) << np.uint64(2 * bit)
         code |= ((j >> b) & np.uint64(1)) << np.uint64(2 * bit + 1)
-    return np.argsort(code, kind="stable")
+    return code
+
+
+def z_order(n: int) -> np.ndarray:
+    """The cells of an n x n grid (row-major numbers) along the Z-order (Morton) curve."""
+    j, i = np.divmod(np.arange(n * n, dtype=np.uint64), np.uint64(n))
+    return np.argsort(morton_codes(i, j), kind="stable")
 
 
 class Terrain:
@@ -346,7 +353,8 @@ class Terrain:
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
         """The surface to the horizon as float32 (T, 3, 3) triangles and their int32 material
-        ids: two per cell of the near grid, the cells in Z order, then the far field's rings."""
+        ids: two per cell of the near grid, the cells in Z order, then the far field's rings'
+        triangles along a Z-order curve of their centres."""
         gx, gz = np.meshgrid(self.xs, self.zs)
         p = np.stack((gx, self.heights, gz), axis=-1)
         p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
@@ -354,13 +362,19 @@ class Terrain:
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
-        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow,
-        # each in order round the bounds.
+        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow.
         n = self.shape.resolution
         near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
         far, coarse = self.far_field()
         normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
         far[normal[:, 1] < 0] = far[normal[:, 1] < 0][:, ::-1]        # up, as the near grid
+        # Along a Morton curve of their centres too: in ring order, a run of triangles round
+        # a corner would make a box round the whole forest that every low ray enters.
+        centre = far.mean(axis=1)
+        lo, size = centre.min(axis=0), np.ptp(centre, axis=0).max() or 1.0
+        cell = ((centre[:, [0, 2]] - lo[[0, 2]]) / size * 65535).astype(np.uint64)
+        order = np.argsort(morton_codes(cell[:, 0], cell[:, 1]), kind="stable")
+        far, coarse = far[order], coarse[order]
         tris = np.concatenate([near, far])
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
