@@ -185,7 +185,7 @@ class TreeParams:
     @property
     def leaf(self) -> Material:
         return Material(color=self.leaf_color, ka=0.3, kd=0.7, ks=0.15, shininess=24.0,
-                        translucency=0.5, variation=0.3)
+                        translucency=0.7, variation=0.3)
 
 
 # Grass, rock and snow vary in patches a few trees across.

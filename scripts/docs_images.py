@@ -1,6 +1,7 @@
-"""Render the pictures the README shows: the default forest, the landscape, one small picture per preset.
+"""Render the pictures the README shows: the default forest, the landscape, the gallery of
+landscape and ground-level views, sky light off and on, one small picture per preset.
 
-    python scripts/docs_images.py [--out docs]
+    python scripts/docs_images.py [--out docs] [--only NAME ...]
 """
 
 from __future__ import annotations
@@ -13,25 +14,53 @@ from forestcl.app.cli import main as forestcl_command
 
 # The README's landscape command, as it is written there.
 LANDSCAPE = ["render", "--terrain", "hills", "--sky", "daylight", "--spp", "4"]
+# The gallery: each picture's file name under gallery/ and its command, as the README shows
+# them (at 960 x 540).
+HILLS = ["-n", "80", "--bounds=-80,-80,80,80", "--terrain", "hills", "--sky", "daylight"]
+GALLERY = {
+    "hills": [*HILLS, "--spp", "4"],
+    "hills_ground": [*HILLS, "--view", "ground", "--spp", "4"],
+    "backlit": [*HILLS, "--view", "ground", "--sun-elevation", "20", "--sun-azimuth", "325",
+                "--spp", "4"],
+    "mountains": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
+                  "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--spp", "2"],
+    "mountains_ground": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
+                         "--preset", "northern:0.6,birch:0.4", "--sky", "daylight",
+                         "--view", "ground", "--spp", "2"],
+    "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],
+    "sky_light_on": [*HILLS, "--view", "ground", "--spp", "4"],
+}
+SIZE = ["--width", "960", "--height", "540"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="folder for the pictures (docs)")
-    out = Path(ap.parse_args().out)
+    ap.add_argument("--only", nargs="+", metavar="NAME",
+                    help="only these: forest, landscape, presets or gallery pictures by name")
+    args = ap.parse_args()
+    out = Path(args.out)
+    wanted = (lambda name: args.only is None or name in args.only)
     (out / "presets").mkdir(parents=True, exist_ok=True)
+    (out / "gallery").mkdir(parents=True, exist_ok=True)
     renderer = forestcl.Renderer()
 
-    forest = forestcl.Forest.generate(20, seed=0)
-    path = out / "forest.png"
-    forestcl.save_png(renderer.render(forestcl.Scene(forest, width=1280, height=720)), path)
-    print(path)
-    forestcl_command([*LANDSCAPE, "-o", str(out / "landscape.png")])
-    for name in forestcl.PRESETS:
-        forest = forestcl.Forest.generate(3, bounds=((-14, -14), (14, 14)), seed=1, preset=name)
-        path = out / "presets" / f"{name}.png"
-        forestcl.save_png(renderer.render(forestcl.Scene(forest, width=320, height=240)), path)
+    if wanted("forest"):
+        forest = forestcl.Forest.generate(20, seed=0)
+        path = out / "forest.png"
+        forestcl.save_png(renderer.render(forestcl.Scene(forest, width=1280, height=720)), path)
         print(path)
+    if wanted("landscape"):
+        forestcl_command([*LANDSCAPE, "-o", str(out / "landscape.png")])
+    for name, command in GALLERY.items():
+        if wanted(name):
+            forestcl_command(["render", *command, *SIZE, "-o", str(out / "gallery" / f"{name}.png")])
+    if wanted("presets"):
+        for name in forestcl.PRESETS:
+            forest = forestcl.Forest.generate(3, bounds=((-14, -14), (14, 14)), seed=1, preset=name)
+            path = out / "presets" / f"{name}.png"
+            forestcl.save_png(renderer.render(forestcl.Scene(forest, width=320, height=240)), path)
+            print(path)
 
 
 if __name__ == "__main__":
