@@ -4,8 +4,8 @@
  * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the
  * fixed offsets `samples` (in [0, 1) of the pixel),
  * each shaded (and fogged) or given the sky's colour, clamped and averaged in linear
- * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary
- * plus shadow) for the statistics, both row by row in the window. A pixel's colour depends on
+ * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary,
+ * shadow and sky) for the statistics, both row by row in the window. A pixel's colour depends on
  * its place in the whole image alone, so windows put together are the whole image, byte for
  * byte. The global size may be padded up to a multiple of the work-group size; the extra
  * work-items do nothing. Each sample's sky rays are keyed by a hash of the pixel's place in
@@ -40,7 +40,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
     const Ambient light = { ambient.xyz, sky, irradiance, sky_pattern, n_sky };
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
     float3 sum = 0.0f;
-    int shadow_rays = 0;
+    int shadow_rays = 0;    /* and sky rays */
     for (int s = 0; s < n_samples; s++) {
         const float sx = 2.0f * ((float)x + samples[s].x) / (float)width - 1.0f;
         const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)height;

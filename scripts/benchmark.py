@@ -136,7 +136,9 @@ def median_of(repeats: int, run) -> float:
 def reference_scene(settings):
     from forestcl import Scene, SunLight
     n_trees, seed, width, height = (int(v) for v in settings)
-    return Scene(forest_mesh(n_trees, seed), lights=[SunLight(SUN)], width=width, height=height)
+    # Primary and shadow rays only, as the other engines trace them: no sky light.
+    return Scene(forest_mesh(n_trees, seed), lights=[SunLight(SUN)], width=width, height=height,
+                 sky_samples=0)
 
 
 def mitsuba_scene(scene):

@@ -24,9 +24,9 @@ GALLERY = {
                 "--spp", "4"],
     "mountains": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
                   "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--spp", "2"],
-    "mountains_ground": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
-                         "--preset", "northern:0.6,birch:0.4", "--sky", "daylight",
-                         "--view", "ground", "--spp", "2"],
+    "mixed_ground": ["-n", "300", "--bounds=-150,-150,150,150", "--terrain", "hills",
+                     "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--view", "ground",
+                     "--spp", "4"],
     "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],
     "sky_light_on": [*HILLS, "--view", "ground", "--spp", "4"],
 }

@@ -283,7 +283,7 @@ def cmd_render(args) -> None:
                       "kernel build", "render", "save"):
             print(f"{stage:>20}: {1000 * timings[stage]:10.1f} ms", file=sys.stderr)
         print(f"{'rays per second':>20}: {rays / timings['render'] / 1e6:10.2f} M "
-              f"(primary + shadow, {rays} rays)", file=sys.stderr)
+              f"(primary, shadow and sky, {rays} rays)", file=sys.stderr)
 
 
 def cmd_selftest(args) -> int:

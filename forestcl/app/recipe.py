@@ -516,7 +516,8 @@ class Recipe:
         fog = self.fog_in_effect()
         if fog is not None and announce is not None:
             distance = math.dist(camera.position, camera.look_at)
-            # A level view at the fog's height is the densest: a view down is hazier still.
+            # Judged as if the air were as dense all the way as at the ground: a falloff only
+            # clears the view from above.
             if math.exp(-fog.density * distance) < HIDDEN_CONTRAST:
                 announce(f"warning: the haze (visibility {fog.visibility:.4g}) leaves under "
                          f"{HIDDEN_CONTRAST:.0%} contrast at the point the camera looks at, "

@@ -83,7 +83,7 @@ FAR_REACH = 40.0
 TREETOP_HEIGHT = 15.0
 HORIZON_REACH = 60.0
 FAR_MIN_CELLS = 8
-FAR_COARSENING = math.sqrt(2.0)
+FAR_COARSENING = 1.25
 FAR_BLEND = 0.25
 FAR_DETAIL = 2.0
 
@@ -147,9 +147,9 @@ def hash_offsets(seed: int) -> np.ndarray:
 
 def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None) -> np.ndarray:
     """Fractal sum of octaves; ridged noise folds each octave into sharp crests. With `cell`
-    (the grid's spacing at each point, in noise units) octaves too fine for it to sample
-    fade to their mean (kept while a cycle spans 4 cells, gone at 2), so a coarse grid does
-    not alias them."""
+    (the grid's spacing at each point, in noise units) octaves too fine for it to show
+    smoothly fade to their mean (kept while a cycle spans 8 cells, gone at 4), so a coarse
+    grid neither aliases them nor shows them as facets."""
     total = np.zeros_like(x)
     amplitude, frequency = 1.0, 1.0
     base = int(mix64(np.array([seed], dtype=np.uint64))[0])
@@ -158,7 +158,7 @@ def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None)
         n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
         term = (1.0 - np.abs(n)) ** 2 if shape.ridged else n
         if cell is not None:
-            keep = np.clip(2.0 - 4.0 * frequency * cell, 0.0, 1.0)
+            keep = np.clip(2.0 - 8.0 * frequency * cell, 0.0, 1.0)
             term = keep * term + (1.0 - keep) * mean
         total += amplitude * term
         amplitude *= shape.gain

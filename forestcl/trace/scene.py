@@ -272,9 +272,9 @@ def _ground_triangles(mesh) -> np.ndarray:
 def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The highest ground triangle's height over each (x, z); NaN where there is none."""
     out = np.full(len(x), np.nan)
-    a, b, c = ground[:, 0], ground[:, 1], ground[:, 2]
-    for k in range(len(x)):
-        p = np.array([x[k], z[k]])
+    lo, hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
+    for k, p in enumerate(np.column_stack([x, z])):
+        a, b, c = (ground[((lo <= p) & (p <= hi)).all(axis=1)][:, i] for i in range(3))
         # Barycentric coordinates in the xz plane.
         e1, e2, q = (b - a)[:, [0, 2]], (c - a)[:, [0, 2]], p - a[:, [0, 2]]
         det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -283,8 +283,7 @@ def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarr
             v = (e1[:, 0] * q[:, 1] - e1[:, 1] * q[:, 0]) / det
         inside = (u >= 0) & (v >= 0) & (u + v <= 1) & (det != 0)
         if inside.any():
-            y = a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]
-            out[k] = y.max()
+            out[k] = (a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]).max()
     return out
 
 
@@ -309,9 +308,10 @@ class Scene:
     """A Mesh or InstancedMesh (or anything with .to_mesh(), such as a Forest) with a camera,
     lights, sky and air.
 
-    With no camera, Camera.framing() shows the whole mesh from a three-quarter view; with no
-    lights, default_lights(): a low sun from the front left casts visible shadows and a weak
-    point light by the camera fills them. `ambient` is the ambient light Ia (RGB).
+    With no camera, Camera.framing() shows the trees from a low three-quarter view with the
+    horizon; with no lights, default_lights(): a low sun from the front left casts visible
+    shadows, and without sky light a weak point light by the camera fills them. `ambient` is
+    the ambient light Ia (RGB) without sky light.
 
     What rays that miss see is the `sky`: "gradient" (the default), "daylight" (lit by the
     first SunLight among the lights), a GradientSky or a DaylightSky; `background`, a colour,
