@@ -234,3 +234,57 @@ def test_tiles_on_the_command_line_give_the_same_file(tmp_path):
                             *args, *bad], capture_output=True, text=True, timeout=300)
         assert r.returncode == 2 and names in r.stderr.strip().splitlines()[-1]
         assert not (tmp_path / "x.png").exists()
+
+
+def test_the_default_view_shows_the_horizon_and_land_to_it():
+    # A plain forest from the default camera: sky along the top, land everywhere below the
+    # horizon (no edge of a tile, no sky under the land), the trees in between.
+    from forestcl.model.forest import Forest
+    forest = Forest.generate(4, seed=2, iterations=60)
+    sky = (0.62, 0.76, 0.92)
+    image = Renderer().render(Scene(forest, width=96, height=54, background=sky, sky_samples=0))
+    is_sky = (image == np.round(np.multiply(sky, 255)).astype(np.uint8)).all(axis=2)
+    assert is_sky[0].all(), "sky above"
+    assert not is_sky[-20:].any(), "land below the horizon, to the edges of the picture"
+    horizon = np.flatnonzero(~is_sky.all(axis=1))[0]
+    assert 0.1 * 54 < horizon < 0.4 * 54
+
+
+def test_the_ground_view_stands_at_head_height_inside_the_forest():
+    from forestcl.model.forest import Forest
+    from forestcl.model.terrain import Terrain
+    from forestcl.trace.scene import GROUND_EYE_HEIGHT
+    hills = Terrain("hills", bounds=((-30, -30), (30, 30)), seed=1, resolution=32)
+    forest = Forest.generate(12, terrain=hills, seed=3, iterations=60)
+    camera = Camera.framing(forest, view="ground")
+    x, y, z = camera.position
+    assert -30 < x < 30 and -30 < z < 30
+    assert y - hills.height(np.array([x]), np.array([z]))[0] == pytest.approx(GROUND_EYE_HEIGHT, abs=1e-6)
+    assert abs(camera.look_at[1] - y) < 0.5, "looking across, not down"
+    trunks = forest.positions[:, [0, 2]]
+    assert np.hypot(*(trunks - (x, z)).T).min() > 1.0, "not inside a trunk"
+    with pytest.raises(ValueError, match="view must be one of aerial, ground"):
+        Camera.framing(forest, view="top")
+
+
+def test_trees_of_one_prototype_differ_in_colour():
+    # Two instances of one tree, side by side: their leaves take different tints.
+    from forestcl.model.forest import Forest
+    forest = Forest.generate(2, bounds=((-8, -8), (8, 8)), seed=1, prototypes=1)
+    mesh = forest.to_mesh()
+    assert (mesh.prototype_ids[:2] == 0).all()
+    camera = Camera((0.0, 40.0, 0.1), (0.0, 0.0, 0.0), fov_deg=40.0)
+    scene = Scene(mesh, camera=camera, lights=[SunLight((0.0, -1.0, 0.0))], width=64, height=64,
+                  sky_samples=0)
+    renderer = Renderer()
+    prepared = renderer.prepare(mesh)
+    forward, right, up = camera.basis(64, 64)
+    j, i = np.mgrid[0:64, 0:64]
+    d = forward + ((2 * (i + 0.5) / 64 - 1)[..., None] * right + (1 - 2 * (j + 0.5) / 64)[..., None] * up)
+    d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3)
+    _, instance, local = prepared.intersect_instances(np.broadcast_to(camera.position, d.shape), d)
+    image = renderer.render(scene).reshape(-1, 3).astype(int)
+    leaf = np.isin(local, np.flatnonzero(mesh.prototypes[0].material_ids == 1))
+    means = [image[leaf & (instance == k)].mean(axis=0) for k in (0, 1)]
+    assert (leaf & (instance == 0)).sum() > 20 and (leaf & (instance == 1)).sum() > 20
+    assert np.abs(means[0] - means[1]).max() > 2

@@ -124,14 +124,15 @@ class Camera:
         centre = (lo + hi) / 2
         ground = _ground_triangles(mesh)
         if position is None:
-            # Candidate spots a fifth of the way in from the near side, across the view; the
-            # one farthest from any trunk base (what stands low) is taken.
+            # Candidate spots a fifth of the way in from the near side, across the view, kept
+            # an eighth of the box in from its sides, past crowns that reach over the edge;
+            # the one farthest from any trunk base (what stands low) is taken.
             back = _direction(AZIMUTH_DEG, 0.0)
             side = np.array([back[2], 0.0, -back[0]])
-            half = (hi - lo) / 2
-            reach = np.abs(back) @ half
-            spots = centre + 0.6 * reach * back + np.linspace(-0.4, 0.4, 9)[:, None] * (
-                np.abs(side) @ half) * side
+            half = np.maximum((hi - lo) / 2, 1e-9)
+            to_edge = min(half[0] / abs(back[0]), half[2] / abs(back[2]))
+            spots = centre + 0.6 * to_edge * back + np.linspace(-0.5, 0.5, 9)[:, None] * to_edge * side
+            spots = np.clip(spots, lo + 0.25 * half, hi - 0.25 * half)
             base = _ground_height(ground, spots[:, 0], spots[:, 2])
             low = vertices[vertices[:, 1] <= np.nanmax(base) + 2 * GROUND_EYE_HEIGHT]
             clearance = np.array([np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
