@@ -394,3 +394,13 @@ def test_a_fog_that_hides_the_forest_is_warned_of(tmp_path):
     assert r.returncode == 0 and "warning: the haze" in r.stderr and "--visibility auto" in r.stderr
     r = forestcl("render", "-o", str(tmp_path / "clear.png"), *SMALL, *far)
     assert r.returncode == 0 and "warning" not in r.stderr
+
+
+def test_the_haze_on_the_command_line_replaces_the_files(tmp_path):
+    cfg = tmp_path / "scene.toml"
+    cfg.write_text('trees = 2\niterations = 30\nwidth = 32\nheight = 20\nvisibility = 300.0\n')
+    r = forestcl("render", "-o", str(tmp_path / "a.png"), "--config", str(cfg), "--fog", "0.01",
+                 "--dump-config", str(tmp_path / "out.toml"))
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "out.toml").read_text()
+    assert "fog = 0.01" in text and "visibility = \"auto\"" in text

@@ -109,7 +109,7 @@ _META = {"command", "config", "dump_config"}
 # Settings that say the same thing another way: giving one on the command line drops the others
 # from the file too.
 _SAME_THING = {"sun": ("sun_elevation", "sun_azimuth"), "sun_elevation": ("sun",),
-               "sun_azimuth": ("sun",)}
+               "sun_azimuth": ("sun",), "fog": ("visibility",), "visibility": ("fog",)}
 
 
 def _config_argv(parser: Parser, command: str, settings: dict, given: list[str]) -> list[str]:
