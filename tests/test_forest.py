@@ -74,12 +74,15 @@ def test_mesh_arrays(small_forest):
     assert set(np.unique(m.material_ids)) == {BARK, LEAF, GROUND}
     assert (np.diff(m.object_ids) >= 0).all()
     assert set(np.unique(m.object_ids)) == set(range(small_forest.n_trees + 1))
-    # The ground is object N, two triangles of the ground material covering the bounds.
+    # The ground is object N, of the ground material, flat at y: two triangles covering the
+    # bounds, then the far field's rings out to the horizon.
     ground = m.object_ids == small_forest.n_trees
-    assert ground.sum() == 2 and (m.material_ids[ground] == GROUND).all()
-    g = m.triangles[ground].reshape(-1, 3)
-    assert g[:, 0].min() == -20 and g[:, 0].max() == 25 and g[:, 2].min() == -15 and g[:, 2].max() == 20
-    assert (g[:, 1] == 1.5).all()
+    assert (m.material_ids[ground] == GROUND).all() and m.bottom_up_objects == (small_forest.n_trees,)
+    g = m.triangles[ground]
+    near = g[:2].reshape(-1, 3)
+    assert near[:, 0].min() == -20 and near[:, 0].max() == 25 and near[:, 2].min() == -15 and near[:, 2].max() == 20
+    assert (g[:, :, 1] == 1.5).all()
+    assert g[:, :, 0].min() <= -20 - 40 * 45 and g[:, :, 2].max() >= 20 + 40 * 45
     area = 0.5 * np.linalg.norm(np.cross(m.triangles[:, 1] - m.triangles[:, 0],
                                          m.triangles[:, 2] - m.triangles[:, 0]), axis=1)
     assert (area > 0).all()
@@ -154,7 +157,7 @@ def test_growth_stages_add_up():
 
 def test_seedlings_mesh_to_the_ground_alone():
     m = Forest.generate(4, iterations=0).to_mesh()
-    assert len(m.triangles) == 2 and m.spheres.shape == (5, 4)
+    assert (m.object_ids == 4).all() and m.spheres.shape == (5, 4)
 
 
 def test_presets_are_distinct():
