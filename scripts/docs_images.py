@@ -1,5 +1,7 @@
-"""Render the pictures the README shows: the default forest, the landscape, the gallery of
-landscape and ground-level views, sky light off and on, one small picture per preset.
+"""Render the pictures the README shows: what `forestcl render` makes, the landscape, a gallery.
+
+The gallery has landscape and ground-level views and sky light off and on; then one small
+picture per preset.
 
     python scripts/docs_images.py [--out docs] [--only NAME ...]
 """
@@ -45,11 +47,8 @@ def main() -> None:
     (out / "gallery").mkdir(parents=True, exist_ok=True)
     renderer = forestcl.Renderer()
 
-    if wanted("forest"):
-        forest = forestcl.Forest.generate(20, seed=0)
-        path = out / "forest.png"
-        forestcl.save_png(renderer.render(forestcl.Scene(forest, width=1280, height=720)), path)
-        print(path)
+    if wanted("forest"):     # what the quick start's plain `forestcl render` makes
+        forestcl_command(["render", "-o", str(out / "forest.png")])
     if wanted("landscape"):
         forestcl_command([*LANDSCAPE, "-o", str(out / "landscape.png")])
     for name, command in GALLERY.items():
