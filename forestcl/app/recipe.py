@@ -35,7 +35,7 @@ AUTO_PROTOTYPES = 64
 ROOMY_TREES = 20
 # --visibility auto: this many times the ground's larger side, so a forest of any size keeps
 # most of its contrast while the land beyond fades into the sky towards the horizon.
-AUTO_VISIBILITY_SPANS = 40.0
+AUTO_VISIBILITY_SPANS = 100.0
 # Below this much contrast left at the point the camera looks at, the fog hides the forest.
 HIDDEN_CONTRAST = 0.3
 # The growth and mesh parameters without a flag of their own above, each a flag of the same

@@ -79,7 +79,7 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 # bounds has the far field in its foreground); over how much of the larger side its noise
 # takes over from the near grid's edge heights; up to how many times the near grid's cells
 # a ring's may be and still have rock and snow.
-FAR_REACH = 40.0
+FAR_REACH = 100.0
 TREETOP_HEIGHT = 15.0
 HORIZON_REACH = 60.0
 FAR_MIN_CELLS = 8

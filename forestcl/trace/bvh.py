@@ -20,7 +20,7 @@ N_BINS = 16          # SAH bins per axis
 MAX_LEAF_SIZE = BLOCK_WIDTH
 # Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
 # 31: land that reaches the horizon spreads a flat BVH's Morton codes thin, and PLOC's flat
-# tree over a forest on it comes out up to 26 levels deep (160 held 22).
+# tree over a forest on it comes out up to 28 levels deep (160 held 22).
 STACK_SIZE = 224
 
 
