@@ -82,7 +82,8 @@ class Material:
     Not in the paper: `translucency`, the share of the diffuse light arriving on the far side
     that passes through, tinted by the colour (leaves); `variation`, how much the colour
     varies, per object and per pair of triangles (a leaf card) when `noise_scale` is 0, else
-    by noise over the world with features about `noise_scale` across (ground)."""
+    by noise over the world with features about `noise_scale` across (ground), whose pattern
+    `noise_seed` picks."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -93,6 +94,7 @@ class Material:
     translucency: float = 0.0
     variation: float = 0.0
     noise_scale: float = 0.0
+    noise_seed: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
@@ -101,6 +103,7 @@ class Material:
             object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, 1.0))
         object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
         object.__setattr__(self, "noise_scale", check_real("noise_scale", self.noise_scale, 0.0, 1e6))
+        object.__setattr__(self, "noise_seed", check_int("noise_seed", self.noise_seed, 0, 2**32 - 1))
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.

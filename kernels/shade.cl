@@ -6,7 +6,7 @@
  * their far side through to the viewer's.
  *
  * materials: MATERIAL_SIZE float4 per material: (colour, ka), (specular colour, kd),
- *            (ks, shininess, translucency, variation), (noise scale, 0, 0, 0)
+ *            (ks, shininess, translucency, variation), (noise scale, noise seed bits, 0, 0)
  * lights:    two float4 per light: (position, 1) for a point light or (direction towards
  *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
 
@@ -102,8 +102,10 @@ float3 varied_color(__global const float4 *m, const float3 p, const int2 object)
     float bright, hue;
     if (scale > 0.0f) {
         const float2 q = p.xz / scale;
-        bright = 0.65f * value_noise(q, 0x2545f491u) + 0.35f * value_noise(2.7f * q, 0x9e3779b9u);
-        hue = value_noise(0.6f * q + 17.0f, 0x85ebca6bu);
+        const uint seed = hash32(as_uint(m[3].y));
+        bright = 0.65f * value_noise(q, seed ^ 0x2545f491u)
+               + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
+        hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
     } else {
         const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
         const uint card = hash32((uint)(object.y >> 1) ^ tree);

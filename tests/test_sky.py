@@ -316,3 +316,27 @@ def test_at_the_visibility_distance_two_percent_of_the_contrast_is_left(renderer
                                   height=4, fog=Fog.from_visibility(distance), sky_samples=0))
     expected = np.searchsorted(SRGB_LEVELS, np.float32(0.98), side="right") - 1
     assert (np.abs(image.astype(int) - expected) <= 1).all()
+
+
+def test_the_grounds_colour_noise_follows_its_seed(renderer):
+    # Plain ground seen from above: the same seed gives the same patches, another seed others.
+    from forestcl import Forest
+    camera = Camera((0.0, 60.0, 0.1), (0.0, 0.0, 0.0), fov_deg=60.0)
+
+    def ground(seed):
+        forest = Forest.generate(1, seed=seed, iterations=0)
+        return renderer.render(Scene(forest, camera=camera, lights=[SunLight((0.0, -1.0, 0.0))],
+                                     width=32, height=32, sky_samples=0)).astype(int)
+    a, b, c = ground(1), ground(1), ground(2)
+    assert np.ptp(a.sum(axis=2)) > 10, "the grass varies"
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 5
+
+
+@pytest.mark.parametrize("field, value", [("translucency", 1.5), ("variation", -0.1),
+                                          ("noise_scale", -1.0), ("noise_seed", -1),
+                                          ("noise_seed", 2**32)])
+def test_bad_material_looks_are_rejected(field, value):
+    from forestcl import Material
+    with pytest.raises(ValueError, match=field):
+        Material(**{field: value})

@@ -235,7 +235,11 @@ class Forest:
     def materials(self) -> tuple[Material, ...]:
         """Materials indexed by material id: BARK, LEAF, GROUND, ROCK, SNOW, then the bark
         and leaves of each further species."""
-        out = [self.params.bark, self.params.leaf, self.ground, ROCK_MATERIAL, SNOW_MATERIAL]
+        # The ground's colour noise follows the terrain's seed (the forest's on plain ground).
+        seed = (self.terrain.seed if self.terrain is not None else self.seed) & 0xFFFFFFFF
+        out = [dataclasses.replace(m, noise_seed=seed)
+               for m in (self.ground, ROCK_MATERIAL, SNOW_MATERIAL)]
+        out = [self.params.bark, self.params.leaf, *out]
         for sp in self.mix.species[1:]:
             out += [sp.params.bark, sp.params.leaf]
         return tuple(out)

@@ -358,6 +358,7 @@ class Renderer:
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
                                    m.kd, m.ks, m.shininess, m.translucency, m.variation,
                                    m.noise_scale, 0, 0, 0] for m in mesh.materials], np.float32)
+            materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
             material_ids = self.upload("material_ids", accel.material_ids)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
