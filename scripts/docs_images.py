@@ -29,8 +29,8 @@ GALLERY = {
     "mixed_ground": ["-n", "300", "--bounds=-150,-150,150,150", "--terrain", "hills",
                      "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--view", "ground",
                      "--spp", "4"],
+    # hills_ground without sky light: the README shows the two side by side.
     "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],
-    "sky_light_on": [*HILLS, "--view", "ground", "--spp", "4"],
 }
 SIZE = ["--width", "960", "--height", "540"]
 
