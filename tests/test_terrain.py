@@ -6,7 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import TERRAIN_PRESETS, Terrain
+from forestcl.model.terrain import (FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS, TREETOP_HEIGHT,
+                                    Terrain)
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -19,7 +20,9 @@ def hills():
 def test_presets():
     assert {"plain", "hills", "mountains"} <= set(TERRAIN_PRESETS)
     plain = Terrain()
-    assert (plain.heights == 0.0).all() and len(plain.triangles()[0]) == 2
+    assert (plain.heights == 0.0).all() and plain.heights.shape == (2, 2)
+    tris, _ = plain.triangles()
+    assert len(tris) > 2 and (tris[:, :, 1] == 0.0).all()
 
 
 @pytest.mark.parametrize("preset", ["hills", "mountains"])
@@ -73,7 +76,7 @@ def test_trees_stand_on_the_surface_and_off_steep_slopes(hills):
     m = f.to_mesh()
     ground = m.object_ids == f.n_trees
     assert set(np.unique(m.material_ids[ground])) <= {GROUND, ROCK, SNOW}
-    assert ground.sum() == 2 * 64 * 64
+    assert ground.sum() == len(hills.triangles()[0]) and ground.sum() > 2 * 64 * 64
 
 
 def test_density_map_thins_trees(hills):
@@ -144,3 +147,50 @@ def test_more_bad_terrain_input(hills):
         hills.height(np.array([np.nan]), np.array([0.0]))
     with pytest.raises(ValueError, match="ground_color"):
         Forest.generate(2, ground_color="red")
+
+
+@pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
+def test_the_far_field_reaches_the_horizon_without_cracks(preset):
+    t = Terrain(preset, bounds=BOUNDS, seed=3, resolution=1 if preset == "plain" else 32)
+    tris, material = t.triangles()
+    n = t.shape.resolution
+    near, far = tris[:2 * n * n], tris[2 * n * n:]
+    reach = max(FAR_REACH * 60.0, HORIZON_REACH * (t.shape.height + TREETOP_HEIGHT))
+    (x0, z0), (x1, z1) = BOUNDS
+    assert far[:, :, 0].min() == pytest.approx(x0 - reach) and far[:, :, 2].max() == pytest.approx(z1 + reach)
+    assert len(far) <= 16 * n + 2000, "a few rings of coarser cells"
+    # The near grid's edge vertices are the first ring's, exactly.
+    edge = near.reshape(-1, 3)
+    edge = edge[(edge[:, 0] == np.float32(x0)) | (edge[:, 0] == np.float32(x1))
+                | (edge[:, 2] == np.float32(z0)) | (edge[:, 2] == np.float32(z1))]
+    assert {tuple(v) for v in edge} <= {tuple(v) for v in far.reshape(-1, 3)}
+    # Rays straight down anywhere, over the seam most of all, meet the land.
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.uniform(x0 - reach, x1 + reach, 5000) * 0.999, rng.uniform(x0 - 2, x1 + 2, 5000)])
+    z = np.concatenate([rng.uniform(z0 - reach, z1 + reach, 5000) * 0.999, rng.uniform(z0 - 2, z1 + 2, 5000)])
+    origins = np.column_stack([x, np.full_like(x, 1e4), z]).astype(np.float32)
+    _, hit = Renderer().intersect(tris, origins, np.tile(np.float32([0, -1, 0]), (len(x), 1)))
+    assert (hit >= 0).all()
+    normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    assert (normal[:, 1] > 0).all() and set(np.unique(material)) <= {GROUND, ROCK, SNOW}
+
+
+@pytest.mark.parametrize("preset", ["plain", "hills", "mountains"])
+def test_a_ray_below_the_horizon_from_within_the_bounds_meets_the_land(preset):
+    # From eyes over the planted rectangle at head height and at the crowns' height, every
+    # view a degree below the horizon, all round, meets the ground, not the sky.
+    terrain = Terrain("plain" if preset == "plain" else preset, bounds=BOUNDS, seed=4, resolution=32)
+    forest = Forest.generate(3, terrain=terrain if preset != "plain" else None, bounds=BOUNDS,
+                             iterations=20)
+    (x0, z0), (x1, z1) = BOUNDS
+    x, z = np.meshgrid(np.linspace(x0, x1, 5), np.linspace(z0, z1, 5))
+    x, z = np.repeat(x.ravel(), 2), np.repeat(z.ravel(), 2)
+    eyes = np.column_stack([x, terrain.height(x, z) + np.tile([1.7, 15.0], len(x) // 2), z])
+    azimuth = np.radians(np.arange(0, 360, 15))
+    down = np.radians(1.0)
+    view = np.column_stack([np.sin(azimuth) * np.cos(down), np.full_like(azimuth, -np.sin(down)),
+                            np.cos(azimuth) * np.cos(down)])
+    origins = np.repeat(eyes, len(view), axis=0).astype(np.float32)
+    directions = np.tile(view, (len(eyes), 1)).astype(np.float32)
+    t, instance, _ = Renderer().prepare(forest.to_mesh()).intersect_instances(origins, directions)
+    assert (instance >= 0).all(), f"{(instance < 0).sum()} of {len(t)} views see the sky"

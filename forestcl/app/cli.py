@@ -114,7 +114,7 @@ _META = {"command", "config", "dump_config"}
 # Settings that say the same thing another way: giving one on the command line drops the others
 # from the file too.
 _SAME_THING = {"sun": ("sun_elevation", "sun_azimuth"), "sun_elevation": ("sun",),
-               "sun_azimuth": ("sun",)}
+               "sun_azimuth": ("sun",), "fog": ("visibility",), "visibility": ("fog",)}
 
 
 def _config_argv(parser: Parser, command: str, settings: dict, given: list[str]) -> list[str]:
@@ -243,7 +243,7 @@ def cmd_render(args) -> None:
 
     def render_one(forest, path: Path) -> None:
         t = time.perf_counter()
-        scene = recipe.make_scene(forest)
+        scene = recipe.make_scene(forest, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
         timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
         bar = _progress("rendering", args.height * (args.tiles or (1, 1))[0])
         image = np.empty((args.height, args.width, 3), np.uint8)
@@ -283,7 +283,7 @@ def cmd_render(args) -> None:
                       "kernel build", "render", "save"):
             print(f"{stage:>20}: {1000 * timings[stage]:10.1f} ms", file=sys.stderr)
         print(f"{'rays per second':>20}: {rays / timings['render'] / 1e6:10.2f} M "
-              f"(primary + shadow, {rays} rays)", file=sys.stderr)
+              f"(primary, shadow and sky, {rays} rays)", file=sys.stderr)
 
 
 def cmd_selftest(args) -> int:

@@ -6,6 +6,13 @@ Brownian motion: octaves of gradient noise, each `lacunarity` times finer and
 eroded. The mesh splits every grid cell into two triangles along the same
 diagonal, and `height` and `slope` interpolate linearly on those triangles, so
 they describe exactly the surface that is drawn and that the trees stand on.
+
+Beyond the bounds the land goes on to the horizon: a far field of rings
+round the near grid, each a strip of cells larger than the ring inside it, out to FAR_REACH times the bounds' larger side (farther for high
+land). A ring's inner edge has exactly the vertices of the edge inside it and
+each strip is stitched between its two edges, so there are no cracks and no
+T-junctions. Its heights are the same noise with the octaves finer than its
+cells left out, blended from the near grid's edge over FAR_BLEND.
 """
 
 from __future__ import annotations
@@ -65,6 +72,51 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 }
 
 
+# The far field: how far it reaches past the bounds, in multiples of the bounds' larger side,
+# and at least far enough that a view a degree below the horizon from TREETOP_HEIGHT over the
+# highest point meets land (1 / tan 1 degree = 57.3); the fewest cells along a side of a ring,
+# and how many fewer each ring has than the one inside it (slowly: a camera outside the
+# bounds has the far field in its foreground); over how much of the larger side its noise
+# takes over from the near grid's edge heights; up to how many times the near grid's cells
+# a ring's may be and still have rock and snow.
+FAR_REACH = 100.0
+TREETOP_HEIGHT = 15.0
+HORIZON_REACH = 60.0
+FAR_MIN_CELLS = 8
+FAR_COARSENING = 1.25
+FAR_BLEND = 0.25
+FAR_DETAIL = 2.0
+
+
+def _loop(x0: float, z0: float, x1: float, z1: float, nx: int, nz: int):
+    """Points round a rectangle, nx along each x side and nz along each z side, from the corner
+    (x0, z0) through (x1, z0), (x1, z1), (x0, z1): x, z (float64) and the parameter side +
+    fraction along it, so that corners fall on whole numbers."""
+    fx, fz = np.arange(nx) / nx, np.arange(nz) / nz
+    x = np.concatenate([x0 + (x1 - x0) * fx, np.full(nz, x1), x1 - (x1 - x0) * fx, np.full(nz, x0)])
+    z = np.concatenate([np.full(nx, z0), z0 + (z1 - z0) * fz, np.full(nx, z1), z1 - (z1 - z0) * fz])
+    t = np.concatenate([fx, 1 + fz, 2 + fx, 3 + fz])
+    return x, z, t
+
+
+def _stitch(t_inner: np.ndarray, t_outer: np.ndarray) -> np.ndarray:
+    """int (T, 3): triangles of the strip between two closed loops of points given by their
+    parameters (ascending from 0, below 4); indices into inner then outer. Walking both loops
+    together, each step to the next point of one loop makes a triangle with the current point
+    of the other, so every point of both is a vertex (no T-junctions)."""
+    na, nb = len(t_inner), len(t_outer)
+    steps = np.concatenate([np.append(t_inner[1:], 4.0), np.append(t_outer[1:], 4.0)])
+    inner_step = np.concatenate([np.ones(na, bool), np.zeros(nb, bool)])
+    order = np.argsort(steps, kind="stable")     # ties: the inner loop first
+    inner_step = inner_step[order]
+    i = np.cumsum(inner_step) - inner_step       # the current points before each step
+    j = np.cumsum(~inner_step) - ~inner_step
+    a, a_next = i % na, (i + 1) % na
+    b, b_next = na + j % nb, na + (j + 1) % nb
+    return np.where(inner_step[:, None], np.column_stack([a, a_next, b]),
+                    np.column_stack([a, b_next, b]))
+
+
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
     x0, z0 = np.floor(x), np.floor(z)
@@ -93,14 +145,22 @@ def hash_offsets(seed: int) -> np.ndarray:
     return hash_uniform(np.array([seed], dtype=np.uint64), 2)[0]
 
 
-def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int) -> np.ndarray:
-    """Fractal sum of octaves; ridged noise folds each octave into sharp crests."""
+def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None) -> np.ndarray:
+    """Fractal sum of octaves; ridged noise folds each octave into sharp crests. With `cell`
+    (the grid's spacing at each point, in noise units) octaves too fine for it to show
+    smoothly fade to their mean (kept while a cycle spans 8 cells, gone at 4), so a coarse
+    grid neither aliases them nor shows them as facets."""
     total = np.zeros_like(x)
     amplitude, frequency = 1.0, 1.0
     base = int(mix64(np.array([seed], dtype=np.uint64))[0])
+    mean = 1.0 / 3.0 if shape.ridged else 0.0
     for octave in range(shape.octaves):
         n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
-        total += amplitude * ((1.0 - np.abs(n)) ** 2 if shape.ridged else n)
+        term = (1.0 - np.abs(n)) ** 2 if shape.ridged else n
+        if cell is not None:
+            keep = np.clip(2.0 - 8.0 * frequency * cell, 0.0, 1.0)
+            term = keep * term + (1.0 - keep) * mean
+        total += amplitude * term
         amplitude *= shape.gain
         frequency *= shape.lacunarity
     return total
@@ -129,15 +189,22 @@ def _erode(h: np.ndarray, cell: float, talus_deg: float = 35.0, rate: float = 0.
     return out
 
 
-def z_order(n: int) -> np.ndarray:
-    """The cells of an n x n grid (row-major numbers) along the Z-order (Morton) curve."""
-    j, i = np.divmod(np.arange(n * n, dtype=np.uint64), np.uint64(n))
-    code = np.zeros(n * n, np.uint64)
-    for bit in range(max(1, (n - 1).bit_length())):
+def morton_codes(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """uint64 codes of the 2-D Morton (Z-order) curve through cells (i, j), non-negative
+    integers below 2^32."""
+    i, j = np.asarray(i, np.uint64), np.asarray(j, np.uint64)
+    code = np.zeros(i.shape, np.uint64)
+    for bit in range(max(1, int(max(i.max(initial=0), j.max(initial=0))).bit_length())):
         b = np.uint64(bit)
         code |= ((i >> b) & np.uint64(1)) << np.uint64(2 * bit)
         code |= ((j >> b) & np.uint64(1)) << np.uint64(2 * bit + 1)
-    return np.argsort(code, kind="stable")
+    return code
+
+
+def z_order(n: int) -> np.ndarray:
+    """The cells of an n x n grid (row-major numbers) along the Z-order (Morton) curve."""
+    j, i = np.divmod(np.arange(n * n, dtype=np.uint64), np.uint64(n))
+    return np.argsort(morton_codes(i, j), kind="stable")
 
 
 class Terrain:
@@ -166,27 +233,85 @@ class Terrain:
         self.zs = np.linspace(z0, z1, n + 1)
         self.heights = self._heightfield()
 
-    def _heightfield(self) -> np.ndarray:
-        """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height."""
+    def _noise_coordinates(self, x: np.ndarray, z: np.ndarray):
+        """World x, z as the noise's coordinates: the bounds' larger side is `frequency`
+        cycles, and a seeded offset keeps grid points off the noise lattice, where gradient
+        noise is 0."""
         s = self.shape
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        ox, oz = 1000.0 * hash_offsets(self.seed)
+        return (x - x0) / span * s.frequency + ox, (z - z0) / span * s.frequency + oz
+
+    def _heightfield(self) -> np.ndarray:
+        """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height. Keeps
+        the affine map from noise to height in `_scale` for the far field."""
+        s = self.shape
+        self._scale = (0.0, 0.0)
         if s.height == 0.0:
             return np.full((len(self.zs), len(self.xs)), self.y)
         (x0, z0), (x1, z1) = self.bounds
-        span = max(x1 - x0, z1 - z0)
-        # A seeded offset keeps grid points off the noise lattice, where gradient noise is 0.
-        ox, oz = 1000.0 * hash_offsets(self.seed)
-        gx, gz = np.meshgrid((self.xs - x0) / span * s.frequency + ox,
-                             (self.zs - z0) / span * s.frequency + oz)
-        h = fbm(gx, gz, s, self.seed)
+        h = fbm(*np.meshgrid(*self._noise_coordinates(self.xs, self.zs)), s, self.seed)
         for _ in range(s.smoothing):
             h = _smooth(h)
-        h = (h - h.min()) / max(h.max() - h.min(), 1e-12) * s.height
-        cell = span / s.resolution
+        low, scale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
+        h = (h - low) * scale
+        cell = max(x1 - x0, z1 - z0) / s.resolution
         for _ in range(s.erosion):
             h = _erode(h, cell)
-        h -= h.min()
-        h *= s.height / max(h.max(), 1e-12)
-        return self.y + h
+        # Erosion moves the range: normalise again, and keep the whole map.
+        shift, rescale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
+        self._scale = (low + shift / scale, scale * rescale)
+        return self.y + (h - shift) * rescale
+
+    def _far_heights(self, x: np.ndarray, z: np.ndarray, cell: float, distance: float) -> np.ndarray:
+        """Heights of far-field points `distance` past the bounds in cells `cell` wide: the
+        noise without the octaves too fine for the cells, taking over from the height at the
+        nearest point of the bounds over FAR_BLEND of the larger side."""
+        if self.shape.height == 0.0:
+            return np.full(len(x), self.y)
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        low, scale = self._scale
+        far = self.y + (fbm(*self._noise_coordinates(x, z), self.shape, self.seed,
+                            cell * self.shape.frequency / span) - low) * scale
+        w = min(1.0, distance / (FAR_BLEND * span))
+        w = w * w * (3.0 - 2.0 * w)
+        return (1.0 - w) * self.height(x, z) + w * far
+
+    def far_field(self) -> tuple[np.ndarray, np.ndarray]:
+        """float64 (T, 3, 3): the rings of the far field, ring after ring, each strip in order
+        round the bounds; the first ring's inner edge is the near grid's edge, vertex for vertex.
+        And bool (T,): the triangles of rings whose cells are over FAR_DETAIL times the near
+        grid's."""
+        (x0, z0), (x1, z1) = self.bounds
+        span = max(x1 - x0, z1 - z0)
+        reach = max(FAR_REACH * span, HORIZON_REACH * (self.shape.height + TREETOP_HEIGHT))
+        n = self.shape.resolution
+        # The near grid's edge, round from (x0, z0) as _loop goes.
+        h = self.heights
+        x, z, t = _loop(x0, z0, x1, z1, n, n)
+        edge = np.concatenate([h[0, :-1], h[:-1, -1], h[-1, :0:-1], h[:0:-1, 0]])
+        x[:n], x[2 * n:3 * n] = self.xs[:-1], self.xs[:0:-1]    # the grid's own coordinates
+        z[n:2 * n], z[3 * n:] = self.zs[:-1], self.zs[:0:-1]
+        inner = np.column_stack([x, edge, z])
+        nx = nz = n
+        distance, out, coarse = 0.0, [], []
+        cell = max((x1 - x0) / n, (z1 - z0) / n)
+        while distance < reach:
+            nx, nz = (max(FAR_MIN_CELLS, round(c / FAR_COARSENING)) for c in (nx, nz))
+            # About square cells: the ring as wide as its outer edge's cells are long.
+            width = max((x1 - x0 + 2 * distance) / nx, (z1 - z0 + 2 * distance) / nz)
+            distance = min(reach, distance + width)
+            if reach - distance < 0.5 * width:
+                distance = reach
+            x, z, t_outer = _loop(x0 - distance, z0 - distance, x1 + distance, z1 + distance, nx, nz)
+            outer = np.column_stack([x, self._far_heights(x, z, width, distance), z])
+            points = np.concatenate([inner, outer])
+            out.append(points[_stitch(t, t_outer)])
+            coarse.append(np.full(len(out[-1]), width > FAR_DETAIL * cell))
+            inner, t = outer, t_outer
+        return np.concatenate(out), np.concatenate(coarse)
 
     def _locate(self, x, z):
         """Cell indices and the position inside the cell, clamped to the grid."""
@@ -227,8 +352,9 @@ class Terrain:
         return np.degrees(np.arctan(np.hypot(gx, gz)))
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """The surface as float32 (2*res^2, 3, 3) triangles and their int32 material ids, two
-        per grid cell, the cells in Z order."""
+        """The surface to the horizon as float32 (T, 3, 3) triangles and their int32 material
+        ids: two per cell of the near grid, the cells in Z order, then the far field's rings'
+        triangles along a Z-order curve of their centres."""
         gx, gz = np.meshgrid(self.xs, self.zs)
         p = np.stack((gx, self.heights, gz), axis=-1)
         p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
@@ -236,9 +362,20 @@ class Terrain:
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
-        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects).
+        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow.
         n = self.shape.resolution
-        tris = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
+        near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
+        far, coarse = self.far_field()
+        normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
+        far[normal[:, 1] < 0] = far[normal[:, 1] < 0][:, ::-1]        # up, as the near grid
+        # Along a Morton curve of their centres too: in ring order, a run of triangles round
+        # a corner would make a box round the whole forest that every low ray enters.
+        centre = far.mean(axis=1)
+        lo, size = centre.min(axis=0), np.ptp(centre, axis=0).max() or 1.0
+        cell = ((centre[:, [0, 2]] - lo[[0, 2]]) / size * 65535).astype(np.uint64)
+        order = np.argsort(morton_codes(cell[:, 0], cell[:, 1]), kind="stable")
+        far, coarse = far[order], coarse[order]
+        tris = np.concatenate([near, far])
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
         slope = np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0)))
@@ -247,6 +384,9 @@ class Terrain:
         if self.shape.snow_line is not None:
             line = self.y + self.shape.snow_line * self.shape.height
             material[(tris[:, :, 1].mean(axis=1) > line) & (slope <= self.shape.rock_slope + 10.0)] = SNOW
+        # A coarse ring's cells are too large for a patch of rock or snow to look like one:
+        # its land is grass, faded by the haze.
+        material[len(near):][coarse] = GROUND
         return tris.astype(np.float32), material
 
     def __repr__(self) -> str:
