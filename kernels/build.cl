@@ -12,7 +12,6 @@
  * groups apart (the group is the key's high bits) and clusters only merge within a group. */
 #pragma OPENCL FP_CONTRACT OFF
 
-#define MORTON_BITS 30          /* 10 per axis */
 #define RADIX_BITS 8
 #define RADIX (1 << RADIX_BITS)
 
@@ -51,22 +50,25 @@ __kernel void group_bounds(__global const float4 *item_lo, __global const float4
     group_hi[g] = hi;
 }
 
-/* 10 bits of x spread to every third bit. */
-uint spread_bits(uint x)
+/* Up to 21 bits of x spread to every third bit. */
+ulong spread_bits(ulong x)
 {
-    x &= 0x3ffu;
-    x = (x | (x << 16)) & 0x030000ffu;
-    x = (x | (x << 8)) & 0x0300f00fu;
-    x = (x | (x << 4)) & 0x030c30c3u;
-    x = (x | (x << 2)) & 0x09249249u;
+    x &= 0x1fffffUL;
+    x = (x | (x << 32)) & 0x1f00000000ffffUL;
+    x = (x | (x << 16)) & 0x1f0000ff0000ffUL;
+    x = (x | (x << 8)) & 0x100f00f00f00f00fUL;
+    x = (x | (x << 4)) & 0x10c30c30c30c30c3UL;
+    x = (x | (x << 2)) & 0x1249249249249249UL;
     return x;
 }
 
 /* The sort key of each item: its group above the Morton code of its centroid in the group's
- * centroid box, scaled as a cube (by the longest side) so that tall trees keep their shape. */
+ * centroid box, `axis_bits` per axis (as many as the 64 bits leave beside the group: a far
+ * field many times the forest's size must not squeeze the trees into a few cells), scaled as
+ * a cube (by the longest side) so that tall trees keep their shape. */
 __kernel void morton_keys(__global const float4 *item_lo, __global const float4 *item_hi,
                           __global const int *item_group, __global const float4 *group_lo,
-                          __global const float4 *group_hi, int n,
+                          __global const float4 *group_hi, int n, int axis_bits,
                           __global ulong *keys, __global int *values)
 {
     int i = get_global_id(0);
@@ -75,10 +77,12 @@ __kernel void morton_keys(__global const float4 *item_lo, __global const float4 
     int g = item_group[i];
     float4 extent = group_hi[g] - group_lo[g];
     float side = fmax(fmax(extent.x, extent.y), extent.z);
-    float scale = side > 0.0f ? 1024.0f / side : 0.0f;
-    float4 q = clamp((0.5f * (item_lo[i] + item_hi[i]) - group_lo[g]) * scale, 0.0f, 1023.0f);
-    uint code = (spread_bits((uint)q.x) << 2) | (spread_bits((uint)q.y) << 1) | spread_bits((uint)q.z);
-    keys[i] = ((ulong)g << MORTON_BITS) | code;
+    float cells = (float)(1 << axis_bits);
+    float scale = side > 0.0f ? cells / side : 0.0f;
+    float4 q = clamp((0.5f * (item_lo[i] + item_hi[i]) - group_lo[g]) * scale, 0.0f, cells - 1.0f);
+    ulong code = (spread_bits((ulong)q.x) << 2) | (spread_bits((ulong)q.y) << 1)
+                 | spread_bits((ulong)q.z);
+    keys[i] = ((ulong)g << (3 * axis_bits)) | code;
     values[i] = i;
 }
 
@@ -172,8 +176,9 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
 #define NEIGHBOURS 8
 
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
-                          __global const ulong *keys, __global const int *order,
-                          __global const int *ranges, int n, int stride,
+                          __global const ulong *keys, int group_shift,
+                          __global const int *order, __global const int *ranges, int n,
+                          int stride,
                           __global float4 *node_lo, __global float4 *node_hi,
                           __global int2 *node_children, __global int *node_count,
                           __global int *cluster_node, __global float *cluster_box,
@@ -183,7 +188,7 @@ __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 
     if (i >= n)
         return;
     float4 lo = item_lo[order[i]], hi = item_hi[order[i]];
-    int g = (int)(keys[i] >> MORTON_BITS);
+    int g = (int)(keys[i] >> group_shift);
     int p = i + NEIGHBOURS;
     node_lo[i] = lo;
     node_hi[i] = hi;

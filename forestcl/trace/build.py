@@ -30,7 +30,7 @@ NEIGHBOURS = 8
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
 LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
-MORTON_BITS = 30
+MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
 RADIX_BITS = 8
 
 
@@ -102,10 +102,13 @@ class PlocBuilder:
         group_ranges = self._upload(ranges.astype(np.int32))
         self._run("group_bounds", n_groups, item_lo, item_hi, group_ranges, np.int32(n_groups),
                   item_group, group_lo, group_hi)
+        # The group in the key's high bits, the Morton code below with what is left of 64.
+        group_bits = max(1, (n_groups - 1).bit_length())
+        axis_bits = min(MAX_AXIS_BITS, (64 - group_bits) // 3)
         keys, order = self._buffer(8 * n), self._buffer(4 * n)
         self._run("morton_keys", n, item_lo, item_hi, item_group, group_lo, group_hi, np.int32(n),
-                  keys, order)
-        keys, order = self._sort(keys, order, n, MORTON_BITS + max(1, (n_groups - 1).bit_length()))
+                  np.int32(axis_bits), keys, order)
+        keys, order = self._sort(keys, order, n, 3 * axis_bits + group_bits)
 
         # Nodes 0 .. n - 1 are the sorted items; each merge adds one after them, and each
         # empty group one at the end.
@@ -117,8 +120,9 @@ class PlocBuilder:
         stride = n + 2 * NEIGHBOURS
         clusters, after = ([self._buffer(4 * n), self._zeros(24 * stride), self._zeros(4 * stride),
                             self._buffer(4 * n)] for _ in range(2))
-        self._run("ploc_leaves", n, item_lo, item_hi, keys, order, group_ranges, np.int32(n),
-                  np.int32(stride), node_lo, node_hi, children, count, *clusters)
+        self._run("ploc_leaves", n, item_lo, item_hi, keys, np.int32(3 * axis_bits), order,
+                  group_ranges, np.int32(n), np.int32(stride), node_lo, node_hi, children, count,
+                  *clusters)
         nearest, flags, placed = self._buffer(4 * n), self._buffer(8 * n), self._buffer(8 * n)
         target = int(np.count_nonzero(np.diff(ranges)))     # one cluster per non-empty group
         alive, next_node = n, n
