@@ -194,7 +194,7 @@ def kernel_folder():
     try:
         return resources.files("forestcl.kernels")
     except ModuleNotFoundError:
-        return Path(__file__).resolve().parent.parent / "kernels"
+        return Path(__file__).resolve().parents[2] / "kernels"
 
 
 def kernel_source(accel: str) -> str:
