@@ -21,8 +21,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, BoxTree, TriangleBlocks, depth_first, \
-    stack_entries
+from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, depth_first
 
 # Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
 # Bittner's SAH cost levels off.
@@ -32,7 +31,6 @@ CHUNK = 4096
 LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
 MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
 RADIX_BITS = 8
-
 
 
 class PlocBuilder:
@@ -66,16 +64,14 @@ class PlocBuilder:
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
             tree = self._cluster(lo, hi, n, ranges)
-            records, levels, block_nodes, n_blocks = self._collapse(tree, BLOCK_WIDTH)
-            bounds, children, leaf_order, roots = depth_first(
-                records[:, :6], records[:, 6].view(np.int32), levels)
+            bounds, children, roots, depth, block_nodes = self._collapse(tree, BLOCK_WIDTH)
             # The blocks packed straight into depth-first order: no reordered copy on the host.
-            block_nodes = self._upload(self._read(block_nodes, n_blocks, np.int32)[leaf_order])
+            n_blocks = len(block_nodes)
             packed = self._buffer(40 * BLOCK_WIDTH * n_blocks)
-            self._run("pack_blocks", n_blocks, block_nodes, np.int32(n_blocks), tree["children"],
-                      tree["order"], on_device, packed)
+            self._run("pack_blocks", n_blocks, self._upload(block_nodes), np.int32(n_blocks),
+                      tree["children"], tree["order"], on_device, packed)
             blocks = self._read(packed, (n_blocks, 10, BLOCK_WIDTH), np.float32)
-        return BVH(bounds, children, TriangleBlocks(blocks), len(levels), roots)
+        return BVH(bounds, children, TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
         """As BoxTree.build: a tree over boxes lo, hi (K, 3), one box per leaf."""
@@ -84,11 +80,9 @@ class PlocBuilder:
         four[0, :, :3], four[1, :, :3] = lo, hi
         with devices.device_errors(self.device, "the device TLAS build failed"):
             tree = self._cluster(self._upload(four[0]), self._upload(four[1]), n, np.array([0, n]))
-            records, levels, block_nodes, n_blocks = self._collapse(tree, 1)
-            leaf_items = self._read(tree["order"], n, np.int32)[self._read(block_nodes, n_blocks, np.int32)]
-        bounds, children, leaf_order, _ = depth_first(records[:, :6], records[:, 6].view(np.int32),
-                                                       levels)
-        return BoxTree(bounds, children, leaf_items[leaf_order], len(levels))
+            bounds, children, _, depth, leaf_nodes = self._collapse(tree, 1)
+            items = self._read(tree["order"], n, np.int32)[leaf_nodes]
+        return BoxTree(bounds, children, items, depth)
 
     # ---- the steps ---------------------------------------------------------------------
 
@@ -158,9 +152,9 @@ class PlocBuilder:
                 "order": order, "roots": self._upload(roots), "n_roots": n_groups}
 
     def _collapse(self, tree: dict, max_leaf: int):
-        """The binary trees as 8-wide node records, level by level from the roots: returns
-        (records float32 (N, 8, NODE_WIDTH) in level order, the level sizes, the device
-        buffer of each leaf block's binary node, the number of blocks)."""
+        """The binary trees as 8-wide nodes, made level by level from the roots and then
+        renumbered depth first: returns (bounds, children, roots, depth, the binary node of
+        each leaf in depth-first order)."""
         frontier, width = tree["roots"], tree["n_roots"]
         block_nodes = self._buffer(4 * width * NODE_WIDTH)    # grown as levels need
         levels, pending = [], []
@@ -188,17 +182,16 @@ class PlocBuilder:
             n_nodes += width
             n_blocks += leaves
             frontier, width = next_frontier, inner
-        depth = len(levels)
-        if stack_entries(depth) > STACK_SIZE:
-            raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
-                             f"entries; the kernels hold {STACK_SIZE}")
+        check_depth(len(levels))
         records = np.empty((n_nodes, 8, NODE_WIDTH), np.float32)
         at = 0
         for buffer, width in pending:
             cl.enqueue_copy(self.queue, records[at:at + width], buffer)
             at += width
-        self.queue.finish()
-        return records, levels, block_nodes, n_blocks
+        bounds, children, leaf_order, roots = depth_first(
+            records[:, :6], records[:, 6].view(np.int32), levels)
+        leaf_nodes = self._read(block_nodes, n_blocks, np.int32)[leaf_order]
+        return bounds, children, roots, len(levels), leaf_nodes
 
     def _sort(self, keys, values, n: int, bits: int):
         """Stable LSD radix sort of (keys, values) by the low `bits` bits of the keys."""

@@ -19,8 +19,8 @@ BLOCK_WIDTH = 4      # triangles per leaf block (float4 lanes of the triangle te
 N_BINS = 16          # SAH bins per axis
 MAX_LEAF_SIZE = BLOCK_WIDTH
 # Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
-# 31: land that reaches the horizon spreads a flat BVH's Morton codes thin, and PLOC's flat
-# tree over a forest on it comes out up to 28 levels deep (160 held 22).
+# 31: land that reaches the horizon makes flat BVHs deeper (PLOC's over 150 trees was 28 levels
+# with 10-bit Morton codes, 15 with the 21-bit ones it uses now; 160 held 22).
 STACK_SIZE = 224
 
 
@@ -149,9 +149,7 @@ class BVH:
         first = np.concatenate([[0], np.cumsum(sizes)])
         children = [np.where(c >= 0, c + first[i + 1], c) for i, (_, c) in enumerate(levels)]
         depth = len(levels)
-        if stack_entries(depth) > STACK_SIZE:
-            raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
-                             f"entries; the kernels hold {STACK_SIZE}")
+        check_depth(depth)
         bounds, children, leaf_order, roots = depth_first(
             np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
         return cls(bounds, children, blocks.take(leaf_order), depth, roots)
@@ -223,6 +221,13 @@ def stack_entries(depth: int) -> int:
     """Traversal stack entries a tree of `depth` levels can need: every level but the last
     leaves up to NODE_WIDTH - 1 siblings behind."""
     return (NODE_WIDTH - 1) * depth + 1
+
+
+def check_depth(depth: int) -> None:
+    """ValueError if a tree of `depth` levels could overflow the kernels' traversal stack."""
+    if stack_entries(depth) > STACK_SIZE:
+        raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
+                         f"entries; the kernels hold {STACK_SIZE}")
 
 
 @dataclass
@@ -412,9 +417,7 @@ def _collapse(tree: _BinaryTree, n_roots: int):
         depth += 1
         frontier = next_frontier
 
-    if stack_entries(depth) > STACK_SIZE:
-        raise ValueError(f"BVH depth {depth} needs a traversal stack of {stack_entries(depth)} "
-                         f"entries; the kernels hold {STACK_SIZE}")
+    check_depth(depth)
     bounds, children, leaf_order, roots = depth_first(
         np.concatenate(bounds_levels), np.concatenate(children_levels),
         [len(c) for c in children_levels])
