@@ -107,7 +107,7 @@ class Material:
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
-_REAL_RANGES = {
+TREE_REAL_RANGES = {
     "ratio": (0.0, 1.0, True, True),
     "spread": (0.0, 10.0, False, False),
     "split_size": (0.0, 1000.0, True, False),
@@ -121,7 +121,7 @@ _REAL_RANGES = {
     "leaf_size": (0.0, 1e6, True, False),
     "leaf_spread": (0.0, 1e6, False, False),
 }
-_INT_RANGES = {
+TREE_INT_RANGES = {
     "local_depth": (0, 64),
     "ring_segments": (3, 256),
     "leaf_min_depth": (0, 64),
@@ -165,10 +165,10 @@ class TreeParams:
     leaf_color: tuple = (0.30, 0.55, 0.18)
 
     def __post_init__(self):
-        for name, (lo, hi, lo_open, hi_open) in _REAL_RANGES.items():
+        for name, (lo, hi, lo_open, hi_open) in TREE_REAL_RANGES.items():
             object.__setattr__(self, name, check_real(name, getattr(self, name), lo, hi,
                                                       lo_open=lo_open, hi_open=hi_open))
-        for name, (lo, hi) in _INT_RANGES.items():
+        for name, (lo, hi) in TREE_INT_RANGES.items():
             object.__setattr__(self, name, check_int(name, getattr(self, name), lo, hi))
         object.__setattr__(self, "bark_color", check_color("bark_color", self.bark_color))
         object.__setattr__(self, "leaf_color", check_color("leaf_color", self.leaf_color))

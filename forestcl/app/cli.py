@@ -34,7 +34,7 @@ class UsageError(Exception):
 
 # ---- the parser ------------------------------------------------------------------------
 
-def _run_flags() -> argparse.ArgumentParser:
+def run_flags() -> argparse.ArgumentParser:
     """How `render` runs: the device, the acceleration structure, timings, growth stages."""
     p = Parser(add_help=False)
     g = p.add_argument_group("device")
@@ -84,7 +84,7 @@ def build_parser() -> Parser:
     parser = Parser(prog=PROG, description="Grow procedural forests and ray trace them in OpenCL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    scene, view, run, files = scene_flags(), view_flags(), _run_flags(), _config_flags()
+    scene, view, run, files = scene_flags(), view_flags(), run_flags(), _config_flags()
     r = sub.add_parser("render", parents=[scene, view, run, files, cluster_flags()],
                        help="render a forest to PNG")
     r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")

@@ -89,9 +89,9 @@ def _hex(rgb) -> str:
 
 
 def device_parser() -> Parser:
-    """The command line's own device flags (compute units, work-group size, accel)."""
-    from .cli import _run_flags
-    return Parser(prog="gui", parents=[_run_flags()], add_help=False)
+    """The command line's own device flags (compute units, work-group size, accel, build)."""
+    from .cli import run_flags
+    return Parser(prog="gui", parents=[run_flags()], add_help=False)
 
 
 def panel() -> dict:

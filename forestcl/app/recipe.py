@@ -19,7 +19,7 @@ from PIL import ImageColor
 
 from . import config as config_files
 from ..model.forest import DEFAULT_BOUNDS, MAX_TREES, Forest
-from ..params import _INT_RANGES, _REAL_RANGES, COORD_LIMIT, PRESETS
+from ..params import COORD_LIMIT, PRESETS, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.scene import (DEFAULT_SKY_SAMPLES, DEFAULT_SUN, MAX_SKY_SAMPLES, MAX_SPP, VIEWS,
                            Camera, Light, Scene, SunLight, default_lights)
 from ..trace.sky import MIN_VISIBILITY, Fog
@@ -230,10 +230,10 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--ground-color", type=colour, metavar="COLOUR", help="ground colour")
     g = p.add_argument_group("growth and mesh")
     for name, help in MORE_TREE_PARAMS.items():
-        if name in _INT_RANGES:
-            kind = int_in(*_INT_RANGES[name])
+        if name in TREE_INT_RANGES:
+            kind = int_in(*TREE_INT_RANGES[name])
         else:
-            lo, hi, lo_open, hi_open = _REAL_RANGES[name]
+            lo, hi, lo_open, hi_open = TREE_REAL_RANGES[name]
             kind = real_in(lo, hi, lo_open, hi_open)
         g.add_argument("--" + name.replace("_", "-"), type=kind, help=f"{help} (the preset's)")
     g = p.add_argument_group("terrain")
