@@ -1,6 +1,6 @@
 """Every OpenCL implementation installed: PoCL always; Intel's CPU runtime and the Oclgrind
-simulator when the `devices` extra is (CI installs it and runs this file again); and any other
-device found, a GPU's included.
+simulator when the `devices` extra is (the README's test command installs it, and CI fails if
+any of these tests skips); and any other device found, a GPU's included.
 
 Another implementation has its own compiler and maths library (Intel's runs work-items as SIMD
 lanes, as GPUs do), so its images are compared with PoCL's within a tolerance: rounding of a few ulps moves a shadow edge or
