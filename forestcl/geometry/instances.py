@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import Mesh, bounding_spheres
+from .mesh import Mesh, bounding_spheres, decode_normals, encode_normals
 
 # About 1.8 GB of float32 triangles: past this, flattening an instanced mesh is refused.
 MAX_FLAT_TRIANGLES = 50_000_000
@@ -122,6 +122,7 @@ class InstancedMesh:
         counts = self.triangle_counts()[self.prototype_ids]
         triangles = np.empty((n, 3, 3), np.float32)
         material_ids = np.empty(n, np.int32)
+        normals = np.empty((n, 3), np.uint32)
         # One prototype at a time: all its instances in one vectorised product.
         starts = np.concatenate([[0], np.cumsum(counts)])
         for p, proto in enumerate(self.prototypes):
@@ -134,10 +135,16 @@ class InstancedMesh:
             rows = (starts[which][:, None] + np.arange(k)).ravel()
             triangles[rows] = world.reshape(-1, 3, 3)
             material_ids[rows] = np.tile(proto.material_ids, len(which))
+            # Normals go through the inverse transpose of each instance's linear part.
+            to_normal = np.linalg.inv(self.transforms[which][:, :, :3].astype(np.float64)).transpose(0, 2, 1)
+            n_object = decode_normals(proto.vertex_normals()).reshape(1, -1, 3).astype(np.float64)
+            n_world = np.einsum("kij,kvj->kvi", to_normal, np.broadcast_to(n_object, (len(which),) + n_object.shape[1:]))
+            n_world /= np.linalg.norm(n_world, axis=-1, keepdims=True)
+            normals[rows] = encode_normals(n_world).reshape(-1, 3)
         object_ids = np.repeat(np.arange(self.n_instances, dtype=np.int32), counts)
         spheres = bounding_spheres(triangles, starts)
         return Mesh(triangles, material_ids, object_ids, spheres, self.materials,
-                    tuple(self.material_names))
+                    tuple(self.material_names), normals=normals)
 
     def prototype_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """float64 (P, 3) lo and hi of each prototype; an empty one is (+inf, -inf)."""

@@ -43,6 +43,8 @@ class Mesh:
     bottom_up_objects tuple of int   objects whose triangles follow a space-filling curve (a
                                      terrain's grid in Z order): their BVH is built bottom-up
                                      from that order, without SAH
+    normals       uint32  (T, 3)     per-vertex shading normals, encode_normals' codes, or None:
+                                     each triangle's own normal (flat shading)
     """
 
     triangles: np.ndarray
@@ -52,14 +54,60 @@ class Mesh:
     materials: tuple[Material, ...]
     material_names: tuple[str, ...] = ()
     bottom_up_objects: tuple[int, ...] = ()
+    normals: np.ndarray | None = None
 
     @property
     def n_objects(self) -> int:
         return len(self.spheres)
 
+    def vertex_normals(self) -> np.ndarray:
+        """uint32 (T, 3): the shading normals' codes, the face normals' where there are none."""
+        if self.normals is not None:
+            return self.normals
+        return np.repeat(encode_normals(face_normals(self.triangles))[:, None], 3, axis=1)
+
     def object_ranges(self) -> np.ndarray:
         """int64 (O + 1,): object i owns triangles [ranges[i], ranges[i + 1])."""
         return np.searchsorted(self.object_ids, np.arange(self.n_objects + 1), side="left")
+
+
+def encode_normals(n: np.ndarray) -> np.ndarray:
+    """Unit vectors (..., 3) as uint32 (...): octahedral coordinates (Meyer et al. 2010), two
+    signed 16-bit halves, x low. 4 bytes instead of 12, within 0.03 degrees; the kernels
+    decode them (shade.cl, decode_normal)."""
+    n = np.asarray(n, np.float32)
+    flat = n.reshape(-1, 3)
+    out = np.empty(len(flat), np.uint32)
+    for a in range(0, len(flat), SPHERE_BATCH_VERTICES):
+        v = flat[a:a + SPHERE_BATCH_VERTICES]
+        p = v[:, :2] / np.maximum(np.abs(v).sum(axis=1), 1e-30)[:, None]
+        # The lower half folds over the diagonals onto the outer triangles of the square.
+        below = v[:, 2] < 0.0
+        fold = (1.0 - np.abs(p[below][:, ::-1])) * np.where(p[below] >= 0.0, 1.0, -1.0)
+        p[below] = fold
+        q = np.rint(np.clip(p, -1.0, 1.0) * 32767.0).astype(np.int32)
+        out[a:a + len(v)] = (q[:, 0] & 0xFFFF) | ((q[:, 1] & 0xFFFF) << 16)
+    return out.reshape(n.shape[:-1])
+
+
+def decode_normals(code: np.ndarray) -> np.ndarray:
+    """float32 (..., 3) unit vectors from encode_normals' codes."""
+    code = np.asarray(code, np.uint32)
+    x = (code & 0xFFFF).astype(np.uint16).view(np.int16).astype(np.float32) / 32767.0
+    y = (code >> 16).astype(np.uint16).view(np.int16).astype(np.float32) / 32767.0
+    z = 1.0 - np.abs(x) - np.abs(y)
+    t = np.maximum(-z, 0.0)
+    x = x - np.copysign(t, x)
+    y = y - np.copysign(t, y)
+    v = np.stack((x, y, z), axis=-1)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def face_normals(triangles: np.ndarray) -> np.ndarray:
+    """float32 (T, 3): each triangle's unit normal, (v1 - v0) x (v2 - v0); +y for a zero-area one."""
+    n, ok = unit_rows(cross_rows(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]))
+    n[~ok] = (0.0, 1.0, 0.0)
+    return n.astype(np.float32)
 
 
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,36 +195,42 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def assemble(parts: list[tuple[np.ndarray, object, np.ndarray]], materials, names=(),
-             n_objects: int | None = None, bottom_up_objects=()) -> Mesh:
-    """Mesh from (triangles, material id or ids, object id per triangle) parts, sorted by object
-    (stably, so an object keeps the order of its triangles, part after part); `n_objects`
-    counts objects with no triangles too (default: up to the largest id)."""
-    parts = [(np.asarray(tris, np.float32), np.broadcast_to(np.asarray(mat, np.int32), len(tris)),
-              np.asarray(obj, np.int32)) for tris, mat, obj in parts]
+def assemble(parts: list[tuple], materials, names=(), n_objects: int | None = None,
+             bottom_up_objects=()) -> Mesh:
+    """Mesh from (triangles, material id or ids, object id per triangle[, normals]) parts,
+    sorted by object (stably, so an object keeps the order of its triangles, part after part);
+    normals are uint32 (T, 3) codes (encode_normals), a part without them is shaded flat.
+    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
+    parts = [(np.asarray(p[0], np.float32), np.broadcast_to(np.asarray(p[1], np.int32), len(p[0])),
+              np.asarray(p[2], np.int32),
+              p[3] if len(p) > 3 and p[3] is not None else
+              np.repeat(encode_normals(face_normals(np.asarray(p[0], np.float32)))[:, None], 3, axis=1))
+             for p in parts]
     if n_objects is None:
-        n_objects = max((int(obj.max()) + 1 for _, _, obj in parts if obj.size), default=0)
+        n_objects = max((int(obj.max()) + 1 for _, _, obj, _ in parts if obj.size), default=0)
     # Each part in object order (the stands make theirs so; others are sorted here), then
     # every object's runs copied into place part by part: slices, not a gather of the whole.
     parts = [p if np.all(p[2][1:] >= p[2][:-1]) else _by_object(p) for p in parts]
-    counts = np.array([np.bincount(obj, minlength=n_objects) for _, _, obj in parts]).reshape(-1, n_objects)
+    counts = np.array([np.bincount(obj, minlength=n_objects) for _, _, obj, _ in parts]).reshape(-1, n_objects)
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
     tris = np.empty((ranges[-1], 3, 3), np.float32)
     mat = np.empty(ranges[-1], np.int32)
-    for (part_tris, part_mat, _), count, at in zip(parts, counts, into):
+    normals = np.empty((ranges[-1], 3), np.uint32)
+    for (part_tris, part_mat, _, part_normals), count, at in zip(parts, counts, into):
         src = np.concatenate([[0], np.cumsum(count)])
         for o in np.flatnonzero(count):
             tris[at[o]:at[o] + count[o]] = part_tris[src[o]:src[o + 1]]
             mat[at[o]:at[o] + count[o]] = part_mat[src[o]:src[o + 1]]
+            normals[at[o]:at[o] + count[o]] = part_normals[src[o]:src[o + 1]]
     obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
-                tuple(bottom_up_objects))
+                tuple(bottom_up_objects), normals)
 
 
 def _by_object(part):
     # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
-    tris, mat, obj = part
+    tris, mat, obj, normals = part
     key = obj.astype(np.uint16) if obj.size and obj.max() < 1 << 16 else obj
     order = np.argsort(key, kind="stable")
-    return tris[order], mat[order], obj[order]
+    return tris[order], mat[order], obj[order], normals[order]

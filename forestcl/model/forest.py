@@ -282,7 +282,8 @@ class Forest:
         # Each prototype is one object of `every`: its slice, with its sphere, as a Mesh of one.
         prototypes = [meshing.Mesh(every.triangles[a:b], every.material_ids[a:b],
                                    np.zeros(b - a, np.int32), every.spheres[p:p + 1],
-                                   every.materials, every.material_names)
+                                   every.materials, every.material_names,
+                                   normals=every.normals[a:b])
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
                                            self.materials(), self.material_names(),
