@@ -13,6 +13,7 @@
  *
  * forward points at the image centre; right and up span half the image width and height. */
 KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
+                     __global const uint *normals, const int smooth,
                      __global const float4 *materials, __global const int *firsts,
                      const int n_firsts, const int search_firsts,
                      __global const float4 *lights, const int n_lights, const float4 eye,
@@ -49,7 +50,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
         traverse(&a, &ray, &hit, false);
         float3 c;
         if (hit.prim >= 0) {
-            c = shade(&a, &ray, &hit, material_ids, materials, firsts, n_firsts, search_firsts,
+            c = shade(&a, &ray, &hit, material_ids, normals, smooth, materials, firsts, n_firsts, search_firsts,
                       lights, n_lights, &light, hash32(pixel_key + (uint)s), &shadow_rays);
             if (fog.x > 0.0f)
                 c = fogged(sky, fog, ray.org, ray.dir, hit.t, c);

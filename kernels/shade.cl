@@ -118,9 +118,44 @@ float3 varied_color(__global const float4 *m, const float3 p, const int2 object)
                  0.0f, 1.0f);
 }
 
-/* The hit triangle's unit normal in world space, turned to face the world ray r
- * (triangles are two-sided). */
-float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
+/* A unit vector from its octahedral code (forestcl/geometry/mesh.py, encode_normals): two
+ * signed 16-bit halves, x low; the outer triangles of the square fold back to the lower half. */
+inline float3 decode_normal(const uint code)
+{
+    float3 n;
+    n.x = (float)(short)(code & 0xffffu) * (1.0f / 32767.0f);
+    n.y = (float)(short)(code >> 16) * (1.0f / 32767.0f);
+    n.z = 1.0f - fabs(n.x) - fabs(n.y);
+    const float t = fmax(-n.z, 0.0f);
+    n.x += n.x >= 0.0f ? -t : t;
+    n.y += n.y >= 0.0f ? -t : t;
+    return normalize(n);
+}
+
+/* The object-to-world linear map of an instance record's object-from-world rows, applied to
+ * the vector d: the inverse through the rows' cross products. */
+inline float3 to_world(__global const float4 *m, const float3 d)
+{
+    const float3 r0 = m[0].xyz, r1 = m[1].xyz, r2 = m[2].xyz;
+    const float3 c0 = cross(r1, r2), c1 = cross(r2, r0), c2 = cross(r0, r1);
+    return (c0 * d.x + c1 * d.y + c2 * d.z) / dot(r0, c0);
+}
+
+/* A hit as shading sees it: the point, the triangle's own normal and the shading normal, both
+ * on the viewer's side (triangles are two-sided), and where rays toward lights and the sky
+ * leave from. */
+typedef struct {
+    float3 p, geometric, normal, origin;
+} Surface;
+
+/* The surface at a hit. With `smooth`, the shading normal interpolates the triangle's vertex
+ * normals (three codes per triangle in `normals`, by the hit's barycentrics), and rays to
+ * lights leave from the point lifted toward the smooth surface the normals describe
+ * (Hanika, "Hacking the Shadow Terminator", Ray Tracing Gems II, 2021): from the flat
+ * triangle itself they would be shadowed by the facets next to it, in steps along a
+ * low-polygon trunk's terminator. Without, the shading normal is the geometric one. */
+Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const uint *normals,
+                   const int smooth)
 {
     __global const float4 *tri = a->blocks + BLOCK_SIZE * hit->block;
     const int i = hit->lane;
@@ -128,9 +163,57 @@ float3 facing_normal(const Accel *a, const Ray *r, const Hit *hit)
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));
     const float3 v2 = (float3)(lane(tri[6], i), lane(tri[7], i), lane(tri[8], i));
     __global const float4 *m = a->instances + INSTANCE_SIZE * hit->instance;
-    const float3 n_object = cross(v1 - v0, v2 - v0);
-    const float3 n = normalize(as_int(m[3].z) ? world_normal(m, n_object) : n_object);
-    return dot(n, r->dir) > 0.0f ? -n : n;
+    const bool moved = as_int(m[3].z) != 0;
+    const float3 e1 = v1 - v0, e2 = v2 - v0, n_object = cross(e1, e2);
+    Surface s;
+    s.p = r->org + hit->t * r->dir;
+    s.geometric = normalize(moved ? world_normal(m, n_object) : n_object);
+    const float side = dot(s.geometric, r->dir) > 0.0f ? -1.0f : 1.0f;
+    s.geometric *= side;
+    s.normal = s.geometric;
+    float3 lift = 0.0f;
+    if (smooth) {
+        /* The point in object space (t is the same there), its barycentrics b0, b1, b2. */
+        const Ray o = moved ? object_ray(m, r) : *r;
+        const float3 q = o.org + hit->t * o.dir - v0;
+        const float d00 = dot(e1, e1), d01 = dot(e1, e2), d11 = dot(e2, e2);
+        const float d20 = dot(q, e1), d21 = dot(q, e2), area2 = d00 * d11 - d01 * d01;
+        float b1 = 0.0f, b2 = 0.0f;
+        if (area2 > 0.0f) {
+            b1 = clamp((d11 * d20 - d01 * d21) / area2, 0.0f, 1.0f);
+            b2 = clamp((d00 * d21 - d01 * d20) / area2, 0.0f, 1.0f - b1);
+        }
+        const float b0 = 1.0f - b1 - b2;
+        __global const uint *code = normals + 3 * hit->prim;
+        float3 n0 = decode_normal(code[0]), n1 = decode_normal(code[1]), n2 = decode_normal(code[2]);
+        /* The vertex normals turned to the viewer's side of the triangle, as the geometric one. */
+        if (dot(n0 + n1 + n2, side * n_object) < 0.0f) {
+            n0 = -n0;
+            n1 = -n1;
+            n2 = -n2;
+        }
+        const float3 n = b0 * n0 + b1 * n1 + b2 * n2;
+        /* Each vertex's tangent plane lifts the point where it lies below it. */
+        const float3 p = q + v0;
+        lift = b0 * fmax(-dot(p - v0, n0), 0.0f) * n0 + b1 * fmax(-dot(p - v1, n1), 0.0f) * n1
+             + b2 * fmax(-dot(p - v2, n2), 0.0f) * n2;
+        if (moved)
+            lift = to_world(m, lift);
+        float3 ns = normalize(moved ? world_normal(m, n) : n);
+        /* Near a silhouette the interpolated normal may turn away from the viewer, or out of
+         * the triangle's own hemisphere: bend it back until it just faces both, so no point is
+         * shaded from behind its surface. */
+        const float3 view = -normalize(r->dir);
+        const float facing = dot(ns, view);
+        if (facing < 0.01f)
+            ns = normalize(ns + (0.01f - facing) * view);
+        const float above = dot(ns, s.geometric);
+        if (above < 0.01f)
+            ns = normalize(ns + (0.01f - above) * s.geometric);
+        s.normal = ns;
+    }
+    s.origin = offset_ray_origin(s.p + lift, s.geometric);
+    return s;
 }
 
 /* Whether nothing lies between origin and `reach` along the unit direction l; counts the ray. */
@@ -144,13 +227,13 @@ bool unblocked(const Accel *a, const float3 origin, const float3 l, const float 
     return blocker.prim < 0;
 }
 
-/* The sky's light at a point with unit normal n: the unoccluded sky's irradiance over pi
- * (sky_irradiance, smooth) times the share of it that n_sky cosine-weighted rays find open.
+/* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
+ * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth) times the share of it that n_sky cosine-weighted rays find open.
  * The rays follow the fixed pattern (points in [0, 1)^2) shifted by the pixel's key
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
  * along the rays, so an open sky gives the smooth irradiance exactly. */
-float3 sky_light_at(const Accel *a, const float3 p, const float3 n,
+float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3 shading,
                     __global const float4 *sky, __global const float4 *irradiance,
                     __global const float2 *pattern, const int n_sky, const uint key, int *rays)
 {
@@ -173,7 +256,7 @@ float3 sky_light_at(const Accel *a, const float3 p, const float3 n,
         if (unblocked(a, origin, d, INFINITY, rays))
             open += radiance;
     }
-    return sky_irradiance(irradiance, n) * (open / all);
+    return sky_irradiance(irradiance, shading) * (open / all);
 }
 
 /* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
@@ -186,8 +269,11 @@ typedef struct {
 } Ambient;
 
 /* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
- * shadow and sky rays cast. */
+ * shadow and sky rays cast. The shading normal decides which side a light is on and gives
+ * the cosines; shadow rays then leave from the lifted point (surface_at), which is what keeps
+ * a smooth trunk's terminator smooth where the facet itself turns away from the light. */
 float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
+             __global const uint *normals, const int smooth,
              __global const float4 *materials, __global const int *firsts, const int n_firsts,
              const int search_firsts, __global const float4 *lights, const int n_lights,
              const Ambient *ambient, const uint key, int *rays)
@@ -197,14 +283,15 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
     const float ka = m[0].w, kd = m[1].w, ks = m[2].x, shininess = m[2].y;
     const float translucency = m[2].z;
 
-    const float3 n = facing_normal(a, r, hit);
-    const float3 p = r->org + hit->t * r->dir;
-    const float3 color = varied_color(m, p, hit_object(hit, firsts, n_firsts, search_firsts));
-    const float3 origin = offset_ray_origin(p, n);
+    const Surface s = surface_at(a, r, hit, normals, smooth);
+    const float3 n = s.normal;
+    const float3 color = varied_color(m, s.p, hit_object(hit, firsts, n_firsts, search_firsts));
     const float3 view = -normalize(r->dir);
+    /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
+     * below it would meet the triangle itself); its brightness follows the shading normal. */
     const float3 ia = ambient->n_sky > 0
-        ? sky_light_at(a, p, n, ambient->sky, ambient->irradiance, ambient->pattern,
-                       ambient->n_sky, key, rays)
+        ? sky_light_at(a, s.p, s.geometric, n, ambient->sky, ambient->irradiance,
+                       ambient->pattern, ambient->n_sky, key, rays)
         : ambient->ambient;
     float3 c = ka * ia * color;
     for (int k = 0; k < n_lights; k++) {
@@ -212,20 +299,20 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
         float3 l = where.xyz;
         float reach = INFINITY;
         if (where.w != 0.0f) {
-            l -= origin;
+            l -= s.origin;
             reach = length(l);
             l /= reach;
             reach *= SHADOW_REACH;
         }
         const float n_l = dot(n, l);
         if (n_l > 0.0f) {
-            if (!unblocked(a, origin, l, reach, rays))
+            if (!unblocked(a, s.origin, l, reach, rays))
                 continue;
             const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
             c += lights[2 * k + 1].xyz * (kd * n_l * color + ks * pow(n_h, shininess) * specular);
         } else if (n_l < 0.0f && translucency > 0.0f) {
             /* Lit from behind: the light that reaches the far side passes through, tinted. */
-            if (unblocked(a, offset_ray_origin(p, -n), l, reach, rays))
+            if (unblocked(a, offset_ray_origin(s.p, -s.geometric), l, reach, rays))
                 c += lights[2 * k + 1].xyz * (translucency * kd * -n_l) * color;
         }
     }

@@ -62,9 +62,7 @@ class Mesh:
 
     def vertex_normals(self) -> np.ndarray:
         """uint32 (T, 3): the shading normals' codes, the face normals' where there are none."""
-        if self.normals is not None:
-            return self.normals
-        return np.repeat(encode_normals(face_normals(self.triangles))[:, None], 3, axis=1)
+        return self.normals if self.normals is not None else flat_normals(self.triangles)
 
     def object_ranges(self) -> np.ndarray:
         """int64 (O + 1,): object i owns triangles [ranges[i], ranges[i + 1])."""
@@ -108,6 +106,33 @@ def face_normals(triangles: np.ndarray) -> np.ndarray:
     n, ok = unit_rows(cross_rows(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]))
     n[~ok] = (0.0, 1.0, 0.0)
     return n.astype(np.float32)
+
+
+def flat_normals(triangles: np.ndarray) -> np.ndarray:
+    """uint32 (T, 3): each triangle's own normal's code at its three vertices."""
+    return np.repeat(encode_normals(face_normals(triangles))[:, None], 3, axis=1)
+
+
+def smooth_normals(triangles: np.ndarray) -> np.ndarray:
+    """uint32 (T, 3): at each vertex, the codes of the angle-weighted mean of the normals of
+    the triangles that share its position exactly (Thuermer and Wuethrich 1998): one normal
+    per point of a welded surface such as a terrain, whatever the sizes of its cells."""
+    corners = np.asarray(triangles, np.float64)
+    face = face_normals(triangles).astype(np.float64)
+    weight = np.empty(corners.shape[:2])
+    for k in range(3):
+        a, _ = unit_rows(corners[:, (k + 1) % 3] - corners[:, k])
+        b, _ = unit_rows(corners[:, (k + 2) % 3] - corners[:, k])
+        weight[:, k] = np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
+    # The faces must be wound alike (a terrain's all face up).
+    keys = np.ascontiguousarray(np.asarray(triangles, np.float32).reshape(-1, 3)).view(np.dtype((np.void, 12)))
+    _, point = np.unique(keys.ravel(), return_inverse=True)
+    total = np.zeros((point.max() + 1 if point.size else 0, 3))
+    for axis in range(3):
+        total[:, axis] = np.bincount(point, (weight * face[:, None, axis]).ravel(), minlength=len(total))
+    n, ok = unit_rows(total[point])
+    n[~ok] = np.repeat(face, 3, axis=0)[~ok]
+    return encode_normals(n).reshape(-1, 3)
 
 
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,6 +191,20 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray) -> np.ndar
     return out.reshape(-1, 3, 3)
 
 
+LEAF_BEND = 0.6   # how far a leaf card's vertex normals lean out from its face normal
+
+
+def leaf_normals(cards: np.ndarray) -> np.ndarray:
+    """uint32 (2L, 3): vertex normals for leaf_cards' cards, leaning out from the card's
+    centre, so a flat card shades like a leaf curved about its midrib and tip."""
+    quads = np.asarray(cards, np.float32).reshape(-1, 2, 3, 3)
+    centre = 0.5 * (quads[:, 0, 0] + quads[:, 0, 2])
+    normal = np.repeat(face_normals(quads[:, 0]), 2, axis=0).reshape(-1, 2, 1, 3)
+    out, _ = unit_rows((quads - centre[:, None, None]).reshape(-1, 3))
+    bent, _ = unit_rows((normal + LEAF_BEND * out.reshape(quads.shape)).reshape(-1, 3))
+    return encode_normals(bent).reshape(-1, 3)
+
+
 def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     """Per-object sphere (centre of the box, radius to the farthest vertex), float32 (O, 4).
 
@@ -203,8 +242,7 @@ def assemble(parts: list[tuple], materials, names=(), n_objects: int | None = No
     `n_objects` counts objects with no triangles too (default: up to the largest id)."""
     parts = [(np.asarray(p[0], np.float32), np.broadcast_to(np.asarray(p[1], np.int32), len(p[0])),
               np.asarray(p[2], np.int32),
-              p[3] if len(p) > 3 and p[3] is not None else
-              np.repeat(encode_normals(face_normals(np.asarray(p[0], np.float32)))[:, None], 3, axis=1))
+              p[3] if len(p) > 3 and p[3] is not None else flat_normals(np.asarray(p[0], np.float32)))
              for p in parts]
     if n_objects is None:
         n_objects = max((int(obj.max()) + 1 for _, _, obj, _ in parts if obj.size), default=0)

@@ -272,7 +272,8 @@ class Forest:
         for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
         ground, ground_ids = self._ground()
         if not self.instanced:
-            parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees))]
+            parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees),
+                                           meshing.smooth_normals(ground))]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
         n_protos = self.n_prototypes
@@ -285,7 +286,8 @@ class Forest:
                                    every.materials, every.material_names,
                                    normals=every.normals[a:b])
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
-        prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32))],
+        prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
+                                             meshing.smooth_normals(ground))],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))
         transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])

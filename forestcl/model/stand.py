@@ -105,7 +105,8 @@ class Stand:
                           + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None])
                 cards[2 * n * a:2 * n * (a + len(tip))] = meshing.leaf_cards(
                     centre, rnd[:, 3:], p.leaf_size * scale[owner])
-            parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2)))
+            parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2),
+                          meshing.leaf_normals(cards)))
         return parts
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:

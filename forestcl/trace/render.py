@@ -13,7 +13,7 @@ from .accel import BlasCache, Layout, sphere_arrays, two_level
 from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
-from ..geometry.mesh import Mesh
+from ..geometry.mesh import Mesh, flat_normals
 from ..params import check_int
 from .scene import Light, Scene
 from .sky import sky_irradiance, srgb_to_linear
@@ -27,6 +27,16 @@ TILE = 8
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
+
+
+def _vertex_normals(geometry) -> np.ndarray:
+    """uint32 (T, 3): the normal codes of a Mesh, an InstancedMesh's prototypes one after the
+    other (as Layout puts their triangles) or a triangle soup (its face normals)."""
+    if isinstance(geometry, InstancedMesh):
+        return np.concatenate([p.vertex_normals() for p in geometry.prototypes])
+    if isinstance(geometry, Mesh):
+        return geometry.vertex_normals()
+    return flat_normals(geometry)
 
 
 def _check_triangles(triangles) -> np.ndarray:
@@ -105,7 +115,7 @@ class Accel:
     timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and "blases built",
     how many BLASes were not found in the renderer's cache."""
 
-    def __init__(self, renderer: "Renderer", geometry, object_ranges=None):
+    def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
             geometry = _check_triangles(geometry)
         self.renderer = renderer
@@ -126,6 +136,8 @@ class Accel:
         if self.flat:
             layout = Layout.of(geometry)
         self.material_ids = layout.material_ids
+        # Rendering also reads the vertex normals, in the same numbering as the material ids.
+        self.normals = _vertex_normals(geometry) if shading else None
         self.timings = {}
         if mode == "spheres":
             arrays = sphere_arrays(layout)
@@ -355,15 +367,17 @@ class Renderer:
         start = time.perf_counter()
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
-            accel = self.prepare(mesh)
+            accel = Accel(self, mesh, shading=True)
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
                                    m.kd, m.ks, m.shininess, m.translucency, m.variation,
                                    m.noise_scale, 0, 0, 0] for m in mesh.materials], np.float32)
             materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
             material_ids = self.upload("material_ids", accel.material_ids)
+            normals = self.upload("vertex normals", accel.normals)
+            accel.normals = None
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
-            self._scene_buffers = (accel, material_ids, self.upload("materials", materials),
+            self._scene_buffers = (accel, material_ids, normals, self.upload("materials", materials),
                                    self.upload("instance firsts", firsts), np.int32(len(firsts)),
                                    np.int32(search))
             return self._scene_buffers, time.perf_counter() - start, accel.timings
@@ -382,7 +396,8 @@ class Renderer:
         "render", and the "rays" traced (primary, shadow and sky)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, materials, *firsts), build_seconds, build = self._buffers_for(scene.mesh)
+        (accel, material_ids, normals, materials, *firsts), build_seconds, build = \
+            self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
         w, h = x1 - x0, y1 - y0
@@ -401,7 +416,8 @@ class Renderer:
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: the same stratified points as the pixel's samples.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
-        args = [*accel.args(), material_ids, materials, *firsts, self.upload("lights", lights),
+        args = [*accel.args(), material_ids, normals, np.int32(scene.shading == "smooth"),
+                materials, *firsts, self.upload("lights", lights),
                 np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
                 vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),
                 vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),

@@ -305,6 +305,9 @@ def _outline(mesh) -> np.ndarray:
     return points if len(points) else np.zeros((1, 3))
 
 
+SHADINGS = ("smooth", "flat")
+
+
 class Scene:
     """A Mesh or InstancedMesh (or anything with .to_mesh(), such as a Forest) with a camera,
     lights, sky and air.
@@ -323,14 +326,19 @@ class Scene:
     the share of `sky_samples` cosine-weighted rays that reach the sky (a fixed pattern turned
     per pixel), so crown interiors and the ground under trees darken; 0 sky samples gives
     the paper's constant ambient `ambient` everywhere.
+    `shading` "smooth" (the default) interpolates the mesh's vertex normals across each
+    triangle; "flat" shades each triangle by its own normal, as the paper did.
     Colours are sRGB values in [0, 1]; shading is done in linear light.
     """
 
     def __init__(self, forest_or_mesh, camera: Camera | None = None, lights=None,
                  background=None, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540,
                  sky=None, fog: Fog | None = None, spp: int = 1,
-                 sky_samples: int = DEFAULT_SKY_SAMPLES):
+                 sky_samples: int = DEFAULT_SKY_SAMPLES, shading: str = "smooth"):
         self.mesh = _mesh_of(forest_or_mesh)
+        if shading not in SHADINGS:
+            raise ValueError(f"shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
+        self.shading = shading
         self.width = check_int("width", width, 1, 16384)
         self.height = check_int("height", height, 1, 16384)
         self.ambient = check_color("ambient", ambient)

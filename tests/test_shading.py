@@ -1,0 +1,172 @@
+"""Smooth shading: vertex normals in the mesh and their interpolation in the render kernel.
+
+A low-polygon cylinder stands in for a trunk: flat shading shows its facets as bands of one
+colour, smooth shading a gradient, and the shadow terminator's lift lights the facet that
+turns away from the sun where its normals still face it.
+"""
+
+import numpy as np
+import pytest
+
+from forestcl import Forest
+from forestcl.geometry.mesh import (Mesh, bounding_spheres, decode_normals, encode_normals,
+                                    face_normals, leaf_cards, leaf_normals, smooth_normals)
+from forestcl.model.terrain import Terrain
+from forestcl.params import Material
+from forestcl.trace.sky import srgb_to_linear
+from forestcl.trace.render import Renderer
+from forestcl.trace.scene import Camera, Light, Scene, SunLight
+
+GREY = (Material(color=(0.8, 0.8, 0.8), ks=0.0),)
+
+
+def one_object(triangles, normals=None) -> Mesh:
+    triangles = np.asarray(triangles, np.float32)
+    n = len(triangles)
+    return Mesh(triangles, np.zeros(n, np.int32), np.zeros(n, np.int32),
+                bounding_spheres(triangles, np.array([0, n])), GREY,
+                normals=None if normals is None else encode_normals(normals))
+
+
+def cylinder(segments: int = 8) -> Mesh:
+    """A unit-radius cylinder along y from -2 to 2, its normals radial."""
+    theta = 2.0 * np.pi * np.arange(segments + 1) / segments
+    rim = np.column_stack([np.cos(theta), np.zeros_like(theta), np.sin(theta)])
+    low, high = rim + (0.0, -2.0, 0.0), rim + (0.0, 2.0, 0.0)
+    tris = np.concatenate([np.stack([low[:-1], low[1:], high[:-1]], axis=1),
+                           np.stack([high[:-1], low[1:], high[1:]], axis=1)])
+    radial = tris * (1.0, 0.0, 1.0)
+    return one_object(tris, radial)
+
+
+def cylinder_row(renderer, shading: str, sun_azimuth: float) -> np.ndarray:
+    """The red channel across the middle row of the cylinder, seen from +z, lit by the sun
+    only (no sky light, no fill), on black."""
+    scene = Scene(cylinder(), camera=Camera((0, 0, 6), (0, 0, 0), fov_deg=30),
+                  lights=[SunLight.from_angles(0.0, sun_azimuth)], background=(0, 0, 0),
+                  width=320, height=240, sky_samples=0, shading=shading)
+    return renderer.render(scene)[120, :, 0].astype(int)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return Renderer()
+
+
+def test_normal_codes_round_trip_within_a_few_hundredths_of_a_degree():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(50_000, 3))
+    v = np.concatenate([v, np.eye(3), -np.eye(3), [[1, 1, -1e-9], [0, 1e-9, -1]]])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    back = decode_normals(encode_normals(v))
+    angle = np.degrees(np.arccos(np.clip((back * v).sum(axis=1), -1.0, 1.0)))
+    assert angle.max() < 0.03
+    assert encode_normals(v).dtype == np.uint32
+
+
+@pytest.fixture(scope="module")
+def hills():
+    terrain = Terrain("hills", bounds=((-20, -20), (20, 20)), seed=4)
+    forest = Forest.generate(6, seed=4, terrain=terrain, iterations=60)
+    return forest, forest.to_mesh()
+
+
+def test_terrain_normals_agree_at_every_shared_vertex_across_the_far_field_seam(hills):
+    forest, mesh = hills
+    ground = mesh.object_ids == forest.n_trees
+    points = mesh.triangles[ground].reshape(-1, 3)
+    codes = mesh.normals[ground].ravel()
+    _, point = np.unique(points.view(np.dtype((np.void, 12))).ravel(), return_inverse=True)
+    # Every position has one code, and most positions are shared (a welded surface).
+    first = np.full(point.max() + 1, -1, np.int64)
+    first[point[::-1]] = np.arange(len(point))[::-1]
+    assert (codes == codes[first[point]]).all()
+    assert len(first) < len(points) / 4
+    # The smooth normals lean from each face's own by no more than the hills' slopes allow,
+    # and point up as the faces do.
+    n = decode_normals(mesh.normals[ground])
+    face = face_normals(mesh.triangles[ground])
+    assert (n[..., 1] > 0.3).all()
+    assert ((n * face[:, None]).sum(axis=-1) > 0.7).all()
+    assert not np.array_equal(n, np.repeat(face[:, None], 3, axis=1))
+
+
+def test_smooth_normals_average_faces_by_their_angle_at_the_vertex():
+    # A ridge: two faces at +-45 degrees meet along x; the ridge's normal is straight up,
+    # the outer edges keep their face's normal.
+    ridge = np.array([[[0, 0, 0], [0, -1, 1], [1, 0, 0]], [[0, 0, 0], [1, 0, 0], [0, -1, -1]]],
+                     np.float32)
+    assert (face_normals(ridge)[:, 1] > 0).all()
+    n = decode_normals(smooth_normals(ridge))
+    for corner in ((0, 0), (0, 2), (1, 0), (1, 1)):        # the ridge, in both faces
+        np.testing.assert_allclose(n[corner], (0, 1, 0), atol=1e-4)
+    np.testing.assert_allclose(n[0, 1], face_normals(ridge)[0], atol=1e-4)
+    np.testing.assert_allclose(n[1, 2], face_normals(ridge)[1], atol=1e-4)
+
+
+def test_leaf_normals_lean_out_from_the_card_and_agree_where_its_halves_meet():
+    rng = np.random.default_rng(5)
+    centre = rng.normal(size=(40, 3))
+    cards = leaf_cards(centre, rng.random((40, 6)), np.full(40, 0.5))
+    codes = leaf_normals(cards).reshape(40, 2, 3)
+    quads = cards.reshape(40, 2, 3, 3)
+    # The tips are the first vertex of both halves and the second of one and third of other.
+    assert (codes[:, 0, 0] == codes[:, 1, 0]).all()
+    assert (codes[:, 0, 2] == codes[:, 1, 1]).all()
+    n = decode_normals(codes)
+    face = face_normals(quads[:, 0])[:, None, None]
+    out = quads - centre[:, None, None]
+    assert ((n * face).sum(axis=-1) > 0.7).all()                  # within 45 degrees of the face
+    assert (((n - face) * out).sum(axis=-1) > 0).all()              # and leaning outward
+
+
+def test_smooth_shading_turns_a_faceted_cylinder_into_a_gradient(renderer):
+    flat = cylinder_row(renderer, "flat", 160.0)
+    smooth = cylinder_row(renderer, "smooth", 160.0)
+    inner = np.flatnonzero(smooth > 0)[3:-3]   # away from the silhouettes' partly covered pixels
+    # Flat: a few bands of one value with jumps between; smooth: many values, small steps
+    # (in linear light, where a step near black is as small as it looks).
+    flat_light, smooth_light = srgb_to_linear(flat[inner] / 255), srgb_to_linear(smooth[inner] / 255)
+    assert len(np.unique(flat[inner])) <= 6
+    assert np.abs(np.diff(flat_light)).max() > 0.08
+    assert len(np.unique(smooth[inner])) >= 30
+    assert np.abs(np.diff(smooth_light)).max() < 0.03
+    # The same surface under the same light: about as bright overall.
+    assert abs(smooth_light.mean() - flat_light.mean()) < 0.05
+
+
+def test_the_terminator_lift_lights_the_facet_that_turns_away_from_the_sun(renderer):
+    # The sun from the right and a little behind: the facet at the terminator faces away from
+    # it, while the normals at its lit edge still face it. Without the lift its shadow rays
+    # start on the flat facet and meet it again, so it stays as dark as flat shading has it.
+    flat = cylinder_row(renderer, "flat", 95.0)
+    smooth = cylinder_row(renderer, "smooth", 95.0)
+    ambient = flat[flat > 0].min()
+    lit_flat = (flat > ambient).sum()
+    lit_smooth = (smooth > ambient + 2).sum()
+    assert lit_smooth >= lit_flat + 5
+    # And it fades in: no step into the light as large as a flat facet's.
+    step = np.abs(np.diff(srgb_to_linear(smooth[smooth > 0][2:-2] / 255))).max()
+    assert step < 0.03
+
+
+def test_tilted_normals_do_not_let_a_light_through_the_surface(renderer):
+    # A wide plane seen from above, its vertex normals leaning 60 degrees toward a light
+    # below it: the light stays below, the plane shows only its ambient light.
+    plane = np.array([[[-50, 0, -50], [50, 0, 50], [50, 0, -50]],
+                      [[-50, 0, -50], [-50, 0, 50], [50, 0, 50]]], np.float32)
+    lean = np.array([np.sin(np.radians(60)), np.cos(np.radians(60)), 0.0])
+    mesh = one_object(plane, np.broadcast_to(lean, (2, 3, 3)))
+    camera = Camera((0, 10, 10), (0, 0, 0), fov_deg=40)
+    below = Light(position=(40.0, -1.0, 0.0), intensity=3.0)
+
+    def image(lights):
+        return renderer.render(Scene(mesh, camera=camera, lights=lights, width=64, height=48,
+                                     sky_samples=0, background=(0, 0, 0)))
+
+    np.testing.assert_array_equal(image([below]), image([]))
+
+
+def test_flat_and_smooth_are_the_only_shadings():
+    with pytest.raises(ValueError, match="shading must be one of smooth, flat"):
+        Scene(cylinder(), shading="phong")
