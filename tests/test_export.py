@@ -5,11 +5,13 @@ import os
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 import forestcl.geometry.export
 from forestcl import Forest
 from forestcl.geometry.export import indexed
 from forestcl.files import write_atomic
+from forestcl.geometry.mesh import decode_normals
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +40,45 @@ def check_indexed(soup, vertices, faces):
     used = faces.ravel()
     first = np.unique(used, return_index=True)[1]
     assert (np.diff(used[np.sort(first)]) == 1).all()  # numbered in order of first use
+
+
+def obj_vertices(path):
+    """(position, normal) of every face corner of an .obj, as written (a loader may merge)."""
+    v, vn, corners = [], [], []
+    for line in open(path):
+        word, *rest = line.split() or [""]
+        if word == "v":
+            v.append([float(x) for x in rest])
+        elif word == "vn":
+            vn.append([float(x) for x in rest])
+        elif word == "f":
+            corners += [tuple(int(i) - 1 for i in c.split("//")) for c in rest]
+    index = np.array(corners)
+    return np.array(v, np.float32)[index[:, 0]], np.array(vn)[index[:, 1]]
+
+
+@pytest.mark.parametrize("ext", ["glb", "obj", "ply"])
+def test_round_trip_keeps_the_shading_normals(forest, tmp_path, ext):
+    mesh = forest.to_mesh()
+    path = tmp_path / f"forest.{ext}"
+    forest.export(path)
+    if ext == "obj":
+        vertices = [obj_vertices(path)]
+    else:
+        loaded = trimesh.load(path, process=False)
+        parts = loaded.geometry.values() if isinstance(loaded, trimesh.Scene) else [loaded]
+        vertices = [(part.vertices.astype(np.float32), part.vertex_normals) for part in parts]
+    # Every vertex's normal is the mesh's normal at a corner with that position (as written:
+    # an .obj's text rounds positions).
+    corners = mesh.triangles.reshape(-1, 3)
+    normals = decode_normals(mesh.vertex_normals()).reshape(-1, 3)
+    tree = cKDTree(corners)
+    checked = 0
+    for positions, written in vertices:
+        for near, n in zip(tree.query_ball_point(positions, 1e-4), written):
+            assert near and np.abs(normals[near] - n).max(axis=1).min() < 2e-3
+            checked += 1
+    assert checked >= len(np.unique(corners, axis=0))
 
 
 def test_indexed_merges_exactly_equal_corners(forest):

@@ -1,4 +1,5 @@
-"""Mesh -> files through trimesh: glTF (.glb/.gltf), OBJ (+ .mtl) and PLY.
+"""Mesh -> files: glTF (.glb/.gltf) and PLY through trimesh, OBJ (+ .mtl) written here; every
+format carries the shading normals.
 
 Every file is written through `files.write_atomic`, so an error never leaves a
 half-written file behind.
@@ -13,7 +14,7 @@ import trimesh
 
 from ..files import output_path, write_atomic
 from .instances import InstancedMesh
-from .mesh import Mesh
+from .mesh import Mesh, decode_normals
 from ..params import BARK, GROUND, LEAF, ROCK, SNOW
 from ..hashing import mix64
 
@@ -24,25 +25,36 @@ MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 
 
-def indexed(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A triangle soup (T, 3, 3) as shared vertices float32 (V, 3) and faces int64 (T, 3).
+def indexed(triangles: np.ndarray, normals: np.ndarray | None = None):
+    """A triangle soup (T, 3, 3) as shared vertices float32 (V, 3) and faces int64 (T, 3);
+    with `normals` (uint32 (T, 3) codes) also the vertices' normals float32 (V, 3).
 
-    Vertices merge where their float32 coordinates are bit for bit the same, which is how
-    the mesh builder shares them. Rows are grouped by a 64-bit hash of their bits (a sort
-    of integers, several times faster than trimesh's rounding merge), and the result is
-    checked against the soup, so a hash collision costs time, never a wrong vertex.
+    Vertices merge where their float32 coordinates (and normal codes) are bit for bit the
+    same, which is how the mesh builder shares them. Rows are grouped by a 64-bit hash of
+    their bits (a sort of integers, several times faster than trimesh's rounding merge), and
+    the result is checked against the soup, so a hash collision costs time, never a wrong
+    vertex.
     """
     soup = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3)
+    if normals is not None:
+        soup = np.column_stack([soup, np.asarray(normals, np.uint32).reshape(-1, 1).view(np.float32)])
     if not len(soup):
-        return soup, np.empty((0, 3), dtype=np.int64)
-    bits = soup.view(np.uint32).astype(np.uint64)
-    with np.errstate(over="ignore"):
-        key = mix64((bits[:, 0] << np.uint64(32)) | bits[:, 1]) ^ bits[:, 2]
-    vertices, inverse = _by_first_use(soup, np.unique(key, return_inverse=True)[1])
-    if not np.array_equal(vertices[inverse], soup):
-        exact = np.unique(soup, axis=0, return_inverse=True)[1]
-        vertices, inverse = _by_first_use(soup, exact.ravel())
-    return vertices, inverse.reshape(-1, 3)
+        vertices, faces = soup, np.empty((0, 3), dtype=np.int64)
+    else:
+        bits = soup.view(np.uint32).astype(np.uint64)
+        with np.errstate(over="ignore"):
+            key = mix64((bits[:, 0] << np.uint64(32)) | bits[:, 1]) ^ bits[:, 2]
+            if normals is not None:
+                key = mix64(key) ^ bits[:, 3]
+        vertices, inverse = _by_first_use(soup, np.unique(key, return_inverse=True)[1])
+        if not np.array_equal(vertices.view(np.uint32)[inverse], soup.view(np.uint32)):
+            exact = np.unique(soup.view(np.uint32), axis=0, return_inverse=True)[1]
+            vertices, inverse = _by_first_use(soup, exact.ravel())
+        faces = inverse.reshape(-1, 3)
+    if normals is None:
+        return vertices, faces
+    return (np.ascontiguousarray(vertices[:, :3]),
+            faces, decode_normals(np.ascontiguousarray(vertices[:, 3]).view(np.uint32)))
 
 
 def _by_first_use(soup: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,10 +69,12 @@ def _by_first_use(soup: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.n
     return soup[is_first], number[first_use][group]
 
 
-def _trimesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
-    """A trimesh of the vertices that `faces` uses, renumbered from 0 (no face dropped)."""
+def _trimesh(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> trimesh.Trimesh:
+    """A trimesh of the vertices that `faces` uses, renumbered from 0 (no face dropped), with
+    their normals."""
     used, local = np.unique(faces, return_inverse=True)
-    return trimesh.Trimesh(vertices=vertices[used], faces=local.reshape(-1, 3), process=False)
+    return trimesh.Trimesh(vertices=vertices[used], faces=local.reshape(-1, 3),
+                           vertex_normals=normals[used], process=False)
 
 
 def _part_name(mesh, mat_id: int) -> str:
@@ -77,11 +91,11 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
         metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True)
 
 
-def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces):
+def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals):
     """(material id, trimesh) per material of the triangles lo .. hi - 1."""
     ids = mesh.material_ids[lo:hi]
     for mat_id in np.unique(ids):
-        part = _trimesh(vertices, faces[lo:hi][ids == mat_id])
+        part = _trimesh(vertices, faces[lo:hi][ids == mat_id], normals)
         part.visual = trimesh.visual.TextureVisuals(material=materials[mat_id])
         yield int(mat_id), part
 
@@ -100,14 +114,14 @@ def to_scene(mesh) -> trimesh.Scene:
         return _instanced_scene(mesh, scene)
     materials = {i: _material(mesh, i) for i in np.unique(mesh.material_ids)}
     ranges = mesh.object_ranges()
-    vertices, faces = indexed(mesh.triangles)
+    vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
     for obj in range(mesh.n_objects):
         lo, hi = ranges[obj], ranges[obj + 1]
         if lo == hi:
             continue
         parent = _node_name(obj, mesh.n_objects - 1)
         scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent)
-        for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces):
+        for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces, normals):
             name = f"{parent}_{_part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name, node_name=name, parent_node_name=parent)
     return scene
@@ -119,10 +133,11 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
     geometry = []           # per prototype: its parts' (part name, geometry name)
     last = len(mesh.prototypes) - 1
     for p, proto in enumerate(mesh.prototypes):
-        vertices, faces = indexed(proto.triangles)
+        vertices, faces, normals = indexed(proto.triangles, proto.vertex_normals())
         names = []
         prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
-        for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces):
+        for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces,
+                                   normals):
             name = f"{prefix}_{_part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name)
             names.append((_part_name(mesh, mat_id), name))
@@ -141,6 +156,38 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
         for part, name in geometry[p]:
             scene.graph.update(frame_from=parent, frame_to=f"{parent}_{part}", geometry=name)
     return scene
+
+
+def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
+    """The .obj text (an object per tree and material, with the vertex normals) and its .mtl.
+    Written here rather than through trimesh's scene export, which copies each part and so
+    drops the normals it was given for ones it computes."""
+    vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
+    ranges = mesh.object_ranges()
+    out = [f"mtllib {mtl_name}\n"]
+    written = 0         # vertices before this part: .obj numbers them through the file, from 1
+    for obj in range(mesh.n_objects):
+        lo, hi = ranges[obj], ranges[obj + 1]
+        ids = mesh.material_ids[lo:hi]
+        for mat_id in np.unique(ids):
+            used, local = np.unique(faces[lo:hi][ids == mat_id], return_inverse=True)
+            name = _part_name(mesh, mat_id)
+            out.append(f"o {_node_name(obj, mesh.n_objects - 1)}_{name}\nusemtl {name}\n")
+            # Nine significant digits give back every float32 exactly.
+            out += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in vertices[used].tolist()]
+            out += [f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in normals[used].tolist()]
+            out += [f"f {a}//{a} {b}//{b} {c}//{c}\n"
+                    for a, b, c in (local.reshape(-1, 3) + written + 1).tolist()]
+            written += len(used)
+    materials = []
+    for mat_id in np.unique(mesh.material_ids):
+        m = mesh.materials[mat_id]
+        materials.append(f"newmtl {_part_name(mesh, mat_id)}\n"
+                         f"Ka {m.ka:.6f} {m.ka:.6f} {m.ka:.6f}\n"
+                         f"Kd {m.color[0]:.6f} {m.color[1]:.6f} {m.color[2]:.6f}\n"
+                         f"Ks {m.ks:.6f} {m.ks:.6f} {m.ks:.6f}\nNs {m.shininess:.6f}\n"
+                         f"d 1\nillum 2\n\n")
+    return "".join(out).encode(), "".join(materials).encode()
 
 
 def export_mesh(mesh, path) -> str:
@@ -167,19 +214,14 @@ def export_mesh(mesh, path) -> str:
             files[path] = trimesh.exchange.gltf.export_gltf(scene, embed_buffers=True)["model.gltf"]
     elif ext == ".obj":
         mtl = output_path(path.with_suffix(".mtl"), (".mtl",), "the .mtl beside the .obj")
-        text, textures = trimesh.exchange.obj.export_obj(
-            to_scene(mesh), include_normals=False, include_texture=True, return_texture=True,
-            mtl_name=mtl.name)
-        files[path] = text.encode()
-        for name, data in textures.items():
-            files[path.parent / name] = data
+        files[path], files[mtl] = _obj(mesh, mtl.name)
     else:
-        vertices, faces = indexed(mesh.triangles)
-        ply = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+        vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
+        ply = trimesh.Trimesh(vertices=vertices, faces=faces, vertex_normals=normals, process=False)
         colors = np.array([m.color for m in mesh.materials]) * 255.0
         ply.visual.face_colors = np.column_stack(
             (np.round(colors[mesh.material_ids]).astype(np.uint8),
              np.full(len(mesh.material_ids), 255, np.uint8)))
-        files[path] = trimesh.exchange.ply.export_ply(ply, encoding="binary")
+        files[path] = trimesh.exchange.ply.export_ply(ply, encoding="binary", vertex_normal=True)
     write_atomic(files)
     return str(path)
