@@ -83,7 +83,8 @@ class Material:
     that passes through, tinted by the colour (leaves); `variation`, how much the colour
     varies, per object and per pair of triangles (a leaf card) when `noise_scale` is 0, else
     by noise over the world with features about `noise_scale` across (ground), whose pattern
-    `noise_seed` picks."""
+    `noise_seed` picks; `soil`, how far the colour turns to bare soil and leaf litter under
+    the trees' crowns (ground)."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -95,11 +96,12 @@ class Material:
     variation: float = 0.0
     noise_scale: float = 0.0
     noise_seed: int = 0
+    soil: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
         object.__setattr__(self, "specular_color", check_color("specular_color", self.specular_color))
-        for name in ("ka", "kd", "ks", "translucency", "variation"):
+        for name in ("ka", "kd", "ks", "translucency", "variation", "soil"):
             object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, 1.0))
         object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
         object.__setattr__(self, "noise_scale", check_real("noise_scale", self.noise_scale, 0.0, 1e6))
@@ -193,7 +195,9 @@ class TreeParams:
 
 # Grass, rock and snow vary in patches a few trees across.
 DEFAULT_GROUND = Material(color=(0.42, 0.50, 0.28), ka=0.3, kd=0.7, ks=0.0, shininess=1.0,
-                          variation=0.35, noise_scale=9.0)
+                          variation=0.35, noise_scale=9.0, soil=0.7)
+# Bare soil and leaf litter, which the ground turns to under the crowns (sRGB).
+SOIL_COLOR = (0.33, 0.25, 0.16)
 ROCK_MATERIAL = Material(color=(0.45, 0.42, 0.40), ka=0.3, kd=0.7, ks=0.05, shininess=8.0,
                          variation=0.25, noise_scale=4.0)
 SNOW_MATERIAL = Material(color=(0.93, 0.94, 0.97), ka=0.35, kd=0.65, ks=0.2, shininess=32.0,

@@ -14,7 +14,8 @@
  * forward points at the image centre; right and up span half the image width and height. */
 KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      __global const uint *normals, const int smooth,
-                     __global const float4 *materials, __global const int *firsts,
+                     __global const float *soil_map, const float4 soil_frame, const int4 soil_size,
+                     const float4 soil_color, __global const float4 *materials, __global const int *firsts,
                      const int n_firsts, const int search_firsts,
                      __global const float4 *lights, const int n_lights, const float4 eye,
                      const float4 forward, const float4 right, const float4 up, const int width,
@@ -39,6 +40,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
     const int x = window.x + wx, y = window.y + wy, p = wy * window.z + wx;
     const Accel a = ACCEL_INIT;
     const Ambient light = { ambient.xyz, sky, irradiance, sky_pattern, n_sky };
+    const Soil soil = { soil_map, soil_frame, soil_size.xy, soil_color.xyz };
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
     float3 sum = 0.0f;
     int shadow_rays = 0;    /* and sky rays */
@@ -50,7 +52,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
         traverse(&a, &ray, &hit, false);
         float3 c;
         if (hit.prim >= 0) {
-            c = shade(&a, &ray, &hit, material_ids, normals, smooth, materials, firsts, n_firsts, search_firsts,
+            c = shade(&a, &ray, &hit, material_ids, normals, smooth, &soil, materials, firsts, n_firsts, search_firsts,
                       lights, n_lights, &light, hash32(pixel_key + (uint)s), &shadow_rays);
             if (fog.x > 0.0f)
                 c = fogged(sky, fog, ray.org, ray.dir, hit.t, c);

@@ -6,7 +6,7 @@
  * their far side through to the viewer's.
  *
  * materials: MATERIAL_SIZE float4 per material: (colour, ka), (specular colour, kd),
- *            (ks, shininess, translucency, variation), (noise scale, noise seed bits, 0, 0)
+ *            (ks, shininess, translucency, variation), (noise scale, noise seed bits, soil, 0)
  * lights:    two float4 per light: (position, 1) for a point light or (direction towards
  *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
 
@@ -91,31 +91,64 @@ int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, 
     return (int2)(object, hit->prim - firsts[object]);
 }
 
+/* Where the ground turns to bare soil under the trees: a grid of weights over the xz plane
+ * (forestcl/trace/scene.py, soil_map), its frame (x0, z0, 1 / cell, 0), its size (W, H) and the
+ * soil's colour. */
+typedef struct {
+    __global const float *map;
+    float4 frame;
+    int2 size;
+    float3 color;
+} Soil;
+
+/* The soil map's weight at (x, z), bilinear between cell centres, 0 off the map. */
+float soil_at(const Soil *soil, const float2 xz)
+{
+    const float2 g = (xz - soil->frame.xy) * soil->frame.z - 0.5f;
+    const float2 cell = floor(g), f = g - cell;
+    const int i = (int)cell.x, j = (int)cell.y;
+    if (i < 0 || j < 0 || i + 1 >= soil->size.x || j + 1 >= soil->size.y)
+        return 0.0f;
+    __global const float *row = soil->map + j * soil->size.x + i;
+    return mix(mix(row[0], row[1], f.x), mix(row[soil->size.x], row[soil->size.x + 1], f.x), f.y);
+}
+
 /* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
  * by two numbers in [-1, 1]. Per object and per pair of triangles (a leaf card's two halves
- * alike), or with a noise scale by noise over the world at the point p. */
-float3 varied_color(__global const float4 *m, const float3 p, const int2 object)
+ * alike), or with a noise scale by noise over the world at the point p. A material with soil
+ * (the ground) then turns to the soil's colour under the trees, the edge of each patch broken
+ * by noise. */
+float3 varied_color(__global const float4 *m, const float3 p, const int2 object, const Soil *soil)
 {
-    const float variation = m[2].w, scale = m[3].x;
-    if (variation == 0.0f)
-        return m[0].xyz;
-    float bright, hue;
-    if (scale > 0.0f) {
-        const float2 q = p.xz / scale;
-        const uint seed = hash32(as_uint(m[3].y));
-        bright = 0.65f * value_noise(q, seed ^ 0x2545f491u)
-               + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
-        hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
-    } else {
-        const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
-        const uint card = hash32((uint)(object.y >> 1) ^ tree);
-        bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
-        hue = 0.7f * (2.0f * unit_float(hash32(tree)) - 1.0f)
-            + 0.3f * (2.0f * unit_float(hash32(card)) - 1.0f);
+    const float variation = m[2].w, scale = m[3].x, soil_share = m[3].z;
+    float3 c = m[0].xyz;
+    float bright = 0.0f, hue = 0.0f;
+    const uint seed = hash32(as_uint(m[3].y));
+    if (variation != 0.0f) {
+        if (scale > 0.0f) {
+            const float2 q = p.xz / scale;
+            bright = 0.65f * value_noise(q, seed ^ 0x2545f491u)
+                   + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
+            hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
+        } else {
+            const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
+            const uint card = hash32((uint)(object.y >> 1) ^ tree);
+            bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
+            hue = 0.7f * (2.0f * unit_float(hash32(tree)) - 1.0f)
+                + 0.3f * (2.0f * unit_float(hash32(card)) - 1.0f);
+        }
+        const float3 warm = (float3)(0.35f, 0.1f, -0.45f);
+        c = clamp(c * (1.0f + variation * bright) * (1.0f + variation * hue * warm), 0.0f, 1.0f);
     }
-    const float3 warm = (float3)(0.35f, 0.1f, -0.45f);
-    return clamp(m[0].xyz * (1.0f + variation * bright) * (1.0f + variation * hue * warm),
-                 0.0f, 1.0f);
+    if (soil_share > 0.0f) {
+        const float w = soil_at(soil, p.xz);
+        if (w > 0.0f) {
+            const float edge = value_noise(1.3f * p.xz, seed ^ 0x68e31da4u);
+            const float bare = soil_share * clamp(1.8f * w - 0.35f + 0.45f * edge, 0.0f, 1.0f);
+            c = mix(c, soil->color * (1.0f + 0.5f * variation * bright), bare);
+        }
+    }
+    return c;
 }
 
 /* A unit vector from its octahedral code (forestcl/geometry/mesh.py, encode_normals): two
@@ -273,7 +306,7 @@ typedef struct {
  * the cosines; shadow rays then leave from the lifted point (surface_at), which is what keeps
  * a smooth trunk's terminator smooth where the facet itself turns away from the light. */
 float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
-             __global const uint *normals, const int smooth,
+             __global const uint *normals, const int smooth, const Soil *soil,
              __global const float4 *materials, __global const int *firsts, const int n_firsts,
              const int search_firsts, __global const float4 *lights, const int n_lights,
              const Ambient *ambient, const uint key, int *rays)
@@ -285,7 +318,8 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
 
     const Surface s = surface_at(a, r, hit, normals, smooth);
     const float3 n = s.normal;
-    const float3 color = varied_color(m, s.p, hit_object(hit, firsts, n_firsts, search_firsts));
+    const float3 color = varied_color(m, s.p, hit_object(hit, firsts, n_firsts, search_firsts),
+                                      soil);
     const float3 view = -normalize(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */

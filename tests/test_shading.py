@@ -5,6 +5,8 @@ colour, smooth shading a gradient, and the shadow terminator's lift lights the f
 turns away from the sun where its normals still face it.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ from forestcl.model.terrain import Terrain
 from forestcl.params import Material
 from forestcl.trace.sky import srgb_to_linear
 from forestcl.trace.render import Renderer
-from forestcl.trace.scene import Camera, Light, Scene, SunLight
+from forestcl.trace.scene import Camera, Light, Scene, SunLight, soil_map
 
 GREY = (Material(color=(0.8, 0.8, 0.8), ks=0.0),)
 
@@ -170,3 +172,46 @@ def test_tilted_normals_do_not_let_a_light_through_the_surface(renderer):
 def test_flat_and_smooth_are_the_only_shadings():
     with pytest.raises(ValueError, match="shading must be one of smooth, flat"):
         Scene(cylinder(), shading="phong")
+
+
+def test_the_soil_map_is_bare_at_each_trunk_and_grass_away_from_the_trees():
+    forest = Forest.generate(5, bounds=((-20, -20), (20, 20)), seed=6, iterations=80)
+    mesh = forest.to_mesh()
+    grid, frame = soil_map(mesh)
+    assert grid.min() >= 0.0 and grid.max() <= 1.0
+
+    def weight(x, z):
+        i = int((x - frame[0]) * frame[2])
+        j = int((z - frame[1]) * frame[2])
+        inside = 0 <= i < grid.shape[1] and 0 <= j < grid.shape[0]
+        return grid[j, i] if inside else 0.0
+
+    for sphere in mesh.spheres[:-1]:
+        assert weight(sphere[0], sphere[2]) > 0.9
+    assert weight(1e4, 1e4) == 0.0
+    # Prototypes placed by instances leave soil where their trees stand too.
+    forest = Forest.generate(5, bounds=((-20, -20), (20, 20)), seed=6, iterations=80, prototypes=2)
+    grid, frame = soil_map(forest.to_mesh())
+    for sphere in forest.to_mesh().flatten().spheres[:-1]:
+        assert weight(sphere[0], sphere[2]) > 0.8
+
+
+def test_the_ground_turns_to_soil_under_the_trees_only(renderer):
+    forest = Forest.generate(3, bounds=((-12, -12), (12, 12)), seed=6, iterations=80)
+    mesh = forest.to_mesh()
+    grass = dataclasses.replace(mesh, materials=tuple(dataclasses.replace(m, soil=0.0)
+                                                      for m in mesh.materials))
+    camera = Camera((0, 40, 0.01), (0, 0, 0), fov_deg=50)
+
+    def image(m):
+        return renderer.render(Scene(m, camera=camera, width=96, height=96, sky_samples=0)).astype(int)
+
+    soil, plain = image(mesh), image(grass)
+    changed = (soil != plain).any(axis=-1)
+    assert 0.02 < changed.mean() < 0.6
+    # Where it changed it is browner: more red for its green.
+    ratio = lambda im: im[..., 0] / np.maximum(im[..., 1], 1)
+    assert (ratio(soil)[changed] > ratio(plain)[changed]).mean() > 0.9
+    # Far from the trees (a corner of the picture, past the crowns) the grass is untouched.
+    corners = [changed[:8, :8], changed[:8, -8:], changed[-8:, :8], changed[-8:, -8:]]
+    assert min(c.sum() for c in corners) == 0

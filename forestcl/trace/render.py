@@ -14,8 +14,8 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
-from ..params import check_int
-from .scene import Light, Scene
+from ..params import SOIL_COLOR, check_int
+from .scene import Light, Scene, soil_map
 from .sky import sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
@@ -370,14 +370,19 @@ class Renderer:
             accel = Accel(self, mesh, shading=True)
             materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
                                    m.kd, m.ks, m.shininess, m.translucency, m.variation,
-                                   m.noise_scale, 0, 0, 0] for m in mesh.materials], np.float32)
+                                   m.noise_scale, 0, m.soil, 0] for m in mesh.materials], np.float32)
             materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
             material_ids = self.upload("material_ids", accel.material_ids)
             normals = self.upload("vertex normals", accel.normals)
             accel.normals = None
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
-            self._scene_buffers = (accel, material_ids, normals, self.upload("materials", materials),
+            soil, soil_frame = soil_map(mesh)
+            soil_args = (self.upload("soil map", soil), soil_frame,
+                         np.array([soil.shape[1], soil.shape[0], 0, 0], np.int32),
+                         np.array([*srgb_to_linear(SOIL_COLOR), 0.0], np.float32))
+            self._scene_buffers = (accel, material_ids, normals, soil_args,
+                                   self.upload("materials", materials),
                                    self.upload("instance firsts", firsts), np.int32(len(firsts)),
                                    np.int32(search))
             return self._scene_buffers, time.perf_counter() - start, accel.timings
@@ -396,7 +401,7 @@ class Renderer:
         "render", and the "rays" traced (primary, shadow and sky)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, normals, materials, *firsts), build_seconds, build = \
+        (accel, material_ids, normals, soil, materials, *firsts), build_seconds, build = \
             self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
@@ -416,7 +421,7 @@ class Renderer:
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: the same stratified points as the pixel's samples.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
-        args = [*accel.args(), material_ids, normals, np.int32(scene.shading == "smooth"),
+        args = [*accel.args(), material_ids, normals, np.int32(scene.shading == "smooth"), *soil,
                 materials, *firsts, self.upload("lights", lights),
                 np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
                 vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),

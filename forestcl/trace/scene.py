@@ -260,6 +260,49 @@ def _direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     return np.array([math.sin(a) * math.cos(e), math.sin(e), math.cos(a) * math.cos(e)])
 
 
+SOIL_REACH = 0.75         # a tree's bare soil reaches this share of its bounding sphere's radius
+SOIL_MAP_CELLS = 1024     # at most this many cells along the soil map's longer side
+
+
+def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Where the ground is bare soil under the trees: float32 (H, W) weights in [0, 1] on a grid
+    over the xz plane and its frame float32 (x0, z0, 1 / cell, 0). Each tree (every object but
+    the last, the ground, or every instance but the last) leaves a disc of SOIL_REACH times its
+    bounding sphere's radius, fading out to its edge; the kernel breaks the discs' edges with
+    noise. A mesh without trees gets a single empty cell."""
+    if isinstance(mesh, InstancedMesh):
+        spheres = np.concatenate([p.spheres[:1] if len(p.spheres) else np.zeros((1, 4), np.float32)
+                                  for p in mesh.prototypes])[mesh.prototype_ids[:-1]].astype(np.float64)
+        m = mesh.transforms[:-1].astype(np.float64)
+        centre = np.einsum("nij,nj->ni", m[:, :, :3], spheres[:, :3]) + m[:, :, 3]
+        radius = spheres[:, 3] * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))
+    else:
+        spheres = mesh.spheres[:-1].astype(np.float64)
+        centre, radius = spheres[:, :3], spheres[:, 3]
+    reach = SOIL_REACH * radius
+    keep = reach > 0.0
+    centre, reach = centre[keep][:, [0, 2]], reach[keep]
+    if not len(reach):
+        return np.zeros((1, 1), np.float32), np.array([0.0, 0.0, 1.0, 0.0], np.float32)
+    lo, hi = (centre - reach[:, None]).min(axis=0), (centre + reach[:, None]).max(axis=0)
+    cell = max(np.median(reach) / 4.0, (hi - lo).max() / SOIL_MAP_CELLS)
+    size = np.ceil((hi - lo) / cell).astype(int) + 2           # a cell of margin on each side
+    lo = lo - cell
+    grid = np.zeros((size[1], size[0]), np.float32)
+    # Every tree's disc, one offset from its centre cell at a time over all trees together.
+    at = np.floor((centre - lo) / cell).astype(int)
+    k = int(np.ceil(reach.max() / cell))
+    for dz in range(-k, k + 1):
+        for dx in range(-k, k + 1):
+            i, j = at[:, 0] + dx, at[:, 1] + dz
+            inside = (i >= 0) & (i < size[0]) & (j >= 0) & (j < size[1])
+            point = lo + (np.column_stack([i, j]) + 0.5) * cell
+            d2 = ((point - centre) ** 2).sum(axis=1) / (reach * reach)
+            w = np.where(inside & (d2 < 1.0), 1.0 - d2, 0.0).astype(np.float32)
+            np.maximum.at(grid, (np.clip(j, 0, size[1] - 1), np.clip(i, 0, size[0] - 1)), w)
+    return grid, np.array([lo[0], lo[1], 1.0 / cell, 0.0], np.float32)
+
+
 def _ground_triangles(mesh) -> np.ndarray:
     """float64 (G, 3, 3): the last object's triangles (a Forest's ground), in world space."""
     if isinstance(mesh, InstancedMesh):
