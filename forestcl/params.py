@@ -114,15 +114,19 @@ TREE_REAL_RANGES = {
     "split_decay": (0.0, 10.0, False, False),
     "directedness": (0.0, 1.0, False, False),
     "tropism": (0.0, 1.0, False, False),
+    "apical_dominance": (0.0, 1.0, False, True),
+    "phyllotaxis": (0.0, 360.0, False, True),
     "feed": (0.0, 1e6, True, False),
     "taper": (0.0, 1.0, True, False),
     "length_scale": (0.0, 1e6, True, False),
     "width_scale": (0.0, 1e6, True, False),
     "leaf_size": (0.0, 1e6, True, False),
     "leaf_spread": (0.0, 1e6, False, False),
+    "leaf_width": (0.0, 10.0, True, False),
 }
 TREE_INT_RANGES = {
     "local_depth": (0, 64),
+    "whorl_size": (1, 64),
     "ring_segments": (3, 256),
     "leaf_min_depth": (0, 64),
     "leaves_per_branch": (0, 256),
@@ -137,12 +141,18 @@ class TreeParams:
     takes; `spread` pushes children apart; a leaf branch splits once its length
     passes `split_size * exp(-split_decay * depth)`; `directedness` blends the
     leaf-density direction with noise; `local_depth` is how many ancestors the
-    density search climbs; `tropism` (not in the paper, 0 by default) bends new
-    branches up towards the light; `feed` is given to the root each step.
+    density search climbs; `feed` is given to the root each step.
+    Not in the paper, each off by default: `tropism` bends new branches up towards the
+    light; `apical_dominance` is the share of the pipe model's thickening feed that the
+    leader (the root's chain of A children) passes on up instead, so it outgrows its
+    side branches; `phyllotaxis` > 0 (degrees) turns each split's plane by that much
+    about the branch from its parent's, instead of leaning it by leaf density and
+    noise; `whorl_size` > 1 makes the leader split that many times at one point, then
+    grow a full internode, so its side branches leave in whorls.
     Mesh: a branch is a ring of `ring_segments` whose radius narrows by `taper`;
     lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
-    `leaf_size`, scattered `leaf_spread` around the tip.
+    `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip.
     """
 
     ratio: float = 0.6
@@ -152,6 +162,9 @@ class TreeParams:
     directedness: float = 0.5
     local_depth: int = 2
     tropism: float = 0.0
+    apical_dominance: float = 0.0
+    phyllotaxis: float = 0.0
+    whorl_size: int = 1
     feed: float = 1.0
     taper: float = 0.6
     length_scale: float = 1.0
@@ -161,6 +174,7 @@ class TreeParams:
     leaves_per_branch: int = 10
     leaf_size: float = 0.55
     leaf_spread: float = 0.6
+    leaf_width: float = 0.44
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
 
@@ -224,6 +238,14 @@ PRESETS: dict[str, Preset] = {
                    leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
+    "spruce": Preset(
+        TreeParams(ratio=0.97, spread=1.0, split_size=2.0, split_decay=0.0, directedness=0.3,
+                   apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
+                   length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
+                   leaves_per_branch=10, leaf_size=0.4, leaf_width=0.12, leaf_spread=0.25,
+                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
+        "a single straight leader, whorls of short level side branches, a conical crown of "
+        "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
                    width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,

@@ -45,6 +45,9 @@ MORE_TREE_PARAMS = {
     "directedness": "blend of the leaf-density direction and noise when choosing a split plane",
     "local_depth": "how many ancestors the leaf-density search climbs",
     "tropism": "bends new branches up towards the light",
+    "apical_dominance": "share of its thickening feed the leader passes on up (conifers)",
+    "phyllotaxis": "degrees each split's plane turns from its parent's, 0 for leaf density",
+    "whorl_size": "side branches the leader puts out at one point, then a full internode",
     "taper": "end radius of a branch's ring over its start radius",
     "length_scale": "scale of branch lengths in the mesh",
     "width_scale": "scale of branch radii in the mesh",
@@ -53,6 +56,7 @@ MORE_TREE_PARAMS = {
     "leaves_per_branch": "leaf cards per tip branch",
     "leaf_size": "leaf card length",
     "leaf_spread": "how far leaves scatter around the tip",
+    "leaf_width": "leaf card width over its length (narrow for needles)",
 }
 
 

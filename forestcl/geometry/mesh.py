@@ -174,15 +174,16 @@ def branch_rings(start: np.ndarray, direction: np.ndarray, length: np.ndarray,
     return out.reshape(-1, 3, 3)
 
 
-def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray) -> np.ndarray:
-    """A rhombus leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1).
+def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray, width: float = 0.44) -> np.ndarray:
+    """A rhombus leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1), `width`
+    times as wide as it is long (narrow for needles).
 
     Returns float32 (2L, 3, 3).
     """
     along, _ = unit_rows(rnd[:, :3] - 0.5)
     across, _ = unit_rows(cross_rows(along, rnd[:, 3:6] - 0.5))
     half_len = (0.5 * size)[:, None] * along
-    half_wid = (0.22 * size)[:, None] * across
+    half_wid = (0.5 * width * size)[:, None] * across
     out = np.empty((len(centre), 2, 3, 3), dtype=np.float32)
     out[:, 0, 0] = out[:, 1, 0] = centre + half_len
     out[:, 0, 2] = out[:, 1, 1] = centre - half_len

@@ -51,7 +51,8 @@ class Stand:
             self.traits_per_tree["scale"] = np.ones(len(keys))
         t, p = self.traits_per_tree, species.params
         self.traits = TreeTraits(keys, t["ratio"], t["spread"], t["split_size"], p.split_decay,
-                                 p.directedness, p.local_depth, p.tropism)
+                                 p.directedness, p.local_depth, p.tropism, p.apical_dominance,
+                                 p.phyllotaxis, p.whorl_size)
         self.branches = Branches(len(keys))
         self.steps = 0
 
@@ -104,7 +105,7 @@ class Stand:
                 centre = (np.repeat(end, n, axis=0)
                           + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None])
                 cards[2 * n * a:2 * n * (a + len(tip))] = meshing.leaf_cards(
-                    centre, rnd[:, 3:], p.leaf_size * scale[owner])
+                    centre, rnd[:, 3:], p.leaf_size * scale[owner], p.leaf_width)
             parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2),
                           meshing.leaf_normals(cards)))
         return parts

@@ -11,6 +11,11 @@ length; an inner branch keeps k = (A.area + B.area) / (A.area + B.area + area)
 of the feed to thicken itself (the pipe model), and passes f*(1-k) on, ratio to
 child A and 1-ratio to child B, unless it fell below 1e-5.
 
+Not in the paper, and off by default, three rules grow a conifer: apical dominance
+(the leader keeps less feed for thickening and passes more up), phyllotaxis (each
+split's plane turns by a fixed angle) and whorls (the leader splits several times at
+one point, through joints of no length).
+
 Randomness is a counter-based hash of (tree key, branch path), not a stream, so a
 tree's shape depends only on its key and parameters: the same whether it is
 grown alone or with a thousand others, and bit for bit the same on every run.
@@ -20,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.mesh import unit_rows
+from ..geometry.mesh import orthonormal_basis, unit_rows
 from ..hashing import branch_keys, hash_uniform
 
 EARLY_EXIT_FEED = 1e-5
@@ -34,6 +39,8 @@ class Branches:
     child     intp    row of child A (child B is child + 1), -1 for a leaf
     depth     intp    0 at the root
     path      uint64  the branch's path from the root (root 1, A = 2p, B = 2p + 1)
+    order     intp    branch order: 0 on the leader (the root and its chain of A children),
+                      a B child's is its parent's + 1
     length    float64 growth units (scaled by length_scale when meshed)
     area      float64 cross-section; radius = sqrt(area / pi)
     direction float64 (n, 3) unit vectors
@@ -43,8 +50,8 @@ class Branches:
     """
 
     _FIELDS = (("tree", np.intp, ()), ("parent", np.intp, ()), ("child", np.intp, ()),
-               ("depth", np.intp, ()), ("path", np.uint64, ()), ("length", np.float64, ()),
-               ("area", np.float64, ()), ("direction", np.float64, (3,)))
+               ("depth", np.intp, ()), ("path", np.uint64, ()), ("order", np.intp, ()),
+               ("length", np.float64, ()), ("area", np.float64, ()), ("direction", np.float64, (3,)))
 
     def __init__(self, n_trees: int, capacity: int = 0):
         capacity = max(capacity, 2 * n_trees, 16)
@@ -84,6 +91,7 @@ class Branches:
     child = property(lambda self: self._child[: self.size])
     depth = property(lambda self: self._depth[: self.size])
     path = property(lambda self: self._path[: self.size])
+    order = property(lambda self: self._order[: self.size])
     length = property(lambda self: self._length[: self.size])
     area = property(lambda self: self._area[: self.size])
     direction = property(lambda self: self._direction[: self.size])
@@ -126,10 +134,12 @@ class Branches:
 
 
 class TreeTraits:
-    """Per-tree growth parameters as arrays (trees in a forest may be jittered)."""
+    """Per-tree growth parameters as arrays (trees in a forest may be jittered).
+
+    `phyllotaxis` is in degrees, as in TreeParams."""
 
     def __init__(self, keys, ratio, spread, split_size, split_decay, directedness, local_depth,
-                 tropism=0.0):
+                 tropism=0.0, apical_dominance=0.0, phyllotaxis=0.0, whorl_size=1):
         self.keys = np.asarray(keys, dtype=np.uint64)
         n = len(self.keys)
         self.ratio = np.broadcast_to(np.asarray(ratio, dtype=np.float64), (n,))
@@ -139,6 +149,9 @@ class TreeTraits:
         self.directedness = float(directedness)
         self.local_depth = int(local_depth)
         self.tropism = float(tropism)
+        self.apical_dominance = float(apical_dominance)
+        self.phyllotaxis = np.radians(float(phyllotaxis))
+        self.whorl_size = int(whorl_size)
 
 
 def grow(branches: Branches, traits: TreeTraits, feed: np.ndarray, steps: int) -> None:
@@ -166,8 +179,20 @@ def grow_step(b: Branches, traits: TreeTraits, feed: np.ndarray) -> None:
         children_area = area[a] + area[a + 1]
         own = area[ir]
         k = children_area / (children_area + own)
+        if traits.apical_dominance:
+            # Not in the paper: the leader keeps less than the pipe model's share, so the
+            # feed reaches its tip through many whorls and it outgrows the side branches.
+            k[b._order[ir] == 0] *= 1.0 - traits.apical_dominance
         fi = f[ir]
-        area[ir] = own + k * fi / length[ir]  # unreached branches have fi = 0: unchanged
+        span = length[ir]
+        if traits.whorl_size > 1:
+            # A whorl's joints have no length: they keep no feed and are as thick as the
+            # branches they carry together, the pipe model's end state.
+            joint = span == 0.0
+            k[joint] = 0.0
+            own = np.where(joint, children_area, own)
+            span = np.where(joint, 1.0, span)
+        area[ir] = own + k * fi / span  # unreached branches have fi = 0: unchanged
         fi = fi * (1.0 - k)
         fi[fi < EARLY_EXIT_FEED] = 0.0
         r = traits.ratio[b._tree[a]]
@@ -183,8 +208,12 @@ def grow_step(b: Branches, traits: TreeTraits, feed: np.ndarray) -> None:
     area[lr] += lf / grown
     split_at = traits.split_size[b._tree[lr]] * np.exp(-traits.split_decay * b._depth[lr])
     splitting = lr[grown > split_at]
-    if splitting.size:
-        split(b, traits, splitting)
+    while splitting.size:
+        buds = split(b, traits, splitting)
+        # Not in the paper: with whorls, the leader's new bud splits again at once, with no
+        # length, until whorl_size side branches leave from one point; then a full internode
+        # grows.
+        splitting = buds[(b._order[buds] == 0) & (b._depth[buds] % traits.whorl_size != 0)]
 
 
 def leaf_density(b: Branches, traits: TreeTraits, rows: np.ndarray, noise: np.ndarray) -> np.ndarray:
@@ -226,22 +255,27 @@ def leaf_density(b: Branches, traits: TreeTraits, rows: np.ndarray, noise: np.nd
     return density
 
 
-def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
-    """Give each leaf in `rows` two children, leaning away from each other around D."""
+def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.ndarray:
+    """Give each leaf in `rows` two children, leaning away from each other around D; the rows
+    of the A children."""
     tree = b._tree[rows]
     rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=1), 4)
     noise = rnd[:, :3] - 0.5
-    sign = np.where(rnd[:, 3] < 0.5, 1.0, -1.0)
 
-    density = leaf_density(b, traits, rows, noise)
     direction = b._direction[rows]
-    normal, ok = unit_rows(np.cross(direction, density))
-    if not ok.all():
-        # D parallel to the branch: any perpendicular will do; take one from the noise.
-        fallback, _ = unit_rows(np.cross(direction[~ok], noise[~ok] + (1e-3, 0.0, 0.0)))
-        normal[~ok] = fallback
+    if traits.phyllotaxis:
+        # B leans against the push: no random flip, so the side branches stay on the spiral.
+        lean = -phyllotaxis_normal(b, traits, rows)
+    else:
+        density = leaf_density(b, traits, rows, noise)
+        normal, ok = unit_rows(np.cross(direction, density))
+        if not ok.all():
+            # D parallel to the branch: any perpendicular will do; take one from the noise.
+            fallback, _ = unit_rows(np.cross(direction[~ok], noise[~ok] + (1e-3, 0.0, 0.0)))
+            normal[~ok] = fallback
+        lean = np.where(rnd[:, 3] < 0.5, 1.0, -1.0)[:, None] * normal
     ratio = traits.ratio[tree][:, None]
-    push = (sign * traits.spread[tree])[:, None] * normal
+    push = traits.spread[tree][:, None] * lean
     # mix(a, b, t) = a (1 - t) + b t; the heavier child A stays closer to the parent.
     dir_a, _ = unit_rows(push * (1.0 - ratio) + direction * ratio)
     dir_b, _ = unit_rows(-push * ratio + direction * (1.0 - ratio))
@@ -258,6 +292,7 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
     b.add_inner(rows)
     for kids, dirs, bit in ((a, dir_a, 0), (bb, dir_b, 1)):
         b._tree[kids] = tree
+        b._order[kids] = b._order[rows] + bit
         b._parent[kids] = rows
         b._depth[kids] = b._depth[rows] + 1
         with np.errstate(over="ignore"):
@@ -265,3 +300,19 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> None:
         b._length[kids] = 0.0
         b._area[kids] = ROOT_AREA
         b._direction[kids] = dirs
+    return a
+
+
+def phyllotaxis_normal(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.ndarray:
+    """The split plane's normal turned `phyllotaxis` further about the branch at each depth.
+
+    Not in the paper, which leans children by leaf density and noise: along the leader this
+    sets successive side branches on a spiral (137.5 degrees, the golden angle, spreads them
+    evenly), as a conifer's are. The turn starts at an angle of the tree's own.
+    """
+    tree = b._tree[rows]
+    start = 2.0 * np.pi * hash_uniform(branch_keys(traits.keys[tree], np.zeros(rows.size, np.uint64),
+                                                   salt=3), 1)[:, 0]
+    angle = start + traits.phyllotaxis * b._depth[rows]
+    u, v = orthonormal_basis(b._direction[rows])
+    return np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * v
