@@ -242,7 +242,7 @@ PRESETS: dict[str, Preset] = {
         TreeParams(ratio=0.97, spread=1.0, split_size=2.0, split_decay=0.0, directedness=0.3,
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
                    length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
-                   leaves_per_branch=10, leaf_size=0.4, leaf_width=0.12, leaf_spread=0.25,
+                   leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
                    bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
