@@ -48,7 +48,7 @@ def stand():
 
 
 def test_the_spruce_has_one_straight_leader(stand):
-    start, end = ends(stand)
+    _, end = ends(stand)
     for tree, root in enumerate(stand.roots):
         own = stand.tree == tree
         height = end[own, 1].max()
@@ -70,9 +70,10 @@ def test_side_branches_leave_in_whorls(stand):
         sides = stand.child[leader] + 1
         heights = np.sort(start[sides, 1])
         gaps = np.diff(heights)
-        # Within a whorl the sides leave at one point; between whorls a full internode.
+        # Within a whorl the sides leave at one point; between whorls a full internode, at
+        # least the split size (jittered by up to 30%).
         joined = gaps < 1e-9
-        assert (gaps[~joined] > 0.5 * SPRUCE.params.split_size * 0.7).all()
+        assert (gaps[~joined] > 0.6 * SPRUCE.params.split_size).all()
         groups = np.diff(np.flatnonzero(np.concatenate(([True], ~joined, [True]))))
         assert len(groups) >= 10 and (groups == size).all()
 
@@ -90,8 +91,7 @@ def test_side_branches_follow_the_golden_angle():
     side = b.direction[b.child[leader] + 1]
     azimuth = np.degrees(np.arctan2(side[:, 2], side[:, 0]))
     turn = np.abs((np.diff(azimuth) + 180.0) % 360.0 - 180.0)   # each step's turn, 0..180
-    golden = 360.0 - SPRUCE.params.phyllotaxis                  # 137.5 one way is 222.5 the other
-    assert np.abs(turn - min(golden, SPRUCE.params.phyllotaxis)).max() < 5.0
+    assert np.abs(turn - SPRUCE.params.phyllotaxis).max() < 5.0
     # Nearly level: within 15 degrees of horizontal.
     assert np.abs(side[:, 1]).max() < np.sin(np.radians(15))
 
