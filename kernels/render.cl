@@ -21,7 +21,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      const float4 forward, const float4 right, const float4 up, const int width,
                      const int height, const float4 ambient, __global const float4 *sky,
                      __global const float4 *irradiance, __global const float2 *sky_pattern,
-                     const int n_sky, const float4 fog,
+                     const int n_sky, const int bounces, const float4 fog,
                      __global const float2 *samples, const int n_samples,
                      __global const float *srgb_levels, const int4 window, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
@@ -43,26 +43,49 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
     const Soil soil = { soil_map, soil_frame, soil_size.xy, soil_color.xyz };
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
     float3 sum = 0.0f;
-    int shadow_rays = 0;    /* and sky rays */
+    int extra_rays = 0;    /* shadow, sky and bounce rays */
     for (int s = 0; s < n_samples; s++) {
         const float sx = 2.0f * ((float)x + samples[s].x) / (float)width - 1.0f;
         const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)height;
-        const Ray ray = make_ray(eye.xyz, normalize(forward.xyz + sx * right.xyz + sy * up.xyz));
-        Hit hit = no_hit(INFINITY);
-        traverse(&a, &ray, &hit, false);
-        float3 c;
-        if (hit.prim >= 0) {
-            c = shade(&a, &ray, &hit, material_ids, normals, smooth, &soil, materials, firsts, n_firsts, search_firsts,
-                      lights, n_lights, &light, hash32(pixel_key + (uint)s), &shadow_rays);
-            if (fog.x > 0.0f)
-                c = fogged(sky, fog, ray.org, ray.dir, hit.t, c);
-        } else {
-            c = sky_radiance(sky, ray.dir);
+        const Ray primary = make_ray(eye.xyz, normalize(forward.xyz + sx * right.xyz + sy * up.xyz));
+        const uint key = hash32(pixel_key + (uint)s);
+        /* The path: at each hit the direct light (and at the last the ambient light), then a
+         * cosine-weighted bounce off the surface, carrying its albedo; a bounce that escapes
+         * sees the sky. */
+        Ray ray = primary;
+        float3 c = 0.0f, weight = 1.0f;
+        float first_t = INFINITY;
+        for (int bounce = 0;; bounce++) {
+            Hit hit = no_hit(INFINITY);
+            traverse(&a, &ray, &hit, false);
+            if (hit.prim < 0) {
+                c += weight * sky_radiance(sky, ray.dir);
+                break;
+            }
+            if (bounce == 0)
+                first_t = hit.t;
+            const uint bounce_key = bounce == 0 ? key : hash32(key ^ (0x632be5abu * (uint)bounce));
+            Surface surface;
+            float3 albedo;
+            c += weight * shade(&a, &ray, &hit, material_ids, normals, smooth, &soil, materials,
+                                firsts, n_firsts, search_firsts, lights, n_lights, &light,
+                                bounce == bounces, bounce_key, &extra_rays, &surface, &albedo);
+            if (bounce == bounces)
+                break;
+            const float3 d = cosine_direction(surface.normal, unit_float(hash32(bounce_key ^ 0x1b873593u)),
+                                              unit_float(hash32(bounce_key ^ 0xcc9e2d51u)));
+            if (dot(d, surface.geometric) <= 0.0f)   /* into the surface itself: nothing comes back */
+                break;
+            weight *= albedo;
+            ray = make_ray(surface.origin, d);
+            extra_rays++;
         }
+        if (first_t < INFINITY && fog.x > 0.0f)
+            c = fogged(sky, fog, primary.org, primary.dir, first_t, c);
         sum += min(c, 1.0f);   /* clamp first: an edge against a bright sky blends evenly */
     }
     const float3 c = sum / (float)n_samples;
     image[p] = (uchar4)(srgb_code(srgb_levels, c.x), srgb_code(srgb_levels, c.y),
                         srgb_code(srgb_levels, c.z), 255);
-    rays[p] = n_samples + shadow_rays;
+    rays[p] = n_samples + extra_rays;
 }

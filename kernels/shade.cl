@@ -260,6 +260,19 @@ bool unblocked(const Accel *a, const float3 origin, const float3 l, const float 
     return blocker.prim < 0;
 }
 
+/* The direction for (s1, s2) in [0, 1)^2 of a cosine-weighted distribution about the unit
+ * vector n: a point of the unit disc lifted onto the hemisphere (Malley's method), in a frame
+ * around n (Duff et al., "Building an Orthonormal Basis, Revisited"). */
+float3 cosine_direction(const float3 n, const float s1, const float s2)
+{
+    const float sign = n.z >= 0.0f ? 1.0f : -1.0f;
+    const float f = -1.0f / (sign + n.z), g = n.x * n.y * f;
+    const float3 u = (float3)(1.0f + sign * n.x * n.x * f, sign * g, -sign * n.x);
+    const float3 v = (float3)(g, sign + n.y * n.y * f, -n.y);
+    const float r = sqrt(s1), phi = 2.0f * M_PI_F * s2;
+    return normalize(r * cos(phi) * u + r * sin(phi) * v + sqrt(fmax(1.0f - s1, 0.0f)) * n);
+}
+
 /* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
  * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth) times the share of it that n_sky cosine-weighted rays find open.
  * The rays follow the fixed pattern (points in [0, 1)^2) shifted by the pixel's key
@@ -270,20 +283,13 @@ float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3
                     __global const float4 *sky, __global const float4 *irradiance,
                     __global const float2 *pattern, const int n_sky, const uint key, int *rays)
 {
-    /* A frame around n (Duff et al., "Building an Orthonormal Basis, Revisited"). */
-    const float sign = n.z >= 0.0f ? 1.0f : -1.0f;
-    const float f = -1.0f / (sign + n.z), g = n.x * n.y * f;
-    const float3 u = (float3)(1.0f + sign * n.x * n.x * f, sign * g, -sign * n.x);
-    const float3 v = (float3)(g, sign + n.y * n.y * f, -n.y);
     const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
     const float3 origin = sky_ray_origin(p, n);
     float3 open = 0.0f, all = 0.0f;
     for (int k = 0; k < n_sky; k++) {
         float2 s = pattern[k] + shift;
         s -= floor(s);
-        const float r = sqrt(s.x), phi = 2.0f * M_PI_F * s.y;
-        const float3 d = normalize(r * cos(phi) * u + r * sin(phi) * v
-                                   + sqrt(fmax(1.0f - s.x, 0.0f)) * n);
+        const float3 d = cosine_direction(n, s.x, s.y);
         const float3 radiance = sky_radiance(sky, d) + 1e-6f;
         all += radiance;
         if (unblocked(a, origin, d, INFINITY, rays))
@@ -304,12 +310,16 @@ typedef struct {
 /* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
  * shadow and sky rays cast. The shading normal decides which side a light is on and gives
  * the cosines; shadow rays then leave from the lifted point (surface_at), which is what keeps
- * a smooth trunk's terminator smooth where the facet itself turns away from the light. */
+ * a smooth trunk's terminator smooth where the facet itself turns away from the light.
+ * Without `ambient_light` the ambient term is left out, for a path that bounces on from here
+ * to find it; *surface and *albedo (ka times the colour, what the ambient term reflects)
+ * receive what the bounce needs. */
 float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
              __global const uint *normals, const int smooth, const Soil *soil,
              __global const float4 *materials, __global const int *firsts, const int n_firsts,
              const int search_firsts, __global const float4 *lights, const int n_lights,
-             const Ambient *ambient, const uint key, int *rays)
+             const Ambient *ambient, const bool ambient_light, const uint key, int *rays,
+             Surface *surface, float3 *albedo)
 {
     __global const float4 *m = materials + MATERIAL_SIZE * material_ids[hit->prim];
     const float3 specular = m[1].xyz;
@@ -323,11 +333,14 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
     const float3 view = -normalize(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
-    const float3 ia = ambient->n_sky > 0
-        ? sky_light_at(a, s.p, s.geometric, n, ambient->sky, ambient->irradiance,
-                       ambient->pattern, ambient->n_sky, key, rays)
-        : ambient->ambient;
-    float3 c = ka * ia * color;
+    float3 c = 0.0f;
+    if (ambient_light)
+        c = ka * color * (ambient->n_sky > 0
+                          ? sky_light_at(a, s.p, s.geometric, n, ambient->sky, ambient->irradiance,
+                                         ambient->pattern, ambient->n_sky, key, rays)
+                          : ambient->ambient);
+    *surface = s;
+    *albedo = ka * color;
     for (int k = 0; k < n_lights; k++) {
         const float4 where = lights[2 * k];
         float3 l = where.xyz;

@@ -215,3 +215,67 @@ def test_the_ground_turns_to_soil_under_the_trees_only(renderer):
     # Far from the trees (a corner of the picture, past the crowns) the grass is untouched.
     corners = [changed[:8, :8], changed[:8, -8:], changed[-8:, :8], changed[-8:, -8:]]
     assert min(c.sum() for c in corners) == 0
+
+
+def white(ka=1.0):
+    return Material(color=(1.0, 1.0, 1.0), ka=ka, kd=0.8, ks=0.0)
+
+
+def box_scene(bounces: int, spp: int = 16) -> Scene:
+    """A white floor, a white wall facing +x in the sun (from +x, 30 degrees up), and a roof
+    whose shadow falls on the floor by the wall: there the floor sees the sunlit wall and
+    a dim sky, not the sun."""
+    def quad(a, b, c, d):
+        return [[a, b, c], [a, c, d]]
+    tris = np.array(quad((-1, 0, -20), (-1, 0, 20), (30, 0, 20), (30, 0, -20))          # floor
+                    + quad((0, 0, -20), (0, 12, -20), (0, 12, 20), (0, 0, 20))          # wall
+                    + quad((4, 3, -20), (4, 3, 20), (10, 3, 20), (10, 3, -20)), np.float32)  # roof
+    n = len(tris)
+    mesh = Mesh(tris, np.zeros(n, np.int32), np.zeros(n, np.int32),
+                bounding_spheres(tris, np.array([0, n])), (white(),))
+    return Scene(mesh, camera=Camera((3, 2, 30), (3, 1, 0), fov_deg=40),
+                 lights=[SunLight.from_angles(30.0, 90.0)], background=(0.05, 0.05, 0.05),
+                 width=80, height=60, spp=spp, bounces=bounces)
+
+
+def test_bounces_zero_is_the_sky_light_picture_and_paths_are_deterministic(renderer):
+    forest = Forest.generate(3, bounds=((-10, -10), (10, 10)), seed=7, iterations=60)
+    plain = renderer.render(Scene(forest, width=64, height=40))
+    np.testing.assert_array_equal(renderer.render(Scene(forest, width=64, height=40, bounces=0)),
+                                  plain)
+    paths = renderer.render(Scene(forest, width=64, height=40, bounces=2, spp=2))
+    assert not np.array_equal(paths, plain)
+    for settings in ({"work_group_size": 1}, {"compute_units": 1, "work_group_size": 16}):
+        again = Renderer(**settings).render(Scene(forest, width=64, height=40, bounces=2, spp=2))
+        np.testing.assert_array_equal(again, paths)
+
+
+def test_a_bounce_brings_the_sunlit_walls_light_under_the_roof(renderer):
+    light = [srgb_to_linear(renderer.render(box_scene(k)) / 255.0).mean(axis=-1) for k in (0, 1)]
+    # The floor in the roof's shadow and the roof's underside: dark without bounces (the dim
+    # sky's light), lit by the wall with one.
+    brightened = (light[0] < 0.02) & (light[1] > 0.05)
+    assert brightened.mean() > 0.05
+    assert light[1].mean() > 1.2 * light[0].mean()
+
+
+def test_on_open_ground_one_bounce_averages_to_the_sky_light(renderer):
+    # Nothing but a floor under the sky and no sun: a bounce that escapes sees the sky, whose
+    # cosine-weighted mean is what the sky light gives, so the two agree on average.
+    tris = np.array([[(-500, 0, -500), (-500, 0, 500), (500, 0, 500)],
+                     [(-500, 0, -500), (500, 0, 500), (500, 0, -500)]], np.float32)
+    mesh = Mesh(tris, np.zeros(2, np.int32), np.zeros(2, np.int32),
+                bounding_spheres(tris, np.array([0, 2])), (white(0.8),))
+
+    def mean(bounces):
+        scene = Scene(mesh, camera=Camera((0, 5, 0), (0, 0, 0.01), fov_deg=60),
+                      lights=[SunLight.from_angles(40.0, 200.0, intensity=0.0)], sky="daylight",
+                      width=64, height=64, spp=8, sky_samples=4, bounces=bounces)
+        return srgb_to_linear(renderer.render(scene) / 255.0).mean()
+
+    assert mean(1) == pytest.approx(mean(0), rel=0.03)
+
+
+def test_bounces_are_checked():
+    with pytest.raises(ValueError, match="bounces"):
+        box_scene(9)

@@ -64,7 +64,7 @@ SECTIONS = (
     ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope")),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
-    ("Sky and fog", ("sky", "sky_samples", "visibility", "fog", "fog_falloff")),
+    ("Sky and fog", ("sky", "sky_samples", "bounces", "visibility", "fog", "fog_falloff")),
     ("Image", ("width", "height", "spp", "shading")),
     ("Device", DEVICE_SETTINGS),
 )

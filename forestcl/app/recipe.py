@@ -20,8 +20,8 @@ from PIL import ImageColor
 from . import config as config_files
 from ..model.forest import DEFAULT_BOUNDS, MAX_TREES, Forest
 from ..params import COORD_LIMIT, PRESETS, TREE_INT_RANGES, TREE_REAL_RANGES
-from ..trace.scene import (DEFAULT_SKY_SAMPLES, DEFAULT_SUN, MAX_SKY_SAMPLES, MAX_SPP, SHADINGS,
-                           VIEWS, Camera, Light, Scene, SunLight, default_lights)
+from ..trace.scene import (DEFAULT_SKY_SAMPLES, DEFAULT_SUN, MAX_BOUNCES, MAX_SKY_SAMPLES, MAX_SPP,
+                           SHADINGS, VIEWS, Camera, Light, Scene, SunLight, default_lights)
 from ..trace.sky import MIN_VISIBILITY, Fog
 from ..model.species import SpeciesMix
 from ..model.terrain import TERRAIN_PRESETS, Terrain
@@ -287,6 +287,10 @@ def view_flags() -> argparse.ArgumentParser:
     g.add_argument("--sky-samples", type=int_in(0, MAX_SKY_SAMPLES), default=DEFAULT_SKY_SAMPLES,
                    help=f"sky light: rays per hit towards the sky, which darken what it cannot "
                         f"see ({DEFAULT_SKY_SAMPLES}; 0: one constant ambient light and a fill light)")
+    g.add_argument("--bounces", type=int_in(0, MAX_BOUNCES), default=0, metavar="K",
+                   help=f"path tracing: K diffuse bounces per camera ray, light reflected between "
+                        f"trees and ground (0 to {MAX_BOUNCES}; 0, the default: sky light alone); "
+                        f"noisy: use with --spp 16 or more")
     g.add_argument("--shading", choices=SHADINGS, default="smooth",
                    help="smooth (default): normals interpolated across each triangle, so trunks "
                         "and hills look round; flat: one normal per triangle, as in the paper")
@@ -531,4 +535,4 @@ class Recipe:
                          f"{distance:.4g} away; --visibility auto suits a forest of any size")
         return Scene(mesh, camera=camera, lights=self.lights(camera), background=self.background,
                      width=self.width, height=self.height, sky=self.sky, fog=fog, spp=self.spp,
-                     sky_samples=self.sky_samples, shading=self.shading)
+                     sky_samples=self.sky_samples, shading=self.shading, bounces=self.bounces)

@@ -428,7 +428,7 @@ class Renderer:
                 vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),
                 self.upload("sky irradiance", sky_irradiance(sky)),
                 self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
-                fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
+                np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
                 self._srgb_levels, np.array([x0, y0, w, h], np.int32)]
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.

@@ -16,6 +16,7 @@ from .sky import DaylightSky, Fog, GradientSky, make_sky
 MAX_SPP = 64
 # Sky rays per camera ray: the default keeps a render within twice the time without sky light.
 DEFAULT_SKY_SAMPLES = 2
+MAX_BOUNCES = 8
 MAX_SKY_SAMPLES = 256
 
 
@@ -369,6 +370,10 @@ class Scene:
     the share of `sky_samples` cosine-weighted rays that reach the sky (a fixed pattern turned
     per pixel), so crown interiors and the ground under trees darken; 0 sky samples gives
     the paper's constant ambient `ambient` everywhere.
+    With `bounces` K > 0 each camera ray goes on as a path: at each hit the direct light, then
+    a cosine-weighted bounce carrying the surface's ambient albedo (ka times its colour), K
+    times, with the sky light closing the path at its last hit; light reflected between
+    trees and ground then reaches what the sun does not. 0 is the sky light alone.
     `shading` "smooth" (the default) interpolates the mesh's vertex normals across each
     triangle; "flat" shades each triangle by its own normal, as the paper did.
     Colours are sRGB values in [0, 1]; shading is done in linear light.
@@ -377,11 +382,13 @@ class Scene:
     def __init__(self, forest_or_mesh, camera: Camera | None = None, lights=None,
                  background=None, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540,
                  sky=None, fog: Fog | None = None, spp: int = 1,
-                 sky_samples: int = DEFAULT_SKY_SAMPLES, shading: str = "smooth"):
+                 sky_samples: int = DEFAULT_SKY_SAMPLES, shading: str = "smooth",
+                 bounces: int = 0):
         self.mesh = _mesh_of(forest_or_mesh)
         if shading not in SHADINGS:
             raise ValueError(f"shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
         self.shading = shading
+        self.bounces = check_int("bounces", bounces, 0, MAX_BOUNCES)
         self.width = check_int("width", width, 1, 16384)
         self.height = check_int("height", height, 1, 16384)
         self.ambient = check_color("ambient", ambient)
