@@ -1,4 +1,4 @@
-"""Forest -> triangle arrays: branch rings, leaf cards, bounding spheres."""
+"""Forest -> triangle arrays: leaf cards, bounding spheres, normals, the assembled Mesh."""
 
 from __future__ import annotations
 
@@ -148,30 +148,6 @@ def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     u = np.column_stack((1.0 + sign * x * x * a, sign * b, -sign * x))
     v = np.column_stack((b, sign + y * y * a, -y))
     return u, v
-
-
-def branch_rings(start: np.ndarray, direction: np.ndarray, length: np.ndarray,
-                 r_start: np.ndarray, r_end: np.ndarray, segments: int) -> np.ndarray:
-    """Tapered ring cylinders, 2*segments triangles per branch: float32 (B*2*segments, 3, 3).
-
-    The end ring is turned half a segment so the side is a band of near-equilateral
-    triangles (an antiprism), as in the paper's listing.
-    """
-    u, v = orthonormal_basis(direction)
-    theta = 2.0 * np.pi * np.arange(segments + 1) / segments
-
-    def ring(centre, radius, turn):
-        c, s = np.cos(theta + turn).astype(np.float32), np.sin(theta + turn).astype(np.float32)
-        ru = (radius[:, None] * u).astype(np.float32)[:, None, :]
-        rv = (radius[:, None] * v).astype(np.float32)[:, None, :]
-        return centre.astype(np.float32)[:, None, :] + c[None, :, None] * ru + s[None, :, None] * rv
-
-    ring0 = ring(start, r_start, 0.0)  # (B, segments + 1, 3)
-    ring1 = ring(start + direction * length[:, None], r_end, np.pi / segments)
-    out = np.empty((len(start), segments, 2, 3, 3), dtype=np.float32)
-    out[:, :, 0, 0], out[:, :, 0, 1], out[:, :, 0, 2] = ring0[:, :-1], ring0[:, 1:], ring1[:, :-1]
-    out[:, :, 1, 0], out[:, :, 1, 1], out[:, :, 1, 2] = ring1[:, :-1], ring0[:, 1:], ring1[:, 1:]
-    return out.reshape(-1, 3, 3)
 
 
 def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray, width: float = 0.44) -> np.ndarray:

@@ -25,6 +25,23 @@ MAX_TREES = 100_000
 MAX_BRANCHES = 2_000_000
 
 
+# How far round a site its trunk's foot may reach (m): the ground's fall over these distances
+# sinks the foot, so that a tree on a crest is as deep in the ground as one on a slope.
+FOOT_REACH = (1.0, 2.0, 4.0)
+
+
+def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Degrees: the steepest the ground falls away from each site (x, z), under it or towards
+    points FOOT_REACH round it."""
+    slope = terrain.slope(x, z)
+    turn = 2.0 * np.pi * np.arange(8) / 8
+    reach = np.asarray(FOOT_REACH)[:, None]
+    dx, dz = (reach * np.cos(turn)).ravel(), (reach * np.sin(turn)).ravel()
+    drop = terrain.height(x, z)[:, None] - terrain.height(x[:, None] + dx, z[:, None] + dz)
+    fall = np.degrees(np.arctan(np.max(drop / np.hypot(dx, dz), axis=1)))
+    return np.maximum(slope, fall)
+
+
 def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
     """The placement's test of candidate sites, or None where every site will do."""
     if terrain is None and density is None:
@@ -65,28 +82,35 @@ class Forest:
         self.ground = ground
         self.keys = tree_keys(seed, len(self.positions))
         counts = np.bincount(species_of_tree, minlength=len(mix))
+        # The ground's fall round each tree sinks its trunk's foot deep enough for it.
+        slopes = (np.zeros(self.n_trees) if terrain is None
+                  else foot_slopes(terrain, self.positions[:, 0], self.positions[:, 2]))
         self.stands: list[Stand] = []
         if prototypes is None:
             self.prototype_of = self.transforms = None
             for k in np.flatnonzero(counts):
                 trees = np.flatnonzero(species_of_tree == k)
                 self.stands.append(Stand(mix.species[k], self.keys[trees], self.positions[trees],
-                                         variation, trees))
+                                         variation, trees, slopes=slopes[trees]))
             return
         # Prototypes: shared out over the species, each with its own key and variation,
         # grown at the origin; each site then picks one of its species' prototypes.
         species_of_prototype = mix.allocate(min(prototypes, self.n_trees), counts)
         n_protos = len(species_of_prototype)
         proto_keys = branch_keys(tree_keys(seed, n_protos), np.zeros(n_protos, np.uint64), salt=13)
-        for k in np.unique(species_of_prototype):
-            protos = np.flatnonzero(species_of_prototype == k)
-            self.stands.append(Stand(mix.species[k], proto_keys[protos], np.zeros((len(protos), 3)),
-                                     variation, protos, sized=False))
         first = np.searchsorted(species_of_prototype, np.arange(len(mix)))
         many = np.bincount(species_of_prototype, minlength=len(mix))
         u = hash_uniform(branch_keys(self.keys, np.zeros(self.n_trees, np.uint64), salt=12), 3)
         s = species_of_tree
         self.prototype_of = (first[s] + np.minimum((u[:, 0] * many[s]).astype(np.int64), many[s] - 1))
+        # A prototype stands on the steepest of its instances' sites (an instance turns and
+        # scales it uniformly, which keeps slopes).
+        proto_slopes = np.zeros(n_protos)
+        np.maximum.at(proto_slopes, self.prototype_of, slopes)
+        for k in np.unique(species_of_prototype):
+            protos = np.flatnonzero(species_of_prototype == k)
+            self.stands.append(Stand(mix.species[k], proto_keys[protos], np.zeros((len(protos), 3)),
+                                     variation, protos, sized=False, slopes=proto_slopes[protos]))
         scale = 1.0 + 0.4 * variation * (2.0 * u[:, 2] - 1.0)
         self.transforms = yaw_scale_transforms(self.positions, 2.0 * np.pi * u[:, 1], scale)
         self.species_of_prototype = species_of_prototype

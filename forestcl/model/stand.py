@@ -9,11 +9,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import mesh as meshing
+from ..geometry.mesh import unit_rows
+from ..geometry.tube import Rings
 from .species import Species
 from ..hashing import branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
-MESH_BATCH = 1 << 14     # branches (or leaves) meshed per step
+MESH_BATCH = 1 << 14     # bark bands (or leaves) meshed per step
+# The root flare, in trunk radii: it widens from FLARE_RISE above the ground to FLARE_GROUND
+# times the trunk at the ground and FLARE_DEEP at the trunk's foot, SINK_DEPTH below the base
+# plus SINK_SLOPE times the drop of the slope across the foot, so on a slope the foot is
+# under the ground all round (the margin over 1 covers steeper cells next to the site's).
+FLARE_RISE, FLARE_GROUND, FLARE_DEEP = 1.5, 1.35, 1.5
+SINK_DEPTH, SINK_SLOPE = 0.25, 1.5
+MAX_SINK_SLOPE = 75.0    # degrees: a tree on a cliff sinks as deep as on this slope
 
 
 def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
@@ -37,15 +46,21 @@ class Stand:
     """Trees of one species: keys, bases (k, 3), per-tree traits and their branches.
 
     `objects` (k,) numbers the trees in the forest's mesh (a tree's object id or its
-    prototype's); `sized` False keeps every tree at scale 1 (instances scale prototypes).
+    prototype's); `sized` False keeps every tree at scale 1 (instances scale prototypes);
+    `slopes` (k,) is the ground's slope under each tree in degrees (default flat), which sinks
+    its trunk's foot deep enough to be under the ground on every side.
     """
 
     def __init__(self, species: Species, keys: np.ndarray, bases: np.ndarray, variation: float,
-                 objects: np.ndarray, sized: bool = True):
+                 objects: np.ndarray, sized: bool = True, slopes: np.ndarray | None = None):
         self.species = species
         self.keys = keys
         self.bases = bases
         self.objects = objects
+        self.slopes = np.zeros(len(keys)) if slopes is None else np.asarray(slopes, np.float64)
+        if self.slopes.shape != (len(keys),) or not ((self.slopes >= 0) & (self.slopes <= 90)).all():
+            raise ValueError(f"slopes must be one slope in degrees in [0, 90] per tree "
+                             f"({len(keys)}), got shape {self.slopes.shape}")
         self.traits_per_tree = jitter(keys, species.params, variation)
         if not sized:
             self.traits_per_tree["scale"] = np.ones(len(keys))
@@ -63,30 +78,21 @@ class Stand:
         self.steps += 1
 
     def mesh_parts(self, bark_id: int, leaf_id: int) -> list:
-        """(triangles, material id, object id per triangle) parts: branch rings and leaf cards."""
+        """(triangles, material id, object id per triangle[, normals]) parts: the bark's tubes
+        and the leaf cards."""
         p, b = self.species.params, self.branches
-        scale = self.traits_per_tree["scale"]
-        length_scale = p.length_scale * scale
-        start = b.starts(self.bases, length_scale)
-        tree = b.tree
-        length = b.length * length_scale[tree]
-        grown = length > 0.0  # a bud split off in the last step has no length yet
-        r_start = b.radius * (p.width_scale * scale)[tree]
-        # Reach back into the parent by the branch's own radius so the joint is closed
-        # on the outside of the bend (and the trunk goes into the ground).
-        back = np.minimum(r_start, 0.5 * length)
-        # Branches and tips in object order (stably), so that the parts need no sort later.
-        grown = self._by_object(np.flatnonzero(grown))
+        scale, tree = self.traits_per_tree["scale"], b.tree
+        start, length = self.spans()
+        rings, lo, hi, owner = self.bark_tubes(start, length)
         segments = p.ring_segments
-        rings = np.empty((2 * segments * len(grown), 3, 3), np.float32)
-        # A batch of branches or tips at a time: the temporaries stay small enough to be
+        bark = np.empty((2 * segments * len(lo), 3, 3), np.float32)
+        normals = np.empty((len(bark), 3), np.uint32)
+        # A batch of bands or tips at a time: the temporaries stay small enough to be
         # reused from the heap instead of fresh pages for every array of the whole forest.
-        for a in range(0, len(grown), MESH_BATCH):
-            g = grown[a:a + MESH_BATCH]
-            rings[2 * segments * a:2 * segments * (a + len(g))] = meshing.branch_rings(
-                start[g] - b.direction[g] * back[g, None], b.direction[g], length[g] + back[g],
-                r_start[g], r_start[g] * p.taper, segments)
-        parts = [(rings, bark_id, np.repeat(self.objects[tree[grown]], 2 * segments))]
+        for a in range(0, len(lo), MESH_BATCH):
+            at = slice(2 * segments * a, 2 * segments * min(a + MESH_BATCH, len(lo)))
+            rings.bands(lo[a:a + MESH_BATCH], hi[a:a + MESH_BATCH], segments, bark[at], normals[at])
+        parts = [(bark, bark_id, np.repeat(self.objects[owner], 2 * segments), normals)]
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
@@ -109,6 +115,85 @@ class Stand:
             parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2),
                           meshing.leaf_normals(cards)))
         return parts
+
+    def spans(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every branch's start point (n, 3) and length (n,) as meshed: scaled, on its tree's base."""
+        p, b = self.species.params, self.branches
+        length_scale = p.length_scale * self.traits_per_tree["scale"]
+        return b.starts(self.bases, length_scale), b.length * length_scale[b.tree]
+
+    def bark_tubes(self, start: np.ndarray, length: np.ndarray):
+        """The bark as tubes, from the branches' `spans()`.
+
+        Ring i closes branch i and is the first ring of the child that continues it; the other
+        child starts a tube of its own inside the branch, and each trunk starts with a root
+        flare sunk into the ground. Returns the Rings and, a band each, in object order
+        (stably): the band's first ring, its second (ring i < len(branches): branch i's band)
+        and its tree.
+        """
+        b, p = self.branches, self.species.params
+        n, direction, parent, tree = len(b), b.direction, b.parent, b.tree
+        radius = b.radius * (p.width_scale * self.traits_per_tree["scale"])[tree]
+        grown = length > 0.0  # a bud split off in the last step has no length yet
+        # The thicker grown child continues the tube (child A on a tie): in the model it is the
+        # one that takes the larger share of feed, and also the straighter; the other is then
+        # no thicker than the joint's ring, which keeps its own first ring hidden inside.
+        inner = np.flatnonzero(grown & (b.child >= 0))
+        a = b.child[inner]
+        take_b = grown[a + 1] & (~grown[a] | (b.area[a + 1] > b.area[a]))
+        cont = np.where(take_b, a + 1, np.where(grown[a], a, -1))
+        inner, cont = inner[cont >= 0], cont[cont >= 0]
+        continued = np.zeros(n, bool)
+        continued[cont] = True
+        firsts = np.flatnonzero(grown & ~continued)
+        sides, roots = firsts[parent[firsts] >= 0], firsts[parent[firsts] < 0]
+
+        # Rings: each branch's end, then the sides' first rings, then per trunk its first ring
+        # above the flare, the flare's ring at the ground and the one deep below it.
+        side_ring = n + np.arange(len(sides))
+        root_ring = n + len(sides) + np.arange(len(roots))
+        ground_ring, deep_ring = root_ring + len(roots), root_ring + 2 * len(roots)
+        total = n + len(sides) + 3 * len(roots)
+        centre, axis = np.empty((total, 3)), np.empty((total, 3))
+        ring_radius, prev = np.empty(total), np.full(total, -1)
+        ring_tree = np.concatenate((tree, tree[sides], np.tile(tree[roots], 3)))
+
+        centre[:n] = start + direction * length[:, None]
+        axis[:n] = direction
+        # At a joint the ring lies across the bisector of the two directions, with the
+        # continuing child's radius; a tip narrows by the taper.
+        axis[inner] = unit_rows(direction[inner] + direction[cont])[0]
+        ring_radius[:n] = radius * p.taper
+        ring_radius[inner] = radius[cont]
+        prev[cont] = inner
+        prev[sides], prev[roots] = side_ring, root_ring
+
+        # A side child's first ring: centred on the branch's axis, far enough back that the
+        # whole ring lies behind the joint, where the branch is at least as thick.
+        q = parent[sides]
+        behind = np.minimum(radius[sides] * np.linalg.norm(np.cross(direction[q], direction[sides]),
+                                                              axis=1), length[q])
+        centre[side_ring] = start[sides] - direction[q] * behind[:, None]
+        axis[side_ring], ring_radius[side_ring] = direction[sides], radius[sides]
+
+        r, up = radius[roots], direction[roots]
+        steep = np.tan(np.radians(np.minimum(self.slopes[tree[roots]], MAX_SINK_SLOPE)))
+        deep = r * (SINK_DEPTH + SINK_SLOPE * FLARE_DEEP * steep)
+        rise = np.minimum(FLARE_RISE * r, 0.5 * length[roots])
+        centre[root_ring] = start[roots] + up * rise[:, None]
+        centre[ground_ring] = start[roots]
+        centre[deep_ring] = start[roots] - up * deep[:, None]
+        axis[root_ring] = axis[ground_ring] = axis[deep_ring] = up
+        ring_radius[root_ring], ring_radius[ground_ring], ring_radius[deep_ring] = (
+            r, FLARE_GROUND * r, FLARE_DEEP * r)
+        prev[root_ring], prev[ground_ring] = ground_ring, deep_ring
+
+        by_depth = [rows[grown[rows]] for rows in b.levels()]
+        rings = Rings.chained(centre, axis, ring_radius, prev,
+                              [np.concatenate((deep_ring, side_ring)), ground_ring, root_ring, *by_depth])
+        hi = np.concatenate((ground_ring, root_ring, np.flatnonzero(grown)))
+        hi = hi[np.argsort(self.objects[ring_tree[hi]], kind="stable")]
+        return rings, prev[hi], hi, ring_tree[hi]
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
         """These branch indices sorted by their tree's object id, stably."""
