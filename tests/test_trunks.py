@@ -74,6 +74,23 @@ def test_radius_has_no_jumps_along_a_tube(tubes):
     assert (r_hi.max(axis=1) <= r_lo.min(axis=1) * (1.0 + 1e-4)).all()
 
 
+def test_tubes_do_not_twist(tubes, forest):
+    # Round each band's axis, a vertex of its second ring sits half a segment past the
+    # matching vertex of its first (the antiprism), give or take what the bend turns.
+    _, rings, lo, hi, bands, _ = tubes
+    segments = forest.params.ring_segments
+    axis = rings.centre[hi] - rings.centre[lo]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    def radial(points, centre):
+        d = points.astype(np.float64) - centre[:, None]
+        return d - np.einsum("ijk,ik->ij", d, axis)[..., None] * axis[:, None]
+    a = radial(bands[:, 0::2, 0], rings.centre[lo])     # first ring, vertex k
+    b = radial(bands[:, 0::2, 2], rings.centre[hi])     # second ring, vertex k
+    turn = np.arctan2(np.einsum("ijk,ijk->ij", np.cross(a, b), axis[:, None]),
+                      np.einsum("ijk,ijk->ij", a, b))
+    assert np.abs(turn - np.pi / segments).max() < 0.5 * np.pi / segments
+
+
 def test_equal_positions_have_equal_normals(tubes):
     *_, bands, codes = tubes
     points = np.ascontiguousarray(bands.reshape(-1, 3)).view(np.dtype((np.void, 12))).ravel()
