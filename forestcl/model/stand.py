@@ -16,11 +16,10 @@ from ..hashing import branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
 MESH_BATCH = 1 << 14     # bark bands (or leaves) meshed per step
-# The root flare, in trunk radii: it widens from FLARE_RISE above the ground to FLARE_GROUND
-# times the trunk at the ground and FLARE_DEEP at the trunk's foot, SINK_DEPTH below the base
-# plus SINK_SLOPE times the drop of the slope across the foot, so on a slope the foot is
-# under the ground all round (the margin over 1 covers steeper cells next to the site's).
-FLARE_RISE, FLARE_GROUND, FLARE_DEEP = 1.5, 1.35, 1.5
+# The root flare, in trunk radii: from FLARE_RISE above its base the trunk widens to
+# FLARE_GROUND at the base and FLARE_DEEP at its foot, sunk SINK_DEPTH below the base plus
+# SINK_SLOPE times the ground's fall across the foot (over 1: the fall is only sampled).
+FLARE_RISE, FLARE_GROUND, FLARE_DEEP = 1.5, 1.25, 1.4
 SINK_DEPTH, SINK_SLOPE = 0.25, 1.5
 MAX_SINK_SLOPE = 75.0    # degrees: a tree on a cliff sinks as deep as on this slope
 
@@ -47,8 +46,8 @@ class Stand:
 
     `objects` (k,) numbers the trees in the forest's mesh (a tree's object id or its
     prototype's); `sized` False keeps every tree at scale 1 (instances scale prototypes);
-    `slopes` (k,) is the ground's slope under each tree in degrees (default flat), which sinks
-    its trunk's foot deep enough to be under the ground on every side.
+    `slopes` (k,) is how steeply the ground falls away round each tree, in degrees (default
+    flat): it sinks the trunk's foot deep enough to be under the ground on every side.
     """
 
     def __init__(self, species: Species, keys: np.ndarray, bases: np.ndarray, variation: float,
