@@ -48,7 +48,7 @@ MORE_TREE_PARAMS = {
     "apical_dominance": "share of its thickening feed the leader passes on up (conifers)",
     "phyllotaxis": "degrees each split's plane turns from its parent's, 0 for leaf density",
     "whorl_size": "side branches the leader puts out at one point, then a full internode",
-    "taper": "end radius of a branch's ring over its start radius",
+    "taper": "end radius of a tip branch over its start radius",
     "length_scale": "scale of branch lengths in the mesh",
     "width_scale": "scale of branch radii in the mesh",
     "ring_segments": "segments of each branch ring",
