@@ -53,15 +53,15 @@ class Rings:
     @classmethod
     def chained(cls, centre, axis, radius, prev, levels) -> "Rings":
         """Rings linked by `prev` (intp (R,), the ring before along the tube, -1 at a tube's
-        first ring), framed down the `levels`: index arrays, each ring in a later one than its
-        `prev`. Rings in no level are left unframed (use them in no band)."""
+        first ring; a ring is the `prev` of one ring at most), framed down the `levels`: index
+        arrays, each ring in a later one than its `prev`. Rings in no level are left unframed
+        (use them in no band)."""
         u = np.zeros_like(axis)
         parity = np.zeros(len(axis), np.int8)
         for rows in levels:
             before = prev[rows]
             first = before < 0
-            if first.any():
-                u[rows[first]] = orthonormal_basis(axis[rows[first]])[0]
+            u[rows[first]] = orthonormal_basis(axis[rows[first]])[0]
             rows, before = rows[~first], before[~first]
             u[rows] = transport(u[before], axis[before], axis[rows])
             parity[rows] = 1 - parity[before]
