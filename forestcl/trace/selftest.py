@@ -17,7 +17,7 @@ import numpy as np
 import pyopencl as cl
 import trimesh
 
-from ..geometry.mesh import Mesh
+from ..geometry.mesh import Mesh, flat_normals, smooth_normals
 from ..params import BARK, GROUND, LEAF, Material
 from .render import Renderer
 from .scene import Camera, Light, Scene, SunLight
@@ -31,19 +31,24 @@ PIXEL_TOLERANCE = 1e-3
 
 
 def make_mesh(objects, ground_size: float = 6.0) -> Mesh:
-    """Objects (trimesh, material id), then a ground quad at y = 0 as the last object."""
+    """Objects (trimesh, material id[, smooth]), then a ground quad at y = 0 as the last object;
+    a smooth object is shaded by its welded vertices' normals, the others flat."""
     s = ground_size
     ground = np.array([[[-s, 0, -s], [s, 0, s], [s, 0, -s]], [[-s, 0, -s], [-s, 0, s], [s, 0, s]]])
-    parts = [(m.triangles, mat) for m, mat in objects] + [(ground, GROUND)]
-    triangles = np.concatenate([t for t, _ in parts]).astype(np.float32)
-    material_ids = np.concatenate([np.full(len(t), mat) for t, mat in parts]).astype(np.int32)
-    object_ids = np.concatenate([np.full(len(t), i) for i, (t, _) in enumerate(parts)]).astype(np.int32)
+    parts = [(m.triangles, mat, bool(smooth and smooth[0])) for m, mat, *smooth in objects]
+    parts.append((ground, GROUND, False))
+    triangles = np.concatenate([t for t, _, _ in parts]).astype(np.float32)
+    material_ids = np.concatenate([np.full(len(t), mat) for t, mat, _ in parts]).astype(np.int32)
+    object_ids = np.concatenate([np.full(len(t), i) for i, (t, _, _) in enumerate(parts)]).astype(np.int32)
+    normals = np.concatenate([(smooth_normals if smooth else flat_normals)(t.astype(np.float32))
+                              for t, _, smooth in parts])
     spheres = []
-    for t, _ in parts:
+    for t, _, _ in parts:
         v = t.reshape(-1, 3)
         centre = (v.min(axis=0) + v.max(axis=0)) / 2
         spheres.append([*centre, np.linalg.norm(v - centre, axis=1).max()])
-    return Mesh(triangles, material_ids, object_ids, np.array(spheres, np.float32), MATERIALS)
+    return Mesh(triangles, material_ids, object_ids, np.array(spheres, np.float32), MATERIALS,
+                normals=normals)
 
 
 def still_life() -> Mesh:
@@ -55,7 +60,7 @@ def still_life() -> Mesh:
     crown.apply_translation((-1.0, 2.6, 0.0))
     box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     box.apply_translation((1.5, 0.5, 1.0))
-    return make_mesh([(trunk, BARK), (crown, LEAF), (box, BARK)])
+    return make_mesh([(trunk, BARK), (crown, LEAF, True), (box, BARK)])
 
 
 def still_life_scene(mesh: Mesh, width: int = 96, height: int = 64, **kw) -> Scene:
