@@ -169,7 +169,7 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     camera = Camera((0, 6, 14), (0, 2, 0))
     sun = SunLight.from_angles(35, 200, angular_diameter=2.0, samples=2)
     looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
-             dict(fog=Fog(0.05, falloff=0.1), spp=2)]
+             dict(fog=Fog(0.05, falloff=0.1), spp=2), dict(bounces=2, shading="flat")]
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
         for mesh in (forest, inst):
