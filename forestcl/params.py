@@ -151,8 +151,9 @@ class TreeParams:
     about the branch from its parent's, instead of leaning it by leaf density and
     noise; `whorl_size` > 1 makes the leader split that many times at one point, then
     grow a full internode, so its side branches leave in whorls.
-    Mesh: a branch is a ring of `ring_segments` whose radius narrows by `taper`;
-    lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
+    Mesh: the bark is one tube of rings of `ring_segments` along each chain of branches
+    that the thicker child continues, narrowing as the pipe model's radii do and at a tip
+    by `taper`; lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
     `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip.
     """

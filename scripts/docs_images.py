@@ -1,7 +1,7 @@
 """Render the pictures the README shows: what `forestcl render` makes, the landscape, a gallery.
 
-The gallery has landscape and ground-level views and sky light off and on; then one small
-picture per preset.
+The gallery has landscape and ground-level views, sky light off and on, flat and smooth
+shading and bounced light; then one small picture per preset.
 
     python scripts/docs_images.py [--out docs] [--only NAME ...]
 """
@@ -25,12 +25,18 @@ GALLERY = {
     "backlit": [*HILLS, "--view", "ground", "--sun-elevation", "20", "--sun-azimuth", "325",
                 "--spp", "4"],
     "mountains": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
-                  "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--spp", "2"],
+                  "--preset", "spruce:0.6,birch:0.4", "--sky", "daylight", "--spp", "2"],
     "mixed_ground": ["-n", "300", "--bounds=-150,-150,150,150", "--terrain", "hills",
-                     "--preset", "northern:0.6,birch:0.4", "--sky", "daylight", "--view", "ground",
+                     "--preset", "spruce:0.6,birch:0.4", "--sky", "daylight", "--view", "ground",
                      "--spp", "4"],
+    "spruce_ground": ["-n", "40", "--preset", "spruce", "--bounds=-40,-40,40,40", "--terrain",
+                      "hills", "--sky", "daylight", "--camera", "0,4,50", "--look-at", "0,9,0",
+                      "--fov", "55", "--spp", "4"],
     # hills_ground without sky light: the README shows the two side by side.
     "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],
+    # ... and with the paper's flat shading, and with light bounced between trees and ground.
+    "flat_shading": [*HILLS, "--view", "ground", "--shading", "flat", "--spp", "4"],
+    "bounces": [*HILLS, "--view", "ground", "--bounces", "2", "--spp", "16"],
 }
 SIZE = ["--width", "960", "--height", "540"]
 
