@@ -5,7 +5,8 @@
 
 The scene is `forestcl render`'s default (20 trees, 1280x720, its camera and sun) with
 everything on: smooth shading, sky light (2 rays per hit), translucent leaves and the far field
-to the horizon. Each row turns one of them off (or, for the base row, all of them); the rows are
+to the horizon. Each row turns one of them off (or, for the base row, all of them; the last
+adds a bounce to everything); the rows are
 rendered in turn, round after round, each mesh by a Renderer of its own (so its acceleration
 structure is built once, before the timings), and each reports the median over the rounds of the render
 stage's wall time, its rays per second (primary, shadow and sky), and rays per CPU second,
@@ -72,6 +73,7 @@ def main(argv=None) -> None:
         "opaque leaves": scene(mesh=opaque(mesh)),
         "no far field": scene(mesh=near),
         "all four off": recipe.replace(sky_samples=0).make_scene(forest),
+        "everything on and one bounce": scene(bounces=1),
     }
     base = rows["all four off"]
     base.mesh, base.shading = opaque(near), "flat"
