@@ -1,7 +1,7 @@
 """Render the pictures the README shows: what `forestcl render` makes, the landscape, a gallery.
 
 The gallery has landscape and ground-level views, sky light off and on, flat and smooth
-shading and bounced light; then one small picture per preset.
+shading and bounced light; then one small picture per preset, seen from the ground.
 
     python scripts/docs_images.py [--out docs] [--only NAME ...]
 """
@@ -39,6 +39,8 @@ GALLERY = {
     "bounces": [*HILLS, "--view", "ground", "--bounces", "2", "--spp", "16"],
 }
 SIZE = ["--width", "960", "--height", "540"]
+# The presets from the ground: at eye height, far enough back for three whole trees.
+PRESET_CAMERA = forestcl.Camera((0.0, 1.7, 38.0), (0.0, 6.0, 0.0), fov_deg=50.0)
 
 
 def main() -> None:
@@ -64,7 +66,8 @@ def main() -> None:
         for name in forestcl.PRESETS:
             forest = forestcl.Forest.generate(3, bounds=((-14, -14), (14, 14)), seed=1, preset=name)
             path = out / "presets" / f"{name}.png"
-            forestcl.save_png(renderer.render(forestcl.Scene(forest, width=320, height=240)), path)
+            scene = forestcl.Scene(forest, camera=PRESET_CAMERA, width=320, height=240)
+            forestcl.save_png(renderer.render(scene), path)
             print(path)
 
 
