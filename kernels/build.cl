@@ -341,11 +341,12 @@ float half_area(float4 lo, float4 hi)
 
 #define NODE_WIDTH 8
 #define BLOCK_WIDTH 4
+#define LEAF_SIZE (BLOCK_WIDTH * LEAF_BLOCKS)   /* LEAF_BLOCKS comes from the host */
 
 /* One level of wide nodes: each starts from a binary node of the frontier and keeps opening
  * its largest-area child of more than max_leaf items (the first on a tie) until it has
  * NODE_WIDTH children (Embree's collapse). flags[k]: slot k is an inner child (a wide node of
- * the next level); flags[8n + k]: it is a leaf (one block of its subtree's items). */
+ * the next level); flags[8n + k]: it is a leaf (its subtree's items in one leaf). */
 __kernel void collapse_open(__global const int *frontier, int n, __global const float4 *node_lo,
                             __global const float4 *node_hi, __global const int2 *node_children,
                             __global const int *node_count, int max_leaf, __global int *slots,
@@ -385,9 +386,9 @@ __kernel void collapse_open(__global const int *frontier, int n, __global const 
 }
 
 /* The level's node records in the traversal's layout (kernels/bvh.cl): rows lo.x, hi.x, lo.y,
- * hi.y, lo.z, hi.z of the eight children, then their links (a node >= 0, a leaf block ~b; an
- * empty slot has -1 and an empty box), then a pad row. Inner children go to the next
- * frontier, leaves to block_nodes, both in slot order. */
+ * hi.y, lo.z, hi.z of the eight children, then their links (a node >= 0, a leaf ~b, which the
+ * host makes a link to the leaf's first block; an empty slot has -1 and an empty box), then a
+ * pad row. Inner children go to the next frontier, leaves to block_nodes, both in slot order. */
 __kernel void collapse_write(__global const int *slots, int n, __global const int *flags,
                              __global const int *placed, __global const float4 *node_lo,
                              __global const float4 *node_hi, int next_first, int block_first,
@@ -427,20 +428,20 @@ __kernel void collapse_write(__global const int *slots, int n, __global const in
     }
 }
 
-/* Each leaf block's triangles, in its subtree's left-to-right order, as triangle4 blocks
+/* Each leaf's triangles, in its subtree's left-to-right order, as LEAF_BLOCKS triangle4 blocks
  * (rows v0.xyz, v1.xyz, v2.xyz, then the triangle's index as int bits; padding lanes are all
- * zeros with index -1). */
-__kernel void pack_blocks(__global const int *block_nodes, int n_blocks,
+ * zeros with index -1): the leaf's lane k is lane k % BLOCK_WIDTH of its block k / BLOCK_WIDTH. */
+__kernel void pack_blocks(__global const int *leaf_nodes, int n_leaves,
                           __global const int2 *node_children, __global const int *order,
                           __global const float *triangles, __global float *packed)
 {
     int b = get_global_id(0);
-    if (b >= n_blocks)
+    if (b >= n_leaves)
         return;
-    __global float *out = packed + (size_t)b * 10 * BLOCK_WIDTH;
-    int stack[BLOCK_WIDTH];
+    __global float *out = packed + (size_t)b * 10 * LEAF_SIZE;
+    int stack[LEAF_SIZE];
     int top = 0, lane = 0;
-    stack[top++] = block_nodes[b];
+    stack[top++] = leaf_nodes[b];
     while (top > 0) {
         int node = stack[--top];
         int2 c = node_children[node];
@@ -450,14 +451,16 @@ __kernel void pack_blocks(__global const int *block_nodes, int n_blocks,
             continue;
         }
         int prim = order[node];
+        __global float *block = out + 10 * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
         for (int row = 0; row < 9; row++)
-            out[row * BLOCK_WIDTH + lane] = triangles[9 * (size_t)prim + row];
-        out[9 * BLOCK_WIDTH + lane] = as_float(prim);
+            block[row * BLOCK_WIDTH + lane % BLOCK_WIDTH] = triangles[9 * (size_t)prim + row];
+        block[9 * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(prim);
         lane++;
     }
-    for (; lane < BLOCK_WIDTH; lane++) {
+    for (; lane < LEAF_SIZE; lane++) {
+        __global float *block = out + 10 * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
         for (int row = 0; row < 9; row++)
-            out[row * BLOCK_WIDTH + lane] = 0.0f;
-        out[9 * BLOCK_WIDTH + lane] = as_float(-1);
+            block[row * BLOCK_WIDTH + lane % BLOCK_WIDTH] = 0.0f;
+        block[9 * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(-1);
     }
 }

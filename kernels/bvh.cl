@@ -4,7 +4,8 @@
  * a->count. A node is eight float8:
  * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
- * instance ~child in the TLAS, the leaf block ~child in a BLAS); then a pad, 256 bytes. */
+ * instance ~child in the TLAS, in a BLAS the leaf of LEAF_BLOCKS blocks from block ~child);
+ * then a pad, 256 bytes. */
 
 /* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */
 
@@ -14,59 +15,82 @@
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define NODE_SIZE 8
 
-/* The index of the lowest set bit: OpenCL C 2.0's ctz where the language has it, else the
- * bits below it counted by OpenCL 1.2's popcount. No compiler's own builtin: Oclgrind, for
- * one, cannot link clang's (measured on PoCL: the portable form costs nothing visible). */
-#if defined(__OPENCL_C_VERSION__) && __OPENCL_C_VERSION__ >= 200
-#define LOWEST_BIT(x) ctz(x)
-#else
-#define LOWEST_BIT(x) popcount(((x) & -(x)) - 1)
-#endif
+/* The index of the lowest set bit of a non-zero x below 2^24: the exponent of x & -x as a float.
+ * Plain arithmetic: OpenCL 1.2 has no ctz, PoCL's popcount is a call that spills the ray's
+ * vector registers, and Oclgrind cannot link a compiler's own builtin. */
+#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
 HOT float8 max8(const float8 acc, const float8 b) { return b > acc ? b : acc; }
 HOT float8 min8(const float8 acc, const float8 b) { return b < acc ? b : acc; }
 
-/* The children of `node` whose boxes the ray enters before hit->t, in c[0..n-1], nearest
- * first if `nearest_first`; returns n. */
-HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hit, int c[8],
-                     const bool nearest_first)
+/* The traversal stack holds nodes (>= 0) and leaves (< 0). The distances at which the ray
+ * enters the boxes of its newest RING entries ride beside it in a ring, so that an entry
+ * farther than the nearest hit found since it was pushed is dropped unvisited; an older entry,
+ * whose distance a later push has overwritten, is visited. The ring keeps the stack's size in
+ * private memory, which PoCL holds once per work-item of a work-group. */
+#define RING 32
+#define SLOT(p) ((p) & (RING - 1))
+
+typedef struct {
+    int node[STACK_SIZE];
+    float t[RING];     /* entry t of stack position p at SLOT(p), for p >= valid */
+    int sp, valid;
+} Stack;
+
+/* Pushes the children of `node` whose boxes the ray enters before hit->t, the nearest on top
+ * if `nearest_first`; returns how many. */
+HOT int push_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
+                      const bool nearest_first)
 {
     __global const float8 *b = (__global const float8 *)a->bounds + NODE_SIZE * node;
-    const float8 t0x = (b[r->near_x] - r->org.x) * r->inv_dir.x;
-    const float8 t1x = (b[1 - r->near_x] - r->org.x) * r->inv_dir.x;
-    const float8 t0y = (b[2 + r->near_y] - r->org.y) * r->inv_dir.y;
-    const float8 t1y = (b[3 - r->near_y] - r->org.y) * r->inv_dir.y;
-    const float8 t0z = (b[4 + r->near_z] - r->org.z) * r->inv_dir.z;
-    const float8 t1z = (b[5 - r->near_z] - r->org.z) * r->inv_dir.z;
+    /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
+    __global const char *row = (__global const char *)b;
+#define ROW(offset) (*(__global const float8 *)(row + (offset)))
+    const float8 t0x = (ROW(r->near_row.x) - r->org.x) * r->inv_dir.x;
+    const float8 t1x = (ROW(r->far_row.x) - r->org.x) * r->inv_dir.x;
+    const float8 t0y = (ROW(r->near_row.y) - r->org.y) * r->inv_dir.y;
+    const float8 t1y = (ROW(r->far_row.y) - r->org.y) * r->inv_dir.y;
+    const float8 t0z = (ROW(r->near_row.z) - r->org.z) * r->inv_dir.z;
+    const float8 t1z = (ROW(r->far_row.z) - r->org.z) * r->inv_dir.z;
+#undef ROW
     /* A ray parallel to a slab and starting on one of its planes makes 0 * inf = NaN there:
      * that slab does not bound the ray, and the min and max skip it. */
     const float8 t_near = max8(max8(max8((float8)(0.0f), t0x), t0y), t0z) * BOX_NEAR_SCALE;
     const float8 t_far = min8(min8(min8(min8((float8)(INFINITY), t1x), t1y), t1z) * BOX_FAR_SCALE,
                               (float8)(hit->t));
     const int8 lane_bit = (t_near <= t_far) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    int entered = lane_bit.s0 | lane_bit.s1 | lane_bit.s2 | lane_bit.s3 | lane_bit.s4
-                | lane_bit.s5 | lane_bit.s6 | lane_bit.s7;
+    const int4 bits4 = lane_bit.lo | lane_bit.hi;
+    const int2 bits2 = bits4.lo | bits4.hi;
+    int entered = bits2.x | bits2.y;
+    if (!entered)
+        return 0;
 
     /* Few children are entered at a time: insert them one by one, by distance when the
-     * order matters. */
+     * order matters, straight into the stack. */
     union { float8 v; float s[8]; } t = { t_near };
     union { int8 v; int s[8]; } child = { as_int8(b[6]) };
-    float dist[8];
-    int n = 0;
-    while (entered) {
+    const int base = s->sp;
+    int top = base;
+    do {
         const int i = LOWEST_BIT(entered);
         entered &= entered - 1;
-        int j = n++;
-        for (; nearest_first && j > 0 && dist[j - 1] > t.s[i]; j--) {
-            dist[j] = dist[j - 1];
-            c[j] = c[j - 1];
+        const float d = t.s[i];
+        int j = top++;
+        for (; nearest_first && j > base && s->t[SLOT(j - 1)] < d; j--) {
+            s->node[j] = s->node[j - 1];
+            s->t[SLOT(j)] = s->t[SLOT(j - 1)];
         }
-        dist[j] = t.s[i];
-        c[j] = child.s[i];
-    }
-    return n;
+        s->node[j] = child.s[i];
+        s->t[SLOT(j)] = d;
+    } while (entered);
+    /* Positions from base up hold their own distances now; those RING or more below the
+     * top do not. */
+    const int fresh = s->valid < base ? s->valid : base;
+    s->valid = fresh > top - RING ? fresh : top - RING;
+    s->sp = top;
+    return top - base;
 }
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
@@ -74,8 +98,9 @@ HOT int hit_children(const Accel *a, const Ray *r, const int node, const Hit *hi
  * until the stack is back where it was when the instance was entered. */
 HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
-    int stack[STACK_SIZE];
-    int sp = 0;
+    Stack s;
+    s.sp = 0;
+    s.valid = 0;
     int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     int entered_at = 0;          /* the stack depth when it was entered */
@@ -83,13 +108,9 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     Ray r = *world;
     for (;;) {
         if (node >= 0) {
-            int child[8];
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int n = hit_children(a, &r, node, hit, child, !any_hit);
-            if (n > 0) {
-                for (int i = n - 1; i > 0; i--)
-                    stack[sp++] = child[i];
-                node = child[0];
+            if (push_children(a, &r, node, hit, &s, !any_hit) > 0) {
+                node = s.node[--s.sp];
                 continue;
             }
         } else if (instance < 0) {
@@ -100,24 +121,32 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
             moved = info.z != 0;
             if (moved)
                 r = object_ray(m, world);
-            entered_at = sp;
+            entered_at = s.sp;
             node = info.x;
             continue;
         } else if (any_hit) {
-            if (any_in_block(a, &r, ~node, hit)) {
+            if (any_in_leaf(a, &r, ~node, hit)) {
                 hit->prim = 0;
                 return;
             }
         } else {
-            closest_in_block(a, &r, ~node, hit, instance, id);
+            closest_in_leaf(a, &r, ~node, hit, instance, id);
         }
-        if (instance >= 0 && sp == entered_at) {   /* the instance is done: back to the TLAS */
-            instance = -1;
-            if (moved)
-                r = *world;
+        /* The next entry that the ray may still enter before its nearest hit (a box entered
+         * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
+         * change. */
+        for (;;) {
+            if (instance >= 0 && s.sp == entered_at) {   /* the instance is done: to the TLAS */
+                instance = -1;
+                if (moved)
+                    r = *world;
+            }
+            if (s.sp == 0)
+                return;
+            s.sp--;
+            if (any_hit || s.sp < s.valid || s.t[SLOT(s.sp)] <= hit->t)
+                break;
         }
-        if (sp == 0)
-            return;
-        node = stack[--sp];
+        node = s.node[s.sp];
     }
 }

@@ -9,6 +9,7 @@ typedef struct {
     float3 org, dir;
     float3 inv_dir;        /* 1 / dir, +-inf where a component is +-0 */
     int near_x, near_y, near_z;   /* 0: the near slab plane is the box's lo, 1: its hi */
+    int3 near_row, far_row;  /* byte offsets of a BVH node's near and far rows (bvh.cl) */
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
     float ox, oy, oz;      /* org along kx, ky, kz */
@@ -71,11 +72,16 @@ Ray make_ray(const float3 org, const float3 dir)
     r.org = org;
     r.dir = dir;
     r.inv_dir = 1.0f / dir;
-    r.near_x = signbit(dir.x) ? 1 : 0;
-    r.near_y = signbit(dir.y) ? 1 : 0;
-    r.near_z = signbit(dir.z) ? 1 : 0;
+    /* The sign bits themselves (-0 counts as negative, as its inverse is -inf): PoCL's
+     * signbit and fabs are calls. */
+    const int3 bits = as_int3(dir);
+    r.near_x = bits.x < 0 ? 1 : 0;
+    r.near_y = bits.y < 0 ? 1 : 0;
+    r.near_z = bits.z < 0 ? 1 : 0;
+    r.near_row = (int3)(0, 64, 128) + 32 * (int3)(r.near_x, r.near_y, r.near_z);
+    r.far_row = r.near_row ^ 32;
 
-    const float3 a = fabs(dir);
+    const float3 a = as_float3(bits & 0x7fffffff);
     r.kz = a.x > a.y ? (a.x > a.z ? 0 : 2) : (a.y > a.z ? 1 : 2);
     r.kx = r.kz == 2 ? 0 : r.kz + 1;
     r.ky = r.kx == 2 ? 0 : r.kx + 1;

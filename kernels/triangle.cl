@@ -4,7 +4,10 @@
  * Vertices are translated to the ray origin and sheared so the ray runs along +z; the 2D edge
  * functions U, V, W then decide the hit by their signs alone, so a ray through an edge or a
  * vertex shared by several triangles hits at least one of them, and no epsilon drops thin
- * or grazing triangles. A zero-area (padding) triangle has det = 0 and is never hit. */
+ * or grazing triangles. A zero-area (padding) triangle has det = 0 and is never hit.
+ *
+ * A BVH leaf is LEAF_BLOCKS consecutive blocks (the host sets it: forestcl/bvh.py); two are
+ * tested as one float8 of eight triangles, the same arithmetic per triangle as one block. */
 
 #define BLOCK_SIZE 10
 
@@ -24,11 +27,14 @@ HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
     const float4 u = cx * by - cy * bx;
     const float4 v = ax * cy - ay * cx;
     const float4 w = bx * ay - by * ax;
-    const int4 inside = (u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f);
     const float4 det = u + v + w;
+    const int4 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
+                      & (det != 0.0f);
+    /* Most blocks a ray reaches it passes by: no distance to compute. */
+    if (!any4(inside))
+        return (float4)(INFINITY);
     const float4 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
-    const int4 hit = inside & (det != 0.0f) & (t > 0.0f);
-    return hit ? t : (float4)(INFINITY);
+    return (inside & (t > 0.0f)) ? t : (float4)(INFINITY);
 }
 
 /* Take the candidate if it is nearer, or as near and first in (instance number, triangle)
@@ -55,7 +61,8 @@ HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hi
 {
     __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
     const float4 t = intersect_block(r, tri);
-    if (!any4(t <= hit->t))
+    /* A miss is +inf, which is never taken: before the first hit, hit->t is +inf too. */
+    if (!any4((t <= hit->t) & (t < INFINITY)))
         return;
     const int4 prim = as_int4(tri[9]);
     consider(hit, t.x, prim.x, block, 0, instance, id);
@@ -69,3 +76,72 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
 {
     return any4(intersect_block(r, a->blocks + BLOCK_SIZE * block) < hit->t);
 }
+
+#if LEAF_BLOCKS == 2
+/* The eight triangles of a leaf's two blocks, as intersect_block does four. */
+HOT float8 intersect_leaf(const Ray *r, __global const float4 *tri)
+{
+    /* One pointer per sheared axis, then rows at fixed offsets from it: no index
+     * arithmetic per load. */
+    __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
+#define ROW(p, k) (float8)(p[k], p[BLOCK_SIZE + (k)])
+    const float8 az = ROW(tz, 0) - r->oz, bz = ROW(tz, 3) - r->oz, cz = ROW(tz, 6) - r->oz;
+    const float8 ax = (ROW(tx, 0) - r->ox) - r->sx * az, ay = (ROW(ty, 0) - r->oy) - r->sy * az;
+    const float8 bx = (ROW(tx, 3) - r->ox) - r->sx * bz, by = (ROW(ty, 3) - r->oy) - r->sy * bz;
+    const float8 cx = (ROW(tx, 6) - r->ox) - r->sx * cz, cy = (ROW(ty, 6) - r->oy) - r->sy * cz;
+#undef ROW
+    const float8 u = cx * by - cy * bx;
+    const float8 v = ax * cy - ay * cx;
+    const float8 w = bx * ay - by * ax;
+    const float8 det = u + v + w;
+    const int8 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
+                      & (det != 0.0f);
+    const int4 in4 = inside.lo | inside.hi;
+    if (!any4(in4))
+        return (float8)(INFINITY);
+    const float8 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
+    return (inside & (t > 0.0f)) ? t : (float8)(INFINITY);
+}
+
+/* Keep the nearest hit in the leaf whose first block is `block` (as closest_in_block). */
+HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit,
+                         const int instance, const int id)
+{
+    __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
+    const float8 t = intersect_leaf(r, tri);
+    const int8 near = (t <= hit->t) & (t < INFINITY);   /* as in closest_in_block */
+    if (!any4(near.lo | near.hi))
+        return;
+    const int4 p0 = as_int4(tri[9]), p1 = as_int4(tri[BLOCK_SIZE + 9]);
+    consider(hit, t.s0, p0.x, block, 0, instance, id);
+    consider(hit, t.s1, p0.y, block, 1, instance, id);
+    consider(hit, t.s2, p0.z, block, 2, instance, id);
+    consider(hit, t.s3, p0.w, block, 3, instance, id);
+    consider(hit, t.s4, p1.x, block + 1, 0, instance, id);
+    consider(hit, t.s5, p1.y, block + 1, 1, instance, id);
+    consider(hit, t.s6, p1.z, block + 1, 2, instance, id);
+    consider(hit, t.s7, p1.w, block + 1, 3, instance, id);
+}
+
+/* Whether anything in the leaf is hit before hit->t. */
+HOT bool any_in_leaf(const Accel *a, const Ray *r, const int block, const Hit *hit)
+{
+    const int8 near = intersect_leaf(r, a->blocks + BLOCK_SIZE * block) < hit->t;
+    return any4(near.lo | near.hi);
+}
+#else
+HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit,
+                         const int instance, const int id)
+{
+    for (int k = 0; k < LEAF_BLOCKS; k++)
+        closest_in_block(a, r, block + k, hit, instance, id);
+}
+
+HOT bool any_in_leaf(const Accel *a, const Ray *r, const int block, const Hit *hit)
+{
+    for (int k = 0; k < LEAF_BLOCKS; k++)
+        if (any_in_block(a, r, block + k, hit))
+            return true;
+    return false;
+}
+#endif

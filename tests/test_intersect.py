@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from forestcl.trace.bvh import BVH
+from forestcl.trace.bvh import BVH, LEAF_BLOCKS
 from forestcl.trace.render import Renderer
 
 # Every way to trace: the two-level BVH from each builder, and the paper's spheres.
@@ -195,7 +195,10 @@ def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
     lo = bvh.bounds[node, 0::2, slot]
     hi = bvh.bounds[node, 1::2, slot]
     live = np.isfinite(lo).all(axis=1)
-    for n_lo, n_hi, block in zip(lo[live], hi[live], ~bvh.children[node, slot][live]):
-        lanes = prims[block] >= 0
-        v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
-        assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()
+    for n_lo, n_hi, first in zip(lo[live], hi[live], ~bvh.children[node, slot][live]):
+        for block in range(first, first + LEAF_BLOCKS):
+            lanes = prims[block] >= 0
+            if not lanes.any():      # a leaf of four triangles or fewer: its padding block
+                continue
+            v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
+            assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, half_area, \
+from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, half_area, \
     node_records, stack_entries
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh
@@ -147,7 +147,8 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     is_leaf = (children < 0) & np.isfinite(bvh.bounds[:, 0])
     # Blocks come in depth-first order, so each group's are contiguous.
     block_group = np.full(len(bvh.blocks.prims), n_groups)
-    block_group[~children[is_leaf]] = node_group[np.nonzero(is_leaf)[0]]
+    for j in range(LEAF_BLOCKS):
+        block_group[~children[is_leaf] + j] = node_group[np.nonzero(is_leaf)[0]]
     block_first = np.searchsorted(block_group, np.arange(n_groups + 1))
     prims = bvh.blocks.prims           # made local to each group in place
     first = ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None].astype(np.int32)

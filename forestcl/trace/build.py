@@ -10,7 +10,7 @@ batch: an item's group rides in its sort key's high bits and clusters never merg
 
 The collapse into 8-wide nodes runs on the device too, a level of wide nodes per launch (each
 opens its largest-area children, as bvh._collapse does on the host), and so does packing the
-leaves' triangles into blocks; only the node records and the blocks come back, renumbered in
+leaves' triangles into blocks (LEAF_BLOCKS a leaf); only the node records and the blocks come back, renumbered in
 depth-first order by bvh.depth_first, so both builders give BVH and BoxTree objects that the
 rest of the package reads alike.
 """
@@ -21,7 +21,8 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import BLOCK_WIDTH, BVH, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, depth_first
+from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
+    depth_first, leaf_blocks
 
 # Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
 # Bittner's SAH cost levels off.
@@ -64,14 +65,14 @@ class PlocBuilder:
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
             tree = self._cluster(lo, hi, n, ranges)
-            bounds, children, roots, depth, block_nodes = self._collapse(tree, BLOCK_WIDTH)
-            # The blocks packed straight into depth-first order: no reordered copy on the host.
-            n_blocks = len(block_nodes)
-            packed = self._buffer(40 * BLOCK_WIDTH * n_blocks)
-            self._run("pack_blocks", n_blocks, self._upload(block_nodes), np.int32(n_blocks),
+            bounds, children, roots, depth, leaf_nodes = self._collapse(tree, LEAF_SIZE)
+            # The leaves packed straight into depth-first order: no reordered copy on the host.
+            n_leaves = len(leaf_nodes)
+            packed = self._buffer(40 * LEAF_SIZE * n_leaves)
+            self._run("pack_blocks", n_leaves, self._upload(leaf_nodes), np.int32(n_leaves),
                       tree["children"], tree["order"], on_device, packed)
-            blocks = self._read(packed, (n_blocks, 10, BLOCK_WIDTH), np.float32)
-        return BVH(bounds, children, TriangleBlocks(blocks), depth, roots)
+            blocks = self._read(packed, (LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+        return BVH(bounds, leaf_blocks(children), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
         """As BoxTree.build: a tree over boxes lo, hi (K, 3), one box per leaf."""

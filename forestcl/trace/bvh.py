@@ -4,8 +4,9 @@ The build splits every node of one tree level at once (no Python loop over nodes
 million triangles take under two seconds. The binary tree is then collapsed into an 8-wide
 BVH (Embree's "BVH8"): each node holds the boxes of up to eight children in
 structure-of-arrays form, so the kernel tests all eight with one float8 slab test. Leaves
-hold up to four triangles, also in structure-of-arrays form ("triangle4" blocks), tested
-together. Nodes and blocks are stored in depth-first order.
+hold up to LEAF_SIZE triangles in LEAF_BLOCKS consecutive "triangle4" blocks (structure of
+arrays, four triangles a block), tested together. Nodes and blocks are stored in depth-first
+order.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
-BLOCK_WIDTH = 4      # triangles per leaf block (float4 lanes of the triangle test)
+BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
+LEAF_BLOCKS = 2      # blocks per leaf, tested at once (float8 lanes of the triangle test)
+LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
 N_BINS = 16          # SAH bins per axis
-MAX_LEAF_SIZE = BLOCK_WIDTH
+MAX_LEAF_SIZE = LEAF_SIZE
 # Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
 # 31: land that reaches the horizon makes flat BVHs deeper (PLOC's over 150 trees was 28 levels
 # with 10-bit Morton codes, 15 with the 21-bit ones it uses now; 160 held 22).
@@ -48,15 +51,19 @@ class TriangleBlocks:
 
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
-                    counts: np.ndarray) -> "TriangleBlocks":
-        """Block b holds triangles order[starts[b] : starts[b] + counts[b]] (counts <= BLOCK_WIDTH)."""
-        n_blocks = len(starts)
+                    counts: np.ndarray, width: int = BLOCK_WIDTH) -> "TriangleBlocks":
+        """Group g holds triangles order[starts[g] : starts[g] + counts[g]] (counts <= width, a
+        multiple of BLOCK_WIDTH) in width // BLOCK_WIDTH consecutive blocks, lane by lane."""
+        per_group = width // BLOCK_WIDTH
+        n_blocks = len(starts) * per_group
         lane = np.arange(BLOCK_WIDTH)
-        used = lane < counts[:, None]
         packed = np.zeros((n_blocks, 10, BLOCK_WIDTH), np.float32)
         prims = packed[:, 9].view(np.int32)
         prims[:] = -1
-        prims[used] = order[(starts[:, None] + lane)[used]]
+        for j in range(per_group):
+            used = j * BLOCK_WIDTH + lane < counts[:, None]
+            prims[j::per_group][used] = order[(starts[:, None] + j * BLOCK_WIDTH + lane)[used]]
+        used = prims >= 0
         flat = triangles.reshape(-1, 9)
         for k in lane:       # a lane at a time keeps the gathered copy a quarter of the whole
             rows = np.flatnonzero(used[:, k])
@@ -64,7 +71,9 @@ class TriangleBlocks:
         return cls(packed)
 
     def take(self, order: np.ndarray) -> "TriangleBlocks":
-        return TriangleBlocks(self.packed[order])
+        """The leaves (LEAF_BLOCKS blocks each) in `order`."""
+        rows = (LEAF_BLOCKS * np.asarray(order)[:, None] + np.arange(LEAF_BLOCKS)).ravel()
+        return TriangleBlocks(self.packed[rows])
 
 
 @dataclass(frozen=True)
@@ -73,7 +82,8 @@ class BVH:
 
     bounds    float32 (N, 6, NODE_WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
                                           an empty slot has lo = +inf, hi = -inf, never hit
-    children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf block ~child
+    children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf whose first block
+                                          is ~child (LEAF_BLOCKS blocks from there)
     blocks    TriangleBlocks              the leaves; prims are indices into the input
     depth     int                         levels of nodes of the deepest tree, its root's included
     roots     int32   (G,)                each group's root node (node 0 for a single tree)
@@ -97,38 +107,39 @@ class BVH:
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
-        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, BLOCK_WIDTH,
+        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, LEAF_SIZE,
                                                group, n_groups)
         bounds, children, depth, leaf_order, roots = _collapse(tree, n_groups)
         counts = np.bincount(leaf_of, minlength=tree.n_leaves)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         order = members[np.argsort(leaf_of, kind="stable")]
-        blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], counts[leaf_order])
-        if not len(blocks.packed):   # no triangle at all: one padding block keeps buffers non-empty
+        blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], counts[leaf_order],
+                                            LEAF_SIZE)
+        if not len(blocks.packed):   # no triangle at all: one padding leaf keeps buffers non-empty
             blocks = TriangleBlocks.from_groups(triangles, order, np.zeros(1, np.int64),
-                                                np.zeros(1, np.int64))
-        return cls(bounds, children, blocks, depth, roots)
+                                                np.zeros(1, np.int64), LEAF_SIZE)
+        return cls(bounds, leaf_blocks(children), blocks, depth, roots)
 
     @classmethod
     def from_order(cls, triangles: np.ndarray) -> "BVH":
         """A tree over triangles that already follow a space-filling curve (a terrain's cells
-        in Z order): blocks of BLOCK_WIDTH consecutive triangles, then nodes of NODE_WIDTH
+        in Z order): leaves of LEAF_SIZE consecutive triangles, then nodes of NODE_WIDTH
         consecutive children, level by level up to the root. No sort and no SAH, so it is
         many times faster than build(), and as good where the order is spatial."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
         n = len(triangles)
         if not n:
             return cls.build(triangles)
-        n_blocks = -(-n // BLOCK_WIDTH)
-        starts = BLOCK_WIDTH * np.arange(n_blocks)
+        n_blocks = -(-n // LEAF_SIZE)         # leaves
+        starts = LEAF_SIZE * np.arange(n_blocks)
         blocks = TriangleBlocks.from_groups(triangles, np.arange(n), starts,
-                                            np.minimum(BLOCK_WIDTH, n - starts))
-        lo = np.full((n_blocks * BLOCK_WIDTH, 3), np.inf, np.float32)
-        hi = np.full((n_blocks * BLOCK_WIDTH, 3), -np.inf, np.float32)
+                                            np.minimum(LEAF_SIZE, n - starts), LEAF_SIZE)
+        lo = np.full((n_blocks * LEAF_SIZE, 3), np.inf, np.float32)
+        hi = np.full((n_blocks * LEAF_SIZE, 3), -np.inf, np.float32)
         lo[:n], hi[:n] = triangles.min(axis=1), triangles.max(axis=1)
-        lo = lo.reshape(n_blocks, BLOCK_WIDTH, 3).min(axis=1)
-        hi = hi.reshape(n_blocks, BLOCK_WIDTH, 3).max(axis=1)
-        codes = ~np.arange(n_blocks)            # the level below: leaf blocks
+        lo = lo.reshape(n_blocks, LEAF_SIZE, 3).min(axis=1)
+        hi = hi.reshape(n_blocks, LEAF_SIZE, 3).max(axis=1)
+        codes = ~np.arange(n_blocks)            # the level below: leaves
         levels = []                             # bottom-up: (bounds, children with local codes)
         while True:
             k = len(codes)
@@ -152,7 +163,7 @@ class BVH:
         check_depth(depth)
         bounds, children, leaf_order, roots = depth_first(
             np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
-        return cls(bounds, children, blocks.take(leaf_order), depth, roots)
+        return cls(bounds, leaf_blocks(children), blocks.take(leaf_order), depth, roots)
 
     def sah_cost(self, root: int = 0) -> float:
         """The surface-area heuristic's cost of the tree under roots[root]: the expected node
@@ -176,6 +187,11 @@ class BVH:
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
         fill four whole cache lines."""
         return node_records(self.bounds, self.children)
+
+
+def leaf_blocks(children: np.ndarray) -> np.ndarray:
+    """Links to leaves numbered 0, 1, ... (~k) as links to their first blocks (~LEAF_BLOCKS k)."""
+    return np.where(children < 0, ~(LEAF_BLOCKS * ~children), children).astype(np.int32)
 
 
 def node_records(bounds: np.ndarray, children: np.ndarray) -> np.ndarray:
