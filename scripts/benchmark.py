@@ -26,6 +26,13 @@ against work-group size) into --out.
 
   python scripts/benchmark.py            # the figures, a few minutes on two cores
   python scripts/benchmark.py --quick    # small scenes, seconds
+  python scripts/benchmark.py --compare ../old-checkout --rounds 5
+                                         # A/B: this checkout against another one and Embree
+
+--compare traces the reference rays with this checkout's forestcl, another checkout's (its
+package and its kernels/) and Embree, one compute unit and one thread each, in --rounds
+alternations of child processes, and reports the median CPU time of each (a shared host's
+wall-clock times wander more than its CPU times do) and each round's rate over Embree's.
 """
 
 from __future__ import annotations
@@ -44,6 +51,11 @@ from pathlib import Path
 import numpy as np
 
 SUN = (0.55, -0.64, -0.54)     # the default sun's direction of travel
+# This script measures the checkout it lies in: its forestcl comes first on the path, here and
+# in the children, whatever else is installed.
+CHECKOUT = Path(__file__).resolve().parents[1]
+if (CHECKOUT / "forestcl").is_dir() and str(CHECKOUT) not in sys.path:
+    sys.path.insert(0, str(CHECKOUT))
 
 
 @dataclass(frozen=True)
@@ -58,6 +70,8 @@ class Config:
     device: str = "pocl"              # a --device name fragment: which OpenCL implementation
     build: str = "ploc"               # forestcl's BVH builder
     task: str = "rays"                # "rays": the stored rays; "render": the whole image
+    tree: str = ""                    # the checkout whose forestcl traces ("": this one)
+    clock: str = "wall"               # "cpu": median CPU times instead of the best wall times
 
 
 def forest_mesh(n_trees: int, seed: int):
@@ -111,25 +125,25 @@ def prepare_scene(name: str, n_trees: int, width: int, height: int, seed: int, f
             "path": str(path)}
 
 
-def best_of(repeats: int, run, budget_s: float = 5.0) -> float:
+def best_of(repeats: int, run, budget_s: float = 5.0, clock=time.perf_counter) -> float:
     """The fastest of up to `repeats` runs; slow runs stop repeating once `budget_s` is spent."""
     best, spent = float("inf"), 0.0
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         run()
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         best, spent = min(best, elapsed), spent + elapsed
         if spent > budget_s:
             break
     return best
 
 
-def median_of(repeats: int, run) -> float:
+def median_of(repeats: int, run, clock=time.perf_counter) -> float:
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         run()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return float(np.median(times))
 
 
@@ -241,8 +255,12 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
         shadow()
     cpu = time.process_time()
     wall = time.perf_counter()
-    primary_s = best_of(repeats, primary)
-    shadow_s = best_of(repeats, shadow)
+    if config.clock == "cpu":
+        primary_s = median_of(repeats, primary, time.process_time)
+        shadow_s = median_of(repeats, shadow, time.process_time)
+    else:
+        primary_s = best_of(repeats, primary)
+        shadow_s = best_of(repeats, shadow)
     threads = (time.process_time() - cpu) / (time.perf_counter() - wall)
     rays = len(po) + len(so)
     return {"build_s": build, "primary_s": primary_s, "shadow_s": shadow_s,
@@ -254,6 +272,11 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
 def run_child(config: Config, rays_path: str, repeats: int) -> dict:
     env = dict(os.environ)
     env.pop("PYOPENCL_CTX", None)
+    # The child imports forestcl from the checkout it measures, and that checkout's kernels.
+    tree = Path(config.tree).resolve() if config.tree else CHECKOUT
+    if (tree / "forestcl").is_dir():
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(tree), env.get("PYTHONPATH")]))
+        env["FORESTCL_KERNEL_DIR"] = str(tree / "kernels")
     if config.engine == "forestcl" and config.device == "pocl":
         env["POCL_MAX_PTHREAD_COUNT"] = str(config.compute_units)
     out = subprocess.run([sys.executable, __file__, "--child", json.dumps(asdict(config)),
@@ -393,6 +416,44 @@ def device_compute_units() -> int:
     return choose_device().max_compute_units
 
 
+def compare(args, w: int, h: int) -> None:
+    """--compare: this checkout, another one and Embree on the reference rays, one compute unit
+    and one thread each, CPU time, in alternating rounds."""
+    other = Path(args.compare).resolve()
+    plan = [("embree", Config("reference", "embree", accel="-", work_group_size=None, build="-",
+                              clock="cpu")),
+            ("this checkout", Config("reference", "forestcl", clock="cpu")),
+            (str(other), Config("reference", "forestcl", tree=str(other), clock="cpu"))]
+    rates = {name: [] for name, _ in plan}
+    ratios = {name: [] for name, _ in plan}
+    with tempfile.TemporaryDirectory() as folder:
+        info = prepare_scene("reference", args.trees, w, h, args.seed, Path(folder))
+        for r in range(args.rounds):
+            this_round = {}
+            for name, config in (plan if r % 2 == 0 else plan[::-1]):
+                result = run_child(config, info["path"], args.repeats)
+                this_round[name] = result
+                rates[name].append(result)
+                print(f"  round {r} {name}: primary {result['primary_mrays_per_s']:.3f}, shadow "
+                      f"{result['shadow_mrays_per_s']:.3f}, both {result['mrays_per_s']:.3f} "
+                      f"Mrays/s", file=sys.stderr)
+            for name in this_round:
+                ratios[name].append(this_round[name]["mrays_per_s"] / this_round["embree"]["mrays_per_s"])
+    lines = [f"reference forest ({info['trees']} trees, {info['triangles']:,} triangles, {w}x{h}, "
+             f"{info['primary_rays']:,} primary and {info['shadow_rays']:,} shadow rays), one "
+             f"compute unit / one thread, CPU time, medians of {args.rounds} rounds x "
+             f"{args.repeats} repeats", "",
+             "| engine | primary Mrays/s | shadow Mrays/s | both Mrays/s | / Embree (per round) |",
+             "|---|---|---|---|---|"]
+    for name, results in rates.items():
+        med = {k: float(np.median([x[k] for x in results]))
+               for k in ("primary_mrays_per_s", "shadow_mrays_per_s", "mrays_per_s")}
+        lines.append(f"| {name} | {med['primary_mrays_per_s']:.3f} | {med['shadow_mrays_per_s']:.3f} "
+                     f"| {med['mrays_per_s']:.3f} | {np.median(ratios[name]):.3f} "
+                     f"({min(ratios[name]):.3f} .. {max(ratios[name]):.3f}) |")
+    print("\n".join(lines))
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="small scenes, fewer sizes, one repeat: seconds")
@@ -402,6 +463,9 @@ def main(argv=None) -> None:
     p.add_argument("--spheres-size", default="320x180", help="bvh-vs-spheres image size, WxH")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--compare", metavar="CHECKOUT",
+                   help="only the A/B table: this checkout against CHECKOUT and Embree")
+    p.add_argument("--rounds", type=int, default=5, help="--compare's alternations")
     p.add_argument("--out", type=Path, default=Path("bench-out"),
                    help="folder for benchmark.csv, benchmark.md and benchmark.png (bench-out)")
     args = p.parse_args(argv)
@@ -411,6 +475,8 @@ def main(argv=None) -> None:
             12, 3, "320x180", "96x54", 1
         sizes = [1, 16, 256]
     w, h = map(int, args.size.lower().split("x"))
+    if args.compare:
+        return compare(args, w, h)
     sw, sh = map(int, args.spheres_size.lower().split("x"))
     all_cu = device_compute_units()
     engines = []

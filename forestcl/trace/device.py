@@ -187,14 +187,16 @@ def device_errors(device: cl.Device, what: str):
 
 def kernel_folder():
     """The kernel sources: FORESTCL_KERNEL_DIR if set (to try edited kernels without
-    reinstalling), else the installed ones, else the checkout's kernels/ when run from a source
-    tree that is not installed (where `forestcl.kernels` does not exist)."""
+    reinstalling), else the kernels/ of the source tree this package was imported from, else
+    the installed ones. The source tree comes first: an editable install maps
+    `forestcl.kernels` to its own checkout, which a second checkout on PYTHONPATH (a git
+    worktree) would otherwise pair with its Python code."""
     if os.environ.get("FORESTCL_KERNEL_DIR"):
         return Path(os.environ["FORESTCL_KERNEL_DIR"])
-    try:
-        return resources.files("forestcl.kernels")
-    except ModuleNotFoundError:
-        return Path(__file__).resolve().parents[2] / "kernels"
+    source = Path(__file__).resolve().parents[2]
+    if (source / "pyproject.toml").is_file() and (source / "kernels" / "bvh.cl").is_file():
+        return source / "kernels"
+    return resources.files("forestcl.kernels")
 
 
 def kernel_source(accel: str) -> str:
