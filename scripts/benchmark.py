@@ -51,10 +51,10 @@ from pathlib import Path
 import numpy as np
 
 SUN = (0.55, -0.64, -0.54)     # the default sun's direction of travel
-# This script measures the checkout it lies in: its forestcl comes first on the path, here and
-# in the children, whatever else is installed.
+# This script measures the checkout it lies in: its forestcl comes first on the path, whatever
+# else is installed. A child gets the checkout it measures on PYTHONPATH instead (run_child).
 CHECKOUT = Path(__file__).resolve().parents[1]
-if (CHECKOUT / "forestcl").is_dir() and str(CHECKOUT) not in sys.path:
+if (CHECKOUT / "forestcl").is_dir() and "--child" not in sys.argv:
     sys.path.insert(0, str(CHECKOUT))
 
 
