@@ -21,7 +21,7 @@ from typing import Callable
 
 import pyopencl as cl
 
-from .bvh import STACK_SIZE
+from .bvh import LEAF_BLOCKS, STACK_SIZE
 from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
@@ -33,7 +33,7 @@ ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
 ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
-BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}"]
+BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}"]
 
 
 def register_pip_drivers() -> None:
@@ -187,14 +187,16 @@ def device_errors(device: cl.Device, what: str):
 
 def kernel_folder():
     """The kernel sources: FORESTCL_KERNEL_DIR if set (to try edited kernels without
-    reinstalling), else the installed ones, else the checkout's kernels/ when run from a source
-    tree that is not installed (where `forestcl.kernels` does not exist)."""
+    reinstalling), else the kernels/ of the source tree this package was imported from, else
+    the installed ones. The source tree comes first: an editable install maps
+    `forestcl.kernels` to its own checkout, which a second checkout on PYTHONPATH (a git
+    worktree) would otherwise pair with its Python code."""
     if os.environ.get("FORESTCL_KERNEL_DIR"):
         return Path(os.environ["FORESTCL_KERNEL_DIR"])
-    try:
-        return resources.files("forestcl.kernels")
-    except ModuleNotFoundError:
-        return Path(__file__).resolve().parents[2] / "kernels"
+    source = Path(__file__).resolve().parents[2]
+    if (source / "pyproject.toml").is_file() and (source / "kernels" / "bvh.cl").is_file():
+        return source / "kernels"
+    return resources.files("forestcl.kernels")
 
 
 def kernel_source(accel: str) -> str:
