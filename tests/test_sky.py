@@ -111,12 +111,15 @@ def sample_labels(mesh, scene, renderer):
 
 
 def test_spp_changes_only_pixels_at_edges(renderer):
-    # Without sky light, whose rays differ from sample to sample where the sky is half hidden.
+    # Without sky light, whose rays differ from sample to sample where the sky is half hidden,
+    # and shaded flat, as smooth normals vary inside a triangle.
     mesh = make_still_life()
     camera = still_life_scene(mesh).camera
     sun = [SunLight((-0.6, -1.0, -0.35))]
-    one = renderer.render(Scene(mesh, camera=camera, lights=sun, width=96, height=64, sky_samples=0))
-    scene = Scene(mesh, camera=camera, lights=sun, width=96, height=64, spp=4, sky_samples=0)
+    one = renderer.render(Scene(mesh, camera=camera, lights=sun, width=96, height=64, sky_samples=0,
+                                shading="flat"))
+    scene = Scene(mesh, camera=camera, lights=sun, width=96, height=64, spp=4, sky_samples=0,
+                  shading="flat")
     four = renderer.render(scene)
     labels = sample_labels(mesh, scene, renderer)
     interior = (labels == labels[..., :1]).all(axis=2)
