@@ -12,7 +12,7 @@ import pytest
 
 from forestcl import Forest
 from forestcl.geometry.mesh import (Mesh, bounding_spheres, decode_normals, encode_normals,
-                                    face_normals, leaf_cards, leaf_normals, smooth_normals)
+                                    face_normals, leaf_cards, smooth_normals)
 from forestcl.model.terrain import Terrain
 from forestcl.params import Material
 from forestcl.trace.sky import srgb_to_linear
@@ -109,8 +109,8 @@ def test_smooth_normals_average_faces_by_their_angle_at_the_vertex():
 def test_leaf_normals_lean_out_from_the_card_and_agree_where_its_halves_meet():
     rng = np.random.default_rng(5)
     centre = rng.normal(size=(40, 3))
-    cards = leaf_cards(centre, rng.random((40, 6)), np.full(40, 0.5))
-    codes = leaf_normals(cards).reshape(40, 2, 3)
+    cards, codes = leaf_cards(centre, rng.random((40, 6)), np.full(40, 0.5))
+    codes = codes.reshape(40, 2, 3)
     quads = cards.reshape(40, 2, 3, 3)
     # The tips are the first vertex of both halves and the second of one and third of other.
     assert (codes[:, 0, 0] == codes[:, 1, 0]).all()

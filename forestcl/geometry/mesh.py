@@ -70,22 +70,23 @@ class Mesh:
 
 
 def encode_normals(n: np.ndarray) -> np.ndarray:
-    """Unit vectors (..., 3) as uint32 (...): octahedral coordinates (Meyer et al. 2010), two
-    signed 16-bit halves, x low. 4 bytes instead of 12, within 0.03 degrees; the kernels
-    decode them (shade.cl, decode_normal)."""
-    n = np.asarray(n, np.float32)
-    flat = n.reshape(-1, 3)
+    """Vectors (..., 3), of any length, as uint32 (...): the octahedral coordinates of their
+    directions (Meyer et al. 2010), two signed 16-bit halves, x low. 4 bytes instead of 12,
+    within 0.03 degrees; the kernels decode them (shade.cl, decode_normal)."""
+    flat = np.asarray(n, np.float32).reshape(-1, 3)
     out = np.empty(len(flat), np.uint32)
     for a in range(0, len(flat), SPHERE_BATCH_VERTICES):
-        v = flat[a:a + SPHERE_BATCH_VERTICES]
-        p = v[:, :2] / np.maximum(np.abs(v).sum(axis=1), 1e-30)[:, None]
+        x, y, z = flat[a:a + SPHERE_BATCH_VERTICES].T
+        l1 = np.maximum(np.abs(x) + np.abs(y) + np.abs(z), 1e-30)
+        px, py = x / l1, y / l1
         # The lower half folds over the diagonals onto the outer triangles of the square.
-        below = v[:, 2] < 0.0
-        fold = (1.0 - np.abs(p[below][:, ::-1])) * np.where(p[below] >= 0.0, 1.0, -1.0)
-        p[below] = fold
-        q = np.rint(np.clip(p, -1.0, 1.0) * 32767.0).astype(np.int32)
-        out[a:a + len(v)] = (q[:, 0] & 0xFFFF) | ((q[:, 1] & 0xFFFF) << 16)
-    return out.reshape(n.shape[:-1])
+        below = z < 0.0
+        qx = np.where(below, (1.0 - np.abs(py)) * np.where(px >= 0.0, 1.0, -1.0), px)
+        qy = np.where(below, (1.0 - np.abs(px)) * np.where(py >= 0.0, 1.0, -1.0), py)
+        ix = np.rint(np.clip(qx, -1.0, 1.0) * 32767.0).astype(np.int32)
+        iy = np.rint(np.clip(qy, -1.0, 1.0) * 32767.0).astype(np.int32)
+        out[a:a + len(x)] = (ix & 0xFFFF) | ((iy & 0xFFFF) << 16)
+    return out.reshape(np.shape(n)[:-1])
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:
@@ -150,11 +151,17 @@ def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, v
 
 
-def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray, width: float = 0.44) -> np.ndarray:
+LEAF_BEND = 0.6   # how far a leaf card's vertex normals lean out from its face normal
+
+
+def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
+               width: float = 0.44) -> tuple[np.ndarray, np.ndarray]:
     """A rhombus leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1), `width`
     times as wide as it is long (narrow for needles).
 
-    Returns float32 (2L, 3, 3).
+    Returns float32 (2L, 3, 3) triangles and uint32 (2L, 3) normal codes that lean out from
+    the card's centre towards each corner, so a flat card shades like a leaf curved about its
+    midrib and tip (the two halves share their corners' codes).
     """
     along, _ = unit_rows(rnd[:, :3] - 0.5)
     across, _ = unit_rows(cross_rows(along, rnd[:, 3:6] - 0.5))
@@ -165,21 +172,17 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray, width: flo
     out[:, 0, 2] = out[:, 1, 1] = centre - half_len
     out[:, 0, 1] = centre + half_wid
     out[:, 1, 2] = centre - half_wid
-    return out.reshape(-1, 3, 3)
-
-
-LEAF_BEND = 0.6   # how far a leaf card's vertex normals lean out from its face normal
-
-
-def leaf_normals(cards: np.ndarray) -> np.ndarray:
-    """uint32 (2L, 3): vertex normals for leaf_cards' cards, leaning out from the card's
-    centre, so a flat card shades like a leaf curved about its midrib and tip."""
-    quads = np.asarray(cards, np.float32).reshape(-1, 2, 3, 3)
-    centre = 0.5 * (quads[:, 0, 0] + quads[:, 0, 2])
-    normal = np.repeat(face_normals(quads[:, 0]), 2, axis=0).reshape(-1, 2, 1, 3)
-    out, _ = unit_rows((quads - centre[:, None, None]).reshape(-1, 3))
-    bent, _ = unit_rows((normal + LEAF_BEND * out.reshape(quads.shape)).reshape(-1, 3))
-    return encode_normals(bent).reshape(-1, 3)
+    # The face normal and the two in-plane axes are orthonormal, so every corner's lean has
+    # the same length: the codes need no normalising.
+    face = cross_rows(along, across)
+    tip, back, side, other = (encode_normals(face + LEAF_BEND * d)
+                              for d in (along, -along, across, -across))
+    codes = np.empty((len(centre), 2, 3), np.uint32)
+    codes[:, 0, 0] = codes[:, 1, 0] = tip
+    codes[:, 0, 2] = codes[:, 1, 1] = back
+    codes[:, 0, 1] = side
+    codes[:, 1, 2] = other
+    return out.reshape(-1, 3, 3), codes.reshape(-1, 3)
 
 
 def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:

@@ -98,6 +98,7 @@ class Stand:
             tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
             n = p.leaves_per_branch
             cards = np.empty((2 * n * len(tips), 3, 3), np.float32)
+            card_normals = np.empty((len(cards), 3), np.uint32)
             step = max(1, MESH_BATCH // n)
             for a in range(0, len(tips), step):
                 tip = tips[a:a + step]
@@ -109,10 +110,11 @@ class Stand:
                 end = start[tip] + b.direction[tip] * length[tip, None]
                 centre = (np.repeat(end, n, axis=0)
                           + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None])
-                cards[2 * n * a:2 * n * (a + len(tip))] = meshing.leaf_cards(
+                at = slice(2 * n * a, 2 * n * (a + len(tip)))
+                cards[at], card_normals[at] = meshing.leaf_cards(
                     centre, rnd[:, 3:], p.leaf_size * scale[owner], p.leaf_width)
             parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2),
-                          meshing.leaf_normals(cards)))
+                          card_normals))
         return parts
 
     def spans(self) -> tuple[np.ndarray, np.ndarray]:
