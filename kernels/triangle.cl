@@ -11,30 +11,41 @@
 
 #define BLOCK_SIZE 10
 
-/* Per lane: the hit distance, or +inf for a miss. */
+/* The test itself, for vectors V of triangles (and IV of their lanes' masks): rows loaded by
+ * ROW(pointer, k) from one pointer per sheared axis, tx, ty, tz (no index arithmetic per
+ * load), the lanes' masks folded to four by FOLD. Returns, per lane, the hit distance or +inf
+ * for a miss. One body for a block's four triangles and a leaf's eight, so both do the same
+ * arithmetic per triangle.
+ *
+ * The scaled barycentrics decide: the ray is inside when all three share a sign (zero counts
+ * as either, so hits on edges and vertices are kept). Said as "all >= 0 or all <= 0", not as
+ * the complement of "some < 0 and some > 0": Oclgrind mis-executes the complement of a
+ * comparison mask and hits triangles it should miss. Most blocks a ray reaches it passes by:
+ * those need no distance. */
+#define WATERTIGHT_TEST(V, IV, ROW, FOLD)                                                      \
+    const V az = ROW(tz, 0) - r->oz, bz = ROW(tz, 3) - r->oz, cz = ROW(tz, 6) - r->oz;        \
+    const V ax = (ROW(tx, 0) - r->ox) - r->sx * az, ay = (ROW(ty, 0) - r->oy) - r->sy * az;   \
+    const V bx = (ROW(tx, 3) - r->ox) - r->sx * bz, by = (ROW(ty, 3) - r->oy) - r->sy * bz;   \
+    const V cx = (ROW(tx, 6) - r->ox) - r->sx * cz, cy = (ROW(ty, 6) - r->oy) - r->sy * cz;   \
+    const V u = cx * by - cy * bx;                                                            \
+    const V v = ax * cy - ay * cx;                                                            \
+    const V w = bx * ay - by * ax;                                                            \
+    const V det = u + v + w;                                                                  \
+    const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) \
+                    & (det != 0.0f);                                                          \
+    if (!any4(FOLD(inside)))                                                                  \
+        return (V)(INFINITY);                                                                 \
+    const V t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;              \
+    return (inside & (t > 0.0f)) ? t : (V)(INFINITY)
+
+#define BLOCK_ROW(p, k) (p)[k]
+#define SAME_LANES(m) (m)
+
+/* Per lane of the block: the hit distance, or +inf for a miss. */
 HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
 {
-    /* Vertices a, b, c relative to the origin, sheared: the ray becomes the +z axis. */
-    const float4 az = tri[r->kz] - r->oz, bz = tri[3 + r->kz] - r->oz, cz = tri[6 + r->kz] - r->oz;
-    const float4 ax = (tri[r->kx] - r->ox) - r->sx * az, ay = (tri[r->ky] - r->oy) - r->sy * az;
-    const float4 bx = (tri[3 + r->kx] - r->ox) - r->sx * bz, by = (tri[3 + r->ky] - r->oy) - r->sy * bz;
-    const float4 cx = (tri[6 + r->kx] - r->ox) - r->sx * cz, cy = (tri[6 + r->ky] - r->oy) - r->sy * cz;
-
-    /* Scaled barycentrics: the ray is inside when all three share a sign (zero counts as
-     * either, so hits on edges and vertices are kept). Said as "all >= 0 or all <= 0", not as
-     * the complement of "some < 0 and some > 0": Oclgrind mis-executes the complement of a
-     * comparison mask and hits triangles it should miss. */
-    const float4 u = cx * by - cy * bx;
-    const float4 v = ax * cy - ay * cx;
-    const float4 w = bx * ay - by * ax;
-    const float4 det = u + v + w;
-    const int4 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
-                      & (det != 0.0f);
-    /* Most blocks a ray reaches it passes by: no distance to compute. */
-    if (!any4(inside))
-        return (float4)(INFINITY);
-    const float4 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
-    return (inside & (t > 0.0f)) ? t : (float4)(INFINITY);
+    __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
+    WATERTIGHT_TEST(float4, int4, BLOCK_ROW, SAME_LANES);
 }
 
 /* Take the candidate if it is nearer, or as near and first in (instance number, triangle)
@@ -78,29 +89,14 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
 }
 
 #if LEAF_BLOCKS == 2
+#define LEAF_ROW(p, k) (float8)((p)[k], (p)[BLOCK_SIZE + (k)])
+#define HALVES(m) ((m).lo | (m).hi)
+
 /* The eight triangles of a leaf's two blocks, as intersect_block does four. */
 HOT float8 intersect_leaf(const Ray *r, __global const float4 *tri)
 {
-    /* One pointer per sheared axis, then rows at fixed offsets from it: no index
-     * arithmetic per load. */
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-#define ROW(p, k) (float8)(p[k], p[BLOCK_SIZE + (k)])
-    const float8 az = ROW(tz, 0) - r->oz, bz = ROW(tz, 3) - r->oz, cz = ROW(tz, 6) - r->oz;
-    const float8 ax = (ROW(tx, 0) - r->ox) - r->sx * az, ay = (ROW(ty, 0) - r->oy) - r->sy * az;
-    const float8 bx = (ROW(tx, 3) - r->ox) - r->sx * bz, by = (ROW(ty, 3) - r->oy) - r->sy * bz;
-    const float8 cx = (ROW(tx, 6) - r->ox) - r->sx * cz, cy = (ROW(ty, 6) - r->oy) - r->sy * cz;
-#undef ROW
-    const float8 u = cx * by - cy * bx;
-    const float8 v = ax * cy - ay * cx;
-    const float8 w = bx * ay - by * ax;
-    const float8 det = u + v + w;
-    const int8 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
-                      & (det != 0.0f);
-    const int4 in4 = inside.lo | inside.hi;
-    if (!any4(in4))
-        return (float8)(INFINITY);
-    const float8 t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;
-    return (inside & (t > 0.0f)) ? t : (float8)(INFINITY);
+    WATERTIGHT_TEST(float8, int8, LEAF_ROW, HALVES);
 }
 
 /* Keep the nearest hit in the leaf whose first block is `block` (as closest_in_block). */
