@@ -288,3 +288,18 @@ def test_trees_of_one_prototype_differ_in_colour():
     means = [image[leaf & (instance == k)].mean(axis=0) for k in (0, 1)]
     assert (leaf & (instance == 0)).sum() > 20 and (leaf & (instance == 1)).sum() > 20
     assert np.abs(means[0] - means[1]).max() > 2
+
+
+def test_a_cpu_device_reads_the_triangle_blocks_in_place():
+    # The largest array of a scene, its triangle blocks, is allocated aligned and becomes the
+    # buffer itself on PoCL's CPU device, so it is in memory once; the picture is the same.
+    from forestcl.model.forest import Forest
+    from forestcl.trace.render import ZERO_COPY_ALIGNMENT
+    forest = Forest.generate(3, seed=5, iterations=60)
+    renderer = Renderer()
+    accel = renderer.prepare(forest.to_mesh())
+    blocks = [a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 10]
+    assert len(blocks) == 1 and blocks[0].ctypes.data % ZERO_COPY_ALIGNMENT == 0
+    assert blocks[0].size * 4 >= 10 * 16 * len(forest.to_mesh().triangles) // 8
+    scene = Scene(forest, width=64, height=40)
+    np.testing.assert_array_equal(renderer.render(scene), Renderer(accel="spheres").render(scene))

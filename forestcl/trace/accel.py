@@ -25,7 +25,7 @@ from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
-BATCH_TRIANGLES = 1 << 22   # triangles per builder call at most, unless one BLAS has more
+BATCH_TRIANGLES = 1 << 21   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
 # Instance boxes grow by this fraction of their size and distance from the origin, which covers
@@ -270,6 +270,15 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
     return instance, code, lo, hi, int(level.min(initial=0))
 
 
+def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
+    """np.empty on an `alignment`-byte boundary: what a CPU device can read as a buffer in
+    place (its kernels load whole float8 rows, which need their alignment)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    raw = np.empty(nbytes + alignment, np.uint8)
+    at = -raw.ctypes.data % alignment
+    return raw[at:at + nbytes].view(dtype).reshape(shape)
+
+
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root's index goes to the kernels as the accel count.
@@ -294,7 +303,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
     np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
                 where=leaf)
-    blocks = np.empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
+    blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
     for first, count in zip(block_first, block_counts):
         blocks[first:first + count] = blases.pop(0).blocks
     prims = blocks[:, 9].view(np.int32)

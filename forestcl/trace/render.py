@@ -26,6 +26,8 @@ BUILDS = ("ploc", "sah")
 TILE = 8
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
+# What a host array's address must be a multiple of for a CPU device to read it in place.
+ZERO_COPY_ALIGNMENT = 128
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
 
 
@@ -159,8 +161,11 @@ class Accel:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
                               f"of device memory; {renderer.device.name.strip()!r} has "
                               f"{renderer.device.global_mem_size:,}")
-        # Each host array is let go once on the device, so the scene is never in memory thrice.
-        self.buffers = [renderer.upload(name, arrays.pop(name)) for name in list(arrays)]
+        # Each host array is let go once on the device (or is the buffer itself, kept in
+        # host_arrays), so the scene is never in memory thrice.
+        self.host_arrays: list[np.ndarray] = []
+        self.buffers = [renderer.upload(name, arrays.pop(name), self.host_arrays)
+                        for name in list(arrays)]
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -277,6 +282,8 @@ class Renderer:
         self.work_group_size = (None if work_group_size is None
                                 else check_int("work_group_size", work_group_size, 1, limit))
         self.max_alloc_bytes = self.device.max_mem_alloc_size
+        # A CPU device reads the host's memory: a scene's arrays can be its buffers as they are.
+        self._zero_copy = bool(self.device.type & cl.device_type.CPU)
         if announce is not None:
             announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
                      f"{self.compute_units} compute units, work-group size "
@@ -306,15 +313,23 @@ class Renderer:
                               f"{self.device.name.strip()!r} allocates at most "
                               f"{self.max_alloc_bytes:,} bytes per buffer")
 
-    def upload(self, name: str, array: np.ndarray) -> cl.Buffer:
-        """A read-only device copy of `array`, or MemoryError naming it if it cannot fit."""
+    def upload(self, name: str, array: np.ndarray, keep: list | None = None) -> cl.Buffer:
+        """A read-only device copy of `array`, or MemoryError naming it if it cannot fit.
+        With `keep` (a list that lives as long as the buffer) a CPU device reads an array
+        aligned to ZERO_COPY_ALIGNMENT bytes (accel.aligned_empty) in place instead of a copy,
+        and `keep` holds it: the largest of a scene's arrays is then in memory once."""
         array = np.ascontiguousarray(array)
         self._check_alloc(name, array.nbytes)
         if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
             array = np.zeros(1, np.int32)
+        in_place = (keep is not None and self._zero_copy
+                    and array.ctypes.data % ZERO_COPY_ALIGNMENT == 0)
+        flags = cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR
         with devices.device_errors(self.device, f"the {name} buffer could not be made"):
-            return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                             hostbuf=array)
+            buffer = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | flags, hostbuf=array)
+        if in_place:
+            keep.append(array)      # the buffer reads it: it must outlive the buffer
+        return buffer
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
         """A write-only device buffer, or MemoryError naming it if it cannot fit."""
