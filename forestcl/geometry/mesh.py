@@ -11,6 +11,15 @@ from ..params import Material
 SPHERE_BATCH_VERTICES = 1 << 18    # vertices per step of bounding_spheres, about
 
 
+def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
+    """np.empty on an `alignment`-byte boundary: an array a CPU OpenCL device can read in place
+    as a buffer (its kernels load whole float8 rows, which need their alignment)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    raw = np.empty(nbytes + alignment, np.uint8)
+    at = -raw.ctypes.data % alignment
+    return raw[at:at + nbytes].view(dtype).reshape(shape)
+
+
 def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors along rows of v, and a mask of rows that had a usable length."""
     n = np.sqrt(np.einsum("ij,ij->i", v, v))
@@ -233,8 +242,9 @@ def assemble(parts: list[tuple], materials, names=(), n_objects: int | None = No
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
     tris = np.empty((ranges[-1], 3, 3), np.float32)
-    mat = np.empty(ranges[-1], np.int32)
-    normals = np.empty((ranges[-1], 3), np.uint32)
+    # The arrays the render kernel reads as they are, aligned so a CPU device can.
+    mat = aligned_empty(ranges[-1], np.int32)
+    normals = aligned_empty((ranges[-1], 3), np.uint32)
     for (part_tris, part_mat, _, part_normals), count, at in zip(parts, counts, into):
         src = np.concatenate([[0], np.cumsum(count)])
         for o in np.flatnonzero(count):

@@ -22,7 +22,7 @@ import numpy as np
 from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, half_area, \
     node_records, stack_entries
 from ..geometry.instances import InstancedMesh, apply, box_corners
-from ..geometry.mesh import Mesh
+from ..geometry.mesh import Mesh, aligned_empty
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
 BATCH_TRIANGLES = 1 << 21   # triangles per builder call at most, unless one BLAS has more
@@ -70,7 +70,7 @@ class Layout:
             ranges = geometry.object_ranges()
             bottom_up = np.zeros(len(ranges) - 1, bool)
             bottom_up[list(geometry.bottom_up_objects)] = True
-            return cls(geometry.triangles, geometry.material_ids.astype(np.int32), ranges,
+            return cls(geometry.triangles, np.asarray(geometry.material_ids, np.int32), ranges,
                        np.arange(len(ranges) - 1), None, bottom_up)
         ranges = np.array([0, len(geometry)]) if object_ranges is None else np.asarray(object_ranges)
         if ranges.ndim != 1 or len(ranges) < 2 or ranges[0] != 0 or ranges[-1] != len(geometry) \
@@ -270,15 +270,6 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
     return instance, code, lo, hi, int(level.min(initial=0))
 
 
-def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
-    """np.empty on an `alignment`-byte boundary: what a CPU device can read as a buffer in
-    place (its kernels load whole float8 rows, which need their alignment)."""
-    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    raw = np.empty(nbytes + alignment, np.uint8)
-    at = -raw.ctypes.data % alignment
-    return raw[at:at + nbytes].view(dtype).reshape(shape)
-
-
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root's index goes to the kernels as the accel count.
@@ -295,7 +286,16 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     block_counts = np.array([len(b.blocks) for b in blases])
     node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
-    nodes = np.concatenate([b.nodes for b in blases])
+    # One aligned array for the BLASes' nodes and the TLAS's after them, so that neither is
+    # copied again: re-braiding keeps the TLAS to max(instances, TLAS_LEAF_BUDGET) leaves, and
+    # a tree of L leaves has at most L nodes (each has two children or more, or is the root).
+    # The rows past the TLAS are never touched, so they take no memory.
+    n_blas = int(node_counts.sum())
+    most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
+    store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
+    nodes = store[:n_blas]
+    for first, count, b in zip(node_first, node_counts, blases):
+        nodes[first:first + count] = b.nodes
     kids = nodes[:, 6].view(np.int32)
     leaf = (kids < 0) & np.isfinite(nodes[:, 0])
     # In place: an inner link moves by its BLAS's first node, a leaf's ~block by its first block.
@@ -320,7 +320,6 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
     instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
                                                 max(len(instance), TLAS_LEAF_BUDGET))
-    n_blas = len(nodes)
     if len(instance):
         tlas = builder.boxes(lo, hi)
         tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth
@@ -337,7 +336,9 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {below} levels deep needs "
                          f"{stack_entries(tlas_depth + below)} stack entries; the kernels hold "
                          f"{STACK_SIZE}")
-    nodes = np.concatenate([nodes, node_records(tlas_bounds, tlas_children.astype(np.int32))])
+    tlas_nodes = node_records(tlas_bounds, tlas_children.astype(np.int32))
+    store[n_blas:n_blas + len(tlas_nodes)] = tlas_nodes
+    nodes = store[:n_blas + len(tlas_nodes)]
 
     # One record per TLAS leaf, in its order: the instance's inverse and where to enter.
     records = _instance_records(layout.inverses()[instance], code, instance, layout.moves()[instance])
