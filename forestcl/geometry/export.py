@@ -69,12 +69,13 @@ def _by_first_use(soup: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.n
     return soup[is_first], number[first_use][group]
 
 
-def _trimesh(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> trimesh.Trimesh:
-    """A trimesh of the vertices that `faces` uses, renumbered from 0 (no face dropped), with
-    their normals."""
-    used, local = np.unique(faces, return_inverse=True)
-    return trimesh.Trimesh(vertices=vertices[used], faces=local.reshape(-1, 3),
-                           vertex_normals=normals[used], process=False)
+def _pieces(mesh: Mesh, lo: int, hi: int, faces: np.ndarray):
+    """(material id, the vertices its faces use, those faces renumbered from 0) per material of
+    the triangles lo .. hi - 1: a part of a file (no face dropped)."""
+    ids = mesh.material_ids[lo:hi]
+    for mat_id in np.unique(ids):
+        used, local = np.unique(faces[lo:hi][ids == mat_id], return_inverse=True)
+        yield int(mat_id), used, local.reshape(-1, 3)
 
 
 def _part_name(mesh, mat_id: int) -> str:
@@ -92,12 +93,12 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
 
 
 def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals):
-    """(material id, trimesh) per material of the triangles lo .. hi - 1."""
-    ids = mesh.material_ids[lo:hi]
-    for mat_id in np.unique(ids):
-        part = _trimesh(vertices, faces[lo:hi][ids == mat_id], normals)
+    """(material id, trimesh with its vertices' normals) per material of triangles lo .. hi - 1."""
+    for mat_id, used, local in _pieces(mesh, lo, hi, faces):
+        part = trimesh.Trimesh(vertices=vertices[used], faces=local, vertex_normals=normals[used],
+                               process=False)
         part.visual = trimesh.visual.TextureVisuals(material=materials[mat_id])
-        yield int(mat_id), part
+        yield mat_id, part
 
 
 def _node_name(obj: int, last: int) -> str:
@@ -167,17 +168,14 @@ def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
     out = [f"mtllib {mtl_name}\n"]
     written = 0         # vertices before this part: .obj numbers them through the file, from 1
     for obj in range(mesh.n_objects):
-        lo, hi = ranges[obj], ranges[obj + 1]
-        ids = mesh.material_ids[lo:hi]
-        for mat_id in np.unique(ids):
-            used, local = np.unique(faces[lo:hi][ids == mat_id], return_inverse=True)
+        for mat_id, used, local in _pieces(mesh, ranges[obj], ranges[obj + 1], faces):
             name = _part_name(mesh, mat_id)
             out.append(f"o {_node_name(obj, mesh.n_objects - 1)}_{name}\nusemtl {name}\n")
             # Nine significant digits give back every float32 exactly.
             out += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in vertices[used].tolist()]
             out += [f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in normals[used].tolist()]
             out += [f"f {a}//{a} {b}//{b} {c}//{c}\n"
-                    for a, b, c in (local.reshape(-1, 3) + written + 1).tolist()]
+                    for a, b, c in (local + written + 1).tolist()]
             written += len(used)
     materials = []
     for mat_id in np.unique(mesh.material_ids):
