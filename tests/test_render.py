@@ -290,16 +290,20 @@ def test_trees_of_one_prototype_differ_in_colour():
     assert np.abs(means[0] - means[1]).max() > 2
 
 
-def test_a_cpu_device_reads_the_triangle_blocks_in_place():
-    # The largest array of a scene, its triangle blocks, is allocated aligned and becomes the
-    # buffer itself on PoCL's CPU device, so it is in memory once; the picture is the same.
+def test_a_cpu_device_reads_the_scene_arrays_in_place():
+    # A scene's large arrays, its triangle blocks, nodes, material ids and vertex normals, are
+    # allocated aligned and become the buffers themselves on PoCL's CPU device, so each is in
+    # memory once; the picture is the same.
     from forestcl.model.forest import Forest
-    from forestcl.trace.render import ZERO_COPY_ALIGNMENT
+    from forestcl.trace.render import ZERO_COPY_ALIGNMENT, Accel
     forest = Forest.generate(3, seed=5, iterations=60)
     renderer = Renderer()
-    accel = renderer.prepare(forest.to_mesh())
+    mesh = forest.to_mesh()
+    accel = Accel(renderer, mesh, shading=True)
+    assert all(a.ctypes.data % ZERO_COPY_ALIGNMENT == 0 for a in accel.host_arrays)
     blocks = [a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 10]
-    assert len(blocks) == 1 and blocks[0].ctypes.data % ZERO_COPY_ALIGNMENT == 0
-    assert blocks[0].size * 4 >= 10 * 16 * len(forest.to_mesh().triangles) // 8
+    assert len(blocks) == 1 and blocks[0].size * 4 >= 10 * 16 * len(mesh.triangles) // 8
+    in_place = {a.ctypes.data for a in accel.host_arrays}
+    assert mesh.normals.ctypes.data in in_place and mesh.material_ids.ctypes.data in in_place
     scene = Scene(forest, width=64, height=40)
     np.testing.assert_array_equal(renderer.render(scene), Renderer(accel="spheres").render(scene))

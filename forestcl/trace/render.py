@@ -24,10 +24,10 @@ MAX_LAUNCH_ITEMS = 1 << 16
 BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
-# The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
-# srgb_code() rounds at (the first lies below 0).
 # What a host array's address must be a multiple of for a CPU device to read it in place.
 ZERO_COPY_ALIGNMENT = 128
+# The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
+# srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
 
 
@@ -137,9 +137,7 @@ class Accel:
         self.n_triangles = int(self._instance_first[-1])
         if self.flat:
             layout = Layout.of(geometry)
-        self.material_ids = layout.material_ids
-        # Rendering also reads the vertex normals, in the same numbering as the material ids.
-        self.normals = _vertex_normals(geometry) if shading else None
+        material_ids = layout.material_ids
         self.timings = {}
         if mode == "spheres":
             arrays = sphere_arrays(layout)
@@ -166,6 +164,13 @@ class Accel:
         self.host_arrays: list[np.ndarray] = []
         self.buffers = [renderer.upload(name, arrays.pop(name), self.host_arrays)
                         for name in list(arrays)]
+        # With `shading` (for rendering), each triangle's material id and vertex normals too,
+        # in the kernels' numbering: (material ids, normals) buffers.
+        self.shading_buffers = None
+        if shading:
+            self.shading_buffers = (
+                renderer.upload("material ids", material_ids, self.host_arrays),
+                renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays))
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -316,7 +321,7 @@ class Renderer:
     def upload(self, name: str, array: np.ndarray, keep: list | None = None) -> cl.Buffer:
         """A read-only device copy of `array`, or MemoryError naming it if it cannot fit.
         With `keep` (a list that lives as long as the buffer) a CPU device reads an array
-        aligned to ZERO_COPY_ALIGNMENT bytes (accel.aligned_empty) in place instead of a copy,
+        aligned to ZERO_COPY_ALIGNMENT bytes (geometry.mesh.aligned_empty) in place instead of a copy,
         and `keep` holds it: the largest of a scene's arrays is then in memory once."""
         array = np.ascontiguousarray(array)
         self._check_alloc(name, array.nbytes)
@@ -387,9 +392,7 @@ class Renderer:
                                    m.kd, m.ks, m.shininess, m.translucency, m.variation,
                                    m.noise_scale, 0, m.soil, 0] for m in mesh.materials], np.float32)
             materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
-            material_ids = self.upload("material_ids", accel.material_ids)
-            normals = self.upload("vertex normals", accel.normals)
-            accel.normals = None
+            material_ids, normals = accel.shading_buffers
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             soil, soil_frame = soil_map(mesh)
@@ -443,7 +446,8 @@ class Renderer:
                 vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),
                 self.upload("sky irradiance", sky_irradiance(sky)),
                 self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
-                np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)), np.int32(scene.spp),
+                np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)),
+                np.int32(scene.spp),
                 self._srgb_levels, np.array([x0, y0, w, h], np.int32)]
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
