@@ -2,10 +2,11 @@
 
 /* One work-item per pixel of the range first .. end - 1 of the window (x, y, width, height) of
  * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the
- * fixed offsets `samples` (in [0, 1) of the pixel),
- * each shaded (and fogged) or given the sky's colour, clamped and averaged in linear
- * light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the number of rays traced for the pixel (primary,
- * shadow and sky) for the statistics, both row by row in the window. A pixel's colour depends on
+ * fixed offsets `samples` (in [0, 1) of the pixel), each followed as a path of `bounces`
+ * bounces (0: the hit alone), shaded (and fogged) or given the sky's colour, clamped and
+ * averaged in linear light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the
+ * number of rays traced for the pixel (primary, shadow, sky and bounce) for the statistics,
+ * both row by row in the window. A pixel's colour depends on
  * its place in the whole image alone, so windows put together are the whole image, byte for
  * byte. The global size may be padded up to a multiple of the work-group size; the extra
  * work-items do nothing. Each sample's sky rays are keyed by a hash of the pixel's place in

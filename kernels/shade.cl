@@ -274,7 +274,8 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
 }
 
 /* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
- * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth) times the share of it that n_sky cosine-weighted rays find open.
+ * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth)
+ * times the share of it that n_sky cosine-weighted rays about n find open.
  * The rays follow the fixed pattern (points in [0, 1)^2) shifted by the pixel's key
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance

@@ -284,20 +284,22 @@ class Forest:
             parts += stand.mesh_parts(*self._material_ids(k))
         return parts
 
-    def _ground(self) -> tuple[np.ndarray, np.ndarray]:
-        """The ground to the horizon: the terrain's, or a plain one at y."""
+    def _ground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The ground to the horizon, the terrain's or a plain one at y: triangles, material
+        ids and smooth normals."""
         terrain = self.terrain if self.terrain is not None else Terrain("plain", self.bounds, y=self.y)
-        return terrain.triangles()
+        triangles, material_ids = terrain.triangles()
+        return triangles, material_ids, meshing.smooth_normals(triangles)
 
     def to_mesh(self):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
         for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
-        ground, ground_ids = self._ground()
+        ground, ground_ids, ground_normals = self._ground()
         if not self.instanced:
             parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees),
-                                           meshing.smooth_normals(ground))]
+                                           ground_normals)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
         n_protos = self.n_prototypes
@@ -311,7 +313,7 @@ class Forest:
                                    normals=every.normals[a:b])
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
-                                             meshing.smooth_normals(ground))],
+                                             ground_normals)],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))
         transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])
