@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry.instances import InstancedMesh
+from ..geometry.instances import InstancedMesh, apply
 from ..geometry.mesh import Mesh
 from ..params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
@@ -275,7 +275,7 @@ def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
         spheres = np.concatenate([p.spheres[:1] if len(p.spheres) else np.zeros((1, 4), np.float32)
                                   for p in mesh.prototypes])[mesh.prototype_ids[:-1]].astype(np.float64)
         m = mesh.transforms[:-1].astype(np.float64)
-        centre = np.einsum("nij,nj->ni", m[:, :, :3], spheres[:, :3]) + m[:, :, 3]
+        centre = apply(m, spheres[:, None, :3])[:, 0]
         radius = spheres[:, 3] * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))
     else:
         spheres = mesh.spheres[:-1].astype(np.float64)
