@@ -15,11 +15,6 @@
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define NODE_SIZE 8
 
-/* The index of the lowest set bit of a non-zero x below 2^24: the exponent of x & -x as a float.
- * Plain arithmetic: OpenCL 1.2 has no ctz, PoCL's popcount is a call that spills the ray's
- * vector registers, and Oclgrind cannot link a compiler's own builtin. */
-#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
-
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
 HOT float8 max8(const float8 acc, const float8 b) { return b > acc ? b : acc; }
@@ -39,10 +34,15 @@ typedef struct {
     int sp, valid;
 } Stack;
 
-/* Pushes the children of `node` whose boxes the ray enters before hit->t, the nearest on top
- * if `nearest_first`; returns how many. */
-HOT int push_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
-                      const bool nearest_first)
+/* No child entered (children are nodes >= 0, leaves and instances < 0, never this). */
+#define NO_CHILD INT_MIN
+
+/* The child of `node` to visit next: the nearest whose box the ray enters before hit->t (with
+ * `nearest_first`; otherwise any), the others entered pushed, nearer ones on top; NO_CHILD if
+ * it enters none. The child visited next never touches the stack: most nodes a ray enters
+ * it leaves by one child. */
+HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
+                       const bool nearest_first)
 {
     __global const float8 *b = (__global const float8 *)a->bounds + NODE_SIZE * node;
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
@@ -65,24 +65,39 @@ HOT int push_children(const Accel *a, const Ray *r, const int node, const Hit *h
     const int2 bits2 = bits4.lo | bits4.hi;
     int entered = bits2.x | bits2.y;
     if (!entered)
-        return 0;
+        return NO_CHILD;
 
-    /* Few children are entered at a time: insert them one by one, by distance when the
-     * order matters, straight into the stack. */
     union { float8 v; float s[8]; } t = { t_near };
     union { int8 v; int s[8]; } child = { as_int8(b[6]) };
+    int i = LOWEST_BIT(entered);
+    entered &= entered - 1;
+    int next = child.s[i];
+    float next_t = t.s[i];
+    if (!entered)
+        return next;
+    /* Few children are entered at a time: the rest go one by one, by distance when the order
+     * matters, straight into the stack, each nearer one taking the place of `next`. */
     const int base = s->sp;
     int top = base;
     do {
-        const int i = LOWEST_BIT(entered);
+        i = LOWEST_BIT(entered);
         entered &= entered - 1;
-        const float d = t.s[i];
+        int c = child.s[i];
+        float d = t.s[i];
+        if (nearest_first && d < next_t) {
+            const int nc = next;
+            const float nd = next_t;
+            next = c;
+            next_t = d;
+            c = nc;
+            d = nd;
+        }
         int j = top++;
         for (; nearest_first && j > base && s->t[SLOT(j - 1)] < d; j--) {
             s->node[j] = s->node[j - 1];
             s->t[SLOT(j)] = s->t[SLOT(j - 1)];
         }
-        s->node[j] = child.s[i];
+        s->node[j] = c;
         s->t[SLOT(j)] = d;
     } while (entered);
     /* Positions from base up hold their own distances now; those RING or more below the
@@ -90,7 +105,7 @@ HOT int push_children(const Accel *a, const Ray *r, const int node, const Hit *h
     const int fresh = s->valid < base ? s->valid : base;
     s->valid = fresh > top - RING ? fresh : top - RING;
     s->sp = top;
-    return top - base;
+    return next;
 }
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
@@ -109,8 +124,9 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     for (;;) {
         if (node >= 0) {
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            if (push_children(a, &r, node, hit, &s, !any_hit) > 0) {
-                node = s.node[--s.sp];
+            const int next = enter_children(a, &r, node, hit, &s, !any_hit);
+            if (next != NO_CHILD) {
+                node = next;
                 continue;
             }
         } else if (instance < 0) {

@@ -56,6 +56,11 @@ HOT bool any4(const int4 m)
     return (m.x | m.y | m.z | m.w) != 0;
 }
 
+/* The index of the lowest set bit of a non-zero x below 2^24: the exponent of x & -x as a float.
+ * Plain arithmetic: OpenCL 1.2 has no ctz, PoCL's popcount is a call that spills the ray's
+ * vector registers, and Oclgrind cannot link a compiler's own builtin. */
+#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
+
 inline float component(const float3 v, const int k)
 {
     return k == 0 ? v.x : (k == 1 ? v.y : v.z);

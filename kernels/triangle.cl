@@ -99,24 +99,30 @@ HOT float8 intersect_leaf(const Ray *r, __global const float4 *tri)
     WATERTIGHT_TEST(float8, int8, LEAF_ROW, HALVES);
 }
 
-/* Keep the nearest hit in the leaf whose first block is `block` (as closest_in_block). */
+/* Keep the nearest hit in the leaf whose first block is `block` (as closest_in_block), by
+ * the leaf's nearest distance first: only its lanes, usually one, are considered. */
 HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit,
                          const int instance, const int id)
 {
     __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
     const float8 t = intersect_leaf(r, tri);
-    const int8 near = (t <= hit->t) & (t < INFINITY);   /* as in closest_in_block */
-    if (!any4(near.lo | near.hi))
+    const float4 t4 = t.lo < t.hi ? t.lo : t.hi;
+    const float2 t2 = t4.lo < t4.hi ? t4.lo : t4.hi;
+    const float nearest = t2.x < t2.y ? t2.x : t2.y;
+    /* A miss is +inf, which is never taken: before the first hit, hit->t is +inf too. */
+    if (!(nearest <= hit->t && nearest < INFINITY))
         return;
-    const int4 p0 = as_int4(tri[9]), p1 = as_int4(tri[BLOCK_SIZE + 9]);
-    consider(hit, t.s0, p0.x, block, 0, instance, id);
-    consider(hit, t.s1, p0.y, block, 1, instance, id);
-    consider(hit, t.s2, p0.z, block, 2, instance, id);
-    consider(hit, t.s3, p0.w, block, 3, instance, id);
-    consider(hit, t.s4, p1.x, block + 1, 0, instance, id);
-    consider(hit, t.s5, p1.y, block + 1, 1, instance, id);
-    consider(hit, t.s6, p1.z, block + 1, 2, instance, id);
-    consider(hit, t.s7, p1.w, block + 1, 3, instance, id);
+    const int8 lane_bit = (t == (float8)(nearest)) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    const int4 bits4 = lane_bit.lo | lane_bit.hi;
+    const int2 bits2 = bits4.lo | bits4.hi;
+    int lanes = bits2.x | bits2.y;
+    __global const int *prims = (__global const int *)(tri + 9);
+    do {
+        const int i = LOWEST_BIT(lanes);
+        lanes &= lanes - 1;
+        const int part = i >> 2, lane = i & 3;
+        consider(hit, nearest, prims[4 * BLOCK_SIZE * part + lane], block + part, lane, instance, id);
+    } while (lanes);
 }
 
 /* Whether anything in the leaf is hit before hit->t. */
