@@ -79,6 +79,25 @@ def test_identity_instances_render_the_same_bytes_as_the_flat_bvh(renderers):
         np.testing.assert_array_equal(images[0], image)
 
 
+def test_a_mesh_is_traced_as_one_tree_and_hits_name_their_objects(renderers):
+    """A Mesh's objects are each placed once where they are: the TLAS links straight into their
+    BLASes, entered through one identity instance, and every hit still names its object."""
+    mesh = Forest.generate(12, bounds=((-15, -15), (15, 15)), seed=2, iterations=100).to_mesh()
+    prepared = renderers["bvh"].prepare(mesh)
+    assert prepared.count == ~0 and prepared.one_instance
+    # From above onto the centres of random triangles: most of them the trees'.
+    rng = np.random.default_rng(3)
+    targets = mesh.triangles[rng.integers(0, len(mesh.triangles), 5000)].mean(axis=1)
+    origins = (targets + rng.normal(0, 2, targets.shape) + [0, 40, 0]).astype(np.float32)
+    directions = (targets - origins).astype(np.float32)
+    _, inst, local = prepared.intersect_instances(origins, directions)
+    _, prim = prepared.intersect(origins, directions)
+    hit = inst >= 0
+    assert hit.mean() > 0.5 and len(np.unique(inst[hit])) > 6
+    assert (mesh.object_ids[prim[hit]] == inst[hit]).all()
+    assert (mesh.object_ranges()[inst[hit]] + local[hit] == prim[hit]).all()
+
+
 def test_rays_into_object_space_and_back(renderers):
     # A unit box turned, stretched and moved: hits at the world-space distances, the
     # direction not renormalised.

@@ -81,6 +81,12 @@ class Layout:
                    np.arange(len(ranges) - 1), None, np.zeros(len(ranges) - 1, bool))
 
     @property
+    def placed_once(self) -> bool:
+        """Whether every prototype is placed once, where it is (a Mesh's objects, a soup)."""
+        return self.transforms is None and np.array_equal(self.prototype_ids,
+                                                          np.arange(len(self.ranges) - 1))
+
+    @property
     def n_instances(self) -> int:
         return len(self.prototype_ids)
 
@@ -272,10 +278,16 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
 
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
-    another, then the TLAS, whose root's index goes to the kernels as the accel count.
-    Returns (arrays, root, {"tlas build": seconds}). `blases` is emptied as its blocks are
-    copied, so that a BLAS nothing else keeps is freed as soon as it is copied, not after
-    the whole scene's copy is made."""
+    another, then the TLAS, whose root goes to the kernels as the accel count (a node, or
+    ~instance). Returns (arrays, root, {"tlas build": seconds}). `blases` is emptied as its
+    blocks are copied, so that a BLAS nothing else keeps is freed as soon as it is copied,
+    not after the whole scene's copy is made.
+
+    When every prototype is placed once where it is (`layout.placed_once`), the scene is one
+    tree: the TLAS's leaves link straight into the BLASes, and the kernels enter it through a
+    single identity instance, numbered 0, so that a ray never stops to change instance on its
+    way down (prims are numbered scene-wide then, as in flat mode). One prototype needs no
+    TLAS at all."""
     start = time.perf_counter()
     proto_lo = np.array([b.lo for b in blases]).reshape(-1, 3)
     proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
@@ -318,27 +330,43 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     code = node_first[proto].astype(np.int64)
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
-    instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
-                                                max(len(instance), TLAS_LEAF_BUDGET))
-    if len(instance):
-        tlas = builder.boxes(lo, hi)
-        tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth
-        tlas_children = np.where(tlas_children >= 0, tlas_children + n_blas, tlas_children)
-        instance, code = instance[tlas.items], code[tlas.items]
-    else:
-        tlas_bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
-        tlas_bounds = tlas_bounds.reshape(1, 6, NODE_WIDTH)
-        tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
-        tlas_depth = 1
+    # A merged scene is not re-braided: its TLAS is the top of one tree, and opening the
+    # BLASes into it only replaces their own subtrees by the box builder's (the reference
+    # forest's whole picture took 1.24 times as long with 65,536 TLAS leaves as with one
+    # per tree, which was as fast as flat mode).
+    merged = layout.placed_once and len(instance) > 0
+    entry_level = 0
+    if not merged:
+        instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
+                                                    max(len(instance), TLAS_LEAF_BUDGET))
+    tlas_depth = 0
+    if len(instance) > 1 or not merged:     # (one merged tree is its BLAS, entered at its root)
+        if len(instance):
+            tlas = builder.boxes(lo, hi)
+            tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth
+            tlas_children = np.where(tlas_children >= 0, tlas_children + n_blas, tlas_children)
+            instance, code = instance[tlas.items], code[tlas.items]
+            if merged:   # TLAS leaf ~k links to item k's BLAS node instead
+                leaf = tlas_children < 0
+                tlas_children[leaf] = code[~tlas_children[leaf]]
+                code = np.array([n_blas])
+        else:
+            tlas_bounds = np.tile(np.array([np.inf, -np.inf], np.float32).repeat(NODE_WIDTH), (1, 3, 1))
+            tlas_bounds = tlas_bounds.reshape(1, 6, NODE_WIDTH)
+            tlas_children = np.full((1, NODE_WIDTH), -1, np.int32)
+            tlas_depth = 1
+        tlas_nodes = node_records(tlas_bounds, tlas_children.astype(np.int32))
+        store[n_blas:n_blas + len(tlas_nodes)] = tlas_nodes
+        nodes = store[:n_blas + len(tlas_nodes)]
     # A ray leaves at most NODE_WIDTH - 1 siblings on the stack at each node on its way down.
     below = blas_depth - entry_level
     if stack_entries(tlas_depth + below) > STACK_SIZE:
         raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {below} levels deep needs "
                          f"{stack_entries(tlas_depth + below)} stack entries; the kernels hold "
                          f"{STACK_SIZE}")
-    tlas_nodes = node_records(tlas_bounds, tlas_children.astype(np.int32))
-    store[n_blas:n_blas + len(tlas_nodes)] = tlas_nodes
-    nodes = store[:n_blas + len(tlas_nodes)]
+    root = n_blas
+    if merged:
+        instance, code, root = np.zeros(1, np.int64), code[:1], ~0
 
     # One record per TLAS leaf, in its order: the instance's inverse and where to enter.
     records = _instance_records(layout.inverses()[instance], code, instance, layout.moves()[instance])
@@ -346,7 +374,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         records = np.zeros((1, INSTANCE_SIZE, 4), np.float32)
     arrays = {"bvh nodes": nodes, "links": np.zeros(1, np.int32), "triangle blocks": blocks,
               "instances": records}
-    return arrays, n_blas, {"tlas build": time.perf_counter() - start}
+    return arrays, root, {"tlas build": time.perf_counter() - start}
 
 
 def sphere_arrays(layout: Layout) -> dict:

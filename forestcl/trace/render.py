@@ -139,6 +139,8 @@ class Accel:
             layout = Layout.of(geometry)
         material_ids = layout.material_ids
         self.timings = {}
+        # Whether the kernels see one instance (numbered 0) with prims numbered scene-wide.
+        self.one_instance = mode != "spheres" and layout.placed_once
         if mode == "spheres":
             arrays = sphere_arrays(layout)
             self.count = layout.n_instances
@@ -176,7 +178,7 @@ class Accel:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
         kernel must search them for a hit's instance (flat mode sees one instance): what
         shading needs to tell trees and their leaf cards apart alike in every mode."""
-        if self.flat:
+        if self.one_instance:
             return self._instance_first[:-1].astype(np.int32), True
         return self._prototype_first[self._prototype_ids].astype(np.int32), False
 
@@ -215,7 +217,7 @@ class Accel:
         each -1 (t inf) on a miss. A Mesh's instances are its objects; a soup is instance 0."""
         t, prim, instance = self._trace(origins, directions)
         hit = prim >= 0
-        if self.flat:   # the kernel saw the flattened scene as one instance
+        if self.one_instance:
             instance = np.searchsorted(self._instance_first, prim, side="right") - 1
             prim = prim - self._instance_first[np.maximum(instance, 0)]
         else:
