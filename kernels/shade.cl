@@ -115,10 +115,13 @@ float soil_at(const Soil *soil, const float2 xz)
 
 /* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
  * by two numbers in [-1, 1]. Per object and per pair of triangles (a leaf card's two halves
- * alike), or with a noise scale by noise over the world at the point p. A material with soil
+ * alike: the hit's object and triangle, found from `firsts` as hit_object does), or with a
+ * noise scale by noise over the world at the point p. A material with soil
  * (the ground) then turns to the soil's colour under the trees, the edge of each patch broken
  * by noise. */
-float3 varied_color(__global const float4 *m, const float3 p, const int2 object, const Soil *soil)
+float3 varied_color(__global const float4 *m, const float3 p, const Hit *hit,
+                    __global const int *firsts, const int n_firsts, const int search_firsts,
+                    const Soil *soil)
 {
     const float variation = m[2].w, scale = m[3].x, soil_share = m[3].z;
     float3 c = m[0].xyz;
@@ -131,6 +134,7 @@ float3 varied_color(__global const float4 *m, const float3 p, const int2 object,
                    + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
             hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
         } else {
+            const int2 object = hit_object(hit, firsts, n_firsts, search_firsts);
             const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
             const uint card = hash32((uint)(object.y >> 1) ^ tree);
             bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
@@ -329,8 +333,7 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
 
     const Surface s = surface_at(a, r, hit, normals, smooth);
     const float3 n = s.normal;
-    const float3 color = varied_color(m, s.p, hit_object(hit, firsts, n_firsts, search_firsts),
-                                      soil);
+    const float3 color = varied_color(m, s.p, hit, firsts, n_firsts, search_firsts, soil);
     const float3 view = -normalize(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
@@ -356,8 +359,12 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
         if (n_l > 0.0f) {
             if (!unblocked(a, s.origin, l, reach, rays))
                 continue;
-            const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
-            c += lights[2 * k + 1].xyz * (kd * n_l * color + ks * pow(n_h, shininess) * specular);
+            float3 reflected = kd * n_l * color;
+            if (ks > 0.0f) {   /* PoCL's pow is a slow call; most of the ground has no highlight */
+                const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
+                reflected += ks * pow(n_h, shininess) * specular;
+            }
+            c += lights[2 * k + 1].xyz * reflected;
         } else if (n_l < 0.0f && translucency > 0.0f) {
             /* Lit from behind: the light that reaches the far side passes through, tinted. */
             if (unblocked(a, offset_ray_origin(s.p, -s.geometric), l, reach, rays))
