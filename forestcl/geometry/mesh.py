@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -223,42 +224,67 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def assemble(parts: list[tuple], materials, names=(), n_objects: int | None = None,
+@dataclass(frozen=True)
+class Part:
+    """Triangles for `assemble` made a batch at a time, in object order: `objects` (K,),
+    ascending, is the object of each of the part's units (a triangle, a band of a tube, the
+    cards of a leaf), each `per_unit` triangles; `batches()` yields (triangles, material id or
+    ids, normal codes) of whole units, in that order. A batch may be a buffer that the next
+    overwrites: assemble copies each into place before it asks for the next."""
+
+    objects: np.ndarray
+    per_unit: int
+    batches: Callable[[], Iterable[tuple]]
+
+    @classmethod
+    def of(cls, triangles, material_ids, object_ids, normals=None) -> "Part":
+        """A part of whole arrays, sorted by object (stably) if they are not; without normals
+        it is shaded flat."""
+        triangles = np.asarray(triangles, np.float32)
+        material_ids = np.broadcast_to(np.asarray(material_ids, np.int32), len(triangles))
+        object_ids = np.asarray(object_ids, np.int32)
+        normals = flat_normals(triangles) if normals is None else normals
+        if not np.all(object_ids[1:] >= object_ids[:-1]):
+            # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
+            key = object_ids.astype(np.uint16) if object_ids.max() < 1 << 16 else object_ids
+            order = np.argsort(key, kind="stable")
+            triangles, material_ids = triangles[order], material_ids[order]
+            object_ids, normals = object_ids[order], normals[order]
+        return cls(object_ids, 1, lambda: [(triangles, material_ids, normals)])
+
+
+def assemble(parts: list, materials, names=(), n_objects: int | None = None,
              bottom_up_objects=()) -> Mesh:
-    """Mesh from (triangles, material id or ids, object id per triangle[, normals]) parts,
-    sorted by object (stably, so an object keeps the order of its triangles, part after part);
-    normals are uint32 (T, 3) codes (encode_normals), a part without them is shaded flat.
-    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
-    parts = [(np.asarray(p[0], np.float32), np.broadcast_to(np.asarray(p[1], np.int32), len(p[0])),
-              np.asarray(p[2], np.int32),
-              p[3] if len(p) > 3 and p[3] is not None else flat_normals(np.asarray(p[0], np.float32)))
-             for p in parts]
+    """Mesh from Parts or (triangles, material id or ids, object id per triangle[, normals])
+    tuples (Part.of), sorted by object (stably, so an object keeps the order of its triangles,
+    part after part); normals are uint32 (T, 3) codes (encode_normals). `n_objects` counts
+    objects with no triangles too (default: up to the largest id)."""
+    parts = [p if isinstance(p, Part) else Part.of(*p) for p in parts]
     if n_objects is None:
-        n_objects = max((int(obj.max()) + 1 for _, _, obj, _ in parts if obj.size), default=0)
-    # Each part in object order (the stands make theirs so; others are sorted here), then
-    # every object's runs copied into place part by part: slices, not a gather of the whole.
-    parts = [p if np.all(p[2][1:] >= p[2][:-1]) else _by_object(p) for p in parts]
-    counts = np.array([np.bincount(obj, minlength=n_objects) for _, _, obj, _ in parts]).reshape(-1, n_objects)
+        n_objects = max((int(p.objects[-1]) + 1 for p in parts if p.objects.size), default=0)
+    counts = np.array([np.bincount(p.objects, minlength=n_objects) * p.per_unit
+                       for p in parts]).reshape(-1, n_objects)
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
     tris = np.empty((ranges[-1], 3, 3), np.float32)
     # The arrays the render kernel reads as they are, aligned so a CPU device can.
     mat = aligned_empty(ranges[-1], np.int32)
     normals = aligned_empty((ranges[-1], 3), np.uint32)
-    for (part_tris, part_mat, _, part_normals), count, at in zip(parts, counts, into):
-        src = np.concatenate([[0], np.cumsum(count)])
-        for o in np.flatnonzero(count):
-            tris[at[o]:at[o] + count[o]] = part_tris[src[o]:src[o + 1]]
-            mat[at[o]:at[o] + count[o]] = part_mat[src[o]:src[o + 1]]
-            normals[at[o]:at[o] + count[o]] = part_normals[src[o]:src[o + 1]]
+    # Each batch goes straight to its place, object run by object run: the mesh is written
+    # once, and no part of it is ever in memory whole besides.
+    for part, count, at in zip(parts, counts, into):
+        src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
+        done = 0
+        for part_tris, part_mat, part_normals in part.batches():
+            end = done + len(part_tris)
+            first = np.searchsorted(src, done, side="right") - 1
+            for o in first + np.flatnonzero(count[first:np.searchsorted(src, end)]):
+                a, b = max(done, src[o]), min(end, src[o + 1])
+                to = slice(at[o] + a - src[o], at[o] + b - src[o])
+                tris[to] = part_tris[a - done:b - done]
+                mat[to] = part_mat if np.ndim(part_mat) == 0 else part_mat[a - done:b - done]
+                normals[to] = part_normals[a - done:b - done]
+            done = end
     obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)
-
-
-def _by_object(part):
-    # numpy's stable sort is a radix sort for 16-bit keys, several times faster.
-    tris, mat, obj, normals = part
-    key = obj.astype(np.uint16) if obj.size and obj.max() < 1 << 16 else obj
-    order = np.argsort(key, kind="stable")
-    return tris[order], mat[order], obj[order], normals[order]

@@ -76,45 +76,48 @@ class Stand:
         grow_step(self.branches, self.traits, feed * self.traits_per_tree["feed"])
         self.steps += 1
 
-    def mesh_parts(self, bark_id: int, leaf_id: int) -> list:
-        """(triangles, material id, object id per triangle[, normals]) parts: the bark's tubes
-        and the leaf cards."""
+    def mesh_parts(self, bark_id: int, leaf_id: int) -> list[meshing.Part]:
+        """The bark's tubes and the leaf cards, as meshing.Parts made a batch of bands (or
+        leaves) at a time when assembled."""
         p, b = self.species.params, self.branches
         scale, tree = self.traits_per_tree["scale"], b.tree
         start, length = self.spans()
         rings, lo, hi, owner = self.bark_tubes(start, length)
         segments = p.ring_segments
-        bark = np.empty((2 * segments * len(lo), 3, 3), np.float32)
-        normals = np.empty((len(bark), 3), np.uint32)
-        # A batch of bands or tips at a time: the temporaries stay small enough to be
-        # reused from the heap instead of fresh pages for every array of the whole forest.
-        for a in range(0, len(lo), MESH_BATCH):
-            at = slice(2 * segments * a, 2 * segments * min(a + MESH_BATCH, len(lo)))
-            rings.bands(lo[a:a + MESH_BATCH], hi[a:a + MESH_BATCH], segments, bark[at], normals[at])
-        parts = [(bark, bark_id, np.repeat(self.objects[owner], 2 * segments), normals)]
+
+        def bark():
+            # One buffer for every batch: the temporaries stay small enough to be reused from
+            # the heap instead of fresh pages for every array of the whole forest.
+            triangles = np.empty((2 * segments * min(MESH_BATCH, len(lo)), 3, 3), np.float32)
+            normals = np.empty((len(triangles), 3), np.uint32)
+            for a in range(0, len(lo), MESH_BATCH):
+                band = slice(a, a + MESH_BATCH)
+                at = slice(0, 2 * segments * len(lo[band]))
+                rings.bands(lo[band], hi[band], segments, triangles[at], normals[at])
+                yield triangles[at], bark_id, normals[at]
+        parts = [meshing.Part(self.objects[owner], 2 * segments, bark)]
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
             tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
             n = p.leaves_per_branch
-            cards = np.empty((2 * n * len(tips), 3, 3), np.float32)
-            card_normals = np.empty((len(cards), 3), np.uint32)
-            step = max(1, MESH_BATCH // n)
-            for a in range(0, len(tips), step):
-                tip = tips[a:a + step]
-                keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
-                with np.errstate(over="ignore"):
-                    leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-                rnd = hash_uniform(leaf_keys, 9)
-                owner = np.repeat(tree[tip], n)
-                end = start[tip] + b.direction[tip] * length[tip, None]
-                centre = (np.repeat(end, n, axis=0)
-                          + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[owner])[:, None])
-                at = slice(2 * n * a, 2 * n * (a + len(tip)))
-                cards[at], card_normals[at] = meshing.leaf_cards(
-                    centre, rnd[:, 3:], p.leaf_size * scale[owner], p.leaf_width)
-            parts.append((cards, leaf_id, np.repeat(self.objects[np.repeat(tree[tips], n)], 2),
-                          card_normals))
+
+            def leaves():
+                step = max(1, MESH_BATCH // n)
+                for a in range(0, len(tips), step):
+                    tip = tips[a:a + step]
+                    keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
+                    with np.errstate(over="ignore"):
+                        leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
+                    rnd = hash_uniform(leaf_keys, 9)
+                    leaf_tree = np.repeat(tree[tip], n)
+                    end = start[tip] + b.direction[tip] * length[tip, None]
+                    centre = (np.repeat(end, n, axis=0)
+                              + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[leaf_tree])[:, None])
+                    cards, codes = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[leaf_tree],
+                                                      p.leaf_width)
+                    yield cards, leaf_id, codes
+            parts.append(meshing.Part(self.objects[tree[tips]], 2 * n, leaves))
         return parts
 
     def spans(self) -> tuple[np.ndarray, np.ndarray]:
