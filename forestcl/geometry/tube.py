@@ -79,22 +79,41 @@ class Rings:
         np.divide(radius[hi] - radius[lo], run, out=slope, where=run > 0.0)
         return cls(centre, axis, radius, u, slope, parity)
 
-    def bands(self, lo: np.ndarray, hi: np.ndarray, segments: int, triangles: np.ndarray,
+    def vertices(self, used: np.ndarray, segments: int, batch: int = 1 << 14):
+        """The vertices of the rings `used` (bool (R,)), float32 (K, segments, 3), and their
+        normal codes, uint32 (K, segments), as (each used ring's row, vertices, codes) for
+        `bands`: vertex m at 2m + parity half segments from the ring's u, so a turned ring's
+        lie between the others'. Each ring once, `batch` at a time so that the temporaries
+        stay small."""
+        rows = np.flatnonzero(used)
+        points = np.empty((len(rows), segments, 3), np.float32)
+        codes = np.empty((len(rows), segments), np.uint32)
+        for a in range(0, len(rows), batch):
+            rings = rows[a:a + batch]
+            steps = 2 * np.arange(segments) + self.parity[rings][:, None]
+            points[a:a + batch], codes[a:a + batch] = self._points(rings, steps, segments)
+        return np.cumsum(used) - 1, points, codes
+
+    def bands(self, lo: np.ndarray, hi: np.ndarray, vertices: tuple, triangles: np.ndarray,
               normals: np.ndarray) -> None:
-        """The bands from ring lo[i] to the next ring along its tube, hi[i], into `triangles`
-        float32 (2 * segments * n, 3, 3), wound outwards, and their vertices' normal codes
-        `normals` uint32 (2 * segments * n, 3)."""
-        n = len(lo)
-        k = 2 * np.arange(segments + 1)
-        turn = self.parity[lo][:, None]
-        # Ring angles in half-segment steps, taken modulo a turn so the seam's last vertex
-        # is the first one, bit for bit; hi's vertex i lies between lo's i and i + 1.
-        p_lo, n_lo = self._points(lo, (k + turn) % (2 * segments), segments)
-        p_hi, n_hi = self._points(hi, (k + turn + 1) % (2 * segments), segments)
-        for out, a, b in ((triangles.reshape(n, segments, 2, 3, 3), p_lo, p_hi),
-                          (normals.reshape(n, segments, 2, 3), n_lo, n_hi)):
-            out[:, :, 0, 0], out[:, :, 0, 1], out[:, :, 0, 2] = a[:, :-1], a[:, 1:], b[:, :-1]
-            out[:, :, 1, 0], out[:, :, 1, 1], out[:, :, 1, 2] = b[:, :-1], a[:, 1:], b[:, 1:]
+        """The bands from ring lo[i] to the next ring along its tube, hi[i] (turned the other
+        way), into `triangles` float32 (2 * segments * n, 3, 3), wound outwards, and their
+        vertices' normal codes `normals` uint32 (2 * segments * n, 3), taken from `vertices()`
+        of rings that include theirs: a ring's vertex is the same bits in both its bands, and
+        the seam's last is the first."""
+        row, points, codes = vertices
+        segments = points.shape[1]
+        j = np.arange(segments)
+        # Which vertex each corner takes, (2, segments, 2, 3), for lo not turned and turned:
+        # hi's vertex j + turn lies between lo's j and j + 1.
+        slot = np.array([[np.stack([j, j + 1, j + turn], -1) % segments,
+                          np.stack([j + turn, j + 1, j + 1 + turn], -1) % segments]
+                         for turn in (0, 1)]).transpose(0, 2, 1, 3)
+        on_hi = np.array([[False, False, True], [True, False, True]])
+        ring = np.where(on_hi, row[hi][:, None, None, None], row[lo][:, None, None, None])
+        at = (ring * segments + slot[self.parity[lo]]).ravel()
+        np.take(points.reshape(-1, 3), at, axis=0, out=triangles.reshape(-1, 3), mode="clip")
+        np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")
 
     def _points(self, rings: np.ndarray, steps: np.ndarray, segments: int):
         """Vertices float32 (n, m, 3) and normal codes uint32 (n, m) of `rings` at the angles

@@ -84,6 +84,10 @@ class Stand:
         start, length = self.spans()
         rings, lo, hi, owner = self.bark_tubes(start, length)
         segments = p.ring_segments
+        # Each ring's vertices once, though most rings end one band and start the next.
+        used = np.zeros(len(rings.axis), bool)
+        used[lo] = used[hi] = True
+        vertices = rings.vertices(used, segments)
 
         def bark():
             # One buffer for every batch: the temporaries stay small enough to be reused from
@@ -93,7 +97,7 @@ class Stand:
             for a in range(0, len(lo), MESH_BATCH):
                 band = slice(a, a + MESH_BATCH)
                 at = slice(0, 2 * segments * len(lo[band]))
-                rings.bands(lo[band], hi[band], segments, triangles[at], normals[at])
+                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
                 yield triangles[at], bark_id, normals[at]
         parts = [meshing.Part(self.objects[owner], 2 * segments, bark)]
 
