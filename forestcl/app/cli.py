@@ -241,10 +241,13 @@ def cmd_render(args) -> None:
     if args.verbose and renderer.build_log.strip():
         print(renderer.build_log.strip(), file=sys.stderr)
 
-    def render_one(forest, path: Path) -> None:
+    def scene_of(forest):
         t = time.perf_counter()
         scene = recipe.make_scene(forest, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
         timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
+        return scene
+
+    def render_one(scene, path: Path) -> np.ndarray:
         bar = _progress("rendering", args.height * (args.tiles or (1, 1))[0])
         image = np.empty((args.height, args.width, 3), np.uint8)
         for x0, y0, x1, y1 in windows:
@@ -271,11 +274,12 @@ def cmd_render(args) -> None:
             forest.grow(iterations={name: n * k // args.stages - n * (k - 1) // args.stages
                                     for name, n in steps.items()})
             timings["growth"] += time.perf_counter() - t
-            frames.append(render_one(forest, frame_paths[k - 1]))
+            frames.append(render_one(scene_of(forest), frame_paths[k - 1]))
         save_animation(frames, anim)
         print(anim)
     else:
-        render_one(_make_forest(recipe, timings=timings), out)
+        # Only the mesh is kept: the forest's branches are freed before the BVHs are built.
+        render_one(scene_of(_make_forest(recipe, timings=timings)), out)
 
     if args.benchmark:
         rays = timings.pop("rays")
