@@ -37,7 +37,7 @@ COMMANDS = {
     "1k-unique": ["-n", "1000", "--prototypes", "unique", "--bounds=-300,-300,300,300",
                   "--terrain", "mountains", "--sky", "daylight"],
 }
-TARGETS = {"100k": (20.0, 2.0), "1k": (8.0, None), "1k-unique": (None, None)}   # s, GB
+TARGETS = {"100k": (20.0, 2.0), "1k": (8.0, None), "1k-unique": (20.0, 3.0)}   # s, GB
 STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
 
 
