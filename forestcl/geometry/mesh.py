@@ -271,7 +271,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     mat = aligned_empty(ranges[-1], np.int32)
     normals = aligned_empty((ranges[-1], 3), np.uint32)
     # Each batch goes straight to its place, object run by object run: the mesh is written
-    # once, and no part of it is ever in memory whole besides.
+    # once, and a stand's bark or leaves are never in memory whole besides.
     for part, count, at in zip(parts, counts, into):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
