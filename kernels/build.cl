@@ -256,16 +256,26 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
     float2 m2 = fmin(m4.lo, m4.hi);
     float best = fmin(m2.x, m2.y);
     int best_j = -1;
-    uint best_hash = 0;
     if (best < INFINITY) {
-        /* Among the neighbours at the smallest area (nearly always one), the pair hash. */
-        for (int k = 0; k < 2 * NEIGHBOURS; k++) {
+        /* The neighbours at the smallest area, found with vector compares: nearly always one. */
+        int8 left_best = left.v == best, right_best = right.v == best;
+        int8 ties8 = left_best + right_best;
+        int4 ties4 = ties8.lo + ties8.hi;
+        int ties = -(ties4.x + ties4.y + ties4.z + ties4.w);
+        int8 j8 = min(select((int8)(INT_MAX), i - NEIGHBOURS + lane, left_best),
+                      select((int8)(INT_MAX), i + 1 + lane, right_best));
+        int4 j4 = min(j8.lo, j8.hi);
+        int2 j2 = min(j4.lo, j4.hi);
+        best_j = min(j2.x, j2.y);
+        /* Among several, the pair hash. */
+        uint best_hash = ties > 1 ? pair_hash(cluster_first[i], cluster_first[best_j]) : 0;
+        for (int k = 0; ties > 1 && k < 2 * NEIGHBOURS; k++) {
             float area = k < NEIGHBOURS ? left.s[k] : right.s[k - NEIGHBOURS];
             int j = k < NEIGHBOURS ? i - NEIGHBOURS + k : i + 1 + k - NEIGHBOURS;
             if (area != best)
                 continue;
             uint hash = pair_hash(cluster_first[i], cluster_first[j]);
-            if (best_j < 0 || hash < best_hash) {
+            if (hash < best_hash) {
                 best_j = j;
                 best_hash = hash;
             }
