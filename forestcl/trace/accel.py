@@ -168,6 +168,14 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     return out
 
 
+def _digest(triangles: np.ndarray, how: bytes) -> bytes:
+    """A BLAS's cache key: SHA-256 (twice blake2b's speed where the CPU has SHA instructions)
+    of how it is built and of its triangles' bytes, read in place."""
+    digest = hashlib.sha256(how + b"\0")
+    digest.update(np.ascontiguousarray(triangles))
+    return digest.digest()
+
+
 class BlasCache:
     """BLASes by the bytes of their triangles: a prototype or tree seen in the last scene is
     not built again. Only the newest scene's are kept, and only while they take at most
@@ -183,8 +191,7 @@ class BlasCache:
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built."""
-        digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16,
-                                   person=b"bottom-up" if up else builder.name.encode()).digest()
+        digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
