@@ -142,21 +142,20 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     """The trees of a batch, each numbered from 0 with prims local to its group."""
     n_groups = len(ranges) - 1
     children = bvh.children
-    node_group = np.searchsorted(bvh.roots, np.arange(len(children)), side="right") - 1
     node_first = np.concatenate([bvh.roots, [len(children)]])
     is_leaf = (children < 0) & np.isfinite(bvh.bounds[:, 0])
-    # Blocks come in depth-first order, so each group's are contiguous.
-    block_group = np.full(len(bvh.blocks.prims), n_groups)
-    for j in range(LEAF_BLOCKS):
-        block_group[~children[is_leaf] + j] = node_group[np.nonzero(is_leaf)[0]]
-    block_first = np.searchsorted(block_group, np.arange(n_groups + 1))
+    # Leaves are numbered in depth-first order, so a group's blocks follow those of the
+    # leaves in the nodes before its root.
+    leaves_before = np.concatenate([[0], np.cumsum(is_leaf.sum(axis=1))])
+    block_first = LEAF_BLOCKS * leaves_before[node_first]
     prims = bvh.blocks.prims           # made local to each group in place
-    first = ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None].astype(np.int32)
-    np.subtract(prims, first, out=prims, where=prims >= 0)
     blocks = bvh.blocks.packed
     out = []
     for g in range(n_groups):
         n0, n1, b0, b1 = node_first[g], node_first[g + 1], block_first[g], block_first[g + 1]
+        if ranges[g]:
+            local = prims[b0:b1]
+            np.subtract(local, np.int32(ranges[g]), out=local, where=local >= 0)
         kids = children[n0:n1]
         leaf = is_leaf[n0:n1]
         kids = np.where(kids >= 0, kids - n0, np.where(leaf, ~(~kids - b0), -1)).astype(np.int32)
