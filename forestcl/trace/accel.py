@@ -309,12 +309,15 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
     np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
                 where=leaf)
-    blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
-    for first, count in zip(block_first, block_counts):
-        blocks[first:first + count] = blases.pop(0).blocks
-    prims = blocks[:, 9].view(np.int32)
-    np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None], out=prims,
-           where=prims >= 0)
+    if len(blases) == 1:    # its prims are already the scene's: the blocks as they are, no copy
+        blocks = blases.pop().blocks
+    else:
+        blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
+        for first, count in zip(block_first, block_counts):
+            blocks[first:first + count] = blases.pop(0).blocks
+        prims = blocks[:, 9].view(np.int32)
+        np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
+               out=prims, where=prims >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
@@ -324,8 +327,10 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     code = node_first[proto].astype(np.int64)
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
-    instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
-                                                max(len(instance), TLAS_LEAF_BUDGET))
+    entry_level = 0
+    if len(instance) > 1:   # a lone instance overlaps nothing: opening it would rebuild its BLAS's top
+        instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
+                                                    max(len(instance), TLAS_LEAF_BUDGET))
     if len(instance):
         tlas = builder.boxes(lo, hi)
         tlas_bounds, tlas_children, tlas_depth = tlas.bounds, tlas.children, tlas.depth

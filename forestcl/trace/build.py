@@ -21,6 +21,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
+from ..geometry.mesh import aligned_empty
 from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
     depth_first, leaf_blocks
 
@@ -68,10 +69,16 @@ class PlocBuilder:
             bounds, children, roots, depth, leaf_nodes = self._collapse(tree, LEAF_SIZE)
             # The leaves packed straight into depth-first order: no reordered copy on the host.
             n_leaves = len(leaf_nodes)
-            packed = self._buffer(40 * LEAF_SIZE * n_leaves)
+            # Aligned, so that the kernel writes into it and a CPU device's traversal reads it,
+            # both in place (Renderer.upload).
+            blocks = aligned_empty((LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+            packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
+                               hostbuf=blocks)
             self._run("pack_blocks", n_leaves, self._upload(leaf_nodes), np.int32(n_leaves),
                       tree["children"], tree["order"], on_device, packed)
-            blocks = self._read(packed, (LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+            # Mapping brings the host's copy up to date (none to make on a CPU device).
+            cl.enqueue_map_buffer(self.queue, packed, cl.map_flags.READ, 0, blocks.shape,
+                                  blocks.dtype)[0].base.release()
         return BVH(bounds, leaf_blocks(children), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
