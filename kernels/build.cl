@@ -15,6 +15,17 @@
 #define RADIX_BITS 8
 #define RADIX (1 << RADIX_BITS)
 
+/* PoCL calls its built-ins (fmin, min, select, clamp) out of line, and its vload8 takes twice
+ * as long as a plain unaligned load: in these short kernels that cost several times their
+ * arithmetic, so the hot ones use operators and the loads below. The boxes are finite, so MIN
+ * and MAX give what fmin and fmax would. */
+#define MIN(a, b) ((a) < (b) ? (a) : (b))
+#define MAX(a, b) ((a) > (b) ? (a) : (b))
+typedef struct __attribute__((packed)) { float8 v; } unaligned_float8;
+typedef struct __attribute__((packed)) { int8 v; } unaligned_int8;
+#define LOAD_FLOAT8(p) (((__global const unaligned_float8 *)(p))->v)
+#define LOAD_INT8(p) (((__global const unaligned_int8 *)(p))->v)
+
 /* ---- items: boxes, groups, Morton codes ---------------------------------------------- */
 
 /* The box of each triangle (T, 3, 3 floats). */
@@ -25,9 +36,10 @@ __kernel void triangle_boxes(__global const float *triangles, int n,
     if (i >= n)
         return;
     __global const float *t = triangles + 9 * (size_t)i;
-    float3 a = vload3(0, t), b = vload3(1, t), c = vload3(2, t);
-    item_lo[i] = (float4)(fmin(fmin(a, b), c), 0.0f);
-    item_hi[i] = (float4)(fmax(fmax(a, b), c), 0.0f);
+    float4 a = (float4)(t[0], t[1], t[2], 0.0f), b = (float4)(t[3], t[4], t[5], 0.0f);
+    float4 c = (float4)(t[6], t[7], t[8], 0.0f);
+    item_lo[i] = MIN(MIN(a, b), c);
+    item_hi[i] = MAX(MAX(a, b), c);
 }
 
 /* Per group g (items ranges[g] .. ranges[g + 1] - 1): the box of its item centroids, and
@@ -42,8 +54,8 @@ __kernel void group_bounds(__global const float4 *item_lo, __global const float4
     float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
     for (int i = ranges[g]; i < ranges[g + 1]; i++) {
         float4 c = 0.5f * (item_lo[i] + item_hi[i]);
-        lo = fmin(lo, c);
-        hi = fmax(hi, c);
+        lo = MIN(lo, c);
+        hi = MAX(hi, c);
         item_group[i] = g;
     }
     group_lo[g] = lo;
@@ -76,10 +88,11 @@ __kernel void morton_keys(__global const float4 *item_lo, __global const float4 
         return;
     int g = item_group[i];
     float4 extent = group_hi[g] - group_lo[g];
-    float side = fmax(fmax(extent.x, extent.y), extent.z);
+    float side = MAX(MAX(extent.x, extent.y), extent.z);
     float cells = (float)(1 << axis_bits);
     float scale = side > 0.0f ? cells / side : 0.0f;
-    float4 q = clamp((0.5f * (item_lo[i] + item_hi[i]) - group_lo[g]) * scale, 0.0f, cells - 1.0f);
+    float4 q = MIN(MAX((0.5f * (item_lo[i] + item_hi[i]) - group_lo[g]) * scale, (float4)(0.0f)),
+                   (float4)(cells - 1.0f));
     ulong code = (spread_bits((ulong)q.x) << 2) | (spread_bits((ulong)q.y) << 1)
                  | spread_bits((ulong)q.z);
     keys[i] = ((ulong)g << (3 * axis_bits)) | code;
@@ -218,12 +231,15 @@ uint pair_hash(int i, int j)
 }
 
 /* Half the area of the boxes of the eight clusters from place `at` on, each merged with the
- * box lo, hi: the same operations, in the same order, as half_area(fmin(..), fmax(..)). */
+ * box lo, hi: the same operations, in the same order, as half_area(MIN(..), MAX(..)). */
 float8 merged_areas(__global const float *box, int stride, int at, float4 lo, float4 hi)
 {
-    float8 dx = fmax(vload8(0, box + 3 * stride + at), hi.x) - fmin(vload8(0, box + at), lo.x);
-    float8 dy = fmax(vload8(0, box + 4 * stride + at), hi.y) - fmin(vload8(0, box + stride + at), lo.y);
-    float8 dz = fmax(vload8(0, box + 5 * stride + at), hi.z) - fmin(vload8(0, box + 2 * stride + at), lo.z);
+    float8 dx = MAX(LOAD_FLOAT8(box + 3 * stride + at), (float8)(hi.x))
+                - MIN(LOAD_FLOAT8(box + at), (float8)(lo.x));
+    float8 dy = MAX(LOAD_FLOAT8(box + 4 * stride + at), (float8)(hi.y))
+                - MIN(LOAD_FLOAT8(box + stride + at), (float8)(lo.y));
+    float8 dz = MAX(LOAD_FLOAT8(box + 5 * stride + at), (float8)(hi.z))
+                - MIN(LOAD_FLOAT8(box + 2 * stride + at), (float8)(lo.z));
     return dx * dy + dy * dz + dz * dx;
 }
 
@@ -246,15 +262,15 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
                          cluster_box[5 * stride + p], 0.0f);
     int g = cluster_group[p];
     const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    int8 left_ok = (i - NEIGHBOURS + lane >= 0) & (vload8(0, cluster_group + p - NEIGHBOURS) == g);
-    int8 right_ok = (i + 1 + lane < n) & (vload8(0, cluster_group + p + 1) == g);
+    int8 left_ok = (i - NEIGHBOURS + lane >= 0) & (LOAD_INT8(cluster_group + p - NEIGHBOURS) == g);
+    int8 right_ok = (i + 1 + lane < n) & (LOAD_INT8(cluster_group + p + 1) == g);
     union { float8 v; float s[8]; } left, right;
-    left.v = select((float8)(INFINITY), merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi), left_ok);
-    right.v = select((float8)(INFINITY), merged_areas(cluster_box, stride, p + 1, lo, hi), right_ok);
-    float8 m8 = fmin(left.v, right.v);
-    float4 m4 = fmin(m8.lo, m8.hi);
-    float2 m2 = fmin(m4.lo, m4.hi);
-    float best = fmin(m2.x, m2.y);
+    left.v = left_ok ? merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi) : (float8)(INFINITY);
+    right.v = right_ok ? merged_areas(cluster_box, stride, p + 1, lo, hi) : (float8)(INFINITY);
+    float8 m8 = MIN(left.v, right.v);
+    float4 m4 = MIN(m8.lo, m8.hi);
+    float2 m2 = MIN(m4.lo, m4.hi);
+    float best = MIN(m2.x, m2.y);
     int best_j = -1;
     if (best < INFINITY) {
         /* The neighbours at the smallest area, found with vector compares: nearly always one. */
@@ -262,11 +278,11 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
         int8 ties8 = left_best + right_best;
         int4 ties4 = ties8.lo + ties8.hi;
         int ties = -(ties4.x + ties4.y + ties4.z + ties4.w);
-        int8 j8 = min(select((int8)(INT_MAX), i - NEIGHBOURS + lane, left_best),
-                      select((int8)(INT_MAX), i + 1 + lane, right_best));
-        int4 j4 = min(j8.lo, j8.hi);
-        int2 j2 = min(j4.lo, j4.hi);
-        best_j = min(j2.x, j2.y);
+        int8 j8 = MIN(left_best ? i - NEIGHBOURS + lane : (int8)(INT_MAX),
+                      right_best ? i + 1 + lane : (int8)(INT_MAX));
+        int4 j4 = MIN(j8.lo, j8.hi);
+        int2 j2 = MIN(j4.lo, j4.hi);
+        best_j = MIN(j2.x, j2.y);
         /* Among several, the pair hash. */
         uint best_hash = ties > 1 ? pair_hash(cluster_first[i], cluster_first[best_j]) : 0;
         for (int k = 0; ties > 1 && k < 2 * NEIGHBOURS; k++) {
@@ -322,15 +338,15 @@ __kernel void ploc_merge(__global const int *cluster_node, __global const float 
     if (mutual) {
         int q = j + NEIGHBOURS, other = cluster_node[j];
         for (int r = 0; r < 3; r++) {
-            box[r] = fmin(box[r], cluster_box[r * stride + q]);
-            box[r + 3] = fmax(box[r + 3], cluster_box[(r + 3) * stride + q]);
+            box[r] = MIN(box[r], cluster_box[r * stride + q]);
+            box[r + 3] = MAX(box[r + 3], cluster_box[(r + 3) * stride + q]);
         }
         int id = next_node + placed[i];
         node_lo[id] = (float4)(box[0], box[1], box[2], 0.0f);
         node_hi[id] = (float4)(box[3], box[4], box[5], 0.0f);
         node_children[id] = (int2)(c, other);
         node_count[id] = node_count[c] + node_count[other];
-        first = min(first, cluster_first[j]);
+        first = MIN(first, cluster_first[j]);
         c = id;
     }
     int at = placed[n + i] - placed[n];
