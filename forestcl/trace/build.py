@@ -51,6 +51,7 @@ class PlocBuilder:
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
+        self._zero_copy = bool(self.device.type & cl.device_type.CPU)
 
     # ---- the two kinds of tree ---------------------------------------------------------
 
@@ -248,8 +249,12 @@ class PlocBuilder:
         return buffer
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
-        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                         hostbuf=np.ascontiguousarray(array))
+        # A CPU device reads the host's array in place (at float4 alignment, the most these
+        # kernels load at once) rather than a copy in fresh memory; the buffer holds the array.
+        array = np.ascontiguousarray(array)
+        in_place = self._zero_copy and array.ctypes.data % 16 == 0
+        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | (
+            cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR), hostbuf=array)
 
     def _read(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
