@@ -265,7 +265,8 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
     int8 left_ok = (i - NEIGHBOURS + lane >= 0) & (LOAD_INT8(cluster_group + p - NEIGHBOURS) == g);
     int8 right_ok = (i + 1 + lane < n) & (LOAD_INT8(cluster_group + p + 1) == g);
     union { float8 v; float s[8]; } left, right;
-    left.v = left_ok ? merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi) : (float8)(INFINITY);
+    left.v = left_ok ? merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi)
+                     : (float8)(INFINITY);
     right.v = right_ok ? merged_areas(cluster_box, stride, p + 1, lo, hi) : (float8)(INFINITY);
     float8 m8 = MIN(left.v, right.v);
     float4 m4 = MIN(m8.lo, m8.hi);

@@ -328,7 +328,8 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
     entry_level = 0
-    if len(instance) > 1:   # a lone instance overlaps nothing: opening it would rebuild its BLAS's top
+    # A lone instance overlaps nothing: opening it would only rebuild its BLAS's top levels.
+    if len(instance) > 1:
         instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
                                                     max(len(instance), TLAS_LEAF_BUDGET))
     if len(instance):
