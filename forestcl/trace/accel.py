@@ -148,21 +148,20 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     """The trees of a batch, each numbered from 0 with prims local to its group."""
     n_groups = len(ranges) - 1
     children = bvh.children
-    node_group = np.searchsorted(bvh.roots, np.arange(len(children)), side="right") - 1
     node_first = np.concatenate([bvh.roots, [len(children)]])
     is_leaf = (children < 0) & np.isfinite(bvh.bounds[:, 0])
-    # Blocks come in depth-first order, so each group's are contiguous.
-    block_group = np.full(len(bvh.blocks.prims), n_groups)
-    for j in range(LEAF_BLOCKS):
-        block_group[~children[is_leaf] + j] = node_group[np.nonzero(is_leaf)[0]]
-    block_first = np.searchsorted(block_group, np.arange(n_groups + 1))
+    # Leaves are numbered in depth-first order, so a group's blocks follow those of the
+    # leaves in the nodes before its root.
+    leaves_before = np.concatenate([[0], np.cumsum(is_leaf.sum(axis=1))])
+    block_first = LEAF_BLOCKS * leaves_before[node_first]
     prims = bvh.blocks.prims           # made local to each group in place
-    first = ranges[:-1][np.minimum(block_group, n_groups - 1)][:, None].astype(np.int32)
-    np.subtract(prims, first, out=prims, where=prims >= 0)
     blocks = bvh.blocks.packed
     out = []
     for g in range(n_groups):
         n0, n1, b0, b1 = node_first[g], node_first[g + 1], block_first[g], block_first[g + 1]
+        if ranges[g]:
+            local = prims[b0:b1]
+            np.subtract(local, np.int32(ranges[g]), out=local, where=local >= 0)
         kids = children[n0:n1]
         leaf = is_leaf[n0:n1]
         kids = np.where(kids >= 0, kids - n0, np.where(leaf, ~(~kids - b0), -1)).astype(np.int32)
@@ -172,6 +171,14 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
         # The batch's depth bounds each tree's, which is all the stack check needs.
         out.append(Blas(node_records(bvh.bounds[n0:n1], kids), blocks[b0:b1], lo, hi, bvh.depth))
     return out
+
+
+def _digest(triangles: np.ndarray, how: bytes) -> bytes:
+    """A BLAS's cache key: SHA-256 (twice blake2b's speed where the CPU has SHA instructions)
+    of how it is built and of its triangles' bytes, read in place."""
+    digest = hashlib.sha256(how + b"\0")
+    digest.update(np.ascontiguousarray(triangles))
+    return digest.digest()
 
 
 class BlasCache:
@@ -189,8 +196,7 @@ class BlasCache:
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built."""
-        digests = [hashlib.blake2b(triangles[a:b].tobytes(), digest_size=16,
-                                   person=b"bottom-up" if up else builder.name.encode()).digest()
+        digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
@@ -315,12 +321,15 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
     np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
                 where=leaf)
-    blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
-    for first, count in zip(block_first, block_counts):
-        blocks[first:first + count] = blases.pop(0).blocks
-    prims = blocks[:, 9].view(np.int32)
-    np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None], out=prims,
-           where=prims >= 0)
+    if len(blases) == 1:    # its prims are already the scene's: the blocks as they are, no copy
+        blocks = blases.pop().blocks
+    else:
+        blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
+        for first, count in zip(block_first, block_counts):
+            blocks[first:first + count] = blases.pop(0).blocks
+        prims = blocks[:, 9].view(np.int32)
+        np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
+               out=prims, where=prims >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
@@ -333,10 +342,11 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     # A merged scene is not re-braided: its TLAS is the top of one tree, and opening the
     # BLASes into it only replaces their own subtrees by the box builder's (the reference
     # forest's whole picture took 1.24 times as long with 65,536 TLAS leaves as with one
-    # per tree, which was as fast as flat mode).
+    # per tree, which was as fast as flat mode). Nor is a lone instance, which overlaps
+    # nothing.
     merged = layout.placed_once and len(instance) > 0
     entry_level = 0
-    if not merged:
+    if not merged and len(instance) > 1:
         instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
                                                     max(len(instance), TLAS_LEAF_BUDGET))
     tlas_depth = 0

@@ -21,6 +21,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
+from ..geometry.mesh import aligned_empty
 from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
     depth_first, leaf_blocks
 
@@ -50,6 +51,7 @@ class PlocBuilder:
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
+        self._zero_copy = bool(self.device.type & cl.device_type.CPU)
 
     # ---- the two kinds of tree ---------------------------------------------------------
 
@@ -68,10 +70,16 @@ class PlocBuilder:
             bounds, children, roots, depth, leaf_nodes = self._collapse(tree, LEAF_SIZE)
             # The leaves packed straight into depth-first order: no reordered copy on the host.
             n_leaves = len(leaf_nodes)
-            packed = self._buffer(40 * LEAF_SIZE * n_leaves)
+            # Aligned, so that the kernel writes into it and a CPU device's traversal reads it,
+            # both in place (Renderer.upload).
+            blocks = aligned_empty((LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+            packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
+                               hostbuf=blocks)
             self._run("pack_blocks", n_leaves, self._upload(leaf_nodes), np.int32(n_leaves),
                       tree["children"], tree["order"], on_device, packed)
-            blocks = self._read(packed, (LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+            # Mapping brings the host's copy up to date (none to make on a CPU device).
+            cl.enqueue_map_buffer(self.queue, packed, cl.map_flags.READ, 0, blocks.shape,
+                                  blocks.dtype)[0].base.release()
         return BVH(bounds, leaf_blocks(children), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
@@ -241,8 +249,12 @@ class PlocBuilder:
         return buffer
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
-        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
-                         hostbuf=np.ascontiguousarray(array))
+        # A CPU device reads the host's array in place (at float4 alignment, the most these
+        # kernels load at once) rather than a copy in fresh memory; the buffer holds the array.
+        array = np.ascontiguousarray(array)
+        in_place = self._zero_copy and array.ctypes.data % 16 == 0
+        return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | (
+            cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR), hostbuf=array)
 
     def _read(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
