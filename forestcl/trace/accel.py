@@ -312,8 +312,19 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
     store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
-    for first, count, b in zip(node_first, node_counts, blases):
-        nodes[first:first + count] = b.nodes
+    if len(blases) == 1:    # its prims are already the scene's: the blocks as they are, no copy
+        nodes[:] = blases[0].nodes
+        blocks = blases.pop().blocks
+    else:
+        # Each BLAS is let go once both its nodes and its blocks are copied.
+        blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
+        for n0, b0 in zip(node_first, block_first):
+            b = blases.pop(0)
+            nodes[n0:n0 + len(b.nodes)] = b.nodes
+            blocks[b0:b0 + len(b.blocks)] = b.blocks
+        prims = blocks[:, 9].view(np.int32)
+        np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
+               out=prims, where=prims >= 0)
     kids = nodes[:, 6].view(np.int32)
     leaf = (kids < 0) & np.isfinite(nodes[:, 0])
     # In place: an inner link moves by its BLAS's first node, a leaf's ~block by its first block.
@@ -321,15 +332,6 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
     np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
                 where=leaf)
-    if len(blases) == 1:    # its prims are already the scene's: the blocks as they are, no copy
-        blocks = blases.pop().blocks
-    else:
-        blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
-        for first, count in zip(block_first, block_counts):
-            blocks[first:first + count] = blases.pop(0).blocks
-        prims = blocks[:, 9].view(np.int32)
-        np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
-               out=prims, where=prims >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
