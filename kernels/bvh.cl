@@ -48,12 +48,12 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
     __global const char *row = (__global const char *)b;
 #define ROW(offset) (*(__global const float8 *)(row + (offset)))
-    const float8 t0x = (ROW(r->near_row.x) - r->org.x) * r->inv_dir.x;
-    const float8 t1x = (ROW(r->far_row.x) - r->org.x) * r->inv_dir.x;
-    const float8 t0y = (ROW(r->near_row.y) - r->org.y) * r->inv_dir.y;
-    const float8 t1y = (ROW(r->far_row.y) - r->org.y) * r->inv_dir.y;
-    const float8 t0z = (ROW(r->near_row.z) - r->org.z) * r->inv_dir.z;
-    const float8 t1z = (ROW(r->far_row.z) - r->org.z) * r->inv_dir.z;
+    const float8 t0x = (ROW(r->near_x) - r->org_x) * r->inv_x;
+    const float8 t1x = (ROW(r->far_x) - r->org_x) * r->inv_x;
+    const float8 t0y = (ROW(r->near_y) - r->org_y) * r->inv_y;
+    const float8 t1y = (ROW(r->far_y) - r->org_y) * r->inv_y;
+    const float8 t0z = (ROW(r->near_z) - r->org_z) * r->inv_z;
+    const float8 t1z = (ROW(r->far_z) - r->org_z) * r->inv_z;
 #undef ROW
     /* A ray parallel to a slab and starting on one of its planes makes 0 * inf = NaN there:
      * that slab does not bound the ray, and the min and max skip it. */
@@ -119,12 +119,15 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     int entered_at = 0;          /* the stack depth when it was entered */
-    bool moved = false;          /* whether r is in its object space */
-    Ray r = *world;
+    /* The ray in use: the world's, or its copy in the object space of the instance being
+     * walked. A pointer, not a copy, so that returning to the world's ray changes no values
+     * (the compiler would otherwise build the slab test's vectors again after every pop). */
+    Ray object;
+    const Ray *r = world;
     for (;;) {
         if (node >= 0) {
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int next = enter_children(a, &r, node, hit, &s, !any_hit);
+            const int next = enter_children(a, r, node, hit, &s, !any_hit);
             if (next != NO_CHILD) {
                 node = next;
                 continue;
@@ -134,19 +137,20 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
             __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
             const int4 info = as_int4(m[3]);
             id = info.y;
-            moved = info.z != 0;
-            if (moved)
-                r = object_ray(m, world);
+            if (info.z != 0) {
+                object = object_ray(m, world);
+                r = &object;
+            }
             entered_at = s.sp;
             node = info.x;
             continue;
         } else if (any_hit) {
-            if (any_in_leaf(a, &r, ~node, hit)) {
+            if (any_in_leaf(a, r, ~node, hit)) {
                 hit->prim = 0;
                 return;
             }
         } else {
-            closest_in_leaf(a, &r, ~node, hit, instance, id);
+            closest_in_leaf(a, r, ~node, hit, instance, id);
         }
         /* The next entry that the ray may still enter before its nearest hit (a box entered
          * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
@@ -154,8 +158,7 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
         for (;;) {
             if (instance >= 0 && s.sp == entered_at) {   /* the instance is done: to the TLAS */
                 instance = -1;
-                if (moved)
-                    r = *world;
+                r = world;
             }
             if (s.sp == 0)
                 return;

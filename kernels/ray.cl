@@ -7,9 +7,11 @@
 
 typedef struct {
     float3 org, dir;
-    float3 inv_dir;        /* 1 / dir, +-inf where a component is +-0 */
-    int near_x, near_y, near_z;   /* 0: the near slab plane is the box's lo, 1: its hi */
-    int3 near_row, far_row;  /* byte offsets of a BVH node's near and far rows (bvh.cl) */
+    /* For the slab tests of a BVH node's eight boxes (bvh.cl), ready to use, so that a node
+     * costs no broadcasts: the origin and 1 / dir (+-inf where a component is +-0) in every
+     * lane, and the byte offsets of the node's near and far rows on each axis. */
+    float8 org_x, org_y, org_z, inv_x, inv_y, inv_z;
+    long near_x, near_y, near_z, far_x, far_y, far_z;
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
     float ox, oy, oz;      /* org along kx, ky, kz */
@@ -76,15 +78,23 @@ Ray make_ray(const float3 org, const float3 dir)
     Ray r;
     r.org = org;
     r.dir = dir;
-    r.inv_dir = 1.0f / dir;
-    /* The sign bits themselves (-0 counts as negative, as its inverse is -inf): PoCL's
-     * signbit and fabs are calls. */
+    const float3 inv_dir = 1.0f / dir;
+    r.org_x = org.x;
+    r.org_y = org.y;
+    r.org_z = org.z;
+    r.inv_x = inv_dir.x;
+    r.inv_y = inv_dir.y;
+    r.inv_z = inv_dir.z;
+    /* A node's rows are lo.x, hi.x, lo.y, hi.y, lo.z, hi.z; the near one is hi where the
+     * direction's sign bit is set (-0 counts as negative, as its inverse is -inf; PoCL's
+     * signbit and fabs are calls). */
     const int3 bits = as_int3(dir);
-    r.near_x = bits.x < 0 ? 1 : 0;
-    r.near_y = bits.y < 0 ? 1 : 0;
-    r.near_z = bits.z < 0 ? 1 : 0;
-    r.near_row = (int3)(0, 64, 128) + 32 * (int3)(r.near_x, r.near_y, r.near_z);
-    r.far_row = r.near_row ^ 32;
+    r.near_x = bits.x < 0 ? 32 : 0;
+    r.near_y = bits.y < 0 ? 96 : 64;
+    r.near_z = bits.z < 0 ? 160 : 128;
+    r.far_x = r.near_x ^ 32;
+    r.far_y = r.near_y ^ 32;
+    r.far_z = r.near_z ^ 32;
 
     const float3 a = as_float3(bits & 0x7fffffff);
     r.kz = a.x > a.y ? (a.x > a.z ? 0 : 2) : (a.y > a.z ? 1 : 2);
