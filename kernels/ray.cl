@@ -63,6 +63,24 @@ HOT bool any4(const int4 m)
  * vector registers, and Oclgrind cannot link a compiler's own builtin. */
 #define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 
+/* PoCL's normalize, mix and floor are calls too (its normalize also rescales against overflow,
+ * which the vectors shading makes never need): plain code for the hot ones. */
+HOT float3 unit3(const float3 v)
+{
+    return v / sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
+}
+
+HOT float lerp(const float a, const float b, const float t)
+{
+    return a + (b - a) * t;
+}
+
+HOT float2 floor2(const float2 x)
+{
+    const float2 truncated = (float2)((float)(int)x.x, (float)(int)x.y);
+    return truncated > x ? truncated - 1.0f : truncated;
+}
+
 inline float component(const float3 v, const int k)
 {
     return k == 0 ? v.x : (k == 1 ? v.y : v.z);

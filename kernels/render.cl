@@ -48,7 +48,7 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
     for (int s = 0; s < n_samples; s++) {
         const float sx = 2.0f * ((float)x + samples[s].x) / (float)width - 1.0f;
         const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)height;
-        const Ray primary = make_ray(eye.xyz, normalize(forward.xyz + sx * right.xyz + sy * up.xyz));
+        const Ray primary = make_ray(eye.xyz, unit3(forward.xyz + sx * right.xyz + sy * up.xyz));
         const uint key = hash32(pixel_key + (uint)s);
         /* The path: at each hit the direct light (and at the last the ambient light), then a
          * cosine-weighted bounce off the surface, carrying its albedo; a bounce that escapes

@@ -61,13 +61,13 @@ inline float unit_float(const uint h)
 /* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. */
 float value_noise(const float2 q, const uint key)
 {
-    const float2 cell = floor(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
+    const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
     const uint ix = (uint)(int)cell.x, iz = (uint)(int)cell.y;
     const float v00 = unit_float(hash32(ix ^ hash32(iz ^ key)));
     const float v10 = unit_float(hash32((ix + 1u) ^ hash32(iz ^ key)));
     const float v01 = unit_float(hash32(ix ^ hash32((iz + 1u) ^ key)));
     const float v11 = unit_float(hash32((ix + 1u) ^ hash32((iz + 1u) ^ key)));
-    return 2.0f * mix(mix(v00, v10, s.x), mix(v01, v11, s.x), s.y) - 1.0f;
+    return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
 }
 
 /* The object (tree) the hit belongs to, and its triangle's index within its prototype: the
@@ -105,12 +105,13 @@ typedef struct {
 float soil_at(const Soil *soil, const float2 xz)
 {
     const float2 g = (xz - soil->frame.xy) * soil->frame.z - 0.5f;
-    const float2 cell = floor(g), f = g - cell;
+    const float2 cell = floor2(g), f = g - cell;
     const int i = (int)cell.x, j = (int)cell.y;
     if (i < 0 || j < 0 || i + 1 >= soil->size.x || j + 1 >= soil->size.y)
         return 0.0f;
     __global const float *row = soil->map + j * soil->size.x + i;
-    return mix(mix(row[0], row[1], f.x), mix(row[soil->size.x], row[soil->size.x + 1], f.x), f.y);
+    const int w = soil->size.x;
+    return lerp(lerp(row[0], row[1], f.x), lerp(row[w], row[w + 1], f.x), f.y);
 }
 
 /* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
@@ -166,7 +167,7 @@ inline float3 decode_normal(const uint code)
     const float t = fmax(-n.z, 0.0f);
     n.x += n.x >= 0.0f ? -t : t;
     n.y += n.y >= 0.0f ? -t : t;
-    return normalize(n);
+    return unit3(n);
 }
 
 /* The object-to-world linear map of an instance record's object-from-world rows, applied to
@@ -204,7 +205,7 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
     const float3 e1 = v1 - v0, e2 = v2 - v0, n_object = cross(e1, e2);
     Surface s;
     s.p = r->org + hit->t * r->dir;
-    s.geometric = normalize(moved ? world_normal(m, n_object) : n_object);
+    s.geometric = unit3(moved ? world_normal(m, n_object) : n_object);
     const float side = dot(s.geometric, r->dir) > 0.0f ? -1.0f : 1.0f;
     s.geometric *= side;
     s.normal = s.geometric;
@@ -236,17 +237,17 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
              + b2 * fmax(-dot(p - v2, n2), 0.0f) * n2;
         if (moved)
             lift = to_world(m, lift);
-        float3 ns = normalize(moved ? world_normal(m, n) : n);
+        float3 ns = unit3(moved ? world_normal(m, n) : n);
         /* Near a silhouette the interpolated normal may turn away from the viewer, or out of
          * the triangle's own hemisphere: bend it back until it just faces both, so no point is
          * shaded from behind its surface. */
-        const float3 view = -normalize(r->dir);
+        const float3 view = -unit3(r->dir);
         const float facing = dot(ns, view);
         if (facing < 0.01f)
-            ns = normalize(ns + (0.01f - facing) * view);
+            ns = unit3(ns + (0.01f - facing) * view);
         const float above = dot(ns, s.geometric);
         if (above < 0.01f)
-            ns = normalize(ns + (0.01f - above) * s.geometric);
+            ns = unit3(ns + (0.01f - above) * s.geometric);
         s.normal = ns;
     }
     s.origin = offset_ray_origin(s.p + lift, s.geometric);
@@ -334,7 +335,7 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
     const Surface s = surface_at(a, r, hit, normals, smooth);
     const float3 n = s.normal;
     const float3 color = varied_color(m, s.p, hit, firsts, n_firsts, search_firsts, soil);
-    const float3 view = -normalize(r->dir);
+    const float3 view = -unit3(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
     float3 c = 0.0f;

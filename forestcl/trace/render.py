@@ -176,7 +176,7 @@ class Accel:
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
-        kernel must search them for a hit's instance (flat mode sees one instance): what
+        kernel must search them for a hit's instance (where it sees one: one_instance): what
         shading needs to tell trees and their leaf cards apart alike in every mode."""
         if self.one_instance:
             return self._instance_first[:-1].astype(np.int32), True
