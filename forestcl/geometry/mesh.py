@@ -10,6 +10,7 @@ import numpy as np
 from ..params import Material
 
 SPHERE_BATCH_VERTICES = 1 << 18    # vertices per step of bounding_spheres, about
+ENCODE_BATCH = 1 << 14             # normals per step of encode_normals: its temporaries stay in L2
 
 
 def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
@@ -85,17 +86,29 @@ def encode_normals(n: np.ndarray) -> np.ndarray:
     within 0.03 degrees; the kernels decode them (shade.cl, decode_normal)."""
     flat = np.asarray(n, np.float32).reshape(-1, 3)
     out = np.empty(len(flat), np.uint32)
-    for a in range(0, len(flat), SPHERE_BATCH_VERTICES):
-        x, y, z = flat[a:a + SPHERE_BATCH_VERTICES].T
-        l1 = np.maximum(np.abs(x) + np.abs(y) + np.abs(z), 1e-30)
-        px, py = x / l1, y / l1
-        # The lower half folds over the diagonals onto the outer triangles of the square.
+    for a in range(0, len(flat), ENCODE_BATCH):
+        # A component at a time: numpy runs long rows several times faster than rows of 2 or 3.
+        x, y, z = flat[a:a + ENCODE_BATCH].T
+        l1 = np.abs(x)
+        l1 += np.abs(y)
+        l1 += np.abs(z)
+        np.maximum(l1, 1e-30, out=l1)
         below = z < 0.0
-        qx = np.where(below, (1.0 - np.abs(py)) * np.where(px >= 0.0, 1.0, -1.0), px)
-        qy = np.where(below, (1.0 - np.abs(px)) * np.where(py >= 0.0, 1.0, -1.0), py)
-        ix = np.rint(np.clip(qx, -1.0, 1.0) * 32767.0).astype(np.int32)
-        iy = np.rint(np.clip(qy, -1.0, 1.0) * 32767.0).astype(np.int32)
-        out[a:a + len(x)] = (ix & 0xFFFF) | ((iy & 0xFFFF) << 16)
+        # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
+        q = np.empty((len(l1), 2))
+        for i, (p, other) in enumerate(((x, y), (y, x))):
+            p = p / l1
+            # The lower half folds over the diagonals onto the outer triangles of the square:
+            # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
+            fold = np.abs(other)
+            fold /= l1
+            np.subtract(1.0, fold, out=fold)
+            np.copysign(fold, p + 0.0, out=fold)
+            q[:, i] = np.where(below, fold, p)
+        q *= 32767.0
+        np.rint(q, out=q)
+        # Each row's two int16s are its code's halves, x low.
+        out[a:a + len(l1)] = q.astype("<i2").view("<u4")[:, 0]
     return out.reshape(np.shape(n)[:-1])
 
 
