@@ -87,29 +87,35 @@ def encode_normals(n: np.ndarray) -> np.ndarray:
     flat = np.asarray(n, np.float32).reshape(-1, 3)
     out = np.empty(len(flat), np.uint32)
     for a in range(0, len(flat), ENCODE_BATCH):
-        # A component at a time: numpy runs long rows several times faster than rows of 2 or 3.
-        x, y, z = flat[a:a + ENCODE_BATCH].T
-        l1 = np.abs(x)
-        l1 += np.abs(y)
-        l1 += np.abs(z)
-        np.maximum(l1, 1e-30, out=l1)
-        below = z < 0.0
-        # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
-        q = np.empty((len(l1), 2))
-        for i, (p, other) in enumerate(((x, y), (y, x))):
-            p = p / l1
-            # The lower half folds over the diagonals onto the outer triangles of the square:
-            # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
-            fold = np.abs(other)
-            fold /= l1
-            np.subtract(1.0, fold, out=fold)
-            np.copysign(fold, p + 0.0, out=fold)
-            q[:, i] = np.where(below, fold, p)
-        q *= 32767.0
-        np.rint(q, out=q)
-        # Each row's two int16s are its code's halves, x low.
-        out[a:a + len(l1)] = q.astype("<i2").view("<u4")[:, 0]
+        out[a:a + ENCODE_BATCH] = octahedral_codes(*flat[a:a + ENCODE_BATCH].T)
     return out.reshape(np.shape(n)[:-1])
+
+
+def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """encode_normals of the float32 vectors given as their components, arrays of one shape.
+    A component at a time: numpy runs long rows several times faster than rows of 2 or 3."""
+    l1 = np.abs(x)
+    l1 += np.abs(y)
+    l1 += np.abs(z)
+    np.maximum(l1, 1e-30, out=l1)
+    below = z < 0.0
+    # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
+    q = np.empty((2,) + l1.shape)
+    for i, (p, other) in enumerate(((x, y), (y, x))):
+        p = p / l1
+        # The lower half folds over the diagonals onto the outer triangles of the square:
+        # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
+        fold = np.abs(other)
+        fold /= l1
+        np.subtract(1.0, fold, out=fold)
+        np.copysign(fold, p + 0.0, out=fold)
+        np.copyto(q[i], np.where(below, fold, p))
+    q *= 32767.0
+    np.rint(q, out=q)
+    # The two int16s side by side are the code's halves, x low.
+    halves = np.empty(l1.shape + (2,), "<i2")
+    halves[..., 0], halves[..., 1] = q
+    return halves.view("<u4")[..., 0].astype(np.uint32)
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import cross_rows, encode_normals, orthonormal_basis, unit_rows
+from .mesh import cross_rows, octahedral_codes, orthonormal_basis, unit_rows
 
 
 def dot_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -79,7 +79,7 @@ class Rings:
         np.divide(radius[hi] - radius[lo], run, out=slope, where=run > 0.0)
         return cls(centre, axis, radius, u, slope, parity)
 
-    def vertices(self, used: np.ndarray, segments: int, batch: int = 1 << 14):
+    def vertices(self, used: np.ndarray, segments: int, batch: int = 1 << 12):
         """The vertices of the rings `used` (bool (R,)), float32 (K, segments, 3), and their
         normal codes, uint32 (K, segments), as (each used ring's row, vertices, codes) for
         `bands`: vertex m at 2m + parity half segments from the ring's u, so a turned ring's
@@ -88,10 +88,29 @@ class Rings:
         rows = np.flatnonzero(used)
         points = np.empty((len(rows), segments, 3), np.float32)
         codes = np.empty((len(rows), segments), np.uint32)
+        angle = np.pi / segments * np.arange(2 * segments)
+        cos, sin = np.cos(angle).astype(np.float32), np.sin(angle).astype(np.float32)
         for a in range(0, len(rows), batch):
             rings = rows[a:a + batch]
-            steps = 2 * np.arange(segments) + self.parity[rings][:, None]
-            points[a:a + batch], codes[a:a + batch] = self._points(rings, steps, segments)
+            # Segments by rings, a component at a time: every step is a run along the rings.
+            steps = 2 * np.arange(segments)[:, None] + self.parity[rings]
+            c, s = cos[steps], sin[steps]
+            axis, u = self.axis[rings], self.u[rings]
+            v = cross_rows(axis, u)
+            r = self.radius[rings]
+            # The cone's normal: radial, tilted against the slope (forwards where the tube
+            # narrows). Its length is of no matter: the octahedral code divides it out.
+            tilt = self.slope[rings][:, None] * axis
+            normal = np.empty((3,) + steps.shape, np.float32)
+            for k in range(3):
+                at = points[a:a + batch, :, k].T
+                np.multiply(c, (r * u[:, k]).astype(np.float32), out=at)
+                at += s * (r * v[:, k]).astype(np.float32)
+                at += self.centre[rings, k].astype(np.float32)
+                np.multiply(c, u[:, k].astype(np.float32), out=normal[k])
+                normal[k] += s * v[:, k].astype(np.float32)
+                normal[k] -= tilt[:, k].astype(np.float32)
+            codes[a:a + batch] = octahedral_codes(*normal).T
         return np.cumsum(used) - 1, points, codes
 
     def bands(self, lo: np.ndarray, hi: np.ndarray, vertices: tuple, triangles: np.ndarray,
@@ -114,22 +133,3 @@ class Rings:
         at = (ring * segments + slot[self.parity[lo]]).ravel()
         np.take(points.reshape(-1, 3), at, axis=0, out=triangles.reshape(-1, 3), mode="clip")
         np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")
-
-    def _points(self, rings: np.ndarray, steps: np.ndarray, segments: int):
-        """Vertices float32 (n, m, 3) and normal codes uint32 (n, m) of `rings` at the angles
-        `steps` (n, m) half segments from each ring's u."""
-        angle = np.pi / segments * np.arange(2 * segments)
-        c = np.cos(angle).astype(np.float32)[steps][..., None]
-        s = np.sin(angle).astype(np.float32)[steps][..., None]
-        axis, u = self.axis[rings], self.u[rings]
-        v = cross_rows(axis, u)
-        r = self.radius[rings][:, None]
-        points = c * (r * u).astype(np.float32)[:, None]
-        points += s * (r * v).astype(np.float32)[:, None]
-        points += self.centre[rings].astype(np.float32)[:, None]
-        # The cone's normal: radial, tilted against the slope (forwards where the tube
-        # narrows). Its length is of no matter: the octahedral code divides it out.
-        normals = c * u.astype(np.float32)[:, None]
-        normals += s * v.astype(np.float32)[:, None]
-        normals -= (self.slope[rings][:, None] * axis).astype(np.float32)[:, None]
-        return points, encode_normals(normals)
