@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -249,7 +251,8 @@ class Part:
     ascending, is the object of each of the part's units (a triangle, a band of a tube, the
     cards of a leaf), each `per_unit` triangles; `batches()` yields (triangles, material id or
     ids, normal codes) of whole units, in that order. A batch may be a buffer that the next
-    overwrites: assemble copies each into place before it asks for the next."""
+    overwrites: assemble copies each into place before it asks for the next. Parts are
+    made side by side on threads: `batches` must not share buffers with another part's."""
 
     objects: np.ndarray
     per_unit: int
@@ -291,7 +294,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     normals = aligned_empty((ranges[-1], 3), np.uint32)
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
-    for part, count, at in zip(parts, counts, into):
+    def place(part, count, at):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
         for part_tris, part_mat, part_normals in part.batches():
@@ -304,6 +307,12 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                 mat[to] = part_mat if np.ndim(part_mat) == 0 else part_mat[a - done:b - done]
                 normals[to] = part_normals[a - done:b - done]
             done = end
+
+    # The parts write disjoint runs, so they are made side by side on the cores (numpy lets
+    # go of the GIL in its loops), each as it would be alone: the same bytes.
+    with ThreadPoolExecutor(max(1, min(len(parts), os.cpu_count() or 1))) as pool:
+        for _ in pool.map(place, parts, counts, into):
+            pass
     obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)

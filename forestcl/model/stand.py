@@ -84,12 +84,12 @@ class Stand:
         start, length = self.spans()
         rings, lo, hi, owner = self.bark_tubes(start, length)
         segments = p.ring_segments
-        # Each ring's vertices once, though most rings end one band and start the next.
-        used = np.zeros(len(rings.axis), bool)
-        used[lo] = used[hi] = True
-        vertices = rings.vertices(used, segments)
 
         def bark():
+            # Each ring's vertices once, though most rings end one band and start the next.
+            used = np.zeros(len(rings.axis), bool)
+            used[lo] = used[hi] = True
+            vertices = rings.vertices(used, segments)
             # One buffer for every batch: the temporaries stay small enough to be reused from
             # the heap instead of fresh pages for every array of the whole forest.
             triangles = np.empty((2 * segments * min(MESH_BATCH, len(lo)), 3, 3), np.float32)
