@@ -117,7 +117,7 @@ def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     # The two int16s side by side are the code's halves, x low.
     halves = np.empty(l1.shape + (2,), "<i2")
     halves[..., 0], halves[..., 1] = q
-    return halves.view("<u4")[..., 0].astype(np.uint32)
+    return halves.view("<u4")[..., 0].astype(np.uint32, copy=False)
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:
