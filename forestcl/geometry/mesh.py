@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -10,6 +12,7 @@ import numpy as np
 from ..params import Material
 
 SPHERE_BATCH_VERTICES = 1 << 18    # vertices per step of bounding_spheres, about
+ENCODE_BATCH = 1 << 14             # normals per step of encode_normals: its temporaries stay in L2
 
 
 def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
@@ -85,18 +88,36 @@ def encode_normals(n: np.ndarray) -> np.ndarray:
     within 0.03 degrees; the kernels decode them (shade.cl, decode_normal)."""
     flat = np.asarray(n, np.float32).reshape(-1, 3)
     out = np.empty(len(flat), np.uint32)
-    for a in range(0, len(flat), SPHERE_BATCH_VERTICES):
-        x, y, z = flat[a:a + SPHERE_BATCH_VERTICES].T
-        l1 = np.maximum(np.abs(x) + np.abs(y) + np.abs(z), 1e-30)
-        px, py = x / l1, y / l1
-        # The lower half folds over the diagonals onto the outer triangles of the square.
-        below = z < 0.0
-        qx = np.where(below, (1.0 - np.abs(py)) * np.where(px >= 0.0, 1.0, -1.0), px)
-        qy = np.where(below, (1.0 - np.abs(px)) * np.where(py >= 0.0, 1.0, -1.0), py)
-        ix = np.rint(np.clip(qx, -1.0, 1.0) * 32767.0).astype(np.int32)
-        iy = np.rint(np.clip(qy, -1.0, 1.0) * 32767.0).astype(np.int32)
-        out[a:a + len(x)] = (ix & 0xFFFF) | ((iy & 0xFFFF) << 16)
+    for a in range(0, len(flat), ENCODE_BATCH):
+        out[a:a + ENCODE_BATCH] = octahedral_codes(*flat[a:a + ENCODE_BATCH].T)
     return out.reshape(np.shape(n)[:-1])
+
+
+def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """encode_normals of the float32 vectors given as their components, arrays of one shape.
+    A component at a time: numpy runs long rows several times faster than rows of 2 or 3."""
+    l1 = np.abs(x)
+    l1 += np.abs(y)
+    l1 += np.abs(z)
+    np.maximum(l1, 1e-30, out=l1)
+    below = z < 0.0
+    # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
+    q = np.empty((2,) + l1.shape)
+    for i, (p, other) in enumerate(((x, y), (y, x))):
+        p = p / l1
+        # The lower half folds over the diagonals onto the outer triangles of the square:
+        # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
+        fold = np.abs(other)
+        fold /= l1
+        np.subtract(1.0, fold, out=fold)
+        np.copysign(fold, p + 0.0, out=fold)
+        np.copyto(q[i], np.where(below, fold, p))
+    q *= 32767.0
+    np.rint(q, out=q)
+    # The two int16s side by side are the code's halves, x low.
+    halves = np.empty(l1.shape + (2,), "<i2")
+    halves[..., 0], halves[..., 1] = q
+    return halves.view("<u4")[..., 0].astype(np.uint32, copy=False)
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:
@@ -230,7 +251,8 @@ class Part:
     ascending, is the object of each of the part's units (a triangle, a band of a tube, the
     cards of a leaf), each `per_unit` triangles; `batches()` yields (triangles, material id or
     ids, normal codes) of whole units, in that order. A batch may be a buffer that the next
-    overwrites: assemble copies each into place before it asks for the next."""
+    overwrites: assemble copies each into place before it asks for the next. Parts are
+    made side by side on threads: `batches` must not share buffers with another part's."""
 
     objects: np.ndarray
     per_unit: int
@@ -272,7 +294,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     normals = aligned_empty((ranges[-1], 3), np.uint32)
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
-    for part, count, at in zip(parts, counts, into):
+    def place(part, count, at):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
         for part_tris, part_mat, part_normals in part.batches():
@@ -285,6 +307,12 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                 mat[to] = part_mat if np.ndim(part_mat) == 0 else part_mat[a - done:b - done]
                 normals[to] = part_normals[a - done:b - done]
             done = end
+
+    # The parts write disjoint runs, so they are made side by side on the cores (numpy lets
+    # go of the GIL in its loops), each as it would be alone: the same bytes.
+    with ThreadPoolExecutor(max(1, min(len(parts), os.cpu_count() or 1))) as pool:
+        for _ in pool.map(place, parts, counts, into):
+            pass
     obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
     return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)
