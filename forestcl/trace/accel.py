@@ -25,7 +25,7 @@ from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
 
 INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
-BATCH_TRIANGLES = 1 << 21   # triangles per builder call at most, unless one BLAS has more
+BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
 # Instance boxes grow by this fraction of their size and distance from the origin, which covers
