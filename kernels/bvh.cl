@@ -60,10 +60,7 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     const float8 t_near = max8(max8(max8((float8)(0.0f), t0x), t0y), t0z) * BOX_NEAR_SCALE;
     const float8 t_far = min8(min8(min8(min8((float8)(INFINITY), t1x), t1y), t1z) * BOX_FAR_SCALE,
                               (float8)(hit->t));
-    const int8 lane_bit = (t_near <= t_far) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    const int4 bits4 = lane_bit.lo | lane_bit.hi;
-    const int2 bits2 = bits4.lo | bits4.hi;
-    int entered = bits2.x | bits2.y;
+    int entered = LANE_BITS8(t_near <= t_far);
     if (!entered)
         return NO_CHILD;
 

@@ -63,6 +63,22 @@ HOT bool any4(const int4 m)
  * vector registers, and Oclgrind cannot link a compiler's own builtin. */
 #define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 
+/* The lanes of a comparison mask (-1 or 0 each) as the bits of an int, lane 0 lowest: x86's
+ * movemask where the compiler offers it (clang for an AVX target, as PoCL's CPU device), one
+ * instruction instead of seven; elsewhere the lanes' bits ORed together. */
+#if defined(__AVX__) && defined(__clang__)
+#define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
+#else
+HOT int lane_bits8(const int8 mask)
+{
+    const int8 bit = mask & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    const int4 bits4 = bit.lo | bit.hi;
+    const int2 bits2 = bits4.lo | bits4.hi;
+    return bits2.x | bits2.y;
+}
+#define LANE_BITS8(mask) lane_bits8(mask)
+#endif
+
 /* PoCL's normalize, mix and floor are calls too (its normalize also rescales against overflow,
  * which the vectors shading makes never need): plain code for the hot ones. */
 HOT float3 unit3(const float3 v)

@@ -112,10 +112,7 @@ HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit
     /* A miss is +inf, which is never taken: before the first hit, hit->t is +inf too. */
     if (!(nearest <= hit->t && nearest < INFINITY))
         return;
-    const int8 lane_bit = (t == (float8)(nearest)) & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
-    const int4 bits4 = lane_bit.lo | lane_bit.hi;
-    const int2 bits2 = bits4.lo | bits4.hi;
-    int lanes = bits2.x | bits2.y;
+    int lanes = LANE_BITS8(t == (float8)(nearest));
     __global const int *prims = (__global const int *)(tri + 9);
     do {
         const int i = LOWEST_BIT(lanes);
