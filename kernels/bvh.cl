@@ -116,15 +116,15 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     int entered_at = 0;          /* the stack depth when it was entered */
-    /* The ray in use: the world's, or its copy in the object space of the instance being
-     * walked. A pointer, not a copy, so that returning to the world's ray changes no values
-     * (the compiler would otherwise build the slab test's vectors again after every pop). */
-    Ray object;
-    const Ray *r = world;
+    bool moved = false;          /* whether r is in its object space */
+    /* The ray in use, the world's or the instance's. A copy: a pointer that switches between
+     * the two saved PoCL 7% of a primary ray's instructions, but Intel's CPU runtime compiles
+     * it to a traversal that had not finished 100,000 rays after 40 s (0.05 s as a copy). */
+    Ray r = *world;
     for (;;) {
         if (node >= 0) {
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int next = enter_children(a, r, node, hit, &s, !any_hit);
+            const int next = enter_children(a, &r, node, hit, &s, !any_hit);
             if (next != NO_CHILD) {
                 node = next;
                 continue;
@@ -134,20 +134,19 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
             __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
             const int4 info = as_int4(m[3]);
             id = info.y;
-            if (info.z != 0) {
-                object = object_ray(m, world);
-                r = &object;
-            }
+            moved = info.z != 0;
+            if (moved)
+                r = object_ray(m, world);
             entered_at = s.sp;
             node = info.x;
             continue;
         } else if (any_hit) {
-            if (any_in_leaf(a, r, ~node, hit)) {
+            if (any_in_leaf(a, &r, ~node, hit)) {
                 hit->prim = 0;
                 return;
             }
         } else {
-            closest_in_leaf(a, r, ~node, hit, instance, id);
+            closest_in_leaf(a, &r, ~node, hit, instance, id);
         }
         /* The next entry that the ray may still enter before its nearest hit (a box entered
          * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
@@ -155,7 +154,8 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
         for (;;) {
             if (instance >= 0 && s.sp == entered_at) {   /* the instance is done: to the TLAS */
                 instance = -1;
-                r = world;
+                if (moved)
+                    r = *world;
             }
             if (s.sp == 0)
                 return;
