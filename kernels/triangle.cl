@@ -118,7 +118,8 @@ HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit
         const int i = LOWEST_BIT(lanes);
         lanes &= lanes - 1;
         const int part = i >> 2, lane = i & 3;
-        consider(hit, nearest, prims[4 * BLOCK_SIZE * part + lane], block + part, lane, instance, id);
+        consider(hit, nearest, prims[4 * BLOCK_SIZE * part + lane], block + part, lane, instance,
+                 id);
     } while (lanes);
 }
 

@@ -51,7 +51,7 @@ class PlocBuilder:
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
-        self._zero_copy = bool(self.device.type & cl.device_type.CPU)
+        self._zero_copy = devices.reads_host_memory(self.device)
 
     # ---- the two kinds of tree ---------------------------------------------------------
 

@@ -86,6 +86,12 @@ def _default_rank(device: cl.Device) -> int:
     return 1 if device.type == cl.device_type.CPU else 2
 
 
+def reads_host_memory(device: cl.Device) -> bool:
+    """Whether the device works in the host's own memory (a CPU device): a buffer made over a
+    host array with USE_HOST_PTR is then that array, read in place, not a copy."""
+    return bool(device.type & cl.device_type.CPU)
+
+
 def _describe(device: cl.Device) -> str:
     """The words a --device name fragment is matched against."""
     p = device.platform

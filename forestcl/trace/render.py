@@ -290,7 +290,7 @@ class Renderer:
                                 else check_int("work_group_size", work_group_size, 1, limit))
         self.max_alloc_bytes = self.device.max_mem_alloc_size
         # A CPU device reads the host's memory: a scene's arrays can be its buffers as they are.
-        self._zero_copy = bool(self.device.type & cl.device_type.CPU)
+        self._zero_copy = devices.reads_host_memory(self.device)
         if announce is not None:
             announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
                      f"{self.compute_units} compute units, work-group size "
