@@ -107,24 +107,24 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
  * stack serves both levels: an instance's BLAS is walked with the ray in its object space
- * until the stack is back where it was when the instance was entered. */
-HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
+ * (where `moves`: some instance moves its prototype) until the stack is back where it was
+ * when the instance was entered. */
+HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, const bool moves,
+              Stack *s)
 {
-    Stack s;
-    s.sp = 0;
-    s.valid = 0;
     int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     int entered_at = 0;          /* the stack depth when it was entered */
     bool moved = false;          /* whether r is in its object space */
     /* The ray in use, the world's or the instance's. A copy: a pointer that switches between
      * the two saved PoCL 7% of a primary ray's instructions, but Intel's CPU runtime compiles
-     * it to a traversal that had not finished 100,000 rays after 40 s (0.05 s as a copy). */
+     * it to a traversal that had not finished 100,000 rays after 40 s (0.05 s as a copy).
+     * Without `moves` it is never replaced, and the walk keeps its vectors in registers. */
     Ray r = *world;
     for (;;) {
         if (node >= 0) {
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int next = enter_children(a, &r, node, hit, &s, !any_hit);
+            const int next = enter_children(a, &r, node, hit, s, !any_hit);
             if (next != NO_CHILD) {
                 node = next;
                 continue;
@@ -135,9 +135,9 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
             const int4 info = as_int4(m[3]);
             id = info.y;
             moved = info.z != 0;
-            if (moved)
+            if (moves && moved)
                 r = object_ray(m, world);
-            entered_at = s.sp;
+            entered_at = s->sp;
             node = info.x;
             continue;
         } else if (any_hit) {
@@ -152,17 +152,33 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
          * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
          * change. */
         for (;;) {
-            if (instance >= 0 && s.sp == entered_at) {   /* the instance is done: to the TLAS */
+            if (instance >= 0 && s->sp == entered_at) {   /* the instance is done: to the TLAS */
                 instance = -1;
-                if (moved)
+                if (moves && moved)
                     r = *world;
             }
-            if (s.sp == 0)
+            if (s->sp == 0)
                 return;
-            s.sp--;
-            if (any_hit || s.sp < s.valid || s.t[SLOT(s.sp)] <= hit->t)
+            s->sp--;
+            if (any_hit || s->sp < s->valid || s->t[SLOT(s->sp)] <= hit->t)
                 break;
         }
-        node = s.node[s.sp];
+        node = s->node[s->sp];
     }
+}
+
+/* The walk, compiled twice: a scene where no instance moves (a Mesh or a soup, traced as one
+ * tree) never replaces its ray, which spares PoCL rebuilding the ray's vectors after every
+ * pop: 12% of a primary ray's instructions. */
+HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
+{
+    /* One stack for both: PoCL keeps a private array for every work-item of a work-group,
+     * and two would overflow its threads' stacks at 4,096 work-items. */
+    Stack s;
+    s.sp = 0;
+    s.valid = 0;
+    if (a->moves)
+        walk(a, world, hit, any_hit, true, &s);
+    else
+        walk(a, world, hit, any_hit, false, &s);
 }

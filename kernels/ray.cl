@@ -35,12 +35,14 @@ typedef struct {
     __global const float4 *instances;  /* INSTANCE_SIZE float4 per instance (instance.cl) */
     int count;                         /* bvh: the TLAS's root node; spheres: the number of
                                           instances */
+    int moves;                         /* whether some instance moves its prototype */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
     __global const float4 *accel_blocks, __global const float4 *accel_instances, \
-    const int accel_count
-#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count }
+    const int accel_count, const int accel_moves
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count, \
+    accel_moves }
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a

@@ -156,6 +156,8 @@ class Accel:
             arrays, self.count, tlas_timing = two_level(layout, blases, renderer.builder)
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
+        # Whether some instance record moves its prototype (the kernels' accel_moves).
+        self.moves = bool(arrays["instances"][:, 3].view(np.int32)[:, 2].any())
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
@@ -184,7 +186,7 @@ class Accel:
 
     def args(self) -> list:
         """The kernels' leading ACCEL_PARAMS arguments."""
-        return [*self.buffers, np.int32(self.count)]
+        return [*self.buffers, np.int32(self.count), np.int32(self.moves)]
 
     def _trace(self, origins, directions):
         origins, directions = _check_rays(origins, directions)
