@@ -36,6 +36,21 @@ typedef struct {
 
 /* No child entered (children are nodes >= 0, leaves and instances < 0, never this). */
 #define NO_CHILD INT_MIN
+/* The stack entry below an instance's own: the instance is done when it is popped. Never a
+ * child either; the host's stack bound has room for it. */
+#define INSTANCE_DONE (INT_MIN + 1)
+
+/* Push one entry that the ray enters at t. */
+HOT void push(Stack *s, const int node, const float t)
+{
+    s->node[s->sp] = node;
+    s->t[SLOT(s->sp)] = t;
+    if (s->valid > s->sp)
+        s->valid = s->sp;
+    s->sp++;
+    if (s->valid < s->sp - RING)
+        s->valid = s->sp - RING;
+}
 
 /* The child of `node` to visit next: the nearest whose box the ray enters before hit->t (with
  * `nearest_first`; otherwise any), the others entered pushed, nearer ones on top; NO_CHILD if
@@ -48,27 +63,29 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
     __global const char *row = (__global const char *)b;
 #define ROW(offset) (*(__global const float8 *)(row + (offset)))
-    const float8 t0x = (ROW(r->near_x) - r->org_x) * r->inv_x;
-    const float8 t1x = (ROW(r->far_x) - r->org_x) * r->inv_x;
-    const float8 t0y = (ROW(r->near_y) - r->org_y) * r->inv_y;
-    const float8 t1y = (ROW(r->far_y) - r->org_y) * r->inv_y;
-    const float8 t0z = (ROW(r->near_z) - r->org_z) * r->inv_z;
-    const float8 t1z = (ROW(r->far_z) - r->org_z) * r->inv_z;
+    /* (origin - plane) * (-1 / dir), the same bits as (plane - origin) * (1 / dir), lets x86
+     * read each row straight into the subtraction. */
+    const float8 t0x = (r->org_x - ROW(r->near_x)) * r->neg_inv_x;
+    const float8 t1x = (r->org_x - ROW(r->far_x)) * r->neg_inv_x;
+    const float8 t0y = (r->org_y - ROW(r->near_y)) * r->neg_inv_y;
+    const float8 t1y = (r->org_y - ROW(r->far_y)) * r->neg_inv_y;
+    const float8 t0z = (r->org_z - ROW(r->near_z)) * r->neg_inv_z;
+    const float8 t1z = (r->org_z - ROW(r->far_z)) * r->neg_inv_z;
 #undef ROW
-    /* A ray parallel to a slab and starting on one of its planes makes 0 * inf = NaN there:
-     * that slab does not bound the ray, and the min and max skip it. */
-    const float8 t_near = max8(max8(max8((float8)(0.0f), t0x), t0y), t0z) * BOX_NEAR_SCALE;
-    const float8 t_far = min8(min8(min8(min8((float8)(INFINITY), t1x), t1y), t1z) * BOX_FAR_SCALE,
-                              (float8)(hit->t));
-    int entered = LANE_BITS8(t_near <= t_far);
+    /* In pairs, so that the next node waits on two rounds of max and min, not three. A ray
+     * parallel to a slab and starting on one of its planes makes 0 * inf = NaN there: that
+     * slab does not bound the ray, and the pair that holds it is skipped (the box only grows). */
+    const float8 t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z)) * BOX_NEAR_SCALE;
+    const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
+    int entered = LANE_BITS8((t_near <= t_far) & (t_near <= (float8)(hit->t)));
     if (!entered)
         return NO_CHILD;
 
     union { float8 v; float s[8]; } t = { t_near };
-    union { int8 v; int s[8]; } child = { as_int8(b[6]) };
+    __global const int *child = (__global const int *)(b + 6);
     int i = LOWEST_BIT(entered);
     entered &= entered - 1;
-    int next = child.s[i];
+    int next = child[i];
     float next_t = t.s[i];
     if (!entered)
         return next;
@@ -79,7 +96,7 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     do {
         i = LOWEST_BIT(entered);
         entered &= entered - 1;
-        int c = child.s[i];
+        int c = child[i];
         float d = t.s[i];
         if (nearest_first && d < next_t) {
             const int nc = next;
@@ -107,14 +124,13 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
  * stack serves both levels: an instance's BLAS is walked with the ray in its object space
- * (where `moves`: some instance moves its prototype) until the stack is back where it was
- * when the instance was entered. */
+ * (where `moves`: some instance moves its prototype) until the INSTANCE_DONE entry pushed
+ * when the instance was entered is popped. */
 HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, const bool moves,
               Stack *s)
 {
     int node = a->count;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
-    int entered_at = 0;          /* the stack depth when it was entered */
     bool moved = false;          /* whether r is in its object space */
     /* The ray in use, the world's or the instance's. A copy: a pointer that switches between
      * the two saved PoCL 7% of a primary ray's instructions, but Intel's CPU runtime compiles
@@ -129,6 +145,10 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
                 node = next;
                 continue;
             }
+        } else if (node == INSTANCE_DONE) {   /* back to the TLAS */
+            instance = -1;
+            if (moves && moved)
+                r = *world;
         } else if (instance < 0) {
             instance = ~node;
             __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
@@ -137,7 +157,8 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
             moved = info.z != 0;
             if (moves && moved)
                 r = object_ray(m, world);
-            entered_at = s->sp;
+            /* At t = -inf, it is never dropped. */
+            push(s, INSTANCE_DONE, -INFINITY);
             node = info.x;
             continue;
         } else if (any_hit) {
@@ -152,11 +173,6 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
          * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
          * change. */
         for (;;) {
-            if (instance >= 0 && s->sp == entered_at) {   /* the instance is done: to the TLAS */
-                instance = -1;
-                if (moves && moved)
-                    r = *world;
-            }
             if (s->sp == 0)
                 return;
             s->sp--;

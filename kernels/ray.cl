@@ -8,9 +8,9 @@
 typedef struct {
     float3 org, dir;
     /* For the slab tests of a BVH node's eight boxes (bvh.cl), ready to use, so that a node
-     * costs no broadcasts: the origin and 1 / dir (+-inf where a component is +-0) in every
+     * costs no broadcasts: the origin and -1 / dir (an infinity where a component is +-0) in every
      * lane, and the byte offsets of the node's near and far rows on each axis. */
-    float8 org_x, org_y, org_z, inv_x, inv_y, inv_z;
+    float8 org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
     long near_x, near_y, near_z, far_x, far_y, far_z;
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
@@ -60,17 +60,17 @@ HOT bool any4(const int4 m)
     return (m.x | m.y | m.z | m.w) != 0;
 }
 
-/* The index of the lowest set bit of a non-zero x below 2^24: the exponent of x & -x as a float.
- * Plain arithmetic: OpenCL 1.2 has no ctz, PoCL's popcount is a call that spills the ray's
- * vector registers, and Oclgrind cannot link a compiler's own builtin. */
-#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
-
 /* The lanes of a comparison mask (-1 or 0 each) as the bits of an int, lane 0 lowest: x86's
  * movemask where the compiler offers it (clang for an AVX target, as PoCL's CPU device), one
- * instruction instead of seven; elsewhere the lanes' bits ORed together. */
+ * instruction instead of seven; elsewhere the lanes' bits ORed together. And the index of
+ * the lowest set bit of a non-zero x below 2^24: x86's tzcnt there, elsewhere the exponent of
+ * x & -x as a float (OpenCL 1.2 has no ctz, and Oclgrind cannot link a compiler's builtin);
+ * the next node's address waits on it. */
 #if defined(__AVX__) && defined(__clang__)
 #define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
+#define LOWEST_BIT(x) __builtin_ctz(x)
 #else
+#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 HOT int lane_bits8(const int8 mask)
 {
     const int8 bit = mask & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
@@ -114,13 +114,13 @@ Ray make_ray(const float3 org, const float3 dir)
     Ray r;
     r.org = org;
     r.dir = dir;
-    const float3 inv_dir = 1.0f / dir;
+    const float3 neg_inv = -1.0f / dir;
     r.org_x = org.x;
     r.org_y = org.y;
     r.org_z = org.z;
-    r.inv_x = inv_dir.x;
-    r.inv_y = inv_dir.y;
-    r.inv_z = inv_dir.z;
+    r.neg_inv_x = neg_inv.x;
+    r.neg_inv_y = neg_inv.y;
+    r.neg_inv_z = neg_inv.z;
     /* A node's rows are lo.x, hi.x, lo.y, hi.y, lo.z, hi.z; the near one is hi where the
      * direction's sign bit is set (-0 counts as negative, as its inverse is -inf; PoCL's
      * signbit and fabs are calls). */

@@ -13,16 +13,16 @@
 
 /* The test itself, for vectors V of triangles (and IV of their lanes' masks): rows loaded by
  * ROW(pointer, k) from one pointer per sheared axis, tx, ty, tz (no index arithmetic per
- * load), the lanes' masks folded to four by FOLD. Returns, per lane, the hit distance or +inf
- * for a miss. One body for a block's four triangles and a leaf's eight, so both do the same
- * arithmetic per triangle.
+ * load), ANY_LANE(mask) telling whether a lane's mask is set. Returns, per lane, the hit
+ * distance or +inf for a miss. One body for a block's four triangles and a leaf's eight, so
+ * both do the same arithmetic per triangle.
  *
  * The scaled barycentrics decide: the ray is inside when all three share a sign (zero counts
  * as either, so hits on edges and vertices are kept). Said as "all >= 0 or all <= 0", not as
  * the complement of "some < 0 and some > 0": Oclgrind mis-executes the complement of a
  * comparison mask and hits triangles it should miss. Most blocks a ray reaches it passes by:
  * those need no distance. */
-#define WATERTIGHT_TEST(V, IV, ROW, FOLD)                                                      \
+#define WATERTIGHT_TEST(V, IV, ROW, ANY_LANE)                                                  \
     const V az = ROW(tz, 0) - r->oz, bz = ROW(tz, 3) - r->oz, cz = ROW(tz, 6) - r->oz;        \
     const V ax = (ROW(tx, 0) - r->ox) - r->sx * az, ay = (ROW(ty, 0) - r->oy) - r->sy * az;   \
     const V bx = (ROW(tx, 3) - r->ox) - r->sx * bz, by = (ROW(ty, 3) - r->oy) - r->sy * bz;   \
@@ -33,19 +33,19 @@
     const V det = u + v + w;                                                                  \
     const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) \
                     & (det != 0.0f);                                                          \
-    if (!any4(FOLD(inside)))                                                                  \
+    if (!ANY_LANE(inside))                                                                    \
         return (V)(INFINITY);                                                                 \
     const V t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;              \
     return (inside & (t > 0.0f)) ? t : (V)(INFINITY)
 
 #define BLOCK_ROW(p, k) (p)[k]
-#define SAME_LANES(m) (m)
+#define ANY4(m) any4(m)
 
 /* Per lane of the block: the hit distance, or +inf for a miss. */
 HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
 {
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-    WATERTIGHT_TEST(float4, int4, BLOCK_ROW, SAME_LANES);
+    WATERTIGHT_TEST(float4, int4, BLOCK_ROW, ANY4);
 }
 
 /* Take the candidate if it is nearer, or as near and first in (instance number, triangle)
@@ -90,13 +90,14 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
 
 #if LEAF_BLOCKS == 2
 #define LEAF_ROW(p, k) (float8)((p)[k], (p)[BLOCK_SIZE + (k)])
-#define HALVES(m) ((m).lo | (m).hi)
+/* By movemask on PoCL: nine instructions fewer than folding the halves, at every leaf. */
+#define ANY8(m) (LANE_BITS8(m) != 0)
 
 /* The eight triangles of a leaf's two blocks, as intersect_block does four. */
 HOT float8 intersect_leaf(const Ray *r, __global const float4 *tri)
 {
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-    WATERTIGHT_TEST(float8, int8, LEAF_ROW, HALVES);
+    WATERTIGHT_TEST(float8, int8, LEAF_ROW, ANY8);
 }
 
 /* Keep the nearest hit in the leaf whose first block is `block` (as closest_in_block), by
@@ -126,8 +127,7 @@ HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit
 /* Whether anything in the leaf is hit before hit->t. */
 HOT bool any_in_leaf(const Accel *a, const Ray *r, const int block, const Hit *hit)
 {
-    const int8 near = intersect_leaf(r, a->blocks + BLOCK_SIZE * block) < hit->t;
-    return any4(near.lo | near.hi);
+    return ANY8(intersect_leaf(r, a->blocks + BLOCK_SIZE * block) < hit->t);
 }
 #else
 HOT void closest_in_leaf(const Accel *a, const Ray *r, const int block, Hit *hit,
