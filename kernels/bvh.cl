@@ -4,7 +4,7 @@
  * a->count. A node is eight float8:
  * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
- * instance ~child in the TLAS, in a BLAS the leaf of LEAF_BLOCKS blocks from block ~child);
+ * instance ~child in the TLAS, in a BLAS the leaf ~child: see LEAF_FIRST in triangle.cl);
  * then a pad, 256 bytes. */
 
 /* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */

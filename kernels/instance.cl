@@ -1,7 +1,7 @@
 /* Instances: a prototype's triangles placed in the world by an affine transform. A record
  * is INSTANCE_SIZE float4: the three rows of the object-from-world affine (x_object =
  * row . (x, 1)), then as int bits (bvh: where this TLAS leaf enters the prototype's BLAS, a
- * node or a leaf block ~k, its root or below it; spheres: the prototype; the instance's
+ * node or a leaf link, its root or below it; spheres: the prototype; the instance's
  * number; 1 if it moves its prototype, 0 for the identity; 0). */
 
 #define INSTANCE_SIZE 4

@@ -202,3 +202,31 @@ def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
                 continue
             v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
             assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()
+
+
+@pytest.mark.parametrize("name", ["bvh-ploc", "bvh-sah"])
+def test_leaves_of_four_triangles_or_fewer_take_one_block(renderers, name):
+    # Clusters of 1 to 8 small triangles, far apart, so that leaves of every size occur.
+    tris = np.array([np.array([c * 100.0 + 2.0 * k, 0.0, 0.0]) + [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+                     for c, n in enumerate([1, 3, 4, 5, 8, 2, 7, 6] * 4) for k in range(n)],
+                    np.float32)
+    accel = renderers[name].prepare(tris)
+    origins = (tris.mean(axis=1) + [0.0, 0.0, 10.0]).astype(np.float32)
+    t, prim = accel.intersect(origins, np.tile(np.float32(DOWN), (len(tris), 1)))
+    assert (prim == np.arange(len(tris))).all() and np.allclose(t, 10.0)
+    # The scene's arrays as the kernels read them: each leaf's blocks from its link.
+    nodes = next(a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 8)
+    blocks = next(a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 10)
+    kids = nodes[:, 6].view(np.int32)
+    links = ~kids[(kids < 0) & np.isfinite(nodes[:, 0])]
+    one = (links & 1).astype(bool)
+    assert one.any() and not one.all()
+    count = np.where(one, 1, LEAF_BLOCKS)
+    assert len(blocks) == count.sum()
+    seen = []
+    for first, n, single in zip(links >> 1, count, one):
+        prims = blocks[first:first + n, 9].view(np.int32)
+        held = prims[prims >= 0]
+        assert single == (len(held) <= 4)
+        seen += held.tolist()
+    assert sorted(seen) == list(range(len(tris)))

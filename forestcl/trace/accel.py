@@ -299,9 +299,15 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
     blas_depth = max(b.depth for b in blases)
     # The BLASes renumbered into one array of nodes and one of blocks, prims by the
-    # prototype's first triangle.
+    # prototype's first triangle. A leaf whose last blocks hold no triangle keeps only its
+    # first, and its link ~(first block << 1 | 1) says so (~(first block << 1) for LEAF_BLOCKS
+    # blocks): a third of a forest's leaves hold four triangles or fewer, and take half the
+    # memory and half the bytes a ray reads.
+    singles = [(b.blocks[:, 9].view(np.int32).reshape(-1, LEAF_BLOCKS, BLOCK_WIDTH)[:, 1:] < 0)
+               .all(axis=(1, 2)) for b in blases]
     node_counts = np.array([len(b.nodes) for b in blases])
-    block_counts = np.array([len(b.blocks) for b in blases])
+    block_counts = np.array([LEAF_BLOCKS * len(one) - (LEAF_BLOCKS - 1) * int(one.sum())
+                             for one in singles], np.int64)
     node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
     # One aligned array for the BLASes' nodes and the TLAS's after them, so that neither is
@@ -312,26 +318,29 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
     store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
-    if len(blases) == 1:    # its prims are already the scene's: the blocks as they are, no copy
-        nodes[:] = blases[0].nodes
-        blocks = blases.pop().blocks
-    else:
-        # Each BLAS is let go once both its nodes and its blocks are copied.
-        blocks = aligned_empty((block_counts.sum(), 10, BLOCK_WIDTH), np.float32)
-        for n0, b0 in zip(node_first, block_first):
-            b = blases.pop(0)
-            nodes[n0:n0 + len(b.nodes)] = b.nodes
-            blocks[b0:b0 + len(b.blocks)] = b.blocks
+    blocks = aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32)
+    # Each BLAS is let go once both its nodes and its blocks are copied.
+    for n0, b0, one in zip(node_first, block_first, singles):
+        b = blases.pop(0)
+        keep = np.ones((len(one), LEAF_BLOCKS), bool)
+        keep[:, 1:] = ~one[:, None]
+        np.compress(keep.ravel(), b.blocks, axis=0, out=blocks[b0:b0 + int(keep.sum())])
+        own = nodes[n0:n0 + len(b.nodes)]
+        own[:] = b.nodes
+        kids = own[:, 6].view(np.int32)
+        leaf = (kids < 0) & np.isfinite(own[:, 0])
+        # Leaf k of the BLAS (its link ~(LEAF_BLOCKS k)): where its blocks start now.
+        first = b0 + np.concatenate([[0], np.cumsum(keep.sum(axis=1))[:-1]])
+        k = ~kids[leaf] // LEAF_BLOCKS
+        kids[leaf] = ~((first[k] << 1) | one[k])
+    if len(singles) > 1:    # a lone BLAS's prims are already the scene's
         prims = blocks[:, 9].view(np.int32)
         np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
                out=prims, where=prims >= 0)
+    # In place: an inner link moves by its BLAS's first node.
     kids = nodes[:, 6].view(np.int32)
-    leaf = (kids < 0) & np.isfinite(nodes[:, 0])
-    # In place: an inner link moves by its BLAS's first node, a leaf's ~block by its first block.
-    inner = kids >= 0
-    np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids, where=inner)
-    np.subtract(kids, np.repeat(block_first, node_counts).astype(np.int32)[:, None], out=kids,
-                where=leaf)
+    np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids,
+           where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
 
