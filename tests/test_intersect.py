@@ -1,6 +1,7 @@
 """Ray queries on the real OpenCL kernels (PoCL's CPU device by default)."""
 
 import numpy as np
+import pyopencl as cl
 import pytest
 import trimesh
 
@@ -205,24 +206,32 @@ def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
 
 
 @pytest.mark.parametrize("name", ["bvh-ploc", "bvh-sah"])
-def test_leaves_of_four_triangles_or_fewer_take_one_block(renderers, name):
-    # Clusters of 1 to 8 small triangles, far apart, so that leaves of every size occur.
+@pytest.mark.parametrize("objects", [False, True])
+def test_leaves_of_four_triangles_or_fewer_are_read_as_one_block(renderers, name, objects):
+    # Clusters of 1 to 8 small triangles, far apart, so that leaves of every size occur; as
+    # objects, each cluster is a BLAS, copied into the scene's arrays without its empty blocks.
+    sizes = [1, 3, 4, 5, 8, 2, 7, 6] * 4
     tris = np.array([np.array([c * 100.0 + 2.0 * k, 0.0, 0.0]) + [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
-                     for c, n in enumerate([1, 3, 4, 5, 8, 2, 7, 6] * 4) for k in range(n)],
-                    np.float32)
-    accel = renderers[name].prepare(tris)
+                     for c, n in enumerate(sizes) for k in range(n)], np.float32)
+    ranges = np.concatenate([[0], np.cumsum(sizes)]) if objects else None
+    accel = renderers[name].prepare(tris, ranges)
     origins = (tris.mean(axis=1) + [0.0, 0.0, 10.0]).astype(np.float32)
     t, prim = accel.intersect(origins, np.tile(np.float32(DOWN), (len(tris), 1)))
     assert (prim == np.arange(len(tris))).all() and np.allclose(t, 10.0)
-    # The scene's arrays as the kernels read them: each leaf's blocks from its link.
-    nodes = next(a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 8)
-    blocks = next(a for a in accel.host_arrays if a.ndim == 3 and a.shape[1] == 10)
+    # The scene's arrays as the kernels read them (read back from the device buffers in
+    # ACCEL_PARAMS order: nodes, links, blocks, instances): each leaf's blocks from its link.
+    def read_back(buffer, row_shape):
+        host = np.empty(buffer.size // 4, np.float32)
+        cl.enqueue_copy(accel.renderer.queue, host, buffer)
+        return host.reshape(-1, *row_shape)
+    nodes = read_back(accel.buffers[0], (8, 8))
+    blocks = read_back(accel.buffers[2], (10, 4))
     kids = nodes[:, 6].view(np.int32)
     links = ~kids[(kids < 0) & np.isfinite(nodes[:, 0])]
     one = (links & 1).astype(bool)
     assert one.any() and not one.all()
     count = np.where(one, 1, LEAF_BLOCKS)
-    assert len(blocks) == count.sum()
+    assert len(blocks) == (count.sum() if objects else LEAF_BLOCKS * len(links))
     seen = []
     for first, n, single in zip(links >> 1, count, one):
         prims = blocks[first:first + n, 9].view(np.int32)

@@ -299,15 +299,18 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
     blas_depth = max(b.depth for b in blases)
     # The BLASes renumbered into one array of nodes and one of blocks, prims by the
-    # prototype's first triangle. A leaf whose last blocks hold no triangle keeps only its
-    # first, and its link ~(first block << 1 | 1) says so (~(first block << 1) for LEAF_BLOCKS
-    # blocks): a third of a forest's leaves hold four triangles or fewer, and take half the
-    # memory and half the bytes a ray reads.
+    # prototype's first triangle. A leaf whose last blocks hold no triangle is read as one
+    # block, as its link ~(first block << 1 | 1) says (~(first block << 1) for LEAF_BLOCKS
+    # blocks): a third of a forest's leaves hold four triangles or fewer, and a ray reads half
+    # the bytes. Where the BLASes are copied, the empty blocks are left behind (half the
+    # memory for those leaves); a lone BLAS's blocks are used as built, without a copy.
     singles = [(b.blocks[:, 9].view(np.int32).reshape(-1, LEAF_BLOCKS, BLOCK_WIDTH)[:, 1:] < 0)
                .all(axis=(1, 2)) for b in blases]
+    lone = len(blases) == 1
     node_counts = np.array([len(b.nodes) for b in blases])
-    block_counts = np.array([LEAF_BLOCKS * len(one) - (LEAF_BLOCKS - 1) * int(one.sum())
-                             for one in singles], np.int64)
+    dropped = 0 if lone else LEAF_BLOCKS - 1      # blocks a one-block leaf leaves behind
+    block_counts = np.array([LEAF_BLOCKS * len(one) - dropped * int(one.sum()) for one in singles],
+                            np.int64)
     node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
     # One aligned array for the BLASes' nodes and the TLAS's after them, so that neither is
@@ -318,13 +321,15 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
     store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
-    blocks = aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32)
+    blocks = (blases[0].blocks if lone else
+              aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for n0, b0, one in zip(node_first, block_first, singles):
         b = blases.pop(0)
         keep = np.ones((len(one), LEAF_BLOCKS), bool)
-        keep[:, 1:] = ~one[:, None]
-        np.compress(keep.ravel(), b.blocks, axis=0, out=blocks[b0:b0 + int(keep.sum())])
+        keep[:, 1:] = lone | ~one[:, None]
+        if not lone:
+            np.compress(keep.ravel(), b.blocks, axis=0, out=blocks[b0:b0 + int(keep.sum())])
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
         kids = own[:, 6].view(np.int32)
@@ -333,7 +338,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         first = b0 + np.concatenate([[0], np.cumsum(keep.sum(axis=1))[:-1]])
         k = ~kids[leaf] // LEAF_BLOCKS
         kids[leaf] = ~((first[k] << 1) | one[k])
-    if len(singles) > 1:    # a lone BLAS's prims are already the scene's
+    if not lone:    # a lone BLAS's prims are already the scene's
         prims = blocks[:, 9].view(np.int32)
         np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
                out=prims, where=prims >= 0)
