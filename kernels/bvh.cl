@@ -34,11 +34,10 @@ typedef struct {
     int sp, valid;
 } Stack;
 
-/* No child entered (children are nodes >= 0, leaves and instances < 0, never this). */
-#define NO_CHILD INT_MIN
 /* The stack entry below an instance's own: the instance is done when it is popped. Never a
- * child either; the host's stack bound has room for it. */
-#define INSTANCE_DONE (INT_MIN + 1)
+ * child (children are nodes >= 0, leaves and instances < 0 but above this); the host's stack
+ * bound has room for it. */
+#define INSTANCE_DONE INT_MIN
 
 /* Push one entry that the ray enters at t. */
 HOT void push(Stack *s, const int node, const float t)
@@ -52,12 +51,13 @@ HOT void push(Stack *s, const int node, const float t)
         s->valid = s->sp - RING;
 }
 
-/* The child of `node` to visit next: the nearest whose box the ray enters before hit->t (with
- * `nearest_first`; otherwise any), the others entered pushed, nearer ones on top; NO_CHILD if
- * it enters none. The child visited next never touches the stack: most nodes a ray enters
- * it leaves by one child. */
-HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
-                       const bool nearest_first)
+/* Whether the ray enters a child of `node` before hit->t; if so the one to visit next goes to
+ * *next_child: the nearest (with `nearest_first`; otherwise any), the others entered pushed,
+ * nearer ones on top. The child visited next never touches the stack: most nodes a ray enters
+ * it leaves by one child. (A bool, not a "none" child: the walk's branch on it then folds into
+ * the return, where a compared child value costs a test at every node.) */
+HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
+                        const bool nearest_first, int *next_child)
 {
     __global const float8 *b = (__global const float8 *)a->bounds + NODE_SIZE * node;
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
@@ -79,7 +79,7 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
     int entered = LANE_BITS8((t_near <= t_far) & (t_near <= (float8)(hit->t)));
     if (!entered)
-        return NO_CHILD;
+        return false;
 
     union { float8 v; float s[8]; } t = { t_near };
     __global const int *child = (__global const int *)(b + 6);
@@ -87,8 +87,10 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     entered &= entered - 1;
     int next = child[i];
     float next_t = t.s[i];
-    if (!entered)
-        return next;
+    if (!entered) {
+        *next_child = next;
+        return true;
+    }
     /* Few children are entered at a time: the rest go one by one, by distance when the order
      * matters, straight into the stack, each nearer one taking the place of `next`. */
     const int base = s->sp;
@@ -119,7 +121,8 @@ HOT int enter_children(const Accel *a, const Ray *r, const int node, const Hit *
     const int fresh = s->valid < base ? s->valid : base;
     s->valid = fresh > top - RING ? fresh : top - RING;
     s->sp = top;
-    return next;
+    *next_child = next;
+    return true;
 }
 
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
@@ -140,11 +143,8 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
     for (;;) {
         if (node >= 0) {
             /* Any hit will do for a shadow ray, so it skips the ordering. */
-            const int next = enter_children(a, &r, node, hit, s, !any_hit);
-            if (next != NO_CHILD) {
-                node = next;
+            if (enter_children(a, &r, node, hit, s, !any_hit, &node))
                 continue;
-            }
         } else if (node == INSTANCE_DONE) {   /* back to the TLAS */
             instance = -1;
             if (moves && moved)
