@@ -92,6 +92,21 @@ def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles):
         assert same_bytes(together[g].blocks, alone.blocks)
 
 
+def test_batches_that_reuse_scratch_memory_build_as_if_each_were_alone(ploc, forest_triangles,
+                                                                        monkeypatch):
+    # Batches of a few thousand triangles: every batch after the first carves its buffers
+    # from the memory the one before used (on a CPU device), stale contents and all.
+    import forestcl.trace.accel as accel
+    triangles, ranges = forest_triangles
+    monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(np.diff(ranges).max()))
+    batched = build_blases(triangles, ranges, builder=ploc)
+    for g in range(len(ranges) - 1):
+        alone = build_blases(triangles[ranges[g]:ranges[g + 1]], np.array([0, ranges[g + 1] - ranges[g]]),
+                             builder=ploc)[0]
+        assert same_bytes(batched[g].nodes, alone.nodes)
+        assert same_bytes(batched[g].blocks, alone.blocks)
+
+
 def test_empty_groups_among_full_ones(ploc):
     rng = np.random.default_rng(1)
     triangles = rng.normal(size=(40, 3, 3)).astype(np.float32)

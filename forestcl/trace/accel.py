@@ -132,15 +132,16 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None,
     # (a larger group is a batch alone), each over a view of the triangles, no copy: the
     # builder's memory stays a few times one batch's, however large the scene.
     edges = np.flatnonzero(np.diff(np.concatenate([[True], bottom_up, [True]]).astype(np.int8)))
-    for run0, run1 in zip(edges[0::2], edges[1::2]):
-        g0 = run0
-        while g0 < run1:
-            g1 = int(np.searchsorted(ranges, ranges[g0] + BATCH_TRIANGLES, side="right")) - 1
-            g1 = min(run1, max(g1, g0 + 1))
-            local = ranges[g0:g1 + 1] - ranges[g0]
-            batch = triangles[ranges[g0]:ranges[g1]]
-            out[g0:g1] = _cut(builder.triangles(batch, local), local)
-            g0 = g1
+    with builder.keeping_scratch():
+        for run0, run1 in zip(edges[0::2], edges[1::2]):
+            g0 = run0
+            while g0 < run1:
+                g1 = int(np.searchsorted(ranges, ranges[g0] + BATCH_TRIANGLES, side="right")) - 1
+                g1 = min(run1, max(g1, g0 + 1))
+                local = ranges[g0:g1 + 1] - ranges[g0]
+                batch = triangles[ranges[g0]:ranges[g1]]
+                out[g0:g1] = _cut(builder.triangles(batch, local), local)
+                g0 = g1
     return out
 
 

@@ -17,6 +17,8 @@ rest of the package reads alike.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pyopencl as cl
 
@@ -33,6 +35,36 @@ CHUNK = 4096
 LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
 MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
 RADIX_BITS = 8
+
+
+class _Scratch:
+    """Host memory that a CPU device's scratch buffers are carved from, build after build:
+    the pages the first build touched are not faulted in and zeroed again by the next (a fifth
+    of a build's time on PoCL went to the OS zeroing fresh pages). Each build starts again at
+    its beginning; what does not fit gets a buffer of its own, and the next build finds the
+    memory grown to hold it."""
+
+    ALIGNMENT = 128    # at least a float8 row, and what PoCL reads in place
+
+    def __init__(self, context: cl.Context):
+        self.context = context
+        self.memory = np.empty(0, np.uint8)
+        self.used = self.needed = 0
+
+    def restart(self) -> None:
+        if self.needed > len(self.memory):
+            # A quarter more: a scene's batches differ a little in size, and memory made anew
+            # is fresh pages again. Pages never touched cost nothing.
+            self.memory = aligned_empty((self.needed + self.needed // 4,), np.uint8)
+        self.used = self.needed = 0
+
+    def take(self, nbytes: int) -> cl.Buffer | None:
+        at = -(-self.used // self.ALIGNMENT) * self.ALIGNMENT
+        self.used = self.needed = at + nbytes
+        if self.used > len(self.memory):
+            return None
+        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,
+                         hostbuf=self.memory[at:at + nbytes])
 
 
 class PlocBuilder:
@@ -52,6 +84,18 @@ class PlocBuilder:
                     for k in self.kernels.values())
         self.local_size = min(limit, work_group_size or LOCAL_SIZE)
         self._zero_copy = devices.reads_host_memory(self.device)
+        self._scratch: _Scratch | None = None
+
+    @contextmanager
+    def keeping_scratch(self):
+        """Builds inside reuse one another's scratch memory on a CPU device (many batches of
+        one scene's BLASes); it is let go on leaving."""
+        if self._zero_copy:
+            self._scratch = _Scratch(self.context)
+        try:
+            yield
+        finally:
+            self._scratch = None
 
     # ---- the two kinds of tree ---------------------------------------------------------
 
@@ -62,6 +106,8 @@ class PlocBuilder:
         ranges = np.array([0, n]) if ranges is None else np.asarray(ranges, np.int64)
         if n == 0:
             return BVH.build(triangles, ranges)      # nothing to cluster: empty roots
+        if self._scratch is not None:
+            self._scratch.restart()
         with devices.device_errors(self.device, "the device BVH build failed"):
             on_device = self._upload(triangles)
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
@@ -241,7 +287,9 @@ class PlocBuilder:
         cl.enqueue_nd_range_kernel(self.queue, kernel, (max(1, -(-n // local)) * local,), (local,))
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
-        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
+        nbytes = max(4, nbytes)
+        kept = self._scratch.take(nbytes) if self._scratch is not None else None
+        return kept or cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
 
     def _zeros(self, nbytes: int) -> cl.Buffer:
         buffer = self._buffer(nbytes)

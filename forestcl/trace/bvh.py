@@ -11,6 +11,7 @@ order.
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -231,6 +232,7 @@ class SahBuilder:
     name = "sah"
     triangles = staticmethod(BVH.build)
     boxes = staticmethod(BoxTree.build)
+    keeping_scratch = staticmethod(nullcontext)   # it has none to keep
 
 
 def stack_entries(depth: int) -> int:
