@@ -81,30 +81,22 @@ def test_degenerate_triangles_and_equal_centroids(ploc):
         check_tree(ploc.triangles(triangles), triangles)
 
 
-def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles):
+@pytest.mark.parametrize("one_tree_a_batch", [False, True])
+def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles, monkeypatch,
+                                                    one_tree_a_batch):
     # The BLAS cache relies on this: a tree's BLAS does not depend on what shares its batch.
-    triangles, ranges = forest_triangles
-    together = build_blases(triangles, ranges, builder=ploc)
-    for g in (0, 3, len(ranges) - 2):
-        alone = build_blases(triangles[ranges[g]:ranges[g + 1]], np.array([0, ranges[g + 1] - ranges[g]]),
-                             builder=ploc)[0]
-        assert same_bytes(together[g].nodes, alone.nodes)
-        assert same_bytes(together[g].blocks, alone.blocks)
-
-
-def test_batches_that_reuse_scratch_memory_build_as_if_each_were_alone(ploc, forest_triangles,
-                                                                        monkeypatch):
-    # Batches of a few thousand triangles: every batch after the first carves its buffers
-    # from the memory the one before used (on a CPU device), stale contents and all.
+    # With a batch per tree, every batch after the first carves its buffers from the memory
+    # the one before used (on a CPU device), stale contents and all.
     import forestcl.trace.accel as accel
     triangles, ranges = forest_triangles
-    monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(np.diff(ranges).max()))
-    batched = build_blases(triangles, ranges, builder=ploc)
+    if one_tree_a_batch:
+        monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(np.diff(ranges).max()))
+    together = build_blases(triangles, ranges, builder=ploc)
     for g in range(len(ranges) - 1):
-        alone = build_blases(triangles[ranges[g]:ranges[g + 1]], np.array([0, ranges[g + 1] - ranges[g]]),
-                             builder=ploc)[0]
-        assert same_bytes(batched[g].nodes, alone.nodes)
-        assert same_bytes(batched[g].blocks, alone.blocks)
+        alone = build_blases(triangles[ranges[g]:ranges[g + 1]],
+                             np.array([0, ranges[g + 1] - ranges[g]]), builder=ploc)[0]
+        assert same_bytes(together[g].nodes, alone.nodes)
+        assert same_bytes(together[g].blocks, alone.blocks)
 
 
 def test_empty_groups_among_full_ones(ploc):
