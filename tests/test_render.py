@@ -295,7 +295,8 @@ def test_a_cpu_device_reads_the_scene_arrays_in_place():
     # allocated aligned and become the buffers themselves on PoCL's CPU device, so each is in
     # memory once; the picture is the same.
     from forestcl.model.forest import Forest
-    from forestcl.trace.render import ZERO_COPY_ALIGNMENT, Accel
+    from forestcl.trace.device import ZERO_COPY_ALIGNMENT
+    from forestcl.trace.render import Accel
     forest = Forest.generate(3, seed=5, iterations=60)
     renderer = Renderer()
     mesh = forest.to_mesh()

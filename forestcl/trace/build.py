@@ -44,23 +44,22 @@ class _Scratch:
     its beginning; what does not fit gets a buffer of its own, and the next build finds the
     memory grown to hold it."""
 
-    ALIGNMENT = 128    # at least a float8 row, and what PoCL reads in place
-
     def __init__(self, context: cl.Context):
         self.context = context
         self.memory = np.empty(0, np.uint8)
-        self.used = self.needed = 0
+        self.used = 0      # by the build under way: what the next must hold
 
     def restart(self) -> None:
-        if self.needed > len(self.memory):
+        if self.used > len(self.memory):
             # A quarter more: a scene's batches differ a little in size, and memory made anew
             # is fresh pages again. Pages never touched cost nothing.
-            self.memory = aligned_empty((self.needed + self.needed // 4,), np.uint8)
-        self.used = self.needed = 0
+            self.memory = aligned_empty((self.used + self.used // 4,), np.uint8)
+        self.used = 0
 
     def take(self, nbytes: int) -> cl.Buffer | None:
-        at = -(-self.used // self.ALIGNMENT) * self.ALIGNMENT
-        self.used = self.needed = at + nbytes
+        align = devices.ZERO_COPY_ALIGNMENT
+        at = -(-self.used // align) * align
+        self.used = at + nbytes
         if self.used > len(self.memory):
             return None
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,

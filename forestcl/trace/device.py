@@ -86,6 +86,11 @@ def _default_rank(device: cl.Device) -> int:
     return 1 if device.type == cl.device_type.CPU else 2
 
 
+# Where a host array starts for a CPU device to read it in place as a buffer (at least a
+# float8 row).
+ZERO_COPY_ALIGNMENT = 128
+
+
 def reads_host_memory(device: cl.Device) -> bool:
     """Whether the device works in the host's own memory (a CPU device): a buffer made over a
     host array with USE_HOST_PTR is then that array, read in place, not a copy."""

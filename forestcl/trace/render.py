@@ -24,8 +24,6 @@ MAX_LAUNCH_ITEMS = 1 << 16
 BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
-# What a host array's address must be a multiple of for a CPU device to read it in place.
-ZERO_COPY_ALIGNMENT = 128
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
@@ -325,14 +323,14 @@ class Renderer:
     def upload(self, name: str, array: np.ndarray, keep: list | None = None) -> cl.Buffer:
         """A read-only device copy of `array`, or MemoryError naming it if it cannot fit.
         With `keep` (a list that lives as long as the buffer) a CPU device reads an array
-        aligned to ZERO_COPY_ALIGNMENT bytes (geometry.mesh.aligned_empty) in place instead of a copy,
-        and `keep` holds it: the largest of a scene's arrays is then in memory once."""
+        aligned to devices.ZERO_COPY_ALIGNMENT bytes (geometry.mesh.aligned_empty) in place
+        instead of a copy, and `keep` holds it: the largest of a scene's arrays is then in memory once."""
         array = np.ascontiguousarray(array)
         self._check_alloc(name, array.nbytes)
         if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
             array = np.zeros(1, np.int32)
         in_place = (keep is not None and self._zero_copy
-                    and array.ctypes.data % ZERO_COPY_ALIGNMENT == 0)
+                    and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT == 0)
         flags = cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR
         with devices.device_errors(self.device, f"the {name} buffer could not be made"):
             buffer = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | flags, hostbuf=array)
