@@ -10,7 +10,7 @@ KERNEL void intersect_rays(ACCEL_PARAMS, __global const float *origins,
     if (i >= end)
         return;
     const Accel a = ACCEL_INIT;
-    const Ray ray = make_ray(vload3(i, origins), vload3(i, directions));
+    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
     Hit hit = no_hit(INFINITY);
     traverse(&a, &ray, &hit, false);
     t_hit[i] = hit.t;
@@ -26,7 +26,7 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
     if (i >= end)
         return;
     const Accel a = ACCEL_INIT;
-    const Ray ray = make_ray(vload3(i, origins), vload3(i, directions));
+    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
     Hit hit = no_hit(t_max[i]);
     traverse(&a, &ray, &hit, true);
     occluded[i] = hit.prim >= 0;

@@ -81,6 +81,12 @@ HOT int lane_bits8(const int8 mask)
 #define LANE_BITS8(mask) lane_bits8(mask)
 #endif
 
+/* The i-th of packed float triples (vload3 is a call). */
+HOT float3 load3(__global const float *p, const int i)
+{
+    return (float3)(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+}
+
 /* PoCL's normalize, mix and floor are calls too (its normalize also rescales against overflow,
  * which the vectors shading makes never need): plain code for the hot ones. */
 HOT float3 unit3(const float3 v)

@@ -179,10 +179,36 @@ def test_empty_scene_and_no_rays(renderer):
     (PAPER_TRIANGLE, np.zeros((2, 3)), np.ones((1, 3)), "same length"),
     (PAPER_TRIANGLE, np.zeros((1, 3)), np.zeros((1, 3)), "non-zero"),
     (PAPER_TRIANGLE * np.nan, np.zeros((1, 3)), np.ones((1, 3)), "finite"),
+    (PAPER_TRIANGLE, [[0, 0, 0], [np.nan, 0, 0]], np.ones((2, 3)), "origins must be finite"),
+    (PAPER_TRIANGLE, [[0, 0, 0], [0, -np.inf, 0]], np.ones((2, 3)), "origins must be finite"),
+    (PAPER_TRIANGLE, np.zeros((2, 3)), [[1, 1, 1], [0, np.inf, 0]], "directions must be finite"),
+    (PAPER_TRIANGLE, np.zeros((3, 3)), [[1, 1, 1], [-0.0, 0.0, -0.0], [0, 1e-40, 0]], "non-zero"),
 ])
 def test_bad_input_is_rejected(renderers, triangles, origins, directions, match):
     with pytest.raises(ValueError, match=match):
         renderers["bvh-ploc"].intersect(triangles, origins, directions)
+    if triangles is PAPER_TRIANGLE:
+        with pytest.raises(ValueError, match=match):
+            renderers["bvh-ploc"].occluded(triangles, origins, directions, 1.0)
+
+
+def test_queries_of_every_size_read_only_their_own_rays(renderer):
+    # The renderer keeps its ray and result buffers from call to call: a smaller query
+    # after a larger one must not see the larger one's rays, nor a larger one stale results.
+    rng = np.random.default_rng(8)
+    tris = rng.normal(size=(300, 3, 3)).astype(np.float32)
+    origins = rng.normal(scale=2, size=(3000, 3)).astype(np.float32)
+    directions = rng.normal(size=(3000, 3)).astype(np.float32)
+    prepared = renderer.prepare(tris)
+    t_all, prim_all = prepared.intersect(origins, directions)
+    hit_all = prepared.occluded(origins, directions, 2.0)
+    assert 0 < (prim_all >= 0).sum() < len(prim_all) and 0 < hit_all.sum() < len(hit_all)
+    for take in (slice(2000, 2010), slice(0, 1), slice(1, 3000, 2), slice(None)):
+        t, prim = prepared.intersect(origins[take], directions[take])
+        np.testing.assert_array_equal(t, t_all[take])
+        np.testing.assert_array_equal(prim, prim_all[take])
+        np.testing.assert_array_equal(prepared.occluded(origins[take], directions[take], 2.0),
+                                      hit_all[take])
 
 
 def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():

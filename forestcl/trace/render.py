@@ -21,6 +21,9 @@ from .sky import sky_irradiance, srgb_to_linear
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
+# The largest buffer of one call's rays or results a Renderer keeps for the next call
+# (Renderer.output): a million rays' origins are 12 MB.
+KEPT_BYTES = 64 << 20
 BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
@@ -55,12 +58,15 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
     for name, a in (("origins", origins), ("directions", directions)):
         if a.ndim != 2 or a.shape[1] != 3:
             raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
-        if not np.isfinite(a).all():
+        # The extremes are NaN or infinite if any value is: two passes and no temporaries,
+        # a seventh of what isfinite() costs on a million rays.
+        if a.size and not (np.isfinite(a.min()) and np.isfinite(a.max())):
             raise ValueError(f"{name} must be finite")
     if len(origins) != len(directions):
         raise ValueError(f"origins and directions must have the same length, got "
                          f"{len(origins)} and {len(directions)}")
-    if not np.abs(directions).any(axis=1).all():
+    magnitude = directions.view(np.int32) & 0x7fffffff      # +-0 is 0
+    if len(directions) and (magnitude[:, 0] | magnitude[:, 1] | magnitude[:, 2]).min() == 0:
         raise ValueError("directions must be non-zero vectors")
     return origins, directions
 
@@ -197,10 +203,12 @@ class Accel:
             return t, prim, instance
         t_buf, prim_buf = r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)
         instance_buf = r.output("instance index", instance.nbytes)
-        args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions)]
+        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions)]
         r.launch(r.kernels["intersect_rays"], n, lambda first, end: [
             *args, np.int32(first), np.int32(end), t_buf, prim_buf, instance_buf])
-        for host, buf in ((t, t_buf), (prim, prim_buf), (instance, instance_buf)):
+        # With one instance the kernel's instance numbers say nothing (intersect_instances).
+        for host, buf in ((t, t_buf), (prim, prim_buf), (instance, instance_buf))[
+                :2 if self.one_instance else 3]:
             r.download(host, buf)
         return t, prim, instance
 
@@ -208,6 +216,9 @@ class Accel:
         """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
         int32[R], -1 on a miss). The index is into the scene's triangles (an InstancedMesh's
         as flatten() orders them). Equal distances go to the smaller index."""
+        if self.one_instance:       # the kernels number the triangles scene-wide already
+            t, prim, _ = self._trace(origins, directions)
+            return t, prim
         t, instance, prim = self.intersect_instances(origins, directions)
         flat = np.where(prim >= 0, self._instance_first[np.maximum(instance, 0)] + prim, -1)
         return t, flat.astype(np.int32)
@@ -236,8 +247,8 @@ class Accel:
         if n == 0:
             return hit.astype(bool)
         hit_buf = r.output("occluded", hit.nbytes)
-        args = [*self.args(), r.upload("origins", origins), r.upload("directions", directions),
-                r.upload("t_max", t_max)]
+        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
+                r.staged("t_max", t_max)]
         r.launch(r.kernels["occluded_rays"], n, lambda first, end: [*args, np.int32(first),
                                                                   np.int32(end), hit_buf])
         r.download(hit, hit_buf)
@@ -297,6 +308,7 @@ class Renderer:
                      f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}, "
                      f"build {build}")
         self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
+        self._kept: dict[str, cl.Buffer] = {}    # output()'s buffers, by name
         self._scene_mesh = None
         self._scene_buffers = None
         self.blas_cache = BlasCache()
@@ -339,10 +351,31 @@ class Renderer:
         return buffer
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
-        """A write-only device buffer, or MemoryError naming it if it cannot fit."""
+        """A device buffer of at least nbytes for what one call computes (results read back
+        before the call returns), or MemoryError naming it if it cannot fit. The buffer
+        named `name` is kept for the next call, up to KEPT_BYTES: fresh memory costs the OS
+        faulting in and zeroing its pages at every call, 7% of the time of a million shadow
+        rays on a CPU device."""
         self._check_alloc(name, nbytes)
+        kept = self._kept.get(name)
+        if kept is not None and kept.size >= nbytes:
+            return kept
+        self._kept.pop(name, None)      # the old one's memory first
         with devices.device_errors(self.device, f"the {name} buffer could not be made"):
-            return cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY, max(1, nbytes))
+            buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(1, nbytes))
+        if nbytes <= KEPT_BYTES:
+            self._kept[name] = buffer
+        return buffer
+
+    def staged(self, name: str, array: np.ndarray) -> cl.Buffer:
+        """A copy of `array` on the device for one call (rays, say), in a buffer kept as
+        output()'s."""
+        array = np.ascontiguousarray(array)
+        buffer = self.output(name, array.nbytes)
+        if array.nbytes:
+            with devices.device_errors(self.device, f"the {name} buffer could not be written"):
+                cl.enqueue_copy(self.queue, buffer, array)
+        return buffer
 
     def download(self, host: np.ndarray, buffer: cl.Buffer) -> np.ndarray:
         """Copy a device buffer into `host` (and wait for it)."""
