@@ -455,17 +455,28 @@ __kernel void collapse_write(__global const int *slots, int n, __global const in
     }
 }
 
-/* Each leaf's triangles, in its subtree's left-to-right order, as LEAF_BLOCKS triangle4 blocks
- * (rows v0.xyz, v1.xyz, v2.xyz, then the triangle's index as int bits; padding lanes are all
- * zeros with index -1): the leaf's lane k is lane k % BLOCK_WIDTH of its block k / BLOCK_WIDTH. */
-__kernel void pack_blocks(__global const int *leaf_nodes, int n_leaves,
-                          __global const int2 *node_children, __global const int *order,
-                          __global const float *triangles, __global float *packed)
+/* Each leaf's triangle count, for the host to lay its blocks out (bvh.leaf_layout). */
+__kernel void leaf_sizes(__global const int *leaf_nodes, int n_leaves,
+                         __global const int *node_count, __global int *sizes)
+{
+    int b = get_global_id(0);
+    if (b < n_leaves)
+        sizes[b] = node_count[leaf_nodes[b]];
+}
+
+/* Each leaf's triangles, in its subtree's left-to-right order, into triangle4 blocks from
+ * block leaf_first[b] on, as many as they fill (rows v0.xyz, v1.xyz, v2.xyz, then the
+ * triangle's index as int bits; the last block's padding lanes are all zeros with index -1):
+ * the leaf's lane k is lane k % BLOCK_WIDTH of its block k / BLOCK_WIDTH. */
+__kernel void pack_blocks(__global const int *leaf_nodes, __global const int *leaf_first,
+                          int n_leaves, __global const int2 *node_children,
+                          __global const int *order, __global const float *triangles,
+                          __global float *packed)
 {
     int b = get_global_id(0);
     if (b >= n_leaves)
         return;
-    __global float *out = packed + (size_t)b * 10 * LEAF_SIZE;
+    __global float *out = packed + (size_t)leaf_first[b] * 10 * BLOCK_WIDTH;
     int stack[LEAF_SIZE];
     int top = 0, lane = 0;
     stack[top++] = leaf_nodes[b];
@@ -484,7 +495,7 @@ __kernel void pack_blocks(__global const int *leaf_nodes, int n_leaves,
         block[9 * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(prim);
         lane++;
     }
-    for (; lane < LEAF_SIZE; lane++) {
+    for (; lane < BLOCK_WIDTH || lane % BLOCK_WIDTH; lane++) {
         __global float *block = out + 10 * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
         for (int row = 0; row < 9; row++)
             block[row * BLOCK_WIDTH + lane % BLOCK_WIDTH] = 0.0f;

@@ -6,9 +6,8 @@
  * vertex shared by several triangles hits at least one of them, and no epsilon drops thin
  * or grazing triangles. A zero-area (padding) triangle has det = 0 and is never hit.
  *
- * A BVH leaf is LEAF_BLOCKS consecutive blocks (the host sets it: forestcl/bvh.py), or one;
- * two are tested as one float8 of eight triangles, the same arithmetic per triangle as one
- * block. */
+ * A BVH leaf is one to LEAF_BLOCKS consecutive blocks, tested two at a time as one float8 of
+ * eight triangles, the same arithmetic per triangle as one block. */
 
 #define BLOCK_SIZE 10
 
@@ -89,33 +88,31 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
     return any4(intersect_block(r, a->blocks + BLOCK_SIZE * block) < hit->t);
 }
 
-/* A leaf's link is ~(its first block << 1 | 1) when it is one block, ~(its first block << 1)
- * when LEAF_BLOCKS (forestcl/accel.py: a leaf of four triangles or fewer is one block). */
-#define LEAF_FIRST(leaf) ((leaf) >> 1)
-#define LEAF_BLOCK_COUNT(leaf) ((leaf) & 1 ? 1 : LEAF_BLOCKS)
+/* A leaf's link is ~(its first block << LEAF_COUNT_BITS | its blocks - 1) (forestcl/bvh.py's
+ * leaf_links; both come from the host). */
+#define LEAF_FIRST(leaf) ((leaf) >> LEAF_COUNT_BITS)
+#define LEAF_BLOCK_COUNT(leaf) (((leaf) & ((1 << LEAF_COUNT_BITS) - 1)) + 1)
 
-#if LEAF_BLOCKS == 2
-#define LEAF_ROW(p, k) (float8)((p)[k], (p)[second + (k)])
-/* By movemask on PoCL: nine instructions fewer than folding the halves, at every leaf. */
+#define PAIR_ROW(p, k) (float8)((p)[k], (p)[second + (k)])
+/* By movemask on PoCL: nine instructions fewer than folding the halves, at every pair. */
 #define ANY8(m) (LANE_BITS8(m) != 0)
 
-/* The eight triangles of a leaf's two blocks, as intersect_block does four; `second` is the
- * offset of the second block, 0 for a leaf of one, whose four lanes then come twice from the
- * same bytes. */
-HOT float8 intersect_leaf(const Ray *r, __global const float4 *tri, const int second)
+/* The eight triangles of two blocks, as intersect_block does four; `second` is the offset of
+ * the second block, 0 for a lone last block, whose four lanes then come twice from the same
+ * bytes. */
+HOT float8 intersect_pair(const Ray *r, __global const float4 *tri, const int second)
 {
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-    WATERTIGHT_TEST(float8, int8, LEAF_ROW, ANY8);
+    WATERTIGHT_TEST(float8, int8, PAIR_ROW, ANY8);
 }
 
-/* Keep the nearest hit in the leaf (as closest_in_block), by the leaf's nearest distance
- * first: only its lanes, usually one, are considered. */
-HOT void closest_in_leaf(const Accel *a, const Ray *r, const int leaf, Hit *hit,
+/* Keep the nearest hit in blocks `block` and, with `two`, the next (as closest_in_block), by
+ * their nearest distance first: only its lanes, usually one, are considered. */
+HOT void closest_in_pair(const Accel *a, const Ray *r, const int block, const int two, Hit *hit,
                          const int instance, const int id)
 {
-    const int block = LEAF_FIRST(leaf), parts = LEAF_BLOCK_COUNT(leaf) - 1;
     __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
-    const float8 t = intersect_leaf(r, tri, BLOCK_SIZE * parts);
+    const float8 t = intersect_pair(r, tri, BLOCK_SIZE * two);
     const float4 t4 = t.lo < t.hi ? t.lo : t.hi;
     const float2 t2 = t4.lo < t4.hi ? t4.lo : t4.hi;
     const float nearest = t2.x < t2.y ? t2.x : t2.y;
@@ -127,32 +124,29 @@ HOT void closest_in_leaf(const Accel *a, const Ray *r, const int leaf, Hit *hit,
     do {
         const int i = LOWEST_BIT(lanes);
         lanes &= lanes - 1;
-        /* A one-block leaf's lanes 4 to 7 are its lanes 0 to 3 again, which change nothing. */
-        const int part = (i >> 2) & parts, lane = i & 3;
+        /* A lone block's lanes 4 to 7 are its lanes 0 to 3 again, which change nothing. */
+        const int part = (i >> 2) & two, lane = i & 3;
         consider(hit, nearest, prims[4 * BLOCK_SIZE * part + lane], block + part, lane, instance,
                  id);
     } while (lanes);
 }
 
-/* Whether anything in the leaf is hit before hit->t. */
-HOT bool any_in_leaf(const Accel *a, const Ray *r, const int leaf, const Hit *hit)
-{
-    const int second = BLOCK_SIZE * (LEAF_BLOCK_COUNT(leaf) - 1);
-    return ANY8(intersect_leaf(r, a->blocks + BLOCK_SIZE * LEAF_FIRST(leaf), second) < hit->t);
-}
-#else
+/* Keep the nearest hit in the leaf, a pair of blocks at a time. */
 HOT void closest_in_leaf(const Accel *a, const Ray *r, const int leaf, Hit *hit,
                          const int instance, const int id)
 {
-    for (int k = 0; k < LEAF_BLOCK_COUNT(leaf); k++)
-        closest_in_block(a, r, LEAF_FIRST(leaf) + k, hit, instance, id);
+    const int block = LEAF_FIRST(leaf), count = LEAF_BLOCK_COUNT(leaf);
+    for (int k = 0; k < count; k += 2)
+        closest_in_pair(a, r, block + k, k + 1 < count, hit, instance, id);
 }
 
+/* Whether anything in the leaf is hit before hit->t. */
 HOT bool any_in_leaf(const Accel *a, const Ray *r, const int leaf, const Hit *hit)
 {
-    for (int k = 0; k < LEAF_BLOCK_COUNT(leaf); k++)
-        if (any_in_block(a, r, LEAF_FIRST(leaf) + k, hit))
+    const int block = LEAF_FIRST(leaf), count = LEAF_BLOCK_COUNT(leaf);
+    for (int k = 0; k < count; k += 2)
+        if (ANY8(intersect_pair(r, a->blocks + BLOCK_SIZE * (block + k),
+                                k + 1 < count ? BLOCK_SIZE : 0) < hit->t))
             return true;
     return false;
 }
-#endif

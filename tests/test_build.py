@@ -6,7 +6,7 @@ import pytest
 
 from forestcl import Camera, Forest, Renderer, Scene
 from forestcl.trace.accel import build_blases
-from forestcl.trace.bvh import BVH
+from forestcl.trace.bvh import BVH, leaf_span
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +42,12 @@ def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
     assert (hi[child] <= np.where(present, hi[node, :, slot][:, :, None], np.inf)).all()
     node, slot = np.nonzero((kids < 0) & np.isfinite(lo[:, 0]))
     for n, s in zip(node, slot):
-        block = ~kids[n, s]
-        lanes = prims[block] >= 0
-        v = bvh.blocks.vertices[block].reshape(3, 3, -1)[:, :, lanes]
+        first, count = leaf_span(~kids[n, s])
+        block = slice(first, first + count)
+        lanes = prims[block].ravel() >= 0
+        v = bvh.blocks.vertices[block].reshape(-1, 3, 3, 4).transpose(1, 2, 0, 3).reshape(3, 3, -1)[:, :, lanes]
         assert (v.min(axis=(0, 2)) >= lo[n, :, s]).all() and (v.max(axis=(0, 2)) <= hi[n, :, s]).all()
-        np.testing.assert_array_equal(v.transpose(2, 0, 1), triangles[prims[block][lanes]])
+        np.testing.assert_array_equal(v.transpose(2, 0, 1), triangles[prims[block].ravel()[lanes]])
 
 
 def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(ploc, forest_triangles):

@@ -5,7 +5,7 @@ import pyopencl as cl
 import pytest
 import trimesh
 
-from forestcl.trace.bvh import BVH, LEAF_BLOCKS
+from forestcl.trace.bvh import BVH, LEAF_SIZE, leaf_span
 from forestcl.trace.render import Renderer
 
 # Every way to trace: the two-level BVH from each builder, and the paper's spheres.
@@ -222,21 +222,21 @@ def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
     lo = bvh.bounds[node, 0::2, slot]
     hi = bvh.bounds[node, 1::2, slot]
     live = np.isfinite(lo).all(axis=1)
-    for n_lo, n_hi, first in zip(lo[live], hi[live], ~bvh.children[node, slot][live]):
-        for block in range(first, first + LEAF_BLOCKS):
+    for n_lo, n_hi, (first, count) in zip(lo[live], hi[live],
+                                          zip(*leaf_span(~bvh.children[node, slot][live]))):
+        for block in range(first, first + count):
             lanes = prims[block] >= 0
-            if not lanes.any():      # a leaf of four triangles or fewer: its padding block
-                continue
+            assert lanes[0]          # no block of padding alone
             v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
             assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()
 
 
 @pytest.mark.parametrize("name", ["bvh-ploc", "bvh-sah"])
 @pytest.mark.parametrize("objects", [False, True])
-def test_leaves_of_four_triangles_or_fewer_are_read_as_one_block(renderers, name, objects):
-    # Clusters of 1 to 8 small triangles, far apart, so that leaves of every size occur; as
-    # objects, each cluster is a BLAS, copied into the scene's arrays without its empty blocks.
-    sizes = [1, 3, 4, 5, 8, 2, 7, 6] * 4
+def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
+    # Clusters of 1 to LEAF_SIZE small triangles, far apart, so that leaves of every size
+    # occur; as objects, each cluster is a BLAS, copied into the scene's arrays.
+    sizes = list(range(1, LEAF_SIZE + 1)) * 2
     tris = np.array([np.array([c * 100.0 + 2.0 * k, 0.0, 0.0]) + [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
                      for c, n in enumerate(sizes) for k in range(n)], np.float32)
     ranges = np.concatenate([[0], np.cumsum(sizes)]) if objects else None
@@ -254,14 +254,17 @@ def test_leaves_of_four_triangles_or_fewer_are_read_as_one_block(renderers, name
     blocks = read_back(accel.buffers[2], (10, 4))
     kids = nodes[:, 6].view(np.int32)
     links = ~kids[(kids < 0) & np.isfinite(nodes[:, 0])]
-    one = (links & 1).astype(bool)
-    assert one.any() and not one.all()
-    count = np.where(one, 1, LEAF_BLOCKS)
-    assert len(blocks) == (count.sum() if objects else LEAF_BLOCKS * len(links))
+    first, count = leaf_span(links)
+    # Each object is a leaf of its own; a soup's builder may gather small clusters.
+    assert set(count.tolist()) == {1, 2, 3, 4} if objects else len(set(count.tolist())) > 1
+    # The leaves' blocks, one after another, are the whole array: nothing in it is unread.
+    order = np.argsort(first)
+    assert (first[order] == np.concatenate([[0], np.cumsum(count[order])[:-1]])).all()
+    assert len(blocks) == count.sum()
     seen = []
-    for first, n, single in zip(links >> 1, count, one):
-        prims = blocks[first:first + n, 9].view(np.int32)
+    for f, n in zip(first, count):
+        prims = blocks[f:f + n, 9].view(np.int32)
         held = prims[prims >= 0]
-        assert single == (len(held) <= 4)
+        assert n == -(-len(held) // 4)        # as many blocks as the triangles fill
         seen += held.tolist()
     assert sorted(seen) == list(range(len(tris)))

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, half_area, \
-    node_records, stack_entries
+from .bvh import BLOCK_WIDTH, BVH, LEAF_COUNT_BITS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, \
+    half_area, leaf_span, node_records, stack_entries
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
 
@@ -151,10 +151,10 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
     children = bvh.children
     node_first = np.concatenate([bvh.roots, [len(children)]])
     is_leaf = (children < 0) & np.isfinite(bvh.bounds[:, 0])
-    # Leaves are numbered in depth-first order, so a group's blocks follow those of the
-    # leaves in the nodes before its root.
-    leaves_before = np.concatenate([[0], np.cumsum(is_leaf.sum(axis=1))])
-    block_first = LEAF_BLOCKS * leaves_before[node_first]
+    # Leaves are stored in depth-first order, so a group's blocks follow those of the leaves
+    # in the nodes before its root.
+    n_blocks = np.where(is_leaf, leaf_span(~children)[1], 0)
+    block_first = np.concatenate([[0], np.cumsum(n_blocks.sum(axis=1))])[node_first]
     prims = bvh.blocks.prims           # made local to each group in place
     blocks = bvh.blocks.packed
     out = []
@@ -165,7 +165,8 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
             np.subtract(local, np.int32(ranges[g]), out=local, where=local >= 0)
         kids = children[n0:n1]
         leaf = is_leaf[n0:n1]
-        kids = np.where(kids >= 0, kids - n0, np.where(leaf, ~(~kids - b0), -1)).astype(np.int32)
+        kids = np.where(kids >= 0, kids - n0,
+                        np.where(leaf, ~(~kids - (b0 << LEAF_COUNT_BITS)), -1)).astype(np.int32)
         root = bvh.bounds[n0]
         lo = root[0::2].min(axis=1)
         hi = root[1::2].max(axis=1)
@@ -300,18 +301,10 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     proto_hi = np.array([b.hi for b in blases]).reshape(-1, 3)
     blas_depth = max(b.depth for b in blases)
     # The BLASes renumbered into one array of nodes and one of blocks, prims by the
-    # prototype's first triangle. A leaf whose last blocks hold no triangle is read as one
-    # block, as its link ~(first block << 1 | 1) says (~(first block << 1) for LEAF_BLOCKS
-    # blocks): a third of a forest's leaves hold four triangles or fewer, and a ray reads half
-    # the bytes. Where the BLASes are copied, the empty blocks are left behind (half the
-    # memory for those leaves); a lone BLAS's blocks are used as built, without a copy.
-    singles = [(b.blocks[:, 9].view(np.int32).reshape(-1, LEAF_BLOCKS, BLOCK_WIDTH)[:, 1:] < 0)
-               .all(axis=(1, 2)) for b in blases]
+    # prototype's first triangle; a lone BLAS's blocks are used as built, without a copy.
     lone = len(blases) == 1
     node_counts = np.array([len(b.nodes) for b in blases])
-    dropped = 0 if lone else LEAF_BLOCKS - 1      # blocks a one-block leaf leaves behind
-    block_counts = np.array([LEAF_BLOCKS * len(one) - dropped * int(one.sum()) for one in singles],
-                            np.int64)
+    block_counts = np.array([len(b.blocks) for b in blases], np.int64)
     node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
     # One aligned array for the BLASes' nodes and the TLAS's after them, so that neither is
@@ -325,20 +318,16 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     blocks = (blases[0].blocks if lone else
               aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
-    for n0, b0, one in zip(node_first, block_first, singles):
+    for n0, b0 in zip(node_first, block_first):
         b = blases.pop(0)
-        keep = np.ones((len(one), LEAF_BLOCKS), bool)
-        keep[:, 1:] = lone | ~one[:, None]
         if not lone:
-            np.compress(keep.ravel(), b.blocks, axis=0, out=blocks[b0:b0 + int(keep.sum())])
+            blocks[b0:b0 + len(b.blocks)] = b.blocks
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
+        # A leaf's link moves by its BLAS's first block.
         kids = own[:, 6].view(np.int32)
         leaf = (kids < 0) & np.isfinite(own[:, 0])
-        # Leaf k of the BLAS (its link ~(LEAF_BLOCKS k)): where its blocks start now.
-        first = b0 + np.concatenate([[0], np.cumsum(keep.sum(axis=1))[:-1]])
-        k = ~kids[leaf] // LEAF_BLOCKS
-        kids[leaf] = ~((first[k] << 1) | one[k])
+        kids[leaf] = ~(~kids[leaf] + (int(b0) << LEAF_COUNT_BITS))
     if not lone:    # a lone BLAS's prims are already the scene's
         prims = blocks[:, 9].view(np.int32)
         np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],

@@ -10,9 +10,9 @@ batch: an item's group rides in its sort key's high bits and clusters never merg
 
 The collapse into 8-wide nodes runs on the device too, a level of wide nodes per launch (each
 opens its largest-area children, as bvh._collapse does on the host), and so does packing the
-leaves' triangles into blocks (LEAF_BLOCKS a leaf); only the node records and the blocks come back, renumbered in
-depth-first order by bvh.depth_first, so both builders give BVH and BoxTree objects that the
-rest of the package reads alike.
+leaves' triangles into blocks (as many as a leaf fills, bvh.leaf_layout); only the node
+records and the blocks come back, renumbered in depth-first order by bvh.depth_first, so both
+builders give BVH and BoxTree objects that the rest of the package reads alike.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ import pyopencl as cl
 
 from . import device as devices
 from ..geometry.mesh import aligned_empty
-from .bvh import BLOCK_WIDTH, BVH, LEAF_BLOCKS, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
-    depth_first, leaf_blocks
+from .bvh import BLOCK_WIDTH, BVH, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
+    depth_first, leaf_layout, leaf_links
 
 # Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
 # Bittner's SAH cost levels off.
@@ -113,19 +113,26 @@ class PlocBuilder:
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
             tree = self._cluster(lo, hi, n, ranges)
             bounds, children, roots, depth, leaf_nodes = self._collapse(tree, LEAF_SIZE)
-            # The leaves packed straight into depth-first order: no reordered copy on the host.
             n_leaves = len(leaf_nodes)
-            # Aligned, so that the kernel writes into it and a CPU device's traversal reads it,
-            # both in place (Renderer.upload).
-            blocks = aligned_empty((LEAF_BLOCKS * n_leaves, 10, BLOCK_WIDTH), np.float32)
+            leaf_nodes = self._upload(leaf_nodes)
+            sizes = self._buffer(4 * n_leaves)
+            self._run("leaf_sizes", n_leaves, leaf_nodes, np.int32(n_leaves), tree["count"], sizes)
+            sizes = self._read(sizes, n_leaves, np.int32)
+            first, n_blocks = leaf_layout(sizes)
+            # The leaves packed straight into depth-first order, as many blocks as each fills:
+            # no reordered or compacted copy on the host. Aligned, so that the kernel writes
+            # into it and a CPU device's traversal reads it, both in place (Renderer.upload).
+            blocks = aligned_empty((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
             packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
                                hostbuf=blocks)
-            self._run("pack_blocks", n_leaves, self._upload(leaf_nodes), np.int32(n_leaves),
+            # Named, so that the host array it reads in place outlives the kernel.
+            leaf_first = self._upload(first.astype(np.int32))
+            self._run("pack_blocks", n_leaves, leaf_nodes, leaf_first, np.int32(n_leaves),
                       tree["children"], tree["order"], on_device, packed)
             # Mapping brings the host's copy up to date (none to make on a CPU device).
             cl.enqueue_map_buffer(self.queue, packed, cl.map_flags.READ, 0, blocks.shape,
                                   blocks.dtype)[0].base.release()
-        return BVH(bounds, leaf_blocks(children), TriangleBlocks(blocks), depth, roots)
+        return BVH(bounds, leaf_links(bounds, children, sizes), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
         """As BoxTree.build: a tree over boxes lo, hi (K, 3), one box per leaf."""

@@ -4,9 +4,9 @@ The build splits every node of one tree level at once (no Python loop over nodes
 million triangles take under two seconds. The binary tree is then collapsed into an 8-wide
 BVH (Embree's "BVH8"): each node holds the boxes of up to eight children in
 structure-of-arrays form, so the kernel tests all eight with one float8 slab test. Leaves
-hold up to LEAF_SIZE triangles in LEAF_BLOCKS consecutive "triangle4" blocks (structure of
-arrays, four triangles a block), tested together. Nodes and blocks are stored in depth-first
-order.
+hold up to LEAF_SIZE triangles in as many "triangle4" blocks as they fill (structure of
+arrays, four triangles a block), which the kernel tests two at a time. Nodes and blocks are
+stored in depth-first order.
 """
 
 from __future__ import annotations
@@ -18,10 +18,14 @@ import numpy as np
 
 NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
 BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
-LEAF_BLOCKS = 2      # blocks per leaf, tested at once (float8 lanes of the triangle test)
+# Blocks a leaf holds at most. Sixteen triangles rather than eight: a ray then meets fewer
+# nodes and mispredicts fewer branches (callgrind: 10% fewer on primary rays), for 4 to 16%
+# more rays a second on the reference forest in alternating runs.
+LEAF_BLOCKS = 4
 LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
+LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: its blocks - 1
+TEST_WIDTH = 2 * BLOCK_WIDTH    # triangles the kernel tests at once (float8): the SAH's leaf cost
 N_BINS = 16          # SAH bins per axis
-MAX_LEAF_SIZE = LEAF_SIZE
 # Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
 # 31: land that reaches the horizon makes flat BVHs deeper (PLOC's over 150 trees was 28 levels
 # with 10-bit Morton codes, 15 with the 21-bit ones it uses now; 160 held 22).
@@ -52,29 +56,24 @@ class TriangleBlocks:
 
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
-                    counts: np.ndarray, width: int = BLOCK_WIDTH) -> "TriangleBlocks":
-        """Group g holds triangles order[starts[g] : starts[g] + counts[g]] (counts <= width, a
-        multiple of BLOCK_WIDTH) in width // BLOCK_WIDTH consecutive blocks, lane by lane."""
-        per_group = width // BLOCK_WIDTH
-        n_blocks = len(starts) * per_group
-        lane = np.arange(BLOCK_WIDTH)
-        packed = np.zeros((n_blocks, 10, BLOCK_WIDTH), np.float32)
+                    counts: np.ndarray) -> "TriangleBlocks":
+        """Leaf g holds triangles order[starts[g] : starts[g] + counts[g]] (counts <= LEAF_SIZE),
+        lane by lane, in its leaf_layout blocks, one leaf after another."""
+        counts = np.asarray(counts, np.int64)
+        first, n_blocks = leaf_layout(counts)
+        packed = np.zeros((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
         prims = packed[:, 9].view(np.int32)
         prims[:] = -1
-        for j in range(per_group):
-            used = j * BLOCK_WIDTH + lane < counts[:, None]
-            prims[j::per_group][used] = order[(starts[:, None] + j * BLOCK_WIDTH + lane)[used]]
+        leaf = np.repeat(np.arange(len(counts)), counts)
+        lane = np.arange(len(leaf)) - np.repeat(np.cumsum(counts) - counts, counts)
+        prims[first[leaf] + lane // BLOCK_WIDTH, lane % BLOCK_WIDTH] = \
+            order[np.repeat(starts, counts) + lane]
         used = prims >= 0
         flat = triangles.reshape(-1, 9)
-        for k in lane:       # a lane at a time keeps the gathered copy a quarter of the whole
+        for k in range(BLOCK_WIDTH):   # a lane at a time keeps the gathered copy a quarter of the whole
             rows = np.flatnonzero(used[:, k])
             packed[rows, :9, k] = flat[prims[rows, k]]
         return cls(packed)
-
-    def take(self, order: np.ndarray) -> "TriangleBlocks":
-        """The leaves (LEAF_BLOCKS blocks each) in `order`."""
-        rows = (LEAF_BLOCKS * np.asarray(order)[:, None] + np.arange(LEAF_BLOCKS)).ravel()
-        return TriangleBlocks(self.packed[rows])
 
 
 @dataclass(frozen=True)
@@ -83,8 +82,8 @@ class BVH:
 
     bounds    float32 (N, 6, NODE_WIDTH)  lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of each child box;
                                           an empty slot has lo = +inf, hi = -inf, never hit
-    children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: the leaf whose first block
-                                          is ~child (LEAF_BLOCKS blocks from there)
+    children  int32   (N, NODE_WIDTH)     >= 0: an inner node; < 0: a leaf, ~child = its first
+                                          block << LEAF_COUNT_BITS | its blocks - 1 (leaf_links)
     blocks    TriangleBlocks              the leaves; prims are indices into the input
     depth     int                         levels of nodes of the deepest tree, its root's included
     roots     int32   (G,)                each group's root node (node 0 for a single tree)
@@ -108,39 +107,37 @@ class BVH:
         v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
         tri_lo = np.minimum(np.minimum(v0, v1), v2)
         tri_hi = np.maximum(np.maximum(v0, v1), v2)
-        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, MAX_LEAF_SIZE, LEAF_SIZE,
+        tree, members, leaf_of = _build_binary(tri_lo, tri_hi, LEAF_SIZE, TEST_WIDTH,
                                                group, n_groups)
         bounds, children, depth, leaf_order, roots = _collapse(tree, n_groups)
         counts = np.bincount(leaf_of, minlength=tree.n_leaves)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         order = members[np.argsort(leaf_of, kind="stable")]
-        blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], counts[leaf_order],
-                                            LEAF_SIZE)
-        if not len(blocks.packed):   # no triangle at all: one padding leaf keeps buffers non-empty
-            blocks = TriangleBlocks.from_groups(triangles, order, np.zeros(1, np.int64),
-                                                np.zeros(1, np.int64), LEAF_SIZE)
-        return cls(bounds, leaf_blocks(children), blocks, depth, roots)
+        sizes = counts[leaf_order]
+        # No triangle at all: one padding block keeps the buffers non-empty.
+        blocks = TriangleBlocks.from_groups(triangles, order, starts[leaf_order], sizes) \
+            if len(sizes) else TriangleBlocks.from_groups(triangles, order, [0], [0])
+        return cls(bounds, leaf_links(bounds, children, sizes), blocks, depth, roots)
 
     @classmethod
     def from_order(cls, triangles: np.ndarray) -> "BVH":
         """A tree over triangles that already follow a space-filling curve (a terrain's cells
-        in Z order): leaves of LEAF_SIZE consecutive triangles, then nodes of NODE_WIDTH
+        in Z order): leaves of TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH
         consecutive children, level by level up to the root. No sort and no SAH, so it is
         many times faster than build(), and as good where the order is spatial."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
         n = len(triangles)
         if not n:
             return cls.build(triangles)
-        n_blocks = -(-n // LEAF_SIZE)         # leaves
-        starts = LEAF_SIZE * np.arange(n_blocks)
-        blocks = TriangleBlocks.from_groups(triangles, np.arange(n), starts,
-                                            np.minimum(LEAF_SIZE, n - starts), LEAF_SIZE)
-        lo = np.full((n_blocks * LEAF_SIZE, 3), np.inf, np.float32)
-        hi = np.full((n_blocks * LEAF_SIZE, 3), -np.inf, np.float32)
+        n_leaves = -(-n // TEST_WIDTH)
+        starts = TEST_WIDTH * np.arange(n_leaves)
+        sizes = np.minimum(TEST_WIDTH, n - starts)
+        lo = np.full((n_leaves * TEST_WIDTH, 3), np.inf, np.float32)
+        hi = np.full((n_leaves * TEST_WIDTH, 3), -np.inf, np.float32)
         lo[:n], hi[:n] = triangles.min(axis=1), triangles.max(axis=1)
-        lo = lo.reshape(n_blocks, LEAF_SIZE, 3).min(axis=1)
-        hi = hi.reshape(n_blocks, LEAF_SIZE, 3).max(axis=1)
-        codes = ~np.arange(n_blocks)            # the level below: leaves
+        lo = lo.reshape(n_leaves, TEST_WIDTH, 3).min(axis=1)
+        hi = hi.reshape(n_leaves, TEST_WIDTH, 3).max(axis=1)
+        codes = ~np.arange(n_leaves)            # the level below: leaves
         levels = []                             # bottom-up: (bounds, children with local codes)
         while True:
             k = len(codes)
@@ -157,19 +154,22 @@ class BVH:
                 break
         # Top-down numbering: a level's inner children index the level below it.
         levels.reverse()
-        sizes = [len(b) for b, _ in levels]
-        first = np.concatenate([[0], np.cumsum(sizes)])
+        level_sizes = [len(b) for b, _ in levels]
+        first = np.concatenate([[0], np.cumsum(level_sizes)])
         children = [np.where(c >= 0, c + first[i + 1], c) for i, (_, c) in enumerate(levels)]
         depth = len(levels)
         check_depth(depth)
         bounds, children, leaf_order, roots = depth_first(
-            np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32), sizes)
-        return cls(bounds, leaf_blocks(children), blocks.take(leaf_order), depth, roots)
+            np.concatenate([b for b, _ in levels]), np.concatenate(children).astype(np.int32),
+            level_sizes)
+        blocks = TriangleBlocks.from_groups(triangles, np.arange(n), starts[leaf_order],
+                                            sizes[leaf_order])
+        return cls(bounds, leaf_links(bounds, children, sizes[leaf_order]), blocks, depth, roots)
 
     def sah_cost(self, root: int = 0) -> float:
         """The surface-area heuristic's cost of the tree under roots[root]: the expected node
-        visits plus leaf-block tests of a ray through its box (a node and a block count
-        alike), the measure that compares builders."""
+        visits plus leaf tests of a ray through its box (a node and a float8 test of up to
+        TEST_WIDTH triangles count alike), the measure that compares builders."""
         lo, hi = self.bounds[:, 0::2], self.bounds[:, 1::2]        # (N, 3, NODE_WIDTH)
         present = np.isfinite(lo[:, 0])
         with np.errstate(invalid="ignore"):
@@ -181,7 +181,9 @@ class BVH:
         box = half_area(np.min(np.where(present[first], node[0::2], np.inf), axis=1),
                         np.max(np.where(present[first], node[1::2], -np.inf), axis=1))
         kids, area = self.children[first:end], area[first:end]
-        return float(1.0 + (area[kids >= 0].sum() + area[(kids < 0) & present[first:end]].sum()) / box)
+        leaf = (kids < 0) & present[first:end]
+        tests = -(-leaf_span(~kids[leaf])[1] // 2)
+        return float(1.0 + (area[kids >= 0].sum() + (area[leaf] * tests).sum()) / box)
 
     def nodes(self) -> np.ndarray:
         """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
@@ -190,9 +192,27 @@ class BVH:
         return node_records(self.bounds, self.children)
 
 
-def leaf_blocks(children: np.ndarray) -> np.ndarray:
-    """Links to leaves numbered 0, 1, ... (~k) as links to their first blocks (~LEAF_BLOCKS k)."""
-    return np.where(children < 0, ~(LEAF_BLOCKS * ~children), children).astype(np.int32)
+def leaf_layout(sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where leaves of `sizes` triangles, one after another, have their blocks: (first block,
+    blocks) of each; a leaf has as many blocks as its triangles fill, one at least."""
+    n_blocks = np.maximum(1, -(-np.asarray(sizes, np.int64) // BLOCK_WIDTH))
+    return np.cumsum(n_blocks) - n_blocks, n_blocks
+
+
+def leaf_span(links: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first block, blocks) of leaves from their links' complements (~child)."""
+    return links >> LEAF_COUNT_BITS, (links & ((1 << LEAF_COUNT_BITS) - 1)) + 1
+
+
+def leaf_links(bounds: np.ndarray, children: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """Children with leaves numbered 0, 1, ... (~k, of sizes[k] triangles, stored in that
+    order) as the kernels' links: ~(first block << LEAF_COUNT_BITS | blocks - 1). Empty slots
+    (an empty box) stay -1."""
+    first, n_blocks = leaf_layout(sizes)
+    code = np.concatenate([(first << LEAF_COUNT_BITS) | (n_blocks - 1), [0]])
+    leaf = (children < 0) & np.isfinite(bounds[:, 0])
+    return np.where(leaf, ~code[np.where(leaf, ~children, len(code) - 1)],
+                    children).astype(np.int32)
 
 
 def node_records(bounds: np.ndarray, children: np.ndarray) -> np.ndarray:

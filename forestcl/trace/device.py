@@ -21,7 +21,7 @@ from typing import Callable
 
 import pyopencl as cl
 
-from .bvh import LEAF_BLOCKS, STACK_SIZE
+from .bvh import LEAF_BLOCKS, LEAF_COUNT_BITS, STACK_SIZE
 from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
@@ -33,7 +33,8 @@ ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
 ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
-BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}"]
+BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}",
+                 f"-DLEAF_COUNT_BITS={LEAF_COUNT_BITS}"]
 
 
 def register_pip_drivers() -> None:
