@@ -256,7 +256,8 @@ def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
     links = ~kids[(kids < 0) & np.isfinite(nodes[:, 0])]
     first, count = leaf_span(links)
     # Each object is a leaf of its own; a soup's builder may gather small clusters.
-    assert set(count.tolist()) == {1, 2, 3, 4} if objects else len(set(count.tolist())) > 1
+    assert (set(count.tolist()) == set(range(1, LEAF_SIZE // 4 + 1)) if objects
+            else len(set(count.tolist())) > 1)
     # The leaves' blocks, one after another, are the whole array: nothing in it is unread.
     order = np.argsort(first)
     assert (first[order] == np.concatenate([[0], np.cumsum(count[order])[:-1]])).all()

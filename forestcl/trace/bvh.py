@@ -18,10 +18,11 @@ import numpy as np
 
 NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
 BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
-# Blocks a leaf holds at most. Sixteen triangles rather than eight: a ray then meets fewer
-# nodes and mispredicts fewer branches (callgrind: 10% fewer on primary rays), for 4 to 16%
-# more rays a second on the reference forest in alternating runs.
-LEAF_BLOCKS = 4
+# Blocks a leaf holds at most. Thirty-two triangles: a ray meets fewer nodes, whose tests and
+# stack are dearer than four float8 triangle tests. On the reference forest, in alternating
+# runs, leaves of 16 traced 4% more rays a second than leaves of 8, leaves of 32 15% more than
+# 16, and leaves of 64 11% fewer than 32.
+LEAF_BLOCKS = 8
 LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
 LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: its blocks - 1
 TEST_WIDTH = 2 * BLOCK_WIDTH    # triangles the kernel tests at once (float8): the SAH's leaf cost
