@@ -109,17 +109,21 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
             d = nd;
         }
         int j = top++;
-        for (; nearest_first && j > base && s->t[SLOT(j - 1)] < d; j--) {
-            s->node[j] = s->node[j - 1];
-            s->t[SLOT(j)] = s->t[SLOT(j - 1)];
+        if (nearest_first) {
+            for (; j > base && s->t[SLOT(j - 1)] < d; j--) {
+                s->node[j] = s->node[j - 1];
+                s->t[SLOT(j)] = s->t[SLOT(j - 1)];
+            }
+            s->t[SLOT(j)] = d;
         }
         s->node[j] = c;
-        s->t[SLOT(j)] = d;
     } while (entered);
     /* Positions from base up hold their own distances now; those RING or more below the
-     * top do not. */
-    const int fresh = s->valid < base ? s->valid : base;
-    s->valid = fresh > top - RING ? fresh : top - RING;
+     * top do not. (Any hit never reads them.) */
+    if (nearest_first) {
+        const int fresh = s->valid < base ? s->valid : base;
+        s->valid = fresh > top - RING ? fresh : top - RING;
+    }
     s->sp = top;
     *next_child = next;
     return true;
