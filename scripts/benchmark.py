@@ -20,7 +20,7 @@ at the compute units it measures. A configuration is one row of --csv/--markdown
 so sweeps over work-group sizes or compute units are more rows of the same table.
 
 Sweeps, like the paper's section 4 (render time against threads): compute units 1 ... all,
-and work-group sizes 1, 2, 4, ... 256 and the runtime's choice on all compute units. Writes
+and work-group sizes 1, 2, 4, ... 256 on all compute units. Writes
 benchmark.csv, benchmark.md and benchmark.png (time and speed-up against compute units, time
 against work-group size) into --out.
 
@@ -368,13 +368,9 @@ def plot(rows: list[dict], path: Path) -> None:
     speed.legend(loc="center right")
 
     wg = [r for r in rows if r["sweep"] == "work_group_size"]
-    sized = sorted((r for r in wg if r["work_group_size"]), key=lambda r: r["work_group_size"])
+    sized = sorted(wg, key=lambda r: r["work_group_size"])
     ax_wg.semilogx([r["work_group_size"] for r in sized], [1000 * r["time_s"] for r in sized],
                    "o-", base=2, color="tab:green")
-    for r in wg:
-        if r["work_group_size"] is None:
-            ax_wg.axhline(1000 * r["time_s"], ls="--", color="tab:orange", label="runtime's choice")
-            ax_wg.legend()
     ax_wg.set_xlabel("work-group size")
     ax_wg.set_ylabel("primary + shadow rays, ms")
     ax_wg.set_title(f"bvh, {wg[0]['compute_units'] if wg else ''} compute units")
@@ -502,7 +498,7 @@ def main(argv=None) -> None:
     plan += [("render", Config("reference", "mitsuba", accel="-", work_group_size=None, build="-",
                                compute_units=all_cu, task="render")) for _ in engines if _ == "mitsuba"]
     plan += [("work_group_size", Config("reference", "forestcl", compute_units=all_cu,
-                                        work_group_size=g)) for g in sizes + [None]]
+                                        work_group_size=g)) for g in sizes]
     plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
     # Every other OpenCL implementation installed, on all its compute units (not Oclgrind: a
     # simulator, thousands of times slower, and its 128 MB do not hold the reference forest).

@@ -21,7 +21,7 @@ def test_quick_benchmark_writes_its_three_outputs(tmp_path):
     units = [int(row["compute_units"]) for row in rows if row["sweep"] == "compute_units"]
     assert units == list(range(1, max(units) + 1))
     sizes = [row["work_group_size"] for row in rows if row["sweep"] == "work_group_size"]
-    assert "" in sizes and "1" in sizes          # the runtime's choice and the smallest size
+    assert "1" in sizes and "256" in sizes       # the smallest size and the largest
     for row in rows:
         speed = row["render_s"] if row["task"] == "render" else row["mrays_per_s"]
         assert float(speed) > 0 and float(row["time_s"]) > 0 and float(row["build_s"]) > 0

@@ -147,11 +147,16 @@ def test_accels_agree_exactly(renderers):
             np.testing.assert_array_equal(a, b)
 
 
+def random_scene(seed: int, n_triangles: int, n_rays: int):
+    """Triangles scattered about the origin and rays through them: (triangles, origins, directions)."""
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=(n_triangles, 3, 3)).astype(np.float32),
+            rng.normal(scale=2, size=(n_rays, 3)).astype(np.float32),
+            rng.normal(size=(n_rays, 3)).astype(np.float32))
+
+
 def test_prepared_queries_match_one_shot_queries(renderer):
-    rng = np.random.default_rng(5)
-    tris = rng.normal(size=(500, 3, 3)).astype(np.float32)
-    origins = rng.normal(scale=2, size=(1000, 3)).astype(np.float32)
-    directions = rng.normal(size=(1000, 3)).astype(np.float32)
+    tris, origins, directions = random_scene(5, 500, 1000)
     prepared = renderer.prepare(tris)
     for a, b in zip(prepared.intersect(origins, directions), renderer.intersect(tris, origins, directions)):
         np.testing.assert_array_equal(a, b)
@@ -195,10 +200,7 @@ def test_bad_input_is_rejected(renderers, triangles, origins, directions, match)
 def test_queries_of_every_size_read_only_their_own_rays(renderer):
     # The renderer keeps its ray and result buffers from call to call: a smaller query
     # after a larger one must not see the larger one's rays, nor a larger one stale results.
-    rng = np.random.default_rng(8)
-    tris = rng.normal(size=(300, 3, 3)).astype(np.float32)
-    origins = rng.normal(scale=2, size=(3000, 3)).astype(np.float32)
-    directions = rng.normal(size=(3000, 3)).astype(np.float32)
+    tris, origins, directions = random_scene(8, 300, 3000)
     prepared = renderer.prepare(tris)
     t_all, prim_all = prepared.intersect(origins, directions)
     hit_all = prepared.occluded(origins, directions, 2.0)

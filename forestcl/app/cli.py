@@ -39,7 +39,7 @@ def run_flags() -> argparse.ArgumentParser:
     p = Parser(add_help=False)
     g = p.add_argument_group("device")
     g.add_argument("-t", "--work-group-size", type=int_in(1, 4096),
-                   help="OpenCL local size (the paper's threads; default: the runtime's choice)")
+                   help="OpenCL local size (the paper's threads; default: 64, a render tile)")
     g.add_argument("--compute-units", type=int_in(1, 4096), help="compute units to use (all)")
     g.add_argument("--device", metavar="P:D|NAME", help="OpenCL device: platform:device index or a "
                    "name fragment such as intel or pocl (default: PYOPENCL_CTX, else PoCL's CPU device)")

@@ -27,6 +27,10 @@ KEPT_BYTES = 64 << 20
 BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
+# The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
+# large enough that its per-work-item copies of the traversal stack miss the caches: the
+# reference picture took 0.386 s on two compute units against 0.315 s at 64.
+DEFAULT_WORK_GROUP_SIZE = TILE * TILE
 # The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
 # srgb_code() rounds at (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
@@ -261,8 +265,9 @@ class Renderer:
     device: a pyopencl.Device or "platform:device" indices, else PYOPENCL_CTX, else the
     first CPU device.
     compute_units: use only this many compute units (an OpenCL sub-device); None for all.
-    work_group_size: the local size of every launch (the paper's thread count); None lets
-    the runtime choose. accel: "bvh", a two-level BVH (a BLAS per prototype or tree, a TLAS
+    work_group_size: the local size of every launch (the paper's thread count); None takes
+    DEFAULT_WORK_GROUP_SIZE, an 8 x 8 tile of the render kernel (or the most the device
+    allows, if fewer). accel: "bvh", a two-level BVH (a BLAS per prototype or tree, a TLAS
     over the instances); "flat", one BVH over every triangle; or the paper's "spheres", a
     bounding sphere per instance. All three give the same images.
     build: who builds the BVHs of "bvh" and "flat": "ploc", PLOC clustering in OpenCL on this
@@ -297,7 +302,7 @@ class Renderer:
                                       f"{self.build_log}\n{e}") from None
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
-        self.work_group_size = (None if work_group_size is None
+        self.work_group_size = (min(DEFAULT_WORK_GROUP_SIZE, limit) if work_group_size is None
                                 else check_int("work_group_size", work_group_size, 1, limit))
         self.max_alloc_bytes = self.device.max_mem_alloc_size
         # A CPU device reads the host's memory: a scene's arrays can be its buffers as they are.
@@ -305,7 +310,7 @@ class Renderer:
         if announce is not None:
             announce(f"{self.device.name.strip()} ({self.device.platform.name.strip()}), "
                      f"{self.compute_units} compute units, work-group size "
-                     f"{self.work_group_size or 'chosen by the runtime'}, accel {accel}, "
+                     f"{self.work_group_size}, accel {accel}, "
                      f"build {build}")
         self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
         self._kept: dict[str, cl.Buffer] = {}    # output()'s buffers, by name
