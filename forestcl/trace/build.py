@@ -32,7 +32,6 @@ from .bvh import BLOCK_WIDTH, BVH, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlock
 NEIGHBOURS = 8
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
-LOCAL_SIZE = 64      # work-items per work-group unless the Renderer sets its own
 MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
 RADIX_BITS = 8
 
@@ -71,8 +70,7 @@ class PlocBuilder:
 
     name = "ploc"
 
-    def __init__(self, context: cl.Context, queue: cl.CommandQueue,
-                 work_group_size: int | None = None):
+    def __init__(self, context: cl.Context, queue: cl.CommandQueue, work_group_size: int):
         self.context, self.queue = context, queue
         self.device = context.devices[0]
         source = devices.kernel_folder().joinpath("build.cl").read_text()
@@ -81,7 +79,8 @@ class PlocBuilder:
             self.kernels = {k.function_name: k for k in program.all_kernels()}
         limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
                     for k in self.kernels.values())
-        self.local_size = min(limit, work_group_size or LOCAL_SIZE)
+        # The Renderer's local size, or the most the builder's kernels allow, if fewer.
+        self.local_size = min(limit, work_group_size)
         self._zero_copy = devices.reads_host_memory(self.device)
         self._scratch: _Scratch | None = None
 

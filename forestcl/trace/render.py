@@ -341,7 +341,8 @@ class Renderer:
         """A read-only device copy of `array`, or MemoryError naming it if it cannot fit.
         With `keep` (a list that lives as long as the buffer) a CPU device reads an array
         aligned to devices.ZERO_COPY_ALIGNMENT bytes (geometry.mesh.aligned_empty) in place
-        instead of a copy, and `keep` holds it: the largest of a scene's arrays is then in memory once."""
+        instead of a copy, and `keep` holds it: the largest of a scene's arrays is then in
+        memory once."""
         array = np.ascontiguousarray(array)
         self._check_alloc(name, array.nbytes)
         if array.nbytes == 0:   # OpenCL has no empty buffers; nothing ever reads this one
