@@ -4,10 +4,10 @@
  * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the
  * fixed offsets `samples` (in [0, 1) of the pixel), each followed as a path of `bounces`
  * bounces (0: the hit alone), shaded (and fogged) or given the sky's colour, clamped and
- * averaged in linear light, then encoded as 8-bit sRGB (srgb_levels: see srgb_code); and the
- * number of rays traced for the pixel (primary, shadow, sky and bounce) for the statistics,
- * both row by row in the window. A pixel's colour depends on
- * its place in the whole image alone, so windows put together are the whole image, byte for
+ * averaged in linear light, then encoded as 8-bit sRGB (srgb_levels, srgb_buckets: see
+ * srgb_code); and the number of rays traced for the pixel (primary, shadow, sky and bounce)
+ * for the statistics, both row by row in the window. A pixel's colour depends on its place
+ * in the whole image alone, so windows put together are the whole image, byte for
  * byte. The global size may be padded up to a multiple of the work-group size; the extra
  * work-items do nothing. Each sample's sky rays are keyed by a hash of the pixel's place in
  * the whole image and the sample's number, for the same reason.
@@ -24,7 +24,8 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
                      __global const float4 *irradiance, __global const float2 *sky_pattern,
                      const int n_sky, const int bounces, const float4 fog,
                      __global const float2 *samples, const int n_samples,
-                     __global const float *srgb_levels, const int4 window, const int first,
+                     __global const float *srgb_levels, __global const uchar *srgb_buckets,
+                     const int4 window, const int first,
                      const int end, __global uchar4 *image, __global int *rays)
 {
     const int q = first + (int)get_global_id(0);
@@ -86,7 +87,8 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
         sum += min(c, 1.0f);   /* clamp first: an edge against a bright sky blends evenly */
     }
     const float3 c = sum / (float)n_samples;
-    image[p] = (uchar4)(srgb_code(srgb_levels, c.x), srgb_code(srgb_levels, c.y),
-                        srgb_code(srgb_levels, c.z), 255);
+    image[p] = (uchar4)(srgb_code(srgb_levels, srgb_buckets, c.x),
+                        srgb_code(srgb_levels, srgb_buckets, c.y),
+                        srgb_code(srgb_levels, srgb_buckets, c.z), 255);
     rays[p] = n_samples + extra_rays;
 }

@@ -68,12 +68,17 @@ float3 fogged(__global const float4 *sky, const float4 fog, const float3 o, cons
 
 /* The 8-bit sRGB code of a linear value c in [0, 1]: how many of the code boundaries
  * levels[1..255] (the linear values of codes k - 1/2; levels[0] is below 0) lie at or below
- * c, by binary search. That is the sRGB curve rounded to nearest, without a pow per channel,
- * which PoCL makes a slow call, and without depending on a driver's pow. */
-inline uint srgb_code(__global const float *levels, const float c)
+ * c. That is the sRGB curve rounded to nearest, without a pow per channel, which PoCL makes a
+ * slow call, and without depending on a driver's pow. It starts from the code at the bottom
+ * of c's bucket of floats (bucket_codes, forestcl/trace/sky.py: from SRGB_FLOOR on, by the
+ * float's top 16 bits) and steps up past the boundaries at or below c: one or two loads
+ * instead of a binary search's eight, 6% of a picture's time. */
+inline uint srgb_code(__global const float *levels, __global const uchar *bucket_codes,
+                      const float c)
 {
-    uint k = 0;
-    for (uint step = 128; step > 0; step >>= 1)
-        k += levels[k + step] <= c ? step : 0;
+    const float x = clamp(c, 0.0f, 1.0f);
+    uint k = x < SRGB_FLOOR ? 0 : bucket_codes[(as_uint(x) - as_uint(SRGB_FLOOR)) >> 16];
+    while (k < 255 && levels[k + 1] <= x)
+        k++;
     return k;
 }

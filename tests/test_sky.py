@@ -1,13 +1,15 @@
 """Sky, fog, anti-aliasing, linear light and soft shadows, on the real OpenCL kernels."""
 
 import numpy as np
+import pyopencl as cl
 import pytest
 import trimesh
 
 from forestcl import (BARK, Camera, DaylightSky, Fog, GradientSky, Light, Renderer, Scene,
                       SunLight)
-from forestcl.trace.render import SRGB_LEVELS, sample_pattern
-from forestcl.trace.sky import srgb_to_linear
+from forestcl.trace import device as devices
+from forestcl.trace.render import sample_pattern
+from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_FLOOR, SRGB_LEVELS, srgb_to_linear
 from test_render import make_mesh, make_still_life, still_life_scene
 
 HIGH_SUN = SunLight.from_angles(70.0, 180.0)
@@ -60,6 +62,43 @@ def test_srgb_levels_round_every_code_to_itself():
     codes = np.arange(256)
     linear = srgb_to_linear(codes / 255).astype(np.float32)
     np.testing.assert_array_equal(np.searchsorted(SRGB_LEVELS, linear, side="right") - 1, codes)
+
+
+# The render kernel's encoding, one value per work-item.
+ENCODE_KERNEL = """
+__kernel void encode(__global const float *levels, __global const uchar *buckets,
+                     __global const float *c, __global uchar *code)
+{
+    const int i = get_global_id(0);
+    code[i] = srgb_code(levels, buckets, c[i]);
+}
+"""
+
+
+def test_the_kernels_srgb_code_is_the_nearest_code_of_every_float(renderer):
+    """srgb_code against the levels' definition, on the floats next to every level and every
+    bucket's edge (where a wrong start or a missed step would show), on 2^20 others spread
+    over [0, 1] and on values outside it."""
+    folder = devices.kernel_folder()
+    source = "\n".join(folder.joinpath(name).read_text() for name in ("ray.cl", "sky.cl"))
+    program = cl.Program(renderer.context, source + ENCODE_KERNEL).build(options=devices.BUILD_OPTIONS)
+    first = np.float32(SRGB_FLOOR).view(np.uint32) >> 16
+    edges = (np.arange(first, first + len(SRGB_BUCKET_CODES) + 1, dtype=np.uint32) << 16)
+    marks = np.concatenate([SRGB_LEVELS[1:].view(np.uint32), edges]).astype(np.int64)
+    near = (marks[:, None] + np.arange(-40, 41)).ravel()
+    spread = np.random.default_rng(5).integers(0, np.float32(1.0).view(np.uint32), 1 << 20)
+    c = np.concatenate([np.concatenate([near, spread]).astype(np.uint32).view(np.float32),
+                        np.float32([0.0, -0.0, 1.0, -1e-3, -5.0, 1.0 + 1e-7, 3.0, np.inf])])
+    expected = np.clip(np.searchsorted(SRGB_LEVELS, c, side="right") - 1, 0, 255)
+    mf = cl.mem_flags
+    buffers = [cl.Buffer(renderer.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+               for a in (SRGB_LEVELS, SRGB_BUCKET_CODES, c)]
+    out = cl.Buffer(renderer.context, mf.WRITE_ONLY, len(c))
+    program.encode(renderer.queue, (len(c),), None, *buffers, out)
+    code = np.empty(len(c), np.uint8)
+    cl.enqueue_copy(renderer.queue, code, out)
+    np.testing.assert_array_equal(code, expected)
+    assert len(np.unique(code)) == 256
 
 
 def ground_view(fog):

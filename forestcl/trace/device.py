@@ -22,6 +22,7 @@ from typing import Callable
 import pyopencl as cl
 
 from .bvh import LEAF_BLOCKS, LEAF_COUNT_BITS, STACK_SIZE
+from .sky import SRGB_FLOOR
 from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
@@ -34,7 +35,7 @@ ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
 BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}",
-                 f"-DLEAF_COUNT_BITS={LEAF_COUNT_BITS}"]
+                 f"-DLEAF_COUNT_BITS={LEAF_COUNT_BITS}", f"-DSRGB_FLOOR={SRGB_FLOOR.hex()}f"]
 
 
 def register_pip_drivers() -> None:

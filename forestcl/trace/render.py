@@ -16,7 +16,7 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
 from .scene import Light, Scene, soil_map
-from .sky import sky_irradiance, srgb_to_linear
+from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
@@ -31,9 +31,6 @@ TILE = 8
 # large enough that its per-work-item copies of the traversal stack miss the caches: the
 # reference picture took 0.386 s on two compute units against 0.315 s at 64.
 DEFAULT_WORK_GROUP_SIZE = TILE * TILE
-# The linear light at each 8-bit sRGB code less half a step: the boundaries the kernel's
-# srgb_code() rounds at (the first lies below 0).
-SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
 
 
 def _vertex_normals(geometry) -> np.ndarray:
@@ -312,7 +309,8 @@ class Renderer:
                      f"{self.compute_units} compute units, work-group size "
                      f"{self.work_group_size}, accel {accel}, "
                      f"build {build}")
-        self._srgb_levels = self.upload("sRGB levels", SRGB_LEVELS)
+        self._srgb_tables = (self.upload("sRGB levels", SRGB_LEVELS),
+                             self.upload("sRGB bucket codes", SRGB_BUCKET_CODES))
         self._kept: dict[str, cl.Buffer] = {}    # output()'s buffers, by name
         self._scene_mesh = None
         self._scene_buffers = None
@@ -489,7 +487,7 @@ class Renderer:
                 self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
                 np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)),
                 np.int32(scene.spp),
-                self._srgb_levels, np.array([x0, y0, w, h], np.int32)]
+                *self._srgb_tables, np.array([x0, y0, w, h], np.int32)]
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)

@@ -61,6 +61,24 @@ def srgb_to_linear(rgb) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+# The kernels' 8-bit sRGB encoding (kernels/sky.cl, srgb_code) rounds at these: the linear
+# light at each code less half a step (the first lies below 0).
+SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
+# It starts from a bucket's code: the floats from SRGB_FLOOR (below it every value is code 0)
+# to 1 fall into buckets by their top 16 bits, exponent and seven bits of mantissa.
+SRGB_FLOOR = 2.0 ** -13
+
+
+def _srgb_bucket_codes() -> np.ndarray:
+    """uint8: the code at the lowest float of each bucket."""
+    first, last = (np.float32(v).view(np.uint32) >> 16 for v in (SRGB_FLOOR, 1.0))
+    lowest = (np.arange(first, last + 1, dtype=np.uint32) << 16).view(np.float32)
+    return (np.searchsorted(SRGB_LEVELS, lowest, side="right") - 1).astype(np.uint8)
+
+
+SRGB_BUCKET_CODES = _srgb_bucket_codes()
+
+
 @dataclass(frozen=True)
 class GradientSky:
     """A sky blending from `horizon` (and below it) up to `zenith`, in linear light."""
