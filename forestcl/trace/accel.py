@@ -197,7 +197,9 @@ class BlasCache:
 
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
-        """A Blas per group, and how many had to be built."""
+        """A Blas per group, and how many had to be built. Groups are built `bottom_up` only
+        by a builder that `follows_curves`."""
+        bottom_up = np.asarray(bottom_up, bool) & builder.follows_curves
         digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())

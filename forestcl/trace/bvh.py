@@ -251,6 +251,9 @@ class SahBuilder:
     """The numpy binned-SAH build on the host (build="sah"): the quality reference."""
 
     name = "sah"
+    # A terrain's BLAS is built from its cells' curve instead (BVH.from_order): five times
+    # faster than binned SAH.
+    follows_curves = True
     triangles = staticmethod(BVH.build)
     boxes = staticmethod(BoxTree.build)
     keeping_scratch = staticmethod(nullcontext)   # it has none to keep
