@@ -76,7 +76,7 @@ float3 fogged(__global const float4 *sky, const float4 fog, const float3 o, cons
 inline uint srgb_code(__global const float *levels, __global const uchar *bucket_codes,
                       const float c)
 {
-    const float x = clamp(c, 0.0f, 1.0f);
+    const float x = c > 0.0f ? (c < 1.0f ? c : 1.0f) : 0.0f;   /* (clamp is a call) */
     uint k = x < SRGB_FLOOR ? 0 : bucket_codes[(as_uint(x) - as_uint(SRGB_FLOOR)) >> 16];
     while (k < 255 && levels[k + 1] <= x)
         k++;
