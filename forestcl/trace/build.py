@@ -72,8 +72,8 @@ class PlocBuilder:
     # Terrains too are built by PLOC, not from their cells' curve (BVH.from_order): faster
     # (2.1 M terrain triangles in 0.46 to 0.52 s on two compute units against 0.72 to 0.82 s),
     # and a far better tree where a far field's rings follow the near grid, boxes turning
-    # their corners across the whole forest: the reference forest's primary rays met 11.5
-    # nodes instead of 14.4 and its picture took 0.89 to 0.95 of the time.
+    # their corners across the whole forest: the reference forest's primary rays meet 11.5
+    # nodes instead of 14.4.
     follows_curves = False
 
     def __init__(self, context: cl.Context, queue: cl.CommandQueue, work_group_size: int):
