@@ -60,8 +60,8 @@ inline float unit_float(const uint h)
 
 /* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. A
  * lattice point's value is one hash of its two coordinates, each times an odd constant, and
- * the key: four hashes a point of the ground instead of six, 0.9% of a picture's
- * instructions for its three noises. */
+ * the key: four hashes a noise instead of six, 0.9% of a picture's instructions for the
+ * ground's three noises. */
 float value_noise(const float2 q, const uint key)
 {
     const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);

@@ -81,7 +81,7 @@ def test_the_kernels_srgb_code_is_the_nearest_code_of_every_float(renderer):
     over [0, 1] and on values outside it."""
     folder = devices.kernel_folder()
     source = "\n".join(folder.joinpath(name).read_text() for name in ("ray.cl", "sky.cl"))
-    program = cl.Program(renderer.context, source + ENCODE_KERNEL).build(options=devices.BUILD_OPTIONS)
+    program, _ = devices.build_program(renderer.context, source + ENCODE_KERNEL)
     first = np.float32(SRGB_FLOOR).view(np.uint32) >> 16
     edges = (np.arange(first, first + len(SRGB_BUCKET_CODES) + 1, dtype=np.uint32) << 16)
     marks = np.concatenate([SRGB_LEVELS[1:].view(np.uint32), edges]).astype(np.int64)
