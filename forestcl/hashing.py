@@ -23,15 +23,18 @@ def mix64(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def hash_uniform(key: np.ndarray, count: int) -> np.ndarray:
-    """`count` uniforms in [0, 1) for every uint64 key: float64 (len(key), count)."""
+def hash_uniform(key: np.ndarray, count: int, dtype=np.float64) -> np.ndarray:
+    """`count` uniforms in [0, 1) for every uint64 key: (len(key), count) of `dtype`, float64
+    from the hash's top 53 bits or float32 from its top 24, exactly."""
     key = np.asarray(key, dtype=np.uint64)
-    out = np.empty((len(key), count), np.float64)
+    bits = np.finfo(dtype).nmant + 1
+    out = np.empty((len(key), count), dtype)
     lane = np.arange(1, count + 1, dtype=np.uint64)
     for a in range(0, len(key), HASH_BATCH):
         with np.errstate(over="ignore"):
             lanes = key[a:a + HASH_BATCH, None] * np.uint64(0x9E3779B97F4A7C15) + lane
-        np.multiply(mix64(lanes) >> np.uint64(11), 1.0 / (1 << 53), out=out[a:a + HASH_BATCH])
+        np.multiply(mix64(lanes) >> np.uint64(64 - bits), 2.0 ** -bits, out=out[a:a + HASH_BATCH],
+                    casting="same_kind")
     return out
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -24,22 +24,36 @@ def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
     return raw[at:at + nbytes].view(dtype).reshape(shape)
 
 
-def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit vectors along rows of v, and a mask of rows that had a usable length."""
-    n = np.sqrt(np.einsum("ij,ij->i", v, v))
+def unit_columns(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors along the columns of v (3, N), and a mask of those that had a usable
+    length; 0 for the others. Vectors as columns, because numpy runs a long row of one
+    component several times faster than many rows of three."""
+    x, y, z = v
+    n = x * x
+    n += y * y
+    n += z * z
+    np.sqrt(n, out=n)
     ok = n > 1e-12
-    out = np.zeros_like(v)
-    np.divide(v, n[:, None], out=out, where=ok[:, None])
+    n[~ok] = np.inf
+    out = v / n
+    out[:, ~ok] = 0.0     # not -0 for a short vector that pointed down
     return out, ok
 
 
+def unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """unit_columns of the rows of v (N, 3), as rows (a view of columns)."""
+    out, ok = unit_columns(v.T)
+    return out.T, ok
+
+
+def cross_columns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of the columns of (3, N) arrays (or of a (3,) vector with them)."""
+    return np.stack([a[j] * b[k] - a[k] * b[j] for j, k in ((1, 2), (2, 0), (0, 1))])
+
+
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (N, 3) arrays: np.cross's result, with fewer temporaries."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        np.subtract(a[:, j] * b[:, k], a[:, k] * b[:, j], out=out[:, i])
-    return out
+    """Row-wise cross products of (N, 3) arrays, as rows (a view of columns)."""
+    return cross_columns(a.T, b.T).T
 
 
 @dataclass(frozen=True)
@@ -194,21 +208,23 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
     the card's centre towards each corner, so a flat card shades like a leaf curved about its
     midrib and tip (the two halves share their corners' codes).
     """
-    along, _ = unit_rows(rnd[:, :3] - 0.5)
-    across, _ = unit_rows(cross_rows(along, rnd[:, 3:6] - 0.5))
-    half_len = (0.5 * size)[:, None] * along
-    half_wid = (0.5 * width * size)[:, None] * across
-    out = np.empty((len(centre), 2, 3, 3), dtype=np.float32)
-    out[:, 0, 0] = out[:, 1, 0] = centre + half_len
-    out[:, 0, 2] = out[:, 1, 1] = centre - half_len
-    out[:, 0, 1] = centre + half_wid
-    out[:, 1, 2] = centre - half_wid
+    along, _ = unit_columns(rnd[:, :3].T - 0.5)
+    across, _ = unit_columns(cross_columns(along, rnd[:, 3:6].T - 0.5))
+    centre = np.asarray(centre).T
+    half_len = (0.5 * size) * along
+    half_wid = (0.5 * width * size) * across
+    out = np.empty((len(size), 2, 3, 3), dtype=np.float32)
+    for k in range(3):
+        out[:, 0, 0, k] = out[:, 1, 0, k] = centre[k] + half_len[k]
+        out[:, 0, 2, k] = out[:, 1, 1, k] = centre[k] - half_len[k]
+        out[:, 0, 1, k] = centre[k] + half_wid[k]
+        out[:, 1, 2, k] = centre[k] - half_wid[k]
     # The face normal and the two in-plane axes are orthonormal, so every corner's lean has
     # the same length: the codes need no normalising.
-    face = cross_rows(along, across)
-    tip, back, side, other = (encode_normals(face + LEAF_BEND * d)
+    face = cross_columns(along, across)
+    tip, back, side, other = (octahedral_codes(*(face + LEAF_BEND * d).astype(np.float32, copy=False))
                               for d in (along, -along, across, -across))
-    codes = np.empty((len(centre), 2, 3), np.uint32)
+    codes = np.empty((len(size), 2, 3), np.uint32)
     codes[:, 0, 0] = codes[:, 1, 0] = tip
     codes[:, 0, 2] = codes[:, 1, 1] = back
     codes[:, 0, 1] = side
@@ -216,20 +232,20 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
     return out.reshape(-1, 3, 3), codes.reshape(-1, 3)
 
 
-def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray, pool: Executor | None = None) -> np.ndarray:
     """Per-object sphere (centre of the box, radius to the farthest vertex), float32 (O, 4).
 
     The radius is rounded up so that float32 tests against the sphere keep every vertex.
-    An object with no triangles yet (a seedling) keeps a zero sphere.
+    An object with no triangles yet (a seedling) keeps a zero sphere. `pool` (an Executor)
+    takes the batches of objects side by side.
     """
     out = np.zeros((len(ranges) - 1, 4), dtype=np.float64)
     count = 3 * np.diff(ranges)  # vertices per object
     filled = np.flatnonzero(count > 0)
+
     # Objects a batch at a time, so the coordinates' transposed copy and the distances stay
     # small enough for the caches instead of several copies of the whole mesh.
-    for batch in np.array_split(filled, max(1, int(count.sum()) // SPHERE_BATCH_VERTICES)):
-        if not len(batch):
-            continue
+    def spheres(batch):
         lo, hi = ranges[batch[0]], ranges[batch[-1] + 1]
         # Coordinates as rows, so each object's vertices are one contiguous run to reduce.
         coords = np.ascontiguousarray(triangles[lo:hi].reshape(-1, 3).T)
@@ -242,6 +258,11 @@ def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
         radius = radius.astype(np.float64)  # padded in float64
         out[batch, :3] = centre.T
         out[batch, 3] = radius * (1.0 + 1e-5) + 1e-6 * (1.0 + np.abs(centre).max(axis=0))
+
+    batches = [batch for batch in np.array_split(filled, max(1, int(count.sum()) // SPHERE_BATCH_VERTICES))
+               if len(batch)]
+    for _ in (pool.map if pool is not None else map)(spheres, batches):
+        pass
     return out.astype(np.float32)
 
 
@@ -310,9 +331,10 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
 
     # The parts write disjoint runs, so they are made side by side on the cores (numpy lets
     # go of the GIL in its loops), each as it would be alone: the same bytes.
-    with ThreadPoolExecutor(max(1, min(len(parts), os.cpu_count() or 1))) as pool:
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
         for _ in pool.map(place, parts, counts, into):
             pass
+        spheres = bounding_spheres(tris, ranges, pool)
     obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
-    return Mesh(tris, mat, obj, bounding_spheres(tris, ranges), tuple(materials), tuple(names),
+    return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)

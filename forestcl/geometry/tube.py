@@ -73,8 +73,9 @@ class Rings:
         after[prev[linked]] = ring[linked]
         lo = np.where(linked, prev, ring)
         hi = np.where(after >= 0, after, ring)
-        run = (np.linalg.norm(centre[hi] - centre, axis=1)
-               + np.linalg.norm(centre - centre[lo], axis=1))
+        # Each ring's gap back to its prev (0 at a first ring) is the next ring's gap forward.
+        gap = np.linalg.norm(centre - centre[lo], axis=1)
+        run = np.where(after >= 0, gap[after], 0.0) + gap
         slope = np.zeros(len(axis))
         np.divide(radius[hi] - radius[lo], run, out=slope, where=run > 0.0)
         return cls(centre, axis, radius, u, slope, parity)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
@@ -296,14 +297,18 @@ class Forest:
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
         for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
-        ground, ground_ids, ground_normals = self._ground()
+        # The ground is made on a second core while the trees' parts are laid out.
+        with ThreadPoolExecutor(1) as pool:
+            made = pool.submit(self._ground)
+            tree_parts = self._tree_parts()
+            ground, ground_ids, ground_normals = made.result()
         if not self.instanced:
-            parts = self._tree_parts() + [(ground, ground_ids, np.full(len(ground), self.n_trees),
-                                           ground_normals)]
+            parts = tree_parts + [(ground, ground_ids, np.full(len(ground), self.n_trees),
+                                   ground_normals)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
         n_protos = self.n_prototypes
-        every = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
+        every = meshing.assemble(tree_parts, self.materials(), self.material_names(),
                                  n_objects=n_protos)
         ranges = every.object_ranges()
         # Each prototype is one object of `every`: its slice, with its sphere, as a Mesh of one.

@@ -16,6 +16,7 @@ from ..hashing import branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
 MESH_BATCH = 1 << 14     # bark bands (or leaves) meshed per step
+PIECE_TRIANGLES = 1 << 20   # triangles per Part of a stand's mesh, about
 # The root flare, in trunk radii: from FLARE_RISE above its base the trunk widens to
 # FLARE_GROUND at the base and FLARE_DEEP at its foot, sunk SINK_DEPTH below the base plus
 # SINK_SLOPE times the ground's fall across the foot (over 1: the fall is only sampled).
@@ -39,6 +40,13 @@ def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
         "feed": 1.0 + 0.5 * v * w[:, 3],
         "scale": 1.0 + 0.4 * v * w[:, 4],
     }
+
+
+def pieces(count: int, per_unit: int) -> list[slice]:
+    """Consecutive slices of `count` units of `per_unit` triangles, PIECE_TRIANGLES or fewer
+    each (a unit at least); none for no units."""
+    step = max(1, PIECE_TRIANGLES // per_unit)
+    return [slice(a, a + step) for a in range(0, count, step)]
 
 
 class Stand:
@@ -77,16 +85,18 @@ class Stand:
         self.steps += 1
 
     def mesh_parts(self, bark_id: int, leaf_id: int) -> list[meshing.Part]:
-        """The bark's tubes and the leaf cards, as meshing.Parts made a batch of bands (or
-        leaves) at a time when assembled."""
+        """The bark's tubes and the leaf cards, as meshing.Parts of about PIECE_TRIANGLES each,
+        made a batch of bands (or leaves) at a time when assembled: pieces enough for every
+        core to take a share of the bark and of the leaves."""
         p, b = self.species.params, self.branches
         scale, tree = self.traits_per_tree["scale"], b.tree
         start, length = self.spans()
         rings, lo, hi, owner = self.bark_tubes(start, length)
         segments = p.ring_segments
 
-        def bark():
-            # Each ring's vertices once, though most rings end one band and start the next.
+        def bark(lo, hi):
+            # Each ring's vertices once, though most rings end one band and start the next
+            # (a ring at the seam of two pieces is made by both, the same bits).
             used = np.zeros(len(rings.axis), bool)
             used[lo] = used[hi] = True
             vertices = rings.vertices(used, segments)
@@ -99,29 +109,35 @@ class Stand:
                 at = slice(0, 2 * segments * len(lo[band]))
                 rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
                 yield triangles[at], bark_id, normals[at]
-        parts = [meshing.Part(self.objects[owner], 2 * segments, bark)]
+        parts = [meshing.Part(self.objects[owner[piece]], 2 * segments,
+                              lambda piece=piece: bark(lo[piece], hi[piece]))
+                 for piece in pieces(len(lo), 2 * segments)]
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
             tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
             n = p.leaves_per_branch
 
-            def leaves():
+            def leaves(tips):
                 step = max(1, MESH_BATCH // n)
                 for a in range(0, len(tips), step):
                     tip = tips[a:a + step]
                     keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
                     with np.errstate(over="ignore"):
                         leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-                    rnd = hash_uniform(leaf_keys, 9)
-                    leaf_tree = np.repeat(tree[tip], n)
-                    end = start[tip] + b.direction[tip] * length[tip, None]
-                    centre = (np.repeat(end, n, axis=0)
-                              + (2.0 * rnd[:, :3] - 1.0) * (p.leaf_spread * scale[leaf_tree])[:, None])
-                    cards, codes = meshing.leaf_cards(centre, rnd[:, 3:], p.leaf_size * scale[leaf_tree],
+                    # float32 from here: the cards are, and the work runs twice as wide.
+                    rnd = hash_uniform(leaf_keys, 9, np.float32)
+                    leaf_scale = np.repeat(scale[tree[tip]].astype(np.float32), n)
+                    end = (start[tip] + b.direction[tip] * length[tip, None]).astype(np.float32)
+                    # As columns (3, L), as leaf_cards works.
+                    centre = (np.repeat(end.T, n, axis=1)
+                              + (2.0 * rnd[:, :3].T - 1.0) * (p.leaf_spread * leaf_scale))
+                    cards, codes = meshing.leaf_cards(centre.T, rnd[:, 3:], p.leaf_size * leaf_scale,
                                                       p.leaf_width)
                     yield cards, leaf_id, codes
-            parts.append(meshing.Part(self.objects[tree[tips]], 2 * n, leaves))
+            parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
+                                   lambda piece=piece: leaves(tips[piece]))
+                      for piece in pieces(len(tips), 2 * n)]
         return parts
 
     def spans(self) -> tuple[np.ndarray, np.ndarray]:
