@@ -334,7 +334,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
         for _ in pool.map(place, parts, counts, into):
             pass
+        obj = pool.submit(np.repeat, np.arange(n_objects, dtype=np.int32), np.diff(ranges))
         spheres = bounding_spheres(tris, ranges, pool)
-    obj = np.repeat(np.arange(n_objects, dtype=np.int32), np.diff(ranges))
-    return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
+    return Mesh(tris, mat, obj.result(), spheres, tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)

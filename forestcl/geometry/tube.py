@@ -124,13 +124,15 @@ class Rings:
         row, points, codes = vertices
         segments = points.shape[1]
         j = np.arange(segments)
-        # Which vertex each corner takes, (2, segments, 2, 3), for lo not turned and turned:
-        # hi's vertex j + turn lies between lo's j and j + 1.
+        # Which vertex each corner of a band takes, (2, segments * 2 * 3), for lo not turned
+        # and turned: hi's vertex j + turn lies between lo's j and j + 1.
         slot = np.array([[np.stack([j, j + 1, j + turn], -1) % segments,
                           np.stack([j + turn, j + 1, j + 1 + turn], -1) % segments]
-                         for turn in (0, 1)]).transpose(0, 2, 1, 3)
-        on_hi = np.array([[False, False, True], [True, False, True]])
-        ring = np.where(on_hi, row[hi][:, None, None, None], row[lo][:, None, None, None])
-        at = (ring * segments + slot[self.parity[lo]]).ravel()
+                         for turn in (0, 1)]).transpose(0, 2, 1, 3).reshape(2, -1)
+        on_hi = np.tile([False, False, True, True, False, True], segments)
+        # A band's corners in a row of their own: numpy runs those rows faster than rows of 3.
+        at = slot[self.parity[lo]]
+        at += np.where(on_hi, (row[hi] * segments)[:, None], (row[lo] * segments)[:, None])
+        at = at.ravel()
         np.take(points.reshape(-1, 3), at, axis=0, out=triangles.reshape(-1, 3), mode="clip")
         np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")

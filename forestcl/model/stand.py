@@ -6,6 +6,9 @@ with prototypes they grow at the origin, unscaled, and instances carry them to t
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
 import numpy as np
 
 from ..geometry import mesh as meshing
@@ -40,6 +43,27 @@ def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
         "feed": 1.0 + 0.5 * v * w[:, 3],
         "scale": 1.0 + 0.4 * v * w[:, 4],
     }
+
+
+class Chains(NamedTuple):
+    """The bark's tubes as chains of rings (see Stand.bark_tubes), before the rings are placed:
+    the branches continued by a child and those children, the branches that start a tube
+    inside their parent and the trunks; the numbers of the rings that start those tubes and
+    of a trunk's flare (at the ground and deep below it); each ring's prev (-1 at the first of
+    a tube); and per band, in object order, its first and second ring and its tree."""
+
+    inner: np.ndarray
+    cont: np.ndarray
+    sides: np.ndarray
+    roots: np.ndarray
+    side_ring: np.ndarray
+    root_ring: np.ndarray
+    ground_ring: np.ndarray
+    deep_ring: np.ndarray
+    prev: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    owner: np.ndarray
 
 
 def pieces(count: int, per_unit: int) -> list[slice]:
@@ -85,33 +109,20 @@ class Stand:
         self.steps += 1
 
     def mesh_parts(self, bark_id: int, leaf_id: int) -> list[meshing.Part]:
-        """The bark's tubes and the leaf cards, as meshing.Parts of about PIECE_TRIANGLES each,
-        made a batch of bands (or leaves) at a time when assembled: pieces enough for every
-        core to take a share of the bark and of the leaves."""
+        """The leaf cards and the bark's tubes, as meshing.Parts of about PIECE_TRIANGLES each,
+        made a batch of leaves (or bands) at a time when assembled: pieces enough for every
+        core to take a share of both."""
         p, b = self.species.params, self.branches
         scale, tree = self.traits_per_tree["scale"], b.tree
         start, length = self.spans()
-        rings, lo, hi, owner = self.bark_tubes(start, length)
-        segments = p.ring_segments
-
-        def bark(lo, hi):
-            # Each ring's vertices once, though most rings end one band and start the next
-            # (a ring at the seam of two pieces is made by both, the same bits).
-            used = np.zeros(len(rings.axis), bool)
-            used[lo] = used[hi] = True
-            vertices = rings.vertices(used, segments)
-            # One buffer for every batch: the temporaries stay small enough to be reused from
-            # the heap instead of fresh pages for every array of the whole forest.
-            triangles = np.empty((2 * segments * min(MESH_BATCH, len(lo)), 3, 3), np.float32)
-            normals = np.empty((len(triangles), 3), np.uint32)
-            for a in range(0, len(lo), MESH_BATCH):
-                band = slice(a, a + MESH_BATCH)
-                at = slice(0, 2 * segments * len(lo[band]))
-                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
-                yield triangles[at], bark_id, normals[at]
-        parts = [meshing.Part(self.objects[owner[piece]], 2 * segments,
-                              lambda piece=piece: bark(lo[piece], hi[piece]))
-                 for piece in pieces(len(lo), 2 * segments)]
+        chains = self.bark_chains(length)
+        lo, hi, segments = chains.lo, chains.hi, p.ring_segments
+        # The rings are placed on a thread of their own while the first parts, the leaves,
+        # are made: assemble makes parts in their order.
+        placing = ThreadPoolExecutor(1)
+        placed = placing.submit(self.bark_rings, chains, start, length)
+        placing.shutdown(wait=False)
+        parts = []
 
         if p.leaves_per_branch:
             # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
@@ -138,6 +149,26 @@ class Stand:
             parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
                                    lambda piece=piece: leaves(tips[piece]))
                       for piece in pieces(len(tips), 2 * n)]
+
+        def bark(lo, hi):
+            rings = placed.result()
+            # Each ring's vertices once, though most rings end one band and start the next
+            # (a ring at the seam of two pieces is made by both, the same bits).
+            used = np.zeros(len(rings.axis), bool)
+            used[lo] = used[hi] = True
+            vertices = rings.vertices(used, segments)
+            # One buffer for every batch: the temporaries stay small enough to be reused from
+            # the heap instead of fresh pages for every array of the whole forest.
+            triangles = np.empty((2 * segments * min(MESH_BATCH, len(lo)), 3, 3), np.float32)
+            normals = np.empty((len(triangles), 3), np.uint32)
+            for a in range(0, len(lo), MESH_BATCH):
+                band = slice(a, a + MESH_BATCH)
+                at = slice(0, 2 * segments * len(lo[band]))
+                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
+                yield triangles[at], bark_id, normals[at]
+        parts += [meshing.Part(self.objects[chains.owner[piece]], 2 * segments,
+                               lambda piece=piece: bark(lo[piece], hi[piece]))
+                  for piece in pieces(len(lo), 2 * segments)]
         return parts
 
     def spans(self) -> tuple[np.ndarray, np.ndarray]:
@@ -155,9 +186,13 @@ class Stand:
         (stably): the band's first ring, its second (ring i < len(branches): branch i's band)
         and its tree.
         """
-        b, p = self.branches, self.species.params
-        n, direction, parent, tree = len(b), b.direction, b.parent, b.tree
-        radius = b.radius * (p.width_scale * self.traits_per_tree["scale"])[tree]
+        chains = self.bark_chains(length)
+        return self.bark_rings(chains, start, length), chains.lo, chains.hi, chains.owner
+
+    def bark_chains(self, length: np.ndarray) -> "Chains":
+        """bark_tubes' links from ring to ring and its bands, without the rings' places."""
+        b = self.branches
+        n, parent, tree = len(b), b.parent, b.tree
         grown = length > 0.0  # a bud split off in the last step has no length yet
         # The thicker grown child continues the tube (child A on a tie): in the model it is the
         # one that takes the larger share of feed, and also the straighter; the other is then
@@ -177,10 +212,24 @@ class Stand:
         side_ring = n + np.arange(len(sides))
         root_ring = n + len(sides) + np.arange(len(roots))
         ground_ring, deep_ring = root_ring + len(roots), root_ring + 2 * len(roots)
-        total = n + len(sides) + 3 * len(roots)
-        centre, axis = np.empty((total, 3)), np.empty((total, 3))
-        ring_radius, prev = np.empty(total), np.full(total, -1)
+        prev = np.full(n + len(sides) + 3 * len(roots), -1)
+        prev[cont] = inner
+        prev[sides], prev[roots] = side_ring, root_ring
+        prev[root_ring], prev[ground_ring] = ground_ring, deep_ring
         ring_tree = np.concatenate((tree, tree[sides], np.tile(tree[roots], 3)))
+        hi = np.concatenate((ground_ring, root_ring, np.flatnonzero(grown)))
+        hi = hi[np.argsort(self.objects[ring_tree[hi]], kind="stable")]
+        return Chains(inner, cont, sides, roots, side_ring, root_ring, ground_ring, deep_ring,
+                      prev, prev[hi], hi, ring_tree[hi])
+
+    def bark_rings(self, chains: "Chains", start: np.ndarray, length: np.ndarray) -> Rings:
+        """The Rings of bark_chains' links, placed along the branches' `spans()`."""
+        b, p, c = self.branches, self.species.params, chains
+        n, direction, parent, tree = len(b), b.direction, b.parent, b.tree
+        radius = b.radius * (p.width_scale * self.traits_per_tree["scale"])[tree]
+        inner, cont, sides, roots = c.inner, c.cont, c.sides, c.roots
+        total = len(c.prev)
+        centre, axis, ring_radius = np.empty((total, 3)), np.empty((total, 3)), np.empty(total)
 
         centre[:n] = start + direction * length[:, None]
         axis[:n] = direction
@@ -189,35 +238,31 @@ class Stand:
         axis[inner] = unit_rows(direction[inner] + direction[cont])[0]
         ring_radius[:n] = radius * p.taper
         ring_radius[inner] = radius[cont]
-        prev[cont] = inner
-        prev[sides], prev[roots] = side_ring, root_ring
 
         # A side child's first ring: centred on the branch's axis, far enough back that the
         # whole ring lies behind the joint, where the branch is at least as thick.
         q = parent[sides]
         behind = np.minimum(radius[sides] * np.linalg.norm(np.cross(direction[q], direction[sides]),
                                                               axis=1), length[q])
-        centre[side_ring] = start[sides] - direction[q] * behind[:, None]
-        axis[side_ring], ring_radius[side_ring] = direction[sides], radius[sides]
+        centre[c.side_ring] = start[sides] - direction[q] * behind[:, None]
+        axis[c.side_ring], ring_radius[c.side_ring] = direction[sides], radius[sides]
 
         r, up = radius[roots], direction[roots]
         steep = np.tan(np.radians(np.minimum(self.slopes[tree[roots]], MAX_SINK_SLOPE)))
         deep = r * (SINK_DEPTH + SINK_SLOPE * FLARE_DEEP * steep)
         rise = np.minimum(FLARE_RISE * r, 0.5 * length[roots])
-        centre[root_ring] = start[roots] + up * rise[:, None]
-        centre[ground_ring] = start[roots]
-        centre[deep_ring] = start[roots] - up * deep[:, None]
-        axis[root_ring] = axis[ground_ring] = axis[deep_ring] = up
-        ring_radius[root_ring], ring_radius[ground_ring], ring_radius[deep_ring] = (
+        centre[c.root_ring] = start[roots] + up * rise[:, None]
+        centre[c.ground_ring] = start[roots]
+        centre[c.deep_ring] = start[roots] - up * deep[:, None]
+        axis[c.root_ring] = axis[c.ground_ring] = axis[c.deep_ring] = up
+        ring_radius[c.root_ring], ring_radius[c.ground_ring], ring_radius[c.deep_ring] = (
             r, FLARE_GROUND * r, FLARE_DEEP * r)
-        prev[root_ring], prev[ground_ring] = ground_ring, deep_ring
 
+        grown = length > 0.0
         by_depth = [rows[grown[rows]] for rows in b.levels()]
-        rings = Rings.chained(centre, axis, ring_radius, prev,
-                              [np.concatenate((deep_ring, side_ring)), ground_ring, root_ring, *by_depth])
-        hi = np.concatenate((ground_ring, root_ring, np.flatnonzero(grown)))
-        hi = hi[np.argsort(self.objects[ring_tree[hi]], kind="stable")]
-        return rings, prev[hi], hi, ring_tree[hi]
+        return Rings.chained(centre, axis, ring_radius, c.prev,
+                             [np.concatenate((c.deep_ring, c.side_ring)), c.ground_ring, c.root_ring,
+                              *by_depth])
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
         """These branch indices sorted by their tree's object id, stably."""
