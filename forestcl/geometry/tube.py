@@ -74,7 +74,8 @@ class Rings:
         lo = np.where(linked, prev, ring)
         hi = np.where(after >= 0, after, ring)
         # Each ring's gap back to its prev (0 at a first ring) is the next ring's gap forward.
-        gap = np.linalg.norm(centre - centre[lo], axis=1)
+        step = (centre - centre[lo]).T
+        gap = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
         run = np.where(after >= 0, gap[after], 0.0) + gap
         slope = np.zeros(len(axis))
         np.divide(radius[hi] - radius[lo], run, out=slope, where=run > 0.0)
