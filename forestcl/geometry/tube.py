@@ -113,7 +113,7 @@ class Rings:
                 normal[k] += s * v[:, k].astype(np.float32)
                 normal[k] -= tilt[:, k].astype(np.float32)
             codes[a:a + batch] = octahedral_codes(*normal).T
-        return np.cumsum(used) - 1, points, codes
+        return np.cumsum(used, dtype=np.int32) - 1, points, codes
 
     def bands(self, lo: np.ndarray, hi: np.ndarray, vertices: tuple, triangles: np.ndarray,
               normals: np.ndarray) -> None:

@@ -18,8 +18,10 @@ from .species import Species
 from ..hashing import branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
-MESH_BATCH = 1 << 14     # bark bands (or leaves) meshed per step
-PIECE_TRIANGLES = 1 << 20   # triangles per Part of a stand's mesh, about
+# Triangles meshed per step, about: a step's arrays stay under the 4 MB from which numpy
+# asks for huge pages, whose first touch costs the kernel far more, and are reused instead.
+MESH_BATCH = 1 << 16
+PIECE_TRIANGLES = 1 << 19   # triangles per Part of a stand's mesh, about
 # The root flare, in trunk radii: from FLARE_RISE above its base the trunk widens to
 # FLARE_GROUND at the base and FLARE_DEEP at its foot, sunk SINK_DEPTH below the base plus
 # SINK_SLOPE times the ground's fall across the foot (over 1: the fall is only sampled).
@@ -130,7 +132,7 @@ class Stand:
             n = p.leaves_per_branch
 
             def leaves(tips):
-                step = max(1, MESH_BATCH // n)
+                step = max(1, MESH_BATCH // (2 * n))
                 for a in range(0, len(tips), step):
                     tip = tips[a:a + step]
                     keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
@@ -159,10 +161,11 @@ class Stand:
             vertices = rings.vertices(used, segments)
             # One buffer for every batch: the temporaries stay small enough to be reused from
             # the heap instead of fresh pages for every array of the whole forest.
-            triangles = np.empty((2 * segments * min(MESH_BATCH, len(lo)), 3, 3), np.float32)
+            step = max(1, MESH_BATCH // (2 * segments))
+            triangles = np.empty((2 * segments * min(step, len(lo)), 3, 3), np.float32)
             normals = np.empty((len(triangles), 3), np.uint32)
-            for a in range(0, len(lo), MESH_BATCH):
-                band = slice(a, a + MESH_BATCH)
+            for a in range(0, len(lo), step):
+                band = slice(a, a + step)
                 at = slice(0, 2 * segments * len(lo[band]))
                 rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
                 yield triangles[at], bark_id, normals[at]
