@@ -28,9 +28,9 @@ def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
 
 def populated_empty(shape, dtype) -> np.ndarray:
     """aligned_empty for an array about to be written whole, whose pages the kernel maps all at
-    once (MAP_POPULATE, where there is one) instead of a page fault at a time: a 1 GB mesh's
-    first touch took 0.33 s so on a virtual machine, against 0.6 s in small pages and 0.3 to
-    3 s in the huge pages numpy asks for, whose supply there varies with the host."""
+    once (MAP_POPULATE, where there is one) instead of a page fault at a time. On a virtual
+    machine 1 GB took 0.33 s so, against 0.6 s a fault at a time in small pages and 0.3 to 3 s
+    in the huge pages numpy asks for, whose supply there varies with the host."""
     nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
     if not hasattr(mmap, "MAP_POPULATE") or nbytes < POPULATE_BYTES:
         return aligned_empty(shape, dtype)
