@@ -174,3 +174,50 @@ def test_presets_are_distinct():
     assert len(set(shapes.values())) == len(shapes)
     # The paper's looks: the Japanese crown is wider for its height than the northern one.
     assert shapes["japanese"][1] > 1.3 > shapes["northern"][1] + 0.3
+
+
+def test_mesh_bytes_do_not_depend_on_how_the_meshing_is_split(monkeypatch):
+    """Pieces, steps and sphere batches are the cores' shares of the work, not its result:
+    pieces that cut trees in two and steps of a few bands give the same mesh as one piece."""
+    from forestcl.geometry import mesh as meshing
+    from forestcl.model import stand
+    forest = Forest.generate(9, seed=4, iterations=120, preset="northern:0.5,birch:0.5")
+    assert len(forest.stands) == 2     # the species' trees interleave in object order
+    names = ("triangles", "material_ids", "object_ids", "spheres", "normals")
+    monkeypatch.setattr(stand, "PIECE_TRIANGLES", 1 << 30)
+    whole = forest.to_mesh()
+    monkeypatch.setattr(stand, "PIECE_TRIANGLES", 1999)
+    monkeypatch.setattr(stand, "MESH_BATCH", 333)
+    monkeypatch.setattr(meshing, "SPHERE_BATCH_VERTICES", 1000)
+    split = forest.to_mesh()
+    for name in names:
+        assert getattr(whole, name).tobytes() == getattr(split, name).tobytes(), name
+    # Within each tree, its leaves and then its bark, each in one run.
+    for tree in range(forest.n_trees):
+        runs = np.flatnonzero(np.diff(whole.material_ids[whole.object_ids == tree])) + 1
+        assert len(runs) == 1
+
+
+def test_the_arrays_a_device_reads_in_place_are_page_aligned(monkeypatch):
+    """Material ids and normals are read in place by a CPU device, whether the mesh's arrays
+    are mapped at once (big ones) or allocated on the heap (small ones)."""
+    import mmap
+
+    from forestcl.geometry import mesh as meshing
+    forest = Forest.generate(3, seed=2, iterations=80)
+
+    def owner(a):
+        while isinstance(a, np.ndarray) and a.base is not None:
+            a = a.base
+        return a.obj if isinstance(a, memoryview) else a
+
+    meshes = []
+    for populate in (1 << 60, 1):
+        monkeypatch.setattr(meshing, "POPULATE_BYTES", populate)
+        meshes.append(forest.to_mesh())
+        for a in (meshes[-1].triangles, meshes[-1].material_ids, meshes[-1].normals):
+            assert a.ctypes.data % 4096 == 0 and a.flags.writeable and a.flags.c_contiguous
+            assert isinstance(owner(a), mmap.mmap) == (populate == 1)
+    heap, mapped = meshes
+    for name in ("triangles", "material_ids", "normals"):
+        assert getattr(heap, name).tobytes() == getattr(mapped, name).tobytes()

@@ -279,3 +279,21 @@ def test_on_open_ground_one_bounce_averages_to_the_sky_light(renderer):
 def test_bounces_are_checked():
     with pytest.raises(ValueError, match="bounces"):
         box_scene(9)
+
+
+def test_unit_and_cross_columns_agree_with_numpy():
+    from forestcl.geometry.mesh import cross_columns, cross_rows, unit_columns, unit_rows
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(3, 1000)) * np.exp(rng.normal(size=1000) * 4)
+    v[:, :3] = [[0.0, -1e-14, 0.0], [0.0, -1e-14, -0.0], [0.0, -1e-14, -0.0]]   # no direction
+    unit, ok = unit_columns(v)
+    length = np.linalg.norm(v, axis=0)
+    assert (ok == (length > 1e-12)).all() and not ok[:3].any()
+    np.testing.assert_allclose(unit[:, ok], v[:, ok] / length[ok], rtol=1e-15, atol=0)
+    assert (unit[:, ~ok] == 0.0).all() and not np.signbit(unit[:, ~ok]).any()   # +0, not -0
+    rows, ok_rows = unit_rows(v.T)
+    assert np.array_equal(rows, unit.T) and np.array_equal(ok_rows, ok)
+    w = rng.normal(size=(3, 1000))
+    np.testing.assert_allclose(cross_columns(v, w), np.cross(v.T, w.T).T, rtol=1e-12, atol=1e-12 * length.max())
+    assert np.array_equal(cross_rows(v.T, w.T), cross_columns(v, w).T)
+    np.testing.assert_array_equal(cross_columns(np.array([0.0, 1.0, 0.0]), w), np.cross([0.0, 1.0, 0.0], w.T).T)
