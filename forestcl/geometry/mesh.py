@@ -327,6 +327,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     # The arrays the render kernel reads as they are, aligned so a CPU device can.
     mat = populated_empty(ranges[-1], np.int32)
     normals = populated_empty((ranges[-1], 3), np.uint32)
+    obj = populated_empty(ranges[-1], np.int32)
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
     def place(part, count, at):
@@ -341,6 +342,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                 tris[to] = part_tris[a - done:b - done]
                 mat[to] = part_mat if np.ndim(part_mat) == 0 else part_mat[a - done:b - done]
                 normals[to] = part_normals[a - done:b - done]
+                obj[to] = o
             done = end
 
     # The parts write disjoint runs, so they are made side by side on the cores (numpy lets
@@ -348,7 +350,6 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
         for _ in pool.map(place, parts, counts, into):
             pass
-        obj = pool.submit(np.repeat, np.arange(n_objects, dtype=np.int32), np.diff(ranges))
         spheres = bounding_spheres(tris, ranges, pool)
-    return Mesh(tris, mat, obj.result(), spheres, tuple(materials), tuple(names),
+    return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals)
