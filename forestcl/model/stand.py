@@ -68,10 +68,11 @@ class Chains(NamedTuple):
     owner: np.ndarray
 
 
-def pieces(count: int, per_unit: int) -> list[slice]:
-    """Consecutive slices of `count` units of `per_unit` triangles, PIECE_TRIANGLES or fewer
-    each (a unit at least); none for no units."""
-    step = max(1, PIECE_TRIANGLES // per_unit)
+def pieces(count: int, per_unit: int, triangles: int) -> list[slice]:
+    """Consecutive slices of `count` units of `per_unit` triangles, `triangles` or fewer each
+    (a unit at least); none for no units. The Parts of a stand's mesh (PIECE_TRIANGLES) and
+    their steps (MESH_BATCH)."""
+    step = max(1, triangles // per_unit)
     return [slice(a, a + step) for a in range(0, count, step)]
 
 
@@ -132,9 +133,8 @@ class Stand:
             n = p.leaves_per_branch
 
             def leaves(tips):
-                step = max(1, MESH_BATCH // (2 * n))
-                for a in range(0, len(tips), step):
-                    tip = tips[a:a + step]
+                for batch in pieces(len(tips), 2 * n, MESH_BATCH):
+                    tip = tips[batch]
                     keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
                     with np.errstate(over="ignore"):
                         leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
@@ -150,7 +150,7 @@ class Stand:
                     yield cards, leaf_id, codes
             parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
                                    lambda piece=piece: leaves(tips[piece]))
-                      for piece in pieces(len(tips), 2 * n)]
+                      for piece in pieces(len(tips), 2 * n, PIECE_TRIANGLES)]
 
         def bark(lo, hi):
             rings = placed.result()
@@ -161,17 +161,16 @@ class Stand:
             vertices = rings.vertices(used, segments)
             # One buffer for every batch: the temporaries stay small enough to be reused from
             # the heap instead of fresh pages for every array of the whole forest.
-            step = max(1, MESH_BATCH // (2 * segments))
-            triangles = np.empty((2 * segments * min(step, len(lo)), 3, 3), np.float32)
+            batches = pieces(len(lo), 2 * segments, MESH_BATCH)
+            triangles = np.empty((2 * segments * len(lo[batches[0]]), 3, 3), np.float32)
             normals = np.empty((len(triangles), 3), np.uint32)
-            for a in range(0, len(lo), step):
-                band = slice(a, a + step)
+            for band in batches:
                 at = slice(0, 2 * segments * len(lo[band]))
                 rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
                 yield triangles[at], bark_id, normals[at]
         parts += [meshing.Part(self.objects[chains.owner[piece]], 2 * segments,
                                lambda piece=piece: bark(lo[piece], hi[piece]))
-                  for piece in pieces(len(lo), 2 * segments)]
+                  for piece in pieces(len(lo), 2 * segments, PIECE_TRIANGLES)]
         return parts
 
     def spans(self) -> tuple[np.ndarray, np.ndarray]:
