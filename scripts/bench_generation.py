@@ -25,7 +25,8 @@ from forestcl import Forest
 
 # (stage, target seconds on the reference 2-core machine)
 TARGETS = {"grow 100 trees x 300 steps": 1.0, "grow 1000 trees x 300 steps": 6.0,
-           "mesh 100 grown trees": 1.0, "mesh 1000 unique trees": 2.0}
+           "mesh 100 grown trees": 1.0, "mesh 1000 unique, first call": 2.0,
+           "mesh 1000 unique, later calls": 2.0}
 UNIQUE_BOUNDS = ((-300.0, -300.0), (300.0, 300.0))
 
 
@@ -93,8 +94,10 @@ def main() -> None:
     for r in range(args.rounds):
         for name in (list(checkouts) if r % 2 == 0 else list(checkouts)[::-1]):
             meshed[name].append(mesh_unique_child(checkouts[name], max(1, args.repeat // 2)))
-    rows.append(("mesh 1000 unique trees", statistics.median(
-        t for run in meshed["this checkout"] for t in run["later"])))
+    # The first call is what `forestcl render` pays; later ones show the meshing alone.
+    ours = meshed["this checkout"]
+    rows += [("mesh 1000 unique, first call", statistics.median(run["first"] for run in ours)),
+             ("mesh 1000 unique, later calls", statistics.median(t for run in ours for t in run["later"]))]
 
     print(f"100 trees: {len(grown.branches)} branches, {len(mesh.triangles)} triangles")
     print(f"{'stage':32} {'median s':>9} {'target s':>9} {'ok':>4}")
