@@ -18,7 +18,6 @@ hash to the second: it is that frame, whole.
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import importlib.util
 import json
@@ -37,7 +36,7 @@ from .. import __version__
 from ..files import output_path
 from ..image import ANIMATION_FORMATS, save_animation, save_png
 from ..params import COORD_LIMIT
-from ..trace.device import kernel_folder
+from ..trace.device import kernel_digest
 from ..trace.scene import Camera
 from . import config as config_files
 from .recipe import Parser, Recipe, int_in
@@ -270,16 +269,6 @@ def tile_windows(width: int, height: int, tiles: tuple[int, int] | None) -> list
     xs = [k * width // cols for k in range(cols + 1)]
     ys = [k * height // rows for k in range(rows + 1)]
     return [(xs[i], ys[j], xs[i + 1], ys[j + 1]) for j in range(rows) for i in range(cols)]
-
-
-@functools.lru_cache(maxsize=1)
-def kernel_digest() -> str:
-    """A hash of every kernel source file: workers must trace with the same kernels."""
-    h = hashlib.sha256()
-    for f in sorted(kernel_folder().iterdir(), key=lambda f: f.name):
-        if f.name.endswith(".cl"):
-            h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ import numpy as np
 from . import animate, config as config_files
 from .cluster import ClusterError, cluster_flags
 from ..trace.device import DeviceError
+from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
 from ..files import output_path, write_atomic
 from ..params import PRESETS
 from .recipe import Parser, Recipe, SettingError, int_in, scene_flags, setting_argv, view_flags
@@ -45,10 +46,10 @@ def run_flags() -> argparse.ArgumentParser:
                    "name fragment such as intel or pocl (default: PYOPENCL_CTX, else PoCL's CPU device)")
     g.add_argument("-v", "--verbose", action="store_true",
                    help="print the device's whole build log (on an error, and its warnings)")
-    g.add_argument("--accel", choices=("bvh", "flat", "spheres"), default="bvh",
+    g.add_argument("--accel", choices=tuple(ACCELS), default=DEFAULT_ACCEL,
                    help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
                         "over every triangle) or the paper's bounding spheres")
-    g.add_argument("--build", choices=("ploc", "sah"), default="ploc",
+    g.add_argument("--build", choices=tuple(BUILDERS), default=DEFAULT_BUILDER,
                    help="who builds the BVHs: ploc (default: PLOC clustering in OpenCL on the "
                         "device) or sah (binned SAH in numpy on the host, the quality reference)")
     g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")

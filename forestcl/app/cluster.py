@@ -27,7 +27,8 @@ from concurrent.futures import CancelledError
 from typing import Iterator
 
 from .. import __version__
-from .animate import FrameRenderer, kernel_digest, render_task, task_label
+from ..trace.device import kernel_digest
+from .animate import FrameRenderer, render_task, task_label
 from .recipe import Parser, int_in
 
 MAX_CHUNK = 1000

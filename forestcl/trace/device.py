@@ -10,6 +10,7 @@ owner (PoCL caches compiled kernels on disk too).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import sys
@@ -22,6 +23,7 @@ from typing import Callable
 import pyopencl as cl
 
 from .bvh import LEAF_BLOCKS, LEAF_COUNT_BITS, STACK_SIZE
+from .registry import check_accel
 from .sky import SRGB_FLOOR
 from ..params import check_int
 
@@ -31,7 +33,6 @@ KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "sky.cl", 
                 "render.cl", "query.cl")
 # Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
 ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
-ACCELS = tuple(ACCEL_FILES)
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN.
 BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}",
@@ -212,9 +213,18 @@ def kernel_folder():
     return resources.files("forestcl.kernels")
 
 
+@functools.lru_cache(maxsize=1)
+def kernel_digest() -> str:
+    """A hash of every kernel source file: workers must trace with the same kernels."""
+    h = hashlib.sha256()
+    for f in sorted(kernel_folder().iterdir(), key=lambda f: f.name):
+        if f.name.endswith(".cl"):
+            h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def kernel_source(accel: str) -> str:
-    if accel not in ACCELS:
-        raise ValueError(f"accel must be one of {', '.join(map(repr, ACCELS))}, got {accel!r}")
+    check_accel(accel)
     folder = kernel_folder()
     parts = []
     for name in KERNEL_FILES:

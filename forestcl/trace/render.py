@@ -15,6 +15,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
+from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
@@ -24,7 +25,6 @@ MAX_LAUNCH_ITEMS = 1 << 16
 # The largest buffer of one call's rays or results a Renderer keeps for the next call
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
-BUILDS = ("ploc", "sah")
 # The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
 TILE = 8
 # The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
@@ -278,11 +278,10 @@ class Renderer:
     """
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
-                 work_group_size: int | None = None, accel: str = "bvh", build: str = "ploc",
+                 work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
                  announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
-        if build not in BUILDS:
-            raise ValueError(f"build must be one of {', '.join(map(repr, BUILDS))}, got {build!r}")
+        check_builder(build)
         self.accel = accel
         self.build = build
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
