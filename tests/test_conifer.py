@@ -8,20 +8,16 @@ import pytest
 from forestcl import PRESETS, Forest, TreeParams
 from forestcl.geometry.mesh import leaf_cards
 from forestcl.hashing import tree_keys
-from forestcl.model.tree import Branches, TreeTraits, grow
+from forestcl.model.tree import Branches, grow
+
+from conftest import traits_for
 
 SPRUCE = PRESETS["spruce"]
 
 
-def traits_for(params: TreeParams, n_trees: int = 1, seed: int = 0) -> TreeTraits:
-    return TreeTraits(tree_keys(seed, n_trees), params.ratio, params.spread, params.split_size,
-                      params.split_decay, params.directedness, params.local_depth, params.tropism,
-                      params.apical_dominance, params.phyllotaxis, params.whorl_size)
-
-
 def grown(params: TreeParams, steps: int, n_trees: int = 1, seed: int = 0) -> Branches:
     b = Branches(n_trees)
-    grow(b, traits_for(params, n_trees, seed), params.feed, steps)
+    grow(b, traits_for(params, tree_keys(seed, n_trees)), params.feed, steps)
     return b
 
 
@@ -125,7 +121,7 @@ def test_a_whorls_joints_have_no_length_and_are_as_thick_as_what_they_carry():
     assert joint.size and (b.order[joint] == 0).all()
     a = b.child[joint]
     carried = b.area[a] + b.area[a + 1]
-    grow(b, traits_for(params), params.feed, 1)
+    grow(b, traits_for(params, tree_keys(0, 1)), params.feed, 1)
     # The pipe model's end state, from the areas before the step as every k reads them.
     assert np.array_equal(b.area[joint], carried)
     assert (b.length[joint] == 0).all()

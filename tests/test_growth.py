@@ -7,12 +7,9 @@ import pytest
 
 from forestcl.params import TreeParams
 from forestcl.hashing import branch_keys, hash_uniform, tree_keys
-from forestcl.model.tree import ROOT_AREA, Branches, TreeTraits, grow, grow_step, leaf_density
+from forestcl.model.tree import ROOT_AREA, Branches, grow, grow_step, leaf_density
 
-
-def traits_for(params: TreeParams, keys) -> TreeTraits:
-    return TreeTraits(keys, params.ratio, params.spread, params.split_size, params.split_decay,
-                      params.directedness, params.local_depth, params.tropism)
+from conftest import traits_for
 
 
 def one_tree(params=TreeParams(), steps=0, feed=None, key_seed=0):

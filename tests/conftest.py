@@ -1,0 +1,31 @@
+"""What many test modules share: the forestcl command run as a user runs it, one Renderer for
+the whole run, and a preset's growth traits."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from forestcl.model.tree import TreeTraits
+
+
+def forestcl(*args, cwd=None, env=None, timeout=300) -> subprocess.CompletedProcess:
+    """`python -m forestcl ARGS` in a subprocess; `env` adds to this process's environment."""
+    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout, env=None if env is None else {**os.environ, **env})
+
+
+@pytest.fixture(scope="session")
+def renderer():
+    """One Renderer on the default device for every test that needs no settings of its own: its
+    program builds once per test run."""
+    from forestcl import Renderer
+    return Renderer()
+
+
+def traits_for(params, keys) -> TreeTraits:
+    """The unjittered growth traits of `params` for trees with the given keys."""
+    return TreeTraits(keys, params.ratio, params.spread, params.split_size, params.split_decay,
+                      params.directedness, params.local_depth, params.tropism,
+                      params.apical_dominance, params.phyllotaxis, params.whorl_size)
