@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from forestcl.params import TreeParams
-from forestcl.hashing import branch_keys, hash_uniform, tree_keys
+from forestcl.hashing import SALT_SPLIT, branch_keys, hash_uniform, tree_keys
 from forestcl.model.tree import ROOT_AREA, Branches, grow, grow_step, leaf_density
 
 from conftest import traits_for
@@ -93,7 +93,7 @@ def test_split_directions():
     # The root's split: D is the noise alone; N = normalize(cross(dir, D)).
     p = TreeParams()
     b, traits = one_tree(p, steps=3, feed=1.0, key_seed=5)
-    rnd = hash_uniform(branch_keys(traits.keys[:1], b.path[:1], salt=1), 4)[0]
+    rnd = hash_uniform(branch_keys(traits.keys[:1], b.path[:1], salt=SALT_SPLIT), 4)[0]
     noise, sign = rnd[:3] - 0.5, (1.0 if rnd[3] < 0.5 else -1.0)
     n = np.cross((0.0, 1.0, 0.0), noise)
     n /= np.linalg.norm(n)

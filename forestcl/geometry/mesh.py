@@ -28,9 +28,10 @@ def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
 
 def populated_empty(shape, dtype) -> np.ndarray:
     """aligned_empty for an array about to be written whole, whose pages the kernel maps all at
-    once (MAP_POPULATE, where there is one) instead of a page fault at a time. On a virtual
-    machine 1 GB took 0.33 s so, against 0.6 s a fault at a time in small pages and 0.3 to 3 s
-    in the huge pages numpy asks for, whose supply there varies with the host."""
+    once (MAP_POPULATE, where there is one) instead of a page fault at a time: faulting a fresh
+    array in page by page, in small pages or in the huge pages numpy asks for (whose supply on a
+    virtual machine varies with the host), cost a large mesh more than writing it (the figures
+    are in docs/benchmarks.md)."""
     nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
     if not hasattr(mmap, "MAP_POPULATE") or nbytes < POPULATE_BYTES:
         return aligned_empty(shape, dtype)
@@ -82,8 +83,8 @@ class Mesh:
     materials     tuple of Material  indexed by material id
     material_names tuple of str      a name per material for exported files (optional)
     bottom_up_objects tuple of int   objects whose triangles follow a space-filling curve (a
-                                     terrain's grid in Z order): their BVH is built bottom-up
-                                     from that order, without SAH
+                                     terrain's grid in Z order): the "sah" builder builds their
+                                     BVH bottom-up from that order; PLOC builds them as any other
     normals       uint32  (T, 3)     per-vertex shading normals, encode_normals' codes, or None:
                                      each triangle's own normal (flat shading)
     """

@@ -17,7 +17,8 @@ from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
 from .terrain import Terrain
-from ..hashing import branch_keys, hash_uniform, tree_keys
+from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
+                       hash_uniform, tree_keys)
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 MAX_TREES = 100_000
@@ -98,10 +99,10 @@ class Forest:
         # grown at the origin; each site then picks one of its species' prototypes.
         species_of_prototype = mix.allocate(min(prototypes, self.n_trees), counts)
         n_protos = len(species_of_prototype)
-        proto_keys = branch_keys(tree_keys(seed, n_protos), np.zeros(n_protos, np.uint64), salt=13)
+        proto_keys = branch_keys(tree_keys(seed, n_protos), np.zeros(n_protos, np.uint64), salt=SALT_PROTOTYPE_KEYS)
         first = np.searchsorted(species_of_prototype, np.arange(len(mix)))
         many = np.bincount(species_of_prototype, minlength=len(mix))
-        u = hash_uniform(branch_keys(self.keys, np.zeros(self.n_trees, np.uint64), salt=12), 3)
+        u = hash_uniform(branch_keys(self.keys, np.zeros(self.n_trees, np.uint64), salt=SALT_PROTOTYPE_CHOICE), 3)
         s = species_of_tree
         self.prototype_of = (first[s] + np.minimum((u[:, 0] * many[s]).astype(np.int64), many[s] - 1))
         # A prototype stands on the steepest of its instances' sites (an instance turns and
@@ -178,7 +179,7 @@ class Forest:
         base = np.full(n_trees, y) if terrain is None else terrain.height(x, z)
         slope = np.zeros(n_trees) if terrain is None else terrain.slope(x, z)
         keys = tree_keys(seed, n_trees)
-        u = hash_uniform(branch_keys(keys, np.zeros(n_trees, np.uint64), salt=11), 1)[:, 0]
+        u = hash_uniform(branch_keys(keys, np.zeros(n_trees, np.uint64), salt=SALT_SPECIES), 1)[:, 0]
         species = mix.choose(x, z, base, slope, u)
         forest = cls(np.column_stack((x, base, z)), mix, species, seed=seed, bounds=bounds, y=y,
                      variation=variation, ground=ground, terrain=terrain, prototypes=prototypes)

@@ -15,7 +15,7 @@ from ..geometry import mesh as meshing
 from ..geometry.mesh import unit_rows
 from ..geometry.tube import Rings
 from .species import Species
-from ..hashing import branch_keys, hash_uniform, mix64
+from ..hashing import SALT_JITTER, SALT_LEAVES, branch_keys, hash_uniform, mix64
 from .tree import Branches, TreeTraits, grow_step
 
 # Triangles meshed per step, about: a step's arrays stay under the 4 MB from which numpy
@@ -36,7 +36,7 @@ def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
     `variation` 0 gives identical parameters; 1 gives about +-8% ratio (absolute),
     +-50% spread and feed, +-30% split size and +-40% size.
     """
-    w = 2.0 * hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=7), 5) - 1.0
+    w = 2.0 * hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=SALT_JITTER), 5) - 1.0
     v = variation
     return {
         "ratio": np.clip(params.ratio + 0.08 * v * w[:, 0], 0.02, 0.98),
@@ -135,7 +135,7 @@ class Stand:
             def leaves(tips):
                 for batch in pieces(len(tips), 2 * n, MESH_BATCH):
                     tip = tips[batch]
-                    keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=2)
+                    keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=SALT_LEAVES)
                     with np.errstate(over="ignore"):
                         leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
                     # float32 from here: the cards are, and the work runs twice as wide.

@@ -117,6 +117,14 @@ def _stitch(t_inner: np.ndarray, t_outer: np.ndarray) -> np.ndarray:
                     np.column_stack([a, b_next, b]))
 
 
+# The noise lattice's hash: a lattice point's x and z times two odd 64-bit constants, so that
+# neighbouring points get unrelated gradients; each octave's key is the terrain's key plus
+# its number times a third, so the octaves' lattices are unrelated too.
+LATTICE_X = 0x9E3779B97F4A7C15
+LATTICE_Z = 0xC2B2AE3D27D4EB4F
+OCTAVE_STRIDE = 0x632BE59BD9B4E019
+
+
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
     x0, z0 = np.floor(x), np.floor(z)
@@ -125,8 +133,8 @@ def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
 
     def corner(dx, dz):
         with np.errstate(over="ignore"):
-            h = mix64((ix + dx).astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-                      ^ (iz + dz).astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+            h = mix64((ix + dx).astype(np.uint64) * np.uint64(LATTICE_X)
+                      ^ (iz + dz).astype(np.uint64) * np.uint64(LATTICE_Z)
                       ^ np.uint64(key))
         angle = (h >> np.uint64(11)).astype(np.float64) * (2.0 * math.pi / (1 << 53))
         return np.cos(angle) * (fx - dx) + np.sin(angle) * (fz - dz)
@@ -155,7 +163,7 @@ def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None)
     base = int(mix64(np.array([seed], dtype=np.uint64))[0])
     mean = 1.0 / 3.0 if shape.ridged else 0.0
     for octave in range(shape.octaves):
-        n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
+        n = gradient_noise(x * frequency, z * frequency, (base + octave * OCTAVE_STRIDE) & (2**64 - 1))
         term = (1.0 - np.abs(n)) ** 2 if shape.ridged else n
         if cell is not None:
             keep = np.clip(2.0 - 8.0 * frequency * cell, 0.0, 1.0)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.mesh import orthonormal_basis, unit_rows
-from ..hashing import branch_keys, hash_uniform
+from ..hashing import SALT_PHYLLOTAXIS, SALT_SPLIT, branch_keys, hash_uniform
 
 EARLY_EXIT_FEED = 1e-5
 ROOT_AREA = 0.1  # the area every new branch starts with
@@ -259,7 +259,7 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.ndarray:
     """Give each leaf in `rows` two children, leaning away from each other around D; the rows
     of the A children."""
     tree = b._tree[rows]
-    rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=1), 4)
+    rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=SALT_SPLIT), 4)
     noise = rnd[:, :3] - 0.5
 
     direction = b._direction[rows]
@@ -312,7 +312,7 @@ def phyllotaxis_normal(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.
     """
     tree = b._tree[rows]
     start = 2.0 * np.pi * hash_uniform(branch_keys(traits.keys[tree], np.zeros(rows.size, np.uint64),
-                                                   salt=3), 1)[:, 0]
+                                                   salt=SALT_PHYLLOTAXIS), 1)[:, 0]
     angle = start + traits.phyllotaxis * b._depth[rows]
     u, v = orthonormal_basis(b._direction[rows])
     return np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * v
