@@ -1,4 +1,14 @@
-"""forestcl: grow procedural forests with a pipe model and ray trace them in OpenCL."""
+"""forestcl: grow procedural forests with a pipe model and ray trace them in OpenCL.
+
+forestcl comes from a course paper, "Visualization of forested terrain" (Bauman Moscow State
+Technical University, software engineering department): its growth model, exclusion radius,
+bounding-sphere tracing and lighting. Wherever a comment or docstring in this package says
+"the paper", it means that one; "not in the paper" marks what forestcl adds. docs/architecture.md
+describes the stages and how data flows through them.
+
+This module re-exports the public Python API from the stages: the shared modules (params,
+image), geometry/, model/ and trace/. It imports nothing from app/, whose front ends import it.
+"""
 
 from .params import BARK, GROUND, LEAF, PRESETS, ROCK, SNOW, Material, Preset, TreeParams
 from .geometry.mesh import Mesh

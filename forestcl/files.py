@@ -2,6 +2,8 @@
 
 A file is written under a temporary name in its own folder, then renamed over the
 target, so a reader never sees half a file and an error leaves the old one in place.
+
+Imports only the standard library: every stage may use it.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""Images to files with Pillow, written atomically through `files.write_atomic`."""
+"""Images to files with Pillow (PNG with text chunks, animated GIF and WebP), written
+atomically through `files.write_atomic`.
+
+Imports files and params; nothing from geometry/, model/, trace/ or app/.
+"""
 
 from __future__ import annotations
 

@@ -1,9 +1,12 @@
 """Validated parameters: the growth model, the mesh, materials, and the presets.
 
-Defaults follow the paper's model as restated in the design notes (the public
-transport-oriented growth tree): ratio 0.6, spread 0.45, split size 2.5, split
-decay 0.01, directedness 0.5, local depth 2, feed 1.0 per step, taper 0.6,
+Defaults follow the paper's model, and where the paper is vague the public model it follows
+(Nick McDonald's transport-oriented growth tree, 2020): ratio 0.6, spread 0.45, split size
+2.5, split decay 0.01, directedness 0.5, local depth 2, feed 1.0 per step, taper 0.6,
 12 ring segments, 10 leaves on leaf branches of depth >= 8.
+
+Also the check_* helpers that every layer's validation uses, so that a bad value gets the same
+message wherever it is given. Imports only the standard library: every stage may use it.
 """
 
 from __future__ import annotations

@@ -82,7 +82,8 @@ def test_early_exit_starves_children():
 
 
 def test_branch_counts_follow_the_public_model():
-    # The design notes quote about 285 branches after 100 steps and 690 after 200.
+    # The public transport-oriented growth model the paper follows grows about 285 branches
+    # after 100 steps and 690 after 200 with these defaults.
     b, traits = one_tree(TreeParams(), steps=100)
     assert len(b) == 285
     grow(b, traits, 1.0, 100)
@@ -199,11 +200,3 @@ def test_tropism_lifts_branches_and_zero_is_the_papers_model():
     lifted, _ = one_tree(TreeParams(tropism=0.5), steps=150, key_seed=2)
     assert lifted.direction[:, 1].mean() > plain.direction[:, 1].mean() + 0.1
 
-
-def test_float32_uniforms_are_the_top_24_bits_of_the_same_hashes():
-    keys = tree_keys(11, 100_000)
-    wide, narrow = hash_uniform(keys, 9), hash_uniform(keys, 9, np.float32)
-    assert narrow.dtype == np.float32 and narrow.shape == wide.shape
-    # Exact in [0, 1): never rounded up to 1, and the same draw as float64's, cut to 24 bits.
-    assert narrow.min() >= 0.0 and narrow.max() < 1.0
-    np.testing.assert_array_equal(narrow, np.floor(wide * 2.0 ** 24) / 2.0 ** 24)

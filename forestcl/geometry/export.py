@@ -3,6 +3,9 @@ format carries the shading normals.
 
 Every file is written through `files.write_atomic`, so an error never leaves a
 half-written file behind.
+
+Imports files, params, hashing, geometry.mesh and geometry.instances (and trimesh); nothing
+from model/, trace/ or app/.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from ..hashing import mix64
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
 # .obj and .ply have no instancing: an instanced forest is flattened for them, up to this many
-# triangles (a few GB of text or a minute of writing).
+# triangles (beyond it, gigabytes of text and a long wait; .glb keeps the instancing).
 MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 

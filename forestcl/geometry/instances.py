@@ -2,6 +2,8 @@
 
 A forest of 100,000 trees made of 64 distinct trees is 64 meshes and 100,000 transforms;
 its triangles are never copied per tree unless `flatten()` is asked for.
+
+Imports geometry.mesh; nothing from model/, trace/ or app/.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""Forest -> triangle arrays: leaf cards, bounding spheres, normals, the assembled Mesh."""
+"""Forest -> triangle arrays: leaf cards, bounding spheres, normals, the assembled Mesh, and
+the vector helpers (unit and cross products on columns) that tubes and growth share.
+
+Imports params; nothing from model/, trace/ or app/.
+"""
 
 from __future__ import annotations
 

@@ -6,6 +6,8 @@ parallel transport carries from ring to ring (the rotation-minimising frame), so
 not twist. Consecutive rings are turned half a segment against each other, so each band between
 two rings is an antiprism of near-equilateral triangles. A ring's vertices and shading normals
 are computed from the ring alone, so a ring shared by two bands gives both the same bits.
+
+Imports geometry.mesh; nothing from model/, trace/ or app/.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""The forest: trees placed on a rectangle, grown together, meshed, exported."""
+"""The forest: trees placed on a rectangle, grown together, meshed, exported.
+
+Imports params, hashing, geometry/ and the other model/ modules; nothing from trace/ or app/.
+"""
 
 from __future__ import annotations
 

@@ -7,6 +7,8 @@ grid whose cells (R/sqrt(2) wide) hold at most one tree, so each dart checks a
 fixed 5x5 block of cells: O(N) per round, a few rounds in all. Within a round a
 dart is dropped if any earlier dart of the same round is too close (even one that
 is itself dropped), which keeps the guarantee without sequential work.
+
+Imports numpy only; nothing from geometry/, trace/ or app/.
 """
 
 from __future__ import annotations

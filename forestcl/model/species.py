@@ -5,6 +5,8 @@ of the site, like `density`: `share(x, z, height, slope)` takes numpy arrays and
 weight >= 0 per site, so conifers can take the heights and birches the valleys. At each site
 the shares are normalised and one species is drawn from them by a hash of the site's key, so
 the same forest comes out of the same seed.
+
+Imports params; nothing from geometry/, trace/ or app/.
 """
 
 from __future__ import annotations

@@ -2,6 +2,9 @@
 
 A forest has a stand per species. With unique trees a stand's trees stand at their sites;
 with prototypes they grow at the origin, unscaled, and instances carry them to their sites.
+
+Imports hashing, geometry.mesh, geometry.tube, model.species and model.tree; nothing from
+trace/ or app/.
 """
 
 from __future__ import annotations

@@ -13,6 +13,8 @@ land). A ring's inner edge has exactly the vertices of the edge inside it and
 each strip is stitched between its two edges, so there are no cracks and no
 T-junctions. Its heights are the same noise with the octaves finer than its
 cells left out, blended from the near grid's edge over FAR_BLEND.
+
+Imports params and hashing; nothing from geometry/, trace/ or app/.
 """
 
 from __future__ import annotations
@@ -370,7 +372,8 @@ class Terrain:
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
-        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow.
+        # the "sah" builder can build the BVH bottom-up from it (Mesh.bottom_up_objects); the
+        # rings follow.
         n = self.shape.resolution
         near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
         far, coarse = self.far_field()

@@ -5,11 +5,12 @@ step walks every tree at once, level by level, with numpy: the feed pass goes
 down from the roots one depth at a time, then every leaf that grew past its
 split length splits.
 
-The model (seed.md, "Tree growth"): a leaf branch given feed f grows its length
-by cbrt(f), spends cbrt(f)*area of the feed, and thickens by the rest over its
-length; an inner branch keeps k = (A.area + B.area) / (A.area + B.area + area)
-of the feed to thicken itself (the pipe model), and passes f*(1-k) on, ratio to
-child A and 1-ratio to child B, unless it fell below 1e-5.
+The paper's model ("Visualization of forested terrain"; see docs/architecture.md): a
+leaf branch given feed f grows its length by cbrt(f), spends cbrt(f)*area of the feed,
+and thickens by the rest over its length; an inner branch keeps
+k = (A.area + B.area) / (A.area + B.area + area) of the feed to thicken itself (the
+pipe model), and passes f*(1-k) on, ratio to child A and 1-ratio to child B, unless it
+fell below 1e-5.
 
 Not in the paper, and off by default, three rules grow a conifer: apical dominance
 (the leader keeps less feed for thickening and passes more up), phyllotaxis (each
@@ -19,6 +20,8 @@ one point, through joints of no length).
 Randomness is a counter-based hash of (tree key, branch path), not a stream, so a
 tree's shape depends only on its key and parameters: the same whether it is
 grown alone or with a thousand others, and bit for bit the same on every run.
+
+Imports hashing and geometry.mesh (its vector helpers); nothing from trace/ or app/.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ class Branches:
     direction float64 (n, 3) unit vectors
 
     A child's row is always after its parent's, and rows are never reordered. The
-    index fields are intp because numpy gathers through int32 indices at half speed.
+    index fields are intp because numpy gathers through int32 indices more slowly (it
+    converts them to intp first).
     """
 
     _FIELDS = (("tree", np.intp, ()), ("parent", np.intp, ()), ("child", np.intp, ()),
