@@ -25,8 +25,8 @@ TREE_STRIDE = 0xD1B54A32D192ED03
 SALT_STRIDE = 0xA24BAED4963EE407
 
 # Salts of branch_keys, one per random choice; a new choice takes a number of its own.
-SALT_SPLIT = 1              # model/tree.py: a split's noise (its plane and lean)
-SALT_LEAVES = 2             # model/stand.py: the leaf cards at a tip (place, size, turn)
+SALT_SPLIT = 1              # model/tree.py: a split's noise and which side its children take
+SALT_LEAVES = 2             # model/stand.py: the leaf cards at a tip (place and orientation)
 SALT_PHYLLOTAXIS = 3        # model/tree.py: the angle a tree's spiral of side branches starts at
 SALT_JITTER = 7             # model/stand.py: a tree's jittered parameters (variation)
 SALT_SPECIES = 11           # model/forest.py: which species a site gets
