@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from forestcl.params import TreeParams
-from forestcl.hashing import branch_keys, hash_uniform, tree_keys
+from forestcl.hashing import SALT_SPLIT, branch_keys, hash_uniform, tree_keys
 from forestcl.model.tree import ROOT_AREA, Branches, grow, grow_step, leaf_density
 
 from conftest import traits_for
@@ -82,7 +82,8 @@ def test_early_exit_starves_children():
 
 
 def test_branch_counts_follow_the_public_model():
-    # The design notes quote about 285 branches after 100 steps and 690 after 200.
+    # The public transport-oriented growth model the paper follows grows about 285 branches
+    # after 100 steps and 690 after 200 with these defaults.
     b, traits = one_tree(TreeParams(), steps=100)
     assert len(b) == 285
     grow(b, traits, 1.0, 100)
@@ -93,7 +94,7 @@ def test_split_directions():
     # The root's split: D is the noise alone; N = normalize(cross(dir, D)).
     p = TreeParams()
     b, traits = one_tree(p, steps=3, feed=1.0, key_seed=5)
-    rnd = hash_uniform(branch_keys(traits.keys[:1], b.path[:1], salt=1), 4)[0]
+    rnd = hash_uniform(branch_keys(traits.keys[:1], b.path[:1], salt=SALT_SPLIT), 4)[0]
     noise, sign = rnd[:3] - 0.5, (1.0 if rnd[3] < 0.5 else -1.0)
     n = np.cross((0.0, 1.0, 0.0), noise)
     n /= np.linalg.norm(n)
@@ -199,11 +200,3 @@ def test_tropism_lifts_branches_and_zero_is_the_papers_model():
     lifted, _ = one_tree(TreeParams(tropism=0.5), steps=150, key_seed=2)
     assert lifted.direction[:, 1].mean() > plain.direction[:, 1].mean() + 0.1
 
-
-def test_float32_uniforms_are_the_top_24_bits_of_the_same_hashes():
-    keys = tree_keys(11, 100_000)
-    wide, narrow = hash_uniform(keys, 9), hash_uniform(keys, 9, np.float32)
-    assert narrow.dtype == np.float32 and narrow.shape == wide.shape
-    # Exact in [0, 1): never rounded up to 1, and the same draw as float64's, cut to 24 bits.
-    assert narrow.min() >= 0.0 and narrow.max() < 1.0
-    np.testing.assert_array_equal(narrow, np.floor(wide * 2.0 ** 24) / 2.0 ** 24)

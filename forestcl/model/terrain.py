@@ -13,6 +13,8 @@ land). A ring's inner edge has exactly the vertices of the edge inside it and
 each strip is stitched between its two edges, so there are no cracks and no
 T-junctions. Its heights are the same noise with the octaves finer than its
 cells left out, blended from the near grid's edge over FAR_BLEND.
+
+Imports params and hashing; nothing from geometry/, trace/ or app/.
 """
 
 from __future__ import annotations
@@ -117,6 +119,14 @@ def _stitch(t_inner: np.ndarray, t_outer: np.ndarray) -> np.ndarray:
                     np.column_stack([a, b_next, b]))
 
 
+# The noise lattice's hash: a lattice point's x and z times two odd 64-bit constants, so that
+# neighbouring points get unrelated gradients; each octave's key is the terrain's key plus
+# its number times a third, so the octaves' lattices are unrelated too.
+LATTICE_X = 0x9E3779B97F4A7C15
+LATTICE_Z = 0xC2B2AE3D27D4EB4F
+OCTAVE_STRIDE = 0x632BE59BD9B4E019
+
+
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
     x0, z0 = np.floor(x), np.floor(z)
@@ -125,8 +135,8 @@ def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
 
     def corner(dx, dz):
         with np.errstate(over="ignore"):
-            h = mix64((ix + dx).astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-                      ^ (iz + dz).astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+            h = mix64((ix + dx).astype(np.uint64) * np.uint64(LATTICE_X)
+                      ^ (iz + dz).astype(np.uint64) * np.uint64(LATTICE_Z)
                       ^ np.uint64(key))
         angle = (h >> np.uint64(11)).astype(np.float64) * (2.0 * math.pi / (1 << 53))
         return np.cos(angle) * (fx - dx) + np.sin(angle) * (fz - dz)
@@ -155,7 +165,7 @@ def fbm(x: np.ndarray, z: np.ndarray, shape: TerrainShape, seed: int, cell=None)
     base = int(mix64(np.array([seed], dtype=np.uint64))[0])
     mean = 1.0 / 3.0 if shape.ridged else 0.0
     for octave in range(shape.octaves):
-        n = gradient_noise(x * frequency, z * frequency, (base + octave * 0x632BE59BD9B4E019) & (2**64 - 1))
+        n = gradient_noise(x * frequency, z * frequency, (base + octave * OCTAVE_STRIDE) & (2**64 - 1))
         term = (1.0 - np.abs(n)) ** 2 if shape.ridged else n
         if cell is not None:
             keep = np.clip(2.0 - 8.0 * frequency * cell, 0.0, 1.0)
@@ -362,7 +372,8 @@ class Terrain:
         lower = np.stack((p00, p11, p10), axis=-2)
         upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
-        # the BVH can be built bottom-up from it (Mesh.bottom_up_objects); the rings follow.
+        # the "sah" builder can build the BVH bottom-up from it (Mesh.bottom_up_objects); the
+        # rings follow.
         n = self.shape.resolution
         near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
         far, coarse = self.far_field()

@@ -5,11 +5,12 @@ step walks every tree at once, level by level, with numpy: the feed pass goes
 down from the roots one depth at a time, then every leaf that grew past its
 split length splits.
 
-The model (seed.md, "Tree growth"): a leaf branch given feed f grows its length
-by cbrt(f), spends cbrt(f)*area of the feed, and thickens by the rest over its
-length; an inner branch keeps k = (A.area + B.area) / (A.area + B.area + area)
-of the feed to thicken itself (the pipe model), and passes f*(1-k) on, ratio to
-child A and 1-ratio to child B, unless it fell below 1e-5.
+The paper's model ("Visualization of forested terrain"; see docs/architecture.md): a
+leaf branch given feed f grows its length by cbrt(f), spends cbrt(f)*area of the feed,
+and thickens by the rest over its length; an inner branch keeps
+k = (A.area + B.area) / (A.area + B.area + area) of the feed to thicken itself (the
+pipe model), and passes f*(1-k) on, ratio to child A and 1-ratio to child B, unless it
+fell below 1e-5.
 
 Not in the paper, and off by default, three rules grow a conifer: apical dominance
 (the leader keeps less feed for thickening and passes more up), phyllotaxis (each
@@ -19,6 +20,8 @@ one point, through joints of no length).
 Randomness is a counter-based hash of (tree key, branch path), not a stream, so a
 tree's shape depends only on its key and parameters: the same whether it is
 grown alone or with a thousand others, and bit for bit the same on every run.
+
+Imports hashing and geometry.mesh (its vector helpers); nothing from trace/ or app/.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.mesh import orthonormal_basis, unit_rows
-from ..hashing import branch_keys, hash_uniform
+from ..hashing import SALT_PHYLLOTAXIS, SALT_SPLIT, branch_keys, hash_uniform
 
 EARLY_EXIT_FEED = 1e-5
 ROOT_AREA = 0.1  # the area every new branch starts with
@@ -46,7 +49,8 @@ class Branches:
     direction float64 (n, 3) unit vectors
 
     A child's row is always after its parent's, and rows are never reordered. The
-    index fields are intp because numpy gathers through int32 indices at half speed.
+    index fields are intp because numpy gathers through int32 indices more slowly (it
+    converts them to intp first).
     """
 
     _FIELDS = (("tree", np.intp, ()), ("parent", np.intp, ()), ("child", np.intp, ()),
@@ -259,7 +263,7 @@ def split(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.ndarray:
     """Give each leaf in `rows` two children, leaning away from each other around D; the rows
     of the A children."""
     tree = b._tree[rows]
-    rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=1), 4)
+    rnd = hash_uniform(branch_keys(traits.keys[tree], b._path[rows], salt=SALT_SPLIT), 4)
     noise = rnd[:, :3] - 0.5
 
     direction = b._direction[rows]
@@ -312,7 +316,7 @@ def phyllotaxis_normal(b: Branches, traits: TreeTraits, rows: np.ndarray) -> np.
     """
     tree = b._tree[rows]
     start = 2.0 * np.pi * hash_uniform(branch_keys(traits.keys[tree], np.zeros(rows.size, np.uint64),
-                                                   salt=3), 1)[:, 0]
+                                                   salt=SALT_PHYLLOTAXIS), 1)[:, 0]
     angle = start + traits.phyllotaxis * b._depth[rows]
     u, v = orthonormal_basis(b._direction[rows])
     return np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * v
