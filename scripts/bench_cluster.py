@@ -36,10 +36,10 @@ CORES = 2
 
 def job(args):
     from forestcl.app import animate
+    from forestcl.app.jobs import Job
     from forestcl.app.recipe import Recipe
     recipe = Recipe.from_dict({"trees": args.trees, "width": args.width, "height": args.height})
-    return animate.Job(recipe, tuple(animate.turntable_shots(args.frames)),
-                       compute_units=args.compute_units)
+    return Job(recipe, tuple(animate.turntable_shots(args.frames)), compute_units=args.compute_units)
 
 
 class Timed:
@@ -55,7 +55,7 @@ class Timed:
 
 
 def timed_run(j, executor, chunk: int) -> dict:
-    from forestcl.app.animate import render_frames
+    from forestcl.app.jobs import render_frames
     timed = Timed(executor)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
@@ -99,7 +99,7 @@ def main() -> None:
     if args.quick:
         args.frames, args.trees, args.width, args.height, args.repeats = 8, 5, 64, 36, 1
     if args.child:
-        from forestcl.app.animate import InProcess
+        from forestcl.app.jobs import InProcess
         args.compute_units = CORES
         print(json.dumps(timed_run(job(args), InProcess(), 1)))
         return

@@ -10,8 +10,8 @@ import pytest
 from PIL import Image
 
 from forestcl import Camera, Renderer
-from forestcl.app import animate
-from forestcl.app.animate import FRAME_KEY, FrameRenderer, InProcess, Job, render_frames
+from forestcl.app import animate, jobs
+from forestcl.app.jobs import FRAME_KEY, FrameRenderer, InProcess, Job, render_frames
 from forestcl.app.recipe import Recipe
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10", "width": 64, "height": 36}
@@ -50,7 +50,7 @@ def test_turntable_starts_at_the_still_and_comes_round(recipe, frames):
     # A quarter turn: the camera keeps its height and its distance from the look-at point.
     grown = recipe.make_forest()
     base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
-    quarter = animate._turned(base, 90.0)
+    quarter = jobs._turned(base, 90.0)
     reach = np.hypot(*np.subtract(base.position, base.look_at)[[0, 2]])
     assert quarter[1] == base.position[1]
     assert np.hypot(quarter[0] - base.look_at[0], quarter[2] - base.look_at[2]) == pytest.approx(reach)
@@ -141,8 +141,8 @@ def test_frames_say_what_they_are(recipe, tmp_path):
     paths = render_frames(job, tmp_path / "f", InProcess(), announce=lambda p: None)
     assert [p.name for p in paths] == ["frame_0000.png", "frame_0001.png"]
     assert Image.open(paths[1]).text[FRAME_KEY] == job.frame_digest(1) != job.frame_digest(0)
-    assert animate.frame_is_right(paths[1], job.frame_digest(1))
-    assert not animate.frame_is_right(paths[1], job.frame_digest(0))
+    assert jobs.frame_is_right(paths[1], job.frame_digest(1))
+    assert not jobs.frame_is_right(paths[1], job.frame_digest(0))
     # Another seed is another frame; tiles and work-group sizes give the same bytes, so the same.
     other = Job(Recipe.from_dict({**SMALL, "seed": 1}), job.shots)
     assert other.frame_digest(1) != job.frame_digest(1)

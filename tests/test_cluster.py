@@ -16,7 +16,7 @@ import pytest
 from distributed import WorkerPlugin
 
 from forestcl.app import animate, cluster
-from forestcl.app.animate import InProcess, Job, render_frames
+from forestcl.app.jobs import InProcess, Job, render_frames
 from forestcl.app.recipe import Recipe
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10", "width": 64, "height": 36}

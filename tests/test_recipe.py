@@ -60,7 +60,7 @@ def test_bad_settings_name_the_setting(settings, names):
 
 def test_every_tree_parameter_is_a_setting_that_reaches_every_species():
     from forestcl.params import TreeParams
-    from forestcl.app.recipe import MORE_TREE_PARAMS
+    from forestcl.app.flags import MORE_TREE_PARAMS
     recipe = Recipe.from_dict({"preset": "oak:1,birch:1", "taper": 0.4, "ring_segments": 5})
     for species in recipe.species().species:
         assert species.params.taper == 0.4 and species.params.ring_segments == 5
@@ -72,7 +72,8 @@ def test_every_tree_parameter_is_a_setting_that_reaches_every_species():
 
 
 def test_describe_gives_each_setting_its_kind_range_and_default():
-    from forestcl.app.recipe import describe, recipe_parser
+    from forestcl.app.flags import describe
+    from forestcl.app.recipe import recipe_parser
     rows = {row["name"]: row for row in describe(recipe_parser())}
     assert set(rows) == set(Recipe.from_dict({}).values)
     assert rows["ratio"]["kind"] == "real" and rows["ratio"]["range"] == (0.0, 1.0, True, True)

@@ -1,78 +1,37 @@
-"""Frame sequences: a growth time-lapse, a turntable, a day's sun path, a camera path; and
-posters in tiles. One code path renders them in this process or on a Dask cluster.
+"""`forestcl animate`: frame sequences (a growth time-lapse, a turntable, a day's sun path, a
+camera path) written to a folder, and a video of them.
 
-An animation is a recipe and one *shot* per frame, a small dict that says what changes:
-`{"stage": [k, K]}` (the forest after k of K equal parts of its growth), `{"turn": degrees}`
-(the camera turned about the vertical through its look-at point), `{"sun": [elevation,
-azimuth]}`, `{"camera": [x, y, z], "look_at": [x, y, z], "fov": deg}` (a point of a camera
-path), or `{}` (the recipe's own view). Every shot but a camera path's starts from the camera
-framed on the fully grown forest, so the ground stays put from frame to frame.
+It makes the shots (see jobs.py for what a shot says), checks the output folder and the video
+before any rendering, and hands the job to jobs.render_frames on the executor the flags ask for
+(cluster.executor: this process or a Dask cluster), so frames are the same bytes wherever they
+were rendered; `--resume` keeps the frames whose digests say they are already there, whole.
 
-Each frame is written as it arrives, atomically, to DIR/frame_0000.png, ... with two PNG
-text chunks: `forestcl-frame`, a digest of everything that makes the frame (the recipe, the
-shot, the accel mode, forestcl's version and its kernel sources), and `forestcl-pixels`, a
-digest of its pixels. `--resume` skips a frame whose file holds both and whose pixels still
-hash to the second: it is that frame, whole.
+Imports config, recipe, jobs and cluster; no other front end.
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import importlib.util
-import json
 import math
 import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
 
 import numpy as np
 from PIL import Image
 
-from .. import __version__
 from ..files import output_path
-from ..image import ANIMATION_FORMATS, save_animation, save_png
+from ..image import ANIMATION_FORMATS, save_animation
 from ..params import COORD_LIMIT
-from ..trace.device import kernel_digest
 from ..trace.scene import Camera
-from . import config as config_files
-from .recipe import Parser, Recipe, int_in
+from . import cluster, config as config_files
+from .flags import MAX_FRAMES
+from .jobs import FRAME_NAME, Job, render_frames
+from .recipe import Recipe
 
-FRAME_NAME = "frame_{:04d}.png"
-MAX_FRAMES = 10_000                     # what four digits in FRAME_NAME number
 VIDEO_FORMATS = (*ANIMATION_FORMATS, ".mp4")
 MAX_VIDEO_BYTES = 4 << 30               # a GIF or WebP is made from every frame in memory
-FRAME_KEY, PIXELS_KEY = "forestcl-frame", "forestcl-pixels"
-
-
-# ---- the flags --------------------------------------------------------------------------
-
-def animation_flags() -> Parser:
-    p = Parser(add_help=False)
-    g = p.add_argument_group("animation (one of)")
-    # Not required here: the one given may come from a --config file, read after a first parse.
-    kind = g.add_mutually_exclusive_group()
-    frames = int_in(1, MAX_FRAMES)
-    kind.add_argument("--growth", type=frames, metavar="FRAMES",
-                      help="the forest at FRAMES growth stages, one camera framed on the grown forest")
-    kind.add_argument("--turntable", type=frames, metavar="FRAMES",
-                      help="the camera circles the look-at point once in FRAMES frames")
-    kind.add_argument("--sun-path", type=frames, metavar="FRAMES",
-                      help="the sun from sunrise (east) to sunset (west), at noon --sun-elevation high")
-    kind.add_argument("--path", metavar="FILE.toml",
-                      help="camera keyframes (TOML or JSON), smoothly interpolated (see the README)")
-    g = p.add_argument_group("frames")
-    g.add_argument("-o", "--output", default="frames", metavar="DIR",
-                   help="folder for frame_0000.png, ... (frames; made if missing)")
-    g.add_argument("--video", metavar="OUT.gif|webp|mp4",
-                   help="also an animation of every frame (.mp4 needs the video extra)")
-    g.add_argument("--fps", type=int_in(1, 100), default=24, help="frames per second of --video (24)")
-    g.add_argument("--resume", action="store_true",
-                   help="skip frames already in DIR with the right content")
-    return p
 
 
 # ---- shots ------------------------------------------------------------------------------
@@ -188,229 +147,6 @@ def shots_from_args(args, recipe: Recipe) -> list[dict]:
     return path_shots(args.path, recipe.fov)
 
 
-# ---- rendering a frame ------------------------------------------------------------------
-
-class FrameRenderer:
-    """Renders shots of recipes with one Renderer (one OpenCL context and program, built once)
-    and keeps the last recipe's forest, its mesh (whose acceleration structure the Renderer
-    keeps on the device while the mesh is the same) and the camera framed on the grown forest.
-    A chunk of frames of one scene is grown once; growth stages in increasing order grow on
-    from the last."""
-
-    def __init__(self, device=None, compute_units=None, work_group_size=None, accel="bvh",
-                 build="ploc"):
-        from ..trace.render import Renderer
-        self.renderer = Renderer(device=device, compute_units=compute_units,
-                                 work_group_size=work_group_size, accel=accel, build=build)
-        self._recipe = self._forest = self._steps = self._mesh = self._framing = None
-
-    def _grow(self, recipe: Recipe, steps: dict[str, int]) -> None:
-        """Have the recipe's forest grown `steps` per species, growing on from the kept one
-        where it is not already further."""
-        if recipe != self._recipe:
-            self._recipe, self._forest, self._framing = recipe, None, None
-        if self._forest is None or any(self._steps[s] > n for s, n in steps.items()):
-            self._forest, self._steps = recipe.make_forest(iterations=0), dict.fromkeys(steps, 0)
-            self._mesh = None
-        more = {s: n - self._steps[s] for s, n in steps.items()}
-        if any(more.values()):
-            self._forest.grow(iterations=more)
-            self._steps, self._mesh = dict(steps), None
-        if self._mesh is None:
-            self._mesh = self._forest.to_mesh()
-
-    def _framing_camera(self) -> Camera:
-        """The recipe's camera framed on its fully grown forest (kept; a growth stage's frame
-        grows a whole forest once to frame it)."""
-        if self._framing is None:
-            recipe = self._recipe
-            grown = self._mesh if self._steps == recipe.steps() else recipe.make_forest().to_mesh()
-            self._framing = Camera.framing(grown, position=recipe.camera, look_at=recipe.look_at,
-                                           fov_deg=recipe.fov, aspect=recipe.width / recipe.height)
-        return self._framing
-
-    def render(self, recipe: Recipe, shot: dict, window=None) -> np.ndarray:
-        """The shot's image (or the window (x0, y0, x1, y1) of it), as uint8 (h, w, 3)."""
-        steps = recipe.steps()
-        if "stage" in shot:
-            k, stages = shot["stage"]
-            steps = {s: n * k // stages for s, n in steps.items()}
-        self._grow(recipe, steps)
-        if "camera" in shot:
-            view = {"camera": tuple(shot["camera"]), "look_at": tuple(shot["look_at"]), "fov": shot["fov"]}
-        else:
-            base = self._framing_camera()
-            view = {"camera": _turned(base, shot.get("turn", 0.0)), "look_at": base.look_at,
-                    "fov": base.fov_deg}
-        if "sun" in shot:
-            view["sun_elevation"], view["sun_azimuth"] = shot["sun"]
-        scene = Recipe({**recipe.values, **view}).make_scene(self._mesh)
-        return self.renderer.render(scene, window=window)
-
-
-def _turned(camera: Camera, degrees: float) -> tuple:
-    """The camera's position turned about the vertical through its look-at point."""
-    if degrees % 360.0 == 0.0:  # the still's own camera, to the last bit
-        return camera.position
-    (x, y, z), (cx, _, cz) = camera.position, camera.look_at
-    a = math.radians(degrees)
-    dx, dz = x - cx, z - cz
-    return (cx + dx * math.cos(a) + dz * math.sin(a), y, cz - dx * math.sin(a) + dz * math.cos(a))
-
-
-# ---- jobs: frames and tiles, grouped into tasks -----------------------------------------
-
-def tile_windows(width: int, height: int, tiles: tuple[int, int] | None) -> list[tuple[int, int, int, int]]:
-    """The (x0, y0, x1, y1) windows of a COLS x ROWS grid, row by row."""
-    cols, rows = tiles or (1, 1)
-    if cols > width or rows > height:
-        raise ValueError(f"--tiles {cols}x{rows} cuts a {width}x{height} image into tiles under a "
-                         f"pixel: at most {width}x{height}")
-    xs = [k * width // cols for k in range(cols + 1)]
-    ys = [k * height // rows for k in range(rows + 1)]
-    return [(xs[i], ys[j], xs[i + 1], ys[j + 1]) for j in range(rows) for i in range(cols)]
-
-
-@dataclass(frozen=True)
-class Job:
-    """What to render: a recipe, a shot per frame, the tiles of each frame and how to trace."""
-
-    recipe: Recipe
-    shots: tuple
-    tiles: tuple[int, int] | None = None
-    device: str | None = None
-    compute_units: int | None = None
-    work_group_size: int | None = None
-    accel: str = "bvh"
-    build: str = "ploc"
-
-    def frame_digest(self, frame: int) -> str:
-        """A hash of what makes the frame's pixels (not of how they were spread over devices,
-        tiles or work-groups: those give the same bytes)."""
-        made_of = {"recipe": self.recipe.to_dict(), "shot": self.shots[frame], "accel": self.accel,
-                   "forestcl": __version__, "kernels": kernel_digest()}
-        return hashlib.sha256(json.dumps(made_of, sort_keys=True).encode()).hexdigest()[:32]
-
-    def tasks(self, frames: Iterable[int], chunk: int) -> list[dict]:
-        """The tasks for these frames: `chunk` items (a frame's tile, or a whole frame) each, in
-        frame order, as small dicts of plain values: the recipe's settings, the items, how to
-        trace, forestcl's version and the kernels' hash."""
-        windows = tile_windows(self.recipe.width, self.recipe.height, self.tiles)
-        items = [{"frame": f, "shot": self.shots[f], "window": list(w)} for f in frames for w in windows]
-        head = {"forestcl": __version__, "kernels": kernel_digest(), "recipe": self.recipe.to_dict(),
-                "render": {"device": self.device, "compute_units": self.compute_units,
-                           "work_group_size": self.work_group_size, "accel": self.accel,
-                           "build": self.build}}
-        return [{**head, "items": items[i:i + chunk]} for i in range(0, len(items), chunk)]
-
-
-def task_label(task: dict) -> str:
-    """'frame 3', 'frames 3-5' or 'frame 0 (tiles 2-3)': what a task renders, for messages."""
-    frames = sorted({item["frame"] for item in task["items"]})
-    if len(frames) > 1:
-        return f"frames {frames[0]}-{frames[-1]}"
-    return f"frame {frames[0]}"
-
-
-def render_task(task: dict, renderer: FrameRenderer) -> list[dict]:
-    """Render a task's items: [{"frame", "window", "image", "seconds"}, ...]."""
-    recipe = Recipe.from_dict(task["recipe"])
-    out = []
-    for item in task["items"]:
-        start = time.perf_counter()
-        image = renderer.render(recipe, item["shot"], window=tuple(item["window"]))
-        out.append({"frame": item["frame"], "window": item["window"], "image": image,
-                    "seconds": time.perf_counter() - start})
-    return out
-
-
-class InProcess:
-    """Runs tasks one after another in this process, on one FrameRenderer."""
-
-    def __init__(self):
-        self._renderer = None
-
-    def results(self, tasks: list[dict]) -> Iterator[list[dict]]:
-        for task in tasks:
-            if self._renderer is None:
-                self._renderer = FrameRenderer(**task["render"])
-            yield render_task(task, self._renderer)
-
-
-def assemble(job: Job, tasks: list[dict], results: Iterable[list[dict]],
-             write: Callable[[int, np.ndarray], None]) -> None:
-    """Put each frame together from its tiles as they arrive and `write(frame, image)` it as
-    soon as it is whole."""
-    tiles_of = {}
-    for task in tasks:
-        for item in task["items"]:
-            tiles_of[item["frame"]] = tiles_of.get(item["frame"], 0) + 1
-    images = {}
-    for result in results:
-        for part in result:
-            f = part["frame"]
-            if f not in images:
-                images[f] = np.empty((job.recipe.height, job.recipe.width, 3), np.uint8)
-            x0, y0, x1, y1 = part["window"]
-            images[f][y0:y1, x0:x1] = part["image"]
-            tiles_of[f] -= 1
-            if tiles_of[f] == 0:
-                write(f, images.pop(f))
-
-
-# ---- frames on disk ---------------------------------------------------------------------
-
-def pixels_digest(image: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()[:32]
-
-
-def frame_is_right(path: Path, digest: str) -> bool:
-    """Whether the file is the frame with this digest, whole (see the module's docstring)."""
-    try:
-        with Image.open(path) as png:
-            text = getattr(png, "text", {})
-            if text.get(FRAME_KEY) != digest:
-                return False
-            return text.get(PIXELS_KEY) == pixels_digest(np.asarray(png.convert("RGB")))
-    except (OSError, ValueError, SyntaxError):   # missing, unreadable or not a PNG
-        return False
-
-
-def _progress(total: int):
-    if not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, desc="frames", unit="frame", file=sys.stderr, leave=False)
-
-
-def render_frames(job: Job, folder: Path, executor, chunk: int = 1, resume: bool = False,
-                  announce: Callable[[Path], None] = print) -> list[Path]:
-    """Render every frame of the job into `folder` (made if missing), each written atomically
-    as it arrives and announced; with `resume`, frames already there and right are kept.
-    Returns the frames' paths in order."""
-    folder.mkdir(exist_ok=True)
-    paths = [folder / FRAME_NAME.format(f) for f in range(len(job.shots))]
-    digests = [job.frame_digest(f) for f in range(len(job.shots))]
-    todo = [f for f in range(len(paths)) if not (resume and frame_is_right(paths[f], digests[f]))]
-    bar = _progress(len(paths))
-    if bar:
-        bar.update(len(paths) - len(todo))
-
-    def write(frame: int, image: np.ndarray) -> None:
-        save_png(image, paths[frame], text={FRAME_KEY: digests[frame], PIXELS_KEY: pixels_digest(image)})
-        announce(paths[frame])
-        if bar:
-            bar.update(1)
-
-    tasks = job.tasks(todo, chunk)
-    try:
-        assemble(job, tasks, executor.results(tasks), write)
-    finally:
-        if bar:
-            bar.close()
-    return paths
-
-
 def _pixels(path: Path) -> np.ndarray:
     with Image.open(path) as png:
         return np.asarray(png.convert("RGB"))
@@ -466,27 +202,7 @@ def check_folder(path: str) -> Path:
     return folder
 
 
-# ---- the commands -----------------------------------------------------------------------
-
-def _job(args, recipe: Recipe, shots) -> Job:
-    return Job(recipe, tuple(shots), tiles=args.tiles, device=args.device,
-               compute_units=args.compute_units, work_group_size=args.work_group_size, accel=args.accel,
-               build=args.build)
-
-
-def _executor(args):
-    """The cluster the flags ask for, else this process (its PoCL threads capped first)."""
-    from . import cluster
-    if args.workers and args.compute_units and args.compute_units > cluster.threads_per_worker(args.workers):
-        threads = cluster.threads_per_worker(args.workers)
-        raise ValueError(f"--compute-units {args.compute_units}: each of --workers {args.workers} has "
-                         f"{threads} PoCL thread(s) (the cores shared out): at most {threads}")
-    if args.workers or args.scheduler:
-        return cluster.connect(workers=args.workers, scheduler=args.scheduler)
-    if args.compute_units:
-        os.environ.setdefault("POCL_MAX_PTHREAD_COUNT", str(min(args.compute_units, os.cpu_count() or 1)))
-    return contextlib.nullcontext(InProcess())
-
+# ---- the command -----------------------------------------------------------------------
 
 def cmd_animate(args) -> None:
     if args.stages:
@@ -494,12 +210,14 @@ def cmd_animate(args) -> None:
                          "whole growth with one camera")
     recipe = Recipe.from_args(args)
     shots = shots_from_args(args, recipe)
-    job = _job(args, recipe, shots)
-    tile_windows(recipe.width, recipe.height, args.tiles)
+    job = Job(recipe, tuple(shots), tiles=args.tiles, device=args.device,
+              compute_units=args.compute_units, work_group_size=args.work_group_size,
+              accel=args.accel, build=args.build)
+    job.windows()
     folder = check_folder(args.output)
     video = check_video(args.video, recipe.width, recipe.height, len(shots))
     start = time.perf_counter()
-    with _executor(args) as executor:
+    with cluster.executor(args.workers, args.scheduler, args.compute_units) as executor:
         paths = render_frames(job, folder, executor, chunk=args.chunk, resume=args.resume)
     if video:
         write_video(paths, video, args.fps)
@@ -508,16 +226,3 @@ def cmd_animate(args) -> None:
         seconds = time.perf_counter() - start
         print(f"{len(paths)} frames in {seconds:.2f} s, {len(paths) / seconds:.2f} frames/s",
               file=sys.stderr)
-
-
-def cmd_render_on_cluster(args) -> None:
-    """`render --workers N` or `--scheduler ADDR`: the image's tiles are the tasks."""
-    if args.stages:
-        raise ValueError("--stages renders in this process; on a cluster use animate --growth FRAMES")
-    out = output_path(args.output, (".png",), parameter="-o/--output")
-    recipe = Recipe.from_args(args)
-    job = _job(args, recipe, [{}])
-    tasks = job.tasks([0], args.chunk)
-    with _executor(args) as executor:
-        assemble(job, tasks, executor.results(tasks), lambda frame, image: save_png(image, out))
-    print(out)

@@ -1,27 +1,33 @@
-"""The `forestcl` command: render, animate, export, devices, presets, selftest.
+"""The `forestcl` command: render, animate, export, devices, presets, selftest, gui.
 
 Every bad value ends the command with status 2 and one line `forestcl: error: ...`
 naming the flag and what is allowed; output files are checked before any work
 and written atomically, so an error leaves nothing behind.
+
+Holds the parser (built from flags.py's groups), --config and --dump-config, the render,
+export, devices, presets and selftest commands, and main(). `render` runs its job, tiles or
+not, through jobs.run on cluster.executor's choice, as `animate` does. It is the entry point
+and so the top of app/: it imports config, flags, recipe, jobs and cluster, hands `animate` to
+animate.py and imports gui.py only when `forestcl gui` runs; neither of those imports it.
+Nothing that needs an OpenCL platform runs for `presets`, `export` or a bad flag.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from . import animate, config as config_files
-from .cluster import ClusterError, cluster_flags
-from ..trace.device import DeviceError
-from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
+from . import animate, cluster, config as config_files
+from .cluster import ClusterError
+from .flags import (Parser, SettingError, animation_flags, cluster_flags, config_flags, int_in,
+                    run_flags, scene_flags, setting_argv, view_flags)
+from .jobs import FrameRenderer, InProcess, Job, progress_bar, run
+from .recipe import Recipe
 from ..files import output_path, write_atomic
 from ..params import PRESETS
-from .recipe import Parser, Recipe, SettingError, int_in, scene_flags, setting_argv, view_flags
+from ..trace.device import DeviceError
 
 PROG = "forestcl"
 RENDER_FORMATS = (".png",)
@@ -35,61 +41,15 @@ class UsageError(Exception):
 
 # ---- the parser ------------------------------------------------------------------------
 
-def run_flags() -> argparse.ArgumentParser:
-    """How `render` runs: the device, the acceleration structure, timings, growth stages."""
-    p = Parser(add_help=False)
-    g = p.add_argument_group("device")
-    g.add_argument("-t", "--work-group-size", type=int_in(1, 4096),
-                   help="OpenCL local size (the paper's threads; default: 64, a render tile)")
-    g.add_argument("--compute-units", type=int_in(1, 4096), help="compute units to use (all)")
-    g.add_argument("--device", metavar="P:D|NAME", help="OpenCL device: platform:device index or a "
-                   "name fragment such as intel or pocl (default: PYOPENCL_CTX, else PoCL's CPU device)")
-    g.add_argument("-v", "--verbose", action="store_true",
-                   help="print the device's whole build log (on an error, and its warnings)")
-    g.add_argument("--accel", choices=tuple(ACCELS), default=DEFAULT_ACCEL,
-                   help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
-                        "over every triangle) or the paper's bounding spheres")
-    g.add_argument("--build", choices=tuple(BUILDERS), default=DEFAULT_BUILDER,
-                   help="who builds the BVHs: ploc (default: PLOC clustering in OpenCL on the "
-                        "device) or sah (binned SAH in numpy on the host, the quality reference)")
-    g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
-    g.add_argument("--stages", type=int_in(1, 999),
-                   help="render K growth stages, OUT_001.png ... plus an animated GIF")
-    g.add_argument("--tiles", type=tile_grid, metavar="COLSxROWS",
-                   help="render the image in COLS x ROWS tiles, one at a time, and put them "
-                        "together (the same bytes; device memory for one tile only)")
-    return p
-
-
-def tile_grid(text: str) -> tuple[int, int]:
-    """COLSxROWS, each in [1, 4096]."""
-    cols, _, rows = text.lower().partition("x")
-    try:
-        grid = int(cols), int(rows)
-    except ValueError:
-        grid = (0, 0)
-    if not all(1 <= n <= 4096 for n in grid):
-        raise argparse.ArgumentTypeError(f"must be COLSxROWS, each an integer in [1, 4096], got {text!r}")
-    return grid
-
-
-def _config_flags() -> argparse.ArgumentParser:
-    p = Parser(add_help=False)
-    p.add_argument("--config", metavar="SCENE.toml|json", help="read every flag from a file")
-    p.add_argument("--dump-config", metavar="SCENE.toml|json",
-                   help="write the settings in effect to a file (to reproduce a picture exactly)")
-    return p
-
-
 def build_parser() -> Parser:
     parser = Parser(prog=PROG, description="Grow procedural forests and ray trace them in OpenCL.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    scene, view, run, files = scene_flags(), view_flags(), run_flags(), _config_flags()
+    scene, view, run, files = scene_flags(), view_flags(), run_flags(), config_flags()
     r = sub.add_parser("render", parents=[scene, view, run, files, cluster_flags()],
                        help="render a forest to PNG")
     r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")
-    sub.add_parser("animate", parents=[scene, view, run, files, animate.animation_flags(),
+    sub.add_parser("animate", parents=[scene, view, run, files, animation_flags(),
                                        cluster_flags()],
                    help="render frames: a growth, a turntable, a sun path or a camera path")
     e = sub.add_parser("export", parents=[scene, files], help="export the forest as a mesh")
@@ -164,26 +124,17 @@ def _writable(path: str, allowed: tuple[str, ...], flag: str) -> Path:
     return output_path(path, allowed, parameter=flag)
 
 
-def _progress(desc: str, total: int):
-    """A tqdm bar on stderr when it is a terminal, else None."""
-    if not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False)
+def _announce(msg: str) -> None:
+    print(f"{PROG}: {msg}", file=sys.stderr)
 
 
-def _make_forest(recipe: Recipe, iterations: int | None = None, timings: dict | None = None):
-    """The recipe's forest, grown `iterations` steps (default: a full growth), with a progress
-    bar on a terminal; the seconds go to timings["growth"]."""
-    t = time.perf_counter()
-    steps = recipe.steps()
-    bar = _progress("growing", max(steps.values()) if iterations is None else iterations)
-    forest = recipe.make_forest(iterations, progress=(lambda done, total: bar.update(1)) if bar else None,
-                                announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
+def _make_forest(recipe: Recipe):
+    """The recipe's forest, fully grown, with a progress bar on a terminal."""
+    bar = progress_bar("growing", max(recipe.steps().values()))
+    forest = recipe.make_forest(progress=(lambda done, total: bar.update(1)) if bar else None,
+                                announce=_announce)
     if bar:
         bar.close()
-    if timings is not None:
-        timings["growth"] = time.perf_counter() - t
     return forest
 
 
@@ -209,80 +160,60 @@ def cmd_export(args) -> None:
 
 
 def cmd_render(args) -> None:
+    """One picture, or --stages pictures and a GIF: a job of one shot per picture, run in this
+    process or on a cluster by the same code, tiles or not."""
     from ..image import save_animation, save_png
-    from ..trace.render import Renderer
 
-    if args.workers or args.scheduler:
-        return animate.cmd_render_on_cluster(args)
+    on_cluster = bool(args.workers or args.scheduler)
+    if args.stages and on_cluster:
+        raise ValueError("--stages renders in this process; on a cluster use animate --growth FRAMES")
     # Every output path and every cheap check first: an error costs no rendering and leaves
     # nothing behind.
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
+    paths = [out]
     if args.stages:
-        frame_paths = [_writable(out.with_name(f"{out.stem}_{k:03d}{out.suffix}"), RENDER_FORMATS,
-                                 "-o/--output") for k in range(1, args.stages + 1)]
+        paths = [_writable(out.with_name(f"{out.stem}_{k:03d}{out.suffix}"), RENDER_FORMATS,
+                           "-o/--output") for k in range(1, args.stages + 1)]
         anim = _writable(out.with_suffix(".gif"), (".gif",), "-o/--output")
         if args.stages * args.width * args.height * 3 > MAX_FRAME_BYTES:
             raise UsageError(f"--stages {args.stages} frames of {args.width}x{args.height} need more "
                              f"than {MAX_FRAME_BYTES >> 30} GiB for the animation: use fewer stages "
                              f"or a smaller --width/--height")
     recipe = Recipe.from_args(args)
-    windows = animate.tile_windows(args.width, args.height, args.tiles)
-    if args.compute_units:
-        # PoCL 3 runs a sub-device's work on all of its threads; capping its thread pool
-        # before the first OpenCL call is what really limits the cores used. Never above
-        # the cores there are, so a request for more is refused by the device check.
-        os.environ.setdefault("POCL_MAX_PTHREAD_COUNT",
-                              str(min(args.compute_units, os.cpu_count() or 1)))
+    # Each stage is framed as a picture of its own, as it is then.
+    shots = ([{"stage": [k, args.stages], "own_view": True} for k in range(1, args.stages + 1)]
+             if args.stages else [{}])
+    job = Job(recipe, tuple(shots), tiles=args.tiles, device=args.device,
+              compute_units=args.compute_units, work_group_size=args.work_group_size,
+              accel=args.accel, build=args.build)
+    job.windows()
     timings: dict[str, float] = {}
-    t = time.perf_counter()
-    renderer = Renderer(device=args.device, compute_units=args.compute_units,
-                        work_group_size=args.work_group_size, accel=args.accel,
-                        build=args.build, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
-    timings["kernel build"] = time.perf_counter() - t
-    if args.verbose and renderer.build_log.strip():
-        print(renderer.build_log.strip(), file=sys.stderr)
 
-    def scene_of(forest):
-        t = time.perf_counter()
-        scene = recipe.make_scene(forest, announce=lambda msg: print(f"{PROG}: {msg}", file=sys.stderr))
-        timings["mesh"] = timings.get("mesh", 0.0) + time.perf_counter() - t
-        return scene
+    def in_process() -> InProcess:
+        frames = FrameRenderer(device=args.device, compute_units=args.compute_units,
+                               work_group_size=args.work_group_size, accel=args.accel,
+                               build=args.build, announce=_announce, timings=timings, bars=True)
+        if args.verbose and frames.renderer.build_log.strip():
+            print(frames.renderer.build_log.strip(), file=sys.stderr)
+        return InProcess(frames, bars=True)
 
-    def render_one(scene, path: Path) -> np.ndarray:
-        bar = _progress("rendering", args.height * (args.tiles or (1, 1))[0])
-        image = np.empty((args.height, args.width, 3), np.uint8)
-        for x0, y0, x1, y1 in windows:
-            part, stats = renderer.render(scene, progress=(lambda n: bar.update(n)) if bar else None,
-                                          stats=True, window=(x0, y0, x1, y1))
-            image[y0:y1, x0:x1] = part
-            for k in ("acceleration build", "blas build", "tlas build", "render"):
-                timings[k] = timings.get(k, 0.0) + stats[k]
-            timings["rays"] = timings.get("rays", 0) + stats["rays"]
-        if bar:
-            bar.close()
+    images = []
+
+    def write(frame: int, image) -> None:
         t = time.perf_counter()
-        save_png(image, path)
+        save_png(image, paths[frame])
         timings["save"] = timings.get("save", 0.0) + time.perf_counter() - t
-        print(path)
-        return image
+        print(paths[frame])
+        if args.stages:
+            images.append(image)
 
+    with cluster.executor(args.workers, args.scheduler, args.compute_units, local=in_process) as where:
+        run(job, where, write, chunk=args.chunk)
     if args.stages:
-        forest = _make_forest(recipe, iterations=0, timings=timings)
-        steps = recipe.steps()
-        frames = []
-        for k in range(1, args.stages + 1):
-            t = time.perf_counter()
-            forest.grow(iterations={name: n * k // args.stages - n * (k - 1) // args.stages
-                                    for name, n in steps.items()})
-            timings["growth"] += time.perf_counter() - t
-            frames.append(render_one(scene_of(forest), frame_paths[k - 1]))
-        save_animation(frames, anim)
+        save_animation(images, anim)
         print(anim)
-    else:
-        # Only the mesh is kept: the forest's branches are freed before the BVHs are built.
-        render_one(scene_of(_make_forest(recipe, timings=timings)), out)
 
-    if args.benchmark:
+    if args.benchmark and not on_cluster:
         rays = timings.pop("rays")
         for stage in ("growth", "mesh", "acceleration build", "blas build", "tlas build",
                       "kernel build", "render", "save"):

@@ -1,6 +1,7 @@
-"""Frames and tiles on a Dask cluster (the `distributed` extra).
+"""The Dask executor: a job's tasks on a Dask cluster (the `distributed` extra), and the choice
+of where a front end's job runs (`executor`: on a cluster, or in this process).
 
-What travels is a task from `animate.Job.tasks`: a small dict of the recipe's settings, the
+What travels is a task from `jobs.Job.tasks`: a small dict of the recipe's settings, the
 items (frame, shot, window), how to trace, forestcl's version and a hash of its kernel sources,
 never arrays or OpenCL objects. A worker whose version or kernels differ refuses the task.
 Each worker process keeps one FrameRenderer, so one OpenCL context and program, and with it the
@@ -12,26 +13,25 @@ death, so a scheduler of one's own should run with `worker-saturation: 1.0` (as 
 cluster does) for the frame that kills its workers to be the one named. A task's key starts
 `forestcl-frame-NNNN-` with its first frame, so the workers' logs (and a WorkerPlugin) can
 tell which frames it holds.
+
+Imports flags and jobs; nothing else in app/ (Dask only inside the functions that need it, so
+that importing this module costs nothing without the extra).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import logging
-import os
-import re
 import uuid
 from concurrent.futures import CancelledError
-from typing import Iterator
+from typing import Callable, Iterator
 
 from .. import __version__
 from ..trace.device import kernel_digest
-from .animate import FrameRenderer, render_task, task_label
-from .recipe import Parser, int_in
+from .flags import cores
+from .jobs import FrameRenderer, InProcess, cap_pocl_threads, render_task, task_label
 
-MAX_CHUNK = 1000
 DISTRIBUTED_HINT = "pip install 'forestcl[distributed]'"
 
 
@@ -43,36 +43,9 @@ class VersionMismatch(ClusterError):
     """A worker with another forestcl or other kernels than the client's."""
 
 
-def cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
 def threads_per_worker(workers: int) -> int:
     """The PoCL threads of each of a local cluster's workers: the cores shared out."""
     return max(1, cores() // workers)
-
-
-def scheduler_address(text: str) -> str:
-    """tcp://HOST:PORT, tls://HOST:PORT or HOST:PORT, PORT in [1, 65535]."""
-    match = re.fullmatch(r"(?:(tcp|tls)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9._-]+):(\d{1,5})", text)
-    if not match or not 1 <= int(match[3]) <= 65535:
-        raise argparse.ArgumentTypeError(f"must be tcp://HOST:PORT (or tls://, or HOST:PORT) with "
-                                         f"PORT in [1, 65535], got {text!r}")
-    return text if match[1] else f"tcp://{text}"
-
-
-def cluster_flags() -> Parser:
-    p = Parser(add_help=False)
-    g = p.add_argument_group("where it runs (default: this process)")
-    where = g.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int_in(1, cores()), metavar="N",
-                       help=f"start a local Dask cluster of N worker processes (at most the "
-                            f"{cores()} cores), each with cores/N PoCL threads")
-    where.add_argument("--scheduler", type=scheduler_address, metavar="tcp://HOST:8786",
-                       help="use a running Dask scheduler and its workers")
-    g.add_argument("--chunk", type=int_in(1, MAX_CHUNK), default=1, metavar="K",
-                   help="frames (or tiles) per task: a task grows its scene once (1)")
-    return p
 
 
 # ---- on a worker ------------------------------------------------------------------------
@@ -83,7 +56,7 @@ _renderers: dict[str, FrameRenderer] = {}
 
 
 def run_task(task: dict) -> list[dict]:
-    """Render a task on this worker (see animate.render_task), after checking that it comes
+    """Render a task on this worker (see jobs.render_task), after checking that it comes
     from the same forestcl with the same kernels."""
     mine = (__version__, kernel_digest())
     if (task["forestcl"], task["kernels"]) != mine:
@@ -158,8 +131,8 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
             # Forking after OpenCL is initialised hangs: workers are spawned (Dask's default,
             # made sure of here). They import forestcl as they start, not in their first task.
             # Dask's MALLOC_TRIM_THRESHOLD_ for workers turns off glibc's moving mmap threshold,
-            # so numpy's large temporaries (the BVH build) fault in fresh pages every time: the
-            # first frame took twice as long. Its other settings (one OpenMP/BLAS thread) stay.
+            # so numpy's large temporaries (the BVH build) fault in fresh pages every time, which
+            # slows the first frames down. Its other settings (one OpenMP/BLAS thread) stay.
             environ = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()
                        if k != "MALLOC_TRIM_THRESHOLD_"}
             # One task on a worker at a time (none queued behind it) so that a worker's death
@@ -175,3 +148,20 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
             client = Client(local, set_as_default=False)
         stack.callback(client.close)
         yield Cluster(client)
+
+
+# ---- where a job runs -------------------------------------------------------------------
+
+def executor(workers: int | None = None, scheduler: str | None = None,
+             compute_units: int | None = None, local: Callable[[], object] | None = None):
+    """Where the flags say a job runs, as a context manager: a Cluster (--workers or
+    --scheduler), else `local()` (default: an InProcess) in this process, its PoCL threads
+    capped to `compute_units` first."""
+    if workers and compute_units and compute_units > threads_per_worker(workers):
+        threads = threads_per_worker(workers)
+        raise ValueError(f"--compute-units {compute_units}: each of --workers {workers} has "
+                         f"{threads} PoCL thread(s) (the cores shared out): at most {threads}")
+    if workers or scheduler:
+        return connect(workers=workers, scheduler=scheduler)
+    cap_pocl_threads(compute_units)
+    return contextlib.nullcontext((local or InProcess)())

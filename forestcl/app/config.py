@@ -2,6 +2,8 @@
 
 A file holds the command's flags by their long names, dashes or underscores alike:
 `trees = 30`, `leaf-color = "#55aa33"`, `light = ["10,30,10:0.8"]`.
+
+Imports nothing in app/ (nor anything else of forestcl): the bottom of app/.
 """
 
 from __future__ import annotations

@@ -40,7 +40,9 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from . import config as config_files
-from .recipe import MORE_TREE_PARAMS, Parser, Recipe, SettingError, describe, recipe_parser, setting_argv
+from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, run_flags, scene_flags,
+                    setting_argv)
+from .recipe import Recipe, recipe_parser
 from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
 
@@ -93,7 +95,6 @@ def _hex(rgb) -> str:
 
 def device_parser() -> Parser:
     """The command line's own device flags (compute units, work-group size, accel, build)."""
-    from .cli import run_flags
     return Parser(prog="gui", parents=[run_flags()], add_help=False)
 
 
@@ -339,7 +340,6 @@ def _png(image) -> bytes:
 
 def _forest_settings(recipe: Recipe) -> dict:
     """The settings that shape the forest (the command line's scene flags), not the view."""
-    from .recipe import scene_flags
     dests = {a.dest for a in scene_flags()._actions if a.option_strings}
     return {k: v for k, v in recipe.to_dict().items() if k in dests}
 
