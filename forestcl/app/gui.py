@@ -1,14 +1,17 @@
 """`forestcl gui`: the paper's parameter window as a local web page.
 
-The server holds one Renderer in one worker thread (OpenCL objects are neither thread-safe to
-share nor picklable) and the forest it last grew. The page posts a job (generate, grow or draw,
-with every setting of the panel); the worker runs only the newest job and abandons an older one
-at its next progress point. Each job's events (progress, draft, final, done or error or
-superseded) are kept with it and streamed to the page as server-sent events, so a page that
-subscribes late still sees them all, in order.
+The server holds one Renderer in one worker thread, the RenderWorker (OpenCL objects are
+neither thread-safe to share nor picklable), and the forest it last grew. The page posts a
+request (generate, grow or draw, with every setting of the panel); the worker runs only the
+newest request and abandons an older one at its next progress point. Each request's events
+(progress, draft, final, done or error or superseded) are kept with it and streamed to the page
+as server-sent events, so a page that subscribes late still sees them all, in order.
 
-Every setting is checked by the recipe, the command line's own code; the server reads and writes
-no path the page names, and answers only requests whose Host and Origin are its own.
+Every setting is checked by the recipe and the command line's own flags; the server reads and
+writes no path the page names, and answers only requests whose Host and Origin are its own.
+
+Imports config, flags and recipe; no other front end (the command line starts it, not the
+other way round).
 """
 
 from __future__ import annotations
@@ -48,11 +51,11 @@ from ..model.forest import DEFAULT_GROUND
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 DEVICE_SETTINGS = ("compute_units", "work_group_size", "accel", "build")
-DRAFT_SIDE = 320            # the draft's longer side at most, and at most a quarter of the final's:
-                            # a small fraction of the final's time
-MAX_BODY = 1 << 20          # a panel's settings or a scene file are a few kB
-KEEP_JOBS = 8               # jobs whose events and pictures can still be fetched
-POLL_SECONDS = 0.05         # how often an event stream looks for its job's new events
+DRAFT_SIDE = 320            # the draft's longer side at most, and at most a quarter of the final's,
+                            # so that it comes back long before the final picture
+MAX_BODY = 1 << 20          # far more than a panel's settings or a scene file take
+KEEP_REQUESTS = 8           # requests whose events and pictures can still be fetched
+POLL_SECONDS = 0.05         # how often an event stream looks for its request's new events
 TERMINAL = ("done", "error", "superseded")
 
 # The panel's sections, in order, and the settings in each (every recipe and device setting once).
@@ -157,14 +160,16 @@ def draft_of(recipe: Recipe) -> Recipe:
 
 
 class Superseded(Exception):
-    """A newer job came; this one stops where it is."""
+    """A newer request came; this one stops where it is."""
 
 
-class Job:
-    """One request: what to do, its settings, and the events and pictures it produced."""
+class RenderRequest:
+    """One request of the page: what to do, its settings, and the events and pictures it
+    produced."""
 
-    def __init__(self, job_id: int, action: str, recipe: Recipe, device: dict, preview: bool):
-        self.id, self.action, self.recipe, self.device, self.preview = job_id, action, recipe, device, preview
+    def __init__(self, request_id: int, action: str, recipe: Recipe, device: dict, preview: bool):
+        self.id, self.action, self.recipe = request_id, action, recipe
+        self.device, self.preview = device, preview
         self.events: list[tuple[str, dict]] = []
         self.pictures: dict[str, bytes] = {}
 
@@ -172,16 +177,16 @@ class Job:
         self.events.append((name, {"job": self.id, **data}))   # list.append is atomic
 
 
-class Studio:
-    """The worker thread, its Renderer and forest, and the jobs."""
+class RenderWorker:
+    """The worker thread, its Renderer and forest, and the requests it was sent."""
 
     ACTIONS = ("generate", "grow", "draw")
 
     def __init__(self):
         self._lock = threading.Condition()
         self._ids = itertools.count(1)
-        self._jobs: OrderedDict[int, Job] = OrderedDict()
-        self._pending: Job | None = None
+        self._requests: OrderedDict[int, RenderRequest] = OrderedDict()
+        self._pending: RenderRequest | None = None
         self._latest = 0
         # Owned by the worker thread alone.
         self._renderer = None
@@ -196,33 +201,34 @@ class Studio:
         self.shown = None
         threading.Thread(target=self._work, name="forestcl-gui-renderer", daemon=True).start()
 
-    def submit(self, action: str, settings, preview: bool = False) -> Job:
-        """Queue a job (SettingError before anything changes); it supersedes every older one."""
+    def submit(self, action: str, settings, preview: bool = False) -> RenderRequest:
+        """Queue a request (SettingError before anything changes); it supersedes every older one."""
         if action not in self.ACTIONS:
             raise SettingError(f"action must be one of {', '.join(self.ACTIONS)}, got {action!r}")
         recipe, device = parse_settings(settings)
         with self._lock:
-            job = Job(next(self._ids), action, recipe, device, bool(preview))
-            self._jobs[job.id] = job
-            while len(self._jobs) > KEEP_JOBS:
-                self._jobs.popitem(last=False)
+            request = RenderRequest(next(self._ids), action, recipe, device, bool(preview))
+            self._requests[request.id] = request
+            while len(self._requests) > KEEP_REQUESTS:
+                self._requests.popitem(last=False)
             if self._pending is not None:   # never started: it ends here
-                self._pending.emit("superseded", by=job.id)
-            self._pending, self._latest = job, job.id
+                self._pending.emit("superseded", by=request.id)
+            self._pending, self._latest = request, request.id
             self._lock.notify()
-        return job
+        return request
 
-    def job(self, job_id: int) -> Job | None:
-        return self._jobs.get(job_id)
+    def request(self, request_id: int) -> RenderRequest | None:
+        return self._requests.get(request_id)
 
     def _warm_up(self) -> None:
-        """Build the default device's renderer before the first click: its kernels take a second."""
+        """Build the default device's renderer before the first click, so that the first
+        picture does not wait for the kernels to compile."""
         from ..trace.render import Renderer
         device = parse_settings({})[1]
         try:
             self._renderer, self._device = Renderer(**device), device
         except (RuntimeError, ValueError):
-            pass                       # the first job tries again and says what is wrong
+            pass                       # the first request tries again and says what is wrong
 
     def _work(self) -> None:
         self._warm_up()
@@ -230,90 +236,91 @@ class Studio:
             with self._lock:
                 while self._pending is None:
                     self._lock.wait()
-                job, self._pending = self._pending, None
+                request, self._pending = self._pending, None
             try:
-                self._run(job)
-                job.emit("done")
+                self._run(request)
+                request.emit("done")
             except Superseded:
-                job.emit("superseded", by=self._latest)
+                request.emit("superseded", by=self._latest)
             except (ValueError, MemoryError, RuntimeError) as e:   # SettingError, DeviceError too
-                job.emit("error", message=str(e), field=field_of(str(e)))
-            except Exception as e:    # a bug: say so, and keep the worker for the next job
+                request.emit("error", message=str(e), field=field_of(str(e)))
+            except Exception as e:    # a bug: say so, and keep the worker for the next request
                 traceback.print_exc()
-                job.emit("error", message=f"internal error: {e!r}", field=None)
+                request.emit("error", message=f"internal error: {e!r}", field=None)
 
-    def _check(self, job: Job) -> None:
-        if job.id != self._latest:
+    def _check(self, request: RenderRequest) -> None:
+        if request.id != self._latest:
             raise Superseded
 
-    def _progress(self, job: Job, stage: str, total: int):
-        """A progress callback for one stage that stops the job when a newer one came."""
+    def _progress(self, request: RenderRequest, stage: str, total: int):
+        """A progress callback for one stage that stops the request when a newer one came."""
         def report(done, _total=None):
-            self._check(job)
-            job.emit("progress", stage=stage, done=done, total=total)
+            self._check(request)
+            request.emit("progress", stage=stage, done=done, total=total)
         return report
 
-    def _run(self, job: Job) -> None:
+    def _run(self, request: RenderRequest) -> None:
         from ..trace.render import Renderer
 
-        recipe = job.recipe
-        new_renderer = self._renderer is None or self._device != job.device
+        recipe = request.recipe
+        new_renderer = self._renderer is None or self._device != request.device
         if new_renderer:
-            job.emit("progress", stage="kernel build", done=0, total=1)
+            request.emit("progress", stage="kernel build", done=0, total=1)
             self._renderer = None
-            self._renderer = Renderer(**job.device)
-            self._device = job.device
-        mesh, new_mesh = self._mesh_for(job)
+            self._renderer = Renderer(**request.device)
+            self._device = request.device
+        mesh, new_mesh = self._mesh_for(request)
         if new_renderer or new_mesh:   # it builds the acceleration structure before the first band
-            job.emit("progress", stage="build", done=0, total=1)
+            request.emit("progress", stage="build", done=0, total=1)
         scene_recipe = recipe.replace(iterations=self._iterations_grown())
-        for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not job.preview else ()):
+        for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not request.preview else ()):
             t = time.perf_counter()
             scene = r.make_scene(mesh)
-            report, rows = self._progress(job, f"render {kind}", r.height), 0
+            report, rows = self._progress(request, f"render {kind}", r.height), 0
 
             def bands(n):             # the renderer says how many rows each band finished
                 nonlocal rows
                 rows += n
                 report(rows)
             image = self._renderer.render(scene, progress=bands)
-            job.pictures[kind] = _png(image)
+            request.pictures[kind] = _png(image)
             camera = scene.camera
-            job.emit(kind, url=f"/api/jobs/{job.id}/{kind}.png", width=r.width, height=r.height,
-                     camera=list(camera.position), look_at=list(camera.look_at),
-                     seconds=round(time.perf_counter() - t, 3))
-        self.shown = (scene_recipe, job.pictures["final" if not job.preview else "draft"], mesh, job.device)
+            request.emit(kind, url=f"/api/jobs/{request.id}/{kind}.png", width=r.width,
+                         height=r.height, camera=list(camera.position), look_at=list(camera.look_at),
+                         seconds=round(time.perf_counter() - t, 3))
+        self.shown = (scene_recipe, request.pictures["final" if not request.preview else "draft"], mesh,
+                      request.device)
 
-    def _mesh_for(self, job: Job):
-        """The mesh of the forest the job draws, and whether it is new; the same object while
+    def _mesh_for(self, request: RenderRequest):
+        """The mesh of the forest the request draws, and whether it is new; the same object while
         the forest stays as it is, so that orbiting reuses the renderer's acceleration structure."""
-        forest = self._forest_for(job)
+        forest = self._forest_for(request)
         if self._mesh is not None and self._mesh[0] is forest and self._mesh[1] == forest.steps:
             return self._mesh[2], False
-        job.emit("progress", stage="mesh", done=0, total=1)
+        request.emit("progress", stage="mesh", done=0, total=1)
         self._mesh = None
         self._mesh = (forest, forest.steps, forest.to_mesh())
-        self._check(job)
+        self._check(request)
         return self._mesh[2], True
 
-    def _forest_for(self, job: Job):
-        """The forest the job draws: a new one for Generate or when the forest's settings changed
+    def _forest_for(self, request: RenderRequest):
+        """The forest the request draws: a new one for Generate or when the forest's settings changed
         (a Grow then grows the new one), grown by the iterations field for Grow and draw."""
-        recipe = job.recipe
+        recipe = request.recipe
         key = json.dumps({k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
                          sort_keys=True)
-        fresh = self._forest is None or key != self._forest_key or job.action == "generate" or (
-            job.action == "draw" and not self._grown and recipe.iterations != self._forest_iterations)
+        fresh = self._forest is None or key != self._forest_key or request.action == "generate" or (
+            request.action == "draw" and not self._grown and recipe.iterations != self._forest_iterations)
         if fresh:
             self._forest = None       # a half-grown forest is never drawn
             steps = max(recipe.steps().values())
-            forest = recipe.make_forest(progress=self._progress(job, "growth", steps))
+            forest = recipe.make_forest(progress=self._progress(request, "growth", steps))
             self._forest, self._forest_key, self._forest_steps = forest, key, recipe.steps()
             self._forest_iterations, self._grown = recipe.iterations, 0
-        if job.action != "grow":
+        if request.action != "grow":
             return self._forest
         steps = recipe.iterations if recipe.iterations is not None else max(recipe.steps().values())
-        report = self._progress(job, "growth", steps)
+        report = self._progress(request, "growth", steps)
 
         def grown(done, total):
             self._grown += 1          # counted step by step: a superseded Grow keeps what it grew
@@ -383,7 +390,7 @@ async def _body(request: Request) -> bytes:
 
 def create_app(port: int, names=()):
     """The web app, answering requests for `port` on localhost, an IP address or `names`."""
-    studio = Studio()
+    worker = RenderWorker()
     static = resources.files("forestcl.app") / "static"
 
     async def index(request):
@@ -397,32 +404,32 @@ def create_app(port: int, names=()):
             body = json.loads(await _body(request))
             if not isinstance(body, dict):
                 raise SettingError("the request must be a JSON object")
-            job = studio.submit(body.get("action", "generate"), body.get("settings", {}),
-                                body.get("preview", False))
+            sent = worker.submit(body.get("action", "generate"), body.get("settings", {}),
+                                 body.get("preview", False))
         except json.JSONDecodeError as e:
             return _error(f"the request is not JSON: {e}")
         except ValueError as e:       # SettingError and the recipe's other checks
             return _error(str(e))
-        return JSONResponse({"job": job.id, "events": f"/api/jobs/{job.id}/events"}, status_code=202)
+        return JSONResponse({"job": sent.id, "events": f"/api/jobs/{sent.id}/events"}, status_code=202)
 
-    def find(request) -> Job:
-        job = studio.job(request.path_params["job"])
-        if job is None:
+    def find(request) -> RenderRequest:
+        found = worker.request(request.path_params["job"])
+        if found is None:
             raise LookupError
-        return job
+        return found
 
     async def events(request):
         try:
-            job = find(request)
+            sent = find(request)
         except LookupError:
             return _error("no such job (only the newest few are kept)", 404)
 
         async def stream():
-            sent = 0
+            done = 0
             while True:
-                while sent < len(job.events):
-                    name, data = job.events[sent]
-                    sent += 1
+                while done < len(sent.events):
+                    name, data = sent.events[done]
+                    done += 1
                     yield f"event: {name}\ndata: {json.dumps(data)}\n\n"
                     if name in TERMINAL:
                         return
@@ -441,9 +448,9 @@ def create_app(port: int, names=()):
         return Response(data, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     async def export(request):
-        if studio.shown is None:
+        if worker.shown is None:
             return _error("nothing drawn yet: Generate first", 404)
-        recipe, png, mesh, device = studio.shown
+        recipe, png, mesh, device = worker.shown
         name = request.path_params["name"]
         if name == "forest.png":
             data, media = png, "image/png"
