@@ -6,7 +6,7 @@ before any rendering, and hands the job to jobs.render_frames on the executor th
 (cluster.executor: this process or a Dask cluster), so frames are the same bytes wherever they
 were rendered; `--resume` keeps the frames whose digests say they are already there, whole.
 
-Imports config, recipe, jobs and cluster; no other front end.
+Imports config, flags, recipe, jobs and cluster; no other front end.
 """
 
 from __future__ import annotations

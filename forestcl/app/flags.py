@@ -7,7 +7,8 @@ render runs (the device), the animation's, where it runs (the cluster's) and the
 `setting_argv` and `describe` turn flags into text and plain data for the recipe and the window.
 
 Imports nothing else in app/ (it is the bottom of app/, beside config.py); from the rest of
-forestcl only the constants and registries that bound the flags.
+forestcl only the constants and registries that bound the flags, and the species mix that
+checks --preset.
 """
 
 from __future__ import annotations
