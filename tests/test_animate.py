@@ -1,78 +1,20 @@
-"""forestcl animate in this process: shots, frames against plain renders, tiles, resume, video,
-bad input. (The cluster path is tests/test_cluster.py.)"""
+"""forestcl animate: its shots, and the command in this process: resume, video, config files,
+bad input. (What renders the shots is tests/test_jobs.py; the cluster, tests/test_cluster.py.)"""
 
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from forestcl import Camera, Renderer
-from forestcl.app import animate, jobs
-from forestcl.app.jobs import FRAME_KEY, FrameRenderer, InProcess, Job, render_frames
-from forestcl.app.recipe import Recipe
+from conftest import forestcl
+from forestcl.app import animate
 
-SMALL = {"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10", "width": 64, "height": 36}
 SMALL_FLAGS = ["-n", "3", "-i", "40", "--bounds=-10,-10,10,10", "--width", "64", "--height", "36"]
-
-
-def forestcl(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
 
 
 def pixels(path):
     return np.asarray(Image.open(path).convert("RGB"))
-
-
-@pytest.fixture(scope="module")
-def recipe():
-    return Recipe.from_dict(SMALL)
-
-
-@pytest.fixture(scope="module")
-def frames(recipe):
-    return FrameRenderer()
-
-
-def still(recipe, forest=None, **view):
-    """A plain render, the way `forestcl render` makes it."""
-    forest = recipe.make_forest() if forest is None else forest
-    return Renderer().render(Recipe({**recipe.values, **view}).make_scene(forest))
-
-
-def test_turntable_starts_at_the_still_and_comes_round(recipe, frames):
-    shots = animate.turntable_shots(4)
-    assert [s["turn"] for s in shots] == [0, 90, 180, 270]
-    assert np.array_equal(frames.render(recipe, shots[0]), still(recipe))
-    # A quarter turn: the camera keeps its height and its distance from the look-at point.
-    grown = recipe.make_forest()
-    base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
-    quarter = jobs._turned(base, 90.0)
-    reach = np.hypot(*np.subtract(base.position, base.look_at)[[0, 2]])
-    assert quarter[1] == base.position[1]
-    assert np.hypot(quarter[0] - base.look_at[0], quarter[2] - base.look_at[2]) == pytest.approx(reach)
-    turned = still(recipe, grown, camera=quarter, look_at=base.look_at, fov=base.fov_deg)
-    assert np.array_equal(frames.render(recipe, shots[1]), turned)
-
-
-def test_growth_keeps_one_camera_framed_on_the_grown_forest(recipe):
-    shots = animate.growth_shots(4)
-    assert shots[-1] == {"stage": [4, 4]}
-    grown = recipe.make_forest()
-    base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
-    view = {"camera": base.position, "look_at": base.look_at, "fov": base.fov_deg}
-    # Rendered in order (growing on) and out of order (growing again) on one renderer.
-    r = FrameRenderer()
-    images = {k: r.render(recipe, shots[k]) for k in (0, 1, 3, 2)}
-    assert np.array_equal(images[3], still(recipe))
-    for k in (0, 1, 2):
-        # The forest grown straight to this stage, seen from the grown forest's camera.
-        staged = recipe.make_forest(iterations=40 * (k + 1) // 4)
-        assert np.array_equal(images[k], still(recipe, staged, **view)), k
-    assert not np.array_equal(images[0], images[3])
 
 
 def test_sun_path_rises_east_and_sets_west():
@@ -81,13 +23,6 @@ def test_sun_path_rises_east_and_sets_west():
     assert azimuths == (90.0, 135.0, 180.0, 225.0, 270.0)
     assert elevations[2] == 50.0 and elevations[0] == 0.0 and elevations[-1] < 1e-9
     assert animate.sun_path_shots(1, 40.0) == [{"sun": [40.0, 180.0]}]
-
-
-def test_sun_path_frames_differ(recipe, frames):
-    shots = animate.sun_path_shots(3, 40.0)
-    noon = frames.render(recipe, shots[1])
-    assert np.array_equal(noon, still(recipe, sun_elevation=40.0, sun_azimuth=180.0))
-    assert not np.array_equal(frames.render(recipe, shots[0]), noon)
 
 
 def test_camera_path_passes_through_its_keyframes(tmp_path):
@@ -123,30 +58,6 @@ def test_bad_camera_paths_are_named(tmp_path, text, match):
     path.write_text(text)
     with pytest.raises(ValueError, match="--path " + ".*" + match):
         animate.path_shots(path, None)
-
-
-def test_tiled_frames_are_the_whole_frames(recipe, tmp_path):
-    shots = tuple(animate.turntable_shots(3))
-    whole, tiled = tmp_path / "whole", tmp_path / "tiled"
-    render_frames(Job(recipe, shots), whole, InProcess(), announce=lambda p: None)
-    render_frames(Job(recipe, shots, tiles=(3, 2)), tiled, InProcess(), chunk=4, announce=lambda p: None)
-    for name in sorted(os.listdir(whole)):
-        assert (whole / name).read_bytes() == (tiled / name).read_bytes()
-    with pytest.raises(ValueError, match="--tiles 65x1 .* at most 64x36"):
-        Job(recipe, shots, tiles=(65, 1)).tasks([0], 1)
-
-
-def test_frames_say_what_they_are(recipe, tmp_path):
-    job = Job(recipe, tuple(animate.turntable_shots(2)))
-    paths = render_frames(job, tmp_path / "f", InProcess(), announce=lambda p: None)
-    assert [p.name for p in paths] == ["frame_0000.png", "frame_0001.png"]
-    assert Image.open(paths[1]).text[FRAME_KEY] == job.frame_digest(1) != job.frame_digest(0)
-    assert jobs.frame_is_right(paths[1], job.frame_digest(1))
-    assert not jobs.frame_is_right(paths[1], job.frame_digest(0))
-    # Another seed is another frame; tiles and work-group sizes give the same bytes, so the same.
-    other = Job(Recipe.from_dict({**SMALL, "seed": 1}), job.shots)
-    assert other.frame_digest(1) != job.frame_digest(1)
-    assert Job(recipe, job.shots, tiles=(2, 2), work_group_size=7).frame_digest(1) == job.frame_digest(1)
 
 
 def test_resume_renders_only_what_is_missing_or_wrong(tmp_path):
