@@ -1,18 +1,20 @@
 """The forestcl command through a subprocess, as a user runs it."""
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 
+from conftest import forestcl
 
-def forestcl(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300)
+
+def no_drivers(tmp_path) -> dict:
+    """Settings under which the OpenCL loader finds no driver at all: no vendor folder, and
+    only a driver file that does not exist."""
+    return {"OCL_ICD_VENDORS": str(tmp_path / "no-vendors"),
+            "OCL_ICD_FILENAMES": str(tmp_path / "no-driver.so")}
 
 
 def test_presets_lists_every_preset():
@@ -21,6 +23,14 @@ def test_presets_lists_every_preset():
     assert r.returncode == 0
     lines = r.stdout.strip().splitlines()
     assert [line.split()[0] for line in lines] == list(PRESETS)
+
+
+def test_presets_need_no_opencl_platform(tmp_path):
+    from forestcl import PRESETS
+    r = forestcl("presets", env=no_drivers(tmp_path))
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert [line.split()[0] for line in r.stdout.strip().splitlines()] == list(PRESETS)
+    assert forestcl("devices", env=no_drivers(tmp_path)).returncode == 2     # no driver indeed
 
 
 def test_export_round_trip(tmp_path):
@@ -100,8 +110,8 @@ def test_default_render_is_a_real_picture(tmp_path):
     assert r.stdout.strip() == "forest.png"
     image = _png(tmp_path / "forest.png")
     assert image.shape == (720, 1280, 3)
-    colours = np.unique(image.reshape(-1, 3), axis=0)
-    assert len(colours) > 1000          # trees, leaves, ground and shadows, not one colour
+    colors = np.unique(image.reshape(-1, 3), axis=0)
+    assert len(colors) > 1000           # trees, leaves, ground and shadows, not one colour
     assert os.listdir(tmp_path) == ["forest.png"]
 
 
@@ -150,16 +160,8 @@ def test_bad_render_values_exit_2_with_one_line(tmp_path, args, names):
     assert os.listdir(tmp_path) == []
 
 
-def no_drivers(tmp_path) -> dict:
-    """An environment in which the OpenCL loader finds no driver at all."""
-    env = {k: v for k, v in os.environ.items() if k != "OCL_ICD_FILENAMES"}
-    return {**env, "OCL_ICD_VENDORS": str(tmp_path / "none")}
-
-
 def test_no_opencl_platform_is_a_clear_error(tmp_path):
-    env = no_drivers(tmp_path)
-    r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "f.png"),
-                        "-n", "2", "-i", "10"], capture_output=True, text=True, env=env, timeout=300)
+    r = forestcl("render", "-o", str(tmp_path / "f.png"), "-n", "2", "-i", "10", env=no_drivers(tmp_path))
     assert r.returncode == 2
     assert r.stderr.strip().splitlines()[-1].startswith("forestcl: error: ")
     assert "OpenCL" in r.stderr and "Traceback" not in r.stderr
@@ -190,11 +192,11 @@ def test_render_on_terrain(tmp_path):
 
 
 def test_first_run_says_it_compiles_kernels(tmp_path):
-    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
-    cmd = [sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "f.png"), "-n", "2",
-           "-i", "20", "--width", "32", "--height", "24"]
-    first = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
-    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    env = {"XDG_CACHE_HOME": str(tmp_path / "cache")}
+    cmd = ["render", "-o", str(tmp_path / "f.png"), "-n", "2", "-i", "20", "--width", "32",
+           "--height", "24"]
+    first = forestcl(*cmd, env=env)
+    again = forestcl(*cmd, env=env)
     assert first.returncode == 0 and again.returncode == 0, first.stderr + again.stderr
     assert "compiling OpenCL kernels" in first.stderr
     assert "compiling" not in again.stderr
@@ -203,9 +205,7 @@ def test_first_run_says_it_compiles_kernels(tmp_path):
 def test_devices_lists_the_cpu_device(tmp_path):
     r = forestcl("devices")
     assert r.returncode == 0 and r.stdout.startswith("0:0 ") and "compute units" in r.stdout
-    env = no_drivers(tmp_path)
-    r = subprocess.run([sys.executable, "-m", "forestcl", "devices"], capture_output=True,
-                       text=True, env=env, timeout=120)
+    r = forestcl("devices", env=no_drivers(tmp_path), timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("forestcl: error: no OpenCL platform")
 
 
@@ -361,14 +361,6 @@ def test_bad_mix_and_prototype_flags(tmp_path, args, names):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("forestcl: error: ") and names in lines[0]
     assert os.listdir(tmp_path) == []
-
-
-def test_default_ground_grows_with_the_trees():
-    from forestcl.app.recipe import default_bounds
-    from forestcl.model.forest import DEFAULT_BOUNDS
-    assert default_bounds(1) == default_bounds(20) == DEFAULT_BOUNDS
-    (x0, z0), (x1, z1) = default_bounds(80)          # four times the trees, four times the area
-    assert (x0, z0, x1, z1) == (-80.0, -80.0, 80.0, 80.0)
 
 
 def test_visibility_sky_samples_and_view(tmp_path):

@@ -1,13 +1,11 @@
 """Recipes: one validated set of settings for every front end, from flags, a dict or a file."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from PIL import Image
 
-from forestcl import Fog, Renderer
+from conftest import forestcl
+from forestcl import Fog
 from forestcl.app.recipe import Recipe, SettingError
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": [-10, -10, 10, 10], "width": 64, "height": 40,
@@ -34,14 +32,13 @@ def test_a_recipe_file_round_trip(tmp_path):
     assert Recipe.from_file(path) == recipe
 
 
-def test_a_recipe_renders_what_the_command_line_does(tmp_path):
+def test_a_recipe_renders_what_the_command_line_does(tmp_path, renderer):
     recipe = Recipe.from_dict(SMALL)
-    image = Renderer().render(recipe.make_scene(recipe.make_forest()))
+    image = renderer.render(recipe.make_scene(recipe.make_forest()))
     out = tmp_path / "cli.png"
     flags = [f"--{k.replace('_', '-')}={v}" for k, v in recipe.to_dict().items() if k != "light"]
     flags += [f"--light={v}" for v in recipe.to_dict()["light"]]
-    r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(out), *flags],
-                       capture_output=True, text=True, timeout=300)
+    r = forestcl("render", "-o", str(out), *flags)
     assert r.returncode == 0, r.stderr
     np.testing.assert_array_equal(image, np.asarray(Image.open(out).convert("RGB")))
 
@@ -111,3 +108,11 @@ def test_the_default_haze_grows_with_the_ground():
     assert Recipe.from_dict({"trees": 3, "fog": 0}).fog_in_effect() is None
     assert Recipe.from_dict({"visibility": 250, "fog_falloff": 0.1}).fog_in_effect() == \
         Fog.from_visibility(250.0, falloff=0.1)
+
+
+def test_default_ground_grows_with_the_trees():
+    from forestcl.app.recipe import default_bounds
+    from forestcl.model.forest import DEFAULT_BOUNDS
+    assert default_bounds(1) == default_bounds(20) == DEFAULT_BOUNDS
+    (x0, z0), (x1, z1) = default_bounds(80)          # four times the trees, four times the area
+    assert (x0, z0, x1, z1) == (-80.0, -80.0, 80.0, 80.0)
