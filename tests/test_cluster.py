@@ -4,6 +4,7 @@ once, workers that die (from inside a task and from outside), version checks, ba
 
 import csv
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -15,17 +16,13 @@ import dask
 import pytest
 from distributed import WorkerPlugin
 
+from conftest import forestcl
 from forestcl.app import animate, cluster
 from forestcl.app.jobs import InProcess, Job, render_frames
 from forestcl.app.recipe import Recipe
 
 SMALL = {"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10", "width": 64, "height": 36}
 SMALL_FLAGS = ["-n", "3", "-i", "40", "--bounds=-10,-10,10,10", "--width", "64", "--height", "36"]
-
-
-def forestcl(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True, text=True,
-                          timeout=300, env=None if env is None else {**os.environ, **env})
 
 
 class ExitOnFrame(WorkerPlugin):
@@ -229,9 +226,16 @@ def test_quick_cluster_benchmark_writes_its_csv(tmp_path):
     r = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "cluster / in-process frames per second" in r.stdout
     with open(tmp_path / "bench_cluster.csv") as f:
         rows = list(csv.DictReader(f))
     assert [row["path"] for row in rows] == ["in-process", "cluster"]
     for row in rows:
         assert float(row["wall"]) > 0 and 0 < float(row["busy"]) <= int(row["processes"]) * float(row["wall"])
+        assert float(row["frames/s"]) == pytest.approx(8 / float(row["wall"]))     # --quick: 8 frames
+    # The table's numbers are the CSV's (one run of each: its median), and so is the ratio.
+    table = [[float(x) for x in re.findall(r"\| ([0-9.]+)", line)]
+             for line in r.stdout.splitlines() if line.startswith("| ") and line[2:3] in "ic"]
+    assert [t[:2] for t in table] == [[round(float(row["wall"]), 2), round(float(row["frames/s"]), 2)]
+                                      for row in rows]
+    ratio = float(rows[1]["frames/s"]) / float(rows[0]["frames/s"])
+    assert f"{ratio:.2f}" in re.findall(r"\d+\.\d\d", r.stdout)
