@@ -18,11 +18,12 @@ pytest.importorskip("starlette", reason="the gui extra (starlette) is not instal
 from PIL import Image
 from starlette.testclient import TestClient
 
-from forestcl import Renderer
+from conftest import forestcl
 from forestcl.app import config
 from forestcl.app.cli import build_parser
 from forestcl.app.gui import DEVICE_SETTINGS, SECTIONS, SLIDERS, create_app
 from forestcl.app.recipe import Recipe
+from forestcl.trace.registry import DEFAULT_ACCEL, DEFAULT_BUILDER
 
 SMALL = {"trees": "3", "iterations": "40", "width": "160", "height": "90", "bounds": "-10,-10,10,10"}
 
@@ -82,7 +83,7 @@ def test_the_panel_describes_every_setting_once(client):
     assert panel["presets"]["oak"]["iterations"] == PRESETS["oak"].iterations
 
 
-def test_generate_sends_progress_then_a_draft_then_the_final_picture(client):
+def test_generate_sends_progress_then_a_draft_then_the_final_picture(client, renderer):
     job = submit(client)
     got = events(client, job)
     names = [name for name, _ in got]
@@ -102,7 +103,7 @@ def test_generate_sends_progress_then_a_draft_then_the_final_picture(client):
     assert picture(client, draft["url"]).shape == (22, 40, 3)
     # The same bytes as the recipe makes without the window.
     recipe = Recipe.from_dict(SMALL)
-    np.testing.assert_array_equal(image, Renderer().render(recipe.make_scene(recipe.make_forest())))
+    np.testing.assert_array_equal(image, renderer.render(recipe.make_scene(recipe.make_forest())))
 
 
 def test_grow_and_draw_grows_the_forest_and_the_saved_scene_says_so(client):
@@ -119,7 +120,7 @@ def test_grow_and_draw_grows_the_forest_and_the_saved_scene_says_so(client):
     assert not any(d.get("stage") in ("growth", "mesh", "build") for _, d in got)
 
 
-def test_exports_make_the_picture_again(client, tmp_path):
+def test_exports_make_the_picture_again(client, tmp_path, renderer):
     final = dict(events(client, submit(client, camera="20,15,20", look_at="0,3,0")))["final"]
     assert final["camera"] == [20, 15, 20] and final["look_at"] == [0, 3, 0]
     png = client.get("/api/export/forest.png")
@@ -128,10 +129,10 @@ def test_exports_make_the_picture_again(client, tmp_path):
     path = tmp_path / "scene.toml"
     path.write_bytes(client.get("/api/export/scene.toml").content)
     settings = config.load(path)
-    assert settings.pop("accel") == "bvh" and settings.pop("build") == "ploc"
+    assert settings.pop("accel") == DEFAULT_ACCEL and settings.pop("build") == DEFAULT_BUILDER
     recipe = Recipe.from_dict(settings)
     np.testing.assert_array_equal(picture(client, final["url"]),
-                                  Renderer().render(recipe.make_scene(recipe.make_forest())))
+                                  renderer.render(recipe.make_scene(recipe.make_forest())))
     argv = shlex.split(client.get("/api/export/command.txt").text)
     assert argv[:2] == ["forestcl", "render"]
     assert Recipe.from_args(build_parser().parse_args(argv[1:])) == recipe
@@ -149,7 +150,7 @@ def test_loading_a_scene_file_gives_the_panel_its_settings(client):
     assert r.status_code == 200
     assert r.json()["settings"] == {**Recipe.from_dict({"trees": 7, "leaf_color": "red",
                                                         "light": ["1,20,1:0.5"]}).to_dict(),
-                                    "work_group_size": 16, "accel": "bvh", "build": "ploc"}
+                                    "work_group_size": 16, "accel": DEFAULT_ACCEL, "build": DEFAULT_BUILDER}
     bad = client.post("/api/load", content=b"ratio = 2\n")
     assert bad.status_code == 400 and bad.json()["field"] == "ratio" and "(0, 1)" in bad.json()["error"]
     assert client.post("/api/load", content=b"trees = = 3").status_code == 400
@@ -250,8 +251,7 @@ def test_forestcl_gui_serves_the_page_on_this_machine_only():
 
 
 def test_forestcl_gui_refuses_a_bad_port_and_warns_on_an_open_host():
-    r = subprocess.run([sys.executable, "-m", "forestcl", "gui", "--port", "70000"],
-                       capture_output=True, text=True, timeout=60)
+    r = forestcl("gui", "--port", "70000", timeout=60)
     assert r.returncode == 2 and "--port: must be an integer in [1, 65535]" in r.stderr
     proc = subprocess.Popen([sys.executable, "-m", "forestcl", "gui", "--no-browser", "--host", "0.0.0.0",
                              "--port", str(_free_port())], stdout=subprocess.PIPE,
