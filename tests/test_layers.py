@@ -92,3 +92,14 @@ def test_the_graph_sees_imports_inside_functions():
     graph = import_graph()
     assert "forestcl.app.gui" in graph["forestcl.app.cli"]          # cmd_gui's, in a function
     assert "forestcl.trace.render" in graph["forestcl.app.jobs"]    # FrameRenderer's
+
+
+if __name__ == "__main__":      # python tests/test_layers.py: the graph's size and any cycle
+    graph = import_graph()
+    print(f"{len(graph)} modules of forestcl, {sum(map(len, graph.values()))} imports between them")
+    for component in cycles(graph):
+        print("cycle:", ", ".join(component))
+        for name in component:
+            for other in sorted(graph[name] & set(component)):
+                print(f"    {name} imports {other}")
+    print("cycles:", len(cycles(graph)))
