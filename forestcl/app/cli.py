@@ -6,7 +6,7 @@ and written atomically, so an error leaves nothing behind.
 
 Holds the parser (built from flags.py's groups), --config and --dump-config, the render,
 export, devices, presets and selftest commands, and main(). `render` runs its job, tiles or
-not, through jobs.run on cluster.executor's choice, as `animate` does. It is the entry point
+not, through jobs.run_job on cluster.executor's choice, as `animate` does. It is the entry point
 and so the top of app/: it imports config, flags, recipe, jobs and cluster, hands `animate` to
 animate.py and imports gui.py only when `forestcl gui` runs; neither of those imports it.
 Nothing that needs an OpenCL platform runs for `presets`, `export` or a bad flag.
@@ -23,7 +23,7 @@ from . import animate, cluster, config as config_files
 from .cluster import ClusterError
 from .flags import (Parser, SettingError, animation_flags, cluster_flags, config_flags, int_in,
                     run_flags, scene_flags, setting_argv, view_flags)
-from .jobs import FrameRenderer, InProcess, Job, progress_bar, run
+from .jobs import FrameRenderer, InProcess, Job, progress_bar, run_job
 from .recipe import Recipe
 from ..files import output_path, write_atomic
 from ..params import PRESETS
@@ -208,7 +208,7 @@ def cmd_render(args) -> None:
             images.append(image)
 
     with cluster.executor(args.workers, args.scheduler, args.compute_units, local=in_process) as where:
-        run(job, where, write, chunk=args.chunk)
+        run_job(job, where, write, chunk=args.chunk)
     if args.stages:
         save_animation(images, anim)
         print(anim)

@@ -12,7 +12,7 @@ the forest after k of K parts in the recipe's own view of it as it is then (`ren
 
 Each frame, or each tile of it (`tiles`), is an *item*; items are grouped into *tasks*, small
 dicts of plain values that an executor renders: `InProcess` here, one after another on one
-`FrameRenderer`, or a Dask cluster (cluster.py). `run` puts every frame together from its tiles
+`FrameRenderer`, or a Dask cluster (cluster.py). `run_job` puts every frame together from its tiles
 as they come back, in one code path whatever ran them. `render_frames` writes a job's frames to
 a folder with the digests that `--resume` checks.
 
@@ -322,7 +322,7 @@ def assemble(job: Job, tasks: list[dict], results: Iterable[list[dict]],
                 write(f, images.pop(f))
 
 
-def run(job: Job, executor, write: Callable[[int, np.ndarray], None],
+def run_job(job: Job, executor, write: Callable[[int, np.ndarray], None],
         frames: Iterable[int] | None = None, chunk: int = 1) -> None:
     """Render these frames of the job (default: all) on the executor, `chunk` items a task,
     and `write(frame, image)` each as soon as it is whole."""
@@ -373,7 +373,7 @@ def render_frames(job: Job, folder: Path, executor, chunk: int = 1, resume: bool
             bar.update(1)
 
     try:
-        run(job, executor, write, frames=todo, chunk=chunk)
+        run_job(job, executor, write, frames=todo, chunk=chunk)
     finally:
         if bar:
             bar.close()
