@@ -12,9 +12,9 @@ the forest after k of K parts in the recipe's own view of it as it is then (`ren
 
 Each frame, or each tile of it (`tiles`), is an *item*; items are grouped into *tasks*, small
 dicts of plain values that an executor renders: `InProcess` here, one after another on one
-`FrameRenderer`, or a Dask cluster (cluster.py). `run_job` puts every frame together from its tiles
-as they come back, in one code path whatever ran them. `render_frames` writes a job's frames to
-a folder with the digests that `--resume` checks.
+`FrameRenderer`, or a Dask cluster (cluster.py). `run_job` puts every frame together from its
+tiles as they come back, in one code path whatever ran them. `render_frames` writes a job's
+frames to a folder with the digests that `--resume` checks.
 
 Imports recipe; nothing else in app/.
 """
