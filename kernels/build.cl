@@ -12,7 +12,11 @@
  * groups apart (the group is the key's high bits) and clusters only merge within a group. */
 #pragma OPENCL FP_CONTRACT OFF
 
-#define RADIX_BITS 8
+#if !defined(RADIX_BITS) || !defined(NEIGHBOURS) || !defined(NODE_WIDTH) || !defined(NODE_ROWS) \
+    || !defined(NODE_CHILD_ROW) || !defined(BLOCK_WIDTH) || !defined(BLOCK_ROWS) \
+    || !defined(BLOCK_PRIM_ROW) || !defined(LEAF_SIZE)
+#error "the builder's constants and the BVH's layout come from the host (forestcl/trace/layout.py)"
+#endif
 #define RADIX (1 << RADIX_BITS)
 
 /* PoCL calls its built-ins (fmin, min, select, clamp) out of line, and its vload8 takes twice
@@ -186,7 +190,6 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
  * rows of floats (lo.x, lo.y, lo.z, hi.x, hi.y, hi.z; `stride` apart), its group and its first
  * item's place in the group. Boxes and groups sit NEIGHBOURS places in from each end of their
  * arrays, so that a cluster's neighbours on either side are one float8 load away. */
-#define NEIGHBOURS 8
 
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
                           __global const ulong *keys, int group_shift,
@@ -366,9 +369,6 @@ float half_area(float4 lo, float4 hi)
     return d.x * d.y + d.y * d.z + d.z * d.x;
 }
 
-#define NODE_WIDTH 8
-#define BLOCK_WIDTH 4
-#define LEAF_SIZE (BLOCK_WIDTH * LEAF_BLOCKS)   /* LEAF_BLOCKS comes from the host */
 
 /* One level of wide nodes: each starts from a binary node of the frontier and keeps opening
  * its largest-area child of more than max_leaf items (the first on a tie) until it has
@@ -425,7 +425,7 @@ __kernel void collapse_write(__global const int *slots, int n, __global const in
     int i = get_global_id(0);
     if (i >= n)
         return;
-    __global float *r = records + (size_t)i * 8 * NODE_WIDTH;
+    __global float *r = records + (size_t)i * NODE_ROWS * NODE_WIDTH;
     int leaf_base = placed[NODE_WIDTH * n];
     for (int k = 0; k < NODE_WIDTH; k++) {
         int j = NODE_WIDTH * i + k;
@@ -450,8 +450,8 @@ __kernel void collapse_write(__global const int *slots, int n, __global const in
         r[3 * NODE_WIDTH + k] = hi.y;
         r[4 * NODE_WIDTH + k] = lo.z;
         r[5 * NODE_WIDTH + k] = hi.z;
-        r[6 * NODE_WIDTH + k] = as_float(link);
-        r[7 * NODE_WIDTH + k] = 0.0f;
+        r[NODE_CHILD_ROW * NODE_WIDTH + k] = as_float(link);
+        r[(NODE_CHILD_ROW + 1) * NODE_WIDTH + k] = 0.0f;
     }
 }
 
@@ -476,7 +476,7 @@ __kernel void pack_blocks(__global const int *leaf_nodes, __global const int *le
     int b = get_global_id(0);
     if (b >= n_leaves)
         return;
-    __global float *out = packed + (size_t)leaf_first[b] * 10 * BLOCK_WIDTH;
+    __global float *out = packed + (size_t)leaf_first[b] * BLOCK_ROWS * BLOCK_WIDTH;
     int stack[LEAF_SIZE];
     int top = 0, lane = 0;
     stack[top++] = leaf_nodes[b];
@@ -489,16 +489,16 @@ __kernel void pack_blocks(__global const int *leaf_nodes, __global const int *le
             continue;
         }
         int prim = order[node];
-        __global float *block = out + 10 * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
-        for (int row = 0; row < 9; row++)
+        __global float *block = out + BLOCK_ROWS * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
+        for (int row = 0; row < BLOCK_PRIM_ROW; row++)
             block[row * BLOCK_WIDTH + lane % BLOCK_WIDTH] = triangles[9 * (size_t)prim + row];
-        block[9 * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(prim);
+        block[BLOCK_PRIM_ROW * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(prim);
         lane++;
     }
     for (; lane < BLOCK_WIDTH || lane % BLOCK_WIDTH; lane++) {
-        __global float *block = out + 10 * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
-        for (int row = 0; row < 9; row++)
+        __global float *block = out + BLOCK_ROWS * BLOCK_WIDTH * (lane / BLOCK_WIDTH);
+        for (int row = 0; row < BLOCK_PRIM_ROW; row++)
             block[row * BLOCK_WIDTH + lane % BLOCK_WIDTH] = 0.0f;
-        block[9 * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(-1);
+        block[BLOCK_PRIM_ROW * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(-1);
     }
 }

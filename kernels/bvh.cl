@@ -7,13 +7,20 @@
  * instance ~child in the TLAS, in a BLAS the leaf ~child: see LEAF_FIRST in triangle.cl);
  * then a pad, 256 bytes. */
 
-/* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */
+/* STACK_SIZE comes from the host (forestcl/trace/layout.py), which checks every BVH's depth
+ * against it (forestcl/trace/bvh.py), as do the node's layout and ENTER_INSTANCE_0. */
+#if !defined(STACK_SIZE) || !defined(NODE_WIDTH) || !defined(NODE_ROWS) \
+    || !defined(NODE_CHILD_ROW) || !defined(ENTER_INSTANCE_0)
+#error "the BVH's layout comes from the host (forestcl/trace/layout.py)"
+#endif
+#if NODE_WIDTH != 8
+#error "the slab test is written for nodes of eight children (float8)"
+#endif
 
 /* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error), so a
  * box is never missed by a ray that the watertight test finds a hit for inside it. */
 #define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
-#define NODE_SIZE 8
 
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
@@ -59,7 +66,7 @@ HOT void push(Stack *s, const int node, const float t)
 HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
                         const bool nearest_first, int *next_child)
 {
-    __global const float8 *b = (__global const float8 *)a->bounds + NODE_SIZE * node;
+    __global const float8 *b = (__global const float8 *)a->bounds + NODE_ROWS * node;
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
     __global const char *row = (__global const char *)b;
 #define ROW(offset) (*(__global const float8 *)(row + (offset)))
@@ -82,7 +89,7 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
         return false;
 
     union { float8 v; float s[8]; } t = { t_near };
-    __global const int *child = (__global const int *)(b + 6);
+    __global const int *child = (__global const int *)(b + NODE_CHILD_ROW);
     int i = LOWEST_BIT(entered);
     entered &= entered - 1;
     int next = child[i];

@@ -4,7 +4,9 @@
  * node or a leaf link, its root or below it; spheres: the prototype; the instance's
  * number; 1 if it moves its prototype, 0 for the identity; 0). */
 
-#define INSTANCE_SIZE 4
+#ifndef INSTANCE_SIZE
+#error "the instance record comes from the host (forestcl/trace/layout.py)"
+#endif
 
 /* The world ray in the instance's object space. The direction is not renormalised, so a
  * hit's t is the same in both spaces and hits in different instances compare directly. */

@@ -5,6 +5,13 @@
  * fma(a, b, -c * d) does not. */
 #pragma OPENCL FP_CONTRACT OFF
 
+#ifndef NODE_WIDTH
+#error "NODE_WIDTH comes from the host (forestcl/trace/layout.py)"
+#endif
+/* The bytes of a BVH node's row of NODE_WIDTH floats (a power of two: the far row of an axis
+ * is its near row's offset XOR this). */
+#define NODE_ROW_BYTES (NODE_WIDTH * 4)
+
 typedef struct {
     float3 org, dir;
     /* For the slab tests of a BVH node's eight boxes (bvh.cl), ready to use, so that a node
@@ -131,12 +138,12 @@ Ray make_ray(const float3 org, const float3 dir)
      * direction's sign bit is set (-0 counts as negative, as its inverse is -inf; PoCL's
      * signbit and fabs are calls). */
     const int3 bits = as_int3(dir);
-    r.near_x = bits.x < 0 ? 32 : 0;
-    r.near_y = bits.y < 0 ? 96 : 64;
-    r.near_z = bits.z < 0 ? 160 : 128;
-    r.far_x = r.near_x ^ 32;
-    r.far_y = r.near_y ^ 32;
-    r.far_z = r.near_z ^ 32;
+    r.near_x = bits.x < 0 ? 1 * NODE_ROW_BYTES : 0;
+    r.near_y = bits.y < 0 ? 3 * NODE_ROW_BYTES : 2 * NODE_ROW_BYTES;
+    r.near_z = bits.z < 0 ? 5 * NODE_ROW_BYTES : 4 * NODE_ROW_BYTES;
+    r.far_x = r.near_x ^ NODE_ROW_BYTES;
+    r.far_y = r.near_y ^ NODE_ROW_BYTES;
+    r.far_z = r.near_z ^ NODE_ROW_BYTES;
 
     const float3 a = as_float3(bits & 0x7fffffff);
     r.kz = a.x > a.y ? (a.x > a.z ? 0 : 2) : (a.y > a.z ? 1 : 2);

@@ -1,4 +1,6 @@
-#define TILE 8
+#ifndef TILE
+#error "TILE comes from the host (forestcl/trace/layout.py)"
+#endif
 
 /* One work-item per pixel of the range first .. end - 1 of the window (x, y, width, height) of
  * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the

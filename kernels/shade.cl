@@ -10,7 +10,9 @@
  * lights:    two float4 per light: (position, 1) for a point light or (direction towards
  *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
 
-#define MATERIAL_SIZE 4
+#if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
+#error "the material and light records come from the host (forestcl/trace/layout.py)"
+#endif
 
 /* A shadow ray toward a point light stops this fraction of the way, short of the light. */
 #define SHADOW_REACH (1.0f - 1e-4f)
@@ -197,7 +199,7 @@ typedef struct {
 Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const uint *normals,
                    const int smooth)
 {
-    __global const float4 *tri = a->blocks + BLOCK_SIZE * hit->block;
+    __global const float4 *tri = a->blocks + BLOCK_ROWS * hit->block;
     const int i = hit->lane;
     const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));

@@ -6,8 +6,10 @@
  *      scale, each as (Y, x, y).
  * fog: (density, height falloff, height, 0). */
 
-#define GRADIENT 0
-#define DAYLIGHT 1
+#if !defined(SKY_GRADIENT) || !defined(SKY_DAYLIGHT) || !defined(SKY_SIZE) \
+    || !defined(IRRADIANCE_TERMS) || !defined(SRGB_FLOOR)
+#error "the sky's record and the sRGB floor come from the host (forestcl/trace/layout.py)"
+#endif
 
 /* Preetham's daylight: Perez's distribution for Y, x, y, then xyY to linear sRGB with the
  * equal-energy white (x = y = 1/3) as white; against D65 the model's sky is a little magenta. */
@@ -28,7 +30,7 @@ float3 daylight(__global const float4 *sky, const float3 d)
 
 float3 sky_radiance(__global const float4 *sky, const float3 d)
 {
-    if ((int)sky[0].w == DAYLIGHT)
+    if ((int)sky[0].w == SKY_DAYLIGHT)
         return max(daylight(sky, d), 0.0f);
     const float up = max(d.y, 0.0f);
     return mix(sky[2].xyz, sky[1].xyz, up * (2.0f - up));

@@ -9,7 +9,13 @@
  * A BVH leaf is one to LEAF_BLOCKS consecutive blocks, tested two at a time as one float8 of
  * eight triangles, the same arithmetic per triangle as one block. */
 
-#define BLOCK_SIZE 10
+#if !defined(BLOCK_WIDTH) || !defined(BLOCK_ROWS) || !defined(BLOCK_PRIM_ROW) \
+    || !defined(LEAF_BLOCKS) || !defined(LEAF_COUNT_BITS)
+#error "the triangle blocks' layout comes from the host (forestcl/trace/layout.py)"
+#endif
+#if BLOCK_WIDTH != 4 || BLOCK_PRIM_ROW != 9
+#error "the triangle test is written for float4 blocks of nine vertex rows"
+#endif
 
 /* The test itself, for vectors V of triangles (and IV of their lanes' masks): rows loaded by
  * ROW(pointer, k) from one pointer per sheared axis, tx, ty, tz (no index arithmetic per
@@ -70,12 +76,12 @@ HOT void consider(Hit *hit, const float t, const int prim, const int block, cons
 HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hit,
                           const int instance, const int id)
 {
-    __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
+    __global const float4 *tri = a->blocks + BLOCK_ROWS * block;
     const float4 t = intersect_block(r, tri);
     /* A miss is +inf, which is never taken: before the first hit, hit->t is +inf too. */
     if (!any4((t <= hit->t) & (t < INFINITY)))
         return;
-    const int4 prim = as_int4(tri[9]);
+    const int4 prim = as_int4(tri[BLOCK_PRIM_ROW]);
     consider(hit, t.x, prim.x, block, 0, instance, id);
     consider(hit, t.y, prim.y, block, 1, instance, id);
     consider(hit, t.z, prim.z, block, 2, instance, id);
@@ -85,10 +91,10 @@ HOT void closest_in_block(const Accel *a, const Ray *r, const int block, Hit *hi
 /* Whether anything in the block is hit before hit->t. */
 HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *hit)
 {
-    return any4(intersect_block(r, a->blocks + BLOCK_SIZE * block) < hit->t);
+    return any4(intersect_block(r, a->blocks + BLOCK_ROWS * block) < hit->t);
 }
 
-/* A leaf's link is ~(its first block << LEAF_COUNT_BITS | its blocks - 1) (forestcl/bvh.py's
+/* A leaf's link is ~(its first block << LEAF_COUNT_BITS | its blocks - 1) (forestcl/trace/bvh.py's
  * leaf_links; both come from the host). */
 #define LEAF_FIRST(leaf) ((leaf) >> LEAF_COUNT_BITS)
 #define LEAF_BLOCK_COUNT(leaf) (((leaf) & ((1 << LEAF_COUNT_BITS) - 1)) + 1)
@@ -111,8 +117,8 @@ HOT float8 intersect_pair(const Ray *r, __global const float4 *tri, const int se
 HOT void closest_in_pair(const Accel *a, const Ray *r, const int block, const int two, Hit *hit,
                          const int instance, const int id)
 {
-    __global const float4 *tri = a->blocks + BLOCK_SIZE * block;
-    const float8 t = intersect_pair(r, tri, BLOCK_SIZE * two);
+    __global const float4 *tri = a->blocks + BLOCK_ROWS * block;
+    const float8 t = intersect_pair(r, tri, BLOCK_ROWS * two);
     const float4 t4 = t.lo < t.hi ? t.lo : t.hi;
     const float2 t2 = t4.lo < t4.hi ? t4.lo : t4.hi;
     const float nearest = t2.x < t2.y ? t2.x : t2.y;
@@ -120,13 +126,13 @@ HOT void closest_in_pair(const Accel *a, const Ray *r, const int block, const in
     if (!(nearest <= hit->t && nearest < INFINITY))
         return;
     int lanes = LANE_BITS8(t == (float8)(nearest));
-    __global const int *prims = (__global const int *)(tri + 9);
+    __global const int *prims = (__global const int *)(tri + BLOCK_PRIM_ROW);
     do {
         const int i = LOWEST_BIT(lanes);
         lanes &= lanes - 1;
         /* A lone block's lanes 4 to 7 are its lanes 0 to 3 again, which change nothing. */
         const int part = (i >> 2) & two, lane = i & 3;
-        consider(hit, nearest, prims[4 * BLOCK_SIZE * part + lane], block + part, lane, instance,
+        consider(hit, nearest, prims[BLOCK_WIDTH * BLOCK_ROWS * part + lane], block + part, lane, instance,
                  id);
     } while (lanes);
 }
@@ -145,8 +151,8 @@ HOT bool any_in_leaf(const Accel *a, const Ray *r, const int leaf, const Hit *hi
 {
     const int block = LEAF_FIRST(leaf), count = LEAF_BLOCK_COUNT(leaf);
     for (int k = 0; k < count; k += 2)
-        if (ANY8(intersect_pair(r, a->blocks + BLOCK_SIZE * (block + k),
-                                k + 1 < count ? BLOCK_SIZE : 0) < hit->t))
+        if (ANY8(intersect_pair(r, a->blocks + BLOCK_ROWS * (block + k),
+                                k + 1 < count ? BLOCK_ROWS : 0) < hit->t))
             return true;
     return false;
 }

@@ -19,12 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, LEAF_COUNT_BITS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, \
-    half_area, leaf_span, node_records, stack_entries
+from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, INSTANCE_SIZE, LEAF_COUNT_BITS, \
+    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
 
-INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4

@@ -24,16 +24,13 @@ import pyopencl as cl
 
 from . import device as devices
 from ..geometry.mesh import aligned_empty
-from .bvh import BLOCK_WIDTH, BVH, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
-    depth_first, leaf_layout, leaf_links
+from .bvh import BVH, BoxTree, TriangleBlocks, check_depth, depth_first, leaf_layout, leaf_links
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_ROWS, NODE_WIDTH, \
+    RADIX_BITS
 
-# Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
-# Bittner's SAH cost levels off.
-NEIGHBOURS = 8
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
 MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
-RADIX_BITS = 8
 
 
 class _Scratch:

@@ -16,21 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
-BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
-# Blocks a leaf holds at most. Thirty-two triangles: a ray meets fewer nodes, whose tests and
-# stack are dearer than four float8 triangle tests. On the reference forest, in alternating
-# runs, leaves of 16 traced 4% more rays a second than leaves of 8, leaves of 32 15% more than
-# 16, and leaves of 64 11% fewer than 32.
-LEAF_BLOCKS = 8
-LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
-LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: its blocks - 1
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_BLOCKS, LEAF_COUNT_BITS, \
+    LEAF_SIZE, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
+
 TEST_WIDTH = 2 * BLOCK_WIDTH    # triangles the kernel tests at once (float8): the SAH's leaf cost
 N_BINS = 16          # SAH bins per axis
-# Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
-# 31: land that reaches the horizon makes flat BVHs deeper (PLOC's over 150 trees was 28 levels
-# with 10-bit Morton codes, 15 with the 21-bit ones it uses now; 160 held 22).
-STACK_SIZE = 224
 
 
 @dataclass(frozen=True)

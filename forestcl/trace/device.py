@@ -22,9 +22,8 @@ from typing import Callable
 
 import pyopencl as cl
 
-from .bvh import LEAF_BLOCKS, LEAF_COUNT_BITS, STACK_SIZE
+from .layout import build_defines
 from .registry import check_accel
-from .sky import SRGB_FLOOR
 from ..params import check_int
 
 # Concatenated in this order: each file uses only what the ones before it define. The
@@ -34,9 +33,9 @@ KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "sky.cl", 
 # Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
 ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
 KERNELS = ("render", "intersect_rays", "occluded_rays")
-# No fast-relaxed-math build option: the slab tests rely on inf and NaN.
-BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}",
-                 f"-DLEAF_COUNT_BITS={LEAF_COUNT_BITS}", f"-DSRGB_FLOOR={SRGB_FLOOR.hex()}f"]
+# No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
+# kernels share with Python comes from layout.py as a define, for both programs.
+BUILD_OPTIONS = ["-cl-std=CL1.2", *build_defines()]
 
 
 def register_pip_drivers() -> None:

@@ -15,6 +15,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
+from .layout import TILE
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
@@ -25,8 +26,6 @@ MAX_LAUNCH_ITEMS = 1 << 16
 # The largest buffer of one call's rays or results a Renderer keeps for the next call
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
-# The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
-TILE = 8
 # The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
 # large enough that its per-work-item copies of the traversal stack miss the caches: the
 # reference picture took 0.386 s on two compute units against 0.315 s at 64.

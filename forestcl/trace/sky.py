@@ -21,9 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import check_color, check_real
-
-GRADIENT, DAYLIGHT = 0, 1    # sky models as the kernel numbers them
-SKY_RECORDS = 7              # float4 records in a packed sky
+from .layout import SKY_DAYLIGHT as DAYLIGHT, SKY_GRADIENT as GRADIENT, SKY_SIZE as SKY_RECORDS, \
+    SRGB_FLOOR
 
 # Perez coefficients A..E as (per unit turbidity, constant), rows Y, x, y (Preetham, appendix A.2).
 _PEREZ = np.array([
@@ -64,9 +63,8 @@ def srgb_to_linear(rgb) -> np.ndarray:
 # The kernels' 8-bit sRGB encoding (kernels/sky.cl, srgb_code) rounds at these: the linear
 # light at each code less half a step (the first lies below 0).
 SRGB_LEVELS = srgb_to_linear((np.arange(256) - 0.5) / 255).astype(np.float32)
-# It starts from a bucket's code: the floats from SRGB_FLOOR (below it every value is code 0)
-# to 1 fall into buckets by their top 16 bits, exponent and seven bits of mantissa.
-SRGB_FLOOR = 2.0 ** -13
+# It starts from a bucket's code: the floats from SRGB_FLOOR (layout.py; below it every value
+# is code 0) to 1 fall into buckets by their top 16 bits, exponent and seven bits of mantissa.
 
 
 def _srgb_bucket_codes() -> np.ndarray:

@@ -1,0 +1,119 @@
+"""The contract between Python and the kernels: every number both sides use and the records
+the host packs for them, defined once here.
+
+The numbers reach the kernels only as build defines (`build_defines()`, passed to both the
+render program and the PLOC builder's); no kernel file defines one itself, and each says which
+it needs (`#ifndef NAME #error`). The records are numpy structured dtypes whose named fields
+match the kernels' structs (ray.cl, instance.cl, shade.cl, sky.cl) field for field and byte
+for byte; tests/test_build.py checks each dtype's itemsize against the kernel's sizeof.
+
+Imports numpy alone: every module of trace/ may import it, and nothing it reads can move.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# ---- the BVH: nodes, triangle blocks, leaves, the traversal stack ----------------------
+NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
+# A node's rows of NODE_WIDTH values: lo.x, hi.x, lo.y, hi.y, lo.z, hi.z of the child boxes,
+# the children's links (int bits), a pad row; 256 bytes a node.
+NODE_CHILD_ROW = 6
+NODE_ROWS = 8
+BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
+# A block's rows of BLOCK_WIDTH values: v0.xyz, v1.xyz, v2.xyz of each lane's triangle, then
+# the lanes' triangle indices (int bits, -1 for padding).
+BLOCK_PRIM_ROW = 9
+BLOCK_ROWS = 10
+# Blocks a leaf holds at most. Thirty-two triangles: a ray meets fewer nodes, whose tests and
+# stack are dearer than four float8 triangle tests; on the reference forest leaves of 32
+# traced more rays a second than leaves of 16 or of 64.
+LEAF_BLOCKS = 8
+LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
+LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: its blocks - 1
+# Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
+# 31: land that reaches the horizon makes flat BVHs deeper (PLOC's Morton codes are 21 bits
+# per axis for that reason).
+STACK_SIZE = 224
+# The accel's entry (ACCEL_PARAMS' accel_entry) where the scene is one tree entered through
+# its single instance, numbered 0: the ~instance code of a TLAS leaf, as the kernels read it.
+ENTER_INSTANCE_0 = ~0
+
+# ---- the PLOC builder (build.cl) -------------------------------------------------------
+# Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
+# Bittner's SAH cost levels off.
+NEIGHBOURS = 8
+RADIX_BITS = 8       # bits per pass of the radix sort
+
+# ---- rendering (render.cl, shade.cl, sky.cl) -------------------------------------------
+TILE = 8             # the render kernel's pixels go in TILE x TILE squares
+# The sRGB encoding starts from a bucket's code: the floats from SRGB_FLOOR (below it every
+# value is code 0) by their top 16 bits (sky.py's SRGB_BUCKET_CODES).
+SRGB_FLOOR = 2.0 ** -13
+SKY_GRADIENT, SKY_DAYLIGHT = 0, 1    # sky models as the kernel numbers them
+IRRADIANCE_TERMS = 9                 # order-2 spherical harmonics of the sky's irradiance
+
+
+def _float4s(dtype: np.dtype) -> int:
+    assert dtype.itemsize % 16 == 0, dtype
+    return dtype.itemsize // 16
+
+
+# ---- the records (each a whole number of float4, as the kernels load them) -------------
+# An instance: the three rows of its object-from-world affine (x_object = row . (x, 1)), then
+# where its TLAS leaf enters the prototype's BLAS (bvh: a node or a leaf link, its root or
+# below it; spheres: the prototype), its number, whether it moves its prototype (1; 0 for the
+# identity) and a pad. Kernel: Instance (instance.cl).
+INSTANCE = np.dtype([("object_from_world", np.float32, (3, 4)), ("entry", np.int32),
+                     ("id", np.int32), ("moves", np.int32), ("pad", np.int32)])
+# A material, in linear light. Kernel: Material (shade.cl).
+MATERIAL = np.dtype([("color", np.float32, 3), ("ka", np.float32),
+                     ("specular_color", np.float32, 3), ("kd", np.float32),
+                     ("ks", np.float32), ("shininess", np.float32), ("translucency", np.float32),
+                     ("variation", np.float32),
+                     ("noise_scale", np.float32), ("noise_seed", np.uint32), ("soil", np.float32),
+                     ("pad", np.float32)])
+# A light: (position, 1) for a point light or (direction towards the light, 0) for the sun,
+# then its colour times its intensity, in linear light. No distance falloff. Kernel: Light.
+LIGHT = np.dtype([("where", np.float32, 3), ("is_point", np.float32),
+                  ("power", np.float32, 3), ("pad", np.float32)])
+# The sky: the direction towards the sun and the model (SKY_GRADIENT or SKY_DAYLIGHT, as a
+# float), then for a gradient the zenith and horizon colours, for daylight Perez's A, B, C, D,
+# E and the zenith scale, each as (Y, x, y); the two models' fields share bytes. Kernel: Sky.
+SKY = np.dtype({"names": ["toward_sun", "model", "zenith", "horizon", "perez", "zenith_scale"],
+                "formats": [(np.float32, 3), np.float32, (np.float32, 3), (np.float32, 3),
+                            (np.float32, (5, 4)), (np.float32, 3)],
+                "offsets": [0, 12, 16, 32, 16, 96], "itemsize": 112})
+# Fog: density at `height`, its falloff above it, that height, a pad. Kernel: float4 fog.
+FOG = np.dtype([("density", np.float32), ("falloff", np.float32), ("height", np.float32),
+                ("pad", np.float32)])
+
+INSTANCE_SIZE = _float4s(INSTANCE)    # float4 per record, as the kernels' sizeof / 16
+MATERIAL_SIZE = _float4s(MATERIAL)
+LIGHT_SIZE = _float4s(LIGHT)
+SKY_SIZE = _float4s(SKY)
+
+# Every number above that a kernel reads, as the build defines them. Floats are written as
+# hex literals, exact.
+SHARED = {
+    "NODE_WIDTH": NODE_WIDTH, "NODE_CHILD_ROW": NODE_CHILD_ROW, "NODE_ROWS": NODE_ROWS,
+    "BLOCK_WIDTH": BLOCK_WIDTH, "BLOCK_PRIM_ROW": BLOCK_PRIM_ROW, "BLOCK_ROWS": BLOCK_ROWS,
+    "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
+    "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0,
+    "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,
+    "TILE": TILE, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
+    "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,
+    "INSTANCE_SIZE": INSTANCE_SIZE, "MATERIAL_SIZE": MATERIAL_SIZE, "LIGHT_SIZE": LIGHT_SIZE,
+    "SKY_SIZE": SKY_SIZE,
+}
+
+
+def _literal(value) -> str:
+    if isinstance(value, float):
+        return f"{value.hex()}f"
+    return f"({value})" if value < 0 else str(value)
+
+
+def build_defines() -> list[str]:
+    """The -D options that hand every shared number to a kernel build."""
+    return [f"-D{name}={_literal(value)}" for name, value in SHARED.items()]
