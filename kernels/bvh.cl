@@ -162,15 +162,15 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
                 r = *world;
         } else if (instance < 0) {
             instance = ~node;
-            __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
-            const int4 info = as_int4(m[3]);
-            id = info.y;
-            moved = info.z != 0;
+            __global const Instance *m = a->instances + instance;
+            const int4 info = m->info;
+            id = INSTANCE_ID(info);
+            moved = INSTANCE_MOVES(info) != 0;
             if (moves && moved)
                 r = object_ray(m, world);
             /* At t = -inf, it is never dropped. */
             push(s, INSTANCE_DONE, -INFINITY);
-            node = info.x;
+            node = INSTANCE_ENTRY(info);
             continue;
         } else if (any_hit) {
             if (any_in_leaf(a, &r, ~node, hit)) {

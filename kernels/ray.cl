@@ -33,20 +33,22 @@ typedef struct {
     int prim, block, lane, instance, id;
 } Hit;
 
+typedef struct Instance Instance;    /* an instance record (instance.cl) */
+
 /* The scene's acceleration structure, as the kernels receive it (see forestcl/accel.py). */
 typedef struct {
     __global const float4 *bounds;     /* bvh: a 256-byte record per node; spheres: one sphere
                                           per instance */
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
     __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
-    __global const float4 *instances;  /* INSTANCE_SIZE float4 per instance (instance.cl) */
+    __global const Instance *instances;   /* instance.cl */
     int count;                         /* bvh: the TLAS's root node; spheres: the number of
                                           instances */
     int moves;                         /* whether some instance moves its prototype */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
-    __global const float4 *accel_blocks, __global const float4 *accel_instances, \
+    __global const float4 *accel_blocks, __global const Instance *accel_instances, \
     const int accel_count, const int accel_moves
 #define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count, \
     accel_moves }

@@ -5,14 +5,36 @@
  * around the hit (sky light), or one constant; translucent surfaces (leaves) pass light from
  * their far side through to the viewer's.
  *
- * materials: MATERIAL_SIZE float4 per material: (colour, ka), (specular colour, kd),
- *            (ks, shininess, translucency, variation), (noise scale, noise seed bits, soil, 0)
- * lights:    two float4 per light: (position, 1) for a point light or (direction towards
- *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
+ * The host packs the materials and lights as layout.MATERIAL and layout.LIGHT records. */
 
 #if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
 #error "the material and light records come from the host (forestcl/trace/layout.py)"
 #endif
+
+/* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
+ * translucency, variation), (noise scale, noise seed as uint bits, soil, 0). */
+typedef struct {
+    float4 color_ka, specular_kd, surface, noise;
+} Material;
+#define MATERIAL_COLOR(m) ((m)->color_ka.xyz)
+#define MATERIAL_KA(m) ((m)->color_ka.w)
+#define MATERIAL_SPECULAR_COLOR(m) ((m)->specular_kd.xyz)
+#define MATERIAL_KD(m) ((m)->specular_kd.w)
+#define MATERIAL_KS(m) ((m)->surface.x)
+#define MATERIAL_SHININESS(m) ((m)->surface.y)
+#define MATERIAL_TRANSLUCENCY(m) ((m)->surface.z)
+#define MATERIAL_VARIATION(m) ((m)->surface.w)
+#define MATERIAL_NOISE_SCALE(m) ((m)->noise.x)
+#define MATERIAL_NOISE_SEED(m) as_uint((m)->noise.y)
+#define MATERIAL_SOIL(m) ((m)->noise.z)
+typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
+
+/* A light: where.xyz is a point light's position (where.w = 1) or the direction towards the
+ * sun (where.w = 0); power.xyz its colour times its intensity. No distance falloff. */
+typedef struct {
+    float4 where, power;
+} Light;
+typedef char light_size_check[sizeof(Light) == 16 * LIGHT_SIZE ? 1 : -1];
 
 /* A shadow ray toward a point light stops this fraction of the way, short of the light. */
 #define SHADOW_REACH (1.0f - 1e-4f)
@@ -124,14 +146,15 @@ float soil_at(const Soil *soil, const float2 xz)
  * noise scale by noise over the world at the point p. A material with soil
  * (the ground) then turns to the soil's colour under the trees, the edge of each patch broken
  * by noise. */
-float3 varied_color(__global const float4 *m, const float3 p, const Hit *hit,
+float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
                     __global const int *firsts, const int n_firsts, const int search_firsts,
                     const Soil *soil)
 {
-    const float variation = m[2].w, scale = m[3].x, soil_share = m[3].z;
-    float3 c = m[0].xyz;
+    const float variation = MATERIAL_VARIATION(m), scale = MATERIAL_NOISE_SCALE(m);
+    const float soil_share = MATERIAL_SOIL(m);
+    float3 c = MATERIAL_COLOR(m);
     float bright = 0.0f, hue = 0.0f;
-    const uint seed = hash32(as_uint(m[3].y));
+    const uint seed = hash32(MATERIAL_NOISE_SEED(m));
     if (variation != 0.0f) {
         if (scale > 0.0f) {
             const float2 q = p.xz / scale;
@@ -176,8 +199,9 @@ inline float3 decode_normal(const uint code)
 
 /* The object-to-world linear map of an instance record's object-from-world rows, applied to
  * the vector d: the inverse through the rows' cross products. */
-inline float3 to_world(__global const float4 *m, const float3 d)
+inline float3 to_world(__global const Instance *instance, const float3 d)
 {
+    __global const float4 *m = instance->object_from_world;
     const float3 r0 = m[0].xyz, r1 = m[1].xyz, r2 = m[2].xyz;
     const float3 c0 = cross(r1, r2), c1 = cross(r2, r0), c2 = cross(r0, r1);
     return (c0 * d.x + c1 * d.y + c2 * d.z) / dot(r0, c0);
@@ -204,8 +228,8 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
     const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));
     const float3 v2 = (float3)(lane(tri[6], i), lane(tri[7], i), lane(tri[8], i));
-    __global const float4 *m = a->instances + INSTANCE_SIZE * hit->instance;
-    const bool moved = as_int(m[3].z) != 0;
+    __global const Instance *m = a->instances + hit->instance;
+    const bool moved = INSTANCE_MOVES(m->info) != 0;
     const float3 e1 = v1 - v0, e2 = v2 - v0, n_object = cross(e1, e2);
     Surface s;
     s.p = r->org + hit->t * r->dir;
@@ -290,7 +314,7 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
  * along the rays, so an open sky gives the smooth irradiance exactly. */
 float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3 shading,
-                    __global const float4 *sky, __global const float4 *irradiance,
+                    __global const Sky *sky, __global const float4 *irradiance,
                     __global const float2 *pattern, const int n_sky, const uint key, int *rays)
 {
     const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
@@ -312,7 +336,8 @@ float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3
  * ambient instead), the sky, its irradiance and the pattern of ray directions. */
 typedef struct {
     float3 ambient;
-    __global const float4 *sky, *irradiance;
+    __global const Sky *sky;
+    __global const float4 *irradiance;
     __global const float2 *pattern;
     int n_sky;
 } Ambient;
@@ -326,15 +351,15 @@ typedef struct {
  * receive what the bounce needs. */
 float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
              __global const uint *normals, const int smooth, const Soil *soil,
-             __global const float4 *materials, __global const int *firsts, const int n_firsts,
-             const int search_firsts, __global const float4 *lights, const int n_lights,
+             __global const Material *materials, __global const int *firsts, const int n_firsts,
+             const int search_firsts, __global const Light *lights, const int n_lights,
              const Ambient *ambient, const bool ambient_light, const uint key, int *rays,
              Surface *surface, float3 *albedo)
 {
-    __global const float4 *m = materials + MATERIAL_SIZE * material_ids[hit->prim];
-    const float3 specular = m[1].xyz;
-    const float ka = m[0].w, kd = m[1].w, ks = m[2].x, shininess = m[2].y;
-    const float translucency = m[2].z;
+    __global const Material *m = materials + material_ids[hit->prim];
+    const float3 specular = MATERIAL_SPECULAR_COLOR(m);
+    const float ka = MATERIAL_KA(m), kd = MATERIAL_KD(m), ks = MATERIAL_KS(m);
+    const float shininess = MATERIAL_SHININESS(m), translucency = MATERIAL_TRANSLUCENCY(m);
 
     const Surface s = surface_at(a, r, hit, normals, smooth);
     const float3 n = s.normal;
@@ -351,7 +376,7 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
     *surface = s;
     *albedo = ka * color;
     for (int k = 0; k < n_lights; k++) {
-        const float4 where = lights[2 * k];
+        const float4 where = lights[k].where;
         float3 l = where.xyz;
         float reach = INFINITY;
         if (where.w != 0.0f) {
@@ -369,11 +394,11 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
                 const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
                 reflected += ks * pow(n_h, shininess) * specular;
             }
-            c += lights[2 * k + 1].xyz * reflected;
+            c += lights[k].power.xyz * reflected;
         } else if (n_l < 0.0f && translucency > 0.0f) {
             /* Lit from behind: the light that reaches the far side passes through, tinted. */
             if (unblocked(a, offset_ray_origin(s.p, -s.geometric), l, reach, rays))
-                c += lights[2 * k + 1].xyz * (translucency * kd * -n_l) * color;
+                c += lights[k].power.xyz * (translucency * kd * -n_l) * color;
         }
     }
     return c;

@@ -1,26 +1,42 @@
 /* The sky seen by rays that miss, distance fog, and the sRGB encoding of the result; all
- * colours here are linear light (see forestcl/sky.py, which packs the records).
+ * colours here are linear light (see forestcl/trace/sky.py, which packs the records).
  *
- * sky: SKY_RECORDS float4: (direction towards the sun, model), then for GRADIENT the
- *      zenith and horizon colours, for DAYLIGHT Perez's A, B, C, D, E and the zenith
- *      scale, each as (Y, x, y).
- * fog: (density, height falloff, height, 0). */
+ * fog: (density, height falloff, height, 0), layout.FOG. */
 
 #if !defined(SKY_GRADIENT) || !defined(SKY_DAYLIGHT) || !defined(SKY_SIZE) \
     || !defined(IRRADIANCE_TERMS) || !defined(SRGB_FLOOR)
 #error "the sky's record and the sRGB floor come from the host (forestcl/trace/layout.py)"
 #endif
 
+/* The sky, layout.SKY: the direction towards the sun with the model (SKY_GRADIENT or
+ * SKY_DAYLIGHT, as a float) in w, then for a gradient the zenith and horizon colours, for
+ * daylight Perez's A, B, C, D, E and the zenith scale, each as (Y, x, y). */
+typedef struct {
+    float4 toward_sun;
+    float4 row[SKY_SIZE - 1];
+} Sky;
+#define SKY_MODEL(s) ((int)(s)->toward_sun.w)
+#define SKY_ZENITH(s) ((s)->row[0].xyz)
+#define SKY_HORIZON(s) ((s)->row[1].xyz)
+#define PEREZ_A(s) ((s)->row[0].xyz)
+#define PEREZ_B(s) ((s)->row[1].xyz)
+#define PEREZ_C(s) ((s)->row[2].xyz)
+#define PEREZ_D(s) ((s)->row[3].xyz)
+#define PEREZ_E(s) ((s)->row[4].xyz)
+#define DAYLIGHT_ZENITH_SCALE(s) ((s)->row[5].xyz)
+typedef char sky_size_check[sizeof(Sky) == 16 * SKY_SIZE ? 1 : -1];
+
 /* Preetham's daylight: Perez's distribution for Y, x, y, then xyY to linear sRGB with the
  * equal-energy white (x = y = 1/3) as white; against D65 the model's sky is a little magenta. */
-float3 daylight(__global const float4 *sky, const float3 d)
+float3 daylight(__global const Sky *sky, const float3 d)
 {
     const float cos_theta = max(d.y, 1e-3f);    /* below the horizon: the horizon's value */
-    const float cos_gamma = clamp(dot(d, sky[0].xyz), -1.0f, 1.0f);
+    const float cos_gamma = clamp(dot(d, sky->toward_sun.xyz), -1.0f, 1.0f);
     const float gamma = acos(cos_gamma);
-    const float3 f = (1.0f + sky[1].xyz * exp(sky[2].xyz / cos_theta))
-                   * (1.0f + sky[3].xyz * exp(sky[4].xyz * gamma) + sky[5].xyz * cos_gamma * cos_gamma);
-    const float3 yxy = sky[6].xyz * f;
+    const float3 f = (1.0f + PEREZ_A(sky) * exp(PEREZ_B(sky) / cos_theta))
+                   * (1.0f + PEREZ_C(sky) * exp(PEREZ_D(sky) * gamma)
+                      + PEREZ_E(sky) * cos_gamma * cos_gamma);
+    const float3 yxy = DAYLIGHT_ZENITH_SCALE(sky) * f;
     const float Y = yxy.x, x = yxy.y, y = yxy.z;
     const float X = x / y * Y, Z = (1.0f - x - y) / y * Y;
     return (float3)(2.6897f * X - 1.2759f * Y - 0.4138f * Z,
@@ -28,18 +44,21 @@ float3 daylight(__global const float4 *sky, const float3 d)
                     0.0613f * X - 0.2245f * Y + 1.1632f * Z);
 }
 
-float3 sky_radiance(__global const float4 *sky, const float3 d)
+float3 sky_radiance(__global const Sky *sky, const float3 d)
 {
-    if ((int)sky[0].w == SKY_DAYLIGHT)
+    if (SKY_MODEL(sky) == SKY_DAYLIGHT)
         return max(daylight(sky, d), 0.0f);
     const float up = max(d.y, 0.0f);
-    return mix(sky[2].xyz, sky[1].xyz, up * (2.0f - up));
+    return mix(SKY_HORIZON(sky), SKY_ZENITH(sky), up * (2.0f - up));
 }
 
 /* The unoccluded sky's irradiance at a surface with unit normal n, over pi (so a sky of one
  * radiance L gives L): the sky's spherical harmonics to order 2, each already weighted by
  * the cosine lobe's factor (Ramamoorthi and Hanrahan, "An Efficient Representation for
- * Irradiance Environment Maps", 2001; forestcl/sky.py computes them). */
+ * Irradiance Environment Maps", 2001; forestcl/trace/sky.py computes them). */
+#if IRRADIANCE_TERMS != 9
+#error "the sky's irradiance is nine spherical harmonics (order 2)"
+#endif
 float3 sky_irradiance(__global const float4 *c, const float3 n)
 {
     const float3 e = c[0].xyz + c[1].xyz * n.y + c[2].xyz * n.z + c[3].xyz * n.x
@@ -56,7 +75,7 @@ float3 sky_irradiance(__global const float4 *c, const float3 n)
  * the lower end, only the density itself can overflow, and that rightly makes the fog
  * opaque. The fog has the horizon's colour in the ray's azimuth, so far hits fade into the
  * sky behind them. */
-float3 fogged(__global const float4 *sky, const float4 fog, const float3 o, const float3 d,
+float3 fogged(__global const Sky *sky, const float4 fog, const float3 o, const float3 d,
               const float t, const float3 c)
 {
     const float x = fabs(fog.y * t * d.y);

@@ -23,12 +23,13 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     for (int i = 0; i < a->count; i++) {
         if (!hits_sphere(world, a->bounds[i]))
             continue;
-        __global const float4 *m = a->instances + INSTANCE_SIZE * i;
-        const int4 info = as_int4(m[3]);
-        const Ray r = info.z ? object_ray(m, world) : *world;
-        for (int b = a->links[info.x]; b < a->links[info.x + 1]; b++) {
+        __global const Instance *m = a->instances + i;
+        const int4 info = m->info;
+        const int prototype = INSTANCE_ENTRY(info);
+        const Ray r = INSTANCE_MOVES(info) ? object_ray(m, world) : *world;
+        for (int b = a->links[prototype]; b < a->links[prototype + 1]; b++) {
             if (!any_hit) {
-                closest_in_block(a, &r, b, hit, i, info.y);
+                closest_in_block(a, &r, b, hit, i, INSTANCE_ID(info));
             } else if (any_in_block(a, &r, b, hit)) {
                 hit->prim = 0;
                 return;

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
-from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, INSTANCE_SIZE, LEAF_COUNT_BITS, \
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, INSTANCE, LEAF_COUNT_BITS, \
     NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
@@ -110,8 +110,8 @@ class Blas:
     """One prototype's BVH, numbered from 0: node records, triangle blocks (prims local to the
     prototype), its root box and depth."""
 
-    nodes: np.ndarray     # float32 (n, 8, NODE_WIDTH)
-    blocks: np.ndarray    # float32 (b, 10, BLOCK_WIDTH)
+    nodes: np.ndarray     # float32 (n, NODE_ROWS, NODE_WIDTH)
+    blocks: np.ndarray    # float32 (b, BLOCK_ROWS, BLOCK_WIDTH)
     lo: np.ndarray        # float32 (3,), +inf for an empty prototype
     hi: np.ndarray
     depth: int
@@ -218,14 +218,13 @@ class BlasCache:
         return [keep[d] for d in digests], len(missing)
 
 
-def _instance_records(inverse: np.ndarray, roots: np.ndarray, ids: np.ndarray,
+def _instance_records(inverse: np.ndarray, entries: np.ndarray, ids: np.ndarray,
                       moves: np.ndarray) -> np.ndarray:
-    """float32 (K, INSTANCE_SIZE, 4): the world-to-object rows, then (root, id, moves, 0) bits."""
-    records = np.zeros((len(ids), INSTANCE_SIZE, 4), np.float32)
-    records[:, :3] = inverse
-    info = np.zeros((len(ids), 4), np.int32)
-    info[:, 0], info[:, 1], info[:, 2] = roots, ids, moves
-    records[:, 3] = info.view(np.float32)
+    """layout.INSTANCE (K,): the world-to-object rows, where each enters its prototype, its
+    number and whether it moves."""
+    records = np.zeros(len(ids), INSTANCE)
+    records["object_from_world"] = inverse
+    records["entry"], records["id"], records["moves"] = entries, ids, moves
     return records
 
 
@@ -272,7 +271,7 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
         rows, present = inner[chosen], present[chosen]
         kids = nodes[code[rows]]
         kid_inst = np.repeat(instance[rows], present.sum(axis=1))
-        kid_code = kids[:, 6].view(np.int32)[present].astype(np.int64)
+        kid_code = kids[:, NODE_CHILD_ROW].view(np.int32)[present].astype(np.int64)
         kid_lo = kids[:, 0:6:2].transpose(0, 2, 1)[present]
         kid_hi = kids[:, 1:6:2].transpose(0, 2, 1)[present]
         moved = None if layout.transforms is None else layout.transforms[kid_inst]
@@ -315,10 +314,10 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     # The rows past the TLAS are never touched, so they take no memory.
     n_blas = int(node_counts.sum())
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
-    store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
+    store = aligned_empty((n_blas + most_leaves, NODE_ROWS, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
     blocks = (blases[0].blocks if lone else
-              aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32))
+              aligned_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for n0, b0 in zip(node_first, block_first):
         b = blases.pop(0)
@@ -327,19 +326,19 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
         # A leaf's link moves by its BLAS's first block.
-        kids = own[:, 6].view(np.int32)
+        kids = own[:, NODE_CHILD_ROW].view(np.int32)
         leaf = (kids < 0) & np.isfinite(own[:, 0])
         kids[leaf] = ~(~kids[leaf] + (int(b0) << LEAF_COUNT_BITS))
     if not lone:    # a lone BLAS's prims are already the scene's
-        prims = blocks[:, 9].view(np.int32)
+        prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
         np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
                out=prims, where=prims >= 0)
     # In place: an inner link moves by its BLAS's first node.
-    kids = nodes[:, 6].view(np.int32)
+    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids,
            where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
-        blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+        blocks = np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
@@ -389,7 +388,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     # One record per TLAS leaf, in its order: the instance's inverse and where to enter.
     records = _instance_records(layout.inverses()[instance], code, instance, layout.moves()[instance])
     if not len(records):      # OpenCL has no empty buffers
-        records = np.zeros((1, INSTANCE_SIZE, 4), np.float32)
+        records = np.zeros(1, INSTANCE)
     arrays = {"bvh nodes": nodes, "links": np.zeros(1, np.int32), "triangle blocks": blocks,
               "instances": records}
     return arrays, root, {"tlas build": time.perf_counter() - start}
@@ -428,6 +427,6 @@ def sphere_arrays(layout: Layout) -> dict:
         radius = radius * np.linalg.norm(m[:, :, :3], ord=2, axis=(1, 2))
     radius = radius * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centre).max(axis=1, initial=0.0)
     records = _instance_records(layout.inverses(), ids, np.arange(layout.n_instances), layout.moves())
-    packed = blocks.packed if len(blocks.packed) else np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+    packed = blocks.packed if len(blocks.packed) else np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
     return {"spheres": np.column_stack([centre, radius]).astype(np.float32), "block ranges": links,
             "triangle blocks": packed, "instances": records}

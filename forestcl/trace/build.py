@@ -25,8 +25,8 @@ import pyopencl as cl
 from . import device as devices
 from ..geometry.mesh import aligned_empty
 from .bvh import BVH, BoxTree, TriangleBlocks, check_depth, depth_first, leaf_layout, leaf_links
-from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_ROWS, NODE_WIDTH, \
-    RADIX_BITS
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_CHILD_ROW, NODE_ROWS, \
+    NODE_WIDTH, RADIX_BITS
 
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
@@ -124,7 +124,7 @@ class PlocBuilder:
             # The leaves packed straight into depth-first order, as many blocks as each fills:
             # no reordered or compacted copy on the host. Aligned, so that the kernel writes
             # into it and a CPU device's traversal reads it, both in place (Renderer.upload).
-            blocks = aligned_empty((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
+            blocks = aligned_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
             packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
                                hostbuf=blocks)
             # Named, so that the host array it reads in place outlives the kernel.
@@ -246,13 +246,13 @@ class PlocBuilder:
             n_blocks += leaves
             frontier, width = next_frontier, inner
         check_depth(len(levels))
-        records = np.empty((n_nodes, 8, NODE_WIDTH), np.float32)
+        records = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         at = 0
         for buffer, width in pending:
             cl.enqueue_copy(self.queue, records[at:at + width], buffer)
             at += width
         bounds, children, leaf_order, roots = depth_first(
-            records[:, :6], records[:, 6].view(np.int32), levels)
+            records[:, :NODE_CHILD_ROW], records[:, NODE_CHILD_ROW].view(np.int32), levels)
         leaf_nodes = self._read(block_nodes, n_blocks, np.int32)[leaf_order]
         return bounds, children, roots, len(levels), leaf_nodes
 

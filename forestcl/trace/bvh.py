@@ -27,7 +27,7 @@ N_BINS = 16          # SAH bins per axis
 class TriangleBlocks:
     """Triangles in groups of BLOCK_WIDTH, laid out for the kernels' triangle4 test.
 
-    packed  float32 (B, 10, BLOCK_WIDTH)  rows v0.xyz, v1.xyz, v2.xyz, one lane per triangle,
+    packed  float32 (B, BLOCK_ROWS, BLOCK_WIDTH)  rows v0.xyz, v1.xyz, v2.xyz, one lane per triangle,
                                           then each lane's triangle index in the input (int32
                                           bits, -1 for padding), next to its vertices
     Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
@@ -38,12 +38,12 @@ class TriangleBlocks:
     @property
     def vertices(self) -> np.ndarray:
         """float32 (B, 9, BLOCK_WIDTH), a view."""
-        return self.packed[:, :9]
+        return self.packed[:, :BLOCK_PRIM_ROW]
 
     @property
     def prims(self) -> np.ndarray:
         """int32 (B, BLOCK_WIDTH), a view: writes go through."""
-        return self.packed[:, 9].view(np.int32)
+        return self.packed[:, BLOCK_PRIM_ROW].view(np.int32)
 
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
@@ -52,8 +52,8 @@ class TriangleBlocks:
         lane by lane, in its leaf_layout blocks, one leaf after another."""
         counts = np.asarray(counts, np.int64)
         first, n_blocks = leaf_layout(counts)
-        packed = np.zeros((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
-        prims = packed[:, 9].view(np.int32)
+        packed = np.zeros((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+        prims = packed[:, BLOCK_PRIM_ROW].view(np.int32)
         prims[:] = -1
         leaf = np.repeat(np.arange(len(counts)), counts)
         lane = np.arange(len(leaf)) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -63,7 +63,7 @@ class TriangleBlocks:
         flat = triangles.reshape(-1, 9)
         for k in range(BLOCK_WIDTH):   # a lane at a time keeps the gathered copy a quarter of the whole
             rows = np.flatnonzero(used[:, k])
-            packed[rows, :9, k] = flat[prims[rows, k]]
+            packed[rows, :BLOCK_PRIM_ROW, k] = flat[prims[rows, k]]
         return cls(packed)
 
 
@@ -177,7 +177,7 @@ class BVH:
         return float(1.0 + (area[kids >= 0].sum() + (area[leaf] * tests).sum()) / box)
 
     def nodes(self) -> np.ndarray:
-        """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
+        """float32 (N, NODE_ROWS, NODE_WIDTH), the kernels' node records: the six bound rows, the
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
         fill four whole cache lines."""
         return node_records(self.bounds, self.children)
@@ -207,9 +207,9 @@ def leaf_links(bounds: np.ndarray, children: np.ndarray, sizes: np.ndarray) -> n
 
 
 def node_records(bounds: np.ndarray, children: np.ndarray) -> np.ndarray:
-    nodes = np.zeros((len(bounds), 8, NODE_WIDTH), np.float32)
-    nodes[:, :6] = bounds
-    nodes[:, 6] = children.view(np.float32)
+    nodes = np.zeros((len(bounds), NODE_ROWS, NODE_WIDTH), np.float32)
+    nodes[:, :NODE_CHILD_ROW] = bounds
+    nodes[:, NODE_CHILD_ROW] = children.view(np.float32)
     return nodes
 
 

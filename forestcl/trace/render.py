@@ -15,7 +15,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
-from .layout import TILE
+from .layout import LIGHT, MATERIAL, TILE
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
@@ -98,19 +98,33 @@ def sample_pattern(spp: int) -> np.ndarray:
 
 
 def _packed_lights(lights) -> np.ndarray:
-    """Two float4 per light for the kernel, in linear light: (position, 1) or (direction
-    towards the light, 0), then (colour * intensity, 0). A sun with a disc becomes one
-    directional light per sample direction, sharing its power."""
+    """layout.LIGHT (L,), in linear light: a point light's position, or a sun's direction
+    towards it, and its colour times its intensity. A sun with a disc becomes one directional
+    light per sample direction, sharing its power."""
     records = []
     for light in lights:
         power = srgb_to_linear(light.color) * light.intensity
         if isinstance(light, Light):
-            records += [(*light.position, 1.0), (*power, 0.0)]
+            records.append((light.position, 1.0, power))
             continue
         directions = light.sample_directions()
-        for d in directions:
-            records += [(*d, 0.0), (*(power / len(directions)), 0.0)]
-    return np.array(records, np.float32).reshape(-1, 2, 4)
+        records += [(d, 0.0, power / len(directions)) for d in directions]
+    packed = np.zeros(len(records), LIGHT)
+    for record, (where, is_point, power) in zip(packed, records):
+        record["where"], record["is_point"], record["power"] = where, is_point, power
+    return packed
+
+
+def _packed_materials(materials) -> np.ndarray:
+    """layout.MATERIAL (M,): each material's record, its colours in linear light."""
+    packed = np.zeros(len(materials), MATERIAL)
+    for record, m in zip(packed, materials):
+        record["color"], record["ka"] = srgb_to_linear(m.color), m.ka
+        record["specular_color"], record["kd"] = srgb_to_linear(m.specular_color), m.kd
+        record["ks"], record["shininess"] = m.ks, m.shininess
+        record["translucency"], record["variation"] = m.translucency, m.variation
+        record["noise_scale"], record["noise_seed"], record["soil"] = m.noise_scale, m.noise_seed, m.soil
+    return packed
 
 
 class Accel:
@@ -161,7 +175,7 @@ class Accel:
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
         # Whether some instance record moves its prototype (the kernels' accel_moves).
-        self.moves = bool(arrays["instances"][:, 3].view(np.int32)[:, 2].any())
+        self.moves = bool(arrays["instances"]["moves"].any())
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
@@ -425,10 +439,7 @@ class Renderer:
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
-            materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
-                                   m.kd, m.ks, m.shininess, m.translucency, m.variation,
-                                   m.noise_scale, 0, m.soil, 0] for m in mesh.materials], np.float32)
-            materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
+            materials = _packed_materials(mesh.materials)
             material_ids, normals = accel.shading_buffers
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh

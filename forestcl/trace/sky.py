@@ -21,8 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import check_color, check_real
-from .layout import SKY_DAYLIGHT as DAYLIGHT, SKY_GRADIENT as GRADIENT, SKY_SIZE as SKY_RECORDS, \
-    SRGB_FLOOR
+from .layout import IRRADIANCE_TERMS, SKY, SKY_DAYLIGHT, SKY_GRADIENT, SRGB_FLOOR
 
 # Perez coefficients A..E as (per unit turbidity, constant), rows Y, x, y (Preetham, appendix A.2).
 _PEREZ = np.array([
@@ -89,11 +88,12 @@ class GradientSky:
         object.__setattr__(self, "horizon", check_color("horizon", self.horizon))
 
     def packed(self, toward_sun) -> np.ndarray:
-        records = np.zeros((SKY_RECORDS, 4), np.float32)
-        records[0] = (*toward_sun, GRADIENT)
-        records[1, :3] = srgb_to_linear(self.zenith)
-        records[2, :3] = srgb_to_linear(self.horizon)
-        return records
+        """layout.SKY (1,), in linear light."""
+        record = np.zeros(1, SKY)
+        record["toward_sun"], record["model"] = toward_sun, SKY_GRADIENT
+        record["zenith"] = srgb_to_linear(self.zenith)
+        record["horizon"] = srgb_to_linear(self.horizon)
+        return record
 
 
 @dataclass(frozen=True)
@@ -123,29 +123,30 @@ class DaylightSky:
                                  powers_t @ _ZENITH_Y @ powers_theta])
         at_zenith = np.array([_perez(p, 1.0, math.cos(theta_s)) for p in perez[1:]])
         dome = _perez(perez[0], DOME[:, 1], DOME @ sun).mean()
-        records = np.zeros((SKY_RECORDS, 4), np.float32)
-        records[0] = (*sun, DAYLIGHT)
-        records[1:6, :3] = perez.T
-        records[6, :3] = (self.exposure / dome, *(chromaticity / at_zenith))
-        return records
+        record = np.zeros(1, SKY)
+        record["toward_sun"], record["model"] = sun, SKY_DAYLIGHT
+        record["perez"][0, :, :3] = perez.T
+        record["zenith_scale"] = (self.exposure / dome, *(chromaticity / at_zenith))
+        return record
 
 
 SKIES = {"gradient": GradientSky, "daylight": DaylightSky}
 
 
-def sky_radiance(records: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """float64 (K, 3): the linear radiance of a packed sky along unit directions d (K, 3), as
-    the kernel's sky_radiance() has it."""
-    r = records.astype(np.float64)
-    if int(r[0, 3]) == GRADIENT:
+def sky_radiance(record: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """float64 (K, 3): the linear radiance of a packed sky (layout.SKY) along unit directions
+    d (K, 3), as the kernel's sky_radiance() has it."""
+    record = np.asarray(record).reshape(-1)[0]
+    if int(record["model"]) == SKY_GRADIENT:
         up = np.maximum(d[:, 1], 0.0)[:, None]
         t = up * (2.0 - up)
-        return r[2, :3] * (1 - t) + r[1, :3] * t
+        return record["horizon"].astype(np.float64) * (1 - t) + record["zenith"].astype(np.float64) * t
+    a, b, c, d_, e = record["perez"][:, :3].astype(np.float64)
     cos_theta = np.maximum(d[:, 1], 1e-3)[:, None]
-    cos_gamma = np.clip(d @ r[0, :3], -1.0, 1.0)[:, None]
-    f = ((1 + r[1, :3] * np.exp(r[2, :3] / cos_theta))
-         * (1 + r[3, :3] * np.exp(r[4, :3] * np.arccos(cos_gamma)) + r[5, :3] * cos_gamma ** 2))
-    big_y, x, y = (r[6, :3] * f).T
+    cos_gamma = np.clip(d @ record["toward_sun"].astype(np.float64), -1.0, 1.0)[:, None]
+    f = ((1 + a * np.exp(b / cos_theta))
+         * (1 + c * np.exp(d_ * np.arccos(cos_gamma)) + e * cos_gamma ** 2))
+    big_y, x, y = (record["zenith_scale"].astype(np.float64) * f).T
     big_x, big_z = x / y * big_y, (1 - x - y) / y * big_y
     rgb = np.stack([2.6897 * big_x - 1.2759 * big_y - 0.4138 * big_z,
                     -1.0216 * big_x + 1.9779 * big_y + 0.0438 * big_z,
@@ -175,11 +176,12 @@ _HARMONICS = _NORMS * np.stack([np.ones_like(_X), _Y, _Z, _X, _X * _Y, _Y * _Z, 
 _LOBE = np.array([1.0, 2 / 3, 2 / 3, 2 / 3, 0.25, 0.25, 0.25, 0.25, 0.25]) * _NORMS
 
 
-def sky_irradiance(records: np.ndarray) -> np.ndarray:
-    """float32 (9, 4): what the kernel's sky_irradiance() reads: the packed sky's radiance
-    projected on the order-2 spherical harmonics, weighted for the irradiance over pi."""
-    projection = _HARMONICS.T @ sky_radiance(records, SPHERE) * (4 * np.pi / len(SPHERE))
-    out = np.zeros((9, 4), np.float32)
+def sky_irradiance(record: np.ndarray) -> np.ndarray:
+    """float32 (IRRADIANCE_TERMS, 4): what the kernel's sky_irradiance() reads: the packed
+    sky's radiance projected on the order-2 spherical harmonics, weighted for the irradiance
+    over pi."""
+    projection = _HARMONICS.T @ sky_radiance(record, SPHERE) * (4 * np.pi / len(SPHERE))
+    out = np.zeros((IRRADIANCE_TERMS, 4), np.float32)
     out[:, :3] = projection * _LOBE[:, None]
     return out
 
