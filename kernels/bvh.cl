@@ -1,7 +1,7 @@
-/* Traversal of the two-level BVH (forestcl/accel.py): a TLAS over the instances' world boxes
+/* Traversal of the two-level BVH (forestcl/trace/accel.py): a TLAS over the instances' world boxes
  * whose leaves are instances, and a BLAS per prototype over its triangles, all 8-wide
- * (forestcl/bvh.py) and in one node array, the BLASes' first; the TLAS's root is node
- * a->count. A node is eight float8:
+ * (forestcl/trace/bvh.py) and in one node array, the BLASes' first; the walk starts at
+ * a->root, the TLAS's root node or ENTER_INSTANCE_0. A node is eight float8:
  * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
  * instance ~child in the TLAS, in a BLAS the leaf ~child: see LEAF_FIRST in triangle.cl);
@@ -143,7 +143,8 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
 HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, const bool moves,
               Stack *s)
 {
-    int node = a->count;
+    /* The TLAS's root, or ENTER_INSTANCE_0: as a TLAS leaf (< 0), the instance to enter. */
+    int node = a->root;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     bool moved = false;          /* whether r is in its object space */
     /* The ray in use, the world's or the instance's. A copy: a pointer that switches between

@@ -35,23 +35,26 @@ typedef struct {
 
 typedef struct Instance Instance;    /* an instance record (instance.cl) */
 
-/* The scene's acceleration structure, as the kernels receive it (see forestcl/accel.py). */
+/* The scene's acceleration structure, as the kernels receive it (see forestcl/trace/accel.py
+ * and forestcl/trace/render.py's Accel). */
 typedef struct {
     __global const float4 *bounds;     /* bvh: a 256-byte record per node; spheres: one sphere
                                           per instance */
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
     __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
     __global const Instance *instances;   /* instance.cl */
-    int count;                         /* bvh: the TLAS's root node; spheres: the number of
-                                          instances */
+    int root;                          /* bvh: where the walk starts, the TLAS's root node, or
+                                          ENTER_INSTANCE_0 where the scene is one tree entered
+                                          through its one instance (bvh.cl); spheres: unused */
+    int n_instances;                   /* the instance records (spheres tests each one) */
     int moves;                         /* whether some instance moves its prototype */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
     __global const float4 *accel_blocks, __global const Instance *accel_instances, \
-    const int accel_count, const int accel_moves
-#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count, \
-    accel_moves }
+    const int accel_root, const int accel_n_instances, const int accel_moves
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_root, \
+    accel_n_instances, accel_moves }
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a

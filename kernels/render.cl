@@ -2,33 +2,68 @@
 #error "TILE comes from the host (forestcl/trace/layout.py)"
 #endif
 
-/* One work-item per pixel of the range first .. end - 1 of the window (x, y, width, height) of
- * the image, in TILE x TILE squares: n_samples pinhole camera rays through the pixel at the
- * fixed offsets `samples` (in [0, 1) of the pixel), each followed as a path of `bounces`
- * bounces (0: the hit alone), shaded (and fogged) or given the sky's colour, clamped and
- * averaged in linear light, then encoded as 8-bit sRGB (srgb_levels, srgb_buckets: see
- * srgb_code); and the number of rays traced for the pixel (primary, shadow, sky and bounce)
- * for the statistics, both row by row in the window. A pixel's colour depends on its place
- * in the whole image alone, so windows put together are the whole image, byte for
- * byte. The global size may be padded up to a multiple of the work-group size; the extra
- * work-items do nothing. Each sample's sky rays are keyed by a hash of the pixel's place in
- * the whole image and the sample's number, for the same reason.
+/* The render kernel's settings, each passed by value in one struct (layout.py's CAMERA,
+ * WINDOW, SHADING, SKY_LIGHT and SAMPLING, laid out alike: float4 first, then ints in fours). */
+
+/* The pinhole camera: forward points at the image centre from the eye; right and up span half
+ * the image width and height; the whole image's size in pixels. */
+typedef struct {
+    float4 eye, forward, right, up;
+    int width, height, pad0, pad1;
+} Camera;
+
+/* The part of the image a launch renders, in pixels of the whole image. */
+typedef struct {
+    int x, y, width, height;
+} Window;
+
+/* How surfaces are shaded: with vertex normals (smooth) or not, the lights, and how many
+ * instances' first triangles `firsts` holds and whether a hit's instance is searched there. */
+typedef struct {
+    int smooth, n_lights, n_firsts, search_firsts;
+} ShadingSettings;
+
+/* The light that is not a lamp: the constant ambient light (linear; used where n_sky is 0),
+ * the fog (layout.FOG), and the sky rays per hit. */
+typedef struct {
+    float4 ambient, fog;
+    int n_sky, pad0, pad1, pad2;
+} SkyLight;
+
+/* Rays per pixel (at the offsets `samples`) and bounces per path (0: the hit alone). */
+typedef struct {
+    int n_samples, bounces, pad0, pad1;
+} Sampling;
+
+/* The buffers that shading reads (shade.cl's Shading and Soil): each triangle's material and
+ * normal codes, the materials, each instance's first triangle, the lights and the soil map. */
+#define SHADING_PARAMS __global const int *material_ids, __global const Material *materials, \
+    __global const uint *normals, __global const int *firsts, __global const Light *lights, \
+    __global const float *soil_map
+/* The sky's buffers: the sky, its irradiance's harmonics and the sky rays' pattern. */
+#define SKY_PARAMS __global const Sky *sky, __global const float4 *irradiance, \
+    __global const float2 *sky_pattern
+
+/* One work-item per pixel of the range first .. end - 1 of the window of the image, in TILE x
+ * TILE squares: n_samples pinhole camera rays through the pixel at the fixed offsets `samples`
+ * (in [0, 1) of the pixel), each followed as a path of `bounces` bounces (0: the hit alone),
+ * shaded (and fogged) or given the sky's colour, clamped and averaged in linear light, then
+ * encoded as 8-bit sRGB (srgb_levels, srgb_buckets: see srgb_code); and the number of rays
+ * traced for the pixel (primary, shadow, sky and bounce) for the statistics, both row by row in
+ * the window. A pixel's colour depends on its place in the whole image alone, so windows put
+ * together are the whole image, byte for byte. The global size may be padded up to a multiple
+ * of the work-group size; the extra work-items do nothing. Each sample's sky rays are keyed by
+ * a hash of the pixel's place in the whole image and the sample's number, for the same reason.
  *
- * forward points at the image centre; right and up span half the image width and height. */
-KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
-                     __global const uint *normals, const int smooth,
-                     __global const float *soil_map, const float4 soil_frame, const int4 soil_size,
-                     const float4 soil_color, __global const Material *materials, __global const int *firsts,
-                     const int n_firsts, const int search_firsts,
-                     __global const Light *lights, const int n_lights, const float4 eye,
-                     const float4 forward, const float4 right, const float4 up, const int width,
-                     const int height, const float4 ambient, __global const Sky *sky,
-                     __global const float4 *irradiance, __global const float2 *sky_pattern,
-                     const int n_sky, const int bounces, const float4 fog,
-                     __global const float2 *samples, const int n_samples,
-                     __global const float *srgb_levels, __global const uchar *srgb_buckets,
-                     const int4 window, const int first,
-                     const int end, __global uchar4 *image, __global int *rays)
+ * The arguments, in the order forestcl/trace/render.py's RENDER_ARGS names them: the accel,
+ * the shading buffers and settings, the soil grid, the sky's buffers and light, the camera, the
+ * samples and sampling, the sRGB tables, the window, the launch's range and the outputs. */
+KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
+                   const SoilGrid soil_grid, SKY_PARAMS, const SkyLight sky_light,
+                   const Camera camera, __global const float2 *samples, const Sampling sampling,
+                   __global const float *srgb_levels, __global const uchar *srgb_buckets,
+                   const Window window, const int first, const int end, __global uchar4 *image,
+                   __global int *rays)
 {
     const int q = first + (int)get_global_id(0);
     if (q >= end)
@@ -36,21 +71,28 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
     /* Work-items go through the window in TILE x TILE squares, row of squares after row:
      * neighbouring work-items' rays then meet the same nodes and triangles. */
     const int tile = q / (TILE * TILE), in_tile = q % (TILE * TILE);
-    const int tiles_x = (window.z + TILE - 1) / TILE;
+    const int tiles_x = (window.width + TILE - 1) / TILE;
     const int wx = (tile % tiles_x) * TILE + in_tile % TILE;
     const int wy = (tile / tiles_x) * TILE + in_tile / TILE;
-    if (wx >= window.z || wy >= window.w)
+    if (wx >= window.width || wy >= window.height)
         return;
-    const int x = window.x + wx, y = window.y + wy, p = wy * window.z + wx;
+    const int x = window.x + wx, y = window.y + wy, p = wy * window.width + wx;
     const Accel a = ACCEL_INIT;
-    const Ambient light = { ambient.xyz, sky, irradiance, sky_pattern, n_sky };
-    const Soil soil = { soil_map, soil_frame, soil_size.xy, soil_color.xyz };
+    const Shading scene = {
+        material_ids, materials, normals, shading.smooth,
+        { firsts, shading.n_firsts, shading.search_firsts },
+        lights, shading.n_lights,
+        { soil_map, soil_grid.frame, (int2)(soil_grid.width, soil_grid.height), soil_grid.color.xyz },
+        { sky_light.ambient.xyz, sky, irradiance, sky_pattern, sky_light.n_sky } };
+    const int n_samples = sampling.n_samples, bounces = sampling.bounces;
+    const float4 eye = camera.eye, forward = camera.forward, right = camera.right, up = camera.up;
+    const float4 fog = sky_light.fog;
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
     float3 sum = 0.0f;
     int extra_rays = 0;    /* shadow, sky and bounce rays */
     for (int s = 0; s < n_samples; s++) {
-        const float sx = 2.0f * ((float)x + samples[s].x) / (float)width - 1.0f;
-        const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)height;
+        const float sx = 2.0f * ((float)x + samples[s].x) / (float)camera.width - 1.0f;
+        const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)camera.height;
         const Ray primary = make_ray(eye.xyz, unit3(forward.xyz + sx * right.xyz + sy * up.xyz));
         const uint key = hash32(pixel_key + (uint)s);
         /* The path: at each hit the direct light (and at the last the ambient light), then a
@@ -71,9 +113,8 @@ KERNEL void render(ACCEL_PARAMS, __global const int *material_ids,
             const uint bounce_key = bounce == 0 ? key : hash32(key ^ (0x632be5abu * (uint)bounce));
             Surface surface;
             float3 albedo;
-            c += weight * shade(&a, &ray, &hit, material_ids, normals, smooth, &soil, materials,
-                                firsts, n_firsts, search_firsts, lights, n_lights, &light,
-                                bounce == bounces, bounce_key, &extra_rays, &surface, &albedo);
+            c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key,
+                                &extra_rays, &surface, &albedo);
             if (bounce == bounces)
                 break;
             const float3 d = cosine_direction(surface.normal, unit_float(hash32(bounce_key ^ 0x1b873593u)),

@@ -96,15 +96,23 @@ float value_noise(const float2 q, const uint key)
     return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
 }
 
+/* Which object (tree) a hit belongs to: each instance's first triangle in the kernels'
+ * numbering (`first`, n of them), and whether a hit's instance must be searched for among
+ * them (in a flattened scene, where they ascend) rather than read from the hit. */
+typedef struct {
+    __global const int *first;
+    int n, search;
+} Objects;
+
 /* The object (tree) the hit belongs to, and its triangle's index within its prototype: the
- * same numbers in every accel mode. firsts: each instance's first triangle in the kernels'
- * numbering; in a flattened scene (search) they ascend, n_firsts of them, and the instance
- * is the last one at or below the triangle. */
-int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, const int search)
+ * same numbers in every accel mode. In a flattened scene the instance is the last one whose
+ * first triangle is at or below the hit's. */
+int2 hit_object(const Hit *hit, const Objects *objects)
 {
+    __global const int *firsts = objects->first;
     int object = hit->id;
-    if (search) {
-        int lo = 0, hi = n_firsts - 1;
+    if (objects->search) {
+        int lo = 0, hi = objects->n - 1;
         while (lo < hi) {
             const int mid = (lo + hi + 1) / 2;
             if (firsts[mid] <= hit->prim)
@@ -117,9 +125,16 @@ int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, 
     return (int2)(object, hit->prim - firsts[object]);
 }
 
-/* Where the ground turns to bare soil under the trees: a grid of weights over the xz plane
- * (forestcl/trace/scene.py, soil_map), its frame (x0, z0, 1 / cell, 0), its size (W, H) and the
- * soil's colour. */
+/* Where the ground turns to bare soil under the trees, as the render kernel receives it
+ * beside the map (layout.SOIL): the frame of the grid (x0, z0, 1 / cell, 0), the soil's
+ * colour (linear, 0) and the grid's size. */
+typedef struct {
+    float4 frame, color;
+    int width, height, pad0, pad1;
+} SoilGrid;
+
+/* The same with its grid of weights over the xz plane (forestcl/trace/scene.py, soil_map),
+ * size (W, H). */
 typedef struct {
     __global const float *map;
     float4 frame;
@@ -142,13 +157,12 @@ float soil_at(const Soil *soil, const float2 xz)
 
 /* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
  * by two numbers in [-1, 1]. Per object and per pair of triangles (a leaf card's two halves
- * alike: the hit's object and triangle, found from `firsts` as hit_object does), or with a
+ * alike: the hit's object and triangle, as hit_object finds them), or with a
  * noise scale by noise over the world at the point p. A material with soil
  * (the ground) then turns to the soil's colour under the trees, the edge of each patch broken
  * by noise. */
 float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
-                    __global const int *firsts, const int n_firsts, const int search_firsts,
-                    const Soil *soil)
+                    const Objects *objects, const Soil *soil)
 {
     const float variation = MATERIAL_VARIATION(m), scale = MATERIAL_NOISE_SCALE(m);
     const float soil_share = MATERIAL_SOIL(m);
@@ -162,7 +176,7 @@ float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
                    + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
             hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
         } else {
-            const int2 object = hit_object(hit, firsts, n_firsts, search_firsts);
+            const int2 object = hit_object(hit, objects);
             const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
             const uint card = hash32((uint)(object.y >> 1) ^ tree);
             bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
@@ -306,6 +320,16 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
     return normalize(r * cos(phi) * u + r * sin(phi) * v + sqrt(fmax(1.0f - s1, 0.0f)) * n);
 }
 
+/* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
+ * ambient instead), the sky, its irradiance and the pattern of ray directions. */
+typedef struct {
+    float3 ambient;
+    __global const Sky *sky;
+    __global const float4 *irradiance;
+    __global const float2 *pattern;
+    int n_sky;
+} Ambient;
+
 /* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
  * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth)
  * times the share of it that n_sky cosine-weighted rays about n find open.
@@ -313,10 +337,12 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
  * along the rays, so an open sky gives the smooth irradiance exactly. */
-float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3 shading,
-                    __global const Sky *sky, __global const float4 *irradiance,
-                    __global const float2 *pattern, const int n_sky, const uint key, int *rays)
+float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, const float3 n,
+                    const float3 shading, const uint key, int *rays)
 {
+    __global const Sky *sky = ambient->sky;
+    __global const float2 *pattern = ambient->pattern;
+    const int n_sky = ambient->n_sky;
     const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
     const float3 origin = sky_ray_origin(p, n);
     float3 open = 0.0f, all = 0.0f;
@@ -329,18 +355,23 @@ float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3
         if (unblocked(a, origin, d, INFINITY, rays))
             open += radiance;
     }
-    return sky_irradiance(irradiance, shading) * (open / all);
+    return sky_irradiance(ambient->irradiance, shading) * (open / all);
 }
 
-/* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
- * ambient instead), the sky, its irradiance and the pattern of ray directions. */
+/* What shading reads beside the accel: each triangle's material and vertex normal codes (used
+ * with `smooth`), the materials, which object a hit is in, the lights, the soil and the sky
+ * light. The render kernel makes it from its arguments. */
 typedef struct {
-    float3 ambient;
-    __global const Sky *sky;
-    __global const float4 *irradiance;
-    __global const float2 *pattern;
-    int n_sky;
-} Ambient;
+    __global const int *material_ids;
+    __global const Material *materials;
+    __global const uint *normals;
+    int smooth;
+    Objects objects;
+    __global const Light *lights;
+    int n_lights;
+    Soil soil;
+    Ambient ambient;
+} Shading;
 
 /* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
  * shadow and sky rays cast. The shading normal decides which side a light is on and gives
@@ -349,33 +380,30 @@ typedef struct {
  * Without `ambient_light` the ambient term is left out, for a path that bounces on from here
  * to find it; *surface and *albedo (ka times the colour, what the ambient term reflects)
  * receive what the bounce needs. */
-float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
-             __global const uint *normals, const int smooth, const Soil *soil,
-             __global const Material *materials, __global const int *firsts, const int n_firsts,
-             const int search_firsts, __global const Light *lights, const int n_lights,
-             const Ambient *ambient, const bool ambient_light, const uint key, int *rays,
-             Surface *surface, float3 *albedo)
+float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
+             const bool ambient_light, const uint key, int *rays, Surface *surface, float3 *albedo)
 {
-    __global const Material *m = materials + material_ids[hit->prim];
+    const Ambient *ambient = &scene->ambient;
+    __global const Light *lights = scene->lights;
+    __global const Material *m = scene->materials + scene->material_ids[hit->prim];
     const float3 specular = MATERIAL_SPECULAR_COLOR(m);
     const float ka = MATERIAL_KA(m), kd = MATERIAL_KD(m), ks = MATERIAL_KS(m);
     const float shininess = MATERIAL_SHININESS(m), translucency = MATERIAL_TRANSLUCENCY(m);
 
-    const Surface s = surface_at(a, r, hit, normals, smooth);
+    const Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
     const float3 n = s.normal;
-    const float3 color = varied_color(m, s.p, hit, firsts, n_firsts, search_firsts, soil);
+    const float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
     const float3 view = -unit3(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
     float3 c = 0.0f;
     if (ambient_light)
         c = ka * color * (ambient->n_sky > 0
-                          ? sky_light_at(a, s.p, s.geometric, n, ambient->sky, ambient->irradiance,
-                                         ambient->pattern, ambient->n_sky, key, rays)
+                          ? sky_light_at(a, ambient, s.p, s.geometric, n, key, rays)
                           : ambient->ambient);
     *surface = s;
     *albedo = ka * color;
-    for (int k = 0; k < n_lights; k++) {
+    for (int k = 0; k < scene->n_lights; k++) {
         const float4 where = lights[k].where;
         float3 l = where.xyz;
         float reach = INFINITY;

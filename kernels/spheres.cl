@@ -20,7 +20,7 @@ HOT bool hits_sphere(const Ray *r, const float4 sphere)
 
 HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
-    for (int i = 0; i < a->count; i++) {
+    for (int i = 0; i < a->n_instances; i++) {
         if (!hits_sphere(world, a->bounds[i]))
             continue;
         __global const Instance *m = a->instances + i;

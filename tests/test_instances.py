@@ -8,6 +8,7 @@ from forestcl import Camera, Forest, InstancedMesh, Renderer, Scene, SunLight, T
 from forestcl.geometry.instances import yaw_scale_transforms
 from forestcl.geometry.mesh import Mesh, assemble
 from forestcl.params import BARK, GROUND, LEAF, Material
+from forestcl.trace.layout import ENTER_INSTANCE_0
 
 MATERIALS = (Material(color=(0.4, 0.3, 0.2)), Material(color=(0.2, 0.6, 0.2)),
              Material(color=(0.5, 0.5, 0.3)))
@@ -84,7 +85,7 @@ def test_a_mesh_is_traced_as_one_tree_and_hits_name_their_objects(renderers):
     BLASes, entered through one identity instance, and every hit still names its object."""
     mesh = Forest.generate(12, bounds=((-15, -15), (15, 15)), seed=2, iterations=100).to_mesh()
     prepared = renderers["bvh"].prepare(mesh)
-    assert prepared.count == ~0 and prepared.one_instance
+    assert prepared.root == ENTER_INSTANCE_0 and prepared.one_instance
     # From above onto the centres of random triangles: most of them the trees'.
     rng = np.random.default_rng(3)
     targets = mesh.triangles[rng.integers(0, len(mesh.triangles), 5000)].mean(axis=1)

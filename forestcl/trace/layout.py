@@ -88,6 +88,24 @@ SKY = np.dtype({"names": ["toward_sun", "model", "zenith", "horizon", "perez", "
 FOG = np.dtype([("density", np.float32), ("falloff", np.float32), ("height", np.float32),
                 ("pad", np.float32)])
 
+# ---- the render kernel's settings, each passed by value (render.cl, shade.cl) ---------
+# Laid out as the kernel's structs are: float4 fields first, then ints in fours, so that the
+# packed numpy layout is the C one on every device.
+_VEC = (np.float32, 4)
+CAMERA = np.dtype([("eye", *_VEC), ("forward", *_VEC), ("right", *_VEC), ("up", *_VEC),
+                   ("width", np.int32), ("height", np.int32), ("pad", np.int32, 2)])
+WINDOW = np.dtype([("x", np.int32), ("y", np.int32), ("width", np.int32), ("height", np.int32)])
+SHADING = np.dtype([("smooth", np.int32), ("n_lights", np.int32), ("n_firsts", np.int32),
+                    ("search_firsts", np.int32)])
+SOIL = np.dtype([("frame", *_VEC), ("color", *_VEC), ("width", np.int32), ("height", np.int32),
+                 ("pad", np.int32, 2)])
+SKY_LIGHT = np.dtype([("ambient", *_VEC), ("fog", FOG), ("n_sky", np.int32), ("pad", np.int32, 3)])
+SAMPLING = np.dtype([("n_samples", np.int32), ("bounces", np.int32), ("pad", np.int32, 2)])
+# Each record and settings dtype by the name of the kernel struct it mirrors.
+KERNEL_STRUCTS = {"Instance": INSTANCE, "Material": MATERIAL, "Light": LIGHT, "Sky": SKY,
+                  "Camera": CAMERA, "Window": WINDOW, "ShadingSettings": SHADING,
+                  "SoilGrid": SOIL, "SkyLight": SKY_LIGHT, "Sampling": SAMPLING}
+
 INSTANCE_SIZE = _float4s(INSTANCE)    # float4 per record, as the kernels' sizeof / 16
 MATERIAL_SIZE = _float4s(MATERIAL)
 LIGHT_SIZE = _float4s(LIGHT)

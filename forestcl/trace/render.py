@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -15,7 +16,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
-from .layout import LIGHT, MATERIAL, TILE
+from .layout import CAMERA, LIGHT, MATERIAL, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
@@ -30,6 +31,39 @@ KEPT_BYTES = 64 << 20
 # large enough that its per-work-item copies of the traversal stack miss the caches: the
 # reference picture took 0.386 s on two compute units against 0.315 s at 64.
 DEFAULT_WORK_GROUP_SIZE = TILE * TILE
+
+
+# The render kernel's arguments (kernels/render.cl), as named parts in the kernel's order: the
+# scene's and the picture's, the same for every launch, then each launch's range and outputs.
+RENDER_ARGS = ("accel", "shading buffers", "shading", "soil grid", "sky buffers", "sky light",
+               "camera", "samples", "sampling", "srgb", "window")
+RENDER_LAUNCH_ARGS = ("launch", "outputs")
+
+
+def render_args(parts: dict, order=RENDER_ARGS) -> list:
+    """The kernel's argument list from its named parts (each a list), in the kernel's order;
+    ValueError if a part is missing or unknown."""
+    if set(parts) != set(order):
+        raise ValueError(f"the render kernel takes the parts {order}, got {tuple(parts)}")
+    return [arg for name in order for arg in parts[name]]
+
+
+@dataclass(frozen=True)
+class _SceneBuffers:
+    """What a mesh's rendering keeps on the device, made once per mesh: its accel, each
+    triangle's material id, the materials, the vertex normal codes, each instance's first
+    triangle (n_firsts of them, searched for a hit's instance with search_firsts), the soil map
+    and its grid (layout.SOIL)."""
+
+    accel: "Accel"
+    material_ids: cl.Buffer
+    materials: cl.Buffer
+    normals: cl.Buffer
+    firsts: cl.Buffer
+    n_firsts: int
+    search_firsts: bool
+    soil_map: cl.Buffer
+    soil_grid: np.ndarray
 
 
 def _vertex_normals(geometry) -> np.ndarray:
@@ -161,7 +195,7 @@ class Accel:
         self.one_instance = mode != "spheres" and layout.placed_once
         if mode == "spheres":
             arrays = sphere_arrays(layout)
-            self.count = layout.n_instances
+            self.root = 0       # no tree: every instance's sphere is tested
         else:
             if self.flat:    # one BLAS over every triangle, placed once
                 layout = Layout(layout.triangles, layout.material_ids,
@@ -171,9 +205,13 @@ class Accel:
             blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges,
                                                     layout.bottom_up, renderer.builder)
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
-            arrays, self.count, tlas_timing = two_level(layout, blases, renderer.builder)
+            arrays, self.root, tlas_timing = two_level(layout, blases, renderer.builder)
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
+        # The kernels' accel_root is `root`: where the walk starts in the node array, the TLAS's
+        # root or layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0).
+        # accel_n_instances: the instance records (spheres tests each one's sphere).
+        self.n_instances = len(arrays["instances"])
         # Whether some instance record moves its prototype (the kernels' accel_moves).
         self.moves = bool(arrays["instances"]["moves"].any())
         total = sum(a.nbytes for a in arrays.values())
@@ -203,8 +241,10 @@ class Accel:
         return self._prototype_first[self._prototype_ids].astype(np.int32), False
 
     def args(self) -> list:
-        """The kernels' leading ACCEL_PARAMS arguments."""
-        return [*self.buffers, np.int32(self.count), np.int32(self.moves)]
+        """The kernels' leading ACCEL_PARAMS arguments: the buffers, then root, n_instances
+        and moves."""
+        return [*self.buffers, np.int32(self.root), np.int32(self.n_instances),
+                np.int32(self.moves)]
 
     def _trace(self, origins, directions):
         origins, directions = _check_rays(origins, directions)
@@ -444,13 +484,14 @@ class Renderer:
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             soil, soil_frame = soil_map(mesh)
-            soil_args = (self.upload("soil map", soil), soil_frame,
-                         np.array([soil.shape[1], soil.shape[0], 0, 0], np.int32),
-                         np.array([*srgb_to_linear(SOIL_COLOR), 0.0], np.float32))
-            self._scene_buffers = (accel, material_ids, normals, soil_args,
-                                   self.upload("materials", materials),
-                                   self.upload("instance firsts", firsts), np.int32(len(firsts)),
-                                   np.int32(search))
+            grid = np.zeros(1, SOIL)
+            grid["frame"] = soil_frame
+            grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
+            grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
+            self._scene_buffers = _SceneBuffers(
+                accel, material_ids, self.upload("materials", materials), normals,
+                self.upload("instance firsts", firsts), len(firsts), bool(search),
+                self.upload("soil map", soil), grid)
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
@@ -467,36 +508,53 @@ class Renderer:
         "render", and the "rays" traced (primary, shadow and sky)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, normals, soil, materials, *firsts), build_seconds, build = \
-            self._buffers_for(scene.mesh)
+        buffers, build_seconds, build = self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
         w, h = x1 - x0, y1 - y0
         lights = _packed_lights(scene.lights)
         # Only a daylight sky reads the sun's direction, and a Scene has a sun for one.
         toward_sun = scene.sun.toward() if scene.sun is not None else (0.0, 1.0, 0.0)
-        fog = scene.fog.packed() if scene.fog is not None else np.zeros(4, np.float32)
         forward, right, up = scene.camera.basis(scene.width, scene.height)
-
-        def vec4(v):
-            return np.array([*v, 0.0], np.float32)
-
         image = np.empty((h, w, 4), np.uint8)
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: the same stratified points as the pixel's samples.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
-        args = [*accel.args(), material_ids, normals, np.int32(scene.shading == "smooth"), *soil,
-                materials, *firsts, self.upload("lights", lights),
-                np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
-                vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),
-                vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),
-                self.upload("sky irradiance", sky_irradiance(sky)),
-                self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
-                np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)),
-                np.int32(scene.spp),
-                *self._srgb_tables, np.array([x0, y0, w, h], np.int32)]
+
+        shading = np.zeros(1, SHADING)
+        shading["smooth"], shading["n_lights"] = scene.shading == "smooth", len(lights)
+        shading["n_firsts"], shading["search_firsts"] = buffers.n_firsts, buffers.search_firsts
+        sky_light = np.zeros(1, SKY_LIGHT)
+        sky_light["ambient"][0, :3] = srgb_to_linear(scene.ambient)
+        if scene.fog is not None:
+            sky_light["fog"] = scene.fog.packed()
+        sky_light["n_sky"] = scene.sky_samples
+        camera = np.zeros(1, CAMERA)
+        for name, v in (("eye", scene.camera.position), ("forward", forward), ("right", right),
+                        ("up", up)):
+            camera[name][0, :3] = v
+        camera["width"], camera["height"] = scene.width, scene.height
+        sampling = np.zeros(1, SAMPLING)
+        sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
+        window = np.array([(x0, y0, w, h)], WINDOW)
+        parts = {
+            "accel": buffers.accel.args(),
+            "shading buffers": [buffers.material_ids, buffers.materials, buffers.normals,
+                                buffers.firsts, self.upload("lights", lights), buffers.soil_map],
+            "shading": [shading],
+            "soil grid": [buffers.soil_grid],
+            "sky buffers": [self.upload("sky", sky), self.upload("sky irradiance", sky_irradiance(sky)),
+                            self.upload("sky pattern", sky_pattern)],
+            "sky light": [sky_light],
+            "camera": [camera],
+            "samples": [self.upload("samples", sample_pattern(scene.spp))],
+            "sampling": [sampling],
+            "srgb": list(self._srgb_tables),
+            "window": [window],
+        }
+        args = render_args(parts)
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
@@ -507,7 +565,9 @@ class Renderer:
             return min(h, end // band * TILE) - first // band * TILE
 
         self.launch(self.kernels["render"], tiles_y * band,
-                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
+                    lambda first, end: [*args, *render_args(
+                        {"launch": [np.int32(first), np.int32(end)], "outputs": [image_buf, rays_buf]},
+                        RENDER_LAUNCH_ARGS)],
                     None if progress is None else (lambda first, end: progress(rows_done(first, end))),
                     chunk=bands * band)
         self.download(image, image_buf)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import check_color, check_real
-from .layout import IRRADIANCE_TERMS, SKY, SKY_DAYLIGHT, SKY_GRADIENT, SRGB_FLOOR
+from .layout import FOG, IRRADIANCE_TERMS, SKY, SKY_DAYLIGHT, SKY_GRADIENT, SRGB_FLOOR
 
 # Perez coefficients A..E as (per unit turbidity, constant), rows Y, x, y (Preetham, appendix A.2).
 _PEREZ = np.array([
@@ -237,4 +237,5 @@ class Fog:
         return -math.log(VISIBILITY_CONTRAST) / self.density if self.density > 0 else math.inf
 
     def packed(self) -> np.ndarray:
-        return np.array([self.density, self.falloff, self.height, 0.0], np.float32)
+        """layout.FOG (1,)."""
+        return np.array([(self.density, self.falloff, self.height, 0.0)], FOG)
