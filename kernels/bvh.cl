@@ -58,6 +58,22 @@ HOT void push(Stack *s, const int node, const float t)
         s->valid = s->sp - RING;
 }
 
+/* Put child c, entered at d, at stack position *top (and one up): with `sorted`, below the
+ * entries pushed since `base` that are nearer than it, so the nearest stays on top. */
+HOT void push_child(Stack *s, const int base, int *top, const int c, const float d,
+                    const bool sorted)
+{
+    int j = (*top)++;
+    if (sorted) {
+        for (; j > base && s->t[SLOT(j - 1)] < d; j--) {
+            s->node[j] = s->node[j - 1];
+            s->t[SLOT(j)] = s->t[SLOT(j - 1)];
+        }
+        s->t[SLOT(j)] = d;
+    }
+    s->node[j] = c;
+}
+
 /* Whether the ray enters a child of `node` before hit->t; if so the one to visit next goes to
  * *next_child: the nearest (with `nearest_first`; otherwise any), the others entered pushed,
  * nearer ones on top. The child visited next never touches the stack: most nodes a ray enters
@@ -115,15 +131,7 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
             c = nc;
             d = nd;
         }
-        int j = top++;
-        if (nearest_first) {
-            for (; j > base && s->t[SLOT(j - 1)] < d; j--) {
-                s->node[j] = s->node[j - 1];
-                s->t[SLOT(j)] = s->t[SLOT(j - 1)];
-            }
-            s->t[SLOT(j)] = d;
-        }
-        s->node[j] = c;
+        push_child(s, base, &top, c, d, nearest_first);
     } while (entered);
     /* Positions from base up hold their own distances now; those RING or more below the
      * top do not. (Any hit never reads them.) */
@@ -133,6 +141,22 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
     }
     s->sp = top;
     *next_child = next;
+    return true;
+}
+
+/* The next entry that the ray may still enter before its nearest hit (a box entered at
+ * hit->t itself may hold a hit that wins the tie) into *node; false when the stack is empty.
+ * A shadow ray's hit->t does not change, so it takes every entry. */
+HOT bool pop(Stack *s, const Hit *hit, const bool any_hit, int *node)
+{
+    for (;;) {
+        if (s->sp == 0)
+            return false;
+        s->sp--;
+        if (any_hit || s->sp < s->valid || s->t[SLOT(s->sp)] <= hit->t)
+            break;
+    }
+    *node = s->node[s->sp];
     return true;
 }
 
@@ -181,17 +205,8 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
         } else {
             closest_in_leaf(a, &r, ~node, hit, instance, id);
         }
-        /* The next entry that the ray may still enter before its nearest hit (a box entered
-         * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
-         * change. */
-        for (;;) {
-            if (s->sp == 0)
-                return;
-            s->sp--;
-            if (any_hit || s->sp < s->valid || s->t[SLOT(s->sp)] <= hit->t)
-                break;
-        }
-        node = s->node[s->sp];
+        if (!pop(s, hit, any_hit, &node))
+            return;
     }
 }
 

@@ -17,41 +17,59 @@
 #error "the triangle test is written for float4 blocks of nine vertex rows"
 #endif
 
-/* The test itself, for vectors V of triangles (and IV of their lanes' masks): rows loaded by
- * ROW(pointer, k) from one pointer per sheared axis, tx, ty, tz (no index arithmetic per
- * load), ANY_LANE(mask) telling whether a lane's mask is set. Returns, per lane, the hit
- * distance or +inf for a miss. One body for a block's four triangles and a leaf's eight, so
- * both do the same arithmetic per triangle.
+/* The triangles' vertices a, b, c, each as its coordinates along the ray's sheared axes
+ * (kx, ky, kz: see make_ray), one triangle per lane. */
+#define TRIANGLES(V) struct { V ax, ay, az, bx, by, bz, cx, cy, cz; }
+typedef TRIANGLES(float4) Triangles4;
+typedef TRIANGLES(float8) Triangles8;
+
+/* The test itself, watertight4 for four triangles and watertight8 for eight: per lane, the
+ * hit distance or +inf for a miss. One body (this definition) for a block's four triangles
+ * and a leaf's eight, so both do the same arithmetic per triangle; ANY_LANE(mask) tells
+ * whether some lane's mask is set.
  *
  * The scaled barycentrics decide: the ray is inside when all three share a sign (zero counts
  * as either, so hits on edges and vertices are kept). Said as "all >= 0 or all <= 0", not as
  * the complement of "some < 0 and some > 0": Oclgrind mis-executes the complement of a
  * comparison mask and hits triangles it should miss. Most blocks a ray reaches it passes by:
  * those need no distance. */
-#define WATERTIGHT_TEST(V, IV, ROW, ANY_LANE)                                                  \
-    const V az = ROW(tz, 0) - r->oz, bz = ROW(tz, 3) - r->oz, cz = ROW(tz, 6) - r->oz;        \
-    const V ax = (ROW(tx, 0) - r->ox) - r->sx * az, ay = (ROW(ty, 0) - r->oy) - r->sy * az;   \
-    const V bx = (ROW(tx, 3) - r->ox) - r->sx * bz, by = (ROW(ty, 3) - r->oy) - r->sy * bz;   \
-    const V cx = (ROW(tx, 6) - r->ox) - r->sx * cz, cy = (ROW(ty, 6) - r->oy) - r->sy * cz;   \
-    const V u = cx * by - cy * bx;                                                            \
-    const V v = ax * cy - ay * cx;                                                            \
-    const V w = bx * ay - by * ax;                                                            \
-    const V det = u + v + w;                                                                  \
-    const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) \
-                    & (det != 0.0f);                                                          \
-    if (!ANY_LANE(inside))                                                                    \
-        return (V)(INFINITY);                                                                 \
-    const V t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;              \
-    return (inside & (t > 0.0f)) ? t : (V)(INFINITY)
+#define WATERTIGHT_FUNCTION(NAME, V, IV, TRIS, ANY_LANE)                                       \
+    HOT V NAME(const Ray *r, const TRIS *p)                                                   \
+    {                                                                                         \
+        const V az = p->az - r->oz, bz = p->bz - r->oz, cz = p->cz - r->oz;                   \
+        const V ax = (p->ax - r->ox) - r->sx * az, ay = (p->ay - r->oy) - r->sy * az;         \
+        const V bx = (p->bx - r->ox) - r->sx * bz, by = (p->by - r->oy) - r->sy * bz;         \
+        const V cx = (p->cx - r->ox) - r->sx * cz, cy = (p->cy - r->oy) - r->sy * cz;         \
+        const V u = cx * by - cy * bx;                                                        \
+        const V v = ax * cy - ay * cx;                                                        \
+        const V w = bx * ay - by * ax;                                                        \
+        const V det = u + v + w;                                                              \
+        const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f)                                \
+                           | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) & (det != 0.0f);            \
+        if (!ANY_LANE(inside))                                                                \
+            return (V)(INFINITY);                                                             \
+        const V t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;          \
+        return (inside & (t > 0.0f)) ? t : (V)(INFINITY);                                     \
+    }
 
+/* By movemask on PoCL: fewer instructions than folding the halves, at every pair. */
+#define ANY8(m) (LANE_BITS8(m) != 0)
+
+WATERTIGHT_FUNCTION(watertight4, float4, int4, Triangles4, any4)
+WATERTIGHT_FUNCTION(watertight8, float8, int8, Triangles8, ANY8)
+
+/* The vertex rows of a block (v0.xyz, v1.xyz, v2.xyz) along the sheared axes: ROW(axis, k)
+ * reads row k of one axis's pointer, so no load needs index arithmetic. */
+#define SHEARED_ROWS(ROW, tx, ty, tz) { ROW(tx, 0), ROW(ty, 0), ROW(tz, 0), ROW(tx, 3), \
+    ROW(ty, 3), ROW(tz, 3), ROW(tx, 6), ROW(ty, 6), ROW(tz, 6) }
 #define BLOCK_ROW(p, k) (p)[k]
-#define ANY4(m) any4(m)
 
 /* Per lane of the block: the hit distance, or +inf for a miss. */
 HOT float4 intersect_block(const Ray *r, __global const float4 *tri)
 {
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-    WATERTIGHT_TEST(float4, int4, BLOCK_ROW, ANY4);
+    const Triangles4 p = SHEARED_ROWS(BLOCK_ROW, tx, ty, tz);
+    return watertight4(r, &p);
 }
 
 /* Take the candidate if it is nearer, or as near and first in (instance number, triangle)
@@ -99,9 +117,6 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
 #define LEAF_FIRST(leaf) ((leaf) >> LEAF_COUNT_BITS)
 #define LEAF_BLOCK_COUNT(leaf) (((leaf) & ((1 << LEAF_COUNT_BITS) - 1)) + 1)
 
-#define PAIR_ROW(p, k) (float8)((p)[k], (p)[second + (k)])
-/* By movemask on PoCL: nine instructions fewer than folding the halves, at every pair. */
-#define ANY8(m) (LANE_BITS8(m) != 0)
 
 /* The eight triangles of two blocks, as intersect_block does four; `second` is the offset of
  * the second block, 0 for a lone last block, whose four lanes then come twice from the same
@@ -109,7 +124,10 @@ HOT bool any_in_block(const Accel *a, const Ray *r, const int block, const Hit *
 HOT float8 intersect_pair(const Ray *r, __global const float4 *tri, const int second)
 {
     __global const float4 *tx = tri + r->kx, *ty = tri + r->ky, *tz = tri + r->kz;
-    WATERTIGHT_TEST(float8, int8, PAIR_ROW, ANY8);
+#define PAIR_ROW(p, k) (float8)((p)[k], (p)[second + (k)])
+    const Triangles8 p = SHEARED_ROWS(PAIR_ROW, tx, ty, tz);
+#undef PAIR_ROW
+    return watertight8(r, &p);
 }
 
 /* Keep the nearest hit in blocks `block` and, with `two`, the next (as closest_in_block), by
