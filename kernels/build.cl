@@ -221,11 +221,15 @@ __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 
     cluster_first[i] = i - ranges[g];
 }
 
+/* The golden-ratio step that spreads the smaller place of a pair before the larger joins it. */
+#define PAIR_STEP 0x9e3779b9u
+
 /* A hash of a pair of clusters, the same either way round, from numbers that do not depend
- * on what else is in the batch: each cluster's first item's place within its group. */
+ * on what else is in the batch: each cluster's first item's place within its group (then
+ * Wellons' "lowbias32", as shade.cl's hash32). */
 uint pair_hash(int i, int j)
 {
-    uint x = (uint)min(i, j) * 0x9e3779b9u ^ (uint)max(i, j);
+    uint x = (uint)min(i, j) * PAIR_STEP ^ (uint)max(i, j);
     x ^= x >> 16;
     x *= 0x7feb352du;
     x ^= x >> 15;

@@ -44,6 +44,13 @@ typedef struct {
 #define SKY_PARAMS __global const Sky *sky, __global const float4 *irradiance, \
     __global const float2 *sky_pattern
 
+/* Salts of the pixel's random choices: each keys one use of hash32, so that no two draw the
+ * same numbers. */
+#define SALT_PIXEL_ROW 0x5bd1e995u       /* the pixel's row, into its key */
+#define SALT_BOUNCE 0x632be5abu          /* times the bounce's number, into the sample's key */
+#define SALT_BOUNCE_RADIUS 0x1b873593u   /* the bounce direction's first coordinate */
+#define SALT_BOUNCE_ANGLE 0xcc9e2d51u    /* and its second */
+
 /* One work-item per pixel of the range first .. end - 1 of the window of the image, in TILE x
  * TILE squares: n_samples pinhole camera rays through the pixel at the fixed offsets `samples`
  * (in [0, 1) of the pixel), each followed as a path of `bounces` bounces (0: the hit alone),
@@ -87,7 +94,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     const int n_samples = sampling.n_samples, bounces = sampling.bounces;
     const float4 eye = camera.eye, forward = camera.forward, right = camera.right, up = camera.up;
     const float4 fog = sky_light.fog;
-    const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ 0x5bd1e995u));
+    const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ SALT_PIXEL_ROW));
     float3 sum = 0.0f;
     int extra_rays = 0;    /* shadow, sky and bounce rays */
     for (int s = 0; s < n_samples; s++) {
@@ -110,15 +117,16 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             }
             if (bounce == 0)
                 first_t = hit.t;
-            const uint bounce_key = bounce == 0 ? key : hash32(key ^ (0x632be5abu * (uint)bounce));
+            const uint bounce_key = bounce == 0 ? key : hash32(key ^ (SALT_BOUNCE * (uint)bounce));
             Surface surface;
             float3 albedo;
             c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key,
                                 &extra_rays, &surface, &albedo);
             if (bounce == bounces)
                 break;
-            const float3 d = cosine_direction(surface.normal, unit_float(hash32(bounce_key ^ 0x1b873593u)),
-                                              unit_float(hash32(bounce_key ^ 0xcc9e2d51u)));
+            const float3 d = cosine_direction(surface.normal,
+                                              unit_float(hash32(bounce_key ^ SALT_BOUNCE_RADIUS)),
+                                              unit_float(hash32(bounce_key ^ SALT_BOUNCE_ANGLE)));
             if (dot(d, surface.geometric) <= 0.0f)   /* into the surface itself: nothing comes back */
                 break;
             weight *= albedo;

@@ -76,6 +76,17 @@ inline uint hash32(uint x)
     return x ^ (x >> 16);
 }
 
+/* Salts of the shading's random choices: each keys one use of hash32 or value_noise, so that
+ * no two draw the same numbers. The lattice steps are odd constants (golden-ratio and
+ * murmur-style) that spread neighbouring cells' hashes. */
+#define NOISE_STEP_X 0x9e3779b1u         /* value_noise: the lattice's x step */
+#define NOISE_STEP_Z 0x85ebca77u         /* value_noise: the lattice's z step */
+#define SALT_BRIGHTNESS 0x2545f491u      /* a material's brightness noise, coarse */
+#define SALT_BRIGHTNESS_FINE 0x9e3779b9u /* and fine */
+#define SALT_HUE 0x85ebca6bu             /* its hue noise */
+#define SALT_TREE 0x27d4eb2fu            /* an object's (tree's) own variation */
+#define SALT_SOIL_EDGE 0x68e31da4u       /* the noise that breaks a soil patch's edge */
+
 /* The top 24 bits of h as a float in [0, 1). */
 inline float unit_float(const uint h)
 {
@@ -84,13 +95,12 @@ inline float unit_float(const uint h)
 
 /* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. A
  * lattice point's value is one hash of its two coordinates, each times an odd constant, and
- * the key: four hashes a noise instead of six, 0.9% of a picture's instructions for the
- * ground's three noises. */
+ * the key: four hashes a noise instead of six, for the ground's three noises. */
 float value_noise(const float2 q, const uint key)
 {
     const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
-    const uint x0 = (uint)(int)cell.x * 0x9e3779b1u, x1 = x0 + 0x9e3779b1u;
-    const uint z = (uint)(int)cell.y * 0x85ebca77u, z0 = z ^ key, z1 = (z + 0x85ebca77u) ^ key;
+    const uint x0 = (uint)(int)cell.x * NOISE_STEP_X, x1 = x0 + NOISE_STEP_X;
+    const uint z = (uint)(int)cell.y * NOISE_STEP_Z, z0 = z ^ key, z1 = (z + NOISE_STEP_Z) ^ key;
     const float v00 = unit_float(hash32(x0 ^ z0)), v10 = unit_float(hash32(x1 ^ z0));
     const float v01 = unit_float(hash32(x0 ^ z1)), v11 = unit_float(hash32(x1 ^ z1));
     return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
@@ -172,12 +182,12 @@ float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
     if (variation != 0.0f) {
         if (scale > 0.0f) {
             const float2 q = p.xz / scale;
-            bright = 0.65f * value_noise(q, seed ^ 0x2545f491u)
-                   + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
-            hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
+            bright = 0.65f * value_noise(q, seed ^ SALT_BRIGHTNESS)
+                   + 0.35f * value_noise(2.7f * q, seed ^ SALT_BRIGHTNESS_FINE);
+            hue = value_noise(0.6f * q + 17.0f, seed ^ SALT_HUE);
         } else {
             const int2 object = hit_object(hit, objects);
-            const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
+            const uint tree = hash32((uint)object.x ^ SALT_TREE);
             const uint card = hash32((uint)(object.y >> 1) ^ tree);
             bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
             hue = 0.7f * (2.0f * unit_float(hash32(tree)) - 1.0f)
@@ -189,7 +199,7 @@ float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
     if (soil_share > 0.0f) {
         const float w = soil_at(soil, p.xz);
         if (w > 0.0f) {
-            const float edge = value_noise(1.3f * p.xz, seed ^ 0x68e31da4u);
+            const float edge = value_noise(1.3f * p.xz, seed ^ SALT_SOIL_EDGE);
             const float bare = soil_share * clamp(1.8f * w - 0.35f + 0.45f * edge, 0.0f, 1.0f);
             c = mix(c, soil->color * (1.0f + 0.5f * variation * bright), bare);
         }

@@ -44,8 +44,8 @@ typedef TRIANGLES(float8) Triangles8;
         const V v = ax * cy - ay * cx;                                                        \
         const V w = bx * ay - by * ax;                                                        \
         const V det = u + v + w;                                                              \
-        const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f)                                \
-                           | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) & (det != 0.0f);            \
+        const IV inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f)) \
+                        & (det != 0.0f);                                                      \
         if (!ANY_LANE(inside))                                                                \
             return (V)(INFINITY);                                                             \
         const V t = (u * (r->sz * az) + v * (r->sz * bz) + w * (r->sz * cz)) / det;          \

@@ -218,3 +218,12 @@ def test_the_device_builder_gives_the_same_tree_on_other_implementations(device)
                           for d in (None, device))
     assert pocl.nodes().tobytes() == other_device.nodes().tobytes()
     assert pocl.blocks.packed.tobytes() == other_device.blocks.packed.tobytes()
+
+
+def test_importing_forestcl_changes_no_environment_variable():
+    """OCL_ICD_FILENAMES is set at the first device query (register_pip_drivers), not on import."""
+    code = ("import os; before = dict(os.environ); import forestcl, forestcl.trace.render; "
+            "print(sorted(k for k in {**before, **os.environ} if before.get(k) != os.environ.get(k)))")
+    env = {k: v for k, v in os.environ.items() if k != "OCL_ICD_FILENAMES"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr

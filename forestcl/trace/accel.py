@@ -47,7 +47,8 @@ class Layout:
     ranges         int64 (P + 1,)     prototype p owns triangles ranges[p] .. ranges[p + 1] - 1
     prototype_ids  int64 (N,)
     transforms     float32 (N, 3, 4)  object to world, or None where every instance is the identity
-    bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve
+    bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve, to
+                                      be built bottom-up along it (BVH.bottom_up)
     """
 
     triangles: np.ndarray
@@ -121,13 +122,13 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None,
                  builder=SahBuilder) -> list[Blas]:
     """A Blas per group of triangles: `builder` (bvh.SahBuilder or build.PlocBuilder) builds
     all of them in one batch, cut apart; the groups marked `bottom_up` (bool (G,)) one by one
-    from their order (BVH.from_order)."""
+    bottom-up along their order (BVH.bottom_up)."""
     n_groups = len(ranges) - 1
     bottom_up = np.zeros(n_groups, bool) if bottom_up is None else np.asarray(bottom_up, bool)
     out: list[Blas | None] = [None] * n_groups
     for g in np.flatnonzero(bottom_up):
         size = ranges[g + 1] - ranges[g]
-        out[g] = _cut(BVH.from_order(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
+        out[g] = _cut(BVH.bottom_up(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
     # Each run of consecutive groups to build is cut into batches of at most BATCH_TRIANGLES
     # (a larger group is a batch alone), each over a view of the triangles, no copy: the
     # builder's memory stays a few times one batch's, however large the scene.
@@ -198,8 +199,8 @@ class BlasCache:
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built. Groups are built `bottom_up` only
-        by a builder that `follows_curves`."""
-        bottom_up = np.asarray(bottom_up, bool) & builder.follows_curves
+        by a builder that `builds_bottom_up`."""
+        bottom_up = np.asarray(bottom_up, bool) & builder.builds_bottom_up
         digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())

@@ -66,12 +66,10 @@ class PlocBuilder:
     """Builds BLASes and TLASes with PLOC on a Renderer's device (build="ploc")."""
 
     name = "ploc"
-    # Terrains too are built by PLOC, not from their cells' curve (BVH.from_order): faster
-    # (2.1 M terrain triangles in 0.46 to 0.52 s on two compute units against 0.72 to 0.82 s),
-    # and a far better tree where a far field's rings follow the near grid, boxes turning
-    # their corners across the whole forest: the reference forest's primary rays meet 11.5
-    # nodes instead of 14.4.
-    follows_curves = False
+    # Terrains too are built by PLOC, not bottom-up from their cells' curve (BVH.bottom_up):
+    # faster, and a far better tree where a far field's rings follow the near grid, boxes
+    # turning their corners across the whole forest, so primary rays meet fewer nodes.
+    builds_bottom_up = False
 
     def __init__(self, context: cl.Context, queue: cl.CommandQueue, work_group_size: int):
         self.context, self.queue = context, queue

@@ -111,9 +111,9 @@ class BVH:
         return cls(bounds, leaf_links(bounds, children, sizes), blocks, depth, roots)
 
     @classmethod
-    def from_order(cls, triangles: np.ndarray) -> "BVH":
-        """A tree over triangles that already follow a space-filling curve (a terrain's cells
-        in Z order): leaves of TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH
+    def bottom_up(cls, triangles: np.ndarray) -> "BVH":
+        """A tree built bottom-up over triangles that already follow a space-filling curve (a
+        terrain's cells in Z order; Mesh.bottom_up_objects, Layout.bottom_up): leaves of TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH
         consecutive children, level by level up to the root. No sort and no SAH, so it is
         many times faster than build(), and as good where the order is spatial."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
@@ -241,9 +241,9 @@ class SahBuilder:
     """The numpy binned-SAH build on the host (build="sah"): the quality reference."""
 
     name = "sah"
-    # A terrain's BLAS is built from its cells' curve instead (BVH.from_order): five times
-    # faster than binned SAH.
-    follows_curves = True
+    # A terrain's BLAS is built bottom-up from its cells' curve instead (BVH.bottom_up): many
+    # times faster than binned SAH.
+    builds_bottom_up = True
     triangles = staticmethod(BVH.build)
     boxes = staticmethod(BoxTree.build)
     keeping_scratch = staticmethod(nullcontext)   # it has none to keep

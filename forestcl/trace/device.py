@@ -43,7 +43,12 @@ def register_pip_drivers() -> None:
     `devices` extra): its wheel's ICD file names a build machine's path, so the library it
     puts in the environment's lib/ is named to the loader through OCL_ICD_FILENAMES, before
     the loader's first call. PoCL and Oclgrind register themselves beside pyopencl. Where
-    OCL_ICD_VENDORS is set, the user has chosen the drivers and nothing is added."""
+    OCL_ICD_VENDORS is set, the user has chosen the drivers and nothing is added.
+
+    Called by the first device query (all_devices, choose_device), not on import: importing
+    forestcl changes no environment variable, and pyopencl asks for platforms only when
+    called. A program that asks pyopencl for platforms itself first, and then passes a
+    pyopencl.Device, gets the drivers the loader found without this."""
     library = Path(sys.prefix) / "lib" / "libintelocl.so"
     listed = os.environ.get("OCL_ICD_FILENAMES", "")
     if os.environ.get("OCL_ICD_VENDORS"):
@@ -52,11 +57,9 @@ def register_pip_drivers() -> None:
         os.environ["OCL_ICD_FILENAMES"] = ":".join(filter(None, [listed, str(library)]))
 
 
-register_pip_drivers()
-
-
 def all_devices() -> list[tuple[int, int, cl.Device]]:
     """(platform index, device index, device) for every OpenCL device; [] with no platform."""
+    register_pip_drivers()
     try:
         platforms = cl.get_platforms()
     except cl.Error:  # the ICD loader found no platform at all
@@ -109,9 +112,12 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
     """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index, any other
     text by a case-insensitive fragment of the platform's or device's name ("intel", "pocl",
     "oclgrind") that must match one device; None takes FORESTCL_DEVICE (any of those forms) or
-    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first."""
+    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first.
+    The first query names Intel's runtime from the `devices` extra to the OpenCL loader
+    (register_pip_drivers: OCL_ICD_FILENAMES)."""
     if isinstance(device, cl.Device):
         return device
+    register_pip_drivers()      # before pyopencl's first platform query
     if device is None and os.environ.get("FORESTCL_DEVICE"):
         return choose_device(os.environ["FORESTCL_DEVICE"])
     if device is None and os.environ.get("PYOPENCL_CTX"):

@@ -313,7 +313,9 @@ class Renderer:
     """Ray traces Scenes on one OpenCL device (PoCL's CPU device by default).
 
     device: a pyopencl.Device or "platform:device" indices, else PYOPENCL_CTX, else the
-    first CPU device.
+    first CPU device (device.choose_device). The first device query adds Intel's CPU runtime
+    from the `devices` extra to OCL_ICD_FILENAMES, unless OCL_ICD_VENDORS is set
+    (device.register_pip_drivers); importing forestcl changes no environment variable.
     compute_units: use only this many compute units (an OpenCL sub-device); None for all.
     work_group_size: the local size of every launch (the paper's thread count); None takes
     DEFAULT_WORK_GROUP_SIZE, an 8 x 8 tile of the render kernel (or the most the device
