@@ -10,6 +10,9 @@
  *
  * Many trees build in one launch: items carry their group (a BLAS each), the sort keeps
  * groups apart (the group is the key's high bits) and clusters only merge within a group. */
+#ifndef FORESTCL_BUILD_CL
+#define FORESTCL_BUILD_CL
+
 #pragma OPENCL FP_CONTRACT OFF
 
 #if !defined(RADIX_BITS) || !defined(NEIGHBOURS) || !defined(NODE_WIDTH) || !defined(NODE_ROWS) \
@@ -506,3 +509,5 @@ __kernel void pack_blocks(__global const int *leaf_nodes, __global const int *le
         block[BLOCK_PRIM_ROW * BLOCK_WIDTH + lane % BLOCK_WIDTH] = as_float(-1);
     }
 }
+
+#endif  /* FORESTCL_BUILD_CL */

@@ -6,6 +6,11 @@
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
  * instance ~child in the TLAS, in a BLAS the leaf ~child: see LEAF_FIRST in triangle.cl);
  * then a pad, 256 bytes. */
+#ifndef FORESTCL_BVH_CL
+#define FORESTCL_BVH_CL
+
+#include "triangle.cl"
+#include "instance.cl"
 
 /* STACK_SIZE comes from the host (forestcl/trace/layout.py), which checks every BVH's depth
  * against it (forestcl/trace/bvh.py), as do the node's layout and ENTER_INSTANCE_0. */
@@ -225,3 +230,5 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     else
         walk(a, world, hit, any_hit, false, &s);
 }
+
+#endif  /* FORESTCL_BVH_CL */

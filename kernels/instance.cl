@@ -1,4 +1,8 @@
 /* Instances: a prototype's triangles placed in the world by an affine transform. */
+#ifndef FORESTCL_INSTANCE_CL
+#define FORESTCL_INSTANCE_CL
+
+#include "ray.cl"
 
 #ifndef INSTANCE_SIZE
 #error "the instance record comes from the host (forestcl/trace/layout.py)"
@@ -41,3 +45,5 @@ inline float3 world_normal(__global const Instance *instance, const float3 n)
     __global const float4 *m = instance->object_from_world;
     return m[0].xyz * n.x + m[1].xyz * n.y + m[2].xyz * n.z;
 }
+
+#endif  /* FORESTCL_INSTANCE_CL */

@@ -1,5 +1,10 @@
 /* Ray queries on the scene's acceleration structure, one work-item per ray of the range
  * first .. end - 1; origins and directions are packed float32 triples. */
+#ifndef FORESTCL_QUERY_CL
+#define FORESTCL_QUERY_CL
+
+#include "ray.cl"
+#include "accel.cl"
 
 KERNEL void intersect_rays(ACCEL_PARAMS, __global const float *origins,
                              __global const float *directions, const int first, const int end,
@@ -31,3 +36,5 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
     traverse(&a, &ray, &hit, true);
     occluded[i] = hit.prim >= 0;
 }
+
+#endif  /* FORESTCL_QUERY_CL */

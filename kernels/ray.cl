@@ -3,6 +3,9 @@
  * Contraction into fused multiply-adds is off for the whole program: the watertight test
  * relies on an edge shared by two triangles giving exactly opposite edge functions, which
  * fma(a, b, -c * d) does not. */
+#ifndef FORESTCL_RAY_CL
+#define FORESTCL_RAY_CL
+
 #pragma OPENCL FP_CONTRACT OFF
 
 #ifndef NODE_WIDTH
@@ -174,3 +177,5 @@ inline Hit no_hit(const float t_max)
     Hit h = { t_max, -1, -1, -1, 0, 0 };
     return h;
 }
+
+#endif  /* FORESTCL_RAY_CL */

@@ -1,3 +1,10 @@
+/* The render kernel: a picture's pixels, each a few paths of shaded hits. */
+#ifndef FORESTCL_RENDER_CL
+#define FORESTCL_RENDER_CL
+
+#include "shade.cl"
+#include "sky.cl"
+
 #ifndef TILE
 #error "TILE comes from the host (forestcl/trace/layout.py)"
 #endif
@@ -143,3 +150,5 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
                         srgb_code(srgb_levels, srgb_buckets, c.z), 255);
     rays[p] = n_samples + extra_rays;
 }
+
+#endif  /* FORESTCL_RENDER_CL */

@@ -6,6 +6,14 @@
  * their far side through to the viewer's.
  *
  * The host packs the materials and lights as layout.MATERIAL and layout.LIGHT records. */
+#ifndef FORESTCL_SHADE_CL
+#define FORESTCL_SHADE_CL
+
+#include "ray.cl"
+#include "triangle.cl"
+#include "instance.cl"
+#include "sky.cl"
+#include "accel.cl"
 
 #if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
 #error "the material and light records come from the host (forestcl/trace/layout.py)"
@@ -441,3 +449,5 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
     }
     return c;
 }
+
+#endif  /* FORESTCL_SHADE_CL */

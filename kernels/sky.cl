@@ -2,6 +2,8 @@
  * colours here are linear light (see forestcl/trace/sky.py, which packs the records).
  *
  * fog: (density, height falloff, height, 0), layout.FOG. */
+#ifndef FORESTCL_SKY_CL
+#define FORESTCL_SKY_CL
 
 #if !defined(SKY_GRADIENT) || !defined(SKY_DAYLIGHT) || !defined(SKY_SIZE) \
     || !defined(IRRADIANCE_TERMS) || !defined(SRGB_FLOOR)
@@ -103,3 +105,5 @@ inline uint srgb_code(__global const float *levels, __global const uchar *bucket
         k++;
     return k;
 }
+
+#endif  /* FORESTCL_SKY_CL */

@@ -1,6 +1,11 @@
 /* The paper's acceleration: each instance's bounding sphere, then all of its prototype's
  * triangles. bounds holds (centre, radius) per instance in world space and links the range
  * of each prototype's triangle4 blocks: prototype p owns blocks links[p] .. links[p + 1] - 1. */
+#ifndef FORESTCL_SPHERES_CL
+#define FORESTCL_SPHERES_CL
+
+#include "triangle.cl"
+#include "instance.cl"
 
 /* The paper's geometric test, for any direction length: the ray meets the sphere ahead of
  * its origin, or starts inside it. The host pads radii against rounding. */
@@ -37,3 +42,5 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
         }
     }
 }
+
+#endif  /* FORESTCL_SPHERES_CL */

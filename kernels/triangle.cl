@@ -8,6 +8,10 @@
  *
  * A BVH leaf is one to LEAF_BLOCKS consecutive blocks, tested two at a time as one float8 of
  * eight triangles, the same arithmetic per triangle as one block. */
+#ifndef FORESTCL_TRIANGLE_CL
+#define FORESTCL_TRIANGLE_CL
+
+#include "ray.cl"
 
 #if !defined(BLOCK_WIDTH) || !defined(BLOCK_ROWS) || !defined(BLOCK_PRIM_ROW) \
     || !defined(LEAF_BLOCKS) || !defined(LEAF_COUNT_BITS)
@@ -174,3 +178,5 @@ HOT bool any_in_leaf(const Accel *a, const Ray *r, const int leaf, const Hit *hi
             return true;
     return false;
 }
+
+#endif  /* FORESTCL_TRIANGLE_CL */

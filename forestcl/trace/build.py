@@ -74,7 +74,7 @@ class PlocBuilder:
     def __init__(self, context: cl.Context, queue: cl.CommandQueue, work_group_size: int):
         self.context, self.queue = context, queue
         self.device = context.devices[0]
-        source = devices.kernel_folder().joinpath("build.cl").read_text()
+        source = devices.program_source(devices.BUILDER_FILES)
         program, _ = devices.build_program(context, source)
         with devices.device_errors(self.device, "the builder's kernels could not be created"):
             self.kernels = {k.function_name: k for k in program.all_kernels()}

@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import sys
 import warnings
 from contextlib import contextmanager
@@ -26,12 +27,17 @@ from .layout import build_defines
 from .registry import check_accel
 from ..params import check_int
 
-# Concatenated in this order: each file uses only what the ones before it define. The
-# acceleration file (bvh.cl or spheres.cl) provides traverse().
-KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "sky.cl", "shade.cl",
-                "render.cl", "query.cl")
-# Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
-ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
+# The programs' files: each kernel file #includes what it uses (with an include guard), so
+# the order is the includes' and each file compiles alone (a compiler given -I kernels/ and
+# layout.py's defines). kernel_source() inlines the includes itself, so the program's source
+# holds every byte it is built from: a kernel cache keyed on the source (PoCL's, pyopencl's,
+# _build_marker's) sees an edit to any included file.
+RENDER_FILES = ("render.cl", "query.cl")
+BUILDER_FILES = ("build.cl",)
+# Each accel mode and the file that traverses it, in place of accel.cl: "flat" is a two-level
+# BVH of one instance.
+ACCEL_FILES = {"bvh": "bvh.cl", "flat": "bvh.cl", "spheres": "spheres.cl"}
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([\w.]+)"\s*$')
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
 # kernels share with Python comes from layout.py as a define, for both programs.
@@ -228,14 +234,30 @@ def kernel_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def kernel_source(accel: str) -> str:
-    check_accel(accel)
+def program_source(files, accel: str = "bvh") -> str:
+    """One source text of the kernel `files` and everything they #include, each file once, in
+    the order a preprocessor meets them; accel.cl is the `accel` mode's file (ACCEL_FILES)."""
     folder = kernel_folder()
-    parts = []
-    for name in KERNEL_FILES:
-        name = name.format(accel=ACCEL_FILES[accel])
-        parts.append(f"/* ---- {name} ---- */\n" + folder.joinpath(name).read_text())
-    return "\n".join(parts)
+    seen: set[str] = set()
+
+    def expand(name: str) -> str:
+        name = ACCEL_FILES[accel] if name == "accel.cl" else name
+        if name in seen:
+            return ""
+        seen.add(name)
+        lines = []
+        for line in folder.joinpath(name).read_text().splitlines(keepends=True):
+            match = _INCLUDE.match(line)
+            lines.append(expand(match.group(1)) if match else line)
+        return f"/* ---- {name} ---- */\n" + "".join(lines) + f"/* ---- end of {name} ---- */\n"
+
+    return "".join(expand(name) for name in files)
+
+
+def kernel_source(accel: str) -> str:
+    """The render program's source: the render and query kernels for `accel`."""
+    check_accel(accel)
+    return program_source(RENDER_FILES, accel)
 
 
 def _build_marker(context: cl.Context, source: str) -> Path:
