@@ -57,6 +57,12 @@ CHECKOUT = Path(__file__).resolve().parents[1]
 if (CHECKOUT / "forestcl").is_dir() and "--child" not in sys.argv:
     sys.path.insert(0, str(CHECKOUT))
 
+# The accel and builder names, from the registry the command line and the Renderer use.
+from forestcl.trace.registry import BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER, check_accel  # noqa: E402
+
+# The bvh-vs-spheres sweep: the default accel against the paper's bounding spheres.
+SPHERES_SWEEP = (DEFAULT_ACCEL, check_accel("spheres"))
+
 
 @dataclass(frozen=True)
 class Config:
@@ -64,11 +70,11 @@ class Config:
 
     scene: str
     engine: str                       # "forestcl", "embree" or "mitsuba"
-    accel: str = "bvh"
+    accel: str = DEFAULT_ACCEL        # a registry.ACCELS name, "-" for another engine
     compute_units: int = 1
     work_group_size: int | None = 64
     device: str = "pocl"              # a --device name fragment: which OpenCL implementation
-    build: str = "ploc"               # forestcl's BVH builder
+    build: str = DEFAULT_BUILDER      # forestcl's BVH builder (registry.BUILDERS)
     task: str = "rays"                # "rays": the stored rays; "render": the whole image
     tree: str = ""                    # the checkout whose forestcl traces ("": this one)
     clock: str = "wall"               # "cpu": median CPU times instead of the best wall times
@@ -305,12 +311,11 @@ def table(rows: list[dict]) -> str:
 
 
 def sah_costs(rays_path: str) -> dict:
-    """The SAH cost of each builder's tree over the reference forest's triangles."""
+    """The SAH cost of each builder's tree (registry.BUILDERS) over the reference forest's
+    triangles."""
     from forestcl import Renderer
-    from forestcl.trace.bvh import BVH
     triangles = np.load(rays_path)["triangles"]
-    return {"sah": BVH.build(triangles).sah_cost(),
-            "ploc": Renderer().builder.triangles(triangles).sah_cost()}
+    return {name: Renderer(build=name).builder.triangles(triangles).sah_cost() for name in BUILDERS}
 
 
 def build_figures(rows: list[dict], costs: dict, all_cu: int) -> str:
@@ -491,15 +496,15 @@ def main(argv=None) -> None:
     plan += [("compute_units", Config("reference", "forestcl", compute_units=n))
              for n in range(1, all_cu + 1)]
     # The numpy SAH build beside PLOC's (the compute-unit rows): build time, rays through it.
-    plan += [("builds", Config("reference", "forestcl", compute_units=n, build="sah"))
-             for n in sorted({1, all_cu})]
+    plan += [("builds", Config("reference", "forestcl", compute_units=n, build=build))
+             for build in BUILDERS if build != DEFAULT_BUILDER for n in sorted({1, all_cu})]
     # The whole picture, forestcl on every compute unit against Mitsuba 3.
     plan += [("render", Config("reference", "forestcl", compute_units=all_cu, task="render"))]
     plan += [("render", Config("reference", "mitsuba", accel="-", work_group_size=None, build="-",
                                compute_units=all_cu, task="render")) for _ in engines if _ == "mitsuba"]
     plan += [("work_group_size", Config("reference", "forestcl", compute_units=all_cu,
                                         work_group_size=g)) for g in sizes]
-    plan += [("spheres", Config("small", "forestcl", accel=a)) for a in ("bvh", "spheres")]
+    plan += [("spheres", Config("small", "forestcl", accel=a)) for a in SPHERES_SWEEP]
     # Every other OpenCL implementation installed, on all its compute units (not Oclgrind: a
     # simulator, thousands of times slower, and its 128 MB do not hold the reference forest).
     plan += [("implementations", Config("reference", "forestcl", compute_units=all_cu, device=d))
@@ -522,7 +527,8 @@ def main(argv=None) -> None:
             else:
                 result["time_s"] = result["primary_s"] + result["shadow_s"]
                 said = f"{result['mrays_per_s']:.3f} Mrays/s, build {result['build_s']:.2f} s"
-            cores = config.compute_units if config.build == "ploc" else 1
+            # The device builder (the default, PLOC) builds on every compute unit, numpy on one.
+            cores = config.compute_units if config.build == DEFAULT_BUILDER else 1
             result["mtris_per_s_per_core"] = scene["triangles"] / result["build_s"] / cores / 1e6
             if config.scene == "reference" and config.build in costs:
                 result["sah_cost"] = costs[config.build]
@@ -541,12 +547,12 @@ def main(argv=None) -> None:
     embree = rate(rows, sweep="baseline")
     bvh1 = rate(rows, sweep="compute_units", compute_units=1)
     bvh_all = rate(rows, sweep="compute_units", compute_units=all_cu)
-    small = rate(rows, sweep="spheres", accel="bvh")
-    spheres = rate(rows, sweep="spheres", accel="spheres")
+    small = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[0])
+    spheres = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[1])
     ref, sm = info["reference"], info["small"]
     scale_tris = ref["triangles"] / sm["triangles"]
     scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
-    sphere_s = next(r["time_s"] for r in rows if r["sweep"] == "spheres" and r["accel"] == "spheres")
+    sphere_s = next(r["time_s"] for r in rows if r["sweep"] == "spheres" and r["accel"] == SPHERES_SWEEP[1])
     figures = "\n".join([
         build_figures(rows, costs, all_cu),
         f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "

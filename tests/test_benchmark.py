@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from PIL import Image
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
@@ -29,7 +30,20 @@ def test_quick_benchmark_writes_its_three_outputs(tmp_path):
     assert set(costs) == {"ploc", "sah"} and all(c > 1 for c in costs.values())
     one = next(row for row in rows if row["sweep"] == "compute_units" and row["compute_units"] == "1")
     assert float(one["speedup_vs_1cu"]) == 1.0
+    # The markdown holds the CSV's table, a row for each of its rows, and the figures made
+    # from its numbers: the SAH costs' ratio and bvh's rate over the spheres'.
     md = (tmp_path / "benchmark.md").read_text()
-    assert "| scene |" in md and "target >= 100x" in md and "SAH cost PLOC / numpy SAH" in md
+    table = [line.strip("|").split("|") for line in md.splitlines() if line.startswith("| ")]
+    header = [cell.strip() for cell in table[0]]
+    with open(tmp_path / "benchmark.csv") as f:
+        assert ["sweep"] + header == next(csv.reader(f))
+    assert len(table) - 1 == len(rows)
+    for line, row in zip(table[1:], rows):
+        cells = dict(zip(header, (cell.strip() for cell in line)))
+        assert cells["scene"] == row["scene"] and cells["accel"] == row["accel"]
+        assert float(cells["time_s"]) == pytest.approx(float(row["time_s"]), rel=1e-2)
+    assert f"{costs['ploc'] / costs['sah']:.3f}" in md
+    spheres = {row["accel"]: float(row["mrays_per_s"]) for row in rows if row["sweep"] == "spheres"}
+    assert f"{spheres['bvh'] / spheres['spheres']:.0f}x" in md
     with Image.open(tmp_path / "benchmark.png") as im:
         assert im.format == "PNG" and im.width > 400
