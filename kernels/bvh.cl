@@ -21,6 +21,9 @@
 #if NODE_WIDTH != 8
 #error "the slab test is written for nodes of eight children (float8)"
 #endif
+#if ENTER_INSTANCE_0 != ~0
+#error "ENTER_INSTANCE_0 is instance 0's code as a TLAS leaf, ~0"
+#endif
 
 /* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error), so a
  * box is never missed by a ray that the watertight test finds a hit for inside it. */

@@ -58,6 +58,9 @@ float3 sky_radiance(__global const Sky *sky, const float3 d)
  * radiance L gives L): the sky's spherical harmonics to order 2, each already weighted by
  * the cosine lobe's factor (Ramamoorthi and Hanrahan, "An Efficient Representation for
  * Irradiance Environment Maps", 2001; forestcl/trace/sky.py computes them). */
+#if SKY_GRADIENT == SKY_DAYLIGHT
+#error "the sky models need two numbers"
+#endif
 #if IRRADIANCE_TERMS != 9
 #error "the sky's irradiance is nine spherical harmonics (order 2)"
 #endif

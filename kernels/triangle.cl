@@ -20,6 +20,9 @@
 #if BLOCK_WIDTH != 4 || BLOCK_PRIM_ROW != 9
 #error "the triangle test is written for float4 blocks of nine vertex rows"
 #endif
+#if (1 << LEAF_COUNT_BITS) < LEAF_BLOCKS
+#error "a leaf link's count bits must hold LEAF_BLOCKS - 1"
+#endif
 
 /* The triangles' vertices a, b, c, each as its coordinates along the ray's sheared axes
  * (kx, ky, kz: see make_ray), one triangle per lane. */

@@ -6,12 +6,19 @@ import pytest
 
 from forestcl import Camera, Forest, Renderer, Scene
 from forestcl.trace.accel import build_blases
-from forestcl.trace.bvh import BVH, leaf_span
+from forestcl.trace.bvh import BVH, SahBuilder, leaf_span
+from forestcl.trace.registry import BUILDERS
 
 
 @pytest.fixture(scope="module")
-def ploc():
-    return Renderer().builder
+def ploc(renderer):
+    return renderer.builder
+
+
+@pytest.fixture(scope="module", params=sorted(BUILDERS))
+def builder(request, renderer):
+    """Each builder the registry offers: PLOC on the device, binned SAH in numpy."""
+    return {"ploc": lambda: renderer.builder, "sah": lambda: SahBuilder}[request.param]()
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +36,8 @@ def same_bytes(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
-    """Every triangle in exactly one leaf; every child box holds its whole subtree."""
+    """Every triangle in exactly one leaf; every child box holds its whole subtree; no block is
+    padding alone."""
     prims = bvh.blocks.prims
     assert sorted(prims[prims >= 0].tolist()) == list(range(len(triangles)))
     lo, hi = bvh.bounds[:, 0::2], bvh.bounds[:, 1::2]          # (N, 3, 8)
@@ -45,14 +53,21 @@ def check_tree(bvh: BVH, triangles: np.ndarray) -> None:
         first, count = leaf_span(~kids[n, s])
         block = slice(first, first + count)
         lanes = prims[block].ravel() >= 0
+        assert (prims[block][:, 0] >= 0).all()          # no block of padding alone
         v = bvh.blocks.vertices[block].reshape(-1, 3, 3, 4).transpose(1, 2, 0, 3).reshape(3, 3, -1)[:, :, lanes]
         assert (v.min(axis=(0, 2)) >= lo[n, :, s]).all() and (v.max(axis=(0, 2)) <= hi[n, :, s]).all()
         np.testing.assert_array_equal(v.transpose(2, 0, 1), triangles[prims[block].ravel()[lanes]])
 
 
-def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(ploc, forest_triangles):
+def test_a_forest_holds_every_triangle_once_in_boxes_that_contain_it(builder, forest_triangles):
     triangles, _ = forest_triangles
-    check_tree(ploc.triangles(triangles), triangles)
+    check_tree(builder.triangles(triangles), triangles)
+
+
+def test_random_and_zero_area_triangles_each_once_in_boxes_that_contain_them(builder):
+    rng = np.random.default_rng(2)
+    tris = np.concatenate([rng.normal(size=(3000, 3, 3)), np.zeros((40, 3, 3))]).astype(np.float32)
+    check_tree(builder.triangles(tris), tris)
 
 
 def test_its_sah_cost_is_within_ten_percent_of_the_numpy_build(ploc, forest_triangles):
@@ -61,10 +76,10 @@ def test_its_sah_cost_is_within_ten_percent_of_the_numpy_build(ploc, forest_tria
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 17])
-def test_a_few_triangles(ploc, n):
+def test_a_few_triangles(builder, n):
     rng = np.random.default_rng(n)
     triangles = rng.normal(size=(n, 3, 3)).astype(np.float32)
-    check_tree(ploc.triangles(triangles), triangles)
+    check_tree(builder.triangles(triangles), triangles)
 
 
 def test_no_triangles_gives_a_root_that_nothing_hits(ploc):
@@ -72,14 +87,14 @@ def test_no_triangles_gives_a_root_that_nothing_hits(ploc):
     assert not np.isfinite(bvh.bounds[bvh.roots[0], 0]).any()
 
 
-def test_degenerate_triangles_and_equal_centroids(ploc):
+def test_degenerate_triangles_and_equal_centroids(builder):
     rng = np.random.default_rng(9)
     point = np.zeros((500, 3, 3), np.float32) + np.float32([1, 2, 3])        # points, all alike
     line = np.repeat(rng.normal(size=(300, 1, 3)), 3, axis=1)               # zero area
     mirrored = rng.normal(size=(300, 3, 3))
     mirrored = np.concatenate([mirrored, -mirrored])        # 600 triangles, centroids all 0
     for triangles in (point, line.astype(np.float32), mirrored.astype(np.float32)):
-        check_tree(ploc.triangles(triangles), triangles)
+        check_tree(builder.triangles(triangles), triangles)
 
 
 @pytest.mark.parametrize("one_tree_a_batch", [False, True])

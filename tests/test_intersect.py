@@ -5,7 +5,9 @@ import pyopencl as cl
 import pytest
 import trimesh
 
-from forestcl.trace.bvh import BVH, LEAF_SIZE, leaf_span
+from forestcl.trace.bvh import leaf_span
+from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NODE_CHILD_ROW, \
+    NODE_ROWS, NODE_WIDTH
 from forestcl.trace.render import Renderer
 
 # Every way to trace: the two-level BVH from each builder, and the paper's spheres.
@@ -213,26 +215,6 @@ def test_queries_of_every_size_read_only_their_own_rays(renderer):
                                       hit_all[take])
 
 
-def test_bvh_holds_every_triangle_once_in_boxes_that_contain_it():
-    rng = np.random.default_rng(2)
-    tris = np.concatenate([rng.normal(size=(3000, 3, 3)), np.zeros((40, 3, 3))]).astype(np.float32)
-    bvh = BVH.build(tris)
-    prims = bvh.blocks.prims
-    assert sorted(prims[prims >= 0].tolist()) == list(range(len(tris)))
-    # Every leaf's box contains its triangles.
-    node, slot = np.nonzero(bvh.children < 0)
-    lo = bvh.bounds[node, 0::2, slot]
-    hi = bvh.bounds[node, 1::2, slot]
-    live = np.isfinite(lo).all(axis=1)
-    for n_lo, n_hi, (first, count) in zip(lo[live], hi[live],
-                                          zip(*leaf_span(~bvh.children[node, slot][live]))):
-        for block in range(first, first + count):
-            lanes = prims[block] >= 0
-            assert lanes[0]          # no block of padding alone
-            v = bvh.blocks.vertices[block].reshape(3, 3, 4)[:, :, lanes]
-            assert (v.min(axis=(0, 2)) >= n_lo).all() and (v.max(axis=(0, 2)) <= n_hi).all()
-
-
 @pytest.mark.parametrize("name", ["bvh-ploc", "bvh-sah"])
 @pytest.mark.parametrize("objects", [False, True])
 def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
@@ -252,13 +234,13 @@ def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
         host = np.empty(buffer.size // 4, np.float32)
         cl.enqueue_copy(accel.renderer.queue, host, buffer)
         return host.reshape(-1, *row_shape)
-    nodes = read_back(accel.buffers[0], (8, 8))
-    blocks = read_back(accel.buffers[2], (10, 4))
-    kids = nodes[:, 6].view(np.int32)
+    nodes = read_back(accel.buffers[0], (NODE_ROWS, NODE_WIDTH))
+    blocks = read_back(accel.buffers[2], (BLOCK_ROWS, BLOCK_WIDTH))
+    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
     links = ~kids[(kids < 0) & np.isfinite(nodes[:, 0])]
     first, count = leaf_span(links)
     # Each object is a leaf of its own; a soup's builder may gather small clusters.
-    assert (set(count.tolist()) == set(range(1, LEAF_SIZE // 4 + 1)) if objects
+    assert (set(count.tolist()) == set(range(1, LEAF_SIZE // BLOCK_WIDTH + 1)) if objects
             else len(set(count.tolist())) > 1)
     # The leaves' blocks, one after another, are the whole array: nothing in it is unread.
     order = np.argsort(first)
@@ -266,7 +248,7 @@ def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
     assert len(blocks) == count.sum()
     seen = []
     for f, n in zip(first, count):
-        prims = blocks[f:f + n, 9].view(np.int32)
+        prims = blocks[f:f + n, BLOCK_PRIM_ROW].view(np.int32)
         held = prims[prims >= 0]
         assert n == -(-len(held) // 4)        # as many blocks as the triangles fill
         seen += held.tolist()

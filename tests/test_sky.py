@@ -79,8 +79,7 @@ def test_the_kernels_srgb_code_is_the_nearest_code_of_every_float(renderer):
     """srgb_code against the levels' definition, on the floats next to every level and every
     bucket's edge (where a wrong start or a missed step would show), on 2^20 others spread
     over [0, 1] and on values outside it."""
-    folder = devices.kernel_folder()
-    source = "\n".join(folder.joinpath(name).read_text() for name in ("ray.cl", "sky.cl"))
+    source = devices.program_source(["sky.cl"])      # sky.cl and what it includes
     program, _ = devices.build_program(renderer.context, source + ENCODE_KERNEL)
     first = np.float32(SRGB_FLOOR).view(np.uint32) >> 16
     edges = (np.arange(first, first + len(SRGB_BUCKET_CODES) + 1, dtype=np.uint32) << 16)
