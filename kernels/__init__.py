@@ -1,1 +1,1 @@
-"""OpenCL C sources of the ray tracer, read with importlib.resources (see forestcl/device.py)."""
+"""OpenCL C sources of the ray tracer, read with importlib.resources (see forestcl/trace/device.py)."""

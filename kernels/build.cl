@@ -22,9 +22,9 @@
 #endif
 #define RADIX (1 << RADIX_BITS)
 
-/* PoCL calls its built-ins (fmin, min, select, clamp) out of line, and its vload8 takes twice
- * as long as a plain unaligned load: in these short kernels that cost several times their
- * arithmetic, so the hot ones use operators and the loads below. The boxes are finite, so MIN
+/* PoCL calls its built-ins (fmin, min, select, clamp) out of line, and its vload8 is slower
+ * than a plain unaligned load: in these short kernels that cost more than their arithmetic,
+ * so the hot ones use operators and the loads below. The boxes are finite, so MIN
  * and MAX give what fmin and fmax would. */
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))

@@ -180,9 +180,9 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     bool moved = false;          /* whether r is in its object space */
     /* The ray in use, the world's or the instance's. A copy: a pointer that switches between
-     * the two saved PoCL 7% of a primary ray's instructions, but Intel's CPU runtime compiles
-     * it to a traversal that had not finished 100,000 rays after 40 s (0.05 s as a copy).
-     * Without `moves` it is never replaced, and the walk keeps its vectors in registers. */
+     * the two saves PoCL instructions, but Intel's CPU runtime compiles it to a traversal
+     * far slower than the copy's. Without `moves` it is never replaced,
+     * and the walk keeps its vectors in registers. */
     Ray r = *world;
     for (;;) {
         if (node >= 0) {
@@ -220,7 +220,7 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
 
 /* The walk, compiled twice: a scene where no instance moves (a Mesh or a soup, traced as one
  * tree) never replaces its ray, which spares PoCL rebuilding the ray's vectors after every
- * pop: 12% of a primary ray's instructions. */
+ * pop, a good share of a primary ray's instructions. */
 HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
     /* One stack for both: PoCL keeps a private array for every work-item of a work-group,

@@ -61,7 +61,7 @@ typedef struct {
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a
- * GPU packs warps) to run each one on its own. Measured there: 6.8 times the rays per second;
+ * GPU packs warps) to run each one on its own, which traces far more rays a second there;
  * PoCL, which does not pack these loops, is unchanged. */
 #define KERNEL __kernel __attribute__((vec_type_hint(float8)))
 

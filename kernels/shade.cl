@@ -1,6 +1,6 @@
 /* Shading of a hit: the paper's ambient and diffuse terms plus a Blinn-Phong highlight,
  * for every light a shadow ray finds visible, in linear light (every colour below is linear;
- * forestcl/render.py converts them from sRGB and turns a sun with a disc into one directional
+ * forestcl/trace/render.py converts them from sRGB and turns a sun with a disc into one directional
  * light per sample direction). The ambient light Ia is the sky's, seen through the gaps
  * around the hit (sky light), or one constant; translucent surfaces (leaves) pass light from
  * their far side through to the viewer's.

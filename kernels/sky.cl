@@ -98,7 +98,7 @@ float3 fogged(__global const Sky *sky, const float4 fog, const float3 o, const f
  * slow call, and without depending on a driver's pow. It starts from the code at the bottom
  * of c's bucket of floats (bucket_codes, forestcl/trace/sky.py: from SRGB_FLOOR on, by the
  * float's top 16 bits) and steps up past the boundaries at or below c: one or two loads
- * instead of a binary search's eight, 6% of a picture's time. */
+ * instead of a binary search's eight, a noticeable share of a picture's time. */
 inline uint srgb_code(__global const float *levels, __global const uchar *bucket_codes,
                       const float c)
 {

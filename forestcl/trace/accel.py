@@ -9,6 +9,8 @@ identity, so unique trees get one BLAS each; a soup is one object.
 rebuilds only its own) and a TLAS over the instances' world boxes (bvh.BoxTree), in one node
 array, the BLASes first and the TLAS after them. "flat": one BLAS over the world-space triangles and one identity
 instance. "spheres": per instance a world-space sphere, per prototype a range of blocks.
+
+Imports numpy, bvh.py, layout.py and geometry/ (meshes and instances); no OpenCL.
 """
 
 from __future__ import annotations
@@ -177,7 +179,7 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
 
 
 def _digest(triangles: np.ndarray, how: bytes) -> bytes:
-    """A BLAS's cache key: SHA-256 (twice blake2b's speed where the CPU has SHA instructions)
+    """A BLAS's cache key: SHA-256 (faster than blake2b where the CPU has SHA instructions)
     of how it is built and of its triangles' bytes, read in place."""
     digest = hashlib.sha256(how + b"\0")
     digest.update(np.ascontiguousarray(triangles))
@@ -348,10 +350,9 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
     # A merged scene is not re-braided: its TLAS is the top of one tree, and opening the
-    # BLASes into it only replaces their own subtrees by the box builder's (the reference
-    # forest's whole picture took 1.24 times as long with 65,536 TLAS leaves as with one
-    # per tree, which was as fast as flat mode). Nor is a lone instance, which overlaps
-    # nothing.
+    # BLASes into it only replaces their own subtrees by the box builder's, which traces
+    # slower than one TLAS leaf per tree (as fast as flat mode). Nor is a lone instance,
+    # which overlaps nothing.
     merged = layout.placed_once and len(instance) > 0
     entry_level = 0
     if not merged and len(instance) > 1:

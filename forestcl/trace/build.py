@@ -13,6 +13,8 @@ opens its largest-area children, as bvh._collapse does on the host), and so does
 leaves' triangles into blocks (as many as a leaf fills, bvh.leaf_layout); only the node
 records and the blocks come back, renumbered in depth-first order by bvh.depth_first, so both
 builders give BVH and BoxTree objects that the rest of the package reads alike.
+
+Imports pyopencl, device.py, bvh.py, layout.py and geometry.mesh; nothing above trace/ but geometry/.
 """
 
 from __future__ import annotations
@@ -35,8 +37,8 @@ MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
 
 class _Scratch:
     """Host memory that a CPU device's scratch buffers are carved from, build after build:
-    the pages the first build touched are not faulted in and zeroed again by the next (a fifth
-    of a build's time on PoCL went to the OS zeroing fresh pages). Each build starts again at
+    the pages the first build touched are not faulted in and zeroed again by the next (on PoCL
+    the OS zeroing fresh pages took a large share of a build's time). Each build starts again at
     its beginning; what does not fit gets a buffer of its own, and the next build finds the
     memory grown to hold it."""
 

@@ -1,12 +1,14 @@
 """Bounding volume hierarchy: a binned-SAH build in vectorised numpy, flattened for the kernels.
 
-The build splits every node of one tree level at once (no Python loop over nodes), so a
-million triangles take under two seconds. The binary tree is then collapsed into an 8-wide
+The build splits every node of one tree level at once (no Python loop over nodes), so large
+scenes build in seconds. The binary tree is then collapsed into an 8-wide
 BVH (Embree's "BVH8"): each node holds the boxes of up to eight children in
 structure-of-arrays form, so the kernel tests all eight with one float8 slab test. Leaves
 hold up to LEAF_SIZE triangles in as many "triangle4" blocks as they fill (structure of
 arrays, four triangles a block), which the kernel tests two at a time. Nodes and blocks are
 stored in depth-first order.
+
+Imports numpy and layout.py alone: no OpenCL, nothing above trace/.
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ first device of any kind. Compute units are limited with OpenCL sub-devices; PoC
 device accepts them but keeps using all its threads, which only POCL_MAX_PTHREAD_COUNT caps
 (process-wide, read at start-up). The program is built once per context and kept by its
 owner (PoCL caches compiled kernels on disk too).
+
+Imports pyopencl, layout.py, registry.py and params; nothing else of the package.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""The Renderer: device buffers, bounded kernel launches, image assembly, ray queries."""
+"""The Renderer: device buffers, bounded kernel launches, image assembly, ray queries.
+
+Imports pyopencl and the rest of trace/, geometry/ and params; nothing of app/.
+"""
 
 from __future__ import annotations
 
@@ -28,8 +31,7 @@ MAX_LAUNCH_ITEMS = 1 << 16
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
 # The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
-# large enough that its per-work-item copies of the traversal stack miss the caches: the
-# reference picture took 0.386 s on two compute units against 0.315 s at 64.
+# large enough that its per-work-item copies of the traversal stack miss the caches.
 DEFAULT_WORK_GROUP_SIZE = TILE * TILE
 
 
@@ -93,7 +95,7 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
         if a.ndim != 2 or a.shape[1] != 3:
             raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
         # The extremes are NaN or infinite if any value is: two passes and no temporaries,
-        # a seventh of what isfinite() costs on a million rays.
+        # far cheaper than isfinite() on many rays.
         if a.size and not (np.isfinite(a.min()) and np.isfinite(a.max())):
             raise ValueError(f"{name} must be finite")
     if len(origins) != len(directions):
@@ -412,8 +414,8 @@ class Renderer:
         """A device buffer of at least nbytes for what one call computes (results read back
         before the call returns), or MemoryError naming it if it cannot fit. The buffer
         named `name` is kept for the next call, up to KEPT_BYTES: fresh memory costs the OS
-        faulting in and zeroing its pages at every call, 7% of the time of a million shadow
-        rays on a CPU device."""
+        faulting in and zeroing its pages at every call, a share of a CPU device's time that
+        matters for many shadow rays."""
         self._check_alloc(name, nbytes)
         kept = self._kept.get(name)
         if kept is not None and kept.size >= nbytes:

@@ -1,4 +1,7 @@
-"""What to render: the mesh, a pinhole camera, lights, the sky and fog, samples per pixel."""
+"""What to render: the mesh, a pinhole camera, lights, the sky and fog, samples per pixel.
+
+Imports numpy, sky.py, geometry/ and params; no OpenCL.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ from .sky import DaylightSky, Fog, GradientSky, make_sky
 
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
 MAX_SPP = 64
-# Sky rays per camera ray: the default keeps a render within twice the time without sky light.
+# Sky rays per camera ray: the default keeps a render's time close to that without sky light.
 DEFAULT_SKY_SAMPLES = 2
 MAX_BOUNCES = 8
 MAX_SKY_SAMPLES = 256

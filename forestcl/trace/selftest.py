@@ -7,6 +7,8 @@ Checks, each against something that does not depend on the device:
   reference    rays on a still life agree with a float64 brute-force test in numpy
   determinism  the same image bytes for several work-group sizes and every accel mode
   PoCL         (for another device) the image within a few levels of PoCL's CPU device
+
+Imports render.py, scene.py, geometry/ and params; nothing of app/.
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ from the sun; x and y are scaled so the zenith gets the model's zenith chromatic
 is exposed so the whole dome has a set mean (the model's absolute zenith luminance is poor for
 a high sun, and a clear sky's horizon is several times as bright as its zenith), so a picture
 keeps its brightness as the sun moves.
+
+Imports numpy, layout.py and params; no OpenCL.
 """
 
 from __future__ import annotations
