@@ -96,7 +96,8 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
         material_ids, materials, normals, shading.smooth,
         { firsts, shading.n_firsts, shading.search_firsts },
         lights, shading.n_lights,
-        { soil_map, soil_grid.frame, (int2)(soil_grid.width, soil_grid.height), soil_grid.color.xyz },
+        { soil_map, soil_grid.frame, (int2)(soil_grid.width, soil_grid.height),
+          soil_grid.color.xyz },
         { sky_light.ambient.xyz, sky, irradiance, sky_pattern, sky_light.n_sky } };
     const int n_samples = sampling.n_samples, bounces = sampling.bounces;
     const float4 eye = camera.eye, forward = camera.forward, right = camera.right, up = camera.up;

@@ -157,8 +157,8 @@ HOT void closest_in_pair(const Accel *a, const Ray *r, const int block, const in
         lanes &= lanes - 1;
         /* A lone block's lanes 4 to 7 are its lanes 0 to 3 again, which change nothing. */
         const int part = (i >> 2) & two, lane = i & 3;
-        consider(hit, nearest, prims[BLOCK_WIDTH * BLOCK_ROWS * part + lane], block + part, lane, instance,
-                 id);
+        consider(hit, nearest, prims[BLOCK_WIDTH * BLOCK_ROWS * part + lane], block + part, lane,
+                 instance, id);
     } while (lanes);
 }
 

@@ -552,7 +552,8 @@ def main(argv=None) -> None:
     ref, sm = info["reference"], info["small"]
     scale_tris = ref["triangles"] / sm["triangles"]
     scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
-    sphere_s = next(r["time_s"] for r in rows if r["sweep"] == "spheres" and r["accel"] == SPHERES_SWEEP[1])
+    sphere_s = next(r["time_s"] for r in rows
+                    if r["sweep"] == "spheres" and r["accel"] == SPHERES_SWEEP[1])
     figures = "\n".join([
         build_figures(rows, costs, all_cu),
         f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "

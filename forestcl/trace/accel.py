@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
-from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, LEAF_COUNT_BITS, \
-    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, \
+    LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
 
@@ -291,7 +291,8 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root goes to the kernels as the accel's root (a node, or
-    layout.ENTER_INSTANCE_0). Returns (arrays, root, {"tlas build": seconds}). `blases` is emptied as its
+    layout.ENTER_INSTANCE_0). Returns (arrays, root, {"tlas build": seconds}). `blases` is
+    emptied as its
     blocks are copied, so that a BLAS nothing else keeps is freed as soon as it is copied,
     not after the whole scene's copy is made.
 

@@ -115,9 +115,10 @@ class BVH:
     @classmethod
     def bottom_up(cls, triangles: np.ndarray) -> "BVH":
         """A tree built bottom-up over triangles that already follow a space-filling curve (a
-        terrain's cells in Z order; Mesh.bottom_up_objects, Layout.bottom_up): leaves of TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH
-        consecutive children, level by level up to the root. No sort and no SAH, so it is
-        many times faster than build(), and as good where the order is spatial."""
+        terrain's cells in Z order; Mesh.bottom_up_objects, Layout.bottom_up): leaves of
+        TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH consecutive children, level
+        by level up to the root. No sort and no SAH, so it is many times faster than build(),
+        and as good where the order is spatial."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
         n = len(triangles)
         if not n:

@@ -159,7 +159,8 @@ def _packed_materials(materials) -> np.ndarray:
         record["specular_color"], record["kd"] = srgb_to_linear(m.specular_color), m.kd
         record["ks"], record["shininess"] = m.ks, m.shininess
         record["translucency"], record["variation"] = m.translucency, m.variation
-        record["noise_scale"], record["noise_seed"], record["soil"] = m.noise_scale, m.noise_seed, m.soil
+        record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
+        record["soil"] = m.soil
     return packed
 
 
@@ -549,7 +550,8 @@ class Renderer:
                                 buffers.firsts, self.upload("lights", lights), buffers.soil_map],
             "shading": [shading],
             "soil grid": [buffers.soil_grid],
-            "sky buffers": [self.upload("sky", sky), self.upload("sky irradiance", sky_irradiance(sky)),
+            "sky buffers": [self.upload("sky", sky),
+                            self.upload("sky irradiance", sky_irradiance(sky)),
                             self.upload("sky pattern", sky_pattern)],
             "sky light": [sky_light],
             "camera": [camera],
@@ -570,8 +572,8 @@ class Renderer:
 
         self.launch(self.kernels["render"], tiles_y * band,
                     lambda first, end: [*args, *render_args(
-                        {"launch": [np.int32(first), np.int32(end)], "outputs": [image_buf, rays_buf]},
-                        RENDER_LAUNCH_ARGS)],
+                        {"launch": [np.int32(first), np.int32(end)],
+                         "outputs": [image_buf, rays_buf]}, RENDER_LAUNCH_ARGS)],
                     None if progress is None else (lambda first, end: progress(rows_done(first, end))),
                     chunk=bands * band)
         self.download(image, image_buf)

@@ -142,7 +142,8 @@ def sky_radiance(record: np.ndarray, d: np.ndarray) -> np.ndarray:
     if int(record["model"]) == SKY_GRADIENT:
         up = np.maximum(d[:, 1], 0.0)[:, None]
         t = up * (2.0 - up)
-        return record["horizon"].astype(np.float64) * (1 - t) + record["zenith"].astype(np.float64) * t
+        horizon, zenith = record["horizon"].astype(np.float64), record["zenith"].astype(np.float64)
+        return horizon * (1 - t) + zenith * t
     a, b, c, d_, e = record["perez"][:, :3].astype(np.float64)
     cos_theta = np.maximum(d[:, 1], 1e-3)[:, None]
     cos_gamma = np.clip(d @ record["toward_sun"].astype(np.float64), -1.0, 1.0)[:, None]
