@@ -8,8 +8,9 @@ import trimesh
 from forestcl import (BARK, Camera, DaylightSky, Fog, GradientSky, Light, Renderer, Scene,
                       SunLight)
 from forestcl.trace import device as devices
+from forestcl.trace.layout import SRGB_FLOOR
 from forestcl.trace.render import sample_pattern
-from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_FLOOR, SRGB_LEVELS, srgb_to_linear
+from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_LEVELS, srgb_to_linear
 from test_render import make_mesh, make_still_life, still_life_scene
 
 HIGH_SUN = SunLight.from_angles(70.0, 180.0)

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_BLOCKS, LEAF_COUNT_BITS, \
-    LEAF_SIZE, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_COUNT_BITS, LEAF_SIZE, \
+    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 
 TEST_WIDTH = 2 * BLOCK_WIDTH    # triangles the kernel tests at once (float8): the SAH's leaf cost
 N_BINS = 16          # SAH bins per axis

@@ -169,8 +169,12 @@ class Accel:
     soup (float32 (T, 3, 3)), a Mesh or an InstancedMesh. Made by Renderer.prepare(); the
     Renderer builds one per scene for rendering, too.
 
-    timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and "blases built",
-    how many BLASes were not found in the renderer's cache."""
+    buffers: the device buffers of ACCEL_PARAMS (nodes or spheres, block ranges, triangle
+    blocks, instance records); root: where the kernels' walk starts, the TLAS's root node or
+    layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
+    "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
+    its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
+    "blases built", how many BLASes were not found in the renderer's cache."""
 
     def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
@@ -211,9 +215,7 @@ class Accel:
             arrays, self.root, tlas_timing = two_level(layout, blases, renderer.builder)
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
-        # The kernels' accel_root is `root`: where the walk starts in the node array, the TLAS's
-        # root or layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0).
-        # accel_n_instances: the instance records (spheres tests each one's sphere).
+        # The kernels' accel_n_instances (spheres tests each one's sphere).
         self.n_instances = len(arrays["instances"])
         # Whether some instance record moves its prototype (the kernels' accel_moves).
         self.moves = bool(arrays["instances"]["moves"].any())
