@@ -1,19 +1,34 @@
-/* Traversal of the two-level BVH (forestcl/accel.py): a TLAS over the instances' world boxes
+/* Traversal of the two-level BVH (forestcl/trace/accel.py): a TLAS over the instances' world boxes
  * whose leaves are instances, and a BLAS per prototype over its triangles, all 8-wide
- * (forestcl/bvh.py) and in one node array, the BLASes' first; the TLAS's root is node
- * a->count. A node is eight float8:
+ * (forestcl/trace/bvh.py) and in one node array, the BLASes' first; the walk starts at
+ * a->root, the TLAS's root node or ENTER_INSTANCE_0. A node is eight float8:
  * its eight child boxes as lo.x, hi.x, lo.y, hi.y, lo.z, hi.z, so one float8 slab test
  * covers all eight children; then the children as int8 (>= 0 an inner node; < 0 the
  * instance ~child in the TLAS, in a BLAS the leaf ~child: see LEAF_FIRST in triangle.cl);
  * then a pad, 256 bytes. */
+#ifndef FORESTCL_BVH_CL
+#define FORESTCL_BVH_CL
 
-/* STACK_SIZE comes from the host (forestcl/bvh.py), which checks every BVH's depth against it. */
+#include "triangle.cl"
+#include "instance.cl"
+
+/* STACK_SIZE comes from the host (forestcl/trace/layout.py), which checks every BVH's depth
+ * against it (forestcl/trace/bvh.py), as do the node's layout and ENTER_INSTANCE_0. */
+#if !defined(STACK_SIZE) || !defined(NODE_WIDTH) || !defined(NODE_ROWS) \
+    || !defined(NODE_CHILD_ROW) || !defined(ENTER_INSTANCE_0)
+#error "the BVH's layout comes from the host (forestcl/trace/layout.py)"
+#endif
+#if NODE_WIDTH != 8
+#error "the slab test is written for nodes of eight children (float8)"
+#endif
+#if ENTER_INSTANCE_0 != ~0
+#error "ENTER_INSTANCE_0 is instance 0's code as a TLAS leaf, ~0"
+#endif
 
 /* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error), so a
  * box is never missed by a ray that the watertight test finds a hit for inside it. */
 #define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
-#define NODE_SIZE 8
 
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
@@ -51,6 +66,22 @@ HOT void push(Stack *s, const int node, const float t)
         s->valid = s->sp - RING;
 }
 
+/* Put child c, entered at d, at stack position *top (and one up): with `sorted`, below the
+ * entries pushed since `base` that are nearer than it, so the nearest stays on top. */
+HOT void push_child(Stack *s, const int base, int *top, const int c, const float d,
+                    const bool sorted)
+{
+    int j = (*top)++;
+    if (sorted) {
+        for (; j > base && s->t[SLOT(j - 1)] < d; j--) {
+            s->node[j] = s->node[j - 1];
+            s->t[SLOT(j)] = s->t[SLOT(j - 1)];
+        }
+        s->t[SLOT(j)] = d;
+    }
+    s->node[j] = c;
+}
+
 /* Whether the ray enters a child of `node` before hit->t; if so the one to visit next goes to
  * *next_child: the nearest (with `nearest_first`; otherwise any), the others entered pushed,
  * nearer ones on top. The child visited next never touches the stack: most nodes a ray enters
@@ -59,7 +90,7 @@ HOT void push(Stack *s, const int node, const float t)
 HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit *hit, Stack *s,
                         const bool nearest_first, int *next_child)
 {
-    __global const float8 *b = (__global const float8 *)a->bounds + NODE_SIZE * node;
+    __global const float8 *b = (__global const float8 *)a->bounds + NODE_ROWS * node;
     /* The ray's near and far rows, by byte offsets made once per ray (ray.cl). */
     __global const char *row = (__global const char *)b;
 #define ROW(offset) (*(__global const float8 *)(row + (offset)))
@@ -82,7 +113,7 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
         return false;
 
     union { float8 v; float s[8]; } t = { t_near };
-    __global const int *child = (__global const int *)(b + 6);
+    __global const int *child = (__global const int *)(b + NODE_CHILD_ROW);
     int i = LOWEST_BIT(entered);
     entered &= entered - 1;
     int next = child[i];
@@ -108,15 +139,7 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
             c = nc;
             d = nd;
         }
-        int j = top++;
-        if (nearest_first) {
-            for (; j > base && s->t[SLOT(j - 1)] < d; j--) {
-                s->node[j] = s->node[j - 1];
-                s->t[SLOT(j)] = s->t[SLOT(j - 1)];
-            }
-            s->t[SLOT(j)] = d;
-        }
-        s->node[j] = c;
+        push_child(s, base, &top, c, d, nearest_first);
     } while (entered);
     /* Positions from base up hold their own distances now; those RING or more below the
      * top do not. (Any hit never reads them.) */
@@ -129,6 +152,22 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
     return true;
 }
 
+/* The next entry that the ray may still enter before its nearest hit (a box entered at
+ * hit->t itself may hold a hit that wins the tie) into *node; false when the stack is empty.
+ * A shadow ray's hit->t does not change, so it takes every entry. */
+HOT bool pop(Stack *s, const Hit *hit, const bool any_hit, int *node)
+{
+    for (;;) {
+        if (s->sp == 0)
+            return false;
+        s->sp--;
+        if (any_hit || s->sp < s->valid || s->t[SLOT(s->sp)] <= hit->t)
+            break;
+    }
+    *node = s->node[s->sp];
+    return true;
+}
+
 /* The nearest hit before hit->t, or with `any_hit` the first hit found before it. One
  * stack serves both levels: an instance's BLAS is walked with the ray in its object space
  * (where `moves`: some instance moves its prototype) until the INSTANCE_DONE entry pushed
@@ -136,13 +175,14 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
 HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, const bool moves,
               Stack *s)
 {
-    int node = a->count;
+    /* The TLAS's root, or ENTER_INSTANCE_0: as a TLAS leaf (< 0), the instance to enter. */
+    int node = a->root;
     int instance = -1, id = 0;   /* the instance being walked; -1 in the TLAS */
     bool moved = false;          /* whether r is in its object space */
     /* The ray in use, the world's or the instance's. A copy: a pointer that switches between
-     * the two saved PoCL 7% of a primary ray's instructions, but Intel's CPU runtime compiles
-     * it to a traversal that had not finished 100,000 rays after 40 s (0.05 s as a copy).
-     * Without `moves` it is never replaced, and the walk keeps its vectors in registers. */
+     * the two saves PoCL instructions, but Intel's CPU runtime compiles it to a traversal
+     * far slower than the copy's. Without `moves` it is never replaced,
+     * and the walk keeps its vectors in registers. */
     Ray r = *world;
     for (;;) {
         if (node >= 0) {
@@ -155,15 +195,15 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
                 r = *world;
         } else if (instance < 0) {
             instance = ~node;
-            __global const float4 *m = a->instances + INSTANCE_SIZE * instance;
-            const int4 info = as_int4(m[3]);
-            id = info.y;
-            moved = info.z != 0;
+            __global const Instance *m = a->instances + instance;
+            const int4 info = m->info;
+            id = INSTANCE_ID(info);
+            moved = INSTANCE_MOVES(info) != 0;
             if (moves && moved)
                 r = object_ray(m, world);
             /* At t = -inf, it is never dropped. */
             push(s, INSTANCE_DONE, -INFINITY);
-            node = info.x;
+            node = INSTANCE_ENTRY(info);
             continue;
         } else if (any_hit) {
             if (any_in_leaf(a, &r, ~node, hit)) {
@@ -173,23 +213,14 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
         } else {
             closest_in_leaf(a, &r, ~node, hit, instance, id);
         }
-        /* The next entry that the ray may still enter before its nearest hit (a box entered
-         * at hit->t itself may hold a hit that wins the tie). A shadow ray's hit->t does not
-         * change. */
-        for (;;) {
-            if (s->sp == 0)
-                return;
-            s->sp--;
-            if (any_hit || s->sp < s->valid || s->t[SLOT(s->sp)] <= hit->t)
-                break;
-        }
-        node = s->node[s->sp];
+        if (!pop(s, hit, any_hit, &node))
+            return;
     }
 }
 
 /* The walk, compiled twice: a scene where no instance moves (a Mesh or a soup, traced as one
  * tree) never replaces its ray, which spares PoCL rebuilding the ray's vectors after every
- * pop: 12% of a primary ray's instructions. */
+ * pop, a good share of a primary ray's instructions. */
 HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
     /* One stack for both: PoCL keeps a private array for every work-item of a work-group,
@@ -202,3 +233,5 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
     else
         walk(a, world, hit, any_hit, false, &s);
 }
+
+#endif  /* FORESTCL_BVH_CL */

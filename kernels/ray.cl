@@ -3,7 +3,17 @@
  * Contraction into fused multiply-adds is off for the whole program: the watertight test
  * relies on an edge shared by two triangles giving exactly opposite edge functions, which
  * fma(a, b, -c * d) does not. */
+#ifndef FORESTCL_RAY_CL
+#define FORESTCL_RAY_CL
+
 #pragma OPENCL FP_CONTRACT OFF
+
+#ifndef NODE_WIDTH
+#error "NODE_WIDTH comes from the host (forestcl/trace/layout.py)"
+#endif
+/* The bytes of a BVH node's row of NODE_WIDTH floats (a power of two: the far row of an axis
+ * is its near row's offset XOR this). */
+#define NODE_ROW_BYTES (NODE_WIDTH * 4)
 
 typedef struct {
     float3 org, dir;
@@ -26,27 +36,32 @@ typedef struct {
     int prim, block, lane, instance, id;
 } Hit;
 
-/* The scene's acceleration structure, as the kernels receive it (see forestcl/accel.py). */
+typedef struct Instance Instance;    /* an instance record (instance.cl) */
+
+/* The scene's acceleration structure, as the kernels receive it (see forestcl/trace/accel.py
+ * and forestcl/trace/render.py's Accel). */
 typedef struct {
     __global const float4 *bounds;     /* bvh: a 256-byte record per node; spheres: one sphere
                                           per instance */
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
     __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
-    __global const float4 *instances;  /* INSTANCE_SIZE float4 per instance (instance.cl) */
-    int count;                         /* bvh: the TLAS's root node; spheres: the number of
-                                          instances */
+    __global const Instance *instances;   /* instance.cl */
+    int root;                          /* bvh: where the walk starts, the TLAS's root node, or
+                                          ENTER_INSTANCE_0 where the scene is one tree entered
+                                          through its one instance (bvh.cl); spheres: unused */
+    int n_instances;                   /* the instance records (spheres tests each one) */
     int moves;                         /* whether some instance moves its prototype */
 } Accel;
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
-    __global const float4 *accel_blocks, __global const float4 *accel_instances, \
-    const int accel_count, const int accel_moves
-#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_count, \
-    accel_moves }
+    __global const float4 *accel_blocks, __global const Instance *accel_instances, \
+    const int accel_root, const int accel_n_instances, const int accel_moves
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_root, \
+    accel_n_instances, accel_moves }
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a
- * GPU packs warps) to run each one on its own. Measured there: 6.8 times the rays per second;
+ * GPU packs warps) to run each one on its own, which traces far more rays a second there;
  * PoCL, which does not pack these loops, is unchanged. */
 #define KERNEL __kernel __attribute__((vec_type_hint(float8)))
 
@@ -131,12 +146,12 @@ Ray make_ray(const float3 org, const float3 dir)
      * direction's sign bit is set (-0 counts as negative, as its inverse is -inf; PoCL's
      * signbit and fabs are calls). */
     const int3 bits = as_int3(dir);
-    r.near_x = bits.x < 0 ? 32 : 0;
-    r.near_y = bits.y < 0 ? 96 : 64;
-    r.near_z = bits.z < 0 ? 160 : 128;
-    r.far_x = r.near_x ^ 32;
-    r.far_y = r.near_y ^ 32;
-    r.far_z = r.near_z ^ 32;
+    r.near_x = bits.x < 0 ? 1 * NODE_ROW_BYTES : 0;
+    r.near_y = bits.y < 0 ? 3 * NODE_ROW_BYTES : 2 * NODE_ROW_BYTES;
+    r.near_z = bits.z < 0 ? 5 * NODE_ROW_BYTES : 4 * NODE_ROW_BYTES;
+    r.far_x = r.near_x ^ NODE_ROW_BYTES;
+    r.far_y = r.near_y ^ NODE_ROW_BYTES;
+    r.far_z = r.near_z ^ NODE_ROW_BYTES;
 
     const float3 a = as_float3(bits & 0x7fffffff);
     r.kz = a.x > a.y ? (a.x > a.z ? 0 : 2) : (a.y > a.z ? 1 : 2);
@@ -162,3 +177,5 @@ inline Hit no_hit(const float t_max)
     Hit h = { t_max, -1, -1, -1, 0, 0 };
     return h;
 }
+
+#endif  /* FORESTCL_RAY_CL */

@@ -1,16 +1,48 @@
 /* Shading of a hit: the paper's ambient and diffuse terms plus a Blinn-Phong highlight,
  * for every light a shadow ray finds visible, in linear light (every colour below is linear;
- * forestcl/render.py converts them from sRGB and turns a sun with a disc into one directional
+ * forestcl/trace/render.py converts them from sRGB and turns a sun with a disc into one directional
  * light per sample direction). The ambient light Ia is the sky's, seen through the gaps
  * around the hit (sky light), or one constant; translucent surfaces (leaves) pass light from
  * their far side through to the viewer's.
  *
- * materials: MATERIAL_SIZE float4 per material: (colour, ka), (specular colour, kd),
- *            (ks, shininess, translucency, variation), (noise scale, noise seed bits, soil, 0)
- * lights:    two float4 per light: (position, 1) for a point light or (direction towards
- *            the light, 0) for the sun, then (colour * intensity, 0). No distance falloff. */
+ * The host packs the materials and lights as layout.MATERIAL and layout.LIGHT records. */
+#ifndef FORESTCL_SHADE_CL
+#define FORESTCL_SHADE_CL
 
-#define MATERIAL_SIZE 4
+#include "ray.cl"
+#include "triangle.cl"
+#include "instance.cl"
+#include "sky.cl"
+#include "accel.cl"
+
+#if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
+#error "the material and light records come from the host (forestcl/trace/layout.py)"
+#endif
+
+/* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
+ * translucency, variation), (noise scale, noise seed as uint bits, soil, 0). */
+typedef struct {
+    float4 color_ka, specular_kd, surface, noise;
+} Material;
+#define MATERIAL_COLOR(m) ((m)->color_ka.xyz)
+#define MATERIAL_KA(m) ((m)->color_ka.w)
+#define MATERIAL_SPECULAR_COLOR(m) ((m)->specular_kd.xyz)
+#define MATERIAL_KD(m) ((m)->specular_kd.w)
+#define MATERIAL_KS(m) ((m)->surface.x)
+#define MATERIAL_SHININESS(m) ((m)->surface.y)
+#define MATERIAL_TRANSLUCENCY(m) ((m)->surface.z)
+#define MATERIAL_VARIATION(m) ((m)->surface.w)
+#define MATERIAL_NOISE_SCALE(m) ((m)->noise.x)
+#define MATERIAL_NOISE_SEED(m) as_uint((m)->noise.y)
+#define MATERIAL_SOIL(m) ((m)->noise.z)
+typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
+
+/* A light: where.xyz is a point light's position (where.w = 1) or the direction towards the
+ * sun (where.w = 0); power.xyz its colour times its intensity. No distance falloff. */
+typedef struct {
+    float4 where, power;
+} Light;
+typedef char light_size_check[sizeof(Light) == 16 * LIGHT_SIZE ? 1 : -1];
 
 /* A shadow ray toward a point light stops this fraction of the way, short of the light. */
 #define SHADOW_REACH (1.0f - 1e-4f)
@@ -52,6 +84,17 @@ inline uint hash32(uint x)
     return x ^ (x >> 16);
 }
 
+/* Salts of the shading's random choices: each keys one use of hash32 or value_noise, so that
+ * no two draw the same numbers. The lattice steps are odd constants (golden-ratio and
+ * murmur-style) that spread neighbouring cells' hashes. */
+#define NOISE_STEP_X 0x9e3779b1u         /* value_noise: the lattice's x step */
+#define NOISE_STEP_Z 0x85ebca77u         /* value_noise: the lattice's z step */
+#define SALT_BRIGHTNESS 0x2545f491u      /* a material's brightness noise, coarse */
+#define SALT_BRIGHTNESS_FINE 0x9e3779b9u /* and fine */
+#define SALT_HUE 0x85ebca6bu             /* its hue noise */
+#define SALT_TREE 0x27d4eb2fu            /* an object's (tree's) own variation */
+#define SALT_SOIL_EDGE 0x68e31da4u       /* the noise that breaks a soil patch's edge */
+
 /* The top 24 bits of h as a float in [0, 1). */
 inline float unit_float(const uint h)
 {
@@ -60,27 +103,34 @@ inline float unit_float(const uint h)
 
 /* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. A
  * lattice point's value is one hash of its two coordinates, each times an odd constant, and
- * the key: four hashes a noise instead of six, 0.9% of a picture's instructions for the
- * ground's three noises. */
+ * the key: four hashes a noise instead of six, for the ground's three noises. */
 float value_noise(const float2 q, const uint key)
 {
     const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
-    const uint x0 = (uint)(int)cell.x * 0x9e3779b1u, x1 = x0 + 0x9e3779b1u;
-    const uint z = (uint)(int)cell.y * 0x85ebca77u, z0 = z ^ key, z1 = (z + 0x85ebca77u) ^ key;
+    const uint x0 = (uint)(int)cell.x * NOISE_STEP_X, x1 = x0 + NOISE_STEP_X;
+    const uint z = (uint)(int)cell.y * NOISE_STEP_Z, z0 = z ^ key, z1 = (z + NOISE_STEP_Z) ^ key;
     const float v00 = unit_float(hash32(x0 ^ z0)), v10 = unit_float(hash32(x1 ^ z0));
     const float v01 = unit_float(hash32(x0 ^ z1)), v11 = unit_float(hash32(x1 ^ z1));
     return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
 }
 
+/* Which object (tree) a hit belongs to: each instance's first triangle in the kernels'
+ * numbering (`first`, n of them), and whether a hit's instance must be searched for among
+ * them (in a flattened scene, where they ascend) rather than read from the hit. */
+typedef struct {
+    __global const int *first;
+    int n, search;
+} Objects;
+
 /* The object (tree) the hit belongs to, and its triangle's index within its prototype: the
- * same numbers in every accel mode. firsts: each instance's first triangle in the kernels'
- * numbering; in a flattened scene (search) they ascend, n_firsts of them, and the instance
- * is the last one at or below the triangle. */
-int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, const int search)
+ * same numbers in every accel mode. In a flattened scene the instance is the last one whose
+ * first triangle is at or below the hit's. */
+int2 hit_object(const Hit *hit, const Objects *objects)
 {
+    __global const int *firsts = objects->first;
     int object = hit->id;
-    if (search) {
-        int lo = 0, hi = n_firsts - 1;
+    if (objects->search) {
+        int lo = 0, hi = objects->n - 1;
         while (lo < hi) {
             const int mid = (lo + hi + 1) / 2;
             if (firsts[mid] <= hit->prim)
@@ -93,9 +143,16 @@ int2 hit_object(const Hit *hit, __global const int *firsts, const int n_firsts, 
     return (int2)(object, hit->prim - firsts[object]);
 }
 
-/* Where the ground turns to bare soil under the trees: a grid of weights over the xz plane
- * (forestcl/trace/scene.py, soil_map), its frame (x0, z0, 1 / cell, 0), its size (W, H) and the
- * soil's colour. */
+/* Where the ground turns to bare soil under the trees, as the render kernel receives it
+ * beside the map (layout.SOIL): the frame of the grid (x0, z0, 1 / cell, 0), the soil's
+ * colour (linear, 0) and the grid's size. */
+typedef struct {
+    float4 frame, color;
+    int width, height, pad0, pad1;
+} SoilGrid;
+
+/* The same with its grid of weights over the xz plane (forestcl/trace/scene.py, soil_map),
+ * size (W, H). */
 typedef struct {
     __global const float *map;
     float4 frame;
@@ -118,27 +175,27 @@ float soil_at(const Soil *soil, const float2 xz)
 
 /* The material's colour varied at the hit: in brightness and from yellow-green to blue-green,
  * by two numbers in [-1, 1]. Per object and per pair of triangles (a leaf card's two halves
- * alike: the hit's object and triangle, found from `firsts` as hit_object does), or with a
+ * alike: the hit's object and triangle, as hit_object finds them), or with a
  * noise scale by noise over the world at the point p. A material with soil
  * (the ground) then turns to the soil's colour under the trees, the edge of each patch broken
  * by noise. */
-float3 varied_color(__global const float4 *m, const float3 p, const Hit *hit,
-                    __global const int *firsts, const int n_firsts, const int search_firsts,
-                    const Soil *soil)
+float3 varied_color(__global const Material *m, const float3 p, const Hit *hit,
+                    const Objects *objects, const Soil *soil)
 {
-    const float variation = m[2].w, scale = m[3].x, soil_share = m[3].z;
-    float3 c = m[0].xyz;
+    const float variation = MATERIAL_VARIATION(m), scale = MATERIAL_NOISE_SCALE(m);
+    const float soil_share = MATERIAL_SOIL(m);
+    float3 c = MATERIAL_COLOR(m);
     float bright = 0.0f, hue = 0.0f;
-    const uint seed = hash32(as_uint(m[3].y));
+    const uint seed = hash32(MATERIAL_NOISE_SEED(m));
     if (variation != 0.0f) {
         if (scale > 0.0f) {
             const float2 q = p.xz / scale;
-            bright = 0.65f * value_noise(q, seed ^ 0x2545f491u)
-                   + 0.35f * value_noise(2.7f * q, seed ^ 0x9e3779b9u);
-            hue = value_noise(0.6f * q + 17.0f, seed ^ 0x85ebca6bu);
+            bright = 0.65f * value_noise(q, seed ^ SALT_BRIGHTNESS)
+                   + 0.35f * value_noise(2.7f * q, seed ^ SALT_BRIGHTNESS_FINE);
+            hue = value_noise(0.6f * q + 17.0f, seed ^ SALT_HUE);
         } else {
-            const int2 object = hit_object(hit, firsts, n_firsts, search_firsts);
-            const uint tree = hash32((uint)object.x ^ 0x27d4eb2fu);
+            const int2 object = hit_object(hit, objects);
+            const uint tree = hash32((uint)object.x ^ SALT_TREE);
             const uint card = hash32((uint)(object.y >> 1) ^ tree);
             bright = 0.6f * (2.0f * unit_float(tree) - 1.0f) + 0.4f * (2.0f * unit_float(card) - 1.0f);
             hue = 0.7f * (2.0f * unit_float(hash32(tree)) - 1.0f)
@@ -150,7 +207,7 @@ float3 varied_color(__global const float4 *m, const float3 p, const Hit *hit,
     if (soil_share > 0.0f) {
         const float w = soil_at(soil, p.xz);
         if (w > 0.0f) {
-            const float edge = value_noise(1.3f * p.xz, seed ^ 0x68e31da4u);
+            const float edge = value_noise(1.3f * p.xz, seed ^ SALT_SOIL_EDGE);
             const float bare = soil_share * clamp(1.8f * w - 0.35f + 0.45f * edge, 0.0f, 1.0f);
             c = mix(c, soil->color * (1.0f + 0.5f * variation * bright), bare);
         }
@@ -174,8 +231,9 @@ inline float3 decode_normal(const uint code)
 
 /* The object-to-world linear map of an instance record's object-from-world rows, applied to
  * the vector d: the inverse through the rows' cross products. */
-inline float3 to_world(__global const float4 *m, const float3 d)
+inline float3 to_world(__global const Instance *instance, const float3 d)
 {
+    __global const float4 *m = instance->object_from_world;
     const float3 r0 = m[0].xyz, r1 = m[1].xyz, r2 = m[2].xyz;
     const float3 c0 = cross(r1, r2), c1 = cross(r2, r0), c2 = cross(r0, r1);
     return (c0 * d.x + c1 * d.y + c2 * d.z) / dot(r0, c0);
@@ -197,13 +255,13 @@ typedef struct {
 Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const uint *normals,
                    const int smooth)
 {
-    __global const float4 *tri = a->blocks + BLOCK_SIZE * hit->block;
+    __global const float4 *tri = a->blocks + BLOCK_ROWS * hit->block;
     const int i = hit->lane;
     const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
     const float3 v1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i));
     const float3 v2 = (float3)(lane(tri[6], i), lane(tri[7], i), lane(tri[8], i));
-    __global const float4 *m = a->instances + INSTANCE_SIZE * hit->instance;
-    const bool moved = as_int(m[3].z) != 0;
+    __global const Instance *m = a->instances + hit->instance;
+    const bool moved = INSTANCE_MOVES(m->info) != 0;
     const float3 e1 = v1 - v0, e2 = v2 - v0, n_object = cross(e1, e2);
     Surface s;
     s.p = r->org + hit->t * r->dir;
@@ -280,6 +338,16 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
     return normalize(r * cos(phi) * u + r * sin(phi) * v + sqrt(fmax(1.0f - s1, 0.0f)) * n);
 }
 
+/* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
+ * ambient instead), the sky, its irradiance and the pattern of ray directions. */
+typedef struct {
+    float3 ambient;
+    __global const Sky *sky;
+    __global const float4 *irradiance;
+    __global const float2 *pattern;
+    int n_sky;
+} Ambient;
+
 /* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
  * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth)
  * times the share of it that n_sky cosine-weighted rays about n find open.
@@ -287,10 +355,12 @@ float3 cosine_direction(const float3 n, const float s1, const float s2)
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
  * along the rays, so an open sky gives the smooth irradiance exactly. */
-float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3 shading,
-                    __global const float4 *sky, __global const float4 *irradiance,
-                    __global const float2 *pattern, const int n_sky, const uint key, int *rays)
+float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, const float3 n,
+                    const float3 shading, const uint key, int *rays)
 {
+    __global const Sky *sky = ambient->sky;
+    __global const float2 *pattern = ambient->pattern;
+    const int n_sky = ambient->n_sky;
     const float2 shift = (float2)(unit_float(key), unit_float(hash32(key)));
     const float3 origin = sky_ray_origin(p, n);
     float3 open = 0.0f, all = 0.0f;
@@ -303,17 +373,23 @@ float3 sky_light_at(const Accel *a, const float3 p, const float3 n, const float3
         if (unblocked(a, origin, d, INFINITY, rays))
             open += radiance;
     }
-    return sky_irradiance(irradiance, shading) * (open / all);
+    return sky_irradiance(ambient->irradiance, shading) * (open / all);
 }
 
-/* What shade() needs to know about the sky light: n_sky rays per hit (0: the constant
- * ambient instead), the sky, its irradiance and the pattern of ray directions. */
+/* What shading reads beside the accel: each triangle's material and vertex normal codes (used
+ * with `smooth`), the materials, which object a hit is in, the lights, the soil and the sky
+ * light. The render kernel makes it from its arguments. */
 typedef struct {
-    float3 ambient;
-    __global const float4 *sky, *irradiance;
-    __global const float2 *pattern;
-    int n_sky;
-} Ambient;
+    __global const int *material_ids;
+    __global const Material *materials;
+    __global const uint *normals;
+    int smooth;
+    Objects objects;
+    __global const Light *lights;
+    int n_lights;
+    Soil soil;
+    Ambient ambient;
+} Shading;
 
 /* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
  * shadow and sky rays cast. The shading normal decides which side a light is on and gives
@@ -322,34 +398,31 @@ typedef struct {
  * Without `ambient_light` the ambient term is left out, for a path that bounces on from here
  * to find it; *surface and *albedo (ka times the colour, what the ambient term reflects)
  * receive what the bounce needs. */
-float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *material_ids,
-             __global const uint *normals, const int smooth, const Soil *soil,
-             __global const float4 *materials, __global const int *firsts, const int n_firsts,
-             const int search_firsts, __global const float4 *lights, const int n_lights,
-             const Ambient *ambient, const bool ambient_light, const uint key, int *rays,
-             Surface *surface, float3 *albedo)
+float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
+             const bool ambient_light, const uint key, int *rays, Surface *surface, float3 *albedo)
 {
-    __global const float4 *m = materials + MATERIAL_SIZE * material_ids[hit->prim];
-    const float3 specular = m[1].xyz;
-    const float ka = m[0].w, kd = m[1].w, ks = m[2].x, shininess = m[2].y;
-    const float translucency = m[2].z;
+    const Ambient *ambient = &scene->ambient;
+    __global const Light *lights = scene->lights;
+    __global const Material *m = scene->materials + scene->material_ids[hit->prim];
+    const float3 specular = MATERIAL_SPECULAR_COLOR(m);
+    const float ka = MATERIAL_KA(m), kd = MATERIAL_KD(m), ks = MATERIAL_KS(m);
+    const float shininess = MATERIAL_SHININESS(m), translucency = MATERIAL_TRANSLUCENCY(m);
 
-    const Surface s = surface_at(a, r, hit, normals, smooth);
+    const Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
     const float3 n = s.normal;
-    const float3 color = varied_color(m, s.p, hit, firsts, n_firsts, search_firsts, soil);
+    const float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
     const float3 view = -unit3(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
     float3 c = 0.0f;
     if (ambient_light)
         c = ka * color * (ambient->n_sky > 0
-                          ? sky_light_at(a, s.p, s.geometric, n, ambient->sky, ambient->irradiance,
-                                         ambient->pattern, ambient->n_sky, key, rays)
+                          ? sky_light_at(a, ambient, s.p, s.geometric, n, key, rays)
                           : ambient->ambient);
     *surface = s;
     *albedo = ka * color;
-    for (int k = 0; k < n_lights; k++) {
-        const float4 where = lights[2 * k];
+    for (int k = 0; k < scene->n_lights; k++) {
+        const float4 where = lights[k].where;
         float3 l = where.xyz;
         float reach = INFINITY;
         if (where.w != 0.0f) {
@@ -367,12 +440,14 @@ float3 shade(const Accel *a, const Ray *r, const Hit *hit, __global const int *m
                 const float n_h = fmax(dot(n, normalize(l + view)), 0.0f);
                 reflected += ks * pow(n_h, shininess) * specular;
             }
-            c += lights[2 * k + 1].xyz * reflected;
+            c += lights[k].power.xyz * reflected;
         } else if (n_l < 0.0f && translucency > 0.0f) {
             /* Lit from behind: the light that reaches the far side passes through, tinted. */
             if (unblocked(a, offset_ray_origin(s.p, -s.geometric), l, reach, rays))
-                c += lights[2 * k + 1].xyz * (translucency * kd * -n_l) * color;
+                c += lights[k].power.xyz * (translucency * kd * -n_l) * color;
         }
     }
     return c;
 }
+
+#endif  /* FORESTCL_SHADE_CL */

@@ -1,6 +1,11 @@
 /* The paper's acceleration: each instance's bounding sphere, then all of its prototype's
  * triangles. bounds holds (centre, radius) per instance in world space and links the range
  * of each prototype's triangle4 blocks: prototype p owns blocks links[p] .. links[p + 1] - 1. */
+#ifndef FORESTCL_SPHERES_CL
+#define FORESTCL_SPHERES_CL
+
+#include "triangle.cl"
+#include "instance.cl"
 
 /* The paper's geometric test, for any direction length: the ray meets the sphere ahead of
  * its origin, or starts inside it. The host pads radii against rounding. */
@@ -20,15 +25,16 @@ HOT bool hits_sphere(const Ray *r, const float4 sphere)
 
 HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit)
 {
-    for (int i = 0; i < a->count; i++) {
+    for (int i = 0; i < a->n_instances; i++) {
         if (!hits_sphere(world, a->bounds[i]))
             continue;
-        __global const float4 *m = a->instances + INSTANCE_SIZE * i;
-        const int4 info = as_int4(m[3]);
-        const Ray r = info.z ? object_ray(m, world) : *world;
-        for (int b = a->links[info.x]; b < a->links[info.x + 1]; b++) {
+        __global const Instance *m = a->instances + i;
+        const int4 info = m->info;
+        const int prototype = INSTANCE_ENTRY(info);
+        const Ray r = INSTANCE_MOVES(info) ? object_ray(m, world) : *world;
+        for (int b = a->links[prototype]; b < a->links[prototype + 1]; b++) {
             if (!any_hit) {
-                closest_in_block(a, &r, b, hit, i, info.y);
+                closest_in_block(a, &r, b, hit, i, INSTANCE_ID(info));
             } else if (any_in_block(a, &r, b, hit)) {
                 hit->prim = 0;
                 return;
@@ -36,3 +42,5 @@ HOT void traverse(const Accel *a, const Ray *world, Hit *hit, const bool any_hit
         }
     }
 }
+
+#endif  /* FORESTCL_SPHERES_CL */

@@ -8,8 +8,9 @@ import trimesh
 from forestcl import (BARK, Camera, DaylightSky, Fog, GradientSky, Light, Renderer, Scene,
                       SunLight)
 from forestcl.trace import device as devices
+from forestcl.trace.layout import SRGB_FLOOR
 from forestcl.trace.render import sample_pattern
-from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_FLOOR, SRGB_LEVELS, srgb_to_linear
+from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_LEVELS, srgb_to_linear
 from test_render import make_mesh, make_still_life, still_life_scene
 
 HIGH_SUN = SunLight.from_angles(70.0, 180.0)
@@ -79,8 +80,7 @@ def test_the_kernels_srgb_code_is_the_nearest_code_of_every_float(renderer):
     """srgb_code against the levels' definition, on the floats next to every level and every
     bucket's edge (where a wrong start or a missed step would show), on 2^20 others spread
     over [0, 1] and on values outside it."""
-    folder = devices.kernel_folder()
-    source = "\n".join(folder.joinpath(name).read_text() for name in ("ray.cl", "sky.cl"))
+    source = devices.program_source(["sky.cl"])      # sky.cl and what it includes
     program, _ = devices.build_program(renderer.context, source + ENCODE_KERNEL)
     first = np.float32(SRGB_FLOOR).view(np.uint32) >> 16
     edges = (np.arange(first, first + len(SRGB_BUCKET_CODES) + 1, dtype=np.uint32) << 16)

@@ -9,6 +9,8 @@ identity, so unique trees get one BLAS each; a soup is one object.
 rebuilds only its own) and a TLAS over the instances' world boxes (bvh.BoxTree), in one node
 array, the BLASes first and the TLAS after them. "flat": one BLAS over the world-space triangles and one identity
 instance. "spheres": per instance a world-space sphere, per prototype a range of blocks.
+
+Imports numpy, bvh.py, layout.py and geometry/ (meshes and instances); no OpenCL.
 """
 
 from __future__ import annotations
@@ -19,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BLOCK_WIDTH, BVH, LEAF_COUNT_BITS, NODE_WIDTH, STACK_SIZE, SahBuilder, TriangleBlocks, \
-    half_area, leaf_span, node_records, stack_entries
+from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, \
+    LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
 
-INSTANCE_SIZE = 4      # float4 per instance record (kernels/instance.cl)
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
@@ -47,7 +49,8 @@ class Layout:
     ranges         int64 (P + 1,)     prototype p owns triangles ranges[p] .. ranges[p + 1] - 1
     prototype_ids  int64 (N,)
     transforms     float32 (N, 3, 4)  object to world, or None where every instance is the identity
-    bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve
+    bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve, to
+                                      be built bottom-up along it (BVH.bottom_up)
     """
 
     triangles: np.ndarray
@@ -110,8 +113,8 @@ class Blas:
     """One prototype's BVH, numbered from 0: node records, triangle blocks (prims local to the
     prototype), its root box and depth."""
 
-    nodes: np.ndarray     # float32 (n, 8, NODE_WIDTH)
-    blocks: np.ndarray    # float32 (b, 10, BLOCK_WIDTH)
+    nodes: np.ndarray     # float32 (n, NODE_ROWS, NODE_WIDTH)
+    blocks: np.ndarray    # float32 (b, BLOCK_ROWS, BLOCK_WIDTH)
     lo: np.ndarray        # float32 (3,), +inf for an empty prototype
     hi: np.ndarray
     depth: int
@@ -121,13 +124,13 @@ def build_blases(triangles: np.ndarray, ranges: np.ndarray, bottom_up=None,
                  builder=SahBuilder) -> list[Blas]:
     """A Blas per group of triangles: `builder` (bvh.SahBuilder or build.PlocBuilder) builds
     all of them in one batch, cut apart; the groups marked `bottom_up` (bool (G,)) one by one
-    from their order (BVH.from_order)."""
+    bottom-up along their order (BVH.bottom_up)."""
     n_groups = len(ranges) - 1
     bottom_up = np.zeros(n_groups, bool) if bottom_up is None else np.asarray(bottom_up, bool)
     out: list[Blas | None] = [None] * n_groups
     for g in np.flatnonzero(bottom_up):
         size = ranges[g + 1] - ranges[g]
-        out[g] = _cut(BVH.from_order(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
+        out[g] = _cut(BVH.bottom_up(triangles[ranges[g]:ranges[g + 1]]), np.array([0, size]))[0]
     # Each run of consecutive groups to build is cut into batches of at most BATCH_TRIANGLES
     # (a larger group is a batch alone), each over a view of the triangles, no copy: the
     # builder's memory stays a few times one batch's, however large the scene.
@@ -176,7 +179,7 @@ def _cut(bvh: BVH, ranges: np.ndarray) -> list[Blas]:
 
 
 def _digest(triangles: np.ndarray, how: bytes) -> bytes:
-    """A BLAS's cache key: SHA-256 (twice blake2b's speed where the CPU has SHA instructions)
+    """A BLAS's cache key: SHA-256 (faster than blake2b where the CPU has SHA instructions)
     of how it is built and of its triangles' bytes, read in place."""
     digest = hashlib.sha256(how + b"\0")
     digest.update(np.ascontiguousarray(triangles))
@@ -198,8 +201,8 @@ class BlasCache:
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
         """A Blas per group, and how many had to be built. Groups are built `bottom_up` only
-        by a builder that `follows_curves`."""
-        bottom_up = np.asarray(bottom_up, bool) & builder.follows_curves
+        by a builder that `builds_bottom_up`."""
+        bottom_up = np.asarray(bottom_up, bool) & builder.builds_bottom_up
         digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
                    for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
@@ -218,14 +221,13 @@ class BlasCache:
         return [keep[d] for d in digests], len(missing)
 
 
-def _instance_records(inverse: np.ndarray, roots: np.ndarray, ids: np.ndarray,
+def _instance_records(inverse: np.ndarray, entries: np.ndarray, ids: np.ndarray,
                       moves: np.ndarray) -> np.ndarray:
-    """float32 (K, INSTANCE_SIZE, 4): the world-to-object rows, then (root, id, moves, 0) bits."""
-    records = np.zeros((len(ids), INSTANCE_SIZE, 4), np.float32)
-    records[:, :3] = inverse
-    info = np.zeros((len(ids), 4), np.int32)
-    info[:, 0], info[:, 1], info[:, 2] = roots, ids, moves
-    records[:, 3] = info.view(np.float32)
+    """layout.INSTANCE (K,): the world-to-object rows, where each enters its prototype, its
+    number and whether it moves."""
+    records = np.zeros(len(ids), INSTANCE)
+    records["object_from_world"] = inverse
+    records["entry"], records["id"], records["moves"] = entries, ids, moves
     return records
 
 
@@ -272,7 +274,7 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
         rows, present = inner[chosen], present[chosen]
         kids = nodes[code[rows]]
         kid_inst = np.repeat(instance[rows], present.sum(axis=1))
-        kid_code = kids[:, 6].view(np.int32)[present].astype(np.int64)
+        kid_code = kids[:, NODE_CHILD_ROW].view(np.int32)[present].astype(np.int64)
         kid_lo = kids[:, 0:6:2].transpose(0, 2, 1)[present]
         kid_hi = kids[:, 1:6:2].transpose(0, 2, 1)[present]
         moved = None if layout.transforms is None else layout.transforms[kid_inst]
@@ -288,8 +290,9 @@ def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndar
 
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
-    another, then the TLAS, whose root goes to the kernels as the accel count (a node, or
-    ~instance). Returns (arrays, root, {"tlas build": seconds}). `blases` is emptied as its
+    another, then the TLAS, whose root goes to the kernels as the accel's root (a node, or
+    layout.ENTER_INSTANCE_0). Returns (arrays, root, {"tlas build": seconds}). `blases` is
+    emptied as its
     blocks are copied, so that a BLAS nothing else keeps is freed as soon as it is copied,
     not after the whole scene's copy is made.
 
@@ -315,10 +318,10 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     # The rows past the TLAS are never touched, so they take no memory.
     n_blas = int(node_counts.sum())
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
-    store = aligned_empty((n_blas + most_leaves, 8, NODE_WIDTH), np.float32)
+    store = aligned_empty((n_blas + most_leaves, NODE_ROWS, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
     blocks = (blases[0].blocks if lone else
-              aligned_empty((int(block_counts.sum()), 10, BLOCK_WIDTH), np.float32))
+              aligned_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for n0, b0 in zip(node_first, block_first):
         b = blases.pop(0)
@@ -327,19 +330,19 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
         # A leaf's link moves by its BLAS's first block.
-        kids = own[:, 6].view(np.int32)
+        kids = own[:, NODE_CHILD_ROW].view(np.int32)
         leaf = (kids < 0) & np.isfinite(own[:, 0])
         kids[leaf] = ~(~kids[leaf] + (int(b0) << LEAF_COUNT_BITS))
     if not lone:    # a lone BLAS's prims are already the scene's
-        prims = blocks[:, 9].view(np.int32)
+        prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
         np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
                out=prims, where=prims >= 0)
     # In place: an inner link moves by its BLAS's first node.
-    kids = nodes[:, 6].view(np.int32)
+    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids,
            where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
-        blocks = np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+        blocks = np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
@@ -348,10 +351,9 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
     # A merged scene is not re-braided: its TLAS is the top of one tree, and opening the
-    # BLASes into it only replaces their own subtrees by the box builder's (the reference
-    # forest's whole picture took 1.24 times as long with 65,536 TLAS leaves as with one
-    # per tree, which was as fast as flat mode). Nor is a lone instance, which overlaps
-    # nothing.
+    # BLASes into it only replaces their own subtrees by the box builder's, which traces
+    # slower than one TLAS leaf per tree (as fast as flat mode). Nor is a lone instance,
+    # which overlaps nothing.
     merged = layout.placed_once and len(instance) > 0
     entry_level = 0
     if not merged and len(instance) > 1:
@@ -384,12 +386,12 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
                          f"{STACK_SIZE}")
     root = n_blas
     if merged:
-        instance, code, root = np.zeros(1, np.int64), code[:1], ~0
+        instance, code, root = np.zeros(1, np.int64), code[:1], ENTER_INSTANCE_0
 
     # One record per TLAS leaf, in its order: the instance's inverse and where to enter.
     records = _instance_records(layout.inverses()[instance], code, instance, layout.moves()[instance])
     if not len(records):      # OpenCL has no empty buffers
-        records = np.zeros((1, INSTANCE_SIZE, 4), np.float32)
+        records = np.zeros(1, INSTANCE)
     arrays = {"bvh nodes": nodes, "links": np.zeros(1, np.int32), "triangle blocks": blocks,
               "instances": records}
     return arrays, root, {"tlas build": time.perf_counter() - start}
@@ -428,6 +430,6 @@ def sphere_arrays(layout: Layout) -> dict:
         radius = radius * np.linalg.norm(m[:, :, :3], ord=2, axis=(1, 2))
     radius = radius * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centre).max(axis=1, initial=0.0)
     records = _instance_records(layout.inverses(), ids, np.arange(layout.n_instances), layout.moves())
-    packed = blocks.packed if len(blocks.packed) else np.zeros((1, 10, BLOCK_WIDTH), np.float32)
+    packed = blocks.packed if len(blocks.packed) else np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
     return {"spheres": np.column_stack([centre, radius]).astype(np.float32), "block ranges": links,
             "triangle blocks": packed, "instances": records}

@@ -13,6 +13,8 @@ opens its largest-area children, as bvh._collapse does on the host), and so does
 leaves' triangles into blocks (as many as a leaf fills, bvh.leaf_layout); only the node
 records and the blocks come back, renumbered in depth-first order by bvh.depth_first, so both
 builders give BVH and BoxTree objects that the rest of the package reads alike.
+
+Imports pyopencl, device.py, bvh.py, layout.py and geometry.mesh; nothing above trace/ but geometry/.
 """
 
 from __future__ import annotations
@@ -24,22 +26,19 @@ import pyopencl as cl
 
 from . import device as devices
 from ..geometry.mesh import aligned_empty
-from .bvh import BLOCK_WIDTH, BVH, LEAF_SIZE, NODE_WIDTH, BoxTree, TriangleBlocks, check_depth, \
-    depth_first, leaf_layout, leaf_links
+from .bvh import BVH, BoxTree, TriangleBlocks, check_depth, depth_first, leaf_layout, leaf_links
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_CHILD_ROW, NODE_ROWS, \
+    NODE_WIDTH, RADIX_BITS
 
-# Neighbours searched on either side (one float8 each in the kernel): 8 is where Meister and
-# Bittner's SAH cost levels off.
-NEIGHBOURS = 8
 # Items one work-item walks in order in a histogram, a scatter or a prefix sum.
 CHUNK = 4096
 MAX_AXIS_BITS = 21   # Morton bits per axis when the groups leave room for them
-RADIX_BITS = 8
 
 
 class _Scratch:
     """Host memory that a CPU device's scratch buffers are carved from, build after build:
-    the pages the first build touched are not faulted in and zeroed again by the next (a fifth
-    of a build's time on PoCL went to the OS zeroing fresh pages). Each build starts again at
+    the pages the first build touched are not faulted in and zeroed again by the next (on PoCL
+    the OS zeroing fresh pages took a large share of a build's time). Each build starts again at
     its beginning; what does not fit gets a buffer of its own, and the next build finds the
     memory grown to hold it."""
 
@@ -69,17 +68,15 @@ class PlocBuilder:
     """Builds BLASes and TLASes with PLOC on a Renderer's device (build="ploc")."""
 
     name = "ploc"
-    # Terrains too are built by PLOC, not from their cells' curve (BVH.from_order): faster
-    # (2.1 M terrain triangles in 0.46 to 0.52 s on two compute units against 0.72 to 0.82 s),
-    # and a far better tree where a far field's rings follow the near grid, boxes turning
-    # their corners across the whole forest: the reference forest's primary rays meet 11.5
-    # nodes instead of 14.4.
-    follows_curves = False
+    # Terrains too are built by PLOC, not bottom-up from their cells' curve (BVH.bottom_up):
+    # faster, and a far better tree where a far field's rings follow the near grid, boxes
+    # turning their corners across the whole forest, so primary rays meet fewer nodes.
+    builds_bottom_up = False
 
     def __init__(self, context: cl.Context, queue: cl.CommandQueue, work_group_size: int):
         self.context, self.queue = context, queue
         self.device = context.devices[0]
-        source = devices.kernel_folder().joinpath("build.cl").read_text()
+        source = devices.program_source(devices.BUILDER_FILES)
         program, _ = devices.build_program(context, source)
         with devices.device_errors(self.device, "the builder's kernels could not be created"):
             self.kernels = {k.function_name: k for k in program.all_kernels()}
@@ -127,7 +124,7 @@ class PlocBuilder:
             # The leaves packed straight into depth-first order, as many blocks as each fills:
             # no reordered or compacted copy on the host. Aligned, so that the kernel writes
             # into it and a CPU device's traversal reads it, both in place (Renderer.upload).
-            blocks = aligned_empty((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
+            blocks = aligned_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
             packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
                                hostbuf=blocks)
             # Named, so that the host array it reads in place outlives the kernel.
@@ -249,13 +246,13 @@ class PlocBuilder:
             n_blocks += leaves
             frontier, width = next_frontier, inner
         check_depth(len(levels))
-        records = np.empty((n_nodes, 8, NODE_WIDTH), np.float32)
+        records = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         at = 0
         for buffer, width in pending:
             cl.enqueue_copy(self.queue, records[at:at + width], buffer)
             at += width
         bounds, children, leaf_order, roots = depth_first(
-            records[:, :6], records[:, 6].view(np.int32), levels)
+            records[:, :NODE_CHILD_ROW], records[:, NODE_CHILD_ROW].view(np.int32), levels)
         leaf_nodes = self._read(block_nodes, n_blocks, np.int32)[leaf_order]
         return bounds, children, roots, len(levels), leaf_nodes
 

@@ -1,12 +1,14 @@
 """Bounding volume hierarchy: a binned-SAH build in vectorised numpy, flattened for the kernels.
 
-The build splits every node of one tree level at once (no Python loop over nodes), so a
-million triangles take under two seconds. The binary tree is then collapsed into an 8-wide
+The build splits every node of one tree level at once (no Python loop over nodes), so large
+scenes build in seconds. The binary tree is then collapsed into an 8-wide
 BVH (Embree's "BVH8"): each node holds the boxes of up to eight children in
 structure-of-arrays form, so the kernel tests all eight with one float8 slab test. Leaves
 hold up to LEAF_SIZE triangles in as many "triangle4" blocks as they fill (structure of
 arrays, four triangles a block), which the kernel tests two at a time. Nodes and blocks are
 stored in depth-first order.
+
+Imports numpy and layout.py alone: no OpenCL, nothing above trace/.
 """
 
 from __future__ import annotations
@@ -16,28 +18,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
-BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
-# Blocks a leaf holds at most. Thirty-two triangles: a ray meets fewer nodes, whose tests and
-# stack are dearer than four float8 triangle tests. On the reference forest, in alternating
-# runs, leaves of 16 traced 4% more rays a second than leaves of 8, leaves of 32 15% more than
-# 16, and leaves of 64 11% fewer than 32.
-LEAF_BLOCKS = 8
-LEAF_SIZE = BLOCK_WIDTH * LEAF_BLOCKS
-LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: its blocks - 1
+from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_COUNT_BITS, LEAF_SIZE, \
+    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
+
 TEST_WIDTH = 2 * BLOCK_WIDTH    # triangles the kernel tests at once (float8): the SAH's leaf cost
 N_BINS = 16          # SAH bins per axis
-# Entries of the kernels' traversal stack; a BVH's depth is checked against it. Room for depth
-# 31: land that reaches the horizon makes flat BVHs deeper (PLOC's over 150 trees was 28 levels
-# with 10-bit Morton codes, 15 with the 21-bit ones it uses now; 160 held 22).
-STACK_SIZE = 224
 
 
 @dataclass(frozen=True)
 class TriangleBlocks:
     """Triangles in groups of BLOCK_WIDTH, laid out for the kernels' triangle4 test.
 
-    packed  float32 (B, 10, BLOCK_WIDTH)  rows v0.xyz, v1.xyz, v2.xyz, one lane per triangle,
+    packed  float32 (B, BLOCK_ROWS, BLOCK_WIDTH)  rows v0.xyz, v1.xyz, v2.xyz, one lane per triangle,
                                           then each lane's triangle index in the input (int32
                                           bits, -1 for padding), next to its vertices
     Padding lanes are zero-area (all vertices 0), which the watertight test never hits.
@@ -48,12 +40,12 @@ class TriangleBlocks:
     @property
     def vertices(self) -> np.ndarray:
         """float32 (B, 9, BLOCK_WIDTH), a view."""
-        return self.packed[:, :9]
+        return self.packed[:, :BLOCK_PRIM_ROW]
 
     @property
     def prims(self) -> np.ndarray:
         """int32 (B, BLOCK_WIDTH), a view: writes go through."""
-        return self.packed[:, 9].view(np.int32)
+        return self.packed[:, BLOCK_PRIM_ROW].view(np.int32)
 
     @classmethod
     def from_groups(cls, triangles: np.ndarray, order: np.ndarray, starts: np.ndarray,
@@ -62,8 +54,8 @@ class TriangleBlocks:
         lane by lane, in its leaf_layout blocks, one leaf after another."""
         counts = np.asarray(counts, np.int64)
         first, n_blocks = leaf_layout(counts)
-        packed = np.zeros((int(n_blocks.sum()), 10, BLOCK_WIDTH), np.float32)
-        prims = packed[:, 9].view(np.int32)
+        packed = np.zeros((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+        prims = packed[:, BLOCK_PRIM_ROW].view(np.int32)
         prims[:] = -1
         leaf = np.repeat(np.arange(len(counts)), counts)
         lane = np.arange(len(leaf)) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -73,7 +65,7 @@ class TriangleBlocks:
         flat = triangles.reshape(-1, 9)
         for k in range(BLOCK_WIDTH):   # a lane at a time keeps the gathered copy a quarter of the whole
             rows = np.flatnonzero(used[:, k])
-            packed[rows, :9, k] = flat[prims[rows, k]]
+            packed[rows, :BLOCK_PRIM_ROW, k] = flat[prims[rows, k]]
         return cls(packed)
 
 
@@ -121,11 +113,12 @@ class BVH:
         return cls(bounds, leaf_links(bounds, children, sizes), blocks, depth, roots)
 
     @classmethod
-    def from_order(cls, triangles: np.ndarray) -> "BVH":
-        """A tree over triangles that already follow a space-filling curve (a terrain's cells
-        in Z order): leaves of TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH
-        consecutive children, level by level up to the root. No sort and no SAH, so it is
-        many times faster than build(), and as good where the order is spatial."""
+    def bottom_up(cls, triangles: np.ndarray) -> "BVH":
+        """A tree built bottom-up over triangles that already follow a space-filling curve (a
+        terrain's cells in Z order; Mesh.bottom_up_objects, Layout.bottom_up): leaves of
+        TEST_WIDTH consecutive triangles, then nodes of NODE_WIDTH consecutive children, level
+        by level up to the root. No sort and no SAH, so it is many times faster than build(),
+        and as good where the order is spatial."""
         triangles = np.ascontiguousarray(triangles, dtype=np.float32)
         n = len(triangles)
         if not n:
@@ -187,7 +180,7 @@ class BVH:
         return float(1.0 + (area[kids >= 0].sum() + (area[leaf] * tests).sum()) / box)
 
     def nodes(self) -> np.ndarray:
-        """float32 (N, 8, NODE_WIDTH), the kernels' node records: the six bound rows, the
+        """float32 (N, NODE_ROWS, NODE_WIDTH), the kernels' node records: the six bound rows, the
         children (int32 bits) and a pad, 256 bytes, so that a node's boxes and children
         fill four whole cache lines."""
         return node_records(self.bounds, self.children)
@@ -217,9 +210,9 @@ def leaf_links(bounds: np.ndarray, children: np.ndarray, sizes: np.ndarray) -> n
 
 
 def node_records(bounds: np.ndarray, children: np.ndarray) -> np.ndarray:
-    nodes = np.zeros((len(bounds), 8, NODE_WIDTH), np.float32)
-    nodes[:, :6] = bounds
-    nodes[:, 6] = children.view(np.float32)
+    nodes = np.zeros((len(bounds), NODE_ROWS, NODE_WIDTH), np.float32)
+    nodes[:, :NODE_CHILD_ROW] = bounds
+    nodes[:, NODE_CHILD_ROW] = children.view(np.float32)
     return nodes
 
 
@@ -251,9 +244,9 @@ class SahBuilder:
     """The numpy binned-SAH build on the host (build="sah"): the quality reference."""
 
     name = "sah"
-    # A terrain's BLAS is built from its cells' curve instead (BVH.from_order): five times
-    # faster than binned SAH.
-    follows_curves = True
+    # A terrain's BLAS is built bottom-up from its cells' curve instead (BVH.bottom_up): many
+    # times faster than binned SAH.
+    builds_bottom_up = True
     triangles = staticmethod(BVH.build)
     boxes = staticmethod(BoxTree.build)
     keeping_scratch = staticmethod(nullcontext)   # it has none to keep

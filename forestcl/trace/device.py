@@ -6,6 +6,8 @@ first device of any kind. Compute units are limited with OpenCL sub-devices; PoC
 device accepts them but keeps using all its threads, which only POCL_MAX_PTHREAD_COUNT caps
 (process-wide, read at start-up). The program is built once per context and kept by its
 owner (PoCL caches compiled kernels on disk too).
+
+Imports pyopencl, layout.py, registry.py and params; nothing else of the package.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import sys
 import warnings
 from contextlib import contextmanager
@@ -22,21 +25,25 @@ from typing import Callable
 
 import pyopencl as cl
 
-from .bvh import LEAF_BLOCKS, LEAF_COUNT_BITS, STACK_SIZE
+from .layout import build_defines
 from .registry import check_accel
-from .sky import SRGB_FLOOR
 from ..params import check_int
 
-# Concatenated in this order: each file uses only what the ones before it define. The
-# acceleration file (bvh.cl or spheres.cl) provides traverse().
-KERNEL_FILES = ("ray.cl", "triangle.cl", "instance.cl", "{accel}.cl", "sky.cl", "shade.cl",
-                "render.cl", "query.cl")
-# Each accel mode and the file that traverses it: "flat" is a two-level BVH of one instance.
-ACCEL_FILES = {"bvh": "bvh", "flat": "bvh", "spheres": "spheres"}
+# The programs' files: each kernel file #includes what it uses (with an include guard), so
+# the order is the includes' and each file compiles alone (a compiler given -I kernels/ and
+# layout.py's defines). kernel_source() inlines the includes itself, so the program's source
+# holds every byte it is built from: a kernel cache keyed on the source (PoCL's, pyopencl's,
+# _build_marker's) sees an edit to any included file.
+RENDER_FILES = ("render.cl", "query.cl")
+BUILDER_FILES = ("build.cl",)
+# Each accel mode and the file that traverses it, in place of accel.cl: "flat" is a two-level
+# BVH of one instance.
+ACCEL_FILES = {"bvh": "bvh.cl", "flat": "bvh.cl", "spheres": "spheres.cl"}
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([\w.]+)"\s*$')
 KERNELS = ("render", "intersect_rays", "occluded_rays")
-# No fast-relaxed-math build option: the slab tests rely on inf and NaN.
-BUILD_OPTIONS = ["-cl-std=CL1.2", f"-DSTACK_SIZE={STACK_SIZE}", f"-DLEAF_BLOCKS={LEAF_BLOCKS}",
-                 f"-DLEAF_COUNT_BITS={LEAF_COUNT_BITS}", f"-DSRGB_FLOOR={SRGB_FLOOR.hex()}f"]
+# No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
+# kernels share with Python comes from layout.py as a define, for both programs.
+BUILD_OPTIONS = ["-cl-std=CL1.2", *build_defines()]
 
 
 def register_pip_drivers() -> None:
@@ -44,7 +51,12 @@ def register_pip_drivers() -> None:
     `devices` extra): its wheel's ICD file names a build machine's path, so the library it
     puts in the environment's lib/ is named to the loader through OCL_ICD_FILENAMES, before
     the loader's first call. PoCL and Oclgrind register themselves beside pyopencl. Where
-    OCL_ICD_VENDORS is set, the user has chosen the drivers and nothing is added."""
+    OCL_ICD_VENDORS is set, the user has chosen the drivers and nothing is added.
+
+    Called by the first device query (all_devices, choose_device), not on import: importing
+    forestcl changes no environment variable, and pyopencl asks for platforms only when
+    called. A program that asks pyopencl for platforms itself first, and then passes a
+    pyopencl.Device, gets the drivers the loader found without this."""
     library = Path(sys.prefix) / "lib" / "libintelocl.so"
     listed = os.environ.get("OCL_ICD_FILENAMES", "")
     if os.environ.get("OCL_ICD_VENDORS"):
@@ -53,11 +65,9 @@ def register_pip_drivers() -> None:
         os.environ["OCL_ICD_FILENAMES"] = ":".join(filter(None, [listed, str(library)]))
 
 
-register_pip_drivers()
-
-
 def all_devices() -> list[tuple[int, int, cl.Device]]:
     """(platform index, device index, device) for every OpenCL device; [] with no platform."""
+    register_pip_drivers()
     try:
         platforms = cl.get_platforms()
     except cl.Error:  # the ICD loader found no platform at all
@@ -110,9 +120,12 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
     """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index, any other
     text by a case-insensitive fragment of the platform's or device's name ("intel", "pocl",
     "oclgrind") that must match one device; None takes FORESTCL_DEVICE (any of those forms) or
-    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first."""
+    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first.
+    The first query names Intel's runtime from the `devices` extra to the OpenCL loader
+    (register_pip_drivers: OCL_ICD_FILENAMES)."""
     if isinstance(device, cl.Device):
         return device
+    register_pip_drivers()      # before pyopencl's first platform query
     if device is None and os.environ.get("FORESTCL_DEVICE"):
         return choose_device(os.environ["FORESTCL_DEVICE"])
     if device is None and os.environ.get("PYOPENCL_CTX"):
@@ -223,14 +236,30 @@ def kernel_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def kernel_source(accel: str) -> str:
-    check_accel(accel)
+def program_source(files, accel: str = "bvh") -> str:
+    """One source text of the kernel `files` and everything they #include, each file once, in
+    the order a preprocessor meets them; accel.cl is the `accel` mode's file (ACCEL_FILES)."""
     folder = kernel_folder()
-    parts = []
-    for name in KERNEL_FILES:
-        name = name.format(accel=ACCEL_FILES[accel])
-        parts.append(f"/* ---- {name} ---- */\n" + folder.joinpath(name).read_text())
-    return "\n".join(parts)
+    seen: set[str] = set()
+
+    def expand(name: str) -> str:
+        name = ACCEL_FILES[accel] if name == "accel.cl" else name
+        if name in seen:
+            return ""
+        seen.add(name)
+        lines = []
+        for line in folder.joinpath(name).read_text().splitlines(keepends=True):
+            match = _INCLUDE.match(line)
+            lines.append(expand(match.group(1)) if match else line)
+        return f"/* ---- {name} ---- */\n" + "".join(lines) + f"/* ---- end of {name} ---- */\n"
+
+    return "".join(expand(name) for name in files)
+
+
+def kernel_source(accel: str) -> str:
+    """The render program's source: the render and query kernels for `accel`."""
+    check_accel(accel)
+    return program_source(RENDER_FILES, accel)
 
 
 def _build_marker(context: cl.Context, source: str) -> Path:

@@ -1,8 +1,12 @@
-"""The Renderer: device buffers, bounded kernel launches, image assembly, ray queries."""
+"""The Renderer: device buffers, bounded kernel launches, image assembly, ray queries.
+
+Imports pyopencl and the rest of trace/, geometry/ and params; nothing of app/.
+"""
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -15,6 +19,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
+from .layout import CAMERA, LIGHT, MATERIAL, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
@@ -25,12 +30,42 @@ MAX_LAUNCH_ITEMS = 1 << 16
 # The largest buffer of one call's rays or results a Renderer keeps for the next call
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
-# The render kernel's pixels go in squares of this side (kernels/render.cl's TILE).
-TILE = 8
 # The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
-# large enough that its per-work-item copies of the traversal stack miss the caches: the
-# reference picture took 0.386 s on two compute units against 0.315 s at 64.
+# large enough that its per-work-item copies of the traversal stack miss the caches.
 DEFAULT_WORK_GROUP_SIZE = TILE * TILE
+
+
+# The render kernel's arguments (kernels/render.cl), as named parts in the kernel's order: the
+# scene's and the picture's, the same for every launch, then each launch's range and outputs.
+RENDER_ARGS = ("accel", "shading buffers", "shading", "soil grid", "sky buffers", "sky light",
+               "camera", "samples", "sampling", "srgb", "window")
+RENDER_LAUNCH_ARGS = ("launch", "outputs")
+
+
+def render_args(parts: dict, order=RENDER_ARGS) -> list:
+    """The kernel's argument list from its named parts (each a list), in the kernel's order;
+    ValueError if a part is missing or unknown."""
+    if set(parts) != set(order):
+        raise ValueError(f"the render kernel takes the parts {order}, got {tuple(parts)}")
+    return [arg for name in order for arg in parts[name]]
+
+
+@dataclass(frozen=True)
+class _SceneBuffers:
+    """What a mesh's rendering keeps on the device, made once per mesh: its accel, each
+    triangle's material id, the materials, the vertex normal codes, each instance's first
+    triangle (n_firsts of them, searched for a hit's instance with search_firsts), the soil map
+    and its grid (layout.SOIL)."""
+
+    accel: "Accel"
+    material_ids: cl.Buffer
+    materials: cl.Buffer
+    normals: cl.Buffer
+    firsts: cl.Buffer
+    n_firsts: int
+    search_firsts: bool
+    soil_map: cl.Buffer
+    soil_grid: np.ndarray
 
 
 def _vertex_normals(geometry) -> np.ndarray:
@@ -60,7 +95,7 @@ def _check_rays(origins, directions) -> tuple[np.ndarray, np.ndarray]:
         if a.ndim != 2 or a.shape[1] != 3:
             raise ValueError(f"{name} must have shape (R, 3), got {a.shape}")
         # The extremes are NaN or infinite if any value is: two passes and no temporaries,
-        # a seventh of what isfinite() costs on a million rays.
+        # far cheaper than isfinite() on many rays.
         if a.size and not (np.isfinite(a.min()) and np.isfinite(a.max())):
             raise ValueError(f"{name} must be finite")
     if len(origins) != len(directions):
@@ -99,19 +134,34 @@ def sample_pattern(spp: int) -> np.ndarray:
 
 
 def _packed_lights(lights) -> np.ndarray:
-    """Two float4 per light for the kernel, in linear light: (position, 1) or (direction
-    towards the light, 0), then (colour * intensity, 0). A sun with a disc becomes one
-    directional light per sample direction, sharing its power."""
+    """layout.LIGHT (L,), in linear light: a point light's position, or a sun's direction
+    towards it, and its colour times its intensity. A sun with a disc becomes one directional
+    light per sample direction, sharing its power."""
     records = []
     for light in lights:
         power = srgb_to_linear(light.color) * light.intensity
         if isinstance(light, Light):
-            records += [(*light.position, 1.0), (*power, 0.0)]
+            records.append((light.position, 1.0, power))
             continue
         directions = light.sample_directions()
-        for d in directions:
-            records += [(*d, 0.0), (*(power / len(directions)), 0.0)]
-    return np.array(records, np.float32).reshape(-1, 2, 4)
+        records += [(d, 0.0, power / len(directions)) for d in directions]
+    packed = np.zeros(len(records), LIGHT)
+    for record, (where, is_point, power) in zip(packed, records):
+        record["where"], record["is_point"], record["power"] = where, is_point, power
+    return packed
+
+
+def _packed_materials(materials) -> np.ndarray:
+    """layout.MATERIAL (M,): each material's record, its colours in linear light."""
+    packed = np.zeros(len(materials), MATERIAL)
+    for record, m in zip(packed, materials):
+        record["color"], record["ka"] = srgb_to_linear(m.color), m.ka
+        record["specular_color"], record["kd"] = srgb_to_linear(m.specular_color), m.kd
+        record["ks"], record["shininess"] = m.ks, m.shininess
+        record["translucency"], record["variation"] = m.translucency, m.variation
+        record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
+        record["soil"] = m.soil
+    return packed
 
 
 class Accel:
@@ -119,8 +169,12 @@ class Accel:
     soup (float32 (T, 3, 3)), a Mesh or an InstancedMesh. Made by Renderer.prepare(); the
     Renderer builds one per scene for rendering, too.
 
-    timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and "blases built",
-    how many BLASes were not found in the renderer's cache."""
+    buffers: the device buffers of ACCEL_PARAMS (nodes or spheres, block ranges, triangle
+    blocks, instance records); root: where the kernels' walk starts, the TLAS's root node or
+    layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
+    "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
+    its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
+    "blases built", how many BLASes were not found in the renderer's cache."""
 
     def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
@@ -148,7 +202,7 @@ class Accel:
         self.one_instance = mode != "spheres" and layout.placed_once
         if mode == "spheres":
             arrays = sphere_arrays(layout)
-            self.count = layout.n_instances
+            self.root = 0       # no tree: every instance's sphere is tested
         else:
             if self.flat:    # one BLAS over every triangle, placed once
                 layout = Layout(layout.triangles, layout.material_ids,
@@ -158,11 +212,13 @@ class Accel:
             blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges,
                                                     layout.bottom_up, renderer.builder)
             self.timings = {"blas build": time.perf_counter() - start, "blases built": built}
-            arrays, self.count, tlas_timing = two_level(layout, blases, renderer.builder)
+            arrays, self.root, tlas_timing = two_level(layout, blases, renderer.builder)
             self.timings.update(tlas_timing)
             del blases      # what the cache does not keep is freed before the upload
+        # The kernels' accel_n_instances (spheres tests each one's sphere).
+        self.n_instances = len(arrays["instances"])
         # Whether some instance record moves its prototype (the kernels' accel_moves).
-        self.moves = bool(arrays["instances"][:, 3].view(np.int32)[:, 2].any())
+        self.moves = bool(arrays["instances"]["moves"].any())
         total = sum(a.nbytes for a in arrays.values())
         if total > renderer.device.global_mem_size:
             raise MemoryError(f"the scene's {self.n_triangles:,} triangles need {total:,} bytes "
@@ -190,8 +246,10 @@ class Accel:
         return self._prototype_first[self._prototype_ids].astype(np.int32), False
 
     def args(self) -> list:
-        """The kernels' leading ACCEL_PARAMS arguments."""
-        return [*self.buffers, np.int32(self.count), np.int32(self.moves)]
+        """The kernels' leading ACCEL_PARAMS arguments: the buffers, then root, n_instances
+        and moves."""
+        return [*self.buffers, np.int32(self.root), np.int32(self.n_instances),
+                np.int32(self.moves)]
 
     def _trace(self, origins, directions):
         origins, directions = _check_rays(origins, directions)
@@ -260,7 +318,9 @@ class Renderer:
     """Ray traces Scenes on one OpenCL device (PoCL's CPU device by default).
 
     device: a pyopencl.Device or "platform:device" indices, else PYOPENCL_CTX, else the
-    first CPU device.
+    first CPU device (device.choose_device). The first device query adds Intel's CPU runtime
+    from the `devices` extra to OCL_ICD_FILENAMES, unless OCL_ICD_VENDORS is set
+    (device.register_pip_drivers); importing forestcl changes no environment variable.
     compute_units: use only this many compute units (an OpenCL sub-device); None for all.
     work_group_size: the local size of every launch (the paper's thread count); None takes
     DEFAULT_WORK_GROUP_SIZE, an 8 x 8 tile of the render kernel (or the most the device
@@ -357,8 +417,8 @@ class Renderer:
         """A device buffer of at least nbytes for what one call computes (results read back
         before the call returns), or MemoryError naming it if it cannot fit. The buffer
         named `name` is kept for the next call, up to KEPT_BYTES: fresh memory costs the OS
-        faulting in and zeroing its pages at every call, 7% of the time of a million shadow
-        rays on a CPU device."""
+        faulting in and zeroing its pages at every call, a share of a CPU device's time that
+        matters for many shadow rays."""
         self._check_alloc(name, nbytes)
         kept = self._kept.get(name)
         if kept is not None and kept.size >= nbytes:
@@ -426,21 +486,19 @@ class Renderer:
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
-            materials = np.array([[*srgb_to_linear(m.color), m.ka, *srgb_to_linear(m.specular_color),
-                                   m.kd, m.ks, m.shininess, m.translucency, m.variation,
-                                   m.noise_scale, 0, m.soil, 0] for m in mesh.materials], np.float32)
-            materials.view(np.uint32)[:, 13] = [m.noise_seed for m in mesh.materials]
+            materials = _packed_materials(mesh.materials)
             material_ids, normals = accel.shading_buffers
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             soil, soil_frame = soil_map(mesh)
-            soil_args = (self.upload("soil map", soil), soil_frame,
-                         np.array([soil.shape[1], soil.shape[0], 0, 0], np.int32),
-                         np.array([*srgb_to_linear(SOIL_COLOR), 0.0], np.float32))
-            self._scene_buffers = (accel, material_ids, normals, soil_args,
-                                   self.upload("materials", materials),
-                                   self.upload("instance firsts", firsts), np.int32(len(firsts)),
-                                   np.int32(search))
+            grid = np.zeros(1, SOIL)
+            grid["frame"] = soil_frame
+            grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
+            grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
+            self._scene_buffers = _SceneBuffers(
+                accel, material_ids, self.upload("materials", materials), normals,
+                self.upload("instance firsts", firsts), len(firsts), bool(search),
+                self.upload("soil map", soil), grid)
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
@@ -457,36 +515,54 @@ class Renderer:
         "render", and the "rays" traced (primary, shadow and sky)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
-        (accel, material_ids, normals, soil, materials, *firsts), build_seconds, build = \
-            self._buffers_for(scene.mesh)
+        buffers, build_seconds, build = self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
         w, h = x1 - x0, y1 - y0
         lights = _packed_lights(scene.lights)
         # Only a daylight sky reads the sun's direction, and a Scene has a sun for one.
         toward_sun = scene.sun.toward() if scene.sun is not None else (0.0, 1.0, 0.0)
-        fog = scene.fog.packed() if scene.fog is not None else np.zeros(4, np.float32)
         forward, right, up = scene.camera.basis(scene.width, scene.height)
-
-        def vec4(v):
-            return np.array([*v, 0.0], np.float32)
-
         image = np.empty((h, w, 4), np.uint8)
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: the same stratified points as the pixel's samples.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
-        args = [*accel.args(), material_ids, normals, np.int32(scene.shading == "smooth"), *soil,
-                materials, *firsts, self.upload("lights", lights),
-                np.int32(len(lights)), vec4(scene.camera.position), vec4(forward),
-                vec4(right), vec4(up), np.int32(scene.width), np.int32(scene.height),
-                vec4(srgb_to_linear(scene.ambient)), self.upload("sky", sky),
-                self.upload("sky irradiance", sky_irradiance(sky)),
-                self.upload("sky pattern", sky_pattern), np.int32(scene.sky_samples),
-                np.int32(scene.bounces), fog, self.upload("samples", sample_pattern(scene.spp)),
-                np.int32(scene.spp),
-                *self._srgb_tables, np.array([x0, y0, w, h], np.int32)]
+
+        shading = np.zeros(1, SHADING)
+        shading["smooth"], shading["n_lights"] = scene.shading == "smooth", len(lights)
+        shading["n_firsts"], shading["search_firsts"] = buffers.n_firsts, buffers.search_firsts
+        sky_light = np.zeros(1, SKY_LIGHT)
+        sky_light["ambient"][0, :3] = srgb_to_linear(scene.ambient)
+        if scene.fog is not None:
+            sky_light["fog"] = scene.fog.packed()
+        sky_light["n_sky"] = scene.sky_samples
+        camera = np.zeros(1, CAMERA)
+        for name, v in (("eye", scene.camera.position), ("forward", forward), ("right", right),
+                        ("up", up)):
+            camera[name][0, :3] = v
+        camera["width"], camera["height"] = scene.width, scene.height
+        sampling = np.zeros(1, SAMPLING)
+        sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
+        window = np.array([(x0, y0, w, h)], WINDOW)
+        parts = {
+            "accel": buffers.accel.args(),
+            "shading buffers": [buffers.material_ids, buffers.materials, buffers.normals,
+                                buffers.firsts, self.upload("lights", lights), buffers.soil_map],
+            "shading": [shading],
+            "soil grid": [buffers.soil_grid],
+            "sky buffers": [self.upload("sky", sky),
+                            self.upload("sky irradiance", sky_irradiance(sky)),
+                            self.upload("sky pattern", sky_pattern)],
+            "sky light": [sky_light],
+            "camera": [camera],
+            "samples": [self.upload("samples", sample_pattern(scene.spp))],
+            "sampling": [sampling],
+            "srgb": list(self._srgb_tables),
+            "window": [window],
+        }
+        args = render_args(parts)
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
@@ -497,7 +573,9 @@ class Renderer:
             return min(h, end // band * TILE) - first // band * TILE
 
         self.launch(self.kernels["render"], tiles_y * band,
-                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
+                    lambda first, end: [*args, *render_args(
+                        {"launch": [np.int32(first), np.int32(end)],
+                         "outputs": [image_buf, rays_buf]}, RENDER_LAUNCH_ARGS)],
                     None if progress is None else (lambda first, end: progress(rows_done(first, end))),
                     chunk=bands * band)
         self.download(image, image_buf)
