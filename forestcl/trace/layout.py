@@ -5,7 +5,7 @@ The numbers reach the kernels only as build defines (`build_defines()`, passed t
 render program and the PLOC builder's); no kernel file defines one itself, and each says which
 it needs (`#ifndef NAME #error`). The records are numpy structured dtypes whose named fields
 match the kernels' structs (ray.cl, instance.cl, shade.cl, sky.cl) field for field and byte
-for byte; tests/test_build.py checks each dtype's itemsize against the kernel's sizeof.
+for byte; tests/test_layout.py checks each dtype's itemsize against the kernel's sizeof.
 
 Imports numpy alone: every module of trace/ may import it, and nothing it reads can move.
 """
