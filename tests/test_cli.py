@@ -396,3 +396,17 @@ def test_the_haze_on_the_command_line_replaces_the_files(tmp_path):
     assert r.returncode == 0, r.stderr
     text = (tmp_path / "out.toml").read_text()
     assert "fog = 0.01" in text and "visibility = \"auto\"" in text
+
+
+def test_tiles_on_the_command_line_give_the_same_file(tmp_path):
+    args = ["-n", "3", "-i", "50", "--width", "97", "--height", "61", "--spp", "2"]
+    whole, tiled = tmp_path / "whole.png", tmp_path / "tiled.png"
+    for out, extra in ((whole, []), (tiled, ["--tiles", "3x2"])):
+        r = forestcl("render", "-o", str(out), *args, *extra)
+        assert r.returncode == 0, r.stderr
+    assert whole.read_bytes() == tiled.read_bytes()
+    for bad, names in ((["--tiles", "98x1"], "under a pixel"), (["--tiles", "3"], "--tiles"),
+                       (["--tiles", "0x2"], "--tiles")):
+        r = forestcl("render", "-o", str(tmp_path / "x.png"), *args, *bad)
+        assert r.returncode == 2 and names in r.stderr.strip().splitlines()[-1]
+        assert not (tmp_path / "x.png").exists()

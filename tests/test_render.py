@@ -220,22 +220,6 @@ def test_windows_put_together_are_the_whole_image(still_life):
             renderer.render(scene, window=bad)
 
 
-def test_tiles_on_the_command_line_give_the_same_file(tmp_path):
-    args = ["-n", "3", "-i", "50", "--width", "97", "--height", "61", "--spp", "2"]
-    whole, tiled = tmp_path / "whole.png", tmp_path / "tiled.png"
-    for out, extra in ((whole, []), (tiled, ["--tiles", "3x2"])):
-        r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(out), *args, *extra],
-                           capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, r.stderr
-    assert whole.read_bytes() == tiled.read_bytes()
-    for bad, names in ((["--tiles", "98x1"], "under a pixel"), (["--tiles", "3"], "--tiles"),
-                       (["--tiles", "0x2"], "--tiles")):
-        r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", str(tmp_path / "x.png"),
-                            *args, *bad], capture_output=True, text=True, timeout=300)
-        assert r.returncode == 2 and names in r.stderr.strip().splitlines()[-1]
-        assert not (tmp_path / "x.png").exists()
-
-
 def test_the_default_view_shows_the_horizon_and_land_to_it():
     # A plain forest from the default camera: sky along the top, land everywhere below the
     # horizon (no edge of a tile, no sky under the land), the trees in between.
