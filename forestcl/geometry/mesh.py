@@ -147,7 +147,7 @@ def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         np.copyto(q[i], np.where(below, fold, p))
     q *= 32767.0
     np.rint(q, out=q)
-    # The two int16s side by side are the code's halves, x low.
+    # The code is two int16 halves side by side, x in the low one.
     halves = np.empty(l1.shape + (2,), "<i2")
     halves[..., 0], halves[..., 1] = q
     return halves.view("<u4")[..., 0].astype(np.uint32, copy=False)
