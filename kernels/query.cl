@@ -4,7 +4,7 @@
 #define FORESTCL_QUERY_CL
 
 #include "ray.cl"
-#include "accel.cl"
+#include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
 KERNEL void intersect_rays(ACCEL_PARAMS, __global const float *origins,
                              __global const float *directions, const int first, const int end,

@@ -44,7 +44,7 @@ typedef struct {
     __global const float4 *bounds;     /* bvh: a 256-byte record per node; spheres: one sphere
                                           per instance */
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
-    __global const float4 *blocks;     /* triangle4 blocks of BLOCK_SIZE float4 (triangle.cl) */
+    __global const float4 *blocks;     /* triangle4 blocks of BLOCK_ROWS float4 (triangle.cl) */
     __global const Instance *instances;   /* instance.cl */
     int root;                          /* bvh: where the walk starts, the TLAS's root node, or
                                           ENTER_INSTANCE_0 where the scene is one tree entered

@@ -13,7 +13,7 @@
 #include "triangle.cl"
 #include "instance.cl"
 #include "sky.cl"
-#include "accel.cl"
+#include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
 #if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
 #error "the material and light records come from the host (forestcl/trace/layout.py)"

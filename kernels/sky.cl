@@ -9,6 +9,12 @@
     || !defined(IRRADIANCE_TERMS) || !defined(SRGB_FLOOR)
 #error "the sky's record and the sRGB floor come from the host (forestcl/trace/layout.py)"
 #endif
+#if SKY_GRADIENT == SKY_DAYLIGHT
+#error "the sky models need two numbers"
+#endif
+#if IRRADIANCE_TERMS != 9
+#error "the sky's irradiance is nine spherical harmonics (order 2)"
+#endif
 
 /* The sky, layout.SKY: the direction towards the sun with the model (SKY_GRADIENT or
  * SKY_DAYLIGHT, as a float) in w, then for a gradient the zenith and horizon colours, for
@@ -58,12 +64,6 @@ float3 sky_radiance(__global const Sky *sky, const float3 d)
  * radiance L gives L): the sky's spherical harmonics to order 2, each already weighted by
  * the cosine lobe's factor (Ramamoorthi and Hanrahan, "An Efficient Representation for
  * Irradiance Environment Maps", 2001; forestcl/trace/sky.py computes them). */
-#if SKY_GRADIENT == SKY_DAYLIGHT
-#error "the sky models need two numbers"
-#endif
-#if IRRADIANCE_TERMS != 9
-#error "the sky's irradiance is nine spherical harmonics (order 2)"
-#endif
 float3 sky_irradiance(__global const float4 *c, const float3 n)
 {
     const float3 e = c[0].xyz + c[1].xyz * n.y + c[2].xyz * n.z + c[3].xyz * n.x

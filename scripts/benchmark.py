@@ -527,8 +527,8 @@ def main(argv=None) -> None:
             else:
                 result["time_s"] = result["primary_s"] + result["shadow_s"]
                 said = f"{result['mrays_per_s']:.3f} Mrays/s, build {result['build_s']:.2f} s"
-            # The device builder (the default, PLOC) builds on every compute unit, numpy on one.
-            cores = config.compute_units if config.build == DEFAULT_BUILDER else 1
+            # PLOC builds on every compute unit of the device, numpy's SAH on one core.
+            cores = config.compute_units if config.build == "ploc" else 1
             result["mtris_per_s_per_core"] = scene["triangles"] / result["build_s"] / cores / 1e6
             if config.scene == "reference" and config.build in costs:
                 result["sah_cost"] = costs[config.build]

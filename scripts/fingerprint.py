@@ -24,7 +24,6 @@ import numpy as np
 
 CHECKOUT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(CHECKOUT))
-sys.path.insert(1, str(CHECKOUT / "tests"))
 
 # Pictures through `forestcl render`: small, but each walks a different part of the kernels.
 PICTURES = {
@@ -97,8 +96,8 @@ def geometry() -> None:
 def reference(size: str) -> None:
     import benchmark
     from forestcl import Renderer
-    from test_render import make_still_life, still_life_scene
-    print(f"golden still life: {digest(Renderer().render(still_life_scene(make_still_life())))}")
+    from forestcl.trace.selftest import still_life, still_life_scene
+    print(f"golden still life: {digest(Renderer().render(still_life_scene(still_life())))}")
     w, h = (int(v) for v in size.split("x"))
     scene = benchmark.reference_scene((100, 1, w, h))
     for cu in (1, 2):

@@ -11,7 +11,7 @@ import pytest
 from forestcl.trace import device as devices
 from forestcl.trace.device import all_devices, kernel_folder, program_source
 from forestcl.trace.layout import KERNEL_STRUCTS, SHARED, build_defines
-from forestcl.trace.render import RENDER_ARGS, RENDER_LAUNCH_ARGS, render_args
+from forestcl.trace.render import RENDER_ARGS, render_args
 
 
 def kernel_texts() -> dict:
@@ -42,10 +42,8 @@ def test_no_kernel_file_defines_a_shared_constant_itself():
 def test_each_kernel_file_builds_alone_from_its_includes(renderer):
     for name in sorted(kernel_texts()):
         source = program_source([name])
-        # Each file once (accel.cl is the accel's own file), and nothing left for a
-        # preprocessor to find elsewhere.
-        own = devices.ACCEL_FILES["bvh"] if name == "accel.cl" else name
-        assert source.count(f"/* ---- {own} ---- */") == 1 and "#include" not in source
+        # Each file once, and nothing left for a preprocessor to find elsewhere.
+        assert source.count(f"/* ---- {name} ---- */") == 1 and "#include" not in source
         devices.build_program(renderer.context, source)
 
 
@@ -114,7 +112,6 @@ def test_each_records_dtype_is_its_kernel_structs_bytes(where):
 def test_the_render_arguments_are_named_parts_in_the_kernels_order():
     parts = {name: [name] for name in RENDER_ARGS}
     assert render_args(parts) == list(RENDER_ARGS)
-    assert render_args({"launch": [1, 2], "outputs": [3]}, RENDER_LAUNCH_ARGS) == [1, 2, 3]
     with pytest.raises(ValueError, match="parts"):
         render_args({**parts, "extra": []})
     # One part per group of the kernel's parameters, in its order.

@@ -50,11 +50,6 @@ def cylinder_row(renderer, shading: str, sun_azimuth: float) -> np.ndarray:
     return renderer.render(scene)[120, :, 0].astype(int)
 
 
-@pytest.fixture(scope="module")
-def renderer():
-    return Renderer()
-
-
 def test_normal_codes_round_trip_within_a_few_hundredths_of_a_degree():
     rng = np.random.default_rng(3)
     v = rng.normal(size=(50_000, 3))

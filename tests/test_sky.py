@@ -11,7 +11,8 @@ from forestcl.trace import device as devices
 from forestcl.trace.layout import SRGB_FLOOR
 from forestcl.trace.render import sample_pattern
 from forestcl.trace.sky import SRGB_BUCKET_CODES, SRGB_LEVELS, srgb_to_linear
-from test_render import make_mesh, make_still_life, still_life_scene
+from forestcl.trace.selftest import make_mesh, still_life_scene
+from forestcl.trace.selftest import still_life as make_still_life
 
 HIGH_SUN = SunLight.from_angles(70.0, 180.0)
 

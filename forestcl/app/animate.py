@@ -210,10 +210,7 @@ def cmd_animate(args) -> None:
                          "whole growth with one camera")
     recipe = Recipe.from_args(args)
     shots = shots_from_args(args, recipe)
-    job = Job(recipe, tuple(shots), tiles=args.tiles, device=args.device,
-              compute_units=args.compute_units, work_group_size=args.work_group_size,
-              accel=args.accel, build=args.build)
-    job.windows()
+    job = Job.from_args(args, recipe, shots)
     folder = check_folder(args.output)
     video = check_video(args.video, recipe.width, recipe.height, len(shots))
     start = time.perf_counter()

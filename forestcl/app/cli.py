@@ -21,8 +21,8 @@ from pathlib import Path
 
 from . import animate, cluster, config as config_files
 from .cluster import ClusterError
-from .flags import (Parser, SettingError, animation_flags, cluster_flags, config_flags, int_in,
-                    run_flags, scene_flags, setting_argv, view_flags)
+from .flags import (Parser, SettingError, animation_flags, cluster_flags, config_flags, dests,
+                    int_in, run_flags, scene_flags, setting_argv, view_flags)
 from .jobs import FrameRenderer, InProcess, Job, progress_bar, run_job
 from .recipe import Recipe
 from ..files import output_path, write_atomic
@@ -86,8 +86,7 @@ def _config_argv(parser: Parser, command: str, settings: dict, given: list[str])
     export) is skipped, so one scene file serves every command.
     """
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
-    flagged = {name: {a.dest: a for a in sub._actions if a.option_strings and a.dest != "help"}
-               for name, sub in commands.items()}
+    flagged = {name: dests(sub) for name, sub in commands.items()}
     by_dest = flagged[command]
     on_command_line = {dest for dest, action in by_dest.items()
                        if any(tok == flag or tok.startswith(flag + "=")
@@ -183,10 +182,7 @@ def cmd_render(args) -> None:
     # Each stage is framed as a picture of its own, as it is then.
     shots = ([{"stage": [k, args.stages], "own_view": True} for k in range(1, args.stages + 1)]
              if args.stages else [{}])
-    job = Job(recipe, tuple(shots), tiles=args.tiles, device=args.device,
-              compute_units=args.compute_units, work_group_size=args.work_group_size,
-              accel=args.accel, build=args.build)
-    job.windows()
+    job = Job.from_args(args, recipe, shots)
     timings: dict[str, float] = {}
 
     def in_process() -> InProcess:

@@ -346,11 +346,9 @@ def run_flags() -> argparse.ArgumentParser:
     g.add_argument("-v", "--verbose", action="store_true",
                    help="print the device's whole build log (on an error, and its warnings)")
     g.add_argument("--accel", choices=tuple(ACCELS), default=DEFAULT_ACCEL,
-                   help="bvh (default: a BLAS per tree or prototype under a TLAS), flat (one BVH "
-                        "over every triangle) or the paper's bounding spheres")
+                   help=_choices_help(ACCELS, DEFAULT_ACCEL))
     g.add_argument("--build", choices=tuple(BUILDERS), default=DEFAULT_BUILDER,
-                   help="who builds the BVHs: ploc (default: PLOC clustering in OpenCL on the "
-                        "device) or sah (binned SAH in numpy on the host, the quality reference)")
+                   help="who builds the BVHs: " + _choices_help(BUILDERS, DEFAULT_BUILDER))
     g.add_argument("-b", "--benchmark", action="store_true", help="print the time of every stage")
     g.add_argument("--stages", type=int_in(1, 999),
                    help="render K growth stages, OUT_001.png ... plus an animated GIF")
@@ -409,6 +407,12 @@ def config_flags() -> Parser:
 
 
 # ---- flags as text and as data -----------------------------------------------------------
+
+def _choices_help(choices: dict[str, str], default: str) -> str:
+    """A flag's help from the registry's descriptions: `name (default): what it is; ...`."""
+    return "; ".join(f"{name}{' (default)' if name == default else ''}: {what}"
+                     for name, what in choices.items())
+
 
 def dests(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
     return {a.dest: a for a in parser._actions if a.option_strings and a.dest != "help"}

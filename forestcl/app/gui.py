@@ -43,8 +43,8 @@ from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
 from . import config as config_files
-from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, run_flags, scene_flags,
-                    setting_argv)
+from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, dests, run_flags,
+                    scene_flags, setting_argv)
 from .recipe import Recipe, recipe_parser
 from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
@@ -347,8 +347,8 @@ def _png(image) -> bytes:
 
 def _forest_settings(recipe: Recipe) -> dict:
     """The settings that shape the forest (the command line's scene flags), not the view."""
-    dests = {a.dest for a in scene_flags()._actions if a.option_strings}
-    return {k: v for k, v in recipe.to_dict().items() if k in dests}
+    forest = dests(scene_flags())
+    return {k: v for k, v in recipe.to_dict().items() if k in forest}
 
 
 class OwnHostOnly:

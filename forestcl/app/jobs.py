@@ -207,6 +207,16 @@ class Job:
     accel: str = DEFAULT_ACCEL
     build: str = DEFAULT_BUILDER
 
+    @classmethod
+    def from_args(cls, args, recipe: Recipe, shots) -> "Job":
+        """The job of a command's parsed run flags (--tiles, the device and the accel); a
+        --tiles grid finer than the picture is a ValueError before anything renders."""
+        job = cls(recipe, tuple(shots), tiles=args.tiles, device=args.device,
+                  compute_units=args.compute_units, work_group_size=args.work_group_size,
+                  accel=args.accel, build=args.build)
+        job.windows()
+        return job
+
     def windows(self) -> list[tuple[int, int, int, int]]:
         """Each frame's tiles (ValueError naming --tiles where they are under a pixel)."""
         return tile_windows(self.recipe.width, self.recipe.height, self.tiles)

@@ -36,10 +36,10 @@ from ..params import check_int
 # _build_marker's) sees an edit to any included file.
 RENDER_FILES = ("render.cl", "query.cl")
 BUILDER_FILES = ("build.cl",)
-# Each accel mode and the file that traverses it, in place of accel.cl: "flat" is a two-level
-# BVH of one instance.
+# Each accel mode and the file whose traverse() walks it, the one `#include ACCEL_FILE` names:
+# "flat" is a two-level BVH of one instance.
 ACCEL_FILES = {"bvh": "bvh.cl", "flat": "bvh.cl", "spheres": "spheres.cl"}
-_INCLUDE = re.compile(r'^\s*#\s*include\s+"([\w.]+)"\s*$')
+_INCLUDE = re.compile(r'^\s*#\s*include\s+(?:"([\w.]+)"|(ACCEL_FILE))\s*(/\*.*\*/)?\s*$')
 KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
 # kernels share with Python comes from layout.py as a define, for both programs.
@@ -238,19 +238,18 @@ def kernel_digest() -> str:
 
 def program_source(files, accel: str = "bvh") -> str:
     """One source text of the kernel `files` and everything they #include, each file once, in
-    the order a preprocessor meets them; accel.cl is the `accel` mode's file (ACCEL_FILES)."""
+    the order a preprocessor meets them; ACCEL_FILE is the `accel` mode's file (ACCEL_FILES)."""
     folder = kernel_folder()
     seen: set[str] = set()
 
     def expand(name: str) -> str:
-        name = ACCEL_FILES[accel] if name == "accel.cl" else name
         if name in seen:
             return ""
         seen.add(name)
         lines = []
         for line in folder.joinpath(name).read_text().splitlines(keepends=True):
             match = _INCLUDE.match(line)
-            lines.append(expand(match.group(1)) if match else line)
+            lines.append(expand(match.group(1) or ACCEL_FILES[accel]) if match else line)
         return f"/* ---- {name} ---- */\n" + "".join(lines) + f"/* ---- end of {name} ---- */\n"
 
     return "".join(expand(name) for name in files)

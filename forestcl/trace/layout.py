@@ -4,8 +4,10 @@ the host packs for them, defined once here.
 The numbers reach the kernels only as build defines (`build_defines()`, passed to both the
 render program and the PLOC builder's); no kernel file defines one itself, and each says which
 it needs (`#ifndef NAME #error`). The records are numpy structured dtypes whose named fields
-match the kernels' structs (ray.cl, instance.cl, shade.cl, sky.cl) field for field and byte
-for byte; tests/test_layout.py checks each dtype's itemsize against the kernel's sizeof.
+match the kernels' structs field for field and byte for byte: Instance (instance.cl),
+Material, Light and SoilGrid (shade.cl), Sky (sky.cl), and the render kernel's settings
+(render.cl). tests/test_layout.py checks each dtype's itemsize against the kernel's sizeof, and
+the settings structs' field offsets too.
 
 Imports numpy alone: every module of trace/ may import it, and nothing it reads can move.
 """

@@ -36,18 +36,18 @@ DEFAULT_WORK_GROUP_SIZE = TILE * TILE
 
 
 # The render kernel's arguments (kernels/render.cl), as named parts in the kernel's order: the
-# scene's and the picture's, the same for every launch, then each launch's range and outputs.
+# scene's and the picture's, the same for every launch. Each launch's range and outputs follow
+# them, as for every kernel (Renderer.launch).
 RENDER_ARGS = ("accel", "shading buffers", "shading", "soil grid", "sky buffers", "sky light",
                "camera", "samples", "sampling", "srgb", "window")
-RENDER_LAUNCH_ARGS = ("launch", "outputs")
 
 
-def render_args(parts: dict, order=RENDER_ARGS) -> list:
+def render_args(parts: dict) -> list:
     """The kernel's argument list from its named parts (each a list), in the kernel's order;
     ValueError if a part is missing or unknown."""
-    if set(parts) != set(order):
-        raise ValueError(f"the render kernel takes the parts {order}, got {tuple(parts)}")
-    return [arg for name in order for arg in parts[name]]
+    if set(parts) != set(RENDER_ARGS):
+        raise ValueError(f"the render kernel takes the parts {RENDER_ARGS}, got {tuple(parts)}")
+    return [arg for name in RENDER_ARGS for arg in parts[name]]
 
 
 @dataclass(frozen=True)
@@ -573,9 +573,7 @@ class Renderer:
             return min(h, end // band * TILE) - first // band * TILE
 
         self.launch(self.kernels["render"], tiles_y * band,
-                    lambda first, end: [*args, *render_args(
-                        {"launch": [np.int32(first), np.int32(end)],
-                         "outputs": [image_buf, rays_buf]}, RENDER_LAUNCH_ARGS)],
+                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
                     None if progress is None else (lambda first, end: progress(rows_done(first, end))),
                     chunk=bands * band)
         self.download(image, image_buf)

@@ -17,7 +17,8 @@ from .sky import DaylightSky, Fog, GradientSky, make_sky
 
 # Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
 MAX_SPP = 64
-# Sky rays per camera ray: the default keeps a render's time close to that without sky light.
+# Sky rays per camera ray: the default keeps a render well under twice the time without sky
+# light.
 DEFAULT_SKY_SAMPLES = 2
 MAX_BOUNCES = 8
 MAX_SKY_SAMPLES = 256
