@@ -75,23 +75,17 @@ def struct_probe() -> tuple[str, list]:
     for struct, dtype in KERNEL_STRUCTS.items():
         lines.append(f"    out[k++] = sizeof({struct});")
         expected.append((f"sizeof({struct})", dtype.itemsize))
-        for field in dtype.names:
-            if field.startswith("pad") or not re.search(
-                    rf"\b{field}\b", KERNEL_STRUCT_FIELDS.get(struct, "")):
+        for field in dtype.names if struct in NAMED_FIELDS else ():
+            if field.startswith("pad"):
                 continue
             lines.append(f"    out[k++] = __builtin_offsetof({struct}, {field});")
             expected.append((f"{struct}.{field}", dtype.fields[field][1]))
     return STRUCT_SIZES % "\n".join(lines), expected
 
 
-# The kernel structs whose members carry the host fields' names (the others group fields into
-# float4 rows, read whole: their size is what must agree).
-KERNEL_STRUCT_FIELDS = {
-    "Camera": "eye forward right up width height", "Window": "x y width height",
-    "ShadingSettings": "smooth n_lights n_firsts search_firsts",
-    "SoilGrid": "frame color width height", "SkyLight": "ambient fog n_sky",
-    "Sampling": "n_samples bounces",
-}
+# The kernel structs whose members carry the host fields' names, pads aside (the others group
+# fields into float4 rows, read whole: their size is what must agree).
+NAMED_FIELDS = {"Camera", "Window", "ShadingSettings", "SoilGrid", "SkyLight", "Sampling"}
 
 
 @pytest.mark.parametrize("where", [f"{i}:{j}" for i, j, _ in all_devices()])

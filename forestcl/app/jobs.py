@@ -333,7 +333,7 @@ def assemble(job: Job, tasks: list[dict], results: Iterable[list[dict]],
 
 
 def run_job(job: Job, executor, write: Callable[[int, np.ndarray], None],
-        frames: Iterable[int] | None = None, chunk: int = 1) -> None:
+            frames: Iterable[int] | None = None, chunk: int = 1) -> None:
     """Render these frames of the job (default: all) on the executor, `chunk` items a task,
     and `write(frame, image)` each as soon as it is whole."""
     tasks = job.tasks(range(len(job.shots)) if frames is None else frames, chunk)
