@@ -11,6 +11,7 @@ import pytest
 from forestcl.trace import device as devices
 from forestcl.trace.device import all_devices, kernel_folder, program_source
 from forestcl.trace.layout import KERNEL_STRUCTS, SHARED, build_defines
+from forestcl.trace.registry import ACCELS
 from forestcl.trace.render import RENDER_ARGS, render_args
 
 
@@ -112,3 +113,8 @@ def test_the_render_arguments_are_named_parts_in_the_kernels_order():
     signature = re.search(r"KERNEL void render\((.*?)\)\s*{", kernel_texts()["render.cl"], re.S)
     groups = [g.strip().split()[-1] for g in signature.group(1).split(",")]
     assert groups[:2] == ["ACCEL_PARAMS", "SHADING_PARAMS"] and "SKY_PARAMS" in groups
+
+
+def test_every_accel_of_the_registry_has_its_traversal_file():
+    assert set(devices.ACCEL_FILES) == set(ACCELS)
+    assert all((kernel_folder() / name).is_file() for name in devices.ACCEL_FILES.values())

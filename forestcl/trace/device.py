@@ -31,7 +31,7 @@ from ..params import check_int
 
 # The programs' files: each kernel file #includes what it uses (with an include guard), so
 # the order is the includes' and each file compiles alone (a compiler given -I kernels/ and
-# layout.py's defines). kernel_source() inlines the includes itself, so the program's source
+# layout.py's defines). program_source() inlines the includes itself, so the program's source
 # holds every byte it is built from: a kernel cache keyed on the source (PoCL's, pyopencl's,
 # _build_marker's) sees an edit to any included file.
 RENDER_FILES = ("render.cl", "query.cl")

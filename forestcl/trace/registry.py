@@ -19,13 +19,15 @@ DEFAULT_ACCEL = "bvh"
 DEFAULT_BUILDER = "ploc"
 
 
+def _one_of(what: str, name: str, choices: dict) -> str:
+    if name not in choices:
+        raise ValueError(f"{what} must be one of {', '.join(map(repr, choices))}, got {name!r}")
+    return name
+
+
 def check_accel(accel: str) -> str:
-    if accel not in ACCELS:
-        raise ValueError(f"accel must be one of {', '.join(map(repr, ACCELS))}, got {accel!r}")
-    return accel
+    return _one_of("accel", accel, ACCELS)
 
 
 def check_builder(build: str) -> str:
-    if build not in BUILDERS:
-        raise ValueError(f"build must be one of {', '.join(map(repr, BUILDERS))}, got {build!r}")
-    return build
+    return _one_of("build", build, BUILDERS)
