@@ -125,6 +125,8 @@ TREE_REAL_RANGES = {
     "taper": (0.0, 1.0, True, False),
     "length_scale": (0.0, 1e6, True, False),
     "width_scale": (0.0, 1e6, True, False),
+    "radius_exponent": (2.0, 3.0, False, False),
+    "flare": (0.0, 3.0, False, False),
     "leaf_size": (0.0, 1e6, True, False),
     "leaf_spread": (0.0, 1e6, False, False),
     "leaf_width": (0.0, 10.0, True, False),
@@ -174,7 +176,9 @@ class TreeParams:
     feed: float = 1.0
     taper: float = 0.6
     length_scale: float = 1.0
-    width_scale: float = 0.5
+    width_scale: float = 0.19
+    radius_exponent: float = 2.8
+    flare: float = 0.5
     ring_segments: int = 12
     leaf_min_depth: int = 8
     leaves_per_branch: int = 10
@@ -237,38 +241,38 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
+                   width_scale=0.17, flare=0.6, leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
-                   tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
+                   tropism=0.5, width_scale=0.073, radius_exponent=3.0, flare=0.4, leaf_min_depth=2, leaves_per_branch=12,
                    leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
         TreeParams(ratio=0.97, spread=1.0, split_size=2.0, split_decay=0.0, directedness=0.3,
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
-                   length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
+                   length_scale=0.27, width_scale=0.153, radius_exponent=2.2, flare=0.1, ring_segments=8, leaf_min_depth=2,
                    leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
                    bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
-                   width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
+                   width_scale=0.12, flare=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
                    bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
-                   width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
+                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
                    bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,
         "an ordinary crown in orange autumn leaves"),
     "bare": Preset(
-        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, leaves_per_branch=0,
+        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, width_scale=0.15, leaves_per_branch=0,
                    bark_color=(0.33, 0.29, 0.26)), 300,
         "winter: the branching skeleton with no leaves, showing the pipe model's thickness"),
 }

@@ -6,7 +6,7 @@ import pytest
 
 from forestcl import Forest, Terrain
 from forestcl.geometry.mesh import decode_normals
-from forestcl.model.stand import Stand
+from forestcl.model.stand import FLARE_RINGS, Stand
 from forestcl.params import BARK
 
 BOUNDS = ((-30.0, -30.0), (30.0, 30.0))
@@ -139,11 +139,11 @@ def test_the_same_forest_gives_the_same_bytes():
 
 def test_bands_per_branch_and_trunk(forest):
     # ring_segments keeps its meaning: two triangles a segment, a band per grown branch and
-    # two more at each trunk's foot.
+    # at each trunk's foot one under the ground and one per ring of the flare.
     stand, mesh = forest.stands[0], forest.to_mesh()
     grown = (stand.branches.length > 0).sum()
     segments = forest.params.ring_segments
-    assert (mesh.material_ids == BARK).sum() == 2 * segments * (grown + 2 * forest.n_trees)
+    assert (mesh.material_ids == BARK).sum() == 2 * segments * (grown + (FLARE_RINGS + 1) * forest.n_trees)
 
 
 def test_slopes_must_fit_the_trees():

@@ -19,16 +19,19 @@ from ..geometry.mesh import unit_rows
 from ..geometry.tube import Rings
 from .species import Species
 from ..hashing import SALT_JITTER, SALT_LEAVES, branch_keys, hash_uniform, mix64
-from .tree import Branches, TreeTraits, grow_step
+from .tree import ROOT_AREA, Branches, TreeTraits, grow_step
 
 # Triangles meshed per step, about: a step's arrays stay under the 4 MB from which numpy
 # asks for huge pages, whose first touch costs the kernel far more, and are reused instead.
 MESH_BATCH = 1 << 16
 PIECE_TRIANGLES = 1 << 19   # triangles per Part of a stand's mesh, about
-# The root flare, in trunk radii: from FLARE_RISE above its base the trunk widens to
-# FLARE_GROUND at the base and FLARE_DEEP at its foot, sunk SINK_DEPTH below the base plus
-# SINK_SLOPE times the ground's fall across the foot (over 1: the fall is only sampled).
-FLARE_RISE, FLARE_GROUND, FLARE_DEEP = 1.5, 1.25, 1.4
+# The root flare (Weber and Penn 1995): the trunk's radius times
+# 1 + flare * (100^y - 1) / 100, y = max(0, 1 - FLARE_ZONE * z), z the height along the trunk
+# over its length, so the bulge stays in its lowest eighth; FLARE_RINGS rings over the root
+# branch show its curve. Under the ground the foot widens on by FOOT_WIDENING down to its
+# lowest ring, sunk SINK_DEPTH trunk radii below the base plus SINK_SLOPE times the ground's
+# fall across the foot (over 1: the fall is only sampled).
+FLARE_ZONE, FLARE_RINGS, FOOT_WIDENING = 8.0, 4, 1.12
 SINK_DEPTH, SINK_SLOPE = 0.25, 1.5
 MAX_SINK_SLOPE = 75.0    # degrees: a tree on a cliff sinks as deep as on this slope
 
@@ -53,18 +56,18 @@ def jitter(keys: np.ndarray, params, variation: float) -> dict[str, np.ndarray]:
 class Chains(NamedTuple):
     """The bark's tubes as chains of rings (see Stand.bark_tubes), before the rings are placed:
     the branches continued by a child and those children, the branches that start a tube
-    inside their parent and the trunks; the numbers of the rings that start those tubes and
-    of a trunk's flare (at the ground and deep below it); each ring's prev (-1 at the first of
-    a tube); and per band, in object order, its first and second ring and its tree."""
+    inside their parent and the trunks; the numbers of the rings that start the sides' tubes
+    and of each trunk's foot (FLARE_RINGS + 2, trunks): the deepest ring under the ground,
+    the ring at the ground, then the flare's rings up the root branch; each ring's prev (-1
+    at the first of a tube); and per band, in object order, its first and second ring and its
+    tree."""
 
     inner: np.ndarray
     cont: np.ndarray
     sides: np.ndarray
     roots: np.ndarray
     side_ring: np.ndarray
-    root_ring: np.ndarray
-    ground_ring: np.ndarray
-    deep_ring: np.ndarray
+    foot_rings: np.ndarray
     prev: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
@@ -201,37 +204,48 @@ class Stand:
         grown = length > 0.0  # a bud split off in the last step has no length yet
         # The thicker grown child continues the tube (child A on a tie): in the model it is the
         # one that takes the larger share of feed, and also the straighter; the other is then
-        # no thicker than the joint's ring, which keeps its own first ring hidden inside.
+        # no thicker than the joint's ring, which keeps its own first ring hidden inside. A
+        # whorl's joint (no length, as thick as what it carries) is passed through to the
+        # thicker of its children, so a conifer's leader is one tube from foot to tip.
+        viable = grown | (b.child >= 0)
+
+        def thicker(a):
+            take_b = viable[a + 1] & (~viable[a] | (b.area[a + 1] > b.area[a]))
+            return np.where(take_b, a + 1, np.where(viable[a], a, -1))
+
         inner = np.flatnonzero(grown & (b.child >= 0))
-        a = b.child[inner]
-        take_b = grown[a + 1] & (~grown[a] | (b.area[a + 1] > b.area[a]))
-        cont = np.where(take_b, a + 1, np.where(grown[a], a, -1))
+        cont = thicker(b.child[inner])
+        joint = np.flatnonzero(cont >= 0)
+        joint = joint[~grown[cont[joint]]]
+        while joint.size:
+            cont[joint] = thicker(b.child[cont[joint]])
+            joint = joint[cont[joint] >= 0]
+            joint = joint[~grown[cont[joint]]]
         inner, cont = inner[cont >= 0], cont[cont >= 0]
         continued = np.zeros(n, bool)
         continued[cont] = True
         firsts = np.flatnonzero(grown & ~continued)
         sides, roots = firsts[parent[firsts] >= 0], firsts[parent[firsts] < 0]
 
-        # Rings: each branch's end, then the sides' first rings, then per trunk its first ring
-        # above the flare, the flare's ring at the ground and the one deep below it.
+        # Rings: each branch's end, then the sides' first rings, then per trunk its foot's,
+        # from the deepest up.
         side_ring = n + np.arange(len(sides))
-        root_ring = n + len(sides) + np.arange(len(roots))
-        ground_ring, deep_ring = root_ring + len(roots), root_ring + 2 * len(roots)
-        prev = np.full(n + len(sides) + 3 * len(roots), -1)
+        foot_rings = (n + len(sides) + np.arange((FLARE_RINGS + 2) * len(roots))).reshape(-1, len(roots))
+        prev = np.full(n + len(sides) + foot_rings.size, -1)
         prev[cont] = inner
-        prev[sides], prev[roots] = side_ring, root_ring
-        prev[root_ring], prev[ground_ring] = ground_ring, deep_ring
-        ring_tree = np.concatenate((tree, tree[sides], np.tile(tree[roots], 3)))
-        hi = np.concatenate((ground_ring, root_ring, np.flatnonzero(grown)))
+        prev[sides], prev[roots] = side_ring, foot_rings[-1]
+        prev[foot_rings[1:]] = foot_rings[:-1]
+        ring_tree = np.concatenate((tree, tree[sides], np.tile(tree[roots], FLARE_RINGS + 2)))
+        hi = np.concatenate((foot_rings[1:].ravel(), np.flatnonzero(grown)))
         hi = hi[np.argsort(self.objects[ring_tree[hi]], kind="stable")]
-        return Chains(inner, cont, sides, roots, side_ring, root_ring, ground_ring, deep_ring,
-                      prev, prev[hi], hi, ring_tree[hi])
+        return Chains(inner, cont, sides, roots, side_ring, foot_rings, prev, prev[hi], hi,
+                      ring_tree[hi])
 
     def bark_rings(self, chains: "Chains", start: np.ndarray, length: np.ndarray) -> Rings:
         """The Rings of bark_chains' links, placed along the branches' `spans()`."""
         b, p, c = self.branches, self.species.params, chains
         n, direction, parent, tree = len(b), b.direction, b.parent, b.tree
-        radius = b.radius * (p.width_scale * self.traits_per_tree["scale"])[tree]
+        radius = self.radii()
         inner, cont, sides, roots = c.inner, c.cont, c.sides, c.roots
         total = len(c.prev)
         centre, axis, ring_radius = np.empty((total, 3)), np.empty((total, 3)), np.empty(total)
@@ -252,22 +266,64 @@ class Stand:
         centre[c.side_ring] = start[sides] - direction[q] * behind[:, None]
         axis[c.side_ring], ring_radius[c.side_ring] = direction[sides], radius[sides]
 
+        # The flare: the trunk's rings by their height along it, and the foot's rings, spaced
+        # closer towards the ground where the curve is steepest, all on the root branch.
+        chain, rise, trunk_length = self.trunks(length)
+        on_trunk = (chain >= 0) & (length[np.maximum(chain, 0)] > 0.0)
+        ring_radius[chain[on_trunk]] *= self.flare_factor(
+            rise[on_trunk] / trunk_length[np.nonzero(on_trunk)[1]])
+        foot = c.foot_rings
+        k = np.arange(1, FLARE_RINGS + 1)[:, None] / FLARE_RINGS
+        zone = trunk_length[None] / FLARE_ZONE
+        flare_rise = np.minimum(zone * k * k, length[roots] * k * FLARE_RINGS / (FLARE_RINGS + 1))
+        rises = np.vstack((np.zeros((1, len(roots))), flare_rise))
         r, up = radius[roots], direction[roots]
+        centre[foot[1:]] = start[roots] + up * rises[..., None]
+        ring_radius[foot[1:]] = r * self.flare_factor(rises / np.maximum(trunk_length, 1e-12))
         steep = np.tan(np.radians(np.minimum(self.slopes[tree[roots]], MAX_SINK_SLOPE)))
-        deep = r * (SINK_DEPTH + SINK_SLOPE * FLARE_DEEP * steep)
-        rise = np.minimum(FLARE_RISE * r, 0.5 * length[roots])
-        centre[c.root_ring] = start[roots] + up * rise[:, None]
-        centre[c.ground_ring] = start[roots]
-        centre[c.deep_ring] = start[roots] - up * deep[:, None]
-        axis[c.root_ring] = axis[c.ground_ring] = axis[c.deep_ring] = up
-        ring_radius[c.root_ring], ring_radius[c.ground_ring], ring_radius[c.deep_ring] = (
-            r, FLARE_GROUND * r, FLARE_DEEP * r)
+        ring_radius[foot[0]] = FOOT_WIDENING * ring_radius[foot[1]]
+        deep = SINK_DEPTH * r + SINK_SLOPE * ring_radius[foot[0]] * steep
+        centre[foot[0]] = start[roots] - up * deep[:, None]
+        axis[foot] = up
 
         grown = length > 0.0
         by_depth = [rows[grown[rows]] for rows in b.levels()]
         return Rings.chained(centre, axis, ring_radius, c.prev,
-                             [np.concatenate((c.deep_ring, c.side_ring)), c.ground_ring, c.root_ring,
-                              *by_depth])
+                             [np.concatenate((foot[0], c.side_ring)), *foot[1:], *by_depth])
+
+    def radii(self) -> np.ndarray:
+        """Every branch's radius as meshed: da Vinci's rule r^D = sum of the children's r^D
+        with D = radius_exponent, read from the pipe model's areas (which add up from the
+        children, so a branch of area a carries a / ROOT_AREA twigs' pipes): a twig's radius
+        times (a / ROOT_AREA)^(1 / D), scaled by width_scale and the tree's size. D = 2 is
+        the pipe model's own radius, sqrt(a / pi)."""
+        p, b = self.species.params, self.branches
+        twig = np.sqrt(ROOT_AREA / np.pi) * p.width_scale * self.traits_per_tree["scale"]
+        return twig[b.tree] * (b.area / ROOT_AREA) ** (1.0 / p.radius_exponent)
+
+    def flare_factor(self, z: np.ndarray) -> np.ndarray:
+        """Weber and Penn's root flare at heights z along the trunk (shares of its length)."""
+        y = np.maximum(0.0, 1.0 - FLARE_ZONE * z)
+        return 1.0 + self.species.params.flare * (100.0 ** y - 1.0) / 100.0
+
+    def trunks(self, length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each tree's trunk, up from its root through the thicker child (A on a tie; through
+        a whorl's joints, which have no length): the branches, intp (steps, trees), -1 past a
+        trunk's tip; the height along the trunk at each one's end, (steps, trees); and each
+        trunk's length (trees,)."""
+        b = self.branches
+        at = b.roots.copy()
+        steps, rises = [], []
+        rise = np.zeros(len(at))
+        while (at >= 0).any():
+            live = at >= 0
+            rise = rise + np.where(live, length[np.maximum(at, 0)], 0.0)
+            steps.append(at)
+            rises.append(rise)
+            a = b.child[np.maximum(at, 0)]
+            thicker = np.where(b.area[np.maximum(a, 0) + 1] > b.area[np.maximum(a, 0)], a + 1, a)
+            at = np.where(live & (a >= 0), thicker, -1)
+        return np.array(steps), np.array(rises), rise
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
         """These branch indices sorted by their tree's object id, stably."""
