@@ -130,6 +130,7 @@ TREE_REAL_RANGES = {
     "leaf_size": (0.0, 1e6, True, False),
     "leaf_spread": (0.0, 1e6, False, False),
     "leaf_width": (0.0, 10.0, True, False),
+    "leaf_angle": (0.0, 90.0, False, False),
 }
 TREE_INT_RANGES = {
     "local_depth": (0, 64),
@@ -137,6 +138,8 @@ TREE_INT_RANGES = {
     "ring_segments": (3, 256),
     "leaf_min_depth": (0, 64),
     "leaves_per_branch": (0, 256),
+    "leaf_orders": (1, 16),
+    "leaf_cluster": (1, 256),
 }
 
 
@@ -180,11 +183,14 @@ class TreeParams:
     radius_exponent: float = 2.8
     flare: float = 0.5
     ring_segments: int = 12
-    leaf_min_depth: int = 8
+    leaf_min_depth: int = 5
     leaves_per_branch: int = 10
-    leaf_size: float = 0.55
-    leaf_spread: float = 0.6
+    leaf_size: float = 1.4
+    leaf_spread: float = 0.8
     leaf_width: float = 0.44
+    leaf_orders: int = 4
+    leaf_cluster: int = 5
+    leaf_angle: float = 30.0
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
 
@@ -241,31 +247,32 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   width_scale=0.17, flare=0.6, leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
+                   width_scale=0.17, flare=0.6, leaves_per_branch=8, leaf_size=1.2, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
                    tropism=0.5, width_scale=0.073, radius_exponent=3.0, flare=0.4, leaf_min_depth=2, leaves_per_branch=12,
-                   leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
+                   leaf_size=0.5, leaf_orders=3, leaf_angle=60.0, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
         TreeParams(ratio=0.97, spread=1.0, split_size=2.0, split_decay=0.0, directedness=0.3,
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
                    length_scale=0.27, width_scale=0.153, radius_exponent=2.2, flare=0.1, ring_segments=8, leaf_min_depth=2,
-                   leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
+                   leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3, leaf_orders=2,
+                   leaf_angle=60.0,
                    bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
-                   width_scale=0.12, flare=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
+                   width_scale=0.12, flare=0.3, leaves_per_branch=8, leaf_size=1.0, leaf_angle=40.0,
                    bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
-                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
+                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=8, leaf_size=1.2,
                    bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(

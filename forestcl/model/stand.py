@@ -134,29 +134,29 @@ class Stand:
         parts = []
 
         if p.leaves_per_branch:
-            # Leaves sit on the tips: a starved or fresh bud (length 0) puts them at its parent's end.
-            tips = self._by_object(np.flatnonzero(b.is_leaf & (b.depth >= p.leaf_min_depth)))
+            twigs = self._by_object(self.leafy_twigs())
             n = p.leaves_per_branch
 
-            def leaves(tips):
-                for batch in pieces(len(tips), 2 * n, MESH_BATCH):
-                    tip = tips[batch]
-                    keys = branch_keys(self.keys[tree[tip]], b.path[tip], salt=SALT_LEAVES)
+            def leaves(twigs):
+                for batch in pieces(len(twigs), 2 * n, MESH_BATCH):
+                    twig = twigs[batch]
+                    keys = branch_keys(self.keys[tree[twig]], b.path[twig], salt=SALT_LEAVES)
                     with np.errstate(over="ignore"):
                         leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
                     # float32 from here: the cards are, and the work runs twice as wide.
-                    rnd = hash_uniform(leaf_keys, 9, np.float32)
-                    leaf_scale = np.repeat(scale[tree[tip]].astype(np.float32), n)
-                    end = (start[tip] + b.direction[tip] * length[tip, None]).astype(np.float32)
-                    # As columns (3, L), as leaf_cards works.
-                    centre = (np.repeat(end.T, n, axis=1)
-                              + (2.0 * rnd[:, :3].T - 1.0) * (p.leaf_spread * leaf_scale))
-                    cards, codes = meshing.leaf_cards(centre.T, rnd[:, 3:], p.leaf_size * leaf_scale,
-                                                      p.leaf_width)
+                    rnd = hash_uniform(leaf_keys, 7, np.float32)
+                    leaf_scale = np.repeat(scale[tree[twig]].astype(np.float32), n)
+                    centre, along, normal = self.leaf_layout(
+                        start[twig].astype(np.float32), (b.direction[twig] * length[twig, None]).astype(np.float32),
+                        rnd, leaf_scale)
+                    # leaf_cards lays a card along rnd[:, :3] - 0.5, across that and rnd[:, 3:] - 0.5.
+                    cards, codes = meshing.leaf_cards(
+                        centre.T, 0.5 + 0.5 * np.vstack((along, normal)).T, p.leaf_size * leaf_scale,
+                        p.leaf_width)
                     yield cards, leaf_id, codes
-            parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
-                                   lambda piece=piece: leaves(tips[piece]))
-                      for piece in pieces(len(tips), 2 * n, PIECE_TRIANGLES)]
+            parts += [meshing.Part(self.objects[tree[twigs[piece]]], 2 * n,
+                                   lambda piece=piece: leaves(twigs[piece]))
+                      for piece in pieces(len(twigs), 2 * n, PIECE_TRIANGLES)]
 
         def bark(lo, hi):
             rings = placed.result()
@@ -290,6 +290,41 @@ class Stand:
         by_depth = [rows[grown[rows]] for rows in b.levels()]
         return Rings.chained(centre, axis, ring_radius, c.prev,
                              [np.concatenate((foot[0], c.side_ring)), *foot[1:], *by_depth])
+
+    def leafy_twigs(self) -> np.ndarray:
+        """The branches that carry leaves: those of depth >= leaf_min_depth within leaf_orders
+        orders of the tips (a tip is of order 1; its parent of 2, unless a deeper tip hangs
+        from its other child), where a real crown carries its foliage."""
+        p, b = self.species.params, self.branches
+        orders = np.ones(len(b), np.intp)
+        for rows in reversed(b.inner_levels):
+            a = b.child[rows]
+            orders[rows] = np.maximum(orders[a], orders[a + 1]) + 1
+        return np.flatnonzero((orders <= p.leaf_orders) & (b.depth >= p.leaf_min_depth))
+
+    def leaf_layout(self, start, span, rnd, leaf_scale):
+        """Where the leaves of twigs starting at `start` (m, 3) and reaching `span` (m, 3)
+        lie, leaves_per_branch each, from rnd (m * leaves_per_branch, 7) and each leaf's
+        tree scale: as columns (3, L), the leaves' centres, their blades' axes (out from the
+        twig) and their faces' normals. Leaves come in clusters of leaf_cluster about a point
+        on the twig (a bud's: its parent's end) scattered up to leaf_spread off it, spread
+        round it evenly, each blade tilted leaf_angle (half to one and a half of it) down from
+        level, so a preset's leaves lie as flat or hang as steeply as its kind's."""
+        p = self.species.params
+        n, cluster = p.leaves_per_branch, min(p.leaf_cluster, p.leaves_per_branch)
+        card = np.arange(len(rnd)) % n
+        # The cluster's own draws are its first leaf's.
+        first = np.arange(len(rnd)) - card % cluster
+        twig = np.arange(len(rnd)) // n
+        at = start[twig] + rnd[first, :1] * span[twig]
+        point = at.T + (2.0 * rnd[first, 1:4].T - 1.0) * (p.leaf_spread * leaf_scale)
+        turn = (2.0 * np.pi / cluster) * (card % cluster + rnd[:, 4]) + 2.0 * np.pi * rnd[first, 5]
+        tilt = np.radians(p.leaf_angle) * (0.5 + rnd[:, 6])
+        out_x, out_z, down, level = np.cos(turn), np.sin(turn), np.sin(tilt), np.cos(tilt)
+        along = np.stack((out_x * level, -down, out_z * level))
+        normal = np.stack((out_x * down, level, out_z * down))
+        centre = point + along * (0.5 * p.leaf_size * leaf_scale)
+        return centre, along, normal
 
     def radii(self) -> np.ndarray:
         """Every branch's radius as meshed: da Vinci's rule r^D = sum of the children's r^D
