@@ -23,13 +23,6 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-# Real trees (the ranges): slenderness, and the most sky a crown of the kind lets through.
-SLENDERNESS = {"broadleaf": (20.0, 60.0), "oak": (15.0, 40.0), "birch": (40.0, 100.0),
-               "conifer": (40.0, 100.0)}
-MAX_GAP = {"broadleaf": 0.30, "oak": 0.30, "birch": 0.45, "conifer": 0.30}
-KIND = {"ordinary": "broadleaf", "japanese": "broadleaf", "autumn": "broadleaf", "bare": "broadleaf",
-        "oak": "oak", "birch": "birch", "northern": "conifer", "spruce": "conifer"}
-FLARE = (1.05, 1.9)
 COLUMNS = ("height", "dbh", "slenderness", "flare", "gap", "lai", "triangles", "leaf_triangles")
 
 
@@ -61,15 +54,16 @@ def measure_presets(presets: list[str], seeds: int) -> dict[str, dict[str, float
 
 
 def print_table(label: str, table: dict) -> None:
+    measure = measuring_module()
     print(f"\n{label}")
     print(f"{'preset':10} {'height':>7} {'DBH':>6} {'h/DBH':>6} {'ground/DBH':>10} {'sky up':>7} "
           f"{'LAI':>5} {'triangles':>10} {'leaf tris':>10}   real: h/DBH, sky up")
     for name, m in table.items():
-        kind = KIND.get(name, "broadleaf")
-        lo, hi = SLENDERNESS[kind]
+        kind = measure.KIND.get(name, "broadleaf")
+        lo, hi = measure.SLENDERNESS[kind]
         print(f"{name:10} {m['height']:7.1f} {m['dbh']:6.2f} {m['slenderness']:6.1f} "
               f"{m['flare']:10.2f} {m['gap']:7.0%} {m['lai']:5.1f} {m['triangles']:10,.0f} "
-              f"{m['leaf_triangles']:10,.0f}   {lo:g}-{hi:g}, <= {MAX_GAP[kind]:.0%}")
+              f"{m['leaf_triangles']:10,.0f}   {lo:g}-{hi:g}, <= {measure.MAX_GAP[kind]:.0%}")
 
 
 def main() -> None:

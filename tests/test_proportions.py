@@ -3,10 +3,12 @@ unchanged (its branch arrays pinned by hash)."""
 
 import hashlib
 
+import numpy as np
 import pytest
 
-from forestcl import Forest
+from forestcl import Forest, TreeParams
 from forestcl.params import PRESETS
+from forestcl.trace import measure
 
 # Each preset's Branches arrays for a lone tree of seed 7, hashed before the radius rule and
 # the crowns changed: how pipe thickness becomes a mesh must never feed back into growth.
@@ -30,3 +32,53 @@ def test_growth_is_pinned(name):
     for field in GROWTH_FIELDS:
         digest.update(getattr(branches, field).tobytes())
     assert digest.hexdigest()[:32] == GROWTH_HASHES[name]
+
+
+@pytest.fixture(scope="module")
+def measured(renderer):
+    """Each preset's lone tree of seed 0, measured by tracing (coarser than the script)."""
+    return {name: measure.measure(renderer, measure.lone_tree(name, 0), grid=64, sky_rays=2048)
+            for name in PRESETS}
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_slenderness_is_a_real_trees(measured, name):
+    lo, hi = measure.SLENDERNESS[measure.KIND[name]]
+    assert lo <= measured[name].slenderness <= hi
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_flare_stays_at_the_foot(measured, name):
+    lo, hi = measure.FLARE
+    assert lo <= measured[name].flare <= hi
+
+
+@pytest.mark.parametrize("name", sorted(set(PRESETS) - {"bare"}))
+def test_crown_lets_through_what_a_real_one_does(measured, name):
+    assert measured[name].gap <= measure.MAX_GAP[measure.KIND[name]]
+    assert measured["bare"].gap > 0.6       # the same rays see the sky past bare branches
+
+
+@pytest.mark.parametrize("field, value, allowed", [
+    ("radius_exponent", 1.9, r"\[2.0, 3.0\]"), ("radius_exponent", 3.5, r"\[2.0, 3.0\]"),
+    ("flare", -0.1, r"\[0.0, 3.0\]"), ("flare", 3.1, r"\[0.0, 3.0\]"),
+    ("leaf_orders", 0, r"\[1, 16\]"), ("leaf_orders", 2.5, "integer"),
+    ("leaf_cluster", 0, r"\[1, 256\]"), ("leaf_angle", -1.0, r"\[0.0, 90.0\]"),
+    ("leaf_angle", 91.0, r"\[0.0, 90.0\]"),
+])
+def test_new_params_reject(field, value, allowed):
+    with pytest.raises(ValueError, match=rf"^{field} must .*{allowed}"):
+        TreeParams(**{field: value})
+
+
+def test_radii_follow_da_vinci_from_the_pipe_areas():
+    # r^D is the same multiple of every branch's pipe area, so where the children's areas add
+    # up to their parent's, their r^D add up to its r^D; D = 2 is the pipe model's sqrt(a / pi).
+    stand = Forest.generate(1, seed=3, preset="oak", iterations=80).stands[0]
+    b, d = stand.branches, PRESETS["oak"].params.radius_exponent
+    per_area = stand.radii() ** d / b.area
+    np.testing.assert_allclose(per_area, per_area[0], rtol=1e-9)
+    area_rule = Forest.generate(1, seed=3, params=PRESETS["oak"].params.replace(radius_exponent=2.0),
+                                iterations=80).stands[0]
+    scale = area_rule.species.params.width_scale * area_rule.traits_per_tree["scale"][0]
+    np.testing.assert_allclose(area_rule.radii(), scale * np.sqrt(b.area / np.pi), rtol=1e-12)

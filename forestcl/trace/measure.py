@@ -40,6 +40,17 @@ LEAF_PROJECTION = 0.5       # G of a spherical leaf angle distribution
 MAX_LAYERS = 400            # hits stepped past along one vertical ray, at most
 LONE_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
 
+# Real trees, for each kind of preset: slenderness (height / DBH) and the most sky seen
+# upward that a crown of the kind lets through; and the flare's diameter at the ground over
+# the DBH.
+SLENDERNESS = {"broadleaf": (20.0, 60.0), "oak": (15.0, 40.0), "birch": (40.0, 100.0),
+               "conifer": (40.0, 100.0)}
+MAX_GAP = {"broadleaf": 0.30, "oak": 0.30, "birch": 0.45, "conifer": 0.30}
+FLARE = (1.05, 1.9)
+KIND = {"ordinary": "broadleaf", "japanese": "broadleaf", "autumn": "broadleaf",
+        "bare": "broadleaf", "oak": "oak", "birch": "birch", "northern": "conifer",
+        "spruce": "conifer"}
+
 
 @dataclass(frozen=True)
 class TreeMeasures:
@@ -127,8 +138,9 @@ def trace_layers(accel, origins: np.ndarray, directions: np.ndarray, is_leaf: np
     return count, first
 
 
-def measure(renderer, forest: Forest) -> TreeMeasures:
-    """The measures of a lone tree (object 0 of forest.to_mesh(), on flat ground)."""
+def measure(renderer, forest: Forest, grid: int = GRID, sky_rays: int = SKY_RAYS) -> TreeMeasures:
+    """The measures of a lone tree (object 0 of forest.to_mesh(), on flat ground), with
+    `grid` rays a side cast down and `sky_rays` cast up (fewer for a quicker, rougher look)."""
     mesh = forest.to_mesh()
     accel = renderer.prepare(mesh)
     in_tree = mesh.object_ids == 0
@@ -142,7 +154,7 @@ def measure(renderer, forest: Forest) -> TreeMeasures:
     # Down across the tree's footprint: its top, its crown's outline and its leaf layers.
     corners = mesh.triangles[in_tree].reshape(-1, 3)
     low, high = corners.min(axis=0).astype(np.float64), corners.max(axis=0).astype(np.float64)
-    u = (np.arange(GRID) + 0.5) / GRID
+    u = (np.arange(grid) + 0.5) / grid
     gx, gz = np.meshgrid(low[0] + u * (high[0] - low[0]), low[2] + u * (high[2] - low[2]))
     top = high[1] + 1.0
     origins = np.column_stack((gx.ravel(), np.full(gx.size, top), gz.ravel()))
@@ -160,13 +172,13 @@ def measure(renderer, forest: Forest) -> TreeMeasures:
 
     # Up from under the inner half of the crown, within the cone round the zenith.
     rng = np.random.default_rng(1)
-    r = 0.5 * crown_radius * np.sqrt(rng.uniform(size=SKY_RAYS))
-    phi = rng.uniform(0.0, 2.0 * np.pi, SKY_RAYS)
-    origins = np.column_stack((base[0] + r * np.cos(phi), np.full(SKY_RAYS, base[1] + SKY_RISE),
+    r = 0.5 * crown_radius * np.sqrt(rng.uniform(size=sky_rays))
+    phi = rng.uniform(0.0, 2.0 * np.pi, sky_rays)
+    origins = np.column_stack((base[0] + r * np.cos(phi), np.full(sky_rays, base[1] + SKY_RISE),
                                base[2] + r * np.sin(phi)))
-    cos_theta = 1.0 - rng.uniform(size=SKY_RAYS) * (1.0 - np.cos(np.radians(SKY_CONE)))
+    cos_theta = 1.0 - rng.uniform(size=sky_rays) * (1.0 - np.cos(np.radians(SKY_CONE)))
     sin_theta = np.sqrt(1.0 - cos_theta * cos_theta)
-    psi = rng.uniform(0.0, 2.0 * np.pi, SKY_RAYS)
+    psi = rng.uniform(0.0, 2.0 * np.pi, sky_rays)
     up = np.column_stack((sin_theta * np.cos(psi), cos_theta, sin_theta * np.sin(psi)))
     gap = 1.0 - float(accel.occluded(origins, up, 1e30).mean())
     return TreeMeasures(height, dbh, ground / dbh, gap, lai, crown_radius, int(in_tree.sum()),
