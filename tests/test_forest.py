@@ -130,13 +130,18 @@ def test_joints_are_closed(small_forest):
     assert (along >= back[kids] - 1e-9).all() and (along <= length[kids] + back[kids]).all()
 
 
-def test_leaves_on_deep_tips_only():
-    p = TreeParams(leaf_min_depth=7, leaves_per_branch=5)
+def test_leaves_on_deep_twigs_only():
+    # leaf_orders 1 leaves only the tips leafy; more orders add the twigs they hang from.
+    p = TreeParams(leaf_min_depth=7, leaves_per_branch=5, leaf_orders=1)
     f = Forest.generate(1, params=p, iterations=150, variation=0.0)
     b = f.branches
     tips = (b.is_leaf & (b.depth >= 7)).sum()
     m = f.to_mesh()
     assert tips > 0 and (m.material_ids == LEAF).sum() == tips * 5 * 2
+    fuller = Forest.generate(1, params=p.replace(leaf_orders=3), iterations=150, variation=0.0)
+    twigs = fuller.stands[0].leafy_twigs()
+    assert (b.depth[twigs] >= 7).all() and (~b.is_leaf[twigs]).sum() > tips // 4
+    assert (fuller.to_mesh().material_ids == LEAF).sum() == len(twigs) * 5 * 2
     bare = Forest.generate(1, params=p.replace(leaves_per_branch=0), iterations=150).to_mesh()
     assert LEAF not in bare.material_ids
 

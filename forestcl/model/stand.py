@@ -230,7 +230,8 @@ class Stand:
         # Rings: each branch's end, then the sides' first rings, then per trunk its foot's,
         # from the deepest up.
         side_ring = n + np.arange(len(sides))
-        foot_rings = (n + len(sides) + np.arange((FLARE_RINGS + 2) * len(roots))).reshape(-1, len(roots))
+        foot_rings = (n + len(sides) + np.arange((FLARE_RINGS + 2) * len(roots))).reshape(
+            FLARE_RINGS + 2, len(roots))
         prev = np.full(n + len(sides) + foot_rings.size, -1)
         prev[cont] = inner
         prev[sides], prev[roots] = side_ring, foot_rings[-1]
