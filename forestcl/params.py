@@ -3,7 +3,9 @@
 Defaults follow the paper's model, and where the paper is vague the public model it follows
 (Nick McDonald's transport-oriented growth tree, 2020): ratio 0.6, spread 0.45, split size
 2.5, split decay 0.01, directedness 0.5, local depth 2, feed 1.0 per step, taper 0.6,
-12 ring segments, 10 leaves on leaf branches of depth >= 8.
+12 ring segments. Radii, the root flare and the leaves are not the paper's: they are
+calibrated so each preset's lone tree measures as a real tree of its kind does
+(scripts/measure_trees.py).
 
 Also the check_* helpers that every layer's validation uses, so that a bad value gets the same
 message wherever it is given. Imports only the standard library: every stage may use it.
@@ -160,10 +162,18 @@ class TreeParams:
     noise; `whorl_size` > 1 makes the leader split that many times at one point, then
     grow a full internode, so its side branches leave in whorls.
     Mesh: the bark is one tube of rings of `ring_segments` along each chain of branches
-    that the thicker child continues, narrowing as the pipe model's radii do and at a tip
-    by `taper`; lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
-    of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
-    `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip.
+    that the thicker child continues, narrowing at a tip by `taper`. Radii follow da Vinci's
+    rule r^D = sum of the children's r^D with D = `radius_exponent` in [2, 3] (measured trees;
+    2 is the pipe model's area rule), read from the pipe model's areas: a fresh twig's radius
+    is `width_scale` * sqrt(0.1 / pi), a branch of area a that times (a / 0.1)^(1 / D). The
+    root flare (Weber and Penn 1995) widens the trunk by 1 + `flare` * (100^y - 1) / 100,
+    y = max(0, 1 - 8z), z the height along the trunk over its length: at the ground by
+    1 + 0.99 `flare`, gone an eighth of the way up. Lengths are scaled by `length_scale`.
+    Leaves: branches of depth >= `leaf_min_depth` within `leaf_orders` orders of the tips
+    (1: the tips alone) carry `leaves_per_branch` leaf cards each, `leaf_size` long and
+    `leaf_width` times as wide, in clusters of `leaf_cluster` about points along the twig
+    scattered up to `leaf_spread` off it, each blade tilted about `leaf_angle` degrees down
+    from level (half to one and a half of it; 0 lays them flat).
     """
 
     ratio: float = 0.6

@@ -58,9 +58,12 @@ MORE_TREE_PARAMS = {
     "flare": "how far the root flare widens the trunk's foot (Weber and Penn)",
     "ring_segments": "segments of each branch ring",
     "leaf_min_depth": "leaf cards on tip branches at least this deep",
-    "leaves_per_branch": "leaf cards per tip branch",
+    "leaves_per_branch": "leaf cards per leafy twig",
+    "leaf_orders": "the last orders of twigs that carry leaves (1: the tips alone)",
+    "leaf_cluster": "leaves in a cluster about one point of a twig",
+    "leaf_angle": "degrees a leaf's blade tilts down from level, about",
     "leaf_size": "leaf card length",
-    "leaf_spread": "how far leaves scatter around the tip",
+    "leaf_spread": "how far leaf clusters scatter off their twig",
     "leaf_width": "leaf card width over its length (narrow for needles)",
 }
 
