@@ -37,6 +37,7 @@ typedef struct {
 } Hit;
 
 typedef struct Instance Instance;    /* an instance record (instance.cl) */
+typedef struct Material Material;    /* a material record (material.cl) */
 
 /* The scene's acceleration structure, as the kernels receive it (see forestcl/trace/accel.py
  * and forestcl/trace/render.py's Accel). */
@@ -46,6 +47,10 @@ typedef struct {
     __global const int *links;         /* spheres: each prototype's block range (bvh: unused) */
     __global const float4 *blocks;     /* triangle4 blocks of BLOCK_ROWS float4 (triangle.cl) */
     __global const Instance *instances;   /* instance.cl */
+    __global const float2 *uvs;        /* each triangle's three corners' (u, v), in the prims'
+                                          numbering */
+    __global const int *material_ids;  /* each triangle's material, in the same numbering */
+    __global const Material *materials;   /* material.cl */
     int root;                          /* bvh: where the walk starts, the TLAS's root node, or
                                           ENTER_INSTANCE_0 where the scene is one tree entered
                                           through its one instance (bvh.cl); spheres: unused */
@@ -55,9 +60,11 @@ typedef struct {
 
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
     __global const float4 *accel_blocks, __global const Instance *accel_instances, \
+    __global const float2 *accel_uvs, __global const int *accel_material_ids, \
+    __global const Material *accel_materials, \
     const int accel_root, const int accel_n_instances, const int accel_moves
-#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_root, \
-    accel_n_instances, accel_moves }
+#define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_uvs, \
+    accel_material_ids, accel_materials, accel_root, accel_n_instances, accel_moves }
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a

@@ -42,10 +42,9 @@ typedef struct {
     int n_samples, bounces, pad0, pad1;
 } Sampling;
 
-/* The buffers that shading reads (shade.cl's Shading and Soil): each triangle's material and
- * normal codes, the materials, each instance's first triangle, the lights and the soil map. */
-#define SHADING_PARAMS __global const int *material_ids, __global const Material *materials, \
-    __global const uint *normals, __global const int *firsts, __global const Light *lights, \
+/* The buffers that shading reads beside the accel's (shade.cl's Shading and Soil): each
+ * triangle's normal codes, each instance's first triangle, the lights and the soil map. */
+#define SHADING_PARAMS __global const uint *normals, __global const int *firsts, __global const Light *lights, \
     __global const float *soil_map
 /* The sky's buffers: the sky, its irradiance's harmonics and the sky rays' pattern. */
 #define SKY_PARAMS __global const Sky *sky, __global const float4 *irradiance, \
@@ -93,7 +92,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     const int x = window.x + wx, y = window.y + wy, p = wy * window.width + wx;
     const Accel a = ACCEL_INIT;
     const Shading scene = {
-        material_ids, materials, normals, shading.smooth,
+        normals, shading.smooth,
         { firsts, shading.n_firsts, shading.search_firsts },
         lights, shading.n_lights,
         { soil_map, soil_grid.frame, (int2)(soil_grid.width, soil_grid.height),

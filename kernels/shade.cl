@@ -10,32 +10,15 @@
 #define FORESTCL_SHADE_CL
 
 #include "ray.cl"
+#include "material.cl"
 #include "triangle.cl"
 #include "instance.cl"
 #include "sky.cl"
 #include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
-#if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
-#error "the material and light records come from the host (forestcl/trace/layout.py)"
+#ifndef LIGHT_SIZE
+#error "the light record comes from the host (forestcl/trace/layout.py)"
 #endif
-
-/* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
- * translucency, variation), (noise scale, noise seed as uint bits, soil, 0). */
-typedef struct {
-    float4 color_ka, specular_kd, surface, noise;
-} Material;
-#define MATERIAL_COLOR(m) ((m)->color_ka.xyz)
-#define MATERIAL_KA(m) ((m)->color_ka.w)
-#define MATERIAL_SPECULAR_COLOR(m) ((m)->specular_kd.xyz)
-#define MATERIAL_KD(m) ((m)->specular_kd.w)
-#define MATERIAL_KS(m) ((m)->surface.x)
-#define MATERIAL_SHININESS(m) ((m)->surface.y)
-#define MATERIAL_TRANSLUCENCY(m) ((m)->surface.z)
-#define MATERIAL_VARIATION(m) ((m)->surface.w)
-#define MATERIAL_NOISE_SCALE(m) ((m)->noise.x)
-#define MATERIAL_NOISE_SEED(m) as_uint((m)->noise.y)
-#define MATERIAL_SOIL(m) ((m)->noise.z)
-typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
 
 /* A light: where.xyz is a point light's position (where.w = 1) or the direction towards the
  * sun (where.w = 0); power.xyz its colour times its intensity. No distance falloff. */
@@ -240,13 +223,17 @@ inline float3 to_world(__global const Instance *instance, const float3 d)
 }
 
 /* A hit as shading sees it: the point, the triangle's own normal and the shading normal, both
- * on the viewer's side (triangles are two-sided), and where rays toward lights and the sky
- * leave from. */
+ * on the viewer's side (triangles are two-sided), where rays toward lights and the sky leave
+ * from, the surface coordinates (the mesh's uvs, interpolated) and whether the triangle is seen
+ * from behind (against its winding's normal). */
 typedef struct {
     float3 p, geometric, normal, origin;
+    float2 uv;
+    bool back;
 } Surface;
 
-/* The surface at a hit. With `smooth`, the shading normal interpolates the triangle's vertex
+/* The surface at a hit. Its uv interpolates the triangle's corners' by the hit's barycentrics.
+ * With `smooth`, the shading normal interpolates the triangle's vertex
  * normals (three codes per triangle in `normals`, by the hit's barycentrics), and rays to
  * lights leave from the point lifted toward the smooth surface the normals describe
  * (Hanika, "Hacking the Shadow Terminator", Ray Tracing Gems II, 2021): from the flat
@@ -269,19 +256,22 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
     const float side = dot(s.geometric, r->dir) > 0.0f ? -1.0f : 1.0f;
     s.geometric *= side;
     s.normal = s.geometric;
+    s.back = side < 0.0f;
+    /* The point in object space (t is the same there), its barycentrics b0, b1, b2. */
+    const Ray o = moved ? object_ray(m, r) : *r;
+    const float3 q = o.org + hit->t * o.dir - v0;
+    const float d00 = dot(e1, e1), d01 = dot(e1, e2), d11 = dot(e2, e2);
+    const float d20 = dot(q, e1), d21 = dot(q, e2), area2 = d00 * d11 - d01 * d01;
+    float b1 = 0.0f, b2 = 0.0f;
+    if (area2 > 0.0f) {
+        b1 = clamp((d11 * d20 - d01 * d21) / area2, 0.0f, 1.0f);
+        b2 = clamp((d00 * d21 - d01 * d20) / area2, 0.0f, 1.0f - b1);
+    }
+    const float b0 = 1.0f - b1 - b2;
+    __global const float2 *uv = a->uvs + 3 * hit->prim;
+    s.uv = b0 * uv[0] + b1 * uv[1] + b2 * uv[2];
     float3 lift = 0.0f;
     if (smooth) {
-        /* The point in object space (t is the same there), its barycentrics b0, b1, b2. */
-        const Ray o = moved ? object_ray(m, r) : *r;
-        const float3 q = o.org + hit->t * o.dir - v0;
-        const float d00 = dot(e1, e1), d01 = dot(e1, e2), d11 = dot(e2, e2);
-        const float d20 = dot(q, e1), d21 = dot(q, e2), area2 = d00 * d11 - d01 * d01;
-        float b1 = 0.0f, b2 = 0.0f;
-        if (area2 > 0.0f) {
-            b1 = clamp((d11 * d20 - d01 * d21) / area2, 0.0f, 1.0f);
-            b2 = clamp((d00 * d21 - d01 * d20) / area2, 0.0f, 1.0f - b1);
-        }
-        const float b0 = 1.0f - b1 - b2;
         __global const uint *code = normals + 3 * hit->prim;
         float3 n0 = decode_normal(code[0]), n1 = decode_normal(code[1]), n2 = decode_normal(code[2]);
         /* The vertex normals turned to the viewer's side of the triangle, as the geometric one. */
@@ -376,12 +366,10 @@ float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, cons
     return sky_irradiance(ambient->irradiance, shading) * (open / all);
 }
 
-/* What shading reads beside the accel: each triangle's material and vertex normal codes (used
- * with `smooth`), the materials, which object a hit is in, the lights, the soil and the sky
+/* What shading reads beside the accel (which holds the materials and each triangle's material
+ * and uvs): each triangle's vertex normal codes (used with `smooth`), which object a hit is in, the lights, the soil and the sky
  * light. The render kernel makes it from its arguments. */
 typedef struct {
-    __global const int *material_ids;
-    __global const Material *materials;
     __global const uint *normals;
     int smooth;
     Objects objects;
@@ -403,7 +391,7 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
 {
     const Ambient *ambient = &scene->ambient;
     __global const Light *lights = scene->lights;
-    __global const Material *m = scene->materials + scene->material_ids[hit->prim];
+    __global const Material *m = a->materials + a->material_ids[hit->prim];
     const float3 specular = MATERIAL_SPECULAR_COLOR(m);
     const float ka = MATERIAL_KA(m), kd = MATERIAL_KD(m), ks = MATERIAL_KS(m);
     const float shininess = MATERIAL_SHININESS(m), translucency = MATERIAL_TRANSLUCENCY(m);

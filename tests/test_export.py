@@ -43,18 +43,17 @@ def check_indexed(soup, vertices, faces):
 
 
 def obj_vertices(path):
-    """(position, normal) of every face corner of an .obj, as written (a loader may merge)."""
-    v, vn, corners = [], [], []
+    """(position, normal, uv) of every face corner of an .obj, as written (a loader may merge)."""
+    v, vt, vn, corners = [], [], [], []
     for line in open(path):
         word, *rest = line.split() or [""]
-        if word == "v":
-            v.append([float(x) for x in rest])
-        elif word == "vn":
-            vn.append([float(x) for x in rest])
+        if word in ("v", "vt", "vn"):
+            {"v": v, "vt": vt, "vn": vn}[word].append([float(x) for x in rest])
         elif word == "f":
-            corners += [tuple(int(i) - 1 for i in c.split("//")) for c in rest]
+            corners += [tuple(int(i) - 1 for i in c.split("/")) for c in rest]
     index = np.array(corners)
-    return np.array(v, np.float32)[index[:, 0]], np.array(vn)[index[:, 1]]
+    return (np.array(v, np.float32)[index[:, 0]], np.array(vn)[index[:, 2]],
+            np.array(vt, np.float32)[index[:, 1]])
 
 
 @pytest.mark.parametrize("ext", ["glb", "obj", "ply"])
@@ -63,7 +62,7 @@ def test_round_trip_keeps_the_shading_normals(forest, tmp_path, ext):
     path = tmp_path / f"forest.{ext}"
     forest.export(path)
     if ext == "obj":
-        vertices = [obj_vertices(path)]
+        vertices = [obj_vertices(path)[:2]]
     else:
         loaded = trimesh.load(path, process=False)
         parts = loaded.geometry.values() if isinstance(loaded, trimesh.Scene) else [loaded]
@@ -150,3 +149,31 @@ def test_failed_write_leaves_old_files_and_no_temporaries(tmp_path):
     with pytest.raises(OSError):
         write_atomic({good: b"new obj", blocker: b"new mtl"})
     assert sorted(os.listdir(tmp_path)) == ["a.mtl", "a.obj"]
+
+
+@pytest.mark.parametrize("ext", ["glb", "obj"])
+def test_round_trip_keeps_the_uvs(forest, tmp_path, ext):
+    """Every written corner's uv is the mesh's at a corner with that position: a leaf card's
+    are its card coordinates, the ground's its world (x, z)."""
+    mesh = forest.to_mesh()
+    assert mesh.uvs is not None
+    path = tmp_path / f"forest.{ext}"
+    forest.export(path)
+    if ext == "obj":
+        positions, _, uvs = obj_vertices(path)
+        written = [(positions, uvs)]
+    else:
+        loaded = trimesh.load(path, process=False)
+        written = [(g.vertices.astype(np.float32), g.visual.uv) for g in loaded.geometry.values()]
+    corners, mesh_uvs = mesh.triangles.reshape(-1, 3), mesh.uvs.reshape(-1, 2)
+    tree = cKDTree(corners)
+    leaves = mesh.material_ids == 1
+    assert {tuple(uv) for uv in mesh.uvs[leaves].reshape(-1, 2).tolist()} == {(0, 0), (1, 0), (1, 1), (0, 1)}
+    ground = mesh.material_ids == 2
+    np.testing.assert_array_equal(mesh.uvs[ground], mesh.triangles[ground][..., ::2])
+    checked = 0
+    for positions, uvs in written:
+        for near, uv in zip(tree.query_ball_point(positions, 1e-4), uvs):
+            assert near and np.abs(mesh_uvs[near] - uv).max(axis=1).min() < 1e-4
+            checked += 1
+    assert checked >= len(np.unique(corners, axis=0))

@@ -1,5 +1,5 @@
 """Mesh -> files: glTF (.glb/.gltf) and PLY through trimesh, OBJ (+ .mtl) written here; every
-format carries the shading normals.
+format carries the shading normals, glTF and OBJ the uvs too (TEXCOORD_0, vt).
 
 Every file is written through `files.write_atomic`, so an error never leaves a
 half-written file behind.
@@ -28,36 +28,44 @@ MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 
 
-def indexed(triangles: np.ndarray, normals: np.ndarray | None = None):
+def indexed(triangles: np.ndarray, normals: np.ndarray | None = None, uvs: np.ndarray | None = None):
     """A triangle soup (T, 3, 3) as shared vertices float32 (V, 3) and faces int64 (T, 3);
-    with `normals` (uint32 (T, 3) codes) also the vertices' normals float32 (V, 3).
+    with `normals` (uint32 (T, 3) codes) also the vertices' normals float32 (V, 3), and with
+    `uvs` (float32 (T, 3, 2)) then their uvs float32 (V, 2).
 
-    Vertices merge where their float32 coordinates (and normal codes) are bit for bit the
-    same, which is how the mesh builder shares them. Rows are grouped by a 64-bit hash of
+    Vertices merge where their float32 coordinates (and normal codes and uvs) are bit for bit
+    the same, which is how the mesh builder shares them. Rows are grouped by a 64-bit hash of
     their bits (a sort of integers, several times faster than trimesh's rounding merge), and
     the result is checked against the soup, so a hash collision costs time, never a wrong
     vertex.
     """
-    soup = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3)
+    columns = [np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3)]
     if normals is not None:
-        soup = np.column_stack([soup, np.asarray(normals, np.uint32).reshape(-1, 1).view(np.float32)])
+        columns.append(np.asarray(normals, np.uint32).reshape(-1, 1).view(np.float32))
+    if uvs is not None:
+        columns.append(np.asarray(uvs, np.float32).reshape(-1, 2))
+    soup = np.column_stack(columns) if len(columns) > 1 else columns[0]
     if not len(soup):
         vertices, faces = soup, np.empty((0, 3), dtype=np.int64)
     else:
         bits = soup.view(np.uint32).astype(np.uint64)
         with np.errstate(over="ignore"):
             key = mix64((bits[:, 0] << np.uint64(32)) | bits[:, 1]) ^ bits[:, 2]
-            if normals is not None:
-                key = mix64(key) ^ bits[:, 3]
+            for column in range(3, soup.shape[1]):
+                key = mix64(key) ^ bits[:, column]
         vertices, inverse = _by_first_use(soup, np.unique(key, return_inverse=True)[1])
         if not np.array_equal(vertices.view(np.uint32)[inverse], soup.view(np.uint32)):
             exact = np.unique(soup.view(np.uint32), axis=0, return_inverse=True)[1]
             vertices, inverse = _by_first_use(soup, exact.ravel())
         faces = inverse.reshape(-1, 3)
-    if normals is None:
+    if normals is None and uvs is None:
         return vertices, faces
-    return (np.ascontiguousarray(vertices[:, :3]),
-            faces, decode_normals(np.ascontiguousarray(vertices[:, 3]).view(np.uint32)))
+    out = [np.ascontiguousarray(vertices[:, :3]), faces]
+    if normals is not None:
+        out.append(decode_normals(np.ascontiguousarray(vertices[:, 3]).view(np.uint32)))
+    if uvs is not None:
+        out.append(np.ascontiguousarray(vertices[:, -2:]))
+    return tuple(out)
 
 
 def _by_first_use(soup: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,12 +103,13 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
         metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True)
 
 
-def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals):
-    """(material id, trimesh with its vertices' normals) per material of triangles lo .. hi - 1."""
+def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals, uvs):
+    """(material id, trimesh with its vertices' normals and uvs) per material of triangles
+    lo .. hi - 1."""
     for mat_id, used, local in _pieces(mesh, lo, hi, faces):
         part = trimesh.Trimesh(vertices=vertices[used], faces=local, vertex_normals=normals[used],
                                process=False)
-        part.visual = trimesh.visual.TextureVisuals(material=materials[mat_id])
+        part.visual = trimesh.visual.TextureVisuals(uv=uvs[used], material=materials[mat_id])
         yield mat_id, part
 
 
@@ -118,14 +127,14 @@ def to_scene(mesh) -> trimesh.Scene:
         return _instanced_scene(mesh, scene)
     materials = {i: _material(mesh, i) for i in np.unique(mesh.material_ids)}
     ranges = mesh.object_ranges()
-    vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
+    vertices, faces, normals, uvs = indexed(mesh.triangles, mesh.vertex_normals(), mesh.vertex_uvs())
     for obj in range(mesh.n_objects):
         lo, hi = ranges[obj], ranges[obj + 1]
         if lo == hi:
             continue
         parent = _node_name(obj, mesh.n_objects - 1)
         scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent)
-        for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces, normals):
+        for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces, normals, uvs):
             name = f"{parent}_{_part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name, node_name=name, parent_node_name=parent)
     return scene
@@ -137,11 +146,12 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
     geometry = []           # per prototype: its parts' (part name, geometry name)
     last = len(mesh.prototypes) - 1
     for p, proto in enumerate(mesh.prototypes):
-        vertices, faces, normals = indexed(proto.triangles, proto.vertex_normals())
+        vertices, faces, normals, uvs = indexed(proto.triangles, proto.vertex_normals(),
+                                                proto.vertex_uvs())
         names = []
         prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
         for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces,
-                                   normals):
+                                   normals, uvs):
             name = f"{prefix}_{_part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name)
             names.append((_part_name(mesh, mat_id), name))
@@ -163,10 +173,10 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
 
 
 def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
-    """The .obj text (an object per tree and material, with the vertex normals) and its .mtl.
-    Written here rather than through trimesh's scene export, which copies each part and so
-    drops the normals it was given for ones it computes."""
-    vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
+    """The .obj text (an object per tree and material, with the vertex normals and uvs) and its
+    .mtl. Written here rather than through trimesh's scene export, which copies each part and
+    so drops the normals it was given for ones it computes."""
+    vertices, faces, normals, uvs = indexed(mesh.triangles, mesh.vertex_normals(), mesh.vertex_uvs())
     ranges = mesh.object_ranges()
     out = [f"mtllib {mtl_name}\n"]
     written = 0         # vertices before this part: .obj numbers them through the file, from 1
@@ -177,7 +187,8 @@ def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
             # Nine significant digits give back every float32 exactly.
             out += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in vertices[used].tolist()]
             out += [f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in normals[used].tolist()]
-            out += [f"f {a}//{a} {b}//{b} {c}//{c}\n"
+            out += [f"vt {u:.9g} {v:.9g}\n" for u, v in uvs[used].tolist()]
+            out += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n"
                     for a, b, c in (local + written + 1).tolist()]
             written += len(used)
     materials = []

@@ -125,6 +125,8 @@ class InstancedMesh:
         triangles = np.empty((n, 3, 3), np.float32)
         material_ids = np.empty(n, np.int32)
         normals = np.empty((n, 3), np.uint32)
+        with_uvs = any(p.uvs is not None for p in self.prototypes)
+        uvs = np.empty((n, 3, 2), np.float32) if with_uvs else None
         # One prototype at a time: all its instances in one vectorised product.
         starts = np.concatenate([[0], np.cumsum(counts)])
         for p, proto in enumerate(self.prototypes):
@@ -137,6 +139,8 @@ class InstancedMesh:
             rows = (starts[which][:, None] + np.arange(k)).ravel()
             triangles[rows] = world.reshape(-1, 3, 3)
             material_ids[rows] = np.tile(proto.material_ids, len(which))
+            if with_uvs:    # surface coordinates move with their surface
+                uvs[rows] = np.tile(proto.vertex_uvs(), (len(which), 1, 1))
             # Normals go through the inverse transpose of each instance's linear part.
             to_normal = np.linalg.inv(self.transforms[which][:, :, :3].astype(np.float64)).transpose(0, 2, 1)
             n_object = decode_normals(proto.vertex_normals()).reshape(1, -1, 3).astype(np.float64)
@@ -146,7 +150,7 @@ class InstancedMesh:
         object_ids = np.repeat(np.arange(self.n_instances, dtype=np.int32), counts)
         spheres = bounding_spheres(triangles, starts)
         return Mesh(triangles, material_ids, object_ids, spheres, self.materials,
-                    tuple(self.material_names), normals=normals)
+                    tuple(self.material_names), normals=normals, uvs=uvs)
 
     def prototype_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """float64 (P, 3) lo and hi of each prototype; an empty one is (+inf, -inf)."""

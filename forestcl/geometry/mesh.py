@@ -91,6 +91,10 @@ class Mesh:
                                      BVH bottom-up from that order; PLOC builds them as any other
     normals       uint32  (T, 3)     per-vertex shading normals, encode_normals' codes, or None:
                                      each triangle's own normal (flat shading)
+    uvs           float32 (T, 3, 2)  a surface coordinate (u, v) per corner, or None: a leaf
+                                     card's are card coordinates (u across in [0, 1], v from
+                                     the stalk, 0, to the tip, 1); a tube's (around, along);
+                                     the ground's its world (x, z)
     """
 
     triangles: np.ndarray
@@ -101,6 +105,7 @@ class Mesh:
     material_names: tuple[str, ...] = ()
     bottom_up_objects: tuple[int, ...] = ()
     normals: np.ndarray | None = None
+    uvs: np.ndarray | None = None
 
     @property
     def n_objects(self) -> int:
@@ -109,6 +114,10 @@ class Mesh:
     def vertex_normals(self) -> np.ndarray:
         """uint32 (T, 3): the shading normals' codes, the face normals' where there are none."""
         return self.normals if self.normals is not None else flat_normals(self.triangles)
+
+    def vertex_uvs(self) -> np.ndarray:
+        """float32 (T, 3, 2): the surface coordinates, zeros where there are none."""
+        return self.uvs if self.uvs is not None else np.zeros((len(self.triangles), 3, 2), np.float32)
 
     def object_ranges(self) -> np.ndarray:
         """int64 (O + 1,): object i owns triangles [ranges[i], ranges[i + 1])."""
@@ -216,16 +225,23 @@ def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 LEAF_BEND = 0.6   # how far a leaf card's vertex normals lean out from its face normal
+# A card's corners as (across, along) signs, triangle by triangle: stalk left, stalk right,
+# tip right, then stalk left, tip right, tip left. Its uvs are the same halved and shifted
+# into [0, 1], v from the stalk to the tip.
+CARD_CORNERS = np.array([[(-1, -1), (1, -1), (1, 1)], [(-1, -1), (1, 1), (-1, 1)]], np.float32)
+CARD_UVS = 0.5 * CARD_CORNERS + 0.5
 
 
 def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
-               width: float = 0.44) -> tuple[np.ndarray, np.ndarray]:
-    """A rhombus leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1), `width`
-    times as wide as it is long (narrow for needles).
+               width: float = 0.44) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A rectangular leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1),
+    `size` long from stalk to tip and `width` times as wide; the kernels cut the leaf's outline
+    out of it (kernels/leaf.cl).
 
-    Returns float32 (2L, 3, 3) triangles and uint32 (2L, 3) normal codes that lean out from
-    the card's centre towards each corner, so a flat card shades like a leaf curved about its
-    midrib and tip (the two halves share their corners' codes).
+    Returns float32 (2L, 3, 3) triangles, uint32 (2L, 3) normal codes that lean out from the
+    card's centre towards each corner, so a flat card shades like a leaf curved about its
+    midrib and tip (the two halves share their corners' codes), and float32 (2L, 3, 2) card
+    coordinates (CARD_UVS for every card).
     """
     along, _ = unit_columns(rnd[:, :3].T - 0.5)
     across, _ = unit_columns(cross_columns(along, rnd[:, 3:6].T - 0.5))
@@ -233,22 +249,25 @@ def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
     half_len = (0.5 * size) * along
     half_wid = (0.5 * width * size) * across
     out = np.empty((len(size), 2, 3, 3), dtype=np.float32)
-    for k in range(3):
-        out[:, 0, 0, k] = out[:, 1, 0, k] = centre[k] + half_len[k]
-        out[:, 0, 2, k] = out[:, 1, 1, k] = centre[k] - half_len[k]
-        out[:, 0, 1, k] = centre[k] + half_wid[k]
-        out[:, 1, 2, k] = centre[k] - half_wid[k]
-    # The face normal and the two in-plane axes are orthonormal, so every corner's lean has
-    # the same length: the codes need no normalising.
-    face = cross_columns(along, across)
-    tip, back, side, other = (octahedral_codes(*(face + LEAF_BEND * d).astype(np.float32, copy=False))
-                              for d in (along, -along, across, -across))
+    for t in range(2):
+        for c in range(3):
+            sw, sl = CARD_CORNERS[t, c]
+            for k in range(3):
+                out[:, t, c, k] = centre[k] + sl * half_len[k] + sw * half_wid[k]
+    # The face normal (the winding's: the card's front has u to the right of v) and the two
+    # in-plane axes are orthonormal, so every corner's lean has the same length: the codes
+    # need no normalising.
+    face = cross_columns(across, along)
+    lean = LEAF_BEND * np.sqrt(0.5)
+    corner_codes = {(sw, sl): octahedral_codes(*(face + lean * (sl * along + sw * across))
+                                               .astype(np.float32, copy=False))
+                    for sw in (-1, 1) for sl in (-1, 1)}
     codes = np.empty((len(size), 2, 3), np.uint32)
-    codes[:, 0, 0] = codes[:, 1, 0] = tip
-    codes[:, 0, 2] = codes[:, 1, 1] = back
-    codes[:, 0, 1] = side
-    codes[:, 1, 2] = other
-    return out.reshape(-1, 3, 3), codes.reshape(-1, 3)
+    for t in range(2):
+        for c in range(3):
+            codes[:, t, c] = corner_codes[tuple(int(x) for x in CARD_CORNERS[t, c])]
+    uvs = np.broadcast_to(CARD_UVS[None], (len(size), 2, 3, 2)).reshape(-1, 3, 2)
+    return out.reshape(-1, 3, 3), codes.reshape(-1, 3), uvs
 
 
 def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray, pool: Executor | None = None) -> np.ndarray:
@@ -290,19 +309,22 @@ class Part:
     """Triangles for `assemble` made a batch at a time, in object order: `objects` (K,),
     ascending, is the object of each of the part's units (a triangle, a band of a tube, the
     cards of a leaf), each `per_unit` triangles; `batches()` yields (triangles, material id or
-    ids, normal codes) of whole units, in that order. A batch may be a buffer that the next
+    ids, normal codes) of whole units, in that order, and with `uvs` their surface coordinates
+    (float32 (K, 3, 2)) as a fourth element. A batch may be a buffer that the next
     overwrites: assemble copies each into place before it asks for the next. Parts are
     made side by side on threads: `batches` must not share buffers with another part's."""
 
     objects: np.ndarray
     per_unit: int
     batches: Callable[[], Iterable[tuple]]
+    uvs: bool = False
 
     @classmethod
-    def of(cls, triangles, material_ids, object_ids, normals=None) -> "Part":
+    def of(cls, triangles, material_ids, object_ids, normals=None, uvs=None) -> "Part":
         """A part of whole arrays, sorted by object (stably) if they are not; without normals
-        it is shaded flat."""
+        it is shaded flat, without uvs its surface coordinates are zeros."""
         triangles = np.asarray(triangles, np.float32)
+        uvs = None if uvs is None else np.asarray(uvs, np.float32)
         material_ids = np.broadcast_to(np.asarray(material_ids, np.int32), len(triangles))
         object_ids = np.asarray(object_ids, np.int32)
         normals = flat_normals(triangles) if normals is None else normals
@@ -312,15 +334,19 @@ class Part:
             order = np.argsort(key, kind="stable")
             triangles, material_ids = triangles[order], material_ids[order]
             object_ids, normals = object_ids[order], normals[order]
-        return cls(object_ids, 1, lambda: [(triangles, material_ids, normals)])
+            uvs = None if uvs is None else uvs[order]
+        if uvs is None:
+            return cls(object_ids, 1, lambda: [(triangles, material_ids, normals)])
+        return cls(object_ids, 1, lambda: [(triangles, material_ids, normals, uvs)], True)
 
 
 def assemble(parts: list, materials, names=(), n_objects: int | None = None,
              bottom_up_objects=()) -> Mesh:
-    """Mesh from Parts or (triangles, material id or ids, object id per triangle[, normals])
-    tuples (Part.of), sorted by object (stably, so an object keeps the order of its triangles,
-    part after part); normals are uint32 (T, 3) codes (encode_normals). `n_objects` counts
-    objects with no triangles too (default: up to the largest id)."""
+    """Mesh from Parts or (triangles, material id or ids, object id per triangle[, normals[,
+    uvs]]) tuples (Part.of), sorted by object (stably, so an object keeps the order of its
+    triangles, part after part); normals are uint32 (T, 3) codes (encode_normals), uvs float32
+    (T, 3, 2). The mesh has uvs if some part has (zeros for the others' triangles), else None.
+    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
     parts = [p if isinstance(p, Part) else Part.of(*p) for p in parts]
     if n_objects is None:
         n_objects = max((int(p.objects[-1]) + 1 for p in parts if p.objects.size), default=0)
@@ -333,12 +359,14 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     mat = populated_empty(ranges[-1], np.int32)
     normals = populated_empty((ranges[-1], 3), np.uint32)
     obj = populated_empty(ranges[-1], np.int32)
+    uvs = populated_empty((ranges[-1], 3, 2), np.float32) if any(p.uvs for p in parts) else None
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
     def place(part, count, at):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
-        for part_tris, part_mat, part_normals in part.batches():
+        for batch in part.batches():
+            part_tris, part_mat, part_normals = batch[:3]
             end = done + len(part_tris)
             first = np.searchsorted(src, done, side="right") - 1
             for o in first + np.flatnonzero(count[first:np.searchsorted(src, end)]):
@@ -347,6 +375,8 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                 tris[to] = part_tris[a - done:b - done]
                 mat[to] = part_mat if np.ndim(part_mat) == 0 else part_mat[a - done:b - done]
                 normals[to] = part_normals[a - done:b - done]
+                if uvs is not None:
+                    uvs[to] = batch[3][a - done:b - done] if part.uvs else 0.0
                 obj[to] = o
             done = end
 
@@ -357,4 +387,4 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
             pass
         spheres = bounding_spheres(tris, ranges, pool)
     return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
-                tuple(bottom_up_objects), normals)
+                tuple(bottom_up_objects), normals, uvs)

@@ -289,12 +289,14 @@ class Forest:
             parts += stand.mesh_parts(*self._material_ids(k))
         return parts
 
-    def _ground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _ground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The ground to the horizon, the terrain's or a plain one at y: triangles, material
-        ids and smooth normals."""
+        ids, smooth normals and uvs, each corner's world (x, z): a texture on the ground then
+        keeps its scale whatever the cells' sizes."""
         terrain = self.terrain if self.terrain is not None else Terrain("plain", self.bounds, y=self.y)
         triangles, material_ids = terrain.triangles()
-        return triangles, material_ids, meshing.smooth_normals(triangles)
+        return (triangles, material_ids, meshing.smooth_normals(triangles),
+                np.ascontiguousarray(triangles[..., ::2]))
 
     def to_mesh(self):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
@@ -305,10 +307,10 @@ class Forest:
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
             tree_parts = self._tree_parts()
-            ground, ground_ids, ground_normals = made.result()
+            ground, ground_ids, ground_normals, ground_uvs = made.result()
         if not self.instanced:
             parts = tree_parts + [(ground, ground_ids, np.full(len(ground), self.n_trees),
-                                   ground_normals)]
+                                   ground_normals, ground_uvs)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
         n_protos = self.n_prototypes
@@ -319,10 +321,11 @@ class Forest:
         prototypes = [meshing.Mesh(every.triangles[a:b], every.material_ids[a:b],
                                    np.zeros(b - a, np.int32), every.spheres[p:p + 1],
                                    every.materials, every.material_names,
-                                   normals=every.normals[a:b])
+                                   normals=every.normals[a:b],
+                                   uvs=None if every.uvs is None else every.uvs[a:b])
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
-                                             ground_normals)],
+                                             ground_normals, ground_uvs)],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))
         transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])

@@ -148,11 +148,11 @@ class Stand:
                     # As columns (3, L), as leaf_cards works.
                     centre = (np.repeat(end.T, n, axis=1)
                               + (2.0 * rnd[:, :3].T - 1.0) * (p.leaf_spread * leaf_scale))
-                    cards, codes = meshing.leaf_cards(centre.T, rnd[:, 3:], p.leaf_size * leaf_scale,
-                                                      p.leaf_width)
-                    yield cards, leaf_id, codes
+                    cards, codes, uvs = meshing.leaf_cards(centre.T, rnd[:, 3:],
+                                                           p.leaf_size * leaf_scale, p.leaf_width)
+                    yield cards, leaf_id, codes, uvs
             parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
-                                   lambda piece=piece: leaves(tips[piece]))
+                                   lambda piece=piece: leaves(tips[piece]), uvs=True)
                       for piece in pieces(len(tips), 2 * n, PIECE_TRIANGLES)]
 
         def bark(lo, hi):

@@ -18,7 +18,7 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
-from ..params import SOIL_COLOR, check_int
+from ..params import SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
@@ -52,14 +52,12 @@ def render_args(parts: dict) -> list:
 
 @dataclass(frozen=True)
 class _SceneBuffers:
-    """What a mesh's rendering keeps on the device, made once per mesh: its accel, each
-    triangle's material id, the materials, the vertex normal codes, each instance's first
+    """What a mesh's rendering keeps on the device, made once per mesh: its accel (which holds
+    the materials, each triangle's material id and uvs), the vertex normal codes, each instance's first
     triangle (n_firsts of them, searched for a hit's instance with search_firsts), the soil map
     and its grid (layout.SOIL)."""
 
     accel: "Accel"
-    material_ids: cl.Buffer
-    materials: cl.Buffer
     normals: cl.Buffer
     firsts: cl.Buffer
     n_firsts: int
@@ -76,6 +74,16 @@ def _vertex_normals(geometry) -> np.ndarray:
     if isinstance(geometry, Mesh):
         return geometry.vertex_normals()
     return flat_normals(geometry)
+
+
+def _vertex_uvs(geometry) -> np.ndarray:
+    """float32 (T, 3, 2): the surface coordinates as _vertex_normals orders the normals, zeros
+    where there are none."""
+    if isinstance(geometry, InstancedMesh):
+        return np.concatenate([p.vertex_uvs() for p in geometry.prototypes])
+    if isinstance(geometry, Mesh):
+        return geometry.vertex_uvs()
+    return np.zeros((len(geometry), 3, 2), np.float32)
 
 
 def _check_triangles(triangles) -> np.ndarray:
@@ -170,7 +178,7 @@ class Accel:
     Renderer builds one per scene for rendering, too.
 
     buffers: the device buffers of ACCEL_PARAMS (nodes or spheres, block ranges, triangle
-    blocks, instance records); root: where the kernels' walk starts, the TLAS's root node or
+    blocks, instance records, each triangle's uvs and material id, the materials); root: where the kernels' walk starts, the TLAS's root node or
     layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
     "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
     its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
@@ -229,13 +237,15 @@ class Accel:
         self.host_arrays: list[np.ndarray] = []
         self.buffers = [renderer.upload(name, arrays.pop(name), self.host_arrays)
                         for name in list(arrays)]
-        # With `shading` (for rendering), each triangle's material id and vertex normals too,
-        # in the kernels' numbering: (material ids, normals) buffers.
-        self.shading_buffers = None
+        # Each triangle's uvs and material, in the kernels' numbering, and the materials.
+        materials = geometry.materials if isinstance(geometry, (Mesh, InstancedMesh)) else (Material(),)
+        self.buffers += [renderer.upload("uvs", _vertex_uvs(geometry), self.host_arrays),
+                         renderer.upload("material ids", material_ids, self.host_arrays),
+                         renderer.upload("materials", _packed_materials(materials))]
+        # With `shading` (for rendering), the vertex normals too.
+        self.normals = None
         if shading:
-            self.shading_buffers = (
-                renderer.upload("material ids", material_ids, self.host_arrays),
-                renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays))
+            self.normals = renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays)
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -486,8 +496,6 @@ class Renderer:
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
-            materials = _packed_materials(mesh.materials)
-            material_ids, normals = accel.shading_buffers
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             soil, soil_frame = soil_map(mesh)
@@ -496,9 +504,8 @@ class Renderer:
             grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
             grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
             self._scene_buffers = _SceneBuffers(
-                accel, material_ids, self.upload("materials", materials), normals,
-                self.upload("instance firsts", firsts), len(firsts), bool(search),
-                self.upload("soil map", soil), grid)
+                accel, accel.normals, self.upload("instance firsts", firsts), len(firsts),
+                bool(search), self.upload("soil map", soil), grid)
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
@@ -548,7 +555,7 @@ class Renderer:
         window = np.array([(x0, y0, w, h)], WINDOW)
         parts = {
             "accel": buffers.accel.args(),
-            "shading buffers": [buffers.material_ids, buffers.materials, buffers.normals,
+            "shading buffers": [buffers.normals,
                                 buffers.firsts, self.upload("lights", lights), buffers.soil_map],
             "shading": [shading],
             "soil grid": [buffers.soil_grid],
