@@ -22,6 +22,11 @@ COORD_LIMIT = 1e5
 # Material ids shared by the mesh, the exporters and the kernels. GROUND is grass on a terrain.
 BARK, LEAF, GROUND, ROCK, SNOW = 0, 1, 2, 3, 4
 
+# The leaf outlines the kernels cut out of a leaf card (kernels/leaf.cl), numbered as there:
+# "card" keeps the whole card (no outline).
+LEAF_SHAPES = ("card", "ovate", "lobed", "serrate", "palmate", "needles")
+MAX_LEAVES_PER_CARD = 8     # leaves (or needle bundles) on one card, a spray as twig cards hold
+
 
 def check_real(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
     """Return `value` as a float, or raise ValueError naming `name` and the allowed range."""
@@ -67,6 +72,13 @@ def check_bounds(bounds) -> tuple[tuple[float, float], tuple[float, float]]:
     return (x0, z0), (x1, z1)
 
 
+def check_choice(name: str, value, choices) -> str:
+    """Return `value` if it is one of `choices`, or raise ValueError naming `name` and them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
 def check_color(name: str, value) -> tuple[float, float, float]:
     """Return an RGB triple in [0, 1], or raise ValueError naming `name`."""
     try:
@@ -87,7 +99,9 @@ class Material:
     varies, per object and per pair of triangles (a leaf card) when `noise_scale` is 0, else
     by noise over the world with features about `noise_scale` across (ground), whose pattern
     `noise_seed` picks; `soil`, how far the colour turns to bare soil and leaf litter under
-    the trees' crowns (ground)."""
+    the trees' crowns (ground); `outline`, the leaf shape (LEAF_SHAPES) the kernels cut out of
+    each of its triangles' card coordinates, `leaves_per_card` of them on a card ("card": the
+    whole card, as every other material)."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -100,6 +114,8 @@ class Material:
     noise_scale: float = 0.0
     noise_seed: int = 0
     soil: float = 0.0
+    outline: str = "card"
+    leaves_per_card: int = 1
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
@@ -109,6 +125,8 @@ class Material:
         object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
         object.__setattr__(self, "noise_scale", check_real("noise_scale", self.noise_scale, 0.0, 1e6))
         object.__setattr__(self, "noise_seed", check_int("noise_seed", self.noise_seed, 0, 2**32 - 1))
+        check_choice("outline", self.outline, LEAF_SHAPES)
+        check_int("leaves_per_card", self.leaves_per_card, 1, MAX_LEAVES_PER_CARD)
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
@@ -135,6 +153,7 @@ TREE_INT_RANGES = {
     "ring_segments": (3, 256),
     "leaf_min_depth": (0, 64),
     "leaves_per_branch": (0, 256),
+    "leaves_per_card": (1, MAX_LEAVES_PER_CARD),
 }
 
 
@@ -158,7 +177,10 @@ class TreeParams:
     that the thicker child continues, narrowing as the pipe model's radii do and at a tip
     by `taper`; lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
-    `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip.
+    `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip. Each
+    card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles", bundles
+    of needles), a spray along a stalk from the card's foot to its tip when more than one; the
+    kernels cut their outlines out of the card.
     """
 
     ratio: float = 0.6
@@ -181,6 +203,8 @@ class TreeParams:
     leaf_size: float = 0.55
     leaf_spread: float = 0.6
     leaf_width: float = 0.44
+    leaf_shape: str = "ovate"
+    leaves_per_card: int = 1
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
 
@@ -190,6 +214,7 @@ class TreeParams:
                                                       lo_open=lo_open, hi_open=hi_open))
         for name, (lo, hi) in TREE_INT_RANGES.items():
             object.__setattr__(self, name, check_int(name, getattr(self, name), lo, hi))
+        check_choice("leaf_shape", self.leaf_shape, LEAF_SHAPES)
         object.__setattr__(self, "bark_color", check_color("bark_color", self.bark_color))
         object.__setattr__(self, "leaf_color", check_color("leaf_color", self.leaf_color))
 
@@ -208,7 +233,8 @@ class TreeParams:
     @property
     def leaf(self) -> Material:
         return Material(color=self.leaf_color, ka=0.3, kd=0.7, ks=0.15, shininess=24.0,
-                        translucency=0.7, variation=0.3)
+                        translucency=0.7, variation=0.3, outline=self.leaf_shape,
+                        leaves_per_card=self.leaves_per_card)
 
 
 # Grass, rock and snow vary in patches a few trees across.
@@ -237,13 +263,15 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
+                   leaf_min_depth=5, leaf_spread=0.5, leaf_width=0.9, leaf_shape="palmate",
+                   leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
                    tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
-                   leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
+                   leaf_size=0.5, leaf_shape="needles", bark_color=(0.30, 0.22, 0.16),
+                   leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
@@ -251,18 +279,18 @@ PRESETS: dict[str, Preset] = {
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
                    length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
                    leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
-                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
+                   leaf_shape="needles", bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
                    width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
-                   bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
+                   leaf_width=0.7, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
                    width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
-                   bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
+                   leaf_width=0.6, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,

@@ -366,6 +366,21 @@ float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, cons
     return sky_irradiance(ambient->irradiance, shading) * (open / all);
 }
 
+/* A leaf's colour across it: a pale midrib and main veins, the blade a little darker
+ * towards its edge, and a paler, greyer underside seen from behind. */
+float3 leaf_color(__global const Material *m, const float3 color, const Surface *s)
+{
+    const LeafPoint p = leaf_point(MATERIAL_OUTLINE(m), MATERIAL_LEAVES_PER_CARD(m), s->uv);
+    const float3 pale = clamp(1.5f * color + (float3)(0.05f, 0.05f, 0.01f), 0.0f, 1.0f);
+    float3 c = color * (1.08f - 0.16f * p.vein);
+    c = mix(c, pale, 0.7f * (1.0f - smoothstep(0.0f, 0.14f, p.vein)));
+    if (s->back) {
+        const float grey = dot(c, (float3)(0.3f, 0.55f, 0.15f));
+        c = mix(c, (float3)(grey), 0.3f) * 1.3f + 0.02f;
+    }
+    return clamp(c, 0.0f, 1.0f);
+}
+
 /* What shading reads beside the accel (which holds the materials and each triangle's material
  * and uvs): each triangle's vertex normal codes (used with `smooth`), which object a hit is in, the lights, the soil and the sky
  * light. The render kernel makes it from its arguments. */
@@ -398,7 +413,9 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
 
     const Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
     const float3 n = s.normal;
-    const float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
+    float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
+    if (MATERIAL_OUTLINE(m) != OUTLINE_CARD)
+        color = leaf_color(m, color, &s);
     const float3 view = -unit3(r->dir);
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */

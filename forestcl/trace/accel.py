@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
-from .layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, \
+from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
@@ -40,6 +40,36 @@ BLAS_CACHE_BYTES = 512 << 20
 TLAS_LEAF_BUDGET = 1 << 16
 
 
+def cutouts(materials, material_ids: np.ndarray) -> np.ndarray | None:
+    """bool (T,): the triangles whose material cuts a leaf outline out of them, or None where
+    none does."""
+    outlined = np.array([m.outline != "card" for m in materials], bool)
+    return outlined[material_ids] if outlined.any() else None
+
+
+def mark_cutouts(blocks: np.ndarray, cutout: np.ndarray | None, in_place: bool) -> np.ndarray:
+    """The blocks with BLOCK_CUTOUT set on the triangle indices of `cutout` (bool (T,), by
+    the blocks' numbering) and clear on the others: changed `in_place`, or else (blocks a BLAS
+    the cache keeps) a copy where something changes."""
+    prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
+    flagged = (prims >= 0) & ((prims & BLOCK_CUTOUT) != 0)
+    if cutout is None and not flagged.any():
+        return blocks
+    if len(cutout if cutout is not None else ()) >= BLOCK_CUTOUT:
+        raise ValueError(f"a scene with leaf outlines holds fewer than {BLOCK_CUTOUT:,} triangles")
+    index = np.where(prims >= 0, prims & ~BLOCK_CUTOUT, 0)
+    cut = (prims >= 0) & (cutout[index] if cutout is not None else False)
+    if np.array_equal(cut, flagged):
+        return blocks
+    out = blocks
+    if not in_place:
+        out = aligned_empty(blocks.shape, np.float32)
+        out[:] = blocks
+    marked = out[:, BLOCK_PRIM_ROW].view(np.int32)
+    marked[:] = np.where(prims >= 0, index | np.where(cut, BLOCK_CUTOUT, 0), prims)
+    return out
+
+
 @dataclass(frozen=True)
 class Layout:
     """A scene as prototypes and instances.
@@ -51,6 +81,7 @@ class Layout:
     transforms     float32 (N, 3, 4)  object to world, or None where every instance is the identity
     bottom_up      bool (P,)          prototypes whose triangles follow a space-filling curve, to
                                       be built bottom-up along it (BVH.bottom_up)
+    cutout         bool (T,) or None  the triangles whose material has a leaf outline (None: none)
     """
 
     triangles: np.ndarray
@@ -59,6 +90,7 @@ class Layout:
     prototype_ids: np.ndarray
     transforms: np.ndarray | None
     bottom_up: np.ndarray
+    cutout: np.ndarray | None = None
 
     @classmethod
     def of(cls, geometry, object_ranges=None) -> "Layout":
@@ -68,13 +100,15 @@ class Layout:
             material_ids = np.concatenate([p.material_ids for p in geometry.prototypes]).astype(np.int32)
             bottom_up = np.array([0 in p.bottom_up_objects for p in geometry.prototypes])
             return cls(triangles, material_ids, np.concatenate([[0], np.cumsum(counts)]),
-                       geometry.prototype_ids.astype(np.int64), geometry.transforms, bottom_up)
+                       geometry.prototype_ids.astype(np.int64), geometry.transforms, bottom_up,
+                       cutouts(geometry.materials, material_ids))
         if isinstance(geometry, Mesh):
             ranges = geometry.object_ranges()
             bottom_up = np.zeros(len(ranges) - 1, bool)
             bottom_up[list(geometry.bottom_up_objects)] = True
-            return cls(geometry.triangles, np.asarray(geometry.material_ids, np.int32), ranges,
-                       np.arange(len(ranges) - 1), None, bottom_up)
+            material_ids = np.asarray(geometry.material_ids, np.int32)
+            return cls(geometry.triangles, material_ids, ranges, np.arange(len(ranges) - 1), None,
+                       bottom_up, cutouts(geometry.materials, material_ids))
         ranges = np.array([0, len(geometry)]) if object_ranges is None else np.asarray(object_ranges)
         if ranges.ndim != 1 or len(ranges) < 2 or ranges[0] != 0 or ranges[-1] != len(geometry) \
                 or (np.diff(ranges) < 0).any():
@@ -343,6 +377,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
            where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+    blocks = mark_cutouts(blocks, layout.cutout, in_place=not lone)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
@@ -431,5 +466,6 @@ def sphere_arrays(layout: Layout) -> dict:
     radius = radius * (1 + SPHERE_PAD) + SPHERE_PAD * np.abs(centre).max(axis=1, initial=0.0)
     records = _instance_records(layout.inverses(), ids, np.arange(layout.n_instances), layout.moves())
     packed = blocks.packed if len(blocks.packed) else np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+    packed = mark_cutouts(packed, layout.cutout, in_place=True)
     return {"spheres": np.column_stack([centre, radius]).astype(np.float32), "block ranges": links,
             "triangle blocks": packed, "instances": records}

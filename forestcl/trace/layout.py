@@ -27,6 +27,9 @@ BLOCK_WIDTH = 4      # triangles per block (float4 lanes of a triangle4 block)
 # the lanes' triangle indices (int bits, -1 for padding).
 BLOCK_PRIM_ROW = 9
 BLOCK_ROWS = 10
+# A triangle index with this bit set in a block is a leaf card's whose outline the kernels
+# test at a hit (kernels/leaf.cl): only those lanes pay for it. Triangle indices stay below.
+BLOCK_CUTOUT = 1 << 30
 # Blocks a leaf holds at most. Thirty-two triangles: a ray meets fewer nodes, whose tests and
 # stack are dearer than four float8 triangle tests; on the reference forest leaves of 32
 # traced more rays a second than leaves of 16 or of 64.
@@ -68,13 +71,16 @@ def _float4s(dtype: np.dtype) -> int:
 # identity) and a pad. Kernel: Instance (instance.cl).
 INSTANCE = np.dtype([("object_from_world", np.float32, (3, 4)), ("entry", np.int32),
                      ("id", np.int32), ("moves", np.int32), ("pad", np.int32)])
-# A material, in linear light. Kernel: Material (shade.cl).
+# A material, in linear light; `outline` is its leaf shape's number in params.LEAF_SHAPES
+# (0: the whole card) plus its leaves per card << OUTLINE_LEAVES_SHIFT. Kernel: Material
+# (material.cl).
 MATERIAL = np.dtype([("color", np.float32, 3), ("ka", np.float32),
                      ("specular_color", np.float32, 3), ("kd", np.float32),
                      ("ks", np.float32), ("shininess", np.float32), ("translucency", np.float32),
                      ("variation", np.float32),
                      ("noise_scale", np.float32), ("noise_seed", np.uint32), ("soil", np.float32),
-                     ("pad", np.float32)])
+                     ("outline", np.int32)])
+OUTLINE_LEAVES_SHIFT = 8
 # A light: (position, 1) for a point light or (direction towards the light, 0) for the sun,
 # then its colour times its intensity, in linear light. No distance falloff. Kernel: Light.
 LIGHT = np.dtype([("where", np.float32, 3), ("is_point", np.float32),
@@ -118,6 +124,7 @@ SKY_SIZE = _float4s(SKY)
 SHARED = {
     "NODE_WIDTH": NODE_WIDTH, "NODE_CHILD_ROW": NODE_CHILD_ROW, "NODE_ROWS": NODE_ROWS,
     "BLOCK_WIDTH": BLOCK_WIDTH, "BLOCK_PRIM_ROW": BLOCK_PRIM_ROW, "BLOCK_ROWS": BLOCK_ROWS,
+    "BLOCK_CUTOUT": BLOCK_CUTOUT, "OUTLINE_LEAVES_SHIFT": OUTLINE_LEAVES_SHIFT,
     "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
     "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0,
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,

@@ -18,8 +18,9 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
-from ..params import SOIL_COLOR, Material, check_int
-from .layout import CAMERA, LIGHT, MATERIAL, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
+from ..params import LEAF_SHAPES, SOIL_COLOR, Material, check_int
+from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_LEAVES_SHIFT, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
+    TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
@@ -169,6 +170,7 @@ def _packed_materials(materials) -> np.ndarray:
         record["translucency"], record["variation"] = m.translucency, m.variation
         record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
         record["soil"] = m.soil
+        record["outline"] = LEAF_SHAPES.index(m.outline) | m.leaves_per_card << OUTLINE_LEAVES_SHIFT
     return packed
 
 
@@ -215,7 +217,7 @@ class Accel:
             if self.flat:    # one BLAS over every triangle, placed once
                 layout = Layout(layout.triangles, layout.material_ids,
                                 np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None,
-                                np.zeros(1, bool))
+                                np.zeros(1, bool), layout.cutout)
             start = time.perf_counter()
             blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges,
                                                     layout.bottom_up, renderer.builder)
