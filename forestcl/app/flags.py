@@ -57,7 +57,7 @@ MORE_TREE_PARAMS = {
     "radius_exponent": "da Vinci's exponent D: a branch's r^D is the sum of its children's",
     "flare": "how far the root flare widens the trunk's foot (Weber and Penn)",
     "ring_segments": "segments of each branch ring",
-    "leaf_min_depth": "leaf cards on tip branches at least this deep",
+    "leaf_min_depth": "leaf cards on twigs at least this deep",
     "leaves_per_branch": "leaf cards per leafy twig",
     "leaf_orders": "the last orders of twigs that carry leaves (1: the tips alone)",
     "leaf_cluster": "leaves in a cluster about one point of a twig",
