@@ -60,7 +60,7 @@ inline LeafPoint lobe(const float2 q, const float2 c, const float2 d, const floa
     LeafPoint p = { -1.0f, 1.0f };
     if (t > 0.0f && t < 1.0f) {
         /* Widest a third of the way out, then a long point; small teeth along the edge. */
-        const float w = width * 2.6f * sqrt(t) * (1.0f - t) * (1.0f - 0.12f * bumps(t, 9.0f));
+        const float w = width * 2.6f * sqrt(t) * (1.0f - t) * (1.0f - 0.08f * bumps(t, 9.0f));
         p = blade((d.x * r.y - d.y * r.x) / reach, w);
     }
     return p;
@@ -83,16 +83,16 @@ LeafPoint leaf_shape(const int shape, const float x, const float y)
         const float2 q = (float2)(0.5f * x, y), c = (float2)(0.0f, 0.42f);
         const float2 d1 = (float2)(0.7071068f, 0.7071068f), d2 = (float2)(0.9659258f, -0.258819f);
         const float2 d3 = (float2)(0.6427876f, -0.7660444f);
-        p = lobe(q, c, (float2)(0.0f, 1.0f), 0.58f, 0.22f);
-        p = better(p, lobe(q, c, d1, 0.52f, 0.2f));
-        p = better(p, lobe(q, c, (float2)(-d1.x, d1.y), 0.52f, 0.2f));
-        p = better(p, lobe(q, c, d2, 0.42f, 0.18f));
-        p = better(p, lobe(q, c, (float2)(-d2.x, d2.y), 0.42f, 0.18f));
-        p = better(p, lobe(q, c, d3, 0.3f, 0.14f));
-        p = better(p, lobe(q, c, (float2)(-d3.x, d3.y), 0.3f, 0.14f));
+        p = lobe(q, c, (float2)(0.0f, 1.0f), 0.58f, 0.3f);
+        p = better(p, lobe(q, c, d1, 0.52f, 0.3f));
+        p = better(p, lobe(q, c, (float2)(-d1.x, d1.y), 0.52f, 0.3f));
+        p = better(p, lobe(q, c, d2, 0.42f, 0.28f));
+        p = better(p, lobe(q, c, (float2)(-d2.x, d2.y), 0.42f, 0.28f));
+        p = better(p, lobe(q, c, d3, 0.3f, 0.24f));
+        p = better(p, lobe(q, c, (float2)(-d3.x, d3.y), 0.3f, 0.24f));
         /* The palm where the lobes meet, and the stalk. */
         const float2 r = q - c;
-        const float palm = 0.1f - sqrt(r.x * r.x + r.y * r.y);
+        const float palm = 0.13f - sqrt(r.x * r.x + r.y * r.y);
         if (palm > p.margin) {
             p.margin = palm;
             p.vein = 1.0f;
@@ -125,9 +125,10 @@ LeafPoint leaf_shape(const int shape, const float x, const float y)
         /* Obovate, widest two thirds up, with four and a half round lobes a side. */
         w = 2.6f * t * sqrt(1.0f - t) * (0.45f + 0.55f * bumps(t, 4.5f));
     } else if (shape == OUTLINE_SERRATE) {
-        /* A birch's: broad based, doubly serrate (teeth on teeth, pointing to the tip). */
+        /* A birch's: rhombic, widest under a third of the way up, a long point, doubly
+         * serrate (teeth on teeth, pointing to the tip). */
         const float saw = (13.0f * t - floor(13.0f * t)) * (0.7f + 0.3f * bumps(t, 6.5f));
-        w = 2.4f * sqrt(sqrt(t)) * (1.0f - t) * (1.0f - 0.13f * saw);
+        w = fmin(2.6f * t + 0.18f, 1.47f * (1.0f - t)) * (1.0f - 0.13f * saw);
     }
     return blade(x, w);
 }
@@ -156,7 +157,7 @@ LeafPoint leaf_point(const int shape, const int leaves, const float2 uv)
         const float at = 0.05f + 0.45f * ((float)k + 0.5f) / (float)(leaves - 1);
         const float2 q = (float2)(x, uv.y - at);
         const float along = (side * s * q.x + c * q.y) / len;
-        const float across = (side * (c * q.x - s * q.y)) / (0.5f * SPRAY_LEAF_WIDTH * len);
+        const float across = (c * q.x - side * s * q.y) / (0.5f * SPRAY_LEAF_WIDTH * len);
         p = better(p, leaf_shape(shape, across, along));
     }
     return p;

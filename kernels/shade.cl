@@ -376,7 +376,7 @@ float3 leaf_color(__global const Material *m, const float3 color, const Surface 
     c = mix(c, pale, 0.7f * (1.0f - smoothstep(0.0f, 0.14f, p.vein)));
     if (s->back) {
         const float grey = dot(c, (float3)(0.3f, 0.55f, 0.15f));
-        c = mix(c, (float3)(grey), 0.3f) * 1.3f + 0.02f;
+        c = mix(c, (float3)(grey), 0.35f) * 1.45f + 0.03f;
     }
     return clamp(c, 0.0f, 1.0f);
 }
