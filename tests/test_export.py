@@ -177,3 +177,62 @@ def test_round_trip_keeps_the_uvs(forest, tmp_path, ext):
             assert near and np.abs(mesh_uvs[near] - uv).max(axis=1).min() < 1e-4
             checked += 1
     assert checked >= len(np.unique(corners, axis=0))
+
+
+def gltf_json(path):
+    """The JSON chunk of a .glb and its binary chunk."""
+    import json
+    import struct
+    data = open(path, "rb").read()
+    length, = struct.unpack_from("<I", data, 12)
+    return json.loads(data[20:20 + length]), data[20 + length + 8:]
+
+
+def test_the_leaves_are_an_alpha_masked_outline_in_gltf_and_obj(tmp_path):
+    """Blender's glTF importer reads alphaMode MASK with a baseColorTexture as an alpha-clipped
+    material; OBJ importers read map_d. The texture is the kernels' outline (test_leaves)."""
+    import io
+    from PIL import Image
+    from forestcl.geometry.leaves import outline_texture
+    forest = Forest.generate(3, bounds=((-12, -12), (12, 12)), seed=2, iterations=150,
+                             preset={"oak": 1, "birch": 1})
+    path = tmp_path / "forest.glb"
+    forest.export(path)
+    doc, binary = gltf_json(path)
+    leaves = {m["name"]: m for m in doc["materials"] if m["name"].endswith("leaves")}
+    assert set(leaves) == {"oak_leaves", "birch_leaves"}
+    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+        m = leaves[name]
+        assert m["alphaMode"] == "MASK" and m["alphaCutoff"] == 0.5 and m["doubleSided"]
+        image = doc["images"][doc["textures"][m["pbrMetallicRoughness"]["baseColorTexture"]["index"]]["source"]]
+        view = doc["bufferViews"][image["bufferView"]]
+        png = binary[view.get("byteOffset", 0):view.get("byteOffset", 0) + view["byteLength"]]
+        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGBA")),
+                                      outline_texture(shape, 1))
+    for other in doc["materials"]:
+        if other["name"] not in leaves:
+            assert other.get("alphaMode", "OPAQUE") == "OPAQUE" and "baseColorTexture" not in other["pbrMetallicRoughness"]
+    # Every primitive has its uvs, and a leaf primitive's are card coordinates.
+    by_index = {i: m["name"] for i, m in enumerate(doc["materials"])}
+    leaf_primitives = 0
+    for mesh in doc["meshes"]:
+        for primitive in mesh["primitives"]:
+            assert "TEXCOORD_0" in primitive["attributes"]
+            if by_index[primitive["material"]].endswith("leaves"):
+                accessor = doc["accessors"][primitive["attributes"]["TEXCOORD_0"]]
+                assert accessor["min"] == [0, 0] and accessor["max"] == [1, 1]
+                leaf_primitives += 1
+    assert leaf_primitives >= 2
+    loaded = trimesh.load(path)
+    leafy = [g for g in loaded.geometry.values() if g.visual.material.name.endswith("leaves")]
+    assert leafy and all(g.visual.material.alphaMode == "MASK" and g.visual.uv is not None for g in leafy)
+
+    obj = tmp_path / "forest.obj"
+    forest.export(obj)
+    mtl = (tmp_path / "forest.mtl").read_text()
+    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+        block = mtl.split(f"newmtl {name}\n")[1].split("newmtl")[0]
+        assert f"map_Kd forest_{name}.png" in block and f"map_d forest_{name}.png" in block
+        np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / f"forest_{name}.png")),
+                                      outline_texture(shape, 1))
+    assert mtl.count("map_d") == 2

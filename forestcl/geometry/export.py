@@ -1,5 +1,7 @@
 """Mesh -> files: glTF (.glb/.gltf) and PLY through trimesh, OBJ (+ .mtl) written here; every
-format carries the shading normals, glTF and OBJ the uvs too (TEXCOORD_0, vt).
+format carries the shading normals, glTF and OBJ the uvs too (TEXCOORD_0, vt) and each leaf
+material's outline as an alpha texture (geometry/leaves.py: the kernels' outline, alphaMode
+MASK in glTF, map_d beside map_Kd in the .mtl, PNGs beside the .obj).
 
 Every file is written through `files.write_atomic`, so an error never leaves a
 half-written file behind.
@@ -10,18 +12,23 @@ from model/, trace/ or app/.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 import trimesh
+from PIL import Image
 
 from ..files import output_path, write_atomic
 from .instances import InstancedMesh
+from .leaves import outline_texture
 from .mesh import Mesh, decode_normals
 from ..params import BARK, GROUND, LEAF, ROCK, SNOW
 from ..hashing import mix64
 
 FORMATS = (".glb", ".gltf", ".obj", ".ply")
+# Texels an outline's coverage must reach to count (glTF's alphaCutoff; the textures are 0 or 1).
+ALPHA_CUTOFF = 0.5
 # .obj and .ply have no instancing: an instanced forest is flattened for them, up to this many
 # triangles (beyond it, gigabytes of text and a long wait; .glb keeps the instancing).
 MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
@@ -95,12 +102,24 @@ def _part_name(mesh, mat_id: int) -> str:
     return _PART_NAMES.get(int(mat_id), f"material_{mat_id}")
 
 
+def _outline_image(m) -> Image.Image | None:
+    """A leaf material's outline as an RGBA image, None for any other material."""
+    if m.outline == "card":
+        return None
+    return Image.fromarray(outline_texture(m.outline, m.leaves_per_card), "RGBA")
+
+
 def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
+    """A leaf material masks its cards by its outline (alphaMode MASK), as an engine's
+    alpha-tested cards do."""
     m = mesh.materials[mat_id]
+    outline = _outline_image(m)
+    masked = {} if outline is None else {"baseColorTexture": outline, "alphaMode": "MASK",
+                                         "alphaCutoff": ALPHA_CUTOFF}
     return trimesh.visual.material.PBRMaterial(
         name=_part_name(mesh, mat_id),
         baseColorFactor=[*(int(round(255 * c)) for c in m.color), 255],
-        metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True)
+        metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True, **masked)
 
 
 def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals, uvs):
@@ -172,10 +191,11 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
     return scene
 
 
-def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
-    """The .obj text (an object per tree and material, with the vertex normals and uvs) and its
-    .mtl. Written here rather than through trimesh's scene export, which copies each part and
-    so drops the normals it was given for ones it computes."""
+def _obj(mesh: Mesh, mtl_name: str, texture_name) -> tuple[bytes, bytes, dict[str, bytes]]:
+    """The .obj text (an object per tree and material, with the vertex normals and uvs), its
+    .mtl and, by file name (texture_name(material name)), the leaf materials' outline PNGs.
+    Written here rather than through trimesh's scene export, which copies each part and so
+    drops the normals it was given for ones it computes."""
     vertices, faces, normals, uvs = indexed(mesh.triangles, mesh.vertex_normals(), mesh.vertex_uvs())
     ranges = mesh.object_ranges()
     out = [f"mtllib {mtl_name}\n"]
@@ -191,20 +211,29 @@ def _obj(mesh: Mesh, mtl_name: str) -> tuple[bytes, bytes]:
             out += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n"
                     for a, b, c in (local + written + 1).tolist()]
             written += len(used)
-    materials = []
+    materials, textures = [], {}
     for mat_id in np.unique(mesh.material_ids):
         m = mesh.materials[mat_id]
-        materials.append(f"newmtl {_part_name(mesh, mat_id)}\n"
+        name = _part_name(mesh, mat_id)
+        maps = ""
+        outline = _outline_image(m)
+        if outline is not None:
+            texture = texture_name(name)
+            png = io.BytesIO()
+            outline.save(png, format="PNG")
+            textures[texture] = png.getvalue()
+            maps = f"map_Kd {texture}\nmap_d {texture}\n"
+        materials.append(f"newmtl {name}\n"
                          f"Ka {m.ka:.6f} {m.ka:.6f} {m.ka:.6f}\n"
                          f"Kd {m.color[0]:.6f} {m.color[1]:.6f} {m.color[2]:.6f}\n"
                          f"Ks {m.ks:.6f} {m.ks:.6f} {m.ks:.6f}\nNs {m.shininess:.6f}\n"
-                         f"d 1\nillum 2\n\n")
-    return "".join(out).encode(), "".join(materials).encode()
+                         f"d 1\n{maps}illum 2\n\n")
+    return "".join(out).encode(), "".join(materials).encode(), textures
 
 
 def export_mesh(mesh, path) -> str:
-    """Write a Mesh or InstancedMesh to `path` (.glb, .gltf, .obj with its .mtl, or .ply);
-    return the path. glTF keeps an InstancedMesh's prototypes shared; .obj and .ply flatten it,
+    """Write a Mesh or InstancedMesh to `path` (.glb, .gltf, .obj with its .mtl and a PNG per
+    leaf material, or .ply); return the path. glTF keeps an InstancedMesh's prototypes shared; .obj and .ply flatten it,
     up to MAX_FLAT_EXPORT_TRIANGLES."""
     path = output_path(path, FORMATS)
     ext = path.suffix.lower()
@@ -226,7 +255,9 @@ def export_mesh(mesh, path) -> str:
             files[path] = trimesh.exchange.gltf.export_gltf(scene, embed_buffers=True)["model.gltf"]
     elif ext == ".obj":
         mtl = output_path(path.with_suffix(".mtl"), (".mtl",), "the .mtl beside the .obj")
-        files[path], files[mtl] = _obj(mesh, mtl.name)
+        files[path], files[mtl], textures = _obj(mesh, mtl.name, lambda name: f"{path.stem}_{name}.png")
+        for name, png in textures.items():
+            files[output_path(path.with_name(name), (".png",), "a texture beside the .obj")] = png
     else:
         vertices, faces, normals = indexed(mesh.triangles, mesh.vertex_normals())
         ply = trimesh.Trimesh(vertices=vertices, faces=faces, vertex_normals=normals, process=False)
