@@ -147,6 +147,8 @@ TREE_REAL_RANGES = {
     "leaf_spread": (0.0, 1e6, False, False),
     "leaf_width": (0.0, 10.0, True, False),
 }
+# The TreeParams fields that take one of a few names.
+TREE_CHOICES = {"leaf_shape": LEAF_SHAPES}
 TREE_INT_RANGES = {
     "local_depth": (0, 64),
     "whorl_size": (1, 64),
@@ -214,7 +216,8 @@ class TreeParams:
                                                       lo_open=lo_open, hi_open=hi_open))
         for name, (lo, hi) in TREE_INT_RANGES.items():
             object.__setattr__(self, name, check_int(name, getattr(self, name), lo, hi))
-        check_choice("leaf_shape", self.leaf_shape, LEAF_SHAPES)
+        for name, choices in TREE_CHOICES.items():
+            check_choice(name, getattr(self, name), choices)
         object.__setattr__(self, "bark_color", check_color("bark_color", self.bark_color))
         object.__setattr__(self, "leaf_color", check_color("leaf_color", self.leaf_color))
 

@@ -23,7 +23,7 @@ from PIL import ImageColor
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
 from ..model.terrain import TERRAIN_PRESETS
-from ..params import COORD_LIMIT, PRESETS, TREE_INT_RANGES, TREE_REAL_RANGES
+from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
 from ..trace.scene import DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
 from ..trace.sky import MIN_VISIBILITY
@@ -60,6 +60,8 @@ MORE_TREE_PARAMS = {
     "leaf_size": "leaf card length",
     "leaf_spread": "how far leaves scatter around the tip",
     "leaf_width": "leaf card width over its length (narrow for needles)",
+    "leaf_shape": "the leaf's outline, cut out of each card",
+    "leaves_per_card": "leaves (or needle bundles) on a card, a spray along a stalk when more than one",
 }
 
 
@@ -264,6 +266,10 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--ground-color", type=color, metavar="COLOUR", help="ground colour")
     g = p.add_argument_group("growth and mesh")
     for name, help in MORE_TREE_PARAMS.items():
+        if name in TREE_CHOICES:
+            g.add_argument("--" + name.replace("_", "-"), choices=TREE_CHOICES[name],
+                           help=f"{help}: {', '.join(TREE_CHOICES[name])} (the preset's)")
+            continue
         if name in TREE_INT_RANGES:
             kind = int_in(*TREE_INT_RANGES[name])
         else:
