@@ -218,15 +218,15 @@ class TreeParams:
     flare: float = 0.5
     ring_segments: int = 12
     leaf_min_depth: int = 5
-    leaves_per_branch: int = 8
-    leaf_size: float = 1.4
+    leaves_per_branch: int = 6
+    leaf_size: float = 1.2
     leaf_spread: float = 0.8
-    leaf_width: float = 0.44
+    leaf_width: float = 1.0
     leaf_orders: int = 4
     leaf_cluster: int = 5
     leaf_angle: float = 30.0
     leaf_shape: str = "ovate"
-    leaves_per_card: int = 1
+    leaves_per_card: int = 7
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
 
@@ -286,16 +286,16 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   width_scale=0.17, flare=0.6, leaves_per_branch=6, leaf_size=1.2, leaf_spread=0.5,
-                   leaf_width=0.9, leaf_shape="palmate", leaf_color=(0.36, 0.56, 0.16)), 250,
+                   width_scale=0.17, flare=0.6, leaves_per_branch=5, leaf_spread=0.5,
+                   leaves_per_card=5, leaf_shape="palmate", leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
                    tropism=0.5, width_scale=0.073, radius_exponent=3.0, flare=0.4, leaf_min_depth=2,
-                   leaves_per_branch=12, leaf_size=0.65, leaf_orders=3, leaf_angle=60.0,
-                   leaf_shape="needles", bark_color=(0.30, 0.22, 0.16),
-                   leaf_color=(0.10, 0.30, 0.14)), 300,
+                   leaves_per_branch=12, leaf_size=0.65, leaf_width=0.44, leaf_orders=3,
+                   leaf_angle=60.0, leaf_shape="needles", leaves_per_card=1,
+                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
@@ -304,27 +304,28 @@ PRESETS: dict[str, Preset] = {
                    length_scale=0.27, width_scale=0.153, radius_exponent=2.2, flare=0.1,
                    ring_segments=8, leaf_min_depth=2, leaves_per_branch=10, leaf_size=0.6,
                    leaf_width=0.2, leaf_spread=0.3, leaf_orders=2, leaf_angle=60.0,
-                   leaf_shape="needles", bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
+                   leaf_shape="needles", leaves_per_card=1, bark_color=(0.30, 0.22, 0.16),
+                   leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
-                   width_scale=0.12, flare=0.3, leaves_per_branch=6, leaf_size=1.0, leaf_angle=40.0,
-                   leaf_width=0.7, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
+                   width_scale=0.12, flare=0.3, leaves_per_branch=5, leaf_size=0.9, leaf_angle=40.0,
+                   leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
                    leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
-                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=6,
-                   leaf_size=1.2, leaf_width=0.6, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
+                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=4,
+                   leaves_per_card=5, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
                    leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,
         "an ordinary crown in orange autumn leaves"),
     "bare": Preset(
-        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, width_scale=0.15, leaves_per_branch=0,
-                   bark_color=(0.33, 0.29, 0.26)), 300,
+        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, width_scale=0.15,
+                   leaves_per_branch=0, bark_color=(0.33, 0.29, 0.26)), 300,
         "winter: the branching skeleton with no leaves, showing the pipe model's thickness"),
 }
 
