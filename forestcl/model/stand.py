@@ -313,15 +313,18 @@ class Stand:
         level, so a preset's leaves lie as flat or hang as steeply as its kind's."""
         p = self.species.params
         n, cluster = p.leaves_per_branch, min(p.leaf_cluster, p.leaves_per_branch)
-        card = np.arange(len(rnd)) % n
-        # The cluster's own draws are its first leaf's.
-        first = np.arange(len(rnd)) - card % cluster
-        twig = np.arange(len(rnd)) // n
-        at = start[twig] + rnd[first, :1] * span[twig]
-        point = at.T + (2.0 * rnd[first, 1:4].T - 1.0) * (p.leaf_spread * leaf_scale)
-        turn = (2.0 * np.pi / cluster) * (card % cluster + rnd[:, 4]) + 2.0 * np.pi * rnd[first, 5]
-        tilt = np.radians(p.leaf_angle) * (0.5 + rnd[:, 6])
-        out_x, out_z, down, level = np.cos(turn), np.sin(turn), np.sin(tilt), np.cos(tilt)
+        # Twig by leaf (m, n), a draw at a time; a cluster's own draws are its first leaf's.
+        # Contiguous: numpy's broadcasting over a strided view of rnd runs several times slower.
+        draws = np.ascontiguousarray(rnd.T).reshape(7, len(start), n)
+        own = np.take(draws, np.arange(n) - np.arange(n) % cluster, axis=2)
+        slot = (np.arange(n) % cluster).astype(np.float32)
+        reach = (p.leaf_spread * leaf_scale).reshape(len(start), n)
+        point = (start.T[:, :, None] + own[0] * span.T[:, :, None]
+                 + (2.0 * own[1:4] - 1.0) * reach).reshape(3, -1)
+        turn = (2.0 * np.pi / cluster) * (slot + draws[4]) + 2.0 * np.pi * own[5]
+        tilt = float(np.radians(p.leaf_angle)) * (0.5 + draws[6])   # a float keeps float32
+        out_x, out_z = np.cos(turn).ravel(), np.sin(turn).ravel()
+        down, level = np.sin(tilt).ravel(), np.cos(tilt).ravel()
         along = np.stack((out_x * level, -down, out_z * level))
         normal = np.stack((out_x * down, level, out_z * down))
         centre = point + along * (0.5 * p.leaf_size * leaf_scale)
