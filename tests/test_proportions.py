@@ -82,3 +82,22 @@ def test_radii_follow_da_vinci_from_the_pipe_areas():
                                 iterations=80).stands[0]
     scale = area_rule.species.params.width_scale * area_rule.traits_per_tree["scale"][0]
     np.testing.assert_allclose(area_rule.radii(), scale * np.sqrt(b.area / np.pi), rtol=1e-12)
+
+
+def test_flare_is_confined_to_the_trunks_lowest_eighth(renderer):
+    # Traced at half the trunk's height, the trunk is as thick with the flare as
+    # without it; at the ground it is wider by the flare's factor there.
+    params = PRESETS["oak"].params
+    diameters = []
+    for flare in (params.flare, 0.0):
+        forest = Forest.generate(1, bounds=measure.LONE_BOUNDS, seed=2,
+                                 params=params.replace(flare=flare), iterations=200)
+        mesh = forest.to_mesh()
+        axis, bark = measure.trunk(forest, mesh)
+        trunk = renderer.prepare(bark)
+        height = axis[-1, 1] - axis[0, 1]
+        diameters.append([measure.trunk_diameter(trunk, measure.point_on_axis(axis, rise))
+                          for rise in (measure.GROUND_HEIGHT, 0.5 * height)])
+    (flared_ground, flared_up), (plain_ground, plain_up) = diameters
+    assert flared_up == pytest.approx(plain_up, rel=1e-4)
+    assert flared_ground / plain_ground == pytest.approx(1.0 + 0.99 * params.flare, rel=0.03)
