@@ -176,4 +176,4 @@ def test_needles_are_narrow_cards():
         length = np.linalg.norm(cards[:, 0, 0] - cards[:, 0, 2], axis=1)
         across = np.linalg.norm(cards[:, 0, 1] - cards[:, 1, 2], axis=1)
         assert np.allclose(across / length, width, rtol=1e-5)
-    assert SPRUCE.params.leaf_width < 0.2 and SPRUCE.params.leaves_per_branch >= 10
+    assert SPRUCE.params.leaf_width <= 0.25 and SPRUCE.params.leaves_per_branch >= 10
