@@ -4,9 +4,10 @@
     python scripts/bench_features.py [--repeats 5] [--trees 20] [--terrain hills]
 
 The scene is `forestcl render`'s default (20 trees, 1280x720, its camera and sun) with
-everything on: smooth shading, sky light (2 rays per hit), translucent leaves and the far field
-to the horizon. Each row turns one of them off (or, for the base row, all of them; the last
-adds a bounce to everything); the rows are
+everything on: smooth shading, sky light (2 rays per hit), translucent leaves, leaf outlines
+and the far field to the horizon. Each row turns one of them off (or, for the base row, all of
+them but the outlines; the last adds a bounce to everything); the solid cards' row keeps
+every card whole, which changes what the rays meet as well as what a hit costs; the rows are
 rendered in turn, round after round, each mesh by a Renderer of its own (so its acceleration
 structure is built once, before the timings), and each reports the median over the rounds of the render
 stage's wall time, its rays per second (primary, shadow and sky), and rays per CPU second,
@@ -46,6 +47,12 @@ def opaque(mesh: Mesh) -> Mesh:
                                                      for m in mesh.materials))
 
 
+def solid_cards(mesh: Mesh) -> Mesh:
+    """The mesh with every leaf card whole: no outline is cut out of it."""
+    return dataclasses.replace(mesh, materials=tuple(dataclasses.replace(m, outline="card")
+                                                     for m in mesh.materials))
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -71,6 +78,7 @@ def main(argv=None) -> None:
         "flat shading": scene(shading="flat"),
         "no sky light (constant ambient)": recipe.replace(sky_samples=0).make_scene(forest),
         "opaque leaves": scene(mesh=opaque(mesh)),
+        "solid leaf cards (no outline)": scene(mesh=solid_cards(mesh)),
         "no far field": scene(mesh=near),
         "all four off": recipe.replace(sky_samples=0).make_scene(forest),
         "everything on and one bounce": scene(bounces=1),
