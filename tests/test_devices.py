@@ -159,6 +159,44 @@ def test_other_implementations_agree_with_pocl(forest, device):
     assert r.returncode == 0 and "PoCL:" in r.stdout, r.stdout + r.stderr
 
 
+def leaf_cards_before_a_wall():
+    """A card of every leaf shape, side by side, a spray of five under each, and a wall behind
+    them; and a grid of rays straight at them."""
+    from forestcl import Mesh
+    from forestcl.geometry.mesh import CARD_CORNERS, CARD_UVS, flat_normals
+    from forestcl.params import LEAF_SHAPES, Material
+    tris, materials = [], []
+    for row, leaves in enumerate((1, 5)):
+        for col, shape in enumerate(LEAF_SHAPES):
+            centre = np.array([1.2 * col, -1.3 * row, 0.0])
+            tris.append(centre + CARD_CORNERS[..., :1] * (0.4, 0, 0) + CARD_CORNERS[..., 1:] * (0, 0.5, 0))
+            materials.append(Material(outline=shape, leaves_per_card=leaves))
+    tris.append(np.float32([[[-9, -9, -1], [9, -9, -1], [9, 9, -1]], [[-9, -9, -1], [9, 9, -1], [-9, 9, -1]]]))
+    tris = np.concatenate(tris).astype(np.float32)
+    ids = np.repeat(np.arange(len(materials) + 1), 2).astype(np.int32)
+    uvs = np.concatenate([np.tile(CARD_UVS, (len(materials), 1, 1)), np.zeros((2, 3, 2))])
+    mesh = Mesh(tris, ids, np.zeros(len(tris), np.int32), np.float32([[3, -0.6, 0, 12]]),
+                tuple(materials) + (Material(),), normals=flat_normals(tris), uvs=uvs.astype(np.float32))
+    x, y = np.meshgrid(np.linspace(-0.5, 6.5, 280), np.linspace(-2.0, 0.6, 104))
+    origins = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 4.0)]).astype(np.float32)
+    return mesh, origins, np.tile(np.float32([0, 0, -1]), (len(origins), 1))
+
+
+@other
+def test_leaf_outlines_cut_the_same_rays_on_other_implementations(device):
+    """The outlines use only maths every implementation rounds alike: the same hits, to the
+    triangle, for every shape, on every accel, and for every work-group size."""
+    mesh, o, d = leaf_cards_before_a_wall()
+    for accel in ("bvh", "spheres"):
+        reference = Renderer(accel=accel).prepare(mesh).intersect(o, d)[1]
+        assert 0.2 < (reference < len(mesh.triangles) - 2).mean() < 0.8
+        for size in (1, 64):
+            prims = Renderer(device=device, accel=accel, work_group_size=size).prepare(mesh).intersect(o, d)[1]
+            assert prims.tobytes() == reference.tobytes(), (accel, size)
+        blocked = Renderer(device=device, accel=accel).prepare(mesh).occluded(o, d, 4.5)
+        assert (blocked == (reference < len(mesh.triangles) - 2)).all()
+
+
 OCLGRIND_SCRIPT = textwrap.dedent("""
     import numpy as np
     from forestcl import (Camera, Fog, Forest, Light, Renderer, Scene, SunLight, Terrain)
@@ -168,6 +206,9 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
                            preset={"northern": 1, "birch": 1})
     camera = Camera((0, 6, 14), (0, 2, 0))
     sun = SunLight.from_angles(35, 200, angular_diameter=2.0, samples=2)
+    from test_devices import leaf_cards_before_a_wall
+    leaf_cards, card_o, card_d = leaf_cards_before_a_wall()
+    card_o, card_d = card_o[::97], card_d[::97]
     looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
              dict(fog=Fog(0.05, falloff=0.1), spp=2), dict(bounces=2, shading="flat")]
     for accel in ("bvh", "flat", "spheres"):
@@ -180,6 +221,10 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
         prepared.intersect(o, d)
         prepared.occluded(o, d, 20.0)
+        # Every leaf outline, one leaf and sprays, through the ray queries.
+        cards = r.prepare(leaf_cards)
+        cards.intersect(card_o, card_d)
+        cards.occluded(card_o, card_d, 4.5)
     print("done")
 """)
 
@@ -189,7 +234,9 @@ def test_every_kernel_and_option_under_oclgrind_reports_nothing(tmp_path):
     # Memory checks are always on; the race plugin too. (The uninitialised-value plugin cannot
     # read what Oclgrind's own compiler emits, and its API checks flag pyopencl's queries for
     # newer device properties, not the kernels.)
-    env = {**os.environ, "OCLGRIND_DATA_RACES": "1"}
+    # The script takes its leaf cards from this file.
+    path = os.pathsep.join(filter(None, [str(Path(__file__).parent), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "OCLGRIND_DATA_RACES": "1", "PYTHONPATH": path}
     r = subprocess.run([sys.executable, "-c", OCLGRIND_SCRIPT], capture_output=True, text=True,
                        env=env, timeout=1200, cwd=tmp_path)
     assert r.returncode == 0 and r.stdout.strip() == "done", r.stderr[-3000:]
