@@ -173,7 +173,8 @@ def test_needles_are_narrow_cards():
     size = np.full(50, 2.0)
     for width in (0.44, SPRUCE.params.leaf_width):
         cards = leaf_cards(np.zeros((50, 3)), rnd, size, width)[0].reshape(50, 2, 3, 3)
-        length = np.linalg.norm(cards[:, 0, 0] - cards[:, 0, 2], axis=1)
-        across = np.linalg.norm(cards[:, 0, 1] - cards[:, 1, 2], axis=1)
+        # The stalk's left corner to the tip's, and to the stalk's right corner.
+        length = np.linalg.norm(cards[:, 0, 0] - cards[:, 1, 2], axis=1)
+        across = np.linalg.norm(cards[:, 0, 0] - cards[:, 0, 1], axis=1)
         assert np.allclose(across / length, width, rtol=1e-5)
     assert SPRUCE.params.leaf_width < 0.2 and SPRUCE.params.leaves_per_branch >= 10

@@ -69,7 +69,7 @@ def test_identity_instances_render_the_same_bytes_as_the_flat_bvh(renderers):
     mesh = forest.to_mesh()
     ranges = mesh.object_ranges()
     prototypes = [assemble([(mesh.triangles[a:b], mesh.material_ids[a:b], np.zeros(b - a, np.int32),
-                             mesh.normals[a:b])], mesh.materials, n_objects=1)
+                             mesh.normals[a:b], mesh.uvs[a:b])], mesh.materials, n_objects=1)
                   for a, b in zip(ranges[:-1], ranges[1:])]
     identity = np.broadcast_to(np.eye(3, 4), (len(prototypes), 3, 4))
     instanced = InstancedMesh(prototypes, np.arange(len(prototypes)), identity, mesh.materials)
