@@ -8,7 +8,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 import forestcl.geometry.export
-from forestcl import Forest
+from forestcl import PRESETS, Forest
 from forestcl.geometry.export import indexed
 from forestcl.files import write_atomic
 from forestcl.geometry.mesh import decode_normals
@@ -201,14 +201,14 @@ def test_the_leaves_are_an_alpha_masked_outline_in_gltf_and_obj(tmp_path):
     doc, binary = gltf_json(path)
     leaves = {m["name"]: m for m in doc["materials"] if m["name"].endswith("leaves")}
     assert set(leaves) == {"oak_leaves", "birch_leaves"}
-    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+    for name, preset, shape in (("oak_leaves", "oak", "lobed"), ("birch_leaves", "birch", "serrate")):
         m = leaves[name]
         assert m["alphaMode"] == "MASK" and m["alphaCutoff"] == 0.5 and m["doubleSided"]
         image = doc["images"][doc["textures"][m["pbrMetallicRoughness"]["baseColorTexture"]["index"]]["source"]]
         view = doc["bufferViews"][image["bufferView"]]
         png = binary[view.get("byteOffset", 0):view.get("byteOffset", 0) + view["byteLength"]]
         np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGBA")),
-                                      outline_texture(shape, 1))
+                                      outline_texture(shape, PRESETS[preset].params.leaves_per_card))
     for other in doc["materials"]:
         if other["name"] not in leaves:
             assert other.get("alphaMode", "OPAQUE") == "OPAQUE" and "baseColorTexture" not in other["pbrMetallicRoughness"]
@@ -230,9 +230,9 @@ def test_the_leaves_are_an_alpha_masked_outline_in_gltf_and_obj(tmp_path):
     obj = tmp_path / "forest.obj"
     forest.export(obj)
     mtl = (tmp_path / "forest.mtl").read_text()
-    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+    for name, preset, shape in (("oak_leaves", "oak", "lobed"), ("birch_leaves", "birch", "serrate")):
         block = mtl.split(f"newmtl {name}\n")[1].split("newmtl")[0]
         assert f"map_Kd forest_{name}.png" in block and f"map_d forest_{name}.png" in block
         np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / f"forest_{name}.png")),
-                                      outline_texture(shape, 1))
+                                      outline_texture(shape, PRESETS[preset].params.leaves_per_card))
     assert mtl.count("map_d") == 2
