@@ -11,7 +11,8 @@ median wall time over the rounds, cases interleaved. "sprays" puts the same leav
 the cards, five to a card (leaves_per_branch 2, leaves_per_card 5, cards twice as long and as
 wide as long).
 Tracing: `forestcl render`'s default scene (20 trees, 1280x720), the cards as they are and each
-leaf card replaced by a solid fan of its ovate outline; medians over the rounds, interleaved.
+leaf card replaced by a solid fan of its ovate outline; medians over the rounds, interleaved, of
+the render stage's wall time and of this process's CPU time (which a busy host disturbs less).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import os
 import statistics
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -54,8 +56,9 @@ def mesh_rows(trees: int, rounds: int, compare: str | None) -> None:
     for _ in range(rounds):
         for name, (checkout, changes) in cases.items():
             env = {**os.environ, "PYTHONPATH": checkout}
+            # In the checkout's folder: `python -c` puts the working folder first on the path.
             out = subprocess.run([sys.executable, "-c", CHILD, str(trees), json.dumps(changes)],
-                                 capture_output=True, text=True, env=env, check=True)
+                                 capture_output=True, text=True, env=env, cwd=checkout, check=True)
             runs[name].append(json.loads(out.stdout))
     print(f"{trees:,} unique trees, {rounds} rounds, medians")
     print("| case | triangles | leaf triangles | Mesh | meshing | peak RSS |")
@@ -115,21 +118,24 @@ def trace_rows(rounds: int) -> None:
         renderers[name] = Renderer()
         renderers[name].render(scenes[name])        # builds first, outside the timings
     seconds = {name: [] for name in meshes}
+    cpu = {name: [] for name in meshes}
     rays = {}
     for _ in range(rounds):
         for name in meshes:
+            start = time.process_time()
             _, stats = renderers[name].render(scenes[name], stats=True)
+            cpu[name].append(time.process_time() - start)
             seconds[name].append(stats["render"])
             rays[name] = stats["rays"]
     print(f"the default scene, {rounds} rounds, medians")
-    print("| leaves as | triangles | Mesh | render | Mrays/s |")
-    print("|---|---|---|---|---|")
+    print("| leaves as | triangles | Mesh | render | Mrays/s | Mrays per CPU s |")
+    print("|---|---|---|---|---|---|")
     for name, mesh in meshes.items():
         nbytes = sum(a.nbytes for a in (mesh.triangles, mesh.material_ids, mesh.object_ids,
                                         mesh.spheres, mesh.normals, mesh.uvs))
         s = statistics.median(seconds[name])
         print(f"| {name} | {len(mesh.triangles):,} | {nbytes / 1e6:.0f} MB | {s:.2f} s | "
-              f"{rays[name] / s / 1e6:.2f} |")
+              f"{rays[name] / s / 1e6:.2f} | {rays[name] / statistics.median(cpu[name]) / 1e6:.2f} |")
 
 
 def main(argv=None) -> None:
