@@ -237,3 +237,28 @@ def test_bad_leaf_parameters_are_named_with_their_range(change, message):
     name = "outline" if "leaf_shape" in change else "leaves_per_card"
     with pytest.raises(ValueError, match=name):
         Material(**{name: next(iter(change.values()))})
+
+
+def test_a_leaf_is_paler_along_its_midrib_and_on_its_underside(renderer):
+    """One ovate card facing +z, seen and lit from the front and then from behind (no other
+    light): the midrib is paler than the blade beside it, the underside paler than the top."""
+    from forestcl.trace.scene import Light
+    leaf = Material(color=(0.3, 0.55, 0.2), ka=0.3, kd=0.7, ks=0.0, outline="ovate")
+    tris, uvs = card(width=1.0)
+    mesh = Mesh(tris, np.zeros(2, np.int32), np.zeros(2, np.int32), np.float32([[0, 0, 0, 1]]),
+                (leaf,), normals=flat_normals(tris), uvs=uvs)
+    sides = []
+    for z in (3.0, -3.0):
+        scene = Scene(mesh, camera=Camera((0, 0, z), (0, 0, 0), fov_deg=25), lights=[Light((0, 0, 2 * z))],
+                      width=64, height=64, background=(0, 0, 0), sky_samples=0, shading="flat")
+        sides.append(renderer.render(scene).astype(float))
+    front, back = sides
+    row = front[32]                          # across the blade, half way up the card
+    leafy = np.flatnonzero(row.sum(axis=1) > 0)
+    middle = leafy[len(leafy) // 2 - 1:len(leafy) // 2 + 1]
+    assert row[middle].sum() > 1.15 * row[leafy[len(leafy) // 4]].sum()
+    on = (front.sum(axis=2) > 0) & (back[:, ::-1].sum(axis=2) > 0)   # the same points of the leaf
+    assert on.mean() > 0.1
+    top, under = front[on].mean(axis=0), back[:, ::-1][on].mean(axis=0)
+    assert under.sum() > 1.15 * top.sum()
+    assert (under.max() - under.min()) / under.sum() < (top.max() - top.min()) / top.sum()   # greyer
