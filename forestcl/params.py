@@ -181,8 +181,9 @@ class TreeParams:
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
     `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip. Each
     card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles", bundles
-    of needles), a spray along a stalk from the card's foot to its tip when more than one; the
-    kernels cut their outlines out of the card.
+    of needles), a spray along a stalk from the card's foot to its tip when more than one (on a
+    card about as wide as long: `leaf_width` near 1); the kernels cut their outlines out of the
+    card.
     """
 
     ratio: float = 0.6
