@@ -89,6 +89,15 @@ def test_resume_renders_only_what_is_missing_or_wrong(tmp_path):
     assert r.returncode == 0 and len(r.stdout.split()) == 4
 
 
+@pytest.mark.parametrize("view", ["aerial", "ground"])
+def test_a_turntable_starts_from_the_view_render_frames(tmp_path, view):
+    r = forestcl("animate", "--turntable", "2", *SMALL_FLAGS, "--view", view, "-o", str(tmp_path / "f"))
+    assert r.returncode == 0, r.stderr
+    r = forestcl("render", *SMALL_FLAGS, "--view", view, "-o", str(tmp_path / "still.png"))
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(pixels(tmp_path / "f" / "frame_0000.png"), pixels(tmp_path / "still.png"))
+
+
 @pytest.mark.parametrize("suffix", [".gif", ".webp", ".mp4"])
 def test_video_of_every_frame(tmp_path, suffix):
     video = tmp_path / f"growth{suffix}"
