@@ -43,18 +43,17 @@ def check_indexed(soup, vertices, faces):
 
 
 def obj_vertices(path):
-    """(position, normal) of every face corner of an .obj, as written (a loader may merge)."""
-    v, vn, corners = [], [], []
+    """(position, normal, uv) of every face corner of an .obj, as written (a loader may merge)."""
+    v, vt, vn, corners = [], [], [], []
     for line in open(path):
         word, *rest = line.split() or [""]
-        if word == "v":
-            v.append([float(x) for x in rest])
-        elif word == "vn":
-            vn.append([float(x) for x in rest])
+        if word in ("v", "vt", "vn"):
+            {"v": v, "vt": vt, "vn": vn}[word].append([float(x) for x in rest])
         elif word == "f":
-            corners += [tuple(int(i) - 1 for i in c.split("//")) for c in rest]
+            corners += [tuple(int(i) - 1 for i in c.split("/")) for c in rest]
     index = np.array(corners)
-    return np.array(v, np.float32)[index[:, 0]], np.array(vn)[index[:, 1]]
+    return (np.array(v, np.float32)[index[:, 0]], np.array(vn)[index[:, 2]],
+            np.array(vt, np.float32)[index[:, 1]])
 
 
 @pytest.mark.parametrize("ext", ["glb", "obj", "ply"])
@@ -63,7 +62,7 @@ def test_round_trip_keeps_the_shading_normals(forest, tmp_path, ext):
     path = tmp_path / f"forest.{ext}"
     forest.export(path)
     if ext == "obj":
-        vertices = [obj_vertices(path)]
+        vertices = [obj_vertices(path)[:2]]
     else:
         loaded = trimesh.load(path, process=False)
         parts = loaded.geometry.values() if isinstance(loaded, trimesh.Scene) else [loaded]
@@ -150,3 +149,90 @@ def test_failed_write_leaves_old_files_and_no_temporaries(tmp_path):
     with pytest.raises(OSError):
         write_atomic({good: b"new obj", blocker: b"new mtl"})
     assert sorted(os.listdir(tmp_path)) == ["a.mtl", "a.obj"]
+
+
+@pytest.mark.parametrize("ext", ["glb", "obj"])
+def test_round_trip_keeps_the_uvs(forest, tmp_path, ext):
+    """Every written corner's uv is the mesh's at a corner with that position: a leaf card's
+    are its card coordinates, the ground's its world (x, z)."""
+    mesh = forest.to_mesh()
+    assert mesh.uvs is not None
+    path = tmp_path / f"forest.{ext}"
+    forest.export(path)
+    if ext == "obj":
+        positions, _, uvs = obj_vertices(path)
+        written = [(positions, uvs)]
+    else:
+        loaded = trimesh.load(path, process=False)
+        written = [(g.vertices.astype(np.float32), g.visual.uv) for g in loaded.geometry.values()]
+    corners, mesh_uvs = mesh.triangles.reshape(-1, 3), mesh.uvs.reshape(-1, 2)
+    tree = cKDTree(corners)
+    leaves = mesh.material_ids == 1
+    assert {tuple(uv) for uv in mesh.uvs[leaves].reshape(-1, 2).tolist()} == {(0, 0), (1, 0), (1, 1), (0, 1)}
+    ground = mesh.material_ids == 2
+    np.testing.assert_array_equal(mesh.uvs[ground], mesh.triangles[ground][..., ::2])
+    checked = 0
+    for positions, uvs in written:
+        for near, uv in zip(tree.query_ball_point(positions, 1e-4), uvs):
+            assert near and np.abs(mesh_uvs[near] - uv).max(axis=1).min() < 1e-4
+            checked += 1
+    assert checked >= len(np.unique(corners, axis=0))
+
+
+def gltf_json(path):
+    """The JSON chunk of a .glb and its binary chunk."""
+    import json
+    import struct
+    data = open(path, "rb").read()
+    length, = struct.unpack_from("<I", data, 12)
+    return json.loads(data[20:20 + length]), data[20 + length + 8:]
+
+
+def test_the_leaves_are_an_alpha_masked_outline_in_gltf_and_obj(tmp_path):
+    """Blender's glTF importer reads alphaMode MASK with a baseColorTexture as an alpha-clipped
+    material; OBJ importers read map_d. The texture is the kernels' outline (test_leaves)."""
+    import io
+    from PIL import Image
+    from forestcl.geometry.leaves import outline_texture
+    forest = Forest.generate(3, bounds=((-12, -12), (12, 12)), seed=2, iterations=150,
+                             preset={"oak": 1, "birch": 1})
+    path = tmp_path / "forest.glb"
+    forest.export(path)
+    doc, binary = gltf_json(path)
+    leaves = {m["name"]: m for m in doc["materials"] if m["name"].endswith("leaves")}
+    assert set(leaves) == {"oak_leaves", "birch_leaves"}
+    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+        m = leaves[name]
+        assert m["alphaMode"] == "MASK" and m["alphaCutoff"] == 0.5 and m["doubleSided"]
+        image = doc["images"][doc["textures"][m["pbrMetallicRoughness"]["baseColorTexture"]["index"]]["source"]]
+        view = doc["bufferViews"][image["bufferView"]]
+        png = binary[view.get("byteOffset", 0):view.get("byteOffset", 0) + view["byteLength"]]
+        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGBA")),
+                                      outline_texture(shape, 1))
+    for other in doc["materials"]:
+        if other["name"] not in leaves:
+            assert other.get("alphaMode", "OPAQUE") == "OPAQUE" and "baseColorTexture" not in other["pbrMetallicRoughness"]
+    # Every primitive has its uvs, and a leaf primitive's are card coordinates.
+    by_index = {i: m["name"] for i, m in enumerate(doc["materials"])}
+    leaf_primitives = 0
+    for mesh in doc["meshes"]:
+        for primitive in mesh["primitives"]:
+            assert "TEXCOORD_0" in primitive["attributes"]
+            if by_index[primitive["material"]].endswith("leaves"):
+                accessor = doc["accessors"][primitive["attributes"]["TEXCOORD_0"]]
+                assert accessor["min"] == [0, 0] and accessor["max"] == [1, 1]
+                leaf_primitives += 1
+    assert leaf_primitives >= 2
+    loaded = trimesh.load(path)
+    leafy = [g for g in loaded.geometry.values() if g.visual.material.name.endswith("leaves")]
+    assert leafy and all(g.visual.material.alphaMode == "MASK" and g.visual.uv is not None for g in leafy)
+
+    obj = tmp_path / "forest.obj"
+    forest.export(obj)
+    mtl = (tmp_path / "forest.mtl").read_text()
+    for name, shape in (("oak_leaves", "lobed"), ("birch_leaves", "serrate")):
+        block = mtl.split(f"newmtl {name}\n")[1].split("newmtl")[0]
+        assert f"map_Kd forest_{name}.png" in block and f"map_d forest_{name}.png" in block
+        np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / f"forest_{name}.png")),
+                                      outline_texture(shape, 1))
+    assert mtl.count("map_d") == 2
