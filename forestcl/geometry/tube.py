@@ -7,6 +7,12 @@ not twist. Consecutive rings are turned half a segment against each other, so ea
 two rings is an antiprism of near-equilateral triangles. A ring's vertices and shading normals
 are computed from the ring alone, so a ring shared by two bands gives both the same bits.
 
+Each band corner has texture coordinates (around, along): around in turns from the ring's
+angle 0, along in scene units of distance along the tube's centre line from its first ring.
+Turns, not lengths, go around because a tube narrows: a length around would shear the
+texture from ring to ring, and only a whole turn closes it without a seam (the kernel's bark
+scales its pattern round the tube by the circumference it finds at the hit).
+
 Imports geometry.mesh; nothing from model/, trace/ or app/.
 """
 
@@ -43,6 +49,7 @@ class Rings:
     u       float64 (R, 3)  unit frame vector in the ring's plane: the ring's angle 0
     slope   float64 (R,)    d radius / d length along the tube at the ring: tilts its normals
     parity  int8    (R,)    1 where the ring is turned half a segment
+    along   float64 (R,)    distance from the tube's first ring along its centre line
     """
 
     centre: np.ndarray
@@ -51,6 +58,7 @@ class Rings:
     u: np.ndarray
     slope: np.ndarray
     parity: np.ndarray
+    along: np.ndarray
 
     @classmethod
     def chained(cls, centre, axis, radius, prev, levels) -> "Rings":
@@ -58,8 +66,15 @@ class Rings:
         first ring; a ring is the `prev` of one ring at most), framed down the `levels`: index
         arrays, each ring in a later one than its `prev`. Rings in no level are left unframed
         (use them in no band)."""
+        ring = np.arange(len(axis))
+        linked = prev >= 0
+        lo = np.where(linked, prev, ring)
+        # Each ring's gap back to its prev (0 at a first ring) is the next ring's gap forward.
+        step = (centre - centre[lo]).T
+        gap = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
         u = np.zeros_like(axis)
         parity = np.zeros(len(axis), np.int8)
+        along = np.zeros(len(axis))
         for rows in levels:
             before = prev[rows]
             first = before < 0
@@ -67,21 +82,16 @@ class Rings:
             rows, before = rows[~first], before[~first]
             u[rows] = transport(u[before], axis[before], axis[rows])
             parity[rows] = 1 - parity[before]
+            along[rows] = along[before] + gap[rows]
         # The slope by central differences over the neighbours along the tube (one-sided at
         # its ends): one value per ring, so both bands that share a ring shade it the same.
-        ring = np.arange(len(axis))
         after = np.full(len(axis), -1)
-        linked = prev >= 0
         after[prev[linked]] = ring[linked]
-        lo = np.where(linked, prev, ring)
         hi = np.where(after >= 0, after, ring)
-        # Each ring's gap back to its prev (0 at a first ring) is the next ring's gap forward.
-        step = (centre - centre[lo]).T
-        gap = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
         run = np.where(after >= 0, gap[after], 0.0) + gap
         slope = np.zeros(len(axis))
         np.divide(radius[hi] - radius[lo], run, out=slope, where=run > 0.0)
-        return cls(centre, axis, radius, u, slope, parity)
+        return cls(centre, axis, radius, u, slope, parity, along)
 
     def vertices(self, used: np.ndarray, segments: int, batch: int = 1 << 12):
         """The vertices of the rings `used` (bool (R,)), float32 (K, segments, 3), and their
@@ -118,20 +128,24 @@ class Rings:
         return np.cumsum(used, dtype=np.int32) - 1, points, codes
 
     def bands(self, lo: np.ndarray, hi: np.ndarray, vertices: tuple, triangles: np.ndarray,
-              normals: np.ndarray) -> None:
+              normals: np.ndarray, uvs: np.ndarray | None = None) -> None:
         """The bands from ring lo[i] to the next ring along its tube, hi[i] (turned the other
         way), into `triangles` float32 (2 * segments * n, 3, 3), wound outwards, and their
         vertices' normal codes `normals` uint32 (2 * segments * n, 3), taken from `vertices()`
         of rings that include theirs: a ring's vertex is the same bits in both its bands, and
-        the seam's last is the first."""
+        the seam's last is the first. With `uvs` float32 (2 * segments * n, 3, 2), each
+        corner's (around, along) too: around counts on past 1 turn where a band closes its
+        ring, so no triangle spans the seam backwards."""
         row, points, codes = vertices
         segments = points.shape[1]
         j = np.arange(segments)
         # Which vertex each corner of a band takes, (2, segments * 2 * 3), for lo not turned
-        # and turned: hi's vertex j + turn lies between lo's j and j + 1.
-        slot = np.array([[np.stack([j, j + 1, j + turn], -1) % segments,
-                          np.stack([j + turn, j + 1, j + 1 + turn], -1) % segments]
+        # and turned: hi's vertex j + turn lies between lo's j and j + 1; before the modulo,
+        # the half segments from angle 0 of the corner's ring are 2 * vertex + its parity.
+        step = np.array([[np.stack([j, j + 1, j + turn], -1),
+                          np.stack([j + turn, j + 1, j + 1 + turn], -1)]
                          for turn in (0, 1)]).transpose(0, 2, 1, 3).reshape(2, -1)
+        slot = step % segments
         on_hi = np.tile([False, False, True, True, False, True], segments)
         # A band's corners in a row of their own: numpy runs those rows faster than rows of 3.
         at = slot[self.parity[lo]]
@@ -139,3 +153,10 @@ class Rings:
         at = at.ravel()
         np.take(points.reshape(-1, 3), at, axis=0, out=triangles.reshape(-1, 3), mode="clip")
         np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")
+        if uvs is not None:
+            uv = uvs.reshape(len(lo), -1, 2)
+            parity = self.parity[lo]
+            # hi is turned the other way: its corners' parity is 1 - lo's.
+            half = 2 * step[parity] + np.where(on_hi, 1 - parity[:, None], parity[:, None])
+            uv[:, :, 0] = half * (0.5 / segments)
+            uv[:, :, 1] = np.where(on_hi, self.along[hi][:, None], self.along[lo][:, None])
