@@ -21,6 +21,9 @@ COORD_LIMIT = 1e5
 
 # Material ids shared by the mesh, the exporters and the kernels. GROUND is grass on a terrain.
 BARK, LEAF, GROUND, ROCK, SNOW = 0, 1, 2, 3, 4
+# The kernel's procedural bark patterns (kernels/bark.cl), numbered in this order; "flat" is
+# the material's plain colour.
+BARK_PATTERNS = ("flat", "ordinary", "oak", "birch", "spruce", "japanese", "northern")
 
 
 def check_real(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
@@ -87,7 +90,8 @@ class Material:
     varies, per object and per pair of triangles (a leaf card) when `noise_scale` is 0, else
     by noise over the world with features about `noise_scale` across (ground), whose pattern
     `noise_seed` picks; `soil`, how far the colour turns to bare soil and leaf litter under
-    the trees' crowns (ground)."""
+    the trees' crowns (ground); `bark_pattern`, one of BARK_PATTERNS, the bark the kernel
+    draws over the colour in a tube's own coordinates ("flat": none)."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -100,6 +104,7 @@ class Material:
     noise_scale: float = 0.0
     noise_seed: int = 0
     soil: float = 0.0
+    bark_pattern: str = "flat"
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
@@ -109,6 +114,14 @@ class Material:
         object.__setattr__(self, "shininess", check_real("shininess", self.shininess, 1.0, 4096.0))
         object.__setattr__(self, "noise_scale", check_real("noise_scale", self.noise_scale, 0.0, 1e6))
         object.__setattr__(self, "noise_seed", check_int("noise_seed", self.noise_seed, 0, 2**32 - 1))
+        check_bark_pattern(self.bark_pattern)
+
+
+def check_bark_pattern(name) -> str:
+    """`name` if it is one of BARK_PATTERNS, else ValueError listing them."""
+    if not isinstance(name, str) or name not in BARK_PATTERNS:
+        raise ValueError(f"bark_pattern must be one of {', '.join(BARK_PATTERNS)}; got {name!r}")
+    return name
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
@@ -156,7 +169,8 @@ class TreeParams:
     grow a full internode, so its side branches leave in whorls.
     Mesh: the bark is one tube of rings of `ring_segments` along each chain of branches
     that the thicker child continues, narrowing as the pipe model's radii do and at a tip
-    by `taper`; lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
+    by `taper`, drawn with the kernel's `bark_pattern` (one of BARK_PATTERNS); lengths and
+    radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
     `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip.
     """
@@ -183,6 +197,7 @@ class TreeParams:
     leaf_width: float = 0.44
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
+    bark_pattern: str = "ordinary"
 
     def __post_init__(self):
         for name, (lo, hi, lo_open, hi_open) in TREE_REAL_RANGES.items():
@@ -192,6 +207,7 @@ class TreeParams:
             object.__setattr__(self, name, check_int(name, getattr(self, name), lo, hi))
         object.__setattr__(self, "bark_color", check_color("bark_color", self.bark_color))
         object.__setattr__(self, "leaf_color", check_color("leaf_color", self.leaf_color))
+        check_bark_pattern(self.bark_pattern)
 
     def replace(self, **changes) -> "TreeParams":
         """A copy with some fields changed (validated again)."""
@@ -203,7 +219,8 @@ class TreeParams:
 
     @property
     def bark(self) -> Material:
-        return Material(color=self.bark_color, ks=0.04, shininess=8.0, variation=0.12)
+        return Material(color=self.bark_color, ks=0.04, shininess=8.0, variation=0.12,
+                        bark_pattern=self.bark_pattern)
 
     @property
     def leaf(self) -> Material:
@@ -237,13 +254,15 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   leaf_min_depth=5, leaf_spread=0.5, leaf_color=(0.36, 0.56, 0.16)), 250,
+                   leaf_min_depth=5, leaf_spread=0.5, bark_color=(0.45, 0.43, 0.40),
+                   bark_pattern="japanese", leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
                    tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
-                   leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.30, 0.14)), 300,
+                   leaf_size=0.5, bark_color=(0.30, 0.22, 0.16), bark_pattern="northern",
+                   leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
@@ -251,18 +270,21 @@ PRESETS: dict[str, Preset] = {
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
                    length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
                    leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
-                   bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
+                   bark_color=(0.34, 0.29, 0.25), bark_pattern="spruce",
+                   leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
                    width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
-                   bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
+                   bark_color=(0.86, 0.84, 0.78), bark_pattern="birch",
+                   leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
                    width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
-                   bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
+                   bark_color=(0.28, 0.22, 0.17), bark_pattern="oak",
+                   leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,

@@ -109,6 +109,20 @@ HOT float3 unit3(const float3 v)
     return v / sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
 }
 
+/* The unit shading normal ns bent back, where it must be, until it just faces both the viewer
+ * (view, unit, toward the eye) and the geometric normal's side, so that no point is shaded
+ * from behind its surface. */
+HOT float3 facing_normal(float3 ns, const float3 view, const float3 geometric)
+{
+    const float facing = dot(ns, view);
+    if (facing < 0.01f)
+        ns = unit3(ns + (0.01f - facing) * view);
+    const float above = dot(ns, geometric);
+    if (above < 0.01f)
+        ns = unit3(ns + (0.01f - above) * geometric);
+    return ns;
+}
+
 HOT float lerp(const float a, const float b, const float t)
 {
     return a + (b - a) * t;

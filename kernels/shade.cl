@@ -13,6 +13,8 @@
 #include "triangle.cl"
 #include "instance.cl"
 #include "sky.cl"
+#include "noise.cl"
+#include "bark.cl"
 #include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
 #if !defined(MATERIAL_SIZE) || !defined(LIGHT_SIZE)
@@ -20,7 +22,8 @@
 #endif
 
 /* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
- * translucency, variation), (noise scale, noise seed as uint bits, soil, 0). */
+ * translucency, variation), (noise scale, noise seed as uint bits, soil, bark pattern as int
+ * bits). */
 typedef struct {
     float4 color_ka, specular_kd, surface, noise;
 } Material;
@@ -35,6 +38,7 @@ typedef struct {
 #define MATERIAL_NOISE_SCALE(m) ((m)->noise.x)
 #define MATERIAL_NOISE_SEED(m) as_uint((m)->noise.y)
 #define MATERIAL_SOIL(m) ((m)->noise.z)
+#define MATERIAL_BARK_PATTERN(m) as_int((m)->noise.w)
 typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
 
 /* A light: where.xyz is a point light's position (where.w = 1) or the direction towards the
@@ -74,45 +78,13 @@ inline float3 sky_ray_origin(const float3 p, const float3 n)
     return offset_ray_origin(p, n) + n * (0x1p-16f * fmax(fmax(a.x, a.y), fmax(a.z, 1.0f)));
 }
 
-/* A 32-bit integer hash with good avalanche (Wellons' "lowbias32"). */
-inline uint hash32(uint x)
-{
-    x ^= x >> 16;
-    x *= 0x7feb352du;
-    x ^= x >> 15;
-    x *= 0x846ca68bu;
-    return x ^ (x >> 16);
-}
-
 /* Salts of the shading's random choices: each keys one use of hash32 or value_noise, so that
- * no two draw the same numbers. The lattice steps are odd constants (golden-ratio and
- * murmur-style) that spread neighbouring cells' hashes. */
-#define NOISE_STEP_X 0x9e3779b1u         /* value_noise: the lattice's x step */
-#define NOISE_STEP_Z 0x85ebca77u         /* value_noise: the lattice's z step */
+ * no two draw the same numbers. */
 #define SALT_BRIGHTNESS 0x2545f491u      /* a material's brightness noise, coarse */
 #define SALT_BRIGHTNESS_FINE 0x9e3779b9u /* and fine */
 #define SALT_HUE 0x85ebca6bu             /* its hue noise */
 #define SALT_TREE 0x27d4eb2fu            /* an object's (tree's) own variation */
 #define SALT_SOIL_EDGE 0x68e31da4u       /* the noise that breaks a soil patch's edge */
-
-/* The top 24 bits of h as a float in [0, 1). */
-inline float unit_float(const uint h)
-{
-    return (float)(h >> 8) * (1.0f / 16777216.0f);
-}
-
-/* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. A
- * lattice point's value is one hash of its two coordinates, each times an odd constant, and
- * the key: four hashes a noise instead of six, for the ground's three noises. */
-float value_noise(const float2 q, const uint key)
-{
-    const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
-    const uint x0 = (uint)(int)cell.x * NOISE_STEP_X, x1 = x0 + NOISE_STEP_X;
-    const uint z = (uint)(int)cell.y * NOISE_STEP_Z, z0 = z ^ key, z1 = (z + NOISE_STEP_Z) ^ key;
-    const float v00 = unit_float(hash32(x0 ^ z0)), v10 = unit_float(hash32(x1 ^ z0));
-    const float v01 = unit_float(hash32(x0 ^ z1)), v11 = unit_float(hash32(x1 ^ z1));
-    return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
-}
 
 /* Which object (tree) a hit belongs to: each instance's first triangle in the kernels'
  * numbering (`first`, n of them), and whether a hit's instance must be searched for among
@@ -297,18 +269,10 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
              + b2 * fmax(-dot(p - v2, n2), 0.0f) * n2;
         if (moved)
             lift = to_world(m, lift);
-        float3 ns = unit3(moved ? world_normal(m, n) : n);
         /* Near a silhouette the interpolated normal may turn away from the viewer, or out of
-         * the triangle's own hemisphere: bend it back until it just faces both, so no point is
-         * shaded from behind its surface. */
-        const float3 view = -unit3(r->dir);
-        const float facing = dot(ns, view);
-        if (facing < 0.01f)
-            ns = unit3(ns + (0.01f - facing) * view);
-        const float above = dot(ns, s.geometric);
-        if (above < 0.01f)
-            ns = unit3(ns + (0.01f - above) * s.geometric);
-        s.normal = ns;
+         * the triangle's own hemisphere. */
+        s.normal = facing_normal(unit3(moved ? world_normal(m, n) : n), -unit3(r->dir),
+                                 s.geometric);
     }
     s.origin = offset_ray_origin(s.p + lift, s.geometric);
     return s;

@@ -23,7 +23,7 @@ from PIL import ImageColor
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
 from ..model.terrain import TERRAIN_PRESETS
-from ..params import COORD_LIMIT, PRESETS, TREE_INT_RANGES, TREE_REAL_RANGES
+from ..params import BARK_PATTERNS, COORD_LIMIT, PRESETS, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
 from ..trace.scene import DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
 from ..trace.sky import MIN_VISIBILITY
@@ -261,6 +261,8 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--feed", type=real_in(0.0, 1e6, lo_open=True), help="feed per growth step (1.0)")
     g.add_argument("--tree-color", type=color, metavar="COLOUR", help="bark colour")
     g.add_argument("--leaf-color", type=color, metavar="COLOUR", help="leaf colour")
+    g.add_argument("--bark-pattern", choices=BARK_PATTERNS,
+                   help="the bark drawn over its colour, flat for none (the preset's)")
     g.add_argument("--ground-color", type=color, metavar="COLOUR", help="ground colour")
     g = p.add_argument_group("growth and mesh")
     for name, help in MORE_TREE_PARAMS.items():

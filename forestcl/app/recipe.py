@@ -130,6 +130,7 @@ class Recipe:
         changes = {k: v for k, v in (("ratio", self.ratio), ("spread", self.spread),
                                      ("split_size", self.split_size), ("feed", self.feed),
                                      ("bark_color", self.tree_color), ("leaf_color", self.leaf_color),
+                                     ("bark_pattern", self.bark_pattern),
                                      *((name, self.values[name]) for name in MORE_TREE_PARAMS))
                    if v is not None}
         mix = SpeciesMix.of(self.preset)

@@ -9,12 +9,15 @@ Material, Light and SoilGrid (shade.cl), Sky (sky.cl), and the render kernel's s
 (render.cl). tests/test_layout.py checks each dtype's itemsize against the kernel's sizeof, and
 the settings structs' field offsets too.
 
-Imports numpy alone: every module of trace/ may import it, and nothing it reads can move.
+Imports numpy, and params for the names of the bark patterns (params imports nothing of the
+package): every module of trace/ may import it, and nothing it reads can move.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from ..params import BARK_PATTERNS
 
 # ---- the BVH: nodes, triangle blocks, leaves, the traversal stack ----------------------
 NODE_WIDTH = 8       # children per node (a float8 slab test covers them all)
@@ -49,6 +52,8 @@ RADIX_BITS = 8       # bits per pass of the radix sort
 
 # ---- rendering (render.cl, shade.cl, sky.cl) -------------------------------------------
 TILE = 8             # the render kernel's pixels go in TILE x TILE squares
+# The bark patterns as bark.cl numbers them (a material's bark_pattern): BARK_FLAT, ...
+BARK_PATTERN_IDS = {f"BARK_{name.upper()}": k for k, name in enumerate(BARK_PATTERNS)}
 # The sRGB encoding starts from a bucket's code: the floats from SRGB_FLOOR (below it every
 # value is code 0) by their top 16 bits (sky.py's SRGB_BUCKET_CODES).
 SRGB_FLOOR = 2.0 ** -13
@@ -68,13 +73,14 @@ def _float4s(dtype: np.dtype) -> int:
 # identity) and a pad. Kernel: Instance (instance.cl).
 INSTANCE = np.dtype([("object_from_world", np.float32, (3, 4)), ("entry", np.int32),
                      ("id", np.int32), ("moves", np.int32), ("pad", np.int32)])
-# A material, in linear light. Kernel: Material (shade.cl).
+# A material, in linear light; bark_pattern is its bark's number (BARK_PATTERN_IDS). Kernel:
+# Material (shade.cl).
 MATERIAL = np.dtype([("color", np.float32, 3), ("ka", np.float32),
                      ("specular_color", np.float32, 3), ("kd", np.float32),
                      ("ks", np.float32), ("shininess", np.float32), ("translucency", np.float32),
                      ("variation", np.float32),
                      ("noise_scale", np.float32), ("noise_seed", np.uint32), ("soil", np.float32),
-                     ("pad", np.float32)])
+                     ("bark_pattern", np.int32)])
 # A light: (position, 1) for a point light or (direction towards the light, 0) for the sun,
 # then its colour times its intensity, in linear light. No distance falloff. Kernel: Light.
 LIGHT = np.dtype([("where", np.float32, 3), ("is_point", np.float32),
@@ -123,6 +129,7 @@ SHARED = {
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,
     "TILE": TILE, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
     "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,
+    **BARK_PATTERN_IDS,
     "INSTANCE_SIZE": INSTANCE_SIZE, "MATERIAL_SIZE": MATERIAL_SIZE, "LIGHT_SIZE": LIGHT_SIZE,
     "SKY_SIZE": SKY_SIZE,
 }

@@ -19,6 +19,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import SOIL_COLOR, check_int
+from ..params import BARK_PATTERNS
 from .layout import CAMERA, LIGHT, MATERIAL, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
@@ -161,6 +162,7 @@ def _packed_materials(materials) -> np.ndarray:
         record["translucency"], record["variation"] = m.translucency, m.variation
         record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
         record["soil"] = m.soil
+        record["bark_pattern"] = BARK_PATTERNS.index(m.bark_pattern)
     return packed
 
 

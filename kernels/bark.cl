@@ -1,0 +1,215 @@
+/* Procedural bark: per species a colour and a relief from noise in the tube's own coordinates
+ * (around in turns, along in scene units from the tube's first ring: forestcl/geometry/tube.py),
+ * at the bark's real size in scene units (metres). The pattern's cells round the tube follow
+ * its circumference, so a fissure is as wide on a thick trunk as on a thin one; the relief
+ * tilts the shading normal. Both fade to the plain material as a pixel's footprint outgrows
+ * the pattern's features, so a far tree reads as its material's colour and never shimmers. */
+#ifndef FORESTCL_BARK_CL
+#define FORESTCL_BARK_CL
+
+#include "noise.cl"
+
+#if !defined(BARK_FLAT) || !defined(BARK_ORDINARY) || !defined(BARK_OAK) || \
+    !defined(BARK_BIRCH) || !defined(BARK_SPRUCE) || !defined(BARK_JAPANESE) || \
+    !defined(BARK_NORTHERN)
+#error "the bark patterns' numbers come from the host (forestcl/trace/layout.py)"
+#endif
+
+/* Salts of the bark's noises: each keys one use, so that no two draw the same numbers. */
+#define SALT_BARK_GROOVE 0x3c6ef372u     /* the furrows' and fissures' course */
+#define SALT_BARK_GROOVE_FINE 0xa54ff53au /* and their wander */
+#define SALT_BARK_TONE 0x510e527fu       /* the ridges' and plates' tone */
+#define SALT_BARK_LENTICEL 0x9b05688cu   /* a birch's lenticels */
+#define SALT_BARK_FOOT 0x1f83d9abu       /* the fissures at a birch's foot */
+#define SALT_BARK_PLATE 0x5be0cd19u      /* scales and plates: their cells */
+
+/* What a bark pattern gives at a point: its relief (scene units, 0 at the outer surface,
+ * negative in a groove) and the factor on the material's colour. */
+typedef struct {
+    float height;
+    float3 tint;
+} BarkSample;
+
+/* Value noise round the tube: `period` cells to a turn (a power of two, at least 1), cells
+ * `tall` scene units along; `shift` moves the lattice, so two uses of one key differ. */
+inline float bark_noise(const float around, const float along, const int period,
+                        const float tall, const float shift, const uint key)
+{
+    return periodic_noise((float2)(around * (float)period, along / tall + shift), period - 1, key);
+}
+
+/* A furrow along the zero line of g: 1 on it, 0 from `width` away (in g's units). */
+inline float furrow(const float g, const float width)
+{
+    return 1.0f - smoothstep(0.0f, width, fabs(g));
+}
+
+/* Cellular noise round the tube (Worley): the distances, in cells, to the nearest and second
+ * nearest of one jittered point per cell, and a number in [0, 1) of the nearest's cell. Cells
+ * are 1 / period turns wide and `tall` scene units along. */
+float3 bark_cells(const float around, const float along, const int period, const float tall,
+                  const uint key)
+{
+    const float2 q = (float2)(around * (float)period, along / tall);
+    const float2 cell = floor2(q), f = q - cell;
+    const int ci = (int)cell.x, cj = (int)cell.y;
+    float d1 = 8.0f, d2 = 8.0f;
+    uint nearest = 0;
+    for (int j = -1; j <= 1; j++)
+        for (int i = -1; i <= 1; i++) {
+            const uint h = lattice_hash(ci + i, cj + j, period - 1, key);
+            const float2 d = (float2)((float)i + 0.15f + 0.7f * unit_float(h) - f.x,
+                                      (float)j + 0.15f + 0.7f * unit_float(hash32(h)) - f.y);
+            const float dd = d.x * d.x + d.y * d.y;
+            if (dd < d1) {
+                d2 = d1;
+                d1 = dd;
+                nearest = h;
+            } else if (dd < d2) {
+                d2 = dd;
+            }
+        }
+    return (float3)(sqrt(d1), sqrt(d2), unit_float(hash32(nearest ^ key)));
+}
+
+/* The width round the tube of a pattern's cells, in scene units: the cells per turn are the
+ * circumference over it, rounded to powers of two (bark_at blends the two nearest). */
+inline float bark_cell_width(const int pattern)
+{
+    switch (pattern) {
+    case BARK_ORDINARY: return 0.025f;
+    case BARK_OAK: return 0.05f;
+    case BARK_BIRCH: return 0.05f;
+    case BARK_SPRUCE: return 0.035f;
+    case BARK_JAPANESE: return 0.1f;
+    case BARK_NORTHERN: return 0.12f;
+    default: return 0.0f;
+    }
+}
+
+/* One pattern at (around turns, along scene units) with `period` cells to a turn; `girth`,
+ * the circumference, marks a trunk's foot (birch). */
+BarkSample bark_pattern_at(const int pattern, const float around, const float along,
+                           const int period, const float girth)
+{
+    BarkSample b = { 0.0f, (float3)(1.0f) };
+    if (pattern == BARK_ORDINARY) {
+        /* Fine furrows: the zero lines of noise stretched along the stem, wandering. */
+        const float g = bark_noise(around, along, period, 0.1f, 0.0f, SALT_BARK_GROOVE)
+            + 0.5f * bark_noise(around, along, 2 * period, 0.04f, 7.0f,
+                                SALT_BARK_GROOVE_FINE);
+        const float groove = furrow(g, 0.3f);
+        const float tone = bark_noise(around, along, 2 * period, 0.02f, 3.0f,
+                                      SALT_BARK_TONE);
+        b.height = -0.006f * groove;
+        b.tint = (float3)((1.0f - 0.55f * groove) * (1.08f + 0.12f * tone));
+    } else if (pattern == BARK_OAK) {
+        /* Deep vertical fissures between broad ridges, dark in the grooves; the ridges broken
+         * across now and then. */
+        const float g = bark_noise(around, along, period, 0.25f, 0.0f, SALT_BARK_GROOVE)
+            + 0.35f * bark_noise(around, along, 2 * period, 0.08f, 5.0f,
+                                 SALT_BARK_GROOVE_FINE);
+        const float groove = furrow(g, 0.32f);
+        const float split = smoothstep(0.55f, 0.75f, bark_noise(around, along, 2 * period,
+                                                                0.03f, 2.0f,
+                                                                SALT_BARK_FOOT));
+        const float tone = bark_noise(around, along, 2 * period, 0.05f, 3.0f,
+                                      SALT_BARK_TONE);
+        const float dark = fmax(groove, 0.6f * split);
+        b.height = -0.025f * groove - 0.006f * split;
+        b.tint = (float3)(mix(1.2f + 0.15f * tone, 0.3f, dark));
+    } else if (pattern == BARK_BIRCH) {
+        /* White bark with dark horizontal lenticels, grey blotches, and black fissures that
+         * close over the lowest metres of a trunk. */
+        const float l = bark_noise(around, along, period, 0.008f, 0.0f,
+                                   SALT_BARK_LENTICEL);
+        const float lenticel = smoothstep(0.45f, 0.7f, l);
+        const float blotch = bark_noise(around, along, max(period / 4, 1), 0.25f, 4.0f,
+                                        SALT_BARK_TONE);
+        const float foot = (1.0f - smoothstep(0.5f, 2.5f, along)) * smoothstep(0.2f, 0.6f, girth);
+        const float g = bark_noise(around, along, period, 0.12f, 1.0f, SALT_BARK_FOOT)
+            + 0.4f * bark_noise(around, along, 2 * period, 0.04f, 9.0f,
+                                SALT_BARK_GROOVE_FINE);
+        const float black = smoothstep(0.0f, 0.1f, 0.75f * foot - fabs(g));
+        b.height = -0.002f * lenticel - 0.015f * black;
+        b.tint = (float3)(mix((1.0f - 0.8f * lenticel) * (1.0f + 0.06f * blotch), 0.06f, black));
+    } else if (pattern == BARK_SPRUCE) {
+        /* Small rounded scales, grey-brown, each its own shade, with dark gaps between. */
+        const float3 c = bark_cells(around, along, period, 0.045f, SALT_BARK_PLATE);
+        const float edge = smoothstep(0.02f, 0.2f, c.y - c.x);
+        b.height = -0.004f * (1.0f - edge) - 0.002f * c.x;
+        b.tint = mix((float3)(0.35f), (float3)(0.95f + 0.25f * c.z, 0.95f + 0.2f * c.z,
+                                               0.95f + 0.3f * c.z), edge);
+    } else if (pattern == BARK_JAPANESE) {
+        /* Smooth grey bark with faint horizontal stripes. */
+        const float stripe = bark_noise(around, along, max(period / 2, 1), 0.015f, 0.0f,
+                                        SALT_BARK_LENTICEL);
+        const float tone = bark_noise(around, along, period, 0.2f, 2.0f, SALT_BARK_TONE);
+        b.height = 0.0004f * stripe;
+        b.tint = (float3)(1.0f + 0.07f * stripe + 0.05f * tone);
+    } else if (pattern == BARK_NORTHERN) {
+        /* A pine's reddish-brown plates, each its own shade, parted by dark fissures. */
+        const float3 c = bark_cells(around, along, period, 0.25f, SALT_BARK_PLATE);
+        const float plate = smoothstep(0.04f, 0.25f, c.y - c.x);
+        const float flake = bark_noise(around, along, 4 * period, 0.03f, 6.0f,
+                                       SALT_BARK_TONE);
+        b.height = -0.02f * (1.0f - plate) + 0.001f * flake;
+        b.tint = mix((float3)(0.3f), (float3)(1.3f, 1.0f, 0.85f) * (0.85f + 0.3f * c.z
+                                                                   + 0.08f * flake), plate);
+    }
+    return b;
+}
+
+/* The pattern with the cells per turn for `girth`: the two powers of two either side of
+ * girth / cell width, blended by where it lies between them, so the pattern changes
+ * smoothly as a tube narrows. */
+BarkSample bark_at(const int pattern, const float around, const float along, const float girth)
+{
+    const float cells = log2(fmax(girth / bark_cell_width(pattern), 1.0f));
+    const float octave = floor(cells), blend = cells - octave;
+    const int period = 1 << min((int)octave, 20);
+    const BarkSample a = bark_pattern_at(pattern, around, along, period, girth);
+    if (blend == 0.0f)
+        return a;
+    const BarkSample b = bark_pattern_at(pattern, around, along, 2 * period, girth);
+    return (BarkSample){ lerp(a.height, b.height, blend), mix(a.tint, b.tint, blend) };
+}
+
+/* The bark at a hit with tube coordinates uv (around turns, along scene units) and world
+ * tangents dp_around (the surface's change per turn: its length is the circumference) and
+ * dp_along (per scene unit along; its length the instance's scale), seen with a pixel
+ * `footprint` scene units wide: the factor on the material's colour, returned, and the shading
+ * normal *n tilted by the relief, turned back to face `view` and the geometric normal's side.
+ * Detail finer than a few pixels fades out. */
+float3 bark_shading(const int pattern, const float2 uv, const float3 dp_around,
+                    const float3 dp_along, const float footprint, const float3 geometric,
+                    const float3 view, float3 *n)
+{
+    if (pattern == BARK_FLAT)
+        return (float3)(1.0f);
+    const float width = bark_cell_width(pattern);
+    const float scale = sqrt(dot(dp_along, dp_along));
+    const float girth = sqrt(dot(dp_around, dp_around));
+    /* Full detail where a cell is six pixels wide or more, none below one and a half. */
+    const float detail = girth > 0.0f ? smoothstep(1.5f, 6.0f, width / fmax(footprint, 1e-30f))
+                                      : 0.0f;
+    if (detail == 0.0f)
+        return (float3)(1.0f);
+    /* The pattern's sizes are in scene units of the world; the tube's along is its object's. */
+    const float along = uv.y * scale;
+    const BarkSample b = bark_at(pattern, uv.x, along, girth);
+    /* The relief's slope by differences a tenth of a cell's width apart. */
+    const float step = 0.1f * width;
+    const float h_around = bark_at(pattern, uv.x + step / girth, along, girth).height;
+    const float h_along = bark_at(pattern, uv.x, along + step, girth).height;
+    const float3 t_around = unit3(dp_around - dot(dp_around, *n) * *n);
+    const float3 t_along = unit3(cross(*n, t_around));
+    const float3 side = dp_along - dot(dp_along, *n) * *n;
+    const float sign = dot(t_along, side) < 0.0f ? -1.0f : 1.0f;
+    const float3 slope = ((h_around - b.height) * t_around + sign * (h_along - b.height) * t_along)
+                       * (detail / step);
+    *n = facing_normal(unit3(*n - slope), view, geometric);
+    return mix((float3)(1.0f), b.tint, detail);
+}
+
+#endif  /* FORESTCL_BARK_CL */
