@@ -1,8 +1,9 @@
 /* Procedural bark: per species a colour and a relief from noise in the tube's own coordinates
- * (around in turns, along in scene units from the tube's first ring: forestcl/geometry/tube.py),
- * at the bark's real size in scene units (metres). The pattern's cells round the tube follow
- * its circumference, so a fissure is as wide on a thick trunk as on a thin one; the relief
- * tilts the shading normal. Both fade to the plain material as a pixel's footprint outgrows
+ * (around in turns, along in scene units from the tube's first ring: forestcl/geometry/tube.py).
+ * Along, the pattern has its real size in scene units (metres); around, a fixed number of
+ * cells to a turn, about its real size on a trunk and finer up a narrowing tube, as a real
+ * stem's bark is (a size round the tube would change from band to band, where the radius
+ * does, and show each ring). The relief tilts the shading normal. Both fade to the plain material as a pixel's footprint outgrows
  * the pattern's features, so a far tree reads as its material's colour and never shimmers. */
 #ifndef FORESTCL_BARK_CL
 #define FORESTCL_BARK_CL
@@ -72,20 +73,25 @@ float3 bark_cells(const float around, const float along, const int period, const
     return (float3)(sqrt(d1), sqrt(d2), unit_float(hash32(nearest ^ key)));
 }
 
-/* The width round the tube of a pattern's cells, in scene units: the cells per turn are the
- * circumference over it, rounded to powers of two (bark_at blends the two nearest). */
-inline float bark_cell_width(const int pattern)
+/* A pattern's cells per turn of a tube: a power of two, so that its noise closes round the
+ * tube, the same on every tube so that no band of a tube differs from the next: a cell is
+ * about the pattern's size on a trunk two scene units round, and narrows with the tube. */
+inline int bark_period(const int pattern)
 {
     switch (pattern) {
-    case BARK_ORDINARY: return 0.025f;
-    case BARK_OAK: return 0.05f;
-    case BARK_BIRCH: return 0.05f;
-    case BARK_SPRUCE: return 0.035f;
-    case BARK_JAPANESE: return 0.1f;
-    case BARK_NORTHERN: return 0.12f;
-    default: return 0.0f;
+    case BARK_ORDINARY: return 64;
+    case BARK_OAK: return 32;
+    case BARK_BIRCH: return 32;
+    case BARK_SPRUCE: return 32;
+    case BARK_JAPANESE: return 16;
+    case BARK_NORTHERN: return 16;
+    default: return 1;
     }
 }
+
+/* The girth (circumference, scene units) below which the bark is young and smooth: the pattern
+ * fades out from twice this round to it. */
+#define BARK_YOUNG_GIRTH 0.25f
 
 /* One pattern at (around turns, along scene units) with `period` cells to a turn; `girth`,
  * the circumference, marks a trunk's foot (birch). */
@@ -95,8 +101,8 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
     BarkSample b = { 0.0f, (float3)(1.0f) };
     if (pattern == BARK_ORDINARY) {
         /* Fine furrows: the zero lines of noise stretched along the stem, wandering. */
-        const float g = bark_noise(around, along, period, 0.1f, 0.0f, SALT_BARK_GROOVE)
-            + 0.5f * bark_noise(around, along, 2 * period, 0.04f, 7.0f,
+        const float g = bark_noise(around, along, period, 0.2f, 0.0f, SALT_BARK_GROOVE)
+            + 0.5f * bark_noise(around, along, 2 * period, 0.06f, 7.0f,
                                 SALT_BARK_GROOVE_FINE);
         const float groove = furrow(g, 0.3f);
         const float tone = bark_noise(around, along, 2 * period, 0.02f, 3.0f,
@@ -106,13 +112,12 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
     } else if (pattern == BARK_OAK) {
         /* Deep vertical fissures between broad ridges, dark in the grooves; the ridges broken
          * across now and then. */
-        const float g = bark_noise(around, along, period, 0.25f, 0.0f, SALT_BARK_GROOVE)
-            + 0.35f * bark_noise(around, along, 2 * period, 0.08f, 5.0f,
+        const float g = bark_noise(around, along, period, 0.4f, 0.0f, SALT_BARK_GROOVE)
+            + 0.25f * bark_noise(around, along, 2 * period, 0.12f, 5.0f,
                                  SALT_BARK_GROOVE_FINE);
         const float groove = furrow(g, 0.32f);
-        const float split = smoothstep(0.55f, 0.75f, bark_noise(around, along, 2 * period,
-                                                                0.03f, 2.0f,
-                                                                SALT_BARK_FOOT));
+        const float split = smoothstep(0.6f, 0.8f, bark_noise(around, along, period, 0.06f,
+                                                               2.0f, SALT_BARK_FOOT));
         const float tone = bark_noise(around, along, 2 * period, 0.05f, 3.0f,
                                       SALT_BARK_TONE);
         const float dark = fmax(groove, 0.6f * split);
@@ -127,8 +132,8 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         const float blotch = bark_noise(around, along, max(period / 4, 1), 0.25f, 4.0f,
                                         SALT_BARK_TONE);
         const float foot = (1.0f - smoothstep(0.5f, 2.5f, along)) * smoothstep(0.2f, 0.6f, girth);
-        const float g = bark_noise(around, along, period, 0.12f, 1.0f, SALT_BARK_FOOT)
-            + 0.4f * bark_noise(around, along, 2 * period, 0.04f, 9.0f,
+        const float g = bark_noise(around, along, max(period / 2, 1), 0.35f, 1.0f, SALT_BARK_FOOT)
+            + 0.4f * bark_noise(around, along, 2 * period, 0.06f, 9.0f,
                                 SALT_BARK_GROOVE_FINE);
         const float black = smoothstep(0.0f, 0.1f, 0.75f * foot - fabs(g));
         b.height = -0.002f * lenticel - 0.015f * black;
@@ -160,48 +165,35 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
     return b;
 }
 
-/* The pattern with the cells per turn for `girth`: the two powers of two either side of
- * girth / cell width, blended by where it lies between them, so the pattern changes
- * smoothly as a tube narrows. */
-BarkSample bark_at(const int pattern, const float around, const float along, const float girth)
-{
-    const float cells = log2(fmax(girth / bark_cell_width(pattern), 1.0f));
-    const float octave = floor(cells), blend = cells - octave;
-    const int period = 1 << min((int)octave, 20);
-    const BarkSample a = bark_pattern_at(pattern, around, along, period, girth);
-    if (blend == 0.0f)
-        return a;
-    const BarkSample b = bark_pattern_at(pattern, around, along, 2 * period, girth);
-    return (BarkSample){ lerp(a.height, b.height, blend), mix(a.tint, b.tint, blend) };
-}
-
-/* The bark at a hit with tube coordinates uv (around turns, along scene units) and world
- * tangents dp_around (the surface's change per turn: its length is the circumference) and
- * dp_along (per scene unit along; its length the instance's scale), seen with a pixel
- * `footprint` scene units wide: the factor on the material's colour, returned, and the shading
- * normal *n tilted by the relief, turned back to face `view` and the geometric normal's side.
- * Detail finer than a few pixels fades out. */
+/* The bark at a hit with tube coordinates uv (around turns, along the object's units) and
+ * world tangents dp_around (the surface's change per turn: its length is the circumference)
+ * and dp_along (per unit along), on an object `scale` times the world's units, seen with a
+ * pixel `footprint` scene units wide: the factor on the material's colour, returned, and the
+ * shading normal *n tilted by the relief, turned back to face `view` and the geometric
+ * normal's side. Detail finer than a few pixels fades out. */
 float3 bark_shading(const int pattern, const float2 uv, const float3 dp_around,
-                    const float3 dp_along, const float footprint, const float3 geometric,
-                    const float3 view, float3 *n)
+                    const float3 dp_along, const float scale, const float footprint,
+                    const float3 geometric, const float3 view, float3 *n)
 {
     if (pattern == BARK_FLAT)
         return (float3)(1.0f);
-    const float width = bark_cell_width(pattern);
-    const float scale = sqrt(dot(dp_along, dp_along));
-    const float girth = sqrt(dot(dp_around, dp_around));
-    /* Full detail where a cell is six pixels wide or more, none below one and a half. */
-    const float detail = girth > 0.0f ? smoothstep(1.5f, 6.0f, width / fmax(footprint, 1e-30f))
-                                      : 0.0f;
+    const int period = bark_period(pattern);
+    const float girth = sqrt(dot(dp_around, dp_around)), width = girth / (float)period;
+    /* Full detail where a cell is six pixels wide or more, none below one and a half; none on
+     * young twigs. */
+    const float detail = smoothstep(1.5f, 6.0f, width / fmax(footprint, 1e-30f))
+                       * smoothstep(BARK_YOUNG_GIRTH, 2.0f * BARK_YOUNG_GIRTH, girth);
     if (detail == 0.0f)
         return (float3)(1.0f);
-    /* The pattern's sizes are in scene units of the world; the tube's along is its object's. */
+    /* The pattern's sizes are in the world's units; the tube's along is in its object's (the
+     * length of dp_along varies from triangle to triangle with the slope, this does not). */
     const float along = uv.y * scale;
-    const BarkSample b = bark_at(pattern, uv.x, along, girth);
+    const BarkSample b = bark_pattern_at(pattern, uv.x, along, period, girth);
     /* The relief's slope by differences a tenth of a cell's width apart. */
     const float step = 0.1f * width;
-    const float h_around = bark_at(pattern, uv.x + step / girth, along, girth).height;
-    const float h_along = bark_at(pattern, uv.x, along + step, girth).height;
+    const float h_around = bark_pattern_at(pattern, uv.x + 0.1f / (float)period, along, period,
+                                           girth).height;
+    const float h_along = bark_pattern_at(pattern, uv.x, along + step, period, girth).height;
     const float3 t_around = unit3(dp_around - dot(dp_around, *n) * *n);
     const float3 t_along = unit3(cross(*n, t_around));
     const float3 side = dp_along - dot(dp_along, *n) * *n;

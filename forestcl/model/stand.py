@@ -148,11 +148,11 @@ class Stand:
                     # As columns (3, L), as leaf_cards works.
                     centre = (np.repeat(end.T, n, axis=1)
                               + (2.0 * rnd[:, :3].T - 1.0) * (p.leaf_spread * leaf_scale))
-                    cards, codes = meshing.leaf_cards(centre.T, rnd[:, 3:], p.leaf_size * leaf_scale,
-                                                      p.leaf_width)
-                    yield cards, leaf_id, codes
+                    cards, codes, uvs = meshing.leaf_cards(centre.T, rnd[:, 3:],
+                                                           p.leaf_size * leaf_scale, p.leaf_width)
+                    yield cards, leaf_id, codes, uvs
             parts += [meshing.Part(self.objects[tree[tips[piece]]], 2 * n,
-                                   lambda piece=piece: leaves(tips[piece]))
+                                   lambda piece=piece: leaves(tips[piece]), uvs=True)
                       for piece in pieces(len(tips), 2 * n, PIECE_TRIANGLES)]
 
         def bark(lo, hi):
@@ -167,12 +167,13 @@ class Stand:
             batches = pieces(len(lo), 2 * segments, MESH_BATCH)
             triangles = np.empty((2 * segments * len(lo[batches[0]]), 3, 3), np.float32)
             normals = np.empty((len(triangles), 3), np.uint32)
+            uvs = np.empty((len(triangles), 3, 2), np.float32)
             for band in batches:
                 at = slice(0, 2 * segments * len(lo[band]))
-                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
-                yield triangles[at], bark_id, normals[at]
+                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at], uvs[at])
+                yield triangles[at], bark_id, normals[at], uvs[at]
         parts += [meshing.Part(self.objects[chains.owner[piece]], 2 * segments,
-                               lambda piece=piece: bark(lo[piece], hi[piece]))
+                               lambda piece=piece: bark(lo[piece], hi[piece]), uvs=True)
                   for piece in pieces(len(lo), 2 * segments, PIECE_TRIANGLES)]
         return parts
 
