@@ -80,7 +80,7 @@ inline int bark_period(const int pattern)
 {
     switch (pattern) {
     case BARK_ORDINARY: return 64;
-    case BARK_OAK: return 32;
+    case BARK_OAK: return 64;
     case BARK_BIRCH: return 32;
     case BARK_SPRUCE: return 32;
     case BARK_JAPANESE: return 16;
@@ -112,11 +112,11 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
     } else if (pattern == BARK_OAK) {
         /* Deep vertical fissures between broad ridges, dark in the grooves; the ridges broken
          * across now and then. */
-        const float g = bark_noise(around, along, period, 0.4f, 0.0f, SALT_BARK_GROOVE)
-            + 0.25f * bark_noise(around, along, 2 * period, 0.12f, 5.0f,
+        const float g = bark_noise(around, along, period, 0.5f, 0.0f, SALT_BARK_GROOVE)
+            + 0.3f * bark_noise(around, along, 2 * period, 0.15f, 5.0f,
                                  SALT_BARK_GROOVE_FINE);
         const float groove = furrow(g, 0.32f);
-        const float split = smoothstep(0.6f, 0.8f, bark_noise(around, along, period, 0.06f,
+        const float split = smoothstep(0.6f, 0.8f, bark_noise(around, along, period / 2, 0.05f,
                                                                2.0f, SALT_BARK_FOOT));
         const float tone = bark_noise(around, along, 2 * period, 0.05f, 3.0f,
                                       SALT_BARK_TONE);
@@ -136,8 +136,12 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
             + 0.4f * bark_noise(around, along, 2 * period, 0.06f, 9.0f,
                                 SALT_BARK_GROOVE_FINE);
         const float black = smoothstep(0.0f, 0.1f, 0.75f * foot - fabs(g));
-        b.height = -0.002f * lenticel - 0.015f * black;
-        b.tint = (float3)(mix((1.0f - 0.8f * lenticel) * (1.0f + 0.06f * blotch), 0.06f, black));
+        /* The black bark is rough: furrows of its own. */
+        const float rough = furrow(bark_noise(around, along, 2 * period, 0.08f, 3.0f,
+                                              SALT_BARK_GROOVE), 0.4f);
+        b.height = -0.002f * lenticel - black * (0.01f + 0.01f * rough);
+        b.tint = (float3)(mix((1.0f - 0.8f * lenticel) * (1.0f + 0.06f * blotch),
+                              0.1f - 0.06f * rough, black));
     } else if (pattern == BARK_SPRUCE) {
         /* Small rounded scales, grey-brown, each its own shade, with dark gaps between. */
         const float3 c = bark_cells(around, along, period, 0.045f, SALT_BARK_PLATE);
@@ -154,7 +158,10 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         b.tint = (float3)(1.0f + 0.07f * stripe + 0.05f * tone);
     } else if (pattern == BARK_NORTHERN) {
         /* A pine's reddish-brown plates, each its own shade, parted by dark fissures. */
-        const float3 c = bark_cells(around, along, period, 0.25f, SALT_BARK_PLATE);
+        /* The plates' outlines wander: the cells are looked up off the point by noise. */
+        const float warp = bark_noise(around, along, 2 * period, 0.1f, 4.0f, SALT_BARK_GROOVE);
+        const float3 c = bark_cells(around + 0.25f * warp / (float)period, along + 0.05f * warp,
+                                    period, 0.25f, SALT_BARK_PLATE);
         const float plate = smoothstep(0.04f, 0.25f, c.y - c.x);
         const float flake = bark_noise(around, along, 4 * period, 0.03f, 6.0f,
                                        SALT_BARK_TONE);

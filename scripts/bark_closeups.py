@@ -2,8 +2,8 @@
 that make them.
 
 A lone tree of each preset at the origin; the close-up looks at the trunk 1.5 units up from 2
-units in front of its bark (found by tracing), the whole tree is seen from the ground 1.7 units
-up. With --flat, each close-up again with the flat bark of old, beside it.
+units in front of its bark (found by tracing), with the leaves left off so that none hides it;
+the whole tree is seen from the ground 1.7 units up. With --flat, each close-up again with the flat bark of old, beside it.
 
     python scripts/bark_closeups.py [--out DIR] [--only PRESET ...] [--flat]
 """
@@ -21,6 +21,8 @@ from forestcl.app.cli import main as forestcl_command
 # A lone tree stands at the origin: a site is drawn inside the bounds.
 LONE = ["-n", "1", "--bounds=-0.01,-0.01,0.01,0.01", "--seed", "1"]
 SIZE = ["--width", "480", "--height", "360", "--visibility", "none"]
+# A low sun from behind the camera's left, under the crown, that models the relief.
+SUN = ["--sun-elevation", "25", "--sun-azimuth", "150"]
 EYE, AWAY = 1.5, 2.0
 
 
@@ -39,9 +41,9 @@ def commands(preset: str) -> dict[str, list[str]]:
     z, base = trunk_front(preset)
     x = round(float(base[0]), 3)
     close = [*LONE, "--preset", preset, "--camera", f"{x},{EYE},{z + AWAY:.3f}",
-             "--look-at", f"{x},{EYE},{z:.3f}", "--fov", "40", *SIZE]
+             "--look-at", f"{x},{EYE},{z:.3f}", "--fov", "40", "--leaves-per-branch", "0", *SUN, *SIZE]
     tree = [*LONE, "--preset", preset, "--view", "ground", "--camera", "0,1.7,32",
-            "--look-at", "0,9,0", "--fov", "50", *SIZE]
+            "--look-at", "0,9,0", "--fov", "50", *SUN, *SIZE]
     return {"bark": close, "tree": tree}
 
 
