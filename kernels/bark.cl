@@ -93,6 +93,22 @@ inline int bark_period(const int pattern)
  * fades out from twice this round to it. */
 #define BARK_YOUNG_GIRTH 0.25f
 
+/* Each pattern's mean tint over a trunk, above a birch's foot (tests/test_bark.py measures
+ * it): bark_shading divides the tint by it, so that bark averages to its material's colour,
+ * the colour a far tree, whose detail has faded, shows. */
+inline float3 bark_mean(const int pattern)
+{
+    switch (pattern) {
+    case BARK_ORDINARY: return (float3)(0.9485f);
+    case BARK_OAK: return (float3)(0.9617f);
+    case BARK_BIRCH: return (float3)(0.9149f);
+    case BARK_SPRUCE: return (float3)(0.9061f, 0.8869f, 0.9255f);
+    case BARK_JAPANESE: return (float3)(1.0035f);
+    case BARK_NORTHERN: return (float3)(0.9784f, 0.8237f, 0.7481f);
+    default: return (float3)(1.0f);
+    }
+}
+
 /* One pattern at (around turns, along scene units) with `period` cells to a turn; `girth`,
  * the circumference, marks a trunk's foot (birch). */
 BarkSample bark_pattern_at(const int pattern, const float around, const float along,
@@ -132,7 +148,7 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         const float blotch = bark_noise(around, along, max(period / 4, 1), 0.25f, 4.0f,
                                         SALT_BARK_TONE);
         const float foot = (1.0f - smoothstep(0.5f, 2.5f, along)) * smoothstep(0.2f, 0.6f, girth);
-        const float g = bark_noise(around, along, max(period / 2, 1), 0.35f, 1.0f, SALT_BARK_FOOT)
+        const float g = bark_noise(around, along, max(period / 2, 1), 0.6f, 1.0f, SALT_BARK_FOOT)
             + 0.4f * bark_noise(around, along, 2 * period, 0.06f, 9.0f,
                                 SALT_BARK_GROOVE_FINE);
         const float black = smoothstep(0.0f, 0.1f, 0.75f * foot - fabs(g));
@@ -150,12 +166,12 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         b.tint = mix((float3)(0.35f), (float3)(0.95f + 0.25f * c.z, 0.95f + 0.2f * c.z,
                                                0.95f + 0.3f * c.z), edge);
     } else if (pattern == BARK_JAPANESE) {
-        /* Smooth grey bark with faint horizontal stripes. */
-        const float stripe = bark_noise(around, along, max(period / 2, 1), 0.015f, 0.0f,
-                                        SALT_BARK_LENTICEL);
+        /* Smooth grey bark with faint horizontal stripes: bands of lenticels, darker. */
+        const float stripe = smoothstep(0.2f, 0.7f, bark_noise(around, along, max(period / 2, 1),
+                                                               0.012f, 0.0f, SALT_BARK_LENTICEL));
         const float tone = bark_noise(around, along, period, 0.2f, 2.0f, SALT_BARK_TONE);
-        b.height = 0.0004f * stripe;
-        b.tint = (float3)(1.0f + 0.07f * stripe + 0.05f * tone);
+        b.height = -0.0006f * stripe;
+        b.tint = (float3)((1.04f - 0.2f * stripe) * (1.0f + 0.06f * tone));
     } else if (pattern == BARK_NORTHERN) {
         /* A pine's reddish-brown plates, each its own shade, parted by dark fissures. */
         /* The plates' outlines wander: the cells are looked up off the point by noise. */
@@ -166,8 +182,8 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         const float flake = bark_noise(around, along, 4 * period, 0.03f, 6.0f,
                                        SALT_BARK_TONE);
         b.height = -0.02f * (1.0f - plate) + 0.001f * flake;
-        b.tint = mix((float3)(0.3f), (float3)(1.3f, 1.0f, 0.85f) * (0.85f + 0.3f * c.z
-                                                                   + 0.08f * flake), plate);
+        b.tint = mix((float3)(0.35f, 0.3f, 0.28f),
+                     (float3)(1.25f, 1.05f, 0.95f) * (0.85f + 0.3f * c.z + 0.08f * flake), plate);
     }
     return b;
 }
@@ -208,7 +224,7 @@ float3 bark_shading(const int pattern, const float2 uv, const float3 dp_around,
     const float3 slope = ((h_around - b.height) * t_around + sign * (h_along - b.height) * t_along)
                        * (detail / step);
     *n = facing_normal(unit3(*n - slope), view, geometric);
-    return mix((float3)(1.0f), b.tint, detail);
+    return mix((float3)(1.0f), b.tint / bark_mean(pattern), detail);
 }
 
 #endif  /* FORESTCL_BARK_CL */

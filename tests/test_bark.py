@@ -1,9 +1,14 @@
 """The bark: tube texture coordinates (around, along) and the procedural bark of each preset."""
 
 import numpy as np
+import pyopencl as cl
 import pytest
 
-from forestcl import Forest
+from forestcl import PRESETS, Camera, Forest, Renderer, Scene, SunLight
+from forestcl.geometry import mesh as meshing
+from forestcl.geometry.mesh import Mesh
+from forestcl.geometry.tube import Rings
+from forestcl.params import BARK, BARK_PATTERNS
 
 BOUNDS = ((-5.0, -5.0), (5.0, 5.0))
 
@@ -65,3 +70,175 @@ def test_along_grows_with_distance_through_a_chain(tube_uvs):
     assert (lo_along[firsts] == 0.0).all()
     # The side branches' tubes and the trunk's: one per branch that no thicker child continues.
     assert firsts.sum() == len(stand.bark_chains(stand.spans()[1]).sides) + 1
+
+
+
+# A straight trunk of TRUNK_RADIUS, 4 units tall from the ground, meshed as the stands mesh
+# theirs (Rings.bands with uvs), in one material: the looks below do not hang on how a preset
+# grows.
+TRUNK_RADIUS = 0.2
+# Light from the camera's side.
+FRONT_SUN = SunLight((-0.3, -0.45, -1.0))
+
+
+def trunk(pattern: str, preset: str | None = None) -> Mesh:
+    heights = np.arange(0.0, 4.01, 0.25)
+    n = len(heights)
+    centre = np.column_stack([np.zeros(n), heights, np.zeros(n)])
+    axis = np.tile([0.0, 1.0, 0.0], (n, 1))
+    prev = np.arange(n) - 1
+    rings = Rings.chained(centre, axis, np.full(n, TRUNK_RADIUS), prev,
+                          [np.array([k]) for k in range(n)])
+    segments = 16
+    count = 2 * segments * (n - 1)
+    triangles = np.empty((count, 3, 3), np.float32)
+    normals = np.empty((count, 3), np.uint32)
+    uvs = np.empty((count, 3, 2), np.float32)
+    rings.bands(np.arange(n - 1), np.arange(1, n), rings.vertices(np.ones(n, bool), segments),
+                triangles, normals, uvs)
+    params = PRESETS[preset or pattern].params.replace(bark_pattern=pattern)
+    return meshing.assemble([meshing.Part.of(triangles, BARK, np.zeros(count), normals, uvs)],
+                            [params.bark])
+
+
+def look(renderer, mesh, height=2.0, away=1.0, size=(64, 48), fov=10.0, **settings):
+    """The trunk from `away` units in front of its bark, `height` up."""
+    camera = Camera((0.0, height, TRUNK_RADIUS + away), (0.0, height, TRUNK_RADIUS), fov_deg=fov)
+    return renderer.render(Scene(mesh, camera=camera, lights=[FRONT_SUN], width=size[0],
+                                 height=size[1], sky_samples=0, **settings))
+
+
+def luminance(image) -> np.ndarray:
+    return image.astype(np.float64) @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def texture(image) -> float:
+    """The mean step in luminance to the next pixel across and down."""
+    y = luminance(image)
+    return 0.5 * (np.abs(np.diff(y, axis=0)).mean() + np.abs(np.diff(y, axis=1)).mean())
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return Renderer()
+
+
+# Each pattern, the share of a close-up's pixels it changes by more than 4 levels and how many
+# times the flat bark's pixel-to-pixel steps its relief and tint make, at least: the japanese
+# bark is smooth, its stripes faint.
+@pytest.mark.parametrize("preset, changed, rougher", [
+    ("birch", 0.2, 3.0), ("oak", 0.2, 3.0), ("ordinary", 0.2, 3.0), ("spruce", 0.2, 3.0),
+    ("northern", 0.2, 3.0), ("japanese", 0.05, 1.5)])
+def test_the_bark_changes_a_close_up(renderer, preset, changed, rougher):
+    patterned = look(renderer, trunk(preset))
+    flat = look(renderer, trunk("flat", preset))
+    diff = np.abs(patterned.astype(int) - flat.astype(int)).max(axis=2)
+    assert (diff > 4).mean() > changed
+    # Steps from pixel to pixel, where the flat bark shades smoothly round the trunk.
+    assert texture(patterned) > rougher * texture(flat)
+
+
+def test_a_birch_is_pale_and_an_oak_dark(renderer):
+    birch, oak = (luminance(look(renderer, trunk(p))).mean() for p in ("birch", "oak"))
+    assert birch > 150 and oak < 80 and birch > 2.5 * oak
+
+
+def test_a_birch_is_black_at_its_foot(renderer):
+    mesh = trunk("birch")
+    foot, up = (luminance(look(renderer, mesh, height=h)) for h in (0.6, 3.5))
+    # Black fissures cover much of the lowest metre, none higher up.
+    dark = 0.4 * np.median(up)
+    assert (foot < dark).mean() > 0.3 and (up < dark).mean() < 0.02
+
+
+def test_far_off_the_bark_is_its_material_colour(renderer):
+    # 40 units off, a pixel is wider than the birch's cells: the pattern has faded out whole.
+    for preset in ("birch", "oak"):
+        far = [look(renderer, trunk(p, preset), away=40.0) for p in (preset, "flat")]
+        assert np.array_equal(*far)
+
+
+BARK_KERNEL = """
+__kernel void bark(const int pattern, __global const float2 *uv, __global const float4 *around,
+                   __global const float4 *geometric, __global const float4 *view,
+                   __global float4 *tint, __global float4 *normal)
+{
+    const int i = get_global_id(0);
+    float3 n = geometric[i].xyz;
+    tint[i] = (float4)(bark_shading(pattern, uv[i], around[i].xyz, (float3)(0.0f, 1.0f, 0.0f),
+                                    1.0f, 1e-4f, geometric[i].xyz, view[i].xyz, &n), 0.0f);
+    normal[i] = (float4)(n, 0.0f);
+}
+"""
+
+
+def run_bark(renderer, pattern: str, n: int = 1 << 14, seed: int = 2, along=(0.0, 4.0)):
+    """bark_shading at n points of a trunk 2 units round, `along` its length, its normal
+    pointing out, seen from random directions on the outer side; full detail. Returns (tints,
+    normals, geometric normals, views)."""
+    from forestcl.trace import device as devices
+    program, _ = devices.build_program(renderer.context,
+                                       devices.program_source(["bark.cl"]) + BARK_KERNEL)
+    rng = np.random.default_rng(seed)
+    turns = rng.random(n)
+    uv = np.column_stack([turns, along[0] + (along[1] - along[0]) * rng.random(n)]).astype(np.float32)
+    out = np.column_stack([np.cos(2 * np.pi * turns), np.zeros(n), np.sin(2 * np.pi * turns)])
+    around = 2.0 * np.column_stack([-out[:, 2], np.zeros(n), out[:, 0]])
+    view = rng.normal(size=(n, 3))
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    view *= np.sign((view * out).sum(axis=1))[:, None]
+    arrays = [np.ascontiguousarray(np.column_stack([a, np.zeros(n)]), np.float32)
+              for a in (around, out, view)]
+    mf = cl.mem_flags
+    buffers = [cl.Buffer(renderer.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+               for a in (uv, *arrays)]
+    results = [np.empty((n, 4), np.float32) for _ in range(2)]
+    outs = [cl.Buffer(renderer.context, mf.WRITE_ONLY, r.nbytes) for r in results]
+    program.bark(renderer.queue, (n,), None, np.int32(BARK_PATTERNS.index(pattern)), *buffers,
+                 *outs)
+    for r, b in zip(results, outs):
+        cl.enqueue_copy(renderer.queue, r, b)
+    return results[0][:, :3], results[1][:, :3], out, view
+
+
+@pytest.mark.parametrize("pattern", BARK_PATTERNS[1:])
+def test_the_relief_never_turns_a_normal_past_the_surface_or_from_the_viewer(renderer, pattern):
+    tint, normal, geometric, view = run_bark(renderer, pattern)
+    assert np.allclose(np.linalg.norm(normal, axis=1), 1.0, atol=1e-4)
+    assert ((normal * geometric).sum(axis=1) >= 0.009).all()
+    assert ((normal * view).sum(axis=1) >= 0.009).all()
+    # The relief tilts the normal somewhere, and the tint stays a colour's factor.
+    assert ((normal * geometric).sum(axis=1) < 0.9999).mean() > 0.05
+    assert (tint >= 0.0).all() and (tint < 2.0).all()
+
+
+@pytest.mark.parametrize("pattern", BARK_PATTERNS[1:])
+def test_bark_averages_to_its_materials_colour(renderer, pattern):
+    # Near, the pattern's tint averages to 1 (above a birch's foot): far, where it has faded
+    # out, a tree keeps the colour it has near.
+    tint = run_bark(renderer, pattern, n=1 << 16, seed=5, along=(3.0, 30.0))[0]
+    assert np.allclose(tint.mean(axis=0), 1.0, atol=0.01)
+
+
+def test_the_bark_is_the_same_bytes_for_every_work_group_size_and_core_count(renderer):
+    mesh = trunk("northern")
+    reference = look(renderer, mesh, spp=2)
+    for settings in (dict(work_group_size=1), dict(work_group_size=64), dict(compute_units=1)):
+        assert np.array_equal(reference, look(Renderer(**settings), mesh, spp=2)), settings
+
+
+def test_a_bad_bark_pattern_is_named_with_the_patterns_allowed():
+    from forestcl.app.flags import SettingError
+    from forestcl.app.recipe import Recipe
+    from forestcl.params import Material, TreeParams
+    allowed = ", ".join(BARK_PATTERNS)
+    for make in (lambda: TreeParams(bark_pattern="pine"), lambda: Material(bark_pattern="pine"),
+                 lambda: PRESETS["oak"].params.replace(bark_pattern=3)):
+        with pytest.raises(ValueError, match=f"bark_pattern must be one of {allowed}; got"):
+            make()
+    with pytest.raises(SettingError, match="bark-pattern.*birch"):
+        Recipe.from_dict({"bark_pattern": "pine"})
+    # Every preset's pattern reaches its bark's material, and the setting overrides it.
+    assert PRESETS["birch"].params.bark.bark_pattern == "birch"
+    mix = Recipe.from_dict({"preset": "oak:1,birch:1", "bark_pattern": "flat"}).species()
+    assert {s.params.bark_pattern for s in mix.species} == {"flat"}
