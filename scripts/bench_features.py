@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """What each shading feature costs: the render stage with one feature at a time turned off.
 
-    python scripts/bench_features.py [--repeats 5] [--trees 20] [--terrain hills]
+    python scripts/bench_features.py [--repeats 5] [--trees 20] [--terrain hills] [--view ground]
 
 The scene is `forestcl render`'s default (20 trees, 1280x720, its camera and sun) with
-everything on: smooth shading, sky light (2 rays per hit), translucent leaves and the far field
-to the horizon. Each row turns one of them off (or, for the base row, all of them; the last
+everything on: smooth shading, sky light (2 rays per hit), translucent leaves, the far field
+to the horizon and the bark's patterns (which show near: `--view ground` sees more of them).
+Each row turns one of them off (or, for the base row, all of them; the last
 adds a bounce to everything); the rows are
 rendered in turn, round after round, each mesh by a Renderer of its own (so its acceleration
 structure is built once, before the timings), and each reports the median over the rounds of the render
@@ -46,15 +47,22 @@ def opaque(mesh: Mesh) -> Mesh:
                                                      for m in mesh.materials))
 
 
+def flat_bark(mesh: Mesh) -> Mesh:
+    return dataclasses.replace(mesh, materials=tuple(dataclasses.replace(m, bark_pattern="flat")
+                                                     for m in mesh.materials))
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--trees", type=int, default=20)
     ap.add_argument("--terrain", default="plain", choices=("plain", "hills", "mountains"))
+    ap.add_argument("--view", default="aerial", choices=("aerial", "ground"))
     args = ap.parse_args(argv)
 
     recipe = Recipe.from_args(recipe_parser().parse_args(["-n", str(args.trees),
-                                                          "--terrain", args.terrain]))
+                                                          "--terrain", args.terrain,
+                                                          "--view", args.view]))
     forest = recipe.make_forest()
     full = recipe.make_scene(forest)
     mesh = full.mesh
@@ -72,11 +80,12 @@ def main(argv=None) -> None:
         "no sky light (constant ambient)": recipe.replace(sky_samples=0).make_scene(forest),
         "opaque leaves": scene(mesh=opaque(mesh)),
         "no far field": scene(mesh=near),
-        "all four off": recipe.replace(sky_samples=0).make_scene(forest),
+        "flat bark (no bark patterns)": scene(mesh=flat_bark(mesh)),
+        "all five off": recipe.replace(sky_samples=0).make_scene(forest),
         "everything on and one bounce": scene(bounces=1),
     }
-    base = rows["all four off"]
-    base.mesh, base.shading = opaque(near), "flat"
+    base = rows["all five off"]
+    base.mesh, base.shading = flat_bark(opaque(near)), "flat"
 
     renderers = {}
     for s in rows.values():          # builds and kernels first, outside the timings

@@ -242,3 +242,32 @@ def test_a_bad_bark_pattern_is_named_with_the_patterns_allowed():
     assert PRESETS["birch"].params.bark.bark_pattern == "birch"
     mix = Recipe.from_dict({"preset": "oak:1,birch:1", "bark_pattern": "flat"}).species()
     assert {s.params.bark_pattern for s in mix.species} == {"flat"}
+
+
+def test_an_exported_gltf_carries_the_barks_uvs(tmp_path):
+    import json
+    import struct
+
+    import trimesh
+    forest = Forest.generate(1, bounds=((-5.0, -5.0), (5.0, 5.0)), seed=3, iterations=60)
+    mesh = forest.to_mesh()
+    bark = mesh.uvs[mesh.material_ids == BARK].reshape(-1, 2)
+    path = tmp_path / "tree.glb"
+    forest.export(path)
+    # The bark's primitives name TEXCOORD_0, as an importer (Blender's) reads them.
+    data = path.read_bytes()
+    length, = struct.unpack_from("<I", data, 12)
+    gltf = json.loads(data[20:20 + length])
+    names = [m.get("name") for m in gltf["materials"]]
+    primitives = [p for m in gltf["meshes"] for p in m["primitives"]
+                  if names[p["material"]] == "bark"]
+    assert primitives and all("TEXCOORD_0" in p["attributes"] for p in primitives)
+    # And they are the tubes' (around, along): a whole turn round, the length up the tubes.
+    loaded = trimesh.load(path, process=False)
+    written = np.concatenate([g.visual.uv for g in loaded.geometry.values()
+                              if g.visual.material.name == "bark"])
+    assert written[:, 0].min() == 0.0 and written[:, 0].max() > 1.0
+    assert np.isclose(written[:, 1].max(), bark[:, 1].max(), rtol=1e-6)
+    from scipy.spatial import cKDTree
+    for a, b in ((written, bark), (bark, written)):
+        assert cKDTree(b).query(a)[0].max() < 1e-5

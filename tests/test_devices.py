@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forestcl import DeviceError, Forest, Renderer, Scene
+from forestcl import Camera, DeviceError, Forest, Renderer, Scene
 from forestcl.trace.device import all_devices, choose_device
 from forestcl.trace.selftest import still_life, still_life_scene
 
@@ -133,11 +133,24 @@ def rays(mesh, n=100_000, seed=1):
     return origin.astype(np.float32), (target - origin).astype(np.float32)
 
 
+def bark_close_up() -> Scene:
+    """A lone birch's trunk from a unit in front of its bark (found by tracing out from its
+    axis), where the bark's pattern has its full detail."""
+    forest = Forest.generate(1, bounds=((-0.01, -0.01), (0.01, 0.01)), seed=1, preset="birch",
+                             iterations=150)
+    x, _, z = forest.stands[0].bases[0]
+    t, _ = Renderer().prepare(forest.to_mesh()).intersect(np.float32([[x, 2.0, z]]),
+                                                           np.float32([[0.0, 0.0, 1.0]]))
+    front = float(z + t[0])
+    camera = Camera((float(x), 2.0, front + 1.0), (float(x), 2.0, front), fov_deg=20.0)
+    return Scene(forest, camera=camera, width=96, height=64)
+
+
 @other
 def test_other_implementations_agree_with_pocl(forest, device):
     pocl, other_device = Renderer(), Renderer(device=device)
     scenes = [still_life_scene(still_life(), width=192, height=128),
-              Scene(forest, width=320, height=180, sky="daylight", spp=2)]
+              Scene(forest, width=320, height=180, sky="daylight", spp=2), bark_close_up()]
     for scene in scenes:
         a = pocl.render(scene).astype(int)
         b = other_device.render(scene).astype(int)
@@ -167,6 +180,13 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     inst = Forest.generate(3, terrain=hills, seed=3, iterations=25, prototypes=2,
                            preset={"northern": 1, "birch": 1})
     camera = Camera((0, 6, 14), (0, 2, 0))
+    # A lone oak's bark from close by, where its pattern is drawn in full.
+    lone = Forest.generate(1, bounds=((-0.01, -0.01), (0.01, 0.01)), seed=1, preset="oak",
+                           iterations=60)
+    x, _, z = lone.stands[0].bases[0]
+    t, _ = Renderer().prepare(lone.to_mesh()).intersect(np.float32([[x, 1.0, z]]),
+                                                         np.float32([[0, 0, 1]]))
+    bark = Camera((x, 1.0, z + t[0] + 1.0), (x, 1.0, z + t[0]), fov_deg=20.0)
     sun = SunLight.from_angles(35, 200, angular_diameter=2.0, samples=2)
     looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
              dict(fog=Fog(0.05, falloff=0.1), spp=2), dict(bounces=2, shading="flat")]
@@ -175,6 +195,7 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
         for mesh in (forest, inst):
             for look in looks:
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **look))
+        r.render(Scene(lone, camera=bark, width=6, height=4))
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])

@@ -65,7 +65,7 @@ SECTIONS = (
                 "tropism", "apical_dominance", "phyllotaxis", "whorl_size", "taper", "length_scale",
                 "width_scale", "ring_segments")),
     ("Leaves", ("leaf_min_depth", "leaves_per_branch", "leaf_size", "leaf_width", "leaf_spread")),
-    ("Colours", ("tree_color", "leaf_color", "ground_color", "background")),
+    ("Colours", ("tree_color", "bark_pattern", "leaf_color", "ground_color", "background")),
     ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope")),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
