@@ -3,8 +3,9 @@
  * Along, the pattern has its real size in scene units (metres); around, a fixed number of
  * cells to a turn, about its real size on a trunk and finer up a narrowing tube, as a real
  * stem's bark is (a size round the tube would change from band to band, where the radius
- * does, and show each ring). The relief tilts the shading normal. Both fade to the plain material as a pixel's footprint outgrows
- * the pattern's features, so a far tree reads as its material's colour and never shimmers. */
+ * does, and show each ring). The relief tilts the shading normal. Both fade to the plain
+ * material as a pixel's footprint outgrows the pattern's cells, so a far tree reads as its
+ * material's colour and never shimmers. */
 #ifndef FORESTCL_BARK_CL
 #define FORESTCL_BARK_CL
 
@@ -73,9 +74,12 @@ float3 bark_cells(const float around, const float along, const int period, const
     return (float3)(sqrt(d1), sqrt(d2), unit_float(hash32(nearest ^ key)));
 }
 
+/* The girth (circumference, scene units) of the trunk on which a pattern has its real size. */
+#define BARK_TRUNK_GIRTH 2.0f
+
 /* A pattern's cells per turn of a tube: a power of two, so that its noise closes round the
  * tube, the same on every tube so that no band of a tube differs from the next: a cell is
- * about the pattern's size on a trunk two scene units round, and narrows with the tube. */
+ * about the pattern's size on a trunk of BARK_TRUNK_GIRTH, and narrows with the tube. */
 inline int bark_period(const int pattern)
 {
     switch (pattern) {
@@ -221,8 +225,11 @@ float3 bark_shading(const int pattern, const float2 uv, const float3 dp_around,
     const float3 t_along = unit3(cross(*n, t_around));
     const float3 side = dp_along - dot(dp_along, *n) * *n;
     const float sign = dot(t_along, side) < 0.0f ? -1.0f : 1.0f;
+    /* A thinner stem's bark is shallower, as its cells are narrower: the relief shrinks with
+     * the girth below a trunk's, and its slopes stay those of a trunk's. */
+    const float depth = detail * fmin(girth / BARK_TRUNK_GIRTH, 1.0f);
     const float3 slope = ((h_around - b.height) * t_around + sign * (h_along - b.height) * t_along)
-                       * (detail / step);
+                       * (depth / step);
     *n = facing_normal(unit3(*n - slope), view, geometric);
     return mix((float3)(1.0f), b.tint / bark_mean(pattern), detail);
 }
