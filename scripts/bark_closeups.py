@@ -42,8 +42,8 @@ def commands(preset: str) -> dict[str, list[str]]:
     x = round(float(base[0]), 3)
     close = [*LONE, "--preset", preset, "--camera", f"{x},{EYE},{z + AWAY:.3f}",
              "--look-at", f"{x},{EYE},{z:.3f}", "--fov", "40", "--leaves-per-branch", "0", *SUN, *SIZE]
-    tree = [*LONE, "--preset", preset, "--view", "ground", "--camera", "0,1.7,32",
-            "--look-at", "0,9,0", "--fov", "50", *SUN, *SIZE]
+    tree = [*LONE, "--preset", preset, "--view", "ground", "--camera", "0,1.7,45",
+            "--look-at", "0,10,0", "--fov", "50", *SUN, *SIZE]
     return {"bark": close, "tree": tree}
 
 
