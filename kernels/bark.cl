@@ -104,7 +104,7 @@ inline float3 bark_mean(const int pattern)
 {
     switch (pattern) {
     case BARK_ORDINARY: return (float3)(0.9485f);
-    case BARK_OAK: return (float3)(0.9617f);
+    case BARK_OAK: return (float3)(0.6589f);
     case BARK_BIRCH: return (float3)(0.9149f);
     case BARK_SPRUCE: return (float3)(0.9061f, 0.8869f, 0.9255f);
     case BARK_JAPANESE: return (float3)(1.0035f);
@@ -130,19 +130,17 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         b.height = -0.006f * groove;
         b.tint = (float3)((1.0f - 0.55f * groove) * (1.08f + 0.12f * tone));
     } else if (pattern == BARK_OAK) {
-        /* Deep vertical fissures between broad ridges, dark in the grooves; the ridges broken
-         * across now and then. */
-        const float g = bark_noise(around, along, period, 0.5f, 0.0f, SALT_BARK_GROOVE)
-            + 0.3f * bark_noise(around, along, 2 * period, 0.15f, 5.0f,
-                                 SALT_BARK_GROOVE_FINE);
-        const float groove = furrow(g, 0.32f);
-        const float split = smoothstep(0.6f, 0.8f, bark_noise(around, along, period / 2, 0.05f,
-                                                               2.0f, SALT_BARK_FOOT));
-        const float tone = bark_noise(around, along, 2 * period, 0.05f, 3.0f,
-                                      SALT_BARK_TONE);
-        const float dark = fmax(groove, 0.6f * split);
-        b.height = -0.025f * groove - 0.006f * split;
-        b.tint = (float3)(mix(1.2f + 0.15f * tone, 0.3f, dark));
+        /* Blocky ridges between deep, wide vertical fissures, dark in the grooves; the ridges
+         * cracked across every hand's breadth or so. */
+        const float g = bark_noise(around, along, period, 0.35f, 0.0f, SALT_BARK_GROOVE)
+            + 0.25f * bark_noise(around, along, 2 * period, 0.12f, 5.0f, SALT_BARK_GROOVE_FINE);
+        const float ridge = smoothstep(0.15f, 0.6f, fabs(g));
+        /* Cracks across: the zero lines of noise whose cells are far wider than tall. */
+        const float crack = furrow(bark_noise(around, along, max(period / 16, 1), 0.12f, 2.0f,
+                                              SALT_BARK_FOOT), 0.05f) * ridge;
+        const float tone = bark_noise(around, along, 2 * period, 0.05f, 3.0f, SALT_BARK_TONE);
+        b.height = -0.025f * (1.0f - ridge) - 0.008f * crack;
+        b.tint = (float3)(mix(0.28f, 1.15f + 0.15f * tone, ridge) * (1.0f - 0.6f * crack));
     } else if (pattern == BARK_BIRCH) {
         /* White bark with dark horizontal lenticels, grey blotches, and black fissures that
          * close over the lowest metres of a trunk. */
