@@ -151,7 +151,7 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
                                         SALT_BARK_TONE);
         const float foot = (1.0f - smoothstep(0.5f, 2.5f, along)) * smoothstep(0.2f, 0.6f, girth);
         const float g = bark_noise(around, along, max(period / 2, 1), 0.6f, 1.0f, SALT_BARK_FOOT)
-            + 0.4f * bark_noise(around, along, 2 * period, 0.06f, 9.0f,
+            + 0.15f * bark_noise(around, along, 2 * period, 0.06f, 9.0f,
                                 SALT_BARK_GROOVE_FINE);
         const float black = smoothstep(0.0f, 0.1f, 0.75f * foot - fabs(g));
         /* The black bark is rough: furrows of its own. */
