@@ -95,7 +95,7 @@ inline int bark_period(const int pattern)
 
 /* The girth (circumference, scene units) below which the bark is young and smooth: the pattern
  * fades out from twice this round to it. */
-#define BARK_YOUNG_GIRTH 0.25f
+#define BARK_YOUNG_GIRTH 0.4f
 
 /* Each pattern's mean tint over a trunk, above a birch's foot (tests/test_bark.py measures
  * it): bark_shading divides the tint by it, so that bark averages to its material's colour,
@@ -106,7 +106,7 @@ inline float3 bark_mean(const int pattern)
     case BARK_ORDINARY: return (float3)(0.9485f);
     case BARK_OAK: return (float3)(0.6589f);
     case BARK_BIRCH: return (float3)(0.9149f);
-    case BARK_SPRUCE: return (float3)(0.9061f, 0.8869f, 0.9255f);
+    case BARK_SPRUCE: return (float3)(0.9069f, 0.8875f, 0.9262f);
     case BARK_JAPANESE: return (float3)(1.0035f);
     case BARK_NORTHERN: return (float3)(0.9784f, 0.8237f, 0.7481f);
     default: return (float3)(1.0f);
@@ -161,8 +161,11 @@ BarkSample bark_pattern_at(const int pattern, const float around, const float al
         b.tint = (float3)(mix((1.0f - 0.8f * lenticel) * (1.0f + 0.06f * blotch),
                               0.1f - 0.06f * rough, black));
     } else if (pattern == BARK_SPRUCE) {
-        /* Small rounded scales, grey-brown, each its own shade, with dark gaps between. */
-        const float3 c = bark_cells(around, along, period, 0.045f, SALT_BARK_PLATE);
+        /* Small rounded scales, grey-brown, each its own shade, with dark gaps between; their
+         * outlines wander as a pine's plates do. */
+        const float warp = bark_noise(around, along, 2 * period, 0.03f, 4.0f, SALT_BARK_GROOVE);
+        const float3 c = bark_cells(around + 0.3f * warp / (float)period, along + 0.015f * warp,
+                                    period, 0.045f, SALT_BARK_PLATE);
         const float edge = smoothstep(0.02f, 0.2f, c.y - c.x);
         b.height = -0.004f * (1.0f - edge) - 0.002f * c.x;
         b.tint = mix((float3)(0.35f), (float3)(0.95f + 0.25f * c.z, 0.95f + 0.2f * c.z,
