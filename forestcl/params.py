@@ -21,6 +21,9 @@ COORD_LIMIT = 1e5
 
 # Material ids shared by the mesh, the exporters and the kernels. GROUND is grass on a terrain.
 BARK, LEAF, GROUND, ROCK, SNOW = 0, 1, 2, 3, 4
+# The kernel's procedural bark patterns (kernels/bark.cl), numbered in this order; "flat" is
+# the material's plain colour.
+BARK_PATTERNS = ("flat", "ordinary", "oak", "birch", "spruce", "japanese", "northern")
 
 # The leaf outlines the kernels cut out of a leaf card (kernels/leaf.cl), numbered as there:
 # "card" keeps the whole card (no outline).
@@ -101,7 +104,8 @@ class Material:
     `noise_seed` picks; `soil`, how far the colour turns to bare soil and leaf litter under
     the trees' crowns (ground); `outline`, the leaf shape (LEAF_SHAPES) the kernels cut out of
     each of its triangles' card coordinates, `leaves_per_card` of them on a card ("card": the
-    whole card, as every other material)."""
+    whole card, as every other material); `bark_pattern`, one of BARK_PATTERNS, the bark the
+    kernel draws over the colour in a tube's own coordinates ("flat": none)."""
 
     color: tuple = (0.5, 0.5, 0.5)
     specular_color: tuple = (1.0, 1.0, 1.0)
@@ -116,6 +120,7 @@ class Material:
     soil: float = 0.0
     outline: str = "card"
     leaves_per_card: int = 1
+    bark_pattern: str = "flat"
 
     def __post_init__(self):
         object.__setattr__(self, "color", check_color("color", self.color))
@@ -127,6 +132,7 @@ class Material:
         object.__setattr__(self, "noise_seed", check_int("noise_seed", self.noise_seed, 0, 2**32 - 1))
         check_choice("outline", self.outline, LEAF_SHAPES)
         check_int("leaves_per_card", self.leaves_per_card, 1, MAX_LEAVES_PER_CARD)
+        check_choice("bark_pattern", self.bark_pattern, BARK_PATTERNS)
 
 
 # (name, lo, hi, lo_open, hi_open) for every real-valued TreeParams field.
@@ -148,7 +154,7 @@ TREE_REAL_RANGES = {
     "leaf_width": (0.0, 10.0, True, False),
 }
 # The TreeParams fields that take one of a few names.
-TREE_CHOICES = {"leaf_shape": LEAF_SHAPES}
+TREE_CHOICES = {"leaf_shape": LEAF_SHAPES, "bark_pattern": BARK_PATTERNS}
 TREE_INT_RANGES = {
     "local_depth": (0, 64),
     "whorl_size": (1, 64),
@@ -177,7 +183,8 @@ class TreeParams:
     grow a full internode, so its side branches leave in whorls.
     Mesh: the bark is one tube of rings of `ring_segments` along each chain of branches
     that the thicker child continues, narrowing as the pipe model's radii do and at a tip
-    by `taper`; lengths and radii are scaled by `length_scale` and `width_scale`; leaf branches
+    by `taper`, drawn with the kernel's `bark_pattern` (one of BARK_PATTERNS); lengths and
+    radii are scaled by `length_scale` and `width_scale`; leaf branches
     of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
     `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip. Each
     card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles", bundles
@@ -209,6 +216,7 @@ class TreeParams:
     leaves_per_card: int = 1
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
+    bark_pattern: str = "ordinary"
 
     def __post_init__(self):
         for name, (lo, hi, lo_open, hi_open) in TREE_REAL_RANGES.items():
@@ -231,7 +239,8 @@ class TreeParams:
 
     @property
     def bark(self) -> Material:
-        return Material(color=self.bark_color, ks=0.04, shininess=8.0, variation=0.12)
+        return Material(color=self.bark_color, ks=0.04, shininess=8.0, variation=0.12,
+                        bark_pattern=self.bark_pattern)
 
     @property
     def leaf(self) -> Material:
@@ -267,6 +276,7 @@ PRESETS: dict[str, Preset] = {
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
                    leaf_min_depth=5, leaf_spread=0.5, leaf_width=0.9, leaf_shape="palmate",
+                   bark_color=(0.45, 0.43, 0.40), bark_pattern="japanese",
                    leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
@@ -274,6 +284,7 @@ PRESETS: dict[str, Preset] = {
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
                    tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
                    leaf_size=0.5, leaf_shape="needles", bark_color=(0.30, 0.22, 0.16),
+                   bark_pattern="northern",
                    leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
@@ -282,18 +293,21 @@ PRESETS: dict[str, Preset] = {
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
                    length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
                    leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
-                   leaf_shape="needles", bark_color=(0.30, 0.22, 0.16), leaf_color=(0.10, 0.26, 0.14)), 150,
+                   leaf_shape="needles", bark_color=(0.34, 0.29, 0.25), bark_pattern="spruce",
+                   leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
                    width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
-                   leaf_width=0.7, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78), leaf_color=(0.52, 0.68, 0.22)), 250,
+                   leaf_width=0.7, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
+                   bark_pattern="birch", leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
                    width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
-                   leaf_width=0.6, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17), leaf_color=(0.22, 0.40, 0.12)), 300,
+                   leaf_width=0.6, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
+                   bark_pattern="oak", leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,

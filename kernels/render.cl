@@ -101,6 +101,8 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     const int n_samples = sampling.n_samples, bounces = sampling.bounces;
     const float4 eye = camera.eye, forward = camera.forward, right = camera.right, up = camera.up;
     const float4 fog = sky_light.fog;
+    /* The angle a pixel spans: up reaches the image's top edge at unit distance. */
+    const float pixel_angle = 2.0f * length(up.xyz) / (float)camera.height;
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ SALT_PIXEL_ROW));
     float3 sum = 0.0f;
     int extra_rays = 0;    /* shadow, sky and bounce rays */
@@ -127,7 +129,9 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             const uint bounce_key = bounce == 0 ? key : hash32(key ^ (SALT_BOUNCE * (uint)bounce));
             Surface surface;
             float3 albedo;
-            c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key,
+            /* A bounce's hit is seen blurred through the whole path: no fine detail there. */
+            const float footprint = bounce == 0 ? pixel_angle * hit.t : INFINITY;
+            c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key, footprint,
                                 &extra_rays, &surface, &albedo);
             if (bounce == bounces)
                 break;
