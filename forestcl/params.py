@@ -3,7 +3,9 @@
 Defaults follow the paper's model, and where the paper is vague the public model it follows
 (Nick McDonald's transport-oriented growth tree, 2020): ratio 0.6, spread 0.45, split size
 2.5, split decay 0.01, directedness 0.5, local depth 2, feed 1.0 per step, taper 0.6,
-12 ring segments, 10 leaves on leaf branches of depth >= 8.
+12 ring segments. Radii, the root flare and the leaves are not the paper's: they are
+calibrated so each preset's lone tree measures as a real tree of its kind does
+(scripts/measure_trees.py).
 
 Also the check_* helpers that every layer's validation uses, so that a bad value gets the same
 message wherever it is given. Imports only the standard library: every stage may use it.
@@ -149,9 +151,12 @@ TREE_REAL_RANGES = {
     "taper": (0.0, 1.0, True, False),
     "length_scale": (0.0, 1e6, True, False),
     "width_scale": (0.0, 1e6, True, False),
+    "radius_exponent": (2.0, 3.0, False, False),
+    "flare": (0.0, 3.0, False, False),
     "leaf_size": (0.0, 1e6, True, False),
     "leaf_spread": (0.0, 1e6, False, False),
     "leaf_width": (0.0, 10.0, True, False),
+    "leaf_angle": (0.0, 90.0, False, False),
 }
 # The TreeParams fields that take one of a few names.
 TREE_CHOICES = {"leaf_shape": LEAF_SHAPES, "bark_pattern": BARK_PATTERNS}
@@ -161,6 +166,8 @@ TREE_INT_RANGES = {
     "ring_segments": (3, 256),
     "leaf_min_depth": (0, 64),
     "leaves_per_branch": (0, 256),
+    "leaf_orders": (1, 16),
+    "leaf_cluster": (1, 256),
     "leaves_per_card": (1, MAX_LEAVES_PER_CARD),
 }
 
@@ -182,14 +189,22 @@ class TreeParams:
     noise; `whorl_size` > 1 makes the leader split that many times at one point, then
     grow a full internode, so its side branches leave in whorls.
     Mesh: the bark is one tube of rings of `ring_segments` along each chain of branches
-    that the thicker child continues, narrowing as the pipe model's radii do and at a tip
-    by `taper`, drawn with the kernel's `bark_pattern` (one of BARK_PATTERNS); lengths and
-    radii are scaled by `length_scale` and `width_scale`; leaf branches
-    of depth >= `leaf_min_depth` carry `leaves_per_branch` leaf cards of
-    `leaf_size`, `leaf_width` times as wide, scattered `leaf_spread` around the tip. Each
-    card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles", bundles
-    of needles), a spray along a stalk from the card's foot to its tip when more than one; the
-    kernels cut their outlines out of the card.
+    that the thicker child continues, narrowing at a tip by `taper`, drawn with the kernel's
+    `bark_pattern` (one of BARK_PATTERNS). Radii follow da Vinci's rule r^D = sum of the
+    children's r^D with D = `radius_exponent` in [2, 3] (measured trees; 2 is the pipe
+    model's area rule), read from the pipe model's areas: a fresh twig's radius
+    is `width_scale` * sqrt(0.1 / pi), a branch of area a that times (a / 0.1)^(1 / D). The
+    root flare (Weber and Penn 1995) widens the trunk by 1 + `flare` * (100^y - 1) / 100,
+    y = max(0, 1 - 8z), z the height along the trunk over its length: at the ground by
+    1 + 0.99 `flare`, gone an eighth of the way up. Lengths are scaled by `length_scale`.
+    Leaves: branches of depth >= `leaf_min_depth` within `leaf_orders` orders of the tips
+    (1: the tips alone) carry `leaves_per_branch` leaf cards each, `leaf_size` long and
+    `leaf_width` times as wide, in clusters of `leaf_cluster` about points along the twig
+    scattered up to `leaf_spread` off it, each blade tilted about `leaf_angle` degrees down
+    from level (half to one and a half of it; 0 lays them flat).
+    Each card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles",
+    bundles of needles), a spray along a stalk from the card's foot to its tip when more
+    than one; the kernels cut their outlines out of the card.
     """
 
     ratio: float = 0.6
@@ -205,15 +220,20 @@ class TreeParams:
     feed: float = 1.0
     taper: float = 0.6
     length_scale: float = 1.0
-    width_scale: float = 0.5
+    width_scale: float = 0.19
+    radius_exponent: float = 2.8
+    flare: float = 0.5
     ring_segments: int = 12
-    leaf_min_depth: int = 8
-    leaves_per_branch: int = 10
-    leaf_size: float = 0.55
-    leaf_spread: float = 0.6
-    leaf_width: float = 0.44
+    leaf_min_depth: int = 5
+    leaves_per_branch: int = 6
+    leaf_size: float = 1.2
+    leaf_spread: float = 0.8
+    leaf_width: float = 1.0
+    leaf_orders: int = 4
+    leaf_cluster: int = 5
+    leaf_angle: float = 30.0
     leaf_shape: str = "ovate"
-    leaves_per_card: int = 1
+    leaves_per_card: int = 7
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
     bark_pattern: str = "ordinary"
@@ -275,46 +295,49 @@ PRESETS: dict[str, Preset] = {
         "the paper's ordinary broadleaf: the model's defaults, a rounded crown"),
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
-                   leaf_min_depth=5, leaf_spread=0.5, leaf_width=0.9, leaf_shape="palmate",
-                   bark_color=(0.45, 0.43, 0.40), bark_pattern="japanese",
-                   leaf_color=(0.36, 0.56, 0.16)), 250,
+                   width_scale=0.17, flare=0.6, leaves_per_branch=5, leaf_spread=0.5,
+                   leaves_per_card=5, leaf_shape="palmate", bark_color=(0.45, 0.43, 0.40),
+                   bark_pattern="japanese", leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
     "northern": Preset(
         TreeParams(ratio=0.92, spread=0.9, split_size=0.6, split_decay=0.0, directedness=0.2,
-                   tropism=0.5, width_scale=0.3, leaf_min_depth=2, leaves_per_branch=12,
-                   leaf_size=0.5, leaf_shape="needles", bark_color=(0.30, 0.22, 0.16),
-                   bark_pattern="northern",
+                   tropism=0.5, width_scale=0.073, radius_exponent=3.0, flare=0.4, leaf_min_depth=2,
+                   leaves_per_branch=12, leaf_size=0.65, leaf_width=0.44, leaf_orders=3,
+                   leaf_angle=60.0, leaf_shape="needles", leaves_per_card=1,
+                   bark_color=(0.30, 0.22, 0.16), bark_pattern="northern",
                    leaf_color=(0.10, 0.30, 0.14)), 300,
         "narrow, tall, conifer-like: a dominant leader with short side branches and dark "
         "needles, the paper's northern tree"),
     "spruce": Preset(
         TreeParams(ratio=0.97, spread=1.0, split_size=2.0, split_decay=0.0, directedness=0.3,
                    apical_dominance=0.9, phyllotaxis=137.5, whorl_size=4, taper=0.9,
-                   length_scale=0.27, width_scale=0.15, ring_segments=8, leaf_min_depth=2,
-                   leaves_per_branch=14, leaf_size=0.45, leaf_width=0.12, leaf_spread=0.3,
-                   leaf_shape="needles", bark_color=(0.34, 0.29, 0.25), bark_pattern="spruce",
+                   length_scale=0.27, width_scale=0.153, radius_exponent=2.2, flare=0.1,
+                   ring_segments=8, leaf_min_depth=2, leaves_per_branch=10, leaf_size=0.6,
+                   leaf_width=0.2, leaf_spread=0.3, leaf_orders=2, leaf_angle=60.0,
+                   leaf_shape="needles", leaves_per_card=1, bark_color=(0.34, 0.29, 0.25),
+                   bark_pattern="spruce",
                    leaf_color=(0.10, 0.26, 0.14)), 150,
         "a single straight leader, whorls of short level side branches, a conical crown of "
         "dark needles"),
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
-                   width_scale=0.3, leaf_min_depth=7, leaves_per_branch=8, leaf_size=0.45,
-                   leaf_width=0.7, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
+                   width_scale=0.12, flare=0.3, leaves_per_branch=5, leaf_size=0.9, leaf_angle=40.0,
+                   leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
                    bark_pattern="birch", leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
-                   width_scale=0.65, taper=0.7, leaves_per_branch=12, leaf_size=0.6,
-                   leaf_width=0.6, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
+                   width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=4,
+                   leaves_per_card=5, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
                    bark_pattern="oak", leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(
         TreeParams(ratio=0.62, spread=0.55, split_size=2.4, leaf_color=(0.85, 0.38, 0.08)), 250,
         "an ordinary crown in orange autumn leaves"),
     "bare": Preset(
-        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, leaves_per_branch=0,
-                   bark_color=(0.33, 0.29, 0.26)), 300,
+        TreeParams(spread=0.5, split_size=2.0, directedness=0.55, width_scale=0.15,
+                   leaves_per_branch=0, bark_color=(0.33, 0.29, 0.26)), 300,
         "winter: the branching skeleton with no leaves, showing the pipe model's thickness"),
 }
 
