@@ -33,7 +33,7 @@ def test_heightfield_is_deterministic_finite_and_within_its_height(preset):
     assert a.heights.tobytes() == b.heights.tobytes()
     assert not np.array_equal(a.heights, c.heights)
     assert a.heights.shape == (49, 49) and np.isfinite(a.heights).all()
-    h = TERRAIN_PRESETS[preset].height
+    h = TERRAIN_PRESETS[preset].relief(60.0)
     assert a.heights.min() == pytest.approx(2.0) and a.heights.max() == pytest.approx(2.0 + h)
 
 

@@ -240,8 +240,9 @@ def scene_flags() -> argparse.ArgumentParser:
     g = p.add_argument_group("forest")
     g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20)")
     g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
-    g.add_argument("--preset", type=preset_spec, default="ordinary", metavar="NAME|NAME:SHARE,...",
-                   help=f"tree look: {', '.join(PRESETS)} (ordinary), or a species mix such as "
+    g.add_argument("--preset", type=preset_spec, metavar="NAME|NAME:SHARE,...",
+                   help=f"tree look: {', '.join(PRESETS)} (ordinary; on mountains birch in the "
+                        f"valleys and spruce higher up), or a species mix such as "
                         f"northern:0.6,birch:0.3,oak:0.1")
     g.add_argument("--prototypes", type=prototype_count, default="auto", metavar="P|auto|unique",
                    help=f"grow P distinct trees and place every tree as an instance of one; "

@@ -14,12 +14,13 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Mapping
 
 from . import config as config_files
 from .flags import (AUTO_PROTOTYPES, AUTO_UNIQUE_TREES, AUTO_VISIBILITY_SPANS, MORE_TREE_PARAMS,
                     ROOMY_TREES, Parser, SettingError, dests, scene_flags, setting_argv, view_flags)
-from ..model.forest import DEFAULT_BOUNDS, Forest
+from ..model.forest import DEFAULT_BOUNDS, Forest, default_species
 from ..model.species import SpeciesMix
 from ..model.terrain import Terrain
 from ..trace.scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
@@ -132,8 +133,22 @@ class Recipe:
                                      ("bark_color", self.tree_color), ("leaf_color", self.leaf_color),
                                      *((name, self.values[name]) for name in MORE_TREE_PARAMS))
                    if v is not None}
-        mix = SpeciesMix.of(self.preset)
+        mix = SpeciesMix.of(default_species(self.terrain_model) if self.preset is None else self.preset)
         return mix.replace_params(**changes) if changes else mix
+
+    @cached_property
+    def terrain_model(self) -> Terrain | None:
+        """The terrain the forest stands on (None on plain ground)."""
+        if self.terrain == "plain":
+            return None
+        shape = {k: v for k, v in (("height", self.terrain_height),
+                                   ("resolution", self.terrain_resolution)) if v is not None}
+        return Terrain(self.terrain, bounds=self.ground_bounds(), y=self.y,
+                       seed=self.seed if self.terrain_seed is None else self.terrain_seed, **shape)
+
+    def ground_bounds(self):
+        """--bounds, or default_bounds for the number of trees."""
+        return self.bounds if self.bounds is not None else default_bounds(self.trees)
 
     def prototype_count(self) -> int | None:
         """P, or None for unique trees, after `auto`'s rule."""
@@ -151,16 +166,9 @@ class Recipe:
                     announce: Callable[[str], None] | None = None) -> Forest:
         """The forest, grown `iterations` steps (default: a full growth, steps()); `announce`
         hears that it instances, `progress(done, total)` follows the growth."""
-        terrain = None
-        ground = self.bounds if self.bounds is not None else default_bounds(self.trees)
-        if self.terrain != "plain":
-            shape = {k: v for k, v in (("height", self.terrain_height),
-                                       ("resolution", self.terrain_resolution)) if v is not None}
-            terrain = Terrain(self.terrain, bounds=ground, y=self.y,
-                              seed=self.seed if self.terrain_seed is None else self.terrain_seed, **shape)
-        forest = Forest.generate(self.trees, bounds=ground, y=self.y, seed=self.seed,
+        forest = Forest.generate(self.trees, bounds=self.ground_bounds(), y=self.y, seed=self.seed,
                                  preset=self.species(), iterations=0, ground_color=self.ground_color,
-                                 terrain=terrain, max_slope=self.max_slope,
+                                 terrain=self.terrain_model, max_slope=self.max_slope,
                                  prototypes=self.prototype_count())
         if forest.instanced and announce is not None:
             announce(f"{forest.n_trees} trees as instances of {forest.n_prototypes} prototypes "
@@ -196,7 +204,7 @@ class Recipe:
         if self.visibility == "none":
             return None
         if self.visibility == "auto":
-            (x0, z0), (x1, z1) = self.bounds if self.bounds is not None else default_bounds(self.trees)
+            (x0, z0), (x1, z1) = self.ground_bounds()
             return Fog.from_visibility(AUTO_VISIBILITY_SPANS * max(x1 - x0, z1 - z0), **shape)
         return Fog.from_visibility(self.visibility, **shape)
 

@@ -47,6 +47,26 @@ def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.maximum(slope, fall)
 
 
+# Where no preset is given on land with a tree line, the species follow the height as in the
+# Alps' montane and subalpine belts: birches (broadleaves) in the valleys give way to spruces
+# (conifers) between these shares of the way up to the tree line.
+BROADLEAF_TOP = (0.25, 0.75)
+
+
+def default_species(terrain=None):
+    """The mix Forest.generate plants when given no preset: "ordinary", or on a terrain with
+    a tree line (mountains) birch low and spruce high, as shares of (x, z, height, slope)."""
+    if terrain is None or terrain.shape.tree_line is None or terrain.shape.height == 0.0:
+        return "ordinary"
+    low, high = (terrain.y + f * terrain.shape.tree_line * terrain.shape.height for f in BROADLEAF_TOP)
+
+    def spruce(x, z, height, slope):
+        w = np.clip((height - low) / (high - low), 0.0, 1.0)
+        return w * w * (3.0 - 2.0 * w)
+
+    return {"birch": lambda *site: 1.0 - spruce(*site), "spruce": spruce}
+
+
 def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
     """The placement's test of candidate sites, or None where every site will do."""
     if terrain is None and density is None:
@@ -56,12 +76,14 @@ def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
         height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
         slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
         ok = slope <= max_slope
+        # No tree on rock or snow, fewer towards the tree line.
+        cover = terrain.tree_cover(x, z) if terrain is not None else np.ones_like(x)
         if density is not None:
             d = np.asarray(density(x, z, height, slope), dtype=np.float64)
             if d.shape != x.shape or not np.isfinite(d).all() or (d < 0).any() or (d > 1).any():
                 raise ValueError("density must return one value in [0, 1] per site")
-            ok &= rng.uniform(size=x.shape) < d
-        return ok
+            cover = cover * d
+        return ok & (rng.uniform(size=x.shape) < cover)
     return accept
 
 
@@ -134,9 +156,11 @@ class Forest:
         whose bounds hold the forest's; `bounds` defaults to the terrain's) every
         tree stands at the surface's height under it, none where the slope is over
         `max_slope` degrees, and `density(x, z, height, slope)` (arrays in, values in
-        [0, 1] out) thins the trees where it is low.
+        [0, 1] out) thins the trees where it is low; none grows on the terrain's rock or
+        snow, and they thin out towards its tree line (Terrain.tree_cover).
 
-        `params` or `preset` gives the trees' looks: a preset name (default "ordinary"), or
+        `params` or `preset` gives the trees' looks: a preset name (default "ordinary"; on
+        a terrain with a tree line, mountains, birch in the valleys and spruce higher up), or
         a species mix, {"northern": 0.6, "birch": 0.4} or "northern:0.6,birch:0.4", whose
         shares are normalised; a share may be a function of (x, z, height, slope) like
         `density`, weighing the species site by site. `iterations` growth steps follow
@@ -167,7 +191,8 @@ class Forest:
         y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
-        mix = SpeciesMix.of(preset, params)
+        mix = SpeciesMix.of(default_species(terrain) if preset is None and params is None else preset,
+                            params)
         if iterations is not None:
             iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(

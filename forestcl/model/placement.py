@@ -46,7 +46,8 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
         return cand if accept is None else cand[accept(cand[:, 0], cand[:, 1])]
 
     def too_few(found: int) -> ValueError:
-        where = " on the sites that max_slope and density allow" if accept is not None else ""
+        where = (" on the sites that max_slope, density and the terrain's rock, snow and tree "
+                 "line allow" if accept is not None else "")
         if n == 1:
             return ValueError(f"no site in bounds (({x0:g}, {z0:g}), ({x1:g}, {z1:g})){where}: "
                               f"allow steeper slopes or a denser density")

@@ -32,22 +32,33 @@ from ..hashing import hash_uniform, mix64
 class TerrainShape:
     """Parameters of one look; `Terrain` takes any of them as keyword overrides.
 
-    frequency: noise cycles across the larger side of the bounds at the first octave.
-    height: height of the highest point over the lowest. snow_line: fraction of the
-    height above which ground turns to snow (None: never). rock_slope: degrees above
-    which ground is bare rock.
+    The relief grows with the land, as real relief does: `height` (the highest point over the
+    lowest), unless given, is `relief_share` of the bounds' larger side L on small land,
+    levelling off towards `max_relief` on large land: max_relief (1 - exp(-share L / max_relief)).
+    frequency: noise cycles across L at the first octave, but a cycle is at most
+    `max_wavelength` units long, so large land has more ridges rather than larger ones.
+    resolution: grid cells along each side; unless given, enough for the finest octave's cycle
+    to span CELLS_PER_CYCLE cells (between the preset's smallest and MAX_AUTO_RESOLUTION).
+    snow_line: fraction of the height above which ground turns to snow (None: never);
+    tree_line: fraction of the height above which no tree grows, thinning over TREE_LINE_FADE
+    of the height below it (None: trees up to the snow); rock_slope: degrees above which ground
+    is bare rock. Trees grow on neither rock nor snow.
     """
 
     octaves: int = 5
     lacunarity: float = 2.0
     gain: float = 0.5
     frequency: float = 2.0
-    height: float = 0.0
-    resolution: int = 128
+    height: float | None = None
+    relief_share: float = 0.0
+    max_relief: float = 1e5
+    max_wavelength: float = 1e7
+    resolution: int | None = None
     ridged: bool = False
     smoothing: int = 0
     erosion: int = 0
     snow_line: float | None = None
+    tree_line: float | None = None
     rock_slope: float = 40.0
 
     def __post_init__(self):
@@ -55,22 +66,70 @@ class TerrainShape:
         object.__setattr__(self, "lacunarity", check_real("lacunarity", self.lacunarity, 1.0, 8.0))
         object.__setattr__(self, "gain", check_real("gain", self.gain, 0.0, 1.0))
         object.__setattr__(self, "frequency", check_real("frequency", self.frequency, 0.0, 1e4, lo_open=True))
-        object.__setattr__(self, "height", check_real("height", self.height, 0.0, 1e5))
-        object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 1024))
+        if self.height is not None:
+            object.__setattr__(self, "height", check_real("height", self.height, 0.0, 1e5))
+        object.__setattr__(self, "relief_share", check_real("relief_share", self.relief_share, 0.0, 1.0))
+        object.__setattr__(self, "max_relief", check_real("max_relief", self.max_relief, 0.0, 1e5,
+                                                          lo_open=True))
+        object.__setattr__(self, "max_wavelength", check_real("max_wavelength", self.max_wavelength,
+                                                              0.0, 1e7, lo_open=True))
+        if self.resolution is not None:
+            object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 1024))
         if not isinstance(self.ridged, bool):
             raise ValueError(f"ridged must be True or False, got {self.ridged!r}")
         object.__setattr__(self, "smoothing", check_int("smoothing", self.smoothing, 0, 100))
         object.__setattr__(self, "erosion", check_int("erosion", self.erosion, 0, 1000))
-        if self.snow_line is not None:
-            object.__setattr__(self, "snow_line", check_real("snow_line", self.snow_line, 0.0, 1.0))
+        for line in ("snow_line", "tree_line"):
+            if getattr(self, line) is not None:
+                object.__setattr__(self, line, check_real(line, getattr(self, line), 0.0, 1.0))
         object.__setattr__(self, "rock_slope", check_real("rock_slope", self.rock_slope, 0.0, 90.0))
+
+    def relief(self, span: float) -> float:
+        """The height on land `span` units across: `height` if given, else relief_share of the
+        span, levelling off towards max_relief."""
+        if self.height is not None:
+            return self.height
+        return self.max_relief * -math.expm1(-self.relief_share * span / self.max_relief)
+
+    def wavelength(self, span: float) -> float:
+        """The first octave's cycle on land `span` units across."""
+        return min(span / self.frequency, self.max_wavelength)
+
+    def grid_cells(self, span: float) -> int:
+        """`resolution` if given, else enough cells for the finest octave (none for flat land)."""
+        if self.resolution is not None:
+            return self.resolution
+        if self.relief(span) == 0.0:
+            return 1
+        finest = span / self.wavelength(span) * self.lacunarity ** (self.octaves - 1)
+        return int(np.clip(math.ceil(CELLS_PER_CYCLE * finest - 1e-9), MIN_AUTO_RESOLUTION,
+                           MAX_AUTO_RESOLUTION))
+
+
+# The grid's default resolution: the finest octave's cycle spans this many cells (where
+# fbm's fade for coarse cells would start to take it away), on at least the smallest grid
+# that today's 80-unit scenes look right on and at most one whose BVH and erosion stay cheap.
+CELLS_PER_CYCLE = 8
+MIN_AUTO_RESOLUTION = 128
+MAX_AUTO_RESOLUTION = 512
+# Below the tree line trees thin out over this fraction of the height.
+TREE_LINE_FADE = 0.15
 
 
 TERRAIN_PRESETS: dict[str, TerrainShape] = {
     "plain": TerrainShape(height=0.0, resolution=1),
-    "hills": TerrainShape(octaves=4, frequency=2.0, height=8.0, smoothing=2, rock_slope=30.0),
-    "mountains": TerrainShape(octaves=5, frequency=1.0, gain=0.4, height=24.0, ridged=True,
-                              smoothing=1, erosion=100, snow_line=0.7, rock_slope=38.0),
+    # Hills: about a tenth of a small field's side (10 units on 80), 64 over 600, 170 over
+    # 2,000 and 310 over 10,000 (landform classes: hills 90-300 m), crests some 750 units
+    # apart at most.
+    "hills": TerrainShape(octaves=4, frequency=2.0, relief_share=0.12, max_relief=320.0,
+                          max_wavelength=1500.0, smoothing=2, rock_slope=30.0),
+    # Mountains: 0.3 of the side on small land, about 540 units over 2,000 and 1,900 over
+    # 10,000, levelling off towards 3,000 (Gaea's default: 2.6 km over 5 km); main ridges some
+    # 3,000 units apart at most; the tree line below the snow, as in the Alps (about 2,000 m
+    # and 2,800 m over valleys at 500 m).
+    "mountains": TerrainShape(octaves=5, frequency=1.0, gain=0.4, relief_share=0.3,
+                              max_relief=3000.0, max_wavelength=6000.0, ridged=True, smoothing=1,
+                              erosion=100, snow_line=0.7, tree_line=0.55, rock_slope=38.0),
 }
 
 
@@ -233,25 +292,26 @@ class Terrain:
             raise ValueError(f"unknown terrain parameter(s) {sorted(unknown)}; allowed: "
                              f"{', '.join(TerrainShape.__dataclass_fields__)}")
         self.preset = preset
-        self.shape = replace(TERRAIN_PRESETS[preset], **overrides)
         self.bounds = check_bounds(bounds)
+        (x0, z0), (x1, z1) = self.bounds
+        self.span = max(x1 - x0, z1 - z0)
+        # The shape with the height and resolution this land's size gives.
+        shape = replace(TERRAIN_PRESETS[preset], **overrides)
+        self.shape = replace(shape, height=shape.relief(self.span), resolution=shape.grid_cells(self.span))
         self.seed = check_int("terrain seed", seed, 0, 2**63 - 1)
         self.y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
-        (x0, z0), (x1, z1) = self.bounds
         n = self.shape.resolution
         self.xs = np.linspace(x0, x1, n + 1)
         self.zs = np.linspace(z0, z1, n + 1)
         self.heights = self._heightfield()
 
     def _noise_coordinates(self, x: np.ndarray, z: np.ndarray):
-        """World x, z as the noise's coordinates: the bounds' larger side is `frequency`
-        cycles, and a seeded offset keeps grid points off the noise lattice, where gradient
-        noise is 0."""
-        s = self.shape
-        (x0, z0), (x1, z1) = self.bounds
-        span = max(x1 - x0, z1 - z0)
+        """World x, z as the noise's coordinates, in cycles of the first octave, and a seeded
+        offset that keeps grid points off the noise lattice, where gradient noise is 0."""
+        (x0, z0), _ = self.bounds
+        wavelength = self.shape.wavelength(self.span)
         ox, oz = 1000.0 * hash_offsets(self.seed)
-        return (x - x0) / span * s.frequency + ox, (z - z0) / span * s.frequency + oz
+        return (x - x0) / wavelength + ox, (z - z0) / wavelength + oz
 
     def _heightfield(self) -> np.ndarray:
         """float64 (resolution + 1, resolution + 1), rows along z, from y to y + height. Keeps
@@ -280,12 +340,10 @@ class Terrain:
         nearest point of the bounds over FAR_BLEND of the larger side."""
         if self.shape.height == 0.0:
             return np.full(len(x), self.y)
-        (x0, z0), (x1, z1) = self.bounds
-        span = max(x1 - x0, z1 - z0)
         low, scale = self._scale
         far = self.y + (fbm(*self._noise_coordinates(x, z), self.shape, self.seed,
-                            cell * self.shape.frequency / span) - low) * scale
-        w = min(1.0, distance / (FAR_BLEND * span))
+                            cell / self.shape.wavelength(self.span)) - low) * scale
+        w = min(1.0, distance / (FAR_BLEND * self.span))
         w = w * w * (3.0 - 2.0 * w)
         return (1.0 - w) * self.height(x, z) + w * far
 
@@ -389,16 +447,42 @@ class Terrain:
         tris = np.concatenate([near, far])
         normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
-        slope = np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0)))
-        material = np.full(len(tris), GROUND, dtype=np.int32)
-        material[slope > self.shape.rock_slope] = ROCK
-        if self.shape.snow_line is not None:
-            line = self.y + self.shape.snow_line * self.shape.height
-            material[(tris[:, :, 1].mean(axis=1) > line) & (slope <= self.shape.rock_slope + 10.0)] = SNOW
+        material = self._cover(np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0))), tris[:, :, 1].mean(axis=1))
         # A coarse ring's cells are too large for a patch of rock or snow to look like one:
         # its land is grass, faded by the haze.
         material[len(near):][coarse] = GROUND
         return tris.astype(np.float32), material
+
+    def _cover(self, slope: np.ndarray, mean_height: np.ndarray) -> np.ndarray:
+        """int32 material ids of triangles with these slopes (degrees) and mean corner heights:
+        rock where steep, snow above the snow line where not much steeper, grass elsewhere."""
+        material = np.full(len(slope), GROUND, dtype=np.int32)
+        material[slope > self.shape.rock_slope] = ROCK
+        if self.shape.snow_line is not None:
+            line = self.y + self.shape.snow_line * self.shape.height
+            material[(mean_height > line) & (slope <= self.shape.rock_slope + 10.0)] = SNOW
+        return material
+
+    def material(self, x, z) -> np.ndarray:
+        """int32 (n,): the material of the near grid's triangle under each point (GROUND,
+        ROCK or SNOW), as triangles() draws it."""
+        i, j, fu, fv = self._locate(x, z)
+        h = self.heights
+        lower = fu >= fv
+        # The triangle's corners: (00, 10, 11) below the diagonal, (00, 11, 01) above it.
+        mean = (h[j, i] + h[j + 1, i + 1] + np.where(lower, h[j, i + 1], h[j + 1, i])) / 3.0
+        return self._cover(self.slope(x, z), mean)
+
+    def tree_cover(self, x, z) -> np.ndarray:
+        """float64 (n,) in [0, 1]: how densely trees may grow at each point: none on rock or
+        snow or above the tree line, thinning smoothly over TREE_LINE_FADE of the height
+        below it."""
+        cover = (self.material(x, z) == GROUND).astype(np.float64)
+        if self.shape.tree_line is not None and self.shape.height > 0.0:
+            elevation = (self.height(x, z) - self.y) / self.shape.height
+            w = np.clip((self.shape.tree_line - elevation) / TREE_LINE_FADE, 0.0, 1.0)
+            cover *= w * w * (3.0 - 2.0 * w)
+        return cover
 
     def __repr__(self) -> str:
         return f"Terrain({self.preset!r}, bounds={self.bounds}, seed={self.seed}, shape={self.shape})"
