@@ -6,8 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import (FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS, TREETOP_HEIGHT,
-                                    Terrain)
+from forestcl.model.terrain import (FAR_REACH, FAR_RELIEF_CELLS, HORIZON_REACH, TERRAIN_PRESETS,
+                                    TREETOP_HEIGHT, Terrain)
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -158,7 +158,8 @@ def test_the_far_field_reaches_the_horizon_without_cracks(preset):
     reach = max(FAR_REACH * 60.0, HORIZON_REACH * (t.shape.height + TREETOP_HEIGHT))
     (x0, z0), (x1, z1) = BOUNDS
     assert far[:, :, 0].min() == pytest.approx(x0 - reach) and far[:, :, 2].max() == pytest.approx(z1 + reach)
-    assert len(far) <= 16 * n + 2000, "a few rings of coarser cells"
+    # A few rings of coarser cells; on relief, rings fine enough for its ridges near the bounds.
+    assert len(far) <= (16 * n + 2000 if preset == "plain" else 400 * FAR_RELIEF_CELLS)
     # The near grid's edge vertices are the first ring's, exactly.
     edge = near.reshape(-1, 3)
     edge = edge[(edge[:, 0] == np.float32(x0)) | (edge[:, 0] == np.float32(x1))

@@ -135,8 +135,10 @@ TERRAIN_PRESETS: dict[str, TerrainShape] = {
 
 # The far field: how far it reaches past the bounds, in multiples of the bounds' larger side,
 # and at least far enough that a view a degree below the horizon from TREETOP_HEIGHT over the
-# highest point meets land (1 / tan 1 degree = 57.3); the fewest cells along a side of a ring,
-# and how many fewer each ring has than the one inside it (slowly: a camera outside the
+# highest point meets land (1 / tan 1 degree = 57.3); the fewest cells along a side of a ring
+# (on land with relief, within FAR_RELIEF_REACH times the larger side of the bounds, enough
+# for its first octave's ridges to go on past the bounds and stand on the skyline), and how
+# many fewer each ring has than the one inside it (slowly: a camera outside the
 # bounds has the far field in its foreground); over how much of the larger side its noise
 # takes over from the near grid's edge heights; up to how many times the near grid's cells
 # a ring's may be and still have rock and snow.
@@ -144,6 +146,8 @@ FAR_REACH = 100.0
 TREETOP_HEIGHT = 15.0
 HORIZON_REACH = 60.0
 FAR_MIN_CELLS = 8
+FAR_RELIEF_CELLS = 32
+FAR_RELIEF_REACH = 3.0
 FAR_COARSENING = 1.25
 FAR_BLEND = 0.25
 FAR_DETAIL = 2.0
@@ -367,7 +371,9 @@ class Terrain:
         distance, out, coarse = 0.0, [], []
         cell = max((x1 - x0) / n, (z1 - z0) / n)
         while distance < reach:
-            nx, nz = (max(FAR_MIN_CELLS, round(c / FAR_COARSENING)) for c in (nx, nz))
+            relief = self.shape.height > 0.0 and distance < FAR_RELIEF_REACH * span
+            nx, nz = (max(FAR_RELIEF_CELLS if relief else FAR_MIN_CELLS, round(c / FAR_COARSENING))
+                      for c in (nx, nz))
             # About square cells: the ring as wide as its outer edge's cells are long.
             width = max((x1 - x0 + 2 * distance) / nx, (z1 - z0 + 2 * distance) / nz)
             distance = min(reach, distance + width)

@@ -45,6 +45,18 @@ AZIMUTH_DEG = 35.0
 AERIAL_ELEVATION_DEG = 12.0
 GROUND_EYE_HEIGHT = 1.7
 GROUND_PITCH_DEG = 8.0
+# The ground view's turns from looking across the framed part, and how far (a share of the
+# part's larger side) it looks for land rising over the eye.
+GROUND_TURNS_DEG = (0.0, -30.0, 30.0, -60.0, 60.0, -90.0, 90.0)
+GROUND_SIGHT = 0.6
+# A ground view's spot is among the trees when a trunk stands within this share of the framed
+# part's larger side.
+GROUND_AMONG_TREES = 0.05
+# The aerial camera keeps at least this share of its distance to the target above the land
+# round it; where the land is in the way it turns round the forest by up to 60 degrees, the
+# least first (the sun then lights the relief from the side), before it rises.
+AERIAL_CLEARANCE = 0.02
+AERIAL_AZIMUTHS_DEG = tuple(AZIMUTH_DEG + turn for turn in (0, -15, 15, -30, 30, -45, 45, -60, 60))
 
 
 @dataclass(frozen=True)
@@ -95,14 +107,30 @@ class Camera:
             return cls(position, look_at, fov_deg=fov_deg)
         mesh = _mesh_of(forest_or_mesh)
         vertices = _outline(mesh)
-        centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         if view == "ground":
             return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
+        # The land under the framed part is framed too: its ridges and valleys are the picture.
+        ground = _ground_triangles(mesh)
+        vertices = np.concatenate([vertices, _land_points(ground, vertices)])
+        centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         if position is not None:
             return cls(position, tuple(centre), fov_deg=fov_deg)
 
-        back = _direction(AZIMUTH_DEG, AERIAL_ELEVATION_DEG)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
+        # From the nearest turn round from the default side whose sight line the land does
+        # not block, else from the one that has to rise least over it.
+        views = []
+        for azimuth in AERIAL_AZIMUTHS_DEG:
+            views.append(cls._aerial(vertices, ground, target, look_at is None, azimuth, fov_deg, aspect))
+            if views[-1][1] == 0.0:
+                break
+        return min(views, key=lambda v: v[1])[0]
+
+    @classmethod
+    def _aerial(cls, vertices, ground, target, centring, azimuth, fov_deg, aspect):
+        """The aerial camera from `azimuth` that frames `vertices` (centring them in the frame
+        about `target` if `centring`) and how far it had to rise over the land in the way."""
+        back = _direction(azimuth, AERIAL_ELEVATION_DEG)
         forward, right, up = cls(tuple(target + back), tuple(target), fov_deg=fov_deg).basis(aspect, 1)
         tan_x, tan_y = np.linalg.norm(right), np.linalg.norm(up)
         right, up = right / tan_x, up / tan_y
@@ -117,11 +145,21 @@ class Camera:
             return distance, (sx.min() + sx.max()) / 2, (sy.min() + sy.max()) / 2
 
         distance, mid_x, mid_y = fit(target)
-        if look_at is None:   # centre the projected mesh in the frame, then fit again
+        if centring:   # centre the projected mesh in the frame, then fit again
             target = target + distance * (mid_x * tan_x * right + mid_y * tan_y * up)
             distance = fit(target)[0]
         distance *= 1.04
-        return cls(tuple(target + distance * back), tuple(target), fov_deg=fov_deg)
+        position = target + distance * back
+        # Raised where the land (the far field's, which is not framed, or a ridge) stands in
+        # the way over the first part of the sight line: at a share f of the way from the
+        # camera the line is at (1 - f) y + f target_y and must clear the land by
+        # AERIAL_CLEARANCE of the distance.
+        f = np.linspace(0.0, 0.6, 25)
+        between = position + f[:, None] * (target - position)
+        land = _ground_height(ground, between[:, 0], between[:, 2]) + AERIAL_CLEARANCE * distance
+        rise = max(0.0, np.nanmax((land - f * target[1]) / (1.0 - f), initial=-np.inf) - position[1])
+        position[1] += rise
+        return cls(tuple(position), tuple(target), fov_deg=fov_deg), rise
 
     @classmethod
     def _ground_view(cls, mesh, vertices, position, look_at, fov_deg) -> "Camera":
@@ -130,29 +168,50 @@ class Camera:
         ground = _ground_triangles(mesh)
         if position is None:
             # Candidate spots a fifth of the way in from the near side, across the view, kept
-            # an eighth of the box in from its sides, past crowns that reach over the edge;
-            # the one farthest from any trunk base (what stands low) is taken.
+            # an eighth of the box in from its sides, past crowns that reach over the edge,
+            # each looking across the box and turned by up to GROUND_TURNS_DEG. Of the spots
+            # among the trees, the view that sees farthest before the land rises over the eye
+            # is taken (across a valley, not into a slope), then the spot farthest from any
+            # trunk base (what stands low round it), then the middle.
             back = _direction(AZIMUTH_DEG, 0.0)
             side = np.array([back[2], 0.0, -back[0]])
             half = np.maximum((hi - lo) / 2, 1e-9)
             to_edge = min(half[0] / abs(back[0]), half[2] / abs(back[2]))
             spots = centre + 0.6 * to_edge * back + np.linspace(-0.5, 0.5, 9)[:, None] * to_edge * side
             spots = np.clip(spots, lo + 0.25 * half, hi - 0.25 * half)
-            base = _ground_height(ground, spots[:, 0], spots[:, 2])
-            low = vertices[vertices[:, 1] <= np.nanmax(base) + 2 * GROUND_EYE_HEIGHT]
-            clearance = np.array([np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
-                                  for x, _, z in spots])
-            best = int(np.argmax(np.round(clearance, 1) - 1e-3 * np.abs(np.arange(9) - 4)))
-            position = (spots[best, 0], float(np.nan_to_num(base[best], nan=lo[1])) + GROUND_EYE_HEIGHT,
-                        spots[best, 2])
+            spots[:, 1] = np.nan_to_num(_ground_height(ground, spots[:, 0], spots[:, 2]), nan=lo[1]) \
+                + GROUND_EYE_HEIGHT
+            span = float(max(hi[0] - lo[0], hi[2] - lo[2], 1e-9))
+            land = _land_heights(ground, lo + 0.05 * half, hi - 0.05 * half)
+            reach = GROUND_SIGHT * span * np.geomspace(1e-3, 1.0, 40)
+            clearance = np.empty(len(spots))
+            for k, (x, y, z) in enumerate(spots):
+                low = vertices[vertices[:, 1] <= y + GROUND_EYE_HEIGHT]
+                clearance[k] = np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
+            # Spots among the trees, if any are: not out on a bare summit.
+            among = clearance <= GROUND_AMONG_TREES * span
+            best = None
+            for k, eye in enumerate(spots):
+                if among.any() and not among[k]:
+                    continue
+                for turn in GROUND_TURNS_DEG:
+                    way = _turned(centre - eye, turn)
+                    # The shortest along the view's middle and towards its sides.
+                    sight = GROUND_SIGHT * span
+                    for aside in (-35.0, 0.0, 35.0):
+                        ray = _turned(way, aside)
+                        blocked = land(eye[0] + reach * ray[0], eye[2] + reach * ray[2]) > eye[1]
+                        sight = min(sight, reach[np.argmax(blocked)] if blocked.any() else sight)
+                    score = (round(sight / span, 2), round(clearance[k], 1), -abs(k - 4), -abs(turn))
+                    if best is None or score > best[0]:
+                        best = score, eye, way
+            _, position, way = best
+            look_at = position + way + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0]) \
+                if look_at is None else look_at
         position = np.array(_check_vector("position", position))
         if look_at is None:
-            across = centre - position
-            across[1] = 0.0
-            if not across.any():
-                across = -_direction(AZIMUTH_DEG, 0.0)
-            across /= np.linalg.norm(across)
-            look_at = position + across + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0])
+            look_at = position + _turned(centre - position, 0.0) \
+                + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0])
         return cls(tuple(position), tuple(look_at), fov_deg=fov_deg)
 
     def basis(self, width: float, height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -322,6 +381,9 @@ def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarr
     """The highest ground triangle's height over each (x, z); NaN where there is none."""
     out = np.full(len(x), np.nan)
     lo, hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
+    # Only the triangles over the points' box.
+    near = ((lo <= (np.max(x), np.max(z))) & (hi >= (np.min(x), np.min(z)))).all(axis=1)
+    ground, lo, hi = ground[near], lo[near], hi[near]
     for k, p in enumerate(np.column_stack([x, z])):
         a, b, c = (ground[((lo <= p) & (p <= hi)).all(axis=1)][:, i] for i in range(3))
         # Barycentric coordinates in the xz plane.
@@ -334,6 +396,52 @@ def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarr
         if inside.any():
             out[k] = (a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]).max()
     return out
+
+
+def _turned(toward: np.ndarray, turn_deg: float) -> np.ndarray:
+    """The horizontal unit vector along `toward` turned by turn_deg about the vertical (-z
+    when `toward` is vertical)."""
+    x, z = float(toward[0]), float(toward[2])
+    if math.hypot(x, z) < 1e-12:
+        x, z = -_direction(AZIMUTH_DEG, 0.0)[[0, 2]]
+    a = math.radians(turn_deg)
+    x, z = x * math.cos(a) + z * math.sin(a), z * math.cos(a) - x * math.sin(a)
+    return np.array([x, 0.0, z]) / math.hypot(x, z)
+
+
+def _land_heights(ground: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """A function of (x, z) arrays: the ground's height there, bilinear between the corners
+    of its triangles over the xz box lo..hi where they form a grid (a terrain's near grid),
+    clamped to the box; else the highest triangle's, or -inf where there is none."""
+    corners = ground.reshape(-1, 3)
+    corners = corners[((corners[:, [0, 2]] >= lo[[0, 2]]) & (corners[:, [0, 2]] <= hi[[0, 2]])).all(axis=1)]
+    xs, zs = np.unique(corners[:, 0]), np.unique(corners[:, 2])
+    if len(xs) < 2 or len(zs) < 2 or len(xs) * len(zs) > 4 * len(corners):
+        return lambda x, z: np.nan_to_num(_ground_height(ground, x, z), nan=-np.inf)
+    grid = np.full((len(zs), len(xs)), np.nan)
+    grid[np.searchsorted(zs, corners[:, 2]), np.searchsorted(xs, corners[:, 0])] = corners[:, 1]
+    if np.isnan(grid).any():
+        return lambda x, z: np.nan_to_num(_ground_height(ground, x, z), nan=-np.inf)
+
+    def height(x, z):
+        x, z = np.clip(x, xs[0], xs[-1]), np.clip(z, zs[0], zs[-1])
+        i = np.clip(np.searchsorted(xs, x) - 1, 0, len(xs) - 2)
+        j = np.clip(np.searchsorted(zs, z) - 1, 0, len(zs) - 2)
+        u = (x - xs[i]) / (xs[i + 1] - xs[i])
+        v = (z - zs[j]) / (zs[j + 1] - zs[j])
+        return ((grid[j, i] * (1 - u) + grid[j, i + 1] * u) * (1 - v)
+                + (grid[j + 1, i] * (1 - u) + grid[j + 1, i + 1] * u) * v)
+    return height
+
+
+def _land_points(ground: np.ndarray, framed: np.ndarray, limit: int = 20_000) -> np.ndarray:
+    """float64 (K, 3): at most about `limit` corners of the ground's triangles over the xz box
+    of the framed points."""
+    lo, hi = framed.min(axis=0), framed.max(axis=0)
+    corners = ground.reshape(-1, 3)
+    inside = ((corners[:, [0, 2]] >= lo[[0, 2]]) & (corners[:, [0, 2]] <= hi[[0, 2]])).all(axis=1)
+    corners = corners[inside]
+    return corners[:: max(1, len(corners) // limit)]
 
 
 def _outline(mesh) -> np.ndarray:
