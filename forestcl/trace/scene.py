@@ -56,6 +56,16 @@ GROUND_AMONG_TREES = 0.05
 # round it; where the land is in the way it turns round the forest by up to 60 degrees, the
 # least first (the sun then lights the relief from the side), before it rises.
 AERIAL_CLEARANCE = 0.02
+# Land with more relief than this (about twice a tall tree) and than this share of its larger
+# side (mountains, not hills, whose crowns would hide a low view) is seen from low over its
+# near edge instead (Camera._land_view): this share of the way in from the middle, this
+# share of the way to the middle above the ground, looking at this share of the way up its
+# relief.
+LAND_VIEW_RELIEF = 40.0
+LAND_VIEW_STEEPNESS = 0.15
+LAND_VIEW_EDGE = 0.95
+LAND_VIEW_HEIGHT = 0.03
+LAND_VIEW_TARGET = 0.4
 AERIAL_AZIMUTHS_DEG = tuple(AZIMUTH_DEG + turn for turn in (0, -15, 15, -30, 30, -45, 45, -60, 60))
 
 
@@ -111,11 +121,15 @@ class Camera:
             return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
         # The land under the framed part is framed too: its ridges and valleys are the picture.
         ground = _ground_triangles(mesh)
-        vertices = np.concatenate([vertices, _land_points(ground, vertices)])
+        land = _land_points(ground, vertices)
+        vertices = np.concatenate([vertices, land])
         centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         if position is not None:
             return cls(position, tuple(centre), fov_deg=fov_deg)
 
+        relief = np.ptp(land[:, 1]) if len(land) else 0.0
+        if look_at is None and relief > LAND_VIEW_RELIEF and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
+            return cls._land_view(land, vertices[:len(vertices) - len(land)], ground, fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
         # From the nearest turn round from the default side whose sight line the land does
         # not block, else from the one that has to rise least over it.
@@ -123,6 +137,32 @@ class Camera:
         for azimuth in AERIAL_AZIMUTHS_DEG:
             views.append(cls._aerial(vertices, ground, target, look_at is None, azimuth, fov_deg, aspect))
             if views[-1][1] == 0.0:
+                break
+        return min(views, key=lambda v: v[1])[0]
+
+    @classmethod
+    def _land_view(cls, land, trees, ground, fov_deg) -> "Camera":
+        """Over land with relief: from low over its near edge, LAND_VIEW_HEIGHT of the way to
+        its middle above the ground and over the crowns round it, looking at LAND_VIEW_TARGET
+        of the way up its relief over its middle, so that the far ridges stand on the skyline
+        over the valleys between; turned and raised as the aerial view is where the land is in
+        the way."""
+        lo, hi = land.min(axis=0), land.max(axis=0)
+        centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-9)
+        target = np.array([centre[0], lo[1] + LAND_VIEW_TARGET * (hi[1] - lo[1]), centre[2]])
+        views = []
+        for azimuth in AERIAL_AZIMUTHS_DEG:
+            back = _direction(azimuth, 0.0)
+            to_edge = min(half[0] / abs(back[0] or 1e-12), half[2] / abs(back[2] or 1e-12))
+            position = centre + LAND_VIEW_EDGE * to_edge * back
+            position[1] = np.nan_to_num(_ground_height(ground, position[[0]], position[[2]])[0], nan=lo[1]) \
+                + LAND_VIEW_HEIGHT * to_edge
+            round_it = np.hypot(trees[:, 0] - position[0], trees[:, 2] - position[2]) < LAND_VIEW_HEIGHT * to_edge
+            position[1] = max(position[1], np.max(trees[round_it, 1], initial=-np.inf) + GROUND_EYE_HEIGHT)
+            rise = _rise(ground, position, target, AERIAL_CLEARANCE * to_edge)
+            position[1] += rise
+            views.append((cls(tuple(position), tuple(target), fov_deg=fov_deg), rise))
+            if rise == 0.0:
                 break
         return min(views, key=lambda v: v[1])[0]
 
@@ -150,14 +190,7 @@ class Camera:
             distance = fit(target)[0]
         distance *= 1.04
         position = target + distance * back
-        # Raised where the land (the far field's, which is not framed, or a ridge) stands in
-        # the way over the first part of the sight line: at a share f of the way from the
-        # camera the line is at (1 - f) y + f target_y and must clear the land by
-        # AERIAL_CLEARANCE of the distance.
-        f = np.linspace(0.0, 0.6, 25)
-        between = position + f[:, None] * (target - position)
-        land = _ground_height(ground, between[:, 0], between[:, 2]) + AERIAL_CLEARANCE * distance
-        rise = max(0.0, np.nanmax((land - f * target[1]) / (1.0 - f), initial=-np.inf) - position[1])
+        rise = _rise(ground, position, target, AERIAL_CLEARANCE * distance)
         position[1] += rise
         return cls(tuple(position), tuple(target), fov_deg=fov_deg), rise
 
@@ -396,6 +429,16 @@ def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarr
         if inside.any():
             out[k] = (a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]).max()
     return out
+
+
+def _rise(ground: np.ndarray, position: np.ndarray, target: np.ndarray, clearance: float) -> float:
+    """How far a camera at `position` must rise for its sight line to `target` to pass
+    `clearance` over the land (the far field's, which is not framed, or a ridge) over the first
+    part of the way: at a share f of the way the line is at (1 - f) y + f target_y."""
+    f = np.linspace(0.0, 0.6, 25)
+    between = position + f[:, None] * (target - position)
+    land = _ground_height(ground, between[:, 0], between[:, 2]) + clearance
+    return max(0.0, float(np.nanmax((land - f * target[1]) / (1.0 - f), initial=-np.inf)) - position[1])
 
 
 def _turned(toward: np.ndarray, turn_deg: float) -> np.ndarray:
