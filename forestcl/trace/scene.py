@@ -203,9 +203,9 @@ class Camera:
             # Candidate spots a fifth of the way in from the near side, across the view, kept
             # an eighth of the box in from its sides, past crowns that reach over the edge,
             # each looking across the box and turned by up to GROUND_TURNS_DEG. Of the spots
-            # among the trees, the view that sees farthest before the land rises over the eye
-            # is taken (across a valley, not into a slope), then the spot farthest from any
-            # trunk base (what stands low round it), then the middle.
+            # among the trees and clear of trunks (what stands low round them), the view that
+            # sees farthest before the land rises over the eye is taken (across a valley, not
+            # into a slope), then the spot farthest from any trunk base, then the middle.
             back = _direction(AZIMUTH_DEG, 0.0)
             side = np.array([back[2], 0.0, -back[0]])
             half = np.maximum((hi - lo) / 2, 1e-9)
@@ -221,11 +221,15 @@ class Camera:
             for k, (x, y, z) in enumerate(spots):
                 low = vertices[vertices[:, 1] <= y + GROUND_EYE_HEIGHT]
                 clearance[k] = np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
-            # Spots among the trees, if any are: not out on a bare summit.
+            # Spots among the trees, if any are (not out on a bare summit), and not much closer
+            # to a trunk than the clearest of them.
             among = clearance <= GROUND_AMONG_TREES * span
+            if not among.any():
+                among[:] = True
+            among &= clearance >= 0.5 * clearance[among].max()
             best = None
             for k, eye in enumerate(spots):
-                if among.any() and not among[k]:
+                if not among[k]:
                     continue
                 for turn in GROUND_TURNS_DEG:
                     way = _turned(centre - eye, turn)
