@@ -275,10 +275,11 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--terrain", choices=tuple(TERRAIN_PRESETS), default="plain",
                    help="ground shape: plain (the paper's flat ground), hills, mountains")
     g.add_argument("--terrain-height", type=real_in(0.0, 1e5),
-                   help="height of the terrain's highest point over its lowest (the preset's)")
+                   help="height of the terrain's highest point over its lowest (the preset's "
+                        "share of the bounds' larger side: mountains 24 over 80, 544 over 2,000)")
     g.add_argument("--terrain-seed", type=int_in(0, 2**63 - 1), help="terrain seed (--seed)")
     g.add_argument("--terrain-resolution", type=int_in(1, 4096),
-                   help="grid cells along each side (the preset's, 128)")
+                   help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")
     return p
