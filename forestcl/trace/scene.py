@@ -49,13 +49,14 @@ GROUND_PITCH_DEG = 8.0
 # part's larger side) it looks for land rising over the eye.
 GROUND_TURNS_DEG = (0.0, -30.0, 30.0, -60.0, 60.0, -90.0, 90.0)
 GROUND_SIGHT = 0.6
-# A ground view's spot is among the trees when a trunk stands within this share of the framed
-# part's larger side.
-GROUND_AMONG_TREES = 0.05
+# A ground view's spot is among the trees when its nearest trunk is at most this many times
+# as far as the spots' median.
+GROUND_AMONG_TREES = 4.0
 # The aerial camera keeps at least this share of its distance to the target above the land
 # round it; where the land is in the way it turns round the forest by up to 60 degrees, the
 # least first (the sun then lights the relief from the side), before it rises.
 AERIAL_CLEARANCE = 0.02
+AERIAL_AZIMUTHS_DEG = tuple(AZIMUTH_DEG + turn for turn in (0, -15, 15, -30, 30, -45, 45, -60, 60))
 # Land with more relief than this (about twice a tall tree) and than this share of its larger
 # side (mountains, not hills, whose crowns would hide a low view) is seen from low over its
 # near edge instead (Camera._land_view): this share of the way in from the middle, this
@@ -66,7 +67,6 @@ LAND_VIEW_STEEPNESS = 0.15
 LAND_VIEW_EDGE = 0.95
 LAND_VIEW_HEIGHT = 0.03
 LAND_VIEW_TARGET = 0.4
-AERIAL_AZIMUTHS_DEG = tuple(AZIMUTH_DEG + turn for turn in (0, -15, 15, -30, 30, -45, 45, -60, 60))
 
 
 @dataclass(frozen=True)
@@ -119,17 +119,20 @@ class Camera:
         vertices = _outline(mesh)
         if view == "ground":
             return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
-        # The land under the framed part is framed too: its ridges and valleys are the picture.
+        # The land under the framed part is framed too where it has relief: its ridges and
+        # valleys are the picture.
         ground = _ground_triangles(mesh)
         land = _land_points(ground, vertices)
-        vertices = np.concatenate([vertices, land])
+        relief = float(np.ptp(land[:, 1])) if len(land) else 0.0
+        trees = vertices
+        if relief > 0.0:
+            vertices = np.concatenate([vertices, land])
         centre = (vertices.min(axis=0) + vertices.max(axis=0)) / 2
         if position is not None:
             return cls(position, tuple(centre), fov_deg=fov_deg)
-
-        relief = np.ptp(land[:, 1]) if len(land) else 0.0
-        if look_at is None and relief > LAND_VIEW_RELIEF and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
-            return cls._land_view(land, vertices[:len(vertices) - len(land)], ground, fov_deg)
+        if look_at is None and relief > LAND_VIEW_RELIEF \
+                and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
+            return cls._land_view(land, trees, ground, fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
         # From the nearest turn round from the default side whose sight line the land does
         # not block, else from the one that has to rise least over it.
@@ -221,11 +224,9 @@ class Camera:
             for k, (x, y, z) in enumerate(spots):
                 low = vertices[vertices[:, 1] <= y + GROUND_EYE_HEIGHT]
                 clearance[k] = np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
-            # Spots among the trees, if any are (not out on a bare summit), and not much closer
-            # to a trunk than the clearest of them.
-            among = clearance <= GROUND_AMONG_TREES * span
-            if not among.any():
-                among[:] = True
+            # Spots among the trees (not out on a bare summit, far from the others' trunks),
+            # and not much closer to a trunk than the clearest of them.
+            among = clearance <= GROUND_AMONG_TREES * np.median(clearance)
             among &= clearance >= 0.5 * clearance[among].max()
             best = None
             for k, eye in enumerate(spots):
@@ -417,6 +418,8 @@ def _ground_triangles(mesh) -> np.ndarray:
 def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The highest ground triangle's height over each (x, z); NaN where there is none."""
     out = np.full(len(x), np.nan)
+    if not len(x):
+        return out
     lo, hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
     # Only the triangles over the points' box.
     near = ((lo <= (np.max(x), np.max(z))) & (hi >= (np.min(x), np.min(z)))).all(axis=1)
