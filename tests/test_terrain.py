@@ -6,8 +6,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from forestcl import GROUND, ROCK, SNOW, Forest, Renderer, exclusion_radius
-from forestcl.model.terrain import (FAR_REACH, HORIZON_REACH, TERRAIN_PRESETS, TREETOP_HEIGHT,
-                                    Terrain)
+from forestcl.model.terrain import (FAR_REACH, FAR_RELIEF_CELLS, HORIZON_REACH, TERRAIN_PRESETS,
+                                    TREETOP_HEIGHT, Terrain)
 
 BOUNDS = ((-30.0, -20.0), (30.0, 40.0))
 
@@ -33,7 +33,7 @@ def test_heightfield_is_deterministic_finite_and_within_its_height(preset):
     assert a.heights.tobytes() == b.heights.tobytes()
     assert not np.array_equal(a.heights, c.heights)
     assert a.heights.shape == (49, 49) and np.isfinite(a.heights).all()
-    h = TERRAIN_PRESETS[preset].height
+    h = TERRAIN_PRESETS[preset].relief(60.0)
     assert a.heights.min() == pytest.approx(2.0) and a.heights.max() == pytest.approx(2.0 + h)
 
 
@@ -158,7 +158,8 @@ def test_the_far_field_reaches_the_horizon_without_cracks(preset):
     reach = max(FAR_REACH * 60.0, HORIZON_REACH * (t.shape.height + TREETOP_HEIGHT))
     (x0, z0), (x1, z1) = BOUNDS
     assert far[:, :, 0].min() == pytest.approx(x0 - reach) and far[:, :, 2].max() == pytest.approx(z1 + reach)
-    assert len(far) <= 16 * n + 2000, "a few rings of coarser cells"
+    # A few rings of coarser cells; on relief, rings fine enough for its ridges near the bounds.
+    assert len(far) <= (16 * n + 2000 if preset == "plain" else 400 * FAR_RELIEF_CELLS)
     # The near grid's edge vertices are the first ring's, exactly.
     edge = near.reshape(-1, 3)
     edge = edge[(edge[:, 0] == np.float32(x0)) | (edge[:, 0] == np.float32(x1))

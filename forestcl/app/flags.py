@@ -248,8 +248,9 @@ def scene_flags() -> argparse.ArgumentParser:
     g = p.add_argument_group("forest")
     g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20)")
     g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
-    g.add_argument("--preset", type=preset_spec, default="ordinary", metavar="NAME|NAME:SHARE,...",
-                   help=f"tree look: {', '.join(PRESETS)} (ordinary), or a species mix such as "
+    g.add_argument("--preset", type=preset_spec, metavar="NAME|NAME:SHARE,...",
+                   help=f"tree look: {', '.join(PRESETS)} (ordinary; on mountains birch in the "
+                        f"valleys and spruce higher up), or a species mix such as "
                         f"northern:0.6,birch:0.3,oak:0.1")
     g.add_argument("--prototypes", type=prototype_count, default="auto", metavar="P|auto|unique",
                    help=f"grow P distinct trees and place every tree as an instance of one; "
@@ -286,10 +287,11 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--terrain", choices=tuple(TERRAIN_PRESETS), default="plain",
                    help="ground shape: plain (the paper's flat ground), hills, mountains")
     g.add_argument("--terrain-height", type=real_in(0.0, 1e5),
-                   help="height of the terrain's highest point over its lowest (the preset's)")
+                   help="height of the terrain's highest point over its lowest (the preset's "
+                        "share of the bounds' larger side: mountains 24 over 80, 544 over 2,000)")
     g.add_argument("--terrain-seed", type=int_in(0, 2**63 - 1), help="terrain seed (--seed)")
     g.add_argument("--terrain-resolution", type=int_in(1, 4096),
-                   help="grid cells along each side (the preset's, 128)")
+                   help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")
     return p
