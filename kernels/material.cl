@@ -11,9 +11,11 @@
 
 /* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
  * translucency, variation), (noise scale, noise seed as uint bits, soil, outline as int bits:
- * its leaf shape, leaf.cl's OUTLINE_*, plus its leaves per card << OUTLINE_LEAVES_SHIFT). */
+ * its leaf shape, leaf.cl's OUTLINE_*, plus its leaves per card << OUTLINE_LEAVES_SHIFT), (bark
+ * pattern: layout.BARK_PATTERN_IDS, 0, 0, 0). */
 struct Material {
     float4 color_ka, specular_kd, surface, noise;
+    int4 bark;
 };
 #define MATERIAL_COLOR(m) ((m)->color_ka.xyz)
 #define MATERIAL_KA(m) ((m)->color_ka.w)
@@ -28,6 +30,7 @@ struct Material {
 #define MATERIAL_SOIL(m) ((m)->noise.z)
 #define MATERIAL_OUTLINE(m) (as_int((m)->noise.w) & ((1 << OUTLINE_LEAVES_SHIFT) - 1))
 #define MATERIAL_LEAVES_PER_CARD(m) (as_int((m)->noise.w) >> OUTLINE_LEAVES_SHIFT)
+#define MATERIAL_BARK_PATTERN(m) ((m)->bark.x)
 typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
 
 #endif  /* FORESTCL_MATERIAL_CL */

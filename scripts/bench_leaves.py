@@ -7,11 +7,11 @@ kernel against the issue's alternative, each leaf as real geometry (a fan of tri
 
 Mesh: every case in a child process of its own (peak RSS from the OS), the ordinary preset's
 `--trees` unique trees (seed 1, 250 steps): triangles, the Mesh's bytes and the meshing stage's
-median wall time over the rounds, cases interleaved. "sprays" puts the same leaves on a fifth of
-the cards, five to a card (leaves_per_branch 2, leaves_per_card 5, cards twice as long and as
-wide as long).
-Tracing: `forestcl render`'s default scene (20 trees, 1280x720), the cards as they are and each
-leaf card replaced by a solid fan of its ovate outline; medians over the rounds, interleaved, of
+median wall time over the rounds, cases interleaved. The preset puts `leaves_per_card` leaves on
+a card (a spray); "one leaf a card" gives each of the same leaves a card of its own (as many
+times the cards, each half as long, 0.6 times as wide as long, as a spray's leaf is).
+Tracing: `forestcl render`'s default scene (20 trees, 1280x720) with one leaf a card, the cards
+as they are and each leaf card replaced by a solid fan of its ovate outline; medians over the rounds, interleaved, of
 the render stage's wall time and of this process's CPU time (which a busy host disturbs less).
 """
 
@@ -33,7 +33,11 @@ import json, resource, sys, time
 from forestcl import Forest
 from forestcl.params import PRESETS
 n, changes = int(sys.argv[1]), json.loads(sys.argv[2])
-params = PRESETS["ordinary"].params.replace(**changes) if changes else None
+p = PRESETS["ordinary"].params
+if changes.pop("one leaf a card", False):    # the preset's leaves, each on a card of its own
+    changes = {"leaves_per_card": 1, "leaves_per_branch": p.leaves_per_branch * p.leaves_per_card,
+               "leaf_size": 0.5 * p.leaf_size, "leaf_width": 0.6}
+params = p.replace(**changes) if changes else None
 forest = Forest.generate(n, bounds=((-300, -300), (300, 300)), seed=1, params=params, iterations=250)
 start = time.perf_counter()
 mesh = forest.to_mesh()
@@ -44,12 +48,11 @@ print(json.dumps({"triangles": len(mesh.triangles), "leaf triangles": int((mesh.
                   "MB": sum(a.nbytes for a in arrays if a is not None) / 1e6, "s": seconds,
                   "peak MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3}))
 """
-SPRAYS = {"leaves_per_branch": 2, "leaves_per_card": 5, "leaf_width": 1.0, "leaf_size": 1.1}
 
 
 def mesh_rows(trees: int, rounds: int, compare: str | None) -> None:
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    cases = {"one leaf a card": (here, {}), "sprays of five": (here, SPRAYS)}
+    cases = {"the preset's sprays": (here, {}), "one leaf a card": (here, {"one leaf a card": True})}
     if compare:
         cases = {"baseline": (compare, {}), **cases}
     runs = {name: [] for name in cases}
@@ -107,7 +110,8 @@ def fanned(mesh, stations: int = 8):
 def trace_rows(rounds: int) -> None:
     from forestcl import Renderer
     from forestcl.app.recipe import Recipe, recipe_parser
-    recipe = Recipe.from_args(recipe_parser().parse_args([]))
+    # One leaf a card, so that a fan replaces a card leaf for leaf.
+    recipe = Recipe.from_args(recipe_parser().parse_args(["--leaves-per-card", "1"]))
     forest = recipe.make_forest()
     meshes = {"cards, outline in the kernel": recipe.make_scene(forest).mesh}
     meshes["fans, real leaf geometry"] = fanned(meshes["cards, outline in the kernel"])

@@ -53,14 +53,20 @@ MORE_TREE_PARAMS = {
     "whorl_size": "side branches the leader puts out at one point, then a full internode",
     "taper": "end radius of a tip branch over its start radius",
     "length_scale": "scale of branch lengths in the mesh",
-    "width_scale": "scale of branch radii in the mesh",
+    "width_scale": "radius of a fresh twig in the mesh, over sqrt(0.1 / pi)",
+    "radius_exponent": "da Vinci's exponent D: a branch's r^D is the sum of its children's",
+    "flare": "how far the root flare widens the trunk's foot (Weber and Penn)",
     "ring_segments": "segments of each branch ring",
-    "leaf_min_depth": "leaf cards on tip branches at least this deep",
-    "leaves_per_branch": "leaf cards per tip branch",
+    "leaf_min_depth": "leaf cards on twigs at least this deep",
+    "leaves_per_branch": "leaf cards per leafy twig",
+    "leaf_orders": "the last orders of twigs that carry leaves (1: the tips alone)",
+    "leaf_cluster": "leaves in a cluster about one point of a twig",
+    "leaf_angle": "degrees a leaf's blade tilts down from level, about",
     "leaf_size": "leaf card length",
-    "leaf_spread": "how far leaves scatter around the tip",
+    "leaf_spread": "how far leaf clusters scatter off their twig",
     "leaf_width": "leaf card width over its length (narrow for needles)",
     "leaf_shape": "the leaf's outline, cut out of each card",
+    "bark_pattern": "the bark drawn over its colour, flat for none",
     "leaves_per_card": "leaves (or needle bundles) on a card, a spray along a stalk when more than one",
 }
 
@@ -242,8 +248,9 @@ def scene_flags() -> argparse.ArgumentParser:
     g = p.add_argument_group("forest")
     g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20)")
     g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
-    g.add_argument("--preset", type=preset_spec, default="ordinary", metavar="NAME|NAME:SHARE,...",
-                   help=f"tree look: {', '.join(PRESETS)} (ordinary), or a species mix such as "
+    g.add_argument("--preset", type=preset_spec, metavar="NAME|NAME:SHARE,...",
+                   help=f"tree look: {', '.join(PRESETS)} (ordinary; on mountains birch in the "
+                        f"valleys and spruce higher up), or a species mix such as "
                         f"northern:0.6,birch:0.3,oak:0.1")
     g.add_argument("--prototypes", type=prototype_count, default="auto", metavar="P|auto|unique",
                    help=f"grow P distinct trees and place every tree as an instance of one; "
@@ -280,10 +287,11 @@ def scene_flags() -> argparse.ArgumentParser:
     g.add_argument("--terrain", choices=tuple(TERRAIN_PRESETS), default="plain",
                    help="ground shape: plain (the paper's flat ground), hills, mountains")
     g.add_argument("--terrain-height", type=real_in(0.0, 1e5),
-                   help="height of the terrain's highest point over its lowest (the preset's)")
+                   help="height of the terrain's highest point over its lowest (the preset's "
+                        "share of the bounds' larger side: mountains 24 over 80, 544 over 2,000)")
     g.add_argument("--terrain-seed", type=int_in(0, 2**63 - 1), help="terrain seed (--seed)")
     g.add_argument("--terrain-resolution", type=int_in(1, 4096),
-                   help="grid cells along each side (the preset's, 128)")
+                   help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")
     return p
