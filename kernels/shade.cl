@@ -14,6 +14,8 @@
 #include "triangle.cl"
 #include "instance.cl"
 #include "sky.cl"
+#include "noise.cl"
+#include "bark.cl"
 #include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
 #ifndef LIGHT_SIZE
@@ -57,45 +59,13 @@ inline float3 sky_ray_origin(const float3 p, const float3 n)
     return offset_ray_origin(p, n) + n * (0x1p-16f * fmax(fmax(a.x, a.y), fmax(a.z, 1.0f)));
 }
 
-/* A 32-bit integer hash with good avalanche (Wellons' "lowbias32"). */
-inline uint hash32(uint x)
-{
-    x ^= x >> 16;
-    x *= 0x7feb352du;
-    x ^= x >> 15;
-    x *= 0x846ca68bu;
-    return x ^ (x >> 16);
-}
-
 /* Salts of the shading's random choices: each keys one use of hash32 or value_noise, so that
- * no two draw the same numbers. The lattice steps are odd constants (golden-ratio and
- * murmur-style) that spread neighbouring cells' hashes. */
-#define NOISE_STEP_X 0x9e3779b1u         /* value_noise: the lattice's x step */
-#define NOISE_STEP_Z 0x85ebca77u         /* value_noise: the lattice's z step */
+ * no two draw the same numbers. */
 #define SALT_BRIGHTNESS 0x2545f491u      /* a material's brightness noise, coarse */
 #define SALT_BRIGHTNESS_FINE 0x9e3779b9u /* and fine */
 #define SALT_HUE 0x85ebca6bu             /* its hue noise */
 #define SALT_TREE 0x27d4eb2fu            /* an object's (tree's) own variation */
 #define SALT_SOIL_EDGE 0x68e31da4u       /* the noise that breaks a soil patch's edge */
-
-/* The top 24 bits of h as a float in [0, 1). */
-inline float unit_float(const uint h)
-{
-    return (float)(h >> 8) * (1.0f / 16777216.0f);
-}
-
-/* Smooth value noise in [-1, 1] over the plane: hashed lattice values, smoothstep blend. A
- * lattice point's value is one hash of its two coordinates, each times an odd constant, and
- * the key: four hashes a noise instead of six, for the ground's three noises. */
-float value_noise(const float2 q, const uint key)
-{
-    const float2 cell = floor2(q), f = q - cell, s = f * f * (3.0f - 2.0f * f);
-    const uint x0 = (uint)(int)cell.x * NOISE_STEP_X, x1 = x0 + NOISE_STEP_X;
-    const uint z = (uint)(int)cell.y * NOISE_STEP_Z, z0 = z ^ key, z1 = (z + NOISE_STEP_Z) ^ key;
-    const float v00 = unit_float(hash32(x0 ^ z0)), v10 = unit_float(hash32(x1 ^ z0));
-    const float v01 = unit_float(hash32(x0 ^ z1)), v11 = unit_float(hash32(x1 ^ z1));
-    return 2.0f * lerp(lerp(v00, v10, s.x), lerp(v01, v11, s.x), s.y) - 1.0f;
-}
 
 /* Which object (tree) a hit belongs to: each instance's first triangle in the kernels'
  * numbering (`first`, n of them), and whether a hit's instance must be searched for among
@@ -287,18 +257,10 @@ Surface surface_at(const Accel *a, const Ray *r, const Hit *hit, __global const 
              + b2 * fmax(-dot(p - v2, n2), 0.0f) * n2;
         if (moved)
             lift = to_world(m, lift);
-        float3 ns = unit3(moved ? world_normal(m, n) : n);
         /* Near a silhouette the interpolated normal may turn away from the viewer, or out of
-         * the triangle's own hemisphere: bend it back until it just faces both, so no point is
-         * shaded from behind its surface. */
-        const float3 view = -unit3(r->dir);
-        const float facing = dot(ns, view);
-        if (facing < 0.01f)
-            ns = unit3(ns + (0.01f - facing) * view);
-        const float above = dot(ns, s.geometric);
-        if (above < 0.01f)
-            ns = unit3(ns + (0.01f - above) * s.geometric);
-        s.normal = ns;
+         * the triangle's own hemisphere. */
+        s.normal = facing_normal(unit3(moved ? world_normal(m, n) : n), -unit3(r->dir),
+                                 s.geometric);
     }
     s.origin = offset_ray_origin(s.p + lift, s.geometric);
     return s;
@@ -394,15 +356,44 @@ typedef struct {
     Ambient ambient;
 } Shading;
 
+/* The world-space change of the hit triangle's surface per unit of u and of v (its uvs): the
+ * tangents a texture's relief tilts the normal along. Returns the scale from the object's
+ * units to the world's (instances scale uniformly). */
+float uv_tangents(const Accel *a, const Hit *hit, float3 *dp_du, float3 *dp_dv)
+{
+    __global const float4 *tri = a->blocks + BLOCK_ROWS * hit->block;
+    const int i = hit->lane;
+    const float3 v0 = (float3)(lane(tri[0], i), lane(tri[1], i), lane(tri[2], i));
+    const float3 e1 = (float3)(lane(tri[3], i), lane(tri[4], i), lane(tri[5], i)) - v0;
+    const float3 e2 = (float3)(lane(tri[6], i), lane(tri[7], i), lane(tri[8], i)) - v0;
+    __global const float2 *uv = a->uvs + 3 * hit->prim;
+    const float2 d1 = uv[1] - uv[0], d2 = uv[2] - uv[0];
+    const float det = d1.x * d2.y - d2.x * d1.y;
+    const float inv = det != 0.0f ? 1.0f / det : 0.0f;
+    float3 du = (e1 * d2.y - e2 * d1.y) * inv, dv = (e2 * d1.x - e1 * d2.x) * inv;
+    __global const Instance *m = a->instances + hit->instance;
+    float scale = 1.0f;
+    if (INSTANCE_MOVES(m->info) != 0) {
+        du = to_world(m, du);
+        dv = to_world(m, dv);
+        scale = length(to_world(m, (float3)(1.0f, 0.0f, 0.0f)));
+    }
+    *dp_du = du;
+    *dp_dv = dv;
+    return scale;
+}
+
 /* The colour of a hit; key is the pixel sample's hash for the sky rays; *rays counts the
  * shadow and sky rays cast. The shading normal decides which side a light is on and gives
  * the cosines; shadow rays then leave from the lifted point (surface_at), which is what keeps
  * a smooth trunk's terminator smooth where the facet itself turns away from the light.
  * Without `ambient_light` the ambient term is left out, for a path that bounces on from here
  * to find it; *surface and *albedo (ka times the colour, what the ambient term reflects)
- * receive what the bounce needs. */
+ * receive what the bounce needs. `footprint` is the width of the pixel at the hit, in scene
+ * units: detail finer than that (the bark's) fades to its mean. */
 float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
-             const bool ambient_light, const uint key, int *rays, Surface *surface, float3 *albedo)
+             const bool ambient_light, const uint key, const float footprint, int *rays,
+             Surface *surface, float3 *albedo)
 {
     const Ambient *ambient = &scene->ambient;
     __global const Light *lights = scene->lights;
@@ -411,12 +402,19 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
     const float ka = MATERIAL_KA(m), kd = MATERIAL_KD(m), ks = MATERIAL_KS(m);
     const float shininess = MATERIAL_SHININESS(m), translucency = MATERIAL_TRANSLUCENCY(m);
 
-    const Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
-    const float3 n = s.normal;
+    Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
     float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
     if (MATERIAL_OUTLINE(m) != OUTLINE_CARD)
         color = leaf_color(m, color, &s);
     const float3 view = -unit3(r->dir);
+    const int bark = MATERIAL_BARK_PATTERN(m);
+    if (bark != BARK_FLAT) {
+        float3 dp_around, dp_along;
+        const float scale = uv_tangents(a, hit, &dp_around, &dp_along);
+        color *= bark_shading(bark, s.uv, dp_around, dp_along, scale, footprint, s.geometric,
+                              view, &s.normal);
+    }
+    const float3 n = s.normal;
     /* The sky's share through the gaps is found over the triangle's own hemisphere (rays
      * below it would meet the triangle itself); its brightness follows the shading normal. */
     float3 c = 0.0f;

@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """What each shading feature costs: the render stage with one feature at a time turned off.
 
-    python scripts/bench_features.py [--repeats 5] [--trees 20] [--terrain hills]
+    python scripts/bench_features.py [--repeats 5] [--trees 20] [--terrain hills] [--view ground]
 
 The scene is `forestcl render`'s default (20 trees, 1280x720, its camera and sun) with
-everything on: smooth shading, sky light (2 rays per hit), translucent leaves, leaf outlines
-and the far field to the horizon. Each row turns one of them off (or, for the base row, all of
-them but the outlines; the last adds a bounce to everything); the solid cards' row keeps
-every card whole, which changes what the rays meet as well as what a hit costs; the rows are
+everything on: smooth shading, sky light (2 rays per hit), translucent leaves, leaf outlines,
+the far field to the horizon and the bark's patterns (which show near: `--view ground` sees
+more of them). Each row turns one of them off (or, for the base row, all of them but the
+outlines; the last adds a bounce to everything); the solid cards' row keeps every card whole,
+which changes what the rays meet as well as what a hit costs; the rows are
 rendered in turn, round after round, each mesh by a Renderer of its own (so its acceleration
 structure is built once, before the timings), and each reports the median over the rounds of the render
 stage's wall time, its rays per second (primary, shadow and sky), and rays per CPU second,
@@ -47,6 +48,11 @@ def opaque(mesh: Mesh) -> Mesh:
                                                      for m in mesh.materials))
 
 
+def flat_bark(mesh: Mesh) -> Mesh:
+    return dataclasses.replace(mesh, materials=tuple(dataclasses.replace(m, bark_pattern="flat")
+                                                     for m in mesh.materials))
+
+
 def solid_cards(mesh: Mesh) -> Mesh:
     """The mesh with every leaf card whole: no outline is cut out of it."""
     return dataclasses.replace(mesh, materials=tuple(dataclasses.replace(m, outline="card")
@@ -58,10 +64,12 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--trees", type=int, default=20)
     ap.add_argument("--terrain", default="plain", choices=("plain", "hills", "mountains"))
+    ap.add_argument("--view", default="aerial", choices=("aerial", "ground"))
     args = ap.parse_args(argv)
 
     recipe = Recipe.from_args(recipe_parser().parse_args(["-n", str(args.trees),
-                                                          "--terrain", args.terrain]))
+                                                          "--terrain", args.terrain,
+                                                          "--view", args.view]))
     forest = recipe.make_forest()
     full = recipe.make_scene(forest)
     mesh = full.mesh
@@ -80,11 +88,12 @@ def main(argv=None) -> None:
         "opaque leaves": scene(mesh=opaque(mesh)),
         "solid leaf cards (no outline)": scene(mesh=solid_cards(mesh)),
         "no far field": scene(mesh=near),
-        "all four off": recipe.replace(sky_samples=0).make_scene(forest),
+        "flat bark (no bark patterns)": scene(mesh=flat_bark(mesh)),
+        "all five off": recipe.replace(sky_samples=0).make_scene(forest),
         "everything on and one bounce": scene(bounces=1),
     }
-    base = rows["all four off"]
-    base.mesh, base.shading = opaque(near), "flat"
+    base = rows["all five off"]
+    base.mesh, base.shading = flat_bark(opaque(near)), "flat"
 
     renderers = {}
     for s in rows.values():          # builds and kernels first, outside the timings

@@ -170,12 +170,13 @@ class Stand:
             batches = pieces(len(lo), 2 * segments, MESH_BATCH)
             triangles = np.empty((2 * segments * len(lo[batches[0]]), 3, 3), np.float32)
             normals = np.empty((len(triangles), 3), np.uint32)
+            uvs = np.empty((len(triangles), 3, 2), np.float32)
             for band in batches:
                 at = slice(0, 2 * segments * len(lo[band]))
-                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at])
-                yield triangles[at], bark_id, normals[at]
+                rings.bands(lo[band], hi[band], vertices, triangles[at], normals[at], uvs[at])
+                yield triangles[at], bark_id, normals[at], uvs[at]
         parts += [meshing.Part(self.objects[chains.owner[piece]], 2 * segments,
-                               lambda piece=piece: bark(lo[piece], hi[piece]))
+                               lambda piece=piece: bark(lo[piece], hi[piece]), uvs=True)
                   for piece in pieces(len(lo), 2 * segments, PIECE_TRIANGLES)]
         return parts
 

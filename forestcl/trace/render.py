@@ -18,7 +18,7 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh, flat_normals
-from ..params import LEAF_SHAPES, SOIL_COLOR, Material, check_int
+from ..params import BARK_PATTERNS, LEAF_SHAPES, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_LEAVES_SHIFT, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
@@ -171,6 +171,7 @@ def _packed_materials(materials) -> np.ndarray:
         record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
         record["soil"] = m.soil
         record["outline"] = LEAF_SHAPES.index(m.outline) | m.leaves_per_card << OUTLINE_LEAVES_SHIFT
+        record["bark_pattern"] = BARK_PATTERNS.index(m.bark_pattern)
     return packed
 
 
