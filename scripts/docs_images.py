@@ -12,8 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
+import closeups
 import forestcl
 from forestcl.app.cli import main as forestcl_command
 
@@ -44,45 +43,9 @@ GALLERY = {
 SIZE = ["--width", "960", "--height", "540"]
 # The presets from the ground: at eye height, far enough back for three whole trees.
 PRESET_CAMERA = forestcl.Camera((0.0, 1.7, 38.0), (0.0, 6.0, 0.0), fov_deg=50.0)
-CLOSE = 2.0          # the close-ups' distance from the bark or the leaves
-CLOSEUP_SIZE = (480, 360)
-
-
-def closeup_cameras(forest) -> dict[str, forestcl.Camera]:
-    """A lone tree's close-ups: its bark at 1.5 units over its foot and a spray of its lowest
-    leaves on the sunny side, each from CLOSE away, and the whole tree from the ground."""
-    mesh = forest.to_mesh()
-    foot = forest.positions[0]
-    tree = mesh.object_ids == 0
-    corners = mesh.triangles[tree].reshape(-1, 3)
-    top = float(corners[:, 1].max())
-    # The trunk's radius at 1.5 units: the bark nearest its axis at that height.
-    bark = mesh.triangles[tree & (mesh.material_ids == forestcl.BARK)].reshape(-1, 3)
-    near = np.abs(bark[:, 1] - (foot[1] + 1.5)) < 0.2
-    radius = float(np.min(np.hypot(*(bark[near][:, [0, 2]] - foot[[0, 2]]).T)))
-    trunk = foot + (0.0, 1.5, 0.0)
-    side = np.array([0.7071, 0.0, 0.7071])
-    cameras = {
-        "bark": forestcl.Camera(tuple(trunk + side * (radius + CLOSE)), tuple(trunk), fov_deg=50.0),
-        "tree": forestcl.Camera(tuple(foot + (0.0, 1.7, 0.0) + side * (1.2 * (top - foot[1]))),
-                                tuple(foot + (0.0, 0.45 * (top - foot[1]), 0.0)), fov_deg=55.0),
-    }
-    leaves = mesh.triangles[tree & (mesh.material_ids == forestcl.LEAF)].mean(axis=1)
-    # Leaves high enough for a camera below them to stay over the ground.
-    leaves = leaves[leaves[:, 1] > foot[1] + 2.0]
-    if not len(leaves):
-        return cameras
-    # The leaves of the crown's lower outer edge towards the camera's side (+x, +z).
-    outward = leaves[:, [0, 2]] - foot[[0, 2]]
-    reach = outward @ np.array([0.7071, 0.7071]) - 0.5 * (leaves[:, 1] - foot[1])
-    spray = leaves[np.argmax(reach)]
-    away = np.append(outward[np.argmax(reach)], 0.0)[[0, 2, 1]]
-    away = away / np.linalg.norm(away)
-    cameras["leaves"] = forestcl.Camera(tuple(spray + away * CLOSE - (0.0, 0.6, 0.0)),
-                                        tuple(spray), fov_deg=50.0)
-    return cameras
-
-
+# The close-ups: the presets with a bark and a leaf of their own (autumn is ordinary's tree in
+# other colours, bare its skeleton).
+CLOSEUP_PRESETS = ("ordinary", "oak", "birch", "japanese", "northern", "spruce")
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="folder for the pictures (docs)")
@@ -110,16 +73,7 @@ def main() -> None:
             forestcl.save_png(renderer.render(scene), path)
             print(path)
     if wanted("closeups"):
-        (out / "closeups").mkdir(parents=True, exist_ok=True)
-        for name, preset in forestcl.PRESETS.items():
-            forest = forestcl.Forest.generate(1, bounds=((-8, -8), (8, 8)), seed=1, preset=name)
-            width, height = CLOSEUP_SIZE
-            for view, camera in closeup_cameras(forest).items():
-                path = out / "closeups" / f"{name}_{view}.png"
-                scene = forestcl.Scene(forest, camera=camera, width=width, height=height,
-                                       sky="daylight", spp=4)
-                forestcl.save_png(renderer.render(scene), path)
-                print(path)
+        closeups.render(out / "closeups", CLOSEUP_PRESETS)
 
 
 if __name__ == "__main__":
