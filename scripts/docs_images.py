@@ -20,7 +20,8 @@ from forestcl.app.cli import main as forestcl_command
 LANDSCAPE = ["render", "--terrain", "hills", "--sky", "daylight", "--spp", "4"]
 # The gallery: each picture's file name under gallery/ and its command, as the README shows
 # them (at 960 x 540).
-HILLS = ["-n", "80", "--bounds=-80,-80,80,80", "--terrain", "hills", "--sky", "daylight"]
+# An open wood: full crowns of 80 trees on this land close over the ground view's eye.
+HILLS = ["-n", "45", "--bounds=-80,-80,80,80", "--terrain", "hills", "--sky", "daylight"]
 GALLERY = {
     "hills": [*HILLS, "--spp", "4"],
     "hills_ground": [*HILLS, "--view", "ground", "--spp", "4"],
