@@ -22,7 +22,7 @@ from PIL import ImageColor
 
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
-from ..model.terrain import TERRAIN_PRESETS
+from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
 from ..trace.scene import DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
@@ -290,7 +290,7 @@ def scene_flags() -> argparse.ArgumentParser:
                    help="height of the terrain's highest point over its lowest (the preset's "
                         "share of the bounds' larger side: mountains 24 over 80, 544 over 2,000)")
     g.add_argument("--terrain-seed", type=int_in(0, 2**63 - 1), help="terrain seed (--seed)")
-    g.add_argument("--terrain-resolution", type=int_in(1, 4096),
+    g.add_argument("--terrain-resolution", type=int_in(1, MAX_RESOLUTION),
                    help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")

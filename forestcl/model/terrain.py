@@ -28,6 +28,10 @@ from ..params import COORD_LIMIT, GROUND, ROCK, SNOW, check_bounds, check_int, c
 from ..hashing import hash_uniform, mix64
 
 
+# Grid cells along a side at most: a 1,024-cell grid is 2 M triangles.
+MAX_RESOLUTION = 1024
+
+
 @dataclass(frozen=True)
 class TerrainShape:
     """Parameters of one look; `Terrain` takes any of them as keyword overrides.
@@ -74,7 +78,8 @@ class TerrainShape:
         object.__setattr__(self, "max_wavelength", check_real("max_wavelength", self.max_wavelength,
                                                               0.0, 1e7, lo_open=True))
         if self.resolution is not None:
-            object.__setattr__(self, "resolution", check_int("resolution", self.resolution, 1, 1024))
+            object.__setattr__(self, "resolution",
+                               check_int("resolution", self.resolution, 1, MAX_RESOLUTION))
         if not isinstance(self.ridged, bool):
             raise ValueError(f"ridged must be True or False, got {self.ridged!r}")
         object.__setattr__(self, "smoothing", check_int("smoothing", self.smoothing, 0, 100))
