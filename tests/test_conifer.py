@@ -169,10 +169,11 @@ def test_conifer_parameters_are_checked(field, value, allowed):
 
 
 def test_needles_are_narrow_cards():
-    rnd = np.random.default_rng(0).random((50, 6))
+    axes = np.random.default_rng(0).random((50, 6)) - 0.5
     size = np.full(50, 2.0)
     for width in (0.44, SPRUCE.params.leaf_width):
-        cards = leaf_cards(np.zeros((50, 3)), rnd, size, width)[0].reshape(50, 2, 3, 3)
+        cards = leaf_cards(np.zeros((50, 3)), axes[:, :3], axes[:, 3:], size, width)[0]
+        cards = cards.reshape(50, 2, 3, 3)
         # The stalk's left corner to the tip's, and to the stalk's right corner.
         length = np.linalg.norm(cards[:, 0, 0] - cards[:, 1, 2], axis=1)
         across = np.linalg.norm(cards[:, 0, 0] - cards[:, 0, 1], axis=1)

@@ -104,7 +104,8 @@ def test_smooth_normals_average_faces_by_their_angle_at_the_vertex():
 def test_leaf_normals_lean_out_from_the_card_and_agree_where_its_halves_meet():
     rng = np.random.default_rng(5)
     centre = rng.normal(size=(40, 3))
-    cards, codes, _ = leaf_cards(centre, rng.random((40, 6)), np.full(40, 0.5))
+    axes = rng.random((40, 6)) - 0.5
+    cards, codes, _ = leaf_cards(centre, axes[:, :3], axes[:, 3:], np.full(40, 0.5))
     codes = codes.reshape(40, 2, 3)
     quads = cards.reshape(40, 2, 3, 3)
     # The shared corners (the diagonal) are the first vertex of both halves and the third of

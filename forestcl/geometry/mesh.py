@@ -232,19 +232,20 @@ CARD_CORNERS = np.array([[(-1, -1), (1, -1), (1, 1)], [(-1, -1), (1, 1), (-1, 1)
 CARD_UVS = 0.5 * CARD_CORNERS + 0.5
 
 
-def leaf_cards(centre: np.ndarray, rnd: np.ndarray, size: np.ndarray,
+def leaf_cards(centre: np.ndarray, along: np.ndarray, facing: np.ndarray, size: np.ndarray,
                width: float = 0.44) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A rectangular leaf card (two triangles) per centre, oriented by rnd (L, 6) in [0, 1),
-    `size` long from stalk to tip and `width` times as wide; the kernels cut the leaf's outline
-    out of it (kernels/leaf.cl).
+    """A rectangular leaf card (two triangles) per centre (L, 3), its stalk-to-tip axis along
+    `along` (L, 3) and its face towards `facing` (L, 3; any lengths, not parallel), `size` long
+    from stalk to tip and `width` times as wide; the kernels cut the leaf's outline out of it
+    (kernels/leaf.cl).
 
     Returns float32 (2L, 3, 3) triangles, uint32 (2L, 3) normal codes that lean out from the
     card's centre towards each corner, so a flat card shades like a leaf curved about its
     midrib and tip (the two halves share their corners' codes), and float32 (2L, 3, 2) card
     coordinates (CARD_UVS for every card).
     """
-    along, _ = unit_columns(rnd[:, :3].T - 0.5)
-    across, _ = unit_columns(cross_columns(along, rnd[:, 3:6].T - 0.5))
+    along, _ = unit_columns(np.asarray(along).T)
+    across, _ = unit_columns(cross_columns(along, np.asarray(facing).T))
     centre = np.asarray(centre).T
     half_len = (0.5 * size) * along
     half_wid = (0.5 * width * size) * across

@@ -149,10 +149,8 @@ class Stand:
                     centre, along, normal = self.leaf_layout(
                         start[twig].astype(np.float32), (b.direction[twig] * length[twig, None]).astype(np.float32),
                         rnd, leaf_scale)
-                    # leaf_cards lays a card along rnd[:, :3] - 0.5, across that and rnd[:, 3:] - 0.5.
-                    cards, codes, uvs = meshing.leaf_cards(
-                        centre.T, 0.5 + 0.5 * np.vstack((along, normal)).T, p.leaf_size * leaf_scale,
-                        p.leaf_width)
+                    cards, codes, uvs = meshing.leaf_cards(centre.T, along.T, normal.T,
+                                                           p.leaf_size * leaf_scale, p.leaf_width)
                     yield cards, leaf_id, codes, uvs
             parts += [meshing.Part(self.objects[tree[twigs[piece]]], 2 * n,
                                    lambda piece=piece: leaves(twigs[piece]), uvs=True)
