@@ -268,7 +268,7 @@ class Stand:
 
         # The flare: the trunk's rings by their height along it, and the foot's rings, spaced
         # closer towards the ground where the curve is steepest, all on the root branch.
-        chain, rise, trunk_length = self.trunks(length)
+        chain, rise, trunk_length = self.trunks(chains, length)
         on_trunk = (chain >= 0) & (length[np.maximum(chain, 0)] > 0.0)
         ring_radius[chain[on_trunk]] *= self.flare_factor(
             rise[on_trunk] / trunk_length[np.nonzero(on_trunk)[1]])
@@ -344,13 +344,14 @@ class Stand:
         y = np.maximum(0.0, 1.0 - FLARE_ZONE * z)
         return 1.0 + self.species.params.flare * (100.0 ** y - 1.0) / 100.0
 
-    def trunks(self, length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Each tree's trunk, up from its root through the thicker child (A on a tie; through
-        a whorl's joints, which have no length): the branches, intp (steps, trees), -1 past a
-        trunk's tip; the height along the trunk at each one's end, (steps, trees); and each
-        trunk's length (trees,)."""
-        b = self.branches
-        at = b.roots.copy()
+    @staticmethod
+    def trunks(chains: "Chains", length: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each grown tree's trunk: the branches of the tube from its root (bark_chains' links,
+        through a whorl's joints to the thicker child), intp (steps, chains.roots), -1 past a
+        trunk's tip; the height along the trunk at each one's end; and each trunk's length."""
+        after = np.full(len(length), -1)
+        after[chains.inner] = chains.cont
+        at = chains.roots
         steps, rises = [], []
         rise = np.zeros(len(at))
         while (at >= 0).any():
@@ -358,9 +359,7 @@ class Stand:
             rise = rise + np.where(live, length[np.maximum(at, 0)], 0.0)
             steps.append(at)
             rises.append(rise)
-            a = b.child[np.maximum(at, 0)]
-            thicker = np.where(b.area[np.maximum(a, 0) + 1] > b.area[np.maximum(a, 0)], a + 1, a)
-            at = np.where(live & (a >= 0), thicker, -1)
+            at = np.where(live, after[np.maximum(at, 0)], -1)
         return np.array(steps), np.array(rises), rise
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
