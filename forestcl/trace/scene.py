@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -134,14 +135,8 @@ class Camera:
                 and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
             return cls._land_view(land, trees, ground, fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
-        # From the nearest turn round from the default side whose sight line the land does
-        # not block, else from the one that has to rise least over it.
-        views = []
-        for azimuth in AERIAL_AZIMUTHS_DEG:
-            views.append(cls._aerial(vertices, ground, target, look_at is None, azimuth, fov_deg, aspect))
-            if views[-1][1] == 0.0:
-                break
-        return min(views, key=lambda v: v[1])[0]
+        return _least_rise(lambda azimuth: cls._aerial(vertices, ground, target, look_at is None,
+                                                       azimuth, fov_deg, aspect))
 
     @classmethod
     def _land_view(cls, land, trees, ground, fov_deg) -> "Camera":
@@ -153,8 +148,8 @@ class Camera:
         lo, hi = land.min(axis=0), land.max(axis=0)
         centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-9)
         target = np.array([centre[0], lo[1] + LAND_VIEW_TARGET * (hi[1] - lo[1]), centre[2]])
-        views = []
-        for azimuth in AERIAL_AZIMUTHS_DEG:
+
+        def view(azimuth):
             back = _direction(azimuth, 0.0)
             to_edge = min(half[0] / abs(back[0] or 1e-12), half[2] / abs(back[2] or 1e-12))
             position = centre + LAND_VIEW_EDGE * to_edge * back
@@ -164,10 +159,8 @@ class Camera:
             position[1] = max(position[1], np.max(trees[round_it, 1], initial=-np.inf) + GROUND_EYE_HEIGHT)
             rise = _rise(ground, position, target, AERIAL_CLEARANCE * to_edge)
             position[1] += rise
-            views.append((cls(tuple(position), tuple(target), fov_deg=fov_deg), rise))
-            if rise == 0.0:
-                break
-        return min(views, key=lambda v: v[1])[0]
+            return cls(tuple(position), tuple(target), fov_deg=fov_deg), rise
+        return _least_rise(view)
 
     @classmethod
     def _aerial(cls, vertices, ground, target, centring, azimuth, fov_deg, aspect):
@@ -403,6 +396,18 @@ def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
             w = np.where(inside & (d2 < 1.0), 1.0 - d2, 0.0).astype(np.float32)
             np.maximum.at(grid, (np.clip(j, 0, size[1] - 1), np.clip(i, 0, size[0] - 1)), w)
     return grid, np.array([lo[0], lo[1], 1.0 / cell, 0.0], np.float32)
+
+
+def _least_rise(view: Callable[[float], tuple]) -> "Camera":
+    """Of the views `view(azimuth)` -> (camera, how far it rose over the land in the way) from
+    each of AERIAL_AZIMUTHS_DEG in turn, the nearest turn round from the default side whose
+    sight line the land does not block, else the one that had to rise least."""
+    views = []
+    for azimuth in AERIAL_AZIMUTHS_DEG:
+        views.append(view(azimuth))
+        if views[-1][1] == 0.0:
+            break
+    return min(views, key=lambda v: v[1])[0]
 
 
 def _ground_triangles(mesh) -> np.ndarray:
