@@ -67,15 +67,22 @@ def test_round_trip_keeps_the_shading_normals(forest, tmp_path, ext):
         loaded = trimesh.load(path, process=False)
         parts = loaded.geometry.values() if isinstance(loaded, trimesh.Scene) else [loaded]
         vertices = [(part.vertices.astype(np.float32), part.vertex_normals) for part in parts]
-    # Every vertex's normal is the mesh's normal at a corner with that position (as written:
-    # an .obj's text rounds positions).
+    # Every vertex's normal is the mesh's normal at a corner with that position.
+    check_written_per_corner(mesh, decode_normals(mesh.vertex_normals()).reshape(-1, 3),
+                             vertices, 2e-3)
+
+
+def check_written_per_corner(mesh, values, written, tolerance):
+    """Each written vertex's value is within `tolerance` of `values` (one per corner of the
+    mesh's triangles) at some corner with that position (as written: an .obj's text rounds
+    positions), and every corner's position was written. `written`: (positions, values) pairs,
+    one per exported part."""
     corners = mesh.triangles.reshape(-1, 3)
-    normals = decode_normals(mesh.vertex_normals()).reshape(-1, 3)
     tree = cKDTree(corners)
     checked = 0
-    for positions, written in vertices:
-        for near, n in zip(tree.query_ball_point(positions, 1e-4), written):
-            assert near and np.abs(normals[near] - n).max(axis=1).min() < 2e-3
+    for positions, got in written:
+        for near, value in zip(tree.query_ball_point(positions, 1e-4), got):
+            assert near and np.abs(values[near] - value).max(axis=1).min() < tolerance
             checked += 1
     assert checked >= len(np.unique(corners, axis=0))
 
@@ -165,18 +172,11 @@ def test_round_trip_keeps_the_uvs(forest, tmp_path, ext):
     else:
         loaded = trimesh.load(path, process=False)
         written = [(g.vertices.astype(np.float32), g.visual.uv) for g in loaded.geometry.values()]
-    corners, mesh_uvs = mesh.triangles.reshape(-1, 3), mesh.uvs.reshape(-1, 2)
-    tree = cKDTree(corners)
     leaves = mesh.material_ids == 1
     assert {tuple(uv) for uv in mesh.uvs[leaves].reshape(-1, 2).tolist()} == {(0, 0), (1, 0), (1, 1), (0, 1)}
     ground = mesh.material_ids == 2
     np.testing.assert_array_equal(mesh.uvs[ground], mesh.triangles[ground][..., ::2])
-    checked = 0
-    for positions, uvs in written:
-        for near, uv in zip(tree.query_ball_point(positions, 1e-4), uvs):
-            assert near and np.abs(mesh_uvs[near] - uv).max(axis=1).min() < 1e-4
-            checked += 1
-    assert checked >= len(np.unique(corners, axis=0))
+    check_written_per_corner(mesh, mesh.uvs.reshape(-1, 2), written, 1e-4)
 
 
 def gltf_json(path):
