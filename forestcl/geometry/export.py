@@ -233,8 +233,8 @@ def _obj(mesh: Mesh, mtl_name: str, texture_name) -> tuple[bytes, bytes, dict[st
 
 def export_mesh(mesh, path) -> str:
     """Write a Mesh or InstancedMesh to `path` (.glb, .gltf, .obj with its .mtl and a PNG per
-    leaf material, or .ply); return the path. glTF keeps an InstancedMesh's prototypes shared; .obj and .ply flatten it,
-    up to MAX_FLAT_EXPORT_TRIANGLES."""
+    leaf material, or .ply); return the path. glTF keeps an InstancedMesh's prototypes shared;
+    .obj and .ply flatten it, up to MAX_FLAT_EXPORT_TRIANGLES."""
     path = output_path(path, FORMATS)
     ext = path.suffix.lower()
     if isinstance(mesh, InstancedMesh) and ext in (".obj", ".ply"):
