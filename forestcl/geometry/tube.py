@@ -11,7 +11,8 @@ Each band corner has texture coordinates (around, along): around in turns from t
 angle 0, along in scene units of distance along the tube's centre line from its first ring.
 Turns, not lengths, go around because a tube narrows: a length around would shear the
 texture from ring to ring, and only a whole turn closes it without a seam (the kernel's bark
-scales its pattern round the tube by the circumference it finds at the hit).
+keeps a fixed number of cells to a turn, and reads the circumference at the hit from how fast
+around changes there, for its fade and the depth of its relief).
 
 Imports geometry.mesh; nothing from model/, trace/ or app/.
 """
