@@ -20,7 +20,7 @@ from typing import Callable, Mapping
 from . import config as config_files
 from .flags import (AUTO_PROTOTYPES, AUTO_UNIQUE_TREES, AUTO_VISIBILITY_SPANS, MORE_TREE_PARAMS,
                     ROOMY_TREES, Parser, SettingError, dests, scene_flags, setting_argv, view_flags)
-from ..model.forest import DEFAULT_BOUNDS, Forest, default_species
+from ..model.forest import DEFAULT_BOUNDS, Forest
 from ..model.species import SpeciesMix
 from ..model.terrain import Terrain
 from ..trace.scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
@@ -133,7 +133,7 @@ class Recipe:
                                      ("bark_color", self.tree_color), ("leaf_color", self.leaf_color),
                                      *((name, self.values[name]) for name in MORE_TREE_PARAMS))
                    if v is not None}
-        mix = SpeciesMix.of(default_species(self.terrain_model) if self.preset is None else self.preset)
+        mix = SpeciesMix.of(self.preset, terrain=self.terrain_model)
         return mix.replace_params(**changes) if changes else mix
 
     @cached_property

@@ -47,26 +47,6 @@ def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.maximum(slope, fall)
 
 
-# Where no preset is given on land with a tree line, the species follow the height as in the
-# Alps' montane and subalpine belts: birches (broadleaves) in the valleys give way to spruces
-# (conifers) between these shares of the way up to the tree line.
-BROADLEAF_TOP = (0.25, 0.75)
-
-
-def default_species(terrain=None):
-    """The mix Forest.generate plants when given no preset: "ordinary", or on a terrain with
-    a tree line (mountains) birch low and spruce high, as shares of (x, z, height, slope)."""
-    if terrain is None or terrain.shape.tree_line is None or terrain.shape.height == 0.0:
-        return "ordinary"
-    low, high = (terrain.y + f * terrain.shape.tree_line * terrain.shape.height for f in BROADLEAF_TOP)
-
-    def spruce(x, z, height, slope):
-        w = np.clip((height - low) / (high - low), 0.0, 1.0)
-        return w * w * (3.0 - 2.0 * w)
-
-    return {"birch": lambda *site: 1.0 - spruce(*site), "spruce": spruce}
-
-
 def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
     """The placement's test of candidate sites, or None where every site will do."""
     if terrain is None and density is None:
@@ -191,8 +171,7 @@ class Forest:
         y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
-        mix = SpeciesMix.of(default_species(terrain) if preset is None and params is None else preset,
-                            params)
+        mix = SpeciesMix.of(preset, params, terrain)
         if iterations is not None:
             iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(

@@ -44,6 +44,26 @@ def parse_mix(text: str) -> dict[str, float]:
     return mix
 
 
+# Where no preset is given on land with a tree line, the species follow the height as in the
+# Alps' montane and subalpine belts: birches (broadleaves) in the valleys give way to spruces
+# (conifers) between these shares of the way up to the tree line.
+BROADLEAF_TOP = (0.25, 0.75)
+
+
+def default_species(terrain=None):
+    """The mix planted when no preset is given: "ordinary", or on a terrain (a Terrain) with a
+    tree line (mountains) birch low and spruce high, as shares of (x, z, height, slope)."""
+    if terrain is None or terrain.shape.tree_line is None or terrain.shape.height == 0.0:
+        return "ordinary"
+    low, high = (terrain.y + f * terrain.shape.tree_line * terrain.shape.height for f in BROADLEAF_TOP)
+
+    def spruce(x, z, height, slope):
+        w = np.clip((height - low) / (high - low), 0.0, 1.0)
+        return w * w * (3.0 - 2.0 * w)
+
+    return {"birch": lambda *site: 1.0 - spruce(*site), "spruce": spruce}
+
+
 class SpeciesMix:
     """The species of a forest and their shares (numbers or functions of the site)."""
 
@@ -52,10 +72,10 @@ class SpeciesMix:
         self.shares = shares
 
     @classmethod
-    def of(cls, preset=None, params: TreeParams | None = None) -> "SpeciesMix":
+    def of(cls, preset=None, params: TreeParams | None = None, terrain=None) -> "SpeciesMix":
         """From Forest.generate's `preset` (a name, 'name:share,...', a mapping of names to
-        shares, or a SpeciesMix) or `params` (one species, "custom"); "ordinary" when neither
-        is given."""
+        shares, or a SpeciesMix) or `params` (one species, "custom"); when neither is given,
+        default_species(terrain)."""
         if isinstance(preset, SpeciesMix) and params is None:
             return preset
         if params is not None and preset is not None:
@@ -66,7 +86,7 @@ class SpeciesMix:
                 raise ValueError(f"params must be a TreeParams, got {type(params).__name__}")
             return cls((Species("custom", params, PRESETS["ordinary"].iterations),), (1.0,))
         if preset is None:
-            preset = "ordinary"
+            preset = default_species(terrain)
         if isinstance(preset, str):
             preset = parse_mix(preset) if ("," in preset or ":" in preset) else {preset: 1.0}
         if not isinstance(preset, Mapping) or not preset:
