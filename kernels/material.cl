@@ -5,13 +5,13 @@
 
 #include "ray.cl"
 
-#if !defined(MATERIAL_SIZE) || !defined(OUTLINE_LEAVES_SHIFT)
+#if !defined(MATERIAL_SIZE) || !defined(OUTLINE_NONE)
 #error "the material record comes from the host (forestcl/trace/layout.py)"
 #endif
 
 /* A material, as float4 rows read whole: (colour, ka), (specular colour, kd), (ks, shininess,
  * translucency, variation), (noise scale, noise seed as uint bits, soil, outline as int bits:
- * its leaf shape, leaf.cl's OUTLINE_*, plus its leaves per card << OUTLINE_LEAVES_SHIFT), (bark
+ * its outline image's number in the accel's outlines, leaf.cl, or OUTLINE_NONE), (bark
  * pattern: layout.BARK_PATTERN_IDS, 0, 0, 0). */
 struct Material {
     float4 color_ka, specular_kd, surface, noise;
@@ -28,8 +28,7 @@ struct Material {
 #define MATERIAL_NOISE_SCALE(m) ((m)->noise.x)
 #define MATERIAL_NOISE_SEED(m) as_uint((m)->noise.y)
 #define MATERIAL_SOIL(m) ((m)->noise.z)
-#define MATERIAL_OUTLINE(m) (as_int((m)->noise.w) & ((1 << OUTLINE_LEAVES_SHIFT) - 1))
-#define MATERIAL_LEAVES_PER_CARD(m) (as_int((m)->noise.w) >> OUTLINE_LEAVES_SHIFT)
+#define MATERIAL_OUTLINE(m) as_int((m)->noise.w)
 #define MATERIAL_BARK_PATTERN(m) ((m)->bark.x)
 typedef char material_size_check[sizeof(Material) == 16 * MATERIAL_SIZE ? 1 : -1];
 

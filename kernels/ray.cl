@@ -51,6 +51,7 @@ typedef struct {
                                           numbering */
     __global const int *material_ids;  /* each triangle's material, in the same numbering */
     __global const Material *materials;   /* material.cl */
+    __global const uchar2 *outlines;   /* the leaf materials' outline images (leaf.cl) */
     int root;                          /* bvh: where the walk starts, the TLAS's root node, or
                                           ENTER_INSTANCE_0 where the scene is one tree entered
                                           through its one instance (bvh.cl); spheres: unused */
@@ -61,10 +62,10 @@ typedef struct {
 #define ACCEL_PARAMS __global const float4 *accel_bounds, __global const int *accel_links, \
     __global const float4 *accel_blocks, __global const Instance *accel_instances, \
     __global const float2 *accel_uvs, __global const int *accel_material_ids, \
-    __global const Material *accel_materials, \
+    __global const Material *accel_materials, __global const uchar2 *accel_outlines, \
     const int accel_root, const int accel_n_instances, const int accel_moves
 #define ACCEL_INIT { accel_bounds, accel_links, accel_blocks, accel_instances, accel_uvs, \
-    accel_material_ids, accel_materials, accel_root, accel_n_instances, accel_moves }
+    accel_material_ids, accel_materials, accel_outlines, accel_root, accel_n_instances, accel_moves }
 
 /* The kernels already compute in float8 and float4, and rays diverge as they traverse: the
  * hint tells a runtime that would pack work-items into SIMD lanes (Intel's CPU runtime, as a

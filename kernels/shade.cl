@@ -330,12 +330,12 @@ float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, cons
 
 /* A leaf's colour across it: a pale midrib and main veins, the blade a little darker
  * towards its edge, and a paler, greyer underside seen from behind. */
-float3 leaf_color(__global const Material *m, const float3 color, const Surface *s)
+float3 leaf_color(const Accel *a, __global const Material *m, const float3 color, const Surface *s)
 {
-    const LeafPoint p = leaf_point(MATERIAL_OUTLINE(m), MATERIAL_LEAVES_PER_CARD(m), s->uv);
+    const float vein = leaf_vein(a, m, s->uv);
     const float3 pale = clamp(1.5f * color + (float3)(0.05f, 0.05f, 0.01f), 0.0f, 1.0f);
-    float3 c = color * (1.08f - 0.16f * p.vein);
-    c = mix(c, pale, 0.7f * (1.0f - smoothstep(0.0f, 0.14f, p.vein)));
+    float3 c = color * (1.08f - 0.16f * vein);
+    c = mix(c, pale, 0.7f * (1.0f - smoothstep(0.0f, 0.14f, vein)));
     if (s->back) {
         const float grey = dot(c, (float3)(0.3f, 0.55f, 0.15f));
         c = mix(c, (float3)(grey), 0.35f) * 1.45f + 0.03f;
@@ -404,8 +404,8 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
 
     Surface s = surface_at(a, r, hit, scene->normals, scene->smooth);
     float3 color = varied_color(m, s.p, hit, &scene->objects, &scene->soil);
-    if (MATERIAL_OUTLINE(m) != OUTLINE_CARD)
-        color = leaf_color(m, color, &s);
+    if (MATERIAL_OUTLINE(m) != OUTLINE_NONE)
+        color = leaf_color(a, m, color, &s);
     const float3 view = -unit3(r->dir);
     const int bark = MATERIAL_BARK_PATTERN(m);
     if (bark != BARK_FLAT) {

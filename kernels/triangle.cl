@@ -114,7 +114,7 @@ HOT int outside_leaves(const Accel *a, const Ray *r, __global const float4 *tri,
             continue;
         const int index = prim & ~BLOCK_CUTOUT;
         const float2 uv = card_uv(a, index, lane_barycentrics(r, tri + offset, lane));
-        if (!on_leaf(a->materials + a->material_ids[index], uv))
+        if (!on_leaf(a, a->materials + a->material_ids[index], uv))
             outside |= 1 << i;
     }
     return outside;

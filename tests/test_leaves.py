@@ -1,10 +1,7 @@
 """Leaf outlines: cut out of leaf cards by the kernels for every kind of ray, on every accel and
-builder, the host's twin of them bit for bit, and the new parameters' checks."""
-
-import re
+builder and device, where the host's outline image says, and the new parameters' checks."""
 
 import numpy as np
-import pyopencl as cl
 import pytest
 
 from forestcl import Forest, Mesh, Renderer, Scene
@@ -13,7 +10,7 @@ from forestcl.geometry.leaves import leaf_point
 from forestcl.geometry.mesh import CARD_CORNERS, CARD_UVS, flat_normals
 from forestcl.params import LEAF_SHAPES, Material, TreeParams
 from forestcl.trace import device as devices
-from forestcl.trace.device import all_devices, kernel_folder
+from forestcl.trace.device import all_devices
 from forestcl.trace.scene import Camera, SunLight
 
 LEAF = Material(color=(0.3, 0.55, 0.2), translucency=0.5, outline="ovate")
@@ -152,63 +149,47 @@ def test_a_sun_behind_the_cut_out_lights_the_ground_under_it(renderer):
     ground = np.column_stack([4 * uv[:, 0] - 2, np.full(len(uv), 1e-3), 2 - 4 * uv[:, 1]]).astype(np.float32)
     up = np.tile(np.float32([0, 1, 0]), (len(uv), 1))
     blocked = prepared.occluded(ground, up, 10.0)
-    clear = np.abs(margin) > 1e-3      # away from the outline's edge
+    clear = np.abs(margin) > 0.02      # a few texels from the outline's edge
     assert (blocked[clear] == (margin[clear] > 0)).all()
     assert 0.02 < blocked.mean() < 0.6
 
 
-OUTLINE_GRID = """
-__kernel void outline_grid(const int shape, const int leaves, __global const float *u,
-                           __global const float *v, __global float *margin, __global float *vein)
-{
-    const int i = get_global_id(0);
-    const LeafPoint p = leaf_point(shape, leaves, (float2)(u[i], v[i]));
-    margin[i] = p.margin;
-    vein[i] = p.vein;
-}
-"""
-
-
-def kernel_outline(device, shape, leaves, u, v):
-    context = cl.Context([device])
-    queue = cl.CommandQueue(context)
-    program, _ = devices.build_program(context, devices.program_source(["leaf.cl"]) + OUTLINE_GRID)
-    u, v = np.ascontiguousarray(u, np.float32).ravel(), np.ascontiguousarray(v, np.float32).ravel()
-    flags = cl.mem_flags
-    ub = cl.Buffer(context, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=u)
-    vb = cl.Buffer(context, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=v)
-    margin, vein = np.empty_like(u), np.empty_like(u)
-    mb, wb = cl.Buffer(context, flags.WRITE_ONLY, u.nbytes), cl.Buffer(context, flags.WRITE_ONLY, u.nbytes)
-    program.outline_grid(queue, (len(u),), None, np.int32(LEAF_SHAPES.index(shape)), np.int32(leaves),
-                         ub, vb, mb, wb)
-    cl.enqueue_copy(queue, margin, mb)
-    cl.enqueue_copy(queue, vein, wb)
-    return margin, vein
+def test_the_outline_image_is_the_outline():
+    """The image the kernels cut by: a texel is covered where the outline holds its centre,
+    away from the edges (where coverage ramps over a texel)."""
+    from forestcl.geometry.leaves import OUTLINE_SIZE, outline_image
+    centres = (np.arange(OUTLINE_SIZE, dtype=np.float32) + 0.5) / OUTLINE_SIZE
+    u, v = np.meshgrid(centres, centres)
+    for shape in LEAF_SHAPES[1:]:
+        for leaves in (1, 2, 5, 8):
+            coverage = outline_image(shape, leaves)[..., 0]
+            margin, _ = leaf_point(shape, leaves, u, v)
+            clear = (coverage < 64) | (coverage > 191)
+            assert clear.mean() > 0.9, (shape, leaves)
+            assert ((coverage > 127) == (margin > 0))[clear].all(), (shape, leaves)
+            assert 0.05 < (coverage > 127).mean() < 0.8, (shape, leaves)
 
 
 @pytest.mark.parametrize("where", [f"{i}:{j}" for i, j, d in all_devices()
-                                   if "Oclgrind" not in d.platform.name])
-def test_the_hosts_outlines_are_the_kernels_bit_for_bit(where):
-    """What the exported alpha textures show is what every device cuts out, to the bit."""
-    device = devices.choose_device(where)
-    u, v = np.meshgrid(np.linspace(-0.1, 1.1, 181, dtype=np.float32),
-                       np.linspace(-0.1, 1.1, 181, dtype=np.float32))
+                                   if "Oclgrind" not in d.platform.name and devices.compiles(d)])
+def test_every_device_cuts_a_card_where_its_image_says(where):
+    """Rays straight through a card at texel centres: a hit where the image's coverage is
+    over half, a miss where under, for every shape and spray, on every device."""
+    from forestcl.geometry.leaves import OUTLINE_SIZE, outline_image
+    r = Renderer(device=where)
+    rng = np.random.default_rng(5)
     for shape in LEAF_SHAPES[1:]:
-        for leaves in (1, 2, 5, 8):
-            margin, vein = leaf_point(shape, leaves, u.ravel(), v.ravel())
-            k_margin, k_vein = kernel_outline(device, shape, leaves, u, v)
-            inside = margin > 0
-            assert (inside == (k_margin > 0)).all(), (shape, leaves)
-            assert margin[inside].tobytes() == k_margin[inside].tobytes(), (shape, leaves)
-            assert vein[inside].tobytes() == k_vein[inside].tobytes(), (shape, leaves)
-            assert 0.05 < inside.mean() < 0.8, (shape, leaves)
-
-
-def test_the_shapes_are_numbered_alike_on_both_sides():
-    text = (kernel_folder() / "leaf.cl").read_text()
-    numbers = dict(re.findall(r"#define OUTLINE_(\w+) (\d+)", text))
-    assert {name.lower(): int(n) for name, n in numbers.items()} == \
-        {name: i for i, name in enumerate(LEAF_SHAPES)}
+        for leaves in (1, 5, 8):
+            material = Material(color=LEAF.color, outline=shape, leaves_per_card=leaves)
+            prepared = r.prepare(wall_scene(material))
+            coverage = outline_image(shape, leaves)[..., 0]
+            j, i = rng.integers(0, OUTLINE_SIZE, (2, 4000))
+            uv = (np.column_stack([i, j]) + 0.5) / OUTLINE_SIZE
+            o, d = rays_at(*uv)
+            t, _ = prepared.intersect(o, d)
+            on = coverage[j, i] > 127
+            assert ((t < 5.5) == on).all(), (where, shape, leaves)
+            assert 0.05 < on.mean() < 0.8
 
 
 def test_every_preset_with_leaves_cuts_an_outline_and_a_forest_renders_the_same_bytes_each_time():

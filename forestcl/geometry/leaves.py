@@ -1,21 +1,33 @@
-"""Leaf outlines on the host: kernels/leaf.cl's, operation for operation in float32, for the
-alpha textures that exported leaf cards carry (tests/test_leaves.py checks the two agree bit
-for bit over a grid of every shape).
+"""Leaf outlines: where a leaf card's leaves are, on the host, as the image the kernels sample.
 
-Imports params; nothing from model/, trace/ or app/.
+A card's outline is defined here once, in float32 numpy: each leaf's shape in its own frame
+(`_leaf_shape`) and the layout of a card's leaves (`card_layout`): one leaf filling the card,
+or a spray of up to MAX_LEAVES_PER_CARD along a stalk, as a game engine's twig cards do.
+`outline_image` rasterizes it into OUTLINE_SIZE x OUTLINE_SIZE texels of (coverage, vein);
+the kernels (kernels/leaf.cl) cut each card where the interpolated coverage is over half and
+shade its veins from it, so a card costs the same whatever it holds, and the exported alpha
+textures (`outline_texture`) are that same image.
+
+Imports params and files (the drawn images are cached on disk); nothing from model/, trace/
+or app/.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import io
+import os
+from pathlib import Path
+
 import numpy as np
 
+from ..files import write_atomic
 from ..params import LEAF_SHAPES, MAX_LEAVES_PER_CARD, check_choice, check_int
 
 F = np.float32
 PETIOLE, PETIOLE_WIDTH = F(0.14), F(0.07)
 NEEDLES_PER_BUNDLE = 5
-SPRAY_LEAF_WIDTH = F(0.6)
-TEXTURE_SIZE = 256      # texels a side of an exported outline
 
 
 def _blade(x, w):
@@ -98,46 +110,152 @@ def _leaf_shape(shape: int, x, y):
     return np.where(off, F(-1.0), p[0]), np.where(off, F(1.0), p[1])
 
 
-def leaf_point(shape: str, leaves: int, u, v) -> tuple[np.ndarray, np.ndarray]:
-    """float32 (margin, vein) at card coordinates (u, v), as leaf.cl's leaf_point(): margin > 0
-    on a leaf, vein from 0 on a main vein to 1 at the edge."""
-    check_choice("outline", shape, LEAF_SHAPES)
+# Texels a side of an outline image: 512 across a card of a metre or so, about 2 mm, finer
+# than a close-up's pixel; a byte each of coverage and vein, 512 KB an outline.
+OUTLINE_SIZE = 512
+# A spray on its card (one leaf alone fills it): a terminal leaf on the upper SPRAY_TERMINAL of
+# the card and the others alternately left and right along the stalk, LATERAL_LENGTH long,
+# leaning 55 degrees from it; each leaf SPRAY_LEAF_WIDTH times as wide as it is long; the
+# stalk, a twig, STALK_WIDTH wide each side of its axis.
+SPRAY_TERMINAL, LATERAL_LENGTH = F(0.55), F(0.5)
+LATERAL_SIN, LATERAL_COS = F(0.8191520), F(0.5735764)        # 55 degrees
+SPRAY_LEAF_WIDTH = F(0.6)
+STALK_WIDTH = F(0.012)
+
+
+class Frame:
+    """A leaf's or a stalk's place on a card: card coordinates q map to the frame's
+    x = (q - origin) . across / half_width and y = (q - origin) . along / length."""
+
+    def __init__(self, origin, along, across, length, half_width):
+        self.origin = np.asarray(origin, F)
+        self.along, self.across = np.asarray(along, F), np.asarray(across, F)
+        self.length, self.half_width = F(length), F(half_width)
+
+    def coordinates(self, u, v):
+        du, dv = u - self.origin[0], v - self.origin[1]
+        return ((du * self.across[0] + dv * self.across[1]) / self.half_width,
+                (du * self.along[0] + dv * self.along[1]) / self.length)
+
+    def bounds(self, reach=F(1.25)):
+        """(u0, v0, u1, v1): a box holding the frame's |x| <= reach, 0 <= y <= 1."""
+        corners = [self.origin + x * self.half_width * self.across + y * self.length * self.along
+                   for x in (-reach, reach) for y in (F(0.0), F(1.0))]
+        lo, hi = np.min(corners, axis=0), np.max(corners, axis=0)
+        return lo[0], lo[1], hi[0], hi[1]
+
+
+def card_layout(leaves: int) -> tuple[list[Frame], list[Frame]]:
+    """(leaf frames, stalk frames) of a card of `leaves` leaves: one filling it, or a spray."""
     leaves = check_int("leaves_per_card", leaves, 1, MAX_LEAVES_PER_CARD)
-    number = LEAF_SHAPES.index(shape)
-    u, v = np.asarray(u, F), np.asarray(v, F)
     if leaves == 1:
-        return _leaf_shape(number, F(2.0) * u - F(1.0), v)
-    x = u - F(0.5)
-    stalk = _blade(x, F(0.012))
-    on_stalk = (v > 0) & (v < F(0.55))
-    p = (np.where(on_stalk, stalk[0], F(-1.0)), np.where(on_stalk, stalk[1], F(1.0)))
-    p = _better(p, _leaf_shape(number, x / (F(0.5) * SPRAY_LEAF_WIDTH * F(0.55)),
-                               (v - F(0.45)) * (F(1.0) / F(0.55))))
-    s, c, length = F(0.8191520), F(0.5735764), F(0.5)
+        return [Frame((0.5, 0.0), (0.0, 1.0), (1.0, 0.0), 1.0, 0.5)], []
+    up, right = (F(0.0), F(1.0)), (F(1.0), F(0.0))
+    foot = F(1.0) - SPRAY_TERMINAL
+    frames = [Frame((0.5, foot), up, right, SPRAY_TERMINAL, F(0.5) * SPRAY_LEAF_WIDTH * SPRAY_TERMINAL)]
     for k in range(leaves - 1):
         side = F(1.0) if k & 1 else F(-1.0)
         at = F(0.05) + F(0.45) * (F(k) + F(0.5)) / F(leaves - 1)
-        qx, qy = x, v - at
-        along = (side * s * qx + c * qy) / length
-        across = (c * qx - side * s * qy) / (F(0.5) * SPRAY_LEAF_WIDTH * length)
-        p = _better(p, _leaf_shape(number, across, along))
+        frames.append(Frame((0.5, at), (side * LATERAL_SIN, LATERAL_COS),
+                            (LATERAL_COS, -side * LATERAL_SIN), LATERAL_LENGTH,
+                            F(0.5) * SPRAY_LEAF_WIDTH * LATERAL_LENGTH))
+    return frames, [Frame((0.5, 0.0), up, right, SPRAY_TERMINAL, STALK_WIDTH)]
+
+
+def _stalk(x, y):
+    """(margin, vein) of a stalk in its frame: a strip |x| < 1 along 0 < y < 1."""
+    m, v = _blade(x, F(1.0))
+    inside = (y > 0) & (y < 1)
+    return np.where(inside, m, F(-1.0)), np.where(inside, v, F(1.0))
+
+
+def leaf_point(shape: str, leaves: int, u, v) -> tuple[np.ndarray, np.ndarray]:
+    """float32 (margin, vein) at card coordinates (u, v) of a card of `leaves` leaves of
+    `shape`: margin > 0 on a leaf or a stalk (how far in, in that leaf's half-widths), vein
+    from 0 on a main vein to 1 at the edge."""
+    check_choice("outline", shape, LEAF_SHAPES)
+    number = LEAF_SHAPES.index(shape)
+    u, v = np.asarray(u, F), np.asarray(v, F)
+    frames, stalks = card_layout(leaves)
+    p = _outside(u.shape)
+    for f in stalks:
+        p = _better(p, _stalk(*f.coordinates(u, v)))
+    for f in frames:
+        p = _better(p, _leaf_shape(number, *f.coordinates(u, v)))
     return p
 
 
-def texel_uvs(size: int = TEXTURE_SIZE) -> tuple[np.ndarray, np.ndarray]:
-    """float32 (size, size) u and v at the texels' centres of an outline's image: row 0 at the
-    top, the leaf's tip (v = 1), as glTF and OBJ read an image."""
-    centres = (np.arange(size, dtype=F) + F(0.5)) / F(size)
-    return np.meshgrid(centres, F(1.0) - centres)
+def cache_folder() -> Path:
+    """Where drawn outline images are kept between runs, beside the kernels' build markers."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forestcl" / "outlines"
 
 
-def outline_texture(shape: str, leaves: int, size: int = TEXTURE_SIZE) -> np.ndarray:
-    """uint8 (size, size, 4): the leaf outline as an RGBA image for a material's base colour
-    (which multiplies the material's colour): opaque on the leaves, with a paler midrib and
-    veins, clear elsewhere."""
-    margin, vein = leaf_point(shape, leaves, *texel_uvs(size))
+@functools.lru_cache(maxsize=32)
+def outline_image(shape: str, leaves: int) -> np.ndarray:
+    """draw_outline's image, drawn once a machine: kept in cache_folder() under a hash of
+    this module's source and the arguments (a changed outline is drawn anew)."""
+    check_choice("outline", shape, LEAF_SHAPES)
+    key = hashlib.sha256(Path(__file__).read_bytes() + repr((shape, leaves)).encode())
+    path = cache_folder() / f"{key.hexdigest()[:24]}.npy"
+    try:
+        image = np.load(path)
+        if image.shape == (OUTLINE_SIZE, OUTLINE_SIZE, 2) and image.dtype == np.uint8:
+            return image
+    except (OSError, ValueError):
+        pass
+    image = draw_outline(shape, leaves)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        buffer = io.BytesIO()
+        np.save(buffer, image)
+        write_atomic({path: buffer.getvalue()})
+    except OSError:
+        pass        # no writable cache folder: drawn again next time
+    return image
+
+
+def draw_outline(shape: str, leaves: int) -> np.ndarray:
+    """uint8 (OUTLINE_SIZE, OUTLINE_SIZE, 2), row j at v = (j + 1/2) / OUTLINE_SIZE: each
+    texel's coverage, 0 to 255, and vein, 0 on a main vein to 255 at a leaf's edge, of the
+    leaf reaching furthest over its centre. The coverage ramps across each outline's edge
+    over one texel (its margin turned into texels), so the kernels' interpolated cut at half
+    coverage follows the outline between texels. Each leaf is evaluated over its own box only,
+    so many small leaves cost what one large leaf does."""
+    check_choice("outline", shape, LEAF_SHAPES)
+    number = LEAF_SHAPES.index(shape)
+    frames, stalks = card_layout(leaves)
+    centres = (np.arange(OUTLINE_SIZE, dtype=F) + F(0.5)) / F(OUTLINE_SIZE)
+    reach = np.full((OUTLINE_SIZE, OUTLINE_SIZE), F(-1.0))       # margin in texels
+    vein = np.ones((OUTLINE_SIZE, OUTLINE_SIZE), F)
+    for f, evaluate in [(f, _stalk) for f in stalks] + \
+            [(f, functools.partial(_leaf_shape, number)) for f in frames]:
+        u0, v0, u1, v1 = f.bounds()
+        i0, i1 = np.searchsorted(centres, [u0, u1])
+        j0, j1 = np.searchsorted(centres, [v0, v1])
+        if i1 <= i0 or j1 <= j0:
+            continue
+        u, v = np.meshgrid(centres[i0:i1], centres[j0:j1])
+        m, w = evaluate(*f.coordinates(u, v))
+        m = m * (f.half_width * F(OUTLINE_SIZE))
+        window = (slice(j0, j1), slice(i0, i1))
+        take = m > reach[window]
+        reach[window] = np.where(take, m, reach[window])
+        vein[window] = np.where(take, w, vein[window])
+    out = np.empty((OUTLINE_SIZE, OUTLINE_SIZE, 2), np.uint8)
+    out[..., 0] = np.round(255 * np.clip(reach + 0.5, 0.0, 1.0))
+    out[..., 1] = np.round(255 * np.where(reach > -0.5, np.clip(vein, 0.0, 1.0), 1.0))
+    return out
+
+
+def outline_texture(shape: str, leaves: int) -> np.ndarray:
+    """uint8 (OUTLINE_SIZE, OUTLINE_SIZE, 4): the outline image as RGBA for a material's base
+    colour (which multiplies the material's colour), row 0 at the top (the card's tip, v = 1)
+    as glTF and OBJ read an image: grey paler along the veins, alpha the coverage (an
+    importer's 0.5 cutoff on it, filtered, cuts where the kernels do)."""
+    image = outline_image(shape, leaves)[::-1]
+    vein = image[..., 1] / 255.0
     shade = 0.8 + 0.2 * (1.0 - np.clip(vein / 0.14, 0.0, 1.0))
-    out = np.empty((size, size, 4), np.uint8)
+    out = np.empty((OUTLINE_SIZE, OUTLINE_SIZE, 4), np.uint8)
     out[..., :3] = np.round(255 * shade)[..., None]
-    out[..., 3] = np.where(margin > 0, 255, 0)
+    out[..., 3] = image[..., 0]
     return out

@@ -120,7 +120,8 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
     """A pyopencl.Device as given; "P:D" (or "P") picks by platform and device index, any other
     text by a case-insensitive fragment of the platform's or device's name ("intel", "pocl",
     "oclgrind") that must match one device; None takes FORESTCL_DEVICE (any of those forms) or
-    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first.
+    PYOPENCL_CTX if set, else PoCL's CPU device, else the first CPU device, else the first:
+    the first of those whose compiler works here (compiles), warning when PoCL's does not.
     The first query names Intel's runtime from the `devices` extra to the OpenCL loader
     (register_pip_drivers: OCL_ICD_FILENAMES)."""
     if isinstance(device, cl.Device):
@@ -139,7 +140,13 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
         raise ValueError("no OpenCL platform or device found; install a driver such as PoCL "
                          "(pip install pocl-binary-distribution)")
     if device is None:
-        return min((d for _, _, d in found), key=_default_rank)
+        ranked = sorted((d for _, _, d in found), key=_default_rank)
+        usable = next((d for d in ranked if compiles(d)), None)
+        if usable is None:
+            return ranked[0]        # its build will fail, saying why (build_program)
+        if usable is not ranked[0] and "Portable Computing Language" in ranked[0].platform.name:
+            _say_pocl_is_passed_over(f"{usable.name.strip()} [{usable.platform.name.strip()}]")
+        return usable
     listed = ", ".join(f"{i}:{j} {d.name.strip()} [{d.platform.name.strip()}]" for i, j, d in found)
     if isinstance(device, str) and device.strip():
         platform, _, index = device.partition(":")
@@ -156,6 +163,33 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
                                  f"the name or P:D, one of: {listed}")
     raise ValueError(f"device must be a pyopencl.Device, None, P:D or a name fragment of one of: "
                      f"{listed}; got {device!r}")
+
+
+# PoCL's PyPI build (LLVM 14) does not know CPUs newer than it (AMD's Zen 5, for one): its
+# compiler then asks for target CPU "generic", which it rejects, and builds nothing.
+UNKNOWN_CPU = "unknown target CPU"
+UNKNOWN_CPU_HINT = ("PoCL's LLVM predates this processor: install Intel's CPU runtime "
+                    "(pip install 'forestcl[devices]') or choose another device with --device")
+
+
+@functools.lru_cache(maxsize=None)
+def compiles(device: cl.Device) -> bool:
+    """Whether the device's compiler builds a kernel at all, tried once a process on an empty
+    kernel: what a plain run's device choice skips a device for."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", cl.CompilerWarning)    # a log of remarks, not failure
+        try:
+            cl.Program(cl.Context([device]), "__kernel void probe(void) {}").build()
+        except cl.Error:
+            return False
+    return True
+
+
+@functools.lru_cache(maxsize=None)
+def _say_pocl_is_passed_over(instead: str) -> None:
+    """Warn, once a process, that a plain run takes `instead` because PoCL cannot compile."""
+    warnings.warn(f"PoCL's compiler does not know this processor (its LLVM predates it); using "
+                  f"{instead}", RuntimeWarning, stacklevel=4)
 
 
 def limit_compute_units(device: cl.Device, compute_units: int | None) -> cl.Device:
@@ -291,7 +325,9 @@ def build_program(context: cl.Context, source: str,
                 log = program.get_build_info(device, cl.program_build_info.LOG)
             except cl.Error:
                 log = ""
-            raise DeviceError(device, "the kernels did not build", log or str(e)) from None
+            log = log or str(e)
+            hint = f" ({UNKNOWN_CPU_HINT})" if UNKNOWN_CPU in log else ""
+            raise DeviceError(device, "the kernels did not build" + hint, log) from None
     log = program.get_build_info(device, cl.program_build_info.LOG) or ""
     if first:
         try:

@@ -9,14 +9,16 @@ Material, Light and SoilGrid (shade.cl), Sky (sky.cl), and the render kernel's s
 (render.cl). tests/test_layout.py checks each dtype's itemsize against the kernel's sizeof, and
 the settings structs' field offsets too.
 
-Imports numpy, and params for the names of the bark patterns (params imports nothing of the
-package): every module of trace/ may import it, and nothing it reads can move.
+Imports numpy, params for the names of the bark patterns (params imports nothing of the
+package) and geometry/leaves.py for the outline images' size: every module of trace/ may
+import it, and nothing it reads can move.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.leaves import OUTLINE_SIZE
 from ..params import BARK_PATTERNS
 
 # ---- the BVH: nodes, triangle blocks, leaves, the traversal stack ----------------------
@@ -76,8 +78,8 @@ def _float4s(dtype: np.dtype) -> int:
 # identity) and a pad. Kernel: Instance (instance.cl).
 INSTANCE = np.dtype([("object_from_world", np.float32, (3, 4)), ("entry", np.int32),
                      ("id", np.int32), ("moves", np.int32), ("pad", np.int32)])
-# A material, in linear light; `outline` is its leaf shape's number in params.LEAF_SHAPES
-# (0: the whole card) plus its leaves per card << OUTLINE_LEAVES_SHIFT, `bark_pattern` its
+# A material, in linear light; `outline` is the number of its outline image among the accel's
+# (geometry/leaves.py; OUTLINE_NONE: the whole card), `bark_pattern` its
 # bark's number (BARK_PATTERN_IDS), in a row of its own. Kernel: Material (material.cl).
 MATERIAL = np.dtype([("color", np.float32, 3), ("ka", np.float32),
                      ("specular_color", np.float32, 3), ("kd", np.float32),
@@ -85,7 +87,7 @@ MATERIAL = np.dtype([("color", np.float32, 3), ("ka", np.float32),
                      ("variation", np.float32),
                      ("noise_scale", np.float32), ("noise_seed", np.uint32), ("soil", np.float32),
                      ("outline", np.int32), ("bark_pattern", np.int32), ("pad", np.int32, 3)])
-OUTLINE_LEAVES_SHIFT = 8
+OUTLINE_NONE = -1
 # A light: (position, 1) for a point light or (direction towards the light, 0) for the sun,
 # then its colour times its intensity, in linear light. No distance falloff. Kernel: Light.
 LIGHT = np.dtype([("where", np.float32, 3), ("is_point", np.float32),
@@ -129,7 +131,7 @@ SKY_SIZE = _float4s(SKY)
 SHARED = {
     "NODE_WIDTH": NODE_WIDTH, "NODE_CHILD_ROW": NODE_CHILD_ROW, "NODE_ROWS": NODE_ROWS,
     "BLOCK_WIDTH": BLOCK_WIDTH, "BLOCK_PRIM_ROW": BLOCK_PRIM_ROW, "BLOCK_ROWS": BLOCK_ROWS,
-    "BLOCK_CUTOUT": BLOCK_CUTOUT, "OUTLINE_LEAVES_SHIFT": OUTLINE_LEAVES_SHIFT,
+    "BLOCK_CUTOUT": BLOCK_CUTOUT, "OUTLINE_NONE": OUTLINE_NONE, "OUTLINE_SIZE": OUTLINE_SIZE,
     "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
     "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0,
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,

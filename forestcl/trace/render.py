@@ -17,9 +17,10 @@ from .accel import BlasCache, Layout, sphere_arrays, two_level
 from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
+from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals
-from ..params import BARK_PATTERNS, LEAF_SHAPES, SOIL_COLOR, Material, check_int
-from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_LEAVES_SHIFT, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
+from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
+from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import Light, Scene, soil_map
@@ -160,17 +161,30 @@ def _packed_lights(lights) -> np.ndarray:
     return packed
 
 
-def _packed_materials(materials) -> np.ndarray:
-    """layout.MATERIAL (M,): each material's record, its colours in linear light."""
+def _outlines(materials) -> tuple[list[int], np.ndarray]:
+    """Each material's outline image's number (OUTLINE_NONE for a whole card) and uint8
+    (N, OUTLINE_SIZE, OUTLINE_SIZE, 2): the distinct outlines' images (geometry/leaves.py), one
+    texel where there are none (a buffer is never empty)."""
+    kinds = [(m.outline, m.leaves_per_card) for m in materials]
+    distinct = list(dict.fromkeys(k for k in kinds if k[0] != "card"))
+    numbers = [distinct.index(k) if k[0] != "card" else OUTLINE_NONE for k in kinds]
+    if not distinct:
+        return numbers, np.zeros((1, 1, 1, 2), np.uint8)
+    return numbers, np.stack([outline_image(*k) for k in distinct])
+
+
+def _packed_materials(materials, outlines: list[int]) -> np.ndarray:
+    """layout.MATERIAL (M,): each material's record, its colours in linear light, its outline
+    image's number from `outlines`."""
     packed = np.zeros(len(materials), MATERIAL)
-    for record, m in zip(packed, materials):
+    for record, m, outline in zip(packed, materials, outlines):
         record["color"], record["ka"] = srgb_to_linear(m.color), m.ka
         record["specular_color"], record["kd"] = srgb_to_linear(m.specular_color), m.kd
         record["ks"], record["shininess"] = m.ks, m.shininess
         record["translucency"], record["variation"] = m.translucency, m.variation
         record["noise_scale"], record["noise_seed"] = m.noise_scale, m.noise_seed
         record["soil"] = m.soil
-        record["outline"] = LEAF_SHAPES.index(m.outline) | m.leaves_per_card << OUTLINE_LEAVES_SHIFT
+        record["outline"] = outline
         record["bark_pattern"] = BARK_PATTERNS.index(m.bark_pattern)
     return packed
 
@@ -181,7 +195,8 @@ class Accel:
     Renderer builds one per scene for rendering, too.
 
     buffers: the device buffers of ACCEL_PARAMS (nodes or spheres, block ranges, triangle
-    blocks, instance records, each triangle's uvs and material id, the materials); root: where the kernels' walk starts, the TLAS's root node or
+    blocks, instance records, each triangle's uvs and material id, the materials and their
+    outline images); root: where the kernels' walk starts, the TLAS's root node or
     layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
     "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
     its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
@@ -242,9 +257,11 @@ class Accel:
                         for name in list(arrays)]
         # Each triangle's uvs and material, in the kernels' numbering, and the materials.
         materials = geometry.materials if isinstance(geometry, (Mesh, InstancedMesh)) else (Material(),)
+        outlines, images = _outlines(materials)
         self.buffers += [renderer.upload("uvs", _vertex_uvs(geometry), self.host_arrays),
                          renderer.upload("material ids", material_ids, self.host_arrays),
-                         renderer.upload("materials", _packed_materials(materials))]
+                         renderer.upload("materials", _packed_materials(materials, outlines)),
+                         renderer.upload("outlines", images)]
         # With `shading` (for rendering), the vertex normals too.
         self.normals = None
         if shading:
