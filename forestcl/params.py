@@ -30,7 +30,7 @@ BARK_PATTERNS = ("flat", "ordinary", "oak", "birch", "spruce", "japanese", "nort
 # The leaf outlines the kernels cut out of a leaf card (kernels/leaf.cl), numbered as there:
 # "card" keeps the whole card (no outline).
 LEAF_SHAPES = ("card", "ovate", "lobed", "serrate", "palmate", "needles")
-MAX_LEAVES_PER_CARD = 8     # leaves (or needle bundles) on one card, a spray as twig cards hold
+MAX_LEAVES_PER_CARD = 64    # leaves (or needle bundles) on one card: a spray, or a twig's mosaic
 
 
 def check_real(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> float:
@@ -203,8 +203,9 @@ class TreeParams:
     scattered up to `leaf_spread` off it, each blade tilted about `leaf_angle` degrees down
     from level (half to one and a half of it; 0 lays them flat).
     Each card holds `leaves_per_card` leaves of `leaf_shape` (LEAF_SHAPES; for "needles",
-    bundles of needles), a spray along a stalk from the card's foot to its tip when more
-    than one; the kernels cut their outlines out of the card.
+    bundles of needles): up to 8, a spray along a stalk from the card's foot to its tip;
+    more, a twig's leaf mosaic, each leaf on its own stalk, pointing away from the twig. The
+    kernels cut their outlines out of the card.
     """
 
     ratio: float = 0.6
@@ -233,7 +234,7 @@ class TreeParams:
     leaf_cluster: int = 5
     leaf_angle: float = 30.0
     leaf_shape: str = "ovate"
-    leaves_per_card: int = 7
+    leaves_per_card: int = 48
     bark_color: tuple = (0.36, 0.25, 0.17)
     leaf_color: tuple = (0.30, 0.55, 0.18)
     bark_pattern: str = "ordinary"
@@ -296,7 +297,7 @@ PRESETS: dict[str, Preset] = {
     "japanese": Preset(
         TreeParams(ratio=0.65, spread=1.5, split_size=3.0, split_decay=0.1, directedness=1.0,
                    width_scale=0.17, flare=0.6, leaves_per_branch=5, leaf_spread=0.5,
-                   leaves_per_card=5, leaf_shape="palmate", bark_color=(0.45, 0.43, 0.40),
+                   leaves_per_card=64, leaf_shape="palmate", bark_color=(0.45, 0.43, 0.40),
                    bark_pattern="japanese", leaf_color=(0.36, 0.56, 0.16)), 250,
         "wide, flat, layered crown on a short trunk: wide spread and fast split decay, "
         "as in the paper's Japanese-style tree"),
@@ -323,13 +324,13 @@ PRESETS: dict[str, Preset] = {
     "birch": Preset(
         TreeParams(ratio=0.7, spread=0.35, split_size=2.2, split_decay=0.02, directedness=0.6,
                    width_scale=0.12, flare=0.3, leaves_per_branch=5, leaf_size=0.9, leaf_angle=40.0,
-                   leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
+                   leaves_per_card=64, leaf_shape="serrate", bark_color=(0.86, 0.84, 0.78),
                    bark_pattern="birch", leaf_color=(0.52, 0.68, 0.22)), 250,
         "slender pale trunk, light open crown of small yellow-green leaves"),
     "oak": Preset(
         TreeParams(ratio=0.55, spread=0.75, split_size=2.0, split_decay=0.0, directedness=0.4,
                    width_scale=0.15, radius_exponent=2.6, flare=0.9, taper=0.7, leaves_per_branch=4,
-                   leaves_per_card=5, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
+                   leaves_per_card=48, leaf_shape="lobed", bark_color=(0.28, 0.22, 0.17),
                    bark_pattern="oak", leaf_color=(0.22, 0.40, 0.12)), 300,
         "thick trunk and a broad, dense, dark crown"),
     "autumn": Preset(

@@ -45,7 +45,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +73,7 @@ class Config:
     accel: str = DEFAULT_ACCEL        # a registry.ACCELS name, "-" for another engine
     compute_units: int = 1
     work_group_size: int | None = 64
-    device: str = "pocl"              # a --device name fragment: which OpenCL implementation
+    device: str = field(default_factory=lambda: default_device())   # a --device name fragment
     build: str = DEFAULT_BUILDER      # forestcl's BVH builder (registry.BUILDERS)
     task: str = "rays"                # "rays": the stored rays; "render": the whole image
     tree: str = ""                    # the checkout whose forestcl traces ("": this one)
@@ -401,16 +401,27 @@ def machine_scaling(workers: int, loops: int = 15_000_000) -> float:
     return workers * min(wall(1) for _ in range(2)) / min(wall(workers) for _ in range(2))
 
 
+def device_name(d) -> str:
+    """The --device name fragment of device d."""
+    platform = d.platform.name
+    if "Portable Computing Language" in platform:
+        return "pocl"
+    return "intel" if "Intel" in platform else f"{d.platform.vendor.split()[0]}"
+
+
+def default_device() -> str:
+    """The name fragment of a plain run's device: PoCL's, where its compiler works here."""
+    from forestcl.trace.device import choose_device
+    return device_name(choose_device())
+
+
 def other_implementations() -> list[str]:
-    """Name fragments of the OpenCL devices other than PoCL's and Oclgrind's, one per device."""
-    from forestcl.trace.device import all_devices
-    found = []
-    for _, _, d in all_devices():
-        platform = d.platform.name
-        if "Portable Computing Language" in platform or "Oclgrind" in platform:
-            continue
-        found.append("intel" if "Intel" in platform else f"{d.platform.vendor.split()[0]}")
-    return found
+    """Name fragments of the OpenCL devices other than the default and Oclgrind that compile
+    here, one per device."""
+    from forestcl.trace.device import all_devices, compiles
+    return [device_name(d) for _, _, d in all_devices()
+            if device_name(d) != default_device() and "Oclgrind" not in d.platform.name
+            and compiles(d)]
 
 
 def device_compute_units() -> int:
@@ -541,7 +552,7 @@ def main(argv=None) -> None:
               for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
     for r in rows:
         base = one_cu.get((r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]))
-        ours = r["engine"] == "forestcl" and r["device"] == "pocl"
+        ours = r["engine"] == "forestcl" and r["device"] == default_device()
         r["speedup_vs_1cu"] = base / r["time_s"] if base and ours else ""
 
     embree = rate(rows, sweep="baseline")
@@ -568,10 +579,10 @@ def main(argv=None) -> None:
         f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
     for r in rows:
         if r["sweep"] == "implementations":
-            pocl = bvh_all     # PoCL on all compute units, the same work-group size
-            figures += (f"\n- {r['device']} / PoCL, {all_cu} compute units, work-group size "
-                        f"{r['work_group_size']}: {r['mrays_per_s']:.2f} / {pocl:.2f} Mrays/s = "
-                        f"{r['mrays_per_s'] / pocl:.2f}")
+            ours = bvh_all     # the default device on all compute units, the same work-group size
+            figures += (f"\n- {r['device']} / {default_device()}, {all_cu} compute units, "
+                        f"work-group size {r['work_group_size']}: {r['mrays_per_s']:.2f} / "
+                        f"{ours:.2f} Mrays/s = {r['mrays_per_s'] / ours:.2f}")
     if ceiling:
         figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
                     f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "

@@ -18,9 +18,11 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pyopencl as cl
 import pytest
 
 from forestcl import Camera, DeviceError, Forest, Renderer, Scene
+from forestcl.trace import device as devices
 from forestcl.trace.device import all_devices, choose_device
 from forestcl.trace.selftest import still_life, still_life_scene
 
@@ -30,13 +32,25 @@ def has(fragment: str) -> bool:
 
 
 def others() -> list[str]:
-    """P:D of every device but PoCL's and Oclgrind's: Intel's CPU runtime, a GPU's driver."""
+    """P:D of every device but the default (PoCL's, where its compiler works on this processor)
+    and Oclgrind's: Intel's CPU runtime, a GPU's driver; PoCL's, where it does not."""
+    default = choose_device()
     return [f"{i}:{j}" for i, j, d in all_devices()
-            if not any(name in d.platform.name for name in ("Portable Computing Language", "Oclgrind"))]
+            if d != default and "Oclgrind" not in d.platform.name]
 
 
 other = pytest.mark.parametrize("device", others() or [pytest.param(None, marks=pytest.mark.skip(
-    reason="no OpenCL implementation but PoCL's and Oclgrind's (pip install '.[devices]' adds Intel's)"))])
+    reason="no OpenCL implementation but the default and Oclgrind (pip install '.[devices]' adds Intel's)"))])
+
+
+def usable(device: str) -> bool:
+    """Whether `device` compiles here; where not (PoCL on a processor newer than its LLVM), a
+    Renderer on it must say so, and the comparison has nothing to compare."""
+    if devices.compiles(choose_device(device)):
+        return True
+    with pytest.raises(devices.DeviceError, match="LLVM predates this processor"):
+        Renderer(device=device)
+    return False
 oclgrind = pytest.mark.skipif(not has("oclgrind"), reason="Oclgrind is not installed "
                                                           "(pip install '.[devices]')")
 
@@ -100,8 +114,14 @@ def test_selftest_trusts_pocl_and_not_a_leaky_kernel(tmp_path):
 
 def test_device_name_fragments():
     default = choose_device()
-    assert "Portable Computing Language" in default.platform.name
-    assert choose_device("pocl") == default and choose_device("POCL") == default
+    pocl = choose_device("pocl")
+    assert choose_device("POCL") == pocl and "Portable Computing Language" in pocl.platform.name
+    # A plain run takes PoCL where its compiler works, else the first CPU device whose does.
+    if devices.compiles(pocl):
+        assert default == pocl
+    else:
+        assert default.type == cl.device_type.CPU and devices.compiles(default)
+        assert "Oclgrind" not in default.platform.name
     with pytest.raises(ValueError, match="name fragment of one of"):
         choose_device("no such device anywhere")
     if len(all_devices()) > 1:        # every platform's version names OpenCL
@@ -111,9 +131,14 @@ def test_device_name_fragments():
 
 def test_forestcl_device_names_the_default_device():
     code = "from forestcl import Renderer; print(Renderer().device.platform.name)"
-    env = {**os.environ, "FORESTCL_DEVICE": "pocl"}
+    # An implementation other than the default that compiles here.
+    name, platform = next((n, p) for n, p in (("pocl", "Portable"), ("intel", "Intel"),
+                                               ("oclgrind", "Oclgrind"))
+                          if has(n) and choose_device(n) != choose_device() and
+                          devices.compiles(choose_device(n)))
+    env = {**os.environ, "FORESTCL_DEVICE": name}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    assert r.returncode == 0 and "Portable Computing Language" in r.stdout
+    assert r.returncode == 0 and platform in r.stdout
     env["FORESTCL_DEVICE"] = "no such device"
     r = subprocess.run([sys.executable, "-m", "forestcl", "render", "-o", "x.png"],
                        capture_output=True, text=True, env=env)
@@ -147,7 +172,9 @@ def bark_close_up() -> Scene:
 
 
 @other
-def test_other_implementations_agree_with_pocl(forest, device):
+def test_other_implementations_agree_with_the_default(forest, device):
+    if not usable(device):
+        return
     pocl, other_device = Renderer(), Renderer(device=device)
     scenes = [still_life_scene(still_life(), width=192, height=128),
               Scene(forest, width=320, height=180, sky="daylight", spp=2), bark_close_up()]
@@ -169,7 +196,7 @@ def test_other_implementations_agree_with_pocl(forest, device):
     for size in (1, 16, 64):
         np.testing.assert_array_equal(reference, Renderer(device=device, work_group_size=size).render(scene))
     r = selftest("--device", device)
-    assert r.returncode == 0 and "PoCL:" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "default device:" in r.stdout, r.stdout + r.stderr
 
 
 def leaf_cards_before_a_wall():
@@ -197,8 +224,10 @@ def leaf_cards_before_a_wall():
 
 @other
 def test_leaf_outlines_cut_the_same_rays_on_other_implementations(device):
-    """The outlines use only maths every implementation rounds alike: the same hits, to the
-    triangle, for every shape, on every accel, and for every work-group size."""
+    """The outlines are cut in integers, which every implementation rounds alike: the same
+    hits, to the triangle, for every shape, on every accel, and for every work-group size."""
+    if not usable(device):
+        return
     mesh, o, d = leaf_cards_before_a_wall()
     for accel in ("bvh", "spheres"):
         reference = Renderer(accel=accel).prepare(mesh).intersect(o, d)[1]
@@ -272,11 +301,13 @@ def test_oclgrind_passes_the_selftest():
     # Its own compiler and interpreter: the same hits and pixels as PoCL and a float64 reference.
     r = selftest("--device", "oclgrind")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "this device can be trusted" in r.stdout and "PoCL:" in r.stdout
+    assert "this device can be trusted" in r.stdout and "default device:" in r.stdout
 
 
 @other
 def test_the_device_builder_gives_the_same_tree_on_other_implementations(device):
+    if not usable(device):
+        return
     # Integer sorting and clustering, float maths without contraction: no room for rounding
     # to differ, so another implementation must build PoCL's tree to the byte.
     forest = Forest.generate(5, bounds=((-12, -12), (12, 12)), seed=4, iterations=100)

@@ -161,7 +161,7 @@ def test_the_outline_image_is_the_outline():
     centres = (np.arange(OUTLINE_SIZE, dtype=np.float32) + 0.5) / OUTLINE_SIZE
     u, v = np.meshgrid(centres, centres)
     for shape in LEAF_SHAPES[1:]:
-        for leaves in (1, 2, 5, 8):
+        for leaves in (1, 2, 5, 8, 9, 48, 64):
             coverage = outline_image(shape, leaves)[..., 0]
             margin, _ = leaf_point(shape, leaves, u, v)
             clear = (coverage < 64) | (coverage > 191)
@@ -179,7 +179,7 @@ def test_every_device_cuts_a_card_where_its_image_says(where):
     r = Renderer(device=where)
     rng = np.random.default_rng(5)
     for shape in LEAF_SHAPES[1:]:
-        for leaves in (1, 5, 8):
+        for leaves in (1, 5, 8, 48):
             material = Material(color=LEAF.color, outline=shape, leaves_per_card=leaves)
             prepared = r.prepare(wall_scene(material))
             coverage = outline_image(shape, leaves)[..., 0]

@@ -55,12 +55,14 @@ def test_byte_identical_for_every_setting(still_life, reference, settings):
 @pytest.mark.parametrize("threads", [1, 2])
 def test_byte_identical_for_every_thread_count(reference, tmp_path, threads):
     # PoCL 3 spreads even a sub-device's work over all its threads; a process whose pool
-    # is capped is the real test of scheduling independence.
+    # is capped is the real test of scheduling independence (PoCL's pool, or Intel's TBB
+    # workers where Intel's runtime is the default device).
     out = tmp_path / "image.npy"
     script = (f"import sys, numpy as np; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
               f"import test_render as t; from forestcl import Renderer; "
               f"np.save({str(out)!r}, Renderer().render(t.still_life_scene(t.make_still_life())))")
-    env = {**os.environ, "POCL_MAX_PTHREAD_COUNT": str(threads)}
+    env = {**os.environ, "POCL_MAX_PTHREAD_COUNT": str(threads),
+           "CL_CONFIG_CPU_TBB_NUM_WORKERS": str(threads)}
     subprocess.run([sys.executable, "-c", script], env=env, check=True)
     np.testing.assert_array_equal(np.load(out), reference)
 

@@ -67,7 +67,7 @@ MORE_TREE_PARAMS = {
     "leaf_width": "leaf card width over its length (narrow for needles)",
     "leaf_shape": "the leaf's outline, cut out of each card",
     "bark_pattern": "the bark drawn over its colour, flat for none",
-    "leaves_per_card": "leaves (or needle bundles) on a card, a spray along a stalk when more than one",
+    "leaves_per_card": "leaves (or needle bundles) on a card: up to 8 a spray along a stalk, more a twig's leaf mosaic",
 }
 
 

@@ -86,7 +86,7 @@ SLIDERS = {
     "leaves_per_branch": (0, 40, 1), "leaf_size": (0.05, 3, 0.05), "leaf_spread": (0, 3, 0.05),
     "apical_dominance": (0, 0.99, 0.01), "phyllotaxis": (0, 359.5, 0.5), "whorl_size": (1, 8, 1),
     "leaf_width": (0.02, 1, 0.01), "leaf_orders": (1, 8, 1), "leaf_cluster": (1, 16, 1),
-    "leaf_angle": (0, 90, 1), "leaves_per_card": (1, 8, 1),
+    "leaf_angle": (0, 90, 1), "leaves_per_card": (1, 64, 1),
     "terrain_height": (0, 3000, 1), "terrain_resolution": (1, 512, 1), "max_slope": (0, 90, 1),
     "sun_elevation": (0, 90, 1), "sun_azimuth": (0, 360, 1), "sun_size": (0, 10, 0.1),
     "sun_samples": (1, 64, 1), "sky_samples": (0, 32, 1), "fov": (5, 120, 1), "fog": (0, 0.1, 0.001),

@@ -2,14 +2,15 @@
 
 A card's outline is defined here once, in float32 numpy: each leaf's shape in its own frame
 (`_leaf_shape`) and the layout of a card's leaves (`card_layout`): one leaf filling the card,
-or a spray of up to MAX_LEAVES_PER_CARD along a stalk, as a game engine's twig cards do.
+a spray of up to SPRAY_LEAVES along a stalk, or more as a twig's leaf mosaic (up to
+MAX_LEAVES_PER_CARD), as a game engine's twig cards hold them.
 `outline_image` rasterizes it into OUTLINE_SIZE x OUTLINE_SIZE texels of (coverage, vein);
 the kernels (kernels/leaf.cl) cut each card where the interpolated coverage is over half and
 shade its veins from it, so a card costs the same whatever it holds, and the exported alpha
 textures (`outline_texture`) are that same image.
 
-Imports params and files (the drawn images are cached on disk); nothing from model/, trace/
-or app/.
+Imports params, hashing (the mosaic's small variations) and files (the drawn images are
+cached on disk); nothing from model/, trace/ or app/.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import write_atomic
+from ..hashing import hash_uniform, mix64
 from ..params import LEAF_SHAPES, MAX_LEAVES_PER_CARD, check_choice, check_int
 
 F = np.float32
@@ -121,6 +123,14 @@ SPRAY_TERMINAL, LATERAL_LENGTH = F(0.55), F(0.5)
 LATERAL_SIN, LATERAL_COS = F(0.8191520), F(0.5735764)        # 55 degrees
 SPRAY_LEAF_WIDTH = F(0.6)
 STALK_WIDTH = F(0.012)
+SPRAY_LEAVES = 8
+# A leaf mosaic, a twig card of more leaves than a spray holds: leaves MOSAIC_SPREAD /
+# sqrt(leaves) of the card long, MOSAIC_STEP of that apart, over an oval of half-axes
+# MOSAIC_OVAL about MOSAIC_MIDDLE; the twig up the card's axis to MOSAIC_TWIG.
+MOSAIC_SPREAD, MOSAIC_STEP = 1.15, 0.62
+MOSAIC_MIDDLE, MOSAIC_OVAL = (0.5, 0.56), (0.46, 0.42)
+MOSAIC_TWIG = 0.9
+MOSAIC_SALT = 0x6C656166      # "leaf"
 
 
 class Frame:
@@ -145,9 +155,13 @@ class Frame:
         return lo[0], lo[1], hi[0], hi[1]
 
 
+@functools.lru_cache(maxsize=None)
 def card_layout(leaves: int) -> tuple[list[Frame], list[Frame]]:
-    """(leaf frames, stalk frames) of a card of `leaves` leaves: one filling it, or a spray."""
+    """(leaf frames, stalk frames) of a card of `leaves` leaves: one filling it, a spray of up
+    to SPRAY_LEAVES, or a twig's leaf mosaic of more."""
     leaves = check_int("leaves_per_card", leaves, 1, MAX_LEAVES_PER_CARD)
+    if leaves > SPRAY_LEAVES:
+        return _mosaic(leaves)
     if leaves == 1:
         return [Frame((0.5, 0.0), (0.0, 1.0), (1.0, 0.0), 1.0, 0.5)], []
     up, right = (F(0.0), F(1.0)), (F(1.0), F(0.0))
@@ -160,6 +174,40 @@ def card_layout(leaves: int) -> tuple[list[Frame], list[Frame]]:
                             (LATERAL_COS, -side * LATERAL_SIN), LATERAL_LENGTH,
                             F(0.5) * SPRAY_LEAF_WIDTH * LATERAL_LENGTH))
     return frames, [Frame((0.5, 0.0), up, right, SPRAY_TERMINAL, STALK_WIDTH)]
+
+
+def _mosaic(leaves: int) -> tuple[list[Frame], list[Frame]]:
+    """A twig of `leaves` leaves spread as a leaf mosaic: their centres on a hexagonal lattice,
+    the `leaves` points nearest the middle of an oval over the card, each leaf pointing away
+    from where its petiole leaves the twig, below it on the card's axis; sizes and angles
+    vary a little, by a hash of the count and the leaf's place."""
+    size = MOSAIC_SPREAD / np.sqrt(leaves)
+    step = MOSAIC_STEP * size
+    rows, cols = np.meshgrid(np.arange(-40, 41), np.arange(-40, 41), indexing="ij")
+    x = 0.5 + (cols + 0.5 * (rows & 1)) * step
+    y = MOSAIC_MIDDLE[1] + rows * step * np.sqrt(0.75)
+    oval = ((x - MOSAIC_MIDDLE[0]) / MOSAIC_OVAL[0]) ** 2 + ((y - MOSAIC_MIDDLE[1]) / MOSAIC_OVAL[1]) ** 2
+    nearest = np.argsort(oval.ravel(), kind="stable")[:leaves]
+    jitter = hash_uniform(mix64(np.uint64(leaves) * np.uint64(MOSAIC_SALT) + nearest.astype(np.uint64)), 4)
+    frames = []
+    stalks = [Frame((0.5, 0.0), (0.0, 1.0), (1.0, 0.0), MOSAIC_TWIG, STALK_WIDTH)]
+    for (cx, cy), (jx, jy, turn, grow) in zip(np.column_stack([x.ravel(), y.ravel()])[nearest], jitter):
+        centre = np.array([cx + 0.3 * (jx - 0.5) * step, cy + 0.3 * (jy - 0.5) * step])
+        hang = np.array([0.5, np.clip(centre[1] - 0.9 * abs(centre[0] - 0.5), 0.03, MOSAIC_TWIG)])
+        out = centre - hang
+        angle = np.arctan2(out[0], out[1]) if np.hypot(*out) > 1e-3 else 0.0
+        angle += 0.5 * (turn - 0.5)
+        along = np.array([np.sin(angle), np.cos(angle)])
+        length = size * (0.85 + 0.25 * grow)
+        base = centre - 0.5 * length * along
+        frames.append(Frame(base, along, (along[1], -along[0]), length,
+                            0.5 * SPRAY_LEAF_WIDTH * length))
+        petiole = base - hang
+        reach = np.hypot(*petiole)
+        if reach > 1e-3:
+            stalks.append(Frame(hang, petiole / reach, (petiole[1] / reach, -petiole[0] / reach),
+                                reach, 0.4 * STALK_WIDTH))
+    return frames, stalks
 
 
 def _stalk(x, y):

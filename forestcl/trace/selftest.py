@@ -6,7 +6,8 @@ Checks, each against something that does not depend on the device:
                outside, all hit (the test of Woop, Benthin and Wald lets none slip through)
   reference    rays on a still life agree with a float64 brute-force test in numpy
   determinism  the same image bytes for several work-group sizes and every accel mode
-  PoCL         (for another device) the image within a few levels of PoCL's CPU device
+  default device  (for another device) the image within a few levels of the plain run's
+               device's: PoCL's CPU device, where its compiler works on this processor
 
 Imports render.py, scene.py, geometry/ and params; nothing of app/.
 """
@@ -21,6 +22,7 @@ import trimesh
 
 from ..geometry.mesh import Mesh, flat_normals, smooth_normals
 from ..params import BARK, GROUND, LEAF, Material
+from . import device as devices
 from .render import Renderer
 from .scene import Camera, Light, Scene, SunLight
 
@@ -28,7 +30,7 @@ MATERIALS = (Material(color=(0.45, 0.3, 0.2), ks=0.1, shininess=12.0),
              Material(color=(0.3, 0.6, 0.2), ka=0.3, kd=0.7, ks=0.4, shininess=40.0),
              Material(color=(0.5, 0.55, 0.35), ka=0.3, kd=0.7, ks=0.0))
 # Another implementation's rounding may move an edge or a shadow by a pixel: at most this share
-# of pixels may differ from PoCL's by more than 2 levels.
+# of pixels may differ from the default device's by more than 2 levels.
 PIXEL_TOLERANCE = 1e-3
 
 
@@ -155,18 +157,19 @@ def _determinism(renderer: Renderer, scene: Scene) -> tuple[Check, np.ndarray]:
                  if not differ else f"images differ with {'; '.join(differ)}"), reference
 
 
-def _against_pocl(device, image: np.ndarray, scene: Scene) -> Check | None:
-    if "Portable Computing Language" in device.platform.name:
+def _against_default(device, image: np.ndarray, scene: Scene) -> Check | None:
+    """The image against the plain run's device's (PoCL's CPU device where its compiler
+    works): None when that is the device under test."""
+    default = devices.choose_device()
+    if default == device:
         return None
-    try:
-        pocl = Renderer(device="pocl")
-    except ValueError:
-        return None
-    diff = np.abs(pocl.render(scene).astype(int) - image).max(axis=2)
+    theirs = Renderer(device=default).render(scene)
+    diff = np.abs(theirs.astype(int) - image).max(axis=2)
     share = float((diff > 2).mean())
-    return Check("PoCL", share <= PIXEL_TOLERANCE,
-                 f"{share:.3%} of pixels more than 2 levels from PoCL's (at most "
-                 f"{PIXEL_TOLERANCE:.1%} allowed), largest difference {int(diff.max())}")
+    return Check("default device", share <= PIXEL_TOLERANCE,
+                 f"{share:.3%} of pixels more than 2 levels from {default.name.strip()} "
+                 f"[{default.platform.name.strip()}]'s (at most {PIXEL_TOLERANCE:.1%} allowed), "
+                 f"largest difference {int(diff.max())}")
 
 
 def run(device=None) -> tuple[Renderer, list[Check]]:
@@ -177,7 +180,7 @@ def run(device=None) -> tuple[Renderer, list[Check]]:
     checks = [_watertight(renderer), _reference(renderer, mesh)]
     determinism, image = _determinism(renderer, scene)
     checks.append(determinism)
-    pocl = _against_pocl(renderer.device, image, scene)
-    if pocl is not None:
-        checks.append(pocl)
+    default = _against_default(renderer.device, image, scene)
+    if default is not None:
+        checks.append(default)
     return renderer, checks
