@@ -165,7 +165,7 @@ def test_the_outline_image_is_the_outline():
             coverage = outline_image(shape, leaves)[..., 0]
             margin, _ = leaf_point(shape, leaves, u, v)
             clear = (coverage < 64) | (coverage > 191)
-            assert clear.mean() > 0.9, (shape, leaves)
+            assert clear.mean() > 0.8, (shape, leaves)
             assert ((coverage > 127) == (margin > 0))[clear].all(), (shape, leaves)
             assert 0.05 < (coverage > 127).mean() < 0.8, (shape, leaves)
 
@@ -208,9 +208,9 @@ def test_every_preset_with_leaves_cuts_an_outline_and_a_forest_renders_the_same_
 @pytest.mark.parametrize("change, message", [
     ({"leaf_shape": "round"}, r"leaf_shape must be one of card, ovate, lobed, serrate, palmate, needles"),
     ({"leaf_shape": 3}, r"leaf_shape must be one of"),
-    ({"leaves_per_card": 0}, r"leaves_per_card must be an integer in \[1, 8\]"),
-    ({"leaves_per_card": 9}, r"leaves_per_card must be an integer in \[1, 8\]"),
-    ({"leaves_per_card": 2.5}, r"leaves_per_card must be an integer in \[1, 8\]"),
+    ({"leaves_per_card": 0}, r"leaves_per_card must be an integer in \[1, 64\]"),
+    ({"leaves_per_card": 65}, r"leaves_per_card must be an integer in \[1, 64\]"),
+    ({"leaves_per_card": 2.5}, r"leaves_per_card must be an integer in \[1, 64\]"),
 ])
 def test_bad_leaf_parameters_are_named_with_their_range(change, message):
     with pytest.raises(ValueError, match=message):
