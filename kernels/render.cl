@@ -37,9 +37,10 @@ typedef struct {
     int n_sky, pad0, pad1, pad2;
 } SkyLight;
 
-/* Rays per pixel (at the offsets `samples`) and bounces per path (0: the hit alone). */
+/* Rays per pixel (at the offsets `samples`), bounces per path (0: the hit alone), and the
+ * samples this pass traces: first_sample .. end_sample - 1. */
 typedef struct {
-    int n_samples, bounces, pad0, pad1;
+    int n_samples, bounces, first_sample, end_sample;
 } Sampling;
 
 /* The buffers that shading reads beside the accel's (shade.cl's Shading and Soil): each
@@ -58,15 +59,20 @@ typedef struct {
 #define SALT_BOUNCE_ANGLE 0xcc9e2d51u    /* and its second */
 
 /* One work-item per pixel of the range first .. end - 1 of the window of the image, in TILE x
- * TILE squares: n_samples pinhole camera rays through the pixel at the fixed offsets `samples`
- * (in [0, 1) of the pixel), each followed as a path of `bounces` bounces (0: the hit alone),
- * shaded (and fogged) or given the sky's colour, clamped and averaged in linear light, then
- * encoded as 8-bit sRGB (srgb_levels, srgb_buckets: see srgb_code); and the number of rays
- * traced for the pixel (primary, shadow, sky and bounce) for the statistics, both row by row in
- * the window. A pixel's colour depends on its place in the whole image alone, so windows put
- * together are the whole image, byte for byte. The global size may be padded up to a multiple
- * of the work-group size; the extra work-items do nothing. Each sample's sky rays are keyed by
- * a hash of the pixel's place in the whole image and the sample's number, for the same reason.
+ * TILE squares: the pass's pinhole camera rays through the pixel (samples first_sample ..
+ * end_sample - 1 of n_samples, at the fixed offsets `samples`, in [0, 1) of the pixel), each
+ * followed as a path of `bounces` bounces (0: the hit alone), shaded (and fogged) or given the
+ * sky's colour, clamped and added in linear light to the earlier passes' sum (`sums`, which a
+ * pass before the last keeps for the next), then the mean so far encoded as 8-bit sRGB
+ * (srgb_levels, srgb_buckets: see srgb_code); and the number of rays traced for the pixel
+ * (primary, shadow, sky and bounce) for the statistics, all row by row in the window. The sum
+ * goes from sample to sample in the same order however the samples are cut into passes, so
+ * the last pass's picture is the one a single pass gives, byte for byte. A pixel's colour
+ * depends on its place in the whole image alone, so windows put together are the whole
+ * image, byte for byte. The global size may be padded up to a multiple of the work-group
+ * size; the extra work-items do nothing. Each sample's random choices are keyed by a hash of
+ * the pixel's place in the whole image and the sample's number, for the same reason, and so
+ * that no pass repeats another's.
  *
  * The arguments, in the order forestcl/trace/render.py's RENDER_ARGS names them: the accel,
  * the shading buffers and settings, the soil grid, the sky's buffers and light, the camera, the
@@ -76,7 +82,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
                    const Camera camera, __global const float2 *samples, const Sampling sampling,
                    __global const float *srgb_levels, __global const uchar *srgb_buckets,
                    const Window window, const int first, const int end, __global uchar4 *image,
-                   __global int *rays)
+                   __global float4 *sums, __global int *rays)
 {
     const int q = first + (int)get_global_id(0);
     if (q >= end)
@@ -104,9 +110,15 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     /* The angle a pixel spans: up reaches the image's top edge at unit distance. */
     const float pixel_angle = 2.0f * length(up.xyz) / (float)camera.height;
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ SALT_PIXEL_ROW));
+    const int first_sample = sampling.first_sample, end_sample = sampling.end_sample;
     float3 sum = 0.0f;
-    int extra_rays = 0;    /* shadow, sky and bounce rays */
-    for (int s = 0; s < n_samples; s++) {
+    int pixel_rays = 0;    /* primary, shadow, sky and bounce rays */
+    if (first_sample > 0) {
+        sum = sums[p].xyz;
+        pixel_rays = rays[p];
+    }
+    int extra_rays = 0;    /* this pass's shadow, sky and bounce rays */
+    for (int s = first_sample; s < end_sample; s++) {
         const float sx = 2.0f * ((float)x + samples[s].x) / (float)camera.width - 1.0f;
         const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)camera.height;
         const Ray primary = make_ray(eye.xyz, unit3(forward.xyz + sx * right.xyz + sy * up.xyz));
@@ -148,11 +160,13 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             c = fogged(sky, fog, primary.org, primary.dir, first_t, c);
         sum += min(c, 1.0f);   /* clamp first: an edge against a bright sky blends evenly */
     }
-    const float3 c = sum / (float)n_samples;
+    const float3 c = sum / (float)end_sample;
     image[p] = (uchar4)(srgb_code(srgb_levels, srgb_buckets, c.x),
                         srgb_code(srgb_levels, srgb_buckets, c.y),
                         srgb_code(srgb_levels, srgb_buckets, c.z), 255);
-    rays[p] = n_samples + extra_rays;
+    if (end_sample < n_samples)
+        sums[p] = (float4)(sum, 0.0f);
+    rays[p] = pixel_rays + (end_sample - first_sample) + extra_rays;
 }
 
 #endif  /* FORESTCL_RENDER_CL */

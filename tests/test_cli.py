@@ -229,7 +229,7 @@ def test_sky_fog_and_samples_from_flags_and_config(tmp_path):
 
 
 SKY_BAD = [
-    (["--sky", "night"], "--sky"), (["--spp", "0"], "--spp"), (["--spp", "65"], "--spp"),
+    (["--sky", "night"], "--sky"), (["--spp", "0"], "--spp"), (["--spp", "4097"], "--spp"),
     (["--sun-elevation", "91"], "--sun-elevation"), (["--sun-elevation", "-5"], "--sun-elevation"),
     (["--sun-azimuth", "361"], "--sun-azimuth"), (["--fog", "-0.1"], "--fog"),
     (["--fog", "thick"], "--fog"), (["--fog-falloff", "11"], "--fog-falloff"),

@@ -270,3 +270,23 @@ def test_device_settings_make_a_new_renderer_with_the_same_picture(client):
     assert stages[0] == "kernel build" and "build" in stages and got[-1][0] == "done"
     np.testing.assert_array_equal(picture(client, dict(got)["final"]["url"]), picture(client, bvh["url"]))
     assert "--work-group-size=16 --accel=flat" in client.get("/api/export/command.txt").text
+
+
+def test_a_final_of_several_passes_is_refined_pass_by_pass(client, renderer):
+    # 130 samples take three passes: the draft, then the picture after the first and the second
+    # pass, then the final, whose rows the progress counts once per pass.
+    job = submit(client, spp="130", width="48", height="27")
+    got = events(client, job)
+    names = [name for name, _ in got]
+    assert names.count("draft") == 3 and names.index("final") > max(
+        i for i, name in enumerate(names) if name == "draft")
+    refined = [d for name, d in got if name == "draft"][1:]
+    assert [d["url"].split("?")[1] for d in refined] == ["samples=43", "samples=86"]
+    rows = [d["done"] for name, d in got if name == "progress" and d["stage"] == "render final"]
+    assert rows[-1] == 27 * 3 and all(d["total"] == 27 * 3 for name, d in got
+                                      if name == "progress" and d["stage"] == "render final")
+    final = picture(client, dict(got)["final"]["url"])
+    latest = picture(client, refined[-1]["url"])     # the last pass's picture replaced the first's
+    assert latest.shape == final.shape and not np.array_equal(latest, final)
+    recipe = Recipe.from_dict({**SMALL, "spp": "130", "width": "48", "height": "27"})
+    np.testing.assert_array_equal(final, renderer.render(recipe.make_scene(recipe.make_forest())))

@@ -236,7 +236,7 @@ def test_sun_from_angles():
     (lambda m: Scene(m, lights=[Light((0, 5, 0))], sky="daylight"), "SunLight"),
     (lambda m: Scene(m, sky="night"), "sky must be one of"),
     (lambda m: Scene(m, spp=0), "spp"),
-    (lambda m: Scene(m, spp=65), "spp"),
+    (lambda m: Scene(m, spp=4097), "spp"),
     (lambda m: Scene(m, fog=0.1), "Fog"),
     (lambda m: Fog(-1.0), "fog density"),
     (lambda m: Fog(0.1, falloff=-1.0), "fog falloff"),

@@ -48,6 +48,7 @@ from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, dests, run
 from .recipe import Recipe, recipe_parser
 from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
+from ..trace.scene import sample_passes
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 DEVICE_SETTINGS = ("compute_units", "work_group_size", "accel", "build")
@@ -279,18 +280,28 @@ class RenderWorker:
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not request.preview else ()):
             t = time.perf_counter()
             scene = r.make_scene(mesh)
-            report, rows = self._progress(request, f"render {kind}", r.height), 0
+            # The renderer reports each pass's rows (more than PASS_SPP samples take passes).
+            passes = len(sample_passes(r.spp))
+            report, rows = self._progress(request, f"render {kind}", r.height * passes), 0
 
             def bands(n):             # the renderer says how many rows each band finished
                 nonlocal rows
                 rows += n
                 report(rows)
-            image = self._renderer.render(scene, progress=bands)
-            request.pictures[kind] = _png(image)
-            camera = scene.camera
-            request.emit(kind, url=f"/api/jobs/{request.id}/{kind}.png", width=r.width,
-                         height=r.height, camera=list(camera.position), look_at=list(camera.look_at),
-                         seconds=round(time.perf_counter() - t, 3))
+
+            def show(event, picture, image, query=""):
+                request.pictures[picture] = _png(image)
+                camera = scene.camera
+                request.emit(event, url=f"/api/jobs/{request.id}/{picture}.png{query}", width=r.width,
+                             height=r.height, camera=list(camera.position),
+                             look_at=list(camera.look_at), seconds=round(time.perf_counter() - t, 3))
+
+            def refined(image, samples):   # a final of several passes shows each as a draft
+                self._check(request)
+                show("draft", "refined", image, f"?samples={samples}")
+            image = self._renderer.render(scene, progress=bands,
+                                          refined=refined if kind == "final" else None)
+            show(kind, kind, image)
         self.shown = (scene_recipe, request.pictures["final" if not request.preview else "draft"], mesh,
                       request.device)
 

@@ -38,7 +38,7 @@ from .. import __version__
 from ..image import save_png
 from ..trace.device import kernel_digest
 from ..trace.registry import DEFAULT_ACCEL, DEFAULT_BUILDER
-from ..trace.scene import Camera
+from ..trace.scene import Camera, sample_passes
 from .recipe import Recipe
 
 FRAME_NAME = "frame_{:04d}.png"
@@ -251,39 +251,52 @@ def task_label(task: dict) -> str:
 
 
 def render_task(task: dict, renderer: FrameRenderer,
-                rows: Callable[[int], Callable[[int], None] | None] | None = None) -> list[dict]:
-    """Render a task's items: [{"frame", "window", "image", "seconds"}, ...]; `rows(frame)`,
-    where given, is the progress callback for an item of that frame."""
+                rows: Callable[[dict], Callable[[int], None] | None] | None = None) -> list[dict]:
+    """Render a task's items: [{"frame", "window", "image", "seconds"}, ...]; `rows(item)`,
+    where given, is the progress callback for the item."""
     recipe = Recipe.from_dict(task["recipe"])
     out = []
     for item in task["items"]:
         start = time.perf_counter()
         image = renderer.render(recipe, item["shot"], window=tuple(item["window"]),
-                                progress=rows(item["frame"]) if rows else None)
+                                progress=rows(item) if rows else None)
         out.append({"frame": item["frame"], "window": item["window"], "image": image,
                     "seconds": time.perf_counter() - start})
     return out
 
 
 class _RowBars:
-    """A "rendering" bar per frame on a terminal, over the rows of all its tiles."""
+    """A "rendering" bar per frame on a terminal, over the rows of all its tiles in every pass
+    (a tile's rows come once per pass: Renderer.render), with the tile's pass beside it when
+    there are several."""
 
     def __init__(self, tasks: list[dict]):
         self.rows: dict[int, int] = {}
+        self.passes: dict[int, int] = {}
         for task in tasks:
+            passes = len(sample_passes(Recipe.from_dict(task["recipe"]).spp))
             for item in task["items"]:
                 x0, y0, x1, y1 = item["window"]
-                self.rows[item["frame"]] = self.rows.get(item["frame"], 0) + y1 - y0
+                self.rows[item["frame"]] = self.rows.get(item["frame"], 0) + (y1 - y0) * passes
+                self.passes[item["frame"]] = passes
         self.bar, self.frame = None, None
 
-    def __call__(self, frame: int):
+    def __call__(self, item: dict):
         if not sys.stderr.isatty():
             return None
+        frame, passes = item["frame"], self.passes[item["frame"]]
+        x0, y0, x1, y1 = item["window"]
+        done = 0
 
         def update(n: int) -> None:
+            nonlocal done
             if frame != self.frame:
                 self.close()
-                self.bar, self.frame = progress_bar("rendering", self.rows[frame]), frame
+                self.bar, self.frame = progress_bar("rendering", self.rows[frame], unit="row"), frame
+            if passes > 1:
+                self.bar.set_postfix_str(f"pass {min(passes, done // (y1 - y0) + 1)}/{passes}",
+                                         refresh=False)
+            done += n
             self.bar.update(n)
         return update
 

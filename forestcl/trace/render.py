@@ -22,7 +22,7 @@ from ..params import BARK_PATTERNS, LEAF_SHAPES, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_LEAVES_SHIFT, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
-from .scene import Light, Scene, soil_map
+from .scene import MAX_SPP, PASS_SPP, Light, Scene, sample_passes, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
@@ -140,6 +140,27 @@ def sample_pattern(spp: int) -> np.ndarray:
     bits = max(1, (spp - 1).bit_length())
     reversed_i = np.array([int(f"{k:0{bits}b}"[::-1], 2) for k in i]) / 2.0 ** bits
     return np.column_stack([(i + 0.5) / spp, reversed_i + 0.5 / spp]).astype(np.float32)
+
+
+def pixel_samples(spp: int) -> np.ndarray:
+    """float32 (spp, 2): where in the pixel each camera ray goes, in the passes of
+    scene.sample_passes(spp) (whatever passes a Renderer takes, the pattern is this one). One
+    pass has sample_pattern(spp). With more, pass k of K has its n
+    samples where sample_pattern(n) puts them, each moved within its cell of that pattern (1/n
+    wide, one bit-reversal step high) by pass k's point of sample_pattern(K) less the cell's
+    centre, wrapping round the pixel: every pass is stratified alone, so the picture after any
+    pass is a fair preview, and the passes together fill the cells' parts evenly (4096 samples:
+    one per column of 1/4096 and per row of 1/4096)."""
+    passes = sample_passes(spp)
+    if len(passes) == 1:
+        return sample_pattern(spp)
+    shifts = sample_pattern(len(passes)).astype(np.float64) - 0.5
+    parts = []
+    for (first, end), shift in zip(passes, shifts):
+        n = end - first
+        cell = np.array([1.0 / n, 0.5 ** max(1, (n - 1).bit_length())])
+        parts.append((sample_pattern(n) + shift * cell) % 1.0)
+    return np.concatenate(parts).astype(np.float32)
 
 
 def _packed_lights(lights) -> np.ndarray:
@@ -343,6 +364,9 @@ class Renderer:
     build: who builds the BVHs of "bvh" and "flat": "ploc", PLOC clustering in OpenCL on this
     device (build.PlocBuilder), or "sah", binned SAH in numpy on the host (the quality
     reference). Both give the same images.
+    pass_samples: the samples per pixel a pass over the picture traces at most (scene.PASS_SPP
+    unless given): fewer make each launch shorter, more make fewer launches; every choice gives
+    the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -352,9 +376,10 @@ class Renderer:
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
-                 announce: Callable[[str], None] | None = None):
+                 pass_samples: int = PASS_SPP, announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
         check_builder(build)
+        self.pass_samples = check_int("pass_samples", pass_samples, 1, MAX_SPP)
         self.accel = accel
         self.build = build
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
@@ -513,13 +538,19 @@ class Renderer:
         return self._scene_buffers, time.perf_counter() - start, {}
 
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
-               stats: bool = False, window=None):
+               stats: bool = False, window=None,
+               refined: Callable[[np.ndarray, int], None] | None = None):
         """The image as uint8 (height, width, 3), or with `window` (x0, y0, x1, y1) only its
         pixels x0 <= x < x1, y0 <= y < y1, exactly as they are in the whole image (tiles of a
         poster, pieces for a cluster).
 
-        progress(rows) follows each band of rows with the number of rows it finished (so
-        tqdm's update fits). With stats, returns (image, stats): the seconds for the
+        It is rendered in passes of at most pass_samples samples per pixel
+        (scene.sample_passes), their sums kept on the device, so the picture is the same,
+        byte for byte, however many passes it takes. progress(rows) follows each band of rows
+        of each pass with the number of rows it finished (so tqdm's update fits: a render
+        reports its rows once per pass); refined(image, samples), where given, receives the
+        picture after each pass but the last, the mean of the samples so far. With stats,
+        returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
         "tlas build"), "blases built" (those not already in the renderer's cache), the
         "render", and the "rays" traced (primary, shadow and sky)."""
@@ -536,6 +567,9 @@ class Renderer:
         image = np.empty((h, w, 4), np.uint8)
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
+        passes = sample_passes(scene.spp, self.pass_samples)
+        # The sums of the samples so far, for the next pass (one pass keeps none).
+        sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 else 16)
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: the same stratified points as the pixel's samples.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
@@ -553,8 +587,6 @@ class Renderer:
                         ("up", up)):
             camera[name][0, :3] = v
         camera["width"], camera["height"] = scene.width, scene.height
-        sampling = np.zeros(1, SAMPLING)
-        sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
         window = np.array([(x0, y0, w, h)], WINDOW)
         parts = {
             "accel": buffers.accel.args(),
@@ -567,12 +599,10 @@ class Renderer:
                             self.upload("sky pattern", sky_pattern)],
             "sky light": [sky_light],
             "camera": [camera],
-            "samples": [self.upload("samples", sample_pattern(scene.spp))],
-            "sampling": [sampling],
+            "samples": [self.upload("samples", pixel_samples(scene.spp))],
             "srgb": list(self._srgb_tables),
             "window": [window],
         }
-        args = render_args(parts)
         # Work-items cover whole TILE x TILE squares (the kernel skips those off the image);
         # a launch is a band of whole rows of squares.
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
@@ -582,10 +612,20 @@ class Renderer:
         def rows_done(first, end):
             return min(h, end // band * TILE) - first // band * TILE
 
-        self.launch(self.kernels["render"], tiles_y * band,
-                    lambda first, end: [*args, np.int32(first), np.int32(end), image_buf, rays_buf],
-                    None if progress is None else (lambda first, end: progress(rows_done(first, end))),
-                    chunk=bands * band)
+        for first_sample, end_sample in passes:
+            sampling = np.zeros(1, SAMPLING)
+            sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
+            sampling["first_sample"], sampling["end_sample"] = first_sample, end_sample
+            args = render_args({**parts, "sampling": [sampling]})
+            # Each pass ends with the device's queue finished (launch), so Ctrl-C stops a
+            # render after a pass at most.
+            self.launch(self.kernels["render"], tiles_y * band,
+                        lambda first, end: [*args, np.int32(first), np.int32(end), image_buf,
+                                            sums_buf, rays_buf],
+                        None if progress is None else (lambda first, end: progress(rows_done(first, end))),
+                        chunk=bands * band)
+            if refined is not None and end_sample < scene.spp:
+                refined(np.ascontiguousarray(self.download(image, image_buf)[..., :3]), end_sample)
         self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
         if not stats:

@@ -16,8 +16,12 @@ from ..geometry.mesh import Mesh
 from ..params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
 
-# Samples per pixel at most: enough for smooth edges, few enough to keep a render bounded.
-MAX_SPP = 64
+# Samples per pixel at most: enough for a path-traced picture to converge.
+MAX_SPP = 4096
+# Samples per pixel in one pass over the picture at most: a launch's work-items each trace
+# no more, so that a launch stays short (a GPU's watchdog, progress, Ctrl-C), and more are
+# rendered in passes added up on the device.
+PASS_SPP = 64
 # Sky rays per camera ray: the default keeps a render well under twice the time without sky
 # light.
 DEFAULT_SKY_SAMPLES = 2
@@ -36,6 +40,14 @@ def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, fl
     if nonzero and math.hypot(*xyz) < 1e-6:
         raise ValueError(f"{name} must not be (nearly) zero: its length must be at least 1e-6, got {xyz}")
     return xyz
+
+
+def sample_passes(spp: int, most: int = PASS_SPP) -> list[tuple[int, int]]:
+    """The passes of at most `most` samples per pixel that a picture of `spp` is rendered in,
+    as (first, end) sample numbers: as few as can be, of sizes that differ by one at most."""
+    n = -(-spp // most)
+    ends = [spp * k // n for k in range(n + 1)]
+    return list(zip(ends[:-1], ends[1:]))
 
 
 VIEWS = ("aerial", "ground")
@@ -531,7 +543,9 @@ class Scene:
     What rays that miss see is the `sky`: "gradient" (the default), "daylight" (lit by the
     first SunLight among the lights), a GradientSky or a DaylightSky; `background`, a colour,
     is a sky of that one colour. `fog` (a Fog, or None for clear air) fades hits towards the
-    sky's horizon. Each pixel averages `spp` camera rays on a fixed stratified pattern.
+    sky's horizon. Each pixel averages `spp` camera rays (1 to MAX_SPP) on a fixed stratified
+    pattern, rendered in passes of at most PASS_SPP (sample_passes) that give the same bytes as
+    one.
 
     The sky lights what it can see: the ambient light at a hit is the sky's irradiance times
     the share of `sky_samples` cosine-weighted rays that reach the sky (a fixed pattern turned
