@@ -162,31 +162,46 @@ def reference_scene(settings):
                  sky_samples=0, shading="flat")
 
 
+def mitsuba_mesh(triangles, name: str = "forest", bsdf: dict | None = None):
+    """A triangle soup (float32 (T, 3, 3)) as a Mitsuba 3 mesh (Mitsuba's default diffuse
+    BSDF unless `bsdf` is given). Needs a variant set (mi.set_variant)."""
+    import mitsuba as mi
+    n = len(triangles)
+    props = mi.Properties()
+    if bsdf is not None:
+        props["bsdf"] = mi.load_dict(bsdf)
+    mesh = mi.Mesh(name, vertex_count=3 * n, face_count=n, props=props)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = type(params["vertex_positions"])(np.ravel(triangles))
+    params["faces"] = type(params["faces"])(np.arange(3 * n, dtype=np.uint32))
+    params.update()
+    return mesh
+
+
+def mitsuba_sensor(scene, sample_count: int = 1) -> dict:
+    """forestcl's pinhole camera (vertical field of view) and picture for Mitsuba 3: a box
+    filter, so that each pixel averages its own rays only, as forestcl's do."""
+    import mitsuba as mi
+    cam = scene.camera
+    return {"type": "perspective", "fov": cam.fov_deg, "fov_axis": "y",
+            "to_world": mi.ScalarTransform4f().look_at(origin=cam.position, target=cam.look_at, up=cam.up),
+            "film": {"type": "hdrfilm", "width": scene.width, "height": scene.height,
+                     "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent", "sample_count": sample_count}}
+
+
 def mitsuba_scene(scene):
     """The same triangles, camera and sun for Mitsuba 3 (scalar_rgb): a diffuse mesh, a
     directional emitter, the direct integrator with one emitter sample and no BSDF samples,
     one sample per pixel: a primary and a shadow ray per pixel, as forestcl's render."""
     import mitsuba as mi
     mi.set_variant("scalar_rgb")
-    tris = scene.mesh.triangles
-    n = len(tris)
-    mesh = mi.Mesh("forest", vertex_count=3 * n, face_count=n)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = type(params["vertex_positions"])(tris.ravel())
-    params["faces"] = type(params["faces"])(np.arange(3 * n, dtype=np.uint32))
-    params.update()
-    cam = scene.camera
     return {
         "type": "scene",
         "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
-        "sensor": {"type": "perspective", "fov": cam.fov_deg, "fov_axis": "y",
-                   "to_world": mi.ScalarTransform4f().look_at(origin=cam.position, target=cam.look_at,
-                                                              up=cam.up),
-                   "film": {"type": "hdrfilm", "width": scene.width, "height": scene.height,
-                            "rfilter": {"type": "box"}},
-                   "sampler": {"type": "independent", "sample_count": 1}},
+        "sensor": mitsuba_sensor(scene),
         "sun": {"type": "directional", "direction": list(SUN)},
-        "forest": mesh,
+        "forest": mitsuba_mesh(scene.mesh.triangles),
     }
 
 
