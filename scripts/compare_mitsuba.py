@@ -20,7 +20,7 @@ reflectance is the irradiance pi kd / ka times the sun's power. No sample is bri
 where forestcl clamps.
 
   python scripts/compare_mitsuba.py                                # 64 spp against 1024
-  python scripts/compare_mitsuba.py --spp 64 1024 4096 --reference-spp 4096 --out box/
+  python scripts/compare_mitsuba.py --spp 64 1024 4096 --reference-spp 4096 --noise --out box/
 """
 
 from __future__ import annotations
@@ -117,6 +117,10 @@ def main() -> int:
     ap.add_argument("--width", type=int, default=160, help="picture width (160)")
     ap.add_argument("--height", type=int, default=120, help="picture height (120)")
     ap.add_argument("--device", help="forestcl's OpenCL device (as for forestcl render)")
+    ap.add_argument("--noise", action="store_true",
+                    help="also render Mitsuba's picture again with another seed and print how far "
+                         "the two are apart: the part of the mean difference that is the "
+                         "reference's own noise")
     ap.add_argument("--out", type=Path, help="a folder to write the pictures to, as PNG")
     args = ap.parse_args()
     if args.out:
@@ -128,6 +132,12 @@ def main() -> int:
           f"{time.perf_counter() - start:.1f} s")
     if args.out:
         save_png(reference, args.out / f"mitsuba_{args.reference_spp}.png")
+    if args.noise:
+        again = srgb_levels(mitsuba_render(forestcl_scene(1, args.width, args.height),
+                                           args.reference_spp, seed=1))
+        diff = again.astype(np.float64) - reference
+        print(f"Mitsuba's {args.reference_spp} spp against itself with another seed: mean "
+              f"|difference| {np.abs(diff).mean():.2f} levels, signed {diff.mean():+.3f}")
     renderer = Renderer(device=args.device)
     for spp in args.spp:
         start = time.perf_counter()

@@ -144,13 +144,14 @@ def sample_pattern(spp: int) -> np.ndarray:
 
 def pixel_samples(spp: int) -> np.ndarray:
     """float32 (spp, 2): where in the pixel each camera ray goes, in the passes of
-    scene.sample_passes(spp) (whatever passes a Renderer takes, the pattern is this one). One
-    pass has sample_pattern(spp). With more, pass k of K has its n
-    samples where sample_pattern(n) puts them, each moved within its cell of that pattern (1/n
-    wide, one bit-reversal step high) by pass k's point of sample_pattern(K) less the cell's
-    centre, wrapping round the pixel: every pass is stratified alone, so the picture after any
-    pass is a fair preview, and the passes together fill the cells' parts evenly (4096 samples:
-    one per column of 1/4096 and per row of 1/4096)."""
+    scene.sample_passes(spp) (whatever passes a Renderer takes, the pattern is this one).
+
+    One pass has sample_pattern(spp). With more, pass k of K has its n samples where
+    sample_pattern(n) puts them, each moved within its cell of that pattern (1/n wide, one
+    bit-reversal step high) by pass k's point of sample_pattern(K) less the cell's centre,
+    wrapping round the pixel: every pass is stratified alone, so the picture after any pass is
+    a fair preview, and the passes together fill the cells evenly (4096 samples: one in each
+    column of 1/4096 of the pixel and in each row)."""
     passes = sample_passes(spp)
     if len(passes) == 1:
         return sample_pattern(spp)
@@ -571,7 +572,7 @@ class Renderer:
         # The sums of the samples so far, for the next pass (one pass keeps none).
         sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 else 16)
         sky = scene.sky.packed(toward_sun)
-        # The sky rays' pattern: the same stratified points as the pixel's samples.
+        # The sky rays' pattern: stratified points as sample_pattern lays them out.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
 
         shading = np.zeros(1, SHADING)
