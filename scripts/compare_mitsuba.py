@@ -16,8 +16,8 @@ absolute difference (noise and bias together) and the mean signed one, forestcl 
 The shading terms are matched so that both render the same light: a material's ambient albedo
 ka times its colour is the diffuse reflectance of the sky and bounced light, and forestcl's
 sun gives kd times the colour times the cosine, which for a Lambertian surface of that
-reflectance is the irradiance pi kd / ka times the sun's power. No sample is brighter than 1,
-where forestcl clamps.
+reflectance is the irradiance pi kd / ka times the sun's power. With these reflectances and
+lights no path's sample reaches 1 (at most about 0.82), where forestcl clamps.
 
   python scripts/compare_mitsuba.py                                # 64 spp against 1024
   python scripts/compare_mitsuba.py --spp 64 1024 4096 --reference-spp 4096 --noise --out box/
@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark import CHECKOUT, mitsuba_mesh, mitsuba_sensor  # noqa: F401 (CHECKOUT: this checkout first)
+# benchmark.py puts this checkout first on the path: the forestcl below is this one's.
+from benchmark import mitsuba_mesh, mitsuba_sensor
 from forestcl import Camera, Material, Mesh, Renderer, Scene, SunLight, save_png
 from forestcl.geometry.mesh import bounding_spheres
 from forestcl.trace.sky import SRGB_LEVELS
