@@ -112,7 +112,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ SALT_PIXEL_ROW));
     const int first_sample = sampling.first_sample, end_sample = sampling.end_sample;
     float3 sum = 0.0f;
-    int pixel_rays = 0;    /* primary, shadow, sky and bounce rays */
+    int pixel_rays = 0;    /* the earlier passes' rays of every kind */
     if (first_sample > 0) {
         sum = sums[p].xyz;
         pixel_rays = rays[p];
