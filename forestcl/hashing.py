@@ -32,6 +32,9 @@ SALT_JITTER = 7             # model/stand.py: a tree's jittered parameters (vari
 SALT_SPECIES = 11           # model/forest.py: which species a site gets
 SALT_PROTOTYPE_CHOICE = 12  # model/forest.py: which of its species' prototypes a site holds
 SALT_PROTOTYPE_KEYS = 13    # model/forest.py: the prototypes' own keys
+SALT_COVER_PLACEMENT = 14   # model/cover.py: the ground cover's sites
+SALT_COVER_CHOICE = 15      # model/cover.py: a plant's kind, variant, turn and size
+SALT_COVER_PROTOTYPES = 16  # model/cover.py: the plants' prototypes
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ BARK_PATTERNS = ("flat", "ordinary", "oak", "birch", "spruce", "japanese", "nort
 
 # The leaf outlines the kernels cut out of a leaf card (kernels/leaf.cl), numbered as there:
 # "card" keeps the whole card (no outline).
-LEAF_SHAPES = ("card", "ovate", "lobed", "serrate", "palmate", "needles")
+LEAF_SHAPES = ("card", "ovate", "lobed", "serrate", "palmate", "needles", "frond")
 MAX_LEAVES_PER_CARD = 8     # leaves (or needle bundles) on one card, a spray as twig cards hold
 
 

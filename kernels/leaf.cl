@@ -21,6 +21,7 @@
 #define OUTLINE_SERRATE 3
 #define OUTLINE_PALMATE 4
 #define OUTLINE_NEEDLES 5
+#define OUTLINE_FROND 6
 
 /* A leaf in its own frame: x across from its midrib, -1 to 1 where the blade is widest, y
  * along it from the foot of its stalk, 0, to its tip, 1. The stalk (petiole) takes the first
@@ -129,6 +130,10 @@ LeafPoint leaf_shape(const int shape, const float x, const float y)
          * serrate (teeth on teeth, pointing to the tip). */
         const float saw = (13.0f * t - floor(13.0f * t)) * (0.7f + 0.3f * bumps(t, 6.5f));
         w = fmin(2.6f * t + 0.18f, 1.47f * (1.0f - t)) * (1.0f - 0.13f * saw);
+    } else if (shape == OUTLINE_FROND) {
+        /* A fern's frond: lanceolate as the ovate, cut nearly to the rachis into sixteen round
+         * pinnae a side. */
+        w = 2.6f * sqrt(t) * (1.0f - t) * (0.12f + 0.88f * bumps(t, 16.0f));
     }
     return blade(x, w);
 }

@@ -20,6 +20,7 @@ import re
 
 from PIL import ImageColor
 
+from ..model.cover import MAX_DENSITY as MAX_COVER_DENSITY, PLANTS_PER_AREA as COVER_PER_AREA
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
 from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
@@ -216,6 +217,17 @@ def prototype_count(text: str):
                                          f"got {text!r}") from None
 
 
+def ground_cover_density(text: str):
+    """'auto', 'none' or a density in (0, MAX_COVER_DENSITY]."""
+    if text in ("auto", "none"):
+        return text
+    try:
+        return real_in(0.0, MAX_COVER_DENSITY, lo_open=True)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be auto, none or a number in (0, {MAX_COVER_DENSITY:g}], "
+                                         f"got {text!r}") from None
+
+
 def tile_grid(text: str) -> tuple[int, int]:
     """COLSxROWS, each in [1, 4096]."""
     cols, _, rows = text.lower().partition("x")
@@ -294,6 +306,12 @@ def scene_flags() -> argparse.ArgumentParser:
                    help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")
+    g.add_argument("--ground-cover", type=ground_cover_density, default="auto",
+                   metavar="DENSITY|auto|none",
+                   help="grass, ferns, herbs and leaf litter on the ground of the bounds, DENSITY "
+                        f"times {COVER_PER_AREA:g} patches a square unit in the open, in "
+                        f"(0, {MAX_COVER_DENSITY:g}]; auto (default): 1 with --view ground, none "
+                        "from the air")
     return p
 
 

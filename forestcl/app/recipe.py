@@ -156,6 +156,14 @@ class Recipe:
             return None
         return AUTO_PROTOTYPES if self.prototypes == "auto" else self.prototypes
 
+    def cover_density(self) -> float | None:
+        """The ground cover's density, or None for none, after `auto`'s rule: 1 where the camera
+        stands on the ground (--view ground), none from the air, where it would cost time for
+        plants too small to see."""
+        if self.ground_cover == "auto":
+            return 1.0 if self.view == "ground" else None
+        return None if self.ground_cover == "none" else self.ground_cover
+
     def steps(self) -> dict[str, int]:
         """Growth steps of a full growth, per species."""
         return {s.name: s.iterations if self.iterations is None else self.iterations
@@ -169,7 +177,7 @@ class Recipe:
         forest = Forest.generate(self.trees, bounds=self.ground_bounds(), y=self.y, seed=self.seed,
                                  preset=self.species(), iterations=0, ground_color=self.ground_color,
                                  terrain=self.terrain_model, max_slope=self.max_slope,
-                                 prototypes=self.prototype_count())
+                                 prototypes=self.prototype_count(), ground_cover=self.cover_density())
         if forest.instanced and announce is not None:
             announce(f"{forest.n_trees} trees as instances of {forest.n_prototypes} prototypes "
                      f"(--prototypes unique makes every tree its own)")

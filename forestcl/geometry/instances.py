@@ -72,6 +72,8 @@ class InstancedMesh:
     transforms     float32 (N, 3, 4)   object-to-world affine per instance: x_world = A x + b
     materials      tuple of Material   shared by every prototype
     material_names tuple of str        a name per material for exported files (optional)
+    ground_objects int                 the last instances that are the ground and its cover
+                                       (Mesh.ground_objects)
 
     Instance i is object i of `flatten()`; a forest puts its ground last.
     """
@@ -81,6 +83,7 @@ class InstancedMesh:
     transforms: np.ndarray
     materials: tuple
     material_names: tuple = ()
+    ground_objects: int = 1
 
     def __post_init__(self):
         if not self.prototypes or not all(isinstance(p, Mesh) for p in self.prototypes):
@@ -150,7 +153,17 @@ class InstancedMesh:
         object_ids = np.repeat(np.arange(self.n_instances, dtype=np.int32), counts)
         spheres = bounding_spheres(triangles, starts)
         return Mesh(triangles, material_ids, object_ids, spheres, self.materials,
-                    tuple(self.material_names), normals=normals, uvs=uvs)
+                    tuple(self.material_names), normals=normals, uvs=uvs,
+                    ground_objects=self.ground_objects)
+
+    def spheres(self) -> np.ndarray:
+        """float64 (N, 4): each instance's bounding sphere in world space (its prototype's
+        first object's, moved and scaled by its transform); zero for an empty prototype."""
+        spheres = np.concatenate([p.spheres[:1] if len(p.spheres) else np.zeros((1, 4), np.float32)
+                                  for p in self.prototypes])[self.prototype_ids].astype(np.float64)
+        m = self.transforms.astype(np.float64)
+        centre = apply(m, spheres[:, None, :3])[:, 0]
+        return np.column_stack([centre, spheres[:, 3] * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))])
 
     def prototype_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """float64 (P, 3) lo and hi of each prototype; an empty one is (+inf, -inf)."""

@@ -88,6 +88,8 @@ def _leaf_shape(shape: int, x, y):
             elif shape == LEAF_SHAPES.index("serrate"):
                 saw = (F(13.0) * t - np.floor(F(13.0) * t)) * (F(0.7) + F(0.3) * _bumps(t, F(6.5)))
                 w = np.minimum(F(2.6) * t + F(0.18), F(1.47) * (F(1.0) - t)) * (F(1.0) - F(0.13) * saw)
+            elif shape == LEAF_SHAPES.index("frond"):
+                w = F(2.6) * np.sqrt(tc) * (F(1.0) - t) * (F(0.12) + F(0.88) * _bumps(t, F(16.0)))
             else:
                 w = F(2.6) * np.sqrt(tc) * (F(1.0) - t)
         blade = _blade(x, w)

@@ -95,6 +95,9 @@ class Mesh:
                                      card's are card coordinates (u across in [0, 1], v from
                                      the stalk, 0, to the tip, 1); a tube's (around, along);
                                      the ground's its world (x, z)
+    ground_objects int               the last objects that are the ground (the very last) and
+                                     what grows on it (ground cover), not trees: the soil under
+                                     crowns and the camera's framing count only the others
     """
 
     triangles: np.ndarray
@@ -106,6 +109,7 @@ class Mesh:
     bottom_up_objects: tuple[int, ...] = ()
     normals: np.ndarray | None = None
     uvs: np.ndarray | None = None
+    ground_objects: int = 1
 
     @property
     def n_objects(self) -> int:

@@ -16,6 +16,7 @@ from ..geometry.instances import InstancedMesh, yaw_scale_transforms
 from ..params import (BARK, DEFAULT_GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
+from .cover import KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, GroundCover
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
@@ -73,11 +74,13 @@ class Forest:
     Each species of the mix is a Stand. With `prototypes` the stands grow that many distinct
     trees and every site holds an instance of one: `prototype_of` (N,) and `transforms`
     (N, 3, 4), object to world (a turn about the vertical and a uniform scale, then the site).
+    `cover` is its GroundCover, or None.
     """
 
     def __init__(self, positions: np.ndarray, mix: SpeciesMix, species_of_tree: np.ndarray, *,
                  seed: int, bounds, y: float, variation: float, ground: Material, terrain=None,
-                 prototypes: int | None = None):
+                 prototypes: int | None = None, ground_cover: float | None = None):
+        self.cover = None if ground_cover is None else GroundCover(ground_cover)
         self.positions = np.asarray(positions, dtype=np.float64)
         self.mix = mix
         self.species_of_tree = species_of_tree
@@ -127,7 +130,7 @@ class Forest:
                  params: TreeParams | None = None, preset=None, iterations: int | None = None,
                  variation: float = 0.2, min_distance: float | None = None, ground_color=None,
                  terrain=None, max_slope: float = 90.0, density=None,
-                 prototypes: int | None = None) -> "Forest":
+                 prototypes: int | None = None, ground_cover: float | None = None) -> "Forest":
         """Place `n_trees` on the rectangle and grow them.
 
         Trees stand at least `min_distance` apart (default: the paper's exclusion
@@ -151,8 +154,14 @@ class Forest:
         numbers, and places every tree as an instance of one of its species' prototypes,
         turned about the vertical and scaled by the variation; at most one per tree.
         None keeps every tree unique. The same arguments give the same forest, bit for bit.
+
+        `ground_cover` D in (0, 4] lays grass, ferns, herbs and leaf litter on the ground of the
+        bounds, D times model/cover.py's plants per square unit (1.5 on open grass at D = 1),
+        thinner under the crowns and none on rock or snow; None (the default) lays none. The
+        trees are the same with it or without.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
+        cover = None if ground_cover is None else GroundCover(ground_cover).density
         if prototypes is not None:
             prototypes = check_int("prototypes", prototypes, 1, MAX_TREES)
         if terrain is not None and not isinstance(terrain, Terrain):
@@ -189,7 +198,8 @@ class Forest:
         u = hash_uniform(branch_keys(keys, np.zeros(n_trees, np.uint64), salt=SALT_SPECIES), 1)[:, 0]
         species = mix.choose(x, z, base, slope, u)
         forest = cls(np.column_stack((x, base, z)), mix, species, seed=seed, bounds=bounds, y=y,
-                     variation=variation, ground=ground, terrain=terrain, prototypes=prototypes)
+                     variation=variation, ground=ground, terrain=terrain, prototypes=prototypes,
+                     ground_cover=cover)
         forest.grow(iterations={s.name: s.iterations for s in mix.species}
                     if iterations is None else iterations)
         return forest
@@ -275,16 +285,19 @@ class Forest:
         out = [self.params.bark, self.params.leaf, *out]
         for sp in self.mix.species[1:]:
             out += [sp.params.bark, sp.params.leaf]
+        if self.cover is not None:
+            out += [COVER_MATERIALS[kind] for kind in COVER_KINDS]
         return tuple(out)
 
     def material_names(self) -> tuple[str, ...]:
+        cover = () if self.cover is None else tuple(f"cover_{kind}" for kind in COVER_KINDS)
         if len(self.mix) == 1:
-            return ("bark", "leaves", "ground", "rock", "snow")
+            return ("bark", "leaves", "ground", "rock", "snow") + cover
         names = [f"{self.mix.species[0].name}_{part}" for part in ("bark", "leaves")]
         names += ["ground", "rock", "snow"]
         for sp in self.mix.species[1:]:
             names += [f"{sp.name}_bark", f"{sp.name}_leaves"]
-        return tuple(names)
+        return tuple(names) + cover
 
     def _tree_parts(self) -> list:
         parts = []
@@ -306,18 +319,21 @@ class Forest:
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
-        for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
+        for the ground) with prototypes or ground cover: then the cover's prototypes follow the
+        trees' (each unique tree is a prototype of its own) and its plants the trees'
+        instances, before the ground's. `InstancedMesh.flatten()` gives the Mesh of the latter."""
         # The ground is made on a second core while the trees' parts are laid out.
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
             tree_parts = self._tree_parts()
             ground, ground_ids, ground_normals, ground_uvs = made.result()
-        if not self.instanced:
+        if not self.instanced and self.cover is None:
             parts = tree_parts + [(ground, ground_ids, np.full(len(ground), self.n_trees),
                                    ground_normals, ground_uvs)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
-        n_protos = self.n_prototypes
+        # Instanced trees, or unique trees each a prototype of its own beside the cover's.
+        n_protos = self.n_prototypes if self.instanced else self.n_trees
         every = meshing.assemble(tree_parts, self.materials(), self.material_names(),
                                  n_objects=n_protos)
         ranges = every.object_ranges()
@@ -328,13 +344,26 @@ class Forest:
                                    normals=every.normals[a:b],
                                    uvs=None if every.uvs is None else every.uvs[a:b])
                       for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
+        ids, transforms = ((self.prototype_of, self.transforms) if self.instanced else
+                           (np.arange(n_protos), np.broadcast_to(np.eye(3, 4), (n_protos, 3, 4))))
+        plants = 0
+        if self.cover is not None:
+            crowns = InstancedMesh(tuple(prototypes), ids, transforms, ()).spheres()
+            cover = self.cover.plant(self.seed, self.bounds, self.terrain, self.y, crowns,
+                                     len(self.materials()) - len(COVER_KINDS))
+            ids = np.concatenate([ids, len(prototypes) + cover.prototype_ids])
+            transforms = np.concatenate([transforms, cover.transforms])
+            prototypes += [dataclasses.replace(p, materials=self.materials(),
+                                               material_names=self.material_names())
+                           for p in cover.prototypes]
+            plants = cover.n_plants
         prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
                                              ground_normals, ground_uvs)],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))
-        transforms = np.concatenate([self.transforms, np.eye(3, 4)[None]])
-        return InstancedMesh(tuple(prototypes), np.append(self.prototype_of, n_protos),
-                             transforms, self.materials(), self.material_names())
+        return InstancedMesh(tuple(prototypes), np.append(ids, len(prototypes) - 1),
+                             np.concatenate([transforms, np.eye(3, 4)[None]]), self.materials(),
+                             self.material_names(), ground_objects=1 + plants)
 
     def export(self, path) -> str:
         """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.

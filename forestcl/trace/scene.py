@@ -1,6 +1,6 @@
 """What to render: the mesh, a pinhole camera, lights, the sky and fog, samples per pixel.
 
-Imports numpy, sky.py, geometry/ and params; no OpenCL.
+Imports numpy, sky.py, geometry/, model.cover (the crowns' discs) and params; no OpenCL.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import numpy as np
 
 from ..geometry.instances import InstancedMesh, apply
 from ..geometry.mesh import Mesh
+from ..model.cover import CROWN_REACH, disc_map
 from ..params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
 
@@ -100,8 +101,9 @@ class Camera:
                 aspect: float = 16 / 9, view: str = "aerial") -> "Camera":
         """A camera on the mesh (or Forest) for a frame of this aspect ratio.
 
-        What is framed is every object but the last (a Forest's trees, not its ground, which
-        reaches to the horizon), or the last when it is alone.
+        What is framed is every object but the last ground_objects (a Forest's trees, not its
+        ground, which reaches to the horizon, nor the ground cover), or the last when there are
+        no others.
 
         view "aerial" (the default) looks from 35 degrees round from the front (+z) and 12
         degrees up, so the horizon and some sky show above the forest, aimed so the framed
@@ -355,47 +357,18 @@ def _direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     return np.array([math.sin(a) * math.cos(e), math.sin(e), math.cos(a) * math.cos(e)])
 
 
-SOIL_REACH = 0.75         # a tree's bare soil reaches this share of its bounding sphere's radius
-SOIL_MAP_CELLS = 1024     # at most this many cells along the soil map's longer side
+SOIL_REACH = CROWN_REACH  # a tree's bare soil reaches as far as its crown shades the ground
 
 
 def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
     """Where the ground is bare soil under the trees: float32 (H, W) weights in [0, 1] on a grid
-    over the xz plane and its frame float32 (x0, z0, 1 / cell, 0). Each tree (every object but
-    the last, the ground, or every instance but the last) leaves a disc of SOIL_REACH times its
-    bounding sphere's radius, fading out to its edge; the kernel breaks the discs' edges with
-    noise. A mesh without trees gets a single empty cell."""
-    if isinstance(mesh, InstancedMesh):
-        spheres = np.concatenate([p.spheres[:1] if len(p.spheres) else np.zeros((1, 4), np.float32)
-                                  for p in mesh.prototypes])[mesh.prototype_ids[:-1]].astype(np.float64)
-        m = mesh.transforms[:-1].astype(np.float64)
-        centre = apply(m, spheres[:, None, :3])[:, 0]
-        radius = spheres[:, 3] * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))
-    else:
-        spheres = mesh.spheres[:-1].astype(np.float64)
-        centre, radius = spheres[:, :3], spheres[:, 3]
-    reach = SOIL_REACH * radius
-    keep = reach > 0.0
-    centre, reach = centre[keep][:, [0, 2]], reach[keep]
-    if not len(reach):
-        return np.zeros((1, 1), np.float32), np.array([0.0, 0.0, 1.0, 0.0], np.float32)
-    lo, hi = (centre - reach[:, None]).min(axis=0), (centre + reach[:, None]).max(axis=0)
-    cell = max(np.median(reach) / 4.0, (hi - lo).max() / SOIL_MAP_CELLS)
-    size = np.ceil((hi - lo) / cell).astype(int) + 2           # a cell of margin on each side
-    lo = lo - cell
-    grid = np.zeros((size[1], size[0]), np.float32)
-    # Every tree's disc, one offset from its centre cell at a time over all trees together.
-    at = np.floor((centre - lo) / cell).astype(int)
-    k = int(np.ceil(reach.max() / cell))
-    for dz in range(-k, k + 1):
-        for dx in range(-k, k + 1):
-            i, j = at[:, 0] + dx, at[:, 1] + dz
-            inside = (i >= 0) & (i < size[0]) & (j >= 0) & (j < size[1])
-            point = lo + (np.column_stack([i, j]) + 0.5) * cell
-            d2 = ((point - centre) ** 2).sum(axis=1) / (reach * reach)
-            w = np.where(inside & (d2 < 1.0), 1.0 - d2, 0.0).astype(np.float32)
-            np.maximum.at(grid, (np.clip(j, 0, size[1] - 1), np.clip(i, 0, size[0] - 1)), w)
-    return grid, np.array([lo[0], lo[1], 1.0 / cell, 0.0], np.float32)
+    over the xz plane and its frame float32 (x0, z0, 1 / cell, 0) (cover.disc_map). Each tree
+    (every object or instance but the ground and its cover, the last ground_objects) leaves a
+    disc of SOIL_REACH times its bounding sphere's radius, fading out to its edge; the kernel
+    breaks the discs' edges with noise. A mesh without trees gets a single empty cell."""
+    trees = max(0, mesh.n_objects - mesh.ground_objects)
+    spheres = (mesh.spheres() if isinstance(mesh, InstancedMesh) else mesh.spheres.astype(np.float64))[:trees]
+    return disc_map(spheres[:, [0, 2]], SOIL_REACH * spheres[:, 3])
 
 
 def _least_rise(view: Callable[[float], tuple]) -> "Camera":
@@ -501,17 +474,25 @@ def _land_points(ground: np.ndarray, framed: np.ndarray, limit: int = 20_000) ->
 
 def _outline(mesh) -> np.ndarray:
     """float64 (K, 3): at most about 100,000 points that show where the mesh is: its objects'
-    but the last (a Forest's trees, not the ground, which may reach to the horizon), or the
-    last's when it is alone."""
+    but the ground and its cover, the last ground_objects (a Forest's trees, not the ground,
+    which may reach to the horizon), or the last's when there are no others. Instances are
+    outlined by their boxes' corners; where every tree is placed as its prototype is (unique
+    trees beside ground cover), by their vertices, as in a Mesh of them."""
+    trees = mesh.n_objects - mesh.ground_objects
     if isinstance(mesh, InstancedMesh):
-        if mesh.n_instances > 1:
-            mesh = InstancedMesh(mesh.prototypes, mesh.prototype_ids[:-1], mesh.transforms[:-1],
+        if trees > 0 and (mesh.transforms[:trees] == np.eye(3, 4, dtype=np.float32)).all():
+            vertices = np.concatenate([mesh.prototypes[p].triangles.reshape(-1, 3)
+                                       for p in mesh.prototype_ids[:trees]])
+            if len(vertices):
+                return vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
+        if trees > 0:
+            mesh = InstancedMesh(mesh.prototypes, mesh.prototype_ids[:trees], mesh.transforms[:trees],
                                  mesh.materials)
         points = mesh.sample_points()
     else:
         vertices = mesh.triangles.reshape(-1, 3)
-        if mesh.n_objects > 1 and mesh.object_ranges()[-2] > 0:
-            vertices = vertices[: 3 * mesh.object_ranges()[-2]]
+        if trees > 0 and mesh.object_ranges()[trees] > 0:
+            vertices = vertices[: 3 * mesh.object_ranges()[trees]]
         points = vertices[:: max(1, len(vertices) // 100_000)].astype(np.float64)
     return points if len(points) else np.zeros((1, 3))
 
