@@ -311,8 +311,9 @@ class RenderWorker:
         """The forest the request draws: a new one for Generate or when the forest's settings changed
         (a Grow then grows the new one), grown by the iterations field for Grow and draw."""
         recipe = request.recipe
-        key = json.dumps({k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
-                         sort_keys=True)
+        # The ground cover `auto` lays depends on the view.
+        key = json.dumps({**{k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
+                          "ground_cover": recipe.cover_density()}, sort_keys=True)
         fresh = self._forest is None or key != self._forest_key or request.action == "generate" or (
             request.action == "draw" and not self._grown and recipe.iterations != self._forest_iterations)
         if fresh:

@@ -29,10 +29,10 @@ from ..hashing import (SALT_COVER_CHOICE, SALT_COVER_PLACEMENT, SALT_COVER_PROTO
 from ..params import GROUND, Material, check_real
 from .placement import poisson_disk
 
-PLANTS_PER_AREA = 0.6        # patches of plants per square unit of open grass at density 1
+PLANTS_PER_AREA = 0.8        # patches of plants per square unit of open grass at density 1
 MAX_DENSITY = 4.0
 MAX_PLANTS = 400_000         # past this the instances' records outweigh the trees'
-SHADED_SHARE = 0.35          # the share of the cover left under the middle of a crown
+SHADED_SHARE = 0.5           # the share of the cover left under the middle of a crown
 CROWN_REACH = 0.75           # a tree shades the ground out to this share of its sphere's radius
 EDGE_FADE = 6.0              # units over which the cover fades out at the bounds
 SPACING = 0.45               # plants keep this share of their mean spacing apart
@@ -46,7 +46,7 @@ SINK = 0.03                  # how deep a plant's foot goes into the ground, so 
 KINDS = ("grass", "fern", "herb", "litter")
 VARIANTS = 3
 MATERIALS = {
-    "grass": Material(color=(0.42, 0.56, 0.17), ka=0.3, kd=0.7, ks=0.05, shininess=12.0,
+    "grass": Material(color=(0.50, 0.62, 0.22), ka=0.3, kd=0.7, ks=0.05, shininess=12.0,
                       translucency=0.5, variation=0.3, outline="needles"),
     "fern": Material(color=(0.24, 0.42, 0.14), ka=0.3, kd=0.7, ks=0.08, shininess=16.0,
                      translucency=0.5, variation=0.25, outline="frond"),
