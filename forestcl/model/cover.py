@@ -46,7 +46,7 @@ SINK = 0.03                  # how deep a plant's foot goes into the ground, so 
 KINDS = ("grass", "fern", "herb", "litter")
 VARIANTS = 3
 MATERIALS = {
-    "grass": Material(color=(0.50, 0.62, 0.22), ka=0.3, kd=0.7, ks=0.05, shininess=12.0,
+    "grass": Material(color=(0.42, 0.58, 0.16), ka=0.3, kd=0.7, ks=0.05, shininess=12.0,
                       translucency=0.5, variation=0.3, outline="needles"),
     "fern": Material(color=(0.24, 0.42, 0.14), ka=0.3, kd=0.7, ks=0.08, shininess=16.0,
                      translucency=0.5, variation=0.25, outline="frond"),
@@ -123,7 +123,7 @@ def _tilted(out: np.ndarray, lean: np.ndarray) -> np.ndarray:
 
 
 def _clump(kind: str, u: np.ndarray):
-    """One plant of `kind` with its foot at the origin, from random numbers u (16, 4): its
+    """One plant of `kind` with its foot at the origin, from random numbers u (at least 16, 4): its
     cards' feet, stalk-to-tip axes, facings and lengths, and their width over their length."""
     up = np.array([0.0, 1.0, 0.0])
     if kind == "litter":
@@ -139,11 +139,11 @@ def _clump(kind: str, u: np.ndarray):
     # (cards, least lean and its spread in degrees, least length and its spread, width, how
     # far the card faces up rather than across)
     n0, lean0, lean1, size0, size1, width, face_up = {
-        "grass": (6, 8.0, 30.0, 0.35, 0.3, 0.7, 0.0),     # a tuft of blades (needles' bundles)
+        "grass": (10, 4.0, 22.0, 0.22, 0.4, 0.4, 0.0),    # a tuft of blades (needles' bundles)
         "fern": (6, 40.0, 25.0, 0.45, 0.35, 0.42, 1.0),   # arching fronds, facing up
         "herb": (4, 55.0, 25.0, 0.16, 0.12, 0.9, 1.0),    # a low rosette of leaf sprays
     }[kind]
-    n = n0 + int(4 * u[0, 0])
+    n = n0 + int(n0 // 2 * u[0, 0])
     out = _turns(n, u[:n, 0])
     along = _tilted(out, np.radians(lean0 + lean1 * u[:n, 1]))
     # Grass's cards stand in their lean's plane, twisted a little; the others' face up,
@@ -154,8 +154,8 @@ def _clump(kind: str, u: np.ndarray):
 
 
 # How many plants make one instance (a patch), and how far apart they spread (units).
-PATCH = {"grass": (4, 3), "fern": (1, 2), "herb": (3, 2), "litter": (1, 1)}
-PATCH_RADIUS = {"grass": 0.55, "fern": 0.35, "herb": 0.4, "litter": 0.5}
+PATCH = {"grass": (6, 5), "fern": (1, 2), "herb": (3, 2), "litter": (1, 1)}
+PATCH_RADIUS = {"grass": 0.8, "fern": 0.35, "herb": 0.4, "litter": 0.5}
 
 
 def _prototype(kind: str, key: np.uint64, material_id: int) -> Mesh:
@@ -167,11 +167,11 @@ def _prototype(kind: str, key: np.uint64, material_id: int) -> Mesh:
     count = least + int(more * spot[0])
     parts = []
     for k in range(count):
-        u = hash_uniform(branch_keys(keys[1 + k:2 + k], np.arange(16, dtype=np.uint64),
+        u = hash_uniform(branch_keys(keys[1 + k:2 + k], np.arange(24, dtype=np.uint64),
                                      salt=SALT_COVER_PROTOTYPES), 4)
         # The first plant in the middle, the others round it.
-        r = 0.0 if k == 0 else PATCH_RADIUS[kind] * math.sqrt(u[15, 0])
-        a = 2.0 * np.pi * u[15, 1]
+        r = 0.0 if k == 0 else PATCH_RADIUS[kind] * math.sqrt(u[23, 0])
+        a = 2.0 * np.pi * u[23, 1]
         foot, along, facing, size, width = _clump(kind, u)
         foot = foot + np.array([r * math.cos(a), 0.0, r * math.sin(a)])
         parts.append(leaf_cards(foot + 0.5 * size[:, None] * along, along, facing, size, width))
