@@ -1,16 +1,18 @@
 """Ground cover: grass tufts, ferns, herbs and leaf litter under and between the trees, as a few
 small prototype meshes placed many times, scattered by the trees' Poisson-disk placement.
 
-The cover's `density` D multiplies PLANTS_PER_AREA, the plants per square unit of open, sunny
-grass: D = 1 sets a tuft about every 0.7 units, so the ground reads as grass at eye height.
+The plants come in patches, each one instance: 6 to 10 grass tufts over a circle 1.6 units
+across, one or two ferns, a few herb rosettes, or a scatter of fallen leaves. The cover's
+`density` D multiplies PLANTS_PER_AREA, the patches per square unit of open, sunny ground: at
+D = 1 the grass patches overlap a little, so open ground reads as a sward at eye height.
 Where a tree's crown shades the ground the cover thins (to SHADED_SHARE of it under the middle
 of a crown) and turns from grass to ferns and leaf litter; none grows on rock or snow, and it
 fades out over EDGE_FADE at the forest's bounds instead of ending on a straight line. Over
-bounds large enough for more than MAX_PLANTS plants, the plants thin out evenly to that many.
+bounds large enough for more than MAX_PLANTS patches, they thin out evenly to that many.
 
-Every plant is an instance of one of the cover's prototypes (each kind in a few variants, grown
-from fixed keys), tilted with the ground under it, turned about its own axis and scaled; its
-place, kind, variant, turn and scale follow from the forest's seed through forestcl/hashing.py.
+Every patch is an instance of one of the cover's prototypes (each kind in VARIANTS, made from
+fixed keys), tilted with the ground under it, turned about its own axis and scaled; its place,
+kind, variant, turn and scale follow from the forest's seed through forestcl/hashing.py.
 
 Imports params, hashing, geometry/ and model.placement; nothing from trace/ or app/.
 """
@@ -31,11 +33,11 @@ from .placement import poisson_disk
 
 PLANTS_PER_AREA = 0.8        # patches of plants per square unit of open grass at density 1
 MAX_DENSITY = 4.0
-MAX_PLANTS = 400_000         # past this the instances' records outweigh the trees'
+MAX_PLANTS = 250_000         # patches at most: past this their records outweigh the trees'
 SHADED_SHARE = 0.5           # the share of the cover left under the middle of a crown
 CROWN_REACH = 0.75           # a tree shades the ground out to this share of its sphere's radius
 EDGE_FADE = 6.0              # units over which the cover fades out at the bounds
-SPACING = 0.45               # plants keep this share of their mean spacing apart
+SPACING = 0.45               # patches keep this share of their mean spacing apart
 ESTIMATE_POINTS = 256        # a side of the grid that estimates how much of the land takes cover
 DISC_MAP_CELLS = 1024        # at most this many cells along a disc map's longer side
 SINK = 0.03                  # how deep a plant's foot goes into the ground, so that none floats
