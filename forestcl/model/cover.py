@@ -67,10 +67,8 @@ def kind_shares(sun: np.ndarray) -> np.ndarray:
     return weights / weights.sum(axis=1, keepdims=True)
 
 
-def check_density(value) -> float | None:
-    """The ground cover's density, or None for none; ValueError naming the range otherwise."""
-    if value is None:
-        return None
+def check_density(value) -> float:
+    """The ground cover's density, or ValueError naming the parameter and its range."""
     return check_real("ground_cover", value, 0.0, MAX_DENSITY, lo_open=True)
 
 

@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..geometry.instances import InstancedMesh, apply
+from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
 from ..model.cover import CROWN_REACH, disc_map
 from ..params import COORD_LIMIT, check_color, check_int, check_real
