@@ -68,7 +68,8 @@ SECTIONS = (
     ("Leaves", ("leaf_min_depth", "leaf_orders", "leaves_per_branch", "leaf_cluster", "leaf_size",
                 "leaf_width", "leaf_spread", "leaf_angle", "leaf_shape", "leaves_per_card")),
     ("Colours", ("tree_color", "bark_pattern", "leaf_color", "ground_color", "background")),
-    ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope")),
+    ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope",
+                 "ground_cover")),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
     ("Sky and fog", ("sky", "sky_samples", "bounces", "visibility", "fog", "fog_falloff")),
@@ -321,8 +322,9 @@ class RenderWorker:
         """The forest the request draws: a new one for Generate or when the forest's settings changed
         (a Grow then grows the new one), grown by the iterations field for Grow and draw."""
         recipe = request.recipe
-        key = json.dumps({k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
-                         sort_keys=True)
+        # The ground cover `auto` lays depends on the view.
+        key = json.dumps({**{k: v for k, v in _forest_settings(recipe).items() if k != "iterations"},
+                          "ground_cover": recipe.cover_density()}, sort_keys=True)
         fresh = self._forest is None or key != self._forest_key or request.action == "generate" or (
             request.action == "draw" and not self._grown and recipe.iterations != self._forest_iterations)
         if fresh:
