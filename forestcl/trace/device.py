@@ -168,8 +168,9 @@ def choose_device(device: cl.Device | str | None = None) -> cl.Device:
 # PoCL's PyPI build (LLVM 14) does not know CPUs newer than it (AMD's Zen 5, for one): its
 # compiler then asks for target CPU "generic", which it rejects, and builds nothing.
 UNKNOWN_CPU = "unknown target CPU"
-UNKNOWN_CPU_HINT = ("PoCL's LLVM predates this processor: install Intel's CPU runtime "
-                    "(pip install 'forestcl[devices]') or choose another device with --device")
+UNKNOWN_CPU_HINT = ("PoCL's LLVM predates this processor: install Intel's CPU runtime, the "
+                    "devices extra (pip install \".[devices]\" in forestcl's checkout), or choose "
+                    "another device with --device")
 
 
 @functools.lru_cache(maxsize=None)
