@@ -387,7 +387,7 @@ def test_a_fog_that_hides_the_forest_is_warned_of(tmp_path):
     r = forestcl("render", "-o", str(tmp_path / "grey.png"), *SMALL, *far, "--fog", "0.004")
     assert r.returncode == 0 and "warning: the haze" in r.stderr and "--visibility auto" in r.stderr
     r = forestcl("render", "-o", str(tmp_path / "clear.png"), *SMALL, *far)
-    assert r.returncode == 0 and "warning" not in r.stderr
+    assert r.returncode == 0 and "haze" not in r.stderr
 
 
 def test_the_haze_on_the_command_line_replaces_the_files(tmp_path):

@@ -96,6 +96,10 @@ def test_each_records_dtype_is_its_kernel_structs_bytes(where):
     context = cl.Context([device])
     queue = cl.CommandQueue(context)
     probe, expected = struct_probe()
+    if not devices.compiles(device):     # PoCL on a processor newer than its LLVM: it says so
+        with pytest.raises(devices.DeviceError, match="LLVM predates this processor"):
+            devices.build_program(context, devices.kernel_source("bvh") + probe)
+        return
     program, _ = devices.build_program(context, devices.kernel_source("bvh") + probe)
     out = np.zeros(len(expected), np.int32)
     buffer = cl.Buffer(context, cl.mem_flags.WRITE_ONLY, out.nbytes)
