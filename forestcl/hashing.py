@@ -32,6 +32,9 @@ SALT_JITTER = 7             # model/stand.py: a tree's jittered parameters (vari
 SALT_SPECIES = 11           # model/forest.py: which species a site gets
 SALT_PROTOTYPE_CHOICE = 12  # model/forest.py: which of its species' prototypes a site holds
 SALT_PROTOTYPE_KEYS = 13    # model/forest.py: the prototypes' own keys
+SALT_SURROUND_SITES = 14    # model/surround.py: the sites of the trees beyond the bounds
+SALT_SURROUND = 15          # model/surround.py: their species, prototypes, turns and sizes;
+                            # the canopy's species
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from PIL import ImageColor
 
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
+from ..model.surround import SURROUNDS
 from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
@@ -294,6 +295,10 @@ def scene_flags() -> argparse.ArgumentParser:
                    help="grid cells along each side (enough for the finest ridges, 128 to 512)")
     g.add_argument("--max-slope", type=real_in(0.0, 90.0), default=90.0,
                    help="no tree on ground steeper than this, in degrees (90)")
+    g.add_argument("--surround", choices=SURROUNDS,
+                   help="what stands past the bounds to the horizon: forest (more of the same, "
+                        "trees near the bounds and a canopy beyond) or open, bare land (forest "
+                        "on hills and mountains, open on plain)")
     return p
 
 

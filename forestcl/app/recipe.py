@@ -169,7 +169,7 @@ class Recipe:
         forest = Forest.generate(self.trees, bounds=self.ground_bounds(), y=self.y, seed=self.seed,
                                  preset=self.species(), iterations=0, ground_color=self.ground_color,
                                  terrain=self.terrain_model, max_slope=self.max_slope,
-                                 prototypes=self.prototype_count())
+                                 prototypes=self.prototype_count(), surround=self.surround)
         if forest.instanced and announce is not None:
             announce(f"{forest.n_trees} trees as instances of {forest.n_prototypes} prototypes "
                      f"(--prototypes unique makes every tree its own)")

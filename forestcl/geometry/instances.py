@@ -72,6 +72,9 @@ class InstancedMesh:
     transforms     float32 (N, 3, 4)   object-to-world affine per instance: x_world = A x + b
     materials      tuple of Material   shared by every prototype
     material_names tuple of str        a name per material for exported files (optional)
+    planted        Mesh, InstancedMesh  where more stands round a forest (its surround), the
+                   or None              forest without it: what a camera frames and what
+                                        leaves bare soil under the trees (optional)
 
     Instance i is object i of `flatten()`; a forest puts its ground last.
     """
@@ -81,6 +84,7 @@ class InstancedMesh:
     transforms: np.ndarray
     materials: tuple
     material_names: tuple = ()
+    planted: object = None
 
     def __post_init__(self):
         if not self.prototypes or not all(isinstance(p, Mesh) for p in self.prototypes):
@@ -95,6 +99,9 @@ class InstancedMesh:
         object.__setattr__(self, "prototype_ids", ids.astype(np.int32))
         object.__setattr__(self, "transforms", check_transforms(self.transforms, len(ids)))
         object.__setattr__(self, "materials", tuple(self.materials))
+        if self.planted is not None and not isinstance(self.planted, (Mesh, InstancedMesh)):
+            raise ValueError(f"planted must be a Mesh, an InstancedMesh or None, got "
+                             f"{type(self.planted).__name__}")
 
     @property
     def n_instances(self) -> int:

@@ -6,6 +6,7 @@ Imports params, hashing, geometry/ and the other model/ modules; nothing from tr
 from __future__ import annotations
 
 import dataclasses
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
@@ -13,12 +14,13 @@ import numpy as np
 
 from ..geometry import mesh as meshing
 from ..geometry.instances import InstancedMesh, yaw_scale_transforms
-from ..params import (BARK, DEFAULT_GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
+from ..params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
+from .surround import CANOPY_SHARE, Surround, canopy_material, check_surround, crown_cover
 from .terrain import Terrain
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
@@ -28,6 +30,8 @@ MAX_TREES = 100_000
 # About 50 M triangles: past this a forest no longer fits a workstation's memory. With
 # prototypes, only the prototypes' branches count.
 MAX_BRANCHES = 2_000_000
+# A forest of unique trees lends at most this many of them to stand round it.
+SURROUND_PROTOTYPES = 16
 
 
 # How far round a site its trunk's foot may reach (m): the ground's fall over these distances
@@ -47,23 +51,34 @@ def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.maximum(slope, fall)
 
 
-def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
-    """The placement's test of candidate sites, or None where every site will do."""
-    if terrain is None and density is None:
-        return None
-
-    def accept(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
-        slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
-        ok = slope <= max_slope
-        # No tree on rock or snow, fewer towards the tree line.
-        cover = terrain.tree_cover(x, z) if terrain is not None else np.ones_like(x)
+def _site_weight(terrain, max_slope: float, density):
+    """How densely trees may stand at sites (x, z, height, slope), in [0, 1]: none steeper than
+    max_slope, fewer towards the terrain's tree line, thinned by `density`. (Rock and snow are
+    the material's under the site.)"""
+    def weight(x: np.ndarray, z: np.ndarray, height: np.ndarray, slope: np.ndarray) -> np.ndarray:
+        w = (slope <= max_slope) * (terrain.below_tree_line(height) if terrain is not None
+                                    else np.ones_like(x))
         if density is not None:
             d = np.asarray(density(x, z, height, slope), dtype=np.float64)
             if d.shape != x.shape or not np.isfinite(d).all() or (d < 0).any() or (d > 1).any():
                 raise ValueError("density must return one value in [0, 1] per site")
-            cover = cover * d
-        return ok & (rng.uniform(size=x.shape) < cover)
+            w = w * d
+        return w
+    return weight
+
+
+def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
+    """The placement's test of candidate sites, or None where every site will do."""
+    if terrain is None and density is None:
+        return None
+    weight = _site_weight(terrain, max_slope, density)
+
+    def accept(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
+        slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
+        # No tree on rock or snow, fewer towards the tree line.
+        ground = terrain.material(x, z) == GROUND if terrain is not None else True
+        return rng.uniform(size=x.shape) < ground * weight(x, z, height, slope)
     return accept
 
 
@@ -88,6 +103,7 @@ class Forest:
         self.variation = variation
         self.ground = ground
         self.keys = tree_keys(seed, len(self.positions))
+        self.surround: Surround | None = None    # what stands past the bounds (generate's)
         counts = np.bincount(species_of_tree, minlength=len(mix))
         # The ground's fall round each tree sinks its trunk's foot deep enough for it.
         slopes = (np.zeros(self.n_trees) if terrain is None
@@ -127,7 +143,7 @@ class Forest:
                  params: TreeParams | None = None, preset=None, iterations: int | None = None,
                  variation: float = 0.2, min_distance: float | None = None, ground_color=None,
                  terrain=None, max_slope: float = 90.0, density=None,
-                 prototypes: int | None = None) -> "Forest":
+                 prototypes: int | None = None, surround: str | None = None) -> "Forest":
         """Place `n_trees` on the rectangle and grow them.
 
         Trees stand at least `min_distance` apart (default: the paper's exclusion
@@ -150,7 +166,14 @@ class Forest:
         `prototypes` P grows only P distinct trees, shared out over the species by their
         numbers, and places every tree as an instance of one of its species' prototypes,
         turned about the vertical and scaled by the variation; at most one per tree.
-        None keeps every tree unique. The same arguments give the same forest, bit for bit.
+        None keeps every tree unique.
+
+        `surround` is what stands past the land's bounds (the terrain's, else `bounds`), on
+        the land that goes on to the horizon: "forest", more of the same forest at the same
+        density and mix and by the same rules, instanced trees near the bounds and a canopy
+        over the far field past them (model/surround.py), or "open", bare land. None (the
+        default) is "forest" on a terrain with relief and "open" on flat ground. The planted
+        trees are the same either way. The same arguments give the same forest, bit for bit.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
         if prototypes is not None:
@@ -171,6 +194,7 @@ class Forest:
         y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         seed = check_int("seed", seed, 0, 2**63 - 1)
         variation = check_real("variation", variation, 0.0, 1.0)
+        surround = check_surround(surround, terrain)
         mix = SpeciesMix.of(preset, params, terrain)
         if iterations is not None:
             iterations = check_int("iterations", iterations, 0, 100_000)
@@ -190,6 +214,10 @@ class Forest:
         species = mix.choose(x, z, base, slope, u)
         forest = cls(np.column_stack((x, base, z)), mix, species, seed=seed, bounds=bounds, y=y,
                      variation=variation, ground=ground, terrain=terrain, prototypes=prototypes)
+        if surround == "forest":
+            forest.surround = Surround.plant(forest.land, bounds, seed, forest.positions, radius, mix,
+                                             forest._surround_species(),
+                                             _site_weight(terrain, max_slope, density))
         forest.grow(iterations={s.name: s.iterations for s in mix.species}
                     if iterations is None else iterations)
         return forest
@@ -293,20 +321,103 @@ class Forest:
             parts += stand.mesh_parts(*self._material_ids(k))
         return parts
 
+    @functools.cached_property
+    def land(self) -> Terrain:
+        """What the forest stands on to the horizon: its terrain, or plain ground at y."""
+        return self.terrain if self.terrain is not None else Terrain("plain", self.bounds, y=self.y)
+
     def _ground(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The ground to the horizon, the terrain's or a plain one at y: triangles, material
-        ids, smooth normals and uvs, each corner's world (x, z): a texture on the ground then
-        keeps its scale whatever the cells' sizes."""
-        terrain = self.terrain if self.terrain is not None else Terrain("plain", self.bounds, y=self.y)
-        triangles, material_ids = terrain.triangles()
+        """The ground to the horizon: triangles, material ids, smooth normals and uvs, each
+        corner's world (x, z): a texture on the ground then keeps its scale whatever the
+        cells' sizes."""
+        triangles, material_ids = self.land.triangles()
         return (triangles, material_ids, meshing.smooth_normals(triangles),
                 np.ascontiguousarray(triangles[..., ::2]))
+
+    def _surround_species(self) -> np.ndarray:
+        """bool (S,): the species that have prototypes for the trees round the forest."""
+        species = self.species_of_prototype if self.instanced else self._surround_prototypes()[1]
+        return np.bincount(species, minlength=len(self.mix)) > 0
+
+    def _surround_prototypes(self) -> tuple[np.ndarray, np.ndarray]:
+        """A forest of unique trees lends a few of them to stand round it: the trees (by
+        number) and their species, shared out over the species by their numbers, sorted by
+        species."""
+        counts = np.bincount(self.species_of_tree, minlength=len(self.mix))
+        species = self.mix.allocate(min(SURROUND_PROTOTYPES, self.n_trees), counts)
+        trees = np.concatenate([np.flatnonzero(self.species_of_tree == k)[: np.sum(species == k)]
+                                for k in range(len(self.mix))])
+        return trees, species
 
     def to_mesh(self):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
-        for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter."""
+        for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter.
+
+        With a surround of forest, an InstancedMesh of the planted trees (one instance for
+        unique ones), the trees round them, the canopy and the ground last, which holds the
+        forest without them as `planted`: what cameras frame and the soil map covers."""
+        planted = self._planted_mesh()
+        return planted if self.surround is None else self._surrounded(planted)
+
+    def _surrounded(self, planted):
+        """The planted forest's mesh with the trees and the canopy round it."""
+        s = self.surround
+        materials = self.materials()
+        if self.instanced:
+            trees, ground = list(planted.prototypes[:-1]), planted.prototypes[-1]
+            ids, transforms = [self.prototype_of], [self.transforms]
+            lent, species_of_prototype = np.arange(len(trees)), self.species_of_prototype
+            origins = np.zeros((len(trees), 3))
+        else:
+            # Each unique tree a prototype where it stands (as its own bounding volume in a
+            # flat mesh's), a few of them lent to the trees round the forest.
+            trees = [self._object_mesh(planted, t) for t in range(self.n_trees)]
+            ground = self._object_mesh(planted, self.n_trees)
+            ids, transforms = [np.arange(self.n_trees)], [np.broadcast_to(np.eye(3, 4), (self.n_trees, 3, 4))]
+            lent, species_of_prototype = self._surround_prototypes()
+            origins = self.positions
+        prototype, placed = s.instances(species_of_prototype, self.variation)
+        prototype = lent[prototype]
+        # A lent tree stands where it was planted: move it to the origin first.
+        placed[:, :, 3] -= np.einsum("nij,nj->ni", placed[:, :, :3], origins[prototype])
+        ids.append(prototype)
+        transforms.append(placed)
+        # The canopy: crowns as high as the lent trees' mean, as dense as the planted ones.
+        boxes = [(trees[t].triangles.reshape(-1, 3).min(axis=0), trees[t].triangles.reshape(-1, 3).max(axis=0))
+                 for t in lent]
+        size = np.mean([hi - lo for lo, hi in boxes], axis=0)
+        crown = float(np.mean(size[[0, 2]]))
+        cover = crown_cover(s.density, crown)
+        canopy_materials = tuple(canopy_material(sp.params.leaf, materials[GROUND], cover, crown)
+                                 for sp in self.mix.species)
+        names = planted.material_names + tuple(f"{sp.name}_canopy" for sp in self.mix.species)
+        canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]))
+        parts = [(canopy, (len(materials) + s.canopy_species).astype(np.int32),
+                  np.zeros(len(canopy), np.int32), meshing.smooth_normals(canopy),
+                  np.ascontiguousarray(canopy[..., ::2]))]
+        materials += canopy_materials
+        prototypes = (*trees, meshing.assemble(parts, materials, names), ground)
+        ids.append(np.array([len(prototypes) - 2, len(prototypes) - 1]))
+        transforms.append(np.stack([np.eye(3, 4)] * 2))
+        return InstancedMesh(prototypes, np.concatenate(ids), np.concatenate(transforms),
+                             materials, names, planted=planted)
+
+    @staticmethod
+    def _object_mesh(planted, k: int):
+        """Object k of a flat forest's mesh (a tree, or the ground last) as a Mesh of its own."""
+        ranges = planted.object_ranges()
+        a, b = ranges[k], ranges[k + 1]
+        return meshing.Mesh(planted.triangles[a:b], planted.material_ids[a:b],
+                            np.zeros(b - a, np.int32), planted.spheres[k:k + 1], planted.materials,
+                            planted.material_names,
+                            bottom_up_objects=(0,) if k in planted.bottom_up_objects else (),
+                            normals=planted.normals[a:b],
+                            uvs=None if planted.uvs is None else planted.uvs[a:b])
+
+    def _planted_mesh(self):
+        """The forest within its bounds and its ground (to_mesh's without the surround)."""
         # The ground is made on a second core while the trees' parts are laid out.
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
@@ -338,9 +449,10 @@ class Forest:
 
     def export(self, path) -> str:
         """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.
-        glTF keeps prototypes as shared meshes, one node per instance."""
+        glTF keeps prototypes as shared meshes, one node per instance. The surround stays out:
+        it is scenery for pictures, a node per tree round the forest."""
         from ..geometry.export import export_mesh
-        return export_mesh(self.to_mesh(), path)
+        return export_mesh(self._planted_mesh(), path)
 
     def __repr__(self) -> str:
         kind = f", prototypes={self.n_prototypes}" if self.instanced else ""

@@ -32,12 +32,14 @@ def exclusion_radius(n: int, bounds) -> float:
 
 
 def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
-                 accept=None) -> np.ndarray:
+                 accept=None, existing=None) -> np.ndarray:
     """n points (float64 (n, 2): x, z) in bounds, each pair at least min_distance apart.
 
     `accept(x, z)`, if given, returns a bool mask of candidate sites allowed at all
-    (slope, density). Points come in the order they were accepted (random sequential
-    addition). Raises ValueError if n points cannot be fitted.
+    (slope, density). `existing` (float64 (K, 2) in bounds), points already there, keeps
+    the new ones min_distance from them (with min_distance > 0); they are not returned.
+    Points come in the order they were accepted (random sequential addition). Raises
+    ValueError if n points cannot be fitted.
     """
     (x0, z0), (x1, z1) = bounds
 
@@ -75,12 +77,15 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
                          f"(({x0:g}, {z0:g}), ({x1:g}, {z1:g})): it needs {nx * nz} grid cells, "
                          f"at most {_MAX_CELLS} are allowed")
     grid = np.full((nz + 4, nx + 4), -1, dtype=np.int64)  # 2 cells of padding on every side
-    points = np.empty((0, 2))
+    points = np.empty((0, 2)) if existing is None else np.asarray(existing, np.float64).reshape(-1, 2)
+    kept, total = len(points), n + len(points)
+    grid[np.minimum(((points[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2,
+         np.minimum(((points[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2] = np.arange(kept)
     offsets = np.array([(dz, dx) for dz in range(-2, 3) for dx in range(-2, 3)])
     r2 = min_distance * min_distance
     fruitless = 0
-    while len(points) < n and fruitless < _MAX_FRUITLESS_ROUNDS:
-        cand = darts(max(64, 4 * (n - len(points))))
+    while len(points) < total and fruitless < _MAX_FRUITLESS_ROUNDS:
+        cand = darts(max(64, 4 * (total - len(points))))
         batch = len(cand)
         if not batch:
             fruitless += 1
@@ -108,10 +113,10 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
         d2 = np.where(earlier, ((cand[np.minimum(near, batch - 1)] - cand[:, None, :]) ** 2).sum(-1), np.inf)
         ok &= (d2 >= r2).all(axis=1)
 
-        accepted = np.flatnonzero(ok)[: n - len(points)]
+        accepted = np.flatnonzero(ok)[: total - len(points)]
         fruitless = 0 if accepted.size else fruitless + 1
         grid[cj[accepted], ci[accepted]] = len(points) + np.arange(accepted.size)
         points = np.concatenate((points, cand[accepted]))
-    if len(points) < n:
-        raise too_few(len(points))
-    return points
+    if len(points) < total:
+        raise too_few(len(points) - kept)
+    return points[kept:]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -285,6 +286,58 @@ def z_order(n: int) -> np.ndarray:
     return np.argsort(morton_codes(i, j), kind="stable")
 
 
+def locate(corners: np.ndarray, x: np.ndarray, z: np.ndarray):
+    """The triangle (xz corners float64 (T, 3, 2), not overlapping) under each point: int64
+    indices, -1 where none, and the point's barycentric u, v along the triangle's edges from
+    its first corner. The triangles over the points' box are binned on a grid about as fine
+    as the smallest of them, so each point tests only its cell's few."""
+    n = len(x)
+    index, out_u, out_v = np.full(n, -1, np.int64), np.zeros(n), np.zeros(n)
+    if not n:
+        return index, out_u, out_v
+    q_lo, q_hi = np.array([x.min(), z.min()]), np.array([x.max(), z.max()])
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    near = np.flatnonzero(((lo <= q_hi) & (hi >= q_lo)).all(axis=1))
+    if not len(near):
+        return index, out_u, out_v
+    lo, hi = np.maximum(lo[near], q_lo), np.minimum(hi[near], q_hi)
+    cell = max(float(np.ptp(corners[near], axis=1).max(axis=1).min()),
+               float((q_hi - q_lo).max()) / LOCATE_CELLS, 1e-9)
+    cells = np.floor((q_hi - q_lo) / cell).astype(np.int64) + 1
+    first = np.floor((lo - q_lo) / cell).astype(np.int64)
+    size = np.floor((hi - q_lo) / cell).astype(np.int64) - first + 1
+    # Every (triangle, cell) pair of each triangle's box, sorted by cell.
+    count = size[:, 0] * size[:, 1]
+    owner = np.repeat(np.arange(len(near)), count)
+    k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
+    ci = first[owner, 0] + k % size[owner, 0]
+    cj = first[owner, 1] + k // size[owner, 0]
+    key = cj * cells[0] + ci
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], near[owner[order]]
+    start = np.searchsorted(key, np.arange(cells[0] * cells[1] + 1))
+    p = np.column_stack([x, z])
+    at = np.minimum(np.floor((p - q_lo) / cell).astype(np.int64), cells - 1)
+    at = at[:, 1] * cells[0] + at[:, 0]
+    begin, many = start[at], start[at + 1] - start[at]
+    for k in range(int(many.max(initial=0))):
+        todo = np.flatnonzero((many > k) & (index < 0))
+        t = owner[begin[todo] + k]
+        a, e1, e2 = corners[t, 0], corners[t, 1] - corners[t, 0], corners[t, 2] - corners[t, 0]
+        d = p[todo] - a
+        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / det
+            v = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / det
+        inside = (u >= -1e-12) & (v >= -1e-12) & (u + v <= 1 + 1e-12) & (det != 0)
+        index[todo[inside]], out_u[todo[inside]], out_v[todo[inside]] = t[inside], u[inside], v[inside]
+    return index, out_u, out_v
+
+
+# locate's grid has at most this many cells along the points' box's longer side.
+LOCATE_CELLS = 2048
+
+
 class Terrain:
     """A heightfield over `bounds` from a preset ("plain", "hills", "mountains") and overrides.
 
@@ -488,12 +541,47 @@ class Terrain:
         """float64 (n,) in [0, 1]: how densely trees may grow at each point: none on rock or
         snow or above the tree line, thinning smoothly over TREE_LINE_FADE of the height
         below it."""
-        cover = (self.material(x, z) == GROUND).astype(np.float64)
-        if self.shape.tree_line is not None and self.shape.height > 0.0:
-            elevation = (self.height(x, z) - self.y) / self.shape.height
-            w = np.clip((self.shape.tree_line - elevation) / TREE_LINE_FADE, 0.0, 1.0)
-            cover *= w * w * (3.0 - 2.0 * w)
-        return cover
+        return (self.material(x, z) == GROUND) * self.below_tree_line(self.height(x, z))
+
+    def below_tree_line(self, height) -> np.ndarray:
+        """float64 in [0, 1] per height: 1 well below the tree line, 0 above it, smooth over
+        TREE_LINE_FADE of the height between (1 everywhere without a tree line)."""
+        height = np.asarray(height, dtype=np.float64)
+        if self.shape.tree_line is None or self.shape.height == 0.0:
+            return np.ones_like(height)
+        elevation = (height - self.y) / self.shape.height
+        w = np.clip((self.shape.tree_line - elevation) / TREE_LINE_FADE, 0.0, 1.0)
+        return w * w * (3.0 - 2.0 * w)
+
+    def far_triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """The far field's triangles (float64 (T, 3, 3), as far_field() gives them) and their
+        int32 materials by the near grid's rules (rock where steep, snow high up) at every
+        ring's detail: where trees may stand beyond the bounds, even where a coarse ring draws
+        grass. Made once."""
+        return self._far_triangles
+
+    @cached_property
+    def _far_triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        far, _ = self.far_field()
+        normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
+        cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
+        return far, self._cover(np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0))),
+                                far[:, :, 1].mean(axis=1))
+
+    def far_surface(self, x, z) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The far field under points (x, z) beyond the bounds, exactly as drawn: float64
+        heights and slopes (degrees), and the int32 material by the near grid's rules (see
+        far_triangles); NaN, NaN and -1 where it has no triangle (inside the bounds)."""
+        x, z = np.asarray(x, np.float64), np.asarray(z, np.float64)
+        far, material = self._far_triangles
+        tri, u, v = locate(far[:, :, [0, 2]], x, z)
+        found = tri >= 0
+        a = far[np.maximum(tri, 0)]
+        height = a[:, 0, 1] + u * (a[:, 1, 1] - a[:, 0, 1]) + v * (a[:, 2, 1] - a[:, 0, 1])
+        normal = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
+        slope = np.degrees(np.arctan2(np.hypot(normal[:, 0], normal[:, 2]), np.abs(normal[:, 1])))
+        return (np.where(found, height, np.nan), np.where(found, slope, np.nan),
+                np.where(found, material[np.maximum(tri, 0)], -1).astype(np.int32))
 
     def __repr__(self) -> str:
         return f"Terrain({self.preset!r}, bounds={self.bounds}, seed={self.seed}, shape={self.shape})"

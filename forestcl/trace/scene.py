@@ -116,7 +116,8 @@ class Camera:
         fov_deg = (40.0 if view == "aerial" else 55.0) if fov_deg is None else fov_deg
         if position is not None and look_at is not None:
             return cls(position, look_at, fov_deg=fov_deg)
-        mesh = _mesh_of(forest_or_mesh)
+        whole = _mesh_of(forest_or_mesh)
+        mesh = planted(whole)
         vertices = _outline(mesh)
         if view == "ground":
             return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
@@ -135,8 +136,9 @@ class Camera:
                 and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
             return cls._land_view(land, trees, ground, fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
-        return _least_rise(lambda azimuth: cls._aerial(vertices, ground, target, look_at is None,
-                                                       azimuth, fov_deg, aspect))
+        in_the_way = _in_the_way(whole, ground)
+        return _least_rise(lambda azimuth: cls._aerial(vertices, in_the_way, target,
+                                                       look_at is None, azimuth, fov_deg, aspect))
 
     @classmethod
     def _land_view(cls, land, trees, ground, fov_deg) -> "Camera":
@@ -349,6 +351,12 @@ def _mesh_of(forest_or_mesh):
                      f"got {type(forest_or_mesh).__name__}")
 
 
+def planted(mesh):
+    """The forest that a mesh with more stood round it holds (InstancedMesh.planted), else
+    the mesh itself."""
+    return mesh.planted if isinstance(mesh, InstancedMesh) and mesh.planted is not None else mesh
+
+
 def _direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     """The unit vector azimuth_deg round from +z towards +x and elevation_deg up."""
     a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
@@ -364,7 +372,9 @@ def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
     over the xz plane and its frame float32 (x0, z0, 1 / cell, 0). Each tree (every object but
     the last, the ground, or every instance but the last) leaves a disc of SOIL_REACH times its
     bounding sphere's radius, fading out to its edge; the kernel breaks the discs' edges with
-    noise. A mesh without trees gets a single empty cell."""
+    noise. A mesh without trees gets a single empty cell. Of a forest with more round it,
+    the planted trees'."""
+    mesh = planted(mesh)
     if isinstance(mesh, InstancedMesh):
         spheres = np.concatenate([p.spheres[:1] if len(p.spheres) else np.zeros((1, 4), np.float32)
                                   for p in mesh.prototypes])[mesh.prototype_ids[:-1]].astype(np.float64)
@@ -418,6 +428,30 @@ def _ground_triangles(mesh) -> np.ndarray:
         return proto.triangles.astype(np.float64) @ m[:, :3].T + m[:, 3]
     a, b = mesh.object_ranges()[-2:] if mesh.n_objects else (0, 0)
     return mesh.triangles[a:b].astype(np.float64)
+
+
+def _in_the_way(mesh, ground: np.ndarray) -> np.ndarray:
+    """The land a camera's sight line keeps over: the ground, and of a forest with more stood
+    round it (`mesh.planted`, whose trees are the mesh's first instances, the canopy and the
+    ground its last two) the ground past the planted trees' box raised by the tallest of the
+    trees round them."""
+    if not isinstance(mesh, InstancedMesh) or mesh.planted is None:
+        return ground
+    kept = mesh.planted
+    n = kept.n_instances - 1 if isinstance(kept, InstancedMesh) else kept.n_objects - 1
+    ids, m = mesh.prototype_ids[n:-2], mesh.transforms[n:-2].astype(np.float64)
+    if not len(ids):
+        return ground
+    lo, hi = mesh.prototype_boxes()
+    height = np.where(np.isfinite(hi[ids, 1]), hi[ids, 1] - lo[ids, 1], 0.0)
+    tall = float(np.max(height * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))))
+    trees = _outline(kept)
+    box_lo, box_hi = trees.min(axis=0)[[0, 2]], trees.max(axis=0)[[0, 2]]
+    middle = ground.mean(axis=1)[:, [0, 2]]
+    outside = ((middle < box_lo) | (middle > box_hi)).any(axis=1)
+    raised = ground.copy()
+    raised[outside, :, 1] += tall
+    return raised
 
 
 def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -1,0 +1,237 @@
+"""The land round the forest, past its bounds to the horizon: `surround="forest"` or "open".
+
+A forest's bounds are where it was planted, not where the land ends: the terrain's far field
+goes on to the horizon. With "forest" it carries forest at the planted forest's density and
+mix, by the planted forest's rules (no tree on rock or snow, fewer towards the tree line,
+`max_slope` and `density`, the species by their shares at each site):
+
+- out to TREE_REACH past the bounds, trees: Poisson-disk sites at the planted spacing, kept
+  that far from the planted trees too, each an instance of one of its species' prototypes
+  (the forest's own, or for a forest of unique trees a few of its trees), turned and sized as
+  the planted instances are;
+- past them, to the far field's end, a canopy: the far field's triangles lifted to the
+  crowns' height where trees may grow, down to the ground where they may not and at the
+  trees' end, in a material per species whose noise is about a crown across. It costs the
+  renderer a few hundred thousand triangles whatever the land's size, and, like the land
+  under it, fades into the haze.
+
+Nothing of the planted forest changes: the surround's keys come from the forest's seed and
+the numbers after its trees', with salts of their own.
+
+Imports params, hashing, geometry.instances and model/'s placement and terrain; nothing from
+trace/ or app/.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.instances import yaw_scale_transforms
+from ..hashing import SALT_SURROUND, SALT_SURROUND_SITES, branch_keys, hash_uniform, mix64, tree_keys
+from ..params import GROUND, Material
+from .placement import poisson_disk
+from .terrain import Terrain
+
+SURROUNDS = ("forest", "open")
+# How far past the bounds the surround is trees: half the bounds' larger side, within these
+# units (a tree 20 high is some 40 pixels tall at 600 in a 1280-wide, 55-degree view; past it
+# the canopy reads as well), out to the far field's next ring.
+TREE_REACH_SHARE = 0.5
+TREE_REACH = (150.0, 600.0)
+# At most this many trees round the forest: past it, the reach shrinks.
+MAX_SURROUND_TREES = 250_000
+# Points per side of the grids that measure where trees may grow, in the bounds and round them.
+COVER_SAMPLES = 128
+# The canopy's top: this share of the trees' mean height, and how much of a crown's colour
+# its leaves keep (the crowns shade themselves).
+CANOPY_SHARE = 0.75
+CANOPY_SHADE = 0.5
+# The canopy's corners rise this share above or below its mean height; a crown hides this many
+# times its footprint of the land seen from afar.
+CANOPY_ROUGHNESS = 0.4
+SEEN_COVER = 4.0
+# The canopy's colour varies in patches this many crowns across (stands of one shade).
+CANOPY_PATCH = 4.0
+# A trunk's foot sinks to the lowest ground this far round it.
+FOOT_REACH = 1.5
+
+
+def check_surround(surround, terrain) -> str:
+    """"forest" or "open"; None picks "forest" on land with relief, "open" on flat ground."""
+    if surround is None:
+        return "forest" if terrain is not None and terrain.shape.height > 0.0 else "open"
+    if surround not in SURROUNDS:
+        raise ValueError(f"surround must be one of {', '.join(SURROUNDS)}, got {surround!r}")
+    return surround
+
+
+def _distance_past(bounds, x, z) -> np.ndarray:
+    """How far each point (x, z) lies outside the rectangle, along x or z (the far field's
+    rings are rectangles at such distances)."""
+    (x0, z0), (x1, z1) = bounds
+    return np.maximum.reduce([x0 - x, x - x1, z0 - z, z - z1, np.zeros_like(x)])
+
+
+@dataclass(frozen=True)
+class Surround:
+    """What stands round a forest: trees (sites float64 (S, 3), species int64 (S,), uniforms
+    (S, 3) for the prototype, turn and size) out to `reach` past the land's bounds, and past
+    them the canopy: the far field's triangles there (float64 (C, 3, 3), on the ground), how
+    far each corner rises, as a share of the crowns' height (C, 3), and each one's species
+    (C,). `density`: the planted trees per unit of land that may take them."""
+
+    positions: np.ndarray
+    species: np.ndarray
+    uniforms: np.ndarray
+    reach: float
+    density: float
+    canopy: np.ndarray
+    canopy_lift: np.ndarray
+    canopy_species: np.ndarray
+
+    @classmethod
+    def plant(cls, land: Terrain, bounds, seed: int, planted: np.ndarray, min_distance: float,
+              mix, present: np.ndarray, weight) -> "Surround":
+        """What stands round `planted` (float64 (N, 3), the forest's trees in `bounds`) on
+        `land` (the forest's terrain, or plain ground), past the land's bounds: trees as dense
+        as the planted ones where `weight(x, z, height, slope)` (the planted forest's rules:
+        how densely trees may stand, in [0, 1]) lets them, then the canopy; of the species
+        `present` (bool (S,): those with prototypes) by the mix's shares at each site."""
+        (x0, z0), (x1, z1) = bounds
+        u = (np.arange(COVER_SAMPLES) + 0.5) / COVER_SAMPLES
+        gx, gz = np.meshgrid(x0 + u * (x1 - x0), z0 + u * (z1 - z0))
+        gx, gz = gx.ravel(), gz.ravel()
+        inside = ((land.material(gx, gz) == GROUND)
+                  * weight(gx, gz, land.height(gx, gz), land.slope(gx, gz))).mean()
+        density = len(planted) / max(inside * (x1 - x0) * (z1 - z0), 1e-12)
+
+        def beyond(x, z, reach):
+            """How densely trees may stand at (x, z) past the land's bounds, within reach."""
+            height, slope, material = land.far_surface(x, z)
+            ok = (material == GROUND) & (_distance_past(land.bounds, x, z) < reach)
+            w = np.zeros(len(x))
+            w[ok] = weight(x[ok], z[ok], height[ok], slope[ok])
+            return w
+
+        reach, count = cls._reach(land, density, beyond)
+        (lx0, lz0), (lx1, lz1) = land.bounds
+        outer = ((lx0 - reach, lz0 - reach), (lx1 + reach, lz1 + reach))
+        rng = np.random.default_rng(int(branch_keys(tree_keys(seed, 1), np.zeros(1, np.uint64),
+                                                     salt=SALT_SURROUND_SITES)[0]))
+        xz = poisson_disk(count, outer, min_distance, rng,
+                          accept=lambda x, z: rng.uniform(size=len(x)) < beyond(x, z, reach),
+                          existing=planted[:, [0, 2]]) if count else np.zeros((0, 2))
+        x, z = xz[:, 0], xz[:, 1]
+        height, slope, _ = land.far_surface(x, z)
+        keys = branch_keys(tree_keys(seed, len(planted) + len(x))[len(planted):],
+                           np.zeros(len(x), np.uint64), salt=SALT_SURROUND)
+        u = hash_uniform(keys, 4)
+        species = choose(mix, present, x, z, height, slope, u[:, 0])
+        # A trunk's foot on the lowest ground round it, so that none floats on a slope.
+        turn = 2.0 * np.pi * np.arange(8) / 8
+        round_x = x[:, None] + FOOT_REACH * np.cos(turn)
+        round_z = z[:, None] + FOOT_REACH * np.sin(turn)
+        ground = land.far_surface(round_x.ravel(), round_z.ravel())[0].reshape(len(x), 8)
+        foot = np.nanmin(np.column_stack([ground, height]), axis=1) if len(x) else height
+        canopy, lift, canopy_species = _canopy(land, reach, seed, mix, present, weight)
+        return cls(np.column_stack([x, foot, z]), species, u[:, 1:], reach, density,
+                   canopy, lift, canopy_species)
+
+    @staticmethod
+    def _reach(land: Terrain, density: float, beyond) -> tuple[float, int]:
+        """Where the trees end past the land's bounds (a far-field ring's outer edge, so that
+        the canopy starts on whole rings) and how many stand within it, at `density` where
+        `beyond(x, z, reach)` lets them."""
+        (x0, z0), (x1, z1) = land.bounds
+        far = land.far_triangles()[0]
+        edges = np.unique(_distance_past(land.bounds, far[:, :, 0], far[:, :, 2]))
+        want = float(np.clip(TREE_REACH_SHARE * max(x1 - x0, z1 - z0), *TREE_REACH))
+        u = (np.arange(COVER_SAMPLES) + 0.5) / COVER_SAMPLES
+        while True:
+            reach = float(edges[min(np.searchsorted(edges, want), len(edges) - 1)])
+            gx, gz = np.meshgrid(x0 - reach + u * (x1 - x0 + 2 * reach),
+                                 z0 - reach + u * (z1 - z0 + 2 * reach))
+            area = (x1 - x0 + 2 * reach) * (z1 - z0 + 2 * reach)
+            count = int(round(density * beyond(gx.ravel(), gz.ravel(), reach).mean() * area))
+            if count <= MAX_SURROUND_TREES or reach <= edges[1]:
+                return reach, min(count, MAX_SURROUND_TREES)
+            want = 0.5 * reach
+
+    def instances(self, species_of_prototype: np.ndarray, variation: float):
+        """int64 (S,) the prototype of each tree, among its species' (species_of_prototype
+        sorted), and float (S, 3, 4) transforms: a turn and a size as the planted instances
+        get, on its site."""
+        first = np.searchsorted(species_of_prototype, self.species)
+        many = np.bincount(species_of_prototype, minlength=self.species.max(initial=0) + 1)[self.species]
+        prototype = first + np.minimum((self.uniforms[:, 0] * many).astype(np.int64), many - 1)
+        scale = 1.0 + 0.4 * variation * (2.0 * self.uniforms[:, 2] - 1.0)
+        return prototype, yaw_scale_transforms(self.positions, 2.0 * np.pi * self.uniforms[:, 1], scale)
+
+    def canopy_triangles(self, height: float) -> np.ndarray:
+        """float32 (C, 3, 3): the canopy with its crowns `height` high."""
+        lifted = self.canopy.copy()
+        lifted[:, :, 1] += height * self.canopy_lift
+        return lifted.astype(np.float32)
+
+
+def _canopy(land: Terrain, reach: float, seed: int, mix, present: np.ndarray, weight):
+    """The far field's triangles past `reach` where trees may grow, how far each corner rises
+    (a share of the crowns' height) and each one's species by the mix's shares at its middle."""
+    far, material = land.far_triangles()
+    keep = _distance_past(land.bounds, far[:, :, 0], far[:, :, 2]).min(axis=1) >= reach
+    far, material = far[keep], material[keep]
+    points, vertex = np.unique(far.reshape(-1, 3), axis=0, return_inverse=True)
+    vertex = vertex.reshape(-1)
+    # A corner rises as far as trees may grow there, and not at all where it touches rock,
+    # snow or the trees' end: the sheet comes down to the ground at every edge.
+    x, y, z = points.T
+    rises = weight(x, z, y, np.zeros(len(points))) * (_distance_past(land.bounds, x, z) > reach)
+    # Crowns of many heights: each corner between CANOPY_ROUGHNESS below and above the mean,
+    # by a hash of where it is.
+    with np.errstate(over="ignore"):
+        corner_keys = mix64(points[:, 0].view(np.uint64) ^ mix64(points[:, 2].view(np.uint64)))
+    rises *= 1.0 + CANOPY_ROUGHNESS * (2.0 * hash_uniform(corner_keys, 1)[:, 0] - 1.0)
+    np.minimum.at(rises, vertex, np.repeat(material == GROUND, 3).astype(np.float64))
+    lift = rises[vertex].reshape(-1, 3)
+    keep = lift.max(axis=1) > 0.0
+    far, lift = far[keep], lift[keep]
+    middle = far.mean(axis=1)
+    with np.errstate(over="ignore"):
+        keys = mix64(np.arange(len(far), dtype=np.uint64) + branch_keys(
+            tree_keys(seed, 1), np.zeros(1, np.uint64), salt=SALT_SURROUND)[0])
+    species = choose(mix, present, middle[:, 0], middle[:, 2], middle[:, 1],
+                     np.zeros(len(far)), hash_uniform(keys, 1)[:, 0])
+    return far, lift, species
+
+
+def choose(mix, present: np.ndarray, x, z, height, slope, u: np.ndarray) -> np.ndarray:
+    """int64 (n,): a species per site by the mix's shares there, among those `present`
+    (the first present one where the shares leave none)."""
+    if len(mix) == 1:
+        return np.zeros(len(x), np.int64)
+    w = mix.weights(x, z, height, slope) * present
+    total = w.sum(axis=1)
+    cumulative = np.cumsum(w / np.where(total > 0, total, 1.0)[:, None], axis=1)
+    species = np.minimum((u[:, None] >= cumulative).sum(axis=1), len(mix) - 1)
+    species[total <= 0] = int(np.argmax(present))
+    # A share rounded up to the last species may land on one not present.
+    return np.where(present[species], species, int(np.argmax(present)))
+
+
+def crown_cover(density: float, crown: float) -> float:
+    """How much of the land crowns `crown` units across hide, `density` of them per unit of
+    it, seen from afar: each hides its footprint many times over at a low angle (SEEN_COVER),
+    the crowns overlapping at random."""
+    return 1.0 - float(np.exp(-SEEN_COVER * density * np.pi * crown * crown / 4.0))
+
+
+def canopy_material(leaves: Material, ground: Material, cover: float, crown: float) -> Material:
+    """A canopy's look: its species' leaf colour in the crowns' own shade, towards the
+    ground's where the crowns hide less of it (`cover` in [0, 1], crown_cover), mottled in
+    patches of a few crowns (`crown` units across) of one shade."""
+    leaf = np.asarray(leaves.color) * CANOPY_SHADE
+    color = tuple(cover * leaf + (1.0 - cover) * np.asarray(ground.color))
+    return Material(color=color, ka=0.3, kd=0.7, ks=0.0, shininess=1.0, variation=0.5,
+                    noise_scale=max(CANOPY_PATCH * crown, 1e-3), noise_seed=ground.noise_seed)
