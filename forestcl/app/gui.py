@@ -461,7 +461,8 @@ def create_app(port: int, names=()):
         elif name == "forest.glb":
             import trimesh
             from ..geometry.export import to_scene
-            data = await asyncio.to_thread(lambda: trimesh.exchange.gltf.export_glb(to_scene(mesh)))
+            from ..trace.scene import planted     # the forest, as `export` writes it
+            data = await asyncio.to_thread(lambda: trimesh.exchange.gltf.export_glb(to_scene(planted(mesh))))
             media = "model/gltf-binary"
         elif name == "scene.toml":
             data, media = config_files.dumps({**recipe.to_dict(), **device}, ".toml").encode(), "application/toml"

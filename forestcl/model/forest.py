@@ -143,7 +143,7 @@ class Forest:
                  params: TreeParams | None = None, preset=None, iterations: int | None = None,
                  variation: float = 0.2, min_distance: float | None = None, ground_color=None,
                  terrain=None, max_slope: float = 90.0, density=None,
-                 prototypes: int | None = None, surround: str | None = None) -> "Forest":
+                 prototypes: int | None = None, surround: str | None = "open") -> "Forest":
         """Place `n_trees` on the rectangle and grow them.
 
         Trees stand at least `min_distance` apart (default: the paper's exclusion
@@ -171,9 +171,10 @@ class Forest:
         `surround` is what stands past the land's bounds (the terrain's, else `bounds`), on
         the land that goes on to the horizon: "forest", more of the same forest at the same
         density and mix and by the same rules, instanced trees near the bounds and a canopy
-        over the far field past them (model/surround.py), or "open", bare land. None (the
-        default) is "forest" on a terrain with relief and "open" on flat ground. The planted
-        trees are the same either way. The same arguments give the same forest, bit for bit.
+        over the far field past them (model/surround.py), or "open" (the default), bare land.
+        None picks as the command line does: "forest" on a terrain with relief, "open" on flat
+        ground. The planted trees are the same either way. The same arguments give the same
+        forest, bit for bit.
         """
         n_trees = check_int("n_trees", n_trees, 1, MAX_TREES)
         if prototypes is not None:

@@ -11,9 +11,9 @@ mix, by the planted forest's rules (no tree on rock or snow, fewer towards the t
   the planted instances are;
 - past them, to the far field's end, a canopy: the far field's triangles lifted to the
   crowns' height where trees may grow, down to the ground where they may not and at the
-  trees' end, in a material per species whose noise is about a crown across. It costs the
-  renderer a few hundred thousand triangles whatever the land's size, and, like the land
-  under it, fades into the haze.
+  trees' end, in a material per species mottled in patches of a few crowns. It is at most
+  the far field's triangles again (some thousands) whatever the land's size, casts and takes
+  shadows as the ground does, and like the land under it fades into the haze.
 
 Nothing of the planted forest changes: the surround's keys come from the forest's seed and
 the numbers after its trees', with salts of their own.

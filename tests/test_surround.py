@@ -1,0 +1,194 @@
+"""The land round the forest: `surround="forest"` stands trees and a canopy past the bounds, by
+the planted forest's density, mix and rules, and leaves the planted forest as it was."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from forestcl import GROUND, Camera, Forest, Renderer, Terrain
+from forestcl.app.flags import SettingError
+from forestcl.app.recipe import Recipe
+from forestcl.model.placement import poisson_disk
+from forestcl.model.surround import _distance_past
+from forestcl.trace.scene import soil_map
+
+BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
+
+
+def hills(seed=2):
+    return Terrain("hills", bounds=BOUNDS, seed=seed)
+
+
+def grown(surround, terrain=None, n=14, **kwargs):
+    return Forest.generate(n, terrain=hills() if terrain is None else terrain, seed=4,
+                           iterations=12, surround=surround, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return Renderer()
+
+
+@pytest.fixture(scope="module")
+def pair():
+    return grown("open"), grown("forest")
+
+
+def test_the_planted_forest_is_the_same_with_either_surround(pair):
+    open_, wooded = pair
+    for a, b in ((open_.positions, wooded.positions), (open_.keys, wooded.keys),
+                 (open_.species_of_tree, wooded.species_of_tree)):
+        assert a.tobytes() == b.tobytes()
+    planted, surrounded = open_.to_mesh(), wooded.to_mesh()
+    kept = surrounded.planted
+    for name in ("triangles", "material_ids", "object_ids", "spheres", "normals", "uvs"):
+        assert getattr(planted, name).tobytes() == getattr(kept, name).tobytes(), name
+    # The planted trees stand first, where they were; the ground is the last instance.
+    assert (surrounded.prototype_ids[:wooded.n_trees] == np.arange(wooded.n_trees)).all()
+    assert np.array_equal(surrounded.transforms[:wooded.n_trees], np.broadcast_to(np.eye(3, 4), (14, 3, 4)))
+    assert surrounded.prototypes[-1].triangles.tobytes() == planted.triangles[planted.object_ranges()[-2]:].tobytes()
+    # Cameras frame, and the soil map covers, the planted trees alone.
+    assert Camera.framing(planted, view="ground") == Camera.framing(surrounded, view="ground")
+    for a, b in zip(soil_map(planted), soil_map(surrounded)):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_forest_stands_past_the_bounds_and_changes_only_the_land_there(pair, renderer):
+    open_, wooded = pair
+    s = wooded.surround
+    assert len(s.positions) > 10 * open_.n_trees and len(s.canopy) > 100
+    past = _distance_past(BOUNDS, s.positions[:, 0], s.positions[:, 2])
+    assert (past > 0).all() and past.max() < s.reach
+    # Rays straight down: inside the bounds they meet the same surface either way; outside,
+    # over the trees' sites and over the canopy, higher up with forest.
+    rng = np.random.default_rng(0)
+    inside = np.column_stack([rng.uniform(-39, 39, 400), rng.uniform(-39, 39, 400)])
+    sites = s.positions[:400, [0, 2]]
+    canopy = s.canopy.mean(axis=1)[s.canopy_lift.min(axis=1) > 0.5][:400][:, [0, 2]]
+    heights = {}
+    for name, forest in (("open", open_), ("forest", wooded)):
+        accel = renderer.prepare(forest.to_mesh())
+        for where, xz in (("inside", inside), ("sites", sites), ("canopy", canopy)):
+            origins = np.column_stack([xz[:, 0], np.full(len(xz), 500.0), xz[:, 1]]).astype(np.float32)
+            down = np.tile(np.float32([0, -1, 0]), (len(xz), 1))
+            t, _ = accel.intersect(origins, down)
+            heights[name, where] = 500.0 - t
+    assert np.array_equal(heights["open", "inside"], heights["forest", "inside"])
+    for where in ("sites", "canopy"):
+        rise = heights["forest", where] - heights["open", where]
+        assert (rise >= -1e-3).all() and np.median(rise) > 2.0, where
+
+
+def test_the_trees_round_the_forest_stand_as_densely_and_by_the_same_rules():
+    land = Terrain("mountains", bounds=((-150, -150), (150, 150)), seed=3)
+    forest = Forest.generate(300, terrain=land, seed=3, iterations=0, prototypes=16, surround=None)
+    s = forest.surround
+    assert s is not None          # None: forest on land with relief
+    height, slope, material = land.far_surface(s.positions[:, 0], s.positions[:, 2])
+    assert (material == GROUND).all()
+    assert (land.below_tree_line(height) > 0).all()
+    # Trees per unit of land that takes them, inside and out, agree (within sampling noise).
+    g = np.linspace(-150, 150, 201)
+    gx, gz = (a.ravel() for a in np.meshgrid(g, g))
+    inside = land.tree_cover(gx, gz).mean() * 300 * 300
+    reach = s.reach
+    h = np.linspace(-150 - reach, 150 + reach, 401)
+    ox, oz = (a.ravel() for a in np.meshgrid(h, h))
+    fh, _, fm = land.far_surface(ox, oz)
+    ok = (fm == GROUND) & (_distance_past(land.bounds, ox, oz) < reach)
+    outside = (ok * land.below_tree_line(np.nan_to_num(fh))).mean() * (300 + 2 * reach) ** 2
+    assert len(s.positions) / outside == pytest.approx(forest.n_trees / inside, rel=0.2)
+    # Species by height as in the planted forest: birch low, spruce high.
+    names = [sp.name for sp in forest.mix.species]
+    spruce = s.species == names.index("spruce")
+    assert np.median(height[spruce]) > np.median(height[~spruce])
+    # The planted trees keep the planted spacing from those round them.
+    near = np.hypot(s.positions[:, None, 0] - forest.positions[None, :, 0],
+                    s.positions[:, None, 2] - forest.positions[None, :, 2])
+    from forestcl import exclusion_radius
+    assert near.min() >= exclusion_radius(300, land.bounds) - 1e-9
+    # The canopy comes down to the ground where trees may not grow and at the trees' end.
+    corners = s.canopy.reshape(-1, 3)
+    lift = s.canopy_lift.reshape(-1)
+    at_end = np.isclose(_distance_past(land.bounds, corners[:, 0], corners[:, 2]), reach)
+    assert (lift[at_end] == 0).all()
+    assert (lift[land.below_tree_line(corners[:, 1]) == 0] == 0).all()
+
+
+def test_the_surround_is_the_same_bytes_every_time(renderer):
+    a, b = grown("forest"), grown("forest")
+    for name in ("positions", "species", "uniforms", "canopy", "canopy_lift", "canopy_species"):
+        assert getattr(a.surround, name).tobytes() == getattr(b.surround, name).tobytes(), name
+    ma, mb = a.to_mesh(), b.to_mesh()
+    assert ma.transforms.tobytes() == mb.transforms.tobytes()
+    assert ma.prototype_ids.tobytes() == mb.prototype_ids.tobytes()
+    assert ma.prototypes[-2].triangles.tobytes() == mb.prototypes[-2].triangles.tobytes()
+    other = Forest.generate(14, terrain=hills(), seed=5, iterations=0, surround="forest")
+    assert not np.array_equal(other.surround.positions[:50], a.surround.positions[:50])
+
+
+def test_unique_and_instanced_forests_both_lend_their_trees():
+    unique = grown("forest")
+    instanced = grown("forest", prototypes=4)
+    for forest in (unique, instanced):
+        mesh = forest.to_mesh()
+        n, s = forest.n_trees, len(forest.surround.positions)
+        assert mesh.n_instances == n + s + 2
+        round_ids = mesh.prototype_ids[n:n + s]
+        # Trees round the forest are instances of planted trees' meshes (no new growth).
+        assert round_ids.max() < len(mesh.prototypes) - 2
+        assert len(mesh.prototypes) == (n if not forest.instanced else 4) + 2
+    # A lent unique tree stands on its new site: its trunk's foot at the site.
+    mesh = unique.to_mesh()
+    k = unique.n_trees
+    proto = mesh.prototypes[mesh.prototype_ids[k]]
+    foot = proto.triangles.reshape(-1, 3)
+    m = mesh.transforms[k].astype(np.float64)
+    world = foot @ m[:, :3].T + m[:, 3]
+    lowest = world[np.argmin(world[:, 1])]
+    assert np.hypot(*(lowest[[0, 2]] - unique.surround.positions[0, [0, 2]])) < 3.0
+
+
+def test_flat_ground_stays_open_unless_asked():
+    plain = Forest.generate(5, seed=1, iterations=0, surround=None)
+    assert plain.surround is None and not hasattr(plain.to_mesh(), "planted")
+    assert Forest.generate(5, terrain=hills(), seed=1, iterations=0).surround is None   # Python: open
+    wooded = Forest.generate(5, seed=1, iterations=0, surround="forest")
+    assert len(wooded.surround.positions) > 0
+    assert np.allclose(wooded.surround.positions[:, 1], 0.0)
+    assert Recipe.from_dict({"terrain": "hills"}).make_forest(iterations=0).surround is not None
+    assert Recipe.from_dict({"terrain": "hills", "surround": "open"}).make_forest(iterations=0).surround is None
+
+
+def test_the_far_surface_is_the_drawn_far_field():
+    land = hills()
+    far, _ = land.far_field()
+    middle = far.mean(axis=1)
+    height, _, material = land.far_surface(middle[:, 0], middle[:, 2])
+    assert np.allclose(height, middle[:, 1], atol=1e-6)
+    assert (material >= 0).all()
+    assert (land.far_surface(np.zeros(3), np.zeros(3))[2] == -1).all()    # inside: none
+
+
+def test_poisson_disk_keeps_new_points_from_existing_ones():
+    rng = np.random.default_rng(1)
+    existing = poisson_disk(50, ((0, 0), (100, 100)), 5.0, rng)
+    new = poisson_disk(100, ((0, 0), (100, 100)), 5.0, rng, existing=existing)
+    assert len(new) == 100
+    both = np.concatenate([existing, new])
+    d = np.hypot(*(both[:, None] - both[None]).transpose(2, 0, 1)) + np.eye(150) * 1e9
+    assert d.min() >= 5.0
+
+
+def test_a_bad_surround_is_named_with_the_allowed_values():
+    with pytest.raises(ValueError, match=r"surround must be one of forest, open, got 'woods'"):
+        Forest.generate(3, iterations=0, surround="woods")
+    with pytest.raises(SettingError, match=r"--surround: invalid choice: 'woods' \(choose from 'forest', 'open'\)"):
+        Recipe.from_dict({"surround": "woods"})
+    run = subprocess.run([sys.executable, "-m", "forestcl", "render", "--surround", "woods", "-o", "x.png"],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "forestcl: error: argument --surround: invalid choice: 'woods' (choose from 'forest', 'open')"]
