@@ -35,6 +35,12 @@ GALLERY = {
     "spruce_ground": ["-n", "40", "--preset", "spruce", "--bounds=-40,-40,40,40", "--terrain",
                       "hills", "--sky", "daylight", "--camera", "0,4,50", "--look-at", "0,9,0",
                       "--fov", "55", "--spp", "4"],
+    # The wood's edge on a rise, looking out: the forest goes on past the bounds to the
+    # horizon, or with --surround open the bare land does.
+    "edge": [*HILLS, "--camera", "54,20.1,76", "--look-at", "54,17,176", "--fov", "60",
+             "--spp", "4"],
+    "edge_open": [*HILLS, "--camera", "54,20.1,76", "--look-at", "54,17,176", "--fov", "60",
+                  "--surround", "open", "--spp", "4"],
     # hills_ground without sky light: the README shows the two side by side.
     "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],
     # ... and with the paper's flat shading, and with light bounced between trees and ground.

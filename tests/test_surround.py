@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from forestcl import GROUND, Camera, Forest, Renderer, Terrain
+from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain
 from forestcl.app.flags import SettingError
 from forestcl.app.recipe import Recipe
 from forestcl.model.placement import poisson_disk
@@ -192,3 +192,16 @@ def test_a_bad_surround_is_named_with_the_allowed_values():
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
         "forestcl: error: argument --surround: invalid choice: 'woods' (choose from 'forest', 'open')"]
+
+
+def test_a_surrounded_picture_is_the_same_bytes_for_every_work_group_size(pair):
+    open_, wooded = pair
+    mesh = wooded.to_mesh()
+    camera = Camera((60.0, 30.0, 90.0), (0.0, 5.0, 0.0), fov_deg=60.0)
+    pictures = []
+    for size in (8, 64):
+        renderer = Renderer(work_group_size=size)
+        pictures.append(renderer.render(Scene(mesh, camera=camera, width=64, height=36, sky="daylight")))
+    assert pictures[0].tobytes() == pictures[1].tobytes()
+    bare = Renderer().render(Scene(open_.to_mesh(), camera=camera, width=64, height=36, sky="daylight"))
+    assert not np.array_equal(bare, pictures[0])

@@ -356,9 +356,10 @@ class Forest:
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
         for the ground) with prototypes. `InstancedMesh.flatten()` gives the Mesh of the latter.
 
-        With a surround of forest, an InstancedMesh of the planted trees (one instance for
-        unique ones), the trees round them, the canopy and the ground last, which holds the
-        forest without them as `planted`: what cameras frame and the soil map covers."""
+        With a surround of forest, an InstancedMesh: the planted trees (unique ones each a
+        prototype where it stands), the trees round them, the canopy, and the ground last; it
+        holds the forest without the surround as `planted`, what cameras frame and the soil
+        map covers."""
         planted = self._planted_mesh()
         return planted if self.surround is None else self._surrounded(planted)
 
