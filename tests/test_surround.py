@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain
+from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain, exclusion_radius
 from forestcl.app.flags import SettingError
 from forestcl.app.recipe import Recipe
 from forestcl.model.placement import poisson_disk
@@ -107,7 +107,6 @@ def test_the_trees_round_the_forest_stand_as_densely_and_by_the_same_rules():
     # The planted trees keep the planted spacing from those round them.
     near = np.hypot(s.positions[:, None, 0] - forest.positions[None, :, 0],
                     s.positions[:, None, 2] - forest.positions[None, :, 2])
-    from forestcl import exclusion_radius
     assert near.min() >= exclusion_radius(300, land.bounds) - 1e-9
     # The canopy comes down to the ground where trees may not grow and at the trees' end.
     corners = s.canopy.reshape(-1, 3)

@@ -187,6 +187,7 @@ def _canopy(land: Terrain, reach: float, seed: int, mix, present: np.ndarray, we
     # A corner rises as far as trees may grow there, and not at all where it touches rock,
     # snow or the trees' end: the sheet comes down to the ground at every edge.
     x, y, z = points.T
+    # (Slope 0 for max_slope and density: steep cells are rock, the material's rule.)
     rises = weight(x, z, y, np.zeros(len(points))) * (_distance_past(land.bounds, x, z) > reach)
     # Crowns of many heights: each corner between CANOPY_ROUGHNESS below and above the mean,
     # by a hash of where it is.
