@@ -32,9 +32,10 @@ GALLERY = {
     "mixed_ground": ["-n", "300", "--bounds=-150,-150,150,150", "--terrain", "hills",
                      "--preset", "spruce:0.6,birch:0.4", "--sky", "daylight", "--view", "ground",
                      "--spp", "4"],
+    # From a clearing past the wood's edge: open, or a spruce round the wood stands there.
     "spruce_ground": ["-n", "40", "--preset", "spruce", "--bounds=-40,-40,40,40", "--terrain",
                       "hills", "--sky", "daylight", "--camera", "0,4,50", "--look-at", "0,9,0",
-                      "--fov", "55", "--spp", "4"],
+                      "--fov", "55", "--surround", "open", "--spp", "4"],
     # The wood's edge on a rise, looking out: the forest goes on past the bounds to the
     # horizon, or with --surround open the bare land does.
     "edge": [*HILLS, "--camera", "54,20.1,76", "--look-at", "54,17,176", "--fov", "60",
