@@ -286,56 +286,62 @@ def z_order(n: int) -> np.ndarray:
     return np.argsort(morton_codes(i, j), kind="stable")
 
 
-def locate(corners: np.ndarray, x: np.ndarray, z: np.ndarray):
-    """The triangle (xz corners float64 (T, 3, 2), not overlapping) under each point: int64
-    indices, -1 where none, and the point's barycentric u, v along the triangle's edges from
-    its first corner. The triangles over the points' box are binned on a grid about as fine
+class Locator:
+    """Finds the triangle (xz corners float64 (T, 3, 2), not overlapping) under points in a box
+    (lo, hi: float64 (2,)): the triangles over the box are binned once on a grid about as fine
     as the smallest of them, so each point tests only its cell's few."""
-    n = len(x)
-    index, out_u, out_v = np.full(n, -1, np.int64), np.zeros(n), np.zeros(n)
-    if not n:
+
+    def __init__(self, corners: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+        self.corners, self.lo, self.hi = corners, lo, hi
+        t_lo, t_hi = corners.min(axis=1), corners.max(axis=1)
+        near = np.flatnonzero(((t_lo <= hi) & (t_hi >= lo)).all(axis=1))
+        t_lo, t_hi = np.maximum(t_lo[near], lo), np.minimum(t_hi[near], hi)
+        smallest = np.ptp(corners[near], axis=1).max(axis=1).min() if len(near) else 1.0
+        self.cell = max(float(smallest), float((hi - lo).max()) / LOCATE_CELLS, 1e-9)
+        self.cells = np.floor((hi - lo) / self.cell).astype(np.int64) + 1
+        first = np.floor((t_lo - lo) / self.cell).astype(np.int64)
+        size = np.floor((t_hi - lo) / self.cell).astype(np.int64) - first + 1
+        # Every (triangle, cell) pair of each triangle's box, sorted by cell.
+        count = size[:, 0] * size[:, 1]
+        owner = np.repeat(np.arange(len(near)), count)
+        k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
+        key = ((first[owner, 1] + k // size[owner, 0]) * self.cells[0]
+               + first[owner, 0] + k % size[owner, 0])
+        order = np.argsort(key, kind="stable")
+        self.owner = near[owner[order]]
+        self.start = np.searchsorted(key[order], np.arange(self.cells[0] * self.cells[1] + 1))
+
+    def covers(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        return bool((lo >= self.lo).all() and (hi <= self.hi).all())
+
+    def find(self, x: np.ndarray, z: np.ndarray):
+        """int64 indices of the triangle under each point (in the box), -1 where none, and
+        the point's barycentric u, v along the triangle's edges from its first corner."""
+        n = len(x)
+        index, out_u, out_v = np.full(n, -1, np.int64), np.zeros(n), np.zeros(n)
+        p = np.column_stack([x, z])
+        at = np.minimum(np.floor((p - self.lo) / self.cell).astype(np.int64), self.cells - 1)
+        at = at[:, 1] * self.cells[0] + at[:, 0]
+        begin, many = self.start[at], self.start[at + 1] - self.start[at]
+        for k in range(int(many.max(initial=0))):
+            todo = np.flatnonzero((many > k) & (index < 0))
+            t = self.owner[begin[todo] + k]
+            c = self.corners[t]
+            a, e1, e2 = c[:, 0], c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+            d = p[todo] - a
+            det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / det
+                v = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / det
+            inside = (u >= -1e-12) & (v >= -1e-12) & (u + v <= 1 + 1e-12) & (det != 0)
+            index[todo[inside]], out_u[todo[inside]], out_v[todo[inside]] = t[inside], u[inside], v[inside]
         return index, out_u, out_v
-    q_lo, q_hi = np.array([x.min(), z.min()]), np.array([x.max(), z.max()])
-    lo, hi = corners.min(axis=1), corners.max(axis=1)
-    near = np.flatnonzero(((lo <= q_hi) & (hi >= q_lo)).all(axis=1))
-    if not len(near):
-        return index, out_u, out_v
-    lo, hi = np.maximum(lo[near], q_lo), np.minimum(hi[near], q_hi)
-    cell = max(float(np.ptp(corners[near], axis=1).max(axis=1).min()),
-               float((q_hi - q_lo).max()) / LOCATE_CELLS, 1e-9)
-    cells = np.floor((q_hi - q_lo) / cell).astype(np.int64) + 1
-    first = np.floor((lo - q_lo) / cell).astype(np.int64)
-    size = np.floor((hi - q_lo) / cell).astype(np.int64) - first + 1
-    # Every (triangle, cell) pair of each triangle's box, sorted by cell.
-    count = size[:, 0] * size[:, 1]
-    owner = np.repeat(np.arange(len(near)), count)
-    k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
-    ci = first[owner, 0] + k % size[owner, 0]
-    cj = first[owner, 1] + k // size[owner, 0]
-    key = cj * cells[0] + ci
-    order = np.argsort(key, kind="stable")
-    key, owner = key[order], near[owner[order]]
-    start = np.searchsorted(key, np.arange(cells[0] * cells[1] + 1))
-    p = np.column_stack([x, z])
-    at = np.minimum(np.floor((p - q_lo) / cell).astype(np.int64), cells - 1)
-    at = at[:, 1] * cells[0] + at[:, 0]
-    begin, many = start[at], start[at + 1] - start[at]
-    for k in range(int(many.max(initial=0))):
-        todo = np.flatnonzero((many > k) & (index < 0))
-        t = owner[begin[todo] + k]
-        a, e1, e2 = corners[t, 0], corners[t, 1] - corners[t, 0], corners[t, 2] - corners[t, 0]
-        d = p[todo] - a
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / det
-            v = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / det
-        inside = (u >= -1e-12) & (v >= -1e-12) & (u + v <= 1 + 1e-12) & (det != 0)
-        index[todo[inside]], out_u[todo[inside]], out_v[todo[inside]] = t[inside], u[inside], v[inside]
-    return index, out_u, out_v
 
 
-# locate's grid has at most this many cells along the points' box's longer side.
+# A Locator's grid has at most this many cells along its box's longer side; a box made for
+# points is this share of its size larger on every side, so that nearby points reuse it.
 LOCATE_CELLS = 2048
+LOCATE_MARGIN = 0.05
 
 
 class Terrain:
@@ -366,6 +372,7 @@ class Terrain:
         self.xs = np.linspace(x0, x1, n + 1)
         self.zs = np.linspace(z0, z1, n + 1)
         self.heights = self._heightfield()
+        self._locator = None       # far_surface's, made on the first query
 
     def _noise_coordinates(self, x: np.ndarray, z: np.ndarray):
         """World x, z as the noise's coordinates, in cycles of the first octave, and a seeded
@@ -574,7 +581,14 @@ class Terrain:
         far_triangles); NaN, NaN and -1 where it has no triangle (inside the bounds)."""
         x, z = np.asarray(x, np.float64), np.asarray(z, np.float64)
         far, material = self._far_triangles
-        tri, u, v = locate(far[:, :, [0, 2]], x, z)
+        if not len(x):
+            return np.zeros(0), np.zeros(0), np.zeros(0, np.int32)
+        lo, hi = np.array([x.min(), z.min()]), np.array([x.max(), z.max()])
+        if self._locator is None or not self._locator.covers(lo, hi):
+            # One grid for the queries to come, about these points.
+            margin = LOCATE_MARGIN * max(float((hi - lo).max()), self.span)
+            self._locator = Locator(far[:, :, [0, 2]], lo - margin, hi + margin)
+        tri, u, v = self._locator.find(x, z)
         found = tri >= 0
         a = far[np.maximum(tri, 0)]
         height = a[:, 0, 1] + u * (a[:, 1, 1] - a[:, 0, 1]) + v * (a[:, 2, 1] - a[:, 0, 1])
