@@ -35,6 +35,9 @@ SALT_PROTOTYPE_KEYS = 13    # model/forest.py: the prototypes' own keys
 SALT_COVER_PLACEMENT = 14   # model/cover.py: the ground cover's sites
 SALT_COVER_CHOICE = 15      # model/cover.py: a plant's kind, variant, turn and size
 SALT_COVER_PROTOTYPES = 16  # model/cover.py: the plants' prototypes
+SALT_SURROUND_SITES = 17    # model/surround.py: the sites of the trees beyond the bounds
+SALT_SURROUND = 18          # model/surround.py: their species, prototypes, turns and sizes;
+                            # the canopy's species
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

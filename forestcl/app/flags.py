@@ -23,6 +23,7 @@ from PIL import ImageColor
 from ..model.cover import MAX_DENSITY as MAX_COVER_DENSITY, PLANTS_PER_AREA as COVER_PER_AREA
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
+from ..model.surround import SURROUNDS
 from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
@@ -312,6 +313,10 @@ def scene_flags() -> argparse.ArgumentParser:
                         f"times {COVER_PER_AREA:g} patches a square unit in the open, in "
                         f"(0, {MAX_COVER_DENSITY:g}]; auto (default): 1 with --view ground, none "
                         "from the air")
+    g.add_argument("--surround", choices=SURROUNDS,
+                   help="what stands past the bounds to the horizon: forest (more of the same, "
+                        "trees near the bounds and a canopy beyond) or open, bare land (forest "
+                        "on hills and mountains, open on plain)")
     return p
 
 

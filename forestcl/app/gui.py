@@ -69,7 +69,7 @@ SECTIONS = (
                 "leaf_width", "leaf_spread", "leaf_angle", "leaf_shape", "leaves_per_card")),
     ("Colours", ("tree_color", "bark_pattern", "leaf_color", "ground_color", "background")),
     ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope",
-                 "ground_cover")),
+                 "ground_cover", "surround")),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
     ("Sky and fog", ("sky", "sky_samples", "bounces", "visibility", "fog", "fog_falloff")),
@@ -473,7 +473,8 @@ def create_app(port: int, names=()):
         elif name == "forest.glb":
             import trimesh
             from ..geometry.export import to_scene
-            data = await asyncio.to_thread(lambda: trimesh.exchange.gltf.export_glb(to_scene(mesh)))
+            from ..trace.scene import planted     # the forest, as `export` writes it
+            data = await asyncio.to_thread(lambda: trimesh.exchange.gltf.export_glb(to_scene(planted(mesh))))
             media = "model/gltf-binary"
         elif name == "scene.toml":
             data, media = config_files.dumps({**recipe.to_dict(), **device}, ".toml").encode(), "application/toml"

@@ -74,6 +74,9 @@ class InstancedMesh:
     material_names tuple of str        a name per material for exported files (optional)
     ground_objects int                 the last instances that are the ground and its cover
                                        (Mesh.ground_objects)
+    planted        Mesh, InstancedMesh  where more stands round a forest (its surround), the
+                   or None              forest without it: what a camera frames and what
+                                        leaves bare soil under the trees (optional)
 
     Instance i is object i of `flatten()`; a forest puts its ground last.
     """
@@ -84,6 +87,7 @@ class InstancedMesh:
     materials: tuple
     material_names: tuple = ()
     ground_objects: int = 1
+    planted: object = None
 
     def __post_init__(self):
         if not self.prototypes or not all(isinstance(p, Mesh) for p in self.prototypes):
@@ -98,6 +102,9 @@ class InstancedMesh:
         object.__setattr__(self, "prototype_ids", ids.astype(np.int32))
         object.__setattr__(self, "transforms", check_transforms(self.transforms, len(ids)))
         object.__setattr__(self, "materials", tuple(self.materials))
+        if self.planted is not None and not isinstance(self.planted, (Mesh, InstancedMesh)):
+            raise ValueError(f"planted must be a Mesh, an InstancedMesh or None, got "
+                             f"{type(self.planted).__name__}")
 
     @property
     def n_instances(self) -> int:
