@@ -137,29 +137,38 @@ def encode_normals(n: np.ndarray) -> np.ndarray:
 
 def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     """encode_normals of the float32 vectors given as their components, arrays of one shape.
-    A component at a time: numpy runs long rows several times faster than rows of 2 or 3."""
+    A component at a time: numpy runs long rows several times faster than rows of 2 or 3.
+    The sign and the fold are chosen with bit operations on the floats' int32 views: np.where
+    and np.copysign on a mask that changes at random took several times the rest."""
     l1 = np.abs(x)
     l1 += np.abs(y)
     l1 += np.abs(z)
     np.maximum(l1, 1e-30, out=l1)
-    below = z < 0.0
-    # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
-    q = np.empty((2,) + l1.shape)
-    for i, (p, other) in enumerate(((x, y), (y, x))):
-        p = p / l1
+    below = (z < 0.0).astype(np.int32)
+    np.negative(below, out=below)       # all ones where the vector points down
+    # |x|, |y| <= l1, so the coordinates are within [-1, 1]. + 0.0 turns -0 into +0, which
+    # signs the fold as +0 does; either rounds to the same code.
+    coords = (x / l1 + 0.0, y / l1 + 0.0)
+    halves = []
+    for i, p in enumerate(coords):
         # The lower half folds over the diagonals onto the outer triangles of the square:
-        # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
-        fold = np.abs(other)
-        fold /= l1
+        # 1 - |other| (|other / l1| is |other| / l1, bit for bit; never -0), signed as p.
+        fold = np.abs(coords[1 - i])
         np.subtract(1.0, fold, out=fold)
-        np.copysign(fold, p + 0.0, out=fold)
-        np.copyto(q[i], np.where(below, fold, p))
-    q *= 32767.0
-    np.rint(q, out=q)
+        bits, p_bits = fold.view(np.int32), p.view(np.int32)
+        bits |= p_bits & np.int32(-1 << 31)
+        bits ^= p_bits          # then p where the vector points up: p ^ ((fold ^ p) & below)
+        bits &= below
+        bits ^= p_bits
+        # Scaled in float64, exactly, and rounded to a signed 16-bit half.
+        q = np.multiply(fold, 32767.0, dtype=np.float64)
+        np.rint(q, out=q)
+        halves.append(q.astype(np.int32))
     # The code is two int16 halves side by side, x in the low one.
-    halves = np.empty(l1.shape + (2,), "<i2")
-    halves[..., 0], halves[..., 1] = q
-    return halves.view("<u4")[..., 0].astype(np.uint32, copy=False)
+    halves[0] &= 0xFFFF
+    halves[1] <<= 16
+    halves[1] |= halves[0]
+    return halves[1].view(np.uint32)
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:
@@ -249,20 +258,26 @@ def leaf_cards(centre: np.ndarray, along: np.ndarray, facing: np.ndarray, size: 
     centre = np.asarray(centre).T
     half_len = (0.5 * size) * along
     half_wid = (0.5 * width * size) * across
+    # The four corners once each (two of them are in both triangles): the stalk's end and the
+    # tip, then across to either side.
+    corners = {}
+    for sl, end in ((-1, centre - half_len), (1, centre + half_len)):
+        corners[-1, sl], corners[1, sl] = end - half_wid, end + half_wid
     out = np.empty((len(size), 2, 3, 3), dtype=np.float32)
     for t in range(2):
         for c in range(3):
-            sw, sl = CARD_CORNERS[t, c]
-            for k in range(3):
-                out[:, t, c, k] = centre[k] + sl * half_len[k] + sw * half_wid[k]
+            out[:, t, c] = corners[tuple(int(x) for x in CARD_CORNERS[t, c])].T
     # The face normal (the winding's: the card's front has u to the right of v) and the two
     # in-plane axes are orthonormal, so every corner's lean has the same length: the codes
     # need no normalising.
     face = cross_columns(across, along)
     lean = LEAF_BEND * np.sqrt(0.5)
-    corner_codes = {(sw, sl): octahedral_codes(*(face + lean * (sl * along + sw * across))
-                                               .astype(np.float32, copy=False))
-                    for sw in (-1, 1) for sl in (-1, 1)}
+    corner_codes = {}
+    for sw in (-1, 1):
+        # The leans towards the tip's corners; the stalk's are their opposites, exactly.
+        tip = lean * (along + sw * across)
+        corner_codes[sw, 1] = octahedral_codes(*(face + tip).astype(np.float32))
+        corner_codes[-sw, -1] = octahedral_codes(*(face - tip).astype(np.float32))
     codes = np.empty((len(size), 2, 3), np.uint32)
     for t in range(2):
         for c in range(3):
@@ -355,18 +370,28 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                        for p in parts]).reshape(-1, n_objects)
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
-    tris = populated_empty((ranges[-1], 3, 3), np.float32)
-    # The arrays the render kernel reads as they are, aligned so a CPU device can.
-    mat = populated_empty(ranges[-1], np.int32)
-    normals = populated_empty((ranges[-1], 3), np.uint32)
-    obj = populated_empty(ranges[-1], np.int32)
-    uvs = populated_empty((ranges[-1], 3, 2), np.float32) if any(p.uvs for p in parts) else None
+    # The arrays the render kernel reads as they are, aligned so a CPU device can. Their pages
+    # are mapped on threads of their own, side by side and while the parts make their first
+    # batches: the kernel's zeroing of a large mesh's fresh pages is a fifth of its time.
+    shapes = [((ranges[-1], 3, 3), np.float32), (ranges[-1], np.int32), ((ranges[-1], 3), np.uint32),
+              (ranges[-1], np.int32)]
+    if any(p.uvs for p in parts):
+        shapes.append(((ranges[-1], 3, 2), np.float32))
+    mapping = ThreadPoolExecutor(len(shapes))
+    mapped = [mapping.submit(populated_empty, *shape) for shape in shapes]
+    mapping.shutdown(wait=False)
+
+    def arrays():
+        """triangles, material ids, normals, object ids and uvs (or None), once mapped."""
+        return [f.result() for f in mapped] + [None] * (5 - len(mapped))
+
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
     def place(part, count, at):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
         for batch in part.batches():
+            tris, mat, normals, obj, uvs = arrays()
             part_tris, part_mat, part_normals = batch[:3]
             end = done + len(part_tris)
             first = np.searchsorted(src, done, side="right") - 1
@@ -386,6 +411,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
         for _ in pool.map(place, parts, counts, into):
             pass
+        tris, mat, normals, obj, uvs = arrays()
         spheres = bounding_spheres(tris, ranges, pool)
     return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals, uvs)
