@@ -12,7 +12,7 @@ import pytest
 
 from forestcl import Forest
 from forestcl.geometry.mesh import (Mesh, bounding_spheres, decode_normals, encode_normals,
-                                    face_normals, leaf_cards, smooth_normals)
+                                    face_normals, leaf_cards, same_points, smooth_normals)
 from forestcl.model.terrain import Terrain
 from forestcl.params import Material
 from forestcl.trace.sky import srgb_to_linear
@@ -59,6 +59,39 @@ def test_normal_codes_round_trip_within_a_few_hundredths_of_a_degree():
     angle = np.degrees(np.arccos(np.clip((back * v).sum(axis=1), -1.0, 1.0)))
     assert angle.max() < 0.03
     assert encode_normals(v).dtype == np.uint32
+
+
+def test_normal_codes_are_the_octahedral_map_rounded_to_16_bits_a_half():
+    # The map as Meyer et al. write it, against encode_normals' bit operations: the signs of
+    # zeros, the axes, the lower half's fold and its diagonals included.
+    rng = np.random.default_rng(8)
+    v = rng.normal(size=(20_000, 3)).astype(np.float32)
+    v[:3000:3, 0] = -0.0
+    v[1:3000:3, 2] = -0.0
+    v[2:3000:3] = 0.0
+    v[3000:3100, :2] = 0.25
+    v = np.concatenate([v, np.eye(3), -np.eye(3), [[-0.0, -0.0, -1.0], [1, -1, -2]]]).astype(np.float32)
+    x, y, z = v.T
+    l1 = np.maximum(np.abs(x) + np.abs(y) + np.abs(z), np.float32(1e-30))
+    px, py = x / l1, y / l1
+    sign = lambda p: np.where(p < 0.0, -1.0, 1.0)
+    qx = np.where(z < 0.0, (1.0 - np.abs(py)) * sign(px), px)
+    qy = np.where(z < 0.0, (1.0 - np.abs(px)) * sign(py), py)
+    low, high = (np.rint(np.float64(q) * 32767.0).astype(np.int64) & 0xFFFF for q in (qx, qy))
+    assert np.array_equal(encode_normals(v), (low | high << 16).astype(np.uint32))
+
+
+def test_same_points_numbers_points_by_their_bits():
+    rng = np.random.default_rng(9)
+    grid = rng.integers(0, 6, size=(5000, 3)).astype(np.float32) - 2.0
+    grid[::7, 1] = -0.0 * grid[::7, 1]    # -0 and +0 are two points, as their bits are
+    grid[::11, 1] += 0.5                   # the same (x, z) at another height
+    number = same_points(grid)
+    _, expected = np.unique(grid.view(np.dtype((np.void, 12))).ravel(), return_inverse=True)
+    # The same partition: equal numbers exactly where the rows are the same bits.
+    pairs = np.unique(np.column_stack([number, expected.ravel()]), axis=0)
+    assert len(pairs) == len(np.unique(number)) == len(np.unique(expected))
+    assert len(pairs) < len(grid) / 4
 
 
 @pytest.fixture(scope="module")

@@ -200,22 +200,42 @@ def smooth_normals(triangles: np.ndarray) -> np.ndarray:
     """uint32 (T, 3): at each vertex, the codes of the angle-weighted mean of the normals of
     the triangles that share its position exactly (Thuermer and Wuethrich 1998): one normal
     per point of a welded surface such as a terrain, whatever the sizes of its cells."""
-    corners = np.asarray(triangles, np.float64)
+    # Components by corners by triangles: every step runs along the triangles.
+    corners = np.ascontiguousarray(np.asarray(triangles, np.float64).transpose(2, 1, 0))
     face = face_normals(triangles).astype(np.float64)
-    weight = np.empty(corners.shape[:2])
+    weight = np.empty(corners.shape[2:0:-1])
     for k in range(3):
-        a, _ = unit_rows(corners[:, (k + 1) % 3] - corners[:, k])
-        b, _ = unit_rows(corners[:, (k + 2) % 3] - corners[:, k])
-        weight[:, k] = np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
+        a, _ = unit_columns(corners[:, (k + 1) % 3] - corners[:, k])
+        b, _ = unit_columns(corners[:, (k + 2) % 3] - corners[:, k])
+        weight[:, k] = np.arccos(np.clip(np.einsum("ji,ji->i", a, b), -1.0, 1.0))
     # The faces must be wound alike (a terrain's all face up).
-    keys = np.ascontiguousarray(np.asarray(triangles, np.float32).reshape(-1, 3)).view(np.dtype((np.void, 12)))
-    _, point = np.unique(keys.ravel(), return_inverse=True)
+    point = same_points(np.asarray(triangles, np.float32).reshape(-1, 3))
     total = np.zeros((point.max() + 1 if point.size else 0, 3))
     for axis in range(3):
         total[:, axis] = np.bincount(point, (weight * face[:, None, axis]).ravel(), minlength=len(total))
     n, ok = unit_rows(total[point])
     n[~ok] = np.repeat(face, 3, axis=0)[~ok]
     return encode_normals(n).reshape(-1, 3)
+
+
+def same_points(points: np.ndarray) -> np.ndarray:
+    """intp (N,): a number per distinct point of float32 (N, 3), the same for points whose
+    coordinates are the same bits. Two sorts of 64-bit keys, (x, z) then (the rank of (x, z),
+    y): several times faster than np.unique on the 12-byte rows."""
+    bits = np.ascontiguousarray(points, np.float32).view(np.uint32).astype(np.uint64)
+    key = bits[:, 0] << np.uint64(32) | bits[:, 2]
+    order = np.argsort(key)
+    key = key[order]
+    rank = np.zeros(len(key), np.uint64)
+    np.cumsum(key[1:] != key[:-1], out=rank[1:])
+    key = rank << np.uint64(32) | bits[order, 1]
+    within = np.argsort(key)
+    order, key = order[within], key[within]
+    number = np.zeros(len(key), np.intp)
+    np.cumsum(key[1:] != key[:-1], out=number[1:])
+    out = np.empty(len(key), np.intp)
+    out[order] = number
+    return out
 
 
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
