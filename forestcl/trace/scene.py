@@ -415,6 +415,8 @@ def _ground_triangles(mesh) -> np.ndarray:
     if isinstance(mesh, InstancedMesh):
         proto = mesh.prototypes[mesh.prototype_ids[-1]]
         m = mesh.transforms[-1].astype(np.float64)
+        if np.array_equal(m, np.eye(3, 4)):     # a Forest's ground: numpy's product
+            return proto.triangles.astype(np.float64)   # takes a BLAS call per triangle
         return proto.triangles.astype(np.float64) @ m[:, :3].T + m[:, 3]
     a, b = mesh.object_ranges()[-2:] if mesh.n_objects else (0, 0)
     return mesh.triangles[a:b].astype(np.float64)
