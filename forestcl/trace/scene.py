@@ -394,7 +394,9 @@ def soil_map(mesh) -> tuple[np.ndarray, np.ndarray]:
             point = lo + (np.column_stack([i, j]) + 0.5) * cell
             d2 = ((point - centre) ** 2).sum(axis=1) / (reach * reach)
             w = np.where(inside & (d2 < 1.0), 1.0 - d2, 0.0).astype(np.float32)
-            np.maximum.at(grid, (np.clip(j, 0, size[1] - 1), np.clip(i, 0, size[0] - 1)), w)
+            # Through the flat grid: numpy's ufunc.at is several times faster with one index.
+            np.maximum.at(grid.reshape(-1), np.clip(j, 0, size[1] - 1) * size[0]
+                          + np.clip(i, 0, size[0] - 1), w)
     return grid, np.array([lo[0], lo[1], 1.0 / cell, 0.0], np.float32)
 
 
