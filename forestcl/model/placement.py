@@ -31,6 +31,18 @@ def exclusion_radius(n: int, bounds) -> float:
     return math.sqrt(PACKING * (x1 - x0) * (z1 - z0) / (n * math.pi))
 
 
+def _clear_of(darts: np.ndarray, others: np.ndarray, near: np.ndarray, valid: np.ndarray,
+              r2: float) -> np.ndarray:
+    """Whether each of the darts (k, 2) lies at least sqrt(r2) from every one of the `others`
+    numbered in its row of `near` (k, cells) where `valid`. Only those pairs are measured: most
+    cells round a dart are empty."""
+    dart, cell = np.nonzero(valid)
+    d2 = ((others[near[dart, cell]] - darts[dart]) ** 2).sum(-1)
+    ok = np.ones(len(darts), dtype=bool)
+    ok[dart[d2 < r2]] = False
+    return ok
+
+
 def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
                  accept=None) -> np.ndarray:
     """n points (float64 (n, 2): x, z) in bounds, each pair at least min_distance apart.
@@ -87,26 +99,21 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
             continue
         ci = np.minimum(((cand[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2
         cj = np.minimum(((cand[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2
-        nj = cj[:, None] + offsets[:, 0]
-        ni = ci[:, None] + offsets[:, 1]
+        # Cells by their flat index: numpy gathers through one index several times faster.
+        at = cj * grid.shape[1] + ci
+        around = at[:, None] + (offsets[:, 0] * grid.shape[1] + offsets[:, 1])
 
         # Against trees already planted.
-        near = grid[nj, ni]
-        has = near >= 0
-        ok = np.ones(batch, dtype=bool)
-        if len(points):
-            d2 = np.where(has, ((points[np.maximum(near, 0)] - cand[:, None, :]) ** 2).sum(-1), np.inf)
-            ok = (d2 >= r2).all(axis=1)
+        near = np.take(grid, around)
+        ok = _clear_of(cand, points, near, near >= 0, r2)
 
         # Against earlier darts of this round: the earliest dart per cell, then neighbours.
         order = np.arange(batch)
         first = np.full(grid.shape, batch, dtype=np.int64)
-        np.minimum.at(first, (cj, ci), order)
-        ok &= first[cj, ci] == order
-        near = first[nj, ni]
-        earlier = near < order[:, None]
-        d2 = np.where(earlier, ((cand[np.minimum(near, batch - 1)] - cand[:, None, :]) ** 2).sum(-1), np.inf)
-        ok &= (d2 >= r2).all(axis=1)
+        np.minimum.at(first.reshape(-1), at, order)
+        ok &= np.take(first, at) == order
+        near = np.take(first, around)
+        ok &= _clear_of(cand, cand, near, near < order[:, None], r2)
 
         accepted = np.flatnonzero(ok)[: n - len(points)]
         fruitless = 0 if accepted.size else fruitless + 1
