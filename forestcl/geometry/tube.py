@@ -156,8 +156,10 @@ class Rings:
         np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")
         if uvs is not None:
             uv = uvs.reshape(len(lo), -1, 2)
-            parity = self.parity[lo]
-            # hi is turned the other way: its corners' parity is 1 - lo's.
-            half = 2 * step[parity] + np.where(on_hi, 1 - parity[:, None], parity[:, None])
-            uv[:, :, 0] = half * (0.5 / segments)
-            uv[:, :, 1] = np.where(on_hi, self.along[hi][:, None], self.along[lo][:, None])
+            # A corner's around depends on its band's parity alone: a row for each parity. hi
+            # is turned the other way: its corners' parity is 1 - lo's.
+            parity = np.arange(2)[:, None]
+            turns = (2 * step + np.where(on_hi, 1 - parity, parity)) * (0.5 / segments)
+            uv[:, :, 0] = turns.astype(np.float32)[self.parity[lo]]
+            along = (self.along[ends].astype(np.float32)[:, None] for ends in (hi, lo))
+            uv[:, :, 1] = np.where(on_hi, *along)
