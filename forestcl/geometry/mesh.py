@@ -392,7 +392,8 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
     # The arrays the render kernel reads as they are, aligned so a CPU device can. Their pages
     # are mapped on threads of their own, side by side and while the parts make their first
-    # batches: the kernel's zeroing of a large mesh's fresh pages is a fifth of its time.
+    # batches: the kernel's zeroing of a large mesh's fresh pages was its longest serial step
+    # (the figures are in docs/benchmarks.md).
     shapes = [((ranges[-1], 3, 3), np.float32), (ranges[-1], np.int32), ((ranges[-1], 3), np.uint32),
               (ranges[-1], np.int32)]
     if any(p.uvs for p in parts):
