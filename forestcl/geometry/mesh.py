@@ -390,29 +390,18 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                        for p in parts]).reshape(-1, n_objects)
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
-    # The arrays the render kernel reads as they are, aligned so a CPU device can. Their pages
-    # are mapped on threads of their own, side by side and while the parts make their first
-    # batches: the kernel's zeroing of a large mesh's fresh pages was its longest serial step
-    # (the figures are in docs/benchmarks.md).
-    shapes = [((ranges[-1], 3, 3), np.float32), (ranges[-1], np.int32), ((ranges[-1], 3), np.uint32),
-              (ranges[-1], np.int32)]
-    if any(p.uvs for p in parts):
-        shapes.append(((ranges[-1], 3, 2), np.float32))
-    mapping = ThreadPoolExecutor(len(shapes))
-    mapped = [mapping.submit(populated_empty, *shape) for shape in shapes]
-    mapping.shutdown(wait=False)
-
-    def arrays():
-        """triangles, material ids, normals, object ids and uvs (or None), once mapped."""
-        return [f.result() for f in mapped] + [None] * (5 - len(mapped))
-
+    tris = populated_empty((ranges[-1], 3, 3), np.float32)
+    # The arrays the render kernel reads as they are, aligned so a CPU device can.
+    mat = populated_empty(ranges[-1], np.int32)
+    normals = populated_empty((ranges[-1], 3), np.uint32)
+    obj = populated_empty(ranges[-1], np.int32)
+    uvs = populated_empty((ranges[-1], 3, 2), np.float32) if any(p.uvs for p in parts) else None
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
     def place(part, count, at):
         src = np.concatenate([[0], np.cumsum(count)])   # the part's own numbering
         done = 0
         for batch in part.batches():
-            tris, mat, normals, obj, uvs = arrays()
             part_tris, part_mat, part_normals = batch[:3]
             end = done + len(part_tris)
             first = np.searchsorted(src, done, side="right") - 1
@@ -432,7 +421,6 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
         for _ in pool.map(place, parts, counts, into):
             pass
-        tris, mat, normals, obj, uvs = arrays()
         spheres = bounding_spheres(tris, ranges, pool)
     return Mesh(tris, mat, obj, spheres, tuple(materials), tuple(names),
                 tuple(bottom_up_objects), normals, uvs)
