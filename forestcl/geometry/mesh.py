@@ -141,29 +141,38 @@ def encode_normals(n: np.ndarray) -> np.ndarray:
 
 def octahedral_codes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     """encode_normals of the float32 vectors given as their components, arrays of one shape.
-    A component at a time: numpy runs long rows several times faster than rows of 2 or 3."""
+    A component at a time: numpy runs long rows several times faster than rows of 2 or 3.
+    The sign and the fold are chosen with bit operations on the floats' int32 views: np.where
+    and np.copysign on a mask that changes at random took several times the rest."""
     l1 = np.abs(x)
     l1 += np.abs(y)
     l1 += np.abs(z)
     np.maximum(l1, 1e-30, out=l1)
-    below = z < 0.0
-    # |x|, |y| <= l1, so the coordinates are within [-1, 1]; scaled in float64, exactly.
-    q = np.empty((2,) + l1.shape)
-    for i, (p, other) in enumerate(((x, y), (y, x))):
-        p = p / l1
+    below = (z < 0.0).astype(np.int32)
+    np.negative(below, out=below)       # all ones where the vector points down
+    # |x|, |y| <= l1, so the coordinates are within [-1, 1]. + 0.0 turns -0 into +0, which
+    # signs the fold as +0 does; either rounds to the same code.
+    coords = (x / l1 + 0.0, y / l1 + 0.0)
+    halves = []
+    for i, p in enumerate(coords):
         # The lower half folds over the diagonals onto the outer triangles of the square:
-        # 1 - |other|, signed as p (+ for -0, which + 0.0 makes +0).
-        fold = np.abs(other)
-        fold /= l1
+        # 1 - |other| (|other / l1| is |other| / l1, bit for bit; never -0), signed as p.
+        fold = np.abs(coords[1 - i])
         np.subtract(1.0, fold, out=fold)
-        np.copysign(fold, p + 0.0, out=fold)
-        np.copyto(q[i], np.where(below, fold, p))
-    q *= 32767.0
-    np.rint(q, out=q)
+        bits, p_bits = fold.view(np.int32), p.view(np.int32)
+        bits |= p_bits & np.int32(-1 << 31)
+        bits ^= p_bits          # then p where the vector points up: p ^ ((fold ^ p) & below)
+        bits &= below
+        bits ^= p_bits
+        # Scaled in float64, exactly, and rounded to a signed 16-bit half.
+        q = np.multiply(fold, 32767.0, dtype=np.float64)
+        np.rint(q, out=q)
+        halves.append(q.astype(np.int32))
     # The code is two int16 halves side by side, x in the low one.
-    halves = np.empty(l1.shape + (2,), "<i2")
-    halves[..., 0], halves[..., 1] = q
-    return halves.view("<u4")[..., 0].astype(np.uint32, copy=False)
+    halves[0] &= 0xFFFF
+    halves[1] <<= 16
+    halves[1] |= halves[0]
+    return halves[1].view(np.uint32)
 
 
 def decode_normals(code: np.ndarray) -> np.ndarray:
@@ -195,22 +204,42 @@ def smooth_normals(triangles: np.ndarray) -> np.ndarray:
     """uint32 (T, 3): at each vertex, the codes of the angle-weighted mean of the normals of
     the triangles that share its position exactly (Thuermer and Wuethrich 1998): one normal
     per point of a welded surface such as a terrain, whatever the sizes of its cells."""
-    corners = np.asarray(triangles, np.float64)
+    # Components by corners by triangles: every step runs along the triangles.
+    corners = np.ascontiguousarray(np.asarray(triangles, np.float64).transpose(2, 1, 0))
     face = face_normals(triangles).astype(np.float64)
-    weight = np.empty(corners.shape[:2])
+    weight = np.empty(corners.shape[2:0:-1])
     for k in range(3):
-        a, _ = unit_rows(corners[:, (k + 1) % 3] - corners[:, k])
-        b, _ = unit_rows(corners[:, (k + 2) % 3] - corners[:, k])
-        weight[:, k] = np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0))
+        a, _ = unit_columns(corners[:, (k + 1) % 3] - corners[:, k])
+        b, _ = unit_columns(corners[:, (k + 2) % 3] - corners[:, k])
+        weight[:, k] = np.arccos(np.clip(np.einsum("ji,ji->i", a, b), -1.0, 1.0))
     # The faces must be wound alike (a terrain's all face up).
-    keys = np.ascontiguousarray(np.asarray(triangles, np.float32).reshape(-1, 3)).view(np.dtype((np.void, 12)))
-    _, point = np.unique(keys.ravel(), return_inverse=True)
+    point = same_points(np.asarray(triangles, np.float32).reshape(-1, 3))
     total = np.zeros((point.max() + 1 if point.size else 0, 3))
     for axis in range(3):
         total[:, axis] = np.bincount(point, (weight * face[:, None, axis]).ravel(), minlength=len(total))
     n, ok = unit_rows(total[point])
     n[~ok] = np.repeat(face, 3, axis=0)[~ok]
     return encode_normals(n).reshape(-1, 3)
+
+
+def same_points(points: np.ndarray) -> np.ndarray:
+    """intp (N,): a number per distinct point of float32 (N, 3), the same for points whose
+    coordinates are the same bits. Two sorts of 64-bit keys, (x, z) then (the rank of (x, z),
+    y): several times faster than np.unique on the 12-byte rows."""
+    bits = np.ascontiguousarray(points, np.float32).view(np.uint32).astype(np.uint64)
+    key = bits[:, 0] << np.uint64(32) | bits[:, 2]
+    order = np.argsort(key)
+    key = key[order]
+    rank = np.zeros(len(key), np.uint64)
+    np.cumsum(key[1:] != key[:-1], out=rank[1:])
+    key = rank << np.uint64(32) | bits[order, 1]
+    within = np.argsort(key)
+    order, key = order[within], key[within]
+    number = np.zeros(len(key), np.intp)
+    np.cumsum(key[1:] != key[:-1], out=number[1:])
+    out = np.empty(len(key), np.intp)
+    out[order] = number
+    return out
 
 
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -253,20 +282,26 @@ def leaf_cards(centre: np.ndarray, along: np.ndarray, facing: np.ndarray, size: 
     centre = np.asarray(centre).T
     half_len = (0.5 * size) * along
     half_wid = (0.5 * width * size) * across
+    # The four corners once each (two of them are in both triangles): the stalk's end and the
+    # tip, then across to either side.
+    corners = {}
+    for sl, end in ((-1, centre - half_len), (1, centre + half_len)):
+        corners[-1, sl], corners[1, sl] = end - half_wid, end + half_wid
     out = np.empty((len(size), 2, 3, 3), dtype=np.float32)
     for t in range(2):
         for c in range(3):
-            sw, sl = CARD_CORNERS[t, c]
-            for k in range(3):
-                out[:, t, c, k] = centre[k] + sl * half_len[k] + sw * half_wid[k]
+            out[:, t, c] = corners[tuple(int(x) for x in CARD_CORNERS[t, c])].T
     # The face normal (the winding's: the card's front has u to the right of v) and the two
     # in-plane axes are orthonormal, so every corner's lean has the same length: the codes
     # need no normalising.
     face = cross_columns(across, along)
     lean = LEAF_BEND * np.sqrt(0.5)
-    corner_codes = {(sw, sl): octahedral_codes(*(face + lean * (sl * along + sw * across))
-                                               .astype(np.float32, copy=False))
-                    for sw in (-1, 1) for sl in (-1, 1)}
+    corner_codes = {}
+    for sw in (-1, 1):
+        # The leans towards the tip's corners; the stalk's are their opposites, exactly.
+        tip = lean * (along + sw * across)
+        corner_codes[sw, 1] = octahedral_codes(*(face + tip).astype(np.float32))
+        corner_codes[-sw, -1] = octahedral_codes(*(face - tip).astype(np.float32))
     codes = np.empty((len(size), 2, 3), np.uint32)
     for t in range(2):
         for c in range(3):
