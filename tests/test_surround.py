@@ -204,3 +204,24 @@ def test_a_surrounded_picture_is_the_same_bytes_for_every_work_group_size(pair):
     assert pictures[0].tobytes() == pictures[1].tobytes()
     bare = Renderer().render(Scene(open_.to_mesh(), camera=camera, width=64, height=36, sky="daylight"))
     assert not np.array_equal(bare, pictures[0])
+
+
+@pytest.mark.parametrize("prototypes", [None, 3])
+def test_ground_cover_and_the_surround_together(prototypes):
+    """Both on: the planted forest and its cover are as with the cover alone, the trees and the
+    canopy round them stand before the cover's plants, and the soil map is the planted trees'."""
+    alone = grown("open", ground_cover=1.0, prototypes=prototypes).to_mesh()
+    both = grown("forest", ground_cover=1.0, prototypes=prototypes).to_mesh()
+    assert both.planted is not None
+    planted = both.planted
+    assert planted.ground_objects == alone.ground_objects > 1
+    assert np.array_equal(planted.prototype_ids, alone.prototype_ids)
+    assert planted.transforms.tobytes() == alone.transforms.tobytes()
+    # The cover's plants and the ground are the last instances, as many as planted.
+    assert both.ground_objects == alone.ground_objects
+    tail = slice(len(both.prototype_ids) - both.ground_objects, None)
+    assert both.transforms[tail].tobytes() == alone.transforms[-alone.ground_objects:].tobytes()
+    assert len(both.prototype_ids) > len(alone.prototype_ids) + 1      # trees and a canopy more
+    grid, frame = soil_map(both)
+    grid_alone, frame_alone = soil_map(alone)
+    assert grid.tobytes() == grid_alone.tobytes() and frame.tobytes() == frame_alone.tobytes()
