@@ -396,9 +396,8 @@ class Forest:
         else:
             # Each unique tree a prototype where it stands (as its own bounding volume in a
             # flat mesh's).
-            trees = [self._object_mesh(planted, t) for t in range(self.n_trees)]
+            *trees, ground = self._object_meshes(planted)
             plants = []
-            ground = self._object_mesh(planted, self.n_trees)
             ids, transforms = [np.arange(self.n_trees)], [np.broadcast_to(np.eye(3, 4), (self.n_trees, 3, 4))]
             plant_ids, plant_transforms = np.zeros(0, np.int64), np.zeros((0, 3, 4), np.float32)
         if self.instanced:
@@ -435,16 +434,15 @@ class Forest:
                              ground_objects=1 + len(plant_ids), planted=planted)
 
     @staticmethod
-    def _object_mesh(planted, k: int):
-        """Object k of a flat forest's mesh (a tree, or the ground last) as a Mesh of its own."""
-        ranges = planted.object_ranges()
-        a, b = ranges[k], ranges[k + 1]
-        return meshing.Mesh(planted.triangles[a:b], planted.material_ids[a:b],
-                            np.zeros(b - a, np.int32), planted.spheres[k:k + 1], planted.materials,
-                            planted.material_names,
-                            bottom_up_objects=(0,) if k in planted.bottom_up_objects else (),
-                            normals=planted.normals[a:b],
-                            uvs=None if planted.uvs is None else planted.uvs[a:b])
+    def _object_meshes(mesh) -> list:
+        """Each object of a flat mesh (a tree, or the ground last) as a Mesh of its own: its
+        slice, with its sphere."""
+        ranges = mesh.object_ranges()
+        return [meshing.Mesh(mesh.triangles[a:b], mesh.material_ids[a:b], np.zeros(b - a, np.int32),
+                             mesh.spheres[k:k + 1], mesh.materials, mesh.material_names,
+                             bottom_up_objects=(0,) if k in mesh.bottom_up_objects else (),
+                             normals=mesh.normals[a:b], uvs=None if mesh.uvs is None else mesh.uvs[a:b])
+                for k, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
 
     def _planted_mesh(self):
         """The forest within its bounds, its ground cover and its ground (to_mesh's without
@@ -463,14 +461,7 @@ class Forest:
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         every = meshing.assemble(tree_parts, self.materials(), self.material_names(),
                                  n_objects=n_protos)
-        ranges = every.object_ranges()
-        # Each prototype is one object of `every`: its slice, with its sphere, as a Mesh of one.
-        prototypes = [meshing.Mesh(every.triangles[a:b], every.material_ids[a:b],
-                                   np.zeros(b - a, np.int32), every.spheres[p:p + 1],
-                                   every.materials, every.material_names,
-                                   normals=every.normals[a:b],
-                                   uvs=None if every.uvs is None else every.uvs[a:b])
-                      for p, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
+        prototypes = self._object_meshes(every)     # each prototype is one object of `every`
         ids, transforms = ((self.prototype_of, self.transforms) if self.instanced else
                            (np.arange(n_protos), np.broadcast_to(np.eye(3, 4), (n_protos, 3, 4))))
         plants = 0
