@@ -29,10 +29,16 @@ inline int3 outline_span(const float c)
     return (int3)(max(i, 0), min(i + 1, OUTLINE_SIZE - 1), (int)((x - below) * 256.0f));
 }
 
+/* The outline image of leaf material m. */
+inline __global const uchar2 *outline_of(const Accel *a, __global const Material *m)
+{
+    return a->outlines + (size_t)MATERIAL_OUTLINE(m) * OUTLINE_SIZE * OUTLINE_SIZE;
+}
+
 /* Whether card coordinates uv of a card of material m lie on a leaf. */
 inline bool on_leaf(const Accel *a, __global const Material *m, const float2 uv)
 {
-    __global const uchar2 *image = a->outlines + (size_t)MATERIAL_OUTLINE(m) * OUTLINE_SIZE * OUTLINE_SIZE;
+    __global const uchar2 *image = outline_of(a, m);
     const int3 i = outline_span(uv.x), j = outline_span(uv.y);
     const int c00 = image[j.x * OUTLINE_SIZE + i.x].x, c10 = image[j.x * OUTLINE_SIZE + i.y].x;
     const int c01 = image[j.y * OUTLINE_SIZE + i.x].x, c11 = image[j.y * OUTLINE_SIZE + i.y].x;
@@ -45,7 +51,7 @@ inline bool on_leaf(const Accel *a, __global const Material *m, const float2 uv)
  * nearest texel's). */
 inline float leaf_vein(const Accel *a, __global const Material *m, const float2 uv)
 {
-    __global const uchar2 *image = a->outlines + (size_t)MATERIAL_OUTLINE(m) * OUTLINE_SIZE * OUTLINE_SIZE;
+    __global const uchar2 *image = outline_of(a, m);
     const int i = min((int)(clamp(uv.x, 0.0f, 1.0f) * (float)OUTLINE_SIZE), OUTLINE_SIZE - 1);
     const int j = min((int)(clamp(uv.y, 0.0f, 1.0f) * (float)OUTLINE_SIZE), OUTLINE_SIZE - 1);
     return (float)image[j * OUTLINE_SIZE + i].y * (1.0f / 255.0f);

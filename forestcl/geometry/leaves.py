@@ -219,19 +219,23 @@ def _stalk(x, y):
     return np.where(inside, m, F(-1.0)), np.where(inside, v, F(1.0))
 
 
+def _parts(shape: str, leaves: int) -> list:
+    """(frame, outline) of every stalk and leaf of a card, stalks first: outline(x, y) gives
+    (margin, vein) in the frame's coordinates."""
+    check_choice("outline", shape, LEAF_SHAPES)
+    frames, stalks = card_layout(leaves)
+    leaf = functools.partial(_leaf_shape, LEAF_SHAPES.index(shape))
+    return [(f, _stalk) for f in stalks] + [(f, leaf) for f in frames]
+
+
 def leaf_point(shape: str, leaves: int, u, v) -> tuple[np.ndarray, np.ndarray]:
     """float32 (margin, vein) at card coordinates (u, v) of a card of `leaves` leaves of
     `shape`: margin > 0 on a leaf or a stalk (how far in, in that leaf's half-widths), vein
     from 0 on a main vein to 1 at the edge."""
-    check_choice("outline", shape, LEAF_SHAPES)
-    number = LEAF_SHAPES.index(shape)
     u, v = np.asarray(u, F), np.asarray(v, F)
-    frames, stalks = card_layout(leaves)
     p = _outside(u.shape)
-    for f in stalks:
-        p = _better(p, _stalk(*f.coordinates(u, v)))
-    for f in frames:
-        p = _better(p, _leaf_shape(number, *f.coordinates(u, v)))
+    for f, outline in _parts(shape, leaves):
+        p = _better(p, outline(*f.coordinates(u, v)))
     return p
 
 
@@ -244,7 +248,6 @@ def cache_folder() -> Path:
 def outline_image(shape: str, leaves: int) -> np.ndarray:
     """draw_outline's image, drawn once a machine: kept in cache_folder() under a hash of
     this module's source and the arguments (a changed outline is drawn anew)."""
-    check_choice("outline", shape, LEAF_SHAPES)
     key = hashlib.sha256(Path(__file__).read_bytes() + repr((shape, leaves)).encode())
     path = cache_folder() / f"{key.hexdigest()[:24]}.npy"
     try:
@@ -271,21 +274,18 @@ def draw_outline(shape: str, leaves: int) -> np.ndarray:
     over one texel (its margin turned into texels), so the kernels' interpolated cut at half
     coverage follows the outline between texels. Each leaf is evaluated over its own box only,
     so many small leaves cost what one large leaf does."""
-    check_choice("outline", shape, LEAF_SHAPES)
-    number = LEAF_SHAPES.index(shape)
-    frames, stalks = card_layout(leaves)
+    parts = _parts(shape, leaves)
     centres = (np.arange(OUTLINE_SIZE, dtype=F) + F(0.5)) / F(OUTLINE_SIZE)
     reach = np.full((OUTLINE_SIZE, OUTLINE_SIZE), F(-1.0))       # margin in texels
     vein = np.ones((OUTLINE_SIZE, OUTLINE_SIZE), F)
-    for f, evaluate in [(f, _stalk) for f in stalks] + \
-            [(f, functools.partial(_leaf_shape, number)) for f in frames]:
+    for f, outline in parts:
         u0, v0, u1, v1 = f.bounds()
         i0, i1 = np.searchsorted(centres, [u0, u1])
         j0, j1 = np.searchsorted(centres, [v0, v1])
         if i1 <= i0 or j1 <= j0:
             continue
         u, v = np.meshgrid(centres[i0:i1], centres[j0:j1])
-        m, w = evaluate(*f.coordinates(u, v))
+        m, w = outline(*f.coordinates(u, v))
         m = m * (f.half_width * F(OUTLINE_SIZE))
         window = (slice(j0, j1), slice(i0, i1))
         take = m > reach[window]
