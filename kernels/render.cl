@@ -10,13 +10,17 @@
 #endif
 
 /* The render kernel's settings, each passed by value in one struct (layout.py's CAMERA,
- * WINDOW, SHADING, SKY_LIGHT and SAMPLING, laid out alike: float4 first, then ints in fours). */
+ * WINDOW, SHADING, SKY_LIGHT and SAMPLING, laid out alike: float4 first, then 4-byte fields in
+ * fours). */
 
 /* The pinhole camera: forward points at the image centre from the eye; right and up span half
- * the image width and height; the whole image's size in pixels. */
+ * the image width and height; the whole image's size in pixels; the exposure, the factor the
+ * light it sees is scaled by. */
 typedef struct {
     float4 eye, forward, right, up;
-    int width, height, pad0, pad1;
+    int width, height;
+    float exposure;
+    int pad0;
 } Camera;
 
 /* The part of the image a launch renders, in pixels of the whole image. */
@@ -37,10 +41,11 @@ typedef struct {
     int n_sky, pad0, pad1, pad2;
 } SkyLight;
 
-/* Rays per pixel (at the offsets `samples`), bounces per path (0: the hit alone), and the
- * samples this pass traces: first_sample .. end_sample - 1. */
+/* Rays per pixel (at the offsets `samples`), bounces per path (0: the hit alone), the
+ * samples this pass traces: first_sample .. end_sample - 1, and whether the last pass keeps
+ * its sums too (for the picture in linear light). */
 typedef struct {
-    int n_samples, bounces, first_sample, end_sample;
+    int n_samples, bounces, first_sample, end_sample, keep_sums, pad0, pad1, pad2;
 } Sampling;
 
 /* The buffers that shading reads beside the accel's (shade.cl's Shading and Soil): each
@@ -62,8 +67,10 @@ typedef struct {
  * TILE squares: the pass's pinhole camera rays through the pixel (samples first_sample ..
  * end_sample - 1 of n_samples, at the fixed offsets `samples`, in [0, 1) of the pixel), each
  * followed as a path of `bounces` bounces (0: the hit alone), shaded (and fogged) or given the
- * sky's colour, clamped and added in linear light to the earlier passes' sum (`sums`, which a
- * pass before the last keeps for the next), then the mean so far encoded as 8-bit sRGB
+ * sky's colour, scaled by the camera's exposure, clamped and added in linear light to the
+ * earlier passes' sum (`sums`, which a pass before the last keeps for the next, and the last
+ * where asked to, with the number of samples whose camera ray met something), then the mean
+ * so far encoded as 8-bit sRGB
  * (srgb_levels, srgb_buckets: see srgb_code); and the number of rays traced for the pixel
  * (primary, shadow, sky and bounce) for the statistics, all row by row in the window. The sum
  * goes from sample to sample in the same order however the samples are cut into passes, so
@@ -112,9 +119,11 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     const uint pixel_key = hash32((uint)x ^ hash32((uint)y ^ SALT_PIXEL_ROW));
     const int first_sample = sampling.first_sample, end_sample = sampling.end_sample;
     float3 sum = 0.0f;
+    float shown = 0.0f;    /* the samples whose camera ray met something */
     int pixel_rays = 0;    /* the earlier passes' rays of every kind */
     if (first_sample > 0) {
         sum = sums[p].xyz;
+        shown = sums[p].w;
         pixel_rays = rays[p];
     }
     int extra_rays = 0;    /* this pass's shadow, sky and bounce rays */
@@ -156,16 +165,20 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             ray = make_ray(surface.origin, d);
             extra_rays++;
         }
-        if (first_t < INFINITY && fog.x > 0.0f)
-            c = fogged(sky, fog, primary.org, primary.dir, first_t, c);
-        sum += min(c, 1.0f);   /* clamp first: an edge against a bright sky blends evenly */
+        if (first_t < INFINITY) {
+            shown += 1.0f;
+            if (fog.x > 0.0f)
+                c = fogged(sky, fog, primary.org, primary.dir, first_t, c);
+        }
+        /* Clamp first: an edge against a bright sky blends evenly. */
+        sum += min(c * camera.exposure, 1.0f);
     }
     const float3 c = sum / (float)end_sample;
     image[p] = (uchar4)(srgb_code(srgb_levels, srgb_buckets, c.x),
                         srgb_code(srgb_levels, srgb_buckets, c.y),
                         srgb_code(srgb_levels, srgb_buckets, c.z), 255);
-    if (end_sample < n_samples)
-        sums[p] = (float4)(sum, 0.0f);
+    if (end_sample < n_samples || sampling.keep_sums)
+        sums[p] = (float4)(sum, shown);
     rays[p] = pixel_rays + (end_sample - first_sample) + extra_rays;
 }
 

@@ -300,9 +300,27 @@ typedef struct {
     int n_sky;
 } Ambient;
 
+/* The share of the sky's light along the unit direction d that reaches origin: all of it
+ * where nothing is in the way; where the nearest thing in the way is translucent (a leaf),
+ * what it passes through (translucency times kd times its colour) of the sky on its far
+ * side, as if that were open: under a wood's crowns the light comes through the leaves.
+ * The nearest blocker, not the first found, so every accel gives the same light. */
+float3 sky_through(const Accel *a, const float3 origin, const float3 d, int *rays)
+{
+    const Ray ray = make_ray(origin, d);
+    (*rays)++;
+    Hit blocker = no_hit(INFINITY);
+    traverse(a, &ray, &blocker, false);
+    if (blocker.prim < 0)
+        return 1.0f;
+    __global const Material *m = a->materials + a->material_ids[blocker.prim];
+    return (MATERIAL_TRANSLUCENCY(m) * MATERIAL_KD(m)) * MATERIAL_COLOR(m);
+}
+
 /* The sky's light at a point of a surface with unit normal n and shading normal `shading`:
  * the unoccluded sky's irradiance over pi at the shading normal (sky_irradiance, smooth)
- * times the share of it that n_sky cosine-weighted rays about n find open.
+ * times the share of it that n_sky cosine-weighted rays about n find open or through leaves
+ * (sky_through).
  * The rays follow the fixed pattern (points in [0, 1)^2) shifted by the pixel's key
  * (Cranley-Patterson rotation), so neighbouring pixels sample different gaps and no
  * pixel's result depends on another's. The share is a ratio of sums of the sky's radiance
@@ -322,8 +340,7 @@ float3 sky_light_at(const Accel *a, const Ambient *ambient, const float3 p, cons
         const float3 d = cosine_direction(n, s.x, s.y);
         const float3 radiance = sky_radiance(sky, d) + 1e-6f;
         all += radiance;
-        if (unblocked(a, origin, d, INFINITY, rays))
-            open += radiance;
+        open += radiance * sky_through(a, origin, d, rays);
     }
     return sky_irradiance(ambient->irradiance, shading) * (open / all);
 }

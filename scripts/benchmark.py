@@ -156,10 +156,10 @@ def median_of(repeats: int, run, clock=time.perf_counter) -> float:
 def reference_scene(settings):
     from forestcl import Scene, SunLight
     n_trees, seed, width, height = (int(v) for v in settings)
-    # Primary and shadow rays only, as the other engines trace them: no sky light; and one
-    # normal per triangle, as Mitsuba is given the triangles.
+    # Primary and shadow rays only, as the other engines trace them: no sky light, no
+    # metering for an exposure; and one normal per triangle, as Mitsuba is given the triangles.
     return Scene(forest_mesh(n_trees, seed), lights=[SunLight(SUN)], width=width, height=height,
-                 sky_samples=0, shading="flat")
+                 sky_samples=0, shading="flat", exposure=0.0)
 
 
 def mitsuba_mesh(triangles, name: str = "forest", bsdf: dict | None = None):

@@ -78,7 +78,7 @@ def forestcl_scene(spp: int, width: int, height: int) -> Scene:
     sun = SunLight.from_angles(SUN_ELEVATION, SUN_AZIMUTH, intensity=SUN_POWER)
     return Scene(mesh, camera=Camera((5.0, 4.0, 16.0), (5.0, 2.5, 3.0), fov_deg=40.0), lights=[sun],
                  background=tuple(float(linear_to_srgb(SKY)) for _ in range(3)), width=width,
-                 height=height, spp=spp, bounces=BOUNCES, shading="flat")
+                 height=height, spp=spp, bounces=BOUNCES, shading="flat", exposure=0.0)
 
 
 def mitsuba_render(scene: Scene, spp: int, seed: int = 0) -> np.ndarray:

@@ -27,7 +27,8 @@ from ..model.surround import SURROUNDS
 from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
-from ..trace.scene import DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
+from ..trace.scene import AUTO_EXPOSURE_MOST, DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_EXPOSURE, \
+    MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
 from ..trace.sky import MIN_VISIBILITY
 
 MAX_INTENSITY = 1e6
@@ -195,6 +196,17 @@ def visibility(text: str):
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"must be auto, none or a distance in [{MIN_VISIBILITY:g}, "
                                          f"1e+07], got {text!r}") from None
+
+
+def exposure(text: str):
+    """'auto' or stops."""
+    if text == "auto":
+        return text
+    try:
+        return real_in(-MAX_EXPOSURE, MAX_EXPOSURE)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"must be auto or stops in [{-MAX_EXPOSURE:g}, "
+                                         f"{MAX_EXPOSURE:g}], got {text!r}") from None
 
 
 def preset_spec(text: str) -> str:
@@ -366,6 +378,10 @@ def view_flags() -> argparse.ArgumentParser:
                         "(at head height inside the forest, looking across it)")
     g.add_argument("--spp", type=int_in(1, MAX_SPP), default=1,
                    help=f"samples per pixel on a fixed stratified pattern, 1 to {MAX_SPP} (1)")
+    g.add_argument("--exposure", type=exposure, default="auto", metavar="EV|auto",
+                   help=f"the camera's exposure in stops: the picture's light times 2 to the EV; "
+                        f"auto (default): a dark view (in a wood) brightened by up to "
+                        f"{AUTO_EXPOSURE_MOST:g} stops, one in the open left at 0")
     g.add_argument("--width", type=int_in(1, 16384), default=1280, help="image width (1280)")
     g.add_argument("--height", type=int_in(1, 16384), default=720, help="image height (720)")
     return p

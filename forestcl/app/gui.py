@@ -73,7 +73,7 @@ SECTIONS = (
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
     ("Sky and fog", ("sky", "sky_samples", "bounces", "visibility", "fog", "fog_falloff")),
-    ("Image", ("width", "height", "spp", "shading")),
+    ("Image", ("width", "height", "spp", "shading", "exposure")),
     ("Device", DEVICE_SETTINGS),
 )
 # Slider ends and steps for settings whose allowed range is too wide to slide through; the

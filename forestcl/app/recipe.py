@@ -236,4 +236,5 @@ class Recipe:
                          f"{distance:.4g} away; --visibility auto suits a forest of any size")
         return Scene(mesh, camera=camera, lights=self.lights(camera), background=self.background,
                      width=self.width, height=self.height, sky=self.sky, fog=fog, spp=self.spp,
-                     sky_samples=self.sky_samples, shading=self.shading, bounces=self.bounces)
+                     sky_samples=self.sky_samples, shading=self.shading, bounces=self.bounces,
+                     exposure=self.exposure)

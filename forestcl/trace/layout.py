@@ -104,11 +104,13 @@ FOG = np.dtype([("density", np.float32), ("falloff", np.float32), ("height", np.
                 ("pad", np.float32)])
 
 # ---- the render kernel's settings, each passed by value (render.cl, shade.cl) ---------
-# Laid out as the kernel's structs are: float4 fields first, then ints in fours, so that the
-# packed numpy layout is the C one on every device.
+# Laid out as the kernel's structs are: float4 fields first, then 4-byte fields in fours, so
+# that the packed numpy layout is the C one on every device.
 _VEC = (np.float32, 4)
+# The camera's exposure is the factor its light is scaled by (2 to the EV) before the clamp.
 CAMERA = np.dtype([("eye", *_VEC), ("forward", *_VEC), ("right", *_VEC), ("up", *_VEC),
-                   ("width", np.int32), ("height", np.int32), ("pad", np.int32, 2)])
+                   ("width", np.int32), ("height", np.int32), ("exposure", np.float32),
+                   ("pad", np.int32)])
 WINDOW = np.dtype([("x", np.int32), ("y", np.int32), ("width", np.int32), ("height", np.int32)])
 SHADING = np.dtype([("smooth", np.int32), ("n_lights", np.int32), ("n_firsts", np.int32),
                     ("search_firsts", np.int32)])
@@ -116,7 +118,7 @@ SOIL = np.dtype([("frame", *_VEC), ("color", *_VEC), ("width", np.int32), ("heig
                  ("pad", np.int32, 2)])
 SKY_LIGHT = np.dtype([("ambient", *_VEC), ("fog", FOG), ("n_sky", np.int32), ("pad", np.int32, 3)])
 SAMPLING = np.dtype([("n_samples", np.int32), ("bounces", np.int32), ("first_sample", np.int32),
-                     ("end_sample", np.int32)])
+                     ("end_sample", np.int32), ("keep_sums", np.int32), ("pad", np.int32, 3)])
 # Each record and settings dtype by the name of the kernel struct it mirrors.
 KERNEL_STRUCTS = {"Instance": INSTANCE, "Material": MATERIAL, "Light": LIGHT, "Sky": SKY,
                   "Camera": CAMERA, "Window": WINDOW, "ShadingSettings": SHADING,

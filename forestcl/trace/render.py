@@ -5,6 +5,7 @@ Imports pyopencl and the rest of trace/, geometry/ and params; nothing of app/.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -23,7 +24,8 @@ from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
-from .scene import MAX_SPP, PASS_SPP, Light, Scene, sample_passes, soil_map
+from .scene import AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, PASS_SPP, Light, Scene, \
+    sample_passes, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
@@ -32,6 +34,11 @@ MAX_LAUNCH_ITEMS = 1 << 16
 # The largest buffer of one call's rays or results a Renderer keeps for the next call
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
+# The picture an auto exposure is metered on: a quarter of the picture's width, at least 16
+# and at most 128 pixels wide (1% of a 1280 x 720 picture's pixels), 1 sample per pixel.
+METER_WIDTH = (16, 128)
+# Rec. 709's luminance of linear sRGB.
+LUMINANCE = (0.2126, 0.7152, 0.0722)
 # The local size unless one is given: a tile of pixels. Left to choose, PoCL takes groups
 # large enough that its per-work-item copies of the traversal stack miss the caches.
 DEFAULT_WORK_GROUP_SIZE = TILE * TILE
@@ -181,6 +188,20 @@ def _packed_lights(lights) -> np.ndarray:
     for record, (where, is_point, power) in zip(packed, records):
         record["where"], record["is_point"], record["power"] = where, is_point, power
     return packed
+
+
+def auto_exposure(sums: np.ndarray) -> float:
+    """The stops that bring the median luminance of a 1-sample picture's pixels that show
+    something (not the sky: float32 (h, w, 4) as Renderer._render keeps them) up to
+    AUTO_EXPOSURE_KEY, from 0 to AUTO_EXPOSURE_MOST; 0 for a picture of the sky alone."""
+    shown = sums.reshape(-1, 4)
+    shown = shown[shown[:, 3] > 0, :3]
+    if not len(shown):
+        return 0.0
+    median = float(np.median(shown @ np.array(LUMINANCE)))
+    if median <= 0.0:
+        return AUTO_EXPOSURE_MOST
+    return float(np.clip(np.log2(AUTO_EXPOSURE_KEY / median), 0.0, AUTO_EXPOSURE_MOST))
 
 
 def _outlines(materials) -> tuple[list[int], np.ndarray]:
@@ -555,12 +576,26 @@ class Renderer:
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
+    def exposure(self, scene: Scene) -> float:
+        """The scene's exposure in stops: its own, or for "auto" metered on a small picture of
+        the whole view (METER_WIDTH, auto_exposure), so that every window of a picture has the
+        same."""
+        if scene.exposure != "auto":
+            return scene.exposure
+        meter = copy.copy(scene)
+        meter.width = int(np.clip(scene.width // 4, *METER_WIDTH))
+        meter.height = max(1, round(meter.width * scene.height / scene.width))
+        meter.spp, meter.exposure = 1, 0.0
+        return auto_exposure(self._render(meter, None, None, None, keep_sums=True)[1])
+
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
                stats: bool = False, window=None,
-               refined: Callable[[np.ndarray, int], None] | None = None):
+               refined: Callable[[np.ndarray, int], None] | None = None, linear: bool = False):
         """The image as uint8 (height, width, 3), or with `window` (x0, y0, x1, y1) only its
         pixels x0 <= x < x1, y0 <= y < y1, exactly as they are in the whole image (tiles of a
-        poster, pieces for a cluster).
+        poster, pieces for a cluster). With `linear`, the same picture in linear light before
+        its sRGB encoding: float32 (height, width, 3), each sample scaled by the exposure and
+        clamped to 1.
 
         It is rendered in passes of at most pass_samples samples per pixel
         (scene.sample_passes), their sums kept on the device, so the picture is the same,
@@ -571,12 +606,23 @@ class Renderer:
         returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
         "tlas build"), "blases built" (those not already in the renderer's cache), the
-        "render", and the "rays" traced (primary, shadow and sky)."""
+        "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
+        and sky) and the "exposure" in stops."""
+        image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear)
+        if linear:
+            image = np.ascontiguousarray(sums[..., :3]) / np.float32(scene.spp)
+        return (image, numbers) if stats else image
+
+    def _render(self, scene: Scene, progress, window, refined, keep_sums: bool):
+        """render's picture: (the uint8 (h, w, 3) image, with keep_sums the float32 (h, w, 4)
+        sums of its samples in linear light and of those whose camera ray met something, and
+        the statistics)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
         buffers, build_seconds, build = self._buffers_for(scene.mesh)
         x0, y0, x1, y1 = _check_window(window, scene)
         start = time.perf_counter()
+        exposure = self.exposure(scene)
         w, h = x1 - x0, y1 - y0
         lights = _packed_lights(scene.lights)
         # Only a daylight sky reads the sun's direction, and a Scene has a sun for one.
@@ -586,8 +632,9 @@ class Renderer:
         rays = np.empty(w * h, np.int32)
         image_buf, rays_buf = self.output("image", image.nbytes), self.output("rays", rays.nbytes)
         passes = sample_passes(scene.spp, self.pass_samples)
-        # The sums of the samples so far, for the next pass (one pass keeps none).
-        sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 else 16)
+        # The sums of the samples so far, for the next pass or the linear picture (one pass of
+        # an sRGB picture keeps none).
+        sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 or keep_sums else 16)
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: stratified points as sample_pattern lays them out.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
@@ -605,6 +652,7 @@ class Renderer:
                         ("up", up)):
             camera[name][0, :3] = v
         camera["width"], camera["height"] = scene.width, scene.height
+        camera["exposure"] = 2.0 ** exposure
         window = np.array([(x0, y0, w, h)], WINDOW)
         parts = {
             "accel": buffers.accel.args(),
@@ -634,6 +682,7 @@ class Renderer:
             sampling = np.zeros(1, SAMPLING)
             sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
             sampling["first_sample"], sampling["end_sample"] = first_sample, end_sample
+            sampling["keep_sums"] = keep_sums
             args = render_args({**parts, "sampling": [sampling]})
             # Each pass ends with the device's queue finished (launch), so Ctrl-C stops a
             # render after a pass at most.
@@ -646,10 +695,10 @@ class Renderer:
                 refined(np.ascontiguousarray(self.download(image, image_buf)[..., :3]), end_sample)
         self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
-        if not stats:
-            return image
+        sums = self.download(np.empty((h, w, 4), np.float32), sums_buf) if keep_sums else None
         self.download(rays, rays_buf)
-        return image, {"acceleration build": build_seconds, "blas build": build.get("blas build", 0.0),
+        return image, sums, {"acceleration build": build_seconds, "blas build": build.get("blas build", 0.0),
                        "tlas build": build.get("tlas build", 0.0),
                        "blases built": build.get("blases built", 0),
-                       "render": time.perf_counter() - start, "rays": int(rays.sum(dtype=np.int64))}
+                       "render": time.perf_counter() - start, "rays": int(rays.sum(dtype=np.int64)),
+                       "exposure": exposure}

@@ -28,6 +28,14 @@ PASS_SPP = 64
 DEFAULT_SKY_SAMPLES = 2
 MAX_BOUNCES = 8
 MAX_SKY_SAMPLES = 256
+# A camera's exposure in stops (EV: the light it sees is scaled by 2 ** EV). "auto" meters a
+# small picture of the same view first and brightens it until the median pixel's luminance
+# reaches AUTO_EXPOSURE_KEY (the darkest of the well-exposed pictures in the gallery), by
+# AUTO_EXPOSURE_MOST at most and never darker: a view in the open keeps the bytes of exposure
+# 0, and one under the crowns is brightened as a photographer would expose for it.
+MAX_EXPOSURE = 10.0
+AUTO_EXPOSURE_KEY = 0.04
+AUTO_EXPOSURE_MOST = 4.0
 
 
 def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, float, float]:
@@ -574,6 +582,10 @@ class Scene:
     trees and ground then reaches what the sun does not. 0 is the sky light alone.
     `shading` "smooth" (the default) interpolates the mesh's vertex normals across each
     triangle; "flat" shades each triangle by its own normal, as the paper did.
+    `exposure` in stops scales the light the camera sees by 2 ** exposure before it is clamped
+    to white; "auto" (the default) brightens a dark view (in a wood, under the crowns) by up to
+    AUTO_EXPOSURE_MOST stops, metered on a small picture of the same view, and leaves one in
+    the open as exposure 0 gives it.
     Colours are sRGB values in [0, 1]; shading is done in linear light.
     """
 
@@ -581,8 +593,16 @@ class Scene:
                  background=None, ambient=(0.5, 0.52, 0.58), width: int = 960, height: int = 540,
                  sky=None, fog: Fog | None = None, spp: int = 1,
                  sky_samples: int = DEFAULT_SKY_SAMPLES, shading: str = "smooth",
-                 bounces: int = 0):
+                 bounces: int = 0, exposure="auto"):
         self.mesh = _mesh_of(forest_or_mesh)
+        if isinstance(exposure, str) and exposure == "auto":
+            self.exposure = exposure
+        else:
+            try:
+                self.exposure = check_real("exposure", exposure, -MAX_EXPOSURE, MAX_EXPOSURE)
+            except ValueError:
+                raise ValueError(f"exposure must be 'auto' or stops in [{-MAX_EXPOSURE:g}, "
+                                 f"{MAX_EXPOSURE:g}], got {exposure!r}") from None
         if shading not in SHADINGS:
             raise ValueError(f"shading must be one of {', '.join(SHADINGS)}, got {shading!r}")
         self.shading = shading
