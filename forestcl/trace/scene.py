@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..geometry.instances import InstancedMesh
+from ..geometry.instances import InstancedMesh, apply
 from ..geometry.mesh import Mesh
 from ..model.cover import CROWN_REACH, disc_map
 from ..params import COORD_LIMIT, check_color, check_int, check_real
@@ -59,13 +59,49 @@ AZIMUTH_DEG = 35.0
 AERIAL_ELEVATION_DEG = 12.0
 GROUND_EYE_HEIGHT = 1.7
 GROUND_PITCH_DEG = 8.0
-# The ground view's turns from looking across the framed part, and how far (a share of the
-# part's larger side) it looks for land rising over the eye.
+# The ground view's spots: GROUND_ROWS rows, each this share of the way from the framed box's
+# middle towards its near side, of GROUND_ACROSS spots across the view, kept GROUND_INSET of
+# the half box in from its sides; each moved the least way into a gap GROUND_NEAR wide
+# between trunks and low crowns, on a GROUND_GAP_STEPS square of tries within half the spots'
+# spacing. From each spot the view looks across the box, turned by each of
+# GROUND_TURNS_DEG, and how far the land lets it see (along its middle and up to
+# GROUND_SIGHT_ASIDE_DEG to each side) is looked for up to GROUND_SIGHT of the box's larger
+# side.
+GROUND_ROWS = (0.2, 0.4, 0.6, 0.8)
+GROUND_ACROSS = 9
+GROUND_INSET = 0.1
+GROUND_GAP_STEPS = 5
 GROUND_TURNS_DEG = (0.0, -30.0, 30.0, -60.0, 60.0, -90.0, 90.0)
 GROUND_SIGHT = 0.6
+GROUND_SIGHT_ASIDE_DEG = 35.0
 # A ground view's spot is among the trees when its nearest trunk is at most this many times
 # as far as the spots' median.
 GROUND_AMONG_TREES = 4.0
+# What a ground view sees is judged on a panorama of first hits from its eye, in bins
+# GROUND_BIN_DEG round and GROUND_BINS_UP up its frame, on the trees as stacks of upright
+# cylinders (_tree_shapes) and on the land. A view should keep all but GROUND_NEAR_SHARE of
+# its frame clear of anything within GROUND_NEAR; see far (up to GROUND_FAR) over the part of
+# its frame above GROUND_ABOVE_DEG, where the picture is trees and sky, not the ground at
+# its feet; look GROUND_SUN_AWAY_DEG or more away from the sun (lit from the side or the
+# front); and hold trees within GROUND_FAR over GROUND_WOODED of its frame.
+GROUND_BIN_DEG = 5.0
+GROUND_BINS_UP = 14
+GROUND_NEAR = 4.0
+GROUND_NEAR_SHARE = 0.05
+GROUND_FAR = 40.0
+GROUND_ABOVE_DEG = -4.0
+GROUND_SUN_AWAY_DEG = 60.0
+GROUND_WOODED = 0.25
+# A tree's shape (_tree_shapes), measured on at most SHAPE_POINTS of its vertices: its crown
+# starts at its lowest point farther than CROWN_START of its reach from its axis and is
+# CROWN_BANDS cylinders up to its top, each as wide as CROWN_QUANTILE of its points there
+# (a crown is not solid: its widest twigs would wall the view in).
+SHAPE_POINTS = 4096
+CROWN_START = 0.3
+CROWN_BANDS = 4
+CROWN_QUANTILE = 0.7
+# _height_grid looks for the end of a ground's grid on every this many triangles.
+GRID_PROBE = 64
 # The aerial camera keeps at least this share of its distance to the target above the land
 # round it; where the land is in the way it turns round the forest by up to 60 degrees, the
 # least first (the sun then lights the relief from the side), before it rises.
@@ -122,9 +158,11 @@ class Camera:
         part sits in the middle of the frame, just far enough back to see all of it; a given
         look_at is kept and the camera backs off from it in that direction; a given position
         looks at the middle. view "ground" stands at head height (GROUND_EYE_HEIGHT above the
-        ground) inside the near side of the framed part, in the clearest of a few spots, and
-        looks across it, a little up. Given both position and look_at, they are used as they
-        are."""
+        ground) among the trees on the near side of the framed part, in a gap between their
+        crowns, and looks across it, a little up: of a few dozen spots and turns, the view with
+        least within a few units of the eye, that sees farthest across the land and past the
+        trees, with the sun not ahead (_best_ground_view). Given both position and look_at,
+        they are used as they are."""
         if view not in VIEWS:
             raise ValueError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
         fov_deg = (40.0 if view == "aerial" else 55.0) if fov_deg is None else fov_deg
@@ -132,9 +170,9 @@ class Camera:
             return cls(position, look_at, fov_deg=fov_deg)
         whole = _mesh_of(forest_or_mesh)
         mesh = planted(whole)
-        vertices = _outline(mesh)
         if view == "ground":
-            return cls._ground_view(mesh, vertices, position, look_at, fov_deg)
+            return cls._ground_view(mesh, position, look_at, fov_deg, aspect)
+        vertices = _outline(mesh)
         # The land under the framed part is framed too where it has relief: its ridges and
         # valleys are the picture.
         ground = _ground_triangles(mesh)
@@ -207,52 +245,22 @@ class Camera:
         return cls(tuple(position), tuple(target), fov_deg=fov_deg), rise
 
     @classmethod
-    def _ground_view(cls, mesh, vertices, position, look_at, fov_deg) -> "Camera":
-        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-        centre = (lo + hi) / 2
-        ground = _ground_triangles(mesh)
+    def _ground_view(cls, mesh, position, look_at, fov_deg, aspect) -> "Camera":
+        """Stands at head height in the near side of the framed part, in the gap between
+        crowns that sees farthest (Camera.framing, _best_ground_view)."""
+        trees = _tree_shapes(mesh)
+        ground = _ground_triangles(mesh, np.float32)
+        # The framed part's xz box: the trees' feet, at least as wide as a crown each way
+        # from its middle (a lone tree); or the ground's without trees.
+        if len(trees):
+            lo, hi = trees[:, :2].min(axis=0), trees[:, :2].max(axis=0)
+            half = np.maximum((hi - lo) / 2, np.median(trees[:, 6:].max(axis=1)))
+            lo, hi = (lo + hi) / 2 - half, (lo + hi) / 2 + half
+        else:
+            lo, hi = ground[:, :, [0, 2]].min(axis=(0, 1)), ground[:, :, [0, 2]].max(axis=(0, 1))
+        centre = np.array([(lo[0] + hi[0]) / 2, 0.0, (lo[1] + hi[1]) / 2])
         if position is None:
-            # Candidate spots a fifth of the way in from the near side, across the view, kept
-            # an eighth of the box in from its sides, past crowns that reach over the edge,
-            # each looking across the box and turned by up to GROUND_TURNS_DEG. Of the spots
-            # among the trees and clear of trunks (what stands low round them), the view that
-            # sees farthest before the land rises over the eye is taken (across a valley, not
-            # into a slope), then the spot farthest from any trunk base, then the middle.
-            back = _direction(AZIMUTH_DEG, 0.0)
-            side = np.array([back[2], 0.0, -back[0]])
-            half = np.maximum((hi - lo) / 2, 1e-9)
-            to_edge = min(half[0] / abs(back[0]), half[2] / abs(back[2]))
-            spots = centre + 0.6 * to_edge * back + np.linspace(-0.5, 0.5, 9)[:, None] * to_edge * side
-            spots = np.clip(spots, lo + 0.25 * half, hi - 0.25 * half)
-            spots[:, 1] = np.nan_to_num(_ground_height(ground, spots[:, 0], spots[:, 2]), nan=lo[1]) \
-                + GROUND_EYE_HEIGHT
-            span = float(max(hi[0] - lo[0], hi[2] - lo[2], 1e-9))
-            land = _land_heights(ground, lo + 0.05 * half, hi - 0.05 * half)
-            reach = GROUND_SIGHT * span * np.geomspace(1e-3, 1.0, 40)
-            clearance = np.empty(len(spots))
-            for k, (x, y, z) in enumerate(spots):
-                low = vertices[vertices[:, 1] <= y + GROUND_EYE_HEIGHT]
-                clearance[k] = np.min(np.hypot(low[:, 0] - x, low[:, 2] - z), initial=np.inf)
-            # Spots among the trees (not out on a bare summit, far from the others' trunks),
-            # and not much closer to a trunk than the clearest of them.
-            among = clearance <= GROUND_AMONG_TREES * np.median(clearance)
-            among &= clearance >= 0.5 * clearance[among].max()
-            best = None
-            for k, eye in enumerate(spots):
-                if not among[k]:
-                    continue
-                for turn in GROUND_TURNS_DEG:
-                    way = _turned(centre - eye, turn)
-                    # The shortest along the view's middle and towards its sides.
-                    sight = GROUND_SIGHT * span
-                    for aside in (-35.0, 0.0, 35.0):
-                        ray = _turned(way, aside)
-                        blocked = land(eye[0] + reach * ray[0], eye[2] + reach * ray[2]) > eye[1]
-                        sight = min(sight, reach[np.argmax(blocked)] if blocked.any() else sight)
-                    score = (round(sight / span, 2), round(clearance[k], 1), -abs(k - 4), -abs(turn))
-                    if best is None or score > best[0]:
-                        best = score, eye, way
-            _, position, way = best
+            position, way = _best_ground_view(trees, _land(ground), lo, hi, fov_deg, aspect)
             look_at = position + way + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0]) \
                 if look_at is None else look_at
         position = np.array(_check_vector("position", position))
@@ -405,16 +413,17 @@ def _least_rise(view: Callable[[float], tuple]) -> "Camera":
     return min(views, key=lambda v: v[1])[0]
 
 
-def _ground_triangles(mesh) -> np.ndarray:
-    """float64 (G, 3, 3): the last object's triangles (a Forest's ground), in world space."""
+def _ground_triangles(mesh, dtype=np.float64) -> np.ndarray:
+    """(G, 3, 3) of `dtype`: the last object's triangles (a Forest's ground), in world space;
+    float32 ones may be the mesh's own."""
     if isinstance(mesh, InstancedMesh):
         proto = mesh.prototypes[mesh.prototype_ids[-1]]
         m = mesh.transforms[-1].astype(np.float64)
         if np.array_equal(m, np.eye(3, 4)):     # a Forest's ground: numpy's product
-            return proto.triangles.astype(np.float64)   # takes a BLAS call per triangle
-        return proto.triangles.astype(np.float64) @ m[:, :3].T + m[:, 3]
+            return proto.triangles.astype(dtype, copy=False)   # takes a BLAS call per triangle
+        return (proto.triangles.astype(np.float64) @ m[:, :3].T + m[:, 3]).astype(dtype, copy=False)
     a, b = mesh.object_ranges()[-2:] if mesh.n_objects else (0, 0)
-    return mesh.triangles[a:b].astype(np.float64)
+    return mesh.triangles[a:b].astype(dtype, copy=False)
 
 
 def _in_the_way(mesh, ground: np.ndarray) -> np.ndarray:
@@ -485,29 +494,250 @@ def _turned(toward: np.ndarray, turn_deg: float) -> np.ndarray:
     return np.array([x, 0.0, z]) / math.hypot(x, z)
 
 
-def _land_heights(ground: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """A function of (x, z) arrays: the ground's height there, bilinear between the corners
-    of its triangles over the xz box lo..hi where they form a grid (a terrain's near grid),
-    clamped to the box; else the highest triangle's, or -inf where there is none."""
-    corners = ground.reshape(-1, 3)
-    corners = corners[((corners[:, [0, 2]] >= lo[[0, 2]]) & (corners[:, [0, 2]] <= hi[[0, 2]])).all(axis=1)]
-    xs, zs = np.unique(corners[:, 0]), np.unique(corners[:, 2])
-    if len(xs) < 2 or len(zs) < 2 or len(xs) * len(zs) > 4 * len(corners):
+def _land(ground: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """A function of (x, z) arrays: the ground's height there. Where the ground's triangles
+    begin with a grid of equal cells each cut along its (0, 0)-(1, 1) diagonal (a terrain's
+    near grid, Terrain.triangles), the grid's heights, taken triangle by triangle as the mesh
+    has them and clamped to the grid as Terrain.height is; else the highest triangle's, or
+    -inf where there is none."""
+    grid = _height_grid(ground)
+    if grid is None:
+        ground = ground.astype(np.float64)
         return lambda x, z: np.nan_to_num(_ground_height(ground, x, z), nan=-np.inf)
-    grid = np.full((len(zs), len(xs)), np.nan)
-    grid[np.searchsorted(zs, corners[:, 2]), np.searchsorted(xs, corners[:, 0])] = corners[:, 1]
-    if np.isnan(grid).any():
-        return lambda x, z: np.nan_to_num(_ground_height(ground, x, z), nan=-np.inf)
+    (x0, z0, dx, dz), h = grid
 
     def height(x, z):
-        x, z = np.clip(x, xs[0], xs[-1]), np.clip(z, zs[0], zs[-1])
-        i = np.clip(np.searchsorted(xs, x) - 1, 0, len(xs) - 2)
-        j = np.clip(np.searchsorted(zs, z) - 1, 0, len(zs) - 2)
-        u = (x - xs[i]) / (xs[i + 1] - xs[i])
-        v = (z - zs[j]) / (zs[j + 1] - zs[j])
-        return ((grid[j, i] * (1 - u) + grid[j, i + 1] * u) * (1 - v)
-                + (grid[j + 1, i] * (1 - u) + grid[j + 1, i + 1] * u) * v)
+        u = np.clip((np.asarray(x, np.float64) - x0) / dx, 0.0, h.shape[1] - 1)
+        v = np.clip((np.asarray(z, np.float64) - z0) / dz, 0.0, h.shape[0] - 1)
+        i = np.minimum(np.floor(u).astype(np.int64), h.shape[1] - 2)
+        j = np.minimum(np.floor(v).astype(np.int64), h.shape[0] - 2)
+        fu, fv = u - i, v - j
+        h00, h10, h01, h11 = h[j, i], h[j, i + 1], h[j + 1, i], h[j + 1, i + 1]
+        # Below the diagonal (fu >= fv) the triangle (00, 10, 11), above it (00, 11, 01).
+        lower = fu >= fv
+        return h00 + np.where(lower, h10 - h00, h11 - h01) * fu + np.where(lower, h11 - h10, h01 - h00) * fv
     return height
+
+
+def _height_grid(ground: np.ndarray):
+    """((x0, z0, dx, dz), float64 heights (rows along z, columns along x)) of the grid the
+    ground's triangles begin with (_land), or None where they do not."""
+    if not len(ground):
+        return None
+    dx, dz = (float(np.ptp(ground[0, :, k])) for k in (0, 2))
+    if not (dx > 0.0 and dz > 0.0):
+        return None
+    # The leading run of triangles a cell wide and deep, found on every GRID_PROBE-th
+    # triangle and then among those since the last probe that was: the run's corners are
+    # checked one by one below.
+    probes = ground[::GRID_PROBE]
+    off = np.flatnonzero((np.abs(np.ptp(probes[:, :, 0], axis=1) - dx) > 1e-3 * dx)
+                         | (np.abs(np.ptp(probes[:, :, 2], axis=1) - dz) > 1e-3 * dz))
+    end = len(ground)
+    if len(off):
+        since = ground[max(0, GRID_PROBE * (int(off[0]) - 1)):GRID_PROBE * int(off[0]) + 1]
+        last = np.flatnonzero((np.abs(np.ptp(since[:, :, 0], axis=1) - dx) > 1e-3 * dx)
+                              | (np.abs(np.ptp(since[:, :, 2], axis=1) - dz) > 1e-3 * dz))
+        end = max(0, GRID_PROBE * (int(off[0]) - 1)) + int(last[0])
+    cells = ground[:end]
+    if not len(cells):
+        return None
+    numbers = []
+    for k, d in ((0, dx), (2, dz)):
+        c = cells[:, :, k]
+        first = float(c.min())
+        n = np.rint((c - first) / d)
+        if np.abs(c - (first + n * d)).max() > 1e-3 * d:
+            return None
+        numbers.append(n.astype(np.int32))
+    i, j = numbers
+    size = (int(j.max()) + 1, int(i.max()) + 1)
+
+    def ptp(a):     # of each triangle's three corners
+        return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]) - np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2])
+    # Two triangles a cell, each a cell wide and deep with both ends of its (0, 0)-(1, 1)
+    # diagonal.
+    if min(size) < 2 or len(cells) != 2 * (size[0] - 1) * (size[1] - 1) \
+            or (ptp(i) != 1).any() or (ptp(j) != 1).any() or (ptp(i + j) != 2).any():
+        return None
+    h = np.full(size, np.nan)
+    h[j, i] = cells[:, :, 1]
+    if np.isnan(h).any():
+        return None
+    return (float(cells[:, :, 0].min()), float(cells[:, :, 2].min()), dx, dz), h
+
+
+def _tree_shapes(mesh) -> np.ndarray:
+    """float64 (N, 6 + CROWN_BANDS): each tree (every object or instance but the last
+    ground_objects) as upright cylinders, a trunk's under a crown's stack: its axis's x and z,
+    its foot's height, its crown's lowest and highest points, the trunk's radius and the
+    crown's in each of CROWN_BANDS equal bands up it. Measured on at most SHAPE_POINTS of each
+    tree's (or prototype's) vertices: the axis stands on the lowest, the crown starts at the
+    lowest farther than CROWN_START of the farthest from the axis, the trunk is as wide as what
+    is below, and a band's radius holds CROWN_QUANTILE of its points."""
+    n = max(0, mesh.n_objects - mesh.ground_objects)
+    if not isinstance(mesh, InstancedMesh):
+        ranges = mesh.object_ranges()
+        return np.array([_shape(mesh.triangles[a:b]) for a, b in zip(ranges[:n], ranges[1:n + 1])]
+                        ).reshape(-1, 6 + CROWN_BANDS)
+    ids = mesh.prototype_ids[:n]
+    used = np.unique(ids)
+    shapes = np.array([_shape(mesh.prototypes[p].triangles) for p in used]).reshape(-1, 6 + CROWN_BANDS)
+    shapes = shapes[np.searchsorted(used, ids)]
+    # Moved and scaled by each instance's transform (trees are only turned about the vertical).
+    m = mesh.transforms[:n].astype(np.float64)
+    scale = np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))
+    axis = apply(m, shapes[:, None, [0, 2, 1]])[:, 0]
+    return np.column_stack([axis[:, 0], axis[:, 2], axis[:, 1],
+                            axis[:, 1:2] + scale[:, None] * (shapes[:, 3:5] - shapes[:, 2:3]),
+                            scale[:, None] * shapes[:, 5:]])
+
+
+def _shape(triangles: np.ndarray) -> np.ndarray:
+    """_tree_shapes' row of one tree's triangles (zeros for none)."""
+    v = triangles.reshape(-1, 3)
+    v = v[:: max(1, len(v) // SHAPE_POINTS)].astype(np.float64)
+    if not len(v):
+        return np.zeros(6 + CROWN_BANDS)
+    x, y, z = v.T
+    foot = int(np.argmin(y))
+    r = np.hypot(x - x[foot], z - z[foot])
+    in_crown = r > CROWN_START * r.max()
+    bottom, top = (float(y[in_crown].min()) if in_crown.any() else float(y.max())), float(y.max())
+    band = np.minimum((CROWN_BANDS * (y - bottom) / max(top - bottom, 1e-9)).astype(np.int64), CROWN_BANDS - 1)
+    crown = [np.quantile(r[(y >= bottom) & (band == k)], CROWN_QUANTILE) if ((y >= bottom) & (band == k)).any()
+             else 0.0 for k in range(CROWN_BANDS)]
+    return np.array([x[foot], z[foot], y[foot], bottom, top, r[y < bottom].max(initial=0.0), *crown])
+
+
+def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
+                      fov_deg: float, aspect: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ground view's eye and the horizontal way it looks, for trees (_tree_shapes) on the
+    land (_land) in the xz box lo..hi.
+
+    Spots in rows towards the near side of the box (GROUND_ROWS), each moved into a gap
+    between the trunks and low crowns near it and raised to head height, look across the box
+    turned by each of GROUND_TURNS_DEG. Of the spots among the trees (not out on a bare
+    summit), each view is judged on its panorama (_panorama), in this order: its frame clear of
+    anything within GROUND_NEAR; how far it sees before the land rises over the eye, along its
+    middle and GROUND_SIGHT_ASIDE_DEG to each side, in tenths of the box (across a valley, not
+    into a slope); how far it sees past the trees above its feet, in fifths of GROUND_FAR; the
+    sun (DEFAULT_SUN) at least GROUND_SUN_AWAY_DEG round from the way it looks; trees in the
+    picture; then how far it sees to the hundredth, the spot's room from the nearest trunk, the
+    least turn and the spot nearest the middle of its row."""
+    centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-9)
+    span = float(max(hi - lo))
+    back = _direction(AZIMUTH_DEG, 0.0)[[0, 2]]
+    side = np.array([back[1], -back[0]])
+    to_edge = min(half[0] / abs(back[0]), half[1] / abs(back[1]))
+    across = np.linspace(-0.6, 0.6, GROUND_ACROSS)
+    spots = np.array([centre + f * to_edge * back + a * to_edge * side
+                      for f in GROUND_ROWS for a in across])
+    spots = np.clip(spots, lo + GROUND_INSET * half, hi - GROUND_INSET * half)
+    step = (across[1] - across[0]) * to_edge
+    # Each spot moved the least way into a gap GROUND_NEAR wide (or the widest there is), then
+    # the trees it may see.
+    reach = trees[:, 6:].max(axis=1).max(initial=0.0)
+    offsets = np.linspace(-0.5, 0.5, GROUND_GAP_STEPS) * step
+    tries = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
+    tries = tries[np.argsort(np.hypot(*tries.T), kind="stable")]   # the nearest of the clearest
+    by_x = np.argsort(trees[:, 0], kind="stable")
+    xs = trees[by_x, 0]
+
+    def within(x, z, distance):     # the trees whose axes are within `distance` of (x, z)
+        strip = by_x[np.searchsorted(xs, x - distance):np.searchsorted(xs, x + distance)]
+        return np.sort(strip[np.hypot(trees[strip, 0] - x, trees[strip, 1] - z) < distance])
+    for k, (x, z) in enumerate(spots):
+        nearby = trees[within(x, z, 0.75 * step + reach + GROUND_NEAR)]
+        spots[k] += tries[np.argmax(_gap(nearby, land, np.clip(spots[k] + tries, lo, hi)))]
+    spots = np.clip(spots, lo, hi)
+    near = [within(x, z, GROUND_FAR + reach) for x, z in spots]
+    eyes = np.column_stack([spots[:, 0], land(spots[:, 0], spots[:, 1]) + GROUND_EYE_HEIGHT, spots[:, 1]])
+    clearance = np.array([np.min(np.hypot(trees[nearby, 0] - x, trees[nearby, 1] - z), initial=GROUND_FAR)
+                          for (x, _, z), nearby in zip(eyes, near)])
+    among = clearance <= GROUND_AMONG_TREES * np.median(clearance)
+    # The panorama's bins: round from +z towards +x, and up the frame.
+    v_half = math.radians(fov_deg) / 2
+    h_half = math.degrees(math.atan(math.tan(v_half) * aspect))
+    azimuths = np.radians(np.arange(0.0, 360.0, GROUND_BIN_DEG))
+    up = np.radians(GROUND_PITCH_DEG) + v_half * np.linspace(-1.0, 1.0, 2 * GROUND_BINS_UP + 1)[1::2]
+    above = up >= math.radians(GROUND_ABOVE_DEG)
+    marched = GROUND_SIGHT * span * np.geomspace(1e-3, 1.0, 40)
+    sun = DEFAULT_SUN.toward()[[0, 2]]
+    sun /= max(np.linalg.norm(sun), 1e-12)
+    best = None
+    for k in np.flatnonzero(among):
+        depth, wooded, sight = _panorama(trees[near[k]], land, eyes[k], azimuths, up, marched)
+        for turn in GROUND_TURNS_DEG:
+            way = _turned(np.array([centre[0], 0.0, centre[1]]) - eyes[k], turn)
+            # Each bin's angle round from the way the view looks, in degrees.
+            off = np.abs((np.degrees(azimuths - math.atan2(way[0], way[2])) + 180.0) % 360.0 - 180.0)
+            in_frame = off <= max(h_half, GROUND_BIN_DEG / 2)
+            frame = depth[in_frame]
+            near_share = float((frame < GROUND_NEAR).mean())
+            far = float(np.minimum(frame[:, above], GROUND_FAR).mean() / GROUND_FAR) if above.any() else 0.0
+            trees_in_view = float(wooded[in_frame].mean()) >= GROUND_WOODED
+            lit = bool(sun @ way[[0, 2]] <= math.cos(math.radians(GROUND_SUN_AWAY_DEG)))
+            score = (-math.ceil(max(0.0, near_share - GROUND_NEAR_SHARE) * 10),
+                     math.floor(10 * sight[off <= GROUND_SIGHT_ASIDE_DEG].min() / span),
+                     math.floor(5 * far), lit, trees_in_view,
+                     round(far, 2), round(float(clearance[k]), 1), -abs(turn),
+                     -abs(k % GROUND_ACROSS - GROUND_ACROSS // 2))
+            if best is None or score > best[0]:
+                best = score, eyes[k], way
+    return best[1], best[2]
+
+
+def _gap(trees: np.ndarray, land, points: np.ndarray) -> np.ndarray:
+    """How far each xz point is from the nearest trunk or crown at head height over the land
+    (negative inside one), up to GROUND_NEAR."""
+    if not len(trees):
+        return np.full(len(points), GROUND_NEAR)
+    eye = land(points[:, 0], points[:, 1]) + GROUND_EYE_HEIGHT
+    d = np.hypot(trees[:, 0] - points[:, 0, None], trees[:, 1] - points[:, 1, None])
+    # Crowns reaching down to GROUND_NEAR over the eye count, else trunks only.
+    reach = np.where(trees[:, 3] < eye[:, None] + GROUND_NEAR, trees[:, 6], trees[:, 5])
+    return np.minimum((d - reach).min(axis=1), GROUND_NEAR)
+
+
+def _panorama(trees: np.ndarray, land, eye: np.ndarray, azimuths: np.ndarray, up: np.ndarray,
+              reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """From `eye`, along a ray `azimuths` round (from +z towards +x) and `up` radians up each:
+    float64 (A, E) distances to the first hit on the trees (_tree_shapes' cylinders, those
+    that may come within GROUND_FAR) or on the land (marched at the level distances `reach`),
+    inf where neither; bool (A, E) whether that hit is a tree within GROUND_FAR; and float64
+    (A,) how far along the level the land stays below the eye (the last reach where it does
+    all the way)."""
+    sin_a, cos_a, tan_e = np.sin(azimuths), np.cos(azimuths), np.tan(up)
+    tan_e = np.where(np.abs(tan_e) < 1e-9, 1e-9, tan_e)     # no level ray: each has a slab
+    # The land: the first marched point over each ray.
+    heights = land(eye[0] + reach[None, :] * sin_a[:, None], eye[2] + reach[None, :] * cos_a[:, None]) - eye[1]
+    over = heights[:, :, None] > reach[None, :, None] * tan_e[None, None, :]
+    level = np.where((heights > 0).any(axis=1), reach[np.argmax(heights > 0, axis=1)], reach[-1])
+    depth = np.where(over.any(axis=1), reach[np.argmax(over, axis=1)], np.inf)
+    if len(trees):
+        # Each cylinder (x, z, radius, lowest, highest): where each ray's level distance s
+        # runs inside its circle, and where its height, eye + s tan(up), is between its ends.
+        x, z = trees[:, 0] - eye[0], trees[:, 1] - eye[2]
+        cuts = trees[:, 3, None] + (trees[:, 4] - trees[:, 3])[:, None] * np.linspace(0.0, 1.0, CROWN_BANDS + 1)
+        cylinders = np.concatenate([np.column_stack([x, z, trees[:, 5], trees[:, 2], trees[:, 3]])] + [
+            np.column_stack([x, z, trees[:, 6 + k], cuts[:, k], cuts[:, k + 1]]) for k in range(CROWN_BANDS)])
+        cylinders = cylinders[np.hypot(cylinders[:, 0], cylinders[:, 1]) - cylinders[:, 2] < GROUND_FAR]
+        x, z, r, y0, y1 = (cylinders[:, c, None] for c in range(5))
+        along = x * sin_a + z * cos_a
+        chord2 = r * r - (x * x + z * z - along * along)
+        chord = np.sqrt(np.maximum(chord2, 0.0))
+        enter, leave = np.maximum(along - chord, 0.0), np.where(chord2 >= 0.0, along + chord, -1.0)
+        low, high = (y0 - eye[1]) / tan_e, (y1 - eye[1]) / tan_e
+        low, high = np.where(tan_e > 0, low, high), np.where(tan_e > 0, high, low)
+        first = np.maximum(enter[:, :, None], np.maximum(low, 0.0)[:, None, :])
+        last = np.minimum(leave[:, :, None], high[:, None, :])
+        on_trees = np.where(first <= last, first, np.inf).min(axis=0, initial=np.inf)
+        wooded = (on_trees < depth) & (on_trees < GROUND_FAR * np.cos(up))
+        depth = np.minimum(depth, on_trees)
+    else:
+        wooded = np.zeros(depth.shape, bool)
+    return depth / np.cos(up), wooded, level
 
 
 def _land_points(ground: np.ndarray, framed: np.ndarray, limit: int = 20_000) -> np.ndarray:
