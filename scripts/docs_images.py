@@ -25,8 +25,9 @@ HILLS = ["-n", "45", "--bounds=-80,-80,80,80", "--terrain", "hills", "--sky", "d
 GALLERY = {
     "hills": [*HILLS, "--spp", "4"],
     "hills_ground": [*HILLS, "--view", "ground", "--spp", "4"],
-    "backlit": [*HILLS, "--view", "ground", "--sun-elevation", "20", "--sun-azimuth", "325",
-                "--spp", "4"],
+    # The ground view looks away from the sun: this one looks into a low sun from a spot of it.
+    "backlit": [*HILLS, "--view", "ground", "--camera", "62.56,13.8,40.02", "--look-at=-21.89,27.86,-13.53",
+                "--sun-elevation", "20", "--sun-azimuth", "325", "--spp", "4"],
     "mountains": ["-n", "1000", "--bounds=-300,-300,300,300", "--terrain", "mountains",
                   "--preset", "spruce:0.6,birch:0.4", "--sky", "daylight", "--spp", "2"],
     "mixed_ground": ["-n", "300", "--bounds=-150,-150,150,150", "--terrain", "hills",

@@ -106,11 +106,10 @@ def run_here(args) -> list[dict]:
 
 def run_baseline(args) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=os.path.abspath(args.baseline))
+    pictures = ["--pictures", os.path.join(args.pictures, "baseline")] if args.pictures else []
     out = subprocess.run([sys.executable, __file__, "--json", "--cases", ",".join(args.cases),
-                          "--size", "x".join(map(str, args.size)),
-                          *(["--pictures", os.path.join(args.pictures, "baseline")] if args.pictures else [])],
-                         env=env, check=True,
-                         capture_output=True, text=True).stdout
+                          "--size", "x".join(map(str, args.size)), *pictures],
+                         env=env, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 

@@ -1,6 +1,7 @@
 """What to render: the mesh, a pinhole camera, lights, the sky and fog, samples per pixel.
 
-Imports numpy, sky.py, geometry/, model.cover (the crowns' discs) and params; no OpenCL.
+Imports numpy, sky.py, geometry/, model.cover (the crowns' discs), model.terrain (its Locator)
+and params; no OpenCL.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 from ..geometry.instances import InstancedMesh, apply
 from ..geometry.mesh import Mesh
 from ..model.cover import CROWN_REACH, disc_map
+from ..model.terrain import Locator
 from ..params import COORD_LIMIT, check_color, check_int, check_real
 from .sky import DaylightSky, Fog, GradientSky, make_sky
 
@@ -63,14 +65,15 @@ GROUND_PITCH_DEG = 8.0
 # middle towards its near side, of GROUND_ACROSS spots across the view, kept GROUND_INSET of
 # the half box in from its sides; each moved the least way into a gap GROUND_NEAR wide
 # between trunks and low crowns, on a GROUND_GAP_STEPS square of tries within half the spots'
-# spacing. From each spot the view looks across the box, turned by each of
-# GROUND_TURNS_DEG, and how far the land lets it see (along its middle and up to
-# GROUND_SIGHT_ASIDE_DEG to each side) is looked for up to GROUND_SIGHT of the box's larger
-# side.
+# spacing (half GROUND_GAP_REACH at most: a gap is near in a forest of any size). From each
+# spot the view looks across the box, turned by each of GROUND_TURNS_DEG, and how far the land
+# lets it see (along its middle and up to GROUND_SIGHT_ASIDE_DEG to each side) is looked for up
+# to GROUND_SIGHT of the box's larger side.
 GROUND_ROWS = (0.2, 0.4, 0.6, 0.8)
 GROUND_ACROSS = 9
 GROUND_INSET = 0.1
 GROUND_GAP_STEPS = 5
+GROUND_GAP_REACH = 20.0
 GROUND_TURNS_DEG = (0.0, -30.0, 30.0, -60.0, 60.0, -90.0, 90.0)
 GROUND_SIGHT = 0.6
 GROUND_SIGHT_ASIDE_DEG = 35.0
@@ -498,12 +501,10 @@ def _land(ground: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """A function of (x, z) arrays: the ground's height there. Where the ground's triangles
     begin with a grid of equal cells each cut along its (0, 0)-(1, 1) diagonal (a terrain's
     near grid, Terrain.triangles), the grid's heights, taken triangle by triangle as the mesh
-    has them and clamped to the grid as Terrain.height is; else the highest triangle's, or
-    -inf where there is none."""
+    has them and clamped to the grid as Terrain.height is; else _surface's."""
     grid = _height_grid(ground)
     if grid is None:
-        ground = ground.astype(np.float64)
-        return lambda x, z: np.nan_to_num(_ground_height(ground, x, z), nan=-np.inf)
+        return _surface(ground.astype(np.float64))
     (x0, z0, dx, dz), h = grid
 
     def height(x, z):
@@ -516,6 +517,25 @@ def _land(ground: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         # Below the diagonal (fu >= fv) the triangle (00, 10, 11), above it (00, 11, 01).
         lower = fu >= fv
         return h00 + np.where(lower, h10 - h00, h11 - h01) * fu + np.where(lower, h11 - h10, h01 - h00) * fv
+    return height
+
+
+def _surface(ground: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """_land's function for a ground of any triangles, taken as one surface over the xz plane:
+    the height of the triangle a Locator finds over each point, clamped to the ground's box;
+    -inf where there is none."""
+    if not len(ground):
+        return lambda x, z: np.full(np.broadcast(x, z).shape, -np.inf)
+    corners = ground[:, :, [0, 2]]
+    lo, hi = corners.min(axis=(0, 1)), corners.max(axis=(0, 1))
+    locator = Locator(corners, lo, hi)
+
+    def height(x, z):
+        x, z = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(z, np.float64))
+        tri, u, v = locator.find(np.clip(x.ravel(), lo[0], hi[0]), np.clip(z.ravel(), lo[1], hi[1]))
+        a = ground[np.maximum(tri, 0), :, 1]
+        h = a[:, 0] + u * (a[:, 1] - a[:, 0]) + v * (a[:, 2] - a[:, 0])
+        return np.where(tri >= 0, h, -np.inf).reshape(x.shape)
     return height
 
 
@@ -546,15 +566,23 @@ def _height_grid(ground: np.ndarray):
     for k, d in ((0, dx), (2, dz)):
         c = cells[:, :, k]
         first = float(c.min())
-        n = np.rint((c - first) / d)
-        if np.abs(c - (first + n * d)).max() > 1e-3 * d:
+        # n = rint((c - first) / d), and how far c is from grid line n, in place: the
+        # corners are most of a large ground.
+        n = np.subtract(c, first)
+        n /= d
+        np.rint(n, out=n)
+        miss = n * d
+        miss += first
+        miss -= c
+        if np.abs(miss, out=miss).max() > 1e-3 * d:
             return None
         numbers.append(n.astype(np.int32))
     i, j = numbers
     size = (int(j.max()) + 1, int(i.max()) + 1)
 
     def ptp(a):     # of each triangle's three corners
-        return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]) - np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2])
+        return (np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+                - np.minimum(np.minimum(a[:, 0], a[:, 1]), a[:, 2]))
     # Two triangles a cell, each a cell wide and deep with both ends of its (0, 0)-(1, 1)
     # diagonal.
     if min(size) < 2 or len(cells) != 2 * (size[0] - 1) * (size[1] - 1) \
@@ -604,9 +632,9 @@ def _shape(triangles: np.ndarray) -> np.ndarray:
     r = np.hypot(x - x[foot], z - z[foot])
     in_crown = r > CROWN_START * r.max()
     bottom, top = (float(y[in_crown].min()) if in_crown.any() else float(y.max())), float(y.max())
-    band = np.minimum((CROWN_BANDS * (y - bottom) / max(top - bottom, 1e-9)).astype(np.int64), CROWN_BANDS - 1)
-    crown = [np.quantile(r[(y >= bottom) & (band == k)], CROWN_QUANTILE) if ((y >= bottom) & (band == k)).any()
-             else 0.0 for k in range(CROWN_BANDS)]
+    band = np.where(y >= bottom, np.minimum(
+        (CROWN_BANDS * (y - bottom) / max(top - bottom, 1e-9)).astype(np.int64), CROWN_BANDS - 1), -1)
+    crown = [np.quantile(r[band == k], CROWN_QUANTILE) if (band == k).any() else 0.0 for k in range(CROWN_BANDS)]
     return np.array([x[foot], z[foot], y[foot], bottom, top, r[y < bottom].max(initial=0.0), *crown])
 
 
@@ -618,13 +646,14 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
     Spots in rows towards the near side of the box (GROUND_ROWS), each moved into a gap
     between the trunks and low crowns near it and raised to head height, look across the box
     turned by each of GROUND_TURNS_DEG. Of the spots among the trees (not out on a bare
-    summit), each view is judged on its panorama (_panorama), in this order: its frame clear of
+    summit), each view is judged on its panorama of first hits (_land_panorama,
+    _trees_panorama), in this order: its frame clear of
     anything within GROUND_NEAR; how far it sees before the land rises over the eye, along its
     middle and GROUND_SIGHT_ASIDE_DEG to each side, in tenths of the box (across a valley, not
     into a slope); how far it sees past the trees above its feet, in fifths of GROUND_FAR; the
     sun (DEFAULT_SUN) at least GROUND_SUN_AWAY_DEG round from the way it looks; trees in the
     picture; then how far it sees to the hundredth, the spot's room from the nearest trunk, the
-    least turn and the spot nearest the middle of its row."""
+    least turn and the spot nearest the middle of its row, then the first."""
     centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-9)
     span = float(max(hi - lo))
     back = _direction(AZIMUTH_DEG, 0.0)[[0, 2]]
@@ -638,7 +667,7 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
     # Each spot moved the least way into a gap GROUND_NEAR wide (or the widest there is), then
     # the trees it may see.
     reach = trees[:, 6:].max(axis=1).max(initial=0.0)
-    offsets = np.linspace(-0.5, 0.5, GROUND_GAP_STEPS) * step
+    offsets = np.linspace(-0.5, 0.5, GROUND_GAP_STEPS) * min(step, GROUND_GAP_REACH)
     tries = np.stack(np.meshgrid(offsets, offsets), axis=-1).reshape(-1, 2)
     tries = tries[np.argsort(np.hypot(*tries.T), kind="stable")]   # the nearest of the clearest
     by_x = np.argsort(trees[:, 0], kind="stable")
@@ -648,11 +677,13 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
         strip = by_x[np.searchsorted(xs, x - distance):np.searchsorted(xs, x + distance)]
         return np.sort(strip[np.hypot(trees[strip, 0] - x, trees[strip, 1] - z) < distance])
     for k, (x, z) in enumerate(spots):
-        nearby = trees[within(x, z, 0.75 * step + reach + GROUND_NEAR)]
+        nearby = trees[within(x, z, 0.75 * min(step, GROUND_GAP_REACH) + reach + GROUND_NEAR)]
         spots[k] += tries[np.argmax(_gap(nearby, land, np.clip(spots[k] + tries, lo, hi)))]
     spots = np.clip(spots, lo, hi)
     near = [within(x, z, GROUND_FAR + reach) for x, z in spots]
-    eyes = np.column_stack([spots[:, 0], land(spots[:, 0], spots[:, 1]) + GROUND_EYE_HEIGHT, spots[:, 1]])
+    under = land(spots[:, 0], spots[:, 1])
+    under = np.where(np.isfinite(under), under, np.min(trees[:, 2], initial=0.0))   # no ground there
+    eyes = np.column_stack([spots[:, 0], under + GROUND_EYE_HEIGHT, spots[:, 1]])
     clearance = np.array([np.min(np.hypot(trees[nearby, 0] - x, trees[nearby, 1] - z), initial=GROUND_FAR)
                           for (x, _, z), nearby in zip(eyes, near)])
     among = clearance <= GROUND_AMONG_TREES * np.median(clearance)
@@ -665,24 +696,38 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
     marched = GROUND_SIGHT * span * np.geomspace(1e-3, 1.0, 40)
     sun = DEFAULT_SUN.toward()[[0, 2]]
     sun /= max(np.linalg.norm(sun), 1e-12)
+    # Each view's way, and each bin's angle round from it in degrees.
+    middle = np.array([centre[0], 0.0, centre[1]])
+    ways = {k: [_turned(middle - eyes[k], turn) for turn in GROUND_TURNS_DEG] for k in np.flatnonzero(among)}
+    offs = {k: [np.abs((np.degrees(azimuths - math.atan2(w[0], w[2])) + 180.0) % 360.0 - 180.0)
+                for w in ways[k]] for k in ways}
+    lands = {k: _land_panorama(land, eyes[k], azimuths, up, marched) for k in ways}
+
+    def sight(k, view):     # how far the land lets view `view` from spot k see, in tenths of the box
+        return math.floor(10 * lands[k][1][offs[k][view] <= GROUND_SIGHT_ASIDE_DEG].min() / span)
+    # The spots that may see farthest across the land first: once a view is clear in front and
+    # sees farther than a spot's every view may, no later spot can do better.
+    order = sorted(ways, key=lambda k: (-max(sight(k, v) for v in range(len(GROUND_TURNS_DEG))), k))
     best = None
-    for k in np.flatnonzero(among):
-        depth, wooded, sight = _panorama(trees[near[k]], land, eyes[k], azimuths, up, marched)
-        for turn in GROUND_TURNS_DEG:
-            way = _turned(np.array([centre[0], 0.0, centre[1]]) - eyes[k], turn)
-            # Each bin's angle round from the way the view looks, in degrees.
-            off = np.abs((np.degrees(azimuths - math.atan2(way[0], way[2])) + 180.0) % 360.0 - 180.0)
+    for k in order:
+        if best is not None and best[0][0] == 0 \
+                and best[0][1] > max(sight(k, v) for v in range(len(GROUND_TURNS_DEG))):
+            break
+        on_land, _ = lands[k]
+        on_trees = _trees_panorama(trees[near[k]], eyes[k], azimuths, up)
+        depth = np.minimum(on_land, on_trees) / np.cos(up)
+        wooded = (on_trees < on_land) & (depth < GROUND_FAR)
+        for v, (turn, way, off) in enumerate(zip(GROUND_TURNS_DEG, ways[k], offs[k])):
             in_frame = off <= max(h_half, GROUND_BIN_DEG / 2)
             frame = depth[in_frame]
             near_share = float((frame < GROUND_NEAR).mean())
             far = float(np.minimum(frame[:, above], GROUND_FAR).mean() / GROUND_FAR) if above.any() else 0.0
             trees_in_view = float(wooded[in_frame].mean()) >= GROUND_WOODED
             lit = bool(sun @ way[[0, 2]] <= math.cos(math.radians(GROUND_SUN_AWAY_DEG)))
-            score = (-math.ceil(max(0.0, near_share - GROUND_NEAR_SHARE) * 10),
-                     math.floor(10 * sight[off <= GROUND_SIGHT_ASIDE_DEG].min() / span),
-                     math.floor(5 * far), lit, trees_in_view,
-                     round(far, 2), round(float(clearance[k]), 1), -abs(turn),
-                     -abs(k % GROUND_ACROSS - GROUND_ACROSS // 2))
+            score = (-math.ceil(max(0.0, near_share - GROUND_NEAR_SHARE) * 10), sight(k, v),
+                     math.floor(5 * far), lit, trees_in_view, round(far, 2),
+                     round(float(clearance[k]), 1), -abs(turn),
+                     -abs(k % GROUND_ACROSS - GROUND_ACROSS // 2), -k)
             if best is None or score > best[0]:
                 best = score, eyes[k], way
     return best[1], best[2]
@@ -700,44 +745,43 @@ def _gap(trees: np.ndarray, land, points: np.ndarray) -> np.ndarray:
     return np.minimum((d - reach).min(axis=1), GROUND_NEAR)
 
 
-def _panorama(trees: np.ndarray, land, eye: np.ndarray, azimuths: np.ndarray, up: np.ndarray,
-              reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _land_panorama(land, eye: np.ndarray, azimuths: np.ndarray, up: np.ndarray,
+                   reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """From `eye`, along a ray `azimuths` round (from +z towards +x) and `up` radians up each:
-    float64 (A, E) distances to the first hit on the trees (_tree_shapes' cylinders, those
-    that may come within GROUND_FAR) or on the land (marched at the level distances `reach`),
-    inf where neither; bool (A, E) whether that hit is a tree within GROUND_FAR; and float64
-    (A,) how far along the level the land stays below the eye (the last reach where it does
-    all the way)."""
+    float64 (A, E) how far along the level each goes before the land (marched at the level
+    distances `reach`) rises over it, inf where it does not; and (A,) how far along the level
+    the land stays below the eye (the last reach where it does all the way)."""
+    heights = land(eye[0] + reach[None, :] * np.sin(azimuths)[:, None],
+                   eye[2] + reach[None, :] * np.cos(azimuths)[:, None]) - eye[1]
+    over = heights[:, :, None] > reach[None, :, None] * np.tan(up)[None, None, :]
+    level = np.where((heights > 0).any(axis=1), reach[np.argmax(heights > 0, axis=1)], reach[-1])
+    return np.where(over.any(axis=1), reach[np.argmax(over, axis=1)], np.inf), level
+
+
+def _trees_panorama(trees: np.ndarray, eye: np.ndarray, azimuths: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """float64 (A, E): as _land_panorama's first, to the first hit on the trees (_tree_shapes'
+    cylinders, those that may come within GROUND_FAR), inf where none."""
+    if not len(trees):
+        return np.full((len(azimuths), len(up)), np.inf)
     sin_a, cos_a, tan_e = np.sin(azimuths), np.cos(azimuths), np.tan(up)
     tan_e = np.where(np.abs(tan_e) < 1e-9, 1e-9, tan_e)     # no level ray: each has a slab
-    # The land: the first marched point over each ray.
-    heights = land(eye[0] + reach[None, :] * sin_a[:, None], eye[2] + reach[None, :] * cos_a[:, None]) - eye[1]
-    over = heights[:, :, None] > reach[None, :, None] * tan_e[None, None, :]
-    level = np.where((heights > 0).any(axis=1), reach[np.argmax(heights > 0, axis=1)], reach[-1])
-    depth = np.where(over.any(axis=1), reach[np.argmax(over, axis=1)], np.inf)
-    if len(trees):
-        # Each cylinder (x, z, radius, lowest, highest): where each ray's level distance s
-        # runs inside its circle, and where its height, eye + s tan(up), is between its ends.
-        x, z = trees[:, 0] - eye[0], trees[:, 1] - eye[2]
-        cuts = trees[:, 3, None] + (trees[:, 4] - trees[:, 3])[:, None] * np.linspace(0.0, 1.0, CROWN_BANDS + 1)
-        cylinders = np.concatenate([np.column_stack([x, z, trees[:, 5], trees[:, 2], trees[:, 3]])] + [
-            np.column_stack([x, z, trees[:, 6 + k], cuts[:, k], cuts[:, k + 1]]) for k in range(CROWN_BANDS)])
-        cylinders = cylinders[np.hypot(cylinders[:, 0], cylinders[:, 1]) - cylinders[:, 2] < GROUND_FAR]
-        x, z, r, y0, y1 = (cylinders[:, c, None] for c in range(5))
-        along = x * sin_a + z * cos_a
-        chord2 = r * r - (x * x + z * z - along * along)
-        chord = np.sqrt(np.maximum(chord2, 0.0))
-        enter, leave = np.maximum(along - chord, 0.0), np.where(chord2 >= 0.0, along + chord, -1.0)
-        low, high = (y0 - eye[1]) / tan_e, (y1 - eye[1]) / tan_e
-        low, high = np.where(tan_e > 0, low, high), np.where(tan_e > 0, high, low)
-        first = np.maximum(enter[:, :, None], np.maximum(low, 0.0)[:, None, :])
-        last = np.minimum(leave[:, :, None], high[:, None, :])
-        on_trees = np.where(first <= last, first, np.inf).min(axis=0, initial=np.inf)
-        wooded = (on_trees < depth) & (on_trees < GROUND_FAR * np.cos(up))
-        depth = np.minimum(depth, on_trees)
-    else:
-        wooded = np.zeros(depth.shape, bool)
-    return depth / np.cos(up), wooded, level
+    # Each cylinder (x, z, radius, lowest, highest): where each ray's level distance s runs
+    # inside its circle, and where its height, eye + s tan(up), is between its ends.
+    x, z = trees[:, 0] - eye[0], trees[:, 1] - eye[2]
+    cuts = trees[:, 3, None] + (trees[:, 4] - trees[:, 3])[:, None] * np.linspace(0.0, 1.0, CROWN_BANDS + 1)
+    cylinders = np.concatenate([np.column_stack([x, z, trees[:, 5], trees[:, 2], trees[:, 3]])] + [
+        np.column_stack([x, z, trees[:, 6 + k], cuts[:, k], cuts[:, k + 1]]) for k in range(CROWN_BANDS)])
+    cylinders = cylinders[np.hypot(cylinders[:, 0], cylinders[:, 1]) - cylinders[:, 2] < GROUND_FAR]
+    x, z, r, y0, y1 = (cylinders[:, c, None] for c in range(5))
+    along = x * sin_a + z * cos_a
+    chord2 = r * r - (x * x + z * z - along * along)
+    chord = np.sqrt(np.maximum(chord2, 0.0))
+    enter, leave = np.maximum(along - chord, 0.0), np.where(chord2 >= 0.0, along + chord, -1.0)
+    low, high = (y0 - eye[1]) / tan_e, (y1 - eye[1]) / tan_e
+    low, high = np.where(tan_e > 0, low, high), np.where(tan_e > 0, high, low)
+    first = np.maximum(enter[:, :, None], np.maximum(low, 0.0)[:, None, :])
+    last = np.minimum(leave[:, :, None], high[:, None, :])
+    return np.where(first <= last, first, np.inf).min(axis=0, initial=np.inf)
 
 
 def _land_points(ground: np.ndarray, framed: np.ndarray, limit: int = 20_000) -> np.ndarray:
