@@ -547,22 +547,21 @@ def _height_grid(ground: np.ndarray):
     dx, dz = (float(np.ptp(ground[0, :, k])) for k in (0, 2))
     if not (dx > 0.0 and dz > 0.0):
         return None
+    def odd(triangles):     # the triangles not a cell wide and deep
+        return np.flatnonzero((np.abs(np.ptp(triangles[:, :, 0], axis=1) - dx) > 1e-3 * dx)
+                              | (np.abs(np.ptp(triangles[:, :, 2], axis=1) - dz) > 1e-3 * dz))
     # The leading run of triangles a cell wide and deep, found on every GRID_PROBE-th
     # triangle and then among those since the last probe that was: the run's corners are
     # checked one by one below.
-    probes = ground[::GRID_PROBE]
-    off = np.flatnonzero((np.abs(np.ptp(probes[:, :, 0], axis=1) - dx) > 1e-3 * dx)
-                         | (np.abs(np.ptp(probes[:, :, 2], axis=1) - dz) > 1e-3 * dz))
     end = len(ground)
+    off = odd(ground[::GRID_PROBE])
     if len(off):
-        since = ground[max(0, GRID_PROBE * (int(off[0]) - 1)):GRID_PROBE * int(off[0]) + 1]
-        last = np.flatnonzero((np.abs(np.ptp(since[:, :, 0], axis=1) - dx) > 1e-3 * dx)
-                              | (np.abs(np.ptp(since[:, :, 2], axis=1) - dz) > 1e-3 * dz))
-        end = max(0, GRID_PROBE * (int(off[0]) - 1)) + int(last[0])
+        since = max(0, GRID_PROBE * (int(off[0]) - 1))
+        end = since + int(odd(ground[since:GRID_PROBE * int(off[0]) + 1])[0])
     cells = ground[:end]
     if not len(cells):
         return None
-    numbers = []
+    numbers, firsts = [], []
     for k, d in ((0, dx), (2, dz)):
         c = cells[:, :, k]
         first = float(c.min())
@@ -577,6 +576,7 @@ def _height_grid(ground: np.ndarray):
         if np.abs(miss, out=miss).max() > 1e-3 * d:
             return None
         numbers.append(n.astype(np.int32))
+        firsts.append(first)
     i, j = numbers
     size = (int(j.max()) + 1, int(i.max()) + 1)
 
@@ -592,7 +592,7 @@ def _height_grid(ground: np.ndarray):
     h[j, i] = cells[:, :, 1]
     if np.isnan(h).any():
         return None
-    return (float(cells[:, :, 0].min()), float(cells[:, :, 2].min()), dx, dz), h
+    return (*firsts, dx, dz), h
 
 
 def _tree_shapes(mesh) -> np.ndarray:
