@@ -13,7 +13,7 @@ behind). With --baseline the same is measured by the package in that checkout (i
 subprocess with it first on the path) and printed side by side.
 
 Forests:
-  hills      80 trees on hills 160 across, seed 3 (the contact sheet's)
+  hills      80 trees on hills 160 across, seed 3
   mountains  1,000 spruces and birches on mountains 600 across, daylight (the README's)
   default    the default 20 trees
   100k       100,000 trees of 64 prototypes on mountains 2,000 across (bench_scale.py's)

@@ -18,7 +18,7 @@ NEAR, FAR = 3.0, 40.0
 
 
 def hills_wood():
-    """The contact sheet's: 80 trees on hills 160 across."""
+    """80 trees on hills 160 across, seed 3: an open wood whose crowns fill a careless view."""
     return Forest.generate(80, terrain=Terrain("hills", bounds=((-80, -80), (80, 80)), seed=3), seed=3)
 
 
