@@ -78,6 +78,17 @@ def test_the_ground_view_is_clear_in_front_and_sees_across_the_land(renderer, pi
     assert math.degrees(math.acos(way @ sun / np.linalg.norm(way) / np.linalg.norm(sun))) >= 45.0
 
 
+@pytest.mark.parametrize("azimuth", [45.0, 135.0, 315.0])
+def test_the_ground_view_keeps_the_recipes_own_sun_out_of_the_way_ahead(azimuth):
+    recipe = Recipe.from_dict({"trees": 80, "bounds": "-80,-80,80,80", "terrain": "hills",
+                               "terrain_seed": 3, "seed": 3, "view": "ground",
+                               "sun_azimuth": azimuth, "width": 96, "height": 54})
+    camera = recipe.make_scene(recipe.make_forest(iterations=40)).camera
+    way = np.subtract(camera.look_at, camera.position)[[0, 2]]
+    sun = recipe.sun_light().toward()[[0, 2]]
+    assert math.degrees(math.acos(way @ sun / np.linalg.norm(way) / np.linalg.norm(sun))) >= 45.0
+
+
 def test_the_ground_view_is_the_same_every_time():
     first = Camera.framing(hills_wood(), view="ground")
     again = hills_wood().to_mesh()

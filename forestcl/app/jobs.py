@@ -143,7 +143,7 @@ class FrameRenderer:
             grown = self._mesh if self._steps == recipe.steps() else recipe.make_forest().to_mesh()
             self._framing = Camera.framing(grown, position=recipe.camera, look_at=recipe.look_at,
                                            fov_deg=recipe.fov, aspect=recipe.width / recipe.height,
-                                           view=recipe.view)
+                                           view=recipe.view, sun=recipe.sun_light())
         return self._framing
 
     def scene(self, recipe: Recipe, shot: dict):

@@ -187,18 +187,23 @@ class Recipe:
                     progress=progress)
         return forest
 
-    def lights(self, camera: Camera) -> list:
-        """The sun (placed by --sun or by its angles, with its size) and point lights; the
-        default sun and fill light when none are given."""
+    def sun_light(self) -> SunLight | None:
+        """The sun: placed by --sun or by its angles, with its size; the default one unless
+        only point lights are given."""
         sun_shape = {"angular_diameter": self.sun_size, "samples": self.sun_samples}
-        sun = None
         if self.sun:
-            sun = SunLight(self.sun[0], intensity=self.sun[1], **sun_shape)
-        elif not self.light or self.sun_elevation is not None or self.sun_azimuth is not None:
-            sun = SunLight.from_angles(40.0 if self.sun_elevation is None else self.sun_elevation,
-                                       225.0 if self.sun_azimuth is None else self.sun_azimuth,
-                                       intensity=DEFAULT_SUN.intensity, color=DEFAULT_SUN.color,
-                                       **sun_shape)
+            return SunLight(self.sun[0], intensity=self.sun[1], **sun_shape)
+        if not self.light or self.sun_elevation is not None or self.sun_azimuth is not None:
+            return SunLight.from_angles(40.0 if self.sun_elevation is None else self.sun_elevation,
+                                        225.0 if self.sun_azimuth is None else self.sun_azimuth,
+                                        intensity=DEFAULT_SUN.intensity, color=DEFAULT_SUN.color,
+                                        **sun_shape)
+        return None
+
+    def lights(self, camera: Camera) -> list:
+        """The sun (sun_light) and point lights; the default sun and fill light when none are
+        given."""
+        sun = self.sun_light()
         if not (self.light or self.sun):
             return list(default_lights(camera, sun, fill=self.sky_samples == 0))
         points = [Light(pos, intensity=power) for pos, power in self.light or ()]
@@ -224,7 +229,7 @@ class Recipe:
         hears a warning when the haze hides what the camera looks at."""
         mesh = forest.to_mesh() if isinstance(forest, Forest) else forest
         camera = Camera.framing(mesh, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
-                                aspect=self.width / self.height, view=self.view)
+                                aspect=self.width / self.height, view=self.view, sun=self.sun_light())
         fog = self.fog_in_effect()
         if fog is not None and announce is not None:
             distance = math.dist(camera.position, camera.look_at)

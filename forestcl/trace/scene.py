@@ -157,8 +157,9 @@ class Camera:
 
     @classmethod
     def framing(cls, forest_or_mesh, position=None, look_at=None, fov_deg=None,
-                aspect: float = 16 / 9, view: str = "aerial") -> "Camera":
-        """A camera on the mesh (or Forest) for a frame of this aspect ratio.
+                aspect: float = 16 / 9, view: str = "aerial", sun=None) -> "Camera":
+        """A camera on the mesh (or Forest) for a frame of this aspect ratio, in the light of
+        `sun` (a SunLight; DEFAULT_SUN unless given).
 
         What is framed is every object but the last ground_objects (a Forest's trees, not its
         ground, which reaches to the horizon, nor the ground cover), or the last when there are
@@ -182,7 +183,8 @@ class Camera:
         whole = _mesh_of(forest_or_mesh)
         mesh = planted(whole)
         if view == "ground":
-            return cls._ground_view(mesh, position, look_at, fov_deg, aspect)
+            return cls._ground_view(mesh, position, look_at, fov_deg, aspect,
+                                    DEFAULT_SUN if sun is None else sun)
         vertices = _outline(mesh)
         # The land under the framed part is framed too where it has relief: its ridges and
         # valleys are the picture.
@@ -256,7 +258,7 @@ class Camera:
         return cls(tuple(position), tuple(target), fov_deg=fov_deg), rise
 
     @classmethod
-    def _ground_view(cls, mesh, position, look_at, fov_deg, aspect) -> "Camera":
+    def _ground_view(cls, mesh, position, look_at, fov_deg, aspect, sun) -> "Camera":
         """Stands at head height in the near side of the framed part, in the gap between
         crowns that sees farthest (Camera.framing, _best_ground_view)."""
         trees = _tree_shapes(mesh)
@@ -271,7 +273,7 @@ class Camera:
             lo, hi = ground[:, :, [0, 2]].min(axis=(0, 1)), ground[:, :, [0, 2]].max(axis=(0, 1))
         centre = np.array([(lo[0] + hi[0]) / 2, 0.0, (lo[1] + hi[1]) / 2])
         if position is None:
-            position, way = _best_ground_view(trees, _land(ground), lo, hi, fov_deg, aspect)
+            position, way = _best_ground_view(trees, _land(ground), lo, hi, fov_deg, aspect, sun)
             look_at = position + way + np.array([0.0, math.tan(math.radians(GROUND_PITCH_DEG)), 0.0]) \
                 if look_at is None else look_at
         position = np.array(_check_vector("position", position))
@@ -647,7 +649,7 @@ def _shape(triangles: np.ndarray) -> np.ndarray:
 
 
 def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
-                      fov_deg: float, aspect: float) -> tuple[np.ndarray, np.ndarray]:
+                      fov_deg: float, aspect: float, sun: "SunLight") -> tuple[np.ndarray, np.ndarray]:
     """The ground view's eye and the horizontal way it looks, for trees (_tree_shapes) on the
     land (_land) in the xz box lo..hi.
 
@@ -659,7 +661,7 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
     anything within GROUND_NEAR; how far it sees before the land rises over the eye, along its
     middle and GROUND_SIGHT_ASIDE_DEG to each side, in tenths of the box (across a valley, not
     into a slope); how far it sees past the trees above its feet, in fifths of GROUND_FAR; the
-    sun (DEFAULT_SUN) at least GROUND_SUN_AWAY_DEG round from the way it looks; trees in the
+    sun at least GROUND_SUN_AWAY_DEG round from the way it looks; trees in the
     picture; then how far it sees to the hundredth, the spot's room from the nearest trunk, the
     least turn and the spot nearest the middle of its row, then the first."""
     centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2, 1e-9)
@@ -702,7 +704,7 @@ def _best_ground_view(trees: np.ndarray, land, lo: np.ndarray, hi: np.ndarray,
     up = np.radians(GROUND_PITCH_DEG) + v_half * np.linspace(-1.0, 1.0, 2 * GROUND_BINS_UP + 1)[1::2]
     above = up >= math.radians(GROUND_ABOVE_DEG)
     marched = GROUND_SIGHT * span * np.geomspace(1e-3, 1.0, 40)
-    sun = DEFAULT_SUN.toward()[[0, 2]]
+    sun = sun.toward()[[0, 2]]
     sun /= max(np.linalg.norm(sun), 1e-12)
     # Each view's way, and each bin's angle round from it in degrees.
     middle = np.array([centre[0], 0.0, centre[1]])
