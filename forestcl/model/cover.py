@@ -87,19 +87,25 @@ def disc_map(centre: np.ndarray, reach: np.ndarray, min_cell: float = 0.0):
     size = np.ceil((hi - lo) / cell).astype(int) + 2           # a cell of margin on each side
     lo = lo - cell
     grid = np.zeros((size[1], size[0]), np.float32)
-    # Every disc, one offset from its centre cell at a time over all discs together.
+    # Every disc, one offset from its centre cell at a time over all discs together; the
+    # discs largest first, so that those which reach an offset's cell at all are the first
+    # few (a point of the cell dx cells off lies over (|dx| - 1/2) cells away).
+    order = np.argsort(-reach, kind="stable")
+    centre, reach = centre[order], reach[order]
+    reach2 = reach * reach
     at = np.floor((centre - lo) / cell).astype(int)
     k = int(np.ceil(reach.max() / cell))
     for dz in range(-k, k + 1):
         for dx in range(-k, k + 1):
-            i, j = at[:, 0] + dx, at[:, 1] + dz
-            inside = (i >= 0) & (i < size[0]) & (j >= 0) & (j < size[1])
-            point = lo + (np.column_stack([i, j]) + 0.5) * cell
-            d2 = ((point - centre) ** 2).sum(axis=1) / (reach * reach)
-            w = np.where(inside & (d2 < 1.0), 1.0 - d2, 0.0).astype(np.float32)
+            near = 0.999 * cell * cell * (max(abs(dx) - 0.5, 0.0) ** 2 + max(abs(dz) - 0.5, 0.0) ** 2)
+            m = int(np.searchsorted(-reach2, -near))
+            i, j = at[:m, 0] + dx, at[:m, 1] + dz
+            d2 = (((lo[0] + (i + 0.5) * cell) - centre[:m, 0]) ** 2
+                  + ((lo[1] + (j + 0.5) * cell) - centre[:m, 1]) ** 2) / reach2[:m]
+            hit = np.flatnonzero((i >= 0) & (i < size[0]) & (j >= 0) & (j < size[1]) & (d2 < 1.0))
             # Through the flat grid: numpy's ufunc.at is several times faster with one index.
-            np.maximum.at(grid.reshape(-1), np.clip(j, 0, size[1] - 1) * size[0]
-                          + np.clip(i, 0, size[0] - 1), w)
+            np.maximum.at(grid.reshape(-1), j[hit] * size[0] + i[hit],
+                          (1.0 - d2[hit]).astype(np.float32))
     return grid, np.array([lo[0], lo[1], 1.0 / cell, 0.0], np.float32)
 
 

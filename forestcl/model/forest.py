@@ -75,11 +75,11 @@ def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
     weight = _site_weight(terrain, max_slope, density)
 
     def accept(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
-        slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
+        if terrain is None:
+            return rng.uniform(size=x.shape) < weight(x, z, np.zeros_like(x), np.zeros_like(x))
         # No tree on rock or snow, fewer towards the tree line.
-        ground = terrain.material(x, z) == GROUND if terrain is not None else True
-        return rng.uniform(size=x.shape) < ground * weight(x, z, height, slope)
+        height, slope, material = terrain.surface(x, z)
+        return rng.uniform(size=x.shape) < (material == GROUND) * weight(x, z, height, slope)
     return accept
 
 

@@ -103,8 +103,8 @@ class Surround:
         u = (np.arange(COVER_SAMPLES) + 0.5) / COVER_SAMPLES
         gx, gz = np.meshgrid(x0 + u * (x1 - x0), z0 + u * (z1 - z0))
         gx, gz = gx.ravel(), gz.ravel()
-        inside = ((land.material(gx, gz) == GROUND)
-                  * weight(gx, gz, land.height(gx, gz), land.slope(gx, gz))).mean()
+        height, slope, material = land.surface(gx, gz)
+        inside = ((material == GROUND) * weight(gx, gz, height, slope)).mean()
         density = len(planted) / max(inside * (x1 - x0) * (z1 - z0), 1e-12)
 
         def beyond(x, z, reach):

@@ -196,19 +196,35 @@ LATTICE_Z = 0xC2B2AE3D27D4EB4F
 OCTAVE_STRIDE = 0x632BE59BD9B4E019
 
 
+def _lattice_angles(i: np.ndarray, j: np.ndarray, key: int) -> np.ndarray:
+    """The gradient's angle at lattice points (i, j) (int64 arrays that broadcast)."""
+    with np.errstate(over="ignore"):
+        h = mix64(i.astype(np.uint64) * np.uint64(LATTICE_X)
+                  ^ j.astype(np.uint64) * np.uint64(LATTICE_Z) ^ np.uint64(key))
+    return (h >> np.uint64(11)).astype(np.float64) * (2.0 * math.pi / (1 << 53))
+
+
 def gradient_noise(x: np.ndarray, z: np.ndarray, key: int) -> np.ndarray:
     """2-D gradient (Perlin-style) noise in about [-1, 1], hashed lattice, quintic fade."""
     x0, z0 = np.floor(x), np.floor(z)
     fx, fz = x - x0, z - z0
     ix, iz = x0.astype(np.int64), z0.astype(np.int64)
+    # Where the points are many more than the lattice points round them (a grid's octaves
+    # but the finest), each lattice point's gradient is hashed once and gathered.
+    lo_i, lo_j = (int(a.min(initial=0)) for a in (ix, iz))
+    wide, deep = (int(a.max(initial=0)) - lo + 2 for a, lo in ((ix, lo_i), (iz, lo_j)))
+    if wide * deep < ix.size:
+        angle = _lattice_angles(np.arange(lo_i, lo_i + wide)[None, :],
+                                np.arange(lo_j, lo_j + deep)[:, None], key).ravel()
+        cos, sin, at = np.cos(angle), np.sin(angle), (iz - lo_j) * wide + (ix - lo_i)
 
-    def corner(dx, dz):
-        with np.errstate(over="ignore"):
-            h = mix64((ix + dx).astype(np.uint64) * np.uint64(LATTICE_X)
-                      ^ (iz + dz).astype(np.uint64) * np.uint64(LATTICE_Z)
-                      ^ np.uint64(key))
-        angle = (h >> np.uint64(11)).astype(np.float64) * (2.0 * math.pi / (1 << 53))
-        return np.cos(angle) * (fx - dx) + np.sin(angle) * (fz - dz)
+        def corner(dx, dz):
+            k = at + (dz * wide + dx)
+            return cos[k] * (fx - dx) + sin[k] * (fz - dz)
+    else:
+        def corner(dx, dz):
+            angle = _lattice_angles(ix + dx, iz + dz, key)
+            return np.cos(angle) * (fx - dx) + np.sin(angle) * (fz - dz)
 
     def fade(t):
         return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
@@ -251,21 +267,34 @@ def _smooth(h: np.ndarray) -> np.ndarray:
     return sum(p[i:i + h.shape[0], j:j + h.shape[1]] for i in range(3) for j in range(3)) / 9.0
 
 
-def _erode(h: np.ndarray, cell: float, talus_deg: float = 35.0, rate: float = 0.2) -> np.ndarray:
-    """One step of thermal erosion: between each pair of neighbouring grid points, a share of
-    the height difference past the talus angle slides from the higher to the lower."""
+def _erode(h: np.ndarray, cell: float, steps: int, talus_deg: float = 35.0,
+           rate: float = 0.2) -> np.ndarray:
+    """`steps` steps of thermal erosion: in each, between each pair of neighbouring grid
+    points, a share of the height difference past the talus angle slides from the higher to
+    the lower."""
     talus = math.tan(math.radians(talus_deg)) * cell
-    out = h.copy()
-    for axis in (0, 1):
-        lo = [slice(None)] * 2
-        hi = [slice(None)] * 2
-        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
-        lo, hi = tuple(lo), tuple(hi)
-        diff = h[lo] - h[hi]
-        flow = rate * 0.5 * np.sign(diff) * np.maximum(np.abs(diff) - talus, 0.0)
-        out[lo] -= flow
-        out[hi] += flow
-    return out
+    h, out = h.copy(), np.empty_like(h)
+    # The flows along z, then along x; the buffers are reused, since a fresh grid-sized
+    # array per operation costs more in page faults than the arithmetic.
+    flows = (np.empty((h.shape[0] - 1, h.shape[1])), np.empty((h.shape[0], h.shape[1] - 1)))
+    past = [np.empty_like(f) for f in flows]
+    pairs = (((slice(0, -1), slice(None)), (slice(1, None), slice(None))),
+             ((slice(None), slice(0, -1)), (slice(None), slice(1, None))))
+    for _ in range(steps):
+        for flow, clipped, (lo, hi) in zip(flows, past, pairs):
+            np.subtract(h[lo], h[hi], out=flow)
+            # The difference past the talus: d - clip(d, -talus, talus), the same bits as
+            # sign(d) * max(|d| - talus, 0).
+            np.minimum(flow, talus, out=clipped)
+            np.maximum(clipped, -talus, out=clipped)
+            np.subtract(flow, clipped, out=flow)
+            np.multiply(flow, rate * 0.5, out=flow)
+        out[...] = h
+        for flow, (lo, hi) in zip(flows, pairs):
+            out[lo] -= flow
+            out[hi] += flow
+        h, out = out, h
+    return h
 
 
 def morton_codes(i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -396,8 +425,7 @@ class Terrain:
         low, scale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
         h = (h - low) * scale
         cell = max(x1 - x0, z1 - z0) / s.resolution
-        for _ in range(s.erosion):
-            h = _erode(h, cell)
+        h = _erode(h, cell, s.erosion)
         # Erosion moves the range: normalise again, and keep the whole map.
         shift, rescale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
         self._scale = (low + shift / scale, scale * rescale)
@@ -466,11 +494,19 @@ class Terrain:
         j = np.minimum(np.floor(v).astype(np.int64), n - 1)
         return i, j, u - i, v - j
 
-    def _plane(self, x, z):
-        """Height and its gradient on the mesh triangle under each point."""
+    def _corners(self, x, z):
+        """The heights at the four corners of the cell under each point (00, 10, 01, 11: x
+        then z) and the point's position inside it."""
         i, j, fu, fv = self._locate(x, z)
-        h = self.heights
-        h00, h10, h01, h11 = h[j, i], h[j, i + 1], h[j + 1, i], h[j + 1, i + 1]
+        # Through the flat grid: one gather per corner is several times faster than h[j, i].
+        flat, row = self.heights.reshape(-1), self.shape.resolution + 1
+        at = j * row + i
+        return flat.take(at), flat.take(at + 1), flat.take(at + row), flat.take(at + row + 1), fu, fv
+
+    def _plane(self, x, z, corners=None):
+        """Height and its gradient on the mesh triangle under each point (or under the
+        `corners` _corners found)."""
+        h00, h10, h01, h11, fu, fv = self._corners(x, z) if corners is None else corners
         # Cells split along the (0,0)-(1,1) diagonal: below it (fu >= fv) the triangle
         # (00, 10, 11), above it (00, 11, 01).
         lower = fu >= fv
@@ -487,7 +523,10 @@ class Terrain:
 
     def slope(self, x, z) -> np.ndarray:
         """Surface slope at (x, z) in degrees (0 flat, 90 vertical)."""
-        _, gx, gz = self._plane(x, z)
+        return self._slope(*self._plane(x, z)[1:])
+
+    @staticmethod
+    def _slope(gx: np.ndarray, gz: np.ndarray) -> np.ndarray:
         return np.degrees(np.arctan(np.hypot(gx, gz)))
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
@@ -537,12 +576,17 @@ class Terrain:
     def material(self, x, z) -> np.ndarray:
         """int32 (n,): the material of the near grid's triangle under each point (GROUND,
         ROCK or SNOW), as triangles() draws it."""
-        i, j, fu, fv = self._locate(x, z)
-        h = self.heights
-        lower = fu >= fv
+        return self.surface(x, z)[2]
+
+    def surface(self, x, z) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """height(x, z), slope(x, z) and material(x, z) at once."""
+        corners = self._corners(x, z)
+        h00, h10, h01, h11, fu, fv = corners
+        height, gx, gz = self._plane(x, z, corners)
+        slope = self._slope(gx, gz)
         # The triangle's corners: (00, 10, 11) below the diagonal, (00, 11, 01) above it.
-        mean = (h[j, i] + h[j + 1, i + 1] + np.where(lower, h[j, i + 1], h[j + 1, i])) / 3.0
-        return self._cover(self.slope(x, z), mean)
+        mean = (h00 + h11 + np.where(fu >= fv, h10, h01)) / 3.0
+        return height, slope, self._cover(slope, mean)
 
     def tree_cover(self, x, z) -> np.ndarray:
         """float64 (n,) in [0, 1]: how densely trees may grow at each point: none on rock or
