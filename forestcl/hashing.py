@@ -38,6 +38,7 @@ SALT_COVER_PROTOTYPES = 16  # model/cover.py: the plants' prototypes
 SALT_SURROUND_SITES = 17    # model/surround.py: the sites of the trees beyond the bounds
 SALT_SURROUND = 18          # model/surround.py: their species, prototypes, turns and sizes;
                             # the canopy's species
+SALT_CANOPY = 19            # model/surround.py: the canopy's crowns
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

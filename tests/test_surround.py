@@ -11,7 +11,8 @@ from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain, exclusion
 from forestcl.app.flags import SettingError
 from forestcl.app.recipe import Recipe
 from forestcl.model.placement import poisson_disk
-from forestcl.model.surround import _distance_past
+from forestcl.model.surround import (CANOPY_ROUGHNESS, CANOPY_SHARE, TREE_REACH, _distance_past,
+                                     _split)
 from forestcl.trace.scene import soil_map
 
 BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
@@ -58,7 +59,7 @@ def test_the_planted_forest_is_the_same_with_either_surround(pair):
 def test_forest_stands_past_the_bounds_and_changes_only_the_land_there(pair, renderer):
     open_, wooded = pair
     s = wooded.surround
-    assert len(s.positions) > 10 * open_.n_trees and len(s.canopy) > 100
+    assert len(s.positions) > 2 * open_.n_trees and len(s.canopy) > 100
     past = _distance_past(BOUNDS, s.positions[:, 0], s.positions[:, 2])
     assert (past > 0).all() and past.max() < s.reach
     # Rays straight down: inside the bounds they meet the same surface either way; outside,
@@ -123,7 +124,8 @@ def test_the_surround_is_the_same_bytes_every_time(renderer):
     ma, mb = a.to_mesh(), b.to_mesh()
     assert ma.transforms.tobytes() == mb.transforms.tobytes()
     assert ma.prototype_ids.tobytes() == mb.prototype_ids.tobytes()
-    assert ma.prototypes[-2].triangles.tobytes() == mb.prototypes[-2].triangles.tobytes()
+    for name in ("triangles", "normals", "material_ids"):        # the canopy, its crowns included
+        assert getattr(ma.prototypes[-2], name).tobytes() == getattr(mb.prototypes[-2], name).tobytes()
     other = Forest.generate(14, terrain=hills(), seed=5, iterations=0, surround="forest")
     assert not np.array_equal(other.surround.positions[:50], a.surround.positions[:50])
 
@@ -225,3 +227,73 @@ def test_ground_cover_and_the_surround_together(prototypes):
     grid, frame = soil_map(both)
     grid_alone, frame_alone = soil_map(alone)
     assert grid.tobytes() == grid_alone.tobytes() and frame.tobytes() == frame_alone.tobytes()
+
+
+def test_the_trees_end_a_few_tree_heights_past_the_bounds_whatever_their_size():
+    """The trees round the forest are its first rows, not a share of its size: on 2,000 units as
+    on 80 they end within TREE_REACH (to the far field's next ring) and the canopy takes over."""
+    small = grown("forest").surround
+    land = Terrain("hills", bounds=((-1000, -1000), (1000, 1000)), seed=4, resolution=128)
+    large = Forest.generate(200, terrain=land, seed=4, iterations=0, surround="forest").surround
+    for s in (small, large):
+        assert TREE_REACH[0] <= s.reach < 1.5 * TREE_REACH[1]
+        past = _distance_past(((-1000, -1000), (1000, 1000)) if s is large else BOUNDS,
+                              s.canopy[:, :, 0], s.canopy[:, :, 2])
+        assert past.min() >= s.reach - 1e-9
+    assert large.reach <= 1.5 * TREE_REACH[1] < 0.1 * 2000
+
+
+def test_the_canopy_is_split_without_cracks():
+    """Two triangles on a shared edge, split, make the edge's points to the same bits, whichever
+    way round each has its corners: every inner edge of the split is two triangles'."""
+    rng = np.random.default_rng(3)
+    grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(4.0)), -1)
+    points = np.concatenate([grid, rng.uniform(0, 9, (4, 4, 1))], -1)[..., [0, 2, 1]] * 7.3
+    a, b, c, d = points[:-1, :-1], points[:-1, 1:], points[1:, :-1], points[1:, 1:]
+    triangles = np.concatenate([np.stack([a, d, b], -2), np.stack([a, c, d], -2)]).reshape(-1, 3, 3)
+    triangles = np.stack([np.roll(t, rng.integers(3), axis=0) for t in triangles])   # any start
+    values = rng.uniform(size=(len(triangles), 3))
+    small, small_values = _split(triangles, values, 3)
+    assert small.shape == (9 * len(triangles), 3, 3) and small_values.shape == (len(small), 3)
+    edges = {}
+    for t, v in zip(small, small_values):
+        for i in range(3):
+            p, q = t[i].tobytes(), t[(i + 1) % 3].tobytes()
+            edges.setdefault(frozenset((p, q)), []).append((v[i], v[(i + 1) % 3]))
+    counts = np.array([len(e) for e in edges.values()])
+    assert set(counts) == {1, 2}
+    assert (counts == 1).sum() == 3 * 4 * 3            # the outer edges only, each in thirds
+    # The same winding as the triangle each came from (up, like the far field's).
+    up = np.cross(small[:, 1] - small[:, 0], small[:, 2] - small[:, 0])[:, 1]
+    parent = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])[:, 1]
+    assert (np.sign(up) == np.repeat(np.sign(parent), 9)).all()
+
+
+def test_the_canopy_rises_in_crowns_and_stays_off_rock_and_snow(pair):
+    """Its top is no flat sheet: between crowns it sinks to CANOPY_ROUGHNESS below the mean,
+    at a crown's top it rises as far above, corner by corner, the same height for every
+    triangle round a corner; and it lies flat on the ground on rock and snow."""
+    _, wooded = pair
+    s = wooded.surround
+    mesh = wooded.to_mesh()
+    canopy = mesh.prototypes[-2].triangles.astype(np.float64)
+    lo, hi = mesh.prototype_boxes()
+    height = CANOPY_SHARE * float(np.mean((hi - lo)[:wooded.n_trees, 1]))
+    full = s.canopy_lift == 1.0
+    rise = (canopy[:, :, 1] - s.canopy[:, :, 1])[full] / height
+    assert rise.min() >= 1.0 - CANOPY_ROUGHNESS - 1e-3 and rise.max() <= 1.0 + CANOPY_ROUGHNESS + 1e-3
+    assert np.percentile(rise, 10) < 0.85 and np.percentile(rise, 90) > 1.15
+    corner = {}
+    for key, y in zip(map(bytes, canopy[:, :, [0, 2]].astype(np.float32).reshape(-1, 2)),
+                      canopy[:, :, 1].ravel()):
+        assert corner.setdefault(key, y) == y
+    normals = mesh.prototypes[-2].normals
+    assert len(np.unique(normals)) > 0.5 * len(np.unique(normals.ravel()))
+    mountains = Terrain("mountains", bounds=((-150, -150), (150, 150)), seed=3)
+    s = Forest.generate(300, terrain=mountains, seed=3, iterations=0, prototypes=4,
+                        surround="forest").surround
+    far, material = mountains.far_triangles()
+    past = _distance_past(mountains.bounds, far[:, :, 0], far[:, :, 2]).min(axis=1) > s.reach
+    assert (material[past] != GROUND).sum() > 10          # rock and snow the canopy might cover
+    middle = s.canopy[s.canopy_lift.max(axis=1) > 0].mean(axis=1)
+    assert (mountains.far_surface(middle[:, 0], middle[:, 2])[2] == GROUND).all()

@@ -21,7 +21,8 @@ from .cover import KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, GroundCov
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
-from .surround import CANOPY_SHARE, Surround, canopy_material, check_surround, crown_cover
+from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
+                       crown_cover)
 from .terrain import Terrain
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
@@ -421,9 +422,9 @@ class Forest:
         canopy_materials = tuple(canopy_material(sp.params.leaf, materials[GROUND], cover, crown)
                                  for sp in self.mix.species)
         names = planted.material_names + tuple(f"{sp.name}_canopy" for sp in self.mix.species)
-        canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]))
+        canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]), crown)
         parts = [(canopy, (len(materials) + s.canopy_species).astype(np.int32),
-                  np.zeros(len(canopy), np.int32), meshing.smooth_normals(canopy),
+                  np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
                   np.ascontiguousarray(canopy[..., ::2]))]
         materials += canopy_materials
         prototypes = (*trees, *plants, meshing.assemble(parts, materials, names), ground)

@@ -28,18 +28,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import mesh as meshing
 from ..geometry.instances import yaw_scale_transforms
-from ..hashing import SALT_SURROUND, SALT_SURROUND_SITES, branch_keys, hash_uniform, mix64, tree_keys
+from ..hashing import (SALT_CANOPY, SALT_SURROUND, SALT_SURROUND_SITES, branch_keys, hash_uniform,
+                       mix64, tree_keys)
 from ..params import GROUND, Material
 from .placement import poisson_disk
-from .terrain import Terrain
+from .terrain import LATTICE_X, LATTICE_Z, Terrain
 
 SURROUNDS = ("forest", "open")
-# How far past the bounds the surround is trees: half the bounds' larger side, within these
-# units (a tree 20 high is some 40 pixels tall at 600 in a 1280-wide, 55-degree view; past it
-# the canopy reads as well), out to the far field's next ring.
-TREE_REACH_SHARE = 0.5
-TREE_REACH = (150.0, 600.0)
+# How far past the bounds the surround is trees: a quarter of the bounds' larger side, within
+# these units, out to the far field's next ring. Two to four heights of a tree 20 high: the
+# first rows, which hide most of what stands behind them from the forest's edge; past them
+# the canopy, whose crowns read as trees from above and afar at a share of their cost (a pixel
+# of foliage costs some three of grass: its rays pass through leaf card after leaf card).
+TREE_REACH_SHARE = 0.25
+TREE_REACH = (40.0, 80.0)
 # At most this many trees round the forest: past it, the reach shrinks.
 MAX_SURROUND_TREES = 250_000
 # Points per side of the grids that measure where trees may grow, in the bounds and round them.
@@ -47,13 +51,23 @@ COVER_SAMPLES = 128
 # The canopy's top: this share of the trees' mean height, and how much of a crown's colour
 # its leaves keep (the crowns shade themselves).
 CANOPY_SHARE = 0.75
-CANOPY_SHADE = 0.5
-# The canopy's corners rise this share above or below its mean height; a crown hides this many
-# times its footprint of the land seen from afar.
+CANOPY_SHADE = 0.7
+# The canopy's crowns: each far-field triangle split into CANOPY_SPLIT^2, whose corners rise
+# to domes of crowns on a jittered grid a crown apart, from CANOPY_ROUGHNESS below the mean
+# height (between crowns) to as far above it (a crown's top). A crown hides this many times
+# its footprint of the land seen from afar.
+CANOPY_SPLIT = 3
 CANOPY_ROUGHNESS = 0.4
+# A crown's dome spans this share of its tree's width (its outermost twigs reach farther).
+CANOPY_CROWN = 0.7
+# A crown's clumps of leaves: this many across it, this share of its rise.
+CANOPY_CLUMPS = 4.0
+CANOPY_CLUMP_SHARE = 0.35
+# How far each of the canopy's normals leans at random (a share of its length, each way).
+CANOPY_TILT = 0.35
 SEEN_COVER = 4.0
-# The canopy's colour varies in patches this many crowns across (stands of one shade).
-CANOPY_PATCH = 4.0
+# The canopy's colour varies in patches this many crowns across (a crown of its own shade).
+CANOPY_PATCH = 0.35
 # A trunk's foot sinks to the lowest ground this far round it.
 FOOT_REACH = 1.5
 
@@ -78,9 +92,10 @@ def _distance_past(bounds, x, z) -> np.ndarray:
 class Surround:
     """What stands round a forest: trees (sites float64 (S, 3), species int64 (S,), uniforms
     (S, 3) for the prototype, turn and size) out to `reach` past the land's bounds, and past
-    them the canopy: the far field's triangles there (float64 (C, 3, 3), on the ground), how
-    far each corner rises, as a share of the crowns' height (C, 3), and each one's species
-    (C,). `density`: the planted trees per unit of land that may take them."""
+    them the canopy: the far field's triangles there, split (float64 (C, 3, 3), on the
+    ground), how far each corner may rise, as a share of the crowns' height (C, 3), each one's
+    species (C,), and the key its crowns' places and sizes hash from. `density`: the planted
+    trees per unit of land that may take them."""
 
     positions: np.ndarray
     species: np.ndarray
@@ -90,6 +105,7 @@ class Surround:
     canopy: np.ndarray
     canopy_lift: np.ndarray
     canopy_species: np.ndarray
+    crown_key: int
 
     @classmethod
     def plant(cls, land: Terrain, bounds, seed: int, planted: np.ndarray, min_distance: float,
@@ -136,8 +152,9 @@ class Surround:
         ground = land.far_surface(round_x.ravel(), round_z.ravel())[0].reshape(len(x), 8)
         foot = np.nanmin(np.column_stack([ground, height]), axis=1) if len(x) else height
         canopy, lift, canopy_species = _canopy(land, reach, seed, mix, present, weight)
+        crown_key = int(branch_keys(tree_keys(seed, 1), np.zeros(1, np.uint64), salt=SALT_CANOPY)[0])
         return cls(np.column_stack([x, foot, z]), species, u[:, 1:], reach, density,
-                   canopy, lift, canopy_species)
+                   canopy, lift, canopy_species, crown_key)
 
     @staticmethod
     def _reach(land: Terrain, density: float, beyond) -> tuple[float, int]:
@@ -169,16 +186,82 @@ class Surround:
         scale = 1.0 + 0.4 * variation * (2.0 * self.uniforms[:, 2] - 1.0)
         return prototype, yaw_scale_transforms(self.positions, 2.0 * np.pi * self.uniforms[:, 1], scale)
 
-    def canopy_triangles(self, height: float) -> np.ndarray:
-        """float32 (C, 3, 3): the canopy with its crowns `height` high."""
+    def canopy_triangles(self, height: float, crown: float) -> np.ndarray:
+        """float32 (C, 3, 3): the canopy with its crowns `height` high on average and `crown`
+        units across."""
         lifted = self.canopy.copy()
-        lifted[:, :, 1] += height * self.canopy_lift
+        x, z = lifted[:, :, 0], lifted[:, :, 2]
+        lifted[:, :, 1] += height * self.canopy_lift * _crowns(x, z, CANOPY_CROWN * crown, self.crown_key)
         return lifted.astype(np.float32)
 
 
+def canopy_normals(triangles: np.ndarray, key: int) -> np.ndarray:
+    """uint32 (C, 3) normal codes of the canopy: its smooth normals, each corner's tilted by
+    up to CANOPY_TILT at random (hashed from where it is, so that the triangles round a corner
+    agree): leaves facing every way, lit and shaded speck by speck."""
+    normals = meshing.decode_normals(meshing.smooth_normals(triangles)).reshape(-1, 3)
+    bits = np.ascontiguousarray(triangles, np.float32).reshape(-1, 3).view(np.uint32).astype(np.uint64)
+    with np.errstate(over="ignore"):
+        corner = mix64(bits[:, 0] * np.uint64(LATTICE_X) ^ bits[:, 2] * np.uint64(LATTICE_Z)
+                       ^ np.uint64(key))
+    tilt = CANOPY_TILT * (2.0 * hash_uniform(corner, 3) - 1.0)
+    return meshing.encode_normals(normals + tilt).reshape(-1, 3)
+
+
+def _crowns(x: np.ndarray, z: np.ndarray, crown: float, key: int) -> np.ndarray:
+    """How high the canopy rises at points (x, z), a share of its mean height: domes of crowns
+    `crown` across, and on them domes of their clumps of leaves (CANOPY_CLUMPS to a crown);
+    CANOPY_ROUGHNESS below the mean between them, as far above it at a crown's top."""
+    with np.errstate(over="ignore"):
+        clumps_key = int(mix64(np.array([key + 1], np.uint64))[0])
+    top = ((1.0 - CANOPY_CLUMP_SHARE) * _domes(x, z, crown, key)
+           + CANOPY_CLUMP_SHARE * _domes(x, z, crown / CANOPY_CLUMPS, clumps_key))
+    return 1.0 - CANOPY_ROUGHNESS + 2.0 * CANOPY_ROUGHNESS * top
+
+
+def _domes(x: np.ndarray, z: np.ndarray, size: float, key: int) -> np.ndarray:
+    """float64 in [0, 1]: at points (x, z), the highest of round domes about `size` across, one
+    in each cell of a grid `size` wide, at a place and of a size hashed from the cell and
+    `key` (some overlap, some leave gaps)."""
+    ci, cj = np.floor(x / size).astype(np.int64), np.floor(z / size).astype(np.int64)
+    dome = np.zeros(x.shape)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            i, j = ci + di, cj + dj
+            with np.errstate(over="ignore"):
+                cell = mix64(i.astype(np.uint64) * np.uint64(LATTICE_X)
+                             ^ j.astype(np.uint64) * np.uint64(LATTICE_Z) ^ np.uint64(key))
+            u = hash_uniform(cell.ravel(), 3).reshape(*x.shape, 3)
+            dx, dz = x / size - (i + u[..., 0]), z / size - (j + u[..., 1])
+            radius = 0.45 + 0.25 * u[..., 2]
+            dome = np.maximum(dome, np.sqrt(np.clip(1.0 - (dx * dx + dz * dz) / (radius * radius), 0.0, 1.0)))
+    return dome
+
+
+def _split(triangles: np.ndarray, values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle (T, 3, 3) as k^2 of the same winding, and the per-corner `values` (T, 3)
+    interpolated to theirs. A point is its corners' weighted sum (integer weights, then over
+    k), so the two triangles on an edge make its points to the same bits: no cracks."""
+    lattice = [(i, j) for j in range(k + 1) for i in range(k + 1 - j)]
+    number = {p: n for n, p in enumerate(lattice)}
+    small = [(number[i, j], number[i + 1, j], number[i, j + 1]) for i, j in lattice if i + j < k]
+    small += [(number[i + 1, j], number[i + 1, j + 1], number[i, j + 1]) for i, j in lattice
+              if i + j < k - 1]
+    w = np.array([(k - i - j, i, j) for i, j in lattice], np.float64)      # (P, 3)
+
+    def at(corners):      # (T, 3, ...) -> (T, P, ...)
+        c = [corners[:, n, None] for n in range(3)]
+        shape = (1, -1) + (1,) * (corners.ndim - 2)
+        return (c[0] * w[:, 0].reshape(shape) + c[1] * w[:, 1].reshape(shape)
+                + c[2] * w[:, 2].reshape(shape)) / k
+    small = np.array(small)
+    return (at(triangles)[:, small].reshape(-1, 3, 3), at(values)[:, small].reshape(-1, 3))
+
+
 def _canopy(land: Terrain, reach: float, seed: int, mix, present: np.ndarray, weight):
-    """The far field's triangles past `reach` where trees may grow, how far each corner rises
-    (a share of the crowns' height) and each one's species by the mix's shares at its middle."""
+    """The far field's triangles past `reach` where trees may grow, each split CANOPY_SPLIT^2
+    times, how far each corner rises (a share of the crowns' height, at most 1) and each
+    one's species by the mix's shares at its first triangle's middle."""
     far, material = land.far_triangles()
     keep = _distance_past(land.bounds, far[:, :, 0], far[:, :, 2]).min(axis=1) >= reach
     far, material = far[keep], material[keep]
@@ -189,11 +272,6 @@ def _canopy(land: Terrain, reach: float, seed: int, mix, present: np.ndarray, we
     x, y, z = points.T
     # (Slope 0 for max_slope and density: steep cells are rock, the material's rule.)
     rises = weight(x, z, y, np.zeros(len(points))) * (_distance_past(land.bounds, x, z) > reach)
-    # Crowns of many heights: each corner between CANOPY_ROUGHNESS below and above the mean,
-    # by a hash of where it is.
-    with np.errstate(over="ignore"):
-        corner_keys = mix64(points[:, 0].view(np.uint64) ^ mix64(points[:, 2].view(np.uint64)))
-    rises *= 1.0 + CANOPY_ROUGHNESS * (2.0 * hash_uniform(corner_keys, 1)[:, 0] - 1.0)
     np.minimum.at(rises, vertex, np.repeat(material == GROUND, 3).astype(np.float64))
     lift = rises[vertex].reshape(-1, 3)
     keep = lift.max(axis=1) > 0.0
@@ -204,7 +282,12 @@ def _canopy(land: Terrain, reach: float, seed: int, mix, present: np.ndarray, we
             tree_keys(seed, 1), np.zeros(1, np.uint64), salt=SALT_SURROUND)[0])
     species = choose(mix, present, middle[:, 0], middle[:, 2], middle[:, 1],
                      np.zeros(len(far)), hash_uniform(keys, 1)[:, 0])
-    return far, lift, species
+    far, lift = _split(far, lift, CANOPY_SPLIT)
+    # The split's new corners rise no higher than trees may grow where they are either.
+    x, y, z = (far[:, :, a].ravel() for a in range(3))
+    lift = np.minimum(lift, (weight(x, z, y, np.zeros(len(x)))
+                             * (_distance_past(land.bounds, x, z) > reach)).reshape(lift.shape))
+    return far, lift, np.repeat(species, CANOPY_SPLIT * CANOPY_SPLIT)
 
 
 def choose(mix, present: np.ndarray, x, z, height, slope, u: np.ndarray) -> np.ndarray:
@@ -234,5 +317,5 @@ def canopy_material(leaves: Material, ground: Material, cover: float, crown: flo
     patches of a few crowns (`crown` units across) of one shade."""
     leaf = np.asarray(leaves.color) * CANOPY_SHADE
     color = tuple(cover * leaf + (1.0 - cover) * np.asarray(ground.color))
-    return Material(color=color, ka=0.3, kd=0.7, ks=0.0, shininess=1.0, variation=0.5,
+    return Material(color=color, ka=0.3, kd=0.7, ks=0.0, shininess=1.0, variation=0.6,
                     noise_scale=max(CANOPY_PATCH * crown, 1e-3), noise_seed=ground.noise_seed)
