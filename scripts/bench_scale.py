@@ -2,11 +2,13 @@
 """Landscape scale: forests of instanced trees through the command line, and the cost of the
 second level against one flat BVH, side by side in one run.
 
-    python scripts/bench_scale.py [--repeat 3] [--out bench-out] [--no-baseline]
+    python scripts/bench_scale.py [--repeat 3] [--out bench-out] [--no-baseline] [--cases 100k,...]
 
 Commands (each in a child process, wall clock and peak RSS from the OS, stage times from -b):
   100k    100,000 trees, 64 prototypes, northern:0.6,birch:0.3,oak:0.1 on a 2,000 x 2,000
-          mountains terrain at resolution 1024, 1280x720, daylight sky and sun
+          mountains terrain at resolution 1024, 1280x720, daylight sky and sun (and, as the
+          command line has it on mountains, the forest round it)
+  100k-land  the same with --surround forest --ground-cover 1 (issue 25: 30 s, 2.5 GB)
   1k      1,000 trees from 32 prototypes on the 600 x 600 mountains, daylight
   1k-unique  the same 1,000 trees each unique (the baseline: every tree its own BLAS), once
 Second level: the reference forest (100 trees, seed 1, "ordinary", 300 steps; camera
@@ -32,12 +34,17 @@ COMMANDS = {
     "100k": ["-n", "100000", "--prototypes", "64", "--preset", "northern:0.6,birch:0.3,oak:0.1",
              "--bounds=-1000,-1000,1000,1000", "--terrain", "mountains", "--terrain-resolution",
              "1024", "--sky", "daylight"],
+    # Issue 25's landscape: the same with the forest round it and ground cover both on.
+    "100k-land": ["-n", "100000", "--prototypes", "64", "--preset", "northern:0.6,birch:0.3,oak:0.1",
+                  "--bounds=-1000,-1000,1000,1000", "--terrain", "mountains", "--terrain-resolution",
+                  "1024", "--sky", "daylight", "--surround", "forest", "--ground-cover", "1"],
     "1k": ["-n", "1000", "--prototypes", "32", "--bounds=-300,-300,300,300", "--terrain",
            "mountains", "--sky", "daylight"],
     "1k-unique": ["-n", "1000", "--prototypes", "unique", "--bounds=-300,-300,300,300",
                   "--terrain", "mountains", "--sky", "daylight"],
 }
-TARGETS = {"100k": (20.0, 2.0), "1k": (8.0, None), "1k-unique": (20.0, 3.0)}   # s, GB
+TARGETS = {"100k": (20.0, 2.0), "100k-land": (30.0, 2.5), "1k": (8.0, None),
+           "1k-unique": (20.0, 3.0)}   # s, GB
 STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
 
 
@@ -109,20 +116,27 @@ def main(argv=None) -> None:
     p.add_argument("--repeat", type=int, default=3, help="runs of each case (medians reported)")
     p.add_argument("--out", default="bench-out", help="folder for scale.csv and scale.md")
     p.add_argument("--no-baseline", action="store_true", help="skip the unique 1,000 trees")
+    p.add_argument("--cases", default=",".join(COMMANDS),
+                   help=f"which commands, of {', '.join(COMMANDS)} (all)")
+    p.add_argument("--no-second-level", action="store_true", help="skip flat against bvh")
     args = p.parse_args(argv)
+    cases = args.cases.split(",")
+    unknown = sorted(set(cases) - set(COMMANDS))
+    if unknown:
+        p.error(f"--cases: unknown {', '.join(unknown)}; choose from {', '.join(COMMANDS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
     rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for name in COMMANDS:
+        for name in cases:
             if name == "1k-unique" and args.no_baseline:
                 continue
             repeat = 1 if name == "1k-unique" else args.repeat    # the baseline takes minutes
             runs = [run_command(name, Path(folder)) for _ in range(repeat)]
             rows.append(median_row(runs))
             print(f"{name}: {fmt(rows[-1]['wall s'])} s, {fmt(rows[-1]['peak GB'])} GB", file=sys.stderr)
-    level = second_level(args.repeat * 3)
+    level = None if args.no_second_level else second_level(args.repeat * 3)
 
     keys = ["case", "runs", "wall s", "peak GB", *(f"{s} s" for s in STAGES), "Mrays/s"]
     lines = ["| " + " | ".join(keys) + " | target |", "|" + "---|" * (len(keys) + 1)]
@@ -133,12 +147,13 @@ def main(argv=None) -> None:
         met = target and ("met" if (not seconds or row["wall s"] <= seconds)
                           and (not gigabytes or row["peak GB"] <= gigabytes) else "MISSED")
         lines.append("| " + " | ".join(fmt(row[k]) for k in keys) + f" | {target} {met or ''} |")
-    lines += ["", f"Second level, reference forest ({level['triangles']:,} triangles, {level['rays']:,} "
-              f"rays, a BLAS per tree): flat render {level['flat render s']:.3f} s "
-              f"({level['flat Mrays/s']:.2f} Mrays/s), bvh {level['bvh render s']:.3f} s "
-              f"({level['bvh Mrays/s']:.2f} Mrays/s): bvh / flat = {level['ratio']:.2f} (target <= 1.25), "
-              f"same bytes: {level['same bytes']}; builds: flat {level['flat build s']:.2f} s, bvh "
-              f"BLAS {level['bvh blas s']:.2f} s + TLAS {level['bvh tlas s']:.2f} s"]
+    if level is not None:
+        lines += ["", f"Second level, reference forest ({level['triangles']:,} triangles, {level['rays']:,} "
+                  f"rays, a BLAS per tree): flat render {level['flat render s']:.3f} s "
+                  f"({level['flat Mrays/s']:.2f} Mrays/s), bvh {level['bvh render s']:.3f} s "
+                  f"({level['bvh Mrays/s']:.2f} Mrays/s): bvh / flat = {level['ratio']:.2f} (target <= 1.25), "
+                  f"same bytes: {level['same bytes']}; builds: flat {level['flat build s']:.2f} s, bvh "
+                  f"BLAS {level['bvh blas s']:.2f} s + TLAS {level['bvh tlas s']:.2f} s"]
     text = "\n".join(lines)
     print(text)
     (out / "scale.md").write_text(text + "\n")

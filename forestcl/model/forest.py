@@ -448,13 +448,17 @@ class Forest:
     def _planted_mesh(self):
         """The forest within its bounds, its ground cover and its ground (to_mesh's without
         the surround)."""
-        # The ground is made on a second core while the trees' parts are laid out.
+        # The ground is made on a second core while the trees' parts are laid out and the
+        # cover is planted.
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
-            tree_parts = self._tree_parts()
-            ground, ground_ids, ground_normals, ground_uvs = made.result()
+            return self._planted_around(self._tree_parts(), made.result)
+
+    def _planted_around(self, tree_parts: list, ground):
+        """_planted_mesh's from the trees' parts and `ground()`, the ground's arrays."""
         if not self.instanced and self.cover is None:
-            parts = tree_parts + [(ground, ground_ids, np.full(len(ground), self.n_trees),
+            triangles, ground_ids, ground_normals, ground_uvs = ground()
+            parts = tree_parts + [(triangles, ground_ids, np.full(len(triangles), self.n_trees),
                                    ground_normals, ground_uvs)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
@@ -476,7 +480,8 @@ class Forest:
                                                material_names=self.material_names())
                            for p in cover.prototypes]
             plants = cover.n_plants
-        prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
+        triangles, ground_ids, ground_normals, ground_uvs = ground()
+        prototypes.append(meshing.assemble([(triangles, ground_ids, np.zeros(len(triangles), np.int32),
                                              ground_normals, ground_uvs)],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))

@@ -44,14 +44,14 @@ def _clear_of(darts: np.ndarray, others: np.ndarray, near: np.ndarray, valid: np
 
 
 def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
-                 accept=None, existing=None) -> np.ndarray:
+                 accept=None, existing=None, fewer: bool = False) -> np.ndarray:
     """n points (float64 (n, 2): x, z) in bounds, each pair at least min_distance apart.
 
     `accept(x, z)`, if given, returns a bool mask of candidate sites allowed at all
     (slope, density). `existing` (float64 (K, 2) in bounds), points already there, keeps
     the new ones min_distance from them (with min_distance > 0); they are not returned.
     Points come in the order they were accepted (random sequential addition). Raises
-    ValueError if n points cannot be fitted.
+    ValueError if n points cannot be fitted, or with `fewer` returns those that could.
     """
     (x0, z0), (x1, z1) = bounds
 
@@ -77,7 +77,7 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
             found.append(cand)
             fruitless = 0 if len(cand) else fruitless + 1
         points = np.concatenate(found)[:n]
-        if len(points) < n:
+        if len(points) < n and not fewer:
             raise too_few(len(points))
         return points
 
@@ -124,6 +124,6 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
         fruitless = 0 if accepted.size else fruitless + 1
         grid[cj[accepted], ci[accepted]] = len(points) + np.arange(accepted.size)
         points = np.concatenate((points, cand[accepted]))
-    if len(points) < total:
+    if len(points) < total and not fewer:
         raise too_few(len(points) - kept)
     return points[kept:]

@@ -5,15 +5,16 @@ goes on to the horizon. With "forest" it carries forest at the planted forest's 
 mix, by the planted forest's rules (no tree on rock or snow, fewer towards the tree line,
 `max_slope` and `density`, the species by their shares at each site):
 
-- out to TREE_REACH past the bounds, trees: Poisson-disk sites at the planted spacing, kept
-  that far from the planted trees too, each an instance of one of its species' prototypes
-  (the forest's own, or for a forest of unique trees a few of its trees), turned and sized as
-  the planted instances are;
-- past them, to the far field's end, a canopy: the far field's triangles lifted to the
-  crowns' height where trees may grow, down to the ground where they may not and at the
-  trees' end, in a material per species mottled in patches of a few crowns. It is at most
-  the far field's triangles again (some thousands) whatever the land's size, casts and takes
-  shadows as the ground does, and like the land under it fades into the haze.
+- out to TREE_REACH past the bounds (the first rows, a few tree heights deep), trees:
+  Poisson-disk sites at the planted spacing, as many as fit, kept that far from the planted
+  trees too, each an instance of one of its species' prototypes (the forest's own, or for a
+  forest of unique trees a few of its trees), turned and sized as the planted instances are;
+- past them, to the far field's end, a canopy: the far field's triangles, each split in
+  CANOPY_SPLIT^2, lifted to domes of crowns and of their clumps of leaves where trees may
+  grow, down to the ground where they may not and at the trees' end, with normals that lean
+  at random corner by corner, in a material per species varied crown by crown. It is a few
+  times the far field's triangles whatever the land's size, casts and takes shadows as the
+  ground does, and like the land under it fades into the haze.
 
 Nothing of the planted forest changes: the surround's keys come from the forest's seed and
 the numbers after its trees', with salts of their own.
@@ -138,7 +139,7 @@ class Surround:
                                                      salt=SALT_SURROUND_SITES)[0]))
         xz = poisson_disk(count, outer, min_distance, rng,
                           accept=lambda x, z: rng.uniform(size=len(x)) < beyond(x, z, reach),
-                          existing=planted[:, [0, 2]]) if count else np.zeros((0, 2))
+                          existing=planted[:, [0, 2]], fewer=True) if count else np.zeros((0, 2))
         x, z = xz[:, 0], xz[:, 1]
         height, slope, _ = land.far_surface(x, z)
         keys = branch_keys(tree_keys(seed, len(planted) + len(x))[len(planted):],
