@@ -231,16 +231,16 @@ def test_ground_cover_and_the_surround_together(prototypes):
 
 def test_the_trees_end_a_few_tree_heights_past_the_bounds_whatever_their_size():
     """The trees round the forest are its first rows, not a share of its size: on 2,000 units as
-    on 80 they end within TREE_REACH (to the far field's next ring) and the canopy takes over."""
+    on 80 they end at TREE_REACH (to the far field's next ring) and the canopy takes over."""
     small = grown("forest").surround
     land = Terrain("hills", bounds=((-1000, -1000), (1000, 1000)), seed=4, resolution=128)
     large = Forest.generate(200, terrain=land, seed=4, iterations=0, surround="forest").surround
     for s in (small, large):
-        assert TREE_REACH[0] <= s.reach < 1.5 * TREE_REACH[1]
+        assert TREE_REACH <= s.reach < 1.5 * TREE_REACH
         past = _distance_past(((-1000, -1000), (1000, 1000)) if s is large else BOUNDS,
                               s.canopy[:, :, 0], s.canopy[:, :, 2])
         assert past.min() >= s.reach - 1e-9
-    assert large.reach <= 1.5 * TREE_REACH[1] < 0.1 * 2000
+    assert large.reach <= 1.5 * TREE_REACH < 0.1 * 2000
 
 
 def test_the_canopy_is_split_without_cracks():

@@ -38,13 +38,13 @@ from .placement import poisson_disk
 from .terrain import LATTICE_X, LATTICE_Z, Terrain
 
 SURROUNDS = ("forest", "open")
-# How far past the bounds the surround is trees: a quarter of the bounds' larger side, within
-# these units, out to the far field's next ring. Two to four heights of a tree 20 high: the
-# first rows, which hide most of what stands behind them from the forest's edge; past them
-# the canopy, whose crowns read as trees from above and afar at a share of their cost (a pixel
-# of foliage costs some three of grass: its rays pass through leaf card after leaf card).
-TREE_REACH_SHARE = 0.25
-TREE_REACH = (40.0, 80.0)
+# How far past the bounds the surround is trees, out to the far field's next ring: five
+# heights of a tree 20 high, whatever the land's size. That is the foreground of the default
+# view over a small wood (its camera stands over the land round it) and the rows that hide
+# what stands behind them from the forest's edge; past them the canopy, whose crowns read as
+# trees from afar at a share of the cost (a pixel of foliage costs some three of grass: its
+# rays pass through leaf card after leaf card).
+TREE_REACH = 100.0
 # At most this many trees round the forest: past it, the reach shrinks.
 MAX_SURROUND_TREES = 250_000
 # Points per side of the grids that measure where trees may grow, in the bounds and round them.
@@ -165,7 +165,7 @@ class Surround:
         (x0, z0), (x1, z1) = land.bounds
         far = land.far_triangles()[0]
         edges = np.unique(_distance_past(land.bounds, far[:, :, 0], far[:, :, 2]))
-        want = float(np.clip(TREE_REACH_SHARE * max(x1 - x0, z1 - z0), *TREE_REACH))
+        want = TREE_REACH
         u = (np.arange(COVER_SAMPLES) + 0.5) / COVER_SAMPLES
         while True:
             reach = float(edges[min(np.searchsorted(edges, want), len(edges) - 1)])
