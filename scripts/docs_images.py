@@ -38,9 +38,9 @@ GALLERY = {
                       "--fov", "55", "--surround", "open", "--spp", "4"],
     # The wood's edge on a rise, looking out: the forest goes on past the bounds to the
     # horizon, or with --surround open the bare land does.
-    "edge": [*HILLS, "--camera", "54,20.1,76", "--look-at", "54,17,176", "--fov", "60",
+    "edge": [*HILLS, "--camera", "42,17.5,76", "--look-at", "42,14.5,176", "--fov", "60",
              "--spp", "4"],
-    "edge_open": [*HILLS, "--camera", "54,20.1,76", "--look-at", "54,17,176", "--fov", "60",
+    "edge_open": [*HILLS, "--camera", "42,17.5,76", "--look-at", "42,14.5,176", "--fov", "60",
                   "--surround", "open", "--spp", "4"],
     # hills_ground without sky light: the README shows the two side by side.
     "sky_light_off": [*HILLS, "--view", "ground", "--sky-samples", "0", "--spp", "4"],

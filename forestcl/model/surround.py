@@ -5,7 +5,7 @@ goes on to the horizon. With "forest" it carries forest at the planted forest's 
 mix, by the planted forest's rules (no tree on rock or snow, fewer towards the tree line,
 `max_slope` and `density`, the species by their shares at each site):
 
-- out to TREE_REACH past the bounds (the first rows, a few tree heights deep), trees:
+- out to TREE_REACH past the bounds (five tree heights: the first rows), trees:
   Poisson-disk sites at the planted spacing, as many as fit, kept that far from the planted
   trees too, each an instance of one of its species' prototypes (the forest's own, or for a
   forest of unique trees a few of its trees), turned and sized as the planted instances are;
@@ -19,8 +19,8 @@ mix, by the planted forest's rules (no tree on rock or snow, fewer towards the t
 Nothing of the planted forest changes: the surround's keys come from the forest's seed and
 the numbers after its trees', with salts of their own.
 
-Imports params, hashing, geometry.instances and model/'s placement and terrain; nothing from
-trace/ or app/.
+Imports params, hashing, geometry's mesh and instances and model/'s placement and terrain;
+nothing from trace/ or app/.
 """
 
 from __future__ import annotations
@@ -214,7 +214,7 @@ def _crowns(x: np.ndarray, z: np.ndarray, crown: float, key: int) -> np.ndarray:
     `crown` across, and on them domes of their clumps of leaves (CANOPY_CLUMPS to a crown);
     CANOPY_ROUGHNESS below the mean between them, as far above it at a crown's top."""
     with np.errstate(over="ignore"):
-        clumps_key = int(mix64(np.array([key + 1], np.uint64))[0])
+        clumps_key = int(mix64(np.array([(key + 1) & (2**64 - 1)], np.uint64))[0])
     top = ((1.0 - CANOPY_CLUMP_SHARE) * _domes(x, z, crown, key)
            + CANOPY_CLUMP_SHARE * _domes(x, z, crown / CANOPY_CLUMPS, clumps_key))
     return 1.0 - CANOPY_ROUGHNESS + 2.0 * CANOPY_ROUGHNESS * top
