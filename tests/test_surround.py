@@ -10,6 +10,7 @@ import pytest
 from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain, exclusion_radius
 from forestcl.app.flags import SettingError
 from forestcl.app.recipe import Recipe
+from forestcl.geometry.mesh import decode_normals, smooth_normals
 from forestcl.model.placement import poisson_disk
 from forestcl.model.surround import (CANOPY_ROUGHNESS, CANOPY_SHARE, TREE_REACH, _distance_past,
                                      _split)
@@ -283,12 +284,17 @@ def test_the_canopy_rises_in_crowns_and_stays_off_rock_and_snow(pair):
     rise = (canopy[:, :, 1] - s.canopy[:, :, 1])[full] / height
     assert rise.min() >= 1.0 - CANOPY_ROUGHNESS - 1e-3 and rise.max() <= 1.0 + CANOPY_ROUGHNESS + 1e-3
     assert np.percentile(rise, 10) < 0.85 and np.percentile(rise, 90) > 1.15
-    corner = {}
-    for key, y in zip(map(bytes, canopy[:, :, [0, 2]].astype(np.float32).reshape(-1, 2)),
-                      canopy[:, :, 1].ravel()):
-        assert corner.setdefault(key, y) == y
+    # Every triangle round a corner gives it the same height and the same normal, leaning off
+    # the smooth one.
     normals = mesh.prototypes[-2].normals
-    assert len(np.unique(normals)) > 0.5 * len(np.unique(normals.ravel()))
+    corner = {}
+    for key, y, code in zip(map(bytes, canopy[:, :, [0, 2]].astype(np.float32).reshape(-1, 2)),
+                            canopy[:, :, 1].ravel(), normals.ravel()):
+        assert corner.setdefault(key, (y, code)) == (y, code)
+    smooth = smooth_normals(mesh.prototypes[-2].triangles)
+    assert (normals != smooth).mean() > 0.9
+    assert np.percentile(np.degrees(np.arccos(np.clip(np.sum(
+        decode_normals(normals) * decode_normals(smooth), axis=-1), -1, 1))), 50) > 5.0
     mountains = Terrain("mountains", bounds=((-150, -150), (150, 150)), seed=3)
     s = Forest.generate(300, terrain=mountains, seed=3, iterations=0, prototypes=4,
                         surround="forest").surround
