@@ -21,7 +21,8 @@ from .cover import KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, GroundCov
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
-from .surround import CANOPY_SHARE, Surround, canopy_material, check_surround, crown_cover
+from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
+                       crown_cover)
 from .terrain import Terrain
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
@@ -75,11 +76,11 @@ def _site_test(terrain, max_slope: float, density, rng: np.random.Generator):
     weight = _site_weight(terrain, max_slope, density)
 
     def accept(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        height = terrain.height(x, z) if terrain is not None else np.zeros_like(x)
-        slope = terrain.slope(x, z) if terrain is not None else np.zeros_like(x)
+        if terrain is None:
+            return rng.uniform(size=x.shape) < weight(x, z, np.zeros_like(x), np.zeros_like(x))
         # No tree on rock or snow, fewer towards the tree line.
-        ground = terrain.material(x, z) == GROUND if terrain is not None else True
-        return rng.uniform(size=x.shape) < ground * weight(x, z, height, slope)
+        height, slope, material = terrain.surface(x, z)
+        return rng.uniform(size=x.shape) < (material == GROUND) * weight(x, z, height, slope)
     return accept
 
 
@@ -421,9 +422,9 @@ class Forest:
         canopy_materials = tuple(canopy_material(sp.params.leaf, materials[GROUND], cover, crown)
                                  for sp in self.mix.species)
         names = planted.material_names + tuple(f"{sp.name}_canopy" for sp in self.mix.species)
-        canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]))
+        canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]), crown)
         parts = [(canopy, (len(materials) + s.canopy_species).astype(np.int32),
-                  np.zeros(len(canopy), np.int32), meshing.smooth_normals(canopy),
+                  np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
                   np.ascontiguousarray(canopy[..., ::2]))]
         materials += canopy_materials
         prototypes = (*trees, *plants, meshing.assemble(parts, materials, names), ground)
@@ -447,13 +448,17 @@ class Forest:
     def _planted_mesh(self):
         """The forest within its bounds, its ground cover and its ground (to_mesh's without
         the surround)."""
-        # The ground is made on a second core while the trees' parts are laid out.
+        # The ground is made on a second core while the trees' parts are laid out and the
+        # cover is planted.
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
-            tree_parts = self._tree_parts()
-            ground, ground_ids, ground_normals, ground_uvs = made.result()
+            return self._planted_around(self._tree_parts(), made.result)
+
+    def _planted_around(self, tree_parts: list, ground):
+        """_planted_mesh's from the trees' parts and `ground()`, the ground's arrays."""
         if not self.instanced and self.cover is None:
-            parts = tree_parts + [(ground, ground_ids, np.full(len(ground), self.n_trees),
+            triangles, ground_ids, ground_normals, ground_uvs = ground()
+            parts = tree_parts + [(triangles, ground_ids, np.full(len(triangles), self.n_trees),
                                    ground_normals, ground_uvs)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
                                     bottom_up_objects=(self.n_trees,))   # cells in Z order
@@ -475,7 +480,8 @@ class Forest:
                                                material_names=self.material_names())
                            for p in cover.prototypes]
             plants = cover.n_plants
-        prototypes.append(meshing.assemble([(ground, ground_ids, np.zeros(len(ground), np.int32),
+        triangles, ground_ids, ground_normals, ground_uvs = ground()
+        prototypes.append(meshing.assemble([(triangles, ground_ids, np.zeros(len(triangles), np.int32),
                                              ground_normals, ground_uvs)],
                                            self.materials(), self.material_names(),
                                            bottom_up_objects=(0,)))
