@@ -16,6 +16,7 @@ from .geometry.instances import InstancedMesh
 from .model.forest import Forest
 from .model.placement import exclusion_radius
 from .model.terrain import TERRAIN_PRESETS, Terrain
+from .model.wind import Wind
 from .trace.sky import DaylightSky, Fog, GradientSky
 from .trace.scene import Camera, Light, Scene, SunLight
 from .trace.device import DeviceError
@@ -26,6 +27,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BARK", "LEAF", "GROUND", "ROCK", "SNOW", "PRESETS", "Material", "Preset", "TreeParams",
-    "Mesh", "InstancedMesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "DaylightSky", "Fog",
+    "Mesh", "InstancedMesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "Wind",
+    "DaylightSky", "Fog",
     "GradientSky", "Camera", "Light", "Scene", "SunLight", "DeviceError", "Renderer", "save_animation", "save_png",
 ]

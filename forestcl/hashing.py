@@ -38,6 +38,9 @@ SALT_COVER_PROTOTYPES = 16  # model/cover.py: the plants' prototypes
 SALT_SURROUND_SITES = 17    # model/surround.py: the sites of the trees beyond the bounds
 SALT_SURROUND = 18          # model/surround.py: their species, prototypes, turns and sizes;
                             # the canopy's species
+SALT_WIND = 19              # model/wind.py: a tree's and a branch's oscillators (phase, pace)
+SALT_WIND_LEAVES = 20       # model/wind.py: a leaf's flutter
+SALT_WIND_GUSTS = 21        # model/wind.py: the gusts' waves over the forest
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

@@ -291,6 +291,14 @@ def leaf_cards(centre: np.ndarray, along: np.ndarray, facing: np.ndarray, size: 
     for t in range(2):
         for c in range(3):
             out[:, t, c] = corners[tuple(int(x) for x in CARD_CORNERS[t, c])].T
+    uvs = np.broadcast_to(CARD_UVS[None], (len(size), 2, 3, 2)).reshape(-1, 3, 2)
+    return out.reshape(-1, 3, 3), card_codes(along, across).reshape(-1, 3), uvs
+
+
+def card_codes(along: np.ndarray, across: np.ndarray) -> np.ndarray:
+    """uint32 (L, 2, 3): the normal codes of leaf cards' corners, triangle by triangle, from
+    their unit stalk-to-tip axes and unit axes across (3, L), perpendicular to each other:
+    each corner's leans out from the card's centre towards it (leaf_cards)."""
     # The face normal (the winding's: the card's front has u to the right of v) and the two
     # in-plane axes are orthonormal, so every corner's lean has the same length: the codes
     # need no normalising.
@@ -302,12 +310,11 @@ def leaf_cards(centre: np.ndarray, along: np.ndarray, facing: np.ndarray, size: 
         tip = lean * (along + sw * across)
         corner_codes[sw, 1] = octahedral_codes(*(face + tip).astype(np.float32))
         corner_codes[-sw, -1] = octahedral_codes(*(face - tip).astype(np.float32))
-    codes = np.empty((len(size), 2, 3), np.uint32)
+    codes = np.empty((along.shape[1], 2, 3), np.uint32)
     for t in range(2):
         for c in range(3):
             codes[:, t, c] = corner_codes[tuple(int(x) for x in CARD_CORNERS[t, c])]
-    uvs = np.broadcast_to(CARD_UVS[None], (len(size), 2, 3, 2)).reshape(-1, 3, 2)
-    return out.reshape(-1, 3, 3), codes.reshape(-1, 3), uvs
+    return codes
 
 
 def bounding_spheres(triangles: np.ndarray, ranges: np.ndarray, pool: Executor | None = None) -> np.ndarray:

@@ -23,6 +23,7 @@ from .species import SpeciesMix
 from .stand import Stand
 from .surround import CANOPY_SHARE, Surround, canopy_material, check_surround, crown_cover
 from .terrain import Terrain
+from .wind import Rig, Wind, check_time, pose
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -364,7 +365,7 @@ class Forest:
                                 for k in range(len(self.mix))])
         return trees, species
 
-    def to_mesh(self):
+    def to_mesh(self, wind: Wind | None = None, time: float = 0.0):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
@@ -375,9 +376,31 @@ class Forest:
         With a surround of forest, an InstancedMesh: the planted trees (unique ones each a
         prototype where it stands), the trees round them, the canopy, the cover's plants and
         the ground last; it holds the forest without the surround as `planted`, what cameras
-        frame and the soil map covers."""
+        frame and the soil map covers.
+
+        With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py): the
+        same triangles in the same order, moved; so far for unique trees without ground cover
+        or surround. The still mesh and its rig are kept for the next moment until the forest
+        grows; a wind of speed 0 gives the still mesh."""
+        time = check_time(time)
+        if wind is not None:
+            return self._posed(wind, time)
         planted = self._planted_mesh()
         return planted if self.surround is None else self._surrounded(planted)
+
+    def _posed(self, wind: Wind, time: float):
+        if not isinstance(wind, Wind):
+            raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
+        if self.instanced or self.cover is not None or self.surround is not None:
+            raise ValueError("wind poses forests of unique trees without ground cover or "
+                             "surround so far: use prototypes=None, ground_cover=None and "
+                             "surround='open'")
+        grown = (self.steps, self.n_branches)
+        if getattr(self, "_still", (None,))[0] != grown:
+            mesh = self._planted_mesh()
+            self._still = (grown, mesh, Rig.of(self.stands, mesh, self.seed))
+        _, mesh, rig = self._still
+        return mesh if wind.speed == 0.0 else pose(mesh, rig, wind, time)
 
     def _surrounded(self, planted):
         """The planted forest's mesh with the trees and the canopy round it."""

@@ -134,7 +134,7 @@ class Stand:
         parts = []
 
         if p.leaves_per_branch:
-            twigs = self._by_object(self.leafy_twigs())
+            twigs = self.mesh_twigs()
             n = p.leaves_per_branch
 
             def leaves(twigs):
@@ -361,6 +361,10 @@ class Stand:
             rises.append(rise)
             at = np.where(live, after[np.maximum(at, 0)], -1)
         return np.array(steps), np.array(rises), rise
+
+    def mesh_twigs(self) -> np.ndarray:
+        """The leafy twigs in the order their cards are meshed: by object, stably."""
+        return self._by_object(self.leafy_twigs())
 
     def _by_object(self, branches: np.ndarray) -> np.ndarray:
         """These branch indices sorted by their tree's object id, stably."""

@@ -1,0 +1,406 @@
+"""Wind: a forest's trees posed at a moment, by the hierarchy that foliage in games and films
+moves by (Crysis's main and detail bending, GPU Gems 3 ch. 16; SpeedTree's oscillators).
+
+Every branch is a bone: it turns about its joint (its start point) and carries its children
+with it, so the posed tree is the still one with a rotation per branch, applied from the root
+up; no branch gets longer and each joint stays on its parent. Three layers add up:
+
+- main bending: the whole tree leans downwind and sways, a branch turned by the tree's lean
+  times its joint's height over the tree's height, so the bend grows with height and the
+  trunk's foot (the root branch, whose joint is at the ground) never moves;
+- detail bending: each branch sways about its joint, pushed downwind, flapping up and down and,
+  with turbulence, across; its swing is the thickness ratio of a twig to it (the pipe model's:
+  a branch carrying a pipes is a^(1/D) twigs thick), so twigs swing and limbs barely stir, and
+  its pace rises as it thins;
+- leaf flutter: each leaf card twists and flaps about its stalk, fast.
+
+Every oscillator's phase and pace come from its key (hashing.py). Gusts are a few plane waves
+of wind strength over the ground that travel downwind at the wind's speed (frozen turbulence),
+so neighbouring trees feel a gust together and in turn, and no two trees keep step.
+
+Time: a stateless pose at any t has no state to integrate dt x frequency into, so each tree
+runs on a clock of its own, tau(t) = t + CLOCK_GUST * gusts * integral of the gust field at
+the tree from 0 to t, which has a closed form for plane waves. Every oscillator's phase is its
+pace times tau: a gust quickens the whole tree smoothly (d tau / dt stays in [1 - CLOCK_GUST,
+1 + CLOCK_GUST]) and no phase ever jumps, as SpeedTree's dt x frequency integration promises,
+and amplitudes follow the gust's strength, itself smooth over time.
+
+Imports params, hashing, geometry.mesh and model.tree (ROOT_AREA); the stands it rigs come
+from model.stand. Nothing from trace/ or app/.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import mesh as meshing
+from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, branch_keys, hash_uniform,
+                       mix64, tree_keys)
+from ..params import check_real
+from .stand import FLARE_RINGS
+from .tree import ROOT_AREA
+
+MAX_SPEED = 60.0      # m/s: past the strongest gusts measured at the ground
+MAX_TIME = 1e6        # seconds: phases in float64 keep microseconds there
+# How the sway answers the wind's strength s: p / (1 + p), p = (s / REF_SPEED)^2 (the drag
+# grows as s^2; a tree stiffens as it bends, so the bend saturates). Leaves answer s linearly
+# (a leaf flutters in a breeze), p = s / LEAF_SPEED.
+REF_SPEED, LEAF_SPEED = 12.0, 6.0
+TRUNK_LEAN = 0.14     # radians: a tree's lean at the top in the strongest wind
+TRUNK_SWAY = 0.35     # its sway about the lean, a share of the lean
+TREE_HZ, TREE_HEIGHT = 0.3, 12.0   # a tree TREE_HEIGHT tall sways at TREE_HZ, a taller slower
+BRANCH_SWING = 0.18   # radians: a twig's swing about its joint in the strongest wind
+BRANCH_PUSH = 0.5     # the downwind push, a share of the swing
+BRANCH_HZ = 1.8       # a twig's pace; a branch's falls as the root of its thickness ratio
+LEAF_FLUTTER = 0.45   # radians: a leaf's twist about its stalk in the strongest wind
+LEAF_HZ = 3.5
+# Gusts: GUST_WAVES plane waves, GUST_LENGTH[0] to GUST_LENGTH[1] metres long, heading within
+# GUST_SPREAD degrees of downwind; gusts 1 spreads the strength by about e^(+-GUST_RANGE / 2)
+# and the clocks' pace by up to +-CLOCK_GUST.
+GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
+GUST_RANGE, CLOCK_GUST = 2.0, 0.5
+POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
+
+
+@dataclass(frozen=True)
+class Wind:
+    """A wind: `speed` in m/s at the trees, in [0, MAX_SPEED]; `direction` the compass degrees
+    it blows from, as weather reports give it and as the sun's azimuth counts them (0 north,
+    -z; 90 east, +x), in [0, 360]; `gusts` in [0, 1], how much its strength varies over the
+    forest and over time; `turbulence` in [0, 1], how much branches and trees sway across it
+    and leaves flutter, besides along it."""
+
+    speed: float
+    direction: float = 270.0
+    gusts: float = 0.3
+    turbulence: float = 0.3
+
+    def __post_init__(self):
+        for name, lo, hi in (("speed", 0.0, MAX_SPEED), ("direction", 0.0, 360.0),
+                             ("gusts", 0.0, 1.0), ("turbulence", 0.0, 1.0)):
+            object.__setattr__(self, name, check_real(f"wind {name}", getattr(self, name), lo, hi))
+
+    def downwind(self) -> np.ndarray:
+        """The unit horizontal vector the wind blows towards."""
+        a = np.radians(self.direction)
+        return np.array([-np.sin(a), 0.0, np.cos(a)])
+
+
+def check_time(time) -> float:
+    return check_real("time", time, 0.0, MAX_TIME)
+
+
+def osc(phase: np.ndarray) -> np.ndarray:
+    """A smooth wave in [-1, 1] that does not repeat as plainly as a sine: two incommensurate
+    ones, as Crysis sums waves of unrelated periods."""
+    return 0.7 * np.sin(phase) + 0.3 * np.sin(2.31 * phase + 1.7)
+
+
+def response(strength: np.ndarray, ref: float, power: float) -> np.ndarray:
+    p = (strength / ref) ** power
+    return p / (1.0 + p)
+
+
+def rotations(omega: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) (axis times angle), of omega's
+    dtype: Rodrigues' formula, I + a K + b K^2 with K the cross product matrix of omega, in the
+    form that stays exact at angle 0; entry by entry, which numpy runs far faster than stacks
+    of small matrix products."""
+    x, y, z = omega.T
+    theta = np.sqrt(x * x + y * y + z * z)
+    a = np.sinc(theta / np.pi)                       # sin(theta) / theta
+    b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2    # (1 - cos(theta)) / theta^2
+    out = np.empty((len(omega), 3, 3), omega.dtype)
+    w = (x, y, z)
+    for i in range(3):
+        out[:, i, i] = 1.0 - b * (theta * theta - w[i] * w[i])
+        j, k = (i + 1) % 3, (i + 2) % 3
+        # K[i, j] = -w[k], K[j, i] = w[k]; K^2[i, j] = w[i] w[j] off the diagonal.
+        out[:, i, j] = b * w[i] * w[j] - a * w[k]
+        out[:, j, i] = b * w[i] * w[j] + a * w[k]
+    return out
+
+
+def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Points (U, K, 3) through an affine per unit, x' = turn x + offset, float32 (U, 3, 3)
+    and (U, 3): a component at a time over the units' points, which numpy runs several times
+    faster than a stacked product."""
+    points = np.ascontiguousarray(corners.transpose(2, 0, 1))
+    turn, offset = turn.transpose(1, 2, 0), offset.T
+    out = np.empty(points.shape, np.float32)
+    term = np.empty(points.shape[1:], np.float32)
+    for i in range(3):
+        np.multiply(points[0], turn[i, 0][:, None], out=out[i])
+        for j in (1, 2):
+            np.multiply(points[j], turn[i, j][:, None], out=term)
+            out[i] += term
+        out[i] += offset[i][:, None]
+    return out.transpose(1, 2, 0)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What posing a still mesh of unique trees needs, beside it: its branches as bones and,
+    for each leaf card and each band of bark, where it lies in the mesh and which bones move it.
+
+    joint      float64 (B, 3)  a bone's joint: its branch's start, as meshed
+    parent     intp    (B,)    the parent bone, -1 for a tree's root
+    levels     list of intp    the bones by depth, roots first
+    tree       intp    (B,)    the bone's tree (its object in the mesh)
+    lift       float64 (B,)    the joint's height over its tree's base, a share of its height
+    flex       float64 (B,)    a twig's thickness over the branch's, in (0, 1]
+    direction  float64 (B, 3)  the branch's unit direction
+    draws      float64 (B, 4)  its oscillator's uniforms: phase, pace, the across axis's turn
+    base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
+    cards      intp    (C,)    each leaf card's first triangle (its second follows)
+    card_bone  intp    (C,)    the twig it hangs on; `card_draws` float32 (C, 2) its flutter's
+    bands      list of (rows, lo bone, hi bone, segments): per species, each band's first
+               triangle, the bones of its first and second ring, and the rings' segments
+    gusts      float64 (GUST_WAVES, 3)  the gust waves: wave vector (x, z) and phase
+    """
+
+    joint: np.ndarray
+    parent: np.ndarray
+    levels: list
+    tree: np.ndarray
+    lift: np.ndarray
+    flex: np.ndarray
+    direction: np.ndarray
+    draws: np.ndarray
+    base: np.ndarray
+    height: np.ndarray
+    tree_draws: np.ndarray
+    cards: np.ndarray
+    card_bone: np.ndarray
+    card_draws: np.ndarray
+    bands: list
+    gusts: np.ndarray
+
+    @classmethod
+    def of(cls, stands, mesh, seed: int) -> "Rig":
+        """The rig of `mesh`, the still mesh of unique trees (a tree per object, then the
+        ground) that `stands` made with Stand.mesh_parts: an object's leaf cards come first,
+        a twig at a time in Stand.mesh_twigs' order, then its bands in bark_chains' order."""
+        ranges = mesh.object_ranges()
+        n_trees = mesh.n_objects - mesh.ground_objects
+        base, height = np.zeros((n_trees, 3)), np.zeros(n_trees)
+        tree_draws = np.zeros((n_trees, 3))
+        bones, cards, bands = [], [], []
+        offset = 0
+        for stand in stands:
+            b, p = stand.branches, stand.species.params
+            start, length = stand.spans()
+            tree = stand.objects[b.tree]
+            end_y = start[:, 1] + b.direction[:, 1] * length
+            top = np.full(len(stand.keys), -np.inf)
+            np.maximum.at(top, b.tree, end_y)
+            tree_height = np.maximum(top - stand.bases[:, 1], 1e-3)
+            base[stand.objects], height[stand.objects] = stand.bases, tree_height
+            tree_draws[stand.objects] = hash_uniform(
+                branch_keys(stand.keys, np.zeros(len(stand.keys), np.uint64), salt=SALT_WIND), 3)
+            bones.append(dict(
+                joint=start, parent=np.where(b.parent >= 0, b.parent + offset, -1), depth=b.depth,
+                tree=tree, lift=(start[:, 1] - stand.bases[b.tree, 1]) / tree_height[b.tree],
+                flex=np.minimum(1.0, (ROOT_AREA / b.area) ** (1.0 / p.radius_exponent)),
+                direction=b.direction,
+                draws=hash_uniform(branch_keys(stand.keys[b.tree], b.path, salt=SALT_WIND), 4)))
+            # Leaf cards: 2 triangles each, n a twig, from the start of their tree's run.
+            n = p.leaves_per_branch
+            twigs = stand.mesh_twigs() if n else np.zeros(0, np.intp)
+            card_tree = np.repeat(tree[twigs], n)
+            leaf_triangles = 2 * n * np.bincount(tree[twigs], minlength=mesh.n_objects)
+            keys = branch_keys(stand.keys[b.tree[twigs]], b.path[twigs], salt=SALT_WIND_LEAVES)
+            with np.errstate(over="ignore"):
+                leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
+            cards.append((ranges[card_tree] + 2 * _within(card_tree), np.repeat(twigs, n) + offset,
+                          hash_uniform(leaf_keys, 2, np.float32)))
+            # Bands: after the tree's leaves, 2 * segments triangles each. A ring's bone: ring
+            # i closes branch i; a side's first ring is its own; a trunk's foot, its root's.
+            chains = stand.bark_chains(length)
+            ring_bone = np.concatenate((np.arange(len(b)), chains.sides,
+                                        np.tile(chains.roots, FLARE_RINGS + 2))) + offset
+            owner = stand.objects[chains.owner]
+            segments = p.ring_segments
+            rows = ranges[owner] + leaf_triangles[owner] + 2 * segments * _within(owner)
+            bands.append((rows, ring_bone[chains.lo], ring_bone[chains.hi], segments))
+            offset += len(b)
+        joined = {k: np.concatenate([bone[k] for bone in bones]) for k in bones[0]}
+        depth = joined.pop("depth")
+        order = np.argsort(depth, kind="stable")
+        levels = np.split(order, np.cumsum(np.bincount(depth))[:-1])
+        u = hash_uniform(branch_keys(tree_keys(seed, GUST_WAVES), np.zeros(GUST_WAVES, np.uint64),
+                                     salt=SALT_WIND_GUSTS), 3)
+        return cls(levels=levels, base=base, height=height, tree_draws=tree_draws,
+                   cards=np.concatenate([c[0] for c in cards]),
+                   card_bone=np.concatenate([c[1] for c in cards]),
+                   card_draws=np.concatenate([c[2] for c in cards]), bands=bands, gusts=u,
+                   **joined)
+
+    def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
+        """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and
+        phases (K,)."""
+        length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** self.gusts[:, 0]
+        turn = np.radians(GUST_SPREAD) * (2.0 * self.gusts[:, 1] - 1.0)
+        d = wind.downwind()
+        c, s = np.cos(turn), np.sin(turn)
+        heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
+        return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * self.gusts[:, 2]
+
+
+def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarray]:
+    """At each tree's base at `time`: the wind's strength (m/s) and the tree's clock tau.
+
+    The gust field g(x, t) = mean over the waves of sin(k.x - w t + phase), in [-1, 1], with
+    w = speed * (k . downwind): the waves ride the wind. Its integral over time from 0 has the
+    closed form t sin(a - w t / 2) sinc(w t / 2) per wave, a = k.x + phase, which holds at
+    w = 0 too."""
+    k, phase = rig.wave_vectors(wind)
+    omega = wind.speed * (k @ wind.downwind())
+    a = rig.base @ k.T + phase
+    g = np.mean(np.sin(a - omega * time), axis=1)
+    integral = np.mean(time * np.sin(a - 0.5 * omega * time) * np.sinc(omega * time / (2.0 * np.pi)),
+                       axis=1)
+    strength = wind.speed * np.exp(GUST_RANGE * wind.gusts * g)
+    return strength, time + CLOCK_GUST * wind.gusts * integral
+
+
+def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
+    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t."""
+    d = wind.downwind()
+    up = np.array([0.0, 1.0, 0.0])
+    across_wind = np.cross(up, d)   # turning about it tilts the vertical towards downwind
+    td = rig.tree_draws
+    # Main bending: each tree's lean, a rotation vector, its sway along and across the wind.
+    tree_hz = TREE_HZ * np.sqrt(TREE_HEIGHT / rig.height) * (0.85 + 0.3 * td[:, 1])
+    tree_phase = 2.0 * np.pi * (tree_hz * clock + td[:, 0])
+    lean = TRUNK_LEAN * response(strength, REF_SPEED, 2.0)
+    along = lean * (1.0 + TRUNK_SWAY * osc(tree_phase))
+    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * tree_phase + 2.0 * np.pi * td[:, 2])
+    tree_turn = along[:, None] * across_wind + across[:, None] * d
+
+    # Detail bending: about the joint, downwind, up and down, and across.
+    t, dr = rig.tree, rig.draws
+    swing = BRANCH_SWING * rig.flex * response(strength[t], REF_SPEED, 2.0)
+    phase = 2.0 * np.pi * (BRANCH_HZ * np.sqrt(rig.flex) * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
+    push, _ = meshing.unit_rows(np.cross(rig.direction, d))
+    flap, ok = meshing.unit_rows(np.cross(rig.direction, up))
+    flap[~ok] = push[~ok]
+    u, v = meshing.orthonormal_basis(rig.direction)
+    turn = 2.0 * np.pi * dr[:, 2]
+    side = np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v
+    detail = swing[:, None] * (BRANCH_PUSH * (1.0 + 0.5 * osc(phase))[:, None] * push
+                               + osc(phase + 1.9)[:, None] * flap
+                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
+    parent = np.maximum(rig.parent, 0)
+    rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
+    omega = tree_turn[t] * rise[:, None] + np.where(rig.parent[:, None] >= 0, detail, 0.0)
+    local = rotations(omega)
+
+    # Down the levels: a bone turns about its joint, which its parent carries.
+    turned = np.empty_like(local)
+    joint = np.empty_like(rig.joint)
+    roots = rig.levels[0]
+    turned[roots], joint[roots] = local[roots], rig.joint[roots]
+    for rows in rig.levels[1:]:
+        p = rig.parent[rows]
+        turned[rows] = turned[p] @ local[rows]
+        joint[rows] = joint[p] + np.einsum("nij,nj->ni", turned[p], rig.joint[rows] - rig.joint[p])
+    return turned, joint - np.einsum("nij,nj->ni", turned, rig.joint)
+
+
+def pose(mesh, rig: Rig, wind: Wind, time: float):
+    """The still `mesh` of unique trees posed in `wind` at `time` seconds: the same triangles
+    in the same order, moved (the ground stays), the leaves' shading normals turned with them;
+    the bark keeps its still normals (its turns are a few degrees)."""
+    strength, clock = gust_field(rig, wind, time)
+    turned, offset = bone_poses(rig, wind, strength, clock)
+    turned, offset = turned.astype(np.float32), offset.astype(np.float32)
+    still = mesh.triangles
+    triangles = meshing.aligned_empty(still.shape, np.float32)
+    normals = mesh.normals.copy()
+    ranges = mesh.object_ranges()
+    ground = slice(ranges[-1 - mesh.ground_objects], None)
+    triangles[ground] = still[ground]
+    # Flutter's amplitude and pace per card are its tree's; the rest is per card.
+    tree = rig.tree[rig.card_bone]
+    flutter = (LEAF_FLUTTER * (0.5 + wind.turbulence)
+               * response(strength, LEAF_SPEED, 1.0)).astype(np.float32)[tree]
+    leaf_clock = clock[tree]
+
+    def leaves(at: slice):
+        """Each card flaps about its axis across and twists about its blade's, at its stalk
+        (the midpoint of its first triangle's first edge), then moves with its twig; it is
+        laid out again from its stalk and axes, as leaf_cards lays it out."""
+        rows = rig.cards[at]
+        first = still[rows]           # stalk left, stalk right, tip right
+        stalk = 0.5 * (first[:, 0] + first[:, 1])
+        half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
+        across, _ = meshing.unit_rows(half_width)
+        along, _ = meshing.unit_rows(blade)
+        face = meshing.cross_rows(across, along)
+        draws, bone, amplitude = rig.card_draws[at], rig.card_bone[at], flutter[at]
+        # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
+        # enough at any time, and its sines cost half.
+        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * leaf_clock[at] + draws[:, 1]
+        phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+        twist = (amplitude * np.sin(phase))[:, None]
+        flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draws[:, 0]))[:, None]
+        along_f = np.cos(flap) * along + np.sin(flap) * face
+        face_f = np.cos(flap) * face - np.sin(flap) * along
+        across_f = np.cos(twist) * across + np.sin(twist) * face_f
+        turn = turned[bone]
+        along_p = np.einsum("cij,cj->ci", turn, along_f)
+        across_p = np.einsum("cij,cj->ci", turn, across_f)
+        stalk_p = np.einsum("cij,cj->ci", turn, stalk) + offset[bone]
+        length = np.linalg.norm(blade, axis=1)[:, None]
+        width = np.linalg.norm(half_width, axis=1)[:, None]
+        tip = stalk_p + length * along_p
+        wide = width * across_p
+        corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
+                   (1, 1): tip + wide}
+        card = np.empty((len(rows), 2, 3, 3), np.float32)
+        for t in range(2):
+            for c in range(3):
+                card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+        span = rows[:, None] + np.arange(2)
+        triangles[span] = card
+        normals[span] = meshing.card_codes(along_p.T, across_p.T)
+
+    def bark(first, lo, hi, segments, at: slice):
+        """A band's corners on its first ring move with that ring's bone, the others with its
+        second's."""
+        on_hi = np.flatnonzero(np.tile([False, False, True, True, False, True], segments))
+        on_lo = np.setdiff1d(np.arange(6 * segments), on_hi)
+        rows = first[at, None] + np.arange(2 * segments)
+        band = still[rows].reshape(len(rows), -1, 3)                  # (bands, 6 segments, 3)
+        for corners, bones in ((on_hi, hi[at]), (on_lo, lo[at])):
+            band[:, corners] = move(band[:, corners], turned[bones], offset[bones])
+        triangles[rows] = band.reshape(len(rows), 2 * segments, 3, 3)
+
+    # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
+    # the GIL in its loops); each writes rows of its own.
+    jobs = [functools.partial(leaves, at) for at in _batches(len(rig.cards), 2)]
+    jobs += [functools.partial(bark, *band, at) for band in rig.bands
+             for at in _batches(len(band[0]), 2 * band[3])]
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
+        for _ in pool.map(lambda job: job(), jobs):
+            pass
+        spheres = meshing.bounding_spheres(triangles, ranges, pool)
+    return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
+
+
+def _batches(count: int, per_unit: int) -> list[slice]:
+    step = max(1, POSE_BATCH // per_unit)
+    return [slice(a, a + step) for a in range(0, count, step)]
+
+
+def _within(objects: np.ndarray) -> np.ndarray:
+    """Each entry's number among the entries of its object, for objects sorted ascending."""
+    first = np.searchsorted(objects, objects, side="left")
+    return np.arange(len(objects)) - first
