@@ -49,22 +49,32 @@ from .tree import ROOT_AREA
 MAX_SPEED = 60.0      # m/s: past the strongest gusts measured at the ground
 MAX_TIME = 1e6        # seconds: phases in float64 keep microseconds there
 # How the sway answers the wind's strength s: p / (1 + p), p = (s / REF_SPEED)^2 (the drag
-# grows as s^2; a tree stiffens as it bends, so the bend saturates). Leaves answer s linearly
-# (a leaf flutters in a breeze), p = s / LEAF_SPEED.
+# grows as s^2; a tree stiffens as it bends, so the bend saturates). Leaves answer sooner
+# (a leaf flutters in a breeze): p = (s / LEAF_SPEED)^2.
 REF_SPEED, LEAF_SPEED = 12.0, 6.0
-TRUNK_LEAN = 0.14     # radians: a tree's lean at the top in the strongest wind
+TRUNK_LEAN = 0.25     # radians: a tree's lean at the top in the strongest wind
 TRUNK_SWAY = 0.35     # its sway about the lean, a share of the lean
 TREE_HZ, TREE_HEIGHT = 0.3, 12.0   # a tree TREE_HEIGHT tall sways at TREE_HZ, a taller slower
-BRANCH_SWING = 0.18   # radians: a twig's swing about its joint in the strongest wind
-BRANCH_PUSH = 0.5     # the downwind push, a share of the swing
-BRANCH_HZ = 1.8       # a twig's pace; a branch's falls as the root of its thickness ratio
-LEAF_FLUTTER = 0.45   # radians: a leaf's twist about its stalk in the strongest wind
+# Radians: how far a twig's tip swings, all its joints together, in the strongest wind. A
+# branch swings about its joint by this times how much more flex it has than its parent, so
+# the swings along a chain add up to this at most: a thin branch on a thick limb swings at
+# its joint, a fork of two alike barely.
+BRANCH_SWING = 0.2
+BRANCH_PUSH = 1.0     # the downwind push, a share of the swing
+# A branch's pace: BRANCH_HZ for one that reaches BRANCH_REACH metres from its joint to its
+# farthest tip, slower as the root of a longer reach (a long limb swings slowly; the pace of
+# a cantilever falls with its length), never slower than its tree's.
+BRANCH_HZ, BRANCH_REACH = 1.8, 1.0
+# A leaf card's twist about its stalk in the strongest wind: LEAF_FLUTTER radians, or less
+# for a long card (a spray or a twig's mosaic), whose tip then moves LEAF_REACH metres.
+LEAF_FLUTTER, LEAF_REACH = 0.35, 0.06
 LEAF_HZ = 3.5
 # Gusts: GUST_WAVES plane waves, GUST_LENGTH[0] to GUST_LENGTH[1] metres long, heading within
-# GUST_SPREAD degrees of downwind; gusts 1 spreads the strength by about e^(+-GUST_RANGE / 2)
-# and the clocks' pace by up to +-CLOCK_GUST.
+# GUST_SPREAD degrees of downwind; at gusts 1 the strength is the speed times 1 + g, g the
+# waves' mean in [-1, 1] (about +-0.25 mostly, a gust of 1.75 times the mean at most), and
+# the clocks' pace 1 + CLOCK_GUST g.
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
-GUST_RANGE, CLOCK_GUST = 2.0, 0.5
+CLOCK_GUST = 0.5
 POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
 
 
@@ -155,6 +165,7 @@ class Rig:
     tree       intp    (B,)    the bone's tree (its object in the mesh)
     lift       float64 (B,)    the joint's height over its tree's base, a share of its height
     flex       float64 (B,)    a twig's thickness over the branch's, in (0, 1]
+    reach      float64 (B,)    the length of the longest way from its joint to a tip
     direction  float64 (B, 3)  the branch's unit direction
     draws      float64 (B, 4)  its oscillator's uniforms: phase, pace, the across axis's turn
     base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
@@ -171,6 +182,7 @@ class Rig:
     tree: np.ndarray
     lift: np.ndarray
     flex: np.ndarray
+    reach: np.ndarray
     direction: np.ndarray
     draws: np.ndarray
     base: np.ndarray
@@ -208,7 +220,7 @@ class Rig:
                 joint=start, parent=np.where(b.parent >= 0, b.parent + offset, -1), depth=b.depth,
                 tree=tree, lift=(start[:, 1] - stand.bases[b.tree, 1]) / tree_height[b.tree],
                 flex=np.minimum(1.0, (ROOT_AREA / b.area) ** (1.0 / p.radius_exponent)),
-                direction=b.direction,
+                direction=b.direction, length=length,
                 draws=hash_uniform(branch_keys(stand.keys[b.tree], b.path, salt=SALT_WIND), 4)))
             # Leaf cards: 2 triangles each, n a twig, from the start of their tree's run.
             n = p.leaves_per_branch
@@ -231,12 +243,17 @@ class Rig:
             bands.append((rows, ring_bone[chains.lo], ring_bone[chains.hi], segments))
             offset += len(b)
         joined = {k: np.concatenate([bone[k] for bone in bones]) for k in bones[0]}
-        depth = joined.pop("depth")
+        depth, length = joined.pop("depth"), joined.pop("length")
         order = np.argsort(depth, kind="stable")
         levels = np.split(order, np.cumsum(np.bincount(depth))[:-1])
+        reach, farthest = np.zeros(len(depth)), np.zeros(len(depth))
+        for rows in reversed(levels):           # tips first: each bone's reach before its parent's
+            reach[rows] = length[rows] + farthest[rows]
+            p = joined["parent"][rows]
+            np.maximum.at(farthest, p[p >= 0], reach[rows][p >= 0])
         u = hash_uniform(branch_keys(tree_keys(seed, GUST_WAVES), np.zeros(GUST_WAVES, np.uint64),
                                      salt=SALT_WIND_GUSTS), 3)
-        return cls(levels=levels, base=base, height=height, tree_draws=tree_draws,
+        return cls(levels=levels, reach=reach, base=base, height=height, tree_draws=tree_draws,
                    cards=np.concatenate([c[0] for c in cards]),
                    card_bone=np.concatenate([c[1] for c in cards]),
                    card_draws=np.concatenate([c[2] for c in cards]), bands=bands, gusts=u,
@@ -266,7 +283,7 @@ def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarra
     g = np.mean(np.sin(a - omega * time), axis=1)
     integral = np.mean(time * np.sin(a - 0.5 * omega * time) * np.sinc(omega * time / (2.0 * np.pi)),
                        axis=1)
-    strength = wind.speed * np.exp(GUST_RANGE * wind.gusts * g)
+    strength = wind.speed * (1.0 + wind.gusts * g)
     return strength, time + CLOCK_GUST * wind.gusts * integral
 
 
@@ -286,8 +303,11 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
 
     # Detail bending: about the joint, downwind, up and down, and across.
     t, dr = rig.tree, rig.draws
-    swing = BRANCH_SWING * rig.flex * response(strength[t], REF_SPEED, 2.0)
-    phase = 2.0 * np.pi * (BRANCH_HZ * np.sqrt(rig.flex) * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
+    parent = np.maximum(rig.parent, 0)
+    compliance = np.where(rig.parent >= 0, np.maximum(rig.flex - rig.flex[parent], 0.0), 0.0)
+    swing = BRANCH_SWING * compliance * response(strength[t], REF_SPEED, 2.0)
+    hz = np.maximum(BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(rig.reach, 1e-3)), tree_hz[t])
+    phase = 2.0 * np.pi * (hz * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
     push, _ = meshing.unit_rows(np.cross(rig.direction, d))
     flap, ok = meshing.unit_rows(np.cross(rig.direction, up))
     flap[~ok] = push[~ok]
@@ -297,9 +317,8 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
     detail = swing[:, None] * (BRANCH_PUSH * (1.0 + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
                                + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
-    parent = np.maximum(rig.parent, 0)
     rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
-    omega = tree_turn[t] * rise[:, None] + np.where(rig.parent[:, None] >= 0, detail, 0.0)
+    omega = tree_turn[t] * rise[:, None] + detail
     local = rotations(omega)
 
     # Down the levels: a bone turns about its joint, which its parent carries.
@@ -329,8 +348,7 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     triangles[ground] = still[ground]
     # Flutter's amplitude and pace per card are its tree's; the rest is per card.
     tree = rig.tree[rig.card_bone]
-    flutter = (LEAF_FLUTTER * (0.5 + wind.turbulence)
-               * response(strength, LEAF_SPEED, 1.0)).astype(np.float32)[tree]
+    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)[tree]
     leaf_clock = clock[tree]
 
     def leaves(at: slice):
@@ -344,7 +362,9 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         across, _ = meshing.unit_rows(half_width)
         along, _ = meshing.unit_rows(blade)
         face = meshing.cross_rows(across, along)
-        draws, bone, amplitude = rig.card_draws[at], rig.card_bone[at], flutter[at]
+        length = np.linalg.norm(blade, axis=1)
+        amplitude = flutter[at] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
+        draws, bone = rig.card_draws[at], rig.card_bone[at]
         # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
         # enough at any time, and its sines cost half.
         turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * leaf_clock[at] + draws[:, 1]
@@ -358,9 +378,8 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         along_p = np.einsum("cij,cj->ci", turn, along_f)
         across_p = np.einsum("cij,cj->ci", turn, across_f)
         stalk_p = np.einsum("cij,cj->ci", turn, stalk) + offset[bone]
-        length = np.linalg.norm(blade, axis=1)[:, None]
         width = np.linalg.norm(half_width, axis=1)[:, None]
-        tip = stalk_p + length * along_p
+        tip = stalk_p + length[:, None] * along_p
         wide = width * across_p
         corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
                    (1, 1): tip + wide}
