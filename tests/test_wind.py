@@ -75,7 +75,8 @@ def test_branches_and_leaves_keep_their_lengths(forest, still):
     rig = Rig.of(forest.stands, still, forest.seed)
     posed = forest.to_mesh(wind=Wind(30.0, gusts=1.0, turbulence=1.0), time=2.0)
     moved = False
-    for first, _, _, segments in rig.bands:
+    for bark in rig.bark:
+        first, segments = bark.first, bark.segments
         on_hi = np.tile([False, False, True, True, False, True], segments)
         rows = first[:, None] + np.arange(2 * segments)
 

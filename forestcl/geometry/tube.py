@@ -40,6 +40,30 @@ def transport(u: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
     return unit_rows(u)[0]
 
 
+def band_steps(segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """A band's corners, triangle by triangle, as (2, 6 segments) half segments from angle 0
+    of each corner's ring before the modulo (2 * vertex + its parity), for a first ring not
+    turned and turned, and which corners lie on the second ring (6 segments,): the second's
+    vertex j + turn lies between the first's j and j + 1."""
+    j = np.arange(segments)
+    step = np.array([[np.stack([j, j + 1, j + turn], -1),
+                      np.stack([j + turn, j + 1, j + 1 + turn], -1)]
+                     for turn in (0, 1)]).transpose(0, 2, 1, 3).reshape(2, -1)
+    return step, np.tile([False, False, True, True, False, True], segments)
+
+
+def band_corners(parity: np.ndarray, lo_first: np.ndarray, hi_first: np.ndarray,
+                 segments: int) -> np.ndarray:
+    """Which vertex each corner of n bands takes, intp (n, 6 segments), from each band's first
+    ring's parity and the numbers of its first and second ring's vertex 0 among the
+    vertices. A band's corners in a row of their own: numpy runs those rows faster than rows
+    of 3."""
+    step, on_hi = band_steps(segments)
+    at = (step % segments)[parity]
+    at += np.where(on_hi, hi_first[:, None], lo_first[:, None])
+    return at
+
+
 @dataclass(frozen=True)
 class Rings:
     """Rings of tubes, one row each.
@@ -139,19 +163,8 @@ class Rings:
         ring, so no triangle spans the seam backwards."""
         row, points, codes = vertices
         segments = points.shape[1]
-        j = np.arange(segments)
-        # Which vertex each corner of a band takes, (2, segments * 2 * 3), for lo not turned
-        # and turned: hi's vertex j + turn lies between lo's j and j + 1; before the modulo,
-        # the half segments from angle 0 of the corner's ring are 2 * vertex + its parity.
-        step = np.array([[np.stack([j, j + 1, j + turn], -1),
-                          np.stack([j + turn, j + 1, j + 1 + turn], -1)]
-                         for turn in (0, 1)]).transpose(0, 2, 1, 3).reshape(2, -1)
-        slot = step % segments
-        on_hi = np.tile([False, False, True, True, False, True], segments)
-        # A band's corners in a row of their own: numpy runs those rows faster than rows of 3.
-        at = slot[self.parity[lo]]
-        at += np.where(on_hi, (row[hi] * segments)[:, None], (row[lo] * segments)[:, None])
-        at = at.ravel()
+        step, on_hi = band_steps(segments)
+        at = band_corners(self.parity[lo], row[lo] * segments, row[hi] * segments, segments).ravel()
         np.take(points.reshape(-1, 3), at, axis=0, out=triangles.reshape(-1, 3), mode="clip")
         np.take(codes.ravel(), at, out=normals.reshape(-1), mode="clip")
         if uvs is not None:

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import mesh as meshing
+from ..geometry.tube import band_corners
 from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, branch_keys, hash_uniform,
                        mix64, tree_keys)
 from ..params import check_real
@@ -137,6 +138,15 @@ def rotations(omega: np.ndarray) -> np.ndarray:
     return out
 
 
+def times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row by row, matrices (n, 3, 3) times matrices (n, 3, 3), or times vectors (n, 3): a
+    column of a at a time, which numpy runs several times faster than a stacked product."""
+    if b.ndim == 2:
+        return a[:, :, 0] * b[:, None, 0] + a[:, :, 1] * b[:, None, 1] + a[:, :, 2] * b[:, None, 2]
+    return (a[:, :, 0, None] * b[:, None, 0] + a[:, :, 1, None] * b[:, None, 1]
+            + a[:, :, 2, None] * b[:, None, 2])
+
+
 def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """Points (U, K, 3) through an affine per unit, x' = turn x + offset, float32 (U, 3, 3)
     and (U, 3): a component at a time over the units' points, which numpy runs several times
@@ -152,6 +162,49 @@ def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarra
             out[i] += term
         out[i] += offset[i][:, None]
     return out.transpose(1, 2, 0)
+
+
+@dataclass(frozen=True)
+class Bark:
+    """A stand's bark in a still mesh, for posing: its rings' vertices each move with their
+    ring's bone (ring i closes branch i; a side's first ring is its side's; a trunk's foot
+    rings are its root's), and the bands are laid out again from them, as Rings.bands lays
+    them out, so a ring shared by two bands stays one.
+
+    first     intp (n,)   each band's first triangle; 2 * segments follow
+    parity    int8 (n,)   its first ring's parity (Rings)
+    lo, hi    intp (n,)   the number of its first and second ring's vertex 0
+    corner    intp (V,)   each vertex's place among the mesh's corners (triangle * 3 + corner)
+    bone      intp (R,)   each ring's bone, a ring's `segments` vertices in a run
+    """
+
+    first: np.ndarray
+    parity: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    corner: np.ndarray
+    bone: np.ndarray
+    segments: int
+
+    @classmethod
+    def of(cls, stand, start, length, ranges, leaf_triangles, offset: int) -> "Bark":
+        """`stand`'s bark, whose bands follow each tree's `leaf_triangles` in its object's run
+        of `ranges`; its bones are numbered from `offset`."""
+        chains = stand.bark_chains(length)
+        rings = stand.bark_rings(chains, start, length)
+        segments = stand.species.params.ring_segments
+        owner = stand.objects[chains.owner]
+        first = ranges[owner] + leaf_triangles[owner] + 2 * segments * _within(owner)
+        used = np.zeros(len(chains.prev), bool)
+        used[chains.lo] = used[chains.hi] = True
+        row = np.cumsum(used) - 1
+        parity = rings.parity[chains.lo]
+        lo, hi = row[chains.lo] * segments, row[chains.hi] * segments
+        corner = np.empty(int(used.sum()) * segments, np.intp)
+        corner[band_corners(parity, lo, hi, segments)] = 3 * first[:, None] + np.arange(6 * segments)
+        ring_bone = np.concatenate((np.arange(len(stand.branches)), chains.sides,
+                                    np.tile(chains.roots, FLARE_RINGS + 2))) + offset
+        return cls(first, parity, lo, hi, corner, ring_bone[used], segments)
 
 
 @dataclass(frozen=True)
@@ -171,8 +224,7 @@ class Rig:
     base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
     cards      intp    (C,)    each leaf card's first triangle (its second follows)
     card_bone  intp    (C,)    the twig it hangs on; `card_draws` float32 (C, 2) its flutter's
-    bands      list of (rows, lo bone, hi bone, segments): per species, each band's first
-               triangle, the bones of its first and second ring, and the rings' segments
+    bark       list of Bark, a species' each
     gusts      float64 (GUST_WAVES, 3)  the gust waves: wave vector (x, z) and phase
     """
 
@@ -191,7 +243,7 @@ class Rig:
     cards: np.ndarray
     card_bone: np.ndarray
     card_draws: np.ndarray
-    bands: list
+    bark: list
     gusts: np.ndarray
 
     @classmethod
@@ -232,15 +284,8 @@ class Rig:
                 leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
             cards.append((ranges[card_tree] + 2 * _within(card_tree), np.repeat(twigs, n) + offset,
                           hash_uniform(leaf_keys, 2, np.float32)))
-            # Bands: after the tree's leaves, 2 * segments triangles each. A ring's bone: ring
-            # i closes branch i; a side's first ring is its own; a trunk's foot, its root's.
-            chains = stand.bark_chains(length)
-            ring_bone = np.concatenate((np.arange(len(b)), chains.sides,
-                                        np.tile(chains.roots, FLARE_RINGS + 2))) + offset
-            owner = stand.objects[chains.owner]
-            segments = p.ring_segments
-            rows = ranges[owner] + leaf_triangles[owner] + 2 * segments * _within(owner)
-            bands.append((rows, ring_bone[chains.lo], ring_bone[chains.hi], segments))
+            # Bands: after the tree's leaves, 2 * segments triangles each.
+            bands.append(Bark.of(stand, start, length, ranges, leaf_triangles, offset))
             offset += len(b)
         joined = {k: np.concatenate([bone[k] for bone in bones]) for k in bones[0]}
         depth, length = joined.pop("depth"), joined.pop("length")
@@ -256,7 +301,7 @@ class Rig:
         return cls(levels=levels, reach=reach, base=base, height=height, tree_draws=tree_draws,
                    cards=np.concatenate([c[0] for c in cards]),
                    card_bone=np.concatenate([c[1] for c in cards]),
-                   card_draws=np.concatenate([c[2] for c in cards]), bands=bands, gusts=u,
+                   card_draws=np.concatenate([c[2] for c in cards]), bark=bands, gusts=u,
                    **joined)
 
     def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
@@ -328,9 +373,9 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
     turned[roots], joint[roots] = local[roots], rig.joint[roots]
     for rows in rig.levels[1:]:
         p = rig.parent[rows]
-        turned[rows] = turned[p] @ local[rows]
-        joint[rows] = joint[p] + np.einsum("nij,nj->ni", turned[p], rig.joint[rows] - rig.joint[p])
-    return turned, joint - np.einsum("nij,nj->ni", turned, rig.joint)
+        turned[rows] = times(turned[p], local[rows])
+        joint[rows] = joint[p] + times(turned[p], rig.joint[rows] - rig.joint[p])
+    return turned, joint - times(turned, rig.joint)
 
 
 def pose(mesh, rig: Rig, wind: Wind, time: float):
@@ -375,9 +420,8 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         face_f = np.cos(flap) * face - np.sin(flap) * along
         across_f = np.cos(twist) * across + np.sin(twist) * face_f
         turn = turned[bone]
-        along_p = np.einsum("cij,cj->ci", turn, along_f)
-        across_p = np.einsum("cij,cj->ci", turn, across_f)
-        stalk_p = np.einsum("cij,cj->ci", turn, stalk) + offset[bone]
+        along_p, across_p = times(turn, along_f), times(turn, across_f)
+        stalk_p = times(turn, stalk) + offset[bone]
         width = np.linalg.norm(half_width, axis=1)[:, None]
         tip = stalk_p + length[:, None] * along_p
         wide = width * across_p
@@ -391,25 +435,30 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         triangles[span] = card
         normals[span] = meshing.card_codes(along_p.T, across_p.T)
 
-    def bark(first, lo, hi, segments, at: slice):
-        """A band's corners on its first ring move with that ring's bone, the others with its
-        second's."""
-        on_hi = np.flatnonzero(np.tile([False, False, True, True, False, True], segments))
-        on_lo = np.setdiff1d(np.arange(6 * segments), on_hi)
-        rows = first[at, None] + np.arange(2 * segments)
-        band = still[rows].reshape(len(rows), -1, 3)                  # (bands, 6 segments, 3)
-        for corners, bones in ((on_hi, hi[at]), (on_lo, lo[at])):
-            band[:, corners] = move(band[:, corners], turned[bones], offset[bones])
-        triangles[rows] = band.reshape(len(rows), 2 * segments, 3, 3)
+    # Bark: each ring's vertices move with its bone, then the bands take theirs.
+    rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
+
+    def ring_vertices(bark: Bark, out: np.ndarray, at: slice):
+        vertices = still.reshape(-1, 3)[bark.corner.reshape(-1, bark.segments)[at]]
+        out.reshape(-1, bark.segments, 3)[at] = move(vertices, turned[bark.bone[at]],
+                                                     offset[bark.bone[at]])
+
+    def bands(bark: Bark, vertices: np.ndarray, at: slice):
+        corners = band_corners(bark.parity[at], bark.lo[at], bark.hi[at], bark.segments)
+        rows = bark.first[at, None] + np.arange(2 * bark.segments)
+        triangles[rows] = vertices[corners].reshape(rows.shape + (3, 3))
 
     # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
     # the GIL in its loops); each writes rows of its own.
     jobs = [functools.partial(leaves, at) for at in _batches(len(rig.cards), 2)]
-    jobs += [functools.partial(bark, *band, at) for band in rig.bands
-             for at in _batches(len(band[0]), 2 * band[3])]
+    jobs += [functools.partial(ring_vertices, bark, out, at) for bark, out in zip(rig.bark, rings)
+             for at in _batches(len(bark.bone), bark.segments)]
+    later = [functools.partial(bands, bark, out, at) for bark, out in zip(rig.bark, rings)
+             for at in _batches(len(bark.first), 2 * bark.segments)]
     with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
-        for _ in pool.map(lambda job: job(), jobs):
-            pass
+        for batch in (jobs, later):     # the rings' vertices before the bands that take them
+            for _ in pool.map(lambda job: job(), batch):
+                pass
         spheres = meshing.bounding_spheres(triangles, ranges, pool)
     return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
 
