@@ -91,7 +91,8 @@ def test_branches_and_leaves_keep_their_lengths(forest, still):
         np.testing.assert_array_less(np.abs(now[long] / was[long] - 1.0), 1e-3)
         moved |= bool(np.abs(posed.triangles[rows] - still.triangles[rows]).max() > 0.1)
     assert moved
-    card = lambda mesh: mesh.triangles[rig.cards].astype(np.float64)    # stalk l, stalk r, tip r
+    cards = np.concatenate([leaves.cards().ravel() for leaves in rig.leaves])
+    card = lambda mesh: mesh.triangles[cards].astype(np.float64)    # stalk l, stalk r, tip r
     for a, b in ((0, 1), (1, 2), (0, 2)):
         was = np.linalg.norm(card(still)[:, a] - card(still)[:, b], axis=1)
         now = np.linalg.norm(card(posed)[:, a] - card(posed)[:, b], axis=1)

@@ -139,12 +139,13 @@ def rotations(omega: np.ndarray) -> np.ndarray:
 
 
 def times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row by row, matrices (n, 3, 3) times matrices (n, 3, 3), or times vectors (n, 3): a
-    column of a at a time, which numpy runs several times faster than a stacked product."""
-    if b.ndim == 2:
-        return a[:, :, 0] * b[:, None, 0] + a[:, :, 1] * b[:, None, 1] + a[:, :, 2] * b[:, None, 2]
-    return (a[:, :, 0, None] * b[:, None, 0] + a[:, :, 1, None] * b[:, None, 1]
-            + a[:, :, 2, None] * b[:, None, 2])
+    """Matrices (..., 3, 3) times matrices (..., 3, 3), or times vectors (..., 3), broadcast
+    over the leading axes: a column of a at a time, which numpy runs several times faster
+    than a stacked product."""
+    if b.ndim == a.ndim - 1:
+        return a[..., 0] * b[..., None, 0] + a[..., 1] * b[..., None, 1] + a[..., 2] * b[..., None, 2]
+    return (a[..., 0, None] * b[..., None, 0, :] + a[..., 1, None] * b[..., None, 1, :]
+            + a[..., 2, None] * b[..., None, 2, :])
 
 
 def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -162,6 +163,25 @@ def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarra
             out[i] += term
         out[i] += offset[i][:, None]
     return out.transpose(1, 2, 0)
+
+
+@dataclass(frozen=True)
+class Leaves:
+    """A stand's leaf cards in a still mesh, for posing, by twig: a twig's `n` cards lie one
+    after another, 2 triangles each.
+
+    first   intp    (T,)       each twig's first card's first triangle
+    bone    intp    (T,)       the twig's bone
+    draws   float32 (T, n, 2)  each card's flutter's uniforms: pace, phase
+    """
+
+    first: np.ndarray
+    bone: np.ndarray
+    draws: np.ndarray
+
+    def cards(self) -> np.ndarray:
+        """intp (T, n): each card's first triangle."""
+        return self.first[:, None] + 2 * np.arange(self.draws.shape[1])
 
 
 @dataclass(frozen=True)
@@ -222,8 +242,7 @@ class Rig:
     direction  float64 (B, 3)  the branch's unit direction
     draws      float64 (B, 4)  its oscillator's uniforms: phase, pace, the across axis's turn
     base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
-    cards      intp    (C,)    each leaf card's first triangle (its second follows)
-    card_bone  intp    (C,)    the twig it hangs on; `card_draws` float32 (C, 2) its flutter's
+    leaves     list of Leaves, a species' each
     bark       list of Bark, a species' each
     gusts      float64 (GUST_WAVES, 3)  the gust waves: wave vector (x, z) and phase
     """
@@ -240,9 +259,7 @@ class Rig:
     base: np.ndarray
     height: np.ndarray
     tree_draws: np.ndarray
-    cards: np.ndarray
-    card_bone: np.ndarray
-    card_draws: np.ndarray
+    leaves: list
     bark: list
     gusts: np.ndarray
 
@@ -255,7 +272,7 @@ class Rig:
         n_trees = mesh.n_objects - mesh.ground_objects
         base, height = np.zeros((n_trees, 3)), np.zeros(n_trees)
         tree_draws = np.zeros((n_trees, 3))
-        bones, cards, bands = [], [], []
+        bones, leaves, bands = [], [], []
         offset = 0
         for stand in stands:
             b, p = stand.branches, stand.species.params
@@ -277,13 +294,12 @@ class Rig:
             # Leaf cards: 2 triangles each, n a twig, from the start of their tree's run.
             n = p.leaves_per_branch
             twigs = stand.mesh_twigs() if n else np.zeros(0, np.intp)
-            card_tree = np.repeat(tree[twigs], n)
             leaf_triangles = 2 * n * np.bincount(tree[twigs], minlength=mesh.n_objects)
             keys = branch_keys(stand.keys[b.tree[twigs]], b.path[twigs], salt=SALT_WIND_LEAVES)
             with np.errstate(over="ignore"):
                 leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-            cards.append((ranges[card_tree] + 2 * _within(card_tree), np.repeat(twigs, n) + offset,
-                          hash_uniform(leaf_keys, 2, np.float32)))
+            leaves.append(Leaves(ranges[tree[twigs]] + 2 * n * _within(tree[twigs]), twigs + offset,
+                                 hash_uniform(leaf_keys, 2, np.float32).reshape(len(twigs), n, 2)))
             # Bands: after the tree's leaves, 2 * segments triangles each.
             bands.append(Bark.of(stand, start, length, ranges, leaf_triangles, offset))
             offset += len(b)
@@ -299,9 +315,7 @@ class Rig:
         u = hash_uniform(branch_keys(tree_keys(seed, GUST_WAVES), np.zeros(GUST_WAVES, np.uint64),
                                      salt=SALT_WIND_GUSTS), 3)
         return cls(levels=levels, reach=reach, base=base, height=height, tree_draws=tree_draws,
-                   cards=np.concatenate([c[0] for c in cards]),
-                   card_bone=np.concatenate([c[1] for c in cards]),
-                   card_draws=np.concatenate([c[2] for c in cards]), bark=bands, gusts=u,
+                   leaves=leaves, bark=bands, gusts=u,
                    **joined)
 
     def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
@@ -391,16 +405,17 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     ranges = mesh.object_ranges()
     ground = slice(ranges[-1 - mesh.ground_objects], None)
     triangles[ground] = still[ground]
-    # Flutter's amplitude and pace per card are its tree's; the rest is per card.
-    tree = rig.tree[rig.card_bone]
-    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)[tree]
-    leaf_clock = clock[tree]
+    # Flutter's amplitude and pace are the tree's.
+    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
 
-    def leaves(at: slice):
+    def leaves(group: Leaves, at: slice):
         """Each card flaps about its axis across and twists about its blade's, at its stalk
         (the midpoint of its first triangle's first edge), then moves with its twig; it is
-        laid out again from its stalk and axes, as leaf_cards lays it out."""
-        rows = rig.cards[at]
+        laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
+        numpy runs rows of twigs by cards slower."""
+        rows = group.cards()[at].ravel()
+        bone = np.repeat(group.bone[at], group.draws.shape[1])
+        draws = group.draws[at].reshape(-1, 2)
         first = still[rows]           # stalk left, stalk right, tip right
         stalk = 0.5 * (first[:, 0] + first[:, 1])
         half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
@@ -408,11 +423,11 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         along, _ = meshing.unit_rows(blade)
         face = meshing.cross_rows(across, along)
         length = np.linalg.norm(blade, axis=1)
-        amplitude = flutter[at] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
-        draws, bone = rig.card_draws[at], rig.card_bone[at]
+        tree = rig.tree[bone]
+        amplitude = flutter[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
         # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
         # enough at any time, and its sines cost half.
-        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * leaf_clock[at] + draws[:, 1]
+        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
         phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
         twist = (amplitude * np.sin(phase))[:, None]
         flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draws[:, 0]))[:, None]
@@ -450,7 +465,8 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
 
     # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
     # the GIL in its loops); each writes rows of its own.
-    jobs = [functools.partial(leaves, at) for at in _batches(len(rig.cards), 2)]
+    jobs = [functools.partial(leaves, group, at) for group in rig.leaves
+            for at in _batches(len(group.first), 2 * group.draws.shape[1])]
     jobs += [functools.partial(ring_vertices, bark, out, at) for bark, out in zip(rig.bark, rings)
              for at in _batches(len(bark.bone), bark.segments)]
     later = [functools.partial(bands, bark, out, at) for bark, out in zip(rig.bark, rings)
