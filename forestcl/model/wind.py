@@ -52,8 +52,8 @@ MAX_TIME = 1e6        # seconds: phases in float64 keep microseconds there
 # How the sway answers the wind's strength s: p / (1 + p), p = (s / REF_SPEED)^2 (the drag
 # grows as s^2; a tree stiffens as it bends, so the bend saturates). Leaves answer sooner
 # (a leaf flutters in a breeze): p = (s / LEAF_SPEED)^2.
-REF_SPEED, LEAF_SPEED = 12.0, 6.0
-TRUNK_LEAN = 0.25     # radians: a tree's lean at the top in the strongest wind
+REF_SPEED, LEAF_SPEED = 18.0, 6.0
+TRUNK_LEAN = 0.3      # radians: a tree's lean at the top in the strongest wind
 TRUNK_SWAY = 0.35     # its sway about the lean, a share of the lean
 TREE_HZ, TREE_HEIGHT = 0.3, 12.0   # a tree TREE_HEIGHT tall sways at TREE_HZ, a taller slower
 # Radians: how far a twig's tip swings, all its joints together, in the strongest wind. A
