@@ -9,9 +9,11 @@ up; no branch gets longer and each joint stays on its parent. Three layers add u
   times its joint's height over the tree's height, so the bend grows with height and the
   trunk's foot (the root branch, whose joint is at the ground) never moves;
 - detail bending: each branch sways about its joint, pushed downwind, flapping up and down and,
-  with turbulence, across; its swing is the thickness ratio of a twig to it (the pipe model's:
-  a branch carrying a pipes is a^(1/D) twigs thick), so twigs swing and limbs barely stir, and
-  its pace rises as it thins;
+  with turbulence, across; its stiffness follows its pipe-model thickness: its flex is a
+  twig's thickness over its own (a branch carrying a pipes is a^(1/D) twigs thick), and it
+  swings by the flex it has beyond its parent's, so a thin branch on a thick limb swings at
+  its joint and a chain's swings add up to a bounded whole; its pace falls with the length it
+  reaches to its farthest tip, as a cantilever's does;
 - leaf flutter: each leaf card twists and flaps about its stalk, fast.
 
 Every oscillator's phase and pace come from its key (hashing.py). Gusts are a few plane waves
@@ -25,8 +27,11 @@ pace times tau: a gust quickens the whole tree smoothly (d tau / dt stays in [1 
 1 + CLOCK_GUST]) and no phase ever jumps, as SpeedTree's dt x frequency integration promises,
 and amplitudes follow the gust's strength, itself smooth over time.
 
-Imports params, hashing, geometry.mesh and model.tree (ROOT_AREA); the stands it rigs come
-from model.stand. Nothing from trace/ or app/.
+The rig (Rig, Leaves, Bark) is what posing needs beside the still mesh, which stays as it is:
+the bones, and where each leaf card and each ring's vertex lies in the mesh.
+
+Imports params, hashing, geometry.mesh, geometry.tube (band_corners), model.stand
+(FLARE_RINGS; the stands it rigs) and model.tree (ROOT_AREA); nothing from trace/ or app/.
 """
 
 from __future__ import annotations
@@ -72,7 +77,7 @@ LEAF_FLUTTER, LEAF_REACH = 0.35, 0.06
 LEAF_HZ = 3.5
 # Gusts: GUST_WAVES plane waves, GUST_LENGTH[0] to GUST_LENGTH[1] metres long, heading within
 # GUST_SPREAD degrees of downwind; at gusts 1 the strength is the speed times 1 + g, g the
-# waves' mean in [-1, 1] (about +-0.25 mostly, a gust of 1.75 times the mean at most), and
+# waves' mean in [-1, 1] (mostly within +-0.25, twice the mean at most), and
 # the clocks' pace 1 + CLOCK_GUST g.
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
 CLOCK_GUST = 0.5
