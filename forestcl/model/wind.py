@@ -418,8 +418,9 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         (the midpoint of its first triangle's first edge), then moves with its twig; it is
         laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
         numpy runs rows of twigs by cards slower."""
-        rows = group.cards()[at].ravel()
-        bone = np.repeat(group.bone[at], group.draws.shape[1])
+        n = group.draws.shape[1]
+        rows = (group.first[at, None] + 2 * np.arange(n)).ravel()
+        bone = np.repeat(group.bone[at], n)
         draws = group.draws[at].reshape(-1, 2)
         first = still[rows]           # stalk left, stalk right, tip right
         stalk = 0.5 * (first[:, 0] + first[:, 1])
