@@ -7,7 +7,7 @@ import pytest
 
 import forestcl
 from forestcl import LEAF, Wind
-from forestcl.model.wind import Rig
+from forestcl.model.wind import VARIANTS, Rig
 
 FPS = 24.0
 
@@ -161,9 +161,43 @@ def test_bad_times_and_forests_are_named(forest):
         forest.to_mesh(wind=Wind(5.0), time=-1.0)
     with pytest.raises(ValueError, match=r"wind must be a Wind .* got 'strong'"):
         forest.to_mesh(wind="strong")
-    instanced = forestcl.Forest.generate(4, seed=1, prototypes=2, iterations=30)
-    with pytest.raises(ValueError, match="unique trees"):
-        instanced.to_mesh(wind=Wind(5.0))
+    covered = forestcl.Forest.generate(4, bounds=((-10, -10), (10, 10)), seed=1, iterations=30,
+                                       ground_cover=0.2)
+    with pytest.raises(ValueError, match="without ground cover or surround"):
+        covered.to_mesh(wind=Wind(5.0))
+
+
+def test_instances_share_posed_variants_that_lean_downwind(renderer):
+    forest = forestcl.Forest.generate(40, bounds=((-30, -30), (30, 30)), seed=2, prototypes=4)
+    still = forest.to_mesh()
+    calm = forest.to_mesh(wind=Wind(0.0))
+    assert all(a.triangles.tobytes() == b.triangles.tobytes() for a, b in zip(calm.prototypes, still.prototypes))
+    assert calm.prototype_ids.tobytes() == still.prototype_ids.tobytes()
+    flat = still.flatten()
+    for direction in (270.0, 135.0):
+        wind = Wind(15.0, direction=direction)
+        posed = forest.to_mesh(wind=wind, time=2.0)
+        assert len(posed.prototypes) == 4 * VARIANTS + 1
+        assert posed.transforms.tobytes() == still.transforms.tobytes()
+        for p, proto in enumerate(still.prototypes[:-1]):
+            assert all(v.triangles.shape == proto.triangles.shape
+                       for v in posed.prototypes[p * VARIANTS:(p + 1) * VARIANTS])
+        moved = posed.flatten()
+        # Every tree's top (its highest 200 vertices) moves downwind in the world, however its
+        # instance is turned: its variant's wind is the world's within 180 / VARIANTS degrees.
+        for k in range(forest.n_trees):
+            mine = flat.object_ids == k
+            before = flat.triangles[mine].reshape(-1, 3)
+            top = np.argsort(before[:, 1])[-200:]
+            shift = (moved.triangles[mine].reshape(-1, 3)[top] - before[top]).mean(axis=0)
+            assert shift @ wind.downwind() > 0.5 * np.linalg.norm(shift) > 0.2
+    camera = forestcl.Camera(position=(0.0, 15.0, 70.0), look_at=(0.0, 6.0, 0.0), fov_deg=50.0)
+    pictures = [renderer.render(forestcl.Scene(mesh, width=96, height=64, camera=camera))
+                for mesh in (still, posed)]
+    changed = np.abs(pictures[0].astype(int) - pictures[1]).sum(axis=-1) > 30
+    assert changed.mean() > 0.02
+    sky = [(np.abs(picture.astype(int) - picture[0, 0]).sum(axis=-1) < 20).mean() for picture in pictures]
+    assert abs(sky[0] - sky[1]) < 0.1      # the same crowns against the sky, moved
 
 
 def test_a_posed_forest_traces(renderer, forest, still):

@@ -23,7 +23,7 @@ from .species import SpeciesMix
 from .stand import Stand
 from .surround import CANOPY_SHARE, Surround, canopy_material, check_surround, crown_cover
 from .terrain import Terrain
-from .wind import Rig, Wind, check_time, pose
+from .wind import VARIANTS, Rig, Wind, check_time, instance_variants, pose, variant_winds
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -379,9 +379,11 @@ class Forest:
         frame and the soil map covers.
 
         With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py): the
-        same triangles in the same order, moved; so far for unique trees without ground cover
-        or surround. The still mesh and its rig are kept for the next moment until the forest
-        grows; a wind of speed 0 gives the still mesh."""
+        same triangles in the same order, moved; with prototypes, an InstancedMesh of
+        VARIANTS posed variants of each prototype (prototype p's variant k is p * VARIANTS +
+        k) that the instances share. So far without ground cover or surround. The still mesh
+        and its rig are kept for the next moment until the forest grows; a wind of speed 0
+        gives the still mesh."""
         time = check_time(time)
         if wind is not None:
             return self._posed(wind, time)
@@ -391,16 +393,28 @@ class Forest:
     def _posed(self, wind: Wind, time: float):
         if not isinstance(wind, Wind):
             raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
-        if self.instanced or self.cover is not None or self.surround is not None:
-            raise ValueError("wind poses forests of unique trees without ground cover or "
-                             "surround so far: use prototypes=None, ground_cover=None and "
-                             "surround='open'")
+        if self.cover is not None or self.surround is not None:
+            raise ValueError("wind poses forests without ground cover or surround so far: "
+                             "use ground_cover=None and surround='open'")
         grown = (self.steps, self.n_branches)
         if getattr(self, "_still", (None,))[0] != grown:
-            mesh = self._planted_mesh()
-            self._still = (grown, mesh, Rig.of(self.stands, mesh, self.seed))
-        _, mesh, rig = self._still
-        return mesh if wind.speed == 0.0 else pose(mesh, rig, wind, time)
+            planted = self._planted_mesh()
+            # The trees' mesh that the rig follows: the prototypes side by side, if instanced.
+            trees = planted if not self.instanced else meshing.assemble(
+                self._tree_parts(), self.materials(), self.material_names(), n_objects=self.n_prototypes)
+            self._still = (grown, planted, trees, Rig.of(self.stands, trees, self.seed))
+        _, planted, trees, rig = self._still
+        if wind.speed == 0.0:
+            return planted
+        if not self.instanced:
+            return pose(trees, rig, wind, time)
+        # Each instance takes the variant of its prototype posed for the wind it meets.
+        variants = [self._object_meshes(pose(trees, rig, *moment)) for moment in variant_winds(wind, time)]
+        n = self.n_trees
+        ids = planted.prototype_ids[:n] * VARIANTS + instance_variants(planted.transforms[:n], wind)
+        prototypes = tuple(posed[p] for p in range(self.n_prototypes) for posed in variants)
+        return dataclasses.replace(planted, prototypes=prototypes + planted.prototypes[-1:],
+                                   prototype_ids=np.append(ids, len(prototypes)))
 
     def _surrounded(self, planted):
         """The planted forest's mesh with the trees and the canopy round it."""

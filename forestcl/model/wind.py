@@ -81,6 +81,9 @@ LEAF_HZ = 3.5
 # the clocks' pace 1 + CLOCK_GUST g.
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
 CLOCK_GUST = 0.5
+# An instanced forest poses VARIANTS variants of each prototype (variant_winds): an
+# instance's lean is then at most 180 / VARIANTS degrees off the wind's.
+VARIANTS, VARIANT_SHIFT = 6, 1.37
 POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
 
 
@@ -270,11 +273,12 @@ class Rig:
 
     @classmethod
     def of(cls, stands, mesh, seed: int) -> "Rig":
-        """The rig of `mesh`, the still mesh of unique trees (a tree per object, then the
-        ground) that `stands` made with Stand.mesh_parts: an object's leaf cards come first,
-        a twig at a time in Stand.mesh_twigs' order, then its bands in bark_chains' order."""
+        """The rig of `mesh`, the still mesh that `stands` made with Stand.mesh_parts: a tree
+        (or a prototype) per object, then anything else (the ground); an object's leaf cards
+        come first, a twig at a time in Stand.mesh_twigs' order, then its bands in
+        bark_chains' order."""
         ranges = mesh.object_ranges()
-        n_trees = mesh.n_objects - mesh.ground_objects
+        n_trees = 1 + max(int(stand.objects.max()) for stand in stands)
         base, height = np.zeros((n_trees, 3)), np.zeros(n_trees)
         tree_draws = np.zeros((n_trees, 3))
         bones, leaves, bands = [], [], []
@@ -408,7 +412,7 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     triangles = meshing.aligned_empty(still.shape, np.float32)
     normals = mesh.normals.copy()
     ranges = mesh.object_ranges()
-    ground = slice(ranges[-1 - mesh.ground_objects], None)
+    ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
     triangles[ground] = still[ground]
     # Flutter's amplitude and pace are the tree's.
     flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
@@ -483,6 +487,26 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
                 pass
         spheres = meshing.bounding_spheres(triangles, ranges, pool)
     return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
+
+
+def variant_winds(wind: Wind, time: float) -> list[tuple[Wind, float]]:
+    """The winds and moments that an instanced forest's VARIANTS of each prototype are posed
+    in: `wind` from 0, 360 / VARIANTS, ... degrees of the compass in the prototype's own
+    space, each VARIANT_SHIFT seconds further on, so that instances of one prototype turned
+    differently sway out of step."""
+    return [(dataclasses.replace(wind, direction=360.0 * k / VARIANTS), time + VARIANT_SHIFT * k)
+            for k in range(VARIANTS)]
+
+
+def instance_variants(transforms: np.ndarray, wind: Wind) -> np.ndarray:
+    """intp (N,): the variant (variant_winds) each instance takes: the one posed for the wind
+    nearest to `wind` as it comes to the instance in its own space, turned with it about the
+    vertical (transforms (N, 3, 4), yaw_scale_transforms' turn and scale)."""
+    yaw = np.arctan2(transforms[:, 0, 2], transforms[:, 0, 0])
+    # Turned by yaw (x towards -z), an instance's own space meets the wind from yaw further
+    # round the compass (which turns from -z towards +x).
+    own = (wind.direction + np.degrees(yaw)) % 360.0
+    return np.rint(own / (360.0 / VARIANTS)).astype(np.intp) % VARIANTS
 
 
 def _batches(count: int, per_unit: int) -> list[slice]:
