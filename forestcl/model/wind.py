@@ -112,6 +112,7 @@ class Wind:
 
 
 def check_time(time) -> float:
+    """`time` in seconds as a float, or ValueError naming it and its range."""
     return check_real("time", time, 0.0, MAX_TIME)
 
 
@@ -122,6 +123,7 @@ def osc(phase: np.ndarray) -> np.ndarray:
 
 
 def response(strength: np.ndarray, ref: float, power: float) -> np.ndarray:
+    """How far a sway answers the wind's strength, in [0, 1): p / (1 + p), p = (s / ref)^power."""
     p = (strength / ref) ** power
     return p / (1.0 + p)
 
@@ -187,9 +189,9 @@ class Leaves:
     bone: np.ndarray
     draws: np.ndarray
 
-    def cards(self) -> np.ndarray:
-        """intp (T, n): each card's first triangle."""
-        return self.first[:, None] + 2 * np.arange(self.draws.shape[1])
+    def cards(self, at: slice = slice(None)) -> np.ndarray:
+        """intp (T, n): each card's first triangle, of the twigs `at`."""
+        return self.first[at, None] + 2 * np.arange(self.draws.shape[1])
 
 
 @dataclass(frozen=True)
@@ -248,11 +250,11 @@ class Rig:
     flex       float64 (B,)    a twig's thickness over the branch's, in (0, 1]
     reach      float64 (B,)    the length of the longest way from its joint to a tip
     direction  float64 (B, 3)  the branch's unit direction
-    draws      float64 (B, 4)  its oscillator's uniforms: phase, pace, the across axis's turn
+    draws      float64 (B, 3)  its oscillator's uniforms: phase, pace, the across axis's turn
     base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
     leaves     list of Leaves, a species' each
     bark       list of Bark, a species' each
-    gusts      float64 (GUST_WAVES, 3)  the gust waves: wave vector (x, z) and phase
+    gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
     """
 
     joint: np.ndarray
@@ -299,7 +301,7 @@ class Rig:
                 tree=tree, lift=(start[:, 1] - stand.bases[b.tree, 1]) / tree_height[b.tree],
                 flex=np.minimum(1.0, (ROOT_AREA / b.area) ** (1.0 / p.radius_exponent)),
                 direction=b.direction, length=length,
-                draws=hash_uniform(branch_keys(stand.keys[b.tree], b.path, salt=SALT_WIND), 4)))
+                draws=hash_uniform(branch_keys(stand.keys[b.tree], b.path, salt=SALT_WIND), 3)))
             # Leaf cards: 2 triangles each, n a twig, from the start of their tree's run.
             n = p.leaves_per_branch
             twigs = stand.mesh_twigs() if n else np.zeros(0, np.intp)
@@ -402,9 +404,10 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
 
 
 def pose(mesh, rig: Rig, wind: Wind, time: float):
-    """The still `mesh` of unique trees posed in `wind` at `time` seconds: the same triangles
-    in the same order, moved (the ground stays), the leaves' shading normals turned with them;
-    the bark keeps its still normals (its turns are a few degrees)."""
+    """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
+    `wind` at `time` seconds: the same triangles in the same order, moved (what follows the
+    trees, the ground, stays), the leaves' shading normals turned with them; the bark keeps
+    its still normals (its turns are a few degrees)."""
     strength, clock = gust_field(rig, wind, time)
     turned, offset = bone_poses(rig, wind, strength, clock)
     turned, offset = turned.astype(np.float32), offset.astype(np.float32)
@@ -422,9 +425,8 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         (the midpoint of its first triangle's first edge), then moves with its twig; it is
         laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
         numpy runs rows of twigs by cards slower."""
-        n = group.draws.shape[1]
-        rows = (group.first[at, None] + 2 * np.arange(n)).ravel()
-        bone = np.repeat(group.bone[at], n)
+        rows = group.cards(at).ravel()
+        bone = np.repeat(group.bone[at], group.draws.shape[1])
         draws = group.draws[at].reshape(-1, 2)
         first = still[rows]           # stalk left, stalk right, tip right
         stalk = 0.5 * (first[:, 0] + first[:, 1])
