@@ -108,6 +108,7 @@ class Forest:
         self.ground = ground
         self.keys = tree_keys(seed, len(self.positions))
         self.surround: Surround | None = None    # what stands past the bounds (generate's)
+        self._still = None      # for posing: (growth, still mesh, the trees' mesh, its rig)
         counts = np.bincount(species_of_tree, minlength=len(mix))
         # The ground's fall round each tree sinks its trunk's foot deep enough for it.
         slopes = (np.zeros(self.n_trees) if terrain is None
@@ -391,13 +392,14 @@ class Forest:
         return planted if self.surround is None else self._surrounded(planted)
 
     def _posed(self, wind: Wind, time: float):
+        """to_mesh's forest in the wind."""
         if not isinstance(wind, Wind):
             raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
         if self.cover is not None or self.surround is not None:
             raise ValueError("wind poses forests without ground cover or surround so far: "
                              "use ground_cover=None and surround='open'")
         grown = (self.steps, self.n_branches)
-        if getattr(self, "_still", (None,))[0] != grown:
+        if self._still is None or self._still[0] != grown:
             planted = self._planted_mesh()
             # The trees' mesh that the rig follows: the prototypes side by side, if instanced.
             trees = planted if not self.instanced else meshing.assemble(
