@@ -431,10 +431,10 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         first = still[rows]           # stalk left, stalk right, tip right
         stalk = 0.5 * (first[:, 0] + first[:, 1])
         half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
-        across, _ = meshing.unit_rows(half_width)
-        along, _ = meshing.unit_rows(blade)
-        face = meshing.cross_rows(across, along)
         length = np.linalg.norm(blade, axis=1)
+        width = np.linalg.norm(half_width, axis=1)[:, None]
+        along, across = blade / length[:, None], half_width / width
+        face = meshing.cross_rows(across, along)
         tree = rig.tree[bone]
         amplitude = flutter[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
         # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
@@ -449,7 +449,6 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
         turn = turned[bone]
         along_p, across_p = times(turn, along_f), times(turn, across_f)
         stalk_p = times(turn, stalk) + offset[bone]
-        width = np.linalg.norm(half_width, axis=1)[:, None]
         tip = stalk_p + length[:, None] * along_p
         wide = width * across_p
         corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
