@@ -110,6 +110,19 @@ def test_frames_at_24_fps_move_little_and_no_faster_than_the_wind(forest, speed)
     assert 0.0 < max(steps) < min((1.0 + wind.gusts) * speed / FPS, 1.0)
 
 
+def test_motion_stays_smooth_late_in_a_gusty_wind(forest):
+    # A phase that a gust's pace multiplied (pace(t) * t) would run ever faster as time goes
+    # on; integrated, it moves as slowly an hour in as at the start, and ten times shorter a
+    # step moves about ten times less: no jumps.
+    wind = Wind(12.0, gusts=1.0, turbulence=1.0)
+    for t in (3600.0, 5000.5):
+        a, b, c = (tree_vertices(forest.to_mesh(wind=wind, time=t + dt), forest)
+                   for dt in (0.0, 0.1 / FPS, 1.0 / FPS))
+        frame, tenth = np.abs(c - a).max(), np.abs(b - a).max()
+        assert 0.0 < frame < (1.0 + wind.gusts) * wind.speed / FPS
+        assert tenth < 0.2 * frame
+
+
 def test_tree_tops_sway_out_of_step(forest, still):
     # Each tree's top: its highest vertex.
     tops = [np.flatnonzero(still.object_ids == k)[0] * 3
