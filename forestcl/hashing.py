@@ -39,6 +39,9 @@ SALT_SURROUND_SITES = 17    # model/surround.py: the sites of the trees beyond t
 SALT_SURROUND = 18          # model/surround.py: their species, prototypes, turns and sizes;
                             # the canopy's species
 SALT_CANOPY = 19            # model/surround.py: the canopy's crowns
+SALT_WIND = 20              # model/wind.py: a tree's and a branch's oscillators (phase, pace)
+SALT_WIND_LEAVES = 21       # model/wind.py: a leaf's flutter
+SALT_WIND_GUSTS = 22        # model/wind.py: the gusts' waves over the forest
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

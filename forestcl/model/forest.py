@@ -24,6 +24,7 @@ from .stand import Stand
 from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
                        crown_cover)
 from .terrain import Terrain
+from .wind import VARIANTS, Rig, Wind, check_time, instance_variants, pose, variant_winds
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -108,6 +109,7 @@ class Forest:
         self.ground = ground
         self.keys = tree_keys(seed, len(self.positions))
         self.surround: Surround | None = None    # what stands past the bounds (generate's)
+        self._still = None      # for posing: (growth, still mesh, the trees' mesh, its rig)
         counts = np.bincount(species_of_tree, minlength=len(mix))
         # The ground's fall round each tree sinks its trunk's foot deep enough for it.
         slopes = (np.zeros(self.n_trees) if terrain is None
@@ -365,7 +367,7 @@ class Forest:
                                 for k in range(len(self.mix))])
         return trees, species
 
-    def to_mesh(self):
+    def to_mesh(self, wind: Wind | None = None, time: float = 0.0):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
@@ -376,9 +378,46 @@ class Forest:
         With a surround of forest, an InstancedMesh: the planted trees (unique ones each a
         prototype where it stands), the trees round them, the canopy, the cover's plants and
         the ground last; it holds the forest without the surround as `planted`, what cameras
-        frame and the soil map covers."""
+        frame and the soil map covers.
+
+        With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py): the
+        same triangles in the same order, moved; with prototypes, an InstancedMesh of
+        VARIANTS posed variants of each prototype (prototype p's variant k is p * VARIANTS +
+        k) that the instances share. So far without ground cover or surround. The still mesh
+        and its rig are kept for the next moment until the forest grows; a wind of speed 0
+        gives the still mesh."""
+        time = check_time(time)
+        if wind is not None:
+            return self._posed(wind, time)
         planted = self._planted_mesh()
         return planted if self.surround is None else self._surrounded(planted)
+
+    def _posed(self, wind: Wind, time: float):
+        """to_mesh's forest in the wind."""
+        if not isinstance(wind, Wind):
+            raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
+        if self.cover is not None or self.surround is not None:
+            raise ValueError("wind poses forests without ground cover or surround so far: "
+                             "use ground_cover=None and surround='open'")
+        grown = (self.steps, self.n_branches)
+        if self._still is None or self._still[0] != grown:
+            planted = self._planted_mesh()
+            # The trees' mesh that the rig follows: the prototypes side by side, if instanced.
+            trees = planted if not self.instanced else meshing.assemble(
+                self._tree_parts(), self.materials(), self.material_names(), n_objects=self.n_prototypes)
+            self._still = (grown, planted, trees, Rig.of(self.stands, trees, self.seed))
+        _, planted, trees, rig = self._still
+        if wind.speed == 0.0:
+            return planted
+        if not self.instanced:
+            return pose(trees, rig, wind, time)
+        # Each instance takes the variant of its prototype posed for the wind it meets.
+        variants = [self._object_meshes(pose(trees, rig, *moment)) for moment in variant_winds(wind, time)]
+        n = self.n_trees
+        ids = planted.prototype_ids[:n] * VARIANTS + instance_variants(planted.transforms[:n], wind)
+        prototypes = tuple(posed[p] for p in range(self.n_prototypes) for posed in variants)
+        return dataclasses.replace(planted, prototypes=prototypes + planted.prototypes[-1:],
+                                   prototype_ids=np.append(ids, len(prototypes)))
 
     def _surrounded(self, planted):
         """The planted forest's mesh with the trees and the canopy round it."""

@@ -1,0 +1,521 @@
+"""Wind: a forest's trees posed at a moment, by the hierarchy that foliage in games and films
+moves by (Crysis's main and detail bending, GPU Gems 3 ch. 16; SpeedTree's oscillators).
+
+Every branch is a bone: it turns about its joint (its start point) and carries its children
+with it, so the posed tree is the still one with a rotation per branch, applied from the root
+up; no branch gets longer and each joint stays on its parent. Three layers add up:
+
+- main bending: the whole tree leans downwind and sways, a branch turned by the tree's lean
+  times its joint's height over the tree's height, so the bend grows with height and the
+  trunk's foot (the root branch, whose joint is at the ground) never moves;
+- detail bending: each branch sways about its joint, pushed downwind, flapping up and down and,
+  with turbulence, across; its stiffness follows its pipe-model thickness: its flex is a
+  twig's thickness over its own (a branch carrying a pipes is a^(1/D) twigs thick), and it
+  swings by the flex it has beyond its parent's, so a thin branch on a thick limb swings at
+  its joint and a chain's swings add up to a bounded whole; its pace falls with the length it
+  reaches to its farthest tip, as a cantilever's does;
+- leaf flutter: each leaf card twists and flaps about its stalk, fast.
+
+Every oscillator's phase and pace come from its key (hashing.py). Gusts are a few plane waves
+of wind strength over the ground that travel downwind at the wind's speed (frozen turbulence),
+so neighbouring trees feel a gust together and in turn, and no two trees keep step.
+
+Time: a stateless pose at any t has no state to integrate dt x frequency into, so each tree
+runs on a clock of its own, tau(t) = t + CLOCK_GUST * gusts * integral of the gust field at
+the tree from 0 to t, which has a closed form for plane waves. Every oscillator's phase is its
+pace times tau: a gust quickens the whole tree smoothly (d tau / dt stays in [1 - CLOCK_GUST,
+1 + CLOCK_GUST]) and no phase ever jumps, as SpeedTree's dt x frequency integration promises,
+and amplitudes follow the gust's strength, itself smooth over time.
+
+The rig (Rig, Leaves, Bark) is what posing needs beside the still mesh, which stays as it is:
+the bones, and where each leaf card and each ring's vertex lies in the mesh.
+
+Imports params, hashing, geometry.mesh, geometry.tube (band_corners), model.stand
+(FLARE_RINGS; the stands it rigs) and model.tree (ROOT_AREA); nothing from trace/ or app/.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import mesh as meshing
+from ..geometry.tube import band_corners
+from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, branch_keys, hash_uniform,
+                       mix64, tree_keys)
+from ..params import check_real
+from .stand import FLARE_RINGS
+from .tree import ROOT_AREA
+
+MAX_SPEED = 60.0      # m/s: past the strongest gusts measured at the ground
+MAX_TIME = 1e6        # seconds: phases in float64 keep microseconds there
+# How the sway answers the wind's strength s: p / (1 + p), p = (s / REF_SPEED)^2 (the drag
+# grows as s^2; a tree stiffens as it bends, so the bend saturates). Leaves answer sooner
+# (a leaf flutters in a breeze): p = (s / LEAF_SPEED)^2.
+REF_SPEED, LEAF_SPEED = 18.0, 6.0
+TRUNK_LEAN = 0.3      # radians: a tree's lean at the top in the strongest wind
+TRUNK_SWAY = 0.35     # its sway about the lean, a share of the lean
+TREE_HZ, TREE_HEIGHT = 0.3, 12.0   # a tree TREE_HEIGHT tall sways at TREE_HZ, a taller slower
+# Radians: how far a twig's tip swings, all its joints together, in the strongest wind. A
+# branch swings about its joint by this times how much more flex it has than its parent, so
+# the swings along a chain add up to this at most: a thin branch on a thick limb swings at
+# its joint, a fork of two alike barely.
+BRANCH_SWING = 0.2
+BRANCH_PUSH = 1.0     # the downwind push, a share of the swing
+# A branch's pace: BRANCH_HZ for one that reaches BRANCH_REACH metres from its joint to its
+# farthest tip, slower as the root of a longer reach (a long limb swings slowly; the pace of
+# a cantilever falls with its length), never slower than its tree's.
+BRANCH_HZ, BRANCH_REACH = 1.8, 1.0
+# A leaf card's twist about its stalk in the strongest wind: LEAF_FLUTTER radians, or less
+# for a long card (a spray or a twig's mosaic), whose tip then moves LEAF_REACH metres.
+LEAF_FLUTTER, LEAF_REACH = 0.35, 0.06
+LEAF_HZ = 3.5
+# Gusts: GUST_WAVES plane waves, GUST_LENGTH[0] to GUST_LENGTH[1] metres long, heading within
+# GUST_SPREAD degrees of downwind; at gusts 1 the strength is the speed times 1 + g, g the
+# waves' mean in [-1, 1] (mostly within +-0.25, twice the mean at most), and
+# the clocks' pace 1 + CLOCK_GUST g.
+GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
+CLOCK_GUST = 0.5
+# An instanced forest poses VARIANTS variants of each prototype (variant_winds): an
+# instance's lean is then at most 180 / VARIANTS degrees off the wind's.
+VARIANTS, VARIANT_SHIFT = 6, 1.37
+POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
+
+
+@dataclass(frozen=True)
+class Wind:
+    """A wind: `speed` in m/s at the trees, in [0, MAX_SPEED]; `direction` the compass degrees
+    it blows from, as weather reports give it and as the sun's azimuth counts them (0 north,
+    -z; 90 east, +x), in [0, 360]; `gusts` in [0, 1], how much its strength varies over the
+    forest and over time; `turbulence` in [0, 1], how much branches and trees sway across it
+    and leaves flutter, besides along it."""
+
+    speed: float
+    direction: float = 270.0
+    gusts: float = 0.3
+    turbulence: float = 0.3
+
+    def __post_init__(self):
+        for name, lo, hi in (("speed", 0.0, MAX_SPEED), ("direction", 0.0, 360.0),
+                             ("gusts", 0.0, 1.0), ("turbulence", 0.0, 1.0)):
+            object.__setattr__(self, name, check_real(f"wind {name}", getattr(self, name), lo, hi))
+
+    def downwind(self) -> np.ndarray:
+        """The unit horizontal vector the wind blows towards."""
+        a = np.radians(self.direction)
+        return np.array([-np.sin(a), 0.0, np.cos(a)])
+
+
+def check_time(time) -> float:
+    """`time` in seconds as a float, or ValueError naming it and its range."""
+    return check_real("time", time, 0.0, MAX_TIME)
+
+
+def osc(phase: np.ndarray) -> np.ndarray:
+    """A smooth wave in [-1, 1] that does not repeat as plainly as a sine: two incommensurate
+    ones, as Crysis sums waves of unrelated periods."""
+    return 0.7 * np.sin(phase) + 0.3 * np.sin(2.31 * phase + 1.7)
+
+
+def response(strength: np.ndarray, ref: float, power: float) -> np.ndarray:
+    """How far a sway answers the wind's strength, in [0, 1): p / (1 + p), p = (s / ref)^power."""
+    p = (strength / ref) ** power
+    return p / (1.0 + p)
+
+
+def rotations(omega: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) (axis times angle), of omega's
+    dtype: Rodrigues' formula, I + a K + b K^2 with K the cross product matrix of omega, in the
+    form that stays exact at angle 0; entry by entry, which numpy runs far faster than stacks
+    of small matrix products."""
+    x, y, z = omega.T
+    theta = np.sqrt(x * x + y * y + z * z)
+    a = np.sinc(theta / np.pi)                       # sin(theta) / theta
+    b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2    # (1 - cos(theta)) / theta^2
+    out = np.empty((len(omega), 3, 3), omega.dtype)
+    w = (x, y, z)
+    for i in range(3):
+        out[:, i, i] = 1.0 - b * (theta * theta - w[i] * w[i])
+        j, k = (i + 1) % 3, (i + 2) % 3
+        # K[i, j] = -w[k], K[j, i] = w[k]; K^2[i, j] = w[i] w[j] off the diagonal.
+        out[:, i, j] = b * w[i] * w[j] - a * w[k]
+        out[:, j, i] = b * w[i] * w[j] + a * w[k]
+    return out
+
+
+def times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Matrices (..., 3, 3) times matrices (..., 3, 3), or times vectors (..., 3), broadcast
+    over the leading axes: a column of a at a time, which numpy runs several times faster
+    than a stacked product."""
+    if b.ndim == a.ndim - 1:
+        return a[..., 0] * b[..., None, 0] + a[..., 1] * b[..., None, 1] + a[..., 2] * b[..., None, 2]
+    return (a[..., 0, None] * b[..., None, 0, :] + a[..., 1, None] * b[..., None, 1, :]
+            + a[..., 2, None] * b[..., None, 2, :])
+
+
+def move(corners: np.ndarray, turn: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Points (U, K, 3) through an affine per unit, x' = turn x + offset, float32 (U, 3, 3)
+    and (U, 3): a component at a time over the units' points, which numpy runs several times
+    faster than a stacked product."""
+    points = np.ascontiguousarray(corners.transpose(2, 0, 1))
+    turn, offset = turn.transpose(1, 2, 0), offset.T
+    out = np.empty(points.shape, np.float32)
+    term = np.empty(points.shape[1:], np.float32)
+    for i in range(3):
+        np.multiply(points[0], turn[i, 0][:, None], out=out[i])
+        for j in (1, 2):
+            np.multiply(points[j], turn[i, j][:, None], out=term)
+            out[i] += term
+        out[i] += offset[i][:, None]
+    return out.transpose(1, 2, 0)
+
+
+@dataclass(frozen=True)
+class Leaves:
+    """A stand's leaf cards in a still mesh, for posing, by twig: a twig's `n` cards lie one
+    after another, 2 triangles each.
+
+    first   intp    (T,)       each twig's first card's first triangle
+    bone    intp    (T,)       the twig's bone
+    draws   float32 (T, n, 2)  each card's flutter's uniforms: pace, phase
+    """
+
+    first: np.ndarray
+    bone: np.ndarray
+    draws: np.ndarray
+
+    def cards(self, at: slice = slice(None)) -> np.ndarray:
+        """intp (T, n): each card's first triangle, of the twigs `at`."""
+        return self.first[at, None] + 2 * np.arange(self.draws.shape[1])
+
+
+@dataclass(frozen=True)
+class Bark:
+    """A stand's bark in a still mesh, for posing: its rings' vertices each move with their
+    ring's bone (ring i closes branch i; a side's first ring is its side's; a trunk's foot
+    rings are its root's), and the bands are laid out again from them, as Rings.bands lays
+    them out, so a ring shared by two bands stays one.
+
+    first     intp (n,)   each band's first triangle; 2 * segments follow
+    parity    int8 (n,)   its first ring's parity (Rings)
+    lo, hi    intp (n,)   the number of its first and second ring's vertex 0
+    corner    intp (V,)   each vertex's place among the mesh's corners (triangle * 3 + corner)
+    bone      intp (R,)   each ring's bone, a ring's `segments` vertices in a run
+    """
+
+    first: np.ndarray
+    parity: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    corner: np.ndarray
+    bone: np.ndarray
+    segments: int
+
+    @classmethod
+    def of(cls, stand, start, length, ranges, leaf_triangles, offset: int) -> "Bark":
+        """`stand`'s bark, whose bands follow each tree's `leaf_triangles` in its object's run
+        of `ranges`; its bones are numbered from `offset`."""
+        chains = stand.bark_chains(length)
+        rings = stand.bark_rings(chains, start, length)
+        segments = stand.species.params.ring_segments
+        owner = stand.objects[chains.owner]
+        first = ranges[owner] + leaf_triangles[owner] + 2 * segments * _within(owner)
+        used = np.zeros(len(chains.prev), bool)
+        used[chains.lo] = used[chains.hi] = True
+        row = np.cumsum(used) - 1
+        parity = rings.parity[chains.lo]
+        lo, hi = row[chains.lo] * segments, row[chains.hi] * segments
+        corner = np.empty(int(used.sum()) * segments, np.intp)
+        corner[band_corners(parity, lo, hi, segments)] = 3 * first[:, None] + np.arange(6 * segments)
+        ring_bone = np.concatenate((np.arange(len(stand.branches)), chains.sides,
+                                    np.tile(chains.roots, FLARE_RINGS + 2))) + offset
+        return cls(first, parity, lo, hi, corner, ring_bone[used], segments)
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What posing a still mesh of unique trees needs, beside it: its branches as bones and,
+    for each leaf card and each band of bark, where it lies in the mesh and which bones move it.
+
+    joint      float64 (B, 3)  a bone's joint: its branch's start, as meshed
+    parent     intp    (B,)    the parent bone, -1 for a tree's root
+    levels     list of intp    the bones by depth, roots first
+    tree       intp    (B,)    the bone's tree (its object in the mesh)
+    lift       float64 (B,)    the joint's height over its tree's base, a share of its height
+    flex       float64 (B,)    a twig's thickness over the branch's, in (0, 1]
+    reach      float64 (B,)    the length of the longest way from its joint to a tip
+    direction  float64 (B, 3)  the branch's unit direction
+    draws      float64 (B, 3)  its oscillator's uniforms: phase, pace, the across axis's turn
+    base       float64 (N, 3)  each tree's base; `height` (N,) its height; `tree_draws` (N, 3)
+    leaves     list of Leaves, a species' each
+    bark       list of Bark, a species' each
+    gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
+    """
+
+    joint: np.ndarray
+    parent: np.ndarray
+    levels: list
+    tree: np.ndarray
+    lift: np.ndarray
+    flex: np.ndarray
+    reach: np.ndarray
+    direction: np.ndarray
+    draws: np.ndarray
+    base: np.ndarray
+    height: np.ndarray
+    tree_draws: np.ndarray
+    leaves: list
+    bark: list
+    gusts: np.ndarray
+
+    @classmethod
+    def of(cls, stands, mesh, seed: int) -> "Rig":
+        """The rig of `mesh`, the still mesh that `stands` made with Stand.mesh_parts: a tree
+        (or a prototype) per object, then anything else (the ground); an object's leaf cards
+        come first, a twig at a time in Stand.mesh_twigs' order, then its bands in
+        bark_chains' order."""
+        ranges = mesh.object_ranges()
+        n_trees = 1 + max(int(stand.objects.max()) for stand in stands)
+        base, height = np.zeros((n_trees, 3)), np.zeros(n_trees)
+        tree_draws = np.zeros((n_trees, 3))
+        bones, leaves, bands = [], [], []
+        offset = 0
+        for stand in stands:
+            b, p = stand.branches, stand.species.params
+            start, length = stand.spans()
+            tree = stand.objects[b.tree]
+            end_y = start[:, 1] + b.direction[:, 1] * length
+            top = np.full(len(stand.keys), -np.inf)
+            np.maximum.at(top, b.tree, end_y)
+            tree_height = np.maximum(top - stand.bases[:, 1], 1e-3)
+            base[stand.objects], height[stand.objects] = stand.bases, tree_height
+            tree_draws[stand.objects] = hash_uniform(
+                branch_keys(stand.keys, np.zeros(len(stand.keys), np.uint64), salt=SALT_WIND), 3)
+            bones.append(dict(
+                joint=start, parent=np.where(b.parent >= 0, b.parent + offset, -1), depth=b.depth,
+                tree=tree, lift=(start[:, 1] - stand.bases[b.tree, 1]) / tree_height[b.tree],
+                flex=np.minimum(1.0, (ROOT_AREA / b.area) ** (1.0 / p.radius_exponent)),
+                direction=b.direction, length=length,
+                draws=hash_uniform(branch_keys(stand.keys[b.tree], b.path, salt=SALT_WIND), 3)))
+            # Leaf cards: 2 triangles each, n a twig, from the start of their tree's run.
+            n = p.leaves_per_branch
+            twigs = stand.mesh_twigs() if n else np.zeros(0, np.intp)
+            leaf_triangles = 2 * n * np.bincount(tree[twigs], minlength=mesh.n_objects)
+            keys = branch_keys(stand.keys[b.tree[twigs]], b.path[twigs], salt=SALT_WIND_LEAVES)
+            with np.errstate(over="ignore"):
+                leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
+            leaves.append(Leaves(ranges[tree[twigs]] + 2 * n * _within(tree[twigs]), twigs + offset,
+                                 hash_uniform(leaf_keys, 2, np.float32).reshape(len(twigs), n, 2)))
+            # Bands: after the tree's leaves, 2 * segments triangles each.
+            bands.append(Bark.of(stand, start, length, ranges, leaf_triangles, offset))
+            offset += len(b)
+        joined = {k: np.concatenate([bone[k] for bone in bones]) for k in bones[0]}
+        depth, length = joined.pop("depth"), joined.pop("length")
+        order = np.argsort(depth, kind="stable")
+        levels = np.split(order, np.cumsum(np.bincount(depth))[:-1])
+        reach, farthest = np.zeros(len(depth)), np.zeros(len(depth))
+        for rows in reversed(levels):           # tips first: each bone's reach before its parent's
+            reach[rows] = length[rows] + farthest[rows]
+            p = joined["parent"][rows]
+            np.maximum.at(farthest, p[p >= 0], reach[rows][p >= 0])
+        u = hash_uniform(branch_keys(tree_keys(seed, GUST_WAVES), np.zeros(GUST_WAVES, np.uint64),
+                                     salt=SALT_WIND_GUSTS), 3)
+        return cls(levels=levels, reach=reach, base=base, height=height, tree_draws=tree_draws,
+                   leaves=leaves, bark=bands, gusts=u,
+                   **joined)
+
+    def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
+        """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and
+        phases (K,)."""
+        length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** self.gusts[:, 0]
+        turn = np.radians(GUST_SPREAD) * (2.0 * self.gusts[:, 1] - 1.0)
+        d = wind.downwind()
+        c, s = np.cos(turn), np.sin(turn)
+        heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
+        return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * self.gusts[:, 2]
+
+
+def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarray]:
+    """At each tree's base at `time`: the wind's strength (m/s) and the tree's clock tau.
+
+    The gust field g(x, t) = mean over the waves of sin(k.x - w t + phase), in [-1, 1], with
+    w = speed * (k . downwind): the waves ride the wind. Its integral over time from 0 has the
+    closed form t sin(a - w t / 2) sinc(w t / 2) per wave, a = k.x + phase, which holds at
+    w = 0 too."""
+    k, phase = rig.wave_vectors(wind)
+    omega = wind.speed * (k @ wind.downwind())
+    a = rig.base @ k.T + phase
+    g = np.mean(np.sin(a - omega * time), axis=1)
+    integral = np.mean(time * np.sin(a - 0.5 * omega * time) * np.sinc(omega * time / (2.0 * np.pi)),
+                       axis=1)
+    strength = wind.speed * (1.0 + wind.gusts * g)
+    return strength, time + CLOCK_GUST * wind.gusts * integral
+
+
+def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
+    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t."""
+    d = wind.downwind()
+    up = np.array([0.0, 1.0, 0.0])
+    across_wind = np.cross(up, d)   # turning about it tilts the vertical towards downwind
+    td = rig.tree_draws
+    # Main bending: each tree's lean, a rotation vector, its sway along and across the wind.
+    tree_hz = TREE_HZ * np.sqrt(TREE_HEIGHT / rig.height) * (0.85 + 0.3 * td[:, 1])
+    tree_phase = 2.0 * np.pi * (tree_hz * clock + td[:, 0])
+    lean = TRUNK_LEAN * response(strength, REF_SPEED, 2.0)
+    along = lean * (1.0 + TRUNK_SWAY * osc(tree_phase))
+    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * tree_phase + 2.0 * np.pi * td[:, 2])
+    tree_turn = along[:, None] * across_wind + across[:, None] * d
+
+    # Detail bending: about the joint, downwind, up and down, and across.
+    t, dr = rig.tree, rig.draws
+    parent = np.maximum(rig.parent, 0)
+    compliance = np.where(rig.parent >= 0, np.maximum(rig.flex - rig.flex[parent], 0.0), 0.0)
+    swing = BRANCH_SWING * compliance * response(strength[t], REF_SPEED, 2.0)
+    hz = np.maximum(BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(rig.reach, 1e-3)), tree_hz[t])
+    phase = 2.0 * np.pi * (hz * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
+    push, _ = meshing.unit_rows(np.cross(rig.direction, d))
+    flap, ok = meshing.unit_rows(np.cross(rig.direction, up))
+    flap[~ok] = push[~ok]
+    u, v = meshing.orthonormal_basis(rig.direction)
+    turn = 2.0 * np.pi * dr[:, 2]
+    side = np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v
+    detail = swing[:, None] * (BRANCH_PUSH * (1.0 + 0.5 * osc(phase))[:, None] * push
+                               + osc(phase + 1.9)[:, None] * flap
+                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
+    rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
+    omega = tree_turn[t] * rise[:, None] + detail
+    local = rotations(omega)
+
+    # Down the levels: a bone turns about its joint, which its parent carries.
+    turned = np.empty_like(local)
+    joint = np.empty_like(rig.joint)
+    roots = rig.levels[0]
+    turned[roots], joint[roots] = local[roots], rig.joint[roots]
+    for rows in rig.levels[1:]:
+        p = rig.parent[rows]
+        turned[rows] = times(turned[p], local[rows])
+        joint[rows] = joint[p] + times(turned[p], rig.joint[rows] - rig.joint[p])
+    return turned, joint - times(turned, rig.joint)
+
+
+def pose(mesh, rig: Rig, wind: Wind, time: float):
+    """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
+    `wind` at `time` seconds: the same triangles in the same order, moved (what follows the
+    trees, the ground, stays), the leaves' shading normals turned with them; the bark keeps
+    its still normals (its turns are a few degrees)."""
+    strength, clock = gust_field(rig, wind, time)
+    turned, offset = bone_poses(rig, wind, strength, clock)
+    turned, offset = turned.astype(np.float32), offset.astype(np.float32)
+    still = mesh.triangles
+    triangles = meshing.aligned_empty(still.shape, np.float32)
+    normals = mesh.normals.copy()
+    ranges = mesh.object_ranges()
+    ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
+    triangles[ground] = still[ground]
+    # Flutter's amplitude and pace are the tree's.
+    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
+
+    def leaves(group: Leaves, at: slice):
+        """Each card flaps about its axis across and twists about its blade's, at its stalk
+        (the midpoint of its first triangle's first edge), then moves with its twig; it is
+        laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
+        numpy runs rows of twigs by cards slower."""
+        rows = group.cards(at).ravel()
+        bone = np.repeat(group.bone[at], group.draws.shape[1])
+        draws = group.draws[at].reshape(-1, 2)
+        first = still[rows]           # stalk left, stalk right, tip right
+        stalk = 0.5 * (first[:, 0] + first[:, 1])
+        half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
+        length = np.linalg.norm(blade, axis=1)
+        width = np.linalg.norm(half_width, axis=1)[:, None]
+        along, across = blade / length[:, None], half_width / width
+        face = meshing.cross_rows(across, along)
+        tree = rig.tree[bone]
+        amplitude = flutter[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
+        # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
+        # enough at any time, and its sines cost half.
+        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
+        phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+        twist = (amplitude * np.sin(phase))[:, None]
+        flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draws[:, 0]))[:, None]
+        along_f = np.cos(flap) * along + np.sin(flap) * face
+        face_f = np.cos(flap) * face - np.sin(flap) * along
+        across_f = np.cos(twist) * across + np.sin(twist) * face_f
+        turn = turned[bone]
+        along_p, across_p = times(turn, along_f), times(turn, across_f)
+        stalk_p = times(turn, stalk) + offset[bone]
+        tip = stalk_p + length[:, None] * along_p
+        wide = width * across_p
+        corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
+                   (1, 1): tip + wide}
+        card = np.empty((len(rows), 2, 3, 3), np.float32)
+        for t in range(2):
+            for c in range(3):
+                card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+        span = rows[:, None] + np.arange(2)
+        triangles[span] = card
+        normals[span] = meshing.card_codes(along_p.T, across_p.T)
+
+    # Bark: each ring's vertices move with its bone, then the bands take theirs.
+    rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
+
+    def ring_vertices(bark: Bark, out: np.ndarray, at: slice):
+        vertices = still.reshape(-1, 3)[bark.corner.reshape(-1, bark.segments)[at]]
+        out.reshape(-1, bark.segments, 3)[at] = move(vertices, turned[bark.bone[at]],
+                                                     offset[bark.bone[at]])
+
+    def bands(bark: Bark, vertices: np.ndarray, at: slice):
+        corners = band_corners(bark.parity[at], bark.lo[at], bark.hi[at], bark.segments)
+        rows = bark.first[at, None] + np.arange(2 * bark.segments)
+        triangles[rows] = vertices[corners].reshape(rows.shape + (3, 3))
+
+    # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
+    # the GIL in its loops); each writes rows of its own.
+    jobs = [functools.partial(leaves, group, at) for group in rig.leaves
+            for at in _batches(len(group.first), 2 * group.draws.shape[1])]
+    jobs += [functools.partial(ring_vertices, bark, out, at) for bark, out in zip(rig.bark, rings)
+             for at in _batches(len(bark.bone), bark.segments)]
+    later = [functools.partial(bands, bark, out, at) for bark, out in zip(rig.bark, rings)
+             for at in _batches(len(bark.first), 2 * bark.segments)]
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
+        for batch in (jobs, later):     # the rings' vertices before the bands that take them
+            for _ in pool.map(lambda job: job(), batch):
+                pass
+        spheres = meshing.bounding_spheres(triangles, ranges, pool)
+    return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
+
+
+def variant_winds(wind: Wind, time: float) -> list[tuple[Wind, float]]:
+    """The winds and moments that an instanced forest's VARIANTS of each prototype are posed
+    in: `wind` from 0, 360 / VARIANTS, ... degrees of the compass in the prototype's own
+    space, each VARIANT_SHIFT seconds further on, so that instances of one prototype turned
+    differently sway out of step."""
+    return [(dataclasses.replace(wind, direction=360.0 * k / VARIANTS), time + VARIANT_SHIFT * k)
+            for k in range(VARIANTS)]
+
+
+def instance_variants(transforms: np.ndarray, wind: Wind) -> np.ndarray:
+    """intp (N,): the variant (variant_winds) each instance takes: the one posed for the wind
+    nearest to `wind` as it comes to the instance in its own space, turned with it about the
+    vertical (transforms (N, 3, 4), yaw_scale_transforms' turn and scale)."""
+    yaw = np.arctan2(transforms[:, 0, 2], transforms[:, 0, 0])
+    # Turned by yaw (x towards -z), an instance's own space meets the wind from yaw further
+    # round the compass (which turns from -z towards +x).
+    own = (wind.direction + np.degrees(yaw)) % 360.0
+    return np.rint(own / (360.0 / VARIANTS)).astype(np.intp) % VARIANTS
+
+
+def _batches(count: int, per_unit: int) -> list[slice]:
+    step = max(1, POSE_BATCH // per_unit)
+    return [slice(a, a + step) for a in range(0, count, step)]
+
+
+def _within(objects: np.ndarray) -> np.ndarray:
+    """Each entry's number among the entries of its object, for objects sorted ascending."""
+    first = np.searchsorted(objects, objects, side="left")
+    return np.arange(len(objects)) - first
