@@ -1,19 +1,32 @@
 """What many test modules share: the forestcl command run as a user runs it, one Renderer for
-the whole run, and a preset's growth traits."""
+the whole run, a script of scripts/ as a module, and a preset's growth traits."""
 
+import importlib.util
 import os
 import subprocess
 import sys
 
+from pathlib import Path
+
 import pytest
 
 from forestcl.model.tree import TreeTraits
+
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 
 
 def forestcl(*args, cwd=None, env=None, timeout=300) -> subprocess.CompletedProcess:
     """`python -m forestcl ARGS` in a subprocess; `env` adds to this process's environment."""
     return subprocess.run([sys.executable, "-m", "forestcl", *args], capture_output=True, text=True,
                           cwd=cwd, timeout=timeout, env=None if env is None else {**os.environ, **env})
+
+
+def script(name: str):
+    """scripts/NAME.py imported as a module (what a test shares with a measuring script)."""
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")

@@ -1,19 +1,18 @@
 """Land that reads as land: relief that grows with the land, trees off rock and snow and below
 the tree line, species by height, and default views that show the relief."""
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from forestcl import GROUND, ROCK, SNOW, Camera, Forest, Renderer, Terrain
+from forestcl import GROUND, ROCK, SNOW, Camera, Forest, Terrain
 from forestcl.app.recipe import Recipe
 from forestcl.model.terrain import CELLS_PER_CYCLE, MAX_AUTO_RESOLUTION, TERRAIN_PRESETS, TREE_LINE_FADE
 
+from conftest import script
+
 EXTENTS = (160, 600, 2000, 10000)
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "measure_land.py"
 
 
 def square(extent):
@@ -21,16 +20,8 @@ def square(extent):
 
 
 @pytest.fixture(scope="module")
-def renderer():
-    return Renderer()
-
-
-@pytest.fixture(scope="module")
 def measure_land():
-    spec = importlib.util.spec_from_file_location("measure_land", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script("measure_land")
 
 
 @pytest.mark.parametrize("extent", EXTENTS)

@@ -2,18 +2,17 @@
 front of the eye, seeing across the land and past the trees, not into the sun, the same every
 time."""
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from forestcl import Camera, Forest, Renderer, Scene, Terrain
+from forestcl import Camera, Forest, Scene, Terrain
 from forestcl.app.recipe import Recipe
 from forestcl.trace.scene import DEFAULT_SUN, GROUND_EYE_HEIGHT
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "measure_views.py"
+from conftest import script
+
 NEAR, FAR = 3.0, 40.0
 
 
@@ -45,16 +44,8 @@ FORESTS = {"hills": hills_wood, "mountains": mountain_wood, "default": default_w
 
 
 @pytest.fixture(scope="module")
-def renderer():
-    return Renderer()
-
-
-@pytest.fixture(scope="module")
 def pixel_rays():
-    spec = importlib.util.spec_from_file_location("measure_views", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.pixel_rays
+    return script("measure_views").pixel_rays
 
 
 @pytest.mark.parametrize("name", FORESTS)
