@@ -9,8 +9,8 @@ import trimesh
 from forestcl import BARK, Camera, Forest, Renderer, Scene, Terrain
 from forestcl.app.cli import main
 from forestcl.params import LEAF, Material
-from forestcl.trace.render import LUMINANCE
-from forestcl.trace.scene import AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST
+from forestcl.trace.render import LUMINANCE, auto_exposure
+from forestcl.trace.scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST
 from forestcl.trace.selftest import make_mesh, still_life, still_life_scene
 from forestcl.trace.sky import srgb_to_linear
 
@@ -63,6 +63,22 @@ def test_auto_brightens_a_view_under_the_crowns(renderer, wood):
     lit = srgb_to_linear(image / 255.0) @ np.array(LUMINANCE)
     assert np.median(lit) > 2 * np.median(dark @ np.array(LUMINANCE))
     assert np.median(lit) > 0.5 * AUTO_EXPOSURE_KEY
+
+
+def test_auto_exposure_keeps_the_bright_few_from_burning_out():
+    # A metered picture (linear sums, 1 sample, and whether each pixel shows something): the
+    # median pixel dark enough for the most stops, but a tenth of them sunlit leaves.
+    sums = np.zeros((10, 10, 4), np.float32)
+    sums[..., :3], sums[..., 3] = 0.001, 1.0
+    sums[0, :, :3] = (0.1, 0.25, 0.05)
+    stops = auto_exposure(sums)
+    assert stops == pytest.approx(2.0, abs=1e-6)       # 0.25 x 2^2 = 1: the leaves just white
+    lit = sums[..., :3].reshape(-1, 3).max(axis=1) * 2.0 ** stops
+    assert (lit > 1.0 + 1e-6).mean() <= AUTO_EXPOSURE_CLIPPED
+    # Without them, the median's stops, capped; the sky's own pixels count for nothing.
+    sums[0, :, :3], sums[1, :, 3] = 0.001, 0.0
+    sums[1, :, :3] = 5.0
+    assert auto_exposure(sums) == AUTO_EXPOSURE_MOST
 
 
 def test_auto_exposure_is_the_same_in_every_window_of_a_picture(renderer, wood):

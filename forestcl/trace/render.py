@@ -24,7 +24,7 @@ from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
-from .scene import AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, PASS_SPP, Light, Scene, \
+from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, PASS_SPP, Light, Scene, \
     sample_passes, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
@@ -193,15 +193,18 @@ def _packed_lights(lights) -> np.ndarray:
 def auto_exposure(sums: np.ndarray) -> float:
     """The stops that bring the median luminance of a 1-sample picture's pixels that show
     something (not the sky: float32 (h, w, 4) as Renderer._render keeps them) up to
-    AUTO_EXPOSURE_KEY, from 0 to AUTO_EXPOSURE_MOST; 0 for a picture of the sky alone."""
+    AUTO_EXPOSURE_KEY, but no further than leaves AUTO_EXPOSURE_CLIPPED of them white in a
+    channel (sunlit leaves near the eye keep their colour), from 0 to AUTO_EXPOSURE_MOST; 0 for
+    a picture of the sky alone."""
     shown = sums.reshape(-1, 4)
-    shown = shown[shown[:, 3] > 0, :3]
+    shown = shown[shown[:, 3] > 0, :3].astype(np.float64)
     if not len(shown):
         return 0.0
     median = float(np.median(shown @ np.array(LUMINANCE)))
-    if median <= 0.0:
-        return AUTO_EXPOSURE_MOST
-    return float(np.clip(np.log2(AUTO_EXPOSURE_KEY / median), 0.0, AUTO_EXPOSURE_MOST))
+    bright = float(np.quantile(shown.max(axis=1), 1.0 - AUTO_EXPOSURE_CLIPPED))
+    stops = min(np.log2(AUTO_EXPOSURE_KEY / median) if median > 0.0 else np.inf,
+                -np.log2(bright) if bright > 0.0 else np.inf)
+    return float(np.clip(stops, 0.0, AUTO_EXPOSURE_MOST))
 
 
 def _outlines(materials) -> tuple[list[int], np.ndarray]:

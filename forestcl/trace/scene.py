@@ -33,11 +33,13 @@ MAX_SKY_SAMPLES = 256
 # A camera's exposure in stops (EV: the light it sees is scaled by 2 ** EV). "auto" meters a
 # small picture of the same view first and brightens it until the median pixel's luminance
 # reaches AUTO_EXPOSURE_KEY (the darkest of the well-exposed pictures in the gallery), by
-# AUTO_EXPOSURE_MOST at most and never darker: a view in the open keeps the bytes of exposure
-# 0, and one under the crowns is brightened as a photographer would expose for it.
+# AUTO_EXPOSURE_MOST at most, short of leaving more than AUTO_EXPOSURE_CLIPPED of those pixels
+# white, and never darker: a view in the open keeps the bytes of exposure 0, and one under the
+# crowns is brightened as a photographer would expose for it.
 MAX_EXPOSURE = 10.0
 AUTO_EXPOSURE_KEY = 0.04
 AUTO_EXPOSURE_MOST = 4.0
+AUTO_EXPOSURE_CLIPPED = 0.05
 
 
 def _check_vector(name: str, value, *, nonzero: bool = False) -> tuple[float, float, float]:
