@@ -17,11 +17,10 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
+
+from in_checkout import json_from
 
 PRESETS = ("hills", "mountains")
 EXTENTS = (160, 600, 2000, 10000)
@@ -82,11 +81,7 @@ def run_here(args) -> list[dict]:
 
 
 def run_baseline(args) -> list[dict]:
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(args.baseline))
-    out = subprocess.run([sys.executable, __file__, "--json", "--trees", str(args.trees),
-                          "--seed", str(args.seed)], env=env, check=True, capture_output=True,
-                         text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return json_from(args.baseline, __file__, ["--trees", str(args.trees), "--seed", str(args.seed)])
 
 
 def main() -> None:

@@ -15,11 +15,11 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import os
 import statistics
-import subprocess
 import sys
 from pathlib import Path
+
+from in_checkout import json_from
 
 HERE = Path(__file__).resolve().parent
 
@@ -76,11 +76,8 @@ def main() -> None:
     args = ap.parse_args()
     presets = args.presets.split(",")
     if args.compare:
-        env = {**os.environ, "PYTHONPATH": str(Path(args.compare).resolve())}
-        child = subprocess.run([sys.executable, __file__, "--json", "--seeds", str(args.seeds),
-                                "--presets", args.presets], env=env, capture_output=True,
-                               text=True, check=True)
-        print_table(f"{args.compare} (medians of {args.seeds} seeds)", json.loads(child.stdout))
+        print_table(f"{args.compare} (medians of {args.seeds} seeds)",
+                    json_from(args.compare, __file__, ["--seeds", str(args.seeds), "--presets", args.presets]))
     table = measure_presets(presets, args.seeds)
     if args.json:
         print(json.dumps(table))

@@ -27,11 +27,11 @@ import argparse
 import json
 import math
 import os
-import subprocess
-import sys
 import time
 
 import numpy as np
+
+from in_checkout import json_from
 
 NEAR = 3.0
 RECIPES = {
@@ -105,12 +105,9 @@ def run_here(args) -> list[dict]:
 
 
 def run_baseline(args) -> list[dict]:
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(args.baseline))
     pictures = ["--pictures", os.path.join(args.pictures, "baseline")] if args.pictures else []
-    out = subprocess.run([sys.executable, __file__, "--json", "--cases", ",".join(args.cases),
-                          "--size", "x".join(map(str, args.size)), *pictures],
-                         env=env, check=True, capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return json_from(args.baseline, __file__, ["--cases", ",".join(args.cases),
+                                               "--size", "x".join(map(str, args.size)), *pictures])
 
 
 def cases(text: str) -> list[str]:

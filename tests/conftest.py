@@ -22,7 +22,10 @@ def forestcl(*args, cwd=None, env=None, timeout=300) -> subprocess.CompletedProc
 
 
 def script(name: str):
-    """scripts/NAME.py imported as a module (what a test shares with a measuring script)."""
+    """scripts/NAME.py imported as a module (what a test shares with a measuring script), with
+    its folder on the path as when it is run, for the scripts beside it that it imports."""
+    if str(SCRIPTS) not in sys.path:
+        sys.path.append(str(SCRIPTS))
     spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
