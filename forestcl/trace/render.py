@@ -24,8 +24,8 @@ from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
-from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, PASS_SPP, Light, Scene, \
-    sample_passes, soil_map
+from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
+    PASS_SPP, Light, Scene, sample_passes, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
@@ -589,7 +589,7 @@ class Renderer:
         meter.width = int(np.clip(scene.width // 4, *METER_WIDTH))
         meter.height = max(1, round(meter.width * scene.height / scene.width))
         meter.spp, meter.exposure = 1, 0.0
-        return auto_exposure(self._render(meter, None, None, None, keep_sums=True)[1])
+        return auto_exposure(self._render(meter, None, None, None, keep_sums=True, stats=False)[1])
 
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
                stats: bool = False, window=None,
@@ -611,15 +611,16 @@ class Renderer:
         "tlas build"), "blases built" (those not already in the renderer's cache), the
         "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
         and sky) and the "exposure" in stops."""
-        image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear)
+        image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear,
+                                            stats=stats)
         if linear:
             image = np.ascontiguousarray(sums[..., :3]) / np.float32(scene.spp)
         return (image, numbers) if stats else image
 
-    def _render(self, scene: Scene, progress, window, refined, keep_sums: bool):
+    def _render(self, scene: Scene, progress, window, refined, keep_sums: bool, stats: bool):
         """render's picture: (the uint8 (h, w, 3) image, with keep_sums the float32 (h, w, 4)
         sums of its samples in linear light and of those whose camera ray met something, and
-        the statistics)."""
+        with stats the statistics, else None)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
         buffers, build_seconds, build = self._buffers_for(scene.mesh)
@@ -699,9 +700,12 @@ class Renderer:
         self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
         sums = self.download(np.empty((h, w, 4), np.float32), sums_buf) if keep_sums else None
+        if not stats:
+            return image, sums, None
         self.download(rays, rays_buf)
-        return image, sums, {"acceleration build": build_seconds, "blas build": build.get("blas build", 0.0),
-                       "tlas build": build.get("tlas build", 0.0),
-                       "blases built": build.get("blases built", 0),
-                       "render": time.perf_counter() - start, "rays": int(rays.sum(dtype=np.int64)),
-                       "exposure": exposure}
+        return image, sums, {"acceleration build": build_seconds,
+                             "blas build": build.get("blas build", 0.0),
+                             "tlas build": build.get("tlas build", 0.0),
+                             "blases built": build.get("blases built", 0),
+                             "render": time.perf_counter() - start,
+                             "rays": int(rays.sum(dtype=np.int64)), "exposure": exposure}
