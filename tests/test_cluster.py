@@ -239,3 +239,15 @@ def test_quick_cluster_benchmark_writes_its_csv(tmp_path):
                                       for row in rows]
     ratio = float(rows[1]["frames/s"]) / float(rows[0]["frames/s"])
     assert f"{ratio:.2f}" in re.findall(r"\d+\.\d\d", r.stdout)
+
+
+def test_wind_on_the_cluster_is_the_serial_wind(farm, tmp_path):
+    """A frame's moment travels in its task: workers pose each frame alone, in any order."""
+    windy = Recipe.from_dict({**SMALL, "wind": "14,200", "gusts": 0.8})
+    shots = animate.in_the_wind([{} for _ in range(4)], 1.5, 24)
+    job = Job(windy, tuple(shots))
+    expected = {p.name: p.read_bytes()
+                for p in render_frames(job, tmp_path / "serial", InProcess(), announce=lambda p: None)}
+    assert len(set(expected.values())) == 4            # every frame moved
+    written = run(job, farm, tmp_path / "farm", chunk=3)
+    assert_same_frames_once(written, expected, tmp_path / "farm")

@@ -1,5 +1,6 @@
 """`forestcl animate`: frame sequences (a growth time-lapse, a turntable, a day's sun path, a
-camera path) written to a folder, and a video of them.
+camera path, the forest swaying in the wind) written to a folder, and a video of them. With a
+--wind, every kind of shot sways: frame k is --time + k / --fps seconds into the wind.
 
 It makes the shots (see jobs.py for what a shot says), checks the output folder and the video
 before any rendering, and hands the job to jobs.render_frames on the executor the flags ask for
@@ -24,6 +25,7 @@ from PIL import Image
 from ..files import output_path
 from ..image import ANIMATION_FORMATS, save_animation
 from ..params import COORD_LIMIT
+from ..model.wind import MAX_TIME
 from ..trace.scene import Camera
 from . import cluster, config as config_files
 from .flags import MAX_FRAMES
@@ -131,10 +133,30 @@ def path_shots(path, default_fov: float | None) -> list[dict]:
     return shots
 
 
+def in_the_wind(shots: list[dict], start: float, fps: int) -> list[dict]:
+    """The shots with frame k at `start` + k / `fps` seconds, the wind's clock running as the
+    video's; checked against the longest time a wind is posed at."""
+    end = start + (len(shots) - 1) / fps
+    if end > MAX_TIME:
+        raise ValueError(f"--time {start:g} plus {len(shots)} frames at --fps {fps} ends at {end:g} s, "
+                         f"past the wind's {MAX_TIME:g} s")
+    return [{**shot, "time": start + k / fps} for k, shot in enumerate(shots)]
+
+
 def shots_from_args(args, recipe: Recipe) -> list[dict]:
-    if not (args.growth or args.turntable or args.sun_path or args.path):
-        raise ValueError("animate needs one of --growth FRAMES, --turntable FRAMES, --sun-path FRAMES "
-                         "or --path FILE.toml")
+    shots = _shots(args, recipe)
+    return in_the_wind(shots, recipe.moment(), args.fps) if recipe.wind is not None else shots
+
+
+def _shots(args, recipe: Recipe) -> list[dict]:
+    if not (args.growth or args.turntable or args.sun_path or args.path or args.frames):
+        raise ValueError("animate needs one of --growth FRAMES, --turntable FRAMES, --sun-path FRAMES, "
+                         "--path FILE.toml or --wind SPEED with --frames FRAMES")
+    if args.frames:
+        if recipe.wind is None:
+            raise ValueError("--frames animates the forest in the wind: give --wind SPEED[,DIRECTION] "
+                             "too (or --turntable FRAMES for a still forest)")
+        return [{} for _ in range(args.frames)]
     if args.growth:
         return growth_shots(args.growth)
     if args.turntable:

@@ -156,7 +156,8 @@ def cmd_devices(args) -> None:
 
 def cmd_export(args) -> None:
     out = _writable(args.output, MESH_FORMATS, "-o/--output")
-    print(_make_forest(Recipe.from_args(args)).export(out))
+    recipe = Recipe.from_args(args)
+    print(_make_forest(recipe).export(out, wind=recipe.wind_model(), time=recipe.moment()))
 
 
 def cmd_render(args) -> None:
@@ -212,8 +213,8 @@ def cmd_render(args) -> None:
 
     if args.benchmark and not on_cluster:
         rays = timings.pop("rays")
-        for stage in ("growth", "mesh", "acceleration build", "blas build", "tlas build",
-                      "kernel build", "render", "save"):
+        for stage in ("growth", "mesh", *(("pose",) if recipe.wind else ()), "acceleration build",
+                      "blas build", "tlas build", "kernel build", "render", "save"):
             print(f"{stage:>20}: {1000 * timings[stage]:10.1f} ms", file=sys.stderr)
         print(f"{'rays per second':>20}: {rays / timings['render'] / 1e6:10.2f} M "
               f"(primary, shadow and sky, {rays} rays)", file=sys.stderr)

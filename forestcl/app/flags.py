@@ -25,6 +25,7 @@ from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
 from ..model.surround import SURROUNDS
 from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
+from ..model.wind import MAX_SPEED, MAX_TIME, Wind
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
 from ..trace.scene import AUTO_EXPOSURE_MOST, DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_EXPOSURE, \
@@ -157,6 +158,23 @@ def color(text: str) -> tuple[float, float, float]:
 
 
 color.kind = "colour"   # what describe() calls it, and the window builds a colour picker for
+
+
+def wind(text: str) -> tuple[float, float]:
+    """SPEED[,DIRECTION]: m/s and the compass degrees it blows from (Wind's default)."""
+    speed, _, direction = text.partition(",")
+    try:
+        values = (float(speed), float(direction) if direction else Wind.direction)
+    except ValueError:
+        values = (math.nan, math.nan)
+    if not (0.0 <= values[0] <= MAX_SPEED and 0.0 <= values[1] <= 360.0):
+        raise argparse.ArgumentTypeError(
+            f"must be SPEED[,DIRECTION]: m/s in [0, {MAX_SPEED:g}] and the compass degrees it "
+            f"blows from in [0, 360] ({Wind.direction:g}, from the west), got {text!r}")
+    return values
+
+
+wind.kind = "wind"      # the window builds a speed and a direction slider for it
 
 def int_in(lo: int, hi: int):
     def parse(text: str) -> int:
@@ -329,6 +347,18 @@ def scene_flags() -> argparse.ArgumentParser:
                    help="what stands past the bounds to the horizon: forest (more of the same, "
                         "trees near the bounds and a canopy beyond) or open, bare land (forest "
                         "on hills and mountains, open on plain)")
+    g = p.add_argument_group("wind")
+    g.add_argument("--wind", type=wind, metavar="SPEED[,DIRECTION]",
+                   help=f"the trees sway in a wind of SPEED m/s (0 to {MAX_SPEED:g}) from DIRECTION, "
+                        f"compass degrees as the sun's azimuth ({Wind.direction:g}: from the west)")
+    g.add_argument("--gusts", type=real_in(0.0, 1.0),
+                   help=f"how much the wind's strength varies over the forest and in time, 0 to 1 "
+                        f"({Wind.gusts:g})")
+    g.add_argument("--turbulence", type=real_in(0.0, 1.0),
+                   help=f"how much trees sway across the wind and leaves flutter, 0 to 1 "
+                        f"({Wind.turbulence:g})")
+    g.add_argument("--time", type=real_in(0.0, MAX_TIME), metavar="SECONDS",
+                   help="the moment in the wind (0); animate's first frame")
     return p
 
 
@@ -425,12 +455,15 @@ def animation_flags() -> Parser:
                       help="the sun from sunrise (east) to sunset (west), at noon --sun-elevation high")
     kind.add_argument("--path", metavar="FILE.toml",
                       help="camera keyframes (TOML or JSON), smoothly interpolated (see the README)")
+    kind.add_argument("--frames", type=frames, metavar="FRAMES",
+                      help="the forest swaying in the --wind, FRAMES frames 1/--fps s apart")
     g = p.add_argument_group("frames")
     g.add_argument("-o", "--output", default="frames", metavar="DIR",
                    help="folder for frame_0000.png, ... (frames; made if missing)")
     g.add_argument("--video", metavar="OUT.gif|webp|mp4",
                    help="also an animation of every frame (.mp4 needs the video extra)")
-    g.add_argument("--fps", type=int_in(1, 100), default=24, help="frames per second of --video (24)")
+    g.add_argument("--fps", type=int_in(1, 100), default=24,
+                   help="frames per second of --video and of the wind's clock (24)")
     g.add_argument("--resume", action="store_true",
                    help="skip frames already in DIR with the right content")
     return p

@@ -5,7 +5,8 @@ A `Job` is a recipe and one *shot* per frame, a small dict that says what change
 `{"stage": [k, K]}` (the forest after k of K equal parts of its growth), `{"turn": degrees}`
 (the camera turned about the vertical through its look-at point), `{"sun": [elevation,
 azimuth]}`, `{"camera": [x, y, z], "look_at": [x, y, z], "fov": deg}` (a point of a camera
-path), or `{}` (the recipe's own view, exactly as `forestcl render` frames it). Every shot but
+path), or `{}` (the recipe's own view, exactly as `forestcl render` frames it); any of them
+may add `"time": seconds`, the moment in the recipe's wind (else --time's). Every shot but
 a camera path's and the recipe's own view starts from the camera framed on the fully grown
 forest, so the ground stays put from frame to frame; `{"stage": [k, K], "own_view": true}` is
 the forest after k of K parts in the recipe's own view of it as it is then (`render --stages`).
@@ -83,11 +84,12 @@ class FrameRenderer:
     and keeps the last recipe's mesh (whose acceleration structure the Renderer keeps on the
     device while the mesh is the same), its scene and the camera framed on the grown forest.
     A chunk of frames of one scene is grown once; growth stages in increasing order grow on
-    from the last, and a fully grown forest keeps its mesh alone (its branches are freed
-    before the acceleration structure is built).
+    from the last, and a fully grown forest keeps its still mesh alone (its branches are freed
+    before the acceleration structure is built) unless it sways in a wind: then it is kept to
+    pose, each shot at its moment, framed on the still mesh.
 
     `announce` hears the Renderer's, the forest's and the haze's notes; `timings`, where given,
-    adds up the seconds of each stage ("kernel build", "growth", "mesh", and the Renderer's
+    adds up the seconds of each stage ("kernel build", "growth", "mesh", "pose", and the Renderer's
     "acceleration build", "blas build", "tlas build", "render") and the "rays" traced; `bars`
     shows the growth on a terminal."""
 
@@ -132,7 +134,7 @@ class FrameRenderer:
         start = time.perf_counter()
         self._mesh = self._forest.to_mesh()
         self._add("mesh", time.perf_counter() - start)
-        if steps == recipe.steps():        # nothing grows on from a grown forest
+        if steps == recipe.steps() and recipe.wind is None:   # nothing grows on or sways
             self._forest = None
 
     def _framing_camera(self) -> Camera:
@@ -156,6 +158,11 @@ class FrameRenderer:
         key = json.dumps(shot, sort_keys=True)
         if self._scene is not None and self._scene[0] == key and self._scene[1] is self._mesh:
             return self._scene[2]
+        mesh, wind = self._mesh, recipe.wind_model()
+        if wind is not None:
+            start = time.perf_counter()
+            mesh = self._forest.to_mesh(wind=wind, time=shot.get("time", recipe.moment()))
+            self._add("pose", time.perf_counter() - start)
         start = time.perf_counter()
         if "camera" in shot:
             view = {"camera": tuple(shot["camera"]), "look_at": tuple(shot["look_at"]), "fov": shot["fov"]}
@@ -167,7 +174,8 @@ class FrameRenderer:
                     "fov": base.fov_deg}
         if "sun" in shot:
             view["sun_elevation"], view["sun_azimuth"] = shot["sun"]
-        scene = Recipe({**recipe.values, **view}).make_scene(self._mesh, announce=self.announce)
+        scene = Recipe({**recipe.values, **view}).make_scene(mesh, announce=self.announce,
+                                                            framed_on=self._mesh)
         self._scene = (key, self._mesh, scene)
         self._add("mesh", time.perf_counter() - start)
         return scene

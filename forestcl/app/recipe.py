@@ -23,6 +23,7 @@ from .flags import (AUTO_PROTOTYPES, AUTO_UNIQUE_TREES, AUTO_VISIBILITY_SPANS, M
 from ..model.forest import DEFAULT_BOUNDS, Forest
 from ..model.species import SpeciesMix
 from ..model.terrain import Terrain
+from ..model.wind import Wind
 from ..trace.scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
 from ..trace.sky import Fog
 
@@ -41,7 +42,7 @@ def _flag_text(key: str, value):
         return "#" + "".join(f"{round(255 * c):02x}" for c in value)
     if key == "bounds":
         return ",".join(repr(v) for corner in value for v in corner)
-    if key in ("camera", "look_at"):
+    if key in ("camera", "look_at", "wind"):
         return ",".join(repr(v) for v in value)
     if key in ("light", "sun"):
         return ",".join(repr(v) for v in value[0]) + f":{value[1]!r}"
@@ -74,6 +75,9 @@ class Recipe:
                                         or v["terrain_resolution"] is not None):
             raise SettingError("--terrain-height and --terrain-resolution shape a terrain: "
                                "give --terrain hills or --terrain mountains too")
+        if v["wind"] is None and any(v[k] is not None for k in ("gusts", "turbulence", "time")):
+            raise SettingError("--gusts, --turbulence and --time shape a wind: give --wind "
+                               "SPEED[,DIRECTION] too")
 
     def __getattr__(self, name):
         try:
@@ -187,6 +191,18 @@ class Recipe:
                     progress=progress)
         return forest
 
+    def wind_model(self) -> Wind | None:
+        """The wind the trees sway in (None: a still forest)."""
+        if self.wind is None:
+            return None
+        shape = {k: v for k, v in (("gusts", self.gusts), ("turbulence", self.turbulence))
+                 if v is not None}
+        return Wind(self.wind[0], direction=self.wind[1], **shape)
+
+    def moment(self) -> float:
+        """--time: the seconds into the wind of the picture, or of an animation's first frame."""
+        return 0.0 if self.time is None else self.time
+
     def sun_light(self) -> SunLight | None:
         """The sun: placed by --sun or by its angles, with its size; the default one unless
         only point lights are given."""
@@ -222,13 +238,21 @@ class Recipe:
             return Fog.from_visibility(AUTO_VISIBILITY_SPANS * max(x1 - x0, z1 - z0), **shape)
         return Fog.from_visibility(self.visibility, **shape)
 
-    def make_scene(self, forest, announce: Callable[[str], None] | None = None) -> Scene:
-        """The forest as it is now with the recipe's camera (framed on it where not given),
-        lights, sky, fog and image. `forest` may also be its mesh (to_mesh()): a renderer keeps
-        the acceleration structure of the same mesh from one view to the next. `announce`
-        hears a warning when the haze hides what the camera looks at."""
-        mesh = forest.to_mesh() if isinstance(forest, Forest) else forest
-        camera = Camera.framing(mesh, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
+    def make_scene(self, forest, announce: Callable[[str], None] | None = None,
+                   framed_on=None) -> Scene:
+        """The forest as it is now, in the recipe's wind at its moment, with the recipe's camera
+        (framed on the still forest where not given), lights, sky, fog and image. `forest` may
+        also be a mesh of it (to_mesh()), framed on `framed_on` where given (the still mesh of
+        a posed one, so that the camera stays put while the trees sway): a renderer keeps the
+        acceleration structure of the same mesh from one view to the next. `announce` hears a
+        warning when the haze hides what the camera looks at."""
+        if isinstance(forest, Forest):
+            framed_on = forest.to_mesh()
+            wind = self.wind_model()
+            mesh = framed_on if wind is None else forest.to_mesh(wind=wind, time=self.moment())
+        else:
+            mesh, framed_on = forest, framed_on if framed_on is not None else forest
+        camera = Camera.framing(framed_on, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
                                 aspect=self.width / self.height, view=self.view, sun=self.sun_light())
         fog = self.fog_in_effect()
         if fog is not None and announce is not None:

@@ -528,12 +528,14 @@ class Forest:
                              np.concatenate([transforms, np.eye(3, 4)[None]]), self.materials(),
                              self.material_names(), ground_objects=1 + plants)
 
-    def export(self, path) -> str:
+    def export(self, path, wind: Wind | None = None, time: float = 0.0) -> str:
         """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.
         glTF keeps prototypes as shared meshes, one node per instance. The surround stays out:
-        it is scenery for pictures, a node per tree round the forest."""
+        it is scenery for pictures, a node per tree round the forest. With `wind`, the forest
+        posed in it at `time` seconds (to_mesh)."""
         from ..geometry.export import export_mesh
-        return export_mesh(self._planted_mesh(), path)
+        mesh = self._planted_mesh() if wind is None else self.to_mesh(wind=wind, time=time)
+        return export_mesh(mesh, path)
 
     def __repr__(self) -> str:
         kind = f", prototypes={self.n_prototypes}" if self.instanced else ""
