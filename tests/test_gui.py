@@ -120,6 +120,20 @@ def test_grow_and_draw_grows_the_forest_and_the_saved_scene_says_so(client):
     assert not any(d.get("stage") in ("growth", "mesh", "build") for _, d in got)
 
 
+def test_a_draw_in_the_wind_poses_the_forest_at_its_moment(client, renderer):
+    still = dict(events(client, submit(client, "draw", preview=True)))["draft"]
+    got = events(client, submit(client, "draw", preview=True, wind="25,90", time="2.5"))
+    stages = [d["stage"] for name, d in got if name == "progress"]
+    assert "pose" in stages and "growth" not in stages        # the same forest, posed
+    swaying = dict(got)["draft"]
+    assert swaying["camera"] == still["camera"]               # framed on the still forest
+    image = picture(client, swaying["url"])
+    assert not np.array_equal(image, picture(client, still["url"]))
+    # The picture the recipe makes at that moment without the window.
+    recipe = Recipe.from_dict({**SMALL, "wind": "25,90", "time": "2.5", "width": 40, "height": 22})
+    np.testing.assert_array_equal(image, renderer.render(recipe.make_scene(recipe.make_forest())))
+
+
 def test_exports_make_the_picture_again(client, tmp_path, renderer):
     final = dict(events(client, submit(client, camera="20,15,20", look_at="0,3,0")))["final"]
     assert final["camera"] == [20, 15, 20] and final["look_at"] == [0, 3, 0]

@@ -174,3 +174,34 @@ def test_random_seed_and_live_draft(url, browser):
                    and state(d) == "done"))
     width, height, spread, _ = picture_stats(browser)
     assert width < WIDTH and spread > 5                      # the preview's draft
+
+
+def test_play_draws_the_wind_moment_after_moment(url, browser):
+    browser.get(url)
+    WebDriverWait(browser, 30).until(lambda d: d.find_elements(By.ID, "trees"))
+    type_into(browser, "trees", "3")
+    browser.find_element(By.CSS_SELECTOR, "#section-image summary").click()
+    type_into(browser, "width", str(WIDTH))
+    type_into(browser, "height", str(HEIGHT))
+    browser.find_element(By.CSS_SELECTOR, "#section-wind summary").click()
+    play = browser.find_element(By.ID, "play")
+    play.click()                                   # no wind yet: it says so and stays still
+    assert "speed" in browser.find_element(By.ID, "error-wind").text and play.text == "play"
+    type_into(browser, "wind", "20")
+    play.click()
+    assert play.text == "pause"
+    # Each draft comes as the last one is done, so the page is seldom idle: follow the pictures.
+    sources, times, sums = set(), set(), set()
+    deadline = time.monotonic() + 120
+    while len(sums) < 3 and time.monotonic() < deadline:
+        picture = browser.find_element(By.ID, "picture")
+        if browser.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", picture):
+            sources.add(picture.get_attribute("src"))
+            sums.add(picture_stats(browser)[3])
+        times.add(browser.find_element(By.ID, "time").get_attribute("value"))
+        time.sleep(0.05)
+    play.click()
+    assert play.text == "play"
+    assert len(sums) >= 3 and len(times) >= 3       # the trees moved, the clock ran
+    assert wait_for(browser, ("done",)) == "done"   # and it stops after the draft in hand
+    assert browser.find_element(By.ID, "picture").get_attribute("data-kind") == "draft"

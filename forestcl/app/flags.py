@@ -174,7 +174,7 @@ def wind(text: str) -> tuple[float, float]:
     return values
 
 
-wind.kind = "wind"      # the window builds a speed and a direction slider for it
+wind.kind, wind.range = "wind", (0.0, MAX_SPEED, False, False)   # the window: a speed slider, a direction slider
 
 def int_in(lo: int, hi: int):
     def parse(text: str) -> int:

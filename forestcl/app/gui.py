@@ -45,7 +45,7 @@ from starlette.staticfiles import StaticFiles
 from . import config as config_files
 from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, dests, run_flags,
                     scene_flags, setting_argv)
-from .recipe import Recipe, recipe_parser
+from .recipe import WIND_SETTINGS, Recipe, recipe_parser
 from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
 from ..trace.scene import sample_passes
@@ -70,6 +70,7 @@ SECTIONS = (
     ("Colours", ("tree_color", "bark_pattern", "leaf_color", "ground_color", "background")),
     ("Terrain", ("terrain", "terrain_height", "terrain_seed", "terrain_resolution", "max_slope",
                  "ground_cover", "surround")),
+    ("Wind", WIND_SETTINGS),
     ("Sun and lights", ("sun_elevation", "sun_azimuth", "sun_size", "sun_samples", "sun", "light")),
     ("Camera", ("view", "camera", "look_at", "fov")),
     ("Sky and fog", ("sky", "sky_samples", "bounces", "visibility", "fog", "fog_falloff")),
@@ -94,6 +95,7 @@ SLIDERS = {
     "sun_samples": (1, 64, 1), "sky_samples": (0, 32, 1), "fov": (5, 120, 1), "fog": (0, 0.1, 0.001),
     "fog_falloff": (0, 1, 0.01), "width": (64, 1920, 16), "height": (64, 1080, 16),
     "spp": (1, 16, 1), "compute_units": (1, os.cpu_count() or 1, 1),
+    "wind": (0, 30, 0.5), "gusts": (0, 1, 0.05), "turbulence": (0, 1, 0.05), "time": (0, 60, 0.1),
 }
 
 
@@ -275,12 +277,17 @@ class RenderWorker:
             self._renderer = Renderer(**request.device)
             self._device = request.device
         mesh, new_mesh = self._mesh_for(request)
-        if new_renderer or new_mesh:   # it builds the acceleration structure before the first band
+        still, wind = mesh, recipe.wind_model()
+        if wind is not None:           # posed at the moment; framed on the still forest
+            request.emit("progress", stage="pose", done=0, total=1)
+            mesh = self._mesh[0].to_mesh(wind=wind, time=recipe.moment())
+            self._check(request)
+        if new_renderer or new_mesh or wind is not None:   # built before the first band
             request.emit("progress", stage="build", done=0, total=1)
         scene_recipe = recipe.replace(iterations=self._iterations_grown())
         for kind, r in (("draft", draft_of(recipe)),) + ((("final", recipe),) if not request.preview else ()):
             t = time.perf_counter()
-            scene = r.make_scene(mesh)
+            scene = r.make_scene(mesh, framed_on=still)
             # The renderer reports each pass's rows (more than PASS_SPP samples take passes).
             passes = len(sample_passes(r.spp))
             report, rows = self._progress(request, f"render {kind}", r.height * passes), 0
@@ -362,9 +369,10 @@ def _png(image) -> bytes:
 
 
 def _forest_settings(recipe: Recipe) -> dict:
-    """The settings that shape the forest (the command line's scene flags), not the view."""
+    """The settings that shape the forest (the command line's scene flags), not the view nor
+    the wind it sways in."""
     forest = dests(scene_flags())
-    return {k: v for k, v in recipe.to_dict().items() if k in forest}
+    return {k: v for k, v in recipe.to_dict().items() if k in forest and k not in WIND_SETTINGS}
 
 
 class OwnHostOnly:

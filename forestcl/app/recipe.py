@@ -29,6 +29,8 @@ from ..trace.sky import Fog
 
 # Below this much contrast left at the point the camera looks at, the fog hides the forest.
 HIDDEN_CONTRAST = 0.3
+# The settings of the wind the forest sways in (not of the forest itself).
+WIND_SETTINGS = ("wind", "gusts", "turbulence", "time")
 
 
 def recipe_parser() -> Parser:
@@ -75,7 +77,7 @@ class Recipe:
                                         or v["terrain_resolution"] is not None):
             raise SettingError("--terrain-height and --terrain-resolution shape a terrain: "
                                "give --terrain hills or --terrain mountains too")
-        if v["wind"] is None and any(v[k] is not None for k in ("gusts", "turbulence", "time")):
+        if v["wind"] is None and any(v[k] is not None for k in WIND_SETTINGS):
             raise SettingError("--gusts, --turbulence and --time shape a wind: give --wind "
                                "SPEED[,DIRECTION] too")
 

@@ -113,6 +113,46 @@ function presetControl(s, box) {
   };
 }
 
+function windControl(s, box) {
+  // SPEED[,DIRECTION]: a speed and a compass direction, each a slider with its number box.
+  const part = (name, lo, hi, step, label) => {
+    const number = el("input", {type: "number", step: "any", id: name, name, "aria-label": label});
+    const slider = el("input", {type: "range", min: lo, max: hi, step, id: name + "-slider",
+                                "aria-label": label + " slider"});
+    slider.addEventListener("input", () => {
+      number.value = slider.value;
+      number.dispatchEvent(new Event("input", {bubbles: true}));
+    });
+    number.addEventListener("input", () => { if (number.value !== "") slider.value = number.value; });
+    const line = el("span", {class: "part"});
+    line.append(slider, number, el("span", {class: "unit"}, label));
+    box.append(line);
+    return {number, slider};
+  };
+  box.classList.add("parts");
+  const [lo, hi, step] = s.slider;
+  const speed = part(s.name, lo, hi, step, "m/s");
+  const direction = part(s.name + "-direction", 0, 360, 5, "from °");
+  const put = (p, v) => { p.number.value = v ?? ""; if (v != null && v !== "") p.slider.value = v; };
+  return {
+    get: () => {
+      const v = speed.number.value.trim(), d = direction.number.value.trim();
+      return v === "" ? "" : (d === "" ? v : `${v},${d}`);
+    },
+    set: (v) => {
+      const [a, b] = (v ?? "").toString().split(",");
+      put(speed, a);
+      put(direction, b);
+    },
+    hint: () => {
+      speed.number.placeholder = "still";
+      direction.number.placeholder = "270";
+      if (direction.number.value === "") direction.slider.value = 270;
+      if (speed.number.value === "") speed.slider.value = 0;
+    },
+  };
+}
+
 function textControl(s, box) {
   // Lists (point lights) are written one after another, separated by ";".
   const input = el("input", {type: "text", id: s.name, name: s.name,
@@ -134,6 +174,7 @@ function row(s) {
   const make = s.name === "preset" ? presetControl
     : s.kind === "choice" ? choiceControl
     : s.kind === "colour" ? colourControl
+    : s.kind === "wind" ? windControl
     : (s.kind === "int" || s.kind === "real") ? numberControl : textControl;
   const control = make(s, box);
   if (s.name === "seed") {
@@ -143,6 +184,12 @@ function row(s) {
       dice.dispatchEvent(new Event("input", {bubbles: true}));
     });
     box.append(dice);
+  }
+  if (s.name === "time") {
+    const play = el("button", {type: "button", id: "play", class: "small",
+                               title: "draw drafts one after another, the clock running"}, "play");
+    play.addEventListener("click", () => (playing ? stopPlaying() : startPlaying()));
+    box.append(play);
   }
   control.row = r;
   control.spec = s;
@@ -203,6 +250,7 @@ function clearErrors() {
 }
 
 function showError(body) {
+  stopPlaying();
   const c = body.field && controls[body.field];
   if (c) {
     c.row.classList.add("bad");
@@ -270,6 +318,7 @@ function follow(job, url) {
     document.querySelectorAll("footer a.button").forEach((a) => a.classList.remove("disabled"));
     const seconds = ((performance.now() - started) / 1000).toFixed(2);
     if (current === job) setState("done", `${picture.dataset.kind} ${picture.naturalWidth}×${picture.naturalHeight} in ${seconds} s`);
+    if (current === job) nextMoment();
   }));
   source.addEventListener("error", (event) => {
     if (event.data) { mine((d) => { finish(); showError(d); })(event); return; }
@@ -278,6 +327,32 @@ function follow(job, url) {
   });
   // Only another window's request can supersede this page's newest one.
   source.addEventListener("superseded", mine(() => { finish(); setState("idle", "superseded by another window's request"); }));
+}
+
+// ---- play: the wind's clock runs; each draft is drawn at the moment it is asked for ------
+
+let playing = null;       // {from: the time field's seconds, at: when play began}
+
+function startPlaying() {
+  if (!controls.wind.get()) {
+    showError({field: "wind", error: "give the wind a speed to play it"});
+    return;
+  }
+  playing = {from: parseFloat(controls.time.get()) || 0, at: performance.now()};
+  $("play").textContent = "pause";
+  nextMoment();
+}
+
+function stopPlaying() {
+  playing = null;
+  $("play").textContent = "play";
+}
+
+function nextMoment() {
+  if (!playing) return;
+  const seconds = playing.from + (performance.now() - playing.at) / 1000;
+  controls.time.set(seconds.toFixed(3));
+  run("draw", true);
 }
 
 // ---- orbit: drag around the look-at point, scroll to move closer ------------------------
