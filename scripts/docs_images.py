@@ -1,4 +1,5 @@
-"""Render the pictures the README shows: what `forestcl render` makes, the landscape, a gallery.
+"""Render the pictures the README shows: what `forestcl render` makes, the landscape, a gallery,
+the wind's GIF.
 
 The gallery has landscape and ground-level views, sky light off and on, flat and smooth
 shading and bounced light; then one small picture per preset, seen from the ground; then the
@@ -10,6 +11,7 @@ close-ups: each preset's bark and leaves from 2 units and its whole tree from th
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 import closeups
@@ -50,6 +52,10 @@ GALLERY = {
     "bounces": [*HILLS, "--view", "ground", "--bounces", "2", "--spp", "16"],
 }
 SIZE = ["--width", "960", "--height", "540"]
+# The README's wind: the default forest's edge from the meadow in a gusty 20 m/s from the west,
+# 4 s at 12 frames a second, small enough for a GIF.
+WIND = ["--wind", "20", "--gusts", "0.7", "--frames", "48", "--fps", "12", "--camera", "10,3,100",
+        "--look-at", "0,10,0", "--fov", "36", "--sky", "daylight", "--width", "400", "--height", "225"]
 # The presets from the ground: at eye height, far enough back for three whole trees.
 PRESET_CAMERA = forestcl.Camera((0.0, 1.7, 38.0), (0.0, 6.0, 0.0), fov_deg=50.0)
 # The close-ups: the presets with a bark and a leaf of their own (autumn is ordinary's tree in
@@ -59,7 +65,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs", help="folder for the pictures (docs)")
     ap.add_argument("--only", nargs="+", metavar="NAME",
-                    help="only these: forest, landscape, presets, closeups or gallery pictures by name")
+                    help="only these: forest, landscape, wind, presets, closeups or gallery pictures by name")
     args = ap.parse_args()
     out = Path(args.out)
     wanted = (lambda name: args.only is None or name in args.only)
@@ -74,6 +80,9 @@ def main() -> None:
     for name, command in GALLERY.items():
         if wanted(name):
             forestcl_command(["render", *command, *SIZE, "-o", str(out / "gallery" / f"{name}.png")])
+    if wanted("wind"):
+        with tempfile.TemporaryDirectory() as frames:
+            forestcl_command(["animate", *WIND, "-o", frames, "--video", str(out / "wind.gif")])
     if wanted("presets"):
         for name in forestcl.PRESETS:
             forest = forestcl.Forest.generate(3, bounds=((-14, -14), (14, 14)), seed=1, preset=name)
