@@ -51,6 +51,16 @@ def test_no_wind_is_the_still_picture_and_a_gale_is_not(tmp_path):
     assert not np.array_equal(pixels(tmp_path / "gale.png"), pixels(tmp_path / "still.png"))
 
 
+def test_a_moment_is_the_same_bytes_in_tiles_and_on_any_work_group_size(tmp_path):
+    windy = [*SMALL, "--wind", "18,120", "--gusts", "1", "--turbulence", "1", "--time", "7.25"]
+    pictures = []
+    for k, how in enumerate((["-t", "64"], ["-t", "16", "--compute-units", "1"], ["--tiles", "3x2"])):
+        r = forestcl("render", *windy, *how, "-o", str(tmp_path / f"{k}.png"))
+        assert r.returncode == 0, r.stderr
+        pictures.append((tmp_path / f"{k}.png").read_bytes())
+    assert pictures[0] == pictures[1] == pictures[2]
+
+
 def test_the_camera_stays_put_while_the_trees_sway():
     recipe = Recipe.from_dict({"trees": 3, "iterations": 40, "bounds": "-10,-10,10,10",
                                "wind": "25", "time": 2.5})
