@@ -21,7 +21,7 @@ from .trace.sky import DaylightSky, Fog, GradientSky
 from .trace.scene import Camera, Light, Scene, SunLight
 from .trace.device import DeviceError
 from .trace.render import Renderer
-from .image import save_animation, save_png
+from .image import save_animation, save_exr, save_png, srgb_encode
 
 __version__ = "0.1.0"
 
@@ -29,5 +29,6 @@ __all__ = [
     "BARK", "LEAF", "GROUND", "ROCK", "SNOW", "PRESETS", "Material", "Preset", "TreeParams",
     "Mesh", "InstancedMesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "Wind",
     "DaylightSky", "Fog",
-    "GradientSky", "Camera", "Light", "Scene", "SunLight", "DeviceError", "Renderer", "save_animation", "save_png",
+    "GradientSky", "Camera", "Light", "Scene", "SunLight", "DeviceError", "Renderer", "save_animation", "save_exr", "save_png",
+    "srgb_encode",
 ]

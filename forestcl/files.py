@@ -54,3 +54,18 @@ def write_atomic(files: dict[Path, bytes]) -> None:
         for tmp, _ in staged:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+
+def write_through(path: Path, write) -> None:
+    """For writers that take a file name, not bytes: `write(name)` writes the file under a
+    temporary name beside `path` (with its suffix), which is then renamed into place; nothing
+    is left behind if it fails."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent or ".")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -1,29 +1,44 @@
-"""Images to files with Pillow (PNG with text chunks, animated GIF and WebP), written
-atomically through `files.write_atomic`.
+"""Images to files: PNG with text chunks (8-bit with Pillow, 16-bit by our own few lines, which
+Pillow cannot write in colour), linear OpenEXR (the exr extra), animated GIF and WebP, each
+written atomically through `files`.
 
 Imports files and params; nothing from geometry/, model/, trace/ or app/.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import io
+import struct
+import zlib
 
 import numpy as np
 from PIL import Image
 from PIL.PngImagePlugin import PngInfo
 
-from .files import output_path, write_atomic
+from .files import output_path, write_atomic, write_through
 from .params import check_int
 
 ANIMATION_FORMATS = {".gif": "GIF", ".webp": "WEBP"}
+EXR_DEPTHS = {16: "half", 32: "float"}   # bits a channel: OpenEXR's pixel types
+EXR_NEEDS = "OpenEXR (pip install 'forestcl[exr]')"
 
 
-def _check_image(image, name: str = "image") -> np.ndarray:
+def _check_image(image, name: str = "image", dtypes=(np.uint8,)) -> np.ndarray:
     image = np.asarray(image)
-    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape:
-        raise ValueError(f"{name} must be a uint8 array of shape (height, width, 3), "
-                         f"got {image.dtype} {image.shape}")
+    if image.dtype not in dtypes or image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape:
+        raise ValueError(f"{name} must be a {' or '.join(np.dtype(d).name for d in dtypes)} array "
+                         f"of shape (height, width, 3), got {image.dtype} {image.shape}")
     return np.ascontiguousarray(image)
+
+
+def srgb_encode(linear, bits: int = 8) -> np.ndarray:
+    """Linear light in [0, 1] (clamped) as sRGB codes of `bits` (8: uint8, 16: uint16), rounded
+    to the nearest code, as the kernels encode their 8-bit pictures."""
+    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    encoded = np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+    top = (1 << bits) - 1
+    return np.rint(encoded * top).astype(np.uint8 if bits == 8 else np.uint16)
 
 
 def _write(path, encode) -> str:
@@ -34,10 +49,12 @@ def _write(path, encode) -> str:
 
 
 def save_png(image, path, text: dict[str, str] | None = None) -> str:
-    """Write a uint8 (height, width, 3) image as PNG, with `text` as tEXt chunks (keyword:
-    value); returns the path written."""
-    image = _check_image(image)
+    """Write a uint8 or uint16 (height, width, 3) image as an 8- or 16-bit PNG, with `text` as
+    tEXt chunks (keyword: value); returns the path written."""
+    image = _check_image(image, dtypes=(np.uint8, np.uint16))
     path = output_path(path, (".png",))
+    if image.dtype == np.uint16:
+        return _write(path, lambda f: f.write(_png16(image, text or {})))
     info = None
     if text:
         info = PngInfo()
@@ -62,3 +79,41 @@ def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
     return _write(path, lambda f: images[0].save(
         f, format=fmt, save_all=True, append_images=images[1:], duration=round(1000 / fps),
         loop=loop))
+
+
+def _png16(image: np.ndarray, text: dict[str, str]) -> bytes:
+    """A 16-bit RGB PNG: the signature, IHDR, tEXt chunks, one IDAT of filterless big-endian
+    rows, IEND."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    height, width = image.shape[:2]
+    rows = np.zeros((height, 1 + 6 * width), np.uint8)     # filter type 0 before each row
+    rows[:, 1:] = image.astype(">u2").view(np.uint8).reshape(height, -1)
+    return (b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 16, 2, 0, 0, 0))
+            + b"".join(chunk(b"tEXt", key.encode("latin-1") + b"\0" + value.encode("latin-1"))
+                       for key, value in text.items())
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6)) + chunk(b"IEND", b""))
+
+
+def check_exr() -> None:
+    """ValueError unless OpenEXR's package is installed (before any rendering)."""
+    if importlib.util.find_spec("OpenEXR") is None:
+        raise ValueError(f".exr needs {EXR_NEEDS}")
+
+
+def save_exr(image, path, bits: int = 16) -> str:
+    """Write a float32 (height, width, 3) picture in linear light (Renderer.render(...,
+    linear=True)) as an OpenEXR file of R, G, B channels, half (`bits` 16) or float (32),
+    ZIP-compressed; returns the path written."""
+    image = _check_image(image, dtypes=(np.float32,))
+    if bits not in EXR_DEPTHS:
+        raise ValueError(f"bits must be one of {', '.join(map(str, EXR_DEPTHS))} for .exr, got {bits!r}")
+    path = output_path(path, (".exr",))
+    check_exr()
+    import OpenEXR
+    pixels = image.astype(np.float16 if bits == 16 else np.float32)
+    channels = {name: np.ascontiguousarray(pixels[..., k]) for k, name in enumerate("RGB")}
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    write_through(path, lambda name: OpenEXR.File(header, channels).write(name))
+    return str(path)

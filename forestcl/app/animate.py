@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ..files import output_path
+from ..files import output_path, write_through
 from ..image import ANIMATION_FORMATS, save_animation
 from ..params import COORD_LIMIT
 from ..model.wind import MAX_TIME
@@ -179,22 +178,17 @@ def write_video(paths: list[Path], out: Path, fps: int) -> None:
     if out.suffix.lower() != ".mp4":
         save_animation([_pixels(p) for p in paths], out, fps=fps)
         return
-    import tempfile
     import imageio_ffmpeg
     height, width = _pixels(paths[0]).shape[:2]
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".mp4", dir=out.parent)
-    os.close(fd)
-    try:
-        writer = imageio_ffmpeg.write_frames(tmp, (width, height), fps=fps, codec="libx264",
+
+    def encode(name: str) -> None:
+        writer = imageio_ffmpeg.write_frames(name, (width, height), fps=fps, codec="libx264",
                                              pix_fmt_out="yuv420p", macro_block_size=1, quality=8)
         writer.send(None)
         for p in paths:
             writer.send(_pixels(p))
         writer.close()
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_through(out, encode)
 
 
 def check_video(video: str | None, width: int, height: int, frames: int) -> Path | None:

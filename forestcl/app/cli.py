@@ -31,7 +31,9 @@ from ..params import PRESETS
 from ..trace.device import DeviceError
 
 PROG = "forestcl"
-RENDER_FORMATS = (".png",)
+RENDER_FORMATS = (".png", ".exr")
+# Bits a channel each picture format holds: the first is its default.
+BIT_DEPTHS = {".png": (8, 16), ".exr": (16, 32)}
 MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply")
 MAX_FRAME_BYTES = 4 << 30   # --stages keeps every frame for the animation
 
@@ -49,7 +51,11 @@ def build_parser() -> Parser:
     scene, view, run, files = scene_flags(), view_flags(), run_flags(), config_flags()
     r = sub.add_parser("render", parents=[scene, view, run, files, cluster_flags()],
                        help="render a forest to PNG")
-    r.add_argument("-o", "--output", default="forest.png", help="PNG file (forest.png)")
+    r.add_argument("-o", "--output", default="forest.png",
+                   help="picture: .png (sRGB, forest.png) or .exr (linear light, the exr extra)")
+    r.add_argument("--bit-depth", type=int, choices=(8, 16, 32), metavar="8|16|32",
+                   help="bits a channel: a PNG 8 (default) or 16, an EXR 16 (half, default) or "
+                        "32 (float)")
     sub.add_parser("animate", parents=[scene, view, run, files, animation_flags(),
                                        cluster_flags()],
                    help="render frames: a growth, a turntable, a sun path or a camera path")
@@ -163,7 +169,7 @@ def cmd_export(args) -> None:
 def cmd_render(args) -> None:
     """One picture, or --stages pictures and a GIF: a job of one shot per picture, run in this
     process or on a cluster by the same code, tiles or not."""
-    from ..image import save_animation, save_png
+    from ..image import check_exr, save_animation, save_exr, save_png, srgb_encode
 
     on_cluster = bool(args.workers or args.scheduler)
     if args.stages and on_cluster:
@@ -171,6 +177,13 @@ def cmd_render(args) -> None:
     # Every output path and every cheap check first: an error costs no rendering and leaves
     # nothing behind.
     out = _writable(args.output, RENDER_FORMATS, "-o/--output")
+    depths = BIT_DEPTHS[out.suffix.lower()]
+    bits = depths[0] if args.bit_depth is None else args.bit_depth
+    if bits not in depths:
+        raise UsageError(f"--bit-depth {bits}: a {out.suffix.lower()} picture holds "
+                         f"{' or '.join(map(str, depths))} bits a channel")
+    if out.suffix.lower() == ".exr":
+        check_exr()
     paths = [out]
     if args.stages:
         paths = [_writable(out.with_name(f"{out.stem}_{k:03d}{out.suffix}"), RENDER_FORMATS,
@@ -184,7 +197,8 @@ def cmd_render(args) -> None:
     # Each stage is framed as a picture of its own, as it is then.
     shots = ([{"stage": [k, args.stages], "own_view": True} for k in range(1, args.stages + 1)]
              if args.stages else [{}])
-    job = Job.from_args(args, recipe, shots)
+    linear = bits > 8            # encoded here from linear light, not by the kernel
+    job = Job.from_args(args, recipe, shots, linear=linear)
     timings: dict[str, float] = {}
 
     def in_process() -> InProcess:
@@ -199,11 +213,14 @@ def cmd_render(args) -> None:
 
     def write(frame: int, image) -> None:
         t = time.perf_counter()
-        save_png(image, paths[frame])
+        if out.suffix.lower() == ".exr":
+            save_exr(image, paths[frame], bits)
+        else:
+            save_png(srgb_encode(image, bits) if linear else image, paths[frame])
         timings["save"] = timings.get("save", 0.0) + time.perf_counter() - t
         print(paths[frame])
         if args.stages:
-            images.append(image)
+            images.append(srgb_encode(image) if linear else image)
 
     with cluster.executor(args.workers, args.scheduler, args.compute_units, local=in_process) as where:
         run_job(job, where, write, chunk=args.chunk)

@@ -181,11 +181,12 @@ class FrameRenderer:
         return scene
 
     def render(self, recipe: Recipe, shot: dict, window=None,
-               progress: Callable[[int], None] | None = None) -> np.ndarray:
-        """The shot's image (or the window (x0, y0, x1, y1) of it), as uint8 (h, w, 3);
-        `progress(rows)` follows the rows it finishes."""
+               progress: Callable[[int], None] | None = None, linear: bool = False) -> np.ndarray:
+        """The shot's image (or the window (x0, y0, x1, y1) of it), as uint8 (h, w, 3), or with
+        `linear` float32 in linear light; `progress(rows)` follows the rows it finishes."""
         scene = self.scene(recipe, shot)
-        image, stats = self.renderer.render(scene, progress=progress, stats=True, window=window)
+        image, stats = self.renderer.render(scene, progress=progress, stats=True, window=window,
+                                            linear=linear)
         for stage in ("acceleration build", "blas build", "tlas build", "render", "rays"):
             self._add(stage, stats[stage])
         return image
@@ -215,14 +216,15 @@ class Job:
     work_group_size: int | None = None
     accel: str = DEFAULT_ACCEL
     build: str = DEFAULT_BUILDER
+    linear: bool = False        # pictures in linear light (float32), for EXR and 16-bit PNG
 
     @classmethod
-    def from_args(cls, args, recipe: Recipe, shots) -> "Job":
+    def from_args(cls, args, recipe: Recipe, shots, linear: bool = False) -> "Job":
         """The job of a command's parsed run flags (--tiles, the device and the accel); a
         --tiles grid finer than the picture is a ValueError before anything renders."""
         job = cls(recipe, tuple(shots), tiles=args.tiles, device=args.device,
                   compute_units=args.compute_units, work_group_size=args.work_group_size,
-                  accel=args.accel, build=args.build)
+                  accel=args.accel, build=args.build, linear=linear)
         job.windows()
         return job
 
@@ -240,13 +242,13 @@ class Job:
     def tasks(self, frames: Iterable[int], chunk: int) -> list[dict]:
         """The tasks for these frames: `chunk` items (a frame's tile, or a whole frame) each, in
         frame order, as small dicts of plain values: the recipe's settings, the items, how to
-        trace, forestcl's version and the kernels' hash."""
+        trace, whether in linear light, forestcl's version and the kernels' hash."""
         windows = self.windows()
         items = [{"frame": f, "shot": self.shots[f], "window": list(w)} for f in frames for w in windows]
         head = {"forestcl": __version__, "kernels": kernel_digest(), "recipe": self.recipe.to_dict(),
                 "render": {"device": self.device, "compute_units": self.compute_units,
                            "work_group_size": self.work_group_size, "accel": self.accel,
-                           "build": self.build}}
+                           "build": self.build}, "linear": self.linear}
         return [{**head, "items": items[i:i + chunk]} for i in range(0, len(items), chunk)]
 
 
@@ -267,7 +269,8 @@ def render_task(task: dict, renderer: FrameRenderer,
     for item in task["items"]:
         start = time.perf_counter()
         image = renderer.render(recipe, item["shot"], window=tuple(item["window"]),
-                                progress=rows(item) if rows else None)
+                                progress=rows(item) if rows else None,
+                                linear=task["linear"])
         out.append({"frame": item["frame"], "window": item["window"], "image": image,
                     "seconds": time.perf_counter() - start})
     return out
@@ -346,7 +349,7 @@ def assemble(job: Job, tasks: list[dict], results: Iterable[list[dict]],
         for part in result:
             f = part["frame"]
             if f not in images:
-                images[f] = np.empty((job.recipe.height, job.recipe.width, 3), np.uint8)
+                images[f] = np.empty((job.recipe.height, job.recipe.width, 3), part["image"].dtype)
             x0, y0, x1, y1 = part["window"]
             images[f][y0:y1, x0:x1] = part["image"]
             tiles_of[f] -= 1
