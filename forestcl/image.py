@@ -96,16 +96,37 @@ def _png16(image: np.ndarray, text: dict[str, str]) -> bytes:
             + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6)) + chunk(b"IEND", b""))
 
 
+def save_layers(layers: dict, paths: dict) -> None:
+    """Each layer (a numpy array) to its .npy path, all at once, atomically."""
+    files = {}
+    for name, layer in layers.items():
+        buffer = io.BytesIO()
+        np.save(buffer, np.ascontiguousarray(layer), allow_pickle=False)
+        files[output_path(paths[name], (".npy",))] = buffer.getvalue()
+    write_atomic(files)
+
+
 def check_exr() -> None:
     """ValueError unless OpenEXR's package is installed (before any rendering)."""
     if importlib.util.find_spec("OpenEXR") is None:
         raise ValueError(f".exr needs {EXR_NEEDS}")
 
 
-def save_exr(image, path, bits: int = 16) -> str:
+def exr_channels(name: str, layer: np.ndarray) -> dict[str, np.ndarray]:
+    """An AOV as float32 EXR channels (ids are whole numbers, exact up to 2^24): `name.Z` for
+    a depth, `name.id` for ids, `name.X/Y/Z` or, for a colour (albedo), `name.R/G/B`."""
+    layer = np.asarray(layer)
+    if layer.ndim == 2:
+        return {f"{name}.{'Z' if layer.dtype.kind == 'f' else 'id'}": layer.astype(np.float32)}
+    axes = "RGB" if name == "albedo" else "XYZ"
+    return {f"{name}.{axis}": np.ascontiguousarray(layer[..., k], np.float32) for k, axis in enumerate(axes)}
+
+
+def save_exr(image, path, bits: int = 16, layers: dict | None = None) -> str:
     """Write a float32 (height, width, 3) picture in linear light (Renderer.render(...,
     linear=True)) as an OpenEXR file of R, G, B channels, half (`bits` 16) or float (32),
-    ZIP-compressed; returns the path written."""
+    and `layers` ({name: (height, width[, 3]) array}, AOVs) as float channels named by
+    exr_channels, ZIP-compressed; returns the path written."""
     image = _check_image(image, dtypes=(np.float32,))
     if bits not in EXR_DEPTHS:
         raise ValueError(f"bits must be one of {', '.join(map(str, EXR_DEPTHS))} for .exr, got {bits!r}")
@@ -114,6 +135,11 @@ def save_exr(image, path, bits: int = 16) -> str:
     import OpenEXR
     pixels = image.astype(np.float16 if bits == 16 else np.float32)
     channels = {name: np.ascontiguousarray(pixels[..., k]) for k, name in enumerate("RGB")}
+    for name, layer in (layers or {}).items():
+        if np.shape(layer)[:2] != image.shape[:2]:
+            raise ValueError(f"layer {name!r} must be {image.shape[:2]} like the picture, "
+                             f"got {np.shape(layer)}")
+        channels.update(exr_channels(name, layer))
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     write_through(path, lambda name: OpenEXR.File(header, channels).write(name))
     return str(path)

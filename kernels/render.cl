@@ -45,7 +45,7 @@ typedef struct {
  * samples this pass traces: first_sample .. end_sample - 1, and whether the last pass keeps
  * its sums too (for the picture in linear light). */
 typedef struct {
-    int n_samples, bounces, first_sample, end_sample, keep_sums, pad0, pad1, pad2;
+    int n_samples, bounces, first_sample, end_sample, keep_sums, aovs, pad0, pad1;
 } Sampling;
 
 /* The buffers that shading reads beside the accel's (shade.cl's Shading and Soil): each
@@ -72,7 +72,10 @@ typedef struct {
  * where asked to, with the number of samples whose camera ray met something), then the mean
  * so far encoded as 8-bit sRGB
  * (srgb_levels, srgb_buckets: see srgb_code); and the number of rays traced for the pixel
- * (primary, shadow, sky and bounce) for the statistics, all row by row in the window. The sum
+ * (primary, shadow, sky and bounce) for the statistics, all row by row in the window; where
+ * sampling.aovs asks, the first sample's camera hit as four float4 a pixel in `aovs`: (t, the
+ * triangle and instance as the kernels number them and its material, int bits), the shading
+ * normal, the base colour and the point, the sky's t and point infinite and its ids -1. The sum
  * goes from sample to sample in the same order however the samples are cut into passes, so
  * the last pass's picture is the one a single pass gives, byte for byte. A pixel's colour
  * depends on its place in the whole image alone, so windows put together are the whole
@@ -89,7 +92,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
                    const Camera camera, __global const float2 *samples, const Sampling sampling,
                    __global const float *srgb_levels, __global const uchar *srgb_buckets,
                    const Window window, const int first, const int end, __global uchar4 *image,
-                   __global float4 *sums, __global int *rays)
+                   __global float4 *sums, __global int *rays, __global float4 *aovs)
 {
     const int q = first + (int)get_global_id(0);
     if (q >= end)
@@ -143,10 +146,16 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             traverse(&a, &ray, &hit, false);
             if (hit.prim < 0) {
                 c += weight * sky_radiance(sky, ray.dir);
+                if (bounce == 0 && s == 0 && sampling.aovs) {    /* the sky: nothing there */
+                    aovs[4 * p] = (float4)(INFINITY, as_float(-1), as_float(-1), as_float(-1));
+                    aovs[4 * p + 1] = aovs[4 * p + 2] = 0.0f;
+                    aovs[4 * p + 3] = INFINITY;
+                }
                 break;
             }
             if (bounce == 0)
                 first_t = hit.t;
+            const bool record = bounce == 0 && s == 0 && sampling.aovs;
             const uint bounce_key = bounce == 0 ? key : hash32(key ^ (SALT_BOUNCE * (uint)bounce));
             Surface surface;
             float3 albedo;
@@ -154,6 +163,13 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             const float footprint = bounce == 0 ? pixel_angle * hit.t : INFINITY;
             c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key, footprint,
                                 &extra_rays, &surface, &albedo);
+            if (record) {
+                aovs[4 * p] = (float4)(hit.t, as_float(hit.prim), as_float(hit.instance),
+                                       as_float(a.material_ids[hit.prim]));
+                aovs[4 * p + 1] = (float4)(surface.normal, 0.0f);
+                aovs[4 * p + 2] = (float4)(surface.color, 0.0f);
+                aovs[4 * p + 3] = (float4)(surface.p, 0.0f);
+            }
             if (bounce == bounces)
                 break;
             const float3 d = cosine_direction(surface.normal,

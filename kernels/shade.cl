@@ -195,9 +195,9 @@ inline float3 to_world(__global const Instance *instance, const float3 d)
 /* A hit as shading sees it: the point, the triangle's own normal and the shading normal, both
  * on the viewer's side (triangles are two-sided), where rays toward lights and the sky leave
  * from, the surface coordinates (the mesh's uvs, interpolated) and whether the triangle is seen
- * from behind (against its winding's normal). */
+ * from behind (against its winding's normal); shade() adds the base colour it found there. */
 typedef struct {
-    float3 p, geometric, normal, origin;
+    float3 p, geometric, normal, origin, color;
     float2 uv;
     bool back;
 } Surface;
@@ -439,6 +439,7 @@ float3 shade(const Accel *a, const Shading *scene, const Ray *r, const Hit *hit,
         c = ka * color * (ambient->n_sky > 0
                           ? sky_light_at(a, ambient, s.p, s.geometric, n, key, rays)
                           : ambient->ambient);
+    s.color = color;
     *surface = s;
     *albedo = ka * color;
     for (int k = 0; k < scene->n_lights; k++) {

@@ -39,7 +39,7 @@ def still(renderer):
 def test_turntable_starts_at_the_still_and_comes_round(recipe, frames, still):
     shots = animate.turntable_shots(4)
     assert [s["turn"] for s in shots] == [0, 90, 180, 270]
-    assert np.array_equal(frames.render(recipe, shots[0]), still(recipe))
+    assert np.array_equal(frames.render(recipe, shots[0])[0], still(recipe))
     # A quarter turn: the camera keeps its height and its distance from the look-at point.
     grown = recipe.make_forest()
     base = Camera.framing(grown.to_mesh(), aspect=64 / 36)
@@ -48,7 +48,7 @@ def test_turntable_starts_at_the_still_and_comes_round(recipe, frames, still):
     assert quarter[1] == base.position[1]
     assert np.hypot(quarter[0] - base.look_at[0], quarter[2] - base.look_at[2]) == pytest.approx(reach)
     turned = still(recipe, grown, camera=quarter, look_at=base.look_at, fov=base.fov_deg)
-    assert np.array_equal(frames.render(recipe, shots[1]), turned)
+    assert np.array_equal(frames.render(recipe, shots[1])[0], turned)
 
 
 def test_growth_keeps_one_camera_framed_on_the_grown_forest(recipe, still):
@@ -59,7 +59,7 @@ def test_growth_keeps_one_camera_framed_on_the_grown_forest(recipe, still):
     view = {"camera": base.position, "look_at": base.look_at, "fov": base.fov_deg}
     # Rendered in order (growing on) and out of order (growing again) on one renderer.
     r = FrameRenderer()
-    images = {k: r.render(recipe, shots[k]) for k in (0, 1, 3, 2)}
+    images = {k: r.render(recipe, shots[k])[0] for k in (0, 1, 3, 2)}
     assert np.array_equal(images[3], still(recipe))
     for k in (0, 1, 2):
         # The forest grown straight to this stage, seen from the grown forest's camera.
@@ -70,22 +70,22 @@ def test_growth_keeps_one_camera_framed_on_the_grown_forest(recipe, still):
 
 def test_sun_path_frames_differ(recipe, frames, still):
     shots = animate.sun_path_shots(3, 40.0)
-    noon = frames.render(recipe, shots[1])
+    noon = frames.render(recipe, shots[1])[0]
     assert np.array_equal(noon, still(recipe, sun_elevation=40.0, sun_azimuth=180.0))
-    assert not np.array_equal(frames.render(recipe, shots[0]), noon)
+    assert not np.array_equal(frames.render(recipe, shots[0])[0], noon)
 
 
 def test_the_recipes_own_view_is_what_render_draws(frames, still):
     """{} is the still as `forestcl render` frames it (its --view too); a stage in its own view
     is framed on the forest as it is then, and the kept mesh and scene are reused."""
     ground = Recipe.from_dict({**SMALL, "view": "ground"})
-    assert np.array_equal(frames.render(ground, {}), still(ground))
+    assert np.array_equal(frames.render(ground, {})[0], still(ground))
     recipe = Recipe.from_dict(SMALL)
-    half = frames.render(recipe, {"stage": [1, 2], "own_view": True})
+    half = frames.render(recipe, {"stage": [1, 2], "own_view": True})[0]
     assert np.array_equal(half, still(recipe, recipe.make_forest(iterations=20)))
     scene = frames.scene(recipe, {"stage": [1, 2], "own_view": True})
     assert frames.scene(recipe, {"stage": [1, 2], "own_view": True}) is scene
-    assert np.array_equal(frames.render(recipe, {"stage": [2, 2], "own_view": True}), still(recipe))
+    assert np.array_equal(frames.render(recipe, {"stage": [2, 2], "own_view": True})[0], still(recipe))
 
 
 def test_a_frame_renderer_adds_up_its_timings_and_announces(recipe):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from . import animate, cluster, config as config_files
 from .cluster import ClusterError
-from .flags import (Parser, SettingError, animation_flags, cluster_flags, config_flags, dests,
+from .flags import (AOV_NAMES, Parser, SettingError, animation_flags, aov_list, cluster_flags, config_flags, dests,
                     int_in, run_flags, scene_flags, setting_argv, view_flags)
 from .jobs import FrameRenderer, InProcess, Job, progress_bar, run_job
 from .recipe import Recipe
@@ -56,6 +56,9 @@ def build_parser() -> Parser:
     r.add_argument("--bit-depth", type=int, choices=(8, 16, 32), metavar="8|16|32",
                    help="bits a channel: a PNG 8 (default) or 16, an EXR 16 (half, default) or "
                         "32 (float)")
+    r.add_argument("--aov", type=aov_list, metavar="LAYER,...",
+                   help=f"also these layers of the first sample's camera hit ({','.join(AOV_NAMES)}): "
+                        "in the EXR, or beside a PNG as OUT.LAYER.npy")
     sub.add_parser("animate", parents=[scene, view, run, files, animation_flags(),
                                        cluster_flags()],
                    help="render frames: a growth, a turntable, a sun path or a camera path")
@@ -169,7 +172,7 @@ def cmd_export(args) -> None:
 def cmd_render(args) -> None:
     """One picture, or --stages pictures and a GIF: a job of one shot per picture, run in this
     process or on a cluster by the same code, tiles or not."""
-    from ..image import check_exr, save_animation, save_exr, save_png, srgb_encode
+    from ..image import check_exr, save_animation, save_exr, save_layers, save_png, srgb_encode
 
     on_cluster = bool(args.workers or args.scheduler)
     if args.stages and on_cluster:
@@ -193,12 +196,16 @@ def cmd_render(args) -> None:
             raise UsageError(f"--stages {args.stages} frames of {args.width}x{args.height} need more "
                              f"than {MAX_FRAME_BYTES >> 30} GiB for the animation: use fewer stages "
                              f"or a smaller --width/--height")
+    aovs = args.aov or ()
+    beside = out.suffix.lower() == ".png" and aovs    # AOVs as .npy files beside a PNG
+    layer_paths = [{name: _writable(p.with_name(f"{p.stem}.{name}.npy"), (".npy",), "-o/--output")
+                    for name in aovs} if beside else {} for p in paths]
     recipe = Recipe.from_args(args)
     # Each stage is framed as a picture of its own, as it is then.
     shots = ([{"stage": [k, args.stages], "own_view": True} for k in range(1, args.stages + 1)]
              if args.stages else [{}])
     linear = bits > 8            # encoded here from linear light, not by the kernel
-    job = Job.from_args(args, recipe, shots, linear=linear)
+    job = Job.from_args(args, recipe, shots, linear=linear, aovs=aovs)
     timings: dict[str, float] = {}
 
     def in_process() -> InProcess:
@@ -211,14 +218,17 @@ def cmd_render(args) -> None:
 
     images = []
 
-    def write(frame: int, image) -> None:
+    def write(frame: int, image, aovs: dict) -> None:
         t = time.perf_counter()
         if out.suffix.lower() == ".exr":
-            save_exr(image, paths[frame], bits)
+            save_exr(image, paths[frame], bits, layers=aovs)
         else:
             save_png(srgb_encode(image, bits) if linear else image, paths[frame])
+            save_layers(aovs, layer_paths[frame])
         timings["save"] = timings.get("save", 0.0) + time.perf_counter() - t
         print(paths[frame])
+        for path in layer_paths[frame].values():
+            print(path)
         if args.stages:
             images.append(srgb_encode(image) if linear else image)
 

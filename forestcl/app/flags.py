@@ -28,7 +28,7 @@ from ..model.terrain import MAX_RESOLUTION, TERRAIN_PRESETS
 from ..model.wind import MAX_SPEED, MAX_TIME, Wind
 from ..params import COORD_LIMIT, PRESETS, TREE_CHOICES, TREE_INT_RANGES, TREE_REAL_RANGES
 from ..trace.registry import ACCELS, BUILDERS, DEFAULT_ACCEL, DEFAULT_BUILDER
-from ..trace.scene import AUTO_EXPOSURE_MOST, DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_EXPOSURE, \
+from ..trace.scene import AOVS, AUTO_EXPOSURE_MOST, DEFAULT_SKY_SAMPLES, MAX_BOUNCES, MAX_EXPOSURE, \
     MAX_SKY_SAMPLES, MAX_SPP, SHADINGS, VIEWS
 from ..trace.sky import MIN_VISIBILITY
 
@@ -225,6 +225,20 @@ def exposure(text: str):
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"must be auto or stops in [{-MAX_EXPOSURE:g}, "
                                          f"{MAX_EXPOSURE:g}], got {text!r}") from None
+
+
+# The layers `render --aov` writes: the renderer's, and each planted tree's species.
+AOV_NAMES = (*AOVS, "species")
+
+
+def aov_list(text: str) -> tuple[str, ...]:
+    """NAME,NAME,...: layers of AOV_NAMES, each once, in AOV_NAMES' order."""
+    names = [name.strip() for name in text.split(",")]
+    unknown = [name for name in names if name not in AOV_NAMES]
+    if unknown or not text.strip():
+        raise argparse.ArgumentTypeError(f"must be layers from {','.join(AOV_NAMES)} separated by "
+                                         f"commas, got {text!r}")
+    return tuple(name for name in AOV_NAMES if name in names)
 
 
 def preset_spec(text: str) -> str:

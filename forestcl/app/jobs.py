@@ -104,6 +104,7 @@ class FrameRenderer:
                                  announce=announce)
         self._add("kernel build", time.perf_counter() - start)
         self._recipe = self._forest = self._steps = self._mesh = self._framing = self._scene = None
+        self._species = None     # each tree's species, for the species AOV
 
     def _add(self, stage: str, amount) -> None:
         if self.timings is not None:
@@ -114,7 +115,7 @@ class FrameRenderer:
         kept forest where it is not already further."""
         if recipe != self._recipe:
             self._recipe, self._forest, self._steps, self._mesh = recipe, None, None, None
-            self._framing = self._scene = None
+            self._framing = self._scene = self._species = None
         if self._mesh is not None and self._steps == steps:
             return
         start = time.perf_counter()
@@ -122,6 +123,7 @@ class FrameRenderer:
             self._mesh = None
             self._forest = recipe.make_forest(iterations=0, announce=self.announce)
             self._steps = dict.fromkeys(steps, 0)
+            self._species = self._forest.species_of_tree
         more = {s: n - self._steps[s] for s, n in steps.items()}
         if any(more.values()):
             self._mesh = None
@@ -181,15 +183,27 @@ class FrameRenderer:
         return scene
 
     def render(self, recipe: Recipe, shot: dict, window=None,
-               progress: Callable[[int], None] | None = None, linear: bool = False) -> np.ndarray:
+               progress: Callable[[int], None] | None = None, linear: bool = False,
+               aovs=()) -> tuple[np.ndarray, dict]:
         """The shot's image (or the window (x0, y0, x1, y1) of it), as uint8 (h, w, 3), or with
-        `linear` float32 in linear light; `progress(rows)` follows the rows it finishes."""
+        `linear` float32 in linear light, and its `aovs` (AOVS' names and "species": each
+        tree's species number, -1 for what is not a planted tree); `progress(rows)` follows
+        the rows it finishes."""
         scene = self.scene(recipe, shot)
-        image, stats = self.renderer.render(scene, progress=progress, stats=True, window=window,
-                                            linear=linear)
+        asked = [name for name in aovs if name != "species"]
+        if "species" in aovs and "instance" not in asked:
+            asked.append("instance")
+        out = self.renderer.render(scene, progress=progress, stats=True, window=window,
+                                   linear=linear, aovs=asked)
+        image, layers, stats = out if asked else (out[0], {}, out[1])
         for stage in ("acceleration build", "blas build", "tlas build", "render", "rays"):
             self._add(stage, stats[stage])
-        return image
+        if "species" in aovs:
+            tree = layers["instance"]
+            planted = (tree >= 0) & (tree < len(self._species))
+            layers["species"] = np.where(planted, self._species[np.where(planted, tree, 0)],
+                                         -1).astype(np.int32)
+        return image, {name: layers[name] for name in aovs}
 
 
 def _turned(camera: Camera, degrees: float) -> tuple:
@@ -217,14 +231,15 @@ class Job:
     accel: str = DEFAULT_ACCEL
     build: str = DEFAULT_BUILDER
     linear: bool = False        # pictures in linear light (float32), for EXR and 16-bit PNG
+    aovs: tuple = ()            # layers beside each picture (FrameRenderer.render)
 
     @classmethod
-    def from_args(cls, args, recipe: Recipe, shots, linear: bool = False) -> "Job":
+    def from_args(cls, args, recipe: Recipe, shots, linear: bool = False, aovs=()) -> "Job":
         """The job of a command's parsed run flags (--tiles, the device and the accel); a
         --tiles grid finer than the picture is a ValueError before anything renders."""
         job = cls(recipe, tuple(shots), tiles=args.tiles, device=args.device,
                   compute_units=args.compute_units, work_group_size=args.work_group_size,
-                  accel=args.accel, build=args.build, linear=linear)
+                  accel=args.accel, build=args.build, linear=linear, aovs=tuple(aovs))
         job.windows()
         return job
 
@@ -248,7 +263,7 @@ class Job:
         head = {"forestcl": __version__, "kernels": kernel_digest(), "recipe": self.recipe.to_dict(),
                 "render": {"device": self.device, "compute_units": self.compute_units,
                            "work_group_size": self.work_group_size, "accel": self.accel,
-                           "build": self.build}, "linear": self.linear}
+                           "build": self.build}, "linear": self.linear, "aovs": list(self.aovs)}
         return [{**head, "items": items[i:i + chunk]} for i in range(0, len(items), chunk)]
 
 
@@ -262,17 +277,17 @@ def task_label(task: dict) -> str:
 
 def render_task(task: dict, renderer: FrameRenderer,
                 rows: Callable[[dict], Callable[[int], None] | None] | None = None) -> list[dict]:
-    """Render a task's items: [{"frame", "window", "image", "seconds"}, ...]; `rows(item)`,
+    """Render a task's items: [{"frame", "window", "image", "aovs", "seconds"}, ...]; `rows(item)`,
     where given, is the progress callback for the item."""
     recipe = Recipe.from_dict(task["recipe"])
     out = []
     for item in task["items"]:
         start = time.perf_counter()
-        image = renderer.render(recipe, item["shot"], window=tuple(item["window"]),
-                                progress=rows(item) if rows else None,
-                                linear=task["linear"])
+        image, layers = renderer.render(recipe, item["shot"], window=tuple(item["window"]),
+                                        progress=rows(item) if rows else None,
+                                        linear=task["linear"], aovs=task["aovs"])
         out.append({"frame": item["frame"], "window": item["window"], "image": image,
-                    "seconds": time.perf_counter() - start})
+                    "aovs": layers, "seconds": time.perf_counter() - start})
     return out
 
 
@@ -337,30 +352,34 @@ class InProcess:
 
 
 def assemble(job: Job, tasks: list[dict], results: Iterable[list[dict]],
-             write: Callable[[int, np.ndarray], None]) -> None:
-    """Put each frame together from its tiles as they arrive and `write(frame, image)` it as
-    soon as it is whole."""
+             write: Callable[[int, np.ndarray, dict], None]) -> None:
+    """Put each frame and its AOVs together from its tiles as they arrive and
+    `write(frame, image, aovs)` it as soon as it is whole."""
     tiles_of = {}
     for task in tasks:
         for item in task["items"]:
             tiles_of[item["frame"]] = tiles_of.get(item["frame"], 0) + 1
-    images = {}
+    frames = {}
     for result in results:
         for part in result:
             f = part["frame"]
-            if f not in images:
-                images[f] = np.empty((job.recipe.height, job.recipe.width, 3), part["image"].dtype)
+            layers = {"image": part["image"], **part["aovs"]}
+            if f not in frames:
+                frames[f] = {name: np.empty((job.recipe.height, job.recipe.width) + a.shape[2:], a.dtype)
+                             for name, a in layers.items()}
             x0, y0, x1, y1 = part["window"]
-            images[f][y0:y1, x0:x1] = part["image"]
+            for name, a in layers.items():
+                frames[f][name][y0:y1, x0:x1] = a
             tiles_of[f] -= 1
             if tiles_of[f] == 0:
-                write(f, images.pop(f))
+                whole = frames.pop(f)
+                write(f, whole.pop("image"), whole)
 
 
-def run_job(job: Job, executor, write: Callable[[int, np.ndarray], None],
+def run_job(job: Job, executor, write: Callable[[int, np.ndarray, dict], None],
             frames: Iterable[int] | None = None, chunk: int = 1) -> None:
     """Render these frames of the job (default: all) on the executor, `chunk` items a task,
-    and `write(frame, image)` each as soon as it is whole."""
+    and `write(frame, image, aovs)` each as soon as it is whole."""
     tasks = job.tasks(range(len(job.shots)) if frames is None else frames, chunk)
     assemble(job, tasks, executor.results(tasks), write)
 
@@ -401,7 +420,7 @@ def render_frames(job: Job, folder: Path, executor, chunk: int = 1, resume: bool
     if bar:
         bar.update(len(paths) - len(todo))
 
-    def write(frame: int, image: np.ndarray) -> None:
+    def write(frame: int, image: np.ndarray, aovs: dict) -> None:
         save_png(image, paths[frame], text={FRAME_KEY: digests[frame], PIXELS_KEY: pixels_digest(image)})
         announce(paths[frame])
         if bar:

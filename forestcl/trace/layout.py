@@ -118,7 +118,8 @@ SOIL = np.dtype([("frame", *_VEC), ("color", *_VEC), ("width", np.int32), ("heig
                  ("pad", np.int32, 2)])
 SKY_LIGHT = np.dtype([("ambient", *_VEC), ("fog", FOG), ("n_sky", np.int32), ("pad", np.int32, 3)])
 SAMPLING = np.dtype([("n_samples", np.int32), ("bounces", np.int32), ("first_sample", np.int32),
-                     ("end_sample", np.int32), ("keep_sums", np.int32), ("pad", np.int32, 3)])
+                     ("end_sample", np.int32), ("keep_sums", np.int32), ("aovs", np.int32),
+                     ("pad", np.int32, 2)])
 # Each record and settings dtype by the name of the kernel struct it mirrors.
 KERNEL_STRUCTS = {"Instance": INSTANCE, "Material": MATERIAL, "Light": LIGHT, "Sky": SKY,
                   "Camera": CAMERA, "Window": WINDOW, "ShadingSettings": SHADING,

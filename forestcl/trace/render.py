@@ -24,7 +24,7 @@ from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
     TILE, WINDOW
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
-from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
+from .scene import AOVS, AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
     PASS_SPP, Light, Scene, sample_passes, soil_map
 from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 
@@ -188,6 +188,29 @@ def _packed_lights(lights) -> np.ndarray:
     for record, (where, is_point, power) in zip(packed, records):
         record["where"], record["is_point"], record["power"] = where, is_point, power
     return packed
+
+
+def check_aovs(names) -> tuple[str, ...]:
+    """The AOV names in AOVS' order, each once, or ValueError naming the unknown one."""
+    names = tuple(names)
+    for name in names:
+        if name not in AOVS:
+            raise ValueError(f"aovs: unknown layer {name!r}; allowed: {', '.join(AOVS)}")
+    return tuple(name for name in AOVS if name in names)
+
+
+def aov_layers(hits: np.ndarray, accel: "Accel") -> dict[str, np.ndarray]:
+    """Every AOV of the render kernel's camera hits (float32 (h, w, 4, 4)): depth, float32
+    (h, w); normal, albedo and position, float32 (h, w, 3); instance and material, int32
+    (h, w)."""
+    ids = hits[..., 0, :].view(np.int32)
+    instance, _ = accel.hit_instances(ids[..., 1].ravel(), ids[..., 2].ravel())
+    return {"depth": np.ascontiguousarray(hits[..., 0, 0]),
+            "normal": np.ascontiguousarray(hits[..., 1, :3]),
+            "albedo": np.ascontiguousarray(hits[..., 2, :3]),
+            "position": np.ascontiguousarray(hits[..., 3, :3]),
+            "instance": instance.reshape(ids.shape[:2]),
+            "material": np.ascontiguousarray(ids[..., 3])}
 
 
 def auto_exposure(sums: np.ndarray) -> float:
@@ -362,13 +385,18 @@ class Accel:
         """Nearest hit per ray as (t, instance, triangle index within the instance's prototype),
         each -1 (t inf) on a miss. A Mesh's instances are its objects; a soup is instance 0."""
         t, prim, instance = self._trace(origins, directions)
+        return (t, *self.hit_instances(prim, instance))
+
+    def hit_instances(self, prim: np.ndarray, instance: np.ndarray):
+        """The kernels' hits (triangle and instance as they number them, prim -1 on a miss) as
+        int32 (instance, triangle index within the instance's prototype), -1 on a miss."""
         hit = prim >= 0
         if self.one_instance:
             instance = np.searchsorted(self._instance_first, prim, side="right") - 1
             prim = prim - self._instance_first[np.maximum(instance, 0)]
         else:
             prim = prim - self._prototype_first[self._prototype_ids[np.maximum(instance, 0)]]
-        return t, np.where(hit, instance, -1).astype(np.int32), np.where(hit, prim, -1).astype(np.int32)
+        return np.where(hit, instance, -1).astype(np.int32), np.where(hit, prim, -1).astype(np.int32)
 
     def occluded(self, origins, directions, t_max) -> np.ndarray:
         """bool[R]: whether each ray hits something at 0 < t < t_max (a scalar or per ray)."""
@@ -593,12 +621,14 @@ class Renderer:
 
     def render(self, scene: Scene, progress: Callable[[int], None] | None = None,
                stats: bool = False, window=None,
-               refined: Callable[[np.ndarray, int], None] | None = None, linear: bool = False):
+               refined: Callable[[np.ndarray, int], None] | None = None, linear: bool = False,
+               aovs=()):
         """The image as uint8 (height, width, 3), or with `window` (x0, y0, x1, y1) only its
         pixels x0 <= x < x1, y0 <= y < y1, exactly as they are in the whole image (tiles of a
         poster, pieces for a cluster). With `linear`, the same picture in linear light before
         its sRGB encoding: float32 (height, width, 3), each sample scaled by the exposure and
-        clamped to 1.
+        clamped to 1. With `aovs` (names from AOVS), also {name: layer} of the first sample's
+        camera hit (aov_layers), returned after the image.
 
         It is rendered in passes of at most pass_samples samples per pixel
         (scene.sample_passes), their sums kept on the device, so the picture is the same,
@@ -611,16 +641,23 @@ class Renderer:
         "tlas build"), "blases built" (those not already in the renderer's cache), the
         "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
         and sky) and the "exposure" in stops."""
-        image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear,
-                                            stats=stats)
+        aovs = check_aovs(aovs)
+        image, sums, hits, numbers = self._render(scene, progress, window, refined,
+                                                  keep_sums=linear, stats=stats, aovs=bool(aovs))
         if linear:
             image = np.ascontiguousarray(sums[..., :3]) / np.float32(scene.spp)
-        return (image, numbers) if stats else image
+        out = (image,)
+        if aovs:
+            layers = aov_layers(hits, self._scene_buffers.accel)
+            out += ({name: layers[name] for name in aovs},)
+        return (*out, numbers) if stats else (out if aovs else image)
 
-    def _render(self, scene: Scene, progress, window, refined, keep_sums: bool, stats: bool):
+    def _render(self, scene: Scene, progress, window, refined, keep_sums: bool, stats: bool,
+                aovs: bool = False):
         """render's picture: (the uint8 (h, w, 3) image, with keep_sums the float32 (h, w, 4)
-        sums of its samples in linear light and of those whose camera ray met something, and
-        with stats the statistics, else None)."""
+        sums of its samples in linear light and of those whose camera ray met something, with
+        aovs the float32 (h, w, 4, 4) record of the first sample's camera hit (render.cl), and
+        with stats the statistics, each else None)."""
         if not isinstance(scene, Scene):
             raise ValueError(f"render needs a Scene, got {type(scene).__name__}")
         buffers, build_seconds, build = self._buffers_for(scene.mesh)
@@ -639,6 +676,7 @@ class Renderer:
         # The sums of the samples so far, for the next pass or the linear picture (one pass of
         # an sRGB picture keeps none).
         sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 or keep_sums else 16)
+        hits_buf = self.output("camera hits", 64 * w * h if aovs else 16)
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: stratified points as sample_pattern lays them out.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
@@ -686,13 +724,13 @@ class Renderer:
             sampling = np.zeros(1, SAMPLING)
             sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
             sampling["first_sample"], sampling["end_sample"] = first_sample, end_sample
-            sampling["keep_sums"] = keep_sums
+            sampling["keep_sums"], sampling["aovs"] = keep_sums, aovs
             args = render_args({**parts, "sampling": [sampling]})
             # Each pass ends with the device's queue finished (launch), so Ctrl-C stops a
             # render after a pass at most.
             self.launch(self.kernels["render"], tiles_y * band,
                         lambda first, end: [*args, np.int32(first), np.int32(end), image_buf,
-                                            sums_buf, rays_buf],
+                                            sums_buf, rays_buf, hits_buf],
                         None if progress is None else (lambda first, end: progress(rows_done(first, end))),
                         chunk=bands * band)
             if refined is not None and end_sample < scene.spp:
@@ -700,10 +738,11 @@ class Renderer:
         self.download(image, image_buf)
         image = np.ascontiguousarray(image[..., :3])
         sums = self.download(np.empty((h, w, 4), np.float32), sums_buf) if keep_sums else None
+        hits = self.download(np.empty((h, w, 4, 4), np.float32), hits_buf) if aovs else None
         if not stats:
-            return image, sums, None
+            return image, sums, hits, None
         self.download(rays, rays_buf)
-        return image, sums, {"acceleration build": build_seconds,
+        return image, sums, hits, {"acceleration build": build_seconds,
                              "blas build": build.get("blas build", 0.0),
                              "tlas build": build.get("tlas build", 0.0),
                              "blases built": build.get("blases built", 0),

@@ -64,6 +64,11 @@ def sample_passes(spp: int, most: int = PASS_SPP) -> list[tuple[int, int]]:
 
 
 VIEWS = ("aerial", "ground")
+# The layers a render can give beside its picture (Renderer.render's aovs), each of the first
+# sample's camera ray: its hit's distance along the ray (inf for the sky), the shading normal
+# and the base colour there (0 for the sky), the point (inf), the instance (a Mesh's object:
+# tree i, then what follows; -1 for the sky) and the material (-1).
+AOVS = ("depth", "normal", "albedo", "position", "instance", "material")
 # The default views: from 35 degrees round from the front (+z); the aerial view 12 degrees up,
 # which puts the horizon about a fifth of the way down a 40-degree frame; the ground view
 # at head height (scene units are about metres), looking a little up into the crowns.
