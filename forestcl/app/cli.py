@@ -1,15 +1,15 @@
-"""The `forestcl` command: render, animate, export, devices, presets, selftest, gui.
+"""The `forestcl` command: render, animate, export, inventory, devices, presets, selftest, gui.
 
 Every bad value ends the command with status 2 and one line `forestcl: error: ...`
 naming the flag and what is allowed; output files are checked before any work
 and written atomically, so an error leaves nothing behind.
 
 Holds the parser (built from flags.py's groups), --config and --dump-config, the render,
-export, devices, presets and selftest commands, and main(). `render` runs its job, tiles or
+export, inventory, devices, presets and selftest commands, and main(). `render` runs its job, tiles or
 not, through jobs.run_job on cluster.executor's choice, as `animate` does. It is the entry point
 and so the top of app/: it imports config, flags, recipe, jobs and cluster, hands `animate` to
 animate.py and imports gui.py only when `forestcl gui` runs; neither of those imports it.
-Nothing that needs an OpenCL platform runs for `presets`, `export` or a bad flag.
+Nothing that needs an OpenCL platform runs for `presets`, `export`, `inventory` or a bad flag.
 """
 
 from __future__ import annotations
@@ -27,12 +27,14 @@ from .flags import (Parser, SettingError, animation_flags, cluster_flags, config
 from .jobs import FrameRenderer, InProcess, Job, progress_bar, run_job
 from .recipe import Recipe
 from ..files import output_path, write_atomic
+from ..geometry.usd import FORMATS as USD_FORMATS, require_usd
+from ..model import inventory
 from ..params import PRESETS
 from ..trace.device import DeviceError
 
 PROG = "forestcl"
 RENDER_FORMATS = (".png",)
-MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply")
+MESH_FORMATS = (".glb", ".gltf", ".obj", ".ply", *USD_FORMATS)
 MAX_FRAME_BYTES = 4 << 30   # --stages keeps every frame for the animation
 
 
@@ -54,7 +56,11 @@ def build_parser() -> Parser:
                                        cluster_flags()],
                    help="render frames: a growth, a turntable, a sun path or a camera path")
     e = sub.add_parser("export", parents=[scene, files], help="export the forest as a mesh")
-    e.add_argument("-o", "--output", default="forest.glb", help="mesh file: .glb .gltf .obj .ply")
+    e.add_argument("-o", "--output", default="forest.glb",
+                   help="mesh file: .glb .gltf .obj .ply, or .usda .usdc .usdz (the usd extra)")
+    i = sub.add_parser("inventory", parents=[scene, files],
+                       help="a table of the trees: species, position, height, DBH, crown, leaf area")
+    i.add_argument("-o", "--output", default="trees.csv", help="table file: .csv .json (trees.csv)")
     sub.add_parser("devices", help="list OpenCL platforms and devices")
     t = sub.add_parser("selftest", help="check in under a minute that a device traces correctly")
     t.add_argument("--device", metavar="P:D|NAME", help="the device to check (as for render)")
@@ -156,8 +162,15 @@ def cmd_devices(args) -> None:
 
 def cmd_export(args) -> None:
     out = _writable(args.output, MESH_FORMATS, "-o/--output")
+    if out.suffix.lower() in USD_FORMATS:
+        require_usd(out.suffix.lower())     # before the forest grows
     recipe = Recipe.from_args(args)
     print(_make_forest(recipe).export(out, wind=recipe.wind_model(), time=recipe.moment()))
+
+
+def cmd_inventory(args) -> None:
+    out = _writable(args.output, inventory.FORMATS, "-o/--output")
+    print(inventory.write(_make_forest(Recipe.from_args(args)).inventory(), out, "-o/--output"))
 
 
 def cmd_render(args) -> None:
@@ -244,6 +257,7 @@ def cmd_gui(args) -> None:
 
 
 COMMANDS = {"render": cmd_render, "animate": animate.cmd_animate, "export": cmd_export,
+            "inventory": cmd_inventory,
             "devices": cmd_devices, "presets": cmd_presets, "selftest": cmd_selftest, "gui": cmd_gui}
 
 

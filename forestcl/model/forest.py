@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from pathlib import Path
 from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
@@ -529,15 +530,44 @@ class Forest:
                              self.material_names(), ground_objects=1 + plants)
 
     def export(self, path, wind: Wind | None = None, time: float = 0.0) -> str:
-        """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply; returns the path written.
-        glTF keeps prototypes as shared meshes, one node per instance. The surround stays out:
-        it is scenery for pictures, a node per tree round the forest. With `wind`, the forest
-        posed in it at `time` seconds (to_mesh)."""
+        """Write the forest as .glb, .gltf, .obj (+ .mtl) or .ply, or as .usda, .usdc or .usdz
+        (the usd extra); returns the path written. glTF keeps prototypes as shared meshes, one
+        node per instance, USD as a PointInstancer with the trees' species. The surround stays
+        out: it is scenery for pictures, a node per tree round the forest. With `wind`, the
+        forest posed in it at `time` seconds (to_mesh)."""
         from ..geometry.export import export_mesh
+        from ..geometry.usd import FORMATS as USD_FORMATS, require_usd, write_usd
+        usd = str(path).lower().endswith(USD_FORMATS)
+        if usd:
+            require_usd(Path(path).suffix.lower())      # before the meshing
         mesh = self._planted_mesh() if wind is None else self.to_mesh(wind=wind, time=time)
+        if usd:
+            names = np.array([sp.name for sp in self.mix.species])
+            return write_usd(mesh, path, names[self.species_of_tree])
         return export_mesh(mesh, path)
 
+    def inventory(self) -> np.ndarray:
+        """A structured array, a row per planted tree: species, x, y, z (the trunk's foot),
+        height, dbh, crown_radius, crown_base, leaf_area and prototype (-1 for a unique
+        tree), measured on the trees as meshed (model/inventory.py says how)."""
+        from . import inventory
+        trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
+                                 n_objects=self.n_prototypes if self.instanced else self.n_trees)
+        leaves = [self._material_ids(k)[1] for k in range(len(self.mix))]
+        return inventory.table(self.stands, trees, leaves, self.prototype_of, self.transforms)
+
     def __repr__(self) -> str:
-        kind = f", prototypes={self.n_prototypes}" if self.instanced else ""
-        return (f"Forest(n_trees={self.n_trees}{kind}, steps={self.steps}, "
-                f"branches={self.n_branches}, bounds={self.bounds}, seed={self.seed})")
+        counts = np.bincount(self.species_of_tree, minlength=len(self.mix))
+        species = ", ".join(f"{sp.name}: {c}" for sp, c in zip(self.mix.species, counts) if c)
+        held = [f"n_trees={self.n_trees}", f"species={{{species}}}"]
+        if self.instanced:
+            held.append(f"prototypes={self.n_prototypes}")
+        if self.terrain is not None:
+            held.append(f"terrain={self.terrain.preset!r}")
+        if self.cover is not None:
+            held.append(f"ground_cover={self.cover.density:g}")
+        if self.surround is not None:
+            held.append(f"surround='forest' ({len(self.surround.positions):,} trees round it)")
+        held += [f"steps={self.steps}", f"branches={self.n_branches}", f"bounds={self.bounds}",
+                 f"seed={self.seed}"]
+        return f"Forest({', '.join(held)})"
