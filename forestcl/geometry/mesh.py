@@ -398,7 +398,7 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
     if n_objects is None:
         n_objects = max((int(p.objects[-1]) + 1 for p in parts if p.objects.size), default=0)
     counts = np.array([np.bincount(p.objects, minlength=n_objects) * p.per_unit
-                       for p in parts]).reshape(-1, n_objects)
+                       for p in parts], np.int64).reshape(-1, n_objects)   # no parts: no triangles
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
     tris = populated_empty((ranges[-1], 3, 3), np.float32)

@@ -9,9 +9,11 @@ planted tree (the surround's are scenery and stay out), in the forest's order:
   meaning in a CSV or JSON read without the forest, which an index into the mix would not.
 - x, y, z: the trunk's foot, where its root branch starts, at the ground.
 - height: from the foot up to the highest vertex of the tree's mesh.
-- dbh: the trunk's diameter at DBH_HEIGHT (1.3) over its foot: twice the radius of the bark's
-  tube there, between the trunk's rings round the chain of thicker children (root flare
-  included); NaN where the trunk stops short of it, as foresters measure no DBH there.
+- dbh: the trunk's diameter at DBH_HEIGHT (1.3) over its foot, as a forester's tape gives it:
+  the girth of the bark's tube there over pi, the tube a polygon of ring_segments corners on
+  a circle whose radius runs linearly between the trunk's rings (the chain of thicker
+  children from the root flare up), which is also a caliper's width averaged over every
+  direction. NaN where the trunk stops short of 1.3, as foresters measure no DBH there.
 - crown_radius: over SECTORS equal sectors round the vertical through the foot (turned with
   the tree), the mean of each sector's farthest crown point, horizontally: the mean of radii
   to the drip line that a forester paces out. A sector with no crown point counts 0.
@@ -62,11 +64,11 @@ def trunk_dbh(stand: Stand) -> tuple[np.ndarray, np.ndarray]:
     DBH_HEIGHT, in the stand's own frame, from the rings stand.mesh_parts places."""
     start, length = stand.spans()
     chains = stand.bark_chains(length)
-    rings = stand.bark_rings(chains, start, length)
     foot = start[stand.branches.roots]
     dbh = np.full(len(foot), np.nan)
-    if not len(chains.roots):
+    if not len(chains.roots):       # seedlings that have not grown yet: no bark
         return foot, dbh
+    rings = stand.bark_rings(chains, start, length)
     steps, _, _ = stand.trunks(chains, length)
     # The trunk's tube from the ring at the ground up: the flare's rings, then ring i closing
     # trunk branch i (model/stand.py's numbering).
@@ -79,7 +81,9 @@ def trunk_dbh(stand: Stand) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = tube[k - 1, col], tube[k, col]
     w = (DBH_HEIGHT - rise[k - 1, col]) / (rise[k, col] - rise[k - 1, col])
     radius = rings.radius[lo] + w * (rings.radius[hi] - rings.radius[lo])
-    dbh[stand.branches.tree[chains.roots[col]]] = 2.0 * radius
+    # A ring is meshed as a polygon of ring_segments corners on its circle: its girth over pi.
+    segments = stand.species.params.ring_segments
+    dbh[stand.branches.tree[chains.roots[col]]] = 2.0 * radius * segments / np.pi * np.sin(np.pi / segments)
     return foot, dbh
 
 
