@@ -21,13 +21,13 @@ from .trace.sky import DaylightSky, Fog, GradientSky
 from .trace.scene import Camera, Light, Scene, SunLight
 from .trace.device import DeviceError
 from .trace.render import Renderer
-from .image import save_animation, save_png
+from .image import save_animation, save_png, show
 
 __version__ = "0.1.0"
 
 __all__ = [
     "BARK", "LEAF", "GROUND", "ROCK", "SNOW", "PRESETS", "Material", "Preset", "TreeParams",
     "Mesh", "InstancedMesh", "Forest", "exclusion_radius", "TERRAIN_PRESETS", "Terrain", "Wind",
-    "DaylightSky", "Fog",
-    "GradientSky", "Camera", "Light", "Scene", "SunLight", "DeviceError", "Renderer", "save_animation", "save_png",
+    "DaylightSky", "Fog", "GradientSky", "Camera", "Light", "Scene", "SunLight", "DeviceError",
+    "Renderer", "save_animation", "save_png", "show",
 ]

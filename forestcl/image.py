@@ -1,5 +1,5 @@
 """Images to files with Pillow (PNG with text chunks, animated GIF and WebP), written
-atomically through `files.write_atomic`.
+atomically through `files.write_atomic`, and `show`, a picture for a notebook to draw.
 
 Imports files and params; nothing from geometry/, model/, trace/ or app/.
 """
@@ -44,6 +44,13 @@ def save_png(image, path, text: dict[str, str] | None = None) -> str:
         for key, value in text.items():
             info.add_text(key, value)
     return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG", pnginfo=info))
+
+
+def show(image) -> Image.Image:
+    """A uint8 (height, width, 3) picture, as Renderer.render returns it, as a Pillow image:
+    a notebook cell that ends in `forestcl.show(image)` draws it (Jupyter shows what has a
+    `_repr_png_`, as Pillow's images do), and it resizes, crops and saves as Pillow's do."""
+    return Image.fromarray(_check_image(image), "RGB")
 
 
 def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
