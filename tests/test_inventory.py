@@ -179,6 +179,14 @@ def test_the_command_writes_the_recipes_inventory(tmp_path):
     assert [int(row["prototype"]) for row in rows] == expected["prototype"].tolist()
 
 
+def test_a_wind_is_said_to_change_nothing(tmp_path):
+    still, windy = tmp_path / "still.json", tmp_path / "windy.json"
+    assert forestcl("inventory", *SMALL, "-o", str(still)).returncode == 0
+    r = forestcl("inventory", *SMALL, "--wind", "12", "-o", str(windy))
+    assert r.returncode == 0 and "warning: the inventory measures the trees standing still" in r.stderr
+    assert windy.read_bytes() == still.read_bytes()
+
+
 @pytest.mark.parametrize("name", ["trees.txt", "trees", "trees.csv.gz"])
 def test_a_bad_suffix_is_named_and_nothing_is_written(tmp_path, name):
     r = forestcl("inventory", *SMALL, "-o", str(tmp_path / name))

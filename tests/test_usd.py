@@ -69,6 +69,20 @@ def test_an_instanced_forest_is_a_point_instancer(instanced, tmp_path):
     np.testing.assert_array_equal(points_of(ground), np.unique(mesh.prototypes[-1].triangles.reshape(-1, 3), axis=0))
 
 
+def test_the_ground_covers_plants_are_instances_named_by_their_material(tmp_path):
+    forest = Forest.generate(3, bounds=BOUNDS, seed=1, iterations=60, ground_cover=0.2)
+    path = tmp_path / "forest.usdc"
+    forest.export(path)
+    stage = Usd.Stage.Open(str(path))
+    trees = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Trees"))
+    mesh = forest.to_mesh()
+    assert len(trees.GetProtoIndicesAttr().Get()) == mesh.n_instances - 1      # all but the ground
+    species = list(UsdGeom.PrimvarsAPI(trees).GetPrimvar("species").Get())
+    assert species[:3] == ["ordinary"] * 3
+    plants = species[3:]
+    assert plants and {name.split("_")[0] for name in plants} == {"cover"}
+
+
 def test_every_mesh_has_its_material_normals_and_uvs(instanced, tmp_path):
     path = tmp_path / "forest.usda"
     instanced.export(path)

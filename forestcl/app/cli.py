@@ -170,7 +170,10 @@ def cmd_export(args) -> None:
 
 def cmd_inventory(args) -> None:
     out = _writable(args.output, inventory.FORMATS, "-o/--output")
-    print(inventory.write(_make_forest(Recipe.from_args(args)).inventory(), out, "-o/--output"))
+    recipe = Recipe.from_args(args)
+    if recipe.wind_model() is not None:     # the flags are taken: one scene file serves every command
+        warnings.warn("the inventory measures the trees standing still: --wind changes nothing in it")
+    print(inventory.write(_make_forest(recipe).inventory(), out, "-o/--output"))
 
 
 def cmd_render(args) -> None:

@@ -87,22 +87,21 @@ def _by_first_use(soup: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.n
     return soup[is_first], number[first_use][group]
 
 
-def _pieces(mesh: Mesh, lo: int, hi: int, faces: np.ndarray):
+def pieces(material_ids: np.ndarray, faces: np.ndarray):
     """(material id, the vertices its faces use, those faces renumbered from 0) per material of
-    the triangles lo .. hi - 1: a part of a file (no face dropped)."""
-    ids = mesh.material_ids[lo:hi]
-    for mat_id in np.unique(ids):
-        used, local = np.unique(faces[lo:hi][ids == mat_id], return_inverse=True)
+    triangles with these material ids and faces: the parts of a file (no face dropped)."""
+    for mat_id in np.unique(material_ids):
+        used, local = np.unique(faces[material_ids == mat_id], return_inverse=True)
         yield int(mat_id), used, local.reshape(-1, 3)
 
 
-def _part_name(mesh, mat_id: int) -> str:
+def part_name(mesh, mat_id: int) -> str:
     if mesh.material_names:
         return mesh.material_names[mat_id]
     return _PART_NAMES.get(int(mat_id), f"material_{mat_id}")
 
 
-def _outline_image(m) -> Image.Image | None:
+def outline_rgba(m) -> Image.Image | None:
     """A leaf material's outline as an RGBA image, None for any other material."""
     if m.outline == "card":
         return None
@@ -113,11 +112,11 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
     """A leaf material masks its cards by its outline (alphaMode MASK), as an engine's
     alpha-tested cards do."""
     m = mesh.materials[mat_id]
-    outline = _outline_image(m)
+    outline = outline_rgba(m)
     masked = {} if outline is None else {"baseColorTexture": outline, "alphaMode": "MASK",
                                          "alphaCutoff": ALPHA_CUTOFF}
     return trimesh.visual.material.PBRMaterial(
-        name=_part_name(mesh, mat_id),
+        name=part_name(mesh, mat_id),
         baseColorFactor=[*(int(round(255 * c)) for c in m.color), 255],
         metallicFactor=0.0, roughnessFactor=1.0 - 0.8 * m.ks, doubleSided=True, **masked)
 
@@ -125,14 +124,14 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
 def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals, uvs):
     """(material id, trimesh with its vertices' normals and uvs) per material of triangles
     lo .. hi - 1."""
-    for mat_id, used, local in _pieces(mesh, lo, hi, faces):
+    for mat_id, used, local in pieces(mesh.material_ids[lo:hi], faces[lo:hi]):
         part = trimesh.Trimesh(vertices=vertices[used], faces=local, vertex_normals=normals[used],
                                process=False)
         part.visual = trimesh.visual.TextureVisuals(uv=uvs[used], material=materials[mat_id])
         yield mat_id, part
 
 
-def _node_name(obj: int, last: int) -> str:
+def node_name(obj: int, last: int) -> str:
     """Objects are trees, tree_0000 ..., but for the last, the ground."""
     return "ground" if obj == last else f"tree_{obj:04d}"
 
@@ -151,10 +150,10 @@ def to_scene(mesh) -> trimesh.Scene:
         lo, hi = ranges[obj], ranges[obj + 1]
         if lo == hi:
             continue
-        parent = _node_name(obj, mesh.n_objects - 1)
+        parent = node_name(obj, mesh.n_objects - 1)
         scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent)
         for mat_id, part in _parts(mesh, materials, lo, hi, vertices, faces, normals, uvs):
-            name = f"{parent}_{_part_name(mesh, mat_id)}"
+            name = f"{parent}_{part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name, node_name=name, parent_node_name=parent)
     return scene
 
@@ -171,9 +170,9 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
         prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
         for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces,
                                    normals, uvs):
-            name = f"{prefix}_{_part_name(mesh, mat_id)}"
+            name = f"{prefix}_{part_name(mesh, mat_id)}"
             scene.add_geometry(part, geom_name=name)
-            names.append((_part_name(mesh, mat_id), name))
+            names.append((part_name(mesh, mat_id), name))
         geometry.append(names)
     # add_geometry made a node per geometry; only the instances' nodes are wanted.
     for node in list(scene.graph.nodes_geometry):
@@ -184,7 +183,7 @@ def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene
     for i, p in enumerate(mesh.prototype_ids):
         if not geometry[p]:
             continue
-        parent = _node_name(i, mesh.n_instances - 1)
+        parent = node_name(i, mesh.n_instances - 1)
         scene.graph.update(frame_from=scene.graph.base_frame, frame_to=parent, matrix=matrix[i])
         for part, name in geometry[p]:
             scene.graph.update(frame_from=parent, frame_to=f"{parent}_{part}", geometry=name)
@@ -201,9 +200,10 @@ def _obj(mesh: Mesh, mtl_name: str, texture_name) -> tuple[bytes, bytes, dict[st
     out = [f"mtllib {mtl_name}\n"]
     written = 0         # vertices before this part: .obj numbers them through the file, from 1
     for obj in range(mesh.n_objects):
-        for mat_id, used, local in _pieces(mesh, ranges[obj], ranges[obj + 1], faces):
-            name = _part_name(mesh, mat_id)
-            out.append(f"o {_node_name(obj, mesh.n_objects - 1)}_{name}\nusemtl {name}\n")
+        for mat_id, used, local in pieces(mesh.material_ids[ranges[obj]:ranges[obj + 1]],
+                                              faces[ranges[obj]:ranges[obj + 1]]):
+            name = part_name(mesh, mat_id)
+            out.append(f"o {node_name(obj, mesh.n_objects - 1)}_{name}\nusemtl {name}\n")
             # Nine significant digits give back every float32 exactly.
             out += [f"v {x:.9g} {y:.9g} {z:.9g}\n" for x, y, z in vertices[used].tolist()]
             out += [f"vn {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in normals[used].tolist()]
@@ -214,9 +214,9 @@ def _obj(mesh: Mesh, mtl_name: str, texture_name) -> tuple[bytes, bytes, dict[st
     materials, textures = [], {}
     for mat_id in np.unique(mesh.material_ids):
         m = mesh.materials[mat_id]
-        name = _part_name(mesh, mat_id)
+        name = part_name(mesh, mat_id)
         maps = ""
-        outline = _outline_image(m)
+        outline = outline_rgba(m)
         if outline is not None:
             texture = texture_name(name)
             png = io.BytesIO()

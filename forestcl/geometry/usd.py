@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import output_path, write_atomic
-from .export import ALPHA_CUTOFF, _node_name, _outline_image, _part_name, _pieces, indexed
+from .export import ALPHA_CUTOFF, indexed, node_name, outline_rgba, part_name, pieces
 from .instances import InstancedMesh
 from .mesh import Mesh
 
@@ -92,7 +92,7 @@ class _Writer:
         self.looks: dict[int, object] = {}
 
     def name(self, mat_id: int) -> str:
-        return self.pxr.Tf.MakeValidIdentifier(_part_name(self.mesh, mat_id))
+        return self.pxr.Tf.MakeValidIdentifier(part_name(self.mesh, mat_id))
 
     def material(self, mat_id: int):
         """The Material of mat_id under /World/Looks, made on first use."""
@@ -106,7 +106,7 @@ class _Writer:
         surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(1.0 - 0.8 * m.ks)
         surface.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
         colour = Gf.Vec3f(*map(float, m.color))
-        outline = _outline_image(m)
+        outline = outline_rgba(m)
         if outline is None:
             surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(colour)
         else:
@@ -140,9 +140,7 @@ class _Writer:
         hi = len(part.triangles) if hi is None else hi
         vertices, faces, normals, uvs = indexed(part.triangles[lo:hi], part.vertex_normals()[lo:hi],
                                                 part.vertex_uvs()[lo:hi])
-        local_part = Mesh(part.triangles[lo:hi], part.material_ids[lo:hi], part.object_ids[lo:hi],
-                          part.spheres, part.materials)
-        for mat_id, used, local in _pieces(local_part, 0, hi - lo, faces):
+        for mat_id, used, local in pieces(part.material_ids[lo:hi], faces):
             prim = UsdGeom.Mesh.Define(self.stage, f"{parent}/{self.name(mat_id)}")
             points = np.ascontiguousarray(vertices[used], np.float32)
             prim.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
@@ -158,10 +156,14 @@ class _Writer:
                 Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(uvs[used], np.float32)))
             UsdShade.MaterialBindingAPI.Apply(prim.GetPrim()).Bind(self.material(mat_id))
 
-    def species(self, prim, value, interpolation: str) -> None:
-        self.pxr.UsdGeom.PrimvarsAPI(prim).CreatePrimvar(
-            "species", self.pxr.Sdf.ValueTypeNames.TokenArray if interpolation != "constant"
-            else self.pxr.Sdf.ValueTypeNames.Token, interpolation).Set(value)
+    def species(self, prim, names) -> None:
+        """The primvar species on prim: one name for all of it, or a list, one per instance."""
+        Sdf, UsdGeom = self.pxr.Sdf, self.pxr.UsdGeom
+        if isinstance(names, str):
+            kind, interpolation = Sdf.ValueTypeNames.Token, UsdGeom.Tokens.constant
+        else:
+            kind, interpolation, names = Sdf.ValueTypeNames.TokenArray, UsdGeom.Tokens.vertex, self.pxr.Vt.TokenArray(names)
+        UsdGeom.PrimvarsAPI(prim).CreatePrimvar("species", kind, interpolation).Set(names)
 
 
 def _instanced(w: _Writer, mesh: InstancedMesh, species: list[str]) -> None:
@@ -189,10 +191,11 @@ def _instanced(w: _Writer, mesh: InstancedMesh, species: list[str]) -> None:
     instancer.CreatePositionsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(m[:, :, 3], np.float32)))
     instancer.CreateOrientationsAttr(Vt.QuathArray([Gf.Quath(*q) for q in quats.tolist()]))
     instancer.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(scales.astype(np.float32)))
+    # The trees' species, then each plant of the ground cover by its material's name.
     labels = list(species[:len(trees)]) + [
-        _part_name(mesh, int(mesh.prototypes[p].material_ids[0])) if len(mesh.prototypes[p].material_ids) else ""
+        part_name(mesh, int(mesh.prototypes[p].material_ids[0])) if len(mesh.prototypes[p].material_ids) else ""
         for p in mesh.prototype_ids[len(species):len(trees)]]
-    w.species(instancer, Vt.TokenArray(labels), UsdGeom.Tokens.vertex)
+    w.species(instancer, labels)
     time = pxr.Usd.TimeCode.Default()
     instancer.CreateExtentAttr(instancer.ComputeExtentAtTime(time, time))
     if own_ground:
@@ -211,10 +214,10 @@ def _unique(w: _Writer, mesh: Mesh, species: list[str]) -> None:
     for obj in range(mesh.n_objects):
         if ranges[obj] == ranges[obj + 1]:
             continue
-        path = "/World/Ground" if obj == last else f"/World/Trees/{_node_name(obj, last)}"
+        path = "/World/Ground" if obj == last else f"/World/Trees/{node_name(obj, last)}"
         xform = UsdGeom.Xform.Define(w.stage, path)
         if obj < len(species):
-            w.species(xform, species[obj], UsdGeom.Tokens.constant)
+            w.species(xform, species[obj])
         w.parts(path, mesh, int(ranges[obj]), int(ranges[obj + 1]))
 
 
