@@ -2,7 +2,7 @@
 """A landscape's export: bench_scale.py's 100,000-tree forest written as USD and as glTF, side
 by side in one run.
 
-    python scripts/bench_export.py [--repeat 3] [--formats usdc,usda,usdz,glb] [--command]
+    python scripts/bench_export.py [--repeat 3] [--formats usdc,usdz,glb] [--command]
 
 The forest (bench_scale's 100k flags but the sky: 100,000 trees, 64 prototypes,
 northern:0.6,birch:0.3,oak:0.1 on the 2,000 x 2,000 mountains at resolution 1024) grows once;
@@ -39,7 +39,8 @@ def written(folder: Path) -> int:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3, help="rounds of each format (medians reported)")
-    p.add_argument("--formats", default="usdc,usda,usdz,glb", help="formats, in each round's order")
+    p.add_argument("--formats", default="usdc,usdz,glb",
+                   help="formats, in each round's order (usda too: text, several times larger)")
     p.add_argument("--command", action="store_true", help="also time the whole forestcl export")
     args = p.parse_args(argv)
     formats = args.formats.split(",")
