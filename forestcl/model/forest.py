@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from pathlib import Path
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
