@@ -1,6 +1,6 @@
 """Images to files: PNG with text chunks (8-bit with Pillow, 16-bit by our own few lines, which
 Pillow cannot write in colour), linear OpenEXR (the exr extra), animated GIF and WebP, each
-written atomically through `files`.
+written atomically through `files`; and `show`, a picture for a notebook to draw.
 
 Imports files and params; nothing from geometry/, model/, trace/ or app/.
 """
@@ -61,6 +61,13 @@ def save_png(image, path, text: dict[str, str] | None = None) -> str:
         for key, value in text.items():
             info.add_text(key, value)
     return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG", pnginfo=info))
+
+
+def show(image) -> Image.Image:
+    """A uint8 (height, width, 3) picture, as Renderer.render returns it, as a Pillow image:
+    a notebook cell that ends in `forestcl.show(image)` draws it (Jupyter shows what has a
+    `_repr_png_`, as Pillow's images do), and it resizes, crops and saves as Pillow's do."""
+    return Image.fromarray(_check_image(image), "RGB")
 
 
 def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
