@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
-from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, ENTER_INSTANCE_0, INSTANCE, \
+from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_PAD, ENTER_INSTANCE_0, \
+    INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
 from ..geometry.mesh import Mesh, aligned_empty
@@ -30,9 +31,6 @@ from ..geometry.mesh import Mesh, aligned_empty
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
 SPHERE_PAD = 1e-4
-# Instance boxes grow by this fraction of their size and distance from the origin, which covers
-# the rounding of the ray's move into object space.
-BOX_PAD = 2.0 ** -18
 # The BLAS cache holds a scene's BLASes up to this many bytes (about 13 M triangles).
 BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
@@ -445,17 +443,19 @@ def sphere_arrays(layout: Layout) -> dict:
     block_counts = np.minimum(BLOCK_WIDTH, ranges[1:][owner] - starts)
     blocks = TriangleBlocks.from_groups(triangles, np.arange(len(triangles)), starts, block_counts)
 
+    # Each prototype's vertices lie together: a reduction over each run, empty ones left out.
     vertex_owner = np.repeat(np.arange(n_protos), 3 * counts)
     vertices = triangles.reshape(-1, 3).astype(np.float64)
-    lo = np.full((n_protos, 3), np.inf)
-    hi = np.full((n_protos, 3), -np.inf)
-    np.minimum.at(lo, vertex_owner, vertices)
-    np.maximum.at(hi, vertex_owner, vertices)
-    empty = counts == 0
-    lo[empty], hi[empty] = 0.0, 0.0
+    filled = np.flatnonzero(counts)
+    starts = 3 * ranges[:-1][filled]
+    lo, hi, reach = np.zeros((n_protos, 3)), np.zeros((n_protos, 3)), np.zeros(n_protos)
+    if len(filled):
+        lo[filled] = np.minimum.reduceat(vertices, starts)
+        hi[filled] = np.maximum.reduceat(vertices, starts)
     centres = (lo + hi) / 2
-    reach = np.zeros(n_protos)
-    np.maximum.at(reach, vertex_owner, np.linalg.norm(vertices - centres[vertex_owner], axis=1))
+    if len(filled):
+        reach[filled] = np.maximum.reduceat(
+            np.linalg.norm(vertices - centres[vertex_owner], axis=1), starts)
 
     ids = layout.prototype_ids
     centre, radius = centres[ids], reach[ids]

@@ -45,6 +45,9 @@ LEAF_COUNT_BITS = (LEAF_BLOCKS - 1).bit_length()    # a leaf link's low bits: it
 # 31: land that reaches the horizon makes flat BVHs deeper (PLOC's Morton codes are 21 bits
 # per axis for that reason).
 STACK_SIZE = 224
+# Instance boxes grow by this fraction of their size and distance from the origin, which covers
+# the rounding of the ray's move into object space (accel.world_boxes, refit.cl).
+BOX_PAD = 2.0 ** -18
 # The accel's entry (ACCEL_PARAMS' accel_entry) where the scene is one tree entered through
 # its single instance, numbered 0: the ~instance code of a TLAS leaf, as the kernels read it.
 ENTER_INSTANCE_0 = ~0
@@ -136,7 +139,7 @@ SHARED = {
     "BLOCK_WIDTH": BLOCK_WIDTH, "BLOCK_PRIM_ROW": BLOCK_PRIM_ROW, "BLOCK_ROWS": BLOCK_ROWS,
     "BLOCK_CUTOUT": BLOCK_CUTOUT, "OUTLINE_NONE": OUTLINE_NONE, "OUTLINE_SIZE": OUTLINE_SIZE,
     "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
-    "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0,
+    "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0, "BOX_PAD": BOX_PAD,
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,
     "TILE": TILE, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
     "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -21,8 +21,9 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
-from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
-    TILE, WINDOW
+from .layout import CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, \
+    SKY_LIGHT, SOIL, TILE, WINDOW
+from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
     PASS_SPP, Light, Scene, sample_passes, soil_map
@@ -246,7 +247,8 @@ class Accel:
     layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
     "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
     its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
-    "blases built", how many BLASes were not found in the renderer's cache."""
+    "blases built", how many BLASes were not found in the renderer's cache; after a refit,
+    its seconds as "refit" and its SAH cost over the build's as "refit cost"."""
 
     def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
@@ -254,6 +256,12 @@ class Accel:
         self.renderer = renderer
         mode = renderer.accel
         self.flat = mode == "flat"
+        # What refit() needs: the geometry's structure and, made at the first refit, the
+        # BVH in buffers of its own (a Refit).
+        self._structure = structure(geometry) if object_ranges is None else None
+        self._transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
+        self._refit: Refit | None = None
+        self._own_normals = False
         if isinstance(geometry, InstancedMesh) and self.flat:
             layout = Layout.of(geometry)
             geometry = geometry.flatten()
@@ -289,6 +297,8 @@ class Accel:
             del blases      # what the cache does not keep is freed before the upload
         # The kernels' accel_n_instances (spheres tests each one's sphere).
         self.n_instances = len(arrays["instances"])
+        self._records = arrays["instances"].copy()
+        self._n_nodes = len(arrays.get("bvh nodes", ()))
         # Whether some instance record moves its prototype (the kernels' accel_moves).
         self.moves = bool(arrays["instances"]["moves"].any())
         total = sum(a.nbytes for a in arrays.values())
@@ -312,6 +322,72 @@ class Accel:
         self.normals = None
         if shading:
             self.normals = renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays)
+
+    def refit(self, geometry) -> bool:
+        """Fit this accel to `geometry`, a moved copy of the Mesh, InstancedMesh or triangle
+        soup it was built for (refit.structure: the same triangle counts, ids and materials;
+        instances may move), without a build: its BVH keeps the build's topology, its blocks
+        hold the new triangles and its boxes are made again on the device ("spheres": the new
+        spheres). The vertex normals, where kept, are the new ones; the uvs and material ids
+        stay. Returns False, changing nothing, where the structure differs, and False too
+        where the refit's SAH cost grew past refit.REBUILD_COST times its build's (the accel
+        then holds the refit, right but slower than a build: build afresh)."""
+        if not isinstance(geometry, (Mesh, InstancedMesh)):
+            geometry = _check_triangles(geometry)
+        if self._structure is None or not same_structure(self._structure, structure(geometry)):
+            return False
+        r = self.renderer
+        start = time.perf_counter()
+        transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
+        cost = 1.0
+        with devices.device_errors(r.device, "the refit's buffers could not be written"):
+            if r.accel == "spheres":
+                arrays = sphere_arrays(Layout.of(geometry))
+                self._records = arrays["instances"]
+                for at, name in ((0, "spheres"), (2, "triangle blocks"), (3, "instances")):
+                    cl.enqueue_copy(r.queue, self.buffers[at], arrays[name])
+            else:
+                if self._refit is None:
+                    self._refit = self._refit_state()
+                refit = self._refit
+                if not self.flat and refit.move_instances(transforms):
+                    cl.enqueue_copy(r.queue, self.buffers[3], refit.records)
+                    self._records = refit.records
+                cost = refit.run(self._blocks_triangles(geometry), self.buffers[3])
+            self.moves = bool(self._records["moves"].any())
+            if self.normals is not None:
+                normals = np.ascontiguousarray(_vertex_normals(geometry))
+                if not self._own_normals:   # the build's may read the still mesh's in place
+                    self.normals = r.device_copy("vertex normals", self.normals, normals.nbytes)
+                    self._own_normals = True
+                cl.enqueue_copy(r.queue, self.normals, normals)
+            r.queue.finish()
+        self._transforms = transforms
+        self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
+        return cost <= REBUILD_COST
+
+    def _blocks_triangles(self, geometry) -> np.ndarray:
+        """float32 (T, 3, 3): the triangles as the blocks number them (Layout's, or flat
+        mode's flattened scene's)."""
+        if isinstance(geometry, InstancedMesh):
+            if self.flat:
+                return geometry.flatten().triangles
+            return np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32, copy=False)
+        return geometry.triangles if isinstance(geometry, Mesh) else geometry
+
+    def _refit_state(self) -> Refit:
+        """The BVH in buffers of its own and its levels, made at the first refit; the
+        buffers that the kernels read so far are let go."""
+        nodes, blocks = self.buffers[0], self.buffers[2]
+        if self.one_instance:   # a TLAS, if any, after the BLASes, rooted at its first node
+            tlas_first = self._n_nodes
+            n_blas = int(self._records["entry"][0]) or self._n_nodes
+        else:                   # the TLAS's nodes from its root on, with instances as leaves
+            tlas_first = n_blas = self.root
+        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size, self._records,
+                      None if self.flat else self._transforms, n_blas, tlas_first)
+        self.buffers[0], self.buffers[2] = refit.nodes, refit.blocks
+        return refit
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -455,6 +531,7 @@ class Renderer:
         self._scene_buffers = None
         self.blas_cache = BlasCache()
         self._builder = None
+        self._refit_kernel = None
 
     @property
     def builder(self):
@@ -463,6 +540,18 @@ class Renderer:
             self._builder = (SahBuilder if self.build == "sah" else
                              PlocBuilder(self.context, self.queue, self.work_group_size))
         return self._builder
+
+    @property
+    def refit_kernel(self) -> tuple[cl.Kernel, int]:
+        """The refit's kernel (kernels/refit.cl) and its local size, the program made on first
+        use."""
+        if self._refit_kernel is None:
+            program, _ = devices.build_program(self.context, devices.program_source(devices.REFIT_FILES))
+            with devices.device_errors(self.device, "the refit's kernel could not be created"):
+                kernel = cl.Kernel(program, "refit_nodes")
+            limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
+            self._refit_kernel = (kernel, min(limit, self.work_group_size))
+        return self._refit_kernel
 
     @property
     def compute_units(self) -> int:
@@ -492,6 +581,15 @@ class Renderer:
         if in_place:
             keep.append(array)      # the buffer reads it: it must outlive the buffer
         return buffer
+
+    def device_copy(self, name: str, buffer: cl.Buffer, nbytes: int) -> cl.Buffer:
+        """A device buffer of its own, read and written by kernels, holding the first nbytes
+        of `buffer` (which may read a host array in place that others keep)."""
+        self._check_alloc(name, nbytes)
+        with devices.device_errors(self.device, f"the {name} buffer could not be made"):
+            copy_ = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
+            cl.enqueue_copy(self.queue, copy_, buffer, byte_count=nbytes)
+        return copy_
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
         """A device buffer of at least nbytes for what one call computes (results read back
@@ -561,8 +659,18 @@ class Renderer:
     def _buffers_for(self, mesh):
         """The mesh's acceleration structure and materials on the device, kept while the
         same mesh is rendered again (a camera path, say). Also returns the seconds spent and
-        the build's timings."""
+        the build's timings. A moved copy of the mesh it holds (refit.structure: a frame of
+        the same forest in the wind) is refit rather than built, unless the refit's SAH cost
+        grew too far (refit.REBUILD_COST)."""
         start = time.perf_counter()
+        if self._scene_mesh is not mesh and self._scene_buffers is not None \
+                and self._scene_buffers.accel.refit(mesh):
+            # A moved copy of the mesh (a frame in the wind): the accel is refit; the
+            # instances' first triangles and the soil map stay (the ground does not move).
+            self._scene_mesh = mesh
+            held = self._scene_buffers
+            self._scene_buffers = replace(held, normals=held.accel.normals)
+            return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
@@ -608,7 +716,8 @@ class Renderer:
         picture after each pass but the last, the mean of the samples so far. With stats,
         returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
-        "tlas build"), "blases built" (those not already in the renderer's cache), the
+        "tlas build"), "blases built" (those not already in the renderer's cache), "refit"
+        (the seconds of a refit instead of a build: Accel.refit), the
         "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
         and sky) and the "exposure" in stops."""
         image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear,
@@ -707,5 +816,6 @@ class Renderer:
                              "blas build": build.get("blas build", 0.0),
                              "tlas build": build.get("tlas build", 0.0),
                              "blases built": build.get("blases built", 0),
+                             "refit": build.get("refit", 0.0),
                              "render": time.perf_counter() - start,
                              "rays": int(rays.sum(dtype=np.int64)), "exposure": exposure}

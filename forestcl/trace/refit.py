@@ -1,0 +1,183 @@
+"""Refitting an accel to a moved copy of the geometry it was built for (a forest posed in the
+wind): the BVH's topology is kept, its triangle blocks are packed again from the new triangles
+and its boxes made again bottom up, in OpenCL (kernels/refit.cl), without a build.
+
+What may be refit: `structure(geometry)`, the same for a moved copy (the same triangle counts,
+object ranges, material ids and materials; an InstancedMesh's prototypes' counts and its
+instances' prototypes, their transforms free to change). A refit always starts from the
+topology of the accel's build, never from the last refit's, so its quality does not drift
+from frame to frame; `Refit.run` returns the refit's SAH cost over the build's, by which the
+Renderer rebuilds (REBUILD_COST).
+
+Imports numpy, pyopencl and device.py, layout.py, bvh.py of trace/, and geometry/ (meshes and
+instances); nothing above trace/.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from . import device as devices
+from .bvh import half_area, leaf_span
+from .layout import NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
+from ..geometry.instances import InstancedMesh
+from ..geometry.mesh import Mesh
+
+# A refit whose SAH cost grows past this many times its build's is built afresh instead.
+# Refits of the default 20 trees cost 1.00 to 1.02 times the build at 10 m/s and up to about
+# 1.06 at 25 m/s (scripts/bench_wind_frames.py), tracing as fast as a fresh build of the posed
+# forest: a BVH's cost rises only where branches sweep boxes that overlap their neighbours'.
+REBUILD_COST = 1.25
+
+
+def structure(geometry) -> tuple:
+    """What a moved copy of `geometry` (a Mesh, an InstancedMesh or a triangle soup) shares
+    with it, compared by same_structure: a refit of one fits the other."""
+    if isinstance(geometry, InstancedMesh):
+        return ("instanced", geometry.materials, geometry.prototype_ids,
+                *((len(p.triangles), p.material_ids, p.bottom_up_objects) for p in geometry.prototypes))
+    if isinstance(geometry, Mesh):
+        return ("mesh", geometry.materials, len(geometry.triangles), geometry.material_ids,
+                geometry.object_ids, geometry.bottom_up_objects, geometry.ground_objects)
+    return ("soup", len(geometry))
+
+
+def same_structure(a: tuple, b: tuple) -> bool:
+    """Whether two structure() tuples are equal: arrays by identity first (a posed Mesh shares
+    its still mesh's ids, as dataclasses.replace leaves them), else by value."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if isinstance(x, tuple) and isinstance(y, tuple):
+            if not same_structure(x, y):
+                return False
+        elif isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if x is not y and not (isinstance(x, np.ndarray) and isinstance(y, np.ndarray)
+                                   and x.shape == y.shape and np.array_equal(x, y)):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def node_heights(nodes: np.ndarray, tlas_first: int) -> np.ndarray:
+    """int (N,): each node's height, 0 for one whose children are all leaves, else one more
+    than its highest inner child's. The TLAS's nodes (from tlas_first on), whose leaves enter
+    the BLASes, are put above every BLAS node."""
+    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
+    inner = (kids >= 0) & np.isfinite(nodes[:, 0])
+    safe = np.where(inner, kids, 0)
+    height = np.zeros(len(nodes), np.int64)
+    while True:     # one level more settles each round: as many rounds as the trees are deep
+        grown = np.where(inner, height[safe], -1).max(axis=1, initial=-1) + 1
+        if np.array_equal(grown, height):
+            break
+        height = grown
+    if tlas_first < len(nodes):
+        height[tlas_first:] += height[:tlas_first].max(initial=-1) + 1
+    return height
+
+
+def blas_costs(nodes: np.ndarray, n_blas: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SAH cost of each BLAS among the first n_blas nodes over its own root's box
+    (bvh.BVH.sah_cost's measure: each inner child's area, each leaf's times its float8 tests,
+    over the root's) and its nodes, the BLASes in node order. Each BLAS alone: the ground's
+    large boxes, which never move, would hide what the trees' refits cost in one sum."""
+    blas = nodes[:n_blas]
+    lo, hi = blas[:, 0:6:2].astype(np.float64), blas[:, 1:6:2].astype(np.float64)
+    present = np.isfinite(lo[:, 0])
+    with np.errstate(invalid="ignore"):
+        area = np.where(present, half_area(lo, hi, axis=1), 0.0)
+    kids = blas[:, NODE_CHILD_ROW].view(np.int32)
+    inner = (kids >= 0) & present
+    tests = np.where(inner, 1, -(-leaf_span(~np.where(inner, -1, kids))[1] // 2))
+    # A BLAS's nodes follow its root depth first; roots are the nodes no node links to.
+    linked = np.zeros(n_blas + 1, bool)
+    linked[np.where(inner, kids, n_blas)] = True
+    roots = np.flatnonzero(~linked[:n_blas])
+    sums = np.add.reduceat((area * tests).sum(axis=1), roots) if len(roots) else np.zeros(0)
+    shown = present[roots][:, None]
+    box = half_area(np.where(shown, lo[roots], np.inf).min(axis=2),
+                    np.where(shown, hi[roots], -np.inf).max(axis=2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cost = np.where(box > 0, 1.0 + sums / np.where(box > 0, box, 1.0), 1.0)
+    return cost, np.diff(np.concatenate([roots, [n_blas]]))
+
+
+class Refit:
+    """An accel's BVH on the device in buffers of its own, with what refitting it takes: the
+    nodes by height (refit.cl's launches), the instance records' object-to-world rows and
+    the build's SAH costs.
+
+    renderer: the Renderer whose device holds it; nodes, blocks: the built node records and
+    triangle blocks (device buffers, copied here once: the build's may be read in place from
+    arrays the BLAS cache keeps); records: the instance records (host, layout.INSTANCE);
+    transforms: each instance's object-to-world affine (float32 (N, 3, 4)), None for the
+    identity; tlas_first: the first node whose leaves are
+    instance records (the node count where there are none); n_blas: the BLASes' nodes, the
+    first of the array."""
+
+    def __init__(self, renderer, nodes: cl.Buffer, n_nodes: int, blocks: cl.Buffer,
+                 n_blocks_bytes: int, records: np.ndarray, transforms, n_blas: int, tlas_first: int):
+        self.renderer = renderer
+        host = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
+        renderer.download(host, nodes)
+        self.n_blas, self.tlas_first = n_blas, tlas_first
+        self.build_costs, self.weights = blas_costs(host, n_blas)
+        height = node_heights(host, tlas_first)
+        order = np.argsort(height, kind="stable").astype(np.int32)
+        self.levels = np.concatenate([[0], np.cumsum(np.bincount(height))])
+        self.level_nodes = renderer.upload("refit order", order)
+        self.nodes = renderer.device_copy("bvh nodes", nodes, host.nbytes)
+        self.blocks = renderer.device_copy("triangle blocks", blocks, n_blocks_bytes)
+        self.records = records
+        self.n_nodes = n_nodes
+        self.transforms = transforms
+        self.to_world = renderer.upload("instance transforms", self._to_world(transforms))
+
+    def _to_world(self, transforms) -> np.ndarray:
+        """float32 (K, 3, 4): each instance record's object-to-world rows."""
+        if transforms is None:
+            return np.broadcast_to(np.eye(3, 4, dtype=np.float32), (len(self.records), 3, 4)).copy()
+        return np.ascontiguousarray(transforms[self.records["id"]], np.float32)
+
+    def move_instances(self, transforms) -> bool:
+        """Take the instances' new object-to-world affines (float32 (N, 3, 4), or None for
+        the identity), the records' rows and `moves` made again from them; returns whether
+        they changed (and the records must go to the device)."""
+        if transforms is self.transforms or (transforms is not None and self.transforms is not None
+                                             and np.array_equal(transforms, self.transforms)):
+            return False
+        self.transforms = transforms
+        forward = self._to_world(transforms)
+        m = forward.astype(np.float64)
+        inverse = np.linalg.inv(m[:, :, :3])
+        self.records["object_from_world"] = np.concatenate([inverse, -inverse @ m[:, :, 3:]], axis=2)
+        self.records["moves"] = ~(forward == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
+        self.to_world = self.renderer.upload("instance transforms", forward)
+        return True
+
+    def run(self, triangles: np.ndarray, instances: cl.Buffer) -> float:
+        """Refit to `triangles` (float32 (T, 3, 3) in the blocks' numbering) under the
+        instance records `instances` (on the device): the blocks repacked, the boxes made
+        again, one launch per height; returns the SAH cost over the build's."""
+        r = self.renderer
+        kept: list = []     # the triangles, where the device reads them in place
+        on_device = r.upload("refit triangles", triangles, kept)
+        kernel, local = r.refit_kernel
+        with devices.device_errors(r.device, "the BVH refit failed"):
+            for first, end in zip(self.levels[:-1], self.levels[1:]):
+                n = int(end - first)
+                kernel.set_args(self.nodes, self.blocks, on_device, self.level_nodes,
+                                np.int32(first), np.int32(n), np.int32(self.tlas_first),
+                                instances, self.to_world)
+                cl.enqueue_nd_range_kernel(r.queue, kernel, (-(-n // local) * local,), (local,))
+            host = np.empty((self.n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
+            r.download(host, self.nodes)
+        return self.cost(host)
+
+    def cost(self, nodes: np.ndarray) -> float:
+        """The refit's SAH cost over the build's: each BLAS's ratio, weighted by its nodes."""
+        return float(np.average(blas_costs(nodes, self.n_blas)[0] / self.build_costs,
+                                weights=self.weights))

@@ -1,0 +1,131 @@
+/* Refitting a BVH to moved triangles (forestcl/trace/refit.py): the nodes' links and the
+ * blocks' triangle indices stay as the build made them; each leaf's blocks are packed again
+ * from the new triangles and every child box is made again from what it holds, one height of
+ * nodes per launch, the lowest first, so that a node reads boxes its children's launches
+ * wrote. A TLAS leaf (an instance) gets the world box of the BLAS node or leaf it enters.
+ *
+ * Every result is the same whatever the device, the compute units or the work-group size:
+ * each work-item writes its own node's rows, and a box is a min and max, exact in float. */
+#ifndef FORESTCL_REFIT_CL
+#define FORESTCL_REFIT_CL
+
+#pragma OPENCL FP_CONTRACT OFF
+
+#if !defined(NODE_WIDTH) || !defined(NODE_ROWS) || !defined(NODE_CHILD_ROW) \
+    || !defined(BLOCK_WIDTH) || !defined(BLOCK_ROWS) || !defined(BLOCK_PRIM_ROW) \
+    || !defined(BLOCK_CUTOUT) || !defined(LEAF_COUNT_BITS) || !defined(INSTANCE_SIZE) \
+    || !defined(BOX_PAD)
+#error "the BVH's layout comes from the host (forestcl/trace/layout.py)"
+#endif
+
+#define MIN(a, b) ((a) < (b) ? (a) : (b))
+#define MAX(a, b) ((a) > (b) ? (a) : (b))
+
+/* The box of node `node`'s children (empty slots hold the empty box, which changes nothing). */
+void node_box(__global const float *nodes, int node, float4 *lo, float4 *hi)
+{
+    __global const float *r = nodes + (size_t)node * NODE_ROWS * NODE_WIDTH;
+    *lo = (float4)(INFINITY);
+    *hi = (float4)(-INFINITY);
+    for (int k = 0; k < NODE_WIDTH; k++) {
+        *lo = MIN(*lo, (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], INFINITY));
+        *hi = MAX(*hi, (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k],
+                                -INFINITY));
+    }
+    lo->w = hi->w = 0.0f;
+}
+
+/* The box of the leaf whose link's complement is `leaf` (its first block << LEAF_COUNT_BITS
+ * | its blocks - 1), from the triangles its lanes name; with `repack`, those triangles are
+ * written into its blocks too. */
+void leaf_box(__global float *blocks, __global const float *triangles, int leaf, bool repack,
+              float4 *lo, float4 *hi)
+{
+    int first = leaf >> LEAF_COUNT_BITS, count = (leaf & ((1 << LEAF_COUNT_BITS) - 1)) + 1;
+    float v[3] = {INFINITY, INFINITY, INFINITY}, w[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int b = first; b < first + count; b++) {
+        __global float *block = blocks + (size_t)b * BLOCK_ROWS * BLOCK_WIDTH;
+        for (int lane = 0; lane < BLOCK_WIDTH; lane++) {
+            int prim = as_int(block[BLOCK_PRIM_ROW * BLOCK_WIDTH + lane]);
+            if (prim < 0)       /* padding: zeros, which stay */
+                continue;
+            __global const float *t = triangles + 9 * (size_t)(prim & ~BLOCK_CUTOUT);
+            for (int row = 0; row < BLOCK_PRIM_ROW; row++) {
+                float x = t[row];
+                if (repack)
+                    block[row * BLOCK_WIDTH + lane] = x;
+                v[row % 3] = MIN(v[row % 3], x);
+                w[row % 3] = MAX(w[row % 3], x);
+            }
+        }
+    }
+    *lo = (float4)(v[0], v[1], v[2], 0.0f);
+    *hi = (float4)(w[0], w[1], w[2], 0.0f);
+}
+
+/* The world box of instance record `k`'s entry (a BLAS node, or a leaf link), through its
+ * object-to-world rows, grown as accel.world_boxes grows it (BOX_PAD of its extent from the
+ * origin) and by BOX_PAD of the largest term of its sums besides, which covers their rounding
+ * in float. */
+void instance_box(__global const float *nodes, __global float *blocks,
+                  __global const float *triangles, __global const float4 *instances,
+                  __global const float4 *to_world, int k, float4 *lo, float4 *hi)
+{
+    int entry = as_int(instances[(size_t)k * INSTANCE_SIZE + 3].x);
+    float4 a, b;
+    if (entry >= 0)
+        node_box(nodes, entry, &a, &b);
+    else
+        leaf_box(blocks, triangles, ~entry, false, &a, &b);
+    float out_lo[3], out_hi[3];
+    float reach = 0.0f, extent = 0.0f;
+    for (int i = 0; i < 3; i++) {
+        float4 m = to_world[3 * (size_t)k + i];
+        float4 p = m * a, q = m * b;      /* each axis' term at the box's two ends */
+        float4 small = MIN(p, q), large = MAX(p, q);
+        out_lo[i] = m.w + small.x + small.y + small.z;
+        out_hi[i] = m.w + large.x + large.y + large.z;
+        float4 big = MAX(fabs(p), fabs(q));
+        reach = MAX(reach, fabs(m.w) + big.x + big.y + big.z);
+        extent = MAX(extent, MAX(fabs(out_lo[i]), fabs(out_hi[i])));
+    }
+    float pad = BOX_PAD * (2.0f * extent + reach);
+    *lo = (float4)(out_lo[0] - pad, out_lo[1] - pad, out_lo[2] - pad, 0.0f);
+    *hi = (float4)(out_hi[0] + pad, out_hi[1] + pad, out_hi[2] + pad, 0.0f);
+}
+
+/* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height: an inner child's box
+ * is its children's union, a leaf's its new triangles' (packed into its blocks on the way),
+ * and below a node from `tlas_first` on, a leaf is an instance record (instance_box). An
+ * empty slot (its lo.x +inf) stays empty. */
+__kernel void refit_nodes(__global float *nodes, __global float *blocks,
+                          __global const float *triangles, __global const int *level_nodes,
+                          int first, int n, int tlas_first, __global const float4 *instances,
+                          __global const float4 *to_world)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    int node = level_nodes[first + i];
+    __global float *r = nodes + (size_t)node * NODE_ROWS * NODE_WIDTH;
+    for (int k = 0; k < NODE_WIDTH; k++) {
+        if (!(r[k] < INFINITY))
+            continue;
+        int link = as_int(r[NODE_CHILD_ROW * NODE_WIDTH + k]);
+        float4 lo, hi;
+        if (link >= 0)
+            node_box(nodes, link, &lo, &hi);
+        else if (node >= tlas_first)
+            instance_box(nodes, blocks, triangles, instances, to_world, ~link, &lo, &hi);
+        else
+            leaf_box(blocks, triangles, ~link, true, &lo, &hi);
+        r[k] = lo.x;
+        r[NODE_WIDTH + k] = hi.x;
+        r[2 * NODE_WIDTH + k] = lo.y;
+        r[3 * NODE_WIDTH + k] = hi.y;
+        r[4 * NODE_WIDTH + k] = lo.z;
+        r[5 * NODE_WIDTH + k] = hi.z;
+    }
+}
+
+#endif  /* FORESTCL_REFIT_CL */
