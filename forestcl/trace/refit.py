@@ -3,7 +3,8 @@ wind): the BVH's topology is kept, its triangle blocks are packed again from the
 and its boxes made again bottom up, in OpenCL (kernels/refit.cl), without a build.
 
 What may be refit: `structure(geometry)`, the same for a moved copy (the same triangle counts,
-object ranges, material ids and materials; an InstancedMesh's prototypes' counts and its
+object ranges, material ids, materials and uvs, which the kernels read for the leaves'
+outlines; an InstancedMesh's prototypes' counts and its
 instances' prototypes, their transforms free to change). A refit always starts from the
 topology of the accel's build, never from the last refit's, so its quality does not drift
 from frame to frame; `Refit.run` returns the refit's SAH cost over the build's, by which the
@@ -36,10 +37,12 @@ def structure(geometry) -> tuple:
     with it, compared by same_structure: a refit of one fits the other."""
     if isinstance(geometry, InstancedMesh):
         return ("instanced", geometry.materials, geometry.prototype_ids,
-                *((len(p.triangles), p.material_ids, p.bottom_up_objects) for p in geometry.prototypes))
+                *((len(p.triangles), p.material_ids, p.uvs, p.bottom_up_objects)
+                  for p in geometry.prototypes))
     if isinstance(geometry, Mesh):
         return ("mesh", geometry.materials, len(geometry.triangles), geometry.material_ids,
-                geometry.object_ids, geometry.bottom_up_objects, geometry.ground_objects)
+                geometry.uvs, geometry.object_ids, geometry.bottom_up_objects,
+                geometry.ground_objects)
     return ("soup", len(geometry))
 
 

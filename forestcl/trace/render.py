@@ -21,8 +21,8 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
-from .layout import CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, \
-    SKY_LIGHT, SOIL, TILE, WINDOW
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, NODE_ROWS, \
+    NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
@@ -339,6 +339,8 @@ class Accel:
         r = self.renderer
         start = time.perf_counter()
         transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
+        if self.flat and transforms is not None:   # flat mode traces the flattened scene
+            geometry = geometry.flatten()
         cost = 1.0
         with devices.device_errors(r.device, "the refit's buffers could not be written"):
             if r.accel == "spheres":
@@ -366,12 +368,19 @@ class Accel:
         self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
         return cost <= REBUILD_COST
 
+    def bvh_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the node records and the triangle blocks the kernels read ("bvh" and
+        "flat"): float32 (N, NODE_ROWS, NODE_WIDTH) and (B, BLOCK_ROWS, BLOCK_WIDTH)."""
+        if self.renderer.accel == "spheres":
+            raise ValueError("accel 'spheres' has no BVH")
+        nodes = np.empty((self._n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
+        blocks = np.empty((self.buffers[2].size // (4 * BLOCK_ROWS * BLOCK_WIDTH), BLOCK_ROWS,
+                           BLOCK_WIDTH), np.float32)
+        return self.renderer.download(nodes, self.buffers[0]), self.renderer.download(blocks, self.buffers[2])
+
     def _blocks_triangles(self, geometry) -> np.ndarray:
-        """float32 (T, 3, 3): the triangles as the blocks number them (Layout's, or flat
-        mode's flattened scene's)."""
+        """float32 (T, 3, 3): the triangles as the blocks number them (Layout's)."""
         if isinstance(geometry, InstancedMesh):
-            if self.flat:
-                return geometry.flatten().triangles
             return np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32, copy=False)
         return geometry.triangles if isinstance(geometry, Mesh) else geometry
 
@@ -665,27 +674,34 @@ class Renderer:
         start = time.perf_counter()
         if self._scene_mesh is not mesh and self._scene_buffers is not None \
                 and self._scene_buffers.accel.refit(mesh):
-            # A moved copy of the mesh (a frame in the wind): the accel is refit; the
-            # instances' first triangles and the soil map stay (the ground does not move).
+            # A moved copy of the mesh (a frame in the wind): the accel is refit and the
+            # instances' first triangles stay. The soil map is made again from the trees'
+            # new spheres, a few milliseconds, so that a frame is the same bytes whether it
+            # follows another or is rendered alone (a cluster's task, a frame resumed).
             self._scene_mesh = mesh
             held = self._scene_buffers
-            self._scene_buffers = replace(held, normals=held.accel.normals)
+            self._scene_buffers = replace(held, normals=held.accel.normals, **self._soil(mesh))
             return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
-            soil, soil_frame = soil_map(mesh)
-            grid = np.zeros(1, SOIL)
-            grid["frame"] = soil_frame
-            grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
-            grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
             self._scene_buffers = _SceneBuffers(
                 accel, accel.normals, self.upload("instance firsts", firsts), len(firsts),
-                bool(search), self.upload("soil map", soil), grid)
+                bool(search), **self._soil(mesh))
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
+
+    def _soil(self, mesh) -> dict:
+        """The mesh's soil map on the device and its grid (layout.SOIL), as _SceneBuffers
+        holds them."""
+        soil, soil_frame = soil_map(mesh)
+        grid = np.zeros(1, SOIL)
+        grid["frame"] = soil_frame
+        grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
+        grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
+        return {"soil_map": self.upload("soil map", soil), "soil_grid": grid}
 
     def exposure(self, scene: Scene) -> float:
         """The scene's exposure in stops: its own, or for "auto" metered on a small picture of
