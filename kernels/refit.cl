@@ -1,8 +1,8 @@
 /* Refitting a BVH to moved triangles (forestcl/trace/refit.py): the nodes' links and the
- * blocks' triangle indices stay as the build made them; each leaf's blocks are packed again
- * from the new triangles and every child box is made again from what it holds, one height of
- * nodes per launch, the lowest first, so that a node reads boxes its children's launches
- * wrote. A TLAS leaf (an instance) gets the world box of the BLAS node or leaf it enters.
+ * blocks' triangle indices stay as the build made them; every block is packed again from the
+ * new triangles (refit_blocks) and every child box made again from what it holds, one height
+ * of nodes per launch, the lowest first, so that a node reads boxes its children's launches
+ * wrote (refit_nodes). A TLAS leaf (an instance) gets the world box of the BLAS node or leaf it enters.
  *
  * Every result is the same whatever the device, the compute units or the work-group size:
  * each work-item writes its own node's rows, and a box is a min and max, exact in float. */
@@ -35,48 +35,69 @@ void node_box(__global const float *nodes, int node, float4 *lo, float4 *hi)
     lo->w = hi->w = 0.0f;
 }
 
-/* The box of the leaf whose link's complement is `leaf` (its first block << LEAF_COUNT_BITS
- * | its blocks - 1), from the triangles its lanes name; with `repack`, those triangles are
- * written into its blocks too. */
-void leaf_box(__global float *blocks, __global const float *triangles, int leaf, bool repack,
-              float4 *lo, float4 *hi)
+/* Each block packed again from the triangles its lanes name (rows v0.xyz, v1.xyz, v2.xyz, a
+ * lane per triangle; padding lanes, index -1, stay zeros), and its box: block_box[2b] and
+ * [2b + 1], its lanes' lo and hi. A work-item per block. */
+__kernel void refit_blocks(__global float *blocks, __global const float *triangles, int n,
+                           __global float4 *block_box)
 {
-    int first = leaf >> LEAF_COUNT_BITS, count = (leaf & ((1 << LEAF_COUNT_BITS) - 1)) + 1;
-    float v[3] = {INFINITY, INFINITY, INFINITY}, w[3] = {-INFINITY, -INFINITY, -INFINITY};
-    for (int b = first; b < first + count; b++) {
-        __global float *block = blocks + (size_t)b * BLOCK_ROWS * BLOCK_WIDTH;
-        for (int lane = 0; lane < BLOCK_WIDTH; lane++) {
-            int prim = as_int(block[BLOCK_PRIM_ROW * BLOCK_WIDTH + lane]);
-            if (prim < 0)       /* padding: zeros, which stay */
-                continue;
-            __global const float *t = triangles + 9 * (size_t)(prim & ~BLOCK_CUTOUT);
-            for (int row = 0; row < BLOCK_PRIM_ROW; row++) {
-                float x = t[row];
-                if (repack)
-                    block[row * BLOCK_WIDTH + lane] = x;
-                v[row % 3] = MIN(v[row % 3], x);
-                w[row % 3] = MAX(w[row % 3], x);
+    int b = get_global_id(0);
+    if (b >= n)
+        return;
+    __global float *block = blocks + (size_t)b * BLOCK_ROWS * BLOCK_WIDTH;
+    int4 prims = vload4(0, (__global const int *)block + BLOCK_PRIM_ROW * BLOCK_WIDTH);
+    int lanes[BLOCK_WIDTH] = {prims.x, prims.y, prims.z, prims.w};
+    float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
+    float rows[BLOCK_PRIM_ROW][BLOCK_WIDTH];
+    for (int k = 0; k < BLOCK_WIDTH; k++) {
+        int prim = lanes[k];
+        __global const float *t = triangles + 9 * (size_t)(prim & ~BLOCK_CUTOUT);
+        for (int v = 0; v < 3; v++) {
+            float4 p = prim >= 0 ? (float4)(t[3 * v], t[3 * v + 1], t[3 * v + 2], 0.0f)
+                                 : (float4)(0.0f);
+            rows[3 * v][k] = p.x;
+            rows[3 * v + 1][k] = p.y;
+            rows[3 * v + 2][k] = p.z;
+            if (prim >= 0) {
+                lo = MIN(lo, p);
+                hi = MAX(hi, p);
             }
         }
     }
-    *lo = (float4)(v[0], v[1], v[2], 0.0f);
-    *hi = (float4)(w[0], w[1], w[2], 0.0f);
+    for (int row = 0; row < BLOCK_PRIM_ROW; row++)
+        vstore4((float4)(rows[row][0], rows[row][1], rows[row][2], rows[row][3]), 0,
+                block + row * BLOCK_WIDTH);
+    block_box[2 * (size_t)b] = lo;
+    block_box[2 * (size_t)b + 1] = hi;
+}
+
+/* The box of the leaf whose link's complement is `leaf` (its first block << LEAF_COUNT_BITS
+ * | its blocks - 1): its blocks' boxes' union. */
+void leaf_box(__global const float4 *block_box, int leaf, float4 *lo, float4 *hi)
+{
+    int first = leaf >> LEAF_COUNT_BITS, count = (leaf & ((1 << LEAF_COUNT_BITS) - 1)) + 1;
+    *lo = (float4)(INFINITY);
+    *hi = (float4)(-INFINITY);
+    for (int b = first; b < first + count; b++) {
+        *lo = MIN(*lo, block_box[2 * (size_t)b]);
+        *hi = MAX(*hi, block_box[2 * (size_t)b + 1]);
+    }
 }
 
 /* The world box of instance record `k`'s entry (a BLAS node, or a leaf link), through its
  * object-to-world rows, grown as accel.world_boxes grows it (BOX_PAD of its extent from the
  * origin) and by BOX_PAD of the largest term of its sums besides, which covers their rounding
  * in float. */
-void instance_box(__global const float *nodes, __global float *blocks,
-                  __global const float *triangles, __global const float4 *instances,
-                  __global const float4 *to_world, int k, float4 *lo, float4 *hi)
+void instance_box(__global const float *nodes, __global const float4 *block_box,
+                  __global const float4 *instances, __global const float4 *to_world, int k,
+                  float4 *lo, float4 *hi)
 {
     int entry = as_int(instances[(size_t)k * INSTANCE_SIZE + 3].x);
     float4 a, b;
     if (entry >= 0)
         node_box(nodes, entry, &a, &b);
     else
-        leaf_box(blocks, triangles, ~entry, false, &a, &b);
+        leaf_box(block_box, ~entry, &a, &b);
     float out_lo[3], out_hi[3];
     float reach = 0.0f, extent = 0.0f;
     for (int i = 0; i < 3; i++) {
@@ -94,12 +115,12 @@ void instance_box(__global const float *nodes, __global float *blocks,
     *hi = (float4)(out_hi[0] + pad, out_hi[1] + pad, out_hi[2] + pad, 0.0f);
 }
 
-/* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height: an inner child's box
- * is its children's union, a leaf's its new triangles' (packed into its blocks on the way),
+/* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height: an inner
+ * child's box is its children's union, a leaf's its blocks' (refit_blocks, launched first),
  * and below a node from `tlas_first` on, a leaf is an instance record (instance_box). An
  * empty slot (its lo.x +inf) stays empty. */
-__kernel void refit_nodes(__global float *nodes, __global float *blocks,
-                          __global const float *triangles, __global const int *level_nodes,
+__kernel void refit_nodes(__global float *nodes, __global const float4 *block_box,
+                          __global const int *level_nodes,
                           int first, int n, int tlas_first, __global const float4 *instances,
                           __global const float4 *to_world)
 {
@@ -116,9 +137,9 @@ __kernel void refit_nodes(__global float *nodes, __global float *blocks,
         if (link >= 0)
             node_box(nodes, link, &lo, &hi);
         else if (node >= tlas_first)
-            instance_box(nodes, blocks, triangles, instances, to_world, ~link, &lo, &hi);
+            instance_box(nodes, block_box, instances, to_world, ~link, &lo, &hi);
         else
-            leaf_box(blocks, triangles, ~link, true, &lo, &hi);
+            leaf_box(block_box, ~link, &lo, &hi);
         r[k] = lo.x;
         r[NODE_WIDTH + k] = hi.x;
         r[2 * NODE_WIDTH + k] = lo.y;

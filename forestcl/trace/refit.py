@@ -21,7 +21,7 @@ import pyopencl as cl
 
 from . import device as devices
 from .bvh import half_area, leaf_span
-from .layout import NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
 
@@ -134,6 +134,8 @@ class Refit:
         self.level_nodes = renderer.upload("refit order", order)
         self.nodes = renderer.device_copy("bvh nodes", nodes, host.nbytes)
         self.blocks = renderer.device_copy("triangle blocks", blocks, n_blocks_bytes)
+        self.n_blocks = n_blocks_bytes // (4 * BLOCK_ROWS * BLOCK_WIDTH)
+        self.block_box = renderer.output("refit block boxes", 32 * self.n_blocks)
         self.records = records
         self.n_nodes = n_nodes
         self.transforms = transforms
@@ -164,18 +166,24 @@ class Refit:
     def run(self, triangles: np.ndarray, instances: cl.Buffer) -> float:
         """Refit to `triangles` (float32 (T, 3, 3) in the blocks' numbering) under the
         instance records `instances` (on the device): the blocks repacked, the boxes made
-        again, one launch per height; returns the SAH cost over the build's."""
+        again, a launch for the blocks and one per height of nodes; returns the SAH cost over the build's."""
         r = self.renderer
         kept: list = []     # the triangles, where the device reads them in place
         on_device = r.upload("refit triangles", triangles, kept)
-        kernel, local = r.refit_kernel
+        kernels, local = r.refit_kernels
+
+        def run(name, n, *args):
+            kernels[name].set_args(*args)
+            cl.enqueue_nd_range_kernel(r.queue, kernels[name], (-(-n // local) * local,), (local,))
+
         with devices.device_errors(r.device, "the BVH refit failed"):
+            run("refit_blocks", self.n_blocks, self.blocks, on_device, np.int32(self.n_blocks),
+                self.block_box)
             for first, end in zip(self.levels[:-1], self.levels[1:]):
                 n = int(end - first)
-                kernel.set_args(self.nodes, self.blocks, on_device, self.level_nodes,
-                                np.int32(first), np.int32(n), np.int32(self.tlas_first),
-                                instances, self.to_world)
-                cl.enqueue_nd_range_kernel(r.queue, kernel, (-(-n // local) * local,), (local,))
+                run("refit_nodes", n, self.nodes, self.block_box, self.level_nodes,
+                    np.int32(first), np.int32(n), np.int32(self.tlas_first), instances,
+                    self.to_world)
             host = np.empty((self.n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
             r.download(host, self.nodes)
         return self.cost(host)

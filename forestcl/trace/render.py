@@ -494,6 +494,9 @@ class Renderer:
     pass_samples: the samples per pixel a pass over the picture traces at most (scene.PASS_SPP
     unless given): fewer make each launch shorter, more make fewer launches; every choice gives
     the same images.
+    refit: whether a moved copy of the mesh the Renderer holds (a frame of the same forest in
+    the wind: refit.structure) refits its accel (Accel.refit) rather than building one; both
+    give the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -503,12 +506,14 @@ class Renderer:
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
-                 pass_samples: int = PASS_SPP, announce: Callable[[str], None] | None = None):
+                 pass_samples: int = PASS_SPP, refit: bool = True,
+                 announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
         check_builder(build)
         self.pass_samples = check_int("pass_samples", pass_samples, 1, MAX_SPP)
         self.accel = accel
         self.build = build
+        self.refit = bool(refit)
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         with devices.device_errors(self.device, "no context or command queue"):
             self.context = cl.Context([self.device])
@@ -540,7 +545,7 @@ class Renderer:
         self._scene_buffers = None
         self.blas_cache = BlasCache()
         self._builder = None
-        self._refit_kernel = None
+        self._refit_kernels = None
 
     @property
     def builder(self):
@@ -551,16 +556,17 @@ class Renderer:
         return self._builder
 
     @property
-    def refit_kernel(self) -> tuple[cl.Kernel, int]:
-        """The refit's kernel (kernels/refit.cl) and its local size, the program made on first
-        use."""
-        if self._refit_kernel is None:
+    def refit_kernels(self) -> tuple[dict, int]:
+        """The refit's kernels by name (kernels/refit.cl) and their local size, the program
+        made on first use."""
+        if self._refit_kernels is None:
             program, _ = devices.build_program(self.context, devices.program_source(devices.REFIT_FILES))
-            with devices.device_errors(self.device, "the refit's kernel could not be created"):
-                kernel = cl.Kernel(program, "refit_nodes")
-            limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
-            self._refit_kernel = (kernel, min(limit, self.work_group_size))
-        return self._refit_kernel
+            with devices.device_errors(self.device, "the refit's kernels could not be created"):
+                kernels = {k.function_name: k for k in program.all_kernels()}
+            limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
+                        for k in kernels.values())
+            self._refit_kernels = (kernels, min(limit, self.work_group_size))
+        return self._refit_kernels
 
     @property
     def compute_units(self) -> int:
@@ -672,7 +678,7 @@ class Renderer:
         the same forest in the wind) is refit rather than built, unless the refit's SAH cost
         grew too far (refit.REBUILD_COST)."""
         start = time.perf_counter()
-        if self._scene_mesh is not mesh and self._scene_buffers is not None \
+        if self._scene_mesh is not mesh and self._scene_buffers is not None and self.refit \
                 and self._scene_buffers.accel.refit(mesh):
             # A moved copy of the mesh (a frame in the wind): the accel is refit and the
             # instances' first triangles stay. The soil map is made again from the trees'
@@ -733,7 +739,8 @@ class Renderer:
         returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
         "tlas build"), "blases built" (those not already in the renderer's cache), "refit"
-        (the seconds of a refit instead of a build: Accel.refit), the
+        (the seconds of a refit instead of a build: Accel.refit) and "refit cost" (its SAH
+        cost over its build's; 0 without a refit), the
         "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
         and sky) and the "exposure" in stops."""
         image, sums, numbers = self._render(scene, progress, window, refined, keep_sums=linear,
@@ -833,5 +840,6 @@ class Renderer:
                              "tlas build": build.get("tlas build", 0.0),
                              "blases built": build.get("blases built", 0),
                              "refit": build.get("refit", 0.0),
+                             "refit cost": build.get("refit cost", 0.0),
                              "render": time.perf_counter() - start,
                              "rays": int(rays.sum(dtype=np.int64)), "exposure": exposure}
