@@ -115,14 +115,15 @@ class Refit:
 
     renderer: the Renderer whose device holds it; nodes, blocks: the built node records and
     triangle blocks (device buffers, copied here once: the build's may be read in place from
-    arrays the BLAS cache keeps); records: the instance records (host, layout.INSTANCE);
+    arrays the BLAS cache keeps) and the bytes of the triangles they hold; records: the instance records (host, layout.INSTANCE);
     transforms: each instance's object-to-world affine (float32 (N, 3, 4)), None for the
     identity; tlas_first: the first node whose leaves are
     instance records (the node count where there are none); n_blas: the BLASes' nodes, the
     first of the array."""
 
     def __init__(self, renderer, nodes: cl.Buffer, n_nodes: int, blocks: cl.Buffer,
-                 n_blocks_bytes: int, records: np.ndarray, transforms, n_blas: int, tlas_first: int):
+                 n_blocks_bytes: int, n_triangle_bytes: int, records: np.ndarray, transforms,
+                 n_blas: int, tlas_first: int):
         self.renderer = renderer
         host = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         renderer.download(host, nodes)
@@ -132,8 +133,10 @@ class Refit:
         order = np.argsort(height, kind="stable").astype(np.int32)
         self.levels = np.concatenate([[0], np.cumsum(np.bincount(height))])
         self.level_nodes = renderer.upload("refit order", order)
-        self.nodes = renderer.device_copy("bvh nodes", nodes, host.nbytes)
-        self.blocks = renderer.device_copy("triangle blocks", blocks, n_blocks_bytes)
+        self.nodes = renderer.own_buffer("bvh nodes", host.nbytes, nodes)
+        self.blocks = renderer.own_buffer("triangle blocks", n_blocks_bytes, blocks)
+        # The triangles the blocks are packed from, written before each run.
+        self.triangles = renderer.own_buffer("refit triangles", n_triangle_bytes)
         self.n_blocks = n_blocks_bytes // (4 * BLOCK_ROWS * BLOCK_WIDTH)
         self.block_box = renderer.output("refit block boxes", 32 * self.n_blocks)
         self.records = records
@@ -163,13 +166,12 @@ class Refit:
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True
 
-    def run(self, triangles: np.ndarray, instances: cl.Buffer) -> float:
-        """Refit to `triangles` (float32 (T, 3, 3) in the blocks' numbering) under the
-        instance records `instances` (on the device): the blocks repacked, the boxes made
-        again, a launch for the blocks and one per height of nodes; returns the SAH cost over the build's."""
+    def run(self, instances: cl.Buffer) -> float:
+        """Refit to the triangles in `self.triangles` (float32 (T, 3, 3) in the blocks'
+        numbering) under the instance records `instances` (on the device): the blocks
+        repacked, the boxes made again, a launch for the blocks and one per height of nodes;
+        returns the SAH cost over the build's."""
         r = self.renderer
-        kept: list = []     # the triangles, where the device reads them in place
-        on_device = r.upload("refit triangles", triangles, kept)
         kernels, local = r.refit_kernels
 
         def run(name, n, *args):
@@ -177,7 +179,7 @@ class Refit:
             cl.enqueue_nd_range_kernel(r.queue, kernels[name], (-(-n // local) * local,), (local,))
 
         with devices.device_errors(r.device, "the BVH refit failed"):
-            run("refit_blocks", self.n_blocks, self.blocks, on_device, np.int32(self.n_blocks),
+            run("refit_blocks", self.n_blocks, self.blocks, self.triangles, np.int32(self.n_blocks),
                 self.block_box)
             for first, end in zip(self.levels[:-1], self.levels[1:]):
                 n = int(end - first)

@@ -86,6 +86,17 @@ def _vertex_normals(geometry) -> np.ndarray:
     return flat_normals(geometry)
 
 
+def _parts(geometry, what: str) -> list[np.ndarray]:
+    """The geometry's "triangles" (float32) or vertex "normals" (codes, uint32) as the
+    kernels number them, in contiguous parts: an InstancedMesh's prototype by prototype, as
+    Layout puts them, else whole (a Mesh, a soup)."""
+    meshes = geometry.prototypes if isinstance(geometry, InstancedMesh) else (geometry,)
+    if what == "triangles":
+        return [np.ascontiguousarray(m.triangles if isinstance(m, Mesh) else m, np.float32)
+                for m in meshes]
+    return [np.ascontiguousarray(_vertex_normals(m), np.uint32) for m in meshes]
+
+
 def _vertex_uvs(geometry) -> np.ndarray:
     """float32 (T, 3, 2): the surface coordinates as _vertex_normals orders the normals, zeros
     where there are none."""
@@ -262,6 +273,7 @@ class Accel:
         self._transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
         self._refit: Refit | None = None
         self._own_normals = False
+        self._written: dict[str, list] = {}     # _rewrite's parts, by buffer
         if isinstance(geometry, InstancedMesh) and self.flat:
             layout = Layout.of(geometry)
             geometry = geometry.flatten()
@@ -277,6 +289,7 @@ class Accel:
         if self.flat:
             layout = Layout.of(geometry)
         material_ids = layout.material_ids
+        self._kernel_triangles = len(layout.triangles)     # as the blocks number them
         self.timings = {}
         # Whether the kernels see one instance (numbered 0) with prims numbered scene-wide.
         self.one_instance = mode != "spheres" and layout.placed_once
@@ -355,14 +368,15 @@ class Accel:
                 if not self.flat and refit.move_instances(transforms):
                     cl.enqueue_copy(r.queue, self.buffers[3], refit.records)
                     self._records = refit.records
-                cost = refit.run(self._blocks_triangles(geometry), self.buffers[3])
+                self._rewrite("triangles", refit.triangles, _parts(geometry, "triangles"))
+                cost = refit.run(self.buffers[3])
             self.moves = bool(self._records["moves"].any())
             if self.normals is not None:
-                normals = np.ascontiguousarray(_vertex_normals(geometry))
                 if not self._own_normals:   # the build's may read the still mesh's in place
-                    self.normals = r.device_copy("vertex normals", self.normals, normals.nbytes)
+                    self.normals = r.own_buffer("vertex normals", 12 * self._kernel_triangles,
+                                                self.normals)
                     self._own_normals = True
-                cl.enqueue_copy(r.queue, self.normals, normals)
+                self._rewrite("normals", self.normals, _parts(geometry, "normals"))
             r.queue.finish()
         self._transforms = transforms
         self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
@@ -378,11 +392,17 @@ class Accel:
                            BLOCK_WIDTH), np.float32)
         return self.renderer.download(nodes, self.buffers[0]), self.renderer.download(blocks, self.buffers[2])
 
-    def _blocks_triangles(self, geometry) -> np.ndarray:
-        """float32 (T, 3, 3): the triangles as the blocks number them (Layout's)."""
-        if isinstance(geometry, InstancedMesh):
-            return np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32, copy=False)
-        return geometry.triangles if isinstance(geometry, Mesh) else geometry
+    def _rewrite(self, name: str, buffer: cl.Buffer, parts: list[np.ndarray]) -> None:
+        """Write `parts` into `buffer` one after another, each but those that are the very
+        arrays written there last time (an instanced forest's ground, its still prototypes).
+        The writes run on with the queue; the parts are kept until the next."""
+        last = self._written.get(name, [])
+        offset = 0
+        for k, part in enumerate(parts):
+            if k >= len(last) or part is not last[k]:
+                cl.enqueue_copy(self.renderer.queue, buffer, part, dst_offset=offset, is_blocking=False)
+            offset += part.nbytes
+        self._written[name] = parts
 
     def _refit_state(self) -> Refit:
         """The BVH in buffers of its own and its levels, made at the first refit; the
@@ -393,8 +413,8 @@ class Accel:
             n_blas = int(self._records["entry"][0]) or self._n_nodes
         else:                   # the TLAS's nodes from its root on, with instances as leaves
             tlas_first = n_blas = self.root
-        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size, self._records,
-                      None if self.flat else self._transforms, n_blas, tlas_first)
+        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size, 36 * self._kernel_triangles,
+                      self._records, None if self.flat else self._transforms, n_blas, tlas_first)
         self.buffers[0], self.buffers[2] = refit.nodes, refit.blocks
         return refit
 
@@ -597,14 +617,16 @@ class Renderer:
             keep.append(array)      # the buffer reads it: it must outlive the buffer
         return buffer
 
-    def device_copy(self, name: str, buffer: cl.Buffer, nbytes: int) -> cl.Buffer:
-        """A device buffer of its own, read and written by kernels, holding the first nbytes
-        of `buffer` (which may read a host array in place that others keep)."""
+    def own_buffer(self, name: str, nbytes: int, like: cl.Buffer | None = None) -> cl.Buffer:
+        """A device buffer of nbytes of its own, which kernels read and write, holding the
+        first nbytes of `like` where given (a buffer that may read in place a host array
+        that others keep: the still mesh's, the BLAS cache's)."""
         self._check_alloc(name, nbytes)
         with devices.device_errors(self.device, f"the {name} buffer could not be made"):
-            copy_ = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
-            cl.enqueue_copy(self.queue, copy_, buffer, byte_count=nbytes)
-        return copy_
+            buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
+            if like is not None and nbytes:
+                cl.enqueue_copy(self.queue, buffer, like, byte_count=nbytes)
+        return buffer
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
         """A device buffer of at least nbytes for what one call computes (results read back
