@@ -1,8 +1,8 @@
 """The contract between Python and the kernels: every number both sides use and the records
 the host packs for them, defined once here.
 
-The numbers reach the kernels only as build defines (`build_defines()`, passed to both the
-render program and the PLOC builder's); no kernel file defines one itself, and each says which
+The numbers reach the kernels only as build defines (`build_defines()`, passed to every
+program: the render program, the PLOC builder's and the refit's); no kernel file defines one itself, and each says which
 it needs (`#ifndef NAME #error`). The records are numpy structured dtypes whose named fields
 match the kernels' structs field for field and byte for byte: Instance (instance.cl),
 Material, Light and SoilGrid (shade.cl), Sky (sky.cl), and the render kernel's settings
