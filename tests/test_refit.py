@@ -178,14 +178,27 @@ def test_a_refit_whose_quality_falls_is_built_afresh(frames):
     assert stats["blases built"] > 0
 
 
-@pytest.mark.parametrize("mode", ("bvh", "flat"))
-def test_a_refit_is_the_same_bytes_for_every_work_group_size_and_compute_unit_count(mode, frames):
+@pytest.mark.parametrize("mode, scene", [("bvh", "frames"), ("flat", "frames"), ("bvh", "instanced")])
+def test_a_refit_is_the_same_bytes_for_every_work_group_size_and_compute_unit_count(mode, scene, request):
+    meshes = request.getfixturevalue(scene)
     arrays = []
     for options in ({"work_group_size": 1}, {"work_group_size": 7}, {"compute_units": 1},
                     {"work_group_size": 64}):
-        accel = Renderer(accel=mode, **options).prepare(frames[0])
-        assert accel.refit(frames[2])
+        accel = Renderer(accel=mode, **options).prepare(meshes[0])
+        assert accel.refit(meshes[2])
         arrays.append(accel.bvh_arrays())
     for nodes, blocks in arrays[1:]:
         np.testing.assert_array_equal(nodes.view(np.uint32), arrays[0][0].view(np.uint32))
         np.testing.assert_array_equal(blocks.view(np.uint32), arrays[0][1].view(np.uint32))
+
+
+def test_a_triangle_soup_refits_and_one_of_another_size_does_not(renderer, frames):
+    still, posed = frames[0].triangles[:20000], frames[2].triangles[:20000]
+    accel = renderer.prepare(still)
+    assert accel.refit(posed)
+    origins, directions = rays(frames[2])
+    np.testing.assert_array_equal(accel.intersect(origins, directions)[1],
+                                  renderer.prepare(posed).intersect(origins, directions)[1])
+    assert not accel.refit(posed[:-1])
+    with pytest.raises(ValueError, match="finite"):
+        accel.refit(np.full_like(posed, np.nan))
