@@ -82,30 +82,35 @@ def node_heights(nodes: np.ndarray, tlas_first: int) -> np.ndarray:
     return height
 
 
-def blas_costs(nodes: np.ndarray, n_blas: int) -> tuple[np.ndarray, np.ndarray]:
-    """The SAH cost of each BLAS among the first n_blas nodes over its own root's box
-    (bvh.BVH.sah_cost's measure: each inner child's area, each leaf's times its float8 tests,
-    over the root's) and its nodes, the BLASes in node order. Each BLAS alone: the ground's
-    large boxes, which never move, would hide what the trees' refits cost in one sum."""
-    blas = nodes[:n_blas]
-    lo, hi = blas[:, 0:6:2].astype(np.float64), blas[:, 1:6:2].astype(np.float64)
+def tree_costs(nodes: np.ndarray, n_blas: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SAH cost of each BLAS among the first n_blas nodes, and of the TLAS after them if
+    there is one, each over its own root's box (bvh.BVH.sah_cost's measure: each inner
+    child's area, each BLAS leaf's times its float8 tests, a TLAS leaf's once, over the
+    root's), and each tree's nodes, in node order. Each tree alone: the ground's large boxes,
+    which never move, would hide what the trees' refits cost in one sum."""
+    lo, hi = nodes[:, 0:6:2].astype(np.float64), nodes[:, 1:6:2].astype(np.float64)
     present = np.isfinite(lo[:, 0])
     with np.errstate(invalid="ignore"):
         area = np.where(present, half_area(lo, hi, axis=1), 0.0)
-    kids = blas[:, NODE_CHILD_ROW].view(np.int32)
+    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
     inner = (kids >= 0) & present
-    tests = np.where(inner, 1, -(-leaf_span(~np.where(inner, -1, kids))[1] // 2))
-    # A BLAS's nodes follow its root depth first; roots are the nodes no node links to.
+    blas_leaf = ~inner & present
+    blas_leaf[n_blas:] = False
+    tests = np.where(blas_leaf, -(-leaf_span(~np.where(blas_leaf, kids, -1))[1] // 2), 1)
+    # A tree's nodes follow its root depth first; a BLAS's root is the BLAS node no other
+    # BLAS node links to, the TLAS's its first node.
     linked = np.zeros(n_blas + 1, bool)
-    linked[np.where(inner, kids, n_blas)] = True
+    linked[np.where(inner[:n_blas], kids[:n_blas], n_blas)] = True
     roots = np.flatnonzero(~linked[:n_blas])
+    if n_blas < len(nodes):
+        roots = np.append(roots, n_blas)
     sums = np.add.reduceat((area * tests).sum(axis=1), roots) if len(roots) else np.zeros(0)
     shown = present[roots][:, None]
     box = half_area(np.where(shown, lo[roots], np.inf).min(axis=2),
                     np.where(shown, hi[roots], -np.inf).max(axis=2))
     with np.errstate(invalid="ignore", divide="ignore"):
         cost = np.where(box > 0, 1.0 + sums / np.where(box > 0, box, 1.0), 1.0)
-    return cost, np.diff(np.concatenate([roots, [n_blas]]))
+    return cost, np.diff(np.concatenate([roots, [len(nodes)]]))
 
 
 class Refit:
@@ -115,11 +120,11 @@ class Refit:
 
     renderer: the Renderer whose device holds it; nodes, blocks: the built node records and
     triangle blocks (device buffers, copied here once: the build's may be read in place from
-    arrays the BLAS cache keeps) and the bytes of the triangles they hold; records: the instance records (host, layout.INSTANCE);
-    transforms: each instance's object-to-world affine (float32 (N, 3, 4)), None for the
-    identity; tlas_first: the first node whose leaves are
-    instance records (the node count where there are none); n_blas: the BLASes' nodes, the
-    first of the array."""
+    arrays the BLAS cache keeps) and the bytes of the triangles they hold; records: the
+    instance records (host, layout.INSTANCE); transforms: each instance's object-to-world
+    affine (float32 (N, 3, 4)), None for the identity; n_blas: the BLASes' nodes, the first
+    of the array (a TLAS follows them); tlas_first: the first node whose leaves are instance
+    records (the node count where there are none)."""
 
     def __init__(self, renderer, nodes: cl.Buffer, n_nodes: int, blocks: cl.Buffer,
                  n_blocks_bytes: int, n_triangle_bytes: int, records: np.ndarray, transforms,
@@ -128,7 +133,7 @@ class Refit:
         host = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         renderer.download(host, nodes)
         self.n_blas, self.tlas_first = n_blas, tlas_first
-        self.build_costs, self.weights = blas_costs(host, n_blas)
+        self.build_costs, self.weights = tree_costs(host, n_blas)
         height = node_heights(host, tlas_first)
         order = np.argsort(height, kind="stable").astype(np.int32)
         self.levels = np.concatenate([[0], np.cumsum(np.bincount(height))])
@@ -161,7 +166,8 @@ class Refit:
         forward = self._to_world(transforms)
         m = forward.astype(np.float64)
         inverse = np.linalg.inv(m[:, :, :3])
-        self.records["object_from_world"] = np.concatenate([inverse, -inverse @ m[:, :, 3:]], axis=2)
+        self.records["object_from_world"] = np.concatenate([inverse, -inverse @ m[:, :, 3:]],
+                                                           axis=2)
         self.records["moves"] = ~(forward == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True
@@ -191,6 +197,6 @@ class Refit:
         return self.cost(host)
 
     def cost(self, nodes: np.ndarray) -> float:
-        """The refit's SAH cost over the build's: each BLAS's ratio, weighted by its nodes."""
-        return float(np.average(blas_costs(nodes, self.n_blas)[0] / self.build_costs,
+        """The refit's SAH cost over the build's: each tree's ratio, weighted by its nodes."""
+        return float(np.average(tree_costs(nodes, self.n_blas)[0] / self.build_costs,
                                 weights=self.weights))

@@ -267,8 +267,8 @@ class Accel:
         self.renderer = renderer
         mode = renderer.accel
         self.flat = mode == "flat"
-        # What refit() needs: the geometry's structure and, made at the first refit, the
-        # BVH in buffers of its own (a Refit).
+        # What refit() needs: the geometry's structure, the build's transforms and, made at
+        # the first refit, the BVH in buffers of its own (a Refit).
         self._structure = structure(geometry) if object_ranges is None else None
         self._transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
         self._refit: Refit | None = None
@@ -373,12 +373,11 @@ class Accel:
             self.moves = bool(self._records["moves"].any())
             if self.normals is not None:
                 if not self._own_normals:   # the build's may read the still mesh's in place
-                    self.normals = r.own_buffer("vertex normals", 12 * self._kernel_triangles,
-                                                self.normals)
+                    self.normals = self._replaced(self.normals, r.own_buffer(
+                        "vertex normals", 12 * self._kernel_triangles, self.normals))
                     self._own_normals = True
                 self._rewrite("normals", self.normals, _parts(geometry, "normals"))
             r.queue.finish()
-        self._transforms = transforms
         self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
         return cost <= REBUILD_COST
 
@@ -390,7 +389,8 @@ class Accel:
         nodes = np.empty((self._n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         blocks = np.empty((self.buffers[2].size // (4 * BLOCK_ROWS * BLOCK_WIDTH), BLOCK_ROWS,
                            BLOCK_WIDTH), np.float32)
-        return self.renderer.download(nodes, self.buffers[0]), self.renderer.download(blocks, self.buffers[2])
+        r = self.renderer
+        return r.download(nodes, self.buffers[0]), r.download(blocks, self.buffers[2])
 
     def _rewrite(self, name: str, buffer: cl.Buffer, parts: list[np.ndarray]) -> None:
         """Write `parts` into `buffer` one after another, each but those that are the very
@@ -400,7 +400,8 @@ class Accel:
         offset = 0
         for k, part in enumerate(parts):
             if k >= len(last) or part is not last[k]:
-                cl.enqueue_copy(self.renderer.queue, buffer, part, dst_offset=offset, is_blocking=False)
+                cl.enqueue_copy(self.renderer.queue, buffer, part, dst_offset=offset,
+                                is_blocking=False)
             offset += part.nbytes
         self._written[name] = parts
 
@@ -413,10 +414,18 @@ class Accel:
             n_blas = int(self._records["entry"][0]) or self._n_nodes
         else:                   # the TLAS's nodes from its root on, with instances as leaves
             tlas_first = n_blas = self.root
-        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size, 36 * self._kernel_triangles,
-                      self._records, None if self.flat else self._transforms, n_blas, tlas_first)
-        self.buffers[0], self.buffers[2] = refit.nodes, refit.blocks
+        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size,
+                      36 * self._kernel_triangles, self._records,
+                      None if self.flat else self._transforms, n_blas, tlas_first)
+        self.buffers[0] = self._replaced(nodes, refit.nodes)
+        self.buffers[2] = self._replaced(blocks, refit.blocks)
         return refit
+
+    def _replaced(self, old: cl.Buffer, new: cl.Buffer) -> cl.Buffer:
+        """`new`, in place of `old`, whose host array (where it read one in place) is let go."""
+        self.renderer.queue.finish()
+        self.host_arrays = [a for a in self.host_arrays if a is not old.hostbuf]
+        return new
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -580,7 +589,8 @@ class Renderer:
         """The refit's kernels by name (kernels/refit.cl) and their local size, the program
         made on first use."""
         if self._refit_kernels is None:
-            program, _ = devices.build_program(self.context, devices.program_source(devices.REFIT_FILES))
+            source = devices.program_source(devices.REFIT_FILES)
+            program, _ = devices.build_program(self.context, source)
             with devices.device_errors(self.device, "the refit's kernels could not be created"):
                 kernels = {k.function_name: k for k in program.all_kernels()}
             limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
