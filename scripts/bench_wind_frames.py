@@ -2,15 +2,16 @@
 costs and saves against building it afresh, and how fast a refit traces.
 
     python scripts/bench_wind_frames.py [--rounds 5] [--trees 20] [--size 320x180]
-        [--speed 10] [--instanced 1000] [--landscape 100000] [--skip frames,rays,...]
+        [--speed 10] [--gales 10,25] [--instanced 1000] [--landscape 100000]
+        [--skip frames,rays,instanced]
 
 1. frames: the forest (`Forest.generate(TREES)`) at SIZE, three renderers side by side, one
    frame each per round, alternating: a turntable frame (the still forest, the camera turned:
    the render alone), a wind frame (pose + refit + render) and a wind frame built afresh
    (pose + build + render, `Renderer(refit=False)`); medians of each part.
-2. rays: over 12 frames at 24 fps, 10 s into winds of 10 and 25 m/s, each posed frame traced
-   by a refit and by a fresh build, alternately: the rays per second of each and the refit's
-   SAH cost over its build's.
+2. rays: over 12 frames at 24 fps, 10 s into winds of 10 and 25 m/s (--gales), each posed
+   frame traced by a refit and by a fresh build, alternately: the rays per second of each and
+   the refit's SAH cost over its build's.
 3. instanced: `Forest.generate(INSTANCED, prototypes=64)` on the command line's default
    bounds for as many trees, a still frame (camera turned) against a wind frame (pose +
    refit + render), alternating.
@@ -120,7 +121,7 @@ def rays(args, width: int, height: int) -> None:
     refit, fresh = Renderer(), Renderer(refit=False)
     print(f"2. rays per second, refit against a fresh build of each posed frame, {width}x{height}; "
           f"12 frames at 24 fps from 10 s, alternating; medians")
-    for speed in (10.0, 25.0):
+    for speed in args.gales:
         wind = forestcl.Wind(speed)
         scene = Scene(forest.to_mesh(), width=width, height=height)
         refit.render(scene)                  # built on the still forest, then refit
@@ -197,6 +198,8 @@ def main(argv=None) -> None:
     p.add_argument("--speed", type=float, default=10.0, help="wind speed, m/s (10)")
     p.add_argument("--instanced", type=int, default=1000, help="trees of part 3 (1000)")
     p.add_argument("--landscape", type=int, default=0, help="trees of part 4 (0: skipped)")
+    p.add_argument("--gales", type=lambda v: [float(x) for x in v.split(",")], default=[10.0, 25.0],
+                   help="wind speeds of part 2, m/s (10,25)")
     p.add_argument("--skip", default="", help="parts to leave out: frames,rays,instanced")
     args = p.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
