@@ -26,9 +26,10 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
 
 # A refit whose SAH cost grows past this many times its build's is built afresh instead.
-# Refits of the default 20 trees cost 1.00 to 1.02 times the build at 10 m/s and up to about
-# 1.06 at 25 m/s (scripts/bench_wind_frames.py), tracing as fast as a fresh build of the posed
-# forest: a BVH's cost rises only where branches sweep boxes that overlap their neighbours'.
+# Refits of the default 20 trees cost 1.02 times the build at 10 m/s, 1.08 at 25 m/s and 1.13
+# at 60 m/s, 10 s in, and trace within a few percent as fast as a fresh build of the posed
+# forest (scripts/bench_wind_frames.py): a BVH's cost rises only where branches sweep their
+# leaves' boxes over their neighbours'.
 REBUILD_COST = 1.25
 
 
