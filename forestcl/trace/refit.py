@@ -4,8 +4,8 @@ and its boxes made again bottom up, in OpenCL (kernels/refit.cl), without a buil
 
 What may be refit: `structure(geometry)`, the same for a moved copy (the same triangle counts,
 object ranges, material ids, materials and uvs, which the kernels read for the leaves'
-outlines; an InstancedMesh's prototypes' counts and its
-instances' prototypes, their transforms free to change). A refit always starts from the
+outlines; an InstancedMesh's prototypes' counts, ids and uvs and its instances' prototypes,
+their transforms free to change). A refit always starts from the
 topology of the accel's build, never from the last refit's, so its quality does not drift
 from frame to frame; `Refit.run` returns the refit's SAH cost over the build's, by which the
 Renderer rebuilds (REBUILD_COST).

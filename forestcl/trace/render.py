@@ -62,7 +62,8 @@ def render_args(parts: dict) -> list:
 
 @dataclass(frozen=True)
 class _SceneBuffers:
-    """What a mesh's rendering keeps on the device, made once per mesh: its accel (which holds
+    """What a mesh's rendering keeps on the device, made once per mesh (a refit for a moved
+    copy keeps all but the normals and the soil): its accel (which holds
     the materials, each triangle's material id and uvs), the vertex normal codes, each instance's first
     triangle (n_firsts of them, searched for a hit's instance with search_firsts), the soil map
     and its grid (layout.SOIL)."""
@@ -338,8 +339,8 @@ class Accel:
 
     def refit(self, geometry) -> bool:
         """Fit this accel to `geometry`, a moved copy of the Mesh, InstancedMesh or triangle
-        soup it was built for (refit.structure: the same triangle counts, ids and materials;
-        instances may move), without a build: its BVH keeps the build's topology, its blocks
+        soup it was built for (refit.structure: the same triangle counts, ids, uvs and
+        materials; instances may move), without a build: its BVH keeps the build's topology, its blocks
         hold the new triangles and its boxes are made again on the device ("spheres": the new
         spheres). The vertex normals, where kept, are the new ones; the uvs and material ids
         stay. Returns False, changing nothing, where the structure differs, and False too
