@@ -7,7 +7,8 @@ The scene is `forestcl render`'s default (20 trees, 1280x720, its camera and sun
 everything on: smooth shading, sky light (2 rays per hit), translucent leaves, leaf outlines,
 the far field to the horizon and the bark's patterns (which show near: `--view ground` sees
 more of them). Each row turns one of them off (or, for the base row, all of them but the
-outlines; the last adds a bounce to everything); the solid cards' row keeps every card whole,
+outlines; the last two add a bounce to everything, and every AOV with the linear picture as
+`render --aov ... -o x.exr` asks); the solid cards' row keeps every card whole,
 which changes what the rays meet as well as what a hit costs; the rows are
 rendered in turn, round after round, each mesh by a Renderer of its own (so its acceleration
 structure is built once, before the timings), and each reports the median over the rounds of the render
@@ -27,6 +28,7 @@ import numpy as np
 from forestcl import Renderer
 from forestcl.app.recipe import Recipe, recipe_parser
 from forestcl.geometry.mesh import Mesh, bounding_spheres
+from forestcl.trace.scene import AOVS
 
 
 def without_far_field(mesh: Mesh, bounds) -> Mesh:
@@ -91,7 +93,10 @@ def main(argv=None) -> None:
         "flat bark (no bark patterns)": scene(mesh=flat_bark(mesh)),
         "all five off": recipe.replace(sky_samples=0).make_scene(forest),
         "everything on and one bounce": scene(bounces=1),
+        "everything on, every AOV and the linear picture": scene(),
     }
+    # What a row asks of render() besides its scene.
+    asks = {"everything on, every AOV and the linear picture": dict(aovs=AOVS, linear=True)}
     base = rows["all five off"]
     base.mesh, base.shading = flat_bark(opaque(near)), "flat"
 
@@ -104,7 +109,7 @@ def main(argv=None) -> None:
     for _ in range(args.repeats):
         for name, s in rows.items():
             c = time.process_time()
-            _, stats = renderers[id(s.mesh)].render(s, stats=True)
+            stats = renderers[id(s.mesh)].render(s, stats=True, **asks.get(name, {}))[-1]
             cpu[name].append(time.process_time() - c)
             wall[name].append(stats["render"])
             rays[name] = stats["rays"]

@@ -242,6 +242,7 @@ def test_leaf_outlines_cut_the_same_rays_on_other_implementations(device):
 OCLGRIND_SCRIPT = textwrap.dedent("""
     import numpy as np
     from forestcl import (Camera, Fog, Forest, Light, Renderer, Scene, SunLight, Terrain)
+    from forestcl.trace.scene import AOVS
     hills = Terrain("hills", bounds=((-6, -6), (6, 6)), resolution=4, seed=1)
     forest = Forest.generate(2, terrain=hills, seed=3, iterations=25)
     inst = Forest.generate(3, terrain=hills, seed=3, iterations=25, prototypes=2,
@@ -263,8 +264,9 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
         for mesh in (forest, inst):
-            for look in looks:
-                r.render(Scene(mesh, camera=camera, width=6, height=4, **look))
+            for look in looks:     # the AOVs and the linear picture too, but in the plain look
+                r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
+                         **(dict(aovs=AOVS, linear=True) if look else {}))
         r.render(Scene(lone, camera=bark, width=6, height=4))
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])

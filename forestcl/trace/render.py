@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -21,8 +21,9 @@ from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
-from .layout import CAMERA, LIGHT, MATERIAL, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, \
-    TILE, WINDOW
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, NODE_ROWS, \
+    NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
+from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import AOVS, AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
     PASS_SPP, Light, Scene, sample_passes, soil_map
@@ -61,7 +62,8 @@ def render_args(parts: dict) -> list:
 
 @dataclass(frozen=True)
 class _SceneBuffers:
-    """What a mesh's rendering keeps on the device, made once per mesh: its accel (which holds
+    """What a mesh's rendering keeps on the device, made once per mesh (a refit for a moved
+    copy keeps all but the normals and the soil): its accel (which holds
     the materials, each triangle's material id and uvs), the vertex normal codes, each instance's first
     triangle (n_firsts of them, searched for a hit's instance with search_firsts), the soil map
     and its grid (layout.SOIL)."""
@@ -83,6 +85,17 @@ def _vertex_normals(geometry) -> np.ndarray:
     if isinstance(geometry, Mesh):
         return geometry.vertex_normals()
     return flat_normals(geometry)
+
+
+def _parts(geometry, what: str) -> list[np.ndarray]:
+    """The geometry's "triangles" (float32) or vertex "normals" (codes, uint32) as the
+    kernels number them, in contiguous parts: an InstancedMesh's prototype by prototype, as
+    Layout puts them, else whole (a Mesh, a soup)."""
+    meshes = geometry.prototypes if isinstance(geometry, InstancedMesh) else (geometry,)
+    if what == "triangles":
+        return [np.ascontiguousarray(m.triangles if isinstance(m, Mesh) else m, np.float32)
+                for m in meshes]
+    return [np.ascontiguousarray(_vertex_normals(m), np.uint32) for m in meshes]
 
 
 def _vertex_uvs(geometry) -> np.ndarray:
@@ -269,7 +282,8 @@ class Accel:
     layout.ENTER_INSTANCE_0 (the scene is one tree, entered through instance 0; 0 for
     "spheres", which has no tree); n_instances: the instance records; moves: whether one moves
     its prototype. timings: seconds of the "blas build" and "tlas build" ("bvh", "flat"), and
-    "blases built", how many BLASes were not found in the renderer's cache."""
+    "blases built", how many BLASes were not found in the renderer's cache; after a refit,
+    its seconds as "refit" and its SAH cost over the build's as "refit cost"."""
 
     def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
@@ -277,6 +291,13 @@ class Accel:
         self.renderer = renderer
         mode = renderer.accel
         self.flat = mode == "flat"
+        # What refit() needs: the geometry's structure, the build's transforms and, made at
+        # the first refit, the BVH in buffers of its own (a Refit).
+        self._structure = structure(geometry) if object_ranges is None else None
+        self._transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
+        self._refit: Refit | None = None
+        self._own_normals = False
+        self._written: dict[str, list] = {}     # _rewrite's parts, by buffer
         if isinstance(geometry, InstancedMesh) and self.flat:
             layout = Layout.of(geometry)
             geometry = geometry.flatten()
@@ -292,6 +313,7 @@ class Accel:
         if self.flat:
             layout = Layout.of(geometry)
         material_ids = layout.material_ids
+        self._kernel_triangles = len(layout.triangles)     # as the blocks number them
         self.timings = {}
         # Whether the kernels see one instance (numbered 0) with prims numbered scene-wide.
         self.one_instance = mode != "spheres" and layout.placed_once
@@ -312,6 +334,8 @@ class Accel:
             del blases      # what the cache does not keep is freed before the upload
         # The kernels' accel_n_instances (spheres tests each one's sphere).
         self.n_instances = len(arrays["instances"])
+        self._records = arrays["instances"].copy()
+        self._n_nodes = len(arrays.get("bvh nodes", ()))
         # Whether some instance record moves its prototype (the kernels' accel_moves).
         self.moves = bool(arrays["instances"]["moves"].any())
         total = sum(a.nbytes for a in arrays.values())
@@ -335,6 +359,97 @@ class Accel:
         self.normals = None
         if shading:
             self.normals = renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays)
+
+    def refit(self, geometry) -> bool:
+        """Fit this accel to `geometry`, a moved copy of the Mesh, InstancedMesh or triangle
+        soup it was built for (refit.structure: the same triangle counts, ids, uvs and
+        materials; instances may move), without a build: its BVH keeps the build's topology, its blocks
+        hold the new triangles and its boxes are made again on the device ("spheres": the new
+        spheres). The vertex normals, where kept, are the new ones; the uvs and material ids
+        stay. Returns False, changing nothing, where the structure differs, and False too
+        where the refit's SAH cost grew past refit.REBUILD_COST times its build's (the accel
+        then holds the refit, right but slower than a build: build afresh)."""
+        if not isinstance(geometry, (Mesh, InstancedMesh)):
+            geometry = _check_triangles(geometry)
+        if self._structure is None or not same_structure(self._structure, structure(geometry)):
+            return False
+        r = self.renderer
+        start = time.perf_counter()
+        transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
+        if self.flat and transforms is not None:   # flat mode traces the flattened scene
+            geometry = geometry.flatten()
+        cost = 1.0
+        with devices.device_errors(r.device, "the refit's buffers could not be written"):
+            if r.accel == "spheres":
+                arrays = sphere_arrays(Layout.of(geometry))
+                self._records = arrays["instances"]
+                for at, name in ((0, "spheres"), (2, "triangle blocks"), (3, "instances")):
+                    cl.enqueue_copy(r.queue, self.buffers[at], arrays[name])
+            else:
+                if self._refit is None:
+                    self._refit = self._refit_state()
+                refit = self._refit
+                if not self.flat and refit.move_instances(transforms):
+                    cl.enqueue_copy(r.queue, self.buffers[3], refit.records)
+                    self._records = refit.records
+                self._rewrite("triangles", refit.triangles, _parts(geometry, "triangles"))
+                cost = refit.run(self.buffers[3])
+            self.moves = bool(self._records["moves"].any())
+            if self.normals is not None:
+                if not self._own_normals:   # the build's may read the still mesh's in place
+                    self.normals = self._replaced(self.normals, r.own_buffer(
+                        "vertex normals", 12 * self._kernel_triangles, self.normals))
+                    self._own_normals = True
+                self._rewrite("normals", self.normals, _parts(geometry, "normals"))
+            r.queue.finish()
+        self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
+        return cost <= REBUILD_COST
+
+    def bvh_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the node records and the triangle blocks the kernels read ("bvh" and
+        "flat"): float32 (N, NODE_ROWS, NODE_WIDTH) and (B, BLOCK_ROWS, BLOCK_WIDTH)."""
+        if self.renderer.accel == "spheres":
+            raise ValueError("accel 'spheres' has no BVH")
+        nodes = np.empty((self._n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
+        blocks = np.empty((self.buffers[2].size // (4 * BLOCK_ROWS * BLOCK_WIDTH), BLOCK_ROWS,
+                           BLOCK_WIDTH), np.float32)
+        r = self.renderer
+        return r.download(nodes, self.buffers[0]), r.download(blocks, self.buffers[2])
+
+    def _rewrite(self, name: str, buffer: cl.Buffer, parts: list[np.ndarray]) -> None:
+        """Write `parts` into `buffer` one after another, each but those that are the very
+        arrays written there last time (an instanced forest's ground, its still prototypes).
+        The writes run on with the queue; the parts are kept until the next."""
+        last = self._written.get(name, [])
+        offset = 0
+        for k, part in enumerate(parts):
+            if k >= len(last) or part is not last[k]:
+                cl.enqueue_copy(self.renderer.queue, buffer, part, dst_offset=offset,
+                                is_blocking=False)
+            offset += part.nbytes
+        self._written[name] = parts
+
+    def _refit_state(self) -> Refit:
+        """The BVH in buffers of its own and its levels, made at the first refit; the
+        buffers that the kernels read so far are let go."""
+        nodes, blocks = self.buffers[0], self.buffers[2]
+        if self.one_instance:   # a TLAS, if any, after the BLASes, rooted at its first node
+            tlas_first = self._n_nodes
+            n_blas = int(self._records["entry"][0]) or self._n_nodes
+        else:                   # the TLAS's nodes from its root on, with instances as leaves
+            tlas_first = n_blas = self.root
+        refit = Refit(self.renderer, nodes, self._n_nodes, blocks, blocks.size,
+                      36 * self._kernel_triangles, self._records,
+                      None if self.flat else self._transforms, n_blas, tlas_first)
+        self.buffers[0] = self._replaced(nodes, refit.nodes)
+        self.buffers[2] = self._replaced(blocks, refit.blocks)
+        return refit
+
+    def _replaced(self, old: cl.Buffer, new: cl.Buffer) -> cl.Buffer:
+        """`new`, in place of `old`, whose host array (where it read one in place) is let go."""
+        self.renderer.queue.finish()
+        self.host_arrays = [a for a in self.host_arrays if a is not old.hostbuf]
+        return new
 
     def instance_firsts(self) -> tuple[np.ndarray, bool]:
         """int32: each instance's first triangle in the kernels' numbering, and whether the
@@ -437,6 +552,9 @@ class Renderer:
     pass_samples: the samples per pixel a pass over the picture traces at most (scene.PASS_SPP
     unless given): fewer make each launch shorter, more make fewer launches; every choice gives
     the same images.
+    refit: whether a moved copy of the mesh the Renderer holds (a frame of the same forest in
+    the wind: refit.structure) refits its accel (Accel.refit) rather than building one; both
+    give the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -446,12 +564,14 @@ class Renderer:
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
-                 pass_samples: int = PASS_SPP, announce: Callable[[str], None] | None = None):
+                 pass_samples: int = PASS_SPP, refit: bool = True,
+                 announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
         check_builder(build)
         self.pass_samples = check_int("pass_samples", pass_samples, 1, MAX_SPP)
         self.accel = accel
         self.build = build
+        self.refit = bool(refit)
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         with devices.device_errors(self.device, "no context or command queue"):
             self.context = cl.Context([self.device])
@@ -483,6 +603,7 @@ class Renderer:
         self._scene_buffers = None
         self.blas_cache = BlasCache()
         self._builder = None
+        self._refit_kernels = None
 
     @property
     def builder(self):
@@ -491,6 +612,20 @@ class Renderer:
             self._builder = (SahBuilder if self.build == "sah" else
                              PlocBuilder(self.context, self.queue, self.work_group_size))
         return self._builder
+
+    @property
+    def refit_kernels(self) -> tuple[dict, int]:
+        """The refit's kernels by name (kernels/refit.cl) and their local size, the program
+        made on first use."""
+        if self._refit_kernels is None:
+            source = devices.program_source(devices.REFIT_FILES)
+            program, _ = devices.build_program(self.context, source)
+            with devices.device_errors(self.device, "the refit's kernels could not be created"):
+                kernels = {k.function_name: k for k in program.all_kernels()}
+            limit = min(k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device)
+                        for k in kernels.values())
+            self._refit_kernels = (kernels, min(limit, self.work_group_size))
+        return self._refit_kernels
 
     @property
     def compute_units(self) -> int:
@@ -519,6 +654,17 @@ class Renderer:
             buffer = cl.Buffer(self.context, cl.mem_flags.READ_ONLY | flags, hostbuf=array)
         if in_place:
             keep.append(array)      # the buffer reads it: it must outlive the buffer
+        return buffer
+
+    def own_buffer(self, name: str, nbytes: int, like: cl.Buffer | None = None) -> cl.Buffer:
+        """A device buffer of nbytes of its own, which kernels read and write, holding the
+        first nbytes of `like` where given (a buffer that may read in place a host array
+        that others keep: the still mesh's, the BLAS cache's)."""
+        self._check_alloc(name, nbytes)
+        with devices.device_errors(self.device, f"the {name} buffer could not be made"):
+            buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(4, nbytes))
+            if like is not None and nbytes:
+                cl.enqueue_copy(self.queue, buffer, like, byte_count=nbytes)
         return buffer
 
     def output(self, name: str, nbytes: int) -> cl.Buffer:
@@ -589,23 +735,40 @@ class Renderer:
     def _buffers_for(self, mesh):
         """The mesh's acceleration structure and materials on the device, kept while the
         same mesh is rendered again (a camera path, say). Also returns the seconds spent and
-        the build's timings."""
+        the build's timings. A moved copy of the mesh it holds (refit.structure: a frame of
+        the same forest in the wind) is refit rather than built, unless the refit's SAH cost
+        grew too far (refit.REBUILD_COST)."""
         start = time.perf_counter()
+        if self._scene_mesh is not mesh and self._scene_buffers is not None and self.refit \
+                and self._scene_buffers.accel.refit(mesh):
+            # A moved copy of the mesh (a frame in the wind): the accel is refit and the
+            # instances' first triangles stay. The soil map is made again from the trees'
+            # new spheres, a few milliseconds, so that a frame is the same bytes whether it
+            # follows another or is rendered alone (a cluster's task, a frame resumed).
+            self._scene_mesh = mesh
+            held = self._scene_buffers
+            self._scene_buffers = replace(held, normals=held.accel.normals, **self._soil(mesh))
+            return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
             accel = Accel(self, mesh, shading=True)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
-            soil, soil_frame = soil_map(mesh)
-            grid = np.zeros(1, SOIL)
-            grid["frame"] = soil_frame
-            grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
-            grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
             self._scene_buffers = _SceneBuffers(
                 accel, accel.normals, self.upload("instance firsts", firsts), len(firsts),
-                bool(search), self.upload("soil map", soil), grid)
+                bool(search), **self._soil(mesh))
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
+
+    def _soil(self, mesh) -> dict:
+        """The mesh's soil map on the device and its grid (layout.SOIL), as _SceneBuffers
+        holds them."""
+        soil, soil_frame = soil_map(mesh)
+        grid = np.zeros(1, SOIL)
+        grid["frame"] = soil_frame
+        grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
+        grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
+        return {"soil_map": self.upload("soil map", soil), "soil_grid": grid}
 
     def exposure(self, scene: Scene) -> float:
         """The scene's exposure in stops: its own, or for "auto" metered on a small picture of
@@ -638,7 +801,9 @@ class Renderer:
         picture after each pass but the last, the mean of the samples so far. With stats,
         returns (image, stats): the seconds for the
         "acceleration build" (0 when the mesh was prepared before; of it, "blas build" and
-        "tlas build"), "blases built" (those not already in the renderer's cache), the
+        "tlas build"), "blases built" (those not already in the renderer's cache), "refit"
+        (the seconds of a refit instead of a build: Accel.refit) and "refit cost" (its SAH
+        cost over its build's; 0 without a refit), the
         "render" (with the metering of an auto exposure), the "rays" traced (primary, shadow
         and sky) and the "exposure" in stops."""
         aovs = check_aovs(aovs)
@@ -746,5 +911,7 @@ class Renderer:
                              "blas build": build.get("blas build", 0.0),
                              "tlas build": build.get("tlas build", 0.0),
                              "blases built": build.get("blases built", 0),
+                             "refit": build.get("refit", 0.0),
+                             "refit cost": build.get("refit cost", 0.0),
                              "render": time.perf_counter() - start,
                              "rays": int(rays.sum(dtype=np.int64)), "exposure": exposure}
