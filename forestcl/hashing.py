@@ -42,6 +42,7 @@ SALT_CANOPY = 19            # model/surround.py: the canopy's crowns
 SALT_WIND = 20              # model/wind.py: a tree's and a branch's oscillators (phase, pace)
 SALT_WIND_LEAVES = 21       # model/wind.py: a leaf's flutter
 SALT_WIND_GUSTS = 22        # model/wind.py: the gusts' waves over the forest
+SALT_WIND_MOMENTS = 23      # model/wind.py: which posed moment of its prototype an instance takes
 
 
 def mix64(x: np.ndarray) -> np.ndarray:

@@ -47,6 +47,9 @@ SINK = 0.03                  # how deep a plant's foot goes into the ground, so 
 # open): grass in the clearings, ferns and litter under the crowns, herbs everywhere.
 KINDS = ("grass", "fern", "herb", "litter")
 VARIANTS = 3
+# The kinds that sway in the wind (model/wind.py's pose_cards); herbs' rosettes and the litter
+# lie too low to.
+SWAYING = ("grass", "fern")
 MATERIALS = {
     "grass": Material(color=(0.42, 0.58, 0.16), ka=0.3, kd=0.7, ks=0.05, shininess=12.0,
                       translucency=0.5, variation=0.3, outline="needles"),

@@ -17,14 +17,16 @@ from ..geometry.instances import InstancedMesh, yaw_scale_transforms
 from ..params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
-from .cover import KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, GroundCover
+from .cover import (KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, SWAYING as COVER_SWAYING,
+                    VARIANTS as COVER_VARIANTS, GroundCover)
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
 from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
                        crown_cover)
 from .terrain import Terrain
-from .wind import VARIANTS, Rig, Wind, check_time, instance_variants, pose, variant_winds
+from .wind import (MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance, instance_leans, moments,
+                   pose, pose_cards)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -380,12 +382,15 @@ class Forest:
         the ground last; it holds the forest without the surround as `planted`, what cameras
         frame and the soil map covers.
 
-        With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py): the
-        same triangles in the same order, moved; with prototypes, an InstancedMesh of
-        VARIANTS posed variants of each prototype (prototype p's variant k is p * VARIANTS +
-        k) that the instances share. So far without ground cover or surround. The still mesh
-        and its rig are kept for the next moment until the forest grows; a wind of speed 0
-        gives the still mesh."""
+        With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py). Unique
+        trees on bare ground: the same triangles in the same order, moved. Otherwise an
+        InstancedMesh whose structure is the same at every time of one wind (_swayed): the
+        unique trees posed in full; with prototypes, MOMENTS posed variants of each (prototype
+        p's moment k is p * MOMENTS + k) that its instances share, each leaning as a whole in
+        the gusts where it stands (its transform turned about its foot); the surround's trees
+        leaning so; the cover's grass and ferns fluttering. The still mesh and its rig are
+        kept for the next moment until the forest grows; a wind of speed 0 gives the still
+        mesh."""
         time = check_time(time)
         if wind is not None:
             return self._posed(wind, time)
@@ -396,28 +401,92 @@ class Forest:
         """to_mesh's forest in the wind."""
         if not isinstance(wind, Wind):
             raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
-        if self.cover is not None or self.surround is not None:
-            raise ValueError("wind poses forests without ground cover or surround so far: "
-                             "use ground_cover=None and surround='open'")
         grown = (self.steps, self.n_branches)
         if self._still is None or self._still[0] != grown:
-            planted = self._planted_mesh()
-            # The trees' mesh that the rig follows: the prototypes side by side, if instanced.
-            trees = planted if not self.instanced else meshing.assemble(
-                self._tree_parts(), self.materials(), self.material_names(), n_objects=self.n_prototypes)
-            self._still = (grown, planted, trees, Rig.of(self.stands, trees, self.seed))
-        _, planted, trees, rig = self._still
+            self._still = (grown, *self._rigged())
+        _, still, trees, rig, clearances = self._still
         if wind.speed == 0.0:
-            return planted
-        if not self.instanced:
+            return still
+        if isinstance(still, meshing.Mesh):     # unique trees on bare ground: one mesh
             return pose(trees, rig, wind, time)
-        # Each instance takes the variant of its prototype posed for the wind it meets.
-        variants = [self._object_meshes(pose(trees, rig, *moment)) for moment in variant_winds(wind, time)]
-        n = self.n_trees
-        ids = planted.prototype_ids[:n] * VARIANTS + instance_variants(planted.transforms[:n], wind)
-        prototypes = tuple(posed[p] for p in range(self.n_prototypes) for posed in variants)
-        return dataclasses.replace(planted, prototypes=prototypes + planted.prototypes[-1:],
-                                   prototype_ids=np.append(ids, len(prototypes)))
+        return self._swayed(still, trees, rig, clearances, wind, time)
+
+    def _rigged(self):
+        """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
+        mesh that the rig follows (the unique trees, or the prototypes, side by side) and its
+        rig, and each tree prototype's clearance (wind.clearance; None for a single mesh)."""
+        planted = self._planted_mesh()
+        still = planted if self.surround is None else self._surrounded(planted)
+        if isinstance(still, meshing.Mesh):
+            return still, still, Rig.of(self.stands, still, self.seed), None
+        n_protos = self.n_prototypes if self.instanced else self.n_trees
+        trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
+                                 n_objects=n_protos)
+        rig = Rig.of(self.stands, trees, self.seed)
+        # Only the trees that lean as wholes need one: every prototype, or a forest of unique
+        # trees' few lent to the surround.
+        leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
+            0 if self.instanced else self.n_trees:])
+        clearances = np.zeros(n_protos)
+        clearances[leaning] = [clearance(still.prototypes[p], rig.base[p]) for p in leaning]
+        return still, trees, rig, clearances
+
+    def _swayed(self, still, trees, rig, clearances, wind: Wind, time: float):
+        """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:
+        its structure (prototypes, their triangle counts, the instances' order and prototypes)
+        the same at every time.
+
+        Unique trees are posed in full where they stand. Prototypes are posed MOMENTS times
+        without the main bending, and each instance of one (the surround's too) takes one of
+        them by its key and leans as a whole about its foot in the gusts where it stands
+        (wind.instance_leans); the surround's instances of a unique forest's lent trees take
+        the lent trees still and lean so. The cover's grass and ferns flutter in MOMENTS
+        moments, a plant taking one by its key; its herbs and litter, the canopy and the ground
+        stay still."""
+        n_protos = self.n_prototypes if self.instanced else self.n_trees
+        n_cover = len(COVER_KINDS) * COVER_VARIANTS if self.cover is not None else 0
+        ids, transforms = still.prototype_ids.astype(np.int64), still.transforms.astype(np.float64)
+        new_ids = ids.copy()
+        # The trees' instances come first (the planted, then the surround's): their number is
+        # their key's, as the surround's keys are numbered after the planted trees'.
+        tree = np.flatnonzero(ids < n_protos)
+        leaning = tree if self.instanced else tree[self.n_trees:]
+        proto = ids[leaning]
+        if self.instanced:
+            posed = [self._object_meshes(pose(trees, rig, wind, time + MOMENT_SHIFT * k, lean=False))
+                     for k in range(MOMENTS)]
+            prototypes = [posed[k][p] for p in range(n_protos) for k in range(MOMENTS)]
+            new_ids[leaning] = proto * MOMENTS + moments(tree_keys(self.seed, len(tree)), 0, MOMENTS)
+        else:
+            prototypes = self._object_meshes(pose(trees, rig, wind, time))
+            lent = np.unique(proto)
+            prototypes += [still.prototypes[p] for p in lent]
+            new_ids[leaning] = n_protos + np.searchsorted(lent, proto)
+        if len(leaning):
+            keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
+            transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
+                                                 clearances[proto], keys, rig.gusts, wind, time)
+        # The cover's plants: MOMENTS posed variants of each prototype that sways.
+        plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
+        first, count = np.zeros(n_cover, np.int64), np.zeros(n_cover, np.int64)
+        cover_keys = tree_keys(0, n_cover)
+        for c in range(n_cover):
+            first[c] = len(prototypes)
+            mesh = still.prototypes[n_protos + c]
+            if COVER_KINDS[c // COVER_VARIANTS] in COVER_SWAYING:
+                prototypes += [pose_cards(mesh, int(cover_keys[c]), wind, time + MOMENT_SHIFT * k)
+                               for k in range(MOMENTS)]
+            else:
+                prototypes.append(mesh)
+            count[c] = len(prototypes) - first[c]
+        c = ids[plant] - n_protos
+        new_ids[plant] = first[c] + moments(tree_keys(self.seed, len(plant)), 1, count[c])
+        # The rest (the canopy, the ground) as it is.
+        rest = ids >= n_protos + n_cover
+        new_ids[rest] = ids[rest] - n_protos - n_cover + len(prototypes)
+        prototypes += still.prototypes[n_protos + n_cover:]
+        return dataclasses.replace(still, prototypes=tuple(prototypes), prototype_ids=new_ids,
+                                   transforms=transforms)
 
     def _surrounded(self, planted):
         """The planted forest's mesh with the trees and the canopy round it."""

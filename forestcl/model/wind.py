@@ -46,8 +46,8 @@ import numpy as np
 
 from ..geometry import mesh as meshing
 from ..geometry.tube import band_corners
-from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, branch_keys, hash_uniform,
-                       mix64, tree_keys)
+from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, SALT_WIND_MOMENTS, branch_keys,
+                       hash_uniform, mix64, tree_keys)
 from ..params import check_real
 from .stand import FLARE_RINGS
 from .tree import ROOT_AREA
@@ -81,9 +81,19 @@ LEAF_HZ = 3.5
 # the clocks' pace 1 + CLOCK_GUST g.
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
 CLOCK_GUST = 0.5
-# An instanced forest poses VARIANTS variants of each prototype (variant_winds): an
-# instance's lean is then at most 180 / VARIANTS degrees off the wind's.
-VARIANTS, VARIANT_SHIFT = 6, 1.37
+# An instanced forest poses MOMENTS variants of each prototype without the main bending
+# (pose with lean False), MOMENT_SHIFT seconds apart; each instance takes one by its key and
+# leans as a whole about its foot in the gusts where it stands (instance_leans).
+MOMENTS, MOMENT_SHIFT = 2, 1.37
+# A tree leaned as a whole by this share of the bend's turn at its top moves its top as far
+# as the bend does (a turn growing with height, lean * h / H, moves the top lean * H / 2).
+RIGID_SHARE = 0.5
+# An instance's lean stops CLEARANCE_SHARE short of what would dip a vertex FOOT_HEIGHT or
+# more over its foot under the plane of its foot (clearance).
+CLEARANCE_SHARE, FOOT_HEIGHT = 0.8, 0.5
+# The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
+# slower, their tips moving COVER_REACH at most (pose_cards).
+COVER_HZ, COVER_REACH = 1.2, 0.1
 POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
 
 
@@ -329,27 +339,30 @@ class Rig:
                    leaves=leaves, bark=bands, gusts=u,
                    **joined)
 
-    def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
-        """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and
-        phases (K,)."""
-        length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** self.gusts[:, 0]
-        turn = np.radians(GUST_SPREAD) * (2.0 * self.gusts[:, 1] - 1.0)
-        d = wind.downwind()
-        c, s = np.cos(turn), np.sin(turn)
-        heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
-        return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * self.gusts[:, 2]
+
+def wave_vectors(waves: np.ndarray, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
+    """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and phases
+    (K,), from their uniforms (K, 3): length, heading, phase (Rig.gusts)."""
+    length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** waves[:, 0]
+    turn = np.radians(GUST_SPREAD) * (2.0 * waves[:, 1] - 1.0)
+    d = wind.downwind()
+    c, s = np.cos(turn), np.sin(turn)
+    heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
+    return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * waves[:, 2]
 
 
-def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarray]:
-    """At each tree's base at `time`: the wind's strength (m/s) and the tree's clock tau.
+def gust_field(waves: np.ndarray, base: np.ndarray, wind: Wind,
+               time: float) -> tuple[np.ndarray, np.ndarray]:
+    """At each tree's `base` (N, 3) at `time`: the wind's strength (m/s) and the tree's clock
+    tau, in the gust waves of uniforms `waves` (Rig.gusts).
 
     The gust field g(x, t) = mean over the waves of sin(k.x - w t + phase), in [-1, 1], with
     w = speed * (k . downwind): the waves ride the wind. Its integral over time from 0 has the
     closed form t sin(a - w t / 2) sinc(w t / 2) per wave, a = k.x + phase, which holds at
     w = 0 too."""
-    k, phase = rig.wave_vectors(wind)
+    k, phase = wave_vectors(waves, wind)
     omega = wind.speed * (k @ wind.downwind())
-    a = rig.base @ k.T + phase
+    a = base @ k.T + phase
     g = np.mean(np.sin(a - omega * time), axis=1)
     integral = np.mean(time * np.sin(a - 0.5 * omega * time) * np.sinc(omega * time / (2.0 * np.pi)),
                        axis=1)
@@ -357,19 +370,28 @@ def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarra
     return strength, time + CLOCK_GUST * wind.gusts * integral
 
 
-def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
-    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t."""
+def tree_turns(wind: Wind, strength: np.ndarray, clock: np.ndarray, height: np.ndarray,
+               draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Main bending: each tree's turn at its top, a rotation vector (N, 3) (its lean downwind
+    and its sway about it, along the wind and across), and its pace (N,) in Hz; for trees
+    `height` tall whose oscillators' uniforms are `draws` (N, 3): phase, pace, the phase across."""
+    d = wind.downwind()
+    across_wind = np.cross([0.0, 1.0, 0.0], d)   # turning about it tilts the vertical downwind
+    hz = TREE_HZ * np.sqrt(TREE_HEIGHT / height) * (0.85 + 0.3 * draws[:, 1])
+    phase = 2.0 * np.pi * (hz * clock + draws[:, 0])
+    lean = TRUNK_LEAN * response(strength, REF_SPEED, 2.0)
+    along = lean * (1.0 + TRUNK_SWAY * osc(phase))
+    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * phase + 2.0 * np.pi * draws[:, 2])
+    return along[:, None] * across_wind + across[:, None] * d, hz
+
+
+def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, lean: bool = True):
+    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t. With
+    `lean` False, the detail bending alone and about no mean: no main bending and no steady
+    push downwind, for a prototype whose instances lean each to its own wind (instance_leans)."""
     d = wind.downwind()
     up = np.array([0.0, 1.0, 0.0])
-    across_wind = np.cross(up, d)   # turning about it tilts the vertical towards downwind
-    td = rig.tree_draws
-    # Main bending: each tree's lean, a rotation vector, its sway along and across the wind.
-    tree_hz = TREE_HZ * np.sqrt(TREE_HEIGHT / rig.height) * (0.85 + 0.3 * td[:, 1])
-    tree_phase = 2.0 * np.pi * (tree_hz * clock + td[:, 0])
-    lean = TRUNK_LEAN * response(strength, REF_SPEED, 2.0)
-    along = lean * (1.0 + TRUNK_SWAY * osc(tree_phase))
-    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * tree_phase + 2.0 * np.pi * td[:, 2])
-    tree_turn = along[:, None] * across_wind + across[:, None] * d
+    tree_turn, tree_hz = tree_turns(wind, strength, clock, rig.height, rig.tree_draws)
 
     # Detail bending: about the joint, downwind, up and down, and across.
     t, dr = rig.tree, rig.draws
@@ -384,11 +406,14 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
     u, v = meshing.orthonormal_basis(rig.direction)
     turn = 2.0 * np.pi * dr[:, 2]
     side = np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v
-    detail = swing[:, None] * (BRANCH_PUSH * (1.0 + 0.5 * osc(phase))[:, None] * push
+    steady = 1.0 if lean else 0.0
+    detail = swing[:, None] * (BRANCH_PUSH * (steady + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
                                + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
-    rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
-    omega = tree_turn[t] * rise[:, None] + detail
+    omega = detail
+    if lean:
+        rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
+        omega = omega + tree_turn[t] * rise[:, None]
     local = rotations(omega)
 
     # Down the levels: a bone turns about its joint, which its parent carries.
@@ -403,13 +428,58 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
     return turned, joint - times(turned, rig.joint)
 
 
-def pose(mesh, rig: Rig, wind: Wind, time: float):
+def card_frames(first: np.ndarray):
+    """Leaf cards' frames from each one's first triangle (n, 3, 3) (stalk left, stalk right,
+    tip right, as leaf_cards lays them out): the stalk (the midpoint of the first edge), the
+    unit axes along the blade and across it and the face's normal, each (n, 3), the blade's
+    length (n,) and half its width (n, 1)."""
+    stalk = 0.5 * (first[:, 0] + first[:, 1])
+    half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
+    length = np.linalg.norm(blade, axis=1)
+    width = np.linalg.norm(half_width, axis=1)[:, None]
+    along, across = blade / length[:, None], half_width / width
+    return stalk, along, across, meshing.cross_rows(across, along), length, width
+
+
+def flutter(along, across, face, amplitude, turns, draw):
+    """Cards' axes along and across (n, 3) after a flap about the axis across and a twist about
+    the blade, at their stalks: `amplitude` radians (n,) at phase `turns` (float64 turns, n)
+    with the card's own uniform `draw` (n,) for the flap's phase."""
+    # The phase's whole turns dropped in float64: float32 then keeps it exact enough at any
+    # time, and its sines cost half.
+    phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+    twist = (amplitude * np.sin(phase))[:, None]
+    flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draw))[:, None]
+    along_f = np.cos(flap) * along + np.sin(flap) * face
+    face_f = np.cos(flap) * face - np.sin(flap) * along
+    return along_f, np.cos(twist) * across + np.sin(twist) * face_f
+
+
+def lay_cards(stalk, along, across, length, width):
+    """Cards laid out again from their stalks, unit axes (n, 3), lengths (n,) and half widths
+    (n, 1), as leaf_cards lays them out: float32 (n, 2, 3, 3) and their normal codes (n, 2, 3)."""
+    tip = stalk + length[:, None] * along
+    wide = width * across
+    corners = {(-1, -1): stalk - wide, (1, -1): stalk + wide, (-1, 1): tip - wide, (1, 1): tip + wide}
+    card = np.empty((len(stalk), 2, 3, 3), np.float32)
+    for t in range(2):
+        for c in range(3):
+            card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+    return card, meshing.card_codes(along.T, across.T)
+
+
+def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
     """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
     `wind` at `time` seconds: the same triangles in the same order, moved (what follows the
     trees, the ground, stays), the leaves' shading normals turned with them; the bark keeps
-    its still normals (its turns are a few degrees)."""
-    strength, clock = gust_field(rig, wind, time)
-    turned, offset = bone_poses(rig, wind, strength, clock)
+    its still normals (its turns are a few degrees). With `lean` False (bone_poses), posed
+    without the main bending, in the wind's mean strength on the plain clock: a prototype's
+    variant, whose instances lean and feel the gusts each where it stands (instance_leans)."""
+    if lean:
+        strength, clock = gust_field(rig.gusts, rig.base, wind, time)
+    else:
+        strength, clock = np.full(len(rig.base), wind.speed), np.full(len(rig.base), time)
+    turned, offset = bone_poses(rig, wind, strength, clock, lean)
     turned, offset = turned.astype(np.float32), offset.astype(np.float32)
     still = mesh.triangles
     triangles = meshing.aligned_empty(still.shape, np.float32)
@@ -418,48 +488,26 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
     triangles[ground] = still[ground]
     # Flutter's amplitude and pace are the tree's.
-    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
+    flutter_share = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
 
     def leaves(group: Leaves, at: slice):
-        """Each card flaps about its axis across and twists about its blade's, at its stalk
-        (the midpoint of its first triangle's first edge), then moves with its twig; it is
-        laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
+        """Each card flaps and twists at its stalk, then moves with its twig. Card by card:
         numpy runs rows of twigs by cards slower."""
         rows = group.cards(at).ravel()
         bone = np.repeat(group.bone[at], group.draws.shape[1])
         draws = group.draws[at].reshape(-1, 2)
-        first = still[rows]           # stalk left, stalk right, tip right
-        stalk = 0.5 * (first[:, 0] + first[:, 1])
-        half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
-        length = np.linalg.norm(blade, axis=1)
-        width = np.linalg.norm(half_width, axis=1)[:, None]
-        along, across = blade / length[:, None], half_width / width
-        face = meshing.cross_rows(across, along)
+        stalk, along, across, face, length, width = card_frames(still[rows])
         tree = rig.tree[bone]
-        amplitude = flutter[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
-        # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
-        # enough at any time, and its sines cost half.
+        amplitude = flutter_share[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
         turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
-        phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
-        twist = (amplitude * np.sin(phase))[:, None]
-        flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draws[:, 0]))[:, None]
-        along_f = np.cos(flap) * along + np.sin(flap) * face
-        face_f = np.cos(flap) * face - np.sin(flap) * along
-        across_f = np.cos(twist) * across + np.sin(twist) * face_f
+        along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
         turn = turned[bone]
-        along_p, across_p = times(turn, along_f), times(turn, across_f)
-        stalk_p = times(turn, stalk) + offset[bone]
-        tip = stalk_p + length[:, None] * along_p
-        wide = width * across_p
-        corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
-                   (1, 1): tip + wide}
-        card = np.empty((len(rows), 2, 3, 3), np.float32)
-        for t in range(2):
-            for c in range(3):
-                card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+        along, across = times(turn, along), times(turn, across)
+        card, codes = lay_cards(times(turn, stalk) + offset[bone], along, across, length, width)
         span = rows[:, None] + np.arange(2)
         triangles[span] = card
-        normals[span] = meshing.card_codes(along_p.T, across_p.T)
+        normals[span] = codes
+
 
     # Bark: each ring's vertices move with its bone, then the bands take theirs.
     rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
@@ -490,24 +538,67 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
 
 
-def variant_winds(wind: Wind, time: float) -> list[tuple[Wind, float]]:
-    """The winds and moments that an instanced forest's VARIANTS of each prototype are posed
-    in: `wind` from 0, 360 / VARIANTS, ... degrees of the compass in the prototype's own
-    space, each VARIANT_SHIFT seconds further on, so that instances of one prototype turned
-    differently sway out of step."""
-    return [(dataclasses.replace(wind, direction=360.0 * k / VARIANTS), time + VARIANT_SHIFT * k)
-            for k in range(VARIANTS)]
+def moments(keys: np.ndarray, path: int, count: int) -> np.ndarray:
+    """intp (N,): the posed moment (of `count`) each instance of keys (N,) takes, the same at
+    every time; `path` keeps one kind of instance's draws apart from another's."""
+    path = np.full(len(keys), path, np.uint64)
+    u = hash_uniform(branch_keys(keys, path, salt=SALT_WIND_MOMENTS), 1)[:, 0]
+    return np.minimum((u * count).astype(np.intp), count - 1)
 
 
-def instance_variants(transforms: np.ndarray, wind: Wind) -> np.ndarray:
-    """intp (N,): the variant (variant_winds) each instance takes: the one posed for the wind
-    nearest to `wind` as it comes to the instance in its own space, turned with it about the
-    vertical (transforms (N, 3, 4), yaw_scale_transforms' turn and scale)."""
-    yaw = np.arctan2(transforms[:, 0, 2], transforms[:, 0, 0])
-    # Turned by yaw (x towards -z), an instance's own space meets the wind from yaw further
-    # round the compass (which turns from -z towards +x).
-    own = (wind.direction + np.degrees(yaw)) % 360.0
-    return np.rint(own / (360.0 / VARIANTS)).astype(np.intp) % VARIANTS
+def clearance(mesh, base: np.ndarray) -> float:
+    """Radians: how far a tree (a Mesh whose foot is at `base`) may lean as a whole before a
+    vertex of it FOOT_HEIGHT or more over its foot dips under the plane of its foot: the
+    shallowest a vertex stands over the foot, seen from it. Turned and scaled, a tree keeps it."""
+    v = mesh.triangles.reshape(-1, 3).astype(np.float64) - base
+    high = v[:, 1] > FOOT_HEIGHT
+    if not high.any():
+        return 0.5 * np.pi
+    return float(np.arctan2(v[high, 1], np.hypot(v[high, 0], v[high, 2])).min())
+
+
+def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
+                   clearances: np.ndarray, keys: np.ndarray, waves: np.ndarray, wind: Wind,
+                   time: float) -> np.ndarray:
+    """float64 (N, 3, 4): instanced trees' transforms (N, 3, 4) with each tree leaned as a
+    whole about its foot (its prototype's `base` (N, 3), through its transform): the main
+    bending, as a turn per instance, RIGID_SHARE of the bend's at its top, in the gusts of
+    `waves` (Rig.gusts) and on the clock where it stands, with its oscillator drawn from its
+    key (N,). `height` (N,) is its prototype's; the turn stops short of `clearances` (N,)
+    (clearance), so that nothing above its foot dips under the plane of its foot."""
+    m = transforms.astype(np.float64)
+    a, b = m[:, :, :3], m[:, :, 3]
+    foot = times(a, base) + b
+    strength, clock = gust_field(waves, foot, wind, time)
+    draws = hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=SALT_WIND), 3)
+    turn, _ = tree_turns(wind, strength, clock, height * np.cbrt(np.linalg.det(a)), draws)
+    turn *= RIGID_SHARE
+    angle = np.sqrt(np.sum(turn * turn, axis=1))
+    turn *= np.minimum(1.0, CLEARANCE_SHARE * clearances / np.maximum(angle, 1e-12))[:, None]
+    r = rotations(turn)
+    out = np.empty_like(m)
+    out[:, :, :3] = times(r, a)
+    out[:, :, 3] = times(r, b - foot) + foot
+    return out
+
+
+def pose_cards(mesh, key: int, wind: Wind, time: float):
+    """A Mesh of leaf cards alone (a plant of the ground cover) posed in `wind` at `time`: each
+    card flaps and twists at its stalk (its foot) as a leaf flutters, slower (COVER_HZ), its
+    tip moving COVER_REACH at most, in the wind's mean strength; its cards' paces and phases
+    from `key`."""
+    n = len(mesh.triangles) // 2
+    keys = branch_keys(np.full(n, key, np.uint64), np.arange(n, dtype=np.uint64), salt=SALT_WIND_LEAVES)
+    draws = hash_uniform(keys, 2, np.float32)
+    stalk, along, across, face, length, width = card_frames(mesh.triangles[0::2])
+    share = np.float32((0.5 + wind.turbulence) * response(wind.speed, LEAF_SPEED, 2.0))
+    amplitude = share * np.minimum(LEAF_FLUTTER, COVER_REACH / np.maximum(length, 1e-6))
+    turns = COVER_HZ * (0.7 + 0.6 * draws[:, 0]) * time + draws[:, 1]
+    along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
+    card, codes = lay_cards(stalk, along, across, length, width)
+    triangles = card.reshape(-1, 3, 3)
+    return dataclasses.replace(mesh, triangles=triangles, normals=codes.reshape(-1, 3),
+                               spheres=meshing.bounding_spheres(triangles, np.array([0, len(triangles)])))
 
 
 def _batches(count: int, per_unit: int) -> list[slice]:
