@@ -430,42 +430,57 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
 
 def card_frames(first: np.ndarray):
     """Leaf cards' frames from each one's first triangle (n, 3, 3) (stalk left, stalk right,
-    tip right, as leaf_cards lays them out): the stalk (the midpoint of the first edge), the
-    unit axes along the blade and across it and the face's normal, each (n, 3), the blade's
-    length (n,) and half its width (n, 1)."""
-    stalk = 0.5 * (first[:, 0] + first[:, 1])
-    half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
-    length = np.linalg.norm(blade, axis=1)
-    width = np.linalg.norm(half_width, axis=1)[:, None]
-    along, across = blade / length[:, None], half_width / width
-    return stalk, along, across, meshing.cross_rows(across, along), length, width
+    tip right, as leaf_cards lays them out), as columns (3, n): the stalk (the midpoint of the
+    first edge), the unit axes along the blade and across it and the face's normal; and the
+    blade's length (n,) and half its width (n,). In columns, a component at a time: numpy
+    runs long rows several times faster than rows of 3."""
+    corners = np.ascontiguousarray(first.transpose(1, 2, 0))     # (corner, component, n)
+    stalk = 0.5 * (corners[0] + corners[1])
+    half_width, blade = 0.5 * (corners[1] - corners[0]), corners[2] - corners[1]
+    length, width = _norms(blade), _norms(half_width)
+    along, across = blade / length, half_width / width
+    return stalk, along, across, meshing.cross_columns(across, along), length, width
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """The lengths of the columns of v (3, n)."""
+    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
 def flutter(along, across, face, amplitude, turns, draw):
-    """Cards' axes along and across (n, 3) after a flap about the axis across and a twist about
-    the blade, at their stalks: `amplitude` radians (n,) at phase `turns` (float64 turns, n)
-    with the card's own uniform `draw` (n,) for the flap's phase."""
+    """Cards' axes along and across, columns (3, n), after a flap about the axis across and a
+    twist about the blade, at their stalks: `amplitude` radians (n,) at phase `turns` (float64
+    turns, n), the flap's phase shifted by the card's own uniform `draw` (n,)."""
     # The phase's whole turns dropped in float64: float32 then keeps it exact enough at any
     # time, and its sines cost half.
     phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
-    twist = (amplitude * np.sin(phase))[:, None]
-    flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draw))[:, None]
-    along_f = np.cos(flap) * along + np.sin(flap) * face
-    face_f = np.cos(flap) * face - np.sin(flap) * along
+    twist = amplitude * np.sin(phase)
+    flap = 0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draw)
+    cos_flap, sin_flap = np.cos(flap), np.sin(flap)
+    along_f = cos_flap * along + sin_flap * face
+    face_f = cos_flap * face - sin_flap * along
     return along_f, np.cos(twist) * across + np.sin(twist) * face_f
 
 
+def turn_columns(turn: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotations `turn` (3, 3, n) (entry by entry, each a row of the n) times columns v (3, n)."""
+    return turn[:, 0] * v[0] + turn[:, 1] * v[1] + turn[:, 2] * v[2]
+
+
 def lay_cards(stalk, along, across, length, width):
-    """Cards laid out again from their stalks, unit axes (n, 3), lengths (n,) and half widths
-    (n, 1), as leaf_cards lays them out: float32 (n, 2, 3, 3) and their normal codes (n, 2, 3)."""
-    tip = stalk + length[:, None] * along
+    """Cards laid out again from their stalks and unit axes, columns (3, n), lengths and half
+    widths (n,), as leaf_cards lays them out: float32 (n, 2, 3, 3) and their normal codes
+    (n, 2, 3)."""
+    tip = stalk + length * along
     wide = width * across
     corners = {(-1, -1): stalk - wide, (1, -1): stalk + wide, (-1, 1): tip - wide, (1, 1): tip + wide}
-    card = np.empty((len(stalk), 2, 3, 3), np.float32)
+    card = np.empty((2, 3, 3, len(length)), np.float32)
     for t in range(2):
         for c in range(3):
-            card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
-    return card, meshing.card_codes(along.T, across.T)
+            card[t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+    # Laid out as columns, then turned into rows in one copy: faster than writing rows of 3.
+    return (np.ascontiguousarray(card.reshape(18, -1).T).reshape(-1, 2, 3, 3),
+            meshing.card_codes(along, across))
 
 
 def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
@@ -481,9 +496,15 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
         strength, clock = np.full(len(rig.base), wind.speed), np.full(len(rig.base), time)
     turned, offset = bone_poses(rig, wind, strength, clock, lean)
     turned, offset = turned.astype(np.float32), offset.astype(np.float32)
+    # The leaves take them in columns, entry by entry (turn_columns).
+    bone_turns = np.ascontiguousarray(turned.reshape(-1, 9).T)
+    bone_offsets = np.ascontiguousarray(offset.T)
+    turned_items, offset_items = items(turned), items(offset)
     still = mesh.triangles
     triangles = meshing.aligned_empty(still.shape, np.float32)
     normals = mesh.normals.copy()
+    still_rows, triangle_rows, normal_rows = items(still), items(triangles), items(normals)
+    still_vertices = items(still.reshape(-1, 3))
     ranges = mesh.object_ranges()
     ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
     triangles[ground] = still[ground]
@@ -496,31 +517,37 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
         rows = group.cards(at).ravel()
         bone = np.repeat(group.bone[at], group.draws.shape[1])
         draws = group.draws[at].reshape(-1, 2)
-        stalk, along, across, face, length, width = card_frames(still[rows])
+        stalk, along, across, face, length, width = card_frames(
+            still_rows[rows].view(np.float32).reshape(-1, 3, 3))
         tree = rig.tree[bone]
         amplitude = flutter_share[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
         turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
         along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
-        turn = turned[bone]
-        along, across = times(turn, along), times(turn, across)
-        card, codes = lay_cards(times(turn, stalk) + offset[bone], along, across, length, width)
+        turn = bone_turns[:, bone].reshape(3, 3, -1)
+        along, across = turn_columns(turn, along), turn_columns(turn, across)
+        stalk = turn_columns(turn, stalk) + bone_offsets[:, bone]
+        card, codes = lay_cards(stalk, along, across, length, width)
         span = rows[:, None] + np.arange(2)
-        triangles[span] = card
-        normals[span] = codes
+        triangle_rows[span] = items(card.reshape(-1, 3, 3)).reshape(span.shape)
+        normal_rows[span] = items(codes.reshape(-1, 3)).reshape(span.shape)
 
 
     # Bark: each ring's vertices move with its bone, then the bands take theirs.
     rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
 
     def ring_vertices(bark: Bark, out: np.ndarray, at: slice):
-        vertices = still.reshape(-1, 3)[bark.corner.reshape(-1, bark.segments)[at]]
-        out.reshape(-1, bark.segments, 3)[at] = move(vertices, turned[bark.bone[at]],
-                                                     offset[bark.bone[at]])
+        corner = bark.corner.reshape(-1, bark.segments)[at]
+        vertices = still_vertices[corner].view(np.float32).reshape(corner.shape + (3,))
+        bone = bark.bone[at]
+        out.reshape(-1, bark.segments, 3)[at] = move(
+            vertices, turned_items[bone].view(np.float32).reshape(-1, 3, 3),
+            offset_items[bone].view(np.float32).reshape(-1, 3))
 
     def bands(bark: Bark, vertices: np.ndarray, at: slice):
         corners = band_corners(bark.parity[at], bark.lo[at], bark.hi[at], bark.segments)
         rows = bark.first[at, None] + np.arange(2 * bark.segments)
-        triangles[rows] = vertices[corners].reshape(rows.shape + (3, 3))
+        corner = items(vertices)[corners].reshape(-1, 3)        # a triangle's three a row
+        triangle_rows[rows] = corner.view(triangle_rows.dtype).reshape(rows.shape)
 
     # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
     # the GIL in its loops); each writes rows of its own.
@@ -599,6 +626,14 @@ def pose_cards(mesh, key: int, wind: Wind, time: float):
     triangles = card.reshape(-1, 3, 3)
     return dataclasses.replace(mesh, triangles=triangles, normals=codes.reshape(-1, 3),
                                spheres=meshing.bounding_spheres(triangles, np.array([0, len(triangles)])))
+
+
+def items(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous array's rows (its first axis) as single opaque items, a view: numpy
+    gathers and scatters those several times faster than rows of a few numbers. `.view` of
+    the gathered items as the dtype gives the numbers back."""
+    a = a.reshape(len(a), -1)
+    return a.view(np.dtype((np.void, a.itemsize * a.shape[1]))).reshape(len(a))
 
 
 def _batches(count: int, per_unit: int) -> list[slice]:
