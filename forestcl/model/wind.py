@@ -248,6 +248,26 @@ class Bark:
 
 
 @dataclass(frozen=True)
+class Swings:
+    """Each bone's detail bending, what of it neither wind nor time changes (Rig.swings):
+
+    compliance  float64 (B,)    its flex beyond its parent's (0 for a root): how far it swings
+    rise        float64 (B,)    its joint's lift beyond its parent's: its share of the main bend
+    pace        float64 (B,)    its pace in Hz by its reach (never below its tree's, in bone_poses)
+    flap        float64 (B, 3)  the axis it flaps up and down about, across it and the vertical
+    upright     intp            the bones along the vertical, which flap about the push instead
+    side        float64 (B, 3)  the axis it swings across about, at its key's turn round it
+    """
+
+    compliance: np.ndarray
+    rise: np.ndarray
+    pace: np.ndarray
+    flap: np.ndarray
+    upright: np.ndarray
+    side: np.ndarray
+
+
+@dataclass(frozen=True)
 class Rig:
     """What posing a still mesh of unique trees needs, beside it: its branches as bones and,
     for each leaf card and each band of bark, where it lies in the mesh and which bones move it.
@@ -282,6 +302,20 @@ class Rig:
     leaves: list
     bark: list
     gusts: np.ndarray
+
+    @functools.cached_property
+    def swings(self) -> "Swings":
+        """What the detail bending needs that neither wind nor time changes."""
+        parent = np.maximum(self.parent, 0)
+        rooted = self.parent >= 0
+        flap, ok = meshing.unit_rows(np.cross(self.direction, [0.0, 1.0, 0.0]))
+        u, v = meshing.orthonormal_basis(self.direction)
+        turn = 2.0 * np.pi * self.draws[:, 2]
+        return Swings(compliance=np.where(rooted, np.maximum(self.flex - self.flex[parent], 0.0), 0.0),
+                      rise=np.where(rooted, self.lift - self.lift[parent], 0.0),
+                      pace=BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(self.reach, 1e-3)),
+                      flap=flap, upright=np.flatnonzero(~ok),
+                      side=np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v)
 
     @classmethod
     def of(cls, stands, mesh, seed: int) -> "Rig":
@@ -394,37 +428,35 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
     tree_turn, tree_hz = tree_turns(wind, strength, clock, rig.height, rig.tree_draws)
 
     # Detail bending: about the joint, downwind, up and down, and across.
-    t, dr = rig.tree, rig.draws
-    parent = np.maximum(rig.parent, 0)
-    compliance = np.where(rig.parent >= 0, np.maximum(rig.flex - rig.flex[parent], 0.0), 0.0)
-    swing = BRANCH_SWING * compliance * response(strength[t], REF_SPEED, 2.0)
-    hz = np.maximum(BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(rig.reach, 1e-3)), tree_hz[t])
+    t, dr, still = rig.tree, rig.draws, rig.swings
+    swing = BRANCH_SWING * still.compliance * response(strength[t], REF_SPEED, 2.0)
+    hz = np.maximum(still.pace, tree_hz[t])
     phase = 2.0 * np.pi * (hz * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
     push, _ = meshing.unit_rows(np.cross(rig.direction, d))
-    flap, ok = meshing.unit_rows(np.cross(rig.direction, up))
-    flap[~ok] = push[~ok]
-    u, v = meshing.orthonormal_basis(rig.direction)
-    turn = 2.0 * np.pi * dr[:, 2]
-    side = np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v
+    flap = still.flap.copy()
+    flap[still.upright] = push[still.upright]
     steady = 1.0 if lean else 0.0
     detail = swing[:, None] * (BRANCH_PUSH * (steady + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
-                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
+                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * still.side)
     omega = detail
     if lean:
-        rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
-        omega = omega + tree_turn[t] * rise[:, None]
+        omega = omega + tree_turn[t] * still.rise[:, None]
     local = rotations(omega)
 
     # Down the levels: a bone turns about its joint, which its parent carries.
+    # (Rows moved as opaque items: items.)
     turned = np.empty_like(local)
     joint = np.empty_like(rig.joint)
+    turns, joints, locals_, still = items(turned), items(joint), items(local), items(rig.joint)
     roots = rig.levels[0]
-    turned[roots], joint[roots] = local[roots], rig.joint[roots]
+    turns[roots], joints[roots] = locals_[roots], still[roots]
     for rows in rig.levels[1:]:
         p = rig.parent[rows]
-        turned[rows] = times(turned[p], local[rows])
-        joint[rows] = joint[p] + times(turned[p], rig.joint[rows] - rig.joint[p])
+        above = turns[p].view(np.float64).reshape(-1, 3, 3)
+        turns[rows] = items(times(above, locals_[rows].view(np.float64).reshape(-1, 3, 3)))
+        here = still[rows].view(np.float64).reshape(-1, 3) - still[p].view(np.float64).reshape(-1, 3)
+        joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3) + times(above, here))
     return turned, joint - times(turned, rig.joint)
 
 
