@@ -7,7 +7,8 @@ import pytest
 
 import forestcl
 from forestcl import LEAF, Wind
-from forestcl.model.wind import VARIANTS, Rig
+from forestcl.model.cover import KINDS, SWAYING, VARIANTS as COVER_VARIANTS
+from forestcl.model.wind import FOOT_HEIGHT, MOMENTS, Rig
 
 FPS = 24.0
 
@@ -174,36 +175,62 @@ def test_bad_times_and_forests_are_named(forest):
         forest.to_mesh(wind=Wind(5.0), time=-1.0)
     with pytest.raises(ValueError, match=r"wind must be a Wind .* got 'strong'"):
         forest.to_mesh(wind="strong")
-    covered = forestcl.Forest.generate(4, bounds=((-10, -10), (10, 10)), seed=1, iterations=30,
-                                       ground_cover=0.2)
-    with pytest.raises(ValueError, match="without ground cover or surround"):
-        covered.to_mesh(wind=Wind(5.0))
 
 
-def test_instances_share_posed_variants_that_lean_downwind(renderer):
-    forest = forestcl.Forest.generate(40, bounds=((-30, -30), (30, 30)), seed=2, prototypes=4)
+def structure(mesh):
+    """What a renderer that refits a moved mesh needs unchanged: the prototypes' triangle
+    counts, materials and the instances' prototypes, in order."""
+    return ([p.triangles.shape for p in mesh.prototypes], [p.material_ids.tobytes() for p in mesh.prototypes],
+            mesh.prototype_ids.tobytes())
+
+
+def same_instanced(a, b) -> bool:
+    return (all(same_bytes(p, q) for p, q in zip(a.prototypes, b.prototypes))
+            and len(a.prototypes) == len(b.prototypes)
+            and a.prototype_ids.tobytes() == b.prototype_ids.tobytes()
+            and a.transforms.tobytes() == b.transforms.tobytes())
+
+
+@pytest.fixture(scope="module")
+def instanced():
+    return forestcl.Forest.generate(40, bounds=((-30, -30), (30, 30)), seed=2, prototypes=4)
+
+
+def test_instances_lean_each_about_its_foot_and_share_posed_moments(renderer, instanced):
+    forest = instanced
     still = forest.to_mesh()
-    calm = forest.to_mesh(wind=Wind(0.0))
-    assert all(a.triangles.tobytes() == b.triangles.tobytes() for a, b in zip(calm.prototypes, still.prototypes))
-    assert calm.prototype_ids.tobytes() == still.prototype_ids.tobytes()
+    assert same_instanced(forest.to_mesh(wind=Wind(0.0)), still)
     flat = still.flatten()
     for direction in (270.0, 135.0):
         wind = Wind(15.0, direction=direction)
         posed = forest.to_mesh(wind=wind, time=2.0)
-        assert len(posed.prototypes) == 4 * VARIANTS + 1
-        assert posed.transforms.tobytes() == still.transforms.tobytes()
+        assert len(posed.prototypes) == 4 * MOMENTS + 1
         for p, proto in enumerate(still.prototypes[:-1]):
             assert all(v.triangles.shape == proto.triangles.shape
-                       for v in posed.prototypes[p * VARIANTS:(p + 1) * VARIANTS])
+                       for v in posed.prototypes[p * MOMENTS:(p + 1) * MOMENTS])
+        assert same_bytes(posed.prototypes[-1], still.prototypes[-1])      # the ground
+        # Each instance takes a moment of its own prototype, the same at every time.
+        np.testing.assert_array_equal(posed.prototype_ids[:-1] // MOMENTS, still.prototype_ids[:-1])
+        later = forest.to_mesh(wind=wind, time=2.5)
+        assert structure(later) == structure(posed)
+        assert not np.array_equal(later.transforms, posed.transforms)
+        # A lean is a turn about the foot: the foot stays, bit for bit, and the transform's
+        # linear part keeps its lengths and angles.
+        assert posed.transforms[:, :, 3].tobytes() == still.transforms[:, :, 3].tobytes()
+        a, b = (m.transforms[:, :, :3].astype(np.float64) for m in (still, posed))
+        np.testing.assert_allclose(np.einsum("nji,njk->nik", b, b), np.einsum("nji,njk->nik", a, a),
+                                   atol=1e-4)
         moved = posed.flatten()
-        # Every tree's top (its highest 200 vertices) moves downwind in the world, however its
-        # instance is turned: its variant's wind is the world's within 180 / VARIANTS degrees.
         for k in range(forest.n_trees):
             mine = flat.object_ids == k
             before = flat.triangles[mine].reshape(-1, 3)
+            after = moved.triangles[mine].reshape(-1, 3)
+            height = before[:, 1] - still.transforms[k, 1, 3]
+            # Every tree's top (its highest 200 vertices) moves downwind; its foot barely.
             top = np.argsort(before[:, 1])[-200:]
-            shift = (moved.triangles[mine].reshape(-1, 3)[top] - before[top]).mean(axis=0)
+            shift = (after[top] - before[top]).mean(axis=0)
             assert shift @ wind.downwind() > 0.5 * np.linalg.norm(shift) > 0.2
+            assert np.abs(after[height < 0.3] - before[height < 0.3]).max() < 0.05
     camera = forestcl.Camera(position=(0.0, 15.0, 70.0), look_at=(0.0, 6.0, 0.0), fov_deg=50.0)
     pictures = [renderer.render(forestcl.Scene(mesh, width=96, height=64, camera=camera))
                 for mesh in (still, posed)]
@@ -211,6 +238,122 @@ def test_instances_share_posed_variants_that_lean_downwind(renderer):
     assert changed.mean() > 0.02
     sky = [(np.abs(picture.astype(int) - picture[0, 0]).sum(axis=-1) < 20).mean() for picture in pictures]
     assert abs(sky[0] - sky[1]) < 0.1      # the same crowns against the sky, moved
+
+
+def test_instances_keep_above_the_plane_of_their_foot_in_a_gale(instanced):
+    # Spruces sweep the ground with their lowest branches: leaned as wholes, they stop short.
+    spruces = forestcl.Forest.generate(8, bounds=((-20, -20), (20, 20)), seed=2, prototypes=2,
+                                       preset="spruce")
+    for forest in (instanced, spruces):
+        still = forest.to_mesh().flatten()
+        for t in (0.5, 3.0, 11.0):
+            posed = forest.to_mesh(wind=Wind(60.0, gusts=1.0, turbulence=1.0), time=t).flatten()
+            for k in range(forest.n_trees):
+                mine = still.object_ids == k
+                ground = forest.positions[k, 1]
+                high = still.triangles[mine].reshape(-1, 3)[:, 1] - ground > FOOT_HEIGHT * 1.5
+                assert (posed.triangles[mine].reshape(-1, 3)[high, 1] > ground).all()
+
+
+def test_gusts_run_through_an_instanced_forest():
+    # Trees near one another lean together in a gust more than trees far apart; without
+    # gusts they sway each at its own pace, out of step with every other.
+    forest = forestcl.Forest.generate(150, bounds=((-100, -100), (100, 100)), seed=4, prototypes=3,
+                                      iterations=40)
+    xz = forest.positions[:, [0, 2]]
+    distance = np.linalg.norm(xz[:, None] - xz[None], axis=-1)
+    near = (distance < 12.0) & ~np.eye(forest.n_trees, dtype=bool)
+    assert near.sum() > 100
+    for gusts in (1.0, 0.0):
+        wind = Wind(12.0, gusts=gusts, turbulence=0.0)
+        lean = []
+        for t in np.arange(0.0, 20.0, 1.0 / 6.0):
+            up = forest.to_mesh(wind=wind, time=t).transforms[:forest.n_trees, :, 1].astype(np.float64)
+            lean.append(up @ wind.downwind() / np.linalg.norm(up, axis=1))
+        lean = np.array(lean)
+        assert (lean.mean(axis=0) > 0.0).all()           # every tree leans downwind
+        corr = np.corrcoef(lean.T)
+        far = np.abs(corr[distance > 80.0].mean())
+        assert far < 0.05
+        if gusts:
+            assert corr[near].mean() > far + 0.2
+        else:
+            assert corr[near].mean() < 0.1
+
+
+@pytest.fixture(scope="module")
+def surrounded():
+    return forestcl.Forest.generate(6, bounds=((-12, -12), (12, 12)), seed=3, iterations=60,
+                                    ground_cover=0.5, surround="forest")
+
+
+def test_the_cover_and_the_surround_sway_and_keep_their_structure(surrounded):
+    forest = surrounded
+    still = forest.to_mesh()
+    assert same_instanced(forest.to_mesh(wind=Wind(0.0, gusts=1.0)), still)
+    wind = Wind(12.0, gusts=0.5, turbulence=0.5)
+    frames = [forest.to_mesh(wind=wind, time=t) for t in (1.0, 1.5, 30.0)]
+    assert all(structure(frame) == structure(frames[0]) for frame in frames)
+    assert not same_instanced(frames[0], frames[1])
+    posed = frames[0]
+    n = forest.n_trees
+    # The planted trees pose where they stand as those of the same forest on bare ground do.
+    bare = forestcl.Forest.generate(6, bounds=((-12, -12), (12, 12)), seed=3, iterations=60)
+    flat = bare.to_mesh(wind=wind, time=1.0)
+    ranges = flat.object_ranges()
+    for k in range(n):
+        assert posed.prototypes[k].triangles.tobytes() == flat.triangles[ranges[k]:ranges[k + 1]].tobytes()
+        assert posed.prototype_ids[k] == k
+    # The surround's trees lean about their feet: their transforms turn, their feet stay.
+    s = len(forest.surround.positions)
+    assert s > 20
+    trees = slice(n, n + s)
+    protos = [posed.prototypes[i] for i in np.unique(posed.prototype_ids[trees])]
+    assert all(any(same_bytes(p, q) for q in still.prototypes[:n]) for p in protos)   # lent, still
+    a, b = (m.transforms[trees].astype(np.float64) for m in (still, posed))
+    assert np.abs(b - a).max() > 1e-3
+    feet = forest.surround.positions
+    vertices = [m.flatten().triangles for m in (still, posed)]
+    objects = still.flatten().object_ids
+    for k in range(n, n + s, 7):
+        before, after = (v[objects == k].reshape(-1, 3) for v in vertices)
+        foot = np.linalg.norm(before - feet[k - n], axis=1) < 0.3
+        assert foot.any() and np.abs(after[foot] - before[foot]).max() < 0.03
+    # The cover: its grass and ferns flutter at their feet, the rest lies still; the canopy and
+    # the ground stay.
+    first = n + len(np.unique(posed.prototype_ids[trees]))
+    cover = still.prototypes[n:n + len(KINDS) * COVER_VARIANTS]
+    at = first
+    swayed = 0
+    for c, plant in enumerate(cover):
+        kind = KINDS[c // COVER_VARIANTS]
+        count = MOMENTS if kind in SWAYING else 1
+        for moment in posed.prototypes[at:at + count]:
+            assert moment.triangles.shape == plant.triangles.shape
+            if count == 1:
+                assert same_bytes(moment, plant)
+                continue
+            was, now = plant.triangles.astype(np.float64), moment.triangles.astype(np.float64)
+            # A card's foot (its stalk) stays and its edges keep their lengths.
+            np.testing.assert_allclose(now[0::2, :2].mean(axis=1), was[0::2, :2].mean(axis=1), atol=1e-6)
+            for i, j in ((0, 1), (1, 2), (0, 2)):
+                np.testing.assert_allclose(np.linalg.norm(now[0::2, i] - now[0::2, j], axis=1),
+                                           np.linalg.norm(was[0::2, i] - was[0::2, j], axis=1), rtol=1e-4)
+            step = np.abs(now - was).max()
+            assert 0.005 < step < 0.12
+            swayed += 1
+        at += count
+    assert swayed == MOMENTS * COVER_VARIANTS * len(SWAYING)
+    for p, q in zip(posed.prototypes[at:], still.prototypes[n + len(cover):]):
+        assert same_bytes(p, q)
+    plants = np.flatnonzero((still.prototype_ids >= n) & (still.prototype_ids < n + len(cover)))
+    assert len(plants) > 50
+    # Neighbouring plants of one prototype take different moments.
+    chosen = posed.prototype_ids[plants]
+    assert len(np.unique(chosen)) > len(np.unique(still.prototype_ids[plants]))
+    again = forestcl.Forest.generate(6, bounds=((-12, -12), (12, 12)), seed=3, iterations=60,
+                                     ground_cover=0.5, surround="forest")
+    assert same_instanced(again.to_mesh(wind=wind, time=1.0), posed)
 
 
 def test_a_posed_forest_traces(renderer, forest, still):

@@ -26,7 +26,7 @@ from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, 
                        crown_cover)
 from .terrain import Terrain
 from .wind import (MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance, instance_leans, moments,
-                   pose, pose_cards)
+                   pose, pose_cards, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -404,17 +404,17 @@ class Forest:
         grown = (self.steps, self.n_branches)
         if self._still is None or self._still[0] != grown:
             self._still = (grown, *self._rigged())
-        _, still, trees, rig, clearances = self._still
+        _, still, trees, rig, skirts = self._still
         if wind.speed == 0.0:
             return still
         if isinstance(still, meshing.Mesh):     # unique trees on bare ground: one mesh
             return pose(trees, rig, wind, time)
-        return self._swayed(still, trees, rig, clearances, wind, time)
+        return self._swayed(still, trees, rig, skirts, wind, time)
 
     def _rigged(self):
         """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
         mesh that the rig follows (the unique trees, or the prototypes, side by side) and its
-        rig, and each tree prototype's clearance (wind.clearance; None for a single mesh)."""
+        rig, and each tree prototype's skirt (wind.skirt; None for a single mesh)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
@@ -427,11 +427,10 @@ class Forest:
         # trees' few lent to the surround.
         leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
             0 if self.instanced else self.n_trees:])
-        clearances = np.zeros(n_protos)
-        clearances[leaning] = [clearance(still.prototypes[p], rig.base[p]) for p in leaning]
-        return still, trees, rig, clearances
+        skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
+        return still, trees, rig, skirts
 
-    def _swayed(self, still, trees, rig, clearances, wind: Wind, time: float):
+    def _swayed(self, still, trees, rig, skirts, wind: Wind, time: float):
         """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:
         its structure (prototypes, their triangle counts, the instances' order and prototypes)
         the same at every time.
@@ -463,9 +462,14 @@ class Forest:
             prototypes += [still.prototypes[p] for p in lent]
             new_ids[leaning] = n_protos + np.searchsorted(lent, proto)
         if len(leaning):
+            # How far each posed tree may lean: its skirt as its moment holds it.
+            taken, which = np.unique(new_ids[leaning], return_inverse=True)
+            first = proto[np.unique(which, return_index=True)[1]]
+            clear = np.array([clearance(prototypes[t].triangles.reshape(-1, 3)[skirts[p]], rig.base[p])
+                              for t, p in zip(taken, first)])
             keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
-                                                 clearances[proto], keys, rig.gusts, wind, time)
+                                                 clear[which], keys, rig.gusts, wind, time)
         # The cover's plants: MOMENTS posed variants of each prototype that sways.
         plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
         first, count = np.zeros(n_cover, np.int64), np.zeros(n_cover, np.int64)

@@ -88,9 +88,11 @@ MOMENTS, MOMENT_SHIFT = 2, 1.37
 # A tree leaned as a whole by this share of the bend's turn at its top moves its top as far
 # as the bend does (a turn growing with height, lean * h / H, moves the top lean * H / 2).
 RIGID_SHARE = 0.5
-# An instance's lean stops CLEARANCE_SHARE short of what would dip a vertex FOOT_HEIGHT or
-# more over its foot under the plane of its foot (clearance).
-CLEARANCE_SHARE, FOOT_HEIGHT = 0.8, 0.5
+# An instance's lean stays within CLEARANCE_SHARE of what would dip a vertex FOOT_HEIGHT or
+# more over its foot under the plane of its foot (clearance), saturating smoothly towards it
+# so that a tree held back still sways. Only vertices seen from the foot less than SKIRT
+# radians above its plane can limit a lean (a tree's skirt: skirt).
+CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
 # The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
 # slower, their tips moving COVER_REACH at most (pose_cards).
 COVER_HZ, COVER_REACH = 1.2, 0.1
@@ -605,15 +607,22 @@ def moments(keys: np.ndarray, path: int, count: int) -> np.ndarray:
     return np.minimum((u * count).astype(np.intp), count - 1)
 
 
-def clearance(mesh, base: np.ndarray) -> float:
-    """Radians: how far a tree (a Mesh whose foot is at `base`) may lean as a whole before a
-    vertex of it FOOT_HEIGHT or more over its foot dips under the plane of its foot: the
-    shallowest a vertex stands over the foot, seen from it. Turned and scaled, a tree keeps it."""
+def skirt(mesh, base: np.ndarray) -> np.ndarray:
+    """intp: the vertices (of mesh.triangles' corners) of a tree standing at `base` that may
+    limit its lean as a whole (clearance): FOOT_HEIGHT or more over its foot and seen from it
+    less than SKIRT above the plane of its foot. A tree's posed moments keep them near: their
+    detail bending turns each branch a fraction of SKIRT."""
     v = mesh.triangles.reshape(-1, 3).astype(np.float64) - base
-    high = v[:, 1] > FOOT_HEIGHT
-    if not high.any():
-        return 0.5 * np.pi
-    return float(np.arctan2(v[high, 1], np.hypot(v[high, 0], v[high, 2])).min())
+    return np.flatnonzero((v[:, 1] > FOOT_HEIGHT)
+                          & (np.arctan2(v[:, 1], np.hypot(v[:, 0], v[:, 2])) < SKIRT))
+
+
+def clearance(vertices: np.ndarray, base: np.ndarray) -> float:
+    """Radians, at most SKIRT: how far a tree whose foot is at `base` may lean as a whole before
+    one of `vertices` (its skirt's, (K, 3), as posed) dips under the plane of its foot: the
+    shallowest one stands above it, seen from the foot. Turned and scaled, a tree keeps it."""
+    v = vertices.astype(np.float64) - base
+    return float(min(SKIRT, np.arctan2(v[:, 1], np.hypot(v[:, 0], v[:, 2])).min(initial=SKIRT)))
 
 
 def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
@@ -624,7 +633,8 @@ def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
     bending, as a turn per instance, RIGID_SHARE of the bend's at its top, in the gusts of
     `waves` (Rig.gusts) and on the clock where it stands, with its oscillator drawn from its
     key (N,). `height` (N,) is its prototype's; the turn stops short of `clearances` (N,)
-    (clearance), so that nothing above its foot dips under the plane of its foot."""
+    (clearance) as it nears them, so that nothing above its foot dips under the plane of its
+    foot, and a tree held back still sways."""
     m = transforms.astype(np.float64)
     a, b = m[:, :, :3], m[:, :, 3]
     foot = times(a, base) + b
@@ -633,7 +643,8 @@ def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
     turn, _ = tree_turns(wind, strength, clock, height * np.cbrt(np.linalg.det(a)), draws)
     turn *= RIGID_SHARE
     angle = np.sqrt(np.sum(turn * turn, axis=1))
-    turn *= np.minimum(1.0, CLEARANCE_SHARE * clearances / np.maximum(angle, 1e-12))[:, None]
+    limit = CLEARANCE_SHARE * np.maximum(clearances, 0.0)
+    turn *= (limit * np.tanh(angle / np.maximum(limit, 1e-12)) / np.maximum(angle, 1e-12))[:, None]
     r = rotations(turn)
     out = np.empty_like(m)
     out[:, :, :3] = times(r, a)
