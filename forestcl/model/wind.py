@@ -27,6 +27,12 @@ pace times tau: a gust quickens the whole tree smoothly (d tau / dt stays in [1 
 1 + CLOCK_GUST]) and no phase ever jumps, as SpeedTree's dt x frequency integration promises,
 and amplitudes follow the gust's strength, itself smooth over time.
 
+Instanced trees (a forest's prototypes, the surround's trees) lean as wholes instead, each
+its transform turned about its foot by the main bending's turn in the gusts where it stands
+(instance_leans), short of dipping its skirt into the plane of its foot (skirt, clearance);
+their prototypes are posed without the main bending at a few moments that the instances
+share. The ground cover's grass and ferns flutter at their feet (pose_cards).
+
 The rig (Rig, Leaves, Bark) is what posing needs beside the still mesh, which stays as it is:
 the bones, and where each leaf card and each ring's vertex lies in the mesh.
 
