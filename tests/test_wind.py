@@ -240,6 +240,19 @@ def test_instances_lean_each_about_its_foot_and_share_posed_moments(renderer, in
     assert abs(sky[0] - sky[1]) < 0.1      # the same crowns against the sky, moved
 
 
+def test_fewer_moments_pose_fewer_prototypes(instanced):
+    wind = Wind(15.0)
+    one, two = (instanced.to_mesh(wind=wind, time=2.0, moments=m) for m in (1, 2))
+    assert len(one.prototypes) == 4 + 1 and len(two.prototypes) == 4 * 2 + 1
+    np.testing.assert_array_equal(one.prototype_ids, instanced.to_mesh().prototype_ids)
+    assert len(np.unique(two.prototype_ids[:-1] % 2)) == 2       # both moments taken
+    # The moment a prototype is posed at is the instance's own affair; its lean is its own.
+    assert not np.array_equal(one.transforms, instanced.to_mesh().transforms)
+    for bad in (0, 7, 1.5):
+        with pytest.raises(ValueError, match=r"moments must be an integer in \[1, 6\]"):
+            instanced.to_mesh(wind=wind, moments=bad)
+
+
 def test_instances_keep_above_the_plane_of_their_foot_in_a_gale(instanced):
     # Spruces sweep the ground with their lowest branches: leaned as wholes, they stop short.
     spruces = forestcl.Forest.generate(8, bounds=((-20, -20), (20, 20)), seed=2, prototypes=2,

@@ -25,8 +25,8 @@ from .stand import Stand
 from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
                        crown_cover)
 from .terrain import Terrain
-from .wind import (MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance, instance_leans, moments,
-                   pose, pose_cards, skirt)
+from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
+                   instance_leans, moment_of, pose, pose_cards, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -369,7 +369,7 @@ class Forest:
                                 for k in range(len(self.mix))])
         return trees, species
 
-    def to_mesh(self, wind: Wind | None = None, time: float = 0.0):
+    def to_mesh(self, wind: Wind | None = None, time: float = 0.0, moments: int = MOMENTS):
         """The forest as it is now: a Mesh (triangles, material and object ids, bounding
         spheres; object i is tree i, the ground comes last) for unique trees, or an
         InstancedMesh (a Mesh per prototype, then the ground; an instance per tree, then one
@@ -385,19 +385,22 @@ class Forest:
         With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py). Unique
         trees on bare ground: the same triangles in the same order, moved. Otherwise an
         InstancedMesh whose structure is the same at every time of one wind (_swayed): the
-        unique trees posed in full; with prototypes, MOMENTS posed variants of each (prototype
-        p's moment k is p * MOMENTS + k) that its instances share, each leaning as a whole in
-        the gusts where it stands (its transform turned about its foot); the surround's trees
-        leaning so; the cover's grass and ferns fluttering. The still mesh and its rig are
+        unique trees posed in full; with prototypes, `moments` (1 to MAX_MOMENTS) posed
+        variants of each (prototype p's moment k is p * moments + k) that its instances share,
+        each leaning as a whole in the gusts where it stands (its transform turned about its
+        foot); the surround's trees leaning so; the cover's grass and ferns fluttering in as
+        many moments. Each moment costs as many triangles to pose and trace as the
+        prototypes; fewer moments, more instances in step. The still mesh and its rig are
         kept for the next moment until the forest grows; a wind of speed 0 gives the still
         mesh."""
         time = check_time(time)
+        moments = check_int("moments", moments, 1, MAX_MOMENTS)
         if wind is not None:
-            return self._posed(wind, time)
+            return self._posed(wind, time, moments)
         planted = self._planted_mesh()
         return planted if self.surround is None else self._surrounded(planted)
 
-    def _posed(self, wind: Wind, time: float):
+    def _posed(self, wind: Wind, time: float, moments: int):
         """to_mesh's forest in the wind."""
         if not isinstance(wind, Wind):
             raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
@@ -409,7 +412,7 @@ class Forest:
             return still
         if isinstance(still, meshing.Mesh):     # unique trees on bare ground: one mesh
             return pose(trees, rig, wind, time)
-        return self._swayed(still, trees, rig, skirts, wind, time)
+        return self._swayed(still, trees, rig, skirts, wind, time, moments)
 
     def _rigged(self):
         """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
@@ -430,16 +433,16 @@ class Forest:
         skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
         return still, trees, rig, skirts
 
-    def _swayed(self, still, trees, rig, skirts, wind: Wind, time: float):
+    def _swayed(self, still, trees, rig, skirts, wind: Wind, time: float, moments: int):
         """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:
         its structure (prototypes, their triangle counts, the instances' order and prototypes)
         the same at every time.
 
-        Unique trees are posed in full where they stand. Prototypes are posed MOMENTS times
+        Unique trees are posed in full where they stand. Prototypes are posed `moments` times
         without the main bending, and each instance of one (the surround's too) takes one of
         them by its key and leans as a whole about its foot in the gusts where it stands
         (wind.instance_leans); the surround's instances of a unique forest's lent trees take
-        the lent trees still and lean so. The cover's grass and ferns flutter in MOMENTS
+        the lent trees still and lean so. The cover's grass and ferns flutter in `moments`
         moments, a plant taking one by its key; its herbs and litter, the canopy and the ground
         stay still."""
         n_protos = self.n_prototypes if self.instanced else self.n_trees
@@ -453,9 +456,9 @@ class Forest:
         proto = ids[leaning]
         if self.instanced:
             posed = [self._object_meshes(pose(trees, rig, wind, time + MOMENT_SHIFT * k, lean=False))
-                     for k in range(MOMENTS)]
-            prototypes = [posed[k][p] for p in range(n_protos) for k in range(MOMENTS)]
-            new_ids[leaning] = proto * MOMENTS + moments(tree_keys(self.seed, len(tree)), 0, MOMENTS)
+                     for k in range(moments)]
+            prototypes = [posed[k][p] for p in range(n_protos) for k in range(moments)]
+            new_ids[leaning] = proto * moments + moment_of(tree_keys(self.seed, len(tree)), 0, moments)
         else:
             prototypes = self._object_meshes(pose(trees, rig, wind, time))
             lent = np.unique(proto)
@@ -470,7 +473,7 @@ class Forest:
             keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
                                                  clear[which], keys, rig.gusts, wind, time)
-        # The cover's plants: MOMENTS posed variants of each prototype that sways.
+        # The cover's plants: `moments` posed variants of each prototype that sways.
         plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
         first, count = np.zeros(n_cover, np.int64), np.zeros(n_cover, np.int64)
         cover_keys = tree_keys(0, n_cover)
@@ -479,12 +482,12 @@ class Forest:
             mesh = still.prototypes[n_protos + c]
             if COVER_KINDS[c // COVER_VARIANTS] in COVER_SWAYING:
                 prototypes += [pose_cards(mesh, int(cover_keys[c]), wind, time + MOMENT_SHIFT * k)
-                               for k in range(MOMENTS)]
+                               for k in range(moments)]
             else:
                 prototypes.append(mesh)
             count[c] = len(prototypes) - first[c]
         c = ids[plant] - n_protos
-        new_ids[plant] = first[c] + moments(tree_keys(self.seed, len(plant)), 1, count[c])
+        new_ids[plant] = first[c] + moment_of(tree_keys(self.seed, len(plant)), 1, count[c])
         # The rest (the canopy, the ground) as it is.
         rest = ids >= n_protos + n_cover
         new_ids[rest] = ids[rest] - n_protos - n_cover + len(prototypes)

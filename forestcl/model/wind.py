@@ -88,9 +88,10 @@ LEAF_HZ = 3.5
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
 CLOCK_GUST = 0.5
 # An instanced forest poses MOMENTS variants of each prototype without the main bending
-# (pose with lean False), MOMENT_SHIFT seconds apart; each instance takes one by its key and
-# leans as a whole about its foot in the gusts where it stands (instance_leans).
-MOMENTS, MOMENT_SHIFT = 2, 1.37
+# (pose with lean False), MOMENT_SHIFT seconds apart, MAX_MOMENTS at most; each instance takes
+# one by its key and leans as a whole about its foot in the gusts where it stands
+# (instance_leans). One moment costs a still frame's triangles; each more, as many again.
+MOMENTS, MOMENT_SHIFT, MAX_MOMENTS = 2, 1.37, 6
 # A tree leaned as a whole by this share of the bend's turn at its top moves its top as far
 # as the bend does (a turn growing with height, lean * h / H, moves the top lean * H / 2).
 RIGID_SHARE = 0.5
@@ -605,9 +606,10 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
     return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
 
 
-def moments(keys: np.ndarray, path: int, count: int) -> np.ndarray:
-    """intp (N,): the posed moment (of `count`) each instance of keys (N,) takes, the same at
-    every time; `path` keeps one kind of instance's draws apart from another's."""
+def moment_of(keys: np.ndarray, path: int, count) -> np.ndarray:
+    """intp (N,): the posed moment (of `count`, one or one per instance) each instance of keys
+    (N,) takes, the same at every time; `path` keeps one kind of instance's draws apart from
+    another's."""
     path = np.full(len(keys), path, np.uint64)
     u = hash_uniform(branch_keys(keys, path, salt=SALT_WIND_MOMENTS), 1)[:, 0]
     return np.minimum((u * count).astype(np.intp), count - 1)
