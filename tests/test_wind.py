@@ -138,6 +138,24 @@ def test_tree_tops_sway_out_of_step(forest, still):
     assert mean < 0.5
 
 
+def test_trees_on_slopes_keep_their_branches_out_of_the_ground():
+    # Long low limbs over a slope falling away would swing into it; held back, none does.
+    hills = forestcl.Terrain("hills", bounds=((-80, -80), (80, 80)), seed=3)
+    forest = forestcl.Forest.generate(30, terrain=hills, seed=3)
+    still = forest.to_mesh()
+    trees = still.object_ids < forest.n_trees
+    before = still.triangles[trees].reshape(-1, 3).astype(np.float64)
+    above = before[:, 1] > hills.height(before[:, 0], before[:, 2])
+    moved = 0.0
+    for direction in (270.0, 0.0, 90.0):
+        for t in (3.0, 9.0, 10.5, 21.0):
+            posed = forest.to_mesh(wind=Wind(20.0, direction=direction, gusts=1.0, turbulence=1.0), time=t)
+            after = posed.triangles[trees].reshape(-1, 3).astype(np.float64)
+            assert (after[above, 1] > hills.height(after[above, 0], after[above, 2])).all()
+            moved = max(moved, np.abs(after - before).max())
+    assert moved > 1.0
+
+
 def test_the_same_forest_wind_and_time_give_the_same_bytes(forest):
     wind = Wind(14.0, direction=30.0, gusts=0.6, turbulence=0.8)
     again = forestcl.Forest.generate(12, bounds=((-20, -20), (20, 20)), seed=5)

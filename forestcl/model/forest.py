@@ -26,7 +26,7 @@ from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, 
                        crown_cover)
 from .terrain import Terrain
 from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
-                   instance_leans, moment_of, pose, pose_cards, skirt)
+                   ground_reach, instance_leans, moment_of, pose, pose_cards, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -421,17 +421,25 @@ class Forest:
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
-            return still, still, Rig.of(self.stands, still, self.seed), None
+            return still, still, self._rig(still), None
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
-        rig = Rig.of(self.stands, trees, self.seed)
+        rig = self._rig(trees)
         # Only the trees that lean as wholes need one: every prototype, or a forest of unique
         # trees' few lent to the surround.
         leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
             0 if self.instanced else self.n_trees:])
         skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
         return still, trees, rig, skirts
+
+    def _rig(self, trees):
+        """The rig of the trees' mesh; unique trees on a terrain held back off its ground.
+        (Prototypes stand on their own plane: their instances lean short of it.)"""
+        rig = Rig.of(self.stands, trees, self.seed)
+        if self.terrain is None or self.instanced:
+            return rig
+        return dataclasses.replace(rig, ground=ground_reach(trees, rig, self.terrain.height))
 
     def _swayed(self, still, trees, rig, skirts, wind: Wind, time: float, moments: int):
         """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:

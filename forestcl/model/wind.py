@@ -100,6 +100,12 @@ RIGID_SHARE = 0.5
 # so that a tree held back still sways. Only vertices seen from the foot less than SKIRT
 # radians above its plane can limit a lean (a tree's skirt: skirt).
 CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
+# On a terrain, a tree's whole sway is held back where it would take a branch into the ground
+# it swings towards (ground_reach): at the sway's response r (response(s, REF_SPEED, 2)), a
+# vertex at a share h of its tree's height and d from its foot moves about
+# r (TRUNK_LEAN LEAN_REACH h + BRANCH_SWING SWING_REACH) d, less than the oscillators' peaks
+# summed, which seldom meet.
+LEAN_REACH, SWING_REACH = 1.35, 2.5
 # The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
 # slower, their tips moving COVER_REACH at most (pose_cards).
 COVER_HZ, COVER_REACH = 1.2, 0.1
@@ -294,6 +300,8 @@ class Rig:
     leaves     list of Leaves, a species' each
     bark       list of Bark, a species' each
     gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
+    ground     float64 (N,) or None     on a terrain, the most each tree's sway may answer
+                                        the wind (ground_reach); None on flat ground
     """
 
     joint: np.ndarray
@@ -311,6 +319,7 @@ class Rig:
     leaves: list
     bark: list
     gusts: np.ndarray
+    ground: np.ndarray | None = None
 
     @functools.cached_property
     def swings(self) -> "Swings":
@@ -451,6 +460,9 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
     omega = detail
     if lean:
         omega = omega + tree_turn[t] * still.rise[:, None]
+    if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
+        answer = response(strength, REF_SPEED, 2.0)
+        omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
     local = rotations(omega)
 
     # Down the levels: a bone turns about its joint, which its parent carries.
@@ -467,6 +479,26 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
         here = still[rows].view(np.float64).reshape(-1, 3) - still[p].view(np.float64).reshape(-1, 3)
         joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3) + times(above, here))
     return turned, joint - times(turned, rig.joint)
+
+
+def ground_reach(mesh, rig: Rig, height) -> np.ndarray:
+    """float64 (N,): for each of `rig`'s trees in their still `mesh`, the most its sway may
+    answer the wind (response(strength, REF_SPEED, 2), in [0, 1)) before a vertex of it
+    (a corner of each triangle) could reach the ground under it, `height(x, z)`: what is
+    already in the ground (the foot) aside, and a leaf's flutter (LEAF_REACH) to spare; 1 where
+    nothing comes near."""
+    ranges = mesh.object_ranges()[:len(rig.base) + 1]
+    tree = np.repeat(np.arange(len(rig.base)), np.diff(ranges))
+    v = mesh.triangles[ranges[0]:ranges[-1], 0].astype(np.float64)
+    foot = rig.base[tree]
+    rise = v[:, 1] - foot[:, 1]
+    gap = v[:, 1] - height(v[:, 0], v[:, 2]) - LEAF_REACH
+    share = np.clip(rise / rig.height[tree], 0.0, 1.0)
+    moves = (TRUNK_LEAN * LEAN_REACH * share + BRANCH_SWING * SWING_REACH) * np.linalg.norm(v - foot, axis=1)
+    near = (gap > 0.0) & (rise > FOOT_HEIGHT)
+    most = np.ones(len(rig.base))
+    np.minimum.at(most, tree[near], gap[near] / np.maximum(moves[near], 1e-12))
+    return most
 
 
 def card_frames(first: np.ndarray):
