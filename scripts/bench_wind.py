@@ -2,11 +2,11 @@
 forest whose still mesh and rig are kept, against `Forest.to_mesh()`.
 
     python scripts/bench_wind.py [--case unique] [--rounds 5] [--trees 100] [--speed 10]
-    python scripts/bench_wind.py --case instanced [--trees 1000] [--prototypes 64]
+    python scripts/bench_wind.py --case instanced [--trees 1000] [--prototypes 64] [--moments 2]
 
 `unique`: `Forest.generate(TREES)`, the default preset on the default bounds. `instanced`:
 `Forest.generate(TREES, prototypes=PROTOTYPES)` on 300 x 300 (the trees as dense as 1,000 on
-it), whose posing is the prototypes' posed moments and a lean per instance. The forest is made
+it), whose posing is `--moments` posed moments of each prototype and a lean per instance. The forest is made
 once and its still mesh and rig once, untimed; then, alternately, `--rounds` times each, the
 still mesh is made afresh and the forest posed at a new moment (a frame at 24 fps further each
 round), so that the shared cores' noise falls on both alike. Prints each side's median wall
@@ -34,6 +34,7 @@ def main(argv=None) -> None:
     p.add_argument("--trees", type=int, help="trees (100 unique, 1,000 instanced)")
     p.add_argument("--prototypes", type=int, default=64, help="prototypes, instanced (64)")
     p.add_argument("--speed", type=float, default=10.0, help="wind speed, m/s (10)")
+    p.add_argument("--moments", type=int, default=2, help="posed moments of each prototype (2)")
     args = p.parse_args(argv)
     instanced = args.case == "instanced"
     trees = args.trees or (1000 if instanced else 100)
@@ -48,7 +49,7 @@ def main(argv=None) -> None:
     still = forest.to_mesh(wind=forestcl.Wind(0.0))     # the still mesh and its rig, kept
     rigged = time.perf_counter() - t
     sides = {"mesh": lambda frame: forest.to_mesh(),
-             "pose": lambda frame: forest.to_mesh(wind=wind, time=frame / 24.0)}
+             "pose": lambda frame: forest.to_mesh(wind=wind, time=frame / 24.0, moments=args.moments)}
     walls = {name: [] for name in sides}
     cpus = {name: [] for name in sides}
     for frame in range(args.rounds):
