@@ -390,9 +390,10 @@ class Forest:
         each leaning as a whole in the gusts where it stands (its transform turned about its
         foot); the surround's trees leaning so; the cover's grass and ferns fluttering in as
         many moments. Each moment costs as many triangles to pose and trace as the
-        prototypes; fewer moments, more instances in step. The still mesh and its rig are
-        kept for the next moment until the forest grows; a wind of speed 0 gives the still
-        mesh."""
+        prototypes; fewer moments, more instances in step. With a surround, its `planted` is
+        the still forest's, so that a camera framed on it stays put. The still mesh and its
+        rig are kept for the next moment until the forest grows; a wind of speed 0 gives the
+        still mesh."""
         time = check_time(time)
         moments = check_int("moments", moments, 1, MAX_MOMENTS)
         if wind is not None:
@@ -475,33 +476,42 @@ class Forest:
         if len(leaning):
             # How far each posed tree may lean: its skirt as its moment holds it.
             taken, which = np.unique(new_ids[leaning], return_inverse=True)
-            first = proto[np.unique(which, return_index=True)[1]]
+            owner = proto[np.unique(which, return_index=True)[1]]      # each one's still tree
             clear = np.array([clearance(prototypes[t].triangles.reshape(-1, 3)[skirts[p]], rig.base[p])
-                              for t, p in zip(taken, first)])
+                              for t, p in zip(taken, owner)])
             keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
                                                  clear[which], keys, rig.gusts, wind, time)
-        # The cover's plants: `moments` posed variants of each prototype that sways.
         plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
-        first, count = np.zeros(n_cover, np.int64), np.zeros(n_cover, np.int64)
-        cover_keys = tree_keys(0, n_cover)
-        for c in range(n_cover):
-            first[c] = len(prototypes)
-            mesh = still.prototypes[n_protos + c]
-            if COVER_KINDS[c // COVER_VARIANTS] in COVER_SWAYING:
-                prototypes += [pose_cards(mesh, int(cover_keys[c]), wind, time + MOMENT_SHIFT * k)
-                               for k in range(moments)]
-            else:
-                prototypes.append(mesh)
-            count[c] = len(prototypes) - first[c]
+        cover, first, count = self._cover_moments(still.prototypes[n_protos:n_protos + n_cover],
+                                                  wind, time, moments)
         c = ids[plant] - n_protos
-        new_ids[plant] = first[c] + moment_of(tree_keys(self.seed, len(plant)), 1, count[c])
+        new_ids[plant] = len(prototypes) + first[c] + moment_of(tree_keys(self.seed, len(plant)), 1,
+                                                                count[c])
+        prototypes += cover
         # The rest (the canopy, the ground) as it is.
         rest = ids >= n_protos + n_cover
         new_ids[rest] = ids[rest] - n_protos - n_cover + len(prototypes)
         prototypes += still.prototypes[n_protos + n_cover:]
         return dataclasses.replace(still, prototypes=tuple(prototypes), prototype_ids=new_ids,
                                    transforms=transforms)
+
+    @staticmethod
+    def _cover_moments(plants, wind: Wind, time: float, moments: int):
+        """The cover's prototypes `plants` in the wind: `moments` posed moments of each that
+        sways (cover.SWAYING), the others still; and where each one's moments start among
+        them and how many it has, int64 (C,) each."""
+        out, first, count = [], np.zeros(len(plants), np.int64), np.zeros(len(plants), np.int64)
+        keys = tree_keys(0, len(plants))
+        for c, mesh in enumerate(plants):
+            first[c] = len(out)
+            if COVER_KINDS[c // COVER_VARIANTS] in COVER_SWAYING:
+                out += [pose_cards(mesh, int(keys[c]), wind, time + MOMENT_SHIFT * k)
+                        for k in range(moments)]
+            else:
+                out.append(mesh)
+            count[c] = len(out) - first[c]
+        return out, first, count
 
     def _surrounded(self, planted):
         """The planted forest's mesh with the trees and the canopy round it."""
