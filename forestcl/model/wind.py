@@ -90,7 +90,7 @@ CLOCK_GUST = 0.5
 # An instanced forest poses MOMENTS variants of each prototype without the main bending
 # (pose with lean False), MOMENT_SHIFT seconds apart, MAX_MOMENTS at most; each instance takes
 # one by its key and leans as a whole about its foot in the gusts where it stands
-# (instance_leans). One moment costs a still frame's triangles; each more, as many again.
+# (instance_leans). Each moment costs the prototypes' triangles to pose (and to trace).
 MOMENTS, MOMENT_SHIFT, MAX_MOMENTS = 2, 1.37, 6
 # A tree leaned as a whole by this share of the bend's turn at its top moves its top as far
 # as the bend does (a turn growing with height, lean * h / H, moves the top lean * H / 2).
@@ -284,8 +284,9 @@ class Swings:
 
 @dataclass(frozen=True)
 class Rig:
-    """What posing a still mesh of unique trees needs, beside it: its branches as bones and,
-    for each leaf card and each band of bark, where it lies in the mesh and which bones move it.
+    """What posing a still mesh of trees (unique ones, or prototypes side by side) needs,
+    beside it: its branches as bones and, for each leaf card and each band of bark, where it
+    lies in the mesh and which bones move it.
 
     joint      float64 (B, 3)  a bone's joint: its branch's start, as meshed
     parent     intp    (B,)    the parent bone, -1 for a tree's root
@@ -442,24 +443,23 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
     `lean` False, the detail bending alone and about no mean: no main bending and no steady
     push downwind, for a prototype whose instances lean each to its own wind (instance_leans)."""
     d = wind.downwind()
-    up = np.array([0.0, 1.0, 0.0])
     tree_turn, tree_hz = tree_turns(wind, strength, clock, rig.height, rig.tree_draws)
 
     # Detail bending: about the joint, downwind, up and down, and across.
-    t, dr, still = rig.tree, rig.draws, rig.swings
-    swing = BRANCH_SWING * still.compliance * response(strength[t], REF_SPEED, 2.0)
-    hz = np.maximum(still.pace, tree_hz[t])
+    t, dr, fixed = rig.tree, rig.draws, rig.swings
+    swing = BRANCH_SWING * fixed.compliance * response(strength[t], REF_SPEED, 2.0)
+    hz = np.maximum(fixed.pace, tree_hz[t])
     phase = 2.0 * np.pi * (hz * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
     push, _ = meshing.unit_rows(np.cross(rig.direction, d))
-    flap = still.flap.copy()
-    flap[still.upright] = push[still.upright]
+    flap = fixed.flap.copy()
+    flap[fixed.upright] = push[fixed.upright]
     steady = 1.0 if lean else 0.0
     detail = swing[:, None] * (BRANCH_PUSH * (steady + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
-                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * still.side)
+                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * fixed.side)
     omega = detail
     if lean:
-        omega = omega + tree_turn[t] * still.rise[:, None]
+        omega = omega + tree_turn[t] * fixed.rise[:, None]
     if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
         answer = response(strength, REF_SPEED, 2.0)
         omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
