@@ -26,7 +26,8 @@ from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, 
                        crown_cover)
 from .terrain import Terrain
 from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
-                   ground_reach, instance_leans, moment_of, pose, pose_cards, skirt)
+                   ground_leans, ground_reach, instance_leans, low_points, moment_of, pose,
+                   pose_cards, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -408,21 +409,23 @@ class Forest:
         grown = (self.steps, self.n_branches)
         if self._still is None or self._still[0] != grown:
             self._still = (grown, *self._rigged())
-        _, still, trees, rig, skirts = self._still
+        _, still, trees, rig, skirts, held = self._still
         if wind.speed == 0.0:
             return still
         if isinstance(still, meshing.Mesh):     # unique trees on bare ground: one mesh
             return pose(trees, rig, wind, time)
-        return self._swayed(still, trees, rig, skirts, wind, time, moments)
+        return self._swayed(still, trees, rig, skirts, held, wind, time, moments)
 
     def _rigged(self):
         """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
         mesh that the rig follows (the unique trees, or the prototypes, side by side) and its
-        rig, and each tree prototype's skirt (wind.skirt; None for a single mesh)."""
+        rig, each tree prototype's skirt (wind.skirt; None for a single mesh), and on a
+        terrain how far each instance of a tree may lean short of the ground round it
+        (wind.ground_leans; None on flat ground)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
-            return still, still, self._rig(still), None
+            return still, still, self._rig(still), None, None
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
@@ -432,7 +435,17 @@ class Forest:
         leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
             0 if self.instanced else self.n_trees:])
         skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
-        return still, trees, rig, skirts
+        if self.terrain is None:
+            return still, trees, rig, skirts, None
+        tree = np.flatnonzero(still.prototype_ids < n_protos)[0 if self.instanced else self.n_trees:]
+        proto = still.prototype_ids[tree]
+        held = np.empty(len(tree))
+        for p in leaning:       # a prototype's instances at once
+            mine = proto == p
+            points = low_points(still.prototypes[p], rig.base[p])
+            held[mine] = ground_leans(points, still.transforms[tree[mine]], rig.base[p],
+                                      self._ground_under)
+        return still, trees, rig, skirts, held
 
     def _rig(self, trees):
         """The rig of the trees' mesh; unique trees on a terrain held back off its ground.
@@ -442,7 +455,17 @@ class Forest:
             return rig
         return dataclasses.replace(rig, ground=ground_reach(trees, rig, self.terrain.height))
 
-    def _swayed(self, still, trees, rig, skirts, wind: Wind, time: float, moments: int):
+    def _ground_under(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The land's height and slope (degrees) under points (x, z), within its bounds or
+        past them."""
+        (x0, z0), (x1, z1) = self.land.bounds
+        inside = (x >= x0) & (x <= x1) & (z >= z0) & (z <= z1)
+        height, slope = np.empty(len(x)), np.empty(len(x))
+        height[inside], slope[inside], _ = self.land.surface(x[inside], z[inside])
+        height[~inside], slope[~inside], _ = self.land.far_surface(x[~inside], z[~inside])
+        return height, slope
+
+    def _swayed(self, still, trees, rig, skirts, held, wind: Wind, time: float, moments: int):
         """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:
         its structure (prototypes, their triangle counts, the instances' order and prototypes)
         the same at every time.
@@ -478,10 +501,12 @@ class Forest:
             taken, which = np.unique(new_ids[leaning], return_inverse=True)
             owner = proto[np.unique(which, return_index=True)[1]]      # each one's still tree
             clear = np.array([clearance(prototypes[t].triangles.reshape(-1, 3)[skirts[p]], rig.base[p])
-                              for t, p in zip(taken, owner)])
+                              for t, p in zip(taken, owner)])[which]
+            if held is not None:        # and short of the ground round it
+                clear = np.minimum(clear, held)
             keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
-                                                 clear[which], keys, rig.gusts, wind, time)
+                                                 clear, keys, rig.gusts, wind, time)
         plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
         cover, first, count = self._cover_moments(still.prototypes[n_protos:n_protos + n_cover],
                                                   wind, time, moments)

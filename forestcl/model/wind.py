@@ -106,6 +106,9 @@ CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
 # r (TRUNK_LEAN LEAN_REACH h + BRANCH_SWING SWING_REACH) d, less than the oscillators' peaks
 # summed, which seldom meet.
 LEAN_REACH, SWING_REACH = 1.35, 2.5
+# An instance on a terrain leans short of the ground round it too (ground_leans): tried at
+# the LOW_POINTS vertices seen lowest from its foot in each of LOW_SECTORS directions.
+LOW_SECTORS, LOW_POINTS = 16, 16
 # The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
 # slower, their tips moving COVER_REACH at most (pose_cards).
 COVER_HZ, COVER_REACH = 1.2, 0.1
@@ -484,12 +487,12 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
 def ground_reach(mesh, rig: Rig, height) -> np.ndarray:
     """float64 (N,): for each of `rig`'s trees in their still `mesh`, the most its sway may
     answer the wind (response(strength, REF_SPEED, 2), in [0, 1)) before a vertex of it
-    (a corner of each triangle) could reach the ground under it, `height(x, z)`: what is
+    could reach the ground under it, `height(x, z)`: what is
     already in the ground (the foot) aside, and a leaf's flutter (LEAF_REACH) to spare; 1 where
     nothing comes near."""
     ranges = mesh.object_ranges()[:len(rig.base) + 1]
-    tree = np.repeat(np.arange(len(rig.base)), np.diff(ranges))
-    v = mesh.triangles[ranges[0]:ranges[-1], 0].astype(np.float64)
+    tree = np.repeat(np.arange(len(rig.base)), 3 * np.diff(ranges))
+    v = mesh.triangles[ranges[0]:ranges[-1]].reshape(-1, 3).astype(np.float64)
     foot = rig.base[tree]
     rise = v[:, 1] - foot[:, 1]
     gap = v[:, 1] - height(v[:, 0], v[:, 2]) - LEAF_REACH
@@ -663,6 +666,44 @@ def clearance(vertices: np.ndarray, base: np.ndarray) -> float:
     shallowest one stands above it, seen from the foot. Turned and scaled, a tree keeps it."""
     v = vertices.astype(np.float64) - base
     return float(min(SKIRT, np.arctan2(v[:, 1], np.hypot(v[:, 0], v[:, 2])).min(initial=SKIRT)))
+
+
+def low_points(mesh, base: np.ndarray) -> np.ndarray:
+    """float64 (K, 3): the vertices of a tree (a Mesh whose foot is at `base`) that first near
+    the ground round it as it leans as a whole, on flat ground or a slope: in each of
+    LOW_SECTORS directions round the foot, the LOW_POINTS seen lowest from it and the
+    LOW_POINTS farthest out, FOOT_HEIGHT or more over it."""
+    v = mesh.triangles.reshape(-1, 3).astype(np.float64)
+    d = v - base
+    keep = d[:, 1] > FOOT_HEIGHT
+    v, d = v[keep], d[keep]
+    out = np.hypot(d[:, 0], d[:, 2])
+    sector = ((np.arctan2(d[:, 2], d[:, 0]) / (2.0 * np.pi) + 0.5) * LOW_SECTORS).astype(np.intp) % LOW_SECTORS
+    chosen = np.zeros(len(v), bool)
+    for key in (np.arctan2(d[:, 1], out), -out):
+        order = np.lexsort((key, sector))        # by sector, then by the key
+        ranked = sector[order]
+        chosen[order[np.arange(len(order)) - np.searchsorted(ranked, ranked) < LOW_POINTS]] = True
+    return v[chosen]
+
+
+def ground_leans(points: np.ndarray, transforms: np.ndarray, base: np.ndarray, ground) -> np.ndarray:
+    """float64 (N,): how far each instance (transforms (N, 3, 4) of a prototype whose foot is
+    at `base` (3,) and whose low_points are `points` (K, 3)) may lean as a whole, turned
+    about its foot, before one of those points could reach the ground under it,
+    `ground(x, z)` -> (heights, slopes in degrees): a turn of t drops a point r from the foot
+    across about t r, and moves it t y over the slope (y its height over the foot). At most
+    SKIRT; points already in it aside."""
+    m = transforms.astype(np.float64)
+    n = len(m)
+    world = (m[:, :, :3].reshape(3 * n, 3) @ points.T).reshape(n, 3, -1).transpose(0, 2, 1) + m[:, None, :, 3]
+    foot = m[:, :, :3] @ base + m[:, :, 3]
+    height, slope = ground(world[..., 0].ravel(), world[..., 2].ravel())
+    gap = world[..., 1] - height.reshape(world.shape[:2])
+    d = world - foot[:, None]
+    reach = np.hypot(d[..., 0], d[..., 2]) + np.tan(np.radians(slope)).reshape(gap.shape) * np.abs(d[..., 1])
+    lean = np.where(gap > 0.0, gap / np.maximum(reach, 1e-12), SKIRT)
+    return np.minimum(SKIRT, lean.min(axis=1, initial=SKIRT))
 
 
 def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
