@@ -252,6 +252,10 @@ def test_instances_lean_each_about_its_foot_and_share_posed_moments(renderer, in
         later = forest.to_mesh(wind=wind, time=2.5)
         assert structure(later) == structure(posed)
         assert not np.array_equal(later.transforms, posed.transforms)
+        # A frame at 24 fps on, every vertex (its moment's swing and its lean) moves a little.
+        step = np.abs(forest.to_mesh(wind=wind, time=2.0 + 1.0 / FPS).flatten().triangles
+                      - posed.flatten().triangles).max()
+        assert 0.0 < step < min((1.0 + wind.gusts) * wind.speed / FPS, 1.0)
         # A lean is a turn about the foot: the foot stays, bit for bit, and the transform's
         # linear part keeps its lengths and angles.
         assert posed.transforms[:, :, 3].tobytes() == still.transforms[:, :, 3].tobytes()
