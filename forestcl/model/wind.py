@@ -27,6 +27,12 @@ pace times tau: a gust quickens the whole tree smoothly (d tau / dt stays in [1 
 1 + CLOCK_GUST]) and no phase ever jumps, as SpeedTree's dt x frequency integration promises,
 and amplitudes follow the gust's strength, itself smooth over time.
 
+Instanced trees (a forest's prototypes, the surround's trees) lean as wholes instead, each
+its transform turned about its foot by the main bending's turn in the gusts where it stands
+(instance_leans), short of dipping its skirt into the plane of its foot (skirt, clearance);
+their prototypes are posed without the main bending at a few moments that the instances
+share. The ground cover's grass and ferns flutter at their feet (pose_cards).
+
 The rig (Rig, Leaves, Bark) is what posing needs beside the still mesh, which stays as it is:
 the bones, and where each leaf card and each ring's vertex lies in the mesh.
 
@@ -46,8 +52,8 @@ import numpy as np
 
 from ..geometry import mesh as meshing
 from ..geometry.tube import band_corners
-from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, branch_keys, hash_uniform,
-                       mix64, tree_keys)
+from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, SALT_WIND_MOMENTS, branch_keys,
+                       hash_uniform, mix64, tree_keys)
 from ..params import check_real
 from .stand import FLARE_RINGS
 from .tree import ROOT_AREA
@@ -81,9 +87,31 @@ LEAF_HZ = 3.5
 # the clocks' pace 1 + CLOCK_GUST g.
 GUST_WAVES, GUST_LENGTH, GUST_SPREAD = 8, (20.0, 90.0), 50.0
 CLOCK_GUST = 0.5
-# An instanced forest poses VARIANTS variants of each prototype (variant_winds): an
-# instance's lean is then at most 180 / VARIANTS degrees off the wind's.
-VARIANTS, VARIANT_SHIFT = 6, 1.37
+# An instanced forest poses MOMENTS variants of each prototype without the main bending
+# (pose with lean False), MOMENT_SHIFT seconds apart, MAX_MOMENTS at most; each instance takes
+# one by its key and leans as a whole about its foot in the gusts where it stands
+# (instance_leans). Each moment costs the prototypes' triangles to pose (and to trace).
+MOMENTS, MOMENT_SHIFT, MAX_MOMENTS = 2, 1.37, 6
+# A tree leaned as a whole by this share of the bend's turn at its top moves its top as far
+# as the bend does (a turn growing with height, lean * h / H, moves the top lean * H / 2).
+RIGID_SHARE = 0.5
+# An instance's lean stays within CLEARANCE_SHARE of what would dip a vertex FOOT_HEIGHT or
+# more over its foot under the plane of its foot (clearance), saturating smoothly towards it
+# so that a tree held back still sways. Only vertices seen from the foot less than SKIRT
+# radians above its plane can limit a lean (a tree's skirt: skirt).
+CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
+# On a terrain, a tree's whole sway is held back where it would take a branch into the ground
+# it swings towards (ground_reach): at the sway's response r (response(s, REF_SPEED, 2)), a
+# vertex at a share h of its tree's height and d from its foot moves about
+# r (TRUNK_LEAN LEAN_REACH h + BRANCH_SWING SWING_REACH) d, less than the oscillators' peaks
+# summed, which seldom meet.
+LEAN_REACH, SWING_REACH = 1.35, 2.5
+# An instance on a terrain leans short of the ground round it too (ground_leans): tried at
+# the LOW_POINTS vertices seen lowest from its foot in each of LOW_SECTORS directions.
+LOW_SECTORS, LOW_POINTS = 16, 16
+# The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
+# slower, their tips moving COVER_REACH at most (pose_cards).
+COVER_HZ, COVER_REACH = 1.2, 0.1
 POSE_BATCH = 1 << 16    # triangles posed per step, about: the temporaries stay in the caches
 
 
@@ -238,9 +266,30 @@ class Bark:
 
 
 @dataclass(frozen=True)
+class Swings:
+    """Each bone's detail bending, what of it neither wind nor time changes (Rig.swings):
+
+    compliance  float64 (B,)    its flex beyond its parent's (0 for a root): how far it swings
+    rise        float64 (B,)    its joint's lift beyond its parent's: its share of the main bend
+    pace        float64 (B,)    its pace in Hz by its reach (never below its tree's, in bone_poses)
+    flap        float64 (B, 3)  the axis it flaps up and down about, across it and the vertical
+    upright     intp            the bones along the vertical, which flap about the push instead
+    side        float64 (B, 3)  the axis it swings across about, at its key's turn round it
+    """
+
+    compliance: np.ndarray
+    rise: np.ndarray
+    pace: np.ndarray
+    flap: np.ndarray
+    upright: np.ndarray
+    side: np.ndarray
+
+
+@dataclass(frozen=True)
 class Rig:
-    """What posing a still mesh of unique trees needs, beside it: its branches as bones and,
-    for each leaf card and each band of bark, where it lies in the mesh and which bones move it.
+    """What posing a still mesh of trees (unique ones, or prototypes side by side) needs,
+    beside it: its branches as bones and, for each leaf card and each band of bark, where it
+    lies in the mesh and which bones move it.
 
     joint      float64 (B, 3)  a bone's joint: its branch's start, as meshed
     parent     intp    (B,)    the parent bone, -1 for a tree's root
@@ -255,6 +304,8 @@ class Rig:
     leaves     list of Leaves, a species' each
     bark       list of Bark, a species' each
     gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
+    ground     float64 (N,) or None     on a terrain, the most each tree's sway may answer
+                                        the wind (ground_reach); None on flat ground
     """
 
     joint: np.ndarray
@@ -272,6 +323,21 @@ class Rig:
     leaves: list
     bark: list
     gusts: np.ndarray
+    ground: np.ndarray | None = None
+
+    @functools.cached_property
+    def swings(self) -> "Swings":
+        """What the detail bending needs that neither wind nor time changes."""
+        parent = np.maximum(self.parent, 0)
+        rooted = self.parent >= 0
+        flap, ok = meshing.unit_rows(np.cross(self.direction, [0.0, 1.0, 0.0]))
+        u, v = meshing.orthonormal_basis(self.direction)
+        turn = 2.0 * np.pi * self.draws[:, 2]
+        return Swings(compliance=np.where(rooted, np.maximum(self.flex - self.flex[parent], 0.0), 0.0),
+                      rise=np.where(rooted, self.lift - self.lift[parent], 0.0),
+                      pace=BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(self.reach, 1e-3)),
+                      flap=flap, upright=np.flatnonzero(~ok),
+                      side=np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v)
 
     @classmethod
     def of(cls, stands, mesh, seed: int) -> "Rig":
@@ -329,27 +395,30 @@ class Rig:
                    leaves=leaves, bark=bands, gusts=u,
                    **joined)
 
-    def wave_vectors(self, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
-        """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and
-        phases (K,)."""
-        length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** self.gusts[:, 0]
-        turn = np.radians(GUST_SPREAD) * (2.0 * self.gusts[:, 1] - 1.0)
-        d = wind.downwind()
-        c, s = np.cos(turn), np.sin(turn)
-        heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
-        return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * self.gusts[:, 2]
+
+def wave_vectors(waves: np.ndarray, wind: Wind) -> tuple[np.ndarray, np.ndarray]:
+    """The gust waves' wave vectors (K, 3), headed within GUST_SPREAD of downwind, and phases
+    (K,), from their uniforms (K, 3): length, heading, phase (Rig.gusts)."""
+    length = GUST_LENGTH[0] * (GUST_LENGTH[1] / GUST_LENGTH[0]) ** waves[:, 0]
+    turn = np.radians(GUST_SPREAD) * (2.0 * waves[:, 1] - 1.0)
+    d = wind.downwind()
+    c, s = np.cos(turn), np.sin(turn)
+    heading = np.column_stack((c * d[0] - s * d[2], np.zeros_like(c), s * d[0] + c * d[2]))
+    return (2.0 * np.pi / length)[:, None] * heading, 2.0 * np.pi * waves[:, 2]
 
 
-def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarray]:
-    """At each tree's base at `time`: the wind's strength (m/s) and the tree's clock tau.
+def gust_field(waves: np.ndarray, base: np.ndarray, wind: Wind,
+               time: float) -> tuple[np.ndarray, np.ndarray]:
+    """At each tree's `base` (N, 3) at `time`: the wind's strength (m/s) and the tree's clock
+    tau, in the gust waves of uniforms `waves` (Rig.gusts).
 
     The gust field g(x, t) = mean over the waves of sin(k.x - w t + phase), in [-1, 1], with
     w = speed * (k . downwind): the waves ride the wind. Its integral over time from 0 has the
     closed form t sin(a - w t / 2) sinc(w t / 2) per wave, a = k.x + phase, which holds at
     w = 0 too."""
-    k, phase = rig.wave_vectors(wind)
+    k, phase = wave_vectors(waves, wind)
     omega = wind.speed * (k @ wind.downwind())
-    a = rig.base @ k.T + phase
+    a = base @ k.T + phase
     g = np.mean(np.sin(a - omega * time), axis=1)
     integral = np.mean(time * np.sin(a - 0.5 * omega * time) * np.sinc(omega * time / (2.0 * np.pi)),
                        axis=1)
@@ -357,122 +426,204 @@ def gust_field(rig: Rig, wind: Wind, time: float) -> tuple[np.ndarray, np.ndarra
     return strength, time + CLOCK_GUST * wind.gusts * integral
 
 
-def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray):
-    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t."""
+def tree_turns(wind: Wind, strength: np.ndarray, clock: np.ndarray, height: np.ndarray,
+               draws: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Main bending: each tree's turn at its top, a rotation vector (N, 3) (its lean downwind
+    and its sway about it, along the wind and across), and its pace (N,) in Hz; for trees
+    `height` tall whose oscillators' uniforms are `draws` (N, 3): phase, pace, the phase across."""
     d = wind.downwind()
-    up = np.array([0.0, 1.0, 0.0])
-    across_wind = np.cross(up, d)   # turning about it tilts the vertical towards downwind
-    td = rig.tree_draws
-    # Main bending: each tree's lean, a rotation vector, its sway along and across the wind.
-    tree_hz = TREE_HZ * np.sqrt(TREE_HEIGHT / rig.height) * (0.85 + 0.3 * td[:, 1])
-    tree_phase = 2.0 * np.pi * (tree_hz * clock + td[:, 0])
+    across_wind = np.cross([0.0, 1.0, 0.0], d)   # turning about it tilts the vertical downwind
+    hz = TREE_HZ * np.sqrt(TREE_HEIGHT / height) * (0.85 + 0.3 * draws[:, 1])
+    phase = 2.0 * np.pi * (hz * clock + draws[:, 0])
     lean = TRUNK_LEAN * response(strength, REF_SPEED, 2.0)
-    along = lean * (1.0 + TRUNK_SWAY * osc(tree_phase))
-    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * tree_phase + 2.0 * np.pi * td[:, 2])
-    tree_turn = along[:, None] * across_wind + across[:, None] * d
+    along = lean * (1.0 + TRUNK_SWAY * osc(phase))
+    across = lean * TRUNK_SWAY * wind.turbulence * osc(0.87 * phase + 2.0 * np.pi * draws[:, 2])
+    return along[:, None] * across_wind + across[:, None] * d, hz
+
+
+def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, lean: bool = True):
+    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t. With
+    `lean` False, the detail bending alone and about no mean: no main bending and no steady
+    push downwind, for a prototype whose instances lean each to its own wind (instance_leans)."""
+    d = wind.downwind()
+    tree_turn, tree_hz = tree_turns(wind, strength, clock, rig.height, rig.tree_draws)
 
     # Detail bending: about the joint, downwind, up and down, and across.
-    t, dr = rig.tree, rig.draws
-    parent = np.maximum(rig.parent, 0)
-    compliance = np.where(rig.parent >= 0, np.maximum(rig.flex - rig.flex[parent], 0.0), 0.0)
-    swing = BRANCH_SWING * compliance * response(strength[t], REF_SPEED, 2.0)
-    hz = np.maximum(BRANCH_HZ * np.sqrt(BRANCH_REACH / np.maximum(rig.reach, 1e-3)), tree_hz[t])
+    t, dr, fixed = rig.tree, rig.draws, rig.swings
+    swing = BRANCH_SWING * fixed.compliance * response(strength[t], REF_SPEED, 2.0)
+    hz = np.maximum(fixed.pace, tree_hz[t])
     phase = 2.0 * np.pi * (hz * (0.8 + 0.4 * dr[:, 1]) * clock[t] + dr[:, 0])
     push, _ = meshing.unit_rows(np.cross(rig.direction, d))
-    flap, ok = meshing.unit_rows(np.cross(rig.direction, up))
-    flap[~ok] = push[~ok]
-    u, v = meshing.orthonormal_basis(rig.direction)
-    turn = 2.0 * np.pi * dr[:, 2]
-    side = np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v
-    detail = swing[:, None] * (BRANCH_PUSH * (1.0 + 0.5 * osc(phase))[:, None] * push
+    flap = fixed.flap.copy()
+    flap[fixed.upright] = push[fixed.upright]
+    steady = 1.0 if lean else 0.0
+    detail = swing[:, None] * (BRANCH_PUSH * (steady + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
-                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * side)
-    rise = np.where(rig.parent >= 0, rig.lift - rig.lift[parent], 0.0)
-    omega = tree_turn[t] * rise[:, None] + detail
+                               + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * fixed.side)
+    omega = detail
+    if lean:
+        omega = omega + tree_turn[t] * fixed.rise[:, None]
+    if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
+        answer = response(strength, REF_SPEED, 2.0)
+        omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
     local = rotations(omega)
 
     # Down the levels: a bone turns about its joint, which its parent carries.
+    # (Rows moved as opaque items: items.)
     turned = np.empty_like(local)
     joint = np.empty_like(rig.joint)
+    turns, joints, locals_, still = items(turned), items(joint), items(local), items(rig.joint)
     roots = rig.levels[0]
-    turned[roots], joint[roots] = local[roots], rig.joint[roots]
+    turns[roots], joints[roots] = locals_[roots], still[roots]
     for rows in rig.levels[1:]:
         p = rig.parent[rows]
-        turned[rows] = times(turned[p], local[rows])
-        joint[rows] = joint[p] + times(turned[p], rig.joint[rows] - rig.joint[p])
+        above = turns[p].view(np.float64).reshape(-1, 3, 3)
+        turns[rows] = items(times(above, locals_[rows].view(np.float64).reshape(-1, 3, 3)))
+        here = still[rows].view(np.float64).reshape(-1, 3) - still[p].view(np.float64).reshape(-1, 3)
+        joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3) + times(above, here))
     return turned, joint - times(turned, rig.joint)
 
 
-def pose(mesh, rig: Rig, wind: Wind, time: float):
+def ground_reach(mesh, rig: Rig, height) -> np.ndarray:
+    """float64 (N,): for each of `rig`'s trees in their still `mesh`, the most its sway may
+    answer the wind (response(strength, REF_SPEED, 2), in [0, 1)) before a vertex of it
+    could reach the ground under it, `height(x, z)`: what is
+    already in the ground (the foot) aside, and a leaf's flutter (LEAF_REACH) to spare; 1 where
+    nothing comes near."""
+    ranges = mesh.object_ranges()[:len(rig.base) + 1]
+    tree = np.repeat(np.arange(len(rig.base)), 3 * np.diff(ranges))
+    v = mesh.triangles[ranges[0]:ranges[-1]].reshape(-1, 3).astype(np.float64)
+    foot = rig.base[tree]
+    rise = v[:, 1] - foot[:, 1]
+    gap = v[:, 1] - height(v[:, 0], v[:, 2]) - LEAF_REACH
+    share = np.clip(rise / rig.height[tree], 0.0, 1.0)
+    moves = (TRUNK_LEAN * LEAN_REACH * share + BRANCH_SWING * SWING_REACH) * np.linalg.norm(v - foot, axis=1)
+    near = (gap > 0.0) & (rise > FOOT_HEIGHT)
+    most = np.ones(len(rig.base))
+    np.minimum.at(most, tree[near], gap[near] / np.maximum(moves[near], 1e-12))
+    return most
+
+
+def card_frames(first: np.ndarray):
+    """Leaf cards' frames from each one's first triangle (n, 3, 3) (stalk left, stalk right,
+    tip right, as leaf_cards lays them out), as columns (3, n): the stalk (the midpoint of the
+    first edge), the unit axes along the blade and across it and the face's normal; and the
+    blade's length (n,) and half its width (n,). In columns, a component at a time: numpy
+    runs long rows several times faster than rows of 3."""
+    corners = np.ascontiguousarray(first.transpose(1, 2, 0))     # (corner, component, n)
+    stalk = 0.5 * (corners[0] + corners[1])
+    half_width, blade = 0.5 * (corners[1] - corners[0]), corners[2] - corners[1]
+    length, width = _norms(blade), _norms(half_width)
+    along, across = blade / length, half_width / width
+    return stalk, along, across, meshing.cross_columns(across, along), length, width
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """The lengths of the columns of v (3, n)."""
+    return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def flutter(along, across, face, amplitude, turns, draw):
+    """Cards' axes along and across, columns (3, n), after a flap about the axis across and a
+    twist about the blade, at their stalks: `amplitude` radians (n,) at phase `turns` (float64
+    turns, n), the flap's phase shifted by the card's own uniform `draw` (n,)."""
+    # The phase's whole turns dropped in float64: float32 then keeps it exact enough at any
+    # time, and its sines cost half.
+    phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+    twist = amplitude * np.sin(phase)
+    flap = 0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draw)
+    cos_flap, sin_flap = np.cos(flap), np.sin(flap)
+    along_f = cos_flap * along + sin_flap * face
+    face_f = cos_flap * face - sin_flap * along
+    return along_f, np.cos(twist) * across + np.sin(twist) * face_f
+
+
+def turn_columns(turn: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotations `turn` (3, 3, n) (entry by entry, each a row of the n) times columns v (3, n)."""
+    return turn[:, 0] * v[0] + turn[:, 1] * v[1] + turn[:, 2] * v[2]
+
+
+def lay_cards(stalk, along, across, length, width):
+    """Cards laid out again from their stalks and unit axes, columns (3, n), lengths and half
+    widths (n,), as leaf_cards lays them out: float32 (n, 2, 3, 3) and their normal codes
+    (n, 2, 3)."""
+    tip = stalk + length * along
+    wide = width * across
+    corners = {(-1, -1): stalk - wide, (1, -1): stalk + wide, (-1, 1): tip - wide, (1, 1): tip + wide}
+    card = np.empty((2, 3, 3, len(length)), np.float32)
+    for t in range(2):
+        for c in range(3):
+            card[t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+    # Laid out as columns, then turned into rows in one copy: faster than writing rows of 3.
+    return (np.ascontiguousarray(card.reshape(18, -1).T).reshape(-1, 2, 3, 3),
+            meshing.card_codes(along, across))
+
+
+def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
     """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
     `wind` at `time` seconds: the same triangles in the same order, moved (what follows the
     trees, the ground, stays), the leaves' shading normals turned with them; the bark keeps
-    its still normals (its turns are a few degrees)."""
-    strength, clock = gust_field(rig, wind, time)
-    turned, offset = bone_poses(rig, wind, strength, clock)
+    its still normals (its turns are a few degrees). With `lean` False (bone_poses), posed
+    without the main bending, in the wind's mean strength on the plain clock: a prototype's
+    variant, whose instances lean and feel the gusts each where it stands (instance_leans)."""
+    if lean:
+        strength, clock = gust_field(rig.gusts, rig.base, wind, time)
+    else:
+        strength, clock = np.full(len(rig.base), wind.speed), np.full(len(rig.base), time)
+    turned, offset = bone_poses(rig, wind, strength, clock, lean)
     turned, offset = turned.astype(np.float32), offset.astype(np.float32)
+    # The leaves take them in columns, entry by entry (turn_columns).
+    bone_turns = np.ascontiguousarray(turned.reshape(-1, 9).T)
+    bone_offsets = np.ascontiguousarray(offset.T)
+    turned_items, offset_items = items(turned), items(offset)
     still = mesh.triangles
     triangles = meshing.aligned_empty(still.shape, np.float32)
     normals = mesh.normals.copy()
+    still_rows, triangle_rows, normal_rows = items(still), items(triangles), items(normals)
+    still_vertices = items(still.reshape(-1, 3))
     ranges = mesh.object_ranges()
     ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
     triangles[ground] = still[ground]
     # Flutter's amplitude and pace are the tree's.
-    flutter = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
+    flutter_share = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
 
     def leaves(group: Leaves, at: slice):
-        """Each card flaps about its axis across and twists about its blade's, at its stalk
-        (the midpoint of its first triangle's first edge), then moves with its twig; it is
-        laid out again from its stalk and axes, as leaf_cards lays it out. Card by card:
+        """Each card flaps and twists at its stalk, then moves with its twig. Card by card:
         numpy runs rows of twigs by cards slower."""
         rows = group.cards(at).ravel()
         bone = np.repeat(group.bone[at], group.draws.shape[1])
         draws = group.draws[at].reshape(-1, 2)
-        first = still[rows]           # stalk left, stalk right, tip right
-        stalk = 0.5 * (first[:, 0] + first[:, 1])
-        half_width, blade = 0.5 * (first[:, 1] - first[:, 0]), first[:, 2] - first[:, 1]
-        length = np.linalg.norm(blade, axis=1)
-        width = np.linalg.norm(half_width, axis=1)[:, None]
-        along, across = blade / length[:, None], half_width / width
-        face = meshing.cross_rows(across, along)
+        stalk, along, across, face, length, width = card_frames(
+            still_rows[rows].view(np.float32).reshape(-1, 3, 3))
         tree = rig.tree[bone]
-        amplitude = flutter[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
-        # The phase in turns, its whole turns dropped in float64: float32 then keeps it exact
-        # enough at any time, and its sines cost half.
+        amplitude = flutter_share[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
         turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
-        phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
-        twist = (amplitude * np.sin(phase))[:, None]
-        flap = (0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draws[:, 0]))[:, None]
-        along_f = np.cos(flap) * along + np.sin(flap) * face
-        face_f = np.cos(flap) * face - np.sin(flap) * along
-        across_f = np.cos(twist) * across + np.sin(twist) * face_f
-        turn = turned[bone]
-        along_p, across_p = times(turn, along_f), times(turn, across_f)
-        stalk_p = times(turn, stalk) + offset[bone]
-        tip = stalk_p + length[:, None] * along_p
-        wide = width * across_p
-        corners = {(-1, -1): stalk_p - wide, (1, -1): stalk_p + wide, (-1, 1): tip - wide,
-                   (1, 1): tip + wide}
-        card = np.empty((len(rows), 2, 3, 3), np.float32)
-        for t in range(2):
-            for c in range(3):
-                card[:, t, c] = corners[tuple(int(x) for x in meshing.CARD_CORNERS[t, c])]
+        along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
+        turn = bone_turns[:, bone].reshape(3, 3, -1)
+        along, across = turn_columns(turn, along), turn_columns(turn, across)
+        stalk = turn_columns(turn, stalk) + bone_offsets[:, bone]
+        card, codes = lay_cards(stalk, along, across, length, width)
         span = rows[:, None] + np.arange(2)
-        triangles[span] = card
-        normals[span] = meshing.card_codes(along_p.T, across_p.T)
+        triangle_rows[span] = items(card.reshape(-1, 3, 3)).reshape(span.shape)
+        normal_rows[span] = items(codes.reshape(-1, 3)).reshape(span.shape)
+
 
     # Bark: each ring's vertices move with its bone, then the bands take theirs.
     rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
 
     def ring_vertices(bark: Bark, out: np.ndarray, at: slice):
-        vertices = still.reshape(-1, 3)[bark.corner.reshape(-1, bark.segments)[at]]
-        out.reshape(-1, bark.segments, 3)[at] = move(vertices, turned[bark.bone[at]],
-                                                     offset[bark.bone[at]])
+        corner = bark.corner.reshape(-1, bark.segments)[at]
+        vertices = still_vertices[corner].view(np.float32).reshape(corner.shape + (3,))
+        bone = bark.bone[at]
+        out.reshape(-1, bark.segments, 3)[at] = move(
+            vertices, turned_items[bone].view(np.float32).reshape(-1, 3, 3),
+            offset_items[bone].view(np.float32).reshape(-1, 3))
 
     def bands(bark: Bark, vertices: np.ndarray, at: slice):
         corners = band_corners(bark.parity[at], bark.lo[at], bark.hi[at], bark.segments)
         rows = bark.first[at, None] + np.arange(2 * bark.segments)
-        triangles[rows] = vertices[corners].reshape(rows.shape + (3, 3))
+        corner = items(vertices)[corners].reshape(-1, 3)        # a triangle's three a row
+        triangle_rows[rows] = corner.view(triangle_rows.dtype).reshape(rows.shape)
 
     # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
     # the GIL in its loops); each writes rows of its own.
@@ -490,24 +641,123 @@ def pose(mesh, rig: Rig, wind: Wind, time: float):
     return dataclasses.replace(mesh, triangles=triangles, normals=normals, spheres=spheres)
 
 
-def variant_winds(wind: Wind, time: float) -> list[tuple[Wind, float]]:
-    """The winds and moments that an instanced forest's VARIANTS of each prototype are posed
-    in: `wind` from 0, 360 / VARIANTS, ... degrees of the compass in the prototype's own
-    space, each VARIANT_SHIFT seconds further on, so that instances of one prototype turned
-    differently sway out of step."""
-    return [(dataclasses.replace(wind, direction=360.0 * k / VARIANTS), time + VARIANT_SHIFT * k)
-            for k in range(VARIANTS)]
+def moment_of(keys: np.ndarray, path: int, count) -> np.ndarray:
+    """intp (N,): the posed moment (of `count`, one or one per instance) each instance of keys
+    (N,) takes, the same at every time; `path` keeps one kind of instance's draws apart from
+    another's."""
+    path = np.full(len(keys), path, np.uint64)
+    u = hash_uniform(branch_keys(keys, path, salt=SALT_WIND_MOMENTS), 1)[:, 0]
+    return np.minimum((u * count).astype(np.intp), count - 1)
 
 
-def instance_variants(transforms: np.ndarray, wind: Wind) -> np.ndarray:
-    """intp (N,): the variant (variant_winds) each instance takes: the one posed for the wind
-    nearest to `wind` as it comes to the instance in its own space, turned with it about the
-    vertical (transforms (N, 3, 4), yaw_scale_transforms' turn and scale)."""
-    yaw = np.arctan2(transforms[:, 0, 2], transforms[:, 0, 0])
-    # Turned by yaw (x towards -z), an instance's own space meets the wind from yaw further
-    # round the compass (which turns from -z towards +x).
-    own = (wind.direction + np.degrees(yaw)) % 360.0
-    return np.rint(own / (360.0 / VARIANTS)).astype(np.intp) % VARIANTS
+def skirt(mesh, base: np.ndarray) -> np.ndarray:
+    """intp: the vertices (of mesh.triangles' corners) of a tree standing at `base` that may
+    limit its lean as a whole (clearance): FOOT_HEIGHT or more over its foot and seen from it
+    less than SKIRT above the plane of its foot. A tree's posed moments keep them near: their
+    detail bending turns each branch a fraction of SKIRT."""
+    v = mesh.triangles.reshape(-1, 3).astype(np.float64) - base
+    return np.flatnonzero((v[:, 1] > FOOT_HEIGHT)
+                          & (np.arctan2(v[:, 1], np.hypot(v[:, 0], v[:, 2])) < SKIRT))
+
+
+def clearance(vertices: np.ndarray, base: np.ndarray) -> float:
+    """Radians, at most SKIRT: how far a tree whose foot is at `base` may lean as a whole before
+    one of `vertices` (its skirt's, (K, 3), as posed) dips under the plane of its foot: the
+    shallowest one stands above it, seen from the foot. Turned and scaled, a tree keeps it."""
+    v = vertices.astype(np.float64) - base
+    return float(min(SKIRT, np.arctan2(v[:, 1], np.hypot(v[:, 0], v[:, 2])).min(initial=SKIRT)))
+
+
+def low_points(mesh, base: np.ndarray) -> np.ndarray:
+    """float64 (K, 3): the vertices of a tree (a Mesh whose foot is at `base`) that first near
+    the ground round it as it leans as a whole, on flat ground or a slope: in each of
+    LOW_SECTORS directions round the foot, the LOW_POINTS seen lowest from it and the
+    LOW_POINTS farthest out, FOOT_HEIGHT or more over it."""
+    v = mesh.triangles.reshape(-1, 3).astype(np.float64)
+    d = v - base
+    keep = d[:, 1] > FOOT_HEIGHT
+    v, d = v[keep], d[keep]
+    out = np.hypot(d[:, 0], d[:, 2])
+    sector = ((np.arctan2(d[:, 2], d[:, 0]) / (2.0 * np.pi) + 0.5) * LOW_SECTORS).astype(np.intp) % LOW_SECTORS
+    chosen = np.zeros(len(v), bool)
+    for key in (np.arctan2(d[:, 1], out), -out):
+        order = np.lexsort((key, sector))        # by sector, then by the key
+        ranked = sector[order]
+        chosen[order[np.arange(len(order)) - np.searchsorted(ranked, ranked) < LOW_POINTS]] = True
+    return v[chosen]
+
+
+def ground_leans(points: np.ndarray, transforms: np.ndarray, base: np.ndarray, ground) -> np.ndarray:
+    """float64 (N,): how far each instance (transforms (N, 3, 4) of a prototype whose foot is
+    at `base` (3,) and whose low_points are `points` (K, 3)) may lean as a whole, turned
+    about its foot, before one of those points could reach the ground under it,
+    `ground(x, z)` -> (heights, slopes in degrees): a turn of t drops a point r from the foot
+    across about t r, and moves it t y over the slope (y its height over the foot). At most
+    SKIRT; points already in it aside."""
+    m = transforms.astype(np.float64)
+    n = len(m)
+    world = (m[:, :, :3].reshape(3 * n, 3) @ points.T).reshape(n, 3, -1).transpose(0, 2, 1) + m[:, None, :, 3]
+    foot = m[:, :, :3] @ base + m[:, :, 3]
+    height, slope = ground(world[..., 0].ravel(), world[..., 2].ravel())
+    gap = world[..., 1] - height.reshape(world.shape[:2])
+    d = world - foot[:, None]
+    reach = np.hypot(d[..., 0], d[..., 2]) + np.tan(np.radians(slope)).reshape(gap.shape) * np.abs(d[..., 1])
+    lean = np.where(gap > 0.0, gap / np.maximum(reach, 1e-12), SKIRT)
+    return np.minimum(SKIRT, lean.min(axis=1, initial=SKIRT))
+
+
+def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
+                   clearances: np.ndarray, keys: np.ndarray, waves: np.ndarray, wind: Wind,
+                   time: float) -> np.ndarray:
+    """float64 (N, 3, 4): instanced trees' transforms (N, 3, 4) with each tree leaned as a
+    whole about its foot (its prototype's `base` (N, 3), through its transform): the main
+    bending, as a turn per instance, RIGID_SHARE of the bend's at its top, in the gusts of
+    `waves` (Rig.gusts) and on the clock where it stands, with its oscillator drawn from its
+    key (N,). `height` (N,) is its prototype's; the turn stops short of `clearances` (N,)
+    (clearance) as it nears them, so that nothing above its foot dips under the plane of its
+    foot, and a tree held back still sways."""
+    m = transforms.astype(np.float64)
+    a, b = m[:, :, :3], m[:, :, 3]
+    foot = times(a, base) + b
+    strength, clock = gust_field(waves, foot, wind, time)
+    draws = hash_uniform(branch_keys(keys, np.zeros(len(keys), np.uint64), salt=SALT_WIND), 3)
+    turn, _ = tree_turns(wind, strength, clock, height * np.cbrt(np.linalg.det(a)), draws)
+    turn *= RIGID_SHARE
+    angle = np.sqrt(np.sum(turn * turn, axis=1))
+    limit = CLEARANCE_SHARE * np.maximum(clearances, 0.0)
+    turn *= (limit * np.tanh(angle / np.maximum(limit, 1e-12)) / np.maximum(angle, 1e-12))[:, None]
+    r = rotations(turn)
+    out = np.empty_like(m)
+    out[:, :, :3] = times(r, a)
+    out[:, :, 3] = times(r, b - foot) + foot
+    return out
+
+
+def pose_cards(mesh, key: int, wind: Wind, time: float):
+    """A Mesh of leaf cards alone (a plant of the ground cover) posed in `wind` at `time`: each
+    card flaps and twists at its stalk (its foot) as a leaf flutters, slower (COVER_HZ), its
+    tip moving COVER_REACH at most, in the wind's mean strength; its cards' paces and phases
+    from `key`."""
+    n = len(mesh.triangles) // 2
+    keys = branch_keys(np.full(n, key, np.uint64), np.arange(n, dtype=np.uint64), salt=SALT_WIND_LEAVES)
+    draws = hash_uniform(keys, 2, np.float32)
+    stalk, along, across, face, length, width = card_frames(mesh.triangles[0::2])
+    share = np.float32((0.5 + wind.turbulence) * response(wind.speed, LEAF_SPEED, 2.0))
+    amplitude = share * np.minimum(LEAF_FLUTTER, COVER_REACH / np.maximum(length, 1e-6))
+    turns = COVER_HZ * (0.7 + 0.6 * draws[:, 0]) * time + draws[:, 1]
+    along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
+    card, codes = lay_cards(stalk, along, across, length, width)
+    triangles = card.reshape(-1, 3, 3)
+    return dataclasses.replace(mesh, triangles=triangles, normals=codes.reshape(-1, 3),
+                               spheres=meshing.bounding_spheres(triangles, np.array([0, len(triangles)])))
+
+
+def items(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous array's rows (its first axis) as single opaque items, a view: numpy
+    gathers and scatters those several times faster than rows of a few numbers. `.view` of
+    the gathered items as the dtype gives the numbers back."""
+    a = a.reshape(len(a), -1)
+    return a.view(np.dtype((np.void, a.itemsize * a.shape[1]))).reshape(len(a))
 
 
 def _batches(count: int, per_unit: int) -> list[slice]:
