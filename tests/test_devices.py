@@ -241,7 +241,7 @@ def test_leaf_outlines_cut_the_same_rays_on_other_implementations(device):
 
 OCLGRIND_SCRIPT = textwrap.dedent("""
     import numpy as np
-    from forestcl import (Camera, Fog, Forest, Light, Renderer, Scene, SunLight, Terrain)
+    from forestcl import (Camera, Fog, Forest, Light, Renderer, Scene, SunLight, Terrain, Wind)
     from forestcl.trace.scene import AOVS
     hills = Terrain("hills", bounds=((-6, -6), (6, 6)), resolution=4, seed=1)
     forest = Forest.generate(2, terrain=hills, seed=3, iterations=25)
@@ -268,6 +268,8 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
                          **(dict(aovs=AOVS, linear=True) if look else {}))
         r.render(Scene(lone, camera=bark, width=6, height=4))
+        for mesh in (forest, inst):     # a frame in the wind: the refit's kernels
+            r.render(Scene(mesh.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])

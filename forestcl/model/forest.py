@@ -5,6 +5,7 @@ Imports params, hashing, geometry/ and the other model/ modules; nothing from tr
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from concurrent.futures import ThreadPoolExecutor
@@ -659,7 +660,7 @@ class Forest:
         usd = str(path).lower().endswith(USD_FORMATS)
         if usd:
             require_usd(Path(path).suffix.lower())      # before the meshing
-        mesh = self._planted_mesh() if wind is None else self.to_mesh(wind=wind, time=time)
+        mesh = self._planted_mesh() if wind is None else self._without_surround().to_mesh(wind=wind, time=time)
         if usd:
             names = np.array([sp.name for sp in self.mix.species])
             return write_usd(mesh, path, names[self.species_of_tree])
@@ -674,6 +675,16 @@ class Forest:
                                  n_objects=self.n_prototypes if self.instanced else self.n_trees)
         leaves = [self._material_ids(k)[1] for k in range(len(self.mix))]
         return inventory.table(self.stands, trees, leaves, self.prototype_of, self.transforms)
+
+    def _without_surround(self) -> "Forest":
+        """This forest without its surround (itself if it has none), sharing its trees: what
+        an export poses, with the same moves as in to_mesh's (the planted trees' keys come
+        first)."""
+        if self.surround is None:
+            return self
+        alone = copy.copy(self)
+        alone.surround, alone._still = None, None
+        return alone
 
     def __repr__(self) -> str:
         counts = np.bincount(self.species_of_tree, minlength=len(self.mix))
