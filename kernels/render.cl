@@ -164,7 +164,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             c += weight * shade(&a, &scene, &ray, &hit, bounce == bounces, bounce_key, footprint,
                                 &extra_rays, &surface, &albedo);
             if (record) {
-                aovs[4 * p] = (float4)(hit.t, as_float(hit.prim), as_float(hit.instance),
+                aovs[4 * p] = (float4)(hit.t, as_float(hit.prim), as_float(hit.id),
                                        as_float(a.material_ids[hit.prim]));
                 aovs[4 * p + 1] = (float4)(surface.normal, 0.0f);
                 aovs[4 * p + 2] = (float4)(surface.color, 0.0f);

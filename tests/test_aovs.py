@@ -36,7 +36,11 @@ def camera_rays(scene):
     return o.reshape(-1, 3), d.reshape(-1, 3).astype(np.float32)
 
 
-def test_depth_and_instance_are_the_camera_rays_hits(renderer, forest):
+@pytest.mark.parametrize("instanced", [False, True])
+def test_depth_and_instance_are_the_camera_rays_hits(renderer, forest, instanced):
+    if instanced:    # instances re-braided into their prototypes' trees, as a small forest's are
+        forest = forestcl.Forest.generate(6, bounds=((-8, -8), (8, 8)), seed=5, iterations=35,
+                                          prototypes=2)
     scene = forestcl.Scene(forest, width=W, height=H, spp=4)
     image, layers = renderer.render(scene, aovs=("depth", "instance", "position"))
     assert np.array_equal(image, renderer.render(scene))         # the picture is unchanged
