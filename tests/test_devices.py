@@ -261,9 +261,10 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     card_o, card_d = card_o[::97], card_d[::97]
     looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
              dict(fog=Fog(0.05, falloff=0.1), spp=2), dict(bounces=2, shading="flat")]
+    meshes = (forest.to_mesh(), inst.to_mesh())   # one object each: a look refits nothing
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
-        for mesh in (forest, inst):
+        for mesh in meshes:
             for look in looks:     # the AOVs and the linear picture too, but in the plain look
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
                          **(dict(aovs=AOVS, linear=True) if look else {}))

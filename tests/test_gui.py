@@ -121,7 +121,7 @@ def test_grow_and_draw_grows_the_forest_and_the_saved_scene_says_so(client):
 
 
 def test_a_draw_in_the_wind_poses_the_forest_at_its_moment(client, renderer):
-    still = dict(events(client, submit(client, "draw", preview=True)))["draft"]
+    still = dict(events(client, submit(client, "generate", preview=True)))["draft"]
     got = events(client, submit(client, "draw", preview=True, wind="25,90", time="2.5"))
     stages = [d["stage"] for name, d in got if name == "progress"]
     assert "pose" in stages and "growth" not in stages        # the same forest, posed
