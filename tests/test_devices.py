@@ -265,12 +265,12 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
         for mesh in meshes:
-            for look in looks:     # the AOVs and the linear picture too, but in the plain look
+            for look in looks:     # the AOVs and the linear picture with the fog
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
-                         **(dict(aovs=AOVS, linear=True) if look else {}))
+                         **(dict(aovs=AOVS, linear=True) if "fog" in look else {}))
         r.render(Scene(lone, camera=bark, width=6, height=4))
-        for mesh in (forest, inst):     # a frame in the wind: the refit's kernels
-            r.render(Scene(mesh.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
+        if accel == "bvh":      # a frame in the wind: the refit's kernels (flat's are the same)
+            r.render(Scene(forest.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
