@@ -84,9 +84,11 @@ def type_into(driver, name, text):
 
 
 def picture_stats(driver):
-    """The picture's natural size, the spread of its green values (0 for a blank) and a checksum."""
+    """The picture's natural size, the spread of its green values (0 for a blank) and a checksum;
+    None while a new picture is loading."""
     return driver.execute_script("""
         const img = document.getElementById('picture');
+        if (!img.complete || img.naturalWidth === 0) return null;     // a new picture on its way
         const c = document.createElement('canvas');
         c.width = img.naturalWidth; c.height = img.naturalHeight;
         const g = c.getContext('2d'); g.drawImage(img, 0, 0);
@@ -191,13 +193,12 @@ def test_play_draws_the_wind_moment_after_moment(url, browser):
     play.click()
     assert play.text == "pause"
     # Each draft comes as the last one is done, so the page is seldom idle: follow the pictures.
-    sources, times, sums = set(), set(), set()
+    times, sums = set(), set()
     deadline = time.monotonic() + 120
     while len(sums) < 3 and time.monotonic() < deadline:
-        picture = browser.find_element(By.ID, "picture")
-        if browser.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", picture):
-            sources.add(picture.get_attribute("src"))
-            sums.add(picture_stats(browser)[3])
+        stats = picture_stats(browser)
+        if stats is not None:
+            sums.add(stats[3])
         times.add(browser.find_element(By.ID, "time").get_attribute("value"))
         time.sleep(0.05)
     play.click()
