@@ -372,7 +372,7 @@ def scene_flags() -> argparse.ArgumentParser:
                    help=f"how much trees sway across the wind and leaves flutter, 0 to 1 "
                         f"({Wind.turbulence:g})")
     g.add_argument("--time", type=real_in(0.0, MAX_TIME), metavar="SECONDS",
-                   help="the moment in the wind (0); animate's first frame")
+                   help="the moment in the wind, animate's first frame (0)")
     return p
 
 
