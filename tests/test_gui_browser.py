@@ -160,13 +160,18 @@ def test_generate_orbit_grow_and_a_bad_value(url, browser):
     assert browser.find_element(By.ID, "error-ratio").text == ""
 
 
-def test_random_seed_and_live_draft(url, browser):
+def small_forest_page(url, browser):
+    """The page afresh, set for three trees at the tests' picture size."""
     browser.get(url)
     WebDriverWait(browser, 30).until(lambda d: d.find_elements(By.ID, "trees"))
     type_into(browser, "trees", "3")
     browser.find_element(By.CSS_SELECTOR, "#section-image summary").click()
     type_into(browser, "width", str(WIDTH))
     type_into(browser, "height", str(HEIGHT))
+
+
+def test_random_seed_and_live_draft(url, browser):
+    small_forest_page(url, browser)
     browser.find_element(By.ID, "live").click()
     seed = browser.find_element(By.ID, "seed").get_attribute("value")
     browser.find_element(By.ID, "random-seed").click()
@@ -179,12 +184,7 @@ def test_random_seed_and_live_draft(url, browser):
 
 
 def test_play_draws_the_wind_moment_after_moment(url, browser):
-    browser.get(url)
-    WebDriverWait(browser, 30).until(lambda d: d.find_elements(By.ID, "trees"))
-    type_into(browser, "trees", "3")
-    browser.find_element(By.CSS_SELECTOR, "#section-image summary").click()
-    type_into(browser, "width", str(WIDTH))
-    type_into(browser, "height", str(HEIGHT))
+    small_forest_page(url, browser)
     browser.find_element(By.CSS_SELECTOR, "#section-wind summary").click()
     play = browser.find_element(By.ID, "play")
     play.click()                                   # no wind yet: it says so and stays still
