@@ -212,18 +212,19 @@ def check_aovs(names) -> tuple[str, ...]:
     return tuple(name for name in AOVS if name in names)
 
 
-def aov_layers(hits: np.ndarray, accel: "Accel") -> dict[str, np.ndarray]:
-    """Every AOV of the render kernel's camera hits (float32 (h, w, 4, 4)): depth, float32
-    (h, w); normal, albedo and position, float32 (h, w, 3); instance and material, int32
-    (h, w)."""
+def aov_layers(hits: np.ndarray, accel: "Accel", names=AOVS) -> dict[str, np.ndarray]:
+    """The AOVs `names` of the render kernel's camera hits (float32 (h, w, 4, 4)): depth,
+    float32 (h, w); normal, albedo and position, float32 (h, w, 3); instance and material,
+    int32 (h, w). Only those asked are made: the instance's search is the dearest."""
     ids = hits[..., 0, :].view(np.int32)
-    instance, _ = accel.hit_instances(ids[..., 1].ravel(), ids[..., 2].ravel())
-    return {"depth": np.ascontiguousarray(hits[..., 0, 0]),
-            "normal": np.ascontiguousarray(hits[..., 1, :3]),
-            "albedo": np.ascontiguousarray(hits[..., 2, :3]),
-            "position": np.ascontiguousarray(hits[..., 3, :3]),
-            "instance": instance.reshape(ids.shape[:2]),
-            "material": np.ascontiguousarray(ids[..., 3])}
+    made = {"depth": lambda: np.ascontiguousarray(hits[..., 0, 0]),
+            "normal": lambda: np.ascontiguousarray(hits[..., 1, :3]),
+            "albedo": lambda: np.ascontiguousarray(hits[..., 2, :3]),
+            "position": lambda: np.ascontiguousarray(hits[..., 3, :3]),
+            "instance": lambda: accel.hit_instances(ids[..., 1].ravel(),
+                                                    ids[..., 2].ravel())[0].reshape(ids.shape[:2]),
+            "material": lambda: np.ascontiguousarray(ids[..., 3])}
+    return {name: made[name]() for name in names}
 
 
 def auto_exposure(sums: np.ndarray) -> float:
@@ -813,8 +814,7 @@ class Renderer:
             image = np.ascontiguousarray(sums[..., :3]) / np.float32(scene.spp)
         out = (image,)
         if aovs:
-            layers = aov_layers(hits, self._scene_buffers.accel)
-            out += ({name: layers[name] for name in aovs},)
+            out += (aov_layers(hits, self._scene_buffers.accel, aovs),)
         return (*out, numbers) if stats else (out if aovs else image)
 
     def _render(self, scene: Scene, progress, window, refined, keep_sums: bool, stats: bool,
