@@ -33,13 +33,15 @@ function helpDefault(help) {
   return found && found.length > 18 ? "auto" : found;
 }
 
-function numberControl(s, box) {
-  const number = el("input", {type: "number", step: "any", id: s.name, name: s.name});
+// A number box, with a slider before it where there is a range [lo, hi, step], the two kept
+// in step; `label` names the box for assistive technology where no <label> does.
+function numberBox(box, id, range, label) {
+  const number = el("input", {type: "number", step: "any", id, name: id, ...(label ? {"aria-label": label} : {})});
   let slider = null;
-  if (s.slider) {
-    const [lo, hi, step] = s.slider;
-    slider = el("input", {type: "range", min: lo, max: hi, step, id: s.name + "-slider",
-                          "aria-label": s.name + " slider"});
+  if (range) {
+    const [lo, hi, step] = range;
+    slider = el("input", {type: "range", min: lo, max: hi, step, id: id + "-slider",
+                          "aria-label": (label || id) + " slider"});
     slider.addEventListener("input", () => {
       number.value = slider.value;
       number.dispatchEvent(new Event("input", {bubbles: true}));
@@ -48,9 +50,15 @@ function numberControl(s, box) {
     box.append(slider);
   }
   box.append(number);
+  const set = (v) => { number.value = v ?? ""; if (slider && v != null && v !== "") slider.value = v; };
+  return {number, slider, set};
+}
+
+function numberControl(s, box) {
+  const {number, slider, set} = numberBox(box, s.name, s.slider);
   return {
     get: () => number.value.trim(),
-    set: (v) => { number.value = v ?? ""; if (slider && v != null && v !== "") slider.value = v; },
+    set,
     hint: (v) => {
       number.placeholder = v ?? "";
       if (slider && number.value === "" && v != null && !isNaN(v)) slider.value = v;
@@ -115,25 +123,16 @@ function presetControl(s, box) {
 
 function windControl(s, box) {
   // SPEED[,DIRECTION]: a speed and a compass direction, each a slider with its number box.
-  const part = (name, lo, hi, step, label) => {
-    const number = el("input", {type: "number", step: "any", id: name, name, "aria-label": label});
-    const slider = el("input", {type: "range", min: lo, max: hi, step, id: name + "-slider",
-                                "aria-label": label + " slider"});
-    slider.addEventListener("input", () => {
-      number.value = slider.value;
-      number.dispatchEvent(new Event("input", {bubbles: true}));
-    });
-    number.addEventListener("input", () => { if (number.value !== "") slider.value = number.value; });
+  const part = (id, range, label) => {
     const line = el("span", {class: "part"});
-    line.append(slider, number, el("span", {class: "unit"}, label));
     box.append(line);
-    return {number, slider};
+    const made = numberBox(line, id, range, label);
+    line.append(el("span", {class: "unit"}, label));
+    return made;
   };
   box.classList.add("parts");
-  const [lo, hi, step] = s.slider;
-  const speed = part(s.name, lo, hi, step, "m/s");
-  const direction = part(s.name + "-direction", 0, 360, 5, "from °");
-  const put = (p, v) => { p.number.value = v ?? ""; if (v != null && v !== "") p.slider.value = v; };
+  const speed = part(s.name, s.slider, "m/s");
+  const direction = part(s.name + "-direction", [0, 360, 5], "from °");
   return {
     get: () => {
       const v = speed.number.value.trim(), d = direction.number.value.trim();
@@ -141,8 +140,8 @@ function windControl(s, box) {
     },
     set: (v) => {
       const [a, b] = (v ?? "").toString().split(",");
-      put(speed, a);
-      put(direction, b);
+      speed.set(a);
+      direction.set(b);
     },
     hint: () => {
       speed.number.placeholder = "still";
