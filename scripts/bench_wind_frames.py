@@ -81,6 +81,19 @@ def side_by_side(sides: dict, rounds: int) -> dict:
     return {name: medians(r) for name, r in rows.items()}
 
 
+def against_still(renderers: dict, scenes: dict, forest, wind, still: str, rounds: int) -> dict:
+    """side_by_side of the renderers' frames, the camera turned 3 degrees a frame: `still`'s of
+    its scene's mesh as it is, the others' of the forest posed at frame k / 24 s."""
+    camera = scenes[still].camera
+
+    def run(name, k):
+        scenes[name].camera = turned(camera, 3.0 * k)
+        pose = None if name == still else (lambda: forest.to_mesh(wind=wind, time=k / 24))
+        return frame(renderers[name], scenes[name], pose)
+
+    return side_by_side({name: (lambda k, name=name: run(name, k)) for name in renderers}, rounds)
+
+
 def report(results: dict, baseline: str) -> None:
     base = results[baseline]["frame"]
     for name, m in results.items():
@@ -94,7 +107,6 @@ def frames(args, width: int, height: int) -> None:
     still = forest.to_mesh()
     forest.to_mesh(wind=wind, time=0.0)           # the rig, made once (bench_wind.py)
     scenes = {name: Scene(still, width=width, height=height) for name in ("turntable", "wind", "rebuild")}
-    camera = scenes["turntable"].camera
     renderers = {"turntable": Renderer(), "wind": Renderer(), "rebuild": Renderer(refit=False)}
     for name, r in renderers.items():
         r.render(scenes[name])
@@ -102,13 +114,7 @@ def frames(args, width: int, height: int) -> None:
             scenes[name].mesh = forest.to_mesh(wind=wind, time=0.0)
             r.render(scenes[name])
 
-    def run(name, k):
-        scenes[name].camera = turned(camera, 3.0 * k)
-        pose = None if name == "turntable" else (lambda: forest.to_mesh(wind=wind, time=k / 24))
-        return frame(renderers[name], scenes[name], pose)
-
-    results = side_by_side({name: (lambda k, name=name: run(name, k)) for name in renderers},
-                           args.rounds)
+    results = against_still(renderers, scenes, forest, wind, "turntable", args.rounds)
     print(f"1. {args.trees} trees, {len(still.triangles):,} triangles, {width}x{height}, wind "
           f"{args.speed:g} m/s; {args.rounds} rounds alternating, medians (ms)")
     report(results, "turntable")
@@ -152,19 +158,12 @@ def instanced(args, width: int, height: int) -> None:
     still = forest.to_mesh()
     scenes = {"still": Scene(still, width=width, height=height)}
     scenes["wind"] = Scene(still, width=width, height=height)
-    camera = scenes["still"].camera
     renderers = {"still": Renderer(), "wind": Renderer()}
     renderers["still"].render(scenes["still"])
     scenes["wind"].mesh = forest.to_mesh(wind=wind, time=0.0)   # the posed variants' structure
     renderers["wind"].render(scenes["wind"])
 
-    def run(name, k):
-        scenes[name].camera = turned(camera, 3.0 * k)
-        pose = None if name == "still" else (lambda: forest.to_mesh(wind=wind, time=k / 24))
-        return frame(renderers[name], scenes[name], pose)
-
-    results = side_by_side({name: (lambda k, name=name: run(name, k)) for name in renderers},
-                           args.rounds)
+    results = against_still(renderers, scenes, forest, wind, "still", args.rounds)
     posed = scenes["wind"].mesh
     print(f"3. {n:,} instanced trees of 64 prototypes ({len(posed.prototypes)} posed variants, "
           f"{sum(len(p.triangles) for p in posed.prototypes):,} prototype triangles), {width}x{height}, "
