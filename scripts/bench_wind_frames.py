@@ -88,7 +88,7 @@ def against_still(renderers: dict, scenes: dict, forest, wind, still: str, round
 
     def run(name, k):
         scenes[name].camera = turned(camera, 3.0 * k)
-        pose = None if name == still else (lambda: forest.to_mesh(wind=wind, time=k / 24))
+        pose = None if name == still else (lambda: forest.posed(wind, k / 24))
         return frame(renderers[name], scenes[name], pose)
 
     return side_by_side({name: (lambda k, name=name: run(name, k)) for name in renderers}, rounds)
@@ -111,7 +111,7 @@ def frames(args, width: int, height: int) -> None:
     for name, r in renderers.items():
         r.render(scenes[name])
         if name != "turntable":       # holding a posed frame, as in an animation
-            scenes[name].mesh = forest.to_mesh(wind=wind, time=0.0)
+            scenes[name].mesh = forest.posed(wind, 0.0)
             r.render(scenes[name])
 
     results = against_still(renderers, scenes, forest, wind, "turntable", args.rounds)
@@ -133,7 +133,7 @@ def rays(args, width: int, height: int) -> None:
         refit.render(scene)                  # built on the still forest, then refit
         ratios, costs, per_second = [], [], {"refit": [], "fresh": []}
         for k in range(12):
-            scene.mesh = forest.to_mesh(wind=wind, time=10.0 + k / 24)
+            scene.mesh = forest.posed(wind, 10.0 + k / 24)
             got = {}
             for name, r in (("refit", refit), ("fresh", fresh)) if k % 2 else (("fresh", fresh), ("refit", refit)):
                 _, stats = r.render(scene, stats=True)
@@ -160,11 +160,11 @@ def instanced(args, width: int, height: int) -> None:
     scenes["wind"] = Scene(still, width=width, height=height)
     renderers = {"still": Renderer(), "wind": Renderer()}
     renderers["still"].render(scenes["still"])
-    scenes["wind"].mesh = forest.to_mesh(wind=wind, time=0.0)   # the posed variants' structure
+    scenes["wind"].mesh = forest.posed(wind, 0.0)   # the posed variants' structure
     renderers["wind"].render(scenes["wind"])
 
     results = against_still(renderers, scenes, forest, wind, "still", args.rounds)
-    posed = scenes["wind"].mesh
+    posed = scenes["wind"].mesh.geometry
     print(f"3. {n:,} instanced trees of 64 prototypes ({len(posed.prototypes)} posed variants, "
           f"{sum(len(p.triangles) for p in posed.prototypes):,} prototype triangles), {width}x{height}, "
           f"wind {args.speed:g} m/s; {args.rounds} rounds alternating, medians (ms)")
@@ -181,8 +181,8 @@ def landscape(args, width: int, height: int) -> None:
     scene = Scene(forest.to_mesh(), width=width, height=height)
     print(f"4. {n:,} instanced trees of 64 prototypes, {width}x{height}, wind {args.speed:g} m/s "
           f"(the forest made in {made:.1f} s)")
-    first = frame(renderer, scene, lambda: forest.to_mesh(wind=wind, time=0.0))
-    later = frame(renderer, scene, lambda: forest.to_mesh(wind=wind, time=1 / 24))
+    first = frame(renderer, scene, lambda: forest.posed(wind, 0.0))
+    later = frame(renderer, scene, lambda: forest.posed(wind, 1 / 24))
     for name, m in (("first wind frame (built)", first), ("next wind frame (refit)", later)):
         print(f"  {name}: {m['frame']:.1f} s (pose {m['pose']:.1f}, accel {m['accel']:.1f}, "
               f"render {m['render']:.1f})")

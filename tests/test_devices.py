@@ -269,8 +269,11 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
                          **(dict(aovs=AOVS, linear=True) if "fog" in look else {}))
         r.render(Scene(lone, camera=bark, width=6, height=4))
-        if accel == "bvh":      # a frame in the wind: the refit's kernels (flat's are the same)
+        if accel == "bvh":      # frames in the wind: the refit's kernels (flat's are the same),
+            # on a moved mesh and on Posed frames, posed on the device (skin.cl)
             r.render(Scene(forest.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
+            for swaying in (forest, inst):
+                r.render(Scene(swaying.posed(Wind(20.0), 1.6), camera=camera, width=6, height=4))
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])

@@ -68,8 +68,9 @@ def test_the_camera_stays_put_while_the_trees_sway():
     swaying, still = recipe.make_scene(forest), recipe.replace(wind=None, time=None).make_scene(forest)
     assert swaying.camera.position == still.camera.position
     assert swaying.camera.look_at == still.camera.look_at
-    moved = np.abs(swaying.mesh.triangles - still.mesh.triangles).max()
-    assert swaying.mesh.triangles.shape == still.mesh.triangles.shape and moved > 0.05
+    posed = swaying.mesh.mesh()     # a Posed frame: its triangles as the host poses them
+    moved = np.abs(posed.triangles - still.mesh.triangles).max()
+    assert posed.triangles.shape == still.mesh.triangles.shape and moved > 0.05
 
 
 def test_every_shot_of_a_windy_animation_has_its_moment():

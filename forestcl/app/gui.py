@@ -280,7 +280,7 @@ class RenderWorker:
         still, wind = mesh, recipe.wind_model()
         if wind is not None:           # posed at the moment; framed on the still forest
             request.emit("progress", stage="pose", done=0, total=1)
-            mesh = self._mesh[0].to_mesh(wind=wind, time=recipe.moment())
+            mesh = self._mesh[0].posed(wind, recipe.moment())
             self._check(request)
         if new_renderer or new_mesh or wind is not None:   # built before the first band
             request.emit("progress", stage="build", done=0, total=1)

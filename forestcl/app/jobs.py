@@ -163,7 +163,7 @@ class FrameRenderer:
         mesh, wind = self._mesh, recipe.wind_model()
         if wind is not None:
             start = time.perf_counter()
-            mesh = self._forest.to_mesh(wind=wind, time=shot.get("time", recipe.moment()))
+            mesh = self._forest.posed(wind, shot.get("time", recipe.moment()))
             self._add("pose", time.perf_counter() - start)
         start = time.perf_counter()
         if "camera" in shot:

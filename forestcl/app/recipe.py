@@ -20,6 +20,7 @@ from typing import Callable, Mapping
 from . import config as config_files
 from .flags import (AUTO_PROTOTYPES, AUTO_UNIQUE_TREES, AUTO_VISIBILITY_SPANS, MORE_TREE_PARAMS,
                     ROOMY_TREES, Parser, SettingError, dests, scene_flags, setting_argv, view_flags)
+from ..geometry.skin import Posed
 from ..model.forest import DEFAULT_BOUNDS, Forest
 from ..model.species import SpeciesMix
 from ..model.terrain import Terrain
@@ -244,16 +245,19 @@ class Recipe:
                    framed_on=None) -> Scene:
         """The forest as it is now, in the recipe's wind at its moment, with the recipe's camera
         (framed on the still forest where not given), lights, sky, fog and image. `forest` may
-        also be a mesh of it (to_mesh()), framed on `framed_on` where given (the still mesh of
-        a posed one, so that the camera stays put while the trees sway): a renderer keeps the
+        also be a mesh of it (to_mesh(), or a Posed frame: posed()), framed on `framed_on`
+        where given (the still mesh of a posed one, so that the camera stays put while the
+        trees sway): a renderer keeps the
         acceleration structure of the same mesh from one view to the next. `announce` hears a
         warning when the haze hides what the camera looks at."""
         if isinstance(forest, Forest):
             framed_on = forest.to_mesh()
             wind = self.wind_model()
-            mesh = framed_on if wind is None else forest.to_mesh(wind=wind, time=self.moment())
+            mesh = framed_on if wind is None else forest.posed(wind, self.moment())
         else:
-            mesh, framed_on = forest, framed_on if framed_on is not None else forest
+            mesh = forest
+            if framed_on is None:      # a Posed frame (Forest.posed) frames on its still geometry
+                framed_on = forest.geometry if isinstance(forest, Posed) else forest
         camera = Camera.framing(framed_on, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
                                 aspect=self.width / self.height, view=self.view, sun=self.sun_light())
         fog = self.fog_in_effect()

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..geometry import mesh as meshing
 from ..geometry.instances import InstancedMesh, yaw_scale_transforms
+from ..geometry.skin import Posed
 from ..params import (BARK, DEFAULT_GROUND, GROUND, LEAF, ROCK_MATERIAL, SNOW, SNOW_MATERIAL,
                      COORD_LIMIT, Material, TreeParams, check_bounds, check_color, check_int,
                      check_real)
@@ -28,8 +29,8 @@ from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, 
                        crown_cover)
 from .terrain import Terrain
 from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
-                   ground_leans, ground_reach, instance_leans, low_points, moment_of, pose,
-                   pose_cards, skirt)
+                   ground_leans, ground_reach, instance_leans, low_points, moment, moment_of,
+                   pose_cards, skin_of, skinned, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -397,37 +398,45 @@ class Forest:
         the still forest's, so that a camera framed on it stays put. The still mesh and its
         rig are kept for the next moment until the forest grows; a wind of speed 0 gives the
         still mesh."""
-        time = check_time(time)
-        moments = check_int("moments", moments, 1, MAX_MOMENTS)
         if wind is not None:
-            return self._posed(wind, time, moments)
+            frame = self.posed(wind, time, moments)
+            return frame.mesh() if isinstance(frame, Posed) else frame
+        time = check_time(time)
         planted = self._planted_mesh()
         return planted if self.surround is None else self._surrounded(planted)
 
-    def _posed(self, wind: Wind, time: float, moments: int):
-        """to_mesh's forest in the wind."""
+    def posed(self, wind: Wind, time: float = 0.0, moments: int = MOMENTS):
+        """The forest in `wind` at `time` seconds as a renderer takes a frame of it: a Posed
+        frame (geometry/skin.py), the trees' bones and flutter with the frame's structure,
+        which the renderer poses on the device; its mesh() is to_mesh(wind, time, moments).
+        A wind of speed 0 gives the still mesh itself."""
+        time = check_time(time)
+        moments = check_int("moments", moments, 1, MAX_MOMENTS)
         if not isinstance(wind, Wind):
             raise ValueError(f"wind must be a Wind (e.g. Wind(8.0)) or None, got {wind!r}")
         grown = (self.steps, self.n_branches)
         if self._still is None or self._still[0] != grown:
             self._still = (grown, *self._rigged())
-        _, still, trees, rig, skirts, held = self._still
+        _, still, trees, rig, skin, skirts, held = self._still
         if wind.speed == 0.0:
             return still
         if isinstance(still, meshing.Mesh):     # unique trees on bare ground: one mesh
-            return pose(trees, rig, wind, time)
-        return self._swayed(still, trees, rig, skirts, held, wind, time, moments)
+            now = moment(rig, wind, time)
+            return Posed(still, ((0, 0),), skin, now.bones[None], now.flutter[None],
+                         host=lambda: skinned(trees, rig, now))
+        return self._swayed(still, trees, rig, skin, skirts, held, wind, time, moments)
 
     def _rigged(self):
         """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
-        mesh that the rig follows (the unique trees, or the prototypes, side by side) and its
-        rig, each tree prototype's skirt (wind.skirt; None for a single mesh), and on a
+        mesh that the rig follows (the unique trees, or the prototypes, side by side), its
+        rig and its skin (wind.skin_of), each tree prototype's skirt (wind.skirt; None for a single mesh), and on a
         terrain how far each instance of a tree may lean short of the ground round it
         (wind.ground_leans; None on flat ground)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
-            return still, still, self._rig(still), None, None
+            rig = self._rig(still)
+            return still, still, rig, skin_of(still, rig), None, None
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
@@ -437,8 +446,9 @@ class Forest:
         leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
             0 if self.instanced else self.n_trees:])
         skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
+        skin = skin_of(trees, rig)
         if self.terrain is None:
-            return still, trees, rig, skirts, None
+            return still, trees, rig, skin, skirts, None
         tree = np.flatnonzero(still.prototype_ids < n_protos)[0 if self.instanced else self.n_trees:]
         proto = still.prototype_ids[tree]
         held = np.empty(len(tree))
@@ -447,7 +457,7 @@ class Forest:
             points = low_points(still.prototypes[p], rig.base[p])
             held[mine] = ground_leans(points, still.transforms[tree[mine]], rig.base[p],
                                       self._ground_under)
-        return still, trees, rig, skirts, held
+        return still, trees, rig, skin, skirts, held
 
     def _rig(self, trees):
         """The rig of the trees' mesh; unique trees on a terrain held back off its ground.
@@ -467,10 +477,10 @@ class Forest:
         height[~inside], slope[~inside], _ = self.land.far_surface(x[~inside], z[~inside])
         return height, slope
 
-    def _swayed(self, still, trees, rig, skirts, held, wind: Wind, time: float, moments: int):
-        """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind:
-        its structure (prototypes, their triangle counts, the instances' order and prototypes)
-        the same at every time.
+    def _swayed(self, still, trees, rig, skin, skirts, held, wind: Wind, time: float, moments: int):
+        """The still InstancedMesh (with prototypes, ground cover or a surround) in the wind, a
+        Posed frame: its structure (prototypes, their triangle counts, the instances' order and
+        prototypes) the same at every time.
 
         Unique trees are posed in full where they stand. Prototypes are posed `moments` times
         without the main bending, and each instance of one (the surround's too) takes one of
@@ -483,26 +493,38 @@ class Forest:
         n_cover = len(COVER_KINDS) * COVER_VARIANTS if self.cover is not None else 0
         ids, transforms = still.prototype_ids.astype(np.int64), still.transforms.astype(np.float64)
         new_ids = ids.copy()
+        first = trees.object_ranges()
         # The trees' instances come first (the planted, then the surround's): their number is
         # their key's, as the surround's keys are numbered after the planted trees'.
         tree = np.flatnonzero(ids < n_protos)
         leaning = tree if self.instanced else tree[self.n_trees:]
         proto = ids[leaning]
+        # Each posed prototype's still tree and moment, skinned; then the lent trees as they are.
         if self.instanced:
-            posed = [self._object_meshes(pose(trees, rig, wind, time + MOMENT_SHIFT * k, lean=False))
-                     for k in range(moments)]
-            prototypes = [posed[k][p] for p in range(n_protos) for k in range(moments)]
+            now = [moment(rig, wind, time + MOMENT_SHIFT * k, lean=False) for k in range(moments)]
+            sources = [(p, k) for p in range(n_protos) for k in range(moments)]
             new_ids[leaning] = proto * moments + moment_of(tree_keys(self.seed, len(tree)), 0, moments)
+            lent = np.zeros(0, np.int64)
         else:
-            prototypes = self._object_meshes(pose(trees, rig, wind, time))
+            now = [moment(rig, wind, time)]
+            sources = [(p, 0) for p in range(n_protos)]
             lent = np.unique(proto)
-            prototypes += [still.prototypes[p] for p in lent]
             new_ids[leaning] = n_protos + np.searchsorted(lent, proto)
+        prototypes = [still.prototypes[p] for p, _ in sources] + [still.prototypes[p] for p in lent]
+        parts = [(k, int(first[p])) for p, k in sources] + [None] * len(lent)
         if len(leaning):
-            # How far each posed tree may lean: its skirt as its moment holds it.
+            # How far each posed tree may lean: its skirt as its moment's bones carry it (a
+            # lent tree's as it stands).
             taken, which = np.unique(new_ids[leaning], return_inverse=True)
             owner = proto[np.unique(which, return_index=True)[1]]      # each one's still tree
-            clear = np.array([clearance(prototypes[t].triangles.reshape(-1, 3)[skirts[p]], rig.base[p])
+
+            def skirt_points(t, p):
+                if parts[t] is None:
+                    return prototypes[t].triangles.reshape(-1, 3)[skirts[p]]
+                k, start = parts[t]
+                return skin.carried(3 * start + skirts[p], now[k].bones)
+
+            clear = np.array([clearance(skirt_points(t, p), rig.base[p])
                               for t, p in zip(taken, owner)])[which]
             if held is not None:        # and short of the ground round it
                 clear = np.minimum(clear, held)
@@ -510,18 +532,28 @@ class Forest:
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
                                                  clear, keys, rig.gusts, wind, time)
         plant = np.flatnonzero((ids >= n_protos) & (ids < n_protos + n_cover))
-        cover, first, count = self._cover_moments(still.prototypes[n_protos:n_protos + n_cover],
+        cover, start, count = self._cover_moments(still.prototypes[n_protos:n_protos + n_cover],
                                                   wind, time, moments)
         c = ids[plant] - n_protos
-        new_ids[plant] = len(prototypes) + first[c] + moment_of(tree_keys(self.seed, len(plant)), 1,
+        new_ids[plant] = len(prototypes) + start[c] + moment_of(tree_keys(self.seed, len(plant)), 1,
                                                                 count[c])
         prototypes += cover
         # The rest (the canopy, the ground) as it is.
         rest = ids >= n_protos + n_cover
         new_ids[rest] = ids[rest] - n_protos - n_cover + len(prototypes)
         prototypes += still.prototypes[n_protos + n_cover:]
-        return dataclasses.replace(still, prototypes=tuple(prototypes), prototype_ids=new_ids,
-                                   transforms=transforms)
+        parts += [None] * (len(prototypes) - len(parts))
+        frame = dataclasses.replace(still, prototypes=tuple(prototypes), prototype_ids=new_ids,
+                                    transforms=transforms)
+
+        def host():
+            posed = [self._object_meshes(skinned(trees, rig, m)) for m in now]
+            return dataclasses.replace(frame, prototypes=tuple(
+                posed[part[0]][sources[t][0]] if part is not None else prototypes[t]
+                for t, part in enumerate(parts)))
+
+        return Posed(frame, tuple(parts), skin, np.stack([m.bones for m in now]),
+                     np.stack([m.flutter for m in now]), host)
 
     @staticmethod
     def _cover_moments(plants, wind: Wind, time: float, moments: int):

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import mesh as meshing
+from ..geometry.skin import CARD_FRAME, Skin
 from ..geometry.tube import band_corners
 from ..hashing import (SALT_WIND, SALT_WIND_GUSTS, SALT_WIND_LEAVES, SALT_WIND_MOMENTS, branch_keys,
                        hash_uniform, mix64, tree_keys)
@@ -211,11 +212,14 @@ class Leaves:
     first   intp    (T,)       each twig's first card's first triangle
     bone    intp    (T,)       the twig's bone
     draws   float32 (T, n, 2)  each card's flutter's uniforms: pace, phase
+    limit   float32 (T, n)     each card's twist in the strongest wind: LEAF_FLUTTER, or less
+                               for a long card (LEAF_REACH)
     """
 
     first: np.ndarray
     bone: np.ndarray
     draws: np.ndarray
+    limit: np.ndarray
 
     def cards(self, at: slice = slice(None)) -> np.ndarray:
         """intp (T, n): each card's first triangle, of the twigs `at`."""
@@ -339,6 +343,17 @@ class Rig:
                       flap=flap, upright=np.flatnonzero(~ok),
                       side=np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v)
 
+    @functools.cached_property
+    def card_order(self) -> list[slice]:
+        """Each Leaves group's cards in the order a Moment and a Skin list every card: the
+        groups one after another, a group's twig by twig."""
+        ends = np.cumsum([0] + [group.draws.shape[0] * group.draws.shape[1] for group in self.leaves])
+        return [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
+
+    @property
+    def n_cards(self) -> int:
+        return self.card_order[-1].stop if self.leaves else 0
+
     @classmethod
     def of(cls, stands, mesh, seed: int) -> "Rig":
         """The rig of `mesh`, the still mesh that `stands` made with Stand.mesh_parts: a tree
@@ -375,8 +390,12 @@ class Rig:
             keys = branch_keys(stand.keys[b.tree[twigs]], b.path[twigs], salt=SALT_WIND_LEAVES)
             with np.errstate(over="ignore"):
                 leaf_keys = mix64(keys[:, None] + np.arange(n, dtype=np.uint64)).ravel()
-            leaves.append(Leaves(ranges[tree[twigs]] + 2 * n * _within(tree[twigs]), twigs + offset,
-                                 hash_uniform(leaf_keys, 2, np.float32).reshape(len(twigs), n, 2)))
+            first = ranges[tree[twigs]] + 2 * n * _within(tree[twigs])
+            card = mesh.triangles[first[:, None] + 2 * np.arange(n)]   # each card's first triangle
+            blade = _norms(np.moveaxis(card[..., 2, :] - card[..., 1, :], -1, 0))   # as card_frames
+            leaves.append(Leaves(first, twigs + offset,
+                                 hash_uniform(leaf_keys, 2, np.float32).reshape(len(twigs), n, 2),
+                                 np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(blade, 1e-6))))
             # Bands: after the tree's leaves, 2 * segments triangles each.
             bands.append(Bark.of(stand, start, length, ranges, leaf_triangles, offset))
             offset += len(b)
@@ -523,13 +542,16 @@ def _norms(v: np.ndarray) -> np.ndarray:
     return np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def flutter(along, across, face, amplitude, turns, draw):
+def flutter_phase(turns: np.ndarray) -> np.ndarray:
+    """float32 radians in [0, 2 pi): a flutter's phase from float64 turns, whose whole turns are
+    dropped in float64: float32 then keeps it exact enough at any time, and its sines cost half."""
+    return (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+
+
+def flutter(along, across, face, amplitude, phase, draw):
     """Cards' axes along and across, columns (3, n), after a flap about the axis across and a
-    twist about the blade, at their stalks: `amplitude` radians (n,) at phase `turns` (float64
-    turns, n), the flap's phase shifted by the card's own uniform `draw` (n,)."""
-    # The phase's whole turns dropped in float64: float32 then keeps it exact enough at any
-    # time, and its sines cost half.
-    phase = (2.0 * np.pi * (turns - np.floor(turns))).astype(np.float32)
+    twist about the blade, at their stalks: `amplitude` radians (n,) at `phase` (flutter_phase,
+    n), the flap's phase shifted by the card's own uniform `draw` (n,)."""
     twist = amplitude * np.sin(phase)
     flap = 0.5 * amplitude * np.sin(2.0 * phase + np.float32(2.0 * np.pi) * draw)
     cos_flap, sin_flap = np.cos(flap), np.sin(flap)
@@ -559,23 +581,79 @@ def lay_cards(stalk, along, across, length, width):
             meshing.card_codes(along, across))
 
 
-def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
-    """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
-    `wind` at `time` seconds: the same triangles in the same order, moved (what follows the
-    trees, the ground, stays), the leaves' shading normals turned with them; the bark keeps
-    its still normals (its turns are a few degrees). With `lean` False (bone_poses), posed
-    without the main bending, in the wind's mean strength on the plain clock: a prototype's
-    variant, whose instances lean and feel the gusts each where it stands (instance_leans)."""
+@dataclass(frozen=True)
+class Moment:
+    """A rig's pose at one moment, what skinning its still mesh takes (geometry/skin.py):
+
+    bones    float32 (B, 3, 4)  each bone's affine, x' = R x + t
+    flutter  float32 (C, 2)     each leaf card's flutter phase (flutter_phase) and amplitude
+                                (radians), the cards in Rig.card_order's order
+    """
+
+    bones: np.ndarray
+    flutter: np.ndarray
+
+
+def moment(rig: Rig, wind: Wind, time: float, lean: bool = True) -> Moment:
+    """`rig`'s trees posed in `wind` at `time` seconds, as bones and flutter. With `lean` False
+    (bone_poses), without the main bending, in the wind's mean strength on the plain clock: a
+    prototype's variant, whose instances lean and feel the gusts each where it stands
+    (instance_leans)."""
     if lean:
         strength, clock = gust_field(rig.gusts, rig.base, wind, time)
     else:
         strength, clock = np.full(len(rig.base), wind.speed), np.full(len(rig.base), time)
     turned, offset = bone_poses(rig, wind, strength, clock, lean)
-    turned, offset = turned.astype(np.float32), offset.astype(np.float32)
-    # The leaves take them in columns, entry by entry (turn_columns).
-    bone_turns = np.ascontiguousarray(turned.reshape(-1, 9).T)
-    bone_offsets = np.ascontiguousarray(offset.T)
-    turned_items, offset_items = items(turned), items(offset)
+    bones = np.empty((len(turned), 3, 4), np.float32)
+    bones[:, :, :3], bones[:, :, 3] = turned, offset
+    # Flutter's amplitude and pace are the tree's.
+    share = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
+    flutter = np.empty((rig.n_cards, 2), np.float32)
+    for group, at in zip(rig.leaves, rig.card_order):
+        draws = group.draws.reshape(-1, 2)
+        tree = rig.tree[np.repeat(group.bone, group.draws.shape[1])]
+        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
+        flutter[at, 0] = flutter_phase(turns)
+        flutter[at, 1] = share[tree] * group.limit.ravel()
+    return Moment(bones, flutter)
+
+
+def skin_of(mesh, rig: Rig) -> Skin:
+    """The Skin of `rig`'s still `mesh`: its bark corners' bones, its cards' frames and bones."""
+    n = len(mesh.triangles)
+    bones = np.full((n, 3), -1, np.int32)
+    for bark in rig.bark:
+        corners = band_corners(bark.parity, bark.lo, bark.hi, bark.segments)
+        places = 3 * bark.first[:, None] + np.arange(6 * bark.segments)
+        bones.reshape(-1)[places] = bark.bone[corners // bark.segments]
+    card_row = np.empty(rig.n_cards, np.int32)
+    frames = np.empty((rig.n_cards, CARD_FRAME), np.float32)
+    card_bone = np.empty(rig.n_cards, np.int32)
+    for group, at in zip(rig.leaves, rig.card_order):
+        card_row[at] = rows = group.cards().ravel()
+        stalk, along, across, _, length, width = card_frames(mesh.triangles[rows])
+        frames[at] = np.column_stack((stalk.T, along.T, across.T, length, width,
+                                      group.draws.reshape(-1, 2)[:, 0]))
+        card_bone[at] = np.repeat(group.bone, group.draws.shape[1])
+    return Skin(mesh.triangles, mesh.vertex_normals(), bones, card_row, frames, card_bone)
+
+
+def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
+    """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
+    `wind` at `time` seconds (moment): the same triangles in the same order, moved (what
+    follows the trees, the ground, stays), the leaves' shading normals turned with them; the
+    bark keeps its still normals (its turns are a few degrees)."""
+    return skinned(mesh, rig, moment(rig, wind, time, lean))
+
+
+def skinned(mesh, rig: Rig, now: Moment):
+    """The still `mesh` of `rig`'s trees posed by the bones and flutter of a Moment, in numpy:
+    kernels/skin.cl does the same on the device (geometry/skin.py)."""
+    # The leaves take the bones in columns, entry by entry (turn_columns).
+    bone_turns = np.ascontiguousarray(now.bones[:, :, :3].reshape(-1, 9).T)
+    bone_offsets = np.ascontiguousarray(now.bones[:, :, 3].T)
+    turned_items = items(np.ascontiguousarray(now.bones[:, :, :3]))
+    offset_items = items(np.ascontiguousarray(now.bones[:, :, 3]))
     still = mesh.triangles
     triangles = meshing.aligned_empty(still.shape, np.float32)
     normals = mesh.normals.copy()
@@ -584,21 +662,19 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
     ranges = mesh.object_ranges()
     ground = slice(ranges[len(rig.base)], None)     # what follows the trees stays
     triangles[ground] = still[ground]
-    # Flutter's amplitude and pace are the tree's.
-    flutter_share = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
 
-    def leaves(group: Leaves, at: slice):
+    def leaves(group: Leaves, cards: slice, at: slice):
         """Each card flaps and twists at its stalk, then moves with its twig. Card by card:
-        numpy runs rows of twigs by cards slower."""
+        numpy runs rows of twigs by cards slower. `cards` are the group's in the moment's
+        card order."""
         rows = group.cards(at).ravel()
-        bone = np.repeat(group.bone[at], group.draws.shape[1])
-        draws = group.draws[at].reshape(-1, 2)
+        n = group.draws.shape[1]
+        bone = np.repeat(group.bone[at], n)
+        mine = slice(cards.start + n * at.start, cards.start + n * min(at.stop, len(group.first)))
         stalk, along, across, face, length, width = card_frames(
             still_rows[rows].view(np.float32).reshape(-1, 3, 3))
-        tree = rig.tree[bone]
-        amplitude = flutter_share[tree] * np.minimum(LEAF_FLUTTER, LEAF_REACH / np.maximum(length, 1e-6))
-        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
-        along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
+        phase, amplitude = now.flutter[mine, 0], now.flutter[mine, 1]
+        along, across = flutter(along, across, face, amplitude, phase, group.draws[at].reshape(-1, 2)[:, 0])
         turn = bone_turns[:, bone].reshape(3, 3, -1)
         along, across = turn_columns(turn, along), turn_columns(turn, across)
         stalk = turn_columns(turn, stalk) + bone_offsets[:, bone]
@@ -606,7 +682,6 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
         span = rows[:, None] + np.arange(2)
         triangle_rows[span] = items(card.reshape(-1, 3, 3)).reshape(span.shape)
         normal_rows[span] = items(codes.reshape(-1, 3)).reshape(span.shape)
-
 
     # Bark: each ring's vertices move with its bone, then the bands take theirs.
     rings = [np.empty((len(bark.corner), 3), np.float32) for bark in rig.bark]
@@ -627,7 +702,7 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
 
     # In batches of about POSE_BATCH triangles, side by side on the cores (numpy lets go of
     # the GIL in its loops); each writes rows of its own.
-    jobs = [functools.partial(leaves, group, at) for group in rig.leaves
+    jobs = [functools.partial(leaves, group, cards, at) for group, cards in zip(rig.leaves, rig.card_order)
             for at in _batches(len(group.first), 2 * group.draws.shape[1])]
     jobs += [functools.partial(ring_vertices, bark, out, at) for bark, out in zip(rig.bark, rings)
              for at in _batches(len(bark.bone), bark.segments)]
@@ -745,7 +820,7 @@ def pose_cards(mesh, key: int, wind: Wind, time: float):
     share = np.float32((0.5 + wind.turbulence) * response(wind.speed, LEAF_SPEED, 2.0))
     amplitude = share * np.minimum(LEAF_FLUTTER, COVER_REACH / np.maximum(length, 1e-6))
     turns = COVER_HZ * (0.7 + 0.6 * draws[:, 0]) * time + draws[:, 1]
-    along, across = flutter(along, across, face, amplitude, turns, draws[:, 0])
+    along, across = flutter(along, across, face, amplitude, flutter_phase(turns), draws[:, 0])
     card, codes = lay_cards(stalk, along, across, length, width)
     triangles = card.reshape(-1, 3, 3)
     return dataclasses.replace(mesh, triangles=triangles, normals=codes.reshape(-1, 3),

@@ -36,7 +36,7 @@ from ..params import check_int
 # _build_marker's) sees an edit to any included file.
 RENDER_FILES = ("render.cl", "query.cl")
 BUILDER_FILES = ("build.cl",)
-REFIT_FILES = ("refit.cl",)
+REFIT_FILES = ("refit.cl", "skin.cl")
 # Each accel mode and the file whose traverse() walks it, the one `#include ACCEL_FILE` names:
 # "flat" is a two-level BVH of one instance.
 ACCEL_FILES = {"bvh": "bvh.cl", "flat": "bvh.cl", "spheres": "spheres.cl"}

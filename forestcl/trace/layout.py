@@ -10,8 +10,9 @@ Material, Light and SoilGrid (shade.cl), Sky (sky.cl), and the render kernel's s
 the settings structs' field offsets too.
 
 Imports numpy, params for the names of the bark patterns (params imports nothing of the
-package) and geometry/leaves.py for the outline images' size: every module of trace/ may
-import it, and nothing it reads can move.
+package), geometry/leaves.py for the outline images' size and geometry/mesh.py and skin.py
+for the posed leaf cards' normals and frames: every module of trace/ may import it, and
+nothing it reads can move.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.leaves import OUTLINE_SIZE
+from ..geometry.mesh import LEAF_BEND
+from ..geometry.skin import CARD_FRAME
 from ..params import BARK_PATTERNS
 
 # ---- the BVH: nodes, triangle blocks, leaves, the traversal stack ----------------------
@@ -133,6 +136,10 @@ MATERIAL_SIZE = _float4s(MATERIAL)
 LIGHT_SIZE = _float4s(LIGHT)
 SKY_SIZE = _float4s(SKY)
 
+# How far a posed leaf card's corner normals lean out from its face (mesh.card_codes' lean,
+# in float32 as it multiplies the card's axes there); skin.cl lays the cards' codes again.
+CARD_LEAN = float(np.float32(LEAF_BEND * np.sqrt(0.5)))
+
 # Every number above that a kernel reads, as the build defines them. Floats are written as
 # hex literals, exact.
 SHARED = {
@@ -146,7 +153,7 @@ SHARED = {
     "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,
     **BARK_PATTERN_IDS,
     "INSTANCE_SIZE": INSTANCE_SIZE, "MATERIAL_SIZE": MATERIAL_SIZE, "LIGHT_SIZE": LIGHT_SIZE,
-    "SKY_SIZE": SKY_SIZE,
+    "SKY_SIZE": SKY_SIZE, "CARD_FRAME": CARD_FRAME, "CARD_LEAN": CARD_LEAN,
 }
 
 

@@ -10,8 +10,12 @@ topology of the accel's build, never from the last refit's, so its quality does 
 from frame to frame; `Refit.run` returns the refit's SAH cost over the build's, by which the
 Renderer rebuilds (REBUILD_COST).
 
-Imports numpy, pyopencl and device.py, layout.py, bvh.py of trace/, and geometry/ (meshes and
-instances); nothing above trace/.
+A Posed frame (geometry/skin.py) is posed here too, its skinned triangles written into the
+refit's by kernels/skin.cl (Refit.skin): a forest in the wind reaches the device as its bones
+and its cards' flutter, a few hundred kilobytes, instead of its triangles.
+
+Imports numpy, pyopencl and device.py, layout.py, bvh.py of trace/, and geometry/ (meshes,
+instances and skins); nothing above trace/.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from .bvh import half_area, leaf_span
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
+from ..geometry.skin import Posed
 
 # A refit whose SAH cost grows past this many times its build's is built afresh instead.
 # Refits of the default 20 trees cost 1.02 times the build at 10 m/s, 1.08 at 25 m/s and 1.13
@@ -149,6 +154,8 @@ class Refit:
         self.n_nodes = n_nodes
         self.transforms = transforms
         self.to_world = renderer.upload("instance transforms", self._to_world(transforms))
+        self._skin: tuple | None = None     # (the Skin, its tables on the device)
+        self._parts: tuple | None = None    # (a Posed frame's parts, their table on the device)
 
     def _to_world(self, transforms) -> np.ndarray:
         """float32 (K, 3, 4): each instance record's object-to-world rows."""
@@ -172,6 +179,59 @@ class Refit:
         self.records["moves"] = ~(forward == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True
+
+    def skin(self, posed: Posed, prototype_first: np.ndarray, normals: cl.Buffer | None) -> None:
+        """Pose `posed`'s skinned parts into `self.triangles`, and their normal codes into
+        `normals` where given (kernels/skin.cl: skin_bark, skin_cards); part p's triangles are
+        prototype_first[p] to prototype_first[p + 1] - 1 in the kernels' numbering. The skin's
+        tables go to the device once, the parts' tables once per frame structure, the bones
+        and flutter each frame."""
+        r = self.renderer
+        skin = posed.skin
+        if self._skin is None or self._skin[0] is not skin:
+            self._skin = self._parts = None     # the last skin's tables first
+            self._skin = (skin, {name: r.upload(f"skin {name}", np.ascontiguousarray(getattr(skin, name)))
+                                 for name in ("still", "normals", "bones", "bark_rows", "card_row",
+                                              "cards_by_row", "frames", "card_bone")})
+        if self._parts is None or self._parts[0] != posed.parts:
+            self._parts = (posed.parts, *self._part_tables(posed, prototype_first))
+        _, bark_parts, card_parts = self._parts
+        tables = self._skin[1]
+        kernels, local = r.refit_kernels
+        affines = r.upload("skin bones", np.ascontiguousarray(posed.bones, np.float32))
+        flutter = r.upload("skin flutter", np.ascontiguousarray(posed.flutter, np.float32))
+        out = (self.triangles, normals if normals is not None else self.triangles,
+               np.int32(normals is not None))
+        n_bones, n_cards = np.int32(posed.bones.shape[1]), np.int32(posed.flutter.shape[1])
+        launches = (("skin_bark", bark_parts, (tables["still"], tables["normals"], tables["bones"],
+                                               tables["bark_rows"], affines, n_bones)),
+                    ("skin_cards", card_parts, (tables["cards_by_row"], tables["card_row"],
+                                                tables["frames"], tables["card_bone"], affines,
+                                                n_bones, flutter, n_cards)))
+        with devices.device_errors(r.device, "posing the frame failed"):
+            for name, (parts, n_parts, n), args in launches:
+                if n:
+                    kernels[name].set_args(*out, *args, parts, np.int32(n_parts), np.int32(n))
+                    cl.enqueue_nd_range_kernel(r.queue, kernels[name], (-(-n // local) * local,),
+                                               (local,))
+
+    def _part_tables(self, posed: Posed, prototype_first: np.ndarray) -> tuple:
+        """skin.cl's part tables of a Posed frame's skinned parts, for skin_bark (over the
+        skin's bark_rows) and skin_cards (over its cards_by_row): each on the device with its
+        parts and work-items."""
+        skin = posed.skin
+        skinned = [(t, part) for t, part in enumerate(posed.parts) if part is not None]
+        out = np.array([prototype_first[t] for t, _ in skinned], np.int64)
+        count = np.array([prototype_first[t + 1] for t, _ in skinned], np.int64) - out
+        start = np.array([first for _, (_, first) in skinned], np.int64)
+        moment = np.array([k for _, (k, _) in skinned], np.int64)
+        tables = []
+        for rows in (skin.bark_rows, skin.card_row[skin.cards_by_row]):
+            lo, hi = np.searchsorted(rows, start), np.searchsorted(rows, start + count)
+            n = hi - lo
+            table = np.column_stack((np.cumsum(n) - n, out - start, lo, moment)).astype(np.int32)
+            tables.append((self.renderer.upload("skin parts", table), len(table), int(n.sum())))
+        return tuple(tables)
 
     def run(self, instances: cl.Buffer) -> float:
         """Refit to the triangles in `self.triangles` (float32 (T, 3, 3) in the blocks'

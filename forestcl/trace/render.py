@@ -20,6 +20,7 @@ from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals
+from ..geometry.skin import Posed
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, NODE_ROWS, \
     NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
@@ -370,6 +371,18 @@ class Accel:
         stay. Returns False, changing nothing, where the structure differs, and False too
         where the refit's SAH cost grew past refit.REBUILD_COST times its build's (the accel
         then holds the refit, right but slower than a build: build afresh)."""
+        posed = None
+        if isinstance(geometry, Posed):     # skinned on the device where its numbering is kept
+            posed, geometry = (geometry, geometry.geometry) if self.renderer.accel == "bvh" \
+                else (None, geometry.mesh())
+
+        def skip(parts: list) -> list:
+            """The parts, a Posed frame's skinned ones as the bytes Refit.skin writes."""
+            if posed is None:
+                return parts
+            return [part.nbytes if skinned is not None else part
+                    for part, skinned in zip(parts, posed.parts)]
+
         if not isinstance(geometry, (Mesh, InstancedMesh)):
             geometry = _check_triangles(geometry)
         if self._structure is None or not same_structure(self._structure, structure(geometry)):
@@ -381,6 +394,12 @@ class Accel:
             geometry = geometry.flatten()
         cost = 1.0
         with devices.device_errors(r.device, "the refit's buffers could not be written"):
+            if self.normals is not None:
+                if not self._own_normals:   # the build's may read the still mesh's in place
+                    self.normals = self._replaced(self.normals, r.own_buffer(
+                        "vertex normals", 12 * self._kernel_triangles, self.normals))
+                    self._own_normals = True
+                self._rewrite("normals", self.normals, skip(_parts(geometry, "normals")))
             if r.accel == "spheres":
                 arrays = sphere_arrays(Layout.of(geometry))
                 self._records = arrays["instances"]
@@ -393,15 +412,14 @@ class Accel:
                 if not self.flat and refit.move_instances(transforms):
                     cl.enqueue_copy(r.queue, self.buffers[3], refit.records)
                     self._records = refit.records
-                self._rewrite("triangles", refit.triangles, _parts(geometry, "triangles"))
+                self._rewrite("triangles", refit.triangles, skip(_parts(geometry, "triangles")))
+                if posed is not None:
+                    # A Mesh is one part, whatever BLASes its objects make.
+                    first = (self._prototype_first if isinstance(geometry, InstancedMesh)
+                             else np.array([0, self._kernel_triangles]))
+                    refit.skin(posed, first, self.normals)
                 cost = refit.run(self.buffers[3])
             self.moves = bool(self._records["moves"].any())
-            if self.normals is not None:
-                if not self._own_normals:   # the build's may read the still mesh's in place
-                    self.normals = self._replaced(self.normals, r.own_buffer(
-                        "vertex normals", 12 * self._kernel_triangles, self.normals))
-                    self._own_normals = True
-                self._rewrite("normals", self.normals, _parts(geometry, "normals"))
             r.queue.finish()
         self.timings = {"refit": time.perf_counter() - start, "refit cost": cost}
         return cost <= REBUILD_COST
@@ -417,13 +435,17 @@ class Accel:
         r = self.renderer
         return r.download(nodes, self.buffers[0]), r.download(blocks, self.buffers[2])
 
-    def _rewrite(self, name: str, buffer: cl.Buffer, parts: list[np.ndarray]) -> None:
+    def _rewrite(self, name: str, buffer: cl.Buffer, parts: list) -> None:
         """Write `parts` into `buffer` one after another, each but those that are the very
-        arrays written there last time (an instanced forest's ground, its still prototypes).
-        The writes run on with the queue; the parts are kept until the next."""
+        arrays written there last time (an instanced forest's ground, its still prototypes)
+        and those given as a number of bytes, which a kernel writes. The writes run on with
+        the queue; the parts are kept until the next."""
         last = self._written.get(name, [])
         offset = 0
         for k, part in enumerate(parts):
+            if isinstance(part, int):
+                offset += part
+                continue
             if k >= len(last) or part is not last[k]:
                 cl.enqueue_copy(self.renderer.queue, buffer, part, dst_offset=offset,
                                 is_blocking=False)
@@ -752,7 +774,7 @@ class Renderer:
             return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
-            accel = Accel(self, mesh, shading=True)
+            accel = self._built(mesh)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             self._scene_buffers = _SceneBuffers(
@@ -761,10 +783,30 @@ class Renderer:
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
+    def _built(self, mesh) -> Accel:
+        """A new accel of `mesh`. A Posed frame's ("bvh") is built on the frame's still
+        geometry and refit to it on the device, as the frames after it are, so that a frame's
+        triangles are the device's whether it follows another or is rendered alone (a
+        cluster's task, a frame resumed); where that refit costs too much (REBUILD_COST), it
+        is built on the frame's host triangles and refit once more."""
+        if not isinstance(mesh, Posed):
+            return Accel(self, mesh, shading=True)
+        if self.accel != "bvh" or not self.refit:
+            return Accel(self, mesh.mesh(), shading=True)
+        accel = Accel(self, mesh.geometry, shading=True)
+        built = accel.timings
+        if not accel.refit(mesh):
+            accel = Accel(self, mesh.mesh(), shading=True)
+            built = accel.timings
+            accel.refit(mesh)
+        accel.timings = {**built, **accel.timings}
+        return accel
+
     def _soil(self, mesh) -> dict:
         """The mesh's soil map on the device and its grid (layout.SOIL), as _SceneBuffers
-        holds them."""
-        soil, soil_frame = soil_map(mesh)
+        holds them; a Posed frame's is its still geometry's, so the soil stays put under
+        trees that sway."""
+        soil, soil_frame = soil_map(mesh.geometry if isinstance(mesh, Posed) else mesh)
         grid = np.zeros(1, SOIL)
         grid["frame"] = soil_frame
         grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)

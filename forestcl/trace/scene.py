@@ -14,6 +14,7 @@ import numpy as np
 
 from ..geometry.instances import InstancedMesh, apply
 from ..geometry.mesh import Mesh
+from ..geometry.skin import Posed
 from ..model.cover import CROWN_REACH, disc_map
 from ..model.terrain import Locator
 from ..params import COORD_LIMIT, check_color, check_int, check_real
@@ -383,14 +384,14 @@ def default_lights(camera: Camera, sun: SunLight = DEFAULT_SUN, fill: bool = Tru
 
 
 def _mesh_of(forest_or_mesh):
-    if isinstance(forest_or_mesh, (Mesh, InstancedMesh)):
+    if isinstance(forest_or_mesh, (Mesh, InstancedMesh, Posed)):
         return forest_or_mesh
     if hasattr(forest_or_mesh, "to_mesh"):
         mesh = forest_or_mesh.to_mesh()
         if isinstance(mesh, (Mesh, InstancedMesh)):
             return mesh
-    raise ValueError(f"need a Mesh, an InstancedMesh or an object with .to_mesh() (a Forest), "
-                     f"got {type(forest_or_mesh).__name__}")
+    raise ValueError(f"need a Mesh, an InstancedMesh, a Posed frame or an object with .to_mesh() "
+                     f"(a Forest), got {type(forest_or_mesh).__name__}")
 
 
 def planted(mesh):
@@ -840,8 +841,8 @@ SHADINGS = ("smooth", "flat")
 
 
 class Scene:
-    """A Mesh or InstancedMesh (or anything with .to_mesh(), such as a Forest) with a camera,
-    lights, sky and air.
+    """A Mesh or InstancedMesh (or a Posed frame of one in the wind, or anything with
+    .to_mesh(), such as a Forest) with a camera, lights, sky and air.
 
     With no camera, Camera.framing() shows the trees from a low three-quarter view with the
     horizon; with no lights, default_lights(): a low sun from the front left casts visible
@@ -920,7 +921,8 @@ class Scene:
         return next((light for light in self.lights if isinstance(light, SunLight)), None)
 
     def default_camera(self) -> Camera:
-        return Camera.framing(self.mesh, aspect=self.width / self.height)
+        still = self.mesh.geometry if isinstance(self.mesh, Posed) else self.mesh
+        return Camera.framing(still, aspect=self.width / self.height)
 
     def default_lights(self) -> tuple:
         return default_lights(self.camera, fill=self.sky_samples == 0)
