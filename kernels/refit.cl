@@ -149,4 +149,33 @@ __kernel void refit_nodes(__global float *nodes, __global const float4 *block_bo
     }
 }
 
+/* Each node's part of its tree's SAH cost (trace/refit.py Refit.cost): the half areas of its
+ * children's boxes, a BLAS leaf's times its float8 tests (two blocks a test), summed, and the
+ * half area of its own box (its children's union; 0 where it has none). Nodes from n_blas on
+ * are the TLAS's, whose leaves (instances) count once. A work-item per node. */
+__kernel void refit_costs(__global const float *nodes, int n_nodes, int n_blas,
+                          __global float2 *costs)
+{
+    int node = get_global_id(0);
+    if (node >= n_nodes)
+        return;
+    __global const float *r = nodes + (size_t)node * NODE_ROWS * NODE_WIDTH;
+    float sum = 0.0f;
+    float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
+    for (int k = 0; k < NODE_WIDTH; k++) {
+        if (!(r[k] < INFINITY))
+            continue;
+        float4 a = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
+        float4 b = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
+        float4 d = b - a;
+        int link = as_int(r[NODE_CHILD_ROW * NODE_WIDTH + k]);
+        int tests = link >= 0 || node >= n_blas ? 1 : ((~link & ((1 << LEAF_COUNT_BITS) - 1)) + 2) / 2;
+        sum += (d.x * d.y + d.y * d.z + d.z * d.x) * (float)tests;
+        lo = MIN(lo, a);
+        hi = MAX(hi, b);
+    }
+    float4 d = hi - lo;
+    costs[node] = (float2)(sum, lo.x < INFINITY ? d.x * d.y + d.y * d.z + d.z * d.x : 0.0f);
+}
+
 #endif  /* FORESTCL_REFIT_CL */

@@ -256,8 +256,8 @@ class Recipe:
             mesh = framed_on if wind is None else forest.posed(wind, self.moment())
         else:
             mesh = forest
-            if framed_on is None:      # a Posed frame (Forest.posed) frames on its still geometry
-                framed_on = forest.geometry if isinstance(forest, Posed) else forest
+            if framed_on is None:      # a Posed frame (Forest.posed) frames on its still forest
+                framed_on = forest.still if isinstance(forest, Posed) else forest
         camera = Camera.framing(framed_on, position=self.camera, look_at=self.look_at, fov_deg=self.fov,
                                 aspect=self.width / self.height, view=self.view, sun=self.sun_light())
         fog = self.fog_in_effect()

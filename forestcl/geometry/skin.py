@@ -96,6 +96,8 @@ class Posed:
                                    amplitude (radians) at each moment
     host     the same frame posed in numpy (a callable of no arguments that returns the posed
              Mesh or InstancedMesh), made on first use by mesh()
+    still    the still forest the frame sways from (Forest.to_mesh()'s), what a camera frames
+             and the soil lies under; None for `geometry` itself
     """
 
     geometry: object
@@ -104,11 +106,14 @@ class Posed:
     bones: np.ndarray
     flutter: np.ndarray
     host: Callable[[], object]
+    still: object = None
 
     def __post_init__(self):
         n_parts = len(self.geometry.prototypes) if isinstance(self.geometry, InstancedMesh) else 1
         if not isinstance(self.geometry, (Mesh, InstancedMesh)) or len(self.parts) != n_parts:
             raise ValueError("a Posed frame needs a Mesh or InstancedMesh and a part per prototype")
+        if self.still is None:
+            object.__setattr__(self, "still", self.geometry)
 
     @functools.cached_property
     def _mesh(self):

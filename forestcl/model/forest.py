@@ -553,7 +553,7 @@ class Forest:
                 for t, part in enumerate(parts)))
 
         return Posed(frame, tuple(parts), skin, np.stack([m.bones for m in now]),
-                     np.stack([m.flutter for m in now]), host)
+                     np.stack([m.flutter for m in now]), host, still)
 
     @staticmethod
     def _cover_moments(plants, wind: Wind, time: float, moments: int):

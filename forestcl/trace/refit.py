@@ -14,7 +14,7 @@ A Posed frame (geometry/skin.py) is posed here too, its skinned triangles writte
 refit's by kernels/skin.cl (Refit.skin): a forest in the wind reaches the device as its bones
 and its cards' flutter, a few hundred kilobytes, instead of its triangles.
 
-Imports numpy, pyopencl and device.py, layout.py, bvh.py of trace/, and geometry/ (meshes,
+Imports numpy, pyopencl and device.py, layout.py of trace/, and geometry/ (meshes,
 instances and skins); nothing above trace/.
 """
 
@@ -24,7 +24,6 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .bvh import half_area, leaf_span
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
 from ..geometry.instances import InstancedMesh
 from ..geometry.mesh import Mesh
@@ -88,35 +87,19 @@ def node_heights(nodes: np.ndarray, tlas_first: int) -> np.ndarray:
     return height
 
 
-def tree_costs(nodes: np.ndarray, n_blas: int) -> tuple[np.ndarray, np.ndarray]:
-    """The SAH cost of each BLAS among the first n_blas nodes, and of the TLAS after them if
-    there is one, each over its own root's box (bvh.BVH.sah_cost's measure: each inner
-    child's area, each BLAS leaf's times its float8 tests, a TLAS leaf's once, over the
-    root's), and each tree's nodes, in node order. Each tree alone: the ground's large boxes,
-    which never move, would hide what the trees' refits cost in one sum."""
-    lo, hi = nodes[:, 0:6:2].astype(np.float64), nodes[:, 1:6:2].astype(np.float64)
-    present = np.isfinite(lo[:, 0])
-    with np.errstate(invalid="ignore"):
-        area = np.where(present, half_area(lo, hi, axis=1), 0.0)
-    kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
-    inner = (kids >= 0) & present
-    blas_leaf = ~inner & present
-    blas_leaf[n_blas:] = False
-    tests = np.where(blas_leaf, -(-leaf_span(~np.where(blas_leaf, kids, -1))[1] // 2), 1)
-    # A tree's nodes follow its root depth first; a BLAS's root is the BLAS node no other
-    # BLAS node links to, the TLAS's its first node.
+def tree_roots(nodes: np.ndarray, n_blas: int) -> tuple[np.ndarray, np.ndarray]:
+    """The root node of each BLAS among the first n_blas nodes, and of the TLAS after them if
+    there is one, and each tree's count of nodes, in node order: a tree's nodes follow its
+    root depth first, a BLAS's root is the BLAS node no other BLAS node links to, the TLAS's
+    its first node."""
+    kids = nodes[:n_blas, NODE_CHILD_ROW].view(np.int32)
+    inner = (kids >= 0) & np.isfinite(nodes[:n_blas, 0])
     linked = np.zeros(n_blas + 1, bool)
-    linked[np.where(inner[:n_blas], kids[:n_blas], n_blas)] = True
+    linked[np.where(inner, kids, n_blas)] = True
     roots = np.flatnonzero(~linked[:n_blas])
     if n_blas < len(nodes):
         roots = np.append(roots, n_blas)
-    sums = np.add.reduceat((area * tests).sum(axis=1), roots) if len(roots) else np.zeros(0)
-    shown = present[roots][:, None]
-    box = half_area(np.where(shown, lo[roots], np.inf).min(axis=2),
-                    np.where(shown, hi[roots], -np.inf).max(axis=2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cost = np.where(box > 0, 1.0 + sums / np.where(box > 0, box, 1.0), 1.0)
-    return cost, np.diff(np.concatenate([roots, [len(nodes)]]))
+    return roots, np.diff(np.concatenate([roots, [len(nodes)]]))
 
 
 class Refit:
@@ -139,7 +122,7 @@ class Refit:
         host = np.empty((n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
         renderer.download(host, nodes)
         self.n_blas, self.tlas_first = n_blas, tlas_first
-        self.build_costs, self.weights = tree_costs(host, n_blas)
+        self.roots, self.weights = tree_roots(host, n_blas)
         height = node_heights(host, tlas_first)
         order = np.argsort(height, kind="stable").astype(np.int32)
         self.levels = np.concatenate([[0], np.cumsum(np.bincount(height))])
@@ -154,6 +137,8 @@ class Refit:
         self.n_nodes = n_nodes
         self.transforms = transforms
         self.to_world = renderer.upload("instance transforms", self._to_world(transforms))
+        self.node_costs = renderer.output("refit node costs", 8 * n_nodes)
+        self.build_costs = self.costs()
         self._skin: tuple | None = None     # (the Skin, its tables on the device)
         self._parts: tuple | None = None    # (a Posed frame's parts, their table on the device)
 
@@ -253,11 +238,21 @@ class Refit:
                 run("refit_nodes", n, self.nodes, self.block_box, self.level_nodes,
                     np.int32(first), np.int32(n), np.int32(self.tlas_first), instances,
                     self.to_world)
-            host = np.empty((self.n_nodes, NODE_ROWS, NODE_WIDTH), np.float32)
-            r.download(host, self.nodes)
-        return self.cost(host)
+        return float(np.average(self.costs() / self.build_costs, weights=self.weights))
 
-    def cost(self, nodes: np.ndarray) -> float:
-        """The refit's SAH cost over the build's: each tree's ratio, weighted by its nodes."""
-        return float(np.average(tree_costs(nodes, self.n_blas)[0] / self.build_costs,
-                                weights=self.weights))
+    def costs(self) -> np.ndarray:
+        """float64: each tree's SAH cost over its own root's box (bvh.BVH.sah_cost's measure:
+        each inner child's area, each BLAS leaf's times its float8 tests, a TLAS leaf's once,
+        over the root's), the nodes' parts summed on the device (refit.cl refit_costs). Each
+        tree alone: the ground's large boxes, which never move, would hide what the trees'
+        refits cost in one sum."""
+        r = self.renderer
+        kernels, local = r.refit_kernels
+        kernel = kernels["refit_costs"]
+        kernel.set_args(self.nodes, np.int32(self.n_nodes), np.int32(self.n_blas), self.node_costs)
+        with devices.device_errors(r.device, "the refit's cost failed"):
+            cl.enqueue_nd_range_kernel(r.queue, kernel, (-(-self.n_nodes // local) * local,), (local,))
+            parts = r.download(np.empty((self.n_nodes, 2), np.float32), self.node_costs)
+        sums = np.add.reduceat(parts[:, 0].astype(np.float64), self.roots) if len(self.roots) else np.zeros(0)
+        box = parts[self.roots, 1].astype(np.float64)
+        return np.where(box > 0, 1.0 + sums / np.where(box > 0, box, 1.0), 1.0)

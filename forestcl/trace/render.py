@@ -78,6 +78,11 @@ class _SceneBuffers:
     soil_grid: np.ndarray
 
 
+def _still_of(mesh):
+    """The still forest of a Posed frame, else the mesh itself."""
+    return mesh.still if isinstance(mesh, Posed) else mesh
+
+
 def _vertex_normals(geometry) -> np.ndarray:
     """uint32 (T, 3): the normal codes of a Mesh, an InstancedMesh's prototypes one after the
     other (as Layout puts their triangles) or a triangle soup (its face normals)."""
@@ -624,6 +629,7 @@ class Renderer:
         self._kept: dict[str, cl.Buffer] = {}    # output()'s buffers, by name
         self._scene_mesh = None
         self._scene_buffers = None
+        self._soil_of = None        # (the mesh, _soil's) of the last soil map
         self.blas_cache = BlasCache()
         self._builder = None
         self._refit_kernels = None
@@ -774,6 +780,8 @@ class Renderer:
             return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
             self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
+            if self._soil_of is not None and self._soil_of[0] is not _still_of(mesh):
+                self._soil_of = None
             accel = self._built(mesh)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
@@ -804,14 +812,18 @@ class Renderer:
 
     def _soil(self, mesh) -> dict:
         """The mesh's soil map on the device and its grid (layout.SOIL), as _SceneBuffers
-        holds them; a Posed frame's is its still geometry's, so the soil stays put under
-        trees that sway."""
-        soil, soil_frame = soil_map(mesh.geometry if isinstance(mesh, Posed) else mesh)
+        holds them; a Posed frame's is its still forest's, so the soil stays put under trees
+        that sway, and is made once for the frames of one forest."""
+        ground = _still_of(mesh)
+        if self._soil_of is not None and self._soil_of[0] is ground:
+            return self._soil_of[1]
+        soil, soil_frame = soil_map(ground)
         grid = np.zeros(1, SOIL)
         grid["frame"] = soil_frame
         grid["color"][0, :3] = srgb_to_linear(SOIL_COLOR)
         grid["width"], grid["height"] = soil.shape[1], soil.shape[0]
-        return {"soil_map": self.upload("soil map", soil), "soil_grid": grid}
+        self._soil_of = (ground, {"soil_map": self.upload("soil map", soil), "soil_grid": grid})
+        return self._soil_of[1]
 
     def exposure(self, scene: Scene) -> float:
         """The scene's exposure in stops: its own, or for "auto" metered on a small picture of

@@ -921,7 +921,7 @@ class Scene:
         return next((light for light in self.lights if isinstance(light, SunLight)), None)
 
     def default_camera(self) -> Camera:
-        still = self.mesh.geometry if isinstance(self.mesh, Posed) else self.mesh
+        still = self.mesh.still if isinstance(self.mesh, Posed) else self.mesh
         return Camera.framing(still, aspect=self.width / self.height)
 
     def default_lights(self) -> tuple:
