@@ -6,12 +6,14 @@
  * (skin_cards; geometry/mesh.py card_codes). The refit packs the frame's blocks from what they
  * write (refit.cl).
  *
- * Both run over runs of a frame's parts: part p of a launch (parts[p], sorted by .x) takes the
- * work-items .x .. parts[p + 1].x - 1 to the skin's rows (or cards) rows[.z + k], at moment .w,
- * each written .y triangles further on in the frame (the part's place in the kernels'
- * numbering less its place in the skin's). A moment's bone affines (n_bones of them, rows of
- * three float4: the turn's row and the offset) and cards' flutter (n_cards float2: phase,
- * amplitude) follow the last moment's.
+ * Both run over a frame's parts a work-group at a time, each group within one part, so that
+ * what a part says is the same for the whole group (a CPU device's compiler then runs its
+ * work-items side by side in vector lanes; a part looked up by each work-item ran three
+ * times slower): group g takes groups[g] = (x, y, z, w), its work-items k < w the skin's rows
+ * (or cards) rows[x + k] at moment z, each written y triangles further on in the frame (the
+ * part's place in the kernels' numbering less its place in the skin's). A moment's bone
+ * affines (n_bones of them, rows of three float4: the turn's row and the offset) and cards'
+ * flutter (n_cards float2: phase, amplitude) follow the last moment's.
  *
  * A work-item writes its own rows: the same bytes on every device run, whatever the compute
  * units or the work-group size. The bark's products and sums run in the host's order without
@@ -51,20 +53,6 @@ inline uint octahedral_code(const float3 v)
     return ((uint)qx & 0xffffu) | ((uint)qy << 16);
 }
 
-/* The part of a launch that work-item i falls in: the last that starts at or before it. */
-inline int4 part_of(__global const int4 *parts, const int n_parts, const int i)
-{
-    int lo = 0, hi = n_parts - 1;
-    while (lo < hi) {
-        const int mid = (lo + hi + 1) / 2;
-        if (parts[mid].x <= i)
-            lo = mid;
-        else
-            hi = mid - 1;
-    }
-    return parts[lo];
-}
-
 /* The triangles of the skin's rows `rows` that are not leaf cards', into `triangles` (float32
  * rows v0, v1, v2) and their still normal codes into `normals` where write_normals: `still`
  * (T, 3, 3) and `still_normals` (a bark corner keeps its own: its turns are a few degrees),
@@ -72,15 +60,14 @@ inline int4 part_of(__global const int4 *parts, const int n_parts, const int i)
 __kernel void skin_bark(__global float *triangles, __global uint *normals, int write_normals,
                         __global const float *still, __global const uint *still_normals,
                         __global const int *bones, __global const int *rows,
-                        __global const float4 *affines, int n_bones,
-                        __global const int4 *parts, int n_parts, int n)
+                        __global const float4 *affines, int n_bones, __global const int4 *groups)
 {
-    const int i = get_global_id(0);
-    if (i >= n)
+    const int4 group = groups[get_group_id(0)];
+    const int k = get_local_id(0);
+    if (k >= group.w)
         return;
-    const int4 part = part_of(parts, n_parts, i);
-    const size_t s = rows[part.z + i - part.x], o = s + part.y;
-    affines += 3 * (size_t)n_bones * part.w;
+    const size_t s = rows[group.x + k], o = s + group.y;
+    affines += 3 * (size_t)n_bones * group.z;
     __global float *out = triangles + 9 * o;
     for (int v = 0; v < 3; v++) {
         const int bone = bones[3 * s + v];
@@ -99,19 +86,18 @@ __kernel void skin_cards(__global float *triangles, __global uint *normals, int 
                          __global const int *cards, __global const int *card_row,
                          __global const float *frames, __global const int *card_bone,
                          __global const float4 *affines, int n_bones,
-                         __global const float2 *flutter, int n_cards,
-                         __global const int4 *parts, int n_parts, int n)
+                         __global const float2 *flutter, int n_cards, __global const int4 *groups)
 {
-    const int i = get_global_id(0);
-    if (i >= n)
+    const int4 group = groups[get_group_id(0)];
+    const int k = get_local_id(0);
+    if (k >= group.w)
         return;
-    const int4 part = part_of(parts, n_parts, i);
-    const int card = cards[part.z + i - part.x];
-    const size_t o = (size_t)card_row[card] + part.y;
+    const int card = cards[group.x + k];
+    const size_t o = (size_t)card_row[card] + group.y;
     __global const float *f = frames + (size_t)card * CARD_FRAME;
     const float3 stalk = vload3(0, f), along = vload3(1, f), across = vload3(2, f);
     const float length = f[9], width = f[10], draw = f[11];
-    const float2 wave = flutter[(size_t)n_cards * part.w + card];      /* phase, amplitude */
+    const float2 wave = flutter[(size_t)n_cards * group.z + card];      /* phase, amplitude */
     /* The flap about the axis across, then the twist about the blade (wind.flutter). */
     const float3 face = cross(across, along);
     float cos_twist, cos_flap;
@@ -124,7 +110,7 @@ __kernel void skin_cards(__global float *triangles, __global uint *normals, int 
     const float sin_t = sincos(twist, &cos_t);
     const float3 across_f = cos_t * across + sin_t * face_f;
     /* Carried by the twig's bone (wind.turn_columns), laid out as wind.lay_cards lays it. */
-    __global const float4 *affine = affines + 3 * ((size_t)n_bones * part.w + card_bone[card]);
+    __global const float4 *affine = affines + 3 * ((size_t)n_bones * group.z + card_bone[card]);
     const float3 a = carry(affine, along_f, 0.0f), c = carry(affine, across_f, 0.0f);
     const float3 base = carry(affine, stalk, 1.0f);
     const float3 tip = base + length * a, wide = width * c;

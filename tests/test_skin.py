@@ -83,7 +83,9 @@ def test_an_instanced_forest_poses_its_variants_where_its_prototypes_are_numbere
     assert np.abs(got[first[0]:first[1]] - got[first[1]:first[2]]).max() > 0.01
 
 
-def test_a_frame_is_the_same_bytes_alone_after_another_and_for_every_work_group(forest):
+@pytest.mark.parametrize("which", ("forest", "instanced"))
+def test_a_frame_is_the_same_bytes_alone_after_another_and_for_every_work_group(which, request):
+    forest = request.getfixturevalue(which)
     camera = Scene(forest.to_mesh(), width=96, height=64).camera
     frame = lambda t: Scene(forest.posed(GALE, t), camera=camera, width=96, height=64)
     alone = Renderer().render(frame(10.5))

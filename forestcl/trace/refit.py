@@ -169,8 +169,8 @@ class Refit:
         """Pose `posed`'s skinned parts into `self.triangles`, and their normal codes into
         `normals` where given (kernels/skin.cl: skin_bark, skin_cards); part p's triangles are
         prototype_first[p] to prototype_first[p + 1] - 1 in the kernels' numbering. The skin's
-        tables go to the device once, the parts' tables once per frame structure, the bones
-        and flutter each frame."""
+        tables go to the device once, the parts' group tables once per frame structure, the
+        bones and flutter each frame."""
         r = self.renderer
         skin = posed.skin
         if self._skin is None or self._skin[0] is not skin:
@@ -194,17 +194,16 @@ class Refit:
                                                 tables["frames"], tables["card_bone"], affines,
                                                 n_bones, flutter, n_cards)))
         with devices.device_errors(r.device, "posing the frame failed"):
-            for name, (parts, n_parts, n), args in launches:
-                if n:
-                    kernels[name].set_args(*out, *args, parts, np.int32(n_parts), np.int32(n))
-                    cl.enqueue_nd_range_kernel(r.queue, kernels[name], (-(-n // local) * local,),
-                                               (local,))
+            for name, (groups, n_groups), args in launches:
+                if n_groups:
+                    kernels[name].set_args(*out, *args, groups)
+                    cl.enqueue_nd_range_kernel(r.queue, kernels[name], (n_groups * local,), (local,))
 
     def _part_tables(self, posed: Posed, prototype_first: np.ndarray) -> tuple:
-        """skin.cl's part tables of a Posed frame's skinned parts, for skin_bark (over the
+        """skin.cl's group tables of a Posed frame's skinned parts, for skin_bark (over the
         skin's bark_rows) and skin_cards (over its cards_by_row): each on the device with its
-        parts and work-items."""
-        skin = posed.skin
+        count of work-groups, a part's rows a run of whole groups of the refit's local size."""
+        skin, local = posed.skin, self.renderer.refit_kernels[1]
         skinned = [(t, part) for t, part in enumerate(posed.parts) if part is not None]
         out = np.array([prototype_first[t] for t, _ in skinned], np.int64)
         count = np.array([prototype_first[t + 1] for t, _ in skinned], np.int64) - out
@@ -213,9 +212,13 @@ class Refit:
         tables = []
         for rows in (skin.bark_rows, skin.card_row[skin.cards_by_row]):
             lo, hi = np.searchsorted(rows, start), np.searchsorted(rows, start + count)
-            n = hi - lo
-            table = np.column_stack((np.cumsum(n) - n, out - start, lo, moment)).astype(np.int32)
-            tables.append((self.renderer.upload("skin parts", table), len(table), int(n.sum())))
+            groups = -(-(hi - lo) // local)
+            part = np.repeat(np.arange(len(lo)), groups)
+            within = np.arange(len(part)) - np.repeat(np.cumsum(groups) - groups, groups)
+            first = lo[part] + local * within
+            table = np.column_stack((first, (out - start)[part], moment[part],
+                                     np.minimum(local, hi[part] - first))).astype(np.int32)
+            tables.append((self.renderer.upload("skin groups", table), len(table)))
         return tuple(tables)
 
     def run(self, instances: cl.Buffer) -> float:
