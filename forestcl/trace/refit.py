@@ -183,8 +183,8 @@ class Refit:
         _, bark_parts, card_parts = self._parts
         tables = self._skin[1]
         kernels, local = r.refit_kernels
-        affines = r.upload("skin bones", np.ascontiguousarray(posed.bones, np.float32))
-        flutter = r.upload("skin flutter", np.ascontiguousarray(posed.flutter, np.float32))
+        affines, flutter = (self._written(name, np.ascontiguousarray(a, np.float32))
+                            for name, a in (("skin bones", posed.bones), ("skin flutter", posed.flutter)))
         out = (self.triangles, normals if normals is not None else self.triangles,
                np.int32(normals is not None))
         n_bones, n_cards = np.int32(posed.bones.shape[1]), np.int32(posed.flutter.shape[1])
@@ -198,6 +198,14 @@ class Refit:
                 if n_groups:
                     kernels[name].set_args(*out, *args, groups)
                     cl.enqueue_nd_range_kernel(r.queue, kernels[name], (n_groups * local,), (local,))
+
+    def _written(self, name: str, array: np.ndarray) -> cl.Buffer:
+        """A buffer of this refit's own holding `array`, made once and written again each
+        frame (the renderer's output buffers, by name); the write runs on with the queue,
+        which the refit finishes before `array` may go."""
+        buffer = self.renderer.output(name, max(4, array.nbytes))
+        cl.enqueue_copy(self.renderer.queue, buffer, array, is_blocking=False)
+        return buffer
 
     def _part_tables(self, posed: Posed, prototype_first: np.ndarray) -> tuple:
         """skin.cl's group tables of a Posed frame's skinned parts, for skin_bark (over the
