@@ -115,6 +115,23 @@ def test_default_render_is_a_real_picture(tmp_path):
     assert os.listdir(tmp_path) == ["forest.png"]
 
 
+def test_the_command_line_starts_without_the_exporters_libraries(tmp_path):
+    """trimesh, and scipy under it, are most of a second of every command's start: the command
+    line leaves them to the exports, which import them when they write, and still write."""
+    import subprocess
+    import sys
+    code = ("import sys, forestcl.app.cli\n"
+            "print(sorted(m for m in ('trimesh', 'scipy') if m in sys.modules))\n"
+            "from forestcl import Forest\n"
+            f"print(Forest.generate(2, iterations=10, seed=3).export({str(tmp_path / 'f.glb')!r}))\n"
+            "print('trimesh' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split("\n")[:3] == ["[]", str(tmp_path / "f.glb"), "True"]
+    scene = trimesh.load(tmp_path / "f.glb")
+    assert len(scene.geometry) >= 3       # the trees' bark and leaves, and the ground
+
+
 def test_stages_write_every_stage_and_an_animation(tmp_path):
     out = tmp_path / "grow.png"
     r = forestcl("render", "-o", str(out), "-n", "3", "-i", "60", "--stages", "3",

@@ -6,8 +6,10 @@ MASK in glTF, map_d beside map_Kd in the .mtl, PNGs beside the .obj).
 Every file is written through `files.write_atomic`, so an error never leaves a
 half-written file behind.
 
-Imports files, params, hashing, geometry.mesh and geometry.instances (and trimesh); nothing
-from model/, trace/ or app/.
+Imports files, params, hashing, geometry.mesh and geometry.instances; nothing from model/,
+trace/ or app/. trimesh, with scipy under it, takes most of a second to import, so it is
+imported where a glTF or PLY is made, not by every command that imports this module (the
+command line does, for its formats; usd.py does, for the parts it shares with glTF).
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ import io
 from pathlib import Path
 
 import numpy as np
-import trimesh
 from PIL import Image
 
 from ..files import output_path, write_atomic
@@ -108,9 +109,10 @@ def outline_rgba(m) -> Image.Image | None:
     return Image.fromarray(outline_texture(m.outline, m.leaves_per_card), "RGBA")
 
 
-def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
+def _material(mesh, mat_id: int) -> "trimesh.visual.material.PBRMaterial":
     """A leaf material masks its cards by its outline (alphaMode MASK), as an engine's
     alpha-tested cards do."""
+    import trimesh
     m = mesh.materials[mat_id]
     outline = outline_rgba(m)
     masked = {} if outline is None else {"baseColorTexture": outline, "alphaMode": "MASK",
@@ -124,6 +126,7 @@ def _material(mesh, mat_id: int) -> trimesh.visual.material.PBRMaterial:
 def _parts(mesh: Mesh, materials: dict, lo: int, hi: int, vertices, faces, normals, uvs):
     """(material id, trimesh with its vertices' normals and uvs) per material of triangles
     lo .. hi - 1."""
+    import trimesh
     for mat_id, used, local in pieces(mesh.material_ids[lo:hi], faces[lo:hi]):
         part = trimesh.Trimesh(vertices=vertices[used], faces=local, vertex_normals=normals[used],
                                process=False)
@@ -136,10 +139,11 @@ def node_name(obj: int, last: int) -> str:
     return "ground" if obj == last else f"tree_{obj:04d}"
 
 
-def to_scene(mesh) -> trimesh.Scene:
+def to_scene(mesh) -> "trimesh.Scene":
     """A trimesh Scene: a node per tree (tree_0000, ...) with a child per material, and the
     ground. An InstancedMesh's prototypes are shared geometry (prototype_00_bark, ...), each
     tree node carrying its instance's transform."""
+    import trimesh
     scene = trimesh.Scene()
     if isinstance(mesh, InstancedMesh):
         return _instanced_scene(mesh, scene)
@@ -158,7 +162,7 @@ def to_scene(mesh) -> trimesh.Scene:
     return scene
 
 
-def _instanced_scene(mesh: InstancedMesh, scene: trimesh.Scene) -> trimesh.Scene:
+def _instanced_scene(mesh: InstancedMesh, scene: "trimesh.Scene") -> "trimesh.Scene":
     ids = np.unique(np.concatenate([p.material_ids for p in mesh.prototypes]))
     materials = {i: _material(mesh, i) for i in ids}
     geometry = []           # per prototype: its parts' (part name, geometry name)
@@ -235,6 +239,7 @@ def export_mesh(mesh, path) -> str:
     """Write a Mesh or InstancedMesh to `path` (.glb, .gltf, .obj with its .mtl and a PNG per
     leaf material, or .ply); return the path. glTF keeps an InstancedMesh's prototypes shared;
     .obj and .ply flatten it, up to MAX_FLAT_EXPORT_TRIANGLES."""
+    import trimesh
     path = output_path(path, FORMATS)
     ext = path.suffix.lower()
     if isinstance(mesh, InstancedMesh) and ext in (".obj", ".ply"):
