@@ -48,27 +48,38 @@ TARGETS = {"100k": (20.0, 2.0), "100k-land": (30.0, 2.5), "1k": (8.0, None),
 STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
 
 
-def run_command(name: str, folder: Path) -> dict:
-    """One `forestcl render` in a child process: wall seconds, peak RSS, stage times."""
-    argv = [sys.executable, "-m", "forestcl", "render", *COMMANDS[name], "-b",
-            "-o", str(folder / f"{name}.png")]
+def run_child(argv: list[str], env: dict | None = None, cwd: Path | None = None) -> tuple[float, float, float, str]:
+    """A child process: its wall seconds, CPU seconds (user and system, all its threads), peak
+    RSS in GB and its stderr; SystemExit with the log if it fails."""
     with tempfile.TemporaryFile("w+") as err:
         start = time.perf_counter()
-        child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err)
+        child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env=env, cwd=cwd)
         _, status, usage = os.wait4(child.pid, 0)
         wall = time.perf_counter() - start
-        child.returncode = os.waitstatus_to_exitcode(status)
         err.seek(0)
         log = err.read()
-    if child.returncode:
-        raise SystemExit(f"{name} failed:\n{log}")
-    row = {"case": name, "wall s": wall, "peak GB": usage.ru_maxrss * 1024 / 1e9}
+    if os.waitstatus_to_exitcode(status):
+        raise SystemExit(f"{' '.join(argv)} failed:\n{log}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024 / 1e9, log
+
+
+def stage_times(log: str) -> dict:
+    """The seconds of each of STAGES and the Mrays/s that `-b` printed (NaN where absent)."""
+    row = {}
     for stage in STAGES:
         m = re.search(rf"^\s*{stage}:\s+([\d.]+) ms", log, re.M)
         row[f"{stage} s"] = float(m.group(1)) / 1000 if m else float("nan")
     m = re.search(r"rays per second:\s+([\d.]+) M", log)
     row["Mrays/s"] = float(m.group(1)) if m else float("nan")
     return row
+
+
+def run_command(name: str, folder: Path) -> dict:
+    """One `forestcl render` in a child process: wall seconds, peak RSS, stage times."""
+    argv = [sys.executable, "-m", "forestcl", "render", *COMMANDS[name], "-b",
+            "-o", str(folder / f"{name}.png")]
+    wall, _, peak, log = run_child(argv)
+    return {"case": name, "wall s": wall, "peak GB": peak, **stage_times(log)}
 
 
 def median_row(rows: list[dict]) -> dict:
