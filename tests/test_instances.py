@@ -274,3 +274,36 @@ def test_obj_and_ply_flatten_an_instanced_forest(tmp_path, ext):
     np.testing.assert_allclose(loaded.bounds, [mesh.flatten().triangles.reshape(-1, 3).min(axis=0),
                                                mesh.flatten().triangles.reshape(-1, 3).max(axis=0)],
                                atol=1e-4)
+
+
+def test_prototypes_sliced_from_one_mesh_are_read_where_they_lie(renderers, monkeypatch):
+    """Unique trees with a surround round them are each a slice of one Mesh: Layout reads their
+    triangles in place (one run of Runs, no copy), a batch across prototypes is that run's
+    slice, and separate prototypes give the same values copied. Every way renders the Mesh's
+    bytes, batches cut across prototypes and leaf outlines marked a few blocks at a time too."""
+    from forestcl.trace import accel
+    mesh = Forest.generate(12, bounds=((-15, -15), (15, 15)), seed=2, iterations=100).to_mesh()
+    ranges = mesh.object_ranges()
+    spans = list(zip(ranges[:-1], ranges[1:]))
+    sliced = [Mesh(mesh.triangles[a:b], mesh.material_ids[a:b], np.zeros(b - a, np.int32),
+                   mesh.spheres[k:k + 1], mesh.materials, normals=mesh.normals[a:b], uvs=mesh.uvs[a:b])
+              for k, (a, b) in enumerate(spans)]
+    own = [assemble([(mesh.triangles[a:b], mesh.material_ids[a:b], np.zeros(b - a, np.int32),
+                      mesh.normals[a:b], mesh.uvs[a:b])], mesh.materials, n_objects=1) for a, b in spans]
+    identity = np.broadcast_to(np.eye(3, 4), (len(spans), 3, 4))
+    meshes = {name: InstancedMesh(p, np.arange(len(p)), identity, mesh.materials)
+              for name, p in (("sliced", sliced), ("own", own))}
+    runs = {name: accel.Layout.of(m).triangles for name, m in meshes.items()}
+    assert len(runs["sliced"].runs) == 1 and np.shares_memory(runs["sliced"].runs[0], mesh.triangles)
+    assert len(runs["own"].runs) == len(spans)
+    across = slice(int(ranges[2]) + 5, int(ranges[4]) - 5)
+    for r in runs.values():
+        np.testing.assert_array_equal(np.asarray(r), mesh.triangles)
+        np.testing.assert_array_equal(r[across], mesh.triangles[across])
+    camera = Camera((0, 18, 40), (0, 5, 0), fov_deg=45)
+    reference = renderers["bvh"].render(Scene(mesh, camera=camera, width=160, height=90))
+    monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(ranges[3]))     # batches of a few trees
+    monkeypatch.setattr(accel, "MARK_BLOCKS", 7)
+    for m in meshes.values():
+        image = Renderer().render(Scene(m, camera=camera, width=160, height=90))
+        np.testing.assert_array_equal(reference, image)

@@ -43,6 +43,14 @@ def populated_empty(shape, dtype) -> np.ndarray:
     return np.frombuffer(pages, dtype).reshape(shape)   # page-aligned; the array keeps the mapping
 
 
+def joined(arrays, dtype) -> np.ndarray:
+    """The arrays end to end (np.concatenate) in populated_empty memory: aligned, so that a CPU
+    device reads the result in place rather than copying it again, and mapped at once."""
+    arrays = [np.asarray(a) for a in arrays]
+    out = populated_empty((sum(len(a) for a in arrays),) + arrays[0].shape[1:], dtype)
+    return np.concatenate(arrays, out=out, casting="same_kind") if len(out) else out
+
+
 def unit_columns(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors along the columns of v (3, N), and a mask of those that had a usable
     length; 0 for the others. Vectors as columns, because numpy runs a long row of one

@@ -26,7 +26,7 @@ from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_P
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
-from ..geometry.mesh import Mesh, aligned_empty
+from ..geometry.mesh import Mesh, aligned_empty, joined, populated_empty
 
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
@@ -36,6 +36,8 @@ BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
 # leaves (or one per instance, when there are more instances).
 TLAS_LEAF_BUDGET = 1 << 16
+# Blocks mark_cutouts reads a step (its temporaries: a few MB).
+MARK_BLOCKS = 1 << 16
 
 
 def cutouts(materials, material_ids: np.ndarray) -> np.ndarray | None:
@@ -48,31 +50,98 @@ def cutouts(materials, material_ids: np.ndarray) -> np.ndarray | None:
 def mark_cutouts(blocks: np.ndarray, cutout: np.ndarray | None, in_place: bool) -> np.ndarray:
     """The blocks with BLOCK_CUTOUT set on the triangle indices of `cutout` (bool (T,), by
     the blocks' numbering) and clear on the others: changed `in_place`, or else (blocks a BLAS
-    the cache keeps) a copy where something changes."""
-    prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
-    flagged = (prims >= 0) & ((prims & BLOCK_CUTOUT) != 0)
-    if cutout is None and not flagged.any():
-        return blocks
-    if len(cutout if cutout is not None else ()) >= BLOCK_CUTOUT:
+    the cache keeps) a copy where something changes. MARK_BLOCKS blocks at a time, so that its
+    temporaries stay small and their memory is reused, not faulted in afresh for a scene's
+    millions of blocks."""
+    if cutout is not None and len(cutout) >= BLOCK_CUTOUT:
         raise ValueError(f"a scene with leaf outlines holds fewer than {BLOCK_CUTOUT:,} triangles")
-    index = np.where(prims >= 0, prims & ~BLOCK_CUTOUT, 0)
-    cut = (prims >= 0) & (cutout[index] if cutout is not None else False)
-    if np.array_equal(cut, flagged):
-        return blocks
+    prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
     out = blocks
-    if not in_place:
-        out = aligned_empty(blocks.shape, np.float32)
-        out[:] = blocks
-    marked = out[:, BLOCK_PRIM_ROW].view(np.int32)
-    marked[:] = np.where(prims >= 0, index | np.where(cut, BLOCK_CUTOUT, 0), prims)
+    for at in range(0, len(blocks), MARK_BLOCKS):
+        p = prims[at:at + MARK_BLOCKS]
+        used = p >= 0
+        flagged = used & ((p & BLOCK_CUTOUT) != 0)
+        index = np.where(used, p & ~BLOCK_CUTOUT, 0)
+        cut = used & (cutout[index] if cutout is not None else False)
+        if np.array_equal(cut, flagged):
+            continue
+        if out is blocks and not in_place:
+            out = aligned_empty(blocks.shape, np.float32)
+            out[:] = blocks
+        out[at:at + MARK_BLOCKS, BLOCK_PRIM_ROW].view(np.int32)[:] = np.where(
+            used, index | np.where(cut, BLOCK_CUTOUT, 0), p)
     return out
+
+
+def _owner(a: np.ndarray) -> np.ndarray:
+    """The array whose memory `a` views (itself if none)."""
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def _followed_by(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """One view of a and then b where b starts in memory where a ends, in the memory of one
+    array (the objects of one Mesh, sliced apart); else None."""
+    owner = _owner(a)
+    if (a.dtype != b.dtype or a.shape[1:] != b.shape[1:] or owner is not _owner(b)
+            or not owner.flags.c_contiguous or a.ctypes.data + a.nbytes != b.ctypes.data):
+        return None
+    at = a.ctypes.data - owner.ctypes.data
+    return owner.reshape(-1).view(np.uint8)[at:at + a.nbytes + b.nbytes].view(a.dtype).reshape(
+        (-1,) + a.shape[1:])
+
+
+class Runs:
+    """Arrays end to end, read as one array without being copied into one: what Layout holds
+    for an InstancedMesh's prototypes' triangles (the scene's largest array; the BLASes read
+    them a prototype or a batch at a time). Arrays that already follow one another in memory
+    (unique trees, each a slice of one Mesh) are one run. A slice within a run is a view of
+    it, one across runs a copy of that slice; np.asarray gives the whole, copied."""
+
+    def __init__(self, arrays, dtype):
+        self.runs: list[np.ndarray] = []
+        for a in arrays:
+            a = np.ascontiguousarray(a, dtype)
+            if not len(a):
+                continue
+            both = _followed_by(self.runs[-1], a) if self.runs else None
+            if both is not None:
+                self.runs[-1] = both
+            else:
+                self.runs.append(a)
+        self.starts = np.cumsum([0] + [len(r) for r in self.runs])
+        self.dtype = np.dtype(dtype)
+        self.shape = (int(self.starts[-1]),) + (self.runs[0].shape[1:] if self.runs else np.shape(arrays[0])[1:])
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, key: slice) -> np.ndarray:
+        lo, hi, step = key.indices(len(self))
+        if step != 1:
+            raise IndexError("Runs take slices of step 1")
+        first = int(np.searchsorted(self.starts, lo, side="right")) - 1
+        pieces = []
+        for k in range(max(first, 0), len(self.runs)):
+            if self.starts[k] >= hi:
+                break
+            pieces.append(self.runs[k][max(lo, self.starts[k]) - self.starts[k]:hi - self.starts[k]])
+        if len(pieces) == 1:
+            return pieces[0]
+        return np.concatenate(pieces) if pieces else np.empty((0,) + self.shape[1:], self.dtype)
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        whole = self[0:len(self)] if self.runs else np.empty(self.shape, self.dtype)
+        return whole if dtype is None else whole.astype(dtype, copy=False)
 
 
 @dataclass(frozen=True)
 class Layout:
     """A scene as prototypes and instances.
 
-    triangles      float32 (T, 3, 3)  every prototype's triangles, prototype after prototype
+    triangles      float32 (T, 3, 3)  every prototype's triangles, prototype after prototype (an
+                                      array, or Runs of an InstancedMesh's)
     material_ids   int32 (T,)
     ranges         int64 (P + 1,)     prototype p owns triangles ranges[p] .. ranges[p + 1] - 1
     prototype_ids  int64 (N,)
@@ -94,8 +163,8 @@ class Layout:
     def of(cls, geometry, object_ranges=None) -> "Layout":
         if isinstance(geometry, InstancedMesh):
             counts = geometry.triangle_counts()
-            triangles = np.concatenate([p.triangles for p in geometry.prototypes]).astype(np.float32)
-            material_ids = np.concatenate([p.material_ids for p in geometry.prototypes]).astype(np.int32)
+            triangles = Runs([p.triangles for p in geometry.prototypes], np.float32)
+            material_ids = joined([p.material_ids for p in geometry.prototypes], np.int32)
             bottom_up = np.array([0 in p.bottom_up_objects for p in geometry.prototypes])
             return cls(triangles, material_ids, np.concatenate([[0], np.cumsum(counts)]),
                        geometry.prototype_ids.astype(np.int64), geometry.transforms, bottom_up,
@@ -353,7 +422,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     store = aligned_empty((n_blas + most_leaves, NODE_ROWS, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
     blocks = (blases[0].blocks if lone else
-              aligned_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
+              populated_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for n0, b0 in zip(node_first, block_first):
         b = blases.pop(0)
@@ -433,7 +502,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
 def sphere_arrays(layout: Layout) -> dict:
     """The paper's layout: each prototype's triangles in blocks of BLOCK_WIDTH, and per instance
     its prototype's bounding sphere in world space, grown to contain every vertex."""
-    triangles, ranges = layout.triangles, layout.ranges
+    triangles, ranges = np.asarray(layout.triangles), layout.ranges
     n_protos = len(ranges) - 1
     counts = np.diff(ranges)
     blocks_per_proto = -(-counts // BLOCK_WIDTH)

@@ -19,7 +19,7 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
-from ..geometry.mesh import Mesh, flat_normals
+from ..geometry.mesh import Mesh, flat_normals, joined
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, NODE_ROWS, \
     NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
@@ -81,7 +81,7 @@ def _vertex_normals(geometry) -> np.ndarray:
     """uint32 (T, 3): the normal codes of a Mesh, an InstancedMesh's prototypes one after the
     other (as Layout puts their triangles) or a triangle soup (its face normals)."""
     if isinstance(geometry, InstancedMesh):
-        return np.concatenate([p.vertex_normals() for p in geometry.prototypes])
+        return joined([p.vertex_normals() for p in geometry.prototypes], np.uint32)
     if isinstance(geometry, Mesh):
         return geometry.vertex_normals()
     return flat_normals(geometry)
@@ -102,7 +102,7 @@ def _vertex_uvs(geometry) -> np.ndarray:
     """float32 (T, 3, 2): the surface coordinates as _vertex_normals orders the normals, zeros
     where there are none."""
     if isinstance(geometry, InstancedMesh):
-        return np.concatenate([p.vertex_uvs() for p in geometry.prototypes])
+        return joined([p.vertex_uvs() for p in geometry.prototypes], np.float32)
     if isinstance(geometry, Mesh):
         return geometry.vertex_uvs()
     return np.zeros((len(geometry), 3, 2), np.float32)
