@@ -115,6 +115,22 @@ def test_batched_groups_build_as_if_each_were_alone(ploc, forest_triangles, monk
         assert same_bytes(together[g].blocks, alone.blocks)
 
 
+def test_a_scene_too_large_to_keep_is_built_without_a_lookup(ploc, forest_triangles):
+    """A cache that keeps nothing of the last scene and could not keep this one builds every
+    BLAS (the same bytes as a cache that keeps them) and keeps none; one that can keeps it."""
+    from forestcl.trace.accel import BlasCache
+    triangles, ranges = forest_triangles
+    bottom_up = np.zeros(len(ranges) - 1, bool)
+    small, large = BlasCache(max_bytes=1000), BlasCache()
+    for _ in range(2):
+        built, n_small = small.get(triangles, ranges, bottom_up, ploc)
+        kept, n_large = large.get(triangles, ranges, bottom_up, ploc)
+        assert n_small == len(ranges) - 1 and not small._by_digest
+        for a, b in zip(built, kept):
+            assert same_bytes(a.nodes, b.nodes) and same_bytes(a.blocks, b.blocks)
+    assert n_large == 0 and len(large._by_digest) == len(ranges) - 1
+
+
 def test_empty_groups_among_full_ones(ploc):
     rng = np.random.default_rng(1)
     triangles = rng.normal(size=(40, 3, 3)).astype(np.float32)
