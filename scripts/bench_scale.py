@@ -63,10 +63,10 @@ def run_child(argv: list[str], env: dict | None = None, cwd: Path | None = None)
     return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024 / 1e9, log
 
 
-def stage_times(log: str) -> dict:
-    """The seconds of each of STAGES and the Mrays/s that `-b` printed (NaN where absent)."""
+def stage_times(log: str, stages=STAGES) -> dict:
+    """The seconds of each of `stages` and the Mrays/s that `-b` printed (NaN where absent)."""
     row = {}
-    for stage in STAGES:
+    for stage in stages:
         m = re.search(rf"^\s*{stage}:\s+([\d.]+) ms", log, re.M)
         row[f"{stage} s"] = float(m.group(1)) / 1000 if m else float("nan")
     m = re.search(r"rays per second:\s+([\d.]+) M", log)

@@ -14,7 +14,8 @@ OpenCL cache, its files in the OS's cache and its bytecode compiled (into a temp
 PYTHONPYCACHEPREFIX, as an installed package has its .pyc files; the checkouts are not written
 to). The rounds then alternate the checkouts, a case at a time. Reported per checkout: the
 median wall and CPU seconds (user and system of all the child's threads) with their range, the
-peak RSS, the median of each `-b` stage, and this checkout's medians over the baseline's; and
+peak RSS, the median of each `-b` stage and of the wall time outside them (the start, imports
+and exit: what the stages do not time), and this checkout's medians over the baseline's; and
 whether every run's picture is the same bytes (and, for `default`, docs/forest.png's).
 """
 
@@ -32,6 +33,9 @@ from bench_scale import COMMANDS, STAGES, run_child, stage_times
 
 HERE = Path(__file__).resolve().parents[1]
 CASES = ("import", "default", *COMMANDS)
+# The stages that add up to a render (blas and tlas build are parts of the acceleration build):
+# the rest of its wall time is the command's own start and end.
+WHOLE = ("growth", "mesh", "acceleration build", "kernel build", "render", "save")
 
 
 def argv_of(case: str, out: Path) -> list[str]:
@@ -57,12 +61,15 @@ def run(case: str, checkout: Path, folder: Path, label: str) -> dict:
     # the path, where a checkout would shadow PYTHONPATH's.
     wall, cpu, peak, log = run_child(argv_of(case, out), env_of(checkout, folder / f"pycache-{label}"),
                                      cwd=folder)
-    return {"wall s": wall, "cpu s": cpu, "peak GB": peak, **stage_times(log), "png": digest(out)}
+    stages = stage_times(log, WHOLE)
+    outside = wall - sum(stages[f"{s} s"] for s in WHOLE) if case != "import" else wall
+    return {"wall s": wall, "cpu s": cpu, "peak GB": peak, **stage_times(log), "outside s": outside,
+            "png": digest(out)}
 
 
 def summary(runs: list[dict]) -> dict:
     row = {"runs": len(runs), "peak GB": max(r["peak GB"] for r in runs)}
-    for key in ("wall s", "cpu s", *(f"{s} s" for s in STAGES)):
+    for key in ("wall s", "cpu s", "outside s", *(f"{s} s" for s in STAGES)):
         values = [r[key] for r in runs]
         row[key] = statistics.median(values)
         row[f"{key} range"] = (min(values), max(values))
@@ -101,18 +108,19 @@ def main(argv=None) -> None:
                           f"{r['peak GB']:.2f} GB", file=sys.stderr)
             rows = {label: summary(r) for label, r in runs.items()}
             lines += [f"### {case}", "",
-                      "| checkout | wall (range) | CPU (range) | peak | "
-                      + " | ".join(STAGES) + " |", "|---" * (4 + len(STAGES)) + "|"]
+                      "| checkout | wall (range) | CPU (range) | peak | outside the stages | "
+                      + " | ".join(STAGES) + " |", "|---" * (5 + len(STAGES)) + "|"]
             for label, row in rows.items():
                 lines.append(f"| {label} ({checkouts[label]}) | {row['wall s']:.2f} s "
                              f"({row['wall s range'][0]:.2f}–{row['wall s range'][1]:.2f}) | "
                              f"{row['cpu s']:.2f} s ({row['cpu s range'][0]:.2f}–{row['cpu s range'][1]:.2f}) | "
-                             f"{row['peak GB']:.2f} GB | "
+                             f"{row['peak GB']:.2f} GB | {row['outside s']:.2f} s | "
                              + " | ".join(f"{row[f'{s} s']:.2f}" for s in STAGES) + " |")
             if "baseline" in rows:
                 a, b = rows["this"], rows["baseline"]
                 lines.append(f"\nthis / baseline: wall {a['wall s'] / b['wall s']:.2f}, CPU "
-                             f"{a['cpu s'] / b['cpu s']:.2f}, peak {a['peak GB'] / b['peak GB']:.2f}")
+                             f"{a['cpu s'] / b['cpu s']:.2f}, peak {a['peak GB'] / b['peak GB']:.2f}, "
+                             f"outside the stages {a['outside s'] / b['outside s']:.2f}")
             pngs = {r["png"] for rs in runs.values() for r in rs}
             if pngs != {None}:
                 same = "the same bytes" if len(pngs) == 1 else f"{len(pngs)} different pictures"
