@@ -430,27 +430,30 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     blocks = (blases[0].blocks if lone else
               populated_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
-    for n0, b0 in zip(node_first, block_first):
+    for g, (n0, b0) in enumerate(zip(node_first, block_first)):
         b = blases.pop(0)
         if not lone:
-            blocks[b0:b0 + len(b.blocks)] = b.blocks
+            # Its prims renumbered by its prototype's first triangle and its leaf outlines
+            # marked while its blocks are in the cache, not in passes over the whole scene's.
+            copied = blocks[b0:b0 + len(b.blocks)]
+            copied[:] = b.blocks
+            prims = copied[:, BLOCK_PRIM_ROW].view(np.int32)
+            np.add(prims, np.int32(layout.ranges[g]), out=prims, where=prims >= 0)
+            mark_cutouts(copied, layout.cutout, in_place=True)
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
         # A leaf's link moves by its BLAS's first block.
         kids = own[:, NODE_CHILD_ROW].view(np.int32)
         leaf = (kids < 0) & np.isfinite(own[:, 0])
         kids[leaf] = ~(~kids[leaf] + (int(b0) << LEAF_COUNT_BITS))
-    if not lone:    # a lone BLAS's prims are already the scene's
-        prims = blocks[:, BLOCK_PRIM_ROW].view(np.int32)
-        np.add(prims, np.repeat(layout.ranges[:-1], block_counts).astype(np.int32)[:, None],
-               out=prims, where=prims >= 0)
     # In place: an inner link moves by its BLAS's first node.
     kids = nodes[:, NODE_CHILD_ROW].view(np.int32)
     np.add(kids, np.repeat(node_first, node_counts).astype(np.int32)[:, None], out=kids,
            where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
-        blocks = np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32)
-    blocks = mark_cutouts(blocks, layout.cutout, in_place=not lone)
+        blocks = mark_cutouts(np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32), layout.cutout, True)
+    elif lone:              # a lone BLAS's prims are already the scene's; the cache may keep it
+        blocks = mark_cutouts(blocks, layout.cutout, in_place=False)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
