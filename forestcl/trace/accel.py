@@ -36,7 +36,7 @@ BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
 # leaves (or one per instance, when there are more instances).
 TLAS_LEAF_BUDGET = 1 << 16
-BLOCK_BYTES = 4 * BLOCK_ROWS * BLOCK_WIDTH
+BLOCK_BYTES = 4 * BLOCK_ROWS * BLOCK_WIDTH    # a block of BLOCK_WIDTH triangles at most
 # Blocks mark_cutouts reads a step (its temporaries: a few MB).
 MARK_BLOCKS = 1 << 16
 
@@ -113,7 +113,8 @@ class Runs:
                 self.runs.append(a)
         self.starts = np.cumsum([0] + [len(r) for r in self.runs])
         self.dtype = np.dtype(dtype)
-        self.shape = (int(self.starts[-1]),) + (self.runs[0].shape[1:] if self.runs else np.shape(arrays[0])[1:])
+        rows = self.runs[0].shape[1:] if self.runs else np.shape(arrays[0])[1:]
+        self.shape = (int(self.starts[-1]),) + rows
 
     def __len__(self) -> int:
         return self.shape[0]
@@ -305,9 +306,9 @@ class BlasCache:
         """A Blas per group, and how many had to be built. Groups are built `bottom_up` only
         by a builder that `builds_bottom_up`."""
         bottom_up = np.asarray(bottom_up, bool) & builder.builds_bottom_up
-        # A scene whose triangle blocks alone (BLOCK_WIDTH triangles at most in each) pass
-        # max_bytes is not kept, and with none kept from the last scene there is nothing to
-        # look up: its triangles are not hashed (a second of a landscape's 30 M triangles).
+        # A scene whose triangle blocks alone (T / BLOCK_WIDTH of them at least) pass max_bytes
+        # is not kept, and with none kept from the last scene there is nothing to look up:
+        # its triangles are not hashed (a second of a landscape's 30 M triangles).
         if not self._by_digest and len(triangles) * BLOCK_BYTES > self.max_bytes * BLOCK_WIDTH:
             return build_blases(triangles, ranges, bottom_up, builder), len(ranges) - 1
         digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
