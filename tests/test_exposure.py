@@ -101,12 +101,19 @@ def test_a_closed_box_stays_black_and_the_sky_alone_gets_no_exposure(renderer):
                            stats=True)[1]["exposure"] == 0.0
 
 
-def roof_mesh(material: Material):
-    """A wide roof two units over the middle of a wide ground, of `material`."""
-    roof = trimesh.Trimesh([(-30, 2, -30), (30, 2, -30), (30, 2, 30), (-30, 2, 30)],
-                           [(0, 1, 2), (0, 2, 3)])
-    mesh = make_mesh([(roof, LEAF)], 60.0)
-    return dataclasses.replace(mesh, materials=(mesh.materials[0], material, mesh.materials[2]))
+def roof(height: float) -> trimesh.Trimesh:
+    """A wide square roof `height` units over the middle of roof_mesh's ground."""
+    return trimesh.Trimesh([(-30, height, -30), (30, height, -30), (30, height, 30),
+                            (-30, height, 30)], [(0, 1, 2), (0, 2, 3)])
+
+
+def roof_mesh(material: Material, upper: Material | None = None):
+    """A wide roof two units over the middle of a wide ground, of `material`, and with `upper`
+    another as wide one unit over it."""
+    roofs = [(roof(2.0), LEAF)] + ([(roof(3.0), BARK)] if upper is not None else [])
+    mesh = make_mesh(roofs, 60.0)
+    return dataclasses.replace(mesh, materials=(upper or mesh.materials[0], material,
+                                                mesh.materials[2]))
 
 
 @pytest.mark.parametrize("accel", ["bvh", "flat", "spheres"])
@@ -128,6 +135,26 @@ def test_sky_light_comes_through_leaves_tinted_and_not_through_bark(accel):
     # Under leaves the sky comes through, times translucency and kd, tinted by the leaf.
     share = (through - opaque) / open_sky
     np.testing.assert_allclose(share, 0.7 * 0.7 * srgb_to_linear(np.array(green)), rtol=0.1)
+
+
+@pytest.mark.parametrize("accel", ["bvh", "flat", "spheres"])
+def test_the_nearest_roof_decides_what_sky_light_comes_through(accel):
+    # A sky ray takes the light of the nearest thing in its way, not of the first one a
+    # traversal meets: leaves under a bark roof pass what they pass alone, bark under a roof of
+    # leaves passes nothing. Every ray that meets the upper roof meets the lower one first, so
+    # the pictures are the lower roof's alone, bit for bit, in every accel.
+    renderer = Renderer(accel=accel)
+    camera = Camera((0.0, 1.0, 0.0), (0.0, 0.0, 0.5), fov_deg=20.0)
+    leaf = Material(color=(0.3, 0.6, 0.2), ka=0.3, kd=0.7, translucency=0.7)
+    bark = dataclasses.replace(leaf, color=(0.45, 0.3, 0.2), translucency=0.0)
+
+    def ground(mesh):
+        return renderer.render(Scene(mesh, camera=camera, lights=[], width=8, height=8,
+                                     sky_samples=16, exposure=0.0), linear=True)
+    leaves, shade = ground(roof_mesh(leaf)), ground(roof_mesh(bark))
+    assert leaves[..., 1].mean() > 3 * shade[..., 1].mean(), "leaves pass sky light, bark none"
+    np.testing.assert_array_equal(ground(roof_mesh(leaf, upper=bark)), leaves)
+    np.testing.assert_array_equal(ground(roof_mesh(bark, upper=leaf)), shade)
 
 
 def test_bad_exposures_are_named(capsys):
