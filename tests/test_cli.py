@@ -294,8 +294,8 @@ def test_dump_config_only_after_success(tmp_path):
     (["--light", "1e39,1,1"], "--light"), (["--camera", "1e39,1,1"], "--camera"),
     (["--light", "1,2,3:2e6"], "--light"), (["--bounds=0,0,0,0"], "--bounds"),
     (["--terrain-height", "5"], "--terrain-height"), (["--y", "1e7"], "--y"),
-    (["--terrain", "hills", "--terrain-resolution", "1025"],
-     "--terrain-resolution: must be an integer in [1, 1024]"),
+    (["--terrain", "hills", "--terrain-resolution", "4097"],
+     "--terrain-resolution: must be an integer in [1, 4096]"),
 ])
 def test_more_bad_render_values(tmp_path, args, names):
     r = forestcl("render", *SMALL, *args, "-o", str(tmp_path / "f.png"))

@@ -178,7 +178,7 @@ def test_the_ground_view_in_mountains_looks_across_a_valley(seed):
     (dict(tree_line=1.2), r"tree_line must .*\[0.0, 1.0\]"),
     (dict(tree_line="high"), "tree_line must"),
     (dict(height=-1.0), r"height must .*\[0.0, 100000.0\]"),
-    (dict(resolution=2000), r"resolution must be an integer in \[1, 1024\]"),
+    (dict(resolution=5000), r"resolution must be an integer in \[1, 4096\]"),
 ])
 def test_bad_land_parameters_are_named_with_their_range(kwargs, message):
     with pytest.raises(ValueError, match=message):

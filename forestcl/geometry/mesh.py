@@ -200,44 +200,65 @@ def flat_normals(triangles: np.ndarray) -> np.ndarray:
     return np.repeat(encode_normals(face_normals(triangles))[:, None], 3, axis=1)
 
 
+# smooth_normals' slices of triangles and of vertices.
+NORMAL_SLICE = 1 << 18
+
+
 def smooth_normals(triangles: np.ndarray) -> np.ndarray:
     """uint32 (T, 3): at each vertex, the codes of the angle-weighted mean of the normals of
     the triangles that share its position exactly (Thuermer and Wuethrich 1998): one normal
     per point of a welded surface such as a terrain, whatever the sizes of its cells."""
-    # Components by corners by triangles: every step runs along the triangles.
-    corners = np.ascontiguousarray(np.asarray(triangles, np.float64).transpose(2, 1, 0))
-    face = face_normals(triangles).astype(np.float64)
-    weight = np.empty(corners.shape[2:0:-1])
-    for k in range(3):
-        a, _ = unit_columns(corners[:, (k + 1) % 3] - corners[:, k])
-        b, _ = unit_columns(corners[:, (k + 2) % 3] - corners[:, k])
-        weight[:, k] = np.arccos(np.clip(np.einsum("ji,ji->i", a, b), -1.0, 1.0))
     # The faces must be wound alike (a terrain's all face up).
     point = same_points(np.asarray(triangles, np.float32).reshape(-1, 3))
+    face = face_normals(triangles).astype(np.float64)
+    # What is a triangle's or a vertex's own is made a slice at a time, so that a terrain's
+    # millions of triangles need no float64 copy of all their corners.
+    weight = np.empty((len(face), 3))
+    for a in range(0, len(face), NORMAL_SLICE):
+        weight[a:a + NORMAL_SLICE] = corner_angles(triangles[a:a + NORMAL_SLICE])
     total = np.zeros((point.max() + 1 if point.size else 0, 3))
     for axis in range(3):
         total[:, axis] = np.bincount(point, (weight * face[:, None, axis]).ravel(), minlength=len(total))
-    n, ok = unit_rows(total[point])
-    n[~ok] = np.repeat(face, 3, axis=0)[~ok]
-    return encode_normals(n).reshape(-1, 3)
+    del weight
+    codes = np.empty(len(point), np.uint32)
+    for a in range(0, len(point), NORMAL_SLICE):
+        n, ok = unit_rows(total[point[a:a + NORMAL_SLICE]])
+        n[~ok] = face[(a + np.flatnonzero(~ok)) // 3]
+        codes[a:a + NORMAL_SLICE] = encode_normals(n)
+    return codes.reshape(-1, 3)
+
+
+def corner_angles(triangles: np.ndarray) -> np.ndarray:
+    """float64 (T, 3): each triangle's angle at each of its corners, in radians."""
+    # Components by corners by triangles: every step runs along the triangles.
+    corners = np.ascontiguousarray(np.asarray(triangles, np.float64).transpose(2, 1, 0))
+    angle = np.empty(corners.shape[2:0:-1])
+    for k in range(3):
+        a, _ = unit_columns(corners[:, (k + 1) % 3] - corners[:, k])
+        b, _ = unit_columns(corners[:, (k + 2) % 3] - corners[:, k])
+        angle[:, k] = np.arccos(np.clip(np.einsum("ji,ji->i", a, b), -1.0, 1.0))
+    return angle
 
 
 def same_points(points: np.ndarray) -> np.ndarray:
     """intp (N,): a number per distinct point of float32 (N, 3), the same for points whose
     coordinates are the same bits. Two sorts of 64-bit keys, (x, z) then (the rank of (x, z),
     y): several times faster than np.unique on the 12-byte rows."""
-    bits = np.ascontiguousarray(points, np.float32).view(np.uint32).astype(np.uint64)
-    key = bits[:, 0] << np.uint64(32) | bits[:, 2]
+    bits = np.ascontiguousarray(points, np.float32).view(np.uint32)
+    key = bits[:, 0].astype(np.uint64) << np.uint64(32) | bits[:, 2]
     order = np.argsort(key)
     key = key[order]
     rank = np.zeros(len(key), np.uint64)
     np.cumsum(key[1:] != key[:-1], out=rank[1:])
     key = rank << np.uint64(32) | bits[order, 1]
+    del rank
     within = np.argsort(key)
     order, key = order[within], key[within]
+    del within
     number = np.zeros(len(key), np.intp)
     np.cumsum(key[1:] != key[:-1], out=number[1:])
-    out = np.empty(len(key), np.intp)
+    del key
+    out = np.empty(len(number), np.intp)
     out[order] = number
     return out
 

@@ -29,8 +29,11 @@ from ..params import COORD_LIMIT, GROUND, ROCK, SNOW, check_bounds, check_int, c
 from ..hashing import hash_uniform, mix64
 
 
-# Grid cells along a side at most: a 1,024-cell grid is 2 M triangles.
-MAX_RESOLUTION = 1024
+# Grid cells along a side at most: a 4,096-cell grid is 33.6 M triangles, two thirds of what
+# an instanced mesh may flatten to (instances.MAX_FLAT_TRIANGLES); a 2,048-cell one (8.4 M,
+# 6,000-unit mountains at 3 units a cell) takes about 1.4 GB at its peak to mesh. Past 1,024
+# cells the forest's memory check counts them (forest.check_memory).
+MAX_RESOLUTION = 4096
 
 
 @dataclass(frozen=True)
@@ -371,6 +374,17 @@ class Locator:
 # points is this share of its size larger on every side, so that nearby points reuse it.
 LOCATE_CELLS = 2048
 LOCATE_MARGIN = 0.05
+# The near grid is meshed this many cells at a time.
+SLICE_CELLS = 1 << 18
+
+
+def land_shape(preset: str, bounds, **overrides) -> TerrainShape:
+    """The preset's shape with `overrides`, and the height and resolution that land of
+    `bounds` gives it (what a Terrain of them has, without making its heights)."""
+    (x0, z0), (x1, z1) = check_bounds(bounds)
+    span = max(x1 - x0, z1 - z0)
+    shape = replace(TERRAIN_PRESETS[preset], **overrides)
+    return replace(shape, height=shape.relief(span), resolution=shape.grid_cells(span))
 
 
 class Terrain:
@@ -392,9 +406,7 @@ class Terrain:
         self.bounds = check_bounds(bounds)
         (x0, z0), (x1, z1) = self.bounds
         self.span = max(x1 - x0, z1 - z0)
-        # The shape with the height and resolution this land's size gives.
-        shape = replace(TERRAIN_PRESETS[preset], **overrides)
-        self.shape = replace(shape, height=shape.relief(self.span), resolution=shape.grid_cells(self.span))
+        self.shape = land_shape(preset, self.bounds, **overrides)
         self.seed = check_int("terrain seed", seed, 0, 2**63 - 1)
         self.y = check_real("y", y, -COORD_LIMIT, COORD_LIMIT)
         n = self.shape.resolution
@@ -533,17 +545,12 @@ class Terrain:
         """The surface to the horizon as float32 (T, 3, 3) triangles and their int32 material
         ids: two per cell of the near grid, the cells in Z order, then the far field's rings'
         triangles along a Z-order curve of their centres."""
-        gx, gz = np.meshgrid(self.xs, self.zs)
-        p = np.stack((gx, self.heights, gz), axis=-1)
-        p00, p10, p01, p11 = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
-        # Wound so the normal points up (+y) for a viewer above.
-        lower = np.stack((p00, p11, p10), axis=-2)
-        upper = np.stack((p00, p01, p11), axis=-2)
         # Cells in Z order, so that neighbours on the ground are neighbours in the array and
         # the "sah" builder can build the BVH bottom-up from it (Mesh.bottom_up_objects); the
-        # rings follow.
+        # rings follow. The near grid a slice of cells at a time: its float64 corners, the
+        # materials' precision, take 144 bytes a cell.
         n = self.shape.resolution
-        near = np.stack((lower, upper), axis=2).reshape(n * n, 2, 3, 3)[z_order(n)].reshape(-1, 3, 3)
+        cells = z_order(n)
         far, coarse = self.far_field()
         normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
         far[normal[:, 1] < 0] = far[normal[:, 1] < 0][:, ::-1]        # up, as the near grid
@@ -554,14 +561,36 @@ class Terrain:
         cell = ((centre[:, [0, 2]] - lo[[0, 2]]) / size * 65535).astype(np.uint64)
         order = np.argsort(morton_codes(cell[:, 0], cell[:, 1]), kind="stable")
         far, coarse = far[order], coarse[order]
-        tris = np.concatenate([near, far])
-        normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-        cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
-        material = self._cover(np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0))), tris[:, :, 1].mean(axis=1))
+        tris = np.empty((2 * n * n + len(far), 3, 3), np.float32)
+        material = np.empty(len(tris), np.int32)
+        for a in range(0, n * n, SLICE_CELLS):
+            near = self._cell_triangles(cells[a:a + SLICE_CELLS])
+            tris[2 * a:2 * a + len(near)] = near
+            material[2 * a:2 * a + len(near)] = self._triangle_cover(near)
+        tris[2 * n * n:] = far
         # A coarse ring's cells are too large for a patch of rock or snow to look like one:
         # its land is grass, faded by the haze.
-        material[len(near):][coarse] = GROUND
-        return tris.astype(np.float32), material
+        material[2 * n * n:] = np.where(coarse, GROUND, self._triangle_cover(far))
+        return tris, material
+
+    def _cell_triangles(self, cells: np.ndarray) -> np.ndarray:
+        """float64 (2K, 3, 3): the two triangles of each of the near grid's cells (row-major
+        numbers), wound so the normal points up (+y) for a viewer above."""
+        j, i = np.divmod(cells, self.shape.resolution)
+
+        def corner(dj, di):
+            return np.stack((self.xs[i + di], self.heights[j + dj, i + di], self.zs[j + dj]), axis=-1)
+
+        p00, p10, p01, p11 = corner(0, 0), corner(0, 1), corner(1, 0), corner(1, 1)
+        lower = np.stack((p00, p11, p10), axis=-2)
+        upper = np.stack((p00, p01, p11), axis=-2)
+        return np.stack((lower, upper), axis=1).reshape(-1, 3, 3)
+
+    def _triangle_cover(self, tris: np.ndarray) -> np.ndarray:
+        """_cover's materials of float64 triangles (T, 3, 3) by their slopes and mean heights."""
+        normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
+        return self._cover(np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0))), tris[:, :, 1].mean(axis=1))
 
     def _cover(self, slope: np.ndarray, mean_height: np.ndarray) -> np.ndarray:
         """int32 material ids of triangles with these slopes (degrees) and mean corner heights:
@@ -614,10 +643,7 @@ class Terrain:
     @cached_property
     def _far_triangles(self) -> tuple[np.ndarray, np.ndarray]:
         far, _ = self.far_field()
-        normal = np.cross(far[:, 1] - far[:, 0], far[:, 2] - far[:, 0])
-        cos_up = np.abs(normal[:, 1]) / np.linalg.norm(normal, axis=1)
-        return far, self._cover(np.degrees(np.arccos(np.clip(cos_up, 0.0, 1.0))),
-                                far[:, :, 1].mean(axis=1))
+        return far, self._triangle_cover(far)
 
     def far_surface(self, x, z) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The far field under points (x, z) beyond the bounds, exactly as drawn: float64
