@@ -9,6 +9,8 @@ Commands (each in a child process, wall clock and peak RSS from the OS, stage ti
           mountains terrain at resolution 1024, 1280x720, daylight sky and sun (and, as the
           command line has it on mountains, the forest round it)
   100k-land  the same with --surround forest --ground-cover 1 (issue 25: 30 s, 2.5 GB)
+  1m      1,000,000 trees, the same 64 prototypes and mix on 6,000 x 6,000 mountains at
+          resolution 2048 (issue 27: at most 120 s and 6 GB, 60 s and 4 GB its goal)
   1k      1,000 trees from 32 prototypes on the 600 x 600 mountains, daylight
   1k-unique  the same 1,000 trees each unique (the baseline: every tree its own BLAS), once
 Second level: the reference forest (100 trees, seed 1, "ordinary", 300 steps; camera
@@ -38,12 +40,16 @@ COMMANDS = {
     "100k-land": ["-n", "100000", "--prototypes", "64", "--preset", "northern:0.6,birch:0.3,oak:0.1",
                   "--bounds=-1000,-1000,1000,1000", "--terrain", "mountains", "--terrain-resolution",
                   "1024", "--sky", "daylight", "--surround", "forest", "--ground-cover", "1"],
+    # Issue 27's million: 6 x 6 km at about 3 units a cell, as the 100k case's 2 km at 1,024.
+    "1m": ["-n", "1000000", "--prototypes", "64", "--preset", "northern:0.6,birch:0.3,oak:0.1",
+           "--bounds=-3000,-3000,3000,3000", "--terrain", "mountains", "--terrain-resolution",
+           "2048", "--sky", "daylight"],
     "1k": ["-n", "1000", "--prototypes", "32", "--bounds=-300,-300,300,300", "--terrain",
            "mountains", "--sky", "daylight"],
     "1k-unique": ["-n", "1000", "--prototypes", "unique", "--bounds=-300,-300,300,300",
                   "--terrain", "mountains", "--sky", "daylight"],
 }
-TARGETS = {"100k": (20.0, 2.0), "100k-land": (30.0, 2.5), "1k": (8.0, None),
+TARGETS = {"100k": (20.0, 2.0), "100k-land": (30.0, 2.5), "1m": (120.0, 6.0), "1k": (8.0, None),
            "1k-unique": (20.0, 3.0)}   # s, GB
 STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
 

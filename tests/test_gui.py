@@ -173,7 +173,7 @@ def test_loading_a_scene_file_gives_the_panel_its_settings(client):
 
 @pytest.mark.parametrize("settings, field, words", [
     ({"ratio": "1.5"}, "ratio", "--ratio: must be a number in (0, 1), got '1.5'"),
-    ({"trees": "0"}, "trees", "-n/--trees: must be an integer in [1, 100000]"),
+    ({"trees": "0"}, "trees", "-n/--trees: must be an integer in [1, 1073741824]"),
     ({"width": "20000"}, "width", "--width: must be an integer in [1, 16384]"),
     ({"leaf_color": "greenish"}, "leaf_color", "CSS colour"),
     ({"sky": "night"}, "sky", "invalid choice: 'night'"),

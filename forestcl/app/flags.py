@@ -303,7 +303,7 @@ def scheduler_address(text: str) -> str:
 def scene_flags() -> argparse.ArgumentParser:
     p = Parser(add_help=False)
     g = p.add_argument_group("forest")
-    g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20)")
+    g.add_argument("-n", "--trees", type=int_in(1, MAX_TREES), default=20, help="number of trees (20); as many as this machine's memory holds")
     g.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0, help="random seed (0)")
     g.add_argument("--preset", type=preset_spec, metavar="NAME|NAME:SHARE,...",
                    help=f"tree look: {', '.join(PRESETS)} (ordinary; on mountains birch in the "

@@ -20,10 +20,11 @@ from typing import Callable, Mapping
 from . import config as config_files
 from .flags import (AUTO_PROTOTYPES, AUTO_UNIQUE_TREES, AUTO_VISIBILITY_SPANS, MORE_TREE_PARAMS,
                     ROOMY_TREES, Parser, SettingError, dests, scene_flags, setting_argv, view_flags)
-from ..model.forest import DEFAULT_BOUNDS, Forest
+from ..model.forest import DEFAULT_BOUNDS, Forest, check_memory
 from ..model.species import SpeciesMix
-from ..model.terrain import Terrain
+from ..model.terrain import Terrain, land_shape
 from ..model.wind import Wind
+from ..params import COORD_LIMIT
 from ..trace.scene import DEFAULT_SUN, Camera, Light, Scene, SunLight, default_lights
 from ..trace.sky import Fog
 
@@ -53,9 +54,10 @@ def _flag_text(key: str, value):
 
 def default_bounds(trees: int):
     """-40,-40,40,40 for up to ROOMY_TREES trees; for more, a square as dense, so that
-    `-n 100000` is a landscape rather than 100,000 trees on one field."""
+    `-n 100000` is a landscape rather than 100,000 trees on one field, up to the coordinates'
+    limit (past some 125 M trees, denser)."""
     (x0, z0), (x1, z1) = DEFAULT_BOUNDS
-    half = 0.5 * (x1 - x0) * math.sqrt(max(1.0, trees / ROOMY_TREES))
+    half = min(0.5 * (x1 - x0) * math.sqrt(max(1.0, trees / ROOMY_TREES)), COORD_LIMIT)
     return (-half, -half), (half, half)
 
 
@@ -147,10 +149,25 @@ class Recipe:
         """The terrain the forest stands on (None on plain ground)."""
         if self.terrain == "plain":
             return None
-        shape = {k: v for k, v in (("height", self.terrain_height),
-                                   ("resolution", self.terrain_resolution)) if v is not None}
+        self.check_memory()     # before the terrain, the first of the work
         return Terrain(self.terrain, bounds=self.ground_bounds(), y=self.y,
-                       seed=self.seed if self.terrain_seed is None else self.terrain_seed, **shape)
+                       seed=self.seed if self.terrain_seed is None else self.terrain_seed,
+                       **self._terrain_shape())
+
+    def _terrain_shape(self) -> dict:
+        """The terrain's shape as the flags give it: its height and resolution, where given."""
+        return {k: v for k, v in (("height", self.terrain_height),
+                                  ("resolution", self.terrain_resolution)) if v is not None}
+
+    def check_memory(self) -> None:
+        """ValueError where this machine's memory cannot hold the forest (forest.check_memory),
+        naming -n; the terrain and make_forest check first."""
+        shape = (None if self.terrain == "plain"
+                 else land_shape(self.terrain, self.ground_bounds(), **self._terrain_shape()))
+        relief = shape is not None and shape.height > 0.0
+        check_memory("-n/--trees", self.trees, self.ground_bounds(), self.prototype_count(),
+                     0 if shape is None else shape.resolution ** 2,
+                     self.surround == "forest" or (self.surround is None and relief))
 
     def ground_bounds(self):
         """--bounds, or default_bounds for the number of trees."""
@@ -180,6 +197,7 @@ class Recipe:
                     announce: Callable[[str], None] | None = None) -> Forest:
         """The forest, grown `iterations` steps (default: a full growth, steps()); `announce`
         hears that it instances, `progress(done, total)` follows the growth."""
+        self.check_memory()
         forest = Forest.generate(self.trees, bounds=self.ground_bounds(), y=self.y, seed=self.seed,
                                  preset=self.species(), iterations=0, ground_color=self.ground_color,
                                  terrain=self.terrain_model, max_slope=self.max_slope,

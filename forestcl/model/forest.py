@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
@@ -34,17 +35,80 @@ from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES,
                        hash_uniform, tree_keys)
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
-MAX_TREES = 100_000
+# How many trees memory allows is check_memory's to say; this ceiling is the data types': the
+# instances (the trees, those round them and the ground cover's plants) and the placement's
+# points are numbered in int32 (InstancedMesh.prototype_ids, the kernels' Instance records,
+# placement's grids), so the trees keep to half of int32's range.
+MAX_TREES = 2**30
 # About 50 M triangles: past this a forest no longer fits a workstation's memory. With
 # prototypes, only the prototypes' branches count.
 MAX_BRANCHES = 2_000_000
 # A forest of unique trees lends at most this many of them to stand round it.
 SURROUND_PROTOTYPES = 16
 
+# A forest's peak memory through a render (placement, growth, meshing, the acceleration
+# structure and the picture), fitted to the peaks of the command line's landscapes of 10,000 to
+# 1,000,000 trees (docs/benchmarks.md, "A million trees"): the process with the OpenCL runtime,
+# and bytes per instance (a tree planted or round the forest: its site, transforms, species,
+# the placement's grid cells, its world box and TLAS record), per grown tree (a prototype or a
+# unique tree: branches, its mesh and BLAS) and per cell of a terrain's grid (its heights, two
+# triangles with normals and uvs, their BLAS).
+MEMORY_BASE = 0.5e9
+BYTES_PER_INSTANCE = 3000
+BYTES_PER_GROWN_TREE = 2.5e6
+BYTES_PER_TERRAIN_CELL = 300
+# The trees round a forest (surround="forest") stand this far past its bounds (surround.py).
+SURROUND_DEPTH = 100.0
+
+
+def memory_needed(n_trees: int, bounds, prototypes: int | None = None, terrain_cells: int = 0,
+                  surround: bool = False) -> float:
+    """Bytes a forest of `n_trees` on `bounds` takes at its peak through a render, from the
+    fitted MEMORY_BASE and bytes per instance, grown tree and terrain cell: `prototypes` grown
+    trees (None: every tree unique), a terrain of `terrain_cells` grid cells (0: none) and,
+    with `surround`, the trees round the forest as dense as its own."""
+    (x0, z0), (x1, z1) = bounds
+    ring = ((x1 - x0 + 2 * SURROUND_DEPTH) * (z1 - z0 + 2 * SURROUND_DEPTH)
+            / ((x1 - x0) * (z1 - z0)) - 1.0) if surround else 0.0
+    grown = n_trees if prototypes is None else min(prototypes, n_trees)
+    return (MEMORY_BASE + BYTES_PER_INSTANCE * n_trees * (1.0 + ring)
+            + BYTES_PER_GROWN_TREE * grown + BYTES_PER_TERRAIN_CELL * terrain_cells)
+
+
+def machine_memory() -> tuple[int, int]:
+    """This machine's memory in bytes: (total, available now), from the kernel (the pages
+    free and reclaimable; os.sysconf's free pages where /proc/meminfo is not)."""
+    page = os.sysconf("SC_PAGE_SIZE")
+    total = os.sysconf("SC_PHYS_PAGES") * page
+    try:
+        with open("/proc/meminfo") as f:
+            fields = dict(line.split(":", 1) for line in f)
+        return total, int(fields["MemAvailable"].split()[0]) * 1024
+    except (OSError, KeyError, ValueError):
+        return total, os.sysconf("SC_AVPHYS_PAGES") * page
+
+
+def check_memory(name: str, n_trees: int, bounds, prototypes: int | None = None,
+                 terrain_cells: int = 0, surround: bool = False, memory=None) -> None:
+    """Raise ValueError naming `name` (the number of trees' parameter or flag), the memory the
+    forest needs (memory_needed) and the machine's when it needs more than is available;
+    `memory` is (total, available) bytes, the machine's (machine_memory) unless given."""
+    need = memory_needed(n_trees, bounds, prototypes, terrain_cells, surround)
+    total, available = machine_memory() if memory is None else memory
+    if need <= available:
+        return
+    what = ["unique trees" if prototypes is None else f"{min(prototypes, n_trees):,} prototypes"]
+    if terrain_cells:
+        what.append(f"a terrain of {terrain_cells:,} cells")
+    raise ValueError(f"{name}={n_trees:,} needs about {need / 1e9:.1f} GB of memory ("
+                     f"{', '.join(what)}), and this machine has {available / 1e9:.1f} GB available "
+                     f"of {total / 1e9:.1f} GB: use fewer trees, fewer prototypes or a coarser terrain")
+
 
 # How far round a site its trunk's foot may reach (m): the ground's fall over these distances
 # sinks the foot, so that a tree on a crest is as deep in the ground as one on a slope.
 FOOT_REACH = (1.0, 2.0, 4.0)
+FOOT_SLICE = 1 << 15
 
 
 def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -54,8 +118,12 @@ def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     turn = 2.0 * np.pi * np.arange(8) / 8
     reach = np.asarray(FOOT_REACH)[:, None]
     dx, dz = (reach * np.cos(turn)).ravel(), (reach * np.sin(turn)).ravel()
-    drop = terrain.height(x, z)[:, None] - terrain.height(x[:, None] + dx, z[:, None] + dz)
-    fall = np.degrees(np.arctan(np.max(drop / np.hypot(dx, dz), axis=1)))
+    fall = np.empty(len(x))
+    # A slice of sites at a time: a million sites' 24 points each would be 190 MB an array.
+    for a in range(0, len(x), FOOT_SLICE):
+        sx, sz = x[a:a + FOOT_SLICE], z[a:a + FOOT_SLICE]
+        drop = terrain.height(sx, sz)[:, None] - terrain.height(sx[:, None] + dx, sz[:, None] + dz)
+        fall[a:a + FOOT_SLICE] = np.degrees(np.arctan(np.max(drop / np.hypot(dx, dz), axis=1)))
     return np.maximum(slope, fall)
 
 
@@ -219,6 +287,8 @@ class Forest:
             iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(
             DEFAULT_GROUND, color=check_color("ground_color", ground_color))
+        check_memory("n_trees", n_trees, bounds, prototypes,
+                     0 if terrain is None else terrain.shape.resolution ** 2, surround == "forest")
 
         radius = exclusion_radius(n_trees, bounds)
         if min_distance is not None:

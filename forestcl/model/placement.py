@@ -46,7 +46,8 @@ def _clear_of(darts: np.ndarray, dart: np.ndarray, others: np.ndarray, near: np.
     `others` numbered in its row of `near` (k, cells) where `valid`. Only those pairs are
     measured: most cells round a dart are empty."""
     row, col = np.nonzero(valid)
-    d2 = ((others[near[row, col]] - darts[dart[row]]) ** 2).sum(-1)
+    d = others[near[row, col]] - darts[dart[row]]
+    d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
     ok = np.ones(len(dart), dtype=bool)
     ok[row[d2 < r2]] = False
     return ok
@@ -145,8 +146,14 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
         # The darts in cell order (the earliest first within a cell), so that the gathers
         # round neighbouring darts read neighbouring memory; each test is the dart's own, so
         # the order they are made in changes nothing.
-        by_cell = np.argsort(at, kind="stable")
-        cell_of = at[by_cell]
+        if grid.size * batch < 2**63:
+            # One sort of unique keys (cell, dart) is several times faster than a stable
+            # argsort of the cells.
+            key = np.sort(at * batch + np.arange(batch))
+            cell_of, by_cell = np.divmod(key, batch)
+        else:
+            by_cell = np.argsort(at, kind="stable")
+            cell_of = at[by_cell]
         leads = np.ones(batch, dtype=bool)
         np.not_equal(cell_of[1:], cell_of[:-1], out=leads[1:])
         # Only the earliest dart of its cell may stay: a later one is closer than the cell's
