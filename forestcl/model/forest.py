@@ -47,16 +47,17 @@ MAX_BRANCHES = 2_000_000
 SURROUND_PROTOTYPES = 16
 
 # A forest's peak memory through a render (placement, growth, meshing, the acceleration
-# structure and the picture), fitted to the peaks of the command line's landscapes of 10,000 to
-# 1,000,000 trees (docs/benchmarks.md, "A million trees"): the process with the OpenCL runtime,
-# and bytes per instance (a tree planted or round the forest: its site, transforms, species,
-# the placement's grid cells, its world box and TLAS record), per grown tree (a prototype or a
-# unique tree: branches, its mesh and BLAS) and per cell of a terrain's grid (its heights, two
-# triangles with normals and uvs, their BLAS).
-MEMORY_BASE = 0.5e9
-BYTES_PER_INSTANCE = 3000
-BYTES_PER_GROWN_TREE = 2.5e6
-BYTES_PER_TERRAIN_CELL = 300
+# structure and the picture): the process with the OpenCL runtime, and bytes per instance (a
+# tree planted or round the forest: its site, transforms, species, the placement's grid cells,
+# its world box and TLAS record), per grown tree (a prototype or a unique tree: branches, its
+# mesh and BLAS) and per cell of a terrain's grid (its heights, two triangles with normals and
+# uvs, their BLAS). Fitted to the command line's peaks of landscapes of 1,000 to 1,000,000
+# trees; from 10,000 on, it meets them within -17% to +11% (docs/benchmarks.md, "A million
+# trees").
+MEMORY_BASE = 0.6e9
+BYTES_PER_INSTANCE = 900
+BYTES_PER_GROWN_TREE = 1.8e6
+BYTES_PER_TERRAIN_CELL = 700
 # The trees round a forest (surround="forest") stand this far past its bounds (surround.py).
 SURROUND_DEPTH = 100.0
 
