@@ -273,13 +273,18 @@ def _outward(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo32, hi32
 
 
+BOX_SLICE = 1 << 15     # world_boxes' boxes at a time
+
+
 def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
     """Object-space boxes (K, 3) through per-box affines (K, 3, 4), or None for the identity,
     as float32 world boxes that contain them."""
     lo, hi = lo.astype(np.float64), hi.astype(np.float64)
     if transforms is not None:
-        world = apply(transforms, box_corners(lo, hi))
-        lo, hi = world.min(axis=1), world.max(axis=1)
+        # A slice at a time: a million boxes' corners are 190 MB of float64, twice.
+        for a in range(0, len(lo), BOX_SLICE):
+            world = apply(transforms[a:a + BOX_SLICE], box_corners(lo[a:a + BOX_SLICE], hi[a:a + BOX_SLICE]))
+            lo[a:a + BOX_SLICE], hi[a:a + BOX_SLICE] = world.min(axis=1), world.max(axis=1)
     return _outward(lo, hi)
 
 

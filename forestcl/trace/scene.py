@@ -195,7 +195,7 @@ class Camera:
         vertices = _outline(mesh)
         # The land under the framed part is framed too where it has relief: its ridges and
         # valleys are the picture.
-        ground = _ground_triangles(mesh)
+        ground = _ground_triangles(mesh, np.float32)     # the mesh's own: no copy of millions
         land = _land_points(ground, vertices)
         relief = float(np.ptp(land[:, 1])) if len(land) else 0.0
         trees = vertices
@@ -206,9 +206,9 @@ class Camera:
             return cls(position, tuple(centre), fov_deg=fov_deg)
         if look_at is None and relief > LAND_VIEW_RELIEF \
                 and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
-            return cls._land_view(land, trees, ground, fov_deg)
+            return cls._land_view(land, trees, GroundHeights(ground), fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
-        in_the_way = _in_the_way(whole, ground)
+        in_the_way = GroundHeights(_in_the_way(whole, ground))
         return _least_rise(lambda azimuth: cls._aerial(vertices, in_the_way, target,
                                                        look_at is None, azimuth, fov_deg, aspect))
 
@@ -227,7 +227,7 @@ class Camera:
             back = _direction(azimuth, 0.0)
             to_edge = min(half[0] / abs(back[0] or 1e-12), half[2] / abs(back[2] or 1e-12))
             position = centre + LAND_VIEW_EDGE * to_edge * back
-            position[1] = np.nan_to_num(_ground_height(ground, position[[0]], position[[2]])[0], nan=lo[1]) \
+            position[1] = np.nan_to_num(ground.at(position[[0]], position[[2]])[0], nan=lo[1]) \
                 + LAND_VIEW_HEIGHT * to_edge
             round_it = np.hypot(trees[:, 0] - position[0], trees[:, 2] - position[2]) < LAND_VIEW_HEIGHT * to_edge
             position[1] = max(position[1], np.max(trees[round_it, 1], initial=-np.inf) + GROUND_EYE_HEIGHT)
@@ -463,43 +463,74 @@ def _in_the_way(mesh, ground: np.ndarray) -> np.ndarray:
     tall = float(np.max(height * np.cbrt(np.abs(np.linalg.det(m[:, :, :3])))))
     trees = _outline(kept)
     box_lo, box_hi = trees.min(axis=0)[[0, 2]], trees.max(axis=0)[[0, 2]]
-    middle = ground.mean(axis=1)[:, [0, 2]]
+    raised = ground.astype(np.float64)
+    middle = raised.mean(axis=1)[:, [0, 2]]
     outside = ((middle < box_lo) | (middle > box_hi)).any(axis=1)
-    raised = ground.copy()
     raised[outside, :, 1] += tall
     return raised
 
 
-def _ground_height(ground: np.ndarray, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """The highest ground triangle's height over each (x, z); NaN where there is none."""
-    out = np.full(len(x), np.nan)
-    if not len(x):
+# GroundHeights bins the ground's triangles up to this many times the median's size.
+SMALL_SHARE = 4.0
+
+
+class GroundHeights:
+    """The highest of the ground's triangles (float32 or float64 (T, 3, 3)) over points (x, z),
+    in float64, searched a few cells at a time: the small triangles (at most SMALL_SHARE of
+    the median's size across) binned by the cell of their xz box's lo corner, on a grid of
+    cells twice as large as the largest of them, so that a box holding a point has its lo
+    corner in the point's cell or the one before it along x, z or both; the rest (a terrain's
+    far field) tested always. Made once for a framing's many sight lines over millions of
+    cells."""
+
+    def __init__(self, ground: np.ndarray):
+        self.ground = ground
+        self.lo, self.hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
+        size = (self.hi - self.lo).max(axis=1)
+        small = size <= SMALL_SHARE * np.median(size) if len(size) else np.zeros(0, bool)
+        self.large, self.small = np.flatnonzero(~small), np.flatnonzero(small)
+        self.origin = self.lo[self.small].min(axis=0) if len(self.small) else np.zeros(2)
+        self.cell = 2.0 * max(float(size[self.small].max(initial=0.0)), 1e-9)
+        at = np.floor((self.lo[self.small] - self.origin) / self.cell).astype(np.int64)
+        self.rows = int(at[:, 1].max(initial=0)) + 1
+        key = at[:, 0] * self.rows + at[:, 1]
+        order = np.argsort(key, kind="stable")
+        self.small, self.key = self.small[order], key[order]
+
+    def _candidates(self, p: np.ndarray) -> np.ndarray:
+        """The triangles that may hold the point p (x, z), each once."""
+        i, j = np.floor((p - self.origin) / self.cell).astype(np.int64)
+        keys = [a * self.rows + b for a in (i - 1, i) for b in (j - 1, j) if a >= 0 and 0 <= b < self.rows]
+        return np.concatenate([self.large, *(
+            self.small[np.searchsorted(self.key, k):np.searchsorted(self.key, k, side="right")]
+            for k in keys)])
+
+    def at(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The highest ground triangle's height over each (x, z); NaN where there is none."""
+        out = np.full(len(x), np.nan)
+        for k, p in enumerate(np.column_stack([x, z])):
+            maybe = self._candidates(p)
+            held = maybe[((self.lo[maybe] <= p) & (p <= self.hi[maybe])).all(axis=1)]
+            a, b, c = (self.ground[held].astype(np.float64)[:, i] for i in range(3))
+            # Barycentric coordinates in the xz plane.
+            e1, e2, q = (b - a)[:, [0, 2]], (c - a)[:, [0, 2]], p - a[:, [0, 2]]
+            det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = (q[:, 0] * e2[:, 1] - q[:, 1] * e2[:, 0]) / det
+                v = (e1[:, 0] * q[:, 1] - e1[:, 1] * q[:, 0]) / det
+            inside = (u >= 0) & (v >= 0) & (u + v <= 1) & (det != 0)
+            if inside.any():
+                out[k] = (a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]).max()
         return out
-    lo, hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
-    # Only the triangles over the points' box.
-    near = ((lo <= (np.max(x), np.max(z))) & (hi >= (np.min(x), np.min(z)))).all(axis=1)
-    ground, lo, hi = ground[near], lo[near], hi[near]
-    for k, p in enumerate(np.column_stack([x, z])):
-        a, b, c = (ground[((lo <= p) & (p <= hi)).all(axis=1)][:, i] for i in range(3))
-        # Barycentric coordinates in the xz plane.
-        e1, e2, q = (b - a)[:, [0, 2]], (c - a)[:, [0, 2]], p - a[:, [0, 2]]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (q[:, 0] * e2[:, 1] - q[:, 1] * e2[:, 0]) / det
-            v = (e1[:, 0] * q[:, 1] - e1[:, 1] * q[:, 0]) / det
-        inside = (u >= 0) & (v >= 0) & (u + v <= 1) & (det != 0)
-        if inside.any():
-            out[k] = (a[inside, 1] + u[inside] * (b - a)[inside, 1] + v[inside] * (c - a)[inside, 1]).max()
-    return out
 
 
-def _rise(ground: np.ndarray, position: np.ndarray, target: np.ndarray, clearance: float) -> float:
+def _rise(ground: GroundHeights, position: np.ndarray, target: np.ndarray, clearance: float) -> float:
     """How far a camera at `position` must rise for its sight line to `target` to pass
     `clearance` over the land (the far field's, which is not framed, or a ridge) over the first
     part of the way: at a share f of the way the line is at (1 - f) y + f target_y."""
     f = np.linspace(0.0, 0.6, 25)
     between = position + f[:, None] * (target - position)
-    land = _ground_height(ground, between[:, 0], between[:, 2]) + clearance
+    land = ground.at(between[:, 0], between[:, 2]) + clearance
     return max(0.0, float(np.nanmax((land - f * target[1]) / (1.0 - f), initial=-np.inf)) - position[1])
 
 
@@ -806,9 +837,9 @@ def _land_points(ground: np.ndarray, framed: np.ndarray, limit: int = 20_000) ->
     of the framed points."""
     lo, hi = framed.min(axis=0), framed.max(axis=0)
     corners = ground.reshape(-1, 3)
-    inside = ((corners[:, [0, 2]] >= lo[[0, 2]]) & (corners[:, [0, 2]] <= hi[[0, 2]])).all(axis=1)
-    corners = corners[inside]
-    return corners[:: max(1, len(corners) // limit)]
+    x, z = corners[:, 0], corners[:, 2]
+    corners = corners[(x >= lo[0]) & (z >= lo[2]) & (x <= hi[0]) & (z <= hi[2])]
+    return corners[:: max(1, len(corners) // limit)].astype(np.float64)
 
 
 def _outline(mesh) -> np.ndarray:
