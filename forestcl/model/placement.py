@@ -111,8 +111,12 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
             raise too_few(len(points))
         return points
 
-    points = np.empty((0, 2)) if existing is None else np.asarray(existing, np.float64).reshape(-1, 2)
-    kept, total = len(points), n + len(points)
+    given = np.empty((0, 2)) if existing is None else np.asarray(existing, np.float64).reshape(-1, 2)
+    kept, total = len(given), n + len(given)
+    # The points there and those placed, the first `placed` of them (filled round by round
+    # instead of made anew each round: the trees round a forest take hundreds of rounds).
+    points, placed = np.empty((total, 2)), kept
+    points[:kept] = given
     cell = min_distance / math.sqrt(2.0)
     nx = max(1, math.ceil((x1 - x0) / cell))
     nz = max(1, math.ceil((z1 - z0) / cell))
@@ -127,14 +131,14 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
     grid = np.full((nz + 4, nx + 4), -1, dtype=np.int32)  # 2 cells of padding on every side
     first = np.full(grid.shape, NO_DART, dtype=np.int32)
     grid_cells, first_cells = grid.reshape(-1), first.reshape(-1)
-    grid[np.minimum(((points[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2,
-         np.minimum(((points[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2] = np.arange(kept)
+    grid[np.minimum(((given[:, 1] - z0) / cell).astype(np.int64), nz - 1) + 2,
+         np.minimum(((given[:, 0] - x0) / cell).astype(np.int64), nx - 1) + 2] = np.arange(kept)
     offsets = np.array([(dz, dx) for dz in range(-2, 3) for dx in range(-2, 3)])
     offsets = offsets[:, 0] * grid.shape[1] + offsets[:, 1]      # by flat index
     r2 = min_distance * min_distance
     fruitless = 0
-    while len(points) < total and fruitless < _MAX_FRUITLESS_ROUNDS:
-        cand = darts(max(64, 4 * (total - len(points))))
+    while placed < total and fruitless < _MAX_FRUITLESS_ROUNDS:
+        cand = darts(max(64, 4 * (total - placed)))
         batch = len(cand)
         if not batch:
             fruitless += 1
@@ -161,13 +165,14 @@ def poisson_disk(n: int, bounds, min_distance: float, rng: np.random.Generator,
         lead, lead_cell = by_cell[leads], cell_of[leads]
         first_cells[lead_cell] = lead
         ok = np.zeros(batch, dtype=bool)
-        ok[lead] = _clear(cand, lead, lead_cell, offsets, points, grid_cells, first_cells, r2)
+        ok[lead] = _clear(cand, lead, lead_cell, offsets, points[:placed], grid_cells, first_cells, r2)
         first_cells[lead_cell] = NO_DART
 
-        accepted = np.flatnonzero(ok)[: total - len(points)]
+        accepted = np.flatnonzero(ok)[: total - placed]
         fruitless = 0 if accepted.size else fruitless + 1
-        grid[cj[accepted], ci[accepted]] = len(points) + np.arange(accepted.size)
-        points = np.concatenate((points, cand[accepted]))
-    if len(points) < total and not fewer:
-        raise too_few(len(points) - kept)
-    return points[kept:]
+        grid[cj[accepted], ci[accepted]] = placed + np.arange(accepted.size)
+        points[placed:placed + accepted.size] = cand[accepted]
+        placed += accepted.size
+    if placed < total and not fewer:
+        raise too_few(placed - kept)
+    return points[kept:placed].copy()
