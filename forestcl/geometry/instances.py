@@ -192,5 +192,8 @@ class InstancedMesh:
         if not full.any():
             return np.zeros((1, 3))
         ids = self.prototype_ids[full]
-        points = apply(self.transforms[full], box_corners(lo[ids], hi[ids])).reshape(-1, 3)
-        return points[:: max(1, math.ceil(len(points) / limit))]
+        # Only the corners kept: every step-th of the instances' eight, in their order.
+        step = max(1, math.ceil(8 * len(ids) / limit))
+        instance, corner = np.divmod(np.arange(0, 8 * len(ids), step), 8)
+        corners = box_corners(lo[ids[instance]], hi[ids[instance]])[np.arange(len(corner)), corner]
+        return apply(self.transforms[full][instance], corners[:, None])[:, 0]

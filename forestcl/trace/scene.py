@@ -485,7 +485,10 @@ class GroundHeights:
 
     def __init__(self, ground: np.ndarray):
         self.ground = ground
-        self.lo, self.hi = ground[:, :, [0, 2]].min(axis=1), ground[:, :, [0, 2]].max(axis=1)
+        # Corner by corner: numpy reduces rows of three many times slower.
+        x, z = ground[:, :, 0], ground[:, :, 2]
+        self.lo = np.column_stack([np.minimum(np.minimum(c[:, 0], c[:, 1]), c[:, 2]) for c in (x, z)])
+        self.hi = np.column_stack([np.maximum(np.maximum(c[:, 0], c[:, 1]), c[:, 2]) for c in (x, z)])
         size = (self.hi - self.lo).max(axis=1)
         small = size <= SMALL_SHARE * np.median(size) if len(size) else np.zeros(0, bool)
         self.large, self.small = np.flatnonzero(~small), np.flatnonzero(small)
@@ -493,9 +496,11 @@ class GroundHeights:
         self.cell = 2.0 * max(float(size[self.small].max(initial=0.0)), 1e-9)
         at = np.floor((self.lo[self.small] - self.origin) / self.cell).astype(np.int64)
         self.rows = int(at[:, 1].max(initial=0)) + 1
-        key = at[:, 0] * self.rows + at[:, 1]
-        order = np.argsort(key, kind="stable")
-        self.small, self.key = self.small[order], key[order]
+        # In cell order, by one sort of unique keys (cell, triangle), several times faster
+        # than an argsort.
+        key = np.sort((at[:, 0] * self.rows + at[:, 1]) * len(self.small) + np.arange(len(self.small)))
+        self.key, order = np.divmod(key, max(len(self.small), 1))
+        self.small = self.small[order]
 
     def _candidates(self, p: np.ndarray) -> np.ndarray:
         """The triangles that may hold the point p (x, z), each once."""
