@@ -52,10 +52,10 @@ SURROUND_PROTOTYPES = 16
 # its world box and TLAS record), per grown tree (a prototype or a unique tree: branches, its
 # mesh and BLAS) and per cell of a terrain's grid (its heights, two triangles with normals and
 # uvs, their BLAS). Fitted to the command line's peaks of landscapes of 1,000 to 1,000,000
-# trees; from 10,000 on, it meets them within -17% to +11% (docs/benchmarks.md, "A million
+# trees; from 10,000 on, it meets them within -7% to +6% (docs/benchmarks.md, "A million
 # trees").
 MEMORY_BASE = 0.6e9
-BYTES_PER_INSTANCE = 900
+BYTES_PER_INSTANCE = 700
 BYTES_PER_GROWN_TREE = 1.8e6
 BYTES_PER_TERRAIN_CELL = 700
 # The trees round a forest (surround="forest") stand this far past its bounds (surround.py).
