@@ -1,5 +1,5 @@
-"""A million trees: the memory check that refuses what a machine cannot hold, a million sites and
-a million-tree scene made the same twice, terrains past 1,024 cells a side."""
+"""A million trees: the memory check that refuses what a machine cannot hold, a million-tree
+scene placed and made the same twice, terrains past 1,024 cells a side."""
 
 import hashlib
 import os
@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from conftest import forestcl
 from forestcl import Forest, Renderer, Terrain
 from forestcl.model.forest import MAX_TREES, check_memory, machine_memory, memory_needed
-from forestcl.model.placement import exclusion_radius, poisson_disk
+from forestcl.model.placement import exclusion_radius
 
 MILLION = 1_000_000
 KM6 = ((-3000.0, -3000.0), (3000.0, 3000.0))
@@ -72,23 +72,19 @@ def test_the_command_line_refuses_naming_n(tmp_path):
     assert "Traceback" not in r.stderr and os.listdir(tmp_path) == []
 
 
-def test_a_million_sites_are_placed_apart_and_the_same_twice():
-    radius = exclusion_radius(MILLION, KM6)
-    a, b = (poisson_disk(MILLION, KM6, radius, np.random.default_rng(3)) for _ in range(2))
-    assert a.shape == (MILLION, 2) and digest(a) == digest(b)
-    assert not cKDTree(a).query_pairs(radius * (1 - 1e-9))       # none closer than the radius
-    assert (a >= -3000).all() and (a <= 3000).all()
-
-
-def test_a_million_tree_scene_is_the_same_twice():
+def test_a_million_tree_scene_is_placed_apart_and_the_same_twice():
     def scene():
-        mesh = Forest.generate(MILLION, bounds=KM6, prototypes=4, preset="northern:0.6,birch:0.4",
-                               iterations=3, seed=5).to_mesh()
-        return mesh.n_instances, digest(mesh.prototype_ids, mesh.transforms,
-                                        *(p.triangles for p in mesh.prototypes))
-    first = scene()
-    assert first[0] == MILLION + 1          # the trees and the ground
-    assert scene() == first
+        forest = Forest.generate(MILLION, bounds=KM6, prototypes=4, preset="northern:0.6,birch:0.4",
+                                 iterations=3, seed=5)
+        mesh = forest.to_mesh()
+        return forest.positions, (mesh.n_instances, digest(forest.positions), digest(
+            mesh.prototype_ids, mesh.transforms, *(p.triangles for p in mesh.prototypes)))
+    sites, first = scene()
+    assert sites.shape == (MILLION, 3) and first[0] == MILLION + 1     # the trees and the ground
+    assert scene()[1] == first
+    radius = exclusion_radius(MILLION, KM6)
+    assert not cKDTree(sites[:, [0, 2]]).query_pairs(radius * (1 - 1e-9))     # none too close
+    assert (np.abs(sites[:, [0, 2]]) <= 3000).all()
 
 
 def test_a_terrain_past_1024_cells_meshes_its_grid_and_stands_where_drawn():
