@@ -25,8 +25,8 @@ from .cover import (KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, SWAYING 
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
-from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
-                       crown_cover)
+from .surround import (CANOPY_SHARE, MAX_SURROUND_TREES, TREE_REACH, Surround, canopy_material,
+                       canopy_normals, check_surround, crown_cover)
 from .terrain import Terrain
 from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
                    ground_leans, ground_reach, instance_leans, low_points, moment_of, pose,
@@ -58,8 +58,6 @@ MEMORY_BASE = 0.6e9
 BYTES_PER_INSTANCE = 700
 BYTES_PER_GROWN_TREE = 1.8e6
 BYTES_PER_TERRAIN_CELL = 700
-# The trees round a forest (surround="forest") stand this far past its bounds (surround.py).
-SURROUND_DEPTH = 100.0
 
 
 def memory_needed(n_trees: int, bounds, prototypes: int | None = None, terrain_cells: int = 0,
@@ -67,12 +65,12 @@ def memory_needed(n_trees: int, bounds, prototypes: int | None = None, terrain_c
     """Bytes a forest of `n_trees` on `bounds` takes at its peak through a render, from the
     fitted MEMORY_BASE and bytes per instance, grown tree and terrain cell: `prototypes` grown
     trees (None: every tree unique), a terrain of `terrain_cells` grid cells (0: none) and,
-    with `surround`, the trees round the forest as dense as its own."""
+    with `surround`, the trees round the forest as dense as its own out to TREE_REACH."""
     (x0, z0), (x1, z1) = bounds
-    ring = ((x1 - x0 + 2 * SURROUND_DEPTH) * (z1 - z0 + 2 * SURROUND_DEPTH)
-            / ((x1 - x0) * (z1 - z0)) - 1.0) if surround else 0.0
+    ring = ((x1 - x0 + 2 * TREE_REACH) * (z1 - z0 + 2 * TREE_REACH) / ((x1 - x0) * (z1 - z0)) - 1.0)
+    round_it = min(n_trees * ring, MAX_SURROUND_TREES) if surround else 0.0
     grown = n_trees if prototypes is None else min(prototypes, n_trees)
-    return (MEMORY_BASE + BYTES_PER_INSTANCE * n_trees * (1.0 + ring)
+    return (MEMORY_BASE + BYTES_PER_INSTANCE * (n_trees + round_it)
             + BYTES_PER_GROWN_TREE * grown + BYTES_PER_TERRAIN_CELL * terrain_cells)
 
 
