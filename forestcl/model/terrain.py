@@ -121,6 +121,9 @@ class TerrainShape:
 CELLS_PER_CYCLE = 8
 MIN_AUTO_RESOLUTION = 128
 MAX_AUTO_RESOLUTION = 512
+# The heightfield's noise is made this many rows at a time, and eroded this many.
+NOISE_ROWS = 32
+ERODE_ROWS = 32
 # Below the tree line trees thin out over this fraction of the height.
 TREE_LINE_FADE = 0.15
 
@@ -277,25 +280,37 @@ def _erode(h: np.ndarray, cell: float, steps: int, talus_deg: float = 35.0,
     the lower."""
     talus = math.tan(math.radians(talus_deg)) * cell
     h, out = h.copy(), np.empty_like(h)
-    # The flows along z, then along x; the buffers are reused, since a fresh grid-sized
-    # array per operation costs more in page faults than the arithmetic.
-    flows = (np.empty((h.shape[0] - 1, h.shape[1])), np.empty((h.shape[0], h.shape[1] - 1)))
-    past = [np.empty_like(f) for f in flows]
-    pairs = (((slice(0, -1), slice(None)), (slice(1, None), slice(None))),
-             ((slice(None), slice(0, -1)), (slice(None), slice(1, None))))
+    rows, cols = h.shape
+    # A slice of ERODE_ROWS rows at a time, its flows in buffers that stay in the caches: each
+    # point's own arithmetic, in the same order (the flows along z, then along x), the same bits.
+    along_z, along_x = np.empty((ERODE_ROWS + 1, cols)), np.empty((ERODE_ROWS, cols - 1))
+    clipped_z, clipped_x = np.empty_like(along_z), np.empty_like(along_x)
+
+    def past(flow, clipped):
+        """The difference past the talus, d - clip(d, -talus, talus) (the same bits as sign(d)
+        * max(|d| - talus, 0)), times the share that slides."""
+        np.minimum(flow, talus, out=clipped)
+        np.maximum(clipped, -talus, out=clipped)
+        np.subtract(flow, clipped, out=flow)
+        np.multiply(flow, rate * 0.5, out=flow)
+
     for _ in range(steps):
-        for flow, clipped, (lo, hi) in zip(flows, past, pairs):
-            np.subtract(h[lo], h[hi], out=flow)
-            # The difference past the talus: d - clip(d, -talus, talus), the same bits as
-            # sign(d) * max(|d| - talus, 0).
-            np.minimum(flow, talus, out=clipped)
-            np.maximum(clipped, -talus, out=clipped)
-            np.subtract(flow, clipped, out=flow)
-            np.multiply(flow, rate * 0.5, out=flow)
-        out[...] = h
-        for flow, (lo, hi) in zip(flows, pairs):
-            out[lo] -= flow
-            out[hi] += flow
+        for a in range(0, rows, ERODE_ROWS):
+            b = min(a + ERODE_ROWS, rows)
+            # The pairs (r, r + 1) along z that touch rows a .. b - 1, and those along x.
+            p0, p1 = max(a - 1, 0), min(b, rows - 1)
+            fz, cz = along_z[:p1 - p0], clipped_z[:p1 - p0]
+            np.subtract(h[p0:p1], h[p0 + 1:p1 + 1], out=fz)
+            past(fz, cz)
+            fx, cx = along_x[:b - a], clipped_x[:b - a]
+            np.subtract(h[a:b, :-1], h[a:b, 1:], out=fx)
+            past(fx, cx)
+            o = out[a:b]
+            o[...] = h[a:b]
+            o[:p1 - a] -= fz[a - p0:]                      # rows that are a pair's lower
+            o[max(a, 1) - a:] += fz[max(a, 1) - 1 - p0:b - 1 - p0]   # a pair's upper
+            o[:, :-1] -= fx
+            o[:, 1:] += fx
         h, out = out, h
     return h
 
@@ -431,7 +446,12 @@ class Terrain:
         if s.height == 0.0:
             return np.full((len(self.zs), len(self.xs)), self.y)
         (x0, z0), (x1, z1) = self.bounds
-        h = fbm(*np.meshgrid(*self._noise_coordinates(self.xs, self.zs)), s, self.seed)
+        # The noise a slice of rows at a time, whose arrays stay in the caches: each point's
+        # own arithmetic, the same bits.
+        nx, nz = self._noise_coordinates(self.xs, self.zs)
+        h = np.empty((len(nz), len(nx)))
+        for a in range(0, len(nz), NOISE_ROWS):
+            h[a:a + NOISE_ROWS] = fbm(*np.meshgrid(nx, nz[a:a + NOISE_ROWS]), s, self.seed)
         for _ in range(s.smoothing):
             h = _smooth(h)
         low, scale = h.min(), s.height / max(h.max() - h.min(), 1e-12)
