@@ -40,8 +40,8 @@ def test_material_rejects():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(n_trees=0), r"n_trees must be an integer in \[1, 100000\]"),
-    (dict(n_trees=-3), r"n_trees must be an integer in \[1, 100000\]"),
+    (dict(n_trees=0), r"n_trees must be an integer in \[1, 1073741824\]"),
+    (dict(n_trees=-3), r"n_trees must be an integer in \[1, 1073741824\]"),
     (dict(n_trees=2.5), "n_trees must be an integer"),
     (dict(n_trees=3, bounds=((5, 0), (5, 10))), "x_min < x_max"),
     (dict(n_trees=3, bounds=((0, 10), (10, 0))), "z_min < z_max"),

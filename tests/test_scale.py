@@ -11,7 +11,8 @@ from scipy.spatial import cKDTree
 
 from conftest import forestcl
 from forestcl import Forest, Renderer, Terrain
-from forestcl.model.forest import MAX_TREES, check_memory, machine_memory, memory_needed
+from forestcl.model.forest import (BYTES_PER_INSTANCE, MAX_TREES, check_memory, machine_memory,
+                                   memory_needed)
 from forestcl.model.placement import exclusion_radius
 
 MILLION = 1_000_000
@@ -50,6 +51,9 @@ def test_a_forest_too_big_for_the_memory_is_refused_naming_the_parameter_and_the
     assert "64 prototypes" in message and f"{2048 ** 2:,} cells" in message
     # What fits is let through.
     check_memory("n_trees", MILLION, KM6, 64, 2048 ** 2, True, memory=(8e9, need + 1e8))
+    # Seedlings take no grown trees' memory, and unique trees no more than growth allows.
+    assert memory_needed(10_000, KM6, None, grown=False) < memory_needed(10_000, KM6, 64)
+    assert memory_needed(10_000, KM6, None) == memory_needed(20_000, KM6, None) - BYTES_PER_INSTANCE * 10_000
 
 
 def test_generate_refuses_before_any_work_with_the_machines_memory():

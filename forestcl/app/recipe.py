@@ -167,7 +167,8 @@ class Recipe:
         relief = shape is not None and shape.height > 0.0
         check_memory("-n/--trees", self.trees, self.ground_bounds(), self.prototype_count(),
                      0 if shape is None else shape.resolution ** 2,
-                     self.surround == "forest" or (self.surround is None and relief))
+                     self.surround == "forest" or (self.surround is None and relief),
+                     grown=self.iterations != 0)
 
     def ground_bounds(self):
         """--bounds, or default_bounds for the number of trees."""

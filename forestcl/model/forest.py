@@ -58,20 +58,25 @@ MEMORY_BASE = 0.6e9
 BYTES_PER_INSTANCE = 700
 BYTES_PER_GROWN_TREE = 1.8e6
 BYTES_PER_TERRAIN_CELL = 700
+# A full-grown tree of the presets has some 650 to 800 branches (the mix's 652, ordinary's 782):
+# growth refuses a forest past MAX_BRANCHES, so at most this many grown trees' memory counts.
+BRANCHES_PER_TREE = 700
 
 
 def memory_needed(n_trees: int, bounds, prototypes: int | None = None, terrain_cells: int = 0,
-                  surround: bool = False) -> float:
+                  surround: bool = False, grown: bool = True) -> float:
     """Bytes a forest of `n_trees` on `bounds` takes at its peak through a render, from the
-    fitted MEMORY_BASE and bytes per instance, grown tree and terrain cell: `prototypes` grown
-    trees (None: every tree unique), a terrain of `terrain_cells` grid cells (0: none) and,
-    with `surround`, the trees round the forest as dense as its own out to TREE_REACH."""
+    fitted MEMORY_BASE and bytes per instance, grown tree and terrain cell: `prototypes` trees
+    grown (None: every tree unique; none counted unless `grown`: seedlings), a terrain of
+    `terrain_cells` grid cells (0: none) and, with `surround`, the trees round the forest as
+    dense as its own out to TREE_REACH."""
     (x0, z0), (x1, z1) = bounds
     ring = ((x1 - x0 + 2 * TREE_REACH) * (z1 - z0 + 2 * TREE_REACH) / ((x1 - x0) * (z1 - z0)) - 1.0)
     round_it = min(n_trees * ring, MAX_SURROUND_TREES) if surround else 0.0
-    grown = n_trees if prototypes is None else min(prototypes, n_trees)
+    trees = n_trees if prototypes is None else min(prototypes, n_trees)
+    trees = min(trees, MAX_BRANCHES // BRANCHES_PER_TREE) if grown else 0
     return (MEMORY_BASE + BYTES_PER_INSTANCE * (n_trees + round_it)
-            + BYTES_PER_GROWN_TREE * grown + BYTES_PER_TERRAIN_CELL * terrain_cells)
+            + BYTES_PER_GROWN_TREE * trees + BYTES_PER_TERRAIN_CELL * terrain_cells)
 
 
 def machine_memory() -> tuple[int, int]:
@@ -88,11 +93,12 @@ def machine_memory() -> tuple[int, int]:
 
 
 def check_memory(name: str, n_trees: int, bounds, prototypes: int | None = None,
-                 terrain_cells: int = 0, surround: bool = False, memory=None) -> None:
+                 terrain_cells: int = 0, surround: bool = False, grown: bool = True,
+                 memory=None) -> None:
     """Raise ValueError naming `name` (the number of trees' parameter or flag), the memory the
     forest needs (memory_needed) and the machine's when it needs more than is available;
     `memory` is (total, available) bytes, the machine's (machine_memory) unless given."""
-    need = memory_needed(n_trees, bounds, prototypes, terrain_cells, surround)
+    need = memory_needed(n_trees, bounds, prototypes, terrain_cells, surround, grown)
     total, available = machine_memory() if memory is None else memory
     if need <= available:
         return
@@ -287,7 +293,8 @@ class Forest:
         ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(
             DEFAULT_GROUND, color=check_color("ground_color", ground_color))
         check_memory("n_trees", n_trees, bounds, prototypes,
-                     0 if terrain is None else terrain.shape.resolution ** 2, surround == "forest")
+                     0 if terrain is None else terrain.shape.resolution ** 2, surround == "forest",
+                     grown=iterations != 0)
 
         radius = exclusion_radius(n_trees, bounds)
         if min_distance is not None:
