@@ -206,9 +206,9 @@ class Camera:
             return cls(position, tuple(centre), fov_deg=fov_deg)
         if look_at is None and relief > LAND_VIEW_RELIEF \
                 and relief > LAND_VIEW_STEEPNESS * np.ptp(land[:, [0, 2]], axis=0).max():
-            return cls._land_view(land, trees, GroundHeights(ground), fov_deg)
+            return cls._land_view(land, trees, _GroundHeights(ground), fov_deg)
         target = centre if look_at is None else np.array(_check_vector("look_at", look_at))
-        in_the_way = GroundHeights(_in_the_way(whole, ground))
+        in_the_way = _GroundHeights(_in_the_way(whole, ground))
         return _least_rise(lambda azimuth: cls._aerial(vertices, in_the_way, target,
                                                        look_at is None, azimuth, fov_deg, aspect))
 
@@ -470,11 +470,11 @@ def _in_the_way(mesh, ground: np.ndarray) -> np.ndarray:
     return raised
 
 
-# GroundHeights bins the ground's triangles up to this many times the median's size.
+# _GroundHeights bins the ground's triangles up to this many times the median's size.
 SMALL_SHARE = 4.0
 
 
-class GroundHeights:
+class _GroundHeights:
     """The highest of the ground's triangles (float32 or float64 (T, 3, 3)) over points (x, z),
     in float64, searched a few cells at a time: the small triangles (at most SMALL_SHARE of
     the median's size across) binned by the cell of their xz box's lo corner, on a grid of
@@ -529,7 +529,7 @@ class GroundHeights:
         return out
 
 
-def _rise(ground: GroundHeights, position: np.ndarray, target: np.ndarray, clearance: float) -> float:
+def _rise(ground: _GroundHeights, position: np.ndarray, target: np.ndarray, clearance: float) -> float:
     """How far a camera at `position` must rise for its sight line to `target` to pass
     `clearance` over the land (the far field's, which is not framed, or a ridge) over the first
     part of the way: at a share f of the way the line is at (1 - f) y + f target_y."""
