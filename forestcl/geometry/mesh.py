@@ -208,21 +208,14 @@ def smooth_normals(triangles: np.ndarray) -> np.ndarray:
     """uint32 (T, 3): at each vertex, the codes of the angle-weighted mean of the normals of
     the triangles that share its position exactly (Thuermer and Wuethrich 1998): one normal
     per point of a welded surface such as a terrain, whatever the sizes of its cells."""
+    # The faces must be wound alike (a terrain's all face up).
+    point = same_points(np.asarray(triangles, np.float32).reshape(-1, 3))
+    face = face_normals(triangles).astype(np.float64)
     # What is a triangle's or a vertex's own is made a slice at a time, so that a terrain's
-    # millions of triangles need no float64 copy of all their corners; the corners' angles on
-    # a second core while the points are sorted.
-    def angles():
-        weight = np.empty((len(triangles), 3))
-        for a in range(0, len(triangles), NORMAL_SLICE):
-            weight[a:a + NORMAL_SLICE] = corner_angles(triangles[a:a + NORMAL_SLICE])
-        return weight
-
-    with ThreadPoolExecutor(1) as pool:
-        made = pool.submit(angles)
-        # The faces must be wound alike (a terrain's all face up).
-        point = same_points(np.asarray(triangles, np.float32).reshape(-1, 3))
-        face = face_normals(triangles).astype(np.float64)
-        weight = made.result()
+    # millions of triangles need no float64 copy of all their corners.
+    weight = np.empty((len(face), 3))
+    for a in range(0, len(face), NORMAL_SLICE):
+        weight[a:a + NORMAL_SLICE] = corner_angles(triangles[a:a + NORMAL_SLICE])
     total = np.zeros((point.max() + 1 if point.size else 0, 3))
     for axis in range(3):
         total[:, axis] = np.bincount(point, (weight * face[:, None, axis]).ravel(), minlength=len(total))
