@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable
@@ -25,8 +26,8 @@ from .cover import (KINDS as COVER_KINDS, MATERIALS as COVER_MATERIALS, SWAYING 
 from .placement import exclusion_radius, poisson_disk
 from .species import SpeciesMix
 from .stand import Stand
-from .surround import (CANOPY_SHARE, Surround, canopy_material, canopy_normals, check_surround,
-                       crown_cover)
+from .surround import (CANOPY_SHARE, MAX_SURROUND_TREES, TREE_REACH, Surround, canopy_material,
+                       canopy_normals, check_surround, crown_cover)
 from .terrain import Terrain
 from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
                    ground_leans, ground_reach, instance_leans, low_points, moment, moment_of,
@@ -35,17 +36,85 @@ from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES,
                        hash_uniform, tree_keys)
 
 DEFAULT_BOUNDS = ((-40.0, -40.0), (40.0, 40.0))
-MAX_TREES = 100_000
+# How many trees memory allows is check_memory's to say; this ceiling is the data types': the
+# instances (the trees, those round them and the ground cover's plants) and the placement's
+# points are numbered in int32 (InstancedMesh.prototype_ids, the kernels' Instance records,
+# placement's grids), so the trees keep to half of int32's range.
+MAX_TREES = 2**30
 # About 50 M triangles: past this a forest no longer fits a workstation's memory. With
 # prototypes, only the prototypes' branches count.
 MAX_BRANCHES = 2_000_000
 # A forest of unique trees lends at most this many of them to stand round it.
 SURROUND_PROTOTYPES = 16
 
+# A forest's peak memory through a render (placement, growth, meshing, the acceleration
+# structure and the picture): the process with the OpenCL runtime, and bytes per instance (a
+# tree planted or round the forest: its site, transforms, species, the placement's grid cells,
+# its world box and TLAS record), per grown tree (a prototype or a unique tree: branches, its
+# mesh and BLAS) and per cell of a terrain's grid (its heights, two triangles with normals and
+# uvs, their BLAS). Fitted to the command line's peaks of landscapes of 1,000 to 1,000,000
+# trees; from 10,000 on, it meets them within -7% to +6% (docs/benchmarks.md, "A million
+# trees").
+MEMORY_BASE = 0.6e9
+BYTES_PER_INSTANCE = 700
+BYTES_PER_GROWN_TREE = 1.8e6
+BYTES_PER_TERRAIN_CELL = 700
+# A full-grown tree of the presets has some 650 to 800 branches (the mix's 652, ordinary's 782):
+# growth refuses a forest past MAX_BRANCHES, so at most this many grown trees' memory counts.
+BRANCHES_PER_TREE = 700
+
+
+def memory_needed(n_trees: int, bounds, prototypes: int | None = None, terrain_cells: int = 0,
+                  surround: bool = False, grown: bool = True) -> float:
+    """Bytes a forest of `n_trees` on `bounds` takes at its peak through a render, from the
+    fitted MEMORY_BASE and bytes per instance, grown tree and terrain cell: `prototypes` trees
+    grown (None: every tree unique; none counted unless `grown`: seedlings), a terrain of
+    `terrain_cells` grid cells (0: none) and, with `surround`, the trees round the forest as
+    dense as its own out to TREE_REACH."""
+    (x0, z0), (x1, z1) = bounds
+    ring = ((x1 - x0 + 2 * TREE_REACH) * (z1 - z0 + 2 * TREE_REACH) / ((x1 - x0) * (z1 - z0)) - 1.0)
+    round_it = min(n_trees * ring, MAX_SURROUND_TREES) if surround else 0.0
+    trees = n_trees if prototypes is None else min(prototypes, n_trees)
+    trees = min(trees, MAX_BRANCHES // BRANCHES_PER_TREE) if grown else 0
+    return (MEMORY_BASE + BYTES_PER_INSTANCE * (n_trees + round_it)
+            + BYTES_PER_GROWN_TREE * trees + BYTES_PER_TERRAIN_CELL * terrain_cells)
+
+
+def machine_memory() -> tuple[int, int]:
+    """This machine's memory in bytes: (total, available now), from the kernel (the pages
+    free and reclaimable; os.sysconf's free pages where /proc/meminfo is not)."""
+    page = os.sysconf("SC_PAGE_SIZE")
+    total = os.sysconf("SC_PHYS_PAGES") * page
+    try:
+        with open("/proc/meminfo") as f:
+            fields = dict(line.split(":", 1) for line in f)
+        return total, int(fields["MemAvailable"].split()[0]) * 1024
+    except (OSError, KeyError, ValueError):
+        return total, os.sysconf("SC_AVPHYS_PAGES") * page
+
+
+def check_memory(name: str, n_trees: int, bounds, prototypes: int | None = None,
+                 terrain_cells: int = 0, surround: bool = False, grown: bool = True,
+                 memory=None) -> None:
+    """Raise ValueError naming `name` (the number of trees' parameter or flag), the memory the
+    forest needs (memory_needed) and the machine's when it needs more than is available;
+    `memory` is (total, available) bytes, the machine's (machine_memory) unless given."""
+    need = memory_needed(n_trees, bounds, prototypes, terrain_cells, surround, grown)
+    total, available = machine_memory() if memory is None else memory
+    if need <= available:
+        return
+    what = ["unique trees" if prototypes is None else f"{min(prototypes, n_trees):,} prototypes"]
+    if terrain_cells:
+        what.append(f"a terrain of {terrain_cells:,} cells")
+    raise ValueError(f"{name}={n_trees:,} needs about {need / 1e9:.1f} GB of memory ("
+                     f"{', '.join(what)}), and this machine has {available / 1e9:.1f} GB available "
+                     f"of {total / 1e9:.1f} GB: use fewer trees, fewer prototypes or a coarser terrain")
+
 
 # How far round a site its trunk's foot may reach (m): the ground's fall over these distances
 # sinks the foot, so that a tree on a crest is as deep in the ground as one on a slope.
 FOOT_REACH = (1.0, 2.0, 4.0)
+FOOT_SLICE = 1 << 15
 
 
 def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -55,8 +124,12 @@ def foot_slopes(terrain, x: np.ndarray, z: np.ndarray) -> np.ndarray:
     turn = 2.0 * np.pi * np.arange(8) / 8
     reach = np.asarray(FOOT_REACH)[:, None]
     dx, dz = (reach * np.cos(turn)).ravel(), (reach * np.sin(turn)).ravel()
-    drop = terrain.height(x, z)[:, None] - terrain.height(x[:, None] + dx, z[:, None] + dz)
-    fall = np.degrees(np.arctan(np.max(drop / np.hypot(dx, dz), axis=1)))
+    fall = np.empty(len(x))
+    # A slice of sites at a time: a million sites' 24 points each would be 190 MB an array.
+    for a in range(0, len(x), FOOT_SLICE):
+        sx, sz = x[a:a + FOOT_SLICE], z[a:a + FOOT_SLICE]
+        drop = terrain.height(sx, sz)[:, None] - terrain.height(sx[:, None] + dx, sz[:, None] + dz)
+        fall[a:a + FOOT_SLICE] = np.degrees(np.arctan(np.max(drop / np.hypot(dx, dz), axis=1)))
     return np.maximum(slope, fall)
 
 
@@ -220,6 +293,9 @@ class Forest:
             iterations = check_int("iterations", iterations, 0, 100_000)
         ground = DEFAULT_GROUND if ground_color is None else dataclasses.replace(
             DEFAULT_GROUND, color=check_color("ground_color", ground_color))
+        check_memory("n_trees", n_trees, bounds, prototypes,
+                     0 if terrain is None else terrain.shape.resolution ** 2, surround == "forest",
+                     grown=iterations != 0)
 
         radius = exclusion_radius(n_trees, bounds)
         if min_distance is not None:
