@@ -104,8 +104,9 @@ def report(results: dict, baseline: str) -> None:
 def frames(args, width: int, height: int) -> None:
     forest = forestcl.Forest.generate(args.trees)
     wind = forestcl.Wind(args.speed)
-    still = forest.to_mesh()
-    forest.to_mesh(wind=wind, time=0.0)           # the rig, made once (bench_wind.py)
+    # The still mesh the poses sway from (and the rig, made once), as a renderer meets it
+    # behind the front ends: a frame's structure is then the accel's by identity.
+    still = forest.posed(forestcl.Wind(0.0))
     scenes = {name: Scene(still, width=width, height=height) for name in ("turntable", "wind", "rebuild")}
     renderers = {"turntable": Renderer(), "wind": Renderer(), "rebuild": Renderer(refit=False)}
     for name, r in renderers.items():
@@ -155,7 +156,7 @@ def instanced(args, width: int, height: int) -> None:
     n = args.instanced
     forest = forestcl.Forest.generate(n, bounds=default_bounds(n), prototypes=64)
     wind = forestcl.Wind(args.speed)
-    still = forest.to_mesh()
+    still = forest.posed(forestcl.Wind(0.0))      # as in frames()
     scenes = {"still": Scene(still, width=width, height=height)}
     scenes["wind"] = Scene(still, width=width, height=height)
     renderers = {"still": Renderer(), "wind": Renderer()}

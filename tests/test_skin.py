@@ -6,12 +6,14 @@ are numbered; a frame's picture is the same bytes whether it follows another fra
 rendered alone, for every work-group size and compute-unit count; the accel modes that cannot
 pose on the device take the host's triangles."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import forestcl
 from forestcl import Renderer, Scene
-from forestcl.geometry.mesh import decode_normals
+from forestcl.geometry.mesh import decode_normals, flat_normals
 from forestcl.geometry.skin import Posed
 from forestcl.trace.layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW
 from forestcl.trace.render import Accel
@@ -133,3 +135,17 @@ def test_a_posed_frame_needs_a_part_per_prototype(forest):
 
 def test_no_wind_gives_the_still_mesh(forest):
     assert forest.posed(forestcl.Wind(0.0), 3.0) is forest.to_mesh(wind=forestcl.Wind(0.0))
+
+
+def test_the_bark_keeps_its_normals_after_a_frame_that_changed_them(forest, renderer):
+    still = forest.to_mesh()
+    accel = Accel(renderer, still, shading=True)
+    assert accel.refit(forest.posed(GALE, 1.0))
+    flat = dataclasses.replace(still, normals=flat_normals(still.triangles))
+    assert accel.refit(flat)          # a frame of the same structure with normals of its own
+    posed = forest.posed(GALE, 2.0)
+    assert accel.refit(posed)
+    codes = renderer.download(np.empty((len(still.triangles), 3), np.uint32), accel.normals)
+    bark = posed.skin.bark_rows
+    np.testing.assert_array_equal(codes[bark], still.normals[bark])
+    assert not np.array_equal(flat.normals[bark], still.normals[bark])

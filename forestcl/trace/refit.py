@@ -165,9 +165,11 @@ class Refit:
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True
 
-    def skin(self, posed: Posed, prototype_first: np.ndarray, normals: cl.Buffer | None) -> None:
+    def skin(self, posed: Posed, prototype_first: np.ndarray, normals: cl.Buffer | None,
+             bark_normals: bool = True) -> None:
         """Pose `posed`'s skinned parts into `self.triangles`, and their normal codes into
-        `normals` where given (kernels/skin.cl: skin_bark, skin_cards); part p's triangles are
+        `normals` where given (kernels/skin.cl: skin_bark, skin_cards), the bark's (its still
+        ones) only with `bark_normals`; part p's triangles are
         prototype_first[p] to prototype_first[p + 1] - 1 in the kernels' numbering. The skin's
         tables go to the device once, the parts' group tables once per frame structure, the
         bones and flutter each frame."""
@@ -185,18 +187,19 @@ class Refit:
         kernels, local = r.refit_kernels
         affines, flutter = (self._written(name, np.ascontiguousarray(a, np.float32))
                             for name, a in (("skin bones", posed.bones), ("skin flutter", posed.flutter)))
-        out = (self.triangles, normals if normals is not None else self.triangles,
-               np.int32(normals is not None))
+        into = normals if normals is not None else self.triangles
         n_bones, n_cards = np.int32(posed.bones.shape[1]), np.int32(posed.flutter.shape[1])
-        launches = (("skin_bark", bark_parts, (tables["still"], tables["normals"], tables["bones"],
-                                               tables["bark_rows"], affines, n_bones)),
-                    ("skin_cards", card_parts, (tables["cards_by_row"], tables["card_row"],
-                                                tables["frames"], tables["card_bone"], affines,
-                                                n_bones, flutter, n_cards)))
+        launches = (("skin_bark", bark_parts, normals is not None and bark_normals,
+                     (tables["still"], tables["normals"], tables["bones"], tables["bark_rows"],
+                      affines, n_bones)),
+                    ("skin_cards", card_parts, normals is not None,
+                     (tables["cards_by_row"], tables["card_row"], tables["frames"],
+                      tables["card_bone"], affines, n_bones, flutter, n_cards)))
         with devices.device_errors(r.device, "posing the frame failed"):
-            for name, (groups, n_groups), args in launches:
+            for name, (groups, n_groups), write_normals, args in launches:
                 if n_groups:
-                    kernels[name].set_args(*out, *args, groups)
+                    kernels[name].set_args(self.triangles, into, np.int32(write_normals), *args,
+                                           groups)
                     cl.enqueue_nd_range_kernel(r.queue, kernels[name], (n_groups * local,), (local,))
 
     def _written(self, name: str, array: np.ndarray) -> cl.Buffer:

@@ -304,6 +304,8 @@ class Accel:
         self._transforms = geometry.transforms if isinstance(geometry, InstancedMesh) else None
         self._refit: Refit | None = None
         self._own_normals = False
+        # The Posed frame structure (skin, parts) whose bark normals the normals buffer holds.
+        self._skinned = None
         self._written: dict[str, list] = {}     # _rewrite's parts, by buffer
         if isinstance(geometry, InstancedMesh) and self.flat:
             layout = Layout.of(geometry)
@@ -405,6 +407,8 @@ class Accel:
                         "vertex normals", 12 * self._kernel_triangles, self.normals))
                     self._own_normals = True
                 self._rewrite("normals", self.normals, skip(_parts(geometry, "normals")))
+                if posed is None:
+                    self._skinned = None
             if r.accel == "spheres":
                 arrays = sphere_arrays(Layout.of(geometry))
                 self._records = arrays["instances"]
@@ -422,7 +426,12 @@ class Accel:
                     # A Mesh is one part, whatever BLASes its objects make.
                     first = (self._prototype_first if isinstance(geometry, InstancedMesh)
                              else np.array([0, self._kernel_triangles]))
-                    refit.skin(posed, first, self.normals)
+                    # A bark corner keeps its still normal: written where a frame of
+                    # another structure, or none, last wrote the buffer.
+                    same = self._skinned is not None and self._skinned[0] is posed.skin \
+                        and self._skinned[1] == posed.parts
+                    refit.skin(posed, first, self.normals, bark_normals=not same)
+                    self._skinned = (posed.skin, posed.parts)
                 cost = refit.run(self.buffers[3])
             self.moves = bool(self._records["moves"].any())
             r.queue.finish()
