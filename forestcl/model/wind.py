@@ -349,6 +349,12 @@ class Rig:
                       side=np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v)
 
     @functools.cached_property
+    def reach_from_parent(self) -> np.ndarray:
+        """float64 (B, 3): each bone's joint less its parent's joint (its own for a root), what
+        its parent's turn carries."""
+        return self.joint - np.where(self.parent[:, None] >= 0, self.joint[np.maximum(self.parent, 0)], 0.0)
+
+    @functools.cached_property
     def card_order(self) -> list[slice]:
         """Each Leaves group's cards in the order a Moment and a Skin list every card: the
         groups one after another, a group's twig by twig."""
@@ -496,15 +502,15 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
     # (Rows moved as opaque items: items.)
     turned = np.empty_like(local)
     joint = np.empty_like(rig.joint)
-    turns, joints, locals_, still = items(turned), items(joint), items(local), items(rig.joint)
+    turns, joints, locals_ = items(turned), items(joint), items(local)
     roots = rig.levels[0]
-    turns[roots], joints[roots] = locals_[roots], still[roots]
+    turns[roots], joints[roots] = locals_[roots], items(rig.joint)[roots]
     for rows in rig.levels[1:]:
         p = rig.parent[rows]
         above = turns[p].view(np.float64).reshape(-1, 3, 3)
         turns[rows] = items(times(above, locals_[rows].view(np.float64).reshape(-1, 3, 3)))
-        here = still[rows].view(np.float64).reshape(-1, 3) - still[p].view(np.float64).reshape(-1, 3)
-        joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3) + times(above, here))
+        joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3)
+                             + times(above, rig.reach_from_parent[rows]))
     return turned, joint - times(turned, rig.joint)
 
 
