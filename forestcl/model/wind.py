@@ -36,8 +36,13 @@ share. The ground cover's grass and ferns flutter at their feet (pose_cards).
 The rig (Rig, Leaves, Bark) is what posing needs beside the still mesh, which stays as it is:
 the bones, and where each leaf card and each ring's vertex lies in the mesh.
 
-Imports params, hashing, geometry.mesh, geometry.tube (band_corners), model.stand
-(FLARE_RINGS; the stands it rigs) and model.tree (ROOT_AREA); nothing from trace/ or app/.
+A renderer's frame is posed on the device: `moment` gives the bones' affines and the cards'
+flutter, `skin_of` the rig's Skin (geometry/skin.py), and kernels/skin.cl applies them as
+`skinned` does here for to_mesh.
+
+Imports params, hashing, geometry.mesh, geometry.skin, geometry.tube (band_corners),
+model.stand (FLARE_RINGS; the stands it rigs) and model.tree (ROOT_AREA); nothing from trace/
+or app/.
 """
 
 from __future__ import annotations
@@ -653,7 +658,8 @@ def pose(mesh, rig: Rig, wind: Wind, time: float, lean: bool = True):
     """The still `mesh` of `rig`'s trees (unique ones, or prototypes side by side) posed in
     `wind` at `time` seconds (moment): the same triangles in the same order, moved (what
     follows the trees, the ground, stays), the leaves' shading normals turned with them; the
-    bark keeps its still normals (its turns are a few degrees)."""
+    bark keeps its still normals (its turns are a few degrees). With `lean` False, a
+    prototype's variant (moment)."""
     return skinned(mesh, rig, moment(rig, wind, time, lean))
 
 
