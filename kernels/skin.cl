@@ -8,8 +8,8 @@
  *
  * Both run over a frame's parts a work-group at a time, each group within one part, so that
  * what a part says is the same for the whole group (a CPU device's compiler then runs its
- * work-items side by side in vector lanes; a part looked up by each work-item ran three
- * times slower): group g takes groups[g] = (x, y, z, w), its work-items k < w the skin's rows
+ * work-items side by side in vector lanes, which a part looked up by each work-item, its
+ * addresses differing from lane to lane, keeps it from doing): group g takes groups[g] = (x, y, z, w), its work-items k < w the skin's rows
  * (or cards) rows[x + k] at moment z, each written y triangles further on in the frame (the
  * part's place in the kernels' numbering less its place in the skin's). A moment's bone
  * affines (n_bones of them, rows of three float4: the turn's row and the offset) and cards'

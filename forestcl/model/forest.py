@@ -52,9 +52,9 @@ SURROUND_PROTOTYPES = 16
 # tree planted or round the forest: its site, transforms, species, the placement's grid cells,
 # its world box and TLAS record), per grown tree (a prototype or a unique tree: branches, its
 # mesh and BLAS) and per cell of a terrain's grid (its heights, two triangles with normals and
-# uvs, their BLAS). Fitted to the command line's peaks of landscapes of 1,000 to 1,000,000
-# trees; from 10,000 on, it meets them within -7% to +6% (docs/benchmarks.md, "A million
-# trees").
+# uvs, their BLAS). Fitted to the command line's measured peaks of landscapes of 1,000 to
+# 1,000,000 trees, so that a refusal rests on what a render takes, not on a guess
+# (docs/benchmarks.md, "A million trees", gives the fit).
 MEMORY_BASE = 0.6e9
 BYTES_PER_INSTANCE = 700
 BYTES_PER_GROWN_TREE = 1.8e6
@@ -505,9 +505,9 @@ class Forest:
     def _rigged(self):
         """What posing keeps until the forest grows: the still mesh (to_mesh's), the trees'
         mesh that the rig follows (the unique trees, or the prototypes, side by side), its
-        rig and its skin (wind.skin_of), each tree prototype's skirt (wind.skirt; None for a single mesh), and on a
-        terrain how far each instance of a tree may lean short of the ground round it
-        (wind.ground_leans; None on flat ground)."""
+        rig and its skin (wind.skin_of), each tree prototype's skirt (wind.skirt; None for a
+        single mesh), and on a terrain how far each instance of a tree may lean short of the
+        ground round it (wind.ground_leans; None on flat ground)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):

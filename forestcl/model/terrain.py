@@ -30,9 +30,9 @@ from ..hashing import hash_uniform, mix64
 
 
 # Grid cells along a side at most: a 4,096-cell grid is 33.6 M triangles, two thirds of what
-# an instanced mesh may flatten to (instances.MAX_FLAT_TRIANGLES); a 2,048-cell one (8.4 M,
-# 6,000-unit mountains at 3 units a cell) takes about 1.4 GB at its peak to mesh. Past 1,024
-# cells the forest's memory check counts them (forest.check_memory).
+# an instanced mesh may flatten to (instances.MAX_FLAT_TRIANGLES), and 6,000-unit mountains
+# need 2,048 for cells of 3 units. A terrain's cells are much of a landscape's memory, so the
+# forest's memory check counts them (forest.check_memory).
 MAX_RESOLUTION = 4096
 
 

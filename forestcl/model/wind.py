@@ -153,8 +153,9 @@ def check_time(time) -> float:
 def osc(phase: np.ndarray) -> np.ndarray:
     """A smooth wave in [-1, 1] that does not repeat as plainly as a sine: two incommensurate
     ones, as Crysis sums waves of unrelated periods. Each sine's phase is brought into
-    [0, 2 pi) in float64 and its sine taken in float32, within 3e-7 of float64's and at less
-    than half the cost (posing is a wind frame's host work)."""
+    [0, 2 pi) in float64, which keeps it exact at any time, and its sine taken in float32,
+    which is ample for a sway of a fraction of a radian and cheaper (posing is a wind frame's
+    host work)."""
     def sine(p):
         return np.sin((p - 2.0 * np.pi * np.floor(p * (0.5 / np.pi))).astype(np.float32))
 

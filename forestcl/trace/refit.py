@@ -12,7 +12,7 @@ Renderer rebuilds (REBUILD_COST).
 
 A Posed frame (geometry/skin.py) is posed here too, its skinned triangles written into the
 refit's by kernels/skin.cl (Refit.skin): a forest in the wind reaches the device as its bones
-and its cards' flutter, a few hundred kilobytes, instead of its triangles.
+and its cards' flutter, a fraction of its triangles' bytes, instead of its triangles.
 
 Imports numpy, pyopencl and device.py, layout.py of trace/, and geometry/ (meshes,
 instances and skins); nothing above trace/.
