@@ -2,7 +2,9 @@
  * blocks' triangle indices stay as the build made them; every block is packed again from the
  * new triangles (refit_blocks) and every child box made again from what it holds, one height
  * of nodes per launch, the lowest first, so that a node reads boxes its children's launches
- * wrote (refit_nodes). A TLAS leaf (an instance) gets the world box of the BLAS node or leaf it enters.
+ * wrote (refit_nodes): each node's own box, the union of its children's, two float4 in
+ * `boxes`, a parent's read of a child 2 loads rather than the child's 48 rows. A TLAS leaf
+ * (an instance) gets the world box of the BLAS node or leaf it enters.
  *
  * Every result is the same whatever the device, the compute units or the work-group size:
  * each work-item writes its own node's rows, and a box is a min and max, exact in float. */
@@ -20,20 +22,6 @@
 
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
-
-/* The box of node `node`'s children (empty slots hold the empty box, which changes nothing). */
-void node_box(__global const float *nodes, int node, float4 *lo, float4 *hi)
-{
-    __global const float *r = nodes + (size_t)node * NODE_ROWS * NODE_WIDTH;
-    *lo = (float4)(INFINITY);
-    *hi = (float4)(-INFINITY);
-    for (int k = 0; k < NODE_WIDTH; k++) {
-        *lo = MIN(*lo, (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], INFINITY));
-        *hi = MAX(*hi, (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k],
-                                -INFINITY));
-    }
-    lo->w = hi->w = 0.0f;
-}
 
 /* Each block packed again from the triangles its lanes name (rows v0.xyz, v1.xyz, v2.xyz, a
  * lane per triangle; padding lanes, index -1, stay zeros), and its box: block_box[2b] and
@@ -88,16 +76,18 @@ void leaf_box(__global const float4 *block_box, int leaf, float4 *lo, float4 *hi
  * object-to-world rows, grown as accel.world_boxes grows it (BOX_PAD of its extent from the
  * origin) and by BOX_PAD of the largest term of its sums besides, which covers their rounding
  * in float. */
-void instance_box(__global const float *nodes, __global const float4 *block_box,
+void instance_box(__global const float4 *boxes, __global const float4 *block_box,
                   __global const float4 *instances, __global const float4 *to_world, int k,
                   float4 *lo, float4 *hi)
 {
     int entry = as_int(instances[(size_t)k * INSTANCE_SIZE + 3].x);
     float4 a, b;
-    if (entry >= 0)
-        node_box(nodes, entry, &a, &b);
-    else
+    if (entry >= 0) {
+        a = boxes[2 * (size_t)entry];
+        b = boxes[2 * (size_t)entry + 1];
+    } else {
         leaf_box(block_box, ~entry, &a, &b);
+    }
     float out_lo[3], out_hi[3];
     float reach = 0.0f, extent = 0.0f;
     for (int i = 0; i < 3; i++) {
@@ -115,12 +105,13 @@ void instance_box(__global const float *nodes, __global const float4 *block_box,
     *hi = (float4)(out_hi[0] + pad, out_hi[1] + pad, out_hi[2] + pad, 0.0f);
 }
 
-/* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height: an inner
- * child's box is its children's union, a leaf's its blocks' (refit_blocks, launched first),
- * and below a node from `tlas_first` on, a leaf is an instance record (instance_box). An
- * empty slot (its lo.x +inf) stays empty. */
-__kernel void refit_nodes(__global float *nodes, __global const float4 *block_box,
-                          __global const int *level_nodes,
+/* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height, and each
+ * node's own box into boxes[2 node] and [2 node + 1]: an inner child's box is its own
+ * (written by a lower launch), a leaf's its blocks' (refit_blocks, launched first), and below
+ * a node from `tlas_first` on, a leaf is an instance record (instance_box). An empty slot
+ * (its lo.x +inf) stays empty. */
+__kernel void refit_nodes(__global float *nodes, __global float4 *boxes,
+                          __global const float4 *block_box, __global const int *level_nodes,
                           int first, int n, int tlas_first, __global const float4 *instances,
                           __global const float4 *to_world)
 {
@@ -129,24 +120,32 @@ __kernel void refit_nodes(__global float *nodes, __global const float4 *block_bo
         return;
     int node = level_nodes[first + i];
     __global float *r = nodes + (size_t)node * NODE_ROWS * NODE_WIDTH;
+    float4 own_lo = (float4)(INFINITY), own_hi = (float4)(-INFINITY);
     for (int k = 0; k < NODE_WIDTH; k++) {
         if (!(r[k] < INFINITY))
             continue;
         int link = as_int(r[NODE_CHILD_ROW * NODE_WIDTH + k]);
         float4 lo, hi;
-        if (link >= 0)
-            node_box(nodes, link, &lo, &hi);
-        else if (node >= tlas_first)
-            instance_box(nodes, block_box, instances, to_world, ~link, &lo, &hi);
-        else
+        if (link >= 0) {
+            lo = boxes[2 * (size_t)link];
+            hi = boxes[2 * (size_t)link + 1];
+        } else if (node >= tlas_first) {
+            instance_box(boxes, block_box, instances, to_world, ~link, &lo, &hi);
+        } else {
             leaf_box(block_box, ~link, &lo, &hi);
+        }
         r[k] = lo.x;
         r[NODE_WIDTH + k] = hi.x;
         r[2 * NODE_WIDTH + k] = lo.y;
         r[3 * NODE_WIDTH + k] = hi.y;
         r[4 * NODE_WIDTH + k] = lo.z;
         r[5 * NODE_WIDTH + k] = hi.z;
+        own_lo = MIN(own_lo, lo);
+        own_hi = MAX(own_hi, hi);
     }
+    own_lo.w = own_hi.w = 0.0f;
+    boxes[2 * (size_t)node] = own_lo;
+    boxes[2 * (size_t)node + 1] = own_hi;
 }
 
 /* Each node's part of its tree's SAH cost (trace/refit.py Refit.cost): the half areas of its

@@ -168,24 +168,24 @@ def response(strength: np.ndarray, ref: float, power: float) -> np.ndarray:
     return p / (1.0 + p)
 
 
-def rotations(omega: np.ndarray) -> np.ndarray:
+def rotations(omega: np.ndarray, entries: bool = False) -> np.ndarray:
     """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) (axis times angle), of omega's
-    dtype: Rodrigues' formula, I + a K + b K^2 with K the cross product matrix of omega, in the
-    form that stays exact at angle 0; entry by entry, which numpy runs far faster than stacks
-    of small matrix products."""
+    dtype, or with `entries` entry by entry (3, 3, n): Rodrigues' formula, I + a K + b K^2 with
+    K the cross product matrix of omega, in the form that stays exact at angle 0; entry by
+    entry, which numpy runs far faster than stacks of small matrix products."""
     x, y, z = omega.T
     theta = np.sqrt(x * x + y * y + z * z)
     a = np.sinc(theta / np.pi)                       # sin(theta) / theta
     b = 0.5 * np.sinc(theta / (2.0 * np.pi)) ** 2    # (1 - cos(theta)) / theta^2
-    out = np.empty((len(omega), 3, 3), omega.dtype)
+    out = np.empty((3, 3, len(omega)), omega.dtype)
     w = (x, y, z)
     for i in range(3):
-        out[:, i, i] = 1.0 - b * (theta * theta - w[i] * w[i])
+        out[i, i] = 1.0 - b * (theta * theta - w[i] * w[i])
         j, k = (i + 1) % 3, (i + 2) % 3
         # K[i, j] = -w[k], K[j, i] = w[k]; K^2[i, j] = w[i] w[j] off the diagonal.
-        out[:, i, j] = b * w[i] * w[j] - a * w[k]
-        out[:, j, i] = b * w[i] * w[j] + a * w[k]
-    return out
+        out[i, j] = b * w[i] * w[j] - a * w[k]
+        out[j, i] = b * w[i] * w[j] + a * w[k]
+    return out if entries else out.transpose(2, 0, 1)
 
 
 def times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -301,6 +301,27 @@ class Swings:
 
 
 @dataclass(frozen=True)
+class ByDepth:
+    """A rig's bones renumbered by depth, roots first (Rig.by_depth), so that a level of them
+    is a run and not a scatter:
+
+    order    intp (B,)         the bones in depth order; `rank` (B,) each bone's place in it
+    levels   list of slice     each depth's run, below the roots'
+    parent   intp (B,)         each bone's parent's place (-1 for a root), in depth order
+    reach    float64 (3, B)    its joint less its parent's (its own for a root), what its
+                               parent's turn carries, in depth order, entry by entry
+    joint    float64 (3, B)    its joint, in depth order, entry by entry
+    """
+
+    order: np.ndarray
+    rank: np.ndarray
+    levels: list
+    parent: np.ndarray
+    reach: np.ndarray
+    joint: np.ndarray
+
+
+@dataclass(frozen=True)
 class Rig:
     """What posing a still mesh of trees (unique ones, or prototypes side by side) needs,
     beside it: its branches as bones and, for each leaf card and each band of bark, where it
@@ -355,10 +376,17 @@ class Rig:
                       side=np.cos(turn)[:, None] * u + np.sin(turn)[:, None] * v)
 
     @functools.cached_property
-    def reach_from_parent(self) -> np.ndarray:
-        """float64 (B, 3): each bone's joint less its parent's joint (its own for a root), what
-        its parent's turn carries."""
-        return self.joint - np.where(self.parent[:, None] >= 0, self.joint[np.maximum(self.parent, 0)], 0.0)
+    def by_depth(self) -> "ByDepth":
+        """The bones in depth order, roots first, for posing them a level at a time."""
+        order = np.concatenate(self.levels)
+        rank = np.empty(len(order), np.intp)
+        rank[order] = np.arange(len(order))
+        ends = np.cumsum([len(rows) for rows in self.levels])
+        parent = self.parent[order]
+        reach = self.joint - np.where(self.parent[:, None] >= 0, self.joint[np.maximum(self.parent, 0)], 0.0)
+        return ByDepth(order, rank, [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])],
+                       np.where(parent >= 0, rank[np.maximum(parent, 0)], -1),
+                       np.ascontiguousarray(reach[order].T), np.ascontiguousarray(self.joint[order].T))
 
     @functools.cached_property
     def card_order(self) -> list[slice]:
@@ -502,22 +530,31 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
     if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
         answer = response(strength, REF_SPEED, 2.0)
         omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
-    local = rotations(omega)
+    local = rotations(omega[rig.by_depth.order], entries=True)
 
-    # Down the levels: a bone turns about its joint, which its parent carries.
-    # (Rows moved as opaque items: items.)
-    turned = np.empty_like(local)
-    joint = np.empty_like(rig.joint)
-    turns, joints, locals_ = items(turned), items(joint), items(local)
-    roots = rig.levels[0]
-    turns[roots], joints[roots] = locals_[roots], items(rig.joint)[roots]
-    for rows in rig.levels[1:]:
-        p = rig.parent[rows]
-        above = turns[p].view(np.float64).reshape(-1, 3, 3)
-        turns[rows] = items(times(above, locals_[rows].view(np.float64).reshape(-1, 3, 3)))
-        joints[rows] = items(joints[p].view(np.float64).reshape(-1, 3)
-                             + times(above, rig.reach_from_parent[rows]))
-    return turned, joint - times(turned, rig.joint)
+    # Down the levels: a bone turns about its joint, which its parent carries. In depth order
+    # and entry by entry (3, 3, B), each a row of the bones: numpy runs a level's run of bones
+    # an order of magnitude faster than stacks of small matrices or scatters.
+    bones = rig.by_depth
+    turned, joint = np.empty_like(local), np.empty_like(bones.joint)
+    roots = slice(0, bones.levels[0].start if bones.levels else local.shape[2])
+    turned[:, :, roots], joint[:, roots] = local[:, :, roots], bones.joint[:, roots]
+    for rows in bones.levels:
+        p = bones.parent[rows]
+        above = np.take(turned, p, axis=2)
+        turned[:, :, rows] = entry_times(above, local[:, :, rows])
+        joint[:, rows] = np.take(joint, p, axis=1) + entry_times(above, bones.reach[:, rows])
+    offset = joint - entry_times(turned, bones.joint)
+    return (np.take(turned, bones.rank, axis=2).transpose(2, 0, 1),
+            np.take(offset, bones.rank, axis=1).T)
+
+
+def entry_times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Matrices entry by entry (3, 3, n) times matrices (3, 3, n) or vectors (3, n), each
+    entry a row of the n: times() for that layout, summed in its order (the same bits)."""
+    if b.ndim == 2:
+        return a[:, 0] * b[0] + a[:, 1] * b[1] + a[:, 2] * b[2]
+    return np.stack([a[i, 0] * b[0] + a[i, 1] * b[1] + a[i, 2] * b[2] for i in range(3)])
 
 
 def ground_reach(mesh, rig: Rig, height) -> np.ndarray:

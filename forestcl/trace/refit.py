@@ -133,6 +133,7 @@ class Refit:
         self.triangles = renderer.own_buffer("refit triangles", n_triangle_bytes)
         self.n_blocks = n_blocks_bytes // (4 * BLOCK_ROWS * BLOCK_WIDTH)
         self.block_box = renderer.output("refit block boxes", 32 * self.n_blocks)
+        self.node_boxes = renderer.output("refit node boxes", 32 * n_nodes)
         self.records = records
         self.n_nodes = n_nodes
         self.transforms = transforms
@@ -157,10 +158,15 @@ class Refit:
             return False
         self.transforms = transforms
         forward = self._to_world(transforms)
-        m = forward.astype(np.float64)
+        # Inverted once per instance, not per record: an instance enters its BLAS at many
+        # records (a TLAS leaf per subtree).
+        if transforms is None:
+            m, of_record = np.eye(3, 4)[None], np.zeros(len(self.records), np.intp)
+        else:
+            m, of_record = transforms.astype(np.float32).astype(np.float64), self.records["id"]
         inverse = np.linalg.inv(m[:, :, :3])
-        self.records["object_from_world"] = np.concatenate([inverse, -inverse @ m[:, :, 3:]],
-                                                           axis=2)
+        back = np.concatenate([inverse, -inverse @ m[:, :, 3:]], axis=2)
+        self.records["object_from_world"] = back[of_record]
         self.records["moves"] = ~(forward == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True
@@ -249,7 +255,7 @@ class Refit:
                 self.block_box)
             for first, end in zip(self.levels[:-1], self.levels[1:]):
                 n = int(end - first)
-                run("refit_nodes", n, self.nodes, self.block_box, self.level_nodes,
+                run("refit_nodes", n, self.nodes, self.node_boxes, self.block_box, self.level_nodes,
                     np.int32(first), np.int32(n), np.int32(self.tlas_first), instances,
                     self.to_world)
         return float(np.average(self.costs() / self.build_costs, weights=self.weights))
