@@ -1,10 +1,11 @@
 /* Refitting a BVH to moved triangles (forestcl/trace/refit.py): the nodes' links and the
  * blocks' triangle indices stay as the build made them; every block is packed again from the
- * new triangles (refit_blocks) and every child box made again from what it holds, one height
- * of nodes per launch, the lowest first, so that a node reads boxes its children's launches
- * wrote (refit_nodes): each node's own box, the union of its children's, two float4 in
- * `boxes`, a parent's read of a child 2 loads rather than the child's 48 rows. A TLAS leaf
- * (an instance) gets the world box of the BLAS node or leaf it enters.
+ * new triangles and each BLAS leaf's box made from its blocks, a work-item per leaf
+ * (refit_leaves), then every other child box from what it holds, one height of nodes per
+ * launch, the lowest first, so that a node reads boxes its children's launches wrote
+ * (refit_nodes): each node's own box, the union of its children's, two float4 in `boxes`, a
+ * parent's read of a child 2 loads rather than the child's 48 rows. A TLAS leaf (an
+ * instance) gets the world box of the BLAS node or leaf it enters.
  *
  * Every result is the same whatever the device, the compute units or the work-group size:
  * each work-item writes its own node's rows, and a box is a min and max, exact in float. */
@@ -23,15 +24,12 @@
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 
-/* Each block packed again from the triangles its lanes name (rows v0.xyz, v1.xyz, v2.xyz, a
- * lane per triangle; padding lanes, index -1, stay zeros), and its box: block_box[2b] and
- * [2b + 1], its lanes' lo and hi. A work-item per block. */
-__kernel void refit_blocks(__global float *blocks, __global const float *triangles, int n,
-                           __global float4 *block_box)
+/* Block b packed again from the triangles its lanes name (rows v0.xyz, v1.xyz, v2.xyz, a lane
+ * per triangle; padding lanes, index -1, stay zeros), and its box into block_box[2b] and
+ * [2b + 1], its lanes' lo and hi, grown into lo and hi. */
+void pack_block(__global float *blocks, __global const float *triangles, int b,
+                __global float4 *block_box, float4 *leaf_lo, float4 *leaf_hi)
 {
-    int b = get_global_id(0);
-    if (b >= n)
-        return;
     __global float *block = blocks + (size_t)b * BLOCK_ROWS * BLOCK_WIDTH;
     int4 prims = vload4(0, (__global const int *)block + BLOCK_PRIM_ROW * BLOCK_WIDTH);
     int lanes[BLOCK_WIDTH] = {prims.x, prims.y, prims.z, prims.w};
@@ -57,6 +55,33 @@ __kernel void refit_blocks(__global float *blocks, __global const float *triangl
                 block + row * BLOCK_WIDTH);
     block_box[2 * (size_t)b] = lo;
     block_box[2 * (size_t)b + 1] = hi;
+    *leaf_lo = MIN(*leaf_lo, lo);
+    *leaf_hi = MAX(*leaf_hi, hi);
+}
+
+/* The BLAS leaves leaf_slots[0 .. n - 1] (each node * NODE_WIDTH + its child slot; every
+ * block lies in one, a tree's root being a node): their blocks packed again (pack_block) and
+ * their boxes written into their nodes' rows, a work-item per leaf. */
+__kernel void refit_leaves(__global float *nodes, __global float *blocks,
+                           __global const float *triangles, __global float4 *block_box,
+                           __global const int *leaf_slots, int n)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    int slot = leaf_slots[i], k = slot % NODE_WIDTH;
+    __global float *r = nodes + (size_t)(slot / NODE_WIDTH) * NODE_ROWS * NODE_WIDTH;
+    int leaf = ~as_int(r[NODE_CHILD_ROW * NODE_WIDTH + k]);
+    int first = leaf >> LEAF_COUNT_BITS, count = (leaf & ((1 << LEAF_COUNT_BITS) - 1)) + 1;
+    float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
+    for (int b = first; b < first + count; b++)
+        pack_block(blocks, triangles, b, block_box, &lo, &hi);
+    r[k] = lo.x;
+    r[NODE_WIDTH + k] = hi.x;
+    r[2 * NODE_WIDTH + k] = lo.y;
+    r[3 * NODE_WIDTH + k] = hi.y;
+    r[4 * NODE_WIDTH + k] = lo.z;
+    r[5 * NODE_WIDTH + k] = hi.z;
 }
 
 /* The box of the leaf whose link's complement is `leaf` (its first block << LEAF_COUNT_BITS
@@ -107,9 +132,9 @@ void instance_box(__global const float4 *boxes, __global const float4 *block_box
 
 /* The child boxes of nodes level_nodes[first .. first + n - 1], all of one height, and each
  * node's own box into boxes[2 node] and [2 node + 1]: an inner child's box is its own
- * (written by a lower launch), a leaf's its blocks' (refit_blocks, launched first), and below
- * a node from `tlas_first` on, a leaf is an instance record (instance_box). An empty slot
- * (its lo.x +inf) stays empty. */
+ * (written by a lower launch), a BLAS leaf's as refit_leaves (launched first) wrote it, and
+ * below a node from `tlas_first` on, a leaf is an instance record (instance_box). An empty
+ * slot (its lo.x +inf) stays empty. */
 __kernel void refit_nodes(__global float *nodes, __global float4 *boxes,
                           __global const float4 *block_box, __global const int *level_nodes,
                           int first, int n, int tlas_first, __global const float4 *instances,
@@ -131,8 +156,12 @@ __kernel void refit_nodes(__global float *nodes, __global float4 *boxes,
             hi = boxes[2 * (size_t)link + 1];
         } else if (node >= tlas_first) {
             instance_box(boxes, block_box, instances, to_world, ~link, &lo, &hi);
-        } else {
-            leaf_box(block_box, ~link, &lo, &hi);
+        } else {    /* refit_leaves wrote it */
+            lo = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
+            hi = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
+            own_lo = MIN(own_lo, lo);
+            own_hi = MAX(own_hi, hi);
+            continue;
         }
         r[k] = lo.x;
         r[NODE_WIDTH + k] = hi.x;

@@ -126,6 +126,10 @@ class Refit:
         height = node_heights(host, tlas_first)
         order = np.argsort(height, kind="stable").astype(np.int32)
         self.levels = np.concatenate([[0], np.cumsum(np.bincount(height))])
+        # The BLAS nodes' leaves, which hold every block: a work-item packs each.
+        links = host[:n_blas, NODE_CHILD_ROW].view(np.int32).ravel()
+        leaves = np.flatnonzero((links < 0) & np.isfinite(host[:n_blas, 0]).ravel()).astype(np.int32)
+        self.leaf_slots, self.n_leaves = renderer.upload("refit leaf slots", leaves), len(leaves)
         self.level_nodes = renderer.upload("refit order", order)
         self.nodes = renderer.own_buffer("bvh nodes", host.nbytes, nodes)
         self.blocks = renderer.own_buffer("triangle blocks", n_blocks_bytes, blocks)
@@ -241,18 +245,21 @@ class Refit:
     def run(self, instances: cl.Buffer) -> float:
         """Refit to the triangles in `self.triangles` (float32 (T, 3, 3) in the blocks'
         numbering) under the instance records `instances` (on the device): the blocks
-        repacked, the boxes made again, a launch for the blocks and one per height of nodes;
+        repacked and the boxes made again: a launch for the leaves (their blocks) and one per
+        height of nodes;
         returns the SAH cost over the build's."""
         r = self.renderer
         kernels, local = r.refit_kernels
 
         def run(name, n, *args):
+            if n == 0:
+                return
             kernels[name].set_args(*args)
             cl.enqueue_nd_range_kernel(r.queue, kernels[name], (-(-n // local) * local,), (local,))
 
         with devices.device_errors(r.device, "the BVH refit failed"):
-            run("refit_blocks", self.n_blocks, self.blocks, self.triangles, np.int32(self.n_blocks),
-                self.block_box)
+            run("refit_leaves", self.n_leaves, self.nodes, self.blocks, self.triangles,
+                self.block_box, self.leaf_slots, np.int32(self.n_leaves))
             for first, end in zip(self.levels[:-1], self.levels[1:]):
                 n = int(end - first)
                 run("refit_nodes", n, self.nodes, self.node_boxes, self.block_box, self.level_nodes,
