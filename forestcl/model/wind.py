@@ -301,6 +301,23 @@ class Swings:
 
 
 @dataclass(frozen=True)
+class Cards:
+    """A rig's leaf cards in card order (Rig.card_order), what their flutter takes beside the
+    wind and the clock (Rig.cards):
+
+    tree   intp    (C,)  the card's tree
+    pace   float32 (C,)  its flutter's pace, Hz (LEAF_HZ, by its draw)
+    phase  float32 (C,)  its flutter's phase at time 0, turns
+    limit  float32 (C,)  its twist in the strongest wind (Leaves.limit)
+    """
+
+    tree: np.ndarray
+    pace: np.ndarray
+    phase: np.ndarray
+    limit: np.ndarray
+
+
+@dataclass(frozen=True)
 class ByDepth:
     """A rig's bones renumbered by depth, roots first (Rig.by_depth), so that a level of them
     is a run and not a scatter:
@@ -394,6 +411,21 @@ class Rig:
         groups one after another, a group's twig by twig."""
         ends = np.cumsum([0] + [group.draws.shape[0] * group.draws.shape[1] for group in self.leaves])
         return [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:])]
+
+    @functools.cached_property
+    def cards(self) -> "Cards":
+        """Every leaf card's tree and flutter draws, in card order."""
+        if not self.leaves:
+            none = np.zeros(0, np.float32)
+            return Cards(np.zeros(0, np.intp), none, none, none)
+        tree, pace, phase, limit = [], [], [], []
+        for group in self.leaves:
+            draws = group.draws.reshape(-1, 2)
+            tree.append(self.tree[np.repeat(group.bone, group.draws.shape[1])])
+            pace.append(LEAF_HZ * (0.7 + 0.6 * draws[:, 0]))
+            phase.append(draws[:, 1])
+            limit.append(group.limit.ravel())
+        return Cards(*(np.concatenate(a) for a in (tree, pace, phase, limit)))
 
     @property
     def n_cards(self) -> int:
@@ -505,8 +537,9 @@ def tree_turns(wind: Wind, strength: np.ndarray, clock: np.ndarray, height: np.n
     return along[:, None] * across_wind + across[:, None] * d, hz
 
 
-def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, lean: bool = True):
-    """Each bone's posed rotation (B, 3, 3) and the affine's offset (B, 3): x' = R x + t. With
+def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray,
+               lean: bool = True) -> np.ndarray:
+    """float32 (B, 3, 4): each bone's posed affine, x' = R x + t, made in float64. With
     `lean` False, the detail bending alone and about no mean: no main bending and no steady
     push downwind, for a prototype whose instances lean each to its own wind (instance_leans)."""
     d = wind.downwind()
@@ -544,9 +577,9 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray, le
         above = np.take(turned, p, axis=2)
         turned[:, :, rows] = entry_times(above, local[:, :, rows])
         joint[:, rows] = np.take(joint, p, axis=1) + entry_times(above, bones.reach[:, rows])
-    offset = joint - entry_times(turned, bones.joint)
-    return (np.take(turned, bones.rank, axis=2).transpose(2, 0, 1),
-            np.take(offset, bones.rank, axis=1).T)
+    affine = np.empty((3, 4, turned.shape[2]))
+    affine[:, :3], affine[:, 3] = turned, joint - entry_times(turned, bones.joint)
+    return np.ascontiguousarray(np.take(affine, bones.rank, axis=2).transpose(2, 0, 1), np.float32)
 
 
 def entry_times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -657,18 +690,13 @@ def moment(rig: Rig, wind: Wind, time: float, lean: bool = True) -> Moment:
         strength, clock = gust_field(rig.gusts, rig.base, wind, time)
     else:
         strength, clock = np.full(len(rig.base), wind.speed), np.full(len(rig.base), time)
-    turned, offset = bone_poses(rig, wind, strength, clock, lean)
-    bones = np.empty((len(turned), 3, 4), np.float32)
-    bones[:, :, :3], bones[:, :, 3] = turned, offset
-    # Flutter's amplitude and pace are the tree's.
+    bones = bone_poses(rig, wind, strength, clock, lean)
+    # Flutter's amplitude and clock are the tree's.
     share = ((0.5 + wind.turbulence) * response(strength, LEAF_SPEED, 2.0)).astype(np.float32)
+    cards = rig.cards
     flutter = np.empty((rig.n_cards, 2), np.float32)
-    for group, at in zip(rig.leaves, rig.card_order):
-        draws = group.draws.reshape(-1, 2)
-        tree = rig.tree[np.repeat(group.bone, group.draws.shape[1])]
-        turns = LEAF_HZ * (0.7 + 0.6 * draws[:, 0]) * clock[tree] + draws[:, 1]
-        flutter[at, 0] = flutter_phase(turns)
-        flutter[at, 1] = share[tree] * group.limit.ravel()
+    flutter[:, 0] = flutter_phase(cards.pace * (clock[cards.tree] if lean else np.float64(time)) + cards.phase)
+    flutter[:, 1] = (share[cards.tree] if lean else share[0]) * cards.limit
     return Moment(bones, flutter)
 
 
