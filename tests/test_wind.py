@@ -8,7 +8,7 @@ import pytest
 import forestcl
 from forestcl import LEAF, Wind
 from forestcl.model.cover import KINDS, SWAYING, VARIANTS as COVER_VARIANTS
-from forestcl.model.wind import FOOT_HEIGHT, MOMENTS, Rig
+from forestcl.model.wind import FOOT_HEIGHT, LEAF_REACH, MOMENTS, Rig
 
 FPS = 24.0
 
@@ -156,24 +156,31 @@ def test_trees_on_slopes_keep_their_branches_out_of_the_ground():
     assert moved > 1.0
 
 
-def test_instances_on_slopes_lean_short_of_the_ground_round_them():
-    # An instance's lean, its transform's turn about its foot, takes nothing of it above its
-    # foot into the slope (its posed moment's own swings are its prototype's, shared).
+def test_instances_on_slopes_lean_and_swing_short_of_the_ground_round_them():
+    # An instance's lean, its transform's turn about its foot, and its posed moment's own
+    # swings take nothing of it that stood clear of the slope into it: instances whose swings
+    # would take a branch there take a held moment of their prototype.
     hills = forestcl.Terrain("hills", bounds=((-80, -80), (80, 80)), seed=3)
     forest = forestcl.Forest.generate(60, terrain=hills, seed=3, prototypes=8)
     still = forest.to_mesh()
-    leaned = 0.0
+    leaned, swung = 0.0, 0.0
     for direction, t in ((270.0, 3.0), (0.0, 9.0), (90.0, 10.5), (180.0, 21.0)):
         posed = forest.to_mesh(wind=Wind(20.0, direction=direction, gusts=1.0, turbulence=1.0), time=t)
+        assert len(posed.prototypes) > len(still.prototypes) + 8      # moments, and held ones
         for k in range(forest.n_trees):
             a, b = (m.transforms[k].astype(np.float64) for m in (still, posed))
-            v = still.prototypes[still.prototype_ids[k]].triangles.reshape(-1, 3).astype(np.float64)
-            v = v[v[:, 1] > FOOT_HEIGHT]
-            before, after = v @ a[:, :3].T + a[:, 3], v @ b[:, :3].T + b[:, 3]
-            was = before[:, 1] > hills.height(before[:, 0], before[:, 2])
+            v, w = (m.prototypes[m.prototype_ids[k]].triangles.reshape(-1, 3).astype(np.float64)
+                    for m in (still, posed))
+            high = v[:, 1] > FOOT_HEIGHT
+            v, w = v[high], w[high]
+            before, after = v @ a[:, :3].T + a[:, 3], w @ b[:, :3].T + b[:, 3]
+            # what stood clear of the ground by more than a leaf's flutter (a card near it
+            # may brush it)
+            was = before[:, 1] > hills.height(before[:, 0], before[:, 2]) + 2 * LEAF_REACH
             assert (after[was, 1] > hills.height(after[was, 0], after[was, 2])).all()
-            leaned = max(leaned, np.abs(after - before).max())
-    assert leaned > 1.0
+            leaned = max(leaned, np.abs(v @ b[:, :3].T + b[:, 3] - before).max())
+            swung = max(swung, np.abs(w - v).max())
+    assert leaned > 1.0 and swung > 0.5
 
 
 def test_the_same_forest_wind_and_time_give_the_same_bytes(forest):

@@ -29,9 +29,9 @@ from .stand import Stand
 from .surround import (CANOPY_SHARE, MAX_SURROUND_TREES, TREE_REACH, Surround, canopy_material,
                        canopy_normals, check_surround, crown_cover)
 from .terrain import Terrain
-from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, Rig, Wind, check_time, clearance,
-                   ground_leans, ground_reach, instance_leans, low_points, moment, moment_of,
-                   pose_cards, skin_of, skinned, skirt)
+from .wind import (MAX_MOMENTS, MOMENT_SHIFT, MOMENTS, REF_SPEED, Rig, Wind, bone_holds,
+                   check_time, clearance, ground_holds, ground_reach, instance_leans, low_points,
+                   moment, moment_of, pose_cards, response, skin_of, skinned, skirt)
 from ..hashing import (SALT_PROTOTYPE_CHOICE, SALT_PROTOTYPE_KEYS, SALT_SPECIES, branch_keys,
                        hash_uniform, tree_keys)
 
@@ -507,7 +507,8 @@ class Forest:
         mesh that the rig follows (the unique trees, or the prototypes, side by side), its
         rig and its skin (wind.skin_of), each tree prototype's skirt (wind.skirt; None for a
         single mesh), and on a terrain how far each instance of a tree may lean short of the
-        ground round it (wind.ground_leans; None on flat ground)."""
+        ground round it and how far its prototype's swings may answer the wind there
+        (wind.ground_holds; None on flat ground)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
@@ -527,13 +528,20 @@ class Forest:
             return still, trees, rig, skin, skirts, None
         tree = np.flatnonzero(still.prototype_ids < n_protos)[0 if self.instanced else self.n_trees:]
         proto = still.prototype_ids[tree]
-        held = np.empty(len(tree))
+        leans, swings = np.empty(len(tree)), np.empty(len(tree))
+        corners, limits = [], []
+        first = trees.object_ranges()
         for p in leaning:       # a prototype's instances at once
             mine = proto == p
-            points = low_points(still.prototypes[p], rig.base[p])
-            held[mine] = ground_leans(points, still.transforms[tree[mine]], rig.base[p],
-                                      self._ground_under)
-        return still, trees, rig, skin, skirts, held
+            low = low_points(still.prototypes[p], rig.base[p])
+            points = still.prototypes[p].triangles.reshape(-1, 3)[low].astype(np.float64)
+            leans[mine], limit = ground_holds(points, still.transforms[tree[mine]], rig.base[p],
+                                              self._ground_under)
+            swings[mine] = limit.min(axis=1, initial=1.0)
+            corners.append(3 * first[p] + low)
+            limits.append(limit.min(axis=0, initial=1.0))
+        holds = bone_holds(rig, skin.corner_bones[np.concatenate(corners)], np.concatenate(limits))
+        return still, trees, rig, skin, skirts, (leans, swings, holds)
 
     def _rig(self, trees):
         """The rig of the trees' mesh; unique trees on a terrain held back off its ground.
@@ -581,6 +589,16 @@ class Forest:
             sources = [(p, k) for p in range(n_protos) for k in range(moments)]
             new_ids[leaning] = proto * moments + moment_of(tree_keys(self.seed, len(tree)), 0, moments)
             lent = np.zeros(0, np.int64)
+            bound = held[1] < response(wind.speed, REF_SPEED, 2.0) if held is not None else []
+            if np.any(bound):
+                # Instances whose swings would reach the ground in this wind take a held
+                # moment of their prototype, each bone's swing held back for the nearest
+                # instance to the ground under what it carries.
+                kept = np.unique(proto[bound])
+                now.append(moment(dataclasses.replace(rig, holds=held[2]), wind,
+                                  time + MOMENT_SHIFT * moments, lean=False))
+                sources += [(int(p), moments) for p in kept]
+                new_ids[leaning[bound]] = n_protos * moments + np.searchsorted(kept, proto[bound])
         else:
             now = [moment(rig, wind, time)]
             sources = [(p, 0) for p in range(n_protos)]
@@ -603,7 +621,7 @@ class Forest:
             clear = np.array([clearance(skirt_points(t, p), rig.base[p])
                               for t, p in zip(taken, owner)])[which]
             if held is not None:        # and short of the ground round it
-                clear = np.minimum(clear, held)
+                clear = np.minimum(clear, held[0])
             keys = tree_keys(self.seed, int(leaning[-1]) + 1)[leaning]
             transforms[leaning] = instance_leans(transforms[leaning], rig.base[proto], rig.height[proto],
                                                  clear, keys, rig.gusts, wind, time)

@@ -115,6 +115,10 @@ LEAN_REACH, SWING_REACH = 1.35, 2.5
 # An instance on a terrain leans short of the ground round it too (ground_leans): tried at
 # the LOW_POINTS vertices seen lowest from its foot in each of LOW_SECTORS directions.
 LOW_SECTORS, LOW_POINTS = 16, 16
+# Its prototype's own swings are held back too where they would reach that ground, in a held
+# moment of the prototype (ground_holds): within SWING_SHARE of a low point's height over the
+# ground, the rest left to its lean.
+SWING_SHARE = 0.5
 # The ground cover's grass and ferns flutter at their feet as leaves do at their stalks,
 # slower, their tips moving COVER_REACH at most (pose_cards).
 COVER_HZ, COVER_REACH = 1.2, 0.1
@@ -359,6 +363,9 @@ class Rig:
     gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
     ground     float64 (N,) or None     on a terrain, the most each tree's sway may answer
                                         the wind (ground_reach); None on flat ground
+    holds      float64 (B,) or None     the most each bone's own swing may answer the wind
+                                        (bone_holds): a prototype's held moment, for its
+                                        instances on slopes; None: free
     """
 
     joint: np.ndarray
@@ -377,6 +384,7 @@ class Rig:
     bark: list
     gusts: np.ndarray
     ground: np.ndarray | None = None
+    holds: np.ndarray | None = None
 
     @functools.cached_property
     def swings(self) -> "Swings":
@@ -560,6 +568,9 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray,
     omega = detail
     if lean:
         omega = omega + tree_turn[t] * fixed.rise[:, None]
+    if rig.holds is not None:       # each bone's own swing held back off its instances' ground
+        answer = response(strength, REF_SPEED, 2.0)[t]
+        omega = omega * np.minimum(1.0, rig.holds / np.maximum(answer, 1e-12))[:, None]
     if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
         answer = response(strength, REF_SPEED, 2.0)
         omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
@@ -827,31 +838,39 @@ def clearance(vertices: np.ndarray, base: np.ndarray) -> float:
 
 
 def low_points(mesh, base: np.ndarray) -> np.ndarray:
-    """float64 (K, 3): the vertices of a tree (a Mesh whose foot is at `base`) that first near
-    the ground round it as it leans as a whole, on flat ground or a slope: in each of
-    LOW_SECTORS directions round the foot, the LOW_POINTS seen lowest from it and the
-    LOW_POINTS farthest out, FOOT_HEIGHT or more over it."""
+    """intp (K,): the vertices (of mesh.triangles' corners) of a tree (a Mesh whose foot is at
+    `base`) that first near the ground round it as it leans or swings, on flat ground or a
+    slope: in each of LOW_SECTORS directions round the foot, the LOW_POINTS seen lowest from
+    it and the LOW_POINTS farthest out, FOOT_HEIGHT or more over it."""
     v = mesh.triangles.reshape(-1, 3).astype(np.float64)
     d = v - base
-    keep = d[:, 1] > FOOT_HEIGHT
-    v, d = v[keep], d[keep]
+    keep = np.flatnonzero(d[:, 1] > FOOT_HEIGHT)
+    d = d[keep]
     out = np.hypot(d[:, 0], d[:, 2])
     sector = ((np.arctan2(d[:, 2], d[:, 0]) / (2.0 * np.pi) + 0.5) * LOW_SECTORS).astype(np.intp) % LOW_SECTORS
-    chosen = np.zeros(len(v), bool)
+    chosen = np.zeros(len(d), bool)
     for key in (np.arctan2(d[:, 1], out), -out):
         order = np.lexsort((key, sector))        # by sector, then by the key
         ranked = sector[order]
         chosen[order[np.arange(len(order)) - np.searchsorted(ranked, ranked) < LOW_POINTS]] = True
-    return v[chosen]
+    return keep[chosen]
 
 
-def ground_leans(points: np.ndarray, transforms: np.ndarray, base: np.ndarray, ground) -> np.ndarray:
-    """float64 (N,): how far each instance (transforms (N, 3, 4) of a prototype whose foot is
-    at `base` (3,) and whose low_points are `points` (K, 3)) may lean as a whole, turned
-    about its foot, before one of those points could reach the ground under it,
-    `ground(x, z)` -> (heights, slopes in degrees): a turn of t drops a point r from the foot
-    across about t r, and moves it t y over the slope (y its height over the foot). At most
-    SKIRT; points already in it aside."""
+def ground_holds(points: np.ndarray, transforms: np.ndarray, base: np.ndarray,
+                 ground) -> tuple[np.ndarray, np.ndarray]:
+    """For each instance (transforms (N, 3, 4) of a prototype whose foot is at `base` (3,) and
+    whose low_points stand at `points` (K, 3)) on the ground `ground(x, z)` -> (heights,
+    slopes in degrees), before a point could reach the ground under it:
+
+    - float64 (N,): how far it may lean as a whole, turned about its foot: a turn of t drops
+      a point r from the foot across about t r, and moves it t y over the slope (y its height
+      over the foot); at most SKIRT;
+    - float64 (N, K): how far the swings that carry each point may answer the wind
+      (response(strength, REF_SPEED, 2)), a point moving up to BRANCH_SWING SWING_REACH d (d
+      from the foot) any way, over the slope too, in SWING_SHARE of its height over the
+      ground less a leaf's flutter (LEAF_REACH); at most 1.
+
+    Points already in the ground aside, and for the swings those within a leaf's flutter of it."""
     m = transforms.astype(np.float64)
     n = len(m)
     world = (m[:, :, :3].reshape(3 * n, 3) @ points.T).reshape(n, 3, -1).transpose(0, 2, 1) + m[:, None, :, 3]
@@ -859,9 +878,25 @@ def ground_leans(points: np.ndarray, transforms: np.ndarray, base: np.ndarray, g
     height, slope = ground(world[..., 0].ravel(), world[..., 2].ravel())
     gap = world[..., 1] - height.reshape(world.shape[:2])
     d = world - foot[:, None]
-    reach = np.hypot(d[..., 0], d[..., 2]) + np.tan(np.radians(slope)).reshape(gap.shape) * np.abs(d[..., 1])
+    across = np.tan(np.radians(slope)).reshape(gap.shape)
+    reach = np.hypot(d[..., 0], d[..., 2]) + across * np.abs(d[..., 1])
     lean = np.where(gap > 0.0, gap / np.maximum(reach, 1e-12), SKIRT)
-    return np.minimum(SKIRT, lean.min(axis=1, initial=SKIRT))
+    room = SWING_SHARE * gap - LEAF_REACH
+    moves = BRANCH_SWING * SWING_REACH * np.linalg.norm(d, axis=2) * (1.0 + across)
+    swing = np.where(room > 0.0, room / np.maximum(moves, 1e-12), 1.0)
+    return np.minimum(SKIRT, lean.min(axis=1, initial=SKIRT)), np.minimum(1.0, swing)
+
+
+def bone_holds(rig: "Rig", corner_bones: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """float64 (B,): the most each of `rig`'s bones' own swing may answer the wind, where the
+    corners that bones `corner_bones` (K,) carry (-1: none) may answer at most `limits` (K,):
+    a bone carries its own corners and its children's."""
+    holds = np.ones(len(rig.parent))
+    carried = corner_bones >= 0
+    np.minimum.at(holds, corner_bones[carried], limits[carried])
+    for rows in reversed(rig.levels[1:]):       # tips first: a bone's before its parent's
+        np.minimum.at(holds, rig.parent[rows], holds[rows])
+    return holds
 
 
 def instance_leans(transforms: np.ndarray, base: np.ndarray, height: np.ndarray,
