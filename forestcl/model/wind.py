@@ -112,7 +112,7 @@ CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
 # r (TRUNK_LEAN LEAN_REACH h + BRANCH_SWING SWING_REACH) d, less than the oscillators' peaks
 # summed, which seldom meet.
 LEAN_REACH, SWING_REACH = 1.35, 2.5
-# An instance on a terrain leans short of the ground round it too (ground_leans): tried at
+# An instance on a terrain leans short of the ground round it too (ground_holds): tried at
 # the LOW_POINTS vertices seen lowest from its foot in each of LOW_SECTORS directions.
 LOW_SECTORS, LOW_POINTS = 16, 16
 # Its prototype's own swings are held back too where they would reach that ground, in a held
