@@ -24,6 +24,17 @@
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 
+/* Child slot k's box in the node whose rows start at r. */
+inline void set_child_box(__global float *r, int k, float4 lo, float4 hi)
+{
+    r[k] = lo.x;
+    r[NODE_WIDTH + k] = hi.x;
+    r[2 * NODE_WIDTH + k] = lo.y;
+    r[3 * NODE_WIDTH + k] = hi.y;
+    r[4 * NODE_WIDTH + k] = lo.z;
+    r[5 * NODE_WIDTH + k] = hi.z;
+}
+
 /* Block b packed again from the triangles its lanes name (rows v0.xyz, v1.xyz, v2.xyz, a lane
  * per triangle; padding lanes, index -1, stay zeros), and its box into block_box[2b] and
  * [2b + 1], its lanes' lo and hi, grown into lo and hi. */
@@ -76,12 +87,7 @@ __kernel void refit_leaves(__global float *nodes, __global float *blocks,
     float4 lo = (float4)(INFINITY), hi = (float4)(-INFINITY);
     for (int b = first; b < first + count; b++)
         pack_block(blocks, triangles, b, block_box, &lo, &hi);
-    r[k] = lo.x;
-    r[NODE_WIDTH + k] = hi.x;
-    r[2 * NODE_WIDTH + k] = lo.y;
-    r[3 * NODE_WIDTH + k] = hi.y;
-    r[4 * NODE_WIDTH + k] = lo.z;
-    r[5 * NODE_WIDTH + k] = hi.z;
+    set_child_box(r, k, lo, hi);
 }
 
 /* The box of the leaf whose link's complement is `leaf` (its first block << LEAF_COUNT_BITS
@@ -159,16 +165,8 @@ __kernel void refit_nodes(__global float *nodes, __global float4 *boxes,
         } else {    /* refit_leaves wrote it */
             lo = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
             hi = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
-            own_lo = MIN(own_lo, lo);
-            own_hi = MAX(own_hi, hi);
-            continue;
         }
-        r[k] = lo.x;
-        r[NODE_WIDTH + k] = hi.x;
-        r[2 * NODE_WIDTH + k] = lo.y;
-        r[3 * NODE_WIDTH + k] = hi.y;
-        r[4 * NODE_WIDTH + k] = lo.z;
-        r[5 * NODE_WIDTH + k] = hi.z;
+        set_child_box(r, k, lo, hi);
         own_lo = MIN(own_lo, lo);
         own_hi = MAX(own_hi, hi);
     }
