@@ -2,13 +2,16 @@
 moved as a tree in the wind moves: rotations about joints, the foot fixed, motion continuous
 from frame to frame, trees out of step; and a still wind is the still mesh."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import forestcl
 from forestcl import LEAF, Wind
 from forestcl.model.cover import KINDS, SWAYING, VARIANTS as COVER_VARIANTS
-from forestcl.model.wind import FOOT_HEIGHT, LEAF_REACH, MOMENTS, Rig
+from forestcl.model.wind import (FOOT_HEIGHT, LEAF_REACH, MOMENTS, REF_SPEED, Rig, moment, response,
+                                 skinned)
 
 FPS = 24.0
 
@@ -154,6 +157,26 @@ def test_trees_on_slopes_keep_their_branches_out_of_the_ground():
             assert (after[above, 1] > hills.height(after[above, 0], after[above, 2])).all()
             moved = max(moved, np.abs(after - before).max())
     assert moved > 1.0
+
+
+def test_a_tree_held_back_off_a_slope_keeps_its_crowns_swings():
+    # A unique tree's lean is held back for its nearest vertex to the ground, each bone's own
+    # swing only for the nearest it carries: its crown swings more than if every bone were
+    # held as the lean is, and the slopes test above keeps it all out of the ground.
+    hills = forestcl.Terrain("hills", bounds=((-80, -80), (80, 80)), seed=3)
+    forest = forestcl.Forest.generate(30, terrain=hills, seed=3)
+    wind = Wind(20.0, gusts=1.0, turbulence=1.0)
+    forest.posed(wind)
+    _, _, mesh, rig, _, _, _ = forest._still
+    held = np.flatnonzero(rig.ground < response(wind.speed, REF_SPEED, 2.0))
+    assert len(held) >= 5
+    whole = dataclasses.replace(rig, holds=np.minimum(rig.holds, rig.ground[rig.tree]))
+    mine = np.isin(mesh.object_ids, held)
+    still = mesh.triangles[mine].astype(np.float64)
+    for t in (3.0, 10.5):
+        kept, all_held = (np.linalg.norm(skinned(mesh, r, moment(r, wind, t)).triangles[mine] - still,
+                                         axis=2).mean() for r in (rig, whole))
+        assert kept > 1.1 * all_held
 
 
 def test_instances_on_slopes_lean_and_swing_short_of_the_ground_round_them():

@@ -512,18 +512,16 @@ class Forest:
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
-            rig = self._rig(still)
-            return still, still, rig, skin_of(still, rig), None, None
+            return (still, still, *self._rig(still), None, None)
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         trees = meshing.assemble(self._tree_parts(), self.materials(), self.material_names(),
                                  n_objects=n_protos)
-        rig = self._rig(trees)
+        rig, skin = self._rig(trees)
         # Only the trees that lean as wholes need one: every prototype, or a forest of unique
         # trees' few lent to the surround.
         leaning = np.unique(still.prototype_ids[still.prototype_ids < n_protos][
             0 if self.instanced else self.n_trees:])
         skirts = {int(p): skirt(still.prototypes[p], rig.base[p]) for p in leaning}
-        skin = skin_of(trees, rig)
         if self.terrain is None:
             return still, trees, rig, skin, skirts, None
         tree = np.flatnonzero(still.prototype_ids < n_protos)[0 if self.instanced else self.n_trees:]
@@ -544,12 +542,15 @@ class Forest:
         return still, trees, rig, skin, skirts, (leans, swings, holds)
 
     def _rig(self, trees):
-        """The rig of the trees' mesh; unique trees on a terrain held back off its ground.
-        (Prototypes stand on their own plane: their instances lean short of it.)"""
+        """The rig of the trees' mesh and its skin; unique trees on a terrain held back off its
+        ground, their leans and their bones' swings (ground_reach). (Prototypes stand on their
+        own plane: their instances lean short of it.)"""
         rig = Rig.of(self.stands, trees, self.seed)
+        skin = skin_of(trees, rig)
         if self.terrain is None or self.instanced:
-            return rig
-        return dataclasses.replace(rig, ground=ground_reach(trees, rig, self.terrain.height))
+            return rig, skin
+        ground, holds = ground_reach(trees, rig, skin.corner_bones, self.terrain.height)
+        return dataclasses.replace(rig, ground=ground, holds=holds), skin
 
     def _ground_under(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The land's height and slope (degrees) under points (x, z), within its bounds or

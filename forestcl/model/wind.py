@@ -106,11 +106,12 @@ RIGID_SHARE = 0.5
 # so that a tree held back still sways. Only vertices seen from the foot less than SKIRT
 # radians above its plane can limit a lean (a tree's skirt: skirt).
 CLEARANCE_SHARE, FOOT_HEIGHT, SKIRT = 0.8, 0.5, 0.35
-# On a terrain, a tree's whole sway is held back where it would take a branch into the ground
-# it swings towards (ground_reach): at the sway's response r (response(s, REF_SPEED, 2)), a
+# On a terrain, a tree's sway is held back where it would take a branch into the ground it
+# swings towards (ground_reach): at the sway's response r (response(s, REF_SPEED, 2)), a
 # vertex at a share h of its tree's height and d from its foot moves about
 # r (TRUNK_LEAN LEAN_REACH h + BRANCH_SWING SWING_REACH) d, less than the oscillators' peaks
-# summed, which seldom meet.
+# summed, which seldom meet; its lean for the nearest vertex, each bone's swing for the
+# nearest it carries.
 LEAN_REACH, SWING_REACH = 1.35, 2.5
 # An instance on a terrain leans short of the ground round it too (ground_holds): tried at
 # the LOW_POINTS vertices seen lowest from its foot in each of LOW_SECTORS directions.
@@ -361,11 +362,12 @@ class Rig:
     leaves     list of Leaves, a species' each
     bark       list of Bark, a species' each
     gusts      float64 (GUST_WAVES, 3)  the gust waves' uniforms: length, heading, phase
-    ground     float64 (N,) or None     on a terrain, the most each tree's sway may answer
+    ground     float64 (N,) or None     on a terrain, the most each tree's lean may answer
                                         the wind (ground_reach); None on flat ground
     holds      float64 (B,) or None     the most each bone's own swing may answer the wind
-                                        (bone_holds): a prototype's held moment, for its
-                                        instances on slopes; None: free
+                                        (bone_holds): unique trees on a terrain, or a
+                                        prototype's held moment for its instances on
+                                        slopes; None: free
     """
 
     joint: np.ndarray
@@ -565,15 +567,17 @@ def bone_poses(rig: Rig, wind: Wind, strength: np.ndarray, clock: np.ndarray,
     detail = swing[:, None] * (BRANCH_PUSH * (steady + 0.5 * osc(phase))[:, None] * push
                                + osc(phase + 1.9)[:, None] * flap
                                + wind.turbulence * osc(1.37 * phase + 4.1)[:, None] * fixed.side)
+    # Held back off a terrain (ground_reach, bone_holds): each bone's own swing, and the
+    # whole tree's lean.
+    answer = np.maximum(response(strength, REF_SPEED, 2.0), 1e-12)
     omega = detail
+    if rig.holds is not None:
+        omega = omega * np.minimum(1.0, rig.holds / answer[t])[:, None]
     if lean:
-        omega = omega + tree_turn[t] * fixed.rise[:, None]
-    if rig.holds is not None:       # each bone's own swing held back off its instances' ground
-        answer = response(strength, REF_SPEED, 2.0)[t]
-        omega = omega * np.minimum(1.0, rig.holds / np.maximum(answer, 1e-12))[:, None]
-    if rig.ground is not None:      # held back off a terrain: the whole tree's sway at once
-        answer = response(strength, REF_SPEED, 2.0)
-        omega = omega * np.minimum(1.0, rig.ground / np.maximum(answer, 1e-12))[t][:, None]
+        main = tree_turn[t] * fixed.rise[:, None]
+        if rig.ground is not None:
+            main = main * np.minimum(1.0, rig.ground / answer)[t][:, None]
+        omega = omega + main
     local = rotations(omega[rig.by_depth.order], entries=True)
 
     # Down the levels: a bone turns about its joint, which its parent carries. In depth order
@@ -601,12 +605,17 @@ def entry_times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a[i, 0] * b[0] + a[i, 1] * b[1] + a[i, 2] * b[2] for i in range(3)])
 
 
-def ground_reach(mesh, rig: Rig, height) -> np.ndarray:
-    """float64 (N,): for each of `rig`'s trees in their still `mesh`, the most its sway may
-    answer the wind (response(strength, REF_SPEED, 2), in [0, 1)) before a vertex of it
-    could reach the ground under it, `height(x, z)`: what is
-    already in the ground (the foot) aside, and a leaf's flutter (LEAF_REACH) to spare; 1 where
-    nothing comes near."""
+def ground_reach(mesh, rig: Rig, corner_bones: np.ndarray, height) -> tuple[np.ndarray, np.ndarray]:
+    """For `rig`'s trees in their still `mesh` whose corners bones `corner_bones` carry (-1:
+    none), over the ground under them, `height(x, z)`, before a vertex could reach it: what
+    is already in the ground (the foot) aside, and a leaf's flutter (LEAF_REACH) to spare:
+
+    - float64 (N,): the most each tree's lean (its main bending) may answer the wind
+      (response(strength, REF_SPEED, 2), in [0, 1)), its swings answering as much: 1 where
+      nothing comes near;
+    - float64 (B,): the most each bone's own swing may answer it (bone_holds) beside the
+      lean so held, in what room the lean leaves each vertex: a tree held back for its low
+      limb keeps its crown's swings."""
     ranges = mesh.object_ranges()[:len(rig.base) + 1]
     tree = np.repeat(np.arange(len(rig.base)), 3 * np.diff(ranges))
     v = mesh.triangles[ranges[0]:ranges[-1]].reshape(-1, 3).astype(np.float64)
@@ -614,11 +623,14 @@ def ground_reach(mesh, rig: Rig, height) -> np.ndarray:
     rise = v[:, 1] - foot[:, 1]
     gap = v[:, 1] - height(v[:, 0], v[:, 2]) - LEAF_REACH
     share = np.clip(rise / rig.height[tree], 0.0, 1.0)
-    moves = (TRUNK_LEAN * LEAN_REACH * share + BRANCH_SWING * SWING_REACH) * np.linalg.norm(v - foot, axis=1)
-    near = (gap > 0.0) & (rise > FOOT_HEIGHT)
+    d = np.linalg.norm(v - foot, axis=1)
+    lean, swing = TRUNK_LEAN * LEAN_REACH * share * d, BRANCH_SWING * SWING_REACH * d
+    near = np.flatnonzero((gap > 0.0) & (rise > FOOT_HEIGHT))
     most = np.ones(len(rig.base))
-    np.minimum.at(most, tree[near], gap[near] / np.maximum(moves[near], 1e-12))
-    return most
+    np.minimum.at(most, tree[near], gap[near] / np.maximum(lean[near] + swing[near], 1e-12))
+    room = gap[near] - most[tree[near]] * lean[near]
+    holds = bone_holds(rig, corner_bones[3 * ranges[0] + near], room / np.maximum(swing[near], 1e-12))
+    return most, holds
 
 
 def card_frames(first: np.ndarray):
