@@ -122,6 +122,28 @@ def test_glb_has_a_node_per_tree_and_three_materials(forest, tmp_path):
     assert scene.graph.transforms.parents["tree_0001_bark"] == "tree_0001"
 
 
+@pytest.mark.parametrize("ext", ["glb", "gltf"])
+def test_an_instanced_forest_is_written_as_the_scene_to_scene_makes(tmp_path, monkeypatch, ext):
+    # Its nodes are written as text, a batch of instances at a time (here two): the file
+    # loads as the scene graph trimesh would have written, node for node.
+    monkeypatch.setattr(forestcl.geometry.export, "NODE_BATCH", 2)
+    forest = Forest.generate(7, bounds=((-12, -12), (12, 12)), prototypes=3, seed=2, iterations=60)
+    mesh = forest.to_mesh()
+    loaded = trimesh.load(forest.export(tmp_path / f"forest.{ext}"))
+    want = forestcl.geometry.export.to_scene(mesh)
+    assert set(loaded.graph.nodes) == set(want.graph.nodes)
+    assert len(loaded.graph.nodes) == 1 + 3 * forest.n_trees + 2      # bark, leaves; the ground
+    for node in want.graph.nodes - {want.graph.base_frame}:
+        (matrix, geometry), (want_matrix, want_geometry) = loaded.graph.get(node), want.graph.get(node)
+        np.testing.assert_array_equal(matrix, want_matrix)
+        assert geometry == want_geometry
+        assert loaded.graph.transforms.parents[node] == want.graph.transforms.parents[node]
+    for name, part in want.geometry.items():
+        np.testing.assert_array_equal(loaded.geometry[name].faces, part.faces)
+        np.testing.assert_allclose(loaded.geometry[name].vertices, part.vertices)
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp") or p.startswith(".")]
+
+
 def test_obj_writes_its_mtl(forest, tmp_path):
     forest.export(tmp_path / "f.obj")
     mtl = (tmp_path / "f.mtl").read_text()

@@ -15,12 +15,16 @@ command line does, for its formats; usd.py does, for the parts it shares with gl
 from __future__ import annotations
 
 import io
+import json
+import shutil
+import struct
+import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from ..files import output_path, write_atomic
+from ..files import output_path, write_atomic, write_through
 from .instances import InstancedMesh
 from .leaves import outline_texture
 from .mesh import Mesh, decode_normals
@@ -33,6 +37,8 @@ ALPHA_CUTOFF = 0.5
 # .obj and .ply have no instancing: an instanced forest is flattened for them, up to this many
 # triangles (beyond it, gigabytes of text and a long wait; .glb keeps the instancing).
 MAX_FLAT_EXPORT_TRIANGLES = 10_000_000
+# Instances whose glTF nodes are made at a time (_instance_nodes).
+NODE_BATCH = 50_000
 _PART_NAMES = {BARK: "bark", LEAF: "leaves", GROUND: "ground", ROCK: "rock", SNOW: "snow"}
 
 
@@ -163,21 +169,7 @@ def to_scene(mesh) -> "trimesh.Scene":
 
 
 def _instanced_scene(mesh: InstancedMesh, scene: "trimesh.Scene") -> "trimesh.Scene":
-    ids = np.unique(np.concatenate([p.material_ids for p in mesh.prototypes]))
-    materials = {i: _material(mesh, i) for i in ids}
-    geometry = []           # per prototype: its parts' (part name, geometry name)
-    last = len(mesh.prototypes) - 1
-    for p, proto in enumerate(mesh.prototypes):
-        vertices, faces, normals, uvs = indexed(proto.triangles, proto.vertex_normals(),
-                                                proto.vertex_uvs())
-        names = []
-        prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
-        for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces,
-                                   normals, uvs):
-            name = f"{prefix}_{part_name(mesh, mat_id)}"
-            scene.add_geometry(part, geom_name=name)
-            names.append((part_name(mesh, mat_id), name))
-        geometry.append(names)
+    geometry = _prototype_geometry(mesh, scene)
     # add_geometry made a node per geometry; only the instances' nodes are wanted.
     for node in list(scene.graph.nodes_geometry):
         scene.graph.transforms.remove_node(node)
@@ -192,6 +184,94 @@ def _instanced_scene(mesh: InstancedMesh, scene: "trimesh.Scene") -> "trimesh.Sc
         for part, name in geometry[p]:
             scene.graph.update(frame_from=parent, frame_to=f"{parent}_{part}", geometry=name)
     return scene
+
+
+def _prototype_geometry(mesh: InstancedMesh, scene: "trimesh.Scene") -> list:
+    """An InstancedMesh's prototypes' parts added to `scene` as shared geometry
+    (prototype_00_bark, ..., the ground's ground_ground, ...), each with a node of its own;
+    per prototype, its parts' (part name, geometry name)."""
+    ids = np.unique(np.concatenate([p.material_ids for p in mesh.prototypes]))
+    materials = {i: _material(mesh, i) for i in ids}
+    geometry = []
+    last = len(mesh.prototypes) - 1
+    for p, proto in enumerate(mesh.prototypes):
+        vertices, faces, normals, uvs = indexed(proto.triangles, proto.vertex_normals(),
+                                                proto.vertex_uvs())
+        names = []
+        prefix = "ground" if p == last and mesh.prototype_ids[-1] == last else f"prototype_{p:02d}"
+        for mat_id, part in _parts(proto, materials, 0, len(proto.triangles), vertices, faces,
+                                   normals, uvs):
+            name = f"{prefix}_{part_name(mesh, mat_id)}"
+            scene.add_geometry(part, geom_name=name)
+            names.append((part_name(mesh, mat_id), name))
+        geometry.append(names)
+    return geometry
+
+
+def _instanced_gltf(mesh: InstancedMesh, name: str, binary: bool) -> None:
+    """Write an InstancedMesh as glTF (.glb where `binary`, else .gltf with its buffer
+    embedded) at `name`, laid out as to_scene lays it (a node per instance carrying its
+    transform, a child per part naming its prototype's shared mesh). trimesh writes the
+    prototypes' meshes, materials and buffer; the instances' nodes are written here a batch
+    at a time, as text, without a scene graph of them: a million instances are three million
+    nodes, which a graph holds in gigabytes."""
+    import trimesh
+    scene = trimesh.Scene()
+    geometry = _prototype_geometry(mesh, scene)
+    if binary:
+        glb = trimesh.exchange.gltf.export_glb(scene)
+        size = struct.unpack_from("<I", glb, 12)[0]
+        tree, buffer = json.loads(glb[20:20 + size]), glb[28 + size:]
+    else:
+        tree, buffer = json.loads(trimesh.exchange.gltf.export_gltf(scene, embed_buffers=True)["model.gltf"]), b""
+    index = {m["name"]: k for k, m in enumerate(tree["meshes"])}
+    tree.pop("nodes", None)
+    tree.pop("scenes", None)
+    tree["scene"] = 0
+    with tempfile.TemporaryFile(dir=Path(name).parent) as text:
+        text.write(json.dumps(tree)[:-1].encode() + b', "nodes": [')
+        roots = _instance_nodes(mesh, geometry, index, text)
+        text.write(b'], "scenes": [{"nodes": [' + ", ".join(map(str, roots)).encode() + b"]}]}")
+        size = text.tell()
+        text.seek(0)
+        with open(name, "wb") as out:
+            if binary:
+                pad, bin_pad = -size % 4, -len(buffer) % 4
+                out.write(struct.pack("<4sII", b"glTF", 2, 28 + size + pad + len(buffer) + bin_pad))
+                out.write(struct.pack("<I4s", size + pad, b"JSON"))
+            shutil.copyfileobj(text, out)
+            if binary:
+                out.write(b" " * pad + struct.pack("<I4s", len(buffer) + bin_pad, b"BIN\0"))
+                out.write(buffer + b"\0" * bin_pad)
+
+
+def _instance_nodes(mesh: InstancedMesh, geometry: list, index: dict, out) -> list:
+    """The instances' glTF nodes, as JSON text into `out` (comma-separated), a batch of
+    instances at a time: each a node with its transform (column by column, as float64 of its
+    float32) and its parts as children, an instance of a prototype without parts none; returns
+    the instances' node numbers, the scene's roots."""
+    roots, node, last = [], 0, mesh.n_instances - 1
+    for start in range(0, mesh.n_instances, NODE_BATCH):
+        ids = mesh.prototype_ids[start:start + NODE_BATCH]
+        matrix = np.zeros((len(ids), 4, 4))
+        matrix[:, :3] = mesh.transforms[start:start + NODE_BATCH]
+        matrix[:, 3, 3] = 1.0
+        columns = matrix.transpose(0, 2, 1).reshape(len(ids), 16).tolist()
+        text, before = [], node
+        for i, (p, column) in enumerate(zip(ids.tolist(), columns), start):
+            parts = geometry[p]
+            if not parts:
+                continue
+            parent = node_name(i, last)
+            children = ", ".join(str(node + 1 + k) for k in range(len(parts)))
+            text.append(f'{{"name": "{parent}", "children": [{children}], '
+                        f'"matrix": [{", ".join(map(repr, column))}]}}')
+            text += [f'{{"name": "{parent}_{part}", "mesh": {index[geom]}}}' for part, geom in parts]
+            roots.append(node)
+            node += 1 + len(parts)
+        if text:
+            out.write(((", " if before else "") + ", ".join(text)).encode())
+    return roots
 
 
 def _obj(mesh: Mesh, mtl_name: str, texture_name) -> tuple[bytes, bytes, dict[str, bytes]]:
@@ -251,6 +331,9 @@ def export_mesh(mesh, path) -> str:
                 f"prototypes shared")
         mesh = mesh.flatten()
     files: dict[Path, bytes] = {}
+    if ext in (".glb", ".gltf") and isinstance(mesh, InstancedMesh):
+        write_through(path, lambda name: _instanced_gltf(mesh, name, binary=ext == ".glb"))
+        return str(path)
     if ext in (".glb", ".gltf"):
         scene = to_scene(mesh)
         if ext == ".glb":
