@@ -22,20 +22,25 @@
 #endif
 #define RADIX (1 << RADIX_BITS)
 
-/* PoCL calls its built-ins (fmin, min, select, clamp) out of line, and its vload8 is slower
- * than a plain unaligned load: in these short kernels that cost more than their arithmetic,
- * so the hot ones use operators and the loads below. The boxes are finite, so MIN
+/* PoCL calls its built-ins (fmin, min, select, clamp) out of line: in these short kernels that
+ * cost more than their arithmetic, so the hot ones use operators. The boxes are finite, so MIN
  * and MAX give what fmin and fmax would. */
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
-typedef struct __attribute__((packed)) { float8 v; } unaligned_float8;
-typedef struct __attribute__((packed)) { int8 v; } unaligned_int8;
-#define LOAD_FLOAT8(p) (((__global const unaligned_float8 *)(p))->v)
-#define LOAD_INT8(p) (((__global const unaligned_int8 *)(p))->v)
+
+/* Intel's CPU runtime runs neighbouring work-items in the lanes of one SIMD register unless a
+ * kernel states a vector width of its own (vec_type_hint). That suits a kernel whose work-items
+ * read neighbouring places (ploc_nearest); where each work-item walks data of its own (a chunk
+ * of an array, a leaf's subtree, a cluster's partner, a triangle's nine floats) every load
+ * becomes a gather and every loop runs as long as its longest lane: those kernels are marked
+ * ON_ITS_OWN, which runs them one work-item at a time, two to three times faster there. Other
+ * devices take the hint as no more than that. */
+#define ON_ITS_OWN __attribute__((vec_type_hint(float4)))
 
 /* ---- items: boxes, groups, Morton codes ---------------------------------------------- */
 
 /* The box of each triangle (T, 3, 3 floats). */
+ON_ITS_OWN
 __kernel void triangle_boxes(__global const float *triangles, int n,
                              __global float4 *item_lo, __global float4 *item_hi)
 {
@@ -51,6 +56,7 @@ __kernel void triangle_boxes(__global const float *triangles, int n,
 
 /* Per group g (items ranges[g] .. ranges[g + 1] - 1): the box of its item centroids, and
  * each item's group number. A work-item per group. */
+ON_ITS_OWN
 __kernel void group_bounds(__global const float4 *item_lo, __global const float4 *item_hi,
                            __global const int *ranges, int n_groups, __global int *item_group,
                            __global float4 *group_lo, __global float4 *group_hi)
@@ -85,6 +91,7 @@ ulong spread_bits(ulong x)
  * centroid box, `axis_bits` per axis (as many as the 64 bits leave beside the group: a far
  * field many times the forest's size must not squeeze the trees into a few cells), scaled as
  * a cube (by the longest side) so that tall trees keep their shape. */
+ON_ITS_OWN
 __kernel void morton_keys(__global const float4 *item_lo, __global const float4 *item_hi,
                           __global const int *item_group, __global const float4 *group_lo,
                           __global const float4 *group_hi, int n, int axis_bits,
@@ -110,6 +117,7 @@ __kernel void morton_keys(__global const float4 *item_lo, __global const float4 
 
 /* Exclusive prefix sums in three launches: each chunk's sum, the chunk sums scanned by one
  * work-item (there are few), then each chunk scanned from its offset. */
+ON_ITS_OWN
 __kernel void scan_chunk_sums(__global const int *x, int n, int chunk, int n_chunks,
                               __global int *sums)
 {
@@ -122,6 +130,7 @@ __kernel void scan_chunk_sums(__global const int *x, int n, int chunk, int n_chu
     sums[w] = s;
 }
 
+ON_ITS_OWN
 __kernel void scan_sums(__global int *sums, int n_chunks, __global int *total)
 {
     if (get_global_id(0) != 0)
@@ -135,6 +144,7 @@ __kernel void scan_sums(__global int *sums, int n_chunks, __global int *total)
     total[0] = s;
 }
 
+ON_ITS_OWN
 __kernel void scan_chunks(__global const int *x, int n, int chunk, int n_chunks,
                           __global const int *sums, __global int *out)
 {
@@ -152,6 +162,7 @@ __kernel void scan_chunks(__global const int *x, int n, int chunk, int n_chunks,
 /* One pass of a least-significant-digit radix sort over RADIX_BITS bits from `shift`: each
  * chunk's digit histogram, digit-major (counts[digit * n_chunks + chunk]), so that its
  * exclusive prefix sum is where each chunk writes each digit; then the stable scatter. */
+ON_ITS_OWN
 __kernel void radix_count(__global const ulong *keys, int n, int chunk, int n_chunks, int shift,
                           __global int *counts)
 {
@@ -168,6 +179,7 @@ __kernel void radix_count(__global const ulong *keys, int n, int chunk, int n_ch
         counts[d * n_chunks + w] = histogram[d];
 }
 
+ON_ITS_OWN
 __kernel void radix_scatter(__global const ulong *keys, __global const int *values, int n,
                             int chunk, int n_chunks, int shift, __global const int *offsets,
                             __global ulong *keys_out, __global int *values_out)
@@ -194,6 +206,7 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
  * item's place in the group. Boxes and groups sit NEIGHBOURS places in from each end of their
  * arrays, so that a cluster's neighbours on either side are one float8 load away. */
 
+ON_ITS_OWN
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
                           __global const ulong *keys, int group_shift,
                           __global const int *order, __global const int *ranges, int n,
@@ -240,16 +253,13 @@ uint pair_hash(int i, int j)
     return x ^ (x >> 16);
 }
 
-/* Half the area of the boxes of the eight clusters from place `at` on, each merged with the
- * box lo, hi: the same operations, in the same order, as half_area(MIN(..), MAX(..)). */
-float8 merged_areas(__global const float *box, int stride, int at, float4 lo, float4 hi)
+/* Half the area of the box of the cluster at place q merged with the box lo, hi: the same
+ * operations, in the same order, as half_area(MIN(..), MAX(..)). */
+float merged_area(__global const float *box, int stride, int q, float4 lo, float4 hi)
 {
-    float8 dx = MAX(LOAD_FLOAT8(box + 3 * stride + at), (float8)(hi.x))
-                - MIN(LOAD_FLOAT8(box + at), (float8)(lo.x));
-    float8 dy = MAX(LOAD_FLOAT8(box + 4 * stride + at), (float8)(hi.y))
-                - MIN(LOAD_FLOAT8(box + stride + at), (float8)(lo.y));
-    float8 dz = MAX(LOAD_FLOAT8(box + 5 * stride + at), (float8)(hi.z))
-                - MIN(LOAD_FLOAT8(box + 2 * stride + at), (float8)(lo.z));
+    float dx = MAX(box[3 * stride + q], hi.x) - MIN(box[q], lo.x);
+    float dy = MAX(box[4 * stride + q], hi.y) - MIN(box[stride + q], lo.y);
+    float dz = MAX(box[5 * stride + q], hi.z) - MIN(box[2 * stride + q], lo.z);
     return dx * dy + dy * dz + dz * dx;
 }
 
@@ -257,8 +267,12 @@ float8 merged_areas(__global const float *box, int stride, int at, float4 lo, fl
  * one whose merged box has the smallest area. Pairs are ordered by (area, pair hash, index),
  * one order for every cluster, so the smallest pair is always mutual and every round merges
  * something; the hash rather than the index breaks ties so that equal boxes (degenerate
- * input) pair up evenly instead of in one long chain. -1: no neighbour. The sixteen areas
- * are two float8 computations. */
+ * input) pair up evenly instead of in one long chain. -1: no neighbour.
+ *
+ * Plain scalar code, one load per box row and place: neighbouring work-items read
+ * neighbouring places, so a compiler that packs work-items into SIMD lanes (Intel's CPU
+ * runtime, PoCL) makes each a vector load. The hashes are only taken where two neighbours
+ * tie for the smallest area, in a second pass that nearly never runs. */
 __kernel void ploc_nearest(__global const float *cluster_box, __global const int *cluster_group,
                            __global const int *cluster_first, int n, int stride,
                            __global int *nearest)
@@ -271,35 +285,25 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
     float4 hi = (float4)(cluster_box[3 * stride + p], cluster_box[4 * stride + p],
                          cluster_box[5 * stride + p], 0.0f);
     int g = cluster_group[p];
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    int8 left_ok = (i - NEIGHBOURS + lane >= 0) & (LOAD_INT8(cluster_group + p - NEIGHBOURS) == g);
-    int8 right_ok = (i + 1 + lane < n) & (LOAD_INT8(cluster_group + p + 1) == g);
-    union { float8 v; float s[8]; } left, right;
-    left.v = left_ok ? merged_areas(cluster_box, stride, p - NEIGHBOURS, lo, hi)
-                     : (float8)(INFINITY);
-    right.v = right_ok ? merged_areas(cluster_box, stride, p + 1, lo, hi) : (float8)(INFINITY);
-    float8 m8 = MIN(left.v, right.v);
-    float4 m4 = MIN(m8.lo, m8.hi);
-    float2 m2 = MIN(m4.lo, m4.hi);
-    float best = MIN(m2.x, m2.y);
-    int best_j = -1;
-    if (best < INFINITY) {
-        /* The neighbours at the smallest area, found with vector compares: nearly always one. */
-        int8 left_best = left.v == best, right_best = right.v == best;
-        int8 ties8 = left_best + right_best;
-        int4 ties4 = ties8.lo + ties8.hi;
-        int ties = -(ties4.x + ties4.y + ties4.z + ties4.w);
-        int8 j8 = MIN(left_best ? i - NEIGHBOURS + lane : (int8)(INT_MAX),
-                      right_best ? i + 1 + lane : (int8)(INT_MAX));
-        int4 j4 = MIN(j8.lo, j8.hi);
-        int2 j2 = MIN(j4.lo, j4.hi);
-        best_j = MIN(j2.x, j2.y);
-        /* Among several, the pair hash. */
-        uint best_hash = ties > 1 ? pair_hash(cluster_first[i], cluster_first[best_j]) : 0;
-        for (int k = 0; ties > 1 && k < 2 * NEIGHBOURS; k++) {
-            float area = k < NEIGHBOURS ? left.s[k] : right.s[k - NEIGHBOURS];
-            int j = k < NEIGHBOURS ? i - NEIGHBOURS + k : i + 1 + k - NEIGHBOURS;
-            if (area != best)
+    float best = INFINITY;
+    int best_j = -1, ties = 0;
+    #pragma unroll
+    for (int k = -NEIGHBOURS; k <= NEIGHBOURS; k++) {
+        int j = i + k;
+        /* Loaded whether or not the place is a neighbour (the padding keeps it in the
+         * arrays): a branch round the loads would cost more than they do. */
+        float area = merged_area(cluster_box, stride, p + k, lo, hi);
+        area = k != 0 && j >= 0 && j < n && cluster_group[p + k] == g ? area : INFINITY;
+        ties = area == best ? ties + 1 : area < best ? 1 : ties;
+        best_j = area < best ? j : best_j;      /* the first, the lowest index, of equals */
+        best = MIN(area, best);
+    }
+    if (ties > 1 && best < INFINITY) {
+        uint best_hash = pair_hash(cluster_first[i], cluster_first[best_j]);
+        for (int k = -NEIGHBOURS; k <= NEIGHBOURS; k++) {
+            int j = i + k;
+            if (k == 0 || j <= best_j || j >= n || cluster_group[p + k] != g
+                || merged_area(cluster_box, stride, p + k, lo, hi) != best)
                 continue;
             uint hash = pair_hash(cluster_first[i], cluster_first[j]);
             if (hash < best_hash) {
@@ -314,6 +318,7 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
 /* flags[i]: cluster i makes a new node (it and its nearest are each other's, and i is the
  * lower); flags[n + i]: a cluster stays at i's place (merged there, or not merged). Their
  * prefix sum numbers the new nodes and places the next round's clusters. */
+ON_ITS_OWN
 __kernel void ploc_flags(__global const int *nearest, int n, __global int *flags)
 {
     int i = get_global_id(0);
@@ -325,6 +330,7 @@ __kernel void ploc_flags(__global const int *nearest, int n, __global int *flags
     flags[n + i] = !mutual || i < j;
 }
 
+ON_ITS_OWN
 __kernel void ploc_merge(__global const int *cluster_node, __global const float *cluster_box,
                          __global const int *cluster_group, __global const int *cluster_first,
                          int n, int stride, __global const int *nearest,
@@ -381,6 +387,7 @@ float half_area(float4 lo, float4 hi)
  * its largest-area child of more than max_leaf items (the first on a tie) until it has
  * NODE_WIDTH children (Embree's collapse). flags[k]: slot k is an inner child (a wide node of
  * the next level); flags[8n + k]: it is a leaf (its subtree's items in one leaf). */
+ON_ITS_OWN
 __kernel void collapse_open(__global const int *frontier, int n, __global const float4 *node_lo,
                             __global const float4 *node_hi, __global const int2 *node_children,
                             __global const int *node_count, int max_leaf, __global int *slots,
@@ -423,6 +430,7 @@ __kernel void collapse_open(__global const int *frontier, int n, __global const 
  * hi.y, lo.z, hi.z of the eight children, then their links (a node >= 0, a leaf ~b, which the
  * host makes a link to the leaf's first block; an empty slot has -1 and an empty box), then a
  * pad row. Inner children go to the next frontier, leaves to block_nodes, both in slot order. */
+ON_ITS_OWN
 __kernel void collapse_write(__global const int *slots, int n, __global const int *flags,
                              __global const int *placed, __global const float4 *node_lo,
                              __global const float4 *node_hi, int next_first, int block_first,
@@ -463,6 +471,7 @@ __kernel void collapse_write(__global const int *slots, int n, __global const in
 }
 
 /* Each leaf's triangle count, for the host to lay its blocks out (bvh.leaf_layout). */
+ON_ITS_OWN
 __kernel void leaf_sizes(__global const int *leaf_nodes, int n_leaves,
                          __global const int *node_count, __global int *sizes)
 {
@@ -475,6 +484,7 @@ __kernel void leaf_sizes(__global const int *leaf_nodes, int n_leaves,
  * block leaf_first[b] on, as many as they fill (rows v0.xyz, v1.xyz, v2.xyz, then the
  * triangle's index as int bits; the last block's padding lanes are all zeros with index -1):
  * the leaf's lane k is lane k % BLOCK_WIDTH of its block k / BLOCK_WIDTH. */
+ON_ITS_OWN
 __kernel void pack_blocks(__global const int *leaf_nodes, __global const int *leaf_first,
                           int n_leaves, __global const int2 *node_children,
                           __global const int *order, __global const float *triangles,

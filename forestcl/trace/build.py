@@ -25,7 +25,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from ..geometry.mesh import aligned_empty
+from ..geometry.mesh import aligned_empty, populated_empty
 from .bvh import BVH, BoxTree, TriangleBlocks, check_depth, depth_first, leaf_layout, leaf_links
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_CHILD_ROW, NODE_ROWS, \
     NODE_WIDTH, RADIX_BITS
@@ -123,8 +123,9 @@ class PlocBuilder:
             first, n_blocks = leaf_layout(sizes)
             # The leaves packed straight into depth-first order, as many blocks as each fills:
             # no reordered or compacted copy on the host. Aligned, so that the kernel writes
-            # into it and a CPU device's traversal reads it, both in place (Renderer.upload).
-            blocks = aligned_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+            # into it and a CPU device's traversal reads it, both in place (Renderer.upload);
+            # mapped at once, as the kernel writes it whole.
+            blocks = populated_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
             packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
                                hostbuf=blocks)
             # Named, so that the host array it reads in place outlives the kernel.
@@ -173,9 +174,10 @@ class PlocBuilder:
         node_lo, node_hi = self._buffer(16 * capacity), self._buffer(16 * capacity)
         children, count = self._buffer(8 * capacity), self._buffer(4 * capacity)
         # A round's clusters (node, box rows, group, first), and the next round's; boxes and
-        # groups with NEIGHBOURS places of padding at either end (zeros, never chosen).
+        # groups with NEIGHBOURS places of padding at either end. What lies outside a round's
+        # clusters (nothing yet, or an earlier round's) ploc_nearest loads only to discard.
         stride = n + 2 * NEIGHBOURS
-        clusters, after = ([self._buffer(4 * n), self._zeros(24 * stride), self._zeros(4 * stride),
+        clusters, after = ([self._buffer(4 * n), self._buffer(24 * stride), self._buffer(4 * stride),
                             self._buffer(4 * n)] for _ in range(2))
         self._run("ploc_leaves", n, item_lo, item_hi, keys, np.int32(3 * axis_bits), order,
                   group_ranges, np.int32(n), np.int32(stride), node_lo, node_hi, children, count,
@@ -298,11 +300,6 @@ class PlocBuilder:
         nbytes = max(4, nbytes)
         kept = self._scratch.take(nbytes) if self._scratch is not None else None
         return kept or cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
-
-    def _zeros(self, nbytes: int) -> cl.Buffer:
-        buffer = self._buffer(nbytes)
-        cl.enqueue_fill_buffer(self.queue, buffer, np.int32(0), 0, max(4, nbytes))
-        return buffer
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
         # A CPU device reads the host's array in place (at float4 alignment, the most these
