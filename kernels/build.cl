@@ -21,6 +21,9 @@
 #error "the builder's constants and the BVH's layout come from the host (forestcl/trace/layout.py)"
 #endif
 #define RADIX (1 << RADIX_BITS)
+#if 2 * NEIGHBOURS + 1 > 32
+#error "ploc_nearest keeps a bit for each place of its window in a uint"
+#endif
 
 /* PoCL calls its built-ins (fmin, min, select, clamp) out of line: in these short kernels that
  * cost more than their arithmetic, so the hot ones use operators. The boxes are finite, so MIN
@@ -271,8 +274,8 @@ float merged_area(__global const float *box, int stride, int q, float4 lo, float
  *
  * Plain scalar code, one load per box row and place: neighbouring work-items read
  * neighbouring places, so a compiler that packs work-items into SIMD lanes (Intel's CPU
- * runtime, PoCL) makes each a vector load. The hashes are only taken where two neighbours
- * tie for the smallest area, in a second pass that nearly never runs. */
+ * runtime, PoCL) makes each a vector load. The hashes are taken only where neighbours tie
+ * for the smallest area, for those alone. */
 __kernel void ploc_nearest(__global const float *cluster_box, __global const int *cluster_group,
                            __global const int *cluster_first, int n, int stride,
                            __global int *nearest)
@@ -286,7 +289,8 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
                          cluster_box[5 * stride + p], 0.0f);
     int g = cluster_group[p];
     float best = INFINITY;
-    int best_j = -1, ties = 0;
+    int best_j = -1;
+    uint tied = 0;          /* a bit for each place at the smallest area so far */
     #pragma unroll
     for (int k = -NEIGHBOURS; k <= NEIGHBOURS; k++) {
         int j = i + k;
@@ -294,23 +298,24 @@ __kernel void ploc_nearest(__global const float *cluster_box, __global const int
          * arrays): a branch round the loads would cost more than they do. */
         float area = merged_area(cluster_box, stride, p + k, lo, hi);
         area = k != 0 && j >= 0 && j < n && cluster_group[p + k] == g ? area : INFINITY;
-        ties = area == best ? ties + 1 : area < best ? 1 : ties;
+        uint bit = 1u << (k + NEIGHBOURS);
+        tied = area == best ? tied | bit : area < best ? bit : tied;
         best_j = area < best ? j : best_j;      /* the first, the lowest index, of equals */
         best = MIN(area, best);
     }
-    if (ties > 1 && best < INFINITY) {
-        uint best_hash = pair_hash(cluster_first[i], cluster_first[best_j]);
-        for (int k = -NEIGHBOURS; k <= NEIGHBOURS; k++) {
-            int j = i + k;
-            if (k == 0 || j <= best_j || j >= n || cluster_group[p + k] != g
-                || merged_area(cluster_box, stride, p + k, lo, hi) != best)
-                continue;
-            uint hash = pair_hash(cluster_first[i], cluster_first[j]);
-            if (hash < best_hash) {
-                best_j = j;
-                best_hash = hash;
-            }
-        }
+    /* Among several at the smallest area (a cluster whose box holds its neighbours' meets
+     * its own area again and again), the pair hash; the first of them is best_j. */
+    tied &= tied - 1;
+    if (tied && best < INFINITY) {
+        int first = cluster_first[i];
+        uint best_hash = pair_hash(first, cluster_first[best_j]);
+        do {
+            int j = i - NEIGHBOURS + (31 - clz(tied & -tied));
+            tied &= tied - 1;
+            uint hash = pair_hash(first, cluster_first[j]);
+            best_j = hash < best_hash ? j : best_j;
+            best_hash = hash < best_hash ? hash : best_hash;
+        } while (tied);
     }
     nearest[i] = best_j;
 }

@@ -54,14 +54,17 @@ class _Scratch:
             self.memory = aligned_empty((self.used + self.used // 4,), np.uint8)
         self.used = 0
 
-    def take(self, nbytes: int) -> cl.Buffer | None:
+    def view(self, nbytes: int) -> np.ndarray | None:
+        """The next `nbytes` of the memory (uint8, at ZERO_COPY_ALIGNMENT), or None."""
         align = devices.ZERO_COPY_ALIGNMENT
         at = -(-self.used // align) * align
         self.used = at + nbytes
-        if self.used > len(self.memory):
-            return None
-        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,
-                         hostbuf=self.memory[at:at + nbytes])
+        return self.memory[at:at + nbytes] if self.used <= len(self.memory) else None
+
+    def take(self, nbytes: int) -> cl.Buffer | None:
+        view = self.view(nbytes)
+        return None if view is None else cl.Buffer(
+            self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR, hostbuf=view)
 
 
 class PlocBuilder:
@@ -302,10 +305,18 @@ class PlocBuilder:
         return kept or cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
-        # A CPU device reads the host's array in place (at float4 alignment, the most these
-        # kernels load at once) rather than a copy in fresh memory; the buffer holds the array.
+        # A CPU device reads the host's array in place rather than a copy in fresh memory; the
+        # buffer holds the array. One that starts off the alignment the device reads in place
+        # (a batch of a scene's triangles, a view) is copied into the scratch memory, whose
+        # pages the process holds already, rather than left to the runtime to copy.
         array = np.ascontiguousarray(array)
-        in_place = self._zero_copy and array.ctypes.data % 16 == 0
+        if self._zero_copy and self._scratch is not None \
+                and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT:
+            kept = self._scratch.view(array.nbytes)
+            if kept is not None:
+                kept[:] = array.reshape(-1).view(np.uint8)
+                array = kept
+        in_place = self._zero_copy and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT == 0
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | (
             cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR), hostbuf=array)
 
