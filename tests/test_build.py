@@ -2,11 +2,13 @@
 determinism and the edge cases, on the real kernels."""
 
 import numpy as np
+import pyopencl as cl
 import pytest
 
 from forestcl import Camera, Forest, Renderer, Scene
 from forestcl.trace.accel import build_blases
 from forestcl.trace.bvh import BVH, SahBuilder, leaf_span
+from forestcl.trace.layout import NEIGHBOURS
 from forestcl.trace.registry import BUILDERS
 
 
@@ -198,3 +200,51 @@ def test_batches_give_the_same_blases_as_one_call(ploc, forest_triangles, monkey
     for a, b in zip(whole, build_blases(triangles, ranges, builder=ploc)):
         assert same_bytes(a.nodes, b.nodes)
         assert same_bytes(a.blocks, b.blocks)
+
+
+def pair_hash(a: int, b: int) -> int:
+    """build.cl's pair_hash, in Python's integers."""
+    x = ((min(a, b) * 0x9E3779B9) & 0xFFFFFFFF) ^ max(a, b)
+    x ^= x >> 16
+    x = (x * 0x7FEB352D) & 0xFFFFFFFF
+    x ^= x >> 15
+    x = (x * 0x846CA68B) & 0xFFFFFFFF
+    return x ^ (x >> 16)
+
+
+def test_each_cluster_takes_the_neighbour_first_by_area_then_pair_hash_then_place(ploc):
+    # Boxes on a coarse lattice: equal boxes, and boxes that hold their neighbours' (whose
+    # merged area is their own), so that many clusters meet a tie at the smallest area.
+    rng = np.random.default_rng(27)
+    n = 3000
+    lo = rng.integers(0, 4, (n, 3)).astype(np.float32)
+    hi = lo + rng.integers(0, 3, (n, 3)).astype(np.float32)
+    group = np.sort(rng.integers(0, 3, n)).astype(np.int32)
+    first = (np.arange(n) - np.searchsorted(group, group)).astype(np.int32)
+    stride = n + 2 * NEIGHBOURS
+    box = np.zeros((6, stride), np.float32)
+    box[:, NEIGHBOURS:NEIGHBOURS + n] = np.concatenate([lo, hi], axis=1).T
+    padded_group = np.zeros(stride, np.int32)
+    padded_group[NEIGHBOURS:NEIGHBOURS + n] = group
+    flags = cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR
+    nearest = cl.Buffer(ploc.context, cl.mem_flags.WRITE_ONLY, 4 * n)
+    ploc._run("ploc_nearest", n, *(cl.Buffer(ploc.context, flags, hostbuf=a)
+                                   for a in (box, padded_group, first)),
+              np.int32(n), np.int32(stride), nearest)
+    got = np.empty(n, np.int32)
+    cl.enqueue_copy(ploc.queue, got, nearest)
+
+    want, tied, hash_decided = np.full(n, -1), 0, 0
+    for i in range(n):
+        j = np.arange(max(0, i - NEIGHBOURS), min(n, i + NEIGHBOURS + 1))
+        j = j[(j != i) & (group[j] == group[i])]
+        if not len(j):
+            continue
+        d = np.maximum(hi[j], hi[i]) - np.minimum(lo[j], lo[i])      # float32, as the kernel
+        area = d[:, 0] * d[:, 1] + d[:, 1] * d[:, 2] + d[:, 2] * d[:, 0]
+        best = j[area == area.min()]
+        want[i] = min(best, key=lambda k: (pair_hash(int(first[i]), int(first[k])), k))
+        tied += len(best) > 1
+        hash_decided += want[i] != best[0]
+    assert tied > n // 5 and hash_decided > n // 20      # the ties and their hashes are tested
+    np.testing.assert_array_equal(got, want)
