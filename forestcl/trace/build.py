@@ -39,32 +39,37 @@ class _Scratch:
     """Host memory that a CPU device's scratch buffers are carved from, build after build:
     the pages the first build touched are not faulted in and zeroed again by the next (on PoCL
     the OS zeroing fresh pages took a large share of a build's time). Each build starts again at
-    its beginning; what does not fit gets a buffer of its own, and the next build finds the
-    memory grown to hold it."""
+    its beginning; what does not fit gets an array of its own, held until the next build, which
+    finds the memory grown to hold it. All of it is numpy's memory, not the runtime's: numpy
+    asks for huge pages for large arrays, whose first touch costs a fraction of small pages'."""
 
     def __init__(self, context: cl.Context):
         self.context = context
         self.memory = np.empty(0, np.uint8)
         self.used = 0      # by the build under way: what the next must hold
+        self.spilled: list[np.ndarray] = []    # this build's arrays that did not fit
 
     def restart(self) -> None:
+        self.spilled = []
         if self.used > len(self.memory):
             # A quarter more: a scene's batches differ a little in size, and memory made anew
             # is fresh pages again. Pages never touched cost nothing.
             self.memory = aligned_empty((self.used + self.used // 4,), np.uint8)
         self.used = 0
 
-    def view(self, nbytes: int) -> np.ndarray | None:
-        """The next `nbytes` of the memory (uint8, at ZERO_COPY_ALIGNMENT), or None."""
+    def view(self, nbytes: int) -> np.ndarray:
+        """`nbytes` of memory for the build under way (uint8, at ZERO_COPY_ALIGNMENT)."""
         align = devices.ZERO_COPY_ALIGNMENT
         at = -(-self.used // align) * align
         self.used = at + nbytes
-        return self.memory[at:at + nbytes] if self.used <= len(self.memory) else None
+        if self.used <= len(self.memory):
+            return self.memory[at:at + nbytes]
+        self.spilled.append(aligned_empty((nbytes,), np.uint8, align))
+        return self.spilled[-1]
 
-    def take(self, nbytes: int) -> cl.Buffer | None:
-        view = self.view(nbytes)
-        return None if view is None else cl.Buffer(
-            self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR, hostbuf=view)
+    def take(self, nbytes: int) -> cl.Buffer:
+        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,
+                         hostbuf=self.view(nbytes))
 
 
 class PlocBuilder:
@@ -93,9 +98,12 @@ class PlocBuilder:
     @contextmanager
     def keeping_scratch(self):
         """Builds inside reuse one another's scratch memory on a CPU device (many batches of
-        one scene's BLASes); it is let go on leaving."""
-        if self._zero_copy:
-            self._scratch = _Scratch(self.context)
+        one scene's BLASes); it is let go on leaving. A build outside has scratch memory of
+        its own, let go when it ends."""
+        if self._scratch is not None or not self._zero_copy:
+            yield
+            return
+        self._scratch = _Scratch(self.context)
         try:
             yield
         finally:
@@ -110,9 +118,10 @@ class PlocBuilder:
         ranges = np.array([0, n]) if ranges is None else np.asarray(ranges, np.int64)
         if n == 0:
             return BVH.build(triangles, ranges)      # nothing to cluster: empty roots
-        if self._scratch is not None:
-            self._scratch.restart()
-        with devices.device_errors(self.device, "the device BVH build failed"):
+        failed = "the device BVH build failed"
+        with self.keeping_scratch(), devices.device_errors(self.device, failed):
+            if self._scratch is not None:
+                self._scratch.restart()
             on_device = self._upload(triangles)
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
@@ -145,7 +154,10 @@ class PlocBuilder:
         n = len(lo)
         four = np.zeros((2, n, 4), np.float32)
         four[0, :, :3], four[1, :, :3] = lo, hi
-        with devices.device_errors(self.device, "the device TLAS build failed"):
+        failed = "the device TLAS build failed"
+        with self.keeping_scratch(), devices.device_errors(self.device, failed):
+            if self._scratch is not None:
+                self._scratch.restart()
             tree = self._cluster(self._upload(four[0]), self._upload(four[1]), n, np.array([0, n]))
             bounds, children, _, depth, leaf_nodes = self._collapse(tree, 1)
             items = self._read(tree["order"], n, np.int32)[leaf_nodes]
@@ -180,8 +192,8 @@ class PlocBuilder:
         # groups with NEIGHBOURS places of padding at either end. What lies outside a round's
         # clusters (nothing yet, or an earlier round's) ploc_nearest loads only to discard.
         stride = n + 2 * NEIGHBOURS
-        clusters, after = ([self._buffer(4 * n), self._buffer(24 * stride), self._buffer(4 * stride),
-                            self._buffer(4 * n)] for _ in range(2))
+        clusters, after = ([self._buffer(4 * n), self._buffer(24 * stride),
+                            self._buffer(4 * stride), self._buffer(4 * n)] for _ in range(2))
         self._run("ploc_leaves", n, item_lo, item_hi, keys, np.int32(3 * axis_bits), order,
                   group_ranges, np.int32(n), np.int32(stride), node_lo, node_hi, children, count,
                   *clusters)
@@ -302,8 +314,9 @@ class PlocBuilder:
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
         nbytes = max(4, nbytes)
-        kept = self._scratch.take(nbytes) if self._scratch is not None else None
-        return kept or cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
+        if self._scratch is not None:
+            return self._scratch.take(nbytes)
+        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
         # A CPU device reads the host's array in place rather than a copy in fresh memory; the
@@ -311,12 +324,10 @@ class PlocBuilder:
         # (a batch of a scene's triangles, a view) is copied into the scratch memory, whose
         # pages the process holds already, rather than left to the runtime to copy.
         array = np.ascontiguousarray(array)
-        if self._zero_copy and self._scratch is not None \
-                and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT:
+        if self._scratch is not None and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT:
             kept = self._scratch.view(array.nbytes)
-            if kept is not None:
-                kept[:] = array.reshape(-1).view(np.uint8)
-                array = kept
+            kept[:] = array.reshape(-1).view(np.uint8)
+            array = kept
         in_place = self._zero_copy and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT == 0
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | (
             cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR), hostbuf=array)
