@@ -3,6 +3,7 @@
 time goes, kernel by kernel, and this checkout against another one side by side.
 
     python scripts/bench_build.py [--compute-units 1] [--repeats 5]
+    PYTHONPATH=CHECKOUT python scripts/bench_build.py      # the same of another checkout
     python scripts/bench_build.py --compare CHECKOUT [--rounds 5] [--repeats 3]
 
 Without --compare: the median of --repeats builds (PlocBuilder.triangles, its scratch memory
@@ -52,8 +53,16 @@ def kernel_profile(compute_units: int, repeats: int) -> str:
     builder.queue = cl.CommandQueue(builder.context,
                                     properties=cl.command_queue_properties.PROFILING_ENABLE)
     events = []
-    plain_run = builder._run
-    builder._run = lambda name, n, *args: events.append((name, plain_run(name, n, *args)))
+
+    def run(name, n, *args):
+        # PlocBuilder._run's launch, keeping its event: the profile of any checkout's builder.
+        local = builder.local_size
+        kernel = builder.kernels[name]
+        kernel.set_args(*args)
+        events.append((name, cl.enqueue_nd_range_kernel(
+            builder.queue, kernel, (max(1, -(-n // local)) * local,), (local,))))
+
+    builder._run = run
     walls, kernels = [], collections.defaultdict(list)
     with builder.keeping_scratch():
         builder.triangles(triangles)         # the program's kernels and the scratch memory warm

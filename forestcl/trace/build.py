@@ -303,14 +303,13 @@ class PlocBuilder:
 
     # ---- device plumbing ---------------------------------------------------------------
 
-    def _run(self, name: str, n: int, *args) -> cl.Event:
+    def _run(self, name: str, n: int, *args) -> None:
         # Always a set local size: PoCL compiles a kernel anew for every local size it is
         # given, and its own choice follows the global size, which changes every round.
         local = self.local_size
         kernel = self.kernels[name]
         kernel.set_args(*args)
-        return cl.enqueue_nd_range_kernel(self.queue, kernel, (max(1, -(-n // local)) * local,),
-                                          (local,))
+        cl.enqueue_nd_range_kernel(self.queue, kernel, (max(1, -(-n // local)) * local,), (local,))
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
         nbytes = max(4, nbytes)
