@@ -39,18 +39,17 @@ class _Scratch:
     """Host memory that a CPU device's scratch buffers are carved from, build after build:
     the pages the first build touched are not faulted in and zeroed again by the next (on PoCL
     the OS zeroing fresh pages took a large share of a build's time). Each build starts again at
-    its beginning; what does not fit gets an array of its own, held until the next build, which
-    finds the memory grown to hold it. All of it is numpy's memory, not the runtime's: numpy
-    asks for huge pages for large arrays, whose first touch costs a fraction of small pages'."""
+    its beginning; what does not fit gets an array of its own, which its buffer holds, and the
+    next build finds the memory grown to hold it. All of it is numpy's memory, not the
+    runtime's: numpy asks for huge pages for large arrays, whose first touch costs a fraction
+    of small pages'."""
 
     def __init__(self, context: cl.Context):
         self.context = context
         self.memory = np.empty(0, np.uint8)
         self.used = 0      # by the build under way: what the next must hold
-        self.spilled: list[np.ndarray] = []    # this build's arrays that did not fit
 
     def restart(self) -> None:
-        self.spilled = []
         if self.used > len(self.memory):
             # A quarter more: a scene's batches differ a little in size, and memory made anew
             # is fresh pages again. Pages never touched cost nothing.
@@ -64,8 +63,7 @@ class _Scratch:
         self.used = at + nbytes
         if self.used <= len(self.memory):
             return self.memory[at:at + nbytes]
-        self.spilled.append(aligned_empty((nbytes,), np.uint8, align))
-        return self.spilled[-1]
+        return aligned_empty((nbytes,), np.uint8, align)
 
     def take(self, nbytes: int) -> cl.Buffer:
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,
@@ -94,6 +92,9 @@ class PlocBuilder:
         self.local_size = min(limit, work_group_size)
         self._zero_copy = devices.reads_host_memory(self.device)
         self._scratch: _Scratch | None = None
+        # What the commands enqueued since the queue last ran dry use: a buffer over host
+        # memory must outlive them, and the host's last reference to it may go first.
+        self._in_flight: list = []
 
     @contextmanager
     def keeping_scratch(self):
@@ -147,6 +148,7 @@ class PlocBuilder:
             # Mapping brings the host's copy up to date (none to make on a CPU device).
             cl.enqueue_map_buffer(self.queue, packed, cl.map_flags.READ, 0, blocks.shape,
                                   blocks.dtype)[0].base.release()
+            self._in_flight.clear()
         return BVH(bounds, leaf_links(bounds, children, sizes), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
@@ -251,6 +253,7 @@ class PlocBuilder:
                 grown = self._buffer(8 * (n_blocks + leaves))
                 if n_blocks:
                     cl.enqueue_copy(self.queue, grown, block_nodes, byte_count=4 * n_blocks)
+                    self._in_flight.append(block_nodes)
                 block_nodes = grown
             records = self._buffer(4 * 8 * NODE_WIDTH * width)
             next_frontier = self._buffer(4 * inner)
@@ -310,6 +313,7 @@ class PlocBuilder:
         kernel = self.kernels[name]
         kernel.set_args(*args)
         cl.enqueue_nd_range_kernel(self.queue, kernel, (max(1, -(-n // local)) * local,), (local,))
+        self._in_flight.append(args)
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
         nbytes = max(4, nbytes)
@@ -334,9 +338,11 @@ class PlocBuilder:
     def _read(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
         cl.enqueue_copy(self.queue, out, buffer)
+        self._in_flight.clear()      # a blocking read: the queue before it has run
         return out
 
     def _read_int(self, buffer, index: int) -> int:
         out = np.empty(1, np.int32)
         cl.enqueue_copy(self.queue, out, buffer, src_offset=4 * index)
+        self._in_flight.clear()
         return int(out[0])
