@@ -36,8 +36,8 @@
  * read neighbouring places (ploc_nearest); where each work-item walks data of its own (a chunk
  * of an array, a leaf's subtree, a cluster's partner, a triangle's nine floats) every load
  * becomes a gather and every loop runs as long as its longest lane: those kernels are marked
- * ON_ITS_OWN, which runs them one work-item at a time, two to three times faster there. Other
- * devices take the hint as no more than that. */
+ * ON_ITS_OWN, which that runtime runs one work-item at a time. Other devices take the hint as
+ * no more than that. */
 #define ON_ITS_OWN __attribute__((vec_type_hint(float4)))
 
 /* ---- items: boxes, groups, Morton codes ---------------------------------------------- */
@@ -207,7 +207,7 @@ __kernel void radix_scatter(__global const ulong *keys, __global const int *valu
 /* A round's clusters are arrays in Morton order: the node each stands for, its box as six
  * rows of floats (lo.x, lo.y, lo.z, hi.x, hi.y, hi.z; `stride` apart), its group and its first
  * item's place in the group. Boxes and groups sit NEIGHBOURS places in from each end of their
- * arrays, so that a cluster's neighbours on either side are one float8 load away. */
+ * arrays, so that every place of a cluster's window lies in them and loads without a test. */
 
 ON_ITS_OWN
 __kernel void ploc_leaves(__global const float4 *item_lo, __global const float4 *item_hi,
@@ -273,8 +273,8 @@ float merged_area(__global const float *box, int stride, int q, float4 lo, float
  * input) pair up evenly instead of in one long chain. -1: no neighbour.
  *
  * Plain scalar code, one load per box row and place: neighbouring work-items read
- * neighbouring places, so a compiler that packs work-items into SIMD lanes (Intel's CPU
- * runtime, PoCL) makes each a vector load. The hashes are taken only where neighbours tie
+ * neighbouring places, so a compiler that packs work-items into SIMD lanes (as Intel's CPU
+ * runtime does) makes each a vector load. The hashes are taken only where neighbours tie
  * for the smallest area, for those alone. */
 __kernel void ploc_nearest(__global const float *cluster_box, __global const int *cluster_group,
                            __global const int *cluster_first, int n, int stride,

@@ -324,8 +324,8 @@ class PlocBuilder:
     def _upload(self, array: np.ndarray) -> cl.Buffer:
         # A CPU device reads the host's array in place rather than a copy in fresh memory; the
         # buffer holds the array. One that starts off the alignment the device reads in place
-        # (a batch of a scene's triangles, a view) is copied into the scratch memory, whose
-        # pages the process holds already, rather than left to the runtime to copy.
+        # (a batch of a scene's triangles, a view) is copied into scratch memory (numpy's, as
+        # _Scratch says) rather than left to the runtime to copy into small pages of its own.
         array = np.ascontiguousarray(array)
         if self._scratch is not None and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT:
             kept = self._scratch.view(array.nbytes)
