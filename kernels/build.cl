@@ -110,8 +110,9 @@ __kernel void morton_keys(__global const float4 *item_lo, __global const float4 
     float scale = side > 0.0f ? cells / side : 0.0f;
     float4 q = MIN(MAX((0.5f * (item_lo[i] + item_hi[i]) - group_lo[g]) * scale, (float4)(0.0f)),
                    (float4)(cells - 1.0f));
-    ulong code = (spread_bits((ulong)q.x) << 2) | (spread_bits((ulong)q.y) << 1)
-                 | spread_bits((ulong)q.z);
+    /* Through int (q is below 2^21): one instruction, where float to ulong is several. */
+    ulong code = (spread_bits((ulong)(int)q.x) << 2) | (spread_bits((ulong)(int)q.y) << 1)
+                 | spread_bits((ulong)(int)q.z);
     keys[i] = ((ulong)g << (3 * axis_bits)) | code;
     values[i] = i;
 }
