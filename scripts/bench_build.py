@@ -55,12 +55,14 @@ def kernel_profile(compute_units: int, repeats: int) -> str:
     events = []
 
     def run(name, n, *args):
-        # PlocBuilder._run's launch, keeping its event: the profile of any checkout's builder.
+        # PlocBuilder._run's launch, keeping its event (and, with it, its arguments to the
+        # build's end, as the builder keeps them until the queue runs dry): the profile of
+        # any checkout's builder.
         local = builder.local_size
         kernel = builder.kernels[name]
         kernel.set_args(*args)
         events.append((name, cl.enqueue_nd_range_kernel(
-            builder.queue, kernel, (max(1, -(-n // local)) * local,), (local,))))
+            builder.queue, kernel, (max(1, -(-n // local)) * local,), (local,)), args))
 
     builder._run = run
     walls, kernels = [], collections.defaultdict(list)
@@ -72,7 +74,7 @@ def kernel_profile(compute_units: int, repeats: int) -> str:
             bvh = builder.triangles(triangles)
             walls.append(time.perf_counter() - start)
             spent, launches = collections.Counter(), collections.Counter()
-            for name, event in events:
+            for name, event, _ in events:
                 spent[name] += (event.profile.end - event.profile.start) * 1e-9
                 launches[name] += 1
             for name in spent:
