@@ -25,7 +25,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from ..geometry.mesh import aligned_empty
+from ..geometry.mesh import aligned_empty, populated_empty
 from .bvh import BVH, BoxTree, TriangleBlocks, check_depth, depth_first, leaf_layout, leaf_links
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NEIGHBOURS, NODE_CHILD_ROW, NODE_ROWS, \
     NODE_WIDTH, RADIX_BITS
@@ -39,8 +39,10 @@ class _Scratch:
     """Host memory that a CPU device's scratch buffers are carved from, build after build:
     the pages the first build touched are not faulted in and zeroed again by the next (on PoCL
     the OS zeroing fresh pages took a large share of a build's time). Each build starts again at
-    its beginning; what does not fit gets a buffer of its own, and the next build finds the
-    memory grown to hold it."""
+    its beginning; what does not fit gets an array of its own, which its buffer holds, and the
+    next build finds the memory grown to hold it. All of it is numpy's memory, not the
+    runtime's: numpy asks for huge pages for large arrays, whose first touch costs a fraction
+    of small pages'."""
 
     def __init__(self, context: cl.Context):
         self.context = context
@@ -54,14 +56,18 @@ class _Scratch:
             self.memory = aligned_empty((self.used + self.used // 4,), np.uint8)
         self.used = 0
 
-    def take(self, nbytes: int) -> cl.Buffer | None:
+    def view(self, nbytes: int) -> np.ndarray:
+        """`nbytes` of memory for the build under way (uint8, at ZERO_COPY_ALIGNMENT)."""
         align = devices.ZERO_COPY_ALIGNMENT
         at = -(-self.used // align) * align
         self.used = at + nbytes
-        if self.used > len(self.memory):
-            return None
+        if self.used <= len(self.memory):
+            return self.memory[at:at + nbytes]
+        return aligned_empty((nbytes,), np.uint8, align)
+
+    def take(self, nbytes: int) -> cl.Buffer:
         return cl.Buffer(self.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR,
-                         hostbuf=self.memory[at:at + nbytes])
+                         hostbuf=self.view(nbytes))
 
 
 class PlocBuilder:
@@ -86,13 +92,19 @@ class PlocBuilder:
         self.local_size = min(limit, work_group_size)
         self._zero_copy = devices.reads_host_memory(self.device)
         self._scratch: _Scratch | None = None
+        # What the commands enqueued since the queue last ran dry use: a buffer over host
+        # memory must outlive them, and the host's last reference to it may go first.
+        self._in_flight: list = []
 
     @contextmanager
     def keeping_scratch(self):
         """Builds inside reuse one another's scratch memory on a CPU device (many batches of
-        one scene's BLASes); it is let go on leaving."""
-        if self._zero_copy:
-            self._scratch = _Scratch(self.context)
+        one scene's BLASes); it is let go on leaving. A build outside has scratch memory of
+        its own, let go when it ends."""
+        if self._scratch is not None or not self._zero_copy:
+            yield
+            return
+        self._scratch = _Scratch(self.context)
         try:
             yield
         finally:
@@ -107,9 +119,10 @@ class PlocBuilder:
         ranges = np.array([0, n]) if ranges is None else np.asarray(ranges, np.int64)
         if n == 0:
             return BVH.build(triangles, ranges)      # nothing to cluster: empty roots
-        if self._scratch is not None:
-            self._scratch.restart()
-        with devices.device_errors(self.device, "the device BVH build failed"):
+        failed = "the device BVH build failed"
+        with self.keeping_scratch(), devices.device_errors(self.device, failed):
+            if self._scratch is not None:
+                self._scratch.restart()
             on_device = self._upload(triangles)
             lo, hi = self._buffer(16 * n), self._buffer(16 * n)
             self._run("triangle_boxes", n, on_device, np.int32(n), lo, hi)
@@ -123,8 +136,9 @@ class PlocBuilder:
             first, n_blocks = leaf_layout(sizes)
             # The leaves packed straight into depth-first order, as many blocks as each fills:
             # no reordered or compacted copy on the host. Aligned, so that the kernel writes
-            # into it and a CPU device's traversal reads it, both in place (Renderer.upload).
-            blocks = aligned_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
+            # into it and a CPU device's traversal reads it, both in place (Renderer.upload);
+            # mapped at once, as the kernel writes it whole.
+            blocks = populated_empty((int(n_blocks.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32)
             packed = cl.Buffer(self.context, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
                                hostbuf=blocks)
             # Named, so that the host array it reads in place outlives the kernel.
@@ -134,6 +148,7 @@ class PlocBuilder:
             # Mapping brings the host's copy up to date (none to make on a CPU device).
             cl.enqueue_map_buffer(self.queue, packed, cl.map_flags.READ, 0, blocks.shape,
                                   blocks.dtype)[0].base.release()
+            self._in_flight.clear()
         return BVH(bounds, leaf_links(bounds, children, sizes), TriangleBlocks(blocks), depth, roots)
 
     def boxes(self, lo: np.ndarray, hi: np.ndarray) -> BoxTree:
@@ -141,7 +156,10 @@ class PlocBuilder:
         n = len(lo)
         four = np.zeros((2, n, 4), np.float32)
         four[0, :, :3], four[1, :, :3] = lo, hi
-        with devices.device_errors(self.device, "the device TLAS build failed"):
+        failed = "the device TLAS build failed"
+        with self.keeping_scratch(), devices.device_errors(self.device, failed):
+            if self._scratch is not None:
+                self._scratch.restart()
             tree = self._cluster(self._upload(four[0]), self._upload(four[1]), n, np.array([0, n]))
             bounds, children, _, depth, leaf_nodes = self._collapse(tree, 1)
             items = self._read(tree["order"], n, np.int32)[leaf_nodes]
@@ -173,10 +191,11 @@ class PlocBuilder:
         node_lo, node_hi = self._buffer(16 * capacity), self._buffer(16 * capacity)
         children, count = self._buffer(8 * capacity), self._buffer(4 * capacity)
         # A round's clusters (node, box rows, group, first), and the next round's; boxes and
-        # groups with NEIGHBOURS places of padding at either end (zeros, never chosen).
+        # groups with NEIGHBOURS places of padding at either end. What lies outside a round's
+        # clusters (nothing yet, or an earlier round's) ploc_nearest loads only to discard.
         stride = n + 2 * NEIGHBOURS
-        clusters, after = ([self._buffer(4 * n), self._zeros(24 * stride), self._zeros(4 * stride),
-                            self._buffer(4 * n)] for _ in range(2))
+        clusters, after = ([self._buffer(4 * n), self._buffer(24 * stride),
+                            self._buffer(4 * stride), self._buffer(4 * n)] for _ in range(2))
         self._run("ploc_leaves", n, item_lo, item_hi, keys, np.int32(3 * axis_bits), order,
                   group_ranges, np.int32(n), np.int32(stride), node_lo, node_hi, children, count,
                   *clusters)
@@ -234,6 +253,7 @@ class PlocBuilder:
                 grown = self._buffer(8 * (n_blocks + leaves))
                 if n_blocks:
                     cl.enqueue_copy(self.queue, grown, block_nodes, byte_count=4 * n_blocks)
+                    self._in_flight.append(block_nodes)
                 block_nodes = grown
             records = self._buffer(4 * 8 * NODE_WIDTH * width)
             next_frontier = self._buffer(4 * inner)
@@ -293,31 +313,36 @@ class PlocBuilder:
         kernel = self.kernels[name]
         kernel.set_args(*args)
         cl.enqueue_nd_range_kernel(self.queue, kernel, (max(1, -(-n // local)) * local,), (local,))
+        self._in_flight.append(args)
 
     def _buffer(self, nbytes: int) -> cl.Buffer:
         nbytes = max(4, nbytes)
-        kept = self._scratch.take(nbytes) if self._scratch is not None else None
-        return kept or cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
-
-    def _zeros(self, nbytes: int) -> cl.Buffer:
-        buffer = self._buffer(nbytes)
-        cl.enqueue_fill_buffer(self.queue, buffer, np.int32(0), 0, max(4, nbytes))
-        return buffer
+        if self._scratch is not None:
+            return self._scratch.take(nbytes)
+        return cl.Buffer(self.context, cl.mem_flags.READ_WRITE, nbytes)
 
     def _upload(self, array: np.ndarray) -> cl.Buffer:
-        # A CPU device reads the host's array in place (at float4 alignment, the most these
-        # kernels load at once) rather than a copy in fresh memory; the buffer holds the array.
+        # A CPU device reads the host's array in place rather than a copy in fresh memory; the
+        # buffer holds the array. One that starts off the alignment the device reads in place
+        # (a batch of a scene's triangles, a view) is copied into scratch memory (numpy's, as
+        # _Scratch says) rather than left to the runtime to copy into small pages of its own.
         array = np.ascontiguousarray(array)
-        in_place = self._zero_copy and array.ctypes.data % 16 == 0
+        if self._scratch is not None and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT:
+            kept = self._scratch.view(array.nbytes)
+            kept[:] = array.reshape(-1).view(np.uint8)
+            array = kept
+        in_place = self._zero_copy and array.ctypes.data % devices.ZERO_COPY_ALIGNMENT == 0
         return cl.Buffer(self.context, cl.mem_flags.READ_ONLY | (
             cl.mem_flags.USE_HOST_PTR if in_place else cl.mem_flags.COPY_HOST_PTR), hostbuf=array)
 
     def _read(self, buffer, shape, dtype) -> np.ndarray:
         out = np.empty(shape, dtype)
         cl.enqueue_copy(self.queue, out, buffer)
+        self._in_flight.clear()      # a blocking read: the queue before it has run
         return out
 
     def _read_int(self, buffer, index: int) -> int:
         out = np.empty(1, np.int32)
         cl.enqueue_copy(self.queue, out, buffer, src_offset=4 * index)
+        self._in_flight.clear()
         return int(out[0])
