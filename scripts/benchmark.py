@@ -80,10 +80,58 @@ class Config:
     clock: str = "wall"               # "cpu": median CPU times instead of the best wall times
 
 
-def forest_mesh(n_trees: int, seed: int):
+def forest_mesh(n_trees: int, seed: int, spacing: float = 20.0):
     from forestcl.model.forest import Forest
-    side = 20.0 * n_trees ** 0.5      # the same density of trees at every size
+    side = spacing * n_trees ** 0.5   # the same density of trees at every size
     return Forest.generate(n_trees, bounds=((0.0, 0.0), (side, side)), seed=seed).to_mesh()
+
+
+# The scenes every engine renders (issue 27): each a forest, a camera and one light.
+SCENES = {
+    "reference": "a forest from the default aerial view, lit by the sun",
+    "closeup": "a forest twice as dense seen close up from its edge, lit by a point light",
+    "landscape": "hills with a forest of 16 prototypes, the forest round it and the canopy to "
+                 "the horizon, lit by the sun",
+    "ground": "the reference forest from the ground view, lit by the sun",
+}
+
+
+def bench_scene(kind: str, settings):
+    """The scene of `kind` (a SCENES name) as every engine renders it: primary and shadow rays
+    only, as the other engines trace them: no sky light, no metering for an exposure; and one
+    normal per triangle, as Mitsuba is given the triangles."""
+    from forestcl import Camera, Light, Scene, SunLight, Terrain
+    from forestcl.model.forest import Forest
+    n_trees, seed, width, height = (int(v) for v in settings)
+    sun = SunLight(SUN)
+    if kind == "closeup":
+        side = 10.0 * n_trees ** 0.5
+        mesh = forest_mesh(n_trees, seed, spacing=10.0)
+        middle = side / 2
+        # From just outside the trees' edge at head height over the crowns' bases, and the
+        # light high over the camera's right shoulder, so the near trunks cast into the wood.
+        camera = Camera((middle, 11.0, side + 0.28 * side), (middle, 9.0, middle), fov_deg=50.0)
+        light = Light((middle + 0.25 * side, 45.0, side + 0.05 * side))
+    elif kind == "landscape":
+        half = 15.0 * n_trees ** 0.5
+        land = Terrain("hills", bounds=((-half, -half), (half, half)), seed=seed)
+        mesh = Forest.generate(n_trees, terrain=land, seed=seed, prototypes=min(16, n_trees),
+                               surround="forest").to_mesh()
+        camera, light = None, sun
+    elif kind in ("reference", "ground"):
+        mesh = forest_mesh(n_trees, seed)
+        camera = Camera.framing(mesh, view="ground", sun=sun) if kind == "ground" else None
+        light = sun
+    else:
+        raise ValueError(f"scene must be one of {', '.join(SCENES)}; got {kind!r}")
+    return Scene(mesh, camera=camera, lights=[light], width=width, height=height,
+                 sky_samples=0, shading="flat", exposure=0.0)
+
+
+def scene_triangles(scene) -> np.ndarray:
+    """The scene's triangles as one soup: what Embree and Mitsuba are given."""
+    mesh = scene.mesh
+    return mesh.flatten().triangles if hasattr(mesh, "flatten") else mesh.triangles
 
 
 def camera_rays(scene) -> tuple[np.ndarray, np.ndarray]:
@@ -98,9 +146,15 @@ def camera_rays(scene) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
 
 
-def shadow_rays(triangles, origins, directions, t, prim):
-    """From every primary hit whose two-sided normal faces the sun, a ray toward the sun,
-    started off the surface by a distance that grows with the hit point's magnitude."""
+# A shadow ray toward a point light stops this fraction of the way (shade.cl's SHADOW_REACH).
+SHADOW_REACH = 1.0 - 1e-4
+
+
+def shadow_rays(triangles, origins, directions, t, prim, light):
+    """From every primary hit whose two-sided normal faces the light, a ray toward it (the
+    sun's direction, or a point light's position, where the ray stops just short of it),
+    started off the surface by a distance that grows with the hit point's magnitude.
+    Returns origins, unit directions and each ray's t_max (inf toward the sun)."""
     hit = prim >= 0
     v = triangles[prim[hit]].astype(np.float64)
     n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
@@ -108,25 +162,35 @@ def shadow_rays(triangles, origins, directions, t, prim):
     d = directions[hit].astype(np.float64)
     n[(n * d).sum(axis=1) > 0] *= -1
     p = origins[hit] + t[hit, None] * d
-    to_sun = -np.asarray(SUN) / np.linalg.norm(SUN)
-    lit = n @ to_sun > 0
     p = p + n * 1e-4 * np.maximum(1.0, np.abs(p).max(axis=1, keepdims=True))
-    o = p[lit].astype(np.float32)
-    return o, np.ascontiguousarray(np.broadcast_to(to_sun, o.shape), np.float32)
+    from forestcl import SunLight
+    if isinstance(light, SunLight):
+        to = np.broadcast_to(light.toward(), p.shape)
+        reach = np.full(len(p), np.inf)
+    else:
+        to = np.asarray(light.position) - p
+        reach = np.linalg.norm(to, axis=1)
+        to = to / reach[:, None]
+        reach *= SHADOW_REACH
+    lit = (n * to).sum(axis=1) > 0
+    return (np.ascontiguousarray(p[lit], np.float32), np.ascontiguousarray(to[lit], np.float32),
+            np.ascontiguousarray(reach[lit], np.float32))
 
 
-def prepare_scene(name: str, n_trees: int, width: int, height: int, seed: int, folder: Path) -> dict:
+def prepare_scene(name: str, kind: str, n_trees: int, width: int, height: int, seed: int,
+                  folder: Path) -> dict:
     """Make the scene's triangles and rays and store them for the children."""
-    from forestcl import Renderer, Scene, SunLight
-    mesh = forest_mesh(n_trees, seed)
-    scene = Scene(mesh, lights=[SunLight(SUN)], width=width, height=height)
+    from forestcl import Renderer
+    settings = [n_trees, seed, width, height]
+    scene = bench_scene(kind, settings)
+    triangles = scene_triangles(scene)
     po, pd = camera_rays(scene)
-    t, prim = Renderer().intersect(mesh.triangles, po, pd)
-    so, sd = shadow_rays(mesh.triangles, po, pd, t, prim)
+    t, prim = Renderer().intersect(triangles, po, pd)
+    so, sd, st = shadow_rays(triangles, po, pd, t, prim, scene.lights[0])
     path = folder / f"{name}.npz"
-    np.savez(path, triangles=mesh.triangles, primary_o=po, primary_d=pd, shadow_o=so, shadow_d=sd,
-             settings=np.array([n_trees, seed, width, height]))
-    return {"scene": name, "trees": n_trees, "triangles": len(mesh.triangles),
+    np.savez(path, triangles=triangles, primary_o=po, primary_d=pd, shadow_o=so, shadow_d=sd,
+             shadow_t=st, kind=np.array(kind), settings=np.array(settings))
+    return {"scene": name, "trees": n_trees, "triangles": len(triangles),
             "width": width, "height": height, "primary_rays": len(po), "shadow_rays": len(so),
             "path": str(path)}
 
@@ -151,15 +215,6 @@ def median_of(repeats: int, run, clock=time.perf_counter) -> float:
         run()
         times.append(clock() - start)
     return float(np.median(times))
-
-
-def reference_scene(settings):
-    from forestcl import Scene, SunLight
-    n_trees, seed, width, height = (int(v) for v in settings)
-    # Primary and shadow rays only, as the other engines trace them: no sky light, no
-    # metering for an exposure; and one normal per triangle, as Mitsuba is given the triangles.
-    return Scene(forest_mesh(n_trees, seed), lights=[SunLight(SUN)], width=width, height=height,
-                 sky_samples=0, shading="flat", exposure=0.0)
 
 
 def mitsuba_mesh(triangles, name: str = "forest", bsdf: dict | None = None):
@@ -190,9 +245,23 @@ def mitsuba_sensor(scene, sample_count: int = 1) -> dict:
             "sampler": {"type": "independent", "sample_count": sample_count}}
 
 
+def mitsuba_emitter(scene) -> dict:
+    """The scene's one light for Mitsuba 3. A sun is a directional emitter. A point light is
+    a point emitter, whose light falls off with the square of the distance, where forestcl's
+    does not (the paper's model): its intensity is set so that the two agree where the
+    camera looks. Either way one shadow ray per hit, toward the sun or ending at the point."""
+    from forestcl import SunLight
+    light = scene.lights[0]
+    if isinstance(light, SunLight):
+        return {"type": "directional", "direction": list(light.direction)}
+    r2 = float(np.sum(np.subtract(light.position, scene.camera.look_at) ** 2))
+    return {"type": "point", "position": list(light.position),
+            "intensity": {"type": "rgb", "value": [light.intensity * c * r2 for c in light.color]}}
+
+
 def mitsuba_scene(scene):
-    """The same triangles, camera and sun for Mitsuba 3 (scalar_rgb): a diffuse mesh, a
-    directional emitter, the direct integrator with one emitter sample and no BSDF samples,
+    """The same triangles, camera and light for Mitsuba 3 (scalar_rgb): a diffuse mesh, the
+    light's emitter, the direct integrator with one emitter sample and no BSDF samples,
     one sample per pixel: a primary and a shadow ray per pixel, as forestcl's render."""
     import mitsuba as mi
     mi.set_variant("scalar_rgb")
@@ -200,15 +269,15 @@ def mitsuba_scene(scene):
         "type": "scene",
         "integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0},
         "sensor": mitsuba_sensor(scene),
-        "sun": {"type": "directional", "direction": list(SUN)},
-        "forest": mitsuba_mesh(scene.mesh.triangles),
+        "light": mitsuba_emitter(scene),
+        "forest": mitsuba_mesh(scene_triangles(scene)),
     }
 
 
-def measure_render(config: Config, settings, repeats: int) -> dict:
-    """The whole image of the reference scene: the scene load (its acceleration build) once,
+def measure_render(config: Config, kind: str, settings, repeats: int) -> dict:
+    """The whole image of a scene of `kind`: the scene load (its acceleration build) once,
     then the median of `repeats` renders."""
-    scene = reference_scene(settings)
+    scene = bench_scene(kind, settings)
     start = time.perf_counter()
     if config.engine == "mitsuba":
         import mitsuba as mi
@@ -235,8 +304,9 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
     """Runs in the child: build, warm up, then time the primary and the shadow rays."""
     z = np.load(rays_path)
     if config.task == "render":
-        return measure_render(config, z["settings"], repeats)
-    tris, po, pd, so, sd = (z[k] for k in ("triangles", "primary_o", "primary_d", "shadow_o", "shadow_d"))
+        return measure_render(config, str(z["kind"]), z["settings"], repeats)
+    tris, po, pd, so, sd, st = (z[k] for k in ("triangles", "primary_o", "primary_d", "shadow_o",
+                                               "shadow_d", "shadow_t"))
     start = time.perf_counter()
     if config.engine == "embree":
         from embreex import rtcore_scene
@@ -250,7 +320,7 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
             scene.run(po, pd)
 
         def shadow():
-            scene.run(so, sd, query="OCCLUDED")
+            scene.run(so, sd, dists=st, query="OCCLUDED")
     else:
         from forestcl import Renderer
         renderer = Renderer(device=config.device, compute_units=config.compute_units,
@@ -269,7 +339,7 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
             prepared.intersect(po, pd)
 
         def shadow():
-            prepared.occluded(so, sd, np.inf)
+            prepared.occluded(so, sd, st)
 
         # PoCL compiles a kernel for each launch shape the first time it sees it: run both
         # launches once, untimed, with the shapes that will be timed.
@@ -455,7 +525,7 @@ def compare(args, w: int, h: int) -> None:
     rates = {name: [] for name, _ in plan}
     ratios = {name: [] for name, _ in plan}
     with tempfile.TemporaryDirectory() as folder:
-        info = prepare_scene("reference", args.trees, w, h, args.seed, Path(folder))
+        info = prepare_scene("reference", "reference", args.trees, w, h, args.seed, Path(folder))
         for r in range(args.rounds):
             this_round = {}
             for name, config in (plan if r % 2 == 0 else plan[::-1]):
@@ -482,6 +552,154 @@ def compare(args, w: int, h: int) -> None:
     print("\n".join(lines))
 
 
+def measure_sweeps(plan: list[tuple[str, Config]], info: dict, costs: dict, repeats: int) -> list[dict]:
+    """A row per (sweep, config) of `plan`, each measured once in a child process, with its
+    speed-up over the same configuration on one compute unit."""
+    rows = []
+    for sweep, config in plan:
+        scene = {k: v for k, v in info[config.scene].items() if k != "path"}
+        result = run_child(config, info[config.scene]["path"], repeats)
+        if config.task == "render":
+            result["time_s"] = result["render_s"]
+            said = f"{result['render_s']:.3f} s a picture, {result['build_s']:.2f} s to load"
+        else:
+            result["time_s"] = result["primary_s"] + result["shadow_s"]
+            said = f"{result['mrays_per_s']:.3f} Mrays/s, build {result['build_s']:.2f} s"
+        # PLOC builds on every compute unit of the device, numpy's SAH on one core.
+        cores = config.compute_units if config.build == "ploc" else 1
+        result["mtris_per_s_per_core"] = scene["triangles"] / result["build_s"] / cores / 1e6
+        if config.scene == "reference" and config.build in costs:
+            result["sah_cost"] = costs[config.build]
+        rows.append({"sweep": sweep, **scene, **asdict(config), **result})
+        print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.device:7} {config.accel:7} "
+              f"{config.build:4} cu={config.compute_units} wg={config.work_group_size}: {said}",
+              file=sys.stderr)
+
+    one_cu = {(r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]): r["time_s"]
+              for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
+    for r in rows:
+        base = one_cu.get((r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]))
+        ours = r["engine"] == "forestcl" and r["device"] == default_device()
+        r["speedup_vs_1cu"] = base / r["time_s"] if base and ours else ""
+    return rows
+
+
+def sweep_figures(rows: list[dict], info: dict, costs: dict, all_cu: int, ceiling) -> str:
+    """The sweeps' figures against their targets."""
+    embree = rate(rows, sweep="baseline")
+    bvh1 = rate(rows, sweep="compute_units", compute_units=1)
+    bvh_all = rate(rows, sweep="compute_units", compute_units=all_cu)
+    small = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[0])
+    spheres = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[1])
+    ref, sm = info["reference"], info["small"]
+    scale_tris = ref["triangles"] / sm["triangles"]
+    scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
+    sphere_s = next(r["time_s"] for r in rows
+                    if r["sweep"] == "spheres" and r["accel"] == SPHERES_SWEEP[1])
+    figures = "\n".join([
+        build_figures(rows, costs, all_cu),
+        f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "
+        f"triangles, {ref['width']}x{ref['height']}, one sun): {bvh1:.2f} / {embree:.2f} "
+        f"Mrays/s = {bvh1 / embree:.2f} (target >= 1.0)",
+        f"- bvh / spheres ({sm['trees']} trees, {sm['triangles']:,} triangles, "
+        f"{sm['width']}x{sm['height']}): {small:.2f} / {spheres:.4f} Mrays/s = "
+        f"{small / spheres:.0f}x (target >= 100x). The spheres scene is {scale_tris:.0f}x smaller "
+        f"in triangles and {scale_rays:.0f}x in rays than the reference; brute force grows with "
+        f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
+        f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
+        f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
+    for r in rows:
+        if r["sweep"] == "implementations":
+            ours = bvh_all     # the default device on all compute units, the same work-group size
+            figures += (f"\n- {r['device']} / {default_device()}, {all_cu} compute units, "
+                        f"work-group size {r['work_group_size']}: {r['mrays_per_s']:.2f} / "
+                        f"{ours:.2f} Mrays/s = {r['mrays_per_s'] / ours:.2f}")
+    if ceiling:
+        figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
+                    f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "
+                    f"{bvh_all / bvh1 / ceiling:.0%} of what its cores deliver")
+    return figures
+
+
+def scene_plan(engines: list[str], all_cu: int) -> list[Config]:
+    """What is measured on each of the SCENES: rays per second on one compute unit against
+    Embree on one thread (CPU time, the steadier measure on a shared host), and the whole
+    picture on every compute unit against Mitsuba 3 on every core."""
+    plan = [Config("", "embree", accel="-", work_group_size=None, build="-", clock="cpu")
+            for _ in engines if _ == "embree"]
+    plan += [Config("", "forestcl", clock="cpu"),
+             Config("", "forestcl", compute_units=all_cu, task="render")]
+    plan += [Config("", "mitsuba", accel="-", work_group_size=None, build="-",
+                    compute_units=all_cu, task="render") for _ in engines if _ == "mitsuba"]
+    return plan
+
+
+def measure_scenes(names: list[str], args, w: int, h: int, engines: list[str], all_cu: int,
+                   folder: Path, prepared: dict) -> list[dict]:
+    """The "scenes" sweep: each scene's plan in --rounds rounds, each configuration in a child
+    process of its own, the order reversed every other round; a row per scene and
+    configuration holds the medians over the rounds (its per-round results in "rounds").
+    `prepared` holds the scenes already stored (prepare_scene), by name."""
+    infos = [prepared.get(name) or prepare_scene(name, name, args.trees, w, h, args.seed, folder)
+             for name in names]
+    plan = scene_plan(engines, all_cu)
+    results = {}
+    for r in range(args.rounds):
+        for info in infos:
+            for config in (plan if r % 2 == 0 else plan[::-1]):
+                config = Config(info["scene"], **{k: v for k, v in asdict(config).items()
+                                                  if k != "scene"})
+                result = run_child(config, info["path"], args.repeats)
+                results.setdefault(config, []).append(result)
+                said = (f"{result['render_s']:.3f} s a picture" if config.task == "render"
+                        else f"{result['mrays_per_s']:.3f} Mrays/s")
+                print(f"  scenes round {r} {config.scene:9} {config.engine:8} {config.task:6} "
+                      f"cu={config.compute_units}: {said}", file=sys.stderr)
+    rows = []
+    for info in infos:
+        scene = {k: v for k, v in info.items() if k != "path"}
+        for config in plan:
+            config = Config(info["scene"], **{k: v for k, v in asdict(config).items() if k != "scene"})
+            found = results[config]
+            row = {k: float(np.median([x[k] for x in found])) for k in found[0]}
+            row["time_s"] = row["render_s"] if config.task == "render" else row["primary_s"] + row["shadow_s"]
+            row["rounds"] = found
+            rows.append({"sweep": "scenes", **scene, **asdict(config), **row})
+    return rows
+
+
+def scene_figures(rows: list[dict]) -> str:
+    """Per scene: rays against Embree and the picture against Mitsuba, each the ratio of the
+    medians, with the range of the rounds' own ratios."""
+    def find(scene, **match):
+        return next((r for r in rows if r["sweep"] == "scenes" and r["scene"] == scene
+                     and all(r[k] == v for k, v in match.items())), None)
+
+    def ratio(ours, theirs, key):
+        per_round = [a[key] / b[key] for a, b in zip(ours["rounds"], theirs["rounds"])]
+        return (f"{ours[key]:.3f} / {theirs[key]:.3f} = {ours[key] / theirs[key]:.2f} "
+                f"(rounds {min(per_round):.2f} .. {max(per_round):.2f})")
+
+    lines = []
+    for scene in dict.fromkeys(r["scene"] for r in rows if r["sweep"] == "scenes"):
+        rays = find(scene, engine="forestcl", task="rays")
+        picture = find(scene, engine="forestcl", task="render")
+        embree, mitsuba = find(scene, engine="embree"), find(scene, engine="mitsuba")
+        line = (f"- scene {scene} ({SCENES[scene]}; {rays['triangles']:,} triangles, "
+                f"{rays['width']}x{rays['height']}, {rays['primary_rays']:,} primary and "
+                f"{rays['shadow_rays']:,} shadow rays, {len(rays['rounds'])} rounds): ")
+        parts = []
+        if embree:
+            parts.append("rays, forestcl 1 compute unit / Embree 1 thread, Mrays/s, CPU time: "
+                         + ratio(rays, embree, "mrays_per_s") + " (target >= 1.0)")
+        if mitsuba:
+            parts.append(f"the whole picture, forestcl {picture['compute_units']} compute units / "
+                         f"Mitsuba 3, s: " + ratio(picture, mitsuba, "render_s") + " (target <= 1.0)")
+        lines.append(line + ("; ".join(parts) or f"forestcl {rays['mrays_per_s']:.3f} Mrays/s, "
+                                                  f"{picture['render_s']:.3f} s a picture"))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="small scenes, fewer sizes, one repeat: seconds")
@@ -493,14 +711,26 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--compare", metavar="CHECKOUT",
                    help="only the A/B table: this checkout against CHECKOUT and Embree")
-    p.add_argument("--rounds", type=int, default=5, help="--compare's alternations")
+    p.add_argument("--rounds", type=int, default=5,
+                   help="--compare's and the scenes' alternations (5; 1 with --quick)")
+    p.add_argument("--scenes", default=",".join(SCENES),
+                   help=f"the scenes measured against Embree and Mitsuba, comma-separated, of "
+                        f"{', '.join(SCENES)} (all of them); '' for none")
+    p.add_argument("--scenes-only", action="store_true",
+                   help="only the scenes' rows and figures, not the sweeps (no plot)")
     p.add_argument("--out", type=Path, default=Path("bench-out"),
                    help="folder for benchmark.csv, benchmark.md and benchmark.png (bench-out)")
     args = p.parse_args(argv)
+    names = [name for name in args.scenes.split(",") if name]
+    for name in names:
+        if name not in SCENES:
+            p.error(f"--scenes must be names of {', '.join(SCENES)}, comma-separated; got {name!r}")
+    if args.rounds < 1:
+        p.error(f"--rounds must be at least 1; got {args.rounds}")
     sizes = [1 << k for k in range(9)]            # work-group sizes 1, 2, 4, ... 256
     if args.quick:
-        args.trees, args.small_trees, args.size, args.spheres_size, args.repeats = \
-            12, 3, "320x180", "96x54", 1
+        args.trees, args.small_trees, args.size, args.spheres_size, args.repeats, args.rounds = \
+            12, 3, "320x180", "96x54", 1, 1
         sizes = [1, 16, 256]
     w, h = map(int, args.size.lower().split("x"))
     if args.compare:
@@ -536,73 +766,21 @@ def main(argv=None) -> None:
     plan += [("implementations", Config("reference", "forestcl", compute_units=all_cu, device=d))
              for d in other_implementations()]
 
-    # Measured just before the sweeps, as a shared host's spare capacity drifts.
-    ceiling = machine_scaling(all_cu) if all_cu > 1 and not args.quick else None
     with tempfile.TemporaryDirectory() as folder:
-        scenes = [prepare_scene("reference", args.trees, w, h, args.seed, Path(folder)),
-                  prepare_scene("small", args.small_trees, sw, sh, args.seed, Path(folder))]
-        info = {s["scene"]: s for s in scenes}
-        costs = sah_costs(info["reference"]["path"])
-        rows = []
-        for sweep, config in plan:
-            scene = {k: v for k, v in info[config.scene].items() if k != "path"}
-            result = run_child(config, info[config.scene]["path"], args.repeats)
-            if config.task == "render":
-                result["time_s"] = result["render_s"]
-                said = f"{result['render_s']:.3f} s a picture, {result['build_s']:.2f} s to load"
-            else:
-                result["time_s"] = result["primary_s"] + result["shadow_s"]
-                said = f"{result['mrays_per_s']:.3f} Mrays/s, build {result['build_s']:.2f} s"
-            # PLOC builds on every compute unit of the device, numpy's SAH on one core.
-            cores = config.compute_units if config.build == "ploc" else 1
-            result["mtris_per_s_per_core"] = scene["triangles"] / result["build_s"] / cores / 1e6
-            if config.scene == "reference" and config.build in costs:
-                result["sah_cost"] = costs[config.build]
-            rows.append({"sweep": sweep, **scene, **asdict(config), **result})
-            print(f"  {sweep:15} {config.scene:9} {config.engine:8} {config.device:7} {config.accel:7} "
-                  f"{config.build:4} cu={config.compute_units} wg={config.work_group_size}: {said}",
-                  file=sys.stderr)
-
-    one_cu = {(r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]): r["time_s"]
-              for r in rows if r["engine"] == "forestcl" and r["compute_units"] == 1}
-    for r in rows:
-        base = one_cu.get((r["scene"], r["accel"], r["build"], r["task"], r["work_group_size"]))
-        ours = r["engine"] == "forestcl" and r["device"] == default_device()
-        r["speedup_vs_1cu"] = base / r["time_s"] if base and ours else ""
-
-    embree = rate(rows, sweep="baseline")
-    bvh1 = rate(rows, sweep="compute_units", compute_units=1)
-    bvh_all = rate(rows, sweep="compute_units", compute_units=all_cu)
-    small = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[0])
-    spheres = rate(rows, sweep="spheres", accel=SPHERES_SWEEP[1])
-    ref, sm = info["reference"], info["small"]
-    scale_tris = ref["triangles"] / sm["triangles"]
-    scale_rays = (ref["primary_rays"] + ref["shadow_rays"]) / (sm["primary_rays"] + sm["shadow_rays"])
-    sphere_s = next(r["time_s"] for r in rows
-                    if r["sweep"] == "spheres" and r["accel"] == SPHERES_SWEEP[1])
-    figures = "\n".join([
-        build_figures(rows, costs, all_cu),
-        f"- bvh, 1 compute unit / Embree, 1 thread ({ref['trees']} trees, {ref['triangles']:,} "
-        f"triangles, {ref['width']}x{ref['height']}, one sun): {bvh1:.2f} / {embree:.2f} "
-        f"Mrays/s = {bvh1 / embree:.2f} (target >= 1.0)",
-        f"- bvh / spheres ({sm['trees']} trees, {sm['triangles']:,} triangles, "
-        f"{sm['width']}x{sm['height']}): {small:.2f} / {spheres:.4f} Mrays/s = "
-        f"{small / spheres:.0f}x (target >= 100x). The spheres scene is {scale_tris:.0f}x smaller "
-        f"in triangles and {scale_rays:.0f}x in rays than the reference; brute force grows with "
-        f"both, so spheres would need about {sphere_s * scale_tris * scale_rays:,.0f} s there",
-        f"- {all_cu} / 1 compute units (bvh, reference): {bvh_all:.2f} / {bvh1:.2f} Mrays/s = "
-        f"{bvh_all / bvh1:.2f}x (target >= 1.8x for 2)"])
-    for r in rows:
-        if r["sweep"] == "implementations":
-            ours = bvh_all     # the default device on all compute units, the same work-group size
-            figures += (f"\n- {r['device']} / {default_device()}, {all_cu} compute units, "
-                        f"work-group size {r['work_group_size']}: {r['mrays_per_s']:.2f} / "
-                        f"{ours:.2f} Mrays/s = {r['mrays_per_s'] / ours:.2f}")
-    if ceiling:
-        figures += (f"\n- the machine itself: {all_cu} busy processes do {ceiling:.2f}x the work of "
-                    f"one ({all_cu:.2f}x on idle cores), so {all_cu} compute units reach "
-                    f"{bvh_all / bvh1 / ceiling:.0%} of what its cores deliver")
-    report = f"{table(rows)}\n\n{figures}\n"
+        rows, figures, info = [], [], {}
+        if not args.scenes_only:
+            # Measured just before the sweeps, as a shared host's spare capacity drifts.
+            ceiling = machine_scaling(all_cu) if all_cu > 1 and not args.quick else None
+            info = {s["scene"]: s for s in (
+                prepare_scene("reference", "reference", args.trees, w, h, args.seed, Path(folder)),
+                prepare_scene("small", "reference", args.small_trees, sw, sh, args.seed, Path(folder)))}
+            costs = sah_costs(info["reference"]["path"])
+            rows = measure_sweeps(plan, info, costs, args.repeats)
+            figures.append(sweep_figures(rows, info, costs, all_cu, ceiling))
+        rows += measure_scenes(names, args, w, h, engines, all_cu, Path(folder), info)
+        if names:
+            figures.append(scene_figures(rows))
+    report = f"{table(rows)}\n\n" + "\n".join(figures) + "\n"
     print(report)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -612,8 +790,11 @@ def main(argv=None) -> None:
         writer.writerows(rows)
     command = "python scripts/benchmark.py " + " ".join(argv if argv is not None else sys.argv[1:])
     (args.out / "benchmark.md").write_text(f"command: `{command.strip()}`\n\n{report}")
-    plot(rows, args.out / "benchmark.png")
-    for name in ("benchmark.csv", "benchmark.md", "benchmark.png"):
+    written = ["benchmark.csv", "benchmark.md"]
+    if not args.scenes_only:
+        plot(rows, args.out / "benchmark.png")
+        written.append("benchmark.png")
+    for name in written:
         print(args.out / name)
 
 
