@@ -75,7 +75,8 @@ class Config:
     work_group_size: int | None = 64
     device: str = field(default_factory=lambda: default_device())   # a --device name fragment
     build: str = DEFAULT_BUILDER      # forestcl's BVH builder (registry.BUILDERS)
-    task: str = "rays"                # "rays": the stored rays; "render": the whole image
+    task: str = "rays"                # "rays": the stored rays; "render": the whole image;
+                                      # "outlines": the image with the leaves cut out (forestcl)
     tree: str = ""                    # the checkout whose forestcl traces ("": this one)
     clock: str = "wall"               # "cpu": median CPU times instead of the best wall times
 
@@ -96,10 +97,14 @@ SCENES = {
 }
 
 
-def bench_scene(kind: str, settings):
+def bench_scene(kind: str, settings, outlines: bool = False):
     """The scene of `kind` (a SCENES name) as every engine renders it: primary and shadow rays
-    only, as the other engines trace them: no sky light, no metering for an exposure; and one
-    normal per triangle, as Mitsuba is given the triangles."""
+    only, as the other engines trace them: no sky light, no metering for an exposure; one
+    normal per triangle, as Mitsuba is given the triangles; and the leaf cards whole, as
+    Mitsuba sees them, unless `outlines`: then the kernels cut the leaves out of the cards, as
+    forestcl renders them, where rays go on through the cards' empty parts."""
+    from dataclasses import replace
+
     from forestcl import Camera, Light, Scene, SunLight, Terrain
     from forestcl.model.forest import Forest
     n_trees, seed, width, height = (int(v) for v in settings)
@@ -124,6 +129,8 @@ def bench_scene(kind: str, settings):
         light = sun
     else:
         raise ValueError(f"scene must be one of {', '.join(SCENES)}; got {kind!r}")
+    if not outlines:
+        mesh = replace(mesh, materials=tuple(replace(m, outline="card") for m in mesh.materials))
     return Scene(mesh, camera=camera, lights=[light], width=width, height=height,
                  sky_samples=0, shading="flat", exposure=0.0)
 
@@ -277,7 +284,7 @@ def mitsuba_scene(scene):
 def measure_render(config: Config, kind: str, settings, repeats: int) -> dict:
     """The whole image of a scene of `kind`: the scene load (its acceleration build) once,
     then the median of `repeats` renders."""
-    scene = bench_scene(kind, settings)
+    scene = bench_scene(kind, settings, outlines=config.task == "outlines")
     start = time.perf_counter()
     if config.engine == "mitsuba":
         import mitsuba as mi
@@ -303,7 +310,7 @@ def measure_render(config: Config, kind: str, settings, repeats: int) -> dict:
 def measure(config: Config, rays_path: str, repeats: int) -> dict:
     """Runs in the child: build, warm up, then time the primary and the shadow rays."""
     z = np.load(rays_path)
-    if config.task == "render":
+    if config.task in ("render", "outlines"):
         return measure_render(config, str(z["kind"]), z["settings"], repeats)
     tris, po, pd, so, sd, st = (z[k] for k in ("triangles", "primary_o", "primary_d", "shadow_o",
                                                "shadow_d", "shadow_t"))
@@ -624,11 +631,13 @@ def sweep_figures(rows: list[dict], info: dict, costs: dict, all_cu: int, ceilin
 def scene_plan(engines: list[str], all_cu: int) -> list[Config]:
     """What is measured on each of the SCENES: rays per second on one compute unit against
     Embree on one thread (CPU time, the steadier measure on a shared host), and the whole
-    picture on every compute unit against Mitsuba 3 on every core."""
+    picture on every compute unit against Mitsuba 3 on every core, and forestcl's picture with
+    the leaves cut out of their cards, which Mitsuba does not do."""
     plan = [Config("", "embree", accel="-", work_group_size=None, build="-", clock="cpu")
             for _ in engines if _ == "embree"]
     plan += [Config("", "forestcl", clock="cpu"),
-             Config("", "forestcl", compute_units=all_cu, task="render")]
+             Config("", "forestcl", compute_units=all_cu, task="render"),
+             Config("", "forestcl", compute_units=all_cu, task="outlines")]
     plan += [Config("", "mitsuba", accel="-", work_group_size=None, build="-",
                     compute_units=all_cu, task="render") for _ in engines if _ == "mitsuba"]
     return plan
@@ -651,8 +660,8 @@ def measure_scenes(names: list[str], args, w: int, h: int, engines: list[str], a
                                                   if k != "scene"})
                 result = run_child(config, info["path"], args.repeats)
                 results.setdefault(config, []).append(result)
-                said = (f"{result['render_s']:.3f} s a picture" if config.task == "render"
-                        else f"{result['mrays_per_s']:.3f} Mrays/s")
+                said = (f"{result['mrays_per_s']:.3f} Mrays/s" if config.task == "rays"
+                        else f"{result['render_s']:.3f} s a picture")
                 print(f"  scenes round {r} {config.scene:9} {config.engine:8} {config.task:6} "
                       f"cu={config.compute_units}: {said}", file=sys.stderr)
     rows = []
@@ -662,7 +671,7 @@ def measure_scenes(names: list[str], args, w: int, h: int, engines: list[str], a
             config = Config(info["scene"], **{k: v for k, v in asdict(config).items() if k != "scene"})
             found = results[config]
             row = {k: float(np.median([x[k] for x in found])) for k in found[0]}
-            row["time_s"] = row["render_s"] if config.task == "render" else row["primary_s"] + row["shadow_s"]
+            row["time_s"] = row["primary_s"] + row["shadow_s"] if config.task == "rays" else row["render_s"]
             row["rounds"] = found
             rows.append({"sweep": "scenes", **scene, **asdict(config), **row})
     return rows
@@ -684,6 +693,7 @@ def scene_figures(rows: list[dict]) -> str:
     for scene in dict.fromkeys(r["scene"] for r in rows if r["sweep"] == "scenes"):
         rays = find(scene, engine="forestcl", task="rays")
         picture = find(scene, engine="forestcl", task="render")
+        cut = find(scene, engine="forestcl", task="outlines")
         embree, mitsuba = find(scene, engine="embree"), find(scene, engine="mitsuba")
         line = (f"- scene {scene} ({SCENES[scene]}; {rays['triangles']:,} triangles, "
                 f"{rays['width']}x{rays['height']}, {rays['primary_rays']:,} primary and "
@@ -695,8 +705,12 @@ def scene_figures(rows: list[dict]) -> str:
         if mitsuba:
             parts.append(f"the whole picture, forestcl {picture['compute_units']} compute units / "
                          f"Mitsuba 3, s: " + ratio(picture, mitsuba, "render_s") + " (target <= 1.0)")
-        lines.append(line + ("; ".join(parts) or f"forestcl {rays['mrays_per_s']:.3f} Mrays/s, "
-                                                  f"{picture['render_s']:.3f} s a picture"))
+        if not parts:
+            parts.append(f"forestcl {rays['mrays_per_s']:.3f} Mrays/s, {picture['render_s']:.3f} "
+                         f"s a picture")
+        parts.append("forestcl's picture with the leaves cut out / with whole cards, s: "
+                     + ratio(cut, picture, "render_s"))
+        lines.append(line + "; ".join(parts))
     return "\n".join(lines)
 
 

@@ -1,14 +1,27 @@
-"""scripts/benchmark.py --quick: the sweeps run and write their CSV, markdown and plot."""
+"""scripts/benchmark.py --quick: the sweeps and the scenes run and write their CSV, markdown and
+plot; the shadow rays toward a point light stop at it."""
 
 import csv
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
+import forestcl
+
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "benchmark.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module       # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_quick_benchmark_writes_its_three_outputs(tmp_path):
@@ -24,7 +37,7 @@ def test_quick_benchmark_writes_its_three_outputs(tmp_path):
     sizes = [row["work_group_size"] for row in rows if row["sweep"] == "work_group_size"]
     assert "1" in sizes and "256" in sizes       # the smallest size and the largest
     for row in rows:
-        speed = row["render_s"] if row["task"] == "render" else row["mrays_per_s"]
+        speed = row["mrays_per_s"] if row["task"] == "rays" else row["render_s"]
         assert float(speed) > 0 and float(row["time_s"]) > 0 and float(row["build_s"]) > 0
     costs = {row["build"]: float(row["sah_cost"]) for row in rows if row["sah_cost"]}
     assert set(costs) == {"ploc", "sah"} and all(c > 1 for c in costs.values())
@@ -45,5 +58,44 @@ def test_quick_benchmark_writes_its_three_outputs(tmp_path):
     assert f"{costs['ploc'] / costs['sah']:.3f}" in md
     spheres = {row["accel"]: float(row["mrays_per_s"]) for row in rows if row["sweep"] == "spheres"}
     assert f"{spheres['bvh'] / spheres['spheres']:.0f}x" in md
+    # Each of the four scenes has its rays and its picture measured, against Embree and
+    # Mitsuba where they are installed, and a figure whose ratios are the CSV's.
+    scenes = [row for row in rows if row["sweep"] == "scenes"]
+    assert [row["scene"] for row in scenes if row["engine"] == "forestcl" and row["task"] == "rays"] \
+        == ["reference", "closeup", "landscape", "ground"]
+    for name in ("reference", "closeup", "landscape", "ground"):
+        mine = {(row["engine"], row["task"]): row for row in scenes if row["scene"] == name}
+        assert {("forestcl", "rays"), ("forestcl", "render")} <= set(mine)
+        assert int(mine["forestcl", "rays"]["shadow_rays"]) > 0
+        figure = next(line for line in md.splitlines() if line.startswith(f"- scene {name} ("))
+        for ours, theirs, key in ((("forestcl", "rays"), ("embree", "rays"), "mrays_per_s"),
+                                  (("forestcl", "render"), ("mitsuba", "render"), "render_s")):
+            if theirs in mine:
+                assert f"= {float(mine[ours][key]) / float(mine[theirs][key]):.2f} (rounds" in figure
+    landscape = next(row for row in scenes if row["scene"] == "landscape")
+    assert int(landscape["triangles"]) > 5 * int(scenes[0]["triangles"])   # the land and far field
     with Image.open(tmp_path / "benchmark.png") as im:
         assert im.format == "PNG" and im.width > 400
+
+
+def test_shadow_rays_toward_a_point_light_stop_at_it():
+    """A floor lit from above: toward a point light under a roof the shadow rays reach the
+    light and not the roof over it; toward the sun the roof shades them; a point under the
+    floor, facing away from the light, casts none."""
+    bench = load_script()
+    floor = [[-5, 0, -5], [5, 0, -5], [0, 0, 5]]
+    roof = [[-50, 20, -50], [50, 20, -50], [0, 20, 50]]
+    triangles = np.array([floor, roof], np.float32)
+    origins = np.array([[0, 5, 0], [0, -5, 0]], np.float32)
+    directions = np.array([[0, -1, 0], [0, 1, 0]], np.float32)
+    t, prim = forestcl.Renderer().intersect(triangles, origins, directions)
+    assert list(prim) == [0, 0]
+    point = forestcl.Light((1.0, 10.0, 0.5))
+    o, d, reach = bench.shadow_rays(triangles, origins, directions, t, prim, point)
+    assert len(o) == 1 and o[0, 1] > 0
+    assert np.allclose(o[0] + reach[0] / bench.SHADOW_REACH * d[0], point.position, atol=1e-4)
+    assert not forestcl.Renderer().occluded(triangles, o, d, reach).any()
+    o, d, reach = bench.shadow_rays(triangles, origins, directions, t, prim,
+                                    forestcl.SunLight((0.0, -1.0, 0.0)))
+    assert len(o) == 1 and np.isinf(reach).all()
+    assert forestcl.Renderer().occluded(triangles, o, d, reach).all()
