@@ -13,6 +13,13 @@ Rates are primary plus shadow rays per second of tracing, acceleration build exc
       GPU's driver), forestcl bvh on all its compute units, beside PoCL
   the machine: a CPU-bound loop in one process and in one per core, the ceiling for any
       compute-unit speed-up on a shared host
+  four scenes of different kinds (SCENES: the reference, a dense forest close up under a
+      point light, a landscape with its far field, the ground view; --scenes picks them): per
+      scene the rays, forestcl on one compute unit against Embree on one thread (CPU time),
+      and the whole picture with equal work (one light, flat shading, no sky light, 1 spp,
+      whole leaf cards), forestcl on every compute unit against Mitsuba 3 scalar_rgb's direct
+      integrator, and forestcl's picture with its leaves cut out of the cards; --rounds
+      rounds of child processes in alternating order, medians, and the rounds' own ratios
 
 Each measurement runs in a child process of its own: PoCL 3 schedules a sub-device's work
 on all of its threads, so the child also caps PoCL's thread pool (POCL_MAX_PTHREAD_COUNT)
@@ -24,8 +31,10 @@ and work-group sizes 1, 2, 4, ... 256 on all compute units. Writes
 benchmark.csv, benchmark.md and benchmark.png (time and speed-up against compute units, time
 against work-group size) into --out.
 
-  python scripts/benchmark.py            # the figures, a few minutes on two cores
-  python scripts/benchmark.py --quick    # small scenes, seconds
+  python scripts/benchmark.py            # the figures, about 15 minutes on two cores
+  python scripts/benchmark.py --quick    # small scenes, about a minute
+  python scripts/benchmark.py --scenes-only --scenes closeup,ground --rounds 5
+                                         # only those scenes' rows and figures
   python scripts/benchmark.py --compare ../old-checkout --rounds 5
                                          # A/B: this checkout against another one and Embree
 
