@@ -54,7 +54,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -112,8 +112,6 @@ def bench_scene(kind: str, settings, outlines: bool = False):
     normal per triangle, as Mitsuba is given the triangles; and the leaf cards whole, as
     Mitsuba sees them, unless `outlines`: then the kernels cut the leaves out of the cards, as
     forestcl renders them, where rays go on through the cards' empty parts."""
-    from dataclasses import replace
-
     from forestcl import Camera, Light, Scene, SunLight, Terrain
     from forestcl.model.forest import Forest
     n_trees, seed, width, height = (int(v) for v in settings)
@@ -122,8 +120,8 @@ def bench_scene(kind: str, settings, outlines: bool = False):
         side = 10.0 * n_trees ** 0.5
         mesh = forest_mesh(n_trees, seed, spacing=10.0)
         middle = side / 2
-        # From just outside the trees' edge at head height over the crowns' bases, and the
-        # light high over the camera's right shoulder, so the near trunks cast into the wood.
+        # From outside the trees' edge at the crowns' height, looking into the wood, the light
+        # high over the camera's right shoulder: the near crowns shade the trunks behind them.
         camera = Camera((middle, 11.0, side + 0.28 * side), (middle, 9.0, middle), fov_deg=50.0)
         light = Light((middle + 0.25 * side, 45.0, side + 0.05 * side))
     elif kind == "landscape":
@@ -264,8 +262,9 @@ def mitsuba_sensor(scene, sample_count: int = 1) -> dict:
 def mitsuba_emitter(scene) -> dict:
     """The scene's one light for Mitsuba 3. A sun is a directional emitter. A point light is
     a point emitter, whose light falls off with the square of the distance, where forestcl's
-    does not (the paper's model): its intensity is set so that the two agree where the
-    camera looks. Either way one shadow ray per hit, toward the sun or ending at the point."""
+    does not (the paper's model): its intensity is forestcl's times the squared distance to
+    where the camera looks, so that the two agree there. Either way one shadow ray per hit,
+    toward the sun or ending at the point."""
     from forestcl import SunLight
     light = scene.lights[0]
     if isinstance(light, SunLight):
@@ -642,6 +641,7 @@ def scene_plan(engines: list[str], all_cu: int) -> list[Config]:
     Embree on one thread (CPU time, the steadier measure on a shared host), and the whole
     picture on every compute unit against Mitsuba 3 on every core, and forestcl's picture with
     the leaves cut out of their cards, which Mitsuba does not do."""
+    # measure_scenes gives each configuration its scene's name.
     plan = [Config("", "embree", accel="-", work_group_size=None, build="-", clock="cpu")
             for _ in engines if _ == "embree"]
     plan += [Config("", "forestcl", clock="cpu"),
@@ -665,8 +665,7 @@ def measure_scenes(names: list[str], args, w: int, h: int, engines: list[str], a
     for r in range(args.rounds):
         for info in infos:
             for config in (plan if r % 2 == 0 else plan[::-1]):
-                config = Config(info["scene"], **{k: v for k, v in asdict(config).items()
-                                                  if k != "scene"})
+                config = replace(config, scene=info["scene"])
                 result = run_child(config, info["path"], args.repeats)
                 results.setdefault(config, []).append(result)
                 said = (f"{result['mrays_per_s']:.3f} Mrays/s" if config.task == "rays"
@@ -677,7 +676,7 @@ def measure_scenes(names: list[str], args, w: int, h: int, engines: list[str], a
     for info in infos:
         scene = {k: v for k, v in info.items() if k != "path"}
         for config in plan:
-            config = Config(info["scene"], **{k: v for k, v in asdict(config).items() if k != "scene"})
+            config = replace(config, scene=info["scene"])
             found = results[config]
             row = {k: float(np.median([x[k] for x in found])) for k in found[0]}
             row["time_s"] = row["primary_s"] + row["shadow_s"] if config.task == "rays" else row["render_s"]
