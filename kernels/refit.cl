@@ -24,7 +24,14 @@
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 
-/* Child slot k's box in the node whose rows start at r. */
+/* Child slot k's box in the node whose rows start at r (w 0). */
+inline void child_box(__global const float *r, int k, float4 *lo, float4 *hi)
+{
+    *lo = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
+    *hi = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
+}
+
+/* Child slot k's box set in the node whose rows start at r. */
 inline void set_child_box(__global float *r, int k, float4 lo, float4 hi)
 {
     r[k] = lo.x;
@@ -160,13 +167,13 @@ __kernel void refit_nodes(__global float *nodes, __global float4 *boxes,
         if (link >= 0) {
             lo = boxes[2 * (size_t)link];
             hi = boxes[2 * (size_t)link + 1];
+            set_child_box(r, k, lo, hi);
         } else if (node >= tlas_first) {
             instance_box(boxes, block_box, instances, to_world, ~link, &lo, &hi);
+            set_child_box(r, k, lo, hi);
         } else {    /* refit_leaves wrote it */
-            lo = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
-            hi = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
+            child_box(r, k, &lo, &hi);
         }
-        set_child_box(r, k, lo, hi);
         own_lo = MIN(own_lo, lo);
         own_hi = MAX(own_hi, hi);
     }
@@ -191,8 +198,8 @@ __kernel void refit_costs(__global const float *nodes, int n_nodes, int n_blas,
     for (int k = 0; k < NODE_WIDTH; k++) {
         if (!(r[k] < INFINITY))
             continue;
-        float4 a = (float4)(r[k], r[2 * NODE_WIDTH + k], r[4 * NODE_WIDTH + k], 0.0f);
-        float4 b = (float4)(r[NODE_WIDTH + k], r[3 * NODE_WIDTH + k], r[5 * NODE_WIDTH + k], 0.0f);
+        float4 a, b;
+        child_box(r, k, &a, &b);
         float4 d = b - a;
         int link = as_int(r[NODE_CHILD_ROW * NODE_WIDTH + k]);
         int tests = link >= 0 || node >= n_blas ? 1 : ((~link & ((1 << LEAF_COUNT_BITS) - 1)) + 2) / 2;

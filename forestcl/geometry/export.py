@@ -173,9 +173,7 @@ def _instanced_scene(mesh: InstancedMesh, scene: "trimesh.Scene") -> "trimesh.Sc
     # add_geometry made a node per geometry; only the instances' nodes are wanted.
     for node in list(scene.graph.nodes_geometry):
         scene.graph.transforms.remove_node(node)
-    matrix = np.zeros((mesh.n_instances, 4, 4))
-    matrix[:, :3] = mesh.transforms
-    matrix[:, 3, 3] = 1.0
+    matrix = _matrices(mesh.transforms)
     for i, p in enumerate(mesh.prototype_ids):
         if not geometry[p]:
             continue
@@ -184,6 +182,14 @@ def _instanced_scene(mesh: InstancedMesh, scene: "trimesh.Scene") -> "trimesh.Sc
         for part, name in geometry[p]:
             scene.graph.update(frame_from=parent, frame_to=f"{parent}_{part}", geometry=name)
     return scene
+
+
+def _matrices(transforms: np.ndarray) -> np.ndarray:
+    """float64 (N, 4, 4): instances' affines (N, 3, 4) as glTF's node matrices."""
+    matrix = np.zeros((len(transforms), 4, 4))
+    matrix[:, :3] = transforms
+    matrix[:, 3, 3] = 1.0
+    return matrix
 
 
 def _prototype_geometry(mesh: InstancedMesh, scene: "trimesh.Scene") -> list:
@@ -253,9 +259,7 @@ def _instance_nodes(mesh: InstancedMesh, geometry: list, index: dict, out) -> li
     roots, node, last = [], 0, mesh.n_instances - 1
     for start in range(0, mesh.n_instances, NODE_BATCH):
         ids = mesh.prototype_ids[start:start + NODE_BATCH]
-        matrix = np.zeros((len(ids), 4, 4))
-        matrix[:, :3] = mesh.transforms[start:start + NODE_BATCH]
-        matrix[:, 3, 3] = 1.0
+        matrix = _matrices(mesh.transforms[start:start + NODE_BATCH])
         columns = matrix.transpose(0, 2, 1).reshape(len(ids), 16).tolist()
         text, before = [], node
         for i, (p, column) in enumerate(zip(ids.tolist(), columns), start):

@@ -507,8 +507,9 @@ class Forest:
         mesh that the rig follows (the unique trees, or the prototypes, side by side), its
         rig and its skin (wind.skin_of), each tree prototype's skirt (wind.skirt; None for a
         single mesh), and on a terrain how far each instance of a tree may lean short of the
-        ground round it and how far its prototype's swings may answer the wind there
-        (wind.ground_holds; None on flat ground)."""
+        ground round it, how far its prototype's swings may answer the wind there
+        (wind.ground_holds) and the rig of the prototypes' held moments (None on flat
+        ground)."""
         planted = self._planted_mesh()
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
@@ -538,8 +539,10 @@ class Forest:
             swings[mine] = limit.min(axis=1, initial=1.0)
             corners.append(3 * first[p] + low)
             limits.append(limit.min(axis=0, initial=1.0))
-        holds = bone_holds(rig, skin.corner_bones[np.concatenate(corners)], np.concatenate(limits))
-        return still, trees, rig, skin, skirts, (leans, swings, holds)
+        # The rig of the prototypes' held moments, made once (its cached parts with it).
+        held = dataclasses.replace(rig, holds=bone_holds(
+            rig, skin.corner_bones[np.concatenate(corners)], np.concatenate(limits)))
+        return still, trees, rig, skin, skirts, (leans, swings, held)
 
     def _rig(self, trees):
         """The rig of the trees' mesh and its skin; unique trees on a terrain held back off its
@@ -596,8 +599,7 @@ class Forest:
                 # moment of their prototype, each bone's swing held back for the nearest
                 # instance to the ground under what it carries.
                 kept = np.unique(proto[bound])
-                now.append(moment(dataclasses.replace(rig, holds=held[2]), wind,
-                                  time + MOMENT_SHIFT * moments, lean=False))
+                now.append(moment(held[2], wind, time + MOMENT_SHIFT * moments, lean=False))
                 sources += [(int(p), moments) for p in kept]
                 new_ids[leaning[bound]] = n_protos * moments + np.searchsorted(kept, proto[bound])
         else:
