@@ -123,7 +123,11 @@ HOT int outside_leaves(const Accel *a, const Ray *r, __global const float4 *tri,
 /* The lanes of a comparison mask as the bits of an int, lane 0 lowest (LANE_BITS8's for four). */
 HOT int lane_bits4(const int4 m)
 {
+#ifdef CLANG_BIT_BUILTINS
+    return __builtin_reduce_or(m & (int4)(1, 2, 4, 8));
+#else
     return (m.x & 1) | (m.y & 2) | (m.z & 4) | (m.w & 8);
+#endif
 }
 
 /* Which lanes of a prim row (int4 or int8) are leaf cards', as a comparison mask (padding,

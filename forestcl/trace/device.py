@@ -45,6 +45,18 @@ KERNELS = ("render", "intersect_rays", "occluded_rays")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
 # kernels share with Python comes from layout.py as a define, for every program.
 BUILD_OPTIONS = ["-cl-std=CL1.2", *build_defines()]
+# Platforms whose compiler links clang's target-free bit builtins (__builtin_ctz,
+# __builtin_reduce_or) though it defines no __AVX__, so that ray.cl's lane masks take them:
+# Intel's, which chooses the instructions itself. Oclgrind cannot link them; PoCL's CPU device
+# names its AVX target and takes the x86 forms.
+BIT_BUILTIN_PLATFORMS = ("Intel(R) OpenCL",)
+
+
+def build_options(device: cl.Device) -> list[str]:
+    """The build options for `device`: BUILD_OPTIONS, and what its compiler can link."""
+    if device.platform.name.strip() in BIT_BUILTIN_PLATFORMS:
+        return [*BUILD_OPTIONS, "-DCLANG_BIT_BUILTINS"]
+    return BUILD_OPTIONS
 
 
 def register_pip_drivers() -> None:
@@ -301,7 +313,7 @@ def _build_marker(context: cl.Context, source: str) -> Path:
     """A file whose presence says this source was built for this device before (and so
     sits in PoCL's kernel cache)."""
     device = context.devices[0]
-    key = hashlib.sha256("\0".join([source, " ".join(BUILD_OPTIONS), device.name,
+    key = hashlib.sha256("\0".join([source, " ".join(build_options(device)), device.name,
                                      device.platform.version, device.driver_version]).encode())
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forestcl"
     return cache / f"built-{key.hexdigest()[:20]}"
@@ -321,7 +333,7 @@ def build_program(context: cl.Context, source: str,
         # pyopencl repeats a non-empty log as a warning; it is returned instead.
         warnings.simplefilter("ignore", cl.CompilerWarning)
         try:
-            program.build(options=BUILD_OPTIONS)
+            program.build(options=build_options(device))
         except cl.Error as e:
             try:
                 log = program.get_build_info(device, cl.program_build_info.LOG)
