@@ -8,6 +8,7 @@ from forestcl import Camera, Forest, InstancedMesh, Renderer, Scene, SunLight, T
 from forestcl.geometry.instances import yaw_scale_transforms
 from forestcl.geometry.mesh import Mesh, assemble
 from forestcl.params import BARK, GROUND, LEAF, Material
+from forestcl.trace import accel as accels
 from forestcl.trace.layout import ENTER_INSTANCE_0
 
 MATERIALS = (Material(color=(0.4, 0.3, 0.2)), Material(color=(0.2, 0.6, 0.2)),
@@ -176,13 +177,18 @@ def test_images_agree_across_modes_and_work_group_sizes(renderers, instanced_for
     assert len(np.unique(reference.reshape(-1, 3), axis=0)) > 500
 
 
-def test_a_changed_tree_rebuilds_only_its_blas():
+@pytest.mark.parametrize("merge_triangles, built", [(accels.MERGE_TRIANGLES, 2), (0, 9)])
+def test_a_changed_tree_rebuilds_only_its_blas(monkeypatch, merge_triangles, built):
+    """A small forest's trees make one BLAS (merge_objects), the ground another; past
+    MERGE_TRIANGLES each tree has its own. Either way a changed tree rebuilds only the BLAS
+    that holds it, and the pictures are the same bytes."""
+    monkeypatch.setattr(accels, "MERGE_TRIANGLES", merge_triangles)
     forest = Forest.generate(8, bounds=((-12, -12), (12, 12)), seed=6, iterations=70)
     mesh = forest.to_mesh()
     camera = Camera((0, 15, 30), (0, 4, 0))
     renderer = Renderer()
-    _, stats = renderer.render(Scene(mesh, camera=camera, width=64, height=40), stats=True)
-    assert stats["blases built"] == 9                        # eight trees and the ground
+    still, stats = renderer.render(Scene(mesh, camera=camera, width=64, height=40), stats=True)
+    assert stats["blases built"] == built             # the trees (one or eight) and the ground
     ranges = mesh.object_ranges()
     moved = mesh.triangles.copy()
     moved[ranges[3]:ranges[4]] += np.float32([0.0, 0.5, 0.0])   # tree 3 lifted
@@ -192,6 +198,33 @@ def test_a_changed_tree_rebuilds_only_its_blas():
     image, stats = renderer.render(scene, stats=True)
     assert stats["blases built"] == 1
     np.testing.assert_array_equal(image, Renderer().render(scene))
+    monkeypatch.setattr(accels, "MERGE_TRIANGLES", accels.MERGE_TRIANGLES if merge_triangles == 0 else 0)
+    np.testing.assert_array_equal(still, Renderer().render(Scene(mesh, camera=camera, width=64,
+                                                                 height=40)))
+
+
+def test_merged_objects_keep_the_ground_apart_and_the_hits(monkeypatch):
+    """Merging joins the runs between bottom-up objects only, and the hits (t and the
+    scene-wide triangle) are those of a BLAS per object."""
+    forest = Forest.generate(6, bounds=((-10, -10), (10, 10)), seed=3, iterations=50)
+    mesh = forest.to_mesh()
+    layout = accels.Layout.of(mesh)
+    merged = accels.merge_objects(layout)
+    ground = sorted(mesh.bottom_up_objects)
+    assert len(ground) == 1 and layout.bottom_up.sum() == merged.bottom_up.sum() == 1
+    assert len(merged.ranges) == 3 and merged.placed_once
+    g = ground[0]
+    assert (layout.ranges[g], layout.ranges[g + 1]) in zip(merged.ranges[:-1], merged.ranges[1:])
+    rng = np.random.default_rng(4)
+    origins = rng.uniform([-10, 0.5, -10], [10, 12, 10], (4000, 3)).astype(np.float32)
+    directions = rng.normal(size=(4000, 3)).astype(np.float32)
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    t, prim = Renderer().prepare(mesh).intersect(origins, directions)
+    monkeypatch.setattr(accels, "MERGE_TRIANGLES", 0)
+    t0, prim0 = Renderer().prepare(mesh).intersect(origins, directions)
+    assert (prim >= 0).mean() > 0.5
+    np.testing.assert_array_equal(t, t0)
+    np.testing.assert_array_equal(prim, prim0)
 
 
 def test_grow_grows_the_prototypes_and_every_instance_follows():
@@ -281,7 +314,6 @@ def test_prototypes_sliced_from_one_mesh_are_read_where_they_lie(renderers, monk
     triangles in place (one run of Runs, no copy), a batch across prototypes is that run's
     slice, and separate prototypes give the same values copied. Every way renders the Mesh's
     bytes, batches cut across prototypes and leaf outlines marked a few blocks at a time too."""
-    from forestcl.trace import accel
     mesh = Forest.generate(12, bounds=((-15, -15), (15, 15)), seed=2, iterations=100).to_mesh()
     ranges = mesh.object_ranges()
     spans = list(zip(ranges[:-1], ranges[1:]))
@@ -293,7 +325,7 @@ def test_prototypes_sliced_from_one_mesh_are_read_where_they_lie(renderers, monk
     identity = np.broadcast_to(np.eye(3, 4), (len(spans), 3, 4))
     meshes = {name: InstancedMesh(p, np.arange(len(p)), identity, mesh.materials)
               for name, p in (("sliced", sliced), ("own", own))}
-    runs = {name: accel.Layout.of(m).triangles for name, m in meshes.items()}
+    runs = {name: accels.Layout.of(m).triangles for name, m in meshes.items()}
     assert len(runs["sliced"].runs) == 1 and np.shares_memory(runs["sliced"].runs[0], mesh.triangles)
     assert len(runs["own"].runs) == len(spans)
     across = slice(int(ranges[2]) + 5, int(ranges[4]) - 5)
@@ -302,8 +334,8 @@ def test_prototypes_sliced_from_one_mesh_are_read_where_they_lie(renderers, monk
         np.testing.assert_array_equal(r[across], mesh.triangles[across])
     camera = Camera((0, 18, 40), (0, 5, 0), fov_deg=45)
     reference = renderers["bvh"].render(Scene(mesh, camera=camera, width=160, height=90))
-    monkeypatch.setattr(accel, "BATCH_TRIANGLES", int(ranges[3]))     # batches of a few trees
-    monkeypatch.setattr(accel, "MARK_BLOCKS", 7)
+    monkeypatch.setattr(accels, "BATCH_TRIANGLES", int(ranges[3]))     # batches of a few trees
+    monkeypatch.setattr(accels, "MARK_BLOCKS", 7)
     for m in meshes.values():
         image = Renderer().render(Scene(m, camera=camera, width=160, height=90))
         np.testing.assert_array_equal(reference, image)

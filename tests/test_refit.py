@@ -65,7 +65,7 @@ def rays(mesh, n=6000, seed=0):
 @pytest.mark.parametrize("mode", MODES)
 def test_a_refit_hits_what_a_fresh_build_of_the_posed_forest_hits(mode, frames):
     renderer = Renderer(accel=mode)
-    accel = renderer.prepare(frames[0])
+    accel = renderer.prepare(frames[0], moving=True)
     for posed in frames[1:]:
         assert accel.refit(posed)
         origins, directions = rays(posed)
@@ -95,7 +95,7 @@ def test_a_refit_of_an_instanced_forest_follows_its_prototypes_and_its_instances
 
 @pytest.mark.parametrize("mode", ("bvh", "flat"))
 def test_the_refit_boxes_hold_their_children_and_the_blocks_the_new_triangles(mode, frames):
-    accel = Renderer(accel=mode).prepare(frames[0])
+    accel = Renderer(accel=mode).prepare(frames[0], moving=True)
     posed = frames[2]
     assert accel.refit(posed)
     nodes, blocks = accel.bvh_arrays()
@@ -132,10 +132,13 @@ def test_a_picture_of_a_refit_is_the_bytes_of_a_fresh_builds(mode, frames):
     scene = forestcl.Scene(frames[0], width=96, height=54, spp=1, shading="flat")
     still = renderer.render(scene)
     smooth = forestcl.Scene(frames[2], width=96, height=54)
-    for posed in frames[1:]:
+    for k, posed in enumerate(frames[1:]):
         scene.mesh = posed
         image, stats = renderer.render(scene, stats=True)
-        assert stats["refit"] > 0 and stats["blases built"] == 0
+        if k == 0 and mode == "bvh":    # the still trees shared a BLAS: built again, each its
+            assert stats["refit"] == 0 and stats["blases built"] == 5   # own (the ground cached)
+        else:
+            assert stats["refit"] > 0 and stats["blases built"] == 0
         np.testing.assert_array_equal(image, Renderer(accel=mode).render(scene))
         assert (image != still).any(axis=2).mean() > 0.01
     # with smooth shading, samples and shadows too (the leaves' normals are the posed ones)
@@ -184,7 +187,7 @@ def test_a_refit_is_the_same_bytes_for_every_work_group_size_and_compute_unit_co
     arrays = []
     for options in ({"work_group_size": 1}, {"work_group_size": 7}, {"compute_units": 1},
                     {"work_group_size": 64}):
-        accel = Renderer(accel=mode, **options).prepare(meshes[0])
+        accel = Renderer(accel=mode, **options).prepare(meshes[0], moving=True)
         assert accel.refit(meshes[2])
         arrays.append(accel.bvh_arrays())
     for nodes, blocks in arrays[1:]:

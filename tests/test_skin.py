@@ -49,7 +49,7 @@ def test_the_device_poses_a_forest_as_the_host_does(forest, renderer):
     posed = forest.posed(GALE, 10.0)
     assert isinstance(posed, Posed)
     host, still = posed.mesh(), forest.to_mesh()
-    accel = Accel(renderer, still, shading=True)
+    accel = Accel(renderer, still, shading=True, moving=True)
     assert accel.refit(posed)
     got = device_frame(accel, len(still.triangles))
     bark, cards = posed.skin.bark_rows, card_rows(posed.skin)
@@ -139,7 +139,7 @@ def test_no_wind_gives_the_still_mesh(forest):
 
 def test_the_bark_keeps_its_normals_after_a_frame_that_changed_them(forest, renderer):
     still = forest.to_mesh()
-    accel = Accel(renderer, still, shading=True)
+    accel = Accel(renderer, still, shading=True, moving=True)
     assert accel.refit(forest.posed(GALE, 1.0))
     flat = dataclasses.replace(still, normals=flat_normals(still.triangles))
     assert accel.refit(flat)          # a frame of the same structure with normals of its own

@@ -40,7 +40,7 @@ def check_transforms(transforms, n: int | None = None) -> np.ndarray:
     if not np.isfinite(m).all():
         bad = int(np.flatnonzero(~np.isfinite(m).all(axis=(1, 2)))[0])
         raise ValueError(f"transforms must be finite; instance {bad} is not: {m[bad].tolist()}")
-    det = np.linalg.det(m[:, :, :3])
+    det = _adjugates(m)[1]
     scale = np.abs(m[:, :, :3]).max(axis=(1, 2))
     singular = ~(np.abs(det) > 1e-12 * np.maximum(scale, 1e-300) ** 3)
     if singular.any():
@@ -48,6 +48,31 @@ def check_transforms(transforms, n: int | None = None) -> np.ndarray:
         raise ValueError(f"transforms must be invertible; instance {bad} has determinant "
                          f"{det[bad]:g}")
     return m.astype(np.float32)
+
+
+def _adjugates(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The adjugates (N, 3, 3) of affines' (N, 3, 4) linear parts, and their determinants,
+    in float64, written out on each entry's own contiguous row: numpy's batched det and inv
+    go matrix by matrix through LAPACK, several times slower for a million instances."""
+    a, b, c, d, e, f, g, h, i = np.ascontiguousarray(m[:, :, :3].reshape(-1, 9).T, np.float64)
+    adj = np.stack([e * i - f * h, c * h - b * i, b * f - c * e,
+                    f * g - d * i, a * i - c * g, c * d - a * f,
+                    d * h - e * g, b * g - a * h, a * e - b * d])
+    return adj, a * adj[0] + b * adj[3] + c * adj[6]
+
+
+def inverse_affines(transforms: np.ndarray) -> np.ndarray:
+    """float64 (N, 3, 4): the world-to-object affines of invertible object-to-world ones."""
+    m = np.asarray(transforms, np.float64)
+    adj, det = _adjugates(m)
+    linear = adj / det
+    t = np.ascontiguousarray(m[:, :, 3].T)
+    inverse = np.empty((len(m), 3, 4))
+    for row in range(3):
+        r0, r1, r2 = linear[3 * row:3 * row + 3]
+        inverse[:, row, 0], inverse[:, row, 1], inverse[:, row, 2] = r0, r1, r2
+        inverse[:, row, 3] = -(r0 * t[0] + r1 * t[1] + r2 * t[2])
+    return inverse
 
 
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_rec
 from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_PAD, ENTER_INSTANCE_0, \
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
-from ..geometry.instances import InstancedMesh, apply, box_corners
+from ..geometry.instances import InstancedMesh, apply, inverse_affines
 from ..geometry.mesh import Mesh, aligned_empty, joined, populated_empty
 
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
@@ -36,6 +36,9 @@ BLAS_CACHE_BYTES = 512 << 20
 # Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
 # leaves (or one per instance, when there are more instances).
 TLAS_LEAF_BUDGET = 1 << 16
+# A scene placed once (unique trees and their ground) whose objects between the bottom-up
+# ones hold this many triangles or fewer is traced through one BLAS over them (merge_objects).
+MERGE_TRIANGLES = 1 << 22
 BLOCK_BYTES = 4 * BLOCK_ROWS * BLOCK_WIDTH    # a block of BLOCK_WIDTH triangles at most
 # Blocks mark_cutouts reads a step (its temporaries: a few MB).
 MARK_BLOCKS = 1 << 16
@@ -206,9 +209,28 @@ class Layout:
         """float64 (N, 3, 4): world-to-object affines."""
         if self.transforms is None:
             return np.broadcast_to(np.eye(3, 4), (self.n_instances, 3, 4))
-        m = self.transforms.astype(np.float64)
-        inv = np.linalg.inv(m[:, :, :3])
-        return np.concatenate([inv, -inv @ m[:, :, 3:]], axis=2)
+        return inverse_affines(self.transforms)
+
+
+def merge_objects(layout: Layout) -> Layout:
+    """`layout`, placed once, with each run of objects between its bottom-up ones (the ground)
+    made one object, where the runs hold MERGE_TRIANGLES or fewer triangles in all; as it is
+    otherwise. Trees whose crowns reach into each other's boxes make a TLAS over their boxes
+    slow: a ray in the overlap walks down every tree it is in, where one BVH over their
+    triangles keeps them apart from its upper nodes on. The default forest renders 4 to 10%
+    faster so, a wood twice as dense 15 to 30%; from the ground, where the ground's own
+    bottom-up BLAS matters, no slower. Larger forests keep a BLAS per tree, which bounds the
+    builder's batches and lets the BLAS cache keep trees that did not change. The numbering
+    is the scene's either way (prims scene-wide), so the hits are the same."""
+    up = layout.bottom_up
+    if not layout.placed_once or len(up) < 2 \
+            or np.diff(layout.ranges)[~up].sum() > MERGE_TRIANGLES:
+        return layout
+    # An object starts a group where it or the one before it is built bottom-up.
+    starts = np.flatnonzero(np.concatenate([[True], up[1:] | up[:-1]]))
+    ranges = layout.ranges[np.append(starts, len(up))]
+    return Layout(layout.triangles, layout.material_ids, ranges, np.arange(len(starts)), None,
+                  up[starts], layout.cutout)
 
 
 @dataclass(frozen=True)
@@ -357,10 +379,16 @@ def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
     as float32 world boxes that contain them."""
     lo, hi = lo.astype(np.float64), hi.astype(np.float64)
     if transforms is not None:
-        # A slice at a time: a million boxes' corners are 190 MB of float64, twice.
+        # Each world axis spans the translation plus, for each object axis, the lesser and
+        # the greater of its two ends' terms (Arvo's box transform, as refit.cl's
+        # instance_box): a fifth of the time of moving the eight corners. A slice at a time,
+        # so that the temporaries of a million boxes stay small.
         for a in range(0, len(lo), BOX_SLICE):
-            world = apply(transforms[a:a + BOX_SLICE], box_corners(lo[a:a + BOX_SLICE], hi[a:a + BOX_SLICE]))
-            lo[a:a + BOX_SLICE], hi[a:a + BOX_SLICE] = world.min(axis=1), world.max(axis=1)
+            part = slice(a, a + BOX_SLICE)
+            m = transforms[part].astype(np.float64)
+            low, high = m[:, :, :3] * lo[part, None, :], m[:, :, :3] * hi[part, None, :]
+            lo[part] = m[:, :, 3] + np.minimum(low, high).sum(axis=2)
+            hi[part] = m[:, :, 3] + np.maximum(low, high).sum(axis=2)
     return _outward(lo, hi)
 
 

@@ -25,7 +25,7 @@ import pyopencl as cl
 
 from . import device as devices
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
-from ..geometry.instances import InstancedMesh
+from ..geometry.instances import InstancedMesh, inverse_affines
 from ..geometry.mesh import Mesh
 from ..geometry.skin import Posed
 
@@ -168,9 +168,7 @@ class Refit:
             m, of_record = np.eye(3, 4)[None], np.zeros(len(self.records), np.intp)
         else:
             m, of_record = transforms.astype(np.float32).astype(np.float64), self.records["id"]
-        inverse = np.linalg.inv(m[:, :, :3])
-        back = np.concatenate([inverse, -inverse @ m[:, :, 3:]], axis=2)
-        self.records["object_from_world"] = back[of_record]
+        self.records["object_from_world"] = inverse_affines(m)[of_record]
         self.records["moves"] = ~(forward == np.eye(3, 4, dtype=np.float32)).all(axis=(1, 2))
         self.to_world = self.renderer.upload("instance transforms", forward)
         return True

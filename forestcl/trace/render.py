@@ -14,7 +14,7 @@ import numpy as np
 import pyopencl as cl
 
 from . import device as devices
-from .accel import BlasCache, Layout, sphere_arrays, two_level
+from .accel import BlasCache, Layout, merge_objects, sphere_arrays, two_level
 from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
@@ -22,7 +22,7 @@ from ..geometry.leaves import outline_image
 from ..geometry.mesh import Mesh, flat_normals, joined
 from ..geometry.skin import Posed
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
-from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, ENTER_INSTANCE_0, LIGHT, MATERIAL, NODE_ROWS, \
+from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, LIGHT, MATERIAL, NODE_ROWS, \
     NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
@@ -292,7 +292,8 @@ class Accel:
     "blases built", how many BLASes were not found in the renderer's cache; after a refit,
     its seconds as "refit" and its SAH cost over the build's as "refit cost"."""
 
-    def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False):
+    def __init__(self, renderer: "Renderer", geometry, object_ranges=None, shading: bool = False,
+                 moving: bool = False):
         if not isinstance(geometry, (Mesh, InstancedMesh)):
             geometry = _check_triangles(geometry)
         self.renderer = renderer
@@ -324,6 +325,7 @@ class Accel:
         material_ids = layout.material_ids
         self._kernel_triangles = len(layout.triangles)     # as the blocks number them
         self.timings = {}
+        self.merged = False     # whether objects share a BLAS (merge_objects)
         # Whether the kernels see one instance (numbered 0) with prims numbered scene-wide.
         self.one_instance = mode != "spheres" and layout.placed_once
         if mode == "spheres":
@@ -334,6 +336,9 @@ class Accel:
                 layout = Layout(layout.triangles, layout.material_ids,
                                 np.array([0, len(layout.triangles)]), np.zeros(1, np.int64), None,
                                 np.zeros(1, bool), layout.cutout)
+            elif not moving:    # a refit of trees that share a BLAS costs more (merge_objects)
+                layout = merge_objects(layout)
+                self.merged = len(layout.ranges) < len(self._prototype_first)
             start = time.perf_counter()
             blases, built = renderer.blas_cache.get(layout.triangles, layout.ranges,
                                                     layout.bottom_up, renderer.builder)
@@ -369,6 +374,11 @@ class Accel:
         if shading:
             self.normals = renderer.upload("vertex normals", _vertex_normals(geometry), self.host_arrays)
 
+    def fits(self, geometry) -> bool:
+        """Whether `geometry` (not a Posed frame) is a moved copy of what this accel was built
+        for, which refit() can fit it to."""
+        return self._structure is not None and same_structure(self._structure, structure(geometry))
+
     def refit(self, geometry) -> bool:
         """Fit this accel to `geometry`, a moved copy of the Mesh, InstancedMesh or triangle
         soup it was built for (refit.structure: the same triangle counts, ids, uvs and
@@ -392,7 +402,7 @@ class Accel:
 
         if not isinstance(geometry, (Mesh, InstancedMesh)):
             geometry = _check_triangles(geometry)
-        if self._structure is None or not same_structure(self._structure, structure(geometry)):
+        if not self.fits(geometry):
             return False
         r = self.renderer
         start = time.perf_counter()
@@ -758,11 +768,13 @@ class Renderer:
                     progress(first, end)
             self.queue.finish()
 
-    def prepare(self, geometry, object_ranges=None) -> Accel:
+    def prepare(self, geometry, object_ranges=None, moving: bool = False) -> Accel:
         """Build the acceleration structure once, for many queries, for a triangle soup
         (float32 (T, 3, 3); object_ranges (O + 1,) may group it into objects), a Mesh or an
-        InstancedMesh."""
-        return Accel(self, geometry, object_ranges)
+        InstancedMesh. `moving`: it is to be refit to moved copies (a forest in the wind), so
+        each object keeps a BLAS of its own, whose refit stays close to a fresh build where
+        one shared by trees that sway apart would not (merge_objects)."""
+        return Accel(self, geometry, object_ranges, moving=moving)
 
     def intersect(self, triangles, origins, directions) -> tuple[np.ndarray, np.ndarray]:
         return self.prepare(triangles).intersect(origins, directions)
@@ -777,8 +789,11 @@ class Renderer:
         the same forest in the wind) is refit rather than built, unless the refit's SAH cost
         grew too far (refit.REBUILD_COST)."""
         start = time.perf_counter()
-        if self._scene_mesh is not mesh and self._scene_buffers is not None and self.refit \
-                and self._scene_buffers.accel.refit(mesh):
+        held = self._scene_buffers.accel if self._scene_buffers is not None else None
+        # Trees that share a BLAS (a still forest's, merge_objects) are not refit: swaying
+        # apart, their boxes grow to 1.06 to 1.44 times a build's cost. The frame is built.
+        if self._scene_mesh is not mesh and held is not None and self.refit and not held.merged \
+                and held.refit(mesh):
             # A moved copy of the mesh (a frame in the wind): the accel is refit and the
             # instances' first triangles stay. The soil map is made again from the trees'
             # new spheres, a few milliseconds, so that a frame is the same bytes whether it
@@ -788,10 +803,13 @@ class Renderer:
             self._scene_buffers = replace(held, normals=held.accel.normals, **self._soil(mesh))
             return self._scene_buffers, time.perf_counter() - start, held.accel.timings
         if self._scene_mesh is not mesh:
-            self._scene_mesh = self._scene_buffers = None    # the old scene's memory first
+            # A moved copy of the scene held (not refit, or its refit cost too much): the
+            # scene moves, so it is built to be refit (a BLAS per tree) by the frames after it.
+            moving = held is not None and self.refit and not isinstance(mesh, Posed) and held.fits(mesh)
+            self._scene_mesh = self._scene_buffers = held = None    # the old scene's memory first
             if self._soil_of is not None and self._soil_of[0] is not _still_of(mesh):
                 self._soil_of = None
-            accel = self._built(mesh)
+            accel = self._built(mesh, moving)
             firsts, search = accel.instance_firsts()
             self._scene_mesh = mesh
             self._scene_buffers = _SceneBuffers(
@@ -800,20 +818,21 @@ class Renderer:
             return self._scene_buffers, time.perf_counter() - start, accel.timings
         return self._scene_buffers, time.perf_counter() - start, {}
 
-    def _built(self, mesh) -> Accel:
-        """A new accel of `mesh`. A Posed frame's ("bvh") is built on the frame's still
-        geometry and refit to it on the device, as the frames after it are, so that a frame's
-        triangles are the device's whether it follows another or is rendered alone (a
-        cluster's task, a frame resumed); where that refit costs too much (REBUILD_COST), it
-        is built on the frame's host triangles and refit once more."""
+    def _built(self, mesh, moving: bool = False) -> Accel:
+        """A new accel of `mesh` (`moving`: to be refit, Accel's). A Posed frame's ("bvh") is
+        built on the frame's still geometry, moving, and refit to it on the device, as the
+        frames after it are, so that a frame's triangles are the device's whether it follows
+        another or is rendered alone (a cluster's task, a frame resumed); where that refit
+        costs too much (REBUILD_COST), it is built on the frame's host triangles and refit
+        once more."""
         if not isinstance(mesh, Posed):
-            return Accel(self, mesh, shading=True)
+            return Accel(self, mesh, shading=True, moving=moving)
         if self.accel != "bvh" or not self.refit:
-            return Accel(self, mesh.mesh(), shading=True)
-        accel = Accel(self, mesh.geometry, shading=True)
+            return Accel(self, mesh.mesh(), shading=True, moving=True)
+        accel = Accel(self, mesh.geometry, shading=True, moving=True)
         built = accel.timings
         if not accel.refit(mesh):
-            accel = Accel(self, mesh.mesh(), shading=True)
+            accel = Accel(self, mesh.mesh(), shading=True, moving=True)
             built = accel.timings
             accel.refit(mesh)
         accel.timings = {**built, **accel.timings}
