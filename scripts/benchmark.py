@@ -41,7 +41,9 @@ against work-group size) into --out.
 --compare traces the reference rays with this checkout's forestcl, another checkout's (its
 package and its kernels/) and Embree, one compute unit and one thread each, in --rounds
 alternations of child processes, and reports the median CPU time of each (a shared host's
-wall-clock times wander more than its CPU times do) and each round's rate over Embree's.
+wall-clock times wander more than its CPU times do) and each round's rate over Embree's; then
+the whole picture of each of --scenes (none with --scenes ''), both checkouts on every compute
+unit, in alternations too, as medians and each round's ratio.
 """
 
 from __future__ import annotations
@@ -565,6 +567,36 @@ def compare(args, w: int, h: int) -> None:
                      f"| {med['mrays_per_s']:.3f} | {np.median(ratios[name]):.3f} "
                      f"({min(ratios[name]):.3f} .. {max(ratios[name]):.3f}) |")
     print("\n".join(lines))
+    names = [name for name in args.scenes.split(",") if name]
+    if names:
+        print("\n".join(["", *compare_pictures(args, names, other, w, h)]))
+
+
+def compare_pictures(args, names: list[str], other: Path, w: int, h: int) -> list[str]:
+    """--compare's pictures: each scene's whole picture by this checkout and `other`, on every
+    compute unit, wall clock, in alternating rounds: a table of medians and per-round ratios."""
+    all_cu = device_compute_units()
+    checkouts = [("this checkout", ""), (str(other), str(other))]
+    times = {(scene, name): [] for scene in names for name, _ in checkouts}
+    with tempfile.TemporaryDirectory() as folder:
+        infos = [prepare_scene(scene, scene, args.trees, w, h, args.seed, Path(folder)) for scene in names]
+        for r in range(args.rounds):
+            for info in infos:
+                for name, tree in (checkouts if r % 2 == 0 else checkouts[::-1]):
+                    config = Config(info["scene"], "forestcl", compute_units=all_cu, task="render", tree=tree)
+                    seconds = run_child(config, info["path"], args.repeats)["render_s"]
+                    times[info["scene"], name].append(seconds)
+                    print(f"  round {r} {info['scene']} {name}: {seconds:.3f} s a picture", file=sys.stderr)
+    lines = [f"the whole picture ({w}x{h}, equal work as the scenes' rows), {all_cu} compute units, "
+             f"wall clock, medians of {args.rounds} rounds x {args.repeats} repeats", "",
+             f"| scene | this checkout, s | {other}, s | this / that (per round) |", "|---|---|---|---|"]
+    for scene in names:
+        ours, theirs = times[scene, "this checkout"], times[scene, str(other)]
+        per_round = [a / b for a, b in zip(ours, theirs)]
+        lines.append(f"| {scene} | {np.median(ours):.3f} | {np.median(theirs):.3f} | "
+                     f"{np.median(ours) / np.median(theirs):.3f} ({min(per_round):.3f} .. "
+                     f"{max(per_round):.3f}) |")
+    return lines
 
 
 def measure_sweeps(plan: list[tuple[str, Config]], info: dict, costs: dict, repeats: int) -> list[dict]:
@@ -732,7 +764,8 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--compare", metavar="CHECKOUT",
-                   help="only the A/B table: this checkout against CHECKOUT and Embree")
+                   help="only the A/B tables: this checkout against CHECKOUT and Embree on the "
+                        "reference rays, then against CHECKOUT on the pictures of --scenes")
     p.add_argument("--rounds", type=int, default=5,
                    help="--compare's and the scenes' alternations (5; 1 with --quick)")
     p.add_argument("--scenes", default=",".join(SCENES),
