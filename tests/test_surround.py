@@ -10,7 +10,7 @@ import pytest
 from forestcl import GROUND, Camera, Forest, Renderer, Scene, Terrain, exclusion_radius
 from forestcl.app.flags import SettingError
 from forestcl.app.recipe import Recipe
-from forestcl.geometry.mesh import decode_normals, smooth_normals
+from forestcl.geometry.mesh import decode_normals, joined, smooth_normals
 from forestcl.model.placement import poisson_disk
 from forestcl.model.surround import (CANOPY_ROUGHNESS, CANOPY_SHARE, TREE_REACH, _distance_past,
                                      _split)
@@ -50,11 +50,31 @@ def test_the_planted_forest_is_the_same_with_either_surround(pair):
     # The planted trees stand first, where they were; the ground is the last instance.
     assert (surrounded.prototype_ids[:wooded.n_trees] == np.arange(wooded.n_trees)).all()
     assert np.array_equal(surrounded.transforms[:wooded.n_trees], np.broadcast_to(np.eye(3, 4), (14, 3, 4)))
-    assert surrounded.prototypes[-1].triangles.tobytes() == planted.triangles[planted.object_ranges()[-2]:].tobytes()
+    ground = surrounded.prototypes[surrounded.prototype_ids[-1]]
+    assert ground.triangles.tobytes() == planted.triangles[planted.object_ranges()[-2]:].tobytes()
     # Cameras frame, and the soil map covers, the planted trees alone.
     assert Camera.framing(planted, view="ground") == Camera.framing(surrounded, view="ground")
     for a, b in zip(soil_map(planted), soil_map(surrounded)):
         assert a.tobytes() == b.tobytes()
+
+
+def test_a_unique_forests_prototypes_lie_end_to_end(pair):
+    """The canopy is laid in the room the planted mesh leaves after its arrays, and comes after
+    the ground: every prototype's arrays lie end to end in the planted mesh's memory, so the
+    arrays the kernels read are the mesh's own, not joined copies."""
+    _, wooded = pair
+    mesh = wooded.to_mesh()
+    assert mesh.prototype_ids[wooded.n_trees + len(wooded.surround.positions)] == len(mesh.prototypes) - 1
+    for name, dtype in (("triangles", np.float32), ("material_ids", np.int32),
+                        ("normals", np.uint32), ("uvs", np.float32)):
+        parts = [getattr(p, name) for p in mesh.prototypes]
+        whole = joined(parts, dtype)
+        assert whole.tobytes() == np.concatenate(parts).tobytes(), name
+        assert np.shares_memory(whole, getattr(mesh.planted, name)), name
+        # Out of order they are joined into a copy.
+        turned = joined(parts[::-1], dtype)
+        assert turned.tobytes() == np.concatenate(parts[::-1]).tobytes()
+        assert not np.shares_memory(turned, whole)
 
 
 def test_forest_stands_past_the_bounds_and_changes_only_the_land_there(pair, renderer):
@@ -126,7 +146,7 @@ def test_the_surround_is_the_same_bytes_every_time(renderer):
     assert ma.transforms.tobytes() == mb.transforms.tobytes()
     assert ma.prototype_ids.tobytes() == mb.prototype_ids.tobytes()
     for name in ("triangles", "normals", "material_ids"):        # the canopy, its crowns included
-        assert getattr(ma.prototypes[-2], name).tobytes() == getattr(mb.prototypes[-2], name).tobytes()
+        assert getattr(ma.prototypes[-1], name).tobytes() == getattr(mb.prototypes[-1], name).tobytes()
     other = Forest.generate(14, terrain=hills(), seed=5, iterations=0, surround="forest")
     assert not np.array_equal(other.surround.positions[:50], a.surround.positions[:50])
 
@@ -277,7 +297,7 @@ def test_the_canopy_rises_in_crowns_and_stays_off_rock_and_snow(pair):
     _, wooded = pair
     s = wooded.surround
     mesh = wooded.to_mesh()
-    canopy = mesh.prototypes[-2].triangles.astype(np.float64)
+    canopy = mesh.prototypes[-1].triangles.astype(np.float64)
     lo, hi = mesh.prototype_boxes()
     height = CANOPY_SHARE * float(np.mean((hi - lo)[:wooded.n_trees, 1]))
     full = s.canopy_lift == 1.0
@@ -286,12 +306,12 @@ def test_the_canopy_rises_in_crowns_and_stays_off_rock_and_snow(pair):
     assert np.percentile(rise, 10) < 0.85 and np.percentile(rise, 90) > 1.15
     # Every triangle round a corner gives it the same height and the same normal, leaning off
     # the smooth one.
-    normals = mesh.prototypes[-2].normals
+    normals = mesh.prototypes[-1].normals
     corner = {}
     for key, y, code in zip(map(bytes, canopy[:, :, [0, 2]].astype(np.float32).reshape(-1, 2)),
                             canopy[:, :, 1].ravel(), normals.ravel()):
         assert corner.setdefault(key, (y, code)) == (y, code)
-    smooth = smooth_normals(mesh.prototypes[-2].triangles)
+    smooth = smooth_normals(mesh.prototypes[-1].triangles)
     assert (normals != smooth).mean() > 0.9
     assert np.percentile(np.degrees(np.arccos(np.clip(np.sum(
         decode_normals(normals) * decode_normals(smooth), axis=-1), -1, 1))), 50) > 5.0

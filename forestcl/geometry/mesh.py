@@ -17,11 +17,12 @@ import numpy as np
 from ..params import Material
 
 SPHERE_BATCH_VERTICES = 1 << 18    # vertices per step of bounding_spheres, about
+PAGE = 4096                         # aligned_empty's alignment, and populated_empty's pages
 POPULATE_BYTES = 1 << 26            # arrays this big or more are mapped at once (populated_empty)
 ENCODE_BATCH = 1 << 14             # normals per step of encode_normals: its temporaries stay in L2
 
 
-def aligned_empty(shape, dtype, alignment: int = 4096) -> np.ndarray:
+def aligned_empty(shape, dtype, alignment: int = PAGE) -> np.ndarray:
     """np.empty on an `alignment`-byte boundary: an array a CPU OpenCL device can read in place
     as a buffer (its kernels load whole float8 rows, which need their alignment)."""
     nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
@@ -43,10 +44,66 @@ def populated_empty(shape, dtype) -> np.ndarray:
     return np.frombuffer(pages, dtype).reshape(shape)   # page-aligned; the array keeps the mapping
 
 
+def owner(a: np.ndarray) -> np.ndarray:
+    """The array whose memory `a` views (itself if none)."""
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def end_to_end(arrays) -> np.ndarray | None:
+    """The arrays as one view where each starts in memory where the one before it ends, all
+    in the memory of one contiguous array (the objects of one Mesh, sliced apart, or a mesh
+    and what was laid in the room `assemble` left after it); else None."""
+    arrays = [a for a in arrays if len(a)]
+    if not arrays:
+        return None
+    first, last = arrays[0], arrays[-1]
+    base = owner(first)
+    for a, b in zip(arrays, arrays[1:]):
+        if (b.dtype != a.dtype or b.shape[1:] != a.shape[1:] or owner(b) is not base
+                or not b.flags.c_contiguous or a.ctypes.data + a.nbytes != b.ctypes.data):
+            return None
+    if not (base.flags.c_contiguous and first.flags.c_contiguous):
+        return None
+    at = first.ctypes.data - base.ctypes.data
+    nbytes = last.ctypes.data + last.nbytes - first.ctypes.data
+    return base.reshape(-1).view(np.uint8)[at:at + nbytes].view(first.dtype).reshape(
+        (-1,) + first.shape[1:])
+
+
+def rows_after(a: np.ndarray, n: int) -> np.ndarray:
+    """The n rows that follow `a` in the memory of the array it views: the room `assemble`
+    left after a mesh's arrays, for what is to lie end to end with them."""
+    base = owner(a)
+    at = a.ctypes.data + a.nbytes - base.ctypes.data
+    nbytes = n * a.itemsize * int(np.prod(a.shape[1:]))
+    if not base.flags.c_contiguous or at + nbytes > base.nbytes:
+        raise ValueError(f"no room for {n} rows after the array")
+    return base.reshape(-1).view(np.uint8)[at:at + nbytes].view(a.dtype).reshape((n,) + a.shape[1:])
+
+
+def filled_empty(shape, dtype) -> np.ndarray:
+    """aligned_empty for an array about to be filled a piece at a time from sources that are
+    let go as it goes (a scene's BLASes copied into one array): its pages are taken as they
+    are first written (a plain mapping, in small pages), so that the array and its sources
+    are never both in memory whole. Writing it costs about what populated_empty's does."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    if nbytes < POPULATE_BYTES:
+        return aligned_empty(shape, dtype)
+    pages = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    return np.frombuffer(pages, dtype).reshape(shape)
+
+
 def joined(arrays, dtype) -> np.ndarray:
     """The arrays end to end (np.concatenate) in populated_empty memory: aligned, so that a CPU
-    device reads the result in place rather than copying it again, and mapped at once."""
+    device reads the result in place rather than copying it again, and mapped at once. Arrays
+    of `dtype` that already lie end to end in aligned memory (end_to_end) are that memory,
+    not a copy: the result may be a view of them."""
     arrays = [np.asarray(a) for a in arrays]
+    whole = end_to_end(arrays) if all(a.dtype == dtype for a in arrays) else None
+    if whole is not None and whole.ctypes.data % PAGE == 0:
+        return whole
     out = populated_empty((sum(len(a) for a in arrays),) + arrays[0].shape[1:], dtype)
     return np.concatenate(arrays, out=out, casting="same_kind") if len(out) else out
 
@@ -417,12 +474,14 @@ class Part:
 
 
 def assemble(parts: list, materials, names=(), n_objects: int | None = None,
-             bottom_up_objects=()) -> Mesh:
+             bottom_up_objects=(), room: int = 0) -> Mesh:
     """Mesh from Parts or (triangles, material id or ids, object id per triangle[, normals[,
     uvs]]) tuples (Part.of), sorted by object (stably, so an object keeps the order of its
     triangles, part after part); normals are uint32 (T, 3) codes (encode_normals), uvs float32
     (T, 3, 2). The mesh has uvs if some part has (zeros for the others' triangles), else None.
-    `n_objects` counts objects with no triangles too (default: up to the largest id)."""
+    `n_objects` counts objects with no triangles too (default: up to the largest id). Each
+    array has `room` rows more after the mesh's, untouched (rows_after), for triangles that
+    are to follow the mesh's in memory."""
     parts = [p if isinstance(p, Part) else Part.of(*p) for p in parts]
     if n_objects is None:
         n_objects = max((int(p.objects[-1]) + 1 for p in parts if p.objects.size), default=0)
@@ -430,12 +489,13 @@ def assemble(parts: list, materials, names=(), n_objects: int | None = None,
                        for p in parts], np.int64).reshape(-1, n_objects)   # no parts: no triangles
     ranges = np.concatenate([[0], np.cumsum(counts.sum(axis=0))])
     into = ranges[:-1] + np.cumsum(counts, axis=0) - counts     # (part, object): where its run goes
-    tris = populated_empty((ranges[-1], 3, 3), np.float32)
+    n = ranges[-1]
+    tris = populated_empty((n + room, 3, 3), np.float32)[:n]
     # The arrays the render kernel reads as they are, aligned so a CPU device can.
-    mat = populated_empty(ranges[-1], np.int32)
-    normals = populated_empty((ranges[-1], 3), np.uint32)
-    obj = populated_empty(ranges[-1], np.int32)
-    uvs = populated_empty((ranges[-1], 3, 2), np.float32) if any(p.uvs for p in parts) else None
+    mat = populated_empty(n + room, np.int32)[:n]
+    normals = populated_empty((n + room, 3), np.uint32)[:n]
+    obj = populated_empty(n + room, np.int32)[:n]
+    uvs = populated_empty((n + room, 3, 2), np.float32)[:n] if any(p.uvs for p in parts) else None
     # Each batch goes straight to its place, object run by object run: the mesh is written
     # once, and a stand's bark or leaves are never in memory whole besides.
     def place(part, count, at):

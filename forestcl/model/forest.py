@@ -478,7 +478,7 @@ class Forest:
             frame = self.posed(wind, time, moments)
             return frame.mesh() if isinstance(frame, Posed) else frame
         time = check_time(time)
-        planted = self._planted_mesh()
+        planted = self._planted_mesh(self._canopy_room())
         return planted if self.surround is None else self._surrounded(planted)
 
     def posed(self, wind: Wind, time: float = 0.0, moments: int = MOMENTS):
@@ -510,7 +510,7 @@ class Forest:
         ground round it, how far its prototype's swings may answer the wind there
         (wind.ground_holds) and the rig of the prototypes' held moments (None on flat
         ground)."""
-        planted = self._planted_mesh()
+        planted = self._planted_mesh(self._canopy_room())
         still = planted if self.surround is None else self._surrounded(planted)
         if isinstance(still, meshing.Mesh):
             return (still, still, *self._rig(still), None, None)
@@ -712,12 +712,17 @@ class Forest:
                                  for sp in self.mix.species)
         names = planted.material_names + tuple(f"{sp.name}_canopy" for sp in self.mix.species)
         canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]), crown)
-        parts = [(canopy, (len(materials) + s.canopy_species).astype(np.int32),
-                  np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
-                  np.ascontiguousarray(canopy[..., ::2]))]
+        canopy = ((canopy, (len(materials) + s.canopy_species).astype(np.int32),
+                   np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
+                   np.ascontiguousarray(canopy[..., ::2])))
         materials += canopy_materials
-        prototypes = (*trees, *plants, meshing.assemble(parts, materials, names), ground)
-        ids += [[len(prototypes) - 2], plant_ids, [len(prototypes) - 1]]
+        # The canopy is the last prototype, after the ground: a unique forest's canopy is laid
+        # in the room left after the planted mesh, so that every prototype's triangles, normals
+        # and uvs lie end to end and the kernels read them in place, not joined into copies
+        # (3 GB of 30 M triangles). The instances keep their order: the canopy's before the
+        # plants' and the ground's.
+        prototypes = (*trees, *plants, ground, _canopy_mesh(planted, canopy, materials, names))
+        ids += [[len(prototypes) - 1], plant_ids, [len(prototypes) - 2]]
         transforms += [np.eye(3, 4)[None], plant_transforms, np.eye(3, 4)[None]]
         return InstancedMesh(prototypes, np.concatenate(ids).astype(np.int64),
                              np.concatenate(transforms).astype(np.float32), materials, names,
@@ -734,23 +739,29 @@ class Forest:
                              normals=mesh.normals[a:b], uvs=None if mesh.uvs is None else mesh.uvs[a:b])
                 for k, (a, b) in enumerate(zip(ranges[:-1], ranges[1:]))]
 
-    def _planted_mesh(self):
+    def _canopy_room(self) -> int:
+        """The surround's canopy triangles (0 without one): the room the planted mesh leaves
+        for them (_canopy_mesh)."""
+        return 0 if self.surround is None else len(self.surround.canopy)
+
+    def _planted_mesh(self, room: int = 0):
         """The forest within its bounds, its ground cover and its ground (to_mesh's without
-        the surround)."""
+        the surround); a single mesh (unique trees without cover) with `room` triangles more
+        after its arrays (meshing.assemble)."""
         # The ground is made on a second core while the trees' parts are laid out and the
         # cover is planted.
         with ThreadPoolExecutor(1) as pool:
             made = pool.submit(self._ground)
-            return self._planted_around(self._tree_parts(), made.result)
+            return self._planted_around(self._tree_parts(), made.result, room)
 
-    def _planted_around(self, tree_parts: list, ground):
+    def _planted_around(self, tree_parts: list, ground, room: int = 0):
         """_planted_mesh's from the trees' parts and `ground()`, the ground's arrays."""
         if not self.instanced and self.cover is None:
             triangles, ground_ids, ground_normals, ground_uvs = ground()
             parts = tree_parts + [(triangles, ground_ids, np.full(len(triangles), self.n_trees),
                                    ground_normals, ground_uvs)]
             return meshing.assemble(parts, self.materials(), self.material_names(),
-                                    bottom_up_objects=(self.n_trees,))   # cells in Z order
+                                    bottom_up_objects=(self.n_trees,), room=room)   # cells in Z order
         # Instanced trees, or unique trees each a prototype of its own beside the cover's.
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         every = meshing.assemble(tree_parts, self.materials(), self.material_names(),
@@ -830,3 +841,17 @@ class Forest:
         held += [f"steps={self.steps}", f"branches={self.n_branches}", f"bounds={self.bounds}",
                  f"seed={self.seed}"]
         return f"Forest({', '.join(held)})"
+
+
+def _canopy_mesh(planted, canopy: tuple, materials, names) -> meshing.Mesh:
+    """The canopy's Mesh from its (triangles, material ids, object ids, normals, uvs): in the
+    room a single planted mesh left after its arrays (assemble's `room`), else of its own."""
+    if not isinstance(planted, meshing.Mesh) or planted.uvs is None:
+        return meshing.assemble([canopy], materials, names)
+    fields = ("triangles", "material_ids", "object_ids", "normals", "uvs")
+    arrays = [meshing.rows_after(getattr(planted, f), len(canopy[0])) for f in fields]
+    for into, values in zip(arrays, canopy):
+        into[:] = values
+    spheres = meshing.bounding_spheres(arrays[0], np.array([0, len(arrays[0])]))
+    return meshing.Mesh(arrays[0], arrays[1], arrays[2], spheres, tuple(materials), tuple(names),
+                        normals=arrays[3], uvs=arrays[4])

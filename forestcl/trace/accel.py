@@ -26,7 +26,7 @@ from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_P
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
-from ..geometry.mesh import Mesh, aligned_empty, joined, populated_empty
+from ..geometry.mesh import Mesh, aligned_empty, filled_empty, joined
 
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
@@ -433,8 +433,9 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
     store = aligned_empty((n_blas + most_leaves, NODE_ROWS, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
+    # Filled as the BLASes are let go, not mapped whole while they are all still held.
     blocks = (blases[0].blocks if lone else
-              populated_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
+              filled_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for g, (n0, b0) in enumerate(zip(node_first, block_first)):
         b = blases.pop(0)
