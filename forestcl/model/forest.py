@@ -459,8 +459,9 @@ class Forest:
 
         With a surround of forest, an InstancedMesh: the planted trees (unique ones each a
         prototype where it stands), the trees round them, the canopy, the cover's plants and
-        the ground last; it holds the forest without the surround as `planted`, what cameras
-        frame and the soil map covers.
+        the ground last (of the prototypes, the canopy's is the last, after the ground's); it
+        holds the forest without the surround as `planted`, what cameras frame and the soil
+        map covers.
 
         With `wind` (a Wind), the forest posed in it at `time` seconds (model/wind.py). Unique
         trees on bare ground: the same triangles in the same order, moved. Otherwise an
@@ -719,8 +720,8 @@ class Forest:
         # The canopy is the last prototype, after the ground: a unique forest's canopy is laid
         # in the room left after the planted mesh, so that every prototype's triangles, normals
         # and uvs lie end to end and the kernels read them in place, not joined into copies
-        # (3 GB of 30 M triangles). The instances keep their order: the canopy's before the
-        # plants' and the ground's.
+        # (1.2 GB of 1,000 unique trees' 30 M triangles). The instances keep their order: the
+        # canopy's before the plants' and the ground's.
         prototypes = (*trees, *plants, ground, _canopy_mesh(planted, canopy, materials, names))
         ids += [[len(prototypes) - 1], plant_ids, [len(prototypes) - 2]]
         transforms += [np.eye(3, 4)[None], plant_transforms, np.eye(3, 4)[None]]

@@ -26,7 +26,7 @@ from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_P
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, box_corners
-from ..geometry.mesh import Mesh, aligned_empty, filled_empty, joined
+from ..geometry.mesh import Mesh, aligned_empty, end_to_end, filled_empty, joined
 
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
@@ -74,25 +74,6 @@ def mark_cutouts(blocks: np.ndarray, cutout: np.ndarray | None, in_place: bool) 
     return out
 
 
-def _owner(a: np.ndarray) -> np.ndarray:
-    """The array whose memory `a` views (itself if none)."""
-    while isinstance(a.base, np.ndarray):
-        a = a.base
-    return a
-
-
-def _followed_by(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-    """One view of a and then b where b starts in memory where a ends, in the memory of one
-    array (the objects of one Mesh, sliced apart); else None."""
-    owner = _owner(a)
-    if (a.dtype != b.dtype or a.shape[1:] != b.shape[1:] or owner is not _owner(b)
-            or not owner.flags.c_contiguous or a.ctypes.data + a.nbytes != b.ctypes.data):
-        return None
-    at = a.ctypes.data - owner.ctypes.data
-    return owner.reshape(-1).view(np.uint8)[at:at + a.nbytes + b.nbytes].view(a.dtype).reshape(
-        (-1,) + a.shape[1:])
-
-
 class Runs:
     """Arrays end to end, read as one array without being copied into one: what Layout holds
     for an InstancedMesh's prototypes' triangles (the scene's largest array; the BLASes read
@@ -106,7 +87,7 @@ class Runs:
             a = np.ascontiguousarray(a, dtype)
             if not len(a):
                 continue
-            both = _followed_by(self.runs[-1], a) if self.runs else None
+            both = end_to_end([self.runs[-1], a]) if self.runs else None
             if both is not None:
                 self.runs[-1] = both
             else:
