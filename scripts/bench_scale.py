@@ -13,6 +13,7 @@ Commands (each in a child process, wall clock and peak RSS from the OS, stage ti
           resolution 2048 (issue 27: at most 120 s and 6 GB, 60 s and 4 GB its goal)
   1k      1,000 trees from 32 prototypes on the 600 x 600 mountains, daylight
   1k-unique  the same 1,000 trees each unique (the baseline: every tree its own BLAS), once
+          (issue 27: at most 10 s and 2 GB, 8 s and 1.5 GB its goal)
 Second level: the reference forest (100 trees, seed 1, "ordinary", 300 steps; camera
 (0, 25, 110) -> (0, 8, 0), fov 50, 1280x720, one point light at (60, 120, 80)) rendered by
 Renderer(accel="flat") and Renderer(accel="bvh"), interleaved, median of --repeat renders each.
@@ -50,7 +51,7 @@ COMMANDS = {
                   "--terrain", "mountains", "--sky", "daylight"],
 }
 TARGETS = {"100k": (20.0, 2.0), "100k-land": (30.0, 2.5), "1m": (120.0, 6.0), "1k": (8.0, None),
-           "1k-unique": (20.0, 3.0)}   # s, GB
+           "1k-unique": (10.0, 2.0)}   # s, GB
 STAGES = ("growth", "mesh", "blas build", "tlas build", "kernel build", "render", "save")
 
 

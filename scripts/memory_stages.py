@@ -38,7 +38,7 @@ STAGES = ((forests.Forest, "grow", "growth"), (forests.Forest, "to_mesh", "mesh"
           (forests.Forest, "_tree_parts", "the trees' parts"), (meshing, "assemble", "assemble"),
           (recipes.Recipe, "make_scene", "scene"), (renders.Accel, "__init__", "accel"),
           (accels.BlasCache, "get", "BLAS build"), (renders, "two_level", "two_level"),
-          (renders.Renderer, "_render", "render"))
+          (renders.Renderer, "render", "render: the accel, then the kernels"))
 
 
 def resident() -> float:
