@@ -100,9 +100,11 @@ def main(argv=None) -> None:
                   str(args.height), "-o", str(Path(folder) / "out.png")])
     lines = ["| stage | before GB | peak GB | after GB | s |", "|---|---|---|---|---|"]
     for d, label, before, peak, after, seconds in rows:
-        lines.append(f"| {'. ' * (d - 1)}{label} | {before:.2f} | {peak:.2f} | {after:.2f} | {seconds:.2f} |")
+        lines.append(f"| {'. ' * (d - 1)}{label} | {before:.2f} | {peak:.2f} | {after:.2f} | "
+                     f"{seconds:.2f} |")
     print("\n".join(lines))
-    print(f"\npeak RSS of the process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6     # kB on Linux
+    print(f"\npeak RSS of the process: {peak:.2f} GB")
 
 
 if __name__ == "__main__":

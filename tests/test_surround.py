@@ -64,7 +64,8 @@ def test_a_unique_forests_prototypes_lie_end_to_end(pair):
     arrays the kernels read are the mesh's own, not joined copies."""
     _, wooded = pair
     mesh = wooded.to_mesh()
-    assert mesh.prototype_ids[wooded.n_trees + len(wooded.surround.positions)] == len(mesh.prototypes) - 1
+    canopy = wooded.n_trees + len(wooded.surround.positions)     # its instance, after the trees'
+    assert mesh.prototype_ids[canopy] == len(mesh.prototypes) - 1
     for name, dtype in (("triangles", np.float32), ("material_ids", np.int32),
                         ("normals", np.uint32), ("uvs", np.float32)):
         parts = [getattr(p, name) for p in mesh.prototypes]
@@ -146,7 +147,8 @@ def test_the_surround_is_the_same_bytes_every_time(renderer):
     assert ma.transforms.tobytes() == mb.transforms.tobytes()
     assert ma.prototype_ids.tobytes() == mb.prototype_ids.tobytes()
     for name in ("triangles", "normals", "material_ids"):        # the canopy, its crowns included
-        assert getattr(ma.prototypes[-1], name).tobytes() == getattr(mb.prototypes[-1], name).tobytes()
+        assert getattr(ma.prototypes[-1], name).tobytes() == \
+            getattr(mb.prototypes[-1], name).tobytes()
     other = Forest.generate(14, terrain=hills(), seed=5, iterations=0, surround="forest")
     assert not np.array_equal(other.surround.positions[:50], a.surround.positions[:50])
 

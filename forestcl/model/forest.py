@@ -713,9 +713,9 @@ class Forest:
                                  for sp in self.mix.species)
         names = planted.material_names + tuple(f"{sp.name}_canopy" for sp in self.mix.species)
         canopy = s.canopy_triangles(CANOPY_SHARE * float(size[1]), crown)
-        canopy = ((canopy, (len(materials) + s.canopy_species).astype(np.int32),
-                   np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
-                   np.ascontiguousarray(canopy[..., ::2])))
+        canopy = (canopy, (len(materials) + s.canopy_species).astype(np.int32),
+                  np.zeros(len(canopy), np.int32), canopy_normals(canopy, s.crown_key),
+                  np.ascontiguousarray(canopy[..., ::2]))
         materials += canopy_materials
         # The canopy is the last prototype, after the ground: a unique forest's canopy is laid
         # in the room left after the planted mesh, so that every prototype's triangles, normals
@@ -761,8 +761,8 @@ class Forest:
             triangles, ground_ids, ground_normals, ground_uvs = ground()
             parts = tree_parts + [(triangles, ground_ids, np.full(len(triangles), self.n_trees),
                                    ground_normals, ground_uvs)]
-            return meshing.assemble(parts, self.materials(), self.material_names(),
-                                    bottom_up_objects=(self.n_trees,), room=room)   # cells in Z order
+            return meshing.assemble(parts, self.materials(), self.material_names(), room=room,
+                                    bottom_up_objects=(self.n_trees,))   # cells in Z order
         # Instanced trees, or unique trees each a prototype of its own beside the cover's.
         n_protos = self.n_prototypes if self.instanced else self.n_trees
         every = meshing.assemble(tree_parts, self.materials(), self.material_names(),
