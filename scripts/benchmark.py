@@ -533,12 +533,18 @@ def device_compute_units() -> int:
 
 def compare(args, w: int, h: int) -> None:
     """--compare: this checkout, another one and Embree on the reference rays, one compute unit
-    and one thread each, CPU time, in alternating rounds."""
+    and one thread each, CPU time, in alternating rounds. Without embreex (the `bench` extra)
+    the rates are over the other checkout's."""
     other = Path(args.compare).resolve()
-    plan = [("embree", Config("reference", "embree", accel="-", work_group_size=None, build="-",
-                              clock="cpu")),
-            ("this checkout", Config("reference", "forestcl", clock="cpu")),
+    plan = [("this checkout", Config("reference", "forestcl", clock="cpu")),
             (str(other), Config("reference", "forestcl", tree=str(other), clock="cpu"))]
+    try:
+        import embreex  # noqa: F401
+        plan.insert(0, ("embree", Config("reference", "embree", accel="-", work_group_size=None,
+                                         build="-", clock="cpu")))
+    except ImportError:
+        print("  embreex is not installed (pip install '.[bench]'): no Embree row", file=sys.stderr)
+    base, over = ("embree", "Embree") if plan[0][0] == "embree" else (str(other), "that checkout")
     rates = {name: [] for name, _ in plan}
     ratios = {name: [] for name, _ in plan}
     with tempfile.TemporaryDirectory() as folder:
@@ -553,12 +559,12 @@ def compare(args, w: int, h: int) -> None:
                       f"{result['shadow_mrays_per_s']:.3f}, both {result['mrays_per_s']:.3f} "
                       f"Mrays/s", file=sys.stderr)
             for name in this_round:
-                ratios[name].append(this_round[name]["mrays_per_s"] / this_round["embree"]["mrays_per_s"])
+                ratios[name].append(this_round[name]["mrays_per_s"] / this_round[base]["mrays_per_s"])
     lines = [f"reference forest ({info['trees']} trees, {info['triangles']:,} triangles, {w}x{h}, "
              f"{info['primary_rays']:,} primary and {info['shadow_rays']:,} shadow rays), one "
              f"compute unit / one thread, CPU time, medians of {args.rounds} rounds x "
              f"{args.repeats} repeats", "",
-             "| engine | primary Mrays/s | shadow Mrays/s | both Mrays/s | / Embree (per round) |",
+             f"| engine | primary Mrays/s | shadow Mrays/s | both Mrays/s | / {over} (per round) |",
              "|---|---|---|---|---|"]
     for name, results in rates.items():
         med = {k: float(np.median([x[k] for x in results]))

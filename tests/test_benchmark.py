@@ -102,16 +102,20 @@ def test_shadow_rays_toward_a_point_light_stop_at_it():
 
 
 def test_compare_measures_the_rays_and_each_scenes_picture_for_both_checkouts():
-    """--compare against this very checkout: the rays' table has both checkouts and Embree, the
-    pictures' table a row per scene asked for, each with two times and their ratio."""
+    """--compare against this very checkout: the rays' table has both checkouts (and Embree
+    where embreex is installed), the pictures' table a row per scene asked for, each with two
+    times and their ratio."""
     checkout = str(SCRIPT.parent.parent)
     r = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--compare", checkout,
                         "--scenes", "reference,closeup"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [line.strip("|").split("|") for line in r.stdout.splitlines() if line.startswith("| ")]
     engines = [row[0].strip() for row in rows]
-    assert engines[:4] == ["engine", "embree", "this checkout", str(Path(checkout).resolve())]
-    pictures = {row[0].strip(): [cell.strip() for cell in row[1:]] for row in rows[5:]}
+    rays = ["engine", *(["embree"] if importlib.util.find_spec("embreex") else []),
+            "this checkout", str(Path(checkout).resolve())]
+    assert engines[:len(rays)] == rays
+    assert engines[len(rays)] == "scene"
+    pictures = {row[0].strip(): [cell.strip() for cell in row[1:]] for row in rows[len(rays) + 1:]}
     assert set(pictures) == {"reference", "closeup"}
     for ours, theirs, ratio in (p[:3] for p in pictures.values()):
         assert float(ours) > 0 and float(theirs) > 0
