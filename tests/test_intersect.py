@@ -5,6 +5,7 @@ import pyopencl as cl
 import pytest
 import trimesh
 
+from forestcl.trace import accel as accel_arrays
 from forestcl.trace.bvh import leaf_span
 from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NODE_CHILD_ROW, \
     NODE_ROWS, NODE_WIDTH
@@ -217,9 +218,11 @@ def test_queries_of_every_size_read_only_their_own_rays(renderer):
 
 @pytest.mark.parametrize("name", ["bvh-ploc", "bvh-sah"])
 @pytest.mark.parametrize("objects", [False, True])
-def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects):
+def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects, monkeypatch):
     # Clusters of 1 to LEAF_SIZE small triangles, far apart, so that leaves of every size
-    # occur; as objects, each cluster is a BLAS, copied into the scene's arrays.
+    # occur; as objects, each cluster is a BLAS (not merged into one), copied into the
+    # scene's arrays.
+    monkeypatch.setattr(accel_arrays, "MERGE_TRIANGLES", 0)
     sizes = list(range(1, LEAF_SIZE + 1)) * 2
     tris = np.array([np.array([c * 100.0 + 2.0 * k, 0.0, 0.0]) + [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
                      for c, n in enumerate(sizes) for k in range(n)], np.float32)
