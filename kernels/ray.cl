@@ -90,8 +90,8 @@ HOT bool any4(const int4 m)
  * x & -x as a float (OpenCL 1.2 has no ctz, and Oclgrind cannot link a compiler's builtin);
  * the next node's address waits on it. Intel's runtime, a clang that names no AVX target
  * (it picks the instructions when it compiles), is told by the host that it links clang's
- * target-free builtins (CLANG_BIT_BUILTINS): it makes the same two instructions of them,
- * rays 8% faster than the plain forms. */
+ * target-free builtins (CLANG_BIT_BUILTINS), of which it makes the same two instructions,
+ * where the plain forms cost several. */
 #if defined(__AVX__) && defined(__clang__)
 #define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
 #define LOWEST_BIT(x) __builtin_ctz(x)

@@ -198,9 +198,9 @@ def merge_objects(layout: Layout) -> Layout:
     made one object, where the runs hold MERGE_TRIANGLES or fewer triangles in all; as it is
     otherwise. Trees whose crowns reach into each other's boxes make a TLAS over their boxes
     slow: a ray in the overlap walks down every tree it is in, where one BVH over their
-    triangles keeps them apart from its upper nodes on. The default forest renders 4 to 10%
-    faster so, a wood twice as dense 15 to 30%; from the ground, where the ground's own
-    bottom-up BLAS matters, no slower. Larger forests keep a BLAS per tree, which bounds the
+    triangles keeps them apart from its upper nodes on (the denser the wood, the more it
+    gains: docs/benchmarks.md). The ground keeps its own BLAS, which traces it better than
+    one shared with the trees. Larger forests keep a BLAS per tree, which bounds the
     builder's batches and lets the BLAS cache keep trees that did not change. The numbering
     is the scene's either way (prims scene-wide), so the hits are the same."""
     up = layout.bottom_up
@@ -362,8 +362,8 @@ def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
     if transforms is not None:
         # Each world axis spans the translation plus, for each object axis, the lesser and
         # the greater of its two ends' terms (Arvo's box transform, as refit.cl's
-        # instance_box): a fifth of the time of moving the eight corners. A slice at a time,
-        # so that the temporaries of a million boxes stay small.
+        # instance_box), far less work than moving the eight corners. A slice at a time, so
+        # that the temporaries of a million boxes stay small.
         for a in range(0, len(lo), BOX_SLICE):
             part = slice(a, a + BOX_SLICE)
             m = transforms[part].astype(np.float64)

@@ -791,7 +791,7 @@ class Renderer:
         start = time.perf_counter()
         held = self._scene_buffers.accel if self._scene_buffers is not None else None
         # Trees that share a BLAS (a still forest's, merge_objects) are not refit: swaying
-        # apart, their boxes grow to 1.06 to 1.44 times a build's cost. The frame is built.
+        # apart, their shared upper boxes grow past what a build would make. The frame is built.
         if self._scene_mesh is not mesh and held is not None and self.refit and not held.merged \
                 and held.refit(mesh):
             # A moved copy of the mesh (a frame in the wind): the accel is refit and the
