@@ -133,6 +133,34 @@ def test_a_scene_too_large_to_keep_is_built_without_a_lookup(ploc, forest_triang
     assert n_large == 0 and len(large._by_digest) == len(ranges) - 1
 
 
+def test_groups_of_sizes_not_kept_are_built_at_once_and_their_digests_kept(ploc, forest_triangles):
+    """Groups whose triangle counts no kept BLAS has are hashed while they build: the next
+    lookup of the same groups builds nothing, a changed group of a kept size is built again
+    alone, and what comes back is the bytes of a fresh build."""
+    from forestcl.trace.accel import BlasCache, _digest
+    triangles, ranges = forest_triangles
+    bottom_up = np.zeros(len(ranges) - 1, bool)
+    cache = BlasCache()
+    first, n_first = cache.get(triangles, ranges, bottom_up, ploc)
+    assert n_first == len(ranges) - 1
+    assert set(cache._by_digest) == {_digest(triangles[a:b], b"ploc")
+                                     for a, b in zip(ranges[:-1], ranges[1:])}
+    again, n_again = cache.get(triangles, ranges, bottom_up, ploc)
+    assert n_again == 0 and all(a is b for a, b in zip(first, again))
+    moved = triangles.copy()
+    moved[ranges[1]:ranges[2]] += np.float32(0.5)
+    changed, n_changed = cache.get(moved, ranges, bottom_up, ploc)
+    assert n_changed == 1 and changed[0] is first[0] and changed[1] is not first[1]
+    fresh = build_blases(moved[ranges[1]:ranges[2]], np.array([0, ranges[2] - ranges[1]]),
+                         builder=ploc)[0]
+    assert same_bytes(changed[1].nodes, fresh.nodes) and same_bytes(changed[1].blocks, fresh.blocks)
+    # Other sizes: nothing can be reused, so nothing is looked up, and the old ones go.
+    half = ranges // 2
+    _, n_half = cache.get(triangles[:half[-1]], half, bottom_up, ploc)
+    assert n_half == len(half) - 1
+    assert cache.get(triangles, ranges, bottom_up, ploc)[1] == len(ranges) - 1
+
+
 def test_empty_groups_among_full_ones(ploc):
     rng = np.random.default_rng(1)
     triangles = rng.normal(size=(40, 3, 3)).astype(np.float32)

@@ -44,6 +44,18 @@ def populated_empty(shape, dtype) -> np.ndarray:
     return np.frombuffer(pages, dtype).reshape(shape)   # page-aligned; the array keeps the mapping
 
 
+def mapped_zeros(shape, dtype) -> np.ndarray:
+    """Zeros on a page boundary that cost nothing until written: fresh anonymous pages, which a
+    CPU device reads in place (Renderer.upload) where np.zeros, off the boundary, is copied
+    whole. For arrays a scene must hand the kernels but they rarely or never read (a triangle
+    soup's uvs and materials)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    if nbytes == 0:
+        return np.zeros(shape, dtype)
+    pages = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    return np.frombuffer(pages, dtype).reshape(shape)
+
+
 def owner(a: np.ndarray) -> np.ndarray:
     """The array whose memory `a` views (itself if none)."""
     while isinstance(a.base, np.ndarray):

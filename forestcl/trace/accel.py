@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_P
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
 from ..geometry.instances import InstancedMesh, apply, inverse_affines
-from ..geometry.mesh import Mesh, aligned_empty, end_to_end, filled_empty, joined
+from ..geometry.mesh import Mesh, aligned_empty, end_to_end, filled_empty, joined, mapped_zeros
 
 BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLAS has more
 # Bounding spheres grow by this fraction so rounding in the sphere test never culls a hit.
@@ -167,7 +168,7 @@ class Layout:
                 or (np.diff(ranges) < 0).any():
             raise ValueError(f"object_ranges must ascend from 0 to the {len(geometry)} triangles, "
                              f"got {ranges.tolist()}")
-        return cls(geometry, np.zeros(len(geometry), np.int32), ranges.astype(np.int64),
+        return cls(geometry, mapped_zeros(len(geometry), np.int32), ranges.astype(np.int64),
                    np.arange(len(ranges) - 1), None, np.zeros(len(ranges) - 1, bool))
 
     @property
@@ -300,9 +301,11 @@ class BlasCache:
     def __init__(self, max_bytes: int = BLAS_CACHE_BYTES):
         self.max_bytes = max_bytes
         self._by_digest: dict[bytes, Blas] = {}
+        self._kinds: set = set()    # (triangles, how built) of the BLASes kept
 
     def clear(self) -> None:
         self._by_digest = {}
+        self._kinds = set()
 
     def get(self, triangles: np.ndarray, ranges: np.ndarray, bottom_up: np.ndarray,
             builder=SahBuilder) -> tuple[list[Blas], int]:
@@ -314,8 +317,22 @@ class BlasCache:
         # its triangles are not hashed (a second of a landscape's 30 M triangles).
         if not self._by_digest and len(triangles) * BLOCK_BYTES > self.max_bytes * BLOCK_WIDTH:
             return build_blases(triangles, ranges, bottom_up, builder), len(ranges) - 1
-        digests = [_digest(triangles[a:b], b"bottom-up" if up else builder.name.encode())
-                   for a, b, up in zip(ranges[:-1], ranges[1:], bottom_up)]
+        hows = [b"bottom-up" if up else builder.name.encode() for up in bottom_up]
+        kinds = {(int(n), how) for n, how in zip(np.diff(ranges), hows)}
+
+        def digests_of_groups():
+            return [_digest(triangles[a:b], how) for a, b, how in zip(ranges[:-1], ranges[1:], hows)]
+
+        # A kept BLAS can only be a group's if it was built the same way from as many triangles.
+        if not kinds & self._kinds:
+            # Nothing to reuse: the groups are hashed (hashlib lets go of the interpreter)
+            # while the device builds them, no copy of the triangles made.
+            with ThreadPoolExecutor(1) as hashing:
+                digests = hashing.submit(digests_of_groups)
+                blases = build_blases(triangles, ranges, bottom_up, builder)
+                digests = digests.result()
+            return self._keep(digests, dict(zip(digests, blases)), kinds), len(set(digests))
+        digests = digests_of_groups()
         missing = sorted({d: g for g, d in enumerate(digests) if d not in self._by_digest}.values())
         built = {}
         if len(missing) == len(digests):       # nothing to reuse: no copy of the triangles
@@ -326,10 +343,16 @@ class BlasCache:
             blases = build_blases(np.concatenate(parts), np.concatenate([[0], np.cumsum(sizes)]),
                                   bottom_up[missing], builder)
             built = {digests[g]: blas for g, blas in zip(missing, blases)}
+        return self._keep(digests, built, kinds), len(missing)
+
+    def _keep(self, digests: list[bytes], built: dict, kinds: set) -> list[Blas]:
+        """The scene's BLASes, one per digest, from the cache or `built`; they become the
+        cache where they fit."""
         keep = {d: self._by_digest.get(d) or built[d] for d in digests}
         size = sum(b.nodes.nbytes + b.blocks.nbytes for b in keep.values())
         self._by_digest = keep if size <= self.max_bytes else {}
-        return [keep[d] for d in digests], len(missing)
+        self._kinds = kinds if self._by_digest else set()
+        return [keep[d] for d in digests]
 
 
 def _instance_records(inverse: np.ndarray, entries: np.ndarray, ids: np.ndarray,
@@ -445,6 +468,9 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     # Filled as the BLASes are let go, not mapped whole while they are all still held.
     blocks = (blases[0].blocks if lone else
               filled_empty((int(block_counts.sum()), BLOCK_ROWS, BLOCK_WIDTH), np.float32))
+    # A BLAS's own blocks carry no outline marks (the builders write none, and marking a lone
+    # BLAS's blocks copies them), so a scene without leaf outlines has none to make or clear.
+    marks = layout.cutout is not None
     # Each BLAS is let go once both its nodes and its blocks are copied.
     for g, (n0, b0) in enumerate(zip(node_first, block_first)):
         b = blases.pop(0)
@@ -455,7 +481,8 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
             copied[:] = b.blocks
             prims = copied[:, BLOCK_PRIM_ROW].view(np.int32)
             np.add(prims, np.int32(layout.ranges[g]), out=prims, where=prims >= 0)
-            mark_cutouts(copied, layout.cutout, in_place=True)
+            if marks:
+                mark_cutouts(copied, layout.cutout, in_place=True)
         own = nodes[n0:n0 + len(b.nodes)]
         own[:] = b.nodes
         # A leaf's link moves by its BLAS's first block.
@@ -468,7 +495,7 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
            where=kids >= 0)
     if not len(blocks):     # OpenCL has no empty buffers
         blocks = mark_cutouts(np.zeros((1, BLOCK_ROWS, BLOCK_WIDTH), np.float32), layout.cutout, True)
-    elif lone:              # a lone BLAS's prims are already the scene's; the cache may keep it
+    elif lone and marks:    # a lone BLAS's prims are already the scene's; the cache may keep it
         blocks = mark_cutouts(blocks, layout.cutout, in_place=False)
 
     # TLAS items start as whole instances (those of empty prototypes are left out), then open.

@@ -19,7 +19,7 @@ from .build import PlocBuilder
 from .bvh import SahBuilder
 from ..geometry.instances import InstancedMesh
 from ..geometry.leaves import outline_image
-from ..geometry.mesh import Mesh, flat_normals, joined
+from ..geometry.mesh import Mesh, flat_normals, joined, mapped_zeros
 from ..geometry.skin import Posed
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, LIGHT, MATERIAL, NODE_ROWS, \
@@ -111,7 +111,7 @@ def _vertex_uvs(geometry) -> np.ndarray:
         return joined([p.vertex_uvs() for p in geometry.prototypes], np.float32)
     if isinstance(geometry, Mesh):
         return geometry.vertex_uvs()
-    return np.zeros((len(geometry), 3, 2), np.float32)
+    return mapped_zeros((len(geometry), 3, 2), np.float32)
 
 
 def _check_triangles(triangles) -> np.ndarray:
