@@ -186,6 +186,7 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
     Ray r = *world;
     for (;;) {
         if (node >= 0) {
+            WALK_COUNT(hit, nodes, 1);
             /* Any hit will do for a shadow ray, so it skips the ordering. */
             if (enter_children(a, &r, node, hit, s, !any_hit, &node))
                 continue;
@@ -195,6 +196,7 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
                 r = *world;
         } else if (instance < 0) {
             instance = ~node;
+            WALK_COUNT(hit, entries, 1);
             __global const Instance *m = a->instances + instance;
             const int4 info = m->info;
             id = INSTANCE_ID(info);
@@ -206,11 +208,15 @@ HOT void walk(const Accel *a, const Ray *world, Hit *hit, const bool any_hit, co
             node = INSTANCE_ENTRY(info);
             continue;
         } else if (any_hit) {
+            WALK_COUNT(hit, leaves, 1);
+            WALK_COUNT(hit, blocks, LEAF_BLOCK_COUNT(~node));
             if (any_in_leaf(a, &r, ~node, hit)) {
                 hit->prim = 0;
                 return;
             }
         } else {
+            WALK_COUNT(hit, leaves, 1);
+            WALK_COUNT(hit, blocks, LEAF_BLOCK_COUNT(~node));
             closest_in_leaf(a, &r, ~node, hit, instance, id);
         }
         if (!pop(s, hit, any_hit, &node))

@@ -37,4 +37,29 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
     occluded[i] = hit.prim >= 0;
 }
 
+#ifdef COUNT_WALK
+/* The walk of each ray, closest hit or (any_hit) occlusion before t_max: per ray its hit
+ * (t; the triangle as intersect_rays numbers it, or 0 for an occluded ray, -1 for none) and
+ * counts: nodes tested, leaves entered, their triangle blocks, instances entered. */
+KERNEL void walk_counts(ACCEL_PARAMS, __global const float *origins,
+                        __global const float *directions, __global const float *t_max,
+                        const int any_hit, const int first, const int end, __global float *t_hit,
+                        __global int *prim_hit, __global int4 *counts)
+{
+    const int i = first + (int)get_global_id(0);
+    if (i >= end)
+        return;
+    const Accel a = ACCEL_INIT;
+    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
+    Hit hit = no_hit(t_max[i]);
+    if (any_hit)
+        traverse(&a, &ray, &hit, true);
+    else
+        traverse(&a, &ray, &hit, false);
+    t_hit[i] = hit.t;
+    prim_hit[i] = hit.prim;
+    counts[i] = (int4)(hit.nodes, hit.leaves, hit.blocks, hit.entries);
+}
+#endif
+
 #endif  /* FORESTCL_QUERY_CL */

@@ -34,6 +34,11 @@ typedef struct {
 typedef struct {
     float t;
     int prim, block, lane, instance, id;
+#ifdef COUNT_WALK
+    /* What the walk did (query.cl's walk_counts; the host's Accel.walk_counts): nodes whose
+     * boxes it tested, leaves it entered and their blocks, instances it entered. */
+    int nodes, leaves, blocks, entries;
+#endif
 } Hit;
 
 typedef struct Instance Instance;    /* an instance record (instance.cl) */
@@ -202,8 +207,19 @@ Ray make_ray(const float3 org, const float3 dir)
 
 inline Hit no_hit(const float t_max)
 {
+#ifdef COUNT_WALK
+    Hit h = { t_max, -1, -1, -1, 0, 0, 0, 0, 0, 0 };
+#else
     Hit h = { t_max, -1, -1, -1, 0, 0 };
+#endif
     return h;
 }
+
+/* Adds to one of a Hit's walk counts, in a program built to count them (COUNT_WALK). */
+#ifdef COUNT_WALK
+#define WALK_COUNT(hit, what, n) ((hit)->what += (n))
+#else
+#define WALK_COUNT(hit, what, n) ((void)0)
+#endif
 
 #endif  /* FORESTCL_RAY_CL */

@@ -339,3 +339,20 @@ def test_prototypes_sliced_from_one_mesh_are_read_where_they_lie(renderers, monk
     for m in meshes.values():
         image = Renderer().render(Scene(m, camera=camera, width=160, height=90))
         np.testing.assert_array_equal(reference, image)
+
+
+def test_walk_counts_count_the_instances_entered(renderers):
+    """Rays through a row of instanced boxes enter instances: none where a ray passes every
+    instance's world box, at least one where it hits, and the hits are the queries'."""
+    transforms = np.tile(np.eye(3, 4, dtype=np.float32), (5, 1, 1))
+    transforms[:, 0, 3] = np.arange(5) * 10.0
+    mesh = InstancedMesh([box_prototype()], np.zeros(5, np.int32), transforms, MATERIALS)
+    origins = np.array([[20, 1, 50], [20, 100, 50], [-10, 1, 0]], np.float32)
+    directions = np.array([[0, 0, -1], [0, 0, -1], [1, 0, 0]], np.float32)
+    prepared = renderers["bvh"].prepare(mesh)
+    counts = prepared.walk_counts(origins, directions)
+    t, _ = prepared.intersect(origins, directions)
+    np.testing.assert_array_equal(counts["t"], t)
+    assert counts["hit"].tolist() == [True, False, True]
+    assert counts["instances"][0] >= 1 and counts["instances"][2] >= 1
+    assert counts["instances"][1] == 0 and counts["leaves"][1] == 0

@@ -256,3 +256,36 @@ def test_leaves_hold_as_many_blocks_as_they_fill(renderers, name, objects, monke
         assert n == -(-len(held) // 4)        # as many blocks as the triangles fill
         seen += held.tolist()
     assert sorted(seen) == list(range(len(tris)))
+
+
+def test_walk_counts_take_the_same_walk_and_count_it():
+    """The counting build finds the same hits as the queries; a ray that misses the root's
+    boxes tests one node and enters no leaf; a hit enters at least the leaf that holds it; an
+    occlusion walk, which stops at its first hit, enters no more leaves than the nearest-hit walk
+    of the same ray where one leaf holds everything; instances: a soup enters its one."""
+    rng = np.random.default_rng(7)
+    centres = rng.uniform(-5, 5, size=(300, 1, 3))
+    tris = (centres + rng.normal(scale=0.8, size=(300, 3, 3))).astype(np.float32)
+    origins = rng.uniform(-8, 8, size=(600, 3)).astype(np.float32)
+    directions = rng.normal(size=(600, 3)).astype(np.float32)
+    origins[:10], directions[:10] = (0, 100, 0), (0, 1, 0)     # away from everything
+    accel = Renderer().prepare(tris)
+    counts = accel.walk_counts(origins, directions)
+    t, prim = accel.intersect(origins, directions)
+    np.testing.assert_array_equal(counts["t"], t)
+    np.testing.assert_array_equal(counts["hit"], prim >= 0)
+    assert (counts["nodes"][:10] == 1).all() and (counts["leaves"][:10] == 0).all()
+    hit = counts["hit"]
+    assert hit.mean() > 0.15 and (counts["leaves"][hit] >= 1).all()
+    assert (counts["blocks"] >= counts["leaves"]).all()
+    assert (counts["blocks"] <= 8 * counts["leaves"]).all()      # LEAF_BLOCKS a leaf at most
+    assert (counts["instances"] == 1).all()
+    occluded = accel.walk_counts(origins, directions, t_max=np.inf, any_hit=True)
+    np.testing.assert_array_equal(occluded["hit"], accel.occluded(origins, directions, np.inf))
+
+    one_leaf = Renderer().prepare(tris[:8])
+    near, first = (one_leaf.walk_counts(origins, directions, any_hit=a) for a in (False, True))
+    assert (first["leaves"] <= near["leaves"]).all() and near["leaves"].max() == 1
+    with pytest.raises(ValueError, match="t_max"):
+        accel.walk_counts(origins[:1], directions[:1], t_max=np.nan)
+

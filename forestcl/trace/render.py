@@ -580,6 +580,35 @@ class Accel:
         return hit.astype(bool)
 
 
+    def walk_counts(self, origins, directions, t_max=np.inf, any_hit: bool = False) -> dict:
+        """What the kernels' walk does for each ray, from a build that counts it (the same
+        walk, the same hits): the nearest hit, or with `any_hit` the occlusion query before
+        t_max (a scalar or per ray). A dict of arrays (R,): "t" and "hit" (whether something
+        was hit), and the counts "nodes" (whose eight boxes were tested), "leaves" (entered),
+        "blocks" (of four triangles, in the leaves entered) and "instances" (entered; a scene
+        traced as one tree enters its one instance once). Deterministic: a measure of the
+        traversal's work that does not depend on the machine's load."""
+        origins, directions = _check_rays(origins, directions)
+        r = self.renderer
+        kernel = r.walk_kernel
+        n = len(origins)
+        t_max = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float32), (n,)))
+        if np.isnan(t_max).any():
+            raise ValueError("t_max must not be NaN")
+        t, prim, counts = np.empty(n, np.float32), np.empty(n, np.int32), np.empty((n, 4), np.int32)
+        if n:
+            bufs = [r.output("walk t", t.nbytes), r.output("walk prim", prim.nbytes),
+                    r.output("walk counts", counts.nbytes)]
+            args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
+                    r.staged("t_max", t_max), np.int32(bool(any_hit))]
+            r.launch(kernel, n, lambda first, end: [*args, np.int32(first), np.int32(end), *bufs])
+            for host, buf in zip((t, prim, counts), bufs):
+                r.download(host, buf)
+        out = {"t": t, "hit": prim >= 0}
+        out.update(zip(("nodes", "leaves", "blocks", "instances"), counts.T.copy()))
+        return out
+
+
 class Renderer:
     """Ray traces Scenes on one OpenCL device (PoCL's CPU device by default).
 
@@ -652,6 +681,7 @@ class Renderer:
         self.blas_cache = BlasCache()
         self._builder = None
         self._refit_kernels = None
+        self._walk_kernel = None
 
     @property
     def builder(self):
@@ -674,6 +704,19 @@ class Renderer:
                         for k in kernels.values())
             self._refit_kernels = (kernels, min(limit, self.work_group_size))
         return self._refit_kernels
+
+    @property
+    def walk_kernel(self) -> cl.Kernel:
+        """The query kernels built to count what each ray's walk does (kernels/query.cl's
+        walk_counts, COUNT_WALK), made on first use: Accel.walk_counts."""
+        if self._walk_kernel is None:
+            if self.accel == "spheres":
+                raise ValueError("accel 'spheres' has no BVH walk to count")
+            source = "#define COUNT_WALK\n" + devices.program_source(("query.cl",), self.accel)
+            program, _ = devices.build_program(self.context, source)
+            with devices.device_errors(self.device, "the walk counter could not be created"):
+                self._walk_kernel = cl.Kernel(program, "walk_counts")
+        return self._walk_kernel
 
     @property
     def compute_units(self) -> int:
