@@ -399,16 +399,22 @@ def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
 def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndarray,
           lo: np.ndarray, hi: np.ndarray, budget: int):
     """Re-braiding (Benthin et al., HPG 2017): replace the TLAS items (instance, BLAS node)
-    whose world boxes are largest by the node's children, round by round, while there are at
-    most `budget` items. Crowns that interleave then meet the TLAS as branches that overlap
-    far less than whole trees do, and the TLAS can order and cull them. Returns the items
-    and how many levels below its BLAS's root the shallowest of them enters."""
+    whose world boxes are largest by the node's children, where those are all nodes, round by
+    round, while there are at most `budget` items. Crowns that interleave then meet the TLAS
+    as branches that overlap far less than whole trees do, and the TLAS can order and cull
+    them. Returns the items and how many levels below its BLAS's root the shallowest of them
+    enters."""
     level = np.zeros(len(code), np.int64)
     while True:
         inner = np.flatnonzero(code >= 0)
         if not len(inner):
             break
         present = np.isfinite(nodes[code[inner], 0])               # (k, NODE_WIDTH)
+        # A node opens only where its children are all nodes: a leaf kept under its parent
+        # is culled by its box in object space, tighter than the world box a TLAS item has,
+        # and costs no instance entry of its own.
+        opens = ((nodes[code[inner], NODE_CHILD_ROW].view(np.int32) >= 0) | ~present).all(axis=1)
+        inner, present = inner[opens], present[opens]
         extra = present.sum(axis=1) - 1
         area = half_area(lo[inner].astype(np.float64), hi[inner].astype(np.float64))
         by_area = np.argsort(-area, kind="stable")
