@@ -7,8 +7,8 @@ import trimesh
 
 from forestcl.trace import accel as accel_arrays
 from forestcl.trace.bvh import leaf_span
-from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_SIZE, NODE_CHILD_ROW, \
-    NODE_ROWS, NODE_WIDTH
+from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_BLOCKS, LEAF_SIZE, \
+    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
 from forestcl.trace.render import Renderer
 
 # Every way to trace: the two-level BVH from each builder, and the paper's spheres.
@@ -278,7 +278,7 @@ def test_walk_counts_take_the_same_walk_and_count_it():
     hit = counts["hit"]
     assert hit.mean() > 0.15 and (counts["leaves"][hit] >= 1).all()
     assert (counts["blocks"] >= counts["leaves"]).all()
-    assert (counts["blocks"] <= 8 * counts["leaves"]).all()      # LEAF_BLOCKS a leaf at most
+    assert (counts["blocks"] <= LEAF_BLOCKS * counts["leaves"]).all()
     assert (counts["instances"] == 1).all()
     occluded = accel.walk_counts(origins, directions, t_max=np.inf, any_hit=True)
     np.testing.assert_array_equal(occluded["hit"], accel.occluded(origins, directions, np.inf))
