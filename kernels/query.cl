@@ -6,16 +6,20 @@
 #include "ray.cl"
 #include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
 
+/* Each query kernel's start: its ray i (a work-item past `end` has none) and the accel. */
+#define QUERY_RAY                                                                     \
+    const int i = first + (int)get_global_id(0);                                      \
+    if (i >= end)                                                                     \
+        return;                                                                       \
+    const Accel a = ACCEL_INIT;                                                       \
+    const Ray ray = make_ray(load3(origins, i), load3(directions, i))
+
 KERNEL void intersect_rays(ACCEL_PARAMS, __global const float *origins,
                              __global const float *directions, const int first, const int end,
                              __global float *t_hit, __global int *prim_hit,
                              __global int *instance_hit)
 {
-    const int i = first + (int)get_global_id(0);
-    if (i >= end)
-        return;
-    const Accel a = ACCEL_INIT;
-    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
+    QUERY_RAY;
     Hit hit = no_hit(INFINITY);
     traverse(&a, &ray, &hit, false);
     t_hit[i] = hit.t;
@@ -27,11 +31,7 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
                             __global const float *directions, __global const float *t_max,
                             const int first, const int end, __global uchar *occluded)
 {
-    const int i = first + (int)get_global_id(0);
-    if (i >= end)
-        return;
-    const Accel a = ACCEL_INIT;
-    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
+    QUERY_RAY;
     Hit hit = no_hit(t_max[i]);
     traverse(&a, &ray, &hit, true);
     occluded[i] = hit.prim >= 0;
@@ -46,13 +46,9 @@ KERNEL void walk_counts(ACCEL_PARAMS, __global const float *origins,
                         const int any_hit, const int first, const int end, __global float *t_hit,
                         __global int *prim_hit, __global int4 *counts)
 {
-    const int i = first + (int)get_global_id(0);
-    if (i >= end)
-        return;
-    const Accel a = ACCEL_INIT;
-    const Ray ray = make_ray(load3(origins, i), load3(directions, i));
+    QUERY_RAY;
     Hit hit = no_hit(t_max[i]);
-    if (any_hit)
+    if (any_hit)    /* two calls, so that each inlined walk folds its flag away */
         traverse(&a, &ray, &hit, true);
     else
         traverse(&a, &ray, &hit, false);
