@@ -579,7 +579,6 @@ class Accel:
         r.download(hit, hit_buf)
         return hit.astype(bool)
 
-
     def walk_counts(self, origins, directions, t_max=np.inf, any_hit: bool = False) -> dict:
         """What the kernels' walk does for each ray, from a build that counts it (the same
         walk, the same hits): the nearest hit, or with `any_hit` the occlusion query before
