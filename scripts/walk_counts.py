@@ -18,7 +18,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(1, str(Path(__file__).resolve().parent))
 from benchmark import SCENES, bench_scene, camera_rays, scene_triangles, shadow_rays  # noqa: E402
