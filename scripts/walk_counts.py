@@ -18,7 +18,6 @@ import argparse
 import sys
 from pathlib import Path
 
-
 sys.path.insert(1, str(Path(__file__).resolve().parent))
 from benchmark import SCENES, bench_scene, camera_rays, scene_triangles, shadow_rays  # noqa: E402
 
@@ -46,7 +45,7 @@ def scene_counts(kind: str, trees: int, seed: int, width: int, height: int) -> l
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| scene | rays | structure | rays | hit | nodes | leaves | blocks | instances |",
+    lines = ["| scene | rays | structure | count | hit | nodes | leaves | blocks | instances |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['rays']} | {r['structure']} | {r['n']:,} | "

@@ -120,3 +120,25 @@ def test_compare_measures_the_rays_and_each_scenes_picture_for_both_checkouts():
     for ours, theirs, ratio in (p[:3] for p in pictures.values()):
         assert float(ours) > 0 and float(theirs) > 0
         assert float(ratio.split()[0]) == pytest.approx(float(ours) / float(theirs), rel=0.05)
+
+
+def test_walk_counts_script_tabulates_camera_and_shadow_rays_through_scene_and_soup():
+    """scripts/walk_counts.py: four rows a scene (camera and shadow rays, through the scene's
+    own structure and through its soup), the same rays through both, every count a mean that
+    a walk could give (a node at least, a block a leaf entered at least)."""
+    script = SCRIPT.parent / "walk_counts.py"
+    r = subprocess.run([sys.executable, str(script), "--scenes", "reference,landscape", "--trees", "4",
+                        "--width", "48", "--height", "27"], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in r.stdout.splitlines()
+            if line.startswith("| ") and not line.startswith("| scene")]
+    assert [row[:3] for row in rows] == [[scene, rays, structure] for scene in ("reference", "landscape")
+                                        for structure in ("scene", "soup")
+                                        for rays in ("camera", "shadow")]
+    counts = {tuple(row[:3]): [float(c.replace(",", "")) for c in row[3:]] for row in rows}
+    for (scene, rays, structure), (n, hit, nodes, leaves, blocks, instances) in counts.items():
+        assert n == counts[(scene, rays, "soup")][0] > 0
+        assert 0 < hit <= 1 and nodes >= 1 and blocks >= leaves > 0
+        assert instances >= 1 if rays == "camera" else instances >= 0
+    assert counts[("landscape", "camera", "scene")][5] > 1 == counts[("landscape", "camera", "soup")][5]
