@@ -29,13 +29,14 @@ from forestcl import Renderer
 from forestcl.app.recipe import Recipe, recipe_parser
 
 
-def renderer_with(kernels: Path | None) -> Renderer:
-    """A Renderer whose program is built from `kernels` (None: this checkout's)."""
+def renderer_with(kernels: Path | None, **options) -> Renderer:
+    """A Renderer (of `options`) whose program is built from `kernels` (None: this
+    checkout's)."""
     saved = os.environ.pop("FORESTCL_KERNEL_DIR", None)
     try:
         if kernels is not None:
             os.environ["FORESTCL_KERNEL_DIR"] = str(kernels)
-        return Renderer()
+        return Renderer(**options)
     finally:
         os.environ.pop("FORESTCL_KERNEL_DIR", None)
         if saved is not None:

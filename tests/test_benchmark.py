@@ -142,3 +142,24 @@ def test_walk_counts_script_tabulates_camera_and_shadow_rays_through_scene_and_s
         assert 0 < hit <= 1 and nodes >= 1 and blocks >= leaves > 0
         assert instances >= 1 if rays == "camera" else instances >= 0
     assert counts[("landscape", "camera", "scene")][5] > 1 == counts[("landscape", "camera", "soup")][5]
+
+
+def test_bench_kernels_puts_kernel_folders_side_by_side_in_one_process():
+    """scripts/bench_kernels.py with this checkout's own kernels under another name: a row
+    for each folder and scene, the other's times over this checkout's with their range and
+    wins, and the same pictures and hits; a folder that holds no kernels is refused."""
+    script = SCRIPT.parent / "bench_kernels.py"
+    kernels = SCRIPT.parent.parent / "kernels"
+    r = subprocess.run([sys.executable, str(script), "--kernels", f"again={kernels}", "--rounds", "2",
+                        "--scenes", "reference", "--trees", "4", "--width", "48", "--height", "27"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in r.stdout.splitlines()
+            if line.startswith("| reference")]
+    assert [row[1] for row in rows] == ["this checkout", "again"]
+    again = rows[1]
+    assert float(again[3].split()[0]) > 0 and again[4].endswith("of 2") and again[-1] == "yes"
+    assert float(again[5].split()[0]) > 0 and float(again[6].split()[0]) > 0
+    bad = subprocess.run([sys.executable, str(script), "--kernels", f"none={SCRIPT.parent}"],
+                         capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "NAME=DIR" in bad.stderr
