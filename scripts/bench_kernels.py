@@ -4,13 +4,14 @@ kernels and by others', round after round in turn, for changes too small for fre
 
     python scripts/bench_kernels.py --kernels NAME=DIR [--kernels ...] [--rounds 9]
                                     [--scenes reference,closeup,landscape,ground] [--trees 100]
+                                    [--size 1280x720]
 
 `benchmark.py --compare` runs each checkout in child processes of its own; on a shared host the
 spread between processes (memory placement, the host's load from one minute to the next) can
 pass what a kernel change is worth. Here every Renderer lives in one process, each built from
 its own kernels folder (FORESTCL_KERNEL_DIR while it is made), and each round renders every
 scene once with each, the order reversed every other round. For each scene (scripts/benchmark.py's,
-equal work: flat shading, one light, no sky rays, 1280x720 unless --width/--height): the whole
+equal work: flat shading, one light, no sky rays, 1280x720 unless --size): the whole
 picture on every compute unit and the soup's camera and shadow rays on one, medians, each
 folder's ratio to this checkout's, the range of the per-round ratios and in how many rounds
 the folder was faster, and whether its pictures and hits are this checkout's.
@@ -28,7 +29,8 @@ import numpy as np
 
 sys.path.insert(1, str(Path(__file__).resolve().parent))
 from bench_sky import renderer_with  # noqa: E402
-from benchmark import SCENES, bench_scene, camera_rays, scene_triangles, shadow_rays  # noqa: E402
+from benchmark import bench_scene, camera_rays, scene_options, scene_settings, scene_triangles, \
+    shadow_rays  # noqa: E402
 
 THIS = "this checkout"
 
@@ -86,11 +88,7 @@ def main(argv=None) -> None:
     ap.add_argument("--kernels", action="append", default=[], metavar="NAME=DIR",
                     help="another kernels folder, named in the table")
     ap.add_argument("--rounds", type=int, default=9)
-    ap.add_argument("--scenes", default=",".join(SCENES))
-    ap.add_argument("--trees", type=int, default=100)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--width", type=int, default=1280)
-    ap.add_argument("--height", type=int, default=720)
+    scene_options(ap)
     args = ap.parse_args(argv)
     names = {THIS: None}
     for named in args.kernels:
@@ -105,7 +103,7 @@ def main(argv=None) -> None:
     print("| scene | kernels | picture | / this | faster in | rays, 1 unit | / this | faster in "
           "| same pictures and hits |")
     print("|---|---|---|---|---|---|---|---|---|")
-    settings = [args.trees, args.seed, args.width, args.height]
+    settings = scene_settings(args)
     for kind in args.scenes.split(","):
         print("\n".join(measure(names, kind, settings, args.rounds)), flush=True)
 

@@ -144,6 +144,21 @@ def bench_scene(kind: str, settings, outlines: bool = False):
                  sky_samples=0, shading="flat", exposure=0.0)
 
 
+def scene_options(p) -> None:
+    """The options by which the scripts that trace these scenes too (walk_counts.py,
+    bench_kernels.py) pick them, as this script's own."""
+    p.add_argument("--scenes", default=",".join(SCENES), help="of " + ", ".join(SCENES))
+    p.add_argument("--trees", type=int, default=100, help="trees in the reference forest")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--size", default="1280x720", help="image size, WxH")
+
+
+def scene_settings(args) -> list[int]:
+    """bench_scene's settings from scene_options' values."""
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    return [args.trees, args.seed, width, height]
+
+
 def scene_triangles(scene) -> np.ndarray:
     """The scene's triangles as one soup: what Embree and Mitsuba are given."""
     mesh = scene.mesh

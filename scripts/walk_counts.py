@@ -4,6 +4,7 @@ entered, their triangle blocks and instances entered, counted by the kernels the
 (Accel.walk_counts), so the figures do not move with the machine's load as timings do.
 
     python scripts/walk_counts.py [--scenes reference,closeup,landscape,ground] [--trees 100]
+                                  [--size 1280x720]
     FORESTCL_KERNEL_DIR=TRIAL/kernels python scripts/walk_counts.py     # a kernel trial's walk
 
 For each scene, its camera rays and its shadow rays (benchmark.py's: from every camera hit that
@@ -19,14 +20,15 @@ import sys
 from pathlib import Path
 
 sys.path.insert(1, str(Path(__file__).resolve().parent))
-from benchmark import SCENES, bench_scene, camera_rays, scene_triangles, shadow_rays  # noqa: E402
+from benchmark import bench_scene, camera_rays, scene_options, scene_settings, scene_triangles, \
+    shadow_rays  # noqa: E402
 
 COUNTS = ("nodes", "leaves", "blocks", "instances")
 
 
-def scene_counts(kind: str, trees: int, seed: int, width: int, height: int) -> list[dict]:
+def scene_counts(kind: str, settings: list[int]) -> list[dict]:
     from forestcl import Renderer
-    scene = bench_scene(kind, [trees, seed, width, height])
+    scene = bench_scene(kind, settings)
     soup = scene_triangles(scene)
     origins, directions = camera_rays(scene)
     renderer = Renderer()
@@ -55,15 +57,11 @@ def table(rows: list[dict]) -> str:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenes", default=",".join(SCENES))
-    p.add_argument("--trees", type=int, default=100)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--width", type=int, default=1280)
-    p.add_argument("--height", type=int, default=720)
+    scene_options(p)
     args = p.parse_args(argv)
     rows = []
     for kind in args.scenes.split(","):
-        rows += scene_counts(kind, args.trees, args.seed, args.width, args.height)
+        rows += scene_counts(kind, scene_settings(args))
     print(table(rows))
 
 

@@ -128,7 +128,7 @@ def test_walk_counts_script_tabulates_camera_and_shadow_rays_through_scene_and_s
     a walk could give (a node at least, a block a leaf entered at least)."""
     script = SCRIPT.parent / "walk_counts.py"
     r = subprocess.run([sys.executable, str(script), "--scenes", "reference,landscape", "--trees", "4",
-                        "--width", "48", "--height", "27"], capture_output=True, text=True,
+                        "--size", "48x27"], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in r.stdout.splitlines()
@@ -151,7 +151,7 @@ def test_bench_kernels_puts_kernel_folders_side_by_side_in_one_process():
     script = SCRIPT.parent / "bench_kernels.py"
     kernels = SCRIPT.parent.parent / "kernels"
     r = subprocess.run([sys.executable, str(script), "--kernels", f"again={kernels}", "--rounds", "2",
-                        "--scenes", "reference", "--trees", "4", "--width", "48", "--height", "27"],
+                        "--scenes", "reference", "--trees", "4", "--size", "48x27"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in r.stdout.splitlines()
