@@ -52,9 +52,10 @@ def measure(names: dict, kind: str, settings, rounds: int) -> list[str]:
     so, sd, st = shadow_rays(soup, origins, directions, t, prim, scene.lights[0])
     # The first picture and queries build and warm everything, outside the timings.
     images = {n: np.asarray(r.render(scene)) for n, r in pictures.items()}
+    occluded = rays[THIS].occluded(so, sd, st)
     same = {n: np.array_equal(images[n], images[THIS])
             and np.array_equal(rays[n].intersect(origins, directions)[1], prim)
-            and np.array_equal(rays[n].occluded(so, sd, st), rays[THIS].occluded(so, sd, st))
+            and np.array_equal(rays[n].occluded(so, sd, st), occluded)
             for n in names}
     times = {n: {"picture": [], "rays": []} for n in names}
     order = list(names)

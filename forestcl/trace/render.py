@@ -512,24 +512,38 @@ class Accel:
         return [*self.buffers, np.int32(self.root), np.int32(self.n_instances),
                 np.int32(self.moves)]
 
-    def _trace(self, origins, directions):
-        origins, directions = _check_rays(origins, directions)
+    def _query(self, kernel: cl.Kernel, origins, directions, inputs: list, outputs: dict,
+               read: int | None = None) -> None:
+        """Run a query kernel over checked rays: ACCEL_PARAMS, the origins and directions,
+        `inputs` (device buffers or scalars), first and end, then a buffer for each of
+        `outputs` (name: host array); the first `read` of them (all by default) come back
+        into their host arrays."""
         r = self.renderer
         n = len(origins)
-        t = np.empty(n, np.float32)
-        prim = np.empty(n, np.int32)
-        instance = np.empty(n, np.int32)
         if n == 0:
-            return t, prim, instance
-        t_buf, prim_buf = r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)
-        instance_buf = r.output("instance index", instance.nbytes)
-        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions)]
-        r.launch(r.kernels["intersect_rays"], n, lambda first, end: [
-            *args, np.int32(first), np.int32(end), t_buf, prim_buf, instance_buf])
-        # With one instance the kernel's instance numbers say nothing (intersect_instances).
-        for host, buf in ((t, t_buf), (prim, prim_buf), (instance, instance_buf))[
-                :2 if self.one_instance else 3]:
+            return
+        bufs = [r.output(name, host.nbytes) for name, host in outputs.items()]
+        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
+                *inputs]
+        r.launch(kernel, n, lambda first, end: [*args, np.int32(first), np.int32(end), *bufs])
+        for host, buf in list(zip(outputs.values(), bufs))[:read]:
             r.download(host, buf)
+
+    def _t_max(self, t_max, n: int) -> cl.Buffer:
+        """A query's t_max (a scalar or per ray) on the device, or ValueError for a NaN."""
+        t_max = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float32), (n,)))
+        if np.isnan(t_max).any():
+            raise ValueError("t_max must not be NaN")
+        return self.renderer.staged("t_max", t_max)
+
+    def _trace(self, origins, directions):
+        origins, directions = _check_rays(origins, directions)
+        n = len(origins)
+        t, prim, instance = np.empty(n, np.float32), np.empty(n, np.int32), np.empty(n, np.int32)
+        # With one instance the kernel's instance numbers say nothing (intersect_instances).
+        self._query(self.renderer.kernels["intersect_rays"], origins, directions, [],
+                    {"t": t, "triangle index": prim, "instance index": instance},
+                    read=2 if self.one_instance else 3)
         return t, prim, instance
 
     def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
@@ -563,20 +577,10 @@ class Accel:
     def occluded(self, origins, directions, t_max) -> np.ndarray:
         """bool[R]: whether each ray hits something at 0 < t < t_max (a scalar or per ray)."""
         origins, directions = _check_rays(origins, directions)
-        r = self.renderer
-        n = len(origins)
-        t_max = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float32), (n,)))
-        if np.isnan(t_max).any():
-            raise ValueError("t_max must not be NaN")
-        hit = np.empty(n, np.uint8)
-        if n == 0:
-            return hit.astype(bool)
-        hit_buf = r.output("occluded", hit.nbytes)
-        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
-                r.staged("t_max", t_max)]
-        r.launch(r.kernels["occluded_rays"], n, lambda first, end: [*args, np.int32(first),
-                                                                  np.int32(end), hit_buf])
-        r.download(hit, hit_buf)
+        t_max = self._t_max(t_max, len(origins))
+        hit = np.empty(len(origins), np.uint8)
+        self._query(self.renderer.kernels["occluded_rays"], origins, directions, [t_max],
+                    {"occluded": hit})
         return hit.astype(bool)
 
     def walk_counts(self, origins, directions, t_max=np.inf, any_hit: bool = False) -> dict:
@@ -588,21 +592,12 @@ class Accel:
         traced as one tree enters its one instance once). Deterministic: a measure of the
         traversal's work that does not depend on the machine's load."""
         origins, directions = _check_rays(origins, directions)
-        r = self.renderer
-        kernel = r.walk_kernel
+        kernel = self.renderer.walk_kernel
         n = len(origins)
-        t_max = np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float32), (n,)))
-        if np.isnan(t_max).any():
-            raise ValueError("t_max must not be NaN")
+        t_max = self._t_max(t_max, n)
         t, prim, counts = np.empty(n, np.float32), np.empty(n, np.int32), np.empty((n, 4), np.int32)
-        if n:
-            bufs = [r.output("walk t", t.nbytes), r.output("walk prim", prim.nbytes),
-                    r.output("walk counts", counts.nbytes)]
-            args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
-                    r.staged("t_max", t_max), np.int32(bool(any_hit))]
-            r.launch(kernel, n, lambda first, end: [*args, np.int32(first), np.int32(end), *bufs])
-            for host, buf in zip((t, prim, counts), bufs):
-                r.download(host, buf)
+        self._query(kernel, origins, directions, [t_max, np.int32(bool(any_hit))],
+                    {"walk t": t, "walk prim": prim, "walk counts": counts})
         out = {"t": t, "hit": prim >= 0}
         out.update(zip(("nodes", "leaves", "blocks", "instances"), counts.T.copy()))
         return out
