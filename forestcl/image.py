@@ -1,6 +1,8 @@
-"""Images to files: PNG with text chunks (8-bit with Pillow, 16-bit by our own few lines, which
-Pillow cannot write in colour), linear OpenEXR (the exr extra), animated GIF and WebP, each
-written atomically through `files`; and `show`, a picture for a notebook to draw.
+"""Images to files: PNG with text chunks (8- or 16-bit, by our own few lines: Pillow cannot
+write 16-bit colour, and its adaptive row filters take two to three times as long as deflating
+the rows unfiltered, for files within a tenth of the size either way on rendered forests),
+linear OpenEXR (the exr extra), animated GIF and WebP, each written atomically through `files`;
+and `show`, a picture for a notebook to draw.
 
 Imports files and params; nothing from geometry/, model/, trace/ or app/.
 """
@@ -9,12 +11,13 @@ from __future__ import annotations
 
 import importlib.util
 import io
+import os
 import struct
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from PIL import Image
-from PIL.PngImagePlugin import PngInfo
 
 from .files import output_path, write_atomic, write_through
 from .params import check_int
@@ -22,6 +25,9 @@ from .params import check_int
 ANIMATION_FORMATS = {".gif": "GIF", ".webp": "WEBP"}
 EXR_DEPTHS = {16: "half", 32: "float"}   # bits a channel: OpenEXR's pixel types
 EXR_NEEDS = "OpenEXR (pip install 'forestcl[exr]')"
+# A PNG's rows are deflated in parts of this many bytes, on as many threads as there are
+# cores: the same parts, so the same bytes, on any machine.
+DEFLATE_PART = 1 << 20
 
 
 def _check_image(image, name: str = "image", dtypes=(np.uint8,)) -> np.ndarray:
@@ -50,17 +56,10 @@ def _write(path, encode) -> str:
 
 def save_png(image, path, text: dict[str, str] | None = None) -> str:
     """Write a uint8 or uint16 (height, width, 3) image as an 8- or 16-bit PNG, with `text` as
-    tEXt chunks (keyword: value); returns the path written."""
+    text chunks (keyword: value); returns the path written."""
     image = _check_image(image, dtypes=(np.uint8, np.uint16))
     path = output_path(path, (".png",))
-    if image.dtype == np.uint16:
-        return _write(path, lambda f: f.write(_png16(image, text or {})))
-    info = None
-    if text:
-        info = PngInfo()
-        for key, value in text.items():
-            info.add_text(key, value)
-    return _write(path, lambda f: Image.fromarray(image, "RGB").save(f, format="PNG", pnginfo=info))
+    return _write(path, lambda f: f.write(png_bytes(image, text)))
 
 
 def show(image) -> Image.Image:
@@ -88,19 +87,52 @@ def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
         loop=loop))
 
 
-def _png16(image: np.ndarray, text: dict[str, str]) -> bytes:
-    """A 16-bit RGB PNG: the signature, IHDR, tEXt chunks, one IDAT of filterless big-endian
-    rows, IEND."""
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+def png_bytes(image: np.ndarray, text: dict[str, str] | None = None) -> bytes:
+    """A uint8 or uint16 (height, width, 3) image as an 8- or 16-bit RGB PNG: the signature,
+    IHDR, a text chunk for each of `text` (tEXt, or iTXt for a value beyond Latin-1, as
+    Pillow writes them), one IDAT of unfiltered rows (big-endian at 16 bits), IEND."""
+    image = _check_image(image, dtypes=(np.uint8, np.uint16))
     height, width = image.shape[:2]
-    rows = np.zeros((height, 1 + 6 * width), np.uint8)     # filter type 0 before each row
-    rows[:, 1:] = image.astype(">u2").view(np.uint8).reshape(height, -1)
+    bits = 8 * image.itemsize
+    rows = np.zeros((height, 1 + 3 * width * image.itemsize), np.uint8)  # filter type 0 first
+    rows[:, 1:] = image.astype(f">u{image.itemsize}").view(np.uint8).reshape(height, -1)
     return (b"\x89PNG\r\n\x1a\n"
-            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 16, 2, 0, 0, 0))
-            + b"".join(chunk(b"tEXt", key.encode("latin-1") + b"\0" + value.encode("latin-1"))
-                       for key, value in text.items())
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6)) + chunk(b"IEND", b""))
+            + _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, bits, 2, 0, 0, 0))
+            + b"".join(_text_chunk(key, value) for key, value in (text or {}).items())
+            + _chunk(b"IDAT", _deflate(rows.tobytes())) + _chunk(b"IEND", b""))
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
+def _text_chunk(key: str, value: str) -> bytes:
+    keyword = key.encode("latin-1")
+    try:
+        return _chunk(b"tEXt", keyword + b"\0" + value.encode("latin-1"))
+    except UnicodeEncodeError:    # uncompressed, no language: flags 0 0, two empty fields
+        return _chunk(b"iTXt", keyword + b"\0\0\0\0\0" + value.encode("utf-8"))
+
+
+def _deflate(data: bytes) -> bytes:
+    """A zlib stream of `data` at level 6, its parts of DEFLATE_PART bytes deflated at once
+    (zlib lets go of the interpreter while it works): each part but the last ends on a byte
+    boundary (a sync flush), so that the parts' streams join into one."""
+    cuts = list(range(0, len(data), DEFLATE_PART)) + [len(data)]
+
+    def part(k: int) -> bytes:
+        z = zlib.compressobj(6, zlib.DEFLATED, -zlib.MAX_WBITS)
+        last = k == len(cuts) - 2
+        return z.compress(data[cuts[k]:cuts[k + 1]]) + z.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+
+    n_parts = len(cuts) - 1
+    if n_parts == 1:
+        parts = [part(0)]
+    else:
+        with ThreadPoolExecutor(min(n_parts, os.cpu_count() or 1)) as pool:
+            parts = list(pool.map(part, range(n_parts)))
+    # The zlib header of a default-level stream, and the Adler-32 of all of the data.
+    return b"\x78\x9c" + b"".join(parts) + struct.pack(">I", zlib.adler32(data))
 
 
 def save_layers(layers: dict, paths: dict) -> None:

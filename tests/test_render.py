@@ -5,8 +5,10 @@ regenerate it with  FORESTCL_REGEN_GOLDEN=1 pytest tests/test_render.py  and che
 """
 
 import os
+import struct
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +172,31 @@ def test_save_png_and_animation(tmp_path, reference):
     gif = save_animation([reference, reference[::-1].copy()], tmp_path / "anim.gif")
     assert Image.open(gif).n_frames == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "image.png"]
+
+
+def test_png_rows_are_deflated_in_parts_that_join_into_one_stream(tmp_path):
+    from forestcl.image import DEFLATE_PART, png_bytes
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 256, (700, 900, 3), dtype=np.uint8)
+    image[::2] //= 9                                  # something to compress
+    assert 700 * (1 + 3 * 900) > DEFLATE_PART         # more than one part
+    text = {"forestcl-frame": "0123abcd", "note": "a fir, not an Ωmega"}
+    path = save_png(image, tmp_path / "a.png", text=text)
+    with Image.open(path) as png:
+        np.testing.assert_array_equal(np.asarray(png), image)
+        assert png.text == text
+    data = Path(path).read_bytes()
+    assert data.count(b"tEXt") == 1 and data.count(b"iTXt") == 1     # Latin-1, then UTF-8
+    assert png_bytes(image, text) == data             # the same bytes again
+    # 16 bits: the same stream of big-endian rows, none filtered.
+    deep = image.astype(np.uint16) * 257 + 1
+    data = png_bytes(deep)
+    assert struct.unpack(">IIB", data[16:25]) == (900, 700, 16)
+    size = struct.unpack(">I", data[33:37])[0]
+    assert data[37:41] == b"IDAT"
+    rows = np.frombuffer(zlib.decompress(data[41:41 + size]), np.uint8).reshape(700, -1)
+    assert (rows[:, 0] == 0).all()
+    np.testing.assert_array_equal(rows[:, 1:].copy().view(">u2").reshape(700, 900, 3), deep)
 
 
 @pytest.mark.parametrize("image, name, match", [

@@ -17,7 +17,6 @@ other way round).
 from __future__ import annotations
 
 import asyncio
-import io
 import ipaddress
 import itertools
 import json
@@ -46,6 +45,7 @@ from . import config as config_files
 from .flags import (MORE_TREE_PARAMS, Parser, SettingError, describe, dests, run_flags,
                     scene_flags, setting_argv)
 from .recipe import WIND_SETTINGS, Recipe, recipe_parser
+from ..image import png_bytes
 from ..params import PRESETS
 from ..model.forest import DEFAULT_GROUND
 from ..trace.scene import sample_passes
@@ -298,7 +298,7 @@ class RenderWorker:
                 report(rows)
 
             def show(event, picture, image, query=""):
-                request.pictures[picture] = _png(image)
+                request.pictures[picture] = png_bytes(image)
                 camera = scene.camera
                 request.emit(event, url=f"/api/jobs/{request.id}/{picture}.png{query}", width=r.width,
                              height=r.height, camera=list(camera.position),
@@ -359,13 +359,6 @@ class RenderWorker:
             return self._forest_iterations
         steps = set(self._forest_steps.values())
         return steps.pop() + self._grown if len(steps) == 1 else None
-
-
-def _png(image) -> bytes:
-    from PIL import Image
-    buffer = io.BytesIO()
-    Image.fromarray(image, "RGB").save(buffer, format="PNG")
-    return buffer.getvalue()
 
 
 def _forest_settings(recipe: Recipe) -> dict:
