@@ -17,7 +17,6 @@ import zlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from PIL import Image
 
 from .files import output_path, write_atomic, write_through
 from .params import check_int
@@ -62,10 +61,11 @@ def save_png(image, path, text: dict[str, str] | None = None) -> str:
     return _write(path, lambda f: f.write(png_bytes(image, text)))
 
 
-def show(image) -> Image.Image:
+def show(image) -> "Image.Image":
     """A uint8 (height, width, 3) picture, as Renderer.render returns it, as a Pillow image:
     a notebook cell that ends in `forestcl.show(image)` draws it (Jupyter shows what has a
     `_repr_png_`, as Pillow's images do), and it resizes, crops and saves as Pillow's do."""
+    from PIL import Image
     return Image.fromarray(_check_image(image), "RGB")
 
 
@@ -80,6 +80,7 @@ def save_animation(frames, path, fps: int = 10, loop: int = 0) -> str:
     fps = check_int("fps", fps, 1, 100)
     loop = check_int("loop", loop, 0, 65535)
     path = output_path(path, tuple(ANIMATION_FORMATS))
+    from PIL import Image
     images = [Image.fromarray(f, "RGB") for f in frames]
     fmt = ANIMATION_FORMATS[path.suffix.lower()]
     return _write(path, lambda f: images[0].save(

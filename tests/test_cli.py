@@ -116,12 +116,13 @@ def test_default_render_is_a_real_picture(tmp_path):
 
 
 def test_the_command_line_starts_without_the_exporters_libraries(tmp_path):
-    """trimesh, and scipy under it, are most of a second of every command's start: the command
-    line leaves them to the exports, which import them when they write, and still write."""
+    """trimesh, and scipy under it, are most of a second of every command's start, and Pillow
+    a little more: the command line leaves them to the exports (and Pillow to the few flags and
+    files that need it), which import them when they write, and still write."""
     import subprocess
     import sys
     code = ("import sys, forestcl.app.cli\n"
-            "print(sorted(m for m in ('trimesh', 'scipy') if m in sys.modules))\n"
+            "print(sorted(m for m in ('trimesh', 'scipy', 'PIL') if m in sys.modules))\n"
             "from forestcl import Forest\n"
             f"print(Forest.generate(2, iterations=10, seed=3).export({str(tmp_path / 'f.glb')!r}))\n"
             "print('trimesh' in sys.modules)")

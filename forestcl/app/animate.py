@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from ..files import output_path, write_through
 from ..image import ANIMATION_FORMATS, save_animation
@@ -169,6 +168,7 @@ def _shots(args, recipe: Recipe) -> list[dict]:
 
 
 def _pixels(path: Path) -> np.ndarray:
+    from PIL import Image
     with Image.open(path) as png:
         return np.asarray(png.convert("RGB"))
 

@@ -18,8 +18,6 @@ import math
 import os
 import re
 
-from PIL import ImageColor
-
 from ..model.cover import MAX_DENSITY as MAX_COVER_DENSITY, PLANTS_PER_AREA as COVER_PER_AREA
 from ..model.forest import MAX_TREES
 from ..model.species import SpeciesMix
@@ -148,6 +146,7 @@ def sun(text: str):
 
 def color(text: str) -> tuple[float, float, float]:
     """A CSS colour name or #rrggbb, as RGB in [0, 1]."""
+    from PIL import ImageColor      # here: every command parses flags, few name a colour
     try:
         rgb = ImageColor.getrgb(text)
     except ValueError:

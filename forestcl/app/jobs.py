@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
-from PIL import Image
 
 from .. import __version__
 from ..image import save_png
@@ -397,6 +396,7 @@ def pixels_digest(image: np.ndarray) -> str:
 
 def frame_is_right(path: Path, digest: str) -> bool:
     """Whether the file is the frame with this digest, whole."""
+    from PIL import Image
     try:
         with Image.open(path) as png:
             text = getattr(png, "text", {})

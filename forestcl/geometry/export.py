@@ -8,8 +8,9 @@ half-written file behind.
 
 Imports files, params, hashing, geometry.mesh and geometry.instances; nothing from model/,
 trace/ or app/. trimesh, with scipy under it, takes most of a second to import, so it is
-imported where a glTF or PLY is made, not by every command that imports this module (the
-command line does, for its formats; usd.py does, for the parts it shares with glTF).
+imported where a glTF or PLY is made, and Pillow where a leaf outline's texture is, not by
+every command that imports this module (the command line does, for its formats; usd.py does,
+for the parts it shares with glTF).
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from ..files import output_path, write_atomic, write_through
 from .instances import InstancedMesh
@@ -108,10 +108,11 @@ def part_name(mesh, mat_id: int) -> str:
     return _PART_NAMES.get(int(mat_id), f"material_{mat_id}")
 
 
-def outline_rgba(m) -> Image.Image | None:
+def outline_rgba(m) -> "PIL.Image.Image | None":
     """A leaf material's outline as an RGBA image, None for any other material."""
     if m.outline == "card":
         return None
+    from PIL import Image
     return Image.fromarray(outline_texture(m.outline, m.leaves_per_card), "RGBA")
 
 
