@@ -5,6 +5,7 @@
 
 #include "ray.cl"
 #include ACCEL_FILE   /* traverse(): bvh.cl or spheres.cl, the Renderer's accel */
+#include "packet.cl"
 
 /* Each query kernel's start: its ray i (a work-item past `end` has none) and the accel. */
 #define QUERY_RAY                                                                     \
@@ -36,6 +37,34 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
     traverse(&a, &ray, &hit, true);
     occluded[i] = hit.prim >= 0;
 }
+
+#ifdef FORESTCL_BVH_CL
+/* intersect_rays for rays first .. end - 1 in packets of PACKET neighbours (packet.cl: a
+ * scene traced as one tree that nothing moves), one a work-item; the last packet's missing
+ * lanes trace the last ray again, for nothing. */
+KERNEL void intersect_packets(ACCEL_PARAMS, __global const float *origins,
+                              __global const float *directions, const int first, const int end,
+                              __global float *t_hit, __global int *prim_hit)
+{
+    const int i0 = first + PACKET * (int)get_global_id(0);
+    if (i0 >= end)
+        return;
+    const Accel a = ACCEL_INIT;
+    Ray rays[PACKET];
+    for (int k = 0; k < PACKET; k++) {
+        const int i = min(i0 + k, end - 1);
+        rays[k] = make_ray(load3(origins, i), load3(directions, i));
+    }
+    const Packet p = make_packet(rays);
+    const PacketHits h = walk_packet(&a, &p);
+    const Lanes t = { h.t };
+    const IntLanes prim = { h.prim };
+    for (int k = 0; k < PACKET && i0 + k < end; k++) {
+        t_hit[i0 + k] = t.s[k];
+        prim_hit[i0 + k] = prim.s[k];
+    }
+}
+#endif
 
 #ifdef COUNT_WALK
 /* The walk of each ray, closest hit or (any_hit) occlusion before t_max: per ray its hit

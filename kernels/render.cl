@@ -4,6 +4,7 @@
 
 #include "shade.cl"
 #include "sky.cl"
+#include "packet.cl"
 
 #ifndef TILE
 #error "TILE comes from the host (forestcl/trace/layout.py)"
@@ -42,10 +43,11 @@ typedef struct {
 } SkyLight;
 
 /* Rays per pixel (at the offsets `samples`), bounces per path (0: the hit alone), the
- * samples this pass traces: first_sample .. end_sample - 1, and whether the last pass keeps
- * its sums too (for the picture in linear light). */
+ * samples this pass traces: first_sample .. end_sample - 1, whether the last pass keeps
+ * its sums too (for the picture in linear light), and whether the pass's camera hits come
+ * from camera_hits (packets) rather than from the render kernel's own walks. */
 typedef struct {
-    int n_samples, bounces, first_sample, end_sample, keep_sums, aovs, pad0, pad1;
+    int n_samples, bounces, first_sample, end_sample, keep_sums, aovs, packets, pad0;
 } Sampling;
 
 /* The buffers that shading reads beside the accel's (shade.cl's Shading and Soil): each
@@ -62,6 +64,27 @@ typedef struct {
 #define SALT_BOUNCE 0x632be5abu          /* times the bounce's number, into the sample's key */
 #define SALT_BOUNCE_RADIUS 0x1b873593u   /* the bounce direction's first coordinate */
 #define SALT_BOUNCE_ANGLE 0xcc9e2d51u    /* and its second */
+
+/* Work-item q's pixel (wx, wy) in the window: work-items go through the window in TILE x TILE
+ * squares, row of squares after row, so that neighbouring work-items' rays meet the same nodes
+ * and triangles. Past the window's edge where its size is no multiple of TILE. */
+HOT int2 window_pixel(const Window *window, const int q)
+{
+    const int tile = q / (TILE * TILE), in_tile = q % (TILE * TILE);
+    const int tiles_x = (window->width + TILE - 1) / TILE;
+    return (int2)((tile % tiles_x) * TILE + in_tile % TILE, (tile / tiles_x) * TILE + in_tile / TILE);
+}
+
+/* The camera ray of sample s of pixel (x, y) of the whole image, through its offset in the
+ * pixel. */
+HOT Ray camera_ray(const Camera *camera, __global const float2 *samples, const int x, const int y,
+                   const int s)
+{
+    const float sx = 2.0f * ((float)x + samples[s].x) / (float)camera->width - 1.0f;
+    const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)camera->height;
+    return make_ray(camera->eye.xyz, unit3(camera->forward.xyz + sx * camera->right.xyz
+                                           + sy * camera->up.xyz));
+}
 
 /* One work-item per pixel of the range first .. end - 1 of the window of the image, in TILE x
  * TILE squares: the pass's pinhole camera rays through the pixel (samples first_sample ..
@@ -86,23 +109,21 @@ typedef struct {
  *
  * The arguments, in the order forestcl/trace/render.py's RENDER_ARGS names them: the accel,
  * the shading buffers and settings, the soil grid, the sky's buffers and light, the camera, the
- * samples and sampling, the sRGB tables, the window, the launch's range and the outputs. */
+ * samples and sampling, the sRGB tables, the window, the launch's range, the outputs and,
+ * where sampling.packets, the pass's camera hits from camera_hits. */
 KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
                    const SoilGrid soil_grid, SKY_PARAMS, const SkyLight sky_light,
                    const Camera camera, __global const float2 *samples, const Sampling sampling,
                    __global const float *srgb_levels, __global const uchar *srgb_buckets,
                    const Window window, const int first, const int end, __global uchar4 *image,
-                   __global float4 *sums, __global int *rays, __global float4 *aovs)
+                   __global float4 *sums, __global int *rays, __global float4 *aovs,
+                   __global const int4 *packet_hits)
 {
     const int q = first + (int)get_global_id(0);
     if (q >= end)
         return;
-    /* Work-items go through the window in TILE x TILE squares, row of squares after row:
-     * neighbouring work-items' rays then meet the same nodes and triangles. */
-    const int tile = q / (TILE * TILE), in_tile = q % (TILE * TILE);
-    const int tiles_x = (window.width + TILE - 1) / TILE;
-    const int wx = (tile % tiles_x) * TILE + in_tile % TILE;
-    const int wy = (tile / tiles_x) * TILE + in_tile / TILE;
+    const int2 w = window_pixel(&window, q);
+    const int wx = w.x, wy = w.y;
     if (wx >= window.width || wy >= window.height)
         return;
     const int x = window.x + wx, y = window.y + wy, p = wy * window.width + wx;
@@ -115,7 +136,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
           soil_grid.color.xyz },
         { sky_light.ambient.xyz, sky, irradiance, sky_pattern, sky_light.n_sky } };
     const int n_samples = sampling.n_samples, bounces = sampling.bounces;
-    const float4 eye = camera.eye, forward = camera.forward, right = camera.right, up = camera.up;
+    const float4 up = camera.up;
     const float4 fog = sky_light.fog;
     /* The angle a pixel spans: up reaches the image's top edge at unit distance. */
     const float pixel_angle = 2.0f * length(up.xyz) / (float)camera.height;
@@ -131,9 +152,7 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
     }
     int extra_rays = 0;    /* this pass's shadow, sky and bounce rays */
     for (int s = first_sample; s < end_sample; s++) {
-        const float sx = 2.0f * ((float)x + samples[s].x) / (float)camera.width - 1.0f;
-        const float sy = 1.0f - 2.0f * ((float)y + samples[s].y) / (float)camera.height;
-        const Ray primary = make_ray(eye.xyz, unit3(forward.xyz + sx * right.xyz + sy * up.xyz));
+        const Ray primary = camera_ray(&camera, samples, x, y, s);
         const uint key = hash32(pixel_key + (uint)s);
         /* The path: at each hit the direct light (and at the last the ambient light), then a
          * cosine-weighted bounce off the surface, carrying its albedo; a bounce that escapes
@@ -143,7 +162,20 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
         float first_t = INFINITY;
         for (int bounce = 0;; bounce++) {
             Hit hit = no_hit(INFINITY);
-            traverse(&a, &ray, &hit, false);
+            if (bounce == 0 && sampling.packets) {
+                const int4 found = packet_hits[(q - first) * (end_sample - first_sample)
+                                               + s - first_sample];
+                if (found.y >= 0) {     /* the one tree's, as its walk enters instance 0 */
+                    hit.t = as_float(found.x);
+                    hit.prim = found.y;
+                    hit.block = found.z;
+                    hit.lane = found.w;
+                    hit.instance = 0;
+                    hit.id = INSTANCE_ID(a.instances[0].info);
+                }
+            } else {
+                traverse(&a, &ray, &hit, false);
+            }
             if (hit.prim < 0) {
                 c += weight * sky_radiance(sky, ray.dir);
                 if (bounce == 0 && s == 0 && sampling.aovs) {    /* the sky: nothing there */
@@ -197,5 +229,46 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
         sums[p] = (float4)(sum, shown);
     rays[p] = pixel_rays + (end_sample - first_sample) + extra_rays;
 }
+
+#ifdef FORESTCL_BVH_CL
+HOT int lane_item(const int q0, const int k)
+{
+    const int base = q0 - q0 % (TILE * TILE), j = (q0 % (TILE * TILE)) / PACKET;
+    return base + ((j / 2) * 2 + k / 4) * TILE + (j % 2) * 4 + k % 4;
+}
+
+/* The camera hits of the render kernel's work-items first .. end - 1 (first a multiple of
+ * PACKET) for samples first_sample .. end_sample - 1, PACKET work-items' rays a packet
+ * (packet.cl; a row of a TILE x TILE square): for work-item q and sample s, (t as int bits,
+ * the triangle, its block and lane; -1 and t inf for a miss) at packet_hits[(q - first) *
+ * (end_sample - first_sample) + s - first_sample]. A work-item past the window's edge traces
+ * its nearest pixel inside it, for nothing. For a scene traced as one tree that nothing
+ * moves (packet.cl). */
+KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2 *samples,
+                        const Sampling sampling, const Window window, const int first,
+                        const int end, __global int4 *packet_hits)
+{
+    const int q0 = first + PACKET * (int)get_global_id(0);
+    if (q0 >= end)
+        return;
+    const Accel a = ACCEL_INIT;
+    const int first_sample = sampling.first_sample, n = sampling.end_sample - first_sample;
+    for (int s = first_sample; s < sampling.end_sample; s++) {
+        Ray rays[PACKET];
+        for (int k = 0; k < PACKET; k++) {
+            const int2 w = window_pixel(&window, lane_item(q0, k));
+            rays[k] = camera_ray(&camera, samples, window.x + min(w.x, window.width - 1),
+                                 window.y + min(w.y, window.height - 1), s);
+        }
+        const Packet p = make_packet(rays);
+        const PacketHits h = walk_packet(&a, &p);
+        const Lanes t = { h.t };
+        const IntLanes prim = { h.prim }, block = { h.block }, lane = { h.lane };
+        for (int k = 0; k < PACKET; k++)
+            packet_hits[(lane_item(q0, k) - first) * n + s - first_sample] =
+                (int4)(as_int(t.s[k]), prim.s[k], block.s[k], lane.s[k]);
+    }
+}
+#endif
 
 #endif  /* FORESTCL_RENDER_CL */

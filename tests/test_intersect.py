@@ -289,3 +289,34 @@ def test_walk_counts_take_the_same_walk_and_count_it():
     with pytest.raises(ValueError, match="t_max"):
         accel.walk_counts(origins[:1], directions[:1], t_max=np.nan)
 
+
+
+def test_packets_find_each_rays_own_hit(renderer):
+    """Rays traced eight at a time in one walk (Accel.intersect's `coherent`) hit what each
+    ray hits alone, t and triangle bit for bit: the watertight set (edges and vertices,
+    slivers, grazing rays, ties, a closed mesh from inside), random rays whose packets
+    diverge at once, and coherent fans; the last packet part full."""
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=2.0)
+    slivers = np.array([[[0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0]],
+                        [[0, 0, 10], [1, 0, 10], [0, 1e-3, 11]]], np.float32)
+    tris = np.concatenate([sphere.triangles.astype(np.float32) + np.float32(20), slivers,
+                           PAPER_TRIANGLE, PAPER_TRIANGLE, PAPER_TRIANGLE[:, ::-1],
+                           random_scene(9, 400, 0)[0]])
+    edges = [((x, y, 100), DOWN) for x, y in [(50, 0), (0, 50), (50, 50), (0, 0), (100, 0), (0, 100)]]
+    grazing = [((0.5, 5e-7, 1), DOWN), ((0.2, 1e-4, 12), (0, 1e-4, -1))]
+    targets = np.concatenate([sphere.vertices, sphere.vertices[sphere.edges_unique].mean(axis=1)])
+    inside = [((20, 20, 20), tuple(v)) for v in targets]
+    rng = np.random.default_rng(11)
+    scattered = list(zip(rng.normal(scale=2, size=(3001, 3)), rng.normal(size=(3001, 3))))
+    # Fans of eight from one eye through neighbouring directions, as a camera's pixels.
+    look = rng.normal(size=(300, 1, 3)) + np.linspace(0, 0.05, 8)[None, :, None]
+    fans = [((0.0, 0.0, -6.0), tuple(d)) for d in look.reshape(-1, 3)]
+    origins, directions = rays(*edges, *grazing, *inside, *scattered, *fans)
+    prepared = renderer.prepare(tris)
+    assert prepared.packets_apply == (renderer.accel != "spheres")
+    t, prim = prepared.intersect(origins, directions)
+    assert 0.2 < (prim >= 0).mean() < 0.95
+    for take in (slice(None), slice(3, 3000 + 3)):      # packets of other neighbours
+        t_packets, prim_packets = prepared.intersect(origins[take], directions[take], coherent=True)
+        np.testing.assert_array_equal(t_packets, t[take])
+        np.testing.assert_array_equal(prim_packets, prim[take])

@@ -174,6 +174,24 @@ def test_save_png_and_animation(tmp_path, reference):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "image.png"]
 
 
+def test_camera_packets_render_the_same_bytes():
+    """The camera rays of a scene traced as one tree go eight pixels at a time through one
+    walk (kernels/packet.cl); the picture is the one each pixel's own walk makes, byte for
+    byte: leaves cut out of their cards, several samples in several passes, a size that is no
+    multiple of the tiles, a window of it, and its camera hits (the AOVs)."""
+    from forestcl import Forest
+    scene = Scene(Forest.generate(3, bounds=((-8, -8), (8, 8)), seed=4, iterations=40),
+                  width=61, height=37, spp=3, bounces=1)
+    single, packets = Renderer(packets=False, pass_samples=2), Renderer(pass_samples=2)
+    image, layers = packets.render(scene, aovs=("depth", "instance"))
+    assert packets._scene_buffers.accel.packets_apply     # this scene goes in packets
+    expected, expected_layers = single.render(scene, aovs=("depth", "instance"))
+    np.testing.assert_array_equal(image, expected)
+    for name in expected_layers:
+        np.testing.assert_array_equal(layers[name], expected_layers[name])
+    np.testing.assert_array_equal(packets.render(scene, window=(5, 3, 50, 30)), expected[3:30, 5:50])
+
+
 def test_png_rows_are_deflated_in_parts_that_join_into_one_stream(tmp_path):
     from forestcl.image import DEFLATE_PART, png_bytes
     rng = np.random.default_rng(3)

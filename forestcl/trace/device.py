@@ -42,6 +42,8 @@ REFIT_FILES = ("refit.cl", "skin.cl")
 ACCEL_FILES = {"bvh": "bvh.cl", "flat": "bvh.cl", "spheres": "spheres.cl"}
 _INCLUDE = re.compile(r'^\s*#\s*include\s+(?:"([\w.]+)"|(ACCEL_FILE))\s*(/\*.*\*/)?\s*$')
 KERNELS = ("render", "intersect_rays", "occluded_rays")
+# And for a BVH, those that trace packets (render.cl's camera_hits, query.cl's).
+BVH_KERNELS = KERNELS + ("camera_hits", "intersect_packets")
 # No fast-relaxed-math build option: the slab tests rely on inf and NaN. Every number the
 # kernels share with Python comes from layout.py as a define, for every program.
 BUILD_OPTIONS = ["-cl-std=CL1.2", *build_defines()]

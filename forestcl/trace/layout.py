@@ -63,6 +63,7 @@ RADIX_BITS = 8       # bits per pass of the radix sort
 
 # ---- rendering (render.cl, shade.cl, sky.cl) -------------------------------------------
 TILE = 8             # the render kernel's pixels go in TILE x TILE squares
+PACKET = 8           # camera rays a packet (kernels/packet.cl): the lanes of a float8
 # The bark patterns as bark.cl numbers them (a material's bark_pattern): BARK_FLAT, ...
 BARK_PATTERN_IDS = {f"BARK_{name.upper()}": k for k, name in enumerate(BARK_PATTERNS)}
 # The sRGB encoding starts from a bucket's code: the floats from SRGB_FLOOR (below it every
@@ -125,7 +126,7 @@ SOIL = np.dtype([("frame", *_VEC), ("color", *_VEC), ("width", np.int32), ("heig
 SKY_LIGHT = np.dtype([("ambient", *_VEC), ("fog", FOG), ("n_sky", np.int32), ("pad", np.int32, 3)])
 SAMPLING = np.dtype([("n_samples", np.int32), ("bounces", np.int32), ("first_sample", np.int32),
                      ("end_sample", np.int32), ("keep_sums", np.int32), ("aovs", np.int32),
-                     ("pad", np.int32, 2)])
+                     ("packets", np.int32), ("pad", np.int32)])
 # Each record and settings dtype by the name of the kernel struct it mirrors.
 KERNEL_STRUCTS = {"Instance": INSTANCE, "Material": MATERIAL, "Light": LIGHT, "Sky": SKY,
                   "Camera": CAMERA, "Window": WINDOW, "ShadingSettings": SHADING,
@@ -149,7 +150,7 @@ SHARED = {
     "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
     "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0, "BOX_PAD": BOX_PAD,
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,
-    "TILE": TILE, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
+    "TILE": TILE, "PACKET": PACKET, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
     "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,
     **BARK_PATTERN_IDS,
     "INSTANCE_SIZE": INSTANCE_SIZE, "MATERIAL_SIZE": MATERIAL_SIZE, "LIGHT_SIZE": LIGHT_SIZE,

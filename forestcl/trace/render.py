@@ -23,7 +23,7 @@ from ..geometry.mesh import Mesh, flat_normals, joined, mapped_zeros
 from ..geometry.skin import Posed
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, LIGHT, MATERIAL, NODE_ROWS, \
-    NODE_WIDTH, OUTLINE_NONE, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
+    NODE_WIDTH, OUTLINE_NONE, PACKET, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import AOVS, AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
@@ -546,16 +546,42 @@ class Accel:
                     read=2 if self.one_instance else 3)
         return t, prim, instance
 
-    def intersect(self, origins, directions) -> tuple[np.ndarray, np.ndarray]:
+    def intersect(self, origins, directions, coherent: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
         int32[R], -1 on a miss). The index is into the scene's triangles (an InstancedMesh's
-        as flatten() orders them). Equal distances go to the smaller index."""
+        as flatten() orders them). Equal distances go to the smaller index. `coherent`: the
+        rays come in groups of eight that meet mostly the same boxes (a camera's neighbouring
+        pixels, say), which a scene traced as one tree that nothing moves then walks in
+        packets (kernels/packet.cl): the same hits, faster for such rays, slower for others."""
+        if self.one_instance and coherent and self.packets_apply:
+            return self._trace_packets(origins, directions)
         if self.one_instance:       # the kernels number the triangles scene-wide already
             t, prim, _ = self._trace(origins, directions)
             return t, prim
         t, instance, prim = self.intersect_instances(origins, directions)
         flat = np.where(prim >= 0, self._instance_first[np.maximum(instance, 0)] + prim, -1)
         return t, flat.astype(np.int32)
+
+    @property
+    def packets_apply(self) -> bool:
+        """Whether this accel's walks may go in packets: a BVH traced as one tree, entered
+        through its one instance, that nothing moves (kernels/packet.cl)."""
+        return self.renderer.accel != "spheres" and self.one_instance and not self.moves
+
+    def _trace_packets(self, origins, directions):
+        origins, directions = _check_rays(origins, directions)
+        r, n = self.renderer, len(origins)
+        t, prim = np.empty(n, np.float32), np.empty(n, np.int32)
+        if n == 0:
+            return t, prim
+        bufs = [r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)]
+        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions)]
+        r.launch(r.kernels["intersect_packets"], -(-n // PACKET),
+                 lambda first, end: [*args, np.int32(PACKET * first), np.int32(min(n, PACKET * end)),
+                                     *bufs])
+        r.download(t, bufs[0])
+        r.download(prim, bufs[1])
+        return t, prim
 
     def intersect_instances(self, origins, directions):
         """Nearest hit per ray as (t, instance, triangle index within the instance's prototype),
@@ -625,6 +651,9 @@ class Renderer:
     refit: whether a moved copy of the mesh the Renderer holds (a frame of the same forest in
     the wind: refit.structure) refits its accel (Accel.refit) rather than building one; both
     give the same images.
+    packets: whether the camera rays of a scene traced as one tree that nothing moves (a Mesh
+    or a soup, with "bvh" or "flat") go eight neighbouring pixels' at a time through one walk
+    (kernels/packet.cl), faster where they meet the same nodes; both give the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -634,7 +663,7 @@ class Renderer:
 
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
-                 pass_samples: int = PASS_SPP, refit: bool = True,
+                 pass_samples: int = PASS_SPP, refit: bool = True, packets: bool = True,
                  announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
         check_builder(build)
@@ -642,13 +671,15 @@ class Renderer:
         self.accel = accel
         self.build = build
         self.refit = bool(refit)
+        self.packets = bool(packets) and accel != "spheres"
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
         with devices.device_errors(self.device, "no context or command queue"):
             self.context = cl.Context([self.device])
             self.queue = cl.CommandQueue(self.context)
         self.program, self.build_log = devices.build_program(self.context, source, announce)
         try:
-            self.kernels = {name: cl.Kernel(self.program, name) for name in devices.KERNELS}
+            names = devices.KERNELS if accel == "spheres" else devices.BVH_KERNELS
+            self.kernels = {name: cl.Kernel(self.program, name) for name in names}
         except cl.Error as e:
             # A "built" program whose kernels are missing: the build log says why (an
             # undefined function, say), so it comes first.
@@ -786,24 +817,31 @@ class Renderer:
         return host
 
     def launch(self, kernel: cl.Kernel, n: int, args: Callable[[int, int], list],
-               progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS):
+               progress: Callable[[int, int], None] | None = None, chunk: int = MAX_LAUNCH_ITEMS,
+               before: tuple | None = None):
         """Run `kernel` over items 0..n-1 in launches of at most `chunk` items (the global
         size padded to the work-group size); args(first, end) gives each launch's arguments
-        and progress(first, end) follows each launch."""
-        local = self.work_group_size
+        and progress(first, end) follows each launch. `before`, (a kernel, its args(first,
+        end), items per work-item), runs over each launch's items first, a work-item for
+        every so many."""
         with devices.device_errors(self.device, f"the {kernel.function_name} kernel failed"):
             for first in range(0, n, chunk):
                 end = min(n, first + chunk)
-                size = end - first
-                if local is not None:
-                    size = -(-size // local) * local
-                kernel.set_args(*args(first, end))
-                cl.enqueue_nd_range_kernel(self.queue, kernel, (size,),
-                                           None if local is None else (local,))
+                if before is not None:
+                    ahead, ahead_args, per_item = before
+                    self._enqueue(ahead, -(-(end - first) // per_item), ahead_args(first, end))
+                self._enqueue(kernel, end - first, args(first, end))
                 if progress is not None:
                     self.queue.finish()
                     progress(first, end)
             self.queue.finish()
+
+    def _enqueue(self, kernel: cl.Kernel, size: int, args: list) -> None:
+        local = self.work_group_size
+        if local is not None:
+            size = -(-size // local) * local
+        kernel.set_args(*args)
+        cl.enqueue_nd_range_kernel(self.queue, kernel, (size,), None if local is None else (local,))
 
     def prepare(self, geometry, object_ranges=None, moving: bool = False) -> Accel:
         """Build the acceleration structure once, for many queries, for a triangle soup
@@ -961,6 +999,8 @@ class Renderer:
         # an sRGB picture keeps none).
         sums_buf = self.output("sample sums", 16 * w * h if len(passes) > 1 or keep_sums else 16)
         hits_buf = self.output("camera hits", 64 * w * h if aovs else 16)
+        accel = buffers.accel
+        packets = self.packets and accel.packets_apply
         sky = scene.sky.packed(toward_sun)
         # The sky rays' pattern: stratified points as sample_pattern lays them out.
         sky_pattern = sample_pattern(max(1, scene.sky_samples))
@@ -1000,6 +1040,9 @@ class Renderer:
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
         band = tiles_x * TILE * TILE
         bands = max(1, MAX_LAUNCH_ITEMS // band)
+        # A launch's camera hits, (t, triangle, block, lane) for each work-item and sample.
+        packet_buf = self.output("packet hits", 16 * bands * band * max(e - f for f, e in passes)
+                                 if packets else 16)
 
         def rows_done(first, end):
             return min(h, end // band * TILE) - first // band * TILE
@@ -1009,14 +1052,21 @@ class Renderer:
             sampling["n_samples"], sampling["bounces"] = scene.spp, scene.bounces
             sampling["first_sample"], sampling["end_sample"] = first_sample, end_sample
             sampling["keep_sums"], sampling["aovs"] = keep_sums, aovs
+            sampling["packets"] = packets
             args = render_args({**parts, "sampling": [sampling]})
+            ahead = None
+            if packets:
+                ahead_args = [*accel.args(), camera, parts["samples"][0], sampling, window]
+                ahead = (self.kernels["camera_hits"],
+                         lambda first, end: [*ahead_args, np.int32(first), np.int32(end), packet_buf],
+                         PACKET)
             # Each pass ends with the device's queue finished (launch), so Ctrl-C stops a
             # render after a pass at most.
             self.launch(self.kernels["render"], tiles_y * band,
                         lambda first, end: [*args, np.int32(first), np.int32(end), image_buf,
-                                            sums_buf, rays_buf, hits_buf],
+                                            sums_buf, rays_buf, hits_buf, packet_buf],
                         None if progress is None else (lambda first, end: progress(rows_done(first, end))),
-                        chunk=bands * band)
+                        chunk=bands * band, before=ahead)
             if refined is not None and end_sample < scene.spp:
                 refined(np.ascontiguousarray(self.download(image, image_buf)[..., :3]), end_sample)
         self.download(image, image_buf)

@@ -1,0 +1,215 @@
+/* Packets: the nearest hits of PACKET coherent rays (a row of a render tile's camera rays) in
+ * one walk, the rays across the lanes of a float8, as Embree's packet kernels trace them.
+ * Where bvh.cl's walk tests one ray against a node's eight boxes at once, this tests each box
+ * against eight rays at once: the same arithmetic a ray, but one walk's branches, pushes and
+ * pops serve all eight, and a box or triangle is read once for them. Rays that start together
+ * from one eye through neighbouring pixels meet mostly the same nodes and leaves.
+ *
+ * For a scene traced as one tree that nothing moves (a->root is ENTER_INSTANCE_0 and
+ * !a->moves: a soup, or a Mesh merged into one tree), whose rays then never change space.
+ * Each lane's hit is bvh.cl's for that ray, bit for bit: the box tests differ only in what
+ * they let through (every box that holds a ray's hit, as there), the triangle test is
+ * triangle.cl's arithmetic lane by lane, a leaf card's hit counts only on its leaf, and
+ * equal distances go to the smaller triangle, so the nearest hit does not depend on the
+ * order the walk takes. */
+#ifndef FORESTCL_PACKET_CL
+#define FORESTCL_PACKET_CL
+
+#include ACCEL_FILE   /* bvh.cl's walk for one ray; with spheres.cl there is no tree to walk */
+#ifdef FORESTCL_BVH_CL
+
+#if !defined(PACKET) || PACKET != 8
+#error "a packet is the eight lanes of a float8 (PACKET, forestcl/trace/layout.py)"
+#endif
+
+typedef union { float8 v; float s[PACKET]; } Lanes;
+typedef union { int8 v; int s[PACKET]; } IntLanes;
+
+/* The packet's rays, lane by lane, as make_ray prepares one: origins, -1 / dir and which
+ * plane of each axis is near; the watertight test's axes (kx, ky, kz as masks of axis 0 and
+ * 1; axis 2 is neither), shear and origin along them. */
+typedef struct {
+    float8 org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
+    int8 hi_near_x, hi_near_y, hi_near_z;
+    int8 kx0, kx1, ky0, ky1, kz0, kz1;
+    float8 sx, sy, sz, ox, oy, oz;
+} Packet;
+
+/* The nearest hits so far, lane by lane, as Hit's fields. */
+typedef struct {
+    float8 t;
+    int8 prim, block, lane;
+} PacketHits;
+
+Packet make_packet(const Ray *rays)
+{
+    Lanes ox, oy, oz, nx, ny, nz, sx, sy, sz, kox, koy, koz;
+    IntLanes hx, hy, hz, kx, ky, kz;
+    for (int k = 0; k < PACKET; k++) {
+        const Ray *r = rays + k;
+        ox.s[k] = r->org.x;
+        oy.s[k] = r->org.y;
+        oz.s[k] = r->org.z;
+        nx.s[k] = r->neg_inv_x.s0;
+        ny.s[k] = r->neg_inv_y.s0;
+        nz.s[k] = r->neg_inv_z.s0;
+        hx.s[k] = r->near_x & NODE_ROW_BYTES ? -1 : 0;   /* hi is near: row 1, 3 or 5 */
+        hy.s[k] = r->near_y & NODE_ROW_BYTES ? -1 : 0;
+        hz.s[k] = r->near_z & NODE_ROW_BYTES ? -1 : 0;
+        kx.s[k] = r->kx;
+        ky.s[k] = r->ky;
+        kz.s[k] = r->kz;
+        sx.s[k] = r->sx;
+        sy.s[k] = r->sy;
+        sz.s[k] = r->sz;
+        kox.s[k] = r->ox;
+        koy.s[k] = r->oy;
+        koz.s[k] = r->oz;
+    }
+    const Packet p = { ox.v, oy.v, oz.v, nx.v, ny.v, nz.v, hx.v, hy.v, hz.v,
+                       kx.v == 0, kx.v == 1, ky.v == 0, ky.v == 1, kz.v == 0, kz.v == 1,
+                       sx.v, sy.v, sz.v, kox.v, koy.v, koz.v };
+    return p;
+}
+
+/* A vertex's coordinate along each lane's axis k (masks k0, k1 of axis 0 and 1). */
+#define ALONG(k0, k1, x, y, z) ((k0) ? (float8)(x) : ((k1) ? (float8)(y) : (float8)(z)))
+
+/* The distances at which each lane enters the box lo .. hi, and whether it does before its
+ * nearest hit, as bvh.cl's enter_children for one ray (the same widening). */
+HOT int8 packet_enters(const Packet *p, const PacketHits *h, const float lx, const float hx,
+                       const float ly, const float hy, const float lz, const float hz,
+                       float8 *t_near)
+{
+    const float8 t0x = (p->org_x - (p->hi_near_x ? (float8)(hx) : (float8)(lx))) * p->neg_inv_x;
+    const float8 t1x = (p->org_x - (p->hi_near_x ? (float8)(lx) : (float8)(hx))) * p->neg_inv_x;
+    const float8 t0y = (p->org_y - (p->hi_near_y ? (float8)(hy) : (float8)(ly))) * p->neg_inv_y;
+    const float8 t1y = (p->org_y - (p->hi_near_y ? (float8)(ly) : (float8)(hy))) * p->neg_inv_y;
+    const float8 t0z = (p->org_z - (p->hi_near_z ? (float8)(hz) : (float8)(lz))) * p->neg_inv_z;
+    const float8 t1z = (p->org_z - (p->hi_near_z ? (float8)(lz) : (float8)(hz))) * p->neg_inv_z;
+    *t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z)) * BOX_NEAR_SCALE;
+    const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
+    return (*t_near <= t_far) & (*t_near <= h->t);
+}
+
+/* Triangle `lane` of block `block` (its vertex rows at tri) against every lane's ray:
+ * triangle.cl's watertight test per lane, a leaf card's hit kept only on its leaf, then each
+ * lane's nearer hit taken (as consider() takes it: equal distances to the smaller triangle). */
+HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *tri,
+                         const int block, const int lane, const int prim, PacketHits *h)
+{
+#define V(row) tri[4 * (row) + lane]
+    const float v0x = V(0), v0y = V(1), v0z = V(2), v1x = V(3), v1y = V(4), v1z = V(5);
+    const float v2x = V(6), v2y = V(7), v2z = V(8);
+#undef V
+    const float8 az = ALONG(p->kz0, p->kz1, v0x, v0y, v0z) - p->oz;
+    const float8 bz = ALONG(p->kz0, p->kz1, v1x, v1y, v1z) - p->oz;
+    const float8 cz = ALONG(p->kz0, p->kz1, v2x, v2y, v2z) - p->oz;
+    const float8 ax = (ALONG(p->kx0, p->kx1, v0x, v0y, v0z) - p->ox) - p->sx * az;
+    const float8 ay = (ALONG(p->ky0, p->ky1, v0x, v0y, v0z) - p->oy) - p->sy * az;
+    const float8 bx = (ALONG(p->kx0, p->kx1, v1x, v1y, v1z) - p->ox) - p->sx * bz;
+    const float8 by = (ALONG(p->ky0, p->ky1, v1x, v1y, v1z) - p->oy) - p->sy * bz;
+    const float8 cx = (ALONG(p->kx0, p->kx1, v2x, v2y, v2z) - p->ox) - p->sx * cz;
+    const float8 cy = (ALONG(p->ky0, p->ky1, v2x, v2y, v2z) - p->oy) - p->sy * cz;
+    const float8 u = cx * by - cy * bx;
+    const float8 v = ax * cy - ay * cx;
+    const float8 w = bx * ay - by * ax;
+    const float8 det = u + v + w;
+    const int8 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
+                        & (det != 0.0f);
+    if (!LANE_BITS8(inside))
+        return;
+    const float8 t = (u * (p->sz * az) + v * (p->sz * bz) + w * (p->sz * cz)) / det;
+    const int index = prim & ~BLOCK_CUTOUT;
+    const int8 id = (int8)(index);
+    int8 take = inside & (t > 0.0f)
+                & ((t < h->t) | ((t == h->t) & (h->prim >= 0) & (id < h->prim)));
+    int lanes = LANE_BITS8(take);
+    if (!lanes)
+        return;
+    if (prim & BLOCK_CUTOUT) {
+        /* lane_barycentrics' weights, from this test's own edge functions */
+        const Lanes us = { u }, vs = { v }, ws = { w }, dets = { det };
+        IntLanes keep = { take };
+        __global const Material *m = a->materials + a->material_ids[index];
+        while (lanes) {
+            const int k = LOWEST_BIT(lanes);
+            lanes &= lanes - 1;
+            const float3 b = (float3)(us.s[k], vs.s[k], ws.s[k]) / dets.s[k];
+            if (!on_leaf(a, m, card_uv(a, index, b)))
+                keep.s[k] = 0;
+        }
+        take = keep.v;
+    }
+    h->t = take ? t : h->t;
+    h->prim = take ? id : h->prim;
+    h->block = take ? (int8)(block) : h->block;
+    h->lane = take ? (int8)(lane) : h->lane;
+}
+
+/* The packet's nearest hits: a walk of the one tree from its root, each node's entered
+ * children pushed farthest first (by the nearest distance any lane enters them at), so that
+ * the nearest is visited next; a node is tested against the hits found since it was pushed,
+ * which culls what no lane can still reach. */
+HOT PacketHits walk_packet(const Accel *a, const Packet *p)
+{
+    PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1) };
+    int stack[STACK_SIZE];
+    int sp = 0;
+    int node = INSTANCE_ENTRY(a->instances[0].info);
+    for (;;) {
+        if (node >= 0) {
+            __global const float *b = (__global const float *)((__global const float8 *)a->bounds
+                                                              + NODE_ROWS * node);
+            __global const int *child = (__global const int *)(b + NODE_CHILD_ROW * NODE_WIDTH);
+            int entered[NODE_WIDTH];
+            float at[NODE_WIDTH];
+            int n = 0;
+            for (int k = 0; k < NODE_WIDTH; k++) {
+#define ROW(r) b[(r) * NODE_WIDTH + k]
+                const float lx = ROW(0), hx = ROW(1);
+                if (!(lx <= hx))            /* an empty slot */
+                    continue;
+                float8 t_near;
+                const int8 in = packet_enters(p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
+#undef ROW
+                if (!LANE_BITS8(in))
+                    continue;
+                const float8 d = in ? t_near : (float8)(INFINITY);
+                const float4 d4 = d.lo < d.hi ? d.lo : d.hi;
+                const float2 d2 = d4.lo < d4.hi ? d4.lo : d4.hi;
+                const float nearest = d2.x < d2.y ? d2.x : d2.y;
+                int j = n++;
+                for (; j > 0 && at[j - 1] < nearest; j--) {
+                    at[j] = at[j - 1];
+                    entered[j] = entered[j - 1];
+                }
+                at[j] = nearest;
+                entered[j] = child[k];
+            }
+            if (n) {
+                for (int j = 0; j < n - 1; j++)
+                    stack[sp++] = entered[j];
+                node = entered[n - 1];
+                continue;
+            }
+        } else {
+            const int first = LEAF_FIRST(~node), end = first + LEAF_BLOCK_COUNT(~node);
+            for (int block = first; block < end; block++) {
+                __global const float *tri = (__global const float *)(a->blocks + BLOCK_ROWS * block);
+                __global const int *prims = (__global const int *)(tri + 4 * BLOCK_PRIM_ROW);
+                for (int lane = 0; lane < BLOCK_WIDTH; lane++) {
+                    const int prim = prims[lane];
+                    if (prim >= 0)          /* -1: padding */
+                        packet_triangle(a, p, tri, block, lane, prim, &h);
+                }
+            }
+        }
+        if (sp == 0)
+            return h;
+        node = stack[--sp];
+    }
+}
+
+#endif  /* FORESTCL_BVH_CL */
+#endif  /* FORESTCL_PACKET_CL */
