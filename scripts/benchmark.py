@@ -370,27 +370,36 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
         def primary():
             prepared.intersect(po, pd)
 
+        def packets():     # the camera rays, in pixel order, eight neighbours a packet
+            prepared.intersect(po, pd, coherent=True)
+
         def shadow():
             prepared.occluded(so, sd, st)
 
-        # PoCL compiles a kernel for each launch shape the first time it sees it: run both
+        # PoCL compiles a kernel for each launch shape the first time it sees it: run the
         # launches once, untimed, with the shapes that will be timed.
         primary()
+        packets()
         shadow()
     cpu = time.process_time()
     wall = time.perf_counter()
+    timed = {"primary": primary, "shadow": shadow}
+    if config.engine != "embree":
+        timed["packets"] = packets
     if config.clock == "cpu":
-        primary_s = median_of(repeats, primary, time.process_time)
-        shadow_s = median_of(repeats, shadow, time.process_time)
+        seconds = {k: median_of(repeats, f, time.process_time) for k, f in timed.items()}
     else:
-        primary_s = best_of(repeats, primary)
-        shadow_s = best_of(repeats, shadow)
+        seconds = {k: best_of(repeats, f) for k, f in timed.items()}
+    primary_s, shadow_s = seconds["primary"], seconds["shadow"]
     threads = (time.process_time() - cpu) / (time.perf_counter() - wall)
     rays = len(po) + len(so)
-    return {"build_s": build, "primary_s": primary_s, "shadow_s": shadow_s,
-            "mrays_per_s": rays / (primary_s + shadow_s) / 1e6,
-            "primary_mrays_per_s": len(po) / primary_s / 1e6,
-            "shadow_mrays_per_s": len(so) / shadow_s / 1e6, "cpu_per_wall": threads}
+    out = {"build_s": build, "primary_s": primary_s, "shadow_s": shadow_s,
+           "mrays_per_s": rays / (primary_s + shadow_s) / 1e6,
+           "primary_mrays_per_s": len(po) / primary_s / 1e6,
+           "shadow_mrays_per_s": len(so) / shadow_s / 1e6, "cpu_per_wall": threads}
+    if "packets" in seconds:
+        out["packets_mrays_per_s"] = rays / (seconds["packets"] + shadow_s) / 1e6
+    return out
 
 
 def run_child(config: Config, rays_path: str, repeats: int) -> dict:
@@ -763,6 +772,12 @@ def scene_figures(rows: list[dict]) -> str:
         if embree:
             parts.append("rays, forestcl 1 compute unit / Embree 1 thread, Mrays/s, CPU time: "
                          + ratio(rays, embree, "mrays_per_s") + " (target >= 1.0)")
+            per_round = [a["packets_mrays_per_s"] / b["mrays_per_s"]
+                         for a, b in zip(rays["rounds"], embree["rounds"])]
+            parts.append(f"the same with forestcl's camera rays in packets of eight (Embree's one "
+                         f"at a time): {rays['packets_mrays_per_s']:.3f} / {embree['mrays_per_s']:.3f}"
+                         f" = {rays['packets_mrays_per_s'] / embree['mrays_per_s']:.2f} (rounds "
+                         f"{min(per_round):.2f} .. {max(per_round):.2f})")
         if mitsuba:
             parts.append(f"the whole picture, forestcl {picture['compute_units']} compute units / "
                          f"Mitsuba 3, s: " + ratio(picture, mitsuba, "render_s") + " (target <= 1.0)")
