@@ -33,6 +33,12 @@ typedef struct {
     int8 hi_near_x, hi_near_y, hi_near_z;
     int8 kx0, kx1, ky0, ky1, kz0, kz1;
     float8 sx, sy, sz, ox, oy, oz;
+    /* Where every lane shares its axes and its directions' signs (a camera's neighbouring
+     * pixels nearly always do), those of lane 0: the planes and vertex rows to read are then
+     * the same for all, chosen once instead of lane by lane. */
+    bool uniform;
+    int kx, ky, kz;
+    bool hi_x, hi_y, hi_z;
 } Packet;
 
 /* The nearest hits so far, lane by lane, as Hit's fields. */
@@ -66,9 +72,13 @@ Packet make_packet(const Ray *rays)
         koy.s[k] = r->oy;
         koz.s[k] = r->oz;
     }
+    const int8 same = (kx.v == kx.s[0]) & (ky.v == ky.s[0]) & (kz.v == kz.s[0])
+                      & (hx.v == hx.s[0]) & (hy.v == hy.s[0]) & (hz.v == hz.s[0]);
     const Packet p = { ox.v, oy.v, oz.v, nx.v, ny.v, nz.v, hx.v, hy.v, hz.v,
                        kx.v == 0, kx.v == 1, ky.v == 0, ky.v == 1, kz.v == 0, kz.v == 1,
-                       sx.v, sy.v, sz.v, kox.v, koy.v, koz.v };
+                       sx.v, sy.v, sz.v, kox.v, koy.v, koz.v,
+                       LANE_BITS8(same) == 0xff, kx.s[0], ky.s[0], kz.s[0],
+                       hx.s[0] != 0, hy.s[0] != 0, hz.s[0] != 0 };
     return p;
 }
 
@@ -81,12 +91,25 @@ HOT int8 packet_enters(const Packet *p, const PacketHits *h, const float lx, con
                        const float ly, const float hy, const float lz, const float hz,
                        float8 *t_near)
 {
-    const float8 t0x = (p->org_x - (p->hi_near_x ? (float8)(hx) : (float8)(lx))) * p->neg_inv_x;
-    const float8 t1x = (p->org_x - (p->hi_near_x ? (float8)(lx) : (float8)(hx))) * p->neg_inv_x;
-    const float8 t0y = (p->org_y - (p->hi_near_y ? (float8)(hy) : (float8)(ly))) * p->neg_inv_y;
-    const float8 t1y = (p->org_y - (p->hi_near_y ? (float8)(ly) : (float8)(hy))) * p->neg_inv_y;
-    const float8 t0z = (p->org_z - (p->hi_near_z ? (float8)(hz) : (float8)(lz))) * p->neg_inv_z;
-    const float8 t1z = (p->org_z - (p->hi_near_z ? (float8)(lz) : (float8)(hz))) * p->neg_inv_z;
+    float8 nx, fx, ny, fy, nz, fz;
+    if (p->uniform) {
+        nx = p->hi_x ? hx : lx;
+        fx = p->hi_x ? lx : hx;
+        ny = p->hi_y ? hy : ly;
+        fy = p->hi_y ? ly : hy;
+        nz = p->hi_z ? hz : lz;
+        fz = p->hi_z ? lz : hz;
+    } else {
+        nx = p->hi_near_x ? (float8)(hx) : (float8)(lx);
+        fx = p->hi_near_x ? (float8)(lx) : (float8)(hx);
+        ny = p->hi_near_y ? (float8)(hy) : (float8)(ly);
+        fy = p->hi_near_y ? (float8)(ly) : (float8)(hy);
+        nz = p->hi_near_z ? (float8)(hz) : (float8)(lz);
+        fz = p->hi_near_z ? (float8)(lz) : (float8)(hz);
+    }
+    const float8 t0x = (p->org_x - nx) * p->neg_inv_x, t1x = (p->org_x - fx) * p->neg_inv_x;
+    const float8 t0y = (p->org_y - ny) * p->neg_inv_y, t1y = (p->org_y - fy) * p->neg_inv_y;
+    const float8 t0z = (p->org_z - nz) * p->neg_inv_z, t1z = (p->org_z - fz) * p->neg_inv_z;
     *t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z)) * BOX_NEAR_SCALE;
     const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
     return (*t_near <= t_far) & (*t_near <= h->t);
@@ -99,18 +122,36 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
                          const int block, const int lane, const int prim, PacketHits *h)
 {
 #define V(row) tri[4 * (row) + lane]
-    const float v0x = V(0), v0y = V(1), v0z = V(2), v1x = V(3), v1y = V(4), v1z = V(5);
-    const float v2x = V(6), v2y = V(7), v2z = V(8);
+    /* Each vertex along each lane's sheared axes (kx, ky, kz). */
+    float8 vax, vay, vaz, vbx, vby, vbz, vcx, vcy, vcz;
+    if (p->uniform) {
+        vax = V(p->kx);
+        vay = V(p->ky);
+        vaz = V(p->kz);
+        vbx = V(3 + p->kx);
+        vby = V(3 + p->ky);
+        vbz = V(3 + p->kz);
+        vcx = V(6 + p->kx);
+        vcy = V(6 + p->ky);
+        vcz = V(6 + p->kz);
+    } else {
+        const float v0x = V(0), v0y = V(1), v0z = V(2), v1x = V(3), v1y = V(4), v1z = V(5);
+        const float v2x = V(6), v2y = V(7), v2z = V(8);
+        vax = ALONG(p->kx0, p->kx1, v0x, v0y, v0z);
+        vay = ALONG(p->ky0, p->ky1, v0x, v0y, v0z);
+        vaz = ALONG(p->kz0, p->kz1, v0x, v0y, v0z);
+        vbx = ALONG(p->kx0, p->kx1, v1x, v1y, v1z);
+        vby = ALONG(p->ky0, p->ky1, v1x, v1y, v1z);
+        vbz = ALONG(p->kz0, p->kz1, v1x, v1y, v1z);
+        vcx = ALONG(p->kx0, p->kx1, v2x, v2y, v2z);
+        vcy = ALONG(p->ky0, p->ky1, v2x, v2y, v2z);
+        vcz = ALONG(p->kz0, p->kz1, v2x, v2y, v2z);
+    }
 #undef V
-    const float8 az = ALONG(p->kz0, p->kz1, v0x, v0y, v0z) - p->oz;
-    const float8 bz = ALONG(p->kz0, p->kz1, v1x, v1y, v1z) - p->oz;
-    const float8 cz = ALONG(p->kz0, p->kz1, v2x, v2y, v2z) - p->oz;
-    const float8 ax = (ALONG(p->kx0, p->kx1, v0x, v0y, v0z) - p->ox) - p->sx * az;
-    const float8 ay = (ALONG(p->ky0, p->ky1, v0x, v0y, v0z) - p->oy) - p->sy * az;
-    const float8 bx = (ALONG(p->kx0, p->kx1, v1x, v1y, v1z) - p->ox) - p->sx * bz;
-    const float8 by = (ALONG(p->ky0, p->ky1, v1x, v1y, v1z) - p->oy) - p->sy * bz;
-    const float8 cx = (ALONG(p->kx0, p->kx1, v2x, v2y, v2z) - p->ox) - p->sx * cz;
-    const float8 cy = (ALONG(p->ky0, p->ky1, v2x, v2y, v2z) - p->oy) - p->sy * cz;
+    const float8 az = vaz - p->oz, bz = vbz - p->oz, cz = vcz - p->oz;
+    const float8 ax = (vax - p->ox) - p->sx * az, ay = (vay - p->oy) - p->sy * az;
+    const float8 bx = (vbx - p->ox) - p->sx * bz, by = (vby - p->oy) - p->sy * bz;
+    const float8 cx = (vcx - p->ox) - p->sx * cz, cy = (vcy - p->oy) - p->sy * cz;
     const float8 u = cx * by - cy * bx;
     const float8 v = ax * cy - ay * cx;
     const float8 w = bx * ay - by * ax;
@@ -155,6 +196,7 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
 {
     PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1) };
     int stack[STACK_SIZE];
+    float stack_t[STACK_SIZE];     /* the nearest distance any lane enters each entry at */
     int sp = 0;
     int node = INSTANCE_ENTRY(a->instances[0].info);
     for (;;) {
@@ -188,8 +230,10 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
                 entered[j] = child[k];
             }
             if (n) {
-                for (int j = 0; j < n - 1; j++)
+                for (int j = 0; j < n - 1; j++) {
+                    stack_t[sp] = at[j];
                     stack[sp++] = entered[j];
+                }
                 node = entered[n - 1];
                 continue;
             }
@@ -205,9 +249,16 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
                 }
             }
         }
-        if (sp == 0)
-            return h;
-        node = stack[--sp];
+        /* An entry that every lane enters beyond its nearest hit is dropped unvisited. */
+        const float4 t4 = h.t.lo > h.t.hi ? h.t.lo : h.t.hi;
+        const float2 t2 = t4.lo > t4.hi ? t4.lo : t4.hi;
+        const float farthest = t2.x > t2.y ? t2.x : t2.y;
+        do {
+            if (sp == 0)
+                return h;
+            sp--;
+        } while (stack_t[sp] > farthest);
+        node = stack[sp];
     }
 }
 
