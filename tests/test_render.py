@@ -174,11 +174,13 @@ def test_save_png_and_animation(tmp_path, reference):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.gif", "image.png"]
 
 
-def test_camera_packets_render_the_same_bytes():
+def test_camera_packets_render_the_same_bytes(monkeypatch):
     """The camera rays of a scene traced as one tree go eight pixels at a time through one
     walk (kernels/packet.cl); the picture is the one each pixel's own walk makes, byte for
     byte: leaves cut out of their cards, several samples in several passes, a size that is no
-    multiple of the tiles, a window of it, and its camera hits (the AOVs)."""
+    multiple of the tiles, a window of it, its camera hits (the AOVs), and in launches of one
+    band of tiles each where the packets' hits may take no more."""
+    import forestcl.trace.render as render_module
     from forestcl import Forest
     scene = Scene(Forest.generate(3, bounds=((-8, -8), (8, 8)), seed=4, iterations=40),
                   width=61, height=37, spp=3, bounces=1)
@@ -190,6 +192,9 @@ def test_camera_packets_render_the_same_bytes():
     for name in expected_layers:
         np.testing.assert_array_equal(layers[name], expected_layers[name])
     np.testing.assert_array_equal(packets.render(scene, window=(5, 3, 50, 30)), expected[3:30, 5:50])
+    # One band of 8 x 8 tiles across the 61 pixels, two samples a pass: 16 bytes each.
+    monkeypatch.setattr(render_module, "PACKET_HITS_BYTES", 16 * 8 * 64 * 2)
+    np.testing.assert_array_equal(packets.render(scene), expected)
 
 
 def test_png_rows_are_deflated_in_parts_that_join_into_one_stream(tmp_path):

@@ -33,6 +33,8 @@ from .sky import SRGB_BUCKET_CODES, SRGB_LEVELS, sky_irradiance, srgb_to_linear
 # Work-items per launch: small enough that a GPU's watchdog never trips and progress can be
 # reported, large enough to keep every compute unit busy.
 MAX_LAUNCH_ITEMS = 1 << 16
+# The most memory a launch's camera hits from packets take (render.cl's camera_hits).
+PACKET_HITS_BYTES = 64 << 20
 # The largest buffer of one call's rays or results a Renderer keeps for the next call
 # (Renderer.output): a million rays' origins are 12 MB.
 KEPT_BYTES = 64 << 20
@@ -1040,9 +1042,13 @@ class Renderer:
         tiles_x, tiles_y = -(-w // TILE), -(-h // TILE)
         band = tiles_x * TILE * TILE
         bands = max(1, MAX_LAUNCH_ITEMS // band)
-        # A launch's camera hits, (t, triangle, block, lane) for each work-item and sample.
-        packet_buf = self.output("packet hits", 16 * bands * band * max(e - f for f, e in passes)
-                                 if packets else 16)
+        # A launch's camera hits, (t, triangle, block, lane) for each work-item and sample: as
+        # many bands a launch as PACKET_HITS_BYTES holds; none where one band's do not fit.
+        band_hits = 16 * band * max(e - f for f, e in passes)
+        packets = packets and band_hits <= PACKET_HITS_BYTES
+        if packets:
+            bands = min(bands, PACKET_HITS_BYTES // band_hits)
+        packet_buf = self.output("packet hits", band_hits * bands if packets else 16)
 
         def rows_done(first, end):
             return min(h, end // band * TILE) - first // band * TILE
