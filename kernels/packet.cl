@@ -5,13 +5,13 @@
  * pops serve all eight, and a box or triangle is read once for them. Rays that start together
  * from one eye through neighbouring pixels meet mostly the same nodes and leaves.
  *
- * For a scene traced as one tree that nothing moves (a->root is ENTER_INSTANCE_0 and
- * !a->moves: a soup, or a Mesh merged into one tree), whose rays then never change space.
- * Each lane's hit is bvh.cl's for that ray, bit for bit: the box tests differ only in what
- * they let through (every box that holds a ray's hit, as there), the triangle test is
- * triangle.cl's arithmetic lane by lane, a leaf card's hit counts only on its leaf, and
- * equal distances go to the smaller triangle, so the nearest hit does not depend on the
- * order the walk takes. */
+ * Both levels, as bvh.cl walks them: the TLAS with the world's rays, an instance's BLAS with
+ * each lane's ray in its object space (bvh.cl's object_ray, lane by lane), until the
+ * INSTANCE_DONE entry pushed on the way in is popped. Each lane's hit is bvh.cl's for that
+ * ray, bit for bit: the box tests differ only in what they let through (every box that holds
+ * a ray's hit, as there), the triangle test is triangle.cl's arithmetic lane by lane, a leaf
+ * card's hit counts only on its leaf, and equal distances go to the smaller (instance number,
+ * triangle), so the nearest hit does not depend on the order the walk takes. */
 #ifndef FORESTCL_PACKET_CL
 #define FORESTCL_PACKET_CL
 
@@ -44,42 +44,57 @@ typedef struct {
 /* The nearest hits so far, lane by lane, as Hit's fields. */
 typedef struct {
     float8 t;
-    int8 prim, block, lane;
+    int8 prim, block, lane, instance, id;
 } PacketHits;
+
+/* A packet's rays gathered lane by lane (put_lane), then made one Packet (packet_of). */
+typedef struct {
+    Lanes ox, oy, oz, nx, ny, nz, sx, sy, sz, kox, koy, koz;
+    IntLanes hx, hy, hz, kx, ky, kz;
+} PacketLanes;
+
+HOT void put_lane(PacketLanes *l, const int k, const Ray *r)
+{
+    l->ox.s[k] = r->org.x;
+    l->oy.s[k] = r->org.y;
+    l->oz.s[k] = r->org.z;
+    l->nx.s[k] = r->neg_inv_x.s0;
+    l->ny.s[k] = r->neg_inv_y.s0;
+    l->nz.s[k] = r->neg_inv_z.s0;
+    l->hx.s[k] = r->near_x & NODE_ROW_BYTES ? -1 : 0;   /* hi is near: row 1, 3 or 5 */
+    l->hy.s[k] = r->near_y & NODE_ROW_BYTES ? -1 : 0;
+    l->hz.s[k] = r->near_z & NODE_ROW_BYTES ? -1 : 0;
+    l->kx.s[k] = r->kx;
+    l->ky.s[k] = r->ky;
+    l->kz.s[k] = r->kz;
+    l->sx.s[k] = r->sx;
+    l->sy.s[k] = r->sy;
+    l->sz.s[k] = r->sz;
+    l->kox.s[k] = r->ox;
+    l->koy.s[k] = r->oy;
+    l->koz.s[k] = r->oz;
+}
+
+HOT Packet packet_of(const PacketLanes *l)
+{
+    const int8 same = (l->kx.v == l->kx.s[0]) & (l->ky.v == l->ky.s[0]) & (l->kz.v == l->kz.s[0])
+                      & (l->hx.v == l->hx.s[0]) & (l->hy.v == l->hy.s[0]) & (l->hz.v == l->hz.s[0]);
+    const Packet p = { l->ox.v, l->oy.v, l->oz.v, l->nx.v, l->ny.v, l->nz.v,
+                       l->hx.v, l->hy.v, l->hz.v,
+                       l->kx.v == 0, l->kx.v == 1, l->ky.v == 0, l->ky.v == 1,
+                       l->kz.v == 0, l->kz.v == 1,
+                       l->sx.v, l->sy.v, l->sz.v, l->kox.v, l->koy.v, l->koz.v,
+                       LANE_BITS8(same) == 0xff, l->kx.s[0], l->ky.s[0], l->kz.s[0],
+                       l->hx.s[0] != 0, l->hy.s[0] != 0, l->hz.s[0] != 0 };
+    return p;
+}
 
 Packet make_packet(const Ray *rays)
 {
-    Lanes ox, oy, oz, nx, ny, nz, sx, sy, sz, kox, koy, koz;
-    IntLanes hx, hy, hz, kx, ky, kz;
-    for (int k = 0; k < PACKET; k++) {
-        const Ray *r = rays + k;
-        ox.s[k] = r->org.x;
-        oy.s[k] = r->org.y;
-        oz.s[k] = r->org.z;
-        nx.s[k] = r->neg_inv_x.s0;
-        ny.s[k] = r->neg_inv_y.s0;
-        nz.s[k] = r->neg_inv_z.s0;
-        hx.s[k] = r->near_x & NODE_ROW_BYTES ? -1 : 0;   /* hi is near: row 1, 3 or 5 */
-        hy.s[k] = r->near_y & NODE_ROW_BYTES ? -1 : 0;
-        hz.s[k] = r->near_z & NODE_ROW_BYTES ? -1 : 0;
-        kx.s[k] = r->kx;
-        ky.s[k] = r->ky;
-        kz.s[k] = r->kz;
-        sx.s[k] = r->sx;
-        sy.s[k] = r->sy;
-        sz.s[k] = r->sz;
-        kox.s[k] = r->ox;
-        koy.s[k] = r->oy;
-        koz.s[k] = r->oz;
-    }
-    const int8 same = (kx.v == kx.s[0]) & (ky.v == ky.s[0]) & (kz.v == kz.s[0])
-                      & (hx.v == hx.s[0]) & (hy.v == hy.s[0]) & (hz.v == hz.s[0]);
-    const Packet p = { ox.v, oy.v, oz.v, nx.v, ny.v, nz.v, hx.v, hy.v, hz.v,
-                       kx.v == 0, kx.v == 1, ky.v == 0, ky.v == 1, kz.v == 0, kz.v == 1,
-                       sx.v, sy.v, sz.v, kox.v, koy.v, koz.v,
-                       LANE_BITS8(same) == 0xff, kx.s[0], ky.s[0], kz.s[0],
-                       hx.s[0] != 0, hy.s[0] != 0, hz.s[0] != 0 };
-    return p;
+    PacketLanes l;
+    for (int k = 0; k < PACKET; k++)
+        put_lane(&l, k, rays + k);
+    return packet_of(&l);
 }
 
 /* A vertex's coordinate along each lane's axis k (masks k0, k1 of axis 0 and 1). */
@@ -115,11 +130,13 @@ HOT int8 packet_enters(const Packet *p, const PacketHits *h, const float lx, con
     return (*t_near <= t_far) & (*t_near <= h->t);
 }
 
-/* Triangle `lane` of block `block` (its vertex rows at tri) against every lane's ray:
- * triangle.cl's watertight test per lane, a leaf card's hit kept only on its leaf, then each
- * lane's nearer hit taken (as consider() takes it: equal distances to the smaller triangle). */
+/* Triangle `lane` of block `block` (its vertex rows at tri) of instance record `instance`
+ * (numbered id) against every lane's ray: triangle.cl's watertight test per lane, a leaf
+ * card's hit kept only on its leaf, then each lane's nearer hit taken (as consider() takes
+ * it: equal distances to the smaller instance number, then the smaller triangle). */
 HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *tri,
-                         const int block, const int lane, const int prim, PacketHits *h)
+                         const int block, const int lane, const int prim, const int instance,
+                         const int id, PacketHits *h)
 {
 #define V(row) tri[4 * (row) + lane]
     /* Each vertex along each lane's sheared axes (kx, ky, kz). */
@@ -162,9 +179,10 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
         return;
     const float8 t = (u * (p->sz * az) + v * (p->sz * bz) + w * (p->sz * cz)) / det;
     const int index = prim & ~BLOCK_CUTOUT;
-    const int8 id = (int8)(index);
+    const int8 index8 = (int8)(index), id8 = (int8)(id);
     int8 take = inside & (t > 0.0f)
-                & ((t < h->t) | ((t == h->t) & (h->prim >= 0) & (id < h->prim)));
+                & ((t < h->t) | ((t == h->t) & (h->prim >= 0)
+                                 & ((id8 < h->id) | ((id8 == h->id) & (index8 < h->prim)))));
     int lanes = LANE_BITS8(take);
     if (!lanes)
         return;
@@ -183,22 +201,31 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
         take = keep.v;
     }
     h->t = take ? t : h->t;
-    h->prim = take ? id : h->prim;
+    h->prim = take ? index8 : h->prim;
     h->block = take ? (int8)(block) : h->block;
     h->lane = take ? (int8)(lane) : h->lane;
+    h->instance = take ? (int8)(instance) : h->instance;
+    h->id = take ? id8 : h->id;
 }
 
-/* The packet's nearest hits: a walk of the one tree from its root, each node's entered
- * children pushed farthest first (by the nearest distance any lane enters them at), so that
- * the nearest is visited next; a node is tested against the hits found since it was pushed,
- * which culls what no lane can still reach. */
-HOT PacketHits walk_packet(const Accel *a, const Packet *p)
+/* The packet's nearest hits: a walk from a->root, each node's entered children pushed
+ * farthest first (by the nearest distance any lane enters them at), so that the nearest is
+ * visited next; a node is tested against the hits found since it was pushed, which culls what
+ * no lane can still reach. `rays` are the packet's world rays, which an instance that moves
+ * its prototype takes into its object space. */
+HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *world,
+                              const bool moves)
 {
-    PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1) };
+    PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1), (int8)(-1),
+                     (int8)(0) };
     int stack[STACK_SIZE];
     float stack_t[STACK_SIZE];     /* the nearest distance any lane enters each entry at */
     int sp = 0;
-    int node = INSTANCE_ENTRY(a->instances[0].info);
+    int node = a->root;
+    int instance = -1, id = 0;     /* the instance being walked; -1 in the TLAS */
+    bool moved = false;            /* whether p is in its object space */
+    /* A copy, as bvh.cl's walk keeps its ray: without `moves` it is never replaced. */
+    Packet p = *world;
     for (;;) {
         if (node >= 0) {
             __global const float *b = (__global const float *)((__global const float8 *)a->bounds
@@ -213,7 +240,7 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
                 if (!(lx <= hx))            /* an empty slot */
                     continue;
                 float8 t_near;
-                const int8 in = packet_enters(p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
+                const int8 in = packet_enters(&p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
 #undef ROW
                 if (!LANE_BITS8(in))
                     continue;
@@ -237,6 +264,29 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
                 node = entered[n - 1];
                 continue;
             }
+        } else if (node == INSTANCE_DONE) {     /* back to the TLAS */
+            instance = -1;
+            if (moves && moved)
+                p = *world;
+        } else if (instance < 0) {
+            instance = ~node;
+            __global const Instance *m = a->instances + instance;
+            const int4 info = m->info;
+            id = INSTANCE_ID(info);
+            moved = INSTANCE_MOVES(info) != 0;
+            if (moves && moved) {
+                PacketLanes l;
+                for (int k = 0; k < PACKET; k++) {
+                    const Ray r = object_ray(m, rays + k);
+                    put_lane(&l, k, &r);
+                }
+                p = packet_of(&l);
+            }
+            /* At t = -inf, it is never dropped. */
+            stack_t[sp] = -INFINITY;
+            stack[sp++] = INSTANCE_DONE;
+            node = INSTANCE_ENTRY(info);
+            continue;
         } else {
             const int first = LEAF_FIRST(~node), end = first + LEAF_BLOCK_COUNT(~node);
             for (int block = first; block < end; block++) {
@@ -245,7 +295,7 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
                 for (int lane = 0; lane < BLOCK_WIDTH; lane++) {
                     const int prim = prims[lane];
                     if (prim >= 0)          /* -1: padding */
-                        packet_triangle(a, p, tri, block, lane, prim, &h);
+                        packet_triangle(a, &p, tri, block, lane, prim, instance, id, &h);
                 }
             }
         }
@@ -260,6 +310,13 @@ HOT PacketHits walk_packet(const Accel *a, const Packet *p)
         } while (stack_t[sp] > farthest);
         node = stack[sp];
     }
+}
+
+/* The walk, compiled twice, as bvh.cl's traverse: where nothing moves, the packet is never
+ * replaced. */
+HOT PacketHits walk_packet(const Accel *a, const Ray *rays, const Packet *world)
+{
+    return a->moves ? walk_packet_in(a, rays, world, true) : walk_packet_in(a, rays, world, false);
 }
 
 #endif  /* FORESTCL_BVH_CL */

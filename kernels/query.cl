@@ -39,12 +39,12 @@ KERNEL void occluded_rays(ACCEL_PARAMS, __global const float *origins,
 }
 
 #ifdef FORESTCL_BVH_CL
-/* intersect_rays for rays first .. end - 1 in packets of PACKET neighbours (packet.cl: a
- * scene traced as one tree that nothing moves), one a work-item; the last packet's missing
- * lanes trace the last ray again, for nothing. */
+/* intersect_rays for rays first .. end - 1 in packets of PACKET neighbours (packet.cl), one a
+ * work-item; the last packet's missing lanes trace the last ray again, for nothing. */
 KERNEL void intersect_packets(ACCEL_PARAMS, __global const float *origins,
                               __global const float *directions, const int first, const int end,
-                              __global float *t_hit, __global int *prim_hit)
+                              __global float *t_hit, __global int *prim_hit,
+                              __global int *instance_hit)
 {
     const int i0 = first + PACKET * (int)get_global_id(0);
     if (i0 >= end)
@@ -56,12 +56,13 @@ KERNEL void intersect_packets(ACCEL_PARAMS, __global const float *origins,
         rays[k] = make_ray(load3(origins, i), load3(directions, i));
     }
     const Packet p = make_packet(rays);
-    const PacketHits h = walk_packet(&a, &p);
+    const PacketHits h = walk_packet(&a, rays, &p);
     const Lanes t = { h.t };
-    const IntLanes prim = { h.prim };
+    const IntLanes prim = { h.prim }, id = { h.id };
     for (int k = 0; k < PACKET && i0 + k < end; k++) {
         t_hit[i0 + k] = t.s[k];
         prim_hit[i0 + k] = prim.s[k];
+        instance_hit[i0 + k] = prim.s[k] >= 0 ? id.s[k] : -1;
     }
 }
 #endif

@@ -165,13 +165,13 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
             if (bounce == 0 && sampling.packets) {
                 const int4 found = packet_hits[(q - first) * (end_sample - first_sample)
                                                + s - first_sample];
-                if (found.y >= 0) {     /* the one tree's, as its walk enters instance 0 */
+                if (found.y >= 0) {     /* the triangle's slot in its block, its instance */
                     hit.t = as_float(found.x);
                     hit.prim = found.y;
-                    hit.block = found.z;
-                    hit.lane = found.w;
-                    hit.instance = 0;
-                    hit.id = INSTANCE_ID(a.instances[0].info);
+                    hit.block = found.z / BLOCK_WIDTH;
+                    hit.lane = found.z % BLOCK_WIDTH;
+                    hit.instance = found.w;
+                    hit.id = INSTANCE_ID(a.instances[found.w].info);
                 }
             } else {
                 traverse(&a, &ray, &hit, false);
@@ -240,10 +240,10 @@ HOT int lane_item(const int q0, const int k)
 /* The camera hits of the render kernel's work-items first .. end - 1 (first a multiple of
  * PACKET) for samples first_sample .. end_sample - 1, PACKET work-items' rays a packet
  * (packet.cl; a row of a TILE x TILE square): for work-item q and sample s, (t as int bits,
- * the triangle, its block and lane; -1 and t inf for a miss) at packet_hits[(q - first) *
- * (end_sample - first_sample) + s - first_sample]. A work-item past the window's edge traces
- * its nearest pixel inside it, for nothing. For a scene traced as one tree that nothing
- * moves (packet.cl). */
+ * the triangle, its slot BLOCK_WIDTH * block + lane, its instance record; the triangle -1 and
+ * t inf for a miss) at packet_hits[(q - first) * (end_sample - first_sample) + s -
+ * first_sample]. A work-item past the window's edge traces its nearest pixel inside it, for
+ * nothing. */
 KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2 *samples,
                         const Sampling sampling, const Window window, const int first,
                         const int end, __global int4 *packet_hits)
@@ -261,12 +261,14 @@ KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2
                                  window.y + min(w.y, window.height - 1), s);
         }
         const Packet p = make_packet(rays);
-        const PacketHits h = walk_packet(&a, &p);
+        const PacketHits h = walk_packet(&a, rays, &p);
         const Lanes t = { h.t };
         const IntLanes prim = { h.prim }, block = { h.block }, lane = { h.lane };
+        const IntLanes instance = { h.instance };
         for (int k = 0; k < PACKET; k++)
             packet_hits[(lane_item(q0, k) - first) * n + s - first_sample] =
-                (int4)(as_int(t.s[k]), prim.s[k], block.s[k], lane.s[k]);
+                (int4)(as_int(t.s[k]), prim.s[k], BLOCK_WIDTH * block.s[k] + lane.s[k],
+                       instance.s[k]);
     }
 }
 #endif

@@ -377,3 +377,41 @@ def test_re_braiding_opens_nodes_into_nodes_only(instanced_forest, monkeypatch):
     for a, b in zip(hits[1 << 16], hits[256]):
         np.testing.assert_array_equal(a, b)
     assert np.isfinite(hits[256][0]).mean() > 0.5
+
+
+def test_packets_through_instances_find_each_rays_own_hit(renderers, instanced_forest):
+    """Packets walk both levels (kernels/packet.cl): each lane's ray into each instance's
+    object space, ties between instances to the smaller instance number, as each ray's own
+    walk; turned and scaled trees, boxes placed twice in one place, and identity instances
+    (a TLAS whose instances do not move)."""
+    mesh = instanced_forest.to_mesh()
+    proto = box_prototype()
+    turned = yaw_scale_transforms(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.7, 0.0, 0.2]]),
+                                  np.array([0.4, 0.4, 1.1]), np.array([1.0, 1.0, 1.3]))
+    twice = InstancedMesh([proto], [0, 0, 0], turned, MATERIALS)
+    still = InstancedMesh([proto, box_prototype(LEAF)], [0, 1, 0],
+                          np.array([np.eye(3, 4)] * 3), MATERIALS)
+    rng = np.random.default_rng(8)
+    for geometry, eye in ((mesh, (0.0, 25.0, 45.0)), (twice, (3.0, 1.5, 6.0)), (still, (2.0, 1.0, 5.0))):
+        prepared = renderers["bvh"].prepare(geometry)
+        assert prepared.packets_apply and not prepared.one_instance
+        # Fans of eight from one eye, as a camera's neighbouring pixels, and scattered rays.
+        look = (-np.asarray(eye) + rng.normal(scale=0.3, size=(400, 1, 3))
+                + np.linspace(0, 0.03, 8)[None, :, None]).reshape(-1, 3)
+        origins = np.concatenate([np.broadcast_to(eye, look.shape),
+                                  rng.normal(scale=2, size=(1001, 3)) + eye]).astype(np.float32)
+        directions = np.concatenate([look, rng.normal(size=(1001, 3))]).astype(np.float32)
+        t, inst, prim = prepared.intersect_instances(origins, directions)
+        assert (prim >= 0).mean() > 0.2
+        t_packets, prim_packets = prepared.intersect(origins, directions, coherent=True)
+        np.testing.assert_array_equal(t_packets, t)
+        np.testing.assert_array_equal(prim_packets, prepared.intersect(origins, directions)[1])
+        if geometry is twice:       # the two boxes in one place tie: the first instance wins
+            assert (inst == 0).any() and not (inst == 1).any() and (inst == 2).any()
+    # Pictures of the instanced forest, its camera rays in packets or not: the same bytes.
+    scene = Scene(mesh, width=83, height=45, spp=2)
+    image, layers = renderers["bvh"].render(scene, aovs=("depth", "instance"))
+    single, single_layers = Renderer(packets=False).render(scene, aovs=("depth", "instance"))
+    np.testing.assert_array_equal(image, single)
+    for name in layers:
+        np.testing.assert_array_equal(layers[name], single_layers[name])

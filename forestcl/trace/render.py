@@ -515,11 +515,11 @@ class Accel:
                 np.int32(self.moves)]
 
     def _query(self, kernel: cl.Kernel, origins, directions, inputs: list, outputs: dict,
-               read: int | None = None) -> None:
+               read: int | None = None, per_item: int = 1) -> None:
         """Run a query kernel over checked rays: ACCEL_PARAMS, the origins and directions,
         `inputs` (device buffers or scalars), first and end, then a buffer for each of
         `outputs` (name: host array); the first `read` of them (all by default) come back
-        into their host arrays."""
+        into their host arrays. A work-item traces `per_item` rays (PACKET: a packet)."""
         r = self.renderer
         n = len(origins)
         if n == 0:
@@ -527,7 +527,9 @@ class Accel:
         bufs = [r.output(name, host.nbytes) for name, host in outputs.items()]
         args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions),
                 *inputs]
-        r.launch(kernel, n, lambda first, end: [*args, np.int32(first), np.int32(end), *bufs])
+        r.launch(kernel, -(-n // per_item),
+                 lambda first, end: [*args, np.int32(per_item * first),
+                                     np.int32(min(n, per_item * end)), *bufs])
         for host, buf in list(zip(outputs.values(), bufs))[:read]:
             r.download(host, buf)
 
@@ -538,14 +540,16 @@ class Accel:
             raise ValueError("t_max must not be NaN")
         return self.renderer.staged("t_max", t_max)
 
-    def _trace(self, origins, directions):
+    def _trace(self, origins, directions, coherent: bool = False):
         origins, directions = _check_rays(origins, directions)
         n = len(origins)
         t, prim, instance = np.empty(n, np.float32), np.empty(n, np.int32), np.empty(n, np.int32)
+        packets = coherent and self.packets_apply
         # With one instance the kernel's instance numbers say nothing (intersect_instances).
-        self._query(self.renderer.kernels["intersect_rays"], origins, directions, [],
+        self._query(self.renderer.kernels["intersect_packets" if packets else "intersect_rays"],
+                    origins, directions, [],
                     {"t": t, "triangle index": prim, "instance index": instance},
-                    read=2 if self.one_instance else 3)
+                    read=2 if self.one_instance else 3, per_item=PACKET if packets else 1)
         return t, prim, instance
 
     def intersect(self, origins, directions, coherent: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -553,37 +557,20 @@ class Accel:
         int32[R], -1 on a miss). The index is into the scene's triangles (an InstancedMesh's
         as flatten() orders them). Equal distances go to the smaller index. `coherent`: the
         rays come in groups of eight that meet mostly the same boxes (a camera's neighbouring
-        pixels, say), which a scene traced as one tree that nothing moves then walks in
-        packets (kernels/packet.cl): the same hits, faster for such rays, slower for others."""
-        if self.one_instance and coherent and self.packets_apply:
-            return self._trace_packets(origins, directions)
+        pixels, say), which a BVH then walks in packets (kernels/packet.cl): the same hits,
+        faster for such rays, slower for others."""
+        t, prim, instance = self._trace(origins, directions, coherent)
         if self.one_instance:       # the kernels number the triangles scene-wide already
-            t, prim, _ = self._trace(origins, directions)
             return t, prim
-        t, instance, prim = self.intersect_instances(origins, directions)
+        instance, prim = self.hit_instances(prim, instance)
         flat = np.where(prim >= 0, self._instance_first[np.maximum(instance, 0)] + prim, -1)
         return t, flat.astype(np.int32)
 
     @property
     def packets_apply(self) -> bool:
-        """Whether this accel's walks may go in packets: a BVH traced as one tree, entered
-        through its one instance, that nothing moves (kernels/packet.cl)."""
-        return self.renderer.accel != "spheres" and self.one_instance and not self.moves
-
-    def _trace_packets(self, origins, directions):
-        origins, directions = _check_rays(origins, directions)
-        r, n = self.renderer, len(origins)
-        t, prim = np.empty(n, np.float32), np.empty(n, np.int32)
-        if n == 0:
-            return t, prim
-        bufs = [r.output("t", t.nbytes), r.output("triangle index", prim.nbytes)]
-        args = [*self.args(), r.staged("origins", origins), r.staged("directions", directions)]
-        r.launch(r.kernels["intersect_packets"], -(-n // PACKET),
-                 lambda first, end: [*args, np.int32(PACKET * first), np.int32(min(n, PACKET * end)),
-                                     *bufs])
-        r.download(t, bufs[0])
-        r.download(prim, bufs[1])
-        return t, prim
+        """Whether this accel's walks may go in packets: a BVH's, either level, moved or not
+        (kernels/packet.cl); not the spheres'."""
+        return self.renderer.accel != "spheres"
 
     def intersect_instances(self, origins, directions):
         """Nearest hit per ray as (t, instance, triangle index within the instance's prototype),
@@ -653,9 +640,9 @@ class Renderer:
     refit: whether a moved copy of the mesh the Renderer holds (a frame of the same forest in
     the wind: refit.structure) refits its accel (Accel.refit) rather than building one; both
     give the same images.
-    packets: whether the camera rays of a scene traced as one tree that nothing moves (a Mesh
-    or a soup, with "bvh" or "flat") go eight neighbouring pixels' at a time through one walk
-    (kernels/packet.cl), faster where they meet the same nodes; both give the same images.
+    packets: whether the camera rays (with "bvh" or "flat") go eight neighbouring pixels' at a
+    time through one walk (kernels/packet.cl), faster where they meet the same nodes; both give
+    the same images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
