@@ -75,18 +75,20 @@ HOT void put_lane(PacketLanes *l, const int k, const Ray *r)
     l->koz.s[k] = r->oz;
 }
 
-HOT Packet packet_of(const PacketLanes *l)
+/* Into *p, not returned: a Packet returned inside the walk's loop came with scope marks
+ * (llvm.experimental.noalias.scope.decl) that Oclgrind cannot run. */
+HOT void packet_of(const PacketLanes *l, Packet *p)
 {
     const int8 same = (l->kx.v == l->kx.s[0]) & (l->ky.v == l->ky.s[0]) & (l->kz.v == l->kz.s[0])
                       & (l->hx.v == l->hx.s[0]) & (l->hy.v == l->hy.s[0]) & (l->hz.v == l->hz.s[0]);
-    const Packet p = { l->ox.v, l->oy.v, l->oz.v, l->nx.v, l->ny.v, l->nz.v,
+    const Packet made = { l->ox.v, l->oy.v, l->oz.v, l->nx.v, l->ny.v, l->nz.v,
                        l->hx.v, l->hy.v, l->hz.v,
                        l->kx.v == 0, l->kx.v == 1, l->ky.v == 0, l->ky.v == 1,
                        l->kz.v == 0, l->kz.v == 1,
                        l->sx.v, l->sy.v, l->sz.v, l->kox.v, l->koy.v, l->koz.v,
                        LANE_BITS8(same) == 0xff, l->kx.s[0], l->ky.s[0], l->kz.s[0],
                        l->hx.s[0] != 0, l->hy.s[0] != 0, l->hz.s[0] != 0 };
-    return p;
+    *p = made;
 }
 
 Packet make_packet(const Ray *rays)
@@ -94,7 +96,9 @@ Packet make_packet(const Ray *rays)
     PacketLanes l;
     for (int k = 0; k < PACKET; k++)
         put_lane(&l, k, rays + k);
-    return packet_of(&l);
+    Packet p;
+    packet_of(&l, &p);
+    return p;
 }
 
 /* A vertex's coordinate along each lane's axis k (masks k0, k1 of axis 0 and 1). */
@@ -280,7 +284,7 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
                     const Ray r = object_ray(m, rays + k);
                     put_lane(&l, k, &r);
                 }
-                p = packet_of(&l);
+                packet_of(&l, &p);
             }
             /* At t = -inf, it is never dropped. */
             stack_t[sp] = -INFINITY;
