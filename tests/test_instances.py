@@ -359,24 +359,16 @@ def test_walk_counts_count_the_instances_entered(renderers):
 
 
 
-def test_re_braiding_opens_nodes_into_nodes_only(instanced_forest, monkeypatch):
-    """The TLAS of a small instanced forest enters its prototypes' BLASes below their roots
-    (re-braided) but never at a leaf, which its parent's object-space box culls more tightly;
-    with a smaller leaf budget it opens less, and the hits are the same."""
-    from forestcl.trace import accel
+def test_the_tlas_enters_each_instance_at_its_blas_root(instanced_forest):
+    """A TLAS leaf per instance, entering its prototype's BLAS at the root: opening the BLASes'
+    upper nodes into the TLAS (re-braiding) traced every instanced scene measured slower."""
     mesh = instanced_forest.to_mesh()
-    origins, directions = downward_rays(mesh, 5_000, seed=3)
-    entries, hits = {}, {}
-    for budget in (1 << 16, 256):
-        monkeypatch.setattr(accel, "TLAS_LEAF_BUDGET", budget)
-        prepared = Renderer().prepare(mesh)
-        entries[budget] = prepared._records["entry"]
-        hits[budget] = prepared.intersect(origins, directions)
-        assert (entries[budget] >= 0).all()
-    assert mesh.n_instances < len(entries[256]) <= 256 < len(entries[1 << 16])
-    for a, b in zip(hits[1 << 16], hits[256]):
-        np.testing.assert_array_equal(a, b)
-    assert np.isfinite(hits[256][0]).mean() > 0.5
+    prepared = Renderer().prepare(mesh)
+    entries = np.sort(prepared._records["entry"])
+    assert len(entries) == mesh.n_instances
+    # The prototypes' BLASes lie one after another, each from its root on.
+    roots = np.unique(entries)
+    assert len(roots) == len(mesh.prototypes) and roots[0] == 0
 
 
 def test_packets_through_instances_find_each_rays_own_hit(renderers, instanced_forest):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import BVH, SahBuilder, TriangleBlocks, half_area, leaf_span, node_records, stack_entries
+from .bvh import BVH, SahBuilder, TriangleBlocks, leaf_span, node_records, stack_entries
 from .layout import BLOCK_CUTOUT, BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, BOX_PAD, ENTER_INSTANCE_0, \
     INSTANCE, \
     LEAF_COUNT_BITS, NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, STACK_SIZE
@@ -34,9 +34,6 @@ BATCH_TRIANGLES = 1 << 20   # triangles per builder call at most, unless one BLA
 SPHERE_PAD = 1e-4
 # The BLAS cache holds a scene's BLASes up to this many bytes (about 13 M triangles).
 BLAS_CACHE_BYTES = 512 << 20
-# Re-braiding opens instances into their BLASes' subtrees while the TLAS has at most this many
-# leaves (or one per instance, when there are more instances).
-TLAS_LEAF_BUDGET = 1 << 16
 # A scene placed once (unique trees and their ground) whose objects between the bottom-up
 # ones hold this many triangles or fewer is traced through one BLAS over them (merge_objects).
 MERGE_TRIANGLES = 1 << 22
@@ -396,56 +393,12 @@ def world_boxes(transforms: np.ndarray | None, lo: np.ndarray, hi: np.ndarray):
     return _outward(lo, hi)
 
 
-def _open(nodes: np.ndarray, layout: Layout, instance: np.ndarray, code: np.ndarray,
-          lo: np.ndarray, hi: np.ndarray, budget: int):
-    """Re-braiding (Benthin et al., HPG 2017): replace the TLAS items (instance, BLAS node)
-    whose world boxes are largest by the node's children, where those are all nodes, round by
-    round, while there are at most `budget` items. Crowns that interleave then meet the TLAS
-    as branches that overlap far less than whole trees do, and the TLAS can order and cull
-    them. Returns the items and how many levels below its BLAS's root the shallowest of them
-    enters."""
-    level = np.zeros(len(code), np.int64)
-    while True:
-        inner = np.flatnonzero(code >= 0)
-        if not len(inner):
-            break
-        present = np.isfinite(nodes[code[inner], 0])               # (k, NODE_WIDTH)
-        # A node opens only where its children are all nodes: a leaf kept under its parent
-        # is culled by its box in object space, tighter than the world box a TLAS item has,
-        # and costs no instance entry of its own.
-        opens = ((nodes[code[inner], NODE_CHILD_ROW].view(np.int32) >= 0) | ~present).all(axis=1)
-        inner, present = inner[opens], present[opens]
-        extra = present.sum(axis=1) - 1
-        area = half_area(lo[inner].astype(np.float64), hi[inner].astype(np.float64))
-        by_area = np.argsort(-area, kind="stable")
-        fits = np.cumsum(extra[by_area]) <= budget - len(code)
-        chosen = np.sort(by_area[: np.argmin(fits) if not fits.all() else len(fits)])
-        if not len(chosen):
-            break
-        rows, present = inner[chosen], present[chosen]
-        kids = nodes[code[rows]]
-        kid_inst = np.repeat(instance[rows], present.sum(axis=1))
-        kid_code = kids[:, NODE_CHILD_ROW].view(np.int32)[present].astype(np.int64)
-        kid_lo = kids[:, 0:6:2].transpose(0, 2, 1)[present]
-        kid_hi = kids[:, 1:6:2].transpose(0, 2, 1)[present]
-        moved = None if layout.transforms is None else layout.transforms[kid_inst]
-        kid_lo, kid_hi = world_boxes(moved, kid_lo, kid_hi)
-        keep = np.ones(len(code), bool)
-        keep[rows] = False
-        instance = np.concatenate([instance[keep], kid_inst])
-        code = np.concatenate([code[keep], kid_code])
-        lo, hi = np.concatenate([lo[keep], kid_lo]), np.concatenate([hi[keep], kid_hi])
-        level = np.concatenate([level[keep], np.repeat(level[rows] + 1, present.sum(axis=1))])
-    return instance, code, lo, hi, int(level.min(initial=0))
-
-
 def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[dict, int, dict]:
     """The arrays of "bvh" for `layout` with a Blas per prototype: every BLAS, one after
     another, then the TLAS, whose root goes to the kernels as the accel's root (a node, or
     layout.ENTER_INSTANCE_0). Returns (arrays, root, {"tlas build": seconds}). `blases` is
-    emptied as its
-    blocks are copied, so that a BLAS nothing else keeps is freed as soon as it is copied,
-    not after the whole scene's copy is made.
+    emptied as its blocks are copied, so that a BLAS nothing else keeps is freed as soon as it
+    is copied, not after the whole scene's copy is made.
 
     When every prototype is placed once where it is (`layout.placed_once`), the scene is one
     tree: the TLAS's leaves link straight into the BLASes, and the kernels enter it through a
@@ -464,12 +417,11 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     node_first = np.concatenate([[0], np.cumsum(node_counts)[:-1]])
     block_first = np.concatenate([[0], np.cumsum(block_counts)[:-1]])
     # One aligned array for the BLASes' nodes and the TLAS's after them, so that neither is
-    # copied again: re-braiding keeps the TLAS to max(instances, TLAS_LEAF_BUDGET) leaves, and
-    # a tree of L leaves has at most L nodes (each has two children or more, or is the root).
-    # The rows past the TLAS are never touched, so they take no memory.
+    # copied again: the TLAS has a leaf per instance at most, and a tree of L leaves has at
+    # most L nodes (each has two children or more, or is the root). The rows past the TLAS
+    # are never touched, so they take no memory.
     n_blas = int(node_counts.sum())
-    most_leaves = max(layout.n_instances, TLAS_LEAF_BUDGET)
-    store = aligned_empty((n_blas + most_leaves, NODE_ROWS, NODE_WIDTH), np.float32)
+    store = aligned_empty((n_blas + max(layout.n_instances, 1), NODE_ROWS, NODE_WIDTH), np.float32)
     nodes = store[:n_blas]
     # Filled as the BLASes are let go, not mapped whole while they are all still held.
     blocks = (blases[0].blocks if lone else
@@ -504,21 +456,16 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
     elif lone and marks:    # a lone BLAS's prims are already the scene's; the cache may keep it
         blocks = mark_cutouts(blocks, layout.cutout, in_place=False)
 
-    # TLAS items start as whole instances (those of empty prototypes are left out), then open.
+    # A TLAS leaf per instance (those of empty prototypes are left out), entering its BLAS at
+    # the root. Opening the BLASes' upper nodes into the TLAS (re-braiding) made every
+    # instanced scene measured slower: each item it adds is culled by a world box looser than
+    # its box in object space, and costs a ray one more instance entry (docs/benchmarks.md).
     instance = np.flatnonzero(np.isfinite(proto_lo[:, 0])[layout.prototype_ids])
     proto = layout.prototype_ids[instance]
     code = node_first[proto].astype(np.int64)
     moved = None if layout.transforms is None else layout.transforms[instance]
     lo, hi = world_boxes(moved, proto_lo[proto], proto_hi[proto])
-    # A merged scene is not re-braided: its TLAS is the top of one tree, and opening the
-    # BLASes into it only replaces their own subtrees by the box builder's, which traces
-    # slower than one TLAS leaf per tree (as fast as flat mode). Nor is a lone instance,
-    # which overlaps nothing.
     merged = layout.placed_once and len(instance) > 0
-    entry_level = 0
-    if not merged and len(instance) > 1:
-        instance, code, lo, hi, entry_level = _open(nodes, layout, instance, code, lo, hi,
-                                                    max(len(instance), TLAS_LEAF_BUDGET))
     tlas_depth = 0
     if len(instance) > 1 or not merged:     # (one merged tree is its BLAS, entered at its root)
         if len(instance):
@@ -539,11 +486,10 @@ def two_level(layout: Layout, blases: list[Blas], builder=SahBuilder) -> tuple[d
         store[n_blas:n_blas + len(tlas_nodes)] = tlas_nodes
         nodes = store[:n_blas + len(tlas_nodes)]
     # A ray leaves at most NODE_WIDTH - 1 siblings on the stack at each node on its way down.
-    below = blas_depth - entry_level
-    if stack_entries(tlas_depth + below) > STACK_SIZE:
-        raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {below} levels deep needs "
-                         f"{stack_entries(tlas_depth + below)} stack entries; the kernels hold "
-                         f"{STACK_SIZE}")
+    if stack_entries(tlas_depth + blas_depth) > STACK_SIZE:
+        raise ValueError(f"a TLAS of depth {tlas_depth} over BLASes {blas_depth} levels deep "
+                         f"needs {stack_entries(tlas_depth + blas_depth)} stack entries; the "
+                         f"kernels hold {STACK_SIZE}")
     root = n_blas
     if merged:
         instance, code, root = np.zeros(1, np.int64), code[:1], ENTER_INSTANCE_0
