@@ -38,7 +38,7 @@ def camera_rays(scene):
 
 @pytest.mark.parametrize("instanced", [False, True])
 def test_depth_and_instance_are_the_camera_rays_hits(renderer, forest, instanced):
-    if instanced:    # instances re-braided into their prototypes' trees, as a small forest's are
+    if instanced:    # trees placed as instances of two prototypes
         forest = forestcl.Forest.generate(6, bounds=((-8, -8), (8, 8)), seed=5, iterations=35,
                                           prototypes=2)
     scene = forestcl.Scene(forest, width=W, height=H, spp=4)
