@@ -6,7 +6,7 @@
  * from one eye through neighbouring pixels meet mostly the same nodes and leaves.
  *
  * Both levels, as bvh.cl walks them: the TLAS with the world's rays, an instance's BLAS with
- * each lane's ray in its object space (bvh.cl's object_ray, lane by lane), until the
+ * each lane's ray in its object space (object_ray's arithmetic, all lanes at once), until the
  * INSTANCE_DONE entry pushed on the way in is popped. Each lane's hit is bvh.cl's for that
  * ray, bit for bit: the box tests differ only in what they let through (every box that holds
  * a ray's hit, as there), the triangle test is triangle.cl's arithmetic lane by lane, a leaf
@@ -212,6 +212,48 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
     h->id = take ? id8 : h->id;
 }
 
+/* One of three lanes' vectors by each lane's axis k (0, 1 or 2). */
+#define AXIS8(k, x, y, z) ((k) == 0 ? (x) : ((k) == 1 ? (y) : (z)))
+
+/* The packet of the world rays (origins in world->org_*, directions dx, dy, dz) in instance
+ * m's object space: object_ray's and make_ray's arithmetic, the eight lanes at once, so each
+ * lane's ray is the one they make, bit for bit, without eight rays made and taken apart. */
+HOT void object_packet(__global const Instance *m, const Packet *world, const float8 dx,
+                       const float8 dy, const float8 dz, Packet *p)
+{
+    __global const float4 *rows = m->object_from_world;
+    const float4 r0 = rows[0], r1 = rows[1], r2 = rows[2];
+    const float8 wx = world->org_x, wy = world->org_y, wz = world->org_z;
+    const float8 ox = r0.x * wx + r0.y * wy + r0.z * wz + r0.w;
+    const float8 oy = r1.x * wx + r1.y * wy + r1.z * wz + r1.w;
+    const float8 oz = r2.x * wx + r2.y * wy + r2.z * wz + r2.w;
+    const float8 ux = r0.x * dx + r0.y * dy + r0.z * dz;
+    const float8 uy = r1.x * dx + r1.y * dy + r1.z * dz;
+    const float8 uz = r2.x * dx + r2.y * dy + r2.z * dz;
+    const int8 bx = as_int8(ux), by = as_int8(uy), bz = as_int8(uz);
+    const float8 ax = as_float8(bx & 0x7fffffff), ay = as_float8(by & 0x7fffffff);
+    const float8 az = as_float8(bz & 0x7fffffff);
+    const int8 kz = ax > ay ? (ax > az ? (int8)(0) : (int8)(2)) : (ay > az ? (int8)(1) : (int8)(2));
+    int8 kx = kz == 2 ? (int8)(0) : kz + 1;
+    int8 ky = kx == 2 ? (int8)(0) : kx + 1;
+    const float8 along = AXIS8(kz, ux, uy, uz);
+    const int8 flip = along < 0.0f;
+    const int8 kx0 = kx;
+    kx = flip ? ky : kx;
+    ky = flip ? kx0 : ky;
+    const int8 hx = bx < 0, hy = by < 0, hz = bz < 0;    /* hi is near */
+    const int8 same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
+                      & (hy == hy.s0) & (hz == hz.s0);
+    const Packet made = { ox, oy, oz, -1.0f / ux, -1.0f / uy, -1.0f / uz, hx, hy, hz,
+                          kx == 0, kx == 1, ky == 0, ky == 1, kz == 0, kz == 1,
+                          AXIS8(kx, ux, uy, uz) / along, AXIS8(ky, ux, uy, uz) / along,
+                          1.0f / along, AXIS8(kx, ox, oy, oz), AXIS8(ky, ox, oy, oz),
+                          AXIS8(kz, ox, oy, oz),
+                          LANE_BITS8(same) == 0xff, kx.s0, ky.s0, kz.s0,
+                          hx.s0 != 0, hy.s0 != 0, hz.s0 != 0 };
+    *p = made;
+}
+
 /* The packet's nearest hits: a walk from a->root, each node's entered children pushed
  * farthest first (by the nearest distance any lane enters them at), so that the nearest is
  * visited next; a node is tested against the hits found since it was pushed, which culls what
@@ -230,6 +272,13 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
     bool moved = false;            /* whether p is in its object space */
     /* A copy, as bvh.cl's walk keeps its ray: without `moves` it is never replaced. */
     Packet p = *world;
+    Lanes dx, dy, dz;      /* the world rays' directions, for instances that move */
+    if (moves)
+        for (int k = 0; k < PACKET; k++) {
+            dx.s[k] = rays[k].dir.x;
+            dy.s[k] = rays[k].dir.y;
+            dz.s[k] = rays[k].dir.z;
+        }
     for (;;) {
         if (node >= 0) {
             __global const float *b = (__global const float *)((__global const float8 *)a->bounds
@@ -278,14 +327,8 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
             const int4 info = m->info;
             id = INSTANCE_ID(info);
             moved = INSTANCE_MOVES(info) != 0;
-            if (moves && moved) {
-                PacketLanes l;
-                for (int k = 0; k < PACKET; k++) {
-                    const Ray r = object_ray(m, rays + k);
-                    put_lane(&l, k, &r);
-                }
-                packet_of(&l, &p);
-            }
+            if (moves && moved)
+                object_packet(m, world, dx.v, dy.v, dz.v, &p);
             /* At t = -inf, it is never dropped. */
             stack_t[sp] = -INFINITY;
             stack[sp++] = INSTANCE_DONE;
