@@ -5,6 +5,9 @@ import pyopencl as cl
 import pytest
 import trimesh
 
+from forestcl.geometry.instances import InstancedMesh, yaw_scale_transforms
+from forestcl.geometry.mesh import assemble
+from forestcl.params import BARK, Material
 from forestcl.trace import accel as accel_arrays
 from forestcl.trace.bvh import leaf_span
 from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_BLOCKS, LEAF_SIZE, \
@@ -320,3 +323,16 @@ def test_packets_find_each_rays_own_hit(renderer):
         t_packets, prim_packets = prepared.intersect(origins[take], directions[take], coherent=True)
         np.testing.assert_array_equal(t_packets, t[take])
         np.testing.assert_array_equal(prim_packets, prim[take])
+    # Through a TLAS over turned, scaled and moved copies of the scattered triangles, and one
+    # copy in place: each lane's ray into each instance's object space.
+    proto = assemble([(random_scene(4, 300, 0)[0], BARK, np.zeros(300, np.int32))], (Material(),))
+    sites = np.array([[0.0, 0.0, 0.0], [1.5, 0.5, -1.0], [-2.0, 1.0, 0.5], [0.5, -1.5, 2.0]])
+    moved = yaw_scale_transforms(sites, np.array([0.0, 0.7, 2.1, 4.0]), np.array([1.0, 0.8, 1.3, 0.6]))
+    placed = renderer.prepare(InstancedMesh([proto], np.zeros(4, np.int32), moved, (Material(),)))
+    fan = np.concatenate([fans, scattered[:800]])
+    o, d = rays(*fan)
+    t, prim = placed.intersect(o, d)
+    assert 0.2 < (prim >= 0).mean() < 0.95
+    t_packets, prim_packets = placed.intersect(o, d, coherent=True)
+    np.testing.assert_array_equal(t_packets, t)
+    np.testing.assert_array_equal(prim_packets, prim)
