@@ -233,9 +233,12 @@ HOT void object_packet(__global const Instance *m, const Packet *world, const fl
     const int8 bx = as_int8(ux), by = as_int8(uy), bz = as_int8(uz);
     const float8 ax = as_float8(bx & 0x7fffffff), ay = as_float8(by & 0x7fffffff);
     const float8 az = as_float8(bz & 0x7fffffff);
-    const int8 kz = ax > ay ? (ax > az ? (int8)(0) : (int8)(2)) : (ay > az ? (int8)(1) : (int8)(2));
-    int8 kx = kz == 2 ? (int8)(0) : kz + 1;
-    int8 ky = kx == 2 ? (int8)(0) : kx + 1;
+    /* make_ray's choice of axes by masks (-1 where true), not by selects between constants,
+     * which the Oclgrind 19.10 of the devices extra gets wrong in the first lane. */
+    const int8 x_over_y = ax > ay;
+    const int8 kz = 2 + 2 * (x_over_y & (ax > az)) + (~x_over_y & (ay > az));
+    int8 kx = (kz + 1) & ~(kz == 2);
+    int8 ky = (kx + 1) & ~(kx == 2);
     const float8 along = AXIS8(kz, ux, uy, uz);
     const int8 flip = along < 0.0f;
     const int8 kx0 = kx;
