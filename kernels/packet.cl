@@ -47,58 +47,63 @@ typedef struct {
     int8 prim, block, lane, instance, id;
 } PacketHits;
 
-/* A packet's rays gathered lane by lane (put_lane), then made one Packet (packet_of). */
+/* Eight rays as lanes: origins and directions. */
 typedef struct {
-    Lanes ox, oy, oz, nx, ny, nz, sx, sy, sz, kox, koy, koz;
-    IntLanes hx, hy, hz, kx, ky, kz;
-} PacketLanes;
+    float8 ox, oy, oz, dx, dy, dz;
+} PacketRays;
 
-HOT void put_lane(PacketLanes *l, const int k, const Ray *r)
-{
-    l->ox.s[k] = r->org.x;
-    l->oy.s[k] = r->org.y;
-    l->oz.s[k] = r->org.z;
-    l->nx.s[k] = r->neg_inv_x.s0;
-    l->ny.s[k] = r->neg_inv_y.s0;
-    l->nz.s[k] = r->neg_inv_z.s0;
-    l->hx.s[k] = r->near_x & NODE_ROW_BYTES ? -1 : 0;   /* hi is near: row 1, 3 or 5 */
-    l->hy.s[k] = r->near_y & NODE_ROW_BYTES ? -1 : 0;
-    l->hz.s[k] = r->near_z & NODE_ROW_BYTES ? -1 : 0;
-    l->kx.s[k] = r->kx;
-    l->ky.s[k] = r->ky;
-    l->kz.s[k] = r->kz;
-    l->sx.s[k] = r->sx;
-    l->sy.s[k] = r->sy;
-    l->sz.s[k] = r->sz;
-    l->kox.s[k] = r->ox;
-    l->koy.s[k] = r->oy;
-    l->koz.s[k] = r->oz;
-}
+/* One of three lanes' vectors by each lane's axis k (0, 1 or 2). */
+#define AXIS8(k, x, y, z) ((k) == 0 ? (x) : ((k) == 1 ? (y) : (z)))
 
-/* Into *p, not returned: a Packet returned inside the walk's loop came with scope marks
- * (llvm.experimental.noalias.scope.decl) that Oclgrind cannot run. */
-HOT void packet_of(const PacketLanes *l, Packet *p)
+/* The packet of rays r: make_ray's arithmetic, the eight lanes at once, so that each lane is
+ * the ray make_ray makes of it, bit for bit. Into *p, not returned: a Packet returned inside
+ * the walk's loop came with scope marks (llvm.experimental.noalias.scope.decl) that Oclgrind
+ * cannot run. */
+HOT void packet_from(const PacketRays *r, Packet *p)
 {
-    const int8 same = (l->kx.v == l->kx.s[0]) & (l->ky.v == l->ky.s[0]) & (l->kz.v == l->kz.s[0])
-                      & (l->hx.v == l->hx.s[0]) & (l->hy.v == l->hy.s[0]) & (l->hz.v == l->hz.s[0]);
-    const Packet made = { l->ox.v, l->oy.v, l->oz.v, l->nx.v, l->ny.v, l->nz.v,
-                       l->hx.v, l->hy.v, l->hz.v,
-                       l->kx.v == 0, l->kx.v == 1, l->ky.v == 0, l->ky.v == 1,
-                       l->kz.v == 0, l->kz.v == 1,
-                       l->sx.v, l->sy.v, l->sz.v, l->kox.v, l->koy.v, l->koz.v,
-                       LANE_BITS8(same) == 0xff, l->kx.s[0], l->ky.s[0], l->kz.s[0],
-                       l->hx.s[0] != 0, l->hy.s[0] != 0, l->hz.s[0] != 0 };
+    const float8 ux = r->dx, uy = r->dy, uz = r->dz;
+    const int8 bx = as_int8(ux), by = as_int8(uy), bz = as_int8(uz);
+    const float8 ax = as_float8(bx & 0x7fffffff), ay = as_float8(by & 0x7fffffff);
+    const float8 az = as_float8(bz & 0x7fffffff);
+    /* The axes by masks (-1 where true), not by selects between constant vectors, which the
+     * Oclgrind 19.10 of the devices extra gets wrong in the first lane. */
+    const int8 x_over_y = ax > ay;
+    const int8 kz = 2 + 2 * (x_over_y & (ax > az)) + (~x_over_y & (ay > az));
+    int8 kx = (kz + 1) & ~(kz == 2);
+    int8 ky = (kx + 1) & ~(kx == 2);
+    const float8 along = AXIS8(kz, ux, uy, uz);
+    const int8 flip = along < 0.0f;
+    const int8 kx0 = kx;
+    kx = flip ? ky : kx;
+    ky = flip ? kx0 : ky;
+    const int8 hx = bx < 0, hy = by < 0, hz = bz < 0;    /* hi is near: the sign bit set */
+    const int8 same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
+                      & (hy == hy.s0) & (hz == hz.s0);
+    const float8 ox = r->ox, oy = r->oy, oz = r->oz;
+    const Packet made = { ox, oy, oz, -1.0f / ux, -1.0f / uy, -1.0f / uz, hx, hy, hz,
+                          kx == 0, kx == 1, ky == 0, ky == 1, kz == 0, kz == 1,
+                          AXIS8(kx, ux, uy, uz) / along, AXIS8(ky, ux, uy, uz) / along,
+                          1.0f / along, AXIS8(kx, ox, oy, oz), AXIS8(ky, ox, oy, oz),
+                          AXIS8(kz, ox, oy, oz),
+                          LANE_BITS8(same) == 0xff, kx.s0, ky.s0, kz.s0,
+                          hx.s0 != 0, hy.s0 != 0, hz.s0 != 0 };
     *p = made;
 }
 
-Packet make_packet(const Ray *rays)
+/* The rays r in instance m's object space, as object_ray takes one (the same arithmetic, the
+ * lanes at once), made a packet. */
+HOT void object_packet(__global const Instance *m, const PacketRays *r, Packet *p)
 {
-    PacketLanes l;
-    for (int k = 0; k < PACKET; k++)
-        put_lane(&l, k, rays + k);
-    Packet p;
-    packet_of(&l, &p);
-    return p;
+    __global const float4 *rows = m->object_from_world;
+    const float4 r0 = rows[0], r1 = rows[1], r2 = rows[2];
+    const float8 wx = r->ox, wy = r->oy, wz = r->oz, dx = r->dx, dy = r->dy, dz = r->dz;
+    const PacketRays o = { r0.x * wx + r0.y * wy + r0.z * wz + r0.w,
+                           r1.x * wx + r1.y * wy + r1.z * wz + r1.w,
+                           r2.x * wx + r2.y * wy + r2.z * wz + r2.w,
+                           r0.x * dx + r0.y * dy + r0.z * dz,
+                           r1.x * dx + r1.y * dy + r1.z * dz,
+                           r2.x * dx + r2.y * dy + r2.z * dz };
+    packet_from(&o, p);
 }
 
 /* A vertex's coordinate along each lane's axis k (masks k0, k1 of axis 0 and 1). */
@@ -212,58 +217,12 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
     h->id = take ? id8 : h->id;
 }
 
-/* One of three lanes' vectors by each lane's axis k (0, 1 or 2). */
-#define AXIS8(k, x, y, z) ((k) == 0 ? (x) : ((k) == 1 ? (y) : (z)))
-
-/* The packet of the world rays (origins in world->org_*, directions dx, dy, dz) in instance
- * m's object space: object_ray's and make_ray's arithmetic, the eight lanes at once, so each
- * lane's ray is the one they make, bit for bit, without eight rays made and taken apart. */
-HOT void object_packet(__global const Instance *m, const Packet *world, const float8 dx,
-                       const float8 dy, const float8 dz, Packet *p)
-{
-    __global const float4 *rows = m->object_from_world;
-    const float4 r0 = rows[0], r1 = rows[1], r2 = rows[2];
-    const float8 wx = world->org_x, wy = world->org_y, wz = world->org_z;
-    const float8 ox = r0.x * wx + r0.y * wy + r0.z * wz + r0.w;
-    const float8 oy = r1.x * wx + r1.y * wy + r1.z * wz + r1.w;
-    const float8 oz = r2.x * wx + r2.y * wy + r2.z * wz + r2.w;
-    const float8 ux = r0.x * dx + r0.y * dy + r0.z * dz;
-    const float8 uy = r1.x * dx + r1.y * dy + r1.z * dz;
-    const float8 uz = r2.x * dx + r2.y * dy + r2.z * dz;
-    const int8 bx = as_int8(ux), by = as_int8(uy), bz = as_int8(uz);
-    const float8 ax = as_float8(bx & 0x7fffffff), ay = as_float8(by & 0x7fffffff);
-    const float8 az = as_float8(bz & 0x7fffffff);
-    /* make_ray's choice of axes by masks (-1 where true), not by selects between constants,
-     * which the Oclgrind 19.10 of the devices extra gets wrong in the first lane. */
-    const int8 x_over_y = ax > ay;
-    const int8 kz = 2 + 2 * (x_over_y & (ax > az)) + (~x_over_y & (ay > az));
-    int8 kx = (kz + 1) & ~(kz == 2);
-    int8 ky = (kx + 1) & ~(kx == 2);
-    const float8 along = AXIS8(kz, ux, uy, uz);
-    const int8 flip = along < 0.0f;
-    const int8 kx0 = kx;
-    kx = flip ? ky : kx;
-    ky = flip ? kx0 : ky;
-    const int8 hx = bx < 0, hy = by < 0, hz = bz < 0;    /* hi is near */
-    const int8 same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
-                      & (hy == hy.s0) & (hz == hz.s0);
-    const Packet made = { ox, oy, oz, -1.0f / ux, -1.0f / uy, -1.0f / uz, hx, hy, hz,
-                          kx == 0, kx == 1, ky == 0, ky == 1, kz == 0, kz == 1,
-                          AXIS8(kx, ux, uy, uz) / along, AXIS8(ky, ux, uy, uz) / along,
-                          1.0f / along, AXIS8(kx, ox, oy, oz), AXIS8(ky, ox, oy, oz),
-                          AXIS8(kz, ox, oy, oz),
-                          LANE_BITS8(same) == 0xff, kx.s0, ky.s0, kz.s0,
-                          hx.s0 != 0, hy.s0 != 0, hz.s0 != 0 };
-    *p = made;
-}
-
 /* The packet's nearest hits: a walk from a->root, each node's entered children pushed
  * farthest first (by the nearest distance any lane enters them at), so that the nearest is
  * visited next; a node is tested against the hits found since it was pushed, which culls what
  * no lane can still reach. `rays` are the packet's world rays, which an instance that moves
  * its prototype takes into its object space. */
-HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *world,
-                              const bool moves)
+HOT PacketHits walk_packet_in(const Accel *a, const PacketRays *rays, const bool moves)
 {
     PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1), (int8)(-1),
                      (int8)(0) };
@@ -273,15 +232,10 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
     int node = a->root;
     int instance = -1, id = 0;     /* the instance being walked; -1 in the TLAS */
     bool moved = false;            /* whether p is in its object space */
-    /* A copy, as bvh.cl's walk keeps its ray: without `moves` it is never replaced. */
-    Packet p = *world;
-    Lanes dx, dy, dz;      /* the world rays' directions, for instances that move */
-    if (moves)
-        for (int k = 0; k < PACKET; k++) {
-            dx.s[k] = rays[k].dir.x;
-            dy.s[k] = rays[k].dir.y;
-            dz.s[k] = rays[k].dir.z;
-        }
+    /* The world's packet, and the one in use: without `moves` never replaced. */
+    Packet world, p;
+    packet_from(rays, &world);
+    p = world;
     for (;;) {
         if (node >= 0) {
             __global const float *b = (__global const float *)((__global const float8 *)a->bounds
@@ -323,7 +277,7 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
         } else if (node == INSTANCE_DONE) {     /* back to the TLAS */
             instance = -1;
             if (moves && moved)
-                p = *world;
+                p = world;
         } else if (instance < 0) {
             instance = ~node;
             __global const Instance *m = a->instances + instance;
@@ -331,7 +285,7 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
             id = INSTANCE_ID(info);
             moved = INSTANCE_MOVES(info) != 0;
             if (moves && moved)
-                object_packet(m, world, dx.v, dy.v, dz.v, &p);
+                object_packet(m, rays, &p);
             /* At t = -inf, it is never dropped. */
             stack_t[sp] = -INFINITY;
             stack[sp++] = INSTANCE_DONE;
@@ -364,9 +318,9 @@ HOT PacketHits walk_packet_in(const Accel *a, const Ray *rays, const Packet *wor
 
 /* The walk, compiled twice, as bvh.cl's traverse: where nothing moves, the packet is never
  * replaced. */
-HOT PacketHits walk_packet(const Accel *a, const Ray *rays, const Packet *world)
+HOT PacketHits walk_packet(const Accel *a, const PacketRays *rays)
 {
-    return a->moves ? walk_packet_in(a, rays, world, true) : walk_packet_in(a, rays, world, false);
+    return a->moves ? walk_packet_in(a, rays, true) : walk_packet_in(a, rays, false);
 }
 
 #endif  /* FORESTCL_BVH_CL */

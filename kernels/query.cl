@@ -50,13 +50,18 @@ KERNEL void intersect_packets(ACCEL_PARAMS, __global const float *origins,
     if (i0 >= end)
         return;
     const Accel a = ACCEL_INIT;
-    Ray rays[PACKET];
+    Lanes ox, oy, oz, dx, dy, dz;
     for (int k = 0; k < PACKET; k++) {
         const int i = min(i0 + k, end - 1);
-        rays[k] = make_ray(load3(origins, i), load3(directions, i));
+        ox.s[k] = origins[3 * i];
+        oy.s[k] = origins[3 * i + 1];
+        oz.s[k] = origins[3 * i + 2];
+        dx.s[k] = directions[3 * i];
+        dy.s[k] = directions[3 * i + 1];
+        dz.s[k] = directions[3 * i + 2];
     }
-    const Packet p = make_packet(rays);
-    const PacketHits h = walk_packet(&a, rays, &p);
+    const PacketRays rays = { ox.v, oy.v, oz.v, dx.v, dy.v, dz.v };
+    const PacketHits h = walk_packet(&a, &rays);
     const Lanes t = { h.t };
     const IntLanes prim = { h.prim }, id = { h.id };
     for (int k = 0; k < PACKET && i0 + k < end; k++) {

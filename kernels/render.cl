@@ -231,6 +231,26 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
 }
 
 #ifdef FORESTCL_BVH_CL
+/* camera_ray for the pixels (x, y) of the eight lanes at once: the same arithmetic, so the
+ * same rays. */
+HOT void camera_packet(const Camera *camera, __global const float2 *samples, const int8 x,
+                       const int8 y, const int s, PacketRays *r)
+{
+    const float8 sx = 2.0f * (convert_float8(x) + samples[s].x) / (float)camera->width - 1.0f;
+    const float8 sy = 1.0f - 2.0f * (convert_float8(y) + samples[s].y) / (float)camera->height;
+    const float4 f = camera->forward, right = camera->right, up = camera->up;
+    const float8 dx = f.x + sx * right.x + sy * up.x;
+    const float8 dy = f.y + sx * right.y + sy * up.y;
+    const float8 dz = f.z + sx * right.z + sy * up.z;
+    const float8 n = sqrt(dx * dx + dy * dy + dz * dz);
+    r->ox = (float8)(camera->eye.x);
+    r->oy = (float8)(camera->eye.y);
+    r->oz = (float8)(camera->eye.z);
+    r->dx = dx / n;
+    r->dy = dy / n;
+    r->dz = dz / n;
+}
+
 HOT int lane_item(const int q0, const int k)
 {
     const int base = q0 - q0 % (TILE * TILE), j = (q0 % (TILE * TILE)) / PACKET;
@@ -253,15 +273,16 @@ KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2
         return;
     const Accel a = ACCEL_INIT;
     const int first_sample = sampling.first_sample, n = sampling.end_sample - first_sample;
+    IntLanes x, y;     /* the lanes' pixels; past the window's edge its nearest inside it */
+    for (int k = 0; k < PACKET; k++) {
+        const int2 w = window_pixel(&window, lane_item(q0, k));
+        x.s[k] = window.x + min(w.x, window.width - 1);
+        y.s[k] = window.y + min(w.y, window.height - 1);
+    }
     for (int s = first_sample; s < sampling.end_sample; s++) {
-        Ray rays[PACKET];
-        for (int k = 0; k < PACKET; k++) {
-            const int2 w = window_pixel(&window, lane_item(q0, k));
-            rays[k] = camera_ray(&camera, samples, window.x + min(w.x, window.width - 1),
-                                 window.y + min(w.y, window.height - 1), s);
-        }
-        const Packet p = make_packet(rays);
-        const PacketHits h = walk_packet(&a, rays, &p);
+        PacketRays rays;
+        camera_packet(&camera, samples, x.v, y.v, s, &rays);
+        const PacketHits h = walk_packet(&a, &rays);
         const Lanes t = { h.t };
         const IntLanes prim = { h.prim }, block = { h.block }, lane = { h.lane };
         const IntLanes instance = { h.instance };
