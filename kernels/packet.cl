@@ -1,4 +1,4 @@
-/* Packets: the nearest hits of PACKET coherent rays (a row of a render tile's camera rays) in
+/* Packets: the nearest hits of PACKET coherent rays (a 4 x 2 block of a tile's camera rays) in
  * one walk, the rays across the lanes of a float8, as Embree's packet kernels trace them.
  * Where bvh.cl's walk tests one ray against a node's eight boxes at once, this tests each box
  * against eight rays at once: the same arithmetic a ray, but one walk's branches, pushes and

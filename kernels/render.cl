@@ -259,7 +259,7 @@ HOT int lane_item(const int q0, const int k)
 
 /* The camera hits of the render kernel's work-items first .. end - 1 (first a multiple of
  * PACKET) for samples first_sample .. end_sample - 1, PACKET work-items' rays a packet
- * (packet.cl; a row of a TILE x TILE square): for work-item q and sample s, (t as int bits,
+ * (packet.cl; a 4 x 2 block of a TILE x TILE square): for work-item q and sample s, (t as int bits,
  * the triangle, its slot BLOCK_WIDTH * block + lane, its instance record; the triangle -1 and
  * t inf for a miss) at packet_hits[(q - first) * (end_sample - first_sample) + s -
  * first_sample]. A work-item past the window's edge traces its nearest pixel inside it, for
