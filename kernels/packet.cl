@@ -1,9 +1,10 @@
-/* Packets: the nearest hits of PACKET coherent rays (a 4 x 2 block of a tile's camera rays) in
- * one walk, the rays across the lanes of a float8, as Embree's packet kernels trace them.
- * Where bvh.cl's walk tests one ray against a node's eight boxes at once, this tests each box
- * against eight rays at once: the same arithmetic a ray, but one walk's branches, pushes and
- * pops serve all eight, and a box or triangle is read once for them. Rays that start together
- * from one eye through neighbouring pixels meet mostly the same nodes and leaves.
+/* Packets: the nearest hits of PACKET coherent rays (a block of a tile's camera rays, four
+ * wide and PACKET / 4 high) in one walk, the rays across the lanes of a vector, as Embree's
+ * packet kernels trace them. Where bvh.cl's walk tests one ray against a node's eight boxes at
+ * once, this tests each box against all the packet's rays at once: the same arithmetic a ray,
+ * but one walk's branches, pushes and pops serve them all, and a box or triangle is read once
+ * for them. Rays that start together from one eye through neighbouring pixels meet mostly the
+ * same nodes and leaves.
  *
  * Both levels, as bvh.cl walks them: the TLAS with the world's rays, an instance's BLAS with
  * each lane's ray in its object space (object_ray's arithmetic, all lanes at once), until the
@@ -18,21 +19,69 @@
 #include ACCEL_FILE   /* bvh.cl's walk for one ray; with spheres.cl there is no tree to walk */
 #ifdef FORESTCL_BVH_CL
 
-#if !defined(PACKET) || PACKET != 8
-#error "a packet is the eight lanes of a float8 (PACKET, forestcl/trace/layout.py)"
+/* PACKET lanes: a float8's, or a float16's where the device's own vectors are sixteen
+ * floats wide (AVX-512; device.packet_width chooses). pfloat and pint are the lanes' vectors. */
+#if !defined(PACKET)
+#error "PACKET comes from the host (forestcl/trace/device.py, packet_width)"
+#elif PACKET == 8
+typedef float8 pfloat;
+typedef int8 pint;
+#define as_pfloat as_float8
+#define as_pint as_int8
+#define convert_pfloat convert_float8
+#define PACKET_BITS(mask) LANE_BITS8(mask)
+#elif PACKET == 16
+typedef float16 pfloat;
+typedef int16 pint;
+#define as_pfloat as_float16
+#define as_pint as_int16
+#define convert_pfloat convert_float16
+#define PACKET_BITS(mask) LANE_BITS16(mask)
+#else
+#error "a packet is the lanes of a float8 or a float16 (PACKET 8 or 16)"
 #endif
+#define PACKET_ALL ((1 << PACKET) - 1)    /* PACKET_BITS of a mask true in every lane */
 
-typedef union { float8 v; float s[PACKET]; } Lanes;
-typedef union { int8 v; int s[PACKET]; } IntLanes;
+/* As bvh.cl's max8 and min8. */
+HOT pfloat max_p(const pfloat acc, const pfloat b) { return b > acc ? b : acc; }
+HOT pfloat min_p(const pfloat acc, const pfloat b) { return b < acc ? b : acc; }
+
+/* The smallest and the largest of the lanes, by halves. */
+HOT float lanes_min(const pfloat d)
+{
+#if PACKET == 16
+    const float8 d8 = d.lo < d.hi ? d.lo : d.hi;
+#else
+    const float8 d8 = d;
+#endif
+    const float4 d4 = d8.lo < d8.hi ? d8.lo : d8.hi;
+    const float2 d2 = d4.lo < d4.hi ? d4.lo : d4.hi;
+    return d2.x < d2.y ? d2.x : d2.y;
+}
+
+HOT float lanes_max(const pfloat d)
+{
+#if PACKET == 16
+    const float8 d8 = d.lo > d.hi ? d.lo : d.hi;
+#else
+    const float8 d8 = d;
+#endif
+    const float4 d4 = d8.lo > d8.hi ? d8.lo : d8.hi;
+    const float2 d2 = d4.lo > d4.hi ? d4.lo : d4.hi;
+    return d2.x > d2.y ? d2.x : d2.y;
+}
+
+typedef union { pfloat v; float s[PACKET]; } Lanes;
+typedef union { pint v; int s[PACKET]; } IntLanes;
 
 /* The packet's rays, lane by lane, as make_ray prepares one: origins, -1 / dir and which
  * plane of each axis is near; the watertight test's axes (kx, ky, kz as masks of axis 0 and
  * 1; axis 2 is neither), shear and origin along them. */
 typedef struct {
-    float8 org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
-    int8 hi_near_x, hi_near_y, hi_near_z;
-    int8 kx0, kx1, ky0, ky1, kz0, kz1;
-    float8 sx, sy, sz, ox, oy, oz;
+    pfloat org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
+    pint hi_near_x, hi_near_y, hi_near_z;
+    pint kx0, kx1, ky0, ky1, kz0, kz1;
+    pfloat sx, sy, sz, ox, oy, oz;
     /* Where every lane shares its axes and its directions' signs (a camera's neighbouring
      * pixels nearly always do), those of lane 0: the planes and vertex rows to read are then
      * the same for all, chosen once instead of lane by lane. */
@@ -43,49 +92,49 @@ typedef struct {
 
 /* The nearest hits so far, lane by lane, as Hit's fields. */
 typedef struct {
-    float8 t;
-    int8 prim, block, lane, instance, id;
+    pfloat t;
+    pint prim, block, lane, instance, id;
 } PacketHits;
 
-/* Eight rays as lanes: origins and directions. */
+/* The packet's rays as lanes: origins and directions. */
 typedef struct {
-    float8 ox, oy, oz, dx, dy, dz;
+    pfloat ox, oy, oz, dx, dy, dz;
 } PacketRays;
 
 /* One of three lanes' vectors by each lane's axis k (0, 1 or 2). */
-#define AXIS8(k, x, y, z) ((k) == 0 ? (x) : ((k) == 1 ? (y) : (z)))
+#define AXIS_P(k, x, y, z) ((k) == 0 ? (x) : ((k) == 1 ? (y) : (z)))
 
-/* The packet of rays r: make_ray's arithmetic, the eight lanes at once, so that each lane is
+/* The packet of rays r: make_ray's arithmetic, the lanes at once, so that each lane is
  * the ray make_ray makes of it, bit for bit. Into *p, not returned: a Packet returned inside
  * the walk's loop came with scope marks (llvm.experimental.noalias.scope.decl) that Oclgrind
  * cannot run. */
 HOT void packet_from(const PacketRays *r, Packet *p)
 {
-    const float8 ux = r->dx, uy = r->dy, uz = r->dz;
-    const int8 bx = as_int8(ux), by = as_int8(uy), bz = as_int8(uz);
-    const float8 ax = as_float8(bx & 0x7fffffff), ay = as_float8(by & 0x7fffffff);
-    const float8 az = as_float8(bz & 0x7fffffff);
+    const pfloat ux = r->dx, uy = r->dy, uz = r->dz;
+    const pint bx = as_pint(ux), by = as_pint(uy), bz = as_pint(uz);
+    const pfloat ax = as_pfloat(bx & 0x7fffffff), ay = as_pfloat(by & 0x7fffffff);
+    const pfloat az = as_pfloat(bz & 0x7fffffff);
     /* The axes by masks (-1 where true), not by selects between constant vectors, which the
      * Oclgrind 19.10 of the devices extra gets wrong in the first lane. */
-    const int8 x_over_y = ax > ay;
-    const int8 kz = 2 + 2 * (x_over_y & (ax > az)) + (~x_over_y & (ay > az));
-    int8 kx = (kz + 1) & ~(kz == 2);
-    int8 ky = (kx + 1) & ~(kx == 2);
-    const float8 along = AXIS8(kz, ux, uy, uz);
-    const int8 flip = along < 0.0f;
-    const int8 kx0 = kx;
+    const pint x_over_y = ax > ay;
+    const pint kz = 2 + 2 * (x_over_y & (ax > az)) + (~x_over_y & (ay > az));
+    pint kx = (kz + 1) & ~(kz == 2);
+    pint ky = (kx + 1) & ~(kx == 2);
+    const pfloat along = AXIS_P(kz, ux, uy, uz);
+    const pint flip = along < 0.0f;
+    const pint kx0 = kx;
     kx = flip ? ky : kx;
     ky = flip ? kx0 : ky;
-    const int8 hx = bx < 0, hy = by < 0, hz = bz < 0;    /* hi is near: the sign bit set */
-    const int8 same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
+    const pint hx = bx < 0, hy = by < 0, hz = bz < 0;    /* hi is near: the sign bit set */
+    const pint same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
                       & (hy == hy.s0) & (hz == hz.s0);
-    const float8 ox = r->ox, oy = r->oy, oz = r->oz;
+    const pfloat ox = r->ox, oy = r->oy, oz = r->oz;
     const Packet made = { ox, oy, oz, -1.0f / ux, -1.0f / uy, -1.0f / uz, hx, hy, hz,
                           kx == 0, kx == 1, ky == 0, ky == 1, kz == 0, kz == 1,
-                          AXIS8(kx, ux, uy, uz) / along, AXIS8(ky, ux, uy, uz) / along,
-                          1.0f / along, AXIS8(kx, ox, oy, oz), AXIS8(ky, ox, oy, oz),
-                          AXIS8(kz, ox, oy, oz),
-                          LANE_BITS8(same) == 0xff, kx.s0, ky.s0, kz.s0,
+                          AXIS_P(kx, ux, uy, uz) / along, AXIS_P(ky, ux, uy, uz) / along,
+                          1.0f / along, AXIS_P(kx, ox, oy, oz), AXIS_P(ky, ox, oy, oz),
+                          AXIS_P(kz, ox, oy, oz),
+                          PACKET_BITS(same) == PACKET_ALL, kx.s0, ky.s0, kz.s0,
                           hx.s0 != 0, hy.s0 != 0, hz.s0 != 0 };
     *p = made;
 }
@@ -96,7 +145,7 @@ HOT void object_packet(__global const Instance *m, const PacketRays *r, Packet *
 {
     __global const float4 *rows = m->object_from_world;
     const float4 r0 = rows[0], r1 = rows[1], r2 = rows[2];
-    const float8 wx = r->ox, wy = r->oy, wz = r->oz, dx = r->dx, dy = r->dy, dz = r->dz;
+    const pfloat wx = r->ox, wy = r->oy, wz = r->oz, dx = r->dx, dy = r->dy, dz = r->dz;
     const PacketRays o = { r0.x * wx + r0.y * wy + r0.z * wz + r0.w,
                            r1.x * wx + r1.y * wy + r1.z * wz + r1.w,
                            r2.x * wx + r2.y * wy + r2.z * wz + r2.w,
@@ -107,15 +156,15 @@ HOT void object_packet(__global const Instance *m, const PacketRays *r, Packet *
 }
 
 /* A vertex's coordinate along each lane's axis k (masks k0, k1 of axis 0 and 1). */
-#define ALONG(k0, k1, x, y, z) ((k0) ? (float8)(x) : ((k1) ? (float8)(y) : (float8)(z)))
+#define ALONG(k0, k1, x, y, z) ((k0) ? (pfloat)(x) : ((k1) ? (pfloat)(y) : (pfloat)(z)))
 
 /* The distances at which each lane enters the box lo .. hi, and whether it does before its
  * nearest hit, as bvh.cl's enter_children for one ray (the same widening). */
-HOT int8 packet_enters(const Packet *p, const PacketHits *h, const float lx, const float hx,
+HOT pint packet_enters(const Packet *p, const PacketHits *h, const float lx, const float hx,
                        const float ly, const float hy, const float lz, const float hz,
-                       float8 *t_near)
+                       pfloat *t_near)
 {
-    float8 nx, fx, ny, fy, nz, fz;
+    pfloat nx, fx, ny, fy, nz, fz;
     if (p->uniform) {
         nx = p->hi_x ? hx : lx;
         fx = p->hi_x ? lx : hx;
@@ -124,18 +173,18 @@ HOT int8 packet_enters(const Packet *p, const PacketHits *h, const float lx, con
         nz = p->hi_z ? hz : lz;
         fz = p->hi_z ? lz : hz;
     } else {
-        nx = p->hi_near_x ? (float8)(hx) : (float8)(lx);
-        fx = p->hi_near_x ? (float8)(lx) : (float8)(hx);
-        ny = p->hi_near_y ? (float8)(hy) : (float8)(ly);
-        fy = p->hi_near_y ? (float8)(ly) : (float8)(hy);
-        nz = p->hi_near_z ? (float8)(hz) : (float8)(lz);
-        fz = p->hi_near_z ? (float8)(lz) : (float8)(hz);
+        nx = p->hi_near_x ? (pfloat)(hx) : (pfloat)(lx);
+        fx = p->hi_near_x ? (pfloat)(lx) : (pfloat)(hx);
+        ny = p->hi_near_y ? (pfloat)(hy) : (pfloat)(ly);
+        fy = p->hi_near_y ? (pfloat)(ly) : (pfloat)(hy);
+        nz = p->hi_near_z ? (pfloat)(hz) : (pfloat)(lz);
+        fz = p->hi_near_z ? (pfloat)(lz) : (pfloat)(hz);
     }
-    const float8 t0x = (p->org_x - nx) * p->neg_inv_x, t1x = (p->org_x - fx) * p->neg_inv_x;
-    const float8 t0y = (p->org_y - ny) * p->neg_inv_y, t1y = (p->org_y - fy) * p->neg_inv_y;
-    const float8 t0z = (p->org_z - nz) * p->neg_inv_z, t1z = (p->org_z - fz) * p->neg_inv_z;
-    *t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z)) * BOX_NEAR_SCALE;
-    const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
+    const pfloat t0x = (p->org_x - nx) * p->neg_inv_x, t1x = (p->org_x - fx) * p->neg_inv_x;
+    const pfloat t0y = (p->org_y - ny) * p->neg_inv_y, t1y = (p->org_y - fy) * p->neg_inv_y;
+    const pfloat t0z = (p->org_z - nz) * p->neg_inv_z, t1z = (p->org_z - fz) * p->neg_inv_z;
+    *t_near = max_p(max_p((pfloat)(0.0f), t0x), max_p(t0y, t0z)) * BOX_NEAR_SCALE;
+    const pfloat t_far = min_p(min_p((pfloat)(INFINITY), t1x), min_p(t1y, t1z)) * BOX_FAR_SCALE;
     return (*t_near <= t_far) & (*t_near <= h->t);
 }
 
@@ -149,7 +198,7 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
 {
 #define V(row) tri[4 * (row) + lane]
     /* Each vertex along each lane's sheared axes (kx, ky, kz). */
-    float8 vax, vay, vaz, vbx, vby, vbz, vcx, vcy, vcz;
+    pfloat vax, vay, vaz, vbx, vby, vbz, vcx, vcy, vcz;
     if (p->uniform) {
         vax = V(p->kx);
         vay = V(p->ky);
@@ -174,25 +223,25 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
         vcz = ALONG(p->kz0, p->kz1, v2x, v2y, v2z);
     }
 #undef V
-    const float8 az = vaz - p->oz, bz = vbz - p->oz, cz = vcz - p->oz;
-    const float8 ax = (vax - p->ox) - p->sx * az, ay = (vay - p->oy) - p->sy * az;
-    const float8 bx = (vbx - p->ox) - p->sx * bz, by = (vby - p->oy) - p->sy * bz;
-    const float8 cx = (vcx - p->ox) - p->sx * cz, cy = (vcy - p->oy) - p->sy * cz;
-    const float8 u = cx * by - cy * bx;
-    const float8 v = ax * cy - ay * cx;
-    const float8 w = bx * ay - by * ax;
-    const float8 det = u + v + w;
-    const int8 inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
+    const pfloat az = vaz - p->oz, bz = vbz - p->oz, cz = vcz - p->oz;
+    const pfloat ax = (vax - p->ox) - p->sx * az, ay = (vay - p->oy) - p->sy * az;
+    const pfloat bx = (vbx - p->ox) - p->sx * bz, by = (vby - p->oy) - p->sy * bz;
+    const pfloat cx = (vcx - p->ox) - p->sx * cz, cy = (vcy - p->oy) - p->sy * cz;
+    const pfloat u = cx * by - cy * bx;
+    const pfloat v = ax * cy - ay * cx;
+    const pfloat w = bx * ay - by * ax;
+    const pfloat det = u + v + w;
+    const pint inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
                         & (det != 0.0f);
-    if (!LANE_BITS8(inside))
+    if (!PACKET_BITS(inside))
         return;
-    const float8 t = (u * (p->sz * az) + v * (p->sz * bz) + w * (p->sz * cz)) / det;
+    const pfloat t = (u * (p->sz * az) + v * (p->sz * bz) + w * (p->sz * cz)) / det;
     const int index = prim & ~BLOCK_CUTOUT;
-    const int8 index8 = (int8)(index), id8 = (int8)(id);
-    int8 take = inside & (t > 0.0f)
+    const pint index8 = (pint)(index), id8 = (pint)(id);
+    pint take = inside & (t > 0.0f)
                 & ((t < h->t) | ((t == h->t) & (h->prim >= 0)
                                  & ((id8 < h->id) | ((id8 == h->id) & (index8 < h->prim)))));
-    int lanes = LANE_BITS8(take);
+    int lanes = PACKET_BITS(take);
     if (!lanes)
         return;
     if (prim & BLOCK_CUTOUT) {
@@ -211,9 +260,9 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
     }
     h->t = take ? t : h->t;
     h->prim = take ? index8 : h->prim;
-    h->block = take ? (int8)(block) : h->block;
-    h->lane = take ? (int8)(lane) : h->lane;
-    h->instance = take ? (int8)(instance) : h->instance;
+    h->block = take ? (pint)(block) : h->block;
+    h->lane = take ? (pint)(lane) : h->lane;
+    h->instance = take ? (pint)(instance) : h->instance;
     h->id = take ? id8 : h->id;
 }
 
@@ -224,8 +273,8 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
  * its prototype takes into its object space. */
 HOT PacketHits walk_packet_in(const Accel *a, const PacketRays *rays, const bool moves)
 {
-    PacketHits h = { (float8)(INFINITY), (int8)(-1), (int8)(-1), (int8)(-1), (int8)(-1),
-                     (int8)(0) };
+    PacketHits h = { (pfloat)(INFINITY), (pint)(-1), (pint)(-1), (pint)(-1), (pint)(-1),
+                     (pint)(0) };
     int stack[STACK_SIZE];
     float stack_t[STACK_SIZE];     /* the nearest distance any lane enters each entry at */
     int sp = 0;
@@ -249,15 +298,13 @@ HOT PacketHits walk_packet_in(const Accel *a, const PacketRays *rays, const bool
                 const float lx = ROW(0), hx = ROW(1);
                 if (!(lx <= hx))            /* an empty slot */
                     continue;
-                float8 t_near;
-                const int8 in = packet_enters(&p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
+                pfloat t_near;
+                const pint in = packet_enters(&p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
 #undef ROW
-                if (!LANE_BITS8(in))
+                if (!PACKET_BITS(in))
                     continue;
-                const float8 d = in ? t_near : (float8)(INFINITY);
-                const float4 d4 = d.lo < d.hi ? d.lo : d.hi;
-                const float2 d2 = d4.lo < d4.hi ? d4.lo : d4.hi;
-                const float nearest = d2.x < d2.y ? d2.x : d2.y;
+                const pfloat d = in ? t_near : (pfloat)(INFINITY);
+                const float nearest = lanes_min(d);
                 int j = n++;
                 for (; j > 0 && at[j - 1] < nearest; j--) {
                     at[j] = at[j - 1];
@@ -304,9 +351,7 @@ HOT PacketHits walk_packet_in(const Accel *a, const PacketRays *rays, const bool
             }
         }
         /* An entry that every lane enters beyond its nearest hit is dropped unvisited. */
-        const float4 t4 = h.t.lo > h.t.hi ? h.t.lo : h.t.hi;
-        const float2 t2 = t4.lo > t4.hi ? t4.lo : t4.hi;
-        const float farthest = t2.x > t2.y ? t2.x : t2.y;
+        const float farthest = lanes_max(h.t);
         do {
             if (sp == 0)
                 return h;

@@ -97,22 +97,40 @@ HOT bool any4(const int4 m)
  * (it picks the instructions when it compiles), is told by the host that it links clang's
  * target-free builtins (CLANG_BIT_BUILTINS), of which it makes the same two instructions,
  * where the plain forms cost several. */
+#define LANE_BIT8 (int8)(1, 2, 4, 8, 16, 32, 64, 128)
+#define LANE_BIT16 (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768)
 #if defined(__AVX__) && defined(__clang__)
 #define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
 #define LOWEST_BIT(x) __builtin_ctz(x)
 #elif defined(CLANG_BIT_BUILTINS)
-#define LANE_BITS8(mask) __builtin_reduce_or((mask) & (int8)(1, 2, 4, 8, 16, 32, 64, 128))
+#define LANE_BITS8(mask) __builtin_reduce_or((mask) & LANE_BIT8)
 #define LOWEST_BIT(x) __builtin_ctz(x)
 #else
 #define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 HOT int lane_bits8(const int8 mask)
 {
-    const int8 bit = mask & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
+    const int8 bit = mask & LANE_BIT8;
     const int4 bits4 = bit.lo | bit.hi;
     const int2 bits2 = bits4.lo | bits4.hi;
     return bits2.x | bits2.y;
 }
 #define LANE_BITS8(mask) lane_bits8(mask)
+#endif
+/* The same for sixteen lanes (Intel's compiler crashes on LANE_BITS8 of an int16's halves). */
+#if defined(__AVX__) && defined(__clang__)
+#define LANE_BITS16(mask) (LANE_BITS8((mask).lo) | (LANE_BITS8((mask).hi) << 8))
+#elif defined(CLANG_BIT_BUILTINS)
+#define LANE_BITS16(mask) __builtin_reduce_or((mask) & LANE_BIT16)
+#else
+HOT int lane_bits16(const int16 mask)
+{
+    const int16 bit = mask & LANE_BIT16;
+    const int8 bits8 = bit.lo | bit.hi;
+    const int4 bits4 = bits8.lo | bits8.hi;
+    const int2 bits2 = bits4.lo | bits4.hi;
+    return bits2.x | bits2.y;
+}
+#define LANE_BITS16(mask) lane_bits16(mask)
 #endif
 
 /* The i-th of packed float triples (vload3 is a call). */

@@ -231,39 +231,45 @@ KERNEL void render(ACCEL_PARAMS, SHADING_PARAMS, const ShadingSettings shading,
 }
 
 #ifdef FORESTCL_BVH_CL
-/* camera_ray for the pixels (x, y) of the eight lanes at once: the same arithmetic, so the
+/* camera_ray for the pixels (x, y) of the packet's lanes at once: the same arithmetic, so the
  * same rays. */
-HOT void camera_packet(const Camera *camera, __global const float2 *samples, const int8 x,
-                       const int8 y, const int s, PacketRays *r)
+HOT void camera_packet(const Camera *camera, __global const float2 *samples, const pint x,
+                       const pint y, const int s, PacketRays *r)
 {
-    const float8 sx = 2.0f * (convert_float8(x) + samples[s].x) / (float)camera->width - 1.0f;
-    const float8 sy = 1.0f - 2.0f * (convert_float8(y) + samples[s].y) / (float)camera->height;
+    const pfloat sx = 2.0f * (convert_pfloat(x) + samples[s].x) / (float)camera->width - 1.0f;
+    const pfloat sy = 1.0f - 2.0f * (convert_pfloat(y) + samples[s].y) / (float)camera->height;
     const float4 f = camera->forward, right = camera->right, up = camera->up;
-    const float8 dx = f.x + sx * right.x + sy * up.x;
-    const float8 dy = f.y + sx * right.y + sy * up.y;
-    const float8 dz = f.z + sx * right.z + sy * up.z;
-    const float8 n = sqrt(dx * dx + dy * dy + dz * dz);
-    r->ox = (float8)(camera->eye.x);
-    r->oy = (float8)(camera->eye.y);
-    r->oz = (float8)(camera->eye.z);
+    const pfloat dx = f.x + sx * right.x + sy * up.x;
+    const pfloat dy = f.y + sx * right.y + sy * up.y;
+    const pfloat dz = f.z + sx * right.z + sy * up.z;
+    const pfloat n = sqrt(dx * dx + dy * dy + dz * dz);
+    r->ox = (pfloat)(camera->eye.x);
+    r->oy = (pfloat)(camera->eye.y);
+    r->oz = (pfloat)(camera->eye.z);
     r->dx = dx / n;
     r->dy = dy / n;
     r->dz = dz / n;
 }
 
+/* The render kernel's work-item (TILE x TILE squares, row by row in each) whose pixel lane k of
+ * the packet of work-items q0 .. q0 + PACKET - 1 traces: the packets of a square are its
+ * blocks four pixels wide and PACKET / 4 high, two blocks a row. */
+#if TILE != 8
+#error "lane_item lays a square's packets out two blocks of four pixels a row"
+#endif
 HOT int lane_item(const int q0, const int k)
 {
     const int base = q0 - q0 % (TILE * TILE), j = (q0 % (TILE * TILE)) / PACKET;
-    return base + ((j / 2) * 2 + k / 4) * TILE + (j % 2) * 4 + k % 4;
+    return base + ((j / 2) * (PACKET / 4) + k / 4) * TILE + (j % 2) * 4 + k % 4;
 }
 
 /* The camera hits of the render kernel's work-items first .. end - 1 (first a multiple of
  * PACKET) for samples first_sample .. end_sample - 1, PACKET work-items' rays a packet
- * (packet.cl; a 4 x 2 block of a TILE x TILE square): for work-item q and sample s, (t as int bits,
- * the triangle, its slot BLOCK_WIDTH * block + lane, its instance record; the triangle -1 and
- * t inf for a miss) at packet_hits[(q - first) * (end_sample - first_sample) + s -
- * first_sample]. A work-item past the window's edge traces its nearest pixel inside it, for
- * nothing. */
+ * (packet.cl; a block of a TILE x TILE square, lane_item): for work-item q and sample s, (t
+ * as int bits, the triangle, its slot BLOCK_WIDTH * block + lane, its instance record; the
+ * triangle -1 and t inf for a miss) at packet_hits[(q - first) * (end_sample - first_sample)
+ * + s - first_sample]. A work-item past the window's edge traces its nearest pixel inside it,
+ * for nothing. */
 KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2 *samples,
                         const Sampling sampling, const Window window, const int first,
                         const int end, __global int4 *packet_hits)

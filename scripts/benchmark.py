@@ -208,6 +208,16 @@ def shadow_rays(triangles, origins, directions, t, prim, light):
             np.ascontiguousarray(reach[lit], np.float32))
 
 
+def packet_order(width: int, height: int, packet: int) -> np.ndarray:
+    """The pixels (row by row) in the order the render kernel's packets trace them: blocks four
+    wide and packet / 4 high, left to right, then down (pixel order where they do not fit)."""
+    rows = packet // 4
+    if width % 4 or height % rows:
+        return np.arange(width * height)
+    blocks = np.arange(width * height).reshape(height // rows, rows, width // 4, 4)
+    return blocks.transpose(0, 2, 1, 3).reshape(-1)
+
+
 def prepare_scene(name: str, kind: str, n_trees: int, width: int, height: int, seed: int,
                   folder: Path) -> dict:
     """Make the scene's triangles and rays and store them for the children."""
@@ -370,8 +380,14 @@ def measure(config: Config, rays_path: str, repeats: int) -> dict:
         def primary():
             prepared.intersect(po, pd)
 
-        def packets():     # the camera rays, in pixel order, eight neighbours a packet
-            prepared.intersect(po, pd, coherent=True)
+        # The camera rays in the render kernel's packets: blocks four pixels wide (eight
+        # pixels a packet in a --compare checkout from before packet_width).
+        width, height = (int(v) for v in z["settings"][2:])
+        block = packet_order(width, height, getattr(renderer, "packet_width", 8))
+        bo, bd = po[block], pd[block]
+
+        def packets():
+            prepared.intersect(bo, bd, coherent=True)
 
         def shadow():
             prepared.occluded(so, sd, st)
@@ -774,7 +790,7 @@ def scene_figures(rows: list[dict]) -> str:
                          + ratio(rays, embree, "mrays_per_s") + " (target >= 1.0)")
             per_round = [a["packets_mrays_per_s"] / b["mrays_per_s"]
                          for a, b in zip(rays["rounds"], embree["rounds"])]
-            parts.append(f"the same with forestcl's camera rays in packets of eight (Embree's one "
+            parts.append(f"the same with forestcl's camera rays in packets (Embree's one "
                          f"at a time): {rays['packets_mrays_per_s']:.3f} / {embree['mrays_per_s']:.3f}"
                          f" = {rays['packets_mrays_per_s'] / embree['mrays_per_s']:.2f} (rounds "
                          f"{min(per_round):.2f} .. {max(per_round):.2f})")

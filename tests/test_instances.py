@@ -9,7 +9,7 @@ from forestcl.geometry.instances import yaw_scale_transforms
 from forestcl.geometry.mesh import Mesh, assemble
 from forestcl.params import BARK, GROUND, LEAF, Material
 from forestcl.trace import accel as accels
-from forestcl.trace.layout import ENTER_INSTANCE_0
+from forestcl.trace.layout import ENTER_INSTANCE_0, PACKET_WIDTHS
 
 MATERIALS = (Material(color=(0.4, 0.3, 0.2)), Material(color=(0.2, 0.6, 0.2)),
              Material(color=(0.5, 0.5, 0.3)))
@@ -384,8 +384,10 @@ def test_packets_through_instances_find_each_rays_own_hit(renderers, instanced_f
     still = InstancedMesh([proto, box_prototype(LEAF)], [0, 1, 0],
                           np.array([np.eye(3, 4)] * 3), MATERIALS)
     rng = np.random.default_rng(8)
+    bvh = renderers["bvh"]
+    other_width = [Renderer(packet_width=w) for w in PACKET_WIDTHS if w != bvh.packet_width]
     for geometry, eye in ((mesh, (0.0, 25.0, 45.0)), (twice, (3.0, 1.5, 6.0)), (still, (2.0, 1.0, 5.0))):
-        prepared = renderers["bvh"].prepare(geometry)
+        prepared = bvh.prepare(geometry)
         assert prepared.packets_apply and not prepared.one_instance
         # Fans of eight from one eye, as a camera's neighbouring pixels, and scattered rays.
         look = (-np.asarray(eye) + rng.normal(scale=0.3, size=(400, 1, 3))
@@ -395,15 +397,18 @@ def test_packets_through_instances_find_each_rays_own_hit(renderers, instanced_f
         directions = np.concatenate([look, rng.normal(size=(1001, 3))]).astype(np.float32)
         t, inst, prim = prepared.intersect_instances(origins, directions)
         assert (prim >= 0).mean() > 0.2
-        t_packets, prim_packets = prepared.intersect(origins, directions, coherent=True)
-        np.testing.assert_array_equal(t_packets, t)
-        np.testing.assert_array_equal(prim_packets, prepared.intersect(origins, directions)[1])
+        for packed in [prepared] + [r.prepare(geometry) for r in other_width]:
+            t_packets, prim_packets = packed.intersect(origins, directions, coherent=True)
+            np.testing.assert_array_equal(t_packets, t)
+            np.testing.assert_array_equal(prim_packets, prepared.intersect(origins, directions)[1])
         if geometry is twice:       # the two boxes in one place tie: the first instance wins
             assert (inst == 0).any() and not (inst == 1).any() and (inst == 2).any()
-    # Pictures of the instanced forest, its camera rays in packets or not: the same bytes.
+    # Pictures of the instanced forest, its camera rays in packets of either width or not: the
+    # same bytes.
     scene = Scene(mesh, width=83, height=45, spp=2)
-    image, layers = renderers["bvh"].render(scene, aovs=("depth", "instance"))
     single, single_layers = Renderer(packets=False).render(scene, aovs=("depth", "instance"))
-    np.testing.assert_array_equal(image, single)
-    for name in layers:
-        np.testing.assert_array_equal(layers[name], single_layers[name])
+    for r in [bvh, *other_width]:
+        image, layers = r.render(scene, aovs=("depth", "instance"))
+        np.testing.assert_array_equal(image, single)
+        for name in layers:
+            np.testing.assert_array_equal(layers[name], single_layers[name])

@@ -11,7 +11,7 @@ from forestcl.params import BARK, Material
 from forestcl.trace import accel as accel_arrays
 from forestcl.trace.bvh import leaf_span
 from forestcl.trace.layout import BLOCK_PRIM_ROW, BLOCK_ROWS, BLOCK_WIDTH, LEAF_BLOCKS, LEAF_SIZE, \
-    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH
+    NODE_CHILD_ROW, NODE_ROWS, NODE_WIDTH, PACKET_WIDTHS
 from forestcl.trace.render import Renderer
 
 # Every way to trace: the two-level BVH from each builder, and the paper's spheres.
@@ -295,10 +295,11 @@ def test_walk_counts_take_the_same_walk_and_count_it():
 
 
 def test_packets_find_each_rays_own_hit(renderer):
-    """Rays traced eight at a time in one walk (Accel.intersect's `coherent`) hit what each
-    ray hits alone, t and triangle bit for bit: the watertight set (edges and vertices,
-    slivers, grazing rays, ties, a closed mesh from inside), random rays whose packets
-    diverge at once, and coherent fans; the last packet part full."""
+    """Rays traced eight or sixteen at a time in one walk (Accel.intersect's `coherent`, each
+    packet width on this implementation) hit what each ray hits alone, t and triangle bit for
+    bit: the watertight set (edges and vertices, slivers, grazing rays, ties, a closed mesh
+    from inside), random rays whose packets diverge at once, and coherent fans; the last
+    packet part full."""
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=2.0)
     slivers = np.array([[[0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0]],
                         [[0, 0, 10], [1, 0, 10], [0, 1e-3, 11]]], np.float32)
@@ -315,24 +316,28 @@ def test_packets_find_each_rays_own_hit(renderer):
     look = rng.normal(size=(300, 1, 3)) + np.linspace(0, 0.05, 8)[None, :, None]
     fans = [((0.0, 0.0, -6.0), tuple(d)) for d in look.reshape(-1, 3)]
     origins, directions = rays(*edges, *grazing, *inside, *scattered, *fans)
-    prepared = renderer.prepare(tris)
-    assert prepared.packets_apply == (renderer.accel != "spheres")
-    t, prim = prepared.intersect(origins, directions)
-    assert 0.2 < (prim >= 0).mean() < 0.95
-    for take in (slice(None), slice(3, 3000 + 3)):      # packets of other neighbours
-        t_packets, prim_packets = prepared.intersect(origins[take], directions[take], coherent=True)
-        np.testing.assert_array_equal(t_packets, t[take])
-        np.testing.assert_array_equal(prim_packets, prim[take])
     # Through a TLAS over turned, scaled and moved copies of the scattered triangles, and one
     # copy in place: each lane's ray into each instance's object space.
     proto = assemble([(random_scene(4, 300, 0)[0], BARK, np.zeros(300, np.int32))], (Material(),))
     sites = np.array([[0.0, 0.0, 0.0], [1.5, 0.5, -1.0], [-2.0, 1.0, 0.5], [0.5, -1.5, 2.0]])
     moved = yaw_scale_transforms(sites, np.array([0.0, 0.7, 2.1, 4.0]), np.array([1.0, 0.8, 1.3, 0.6]))
-    placed = renderer.prepare(InstancedMesh([proto], np.zeros(4, np.int32), moved, (Material(),)))
-    fan = np.concatenate([fans, scattered[:800]])
-    o, d = rays(*fan)
-    t, prim = placed.intersect(o, d)
+    copies = InstancedMesh([proto], np.zeros(4, np.int32), moved, (Material(),))
+    fan_o, fan_d = rays(*fans, *scattered[:800])
+    prepared, placed = renderer.prepare(tris), renderer.prepare(copies)
+    assert prepared.packets_apply == (renderer.accel != "spheres")
+    t, prim = prepared.intersect(origins, directions)
     assert 0.2 < (prim >= 0).mean() < 0.95
-    t_packets, prim_packets = placed.intersect(o, d, coherent=True)
-    np.testing.assert_array_equal(t_packets, t)
-    np.testing.assert_array_equal(prim_packets, prim)
+    t_placed, prim_placed = placed.intersect(fan_o, fan_d)
+    assert 0.2 < (prim_placed >= 0).mean() < 0.95
+    widths = [w for w in PACKET_WIDTHS if w != renderer.packet_width and prepared.packets_apply]
+    for packed in [renderer] + [Renderer(accel=renderer.accel, build=renderer.build, packet_width=w)
+                                for w in widths]:
+        prepared = packed.prepare(tris)
+        for take in (slice(None), slice(3, 3000 + 3)):      # packets of other neighbours
+            t_packets, prim_packets = prepared.intersect(origins[take], directions[take],
+                                                         coherent=True)
+            np.testing.assert_array_equal(t_packets, t[take])
+            np.testing.assert_array_equal(prim_packets, prim[take])
+        t_packets, prim_packets = packed.prepare(copies).intersect(fan_o, fan_d, coherent=True)
+        np.testing.assert_array_equal(t_packets, t_placed)
+        np.testing.assert_array_equal(prim_packets, prim_placed)

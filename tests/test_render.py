@@ -19,6 +19,7 @@ from PIL import Image
 from forestcl import BARK, Camera, Light, Renderer, Scene, SunLight, save_animation, save_png
 from forestcl.trace.selftest import make_mesh, still_life_scene
 from forestcl.trace.selftest import still_life as make_still_life
+from forestcl.trace.layout import PACKET_WIDTHS
 
 GOLDEN = Path(__file__).parent / "golden" / "still_life.png"
 
@@ -175,11 +176,12 @@ def test_save_png_and_animation(tmp_path, reference):
 
 
 def test_camera_packets_render_the_same_bytes(monkeypatch):
-    """The camera rays of a scene traced as one tree go eight pixels at a time through one
-    walk (kernels/packet.cl); the picture is the one each pixel's own walk makes, byte for
-    byte: leaves cut out of their cards, several samples in several passes, a size that is no
-    multiple of the tiles, a window of it, its camera hits (the AOVs), and in launches of one
-    band of tiles each where the packets' hits may take no more."""
+    """The camera rays of a scene traced as one tree go eight or sixteen pixels at a time
+    through one walk (kernels/packet.cl); the picture is the one each pixel's own walk makes,
+    byte for byte: leaves cut out of their cards, several samples in several passes, a size
+    that is no multiple of the tiles, a window of it, its camera hits (the AOVs), each packet
+    width, and in launches of one band of tiles each where the packets' hits may take no
+    more."""
     import forestcl.trace.render as render_module
     from forestcl import Forest
     scene = Scene(Forest.generate(3, bounds=((-8, -8), (8, 8)), seed=4, iterations=40),
@@ -192,6 +194,11 @@ def test_camera_packets_render_the_same_bytes(monkeypatch):
     for name in expected_layers:
         np.testing.assert_array_equal(layers[name], expected_layers[name])
     np.testing.assert_array_equal(packets.render(scene, window=(5, 3, 50, 30)), expected[3:30, 5:50])
+    for width in set(PACKET_WIDTHS) - {packets.packet_width}:
+        np.testing.assert_array_equal(Renderer(pass_samples=2, packet_width=width).render(scene),
+                                      expected)
+    with pytest.raises(ValueError, match="packet_width must be one of 8, 16"):
+        Renderer(packet_width=4)
     # One band of 8 x 8 tiles across the 61 pixels, two samples a pass: 16 bytes each.
     monkeypatch.setattr(render_module, "PACKET_HITS_BYTES", 16 * 8 * 64 * 2)
     np.testing.assert_array_equal(packets.render(scene), expected)

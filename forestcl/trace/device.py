@@ -25,7 +25,7 @@ from typing import Callable
 
 import pyopencl as cl
 
-from .layout import build_defines
+from .layout import PACKET_WIDTHS, build_defines
 from .registry import check_accel
 from ..params import check_int
 
@@ -54,11 +54,21 @@ BUILD_OPTIONS = ["-cl-std=CL1.2", *build_defines()]
 BIT_BUILTIN_PLATFORMS = ("Intel(R) OpenCL",)
 
 
-def build_options(device: cl.Device) -> list[str]:
-    """The build options for `device`: BUILD_OPTIONS, and what its compiler can link."""
+def packet_width(device: cl.Device) -> int:
+    """Camera rays a packet on `device` (layout.PACKET_WIDTHS, kernels/packet.cl): sixteen
+    where its own float vectors are sixteen wide (AVX-512, whose registers a float16 fills),
+    else eight. Either gives the same hits."""
+    return PACKET_WIDTHS[-1] if device.native_vector_width_float >= PACKET_WIDTHS[-1] \
+        else PACKET_WIDTHS[0]
+
+
+def build_options(device: cl.Device, packet: int | None = None) -> list[str]:
+    """The build options for `device`: BUILD_OPTIONS, the packet width (`packet`, else
+    packet_width's) and what its compiler can link."""
+    options = [*BUILD_OPTIONS, f"-DPACKET={packet or packet_width(device)}"]
     if device.platform.name.strip() in BIT_BUILTIN_PLATFORMS:
-        return [*BUILD_OPTIONS, "-DCLANG_BIT_BUILTINS"]
-    return BUILD_OPTIONS
+        options.append("-DCLANG_BIT_BUILTINS")
+    return options
 
 
 def register_pip_drivers() -> None:
@@ -311,22 +321,25 @@ def kernel_source(accel: str) -> str:
     return program_source(RENDER_FILES, accel)
 
 
-def _build_marker(context: cl.Context, source: str) -> Path:
-    """A file whose presence says this source was built for this device before (and so
-    sits in PoCL's kernel cache)."""
+def _build_marker(context: cl.Context, source: str, options: list[str]) -> Path:
+    """A file whose presence says this source was built with these options for this device
+    before (and so sits in PoCL's kernel cache)."""
     device = context.devices[0]
-    key = hashlib.sha256("\0".join([source, " ".join(build_options(device)), device.name,
+    key = hashlib.sha256("\0".join([source, " ".join(options), device.name,
                                      device.platform.version, device.driver_version]).encode())
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forestcl"
     return cache / f"built-{key.hexdigest()[:20]}"
 
 
 def build_program(context: cl.Context, source: str,
-                  announce: Callable[[str], None] | None = None) -> tuple[cl.Program, str]:
-    """Build the program; tell `announce` first when this is the first build on this device.
-    Returns the program and its build log (warnings, often empty); DeviceError if it fails."""
+                  announce: Callable[[str], None] | None = None,
+                  packet: int | None = None) -> tuple[cl.Program, str]:
+    """Build the program (its packets `packet` rays, else packet_width's); tell `announce`
+    first when this is the first build on this device. Returns the program and its build log
+    (warnings, often empty); DeviceError if it fails."""
     device = context.devices[0]
-    marker = _build_marker(context, source)
+    options = build_options(device, packet)
+    marker = _build_marker(context, source, options)
     first = not marker.exists()
     if first and announce is not None:
         announce("compiling OpenCL kernels (the first run only; later runs use the kernel cache)")
@@ -335,7 +348,7 @@ def build_program(context: cl.Context, source: str,
         # pyopencl repeats a non-empty log as a warning; it is returned instead.
         warnings.simplefilter("ignore", cl.CompilerWarning)
         try:
-            program.build(options=build_options(device))
+            program.build(options=options)
         except cl.Error as e:
             try:
                 log = program.get_build_info(device, cl.program_build_info.LOG)

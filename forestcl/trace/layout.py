@@ -63,7 +63,9 @@ RADIX_BITS = 8       # bits per pass of the radix sort
 
 # ---- rendering (render.cl, shade.cl, sky.cl) -------------------------------------------
 TILE = 8             # the render kernel's pixels go in TILE x TILE squares
-PACKET = 8           # camera rays a packet (kernels/packet.cl): the lanes of a float8
+# Camera rays a packet (kernels/packet.cl): the lanes of a float8, or of a float16 where the
+# device's own float vectors are that wide (device.packet_width), the kernels' PACKET.
+PACKET_WIDTHS = (8, 16)
 # The bark patterns as bark.cl numbers them (a material's bark_pattern): BARK_FLAT, ...
 BARK_PATTERN_IDS = {f"BARK_{name.upper()}": k for k, name in enumerate(BARK_PATTERNS)}
 # The sRGB encoding starts from a bucket's code: the floats from SRGB_FLOOR (below it every
@@ -150,7 +152,7 @@ SHARED = {
     "LEAF_BLOCKS": LEAF_BLOCKS, "LEAF_SIZE": LEAF_SIZE, "LEAF_COUNT_BITS": LEAF_COUNT_BITS,
     "STACK_SIZE": STACK_SIZE, "ENTER_INSTANCE_0": ENTER_INSTANCE_0, "BOX_PAD": BOX_PAD,
     "NEIGHBOURS": NEIGHBOURS, "RADIX_BITS": RADIX_BITS,
-    "TILE": TILE, "PACKET": PACKET, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
+    "TILE": TILE, "SRGB_FLOOR": SRGB_FLOOR, "SKY_GRADIENT": SKY_GRADIENT,
     "SKY_DAYLIGHT": SKY_DAYLIGHT, "IRRADIANCE_TERMS": IRRADIANCE_TERMS,
     **BARK_PATTERN_IDS,
     "INSTANCE_SIZE": INSTANCE_SIZE, "MATERIAL_SIZE": MATERIAL_SIZE, "LIGHT_SIZE": LIGHT_SIZE,

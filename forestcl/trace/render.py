@@ -23,7 +23,7 @@ from ..geometry.mesh import Mesh, flat_normals, joined, mapped_zeros
 from ..geometry.skin import Posed
 from ..params import BARK_PATTERNS, SOIL_COLOR, Material, check_int
 from .layout import BLOCK_ROWS, BLOCK_WIDTH, CAMERA, LIGHT, MATERIAL, NODE_ROWS, \
-    NODE_WIDTH, OUTLINE_NONE, PACKET, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
+    NODE_WIDTH, OUTLINE_NONE, PACKET_WIDTHS, SAMPLING, SHADING, SKY_LIGHT, SOIL, TILE, WINDOW
 from .refit import REBUILD_COST, Refit, same_structure, structure
 from .registry import DEFAULT_ACCEL, DEFAULT_BUILDER, check_builder
 from .scene import AOVS, AUTO_EXPOSURE_CLIPPED, AUTO_EXPOSURE_KEY, AUTO_EXPOSURE_MOST, MAX_SPP, \
@@ -519,7 +519,7 @@ class Accel:
         """Run a query kernel over checked rays: ACCEL_PARAMS, the origins and directions,
         `inputs` (device buffers or scalars), first and end, then a buffer for each of
         `outputs` (name: host array); the first `read` of them (all by default) come back
-        into their host arrays. A work-item traces `per_item` rays (PACKET: a packet)."""
+        into their host arrays. A work-item traces `per_item` rays (a packet's, say)."""
         r = self.renderer
         n = len(origins)
         if n == 0:
@@ -549,16 +549,17 @@ class Accel:
         self._query(self.renderer.kernels["intersect_packets" if packets else "intersect_rays"],
                     origins, directions, [],
                     {"t": t, "triangle index": prim, "instance index": instance},
-                    read=2 if self.one_instance else 3, per_item=PACKET if packets else 1)
+                    read=2 if self.one_instance else 3,
+                    per_item=self.renderer.packet_width if packets else 1)
         return t, prim, instance
 
     def intersect(self, origins, directions, coherent: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Nearest hit with t > 0 per ray: (t float32[R], inf on a miss; triangle index
         int32[R], -1 on a miss). The index is into the scene's triangles (an InstancedMesh's
         as flatten() orders them). Equal distances go to the smaller index. `coherent`: the
-        rays come in groups of eight that meet mostly the same boxes (a camera's neighbouring
-        pixels, say), which a BVH then walks in packets (kernels/packet.cl): the same hits,
-        faster for such rays, slower for others."""
+        rays come in groups of the renderer's packet_width that meet mostly the same boxes (a
+        camera's neighbouring pixels, say), which a BVH then walks in packets
+        (kernels/packet.cl): the same hits, faster for such rays, slower for others."""
         t, prim, instance = self._trace(origins, directions, coherent)
         if self.one_instance:       # the kernels number the triangles scene-wide already
             return t, prim
@@ -640,9 +641,12 @@ class Renderer:
     refit: whether a moved copy of the mesh the Renderer holds (a frame of the same forest in
     the wind: refit.structure) refits its accel (Accel.refit) rather than building one; both
     give the same images.
-    packets: whether the camera rays (with "bvh" or "flat") go eight neighbouring pixels' at a
-    time through one walk (kernels/packet.cl), faster where they meet the same nodes; both give
-    the same images.
+    packets: whether the camera rays (with "bvh" or "flat") go a block of neighbouring pixels'
+    at a time through one walk (kernels/packet.cl), faster where they meet the same nodes; both
+    give the same images.
+    packet_width: the rays a packet, 8 or 16 (the lanes of a float8 or a float16); None: 16
+    on a device whose own float vectors are 16 wide (AVX-512), else 8. Each gives the same
+    images.
     announce: called with a one-line description of the device and settings.
 
     Whatever the device does wrong (a program that does not build, a kernel it cannot make, a
@@ -653,7 +657,7 @@ class Renderer:
     def __init__(self, device: cl.Device | str | None = None, compute_units: int | None = None,
                  work_group_size: int | None = None, accel: str = DEFAULT_ACCEL, build: str = DEFAULT_BUILDER,
                  pass_samples: int = PASS_SPP, refit: bool = True, packets: bool = True,
-                 announce: Callable[[str], None] | None = None):
+                 packet_width: int | None = None, announce: Callable[[str], None] | None = None):
         source = devices.kernel_source(accel)    # validates accel before any device work
         check_builder(build)
         self.pass_samples = check_int("pass_samples", pass_samples, 1, MAX_SPP)
@@ -661,11 +665,16 @@ class Renderer:
         self.build = build
         self.refit = bool(refit)
         self.packets = bool(packets) and accel != "spheres"
+        if packet_width is not None and packet_width not in PACKET_WIDTHS:
+            raise ValueError(f"packet_width must be one of {', '.join(map(str, PACKET_WIDTHS))} "
+                             f"or None; got {packet_width!r}")
         self.device = devices.limit_compute_units(devices.choose_device(device), compute_units)
+        self.packet_width = packet_width or devices.packet_width(self.device)
         with devices.device_errors(self.device, "no context or command queue"):
             self.context = cl.Context([self.device])
             self.queue = cl.CommandQueue(self.context)
-        self.program, self.build_log = devices.build_program(self.context, source, announce)
+        self.program, self.build_log = devices.build_program(self.context, source, announce,
+                                                             self.packet_width)
         try:
             names = devices.KERNELS if accel == "spheres" else devices.BVH_KERNELS
             self.kernels = {name: cl.Kernel(self.program, name) for name in names}
@@ -727,7 +736,7 @@ class Renderer:
             if self.accel == "spheres":
                 raise ValueError("accel 'spheres' has no BVH walk to count")
             source = "#define COUNT_WALK\n" + devices.program_source(("query.cl",), self.accel)
-            program, _ = devices.build_program(self.context, source)
+            program, _ = devices.build_program(self.context, source, packet=self.packet_width)
             with devices.device_errors(self.device, "the walk counter could not be created"):
                 self._walk_kernel = cl.Kernel(program, "walk_counts")
         return self._walk_kernel
@@ -1052,7 +1061,7 @@ class Renderer:
                 ahead_args = [*accel.args(), camera, parts["samples"][0], sampling, window]
                 ahead = (self.kernels["camera_hits"],
                          lambda first, end: [*ahead_args, np.int32(first), np.int32(end), packet_buf],
-                         PACKET)
+                         self.packet_width)
             # Each pass ends with the device's queue finished (launch), so Ctrl-C stops a
             # render after a pass at most.
             self.launch(self.kernels["render"], tiles_y * band,
