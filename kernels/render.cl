@@ -279,9 +279,11 @@ KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2
         return;
     const Accel a = ACCEL_INIT;
     const int first_sample = sampling.first_sample, n = sampling.end_sample - first_sample;
-    IntLanes x, y;     /* the lanes' pixels; past the window's edge its nearest inside it */
+    IntLanes item, x, y;   /* the lanes' work-items and pixels (past the window's edge its
+                            * nearest inside it) */
     for (int k = 0; k < PACKET; k++) {
-        const int2 w = window_pixel(&window, lane_item(q0, k));
+        item.s[k] = lane_item(q0, k);
+        const int2 w = window_pixel(&window, item.s[k]);
         x.s[k] = window.x + min(w.x, window.width - 1);
         y.s[k] = window.y + min(w.y, window.height - 1);
     }
@@ -293,7 +295,7 @@ KERNEL void camera_hits(ACCEL_PARAMS, const Camera camera, __global const float2
         const IntLanes prim = { h.prim }, block = { h.block }, lane = { h.lane };
         const IntLanes instance = { h.instance };
         for (int k = 0; k < PACKET; k++)
-            packet_hits[(lane_item(q0, k) - first) * n + s - first_sample] =
+            packet_hits[(item.s[k] - first) * n + s - first_sample] =
                 (int4)(as_int(t.s[k]), prim.s[k], BLOCK_WIDTH * block.s[k] + lane.s[k],
                        instance.s[k]);
     }

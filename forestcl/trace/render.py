@@ -664,7 +664,7 @@ class Renderer:
         self.accel = accel
         self.build = build
         self.refit = bool(refit)
-        self.packets = bool(packets) and accel != "spheres"
+        self.packets = bool(packets)     # where the accel walks in packets (Accel.packets_apply)
         if packet_width is not None and packet_width not in PACKET_WIDTHS:
             raise ValueError(f"packet_width must be one of {', '.join(map(str, PACKET_WIDTHS))} "
                              f"or None; got {packet_width!r}")
