@@ -262,15 +262,26 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     looks = [dict(), dict(sky="daylight", lights=[sun, Light((3, 8, 3), 0.4)]),
              dict(fog=Fog(0.05, falloff=0.1), spp=2), dict(bounces=2, shading="flat")]
     meshes = (forest.to_mesh(), inst.to_mesh())   # one object each: a look refits nothing
+    # Every look and option on the BVH; the shading is the same code whatever walk found the
+    # hit, so the other accels trace what is their own: spheres.cl's walks (camera, shadow,
+    # sky and query rays, a Mesh's objects and instances) and flat's one BLAS over a flattened
+    # forest, whose objects the shading searches for. (Oclgrind takes minutes over the
+    # spheres' brute-force walks at every look.)
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
-        for mesh in meshes:
-            for look in looks:     # the AOVs and the linear picture with the fog
-                r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
-                         **(dict(aovs=AOVS, linear=True) if "fog" in look else {}))
-        r.render(Scene(lone, camera=bark, width=6, height=4))
-        if accel == "bvh":      # frames in the wind: the refit's kernels (flat's are the same),
-            # on a moved mesh and on Posed frames, posed on the device (skin.cl)
+        if accel != "bvh":
+            for mesh in (meshes[1:] if accel == "flat" else meshes):
+                r.render(Scene(mesh, camera=camera, width=6, height=4, **looks[1]))
+            if accel == "flat":     # its queries are the BVH's kernels on one BLAS
+                continue
+        else:
+            for mesh in meshes:
+                for look in looks:     # the AOVs and the linear picture with the fog
+                    r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
+                             **(dict(aovs=AOVS, linear=True) if "fog" in look else {}))
+            r.render(Scene(lone, camera=bark, width=6, height=4))
+            # Frames in the wind: the refit's kernels (flat's are the same), on a moved mesh
+            # and on Posed frames, posed on the device (skin.cl).
             r.render(Scene(forest.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
             for swaying in (forest, inst):
                 r.render(Scene(swaying.posed(Wind(20.0), 1.6), camera=camera, width=6, height=4))
