@@ -269,12 +269,7 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     # spheres' brute-force walks at every look.)
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
-        if accel != "bvh":
-            for mesh in (meshes[1:] if accel == "flat" else meshes):
-                r.render(Scene(mesh, camera=camera, width=6, height=4, **looks[1]))
-            if accel == "flat":     # its queries are the BVH's kernels on one BLAS
-                continue
-        else:
+        if accel == "bvh":
             for mesh in meshes:
                 for look in looks:     # the AOVs and the linear picture with the fog
                     r.render(Scene(mesh, camera=camera, width=6, height=4, **look),
@@ -285,6 +280,11 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
             r.render(Scene(forest.to_mesh(wind=Wind(20.0), time=1.5), camera=camera, width=6, height=4))
             for swaying in (forest, inst):
                 r.render(Scene(swaying.posed(Wind(20.0), 1.6), camera=camera, width=6, height=4))
+        else:
+            for mesh in (meshes[1:] if accel == "flat" else meshes):
+                r.render(Scene(mesh, camera=camera, width=6, height=4, **looks[1]))
+            if accel == "flat":     # its queries are the BVH's kernels on one BLAS
+                continue
         prepared = r.prepare(inst.to_mesh())
         o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
         d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
