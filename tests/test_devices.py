@@ -283,17 +283,16 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
         else:
             for mesh in (meshes[1:] if accel == "flat" else meshes):
                 r.render(Scene(mesh, camera=camera, width=6, height=4, **looks[1]))
-            if accel == "flat":     # its queries are the BVH's kernels on one BLAS
-                continue
-        prepared = r.prepare(inst.to_mesh())
-        o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
-        d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
-        prepared.intersect(o, d)
-        prepared.occluded(o, d, 20.0)
-        # Every leaf outline, one leaf and sprays, through the ray queries.
-        cards = r.prepare(leaf_cards)
-        cards.intersect(card_o, card_d)
-        cards.occluded(card_o, card_d, 4.5)
+        if accel != "flat":     # flat's queries are the BVH's kernels on one BLAS
+            prepared = r.prepare(inst.to_mesh())
+            o = np.float32([[0, 9, 0], [1, 9, 1], [9, 1, 9]])
+            d = np.float32([[0, -1, 0], [0.1, -1, 0], [-1, 0, -1]])
+            prepared.intersect(o, d)
+            prepared.occluded(o, d, 20.0)
+            # Every leaf outline, one leaf and sprays, through the ray queries.
+            cards = r.prepare(leaf_cards)
+            cards.intersect(card_o, card_d)
+            cards.occluded(card_o, card_d, 4.5)
     print("done")
 """)
 
