@@ -88,49 +88,61 @@ HOT bool any4(const int4 m)
     return (m.x | m.y | m.z | m.w) != 0;
 }
 
-/* The lanes of a comparison mask (-1 or 0 each) as the bits of an int, lane 0 lowest: x86's
- * movemask where the compiler offers it (clang for an AVX target, as PoCL's CPU device), one
- * instruction instead of seven; elsewhere the lanes' bits ORed together. And the index of
- * the lowest set bit of a non-zero x below 2^24: x86's tzcnt there, elsewhere the exponent of
- * x & -x as a float (OpenCL 1.2 has no ctz, and Oclgrind cannot link a compiler's builtin);
- * the next node's address waits on it. Intel's runtime, a clang that names no AVX target
- * (it picks the instructions when it compiles), is told by the host that it links clang's
- * target-free builtins (CLANG_BIT_BUILTINS), of which it makes the same two instructions,
- * where the plain forms cost several. */
-#define LANE_BIT8 (int8)(1, 2, 4, 8, 16, 32, 64, 128)
-#define LANE_BIT16 (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768)
+/* The lanes of a comparison mask (-1 or 0 each) as the bits of an int, lane 0 lowest, and
+ * the index of the lowest set bit of a non-zero x below 2^24: the next node's address waits
+ * on both. Three forms:
+ * - clang for an AVX target (PoCL's CPU device): x86's movemask and tzcnt, one instruction
+ *   each.
+ * - Intel's runtime, a clang that names no AVX target (it picks the instructions when it
+ *   compiles), where the host says that it links clang's target-free builtins
+ *   (CLANG_BIT_BUILTINS): the lanes narrowed to bytes, one bit kept in each and gathered into
+ *   the top byte by one multiply (the bits are distinct, so nothing carries). On AVX-512
+ *   that is a mask-to-bytes move, a move to a general register, an and, a multiply and a
+ *   shift, where __builtin_reduce_or of the masked bits made a load and six shuffles and ors:
+ *   5 to 9% more single rays a second on the benchmark's scenes (docs/benchmarks.md).
+ * - Elsewhere (Oclgrind, which cannot link a compiler's builtin; OpenCL 1.2 has no ctz): the
+ *   lanes' bits ORed together, and the lowest bit by the exponent of x & -x as a float. */
 #if defined(__AVX__) && defined(__clang__)
 #define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
+#define LANE_BITS16(mask) (LANE_BITS8((mask).lo) | (LANE_BITS8((mask).hi) << 8))
 #define LOWEST_BIT(x) __builtin_ctz(x)
 #elif defined(CLANG_BIT_BUILTINS)
-#define LANE_BITS8(mask) __builtin_reduce_or((mask) & LANE_BIT8)
-#define LOWEST_BIT(x) __builtin_ctz(x)
-#else
-#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
+#define LANE_BYTE_BITS 0x8040201008040201UL     /* bit k of byte k */
+#define TO_TOP_BYTE 0x0101010101010101UL        /* the sum of the eight bytes, into the top one */
 HOT int lane_bits8(const int8 mask)
 {
-    const int8 bit = mask & LANE_BIT8;
+    const ulong bits = as_ulong(convert_char8(mask)) & LANE_BYTE_BITS;
+    return (int)((bits * TO_TOP_BYTE) >> 56);
+}
+/* (Intel's compiler crashes on lane_bits8 of an int16's halves.) */
+HOT int lane_bits16(const int16 mask)
+{
+    const ulong2 bits = (((as_ulong2(convert_char16(mask)) & LANE_BYTE_BITS) * TO_TOP_BYTE) >> 56);
+    return (int)(bits.x | (bits.y << 8));
+}
+#define LANE_BITS8(mask) lane_bits8(mask)
+#define LANE_BITS16(mask) lane_bits16(mask)
+#define LOWEST_BIT(x) __builtin_ctz(x)
+#else
+HOT int lane_bits8(const int8 mask)
+{
+    const int8 bit = mask & (int8)(1, 2, 4, 8, 16, 32, 64, 128);
     const int4 bits4 = bit.lo | bit.hi;
     const int2 bits2 = bits4.lo | bits4.hi;
     return bits2.x | bits2.y;
 }
-#define LANE_BITS8(mask) lane_bits8(mask)
-#endif
-/* The same for sixteen lanes (Intel's compiler crashes on LANE_BITS8 of an int16's halves). */
-#if defined(__AVX__) && defined(__clang__)
-#define LANE_BITS16(mask) (LANE_BITS8((mask).lo) | (LANE_BITS8((mask).hi) << 8))
-#elif defined(CLANG_BIT_BUILTINS)
-#define LANE_BITS16(mask) __builtin_reduce_or((mask) & LANE_BIT16)
-#else
 HOT int lane_bits16(const int16 mask)
 {
-    const int16 bit = mask & LANE_BIT16;
+    const int16 bit = mask & (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096,
+                                     8192, 16384, 32768);
     const int8 bits8 = bit.lo | bit.hi;
     const int4 bits4 = bits8.lo | bits8.hi;
     const int2 bits2 = bits4.lo | bits4.hi;
     return bits2.x | bits2.y;
 }
+#define LANE_BITS8(mask) lane_bits8(mask)
 #define LANE_BITS16(mask) lane_bits16(mask)
+#define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 #endif
 
 /* The i-th of packed float triples (vload3 is a call). */
