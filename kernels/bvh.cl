@@ -25,11 +25,6 @@
 #error "ENTER_INSTANCE_0 is instance 0's code as a TLAS leaf, ~0"
 #endif
 
-/* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error), so a
- * box is never missed by a ray that the watertight test finds a hit for inside it. */
-#define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
-#define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
-
 /* Vector ?: compiles to a plain select (PoCL's fmax and select builtins are calls). The
  * accumulator comes first: a NaN in b is ignored. */
 HOT float8 max8(const float8 acc, const float8 b) { return b > acc ? b : acc; }
@@ -96,18 +91,18 @@ HOT bool enter_children(const Accel *a, const Ray *r, const int node, const Hit 
 #define ROW(offset) (*(__global const float8 *)(row + (offset)))
     /* (origin - plane) * (-1 / dir), the same bits as (plane - origin) * (1 / dir), lets x86
      * read each row straight into the subtraction. */
-    const float8 t0x = (r->org_x - ROW(r->near_x)) * r->neg_inv_x;
-    const float8 t1x = (r->org_x - ROW(r->far_x)) * r->neg_inv_x;
-    const float8 t0y = (r->org_y - ROW(r->near_y)) * r->neg_inv_y;
-    const float8 t1y = (r->org_y - ROW(r->far_y)) * r->neg_inv_y;
-    const float8 t0z = (r->org_z - ROW(r->near_z)) * r->neg_inv_z;
-    const float8 t1z = (r->org_z - ROW(r->far_z)) * r->neg_inv_z;
+    const float8 t0x = (r->org_x - ROW(r->near_x)) * r->near_inv_x;
+    const float8 t1x = (r->org_x - ROW(r->far_x)) * r->far_inv_x;
+    const float8 t0y = (r->org_y - ROW(r->near_y)) * r->near_inv_y;
+    const float8 t1y = (r->org_y - ROW(r->far_y)) * r->far_inv_y;
+    const float8 t0z = (r->org_z - ROW(r->near_z)) * r->near_inv_z;
+    const float8 t1z = (r->org_z - ROW(r->far_z)) * r->far_inv_z;
 #undef ROW
     /* In pairs, so that the next node waits on two rounds of max and min, not three. A ray
      * parallel to a slab and starting on one of its planes makes 0 * inf = NaN there: that
      * slab does not bound the ray, and the pair that holds it is skipped (the box only grows). */
-    const float8 t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z)) * BOX_NEAR_SCALE;
-    const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z)) * BOX_FAR_SCALE;
+    const float8 t_near = max8(max8((float8)(0.0f), t0x), max8(t0y, t0z));
+    const float8 t_far = min8(min8((float8)(INFINITY), t1x), min8(t1y, t1z));
     int entered = LANE_BITS8((t_near <= t_far) & (t_near <= (float8)(hit->t)));
     if (!entered)
         return false;

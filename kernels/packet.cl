@@ -74,11 +74,11 @@ HOT float lanes_max(const pfloat d)
 typedef union { pfloat v; float s[PACKET]; } Lanes;
 typedef union { pint v; int s[PACKET]; } IntLanes;
 
-/* The packet's rays, lane by lane, as make_ray prepares one: origins, -1 / dir and which
- * plane of each axis is near; the watertight test's axes (kx, ky, kz as masks of axis 0 and
+/* The packet's rays, lane by lane, as make_ray prepares one: origins, -1 / dir widened for
+ * the near planes and for the far ones, and which plane of each axis is near; the watertight test's axes (kx, ky, kz as masks of axis 0 and
  * 1; axis 2 is neither), shear and origin along them. */
 typedef struct {
-    pfloat org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
+    pfloat org_x, org_y, org_z, near_inv_x, near_inv_y, near_inv_z, far_inv_x, far_inv_y, far_inv_z;
     pint hi_near_x, hi_near_y, hi_near_z;
     pint kx0, kx1, ky0, ky1, kz0, kz1;
     pfloat sx, sy, sz, ox, oy, oz;
@@ -129,7 +129,10 @@ HOT void packet_from(const PacketRays *r, Packet *p)
     const pint same = (kx == kx.s0) & (ky == ky.s0) & (kz == kz.s0) & (hx == hx.s0)
                       & (hy == hy.s0) & (hz == hz.s0);
     const pfloat ox = r->ox, oy = r->oy, oz = r->oz;
-    const Packet made = { ox, oy, oz, -1.0f / ux, -1.0f / uy, -1.0f / uz, hx, hy, hz,
+    const pfloat nix = -1.0f / ux, niy = -1.0f / uy, niz = -1.0f / uz;
+    const Packet made = { ox, oy, oz, nix * BOX_NEAR_SCALE, niy * BOX_NEAR_SCALE,
+                          niz * BOX_NEAR_SCALE, nix * BOX_FAR_SCALE, niy * BOX_FAR_SCALE,
+                          niz * BOX_FAR_SCALE, hx, hy, hz,
                           kx == 0, kx == 1, ky == 0, ky == 1, kz == 0, kz == 1,
                           AXIS_P(kx, ux, uy, uz) / along, AXIS_P(ky, ux, uy, uz) / along,
                           1.0f / along, AXIS_P(kx, ox, oy, oz), AXIS_P(ky, ox, oy, oz),
@@ -180,11 +183,11 @@ HOT pint packet_enters(const Packet *p, const PacketHits *h, const float lx, con
         nz = p->hi_near_z ? (pfloat)(hz) : (pfloat)(lz);
         fz = p->hi_near_z ? (pfloat)(lz) : (pfloat)(hz);
     }
-    const pfloat t0x = (p->org_x - nx) * p->neg_inv_x, t1x = (p->org_x - fx) * p->neg_inv_x;
-    const pfloat t0y = (p->org_y - ny) * p->neg_inv_y, t1y = (p->org_y - fy) * p->neg_inv_y;
-    const pfloat t0z = (p->org_z - nz) * p->neg_inv_z, t1z = (p->org_z - fz) * p->neg_inv_z;
-    *t_near = max_p(max_p((pfloat)(0.0f), t0x), max_p(t0y, t0z)) * BOX_NEAR_SCALE;
-    const pfloat t_far = min_p(min_p((pfloat)(INFINITY), t1x), min_p(t1y, t1z)) * BOX_FAR_SCALE;
+    const pfloat t0x = (p->org_x - nx) * p->near_inv_x, t1x = (p->org_x - fx) * p->far_inv_x;
+    const pfloat t0y = (p->org_y - ny) * p->near_inv_y, t1y = (p->org_y - fy) * p->far_inv_y;
+    const pfloat t0z = (p->org_z - nz) * p->near_inv_z, t1z = (p->org_z - fz) * p->far_inv_z;
+    *t_near = max_p(max_p((pfloat)(0.0f), t0x), max_p(t0y, t0z));
+    const pfloat t_far = min_p(min_p((pfloat)(INFINITY), t1x), min_p(t1y, t1z));
     return (*t_near <= t_far) & (*t_near <= h->t);
 }
 

@@ -15,12 +15,19 @@
  * is its near row's offset XOR this). */
 #define NODE_ROW_BYTES (NODE_WIDTH * 4)
 
+/* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error; a product of four
+ * roundings, whether the widening comes last or is folded into -1 / dir), so a
+ * box is never missed by a ray that the watertight test finds a hit for inside it. */
+#define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
+#define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
+
 typedef struct {
     float3 org, dir;
     /* For the slab tests of a BVH node's eight boxes (bvh.cl), ready to use, so that a node
      * costs no broadcasts: the origin and -1 / dir (an infinity where a component is +-0) in every
-     * lane, and the byte offsets of the node's near and far rows on each axis. */
-    float8 org_x, org_y, org_z, neg_inv_x, neg_inv_y, neg_inv_z;
+     * lane, the latter already widened for the near planes and for the far ones (BOX_NEAR_SCALE,
+     * BOX_FAR_SCALE), and the byte offsets of the node's near and far rows on each axis. */
+    float8 org_x, org_y, org_z, near_inv_x, near_inv_y, near_inv_z, far_inv_x, far_inv_y, far_inv_z;
     long near_x, near_y, near_z, far_x, far_y, far_z;
     int kx, ky, kz;        /* kz: dominant axis of dir; kx, ky ordered to keep the winding */
     float sx, sy, sz;      /* the shear taking dir to (0, 0, 1) in (kx, ky, kz) order */
@@ -199,12 +206,16 @@ Ray make_ray(const float3 org, const float3 dir)
     r.org = org;
     r.dir = dir;
     const float3 neg_inv = -1.0f / dir;
+    const float3 near_inv = neg_inv * BOX_NEAR_SCALE, far_inv = neg_inv * BOX_FAR_SCALE;
     r.org_x = org.x;
     r.org_y = org.y;
     r.org_z = org.z;
-    r.neg_inv_x = neg_inv.x;
-    r.neg_inv_y = neg_inv.y;
-    r.neg_inv_z = neg_inv.z;
+    r.near_inv_x = near_inv.x;
+    r.near_inv_y = near_inv.y;
+    r.near_inv_z = near_inv.z;
+    r.far_inv_x = far_inv.x;
+    r.far_inv_y = far_inv.y;
+    r.far_inv_z = far_inv.z;
     /* A node's rows are lo.x, hi.x, lo.y, hi.y, lo.z, hi.z; the near one is hi where the
      * direction's sign bit is set (-0 counts as negative, as its inverse is -inf; PoCL's
      * signbit and fabs are calls). */
