@@ -41,6 +41,13 @@ typedef int16 pint;
 #error "a packet is the lanes of a float8 or a float16 (PACKET 8 or 16)"
 #endif
 #define PACKET_ALL ((1 << PACKET) - 1)    /* PACKET_BITS of a mask true in every lane */
+/* Whether any lane of a mask is set: on Intel's runtime an OR reduction, which its compiler
+ * makes a mask test, where it cannot see through PACKET_BITS' multiply. */
+#ifdef CLANG_BIT_BUILTINS
+#define PACKET_ANY(mask) (__builtin_reduce_or(mask) != 0)
+#else
+#define PACKET_ANY(mask) (PACKET_BITS(mask) != 0)
+#endif
 
 /* As bvh.cl's max8 and min8. */
 HOT pfloat max_p(const pfloat acc, const pfloat b) { return b > acc ? b : acc; }
@@ -236,7 +243,7 @@ HOT void packet_triangle(const Accel *a, const Packet *p, __global const float *
     const pfloat det = u + v + w;
     const pint inside = ((u >= 0.0f & v >= 0.0f & w >= 0.0f) | (u <= 0.0f & v <= 0.0f & w <= 0.0f))
                         & (det != 0.0f);
-    if (!PACKET_BITS(inside))
+    if (!PACKET_ANY(inside))
         return;
     const pfloat t = (u * (p->sz * az) + v * (p->sz * bz) + w * (p->sz * cz)) / det;
     const int index = prim & ~BLOCK_CUTOUT;
@@ -304,7 +311,7 @@ HOT PacketHits walk_packet_in(const Accel *a, const PacketRays *rays, const bool
                 pfloat t_near;
                 const pint in = packet_enters(&p, &h, lx, hx, ROW(2), ROW(3), ROW(4), ROW(5), &t_near);
 #undef ROW
-                if (!PACKET_BITS(in))
+                if (!PACKET_ANY(in))
                     continue;
                 const pfloat d = in ? t_near : (pfloat)(INFINITY);
                 const float nearest = lanes_min(d);
