@@ -108,6 +108,46 @@ def test_each_records_dtype_is_its_kernel_structs_bytes(where):
     assert dict(zip([name for name, _ in expected], out.tolist())) == dict(expected)
 
 
+LANE_PROBE = """
+__kernel void lane_probe(__global int *bits8, __global int *bits16, __global int *lowest)
+{
+    const int i = get_global_id(0);
+    const int16 mask = -((int16)(i) >> (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15)
+                         & 1);
+    bits8[i] = LANE_BITS8(mask.lo);
+    bits16[i] = LANE_BITS16(mask);
+    lowest[i] = i ? LOWEST_BIT(i << 8) : -1;
+}
+"""
+
+
+@pytest.mark.parametrize("where", [f"{i}:{j}" for i, j, _ in all_devices()])
+def test_lane_masks_become_their_bits_on_every_implementation(where):
+    """ray.cl's LANE_BITS8, LANE_BITS16 and LOWEST_BIT, whose form differs by compiler (x86's
+    movemask on PoCL, a gathering multiply on Intel's runtime, plain ORs elsewhere), over every
+    mask of sixteen lanes: a wrong bit would send the walk into the wrong children."""
+    device = devices.choose_device(where)
+    context = cl.Context([device])
+    queue = cl.CommandQueue(context)
+    source = devices.kernel_source("bvh") + LANE_PROBE
+    if not devices.compiles(device):     # PoCL on a processor newer than its LLVM: it says so
+        with pytest.raises(devices.DeviceError, match="LLVM predates this processor"):
+            devices.build_program(context, source)
+        return
+    program, _ = devices.build_program(context, source)
+    n = 1 << 16
+    out = [np.empty(n, np.int32) for _ in range(3)]
+    buffers = [cl.Buffer(context, cl.mem_flags.WRITE_ONLY, a.nbytes) for a in out]
+    program.lane_probe(queue, (n,), None, *buffers)
+    for a, b in zip(out, buffers):
+        cl.enqueue_copy(queue, a, b)
+    i = np.arange(n)
+    assert np.array_equal(out[0], i & 0xFF)
+    assert np.array_equal(out[1], i)
+    trailing = [(k & -k).bit_length() - 1 + 8 if k else -1 for k in range(n)]
+    assert out[2].tolist() == trailing
+
+
 def test_the_render_arguments_are_named_parts_in_the_kernels_order():
     parts = {name: [name] for name in RENDER_ARGS}
     assert render_args(parts) == list(RENDER_ARGS)
