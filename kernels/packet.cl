@@ -82,8 +82,9 @@ typedef union { pfloat v; float s[PACKET]; } Lanes;
 typedef union { pint v; int s[PACKET]; } IntLanes;
 
 /* The packet's rays, lane by lane, as make_ray prepares one: origins, -1 / dir widened for
- * the near planes and for the far ones, and which plane of each axis is near; the watertight test's axes (kx, ky, kz as masks of axis 0 and
- * 1; axis 2 is neither), shear and origin along them. */
+ * the near planes and for the far ones, and which plane of each axis is near; the watertight
+ * test's axes (kx, ky, kz as masks of axis 0 and 1; axis 2 is neither), shear and origin
+ * along them. */
 typedef struct {
     pfloat org_x, org_y, org_z, near_inv_x, near_inv_y, near_inv_z, far_inv_x, far_inv_y, far_inv_z;
     pint hi_near_x, hi_near_y, hi_near_z;

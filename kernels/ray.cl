@@ -15,9 +15,9 @@
  * is its near row's offset XOR this). */
 #define NODE_ROW_BYTES (NODE_WIDTH * 4)
 
-/* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error; a product of four
- * roundings, whether the widening comes last or is folded into -1 / dir), so a
- * box is never missed by a ray that the watertight test finds a hit for inside it. */
+/* The slab distances are widened by 2 gamma(3) (pbrt's bound on their rounding error: a
+ * product of four roundings, whether the widening comes last or is folded into -1 / dir), so
+ * a box is never missed by a ray that the watertight test finds a hit for inside it. */
 #define BOX_NEAR_SCALE (1.0f - 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 #define BOX_FAR_SCALE (1.0f + 2.0f * 3.0f * 0x1p-24f / (1.0f - 3.0f * 0x1p-24f))
 
@@ -105,13 +105,12 @@ HOT bool any4(const int4 m)
  *   (CLANG_BIT_BUILTINS): the lanes narrowed to bytes, one bit kept in each and gathered into
  *   the top byte by one multiply (the bits are distinct, so nothing carries). On AVX-512
  *   that is a mask-to-bytes move, a move to a general register, an and, a multiply and a
- *   shift, where __builtin_reduce_or of the masked bits made a load and six shuffles and ors:
- *   5 to 9% more single rays a second on the benchmark's scenes (docs/benchmarks.md).
+ *   shift, where __builtin_reduce_or of the masked bits made a masked load and a tree of
+ *   shuffles and ORs that the next node waited on.
  * - Elsewhere (Oclgrind, which cannot link a compiler's builtin; OpenCL 1.2 has no ctz): the
  *   lanes' bits ORed together, and the lowest bit by the exponent of x & -x as a float. */
 #if defined(__AVX__) && defined(__clang__)
 #define LANE_BITS8(mask) __builtin_ia32_movmskps256(as_float8(mask))
-#define LANE_BITS16(mask) (LANE_BITS8((mask).lo) | (LANE_BITS8((mask).hi) << 8))
 #define LOWEST_BIT(x) __builtin_ctz(x)
 #elif defined(CLANG_BIT_BUILTINS)
 #define LANE_BYTE_BITS 0x8040201008040201UL     /* bit k of byte k */
@@ -121,14 +120,7 @@ HOT int lane_bits8(const int8 mask)
     const ulong bits = as_ulong(convert_char8(mask)) & LANE_BYTE_BITS;
     return (int)((bits * TO_TOP_BYTE) >> 56);
 }
-/* (Intel's compiler crashes on lane_bits8 of an int16's halves.) */
-HOT int lane_bits16(const int16 mask)
-{
-    const ulong2 bits = (((as_ulong2(convert_char16(mask)) & LANE_BYTE_BITS) * TO_TOP_BYTE) >> 56);
-    return (int)(bits.x | (bits.y << 8));
-}
 #define LANE_BITS8(mask) lane_bits8(mask)
-#define LANE_BITS16(mask) lane_bits16(mask)
 #define LOWEST_BIT(x) __builtin_ctz(x)
 #else
 HOT int lane_bits8(const int8 mask)
@@ -138,19 +130,11 @@ HOT int lane_bits8(const int8 mask)
     const int2 bits2 = bits4.lo | bits4.hi;
     return bits2.x | bits2.y;
 }
-HOT int lane_bits16(const int16 mask)
-{
-    const int16 bit = mask & (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096,
-                                     8192, 16384, 32768);
-    const int8 bits8 = bit.lo | bit.hi;
-    const int4 bits4 = bits8.lo | bits8.hi;
-    const int2 bits2 = bits4.lo | bits4.hi;
-    return bits2.x | bits2.y;
-}
 #define LANE_BITS8(mask) lane_bits8(mask)
-#define LANE_BITS16(mask) lane_bits16(mask)
 #define LOWEST_BIT(x) ((as_int((float)((x) & -(x))) >> 23) - 127)
 #endif
+/* Sixteen lanes are two halves of eight. */
+#define LANE_BITS16(mask) (LANE_BITS8((mask).lo) | (LANE_BITS8((mask).hi) << 8))
 
 /* The i-th of packed float triples (vload3 is a call). */
 HOT float3 load3(__global const float *p, const int i)

@@ -265,8 +265,8 @@ OCLGRIND_SCRIPT = textwrap.dedent("""
     # Every look and option on the BVH; the shading is the same code whatever walk found the
     # hit, so the other accels trace what is their own: spheres.cl's walks (camera, shadow,
     # sky and query rays, a Mesh's objects and instances) and flat's one BLAS over a flattened
-    # forest, whose objects the shading searches for. (Oclgrind takes minutes over the
-    # spheres' brute-force walks at every look.)
+    # forest, whose objects the shading searches for. (Under Oclgrind the spheres'
+    # brute-force walks at every look were most of the suite's time.)
     for accel in ("bvh", "flat", "spheres"):
         r = Renderer(device="oclgrind", accel=accel)
         if accel == "bvh":
